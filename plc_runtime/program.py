@@ -1,0 +1,80 @@
+"""What a task runs: programs (networks of function-block instances) and I/O drivers.
+
+A program reads and writes the process image through the ScanContext it gets each
+scan; it never sleeps, reads a clock or does I/O itself.  A driver binds image
+variables to the outside world (a simulated plant, CAN, ...).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from plc_runtime.image import ProcessImage
+
+
+@dataclass
+class ScanContext:
+    """Everything a program may use in one scan.
+
+    ``dt``: seconds since the previous scan of this task (the real one after an
+    overrun); ``now``: task time in seconds since start (virtual in simulated
+    time); ``cycle``: scan counter; ``handoff``: the non-blocking job hand-off
+    (or None); ``events``: messages a program wants logged in housekeeping.
+    """
+
+    image: ProcessImage
+    dt: float
+    now: float
+    cycle: int
+    task: str
+    handoff: Any = None
+    events: list[str] = field(default_factory=list)
+
+
+class Program:
+    """Base class of a program: override ``run``. ``name`` identifies it in diagnostics."""
+
+    name: str = "program"
+
+    def run(self, ctx: ScanContext) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def on_fault(self, ctx: ScanContext) -> None:
+        """Called when the task faults (watchdog or exception); default does nothing."""
+
+    def close(self) -> None:
+        """Release resources at the end of a run."""
+
+
+class IODriver:
+    """Base class of an I/O driver bound to image variables.
+
+    Order in each scan: ``latch_inputs`` (before the programs), ``publish_outputs``
+    (after them), ``housekeeping`` (after publishing, off the critical part).
+    A driver never raises into the scan for bad data from the outside: it counts the
+    problem in ``diagnostics()`` and applies its documented policy (hold last value
+    and flag a sensor fault).
+    """
+
+    name: str = "io"
+
+    def open(self) -> None:
+        """Connect / start; called once before the first scan."""
+
+    def latch_inputs(self, image: ProcessImage, now: float, dt: float) -> None:
+        """Copy the newest input values into the image."""
+
+    def publish_outputs(self, image: ProcessImage, now: float) -> None:
+        """Send the image's output values."""
+
+    def housekeeping(self, image: ProcessImage, now: float) -> None:
+        """Non-critical per-scan work (logging, reconnects)."""
+
+    def close(self) -> None:
+        """Disconnect / stop; called once after the last scan."""
+
+    def diagnostics(self) -> dict[str, Any]:
+        """Counters for the run report (frames, errors, stale inputs...)."""
+        return {}
