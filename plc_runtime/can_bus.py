@@ -1,0 +1,191 @@
+"""A python-can bus that survives: receive thread, listeners, reconnect with back-off.
+
+``bus_kwargs(config)`` turns a configuration mapping (``{interface: virtual, channel: softplc}``,
+``{interface: remote, channel: "ws://127.0.0.1:54701/"}``, ``{interface: socketcan, channel:
+can0}``, pcan/kvaser/slcan with their own keys) into ``can.Bus`` keyword arguments, passed
+through unchanged apart from defaults.  ``ManagedBus`` owns one connection: its receive thread
+calls every listener with each frame; when the connection breaks (python-can-remote's server
+goes away: the websocket raises) it is shut down and reopened with exponential back-off while
+``connected`` is False.  ``send`` never raises: it returns False and counts the failure, so the
+scan thread can call it every scan.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import can
+
+LOG = logging.getLogger(__name__)
+
+DEFAULT_BUS = {"interface": "virtual", "channel": "softplc"}
+
+#: Errors that mean the configuration itself is wrong (raised at open, not retried).
+_CONFIG_ERRORS = (can.CanInterfaceNotImplementedError, ImportError, TypeError)
+
+
+def bus_kwargs(config: dict[str, Any] | None) -> dict[str, Any]:
+    """Keyword arguments for ``can.Bus`` from a ``bus:`` mapping (defaults: virtual/softplc)."""
+    kwargs = dict(DEFAULT_BUS if not config else config)
+    if "bustype" in kwargs and "interface" not in kwargs:
+        kwargs["interface"] = kwargs.pop("bustype")
+    kwargs.setdefault("interface", "virtual")
+    if kwargs["interface"] == "virtual":
+        kwargs.setdefault("channel", "softplc")
+    if "channel" not in kwargs:
+        raise ValueError(f"bus {kwargs['interface']!r}: a channel is required")
+    return kwargs
+
+
+class ManagedBus:
+    """One python-can connection with a receive thread and reconnect with back-off."""
+
+    def __init__(self, config: dict[str, Any] | None = None, *, name: str = "can",
+                 backoff_initial: float = 0.1, backoff_max: float = 5.0,
+                 recv_timeout: float = 0.05,
+                 bus_factory: Callable[..., can.BusABC] | None = None) -> None:
+        self.kwargs = bus_kwargs(config)
+        self.name = name
+        self.backoff_initial = float(backoff_initial)
+        self.backoff_max = float(backoff_max)
+        self.recv_timeout = float(recv_timeout)
+        self._factory = bus_factory or can.Bus
+        self._bus: can.BusABC | None = None
+        self._listeners: list[Callable[[can.Message], None]] = []
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.stats = {"connects": 0, "disconnects": 0, "connect_failures": 0, "rx": 0, "tx": 0,
+                      "tx_errors": 0, "listener_errors": 0}
+        self.last_error = ""
+        self.backoff = self.backoff_initial
+
+    # --- public -------------------------------------------------------------------
+    @property
+    def connected(self) -> bool:
+        return self._bus is not None
+
+    def add_listener(self, fn: Callable[[can.Message], None]) -> None:
+        """``fn(msg)`` is called in the receive thread for every received frame."""
+        self._listeners.append(fn)
+
+    def start(self, wait_connected: float = 0.0) -> None:
+        """Start the receive thread; a bad interface name raises here, an absent server not.
+
+        ``wait_connected`` > 0 waits up to that long for the first connection.
+        """
+        if self._thread is not None:
+            return
+        try:
+            self._connect()
+        except _CONFIG_ERRORS as exc:
+            raise ValueError(f"bus {self.kwargs}: {exc}") from exc
+        except Exception as exc:  # noqa: BLE001 - any transport failure is retried
+            self._note_failure(exc)
+        self._thread = threading.Thread(target=self._run, name=f"{self.name}-rx", daemon=True)
+        self._thread.start()
+        deadline = time.monotonic() + wait_connected
+        while not self.connected and time.monotonic() < deadline:
+            time.sleep(0.01)
+
+    def send(self, msg: can.Message) -> bool:
+        """Send one frame; False (counted) when disconnected or the send failed."""
+        bus = self._bus
+        if bus is None:
+            self.stats["tx_errors"] += 1
+            return False
+        try:
+            bus.send(msg, timeout=0.01)
+        except Exception as exc:  # noqa: BLE001 - never raise into the scan
+            self.stats["tx_errors"] += 1
+            self.last_error = f"send: {exc!r}"
+            return False
+        self.stats["tx"] += 1
+        return True
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop the receive thread and shut the connection down (bounded in time)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+        bus, self._bus = self._bus, None
+        if bus is not None:
+            _shutdown(bus, timeout)
+
+    def diagnostics(self) -> dict[str, Any]:
+        return {**self.stats, "connected": self.connected, "last_error": self.last_error,
+                "interface": self.kwargs.get("interface"),
+                "channel": str(self.kwargs.get("channel"))}
+
+    # --- internals ----------------------------------------------------------------
+    def _connect(self) -> None:
+        bus = self._factory(**self.kwargs)
+        self._bus = bus
+        self.stats["connects"] += 1
+        self.backoff = self.backoff_initial
+        LOG.info("%s: connected to %s", self.name, getattr(bus, "channel_info", self.kwargs))
+
+    def _note_failure(self, exc: BaseException) -> None:
+        self.stats["connect_failures"] += 1
+        self.last_error = f"connect: {exc!r}"
+
+    def _drop(self, bus: can.BusABC, exc: BaseException) -> None:
+        if self._bus is bus:
+            self._bus = None
+            self.stats["disconnects"] += 1
+            self.last_error = f"recv: {exc!r}"
+            LOG.warning("%s: connection lost (%r), reconnecting", self.name, exc)
+        threading.Thread(target=_shutdown, args=(bus, 1.0), daemon=True).start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            bus = self._bus
+            if bus is None:
+                if self._stop.wait(self.backoff):
+                    break
+                try:
+                    self._connect()
+                except Exception as exc:  # noqa: BLE001 - retried with back-off
+                    self._note_failure(exc)
+                    self.backoff = min(self.backoff * 2.0, self.backoff_max)
+                continue
+            try:
+                msg = bus.recv(self.recv_timeout)
+            except Exception as exc:  # noqa: BLE001 - a broken connection is reopened
+                self._drop(bus, exc)
+                continue
+            if msg is None:
+                continue
+            self.stats["rx"] += 1
+            for fn in self._listeners:
+                try:
+                    fn(msg)
+                except Exception as exc:  # noqa: BLE001 - a listener bug must not stop rx
+                    self.stats["listener_errors"] += 1
+                    self.last_error = f"listener: {exc!r}"
+
+
+def _shutdown(bus: can.BusABC, timeout: float) -> None:
+    """Shut a bus down without hanging (python-can-remote waits for the server's close)."""
+    done = threading.Event()
+
+    def target() -> None:
+        try:
+            bus.shutdown()
+        except Exception:  # noqa: BLE001 - the connection is already gone
+            pass
+        done.set()
+
+    worker = threading.Thread(target=target, daemon=True)
+    worker.start()
+    if not done.wait(timeout):
+        sock = getattr(bus, "socket", None)
+        if sock is not None:
+            try:
+                sock.close()
+            except OSError:
+                pass

@@ -1,0 +1,379 @@
+"""CanIO: an IODriver binding process-image variables to DBC signals on a python-can bus.
+
+Receive side (the bus's receive thread): each frame is decoded and validated (identifier,
+length, checksum, sender node id, alive counter, finite value, node status); a valid frame
+replaces the newest sample of its message by one reference assignment, an invalid one is only
+counted per kind (``unknown_id``, ``bad_dlc``, ``bad_checksum``, ``repeated_alive``,
+``wrong_node``, ``bad_value``, ``node_fault``...) and never applied.
+
+Scan side: ``latch_inputs`` copies the newest samples into the image.  An input without a
+valid frame within its ``timeout`` (seconds, monotonic wall clock) is stale: its image value
+is held and the sensor-fault BOOL (``sensor_fault``, configurable) is True until fresh frames
+arrive; a lost bus connection makes every input stale.  ``publish_outputs`` sends each output
+frame every scan with the next alive counter.  Parameter downloads (``PARAM_DOWNLOAD``) are
+accepted only from configured node ids, inside configured ranges, and a mode request only if
+``allow_mode`` is true; accepted ones go to image variables and ``poll_downloads()``.
+
+Configuration (``params`` of a driver of type ``can_io``)::
+
+    bus: {interface: virtual, channel: softplc}   # passed to can.Bus
+    dbc: configs/softplc.dbc                      # optional, the shipped file by default
+    node_id: 1            # the I/O node whose frames are accepted
+    plc_node_id: 0        # NodeId written into our frames
+    inputs:  [{var: y, message: IO_AI1, signal: PV, timeout: 0.5}]
+    outputs: [{var: u, message: PLC_AO1, signal: CV}]
+    sensor_fault: sensor_fault
+    safe_on_fault: false  # true: send the outputs' declared safe values while faulted
+    reconnect: {initial: 0.1, max: 5.0}
+    downloads: {allowed_nodes: [2], allow_mode: false,
+                ranges: {K: [0, 100], Ti: [0.001, 10000], Td: [0, 1000], b: [0, 1]},
+                image: {K: dl_K, Ti: dl_Ti, Td: dl_Td, b: dl_b, MODE: dl_mode, new: dl_new}}
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import can
+
+from plc_runtime.can_bus import ManagedBus
+from plc_runtime.can_codec import (
+    MODES,
+    PARAM_ID,
+    PARAMS,
+    AliveCounter,
+    AliveTracker,
+    FrameCodec,
+    FrameError,
+)
+from plc_runtime.image import ImageVar, ProcessImage
+from plc_runtime.program import IODriver
+
+DEFAULT_RANGES = {"K": (0.0, 1e3), "Ti": (1e-3, 1e5), "Td": (0.0, 1e4), "b": (0.0, 1.0)}
+
+
+class CanConfigError(ValueError):
+    """Bad can_io / io-node configuration: names the key and the reason."""
+
+
+def config_error(where: str, reason: str) -> Exception:
+    """The runtime's ConfigError if it exists (plc_runtime.registry/config), else ours."""
+    for module in ("plc_runtime.registry", "plc_runtime.config"):
+        try:
+            cls = __import__(module, fromlist=["ConfigError"]).ConfigError
+        except (ImportError, AttributeError):
+            continue
+        return cls(f"{where}: {reason}")
+    return CanConfigError(f"{where}: {reason}")
+
+
+@dataclass(frozen=True)
+class Sample:
+    """The newest valid value of one received message (replaced whole, never mutated)."""
+
+    values: dict[str, float]
+    received: float          # clock() when accepted
+    status: int
+
+
+@dataclass(frozen=True)
+class Download:
+    """An accepted parameter download: ``param`` in K, Ti, Td, b, MODE."""
+
+    param: str
+    value: float | str
+    node: int
+    received: float
+
+
+@dataclass
+class _Input:
+    var: str
+    message: str
+    signal: str
+    timeout: float
+
+
+@dataclass
+class _Output:
+    var: str
+    message: str
+    signal: str
+
+
+class RxFilter:
+    """Validation shared by CanIO and the I/O node: frame -> newest Sample per message."""
+
+    def __init__(self, codec: FrameCodec, messages: set[str], node_id: int,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.codec = codec
+        self.messages = messages
+        self.node_id = int(node_id)
+        self.clock = clock
+        self.latest: dict[str, Sample | None] = {m: None for m in messages}
+        self.counts: Counter[str] = Counter()
+        self._alive = AliveTracker()
+        self.extra: Callable[[Any], None] | None = None   # handler for other known frames
+
+    def on_message(self, frame: can.Message) -> None:
+        try:
+            dec = self.codec.decode(frame)
+        except FrameError as exc:
+            self.counts[exc.kind] += 1
+            return
+        if dec.name not in self.messages:
+            if self.extra is not None:
+                self.extra(dec)
+            else:
+                self.counts["ignored"] += 1
+            return
+        sig = dec.signals
+        if int(sig.get("NodeId", self.node_id)) != self.node_id:
+            self.counts["wrong_node"] += 1
+            return
+        if "AliveCounter" in sig and not self._alive.accept(dec.name, int(sig["AliveCounter"])):
+            self.counts["repeated_alive"] += 1
+            return
+        values = {k: float(v) for k, v in sig.items()
+                  if k not in ("NodeId", "AliveCounter", "Checksum", "Status")}
+        if not all(math.isfinite(v) for v in values.values()):
+            self.counts["bad_value"] += 1
+            return
+        status = int(sig.get("Status", 0))
+        if status & 1:
+            self.counts["node_fault"] += 1
+            return
+        self.latest[dec.name] = Sample(values, self.clock(), status)   # one reference store
+        self.counts["valid"] += 1
+
+    @property
+    def alive_gaps(self) -> int:
+        return self._alive.gaps
+
+
+class CanIO(IODriver):
+    """Process-image driver over CAN (see the module docstring for the configuration)."""
+
+    def __init__(self, params: dict[str, Any], where: str = "can_io", *,
+                 clock: Callable[[], float] = time.monotonic,
+                 bus: ManagedBus | None = None) -> None:
+        self.where = where
+        self.name = str(params.get("name", "can_io"))
+        try:
+            self.codec = FrameCodec(params.get("dbc"))
+        except (ValueError, OSError) as exc:
+            raise config_error(f"{where}.dbc", str(exc)) from exc
+        self.node_id = _int(params, "node_id", 1, where)
+        self.plc_node_id = _int(params, "plc_node_id", 0, where)
+        self.inputs = [_Input(str(_req(i, "var", where)), str(i.get("message", "IO_AI1")),
+                              str(i.get("signal", "PV")), float(i.get("timeout", 0.5)))
+                       for i in params.get("inputs", [])]
+        self.outputs = [_Output(str(_req(o, "var", where)), str(o.get("message", "PLC_AO1")),
+                                str(o.get("signal", "CV"))) for o in params.get("outputs", [])]
+        for item in (*self.inputs, *self.outputs):
+            try:
+                msg = self.codec.message(item.message)
+            except KeyError as exc:
+                raise config_error(f"{where}: {item.var}", str(exc)) from exc
+            if item.signal not in [s.name for s in msg.signals]:
+                raise config_error(f"{where}: {item.var}", f"message {item.message} has no "
+                                   f"signal {item.signal!r}")
+        for inp in self.inputs:
+            if not inp.timeout > 0:
+                raise config_error(f"{where}: {inp.var}.timeout", "must be > 0 s")
+        self.sensor_fault = str(params.get("sensor_fault", "sensor_fault"))
+        self.safe_on_fault = bool(params.get("safe_on_fault", False))
+        self.clock = clock
+        rc = params.get("reconnect", {}) or {}
+        self.bus = bus or ManagedBus(params.get("bus"), name=self.name,
+                                     backoff_initial=float(rc.get("initial", 0.1)),
+                                     backoff_max=float(rc.get("max", 5.0)))
+        self.rx = RxFilter(self.codec, {i.message for i in self.inputs}, self.node_id, clock)
+        self.rx.extra = self._on_other
+        self._alive = {m: AliveCounter() for m in {o.message for o in self.outputs}}
+        self._tx_counts: Counter[str] = Counter()
+        dl = params.get("downloads", {}) or {}
+        self.dl_nodes = {int(n) for n in dl.get("allowed_nodes", [])}
+        self.dl_allow_mode = bool(dl.get("allow_mode", False))
+        self.dl_ranges = dict(DEFAULT_RANGES)
+        for key, rng in (dl.get("ranges", {}) or {}).items():
+            if key not in DEFAULT_RANGES or len(rng) != 2 or not float(rng[0]) <= float(rng[1]):
+                raise config_error(f"{where}.downloads.ranges.{key}", "expected [low, high] for "
+                                   "one of K, Ti, Td, b")
+            self.dl_ranges[key] = (float(rng[0]), float(rng[1]))
+        self.dl_image = {str(k): str(v) for k, v in (dl.get("image", {}) or {}).items()}
+        self._dl_queue: queue.SimpleQueue[Download] = queue.SimpleQueue()
+        self._dl_pending: list[Download] = []
+        self._dl_alive = AliveTracker()
+        self._stale: dict[str, bool] = {i.var: True for i in self.inputs}
+        self._stale_scans = 0
+        self._declared = False
+        self.bus.add_listener(self.rx.on_message)
+
+    # --- IODriver -------------------------------------------------------------------
+    def open(self) -> None:
+        self.bus.start()
+
+    def required_variables(self) -> list[ImageVar]:
+        """Image variables this driver reads/writes (declared on first latch if missing)."""
+        out = [ImageVar(i.var, "REAL", 0.0, "input") for i in self.inputs]
+        out.append(ImageVar(self.sensor_fault, "BOOL", True, "input"))
+        out += [ImageVar(o.var, "REAL", 0.0, "output", safe=0.0) for o in self.outputs]
+        for key, var in self.dl_image.items():
+            kind = "BOOL" if key == "new" else ("INT" if key == "MODE" else "REAL")
+            out.append(ImageVar(var, kind, False if kind == "BOOL" else 0, "input"))
+        return out
+
+    def latch_inputs(self, image: ProcessImage, now: float, dt: float) -> None:
+        if not self._declared:
+            for var in self.required_variables():
+                if var.name not in image:
+                    image.declare(var)
+            self._declared = True
+        t = self.clock()
+        connected = self.bus.connected
+        fault = False
+        for inp in self.inputs:
+            sample = self.rx.latest.get(inp.message)
+            fresh = connected and sample is not None and t - sample.received <= inp.timeout
+            if fresh:
+                image[inp.var] = sample.values[inp.signal]
+            else:
+                fault = True   # the image keeps the last value (held)
+            self._stale[inp.var] = not fresh
+        if fault:
+            self._stale_scans += 1
+        image[self.sensor_fault] = fault
+        self._latch_downloads(image)
+
+    def publish_outputs(self, image: ProcessImage, now: float) -> None:
+        faulted = bool(image.get(self.sensor_fault, False))
+        frames: dict[str, dict[str, Any]] = {}
+        for out in self.outputs:
+            value = float(image[out.var])
+            status = 0
+            decl = image.declaration(out.var)
+            if (self.safe_on_fault and faulted) or not math.isfinite(value):
+                if not math.isfinite(value):
+                    self._tx_counts["bad_output"] += 1
+                value = float(decl.safe) if decl.safe is not None else 0.0
+                status = 1
+            sig = frames.setdefault(out.message, {"Status": 0})
+            sig[out.signal] = value
+            sig["Status"] |= status
+        for message, sig in frames.items():
+            sig["NodeId"] = self.plc_node_id
+            sig["AliveCounter"] = self._alive[message].next()
+            try:
+                frame = self.codec.encode(message, sig)
+            except ValueError:
+                self._tx_counts["encode_error"] += 1
+                continue
+            if self.bus.send(frame):
+                self._tx_counts["sent"] += 1
+            else:
+                self._tx_counts["send_failed"] += 1
+
+    def close(self) -> None:
+        self.bus.stop()
+
+    def diagnostics(self) -> dict[str, Any]:
+        return {"rx": dict(self.rx.counts), "alive_gaps": self.rx.alive_gaps,
+                "tx": dict(self._tx_counts), "stale": dict(self._stale),
+                "stale_scans": self._stale_scans, "bus": self.bus.diagnostics()}
+
+    # --- downloads --------------------------------------------------------------------
+    def poll_downloads(self) -> list[Download]:
+        """Downloads accepted since the last call (latched at scan start)."""
+        out, self._dl_pending = self._dl_pending, []
+        return out
+
+    def _latch_downloads(self, image: ProcessImage) -> None:
+        new = False
+        while True:
+            try:
+                dl = self._dl_queue.get_nowait()
+            except queue.Empty:
+                break
+            new = True
+            self._dl_pending.append(dl)
+            var = self.dl_image.get(dl.param)
+            if var is not None:
+                image[var] = MODES.index(dl.value) if dl.param == "MODE" else dl.value
+        if "new" in self.dl_image:
+            image[self.dl_image["new"]] = new
+
+    def _on_other(self, dec: Any) -> None:
+        if dec.name != "PARAM_DOWNLOAD":
+            self.rx.counts["ignored"] += 1
+            return
+        counts = self.rx.counts
+        sig = dec.signals
+        node = int(sig["NodeId"])
+        if node not in self.dl_nodes:
+            counts["download_wrong_node"] += 1
+            return
+        if not self._dl_alive.accept(("dl", node), int(sig["AliveCounter"])):
+            counts["repeated_alive"] += 1
+            return
+        param = PARAMS.get(int(sig["ParamId"]))
+        value = float(sig["Value"])
+        if param is None:
+            counts["download_bad_param"] += 1
+            return
+        if param == "MODE":
+            if not self.dl_allow_mode:
+                counts["download_mode_denied"] += 1
+                return
+            if not (value.is_integer() and 0 <= value < len(MODES)):
+                counts["download_out_of_range"] += 1
+                return
+            self._dl_queue.put(Download(param, MODES[int(value)], node, self.clock()))
+        else:
+            low, high = self.dl_ranges[param]
+            if not (math.isfinite(value) and low <= value <= high):
+                counts["download_out_of_range"] += 1
+                return
+            self._dl_queue.put(Download(param, value, node, self.clock()))
+        counts["download_accepted"] += 1
+
+
+def encode_download(codec: FrameCodec, param: str, value: float, node: int,
+                    alive: int) -> can.Message:
+    """A PARAM_DOWNLOAD frame (for tools and tests); MODE takes a mode name or its index."""
+    if param == "MODE" and isinstance(value, str):
+        value = MODES.index(value)
+    return codec.encode("PARAM_DOWNLOAD", {"ParamId": PARAM_ID[param], "Value": float(value),
+                                           "NodeId": node, "AliveCounter": alive})
+
+
+def _req(item: dict[str, Any], key: str, where: str) -> Any:
+    if not isinstance(item, dict) or key not in item:
+        raise config_error(where, f"each input/output needs {key!r} (got {item!r})")
+    return item[key]
+
+
+def _int(params: dict[str, Any], key: str, default: int, where: str) -> int:
+    value = params.get(key, default)
+    if not isinstance(value, int) or not 0 <= value <= 15:
+        raise config_error(f"{where}.{key}", f"must be an integer 0..15, not {value!r}")
+    return value
+
+
+def make_can_io(params: dict[str, Any], where: str) -> CanIO:
+    """Registry factory for driver type ``can_io``."""
+    return CanIO(params, where)
+
+
+try:  # the runtime engineer's registry; absent while it is being written
+    from plc_runtime.registry import register_driver
+except ImportError:  # pragma: no cover - depends on another package's progress
+    register_driver = None
+if register_driver is not None:
+    register_driver("can_io", make_can_io)
