@@ -1,0 +1,189 @@
+"""Per-task scan statistics with a tiny per-scan cost.
+
+Each scan stores four integers (nanoseconds) into preallocated ``array('q')`` rings:
+start latency (actual − scheduled start), execution time (on the task clock), period
+(time since the previous start) and CPU time of the scan work (``perf_counter_ns``, also
+meaningful in simulated time where the clock does not move during a scan).  When a ring
+wraps, its block is folded into exact running min/max/sum with numpy, so min/mean/max
+cover the whole run; percentiles (p50, p99) are computed at the end over the last
+``capacity`` scans (the whole run when it is shorter).
+"""
+
+from __future__ import annotations
+
+import json
+from array import array
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+SERIES = ("latency", "exec", "period", "cpu")
+
+
+class _Series:
+    __slots__ = ("buf", "count", "min", "max", "sum")
+
+    def __init__(self, capacity: int) -> None:
+        self.buf = array("q", bytes(8 * capacity))
+        self.count = 0
+        self.min: int | None = None
+        self.max: int | None = None
+        self.sum = 0
+
+    def fold(self, n: int) -> None:
+        block = np.frombuffer(self.buf, dtype=np.int64)[:n]
+        if n == 0:
+            return
+        lo, hi = int(block.min()), int(block.max())
+        self.min = lo if self.min is None else min(self.min, lo)
+        self.max = hi if self.max is None else max(self.max, hi)
+        self.sum += int(block.sum(dtype=np.int64))
+        self.count += n
+
+    def stats(self, filled: int, wrapped: bool) -> dict[str, float | None]:
+        """min/mean/max/p50/p99 in seconds, including the unfolded part of the ring."""
+        cap = len(self.buf)
+        data = np.frombuffer(self.buf, dtype=np.int64)
+        pending = data[:filled]
+        count, lo, hi, total = self.count, self.min, self.max, self.sum
+        if filled:
+            plo, phi = int(pending.min()), int(pending.max())
+            lo = plo if lo is None else min(lo, plo)
+            hi = phi if hi is None else max(hi, phi)
+            total += int(pending.sum(dtype=np.int64))
+            count += filled
+        if count == 0:
+            return {"min": None, "mean": None, "max": None, "p50": None, "p99": None}
+        recent = data if wrapped else pending
+        if len(recent) == 0:
+            recent = data[:cap]
+        p50, p99 = np.percentile(recent, [50, 99])
+        return {"min": lo * 1e-9, "mean": total / count * 1e-9, "max": hi * 1e-9,
+                "p50": float(p50) * 1e-9, "p99": float(p99) * 1e-9}
+
+
+class TaskDiagnostics:
+    """Statistics of one task; ``record`` is called once per scan."""
+
+    def __init__(self, name: str, interval: float, capacity: int = 1 << 16) -> None:
+        self.name = name
+        self.interval = interval
+        self.capacity = capacity
+        self.cycles = 0
+        self.overruns = 0
+        self.skipped_slots = 0
+        self.watchdog_trips = 0
+        self.exceptions = 0
+        self.state = "RUN"
+        self.fault_reason: str | None = None
+        self._lat = _Series(capacity)
+        self._exe = _Series(capacity)
+        self._per = _Series(capacity)
+        self._cpu = _Series(capacity)
+        self._lat_buf = self._lat.buf
+        self._exe_buf = self._exe.buf
+        self._per_buf = self._per.buf
+        self._cpu_buf = self._cpu.buf
+        self._i = 0
+        self._wrapped = False
+
+    def record(self, latency_ns: int, exec_ns: int, period_ns: int, cpu_ns: int) -> None:
+        i = self._i
+        self._lat_buf[i] = latency_ns
+        self._exe_buf[i] = exec_ns
+        self._per_buf[i] = period_ns
+        self._cpu_buf[i] = cpu_ns
+        i += 1
+        self.cycles += 1
+        if i == self.capacity:
+            self._lat.fold(i)
+            self._exe.fold(i)
+            self._per.fold(i)
+            self._cpu.fold(i)
+            self._wrapped = True
+            i = 0
+        self._i = i
+
+    def latencies_ns(self) -> np.ndarray:
+        """The latencies still in the ring, oldest first (for benchmarks)."""
+        data = np.frombuffer(self._lat_buf, dtype=np.int64)
+        if not self._wrapped:
+            return data[: self._i].copy()
+        return np.concatenate([data[self._i:], data[: self._i]])
+
+    def summary(self) -> dict[str, Any]:
+        """All figures of this task; times in seconds."""
+        # The first period is nominal (no previous start); it is included as recorded.
+        return {
+            "task": self.name,
+            "interval_s": self.interval,
+            "cycles": self.cycles,
+            "overruns": self.overruns,
+            "skipped_slots": self.skipped_slots,
+            "watchdog_trips": self.watchdog_trips,
+            "exceptions": self.exceptions,
+            "state": self.state,
+            "fault_reason": self.fault_reason,
+            "latency_s": self._lat.stats(self._i, self._wrapped),
+            "exec_s": self._exe.stats(self._i, self._wrapped),
+            "period_s": self._per.stats(self._i, self._wrapped),
+            "cpu_s": self._cpu.stats(self._i, self._wrapped),
+        }
+
+
+@dataclass
+class RunReport:
+    """Everything a run reports: tasks, drivers, clock, how it ended."""
+
+    tasks: list[dict[str, Any]]
+    drivers: dict[str, dict[str, Any]]
+    clock: dict[str, Any]
+    end_time_s: float
+    stop_reason: str
+    faulted: bool
+    wall_time_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"tasks": self.tasks, "drivers": self.drivers, "clock": self.clock,
+                "end_time_s": self.end_time_s, "stop_reason": self.stop_reason,
+                "faulted": self.faulted, "wall_time_s": self.wall_time_s}
+
+    def write_json(self, path: str) -> None:
+        """Write the report as JSON (atomically: tmp file + rename)."""
+        import os
+        tmp = f"{path}.tmp"
+        with open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(self.to_dict(), fh, indent=2, default=str)
+            fh.write("\n")
+        os.replace(tmp, path)
+
+    def table(self) -> str:
+        """A human-readable table (times in ms)."""
+
+        def ms(v: float | None) -> str:
+            return "-" if v is None else f"{v * 1e3:.3f}"
+
+        lines = [f"run ended: {self.stop_reason} at t={self.end_time_s:.3f} s "
+                 f"(wall {self.wall_time_s:.3f} s, clock {self.clock.get('clock')})"]
+        head = (f"{'task':<12} {'cycles':>8} {'overr':>6} {'wdog':>5} {'state':<6} "
+                f"{'what (ms)':<10} {'min':>9} {'mean':>9} {'p99':>9} {'max':>9}")
+        lines.append(head)
+        lines.append("-" * len(head))
+        for t in self.tasks:
+            first = True
+            for key, label in (("latency_s", "latency"), ("exec_s", "exec"),
+                               ("period_s", "period"), ("cpu_s", "cpu")):
+                s = t[key]
+                prefix = (f"{t['task']:<12} {t['cycles']:>8} {t['overruns']:>6} "
+                          f"{t['watchdog_trips']:>5} {t['state']:<6} " if first
+                          else " " * 42)
+                lines.append(f"{prefix}{label:<10} {ms(s['min']):>9} {ms(s['mean']):>9} "
+                             f"{ms(s['p99']):>9} {ms(s['max']):>9}")
+                first = False
+            if t["fault_reason"]:
+                lines.append(f"{'':<12} fault: {t['fault_reason']}")
+        for name, d in self.drivers.items():
+            if d:
+                lines.append(f"driver {name}: " + ", ".join(f"{k}={v}" for k, v in d.items()))
+        return "\n".join(lines)

@@ -1,0 +1,283 @@
+"""Hand a job to another process and pick up its result in a later scan, never waiting.
+
+Two ways, one ticket interface (``done()``, ``ok``, ``error``, ``result()``; none blocks
+in real time, none raises a job's exception into the scan):
+
+1. ``JobHandoff(executor=None)``: wraps any ``concurrent.futures.Executor``.  The default
+   is a ``ProcessPoolExecutor`` with one worker started with the ``forkserver`` context
+   (``spawn`` where forkserver does not exist), so the worker never inherits the
+   runtime's threads, bus handles or locks.  The pool is created on the first
+   ``submit`` (a one-time cost of ~0.1 s) unless ``warm_up()`` was called before the run;
+   the executor calls ``warm_up()`` at start when a program has ``uses_handoff = True``.
+   ``submit(fn, *args)`` -> ``Ticket``; ``fn`` and the args must be picklable
+   (module-level functions).
+
+   Simulated time: the result of a real process arrives after a *wall* time that has
+   nothing to do with virtual time, which would make runs irreproducible.  So when the
+   executor binds a SimClock, a ticket becomes ``done()`` exactly ``sim_latency_s`` of
+   virtual time after its submission; at that instant ``done()`` waits (wall time only,
+   virtual time stands still) for the future.  Same seed, same result, same scan.
+
+2. ``SpoolHandoff(spool_dir)``: a directory protocol for a worker that runs anywhere the
+   directory is visible (``softplc worker --spool DIR``, another machine over NFS...).
+
+Spool file protocol (version 1), everything UTF-8 JSON:
+
+- Layout: ``DIR/in/`` (new jobs), ``DIR/work/`` (claimed jobs), ``DIR/out/`` (results).
+  Whoever starts first creates the three directories (``mkdir -p``).
+- Job ids match ``[A-Za-z0-9_-]{1,64}``; the runtime makes ``<prefix>-<12 hex>``.
+- Submitting: the runtime writes ``{"id": "<id>", "payload": {...}}`` to
+  ``DIR/in/.<id>.json.tmp`` and renames it to ``DIR/in/<id>.json`` (``os.replace``), so a
+  job file is either absent or complete.  Files starting with ``.`` are never jobs.
+- Claiming: a worker picks ``DIR/in/*.json`` in name order and renames the file to
+  ``DIR/work/<id>.json``; the rename succeeds for exactly one worker (others get
+  FileNotFoundError and move on).
+- Result: the worker writes ``{"id": "<id>", "ok": true, "result": {...}}`` or
+  ``{"id": "<id>", "ok": false, "error": "<one line>"}`` to ``DIR/out/.<id>.json.tmp``,
+  renames it to ``DIR/out/<id>.json``, then deletes ``DIR/work/<id>.json``.
+- Picking up: the runtime's ``SpoolTicket.done()`` checks for ``DIR/out/<id>.json`` (one
+  ``stat``, no waiting); when present it reads it once.  An unreadable, non-JSON or
+  wrongly shaped result file makes the ticket done with ``ok = False`` and an error that
+  says what is wrong; the file is left in place for inspection.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import logging
+import multiprocessing
+import os
+import re
+import uuid
+from pathlib import Path
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+_ID_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+def _noop() -> int:
+    return 0
+
+
+class Ticket:
+    """A submitted job: poll ``done()`` each scan, then read ``ok``/``result()``/``error``."""
+
+    def __init__(self, future: cf.Future, handoff: JobHandoff, ready_at_ns: int | None) -> None:
+        self._future = future
+        self._handoff = handoff
+        self._ready_at = ready_at_ns
+        self._settled = False
+        self._value: Any = None
+        self.exception: BaseException | None = None
+        self.error: str | None = None
+
+    def done(self) -> bool:
+        """True once the result (or the failure) is available; never waits in real time."""
+        if self._settled:
+            return True
+        if self._ready_at is not None:
+            clock = self._handoff.clock
+            if clock is not None and clock.now_ns() < self._ready_at:
+                return False
+            cf.wait([self._future])  # virtual time stands still: a wall wait is harmless
+        elif not self._future.done():
+            return False
+        self._settle()
+        return True
+
+    def _settle(self) -> None:
+        self._settled = True
+        if self._future.cancelled():
+            self.error = "cancelled"
+            return
+        exc = self._future.exception()
+        if exc is not None:
+            self.exception = exc
+            self.error = f"{type(exc).__name__}: {exc}"
+            log.warning("hand-off job failed: %s", self.error)
+        else:
+            self._value = self._future.result()
+
+    @property
+    def ok(self) -> bool:
+        """Done and succeeded."""
+        return self.done() and self.error is None
+
+    def result(self) -> Any:
+        """The job's return value once done and successful; None while pending or failed."""
+        return self._value if self.done() and self.error is None else None
+
+    def cancel(self) -> bool:
+        return self._future.cancel()
+
+
+class JobHandoff:
+    """Submit picklable jobs to a ``concurrent.futures.Executor`` without blocking the scan."""
+
+    def __init__(self, executor: cf.Executor | None = None, *, max_workers: int = 1,
+                 mp_context: str = "forkserver", sim_latency_s: float = 1.0) -> None:
+        self._executor = executor
+        self._owned = executor is None
+        self._max_workers = max_workers
+        self._mp_context = mp_context
+        self.sim_latency_ns = round(sim_latency_s * 1e9)
+        self.clock: Any = None
+        self.submitted = 0
+
+    def bind_clock(self, clock: Any) -> None:
+        """Called by the executor at start; a non-realtime clock enables virtual latency."""
+        self.clock = clock
+
+    def _pool(self) -> cf.Executor:
+        if self._executor is None:
+            methods = multiprocessing.get_all_start_methods()
+            method = self._mp_context if self._mp_context in methods else "spawn"
+            self._executor = cf.ProcessPoolExecutor(
+                max_workers=self._max_workers, mp_context=multiprocessing.get_context(method))
+        return self._executor
+
+    def warm_up(self, timeout: float = 60.0) -> None:
+        """Start the worker now (before the scans) so the first submit costs nothing."""
+        self._pool().submit(_noop).result(timeout=timeout)
+
+    def submit(self, fn: Any, *args: Any, **kwargs: Any) -> Ticket:
+        """Queue ``fn(*args, **kwargs)`` in the worker; return at once with a Ticket."""
+        ready = None
+        clock = self.clock
+        if clock is not None and not getattr(clock, "realtime", True):
+            ready = clock.now_ns() + self.sim_latency_ns
+        self.submitted += 1
+        try:
+            future = self._pool().submit(fn, *args, **kwargs)
+        except Exception as exc:  # broken pool, shut down, unpicklable...: a failed ticket
+            future = cf.Future()
+            future.set_exception(exc)
+        return Ticket(future, self, ready)
+
+    def shutdown(self) -> None:
+        """Stop our own pool without waiting for running jobs (cancel the queued ones)."""
+        if self._owned and self._executor is not None:
+            self._executor.shutdown(wait=False, cancel_futures=True)
+            self._executor = None
+
+
+def make_handoff(kind: str, sim_latency_s: float = 1.0) -> JobHandoff | None:
+    """The hand-off a config asks for: ``process`` (default pool), ``thread`` or ``none``."""
+    if kind == "none":
+        return None
+    if kind == "thread":
+        return JobHandoff(cf.ThreadPoolExecutor(max_workers=1), sim_latency_s=sim_latency_s)
+    return JobHandoff(sim_latency_s=sim_latency_s)
+
+
+# --- the spool directory ----------------------------------------------------------------
+def _atomic_write_json(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w", encoding="utf-8") as fh:
+        json.dump(data, fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def spool_dirs(spool: str | os.PathLike[str]) -> tuple[Path, Path, Path]:
+    """Create (if needed) and return DIR/in, DIR/work, DIR/out."""
+    root = Path(spool)
+    dirs = (root / "in", root / "work", root / "out")
+    for d in dirs:
+        d.mkdir(parents=True, exist_ok=True)
+    return dirs
+
+
+class SpoolTicket:
+    """A job in the spool directory; same polling interface as Ticket."""
+
+    def __init__(self, job_id: str, out_path: Path) -> None:
+        self.id = job_id
+        self.path = out_path
+        self._settled = False
+        self._value: Any = None
+        self.error: str | None = None
+
+    def done(self) -> bool:
+        if self._settled:
+            return True
+        if not self.path.exists():
+            return False
+        self._settled = True
+        try:
+            data = json.loads(self.path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            self.error = f"unreadable result file {self.path}: {exc}"
+            return True
+        if not isinstance(data, dict) or not isinstance(data.get("ok"), bool):
+            self.error = f"result file {self.path}: not a mapping with a boolean 'ok'"
+        elif data.get("id") != self.id:
+            self.error = f"result file {self.path}: id {data.get('id')!r} != {self.id!r}"
+        elif data["ok"]:
+            self._value = data.get("result")
+        else:
+            self.error = str(data.get("error") or "worker reported a failure without a message")
+        if self.error:
+            log.warning("spool job %s failed: %s", self.id, self.error)
+        return True
+
+    @property
+    def ok(self) -> bool:
+        return self.done() and self.error is None
+
+    def result(self) -> Any:
+        return self._value if self.done() and self.error is None else None
+
+
+class SpoolHandoff:
+    """Runtime side of the spool protocol: ``submit(payload)`` -> SpoolTicket."""
+
+    def __init__(self, spool: str | os.PathLike[str], prefix: str = "job") -> None:
+        if not _ID_RE.match(prefix):
+            raise ValueError(f"spool prefix {prefix!r} must match {_ID_RE.pattern}")
+        self.inbox, self.work, self.outbox = spool_dirs(spool)
+        self.prefix = prefix
+
+    def submit(self, payload: dict[str, Any], job_id: str | None = None) -> SpoolTicket:
+        """Write the job file atomically; return at once."""
+        job_id = job_id or f"{self.prefix}-{uuid.uuid4().hex[:12]}"
+        if not _ID_RE.match(job_id):
+            raise ValueError(f"job id {job_id!r} must match {_ID_RE.pattern}")
+        _atomic_write_json(self.inbox / f"{job_id}.json", {"id": job_id, "payload": payload})
+        return SpoolTicket(job_id, self.outbox / f"{job_id}.json")
+
+
+def spool_claim(spool: str | os.PathLike[str]) -> tuple[str, dict[str, Any]] | None:
+    """Worker side, for tests and Python workers: claim the next job, or None."""
+    inbox, work, _ = spool_dirs(spool)
+    for path in sorted(inbox.glob("*.json")):
+        if path.name.startswith("."):
+            continue
+        dest = work / path.name
+        try:
+            os.replace(path, dest)
+        except FileNotFoundError:
+            continue
+        data = json.loads(dest.read_text(encoding="utf-8"))
+        return str(data["id"]), data.get("payload", {})
+    return None
+
+
+def spool_finish(spool: str | os.PathLike[str], job_id: str, *, result: Any = None,
+                 error: str | None = None) -> None:
+    """Worker side: write the result file atomically and drop the claimed job."""
+    _, work, outbox = spool_dirs(spool)
+    data: dict[str, Any] = {"id": job_id, "ok": error is None}
+    if error is None:
+        data["result"] = result
+    else:
+        data["error"] = error
+    _atomic_write_json(outbox / f"{job_id}.json", data)
+    try:
+        (work / f"{job_id}.json").unlink()
+    except FileNotFoundError:
+        pass

@@ -1,0 +1,228 @@
+"""Program and driver types by name, and building an Executor from a Config.
+
+Factory signature (programs and drivers alike)::
+
+    def factory(params: dict, where: str, build: BuildContext) -> Program | IODriver
+
+``params`` is the configuration entry without its ``type`` key (and, for drivers, without
+``task``); ``where`` is its key path for errors, e.g. ``demo.yaml:tasks[0].programs[1]``.
+The factory validates its own parameters with the helpers of ``plc_runtime.config``
+(``check_keys``, ``get_float``, ``get_var``...) and raises ``ConfigError`` naming
+``where`` + key and the reason.  It must not start anything (no threads, sockets, files
+opened for writing): that belongs in ``IODriver.open`` / the first scan, so an invalid
+configuration never starts anything.  A two-argument factory ``(params, where)`` is
+accepted too (as in the first version of docs/ARCHITECTURE.md).
+
+Where types come from: modules register at import time.  Before the first lookup the
+registry imports every module ``plc_runtime/*_io.py`` and ``plc_runtime/*_programs.py``
+(so ``sim_io`` and ``demo_programs`` register themselves) and the modules listed in
+``runtime.plugins``.  A plugin that fails to import is logged and named in the
+"unknown type" error, never silently ignored.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import logging
+import pkgutil
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from plc_runtime.config import Config, ConfigError, RuntimeConfig, TaskConfig, fail, key_path
+from plc_runtime.image import ProcessImage
+
+log = logging.getLogger(__name__)
+
+Factory = Callable[..., Any]
+
+
+@dataclass
+class BuildContext:
+    """What a factory may know about the run it is built for."""
+
+    image: ProcessImage
+    runtime: RuntimeConfig
+    task: TaskConfig
+    base_dir: Path
+    config: Config | None = None
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def seed(self) -> int:
+        return self.runtime.seed
+
+    @property
+    def interval(self) -> float:
+        """The interval (s) of the task the program or driver belongs to."""
+        return self.task.interval
+
+    def resolve(self, path: str) -> Path:
+        """A path from the configuration, relative to the config file's directory."""
+        p = Path(path)
+        return p if p.is_absolute() else self.base_dir / p
+
+
+_programs: dict[str, tuple[Factory, int]] = {}
+_drivers: dict[str, tuple[Factory, int]] = {}
+_import_errors: dict[str, str] = {}
+_discovered = False
+
+
+def _arity(factory: Factory) -> int:
+    try:
+        params = list(inspect.signature(factory).parameters.values())
+    except (TypeError, ValueError):
+        return 3
+    if any(p.kind == p.VAR_POSITIONAL for p in params):
+        return 3
+    positional = [p for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    return 3 if len(positional) >= 3 else 2
+
+
+def _register(table: dict[str, tuple[Factory, int]], kind: str, name: str,
+              factory: Factory, replace: bool) -> None:
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"register_{kind}: name must be a non-empty string")
+    if name in table and not replace and table[name][0] is not factory:
+        raise ValueError(f"{kind} type {name!r} is already registered")
+    table[name] = (factory, _arity(factory))
+
+
+def register_program(name: str, factory: Factory, *, replace: bool = False) -> None:
+    """Make program type ``name`` available to configurations."""
+    _register(_programs, "program", name, factory, replace)
+
+
+def register_driver(name: str, factory: Factory, *, replace: bool = False) -> None:
+    """Make I/O driver type ``name`` available to configurations."""
+    _register(_drivers, "driver", name, factory, replace)
+
+
+def import_plugin(module: str) -> bool:
+    """Import a module that registers types; log and remember a failure."""
+    try:
+        importlib.import_module(module)
+        return True
+    except Exception as exc:  # a broken plugin must not hide the others
+        _import_errors[module] = f"{type(exc).__name__}: {exc}"
+        log.warning("plugin %s not loaded: %s", module, _import_errors[module])
+        return False
+
+
+def discover() -> None:
+    """Import the built-in ``plc_runtime/*_io.py`` and ``*_programs.py`` modules (once)."""
+    global _discovered
+    if _discovered:
+        return
+    _discovered = True
+    pkg_dir = Path(__file__).resolve().parent
+    for info in sorted(pkgutil.iter_modules([str(pkg_dir)]), key=lambda m: m.name):
+        if info.name.endswith("_io") or info.name.endswith("_programs"):
+            import_plugin(f"plc_runtime.{info.name}")
+
+
+def _lookup(table: dict[str, tuple[Factory, int]], kind: str, name: str,
+            where: str) -> tuple[Factory, int]:
+    discover()
+    if name in table:
+        return table[name]
+    known = ", ".join(sorted(table)) or "none"
+    extra = ""
+    if _import_errors:
+        extra = "; plugins that failed to load: " + "; ".join(
+            f"{m} ({e})" for m, e in sorted(_import_errors.items()))
+    raise fail(key_path(where, "type"), f"unknown {kind} type {name!r} (known: {known}){extra}")
+
+
+def program_factory(name: str, where: str = "program") -> Factory:
+    return _lookup(_programs, "program", name, where)[0]
+
+
+def driver_factory(name: str, where: str = "io") -> Factory:
+    return _lookup(_drivers, "driver", name, where)[0]
+
+
+def program_types() -> list[str]:
+    discover()
+    return sorted(_programs)
+
+
+def driver_types() -> list[str]:
+    discover()
+    return sorted(_drivers)
+
+
+def _call(entry: tuple[Factory, int], params: dict[str, Any], where: str,
+          build: BuildContext) -> Any:
+    factory, arity = entry
+    try:
+        obj = factory(dict(params), where, build) if arity >= 3 else factory(dict(params), where)
+    except ConfigError:
+        raise
+    except (TypeError, ValueError, KeyError) as exc:
+        # A factory that forgot to wrap its validation: still one clear line with the path.
+        raise fail(where, f"{type(exc).__name__}: {exc}") from exc
+    return obj
+
+
+def build_program(kind: str, params: dict[str, Any], where: str, build: BuildContext) -> Any:
+    return _call(_lookup(_programs, "program", kind, where), params, where, build)
+
+
+def build_driver(kind: str, params: dict[str, Any], where: str, build: BuildContext) -> Any:
+    return _call(_lookup(_drivers, "driver", kind, where), params, where, build)
+
+
+def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
+                   max_scans: int | None = None) -> Any:
+    """Build image, programs, drivers, tasks and the Executor for ``cfg``.
+
+    Raises ConfigError (and nothing has started) when any factory rejects its entry.
+    ``clock``/``handoff`` default to what ``cfg.runtime`` says.
+    """
+    from plc_runtime.clock import RealTimeClock, SimClock
+    from plc_runtime.executor import Executor
+    from plc_runtime.handoff import make_handoff
+    from plc_runtime.task import Task, Watchdog
+
+    for module in cfg.runtime.plugins:
+        if not import_plugin(module):
+            raise ConfigError(f"{cfg.path}:runtime.plugins: cannot import {module!r}: "
+                              f"{_import_errors[module]}")
+    image = ProcessImage(cfg.image)
+    tasks: list[Task] = []
+    by_name: dict[str, Task] = {}
+    for tc in cfg.tasks:
+        build = BuildContext(image=image, runtime=cfg.runtime, task=tc,
+                             base_dir=cfg.base_dir, config=cfg)
+        programs = []
+        for pc in tc.programs:
+            prog = build_program(pc.type, pc.params, pc.where, build)
+            if getattr(prog, "name", None) in (None, "program"):
+                try:
+                    prog.name = pc.type
+                except AttributeError:
+                    pass
+            programs.append(prog)
+        task = Task(name=tc.name, interval=tc.interval, programs=programs,
+                    priority=tc.priority, overrun=tc.overrun,
+                    watchdog=Watchdog(tc.watchdog.max_exec_s,
+                                      tc.watchdog.max_consecutive_overruns),
+                    outputs=tc.outputs)
+        tasks.append(task)
+        by_name[tc.name] = task
+    for dc in cfg.io:
+        tc = next(t for t in cfg.tasks if t.name == dc.task)
+        build = BuildContext(image=image, runtime=cfg.runtime, task=tc,
+                             base_dir=cfg.base_dir, config=cfg)
+        by_name[dc.task].drivers.append(build_driver(dc.type, dc.params, dc.where, build))
+    if clock is None:
+        clock = (RealTimeClock(speedup=cfg.runtime.speedup) if cfg.runtime.clock == "realtime"
+                 else SimClock())
+    if handoff is None:
+        handoff = make_handoff(cfg.runtime.handoff, sim_latency_s=cfg.runtime.handoff_latency)
+    return Executor(image, tasks, clock, handoff=handoff, duration=cfg.runtime.duration,
+                    max_scans=max_scans)
