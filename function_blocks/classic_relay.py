@@ -1,0 +1,211 @@
+"""The classic Åström–Hägglund relay autotuner: the baseline the new experiment must beat."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from function_blocks.base import Var
+from function_blocks.sequencer import DONE, RELAY, Autotuner
+
+
+def ziegler_nichols(ku: float, tu: float) -> dict[str, dict[str, float]]:
+    """Ziegler–Nichols from the ultimate point: PI 0.45K_u, T_u/1.2; PID 0.6K_u, T_u/2, T_u/8."""
+    return {"pi": {"K": 0.45 * ku, "Ti": tu / 1.2},
+            "pid": {"K": 0.6 * ku, "Ti": tu / 2.0, "Td": tu / 8.0}}
+
+
+def amigo_ultimate(ku: float, tu: float, kappa: float) -> dict[str, dict[str, float]]:
+    """AMIGO's ultimate-point rules, κ = 1/(K_p·K_u) (Åström & Hägglund 2006)."""
+    return {"pi": {"K": 0.16 * ku, "Ti": tu / (1.0 + 4.5 * kappa)},
+            "pid": {"K": (0.3 - 0.1 * kappa ** 4) * ku, "Ti": 0.6 * tu / (1.0 + 2.0 * kappa),
+                    "Td": 0.15 * (1.0 - kappa) * tu / (1.0 - 0.95 * kappa)}}
+
+
+class ClassicRelayAutotuner(Autotuner):
+    """Symmetric relay ±d with hysteresis from the noise estimate, until stationary.
+
+    ::
+
+        FUNCTION_BLOCK ClassicRelayAutotuner
+        VAR_INPUT
+            start, abort, y, sensor_fault, u0            (* as the Autotuner *)
+            relay_amplitude   : REAL := 1.0;   (* d *)
+            hysteresis_factor : REAL := 3.0;   (* ε = k·σ_η (noise-free floor as Autotuner) *)
+            x                 : REAL := 1.0;   (* low-pass; 1 = none (no extra phase lag) *)
+            noise_samples, direction, y_min, y_max, timeout, min_hysteresis,
+            max_bad_samples, u_min, u_max   (* as the Autotuner *)
+            min_switches      : INT := 4;      (* never stationary before *)
+            max_switches      : INT := 12;     (* DONE (stationary = FALSE) at this count *)
+            tolerance         : REAL := 0.05;  (* relative agreement of periods, amplitudes *)
+            process_gain      : REAL := NaN;   (* K_p for AMIGO's κ; NaN: estimate *)
+        END_VAR
+        VAR_OUTPUT
+            u, active, phase (IDLE NOISE RELAY DONE ABORT), done, aborted, abort_reason,
+            switches, elapsed_s, y0, noise_sigma, drift, hysteresis   (* as the Autotuner *)
+            Ku : REAL;  Tu : REAL;  amplitude : REAL (a);  arg_rad : REAL;
+            stationary : BOOL;
+        END_VAR
+
+    The noise phase, the drift-following reference, the safety aborts and ``experiment()``
+    are those of ``Autotuner``; the relay is ``Relay`` with γ = 1 and no ramp (the inherited
+    inputs ``design``, ``gamma``, ``ramp_time``, ``ramp_start``, ``chirp_amplitude`` are
+    ignored). At switch k >= 3 the last full period P_k = t_k − t_{k−2} and the
+    peak-to-peak 2a_k of y over it are measured; the oscillation is stationary when
+    k >= min_switches and |P_k − P_{k−1}| <= tol·P_k and |a_k − a_{k−1}| <= tol·a_k.
+    Then (or at max_switches) T_u = P_k, a = a_k and K_u = 4d/(π·a), the magnitude of the
+    relay's describing function (4d/(πa))(√(1 − (ε/a)²) − jε/a): the point found is
+    G(jω) = −1/N(a), |G| = 1/K_u at phase ``arg_rad`` = −π + arcsin(ε/a) (ω = 2π/T_u).
+
+    Tuning from (K_u, T_u): Ziegler–Nichols always; AMIGO's ultimate-point rules when
+    κ = 1/(K_p·K_u) is available. K_p is ``process_gain`` if given, else estimated as
+    (mean y − y_ref)/(mean u − u0) over the last full period, accepted only when
+    |mean u − u0| >= 0.1·d. A symmetric relay on a linear process keeps mean u ≈ u0, so
+    K_p is usually *not* identifiable from it: then ``result()['rule']`` is
+    'ziegler-nichols' and 'amigo' is None. Gains are magnitudes (the action is ``direction``).
+    """
+
+    VAR_INPUT = {
+        "x": Var(float, 1.0),
+        "min_switches": Var(int, 4),
+        "max_switches": Var(int, 12),
+        "tolerance": Var(float, 0.05),
+        "process_gain": Var(float, math.nan),
+    }
+    VAR_OUTPUT = {
+        "Ku": Var(float, math.nan),
+        "Tu": Var(float, math.nan),
+        "amplitude": Var(float, math.nan),
+        "arg_rad": Var(float, math.nan),
+        "stationary": Var(bool, False),
+    }
+    VAR = {
+        "hi": Var(float, -math.inf), "lo": Var(float, math.inf),      # current half-period
+        "half_hi": Var(list), "half_lo": Var(list),                   # per completed half
+        "half_su": Var(list), "half_sy": Var(list), "half_dt": Var(list),
+        "su": Var(float, 0.0), "sy": Var(float, 0.0), "sdt": Var(float, 0.0),
+        "periods": Var(list), "amps": Var(list),
+        "kp_est": Var(float, math.nan),
+    }
+
+    def _check_parameters(self) -> str:
+        problem = super()._check_parameters()
+        if problem:
+            return problem
+        lo, hi, tol = self.min_switches, self.max_switches, self.tolerance
+        if not (isinstance(lo, int) and isinstance(hi, int) and 3 <= lo <= hi):
+            return f"need 3 <= min_switches <= max_switches, got {lo!r}, {hi!r}"
+        if not (isinstance(tol, (int, float)) and 0.0 < tol < 1.0):
+            return f"tolerance must be in (0, 1), got {tol!r}"
+        self.n_sw, self.ch_len, self.design_name = hi, 0.0, "classic"
+        for name in ("Ku", "Tu", "amplitude", "arg_rad", "kp_est"):
+            setattr(self, name, math.nan)
+        self.stationary = False
+        self.half_hi, self.half_lo, self.half_su, self.half_sy, self.half_dt = [], [], [], [], []
+        self.periods, self.amps = [], []
+        self._new_half()
+        return ""
+
+    def _new_half(self) -> None:
+        self.hi, self.lo, self.su, self.sy, self.sdt = -math.inf, math.inf, 0.0, 0.0, 0.0
+
+    def _enter_relay(self, t: float) -> None:
+        super()._enter_relay(t)
+        r = self.relay
+        r.gamma, r.ramp_time = 1.0, 0.0
+        self.ramp_used = 0.0
+
+    def _relay_scan(self, dt: float, t: float, y: float, ok: bool) -> None:
+        fresh = self.relay_fresh
+        if fresh:
+            self._enter_relay(t)
+            dt = 0.0
+        trel = t - self.t_relay
+        ref = self.y0 + self.drift * trel
+        lp = self.lp
+        lp(dt, y=(y - ref) if ok else math.nan)
+        dev = lp.yf
+        yf = ref + dev
+        r = self.relay
+        u_prev = self.u
+        n_before = r.switches
+        r(dt, y=yf if ok else math.nan, reset=fresh)
+        self.relay_high, self.relay_low = r.relay_high, r.relay_low
+        # per-half-period statistics of the deviation (extremes) and of u, y (means)
+        if ok:
+            if dev > self.hi:
+                self.hi = dev
+            if dev < self.lo:
+                self.lo = dev
+        if n_before >= 1:
+            self.su += u_prev * dt
+            self.sy += dev * dt
+            self.sdt += dt
+        if r.switches != n_before:
+            self.switches = r.switches
+            self.t_period = r.t_period
+            if r.switches >= 2:
+                self.half_hi.append(self.hi)
+                self.half_lo.append(self.lo)
+                self.half_su.append(self.su)
+                self.half_sy.append(self.sy)
+                self.half_dt.append(self.sdt)
+            self._new_half()
+            if self._stationary_check():
+                return self._stop(DONE, "", t, y, yf)
+            if r.done:
+                self._evaluate(len(self.periods) - 1)
+                return self._stop(DONE, "", t, y, yf)
+        self._record(t, self._clamp(r.u), y, yf, RELAY)
+
+    def _stationary_check(self) -> bool:
+        times = self.relay.switch_times
+        k = len(times)
+        if k < 3:
+            return False
+        self.periods.append(times[-1] - times[-3])
+        self.amps.append(0.5 * (max(self.half_hi[-2:]) - min(self.half_lo[-2:])))
+        if k < self.min_switches or len(self.periods) < 2:
+            return False
+        p1, p0 = self.periods[-1], self.periods[-2]
+        a1, a0 = self.amps[-1], self.amps[-2]
+        tol = self.tolerance
+        if abs(p1 - p0) <= tol * p1 and abs(a1 - a0) <= tol * a1:
+            self.stationary = True
+            self._evaluate(len(self.periods) - 1)
+            return True
+        return False
+
+    def _evaluate(self, i: int) -> None:
+        if i < 0:
+            return
+        d = float(self.relay_amplitude)
+        a, tu = self.amps[i], self.periods[i]
+        self.amplitude, self.Tu = a, tu
+        self.Ku = 4.0 * d / (math.pi * a) if a > 0.0 else math.nan
+        eps = self.hysteresis
+        self.arg_rad = -math.pi + math.asin(eps / a) if 0.0 < eps < a else math.nan
+        sdt = sum(self.half_dt[-2:])
+        if sdt > 0.0:
+            du = sum(self.half_su[-2:]) / sdt - self.u_op
+            dy = sum(self.half_sy[-2:]) / sdt
+            self.kp_est = dy / du if abs(du) >= 0.1 * d else math.nan
+
+    def result(self) -> dict[str, Any]:
+        """K_u, T_u, the point's phase, tunings (ZN; AMIGO if κ known), switches, duration."""
+        ku, tu = self.Ku, self.Tu
+        kp = self.process_gain if self.process_gain == self.process_gain else self.kp_est
+        ok = ku == ku and tu == tu and ku > 0 and tu > 0
+        zn = ziegler_nichols(ku, tu) if ok else None
+        kappa = 1.0 / (abs(kp) * ku) if ok and kp == kp and kp != 0 else math.nan
+        amigo = amigo_ultimate(ku, tu, kappa) if kappa == kappa else None
+        best = amigo or zn or {"pi": None, "pid": None}
+        return {
+            "Ku": ku, "Tu": tu, "amplitude": self.amplitude, "hysteresis": self.hysteresis,
+            "relay_amplitude": self.relay_amplitude, "phase_rad": self.arg_rad,
+            "Kp": kp, "kappa": kappa, "stationary": self.stationary,
+            "rule": "amigo" if amigo else ("ziegler-nichols" if zn else ""),
+            "pi": best["pi"], "pid": best["pid"], "zn": zn, "amigo": amigo,
+            "switches": self.switches, "duration_s": self.elapsed_s,
+            "done": self.done, "aborted": self.aborted, "abort_reason": self.abort_reason,
+        }

@@ -1,0 +1,160 @@
+"""Asymmetric hysteresis relay with exponential start (Hansson et al., II-A.2)."""
+
+from __future__ import annotations
+
+import math
+
+from function_blocks.base import FunctionBlock, Var
+
+RAMP_START = 1.0 / 64.0  # A0/Δu: the ramp starts at 1/64 of the relay amplitude
+
+
+class Relay(FunctionBlock):
+    """Relay u ∈ {u0 − γ·Δu_eff, u0 + Δu_eff} switching on a filtered measurement.
+
+    ::
+
+        FUNCTION_BLOCK Relay
+        VAR_INPUT
+            y          : REAL;            (* filtered measurement ỹ (switch timing) *)
+            y0         : REAL := 0;       (* reference at relay time t = 0 *)
+            drift      : REAL := 0;       (* a: y_ref(t) = y0 + a·t *)
+            hysteresis : REAL := 0;       (* ε >= 0, absolute (y units) *)
+            u0         : REAL := 0;       (* operating point *)
+            amplitude  : REAL := 1;       (* Δu > 0 *)
+            gamma      : REAL := 2;       (* asymmetry: low level u0 − γ·Δu *)
+            direction  : STRING := 'direct';  (* 'direct' (K > 0) or 'reverse' (K < 0) *)
+            n_switches : INT := 2;        (* done after this many switches *)
+            ramp_time  : REAL := 0;       (* T_r: time from A0 to Δu; 0 = no ramp *)
+            ramp_start : REAL := 1/64;    (* A0/Δu *)
+            reset      : BOOL := FALSE;   (* TRUE: restart at t = 0 with the ramp *)
+        END_VAR
+        VAR_OUTPUT
+            u           : REAL;   (* relay output *)
+            level       : INT;    (* +1 high (incl. the ramp), −1 low *)
+            ramping     : BOOL;   (* still on the exponential start *)
+            amp_eff     : REAL;   (* Δu_eff (= Δu unless the ramp was cut short) *)
+            relay_high  : REAL;   (* u0 + Δu_eff *)
+            relay_low   : REAL;   (* u0 − γ·Δu_eff *)
+            switches    : INT;    (* level changes so far *)
+            switch_times: LIST;   (* t of each switch, s from relay start *)
+            t_period    : REAL;   (* longest interval between subsequent switches; NaN < 2 *)
+            deviation   : REAL;   (* s·(y − y_ref(t)), s = +1 direct, −1 reverse *)
+            t           : REAL;   (* s since relay start *)
+            done        : BOOL;   (* switches >= n_switches *)
+        END_VAR
+
+    Exponential start: while ramping the output is u0 + A(t) with
+    A(t) = Δu·r0^(1 − t/T_r) for t < T_r (r0 = ``ramp_start`` = 1/64, so A(0) = Δu/64 and the
+    amplitude doubles every T_r/6), A(t) = Δu afterwards; time constant T_r/ln(1/r0).
+    ``ramp_time`` <= 0 or NaN starts at the full level. If the switching condition is met
+    while ramping, the amplitude applied so far (the previous scan's A) becomes Δu_eff and
+    both levels use it: [u0 − γ·Δu_eff, u0 + Δu_eff].
+
+    Switching (every scan with a finite y): with dev = s·(y − y0 − a·t), the high level
+    (and the ramp) switches to low when dev > ε, the low level to high when dev < −ε. So a
+    direct-acting process starts upwards; a reverse-acting one (s = −1) also starts with the
+    high output level, and its y moves down. A drift a·t of the reference is followed, so
+    the relay switches on deviations from the drift, not on the drift.
+
+    Counting: every change of the output level after the ramp start is one switch; the
+    first is the end of the ramp/high level. ``t_period`` is the longest interval between
+    two subsequent switches, counted from switch 1 (t2 − t1, t3 − t2, ...). After
+    ``n_switches`` switches ``done`` goes TRUE; the block goes on switching if still called.
+    A non-finite y makes no switching decision (the output and the ramp continue).
+    """
+
+    VAR_INPUT = {
+        "y": Var(float, math.nan),
+        "y0": Var(float, 0.0),
+        "drift": Var(float, 0.0),
+        "hysteresis": Var(float, 0.0),
+        "u0": Var(float, 0.0),
+        "amplitude": Var(float, 1.0),
+        "gamma": Var(float, 2.0),
+        "direction": Var(str, "direct"),
+        "n_switches": Var(int, 2),
+        "ramp_time": Var(float, 0.0),
+        "ramp_start": Var(float, RAMP_START),
+        "reset": Var(bool, False),
+    }
+    VAR_OUTPUT = {
+        "u": Var(float, 0.0),
+        "level": Var(int, 1),
+        "ramping": Var(bool, False),
+        "amp_eff": Var(float, math.nan),
+        "relay_high": Var(float, math.nan),
+        "relay_low": Var(float, math.nan),
+        "switches": Var(int, 0),
+        "switch_times": Var(list, None),
+        "t_period": Var(float, math.nan),
+        "deviation": Var(float, math.nan),
+        "t": Var(float, 0.0),
+        "done": Var(bool, False),
+    }
+    VAR = {"started": Var(bool, False), "amp_applied": Var(float, 0.0)}
+
+    def ramp_amplitude(self, t: float) -> float:
+        """A(t) of the exponential start (Δu once t >= ramp_time)."""
+        du, tr, r0 = self.amplitude, self.ramp_time, self.ramp_start
+        if not (tr > 0.0) or t >= tr or not (0.0 < r0 < 1.0):
+            return du
+        return du * r0 ** (1.0 - t / tr)
+
+    def _levels(self) -> None:
+        a = self.amp_eff
+        self.relay_high = self.u0 + a
+        self.relay_low = self.u0 - self.gamma * a
+
+    def execute(self, dt: float) -> None:
+        if self.reset or not self.started:
+            self.started = True
+            self.t = 0.0
+            self.switches = 0
+            self.switch_times = []
+            self.t_period = math.nan
+            self.done = False
+            self.level = 1
+            self.amp_eff = self.amplitude
+            self.ramping = self.ramp_time > 0.0 and self.ramp_start < 1.0
+            self.amp_applied = 0.0
+        else:
+            self.t += dt
+        t = self.t
+        y = self.y
+        if y == y and y not in (math.inf, -math.inf):
+            s = -1.0 if self.direction == "reverse" else 1.0
+            dev = s * (y - self.y0 - self.drift * t)
+            self.deviation = dev
+            eps = self.hysteresis
+            if self.level > 0 and dev > eps:
+                if self.ramping:
+                    self.ramping = False
+                    if self.amp_applied > 0.0:
+                        self.amp_eff = min(self.amplitude, self.amp_applied)
+                self._switch(-1, t)
+            elif self.level < 0 and dev < -eps:
+                self._switch(1, t)
+        if self.ramping:
+            a = self.ramp_amplitude(t)
+            if a >= self.amplitude:
+                self.ramping = False
+            self.amp_applied = a
+            self.u = self.u0 + a
+            self.amp_eff = self.amplitude
+        self._levels()
+        if not self.ramping:
+            self.u = self.relay_high if self.level > 0 else self.relay_low
+
+    def _switch(self, level: int, t: float) -> None:
+        self.level = level
+        times = self.switch_times
+        times.append(t)
+        n = len(times)
+        self.switches = n
+        if n >= 2:
+            gap = times[-1] - times[-2]
+            tp = self.t_period
+            self.t_period = gap if not tp == tp or gap > tp else tp
+        if n >= self.n_switches:
+            self.done = True

@@ -1,0 +1,514 @@
+"""The next-generation relay experiment: noise → relay → chirp (Hansson et al., II-A)."""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from typing import Any
+
+from function_blocks.base import FunctionBlock, Var
+from function_blocks.chirp import Chirp
+from function_blocks.lowpass import X_DEFAULT, LowPass
+from function_blocks.relay import RAMP_START, Relay
+from function_blocks.variance import VarianceEstimator
+
+IDLE, NOISE, RELAY, CHIRP, DONE, ABORT = "IDLE", "NOISE", "RELAY", "CHIRP", "DONE", "ABORT"
+PHASES = (IDLE, NOISE, RELAY, CHIRP, DONE, ABORT)
+NOISE_FREE_REL = 1e-9   # σ_η <= 1e-9·max(|y0|, 1) counts as noise free
+NOISE_FREE_HYST = 1e-3  # hysteresis of a noise-free run: 1e-3·max(|y0|, 1)
+_INF = math.inf
+
+_DESIGN_RE = re.compile(r"^\s*rel(\d+)ch(\d+(?:\.\d+)?)\s*$", re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class Design:
+    """Experiment design: ``switches`` relay switches, then a chirp of ``chirp_length``·T_period.
+
+    The paper's names: ``Rel2Ch0``, ``Rel2Ch2``, ``Rel3Ch0`` (``Design.parse`` / ``str``).
+    A chirp needs T_period, hence at least two switches.
+    """
+
+    switches: int
+    chirp_length: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.switches, int) or isinstance(self.switches, bool):
+            raise ValueError(f"Design: switches must be an int, got {self.switches!r}")
+        if self.switches < 1:
+            raise ValueError(f"Design: switches must be >= 1, got {self.switches}")
+        c = float(self.chirp_length)
+        if not (0.0 <= c < _INF):
+            raise ValueError(f"Design: chirp_length must be finite and >= 0, got {c}")
+        if c > 0.0 and self.switches < 2:
+            raise ValueError("Design: a chirp needs T_period, i.e. at least 2 relay switches")
+        object.__setattr__(self, "chirp_length", c)
+
+    @classmethod
+    def parse(cls, text: str | Design) -> Design:
+        """``"Rel2Ch2"`` → Design(2, 2.0); a Design passes through; ValueError otherwise."""
+        if isinstance(text, Design):
+            return text
+        m = _DESIGN_RE.match(str(text))
+        if not m:
+            raise ValueError(f"Design: {text!r} is not of the form 'Rel<N>Ch<x>' (e.g. Rel2Ch2)")
+        return cls(int(m.group(1)), float(m.group(2)))
+
+    def __str__(self) -> str:
+        return f"Rel{self.switches}Ch{self.chirp_length:g}"
+
+
+def _finite(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+class Autotuner(FunctionBlock):
+    """Experiment sequencer IDLE → NOISE → RELAY → CHIRP → DONE (or ABORT).
+
+    ::
+
+        FUNCTION_BLOCK Autotuner
+        VAR_INPUT
+            start        : BOOL;            (* rising edge starts an experiment *)
+            abort        : BOOL;            (* operator abort (level); blocks a start *)
+            y            : REAL;            (* measurement latched this scan *)
+            sensor_fault : BOOL;            (* TRUE → ABORT *)
+            u0           : REAL;            (* controller output at the start = operating point *)
+            design       : STRING := 'Rel2Ch2';  (* or a Design *)
+            relay_amplitude  : REAL := 1.0; (* Δu *)
+            gamma            : REAL := 2.0; (* low level u0 − γΔu *)
+            hysteresis_factor: REAL := 3.0; (* ε = k·σ_η *)
+            x                : REAL := 0.01;(* low-pass σ_des²/σ_η² *)
+            noise_samples    : INT := 100;  (* valid samples of the noise phase *)
+            direction        : STRING := 'direct';  (* or 'reverse' *)
+            y_min, y_max     : REAL := -inf, inf;   (* y outside → ABORT *)
+            timeout          : REAL := inf; (* s of total experiment time → ABORT *)
+            ramp_time        : REAL := NaN; (* exponential start A0 → Δu; NaN: the noise
+                                               phase duration; <= 0: no ramp *)
+            ramp_start       : REAL := 1/64;(* A0/Δu *)
+            min_hysteresis   : REAL := 0.0; (* ε >= this, always *)
+            max_bad_samples  : INT := 3;    (* consecutive NaN/inf y tolerated (held) *)
+            chirp_amplitude  : REAL := NaN; (* NaN: the relay's Δu_eff *)
+            u_min, u_max     : REAL := -inf, inf;   (* output clamp *)
+        END_VAR
+        VAR_OUTPUT
+            u, active, phase, done, aborted, abort_reason, switches, t_period,
+            remaining_s (NaN until known), elapsed_s, y0, noise_sigma, drift, hysteresis,
+            relay_high, relay_low, noise_free, bad_samples
+        END_VAR
+        VAR  est: VarianceEstimator; lp: LowPass; relay: Relay; chirp: Chirp; buffers  END_VAR
+
+    Time: the start scan is t = 0, each later scan adds its dt; one sample per active scan
+    is recorded (t, u computed in that scan, y latched in that scan, yf, phase).
+
+    NOISE: u = u0; the estimator collects ``noise_samples`` valid y (σ_η, drift a, mean);
+    the low-pass runs on y. RELAY starts on the next scan, at t_r: the reference is
+    y_ref(t) = y0 + a·(t − t_r) with y0 = mean(y) + a·(t_r − t̄) (t̄: mean time of the noise
+    samples), hysteresis ε = max(k·σ_η, min_hysteresis). The low-pass is re-initialised and
+    run on the deviation y − y_ref (yf = y_ref + filtered deviation), so a drift is not
+    lagged into a false switch. Noise free (σ_η NaN or <= 1e-9·max(|y0|, 1), e.g. a clean
+    simulation): ε = max(1e-3·max(|y0|, 1), min_hysteresis) and the low-pass is a
+    pass-through. The relay (see ``Relay``) counts a switch at every level change after the
+    ramp start. At switch N: Ch0 → DONE in that scan; otherwise CHIRP from that scan, with
+    u = u0 + s·A·sin φ, s the direction of switch N, A = chirp_amplitude or Δu_eff, length
+    chirp_length·T_period (see ``Chirp``), then DONE.
+
+    Predicted time: from switch 2 on, remaining_s = predicted end − t, where each remaining
+    level lasts as long as the last observed one of the same level (the other level's if
+    none yet), T_period is updated with the predicted intervals, and the chirp adds
+    chirp_length·T_period. With N = 2 the prediction at switch 2 is exact (to one scan).
+
+    Final scan (DONE or ABORT): active goes FALSE in that scan, no new output is computed
+    (u holds the previous value; a program must not apply u while not active); the sample
+    of that scan is still recorded (phase = the phase it ended in). ``done`` stays TRUE until
+    the next start. A start edge while active, or while ``abort`` is TRUE, is ignored.
+
+    ABORT (abort_reason says which): invalid parameters at start, sensor_fault, abort,
+    y outside [y_min, y_max], more than ``max_bad_samples`` consecutive non-finite y, and
+    t >= timeout (e.g. a process that never leaves the hysteresis band). A single non-finite
+    y is recorded as it came, counted in ``bad_samples``, and no switching decision is made
+    on it. No exception is raised in the scan for bad input; u is clamped to [u_min, u_max].
+    """
+
+    VAR_INPUT = {
+        "start": Var(bool, False),
+        "abort": Var(bool, False),
+        "y": Var(float, math.nan),
+        "sensor_fault": Var(bool, False),
+        "u0": Var(float, 0.0),
+        "design": Var(str, "Rel2Ch2"),
+        "relay_amplitude": Var(float, 1.0),
+        "gamma": Var(float, 2.0),
+        "hysteresis_factor": Var(float, 3.0),
+        "x": Var(float, X_DEFAULT),
+        "noise_samples": Var(int, 100),
+        "direction": Var(str, "direct"),
+        "y_min": Var(float, -_INF),
+        "y_max": Var(float, _INF),
+        "timeout": Var(float, _INF),
+        "ramp_time": Var(float, math.nan),
+        "ramp_start": Var(float, RAMP_START),
+        "min_hysteresis": Var(float, 0.0),
+        "max_bad_samples": Var(int, 3),
+        "chirp_amplitude": Var(float, math.nan),
+        "u_min": Var(float, -_INF),
+        "u_max": Var(float, _INF),
+    }
+    VAR_OUTPUT = {
+        "u": Var(float, 0.0),
+        "active": Var(bool, False),
+        "phase": Var(str, IDLE),
+        "done": Var(bool, False),
+        "aborted": Var(bool, False),
+        "abort_reason": Var(str, ""),
+        "switches": Var(int, 0),
+        "t_period": Var(float, math.nan),
+        "remaining_s": Var(float, math.nan),
+        "elapsed_s": Var(float, 0.0),
+        "y0": Var(float, math.nan),
+        "noise_sigma": Var(float, math.nan),
+        "drift": Var(float, math.nan),
+        "hysteresis": Var(float, math.nan),
+        "relay_high": Var(float, math.nan),
+        "relay_low": Var(float, math.nan),
+        "noise_free": Var(bool, False),
+        "bad_samples": Var(int, 0),
+    }
+    VAR = {
+        "est": Var(VarianceEstimator),
+        "lp": Var(LowPass),
+        "relay": Var(Relay),
+        "chirp": Var(Chirp),
+        "start_prev": Var(bool, False),
+        "n_sw": Var(int, 2),
+        "ch_len": Var(float, 0.0),
+        "design_name": Var(str, ""),
+        "u_op": Var(float, 0.0),
+        "t_relay": Var(float, math.nan),
+        "t_chirp": Var(float, math.nan),
+        "relay_fresh": Var(bool, False),
+        "ramp_used": Var(float, math.nan),
+        "bad_consec": Var(int, 0),
+        "sum_t": Var(float, 0.0),
+        "pred_next": Var(float, math.nan),
+        "pred_end": Var(float, math.nan),
+        "buf_t": Var(list),
+        "buf_u": Var(list),
+        "buf_y": Var(list),
+        "buf_yf": Var(list),
+        "buf_phase": Var(list),
+    }
+
+    # --- the scan -----------------------------------------------------------------
+    def execute(self, dt: float) -> None:
+        start = bool(self.start)
+        edge = start and not self.start_prev
+        self.start_prev = start
+        if not self.active:
+            if edge and not self.abort:
+                if not self._begin():
+                    return
+            else:
+                if self.phase == IDLE and _finite(self.u0):
+                    self.u = self.u0
+                return
+        else:
+            self.elapsed_s += dt
+        t = self.elapsed_s
+        y = self.y
+        ok = isinstance(y, (int, float)) and y == y and y not in (_INF, -_INF)
+        if not ok and not isinstance(y, (int, float)):
+            y = math.nan
+        yf = self.lp.yf
+        if self.sensor_fault:
+            return self._stop(ABORT, "sensor fault flag set", t, y, yf)
+        if self.abort:
+            return self._stop(ABORT, "operator abort", t, y, yf)
+        if ok:
+            self.bad_consec = 0
+            if y < self.y_min or y > self.y_max:
+                return self._stop(
+                    ABORT, f"y = {y:g} outside [y_min, y_max] = [{self.y_min:g}, {self.y_max:g}]",
+                    t, y, yf)
+        else:
+            self.bad_samples += 1
+            self.bad_consec += 1
+            if self.bad_consec > self.max_bad_samples:
+                return self._stop(
+                    ABORT, f"y not finite for {self.bad_consec} consecutive scans "
+                    f"(max_bad_samples = {self.max_bad_samples})", t, y, yf)
+        if t >= self.timeout:
+            return self._stop(
+                ABORT, f"timeout: {t:g} s >= {self.timeout:g} s in phase {self.phase} "
+                f"after {self.switches} switches", t, y, yf)
+        phase = self.phase
+        if phase == NOISE:
+            self._noise_scan(dt, t, y, ok)
+        elif phase == RELAY:
+            self._relay_scan(dt, t, y, ok)
+        else:
+            self._chirp_scan(dt, t, y)
+
+    def _noise_scan(self, dt: float, t: float, y: float, ok: bool) -> None:
+        est = self.est
+        est(dt, y=y)
+        lp = self.lp
+        lp(dt, y=y)
+        if ok:
+            self.sum_t += t
+        self._record(t, self.u, y, lp.yf, NOISE)
+        if est.ready:
+            self.phase = RELAY
+            self.relay_fresh = True
+
+    def _enter_relay(self, t: float) -> None:
+        est = self.est
+        sigma, a = est.sigma, est.drift
+        if not a == a:
+            a = 0.0
+        t_mid = self.sum_t / est.n if est.n else t
+        y0 = est.mean + a * (t - t_mid)
+        scale = max(abs(y0), 1.0)
+        noise_free = not (sigma == sigma and sigma > NOISE_FREE_REL * scale)
+        eps = NOISE_FREE_HYST * scale if noise_free else self.hysteresis_factor * sigma
+        mh = self.min_hysteresis
+        if mh == mh and mh > eps:
+            eps = mh
+        tr = self.ramp_time
+        if not tr == tr:
+            tr = t  # the noise phase duration
+        self.t_relay, self.y0, self.drift, self.noise_sigma = t, y0, a, sigma
+        self.hysteresis, self.noise_free, self.ramp_used = eps, noise_free, tr
+        lp = self.lp
+        lp.sigma = 0.0 if noise_free else math.nan
+        lp(0.0, y=0.0, reset=True)
+        lp.reset = False
+        r = self.relay
+        r.y0, r.drift, r.hysteresis, r.u0 = y0, a, eps, self.u_op
+        r.amplitude, r.gamma, r.direction, r.n_switches = (
+            float(self.relay_amplitude), float(self.gamma), self.direction, self.n_sw)
+        r.ramp_time, r.ramp_start = tr, float(self.ramp_start)
+        self.relay_fresh = False
+
+    def _relay_scan(self, dt: float, t: float, y: float, ok: bool) -> None:
+        fresh = self.relay_fresh
+        if fresh:
+            self._enter_relay(t)
+            dt = 0.0
+        trel = t - self.t_relay
+        ref = self.y0 + self.drift * trel
+        lp = self.lp
+        lp(dt, y=(y - ref) if ok else math.nan)
+        yf = ref + lp.yf
+        r = self.relay
+        n_before = r.switches
+        r(dt, y=yf if ok else math.nan, reset=fresh)
+        self.relay_high, self.relay_low = r.relay_high, r.relay_low
+        if r.switches != n_before:
+            self.switches = r.switches
+            self.t_period = r.t_period
+            if r.done:
+                if self.ch_len > 0.0:
+                    return self._enter_chirp(t, y, yf)
+                return self._stop(DONE, "", t, y, yf)
+            self._predict(trel)
+        elif self.switches >= 2 and trel > self.pred_next:
+            self._predict(trel)
+        if self.switches >= 2:
+            self.remaining_s = max(self.pred_end - trel, 0.0)
+        self._record(t, self._clamp(r.u), y, yf, RELAY)
+
+    def _predict(self, trel: float) -> None:
+        """Predicted next switch and end (relay time) from the observed level durations."""
+        times = self.relay.switch_times
+        c = len(times)
+        if c < 2:
+            return
+        d_low = d_high = math.nan
+        for k in range(1, c):  # interval after switch k; odd k: low level
+            if k % 2:
+                d_low = times[k] - times[k - 1]
+            else:
+                d_high = times[k] - times[k - 1]
+        tp = self.relay.t_period
+        t_last = times[-1]
+        first = True
+        for k in range(c, self.n_sw):
+            d = d_low if k % 2 else d_high
+            if not d == d:
+                d = d_high if k % 2 else d_low
+            t_next = t_last + d
+            if first:
+                t_next = max(t_next, trel)
+                self.pred_next = t_next
+                first = False
+            tp = max(tp, t_next - t_last)
+            t_last = t_next
+        if first:
+            self.pred_next = _INF
+        self.pred_end = t_last + self.ch_len * tp
+
+    def _enter_chirp(self, t: float, y: float, yf: float) -> None:
+        r = self.relay
+        amp = self.chirp_amplitude
+        if not (amp == amp and 0.0 < amp < _INF):
+            amp = r.amp_eff
+        ch = self.chirp
+        ch.u0, ch.amplitude, ch.t_period = self.u_op, amp, r.t_period
+        ch.chirp_length, ch.sign, ch.reset = self.ch_len, (1.0 if r.level > 0 else -1.0), True
+        ch(0.0)
+        ch.reset = False
+        self.t_chirp = t
+        self.phase = CHIRP
+        if ch.done:  # invalid T_period: nothing to sweep
+            return self._stop(DONE, "", t, y, yf)
+        self.remaining_s = ch.duration
+        self._record(t, self._clamp(ch.u), y, yf, CHIRP)
+
+    def _chirp_scan(self, dt: float, t: float, y: float) -> None:
+        lp = self.lp
+        ref = self.y0 + self.drift * (t - self.t_relay)
+        lp(dt, y=(y - ref))
+        yf = ref + lp.yf
+        ch = self.chirp
+        ch(dt)
+        if ch.done:
+            return self._stop(DONE, "", t, y, yf)
+        self.remaining_s = max(ch.duration - ch.t, 0.0)
+        self._record(t, self._clamp(ch.u), y, yf, CHIRP)
+
+    # --- helpers ------------------------------------------------------------------
+    def _clamp(self, u: float) -> float:
+        lo, hi = self.u_min, self.u_max
+        u = hi if u > hi else u
+        u = lo if u < lo else u
+        self.u = u
+        return u
+
+    def _record(self, t: float, u: float, y: float, yf: float, phase: str) -> None:
+        self.buf_t.append(t)
+        self.buf_u.append(u)
+        self.buf_y.append(y)
+        self.buf_yf.append(yf)
+        self.buf_phase.append(phase)
+
+    def _stop(self, phase: str, reason: str, t: float, y: float, yf: float) -> None:
+        """End the experiment in this scan: record its sample, release the output."""
+        if self.active:
+            self._record(t, self.u, y, yf, self.phase)
+        self.active = False
+        self.phase = phase
+        self.done = phase == DONE
+        self.aborted = phase == ABORT
+        self.abort_reason = reason
+        self.remaining_s = 0.0 if phase == DONE else math.nan
+
+    def _begin(self) -> bool:
+        """Validate the parameters and latch the operating point; False → ABORT."""
+        self.done = self.aborted = False
+        self.abort_reason = ""
+        self.elapsed_s = 0.0
+        self.switches = self.bad_samples = self.bad_consec = 0
+        for name in ("t_period", "remaining_s", "y0", "noise_sigma", "drift", "hysteresis",
+                     "relay_high", "relay_low", "t_relay", "t_chirp", "ramp_used",
+                     "pred_next", "pred_end"):
+            setattr(self, name, math.nan)
+        self.noise_free = False
+        self.sum_t = 0.0
+        self.buf_t, self.buf_u, self.buf_y, self.buf_yf, self.buf_phase = [], [], [], [], []
+        problem = self._check_parameters()
+        if problem:
+            self.design_name = str(self.design)
+            self.active = False
+            self._stop(ABORT, problem, 0.0, math.nan, math.nan)
+            return False
+        self.u_op = float(self.u0)
+        self.u = self.u_op
+        self.est.clear()
+        self.est.n_ready = int(self.noise_samples)
+        self.lp.cold_start()
+        self.lp.x = self.x
+        self.relay.cold_start()
+        self.chirp.cold_start()
+        self.active = True
+        self.phase = NOISE
+        self._clamp(self.u_op)
+        return True
+
+    def _check_parameters(self) -> str:
+        try:
+            d = Design.parse(self.design)
+        except (ValueError, TypeError) as exc:
+            return f"invalid design: {exc}"
+        self.n_sw, self.ch_len, self.design_name = d.switches, d.chirp_length, str(d)
+        checks = [
+            (_finite(self.u0), f"u0 must be finite, got {self.u0!r}"),
+            (_finite(self.relay_amplitude) and self.relay_amplitude > 0,
+             f"relay_amplitude must be finite and > 0, got {self.relay_amplitude!r}"),
+            (_finite(self.gamma) and self.gamma > 0,
+             f"gamma must be finite and > 0, got {self.gamma!r}"),
+            (_finite(self.hysteresis_factor) and self.hysteresis_factor >= 0,
+             f"hysteresis_factor must be finite and >= 0, got {self.hysteresis_factor!r}"),
+            (isinstance(self.noise_samples, int) and self.noise_samples >= 3,
+             f"noise_samples must be an int >= 3, got {self.noise_samples!r}"),
+            (self.direction in ("direct", "reverse"),
+             f"direction must be 'direct' or 'reverse', got {self.direction!r}"),
+            (isinstance(self.y_min, (int, float)) and isinstance(self.y_max, (int, float))
+             and self.y_min < self.y_max,
+             f"need y_min < y_max, got [{self.y_min!r}, {self.y_max!r}]"),
+            (isinstance(self.timeout, (int, float)) and self.timeout > 0,
+             f"timeout must be > 0, got {self.timeout!r}"),
+            (isinstance(self.u_min, (int, float)) and isinstance(self.u_max, (int, float))
+             and self.u_min <= self.u0 <= self.u_max,
+             f"need u_min <= u0 <= u_max, got {self.u_min!r} <= {self.u0!r} <= {self.u_max!r}"),
+            (isinstance(self.max_bad_samples, int) and self.max_bad_samples >= 0,
+             f"max_bad_samples must be an int >= 0, got {self.max_bad_samples!r}"),
+        ]
+        for good, message in checks:
+            if not good:
+                return message
+        return ""
+
+    # --- the hand-over ------------------------------------------------------------
+    def experiment(self) -> dict[str, Any]:
+        """The recorded experiment (also of an aborted or running one): lists and meta."""
+        t = list(self.buf_t)
+        n = len(t)
+        r = self.relay
+        h = (t[-1] - t[0]) / (n - 1) if n >= 2 else math.nan
+        times = [self.t_relay + s for s in r.switch_times] if self.t_relay == self.t_relay else []
+        meta = {
+            "h": h,
+            "y0": self.y0,
+            "u0": self.u_op,
+            "noise_sigma": self.noise_sigma,
+            "drift": self.drift,
+            "hysteresis": self.hysteresis,
+            "relay_high": self.relay_high,
+            "relay_low": self.relay_low,
+            "switch_times": times,
+            "t_period": self.t_period,
+            "design": self.design_name,
+            "direction": self.direction,
+            "relay_amplitude": r.amp_eff if times else float(self.relay_amplitude),
+            "relay_amplitude_requested": self.relay_amplitude,
+            "gamma": self.gamma,
+            "hysteresis_factor": self.hysteresis_factor,
+            "x": self.x,
+            "noise_free": self.noise_free,
+            "noise_samples": self.noise_samples,
+            "t_relay_start": self.t_relay,
+            "ramp_time": self.ramp_used,
+            "t_chirp_start": self.t_chirp,
+            "chirp_length": self.ch_len,
+            "chirp_duration": self.chirp.duration if self.t_chirp == self.t_chirp else 0.0,
+            "chirp_amplitude": self.chirp.amplitude if self.t_chirp == self.t_chirp else 0.0,
+            "chirp_f_end": self.chirp.f_end if self.t_chirp == self.t_chirp else math.nan,
+            "bad_samples": self.bad_samples,
+            "done": self.done,
+            "aborted": self.aborted,
+            "abort_reason": self.abort_reason,
+        }
+        return {"t": t, "u": list(self.buf_u), "y": list(self.buf_y), "yf": list(self.buf_yf),
+                "phase": list(self.buf_phase), "meta": meta}

@@ -1,0 +1,99 @@
+"""Noise and drift estimate from the one-step difference (Hansson et al., II-A.1)."""
+
+from __future__ import annotations
+
+import math
+
+from function_blocks.base import FunctionBlock, Var
+
+
+class VarianceEstimator(FunctionBlock):
+    """Welford's online estimate of the noise and drift of y = a·t + b + η(t).
+
+    ::
+
+        FUNCTION_BLOCK VarianceEstimator
+        VAR_INPUT
+            y       : REAL;          (* measurement of this scan *)
+            n_ready : INT := 100;    (* valid samples of y until ready *)
+            reset   : BOOL := FALSE; (* TRUE: forget everything, then take this scan's y *)
+        END_VAR
+        VAR_OUTPUT
+            sigma   : REAL;  (* σ_η = sqrt(Var[e]/2); NaN until two differences *)
+            drift   : REAL;  (* a = Σe / Σh  [y-units/s]; NaN until one difference *)
+            mean    : REAL;  (* mean of the valid y; NaN until one sample *)
+            n       : INT;   (* valid samples of y *)
+            skipped : INT;   (* NaN/inf samples skipped (counted, never used) *)
+            ready   : BOOL;  (* n >= n_ready AND sigma known *)
+        END_VAR
+        VAR  y_prev, have_prev, n_e, mean_e, m2_e, sum_h  END_VAR
+
+    Behaviour: e(t) = y(t) − y(t−h) with h the dt of this call. For white η,
+    Var[e] = 2σ_η² whatever the drift (the drift only shifts the mean of e to a·h), so
+    σ_η = √(Var[e]/2) with Var[e] the unbiased Welford variance M2/(n_e − 1), and the drift
+    a = mean(e)/h, computed as Σe/Σh so a varying dt is weighted correctly. A non-finite y is
+    skipped and counted; the difference across the gap is not formed (the next valid sample
+    restarts the difference chain), so a gap never biases σ_η or a.
+    """
+
+    VAR_INPUT = {
+        "y": Var(float, math.nan),
+        "n_ready": Var(int, 100),
+        "reset": Var(bool, False),
+    }
+    VAR_OUTPUT = {
+        "sigma": Var(float, math.nan),
+        "drift": Var(float, math.nan),
+        "mean": Var(float, math.nan),
+        "n": Var(int, 0),
+        "skipped": Var(int, 0),
+        "ready": Var(bool, False),
+    }
+    VAR = {
+        "y_prev": Var(float, 0.0),
+        "have_prev": Var(bool, False),
+        "h_acc": Var(float, 0.0),
+        "n_e": Var(int, 0),
+        "mean_e": Var(float, 0.0),
+        "m2_e": Var(float, 0.0),
+        "sum_e": Var(float, 0.0),
+        "sum_h": Var(float, 0.0),
+    }
+
+    def clear(self) -> None:
+        """Forget all samples (the same as a call with reset=TRUE, without a sample)."""
+        self.sigma = self.drift = self.mean = math.nan
+        self.n = self.skipped = self.n_e = 0
+        self.ready = self.have_prev = False
+        self.y_prev = self.h_acc = self.mean_e = self.m2_e = self.sum_e = self.sum_h = 0.0
+
+    def execute(self, dt: float) -> None:
+        if self.reset:
+            self.clear()
+            dt = 0.0
+        y = self.y
+        if y != y or y in (math.inf, -math.inf):  # NaN or inf: skip, break the chain
+            self.skipped += 1
+            self.have_prev = False
+            return
+        n = self.n + 1
+        self.n = n
+        self.mean = y if n == 1 else self.mean + (y - self.mean) / n
+        if self.have_prev:
+            h = self.h_acc + dt
+            e = y - self.y_prev
+            n_e = self.n_e + 1
+            self.n_e = n_e
+            d = e - self.mean_e
+            self.mean_e += d / n_e
+            self.m2_e += d * (e - self.mean_e)
+            self.sum_e += e
+            self.sum_h += h
+            if self.sum_h > 0.0:
+                self.drift = self.sum_e / self.sum_h
+            if n_e >= 2:
+                self.sigma = math.sqrt(max(self.m2_e, 0.0) / (n_e - 1) / 2.0)
+        self.y_prev = y
+        self.h_acc = 0.0
+        self.have_prev = True
+        self.ready = n >= self.n_ready and self.n_e >= 2
