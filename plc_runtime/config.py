@@ -71,7 +71,9 @@ def check_mapping(d: Any, where: str) -> dict[str, Any]:
         raise fail(where, f"must be a mapping, got {_tname(d)}")
     for k in d:
         if not isinstance(k, str):
-            raise fail(where, f"keys must be strings, got {k!r}")
+            hint = (" (YAML reads unquoted on/off/yes/no/true/false as booleans: quote it)"
+                    if isinstance(k, bool) else "")
+            raise fail(where, f"keys must be strings, got {k!r}{hint}")
     return d
 
 

@@ -215,8 +215,8 @@ class Executor:
         dt_ns = period if last is None else start - last
         run.last_start = start
         ctx = run.ctx
-        now = start * 1e-9
-        dt = dt_ns * 1e-9
+        now = start / 1e9  # correctly rounded: t = 19.9, not 19.900000000000002
+        dt = dt_ns / 1e9
         ctx.dt = dt
         ctx.now = now
         ctx.cycle = diag.cycles

@@ -1,0 +1,5 @@
+"""``python -m plc_runtime`` = the ``softplc`` command."""
+
+from plc_runtime.cli import main
+
+raise SystemExit(main())

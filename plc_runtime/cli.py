@@ -1,0 +1,196 @@
+"""The ``softplc`` command line.
+
+``softplc run CONFIG [--sim | --realtime] [--duration S] [--speedup X] [--out DIR]
+[--diagnostics-json FILE]`` runs a configuration; ``softplc --version``; other subcommands
+come from their modules (``replay``/``worker`` from ``identification.cli``, ``batch`` from
+``plc_runtime.batch``, ``io-node`` from ``plc_runtime.can_node``).  Such a module is only
+imported when its subcommand is used, so a missing or broken one disables that subcommand
+(its help says so) and nothing else.
+
+Exit codes of ``run``: 0 the run ended normally; 1 a task faulted (watchdog or exception;
+the run went on with safe outputs); 2 invalid configuration or arguments (nothing was
+started); 3 the run could not start (a driver failed to open); 130 interrupted (Ctrl-C,
+after a clean shutdown).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from plc_runtime import __version__
+
+EXIT_OK, EXIT_FAULT, EXIT_CONFIG, EXIT_START, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+# subcommand -> (module, add-arguments function, main function, help)
+PLUGIN_COMMANDS: dict[str, tuple[str, str, str, str]] = {
+    "replay": ("identification.cli", "add_replay_arguments", "replay_main",
+               "identify models from a recorded experiment log"),
+    "worker": ("identification.cli", "add_worker_arguments", "worker_main",
+               "run the identification worker (spool directory service)"),
+    "batch": ("plc_runtime.batch", "add_arguments", "main",
+              "autotune the AMIGO test batch in simulated time"),
+    "io-node": ("plc_runtime.can_node", "add_arguments", "main",
+                "serve a simulated plant as a CAN I/O node"),
+}
+
+
+def _available(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def _add_run(sub: Any) -> None:
+    p = sub.add_parser(
+        "run", help="run a PLC configuration (YAML)",
+        description="Run the tasks of a configuration on the simulated or the real-time "
+                    "clock, print the diagnostics table at the end.",
+        epilog="exit codes: 0 ok, 1 a task faulted, 2 invalid configuration, "
+               "3 could not start, 130 interrupted")
+    p.add_argument("config", help="the YAML configuration file")
+    clock = p.add_mutually_exclusive_group()
+    clock.add_argument("--sim", dest="clock", action="store_const", const="sim",
+                       help="simulated time: no sleeping, reproducible (overrides runtime.clock)")
+    clock.add_argument("--realtime", dest="clock", action="store_const", const="realtime",
+                       help="real time on the monotonic clock (overrides runtime.clock)")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="run for S seconds of task time (overrides runtime.duration)")
+    p.add_argument("--speedup", type=float, metavar="X",
+                   help="real time only: task time runs X times faster (demos)")
+    p.add_argument("--out", metavar="DIR",
+                   help="output directory: diagnostics.json and program outputs "
+                        "(overrides runtime.out)")
+    p.add_argument("--diagnostics-json", metavar="FILE",
+                   help="also write the diagnostics report as JSON to FILE")
+    p.set_defaults(func=run_main)
+
+
+def _add_plugin(sub: Any, name: str, argv: Sequence[str]) -> None:
+    module, add_fn, main_fn, text = PLUGIN_COMMANDS[name]
+    chosen = next((a for a in argv if not a.startswith("-")), None)
+    if name != chosen:  # not the chosen command: describe it without importing
+        ok = _available(module)
+        sub.add_parser(name, help=text if ok else f"{text} [unavailable: {module} not found]",
+                       add_help=False)
+        return
+    try:
+        mod = importlib.import_module(module)
+        add, main = getattr(mod, add_fn), getattr(mod, main_fn)
+    except Exception as exc:
+        reason = f"{type(exc).__name__}: {exc}"
+        p = sub.add_parser(name, help=f"{text} [unavailable: {reason}]")
+        p.set_defaults(func=lambda args, r=reason, n=name:
+                       _unavailable(n, module, r))
+        p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+        return
+    p = sub.add_parser(name, help=text, description=(mod.__doc__ or text).strip())
+    add(p)
+    p.set_defaults(func=main)
+
+
+def _unavailable(name: str, module: str, reason: str) -> int:
+    print(f"softplc {name}: unavailable ({module} could not be loaded: {reason})",
+          file=sys.stderr)
+    return EXIT_CONFIG
+
+
+def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="softplc",
+        description="A Python soft-PLC with a next-generation relay autotuner.",
+        epilog="'softplc COMMAND --help' shows the options of a command.")
+    parser.add_argument("--version", action="version", version=f"softplc {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="more log output (-v info, -vv debug)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    _add_run(sub)
+    for name in PLUGIN_COMMANDS:
+        _add_plugin(sub, name, argv)
+    return parser
+
+
+def _config_error(msg: str) -> int:
+    print(f"softplc: configuration error: {msg}", file=sys.stderr)
+    return EXIT_CONFIG
+
+
+def run_main(args: argparse.Namespace) -> int:
+    """``softplc run``: load, validate and build everything, then run; see the exit codes."""
+    from plc_runtime.config import ConfigError, load_config
+    from plc_runtime.registry import build_executor
+
+    try:
+        cfg = load_config(args.config)
+        rt = cfg.runtime
+        if args.clock:
+            rt.clock = args.clock
+        if args.duration is not None:
+            if not args.duration > 0:
+                return _config_error(f"--duration must be > 0, got {args.duration}")
+            rt.duration = args.duration
+        if args.speedup is not None:
+            if not args.speedup > 0:
+                return _config_error(f"--speedup must be > 0, got {args.speedup}")
+            rt.speedup = args.speedup
+        if args.out is not None:
+            rt.out = args.out
+        executor = build_executor(cfg)
+    except ConfigError as exc:
+        return _config_error(str(exc))
+    if rt.duration is None:
+        print("softplc: no duration given: running until a program stops the run or Ctrl-C",
+              file=sys.stderr)
+    if rt.clock == "sim" and rt.speedup != 1.0:
+        print("softplc: note: --speedup has no effect in simulated time", file=sys.stderr)
+    try:
+        report = executor.run()
+    except Exception as exc:  # a driver failed to open: nothing ran
+        logging.getLogger("softplc").debug("start failed", exc_info=True)
+        print(f"softplc: could not start: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_START
+    print(report.table())
+    targets = []
+    if rt.out is not None:
+        Path(rt.out).mkdir(parents=True, exist_ok=True)
+        targets.append(str(Path(rt.out) / "diagnostics.json"))
+    if args.diagnostics_json:
+        targets.append(args.diagnostics_json)
+    for t in targets:
+        try:
+            report.write_json(t)
+        except OSError as exc:
+            print(f"softplc: cannot write {t}: {exc}", file=sys.stderr)
+    if report.faulted:
+        print("softplc: a task faulted during the run (see the log)", file=sys.stderr)
+        return EXIT_FAULT
+    if report.stop_reason.startswith("interrupted"):
+        return EXIT_INTERRUPTED
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``softplc`` console script; returns the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, usage errors
+        return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_CONFIG
+    level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return EXIT_CONFIG
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
