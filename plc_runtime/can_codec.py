@@ -103,10 +103,12 @@ class FrameCodec:
     def frame_id(self, name: str) -> int:
         return int(self.message(name).frame_id)
 
-    def encode(self, name: str, signals: dict[str, Any], timestamp: float = 0.0) -> can.Message:
+    def encode(self, name: str, signals: dict[str, Any], timestamp: float = 0.0,
+               allow_non_finite: bool = False) -> can.Message:
         """A ready-to-send 11-bit can.Message; the checksum is computed here.
 
-        Raises ValueError for a non-finite float or a value outside a signal's range.
+        Raises ValueError for a non-finite float (unless ``allow_non_finite``: experiment
+        samples keep a NaN reading so the log shows it) or a value outside a signal's range.
         """
         msg = self.message(name)
         values = dict(signals)
@@ -115,7 +117,8 @@ class FrameCodec:
                 values["Checksum"] = 0
             elif sig.name not in values:
                 values[sig.name] = 0
-            if sig.is_float and not math.isfinite(float(values[sig.name])):
+            if (sig.is_float and not allow_non_finite
+                    and not math.isfinite(float(values[sig.name]))):
                 raise ValueError(f"{name}.{sig.name}: non-finite value {values[sig.name]!r}")
         try:
             data = bytearray(msg.encode(values, scaling=True, padding=False, strict=True))

@@ -1,0 +1,263 @@
+"""CAN logs (python-can formats) -> Experiment, through the softplc DBC.
+
+Reads every format python-can reads (``can.LogReader``: .blf, .asc, .csv, .log, .trc, .db,
+.mf4 with asammdf), whether written by the runtime's ``ExperimentRecorder`` or recorded
+from the bus by python-can's own ``can_logger``.  The experiment frames (``EXP_Y``,
+``EXP_U``, ``EXP_YF`` samples keyed by a 16-bit scan counter, ``EXP_EVENT``, ``EXP_TEXT``)
+give t = (k - k_start)·h, u, y, the phase per sample, ``extra["yf"]`` and the meta (h from
+START, y0, noise_sigma, hysteresis, relay levels... from META events, switch_times from
+SWITCH events, design from EXP_TEXT).  Other traffic (I/O frames, unknown ids) is ignored
+and counted in ``meta["other_frames"]``.  If a log holds several experiments the last one
+is returned.
+
+Errors (``LogError`` naming the file and where): a frame python-can cannot parse, a BLF
+object or compressed container cut short (byte offset), an experiment frame with a wrong
+checksum or length (frame number and timestamp), no experiment frames, and an experiment
+without its END event (the log was cut: pass ``allow_incomplete=True`` to read what is
+there, e.g. the log a killed runtime left).  ``.csv`` is shared with the plain t,u,y CSV
+reader: this one claims a file whose header is python-can's
+``timestamp,arbitration_id,extended,remote,error,dlc,data``.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+from pathlib import Path
+from typing import Any
+
+import can
+import cantools
+import numpy as np
+
+from ..errors import LogError
+from ..experiment import Experiment
+from . import register_reader
+
+CAN_CSV_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
+EXTENSIONS = (".blf", ".asc", ".log", ".trc", ".db", ".mf4")
+DEFAULT_DBC = Path(__file__).resolve().parents[2] / "configs" / "softplc.dbc"
+_EXP_NAMES = ("EXP_Y", "EXP_U", "EXP_YF", "EXP_EVENT", "EXP_TEXT")
+TEXT_KEYS = {1: "design"}
+_codecs: dict[str, _Decoder] = {}
+
+
+class FrameError(ValueError):
+    """An experiment frame that fails the DBC's length or checksum."""
+
+
+class _Decoder:
+    """The decoding half of plc_runtime.can_codec (identification does not import the
+    runtime): cantools plus the CRC-8 SAE J1850 checksum described in the DBC; the phase and
+    event codes come from the DBC's value tables."""
+
+    def __init__(self, path: str) -> None:
+        try:
+            self.db = cantools.database.load_file(path, strict=True)
+        except (OSError, cantools.database.UnsupportedDatabaseFormatError) as exc:
+            raise LogError(path, f"cannot load DBC ({exc})") from None
+        ev = self.db.get_message_by_name("EXP_EVENT").get_signal_by_name("Event").choices
+        self.meta_events = {int(k): str(v)[5:].lower() for k, v in ev.items()
+                            if str(v).startswith("META_")}
+        ph = self.db.get_message_by_name("EXP_Y").get_signal_by_name("Phase").choices
+        self.phases = {int(k): str(v) for k, v in ph.items()}
+
+    def frame_id(self, name: str) -> int:
+        return int(self.db.get_message_by_name(name).frame_id)
+
+    def decode(self, frame: can.Message) -> tuple[str, dict[str, Any]]:
+        msg = self.db.get_message_by_frame_id(frame.arbitration_id)
+        data = bytes(frame.data)
+        if len(data) != msg.length or frame.dlc != msg.length:
+            raise FrameError(f"{msg.name}: DLC {frame.dlc} ({len(data)} data bytes), "
+                             f"expected {msg.length}")
+        sig = msg.get_signal_by_name("Checksum")
+        pos = sig.start // 8
+        fid = frame.arbitration_id
+        crc = 0xFF
+        for byte in bytes((fid & 0xFF, fid >> 8)) + data[:pos] + data[pos + 1:]:
+            crc ^= byte
+            for _ in range(8):
+                crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        if data[pos] != crc ^ 0xFF:
+            raise FrameError(f"{msg.name}: bad checksum 0x{data[pos]:02X}")
+        return msg.name, msg.decode(data, decode_choices=False, scaling=True)
+
+
+def _get_codec(dbc: str | None) -> _Decoder:
+    path = str(dbc or DEFAULT_DBC)
+    if path not in _codecs:
+        _codecs[path] = _Decoder(path)
+    return _codecs[path]
+
+
+def sniff_can_csv(path: str) -> bool:
+    """True if the file starts with python-can's CSV header."""
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        return fh.readline().strip().replace(" ", "") == CAN_CSV_HEADER
+
+
+def check_blf(path: str) -> None:
+    """Walk the BLF objects; raise LogError at the byte offset where the file breaks.
+
+    python-can's BLFReader stops silently at a short container; this makes a cut or
+    corrupted file an error.
+    """
+    data = Path(path).read_bytes()
+    if len(data) < 144 or data[:4] != b"LOGG":
+        raise LogError(path, "not a BLF file (no LOGG header)")
+    pos = struct.unpack_from("<L", data, 4)[0]
+    while pos < len(data):
+        if len(data) - pos < 16:
+            raise LogError(path, f"BLF truncated at byte {pos}: partial object header")
+        sig, _, _, size, kind = struct.unpack_from("<4sHHLL", data, pos)
+        if sig != b"LOBJ" or size < 16:
+            raise LogError(path, f"BLF corrupted at byte {pos}: no object signature")
+        if pos + size > len(data):
+            raise LogError(path, f"BLF truncated at byte {pos}: object of {size} bytes, "
+                                 f"{len(data) - pos} left in the file")
+        if kind == 10:
+            method, raw_size = struct.unpack_from("<H6xL4x", data, pos + 16)
+            body = data[pos + 32:pos + size]
+            try:
+                if method == 2:
+                    zobj = zlib.decompressobj()
+                    out = zobj.decompress(body)
+                    if not zobj.eof or len(out) != raw_size:
+                        raise zlib.error("incomplete stream")
+                elif method == 0 and len(body) != raw_size:
+                    raise zlib.error("size mismatch")
+            except zlib.error as exc:
+                raise LogError(path, f"BLF container at byte {pos} corrupted ({exc})") from None
+        pos += size + size % 4
+
+
+def _messages(path: str) -> list[can.Message]:
+    if path.lower().endswith(".blf"):
+        check_blf(path)
+    out: list[can.Message] = []
+    try:
+        for msg in can.LogReader(path):
+            out.append(msg)
+    except Exception as exc:  # python-can raises many types for malformed input
+        last = f", last good t={out[-1].timestamp:.6f}" if out else ""
+        line = len(out) + 2 if path.lower().endswith(".csv") else None   # header + frames
+        raise LogError(path, f"unreadable at frame #{len(out)} (after {len(out)} good frames"
+                             f"{last}): {type(exc).__name__}: {exc}", line) from None
+    return out
+
+
+class _Run:
+    """One experiment being assembled."""
+
+    def __init__(self, k0: int | None, h: float | None) -> None:
+        self.k0, self.h = k0, h
+        self.samples: dict[int, dict[str, Any]] = {}
+        self.meta: dict[str, Any] = {}
+        self.switches: list[int] = []
+        self.text: dict[int, dict[int, bytes]] = {}
+        self.end: int | None = None
+        self.aborted = False
+        self.stamps: dict[int, float] = {}
+
+
+def read_can_log(path: str, dbc: str | None = None, allow_incomplete: bool = False,
+                 **_: Any) -> Experiment:
+    """Reconstruct the (last) experiment of a CAN log; raises LogError (see module doc)."""
+    codec = _get_codec(dbc)
+    exp_ids = {codec.frame_id(n) for n in _EXP_NAMES}
+    runs: list[_Run] = []
+    cur: _Run | None = None
+    last_k: int | None = None
+    other = 0
+    for idx, msg in enumerate(_messages(path)):
+        if msg.is_extended_id or msg.arbitration_id not in exp_ids or msg.is_error_frame:
+            other += 1
+            continue
+        try:
+            name, s = codec.decode(msg)
+        except FrameError as exc:
+            raise LogError(path, f"corrupted experiment frame #{idx} (t={msg.timestamp:.6f}): "
+                                 f"{exc}") from None
+        if name == "EXP_TEXT":
+            if cur is not None:
+                part = bytes(int(s[f"Char{i}"]) for i in range(5))
+                cur.text.setdefault(int(s["Key"]), {})[int(s["Part"])] = part
+            continue
+        c = int(s["ScanCounter"])
+        k = c if last_k is None else last_k + ((c - last_k + 32768) % 65536) - 32768
+        last_k = k
+        if name == "EXP_EVENT":
+            event = int(s["Event"])
+            if event == 0:                       # START
+                cur = _Run(k, _f32(s["Value"]))
+                runs.append(cur)
+                continue
+            if cur is None:
+                continue                         # events of an experiment whose start is lost
+            if event == 2:
+                cur.switches.append(k)
+            elif event == 3:
+                cur.end = k
+                cur.aborted = float(s["Value"]) != 0.0
+            elif event in codec.meta_events:
+                cur.meta[codec.meta_events[event]] = _f32(s["Value"])
+            continue
+        if cur is None:                          # samples without a START: implicit run
+            cur = _Run(None, None)
+            runs.append(cur)
+        slot = cur.samples.setdefault(k, {})
+        slot[{"EXP_Y": "y", "EXP_U": "u", "EXP_YF": "yf"}[name]] = float(s["Value"])
+        slot["phase"] = codec.phases.get(int(s["Phase"]), str(s["Phase"]))
+        cur.stamps.setdefault(k, float(msg.timestamp))
+    runs = [r for r in runs if r.samples]
+    if not runs:
+        raise LogError(path, "no experiment samples (EXP_Y/EXP_U frames) in the log")
+    run = runs[-1]
+    if run.end is None and not allow_incomplete:
+        last = max(run.samples)
+        raise LogError(path, f"log ends inside the experiment: no END event (last sample "
+                             f"scan {last}, t={run.stamps[last]:.6f}); truncated?")
+    return _experiment(path, run, other)
+
+
+def _f32(value: float) -> float:
+    """The shortest decimal that the float32 signal stands for (0.1, not 0.100000001)."""
+    return float(str(np.float32(value)))
+
+
+def _experiment(path: str, run: _Run, other: int) -> Experiment:
+    ks = sorted(k for k, v in run.samples.items() if "y" in v and "u" in v
+                and (run.end is None or k <= run.end))
+    if not ks:
+        raise LogError(path, "no complete experiment sample (y and u) in the log")
+    k0 = run.k0 if run.k0 is not None else ks[0]
+    h = run.h
+    if not h or not math.isfinite(h) or h <= 0:      # no START: estimate h from timestamps
+        stamps = np.array([run.stamps[k] for k in ks])
+        steps = np.diff(stamps) / np.maximum(np.diff(ks), 1)
+        h = float(np.median(steps)) if steps.size else 1.0
+    kk = np.array(ks, dtype=float)
+    t = (kk - k0) * h
+    samples = [run.samples[k] for k in ks]
+    meta: dict[str, Any] = {**run.meta, "h": h}
+    meta["switch_times"] = [(k - k0) * h for k in sorted(run.switches)]
+    for key, parts in run.text.items():
+        name = TEXT_KEYS.get(key, f"text{key}")
+        meta[name] = b"".join(parts[i] for i in sorted(parts)).rstrip(b"\0").decode(
+            "ascii", "replace")
+    if "direction" in meta:
+        meta["direction"] = int(meta["direction"])
+    meta.update({"complete": run.end is not None, "aborted": run.aborted,
+                 "start_counter": int(k0), "other_frames": other,
+                 "missing_samples": int(ks[-1] - ks[0] + 1 - len(ks)),
+                 "incomplete_samples": len(run.samples) - len(ks)})
+    yf = np.array([v.get("yf", math.nan) for v in samples])
+    return Experiment(t, np.array([v["u"] for v in samples]), np.array([v["y"] for v in samples]),
+                      np.array([v["phase"] for v in samples]), meta, path, {"yf": yf})
+
+
+for _ext in EXTENSIONS:
+    register_reader(_ext, read_can_log)
+register_reader(".csv", read_can_log, sniff=sniff_can_csv)
