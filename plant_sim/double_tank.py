@@ -162,8 +162,11 @@ class DoubleTank:
                              f"v_max = {self.v_max} V")
         return u
 
-    def linearise(self, u0: float) -> dict[str, tuple[tuple[float, ...], tuple[float, ...], float]]:
+    def linearise(self, u0: float, load: float = 0.0
+                  ) -> dict[str, tuple[tuple[float, ...], tuple[float, ...], float]]:
         """True transfer functions from pump voltage to each level at the steady state of u0.
+
+        (``load``: the constant load flow at the operating point, m³/s.)
 
         With c_i = a_i·g/√(2 g h_i) (the slope of the outflow, m²/s) and A the tank area::
 
@@ -176,7 +179,7 @@ class DoubleTank:
         """
         if not 0.0 < u0 < self.v_max:
             raise ValueError(f"linearise: u0 must be inside (0, {self.v_max}) V, got {u0!r}")
-        lv = self.steady_state(u0)
+        lv = self.steady_state(u0, load)
         if not (0.0 < lv.upper < self.height and 0.0 < lv.lower < self.height):
             raise ValueError(f"linearise: operating point {lv} is not inside the tanks")
         k = 2.0 * self.g

@@ -171,7 +171,8 @@ class TankPlant(SimPlant):
 
     def true_model(self, output: str | None = None) -> TFModel:
         """Linearised at the operating point u0 (exact for small deviations)."""
-        return self.tank.linearise(self.u0)[self._check_output(output)]
+        load0 = self.loads.value_at(0.0, self.h)
+        return self.tank.linearise(self.u0, load0)[self._check_output(output)]
 
 
 # --------------------------------------------------------------------- validation helpers

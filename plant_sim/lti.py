@@ -357,7 +357,7 @@ class LTIProcess:
         lag without delay).  For a negative-gain process the phase starts at −π; the point
         returned is then that of −P (a reverse-acting loop), with K_u > 0.
         """
-        if self.num[0] < 0 and not self.integrating and self.static_gain < 0:
+        if self.static_gain < 0:
             return LTIProcess([-c for c in self.num], self.den, self.delay, self.h).ultimate()
         mags = [abs(r) for r in np.concatenate([self._zeros, self._poles]) if abs(r) > 0]
         scales = mags + ([1.0 / self.delay] if self.delay > 0 else [])

@@ -97,6 +97,8 @@ def test_pure_gain_with_delay():
     ([1.0, 2.0], [1.0, 1.0], 0.37, 0.1),                      # biproper
     ([1.0], [0.7, 1.0, 0.0], 0.3, 0.02),                      # integrating
     ([1.0], [40000.0, 400.0, 1.0], 1.0, 0.5),                 # model 41
+    ([3.0], [1.0], 0.25, 0.1),                                # pure gain with delay
+    ([1.0], [1.0, 0.0, 1.0], 0.0, 0.1),                       # undamped oscillator
 ])
 def test_simulate_equals_step_loop(num, den, delay, h):
     rng = np.random.default_rng(1)
@@ -139,6 +141,16 @@ def test_ultimate_fotd_and_model_41():
     # (s+1)^-3: K_u = 8, w_u = sqrt(3)
     ku, wu = LTIProcess([1.0], [1.0, 3.0, 3.0, 1.0]).ultimate()
     assert (ku, wu) == (pytest.approx(8.0), pytest.approx(math.sqrt(3)))
+
+
+def test_ultimate_negative_gain_is_that_of_minus_p():
+    assert LTIProcess([-2.0], [3.0, 1.0], delay=0.7).ultimate() == pytest.approx(
+        LTIProcess([2.0], [3.0, 1.0], delay=0.7).ultimate())
+    # P8-like RHP zero with positive gain: phase starts at 0, not flipped
+    p8 = LTIProcess([-0.5, 1.0], [1.0, 3.0, 3.0, 1.0])
+    ku, wu = p8.ultimate()
+    g = p8.freqresp(wu)
+    assert g.real == pytest.approx(-1 / ku, rel=1e-9) and abs(g.imag) < 1e-9
 
 
 def test_ultimate_never_reached():

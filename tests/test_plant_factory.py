@@ -133,3 +133,18 @@ def test_bad_h_and_seed():
         make_plant({"type": "batch", "index": 1}, 0.1, seed=1.5)
     with pytest.raises(ValueError, match=r"cfg\.index"):
         make_plant({"type": "batch", "index": 0}, 0.1, where="cfg")
+
+
+def test_double_tank_load_is_a_flow_into_the_lower_tank():
+    cfg = {"type": "double_tank", "u0": 8.0, "load_steps": [{"t": 0.0, "value": 4e-6}]}
+    p = make_plant(cfg, 0.5)
+    base = make_plant({"type": "double_tank", "u0": 8.0}, 0.5)
+    assert p.true_values()["level_upper"] == pytest.approx(base.true_values()["level_upper"])
+    assert p.true_values()["level_lower"] > base.true_values()["level_lower"]
+    for _ in range(20):                                    # starts at its steady state
+        p.step(8.0)
+    assert p.true_values()["level_lower"] == pytest.approx(
+        p.tank.steady_state(8.0, 4e-6).lower, rel=1e-9)
+    # linearised at the loaded operating point: lower pole differs, upper does not
+    assert p.true_model("level_upper") == base.true_model("level_upper")
+    assert p.true_model()[1] != base.true_model()[1]
