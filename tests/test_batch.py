@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 
 from plant_sim import amigo_batch, batch_entry, suggested_h
@@ -113,3 +114,16 @@ def test_process_and_entry_lookup(batch):
         batch_entry(134)
     amigo_batch()[0].params["T"] = -1   # copies: mutation does not leak
     assert amigo_batch()[0].params["T"] == 0.02
+
+
+def test_every_entry_simulates_consistently(batch):
+    u = np.random.default_rng(0).normal(size=1000)
+    for e in batch:
+        p = e.process()
+        y_sim = p.simulate(u)
+        y_loop = np.array([p.output] + [p.step(v) for v in u[:-1]])
+        scale = max(1.0, float(np.max(np.abs(y_loop))))
+        assert np.max(np.abs(y_sim - y_loop)) < 1e-12 * scale, e.name
+        p.reset(1.0)                                   # steady state at u0 = 1
+        if not p.integrating:
+            assert p.step(1.0) == pytest.approx(p.static_gain, rel=1e-9), e.name

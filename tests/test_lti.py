@@ -207,3 +207,11 @@ def test_bad_input_rejected_state_unchanged():
         assert p.get_state() == state and p.output == y
     with pytest.raises(ValueError):
         p.simulate([0.0, float("nan")])
+
+
+def test_third_order_lag_closed_form():
+    # (s+1)^-3 step: 1 - e^{-t}(1 + t + t^2/2), delay 0.45 = 4h + 0.05
+    p = LTIProcess([1.0], [1.0, 3.0, 3.0, 1.0], delay=0.45, h=0.1)
+    y = step_response(p, 150)
+    s = np.clip(0.1 * np.arange(1, 151) - 0.45, 0, None)
+    np.testing.assert_allclose(y, 1 - np.exp(-s) * (1 + s + s * s / 2), atol=1e-13)
