@@ -1,0 +1,450 @@
+"""PID controller block with modes and bumpless transfer (reference.md §6, issue 4 item 5)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from function_blocks.base import FunctionBlock, Var
+
+MANUAL = "MANUAL"
+AUTO = "AUTO"
+TRACKING = "TRACKING"
+TUNING = "TUNING"
+MODES = (MANUAL, AUTO, TRACKING, TUNING)
+
+HOLD = "hold"
+SAFE = "safe"
+
+_INF = math.inf
+_isfinite = math.isfinite
+
+# Inputs that are parameters: validated together, applied bumplessly when they change.
+PARAM_NAMES = (
+    "K", "Ti", "Td", "N", "b", "c", "Tt", "u_min", "u_max", "rate_limit",
+    "reverse", "fault_action", "u_safe",
+)  # fmt: skip
+
+
+class PID(FunctionBlock):
+    """Two-degree-of-freedom PID in ISA form with modes and bumpless transfer.
+
+    ::
+
+        FUNCTION_BLOCK PID
+        VAR_INPUT
+            mode_req    : STRING := 'AUTO';  (* MANUAL | AUTO | TRACKING | TUNING *)
+            r           : REAL;              (* setpoint *)
+            y           : REAL;              (* process value *)
+            u_man       : REAL;  (* RETAIN; operator output in MANUAL; tracks u otherwise *)
+            u_track     : REAL;  (* external output in TRACKING/TUNING; tracks u otherwise *)
+            K           : REAL := 1.0;       (* gain, >= 0 (sign through `reverse`) *)
+            Ti          : REAL := 0.0;       (* integral time [s]; 0 or inf: no I action *)
+            Td          : REAL := 0.0;       (* derivative time [s]; 0: no D action *)
+            N           : REAL := 10.0;      (* derivative filter: time constant Td/N *)
+            b, c        : REAL := 1.0, 0.0;  (* setpoint weights of P and D *)
+            Tt          : REAL := 0.0;  (* tracking time [s]; 0: default; inf: no anti-windup *)
+            u_min, u_max: REAL := -inf, inf; (* output limits, every mode *)
+            rate_limit  : REAL := 0.0;       (* |du/dt| [units/s] in AUTO; 0 or inf: none *)
+            reverse     : BOOL := FALSE;     (* TRUE: error sign flipped, e = y - r *)
+            sensor_fault: BOOL := FALSE;     (* y is not to be trusted *)
+            fault_action: STRING := 'hold';  (* 'hold' last u | 'safe': go to u_safe *)
+            u_safe      : REAL := 0.0;
+        END_VAR
+        VAR_OUTPUT
+            u           : REAL;  (* RETAIN; control signal, always finite, within limits *)
+            mode        : STRING;            (* active mode *)
+            e           : REAL;              (* error as acted on: ±(r - y) *)
+            p, i, d     : REAL;              (* the three parts of the unlimited output v *)
+            saturated   : BOOL;              (* u <> v: limited by u_min/u_max or rate *)
+            param_error : BOOL;  param_reason : STRING;
+            input_error : BOOL;  input_reason : STRING;
+        END_VAR
+        VAR  xi (RETAIN), xd, r_prev, y_prev, e_prev, aw_prev, ... (valid parameters) END_VAR
+
+    **Control law** (AUTO), with s = +1 (direct) or -1 (reverse)::
+
+        v = p + i + d,   p = s·K·(b·r - y),
+        Td/N · dd/dt + d = s·K·Td · d/dt(c·r - y),
+        di/dt = s·K/Ti · (r - y) + (u - v)/Tt,          u = limits(rate(v)).
+
+    "Direct" is the formula as written, for a process whose gain is positive (more u, more
+    y; ISA calls this a "reverse-acting" controller); ``reverse = TRUE`` flips the sign of
+    the error (e = y - r) for a process with negative gain. K itself must be >= 0.
+
+    **Discretisation**, h = the scan's dt (seconds since the previous call):
+
+    - I: forward Euler of the past interval, done at the start of the scan with the e and
+      u - v of the previous scan: ``i += s·K·h/Ti · e_prev + h/(Tt+h) · (u_prev - v_prev)``.
+      The tracking term is backward (implicit) Euler, so its gain h/(Tt+h) < 1 is stable
+      for any h; with constant h and Tt >> h this is Åström's classic algorithm.
+    - D: backward difference, ``d = Td/(Td+N·h) · d + s·K·Td·N/(Td+N·h) · Δ(c·r - y)``,
+      stable (pole in [0, 1)) for any h > 0. Δ is formed from the previous r and y with the
+      current c, so a change of c gives no derivative kick. c = 0 (default) is derivative on
+      measurement: a setpoint step gives no kick.
+    - Tt = 0 means the default sqrt(Ti·Td) when Td > 0, else Ti. Without integral action
+      (Ti = 0 or inf) there is no back-calculation: i is then a constant bias (manual
+      reset), changed only by bumpless transfers.
+    - Rate limit: in AUTO, u may move at most rate_limit·h from the previous u.
+    - h = 0 (or a NaN/negative/inf dt, which counts as 0): no integration, the D part and
+      its memories are held, the rate limit holds u.
+
+    **Modes.** AUTO: the law above. MANUAL: u = u_man. TRACKING: u = u_track (an external
+    value, e.g. a backup controller). TUNING: the autotuner drives u through u_track; it is
+    TRACKING internally but reported as its own mode. In every mode u is clamped to
+    [u_min, u_max]; outside AUTO there is no rate limit (the external source owns the
+    trajectory). Outside AUTO the integrator tracks exactly: i := u - p - d every scan.
+    An unknown mode_req keeps the active mode and sets param_error.
+
+    **Bumpless transfer** (the exact rule): in a scan where v would jump, the I state
+    absorbs the jump of the P and D parts, i := v_target - p - d, and v := v_target.
+    v_target is (1) the previous u on a change into AUTO, and on recovery from an input
+    fault in AUTO; (2) the v the old parameters would have given in this scan, on any
+    accepted change of K, Ti, Td, N, b, c, reverse (Ti alone is bumpless by itself since i
+    is kept in output units). The scan of a transfer does no integration. Into MANUAL and
+    TRACKING/TUNING: u_man and u_track are VAR_IN_OUT-like, they take the value of u at the
+    end of every scan in which they are not the active source, so a switch is bumpless
+    unless the caller writes a different value in that scan (which is then a deliberate
+    step). Limit changes are not smoothed (limits are hard).
+
+    **Bad parameters** (never raised in the scan): K finite >= 0; Ti >= 0 (inf allowed);
+    Td finite >= 0; N finite > 0; b, c finite >= 0; Tt >= 0 (inf allowed); u_min, u_max
+    not NaN, u_min <= u_max, u_min < inf, u_max > -inf; rate_limit >= 0 (inf allowed);
+    u_safe finite; fault_action in {'hold', 'safe'}. A changed parameter set with any
+    invalid value is rejected as a whole: the previous valid set stays in force,
+    param_error is TRUE and param_reason names the parameter, until a valid set arrives.
+
+    **Bad inputs.** r or y NaN/inf/non-numeric, or sensor_fault TRUE, in AUTO: u holds its
+    last value (fault_action 'hold') or goes to u_safe clamped to the limits ('safe'); the
+    integrator and the D part are frozen; input_error is TRUE with input_reason. When the
+    inputs are good again the controller resumes bumplessly from the held u. Outside AUTO
+    the output follows its source; a NaN u_man/u_track holds the last u. A non-finite v
+    (overflow) also holds u. u is therefore always finite and within the limits.
+    """
+
+    VAR_INPUT = {
+        "mode_req": Var(str, AUTO),
+        "r": Var(float, 0.0),
+        "y": Var(float, 0.0),
+        "u_man": Var(float, 0.0, retain=True),
+        "u_track": Var(float, 0.0),
+        "K": Var(float, 1.0),
+        "Ti": Var(float, 0.0),
+        "Td": Var(float, 0.0),
+        "N": Var(float, 10.0),
+        "b": Var(float, 1.0),
+        "c": Var(float, 0.0),
+        "Tt": Var(float, 0.0),
+        "u_min": Var(float, -_INF),
+        "u_max": Var(float, _INF),
+        "rate_limit": Var(float, 0.0),
+        "reverse": Var(bool, False),
+        "sensor_fault": Var(bool, False),
+        "fault_action": Var(str, HOLD),
+        "u_safe": Var(float, 0.0),
+    }
+    VAR_OUTPUT = {
+        "u": Var(float, 0.0, retain=True),
+        "mode": Var(str, AUTO),
+        "e": Var(float, 0.0),
+        "p": Var(float, 0.0),
+        "i": Var(float, 0.0),
+        "d": Var(float, 0.0),
+        "saturated": Var(bool, False),
+        "param_error": Var(bool, False),
+        "param_reason": Var(str, ""),
+        "input_error": Var(bool, False),
+        "input_reason": Var(str, ""),
+    }
+    VAR = {
+        # dynamic state
+        "xi": Var(float, 0.0, retain=True, doc="integrator (I part, output units)"),
+        "xd": Var(float, 0.0, doc="derivative filter state (D part)"),
+        "r_prev": Var(float, 0.0),
+        "y_prev": Var(float, 0.0),
+        "e_prev": Var(float, 0.0, doc="r - y of the previous good scan"),
+        "aw_prev": Var(float, 0.0, doc="u - v of the previous scan"),
+        "started": Var(bool, False, doc="a good scan has set r_prev, y_prev"),
+        "stale": Var(bool, False, doc="inputs were bad: re-base and transfer bumplessly"),
+        "mode_bad": Var(bool, False),
+        "preason": Var(str, "", doc="why the last parameter set was rejected"),
+        # the parameters in force (validated), and the raw inputs last seen
+        "seen": Var(tuple, (), doc="raw parameter inputs at the last check"),
+        "k_": Var(float, 1.0),
+        "ti_": Var(float, 0.0),
+        "td_": Var(float, 0.0),
+        "n_": Var(float, 10.0),
+        "b_": Var(float, 1.0),
+        "c_": Var(float, 0.0),
+        "tt_": Var(float, 0.0),
+        "umin_": Var(float, -_INF),
+        "umax_": Var(float, _INF),
+        "rate_": Var(float, 0.0),
+        "rev_": Var(bool, False),
+        "faction_": Var(str, HOLD),
+        "usafe_": Var(float, 0.0),
+        # derived from the parameters (and h): recomputed when they change
+        "ks": Var(float, 1.0, doc="signed gain s·K"),
+        "ki": Var(float, 0.0, doc="s·K/Ti, 0 without I action"),
+        "tt_eff": Var(float, _INF, doc="effective Tt, inf: no back-calculation"),
+        "h_c": Var(float, -1.0, doc="h the coefficients below were computed for"),
+        "ad": Var(float, 0.0),
+        "bd": Var(float, 0.0),
+        "ar": Var(float, 0.0),
+    }
+
+    def set_params(self, **params: Any) -> None:
+        """Write parameter inputs; they are validated and applied bumplessly next scan."""
+        bad = [n for n in params if n not in PARAM_NAMES]
+        if bad:
+            raise TypeError(f"PID.set_params: not a parameter: {', '.join(bad)}")
+        self._apply(params, where="set_params")
+
+    # --- the scan -------------------------------------------------------------------
+    def execute(self, dt: float) -> None:
+        try:
+            h = dt if 0.0 < dt < _INF else 0.0
+        except TypeError:
+            h = 0.0
+        if h != self.h_c:
+            self._coefficients(h)
+        r = self.r
+        y = self.y
+        try:
+            good = _isfinite(r) and _isfinite(y)
+        except TypeError:
+            good = False
+        fault = bool(self.sensor_fault)
+        ok = good and not fault
+
+        # requested mode
+        req = self.mode_req
+        prev_mode = self.mode
+        if req == prev_mode:
+            mode = req
+            self.mode_bad = False
+        elif req in MODES:
+            mode = req
+            self.mode_bad = False
+        else:
+            mode = prev_mode
+            self.mode_bad = True
+        auto = mode == AUTO
+        continuing = auto and prev_mode == AUTO and ok and self.started and not self.stale
+
+        # integrate the past interval with the parameters that were in force over it
+        if continuing and h > 0.0:
+            self.xi += self.ki * h * self.e_prev + self.ar * self.aw_prev
+
+        # parameter changes
+        target: float | None = None
+        raw = (
+            self.K, self.Ti, self.Td, self.N, self.b, self.c, self.Tt, self.u_min,
+            self.u_max, self.rate_limit, self.reverse, self.fault_action, self.u_safe,
+        )  # fmt: skip
+        if raw != self.seen:
+            self.seen = raw
+            if continuing:
+                p_old, d_old = self._pd(r, y, h)
+                v_old = p_old + self.xi + d_old
+                if self._accept(raw, h):
+                    target = v_old
+            else:
+                self._accept(raw, h)
+        if self.mode_bad:
+            self.param_error = True
+            self.param_reason = self.preason or f"mode_req={req!r}: not one of {MODES}"
+        else:
+            self.param_error = bool(self.preason)
+            self.param_reason = self.preason
+
+        u_prev = self.u
+        umin = self.umin_
+        umax = self.umax_
+        first = not self.started
+
+        if ok:
+            if not self.started or self.stale:
+                self.r_prev = r
+                self.y_prev = y
+                self.started = True
+                if self.stale and auto:
+                    target = u_prev
+                self.stale = False
+            p, d = self._pd(r, y, h)
+            if h > 0.0:
+                self.xd = d
+                self.r_prev = r
+                self.y_prev = y
+            self.p = p
+            self.d = d
+            e = r - y
+            self.e_prev = e
+            self.e = -e if self.rev_ else e
+        else:
+            self.stale = True
+            p = d = 0.0
+
+        if auto:
+            if prev_mode != AUTO:
+                target = u_prev
+            if not ok:
+                # hold (or safe value), integrator and D frozen
+                self.input_error = True
+                self.input_reason = "sensor_fault" if fault else "r or y not finite"
+                u = self.usafe_ if self.faction_ == SAFE else u_prev
+                u = umin if u < umin else umax if u > umax else u
+                self.aw_prev = 0.0
+                self.saturated = False
+                self._finish(u, mode)
+                return
+            if target is not None:
+                self.xi = target - p - d
+                v = target
+            else:
+                v = p + self.xi + d
+            if not _isfinite(v):
+                self.input_error = True
+                self.input_reason = "controller output not finite (overflow)"
+                u = umin if u_prev < umin else umax if u_prev > umax else u_prev
+                self.aw_prev = 0.0
+                self.stale = True
+                self.saturated = True
+                self._finish(u, mode)
+                return
+            self.input_error = False
+            self.input_reason = ""
+            u = umin if v < umin else umax if v > umax else v
+            rate = self.rate_
+            if 0.0 < rate < _INF and not first:
+                step = rate * h
+                if u > u_prev + step:
+                    u = u_prev + step
+                elif u < u_prev - step:
+                    u = u_prev - step
+            self.aw_prev = u - v
+            self.saturated = u != v
+            self.i = self.xi
+            self._finish(u, mode)
+            return
+
+        # MANUAL, TRACKING, TUNING: the output follows its source, the integrator tracks
+        src = self.u_man if mode == MANUAL else self.u_track
+        try:
+            src_ok = _isfinite(src)
+        except TypeError:
+            src_ok = False
+        if src_ok:
+            u = umin if src < umin else umax if src > umax else src
+            self.saturated = u != src
+        else:
+            u = umin if u_prev < umin else umax if u_prev > umax else u_prev
+            self.saturated = False
+        if ok:
+            self.xi = u - p - d
+            self.i = self.xi
+        self.aw_prev = 0.0
+        if not src_ok:
+            self.input_error = True
+            self.input_reason = ("u_man" if mode == MANUAL else "u_track") + " not finite"
+        elif not ok:
+            self.input_error = True
+            self.input_reason = "sensor_fault" if fault else "r or y not finite"
+        else:
+            self.input_error = False
+            self.input_reason = ""
+        self._finish(u, mode)
+
+    def _finish(self, u: float, mode: str) -> None:
+        """Publish u and the mode; the inactive output sources track u (bumpless)."""
+        self.u = u
+        self.mode = mode
+        if mode != MANUAL:
+            self.u_man = u
+        if mode != TRACKING and mode != TUNING:
+            self.u_track = u
+
+    def _pd(self, r: float, y: float, h: float) -> tuple[float, float]:
+        """P part and the new D part for this scan with the parameters in force (pure)."""
+        p = self.ks * (self.b_ * r - y)
+        if self.td_ > 0.0:
+            if h > 0.0:
+                dw = self.c_ * (r - self.r_prev) - (y - self.y_prev)
+                d = self.ad * self.xd + self.bd * dw
+            else:
+                d = self.xd
+        else:
+            d = 0.0
+        return p, d
+
+    def _coefficients(self, h: float) -> None:
+        """Discretisation coefficients for step h and the parameters in force."""
+        self.h_c = h
+        td = self.td_
+        if td > 0.0 and h > 0.0:
+            self.ad = td / (td + self.n_ * h)
+            self.bd = self.ks * self.n_ * self.ad
+        else:
+            self.ad = 0.0
+            self.bd = 0.0
+        tt = self.tt_eff
+        self.ar = h / (tt + h) if tt < _INF and h > 0.0 else 0.0
+
+    def _accept(self, raw: tuple, h: float) -> bool:
+        """Validate a raw parameter set; apply it as a whole or keep the old one."""
+        reason = _validate(*raw)
+        self.preason = reason
+        if reason:
+            return False
+        (K, Ti, Td, N, b, c, Tt, umin, umax, rate, rev, faction, usafe) = raw
+        self.k_, self.ti_, self.td_, self.n_ = float(K), float(Ti), float(Td), float(N)
+        self.b_, self.c_, self.tt_ = float(b), float(c), float(Tt)
+        self.umin_, self.umax_, self.rate_ = float(umin), float(umax), float(rate)
+        self.rev_, self.faction_, self.usafe_ = bool(rev), faction, float(usafe)
+        ks = -self.k_ if self.rev_ else self.k_
+        self.ks = ks
+        integral = 0.0 < self.ti_ < _INF
+        self.ki = ks / self.ti_ if integral else 0.0
+        if not integral:
+            self.tt_eff = _INF
+        elif self.tt_ > 0.0:
+            self.tt_eff = self.tt_
+        else:
+            self.tt_eff = math.sqrt(self.ti_ * self.td_) if self.td_ > 0.0 else self.ti_
+        self._coefficients(h)
+        return True
+
+
+def _validate(K, Ti, Td, N, b, c, Tt, umin, umax, rate, rev, faction, usafe) -> str:  # noqa: N803
+    """'' if the parameter set is valid, else the reason naming the first bad parameter."""
+    try:
+        if not (_isfinite(K) and K >= 0.0):
+            return f"K={K!r}: must be finite and >= 0 (use reverse for the sign)"
+        if not Ti >= 0.0:
+            return f"Ti={Ti!r}: must be >= 0 (0 or inf: no integral action)"
+        if not (_isfinite(Td) and Td >= 0.0):
+            return f"Td={Td!r}: must be finite and >= 0"
+        if not (_isfinite(N) and N > 0.0):
+            return f"N={N!r}: must be finite and > 0"
+        if not (_isfinite(b) and b >= 0.0):
+            return f"b={b!r}: must be finite and >= 0"
+        if not (_isfinite(c) and c >= 0.0):
+            return f"c={c!r}: must be finite and >= 0"
+        if not Tt >= 0.0:
+            return f"Tt={Tt!r}: must be >= 0 (0: default, inf: no anti-windup)"
+        if umin != umin or umax != umax or umin == _INF or umax == -_INF:
+            return f"u_min={umin!r}, u_max={umax!r}: must not be NaN or the wrong infinity"
+        if umin > umax:
+            return f"u_min={umin!r} > u_max={umax!r}"
+        if not rate >= 0.0:
+            return f"rate_limit={rate!r}: must be >= 0 (0 or inf: none)"
+        if not _isfinite(usafe):
+            return f"u_safe={usafe!r}: must be finite"
+    except TypeError as exc:
+        return f"parameter of the wrong type: {exc}"
+    if faction not in (HOLD, SAFE):
+        return f"fault_action={faction!r}: must be 'hold' or 'safe'"
+    return ""
+
+
+__all__ = ["PID", "MANUAL", "AUTO", "TRACKING", "TUNING", "MODES", "HOLD", "SAFE", "PARAM_NAMES"]
