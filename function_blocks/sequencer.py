@@ -105,9 +105,12 @@ class Autotuner(FunctionBlock):
     NOISE: u = u0; the estimator collects ``noise_samples`` valid y (σ_η, drift a, mean);
     the low-pass runs on y. RELAY starts on the next scan, at t_r: the reference is
     y_ref(t) = y0 + a·(t − t_r) with y0 = mean(y) + a·(t_r − t̄) (t̄: mean time of the noise
-    samples), hysteresis ε = max(k·σ_η, min_hysteresis). The low-pass is re-initialised and
-    run on the deviation y − y_ref (yf = y_ref + filtered deviation), so a drift is not
-    lagged into a false switch. Noise free (σ_η NaN or <= 1e-9·max(|y0|, 1), e.g. a clean
+    samples), i.e. the least-squares line through the noise phase extrapolated; a is the
+    estimator's ``drift_ls`` (the paper's Σe/Σh is in meta ``drift_diff``: same mean, ~4×
+    the scatter at n = 100, too much to extrapolate over a whole experiment); hysteresis
+    ε = max(k·σ_η, min_hysteresis). The low-pass is re-initialised and run on the
+    deviation y − y_ref (yf = y_ref + filtered deviation), so a drift is not lagged into a
+    false switch. Noise free (σ_η NaN or <= 1e-9·max(|y0|, 1), e.g. a clean
     simulation): ε = max(1e-3·max(|y0|, 1), min_hysteresis) and the low-pass is a
     pass-through. The relay (see ``Relay``) counts a switch at every level change after the
     ramp start. At switch N: Ch0 → DONE in that scan; otherwise CHIRP from that scan, with
@@ -190,7 +193,7 @@ class Autotuner(FunctionBlock):
         "relay_fresh": Var(bool, False),
         "ramp_used": Var(float, math.nan),
         "bad_consec": Var(int, 0),
-        "sum_t": Var(float, 0.0),
+        "drift_diff": Var(float, math.nan),
         "pred_next": Var(float, math.nan),
         "pred_end": Var(float, math.nan),
         "buf_t": Var(list),
@@ -255,8 +258,6 @@ class Autotuner(FunctionBlock):
         est(dt, y=y)
         lp = self.lp
         lp(dt, y=y)
-        if ok:
-            self.sum_t += t
         self._record(t, self.u, y, lp.yf, NOISE)
         if est.ready:
             self.phase = RELAY
@@ -264,11 +265,12 @@ class Autotuner(FunctionBlock):
 
     def _enter_relay(self, t: float) -> None:
         est = self.est
-        sigma, a = est.sigma, est.drift
+        sigma, a = est.sigma, est.drift_ls
         if not a == a:
             a = 0.0
-        t_mid = self.sum_t / est.n if est.n else t
+        t_mid = est.t_mean if est.t_mean == est.t_mean else t
         y0 = est.mean + a * (t - t_mid)
+        self.drift_diff = est.drift
         scale = max(abs(y0), 1.0)
         noise_free = not (sigma == sigma and sigma > NOISE_FREE_REL * scale)
         eps = NOISE_FREE_HYST * scale if noise_free else self.hysteresis_factor * sigma
@@ -415,7 +417,7 @@ class Autotuner(FunctionBlock):
                      "pred_next", "pred_end"):
             setattr(self, name, math.nan)
         self.noise_free = False
-        self.sum_t = 0.0
+        self.drift_diff = math.nan
         self.buf_t, self.buf_u, self.buf_y, self.buf_yf, self.buf_phase = [], [], [], [], []
         problem = self._check_parameters()
         if problem:
@@ -484,6 +486,7 @@ class Autotuner(FunctionBlock):
             "u0": self.u_op,
             "noise_sigma": self.noise_sigma,
             "drift": self.drift,
+            "drift_diff": self.drift_diff,
             "hysteresis": self.hysteresis,
             "relay_high": self.relay_high,
             "relay_low": self.relay_low,

@@ -21,7 +21,9 @@ class VarianceEstimator(FunctionBlock):
         VAR_OUTPUT
             sigma   : REAL;  (* σ_η = sqrt(Var[e]/2); NaN until two differences *)
             drift   : REAL;  (* a = Σe / Σh  [y-units/s]; NaN until one difference *)
+            drift_ls: REAL;  (* least-squares slope of y on t; NaN until two samples *)
             mean    : REAL;  (* mean of the valid y; NaN until one sample *)
+            t_mean  : REAL;  (* mean time of the valid samples, s since the first call *)
             n       : INT;   (* valid samples of y *)
             skipped : INT;   (* NaN/inf samples skipped (counted, never used) *)
             ready   : BOOL;  (* n >= n_ready AND sigma known *)
@@ -34,6 +36,12 @@ class VarianceEstimator(FunctionBlock):
     a = mean(e)/h, computed as Σe/Σh so a varying dt is weighted correctly. A non-finite y is
     skipped and counted; the difference across the gap is not formed (the next valid sample
     restarts the difference chain), so a gap never biases σ_η or a.
+
+    Σe/Σh telescopes to (y_last − y_first)/(t_last − t_first): unbiased, but its standard
+    deviation is √2·σ_η/(n·h). The least-squares slope ``drift_ls`` over the same samples
+    (online co-moments of t and y) has σ_η·√(12/n³)/h, about √n/2.4 times smaller (4× at
+    n = 100); the sequencer uses it, since the drift is extrapolated over the whole
+    experiment. Time runs from the first call (its dt ignored), NaN calls included.
     """
 
     VAR_INPUT = {
@@ -44,7 +52,9 @@ class VarianceEstimator(FunctionBlock):
     VAR_OUTPUT = {
         "sigma": Var(float, math.nan),
         "drift": Var(float, math.nan),
+        "drift_ls": Var(float, math.nan),
         "mean": Var(float, math.nan),
+        "t_mean": Var(float, math.nan),
         "n": Var(int, 0),
         "skipped": Var(int, 0),
         "ready": Var(bool, False),
@@ -58,19 +68,28 @@ class VarianceEstimator(FunctionBlock):
         "m2_e": Var(float, 0.0),
         "sum_e": Var(float, 0.0),
         "sum_h": Var(float, 0.0),
+        "t": Var(float, 0.0),
+        "called": Var(bool, False),
+        "c_ty": Var(float, 0.0),
+        "m2_t": Var(float, 0.0),
     }
 
     def clear(self) -> None:
         """Forget all samples (the same as a call with reset=TRUE, without a sample)."""
-        self.sigma = self.drift = self.mean = math.nan
+        self.sigma = self.drift = self.drift_ls = self.mean = self.t_mean = math.nan
         self.n = self.skipped = self.n_e = 0
-        self.ready = self.have_prev = False
+        self.ready = self.have_prev = self.called = False
         self.y_prev = self.h_acc = self.mean_e = self.m2_e = self.sum_e = self.sum_h = 0.0
+        self.t = self.c_ty = self.m2_t = 0.0
 
     def execute(self, dt: float) -> None:
         if self.reset:
             self.clear()
-            dt = 0.0
+        if self.called:
+            self.t += dt
+        else:
+            self.called = True
+            self.t = 0.0
         y = self.y
         if y != y or y in (math.inf, -math.inf):  # NaN or inf: skip, break the chain
             self.skipped += 1
@@ -78,7 +97,17 @@ class VarianceEstimator(FunctionBlock):
             return
         n = self.n + 1
         self.n = n
-        self.mean = y if n == 1 else self.mean + (y - self.mean) / n
+        t = self.t
+        if n == 1:
+            self.mean, self.t_mean = y, t
+        else:
+            d_t = t - self.t_mean
+            self.t_mean += d_t / n
+            self.mean += (y - self.mean) / n
+            self.c_ty += d_t * (y - self.mean)  # co-moment: old t mean, new y mean
+            self.m2_t += d_t * (t - self.t_mean)
+            if self.m2_t > 0.0:
+                self.drift_ls = self.c_ty / self.m2_t
         if self.have_prev:
             h = self.h_acc + dt
             e = y - self.y_prev

@@ -1,0 +1,308 @@
+"""Autotuner blocks one by one: hand-computed values, then the relay in closed loop."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from function_blocks.autotuner import (
+    Autotuner,
+    Chirp,
+    LowPass,
+    Relay,
+    VarianceEstimator,
+    lowpass_coefficient,
+)
+from plant_sim import amigo_batch
+
+# --- VarianceEstimator ----------------------------------------------------------------
+
+
+def feed(fb, values, dt=1.0, **kw):
+    for v in values:
+        fb(dt, y=v, **kw)
+    return fb
+
+
+def test_variance_hand_computed():
+    # e = [2, -1, 4]: mean 5/3, Var = (1/9 + 64/9 + 49/9)/2 = 19/3, σ_η = √(19/6)
+    est = feed(VarianceEstimator(n_ready=4), [1.0, 3.0, 2.0, 6.0])
+    assert est.sigma == pytest.approx(math.sqrt(19.0 / 6.0), rel=1e-12)
+    assert est.drift == pytest.approx(5.0 / 3.0, rel=1e-12)
+    assert est.mean == pytest.approx(3.0)
+    # least squares on t = 0..3: Σ(t−1.5)(y−3) = 7, Σ(t−1.5)² = 5
+    assert est.drift_ls == pytest.approx(1.4, rel=1e-12)
+    assert est.t_mean == pytest.approx(1.5)
+    assert est.n == 4 and est.skipped == 0 and est.ready
+
+
+def test_variance_drift_uses_dt():
+    est = feed(VarianceEstimator(), [0.0, 1.0, 2.0, 3.0], dt=0.5)
+    assert est.drift == pytest.approx(2.0) and est.drift_ls == pytest.approx(2.0)
+    assert est.sigma == pytest.approx(0.0, abs=1e-12)  # a pure ramp has no noise
+
+
+def test_variance_ready_after_n():
+    est = VarianceEstimator(n_ready=3)
+    est(1.0, y=0.0)
+    est(1.0, y=1.0)
+    assert not est.ready
+    est(1.0, y=0.0)
+    assert est.ready
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_variance_skips_bad_and_breaks_the_chain(bad):
+    # differences 3−1 = 2, (gap), 6−2 = 4: Var[e] = 2 → σ_η = 1; drift = 6/2
+    est = feed(VarianceEstimator(), [1.0, 3.0, bad, 2.0, 6.0])
+    assert est.skipped == 1 and est.n == 4
+    assert est.sigma == pytest.approx(1.0)
+    assert est.drift == pytest.approx(3.0)
+    assert math.isfinite(est.mean)
+
+
+def test_variance_statistics_with_drift():
+    rng = random.Random(3)
+    a, h, s = 0.02, 0.5, 0.1
+    est = VarianceEstimator(n_ready=4000)
+    for k in range(4000):
+        est(h, y=1.0 + a * k * h + rng.gauss(0.0, s))
+    assert est.sigma == pytest.approx(s, rel=0.05)        # σ_η unaffected by the drift
+    assert est.drift == pytest.approx(a, abs=3 * math.sqrt(2) * s / (4000 * h))
+    assert est.drift_ls == pytest.approx(a, abs=3 * s * math.sqrt(12 / 4000**3) / h)
+
+
+def test_variance_reset():
+    est = feed(VarianceEstimator(), [1.0, 5.0, 2.0])
+    est(1.0, y=7.0, reset=True)
+    assert est.n == 1 and est.mean == 7.0 and math.isnan(est.sigma)
+
+
+# --- LowPass --------------------------------------------------------------------------
+
+
+def test_lowpass_coefficient_and_steps():
+    c = 0.99 / 1.01
+    assert lowpass_coefficient(0.01) == pytest.approx(c)
+    lp = LowPass()
+    lp(1.0, y=1.0)
+    assert lp.yf == 1.0  # initialised on the first sample
+    lp(1.0, y=0.0)
+    assert lp.yf == pytest.approx(c)
+    lp(1.0, y=0.0)
+    assert lp.yf == pytest.approx(c * c)
+    assert lowpass_coefficient(1.0) == 0.0
+    assert lowpass_coefficient(5.0) == 0.0           # clamped to x <= 1
+    assert 0.0 < lowpass_coefficient(0.0) < 1.0       # clamped to x >= 1e-6, never frozen
+    assert lowpass_coefficient(math.nan) == pytest.approx(c)
+
+
+def test_lowpass_variance_ratio_is_x():
+    rng = random.Random(5)
+    lp = LowPass(x=0.04)
+    out = []
+    for _ in range(40000):
+        lp(1.0, y=rng.gauss(0.0, 1.0))
+        out.append(lp.yf)
+    tail = out[1000:]
+    m = sum(tail) / len(tail)
+    var = sum((v - m) ** 2 for v in tail) / len(tail)
+    assert var == pytest.approx(0.04, rel=0.15)
+
+
+@pytest.mark.parametrize("sigma", [0.0, -1.0])
+def test_lowpass_noise_free_is_pass_through(sigma):
+    lp = LowPass(sigma=sigma)
+    for v in (1.0, 5.0, -2.0):
+        lp(1.0, y=v)
+        assert lp.yf == v
+    assert lp.c == 0.0
+
+
+def test_lowpass_holds_bad_samples():
+    lp = LowPass()
+    lp(1.0, y=2.0)
+    lp(1.0, y=math.nan)
+    lp(1.0, y=math.inf)
+    assert lp.yf == 2.0 and lp.skipped == 2
+
+
+# --- Relay ----------------------------------------------------------------------------
+
+
+def test_relay_exponential_ramp_law():
+    # A(t) = Δu·(1/64)^(1 − t/T_r): with T_r = 6 the amplitude doubles every second
+    r = Relay(amplitude=1.0, ramp_time=6.0, hysteresis=0.1, u0=0.5)
+    us = [r(1.0, y=0.0).u for _ in range(9)]
+    assert us[:7] == pytest.approx([0.5 + 2.0 ** (k - 6) for k in range(7)], rel=1e-12)
+    assert us[7:] == [1.5, 1.5] and not r.ramping and r.switches == 0
+
+
+def test_relay_levels_switching_and_period():
+    r = Relay(amplitude=1.0, gamma=2.0, hysteresis=0.1, u0=10.0, n_switches=4)
+    ys = [0.0, 0.05, 0.2, 0.0, -0.05, -0.2, 0.0, 0.0, 0.3, -0.3]
+    us = [r(1.0, y=v).u for v in ys]
+    assert us == [11.0, 11.0, 8.0, 8.0, 8.0, 11.0, 11.0, 11.0, 8.0, 11.0]
+    assert r.switch_times == [2.0, 5.0, 8.0, 9.0]
+    assert r.switches == 4 and r.done
+    assert r.t_period == 3.0  # longest of (5−2, 8−5, 9−8), counted from switch 1
+    assert (r.relay_high, r.relay_low) == (11.0, 8.0)
+
+
+def test_relay_done_after_n_and_period_nan_before_two():
+    r = Relay(amplitude=1.0, hysteresis=0.1, n_switches=2)
+    r(1.0, y=0.0)
+    r(1.0, y=1.0)
+    assert r.switches == 1 and not r.done and math.isnan(r.t_period)
+    r(1.0, y=-1.0)
+    assert r.done and r.t_period == 1.0
+
+
+def test_relay_ramp_cut_short_reduces_amplitude():
+    r = Relay(amplitude=1.0, gamma=2.0, ramp_time=6.0, hysteresis=0.1, u0=0.0)
+    for _ in range(3):
+        r(1.0, y=0.0)  # t = 0, 1, 2: A = 1/64, 1/32, 1/16
+    r(1.0, y=0.5)  # t = 3: the hysteresis is hit while ramping
+    assert r.amp_eff == pytest.approx(1.0 / 16.0)
+    assert r.u == pytest.approx(-2.0 / 16.0)
+    r(1.0, y=-0.5)
+    assert r.u == pytest.approx(1.0 / 16.0)
+    assert (r.relay_high, r.relay_low) == pytest.approx((1.0 / 16.0, -1.0 / 8.0))
+
+
+def test_relay_reverse_acting_mirrors():
+    r = Relay(amplitude=1.0, hysteresis=0.1, direction="reverse")
+    assert r(1.0, y=0.5).u == 1.0  # y above: not a trigger for reverse action
+    assert r(1.0, y=-0.5).u == -2.0
+    assert r(1.0, y=0.5).u == 1.0
+
+
+def test_relay_follows_the_drift_reference():
+    a = 0.05
+    ys = [a * k for k in range(50)]  # a pure drift, no deviation
+    r = feed(Relay(hysteresis=0.1, drift=a), ys)
+    assert r.switches == 0
+    r = feed(Relay(hysteresis=0.1, drift=0.0), ys)
+    assert r.switches == 1  # without the drift reference it would switch on the drift
+
+
+def test_relay_nan_makes_no_decision():
+    r = Relay(hysteresis=0.1)
+    r(1.0, y=math.nan)
+    r(1.0, y=math.inf)
+    assert r.switches == 0 and r.u == 1.0
+
+
+# --- Chirp ----------------------------------------------------------------------------
+
+
+def test_chirp_frequency_profile():
+    dt, tp, length, amp, u0 = 0.01, 1.0, 2.0, 0.5, 3.0
+    ch = Chirp(u0=u0, amplitude=amp, t_period=tp, chirp_length=length)
+    ts, phis, us = [], [], []
+    while True:
+        ch(dt)
+        if ch.done:
+            break
+        ts.append(ch.t)
+        phis.append(ch.phi)
+        us.append(ch.u)
+    tc, f_end = length * tp, 1.0 / (4.0 * tp)
+    assert ch.duration == pytest.approx(tc) and ch.f_end == pytest.approx(f_end)
+    assert len(ts) == 200 and us[0] == u0  # samples on [0, T_c), starts exactly at u0
+    for k in range(1, len(ts) - 1):
+        f_inst = (phis[k + 1] - phis[k - 1]) / (ts[k + 1] - ts[k - 1]) / (2 * math.pi)
+        assert f_inst == pytest.approx(f_end * ts[k] / tc, rel=1e-9, abs=1e-12)
+        assert us[k] == pytest.approx(u0 + amp * math.sin(math.pi * f_end * ts[k] ** 2 / tc))
+    # the phase advances by π·f_end·T_c = π/2 for Ch2: u climbs to u0 + A, no jump
+    assert phis[-1] == pytest.approx(math.pi / 2, rel=0.02)
+    assert max(abs(us[k + 1] - us[k]) for k in range(len(us) - 1)) < 0.01
+    held = ch.u
+    ch(dt)
+    assert ch.done and ch.u == held
+
+
+def test_chirp_sign_and_invalid_period():
+    ch = Chirp(u0=1.0, amplitude=1.0, t_period=1.0, chirp_length=4.0, sign=-1.0)
+    for _ in range(201):
+        ch(0.01)
+    # t = 2 of T_c = 4: f = f_end/2 = 0.125 Hz, φ = π·0.25·4/4 = π/4, u = 1 − sin(π/4)
+    assert ch.f == pytest.approx(0.125, rel=1e-9)
+    assert ch.u == pytest.approx(1.0 - math.sin(math.pi / 4), rel=1e-9)
+    for bad in (math.nan, 0.0, -1.0, math.inf):
+        ch = Chirp(u0=2.0, t_period=bad)
+        ch(0.1)
+        assert ch.done and ch.u == 2.0
+
+
+# --- the relay in closed loop: batch model 41 -----------------------------------------
+
+
+def run_model(design, ramp_time, noise=0.002, seed=1, relay_amplitude=1.0, u0=0.0,
+              drift=0.0, noise_samples=100, **kw):
+    entry = amigo_batch()[40]
+    assert entry.index == 41 and entry.den == (40000.0, 400.0, 1.0) and entry.delay == 1.0
+    h = entry.h
+    p = entry.process(h)
+    p.reset(u0)
+    rng = random.Random(seed)
+    at = Autotuner(design=design, relay_amplitude=relay_amplitude, ramp_time=ramp_time,
+                   noise_samples=noise_samples, **kw)
+    y = p.output
+    for k in range(40000):
+        at(h, start=True, y=y + noise * rng.gauss(0.0, 1.0) + drift * k * h, u0=u0)
+        if not at.active:
+            break
+        y = p.step(at.u)
+    return at, h
+
+
+def relay_levels(exp):
+    us = [u for u, ph in zip(exp["u"], exp["phase"], strict=True) if ph == "RELAY"]
+    return us, [k for k in range(1, len(us)) if us[k] != us[k - 1]]
+
+
+def test_model41_configured_switches_and_asymmetry():
+    at, h = run_model("Rel3Ch0", ramp_time=2.0, u0=0.3)
+    assert at.done and at.switches == 3
+    exp = at.experiment()
+    m = exp["meta"]
+    assert m["relay_amplitude"] == 1.0  # the ramp finished before the hysteresis was hit
+    assert m["relay_high"] == pytest.approx(1.3) and m["relay_low"] == pytest.approx(-1.7)
+    us, _ = relay_levels(exp)
+    after_ramp = [u for u, t in zip(us, exp["t"][100:], strict=False) if t - 50.0 > 2.0]
+    assert set(after_ramp) == {1.3, -1.7}
+    # the recorded levels change exactly twice (switch 3 ends the experiment in its scan)
+    changes = [k for k in range(1, len(after_ramp)) if after_ramp[k] != after_ramp[k - 1]]
+    assert len(changes) == 2
+    assert len(m["switch_times"]) == 3 and m["t_period"] == max(
+        m["switch_times"][2] - m["switch_times"][1], m["switch_times"][1] - m["switch_times"][0])
+
+
+def test_model41_ramp_cut_short():
+    at, _ = run_model("Rel2Ch0", ramp_time=2000.0)
+    m = at.experiment()["meta"]
+    eff = m["relay_amplitude"]
+    assert 0.0 < eff < 1.0 and m["relay_amplitude_requested"] == 1.0
+    assert m["relay_high"] == pytest.approx(eff) and m["relay_low"] == pytest.approx(-2 * eff)
+    # the amplitude is the ramp's value at the last ramp scan: A(t) = (1/64)^(1 − t/2000)
+    exp = at.experiment()
+    t_first = m["switch_times"][0]
+    k = exp["t"].index(t_first)
+    t_last_ramp = exp["t"][k - 1] - m["t_relay_start"]
+    assert eff == pytest.approx((1.0 / 64.0) ** (1.0 - t_last_ramp / 2000.0), rel=1e-9)
+
+
+def test_model41_drift_switches_on_deviation_not_drift():
+    base, _ = run_model("Rel3Ch0", ramp_time=2.0, noise_samples=400)
+    # drift of 2 hysteresis widths per 10 s: without the drift reference it would switch
+    # within seconds of the relay start, before the process has moved
+    drifting, _ = run_model("Rel3Ch0", ramp_time=2.0, noise_samples=400, drift=1.2e-3)
+    mb, md = base.experiment()["meta"], drifting.experiment()["meta"]
+    assert md["drift"] == pytest.approx(1.2e-3, rel=0.02)
+    tb, td = mb["switch_times"], md["switch_times"]
+    assert len(td) == 3
+    for a, b in zip(tb, td, strict=True):
+        assert b == pytest.approx(a, abs=0.05 * mb["t_period"])
