@@ -378,6 +378,17 @@ class LTIProcess:
             prev_w, prev_f = w, fw
         return (math.inf, math.inf)
 
+    def __reduce__(self) -> tuple:
+        """Pickle/deepcopy by rebuilding from the model and restoring the state."""
+        return (_rebuild, (self.num, self.den, self.delay, self.h, self.get_state()))
+
     def __repr__(self) -> str:
         return (f"LTIProcess(num={list(self.num)}, den={list(self.den)}, delay={self.delay}, "
                 f"h={self.h})")
+
+
+def _rebuild(num: tuple[float, ...], den: tuple[float, ...], delay: float, h: float,
+             state: tuple[list[float], list[float]]) -> LTIProcess:
+    p = LTIProcess(num, den, delay, h)
+    p.set_state(*state)
+    return p

@@ -215,3 +215,16 @@ def test_third_order_lag_closed_form():
     y = step_response(p, 150)
     s = np.clip(0.1 * np.arange(1, 151) - 0.45, 0, None)
     np.testing.assert_allclose(y, 1 - np.exp(-s) * (1 + s + s * s / 2), atol=1e-13)
+
+
+def test_pickle_and_deepcopy_keep_the_state():
+    import copy
+    import pickle
+
+    p = LTIProcess([1.0, 2.0], [1.0, 3.0, 1.0], delay=0.33, h=0.1)
+    for k in range(7):
+        p.step(float(k))
+    for clone in (lambda x: pickle.loads(pickle.dumps(x)), copy.deepcopy):
+        q = clone(p)
+        assert q.get_state() == p.get_state() and q.output == p.output
+        assert [q.step(1.0) for _ in range(5)] == [p.step(1.0) for _ in range(5)]
