@@ -107,6 +107,12 @@ class PID(FunctionBlock):
     unless the caller writes a different value in that scan (which is then a deliberate
     step). Limit changes are not smoothed (limits are hard).
 
+    **Start.** After a cold start i = 0 (no bias) and the first scan has no rate limit and
+    no derivative history (Δ = 0). RETAIN: xi, u and u_man, so a warm restart resumes with
+    the integral of before (v = p + i; the first scan is not forced to the old u).
+    Parameters can also be written with ``set_params(K=..., Ti=...)``: the same inputs,
+    applied and checked at the next scan.
+
     **Bad parameters** (never raised in the scan): K finite >= 0; Ti >= 0 (inf allowed);
     Td finite >= 0; N finite > 0; b, c finite >= 0; Tt >= 0 (inf allowed); u_min, u_max
     not NaN, u_min <= u_max, u_min < inf, u_max > -inf; rate_limit >= 0 (inf allowed);

@@ -197,6 +197,28 @@ def test_mode_round_trip_is_bumpless_with_constant_inputs(other):
     assert pid.u == u0 and pid.mode == AUTO
 
 
+def test_switches_between_external_modes_are_bumpless():
+    pid = PID(K=2.0, Ti=5.0, mode_req=MANUAL, u_man=0.6)
+    pid(0.1, r=1.0, y=0.2)
+    for mode in (TUNING, TRACKING, MANUAL, TRACKING, AUTO):
+        pid(0.1, mode_req=mode)
+        assert pid.u == 0.6 and pid.mode == mode
+
+
+def test_auto_to_manual_in_closed_loop_holds_then_operator_steps():
+    pid, plant, y = settled_pid()
+    y = plant(pid.u, 0.1)
+    pid(0.1, r=1.0, y=y)
+    u0 = pid.u
+    assert pid.u_man == u0  # u_man tracks u outside MANUAL
+    y = plant(pid.u, 0.1)
+    pid(0.1, r=1.0, y=y, mode_req=MANUAL)
+    assert pid.u == u0 and pid.mode == MANUAL
+    pid(0.1, r=1.0, y=y, u_man=u0 + 0.5)  # a deliberate operator step
+    assert pid.u == u0 + 0.5
+    assert pid.xi == pytest.approx(pid.u - pid.p - pid.d)  # the integrator tracks
+
+
 def test_manual_to_auto_bumpless_in_closed_loop():
     pid = PID(K=2.0, Ti=2.0, Td=0.5, mode_req=MANUAL, u_man=0.3)
     plant = lag_plant()
