@@ -30,6 +30,7 @@ import math
 from typing import Any
 
 from plc_runtime.config import (
+    ConfigError,
     check_keys,
     fail,
     get_dict,
@@ -149,11 +150,12 @@ def make_sim_plant(params: dict[str, Any], where: str, build: Any) -> SimPlantDr
         from plant_sim.factory import make_plant
     except ImportError as exc:
         raise fail(key_path(where, "plant"), f"plant_sim is not available: {exc}") from exc
+    pw = key_path(where, "plant")
     try:
-        plant = make_plant(plant_cfg, float(h), build.seed, where=key_path(where, "plant"))
-    except ValueError as exc:
-        raise fail(key_path(where, "plant"), str(exc).removeprefix(
-            key_path(where, "plant") + ": ")) from exc
+        plant = make_plant(plant_cfg, float(h), build.seed, where=pw)
+    except ValueError as exc:  # make_plant names the key under ``where`` itself
+        msg = str(exc)
+        raise (ConfigError(msg) if msg.startswith(pw) else fail(pw, msg)) from exc
     inputs_w = key_path(where, "inputs")
     inputs = get_dict(params, "inputs", where)
     if not inputs:

@@ -43,7 +43,7 @@ class Boom(Program):
 
     def run(self, ctx) -> None:
         if ctx.cycle == self.at:
-            raise self.exc("boom at cycle %d" % ctx.cycle)
+            raise self.exc(f"boom at cycle {ctx.cycle}")
 
 
 class SpyDriver(IODriver):
