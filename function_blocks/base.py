@@ -77,7 +77,9 @@ class FunctionBlock:
         for section, merged in sections.items():
             for name in merged:
                 if name in seen and seen[name] != section:
-                    raise TypeError(f"{cls.__name__}: {name!r} declared in {seen[name]} and {section}")
+                    raise TypeError(
+                        f"{cls.__name__}: {name!r} declared in {seen[name]} and {section}"
+                    )
                 seen[name] = section
         sections["ALL"] = {**sections["VAR_INPUT"], **sections["VAR_OUTPUT"], **sections["VAR"]}
         cls._decl_cache = sections
