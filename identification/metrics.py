@@ -1,0 +1,169 @@
+"""Model quality: MSE, fit percent, Bode data, chordal nu-gap and Vinnicombe's nu-gap.
+
+All frequency responses are exact with delays (no Pade).  The paper's "nu-gap" is the
+maximum chordal distance sup_w kappa(w); Vinnicombe's nu-gap equals it when the winding
+number condition holds and is 1 otherwise (reference section 3).
+
+Sup of kappa: a log grid over the models' characteristic frequencies plus, when the delays
+differ, a linear grid of step (2 pi/|L1 - L2|)/32 for the ripple, up to where
+|P1| + |P2| (an upper bound of kappa) falls below a quarter of the maximum found; the best
+local maxima are then refined with a bounded scalar search.
+
+Winding number: g(s) = 1 + P2(-s) P1(s) along the imaginary axis, or along Re s = eps > 0
+when either model has imaginary-axis poles (an integrator: the indentation that leaves
+them outside the right half-plane).  wno = -Delta arg g / (2 pi) over w from -inf to +inf
+(counted as twice the change over [0, inf) by conjugate symmetry); beyond the frequency
+where |P1 P2| < 1/2 g stays in the right half-plane and the phase returns to 0 without
+winding.  Condition: g != 0 and wno + eta(P1) - eta(P2) - eta0(P2) = 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from .models import Model
+
+POLE_TOL = 1e-9
+MAX_POINTS = 400_000
+
+
+def mse(y: np.ndarray, yhat: np.ndarray) -> float:
+    return float(np.mean((np.asarray(y) - np.asarray(yhat)) ** 2))
+
+
+def fit_percent(y: np.ndarray, yhat: np.ndarray) -> float:
+    """100 (1 - ||y - yhat|| / ||y - mean(y)||) (can be negative)."""
+    y = np.asarray(y, dtype=float)
+    dev = np.linalg.norm(y - y.mean())
+    return float(100.0 * (1.0 - np.linalg.norm(y - np.asarray(yhat)) / dev)) if dev else 0.0
+
+
+def _eval(m: Model, s: np.ndarray) -> np.ndarray:
+    return np.polyval(m.num, s) / np.polyval(m.den, s) * np.exp(-m.delay * s)
+
+
+def characteristic_frequencies(*models: Model) -> tuple[float, float]:
+    """A frequency range (rad/s) covering every model's poles, zeros and delay."""
+    f = []
+    for m in models:
+        for r in (*np.roots(m.den), *np.roots(m.num)):
+            if abs(r) > POLE_TOL:
+                f.append(abs(r))
+        if m.delay > 0:
+            f.append(1.0 / m.delay)
+    if not f:
+        f = [1.0]
+    return 1e-3 * min(f), 1e3 * max(f)
+
+
+def bode(m: Model, w: np.ndarray | None = None, points: int = 300) -> dict[str, list[float]]:
+    """Magnitude (abs) and continuous phase (degrees, delay included) on a log grid."""
+    if w is None:
+        lo, hi = characteristic_frequencies(m)
+        w = np.geomspace(lo * 10, hi / 10, points)
+    P = m.freqresp(w)
+    phase = np.unwrap(np.angle(np.polyval(m.num, 1j * w) / np.polyval(m.den, 1j * w)))
+    phase = np.degrees(phase - w * m.delay)
+    return {"w": [float(v) for v in w], "mag": [float(v) for v in np.abs(P)],
+            "phase_deg": [float(v) for v in phase]}
+
+
+def chordal(P1: np.ndarray, P2: np.ndarray) -> np.ndarray:
+    """kappa = |P1 - P2| / (sqrt(1 + |P1|^2) sqrt(1 + |P2|^2)); inf-safe for integrators."""
+    P1 = np.asarray(P1, dtype=complex)
+    P2 = np.asarray(P2, dtype=complex)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        k = np.abs(P1 - P2) / (np.sqrt(1 + np.abs(P1) ** 2) * np.sqrt(1 + np.abs(P2) ** 2))
+        big1, big2 = ~np.isfinite(P1), ~np.isfinite(P2)
+        # both infinite: kappa -> |1/P1 - 1/P2| / ... -> 0 ;  one infinite: 1/sqrt(1+|P|^2)
+        k = np.where(big1 & big2, 0.0, k)
+        k = np.where(big1 & ~big2, 1.0 / np.sqrt(1 + np.abs(P2) ** 2), k)
+        k = np.where(big2 & ~big1, 1.0 / np.sqrt(1 + np.abs(P1) ** 2), k)
+    return np.nan_to_num(k, nan=0.0)
+
+
+def _grid(m1: Model, m2: Model, cutoff_level: float | None) -> np.ndarray:
+    lo, hi = characteristic_frequencies(m1, m2)
+    w = np.geomspace(lo, hi, 3000)
+    dL = abs(m1.delay - m2.delay)
+    if dL > 0:
+        mag = np.abs(m1.freqresp(w)) + np.abs(m2.freqresp(w))
+        env = np.maximum.accumulate(mag[::-1])[::-1]
+        level = cutoff_level if cutoff_level is not None else 0.0
+        above = np.flatnonzero(env >= level)
+        w_cut = w[above[-1]] if above.size else lo
+        step = 2 * np.pi / dL / 32
+        n = int(min(w_cut / step, MAX_POINTS)) + 1
+        w = np.union1d(w, np.linspace(0, w_cut, n)[1:])
+    return w
+
+
+def chordal_nugap(m1: Model, m2: Model) -> tuple[float, float]:
+    """sup_w kappa(P1(jw), P2(jw)) and the frequency where it is reached."""
+    w = _grid(m1, m2, None)
+    k0 = chordal(m1.freqresp(w[:1] * 1e-6), m2.freqresp(w[:1] * 1e-6))[0]
+    k = chordal(m1.freqresp(w), m2.freqresp(w))
+    # second pass with the ripple grid cut where kappa cannot exceed a quarter of the max
+    w = _grid(m1, m2, 0.25 * max(k.max(), k0))
+    k = chordal(m1.freqresp(w), m2.freqresp(w))
+    best_k, best_w = float(k0), 0.0
+    if k.size >= 3:
+        interior = np.flatnonzero((k[1:-1] >= k[:-2]) & (k[1:-1] >= k[2:])) + 1
+        top = interior[np.argsort(k[interior])[::-1][:8]]
+        for i in top:
+            f = lambda x: -chordal(m1.freqresp(x), m2.freqresp(x))  # noqa: E731
+            r = minimize_scalar(f, bounds=(w[i - 1], w[i + 1]), method="bounded",
+                                options={"xatol": 1e-10 * w[i + 1]})
+            if -r.fun > best_k:
+                best_k, best_w = float(-r.fun), float(r.x)
+    i = int(np.argmax(k))
+    if k[i] > best_k:
+        best_k, best_w = float(k[i]), float(w[i])
+    return min(best_k, 1.0), best_w
+
+
+def _count(m: Model) -> tuple[int, int]:
+    """(open right-half-plane poles, imaginary-axis poles)."""
+    p = np.roots(m.den)
+    scale = max(1.0, float(np.max(np.abs(p)))) if p.size else 1.0
+    tol = 1e-9 * scale
+    return int(np.sum(p.real > tol)), int(np.sum(np.abs(p.real) <= tol))
+
+
+def winding_number(m1: Model, m2: Model) -> tuple[int, float]:
+    """(wno of 1 + P2(-s) P1(s) along the indented imaginary axis, min |g| on the path)."""
+    lo, hi = characteristic_frequencies(m1, m2)
+    eta0 = _count(m1)[1] + _count(m2)[1]
+    eps = 1e-4 * lo if eta0 else 0.0
+    w = np.concatenate(([0.0], np.geomspace(1e-3 * (eps or lo), hi, 6000)))
+    dL = abs(m1.delay - m2.delay)
+    if dL > 0:
+        prod = np.abs(_eval(m1, eps + 1j * w) * _eval(m2, -(eps + 1j * w)))
+        above = np.flatnonzero(prod >= 0.5)
+        if above.size:
+            w_cut = w[above[-1]] * 1.01
+            n = int(min(w_cut / (2 * np.pi / dL / 64), MAX_POINTS)) + 1
+            w = np.union1d(w, np.linspace(0, w_cut, n))
+    s = eps + 1j * w
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        g = 1.0 + _eval(m2, -s) * _eval(m1, s)
+    good = np.isfinite(g)
+    g, w = g[good], w[good]
+    mag = np.abs(g)
+    ph = np.unwrap(np.angle(g))
+    last = ph[-1] - np.angle(g[-1])  # the rest of the way to g(inf) = 1 without winding
+    delta_half = last - ph[0]
+    wno = int(round(-2.0 * delta_half / (2 * np.pi)))
+    return wno, float(mag.min())
+
+
+def vinnicombe_nugap(m1: Model, m2: Model) -> float:
+    """Vinnicombe's nu-gap: sup kappa if the winding-number condition holds, else 1."""
+    k, _ = chordal_nugap(m1, m2)
+    wno, gmin = winding_number(m1, m2)
+    eta1, _ = _count(m1)
+    eta2, eta02 = _count(m2)
+    if gmin < 1e-10 or wno + eta1 - eta2 - eta02 != 0:
+        return 1.0
+    return k

@@ -1,0 +1,146 @@
+"""Low-order models with time delay and their exact zero-order-hold discretisation.
+
+FOTD  b0/(s + a0) e^{-Ls},  SOTD  b0/(s^2 + a1 s + a0) e^{-Ls},
+SOZTD (b1 s + b0)/(s^2 + a1 s + a0) e^{-Ls}   (polynomials in descending powers of s).
+
+:func:`zoh_filters` gives the exact discrete filters of ``B_i(s)/A(s) e^{-Ls}`` for an input
+held constant over each sample (the PLC's output), with the delay ``L = d h + tau`` split
+into whole samples ``d`` and a fraction ``tau`` handled exactly in the state update
+(x_{k+1} = Phi x_k + Gamma0 u_{k-d} + Gamma1 u_{k-d-1}).  No Pade approximation anywhere.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+KINDS = ("fotd", "sotd", "soztd")
+
+
+@dataclass(frozen=True)
+class Model:
+    """A transfer function num(s)/den(s) e^{-delay s} (descending powers, seconds)."""
+
+    num: tuple[float, ...]
+    den: tuple[float, ...]
+    delay: float = 0.0
+    kind: str = ""
+
+    def freqresp(self, w: np.ndarray | float) -> np.ndarray:
+        return freqresp(self.num, self.den, self.delay, w)
+
+    @property
+    def static_gain(self) -> float:
+        """G(0); inf for an integrating model (den(0) = 0)."""
+        d0 = self.den[-1]
+        return float(self.num[-1] / d0) if d0 != 0 else float("inf")
+
+    def poles(self) -> np.ndarray:
+        return np.roots(self.den)
+
+    def as_dict(self) -> dict[str, object]:
+        return {"num": [float(c) for c in self.num], "den": [float(c) for c in self.den],
+                "delay": float(self.delay)}
+
+
+def freqresp(num, den, delay: float, w) -> np.ndarray:
+    """Exact frequency response num(jw)/den(jw) e^{-j w delay}."""
+    s = 1j * np.asarray(w, dtype=float)
+    return np.polyval(num, s) / np.polyval(den, s) * np.exp(-s * delay)
+
+
+def build(kind: str, a: np.ndarray, b: np.ndarray, delay: float) -> Model:
+    """Model from denominator tail ``a`` (a1, a0 or a0) and numerator ``b`` (b1, b0 or b0)."""
+    den = (1.0, *map(float, a))
+    num = tuple(float(c) for c in b)
+    return Model(num, den, float(delay), kind)
+
+
+def _canonical(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Controllable canonical form of 1/A(s): x1 = s^{n-1}/A u, ..., xn = 1/A u."""
+    n = a.size
+    A = np.zeros((n, n))
+    A[0, :] = -a
+    if n > 1:
+        A[np.arange(1, n), np.arange(n - 1)] = 1.0
+    B = np.zeros(n)
+    B[0] = 1.0
+    return A, B
+
+
+def zoh_filters(a: np.ndarray, delay: float,
+                h: float) -> tuple[list[np.ndarray], np.ndarray, int]:
+    """Exact ZOH discretisation of s^{n-1-i}/A(s) e^{-delay s}, i = 0..n-1.
+
+    Returns (numerators, denominator, d) in powers of z^{-1} for :func:`scipy.signal.lfilter`:
+    the filters include the fractional delay; the whole-sample delay ``d`` is returned
+    apart (shift the input by d samples: a long zero-padded FIR part would be slow).  Zero
+    initial state and zero input before the start; numerators[i] is the filter of the state
+    x_{i+1} (so ``numerators[-1]`` is 1/A(s), ``numerators[-2]`` is s/A(s)).
+    """
+    a = np.asarray(a, dtype=float)
+    n = a.size
+    d = int(np.floor(delay / h + 1e-12))
+    tau = delay - d * h
+    if tau < 1e-12 * h:
+        tau = 0.0
+    A, B = _canonical(a)
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = A
+    M[:n, n] = B
+    E1 = expm(M * (h - tau))
+    Phi1, gamma0 = E1[:n, :n], E1[:n, n]
+    if tau > 0.0:
+        E2 = expm(M * tau)
+        Phi = Phi1 @ E2[:n, :n]
+        gamma1 = Phi1 @ E2[:n, n]
+    else:
+        Phi, gamma1 = Phi1, np.zeros(n)
+    # Faddeev-LeVerrier: adj(zI - Phi) = sum_k z^{n-1-k} Bk, det = z^n + c1 z^{n-1} + ...
+    Bk = np.eye(n)
+    c = np.zeros(n)
+    mats = [Bk]
+    for k in range(1, n + 1):
+        PB = Phi @ Bk
+        c[k - 1] = -np.trace(PB) / k
+        Bk = PB + c[k - 1] * np.eye(n)
+        if k < n:
+            mats.append(Bk)
+    den = np.concatenate(([1.0], c))
+    g0 = np.array([m @ gamma0 for m in mats])  # (n, n): row k = Bk gamma0
+    g1 = np.array([m @ gamma1 for m in mats])
+    nums = []
+    for i in range(n):
+        # numerator polynomial in z (degree n): sum_k z^{n-k} (Bk g0)_i + z^{n-1-k} (Bk g1)_i
+        coef = np.zeros(n + 1)
+        coef[:n] += g0[:, i]
+        coef[1:] += g1[:, i]
+        nums.append(np.concatenate(([0.0], coef)))
+    return nums, den, d
+
+
+def delayed(u: np.ndarray, d: int) -> np.ndarray:
+    """u shifted by d samples, zeros before the start."""
+    if d <= 0:
+        return u
+    out = np.zeros_like(u)
+    if d < u.size:
+        out[d:] = u[:-d]
+    return out
+
+
+def simulate(model: Model, u: np.ndarray, h: float) -> np.ndarray:
+    """Exact response y_k = y(k h) to u held over [k h, (k+1) h), zero initial state."""
+    from scipy.signal import lfilter
+
+    den = np.asarray(model.den, dtype=float)
+    a = den[1:] / den[0]
+    nums, dd, d = zoh_filters(a, model.delay, h)
+    n = a.size
+    b = np.zeros(n)
+    num = np.asarray(model.num, dtype=float) / den[0]
+    b[n - num.size:] = num
+    ud = delayed(np.asarray(u, dtype=float), d)
+    return sum(b[i] * lfilter(nums[i], dd, ud) for i in range(n) if b[i] != 0.0)

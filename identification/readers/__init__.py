@@ -1,0 +1,113 @@
+"""Log readers: one small module per format, dispatched by file extension.
+
+``register_reader(".csv", fn)`` adds a format; ``fn(path, **options) -> Experiment`` raises
+:class:`~identification.errors.LogError` for bad input.  Several readers may share an
+extension (python-can also writes ``.csv``): give ``sniff(path) -> bool`` and the first
+registered-later reader whose sniff accepts the file wins; a reader without ``sniff`` is the
+fallback for its extension.  Optional format modules (``can_log``) register themselves when
+importable.
+
+After reading, :func:`read_log` merges the sidecar ``<log>.meta.json`` or
+``<stem>.meta.json`` (the sequencer's meta: h, y0, noise_sigma, switch_times, ...) into
+``Experiment.meta`` (values already in the log take precedence) and validates the result.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from ..errors import LogError
+from ..experiment import Experiment, validate
+
+Reader = Callable[..., Experiment]
+Sniffer = Callable[[str], bool]
+
+_READERS: dict[str, list[tuple[Reader, Sniffer | None]]] = {}
+_OPTIONAL_MODULES = ("can_log",)
+_loaded_optional = False
+
+
+def register_reader(ext: str, fn: Reader, sniff: Sniffer | None = None) -> None:
+    """Register ``fn`` for files ending in ``ext`` (e.g. ``".csv"``, case-insensitive)."""
+    ext = ext.lower() if ext.startswith(".") else "." + ext.lower()
+    _READERS.setdefault(ext, []).append((fn, sniff))
+
+
+def registered_extensions() -> list[str]:
+    _load_optional()
+    return sorted(_READERS)
+
+
+def _load_optional() -> None:
+    global _loaded_optional
+    if _loaded_optional:
+        return
+    _loaded_optional = True
+    for name in _OPTIONAL_MODULES:
+        try:
+            importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as exc:  # the module (or its optional dependency) absent
+            if exc.name not in (f"{__name__}.{name}",) and not str(exc.name).startswith("can"):
+                raise
+
+
+def _pick(path: str) -> Reader:
+    ext = Path(path).suffix.lower()
+    entries = _READERS.get(ext)
+    if not entries:
+        known = ", ".join(sorted(_READERS)) or "none"
+        raise LogError(path, f"unknown log format {ext or '(no extension)'!r} (known: {known})")
+    fallback = None
+    for fn, sniff in reversed(entries):
+        if sniff is None:
+            fallback = fallback or fn
+            continue
+        try:
+            if sniff(path):
+                return fn
+        except OSError:
+            continue
+    if fallback is None:
+        raise LogError(path, f"no {ext} reader recognises this file")
+    return fallback
+
+
+def sidecar_paths(path: str) -> list[Path]:
+    """Candidate meta files: ``<log>.meta.json`` then ``<stem>.meta.json``."""
+    p = Path(path)
+    return [p.with_name(p.name + ".meta.json"), p.with_name(p.stem + ".meta.json")]
+
+
+def read_sidecar(path: str) -> dict[str, Any]:
+    for cand in sidecar_paths(path):
+        if cand.is_file():
+            try:
+                data = json.loads(cand.read_text())
+            except (OSError, ValueError) as exc:
+                raise LogError(str(cand), f"unreadable meta sidecar ({exc})") from None
+            if not isinstance(data, dict):
+                raise LogError(str(cand), "meta sidecar must hold a JSON object")
+            data = data.get("meta", data) if isinstance(data.get("meta"), dict) else data
+            return data
+    return {}
+
+
+def read_log(path: str | os.PathLike[str], **options: Any) -> Experiment:
+    """Read and validate a log; raises :class:`LogError` naming the file and the problem."""
+    _load_optional()
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise LogError(path, "no such file")
+    exp = _pick(path)(path, **options)
+    exp.source = exp.source or path
+    side = read_sidecar(path)
+    exp.meta = {**side, **exp.meta}
+    return validate(exp)
+
+
+from . import csv_log  # noqa: E402,F401  (registers ".csv")

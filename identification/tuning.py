@@ -1,0 +1,195 @@
+"""PI/PID tuning from the identified models: AMIGO (every model) and MIGO (SOTD/SOZTD).
+
+AMIGO rules (reference section 2) need an FOTD K_p e^{-sL}/(1 + sT):
+- FOTD b0/(s + a0): K_p = b0/a0, T = 1/a0.  Integrating when a0 L < 1e-3 (T > 1000 L,
+  where the AMIGO FOTD rules tend to the integrating ones anyway): K_v = b0.
+- SOTD/SOZTD: match the static gain and the ultimate point (w_u where the phase is -pi,
+  K_u = 1/|P(j w_u)|): w_u T = sqrt((K_p K_u)^2 - 1), L = (pi - arctan(w_u T))/w_u.  When
+  that is impossible (no phase crossover, K_p K_u <= 1) Skogestad's half rule for real poles.
+  Integrating (a0 ~ 0): b0/(s(s + a1)) -> K_v = b0/a1 with the lag 1/a1 (minus a zero's
+  time constant b1/b0) counted as extra delay.
+Set-point weight b: 0 when the normalised delay tau = L/(L + T) <= 0.5, else 1 (the AMIGO
+recommendation; integrating processes have tau = 0).  PID derivative filtered with
+Td/N, N = 10, in every sensitivity computed here.
+
+MIGO PI (and PID): maximise k_i = K/T_i subject to the loop's Nyquist curve staying outside
+the circle that bounds M_s and M_t by M = 1.4 (centre -1.893, radius 1.607), on a
+frequency grid around the model's crossover.  For fixed K (and T_d) the constraint at each
+frequency is a quadratic in k_i, so the largest feasible k_i is found in closed form;
+K (and T_d, with T_i >= 4 T_d for real controller zeros) are searched on a grid.
+Every tuning reports the predicted M_s = max |1/(1 + C P)| on the identified model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import brentq
+
+from .metrics import characteristic_frequencies
+from .models import Model
+
+CENTRE, RADIUS = -1.893, 1.607
+N_FILTER = 10.0
+
+
+def ultimate_point(m: Model) -> tuple[float, float] | None:
+    """(K_u, w_u): first frequency where the phase reaches -pi, or None."""
+    lo, hi = characteristic_frequencies(m)
+    w = np.geomspace(lo, hi, 4000)
+    s = 1j * w
+    ph = np.unwrap(np.angle(np.polyval(m.num, s) / np.polyval(m.den, s))) - w * m.delay
+    ph = ph - 2 * np.pi * np.round(ph[0] / (2 * np.pi))
+    idx = np.flatnonzero(ph <= -np.pi)
+    if not idx.size or idx[0] == 0:
+        return None
+    i = idx[0]
+
+    def f(x: float) -> float:
+        return float(np.interp(x, w[i - 1:i + 1], ph[i - 1:i + 1]) + np.pi)
+
+    wu = brentq(f, w[i - 1], w[i])
+    return 1.0 / float(np.abs(m.freqresp(wu))), float(wu)
+
+
+def _integrating(m: Model) -> bool:
+    """Second order: the slow pole ~ a0/a1 times the apparent delay L + 1/a1 below 1e-3."""
+    _, a1, a0 = m.den
+    if a0 <= 0:
+        return True
+    if a1 <= 0:
+        return False
+    return (a0 / a1) * (m.delay + 1.0 / a1) < 1e-3 and a0 < 0.1 * a1**2
+
+
+def fotd_equivalent(m: Model) -> dict[str, float]:
+    """FOTD (K_p, T, L) or integrating (K_v, L) used by the AMIGO rules (see module doc)."""
+    if len(m.den) == 2:
+        a0, b0 = m.den[1], m.num[-1]
+        if a0 * max(m.delay, 1e-12) < 1e-3:
+            return {"Kv": b0, "L": m.delay, "method": "fotd integrating"}
+        return {"Kp": b0 / a0, "T": 1.0 / a0, "L": m.delay, "method": "fotd"}
+    _, a1, a0 = m.den
+    b0 = m.num[-1]
+    b1 = m.num[0] if len(m.num) == 2 else 0.0
+    if _integrating(m):
+        lag = 1.0 / a1 if a1 > 0 else 0.0
+        zero = b1 / b0 if b0 != 0 else 0.0
+        return {"Kv": b0 / a1 if a1 > 0 else b0, "L": max(m.delay + lag - zero, 1e-6),
+                "method": "integrating, lag as delay"}
+    kp = b0 / a0
+    up = ultimate_point(m)
+    if up is not None and kp * up[0] > 1.0:
+        ku, wu = up
+        T = np.sqrt((kp * ku) ** 2 - 1.0) / wu
+        L = (np.pi - np.arctan(wu * T)) / wu
+        return {"Kp": kp, "T": float(T), "L": float(L), "method": "ultimate point"}
+    poles = np.sort(-np.roots(m.den).real)  # time constants 1/p, real parts
+    t1, t2 = 1.0 / poles[0], 1.0 / poles[1]
+    zero = b1 / b0 if b0 != 0 else 0.0
+    return {"Kp": kp, "T": t1 + t2 / 2, "L": max(m.delay + t2 / 2 - zero, 1e-6),
+            "method": "half rule"}
+
+
+def amigo(fo: dict[str, float]) -> dict[str, dict[str, float]]:
+    """AMIGO PI and PID from an FOTD or integrating equivalent."""
+    L = fo["L"]
+    if "Kv" in fo:
+        kv = fo["Kv"]
+        pi = {"K": 0.35 / (kv * L), "Ti": 13.4 * L, "Td": 0.0, "b": 0.0}
+        pid = {"K": 0.45 / (kv * L), "Ti": 8.0 * L, "Td": 0.5 * L, "b": 0.0}
+        return {"pi": pi, "pid": pid}
+    kp, T = fo["Kp"], fo["T"]
+    tau = L / (L + T)
+    b = 0.0 if tau <= 0.5 else 1.0
+    pi = {"K": 0.15 / kp + (0.35 - L * T / (L + T) ** 2) * T / (kp * L),
+          "Ti": 0.35 * L + 13 * L * T**2 / (T**2 + 12 * L * T + 7 * L**2), "Td": 0.0, "b": b}
+    pid = {"K": (0.2 + 0.45 * T / L) / kp, "Ti": L * (0.4 * L + 0.8 * T) / (L + 0.1 * T),
+           "Td": 0.5 * L * T / (0.3 * L + T), "b": b}
+    return {"pi": pi, "pid": pid}
+
+
+def _controller(w: np.ndarray, K: float, Ti: float, Td: float) -> np.ndarray:
+    s = 1j * w
+    C = K + (K / Ti) / s if Ti > 0 and np.isfinite(Ti) else K + 0 * s
+    if Td > 0:
+        C = C + K * Td * s / (1 + s * Td / N_FILTER)
+    return C
+
+
+def _wgrid(m: Model) -> np.ndarray:
+    up = ultimate_point(m)
+    lo, hi = characteristic_frequencies(m)
+    if up is not None:
+        lo, hi = up[1] * 1e-3, up[1] * 30
+    return np.geomspace(lo, hi, 1500)
+
+
+def sensitivity_peak(m: Model, K: float, Ti: float, Td: float = 0.0) -> float:
+    """M_s = max |1/(1 + C P)| on a grid (PID derivative filtered, N = 10)."""
+    w = _wgrid(m)
+    loop = _controller(w, K, Ti, Td) * m.freqresp(w)
+    return float(np.max(1.0 / np.abs(1.0 + loop)))
+
+
+def _ki_max(alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
+    """Largest k_i with |alpha + k_i beta| >= R at every frequency (last axis); -1 if none."""
+    b2 = np.abs(beta) ** 2
+    p = (alpha * np.conj(beta)).real
+    c = np.abs(alpha) ** 2 - RADIUS**2
+    ok0 = np.all(c >= 0, axis=-1)
+    disc = p**2 - b2 * c
+    root = np.where(disc > 0, (-p - np.sqrt(np.maximum(disc, 0))) / np.maximum(b2, 1e-300),
+                    np.inf)
+    root = np.where(root > 0, root, np.inf)
+    kmax = np.min(root, axis=-1)
+    return np.where(ok0, kmax, -1.0)
+
+
+def migo(m: Model, pid: bool = False) -> dict[str, float] | None:
+    """MIGO PI (or PID with T_i >= 4 T_d) for M = 1.4; None when nothing is feasible."""
+    w = _wgrid(m)
+    P = m.freqresp(w)
+    up = ultimate_point(m)
+    kmax_gain = up[0] if up is not None else 10.0 / max(abs(P).min(), 1e-12)
+    Ks = np.linspace(0.0, kmax_gain, 121)[1:]
+    tds = [0.0]
+    if pid:
+        tmax = 2.0 / up[1] if up is not None else 1.0 / w[0]
+        tds = list(np.linspace(0.0, tmax, 25))
+    best = None
+    beta = P / (1j * w)
+    for Td in tds:
+        deriv = Td * 1j * w / (1 + 1j * w * Td / N_FILTER) if Td > 0 else 0.0
+        alpha = (Ks[:, None] * (1 + deriv)) * P[None, :] - CENTRE
+        ki = _ki_max(alpha, np.broadcast_to(beta, alpha.shape))
+        ki = np.where(np.isfinite(ki), ki, -1.0)
+        for j in np.argsort(ki)[::-1]:
+            if ki[j] <= 0:
+                break
+            Ti = Ks[j] / ki[j]
+            if Ti >= 4 * Td:
+                if best is None or ki[j] > best[0]:
+                    best = (float(ki[j]), float(Ks[j]), float(Ti), float(Td))
+                break
+    if best is None:
+        return None
+    _, K, Ti, Td = best
+    return {"K": K, "Ti": Ti, "Td": Td, "b": 1.0}
+
+
+def tune(m: Model, with_migo: bool) -> dict[str, object]:
+    """Every tuning for one model, each with its predicted M_s."""
+    fo = fotd_equivalent(m)
+    out: dict[str, object] = {"fotd_equivalent": {k: (float(v) if not isinstance(v, str)
+                                                      else v) for k, v in fo.items()}}
+    for name, pars in amigo(fo).items():
+        pars = {k: float(v) for k, v in pars.items()}
+        pars["Ms"] = sensitivity_peak(m, pars["K"], pars["Ti"], pars["Td"])
+        out[f"amigo_{name}"] = pars
+    if with_migo:
+        for name, flag in (("pi", False), ("pid", True)):
+            pars = migo(m, pid=flag)
+            if pars is not None:
+                pars["Ms"] = sensitivity_peak(m, pars["K"], pars["Ti"], pars["Td"])
+            out[f"migo_{name}"] = pars
+    return out
