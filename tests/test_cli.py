@@ -1,0 +1,112 @@
+"""The softplc command line: version, help, run, exit codes, nothing starts on bad config."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from plc_runtime import __version__
+from plc_runtime.cli import EXIT_CONFIG, EXIT_FAULT, EXIT_OK, main
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO = str(ROOT / "configs" / "runtime_demo.yaml")
+
+
+def test_version(capsys):
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"softplc {__version__}"
+
+
+def test_help_lists_commands(capsys):
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    for cmd in ("run", "replay", "worker", "batch", "io-node"):
+        assert cmd in out
+    assert main(["run", "--help"]) == 0
+    out = capsys.readouterr().out
+    assert "--realtime" in out and "--duration" in out and "exit codes" in out
+
+
+def test_run_demo_writes_diagnostics(tmp_path, capsys):
+    out = tmp_path / "out"
+    extra = tmp_path / "d.json"
+    rc = main(["run", DEMO, "--sim", "--duration", "5", "--out", str(out),
+               "--diagnostics-json", str(extra)])
+    assert rc == EXIT_OK
+    text = capsys.readouterr().out
+    assert "control" in text and "latency" in text
+    rep = json.loads((out / "diagnostics.json").read_text())
+    assert rep == json.loads(extra.read_text())
+    assert [t["task"] for t in rep["tasks"]] == ["control", "panel"]
+    assert rep["tasks"][0]["cycles"] == 50 and rep["faulted"] is False
+    assert (out / "trace.csv").read_text().splitlines()[0] == "t,sp,y,u"
+
+
+def test_invalid_config_exit_2_one_line_nothing_started(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(Path(DEMO).read_text().replace("interval: 0.1", "interval: -0.1"))
+    out = tmp_path / "never"
+    rc = main(["run", str(bad), "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == EXIT_CONFIG
+    assert len(err.splitlines()) == 1
+    assert f"{bad}:tasks[0].interval: must be > 0" in err
+    assert not out.exists()  # nothing ran, nothing written
+
+
+def test_bad_override_is_a_config_error(capsys):
+    assert main(["run", DEMO, "--duration", "-1"]) == EXIT_CONFIG
+    assert "--duration" in capsys.readouterr().err
+
+
+def test_fault_gives_exit_1(tmp_path, capsys):
+    cfg = tmp_path / "fault.yaml"
+    # a program type registered by this test module, loaded through runtime.plugins
+    cfg.write_text(
+        "runtime: {duration: 1.0, handoff: none, plugins: [test_cli]}\n"
+        "image:\n  - {name: u, direction: output, safe: 0.0}\n"
+        "tasks:\n  - name: t\n    interval: 0.1\n"
+        "    programs:\n      - {type: cli_test_boom}\n")
+    assert main(["run", str(cfg)]) == EXIT_FAULT
+    assert "faulted" in capsys.readouterr().err
+
+
+class _Boom:
+    name = "boom"
+
+    def run(self, ctx):
+        if ctx.cycle == 2:
+            raise RuntimeError("deliberate")
+
+    def on_fault(self, ctx):
+        pass
+
+    def close(self):
+        pass
+
+
+def _make_boom(params, where, build):
+    return _Boom()
+
+
+from plc_runtime.registry import register_program  # noqa: E402
+
+register_program("cli_test_boom", _make_boom, replace=True)
+
+
+def test_python_dash_m():
+    r = subprocess.run([sys.executable, "-m", "plc_runtime", "--version"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.strip() == f"softplc {__version__}"
+
+
+def test_unavailable_subcommand_is_reported_not_fatal(monkeypatch, capsys):
+    import plc_runtime.cli as cli
+
+    monkeypatch.setitem(cli.PLUGIN_COMMANDS, "batch",
+                        ("no_such_module_xyz", "add_arguments", "main", "batch things"))
+    assert main(["--help"]) == 0
+    assert "unavailable" in capsys.readouterr().out
+    assert main(["batch"]) == EXIT_CONFIG
+    assert "unavailable" in capsys.readouterr().err
+    assert main(["--version"]) == 0  # the rest still works
