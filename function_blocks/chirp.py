@@ -87,7 +87,7 @@ class Chirp(FunctionBlock):
                 return
             self.t += dt
         t, tc = self.t, self.duration
-        if t >= tc:
+        if t >= tc * (1.0 - 1e-9):  # tolerate the rounding of a sum of dt
             self.done = True
             return
         fe = self.f_end

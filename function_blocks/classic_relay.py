@@ -144,6 +144,7 @@ class ClassicRelayAutotuner(Autotuner):
         if r.switches != n_before:
             self.switches = r.switches
             self.t_period = r.t_period
+            self.sw_times.append(t)
             if r.switches >= 2:
                 self.half_hi.append(self.hi)
                 self.half_lo.append(self.lo)

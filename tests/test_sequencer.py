@@ -1,0 +1,309 @@
+"""The Autotuner sequencer: phases, the experiment hand-over, predicted time, bad input."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from function_blocks.autotuner import Autotuner, Design
+from plant_sim import amigo_batch
+from plant_sim.lti import LTIProcess
+
+META_KEYS = {"h", "y0", "u0", "noise_sigma", "drift", "hysteresis", "relay_high", "relay_low",
+             "switch_times", "t_period", "design", "direction", "relay_amplitude", "gamma"}
+
+
+def fotd(k=1.0, T=1.0, L=0.5, h=0.02):
+    p = LTIProcess([k], [T, 1.0], delay=L, h=h)
+    p.reset(0.0)
+    return p
+
+
+def run(at, plant, h, u0=0.0, noise=0.0, seed=0, n_max=100000, hook=None):
+    """Closed loop: the program applies at.u while active, else u0. Returns the u applied."""
+    rng = random.Random(seed)
+    y = plant.output
+    applied = []
+    for k in range(n_max):
+        ym = y + noise * rng.gauss(0.0, 1.0)
+        if hook is not None:
+            ym = hook(k, ym, at)
+        at(h, start=True, y=ym, u0=u0)
+        u = at.u if at.active else u0
+        assert math.isfinite(at.u)
+        applied.append(u)
+        if not at.active:
+            break
+        y = plant.step(u)
+    return applied
+
+
+# --- Design ---------------------------------------------------------------------------
+
+
+def test_design_names():
+    for name, sw, ch in [("Rel2Ch0", 2, 0.0), ("Rel2Ch2", 2, 2.0), ("Rel3Ch0", 3, 0.0),
+                         ("rel4ch0.5", 4, 0.5)]:
+        d = Design.parse(name)
+        assert (d.switches, d.chirp_length) == (sw, ch)
+    assert str(Design.parse("Rel2Ch2")) == "Rel2Ch2" and str(Design(3, 0.5)) == "Rel3Ch0.5"
+    assert Design.parse(Design(2, 2)) == Design(2, 2.0)
+    for bad in ("Rel2", "Ch2", "Rel0Ch0", "Rel1Ch2", "RelxCh2", ""):
+        with pytest.raises(ValueError):
+            Design.parse(bad)
+
+
+# --- the phases and the experiment dict -----------------------------------------------
+
+
+def test_phases_and_experiment_dict_noise_free():
+    h = 0.02
+    at = Autotuner(design="Rel2Ch2", noise_samples=50, ramp_time=0.1, u0=0.0)
+    assert at.phase == "IDLE" and not at.active
+    seen = []
+    p = fotd(h=h)
+    p.reset(0.5)
+    y = p.output
+    for _ in range(10000):
+        at(h, start=True, y=y, u0=0.5)
+        if not seen or seen[-1] != at.phase:
+            seen.append(at.phase)
+        if not at.active:
+            break
+        y = p.step(at.u)
+    assert seen == ["NOISE", "RELAY", "CHIRP", "DONE"]
+    assert at.done and not at.aborted and at.switches == 2 and at.remaining_s == 0.0
+    exp = at.experiment()
+    assert set(exp) == {"t", "u", "y", "yf", "phase", "meta"}
+    n = len(exp["t"])
+    assert all(len(exp[k]) == n for k in ("u", "y", "yf", "phase"))
+    assert exp["t"][0] == 0.0
+    assert all(b - a == pytest.approx(h) for a, b in zip(exp["t"], exp["t"][1:], strict=False))
+    assert exp["phase"][:50] == ["NOISE"] * 50 and exp["u"][:50] == [0.5] * 50
+    m = exp["meta"]
+    assert META_KEYS <= set(m)
+    assert m["h"] == pytest.approx(h) and m["design"] == "Rel2Ch2" and m["u0"] == 0.5
+    # noise free: the documented hysteresis floor and a pass-through filter
+    assert m["noise_free"] and m["hysteresis"] == pytest.approx(1e-3 * max(abs(m["y0"]), 1))
+    relay = [k for k, ph in enumerate(exp["phase"]) if ph == "RELAY"]
+    assert all(exp["yf"][k] == pytest.approx(exp["y"][k], abs=1e-12) for k in relay)
+    # chirp: u = u0 + s·A·sin(π f_end t²/T_c) from the time of switch 2
+    t2 = m["switch_times"][1]
+    assert m["t_chirp_start"] == t2 and m["chirp_duration"] == pytest.approx(2 * m["t_period"])
+    fe, tc, a = m["chirp_f_end"], m["chirp_duration"], m["chirp_amplitude"]
+    assert fe == pytest.approx(1 / (4 * m["t_period"])) and a == m["relay_amplitude"]
+    chirp = [k for k, ph in enumerate(exp["phase"]) if ph == "CHIRP"]
+    assert exp["u"][chirp[0]] == 0.5
+    for k in chirp[:-1]:
+        tt = exp["t"][k] - t2
+        assert exp["u"][k] == pytest.approx(0.5 + a * math.sin(math.pi * fe * tt * tt / tc))
+    assert exp["t"][-1] - t2 == pytest.approx(tc, abs=h)
+    # done stays until the next start edge; holding start does not restart
+    at(h, start=True, y=y, u0=0.5)
+    assert at.done and at.phase == "DONE"
+    at(h, start=False, y=y, u0=0.5)
+    at(h, start=True, y=y, u0=0.5)
+    assert at.phase == "NOISE" and not at.done and len(at.experiment()["t"]) == 1
+
+
+def test_rel2ch0_ends_at_switch_two_and_holds_the_level():
+    h = 0.02
+    at = Autotuner(design="Rel2Ch0", noise_samples=20, ramp_time=0.0)
+    applied = run(at, fotd(h=h), h)
+    exp = at.experiment()
+    assert at.done and exp["phase"][-1] == "RELAY"
+    assert exp["t"][-1] == exp["meta"]["switch_times"][1]
+    assert exp["u"][-1] == exp["u"][-2] == -2.0  # the final scan computes no new output
+    assert applied[-1] == 0.0  # the program got the output back
+
+
+def test_reverse_acting_process():
+    h = 0.02
+    at = Autotuner(design="Rel3Ch0", noise_samples=20, ramp_time=0.0, direction="reverse")
+    run(at, fotd(k=-2.0, h=h), h)
+    exp = at.experiment()
+    assert at.done and at.switches == 3
+    k1 = exp["t"].index(exp["meta"]["switch_times"][0])
+    assert exp["y"][k1] < -exp["meta"]["hysteresis"]  # went down on the high level
+
+
+def test_noisy_batch_model_and_snapshot():
+    entry = amigo_batch()[24]  # P2, T = 0.2
+    h = entry.h
+    p = entry.process(h)
+    p.reset(1.0)
+    at = Autotuner(design="Rel3Ch2", noise_samples=100)
+    run(at, p, h, u0=1.0, noise=0.01, seed=4)
+    m = at.experiment()["meta"]
+    assert at.done and not m["noise_free"]
+    assert m["noise_sigma"] == pytest.approx(0.01, rel=0.25)
+    assert m["hysteresis"] == pytest.approx(3 * m["noise_sigma"])
+    assert m["y0"] == pytest.approx(1.0, abs=0.01)
+    snap = at.snapshot()
+    other = Autotuner()
+    other.restore(snap)
+    assert other.experiment()["meta"]["switch_times"] == m["switch_times"]
+
+
+# --- the predicted experiment time ----------------------------------------------------
+
+
+def predicted_end(design, index=41, noise=0.002, at_switch=2):
+    entry = amigo_batch()[index - 1]
+    h = entry.h
+    p = entry.process(h)
+    p.reset(0.0)
+    at = Autotuner(design=design, noise_samples=100)
+    preds = {}
+    rng = random.Random(2)
+    y = p.output
+    while True:
+        at(h, start=True, y=y + noise * rng.gauss(0.0, 1.0), u0=0.0)
+        if at.switches >= 2 and at.switches not in preds:
+            preds[at.switches] = (at.elapsed_s, at.elapsed_s + at.remaining_s)
+        if not at.active:
+            break
+        y = p.step(at.u)
+    assert at.done
+    return preds, at.elapsed_s, h
+
+
+def test_remaining_time_is_nan_until_known():
+    h = 0.02
+    at = Autotuner(design="Rel2Ch2", noise_samples=20, ramp_time=0.0)
+    p = fotd(h=h)
+    y = p.output
+    while at.switches < 2:
+        at(h, start=True, y=y, u0=0.0)
+        if at.switches < 2:
+            assert math.isnan(at.remaining_s)
+        y = p.step(at.u)
+    assert at.remaining_s > 0
+
+
+def test_prediction_after_switch_two_rel2ch2_model41():
+    preds, end, h = predicted_end("Rel2Ch2")
+    t2, pred = preds[2]
+    assert pred == pytest.approx(end, abs=1.01 * h)  # exact to one scan
+
+
+def test_prediction_rel3ch2_model41():
+    preds, end, h = predicted_end("Rel3Ch2")
+    t2, pred2 = preds[2]
+    # at switch 2 the high level's duration is still a guess (γ·low): measured −25 %
+    assert abs(pred2 - end) <= 0.30 * (end - t2)
+    t3, pred3 = preds[3]
+    assert pred3 == pytest.approx(end, abs=1.01 * h)  # after the last switch: exact
+
+
+# --- bad input ------------------------------------------------------------------------
+
+
+def test_single_nan_is_held_and_counted():
+    h = 0.02
+    at = Autotuner(design="Rel2Ch0", noise_samples=20, ramp_time=0.0)
+
+    def hook(k, y, at):
+        return math.nan if k in (5, 40, 41, 60) else y  # NOISE and RELAY
+
+    run(at, fotd(h=h), h, hook=hook)
+    exp = at.experiment()
+    assert at.done and at.bad_samples == 4 and exp["meta"]["bad_samples"] == 4
+    assert math.isnan(exp["y"][5]) and math.isfinite(exp["yf"][5])  # recorded as it came
+    assert all(math.isfinite(u) for u in exp["u"])
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, None])
+def test_bad_y_for_too_many_scans_aborts(bad):
+    h = 0.02
+    at = Autotuner(design="Rel2Ch0", noise_samples=20, ramp_time=0.0, max_bad_samples=3)
+
+    def hook(k, y, at):
+        return bad if k >= 30 else y
+
+    applied = run(at, fotd(h=h), h, hook=hook)
+    assert at.aborted and at.phase == "ABORT" and not at.active and not at.done
+    assert "not finite for 4 consecutive" in at.abort_reason
+    assert len(applied) == 34 and applied[-1] == 0.0
+
+
+def test_sensor_fault_operator_abort_and_bounds():
+    h = 0.02
+    for kw, reason in [({"sensor_fault": True}, "sensor fault"), ({"abort": True}, "operator")]:
+        at = Autotuner(noise_samples=20, ramp_time=0.0)
+        p = fotd(h=h)
+        for k in range(60):
+            at(h, start=True, y=p.output, u0=0.0, **(kw if k == 40 else {}))
+            p.step(at.u if at.active else 0.0)
+        assert at.aborted and reason in at.abort_reason and at.phase == "ABORT"
+        assert len(at.experiment()["t"]) == 41 and math.isfinite(at.u)
+    at = Autotuner(noise_samples=20, ramp_time=0.0, y_max=0.1)
+    run(at, fotd(h=h), h)
+    assert at.aborted and "outside [y_min, y_max]" in at.abort_reason
+    assert max(at.experiment()["y"]) > 0.1 >= max(at.experiment()["y"][:-1])
+
+
+def test_abort_blocks_start_and_start_while_active_ignored():
+    at = Autotuner(noise_samples=20)
+    at(0.1, start=True, abort=True, y=0.0)
+    assert at.phase == "IDLE" and not at.active
+    at(0.1, start=False, abort=False, y=0.0)
+    at(0.1, start=True, y=0.0)
+    assert at.active and at.phase == "NOISE"
+    at(0.1, start=False, y=0.0)
+    at(0.1, start=True, y=0.0)
+    assert at.elapsed_s == pytest.approx(0.2)  # no restart
+
+
+def test_never_crossing_the_hysteresis_times_out():
+    h = 0.1
+    dead = LTIProcess([1e-9], [1.0, 1.0], h=h)  # the output does not move
+    dead.reset(0.0)
+    at = Autotuner(noise_samples=20, timeout=30.0)
+    run(at, dead, h, noise=0.01, seed=1)
+    assert at.aborted and at.abort_reason.startswith("timeout") and "RELAY" in at.abort_reason
+    assert at.experiment()["t"][-1] == pytest.approx(30.0, abs=h)
+
+
+def test_zero_noise_constant_signal_and_drift_only():
+    at = Autotuner(noise_samples=10, timeout=5.0)
+    for _ in range(12):
+        at(0.1, start=True, y=2.5, u0=0.0)
+    assert at.noise_free and at.noise_sigma == 0.0
+    assert at.hysteresis == pytest.approx(2.5e-3)
+    assert at.lp.c == 0.0  # pass-through
+    at = Autotuner(noise_samples=10, min_hysteresis=0.2)
+    for k in range(12):
+        at(0.1, start=True, y=0.01 * k, u0=0.0)
+    assert at.noise_free and at.hysteresis == 0.2 and at.drift == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("kw, text", [
+    ({"relay_amplitude": 0.0}, "relay_amplitude"),
+    ({"relay_amplitude": math.nan}, "relay_amplitude"),
+    ({"gamma": -1.0}, "gamma"),
+    ({"design": "Rel2Chx"}, "invalid design"),
+    ({"direction": "sideways"}, "direction"),
+    ({"noise_samples": 1}, "noise_samples"),
+    ({"y_min": 1.0, "y_max": 0.0}, "y_min < y_max"),
+    ({"timeout": 0.0}, "timeout"),
+    ({"u_max": -1.0}, "u_min <= u0 <= u_max"),
+])
+def test_invalid_parameters_abort_at_start(kw, text):
+    at = Autotuner(**kw)
+    at(0.1, start=True, y=0.0, u0=0.0)
+    assert at.aborted and text in at.abort_reason and not at.active
+    assert math.isfinite(at.u)
+
+
+def test_nonfinite_u0_aborts_and_output_is_clamped():
+    at = Autotuner()
+    at(0.1, start=True, y=0.0, u0=math.nan)
+    assert at.aborted and "u0" in at.abort_reason and math.isfinite(at.u)
+    h = 0.02
+    at = Autotuner(design="Rel3Ch2", noise_samples=20, ramp_time=0.0, u_min=-0.5, u_max=0.8)
+    run(at, fotd(h=h), h)
+    us = at.experiment()["u"]
+    assert at.done and min(us) == -0.5 and max(us) == 0.8
