@@ -177,7 +177,7 @@ def _shutdown(bus: can.BusABC, timeout: float) -> None:
         try:
             bus.shutdown()
         except Exception:  # noqa: BLE001 - the connection is already gone
-            pass
+            bus._is_shutdown = True   # python-can would retry (and fail again) in __del__
         done.set()
 
     worker = threading.Thread(target=target, daemon=True)

@@ -1,0 +1,233 @@
+"""``softplc io-node CONFIG``: a plant_sim plant as a CAN I/O module, in real time.
+
+The node runs its own fixed-rate loop on a ``time.monotonic_ns`` grid (period h/speedup of
+wall time, h of plant time per step; a late step is not caught up: the grid skips ahead and
+the overrun is counted).  Each step it applies the newest valid actuator frame
+(``PLC_AO1.CV``, checked like CanIO's inputs: checksum, length, alive counter, node id,
+finite value) and every ``send_period`` it sends ``IO_AI1``/``IO_AI2`` with the plant's
+first two measured outputs, its alive counter and checksum.
+
+Command timeout (``command_timeout`` in wall seconds, default 0.5): without a valid actuator
+frame for that long the node either holds the last command (``on_timeout: hold``, default,
+what most analog output modules do) or applies ``safe_u`` (``on_timeout: safe``).  Before the
+first command it applies the plant's operating-point input ``u0``.
+
+Configuration::
+
+    bus: {interface: remote, channel: "ws://127.0.0.1:54701/"}
+    node_id: 1            # written into the sensor frames
+    plc_node_id: 0        # the only sender whose commands are applied
+    plant: {type: batch, index: 1, noise_sigma: 0.01}   # plant_sim.factory.make_plant
+    h: 0.05               # plant step [s of plant time]
+    send_period: 0.05     # sensor frame period [s of plant time], a multiple of h
+    speedup: 1.0          # plant seconds per wall second
+    seed: 0
+    command_timeout: 0.5
+    on_timeout: hold      # or safe
+    safe_u: 0.0
+    duration: null        # wall seconds, null = until SIGTERM/SIGINT
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import threading
+import time
+from collections import Counter
+from typing import Any
+
+import yaml
+
+from plc_runtime.can_bus import ManagedBus
+from plc_runtime.can_codec import AliveCounter, FrameCodec
+from plc_runtime.can_io import RxFilter, config_error
+
+NODE_KEYS = {"bus", "node_id", "plc_node_id", "plant", "h", "send_period", "speedup", "seed",
+             "command_timeout", "on_timeout", "safe_u", "duration", "dbc", "reconnect"}
+SENSOR_MESSAGES = ("IO_AI1", "IO_AI2")
+
+
+def _num(cfg: dict[str, Any], key: str, default: float, where: str, positive: bool = True
+         ) -> float:
+    value = cfg.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+            or (positive and value <= 0):
+        raise config_error(f"{where}.{key}", f"must be a {'positive ' if positive else ''}"
+                           f"number, not {value!r}")
+    return float(value)
+
+
+class IONode:
+    """The simulated CAN I/O module (see the module docstring)."""
+
+    def __init__(self, cfg: dict[str, Any], where: str = "io-node", *, plant: Any = None,
+                 bus: ManagedBus | None = None) -> None:
+        if not isinstance(cfg, dict):
+            raise config_error(where, "must be a mapping")
+        unknown = set(cfg) - NODE_KEYS
+        if unknown:
+            raise config_error(where, f"unknown keys {sorted(unknown)} (known: "
+                               f"{', '.join(sorted(NODE_KEYS))})")
+        self.where = where
+        self.h = _num(cfg, "h", 0.05, where)
+        self.speedup = _num(cfg, "speedup", 1.0, where)
+        send_period = _num(cfg, "send_period", self.h, where)
+        self.send_every = max(1, round(send_period / self.h))
+        self.command_timeout = _num(cfg, "command_timeout", 0.5, where)
+        self.on_timeout = str(cfg.get("on_timeout", "hold"))
+        if self.on_timeout not in ("hold", "safe"):
+            raise config_error(f"{where}.on_timeout", f"must be hold or safe, not "
+                               f"{self.on_timeout!r}")
+        self.safe_u = _num(cfg, "safe_u", 0.0, where, positive=False)
+        duration = cfg.get("duration")
+        self.duration = None if duration is None else _num(cfg, "duration", 0, where)
+        self.node_id = int(cfg.get("node_id", 1))
+        self.plc_node_id = int(cfg.get("plc_node_id", 0))
+        if plant is None:
+            from plant_sim.factory import make_plant
+            try:
+                plant = make_plant(cfg.get("plant", {}), self.h, int(cfg.get("seed", 0)),
+                                   where=f"{where}.plant")
+            except ValueError as exc:
+                raise config_error(f"{where}.plant", str(exc)) from exc
+        self.plant = plant
+        self.codec = FrameCodec(cfg.get("dbc"))
+        rc = cfg.get("reconnect", {}) or {}
+        self.bus = bus or ManagedBus(cfg.get("bus"), name="io-node",
+                                     backoff_initial=float(rc.get("initial", 0.1)),
+                                     backoff_max=float(rc.get("max", 2.0)))
+        self.rx = RxFilter(self.codec, {"PLC_AO1"}, self.plc_node_id)
+        self.bus.add_listener(self.rx.on_message)
+        self._alive = {m: AliveCounter() for m in SENSOR_MESSAGES}
+        self.counts: Counter[str] = Counter()
+        self.u = float(getattr(plant, "u0", 0.0))
+        self.outputs: dict[str, float] = {}
+
+    def run(self, stop: threading.Event | None = None,
+            on_ready: Any = None) -> dict[str, Any]:
+        """Run until ``stop`` is set or ``duration`` wall seconds passed; returns counters.
+
+        ``on_ready()`` is called once the bus is open (connected, or retrying in background).
+        """
+        stop = stop or threading.Event()
+        self.bus.start(wait_connected=2.0)
+        if on_ready is not None:
+            on_ready()
+        self.outputs = self.plant.reset(self.u)
+        period = max(1, round(self.h / self.speedup * 1e9))
+        t0 = time.monotonic_ns()
+        end = None if self.duration is None else t0 + int(self.duration * 1e9)
+        k = 0
+        try:
+            while not stop.is_set():
+                self.step(k)
+                k += 1
+                now = time.monotonic_ns()
+                target = t0 + k * period
+                if now > target + period:       # late by more than a period: skip ahead
+                    missed = (now - target) // period
+                    self.counts["overruns"] += 1
+                    self.counts["skipped_steps"] += int(missed)
+                    t0 += int(missed) * period
+                    target = t0 + k * period
+                if end is not None and target >= end:
+                    break
+                stop.wait(max(0, target - time.monotonic_ns()) / 1e9)
+        finally:
+            self.bus.stop()
+        return self.diagnostics()
+
+    def step(self, k: int) -> None:
+        """One plant step: apply the command policy, step, send sensor frames when due."""
+        sample = self.rx.latest.get("PLC_AO1")
+        fresh = sample is not None and time.monotonic() - sample.received <= self.command_timeout
+        if fresh:
+            self.u = sample.values["CV"]
+        elif sample is not None:
+            self.counts["command_timeout_steps"] += 1
+            if self.on_timeout == "safe":
+                self.u = self.safe_u
+        try:
+            self.outputs = self.plant.step(self.u)
+        except ValueError:
+            self.counts["plant_rejected_u"] += 1
+        self.counts["steps"] += 1
+        if k % self.send_every == 0:
+            self.send_outputs()
+
+    def send_outputs(self) -> None:
+        for name, message in zip(self.plant.outputs, SENSOR_MESSAGES, strict=False):
+            value = self.outputs.get(name, math.nan)
+            status = 0 if math.isfinite(value) else 1
+            frame = self.codec.encode(message, {
+                "PV": value if status == 0 else 0.0, "Status": status, "NodeId": self.node_id,
+                "AliveCounter": self._alive[message].next()})
+            self.counts["sent" if self.bus.send(frame) else "send_failed"] += 1
+
+    def diagnostics(self) -> dict[str, Any]:
+        return {"node": dict(self.counts), "rx": dict(self.rx.counts), "u": self.u,
+                "bus": self.bus.diagnostics()}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``softplc io-node``."""
+    parser.add_argument("config", help="io-node YAML (see plc_runtime/can_node.py)")
+    parser.add_argument("--channel", help="override bus.channel (e.g. ws://127.0.0.1:PORT/)")
+    parser.add_argument("--interface", help="override bus.interface")
+    parser.add_argument("--speedup", type=float, help="override speedup")
+    parser.add_argument("--duration", type=float, help="stop after this many wall seconds")
+    parser.add_argument("--seed", type=int, help="override the plant's noise seed")
+
+
+def load_config(args: argparse.Namespace) -> dict[str, Any]:
+    with open(args.config, encoding="utf-8") as fh:
+        cfg = yaml.safe_load(fh) or {}
+    if not isinstance(cfg, dict):
+        raise config_error(args.config, "must be a YAML mapping")
+    cfg = cfg.get("io_node", cfg) if isinstance(cfg.get("io_node"), dict) else cfg
+    bus = dict(cfg.get("bus") or {})
+    if args.interface:
+        bus["interface"] = args.interface
+    if args.channel:
+        bus["channel"] = args.channel
+    if bus:
+        cfg["bus"] = bus
+    for key in ("speedup", "duration", "seed"):
+        if getattr(args, key) is not None:
+            cfg[key] = getattr(args, key)
+    return cfg
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run the node; 0 after a clean stop, 2 for a bad configuration."""
+    try:
+        node = IONode(load_config(args), where=args.config)
+    except (OSError, ValueError, yaml.YAMLError) as exc:
+        print(f"io-node: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # the runtime's ConfigError need not be a ValueError
+        if type(exc).__name__ != "ConfigError":
+            raise
+        print(f"io-node: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: stop.set())
+    def ready() -> None:
+        print(f"io-node: running {node.plant.__class__.__name__} h={node.h} "
+              f"speedup={node.speedup} on {node.bus.kwargs} connected={node.bus.connected}",
+              flush=True)
+
+    diag = node.run(stop, on_ready=ready)
+    print(f"io-node: stopped {diag}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    _parser = argparse.ArgumentParser(prog="python -m plc_runtime.can_node")
+    add_arguments(_parser)
+    sys.exit(main(_parser.parse_args()))

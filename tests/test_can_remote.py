@@ -1,0 +1,177 @@
+"""Multi-process CAN on loopback through python-can-remote: reconnect, can_logger, closed loop.
+
+Every test starts and stops its own server on 127.0.0.1 (free port), bounded in time.
+"""
+
+import signal
+import subprocess
+import sys
+import time
+
+import can
+import pytest
+
+from plc_runtime.can_system import (
+    have_remote,
+    run_can_system,
+    start_remote_server,
+    stop_process,
+    wait_port,
+)
+
+pytestmark = pytest.mark.skipif(not have_remote(), reason="python-can-remote not installed")
+
+from identification.readers.can_log import read_can_log  # noqa: E402
+from plc_runtime.can_bus import ManagedBus  # noqa: E402
+from plc_runtime.can_io import CanIO  # noqa: E402
+from plc_runtime.experiment_log import ExperimentRecorder  # noqa: E402
+from plc_runtime.image import ImageVar, ProcessImage  # noqa: E402
+
+
+def wait_for(pred, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def test_reconnect_with_backoff_after_the_server_dies(tmp_path):
+    server, url = start_remote_server("reconnect", log_path=tmp_path / "server.log")
+    port = int(url.rsplit(":", 1)[1].strip("/"))
+    drv = CanIO({"bus": {"interface": "remote", "channel": url},
+                 "reconnect": {"initial": 0.05, "max": 0.2},
+                 "inputs": [{"var": "y", "timeout": 1.0}], "outputs": [{"var": "u"}]}, "t")
+    image = ProcessImage([ImageVar("u", "REAL", 0.0, "output", safe=0.0)])
+    node = None
+    try:
+        drv.open()
+        assert wait_for(lambda: drv.bus.connected)
+        node = can.Bus(interface="remote", channel=url)
+        alive = iter(range(1000))
+
+        def send_pv(value):
+            node.send(drv.codec.encode("IO_AI1", {"PV": value, "NodeId": 1,
+                                                  "AliveCounter": next(alive) % 16}))
+
+        send_pv(0.5)
+        assert wait_for(lambda: drv.rx.counts["valid"] >= 1)
+        drv.latch_inputs(image, 0.0, 0.1)
+        assert image["y"] == pytest.approx(0.5) and image["sensor_fault"] is False
+
+        server.kill()                      # the bus server goes away
+        server.wait(5)
+        assert wait_for(lambda: not drv.bus.connected)
+        drv.latch_inputs(image, 0.1, 0.1)
+        assert image["sensor_fault"] is True and image["y"] == pytest.approx(0.5)  # held
+        image["u"] = 1.0
+        drv.publish_outputs(image, 0.1)     # must not raise
+        assert drv.diagnostics()["tx"]["send_failed"] >= 1
+        time.sleep(0.5)                     # several failed attempts, back-off grows to 0.2 s
+        assert drv.bus.stats["connect_failures"] >= 2
+
+        server, _ = start_remote_server("reconnect", port=port, log_path=tmp_path / "server.log")
+        assert wait_for(lambda: drv.bus.connected)
+        assert drv.bus.stats["connects"] == 2 and drv.bus.stats["disconnects"] == 1
+        node = can.Bus(interface="remote", channel=url)
+        send_pv(0.7)
+        assert wait_for(lambda: drv.rx.latest["IO_AI1"].values["PV"] == pytest.approx(0.7))
+        drv.latch_inputs(image, 0.2, 0.1)
+        assert image["sensor_fault"] is False and image["y"] == pytest.approx(0.7)
+    finally:
+        drv.close()
+        if node is not None:
+            node.shutdown()
+        stop_process(server)
+    assert server.poll() is not None
+
+
+def test_can_logger_recording_is_readable(tmp_path):
+    server, url = start_remote_server("logger", log_path=tmp_path / "server.log")
+    out = tmp_path / "bus.asc"
+    logger = subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "remote", "-c", url,
+                               "-f", str(out)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True)
+    bus = ManagedBus({"interface": "remote", "channel": url}, name="publisher")
+    try:
+        assert "Connected" in logger.stdout.readline()
+        bus.start(wait_connected=5.0)
+        assert bus.connected
+        rec = ExperimentRecorder(None, bus=bus).start()
+        rec.start_experiment(10, 0.1, design="Rel1")
+        rec.phase(10, "RELAY")
+        for k in range(10, 60):
+            rec.sample(k, 0.01 * k, 1.0 if k % 10 < 5 else -1.0, 0.0, "RELAY")
+        rec.end_experiment(59, {"h": 0.1, "y0": 0.2, "relay_high": 1.0, "relay_low": -1.0})
+        rec.stop()
+        assert rec.stats["sent"] == 50 * 3 + 1 + 1 + 1 + 3 + 1
+        time.sleep(0.5)                       # let the frames pass the server
+    finally:
+        bus.stop()
+        logger.send_signal(signal.SIGINT)     # can_logger stops and closes the file on Ctrl-C
+        try:
+            logger.wait(10)
+        finally:
+            stop_process(logger)
+            logger.stdout.close()
+            stop_process(server)
+    exp = read_can_log(str(out))
+    assert exp.samples == 50
+    assert list(exp.y) == pytest.approx([0.01 * k for k in range(10, 60)], rel=2.0**-23)
+    assert exp.meta["h"] == 0.1 and exp.meta["y0"] == 0.2 and exp.meta["design"] == "Rel1"
+    assert exp.t[-1] == pytest.approx(4.9)
+
+
+NODE_CONFIG = """
+bus: {interface: virtual, channel: unused}   # replaced by the server URL
+node_id: 1
+plant: {type: batch, index: 8, noise_sigma: 0.01}   # e^{-s}/(s+1)
+h: 0.05
+send_period: 0.05
+speedup: 10.0
+seed: 3
+command_timeout: 0.5
+on_timeout: safe
+safe_u: 0.0
+"""
+
+
+def test_closed_loop_pi_through_the_io_node(tmp_path):
+    cfg = tmp_path / "node.yaml"
+    cfg.write_text(NODE_CONFIG)
+    system = run_can_system(cfg, tmp_path / "run", install_signal_handlers=False)
+    drv = None
+    try:
+        wait_port("127.0.0.1", int(system.url.rsplit(":", 1)[1].strip("/")), 5.0)
+        drv = CanIO({"bus": system.bus_config, "inputs": [{"var": "y", "timeout": 0.3}],
+                     "outputs": [{"var": "u"}]}, "loop")
+        image = ProcessImage([ImageVar("u", "REAL", 0.0, "output", safe=0.0)])
+        drv.open()
+        assert wait_for(lambda: drv.bus.connected)
+        h, speedup, K, Ti, r = 0.1, 10.0, 0.5, 1.2, 1.0      # PI in plant time
+        integral, ys = 0.0, []
+        period = h / speedup
+        t_next = time.monotonic()
+        for k in range(int(25.0 / h)):                       # 25 plant s = 2.5 wall s
+            drv.latch_inputs(image, k * h, h)
+            if not image["sensor_fault"]:
+                e = r - image["y"]
+                integral += K * h / Ti * e
+                image["u"] = K * e + integral
+                ys.append(image["y"])
+            drv.publish_outputs(image, k * h)
+            t_next += period
+            time.sleep(max(0.0, t_next - time.monotonic()))
+        tail = ys[-int(5.0 / h):]                            # the last 5 plant seconds
+        assert len(ys) > 0.8 * 250
+        assert sum(tail) / len(tail) == pytest.approx(r, abs=0.05)
+        assert drv.diagnostics()["rx"].get("bad_checksum", 0) == 0
+    finally:
+        if drv is not None:
+            drv.close()
+        codes = system.stop()
+    assert system.alive() == []
+    assert all(p.poll() is not None for p in system.processes)
+    assert len(codes) == 2
+    assert "io-node: stopped" in (tmp_path / "run" / "io_node.log").read_text()
