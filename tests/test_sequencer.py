@@ -50,6 +50,9 @@ def test_design_names():
         assert (d.switches, d.chirp_length) == (sw, ch)
     assert str(Design.parse("Rel2Ch2")) == "Rel2Ch2" and str(Design(3, 0.5)) == "Rel3Ch0.5"
     assert Design.parse(Design(2, 2)) == Design(2, 2.0)
+    at = Autotuner(design=Design(3, 0.5))  # a Design works as the input too
+    at(0.1, start=True, y=0.0)
+    assert at.phase == "NOISE" and at.experiment()["meta"]["design"] == "Rel3Ch0.5"
     for bad in ("Rel2", "Ch2", "Rel0Ch0", "Rel1Ch2", "RelxCh2", ""):
         with pytest.raises(ValueError):
             Design.parse(bad)
