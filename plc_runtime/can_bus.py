@@ -114,7 +114,7 @@ class ManagedBus:
             self._thread = None
         bus, self._bus = self._bus, None
         if bus is not None:
-            _shutdown(bus, timeout)
+            shutdown_quietly(bus, timeout)
 
     def diagnostics(self) -> dict[str, Any]:
         return {**self.stats, "connected": self.connected, "last_error": self.last_error,
@@ -139,7 +139,7 @@ class ManagedBus:
             self.stats["disconnects"] += 1
             self.last_error = f"recv: {exc!r}"
             LOG.warning("%s: connection lost (%r), reconnecting", self.name, exc)
-        threading.Thread(target=_shutdown, args=(bus, 1.0), daemon=True).start()
+        threading.Thread(target=shutdown_quietly, args=(bus, 1.0), daemon=True).start()
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -169,7 +169,7 @@ class ManagedBus:
                     self.last_error = f"listener: {exc!r}"
 
 
-def _shutdown(bus: can.BusABC, timeout: float) -> None:
+def shutdown_quietly(bus: can.BusABC, timeout: float) -> None:
     """Shut a bus down without hanging (python-can-remote waits for the server's close)."""
     done = threading.Event()
 

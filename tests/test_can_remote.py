@@ -22,7 +22,7 @@ from plc_runtime.can_system import (
 pytestmark = pytest.mark.skipif(not have_remote(), reason="python-can-remote not installed")
 
 from identification.readers.can_log import read_can_log  # noqa: E402
-from plc_runtime.can_bus import ManagedBus  # noqa: E402
+from plc_runtime.can_bus import ManagedBus, shutdown_quietly  # noqa: E402
 from plc_runtime.can_io import CanIO  # noqa: E402
 from plc_runtime.experiment_log import ExperimentRecorder  # noqa: E402
 from plc_runtime.image import ImageVar, ProcessImage  # noqa: E402
@@ -71,6 +71,7 @@ def test_reconnect_with_backoff_after_the_server_dies(tmp_path):
         time.sleep(0.5)                     # several failed attempts, back-off grows to 0.2 s
         assert drv.bus.stats["connect_failures"] >= 2
 
+        shutdown_quietly(node, 1.0)         # the test's own client lost the server too
         server, _ = start_remote_server("reconnect", port=port, log_path=tmp_path / "server.log")
         assert wait_for(lambda: drv.bus.connected)
         assert drv.bus.stats["connects"] == 2 and drv.bus.stats["disconnects"] == 1
