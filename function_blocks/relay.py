@@ -130,8 +130,9 @@ class Relay(FunctionBlock):
             if self.level > 0 and dev > eps:
                 if self.ramping:
                     self.ramping = False
-                    if self.amp_applied > 0.0:
-                        self.amp_eff = min(self.amplitude, self.amp_applied)
+                    # the amplitude applied so far; A(0) if the very first scan triggers
+                    a = self.amp_applied if self.amp_applied > 0.0 else self.ramp_amplitude(0.0)
+                    self.amp_eff = min(self.amplitude, a)
                 self._switch(-1, t)
             elif self.level < 0 and dev < -eps:
                 self._switch(1, t)

@@ -134,7 +134,8 @@ class Autotuner(FunctionBlock):
     ABORT (abort_reason says which): invalid parameters at start, sensor_fault, abort,
     y outside [y_min, y_max], more than ``max_bad_samples`` consecutive non-finite y, and
     t >= timeout (e.g. a process that never leaves the hysteresis band). A single non-finite
-    y is recorded as it came, counted in ``bad_samples``, and no switching decision is made
+    y is recorded as it came (meta ``bad_indices`` lists those samples, for the worker to
+    mask), counted in ``bad_samples``; the filter holds and no switching decision is made
     on it. No exception is raised in the scan for bad input; u is clamped to [u_min, u_max].
     """
 
@@ -201,6 +202,7 @@ class Autotuner(FunctionBlock):
         "pred_next": Var(float, math.nan),
         "pred_end": Var(float, math.nan),
         "sw_times": Var(list),
+        "bad_index": Var(list),
         "buf_t": Var(list),
         "buf_u": Var(list),
         "buf_y": Var(list),
@@ -242,6 +244,7 @@ class Autotuner(FunctionBlock):
         else:
             self.bad_samples += 1
             self.bad_consec += 1
+            self.bad_index.append(len(self.buf_t))
             if self.bad_consec > self.max_bad_samples:
                 return self._stop(
                     ABORT, f"y not finite for {self.bad_consec} consecutive scans "
@@ -426,6 +429,7 @@ class Autotuner(FunctionBlock):
         self.drift_diff = math.nan
         self.buf_t, self.buf_u, self.buf_y, self.buf_yf, self.buf_phase = [], [], [], [], []
         self.sw_times = []
+        self.bad_index = []
         problem = self._check_parameters()
         if problem:
             self.design_name = str(self.design)
@@ -516,6 +520,7 @@ class Autotuner(FunctionBlock):
             "chirp_amplitude": self.chirp.amplitude if self.t_chirp == self.t_chirp else 0.0,
             "chirp_f_end": self.chirp.f_end if self.t_chirp == self.t_chirp else math.nan,
             "bad_samples": self.bad_samples,
+            "bad_indices": list(self.bad_index),
             "done": self.done,
             "aborted": self.aborted,
             "abort_reason": self.abort_reason,

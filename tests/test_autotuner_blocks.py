@@ -172,6 +172,12 @@ def test_relay_ramp_cut_short_reduces_amplitude():
     assert (r.relay_high, r.relay_low) == pytest.approx((1.0 / 16.0, -1.0 / 8.0))
 
 
+def test_relay_trigger_on_the_first_ramp_scan_uses_the_start_amplitude():
+    r = Relay(amplitude=1.0, ramp_time=6.0, hysteresis=0.1)
+    r(1.0, y=0.5)  # already outside the band at t = 0: never a full-amplitude step
+    assert r.amp_eff == pytest.approx(1.0 / 64.0) and r.u == pytest.approx(-2.0 / 64.0)
+
+
 def test_relay_reverse_acting_mirrors():
     r = Relay(amplitude=1.0, hysteresis=0.1, direction="reverse")
     assert r(1.0, y=0.5).u == 1.0  # y above: not a trigger for reverse action

@@ -214,6 +214,7 @@ def test_single_nan_is_held_and_counted():
     run(at, fotd(h=h), h, hook=hook)
     exp = at.experiment()
     assert at.done and at.bad_samples == 4 and exp["meta"]["bad_samples"] == 4
+    assert exp["meta"]["bad_indices"] == [5, 40, 41, 60]
     assert math.isnan(exp["y"][5]) and math.isfinite(exp["yf"][5])  # recorded as it came
     assert all(math.isfinite(u) for u in exp["u"])
 
