@@ -116,38 +116,37 @@ class Projection:
         return v if np.isfinite(v) else float("inf")
 
 
-def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
-           starts: list[Candidate], max_eval: int = MAX_EVAL, drift: bool = True,
-           initial_state: bool = True) -> FitResult:
-    """Best model of ``kind`` from the starting candidates (see module doc)."""
-    proj = Projection(kind, t, u, y, h, drift, initial_state)
-    duration = max(t[-1] - t[0], h)
+def _starts(kind: str, starts: list[Candidate], duration: float, h: float,
+            l_max: float) -> list[tuple[np.ndarray, float]]:
+    """The least-squares candidates (clamped to the bounds) plus, at each of their delays,
+    a few time constants spread over the record (the LS can land on an unstable a0)."""
     n = ORDER[kind]
-    l_max = 0.5 * duration
-
-    def clean(c: Candidate) -> tuple[np.ndarray, float]:
+    out = []
+    for c in starts:
         a = np.maximum(np.asarray(c.a, dtype=float), 0.0)
         if n == 2:
             a[0] = max(a[0], 1e-3 / duration)
-        else:
-            a[0] = max(a[0], 0.0)
-        return a, float(np.clip(c.delay, 0.0, l_max))
+        L = float(np.clip(c.delay, 0.0, l_max))
+        out.append((a, L))
+        for frac in (0.03, 0.1, 0.3, 1.0):
+            p = 1.0 / (frac * duration)
+            out.append((np.array([p]) if n == 1 else np.array([2 * p, p * p]), L))
+    return out
 
-    screened = []
-    for c in starts:
-        a, L = clean(c)
-        screened.append((proj.cost(a, L), a, L))
-    screened.sort(key=lambda s: s[0])
-    _, a0v, L0 = screened[0]
 
+def _optimise(proj: Projection, a0v: np.ndarray, L0: float, duration: float, h: float,
+              max_eval: int, step_frac: float = 0.3) -> tuple[np.ndarray, float, float]:
+    """BOBYQA on (a, L) scaled by the start; returns (a, L, cost)."""
+    n = proj.n
+    l_max = 0.5 * duration
     floors = np.array([1.0 / duration]) if n == 1 else np.array([1.0 / duration,
                                                                    1.0 / duration**2])
     sa = np.maximum(a0v, floors)
     sL = max(L0, h)
     scale = np.concatenate((sa, [sL]))
-    x0 = np.concatenate((a0v, [L0])) / scale
     ub = np.concatenate((np.maximum(1e3, 1e3 * floors / sa), [l_max / sL]))
-    x0 = np.clip(x0, 0.0, ub)
+    x0 = np.clip(np.concatenate((a0v, [L0])) / scale, 0.0, ub)
+    c0 = proj.cost(a0v, L0)
 
     def f(x, grad):
         p = x * scale
@@ -160,23 +159,54 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
     opt.set_xtol_rel(1e-7)
     opt.set_ftol_rel(1e-12)
     opt.set_maxeval(max_eval)
-    step = np.concatenate((np.full(n, 0.3), [max(0.3 * L0, h) / sL]))
+    step = np.concatenate((np.full(n, step_frac), [max(step_frac * L0, h) / sL]))
     opt.set_initial_step(np.minimum(step, np.maximum(ub - x0, 1e-3)))
     try:
         xbest = opt.optimize(x0)
-    except (nlopt.RoundoffLimited, ValueError):
-        xbest = x0
+        cbest = opt.last_optimum_value()
+    except (nlopt.RoundoffLimited, ValueError, RuntimeError):
+        xbest, cbest = x0, c0
+    if not np.isfinite(cbest) or cbest > c0:
+        return a0v, L0, c0
     p = xbest * scale
-    if proj.cost(p[:n], p[n]) > screened[0][0]:
-        p = np.concatenate((a0v, [L0]))
-    a, L = p[:n], float(p[n])
+    return p[:n], float(p[n]), float(cbest)
+
+
+def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
+           starts: list[Candidate], max_eval: int = MAX_EVAL, drift: bool | None = None,
+           initial_state: bool = True) -> FitResult:
+    """Best model of ``kind`` from the starting candidates (see module doc).
+
+    ``drift=None`` decides by BIC: the fit without drift first, then a warm-started fit
+    with a drift regressor, kept only if N ln(RSS0/RSS1) > ln N.  (An estimated drift is
+    nearly collinear with the slow modes of lag-dominated processes and costs accuracy
+    when the experiment started stationary.)
+    """
+    duration = max(t[-1] - t[0], h)
+    l_max = 0.5 * duration
+    n = ORDER[kind]
+    proj = Projection(kind, t, u, y, h, bool(drift), initial_state)
+    screened = sorted(((proj.cost(a, L), a, L) for a, L in _starts(kind, starts, duration, h,
+                                                                  l_max)),
+                      key=lambda s: s[0])
+    _, a_s, L_s = screened[0]
+    a, L, cost = _optimise(proj, a_s, L_s, duration, h, max_eval)
+    evaluations = proj.evaluations
+    if drift is None:
+        proj_d = Projection(kind, t, u, y, h, True, initial_state)
+        ad, Ld, cd = _optimise(proj_d, a, L, duration, h, max_eval // 2, step_frac=0.1)
+        evaluations += proj_d.evaluations
+        N = y.size
+        if cd > 0 and N * np.log(cost / cd) > np.log(N):
+            proj, a, L = proj_d, ad, Ld
     theta, r = proj.solve(a, L)
     b = theta[: proj.nforced]
     offset = float(theta[proj.nforced])
-    drift_n = float(theta[proj.nforced + 1]) if drift else 0.0
+    drift_n = float(theta[proj.nforced + 1]) if proj.drift else 0.0
     model = build(kind, a, b, L)
     mse = float(r @ r) / proj.N
     dev = np.linalg.norm(y - y.mean())
     fit = 100.0 * (1.0 - np.linalg.norm(r) / dev) if dev > 0 else 0.0
-    return FitResult(model, mse, float(fit), y - r, offset + 0.0, drift_n / duration,
-                     proj.evaluations, {"a": [float(v) for v in a0v], "delay": float(L0)})
+    return FitResult(model, mse, float(fit), y - r, offset, drift_n / duration, evaluations,
+                     {"a": [float(v) for v in a_s], "delay": float(L_s),
+                      "drift_estimated": proj.drift})
