@@ -11,6 +11,9 @@ busy-waits the rest on ``time.monotonic_ns``.  It lowers the kernel timer slack 
 with ``prctl(PR_SET_TIMERSLACK)`` (Linux) and reports in ``timer_slack_ns`` /
 ``timer_slack_lowered`` whether that worked; elsewhere it degrades to sleep+spin.  A
 ``speedup`` > 1 runs task time faster than wall time (demos): task ns = wall ns * speedup.
+Optionally (``rt_priority=N``, off by default) the scan thread is put in ``SCHED_FIFO``
+at priority N for the run (with ``SCHED_RESET_ON_FORK``, so no child inherits it) and put
+back at ``stop()``; without the privilege it logs and carries on (``rt_priority_set``).
 
 ``SimClock`` is virtual: ``wait_until`` jumps to the deadline without sleeping, so a run
 is as fast as the CPU and bit-for-bit reproducible.  ``advance(ns)`` lets a test or a
@@ -22,6 +25,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import logging
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -83,6 +87,9 @@ class SimClock:
             raise ValueError("SimClock.advance: negative duration")
         self._now += int(ns)
 
+    def stop(self) -> None:
+        """End of the run (nothing to undo)."""
+
     def info(self) -> dict[str, object]:
         return {"clock": "sim"}
 
@@ -99,7 +106,7 @@ class RealTimeClock:
     def __init__(self, speedup: float = 1.0, spin_ns: int = 200_000,
                  source: Callable[[], int] = time.monotonic_ns,
                  sleep: Callable[[float], None] = time.sleep,
-                 lower_slack: bool = True) -> None:
+                 lower_slack: bool = True, rt_priority: int | None = None) -> None:
         if not speedup > 0:
             raise ValueError(f"RealTimeClock: speedup must be > 0, got {speedup}")
         self.speedup = float(speedup)
@@ -110,13 +117,41 @@ class RealTimeClock:
         self._lower_slack = lower_slack
         self.timer_slack_lowered = False
         self.timer_slack_ns: int | None = None
+        self.rt_priority = rt_priority
+        self.rt_priority_set = False
+        self._saved_sched: tuple[int, int] | None = None
 
     def start(self) -> int:
         """Lower the timer slack (once, best effort) and set the origin to now."""
         if self._lower_slack and not self.timer_slack_lowered:
             self.timer_slack_lowered, self.timer_slack_ns = lower_timer_slack(1)
+        if self.rt_priority is not None and self._saved_sched is None:
+            self._set_fifo(self.rt_priority)
         self._origin = self._source()
         return 0
+
+    def _set_fifo(self, priority: int) -> None:
+        try:
+            saved = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+            policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+            os.sched_setscheduler(0, policy, os.sched_param(priority))
+        except (AttributeError, OSError) as exc:
+            log.warning("real-time priority %s not set (%s): running at normal priority",
+                        priority, exc)
+            return
+        self._saved_sched = saved
+        self.rt_priority_set = True
+
+    def stop(self) -> None:
+        """End of the run: give back a real-time priority taken at ``start``."""
+        if self._saved_sched is not None:
+            policy, prio = self._saved_sched
+            try:
+                os.sched_setscheduler(0, policy & ~getattr(os, "SCHED_RESET_ON_FORK", 0),
+                                      os.sched_param(prio))
+            except OSError as exc:  # pragma: no cover - lowering is always allowed
+                log.warning("could not restore the scheduling policy: %s", exc)
+            self._saved_sched = None  # rt_priority_set stays: it was set for the run
 
     def now_ns(self) -> int:
         elapsed = self._source() - self._origin
@@ -143,4 +178,5 @@ class RealTimeClock:
     def info(self) -> dict[str, object]:
         return {"clock": "realtime", "speedup": self.speedup, "spin_ns": self.spin_ns,
                 "timer_slack_lowered": self.timer_slack_lowered,
-                "timer_slack_ns": self.timer_slack_ns}
+                "timer_slack_ns": self.timer_slack_ns, "rt_priority": self.rt_priority,
+                "rt_priority_set": self.rt_priority_set}

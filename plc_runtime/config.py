@@ -6,6 +6,7 @@ Schema (top level; every key below is checked, unknown keys are errors)::
       clock: sim | realtime       # default sim
       duration: 10.0              # s; omitted = until a program stops the run / Ctrl-C
       speedup: 1.0                # realtime only: task time runs this many times faster
+      rt_priority: null           # realtime only: SCHED_FIFO priority 1..99 for the scans
       seed: 0                     # int, handed to factories for every random thing
       out: out/demo               # optional dir: diagnostics.json and program outputs
       handoff: process            # process | thread | none: the job hand-off (handoff.py)
@@ -210,6 +211,7 @@ class RuntimeConfig:
     clock: str = "sim"
     duration: float | None = None
     speedup: float = 1.0
+    rt_priority: int | None = None
     seed: int = 0
     out: str | None = None
     handoff: str = "process"
@@ -284,7 +286,7 @@ def _check_value(v: Any, vtype: str, where: str) -> Any:
 def _parse_runtime(d: Any, where: str) -> RuntimeConfig:
     if d is None:
         return RuntimeConfig()
-    check_keys(d, {"clock", "duration", "speedup", "seed", "out", "handoff",
+    check_keys(d, {"clock", "duration", "speedup", "rt_priority", "seed", "out", "handoff",
                    "handoff_latency", "plugins"}, where)
     plugins = get_list(d, "plugins", where, [])
     for i, p in enumerate(plugins):
@@ -294,6 +296,7 @@ def _parse_runtime(d: Any, where: str) -> RuntimeConfig:
         clock=get_str(d, "clock", where, "sim", choices=("sim", "realtime")),
         duration=get_float(d, "duration", where, None, gt=0.0, allow_none=True),
         speedup=get_float(d, "speedup", where, 1.0, gt=0.0),
+        rt_priority=get_int(d, "rt_priority", where, None, min=1, max=99, allow_none=True),
         seed=get_int(d, "seed", where, 0),
         out=get_str(d, "out", where, None, allow_none=True),
         handoff=get_str(d, "handoff", where, "process", choices=("process", "thread", "none")),

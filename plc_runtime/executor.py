@@ -9,6 +9,8 @@ delays the others (this shows as their start latency and, past a whole period, a
 overruns).  One thread per task was rejected on purpose: with CPython's GIL another
 runnable Python thread delays a waking scan by up to the switch interval (5 ms), which
 would destroy the latency targets; one loop keeps them and keeps the order defined.
+In real time the executor also runs ``gc.collect(); gc.freeze()`` before the first scan
+(``freeze_gc``), so cyclic-GC passes during the run do not walk the startup objects.
 
 One scan of a task (``t_k`` its grid slot, ``T`` its interval):
 
@@ -32,6 +34,7 @@ the hand-off shut down, and the report returned.
 
 from __future__ import annotations
 
+import gc
 import heapq
 import logging
 import time
@@ -82,7 +85,8 @@ class Executor:
     def __init__(self, image: ProcessImage, tasks: list[Task],
                  clock: SimClock | RealTimeClock | None = None, *, handoff: Any = None,
                  duration: float | None = None, max_scans: int | None = None,
-                 diagnostics_capacity: int = 1 << 16, safe_on_stop: bool = True) -> None:
+                 diagnostics_capacity: int = 1 << 16, safe_on_stop: bool = True,
+                 freeze_gc: bool = True) -> None:
         if not tasks:
             raise ValueError("Executor: at least one task is needed")
         names = [t.name for t in tasks]
@@ -95,6 +99,7 @@ class Executor:
         self.duration = duration
         self.max_scans = max_scans
         self.safe_on_stop = safe_on_stop
+        self.freeze_gc = freeze_gc
         self._capacity = diagnostics_capacity
         self._stop_reason: str | None = None
         self.faulted = False
@@ -157,13 +162,24 @@ class Executor:
                 getattr(p, "uses_handoff", False) for t in self.tasks for p in t.programs):
             self.handoff.warm_up()  # start the worker before the first scan, not in it
         wall0 = time.perf_counter()
+        frozen = False
+        if clock.realtime and self.freeze_gc:
+            # Collect once and move everything that exists to the permanent generation, so
+            # cyclic-GC passes during the run only walk what the run allocates.
+            gc.collect()
+            gc.freeze()
+            frozen = True
         clock.start()
         try:
             self._loop()
         except KeyboardInterrupt:
             self.request_stop("interrupted (KeyboardInterrupt)")
             log.warning("interrupted: shutting down cleanly")
-        end_ns = clock.now_ns()
+        finally:
+            end_ns = clock.now_ns()
+            clock.stop()
+            if frozen:
+                gc.unfreeze()
         self._shutdown()
         wall = time.perf_counter() - wall0
         report = RunReport(

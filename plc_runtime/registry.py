@@ -220,8 +220,8 @@ def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
                              base_dir=cfg.base_dir, config=cfg)
         by_name[dc.task].drivers.append(build_driver(dc.type, dc.params, dc.where, build))
     if clock is None:
-        clock = (RealTimeClock(speedup=cfg.runtime.speedup) if cfg.runtime.clock == "realtime"
-                 else SimClock())
+        clock = (RealTimeClock(speedup=cfg.runtime.speedup, rt_priority=cfg.runtime.rt_priority)
+                 if cfg.runtime.clock == "realtime" else SimClock())
     if handoff is None:
         handoff = make_handoff(cfg.runtime.handoff, sim_latency_s=cfg.runtime.handoff_latency)
     return Executor(image, tasks, clock, handoff=handoff, duration=cfg.runtime.duration,

@@ -96,3 +96,14 @@ def test_timer_slack_is_best_effort():
     clock.start()
     info = clock.info()
     assert info["clock"] == "realtime" and info["timer_slack_lowered"] in (True, False)
+
+
+def test_rt_priority_is_best_effort_and_restored():
+    import os
+
+    before = os.sched_getscheduler(0)
+    clock = RealTimeClock(rt_priority=1)
+    clock.start()
+    assert clock.rt_priority_set in (True, False)  # depends on privileges; never raises
+    clock.stop()
+    assert os.sched_getscheduler(0) == before
