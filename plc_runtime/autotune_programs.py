@@ -1,0 +1,457 @@
+"""The autotune commissioning session: the product's main job, as one program type.
+
+Registered type ``autotune_session`` (parameters; ``var`` = a declared image variable)::
+
+    pv: var            measured process value (REAL)
+    cv: var            controller output to the plant (REAL)
+    load: var          optional: load disturbance input of the plant (for validation)
+    sensor_fault: var  optional BOOL: the I/O layer's sensor-fault flag
+    confirm: var       optional BOOL: operator confirmation when apply is 'confirm'
+    setpoint: number   the operating point r0
+    pid: {K, Ti, Td: 0, b: 1, u_min, u_max}        the current ("old") parameters
+    autotune: {design: Rel2Ch2, relay_amplitude: 1, gamma: 2, noise_samples: 100,
+               hysteresis_factor: 3, y_min, y_max, timeout, direction: direct}
+    apply: auto | confirm       apply the suggested tuning at once, or on operator
+                                confirmation (confirm var TRUE) within confirm_timeout s
+    tuning: pi | pid            which suggestion to apply (the paper applies AMIGO PI)
+    classic: true               also run the classic relay autotuner as the baseline
+    classic_rule: amigo | zn    its tuning rule from the ultimate point
+    validation: {step: Δr, load: value, window: s, settle: s}
+    true_model: [num, den, delay] | auto    the true process for the ν-gap (auto: from the
+                                            sim_plant driver's plant, linearised)
+
+The session, each step a state of the program (times are task time)::
+
+    SETTLE → VALIDATE old → SETTLE → AUTOTUNE (sequencer drives the PID in TUNING)
+    → IDENTIFY (PID back in AUTO with the old parameters; the experiment goes to the
+      worker process through the non-blocking hand-off) → APPLY (bumpless parameter
+      change) → SETTLE → VALIDATE new → SETTLE → CLASSIC (baseline relay autotuner) → APPLY
+    → SETTLE → VALIDATE classic → FINISH (stop request; the report is written at close)
+
+Validation: a setpoint step of ``step`` at the window start, back after ``window`` s;
+then a load step of ``load`` for ``window`` s. IAE = ∫|r − y| dt over each half.
+
+Safe reactions: an experiment that aborts (bounds, timeout, sensor fault, operator)
+returns the PID bumplessly to AUTO with the previous parameters and the session goes
+on to report the abort; a worker error or an implausible suggestion (non-finite or
+non-positive K, Ti) keeps the previous parameters. Nothing of this raises in the scan.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+from function_blocks.classic_relay import ClassicRelayAutotuner
+from function_blocks.pid import AUTO, PID, TUNING
+from function_blocks.sequencer import Autotuner, Design
+from plc_runtime.config import (
+    check_keys,
+    fail,
+    get_bool,
+    get_dict,
+    get_float,
+    get_int,
+    get_str,
+    get_var,
+    key_path,
+)
+from plc_runtime.program import Program, ScanContext
+from plc_runtime.registry import register_program
+
+log = logging.getLogger(__name__)
+
+SETTLE, VALIDATE, AUTOTUNE, IDENTIFY, CONFIRM, FINISH = (
+    "SETTLE", "VALIDATE", "AUTOTUNE", "IDENTIFY", "CONFIRM", "FINISH")
+
+
+def identify_job(payload: dict[str, Any]) -> dict[str, Any]:
+    """The worker-side job (runs in the hand-off's process): identification of one experiment."""
+    from identification.worker import run_job
+
+    return run_job(payload)
+
+
+class Validation:
+    """One validation window: setpoint step then load step; IAE of each half and a trace."""
+
+    def __init__(self, label: str, r0: float, step: float, load: float, window: float) -> None:
+        self.label, self.r0, self.step, self.load, self.window = label, r0, step, load, window
+        self.t0: float | None = None
+        self.iae_step = 0.0
+        self.iae_load = 0.0
+        self.trace: dict[str, list[float]] = {"t": [], "r": [], "y": [], "u": [], "load": []}
+
+    def references(self, now: float) -> tuple[float, float, bool]:
+        """(setpoint, load, finished) for this scan."""
+        if self.t0 is None:
+            self.t0 = now
+        tau = now - self.t0
+        if tau < self.window:
+            return self.r0 + self.step, 0.0, False
+        if tau < 2 * self.window:
+            return self.r0, self.load, False
+        return self.r0, 0.0, True
+
+    def record(self, now: float, dt: float, r: float, y: float, u: float, load: float) -> None:
+        err = abs(r - y) * dt if math.isfinite(y) else 0.0
+        if now - self.t0 < self.window:
+            self.iae_step += err
+        else:
+            self.iae_load += err
+        for key, value in (("t", now), ("r", r), ("y", y), ("u", u), ("load", load)):
+            self.trace[key].append(value)
+
+    def summary(self) -> dict[str, float]:
+        return {"iae_setpoint": self.iae_step, "iae_load": self.iae_load,
+                "iae_total": self.iae_step + self.iae_load, "window_s": self.window}
+
+
+class AutotuneSession(Program):
+    """Commission a loop: validate, autotune, identify, apply, validate, compare (see module)."""
+
+    name = "autotune_session"
+    uses_handoff = True
+
+    def __init__(self, *, pv: str, cv: str, load: str | None, sensor_fault: str | None,
+                 confirm: str | None, setpoint: float, pid: dict[str, float],
+                 autotune: dict[str, Any], apply: str, confirm_timeout: float, tuning: str,
+                 classic: bool, classic_rule: str, validation: dict[str, float],
+                 true_model: Any, out_dir: Path | None) -> None:
+        self.pv, self.cv, self.load_var = pv, cv, load
+        self.fault_var, self.confirm_var = sensor_fault, confirm
+        self.r0 = setpoint
+        self.old_params = dict(pid)
+        self.pid = PID(**pid)
+        self.at_params = autotune
+        self.apply_mode, self.confirm_timeout, self.tuning = apply, confirm_timeout, tuning
+        self.classic_enabled, self.classic_rule = classic, classic_rule
+        self.val = validation
+        self.true_model = true_model
+        self.out_dir = out_dir
+        self.state = SETTLE
+        self.t_state = 0.0
+        self.plan = self._plan()
+        self.tuner: Autotuner | None = None
+        self.ticket: Any = None
+        self.validation: Validation | None = None
+        self.validations: dict[str, Validation] = {}
+        self.experiments: dict[str, dict[str, Any]] = {}
+        self.results: dict[str, Any] = {}
+        self.notes: list[str] = []
+        self._first = True
+        self._step_start: str | None = None
+
+    # --- the plan: a list of steps the state machine walks through ------------------
+    def _plan(self) -> list[tuple[str, str]]:
+        plan = [(SETTLE, "initial"), (VALIDATE, "old"), (SETTLE, "old"), (AUTOTUNE, "new"),
+                (IDENTIFY, "new"), (CONFIRM, "new"), (SETTLE, "new"), (VALIDATE, "new")]
+        if self.classic_enabled:
+            plan += [(SETTLE, "new"), (AUTOTUNE, "classic"), (CONFIRM, "classic"),
+                     (SETTLE, "classic"), (VALIDATE, "classic")]
+        return plan + [(FINISH, "")]
+
+    def _next(self, ctx: ScanContext, note: str = "") -> None:
+        self.plan.pop(0)
+        self.state, label = self.plan[0]
+        self.t_state = ctx.now
+        msg = f"t={ctx.now:8.1f} s  {self.state.lower()} {label}".rstrip()
+        if note:
+            msg += f"  ({note})"
+        print(msg, flush=True)
+        if self.state == VALIDATE:
+            self.validation = Validation(label, self.r0, self.val["step"], self.val["load"],
+                                         self.val["window"])
+            self.validations[label] = self.validation
+
+    # --- the scan ----------------------------------------------------------------------
+    def run(self, ctx: ScanContext) -> None:
+        image = ctx.image
+        y = image[self.pv]
+        fault = bool(image[self.fault_var]) if self.fault_var else False
+        if self._first:
+            self._first = False
+            self.pid(ctx.dt, mode_req="MANUAL", u_man=image[self.cv], r=self.r0, y=y)
+            self.pid.mode_req = AUTO
+            print(f"t={ctx.now:8.1f} s  settle initial (PI K={self.pid.K:g}, Ti={self.pid.Ti:g})",
+                  flush=True)
+        r, load = self.r0, 0.0
+        state, label = self.plan[0]
+        if state == VALIDATE:
+            r, load, finished = self.validation.references(ctx.now)
+            if finished:
+                self._next(ctx, f"IAE {self.validation.summary()['iae_total']:.4g}")
+        if state == AUTOTUNE:
+            self._autotune_scan(ctx, y, fault, label)
+        else:
+            self.pid(ctx.dt, r=r, y=y, sensor_fault=fault)
+        image[self.cv] = self.pid.u
+        if self.load_var:
+            image[self.load_var] = load
+        if state == VALIDATE and self.plan[0][0] == VALIDATE:
+            self.validation.record(ctx.now, ctx.dt, r, y, self.pid.u, load)
+        elif state == SETTLE and ctx.now - self.t_state >= self.val["settle"]:
+            self._next(ctx)
+        elif state == IDENTIFY:
+            self._identify_scan(ctx)
+        elif state == CONFIRM:
+            self._confirm_scan(ctx, label)
+        elif state == FINISH:
+            ctx.request_stop("autotune session finished")
+
+    def _autotune_scan(self, ctx: ScanContext, y: float, fault: bool, label: str) -> None:
+        if self.tuner is None:
+            self.tuner = self._make_tuner(label)
+            self.tuner(ctx.dt, start=True, y=y, u0=self.pid.u, sensor_fault=fault)
+        else:
+            self.tuner(ctx.dt, start=False, y=y, sensor_fault=fault)
+        at = self.tuner
+        if at.active:
+            self.pid(ctx.dt, mode_req=TUNING, u_track=at.u, r=self.r0, y=y, sensor_fault=fault)
+            return
+        # done or aborted: back to AUTO with the parameters in force, bumplessly
+        self.pid(ctx.dt, mode_req=AUTO, r=self.r0, y=y, sensor_fault=fault)
+        self.experiments[label] = at.experiment()
+        self.experiments[label]["meta"]["duration_s"] = at.elapsed_s
+        self.tuner = None
+        if at.aborted:
+            self.notes.append(f"{label} experiment aborted: {at.abort_reason}; "
+                              "previous parameters kept")
+            self._skip_to_report(ctx, f"aborted: {at.abort_reason}")
+            return
+        if label == "classic":
+            self.results["classic"] = self._classic_result(at)
+            self._next(ctx, f"Ku={at.Ku:.4g} Tu={at.Tu:.4g} s after {at.switches} switches")
+            return
+        payload = dict(self.experiments[label])
+        payload["models"] = ["fotd", "sotd", "soztd"]
+        if self.true_model is not None:
+            payload["true_model"] = list(self.true_model)
+        self.ticket = ctx.handoff.submit(identify_job, payload) if ctx.handoff else None
+        self._next(ctx, f"{at.switches} switches in {at.elapsed_s:.1f} s; "
+                        "experiment handed to the worker")
+
+    def _make_tuner(self, label: str) -> Autotuner:
+        p = dict(self.at_params)
+        if label == "classic":
+            p.pop("design", None)
+            p.pop("gamma", None)
+            return ClassicRelayAutotuner(**p)
+        return Autotuner(**p)
+
+    def _classic_result(self, at: ClassicRelayAutotuner) -> dict[str, Any]:
+        res = dict(at.result()) if hasattr(at, "result") else {}
+        res.update({"Ku": at.Ku, "Tu": at.Tu, "switches": at.switches,
+                    "duration_s": at.elapsed_s, "stationary": bool(at.stationary),
+                    "rule": self.classic_rule})
+        return res
+
+    def _identify_scan(self, ctx: ScanContext) -> None:
+        if self.ticket is None:
+            self.notes.append("no hand-off configured: the experiment was not identified")
+            self._skip_to_report(ctx, "no hand-off")
+            return
+        if not self.ticket.done():
+            return
+        if not self.ticket.ok:
+            self.notes.append(f"identification failed: {self.ticket.error}; "
+                              "previous parameters kept")
+            self._skip_to_report(ctx, f"worker error: {self.ticket.error}")
+            return
+        self.results["new"] = self.ticket.result()
+        self._next(ctx, f"best model {self.results['new'].get('best')}")
+
+    def _suggestion(self, label: str) -> dict[str, float] | None:
+        if label == "classic":
+            res = self.results.get("classic", {})
+            rules = res.get(self.classic_rule, {})
+            params = rules.get(self.tuning) if isinstance(rules, dict) else None
+        else:
+            params = self.results.get("new", {}).get("tuning", {}).get(self.tuning)
+        if not isinstance(params, dict):
+            return None
+        out = {"K": params.get("K"), "Ti": params.get("Ti"), "Td": params.get("Td", 0.0) or 0.0}
+        if "b" in params and params["b"] is not None:
+            out["b"] = params["b"]
+        ok = all(isinstance(v, (int, float)) and math.isfinite(v) for v in out.values())
+        if not ok or out["K"] <= 0 or out["Ti"] <= 0 or out["Td"] < 0:
+            return None
+        return out
+
+    def _confirm_scan(self, ctx: ScanContext, label: str) -> None:
+        params = self._suggestion(label)
+        if params is None:
+            self.notes.append(f"{label}: no plausible {self.tuning.upper()} suggestion; "
+                              "previous parameters kept")
+            self._skip_to_report(ctx, "no plausible suggestion")
+            return
+        if self.apply_mode == "confirm":
+            confirmed = bool(ctx.image[self.confirm_var]) if self.confirm_var else False
+            if not confirmed:
+                if ctx.now - self.t_state > self.confirm_timeout:
+                    self.notes.append(f"{label}: not confirmed within {self.confirm_timeout} s;"
+                                      " previous parameters kept")
+                    self._skip_to_report(ctx, "not confirmed")
+                return
+        if label == "classic":
+            self.results.setdefault("classic", {})["applied"] = params
+        else:
+            self.results.setdefault("new", {})["applied"] = params
+        self._set_params(params)
+        self._next(ctx, "applied " + ", ".join(f"{k}={v:.4g}" for k, v in params.items()))
+
+    def _set_params(self, params: dict[str, float]) -> None:
+        """Parameter change through the PID's inputs: the block makes it bumpless."""
+        for key in ("K", "Ti", "Td", "b"):
+            setattr(self.pid, key, params.get(key, self.old_params.get(key, 0.0 if key == "Td"
+                                                                          else 1.0)))
+
+    def _skip_to_report(self, ctx: ScanContext, note: str) -> None:
+        """A failure ends the session early with the parameters that were in force."""
+        self.plan = [self.plan[0], (FINISH, "")]
+        self._next(ctx, note)
+
+    def on_fault(self, ctx: ScanContext) -> None:
+        self.notes.append(f"task fault at t={ctx.now:.1f} s: outputs driven to safe values")
+
+    # --- the report (after the scan loop has stopped) --------------------------------
+    def report(self) -> dict[str, Any]:
+        """result.json's content: the worker's result plus validation and baseline."""
+        result: dict[str, Any] = dict(self.results.get("new", {}))
+        result["validation"] = {k: v.summary() for k, v in self.validations.items()}
+        result["previous_parameters"] = self.old_params
+        if "classic" in self.results:
+            result["classic"] = self.results["classic"]
+        exp = self.experiments.get("new")
+        if exp:
+            meta = exp["meta"]
+            result.setdefault("experiment", {})
+            result["experiment"].update({"design": meta.get("design"),
+                                         "switches": len(meta.get("switch_times", [])),
+                                         "duration_s": meta.get("duration_s")})
+        result["notes"] = self.notes
+        return result
+
+    def close(self) -> None:
+        if self.out_dir is None:
+            self._print_summary(self.report())
+            return
+        try:
+            from plc_runtime.session_report import write_session_report
+
+            write_session_report(self, self.out_dir)
+        except Exception:  # a report problem must not hide the run's outcome
+            log.exception("autotune session: writing the report failed")
+
+    def _print_summary(self, result: dict[str, Any]) -> None:
+        from plc_runtime.session_report import summary_text
+
+        print(summary_text(result))
+
+
+def _write_json_atomic(path: Path, data: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=float))
+    os.replace(tmp, path)
+
+
+def _true_model_from_config(build: Any, pv: str) -> Any:
+    """The linearised true model of the sim_plant whose output feeds ``pv`` (or None)."""
+    cfg = getattr(build, "config", None)
+    for io in getattr(cfg, "io", None) or []:
+        params = getattr(io, "params", io if isinstance(io, dict) else {})
+        if getattr(io, "type", params.get("type")) != "sim_plant":
+            continue
+        inputs = params.get("inputs", {})
+        if pv not in inputs:
+            continue
+        from plant_sim.factory import make_plant
+
+        plant = make_plant(params["plant"], build.interval, 0)
+        num, den, delay = plant.true_model(inputs[pv])
+        return [list(map(float, num)), list(map(float, den)), float(delay)]
+    return None
+
+
+def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> AutotuneSession:
+    allowed = {"pv", "cv", "load", "sensor_fault", "confirm", "setpoint", "pid", "autotune",
+               "apply", "confirm_timeout", "tuning", "classic", "classic_rule", "validation",
+               "true_model"}
+    check_keys(params, allowed, where, required={"pv", "cv", "setpoint", "pid"})
+    names = build.image.names()
+    pv = get_var(params, "pv", where, names)
+    cv = get_var(params, "cv", where, names)
+    load = get_var(params, "load", where, names, None)
+    fault = get_var(params, "sensor_fault", where, names, None)
+    confirm = get_var(params, "confirm", where, names, None)
+    setpoint = get_float(params, "setpoint", where)
+
+    pw = key_path(where, "pid")
+    pid_in = get_dict(params, "pid", where)
+    check_keys(pid_in, {"K", "Ti", "Td", "b", "u_min", "u_max"}, pw, required={"K", "Ti"})
+    pid = {"K": get_float(pid_in, "K", pw, min=0.0), "Ti": get_float(pid_in, "Ti", pw, min=0.0),
+           "Td": get_float(pid_in, "Td", pw, 0.0, min=0.0), "b": get_float(pid_in, "b", pw, 1.0),
+           "u_min": get_float(pid_in, "u_min", pw, -math.inf),
+           "u_max": get_float(pid_in, "u_max", pw, math.inf)}
+
+    aw = key_path(where, "autotune")
+    at_in = get_dict(params, "autotune", where, {})
+    check_keys(at_in, {"design", "relay_amplitude", "gamma", "noise_samples",
+                       "hysteresis_factor", "y_min", "y_max", "timeout", "direction"}, aw)
+    design = get_str(at_in, "design", aw, "Rel2Ch2")
+    try:
+        Design.parse(design)
+    except ValueError as exc:
+        raise fail(key_path(aw, "design"), str(exc)) from None
+    autotune = {"design": design,
+                "relay_amplitude": get_float(at_in, "relay_amplitude", aw, 1.0, min=0.0),
+                "gamma": get_float(at_in, "gamma", aw, 2.0, min=0.0),
+                "noise_samples": get_int(at_in, "noise_samples", aw, 100, min=2),
+                "hysteresis_factor": get_float(at_in, "hysteresis_factor", aw, 3.0, min=0.0),
+                "y_min": get_float(at_in, "y_min", aw, -math.inf),
+                "y_max": get_float(at_in, "y_max", aw, math.inf),
+                "timeout": get_float(at_in, "timeout", aw, math.inf, min=0.0),
+                "direction": get_str(at_in, "direction", aw, "direct",
+                                     choices=("direct", "reverse")),
+                "u_min": pid["u_min"], "u_max": pid["u_max"]}
+
+    vw = key_path(where, "validation")
+    v_in = get_dict(params, "validation", where, {})
+    check_keys(v_in, {"step", "load", "window", "settle"}, vw)
+    validation = {"step": get_float(v_in, "step", vw, 0.0),
+                  "load": get_float(v_in, "load", vw, 0.0),
+                  "window": get_float(v_in, "window", vw, 100.0, min=0.0),
+                  "settle": get_float(v_in, "settle", vw, 50.0, min=0.0)}
+
+    true_model = params.get("true_model", "auto")
+    tw = key_path(where, "true_model")
+    if true_model == "auto":
+        try:
+            true_model = _true_model_from_config(build, pv)
+        except Exception as exc:
+            raise fail(tw, f"cannot derive the true model from the plant: {exc}") from None
+    elif true_model is not None:
+        ok = (isinstance(true_model, list) and len(true_model) == 3
+              and all(isinstance(c, list) for c in true_model[:2])
+              and isinstance(true_model[2], (int, float)))
+        if not ok:
+            raise fail(tw, "must be [num, den, delay] (two lists and a number), 'auto' or null")
+
+    out = getattr(build.runtime, "out", None)
+    return AutotuneSession(
+        pv=pv, cv=cv, load=load, sensor_fault=fault, confirm=confirm, setpoint=setpoint,
+        pid=pid, autotune=autotune,
+        apply=get_str(params, "apply", where, "auto", choices=("auto", "confirm")),
+        confirm_timeout=get_float(params, "confirm_timeout", where, 600.0, min=0.0),
+        tuning=get_str(params, "tuning", where, "pi", choices=("pi", "pid")),
+        classic=get_bool(params, "classic", where, True),
+        classic_rule=get_str(params, "classic_rule", where, "amigo", choices=("amigo", "zn")),
+        validation=validation, true_model=true_model,
+        out_dir=Path(out) if out else None)
+
+
+register_program("autotune_session", make_autotune_session)
