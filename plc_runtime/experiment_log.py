@@ -13,17 +13,31 @@ The recorder is also a ``can.Listener`` (``on_message_received``) so it can reco
 traffic it is attached to.  ``ExperimentTap`` turns the autotuner's per-scan phase into
 START/PHASE/END events and samples.
 
+``ProcessRecorder`` (what ``make_recorder`` returns by default) has the same API but does the
+encoding and writing in a child process: a busy second thread in the scan's process costs
+the scan GIL waits (measured: p99 start latency of a 1 ms loop 175 us without logging, 552 us
+with the thread recorder, 76 us with the process recorder; docs/CAN.md).  Its child also
+closes the log properly when the runtime is killed.
+
 Usable standalone, e.g. by the scan-jitter benchmark::
 
-    rec = ExperimentRecorder("out.blf"); rec.start()
+    rec = make_recorder("out.blf").start()       # or ExperimentRecorder(...) for a thread
     ... every scan: rec.sample(cycle, y, u, yf, phase) ...
     rec.stop()
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import math
+import os
+import pickle
 import queue
+import signal
+import struct
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -99,13 +113,11 @@ class ExperimentRecorder:
     def sample(self, counter: int, y: float, u: float, yf: float = math.nan,
                phase: str | int = "RELAY") -> None:
         """One experiment sample of scan ``counter`` (three frames)."""
-        self._queue.put(("S", self.clock(), counter, y, u, yf, phase))
-        self.stats["enqueued"] += 1
+        self._put(("S", self.clock(), counter, y, u, yf, phase))
 
     def event(self, name: str, counter: int, value: float = 0.0) -> None:
         """An EXP_EVENT: START (value h), PHASE (phase code), SWITCH, END, META_* (see DBC)."""
-        self._queue.put(("E", self.clock(), name, counter, value))
-        self.stats["enqueued"] += 1
+        self._put(("E", self.clock(), name, counter, value))
 
     def start_experiment(self, counter: int, h: float, design: str | None = None) -> None:
         self.event("START", counter, h)
@@ -137,17 +149,19 @@ class ExperimentRecorder:
         self.event("END", counter, 1.0 if aborted else 0.0)
 
     def text(self, key: str, value: str, counter: int = 0) -> None:
-        self._queue.put(("T", self.clock(), key, value))
-        self.stats["enqueued"] += 1
+        self._put(("T", self.clock(), key, value))
 
     def tuning_result(self, params: dict[str, float]) -> None:
         """TUNE_RESULT frames for K, Ti, Td, b (those present)."""
-        self._queue.put(("R", self.clock(), dict(params)))
-        self.stats["enqueued"] += 1
+        self._put(("R", self.clock(), dict(params)))
 
     def on_message_received(self, msg: can.Message) -> None:
         """can.Listener interface: record a received frame as it is."""
-        self._queue.put(("M", msg))
+        self._put(("M", msg))
+
+    def _put(self, item: tuple[Any, ...]) -> None:
+        self._queue.put(item)
+        self.stats["enqueued"] += 1
 
     def diagnostics(self) -> dict[str, Any]:
         return {**self.stats, "queued": self._queue.qsize(), "last_error": self.last_error,
@@ -262,6 +276,148 @@ class ExperimentRecorder:
             self._writer = None
 
 
+_LEN = struct.Struct("<I")
+_ROOT = Path(__file__).resolve().parent.parent
+
+
+class ProcessRecorder(ExperimentRecorder):
+    """The same scan-side API, with the encoding, bus sending and writing in a child process.
+
+    A second Python thread in the scan's process delays the scan by up to the GIL switch
+    interval whenever it is busy (see reference.md §7); here the scan only writes one
+    pickled record (< 4 KiB, atomic) to a non-blocking pipe.  If the pipe is full (the child
+    is more than ~1 MiB behind) the record is dropped and counted (``dropped``): the scan is
+    never blocked.  If the runtime dies (even SIGKILL) the child sees end-of-file, drains,
+    and closes the log properly; the child ignores SIGINT so Ctrl-C does not cut the log.
+    ``bus_config`` (a ``bus:`` mapping) makes the child publish the frames on its own
+    connection (for remote/socketcan; a ``virtual`` bus is per process).
+    """
+
+    def __init__(self, path: str | Path | None = "experiment.blf", *,
+                 bus_config: dict[str, Any] | None = None, flush_interval: float = 0.5,
+                 clock: Any = time.time, node_id: int = 0, dbc: str | None = None,
+                 **writer_kwargs: Any) -> None:
+        super().__init__(path, flush_interval=flush_interval, clock=clock, node_id=node_id,
+                         codec=FrameCodec(dbc), **writer_kwargs)
+        self._child_cfg = {"path": str(path) if path is not None else None,
+                           "bus": bus_config, "flush_interval": flush_interval,
+                           "node_id": node_id, "dbc": dbc, "writer": writer_kwargs}
+        self._fd: int | None = None
+        self._proc: subprocess.Popen | None = None
+        self.stats["dropped"] = 0
+
+    def start(self, timeout: float = 10.0) -> ProcessRecorder:
+        """Start the child and wait until it has opened the log (so a kill right after
+        ``start`` already leaves a file)."""
+        if self._proc is not None:
+            return self
+        rfd, wfd = os.pipe()
+        ready_r, ready_w = os.pipe()
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join([str(_ROOT), env.get("PYTHONPATH", "")])
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "plc_runtime.experiment_log", "--fd", str(rfd),
+             "--ready-fd", str(ready_w), "--config", json.dumps(self._child_cfg)],
+            pass_fds=(rfd, ready_w), env=env)
+        os.close(rfd)
+        os.close(ready_w)
+        try:
+            import select
+            if not select.select([ready_r], [], [], timeout)[0] or not os.read(ready_r, 1):
+                self._proc.kill()
+                raise RuntimeError(f"experiment recorder process did not start "
+                                   f"(exit {self._proc.poll()})")
+        finally:
+            os.close(ready_r)
+        try:
+            import fcntl
+            fcntl.fcntl(wfd, 1031, 1 << 20)          # F_SETPIPE_SZ: 1 MiB of slack
+        except (ImportError, OSError):
+            pass
+        os.set_blocking(wfd, False)
+        self._fd = wfd
+        return self
+
+    def _put(self, item: tuple[Any, ...]) -> None:
+        fd = self._fd
+        if fd is None:
+            self.stats["dropped"] += 1
+            return
+        data = pickle.dumps(item, protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            os.write(fd, _LEN.pack(len(data)) + data)
+            self.stats["enqueued"] += 1
+        except (BlockingIOError, BrokenPipeError):
+            self.stats["dropped"] += 1
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """Close the pipe; the child drains, closes the log and exits."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+        if self._proc is not None:
+            try:
+                self._proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait(timeout)
+            self.stats["child_exit"] = self._proc.returncode
+            self._proc = None
+
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid if self._proc is not None else None
+
+    def diagnostics(self) -> dict[str, Any]:
+        return {**self.stats, "path": self._child_cfg["path"], "pid": self.pid}
+
+
+def _child_main(argv: list[str] | None = None) -> int:
+    """The recorder process: pipe records -> ExperimentRecorder (thread mode) -> log file."""
+    parser = argparse.ArgumentParser(prog="python -m plc_runtime.experiment_log")
+    parser.add_argument("--fd", type=int, required=True)
+    parser.add_argument("--ready-fd", type=int)
+    parser.add_argument("--config", required=True)
+    args = parser.parse_args(argv)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    cfg = json.loads(args.config)
+    bus = None
+    if cfg.get("bus"):
+        bus = ManagedBus(cfg["bus"], name="experiment-log")
+        bus.start(wait_connected=2.0)
+    rec = ExperimentRecorder(cfg["path"], bus=bus, codec=FrameCodec(cfg.get("dbc")),
+                             flush_interval=cfg["flush_interval"], node_id=cfg["node_id"],
+                             **cfg.get("writer", {})).start()
+    if args.ready_fd is not None:
+        os.write(args.ready_fd, b"1")
+        os.close(args.ready_fd)
+    buf = b""
+    with os.fdopen(args.fd, "rb", buffering=0) as pipe:
+        while True:
+            chunk = pipe.read(1 << 16)
+            if not chunk:
+                break
+            buf += chunk
+            while len(buf) >= 4:
+                (n,) = _LEN.unpack_from(buf)
+                if len(buf) < 4 + n:
+                    break
+                rec._put(pickle.loads(buf[4:4 + n]))
+                buf = buf[4 + n:]
+    rec.stop()
+    if bus is not None:
+        bus.stop()
+    return 0
+
+
+def make_recorder(path: str | Path | None = "experiment.blf", *, process: bool = True,
+                  **kwargs: Any) -> ExperimentRecorder:
+    """The recorder the runtime should use: in a child process by default (see above)."""
+    if process:
+        return ProcessRecorder(path, **kwargs)
+    return ExperimentRecorder(path, **kwargs)
+
+
 def _send(bus: can.BusABC, frame: can.Message) -> bool:
     try:
         bus.send(frame)
@@ -305,3 +461,7 @@ class ExperimentTap:
         self.recorder.end_experiment(cycle, meta, aborted, start_counter=self.start_counter)
         self.active = False
         self._phase = "IDLE"
+
+
+if __name__ == "__main__":
+    sys.exit(_child_main())

@@ -169,3 +169,65 @@ def test_killed_logger_leaves_a_readable_log(tmp_path, ext):
     np.testing.assert_allclose(exp.y[: reported + 1], 0.001 * np.arange(reported + 1),
                                rtol=2.0**-24)
     assert exp.meta["missing_samples"] == 0
+
+
+def test_process_recorder_round_trip(tmp_path):
+    from plc_runtime.experiment_log import make_recorder
+    path = tmp_path / "proc.blf"
+    rec = make_recorder(path).start()
+    child = rec.pid
+    tap = ExperimentTap(rec, h=0.05)
+    for k in range(100):
+        tap.update(k, "RELAY", 0.01 * k, 1.0 if k % 10 < 5 else 0.0)
+    tap.finish(99, META)
+    rec.stop()
+    assert rec.stats["child_exit"] == 0 and rec.stats["dropped"] == 0
+    with pytest.raises(ProcessLookupError):
+        os.kill(child, 0)
+    exp = read_log(path)
+    assert exp.samples == 100 and exp.meta["relay_high"] == 4.0
+    np.testing.assert_allclose(exp.y, 0.01 * np.arange(100), rtol=2.0**-24)
+
+
+KILLED_PARENT = textwrap.dedent("""
+    import sys, time
+    sys.path.insert(0, {root!r})
+    from plc_runtime.experiment_log import ProcessRecorder
+    rec = ProcessRecorder({path!r}).start()
+    print(rec.pid, flush=True)
+    rec.start_experiment(0, 0.01)
+    for k in range(200):
+        rec.sample(k, 0.5 * k, 1.0, 0.0, "NOISE")
+    print("done", flush=True)
+    time.sleep(60)
+""")
+
+
+def test_killed_runtime_leaves_a_closed_log_with_the_process_recorder(tmp_path):
+    path = tmp_path / "parent_killed.blf"
+    proc = subprocess.Popen([sys.executable, "-c",
+                             KILLED_PARENT.format(root=str(ROOT), path=str(path))],
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        child = int(proc.stdout.readline())
+        assert proc.stdout.readline().strip() == "done"
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+        proc.stdout.close()
+    import time
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:       # the orphaned child drains and exits on EOF
+        try:
+            state = Path(f"/proc/{child}/stat").read_text().split(")")[-1].split()[0]
+        except FileNotFoundError:
+            break
+        if state == "Z":
+            break
+        time.sleep(0.02)
+    else:
+        os.kill(child, signal.SIGKILL)
+        pytest.fail("recorder child still running 10 s after its parent was killed")
+    exp = read_can_log(str(path), allow_incomplete=True)
+    assert exp.samples == 200                  # everything enqueued before the kill
+    np.testing.assert_allclose(exp.y, 0.5 * np.arange(200), rtol=2.0**-24)
