@@ -72,7 +72,7 @@ class Experiment:
         phase = d.get("phase")
         extra = {}
         for k, v in d.items():
-            if k in ("t", "u", "y", "phase", "meta"):
+            if k in ("t", "u", "y", "phase", "meta", "models", "true_model", "source"):
                 continue
             try:
                 arr = np.asarray(v, dtype=float).ravel()

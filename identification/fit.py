@@ -184,7 +184,6 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
     """
     duration = max(t[-1] - t[0], h)
     l_max = 0.5 * duration
-    n = ORDER[kind]
     proj = Projection(kind, t, u, y, h, bool(drift), initial_state)
     screened = sorted(((proj.cost(a, L), a, L) for a, L in _starts(kind, starts, duration, h,
                                                                   l_max)),

@@ -163,7 +163,7 @@ def write_result(path: str | os.PathLike[str], result: dict[str, Any]) -> None:
     then os.replace, so a reader never sees a half-written file."""
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=directory)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".part", dir=directory)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             json.dump(result, fh, indent=1, allow_nan=True, default=_jsonable)

@@ -3,9 +3,12 @@
 AMIGO rules (reference section 2) need an FOTD K_p e^{-sL}/(1 + sT):
 - FOTD b0/(s + a0): K_p = b0/a0, T = 1/a0.  Integrating when a0 L < 1e-3 (T > 1000 L,
   where the AMIGO FOTD rules tend to the integrating ones anyway): K_v = b0.
-- SOTD/SOZTD: match the static gain and the ultimate point (w_u where the phase is -pi,
-  K_u = 1/|P(j w_u)|): w_u T = sqrt((K_p K_u)^2 - 1), L = (pi - arctan(w_u T))/w_u.  When
-  that is impossible (no phase crossover, K_p K_u <= 1) Skogestad's half rule for real poles.
+- SOTD/SOZTD: two candidate FOTDs, (i) the static gain and the ultimate point (w_u where
+  the phase is -pi, K_u = 1/|P(j w_u)|): w_u T = sqrt((K_p K_u)^2 - 1),
+  L = (pi - arctan(w_u T))/w_u, and (ii) Skogestad's half rule (real poles only).  AMIGO is
+  designed for M_s ~ 1.4, so the candidate whose AMIGO PI gives the M_s closest to 1.4 on the
+  second-order model itself is used (the ultimate-point match is poor for lag-dominated
+  double lags: for e^{-s}/(1 + 200 s)^2 it gives T = 4000 s, L = 16 s and M_s = 26).
   Integrating (a0 ~ 0): b0/(s(s + a1)) -> K_v = b0/a1 with the lag 1/a1 (minus a zero's
   time constant b1/b0) counted as extra delay.
 Set-point weight b: 0 when the normalised delay tau = L/(L + T) <= 0.5, else 1 (the AMIGO
@@ -77,17 +80,31 @@ def fotd_equivalent(m: Model) -> dict[str, float]:
         return {"Kv": b0 / a1 if a1 > 0 else b0, "L": max(m.delay + lag - zero, 1e-6),
                 "method": "integrating, lag as delay"}
     kp = b0 / a0
+    cands = []
     up = ultimate_point(m)
     if up is not None and kp * up[0] > 1.0:
         ku, wu = up
         T = np.sqrt((kp * ku) ** 2 - 1.0) / wu
         L = (np.pi - np.arctan(wu * T)) / wu
-        return {"Kp": kp, "T": float(T), "L": float(L), "method": "ultimate point"}
-    poles = np.sort(-np.roots(m.den).real)  # time constants 1/p, real parts
-    t1, t2 = 1.0 / poles[0], 1.0 / poles[1]
-    zero = b1 / b0 if b0 != 0 else 0.0
-    return {"Kp": kp, "T": t1 + t2 / 2, "L": max(m.delay + t2 / 2 - zero, 1e-6),
-            "method": "half rule"}
+        cands.append({"Kp": kp, "T": float(T), "L": float(L), "method": "ultimate point"})
+    poles = np.roots(m.den)
+    if np.all(np.abs(poles.imag) <= 1e-6 * np.abs(poles)) and np.all(poles.real < 0):
+        tcs = np.sort(-1.0 / poles.real)[::-1]  # time constants, largest first
+        zero = b1 / b0 if b0 != 0 else 0.0
+        cands.append({"Kp": kp, "T": float(tcs[0] + tcs[1] / 2),
+                      "L": float(max(m.delay + tcs[1] / 2 - zero, 1e-6)),
+                      "method": "half rule"})
+    if not cands:
+        return {"Kp": kp, "T": 1.0 / a1 if a1 > 0 else 1.0, "L": max(m.delay, 1e-6),
+                "method": "dominant lag (fallback)"}
+    if len(cands) == 1:
+        return cands[0]
+    # AMIGO aims at Ms ~ 1.4: keep the approximation whose PI gives Ms closest to it on m
+    def score(fo: dict) -> float:
+        pi = amigo(fo)["pi"]
+        return abs(sensitivity_peak(m, pi["K"], pi["Ti"]) - 1.4)
+
+    return min(cands, key=score)
 
 
 def amigo(fo: dict[str, float]) -> dict[str, dict[str, float]]:
@@ -151,7 +168,7 @@ def migo(m: Model, pid: bool = False) -> dict[str, float] | None:
     P = m.freqresp(w)
     up = ultimate_point(m)
     kmax_gain = up[0] if up is not None else 10.0 / max(abs(P).min(), 1e-12)
-    Ks = np.linspace(0.0, kmax_gain, 121)[1:]
+    Ks = np.geomspace(1e-4 * kmax_gain, kmax_gain, 161)
     tds = [0.0]
     if pid:
         tmax = 2.0 / up[1] if up is not None else 1.0 / w[0]

@@ -1,0 +1,202 @@
+"""The identification worker: one job, many jobs in parallel, and the spool service.
+
+``run_job(payload)``: payload is a log path, an experiment dict (the sequencer's
+``{"t","u","y","phase","meta"}``) or ``{"experiment": dict | "log": path, "models": [...],
+"true_model": [num, den, delay]}``.  Returns the result dict; raises LogError/JobError.
+
+``identify_many(logs, executor=None, **kw)`` maps :func:`run_job` over any
+``concurrent.futures.Executor`` (default: a ProcessPoolExecutor) or a
+``dask.distributed.Client`` (its ``submit``/``gather``), results in input order; a failed
+job gives ``{"ok": False, "error": ...}`` in its place instead of losing the batch.
+
+Spool hand-off (``softplc worker --spool DIR``, protocol of ``plc_runtime/handoff.py``):
+the runtime writes DIR/in/<id>.json ``{"id", "payload"}`` (atomically; names starting with
+"." are never jobs); the worker claims jobs in name order by renaming into DIR/work/, writes
+DIR/out/<id>.json ``{"id", "ok", "result" | "error"}`` atomically, then deletes the
+claimed job.  A job that fails (bad JSON, bad log, any exception) gives ``"ok": false``
+with the message; the worker keeps going.  SIGTERM/SIGINT finish the current job and stop
+cleanly; ``once=True`` processes what is there and returns.
+A job left in DIR/work/ by a killed worker is put back into DIR/in/ at start.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+import traceback
+from collections.abc import Iterable
+from concurrent.futures import Executor, ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from .errors import IdentificationError, JobError, LogError
+from .experiment import Experiment
+from .identify import identify, write_result
+from .models import KINDS
+
+
+def _parse_payload(payload: Any) -> tuple[Experiment, dict[str, Any]]:
+    from .readers import read_log
+
+    opts: dict[str, Any] = {}
+    if isinstance(payload, (str, os.PathLike)):
+        return read_log(payload), opts
+    if not isinstance(payload, dict):
+        raise JobError(f"payload must be a log path or a dict, got {type(payload).__name__}")
+    if "models" in payload:
+        models = payload["models"]
+        if isinstance(models, str):
+            models = [m.strip() for m in models.split(",") if m.strip()]
+        bad = [m for m in models if m not in KINDS]
+        if bad or not models:
+            raise JobError(f"unknown models {bad} (known: {', '.join(KINDS)})")
+        opts["models"] = tuple(models)
+    if payload.get("true_model") is not None:
+        tm = payload["true_model"]
+        try:
+            if isinstance(tm, dict):
+                tm = (tm["num"], tm["den"], tm.get("delay", 0.0))
+            num, den, delay = tm
+            opts["true_model"] = ([float(c) for c in num], [float(c) for c in den],
+                                  float(delay))
+        except (TypeError, ValueError, KeyError) as exc:
+            raise JobError(f"true_model must be [num, den, delay] ({exc})") from None
+    if "log" in payload:
+        return read_log(payload["log"]), opts
+    exp = payload.get("experiment", payload)
+    from .experiment import validate
+
+    return validate(Experiment.from_dict(exp, source=str(payload.get("source", "<job>")))), opts
+
+
+def run_job(payload: Any, **kw: Any) -> dict[str, Any]:
+    """Identify one experiment (see module doc); keyword arguments go to ``identify``."""
+    exp, opts = _parse_payload(payload)
+    opts.update(kw)
+    return identify(exp, **opts)
+
+
+def safe_job(payload: Any, **kw: Any) -> dict[str, Any]:
+    """:func:`run_job` that never raises: ``{"ok": True, "result"}`` or ``{"ok": False,
+    "error"}``."""
+    try:
+        return {"ok": True, "result": run_job(payload, **kw)}
+    except IdentificationError as exc:
+        return {"ok": False, "error": str(exc), "kind": type(exc).__name__}
+    except Exception as exc:  # noqa: BLE001 - a bad job must never kill the worker
+        return {"ok": False, "error": f"{type(exc).__name__}: {exc}", "kind": "internal",
+                "traceback": traceback.format_exc(limit=5)}
+
+
+def identify_many(logs: Iterable[Any], executor: Executor | Any | None = None,
+                  **kw: Any) -> list[dict[str, Any]]:
+    """Identify many logs/experiments in parallel; ``safe_job`` results in input order.
+
+    ``executor``: any concurrent.futures.Executor, or a dask.distributed Client (anything
+    with ``submit`` and ``gather``).  None: a ProcessPoolExecutor, shut down afterwards.
+    """
+    items = list(logs)
+    own = executor is None
+    if own:
+        executor = ProcessPoolExecutor(max_workers=min(len(items), os.cpu_count() or 1) or 1)
+    try:
+        futures = [executor.submit(safe_job, item, **kw) for item in items]
+        if hasattr(executor, "gather") and not isinstance(executor, Executor):
+            return list(executor.gather(futures))
+        return [f.result() for f in futures]
+    finally:
+        if own:
+            executor.shutdown()
+
+
+class SpoolWorker:
+    """The spool-directory service (see module doc)."""
+
+    def __init__(self, spool: str | os.PathLike[str], poll: float = 0.2, **kw: Any) -> None:
+        self.root = Path(spool)
+        self.inbox, self.work, self.outbox = (self.root / d for d in ("in", "work", "out"))
+        for d in (self.inbox, self.work, self.outbox):
+            d.mkdir(parents=True, exist_ok=True)
+        self.poll = poll
+        self.kw = kw
+        self.stop_event = threading.Event()
+        self.processed = 0
+        for stale in self.work.glob("[!.]*.json"):  # a killed worker's claimed job: retry it
+            os.replace(stale, self.inbox / stale.name)
+
+    def _claim(self) -> Path | None:
+        for job in sorted(self.inbox.glob("*.json")):
+            if job.name.startswith("."):
+                continue
+            target = self.work / job.name
+            try:
+                os.replace(job, target)
+            except FileNotFoundError:  # another worker took it
+                continue
+            return target
+        return None
+
+    def handle(self, job: Path) -> dict[str, Any]:
+        job_id = job.stem
+        try:
+            data = json.loads(job.read_text(encoding="utf-8"))
+            if not isinstance(data, dict) or "payload" not in data:
+                raise JobError('job file must hold {"id": ..., "payload": ...}')
+            job_id = str(data.get("id", job_id))
+            out = safe_job(data["payload"], **self.kw)
+        except (OSError, ValueError, JobError) as exc:
+            out = {"ok": False, "error": f"{job.name}: bad job file ({exc})", "kind": "JobError"}
+        if not out["ok"]:
+            out["error"] = " ".join(str(out["error"]).split())  # one line, as the protocol says
+        reply = {"id": job_id, **out}
+        write_result(self.outbox / f"{job.stem}.json", reply)
+        job.unlink(missing_ok=True)
+        self.processed += 1
+        return reply
+
+    def run(self, once: bool = False) -> int:
+        """Serve until stopped (or, with ``once``, until the inbox is empty); jobs done."""
+        while not self.stop_event.is_set():
+            job = self._claim()
+            if job is None:
+                if once:
+                    break
+                self.stop_event.wait(self.poll)
+                continue
+            self.handle(job)
+        return self.processed
+
+    def install_signal_handlers(self) -> None:
+        def stop(signum, frame):  # noqa: ARG001
+            self.stop_event.set()
+
+        signal.signal(signal.SIGTERM, stop)
+        signal.signal(signal.SIGINT, stop)
+
+
+def submit_job(spool: str | os.PathLike[str], job_id: str, payload: Any) -> Path:
+    """Client side of the hand-off: write DIR/in/<id>.json atomically."""
+    inbox = Path(spool) / "in"
+    inbox.mkdir(parents=True, exist_ok=True)
+    path = inbox / f"{job_id}.json"
+    write_result(path, {"id": job_id, "payload": payload})
+    return path
+
+
+def wait_result(spool: str | os.PathLike[str], job_id: str, timeout: float = 60.0,
+                poll: float = 0.05) -> dict[str, Any]:
+    """Wait for DIR/out/<id>.json and return it (raises TimeoutError)."""
+    path = Path(spool) / "out" / f"{job_id}.json"
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if path.exists():
+            return json.loads(path.read_text(encoding="utf-8"))
+        time.sleep(poll)
+    raise TimeoutError(f"no result for job {job_id} in {timeout} s")
+
+
+__all__ = ["LogError", "SpoolWorker", "identify_many", "run_job", "safe_job", "submit_job",
+           "wait_result"]
