@@ -41,7 +41,7 @@ tasks:
         cv: pump
         load: load_flow
         setpoint: 0.15
-        pid: {K: 5.0, Ti: 60.0, u_min: 0.0, u_max: 22.0}
+        pid: {K: 10.0, Ti: 50.0, u_min: 0.0, u_max: 22.0}
         autotune:
           design: Rel2Ch2
           relay_amplitude: 1.0     # V: levels u0 - 2 V / u0 + 1 V
@@ -54,5 +54,5 @@ tasks:
         tuning: pi
         classic: true
         classic_rule: amigo
-        validation: {step: 0.01, load: -4.0e-6, window: 250.0, settle: 300.0}
+        validation: {step: 0.01, load: -4.0e-6, window: 300.0, settle: 300.0}
         true_model: auto

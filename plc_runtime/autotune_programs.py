@@ -455,3 +455,56 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
 
 
 register_program("autotune_session", make_autotune_session)
+
+
+class ExperimentRun(Program):
+    """Run one autotuner experiment from the first scan, then stop the run (the batch's job).
+
+    Registered type ``experiment``: ``{pv: var, cv: var, u0: number, classic: bool,
+    autotune: {...as autotune_session...}}``. The tuner drives ``cv`` directly (open loop
+    from the operating point u0); at DONE or ABORT the output returns to u0 and the run
+    stops. ``experiment`` and ``tuner`` hold the outcome after the run.
+    """
+
+    name = "experiment"
+
+    def __init__(self, pv: str, cv: str, u0: float, tuner: Autotuner) -> None:
+        self.pv, self.cv, self.u0 = pv, cv, u0
+        self.tuner = tuner
+        self.experiment: dict[str, Any] | None = None
+
+    def run(self, ctx: ScanContext) -> None:
+        at = self.tuner
+        at(ctx.dt, start=True, y=ctx.image[self.pv], u0=self.u0)
+        if at.active:
+            ctx.image[self.cv] = at.u
+            return
+        ctx.image[self.cv] = self.u0
+        if self.experiment is None and (at.done or at.aborted):
+            self.experiment = at.experiment()
+            self.experiment["meta"]["duration_s"] = at.elapsed_s
+            ctx.request_stop("experiment ended")
+
+
+def make_experiment(params: dict[str, Any], where: str, build: Any) -> ExperimentRun:
+    check_keys(params, {"pv", "cv", "u0", "classic", "autotune"}, where,
+               required={"pv", "cv"})
+    names = build.image.names()
+    aw = key_path(where, "autotune")
+    at_in = dict(get_dict(params, "autotune", where, {}))
+    classic = get_bool(params, "classic", where, False)
+    try:
+        if classic:
+            at_in.pop("design", None)
+            at_in.pop("gamma", None)
+            tuner: Autotuner = ClassicRelayAutotuner(**at_in)
+        else:
+            Design.parse(at_in.get("design", "Rel2Ch2"))
+            tuner = Autotuner(**at_in)
+    except (TypeError, ValueError) as exc:
+        raise fail(aw, str(exc)) from None
+    return ExperimentRun(get_var(params, "pv", where, names), get_var(params, "cv", where, names),
+                         get_float(params, "u0", where, 0.0), tuner)
+
+
+register_program("experiment", make_experiment)

@@ -1,0 +1,329 @@
+"""``softplc batch``: the autotuner on the AMIGO test batch, against the paper's Figure 4.
+
+    softplc batch [--designs Rel2Ch0,Rel2Ch2,Rel3Ch0] [--seeds 3] [--noise 0.01] [--jobs N]
+                  [--indices 1-133] [--json OUT] [--plot OUT.png]
+
+Protocol (fixed, so figures are comparable between runs):
+
+- every process of ``plant_sim.amigo_batch()`` at rest at u0 = 0, sampled at the entry's h
+  (T_u/100 snapped down to 1-2-5), white measurement noise σ (``--noise``) on y, seeds
+  0 … N−1 (the noise sequence depends on the seed only, so designs see the same noise);
+- the experiment runs in the soft-PLC (``Executor`` on the simulated clock, the plant as
+  a ``sim_plant`` driver, the ``experiment`` program with the ``Autotuner`` block):
+  relay Δu = 1, γ = 2 (levels −2/+1), hysteresis 3σ_η, 100 noise samples, timeout
+  200·T_u; the design is (switches, relative chirp length);
+- the identification worker fits FOTD, SOTD, SOZTD; ν-gaps (chordal = the paper's, and
+  Vinnicombe's) against the true process; the "best" model is the worker's choice;
+- the classic relay autotuner (symmetric ±1, until stationary) runs on the same process
+  and seed; its PI is AMIGO's ultimate-point rule when it estimated K_p, else Z-N;
+- load-disturbance IAE: a unit step at the process input, set point 0, the PI in the
+  PID block (b irrelevant: r = 0), noise free, horizon max(40·T_u, 10·T_i,true) of the true
+  process, for the PI from the identified best model (AMIGO), from the classic tuner,
+  and AMIGO PI from the true process's FOTD equivalent (static gain and ultimate point
+  matched; K_v and L from the ultimate point for integrating processes).
+
+One JSON record per (process, design, seed) with at least ``index, design, seed, nugap``
+(per model, chordal), ``vinnicombe`` (per model), ``experiment_s``,
+``classic_experiment_s``, ``iae_identified``, ``iae_true_model``, ``iae_classic``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import json
+import math
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DEFAULT_DESIGNS = "Rel2Ch0,Rel2Ch2,Rel3Ch0"
+
+
+# --- one experiment in the soft-PLC (simulated time) ------------------------------------
+def run_experiment(index: int, h: float, noise: float, seed: int, autotune: dict[str, Any],
+                   classic: bool, max_time: float) -> tuple[dict[str, Any], Any]:
+    """Run the ``experiment`` program against batch process ``index``; (experiment, tuner)."""
+    from plc_runtime.config import parse_config
+    from plc_runtime.registry import build_executor
+
+    cfg = parse_config({
+        "runtime": {"clock": "sim", "duration": max_time, "seed": seed, "handoff": "none"},
+        "image": [{"name": "y", "type": "REAL", "direction": "input", "initial": 0.0},
+                  {"name": "u", "type": "REAL", "direction": "output", "initial": 0.0,
+                   "safe": 0.0}],
+        "io": [{"type": "sim_plant", "inputs": {"y": "y"}, "outputs": {"u": "u"},
+                "u0": "image",
+                "plant": {"type": "batch", "index": index, "noise_sigma": noise}}],
+        "tasks": [{"name": "tune", "interval": h, "programs": [
+            {"type": "experiment", "pv": "y", "cv": "u", "u0": 0.0, "classic": classic,
+             "autotune": autotune}]}],
+    }, source=f"batch[{index}]")
+    executor = build_executor(cfg)
+    executor.run()
+    program = executor.tasks[0].programs[0]
+    if program.experiment is None:
+        raise RuntimeError(f"process {index}: experiment did not end within {max_time:g} s")
+    return program.experiment, program.tuner
+
+
+# --- closed-loop evaluation ---------------------------------------------------------------
+def fotd_equivalent_true(process: Any) -> dict[str, float]:
+    """FOTD (or integrating) equivalent of a true process: gain and ultimate point matched."""
+    ku, wu = process.ultimate()
+    kp = process.static_gain
+    if math.isinf(kp):  # K_v e^{-sL}/s: phase -pi/2 - w L = -pi, |P| = K_v/w
+        return {"Kv": wu / ku, "L": math.pi / (2 * wu)}
+    x = kp * ku
+    T = math.sqrt(max(x * x - 1.0, 0.0)) / wu
+    return {"Kp": kp, "T": T, "L": (math.pi - math.atan(wu * T)) / wu}
+
+
+def load_iae(process: Any, pi: dict[str, float] | None, horizon: float) -> float:
+    """IAE of y after a unit load step at the process input (r = 0), PI in the PID block."""
+    from function_blocks.pid import PID
+
+    if not pi or not all(isinstance(pi.get(k), (int, float)) and math.isfinite(pi[k])
+                         and pi[k] > 0 for k in ("K", "Ti")):
+        return math.nan
+    proc = process
+    proc.reset(0.0)
+    pid = PID(K=pi["K"], Ti=pi["Ti"], b=0.0)
+    h = proc.h
+    y, iae = 0.0, 0.0
+    limit = 1e6
+    for _ in range(int(round(horizon / h))):
+        pid(h, r=0.0, y=y)
+        y = proc.step(pid.u + 1.0)
+        iae += abs(y) * h
+        if not abs(y) < limit:  # unstable loop: stop early, the IAE is already huge
+            return math.inf
+    return iae
+
+
+# --- one case: (process, design, seed) -------------------------------------------------------
+def run_case(index: int, design: str, seed: int, noise: float) -> dict[str, Any]:
+    """Experiment, identification, classic baseline and IAE figures for one case."""
+    from identification.identify import identify
+    from identification.tuning import amigo
+    from plant_sim import amigo_batch
+
+    entry = amigo_batch()[index - 1]
+    process = entry.process()
+    ku, wu = process.ultimate()
+    tu = 2 * math.pi / wu
+    rec: dict[str, Any] = {"index": index, "family": entry.family, "name": entry.name,
+                           "design": design, "seed": seed, "noise": noise, "h": entry.h,
+                           "tu_true": tu}
+    base = {"relay_amplitude": 1.0, "noise_samples": 100, "hysteresis_factor": 3.0,
+            "timeout": 200 * tu}
+    t0 = time.perf_counter()
+    exp, tuner = run_experiment(index, entry.h, noise, seed, {**base, "design": design,
+                                                                 "gamma": 2.0},
+                                classic=False, max_time=220 * tu)
+    meta = exp["meta"]
+    rec.update(experiment_s=meta["duration_s"], switches=len(meta.get("switch_times", [])),
+               t_period=meta.get("t_period"), aborted=bool(meta.get("aborted")),
+               abort_reason=meta.get("abort_reason", ""))
+    tp = meta.get("t_period")
+    rec["experiment_tperiod"] = meta["duration_s"] / tp if tp else None
+    true_model = (list(entry.num), list(entry.den), entry.delay)
+    t1 = time.perf_counter()
+    result = identify(exp, true_model=true_model)
+    rec["identify_s"] = time.perf_counter() - t1
+    rec["best"] = result.get("best")
+    fitted = result.get("models", {})
+    rec["nugap"] = {k: m["nugap"] for k, m in fitted.items() if "nugap" in m}
+    rec["vinnicombe"] = {k: m["vinnicombe"] for k, m in fitted.items() if "vinnicombe" in m}
+    rec["mse"] = {k: m.get("mse") for k, m in fitted.items()}
+    rec["models"] = {k: {"num": m["num"], "den": m["den"], "delay": m["delay"]}
+                     for k, m in result.get("models", {}).items()}
+    pi_identified = result.get("tuning", {}).get("pi")
+
+    cexp, ctuner = run_experiment(index, entry.h, noise, seed, base, classic=True,
+                                  max_time=220 * tu)
+    cres = ctuner.result()
+    rec.update(classic_experiment_s=cexp["meta"]["duration_s"],
+               classic_switches=ctuner.switches, classic_rule=cres.get("rule"),
+               classic_Ku=ctuner.Ku, classic_Tu=ctuner.Tu, ku_true=ku)
+    pi_classic = cres.get("pi")
+
+    fo = fotd_equivalent_true(process)
+    pi_true = amigo(fo)["pi"]
+    horizon = max(40 * tu, 10 * pi_true["Ti"])
+    rec.update(pi_identified=pi_identified, pi_classic=pi_classic, pi_true=pi_true,
+               iae_identified=load_iae(process, pi_identified, horizon),
+               iae_classic=load_iae(process, pi_classic, horizon),
+               iae_true_model=load_iae(process, pi_true, horizon), iae_horizon_s=horizon)
+    rec["ratio_experiment_time"] = rec["experiment_s"] / rec["classic_experiment_s"]
+    rec["case_s"] = time.perf_counter() - t0
+    return rec
+
+
+def safe_case(index: int, design: str, seed: int, noise: float) -> dict[str, Any]:
+    """run_case that returns an error record instead of raising (a batch never dies)."""
+    try:
+        return run_case(index, design, seed, noise)
+    except Exception as exc:  # recorded, counted, reported
+        return {"index": index, "design": design, "seed": seed, "noise": noise,
+                "error": f"{type(exc).__name__}: {exc}"}
+
+
+# --- summary -----------------------------------------------------------------------------------
+def _pct(values: list[float], q: float) -> float:
+    return float(np.percentile(values, q)) if values else math.nan
+
+
+def summarise(records: list[dict[str, Any]], designs: list[str]) -> dict[str, Any]:
+    """Per design: best-model ν-gap median/p95, time ratios, IAE criterion; errors."""
+    out: dict[str, Any] = {"errors": sum(1 for r in records if "error" in r)}
+    for d in designs:
+        rs = [r for r in records if r.get("design") == d and "error" not in r]
+        best = [r["nugap"][r["best"]] for r in rs if r.get("best") in r.get("nugap", {})]
+        per_model = {m: [r["nugap"][m] for r in rs if m in r.get("nugap", {})]
+                     for m in ("fotd", "sotd", "soztd")}
+        ratios = [r["ratio_experiment_time"] for r in rs]
+        iae_ok = [abs(r["iae_identified"] / r["iae_true_model"] - 1.0) <= 0.10
+                  for r in rs if math.isfinite(r["iae_true_model"]) and r["iae_true_model"] > 0]
+        out[d] = {
+            "cases": len(rs),
+            "nugap_best_median": _pct(best, 50), "nugap_best_p95": _pct(best, 95),
+            "nugap_median": {m: _pct(v, 50) for m, v in per_model.items()},
+            "experiment_time_ratio_median": _pct(ratios, 50),
+            "iae_within_10pct_fraction": (sum(iae_ok) / len(iae_ok)) if iae_ok else math.nan,
+            "aborted": sum(1 for r in rs if r.get("aborted")),
+        }
+    return out
+
+
+def print_summary(summary: dict[str, Any], designs: list[str], wall_s: float) -> None:
+    print(f"\n{'design':8s} {'cases':>5s} {'ν best med':>10s} {'ν best p95':>10s} "
+          f"{'FOTD':>6s} {'SOTD':>6s} {'SOZTD':>6s} {'t/t_classic':>11s} {'IAE±10%':>8s}")
+    for d in designs:
+        s = summary[d]
+        nm = s["nugap_median"]
+        print(f"{d:8s} {s['cases']:5d} {s['nugap_best_median']:10.3f} "
+              f"{s['nugap_best_p95']:10.3f} {nm['fotd']:6.3f} {nm['sotd']:6.3f} "
+              f"{nm['soztd']:6.3f} {s['experiment_time_ratio_median']:11.2f} "
+              f"{100 * s['iae_within_10pct_fraction']:7.1f}%")
+    print(f"errors: {summary['errors']}; wall time {wall_s:.1f} s")
+
+
+def plot_batch(records: list[dict[str, Any]], designs: list[str], path: Path) -> None:
+    """Like the paper's Fig. 4: mean ν-gap of the best model per process, per design."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(11, 4.5))
+    for k, d in enumerate(designs):
+        by_index: dict[int, list[float]] = {}
+        for r in records:
+            if r.get("design") == d and "error" not in r and r.get("best") in r.get("nugap", {}):
+                by_index.setdefault(r["index"], []).append(r["nugap"][r["best"]])
+        idx = sorted(by_index)
+        ax.plot(idx, [statistics.mean(by_index[i]) for i in idx], "o-", ms=3, lw=0.8,
+                color=f"C{k}", label=d)
+    ax.set_xlabel("process index in the AMIGO batch")
+    ax.set_ylabel("mean ν-gap (best model)")
+    ax.set_yscale("log")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _progress(done: int, total: int, t0: float) -> None:
+    frac = done / total
+    eta = (time.perf_counter() - t0) / max(frac, 1e-9) * (1 - frac)
+    bar = "#" * int(30 * frac)
+    sys.stderr.write(f"\r[{bar:30s}] {done}/{total}  ETA {eta:5.0f} s")
+    sys.stderr.flush()
+    if done == total:
+        sys.stderr.write("\n")
+
+
+def parse_indices(text: str) -> list[int]:
+    out: list[int] = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        lo, hi = int(a), int(b or a)
+        if not 1 <= lo <= hi <= 133:
+            raise ValueError(f"--indices: {part!r} is outside 1..133")
+        out.extend(range(lo, hi + 1))
+    return out
+
+
+def run_batch(indices: list[int], designs: list[str], seeds: int, noise: float,
+              jobs: int | None, executor: cf.Executor | None = None,
+              progress: bool = True) -> list[dict[str, Any]]:
+    """All cases through an Executor (a process pool of ``jobs`` workers by default)."""
+    cases = [(i, d, s) for i in indices for d in designs for s in range(seeds)]
+    own = executor is None
+    if own:
+        executor = cf.ProcessPoolExecutor(max_workers=jobs or os.cpu_count() or 1)
+    records: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    try:
+        futures = [executor.submit(safe_case, i, d, s, noise) for i, d, s in cases]
+        for k, fut in enumerate(cf.as_completed(futures), 1):
+            records.append(fut.result())
+            if progress:
+                _progress(k, len(cases), t0)
+    finally:
+        if own:
+            executor.shutdown(cancel_futures=True)
+    records.sort(key=lambda r: (r["index"], designs.index(r["design"]), r["seed"]))
+    return records
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--designs", default=DEFAULT_DESIGNS,
+                   help=f"comma-separated designs RelNChX (default {DEFAULT_DESIGNS})")
+    p.add_argument("--seeds", type=int, default=3, help="noise seeds per case (default 3)")
+    p.add_argument("--noise", type=float, default=0.01, help="σ of white noise on y (0.01)")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: cores)")
+    p.add_argument("--indices", default="1-133", help="processes, e.g. 1-21,41 (default all)")
+    p.add_argument("--json", type=Path, metavar="OUT", help="write the records and summary")
+    p.add_argument("--plot", type=Path, metavar="OUT.png", help="Figure-4-like plot")
+
+
+def main(args: argparse.Namespace) -> int:
+    from function_blocks.sequencer import Design
+
+    try:
+        designs = [str(Design.parse(d)) for d in args.designs.split(",") if d.strip()]
+        indices = parse_indices(args.indices)
+        if args.seeds < 1 or not args.noise >= 0 or (args.jobs is not None and args.jobs < 1):
+            raise ValueError("--seeds and --jobs must be >= 1, --noise >= 0")
+    except ValueError as exc:
+        print(f"softplc batch: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    records = run_batch(indices, designs, args.seeds, args.noise, args.jobs)
+    wall = time.perf_counter() - t0
+    summary = summarise(records, designs)
+    summary["wall_s"] = wall
+    summary["protocol"] = {"designs": designs, "seeds": args.seeds, "noise": args.noise,
+                           "indices": args.indices, "relay": "Δu=1, γ=2 (levels −2/+1)"}
+    print_summary(summary, designs, wall)
+    for r in records:
+        if "error" in r:
+            print(f"error: process {r['index']} {r['design']} seed {r['seed']}: {r['error']}",
+                  file=sys.stderr)
+    if args.json:
+        from plc_runtime.session_report import _jsonable
+
+        tmp = args.json.with_name(f".{args.json.name}.tmp")
+        tmp.write_text(json.dumps(_jsonable({"summary": summary, "records": records}), indent=1))
+        os.replace(tmp, args.json)
+    if args.plot:
+        plot_batch(records, designs, args.plot)
+    return 0
