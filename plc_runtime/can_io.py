@@ -55,6 +55,8 @@ from plc_runtime.can_codec import (
 from plc_runtime.image import ImageVar, ProcessImage
 from plc_runtime.program import IODriver
 
+CAN_IO_KEYS = {"name", "bus", "dbc", "node_id", "plc_node_id", "inputs", "outputs", "sensor_fault",
+               "safe_on_fault", "reconnect", "downloads"}
 DEFAULT_RANGES = {"K": (0.0, 1e3), "Ti": (1e-3, 1e5), "Td": (0.0, 1e4), "b": (0.0, 1.0)}
 
 
@@ -164,6 +166,10 @@ class CanIO(IODriver):
                  clock: Callable[[], float] = time.monotonic,
                  bus: ManagedBus | None = None) -> None:
         self.where = where
+        unknown = set(params) - CAN_IO_KEYS
+        if unknown:
+            raise config_error(where, f"unknown keys {sorted(unknown)} (known: "
+                               f"{', '.join(sorted(CAN_IO_KEYS))})")
         self.name = str(params.get("name", "can_io"))
         try:
             self.codec = FrameCodec(params.get("dbc"))

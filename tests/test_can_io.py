@@ -205,5 +205,7 @@ def test_config_errors_name_the_key():
         CanIO({"inputs": [{"var": "y", "message": "IO_AI1", "signal": "XX"}]}, "cfg.yaml")
     with pytest.raises(Exception, match="cfg.node_id"):
         CanIO({"node_id": 99}, "cfg")
+    with pytest.raises(Exception, match=r"cfg: unknown keys \['input'\]"):
+        CanIO({"input": []}, "cfg")
     with pytest.raises(Exception, match="no message"):
         CanIO({"outputs": [{"var": "u", "message": "NOPE"}]}, "cfg")
