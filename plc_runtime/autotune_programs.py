@@ -15,7 +15,8 @@ Registered type ``autotune_session`` (parameters; ``var`` = a declared image var
                                 confirmation (confirm var TRUE) within confirm_timeout s
     tuning: pi | pid            which suggestion to apply (the paper applies AMIGO PI)
     classic: true               also run the classic relay autotuner as the baseline
-    classic_rule: amigo | zn    its tuning rule from the ultimate point
+    classic_rule: amigo | zn    its tuning rule from the ultimate point (amigo needs K_p;
+                                without it the block's Ziegler-Nichols result is used)
     validation: {step: Δr, load: value, window: s, settle: s}
     true_model: [num, den, delay] | auto    the true process for the ν-gap (auto: from the
                                             sim_plant driver's plant, linearised)
@@ -26,7 +27,8 @@ The session, each step a state of the program (times are task time)::
     → IDENTIFY (PID back in AUTO with the old parameters; the experiment goes to the
       worker process through the non-blocking hand-off) → APPLY (bumpless parameter
       change) → SETTLE → VALIDATE new → SETTLE → CLASSIC (baseline relay autotuner) → APPLY
-    → SETTLE → VALIDATE classic → FINISH (stop request; the report is written at close)
+    → SETTLE → VALIDATE classic → FINISH (the proposed parameters are put back in force;
+      stop request; the report is written at close)
 
 Validation: a setpoint step of ``step`` at the window start, back after ``window`` s;
 then a load step of ``load`` for ``window`` s. IAE = ∫|r − y| dt over each half.
@@ -201,6 +203,10 @@ class AutotuneSession(Program):
         elif state == CONFIRM:
             self._confirm_scan(ctx, label)
         elif state == FINISH:
+            # The baseline was only a comparison: the proposed parameters stay in force.
+            proposed = self.results.get("new", {}).get("applied")
+            if proposed:
+                self._set_params(proposed)
             ctx.request_stop("autotune session finished")
 
     def _autotune_scan(self, ctx: ScanContext, y: float, fault: bool, label: str) -> None:
@@ -247,7 +253,9 @@ class AutotuneSession(Program):
         res = dict(at.result()) if hasattr(at, "result") else {}
         res.update({"Ku": at.Ku, "Tu": at.Tu, "switches": at.switches,
                     "duration_s": at.elapsed_s, "stationary": bool(at.stationary),
-                    "rule": self.classic_rule})
+                    "rule_requested": self.classic_rule})
+        if not res.get(self.classic_rule):
+            res["rule"] = res.get("rule") or "none"
         return res
 
     def _identify_scan(self, ctx: ScanContext) -> None:
@@ -267,9 +275,11 @@ class AutotuneSession(Program):
 
     def _suggestion(self, label: str) -> dict[str, float] | None:
         if label == "classic":
+            # AMIGO's ultimate-point rule needs K_p, which a symmetric relay rarely gives:
+            # the block then falls back to Ziegler-Nichols ("rule" says which was used).
             res = self.results.get("classic", {})
-            rules = res.get(self.classic_rule, {})
-            params = rules.get(self.tuning) if isinstance(rules, dict) else None
+            rules = res.get(self.classic_rule) or {"pi": res.get("pi"), "pid": res.get("pid")}
+            params = rules.get(self.tuning)
         else:
             params = self.results.get("new", {}).get("tuning", {}).get(self.tuning)
         if not isinstance(params, dict):

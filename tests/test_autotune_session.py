@@ -1,0 +1,125 @@
+"""The autotune session end to end on a small FOTD plant, and its safe reactions."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from plc_runtime.config import ConfigError, parse_config
+from plc_runtime.registry import build_executor
+
+
+def session_config(out, handoff="process", **program_overrides):
+    program = {
+        "type": "autotune_session", "pv": "y", "cv": "u", "load": "d", "setpoint": 1.0,
+        "pid": {"K": 0.3, "Ti": 15.0, "u_min": -10.0, "u_max": 10.0},
+        "autotune": {"design": "Rel2Ch2", "relay_amplitude": 0.5, "noise_samples": 50,
+                     "timeout": 400.0},
+        "validation": {"step": 0.2, "load": -0.2, "window": 60.0, "settle": 60.0},
+        "classic": True,
+    }
+    program.update(program_overrides)
+    return parse_config({
+        "runtime": {"clock": "sim", "duration": 3000.0, "seed": 3, "handoff": handoff,
+                    "out": str(out)},
+        "image": [{"name": "y", "type": "REAL", "direction": "input", "initial": 0.0},
+                  {"name": "u", "type": "REAL", "direction": "output", "initial": 0.0,
+                   "safe": 0.0},
+                  {"name": "d", "type": "REAL", "direction": "output", "initial": 0.0,
+                   "safe": 0.0}],
+        "io": [{"type": "sim_plant", "inputs": {"y": "y"}, "outputs": {"u": "u"}, "load": "d",
+                "u0": "image",
+                "plant": {"type": "tf", "num": [1.0], "den": [5.0, 1.0], "delay": 1.0,
+                          "noise_sigma": 0.005, "u0": 1.0}}],
+        "tasks": [{"name": "control", "interval": 0.05, "programs": [program]}],
+    }, source="test_session.yaml")
+
+
+@pytest.fixture(scope="module")
+def session_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("session")
+    executor = build_executor(session_config(out))
+    report = executor.run()
+    return executor, report, out
+
+
+def test_session_runs_to_the_end_and_writes_the_report(session_run):
+    executor, report, out = session_run
+    assert not report.faulted
+    assert "session finished" in report.stop_reason
+    result = json.loads((out / "result.json").read_text())
+    assert set(result["models"]) == {"fotd", "sotd", "soztd"}
+    assert set(result["validation"]) == {"old", "new", "classic"}
+    for name in ("experiment.csv", "experiment.meta.json", "experiment.png", "bode.png",
+                 "validation.png", "classic_experiment.csv"):
+        assert (out / name).stat().st_size > 0, name
+    header = (out / "experiment.csv").read_text().splitlines()[0]
+    assert header.split(",")[:4] == ["t", "u", "y", "phase"]
+
+
+def test_identified_model_is_close_to_the_true_fotd(session_run):
+    _, _, out = session_run
+    result = json.loads((out / "result.json").read_text())
+    fotd = result["models"]["fotd"]
+    gain = fotd["num"][-1] / fotd["den"][-1]
+    assert gain == pytest.approx(1.0, rel=0.1)
+    assert fotd["delay"] == pytest.approx(1.0, abs=0.25)
+    assert fotd["nugap"] < 0.1
+
+
+def test_new_parameters_are_applied_and_beat_the_cautious_ones(session_run):
+    executor, _, out = session_run
+    result = json.loads((out / "result.json").read_text())
+    applied = result["applied"]
+    session = executor.tasks[0].programs[0]
+    assert session.pid.K == pytest.approx(applied["K"])
+    assert session.pid.Ti == pytest.approx(applied["Ti"])
+    val = result["validation"]
+    assert val["new"]["iae_load"] < val["old"]["iae_load"]
+
+
+def test_parameter_change_and_mode_returns_are_bumpless(session_run):
+    executor, _, _ = session_run
+    session = executor.tasks[0].programs[0]
+    # Outside validations nothing steps the loop, so between consecutive scans of the
+    # new-parameter validation the output moves only by the controller's own dynamics.
+    trace = session.validations["new"].trace
+    du = np.abs(np.diff(trace["u"]))
+    # the setpoint step (b=1 or b=0) and the load step are the only planned jumps
+    assert np.sort(du)[-3] < 0.2
+
+
+def test_no_handoff_keeps_the_previous_parameters(tmp_path):
+    executor = build_executor(session_config(tmp_path, handoff="none", classic=False))
+    report = executor.run()
+    assert not report.faulted
+    session = executor.tasks[0].programs[0]
+    assert (session.pid.K, session.pid.Ti) == (0.3, 15.0)
+    result = json.loads((tmp_path / "result.json").read_text())
+    assert any("not identified" in n for n in result["notes"])
+
+
+def test_experiment_abort_returns_to_auto_with_previous_parameters(tmp_path):
+    cfg = session_config(tmp_path, handoff="none", classic=False,
+                         autotune={"design": "Rel2Ch2", "relay_amplitude": 0.5,
+                                   "noise_samples": 50, "y_max": 1.01})
+    executor = build_executor(cfg)
+    executor.run()
+    session = executor.tasks[0].programs[0]
+    assert session.pid.mode == "AUTO"
+    assert (session.pid.K, session.pid.Ti) == (0.3, 15.0)
+    assert any("aborted" in n for n in session.notes)
+    assert math.isfinite(session.pid.u)
+
+
+@pytest.mark.parametrize("override, key", [
+    ({"autotune": {"design": "Rel2X"}}, "autotune.design"),
+    ({"apply": "maybe"}, "apply"),
+    ({"pid": {"K": -1.0, "Ti": 1.0}}, "pid.K"),
+    ({"true_model": [1, 2]}, "true_model"),
+    ({"colour": "red"}, "colour"),
+])
+def test_bad_session_configuration_names_the_key(tmp_path, override, key):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        build_executor(session_config(tmp_path, **override))
