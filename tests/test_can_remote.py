@@ -176,3 +176,59 @@ def test_closed_loop_pi_through_the_io_node(tmp_path):
     assert all(p.poll() is not None for p in system.processes)
     assert len(codes) == 2
     assert "io-node: stopped" in (tmp_path / "run" / "io_node.log").read_text()
+
+
+RUN_CONFIG = """
+runtime: {{clock: realtime, speedup: 10.0, duration: 25.0, out: {out!r}}}
+image:
+  - {{name: y, type: REAL, direction: input, initial: 0.0}}
+  - {{name: sensor_fault, type: BOOL, direction: input, initial: true}}
+  - {{name: u, type: REAL, direction: output, initial: 0.0, safe: 0.0}}
+io:
+  - type: can_io
+    bus: {{interface: remote, channel: {url!r}}}
+    inputs: [{{var: y, message: IO_AI1, signal: PV, timeout: 0.3}}]
+    outputs: [{{var: u, message: PLC_AO1, signal: CV}}]
+tasks:
+  - name: main
+    interval: 0.1
+    programs:
+      - {{type: pid_loop, pv: y, out: u, sp: 1.0, kp: 0.5, ti: 1.2}}
+      - {{type: trace, vars: [y, u, sensor_fault], file: trace.csv}}
+"""
+
+
+def test_softplc_run_with_can_io_against_the_io_node(tmp_path):
+    """The runtime's own executor (softplc run, real time x10) with a can_io driver."""
+    import csv
+    import json
+
+    cfg = tmp_path / "node.yaml"
+    cfg.write_text(NODE_CONFIG)
+    system = run_can_system(cfg, tmp_path / "can", install_signal_handlers=False)
+    try:
+        run_cfg = tmp_path / "run.yaml"
+        run_cfg.write_text(RUN_CONFIG.format(out=str(tmp_path / "run"), url=system.url))
+        result = subprocess.run([sys.executable, "-m", "plc_runtime", "run", str(run_cfg)],
+                                capture_output=True, text=True, timeout=60,
+                                cwd=str(tmp_path), env=_env())
+    finally:
+        system.stop()
+    assert system.alive() == []
+    assert result.returncode == 0, result.stderr[-2000:]
+    diag = json.loads((tmp_path / "run" / "diagnostics.json").read_text())
+    drv = next(iter(diag["drivers"].values()))
+    assert drv["rx"]["valid"] > 100 and drv["tx"]["sent"] > 200
+    rows = list(csv.DictReader(open(tmp_path / "run" / "trace.csv")))
+    tail = [float(r["y"]) for r in rows if float(r["t"]) > 20.0]
+    assert len(tail) > 30
+    assert sum(tail) / len(tail) == pytest.approx(1.0, abs=0.05)
+
+
+def _env():
+    import os
+    from pathlib import Path
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = os.pathsep.join([root, env.get("PYTHONPATH", "")])
+    return env
