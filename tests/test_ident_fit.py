@@ -1,0 +1,104 @@
+"""The fit pipeline on noise-free data: parameters within 1 %, bounds, non-stationary start."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.signal import cont2discrete, dlsim, tf2ss
+
+from identification.errors import LogError
+from identification.identify import choose_best, identify
+from identification.spline import gcv_lambda
+from identification.synthetic import relay_experiment
+
+SOTD = ([0.1], [1.0, 0.7, 0.1], 1.5)  # 1/((1+2s)(1+5s)) e^{-1.5s}
+SOZTD = ([0.3, 0.1], [1.0, 0.7, 0.1], 0.8)  # (1+3s)/((1+2s)(1+5s)) e^{-0.8s}
+
+
+def _close(model, num, den, delay, rel=0.01):
+    got = np.concatenate((model["num"][-len(num):], model["den"][1:], [model["delay"]]))
+    want = np.concatenate((num, den[1:], [delay]))
+    np.testing.assert_allclose(got, want, rtol=rel, atol=0)
+
+
+@pytest.mark.parametrize(("kind", "true"), [("sotd", SOTD), ("soztd", SOZTD)])
+def test_noise_free_parameters_within_one_percent(kind, true):
+    exp = relay_experiment(*true, h=0.05, design="Rel2Ch2")
+    res = identify(exp, models=(kind,), true_model=true, with_bode=False)
+    _close(res["models"][kind], *true)
+    assert res["models"][kind]["nugap"] < 1e-3
+    assert res["models"][kind]["fit_percent"] > 99.9
+
+
+def test_integrating_process_is_found_on_the_a0_bound():
+    true = ([0.5], [1.0, 0.5, 0.0], 1.0)  # 0.5/(s(s+0.5)) e^{-s}
+    exp = relay_experiment(*true, h=0.05, design="Rel2Ch0")
+    res = identify(exp, models=("sotd",), true_model=true, with_bode=False)
+    m = res["models"]["sotd"]
+    assert m["den"][2] == pytest.approx(0.0, abs=1e-4)
+    assert m["num"][0] == pytest.approx(0.5, rel=0.01)
+    assert m["delay"] == pytest.approx(1.0, rel=0.01)
+    assert m["tunings"]["fotd_equivalent"]["method"].startswith("integrating")
+
+
+def test_non_stationary_start_offset_and_drift_are_estimated():
+    num, den, L, h = *SOTD, 0.05
+    n, d = 1200, int(round(SOTD[2] / 0.05))
+    t = h * np.arange(n)
+    u = np.where((t // 8) % 2 == 0, 1.0, -1.0)
+    u[:40] = 0.0
+    sysd = cont2discrete(tf2ss(num, den), h, method="zoh")
+    x0 = np.array([0.8, -0.6])  # away from the steady state of u = 0
+    _, y, _ = dlsim(sysd[:4] + (h,), np.concatenate((np.zeros(d), u[:-d])), x0=x0)
+    y = y[:, 0] + 3.0 + 0.002 * t
+    res = identify({"t": t, "u": u, "y": y}, models=("sotd",), with_bode=False)
+    m = res["models"]["sotd"]
+    _close(m, num, den, L)
+    assert m["drift"] == pytest.approx(0.002, rel=0.01)
+    assert m["offset"] == pytest.approx(3.0, abs=0.01)
+
+
+def test_all_models_pipeline_and_best_choice():
+    exp = relay_experiment(*SOTD, h=0.1, design="Rel2Ch2")
+    res = identify(exp, true_model=SOTD)
+    assert set(res["models"]) == {"fotd", "sotd", "soztd"}
+    assert res["best"] == "sotd"
+    assert res["tuning"]["model"] == "sotd"
+    assert {"K", "Ti", "Ms"} <= set(res["tuning"]["pi"])
+    assert {"K", "Ti", "Td", "Ms"} <= set(res["tuning"]["pid"])
+    ex = res["experiment"]
+    assert ex["samples"] == len(exp["t"]) and ex["h"] == pytest.approx(0.1)
+    assert ex["duration"] == pytest.approx(exp["t"][-1])
+    for kind, m in res["models"].items():
+        assert m["delay"] >= 0 and all(c >= 0 for c in m["den"]), kind
+        assert 0 <= m["nugap"] <= m["vinnicombe"] <= 1
+        assert len(m["den"]) == (2 if kind == "fotd" else 3)
+        assert len(m["bode"]["w"]) == len(m["bode"]["mag"])
+    # the FOTD cannot fit a second-order process exactly
+    assert res["models"]["fotd"]["mse"] > 100 * res["models"]["sotd"]["mse"]
+
+
+def test_choose_best_rule():
+    class F:
+        def __init__(self, mse):
+            self.mse = mse
+
+    assert choose_best({"fotd": F(1.0), "sotd": F(1.1), "soztd": F(1.0)}) == "sotd"
+    assert choose_best({"fotd": F(1.0), "sotd": F(2.0), "soztd": F(1.15)}) == "soztd"
+    assert choose_best({"fotd": F(1.0), "sotd": F(2.0), "soztd": F(3.0)}) == "fotd"
+
+
+def test_gcv_picks_more_smoothing_for_noisier_data():
+    rng = np.random.default_rng(0)
+    x = np.linspace(0, 1, 2000)
+    clean = np.sin(6 * x)
+    lam_lo = gcv_lambda(clean + 0.001 * rng.standard_normal(x.size))
+    lam_hi = gcv_lambda(clean + 0.05 * rng.standard_normal(x.size))
+    assert lam_hi > 100 * lam_lo
+
+
+def test_bad_experiment_dict_raises_log_error():
+    with pytest.raises(LogError, match="no excitation"):
+        identify({"t": np.arange(50.0), "u": np.ones(50), "y": np.arange(50.0)})
+    with pytest.raises(ValueError, match="unknown model kinds"):
+        identify(relay_experiment(*SOTD, h=0.1, design="Rel2Ch0"), models=("pid",))
