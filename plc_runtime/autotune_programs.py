@@ -87,6 +87,7 @@ class Validation:
         self.iae_step = 0.0
         self.iae_load = 0.0
         self.trace: dict[str, list[float]] = {"t": [], "r": [], "y": [], "u": [], "load": []}
+        self.params: dict[str, float] = {}
 
     def references(self, now: float) -> tuple[float, float, bool]:
         """(setpoint, load, finished) for this scan."""
@@ -108,9 +109,26 @@ class Validation:
         for key, value in (("t", now), ("r", r), ("y", y), ("u", u), ("load", load)):
             self.trace[key].append(value)
 
-    def summary(self) -> dict[str, float]:
-        return {"iae_setpoint": self.iae_step, "iae_load": self.iae_load,
-                "iae_total": self.iae_step + self.iae_load, "window_s": self.window}
+    def summary(self, true_model: Any = None) -> dict[str, Any]:
+        """IAE of each half, setpoint overshoot (fraction of the step), and the predicted
+        maximum sensitivity M_s of the parameters on the true model when it is known."""
+        out: dict[str, Any] = {"iae_setpoint": self.iae_step, "iae_load": self.iae_load,
+                               "iae_total": self.iae_step + self.iae_load,
+                               "window_s": self.window, "parameters": self.params}
+        t, y = self.trace["t"], self.trace["y"]
+        if self.step and t:
+            half = [yy for tt, yy in zip(t, y, strict=True) if tt - self.t0 < self.window]
+            peak = max(half) if self.step > 0 else min(half)
+            out["overshoot"] = max(0.0, (peak - self.r0 - self.step) / self.step)
+        if true_model is not None and self.params:
+            from identification.models import Model
+            from identification.tuning import sensitivity_peak
+
+            num, den, delay = true_model
+            m = Model(tuple(num), tuple(den), float(delay))
+            p = self.params
+            out["ms_true_model"] = float(sensitivity_peak(m, p["K"], p["Ti"], p.get("Td", 0.0)))
+        return out
 
 
 class AutotuneSession(Program):
@@ -168,6 +186,7 @@ class AutotuneSession(Program):
         if self.state == VALIDATE:
             self.validation = Validation(label, self.r0, self.val["step"], self.val["load"],
                                          self.val["window"])
+            self.validation.params = {k: float(getattr(self.pid, k)) for k in ("K", "Ti", "Td")}
             self.validations[label] = self.validation
 
     # --- the scan ----------------------------------------------------------------------
@@ -332,7 +351,8 @@ class AutotuneSession(Program):
     def report(self) -> dict[str, Any]:
         """result.json's content: the worker's result plus validation and baseline."""
         result: dict[str, Any] = dict(self.results.get("new", {}))
-        result["validation"] = {k: v.summary() for k, v in self.validations.items()}
+        result["validation"] = {k: v.summary(self.true_model)
+                                for k, v in self.validations.items()}
         result["previous_parameters"] = self.old_params
         if "classic" in self.results:
             result["classic"] = self.results["classic"]

@@ -84,13 +84,18 @@ def summary_text(result: dict[str, Any]) -> str:
     if classic.get("applied"):
         rows.append(("classic", classic.get("applied"), classic.get("duration_s"), "classic"))
     lines += ["", f"{'PI tuning':10s} {'K':>8s} {'Ti':>8s} {'exp. s':>8s} {'IAE step':>10s} "
-                  f"{'IAE load':>10s}"]
+                  f"{'IAE load':>10s} {'overshoot':>9s} {'Ms':>6s}"]
     for label, params, duration, key in rows:
         v = val.get(key, {})
         params = params or {}
+        over = v.get("overshoot")
         lines.append(f"{label:10s} {_num(params.get('K')):>8s} {_num(params.get('Ti')):>8s} "
                      f"{_num(duration):>8s} {_num(v.get('iae_setpoint')):>10s} "
-                     f"{_num(v.get('iae_load')):>10s}")
+                     f"{_num(v.get('iae_load')):>10s} "
+                     f"{(f'{100 * over:.0f} %' if over is not None else '-'):>9s} "
+                     f"{_num(v.get('ms_true_model')):>6s}")
+    if any("ms_true_model" in v for v in val.values()):
+        lines.append("(Ms: predicted maximum sensitivity on the true process; AMIGO aims at 1.4)")
     if classic:
         lines.append(f"classic relay: Ku={_num(classic.get('Ku'))} Tu={_num(classic.get('Tu'))} s,"
                      f" {classic.get('switches')} switches in {_num(classic.get('duration_s'))} s"
