@@ -231,3 +231,31 @@ def test_killed_runtime_leaves_a_closed_log_with_the_process_recorder(tmp_path):
     exp = read_can_log(str(path), allow_incomplete=True)
     assert exp.samples == 200                  # everything enqueued before the kill
     np.testing.assert_allclose(exp.y, 0.5 * np.arange(200), rtol=2.0**-24)
+
+
+def test_replay_of_a_truncated_can_log_exits_2_without_result(tmp_path, capsys):
+    import argparse
+
+    from identification.cli import add_replay_arguments, replay_main
+    path = tmp_path / "cut.blf"
+    write_experiment(path, n=400)
+    path.write_bytes(path.read_bytes()[:-100])
+    parser = argparse.ArgumentParser()
+    add_replay_arguments(parser)
+    out = tmp_path / "result.json"
+    assert replay_main(parser.parse_args([str(path), "--json", str(out)])) == 2
+    assert "cut.blf" in capsys.readouterr().err and not out.exists()
+
+
+def test_tuning_result_frames(tmp_path):
+    import can
+
+    from plc_runtime.can_codec import FrameCodec
+    path = tmp_path / "tune.asc"
+    rec = ExperimentRecorder(path).start()
+    rec.tuning_result({"K": 2.5, "Ti": 40.0, "Td": 0.0, "b": 1.0, "junk": 3.0})
+    rec.stop()
+    codec = FrameCodec()
+    got = [codec.decode(m).signals for m in can.LogReader(str(path))]
+    assert [(g["ParamId"], g["Value"]) for g in got] == [(1, 2.5), (2, 40.0), (3, 0.0), (4, 1.0)]
+    assert [g["AliveCounter"] for g in got] == [0, 1, 2, 3]
