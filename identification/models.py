@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 KINDS = ("fotd", "sotd", "soztd")
 
@@ -58,6 +57,28 @@ def build(kind: str, a: np.ndarray, b: np.ndarray, delay: float) -> Model:
     return Model(num, den, float(delay), kind)
 
 
+def expm_small(M: np.ndarray) -> np.ndarray:
+    """Matrix exponential of a small matrix: scaling and squaring with a Taylor series.
+
+    Used instead of scipy.linalg.expm, whose Pade step calls scipy's own bundled BLAS: on a
+    loaded machine that BLAS's thread pool made every 3x3 exponential take milliseconds
+    (measured 4 ms vs 30 us).  With the norm scaled below 1/4, 12 terms reach double
+    precision (0.25^13/13! < 1e-17).
+    """
+    norm = float(np.max(np.sum(np.abs(M), axis=1)))
+    j = max(0, int(np.ceil(np.log2(norm / 0.25)))) if norm > 0.25 else 0
+    X = M / (2.0**j)
+    n = M.shape[0]
+    term = np.eye(n)
+    E = np.eye(n)
+    for k in range(1, 13):
+        term = term @ X / k
+        E = E + term
+    for _ in range(j):
+        E = E @ E
+    return E
+
+
 def _canonical(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Controllable canonical form of 1/A(s): x1 = s^{n-1}/A u, ..., xn = 1/A u."""
     n = a.size
@@ -90,10 +111,10 @@ def zoh_filters(a: np.ndarray, delay: float,
     M = np.zeros((n + 1, n + 1))
     M[:n, :n] = A
     M[:n, n] = B
-    E1 = expm(M * (h - tau))
+    E1 = expm_small(M * (h - tau))
     Phi1, gamma0 = E1[:n, :n], E1[:n, n]
     if tau > 0.0:
-        E2 = expm(M * tau)
+        E2 = expm_small(M * tau)
         Phi = Phi1 @ E2[:n, :n]
         gamma1 = Phi1 @ E2[:n, n]
     else:

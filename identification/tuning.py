@@ -138,7 +138,7 @@ def _wgrid(m: Model) -> np.ndarray:
     lo, hi = characteristic_frequencies(m)
     if up is not None:
         lo, hi = up[1] * 1e-3, up[1] * 30
-    return np.geomspace(lo, hi, 1500)
+    return np.geomspace(lo, hi, 800)
 
 
 def sensitivity_peak(m: Model, K: float, Ti: float, Td: float = 0.0) -> float:
@@ -162,36 +162,43 @@ def _ki_max(alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
     return np.where(ok0, kmax, -1.0)
 
 
+def _best_ki(P, w, beta, Ks, Td):
+    """(ki, K, Ti) maximising k_i over the gains Ks at derivative time Td (Ti >= 4 Td)."""
+    deriv = Td * 1j * w / (1 + 1j * w * Td / N_FILTER) if Td > 0 else 0.0
+    alpha = (Ks[:, None] * (1 + deriv)) * P[None, :] - CENTRE
+    ki = _ki_max(alpha, np.broadcast_to(beta, alpha.shape))
+    ki = np.where(np.isfinite(ki) & (ki > 0) & (Ks / np.maximum(ki, 1e-300) >= 4 * Td), ki, -1.0)
+    j = int(np.argmax(ki))
+    return (float(ki[j]), float(Ks[j]), float(Ks[j] / ki[j])) if ki[j] > 0 else None
+
+
 def migo(m: Model, pid: bool = False) -> dict[str, float] | None:
-    """MIGO PI (or PID with T_i >= 4 T_d) for M = 1.4; None when nothing is feasible."""
+    """MIGO PI (or PID with T_i >= 4 T_d) for M = 1.4; None when nothing is feasible.
+
+    Coarse log grid of K (and a linear grid of T_d), then a finer K grid around the best.
+    """
     w = _wgrid(m)
     P = m.freqresp(w)
     up = ultimate_point(m)
     kmax_gain = up[0] if up is not None else 10.0 / max(abs(P).min(), 1e-12)
-    Ks = np.geomspace(1e-4 * kmax_gain, kmax_gain, 161)
+    Ks = np.geomspace(1e-4 * kmax_gain, kmax_gain, 81)
     tds = [0.0]
     if pid:
         tmax = 2.0 / up[1] if up is not None else 1.0 / w[0]
-        tds = list(np.linspace(0.0, tmax, 25))
-    best = None
+        tds = list(np.linspace(0.0, tmax, 17))
     beta = P / (1j * w)
+    best = None
     for Td in tds:
-        deriv = Td * 1j * w / (1 + 1j * w * Td / N_FILTER) if Td > 0 else 0.0
-        alpha = (Ks[:, None] * (1 + deriv)) * P[None, :] - CENTRE
-        ki = _ki_max(alpha, np.broadcast_to(beta, alpha.shape))
-        ki = np.where(np.isfinite(ki), ki, -1.0)
-        for j in np.argsort(ki)[::-1]:
-            if ki[j] <= 0:
-                break
-            Ti = Ks[j] / ki[j]
-            if Ti >= 4 * Td:
-                if best is None or ki[j] > best[0]:
-                    best = (float(ki[j]), float(Ks[j]), float(Ti), float(Td))
-                break
+        r = _best_ki(P, w, beta, Ks, Td)
+        if r is not None and (best is None or r[0] > best[0][0]):
+            best = (r, Td)
     if best is None:
         return None
-    _, K, Ti, Td = best
-    return {"K": K, "Ti": Ti, "Td": Td, "b": 1.0}
+    (_, K, _), Td = best
+    ratio = Ks[1] / Ks[0]
+    fine = np.geomspace(K / ratio, K * ratio, 41)
+    r = _best_ki(P, w, beta, fine, Td) or best[0]
+    return {"K": r[1], "Ti": r[2], "Td": float(Td), "b": 1.0}
 
 
 def tune(m: Model, with_migo: bool) -> dict[str, object]:
