@@ -1,10 +1,11 @@
 """The ``softplc`` command line.
 
-``softplc run CONFIG [--sim | --realtime] [--duration S] [--speedup X] [--out DIR]
-[--diagnostics-json FILE]`` runs a configuration; ``softplc --version``; other subcommands
-come from their modules (``replay``/``worker`` from ``identification.cli``, ``batch`` from
-``plc_runtime.batch``, ``io-node`` from ``plc_runtime.can_node``).  Such a module is only
-imported when its subcommand is used, so a missing or broken one disables that subcommand
+``softplc run CONFIG [--sim | --realtime] [--duration S] [--speedup X] [--rt-priority N]
+[--out DIR] [--diagnostics-json FILE]`` runs a configuration; ``softplc --version``;
+other subcommands come from their modules (``replay``/``worker`` from
+``identification.cli``, ``batch`` from ``plc_runtime.batch``, ``io-node`` from
+``plc_runtime.can_node``).  Such a module is only imported when its subcommand is used,
+so a missing or broken one disables that subcommand
 (its help says so) and nothing else.
 
 Exit codes of ``run``: 0 the run ended normally; 1 a task faulted (watchdog or exception;
@@ -65,6 +66,9 @@ def _add_run(sub: Any) -> None:
                    help="run for S seconds of task time (overrides runtime.duration)")
     p.add_argument("--speedup", type=float, metavar="X",
                    help="real time only: task time runs X times faster (demos)")
+    p.add_argument("--rt-priority", type=int, metavar="N",
+                   help="real time only: run the scans SCHED_FIFO at priority N (1..99; "
+                        "needs the privilege, else a warning and normal priority)")
     p.add_argument("--out", metavar="DIR",
                    help="output directory: diagnostics.json and program outputs "
                         "(overrides runtime.out)")
@@ -140,6 +144,10 @@ def run_main(args: argparse.Namespace) -> int:
             if not args.speedup > 0:
                 return _config_error(f"--speedup must be > 0, got {args.speedup}")
             rt.speedup = args.speedup
+        if args.rt_priority is not None:
+            if not 1 <= args.rt_priority <= 99:
+                return _config_error(f"--rt-priority must be in 1..99, got {args.rt_priority}")
+            rt.rt_priority = args.rt_priority
         if args.out is not None:
             rt.out = args.out
         executor = build_executor(cfg)

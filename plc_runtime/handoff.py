@@ -16,7 +16,8 @@ in real time, none raises a job's exception into the scan):
    nothing to do with virtual time, which would make runs irreproducible.  So when the
    executor binds a SimClock, a ticket becomes ``done()`` exactly ``sim_latency_s`` of
    virtual time after its submission; at that instant ``done()`` waits (wall time only,
-   virtual time stands still) for the future.  Same seed, same result, same scan.
+   virtual time stands still) for the future - at most ``sim_wait_s`` (then the ticket
+   fails with a timeout).  Same seed, same result, same scan.
 
 2. ``SpoolHandoff(spool_dir)``: a directory protocol for a worker that runs anywhere the
    directory is visible (``softplc worker --spool DIR``, another machine over NFS...).
@@ -82,7 +83,15 @@ class Ticket:
             clock = self._handoff.clock
             if clock is not None and clock.now_ns() < self._ready_at:
                 return False
-            cf.wait([self._future])  # virtual time stands still: a wall wait is harmless
+            # virtual time stands still: a wall wait is harmless (bounded, so a hung
+            # worker cannot hang the simulation: the ticket then fails with a timeout)
+            finished, _ = cf.wait([self._future], timeout=self._handoff.sim_wait_s)
+            if not finished:
+                self._settled = True
+                self.error = (f"TimeoutError: no result within {self._handoff.sim_wait_s} s "
+                              f"of wall time (simulated-time hand-off)")
+                log.warning("hand-off job failed: %s", self.error)
+                return True
         elif not self._future.done():
             return False
         self._settle()
@@ -118,12 +127,14 @@ class JobHandoff:
     """Submit picklable jobs to a ``concurrent.futures.Executor`` without blocking the scan."""
 
     def __init__(self, executor: cf.Executor | None = None, *, max_workers: int = 1,
-                 mp_context: str = "forkserver", sim_latency_s: float = 1.0) -> None:
+                 mp_context: str = "forkserver", sim_latency_s: float = 1.0,
+                 sim_wait_s: float = 600.0) -> None:
         self._executor = executor
         self._owned = executor is None
         self._max_workers = max_workers
         self._mp_context = mp_context
         self.sim_latency_ns = round(sim_latency_s * 1e9)
+        self.sim_wait_s = sim_wait_s
         self.clock: Any = None
         self.submitted = 0
 

@@ -287,3 +287,16 @@ def test_invalid_task_arguments():
         Task("x", 0.1, overrun="later")
     with pytest.raises(ValueError, match="unique"):
         Executor(image(), [Task("x", 0.1), Task("x", 0.2)])
+
+
+def test_driver_open_failure_starts_nothing_and_closes_the_opened_ones():
+    class Broken(SpyDriver):
+        def open(self):
+            raise OSError("no such bus")
+
+    good, bad = SpyDriver("good"), Broken("bad")
+    log: list = []
+    task = Task("main", 0.010, [Recorder(log)], drivers=[good, bad])
+    with pytest.raises(OSError, match="no such bus"):
+        Executor(image(), [task], SimClock(), duration=1.0).run()
+    assert good.calls == [("open",), ("close",)] and log == []

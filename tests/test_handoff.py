@@ -147,3 +147,17 @@ def test_malformed_result_file_is_an_error_not_an_exception(tmp_path, content, r
     t = SpoolHandoff(tmp_path).submit({}, job_id="j2")
     (tmp_path / "out" / "j2.json").write_text(content)
     assert t.done() is True and not t.ok and reason in t.error
+
+
+def test_sim_wait_is_bounded_for_a_hung_job():
+    gate = threading.Event()
+    pool = cf.ThreadPoolExecutor(1)
+    clock = SimClock()
+    h = JobHandoff(pool, sim_latency_s=0.1, sim_wait_s=0.05)
+    h.bind_clock(clock)
+    t = h.submit(gate.wait, 10)
+    assert t.done() is False  # virtual time has not reached the latency yet
+    clock.advance(100_000_000)
+    assert t.done() is True and not t.ok and "TimeoutError" in t.error
+    gate.set()
+    pool.shutdown()
