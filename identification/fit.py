@@ -70,10 +70,11 @@ class Projection:
         self.drift = drift
         self.initial_state = initial_state
         self.k = self.nforced + 1 + int(drift) + (self.n if initial_state else 0)
-        self.X = np.empty((self.N, self.k))
-        self.X[:, self.nforced] = 1.0
+        self.X = np.empty((self.k, self.N))  # regressors as rows: contiguous writes
+        self.X[self.nforced] = 1.0
         if drift:
-            self.X[:, self.nforced + 1] = self.tn
+            self.X[self.nforced + 1] = self.tn
+        self.yy = float(y @ y)
         self.evaluations = 0
 
     def design(self, a: np.ndarray, L: float) -> np.ndarray:
@@ -81,30 +82,29 @@ class Projection:
         X = self.X
         du = delayed(self.du, d)
         if self.kind == "soztd":
-            X[:, 0] = lfilter(nums[0], den, du)
-            X[:, 1] = lfilter(nums[1], den, du)
+            X[0] = lfilter(nums[0], den, du)
+            X[1] = lfilter(nums[1], den, du)
         else:
-            X[:, 0] = lfilter(nums[-1], den, du)
+            X[0] = lfilter(nums[-1], den, du)
         if self.initial_state:
             free = lfilter([1.0], den, self.impulse)
             j = self.nforced + 1 + int(self.drift)
-            X[:, j] = free
+            X[j] = free
             if self.n == 2:
-                X[0, j + 1] = 0.0
-                X[1:, j + 1] = free[:-1]
+                X[j + 1, 0] = 0.0
+                X[j + 1, 1:] = free[:-1]
         return X
 
     def solve(self, a: np.ndarray, L: float) -> tuple[np.ndarray, np.ndarray]:
         """Linear parameters and residual for (a, L)."""
         X = self.design(a, L)
-        scale = np.sqrt(np.einsum("ij,ij->j", X, X))
+        G = X @ X.T
+        c = X @ self.y
+        scale = np.sqrt(np.diag(G))
         scale[scale == 0] = 1.0
-        Xs = X / scale
-        G = Xs.T @ Xs
-        c = Xs.T @ self.y
-        theta, *_ = np.linalg.lstsq(G, c, rcond=1e-12)
+        theta, *_ = np.linalg.lstsq(G / np.outer(scale, scale), c / scale, rcond=1e-12)
         theta = theta / scale
-        r = self.y - X @ theta
+        r = self.y - theta @ X
         return theta, r
 
     def cost(self, a: np.ndarray, L: float) -> float:
@@ -156,8 +156,8 @@ def _optimise(proj: Projection, a0v: np.ndarray, L0: float, duration: float, h: 
     opt.set_lower_bounds(np.zeros(n + 1))
     opt.set_upper_bounds(ub)
     opt.set_min_objective(f)
-    opt.set_xtol_rel(1e-7)
-    opt.set_ftol_rel(1e-12)
+    opt.set_xtol_rel(1e-6)
+    opt.set_ftol_rel(1e-10)
     opt.set_maxeval(max_eval)
     step = np.concatenate((np.full(n, step_frac), [max(step_frac * L0, h) / sL]))
     opt.set_initial_step(np.minimum(step, np.maximum(ub - x0, 1e-3)))
@@ -177,8 +177,9 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
            initial_state: bool = True) -> FitResult:
     """Best model of ``kind`` from the starting candidates (see module doc).
 
-    ``drift=None`` decides by BIC: the fit without drift first, then a warm-started fit
-    with a drift regressor, kept only if N ln(RSS0/RSS1) > ln N.  (An estimated drift is
+    ``drift=None`` decides by BIC: the fit without drift first; if adding the drift
+    regressor at that optimum already lowers the cost enough, a warm-started fit with drift,
+    kept only if N ln(RSS0/RSS1) > ln N.  (An estimated drift is
     nearly collinear with the slow modes of lag-dominated processes and costs accuracy
     when the experiment started stationary.)
     """
@@ -192,12 +193,17 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
     a, L, cost = _optimise(proj, a_s, L_s, duration, h, max_eval)
     evaluations = proj.evaluations
     if drift is None:
+        # the drift is linear: at the same (a, L) its cost is a lower bound of what the
+        # refit can reach; only when that first step already passes BIC is the drift model
+        # refined (warm start) and compared
         proj_d = Projection(kind, t, u, y, h, True, initial_state)
-        ad, Ld, cd = _optimise(proj_d, a, L, duration, h, max_eval // 2, step_frac=0.1)
-        evaluations += proj_d.evaluations
         N = y.size
-        if cd > 0 and N * np.log(cost / cd) > np.log(N):
-            proj, a, L = proj_d, ad, Ld
+        c1 = proj_d.cost(a, L)
+        if c1 > 0 and N * np.log(cost / c1) > np.log(N):
+            ad, Ld, cd = _optimise(proj_d, a, L, duration, h, max_eval // 2, step_frac=0.1)
+            if cd > 0 and N * np.log(cost / cd) > np.log(N):
+                proj, a, L = proj_d, ad, Ld
+        evaluations += proj_d.evaluations
     theta, r = proj.solve(a, L)
     b = theta[: proj.nforced]
     offset = float(theta[proj.nforced])
