@@ -1,0 +1,102 @@
+"""The replay CLI: table, JSON and figure; bad input gives exit code 2 and no result file."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from identification.cli import add_replay_arguments, format_table, replay_main
+from identification.experiment import Experiment
+from identification.readers.csv_log import write_csv
+from identification.synthetic import relay_experiment
+
+ROOT = Path(__file__).resolve().parents[1]
+TRUE = ([0.1], [1.0, 0.7, 0.1], 1.5)
+
+
+def _parse(argv):
+    p = argparse.ArgumentParser()
+    add_replay_arguments(p)
+    return p.parse_args(argv)
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory):
+    path = tmp_path_factory.mktemp("logs") / "exp.csv"
+    write_csv(str(path), Experiment.from_dict(relay_experiment(*TRUE, h=0.1,
+                                                               design="Rel2Ch0",
+                                                               noise_sigma=0.002)))
+    return path
+
+
+def test_replay_writes_json_and_figure_and_prints_table(log, tmp_path, capsys):
+    out, fig = tmp_path / "r.json", tmp_path / "r.png"
+    rc = replay_main(_parse([str(log), "--models", "fotd,sotd", "--json", str(out), "--plot",
+                             str(fig), "--true-num", "0.1", "--true-den", "1,0.7,0.1",
+                             "--true-delay", "1.5"]))
+    assert rc == 0
+    res = json.loads(out.read_text())
+    assert set(res["models"]) == {"fotd", "sotd"}
+    m = res["models"]["sotd"]
+    assert {"num", "den", "delay", "mse", "fit_percent", "nugap", "vinnicombe"} <= set(m)
+    assert m["den"][0] == 1.0 and len(m["den"]) == 3  # descending powers of s
+    assert m["nugap"] < 0.05
+    assert res["best"] == "sotd" and res["tuning"]["model"] == "sotd"
+    assert {"samples", "h", "duration", "noise_sigma"} <= set(res["experiment"])
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    text = capsys.readouterr().out
+    assert "sotd" in text and "nu-gap" in text and "amigo_pi" in text and "best model" in text
+
+
+@pytest.mark.parametrize(("content", "message"), [
+    ("", "empty file"),
+    ("t,u\n0,1\n", "missing columns: y"),
+    ("t,u,y\n" + "".join(f"{k},{1.0},{k}\n" for k in range(30)), "no excitation"),
+])
+def test_bad_log_exit_2_and_no_result_file(tmp_path, capsys, content, message):
+    bad = tmp_path / "bad.csv"
+    bad.write_text(content)
+    out = tmp_path / "r.json"
+    assert replay_main(_parse([str(bad), "--json", str(out), "--plot",
+                               str(tmp_path / "f.png")])) == 2
+    err = capsys.readouterr().err
+    assert message in err and str(bad) in err
+    assert not out.exists() and not (tmp_path / "f.png").exists()
+
+
+def test_bad_options(log, capsys):
+    assert replay_main(_parse([str(log), "--true-num", "1"])) == 2
+    assert "go together" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        _parse([str(log), "--models", "fotd,pid"])
+    with pytest.raises(SystemExit):
+        _parse([str(log), "--true-den", "1,x"])
+
+
+def test_python_m_identification_subprocess(log, tmp_path):
+    out = tmp_path / "r.json"
+    p = subprocess.run([sys.executable, "-m", "identification", str(log), "--models", "sotd",
+                        "--json", str(out)], cwd=ROOT, capture_output=True, text=True,
+                       env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(out.read_text())["best"] == "sotd"
+    p = subprocess.run([sys.executable, "-m", "identification", str(tmp_path / "none.csv")],
+                       cwd=ROOT, capture_output=True, text=True,
+                       env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}, timeout=120)
+    assert p.returncode == 2 and "no such file" in p.stderr
+
+
+def test_format_table_without_true_model():
+    res = {"experiment": {"samples": 10, "h": 0.1, "duration": 0.9, "noise_sigma": None},
+           "models": {"fotd": {"num": [1.0], "den": [1.0, 2.0], "delay": 0.5, "mse": 0.1,
+                               "fit_percent": 90.0, "tunings": {}}},
+           "best": "fotd",
+           "tuning": {"pi": {"K": 1.0, "Ti": 2.0, "Td": 0.0, "b": 0.0, "Ms": 1.3},
+                      "pid": {"K": 1.5, "Ti": 1.0, "Td": 0.2, "b": 0.0, "Ms": 1.4}}}
+    text = format_table(res)
+    assert "nu-gap" not in text and "n/a" in text and "Td=0.2" in text
