@@ -6,7 +6,8 @@ variable projection (:mod:`.fit`), metrics (:mod:`.metrics`), tunings (:mod:`.tu
 
 Choice of the "best" model: the SOTD, as in the paper, unless its MSE exceeds 1.2 times the
 lowest MSE of the fitted models; then the first of SOZTD, FOTD within that margin (the
-lowest MSE otherwise).  The top-level ``tuning`` is AMIGO PI/PID on the best model.
+lowest MSE otherwise).  The top-level ``tuning`` is AMIGO PI/PID on the best model, or MIGO
+where AMIGO's predicted M_s on that model exceeds 2 (``pi_method``/``pid_method`` say which).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from .tuning import tune
 
 BEST_PREFERENCE = ("sotd", "soztd", "fotd")
 BEST_MARGIN = 1.2
+MS_LIMIT = 2.0
 
 
 @dataclass
@@ -75,6 +77,19 @@ def choose_best(fits: dict[str, FitResult]) -> str:
         if kind in fits and fits[kind].mse <= BEST_MARGIN * low:
             return kind
     return min(fits, key=lambda k: fits[k].mse)
+
+
+def top_tuning(best: str, tunings: dict[str, Any]) -> dict[str, Any]:
+    """AMIGO PI/PID on the best model; MIGO instead where AMIGO's predicted M_s exceeds
+    ``MS_LIMIT`` (a poor FOTD equivalent) and MIGO found a tuning."""
+    out: dict[str, Any] = {"model": best}
+    for kind in ("pi", "pid"):
+        amigo, migo = tunings[f"amigo_{kind}"], tunings.get(f"migo_{kind}")
+        if amigo["Ms"] > MS_LIMIT and migo is not None:
+            out[kind], out[f"{kind}_method"] = migo, "MIGO"
+        else:
+            out[kind], out[f"{kind}_method"] = amigo, "AMIGO"
+    return out
 
 
 def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
@@ -127,8 +142,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         if with_bode:
             d["bode"] = bode(fit.model, points=120)
     best = choose_best(fits)
-    bt = out_models[best]["tunings"]
-    tuning = {"model": best, "method": "AMIGO", "pi": bt["amigo_pi"], "pid": bt["amigo_pid"]}
+    tuning = top_tuning(best, out_models[best]["tunings"])
     timing["evaluation"] = time.perf_counter() - t0
     timing["total"] = time.perf_counter() - t_start
     result: dict[str, Any] = {

@@ -5,7 +5,8 @@ AMIGO rules (reference section 2) need an FOTD K_p e^{-sL}/(1 + sT):
   where the AMIGO FOTD rules tend to the integrating ones anyway): K_v = b0.
 - SOTD/SOZTD: two candidate FOTDs, (i) the static gain and the ultimate point (w_u where
   the phase is -pi, K_u = 1/|P(j w_u)|): w_u T = sqrt((K_p K_u)^2 - 1),
-  L = (pi - arctan(w_u T))/w_u, and (ii) Skogestad's half rule (real poles only).  AMIGO is
+  L = (pi - arctan(w_u T))/w_u, and (ii) Skogestad's half rule (a complex pair counted as
+  a double lag at w_n).  AMIGO is
   designed for M_s ~ 1.4, so the candidate whose AMIGO PI gives the M_s closest to 1.4 on the
   second-order model itself is used (the ultimate-point match is poor for lag-dominated
   double lags: for e^{-s}/(1 + 200 s)^2 it gives T = 4000 s, L = 16 s and M_s = 26).
@@ -88,9 +89,12 @@ def fotd_equivalent(m: Model) -> dict[str, float]:
         L = (np.pi - np.arctan(wu * T)) / wu
         cands.append({"Kp": kp, "T": float(T), "L": float(L), "method": "ultimate point"})
     poles = np.roots(m.den)
-    if np.all(np.abs(poles.imag) <= 1e-6 * np.abs(poles)) and np.all(poles.real < 0):
-        tcs = np.sort(-1.0 / poles.real)[::-1]  # time constants, largest first
-        zero = b1 / b0 if b0 != 0 else 0.0
+    zero = b1 / b0 if b0 != 0 else 0.0
+    if np.all(poles.real < 0):
+        if np.all(np.abs(poles.imag) <= 1e-6 * np.abs(poles)):
+            tcs = np.sort(-1.0 / poles.real)[::-1]  # time constants, largest first
+        else:  # complex pair: as a double lag 1/(1 + s/wn)^2 (exact for zeta = 1)
+            tcs = np.full(2, 1.0 / np.sqrt(a0))
         cands.append({"Kp": kp, "T": float(tcs[0] + tcs[1] / 2),
                       "L": float(max(m.delay + tcs[1] / 2 - zero, 1e-6)),
                       "method": "half rule"})

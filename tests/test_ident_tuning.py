@@ -94,3 +94,24 @@ def test_tune_reports_every_tuning_with_ms():
     for name in ("amigo_pi", "amigo_pid", "migo_pi", "migo_pid"):
         assert 1.0 < out[name]["Ms"] < 2.0
     assert "migo_pi" not in tune(Model((1.0,), (1.0, 1.0), 1.0), with_migo=False)
+
+
+def test_complex_pair_uses_double_lag_half_rule_when_it_is_more_robust():
+    # 1/(s^2 + 0.0098 s + 2.5e-5) e^{-0.76 s}: a nearly critically damped pair, wn = 0.005
+    fo = fotd_equivalent(Model((2.5e-5,), (1.0, 0.0098, 2.5e-5), 0.76))
+    assert fo["method"] == "half rule"
+    assert fo["T"] == pytest.approx(300.0) and fo["L"] == pytest.approx(100.76)
+
+
+def test_top_tuning_falls_back_to_migo_when_amigo_ms_is_poor():
+    from identification.identify import top_tuning
+
+    good = {"K": 1.0, "Ti": 2.0, "Td": 0.0, "b": 0.0, "Ms": 1.3}
+    poor = {"K": 9.0, "Ti": 2.0, "Td": 0.5, "b": 0.0, "Ms": 3.1}
+    migo_pid = {"K": 2.0, "Ti": 3.0, "Td": 0.4, "b": 1.0, "Ms": 1.35}
+    out = top_tuning("sotd", {"amigo_pi": good, "amigo_pid": poor, "migo_pi": None,
+                              "migo_pid": migo_pid})
+    assert out["pi"] is good and out["pi_method"] == "AMIGO"
+    assert out["pid"] is migo_pid and out["pid_method"] == "MIGO"
+    out = top_tuning("fotd", {"amigo_pi": poor, "amigo_pid": poor})
+    assert out["pi"] is poor and out["pi_method"] == "AMIGO"
