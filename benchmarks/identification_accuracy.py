@@ -89,18 +89,31 @@ def main() -> int:
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--h", type=float, default=None, help="sample period (default: batch's)")
     ap.add_argument("--designs", default="Rel2Ch2,Rel2Ch0")
+    ap.add_argument("--generator", choices=("autotuner", "scripted"), default="autotuner",
+                    help="autotuner: the product's blocks (default); scripted: "
+                         "identification.synthetic (relay runs to the 3rd crossing, no ramp)")
     ap.add_argument("--json", metavar="OUT")
     args = ap.parse_args()
     from identification.identify import identify
+    from identification.synthetic import relay_experiment
+    from plant_sim.batch import batch_entry
 
     seeds = [int(s) for s in args.seeds.split(",")]
     report: dict[str, Any] = {"benchmark": "identification_accuracy", "model": 41,
+                              "generator": args.generator,
                               "sigma": 0.01, "seeds": seeds, "designs": {}}
     for design in args.designs.split(","):
         per: dict[str, list[dict[str, float]]] = {"fotd": [], "sotd": [], "soztd": []}
-        print(f"model 41, {design}, sigma 0.01, levels +1/-2, seeds {seeds}")
+        print(f"model 41, {design}, sigma 0.01, levels +1/-2, seeds {seeds}, "
+              f"experiment by {args.generator}")
         for seed in seeds:
-            exp = autotuner_experiment(41, design, seed, h=args.h)
+            if args.generator == "autotuner":
+                exp = autotuner_experiment(41, design, seed, h=args.h)
+            else:
+                e = batch_entry(41)
+                exp = relay_experiment(e.num, e.den, e.delay, args.h or e.h, design=design,
+                                       noise_sigma=0.01, seed=seed)
+                exp["true_model"] = [list(e.num), list(e.den), e.delay]
             r = identify(exp, true_model=exp["true_model"], with_bode=False)
             line = [f"  seed {seed}: {len(exp['t'])} samples, h = {exp['meta']['h']:g} s"]
             for kind, m in r["models"].items():

@@ -38,6 +38,7 @@ from .initial import ORDER, Candidate
 from .models import Model, build, delayed, zoh_filters
 
 MAX_EVAL = 400
+DRIFT_EVAL = 80  # the warm-started refit with a drift regressor
 
 
 @dataclass
@@ -177,9 +178,9 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
            initial_state: bool = True) -> FitResult:
     """Best model of ``kind`` from the starting candidates (see module doc).
 
-    ``drift=None`` decides by BIC: the fit without drift first; if adding the drift
-    regressor at that optimum already lowers the cost enough, a warm-started fit with drift,
-    kept only if N ln(RSS0/RSS1) > ln N.  (An estimated drift is
+    ``drift=None`` decides by BIC: the fit without drift first, then a warm-started fit
+    with a drift regressor (at most ``DRIFT_EVAL`` evaluations), kept only if
+    N ln(RSS0/RSS1) > ln N.  (An estimated drift is
     nearly collinear with the slow modes of lag-dominated processes and costs accuracy
     when the experiment started stationary.)
     """
@@ -193,16 +194,11 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
     a, L, cost = _optimise(proj, a_s, L_s, duration, h, max_eval)
     evaluations = proj.evaluations
     if drift is None:
-        # the drift is linear: at the same (a, L) its cost is a lower bound of what the
-        # refit can reach; only when that first step already passes BIC is the drift model
-        # refined (warm start) and compared
         proj_d = Projection(kind, t, u, y, h, True, initial_state)
         N = y.size
-        c1 = proj_d.cost(a, L)
-        if c1 > 0 and N * np.log(cost / c1) > np.log(N):
-            ad, Ld, cd = _optimise(proj_d, a, L, duration, h, max_eval // 2, step_frac=0.1)
-            if cd > 0 and N * np.log(cost / cd) > np.log(N):
-                proj, a, L = proj_d, ad, Ld
+        ad, Ld, cd = _optimise(proj_d, a, L, duration, h, DRIFT_EVAL, step_frac=0.1)
+        if cd > 0 and N * np.log(cost / cd) > np.log(N):
+            proj, a, L = proj_d, ad, Ld
         evaluations += proj_d.evaluations
     theta, r = proj.solve(a, L)
     b = theta[: proj.nforced]
