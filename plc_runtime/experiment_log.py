@@ -418,6 +418,41 @@ def make_recorder(path: str | Path | None = "experiment.blf", *, process: bool =
     return ExperimentRecorder(path, **kwargs)
 
 
+def latency_probe(recorder: ExperimentRecorder | None, scans: int = 2000,
+                  period: float = 0.001) -> dict[str, float]:
+    """Scan start latency of a fixed-rate loop that logs one sample per scan (for benchmarks).
+
+    The loop sleeps to 150 us before each deadline and spins the rest (as a real-time scan
+    would); returns latency and enqueue-cost percentiles in microseconds.  Compare
+    ``latency_probe(None)`` with ``latency_probe(make_recorder(path).start())``.
+    """
+    period_ns = int(period * 1e9)
+    lat: list[float] = []
+    cost: list[float] = []
+    t0 = time.monotonic_ns() + period_ns
+    for k in range(scans):
+        target = t0 + k * period_ns
+        while True:
+            now = time.monotonic_ns()
+            if now >= target:
+                break
+            if target - now > 200_000:
+                time.sleep((target - now - 150_000) / 1e9)
+        lat.append((time.monotonic_ns() - target) / 1e3)
+        if recorder is not None:
+            a = time.perf_counter_ns()
+            recorder.sample(k, math.sin(0.01 * k), 1.0, 0.0, "RELAY")
+            cost.append((time.perf_counter_ns() - a) / 1e3)
+
+    def pct(values: list[float], q: float) -> float:
+        ordered = sorted(values)
+        return ordered[min(len(ordered) - 1, int(q * len(ordered)))] if ordered else math.nan
+
+    return {"latency_p50_us": pct(lat, 0.5), "latency_p99_us": pct(lat, 0.99),
+            "latency_max_us": max(lat), "enqueue_p50_us": pct(cost, 0.5),
+            "enqueue_p99_us": pct(cost, 0.99)}
+
+
 def _send(bus: can.BusABC, frame: can.Message) -> bool:
     try:
         bus.send(frame)
