@@ -15,8 +15,9 @@ START/PHASE/END events and samples.
 
 ``ProcessRecorder`` (what ``make_recorder`` returns by default) has the same API but does the
 encoding and writing in a child process: a busy second thread in the scan's process costs
-the scan GIL waits (measured: p99 start latency of a 1 ms loop 175 us without logging, 552 us
-with the thread recorder, 76 us with the process recorder; docs/CAN.md).  Its child also
+the scan GIL waits (one measurement: p99 start latency of a 1 ms loop 175 us without logging,
+552 us with the thread recorder, 76 us with the process recorder; but see docs/CAN.md: on this
+shared machine the run-to-run noise is as large).  Its child also
 closes the log properly when the runtime is killed.
 
 Usable standalone, e.g. by the scan-jitter benchmark::
@@ -277,6 +278,7 @@ class ExperimentRecorder:
 
 
 _LEN = struct.Struct("<I")
+_CHILD_BATCH_S = 0.01
 _ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -404,6 +406,9 @@ def _child_main(argv: list[str] | None = None) -> int:
                     break
                 rec._put(pickle.loads(buf[4:4 + n]))
                 buf = buf[4 + n:]
+            # Read in batches: while this process sleeps nobody waits on the pipe, so the
+            # scan's write does not wake (and get preempted by) this process every record.
+            time.sleep(_CHILD_BATCH_S)
     rec.stop()
     if bus is not None:
         bus.stop()
