@@ -1,9 +1,12 @@
 """Per-task scan statistics with a tiny per-scan cost.
 
 Each scan stores four integers (nanoseconds) into preallocated ``array('q')`` rings:
-start latency (actual − scheduled start), execution time (on the task clock), period
-(time since the previous start) and CPU time of the scan work (``perf_counter_ns``, also
-meaningful in simulated time where the clock does not move during a scan).  When a ring
+start latency (actual start − the grid slot the scan was released for; after a lost slot
+it can exceed the interval), execution time (task clock, from the start through latching
+and the programs to the watchdog check: what the watchdog judges), period (time since the
+previous start) and CPU time of the whole scan including publish and housekeeping
+(``perf_counter_ns``, also meaningful in simulated time where the clock stands still
+during a scan).  When a ring
 wraps, its block is folded into exact running min/max/sum with numpy, so min/mean/max
 cover the whole run; percentiles (p50, p99) are computed at the end over the last
 ``capacity`` scans (the whole run when it is shorter).

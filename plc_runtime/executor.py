@@ -287,7 +287,9 @@ class Executor:
             for msg in ctx.events:
                 log.info("task %s t=%.6f: %s", task.name, now, msg)
             ctx.events.clear()
-        diag.record(start - scheduled, exec_ns, dt_ns, time.perf_counter_ns() - cpu0)
+        # latency against the slot the scan was released for (before any skip): a late
+        # start is never hidden by the skip
+        diag.record(late, exec_ns, dt_ns, time.perf_counter_ns() - cpu0)
         return nxt
 
     def _fault(self, run: _TaskRun, reason: str) -> None:

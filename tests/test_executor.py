@@ -211,12 +211,12 @@ def test_long_scan_of_one_task_delays_the_other():
                 priority=1)
     rep = Executor(img, [fast, slow], SimClock(), duration=0.05, safe_on_stop=False).run()
     # slow's first scan runs 0..25 ms: fast's 10 and 20 ms slots are lost, it resumes at 25
-    # (start 15 ms late on slot 10 -> skip to slot 20, 5 ms late), then 30, 40
+    # (start 15 ms late on slot 10 -> counted as an overrun, runs as slot 20), then 30, 40
     fast_starts = [t // MS for n, _, t, _ in log if n == "fast"]
     assert fast_starts == [0, 25, 30, 40]
     f = rep.tasks[0]
     assert f["overruns"] == 1 and f["skipped_slots"] == 1
-    assert f["latency_s"]["max"] == pytest.approx(0.005)
+    assert f["latency_s"]["max"] == pytest.approx(0.015)  # against its own slot, 10 ms
 
 
 def test_scan_order_and_clean_stop_by_program():
