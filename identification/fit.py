@@ -38,7 +38,8 @@ from .initial import ORDER, Candidate
 from .models import Model, build, delayed, zoh_filters
 
 MAX_EVAL = 400
-DRIFT_EVAL = 80  # the warm-started refit with a drift regressor
+DRIFT_EVAL = 40  # the warm-started refit with a drift regressor
+POLISH_EVAL = 100  # poles at a whole-sample delay (see _polish_kink)
 
 
 @dataclass
@@ -136,17 +137,20 @@ def _starts(kind: str, starts: list[Candidate], duration: float, h: float,
 
 
 def _optimise(proj: Projection, a0v: np.ndarray, L0: float, duration: float, h: float,
-              max_eval: int, step_frac: float = 0.3) -> tuple[np.ndarray, float, float]:
-    """BOBYQA on (a, L) scaled by the start; returns (a, L, cost)."""
+              max_eval: int, step_frac: float = 0.3,
+              l_range: tuple[float, float] | None = None) -> tuple[np.ndarray, float, float]:
+    """BOBYQA on (a, L) scaled by the start, L within ``l_range``; returns (a, L, cost)."""
     n = proj.n
-    l_max = 0.5 * duration
+    l_lo, l_max = l_range if l_range is not None else (0.0, 0.5 * duration)
+    L0 = float(np.clip(L0, l_lo, l_max))
     floors = np.array([1.0 / duration]) if n == 1 else np.array([1.0 / duration,
                                                                    1.0 / duration**2])
     sa = np.maximum(a0v, floors)
     sL = max(L0, h)
     scale = np.concatenate((sa, [sL]))
     ub = np.concatenate((np.maximum(1e3, 1e3 * floors / sa), [l_max / sL]))
-    x0 = np.clip(np.concatenate((a0v, [L0])) / scale, 0.0, ub)
+    lb = np.concatenate((np.zeros(n), [l_lo / sL]))
+    x0 = np.clip(np.concatenate((a0v, [L0])) / scale, lb, ub)
     c0 = proj.cost(a0v, L0)
 
     def f(x, grad):
@@ -154,23 +158,64 @@ def _optimise(proj: Projection, a0v: np.ndarray, L0: float, duration: float, h: 
         return proj.cost(p[:n], p[n])
 
     opt = nlopt.opt(nlopt.LN_BOBYQA, n + 1)
-    opt.set_lower_bounds(np.zeros(n + 1))
+    opt.set_lower_bounds(lb)
     opt.set_upper_bounds(ub)
     opt.set_min_objective(f)
     opt.set_xtol_rel(1e-6)
     opt.set_ftol_rel(1e-10)
     opt.set_maxeval(max_eval)
     step = np.concatenate((np.full(n, step_frac), [max(step_frac * L0, h) / sL]))
-    opt.set_initial_step(np.minimum(step, np.maximum(ub - x0, 1e-3)))
+    step = np.maximum(np.minimum(step, 0.45 * (ub - lb)), 1e-12)
+    opt.set_initial_step(step)
     try:
         xbest = opt.optimize(x0)
         cbest = opt.last_optimum_value()
-    except (nlopt.RoundoffLimited, ValueError, RuntimeError):
+    except (nlopt.RoundoffLimited, ValueError, RuntimeError, nlopt.invalid_argument):
         xbest, cbest = x0, c0
     if not np.isfinite(cbest) or cbest > c0:
         return a0v, L0, c0
     p = xbest * scale
     return p[:n], float(p[n]), float(cbest)
+
+
+def _polish_kink(proj: Projection, a: np.ndarray, L: float, cost: float, duration: float,
+                 h: float) -> tuple[np.ndarray, float, float]:
+    """Re-optimise the poles with L fixed on the nearest whole number of samples.
+
+    With relative degree one (FOTD, SOZTD with b1 != 0) the sampled response to a step of
+    the held input has a kink wherever L crosses a whole number of samples: the cost is
+    V-shaped in L there, steep next to flat directions in the poles, and BOBYQA's quadratic
+    model stalls near it (measured: 5 % pole errors on noise-free data with L = 16 h).  A
+    delay of a whole number of samples is common, so the optimum on that kink is tried
+    with a smooth 1-2 parameter search and kept if it is better.
+    """
+    Lk = float(np.round(L / h)) * h
+    if Lk > 0.5 * duration:
+        return a, L, cost
+    n = proj.n
+    floors = np.full(n, 1.0 / duration) if n == 1 else np.array([1.0 / duration,
+                                                                   1.0 / duration**2])
+    sa = np.maximum(a, floors)
+
+    def f(x, grad):
+        return proj.cost(x * sa, Lk)
+
+    opt = nlopt.opt(nlopt.LN_BOBYQA, n)
+    opt.set_lower_bounds(np.zeros(n))
+    opt.set_upper_bounds(np.full(n, 1e3) * np.maximum(1.0, floors / sa))
+    opt.set_min_objective(f)
+    opt.set_xtol_rel(1e-8)
+    opt.set_ftol_rel(1e-14)
+    opt.set_maxeval(POLISH_EVAL)
+    opt.set_initial_step(np.full(n, 0.05))
+    try:
+        x = opt.optimize(a / sa)
+        c = opt.last_optimum_value()
+    except (nlopt.RoundoffLimited, ValueError, RuntimeError, nlopt.invalid_argument):
+        return a, L, cost
+    if np.isfinite(c) and c < cost:
+        return x * sa, Lk, float(c)
+    return a, L, cost
 
 
 def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
@@ -192,12 +237,15 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
                       key=lambda s: s[0])
     _, a_s, L_s = screened[0]
     a, L, cost = _optimise(proj, a_s, L_s, duration, h, max_eval)
+    if kind != "sotd":
+        a, L, cost = _polish_kink(proj, a, L, cost, duration, h)
     evaluations = proj.evaluations
     if drift is None:
         proj_d = Projection(kind, t, u, y, h, True, initial_state)
         N = y.size
         ad, Ld, cd = _optimise(proj_d, a, L, duration, h, DRIFT_EVAL, step_frac=0.1)
-        if cd > 0 and N * np.log(cost / cd) > np.log(N):
+        floor = (1e-9 * float(np.ptp(y))) ** 2  # rounding level: noise-free data never
+        if N * np.log(max(cost, floor) / max(cd, floor)) > np.log(N):  # "needs" a drift
             proj, a, L = proj_d, ad, Ld
         evaluations += proj_d.evaluations
     theta, r = proj.solve(a, L)

@@ -24,7 +24,7 @@ import numpy as np
 from .errors import LogError
 from .experiment import Experiment, uniform, validate
 from .fit import FitResult, refine
-from .initial import initial_candidates
+from .initial import SplineTable, initial_candidates
 from .metrics import bode, chordal_nugap, vinnicombe_nugap
 from .models import KINDS, Model
 from .spline import smooth_pair
@@ -71,12 +71,15 @@ def _noise_sigma(exp: Experiment) -> float | None:
     return None
 
 
-def choose_best(fits: dict[str, FitResult]) -> str:
-    low = min(f.mse for f in fits.values())
+def choose_best(fits: dict[str, FitResult], floor: float = 0.0) -> str:
+    """The preference rule of the module doc; MSEs below ``floor`` (rounding level of
+    noise-free data) count as equal."""
+    mse = {k: max(f.mse, floor) for k, f in fits.items()}
+    low = min(mse.values())
     for kind in BEST_PREFERENCE:
-        if kind in fits and fits[kind].mse <= BEST_MARGIN * low:
+        if kind in mse and mse[kind] <= BEST_MARGIN * low:
             return kind
-    return min(fits, key=lambda k: fits[k].mse)
+    return min(mse, key=mse.get)
 
 
 def top_tuning(best: str, tunings: dict[str, Any]) -> dict[str, Any]:
@@ -109,12 +112,13 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
     spl, lam = smooth_pair(ex.y, ex.u)
+    table = SplineTable(spl, ex.samples)
     timing["spline"] = time.perf_counter() - t0
     fits: dict[str, FitResult] = {}
     out_models: dict[str, Any] = {}
     for kind in models:
         t0 = time.perf_counter()
-        starts = initial_candidates(spl, ex.samples, h, kind)
+        starts = initial_candidates(table, h, kind)
         timing[f"{kind}_initial"] = time.perf_counter() - t0
         if not starts:
             raise LogError(exp.source or "<memory>", f"no initial values for {kind}")
@@ -141,7 +145,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         d["tunings"] = tune(fit.model, with_migo=kind != "fotd")
         if with_bode:
             d["bode"] = bode(fit.model, points=120)
-    best = choose_best(fits)
+    best = choose_best(fits, floor=(1e-9 * float(np.ptp(ex.y))) ** 2)
     tuning = top_tuning(best, out_models[best]["tunings"])
     timing["evaluation"] = time.perf_counter() - t0
     timing["total"] = time.perf_counter() - t_start

@@ -8,7 +8,9 @@ parameters:
     SOTD   y^'' = -a1 y^' - a0 y^  + b0 u^(x-D)                + c
     SOZTD  y^'' = -a1 y^' - a0 y^  + b1 u^'(x-D) + b0 u^(x-D)   + c
 
-Before the log starts u^ is held at its first value.  The rows are the interior samples,
+Before the log starts u^ is held at its first value.  Delays are multiples of half a
+sample, so u^(x - D) is read from one half-sample table shared by the models.  The rows are
+the interior samples,
 evenly thinned to at most ``MAX_ROWS`` (this stage only gives starting values; the
 refinement uses every sample).  All local minima of the residual over the delay grid are
 returned, best first, so the refinement can start from the few most promising ones.
@@ -36,37 +38,53 @@ class Candidate:
 
 
 def delay_grid(n: int) -> np.ndarray:
-    """Delays in samples: every 0.5 up to 20, then geometric up to n/3 (~90 values)."""
+    """Delays in samples, multiples of 0.5: every 0.5 up to 20, then ~geometric to n/3."""
     dense = np.arange(0.0, 20.0, 0.5)
     top = max(n / 3.0, 21.0)
-    return np.concatenate((dense, np.geomspace(20.0, top, 50)))
+    geo = np.unique(np.round(np.geomspace(20.0, top, 50) * 2.0) / 2.0)
+    return np.concatenate((dense, geo))
 
 
-def initial_candidates(spl: BSpline, n: int, h: float, kind: str,
+class SplineTable:
+    """The spline values the delay grid needs, evaluated once for all models: y^, y^',
+    y^'' on the rows and u^, u^' on a half-sample grid (so u^(x - D) is a lookup)."""
+
+    def __init__(self, spl: BSpline, n: int):
+        margin = min(5, n // 10)
+        rows = np.arange(margin, n - margin)
+        if rows.size > MAX_ROWS:
+            rows = rows[np.linspace(0, rows.size - 1, MAX_ROWS).astype(int)]
+        self.n = n
+        self.rows = rows
+        x = rows.astype(float)
+        self.Y, self.Y1, self.Y2 = (spl(x, k)[:, 0] for k in (0, 1, 2))
+        xh = np.arange(0.0, n, 0.5)
+        self.U = spl(xh)[:, 1]
+        self.U1 = spl(xh, 1)[:, 1]
+
+    def u_delayed(self, D: float) -> tuple[np.ndarray, np.ndarray]:
+        """u^(x - D) and u^'(x - D) on the rows; held at u^(0) (slope 0) before the start."""
+        idx = 2 * self.rows - int(round(2 * D))
+        before = idx < 0
+        idx = np.where(before, 0, idx)
+        return self.U[idx], np.where(before, 0.0, self.U1[idx])
+
+
+def initial_candidates(table: SplineTable, h: float, kind: str,
                        keep: int = 3) -> list[Candidate]:
     """Least-squares (a, b) for each delay of :func:`delay_grid`; the ``keep`` best minima."""
-    margin = min(5, n // 10)
-    rows = np.arange(margin, n - margin)
-    if rows.size > MAX_ROWS:
-        rows = rows[np.linspace(0, rows.size - 1, MAX_ROWS).astype(int)]
-    x = rows.astype(float)
-    Y = spl(x)[:, 0]
-    Y1 = spl(x, 1)[:, 0]
-    Y2 = spl(x, 2)[:, 0]
+    Y, Y1, Y2 = table.Y, table.Y1, table.Y2
     order = ORDER[kind]
     target = Y1 if order == 1 else Y2
-    grid = delay_grid(n)
+    grid = delay_grid(table.n)
+    ones = np.ones_like(Y)
     sols, res = [], []
     for D in grid:
-        xs = x - D
-        before = xs < 0
-        xs = np.where(before, 0.0, xs)
-        U = spl(xs)[:, 1]
+        U, U1 = table.u_delayed(D)
         cols = [-Y] if order == 1 else [-Y1, -Y]
         if kind == "soztd":
-            U1 = np.where(before, 0.0, spl(xs, 1)[:, 1])
             cols.append(U1)
-        cols += [U, np.ones_like(x)]
+        cols += [U, ones]
         X = np.column_stack(cols)
         scale = np.linalg.norm(X, axis=0)
         scale[scale == 0] = 1.0

@@ -102,3 +102,13 @@ def test_bad_experiment_dict_raises_log_error():
         identify({"t": np.arange(50.0), "u": np.ones(50), "y": np.arange(50.0)})
     with pytest.raises(ValueError, match="unknown model kinds"):
         identify(relay_experiment(*SOTD, h=0.1, design="Rel2Ch0"), models=("pid",))
+
+
+def test_choose_best_treats_rounding_level_mse_as_equal():
+    class F:
+        def __init__(self, mse):
+            self.mse = mse
+
+    fits = {"fotd": F(1e-3), "sotd": F(3e-30), "soztd": F(1e-31)}
+    assert choose_best(fits) == "soztd"
+    assert choose_best(fits, floor=1e-20) == "sotd"
