@@ -20,6 +20,9 @@ Registered type ``autotune_session`` (parameters; ``var`` = a declared image var
     validation: {step: Δr, load: value, window: s, settle: s}
     true_model: [num, den, delay] | auto    the true process for the ν-gap (auto: from the
                                             sim_plant driver's plant, linearised)
+    log: experiment.blf         the experiment recorded as CAN frames (configs/softplc.dbc)
+                                with python-can's logger for the extension, in a child
+                                process (off the scan); in runtime.out; null: none
 
 The session, each step a state of the program (times are task time)::
 
@@ -141,7 +144,7 @@ class AutotuneSession(Program):
                  confirm: str | None, setpoint: float, pid: dict[str, float],
                  autotune: dict[str, Any], apply: str, confirm_timeout: float, tuning: str,
                  classic: bool, classic_rule: str, validation: dict[str, float],
-                 true_model: Any, out_dir: Path | None) -> None:
+                 true_model: Any, out_dir: Path | None, log_name: str | None = None) -> None:
         self.pv, self.cv, self.load_var = pv, cv, load
         self.fault_var, self.confirm_var = sensor_fault, confirm
         self.r0 = setpoint
@@ -164,7 +167,23 @@ class AutotuneSession(Program):
         self.results: dict[str, Any] = {}
         self.notes: list[str] = []
         self._first = True
-        self._step_start: str | None = None
+        self.log_name = log_name
+        self.recorder: Any = None
+        self.tap: Any = None
+
+    def open(self) -> None:
+        """Start the CAN-frame recorder (a child process) before the first scan."""
+        if self.out_dir is None or not self.log_name:
+            return
+        from plc_runtime.experiment_log import make_recorder
+
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            self.recorder = make_recorder(self.out_dir / self.log_name).start()
+        except Exception as exc:  # the CSV log is still written: degrade, say so
+            self.recorder = None
+            self.notes.append(f"CAN-frame recording unavailable: {type(exc).__name__}: {exc}")
+            log.warning("autotune session: %s", self.notes[-1])
 
     # --- the plan: a list of steps the state machine walks through ------------------
     def _plan(self) -> list[tuple[str, str]]:
@@ -232,9 +251,16 @@ class AutotuneSession(Program):
         if self.tuner is None:
             self.tuner = self._make_tuner(label)
             self.tuner(ctx.dt, start=True, y=y, u0=self.pid.u, sensor_fault=fault)
+            if self.recorder is not None and label == "new":
+                from plc_runtime.experiment_log import ExperimentTap
+
+                self.tap = ExperimentTap(self.recorder, h=ctx.dt, design=self.tuner.design)
         else:
             self.tuner(ctx.dt, start=False, y=y, sensor_fault=fault)
         at = self.tuner
+        if self.tap is not None:  # enqueue only: the recorder's process encodes and writes
+            yf = at.buf_yf[-1] if at.buf_yf else math.nan
+            self.tap.update(ctx.cycle, at.phase, y, at.u, yf)
         if at.active:
             self.pid(ctx.dt, mode_req=TUNING, u_track=at.u, r=self.r0, y=y, sensor_fault=fault)
             return
@@ -242,6 +268,9 @@ class AutotuneSession(Program):
         self.pid(ctx.dt, mode_req=AUTO, r=self.r0, y=y, sensor_fault=fault)
         self.experiments[label] = at.experiment()
         self.experiments[label]["meta"]["duration_s"] = at.elapsed_s
+        if self.tap is not None:
+            self.tap.finish(ctx.cycle, self.experiments[label]["meta"], aborted=at.aborted)
+            self.tap = None
         self.tuner = None
         if at.aborted:
             self.notes.append(f"{label} experiment aborted: {at.abort_reason}; "
@@ -330,6 +359,8 @@ class AutotuneSession(Program):
             self.results.setdefault("classic", {})["applied"] = params
         else:
             self.results.setdefault("new", {})["applied"] = params
+            if self.recorder is not None:
+                self.recorder.tuning_result({"b": 1.0, **params})
         self._set_params(params)
         self._next(ctx, "applied " + ", ".join(f"{k}={v:.4g}" for k, v in params.items()))
 
@@ -367,6 +398,11 @@ class AutotuneSession(Program):
         return result
 
     def close(self) -> None:
+        if self.recorder is not None:
+            try:
+                self.recorder.stop()  # writes the log's trailer
+            except Exception:
+                log.exception("autotune session: closing the CAN-frame log failed")
         if self.out_dir is None:
             self._print_summary(self.report())
             return
@@ -410,7 +446,7 @@ def _true_model_from_config(build: Any, pv: str) -> Any:
 def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> AutotuneSession:
     allowed = {"pv", "cv", "load", "sensor_fault", "confirm", "setpoint", "pid", "autotune",
                "apply", "confirm_timeout", "tuning", "classic", "classic_rule", "validation",
-               "true_model"}
+               "true_model", "log"}
     check_keys(params, allowed, where, required={"pv", "cv", "setpoint", "pid"})
     names = build.image.names()
     pv = get_var(params, "pv", where, names)
@@ -481,7 +517,8 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
         classic=get_bool(params, "classic", where, True),
         classic_rule=get_str(params, "classic_rule", where, "amigo", choices=("amigo", "zn")),
         validation=validation, true_model=true_model,
-        out_dir=Path(out) if out else None)
+        out_dir=Path(out) if out else None,
+        log_name=get_str(params, "log", where, "experiment.blf", allow_none=True))
 
 
 register_program("autotune_session", make_autotune_session)

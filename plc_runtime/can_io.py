@@ -28,6 +28,14 @@ Configuration (``params`` of a driver of type ``can_io``)::
     downloads: {allowed_nodes: [2], allow_mode: false,
                 ranges: {K: [0, 100], Ti: [0.001, 10000], Td: [0, 1000], b: [0, 1]},
                 image: {K: dl_K, Ti: dl_Ti, Td: dl_Td, b: dl_b, MODE: dl_mode, new: dl_new}}
+    system: {io_node: io_node_double_tank.yaml,   # optional: start the bus server and
+             server_url: null, speedup: 20,       # the I/O node at open (or connect to a
+             logs: can_logs}                      # running server); stopped at close
+
+With ``system`` the driver owns a multi-process set-up on this machine
+(``plc_runtime.can_system.run_can_system``: python-can-remote on 127.0.0.1 and
+``softplc io-node``); ``bus`` is then taken from it.  Paths are relative to the
+configuration file; ``logs`` holds the processes' output.
 """
 
 from __future__ import annotations
@@ -38,6 +46,7 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import can
@@ -56,7 +65,8 @@ from plc_runtime.image import ImageVar, ProcessImage
 from plc_runtime.program import IODriver
 
 CAN_IO_KEYS = {"name", "bus", "dbc", "node_id", "plc_node_id", "inputs", "outputs", "sensor_fault",
-               "safe_on_fault", "reconnect", "downloads"}
+               "safe_on_fault", "reconnect", "downloads", "system"}
+SYSTEM_KEYS = {"io_node", "server_url", "speedup", "logs"}
 DEFAULT_RANGES = {"K": (0.0, 1e3), "Ti": (1e-3, 1e5), "Td": (0.0, 1e4), "b": (0.0, 1.0)}
 
 
@@ -197,11 +207,14 @@ class CanIO(IODriver):
         self.safe_on_fault = bool(params.get("safe_on_fault", False))
         self.clock = clock
         rc = params.get("reconnect", {}) or {}
-        self.bus = bus or ManagedBus(params.get("bus"), name=self.name,
-                                     backoff_initial=float(rc.get("initial", 0.1)),
-                                     backoff_max=float(rc.get("max", 5.0)))
+        self._backoff = (float(rc.get("initial", 0.1)), float(rc.get("max", 5.0)))
+        self.system_params = self._check_system(params.get("system"), where)
+        self.system: Any = None
         self.rx = RxFilter(self.codec, {i.message for i in self.inputs}, self.node_id, clock)
         self.rx.extra = self._on_other
+        self.bus = bus
+        if self.bus is None and self.system_params is None:
+            self.bus = self._make_bus(params.get("bus"))
         self._alive = {m: AliveCounter() for m in {o.message for o in self.outputs}}
         self._tx_counts: Counter[str] = Counter()
         dl = params.get("downloads", {}) or {}
@@ -220,10 +233,41 @@ class CanIO(IODriver):
         self._stale: dict[str, bool] = {i.var: True for i in self.inputs}
         self._stale_scans = 0
         self._declared = False
-        self.bus.add_listener(self.rx.on_message)
+        if self.bus is not None:
+            self.bus.add_listener(self.rx.on_message)
+
+    def _make_bus(self, bus_config: Any) -> ManagedBus:
+        return ManagedBus(bus_config, name=self.name, backoff_initial=self._backoff[0],
+                          backoff_max=self._backoff[1])
+
+    @staticmethod
+    def _check_system(system: Any, where: str) -> dict[str, Any] | None:
+        if system is None:
+            return None
+        if not isinstance(system, dict) or "io_node" not in system:
+            raise config_error(f"{where}.system", "must be a mapping with at least io_node "
+                               "(the I/O node's configuration file)")
+        unknown = set(system) - SYSTEM_KEYS
+        if unknown:
+            raise config_error(f"{where}.system", f"unknown keys {sorted(unknown)} (known: "
+                               f"{', '.join(sorted(SYSTEM_KEYS))})")
+        speedup = system.get("speedup")
+        if speedup is not None and not (isinstance(speedup, (int, float)) and speedup > 0):
+            raise config_error(f"{where}.system.speedup", f"must be a number > 0, not {speedup!r}")
+        return dict(system)
 
     # --- IODriver -------------------------------------------------------------------
     def open(self) -> None:
+        if self.system_params is not None and self.bus is None:
+            from plc_runtime.can_system import run_can_system
+
+            sp = self.system_params
+            args = ["--speedup", str(float(sp["speedup"]))] if sp.get("speedup") else []
+            self.system = run_can_system(sp["io_node"], sp.get("logs", "can_logs"),
+                                         server_url=sp.get("server_url"), node_args=args,
+                                         install_signal_handlers=False)
+            self.bus = self._make_bus(self.system.bus_config)
+            self.bus.add_listener(self.rx.on_message)
         self.bus.start()
 
     def required_variables(self) -> list[ImageVar]:
@@ -287,12 +331,17 @@ class CanIO(IODriver):
                 self._tx_counts["send_failed"] += 1
 
     def close(self) -> None:
-        self.bus.stop()
+        if self.bus is not None:
+            self.bus.stop()
+        if self.system is not None:
+            self.system.stop()  # every process the driver started
+            self.system = None
 
     def diagnostics(self) -> dict[str, Any]:
         return {"rx": dict(self.rx.counts), "alive_gaps": self.rx.alive_gaps,
                 "tx": dict(self._tx_counts), "stale": dict(self._stale),
-                "stale_scans": self._stale_scans, "bus": self.bus.diagnostics()}
+                "stale_scans": self._stale_scans,
+                "bus": self.bus.diagnostics() if self.bus is not None else {}}
 
     # --- downloads --------------------------------------------------------------------
     def poll_downloads(self) -> list[Download]:
@@ -372,8 +421,18 @@ def _int(params: dict[str, Any], key: str, default: int, where: str) -> int:
     return value
 
 
-def make_can_io(params: dict[str, Any], where: str) -> CanIO:
-    """Registry factory for driver type ``can_io``."""
+def make_can_io(params: dict[str, Any], where: str, build: Any = None) -> CanIO:
+    """Registry factory for driver type ``can_io`` (``system`` paths resolved from the
+    configuration file's directory)."""
+    system = params.get("system")
+    if build is not None and isinstance(system, dict):
+        system = dict(system)
+        for key in ("io_node", "logs"):
+            if isinstance(system.get(key), str):
+                system[key] = str(build.resolve(system[key]))
+        if "logs" not in system and getattr(build.runtime, "out", None):
+            system["logs"] = str(Path(build.runtime.out) / "can")
+        params = {**params, "system": system}
     return CanIO(params, where)
 
 

@@ -152,6 +152,10 @@ class Executor:
             for d in self._drivers():
                 d.open()
                 opened.append(d)
+            for t in self.tasks:
+                for p in t.programs:
+                    if hasattr(p, "open"):
+                        p.open()
         except Exception:
             for d in opened:
                 _guard(d.close, f"driver {d.name}: close")

@@ -41,6 +41,10 @@ class Program:
     def run(self, ctx: ScanContext) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def open(self) -> None:
+        """Start resources before the first scan (after the drivers opened): a program
+        must not start a thread or process inside a scan."""
+
     def on_fault(self, ctx: ScanContext) -> None:
         """Called when the task faults (watchdog or exception); default does nothing."""
 

@@ -4,6 +4,8 @@ Written once, after the scan loop has stopped (``AutotuneSession.close``). Files
 
 - ``result.json``: the worker's result (models, tuning, experiment) plus ``validation``
   (IAE of each parameter set), ``classic`` (the baseline), ``previous_parameters``, notes;
+- ``experiment.blf``: the experiment as CAN frames (``configs/softplc.dbc``), recorded with
+  python-can's logger while it ran (``softplc replay experiment.blf`` reads it);
 - ``experiment.csv`` (columns t, u, y, phase, yf) and ``experiment.meta.json`` (the
   sequencer's metadata): the log the identification worker reads back with
   ``softplc replay``; ``classic_experiment.csv`` likewise for the baseline;
@@ -139,6 +141,8 @@ def write_session_report(session: Any, out_dir: Path) -> dict[str, Any]:
         report.plot_experiment(exp, out_dir / "experiment.png",
                                title=f"Autotuner experiment ({exp['meta'].get('design')})")
         files += ["experiment.csv", "experiment.meta.json", "experiment.png"]
+    if session.recorder is not None and (out_dir / session.log_name).exists():
+        files.append(session.log_name)
     classic = session.experiments.get("classic")
     if classic:
         write_experiment_csv(out_dir / "classic_experiment.csv", classic)
