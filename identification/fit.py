@@ -22,8 +22,16 @@ into whole samples and a fraction), bound-constrained because L >= 0 and a1, a0 
 is an integrating process, reachable on the bound), and model-based so it converges in few
 evaluations on this smooth, low-dimensional least-squares surface.  The parameters are
 scaled by their starting values (from the delay-grid least squares) so a unit step is
-meaningful in every direction.  A few starting points (the best minima of the delay grid)
-are screened with one cost evaluation each; the best is refined.
+meaningful in every direction.
+
+Stages per model: (1) screen starting points with one cost evaluation each: the best
+minima of the delay-grid least squares (clamped to the bounds) and, at their delays, time
+constants spread over the record (the least squares can give an unstable a0); (2) BOBYQA
+from the best, without drift; (3) for FOTD/SOZTD (relative degree one: the cost has a
+V-shaped kink wherever L is a whole number of samples) the poles re-optimised with L on the
+nearest whole sample, kept if better (:func:`_polish_kink`); (4) a warm-started BOBYQA
+with a drift regressor, kept only if BIC prefers it (a drift is nearly collinear with the
+slow modes of a lag-dominated process and costs accuracy when there is none).
 """
 
 from __future__ import annotations

@@ -96,12 +96,18 @@ def identify_many(logs: Iterable[Any], executor: Executor | Any | None = None,
     """Identify many logs/experiments in parallel; ``safe_job`` results in input order.
 
     ``executor``: any concurrent.futures.Executor, or a dask.distributed Client (anything
-    with ``submit`` and ``gather``).  None: a ProcessPoolExecutor, shut down afterwards.
+    with ``submit`` and ``gather``).  None: a ProcessPoolExecutor (forkserver, so the
+    workers never inherit the caller's threads or locks), shut down afterwards.
     """
     items = list(logs)
     own = executor is None
     if own:
-        executor = ProcessPoolExecutor(max_workers=min(len(items), os.cpu_count() or 1) or 1)
+        import multiprocessing
+
+        methods = multiprocessing.get_all_start_methods()
+        method = "forkserver" if "forkserver" in methods else "spawn"
+        executor = ProcessPoolExecutor(max_workers=min(len(items), os.cpu_count() or 1) or 1,
+                                       mp_context=multiprocessing.get_context(method))
     try:
         futures = [executor.submit(safe_job, item, **kw) for item in items]
         if hasattr(executor, "gather") and not isinstance(executor, Executor):
