@@ -49,6 +49,8 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--true-delay", type=float, default=0.0, metavar="L",
                         help="true process delay in seconds (default 0)")
     parser.add_argument("--dbc", help="DBC file for CAN logs (passed to the CAN reader)")
+    parser.add_argument("--allow-incomplete", action="store_true",
+                        help="CAN logs: read an experiment without its END event")
     parser.add_argument("--no-bode", action="store_true", help="leave Bode data out of JSON")
 
 
@@ -112,7 +114,9 @@ def replay_main(args: argparse.Namespace) -> int:
             print("error: --true-den: leading coefficient must be non-zero", file=sys.stderr)
             return 2
         true_model = (args.true_num, args.true_den, args.true_delay)
-    options = {"dbc": args.dbc} if getattr(args, "dbc", None) else {}
+    options: dict[str, Any] = {"dbc": args.dbc} if getattr(args, "dbc", None) else {}
+    if getattr(args, "allow_incomplete", False):
+        options["allow_incomplete"] = True
     try:
         exp = read_log(args.log, **options)
         ident = identify_full(exp, models=args.models, true_model=true_model,

@@ -136,3 +136,8 @@ def test_uniform_resamples_jittered_time_with_zoh_u():
     np.testing.assert_allclose(out.y, 2 * out.t)
     same, r2 = uniform(Experiment(0.1 * np.arange(7), np.arange(7.0), np.zeros(7)))
     assert not r2
+
+
+def test_csv_reader_ignores_options_meant_for_can_logs(tmp_path):
+    p = _write(tmp_path, _csv([(0.1 * k, float(k % 2), 0.5 * k) for k in range(25)]))
+    assert read_log(p, dbc="softplc.dbc", allow_incomplete=True).samples == 25

@@ -20,8 +20,10 @@ from . import register_reader
 REQUIRED = ("t", "u", "y")
 
 
-def read_csv(path: str) -> Experiment:
-    """Read a ``t,u,y[,...]`` CSV log into an :class:`Experiment` (not yet validated)."""
+def read_csv(path: str, **options: object) -> Experiment:
+    """Read a ``t,u,y[,...]`` CSV log into an :class:`Experiment` (not yet validated).
+
+    Reader options meant for other formats (``dbc``, ``allow_incomplete``) are ignored."""
     try:
         with open(path, newline="", encoding="utf-8") as fh:
             rows = [(i, r) for i, r in enumerate(csv.reader(fh), start=1)
