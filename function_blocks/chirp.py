@@ -10,7 +10,7 @@ TWO_PI = 2.0 * math.pi
 
 
 class Chirp(FunctionBlock):
-    """u = u0 + s·A·sin(φ(t)), instantaneous frequency rising linearly from 0 to f_end.
+    """u = u0 + s·A·sin(t·ω(t)), the paper's formula (3), ω(t) rising linearly 0 → f_end.
 
     ::
 
@@ -26,19 +26,22 @@ class Chirp(FunctionBlock):
         VAR_OUTPUT
             u        : REAL;  (* output *)
             t        : REAL;  (* s since chirp start *)
-            f        : REAL;  (* instantaneous frequency, Hz *)
-            phi      : REAL;  (* phase, rad *)
-            f_end    : REAL;  (* 1/(4·T_period), Hz *)
+            f        : REAL;  (* instantaneous frequency dφ/dt / 2π, Hz *)
+            phi      : REAL;  (* phase φ(t) = t·ω(t), rad *)
+            f_end    : REAL;  (* 1/(4·T_period), Hz: the end value of the paper's ω(t) *)
             duration : REAL;  (* T_c, s *)
             done     : BOOL;  (* t >= T_c (or invalid T_period / length) *)
         END_VAR
 
-    Reading of the paper: "the chirp angular frequency varies linearly between 0 Hz and
-    1/(4T_period)" is read as the *instantaneous frequency in Hz*:
-    f(t) = dφ/dt / 2π = f_end·t/T_c, f_end = 1/(4·T_period), hence
-    φ(t) = 2π·f_end·t²/(2·T_c) = π·f_end·t²/T_c. Over the chirp the phase advances by
-    π·f_end·T_c = π·chirp_length/4 (Ch2: a quarter cycle, Ch4: half a cycle), i.e. the
-    chirp excites frequencies below half the relay's oscillation frequency, as intended.
+    Reading of the paper: formula (3) is u_chirp(t) = A·sin(t·ω(t)), and "the chirp angular
+    frequency varies linearly between 0 Hz and 1/(4T_period)". We take it literally:
+    ω(t) = 2π·f_end·t/T_c with f_end = 1/(4·T_period) Hz, so the phase is
+    φ(t) = t·ω(t) = 2π·f_end·t²/T_c and the instantaneous frequency f(t) = 2·f_end·t/T_c
+    rises from 0 to 2·f_end = 1/(2·T_period) — about the relay oscillation's own frequency
+    (T_period is roughly half its period), i.e. the chirp sweeps the band below the
+    critical frequency, as the paper intends. Over the chirp the phase advances by
+    2π·f_end·T_c = π·chirp_length/2: Ch2 is half a cycle and Ch4 a full one, so the chirp
+    of the paper's designs ends exactly at u0 (a bumpless hand-back).
 
     Start: φ(0) = 0, so u starts exactly at u0 and is continuous from there (no phase or
     amplitude jump inside the chirp). Entered after a relay switch, the step from the relay
@@ -91,6 +94,6 @@ class Chirp(FunctionBlock):
             self.done = True
             return
         fe = self.f_end
-        self.f = fe * t / tc
-        self.phi = math.pi * fe * t * t / tc
+        self.f = 2.0 * fe * t / tc
+        self.phi = TWO_PI * fe * t * t / tc
         self.u = self.u0 + self.sign * self.amplitude * math.sin(self.phi)

@@ -220,11 +220,15 @@ def test_chirp_frequency_profile():
     assert len(ts) == 200 and us[0] == u0  # samples on [0, T_c), starts exactly at u0
     for k in range(1, len(ts) - 1):
         f_inst = (phis[k + 1] - phis[k - 1]) / (ts[k + 1] - ts[k - 1]) / (2 * math.pi)
-        assert f_inst == pytest.approx(f_end * ts[k] / tc, rel=1e-9, abs=1e-12)
-        assert us[k] == pytest.approx(u0 + amp * math.sin(math.pi * f_end * ts[k] ** 2 / tc))
-    # the phase advances by π·f_end·T_c = π/2 for Ch2: u climbs to u0 + A, no jump
-    assert phis[-1] == pytest.approx(math.pi / 2, rel=0.02)
-    assert max(abs(us[k + 1] - us[k]) for k in range(len(us) - 1)) < 0.01
+        # u = u0 + A sin(t·ω(t)), ω(t) = 2π f_end t/T_c: f_inst = 2 f_end t/T_c
+        assert f_inst == pytest.approx(2 * f_end * ts[k] / tc, rel=1e-9, abs=1e-12)
+        omega = 2 * math.pi * f_end * ts[k] / tc
+        assert us[k] == pytest.approx(u0 + amp * math.sin(ts[k] * omega))
+    # the phase advances by 2π·f_end·T_c = π for Ch2: up to u0 + A and back to u0, no jump
+    assert phis[-1] == pytest.approx(math.pi, rel=0.02)
+    assert max(us) == pytest.approx(u0 + amp, rel=1e-3)
+    assert us[-1] == pytest.approx(u0, abs=2 * math.pi * dt / tc * amp)  # one dt before T_c
+    assert max(abs(us[k + 1] - us[k]) for k in range(len(us) - 1)) < 0.02
     held = ch.u
     ch(dt)
     assert ch.done and ch.u == held
@@ -234,9 +238,9 @@ def test_chirp_sign_and_invalid_period():
     ch = Chirp(u0=1.0, amplitude=1.0, t_period=1.0, chirp_length=4.0, sign=-1.0)
     for _ in range(201):
         ch(0.01)
-    # t = 2 of T_c = 4: f = f_end/2 = 0.125 Hz, φ = π·0.25·4/4 = π/4, u = 1 − sin(π/4)
-    assert ch.f == pytest.approx(0.125, rel=1e-9)
-    assert ch.u == pytest.approx(1.0 - math.sin(math.pi / 4), rel=1e-9)
+    # t = 2 of T_c = 4: f = 2·f_end·t/T_c = 0.25 Hz, φ = 2π·0.25·4/4 = π/2, u = 1 − sin(π/2)
+    assert ch.f == pytest.approx(0.25, rel=1e-9)
+    assert ch.u == pytest.approx(1.0 - math.sin(math.pi / 2), rel=1e-9)
     for bad in (math.nan, 0.0, -1.0, math.inf):
         ch = Chirp(u0=2.0, t_period=bad)
         ch(0.1)

@@ -92,7 +92,7 @@ def test_phases_and_experiment_dict_noise_free():
     assert m["noise_free"] and m["hysteresis"] == pytest.approx(1e-3 * max(abs(m["y0"]), 1))
     relay = [k for k, ph in enumerate(exp["phase"]) if ph == "RELAY"]
     assert all(exp["yf"][k] == pytest.approx(exp["y"][k], abs=1e-12) for k in relay)
-    # chirp: u = u0 + s·A·sin(π f_end t²/T_c) from the time of switch 2
+    # chirp: u = u0 + s·A·sin(t·ω(t)) = u0 + s·A·sin(2π f_end t²/T_c) from switch 2
     t2 = m["switch_times"][1]
     assert m["t_chirp_start"] == t2 and m["chirp_duration"] == pytest.approx(2 * m["t_period"])
     fe, tc, a = m["chirp_f_end"], m["chirp_duration"], m["chirp_amplitude"]
@@ -101,7 +101,7 @@ def test_phases_and_experiment_dict_noise_free():
     assert exp["u"][chirp[0]] == 0.5
     for k in chirp[:-1]:
         tt = exp["t"][k] - t2
-        assert exp["u"][k] == pytest.approx(0.5 + a * math.sin(math.pi * fe * tt * tt / tc))
+        assert exp["u"][k] == pytest.approx(0.5 + a * math.sin(2 * math.pi * fe * tt * tt / tc))
     assert exp["t"][-1] - t2 == pytest.approx(tc, abs=h)
     # done stays until the next start edge; holding start does not restart
     at(h, start=True, y=y, u0=0.5)
