@@ -26,6 +26,9 @@ task: its outputs go to their safe values and are published in the same scan, th
 traceback goes to the log, programs get ``on_fault``; other tasks go on.  The run report
 says ``faulted`` when any fault happened (the CLI turns it into exit code 1).
 
+Start: drivers ``open()``, then programs ``open()`` (in task and program order); if one
+fails, what was opened is closed again and the exception propagates (nothing ran).
+
 Stopping: ``duration`` (no scan is started at or after it), ``max_scans`` (total scans),
 a program calling ``ctx.request_stop(reason)``, or KeyboardInterrupt.  Every stop is
 clean: each task's outputs are driven safe and published, drivers and programs closed,
@@ -148,15 +151,20 @@ class Executor:
                                      task=task.name, handoff=self.handoff, executor=self)
             self._runs.append(_TaskRun(task, i, ctx, self._capacity))
         opened: list[IODriver] = []
+        started: list[Any] = []
         try:
             for d in self._drivers():
                 d.open()
                 opened.append(d)
-            for t in self.tasks:
+            for t in self.tasks:  # programs start their resources after the drivers opened
                 for p in t.programs:
-                    if hasattr(p, "open"):
-                        p.open()
+                    opener = getattr(p, "open", None)
+                    if opener is not None:
+                        opener()
+                    started.append(p)
         except Exception:
+            for p in started:
+                _guard(p.close, f"program {getattr(p, 'name', p)}: close")
             for d in opened:
                 _guard(d.close, f"driver {d.name}: close")
             raise

@@ -300,3 +300,40 @@ def test_driver_open_failure_starts_nothing_and_closes_the_opened_ones():
     with pytest.raises(OSError, match="no such bus"):
         Executor(image(), [task], SimClock(), duration=1.0).run()
     assert good.calls == [("open",), ("close",)] and log == []
+
+
+def test_programs_open_after_drivers_and_a_failing_open_closes_everything():
+    events: list = []
+
+    class Prog(Program):
+        def __init__(self, name, fail=False):
+            self.name, self.fail = name, fail
+
+        def open(self):
+            events.append(("open", self.name))
+            if self.fail:
+                raise RuntimeError("cannot start recorder")
+
+        def run(self, ctx):
+            events.append(("run", self.name))
+
+        def close(self):
+            events.append(("close", self.name))
+
+    class Drv(SpyDriver):
+        def open(self):
+            events.append(("open", "driver"))
+
+        def close(self):
+            events.append(("close", "driver"))
+
+    task = Task("main", 0.010, [Prog("a"), Prog("b")], drivers=[Drv()])
+    Executor(image(), [task], SimClock(), duration=0.01).run()
+    assert events == [("open", "driver"), ("open", "a"), ("open", "b"), ("run", "a"),
+                      ("run", "b"), ("close", "a"), ("close", "b"), ("close", "driver")]
+    events.clear()
+    task = Task("main", 0.010, [Prog("a"), Prog("b", fail=True)], drivers=[Drv()])
+    with pytest.raises(RuntimeError, match="recorder"):
+        Executor(image(), [task], SimClock(), duration=0.01).run()
+    assert events == [("open", "driver"), ("open", "a"), ("open", "b"), ("close", "a"),
+                      ("close", "driver")]
