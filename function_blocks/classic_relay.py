@@ -65,6 +65,8 @@ class ClassicRelayAutotuner(Autotuner):
     'ziegler-nichols' and 'amigo' is None. Gains are magnitudes (the action is ``direction``).
     """
 
+    END_CROSSINGS = 0  # it stops at a switch of its own (stationarity or max_switches)
+
     VAR_INPUT = {
         "x": Var(float, 1.0),
         "min_switches": Var(int, 4),

@@ -113,9 +113,16 @@ class Autotuner(FunctionBlock):
     false switch. Noise free (σ_η NaN or <= 1e-9·max(|y0|, 1), e.g. a clean
     simulation): ε = max(1e-3·max(|y0|, 1), min_hysteresis) and the low-pass is a
     pass-through. The relay (see ``Relay``) counts a switch at every level change after the
-    ramp start. At switch N: Ch0 → DONE in that scan; otherwise CHIRP from that scan, with
-    u = u0 + s·A·sin φ, s the direction of switch N, A = chirp_amplitude or Δu_eff, length
-    chirp_length·T_period (see ``Chirp``), then DONE.
+    ramp start. "N relay switches" (the paper's RelN): the relay output changes level N
+    times, and the response to the last level is observed until the filtered signal
+    crosses the hysteresis again — crossing N+1, where switch N+1 would be (its time is
+    meta ``t_end_crossing``; that level is never applied). So Rel2 applies high (the
+    ramp), low, high. At crossing N+1: Ch0 → DONE in that scan; otherwise CHIRP from that
+    scan, with u = u0 + s·A·sin φ, s the direction switch N+1 would have had, A =
+    chirp_amplitude or Δu_eff, length chirp_length·T_period (see ``Chirp``), then DONE.
+    T_period is the longest time between subsequent switches, the last interval (switch N
+    to crossing N+1) included. Ending at switch N instead would cut the response to the
+    last level off the record; ending at crossing N+1 keeps it, which is what the fit needs.
 
     Predicted time: from switch 2 on, remaining_s = predicted end − t, where each remaining
     level lasts as long as the last observed one of the same level; before a high level has
@@ -138,6 +145,8 @@ class Autotuner(FunctionBlock):
     mask), counted in ``bad_samples``; the filter holds and no switching decision is made
     on it. No exception is raised in the scan for bad input; u is clamped to [u_min, u_max].
     """
+
+    END_CROSSINGS = 1  # the relay phase ends at hysteresis crossing N + 1 (see above)
 
     VAR_INPUT = {
         "start": Var(bool, False),
@@ -202,6 +211,7 @@ class Autotuner(FunctionBlock):
         "pred_next": Var(float, math.nan),
         "pred_end": Var(float, math.nan),
         "sw_times": Var(list),
+        "t_end_crossing": Var(float, math.nan),
         "bad_index": Var(list),
         "buf_t": Var(list),
         "buf_u": Var(list),
@@ -297,7 +307,8 @@ class Autotuner(FunctionBlock):
         r = self.relay
         r.y0, r.drift, r.hysteresis, r.u0 = y0, a, eps, self.u_op
         r.amplitude, r.gamma, r.direction, r.n_switches = (
-            float(self.relay_amplitude), float(self.gamma), self.direction, self.n_sw)
+            float(self.relay_amplitude), float(self.gamma), self.direction,
+            self.n_sw + self.END_CROSSINGS)
         r.ramp_time, r.ramp_start = tr, float(self.ramp_start)
         self.relay_fresh = False
 
@@ -316,9 +327,14 @@ class Autotuner(FunctionBlock):
         r(dt, y=yf if ok else math.nan, reset=fresh)
         self.relay_high, self.relay_low = r.relay_high, r.relay_low
         if r.switches != n_before:
-            self.switches = r.switches
+            # crossing N+1 ends the relay phase: it is not a switch (its level is never
+            # applied), but its interval counts for T_period
+            self.switches = min(r.switches, self.n_sw)
             self.t_period = r.t_period
-            self.sw_times.append(t)
+            if r.switches <= self.n_sw:
+                self.sw_times.append(t)
+            else:
+                self.t_end_crossing = t
             if r.done:
                 if self.ch_len > 0.0:
                     return self._enter_chirp(t, y, yf)
@@ -345,7 +361,7 @@ class Autotuner(FunctionBlock):
         tp = self.relay.t_period
         t_last = times[-1]
         first = True
-        for k in range(c, self.n_sw):
+        for k in range(c, self.n_sw + self.END_CROSSINGS):
             d = d_low if k % 2 else d_high
             if not d == d:  # no high level observed yet: area balance, γ·(low duration)
                 d = self.relay.gamma * d_low
@@ -429,6 +445,7 @@ class Autotuner(FunctionBlock):
         self.drift_diff = math.nan
         self.buf_t, self.buf_u, self.buf_y, self.buf_yf, self.buf_phase = [], [], [], [], []
         self.sw_times = []
+        self.t_end_crossing = math.nan
         self.bad_index = []
         problem = self._check_parameters()
         if problem:
@@ -502,6 +519,7 @@ class Autotuner(FunctionBlock):
             "relay_high": self.relay_high,
             "relay_low": self.relay_low,
             "switch_times": times,
+            "t_end_crossing": self.t_end_crossing,
             "t_period": self.t_period,
             "design": self.design_name,
             "direction": self.direction,

@@ -27,7 +27,9 @@ meaningful in every direction.
 Stages per model: (1) screen starting points with one cost evaluation each: the best
 minima of the delay-grid least squares (clamped to the bounds) and, at their delays, time
 constants spread over the record (the least squares can give an unstable a0); (2) BOBYQA
-from the best, without drift; (3) for FOTD/SOZTD (relative degree one: the cost has a
+from the best, without drift, restarted from its own result (fresh trust region) while
+that lowers the cost by more than 0.1 % (measured: a noise-free SOZTD fit stalled at 18 %
+parameter error, the restart reached 1e-6); (3) for FOTD/SOZTD (relative degree one: the cost has a
 V-shaped kink wherever L is a whole number of samples) the poles re-optimised with L on the
 nearest whole sample, kept if better (:func:`_polish_kink`); (4) a warm-started BOBYQA
 with a drift regressor, kept only if BIC prefers it (a drift is nearly collinear with the
@@ -48,6 +50,7 @@ from .models import Model, build, delayed, zoh_filters
 MAX_EVAL = 400
 DRIFT_EVAL = 40  # the warm-started refit with a drift regressor
 POLISH_EVAL = 100  # poles at a whole-sample delay (see _polish_kink)
+RESTARTS = 2  # BOBYQA restarted from its own result while that still lowers the cost
 
 
 @dataclass
@@ -245,6 +248,13 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
                       key=lambda s: s[0])
     _, a_s, L_s = screened[0]
     a, L, cost = _optimise(proj, a_s, L_s, duration, h, max_eval)
+    for _ in range(RESTARTS):  # BOBYQA can stop early when its trust region shrinks
+        a2, L2, c2 = _optimise(proj, a, L, duration, h, max_eval // 2)
+        improved = c2 < cost * (1.0 - 1e-3)
+        if c2 < cost:
+            a, L, cost = a2, L2, c2
+        if not improved:
+            break
     if kind != "sotd":
         a, L, cost = _polish_kink(proj, a, L, cost, duration, h)
     evaluations = proj.evaluations

@@ -284,11 +284,13 @@ def test_model41_configured_switches_and_asymmetry():
     us, _ = relay_levels(exp)
     after_ramp = [u for u, t in zip(us, exp["t"][100:], strict=False) if t - 50.0 > 2.0]
     assert set(after_ramp) == {1.3, -1.7}
-    # the recorded levels change exactly twice (switch 3 ends the experiment in its scan)
+    # the recorded levels change exactly three times; crossing 4 ends the experiment in its
+    # scan without applying a fourth level
     changes = [k for k in range(1, len(after_ramp)) if after_ramp[k] != after_ramp[k - 1]]
-    assert len(changes) == 2
-    assert len(m["switch_times"]) == 3 and m["t_period"] == max(
-        m["switch_times"][2] - m["switch_times"][1], m["switch_times"][1] - m["switch_times"][0])
+    assert len(changes) == 3
+    sw, t_end = m["switch_times"], m["t_end_crossing"]
+    assert len(sw) == 3 and t_end > sw[2] and exp["t"][-1] == t_end
+    assert m["t_period"] == max(sw[1] - sw[0], sw[2] - sw[1], t_end - sw[2])
 
 
 def test_model41_ramp_cut_short():

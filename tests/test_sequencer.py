@@ -93,15 +93,19 @@ def test_phases_and_experiment_dict_noise_free():
     relay = [k for k, ph in enumerate(exp["phase"]) if ph == "RELAY"]
     assert all(exp["yf"][k] == pytest.approx(exp["y"][k], abs=1e-12) for k in relay)
     # chirp: u = u0 + s·A·sin(t·ω(t)) = u0 + s·A·sin(2π f_end t²/T_c) from switch 2
-    t2 = m["switch_times"][1]
+    t2 = m["t_end_crossing"]  # the chirp starts at crossing 3, after two switches
+    assert t2 > m["switch_times"][1] and len(m["switch_times"]) == 2
     assert m["t_chirp_start"] == t2 and m["chirp_duration"] == pytest.approx(2 * m["t_period"])
     fe, tc, a = m["chirp_f_end"], m["chirp_duration"], m["chirp_amplitude"]
     assert fe == pytest.approx(1 / (4 * m["t_period"])) and a == m["relay_amplitude"]
     chirp = [k for k, ph in enumerate(exp["phase"]) if ph == "CHIRP"]
     assert exp["u"][chirp[0]] == 0.5
+    # the chirp goes the way switch 3 would have gone: away from the last relay level
+    sgn = -1.0 if exp["u"][chirp[0] - 1] > 0.5 else 1.0
     for k in chirp[:-1]:
         tt = exp["t"][k] - t2
-        assert exp["u"][k] == pytest.approx(0.5 + a * math.sin(2 * math.pi * fe * tt * tt / tc))
+        assert exp["u"][k] == pytest.approx(
+            0.5 + sgn * a * math.sin(2 * math.pi * fe * tt * tt / tc))
     assert exp["t"][-1] - t2 == pytest.approx(tc, abs=h)
     # done stays until the next start edge; holding start does not restart
     at(h, start=True, y=y, u0=0.5)
@@ -111,14 +115,17 @@ def test_phases_and_experiment_dict_noise_free():
     assert at.phase == "NOISE" and not at.done and len(at.experiment()["t"]) == 1
 
 
-def test_rel2ch0_ends_at_switch_two_and_holds_the_level():
+def test_rel2ch0_ends_at_the_third_crossing_and_holds_the_level():
     h = 0.02
     at = Autotuner(design="Rel2Ch0", noise_samples=20, ramp_time=0.0)
     applied = run(at, fotd(h=h), h)
     exp = at.experiment()
-    assert at.done and exp["phase"][-1] == "RELAY"
-    assert exp["t"][-1] == exp["meta"]["switch_times"][1]
-    assert exp["u"][-1] == exp["u"][-2] == -2.0  # the final scan computes no new output
+    assert at.done and exp["phase"][-1] == "RELAY" and at.switches == 2
+    m = exp["meta"]
+    assert exp["t"][-1] == m["t_end_crossing"] > m["switch_times"][1]
+    # high (the start), low after switch 1, high after switch 2, observed until crossing 3;
+    # the final scan computes no new output, so the third level change is never applied
+    assert exp["u"][-1] == exp["u"][-2] == 1.0
     assert applied[-1] == 0.0  # the program got the output back
 
 
@@ -189,16 +196,17 @@ def test_remaining_time_is_nan_until_known():
 def test_prediction_after_switch_two_rel2ch2_model41():
     preds, end, h = predicted_end("Rel2Ch2")
     t2, pred = preds[2]
-    assert pred == pytest.approx(end, abs=1.01 * h)  # exact to one scan
+    # at switch 2 the last (high) level's duration is still a guess (γ·low)
+    assert abs(pred - end) <= 0.30 * (end - t2)
 
 
 def test_prediction_rel3ch2_model41():
     preds, end, h = predicted_end("Rel3Ch2")
     t2, pred2 = preds[2]
-    # at switch 2 the high level's duration is still a guess (γ·low): measured −25 %
     assert abs(pred2 - end) <= 0.30 * (end - t2)
     t3, pred3 = preds[3]
-    assert pred3 == pytest.approx(end, abs=1.01 * h)  # after the last switch: exact
+    # after switch 3 every level has been seen once: closer than at switch 2
+    assert abs(pred3 - end) <= abs(pred2 - end) + h
 
 
 # --- bad input ------------------------------------------------------------------------
