@@ -19,8 +19,10 @@ Protocol (fixed, so figures are comparable between runs):
 - load-disturbance IAE: a unit step at the process input, set point 0, the PI in the
   PID block (b irrelevant: r = 0), noise free, horizon max(40·T_u, 10·T_i,true) of the true
   process, for the PI from the identified best model (AMIGO), from the classic tuner,
-  and AMIGO PI from the true process's FOTD equivalent (static gain and ultimate point
-  matched; K_v and L from the ultimate point for integrating processes).
+  and AMIGO PI from the true process's FOTD equivalent, reduced as the worker reduces its
+  models: static gain and ultimate point matched (K_v and L from the ultimate point for
+  integrating processes) or Skogestad's half rule (real poles), whichever gives M_s on the
+  true process closest to 1.4 (the ultimate-point match alone gives M_s ≈ 26 on model 41).
 
 One JSON record per (process, design, seed) with at least ``index, design, seed, nugap``
 (per model, chordal), ``vinnicombe`` (per model), ``experiment_s``,
@@ -84,6 +86,63 @@ def fotd_equivalent_true(process: Any) -> dict[str, float]:
     return {"Kp": kp, "T": T, "L": (math.pi - math.atan(wu * T)) / wu}
 
 
+def half_rule_true(num: list[float], den: list[float], delay: float) -> dict[str, float] | None:
+    """Skogestad's half rule for a process with real poles (None otherwise).
+
+    Time constants τ1 ≥ τ2 ≥ …: T = τ1 + τ2/2, L = θ + τ2/2 + Σ_{i≥3} τi + Σ (RHP-zero time
+    constants); an integrator keeps K_v and counts every lag as delay. LHP zeros: None.
+    """
+    poles = np.roots(den)
+    zeros = np.roots(num) if len(num) > 1 else np.array([])
+    # repeated real poles ((s+1)^n) come out of np.roots split by ~eps^(1/n): a relative
+    # imaginary part below 5 % counts as real (the batch's complex pairs have ~70 %)
+    if np.any(np.abs(poles.imag) > 0.05 * np.maximum(1e-12, np.abs(poles))) or np.any(
+            zeros.real < -1e-12):
+        return None
+    rhp = [1.0 / z.real for z in zeros if z.real > 1e-12]
+    integ = [p for p in poles if abs(p) < 1e-12]
+    taus = sorted((-1.0 / p.real for p in poles if abs(p) >= 1e-12), reverse=True)
+    if len(integ) > 1 or any(t <= 0 for t in taus):
+        return None
+    if num[-1] == 0:
+        return None
+    d = list(den)
+    while d and d[-1] == 0:  # strip the integrator: den = s·D(s)
+        d.pop()
+    gain = num[-1] / d[-1]  # K = num(0)/D(0): K_p, or K_v for an integrating process
+    if integ:
+        return {"Kv": gain, "L": delay + sum(taus) + sum(rhp)}
+    if not taus:
+        return None
+    t1 = taus[0]
+    t2 = taus[1] if len(taus) > 1 else 0.0
+    return {"Kp": gain, "T": t1 + t2 / 2, "L": delay + t2 / 2 + sum(taus[2:]) + sum(rhp)}
+
+
+def amigo_pi_true(entry: Any, process: Any) -> tuple[dict[str, float], str]:
+    """AMIGO PI for the true process, its FOTD equivalent chosen as the worker does for its
+    models: ultimate-point match or half rule, whichever gives M_s (on the true process)
+    closest to 1.4."""
+    from identification.models import Model
+    from identification.tuning import amigo, sensitivity_peak
+
+    true = Model(tuple(entry.num), tuple(entry.den), float(entry.delay))
+    cands = {"ultimate point": fotd_equivalent_true(process)}
+    half = half_rule_true(list(entry.num), list(entry.den), float(entry.delay))
+    if half is not None:
+        cands["half rule"] = half
+    best = None
+    for name, fo in cands.items():
+        if fo.get("L", 0) <= 0:
+            continue
+        pi = amigo(fo)["pi"]
+        ms = sensitivity_peak(true, pi["K"], pi["Ti"])
+        score = abs(ms - 1.4) if math.isfinite(ms) else math.inf
+        if best is None or score < best[0]:
+            best = (score, {**pi, "Ms": ms}, name)
+    return best[1], best[2]
+
+
 def load_iae(process: Any, pi: dict[str, float] | None, horizon: float) -> float:
     """IAE of y after a unit load step at the process input (r = 0), PI in the PID block."""
     from function_blocks.pid import PID
@@ -110,7 +169,6 @@ def load_iae(process: Any, pi: dict[str, float] | None, horizon: float) -> float
 def run_case(index: int, design: str, seed: int, noise: float) -> dict[str, Any]:
     """Experiment, identification, classic baseline and IAE figures for one case."""
     from identification.identify import identify
-    from identification.tuning import amigo
     from plant_sim import amigo_batch
 
     entry = amigo_batch()[index - 1]
@@ -153,8 +211,7 @@ def run_case(index: int, design: str, seed: int, noise: float) -> dict[str, Any]
                classic_Ku=ctuner.Ku, classic_Tu=ctuner.Tu, ku_true=ku)
     pi_classic = cres.get("pi")
 
-    fo = fotd_equivalent_true(process)
-    pi_true = amigo(fo)["pi"]
+    pi_true, rec["true_reduction"] = amigo_pi_true(entry, process)
     horizon = max(40 * tu, 10 * pi_true["Ti"])
     rec.update(pi_identified=pi_identified, pi_classic=pi_classic, pi_true=pi_true,
                iae_identified=load_iae(process, pi_identified, horizon),
