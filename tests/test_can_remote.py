@@ -232,3 +232,43 @@ def _env():
     root = str(Path(__file__).resolve().parent.parent)
     env["PYTHONPATH"] = os.pathsep.join([root, env.get("PYTHONPATH", "")])
     return env
+
+
+def _processes_mentioning(text):
+    """PIDs of live processes whose command line contains ``text`` (Linux /proc)."""
+    import os
+
+    found = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as fh:
+                if text.encode() in fh.read():
+                    found.append(int(pid))
+        except OSError:
+            continue
+    return found
+
+
+def test_softplc_run_starts_and_stops_the_can_system_itself(tmp_path):
+    """can_io with ``system:``: `softplc run` starts the server and the I/O node on loopback,
+    runs the loop over them, and leaves no process behind."""
+    import json
+
+    (tmp_path / "node.yaml").write_text(NODE_CONFIG)
+    run_cfg = tmp_path / "run.yaml"
+    text = RUN_CONFIG.format(out=str(tmp_path / "run"), url="unused").replace(
+        "    bus: {interface: remote, channel: 'unused'}",
+        "    system: {io_node: node.yaml, speedup: 10.0}")
+    assert "system:" in text
+    run_cfg.write_text(text)
+    result = subprocess.run([sys.executable, "-m", "plc_runtime", "run", str(run_cfg)],
+                            capture_output=True, text=True, timeout=90, cwd=str(tmp_path),
+                            env=_env())
+    assert result.returncode == 0, result.stderr[-2000:]
+    diag = json.loads((tmp_path / "run" / "diagnostics.json").read_text())
+    drv = next(iter(diag["drivers"].values()))
+    assert drv["rx"]["valid"] > 100 and drv["tx"]["sent"] > 200
+    assert (tmp_path / "run" / "can" / "io_node.log").exists()
+    assert _processes_mentioning(str(tmp_path / "node.yaml")) == []
