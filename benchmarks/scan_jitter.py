@@ -7,8 +7,11 @@ One task with a representative program - a PID on a simulated first-order plant 
 ``--cycles`` scans in real time.  In the same run, the same program runs in a naive loop
 ``work(); time.sleep(interval)`` (the baseline), and the same task runs in simulated time
 (``sim_scans_per_s``), as does a task with one trivial program (``sim_trivial_*``, the
-≥ 100,000 scans/s target).  ``--log-frames`` makes the program also append one record
-per scan to an in-memory log (like the experiment logger does).
+≥ 100,000 scans/s target).  ``--log-frames`` runs the real-time task a second time
+with experiment logging on: every scan enqueues one experiment sample (three CAN frames
+of configs/softplc.dbc) to the product's recorder (``plc_runtime.experiment_log``, a
+child process writing a BLF file with python-can's logger), and reports the same figures
+prefixed ``log_`` - logging must not raise the scan latency.
 
 Definitions (seconds): start latency = actual start − scheduled start t₀ + k·T (for the
 baseline, the ideal grid it should have kept); drift = (t_last − t_first) − (N − 1)·T of
@@ -45,12 +48,12 @@ class Representative(Program):
 
     name = "representative"
 
-    def __init__(self, log_frames: bool = False) -> None:
+    def __init__(self, recorder: object = None) -> None:
         self.pid = PID(K=0.6, Ti=7.0, u_min=-5.0, u_max=5.0)
         self.ton = TON(PT=1.0)
         self.trig = R_TRIG()
         self.ctu = CTU(PV=1_000_000)
-        self.frames: list[tuple[float, float, float]] | None = [] if log_frames else None
+        self.recorder = recorder
 
     def run(self, ctx) -> None:
         image = ctx.image
@@ -63,8 +66,8 @@ class Representative(Program):
         self.ctu(dt, CU=self.trig.Q)
         image["alarm"] = self.ton.Q
         image["count"] = self.ctu.CV
-        if self.frames is not None:
-            self.frames.append((ctx.now, u, y))
+        if self.recorder is not None:  # enqueue only; the recorder's process writes
+            self.recorder.sample(ctx.cycle, y, u, y, "RELAY")
 
 
 class Trivial(Program):
@@ -82,13 +85,13 @@ def make_image() -> ProcessImage:
                          ImageVar("count", "INT", 0, "memory")])
 
 
-def make_task(interval: float, log_frames: bool, trivial: bool = False) -> Task:
+def make_task(interval: float, recorder: object = None, trivial: bool = False) -> Task:
     if trivial:
         return Task("trivial", interval, [Trivial()])
     plant = make_plant({"type": "tf", "num": [2.0], "den": [10.0, 1.0], "delay": 2.0},
                        interval, seed=0)
     driver = SimPlantDriver(plant, {"y": "y"}, "u")
-    return Task("main", interval, [Representative(log_frames)], drivers=[driver])
+    return Task("main", interval, [Representative(recorder)], drivers=[driver])
 
 
 def stats(lat_ns: np.ndarray) -> dict[str, float]:
@@ -100,9 +103,9 @@ def stats(lat_ns: np.ndarray) -> dict[str, float]:
             "drift_s": drift}
 
 
-def run_realtime(interval: float, cycles: int, log_frames: bool,
+def run_realtime(interval: float, cycles: int, recorder: object,
                  rt_priority: int | None) -> dict[str, float]:
-    task = make_task(interval, log_frames)
+    task = make_task(interval, recorder)
     clock = RealTimeClock(rt_priority=rt_priority)
     ex = Executor(make_image(), [task], clock, max_scans=cycles,
                   diagnostics_capacity=max(cycles, 1024))
@@ -117,9 +120,9 @@ def run_realtime(interval: float, cycles: int, log_frames: bool,
     return out
 
 
-def run_baseline(interval: float, cycles: int, log_frames: bool) -> dict[str, float]:
+def run_baseline(interval: float, cycles: int) -> dict[str, float]:
     """``work(); time.sleep(interval)`` with the same program and driver."""
-    task = make_task(interval, log_frames)
+    task = make_task(interval)
     image = make_image()
     prog, driver = task.programs[0], task.drivers[0]
     ctx = RuntimeScanContext(image=image, dt=interval, now=0.0, cycle=0, task="baseline")
@@ -150,7 +153,7 @@ def run_baseline(interval: float, cycles: int, log_frames: bool) -> dict[str, fl
 
 
 def sim_rate(interval: float, scans: int, trivial: bool) -> float:
-    task = make_task(interval, False, trivial)
+    task = make_task(interval, None, trivial)
     ex = Executor(make_image(), [task], SimClock(), max_scans=scans, safe_on_stop=False)
     t0 = time.perf_counter()
     ex.run()
@@ -163,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cycles", type=int, default=1000, help="real-time scans to measure")
     ap.add_argument("--json", metavar="OUT", help="write the figures as JSON")
     ap.add_argument("--log-frames", action="store_true",
-                    help="the program also logs one record per scan")
+                    help="also run with experiment logging (CAN frames to BLF) and compare")
     ap.add_argument("--sim-scans", type=int, default=200_000,
                     help="scans for the simulated-time rates")
     ap.add_argument("--no-baseline", action="store_true", help="skip the naive loop")
@@ -180,11 +183,24 @@ def main(argv: list[str] | None = None) -> int:
     triv = sim_rate(a.interval, a.sim_scans, trivial=True)
     res["sim_trivial_scans_per_s"] = triv
     res["sim_trivial_us_per_scan"] = 1e6 / triv
-    rt = run_realtime(a.interval, a.cycles, a.log_frames, a.rt_priority)
+    rt = run_realtime(a.interval, a.cycles, None, a.rt_priority)
     res["rt_priority"] = a.rt_priority
     res.update({k: v for k, v in rt.items()})
+    if a.log_frames:
+        import tempfile
+
+        from plc_runtime.experiment_log import make_recorder
+
+        with tempfile.TemporaryDirectory() as tmp:
+            rec = make_recorder(Path(tmp) / "jitter.blf").start()
+            try:
+                logged = run_realtime(a.interval, a.cycles, rec, a.rt_priority)
+            finally:
+                rec.stop()
+            res["log_frames_written"] = rec.diagnostics()
+        res.update({f"log_{k}": v for k, v in logged.items()})
     if not a.no_baseline:
-        base = run_baseline(a.interval, a.cycles, a.log_frames)
+        base = run_baseline(a.interval, a.cycles)
         res.update({f"baseline_{k}": v for k, v in base.items()})
     res["load_average_1min"] = os.getloadavg()[0]
 
@@ -195,12 +211,14 @@ def main(argv: list[str] | None = None) -> int:
           f"timer slack lowered: {rt['timer_slack_lowered']}, "
           f"SCHED_FIFO: {rt['rt_priority_set']}, "
           f"load avg {res['load_average_1min']:.2f}")
-    print(f"{'':<22}{'executor':>12}{'naive sleep':>14}")
+    print(f"{'':<22}{'executor':>12}{'with logging':>14}{'naive sleep':>14}")
     for key, label in (("latency_p50_s", "latency p50 (ms)"), ("latency_p99_s",
                        "latency p99 (ms)"), ("latency_max_s", "latency max (ms)"),
-                       ("drift_s", "drift (ms)"), ("overruns", "overruns")):
+                       ("drift_s", "drift (ms)"), ("overruns", "overruns"),
+                       ("exec_p50_s", "execution p50 (ms)")):
         scale = 1.0 if key == "overruns" else 1e3
-        print(f"{label:<22}{f(res[key], scale):>12}{f(res.get('baseline_' + key), scale):>14}")
+        print(f"{label:<22}{f(res[key], scale):>12}{f(res.get('log_' + key), scale):>14}"
+              f"{f(res.get('baseline_' + key), scale):>14}")
     print(f"sim: representative task {res['sim_scans_per_s']:,.0f} scans/s, trivial task "
           f"{triv:,.0f} scans/s ({res['sim_trivial_us_per_scan']:.2f} us/scan)")
     if a.json:

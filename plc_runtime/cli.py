@@ -126,6 +126,20 @@ def _config_error(msg: str) -> int:
     return EXIT_CONFIG
 
 
+def _terminate_as_interrupt() -> Any:
+    """Turn SIGTERM into KeyboardInterrupt (the executor's clean stop); main thread only."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGTERM, handler)
+
+
 def run_main(args: argparse.Namespace) -> int:
     """``softplc run``: load, validate and build everything, then run; see the exit codes."""
     from plc_runtime.config import ConfigError, load_config
@@ -158,12 +172,20 @@ def run_main(args: argparse.Namespace) -> int:
               file=sys.stderr)
     if rt.clock == "sim" and rt.speedup != 1.0:
         print("softplc: note: --speedup has no effect in simulated time", file=sys.stderr)
+    # SIGTERM (a service manager stopping us) shuts down like Ctrl-C: outputs safe,
+    # drivers and child processes stopped, logs closed, the report written.
+    previous = _terminate_as_interrupt()
     try:
         report = executor.run()
     except Exception as exc:  # a driver failed to open: nothing ran
         logging.getLogger("softplc").debug("start failed", exc_info=True)
         print(f"softplc: could not start: {type(exc).__name__}: {exc}", file=sys.stderr)
         return EXIT_START
+    finally:
+        if previous is not None:
+            import signal
+
+            signal.signal(signal.SIGTERM, previous)
     print(report.table())
     targets = []
     if rt.out is not None:

@@ -110,3 +110,30 @@ def test_unavailable_subcommand_is_reported_not_fatal(monkeypatch, capsys):
     assert main(["batch"]) == EXIT_CONFIG
     assert "unavailable" in capsys.readouterr().err
     assert main(["--version"]) == 0  # the rest still works
+
+
+def test_sigterm_stops_a_realtime_run_cleanly(tmp_path):
+    """SIGTERM is handled like Ctrl-C: safe outputs, drivers closed, report written, 130."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "plc_runtime", "run", str(root / "configs/runtime_demo.yaml"),
+         "--realtime", "--duration", "60", "--out", str(out)],
+        cwd=str(root), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(2.0)
+        assert proc.poll() is None, proc.stderr.read()
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stderr[-2000:]
+    assert "interrupted" in stdout + stderr
+    assert (out / "diagnostics.json").exists()
