@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from identification.models import freqresp  # exact P(jw), delay included (no Pade)
+
 PHASE_COLOURS = {"NOISE": "#dddddd", "RELAY": "#d6e9ff", "CHIRP": "#ffe8c2"}
 MODEL_STYLES = {"fotd": "C1", "sotd": "C2", "soztd": "C3"}
 
@@ -22,12 +24,6 @@ def _pyplot():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def freqresp(num, den, delay: float, w: np.ndarray) -> np.ndarray:
-    """P(jw) of num/den * exp(-s*delay), exact (no Pade)."""
-    s = 1j * np.asarray(w, dtype=float)
-    return np.polyval(num, s) / np.polyval(den, s) * np.exp(-s * delay)
 
 
 def _shade_phases(ax, t: np.ndarray, phases: list[str]) -> None:
