@@ -18,11 +18,16 @@ Protocol (fixed, so figures are comparable between runs):
   and seed; its PI is AMIGO's ultimate-point rule when it estimated K_p, else Z-N;
 - load-disturbance IAE: a unit step at the process input, set point 0, the PI in the
   PID block (b irrelevant: r = 0), noise free, horizon max(40·T_u, 10·T_i,true) of the true
-  process, for the PI from the identified best model (AMIGO), from the classic tuner,
-  and AMIGO PI from the true process's FOTD equivalent, reduced as the worker reduces its
-  models: static gain and ultimate point matched (K_v and L from the ultimate point for
+  process. ``iae_identified`` / ``iae_true_model``: AMIGO PI from an FOTD read off the step
+  response (static gain, steepest-tangent delay, T_63; slope and intercept for integrating
+  processes: the AMIGO derivation's own FOTD) of the identified best model / of the true
+  process — one path for both, so the comparison measures the model, not the reduction.
+  ``iae_suggested`` / ``iae_true_ms_rule``: the worker's suggested PI (what the product
+  applies), and AMIGO PI from the true process reduced as the worker reduces its models:
+  static gain and ultimate point matched (K_v and L from the ultimate point for
   integrating processes) or Skogestad's half rule (real poles), whichever gives M_s on the
   true process closest to 1.4 (the ultimate-point match alone gives M_s ≈ 26 on model 41).
+  ``iae_classic``: the classic relay autotuner's PI.
 
 One JSON record per (process, design, seed) with at least ``index, design, seed, nugap``
 (per model, chordal), ``vinnicombe`` (per model), ``experiment_s``,
@@ -143,6 +148,40 @@ def amigo_pi_true(entry: Any, process: Any) -> tuple[dict[str, float], str]:
     return best[1], best[2]
 
 
+def fotd_from_step(num: list[float], den: list[float], delay: float) -> dict[str, float]:
+    """FOTD (or integrating) parameters from the model's step response, the way the AMIGO
+    rules were derived: K_p the static gain, L where the steepest tangent crosses zero,
+    T = T_63 − L; integrating: K_v the final slope, L where its asymptote crosses zero.
+    Works for any model (complex poles, RHP zeros, high order), so the identified model and
+    the true process go through the same path."""
+    from plant_sim.lti import LTIProcess
+
+    d = list(den)
+    integrating = d[-1] == 0
+    while d and d[-1] == 0:
+        d.pop()
+    # average residence time of the lag part (D'(0)/D(0) − N'(0)/N(0)) sets the time scale
+    n0, n1 = num[-1], (num[-2] if len(num) > 1 else 0.0)
+    d0, d1 = d[-1], (d[-2] if len(d) > 1 else 0.0)
+    t_ar = max(abs(d1 / d0 - n1 / n0), 1e-6) + delay
+    horizon = (12.0 if integrating else 10.0) * t_ar
+    h = horizon / 20000
+    proc = LTIProcess(num, den, delay, h)
+    proc.reset(0.0)
+    y = proc.simulate(np.ones(20001))
+    t = np.arange(y.size) * h
+    dy = np.gradient(y, h)
+    if integrating:
+        kv = float(dy[-1])
+        return {"Kv": kv, "L": max(float(t[-1] - y[-1] / kv), h)}
+    k = int(np.argmax(dy))
+    kp = float(num[-1] / d[-1])
+    L = max(float(t[k] - y[k] / dy[k]), h)
+    y63 = (1.0 - math.exp(-1.0)) * kp  # the 63.2 % point
+    i63 = int(np.argmax(y >= y63)) if np.any(y >= y63) else y.size - 1
+    return {"Kp": kp, "T": max(float(t[i63]) - L, h), "L": L}
+
+
 def load_iae(process: Any, pi: dict[str, float] | None, horizon: float) -> float:
     """IAE of y after a unit load step at the process input (r = 0), PI in the PID block."""
     from function_blocks.pid import PID
@@ -201,7 +240,7 @@ def run_case(index: int, design: str, seed: int, noise: float) -> dict[str, Any]
     rec["mse"] = {k: m.get("mse") for k, m in fitted.items()}
     rec["models"] = {k: {"num": m["num"], "den": m["den"], "delay": m["delay"]}
                      for k, m in result.get("models", {}).items()}
-    pi_identified = result.get("tuning", {}).get("pi")
+    pi_suggested = result.get("tuning", {}).get("pi")
 
     cexp, ctuner = run_experiment(index, entry.h, noise, seed, base, classic=True,
                                   max_time=220 * tu)
@@ -211,12 +250,22 @@ def run_case(index: int, design: str, seed: int, noise: float) -> dict[str, Any]
                classic_Ku=ctuner.Ku, classic_Tu=ctuner.Tu, ku_true=ku)
     pi_classic = cres.get("pi")
 
-    pi_true, rec["true_reduction"] = amigo_pi_true(entry, process)
+    from identification.tuning import amigo
+
+    # the same AMIGO path (step-response FOTD) for the identified best model and the truth
+    best = rec["models"].get(rec["best"])
+    pi_identified = (amigo(fotd_from_step(best["num"], best["den"], best["delay"]))["pi"]
+                     if best else None)
+    pi_true = amigo(fotd_from_step(list(entry.num), list(entry.den), entry.delay))["pi"]
+    pi_true_ms, rec["true_reduction"] = amigo_pi_true(entry, process)
     horizon = max(40 * tu, 10 * pi_true["Ti"])
-    rec.update(pi_identified=pi_identified, pi_classic=pi_classic, pi_true=pi_true,
+    rec.update(pi_identified=pi_identified, pi_suggested=pi_suggested, pi_classic=pi_classic,
+               pi_true=pi_true, pi_true_ms_rule=pi_true_ms,
                iae_identified=load_iae(process, pi_identified, horizon),
+               iae_suggested=load_iae(process, pi_suggested, horizon),
                iae_classic=load_iae(process, pi_classic, horizon),
-               iae_true_model=load_iae(process, pi_true, horizon), iae_horizon_s=horizon)
+               iae_true_model=load_iae(process, pi_true, horizon),
+               iae_true_ms_rule=load_iae(process, pi_true_ms, horizon), iae_horizon_s=horizon)
     rec["ratio_experiment_time"] = rec["experiment_s"] / rec["classic_experiment_s"]
     rec["case_s"] = time.perf_counter() - t0
     return rec
@@ -236,6 +285,17 @@ def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else math.nan
 
 
+def _within(rs: list[dict[str, Any]], key: str, ref: str, tol: float = 0.10) -> list[bool]:
+    """|IAE/IAE_ref − 1| <= tol per record with a usable reference (NaN/inf IAE: False)."""
+    out = []
+    for r in rs:
+        a, b = r.get(key), r.get(ref)
+        if isinstance(b, (int, float)) and math.isfinite(b) and b > 0:
+            out.append(isinstance(a, (int, float)) and math.isfinite(a)
+                       and abs(a / b - 1.0) <= tol)
+    return out
+
+
 def summarise(records: list[dict[str, Any]], designs: list[str]) -> dict[str, Any]:
     """Per design: best-model ν-gap median/p95, time ratios, IAE criterion; errors."""
     out: dict[str, Any] = {"errors": sum(1 for r in records if "error" in r)}
@@ -245,14 +305,16 @@ def summarise(records: list[dict[str, Any]], designs: list[str]) -> dict[str, An
         per_model = {m: [r["nugap"][m] for r in rs if m in r.get("nugap", {})]
                      for m in ("fotd", "sotd", "soztd")}
         ratios = [r["ratio_experiment_time"] for r in rs]
-        iae_ok = [abs(r["iae_identified"] / r["iae_true_model"] - 1.0) <= 0.10
-                  for r in rs if math.isfinite(r["iae_true_model"]) and r["iae_true_model"] > 0]
+        iae_ok = _within(rs, "iae_identified", "iae_true_model")
+        sugg_ok = _within(rs, "iae_suggested", "iae_true_ms_rule")
         out[d] = {
             "cases": len(rs),
             "nugap_best_median": _pct(best, 50), "nugap_best_p95": _pct(best, 95),
             "nugap_median": {m: _pct(v, 50) for m, v in per_model.items()},
             "experiment_time_ratio_median": _pct(ratios, 50),
             "iae_within_10pct_fraction": (sum(iae_ok) / len(iae_ok)) if iae_ok else math.nan,
+            "suggested_iae_within_10pct_fraction": (sum(sugg_ok) / len(sugg_ok)
+                                                    if sugg_ok else math.nan),
             "aborted": sum(1 for r in rs if r.get("aborted")),
         }
     return out
@@ -260,14 +322,19 @@ def summarise(records: list[dict[str, Any]], designs: list[str]) -> dict[str, An
 
 def print_summary(summary: dict[str, Any], designs: list[str], wall_s: float) -> None:
     print(f"\n{'design':8s} {'cases':>5s} {'ν best med':>10s} {'ν best p95':>10s} "
-          f"{'FOTD':>6s} {'SOTD':>6s} {'SOZTD':>6s} {'t/t_classic':>11s} {'IAE±10%':>8s}")
+          f"{'FOTD':>6s} {'SOTD':>6s} {'SOZTD':>6s} {'t/t_classic':>11s} {'IAE±10%':>8s} "
+          f"{'worker±10%':>10s}")
     for d in designs:
         s = summary[d]
         nm = s["nugap_median"]
         print(f"{d:8s} {s['cases']:5d} {s['nugap_best_median']:10.3f} "
               f"{s['nugap_best_p95']:10.3f} {nm['fotd']:6.3f} {nm['sotd']:6.3f} "
               f"{nm['soztd']:6.3f} {s['experiment_time_ratio_median']:11.2f} "
-              f"{100 * s['iae_within_10pct_fraction']:7.1f}%")
+              f"{100 * s['iae_within_10pct_fraction']:7.1f}% "
+              f"{100 * s['suggested_iae_within_10pct_fraction']:9.1f}%")
+    print("IAE±10%: AMIGO PI (step-response FOTD) of the identified best model vs the same of "
+          "the true process;\nworker±10%: the worker's suggested PI vs AMIGO on the true "
+          "process reduced by the worker's rule (Ms closest to 1.4).")
     print(f"errors: {summary['errors']}; wall time {wall_s:.1f} s")
 
 

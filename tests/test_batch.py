@@ -5,7 +5,15 @@ import math
 import pytest
 
 from plant_sim import LTIProcess, amigo_batch
-from plc_runtime.batch import fotd_equivalent_true, load_iae, parse_indices, run_case, summarise
+from plc_runtime.batch import (
+    fotd_equivalent_true,
+    fotd_from_step,
+    half_rule_true,
+    load_iae,
+    parse_indices,
+    run_case,
+    summarise,
+)
 
 
 def test_fotd_equivalent_of_an_fotd_is_itself():
@@ -21,6 +29,24 @@ def test_fotd_equivalent_of_an_integrator_with_delay_is_itself():
     fo = fotd_equivalent_true(p)
     assert fo["Kv"] == pytest.approx(0.5, rel=1e-3)
     assert fo["L"] == pytest.approx(2.0, rel=1e-3)
+
+
+def test_step_response_fotd_recovers_fotd_and_integrator_parameters():
+    fo = fotd_from_step([2.0], [5.0, 1.0], 1.0)
+    assert fo["Kp"] == pytest.approx(2.0) and fo["L"] == pytest.approx(1.0, rel=1e-3)
+    assert fo["T"] == pytest.approx(5.0, rel=2e-3)
+    fi = fotd_from_step([0.5], [1.0, 0.0], 2.0)
+    assert fi["Kv"] == pytest.approx(0.5, rel=1e-6) and fi["L"] == pytest.approx(2.0, rel=1e-3)
+
+
+def test_half_rule_of_a_double_lag_and_of_an_integrator_with_lag():
+    # 1/(200s+1)^2 e^{-s}: T = 200 + 100, L = 1 + 100 (Skogestad)
+    fo = half_rule_true([1.0], [40000.0, 400.0, 1.0], 1.0)
+    assert fo["Kp"] == pytest.approx(1.0) and fo["T"] == pytest.approx(300.0, rel=1e-6)
+    assert fo["L"] == pytest.approx(101.0, rel=1e-6)
+    fi = half_rule_true([1.0], [0.5, 1.0, 0.0], 0.5)  # e^{-0.5s}/(s(0.5s+1))
+    assert fi["Kv"] == pytest.approx(1.0) and fi["L"] == pytest.approx(1.0)
+    assert half_rule_true([1.0], [1.0, 1.4, 1.0], 0.0) is None  # complex poles
 
 
 def test_load_iae_of_a_pi_on_a_first_order_lag_matches_the_integral_gain():
