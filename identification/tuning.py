@@ -171,7 +171,9 @@ def _best_ki(P, w, beta, Ks, Td):
     deriv = Td * 1j * w / (1 + 1j * w * Td / N_FILTER) if Td > 0 else 0.0
     alpha = (Ks[:, None] * (1 + deriv)) * P[None, :] - CENTRE
     ki = _ki_max(alpha, np.broadcast_to(beta, alpha.shape))
-    ki = np.where(np.isfinite(ki) & (ki > 0) & (Ks / np.maximum(ki, 1e-300) >= 4 * Td), ki, -1.0)
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):  # masked just below
+        ti_ok = Ks / np.maximum(ki, 1e-300) >= 4 * Td
+    ki = np.where(np.isfinite(ki) & (ki > 0) & ti_ok, ki, -1.0)
     j = int(np.argmax(ki))
     return (float(ki[j]), float(Ks[j]), float(Ks[j] / ki[j])) if ki[j] > 0 else None
 
