@@ -60,6 +60,9 @@ def plot_experiment(experiment: dict[str, Any], path: Path, fits: dict | None = 
         ax_y.plot(t[: len(yhat)], yhat, lw=1.0, color=MODEL_STYLES.get(name), label=name.upper())
     for ts in meta.get("switch_times", []):
         ax_y.axvline(ts, color="0.6", lw=0.5)
+    t_end = meta.get("t_end_crossing")
+    if isinstance(t_end, (int, float)) and np.isfinite(t_end):  # where switch N+1 would be
+        ax_y.axvline(t_end, color="0.6", lw=0.5, ls="--")
     ax_y.set_ylabel("process value")
     ax_y.legend(loc="best", fontsize=8)
     ax_y.set_title(title)
