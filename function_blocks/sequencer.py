@@ -125,13 +125,13 @@ class Autotuner(FunctionBlock):
     last level off the record; ending at crossing N+1 keeps it, which is what the fit needs.
 
     Predicted time: from switch 2 on, remaining_s = predicted end − t, where each remaining
-    level lasts as long as the last observed one of the same level; before a high level has
-    been observed (switches 1→2 give only the low one) it is taken as γ × the low one (the
-    area balance of a stationary oscillation of an integrating process); T_period grows
-    with the predicted intervals, and the chirp adds chirp_length·T_period. Once switch N is
-    seen the rest is known: with N = 2 the prediction at switch 2 is exact to one scan; for
-    N = 3 the prediction made at switch 2 was within 5–45 % of the remaining time over
-    seven batch processes (worst: the integrating ones).
+    level (up to crossing N+1) lasts as long as the last observed one of the same level;
+    before a high level has been observed (switches 1→2 give only the low one) it is taken
+    as γ × the low one (the area balance of a stationary oscillation of an integrating
+    process); T_period grows with the predicted intervals, and the chirp adds
+    chirp_length·T_period. Once crossing N+1 is seen the rest (the chirp) is known exactly.
+    The prediction made at switch 2 guesses the last level's duration: the tests bound its
+    error by 30 % of the remaining time on model 41 (Rel2Ch2, Rel3Ch2).
 
     Final scan (DONE or ABORT): active goes FALSE in that scan, no new output is computed
     (u holds the previous value; a program must not apply u while not active); the sample
