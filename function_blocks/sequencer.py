@@ -17,6 +17,7 @@ IDLE, NOISE, RELAY, CHIRP, DONE, ABORT = "IDLE", "NOISE", "RELAY", "CHIRP", "DON
 PHASES = (IDLE, NOISE, RELAY, CHIRP, DONE, ABORT)
 NOISE_FREE_REL = 1e-9   # σ_η <= 1e-9·max(|y0|, 1) counts as noise free
 NOISE_FREE_HYST = 1e-3  # hysteresis of a noise-free run: 1e-3·max(|y0|, 1)
+DRIFT_SIGNIFICANCE = 3.0  # follow the estimated drift only when |a| > 3·(its std error)
 _INF = math.inf
 
 _DESIGN_RE = re.compile(r"^\s*rel(\d+)ch(\d+(?:\.\d+)?)\s*$", re.IGNORECASE)
@@ -106,7 +107,9 @@ class Autotuner(FunctionBlock):
     the low-pass runs on y. RELAY starts on the next scan, at t_r: the reference is
     y_ref(t) = y0 + a·(t − t_r) with y0 = mean(y) + a·(t_r − t̄) (t̄: mean time of the noise
     samples), i.e. the least-squares line through the noise phase extrapolated; a is the
-    estimator's ``drift_ls`` (the paper's Σe/Σh is in meta ``drift_diff``: same mean, ~4×
+    estimator's ``drift_ls``, set to 0 unless it exceeds 3 standard errors (the paper's
+    statistical test; meta ``drift_estimated`` keeps the raw value; the paper's Σe/Σh is
+    in meta ``drift_diff``: same mean, ~4×
     the scatter at n = 100, too much to extrapolate over a whole experiment); hysteresis
     ε = max(k·σ_η, min_hysteresis). The low-pass is re-initialised and run on the
     deviation y − y_ref (yf = y_ref + filtered deviation), so a drift is not lagged into a
@@ -212,6 +215,7 @@ class Autotuner(FunctionBlock):
         "pred_end": Var(float, math.nan),
         "sw_times": Var(list),
         "t_end_crossing": Var(float, math.nan),
+        "drift_raw": Var(float, math.nan),
         "bad_index": Var(list),
         "buf_t": Var(list),
         "buf_u": Var(list),
@@ -285,6 +289,12 @@ class Autotuner(FunctionBlock):
         est = self.est
         sigma, a = est.sigma, est.drift_ls
         if not a == a:
+            a = 0.0
+        # Follow the drift only if it is significant (|a| > 3 standard errors): a noise
+        # estimate of the slope, extrapolated over a long experiment, would walk the
+        # reference away (measured: batch model 21, T = 1000 s, timed out without this).
+        self.drift_raw, se = a, est.drift_se
+        if se == se and abs(a) <= DRIFT_SIGNIFICANCE * se:
             a = 0.0
         t_mid = est.t_mean if est.t_mean == est.t_mean else t
         y0 = est.mean + a * (t - t_mid)
@@ -514,6 +524,7 @@ class Autotuner(FunctionBlock):
             "u0": self.u_op,
             "noise_sigma": self.noise_sigma,
             "drift": self.drift,
+            "drift_estimated": self.drift_raw,
             "drift_diff": self.drift_diff,
             "hysteresis": self.hysteresis,
             "relay_high": self.relay_high,

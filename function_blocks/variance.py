@@ -22,6 +22,7 @@ class VarianceEstimator(FunctionBlock):
             sigma   : REAL;  (* σ_η = sqrt(Var[e]/2); NaN until two differences *)
             drift   : REAL;  (* a = Σe / Σh  [y-units/s]; NaN until one difference *)
             drift_ls: REAL;  (* least-squares slope of y on t; NaN until two samples *)
+            drift_se: REAL;  (* its standard error σ_η/√Σ(t − t̄)²; NaN until known *)
             mean    : REAL;  (* mean of the valid y; NaN until one sample *)
             t_mean  : REAL;  (* mean time of the valid samples, s since the first call *)
             n       : INT;   (* valid samples of y *)
@@ -41,7 +42,8 @@ class VarianceEstimator(FunctionBlock):
     deviation is √2·σ_η/(n·h). The least-squares slope ``drift_ls`` over the same samples
     (online co-moments of t and y) has σ_η·√(12/n³)/h, about √n/2.4 times smaller (4× at
     n = 100); the sequencer uses it, since the drift is extrapolated over the whole
-    experiment. Time runs from the first call (its dt ignored), NaN calls included.
+    experiment, and ``drift_se`` to test whether it is significant at all.
+    Time runs from the first call (its dt ignored), NaN calls included.
     """
 
     VAR_INPUT = {
@@ -53,6 +55,7 @@ class VarianceEstimator(FunctionBlock):
         "sigma": Var(float, math.nan),
         "drift": Var(float, math.nan),
         "drift_ls": Var(float, math.nan),
+        "drift_se": Var(float, math.nan),
         "mean": Var(float, math.nan),
         "t_mean": Var(float, math.nan),
         "n": Var(int, 0),
@@ -76,7 +79,8 @@ class VarianceEstimator(FunctionBlock):
 
     def clear(self) -> None:
         """Forget all samples (the same as a call with reset=TRUE, without a sample)."""
-        self.sigma = self.drift = self.drift_ls = self.mean = self.t_mean = math.nan
+        self.sigma = self.drift = self.drift_ls = self.drift_se = math.nan
+        self.mean = self.t_mean = math.nan
         self.n = self.skipped = self.n_e = 0
         self.ready = self.have_prev = self.called = False
         self.y_prev = self.h_acc = self.mean_e = self.m2_e = self.sum_e = self.sum_h = 0.0
@@ -122,6 +126,8 @@ class VarianceEstimator(FunctionBlock):
                 self.drift = self.sum_e / self.sum_h
             if n_e >= 2:
                 self.sigma = math.sqrt(max(self.m2_e, 0.0) / (n_e - 1) / 2.0)
+                if self.m2_t > 0.0:
+                    self.drift_se = self.sigma / math.sqrt(self.m2_t)
         self.y_prev = y
         self.h_acc = 0.0
         self.have_prev = True

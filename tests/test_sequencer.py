@@ -319,3 +319,44 @@ def test_nonfinite_u0_aborts_and_output_is_clamped():
     run(at, fotd(h=h), h)
     us = at.experiment()["u"]
     assert at.done and min(us) == -0.5 and max(us) == 0.8
+
+
+def test_an_insignificant_drift_is_not_followed():
+    """Batch model 21 (e^{-s}/(1+1000s)) at rest, seed 0: the 4 s noise phase gives a slope
+    of pure noise; extrapolated over the experiment it walked the reference away and the
+    relay timed out. Below 3 standard errors the drift is taken as 0 and the run ends."""
+    import numpy as np
+
+    from plant_sim import amigo_batch
+
+    entry = amigo_batch()[21 - 1]
+    plant = entry.process()
+    plant.reset(0.0)
+    rng = np.random.default_rng(0)
+    at = Autotuner(design="Rel2Ch0", timeout=800.0)
+    y = plant.output + 0.01 * rng.standard_normal()
+    for k in range(200_000):
+        at(entry.h, start=k == 0, y=y, u0=0.0)
+        if not at.active and k > 0:
+            break
+        y = plant.step(at.u) + 0.01 * rng.standard_normal()
+    m = at.experiment()["meta"]
+    assert at.done and not at.aborted
+    assert m["drift"] == 0.0 and m["drift_estimated"] != 0.0
+    assert abs(m["drift_estimated"]) <= 3 * at.est.drift_se
+
+
+def test_drift_standard_error_is_the_least_squares_formula():
+    from function_blocks.autotuner import VarianceEstimator
+
+    ys = [0.0, 0.3, -0.1, 0.4, 0.2, 0.5]
+    est = VarianceEstimator(n_ready=3)
+    for y in ys:
+        est(1.0, y=y)
+    e = [b - a for a, b in zip(ys, ys[1:], strict=False)]
+    mean_e = sum(e) / len(e)
+    sigma = math.sqrt(sum((x - mean_e) ** 2 for x in e) / (len(e) - 1) / 2)
+    t = list(range(len(ys)))
+    sxx = sum((x - sum(t) / len(t)) ** 2 for x in t)
+    assert est.sigma == pytest.approx(sigma)
+    assert est.drift_se == pytest.approx(sigma / math.sqrt(sxx))
