@@ -44,10 +44,8 @@ non-positive K, Ti) keeps the previous parameters. Nothing of this raises in the
 
 from __future__ import annotations
 
-import json
 import logging
 import math
-import os
 from pathlib import Path
 from typing import Any
 
@@ -417,12 +415,6 @@ class AutotuneSession(Program):
         from plc_runtime.session_report import summary_text
 
         print(summary_text(result))
-
-
-def _write_json_atomic(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=float))
-    os.replace(tmp, path)
 
 
 def _true_model_from_config(build: Any, pv: str) -> Any:

@@ -443,11 +443,10 @@ def main(args: argparse.Namespace) -> int:
             print(f"error: process {r['index']} {r['design']} seed {r['seed']}: {r['error']}",
                   file=sys.stderr)
     if args.json:
-        from plc_runtime.session_report import _jsonable
+        from plc_runtime.session_report import atomic_write_text, json_safe
 
-        tmp = args.json.with_name(f".{args.json.name}.tmp")
-        tmp.write_text(json.dumps(_jsonable({"summary": summary, "records": records}), indent=1))
-        os.replace(tmp, args.json)
+        atomic_write_text(args.json, json.dumps(json_safe({"summary": summary,
+                                                           "records": records}), indent=1))
     if args.plot:
         plot_batch(records, designs, args.plot)
     return 0

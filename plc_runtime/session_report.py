@@ -26,23 +26,25 @@ import numpy as np
 from plc_runtime import report
 
 
-def _atomic_text(path: Path, text: str) -> None:
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write via a temporary file and rename: a reader never sees half a file."""
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
 
 
-def _jsonable(obj: Any) -> Any:
+def json_safe(obj: Any) -> Any:
+    """Plain JSON types: numpy scalars and arrays converted, NaN/inf as null."""
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [json_safe(v) for v in obj]
     if isinstance(obj, (np.floating, np.integer)):
         obj = obj.item()
     if isinstance(obj, float) and not math.isfinite(obj):
         return None  # JSON has no NaN/inf
     if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
+        return json_safe(obj.tolist())
     return obj
 
 
@@ -59,7 +61,7 @@ def write_experiment_csv(path: Path, experiment: dict[str, Any]) -> None:
                         repr(float(row[4]))])
     os.replace(tmp, path)
     meta_path = path.with_name(path.stem + ".meta.json")
-    _atomic_text(meta_path, json.dumps(_jsonable(experiment.get("meta", {})), indent=2))
+    atomic_write_text(meta_path, json.dumps(json_safe(experiment.get("meta", {})), indent=2))
 
 
 def summary_text(result: dict[str, Any]) -> str:
@@ -129,11 +131,11 @@ def _tf(m: dict[str, Any]) -> str:
 def write_session_report(session: Any, out_dir: Path) -> dict[str, Any]:
     """Write every file of the report into ``out_dir`` and print the summary."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    result = _jsonable(session.report())
+    result = json_safe(session.report())
     new = session.results.get("new", {})
     if new.get("applied"):
         result["applied"] = new["applied"]
-    _atomic_text(out_dir / "result.json", json.dumps(result, indent=2))
+    atomic_write_text(out_dir / "result.json", json.dumps(result, indent=2))
     files = ["result.json"]
     exp = session.experiments.get("new")
     if exp:
