@@ -87,6 +87,29 @@ class Experiment:
         return exp
 
 
+MAX_REPAIRED_FRACTION = 0.01
+
+
+def repair_isolated(exp: Experiment) -> tuple[Experiment, list[int]]:
+    """Fill a few non-finite y samples (a sensor glitch the sequencer held and listed in
+    meta ``bad_indices``) by linear interpolation; return the experiment and their indices.
+
+    Only when they are at most 1 % of the samples and neither the first nor the last;
+    otherwise the experiment is returned unchanged and :func:`validate` rejects it.
+    """
+    y = exp.y
+    bad = ~np.isfinite(y)
+    n_bad = int(bad.sum())
+    if n_bad == 0 or n_bad > MAX_REPAIRED_FRACTION * y.size or bad[0] or bad[-1]:
+        return exp, []
+    if not (np.all(np.isfinite(exp.t)) and np.all(np.isfinite(exp.u))):
+        return exp, []
+    y2 = y.copy()
+    y2[bad] = np.interp(exp.t[bad], exp.t[~bad], y[~bad])
+    fixed = Experiment(exp.t, exp.u, y2, exp.phase, dict(exp.meta), exp.source, exp.extra)
+    return fixed, [int(i) for i in np.flatnonzero(bad)]
+
+
 def validate(exp: Experiment) -> Experiment:
     """Check the experiment can be identified from; return it (raises :class:`LogError`)."""
     src = exp.source or "<memory>"

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from .errors import LogError
-from .experiment import Experiment, uniform, validate
+from .experiment import Experiment, repair_isolated, uniform, validate
 from .fit import FitResult, refine
 from .initial import SplineTable, initial_candidates
 from .metrics import bode, chordal_nugap, vinnicombe_nugap
@@ -101,6 +101,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     t_start = time.perf_counter()
     if isinstance(exp, dict):
         exp = Experiment.from_dict(exp)
+    exp, repaired = repair_isolated(exp)
     exp = validate(exp)
     models = tuple(models)
     unknown = [m for m in models if m not in KINDS]
@@ -156,6 +157,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         "experiment": {"samples": exp.samples, "h": h, "duration": exp.duration,
                        "noise_sigma": _noise_sigma(exp), "resampled": resampled,
                        "source": exp.source, "spline_lambda": lam,
+                       "repaired_samples": repaired,
                        "design": exp.meta.get("design")},
         "timing": timing,
     }

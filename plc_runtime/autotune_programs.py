@@ -20,6 +20,8 @@ Registered type ``autotune_session`` (parameters; ``var`` = a declared image var
     validation: {step: Δr, load: value, window: s, settle: s}
     true_model: [num, den, delay] | auto    the true process for the ν-gap (auto: from the
                                             sim_plant driver's plant, linearised)
+    identify_timeout: 600       s of task time to wait for the worker's result; then the
+                                previous parameters stay (the worker may be down)
     log: experiment.blf         the experiment recorded as CAN frames (configs/softplc.dbc)
                                 with python-can's logger for the extension, in a child
                                 process (off the scan); in runtime.out; null: none
@@ -65,6 +67,7 @@ from plc_runtime.config import (
 )
 from plc_runtime.program import Program, ScanContext
 from plc_runtime.registry import register_program
+from plc_runtime.session_report import json_safe
 
 log = logging.getLogger(__name__)
 
@@ -142,7 +145,8 @@ class AutotuneSession(Program):
                  confirm: str | None, setpoint: float, pid: dict[str, float],
                  autotune: dict[str, Any], apply: str, confirm_timeout: float, tuning: str,
                  classic: bool, classic_rule: str, validation: dict[str, float],
-                 true_model: Any, out_dir: Path | None, log_name: str | None = None) -> None:
+                 true_model: Any, out_dir: Path | None, log_name: str | None = None,
+                 identify_timeout: float = 600.0) -> None:
         self.pv, self.cv, self.load_var = pv, cv, load
         self.fault_var, self.confirm_var = sensor_fault, confirm
         self.r0 = setpoint
@@ -166,6 +170,7 @@ class AutotuneSession(Program):
         self.notes: list[str] = []
         self._first = True
         self.log_name = log_name
+        self.identify_timeout = identify_timeout
         self.recorder: Any = None
         self.tap: Any = None
 
@@ -283,9 +288,21 @@ class AutotuneSession(Program):
         payload["models"] = ["fotd", "sotd", "soztd"]
         if self.true_model is not None:
             payload["true_model"] = list(self.true_model)
-        self.ticket = ctx.handoff.submit(identify_job, payload) if ctx.handoff else None
+        self.ticket = self._submit(ctx.handoff, payload)
         self._next(ctx, f"{at.switches} switches in {at.elapsed_s:.1f} s; "
                         "experiment handed to the worker")
+
+    @staticmethod
+    def _submit(handoff: Any, payload: dict[str, Any]) -> Any:
+        """Hand the experiment over without waiting: a job function for an executor-based
+        hand-off, the payload alone for the spool directory (its worker identifies)."""
+        from plc_runtime.handoff import SpoolHandoff
+
+        if handoff is None:
+            return None
+        if isinstance(handoff, SpoolHandoff):
+            return handoff.submit(json_safe(payload))
+        return handoff.submit(identify_job, payload)
 
     def _make_tuner(self, label: str) -> Autotuner:
         p = dict(self.at_params)
@@ -310,6 +327,10 @@ class AutotuneSession(Program):
             self._skip_to_report(ctx, "no hand-off")
             return
         if not self.ticket.done():
+            if ctx.now - self.t_state > self.identify_timeout:
+                self.notes.append(f"no identification result within {self.identify_timeout:g}"
+                                  " s (is the worker running?); previous parameters kept")
+                self._skip_to_report(ctx, "identification timeout")
             return
         if not self.ticket.ok:
             self.notes.append(f"identification failed: {self.ticket.error}; "
@@ -438,7 +459,7 @@ def _true_model_from_config(build: Any, pv: str) -> Any:
 def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> AutotuneSession:
     allowed = {"pv", "cv", "load", "sensor_fault", "confirm", "setpoint", "pid", "autotune",
                "apply", "confirm_timeout", "tuning", "classic", "classic_rule", "validation",
-               "true_model", "log"}
+               "true_model", "log", "identify_timeout"}
     check_keys(params, allowed, where, required={"pv", "cv", "setpoint", "pid"})
     names = build.image.names()
     pv = get_var(params, "pv", where, names)
@@ -510,7 +531,8 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
         classic_rule=get_str(params, "classic_rule", where, "amigo", choices=("amigo", "zn")),
         validation=validation, true_model=true_model,
         out_dir=Path(out) if out else None,
-        log_name=get_str(params, "log", where, "experiment.blf", allow_none=True))
+        log_name=get_str(params, "log", where, "experiment.blf", allow_none=True),
+        identify_timeout=get_float(params, "identify_timeout", where, 600.0, gt=0.0))
 
 
 register_program("autotune_session", make_autotune_session)

@@ -9,7 +9,8 @@ Schema (top level; every key below is checked, unknown keys are errors)::
       rt_priority: null           # realtime only: SCHED_FIFO priority 1..99 for the scans
       seed: 0                     # int, handed to factories for every random thing
       out: out/demo               # optional dir: diagnostics.json and program outputs
-      handoff: process            # process | thread | none: the job hand-off (handoff.py)
+      handoff: process            # process | thread | spool | none: the job hand-off
+      spool: spool                # spool: the directory `softplc worker --spool` serves
       handoff_latency: 1.0        # s of *virtual* time a job takes in simulated time
       plugins: [my.module]        # extra modules to import (they register types)
     image:                        # list of process-image variables
@@ -216,6 +217,7 @@ class RuntimeConfig:
     out: str | None = None
     handoff: str = "process"
     handoff_latency: float = 1.0
+    spool: str | None = None
     plugins: list[str] = field(default_factory=list)
 
 
@@ -287,7 +289,7 @@ def _parse_runtime(d: Any, where: str) -> RuntimeConfig:
     if d is None:
         return RuntimeConfig()
     check_keys(d, {"clock", "duration", "speedup", "rt_priority", "seed", "out", "handoff",
-                   "handoff_latency", "plugins"}, where)
+                   "handoff_latency", "spool", "plugins"}, where)
     plugins = get_list(d, "plugins", where, [])
     for i, p in enumerate(plugins):
         if not isinstance(p, str):
@@ -299,8 +301,10 @@ def _parse_runtime(d: Any, where: str) -> RuntimeConfig:
         rt_priority=get_int(d, "rt_priority", where, None, min=1, max=99, allow_none=True),
         seed=get_int(d, "seed", where, 0),
         out=get_str(d, "out", where, None, allow_none=True),
-        handoff=get_str(d, "handoff", where, "process", choices=("process", "thread", "none")),
+        handoff=get_str(d, "handoff", where, "process",
+                        choices=("process", "thread", "spool", "none")),
         handoff_latency=get_float(d, "handoff_latency", where, 1.0, min=0.0),
+        spool=get_str(d, "spool", where, None, allow_none=True),
         plugins=list(plugins),
     )
 

@@ -21,6 +21,9 @@ in real time, none raises a job's exception into the scan):
 
 2. ``SpoolHandoff(spool_dir)``: a directory protocol for a worker that runs anywhere the
    directory is visible (``softplc worker --spool DIR``, another machine over NFS...).
+   ``runtime: {handoff: spool, spool: DIR}`` selects it. In simulated time its tickets
+   behave like the pool's: done ``sim_latency_s`` of virtual time after submission, then a
+   wall-time wait for the result file (at most ``sim_wait_s``; none: a failed ticket).
 
 Spool file protocol (version 1), everything UTF-8 JSON:
 
@@ -50,6 +53,7 @@ import logging
 import multiprocessing
 import os
 import re
+import time
 import uuid
 from pathlib import Path
 from typing import Any
@@ -175,10 +179,14 @@ class JobHandoff:
             self._executor = None
 
 
-def make_handoff(kind: str, sim_latency_s: float = 1.0) -> JobHandoff | None:
-    """The hand-off a config asks for: ``process`` (default pool), ``thread`` or ``none``."""
+def make_handoff(kind: str, sim_latency_s: float = 1.0,
+                 spool: str | os.PathLike[str] | None = None) -> Any:
+    """The hand-off a config asks for: ``process`` (default pool), ``thread``, ``spool``
+    (a directory served by ``softplc worker --spool DIR``) or ``none``."""
     if kind == "none":
         return None
+    if kind == "spool":
+        return SpoolHandoff(spool or "spool", sim_latency_s=sim_latency_s)
     if kind == "thread":
         return JobHandoff(cf.ThreadPoolExecutor(max_workers=1), sim_latency_s=sim_latency_s)
     return JobHandoff(sim_latency_s=sim_latency_s)
@@ -206,9 +214,12 @@ def spool_dirs(spool: str | os.PathLike[str]) -> tuple[Path, Path, Path]:
 class SpoolTicket:
     """A job in the spool directory; same polling interface as Ticket."""
 
-    def __init__(self, job_id: str, out_path: Path) -> None:
+    def __init__(self, job_id: str, out_path: Path, handoff: Any = None,
+                 ready_at_ns: int | None = None) -> None:
         self.id = job_id
         self.path = out_path
+        self._handoff = handoff
+        self._ready_at = ready_at_ns
         self._settled = False
         self._value: Any = None
         self.error: str | None = None
@@ -216,7 +227,18 @@ class SpoolTicket:
     def done(self) -> bool:
         if self._settled:
             return True
-        if not self.path.exists():
+        if self._ready_at is not None:  # simulated time: as Ticket, see the module doc
+            if self._handoff.clock.now_ns() < self._ready_at:
+                return False
+            deadline = time.monotonic() + self._handoff.sim_wait_s
+            while not self.path.exists() and time.monotonic() < deadline:
+                time.sleep(0.01)  # wall time only: virtual time stands still
+            if not self.path.exists():
+                self._settled = True
+                self.error = (f"no result in {self.path.parent} within "
+                              f"{self._handoff.sim_wait_s:g} s (is the worker running?)")
+                return True
+        elif not self.path.exists():
             return False
         self._settled = True
         try:
@@ -247,11 +269,19 @@ class SpoolTicket:
 class SpoolHandoff:
     """Runtime side of the spool protocol: ``submit(payload)`` -> SpoolTicket."""
 
-    def __init__(self, spool: str | os.PathLike[str], prefix: str = "job") -> None:
+    def __init__(self, spool: str | os.PathLike[str], prefix: str = "job", *,
+                 sim_latency_s: float = 1.0, sim_wait_s: float = 60.0) -> None:
         if not _ID_RE.match(prefix):
             raise ValueError(f"spool prefix {prefix!r} must match {_ID_RE.pattern}")
         self.inbox, self.work, self.outbox = spool_dirs(spool)
         self.prefix = prefix
+        self.sim_latency_ns = round(sim_latency_s * 1e9)
+        self.sim_wait_s = sim_wait_s
+        self.clock: Any = None
+
+    def bind_clock(self, clock: Any) -> None:
+        """Called by the executor at start; a non-realtime clock enables virtual latency."""
+        self.clock = clock
 
     def submit(self, payload: dict[str, Any], job_id: str | None = None) -> SpoolTicket:
         """Write the job file atomically; return at once."""
@@ -259,7 +289,11 @@ class SpoolHandoff:
         if not _ID_RE.match(job_id):
             raise ValueError(f"job id {job_id!r} must match {_ID_RE.pattern}")
         _atomic_write_json(self.inbox / f"{job_id}.json", {"id": job_id, "payload": payload})
-        return SpoolTicket(job_id, self.outbox / f"{job_id}.json")
+        ready = None
+        clock = self.clock
+        if clock is not None and not getattr(clock, "realtime", True):
+            ready = clock.now_ns() + self.sim_latency_ns
+        return SpoolTicket(job_id, self.outbox / f"{job_id}.json", self, ready)
 
 
 def spool_claim(spool: str | os.PathLike[str]) -> tuple[str, dict[str, Any]] | None:

@@ -223,6 +223,10 @@ def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
         clock = (RealTimeClock(speedup=cfg.runtime.speedup, rt_priority=cfg.runtime.rt_priority)
                  if cfg.runtime.clock == "realtime" else SimClock())
     if handoff is None:
-        handoff = make_handoff(cfg.runtime.handoff, sim_latency_s=cfg.runtime.handoff_latency)
+        spool = cfg.runtime.spool
+        if spool is not None and not Path(spool).is_absolute():
+            spool = str(cfg.base_dir / spool)
+        handoff = make_handoff(cfg.runtime.handoff, sim_latency_s=cfg.runtime.handoff_latency,
+                               spool=spool)
     return Executor(image, tasks, clock, handoff=handoff, duration=cfg.runtime.duration,
                     max_scans=max_scans)

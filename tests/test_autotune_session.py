@@ -123,3 +123,65 @@ def test_experiment_abort_returns_to_auto_with_previous_parameters(tmp_path):
 def test_bad_session_configuration_names_the_key(tmp_path, override, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         build_executor(session_config(tmp_path, **override))
+
+
+def _with_spool(cfg, spool):
+    cfg.runtime.handoff = "spool"
+    cfg.runtime.spool = str(spool)
+    return cfg
+
+
+def test_session_through_the_spool_worker(tmp_path):
+    """handoff: spool — the experiment goes to a directory served by the worker service
+    (here its SpoolWorker in a thread, as `softplc worker --spool DIR` runs it)."""
+    import threading
+
+    from identification.worker import SpoolWorker
+
+    spool = tmp_path / "spool"
+    worker = SpoolWorker(spool, poll=0.01)
+    thread = threading.Thread(target=worker.run, daemon=True)
+    thread.start()
+    try:
+        cfg = _with_spool(session_config(tmp_path / "out", classic=False), spool)
+        executor = build_executor(cfg)
+        executor.run()
+    finally:
+        worker.stop_event.set()
+        thread.join(5)
+    session = executor.tasks[0].programs[0]
+    applied = session.results["new"]["applied"]
+    assert worker.processed == 1
+    assert (session.pid.K, session.pid.Ti) == (pytest.approx(applied["K"]),
+                                               pytest.approx(applied["Ti"]))
+    assert (session.pid.K, session.pid.Ti) != (0.3, 15.0)
+
+
+def test_no_worker_on_the_spool_keeps_the_parameters(tmp_path):
+    """Simulated time: the ticket is due after the virtual latency, then waits (wall time,
+    here shortened to 0.3 s) for a result that never comes: a failed ticket, old PI kept.
+    (In real time the session's identify_timeout, in task time, does the same.)"""
+    cfg = _with_spool(session_config(tmp_path / "out", classic=False), tmp_path / "spool")
+    executor = build_executor(cfg)
+    executor.handoff.sim_wait_s = 0.3
+    executor.run()
+    session = executor.tasks[0].programs[0]
+    assert (session.pid.K, session.pid.Ti) == (0.3, 15.0)
+    assert any("identification failed: no result" in n and "worker running" in n
+               for n in session.notes)
+    assert list((tmp_path / "spool" / "in").glob("*.json"))  # the job waits for a worker
+
+
+def test_realtime_identify_timeout_keeps_the_parameters(tmp_path):
+    """Real time (×100): no worker serves the spool; after identify_timeout s of task time
+    the session gives up, keeps the previous PI in AUTO, and finishes."""
+    cfg = _with_spool(session_config(tmp_path / "out", classic=False, identify_timeout=30.0),
+                      tmp_path / "spool")
+    cfg.runtime.clock = "realtime"
+    cfg.runtime.speedup = 100.0
+    executor = build_executor(cfg)
+    report = executor.run()
+    session = executor.tasks[0].programs[0]
+    assert "session finished" in report.stop_reason
+    assert (session.pid.K, session.pid.Ti) == (0.3, 15.0) and session.pid.mode == "AUTO"
+    assert any("no identification result within 30" in n for n in session.notes)

@@ -141,3 +141,32 @@ def test_uniform_resamples_jittered_time_with_zoh_u():
 def test_csv_reader_ignores_options_meant_for_can_logs(tmp_path):
     p = _write(tmp_path, _csv([(0.1 * k, float(k % 2), 0.5 * k) for k in range(25)]))
     assert read_log(p, dbc="softplc.dbc", allow_incomplete=True).samples == 25
+
+
+def test_an_isolated_bad_sample_is_repaired_and_reported():
+    """The sequencer holds a single NaN reading and lists it; the worker interpolates it
+    (at most 1 % of the samples, never the first or last) and says so in the result."""
+    import math
+
+    import numpy as np
+
+    from identification.experiment import Experiment, repair_isolated
+    from identification.identify import identify
+
+    t = np.arange(400) * 0.1
+    u = np.where((t > 5) & (t < 20), 1.0, 0.0)
+    y = np.zeros_like(t)
+    for k in range(1, t.size):  # y' = -y + u, exact ZOH
+        y[k] = y[k - 1] * math.exp(-0.1) + (1 - math.exp(-0.1)) * u[k - 1]
+    y_bad = y.copy()
+    y_bad[150] = np.nan
+    fixed, idx = repair_isolated(Experiment(t, u, y_bad))
+    assert idx == [150] and np.isfinite(fixed.y).all()
+    assert fixed.y[150] == pytest.approx(0.5 * (y[149] + y[151]))
+    res = identify({"t": t.tolist(), "u": u.tolist(), "y": [None if k == 150 else v
+                                                           for k, v in enumerate(y)]},
+                   models=("fotd",), with_bode=False)
+    assert res["experiment"]["repaired_samples"] == [150]
+    many = y.copy()
+    many[100:110] = np.nan  # 2.5 %: not a glitch any more
+    assert repair_isolated(Experiment(t, u, many))[1] == []
