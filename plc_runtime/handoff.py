@@ -288,12 +288,22 @@ class SpoolHandoff:
         job_id = job_id or f"{self.prefix}-{uuid.uuid4().hex[:12]}"
         if not _ID_RE.match(job_id):
             raise ValueError(f"job id {job_id!r} must match {_ID_RE.pattern}")
-        _atomic_write_json(self.inbox / f"{job_id}.json", {"id": job_id, "payload": payload})
+        out = self.outbox / f"{job_id}.json"
+        try:
+            _atomic_write_json(self.inbox / f"{job_id}.json", {"id": job_id, "payload": payload})
+        except (OSError, TypeError, ValueError) as exc:
+            # spool gone, disk full, a payload JSON cannot hold...: a failed ticket, as the
+            # pool's submit gives, never an exception into the scan that submitted
+            ticket = SpoolTicket(job_id, out, self)
+            ticket._settled = True
+            ticket.error = f"cannot write the job to {self.inbox}: {type(exc).__name__}: {exc}"
+            log.warning("spool job %s failed: %s", job_id, ticket.error)
+            return ticket
         ready = None
         clock = self.clock
         if clock is not None and not getattr(clock, "realtime", True):
             ready = clock.now_ns() + self.sim_latency_ns
-        return SpoolTicket(job_id, self.outbox / f"{job_id}.json", self, ready)
+        return SpoolTicket(job_id, out, self, ready)
 
 
 def spool_claim(spool: str | os.PathLike[str]) -> tuple[str, dict[str, Any]] | None:

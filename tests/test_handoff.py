@@ -161,3 +161,13 @@ def test_sim_wait_is_bounded_for_a_hung_job():
     assert t.done() is True and not t.ok and "TimeoutError" in t.error
     gate.set()
     pool.shutdown()
+
+
+def test_spool_submit_that_cannot_write_is_a_failed_ticket_not_an_exception(tmp_path):
+    spool = SpoolHandoff(tmp_path)
+    (tmp_path / "in").rmdir()  # the spool directory vanished (unmounted share, cleanup...)
+    t = spool.submit({"x": 1}, job_id="j3")
+    assert t.done() is True and not t.ok and t.result() is None
+    assert "cannot write the job" in t.error
+    bad = SpoolHandoff(tmp_path / "other").submit({"x": object()}, job_id="j4")
+    assert bad.done() and not bad.ok and "TypeError" in bad.error
