@@ -28,6 +28,9 @@ Protocol (fixed, so figures are comparable between runs):
   integrating processes) or Skogestad's half rule (real poles), whichever gives M_s on the
   true process closest to 1.4 (the ultimate-point match alone gives M_s ≈ 26 on model 41).
   ``iae_classic``: the classic relay autotuner's PI.
+- the experiment-time ratio (ours / classic) is summarised over the cases where neither
+  experiment aborted (an aborted run's duration is its abort time, not a time to a
+  result); ``aborted`` / ``classic_aborted`` count the aborts per design.
 
 One JSON record per (process, design, seed) with at least ``index, design, seed, nugap``
 (per model, chordal), ``vinnicombe`` (per model), ``experiment_s``,
@@ -246,6 +249,8 @@ def run_case(index: int, design: str, seed: int, noise: float) -> dict[str, Any]
                                   max_time=220 * tu)
     cres = ctuner.result()
     rec.update(classic_experiment_s=cexp["meta"]["duration_s"],
+               classic_aborted=bool(cexp["meta"].get("aborted")),
+               classic_abort_reason=cexp["meta"].get("abort_reason", ""),
                classic_switches=ctuner.switches, classic_rule=cres.get("rule"),
                classic_Ku=ctuner.Ku, classic_Tu=ctuner.Tu, ku_true=ku)
     pi_classic = cres.get("pi")
@@ -304,7 +309,10 @@ def summarise(records: list[dict[str, Any]], designs: list[str]) -> dict[str, An
         best = [r["nugap"][r["best"]] for r in rs if r.get("best") in r.get("nugap", {})]
         per_model = {m: [r["nugap"][m] for r in rs if m in r.get("nugap", {})]
                      for m in ("fotd", "sotd", "soztd")}
-        ratios = [r["ratio_experiment_time"] for r in rs]
+        # an aborted experiment's duration is its abort time (e.g. the timeout), not the
+        # time to a result: such cases say nothing about the time ratio
+        ratios = [r["ratio_experiment_time"] for r in rs
+                  if not r.get("aborted") and not r.get("classic_aborted")]
         iae_ok = _within(rs, "iae_identified", "iae_true_model")
         sugg_ok = _within(rs, "iae_suggested", "iae_true_ms_rule")
         out[d] = {
@@ -312,10 +320,12 @@ def summarise(records: list[dict[str, Any]], designs: list[str]) -> dict[str, An
             "nugap_best_median": _pct(best, 50), "nugap_best_p95": _pct(best, 95),
             "nugap_median": {m: _pct(v, 50) for m, v in per_model.items()},
             "experiment_time_ratio_median": _pct(ratios, 50),
+            "experiment_time_ratio_cases": len(ratios),
             "iae_within_10pct_fraction": (sum(iae_ok) / len(iae_ok)) if iae_ok else math.nan,
             "suggested_iae_within_10pct_fraction": (sum(sugg_ok) / len(sugg_ok)
                                                     if sugg_ok else math.nan),
             "aborted": sum(1 for r in rs if r.get("aborted")),
+            "classic_aborted": sum(1 for r in rs if r.get("classic_aborted")),
         }
     return out
 
@@ -335,6 +345,9 @@ def print_summary(summary: dict[str, Any], designs: list[str], wall_s: float) ->
     print("IAE±10%: AMIGO PI (step-response FOTD) of the identified best model vs the same of "
           "the true process;\nworker±10%: the worker's suggested PI vs AMIGO on the true "
           "process reduced by the worker's rule (Ms closest to 1.4).")
+    aborted = ", ".join(f"{d} {summary[d]['aborted']}/{summary[d]['classic_aborted']}"
+                        for d in designs)
+    print(f"aborted experiments (ours/classic, left out of t/t_classic): {aborted}")
     print(f"errors: {summary['errors']}; wall time {wall_s:.1f} s")
 
 

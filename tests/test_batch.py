@@ -69,7 +69,7 @@ def test_one_case_end_to_end_gives_a_complete_record():
     for key in ("index", "design", "seed", "nugap", "vinnicombe", "experiment_s",
                 "classic_experiment_s", "iae_identified", "iae_true_model", "iae_classic"):
         assert key in rec, key
-    assert rec["switches"] == 2 and not rec["aborted"]
+    assert rec["switches"] == 2 and not rec["aborted"] and not rec["classic_aborted"]
     assert set(rec["nugap"]) == {"fotd", "sotd", "soztd"}
     for m in rec["nugap"]:
         assert 0.0 <= rec["nugap"][m] <= rec["vinnicombe"][m] + 1e-9 <= 1.0 + 1e-9
@@ -83,3 +83,19 @@ def test_indices_parse_and_reject_out_of_range():
     assert parse_indices("1-3,41") == [1, 2, 3, 41]
     with pytest.raises(ValueError, match="outside"):
         parse_indices("0-2")
+
+
+def test_summary_time_ratio_leaves_out_aborted_experiments_and_counts_them():
+    def rec(ratio, aborted=False, classic_aborted=False):
+        return {"design": "Rel3Ch0", "best": "sotd", "nugap": {"sotd": 0.01},
+                "ratio_experiment_time": ratio, "aborted": aborted,
+                "classic_aborted": classic_aborted}
+
+    # the classic tuner timed out twice (its "duration" is the timeout): those tiny ratios
+    # must not pull the median down
+    records = [rec(1.2), rec(1.3), rec(1.4), rec(0.01, classic_aborted=True),
+               rec(0.02, classic_aborted=True), rec(5.0, aborted=True)]
+    s = summarise(records, ["Rel3Ch0"])["Rel3Ch0"]
+    assert s["experiment_time_ratio_median"] == pytest.approx(1.3)
+    assert s["experiment_time_ratio_cases"] == 3
+    assert s["aborted"] == 1 and s["classic_aborted"] == 2 and s["cases"] == 6
