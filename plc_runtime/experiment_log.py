@@ -482,6 +482,10 @@ class ExperimentTap:
         self._phase = "IDLE"
 
     def update(self, cycle: int, phase: str, y: float, u: float, yf: float = math.nan) -> None:
+        """``phase`` is the autotuner's phase after this scan.  The sample is labelled as the
+        sequencer labels it: the scan that ends the noise phase, and the scan that ends the
+        experiment (DONE/ABORT), record their sample in the phase they leave; the scan that
+        enters the chirp records it as CHIRP."""
         rec = self.recorder
         if not self.active and phase in ACTIVE_PHASES:
             self.active = True
@@ -489,10 +493,15 @@ class ExperimentTap:
             rec.start_experiment(cycle, self.h, self.design)
         if not self.active:
             return
-        if phase != self._phase:
+        previous = self._phase
+        if phase not in ACTIVE_PHASES or (previous == "NOISE" and phase == "RELAY"):
+            sample_phase = previous
+        else:
+            sample_phase = phase
+        if phase != previous:
             rec.phase(cycle, phase)
             self._phase = phase
-        rec.sample(cycle, y, u, yf, phase)
+        rec.sample(cycle, y, u, yf, sample_phase)
 
     def finish(self, cycle: int, meta: dict[str, Any] | None = None,
                aborted: bool = False) -> None:

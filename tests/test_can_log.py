@@ -48,7 +48,8 @@ def test_round_trip(tmp_path, ext):
     np.testing.assert_allclose(exp.t, 0.05 * np.arange(115), rtol=0, atol=1e-12)
     np.testing.assert_array_equal(exp.u, [r[1] for r in rows])
     np.testing.assert_allclose(exp.y, [r[0] for r in rows], rtol=2.0**-24, atol=0)
-    assert list(exp.phase[:21]) == ["NOISE"] * 20 + ["RELAY"]
+    # the scan that leaves NOISE records its sample as NOISE (as the sequencer does)
+    assert list(exp.phase[:22]) == ["NOISE"] * 21 + ["RELAY"]
     np.testing.assert_allclose(exp.extra["yf"], 0.12, rtol=2.0**-24)
     m = exp.meta
     assert (m["h"], m["y0"], m["u0"], m["noise_sigma"], m["hysteresis"]) == (
@@ -259,3 +260,39 @@ def test_tuning_result_frames(tmp_path):
     got = [codec.decode(m).signals for m in can.LogReader(str(path))]
     assert [(g["ParamId"], g["Value"]) for g in got] == [(1, 2.5), (2, 40.0), (3, 0.0), (4, 1.0)]
     assert [g["AliveCounter"] for g in got] == [0, 1, 2, 3]
+
+
+def test_round_trip_of_a_real_autotuner_experiment(tmp_path):
+    """t, u, y, phase and meta of the log equal the sequencer's own experiment()."""
+    from function_blocks.autotuner import Autotuner
+    from plant_sim.lti import LTIProcess
+
+    h = 0.02
+    plant = LTIProcess([1.0], [1.0, 1.0], delay=0.5, h=h)
+    plant.reset(0.5)
+    y = plant.output
+    at = Autotuner(design="Rel2Ch2", noise_samples=50, ramp_time=0.1, u0=0.0)
+    path = tmp_path / "real.blf"
+    rec = ExperimentRecorder(path).start()
+    tap = ExperimentTap(rec, h=h, design="Rel2Ch2")
+    cycle = 70000                       # wraps the 16-bit scan counter on the way
+    for _ in range(5000):
+        at(h, start=True, y=y, u0=0.5)
+        tap.update(cycle, at.phase, y, at.u, at.buf_yf[-1] if at.buf_yf else math.nan)
+        if not at.active:
+            break
+        y = plant.step(at.u)
+        cycle += 1
+    ref = at.experiment()
+    tap.finish(cycle, ref["meta"], aborted=at.aborted)
+    rec.stop()
+    exp = read_log(path)
+    assert at.done and exp.samples == len(ref["t"])
+    assert list(exp.phase) == ref["phase"]
+    np.testing.assert_allclose(exp.t, ref["t"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(exp.u, ref["u"], rtol=2.0**-24, atol=0)
+    np.testing.assert_allclose(exp.y, ref["y"], rtol=2.0**-24, atol=0)
+    np.testing.assert_allclose(exp.meta["switch_times"], ref["meta"]["switch_times"],
+                               rtol=0, atol=1e-9)
+    for key in ("y0", "u0", "hysteresis", "relay_high", "relay_low", "t_period"):
+        assert exp.meta[key] == pytest.approx(ref["meta"][key], rel=2.0**-24), key
