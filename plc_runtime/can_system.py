@@ -167,9 +167,11 @@ def run_can_system(config_path: str | Path, out_dir: str | Path, *, server_url: 
         if server_url is None:
             system.server, system.url = start_remote_server(
                 channel, log_path=out / "can_server.log", timeout=ready_timeout)
-        node = start_io_node(config_path, system.url, out / "io_node.log", node_args)
+        log = out / "io_node.log"
+        offset = log.stat().st_size if log.exists() else 0   # the log is appended to
+        node = start_io_node(config_path, system.url, log, node_args)
         system.nodes.append(node)
-        _wait_node(node, out / "io_node.log", ready_timeout)
+        _wait_node(node, log, ready_timeout, offset)
     except BaseException:
         system.stop()
         raise
@@ -192,14 +194,15 @@ def run_can_system(config_path: str | Path, out_dir: str | Path, *, server_url: 
     return system
 
 
-def _wait_node(node: subprocess.Popen, log: Path, timeout: float) -> None:
-    """Wait for the node's 'running' line (it prints it once its bus is open)."""
+def _wait_node(node: subprocess.Popen, log: Path, timeout: float, offset: int = 0) -> None:
+    """Wait for the node's 'running' line (it prints it once its bus is open), looking only
+    at what was written after byte ``offset`` (the log of an earlier run is appended to)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if node.poll() is not None:
             raise RuntimeError(f"io-node exited with {node.returncode}: "
-                               f"{log.read_text(errors='replace')[-2000:]}")
-        if log.exists() and b"io-node: running" in log.read_bytes():
+                               f"{log.read_bytes()[offset:][-2000:].decode(errors='replace')}")
+        if log.exists() and b"io-node: running" in log.read_bytes()[offset:]:
             return
         time.sleep(0.05)
     raise RuntimeError(f"io-node not running after {timeout} s (see {log})")

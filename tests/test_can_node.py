@@ -96,3 +96,23 @@ def test_bad_config_exits_2(tmp_path, capsys):
     cfg.write_text("plant: {type: nonsense}\n")
     assert main(args) == 2
     assert "plant" in capsys.readouterr().err
+
+
+def test_run_can_system_ignores_the_running_line_of_an_earlier_run(tmp_path):
+    """io_node.log is appended to: a 'running' line from before must not count as ready."""
+    from plc_runtime.can_system import run_can_system
+
+    out = tmp_path / "can"
+    out.mkdir()
+    (out / "io_node.log").write_text("io-node: running DoubleTank h=0.05 (an earlier run)\n")
+    bad = tmp_path / "node.yaml"
+    bad.write_text("bogus_key: 1\n")          # this node exits at once with exit code 2
+    system = None
+    try:
+        with pytest.raises(RuntimeError, match="io-node exited with 2"):
+            # the URL is never contacted: the node fails on its configuration first
+            system = run_can_system(bad, out, server_url="ws://127.0.0.1:9/",
+                                    install_signal_handlers=False, ready_timeout=20.0)
+    finally:
+        if system is not None:
+            system.stop()
