@@ -14,6 +14,8 @@ import argparse
 import sys
 from typing import Any
 
+import numpy as np
+
 from .errors import LogError
 from .models import KINDS
 
@@ -123,6 +125,12 @@ def replay_main(args: argparse.Namespace) -> int:
                               with_bode=not getattr(args, "no_bode", False))
     except LogError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except (ArithmeticError, np.linalg.LinAlgError, ValueError) as exc:
+        # numbers no model can be fitted to (values near the float range, a degenerate
+        # time base, no usable response): still bad input, not a crash
+        print(f"error: {args.log}: identification failed ({type(exc).__name__}: {exc})",
+              file=sys.stderr)
         return 2
     print(format_table(ident.result))
     if args.json:

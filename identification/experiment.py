@@ -128,10 +128,12 @@ def validate(exp: Experiment) -> Experiment:
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
         k = int(bad[0]) + 1
-        raise LogError(src, f"time not increasing at sample {k} (t={exp.t[k]!r} after "
-                            f"{exp.t[k - 1]!r})")
-    if np.ptp(exp.u) <= 1e-12 * max(1.0, float(np.max(np.abs(exp.u)))):
-        raise LogError(src, "no excitation: u is constant")
+        raise LogError(src, f"time not increasing at sample {k} (t={float(exp.t[k])!r} after "
+                            f"{float(exp.t[k - 1])!r})")
+    # u_k is held over [t_k, t_k+1): the last sample's u acts after the last measurement
+    u_acting = exp.u[:-1]
+    if np.ptp(u_acting) <= 1e-12 * max(1.0, float(np.max(np.abs(u_acting)))):
+        raise LogError(src, "no excitation: u is constant (before the last sample)")
     if np.ptp(exp.y) == 0.0:
         raise LogError(src, "y is constant: the process did not respond")
     return exp

@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -135,7 +136,7 @@ class SpoolWorker:
 
     def _claim(self) -> Path | None:
         for job in sorted(self.inbox.glob("*.json")):
-            if job.name.startswith("."):
+            if job.name.startswith(".") or not job.is_file():  # a directory is no job
                 continue
             target = self.work / job.name
             try:
@@ -172,7 +173,21 @@ class SpoolWorker:
                     break
                 self.stop_event.wait(self.poll)
                 continue
-            self.handle(job)
+            try:
+                self.handle(job)
+            except Exception as exc:  # noqa: BLE001 - e.g. the reply cannot be written
+                print(f"worker: job {job.name} failed:\n{traceback.format_exc(limit=5)}",
+                      file=sys.stderr)
+                reply = {"id": job.stem, "ok": False, "kind": "internal",
+                         "error": " ".join(f"{type(exc).__name__}: {exc}".split())}
+                try:  # a plain error reply, so the runtime is not left waiting
+                    write_result(self.outbox / f"{job.stem}.json", reply)
+                except Exception:  # noqa: BLE001
+                    pass
+                try:
+                    job.unlink(missing_ok=True)
+                except OSError:
+                    pass
         return self.processed
 
     def install_signal_handlers(self) -> None:

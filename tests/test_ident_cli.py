@@ -100,3 +100,31 @@ def test_format_table_without_true_model():
                       "pid": {"K": 1.5, "Ti": 1.0, "Td": 0.2, "b": 0.0, "Ms": 1.4}}}
     text = format_table(res)
     assert "nu-gap" not in text and "n/a" in text and "Td=0.2" in text
+
+
+@pytest.mark.parametrize(("content", "message"), [
+    # u changes only at the last sample: it never acts on a measured y
+    ("t,u,y\n" + "".join(f"{k},{1 if k == 29 else 0},{0.001 * (k % 2)}\n" for k in range(30)),
+     "no excitation"),
+    # y near the float range: the fit overflows, still a bad log, not a traceback
+    ("t,u,y\n" + "".join(f"{k},{k % 3},{1e300 * k}\n" for k in range(30)),
+     "identification failed"),
+])
+def test_numerically_hopeless_log_exit_2_and_no_result_file(tmp_path, capsys, content,
+                                                             message):
+    bad = tmp_path / "bad.csv"
+    bad.write_text(content)
+    out = tmp_path / "r.json"
+    assert replay_main(_parse([str(bad), "--models", "sotd", "--json", str(out)])) == 2
+    err = capsys.readouterr().err
+    assert message in err and str(bad) in err
+    assert not out.exists()
+
+
+def test_time_not_increasing_message_shows_plain_numbers(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,u,y\n" + "".join(f"{2 if k == 5 else k},{k % 3},{k}\n"
+                                       for k in range(30)))
+    assert replay_main(_parse([str(bad)])) == 2
+    err = capsys.readouterr().err
+    assert "time not increasing at sample 5 (t=2.0 after 4.0)" in err

@@ -57,3 +57,19 @@ def test_model_freqresp_static_gain_and_dict():
     assert m.freqresp(w) == pytest.approx(want)
     assert Model((1.0,), (1.0, 0.0)).static_gain == float("inf")
     assert m.as_dict() == {"num": [2.0], "den": [1.0, 3.0, 4.0], "delay": 0.5}
+
+
+@pytest.mark.parametrize(("num", "den", "delay", "h"), [
+    ((0.3, 0.1), (1.0, 0.7, 0.1), 0.83, 0.1),          # SOZTD, fractional delay
+    ((2.0,), (1.0, 0.5), 0.37, 0.1),                   # FOTD
+    ((1.0,), (1.0, 0.4, 0.0), 1.234, 0.05),            # integrating SOTD
+    ((-1.5, 0.3), (1.0, 0.2, 2.0), 0.0, 0.2),          # RHP zero, resonant, no delay
+    ((1.0,), (40000.0, 400.0, 1.0), 1.0 + 1 / 3, 1.0),  # batch model 41, fractional delay
+])
+def test_simulate_agrees_with_plant_sim_lti(num, den, delay, h):
+    # two independent exact ZOH discretisations (plant_sim's is tested on its own)
+    lti = pytest.importorskip("plant_sim.lti")
+    u = np.random.default_rng(1).standard_normal(400)
+    want = lti.LTIProcess(num, den, delay, h).simulate(u)
+    got = simulate(Model(num, den, delay), u, h)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-11 * np.max(np.abs(want)))

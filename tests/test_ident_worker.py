@@ -136,3 +136,29 @@ def test_results_are_json_serialisable_and_finite():
     res = run_job(_exp())
     text = json.dumps(res, allow_nan=False)
     assert np.isfinite(json.loads(text)["models"]["sotd"]["mse"])
+
+
+def test_spool_worker_survives_a_directory_job_and_an_unwritable_reply(tmp_path, monkeypatch):
+    spool = tmp_path / "spool"
+    (spool / "in" / "a-dir.json").mkdir(parents=True)  # not a job: must not kill the worker
+    submit_job(spool, "b-good", {**_exp(), "models": ["fotd"]})
+    submit_job(spool, "c-bad", 42)
+    w = SpoolWorker(spool)
+    import identification.worker as worker_mod
+
+    real = worker_mod.write_result
+    calls = []
+
+    def flaky(path, result):  # the first reply of c-bad cannot be written
+        calls.append(path.name)
+        if path.name == "c-bad.json" and calls.count("c-bad.json") == 1:
+            raise OSError("disk full")
+        return real(path, result)
+
+    monkeypatch.setattr(worker_mod, "write_result", flaky)
+    w.run(once=True)
+    out = {p.stem: json.loads(p.read_text()) for p in (spool / "out").glob("*.json")}
+    assert out["b-good"]["ok"] is True
+    assert out["c-bad"]["ok"] is False and "disk full" in out["c-bad"]["error"]
+    assert list((spool / "work").iterdir()) == []
+    assert (spool / "in" / "a-dir.json").is_dir()
