@@ -41,7 +41,9 @@ then a load step of ``load`` for ``window`` s. IAE = ∫|r − y| dt over each h
 Safe reactions: an experiment that aborts (bounds, timeout, sensor fault, operator)
 returns the PID bumplessly to AUTO with the previous parameters and the session goes
 on to report the abort; a worker error or an implausible suggestion (non-finite or
-non-positive K, Ti) keeps the previous parameters. Nothing of this raises in the scan.
+non-positive K, Ti) or a malformed worker result keeps the previous parameters. Nothing
+of this raises in the scan; if the task faults anyway (watchdog, a bug), the session ends
+the run with the outputs safe and writes its report.
 """
 
 from __future__ import annotations
@@ -337,8 +339,14 @@ class AutotuneSession(Program):
                               "previous parameters kept")
             self._skip_to_report(ctx, f"worker error: {self.ticket.error}")
             return
-        self.results["new"] = self.ticket.result()
-        self._next(ctx, f"best model {self.results['new'].get('best')}")
+        result = self.ticket.result()
+        if not isinstance(result, dict):  # e.g. a spool worker's "result": null or a list
+            self.notes.append(f"identification failed: the worker's result is a "
+                              f"{type(result).__name__}, not a mapping; previous parameters kept")
+            self._skip_to_report(ctx, "worker error: malformed result")
+            return
+        self.results["new"] = result
+        self._next(ctx, f"best model {result.get('best')}")
 
     def _suggestion(self, label: str) -> dict[str, float] | None:
         if label == "classic":
@@ -348,7 +356,8 @@ class AutotuneSession(Program):
             rules = res.get(self.classic_rule) or {"pi": res.get("pi"), "pid": res.get("pid")}
             params = rules.get(self.tuning)
         else:
-            params = self.results.get("new", {}).get("tuning", {}).get(self.tuning)
+            tuning = self.results.get("new", {}).get("tuning")
+            params = tuning.get(self.tuning) if isinstance(tuning, dict) else None
         if not isinstance(params, dict):
             return None
         out = {"K": params.get("K"), "Ti": params.get("Ti"), "Td": params.get("Td", 0.0) or 0.0}
@@ -395,7 +404,13 @@ class AutotuneSession(Program):
         self._next(ctx, note)
 
     def on_fault(self, ctx: ScanContext) -> None:
-        self.notes.append(f"task fault at t={ctx.now:.1f} s: outputs driven to safe values")
+        """The task faulted (an exception, a watchdog trip): its programs no longer run, so
+        the session cannot go on; end the run (outputs stay safe, the report is written)."""
+        self.notes.append(f"task fault at t={ctx.now:.1f} s: outputs driven to safe values; "
+                          "session ended")
+        stop = getattr(ctx, "request_stop", None)
+        if stop is not None:
+            stop("autotune session ended by a task fault")
 
     # --- the report (after the scan loop has stopped) --------------------------------
     def report(self) -> dict[str, Any]:

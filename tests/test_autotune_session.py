@@ -185,3 +185,56 @@ def test_realtime_identify_timeout_keeps_the_parameters(tmp_path):
     assert "session finished" in report.stop_reason
     assert (session.pid.K, session.pid.Ti) == (0.3, 15.0) and session.pid.mode == "AUTO"
     assert any("no identification result within 30" in n for n in session.notes)
+
+
+@pytest.mark.parametrize("bad_result", [["not", "a", "mapping"], None,
+                                        {"best": "fotd", "tuning": ["pi"]}])
+def test_malformed_worker_result_keeps_the_parameters_and_finishes(tmp_path, monkeypatch,
+                                                                   bad_result):
+    """A worker (e.g. over the spool) that answers ok with a result of the wrong shape: the
+    session keeps the previous PI in AUTO and finishes - no exception in the scan."""
+    import concurrent.futures as cf
+
+    import plc_runtime.autotune_programs as ap
+    from plc_runtime.handoff import JobHandoff
+
+    monkeypatch.setattr(ap, "identify_job", lambda payload: bad_result)
+    pool = cf.ThreadPoolExecutor(1)
+    executor = build_executor(session_config(tmp_path, classic=False),
+                              handoff=JobHandoff(pool, sim_latency_s=0.5))
+    report = executor.run()
+    pool.shutdown()
+    session = executor.tasks[0].programs[0]
+    assert not report.faulted and "session finished" in report.stop_reason
+    assert (session.pid.K, session.pid.Ti) == (0.3, 15.0) and session.pid.mode == "AUTO"
+    assert any("previous parameters kept" in n for n in session.notes)
+
+
+def test_a_task_fault_ends_the_session_with_safe_outputs(tmp_path):
+    """Once the task faults its programs stop running: the session must not wait for the
+    duration (or forever without one); it ends the run and still writes its report."""
+
+    class Crash:
+        name = "crash"
+
+        def run(self, ctx):
+            if ctx.now >= 100.0:
+                raise RuntimeError("bug in another program")
+
+        def on_fault(self, ctx):
+            pass
+
+        def close(self):
+            pass
+
+    cfg = session_config(tmp_path, handoff="none", classic=False)
+    cfg.runtime.duration = None
+    executor = build_executor(cfg, max_scans=20_000)  # 1000 s: the guard of this test
+    executor.tasks[0].programs.append(Crash())
+    report = executor.run()
+    assert report.faulted
+    assert "task fault" in report.stop_reason
+    assert report.end_time_s == pytest.approx(100.0, abs=0.1)
+    assert executor.image["u"] == 0.0  # the safe value
+    result = json.loads((tmp_path / "result.json").read_text())
+    assert any("task fault" in n for n in result["notes"])
