@@ -326,9 +326,12 @@ class ProcessRecorder(ExperimentRecorder):
         try:
             import select
             if not select.select([ready_r], [], [], timeout)[0] or not os.read(ready_r, 1):
-                self._proc.kill()
+                proc, self._proc = self._proc, None     # a later start() tries again
+                os.close(wfd)
+                proc.kill()
+                proc.wait(timeout)
                 raise RuntimeError(f"experiment recorder process did not start "
-                                   f"(exit {self._proc.poll()})")
+                                   f"(exit {proc.returncode})")
         finally:
             os.close(ready_r)
         try:

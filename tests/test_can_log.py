@@ -296,3 +296,14 @@ def test_round_trip_of_a_real_autotuner_experiment(tmp_path):
                                rtol=0, atol=1e-9)
     for key in ("y0", "u0", "hysteresis", "relay_high", "relay_low", "t_period"):
         assert exp.meta[key] == pytest.approx(ref["meta"][key], rel=2.0**-24), key
+
+
+def test_process_recorder_that_cannot_start_raises_again_and_leaves_no_process(tmp_path):
+    from plc_runtime.experiment_log import ProcessRecorder
+
+    rec = ProcessRecorder(tmp_path / "exp.nosuchformat")     # the child cannot open it
+    for _ in range(2):   # a second start() tries again instead of returning a dead recorder
+        with pytest.raises(RuntimeError, match="did not start"):
+            rec.start(timeout=30.0)
+        assert rec.pid is None
+    rec.stop()
