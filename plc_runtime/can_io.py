@@ -258,6 +258,8 @@ class CanIO(IODriver):
 
     # --- IODriver -------------------------------------------------------------------
     def open(self) -> None:
+        """Start the processes of ``system`` (if configured) and the bus; if this fails,
+        whatever it started is stopped again (the executor closes only opened drivers)."""
         if self.system_params is not None and self.bus is None:
             from plc_runtime.can_system import run_can_system
 
@@ -266,9 +268,17 @@ class CanIO(IODriver):
             self.system = run_can_system(sp["io_node"], sp.get("logs", "can_logs"),
                                          server_url=sp.get("server_url"), node_args=args,
                                          install_signal_handlers=False)
-            self.bus = self._make_bus(self.system.bus_config)
+            try:
+                self.bus = self._make_bus(self.system.bus_config)
+            except BaseException:
+                self.close()
+                raise
             self.bus.add_listener(self.rx.on_message)
-        self.bus.start()
+        try:
+            self.bus.start()
+        except BaseException:
+            self.close()
+            raise
 
     def required_variables(self) -> list[ImageVar]:
         """Image variables this driver reads/writes (declared on first latch if missing)."""

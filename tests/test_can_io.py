@@ -209,3 +209,22 @@ def test_config_errors_name_the_key():
         CanIO({"input": []}, "cfg")
     with pytest.raises(Exception, match="no message"):
         CanIO({"outputs": [{"var": "u", "message": "NOPE"}]}, "cfg")
+
+
+def test_open_that_fails_after_starting_the_system_stops_it(monkeypatch):
+    """The executor closes only drivers that opened: a failing open stops its processes."""
+    import plc_runtime.can_system as can_system
+
+    class FakeSystem:
+        bus_config = {"interface": "no_such_interface", "channel": "x"}
+        stopped = 0
+
+        def stop(self):
+            FakeSystem.stopped += 1
+
+    monkeypatch.setattr(can_system, "run_can_system", lambda *a, **k: FakeSystem())
+    drv = CanIO({"system": {"io_node": "node.yaml"},
+                 "inputs": [{"var": "y", "message": "IO_AI1", "signal": "PV"}]}, "test")
+    with pytest.raises(ValueError):
+        drv.open()
+    assert FakeSystem.stopped == 1 and drv.system is None
