@@ -116,7 +116,14 @@ def get_float(d: dict[str, Any], key: str, where: str, default: Any = REQUIRED, 
     if v is None and allow_none:
         return None
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise fail(p, f"must be a number, got {_tname(v)} {v!r}")
+        hint = ""
+        if isinstance(v, str):
+            try:
+                float(v)
+                hint = " (YAML reads 1e-3 as text: write 1.0e-3)"
+            except ValueError:
+                pass
+        raise fail(p, f"must be a number, got {_tname(v)} {v!r}{hint}")
     v = float(v)
     if not math.isfinite(v):
         raise fail(p, f"must be finite, got {v}")
@@ -364,9 +371,12 @@ def _parse_task(d: Any, where: str, image_names: set[str]) -> TaskConfig:
         pw = key_path(key_path(where, "programs"), i)
         t, params = _split_typed(p, pw, "program")
         programs.append(ProgramConfig(type=t, params=params, where=pw))
+    interval = get_float(d, "interval", where, gt=0.0)
+    if round(interval * 1e9) < 1:  # the scan grid is kept in integer nanoseconds
+        raise fail(key_path(where, "interval"), f"must be at least 1 ns, got {interval:g}")
     return TaskConfig(
         name=get_str(d, "name", where),
-        interval=get_float(d, "interval", where, gt=0.0),
+        interval=interval,
         priority=get_int(d, "priority", where, 0),
         overrun=get_str(d, "overrun", where, "skip", choices=("skip", "catch_up")),
         watchdog=WatchdogConfig(

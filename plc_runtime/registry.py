@@ -226,7 +226,11 @@ def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
         spool = cfg.runtime.spool
         if spool is not None and not Path(spool).is_absolute():
             spool = str(cfg.base_dir / spool)
-        handoff = make_handoff(cfg.runtime.handoff, sim_latency_s=cfg.runtime.handoff_latency,
-                               spool=spool)
+        try:
+            handoff = make_handoff(cfg.runtime.handoff,
+                                   sim_latency_s=cfg.runtime.handoff_latency, spool=spool)
+        except OSError as exc:  # the spool directory cannot be created
+            raise ConfigError(f"{cfg.path}:runtime.spool: cannot create the spool directory "
+                              f"{spool!r}: {exc.strerror or exc}") from None
     return Executor(image, tasks, clock, handoff=handoff, duration=cfg.runtime.duration,
                     max_scans=max_scans)

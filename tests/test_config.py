@@ -72,6 +72,10 @@ def test_good_config_parses_into_typed_objects(tmp_path):
     ("type: increment", "type: incremnt", "tasks[0].programs[0].type",
      "unknown program type 'incremnt' (known: "),
     ("duration: 1.0", "duration: .inf", "runtime.duration", "must be finite"),
+    ("interval: 0.01", "interval: 1.0e-12", "tasks[0].interval", "must be at least 1 ns"),
+    ("interval: 0.01", "interval: 1e-3", "tasks[0].interval", "write 1.0e-3"),
+    ("handoff: none", "handoff: spool, spool: /proc/no/such/spool", "runtime.spool",
+     "cannot create the spool directory"),
 ])
 def test_errors_name_file_key_and_reason(tmp_path, old, new, where, reason):
     assert old in GOOD
