@@ -2,7 +2,8 @@
 
 AMIGO rules (reference section 2) need an FOTD K_p e^{-sL}/(1 + sT):
 - FOTD b0/(s + a0): K_p = b0/a0, T = 1/a0.  Integrating when a0 L < 1e-3 (T > 1000 L,
-  where the AMIGO FOTD rules tend to the integrating ones anyway): K_v = b0.
+  where the AMIGO FOTD rules tend to the integrating ones anyway): K_v = b0.  L is floored
+  at 1e-6 s (as for the second-order models): a delay-free fit gets a finite, very high gain.
 - SOTD/SOZTD: two candidate FOTDs, (i) the static gain and the ultimate point (w_u where
   the phase is -pi, K_u = 1/|P(j w_u)|): w_u T = sqrt((K_p K_u)^2 - 1),
   L = (pi - arctan(w_u T))/w_u, and (ii) Skogestad's half rule (a complex pair counted as
@@ -69,9 +70,10 @@ def fotd_equivalent(m: Model) -> dict[str, float]:
     """FOTD (K_p, T, L) or integrating (K_v, L) used by the AMIGO rules (see module doc)."""
     if len(m.den) == 2:
         a0, b0 = m.den[1], m.num[-1]
-        if a0 * max(m.delay, 1e-12) < 1e-3:
-            return {"Kv": b0, "L": m.delay, "method": "fotd integrating"}
-        return {"Kp": b0 / a0, "T": 1.0 / a0, "L": m.delay, "method": "fotd"}
+        L = max(m.delay, 1e-6)  # a fitted L = 0 (delay-free lag) would divide by zero
+        if a0 * L < 1e-3:
+            return {"Kv": b0, "L": L, "method": "fotd integrating"}
+        return {"Kp": b0 / a0, "T": 1.0 / a0, "L": L, "method": "fotd"}
     _, a1, a0 = m.den
     b0 = m.num[-1]
     b1 = m.num[0] if len(m.num) == 2 else 0.0

@@ -115,3 +115,24 @@ def test_top_tuning_falls_back_to_migo_when_amigo_ms_is_poor():
     assert out["pid"] is migo_pid and out["pid_method"] == "MIGO"
     out = top_tuning("fotd", {"amigo_pi": poor, "amigo_pid": poor})
     assert out["pi"] is poor and out["pi_method"] == "AMIGO"
+
+
+def test_delay_free_fotd_is_tuned_not_a_division_by_zero():
+    # a first-order lag without delay fits L = 0: the tuning must stay finite
+    out = tune(Model((1.0,), (1.0, 1.0), 0.0), with_migo=False)
+    for name in ("amigo_pi", "amigo_pid"):
+        assert np.isfinite(out[name]["K"]) and out[name]["K"] > 0
+        assert np.isfinite(out[name]["Ti"]) and out[name]["Ti"] > 0
+        assert out[name]["Ms"] < 1.4
+
+
+def test_identify_delay_free_first_order_process():
+    from identification.identify import identify
+    from identification.synthetic import relay_experiment
+
+    res = identify(relay_experiment([1.0], [1.0, 1.0], 0.0, h=0.01, design="Rel2Ch0"),
+                   models=("fotd",))
+    m = res["models"]["fotd"]
+    assert m["den"] == pytest.approx([1.0, 1.0], rel=1e-3)
+    assert m["delay"] == pytest.approx(0.0, abs=1e-3)
+    assert np.isfinite(res["tuning"]["pi"]["K"])
