@@ -79,6 +79,7 @@ class ManagedBus:
         """
         if self._thread is not None:
             return
+        self._stop.clear()   # a stopped bus can be started again
         try:
             self._connect()
         except _CONFIG_ERRORS as exc:
@@ -124,6 +125,9 @@ class ManagedBus:
     # --- internals ----------------------------------------------------------------
     def _connect(self) -> None:
         bus = self._factory(**self.kwargs)
+        if self._stop.is_set():   # stop() came while connecting (its join may have timed out)
+            shutdown_quietly(bus, 1.0)
+            return
         self._bus = bus
         self.stats["connects"] += 1
         self.backoff = self.backoff_initial
