@@ -118,6 +118,8 @@ def validate(exp: Experiment) -> Experiment:
         raise LogError(src, f"columns differ in length (t {n}, u {exp.u.size}, y {exp.y.size})")
     if n == 0:
         raise LogError(src, "no samples (empty log)")
+    if exp.phase is not None and np.size(exp.phase) != n:
+        raise LogError(src, f"phase column has {np.size(exp.phase)} entries for {n} samples")
     for name, arr in (("t", exp.t), ("u", exp.u), ("y", exp.y)):
         bad = np.flatnonzero(~np.isfinite(arr))
         if bad.size:

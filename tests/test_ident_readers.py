@@ -170,3 +170,19 @@ def test_an_isolated_bad_sample_is_repaired_and_reported():
     many = y.copy()
     many[100:110] = np.nan  # 2.5 %: not a glitch any more
     assert repair_isolated(Experiment(t, u, many))[1] == []
+
+
+def test_csv_with_utf8_bom_as_saved_by_spreadsheets(tmp_path):
+    rows = [(0.1 * k, float(k % 3), 0.01 * k) for k in range(30)]
+    p = tmp_path / "bom.csv"
+    p.write_bytes(b"\xef\xbb\xbf" + _csv(rows).encode())
+    exp = read_log(p)
+    assert exp.samples == 30 and exp.u[1] == 1.0
+
+
+def test_phase_of_wrong_length_is_a_log_error():
+    exp = Experiment.from_dict({"t": [0.1 * k for k in range(30)],
+                                "u": [float(k % 3) for k in range(30)],
+                                "y": [0.01 * k for k in range(30)], "phase": ["RELAY"] * 29})
+    with pytest.raises(LogError, match="phase column has 29 entries for 30 samples"):
+        validate(exp)

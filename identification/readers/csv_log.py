@@ -25,7 +25,7 @@ def read_csv(path: str, **options: object) -> Experiment:
 
     Reader options meant for other formats (``dbc``, ``allow_incomplete``) are ignored."""
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:  # BOM of Excel
             rows = [(i, r) for i, r in enumerate(csv.reader(fh), start=1)
                     if r and not r[0].lstrip().startswith("#")]
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
