@@ -26,8 +26,9 @@ task: its outputs go to their safe values and are published in the same scan, th
 traceback goes to the log, programs get ``on_fault``; other tasks go on.  The run report
 says ``faulted`` when any fault happened (the CLI turns it into exit code 1).
 
-Start: drivers ``open()``, then programs ``open()`` (in task and program order); if one
-fails, what was opened is closed again and the exception propagates (nothing ran).
+Start: drivers ``open()``, then programs ``open()`` (in task and program order), then the
+hand-off's worker (``warm_up``); if one fails, what was opened is closed again (the
+hand-off shut down) and the exception propagates (nothing ran).
 
 Stopping: ``duration`` (no scan is started at or after it), ``max_scans`` (total scans),
 a program calling ``ctx.request_stop(reason)``, or KeyboardInterrupt.  Every stop is
@@ -162,17 +163,19 @@ class Executor:
                     if opener is not None:
                         opener()
                     started.append(p)
+            if self.handoff is not None and hasattr(self.handoff, "bind_clock"):
+                self.handoff.bind_clock(clock)
+            if self.handoff is not None and hasattr(self.handoff, "warm_up") and any(
+                    getattr(p, "uses_handoff", False) for t in self.tasks for p in t.programs):
+                self.handoff.warm_up()  # start the worker before the first scan, not in it
         except Exception:
             for p in started:
                 _guard(p.close, f"program {getattr(p, 'name', p)}: close")
             for d in opened:
                 _guard(d.close, f"driver {d.name}: close")
+            if self.handoff is not None and hasattr(self.handoff, "shutdown"):
+                _guard(self.handoff.shutdown, "handoff: shutdown")
             raise
-        if self.handoff is not None and hasattr(self.handoff, "bind_clock"):
-            self.handoff.bind_clock(clock)
-        if self.handoff is not None and hasattr(self.handoff, "warm_up") and any(
-                getattr(p, "uses_handoff", False) for t in self.tasks for p in t.programs):
-            self.handoff.warm_up()  # start the worker before the first scan, not in it
         wall0 = time.perf_counter()
         frozen = False
         if clock.realtime and self.freeze_gc:

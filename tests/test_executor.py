@@ -337,3 +337,36 @@ def test_programs_open_after_drivers_and_a_failing_open_closes_everything():
         Executor(image(), [task], SimClock(), duration=0.01).run()
     assert events == [("open", "driver"), ("open", "a"), ("open", "b"), ("close", "a"),
                       ("close", "driver")]
+
+
+def test_a_handoff_that_cannot_start_closes_what_was_opened():
+    """warm_up (the worker process) failing is a start failure like a driver's: the opened
+    drivers and programs are closed again, the hand-off shut down, nothing ran."""
+    events: list = []
+
+    class Prog(Program):
+        name = "p"
+        uses_handoff = True
+
+        def open(self):
+            events.append("open program")
+
+        def run(self, ctx):
+            events.append("run")
+
+        def close(self):
+            events.append("close program")
+
+    class Handoff:
+        def warm_up(self):
+            raise RuntimeError("worker process did not start")
+
+        def shutdown(self):
+            events.append("shutdown handoff")
+
+    drv = SpyDriver()
+    task = Task("main", 0.010, [Prog()], drivers=[drv])
+    with pytest.raises(RuntimeError, match="worker process"):
+        Executor(image(), [task], SimClock(), handoff=Handoff(), duration=0.05).run()
+    assert events == ["open program", "close program", "shutdown handoff"]
+    assert drv.calls == [("open",), ("close",)]
