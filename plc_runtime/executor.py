@@ -195,7 +195,9 @@ class Executor:
             clock.stop()
             if frozen:
                 gc.unfreeze()
-        self._shutdown()
+            # also when something the scan does not catch (SystemExit from a program, a bug
+            # in the loop itself) ends the run: outputs safe, drivers and programs closed
+            self._shutdown()
         wall = time.perf_counter() - wall0
         report = RunReport(
             tasks=[r.diag.summary() for r in self._runs],

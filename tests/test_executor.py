@@ -370,3 +370,14 @@ def test_a_handoff_that_cannot_start_closes_what_was_opened():
         Executor(image(), [task], SimClock(), handoff=Handoff(), duration=0.05).run()
     assert events == ["open program", "close program", "shutdown handoff"]
     assert drv.calls == [("open",), ("close",)]
+
+
+def test_an_exit_from_a_program_still_shuts_down_with_safe_outputs():
+    """SystemExit is not an Exception: it ends the run, but never without the clean stop."""
+    drv = SpyDriver()
+    task = Task("main", 0.010, [Recorder([]), Boom(3, SystemExit)], drivers=[drv])
+    img = image()
+    with pytest.raises(SystemExit):
+        Executor(img, [task], SimClock(), duration=1.0).run()
+    assert img["u"] == -1.0 and drv.published[-1] == -1.0  # safe value published
+    assert drv.calls[-1] == ("close",)
