@@ -11,6 +11,7 @@ names the file and the problem, and no result file is written.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import Any
 
@@ -112,10 +113,24 @@ def replay_main(args: argparse.Namespace) -> int:
         print("error: --true-num and --true-den go together", file=sys.stderr)
         return 2
     if args.true_den is not None:
-        if args.true_den[0] == 0:
-            print("error: --true-den: leading coefficient must be non-zero", file=sys.stderr)
+        problem = None
+        if not np.all(np.isfinite(args.true_num + args.true_den)):
+            problem = "--true-num/--true-den: coefficients must be finite"
+        elif args.true_den[0] == 0:
+            problem = "--true-den: leading coefficient must be non-zero"
+        elif len(np.trim_zeros(args.true_num, "f")) > len(args.true_den):
+            problem = "--true-num: improper true model (numerator degree > denominator degree)"
+        elif not (np.isfinite(args.true_delay) and args.true_delay >= 0):
+            problem = f"--true-delay must be finite and >= 0, got {args.true_delay!r}"
+        if problem:
+            print(f"error: {problem}", file=sys.stderr)
             return 2
         true_model = (args.true_num, args.true_den, args.true_delay)
+    for opt in ("json", "plot"):  # fail before the work, and never with a traceback
+        out = getattr(args, opt, None)
+        if out and not os.path.isdir(os.path.dirname(os.path.abspath(out))):
+            print(f"error: --{opt} {out}: directory does not exist", file=sys.stderr)
+            return 2
     options: dict[str, Any] = {"dbc": args.dbc} if getattr(args, "dbc", None) else {}
     if getattr(args, "allow_incomplete", False):
         options["allow_incomplete"] = True

@@ -128,3 +128,15 @@ def test_time_not_increasing_message_shows_plain_numbers(tmp_path, capsys):
     assert replay_main(_parse([str(bad)])) == 2
     err = capsys.readouterr().err
     assert "time not increasing at sample 5 (t=2.0 after 4.0)" in err
+
+
+@pytest.mark.parametrize(("extra", "message"), [
+    (["--true-num", "1", "--true-den", "1,0.7,0.1", "--true-delay", "nan"], "--true-delay"),
+    (["--true-num", "1", "--true-den", "1,0.7,0.1", "--true-delay", "-1"], "--true-delay"),
+    (["--true-num", "1,2,3", "--true-den", "1,1"], "improper"),
+    (["--true-num", "inf", "--true-den", "1,1"], "finite"),
+    (["--json", "/nonexistent-dir/r.json"], "directory does not exist"),
+])
+def test_bad_option_values_exit_2(log, capsys, extra, message):
+    assert replay_main(_parse([str(log), "--models", "fotd", *extra])) == 2
+    assert message in capsys.readouterr().err
