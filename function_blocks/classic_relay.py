@@ -91,6 +91,11 @@ class ClassicRelayAutotuner(Autotuner):
     }
 
     def _check_parameters(self) -> str:
+        # forget the previous run's result first: a start that aborts on its parameters
+        # must not report the old K_u, T_u and tuning
+        for name in ("Ku", "Tu", "amplitude", "arg_rad", "kp_est"):
+            setattr(self, name, math.nan)
+        self.stationary = False
         problem = super()._check_parameters()
         if problem:
             return problem
@@ -99,10 +104,10 @@ class ClassicRelayAutotuner(Autotuner):
             return f"need 3 <= min_switches <= max_switches, got {lo!r}, {hi!r}"
         if not (isinstance(tol, (int, float)) and 0.0 < tol < 1.0):
             return f"tolerance must be in (0, 1), got {tol!r}"
+        pg = self.process_gain
+        if not (isinstance(pg, (int, float)) and not isinstance(pg, bool)):
+            return f"process_gain must be a number (NaN: estimate), got {pg!r}"
         self.n_sw, self.ch_len, self.design_name = hi, 0.0, "classic"
-        for name in ("Ku", "Tu", "amplitude", "arg_rad", "kp_est"):
-            setattr(self, name, math.nan)
-        self.stationary = False
         self.half_hi, self.half_lo, self.half_su, self.half_sy, self.half_dt = [], [], [], [], []
         self.periods, self.amps = [], []
         self._new_half()

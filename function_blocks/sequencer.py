@@ -60,8 +60,13 @@ class Design:
         return f"Rel{self.switches}Ch{self.chirp_length:g}"
 
 
+def _real(v: Any) -> bool:
+    """A real number (int or float, NaN and inf included), not a bool."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
 def _finite(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    return _real(v) and math.isfinite(v)
 
 
 class Autotuner(FunctionBlock):
@@ -449,7 +454,7 @@ class Autotuner(FunctionBlock):
         self.switches = self.bad_samples = self.bad_consec = 0
         for name in ("t_period", "remaining_s", "y0", "noise_sigma", "drift", "hysteresis",
                      "relay_high", "relay_low", "t_relay", "t_chirp", "ramp_used",
-                     "pred_next", "pred_end"):
+                     "pred_next", "pred_end", "drift_raw"):
             setattr(self, name, math.nan)
         self.noise_free = False
         self.drift_diff = math.nan
@@ -482,32 +487,48 @@ class Autotuner(FunctionBlock):
         except (ValueError, TypeError) as exc:
             return f"invalid design: {exc}"
         self.n_sw, self.ch_len, self.design_name = d.switches, d.chirp_length, str(d)
+        # lazily, in order: a check may only compare values the earlier ones have validated
+        # (an eager list would raise a TypeError in the scan for, e.g., u0 = None)
         checks = [
-            (_finite(self.u0), f"u0 must be finite, got {self.u0!r}"),
-            (_finite(self.relay_amplitude) and self.relay_amplitude > 0,
-             f"relay_amplitude must be finite and > 0, got {self.relay_amplitude!r}"),
-            (_finite(self.gamma) and self.gamma > 0,
-             f"gamma must be finite and > 0, got {self.gamma!r}"),
-            (_finite(self.hysteresis_factor) and self.hysteresis_factor >= 0,
-             f"hysteresis_factor must be finite and >= 0, got {self.hysteresis_factor!r}"),
-            (isinstance(self.noise_samples, int) and self.noise_samples >= 3,
-             f"noise_samples must be an int >= 3, got {self.noise_samples!r}"),
-            (self.direction in ("direct", "reverse"),
-             f"direction must be 'direct' or 'reverse', got {self.direction!r}"),
-            (isinstance(self.y_min, (int, float)) and isinstance(self.y_max, (int, float))
-             and self.y_min < self.y_max,
-             f"need y_min < y_max, got [{self.y_min!r}, {self.y_max!r}]"),
-            (isinstance(self.timeout, (int, float)) and self.timeout > 0,
-             f"timeout must be > 0, got {self.timeout!r}"),
-            (isinstance(self.u_min, (int, float)) and isinstance(self.u_max, (int, float))
+            (lambda: _finite(self.u0), lambda: f"u0 must be finite, got {self.u0!r}"),
+            (lambda: _finite(self.relay_amplitude) and self.relay_amplitude > 0,
+             lambda: f"relay_amplitude must be finite and > 0, got {self.relay_amplitude!r}"),
+            (lambda: _finite(self.gamma) and self.gamma > 0,
+             lambda: f"gamma must be finite and > 0, got {self.gamma!r}"),
+            (lambda: _finite(self.hysteresis_factor) and self.hysteresis_factor >= 0,
+             lambda: "hysteresis_factor must be finite and >= 0, got "
+                     f"{self.hysteresis_factor!r}"),
+            (lambda: isinstance(self.noise_samples, int) and self.noise_samples >= 3,
+             lambda: f"noise_samples must be an int >= 3, got {self.noise_samples!r}"),
+            (lambda: self.direction in ("direct", "reverse"),
+             lambda: f"direction must be 'direct' or 'reverse', got {self.direction!r}"),
+            (lambda: _real(self.y_min) and _real(self.y_max) and self.y_min < self.y_max,
+             lambda: f"need y_min < y_max, got [{self.y_min!r}, {self.y_max!r}]"),
+            (lambda: _real(self.timeout) and self.timeout > 0,
+             lambda: f"timeout must be > 0, got {self.timeout!r}"),
+            (lambda: _real(self.u_min) and _real(self.u_max)
              and self.u_min <= self.u0 <= self.u_max,
-             f"need u_min <= u0 <= u_max, got {self.u_min!r} <= {self.u0!r} <= {self.u_max!r}"),
-            (isinstance(self.max_bad_samples, int) and self.max_bad_samples >= 0,
-             f"max_bad_samples must be an int >= 0, got {self.max_bad_samples!r}"),
+             lambda: f"need u_min <= u0 <= u_max, got {self.u_min!r} <= {self.u0!r} <= "
+                     f"{self.u_max!r}"),
+            (lambda: isinstance(self.max_bad_samples, int) and self.max_bad_samples >= 0,
+             lambda: f"max_bad_samples must be an int >= 0, got {self.max_bad_samples!r}"),
+            # used only later in the experiment (relay entry, chirp): checked here, so that
+            # a wrong type aborts at the start instead of raising in the middle of it
+            (lambda: _real(self.x), lambda: f"x must be a number, got {self.x!r}"),
+            (lambda: _real(self.ramp_time) and self.ramp_time != _INF,
+             lambda: f"ramp_time must be a number (NaN: the noise phase duration; <= 0: no "
+                     f"ramp), not +inf, got {self.ramp_time!r}"),
+            (lambda: _real(self.ramp_start),
+             lambda: f"ramp_start must be a number, got {self.ramp_start!r}"),
+            (lambda: _real(self.min_hysteresis),
+             lambda: f"min_hysteresis must be a number, got {self.min_hysteresis!r}"),
+            (lambda: _real(self.chirp_amplitude),
+             lambda: "chirp_amplitude must be a number (NaN: the relay's amplitude), got "
+                     f"{self.chirp_amplitude!r}"),
         ]
         for good, message in checks:
-            if not good:
-                return message
+            if not good():
+                return message()
         return ""
 
     # --- the hand-over ------------------------------------------------------------
@@ -534,7 +555,8 @@ class Autotuner(FunctionBlock):
             "t_period": self.t_period,
             "design": self.design_name,
             "direction": self.direction,
-            "relay_amplitude": r.amp_eff if times else float(self.relay_amplitude),
+            "relay_amplitude": (r.amp_eff if times else float(self.relay_amplitude)
+                                if _real(self.relay_amplitude) else math.nan),
             "relay_amplitude_requested": self.relay_amplitude,
             "gamma": self.gamma,
             "hysteresis_factor": self.hysteresis_factor,

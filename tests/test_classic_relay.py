@@ -133,3 +133,22 @@ def test_bad_input_and_timeout():
     at(0.1, start=True, y=0.0, sensor_fault=True)
     assert at.aborted and "sensor fault" in at.abort_reason
     assert at.experiment()["meta"]["design"] == "classic"
+
+
+def test_a_start_rejected_on_its_parameters_forgets_the_previous_result():
+    at = run_classic(1.0, 1.0, 2.0, 0.01, min_hysteresis=0.05)
+    assert at.done and math.isfinite(at.Ku) and at.result()["pi"] is not None
+    at(0.01, start=False, y=0.0)
+    at.min_switches = 2  # invalid: the next start aborts at once
+    at(0.01, start=True, y=0.0)
+    r = at.result()
+    assert at.aborted and "min_switches" in at.abort_reason
+    assert math.isnan(r["Ku"]) and math.isnan(r["Tu"]) and not r["stationary"]
+    assert r["pi"] is None and r["rule"] == ""
+
+
+def test_process_gain_of_the_wrong_type_aborts_at_start():
+    at = ClassicRelayAutotuner(process_gain="1.0")
+    at(0.1, start=True, y=0.0)
+    assert at.aborted and "process_gain" in at.abort_reason
+    assert at.result()["rule"] == ""

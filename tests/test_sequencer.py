@@ -360,3 +360,46 @@ def test_drift_standard_error_is_the_least_squares_formula():
     sxx = sum((x - sum(t) / len(t)) ** 2 for x in t)
     assert est.sigma == pytest.approx(sigma)
     assert est.drift_se == pytest.approx(sigma / math.sqrt(sxx))
+
+
+@pytest.mark.parametrize("kw, text", [
+    ({"relay_amplitude": "one"}, "relay_amplitude"),
+    ({"x": "0.01"}, "x must be"),
+    ({"ramp_time": None}, "ramp_time"),
+    ({"ramp_time": math.inf}, "ramp_time"),
+    ({"ramp_start": "1/64"}, "ramp_start"),
+    ({"min_hysteresis": None}, "min_hysteresis"),
+    ({"chirp_amplitude": "big"}, "chirp_amplitude"),
+])
+def test_parameters_of_the_wrong_type_abort_at_start_and_never_raise(kw, text):
+    """Parameters used only at the relay entry or the chirp are checked at the start too:
+    a wrong type (e.g. a quoted number in a YAML file) aborts there, with its name, instead
+    of raising in the scan in the middle of the experiment; the hand-over still works."""
+    h = 0.02
+    at = Autotuner(design="Rel2Ch2", noise_samples=20, **kw)
+    run(at, fotd(h=h), h)
+    assert at.aborted and text in at.abort_reason and not at.active
+    assert at.elapsed_s == 0.0 and math.isfinite(at.u)
+    meta = at.experiment()["meta"]
+    assert meta["aborted"] and meta["abort_reason"] == at.abort_reason
+
+
+def test_a_missing_u0_aborts_at_start_and_never_raises():
+    at = Autotuner()
+    at(0.1, start=True, y=0.0, u0=None)
+    assert at.aborted and "u0 must be finite" in at.abort_reason and math.isfinite(at.u)
+
+
+def test_a_new_start_forgets_the_previous_drift_estimate():
+    """meta drift_estimated belongs to this experiment: one aborted in its noise phase
+    reports none, not the raw drift of the experiment before."""
+    h = 0.02
+    at = Autotuner(design="Rel2Ch0", noise_samples=20, ramp_time=0.0)
+    run(at, fotd(h=h), h, noise=0.01)
+    assert at.done and math.isfinite(at.experiment()["meta"]["drift_estimated"])
+    at(h, start=False, y=0.0)
+    at(h, start=True, y=0.0)
+    at(h, start=True, y=0.0, abort=True)
+    meta = at.experiment()["meta"]
+    assert at.aborted and at.phase == "ABORT" and len(at.experiment()["t"]) == 2
+    assert math.isnan(meta["drift_estimated"]) and math.isnan(meta["drift"])
