@@ -126,6 +126,9 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         t0 = time.perf_counter()
         fit = refine(kind, ex.t, ex.u, ex.y, h, starts)
         timing[f"{kind}_refine"] = time.perf_counter() - t0
+        if not np.any(fit.model.num):  # e.g. u moved only in the last samples
+            raise LogError(exp.source or "<memory>",
+                           f"{kind} fit has zero gain: y shows no response to u")
         fits[kind] = fit
         d = fit.model.as_dict()
         d.update(mse=fit.mse, fit_percent=fit.fit_percent)

@@ -112,3 +112,12 @@ def test_choose_best_treats_rounding_level_mse_as_equal():
     fits = {"fotd": F(1e-3), "sotd": F(3e-30), "soztd": F(1e-31)}
     assert choose_best(fits) == "soztd"
     assert choose_best(fits, floor=1e-20) == "sotd"
+
+
+def test_u_moving_only_at_the_end_is_a_log_error_not_a_crash():
+    n = 60
+    u = np.zeros(n)
+    u[-2:] = 1.0  # acts on one measured sample at most: no gain can be fitted
+    y = 0.01 * np.random.default_rng(0).standard_normal(n)
+    with pytest.raises(LogError, match="zero gain"):
+        identify({"t": 0.1 * np.arange(n), "u": u, "y": y})
