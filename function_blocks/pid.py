@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from numbers import Real
 from typing import Any
 
 from function_blocks.base import FunctionBlock, Var
@@ -438,6 +439,9 @@ def _validate(K, Ti, Td, N, b, c, Tt, umin, umax, rate, rev, faction, usafe) -> 
             return f"c={c!r}: must be finite and >= 0"
         if not Tt >= 0.0:
             return f"Tt={Tt!r}: must be >= 0 (0: default, inf: no anti-windup)"
+        if not (isinstance(umin, Real) and isinstance(umax, Real)):
+            # checked first: two lists or two strings would pass the comparisons below
+            return f"u_min={umin!r}, u_max={umax!r}: must be numbers"
         if umin != umin or umax != umax or umin == _INF or umax == -_INF:
             return f"u_min={umin!r}, u_max={umax!r}: must not be NaN or the wrong infinity"
         if umin > umax:

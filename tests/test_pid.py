@@ -323,6 +323,10 @@ def test_set_params_method_is_bumpless_and_checks_names():
         ({"fault_action": "explode"}, "fault_action"),
         ({"u_safe": math.inf}, "u_safe"),
         ({"K": "two"}, "type"),
+        # both limits of the same non-numeric type pass u_min <= u_max: must still be
+        # rejected, not raise in float() inside the scan
+        ({"u_min": "low", "u_max": "high"}, "must be numbers"),
+        ({"u_min": [0.0], "u_max": [1.0]}, "must be numbers"),
     ],
 )
 def test_invalid_parameter_keeps_previous_and_flags(bad, word):
