@@ -6,8 +6,9 @@ python-can-remote server bound to 127.0.0.1 on a free port serving a virtual cha
 returns a ``CanSystem`` with ``bus_config`` (what the runtime's CanIO and recorder use:
 ``{interface: remote, channel: ws://127.0.0.1:PORT/}``) and ``stop()``.  Every process it
 started is stopped in ``stop()`` (terminate, then kill after ``timeout``); ``stop`` is also
-registered with atexit and, when called from the main thread, on SIGTERM/SIGINT.  Output of
-each process goes to ``out_dir/<name>.log``.
+registered with atexit and, when called from the main thread, on SIGTERM/SIGINT; on Linux
+the children started from the main thread also get SIGTERM if this process dies without
+stopping them (SIGKILL).  Output of each process goes to ``out_dir/<name>.log``.
 """
 
 from __future__ import annotations
@@ -63,6 +64,22 @@ def _env() -> dict[str, str]:
     return env
 
 
+# Run a child under PR_SET_PDEATHSIG = SIGTERM (then exec the real command): if the process
+# that started it dies, even by SIGKILL, the child is terminated instead of left running.
+_GUARD = ("import ctypes, os, signal, sys; "
+          "ctypes.CDLL(None).prctl(1, int(signal.SIGTERM)); "
+          "os.getppid() == int(sys.argv[1]) or sys.exit(0); "
+          "os.execv(sys.executable, [sys.executable, *sys.argv[2:]])")
+
+
+def _command(args: list[str]) -> list[str]:
+    """``python ARGS``, tied to our lifetime on Linux when started from the main thread (the
+    death signal follows the starting thread, so another thread's children are not tied)."""
+    if sys.platform.startswith("linux") and _in_main_thread():
+        return [sys.executable, "-c", _GUARD, str(os.getpid()), *args]
+    return [sys.executable, *args]
+
+
 def start_remote_server(channel: str = "softplc", port: int | None = None,
                         host: str = "127.0.0.1", log_path: str | Path | None = None,
                         timeout: float = 10.0) -> tuple[subprocess.Popen, str]:
@@ -73,8 +90,8 @@ def start_remote_server(channel: str = "softplc", port: int | None = None,
     port = port or free_port(host)
     out = open(log_path, "ab") if log_path else subprocess.DEVNULL   # noqa: SIM115
     try:
-        proc = subprocess.Popen([sys.executable, "-m", "can_remote", "-i", "virtual", "-c",
-                                 channel, "-H", host, "-p", str(port)], stdout=out,
+        proc = subprocess.Popen(_command(["-m", "can_remote", "-i", "virtual", "-c",
+                                          channel, "-H", host, "-p", str(port)]), stdout=out,
                                 stderr=subprocess.STDOUT, env=_env())
     finally:
         if log_path:
@@ -92,9 +109,10 @@ def start_io_node(config_path: str | Path, bus_url: str, log_path: str | Path | 
     """Start ``python -m plc_runtime.can_node CONFIG --interface remote --channel URL``."""
     out = open(log_path, "ab") if log_path else subprocess.DEVNULL   # noqa: SIM115
     try:
-        return subprocess.Popen([sys.executable, "-m", "plc_runtime.can_node", str(config_path),
-                                 "--interface", "remote", "--channel", bus_url,
-                                 *(extra_args or [])], stdout=out, stderr=subprocess.STDOUT,
+        return subprocess.Popen(_command(["-m", "plc_runtime.can_node", str(config_path),
+                                          "--interface", "remote", "--channel", bus_url,
+                                          *(extra_args or [])]), stdout=out,
+                                stderr=subprocess.STDOUT,
                                 env=_env(), cwd=str(ROOT))
     finally:
         if log_path:

@@ -272,3 +272,45 @@ def test_softplc_run_starts_and_stops_the_can_system_itself(tmp_path):
     assert drv["rx"]["valid"] > 100 and drv["tx"]["sent"] > 200
     assert (tmp_path / "run" / "can" / "io_node.log").exists()
     assert _processes_mentioning(str(tmp_path / "node.yaml")) == []
+
+
+def test_children_stop_when_the_process_that_started_them_is_killed(tmp_path):
+    """SIGKILL of the starting process (no atexit, no handler): server and node still end."""
+    import os
+    import textwrap
+
+    (tmp_path / "node.yaml").write_text(NODE_CONFIG)
+    script = tmp_path / "owner.py"
+    script.write_text(textwrap.dedent(f"""
+        import sys, time
+        from plc_runtime.can_system import run_can_system
+        system = run_can_system({str(tmp_path / 'node.yaml')!r}, {str(tmp_path / 'can')!r})
+        print(*[p.pid for p in system.processes], flush=True)
+        time.sleep(60)
+    """))
+    owner = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
+                             env=_env())
+    pids = []
+    try:
+        pids = [int(p) for p in owner.stdout.readline().split()]
+        assert len(pids) == 2
+        owner.kill()
+        owner.wait(10)
+
+        def gone(pid):
+            try:
+                with open(f"/proc/{pid}/stat") as fh:
+                    return fh.read().split(")")[-1].split()[0] == "Z"   # exited, not reaped
+            except OSError:
+                return True
+
+        assert wait_for(lambda: all(gone(p) for p in pids), timeout=15.0)
+    finally:
+        if owner.poll() is None:
+            owner.kill()
+            owner.wait(10)
+        for pid in pids:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:
+                pass
