@@ -222,10 +222,14 @@ class CanIO(IODriver):
         self.dl_allow_mode = bool(dl.get("allow_mode", False))
         self.dl_ranges = dict(DEFAULT_RANGES)
         for key, rng in (dl.get("ranges", {}) or {}).items():
-            if key not in DEFAULT_RANGES or len(rng) != 2 or not float(rng[0]) <= float(rng[1]):
+            try:
+                low, high = (float(v) for v in rng)
+            except (TypeError, ValueError):
+                low = high = math.nan
+            if key not in DEFAULT_RANGES or not low <= high:
                 raise config_error(f"{where}.downloads.ranges.{key}", "expected [low, high] for "
-                                   "one of K, Ti, Td, b")
-            self.dl_ranges[key] = (float(rng[0]), float(rng[1]))
+                                   f"one of K, Ti, Td, b, not {rng!r}")
+            self.dl_ranges[key] = (low, high)
         self.dl_image = {str(k): str(v) for k, v in (dl.get("image", {}) or {}).items()}
         self._dl_queue: queue.SimpleQueue[Download] = queue.SimpleQueue()
         self._dl_pending: list[Download] = []

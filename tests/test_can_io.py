@@ -228,3 +228,11 @@ def test_open_that_fails_after_starting_the_system_stops_it(monkeypatch):
     with pytest.raises(ValueError):
         drv.open()
     assert FakeSystem.stopped == 1 and drv.system is None
+
+
+@pytest.mark.parametrize("rng", [5.0, ["a", 1.0], [0.0, 1.0, 2.0], [2.0, 1.0]])
+def test_bad_download_range_is_a_config_error_naming_the_key(rng):
+    from plc_runtime.config import ConfigError
+
+    with pytest.raises(ConfigError, match=r"cfg.downloads.ranges.K"):
+        CanIO({"downloads": {"ranges": {"K": rng}}}, "cfg")
