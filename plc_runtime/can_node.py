@@ -43,7 +43,7 @@ import yaml
 
 from plc_runtime.can_bus import ManagedBus
 from plc_runtime.can_codec import AliveCounter, FrameCodec
-from plc_runtime.can_io import RxFilter, config_error
+from plc_runtime.can_io import RxFilter, _int, config_error
 
 NODE_KEYS = {"bus", "node_id", "plc_node_id", "plant", "h", "send_period", "speedup", "seed",
              "command_timeout", "on_timeout", "safe_u", "duration", "dbc", "reconnect"}
@@ -84,8 +84,8 @@ class IONode:
         self.safe_u = _num(cfg, "safe_u", 0.0, where, positive=False)
         duration = cfg.get("duration")
         self.duration = None if duration is None else _num(cfg, "duration", 0, where)
-        self.node_id = int(cfg.get("node_id", 1))
-        self.plc_node_id = int(cfg.get("plc_node_id", 0))
+        self.node_id = _int(cfg, "node_id", 1, where)
+        self.plc_node_id = _int(cfg, "plc_node_id", 0, where)
         if plant is None:
             from plant_sim.factory import make_plant
             try:

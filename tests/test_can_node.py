@@ -116,3 +116,11 @@ def test_run_can_system_ignores_the_running_line_of_an_earlier_run(tmp_path):
     finally:
         if system is not None:
             system.stop()
+
+
+@pytest.mark.parametrize("key", ["node_id", "plc_node_id"])
+def test_node_id_outside_the_4_bit_field_is_a_config_error(key):
+    """Not a ValueError from the encoder in the node's loop at its first send."""
+    with pytest.raises(Exception, match=f"t.{key}"):
+        IONode({"bus": {"interface": "virtual", "channel": "unused"}, key: 16}, "t",
+               plant=RecordingPlant())
