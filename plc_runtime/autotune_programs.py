@@ -535,11 +535,14 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
         if not ok:
             raise fail(tw, "must be [num, den, delay] (two lists and a number), 'auto' or null")
 
+    apply = get_str(params, "apply", where, "auto", choices=("auto", "confirm"))
+    if apply == "confirm" and confirm is None:
+        raise fail(key_path(where, "apply"), "'confirm' needs a 'confirm' BOOL variable "
+                                             "(the operator's confirmation)")
     out = getattr(build.runtime, "out", None)
     return AutotuneSession(
         pv=pv, cv=cv, load=load, sensor_fault=fault, confirm=confirm, setpoint=setpoint,
-        pid=pid, autotune=autotune,
-        apply=get_str(params, "apply", where, "auto", choices=("auto", "confirm")),
+        pid=pid, autotune=autotune, apply=apply,
         confirm_timeout=get_float(params, "confirm_timeout", where, 600.0, min=0.0),
         tuning=get_str(params, "tuning", where, "pi", choices=("pi", "pid")),
         classic=get_bool(params, "classic", where, True),

@@ -119,6 +119,7 @@ def test_experiment_abort_returns_to_auto_with_previous_parameters(tmp_path):
     ({"pid": {"K": -1.0, "Ti": 1.0}}, "pid.K"),
     ({"true_model": [1, 2]}, "true_model"),
     ({"colour": "red"}, "colour"),
+    ({"apply": "confirm"}, "apply"),  # without a confirm variable it could never apply
 ])
 def test_bad_session_configuration_names_the_key(tmp_path, override, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
@@ -238,3 +239,62 @@ def test_a_task_fault_ends_the_session_with_safe_outputs(tmp_path):
     assert executor.image["u"] == 0.0  # the safe value
     result = json.loads((tmp_path / "result.json").read_text())
     assert any("task fault" in n for n in result["notes"])
+
+
+def _confirm_run(tmp_path, monkeypatch, confirm_after):
+    """A session with apply: confirm; a helper program plays the operator, who sets the
+    confirm variable ``confirm_after`` s after the session started waiting (None: never)."""
+    import concurrent.futures as cf
+
+    import plc_runtime.autotune_programs as ap
+    from plc_runtime.handoff import JobHandoff
+    from plc_runtime.image import ImageVar
+
+    monkeypatch.setattr(ap, "identify_job", lambda payload: {
+        "best": "fotd", "tuning": {"pi": {"K": 0.8, "Ti": 6.0}}})
+    cfg = session_config(tmp_path, classic=False, apply="confirm", confirm="ok",
+                         confirm_timeout=30.0)
+    cfg.image.append(ImageVar("ok", "BOOL", False, "memory"))
+    pool = cf.ThreadPoolExecutor(1)
+    executor = build_executor(cfg, handoff=JobHandoff(pool, sim_latency_s=0.5))
+    session = executor.tasks[0].programs[0]
+    waiting = []
+
+    class Operator:
+        name = "operator"
+
+        def run(self, ctx):
+            if session.state == ap.CONFIRM:
+                waiting.append((ctx.now, session.pid.K, session.pid.Ti))
+                if confirm_after is not None and ctx.now - waiting[0][0] >= confirm_after:
+                    ctx.image["ok"] = True
+
+        def on_fault(self, ctx):
+            pass
+
+        def close(self):
+            pass
+
+    executor.tasks[0].programs.insert(0, Operator())
+    report = executor.run()
+    pool.shutdown()
+    return report, session, waiting
+
+
+def test_confirm_mode_applies_only_after_the_operator_confirms(tmp_path, monkeypatch):
+    report, session, waiting = _confirm_run(tmp_path, monkeypatch, confirm_after=10.0)
+    assert not report.faulted and "session finished" in report.stop_reason
+    assert waiting[-1][0] - waiting[0][0] == pytest.approx(10.0, abs=0.06)
+    assert all((k, ti) == (0.3, 15.0) for _, k, ti in waiting)  # nothing applied meanwhile
+    assert (session.pid.K, session.pid.Ti) == (0.8, 6.0) and session.pid.mode == "AUTO"
+    assert set(session.validations) == {"old", "new"}
+    assert session.validations["new"].params["K"] == 0.8
+
+
+def test_confirm_mode_without_confirmation_keeps_the_parameters(tmp_path, monkeypatch):
+    report, session, waiting = _confirm_run(tmp_path, monkeypatch, confirm_after=None)
+    assert not report.faulted and "session finished" in report.stop_reason
+    assert waiting[-1][0] - waiting[0][0] == pytest.approx(30.0, abs=0.06)
+    assert (session.pid.K, session.pid.Ti) == (0.3, 15.0) and session.pid.mode == "AUTO"
+    assert any("not confirmed within 30" in n for n in session.notes)
+    assert "new" not in session.validations
