@@ -82,8 +82,9 @@ def test_new_parameters_are_applied_and_beat_the_cautious_ones(session_run):
 def test_parameter_change_and_mode_returns_are_bumpless(session_run):
     executor, _, _ = session_run
     session = executor.tasks[0].programs[0]
-    # Outside validations nothing steps the loop, so between consecutive scans of the
-    # new-parameter validation the output moves only by the controller's own dynamics.
+    # Between consecutive scans of the new-parameter validation the output moves only by
+    # the controller's own dynamics and the planned steps. (The moments of the parameter
+    # change and of the mode switches lie outside this window: see the next test.)
     trace = session.validations["new"].trace
     du = np.abs(np.diff(trace["u"]))
     # the setpoint step (b=1 or b=0) and the load step are the only planned jumps
@@ -298,3 +299,47 @@ def test_confirm_mode_without_confirmation_keeps_the_parameters(tmp_path, monkey
     assert (session.pid.K, session.pid.Ti) == (0.3, 15.0) and session.pid.mode == "AUTO"
     assert any("not confirmed within 30" in n for n in session.notes)
     assert "new" not in session.validations
+
+
+def test_output_is_continuous_at_the_parameter_change_and_the_mode_switches(tmp_path,
+                                                                           monkeypatch):
+    """Scan by scan around the moments that could bump: AUTO -> TUNING at the experiment
+    start, TUNING -> AUTO at its end, and the application of new K, Ti and b (b = 0.5: a
+    non-bumpless change would move u by K(b·r - y) ≈ -0.4 at once)."""
+    import concurrent.futures as cf
+
+    import plc_runtime.autotune_programs as ap
+    from plc_runtime.handoff import JobHandoff
+
+    monkeypatch.setattr(ap, "identify_job", lambda payload: {
+        "best": "fotd", "tuning": {"pi": {"K": 0.8, "Ti": 6.0, "b": 0.5}}})
+    pool = cf.ThreadPoolExecutor(1)
+    executor = build_executor(session_config(tmp_path, classic=False),
+                              handoff=JobHandoff(pool, sim_latency_s=0.5))
+    session = executor.tasks[0].programs[0]
+    rows = []
+
+    class Spy:
+        name = "spy"
+
+        def run(self, ctx):
+            rows.append((session.plan[0][0], session.pid.mode, session.pid.K, ctx.image["u"]))
+
+        def on_fault(self, ctx):
+            pass
+
+        def close(self):
+            pass
+
+    executor.tasks[0].programs.append(Spy())
+    executor.run()
+    pool.shutdown()
+    assert (session.pid.K, session.pid.Ti, session.pid.b) == (0.8, 6.0, 0.5)
+    jumps = {}
+    for prev, cur in zip(rows, rows[1:], strict=False):
+        for what, i in (("mode", 1), ("K", 2)):
+            if prev[i] != cur[i]:
+                jumps[(what, prev[i], cur[i])] = abs(cur[3] - prev[3])
+    assert set(jumps) == {("mode", "AUTO", "TUNING"), ("mode", "TUNING", "AUTO"),
+                          ("K", 0.3, 0.8)}
+    assert all(du < 0.02 for du in jumps.values()), jumps
