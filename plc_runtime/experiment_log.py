@@ -35,6 +35,7 @@ import math
 import os
 import pickle
 import queue
+import select
 import signal
 import struct
 import subprocess
@@ -278,6 +279,7 @@ class ExperimentRecorder:
 
 
 _LEN = struct.Struct("<I")
+_PIPE_BUF = getattr(select, "PIPE_BUF", 512)   # POSIX: at least 512
 _CHILD_BATCH_S = 0.01
 _ROOT = Path(__file__).resolve().parent.parent
 
@@ -324,7 +326,6 @@ class ProcessRecorder(ExperimentRecorder):
         os.close(rfd)
         os.close(ready_w)
         try:
-            import select
             if not select.select([ready_r], [], [], timeout)[0] or not os.read(ready_r, 1):
                 proc, self._proc = self._proc, None     # a later start() tries again
                 os.close(wfd)
@@ -349,6 +350,9 @@ class ProcessRecorder(ExperimentRecorder):
             self.stats["dropped"] += 1
             return
         data = pickle.dumps(item, protocol=pickle.HIGHEST_PROTOCOL)
+        if _LEN.size + len(data) > _PIPE_BUF:   # only writes up to PIPE_BUF are atomic; a
+            self.stats["dropped"] += 1          # partial one would cut the record stream
+            return
         try:
             os.write(fd, _LEN.pack(len(data)) + data)
             self.stats["enqueued"] += 1

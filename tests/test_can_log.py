@@ -190,6 +190,24 @@ def test_process_recorder_round_trip(tmp_path):
     np.testing.assert_allclose(exp.y, 0.01 * np.arange(100), rtol=2.0**-24)
 
 
+def test_process_recorder_drops_a_record_too_big_for_an_atomic_pipe_write(tmp_path):
+    """A write above PIPE_BUF may be partial on a full pipe and cut the record stream: such
+    a record is dropped and counted, the rest of the log is intact."""
+    from plc_runtime.experiment_log import make_recorder
+    path = tmp_path / "big.blf"
+    rec = make_recorder(path).start()
+    tap = ExperimentTap(rec, h=0.05, design="Rel2Ch0")
+    tap.update(0, "RELAY", 0.0, 1.0)
+    rec.text("design", "x" * 8000)
+    for k in range(1, 10):
+        tap.update(k, "RELAY", 0.01 * k, 1.0)
+    tap.finish(9, {"design": "Rel2Ch0"})
+    rec.stop()
+    assert rec.stats["dropped"] == 1 and rec.stats["child_exit"] == 0
+    exp = read_can_log(str(path))
+    assert exp.samples == 10 and exp.meta["design"] == "Rel2Ch0" and exp.meta["complete"]
+
+
 KILLED_PARENT = textwrap.dedent("""
     import sys, time
     sys.path.insert(0, {root!r})
