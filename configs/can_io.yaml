@@ -14,15 +14,15 @@
 #   one process (tests, default): {interface: virtual, channel: softplc}
 #
 # Use as the `params` of a driver entry of type can_io in a runtime configuration:
-#   drivers:
+#   io:
 #     - type: can_io
-#       task: control
+#       task: control       # optional, default the first task
 #       <the keys below>
 bus:
   interface: socketcan
   channel: can0
   bitrate: 500000
-dbc: configs/softplc.dbc      # frame layout (float32 PV/CV, alive counter, CRC-8 checksum)
+dbc: configs/softplc.dbc      # optional (this is the default); relative to the working directory
 node_id: 1                    # the I/O module: its IO_AI* frames carry NodeId 1
 plc_node_id: 0                # NodeId written into PLC_AO1 / TUNE_RESULT
 inputs:

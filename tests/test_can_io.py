@@ -236,3 +236,17 @@ def test_bad_download_range_is_a_config_error_naming_the_key(rng):
 
     with pytest.raises(ConfigError, match=r"cfg.downloads.ranges.K"):
         CanIO({"downloads": {"ranges": {"K": rng}}}, "cfg")
+
+
+def test_the_shipped_hardware_example_is_a_valid_can_io_configuration():
+    from pathlib import Path
+
+    import yaml
+
+    root = Path(__file__).resolve().parent.parent
+    params = yaml.safe_load((root / "configs" / "can_io.yaml").read_text())
+    assert params["bus"] == {"interface": "socketcan", "channel": "can0", "bitrate": 500000}
+    params["bus"] = {"interface": "virtual", "channel": "unused"}   # no can0 here
+    params["dbc"] = str(root / params["dbc"])
+    drv = CanIO(params, "can_io.yaml")
+    assert drv.dl_nodes == {2} and not drv.dl_allow_mode and drv.dl_ranges["K"] == (0.0, 100.0)
