@@ -141,6 +141,7 @@ class JobHandoff:
         self.sim_wait_s = sim_wait_s
         self.clock: Any = None
         self.submitted = 0
+        self._futures: list[cf.Future] = []  # of our own pool, to see running jobs at shutdown
 
     def bind_clock(self, clock: Any) -> None:
         """Called by the executor at start; a non-realtime clock enables virtual latency."""
@@ -167,16 +168,32 @@ class JobHandoff:
         self.submitted += 1
         try:
             future = self._pool().submit(fn, *args, **kwargs)
+            if self._owned:
+                self._futures = [f for f in self._futures if not f.done()]
+                self._futures.append(future)
         except Exception as exc:  # broken pool, shut down, unpicklable...: a failed ticket
             future = cf.Future()
             future.set_exception(exc)
         return Ticket(future, self, ready)
 
     def shutdown(self) -> None:
-        """Stop our own pool without waiting for running jobs (cancel the queued ones)."""
+        """Stop our own pool without waiting for running jobs (cancel the queued ones).
+
+        A job still running (a session that gave up waiting: identify_timeout) would keep
+        its worker process alive, and the interpreter's exit would wait for it - forever
+        for a hung job; so the worker processes of our own pool are terminated then."""
         if self._owned and self._executor is not None:
-            self._executor.shutdown(wait=False, cancel_futures=True)
+            ex = self._executor
             self._executor = None
+            running = any(not f.done() for f in self._futures)
+            procs = list((getattr(ex, "_processes", None) or {}).values()) if running else []
+            ex.shutdown(wait=False, cancel_futures=True)
+            for p in procs:
+                if p.is_alive():
+                    p.terminate()
+            for p in procs:
+                p.join(timeout=2.0)
+        self._futures.clear()
 
 
 def make_handoff(kind: str, sim_latency_s: float = 1.0,

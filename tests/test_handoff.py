@@ -171,3 +171,18 @@ def test_spool_submit_that_cannot_write_is_a_failed_ticket_not_an_exception(tmp_
     assert "cannot write the job" in t.error
     bad = SpoolHandoff(tmp_path / "other").submit({"x": object()}, job_id="j4")
     assert bad.done() and not bad.ok and "TypeError" in bad.error
+
+
+def test_shutdown_does_not_leave_a_running_job_behind():
+    """A job still running at shutdown (the session gave up waiting) must not keep the
+    worker process alive: the interpreter's exit would wait for it."""
+    h = JobHandoff()
+    h.warm_up()
+    procs = list(h._executor._processes.values())
+    t = h.submit(time.sleep, 60)
+    deadline = time.monotonic() + 10
+    while not t._future.running() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert t._future.running()
+    h.shutdown()
+    assert procs and not any(p.is_alive() for p in procs)
