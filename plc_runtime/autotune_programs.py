@@ -302,8 +302,8 @@ class AutotuneSession(Program):
 
         if handoff is None:
             return None
-        if isinstance(handoff, SpoolHandoff):
-            return handoff.submit(json_safe(payload))
+        if isinstance(handoff, SpoolHandoff):  # NaN -> null by the writer, off the scan
+            return handoff.submit(payload, prepare=json_safe)
         return handoff.submit(identify_job, payload)
 
     def _make_tuner(self, label: str) -> Autotuner:

@@ -24,6 +24,7 @@ in real time, none raises a job's exception into the scan):
    ``runtime: {handoff: spool, spool: DIR}`` selects it. In simulated time its tickets
    behave like the pool's: done ``sim_latency_s`` of virtual time after submission, then a
    wall-time wait for the result file (at most ``sim_wait_s``; none: a failed ticket).
+   In real time the job file is written by a writer thread (see ``SpoolHandoff``).
 
 Spool file protocol (version 1), everything UTF-8 JSON:
 
@@ -52,7 +53,9 @@ import json
 import logging
 import multiprocessing
 import os
+import queue
 import re
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -284,7 +287,15 @@ class SpoolTicket:
 
 
 class SpoolHandoff:
-    """Runtime side of the spool protocol: ``submit(payload)`` -> SpoolTicket."""
+    """Runtime side of the spool protocol: ``submit(payload)`` -> SpoolTicket.
+
+    Writing a job (JSON encoding, fsync) takes tens of ms for a long experiment. On the
+    real-time clock ``warm_up()`` (called by the executor before the first scan) starts
+    one writer thread, and ``submit`` only queues the job for it; ``shutdown()`` writes
+    what is queued and stops the thread. Otherwise (simulated time, no executor) the job
+    is written in ``submit`` itself. ``prepare`` (e.g. a NaN -> null conversion) is
+    applied to the payload by whoever writes it, so it costs the scan nothing either.
+    """
 
     def __init__(self, spool: str | os.PathLike[str], prefix: str = "job", *,
                  sim_latency_s: float = 1.0, sim_wait_s: float = 60.0) -> None:
@@ -295,32 +306,65 @@ class SpoolHandoff:
         self.sim_latency_ns = round(sim_latency_s * 1e9)
         self.sim_wait_s = sim_wait_s
         self.clock: Any = None
+        self._queue: queue.SimpleQueue[Any] | None = None
+        self._writer: threading.Thread | None = None
 
     def bind_clock(self, clock: Any) -> None:
         """Called by the executor at start; a non-realtime clock enables virtual latency."""
         self.clock = clock
 
-    def submit(self, payload: dict[str, Any], job_id: str | None = None) -> SpoolTicket:
-        """Write the job file atomically; return at once."""
+    def warm_up(self) -> None:
+        """Real time: start the writer thread before the first scan (not in one)."""
+        if self._writer is not None or not getattr(self.clock, "realtime", False):
+            return
+        self._queue = queue.SimpleQueue()
+        self._writer = threading.Thread(target=self._write_loop, name="spool-writer",
+                                        daemon=True)
+        self._writer.start()
+
+    def shutdown(self, timeout: float = 10.0) -> None:
+        """Write the queued jobs, then stop the writer thread."""
+        if self._writer is not None and self._queue is not None:
+            self._queue.put(None)
+            self._writer.join(timeout)
+        self._writer = None
+        self._queue = None
+
+    def _write_loop(self) -> None:
+        q = self._queue
+        assert q is not None
+        while (item := q.get()) is not None:
+            self._write(*item)
+
+    def _write(self, ticket: SpoolTicket, payload: Any, prepare: Any) -> None:
+        try:
+            data = prepare(payload) if prepare is not None else payload
+            _atomic_write_json(self.inbox / f"{ticket.id}.json",
+                               {"id": ticket.id, "payload": data})
+        except Exception as exc:
+            # spool gone, disk full, a payload JSON cannot hold...: a failed ticket, as the
+            # pool's submit gives, never an exception into the scan that submitted
+            ticket.error = f"cannot write the job to {self.inbox}: {type(exc).__name__}: {exc}"
+            ticket._settled = True
+            log.warning("spool job %s failed: %s", ticket.id, ticket.error)
+
+    def submit(self, payload: dict[str, Any], job_id: str | None = None, *,
+               prepare: Any = None) -> SpoolTicket:
+        """Write (or, in real time after ``warm_up``, queue) the job atomically; return at
+        once."""
         job_id = job_id or f"{self.prefix}-{uuid.uuid4().hex[:12]}"
         if not _ID_RE.match(job_id):
             raise ValueError(f"job id {job_id!r} must match {_ID_RE.pattern}")
-        out = self.outbox / f"{job_id}.json"
-        try:
-            _atomic_write_json(self.inbox / f"{job_id}.json", {"id": job_id, "payload": payload})
-        except (OSError, TypeError, ValueError) as exc:
-            # spool gone, disk full, a payload JSON cannot hold...: a failed ticket, as the
-            # pool's submit gives, never an exception into the scan that submitted
-            ticket = SpoolTicket(job_id, out, self)
-            ticket._settled = True
-            ticket.error = f"cannot write the job to {self.inbox}: {type(exc).__name__}: {exc}"
-            log.warning("spool job %s failed: %s", job_id, ticket.error)
-            return ticket
         ready = None
         clock = self.clock
         if clock is not None and not getattr(clock, "realtime", True):
             ready = clock.now_ns() + self.sim_latency_ns
-        return SpoolTicket(job_id, out, self, ready)
+        ticket = SpoolTicket(job_id, self.outbox / f"{job_id}.json", self, ready)
+        if self._queue is not None:
+            self._queue.put((ticket, payload, prepare))
+        else:
+            self._write(ticket, payload, prepare)
+        return ticket
 
 
 def spool_claim(spool: str | os.PathLike[str]) -> tuple[str, dict[str, Any]] | None:

@@ -186,3 +186,31 @@ def test_shutdown_does_not_leave_a_running_job_behind():
     assert t._future.running()
     h.shutdown()
     assert procs and not any(p.is_alive() for p in procs)
+
+
+def test_realtime_spool_submit_leaves_the_writing_to_a_thread(tmp_path, monkeypatch):
+    """Encoding and fsyncing a long experiment takes tens of ms: in real time the scan
+    only queues it; the writer thread (started by warm_up) writes, shutdown flushes."""
+    import plc_runtime.handoff as ho
+    from plc_runtime.clock import RealTimeClock
+
+    writers = []
+    real_write = ho._atomic_write_json
+
+    def spy(path, data):
+        writers.append(threading.current_thread().name)
+        real_write(path, data)
+
+    monkeypatch.setattr(ho, "_atomic_write_json", spy)
+    spool = SpoolHandoff(tmp_path)
+    spool.bind_clock(RealTimeClock(lower_slack=False))
+    spool.warm_up()
+    t = spool.submit({"y": [1.0, math.nan]}, job_id="rt1",
+                     prepare=lambda p: {"y": [None if v != v else v for v in p["y"]]})
+    bad = spool.submit({"x": object()}, job_id="rt2")
+    spool.shutdown()
+    assert writers == ["spool-writer", "spool-writer"]
+    assert json.loads((tmp_path / "in" / "rt1.json").read_text()) == {
+        "id": "rt1", "payload": {"y": [1.0, None]}}
+    assert t.done() is False  # written, waiting for a worker
+    assert bad.done() and not bad.ok and "TypeError" in bad.error
