@@ -189,14 +189,14 @@ def run_main(args: argparse.Namespace) -> int:
     print(report.table())
     targets = []
     if rt.out is not None:
-        Path(rt.out).mkdir(parents=True, exist_ok=True)
         targets.append(str(Path(rt.out) / "diagnostics.json"))
     if args.diagnostics_json:
         targets.append(args.diagnostics_json)
     for t in targets:
         try:
+            Path(t).parent.mkdir(parents=True, exist_ok=True)
             report.write_json(t)
-        except OSError as exc:
+        except OSError as exc:  # the run's outcome (exit code) must not be lost to this
             print(f"softplc: cannot write {t}: {exc}", file=sys.stderr)
     if report.faulted:
         print("softplc: a task faulted during the run (see the log)", file=sys.stderr)

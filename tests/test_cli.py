@@ -137,3 +137,11 @@ def test_sigterm_stops_a_realtime_run_cleanly(tmp_path):
     assert proc.returncode == 130, stderr[-2000:]
     assert "interrupted" in stdout + stderr
     assert (out / "diagnostics.json").exists()
+
+
+def test_unwritable_out_dir_is_reported_and_the_exit_code_kept(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    rc = main(["run", DEMO, "--sim", "--duration", "1", "--out", str(blocker / "out")])
+    assert rc == EXIT_OK
+    assert "cannot write" in capsys.readouterr().err
