@@ -409,9 +409,14 @@ def run_batch(indices: list[int], designs: list[str], seeds: int, noise: float,
     records: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     try:
-        futures = [executor.submit(safe_case, i, d, s, noise) for i, d, s in cases]
+        futures = {executor.submit(safe_case, i, d, s, noise): (i, d, s) for i, d, s in cases}
         for k, fut in enumerate(cf.as_completed(futures), 1):
-            records.append(fut.result())
+            try:
+                records.append(fut.result())
+            except Exception as exc:  # a worker process died (BrokenProcessPool, OOM kill)
+                i, d, s = futures[fut]
+                records.append({"index": i, "design": d, "seed": s, "noise": noise,
+                                "error": f"{type(exc).__name__}: {exc}"})
             if progress:
                 _progress(k, len(cases), t0)
     finally:

@@ -99,3 +99,23 @@ def test_summary_time_ratio_leaves_out_aborted_experiments_and_counts_them():
     assert s["experiment_time_ratio_median"] == pytest.approx(1.3)
     assert s["experiment_time_ratio_cases"] == 3
     assert s["aborted"] == 1 and s["classic_aborted"] == 2 and s["cases"] == 6
+
+
+def test_a_dead_worker_process_is_an_error_record_not_the_end_of_the_batch():
+    import concurrent.futures as cf
+    from concurrent.futures.process import BrokenProcessPool
+
+    from plc_runtime.batch import run_batch
+
+    class DeadPool(cf.Executor):
+        def submit(self, fn, *args, **kwargs):
+            f = cf.Future()
+            f.set_exception(BrokenProcessPool("a child process terminated abruptly"))
+            return f
+
+    records = run_batch([1, 2], ["Rel2Ch0"], 1, 0.01, None, executor=DeadPool(),
+                        progress=False)
+    assert [(r["index"], r["design"], r["seed"]) for r in records] == [
+        (1, "Rel2Ch0", 0), (2, "Rel2Ch0", 0)]
+    assert all("BrokenProcessPool" in r["error"] for r in records)
+    assert summarise(records, ["Rel2Ch0"])["errors"] == 2
