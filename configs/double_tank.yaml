@@ -34,7 +34,7 @@ tasks:
     priority: 0
     overrun: skip
     watchdog: {max_exec_s: 0.05, max_consecutive_overruns: 5}
-    outputs: [pump]
+    outputs: [pump, load_flow]   # driven to their safe values on a fault and at the end
     programs:
       - type: autotune_session
         pv: level
