@@ -148,7 +148,7 @@ class AutotuneSession(Program):
                  autotune: dict[str, Any], apply: str, confirm_timeout: float, tuning: str,
                  classic: bool, classic_rule: str, validation: dict[str, float],
                  true_model: Any, out_dir: Path | None, log_name: str | None = None,
-                 identify_timeout: float = 600.0) -> None:
+                 identify_timeout: float = 600.0, interval: float | None = None) -> None:
         self.pv, self.cv, self.load_var = pv, cv, load
         self.fault_var, self.confirm_var = sensor_fault, confirm
         self.r0 = setpoint
@@ -173,6 +173,7 @@ class AutotuneSession(Program):
         self._first = True
         self.log_name = log_name
         self.identify_timeout = identify_timeout
+        self.interval = interval  # the task's nominal period: the CAN log's time grid
         self.recorder: Any = None
         self.tap: Any = None
 
@@ -259,13 +260,14 @@ class AutotuneSession(Program):
             if self.recorder is not None and label == "new":
                 from plc_runtime.experiment_log import ExperimentTap
 
-                self.tap = ExperimentTap(self.recorder, h=ctx.dt, design=self.tuner.design)
+                self.tap = ExperimentTap(self.recorder, h=self._grid_h(ctx),
+                                         design=self.tuner.design)
         else:
             self.tuner(ctx.dt, start=False, y=y, sensor_fault=fault)
         at = self.tuner
         if self.tap is not None:  # enqueue only: the recorder's process encodes and writes
             yf = at.buf_yf[-1] if at.buf_yf else math.nan
-            self.tap.update(ctx.cycle, at.phase, y, at.u, yf)
+            self.tap.update(self._slot(ctx), at.phase, y, at.u, yf)
         if at.active:
             self.pid(ctx.dt, mode_req=TUNING, u_track=at.u, r=self.r0, y=y, sensor_fault=fault)
             return
@@ -274,7 +276,8 @@ class AutotuneSession(Program):
         self.experiments[label] = at.experiment()
         self.experiments[label]["meta"]["duration_s"] = at.elapsed_s
         if self.tap is not None:
-            self.tap.finish(ctx.cycle, self.experiments[label]["meta"], aborted=at.aborted)
+            self.tap.finish(self._slot(ctx), self.experiments[label]["meta"],
+                            aborted=at.aborted)
             self.tap = None
         self.tuner = None
         if at.aborted:
@@ -293,6 +296,14 @@ class AutotuneSession(Program):
         self.ticket = self._submit(ctx.handoff, payload)
         self._next(ctx, f"{at.switches} switches in {at.elapsed_s:.1f} s; "
                         "experiment handed to the worker")
+
+    def _grid_h(self, ctx: ScanContext) -> float:
+        return self.interval if self.interval else ctx.dt
+
+    def _slot(self, ctx: ScanContext) -> int:
+        """The scan's slot on the task grid (not the scan count: a real-time run that skips
+        slots must keep the CAN log's t = counter·h on the sequencer's time axis)."""
+        return round(ctx.now / self._grid_h(ctx))
 
     @staticmethod
     def _submit(handoff: Any, payload: dict[str, Any]) -> Any:
@@ -550,7 +561,8 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
         validation=validation, true_model=true_model,
         out_dir=Path(out) if out else None,
         log_name=get_str(params, "log", where, "experiment.blf", allow_none=True),
-        identify_timeout=get_float(params, "identify_timeout", where, 600.0, gt=0.0))
+        identify_timeout=get_float(params, "identify_timeout", where, 600.0, gt=0.0),
+        interval=build.interval)
 
 
 register_program("autotune_session", make_autotune_session)

@@ -283,9 +283,12 @@ class Executor:
             run.consecutive = 0
         if task.state == RUN:
             wd = task.watchdog
-            if wd.max_exec_s is not None and exec_ns > wd.max_exec_s * 1e9:
+            # The execution limit guards against a slow or hung program: wall time, also
+            # when a demo speed-up makes task time run faster (task ns = wall ns × speedup).
+            exec_wall_ns = exec_ns / getattr(clock, "speedup", 1.0)
+            if wd.max_exec_s is not None and exec_wall_ns > wd.max_exec_s * 1e9:
                 diag.watchdog_trips += 1
-                self._fault(run, f"watchdog: execution {exec_ns * 1e-9:.6f} s > "
+                self._fault(run, f"watchdog: execution {exec_wall_ns * 1e-9:.6f} s > "
                                  f"max_exec_s {wd.max_exec_s} s")
             elif (wd.max_consecutive_overruns is not None
                   and run.consecutive >= wd.max_consecutive_overruns):

@@ -11,7 +11,8 @@ Overrun policies (what happens when a scan ends after its next slot ``t_k + T``)
 
 Either way the overrun is counted and the next scan's ``dt`` is the real time since the
 previous scan start.  The watchdog trips when one scan's execution time exceeds
-``max_exec_s`` or ``max_consecutive_overruns`` scans in a row overran; it drives the
+``max_exec_s`` (wall seconds, also under a demo speed-up) or ``max_consecutive_overruns``
+scans in a row overran; it drives the
 task's outputs to their safe values and puts the task in ``FAULT``.  A faulted task keeps
 its I/O alive (inputs latched, safe outputs published every period) but runs no programs
 until ``clear_fault()``.

@@ -381,3 +381,29 @@ def test_an_exit_from_a_program_still_shuts_down_with_safe_outputs():
         Executor(img, [task], SimClock(), duration=1.0).run()
     assert img["u"] == -1.0 and drv.published[-1] == -1.0  # safe value published
     assert drv.calls[-1] == ("close",)
+
+
+class _Sleeper(Program):
+    """A program whose scan takes ``wall_s`` of wall time (a test may sleep; a block never)."""
+
+    name = "sleeper"
+
+    def __init__(self, wall_s: float) -> None:
+        self.wall_s = wall_s
+
+    def run(self, ctx) -> None:
+        import time
+
+        time.sleep(self.wall_s)
+
+
+@pytest.mark.parametrize("wall_s, trips", [(0.002, False), (0.030, True)])
+def test_watchdog_limit_is_wall_time_under_a_speedup(wall_s, trips):
+    """×50: a 2 ms scan is 100 ms of task time, but the 20 ms limit guards wall time."""
+    from plc_runtime.clock import RealTimeClock
+
+    task = Task("main", 0.5, [_Sleeper(wall_s)], watchdog=Watchdog(max_exec_s=0.020))
+    ex = Executor(image(), [task], RealTimeClock(speedup=50.0, lower_slack=False),
+                  max_scans=5, safe_on_stop=False)
+    rep = ex.run()
+    assert (rep.tasks[0]["watchdog_trips"] == 1) is trips
