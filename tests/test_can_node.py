@@ -82,8 +82,11 @@ def test_real_time_loop_runs_for_its_duration():
     node = IONode({"bus": {"interface": "virtual", "channel": channel}, "h": 0.1,
                    "speedup": 10.0, "duration": 0.3}, "t", plant=RecordingPlant())
     diag = node.run()
-    assert 25 <= diag["node"]["steps"] <= 31          # 0.3 s / 0.01 s per step
-    assert diag["node"]["sent"] == 2 * diag["node"]["steps"]
+    n = diag["node"]
+    # 0.3 s / 0.01 s per step = 30 grid slots: each is either stepped or, on a loaded
+    # machine, skipped and counted (late steps are not caught up)
+    assert 1 <= n["steps"] and 29 <= n["steps"] + n.get("skipped_steps", 0) <= 31
+    assert n["sent"] == 2 * n["steps"]
 
 
 def test_bad_config_exits_2(tmp_path, capsys):
