@@ -12,7 +12,8 @@ Registered type ``autotune_session`` (parameters; ``var`` = a declared image var
     autotune: {design: Rel2Ch2, relay_amplitude: 1, gamma: 2, noise_samples: 100,
                hysteresis_factor: 3, y_min, y_max, timeout, direction: direct}
     apply: auto | confirm       apply the suggested tuning at once, or on operator
-                                confirmation (confirm var TRUE) within confirm_timeout s
+                                confirmation (a rising edge of the confirm var while the
+                                suggestion waits) within confirm_timeout s
     tuning: pi | pid            which suggestion to apply (the paper applies AMIGO PI)
     classic: true               also run the classic relay autotuner as the baseline
     classic_rule: amigo | zn    its tuning rule from the ultimate point (amigo needs K_p;
@@ -174,6 +175,7 @@ class AutotuneSession(Program):
         self.log_name = log_name
         self.identify_timeout = identify_timeout
         self.interval = interval  # the task's nominal period: the CAN log's time grid
+        self._confirm_low: bool | None = None
         self.recorder: Any = None
         self.tap: Any = None
 
@@ -204,6 +206,7 @@ class AutotuneSession(Program):
         self.plan.pop(0)
         self.state, label = self.plan[0]
         self.t_state = ctx.now
+        self._confirm_low: bool | None = None  # confirm variable seen FALSE in this step
         msg = f"t={ctx.now:8.1f} s  {self.state.lower()} {label}".rstrip()
         if note:
             msg += f"  ({note})"
@@ -387,7 +390,14 @@ class AutotuneSession(Program):
             self._skip_to_report(ctx, "no plausible suggestion")
             return
         if self.apply_mode == "confirm":
-            confirmed = bool(ctx.image[self.confirm_var]) if self.confirm_var else False
+            # A confirmation is a rising edge of the confirm variable during this step: a
+            # TRUE left over from an earlier confirmation must not approve new parameters.
+            level = bool(ctx.image[self.confirm_var]) if self.confirm_var else False
+            if self._confirm_low is None:
+                self._confirm_low = not level
+            confirmed = level and self._confirm_low
+            if not level:
+                self._confirm_low = True
             if not confirmed:
                 if ctx.now - self.t_state > self.confirm_timeout:
                     self.notes.append(f"{label}: not confirmed within {self.confirm_timeout} s;"

@@ -292,6 +292,23 @@ def test_confirm_mode_applies_only_after_the_operator_confirms(tmp_path, monkeyp
     assert session.validations["new"].params["K"] == 0.8
 
 
+def test_a_confirm_left_true_does_not_approve_the_next_suggestion(tmp_path, monkeypatch):
+    """The operator's TRUE from before the suggestion arrived is no confirmation of it."""
+    import plc_runtime.autotune_programs as ap
+
+    real_next = ap.AutotuneSession._next
+
+    def next_and_hold_true(self, ctx, note=""):
+        real_next(self, ctx, note)
+        if self.state == ap.CONFIRM:
+            ctx.image["ok"] = True  # still TRUE from an earlier confirmation
+
+    monkeypatch.setattr(ap.AutotuneSession, "_next", next_and_hold_true)
+    report, session, waiting = _confirm_run(tmp_path, monkeypatch, confirm_after=None)
+    assert (session.pid.K, session.pid.Ti) == (0.3, 15.0)
+    assert any("not confirmed within 30" in n for n in session.notes)
+
+
 def test_confirm_mode_without_confirmation_keeps_the_parameters(tmp_path, monkeypatch):
     report, session, waiting = _confirm_run(tmp_path, monkeypatch, confirm_after=None)
     assert not report.faulted and "session finished" in report.stop_reason
