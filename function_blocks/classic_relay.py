@@ -123,16 +123,8 @@ class ClassicRelayAutotuner(Autotuner):
         self.ramp_used = 0.0
 
     def _relay_scan(self, dt: float, t: float, y: float, ok: bool) -> None:
-        fresh = self.relay_fresh
-        if fresh:
-            self._enter_relay(t)
-            dt = 0.0
-        trel = t - self.t_relay
-        ref = self.y0 + self.drift * trel
-        lp = self.lp
-        lp(dt, y=(y - ref) if ok else math.nan)
-        dev = lp.yf
-        yf = ref + dev
+        fresh, dt, _, _, yf = self._relay_input(dt, t, y, ok)
+        dev = self.lp.yf  # the filtered deviation from the reference
         r = self.relay
         u_prev = self.u
         n_before = r.switches

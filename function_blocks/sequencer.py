@@ -327,7 +327,10 @@ class Autotuner(FunctionBlock):
         r.ramp_time, r.ramp_start = tr, float(self.ramp_start)
         self.relay_fresh = False
 
-    def _relay_scan(self, dt: float, t: float, y: float, ok: bool) -> None:
+    def _relay_input(self, dt: float, t: float, y: float,
+                     ok: bool) -> tuple[bool, float, float, float, float]:
+        """One relay scan's input: enter the relay on its first scan, then the low-pass on
+        the deviation from the drift-following reference. (fresh, dt, t_rel, ref, yf)."""
         fresh = self.relay_fresh
         if fresh:
             self._enter_relay(t)
@@ -336,7 +339,10 @@ class Autotuner(FunctionBlock):
         ref = self.y0 + self.drift * trel
         lp = self.lp
         lp(dt, y=(y - ref) if ok else math.nan)
-        yf = ref + lp.yf
+        return fresh, dt, trel, ref, ref + lp.yf
+
+    def _relay_scan(self, dt: float, t: float, y: float, ok: bool) -> None:
+        fresh, dt, trel, _, yf = self._relay_input(dt, t, y, ok)
         r = self.relay
         n_before = r.switches
         r(dt, y=yf if ok else math.nan, reset=fresh)
