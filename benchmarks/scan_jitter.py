@@ -9,7 +9,7 @@ One task with a representative program - a PID on a simulated first-order plant 
 (``sim_scans_per_s``), as does a task with one trivial program (``sim_trivial_*``, the
 ≥ 100,000 scans/s target).  ``--log-frames`` runs the real-time task a second time
 with experiment logging on: every scan enqueues one experiment sample (three CAN frames
-of configs/softplc.dbc) to the product's recorder (``plc_runtime.experiment_log``, a
+of configs/softplc.dbc) to the product's recorder (``plc_runtime.io.can.recorder``, a
 child process writing a BLF file with python-can's logger), and reports the same figures
 prefixed ``log_`` - logging must not raise the scan latency.
 
@@ -35,12 +35,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from function_blocks.pid import PID  # noqa: E402
 from function_blocks.standard import CTU, R_TRIG, TON  # noqa: E402
 from plant_sim.factory import make_plant  # noqa: E402
-from plc_runtime.clock import RealTimeClock, SimClock  # noqa: E402
-from plc_runtime.executor import Executor, RuntimeScanContext  # noqa: E402
-from plc_runtime.image import ImageVar, ProcessImage  # noqa: E402
-from plc_runtime.program import Program  # noqa: E402
-from plc_runtime.sim_io import SimPlantDriver  # noqa: E402
-from plc_runtime.task import Task  # noqa: E402
+from plc_runtime.core.clock import RealTimeClock, SimClock  # noqa: E402
+from plc_runtime.core.executor import Executor, RuntimeScanContext  # noqa: E402
+from plc_runtime.core.image import ImageVar, ProcessImage  # noqa: E402
+from plc_runtime.core.program import Program  # noqa: E402
+from plc_runtime.core.task import Task  # noqa: E402
+from plc_runtime.io.sim_plant import SimPlantDriver  # noqa: E402
 
 
 class Representative(Program):
@@ -189,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.log_frames:
         import tempfile
 
-        from plc_runtime.experiment_log import make_recorder
+        from plc_runtime.io.can.recorder import make_recorder
 
         with tempfile.TemporaryDirectory() as tmp:
             rec = make_recorder(Path(tmp) / "jitter.blf").start()

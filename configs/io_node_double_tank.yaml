@@ -1,6 +1,6 @@
 # The double tank as a CAN I/O node: `softplc io-node configs/io_node_double_tank.yaml`
-# (or `python -m plc_runtime.can_node ...`).  See plc_runtime/can_node.py for every key.
-# With python-can-remote on loopback (plc_runtime.can_system starts it on a free port and
+# (or `python -m plc_runtime.io.can.node ...`).  See plc_runtime/io/can/node.py for every key.
+# With python-can-remote on loopback (plc_runtime.io.can.system starts it on a free port and
 # passes --interface remote --channel ws://127.0.0.1:PORT/):
 bus: {interface: remote, channel: "ws://127.0.0.1:54701/"}
 node_id: 1              # NodeId in IO_AI1 (lower level, m) and IO_AI2 (upper level, m)

@@ -1,6 +1,6 @@
 """Command-line entry points: ``softplc replay LOG ...`` and ``softplc worker --spool DIR``.
 
-The runtime's ``plc_runtime/cli.py`` registers them with :func:`add_replay_arguments` /
+The runtime's ``plc_runtime/apps/cli.py`` registers them with :func:`add_replay_arguments` /
 :func:`replay_main` and :func:`add_worker_arguments` / :func:`worker_main`;
 ``python -m identification`` runs the same without the runtime.
 

@@ -9,7 +9,7 @@
 ``dask.distributed.Client`` (its ``submit``/``gather``), results in input order; a failed
 job gives ``{"ok": False, "error": ...}`` in its place instead of losing the batch.
 
-Spool hand-off (``softplc worker --spool DIR``, protocol of ``plc_runtime/handoff.py``):
+Spool hand-off (``softplc worker --spool DIR``, protocol of ``plc_runtime/core/handoff.py``):
 the runtime writes DIR/in/<id>.json ``{"id", "payload"}`` (atomically; names starting with
 "." are never jobs); the worker claims jobs in name order by renaming into DIR/work/, writes
 DIR/out/<id>.json ``{"id", "ok", "result" | "error"}`` atomically, then deletes the

@@ -1,5 +1,5 @@
 """``python -m plc_runtime`` = the ``softplc`` command."""
 
-from plc_runtime.cli import main
+from plc_runtime.apps.cli import main
 
 raise SystemExit(main())

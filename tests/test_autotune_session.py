@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from plc_runtime.config import ConfigError, parse_config
-from plc_runtime.registry import build_executor
+from plc_runtime.config.registry import build_executor
+from plc_runtime.config.schema import ConfigError, parse_config
 
 
 def session_config(out, handoff="process", **program_overrides):
@@ -197,8 +197,8 @@ def test_malformed_worker_result_keeps_the_parameters_and_finishes(tmp_path, mon
     session keeps the previous PI in AUTO and finishes - no exception in the scan."""
     import concurrent.futures as cf
 
-    import plc_runtime.autotune_programs as ap
-    from plc_runtime.handoff import JobHandoff
+    import plc_runtime.programs.autotune as ap
+    from plc_runtime.core.handoff import JobHandoff
 
     monkeypatch.setattr(ap, "identify_job", lambda payload: bad_result)
     pool = cf.ThreadPoolExecutor(1)
@@ -247,9 +247,9 @@ def _confirm_run(tmp_path, monkeypatch, confirm_after):
     confirm variable ``confirm_after`` s after the session started waiting (None: never)."""
     import concurrent.futures as cf
 
-    import plc_runtime.autotune_programs as ap
-    from plc_runtime.handoff import JobHandoff
-    from plc_runtime.image import ImageVar
+    import plc_runtime.programs.autotune as ap
+    from plc_runtime.core.handoff import JobHandoff
+    from plc_runtime.core.image import ImageVar
 
     monkeypatch.setattr(ap, "identify_job", lambda payload: {
         "best": "fotd", "tuning": {"pi": {"K": 0.8, "Ti": 6.0}}})
@@ -294,7 +294,7 @@ def test_confirm_mode_applies_only_after_the_operator_confirms(tmp_path, monkeyp
 
 def test_a_confirm_left_true_does_not_approve_the_next_suggestion(tmp_path, monkeypatch):
     """The operator's TRUE from before the suggestion arrived is no confirmation of it."""
-    import plc_runtime.autotune_programs as ap
+    import plc_runtime.programs.autotune as ap
 
     real_next = ap.AutotuneSession._next
 
@@ -325,8 +325,8 @@ def test_output_is_continuous_at_the_parameter_change_and_the_mode_switches(tmp_
     non-bumpless change would move u by K(b·r - y) ≈ -0.4 at once)."""
     import concurrent.futures as cf
 
-    import plc_runtime.autotune_programs as ap
-    from plc_runtime.handoff import JobHandoff
+    import plc_runtime.programs.autotune as ap
+    from plc_runtime.core.handoff import JobHandoff
 
     monkeypatch.setattr(ap, "identify_job", lambda payload: {
         "best": "fotd", "tuning": {"pi": {"K": 0.8, "Ti": 6.0, "b": 0.5}}})

@@ -5,7 +5,7 @@ import math
 import pytest
 
 from plant_sim import LTIProcess, amigo_batch
-from plc_runtime.batch import (
+from plc_runtime.apps.batch import (
     fotd_equivalent_true,
     fotd_from_step,
     half_rule_true,
@@ -105,7 +105,7 @@ def test_a_dead_worker_process_is_an_error_record_not_the_end_of_the_batch():
     import concurrent.futures as cf
     from concurrent.futures.process import BrokenProcessPool
 
-    from plc_runtime.batch import run_batch
+    from plc_runtime.apps.batch import run_batch
 
     class DeadPool(cf.Executor):
         def submit(self, fn, *args, **kwargs):

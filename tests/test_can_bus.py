@@ -4,7 +4,7 @@ import threading
 
 import can
 
-from plc_runtime.can_bus import ManagedBus
+from plc_runtime.io.can.bus import ManagedBus
 
 
 class FakeBus:

@@ -6,7 +6,7 @@ import can
 import numpy as np
 import pytest
 
-from plc_runtime.can_codec import (
+from plc_runtime.io.can.codec import (
     AliveCounter,
     AliveTracker,
     FrameCodec,

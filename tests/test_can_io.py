@@ -6,9 +6,9 @@ import time
 import can
 import pytest
 
-from plc_runtime.can_codec import FrameCodec
-from plc_runtime.can_io import CanIO, encode_download
-from plc_runtime.image import ImageVar, ProcessImage
+from plc_runtime.core.image import ImageVar, ProcessImage
+from plc_runtime.io.can.codec import FrameCodec
+from plc_runtime.io.can.driver import CanIO, encode_download
 
 _channels = itertools.count()
 
@@ -96,7 +96,7 @@ def test_every_bad_frame_kind_counted_and_not_applied(rig):
     send_pv(node, codec, 9.0, 1, status=1)                                     # node fault
     nan = bytearray(codec.encode("IO_AI1", {"PV": 0.0, "AliveCounter": 2, "NodeId": 1}).data)
     nan[0:4] = bytes.fromhex("0000c07f")                                       # float32 NaN
-    from plc_runtime.can_codec import frame_checksum
+    from plc_runtime.io.can.codec import frame_checksum
     nan[7] = frame_checksum(0x101, nan, 7)
     node.send(can.Message(arbitration_id=0x101, is_extended_id=False, data=nan))
     expected = {"bad_checksum": 1, "bad_dlc": 1, "unknown_id": 1, "repeated_alive": 1,
@@ -213,7 +213,7 @@ def test_config_errors_name_the_key():
 
 def test_open_that_fails_after_starting_the_system_stops_it(monkeypatch):
     """The executor closes only drivers that opened: a failing open stops its processes."""
-    import plc_runtime.can_system as can_system
+    import plc_runtime.io.can.system as can_system
 
     class FakeSystem:
         bus_config = {"interface": "no_such_interface", "channel": "x"}
@@ -232,7 +232,7 @@ def test_open_that_fails_after_starting_the_system_stops_it(monkeypatch):
 
 @pytest.mark.parametrize("rng", [5.0, ["a", 1.0], [0.0, 1.0, 2.0], [2.0, 1.0]])
 def test_bad_download_range_is_a_config_error_naming_the_key(rng):
-    from plc_runtime.config import ConfigError
+    from plc_runtime.config.schema import ConfigError
 
     with pytest.raises(ConfigError, match=r"cfg.downloads.ranges.K"):
         CanIO({"downloads": {"ranges": {"K": rng}}}, "cfg")

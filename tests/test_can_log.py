@@ -14,7 +14,7 @@ import pytest
 from identification.errors import LogError
 from identification.readers import read_log
 from identification.readers.can_log import read_can_log
-from plc_runtime.experiment_log import ExperimentRecorder, ExperimentTap
+from plc_runtime.io.can.recorder import ExperimentRecorder, ExperimentTap
 
 ROOT = Path(__file__).resolve().parent.parent
 META = {"h": 0.05, "y0": 0.12, "u0": 3.0, "noise_sigma": 0.01, "hysteresis": 0.02,
@@ -131,7 +131,7 @@ def test_no_experiment_frames(tmp_path):
 KILLED = textwrap.dedent("""
     import sys, time
     sys.path.insert(0, {root!r})
-    from plc_runtime.experiment_log import ExperimentRecorder
+    from plc_runtime.io.can.recorder import ExperimentRecorder
     rec = ExperimentRecorder({path!r}, flush_interval=0.1).start()
     rec.start_experiment(0, 0.002)
     k = 0
@@ -173,7 +173,7 @@ def test_killed_logger_leaves_a_readable_log(tmp_path, ext):
 
 
 def test_process_recorder_round_trip(tmp_path):
-    from plc_runtime.experiment_log import make_recorder
+    from plc_runtime.io.can.recorder import make_recorder
     path = tmp_path / "proc.blf"
     rec = make_recorder(path).start()
     child = rec.pid
@@ -193,7 +193,7 @@ def test_process_recorder_round_trip(tmp_path):
 def test_process_recorder_drops_a_record_too_big_for_an_atomic_pipe_write(tmp_path):
     """A write above PIPE_BUF may be partial on a full pipe and cut the record stream: such
     a record is dropped and counted, the rest of the log is intact."""
-    from plc_runtime.experiment_log import make_recorder
+    from plc_runtime.io.can.recorder import make_recorder
     path = tmp_path / "big.blf"
     rec = make_recorder(path).start()
     tap = ExperimentTap(rec, h=0.05, design="Rel2Ch0")
@@ -211,7 +211,7 @@ def test_process_recorder_drops_a_record_too_big_for_an_atomic_pipe_write(tmp_pa
 KILLED_PARENT = textwrap.dedent("""
     import sys, time
     sys.path.insert(0, {root!r})
-    from plc_runtime.experiment_log import ProcessRecorder
+    from plc_runtime.io.can.recorder import ProcessRecorder
     rec = ProcessRecorder({path!r}).start()
     print(rec.pid, flush=True)
     rec.start_experiment(0, 0.01)
@@ -269,7 +269,7 @@ def test_replay_of_a_truncated_can_log_exits_2_without_result(tmp_path, capsys):
 def test_tuning_result_frames(tmp_path):
     import can
 
-    from plc_runtime.can_codec import FrameCodec
+    from plc_runtime.io.can.codec import FrameCodec
     path = tmp_path / "tune.asc"
     rec = ExperimentRecorder(path).start()
     rec.tuning_result({"K": 2.5, "Ti": 40.0, "Td": 0.0, "b": 1.0, "junk": 3.0})
@@ -317,7 +317,7 @@ def test_round_trip_of_a_real_autotuner_experiment(tmp_path):
 
 
 def test_process_recorder_that_cannot_start_raises_again_and_leaves_no_process(tmp_path):
-    from plc_runtime.experiment_log import ProcessRecorder
+    from plc_runtime.io.can.recorder import ProcessRecorder
 
     rec = ProcessRecorder(tmp_path / "exp.nosuchformat")     # the child cannot open it
     for _ in range(2):   # a second start() tries again instead of returning a dead recorder

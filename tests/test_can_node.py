@@ -7,8 +7,8 @@ import time
 import can
 import pytest
 
-from plc_runtime.can_codec import FrameCodec
-from plc_runtime.can_node import IONode, main
+from plc_runtime.io.can.codec import FrameCodec
+from plc_runtime.io.can.node import IONode, main
 
 _channels = itertools.count()
 
@@ -103,7 +103,7 @@ def test_bad_config_exits_2(tmp_path, capsys):
 
 def test_run_can_system_ignores_the_running_line_of_an_earlier_run(tmp_path):
     """io_node.log is appended to: a 'running' line from before must not count as ready."""
-    from plc_runtime.can_system import run_can_system
+    from plc_runtime.io.can.system import run_can_system
 
     out = tmp_path / "can"
     out.mkdir()

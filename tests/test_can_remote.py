@@ -11,7 +11,7 @@ import time
 import can
 import pytest
 
-from plc_runtime.can_system import (
+from plc_runtime.io.can.system import (
     have_remote,
     run_can_system,
     start_remote_server,
@@ -22,10 +22,10 @@ from plc_runtime.can_system import (
 pytestmark = pytest.mark.skipif(not have_remote(), reason="python-can-remote not installed")
 
 from identification.readers.can_log import read_can_log  # noqa: E402
-from plc_runtime.can_bus import ManagedBus, shutdown_quietly  # noqa: E402
-from plc_runtime.can_io import CanIO  # noqa: E402
-from plc_runtime.experiment_log import ExperimentRecorder  # noqa: E402
-from plc_runtime.image import ImageVar, ProcessImage  # noqa: E402
+from plc_runtime.core.image import ImageVar, ProcessImage  # noqa: E402
+from plc_runtime.io.can.bus import ManagedBus, shutdown_quietly  # noqa: E402
+from plc_runtime.io.can.driver import CanIO  # noqa: E402
+from plc_runtime.io.can.recorder import ExperimentRecorder  # noqa: E402
 
 
 def wait_for(pred, timeout=5.0):
@@ -283,7 +283,7 @@ def test_children_stop_when_the_process_that_started_them_is_killed(tmp_path):
     script = tmp_path / "owner.py"
     script.write_text(textwrap.dedent(f"""
         import sys, time
-        from plc_runtime.can_system import run_can_system
+        from plc_runtime.io.can.system import run_can_system
         system = run_can_system({str(tmp_path / 'node.yaml')!r}, {str(tmp_path / 'can')!r})
         print(*[p.pid for p in system.processes], flush=True)
         time.sleep(60)

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from plc_runtime import __version__
-from plc_runtime.cli import EXIT_CONFIG, EXIT_FAULT, EXIT_OK, main
+from plc_runtime.apps.cli import EXIT_CONFIG, EXIT_FAULT, EXIT_OK, main
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = str(ROOT / "configs" / "runtime_demo.yaml")
@@ -89,7 +89,7 @@ def _make_boom(params, where, build):
     return _Boom()
 
 
-from plc_runtime.registry import register_program  # noqa: E402
+from plc_runtime.config.registry import register_program  # noqa: E402
 
 register_program("cli_test_boom", _make_boom, replace=True)
 
@@ -101,7 +101,7 @@ def test_python_dash_m():
 
 
 def test_unavailable_subcommand_is_reported_not_fatal(monkeypatch, capsys):
-    import plc_runtime.cli as cli
+    import plc_runtime.apps.cli as cli
 
     monkeypatch.setitem(cli.PLUGIN_COMMANDS, "batch",
                         ("no_such_module_xyz", "add_arguments", "main", "batch things"))

@@ -1,6 +1,6 @@
 """Clock grid logic with a fake monotonic source (no real timing assertions)."""
 
-from plc_runtime.clock import RealTimeClock, SimClock, lower_timer_slack
+from plc_runtime.core.clock import RealTimeClock, SimClock, lower_timer_slack
 
 
 class FakeTime:

@@ -4,7 +4,8 @@ import textwrap
 
 import pytest
 
-from plc_runtime.config import (
+from plc_runtime.config.registry import BuildContext, build_executor, register_program
+from plc_runtime.config.schema import (
     ConfigError,
     check_keys,
     get_float,
@@ -13,7 +14,6 @@ from plc_runtime.config import (
     load_config,
     parse_config,
 )
-from plc_runtime.registry import BuildContext, build_executor, register_program
 
 GOOD = """
 runtime: {clock: sim, duration: 1.0, seed: 3, handoff: none}

@@ -5,11 +5,11 @@ import math
 
 import pytest
 
-from plc_runtime.clock import SimClock
-from plc_runtime.executor import Executor
-from plc_runtime.image import ImageVar, ProcessImage
-from plc_runtime.program import IODriver, Program
-from plc_runtime.task import CATCH_UP, FAULT, RUN, SKIP, Task, Watchdog
+from plc_runtime.core.clock import SimClock
+from plc_runtime.core.executor import Executor
+from plc_runtime.core.image import ImageVar, ProcessImage
+from plc_runtime.core.program import IODriver, Program
+from plc_runtime.core.task import CATCH_UP, FAULT, RUN, SKIP, Task, Watchdog
 
 MS = 1_000_000  # ns
 
@@ -180,7 +180,7 @@ def test_exception_faults_only_that_task(caplog):
     a = Task("a", 0.010, [Recorder(log_a, name="a"), Boom(at=4)], outputs=["u"])
     b = Task("b", 0.010, [Recorder(log_b, out="v", name="b")], priority=1, outputs=["v"])
     ex = Executor(img, [a, b], SimClock(), duration=0.1, safe_on_stop=False)
-    with caplog.at_level(logging.ERROR, logger="plc_runtime.executor"):
+    with caplog.at_level(logging.ERROR, logger="plc_runtime.core.executor"):
         rep = ex.run()
     assert len(log_a) == 5 and len(log_b) == 10  # b goes on
     assert img["u"] == -1.0 and img["v"] == 9.0  # a's output safe, b's untouched
@@ -265,8 +265,8 @@ def test_diagnostics_ring_wrap_keeps_exact_min_mean_max():
 
 
 def test_two_sim_runs_are_bit_identical():
-    from plc_runtime.config import load_config
-    from plc_runtime.registry import build_executor
+    from plc_runtime.config.registry import build_executor
+    from plc_runtime.config.schema import load_config
 
     def run() -> list:
         cfg = load_config("configs/runtime_demo.yaml")
@@ -400,7 +400,7 @@ class _Sleeper(Program):
 @pytest.mark.parametrize("wall_s, trips", [(0.002, False), (0.030, True)])
 def test_watchdog_limit_is_wall_time_under_a_speedup(wall_s, trips):
     """×50: a 2 ms scan is 100 ms of task time, but the 20 ms limit guards wall time."""
-    from plc_runtime.clock import RealTimeClock
+    from plc_runtime.core.clock import RealTimeClock
 
     task = Task("main", 0.5, [_Sleeper(wall_s)], watchdog=Watchdog(max_exec_s=0.020))
     ex = Executor(image(), [task], RealTimeClock(speedup=50.0, lower_slack=False),

@@ -9,17 +9,17 @@ import time
 
 import pytest
 
-from plc_runtime.clock import SimClock
-from plc_runtime.executor import Executor
-from plc_runtime.handoff import (
+from plc_runtime.core.clock import SimClock
+from plc_runtime.core.executor import Executor
+from plc_runtime.core.handoff import (
     JobHandoff,
     SpoolHandoff,
     spool_claim,
     spool_finish,
 )
-from plc_runtime.image import ImageVar, ProcessImage
-from plc_runtime.program import Program
-from plc_runtime.task import Task
+from plc_runtime.core.image import ImageVar, ProcessImage
+from plc_runtime.core.program import Program
+from plc_runtime.core.task import Task
 
 
 def fake_scans(ticket, max_scans=5000, period=0.002):
@@ -191,8 +191,8 @@ def test_shutdown_does_not_leave_a_running_job_behind():
 def test_realtime_spool_submit_leaves_the_writing_to_a_thread(tmp_path, monkeypatch):
     """Encoding and fsyncing a long experiment takes tens of ms: in real time the scan
     only queues it; the writer thread (started by warm_up) writes, shutdown flushes."""
-    import plc_runtime.handoff as ho
-    from plc_runtime.clock import RealTimeClock
+    import plc_runtime.core.handoff as ho
+    from plc_runtime.core.clock import RealTimeClock
 
     writers = []
     real_write = ho._atomic_write_json

@@ -2,7 +2,7 @@
 
 import pytest
 
-from plc_runtime.image import ImageVar, ProcessImage
+from plc_runtime.core.image import ImageVar, ProcessImage
 
 
 def make_image():

@@ -4,14 +4,14 @@ import math
 
 import pytest
 
-from plc_runtime.clock import SimClock
-from plc_runtime.config import ConfigError, parse_config
-from plc_runtime.executor import Executor
-from plc_runtime.image import ImageVar, ProcessImage
-from plc_runtime.program import Program
-from plc_runtime.registry import build_executor
-from plc_runtime.sim_io import SimPlantDriver
-from plc_runtime.task import Task
+from plc_runtime.config.registry import build_executor
+from plc_runtime.config.schema import ConfigError, parse_config
+from plc_runtime.core.clock import SimClock
+from plc_runtime.core.executor import Executor
+from plc_runtime.core.image import ImageVar, ProcessImage
+from plc_runtime.core.program import Program
+from plc_runtime.core.task import Task
+from plc_runtime.io.sim_plant import SimPlantDriver
 
 
 class FakePlant:

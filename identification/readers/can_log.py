@@ -48,7 +48,7 @@ class FrameError(ValueError):
 
 
 class _Decoder:
-    """The decoding half of plc_runtime.can_codec (identification does not import the
+    """The decoding half of plc_runtime.io.can.codec (identification does not import the
     runtime): cantools plus the CRC-8 SAE J1850 checksum described in the DBC; the phase and
     event codes come from the DBC's value tables."""
 

@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from plc_runtime.config import (
+from plc_runtime.config.schema import (
     ConfigError,
     check_keys,
     fail,
@@ -39,9 +39,8 @@ from plc_runtime.config import (
     get_var,
     key_path,
 )
-from plc_runtime.image import ProcessImage
-from plc_runtime.program import IODriver
-from plc_runtime.registry import register_driver
+from plc_runtime.core.image import ProcessImage
+from plc_runtime.core.program import IODriver
 
 
 def _finite(v: Any) -> bool:
@@ -183,6 +182,3 @@ def make_sim_plant(params: dict[str, Any], where: str, build: Any) -> SimPlantDr
                           u0_mode=get_str(params, "u0", where, "plant",
                                           choices=("plant", "image")),
                           max_steps=get_int(params, "max_steps", where, 10_000, min=1))
-
-
-register_driver("sim_plant", make_sim_plant)

@@ -2,7 +2,7 @@
 
 ``run_can_system(node_config, out_dir)`` starts (or, given ``server_url``, connects to) a
 python-can-remote server bound to 127.0.0.1 on a free port serving a virtual channel, then
-``python -m plc_runtime.can_node`` with the node configuration and the server's URL, and
+``python -m plc_runtime.io.can.node`` with the node configuration and the server's URL, and
 returns a ``CanSystem`` with ``bus_config`` (what the runtime's CanIO and recorder use:
 ``{interface: remote, channel: ws://127.0.0.1:PORT/}``) and ``stop()``.  Every process it
 started is stopped in ``stop()`` (terminate, then kill after ``timeout``); ``stop`` is also
@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[3]  # the directory holding plc_runtime/
 
 
 def have_remote() -> bool:
@@ -106,10 +106,10 @@ def start_remote_server(channel: str = "softplc", port: int | None = None,
 
 def start_io_node(config_path: str | Path, bus_url: str, log_path: str | Path | None = None,
                   extra_args: list[str] | None = None) -> subprocess.Popen:
-    """Start ``python -m plc_runtime.can_node CONFIG --interface remote --channel URL``."""
+    """Start ``python -m plc_runtime.io.can.node CONFIG --interface remote --channel URL``."""
     out = open(log_path, "ab") if log_path else subprocess.DEVNULL   # noqa: SIM115
     try:
-        return subprocess.Popen(_command(["-m", "plc_runtime.can_node", str(config_path),
+        return subprocess.Popen(_command(["-m", "plc_runtime.io.can.node", str(config_path),
                                           "--interface", "remote", "--channel", bus_url,
                                           *(extra_args or [])]), stdout=out,
                                 stderr=subprocess.STDOUT,

@@ -45,11 +45,11 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from plc_runtime.clock import RealTimeClock, SimClock
-from plc_runtime.diagnostics import RunReport, TaskDiagnostics
-from plc_runtime.image import ProcessImage
-from plc_runtime.program import IODriver, ScanContext
-from plc_runtime.task import CATCH_UP, FAULT, RUN, Task
+from plc_runtime.core.clock import RealTimeClock, SimClock
+from plc_runtime.core.diagnostics import RunReport, TaskDiagnostics
+from plc_runtime.core.image import ProcessImage
+from plc_runtime.core.program import IODriver, ScanContext
+from plc_runtime.core.task import CATCH_UP, FAULT, RUN, Task
 
 log = logging.getLogger(__name__)
 

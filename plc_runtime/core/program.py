@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from plc_runtime.image import ProcessImage
+    from plc_runtime.core.image import ProcessImage
 
 
 @dataclass

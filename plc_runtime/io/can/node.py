@@ -41,9 +41,9 @@ from typing import Any
 
 import yaml
 
-from plc_runtime.can_bus import ManagedBus
-from plc_runtime.can_codec import AliveCounter, FrameCodec
-from plc_runtime.can_io import RxFilter, _int, config_error
+from plc_runtime.io.can.bus import ManagedBus
+from plc_runtime.io.can.codec import AliveCounter, FrameCodec
+from plc_runtime.io.can.driver import RxFilter, _int, config_error
 
 NODE_KEYS = {"bus", "node_id", "plc_node_id", "plant", "h", "send_period", "speedup", "seed",
              "command_timeout", "on_timeout", "safe_u", "duration", "dbc", "reconnect"}
@@ -174,7 +174,7 @@ class IONode:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``softplc io-node``."""
-    parser.add_argument("config", help="io-node YAML (see plc_runtime/can_node.py)")
+    parser.add_argument("config", help="io-node YAML (see plc_runtime/io/can/node.py)")
     parser.add_argument("--channel", help="override bus.channel (e.g. ws://127.0.0.1:PORT/)")
     parser.add_argument("--interface", help="override bus.interface")
     parser.add_argument("--speedup", type=float, help="override speedup")
@@ -228,6 +228,6 @@ def main(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    _parser = argparse.ArgumentParser(prog="python -m plc_runtime.can_node")
+    _parser = argparse.ArgumentParser(prog="python -m plc_runtime.io.can.node")
     add_arguments(_parser)
     sys.exit(main(_parser.parse_args()))

@@ -57,7 +57,7 @@ from typing import Any
 from function_blocks.classic_relay import ClassicRelayAutotuner
 from function_blocks.pid import AUTO, PID, TUNING
 from function_blocks.sequencer import Autotuner, Design
-from plc_runtime.config import (
+from plc_runtime.config.schema import (
     check_keys,
     fail,
     get_bool,
@@ -68,9 +68,8 @@ from plc_runtime.config import (
     get_var,
     key_path,
 )
-from plc_runtime.program import Program, ScanContext
-from plc_runtime.registry import register_program
-from plc_runtime.session_report import json_safe
+from plc_runtime.core.program import Program, ScanContext
+from plc_runtime.programs.session_report import json_safe
 
 log = logging.getLogger(__name__)
 
@@ -183,7 +182,7 @@ class AutotuneSession(Program):
         """Start the CAN-frame recorder (a child process) before the first scan."""
         if self.out_dir is None or not self.log_name:
             return
-        from plc_runtime.experiment_log import make_recorder
+        from plc_runtime.io.can.recorder import make_recorder
 
         try:
             self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -261,7 +260,7 @@ class AutotuneSession(Program):
             self.tuner = self._make_tuner(label)
             self.tuner(ctx.dt, start=True, y=y, u0=self.pid.u, sensor_fault=fault)
             if self.recorder is not None and label == "new":
-                from plc_runtime.experiment_log import ExperimentTap
+                from plc_runtime.io.can.recorder import ExperimentTap
 
                 self.tap = ExperimentTap(self.recorder, h=self._grid_h(ctx),
                                          design=self.tuner.design)
@@ -312,7 +311,7 @@ class AutotuneSession(Program):
     def _submit(handoff: Any, payload: dict[str, Any]) -> Any:
         """Hand the experiment over without waiting: a job function for an executor-based
         hand-off, the payload alone for the spool directory (its worker identifies)."""
-        from plc_runtime.handoff import SpoolHandoff
+        from plc_runtime.core.handoff import SpoolHandoff
 
         if handoff is None:
             return None
@@ -462,14 +461,14 @@ class AutotuneSession(Program):
             self._print_summary(self.report())
             return
         try:
-            from plc_runtime.session_report import write_session_report
+            from plc_runtime.programs.session_report import write_session_report
 
             write_session_report(self, self.out_dir)
         except Exception:  # a report problem must not hide the run's outcome
             log.exception("autotune session: writing the report failed")
 
     def _print_summary(self, result: dict[str, Any]) -> None:
-        from plc_runtime.session_report import summary_text
+        from plc_runtime.programs.session_report import summary_text
 
         print(summary_text(result))
 
@@ -575,7 +574,6 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
         interval=build.interval)
 
 
-register_program("autotune_session", make_autotune_session)
 
 
 class ExperimentRun(Program):
@@ -626,6 +624,3 @@ def make_experiment(params: dict[str, Any], where: str, build: Any) -> Experimen
         raise fail(aw, str(exc)) from None
     return ExperimentRun(get_var(params, "pv", where, names), get_var(params, "cv", where, names),
                          get_float(params, "u0", where, 0.0), tuner)
-
-
-register_program("experiment", make_experiment)

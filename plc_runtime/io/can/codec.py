@@ -18,7 +18,7 @@ from typing import Any
 import can
 import cantools
 
-DEFAULT_DBC = Path(__file__).resolve().parent.parent / "configs" / "softplc.dbc"
+DEFAULT_DBC = Path(__file__).resolve().parents[3] / "configs" / "softplc.dbc"
 
 PHASES = ("IDLE", "NOISE", "RELAY", "CHIRP", "DONE", "ABORT")
 PHASE_CODE = {name: code for code, name in enumerate(PHASES)}

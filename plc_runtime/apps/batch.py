@@ -59,8 +59,8 @@ DEFAULT_DESIGNS = "Rel2Ch0,Rel2Ch2,Rel3Ch0"
 def run_experiment(index: int, h: float, noise: float, seed: int, autotune: dict[str, Any],
                    classic: bool, max_time: float) -> tuple[dict[str, Any], Any]:
     """Run the ``experiment`` program against batch process ``index``; (experiment, tuner)."""
-    from plc_runtime.config import parse_config
-    from plc_runtime.registry import build_executor
+    from plc_runtime.config.registry import build_executor
+    from plc_runtime.config.schema import parse_config
 
     cfg = parse_config({
         "runtime": {"clock": "sim", "duration": max_time, "seed": seed, "handoff": "none"},
@@ -461,7 +461,7 @@ def main(args: argparse.Namespace) -> int:
             print(f"error: process {r['index']} {r['design']} seed {r['seed']}: {r['error']}",
                   file=sys.stderr)
     if args.json:
-        from plc_runtime.session_report import atomic_write_text, json_safe
+        from plc_runtime.programs.session_report import atomic_write_text, json_safe
 
         atomic_write_text(args.json, json.dumps(json_safe({"summary": summary,
                                                            "records": records}), indent=1))

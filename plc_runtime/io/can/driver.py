@@ -33,7 +33,7 @@ Configuration (``params`` of a driver of type ``can_io``)::
              logs: can_logs}                      # running server); stopped at close
 
 With ``system`` the driver owns a multi-process set-up on this machine
-(``plc_runtime.can_system.run_can_system``: python-can-remote on 127.0.0.1 and
+(``plc_runtime.io.can.system.run_can_system``: python-can-remote on 127.0.0.1 and
 ``softplc io-node``); ``bus`` is then taken from it.  Paths are relative to the
 configuration file; ``logs`` holds the processes' output.
 """
@@ -51,8 +51,11 @@ from typing import Any
 
 import can
 
-from plc_runtime.can_bus import ManagedBus
-from plc_runtime.can_codec import (
+from plc_runtime.config.schema import ConfigError
+from plc_runtime.core.image import ImageVar, ProcessImage
+from plc_runtime.core.program import IODriver
+from plc_runtime.io.can.bus import ManagedBus
+from plc_runtime.io.can.codec import (
     MODES,
     PARAM_ID,
     PARAMS,
@@ -61,8 +64,6 @@ from plc_runtime.can_codec import (
     FrameCodec,
     FrameError,
 )
-from plc_runtime.image import ImageVar, ProcessImage
-from plc_runtime.program import IODriver
 
 CAN_IO_KEYS = {"name", "bus", "dbc", "node_id", "plc_node_id", "inputs", "outputs", "sensor_fault",
                "safe_on_fault", "reconnect", "downloads", "system"}
@@ -70,19 +71,9 @@ SYSTEM_KEYS = {"io_node", "server_url", "speedup", "logs"}
 DEFAULT_RANGES = {"K": (0.0, 1e3), "Ti": (1e-3, 1e5), "Td": (0.0, 1e4), "b": (0.0, 1.0)}
 
 
-class CanConfigError(ValueError):
-    """Bad can_io / io-node configuration: names the key and the reason."""
-
-
-def config_error(where: str, reason: str) -> Exception:
-    """The runtime's ConfigError if it exists (plc_runtime.registry/config), else ours."""
-    for module in ("plc_runtime.registry", "plc_runtime.config"):
-        try:
-            cls = __import__(module, fromlist=["ConfigError"]).ConfigError
-        except (ImportError, AttributeError):
-            continue
-        return cls(f"{where}: {reason}")
-    return CanConfigError(f"{where}: {reason}")
+def config_error(where: str, reason: str) -> ConfigError:
+    """A configuration error naming the key path ``where`` and the reason."""
+    return ConfigError(f"{where}: {reason}")
 
 
 @dataclass(frozen=True)
@@ -265,7 +256,7 @@ class CanIO(IODriver):
         """Start the processes of ``system`` (if configured) and the bus; if this fails,
         whatever it started is stopped again (the executor closes only opened drivers)."""
         if self.system_params is not None and self.bus is None:
-            from plc_runtime.can_system import run_can_system
+            from plc_runtime.io.can.system import run_can_system
 
             sp = self.system_params
             args = ["--speedup", str(float(sp["speedup"]))] if sp.get("speedup") else []
@@ -448,11 +439,3 @@ def make_can_io(params: dict[str, Any], where: str, build: Any = None) -> CanIO:
             system["logs"] = str(Path(build.runtime.out) / "can")
         params = {**params, "system": system}
     return CanIO(params, where)
-
-
-try:  # the runtime engineer's registry; absent while it is being written
-    from plc_runtime.registry import register_driver
-except ImportError:  # pragma: no cover - depends on another package's progress
-    register_driver = None
-if register_driver is not None:
-    register_driver("can_io", make_can_io)

@@ -44,7 +44,7 @@ from typing import Any
 
 import yaml
 
-from plc_runtime.image import ImageVar
+from plc_runtime.core.image import ImageVar
 
 REQUIRED: Any = object()  # sentinel: the key must be present
 

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from plc_runtime import report
+from plc_runtime.programs import figures as report
 
 
 def atomic_write_text(path: Path, text: str) -> None:

@@ -22,8 +22,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from plc_runtime.image import ProcessImage
-from plc_runtime.program import IODriver, Program
+from plc_runtime.core.image import ProcessImage
+from plc_runtime.core.program import IODriver, Program
 
 RUN = "RUN"
 FAULT = "FAULT"

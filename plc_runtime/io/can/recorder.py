@@ -47,8 +47,8 @@ from typing import Any
 
 import can
 
-from plc_runtime.can_bus import ManagedBus
-from plc_runtime.can_codec import (
+from plc_runtime.io.can.bus import ManagedBus
+from plc_runtime.io.can.codec import (
     EVENT_CODE,
     META_EVENTS,
     PARAM_ID,
@@ -281,7 +281,7 @@ class ExperimentRecorder:
 _LEN = struct.Struct("<I")
 _PIPE_BUF = getattr(select, "PIPE_BUF", 512)   # POSIX: at least 512
 _CHILD_BATCH_S = 0.01
-_ROOT = Path(__file__).resolve().parent.parent
+_ROOT = Path(__file__).resolve().parents[3]  # the directory holding plc_runtime/
 
 
 class ProcessRecorder(ExperimentRecorder):
@@ -320,7 +320,7 @@ class ProcessRecorder(ExperimentRecorder):
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join([str(_ROOT), env.get("PYTHONPATH", "")])
         self._proc = subprocess.Popen(
-            [sys.executable, "-m", "plc_runtime.experiment_log", "--fd", str(rfd),
+            [sys.executable, "-m", "plc_runtime.io.can.recorder", "--fd", str(rfd),
              "--ready-fd", str(ready_w), "--config", json.dumps(self._child_cfg)],
             pass_fds=(rfd, ready_w), env=env)
         os.close(rfd)
@@ -383,7 +383,7 @@ class ProcessRecorder(ExperimentRecorder):
 
 def _child_main(argv: list[str] | None = None) -> int:
     """The recorder process: pipe records -> ExperimentRecorder (thread mode) -> log file."""
-    parser = argparse.ArgumentParser(prog="python -m plc_runtime.experiment_log")
+    parser = argparse.ArgumentParser(prog="python -m plc_runtime.io.can.recorder")
     parser.add_argument("--fd", type=int, required=True)
     parser.add_argument("--ready-fd", type=int)
     parser.add_argument("--config", required=True)

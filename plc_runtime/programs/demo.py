@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from function_blocks.standard import CTU, TON
-from plc_runtime.config import (
+from plc_runtime.config.schema import (
     check_keys,
     fail,
     get_float,
@@ -38,8 +38,7 @@ from plc_runtime.config import (
     get_var,
     key_path,
 )
-from plc_runtime.program import Program, ScanContext
-from plc_runtime.registry import register_program
+from plc_runtime.core.program import Program, ScanContext
 
 log = logging.getLogger(__name__)
 
@@ -271,12 +270,3 @@ def make_trace(params: dict[str, Any], where: str, build: Any) -> Trace:
     out = build.runtime.out
     path = None if out is None else Path(out) / file
     return Trace(variables, path, get_int(params, "every", where, 1, min=1))
-
-
-register_program("setpoint", make_setpoint)
-register_program("pid_loop", make_pid_loop)
-register_program("blink", make_blink)
-register_program("counter", make_counter)
-register_program("increment", make_increment)
-register_program("stop_after", make_stop_after)
-register_program("trace", make_trace)

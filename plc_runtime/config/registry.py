@@ -6,33 +6,35 @@ Factory signature (programs and drivers alike)::
 
 ``params`` is the configuration entry without its ``type`` key (and, for drivers, without
 ``task``); ``where`` is its key path for errors, e.g. ``demo.yaml:tasks[0].programs[1]``.
-The factory validates its own parameters with the helpers of ``plc_runtime.config``
+The factory validates its own parameters with the helpers of ``plc_runtime.config.schema``
 (``check_keys``, ``get_float``, ``get_var``...) and raises ``ConfigError`` naming
 ``where`` + key and the reason.  It must not start anything (no threads, sockets, files
 opened for writing): that belongs in ``IODriver.open`` / the first scan, so an invalid
 configuration never starts anything.  A two-argument factory ``(params, where)`` is
 accepted too (as in the first version of docs/ARCHITECTURE.md).
 
-Where types come from: modules register at import time.  Before the first lookup the
-registry imports every module ``plc_runtime/*_io.py`` and ``plc_runtime/*_programs.py``
-(so ``sim_io`` and ``demo_programs`` register themselves) and the modules listed in
-``runtime.plugins``.  A plugin that fails to import is logged and named in the
-"unknown type" error, never silently ignored.
+Where types come from, the way python-can finds its interfaces: the built-in types are
+listed in :data:`BUILTIN_PROGRAMS` / :data:`BUILTIN_DRIVERS` (name -> ``module:factory``,
+imported on first use); other distributions add types through the entry-point groups
+``softplc.programs`` / ``softplc.drivers`` (``name = "package.module:factory"``); a module
+named in ``runtime.plugins`` may call :func:`register_program` / :func:`register_driver`
+when it is imported.  A plugin that fails to import is logged and named in the "unknown
+type" error, never silently ignored.
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.metadata
 import inspect
 import logging
-import pkgutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from plc_runtime.config import Config, ConfigError, RuntimeConfig, TaskConfig, fail, key_path
-from plc_runtime.image import ProcessImage
+from plc_runtime.config.schema import Config, ConfigError, RuntimeConfig, TaskConfig, fail, key_path
+from plc_runtime.core.image import ProcessImage
 
 log = logging.getLogger(__name__)
 
@@ -68,7 +70,6 @@ class BuildContext:
 _programs: dict[str, tuple[Factory, int]] = {}
 _drivers: dict[str, tuple[Factory, int]] = {}
 _import_errors: dict[str, str] = {}
-_discovered = False
 
 
 def _arity(factory: Factory) -> int:
@@ -101,35 +102,95 @@ def register_driver(name: str, factory: Factory, *, replace: bool = False) -> No
     _register(_drivers, "driver", name, factory, replace)
 
 
-def import_plugin(module: str) -> bool:
-    """Import a module that registers types; log and remember a failure."""
+def import_plugin(module: str, *, origin: str | None = None) -> bool:
+    """Import a module that provides or registers types; log and remember a failure."""
     try:
         importlib.import_module(module)
         return True
     except Exception as exc:  # a broken plugin must not hide the others
-        _import_errors[module] = f"{type(exc).__name__}: {exc}"
-        log.warning("plugin %s not loaded: %s", module, _import_errors[module])
+        key = origin or module
+        _import_errors[key] = f"{type(exc).__name__}: {exc}"
+        log.warning("plugin %s not loaded: %s", module, _import_errors[key])
         return False
 
 
-def discover() -> None:
-    """Import the built-in ``plc_runtime/*_io.py`` and ``*_programs.py`` modules (once)."""
-    global _discovered
-    if _discovered:
+BUILTIN_PROGRAMS: dict[str, str] = {
+    "autotune_session": "plc_runtime.programs.autotune:make_autotune_session",
+    "experiment": "plc_runtime.programs.autotune:make_experiment",
+    "setpoint": "plc_runtime.programs.demo:make_setpoint",
+    "pid_loop": "plc_runtime.programs.demo:make_pid_loop",
+    "blink": "plc_runtime.programs.demo:make_blink",
+    "counter": "plc_runtime.programs.demo:make_counter",
+    "increment": "plc_runtime.programs.demo:make_increment",
+    "stop_after": "plc_runtime.programs.demo:make_stop_after",
+    "trace": "plc_runtime.programs.demo:make_trace",
+}
+"""Program types shipped with the runtime: name -> ``module:factory``."""
+
+BUILTIN_DRIVERS: dict[str, str] = {
+    "sim_plant": "plc_runtime.io.sim_plant:make_sim_plant",
+    "can_io": "plc_runtime.io.can.driver:make_can_io",
+}
+"""I/O driver types shipped with the runtime: name -> ``module:factory``."""
+
+ENTRY_POINT_GROUPS = {"program": "softplc.programs", "driver": "softplc.drivers"}
+
+
+def _load_target(target: str, origin: str) -> Factory | None:
+    """Import ``module:attr``; a failure is remembered for the "unknown type" error."""
+    module, _, attr = target.partition(":")
+    if not import_plugin(module, origin=origin):
+        return None
+    try:
+        return getattr(importlib.import_module(module), attr)  # type: ignore[no-any-return]
+    except AttributeError as exc:
+        _import_errors[origin] = f"AttributeError: {exc}"
+        return None
+
+
+def _entry_points(kind: str) -> dict[str, Any]:
+    try:
+        eps = importlib.metadata.entry_points(group=ENTRY_POINT_GROUPS[kind])
+    except Exception:  # broken metadata of some unrelated distribution
+        return {}
+    return {ep.name: ep for ep in eps}
+
+
+def discover(kind: str, name: str) -> None:
+    """Make type ``name`` of ``kind`` ("program"/"driver") known if it exists anywhere:
+    the built-in table first, then the entry points."""
+    table = _programs if kind == "program" else _drivers
+    if name in table:
         return
-    _discovered = True
-    pkg_dir = Path(__file__).resolve().parent
-    for info in sorted(pkgutil.iter_modules([str(pkg_dir)]), key=lambda m: m.name):
-        if info.name.endswith("_io") or info.name.endswith("_programs"):
-            import_plugin(f"plc_runtime.{info.name}")
+    builtin = (BUILTIN_PROGRAMS if kind == "program" else BUILTIN_DRIVERS).get(name)
+    if builtin is not None:
+        factory = _load_target(builtin, builtin.partition(":")[0])
+    else:
+        ep = _entry_points(kind).get(name)
+        if ep is None:
+            return
+        try:
+            factory = ep.load()
+        except Exception as exc:  # a broken third-party plugin must not hide the others
+            _import_errors[ep.value] = f"{type(exc).__name__}: {exc}"
+            log.warning("plugin %s not loaded: %s", ep.value, _import_errors[ep.value])
+            factory = None
+    if factory is not None:
+        _register(table, kind, name, factory, replace=True)
+
+
+def _known(kind: str) -> list[str]:
+    table = _programs if kind == "program" else _drivers
+    builtin = BUILTIN_PROGRAMS if kind == "program" else BUILTIN_DRIVERS
+    return sorted(set(table) | set(builtin) | set(_entry_points(kind)))
 
 
 def _lookup(table: dict[str, tuple[Factory, int]], kind: str, name: str,
             where: str) -> tuple[Factory, int]:
-    discover()
+    discover(kind, name)
     if name in table:
         return table[name]
-    known = ", ".join(sorted(table)) or "none"
+    known = ", ".join(_known(kind)) or "none"
     extra = ""
     if _import_errors:
         extra = "; plugins that failed to load: " + "; ".join(
@@ -146,13 +207,13 @@ def driver_factory(name: str, where: str = "io") -> Factory:
 
 
 def program_types() -> list[str]:
-    discover()
-    return sorted(_programs)
+    """Every program type a configuration may name (built-in, entry points, registered)."""
+    return _known("program")
 
 
 def driver_types() -> list[str]:
-    discover()
-    return sorted(_drivers)
+    """Every driver type a configuration may name (built-in, entry points, registered)."""
+    return _known("driver")
 
 
 def _call(entry: tuple[Factory, int], params: dict[str, Any], where: str,
@@ -183,10 +244,10 @@ def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
     Raises ConfigError (and nothing has started) when any factory rejects its entry.
     ``clock``/``handoff`` default to what ``cfg.runtime`` says.
     """
-    from plc_runtime.clock import RealTimeClock, SimClock
-    from plc_runtime.executor import Executor
-    from plc_runtime.handoff import make_handoff
-    from plc_runtime.task import Task, Watchdog
+    from plc_runtime.core.clock import RealTimeClock, SimClock
+    from plc_runtime.core.executor import Executor
+    from plc_runtime.core.handoff import make_handoff
+    from plc_runtime.core.task import Task, Watchdog
 
     for module in cfg.runtime.plugins:
         if not import_plugin(module):

@@ -3,8 +3,8 @@
 ``softplc run CONFIG [--sim | --realtime] [--duration S] [--speedup X] [--rt-priority N]
 [--out DIR] [--diagnostics-json FILE]`` runs a configuration; ``softplc --version``;
 other subcommands come from their modules (``replay``/``worker`` from
-``identification.cli``, ``batch`` from ``plc_runtime.batch``, ``io-node`` from
-``plc_runtime.can_node``).  Such a module is only imported when its subcommand is used,
+``identification.cli``, ``batch`` from ``plc_runtime.apps.batch``, ``io-node`` from
+``plc_runtime.io.can.node``).  Such a module is only imported when its subcommand is used,
 so a missing or broken one disables that subcommand
 (its help says so) and nothing else.
 
@@ -35,9 +35,9 @@ PLUGIN_COMMANDS: dict[str, tuple[str, str, str, str]] = {
                "identify models from a recorded experiment log"),
     "worker": ("identification.cli", "add_worker_arguments", "worker_main",
                "run the identification worker (spool directory service)"),
-    "batch": ("plc_runtime.batch", "add_arguments", "main",
+    "batch": ("plc_runtime.apps.batch", "add_arguments", "main",
               "autotune the AMIGO test batch in simulated time"),
-    "io-node": ("plc_runtime.can_node", "add_arguments", "main",
+    "io-node": ("plc_runtime.io.can.node", "add_arguments", "main",
                 "serve a simulated plant as a CAN I/O node"),
 }
 
@@ -142,8 +142,8 @@ def _terminate_as_interrupt() -> Any:
 
 def run_main(args: argparse.Namespace) -> int:
     """``softplc run``: load, validate and build everything, then run; see the exit codes."""
-    from plc_runtime.config import ConfigError, load_config
-    from plc_runtime.registry import build_executor
+    from plc_runtime.config.registry import build_executor
+    from plc_runtime.config.schema import ConfigError, load_config
 
     try:
         cfg = load_config(args.config)
