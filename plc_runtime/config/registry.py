@@ -223,8 +223,10 @@ def _call(entry: tuple[Factory, int], params: dict[str, Any], where: str,
         obj = factory(dict(params), where, build) if arity >= 3 else factory(dict(params), where)
     except ConfigError:
         raise
-    except (TypeError, ValueError, KeyError) as exc:
-        # A factory that forgot to wrap its validation: still one clear line with the path.
+    except (TypeError, ValueError, KeyError, AttributeError, ArithmeticError, IndexError,
+            RecursionError) as exc:
+        # A factory that forgot to wrap its validation (a wrong shape, a huge number):
+        # still one clear, bounded line with the path and exit 2, never a traceback.
         raise fail(where, f"{type(exc).__name__}: {exc}") from exc
     return obj
 
