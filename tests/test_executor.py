@@ -357,7 +357,13 @@ def test_a_handoff_that_cannot_start_closes_what_was_opened():
         def close(self):
             events.append("close program")
 
-    class Handoff:
+    class Handoff:  # the Handoff protocol, with a worker that cannot start
+        def bind_clock(self, clock):
+            events.append("bind clock")
+
+        def submit(self, *args):
+            raise AssertionError("nothing runs, so nothing is submitted")
+
         def warm_up(self):
             raise RuntimeError("worker process did not start")
 
@@ -368,7 +374,7 @@ def test_a_handoff_that_cannot_start_closes_what_was_opened():
     task = Task("main", 0.010, [Prog()], drivers=[drv])
     with pytest.raises(RuntimeError, match="worker process"):
         Executor(image(), [task], SimClock(), handoff=Handoff(), duration=0.05).run()
-    assert events == ["open program", "close program", "shutdown handoff"]
+    assert events == ["open program", "bind clock", "close program", "shutdown handoff"]
     assert drv.calls == [("open",), ("close",)]
 
 

@@ -18,6 +18,8 @@ back at ``stop()``; without the privilege it logs and carries on (``rt_priority_
 ``SimClock`` is virtual: ``wait_until`` jumps to the deadline without sleeping, so a run
 is as fast as the CPU and bit-for-bit reproducible.  ``advance(ns)`` lets a test or a
 simulated load make a scan "take" virtual time (to exercise overruns and the watchdog).
+
+``Clock`` is the protocol both satisfy (and what the executor needs of a clock).
 """
 
 from __future__ import annotations
@@ -29,8 +31,44 @@ import os
 import sys
 import time
 from collections.abc import Callable
+from typing import Protocol, runtime_checkable
 
 log = logging.getLogger(__name__)
+
+__all__ = ["Clock", "RealTimeClock", "SimClock", "lower_timer_slack"]
+
+
+@runtime_checkable
+class Clock(Protocol):
+    """What the executor needs of a clock: task time in integer nanoseconds.
+
+    ``realtime``: True when task time follows the wall clock (a hand-off then measures
+    real latency); ``speedup``: task ns per wall ns (1.0 for real time, also for the
+    simulated clock, whose execution times are wall times).
+    """
+
+    realtime: bool
+    speedup: float
+
+    def start(self) -> int:
+        """Set the origin; return task time 0."""
+        ...
+
+    def now_ns(self) -> int:
+        """Task time now."""
+        ...
+
+    def wait_until(self, deadline_ns: int) -> int:
+        """Wait (or jump) until ``deadline_ns``; return the task time reached."""
+        ...
+
+    def stop(self) -> None:
+        """End of the run."""
+        ...
+
+    def info(self) -> dict[str, object]:
+        """What the run report says about the clock."""
+        ...
 
 PR_SET_TIMERSLACK = 29
 PR_GET_TIMERSLACK = 30
@@ -63,6 +101,7 @@ class SimClock:
     """Virtual task time: no sleeping, deterministic."""
 
     realtime = False
+    speedup = 1.0  # the watchdog's execution limit reads wall time as task time
 
     def __init__(self) -> None:
         self._now = 0

@@ -62,6 +62,7 @@ class _Series:
         if len(recent) == 0:
             recent = data[:cap]
         p50, p99 = np.percentile(recent, [50, 99])
+        assert lo is not None and hi is not None  # count > 0: some chunk set them
         return {"min": lo * 1e-9, "mean": total / count * 1e-9, "max": hi * 1e-9,
                 "p50": float(p50) * 1e-9, "p99": float(p99) * 1e-9}
 

@@ -28,7 +28,9 @@ says ``faulted`` when any fault happened (the CLI turns it into exit code 1).
 
 Start: drivers ``open()``, then programs ``open()`` (in task and program order), then the
 hand-off's worker (``warm_up``); if one fails, what was opened is closed again (the
-hand-off shut down) and the exception propagates (nothing ran).
+hand-off shut down) and the exception propagates (nothing ran).  Start-up and shutdown
+are one ``contextlib.ExitStack``: each start step pushes its stop, so a failed start and
+the end of a run unwind the same way.
 
 Stopping: ``duration`` (no scan is started at or after it), ``max_scans`` (total scans),
 a program calling ``ctx.request_stop(reason)``, or KeyboardInterrupt.  Every stop is
@@ -42,16 +44,22 @@ import gc
 import heapq
 import logging
 import time
+from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
-from plc_runtime.core.clock import RealTimeClock, SimClock
+from plc_runtime.core.clock import Clock, SimClock
 from plc_runtime.core.diagnostics import RunReport, TaskDiagnostics
+from plc_runtime.core.handoff import Handoff
 from plc_runtime.core.image import ProcessImage
-from plc_runtime.core.program import IODriver, ScanContext
+from plc_runtime.core.program import IODriver, Program, ScanContext
 from plc_runtime.core.task import CATCH_UP, FAULT, RUN, Task
 
 log = logging.getLogger(__name__)
+
+__all__ = ["Executor", "RuntimeScanContext"]
 
 
 @dataclass
@@ -87,7 +95,7 @@ class Executor:
     """Runs ``tasks`` over ``image`` on ``clock`` (SimClock or RealTimeClock)."""
 
     def __init__(self, image: ProcessImage, tasks: list[Task],
-                 clock: SimClock | RealTimeClock | None = None, *, handoff: Any = None,
+                 clock: Clock | None = None, *, handoff: Handoff | None = None,
                  duration: float | None = None, max_scans: int | None = None,
                  diagnostics_capacity: int = 1 << 16, safe_on_stop: bool = True,
                  freeze_gc: bool = True) -> None:
@@ -98,7 +106,7 @@ class Executor:
             raise ValueError(f"Executor: task names must be unique, got {names}")
         self.image = image
         self.tasks = list(tasks)
-        self.clock = clock if clock is not None else SimClock()
+        self.clock: Clock = clock if clock is not None else SimClock()
         self.handoff = handoff
         self.duration = duration
         self.max_scans = max_scans
@@ -108,6 +116,7 @@ class Executor:
         self._stop_reason: str | None = None
         self.faulted = False
         self._runs: list[_TaskRun] = []
+        self._end_ns = 0
 
     # --- control from programs / outside -------------------------------------------
     def request_stop(self, reason: str = "stop requested") -> None:
@@ -141,71 +150,79 @@ class Executor:
         return seen
 
     def run(self) -> RunReport:
-        """Run until a stop condition; return the report. Never raises from a scan."""
+        """Run until a stop condition; return the report. Never raises from a scan.
+
+        Start-up and shutdown are one ``ExitStack``: what was started is stopped again in
+        the reverse order (hand-off last), after a failed start as after the run."""
+        self._new_run()
+        with ExitStack() as stack:
+            self._start(stack)  # a failure here unwinds what was opened and propagates
+            wall0 = time.perf_counter()
+            # at the end, before anything is closed: every task's outputs safe, published
+            stack.callback(self._publish_safe)
+            if self.clock.realtime and self.freeze_gc:
+                # Collect once and move everything that exists to the permanent generation,
+                # so cyclic-GC passes during the run only walk what the run allocates.
+                gc.collect()
+                gc.freeze()
+                stack.callback(gc.unfreeze)
+            self.clock.start()
+            stack.callback(self._stop_clock)
+            try:
+                self._loop()
+            except KeyboardInterrupt:
+                self.request_stop("interrupted (KeyboardInterrupt)")
+                log.warning("interrupted: shutting down cleanly")
+            # leaving the block (also on SystemExit from a program or a bug in the loop)
+            # stops the clock, drives outputs safe, closes programs, drivers, the hand-off
+        return self._report(time.perf_counter() - wall0)
+
+    def _new_run(self) -> None:
+        """Fresh per-run state: no stop reason, no fault, one bookkeeping record per task."""
         self._stop_reason = None
         self.faulted = False
-        clock = self.clock
         self._runs = []
         for i, task in enumerate(self.tasks):
             task.clear_fault()
             ctx = RuntimeScanContext(image=self.image, dt=task.interval, now=0.0, cycle=0,
                                      task=task.name, handoff=self.handoff, executor=self)
             self._runs.append(_TaskRun(task, i, ctx, self._capacity))
+
+    def _start(self, stack: ExitStack) -> None:
+        """Open drivers, then programs (task and program order), then the hand-off's
+        worker; push each group's stop onto ``stack`` before the first of it starts."""
+        handoff = self.handoff
+        if handoff is not None:
+            stack.callback(_guard, handoff.shutdown, "handoff: shutdown")
         opened: list[IODriver] = []
-        started: list[Any] = []
-        try:
-            for d in self._drivers():
-                d.open()
-                opened.append(d)
-            for t in self.tasks:  # programs start their resources after the drivers opened
-                for p in t.programs:
-                    opener = getattr(p, "open", None)
-                    if opener is not None:
-                        opener()
-                    started.append(p)
-            if self.handoff is not None and hasattr(self.handoff, "bind_clock"):
-                self.handoff.bind_clock(clock)
-            if self.handoff is not None and hasattr(self.handoff, "warm_up") and any(
-                    getattr(p, "uses_handoff", False) for t in self.tasks for p in t.programs):
-                self.handoff.warm_up()  # start the worker before the first scan, not in it
-        except Exception:
-            for p in started:
-                _guard(p.close, f"program {getattr(p, 'name', p)}: close")
-            for d in opened:
-                _guard(d.close, f"driver {d.name}: close")
-            if self.handoff is not None and hasattr(self.handoff, "shutdown"):
-                _guard(self.handoff.shutdown, "handoff: shutdown")
-            raise
-        wall0 = time.perf_counter()
-        frozen = False
-        if clock.realtime and self.freeze_gc:
-            # Collect once and move everything that exists to the permanent generation, so
-            # cyclic-GC passes during the run only walk what the run allocates.
-            gc.collect()
-            gc.freeze()
-            frozen = True
-        clock.start()
-        try:
-            self._loop()
-        except KeyboardInterrupt:
-            self.request_stop("interrupted (KeyboardInterrupt)")
-            log.warning("interrupted: shutting down cleanly")
-        finally:
-            end_ns = clock.now_ns()
-            clock.stop()
-            if frozen:
-                gc.unfreeze()
-            # also when something the scan does not catch (SystemExit from a program, a bug
-            # in the loop itself) ends the run: outputs safe, drivers and programs closed
-            self._shutdown()
-        wall = time.perf_counter() - wall0
-        report = RunReport(
+        stack.callback(_close_all, opened, "driver")
+        for d in self._drivers():
+            d.open()
+            opened.append(d)
+        started: list[Program] = []
+        stack.callback(_close_all, started, "program")
+        for t in self.tasks:  # programs start their resources after the drivers opened
+            for p in t.programs:
+                opener = getattr(p, "open", None)  # a duck-typed program may have none
+                if opener is not None:
+                    opener()
+                started.append(p)
+        if handoff is not None:
+            handoff.bind_clock(self.clock)
+            if any(getattr(p, "uses_handoff", False) for t in self.tasks for p in t.programs):
+                handoff.warm_up()  # start the worker before the first scan, not in it
+
+    def _stop_clock(self) -> None:
+        self._end_ns = self.clock.now_ns()
+        self.clock.stop()
+
+    def _report(self, wall_s: float) -> RunReport:
+        return RunReport(
             tasks=[r.diag.summary() for r in self._runs],
             drivers={d.name: _guard(d.diagnostics, f"driver {d.name}") or {}
                      for d in self._drivers()},
-            clock=clock.info(), end_time_s=end_ns * 1e-9,
-            stop_reason=self._stop_reason or "ended", faulted=self.faulted, wall_time_s=wall)
-        return report
+            clock=self.clock.info(), end_time_s=self._end_ns * 1e-9,
+            stop_reason=self._stop_reason or "ended", faulted=self.faulted, wall_time_s=wall_s)
 
     def _loop(self) -> None:
         duration_ns = None if self.duration is None else round(self.duration * 1e9)
@@ -228,47 +245,66 @@ class Executor:
 
     def _scan(self, run: _TaskRun, scheduled: int) -> int:
         """One scan of one task released at ``scheduled``; returns the next release."""
-        clock = self.clock
-        task = run.task
-        period = task.interval_ns
-        start = clock.wait_until(scheduled)
+        start = self.clock.wait_until(scheduled)
         cpu0 = time.perf_counter_ns()
-        diag = run.diag
-        overran = False
         late = start - scheduled
-        if late >= period and task.overrun != CATCH_UP:
-            # Started a whole slot late (a longer scan of another task, a late wake-up).
-            n = late // period
-            scheduled += n * period
-            diag.skipped_slots += n
-            diag.overruns += 1
-            run.consecutive += 1
-            overran = True
+        scheduled, overran = self._skip_missed_slots(run, scheduled, late)
         last = run.last_start
-        dt_ns = period if last is None else start - last
+        dt_ns = run.task.interval_ns if last is None else start - last
         run.last_start = start
         ctx = run.ctx
         now = start / 1e9  # correctly rounded: t = 19.9, not 19.900000000000002
-        dt = dt_ns / 1e9
-        ctx.dt = dt
+        ctx.dt = dt_ns / 1e9
         ctx.now = now
-        ctx.cycle = diag.cycles
-        image = self.image
+        ctx.cycle = run.diag.cycles
+        self._latch_and_run(run)
+        end = self.clock.now_ns()
+        exec_ns = end - start
+        nxt = self._next_release(run, scheduled, end, overran)
+        if run.task.state == RUN:
+            self._watchdog(run, exec_ns)
+        self._publish_and_housekeep(run)
+        # latency against the slot the scan was released for (before any skip): a late
+        # start is never hidden by the skip
+        run.diag.record(late, exec_ns, dt_ns, time.perf_counter_ns() - cpu0)
+        return nxt
+
+    def _skip_missed_slots(self, run: _TaskRun, scheduled: int, late: int) -> tuple[int, bool]:
+        """A start a whole slot late (a longer scan of another task, a late wake-up) counts
+        as an overrun; under ``skip`` the missed slots are dropped.  Returns the slot this
+        scan stands for and whether it overran."""
+        period = run.task.interval_ns
+        if late < period or run.task.overrun == CATCH_UP:
+            return scheduled, False
+        n = late // period
+        run.diag.skipped_slots += n
+        run.diag.overruns += 1
+        run.consecutive += 1
+        return scheduled + n * period, True
+
+    def _latch_and_run(self, run: _TaskRun) -> None:
+        """Latch the task's inputs and run its programs (or, while FAULT, re-apply the safe
+        outputs); an exception faults this task only."""
+        task, ctx, image = run.task, run.ctx, self.image
         try:
             for d in task.drivers:
-                d.latch_inputs(image, now, dt)
+                d.latch_inputs(image, ctx.now, ctx.dt)
             if task.state == RUN:
                 for p in task.programs:
                     p.run(ctx)
             else:
                 task.drive_safe(image)
         except Exception as exc:  # a program or driver bug faults this task only
-            diag.exceptions += 1
+            run.diag.exceptions += 1
             log.exception("task %s: exception in scan %d at t=%.6f s", task.name,
-                          diag.cycles, now)
+                          run.diag.cycles, ctx.now)
             self._fault(run, f"exception: {type(exc).__name__}: {exc}")
-        end = clock.now_ns()
-        exec_ns = end - start
+
+    def _next_release(self, run: _TaskRun, scheduled: int, end: int, overran: bool) -> int:
+        """The next grid slot after a scan that ended at ``end`` (the overrun policy), and
+        the overrun bookkeeping the watchdog reads."""
+        task, diag = run.task, run.diag
+        period = task.interval_ns
         nxt = scheduled + period
         if end > nxt:
             if not overran:
@@ -281,36 +317,40 @@ class Executor:
                 nxt = k * period
         if not overran:
             run.consecutive = 0
-        if task.state == RUN:
-            wd = task.watchdog
-            # The execution limit guards against a slow or hung program: wall time, also
-            # when a demo speed-up makes task time run faster (task ns = wall ns × speedup).
-            exec_wall_ns = exec_ns / getattr(clock, "speedup", 1.0)
-            if wd.max_exec_s is not None and exec_wall_ns > wd.max_exec_s * 1e9:
-                diag.watchdog_trips += 1
-                self._fault(run, f"watchdog: execution {exec_wall_ns * 1e-9:.6f} s > "
-                                 f"max_exec_s {wd.max_exec_s} s")
-            elif (wd.max_consecutive_overruns is not None
-                  and run.consecutive >= wd.max_consecutive_overruns):
-                diag.watchdog_trips += 1
-                self._fault(run, f"watchdog: {run.consecutive} consecutive overruns")
+        return nxt
+
+    def _watchdog(self, run: _TaskRun, exec_ns: int) -> None:
+        """Fault the task when its scan ran too long or overran too often in a row."""
+        wd = run.task.watchdog
+        # The execution limit guards against a slow or hung program: wall time, also
+        # when a demo speed-up makes task time run faster (task ns = wall ns × speedup).
+        exec_wall_ns = exec_ns / self.clock.speedup
+        if wd.max_exec_s is not None and exec_wall_ns > wd.max_exec_s * 1e9:
+            run.diag.watchdog_trips += 1
+            self._fault(run, f"watchdog: execution {exec_wall_ns * 1e-9:.6f} s > "
+                             f"max_exec_s {wd.max_exec_s} s")
+        elif (wd.max_consecutive_overruns is not None
+              and run.consecutive >= wd.max_consecutive_overruns):
+            run.diag.watchdog_trips += 1
+            self._fault(run, f"watchdog: {run.consecutive} consecutive overruns")
+
+    def _publish_and_housekeep(self, run: _TaskRun) -> None:
+        """Publish the outputs, run the drivers' housekeeping, log the programs' events."""
+        task, ctx, image = run.task, run.ctx, self.image
+        now = ctx.now
         try:
             for d in task.drivers:
                 d.publish_outputs(image, now)
             for d in task.drivers:
                 d.housekeeping(image, now)
         except Exception as exc:
-            diag.exceptions += 1
+            run.diag.exceptions += 1
             log.exception("task %s: driver exception in publish/housekeeping", task.name)
             self._fault(run, f"driver exception: {type(exc).__name__}: {exc}")
         if ctx.events:
             for msg in ctx.events:
                 log.info("task %s t=%.6f: %s", task.name, now, msg)
             ctx.events.clear()
-        # latency against the slot the scan was released for (before any skip): a late
-        # start is never hidden by the skip
-        diag.record(late, exec_ns, dt_ns, time.perf_counter_ns() - cpu0)
-        return nxt
 
     def _fault(self, run: _TaskRun, reason: str) -> None:
         task = run.task
@@ -323,27 +363,28 @@ class Executor:
             log.error("task %s: FAULT at t=%.6f s: %s; outputs driven safe", task.name,
                       run.ctx.now, reason)
             for p in task.programs:
-                _guard(lambda p=p: p.on_fault(run.ctx), f"program {p.name}: on_fault")
+                _guard(partial(p.on_fault, run.ctx), f"program {p.name}: on_fault")
 
-    def _shutdown(self) -> None:
+    def _publish_safe(self) -> None:
+        """End of a run: each task's outputs to their safe values (``safe_on_stop``) and
+        published by its drivers, whatever ended the run."""
         image = self.image
         for run in self._runs:
             task = run.task
             if self.safe_on_stop:
                 task.drive_safe(image)
             for d in task.drivers:
-                _guard(lambda d=d, now=run.ctx.now: d.publish_outputs(image, now),
+                _guard(partial(d.publish_outputs, image, run.ctx.now),
                        f"driver {d.name}: final publish")
-        for run in self._runs:
-            for p in run.task.programs:
-                _guard(p.close, f"program {p.name}: close")
-        for d in self._drivers():
-            _guard(d.close, f"driver {d.name}: close")
-        if self.handoff is not None and hasattr(self.handoff, "shutdown"):
-            _guard(self.handoff.shutdown, "handoff: shutdown")
 
 
-def _guard(fn: Any, what: str) -> Any:
+def _close_all(items: list[Program] | list[IODriver], kind: str) -> None:
+    """Close what was opened, in opening order; log (never raise) a failure."""
+    for item in items:
+        _guard(item.close, f"{kind} {item.name}: close")
+
+
+def _guard(fn: Callable[[], Any], what: str) -> Any:
     """Call ``fn``; log (never raise) an exception - used on the shutdown path."""
     try:
         return fn()

@@ -44,6 +44,10 @@ Spool file protocol (version 1), everything UTF-8 JSON:
   ``stat``, no waiting); when present it reads it once.  An unreadable, non-JSON or
   wrongly shaped result file makes the ticket done with ``ok = False`` and an error that
   says what is wrong; the file is left in place for inspection.
+
+``Handoff`` and ``JobTicket`` are the protocols both kinds satisfy: the executor calls
+``bind_clock`` and ``warm_up`` at start and ``shutdown`` at the end; a program calls
+``submit`` and polls the ticket.
 """
 
 from __future__ import annotations
@@ -59,9 +63,50 @@ import threading
 import time
 import uuid
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 log = logging.getLogger(__name__)
+
+__all__ = ["Handoff", "JobHandoff", "JobTicket", "SpoolHandoff", "SpoolTicket", "Ticket",
+           "make_handoff", "spool_claim", "spool_dirs", "spool_finish"]
+
+
+@runtime_checkable
+class JobTicket(Protocol):
+    """A submitted job, polled once per scan; nothing here blocks or raises in real time."""
+
+    error: str | None
+
+    def done(self) -> bool:
+        """True once the result (or the failure) is available."""
+        ...
+
+    @property
+    def ok(self) -> bool:
+        """Done and succeeded."""
+        ...
+
+    def result(self) -> Any:
+        """The job's value once done and successful, else None."""
+        ...
+
+
+@runtime_checkable
+class Handoff(Protocol):
+    """A non-blocking job hand-off as the executor drives it.
+
+    ``bind_clock`` (at start: a simulated clock makes latencies virtual), ``warm_up``
+    (before the first scan, when a program has ``uses_handoff``), ``shutdown`` (at the end
+    of every run, also a failed start); ``submit`` returns a ``JobTicket`` at once.
+    """
+
+    def bind_clock(self, clock: Any) -> None: ...
+
+    def warm_up(self) -> None: ...
+
+    def shutdown(self) -> None: ...
+
+    def submit(self, *args: Any, **kwargs: Any) -> JobTicket: ...
 
 _ID_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
@@ -200,7 +245,7 @@ class JobHandoff:
 
 
 def make_handoff(kind: str, sim_latency_s: float = 1.0,
-                 spool: str | os.PathLike[str] | None = None) -> Any:
+                 spool: str | os.PathLike[str] | None = None) -> Handoff | None:
     """The hand-off a config asks for: ``process`` (default pool), ``thread``, ``spool``
     (a directory served by ``softplc worker --spool DIR``) or ``none``."""
     if kind == "none":

@@ -3,15 +3,23 @@
 A program reads and writes the process image through the ScanContext it gets each
 scan; it never sleeps, reads a clock or does I/O itself.  A driver binds image
 variables to the outside world (a simulated plant, CAN, ...).
+
+``Program`` and ``IODriver`` are abstract base classes: a program must implement ``run``,
+a driver ``latch_inputs`` and ``publish_outputs``; the other hooks have do-nothing
+defaults.  ``Handoff`` (in ``plc_runtime.core.handoff``) and ``Clock`` (in
+``plc_runtime.core.clock``) are the protocols of the executor's other collaborators.
 """
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from plc_runtime.core.image import ProcessImage
+
+__all__ = ["IODriver", "Program", "ScanContext"]
 
 
 @dataclass
@@ -21,7 +29,8 @@ class ScanContext:
     ``dt``: seconds since the previous scan of this task (the real one after an
     overrun); ``now``: task time in seconds since start (virtual in simulated
     time); ``cycle``: scan counter; ``handoff``: the non-blocking job hand-off
-    (or None); ``events``: messages a program wants logged in housekeeping.
+    (a ``plc_runtime.core.handoff.Handoff``, or None); ``events``: messages a program
+    wants logged in housekeeping.
     """
 
     image: ProcessImage
@@ -33,27 +42,34 @@ class ScanContext:
     events: list[str] = field(default_factory=list)
 
 
-class Program:
-    """Base class of a program: override ``run``. ``name`` identifies it in diagnostics."""
+class Program(ABC):
+    """A program: implement ``run``. ``name`` identifies it in diagnostics.
+
+    ``uses_handoff = True`` asks the executor to start the hand-off's worker before the
+    first scan (never inside one).
+    """
 
     name: str = "program"
+    uses_handoff: bool = False
 
-    def run(self, ctx: ScanContext) -> None:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abstractmethod
+    def run(self, ctx: ScanContext) -> None:
+        """One scan: read inputs from ``ctx.image``, compute, write outputs to it."""
 
-    def open(self) -> None:
+    def open(self) -> None:  # noqa: B027 - an optional hook, empty on purpose
         """Start resources before the first scan (after the drivers opened): a program
         must not start a thread or process inside a scan."""
 
-    def on_fault(self, ctx: ScanContext) -> None:
+    def on_fault(self, ctx: ScanContext) -> None:  # noqa: B027 - optional hook
         """Called when the task faults (watchdog or exception); default does nothing."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook
         """Release resources at the end of a run."""
 
 
-class IODriver:
-    """Base class of an I/O driver bound to image variables.
+class IODriver(ABC):
+    """An I/O driver bound to image variables: implement ``latch_inputs`` and
+    ``publish_outputs``.
 
     Order in each scan: ``latch_inputs`` (before the programs), ``publish_outputs``
     (after them), ``housekeeping`` (after publishing, off the critical part).
@@ -64,19 +80,21 @@ class IODriver:
 
     name: str = "io"
 
-    def open(self) -> None:
+    def open(self) -> None:  # noqa: B027 - optional hook
         """Connect / start; called once before the first scan."""
 
+    @abstractmethod
     def latch_inputs(self, image: ProcessImage, now: float, dt: float) -> None:
         """Copy the newest input values into the image."""
 
+    @abstractmethod
     def publish_outputs(self, image: ProcessImage, now: float) -> None:
         """Send the image's output values."""
 
-    def housekeeping(self, image: ProcessImage, now: float) -> None:
+    def housekeeping(self, image: ProcessImage, now: float) -> None:  # noqa: B027
         """Non-critical per-scan work (logging, reconnects)."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook
         """Disconnect / stop; called once after the last scan."""
 
     def diagnostics(self) -> dict[str, Any]:
