@@ -63,6 +63,11 @@ class FitResult:
     drift: float
     evaluations: int
     start: dict = field(default_factory=dict)
+    a: np.ndarray = field(default_factory=lambda: np.zeros(0))  # denominator tail
+    L: float = 0.0
+    theta: np.ndarray = field(default_factory=lambda: np.zeros(0))  # projected parameters
+    drift_used: bool = False
+    initial_state_used: bool = False
 
 
 class Projection:
@@ -229,43 +234,80 @@ def _polish_kink(proj: Projection, a: np.ndarray, L: float, cost: float, duratio
     return a, L, cost
 
 
+def nested_starts(kind: str, simpler: FitResult | None, h: float) -> list[tuple[np.ndarray, float]]:
+    """Starting points for ``kind`` that contain the simpler model's optimum.
+
+    SOZTD from the SOTD optimum: the same (a, L) with b1 free (projected out), so the start
+    is at least as good as the SOTD.  SOTD from the FOTD optimum b0/(s + a0) e^{-Ls}: a fast
+    second pole p, (s + a0)(s + p), with 1/p a small fraction of a sample (the FOTD up to a
+    negligible extra lag) and a few slower p with the delay shortened by 1/p (the lag
+    counted as delay the other way round).
+    """
+    if simpler is None:
+        return []
+    den = np.asarray(simpler.model.den, dtype=float)
+    L = float(simpler.model.delay)
+    if kind == "soztd" and den.size == 3:
+        return [(den[1:].copy(), L)]
+    if kind == "sotd" and den.size == 2:
+        a0 = max(float(den[1]), 0.0)
+        out = []
+        for tc in (0.01 * h, 0.3 * h, h, 0.3 * max(L, h)):
+            p = 1.0 / tc
+            out.append((np.array([a0 + p, a0 * p]), max(L - (tc if tc > 0.5 * h else 0.0),
+                                                         0.0)))
+        return out
+    return []
+
+
 def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
-           starts: list[Candidate], max_eval: int = MAX_EVAL, drift: bool | None = None,
-           initial_state: bool = True) -> FitResult:
+           starts: list[Candidate], max_eval: int = MAX_EVAL, drift: bool = False,
+           initial_state: bool = False,
+           extra_starts: list[tuple[np.ndarray, float]] | tuple = (),
+           warm: tuple[np.ndarray, float] | None = None) -> FitResult:
     """Best model of ``kind`` from the starting candidates (see module doc).
 
-    ``drift=None`` decides by BIC: the fit without drift first, then a warm-started fit
-    with a drift regressor (at most ``DRIFT_EVAL`` evaluations), kept only if
-    N ln(RSS0/RSS1) > ln N.  (An estimated drift is
-    nearly collinear with the slow modes of lag-dominated processes and costs accuracy
-    when the experiment started stationary.)
+    ``drift`` / ``initial_state`` add the drift and initial-state regressors (the caller
+    decides whether the record supports them, see :func:`identification.identify`).
+    ``extra_starts`` are screened with the least-squares candidates (the nested starts
+    from the simpler model's optimum).  ``warm`` = (a, L): a short warm-started refit only
+    (``max_eval`` evaluations), as used when nuisance regressors are added to a fit.
     """
     duration = max(t[-1] - t[0], h)
     l_max = 0.5 * duration
-    proj = Projection(kind, t, u, y, h, bool(drift), initial_state)
-    screened = sorted(((proj.cost(a, L), a, L) for a, L in _starts(kind, starts, duration, h,
-                                                                  l_max)),
-                      key=lambda s: s[0])
-    _, a_s, L_s = screened[0]
-    a, L, cost = _optimise(proj, a_s, L_s, duration, h, max_eval)
-    for _ in range(RESTARTS):  # BOBYQA can stop early when its trust region shrinks
-        a2, L2, c2 = _optimise(proj, a, L, duration, h, max_eval // 2)
-        improved = c2 < cost * (1.0 - 1e-3)
-        if c2 < cost:
-            a, L, cost = a2, L2, c2
-        if not improved:
-            break
-    if kind != "sotd":
-        a, L, cost = _polish_kink(proj, a, L, cost, duration, h)
+    proj = Projection(kind, t, u, y, h, drift, initial_state)
+    if warm is not None:
+        a_s, L_s = np.asarray(warm[0], dtype=float), float(warm[1])
+        a, L, cost = _optimise(proj, a_s, L_s, duration, h, max_eval, step_frac=0.1)
+    else:
+        cands = _starts(kind, starts, duration, h, l_max)
+        cands += [(np.maximum(np.asarray(a, dtype=float), 0.0), float(np.clip(L, 0.0, l_max)))
+                  for a, L in extra_starts]
+        screened = sorted(((proj.cost(a, L), i, a, L) for i, (a, L) in enumerate(cands)),
+                          key=lambda s: (s[0], s[1]))
+        best = None
+        # BOBYQA from the best screened start and from the best nested start (if different):
+        # the nested start guarantees a richer model never ends worse than the simpler one
+        firsts = [screened[0]]
+        nested = [s for s in screened if s[1] >= len(cands) - len(extra_starts)]
+        if nested and nested[0][1] != screened[0][1]:
+            firsts.append(nested[0])
+        for _, _, a_s0, L_s0 in firsts:
+            a1, L1, c1 = _optimise(proj, a_s0, L_s0, duration, h, max_eval)
+            for _ in range(RESTARTS):  # BOBYQA can stop early when its trust region shrinks
+                a2, L2, c2 = _optimise(proj, a1, L1, duration, h, max_eval // 2)
+                improved = c2 < c1 * (1.0 - 1e-3)
+                if c2 < c1:
+                    a1, L1, c1 = a2, L2, c2
+                if not improved:
+                    break
+            if best is None or c1 < best[2]:
+                best = (a1, L1, c1, a_s0, L_s0)
+        assert best is not None
+        a, L, cost, a_s, L_s = best
+        if kind != "sotd":
+            a, L, cost = _polish_kink(proj, a, L, cost, duration, h)
     evaluations = proj.evaluations
-    if drift is None:
-        proj_d = Projection(kind, t, u, y, h, True, initial_state)
-        N = y.size
-        ad, Ld, cd = _optimise(proj_d, a, L, duration, h, DRIFT_EVAL, step_frac=0.1)
-        floor = (1e-9 * float(np.ptp(y))) ** 2  # rounding level: noise-free data never
-        if N * np.log(max(cost, floor) / max(cd, floor)) > np.log(N):  # "needs" a drift
-            proj, a, L = proj_d, ad, Ld
-        evaluations += proj_d.evaluations
     theta, r = proj.solve(a, L)
     b = theta[: proj.nforced]
     offset = float(theta[proj.nforced])
@@ -276,4 +318,6 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
     fit = 100.0 * (1.0 - np.linalg.norm(r) / dev) if dev > 0 else 0.0
     return FitResult(model, mse, float(fit), y - r, offset, drift_n / duration, evaluations,
                      {"a": [float(v) for v in a_s], "delay": float(L_s),
-                      "drift_estimated": proj.drift})
+                      "drift_estimated": proj.drift, "initial_state": proj.initial_state},
+                     a=np.asarray(a, dtype=float), L=float(L), theta=theta,
+                     drift_used=proj.drift, initial_state_used=proj.initial_state)

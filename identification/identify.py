@@ -23,15 +23,21 @@ import numpy as np
 
 from .errors import LogError
 from .experiment import Experiment, repair_isolated, uniform, validate
-from .fit import FitResult, refine
-from .initial import SplineTable, initial_candidates
+from .fit import FitResult, nested_starts, refine
+from .initial import ORDER, SplineTable, initial_candidates
 from .metrics import bode, chordal_nugap, vinnicombe_nugap
 from .models import KINDS, Model
+from .reduce import reduce_to_fotd
 from .spline import smooth_pair
-from .tuning import tune
+from .tuning import fotd_equivalent, tune
+from .uncertainty import LEVEL, METHOD, covariance, long_run_factor, sampled_nugap
 
-BEST_PREFERENCE = ("sotd", "soztd", "fotd")
-BEST_MARGIN = 1.2
+CHAIN = ("fotd", "sotd", "soztd")  # each model contains the one before it
+N_PARAMS = {"fotd": 3, "sotd": 4, "soztd": 5}  # poles + numerator + delay
+BIC_TIE = 2.0  # a richer model must lower the (effective-N) BIC by more than this
+NUISANCE_EVAL = 60  # warm-started refit when initial state / drift are added
+NESTING_RTOL = 1e-3
+CERTAIN_THRESHOLD = 0.10
 MS_LIMIT = 2.0
 
 
@@ -71,15 +77,27 @@ def _noise_sigma(exp: Experiment) -> float | None:
     return None
 
 
-def choose_best(fits: dict[str, FitResult], floor: float = 0.0) -> str:
-    """The preference rule of the module doc; MSEs below ``floor`` (rounding level of
-    noise-free data) count as equal."""
-    mse = {k: max(f.mse, floor) for k, f in fits.items()}
-    low = min(mse.values())
-    for kind in BEST_PREFERENCE:
-        if kind in mse and mse[kind] <= BEST_MARGIN * low:
-            return kind
-    return min(mse, key=mse.get)
+def choose_best(fits: dict[str, FitResult], floor: float = 0.0,
+                n_eff: float | None = None) -> tuple[str, str]:
+    """The model the evidence supports, and why (module doc): the lowest BIC
+    N_eff ln(MSE) + p ln(N_eff) over the fitted models, a richer model only if it lowers
+    the BIC by more than ``BIC_TIE``.  ``n_eff`` is the number of independent samples the
+    residual supports (N over its long-run variance factor); MSEs below ``floor``
+    (the rounding level of noise-free data) count as equal."""
+    kinds = [k for k in CHAIN if k in fits]
+    n = float(n_eff) if n_eff else 1000.0
+    bic = {k: n * np.log(max(fits[k].mse, floor, 1e-300)) + N_PARAMS[k] * np.log(n)
+           for k in kinds}
+    choice = kinds[0]
+    for k in kinds[1:]:
+        if bic[k] < bic[choice] - BIC_TIE:
+            choice = k
+    others = [k for k in kinds if k != choice]
+    detail = ", ".join(f"{k} {bic[k] - bic[choice]:+.1f}" for k in others)
+    reason = (f"{choice}: lowest BIC on the effective sample size N_eff = {n:.0f}"
+              + (f" (BIC relative to it: {detail}; a richer model must gain more than "
+                 f"{BIC_TIE:g})" if others else ""))
+    return choice, reason
 
 
 def top_tuning(best: str, tunings: dict[str, Any]) -> dict[str, Any]:
@@ -95,8 +113,94 @@ def top_tuning(best: str, tunings: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _nested(kind: str, fits: dict[str, FitResult], h: float) -> list[tuple[np.ndarray, float]]:
+    """Nested starts of ``kind`` from the richest fitted model it contains."""
+    for simpler in reversed(CHAIN[:CHAIN.index(kind)]):
+        if simpler in fits:
+            return nested_starts("soztd" if kind == "soztd" and simpler == "sotd" else
+                                 ("sotd" if ORDER[simpler] == 1 else "soztd"),
+                                 fits[simpler], h)
+    return []
+
+
+def _plausible_nuisance(fit: FitResult, y: np.ndarray, duration: float) -> bool:
+    """Offset inside the data's range (widened by its span), drift over the record below
+    the data's span: anything else is the regressor absorbing model error."""
+    span = float(np.ptp(y)) or 1.0
+    lo, hi = float(np.min(y)) - span, float(np.max(y)) + span
+    return lo <= fit.offset <= hi and abs(fit.drift) * duration <= span
+
+
+def _nuisance(fits: dict[str, FitResult], ex: Experiment, h: float, sigma: float | None,
+              requested: tuple[bool | None, bool | None]) -> tuple[bool, bool, str]:
+    """Decide initial state and drift on the richest plain fit (see module doc)."""
+    want_x0, want_drift = requested
+    if want_x0 is not None and want_drift is not None:
+        return bool(want_x0), bool(want_drift), "as requested"
+    kind = [k for k in CHAIN if k in fits][-1]
+    plain = fits[kind]
+    N = ex.y.size
+    duration = max(float(ex.t[-1] - ex.t[0]), h)
+    floor = (1e-9 * float(np.ptp(ex.y))) ** 2
+    if sigma is not None and plain.mse <= sigma**2 * (1.0 + 4.0 * np.sqrt(2.0 / N)):
+        return bool(want_x0), bool(want_drift), (
+            f"{kind} without them fits to the noise level (MSE {plain.mse:.3g} vs "
+            f"sigma^2 {sigma**2:.3g}): not supported")
+    best = (False, False, plain)
+    options = [(True, False), (True, True)]
+    if want_x0 is not None:
+        options = [(bool(want_x0), True)]
+    if want_drift is False:
+        options = [(True, False)]
+    for x0, dr in options:
+        f = refine(kind, ex.t, ex.u, ex.y, h, [], NUISANCE_EVAL, drift=dr, initial_state=x0,
+                   warm=(plain.a, plain.L))
+        extra = (x0 * ORDER[kind] + dr) - (best[0] * ORDER[kind] + best[1])
+        gain = N * np.log(max(best[2].mse, floor) / max(f.mse, floor))
+        if extra > 0 and gain > 2.0 * extra * np.log(N) and _plausible_nuisance(
+                f, ex.y, duration):
+            best = (x0, dr, f)
+    if not (best[0] or best[1]):
+        return False, False, "initial state / drift not supported (BIC x2, plausibility)"
+    return best[0], best[1], (f"supported by {kind}: MSE {plain.mse:.3g} -> {best[2].mse:.3g}")
+
+
+def _warm_refits(kinds: tuple[str, ...], plain: dict[str, FitResult], ex: Experiment,
+                 h: float, x0: bool, dr: bool) -> dict[str, FitResult]:
+    """Every model refitted with the nuisance regressors, warm-started from its plain
+    optimum and from the nested start of the simpler refitted model (the better kept)."""
+    out: dict[str, FitResult] = {}
+    for kind in CHAIN:
+        if kind not in kinds:
+            continue
+        cands = [(plain[kind].a, plain[kind].L), *_nested(kind, out, h)[:2]]
+        best = None
+        for a, L in cands:
+            f = refine(kind, ex.t, ex.u, ex.y, h, [], NUISANCE_EVAL, drift=dr,
+                       initial_state=x0, warm=(a, L))
+            if best is None or f.mse < best.mse:
+                best = f
+        assert best is not None
+        out[kind] = best
+    return out
+
+
+def _fotd_mse(model: Model, ex: Experiment, fit: FitResult) -> float:
+    """MSE of a given FOTD on the record, offset (and the fit's nuisance) re-estimated."""
+    from .fit import Projection
+
+    proj = Projection("fotd", ex.t, ex.u, ex.y, ex.h, fit.drift_used, fit.initial_state_used)
+    X = proj.design(np.asarray(model.den[1:]), model.delay).copy()
+    yf = model.num[-1] * X[0]
+    R = X[1:]
+    c, *_ = np.linalg.lstsq(R.T, ex.y - yf, rcond=None)
+    r = ex.y - yf - c @ R
+    return float(r @ r) / r.size
+
+
 def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
-                  with_bode: bool = True) -> Identification:
+                  with_bode: bool = True, drift: bool | None = None,
+                  initial_state: bool | None = None) -> Identification:
     """Run the pipeline and keep the fitted trajectories (see :func:`identify`)."""
     t_start = time.perf_counter()
     if isinstance(exp, dict):
@@ -110,58 +214,132 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     truth = as_model(true_model)
     ex, resampled = uniform(exp)
     h = ex.h
+    sigma = _noise_sigma(exp)
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
     spl, lam = smooth_pair(ex.y, ex.u)
     table = SplineTable(spl, ex.samples)
     timing["spline"] = time.perf_counter() - t0
-    fits: dict[str, FitResult] = {}
-    out_models: dict[str, Any] = {}
-    for kind in models:
+    plain: dict[str, FitResult] = {}
+    starts0: dict[str, Any] = {}
+    for kind in CHAIN:
+        if kind not in models:
+            continue
         t0 = time.perf_counter()
         starts = initial_candidates(table, h, kind)
         timing[f"{kind}_initial"] = time.perf_counter() - t0
         if not starts:
             raise LogError(exp.source or "<memory>", f"no initial values for {kind}")
+        starts0[kind] = starts[0]
         t0 = time.perf_counter()
-        fit = refine(kind, ex.t, ex.u, ex.y, h, starts)
+        plain[kind] = refine(kind, ex.t, ex.u, ex.y, h, starts,
+                             extra_starts=_nested(kind, plain, h))
         timing[f"{kind}_refine"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    x0, dr, nuisance_reason = _nuisance(plain, ex, h, sigma, (initial_state, drift))
+    fits = _warm_refits(models, plain, ex, h, x0, dr) if (x0 or dr) else plain
+    timing["nuisance"] = time.perf_counter() - t0
+    for kind, fit in fits.items():
         if not np.any(fit.model.num):  # e.g. u moved only in the last samples
             raise LogError(exp.source or "<memory>",
                            f"{kind} fit has zero gain: y shows no response to u")
-        fits[kind] = fit
-        d = fit.model.as_dict()
-        d.update(mse=fit.mse, fit_percent=fit.fit_percent)
-        d["initial"] = {"a": [float(v) for v in starts[0].a],
-                        "b": [float(v) for v in starts[0].b],
-                        "delay": starts[0].delay, "ls_residual": starts[0].residual}
+    nesting = {}
+    for simple, rich in (("fotd", "sotd"), ("sotd", "soztd")):
+        if simple in fits and rich in fits:
+            nesting[f"{rich}<={simple}"] = bool(
+                fits[rich].mse <= fits[simple].mse * (1 + NESTING_RTOL))
+    richest = [k for k in CHAIN if k in fits][-1]
+    floor = (1e-5 * float(np.ptp(ex.y))) ** 2  # below: noise-free, numerically equal
+    lrf = long_run_factor(ex.y - fits[richest].yhat)
+    n_eff = ex.y.size / lrf
+    best, best_reason = choose_best(fits, floor=floor, n_eff=n_eff)
+    timing["identification"] = time.perf_counter() - t_start
+    t0 = time.perf_counter()
+    out_models: dict[str, Any] = {}
+    reported: dict[str, Model] = {}
+    unc: dict[str, Any] = {}
+    for kind in models:
+        fit = fits[kind]
+        u = covariance(fit, ex.t, ex.u, ex.y, h)
+        bound = sampled_nugap(kind, u, fit.model)
+        unc[kind] = {"level": LEVEL, "param_std": u.param_std(), "nugap_bound": bound,
+                     "method": METHOD, "inflation": u.inflation}
+        reported[kind] = fit.model
+    b_best = unc[best]["nugap_bound"]
+    fotd_note = None
+    if "fotd" in models and best != "fotd":
+        fm = fits["fotd"].model
+        duration = max(float(ex.t[-1] - ex.t[0]), h)
+        t_max = 1e3 * duration
+        a0 = max(fm.den[1], 1.0 / t_max)
+        starts_f = [(fm.num[-1] / a0, 1.0 / a0, fm.delay)]
+        g0 = fits[best].model.static_gain
+        if np.isfinite(g0) and g0 != 0:
+            starts_f.append((g0, 1.0 / a0, fm.delay))
+        fo = fotd_equivalent(fits[best].model)
+        if "Kp" in fo:
+            starts_f.append((fo["Kp"], fo["T"], fo["L"]))
+        red, dist = reduce_to_fotd(fits[best].model, starts_f, t_max)
+        reported["fotd"] = red
+        fotd_note = dist
+        unc["fotd"]["nugap_bound"] = float(min(1.0, dist + b_best))
+        unc["fotd"]["method"] = (f"chordal reduction of the {best} model: its distance to "
+                                 f"it ({dist:.3g}) plus that model's bound (triangle "
+                                 "inequality)")
+    for kind in models:
+        if kind in ("fotd", best):
+            continue
+        # a model the evidence did not choose: its own sampled bound assumes its structure;
+        # the triangle inequality through the chosen model bounds its structural error
+        via = chordal_nugap(reported[kind], reported[best])[0] + b_best
+        unc[kind]["nugap_bound"] = float(min(1.0, max(unc[kind]["nugap_bound"], via)))
+    for kind in models:
+        fit, m = fits[kind], reported[kind]
+        d = m.as_dict()
+        if m is fit.model:
+            d.update(mse=fit.mse, fit_percent=fit.fit_percent)
+        else:
+            mse_r = _fotd_mse(m, ex, fit)
+            dev = float(np.mean((ex.y - ex.y.mean()) ** 2))
+            d.update(mse=mse_r, fit_percent=float(100 * (1 - np.sqrt(mse_r / dev)))
+                     if dev > 0 else 0.0)
+            d["reduction"] = {"from": best, "chordal_distance": fotd_note,
+                              "method": "min over (K, T, L) of max_w chordal distance "
+                                        "to the chosen model"}
+        d["fit_optimum"] = {**fit.model.as_dict(), "mse": fit.mse}
+        st = starts0[kind]
+        d["initial"] = {"a": [float(v) for v in st.a], "b": [float(v) for v in st.b],
+                        "delay": st.delay, "ls_residual": st.residual}
         d["offset"] = fit.offset
         d["drift"] = fit.drift
         d["evaluations"] = fit.evaluations
-        out_models[kind] = d
-    timing["identification"] = time.perf_counter() - t_start
-    t0 = time.perf_counter()
-    for kind, fit in fits.items():
-        d = out_models[kind]
+        d["uncertainty"] = unc[kind]
         if truth is not None:
-            d["nugap"] = chordal_nugap(fit.model, truth)[0]
-            d["vinnicombe"] = vinnicombe_nugap(fit.model, truth)
-        d["tunings"] = tune(fit.model, with_migo=kind != "fotd")
+            d["nugap"] = chordal_nugap(m, truth)[0]
+            d["vinnicombe"] = vinnicombe_nugap(m, truth)
+        d["tunings"] = tune(m, with_migo=kind != "fotd")
         if with_bode:
-            d["bode"] = bode(fit.model, points=120)
-    best = choose_best(fits, floor=(1e-9 * float(np.ptp(ex.y))) ** 2)
+            d["bode"] = bode(m, points=120)
+        out_models[kind] = d
     tuning = top_tuning(best, out_models[best]["tunings"])
     timing["evaluation"] = time.perf_counter() - t0
     timing["total"] = time.perf_counter() - t_start
     result: dict[str, Any] = {
         "models": out_models,
         "best": best,
+        "best_reason": best_reason,
+        "certainty": {"model": best, "nugap_bound": float(b_best),
+                      "certain": bool(b_best <= CERTAIN_THRESHOLD),
+                      "threshold": CERTAIN_THRESHOLD},
+        "nesting": {"ok": all(nesting.values()), "checks": nesting, "rtol": NESTING_RTOL},
+        "nuisance": {"initial_state": x0, "drift": dr, "reason": nuisance_reason},
         "tuning": tuning,
         "experiment": {"samples": exp.samples, "h": h, "duration": exp.duration,
-                       "noise_sigma": _noise_sigma(exp), "resampled": resampled,
+                       "noise_sigma": sigma, "resampled": resampled,
                        "source": exp.source, "spline_lambda": lam,
                        "repaired_samples": repaired,
-                       "design": exp.meta.get("design")},
+                       "design": exp.meta.get("design"),
+                       "effective_samples": float(n_eff)},
         "timing": timing,
     }
     if truth is not None:

@@ -79,13 +79,25 @@ def test_all_models_pipeline_and_best_choice():
 
 
 def test_choose_best_rule():
+    """Lowest BIC on the effective sample size; a richer model must gain more than the tie
+    margin, and the reason names the choice."""
+
     class F:
         def __init__(self, mse):
             self.mse = mse
 
-    assert choose_best({"fotd": F(1.0), "sotd": F(1.1), "soztd": F(1.0)}) == "sotd"
-    assert choose_best({"fotd": F(1.0), "sotd": F(2.0), "soztd": F(1.15)}) == "soztd"
-    assert choose_best({"fotd": F(1.0), "sotd": F(2.0), "soztd": F(3.0)}) == "fotd"
+    # equal fits: the simplest model
+    kind, reason = choose_best({"fotd": F(1.0), "sotd": F(1.0), "soztd": F(1.0)}, n_eff=500)
+    assert kind == "fotd" and reason.startswith("fotd: lowest BIC")
+    # the SOTD clearly better, the SOZTD's zero buys a fraction of a per cent: SOTD
+    assert choose_best({"fotd": F(2.0), "sotd": F(1.0), "soztd": F(0.999)}, n_eff=500)[0] \
+        == "sotd"
+    # the SOZTD clearly better
+    assert choose_best({"fotd": F(2.0), "sotd": F(1.0), "soztd": F(0.9)}, n_eff=500)[0] \
+        == "soztd"
+    # fewer independent samples: the same gain no longer pays for the parameter
+    assert choose_best({"fotd": F(1.05), "sotd": F(1.0)}, n_eff=2000)[0] == "sotd"
+    assert choose_best({"fotd": F(1.05), "sotd": F(1.0)}, n_eff=50)[0] == "fotd"
 
 
 def test_gcv_picks_more_smoothing_for_noisier_data():
@@ -110,8 +122,8 @@ def test_choose_best_treats_rounding_level_mse_as_equal():
             self.mse = mse
 
     fits = {"fotd": F(1e-3), "sotd": F(3e-30), "soztd": F(1e-31)}
-    assert choose_best(fits) == "soztd"
-    assert choose_best(fits, floor=1e-20) == "sotd"
+    assert choose_best(fits)[0] == "soztd"
+    assert choose_best(fits, floor=1e-20)[0] == "sotd"
 
 
 def test_u_moving_only_at_the_end_is_a_log_error_not_a_crash():

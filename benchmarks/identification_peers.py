@@ -1,0 +1,234 @@
+"""The product's identification beside a naive peer, on the product's own experiments.
+
+Issue 10.  The records: ``identification_accuracy.autotuner_experiment`` (the product's
+Autotuner driving ``plant_sim``'s batch process, white noise sigma = 0.01 on y, relay +1/-2)
+for the processes ``--processes`` (default the 17 of the issue: 1, 7, 13, 21, 28, 34, 41, 48,
+55, 62, 70, 80, 90, 100, 110, 120, 130; ``all`` = the whole batch), the designs
+``--designs`` and the seeds ``--seeds``.
+
+The naive peer, exactly as the issue describes it: ``scipy.optimize.least_squares`` on the
+simulation error of an FOTD (K, T, L) and an SOTD (K, T1, T2, L), one start K = 1, T (T1,
+T2) = the relay period, L = 0.05 period, the output offset y0 fixed at the mean of the noise
+phase, the response from ``identification.models.simulate``; "naive best" = the lower-MSE
+of the two.  The product: ``identify`` with its chosen model (``result["best"]``).
+
+Printed: the chordal nu-gap (the paper's, max chordal distance) median / p90 / p95 / worst
+per design of the product's chosen model, its FOTD, its best-of-three, and the peer's best
+of two; the head to head (a difference > 0.005 counts as a win); the share of cases where
+the product is within 0.005 of the naive best or better; the nesting check (SOTD MSE <=
+FOTD MSE, SOZTD MSE <= SOTD MSE, relative tolerance 1e-3); the uncertainty calibration
+(true nu-gap below the reported 95 % bound) and the times of both.
+
+    python benchmarks/identification_peers.py [--processes 1,7,...|all] [--seeds 0,1]
+        [--designs Rel2Ch2,Rel2Ch0] [--cache DIR] [--jobs 1] [--json OUT]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import pickle  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from concurrent.futures import ProcessPoolExecutor  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+SUBSET = (1, 7, 13, 21, 28, 34, 41, 48, 55, 62, 70, 80, 90, 100, 110, 120, 130)
+WIN = 0.005
+
+
+def record(index: int, design: str, seed: int, cache: str | None) -> dict[str, Any]:
+    """The experiment of one case, from the cache directory when it is there."""
+    path = Path(cache) / f"p{index}_{design}_s{seed}.pkl" if cache else None
+    if path is not None and path.exists():
+        with path.open("rb") as fh:
+            return pickle.load(fh)
+    from identification_accuracy import autotuner_experiment
+
+    exp = autotuner_experiment(index, design, seed)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("wb") as fh:
+            pickle.dump(exp, fh)
+    return exp
+
+
+def naive_peer(exp: dict[str, Any]) -> dict[str, Any]:
+    """The issue's naive fit: FOTD and SOTD by least_squares from one start (module doc)."""
+    from scipy.optimize import least_squares
+
+    from identification.models import Model, simulate
+
+    t = np.asarray(exp["t"], dtype=float)
+    u = np.asarray(exp["u"], dtype=float)
+    y = np.asarray(exp["y"], dtype=float)
+    h = float(exp["meta"]["h"])
+    period = float(exp["meta"]["t_period"])
+    phase = np.asarray(exp.get("phase", []), dtype=str)
+    noise = phase == "NOISE"
+    y0 = float(np.mean(y[noise])) if noise.any() else float(y[0])
+    del t
+
+    def model(kind: str, p: np.ndarray) -> Model:
+        if kind == "fotd":
+            K, T, L = p
+            return Model((K / T,), (1.0, 1.0 / T), max(L, 0.0), "fotd")
+        K, T1, T2, L = p
+        return Model((K / (T1 * T2),), (1.0, (T1 + T2) / (T1 * T2), 1.0 / (T1 * T2)),
+                     max(L, 0.0), "sotd")
+
+    out: dict[str, Any] = {}
+    for kind, p0 in (("fotd", [1.0, period, 0.05 * period]),
+                     ("sotd", [1.0, period, period, 0.05 * period])):
+        lb = [-np.inf] + [1e-6] * (len(p0) - 2) + [0.0]
+
+        def res(p: np.ndarray, kind: str = kind) -> np.ndarray:
+            return y0 + simulate(model(kind, p), u, h) - y
+
+        t0 = time.perf_counter()
+        sol = least_squares(res, p0, bounds=(lb, np.inf))
+        out[kind] = {"model": model(kind, sol.x), "mse": float(np.mean(sol.fun ** 2)),
+                     "time": time.perf_counter() - t0}
+    out["best"] = min(("fotd", "sotd"), key=lambda k: out[k]["mse"])
+    return out
+
+
+def one_case(args: tuple[int, str, int, str | None]) -> dict[str, Any]:
+    """Product and peer on one case; nu-gaps to the truth."""
+    index, design, seed, cache = args
+    from identification.identify import as_model, identify
+    from identification.metrics import chordal_nugap
+
+    exp = record(index, design, seed, cache)
+    truth = as_model(exp["true_model"])
+    t0 = time.perf_counter()
+    res = identify(exp, with_bode=False)
+    t_product = time.perf_counter() - t0
+    from identification.models import Model
+
+    prod = {}
+    for kind, m in res["models"].items():
+        mod = Model(tuple(m["num"]), tuple(m["den"]), m["delay"], kind)
+        prod[kind] = {"nugap": chordal_nugap(mod, truth)[0], "mse": m["mse"],
+                      "bound": m.get("uncertainty", {}).get("nugap_bound")}
+    t0 = time.perf_counter()
+    peer = naive_peer(exp)
+    t_peer = time.perf_counter() - t0
+    pn = {k: chordal_nugap(peer[k]["model"], truth)[0] for k in ("fotd", "sotd")}
+    best = res["best"]
+    return {"process": index, "design": design, "seed": seed, "samples": len(exp["t"]),
+            "product": prod, "best": best, "best_reason": res.get("best_reason"),
+            "certainty": res.get("certainty"),
+            "chosen_nugap": prod[best]["nugap"],
+            "best_of_three": min(v["nugap"] for v in prod.values()),
+            "peer": {k: {"nugap": pn[k], "mse": peer[k]["mse"]} for k in pn},
+            "peer_best": peer["best"], "peer_nugap": pn[peer["best"]],
+            "time_product": t_product, "time_peer": t_peer}
+
+
+def stats(v: list[float]) -> str:
+    a = np.asarray(v, dtype=float)
+    return (f"{np.median(a):.3f} / {np.percentile(a, 90):.3f} / {np.percentile(a, 95):.3f}"
+            f" / {a.max():.3f}")
+
+
+def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for design in sorted({r["design"] for r in rows}):
+        rs = [r for r in rows if r["design"] == design]
+        ch = [r["chosen_nugap"] for r in rs]
+        pe = [r["peer_nugap"] for r in rs]
+        wins = sum(c < p - WIN for c, p in zip(ch, pe))
+        losses = sum(p < c - WIN for c, p in zip(ch, pe))
+        nest = sum(r["product"]["sotd"]["mse"] <= r["product"]["fotd"]["mse"] * (1 + 1e-3)
+                   and r["product"]["soztd"]["mse"] <= r["product"]["sotd"]["mse"] * (1 + 1e-3)
+                   for r in rs)
+        cal = [r for r in rs if r["product"][r["best"]]["bound"] is not None]
+        covered = sum(r["chosen_nugap"] <= r["product"][r["best"]]["bound"] for r in cal)
+        d = {"cases": len(rs),
+             "chosen": [float(np.median(ch)), float(np.percentile(ch, 90)),
+                        float(np.percentile(ch, 95)), float(max(ch))],
+             "fotd": [float(np.median([r["product"]["fotd"]["nugap"] for r in rs]))],
+             "peer": [float(np.median(pe)), float(np.percentile(pe, 90)),
+                      float(np.percentile(pe, 95)), float(max(pe))],
+             "wins": wins, "losses": losses, "within": len(rs) - losses,
+             "nesting_ok": nest, "bound_covers": covered, "bound_cases": len(cal),
+             "median_bound": (float(np.median([r["product"][r["best"]]["bound"]
+                                               for r in cal])) if cal else None),
+             "time_product_median": float(np.median([r["time_product"] for r in rs])),
+             "time_peer_median": float(np.median([r["time_peer"] for r in rs]))}
+        out[design] = d
+        print(f"{design}: {len(rs)} cases   nu-gap median / p90 / p95 / worst")
+        print(f"  product, chosen model    {stats(ch)}")
+        print(f"  product, best of three   {stats([r['best_of_three'] for r in rs])}")
+        print(f"  product, FOTD            {stats([r['product']['fotd']['nugap'] for r in rs])}")
+        print(f"  naive peer, best of two  {stats(pe)}")
+        print(f"  head to head (> {WIN}): product {wins}, naive {losses}, ties "
+              f"{len(rs) - wins - losses}; within {WIN} or better "
+              f"{100 * (len(rs) - losses) / len(rs):.1f} %")
+        print(f"  nesting SOTD<=FOTD, SOZTD<=SOTD (rtol 1e-3): {nest}/{len(rs)}")
+        if cal:
+            print(f"  95 % nu-gap bound covers the truth: {covered}/{len(cal)} "
+                  f"({100 * covered / len(cal):.1f} %), median bound {d['median_bound']:.3f} "
+                  f"vs median true {np.median(ch):.3f}")
+        print(f"  time per case median: product {d['time_product_median']:.3f} s, "
+              f"peer {d['time_peer_median']:.3f} s")
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--processes", default=",".join(map(str, SUBSET)))
+    ap.add_argument("--seeds", default="0,1")
+    ap.add_argument("--designs", default="Rel2Ch2,Rel2Ch0")
+    ap.add_argument("--cache", default=None, help="directory to keep/reuse the records")
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--json", metavar="OUT")
+    ap.add_argument("--verbose", action="store_true", help="one line per case")
+    args = ap.parse_args()
+    if args.processes == "all":
+        from plant_sim.batch import amigo_batch
+
+        procs = list(range(1, len(amigo_batch()) + 1))
+    else:
+        procs = [int(p) for p in args.processes.split(",")]
+    cases = [(p, d, int(s), args.cache) for d in args.designs.split(",") for p in procs
+             for s in args.seeds.split(",")]
+    t0 = time.perf_counter()
+    if args.jobs > 1:
+        with ProcessPoolExecutor(args.jobs) as pool:
+            rows = list(pool.map(one_case, cases))
+    else:
+        rows = [one_case(c) for c in cases]
+    if args.verbose:
+        for r in rows:
+            p = r["product"]
+            print(f"{r['process']:4d} {r['design']} s{r['seed']} best {r['best']:5s} "
+                  f"{r['chosen_nugap']:.3f} (fotd {p['fotd']['nugap']:.3f} sotd "
+                  f"{p['sotd']['nugap']:.3f} soztd {p['soztd']['nugap']:.3f}; bound "
+                  f"{p[r['best']]['bound'] if p[r['best']]['bound'] is not None else float('nan'):.3f})"
+                  f"  peer {r['peer_best']} {r['peer_nugap']:.3f}   mse f/s/z "
+                  f"{p['fotd']['mse']:.2e} {p['sotd']['mse']:.2e} {p['soztd']['mse']:.2e}")
+    print(f"identification vs naive peer: processes {args.processes}, seeds {args.seeds}, "
+          f"sigma 0.01, {len(rows)} cases, {time.perf_counter() - t0:.0f} s")
+    out = summary(rows)
+    if args.json:
+        Path(args.json).write_text(json.dumps({"benchmark": "identification_peers",
+                                               "summary": out, "cases": rows}, indent=1,
+                                              default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

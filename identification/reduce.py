@@ -1,0 +1,90 @@
+"""The FOTD reported to engineers: a frequency-domain reduction of the chosen model.
+
+An FOTD K e^{-Ls}/(1 + Ts) read as "gain, lag, dead time" must approximate the process
+where it matters for feedback.  The time-domain MSE optimum of the FOTD structure on a
+short relay record of a lag-dominated process is a near-integrator (T -> infinity, the
+static gain several times the truth): it fits the excited band's phase by giving up the
+gain.  So the FOTD is instead the FOTD closest to the chosen (best-evidence) model in the
+chordal metric, the metric the nu-gap is made of:
+
+    minimise over (K, T, L):   max_w kappa(F(jw), P_best(jw))
+
+on a log frequency grid from 1e-3 of the slowest to 1e3 of the fastest characteristic
+frequency of the chosen model (a soft max, the 16-norm, then the true max, by Nelder-Mead on
+(log K, log T, log L) from the fitted FOTD, the half rule and the ultimate-point match).
+The chordal distance is small where both gains are large (the low-frequency, integral-
+action range) and where both are small (beyond the bandwidth) and weights most the
+crossover region, which is what a tuning depends on.  By the triangle inequality of the
+chordal metric, nu(F, truth) <= nu(F, P_best) + nu(P_best, truth).
+
+An integrating chosen model (a0 = 0) gets an integrating FOTD-equivalent for tuning
+(``tuning.fotd_equivalent``); its reported FOTD is still the finite-gain reduction, with
+T bounded at 1000 times the record length.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import minimize
+
+from .metrics import characteristic_frequencies
+from .models import Model
+
+GRID = 400
+
+
+def _fotd(K: float, T: float, L: float) -> Model:
+    return Model((K / T,), (1.0, 1.0 / T), L, "fotd")
+
+
+def reduce_to_fotd(best: Model, starts: list[tuple[float, float, float]],
+                   t_max: float) -> tuple[Model, float]:
+    """(FOTD, its max chordal distance to ``best`` on the grid); see module doc."""
+    lo, hi = characteristic_frequencies(best)
+    w = np.geomspace(lo, hi, GRID)
+    s = 1j * w
+    P = best.freqresp(w)
+    nP = np.sqrt(1 + np.abs(P) ** 2)
+    sign = 1.0 if np.real(P[0]) >= 0 else -1.0
+
+    log_t_max = float(np.log(t_max))
+
+    def params(x: np.ndarray) -> tuple[float, float, float]:
+        """(K, T, L) with T <= t_max and the gain within 1e6 of the starting one's."""
+        return (sign * float(np.exp(np.clip(x[0], k_lo, k_hi))),
+                float(np.exp(min(x[1], log_t_max))), float(np.exp(min(x[2], log_t_max))))
+
+    def kappa(x: np.ndarray) -> np.ndarray:
+        K, T, L = params(x)
+        F = K / (1 + T * s) * np.exp(-L * s)
+        return np.abs(F - P) / (np.sqrt(1 + np.abs(F) ** 2) * nP)
+
+    def soft(x: np.ndarray) -> float:
+        k = kappa(x)
+        m = k.max()
+        return float(m * np.mean((k / m) ** 16) ** (1 / 16)) if m > 0 else 0.0
+
+    def hard(x: np.ndarray) -> float:
+        return float(kappa(x).max())
+
+    tiny = 1e-9 * t_max
+    gains = [abs(K) for K, _, _ in starts if np.isfinite(K) and K != 0]
+    if not gains:
+        raise ValueError("reduce_to_fotd: no finite starting FOTD")
+    k_lo, k_hi = np.log(min(gains)) - np.log(1e6), np.log(max(gains)) + np.log(1e6)
+    best_x, best_v = None, np.inf
+    for K, T, L in starts:
+        if not (np.isfinite(K) and np.isfinite(T) and np.isfinite(L)) or K == 0:
+            continue
+        x0 = np.log([abs(K), min(max(T, tiny), t_max), max(L, tiny)])
+        v0 = hard(x0)
+        if v0 < best_v:
+            best_x, best_v = x0, v0
+    if best_x is None:
+        raise ValueError("reduce_to_fotd: no finite starting FOTD")
+    for f in (soft, hard):
+        r = minimize(f, best_x, method="Nelder-Mead",
+                     options={"xatol": 1e-6, "fatol": 1e-9, "maxiter": 600})
+        if hard(r.x) < best_v:
+            best_x, best_v = r.x, hard(r.x)
+    return _fotd(*params(best_x)), float(best_v)

@@ -1,0 +1,145 @@
+"""Uncertainty of a fitted model: parameter standard errors and a 95 % bound on the nu-gap.
+
+Method ("linearised covariance + sampled nu-gap"):
+
+1. The Jacobian J of the simulated output with respect to every estimated parameter (the
+   poles a and the delay L by finite differences of the exact ZOH simulation, the linear
+   ones - numerator b, offset, drift, initial state - exactly: their regressors) at the
+   optimum.  Cov = s^2 (J^T J)^{-1}, s^2 = RSS / (N - p).
+2. The residual is not white when the structure is not exact or the noise is coloured:
+   Cov is multiplied by the long-run variance factor 1 + 2 sum_k (1 - k/K) rho_k of the
+   residual (Bartlett window, K = 4 sqrt N), i.e. the data are counted as N / factor
+   independent samples.  This is what makes the bound honest on short, lag-dominated
+   records where the residual is mostly model error.
+3. ``SAMPLES`` parameter vectors are drawn from N(theta, Cov) (poles and delay clamped to
+   their bounds); the chordal distance of each to the nominal model is evaluated on one
+   frequency grid (vectorised), and the 95 % quantile of the sup over the grid is the
+   bound: the truth, if the linearisation holds, lies at a nu-gap from the estimate
+   distributed like these samples.
+
+For a model whose structure the chosen model shows to be too poor (the FOTD of a second
+order process) the caller adds, by the triangle inequality of the chordal metric, the
+nu-gap to the chosen model plus the chosen model's bound (see ``identify``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .fit import FitResult, Projection
+from .metrics import characteristic_frequencies
+from .models import Model
+
+LEVEL = 0.95
+SAMPLES = 64
+GRID = 300
+METHOD = ("linearised covariance (Jacobian of the exact ZOH simulation, inflated by the "
+          "residual's long-run variance factor), 64 sampled models, 95 % quantile of the "
+          "chordal nu-gap to the estimate")
+
+
+@dataclass
+class Uncertainty:
+    names: list[str]
+    theta: np.ndarray
+    cov: np.ndarray
+    inflation: float
+
+    def param_std(self) -> dict[str, float]:
+        sd = np.sqrt(np.maximum(np.diag(self.cov), 0.0))
+        return {n: float(s) for n, s in zip(self.names, sd, strict=True)}
+
+
+def _names(kind: str, proj: Projection) -> list[str]:
+    a = ["a0"] if proj.n == 1 else ["a1", "a0"]
+    b = ["b1", "b0"] if kind == "soztd" else ["b0"]
+    lin = [*b, "offset"]
+    if proj.drift:
+        lin.append("drift")
+    if proj.initial_state:
+        lin += [f"x0_{i}" for i in range(proj.n)]
+    return [*a, "L", *lin]
+
+
+def long_run_factor(r: np.ndarray) -> float:
+    """1 + 2 sum_k (1 - k/K) rho_k (Bartlett), >= 1: how many samples count as one."""
+    r = r - r.mean()
+    N = r.size
+    K = int(min(N - 1, max(1, 4 * np.sqrt(N))))
+    f = np.fft.rfft(r, 2 * N)
+    acf = np.fft.irfft(f * np.conj(f))[: K + 1]
+    if acf[0] <= 0:
+        return 1.0
+    rho = acf[1:] / acf[0]
+    w = 1.0 - np.arange(1, K + 1) / (K + 1)
+    return float(max(1.0, 1.0 + 2.0 * np.sum(w * rho)))
+
+
+def covariance(fit: FitResult, t: np.ndarray, u: np.ndarray, y: np.ndarray,
+               h: float) -> Uncertainty:
+    """Linearised covariance of all parameters of ``fit`` (see module doc, steps 1-2)."""
+    proj = Projection(fit.model.kind, t, u, y, h, fit.drift_used, fit.initial_state_used)
+    a, L = np.asarray(fit.a, dtype=float), float(fit.L)
+    theta, r = proj.solve(a, L)
+    X0 = proj.design(a, L).copy()
+    base = theta @ X0
+    cols = []
+    duration = max(float(t[-1] - t[0]), h)
+    floors = [1e-3 / duration] if a.size == 1 else [1e-3 / duration, 1e-6 / duration**2]
+    for j in range(a.size):
+        step = 1e-5 * max(abs(a[j]), floors[j])
+        ap = a.copy()
+        ap[j] += step
+        cols.append((theta @ proj.design(ap, L) - base) / step)
+    dl = 1e-3 * h
+    lo, hi = max(L - dl, 0.0), L + dl
+    cols.append((theta @ proj.design(a, hi) - theta @ proj.design(a, lo)) / (hi - lo))
+    J = np.column_stack([*cols, *X0])
+    N, p = J.shape
+    s2 = float(r @ r) / max(N - p, 1)
+    scale = np.linalg.norm(J, axis=0)
+    scale[scale == 0] = 1.0
+    Js = J / scale
+    cov = np.linalg.pinv(Js.T @ Js, rcond=1e-12) / np.outer(scale, scale)
+    infl = long_run_factor(r)
+    full = np.concatenate((a, [L], theta))
+    return Uncertainty(_names(fit.model.kind, proj), full, cov * s2 * infl, infl)
+
+
+def _model(kind: str, n: int, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    a = np.maximum(v[:n], 0.0)
+    L = max(float(v[n]), 0.0)
+    nb = 2 if kind == "soztd" else 1
+    return a, v[n + 1:n + 1 + nb], L
+
+
+def sampled_nugap(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0,
+                  samples: int = SAMPLES, level: float = LEVEL) -> float:
+    """The ``level`` quantile of the chordal nu-gap of sampled models to ``nominal``."""
+    n = 1 if kind == "fotd" else 2
+    nb = 2 if kind == "soztd" else 1
+    k = n + 1 + nb
+    mean = unc.theta[:k]
+    C = unc.cov[:k, :k]
+    C = 0.5 * (C + C.T)
+    ev, V = np.linalg.eigh(C)
+    root = V * np.sqrt(np.maximum(ev, 0.0))
+    rng = np.random.default_rng(seed)
+    draws = mean + rng.standard_normal((samples, k)) @ root.T
+    lo, hi = characteristic_frequencies(nominal)
+    w = np.geomspace(lo * 10, hi / 10, GRID)
+    s = 1j * w
+    P0 = nominal.freqresp(w)
+    a = np.maximum(draws[:, :n], 0.0)
+    L = np.maximum(draws[:, n], 0.0)
+    b = draws[:, n + 1:]
+    den = s[None, :] ** n + sum(a[:, i, None] * s[None, :] ** (n - 1 - i) for i in range(n))
+    num = sum(b[:, i, None] * s[None, :] ** (nb - 1 - i) for i in range(nb))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        P = num / den * np.exp(-s[None, :] * L[:, None])
+        kap = np.abs(P - P0) / (np.sqrt(1 + np.abs(P) ** 2) * np.sqrt(1 + np.abs(P0) ** 2))
+    kap = np.nan_to_num(kap, nan=1.0, posinf=1.0)
+    sup = np.minimum(kap.max(axis=1), 1.0)
+    return float(np.quantile(sup, level))

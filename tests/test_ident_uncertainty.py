@@ -1,0 +1,68 @@
+"""Issue 10: the uncertainty / certainty contract, nesting, the reduced FOTD, the reason."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from identification.identify import CERTAIN_THRESHOLD, identify
+from identification.synthetic import relay_experiment
+
+LAG2 = ([1.0], [400.0, 40.0, 1.0], 1.0)  # e^{-s}/(1 + 20 s)^2: lag-dominated
+
+
+def _run(true, sigma, seed=0, design="Rel2Ch2", h=0.5):
+    exp = relay_experiment(*true, h=h, design=design, noise_sigma=sigma, seed=seed)
+    return identify(exp, true_model=true, with_bode=False)
+
+
+def test_result_contract_keys():
+    res = _run(LAG2, 0.01)
+    for kind, m in res["models"].items():
+        u = m["uncertainty"]
+        assert u["level"] == 0.95 and isinstance(u["method"], str) and u["method"]
+        assert 0.0 <= u["nugap_bound"] <= 1.0, kind
+        assert set(u["param_std"]) >= {"b0", "a0", "L"}
+        assert all(np.isfinite(v) and v >= 0 for v in u["param_std"].values())
+    c = res["certainty"]
+    assert c["model"] == res["best"]
+    assert c["nugap_bound"] == res["models"][res["best"]]["uncertainty"]["nugap_bound"]
+    assert c["threshold"] == CERTAIN_THRESHOLD
+    assert c["certain"] is (c["nugap_bound"] <= c["threshold"])
+    assert res["best_reason"].startswith(res["best"])
+
+
+def test_bound_grows_with_the_noise_and_covers_the_truth():
+    quiet, noisy = _run(LAG2, 0.002), _run(LAG2, 0.05)
+    b_quiet = quiet["certainty"]["nugap_bound"]
+    b_noisy = noisy["certainty"]["nugap_bound"]
+    assert b_noisy > 3 * b_quiet
+    for res in (quiet, noisy):
+        best = res["models"][res["best"]]
+        assert best["nugap"] <= best["uncertainty"]["nugap_bound"]
+
+
+def test_richer_models_never_fit_worse_than_the_nested_simpler_one():
+    # a first-order process: the SOTD and SOZTD contain the FOTD optimum
+    res = _run(([1.0], [0.5, 1.0], 0.2), 0.01, h=0.01, design="Rel2Ch0")
+    f = {k: m["fit_optimum"]["mse"] for k, m in res["models"].items()}
+    assert f["sotd"] <= f["fotd"] * (1 + 1e-3)
+    assert f["soztd"] <= f["sotd"] * (1 + 1e-3)
+    assert res["nesting"]["ok"]
+    assert res["models"][res["best"]]["nugap"] < 0.05
+
+
+def test_reported_fotd_of_a_lag_dominated_process_keeps_the_gain():
+    res = _run(LAG2, 0.01)
+    fotd = res["models"]["fotd"]
+    gain = fotd["num"][0] / fotd["den"][1]
+    assert gain == pytest.approx(1.0, rel=0.3)  # not the near-integrator of the MSE optimum
+    assert fotd["reduction"]["from"] == res["best"]
+    assert fotd["nugap"] < 0.1
+
+
+def test_no_drift_or_initial_state_on_a_stationary_record():
+    res = _run(LAG2, 0.01, design="Rel2Ch0")
+    assert res["nuisance"]["drift"] is False and res["nuisance"]["initial_state"] is False
+    for m in res["models"].values():
+        assert m["drift"] == 0.0
