@@ -149,8 +149,8 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         rs = [r for r in rows if r["design"] == design]
         ch = [r["chosen_nugap"] for r in rs]
         pe = [r["peer_nugap"] for r in rs]
-        wins = sum(c < p - WIN for c, p in zip(ch, pe))
-        losses = sum(p < c - WIN for c, p in zip(ch, pe))
+        wins = sum(c < p - WIN for c, p in zip(ch, pe, strict=True))
+        losses = sum(p < c - WIN for c, p in zip(ch, pe, strict=True))
         nest = sum(r["product"]["sotd"]["mse"] <= r["product"]["fotd"]["mse"] * (1 + 1e-3)
                    and r["product"]["soztd"]["mse"] <= r["product"]["sotd"]["mse"] * (1 + 1e-3)
                    for r in rs)
@@ -211,13 +211,17 @@ def main() -> int:
             rows = list(pool.map(one_case, cases))
     else:
         rows = [one_case(c) for c in cases]
+    def bound(r: dict[str, Any]) -> float:
+        b = r["product"][r["best"]]["bound"]
+        return float("nan") if b is None else float(b)
+
     if args.verbose:
         for r in rows:
             p = r["product"]
             print(f"{r['process']:4d} {r['design']} s{r['seed']} best {r['best']:5s} "
                   f"{r['chosen_nugap']:.3f} (fotd {p['fotd']['nugap']:.3f} sotd "
                   f"{p['sotd']['nugap']:.3f} soztd {p['soztd']['nugap']:.3f}; bound "
-                  f"{p[r['best']]['bound'] if p[r['best']]['bound'] is not None else float('nan'):.3f})"
+                  f"{bound(r):.3f})"
                   f"  peer {r['peer_best']} {r['peer_nugap']:.3f}   mse f/s/z "
                   f"{p['fotd']['mse']:.2e} {p['sotd']['mse']:.2e} {p['soztd']['mse']:.2e}")
     print(f"identification vs naive peer: processes {args.processes}, seeds {args.seeds}, "
