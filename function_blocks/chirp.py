@@ -32,6 +32,7 @@ class Chirp(FunctionBlock):
             duration : REAL;  (* T_c, s *)
             done     : BOOL;  (* t >= T_c (or invalid T_period / length) *)
         END_VAR
+        VAR  started : BOOL;  END_VAR
 
     Reading of the paper: formula (3) is u_chirp(t) = A·sin(t·ω(t)), and "the chirp angular
     frequency varies linearly between 0 Hz and 1/(4T_period)". We take it literally:

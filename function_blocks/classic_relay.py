@@ -27,24 +27,28 @@ class ClassicRelayAutotuner(Autotuner):
 
     ::
 
-        FUNCTION_BLOCK ClassicRelayAutotuner
-        VAR_INPUT
-            start, abort, y, sensor_fault, u0            (* as the Autotuner *)
+        FUNCTION_BLOCK ClassicRelayAutotuner EXTENDS Autotuner
+        VAR_INPUT  (* and the Autotuner's: start, abort, y, sensor_fault, u0, noise_samples,
+                      direction, y_min, y_max, timeout, min_hysteresis, max_bad_samples,
+                      u_min, u_max *)
             relay_amplitude   : REAL := 1.0;   (* d *)
             hysteresis_factor : REAL := 3.0;   (* ε = k·σ_η (noise-free floor as Autotuner) *)
             x                 : REAL := 1.0;   (* low-pass; 1 = none (no extra phase lag) *)
-            noise_samples, direction, y_min, y_max, timeout, min_hysteresis,
-            max_bad_samples, u_min, u_max   (* as the Autotuner *)
             min_switches      : INT := 4;      (* never stationary before *)
             max_switches      : INT := 12;     (* DONE (stationary = FALSE) at this count *)
             tolerance         : REAL := 0.05;  (* relative agreement of periods, amplitudes *)
             process_gain      : REAL := NaN;   (* K_p for AMIGO's κ; NaN: estimate *)
         END_VAR
-        VAR_OUTPUT
-            u, active, phase (IDLE NOISE RELAY DONE ABORT), done, aborted, abort_reason,
-            switches, elapsed_s, y0, noise_sigma, drift, hysteresis   (* as the Autotuner *)
-            Ku : REAL;  Tu : REAL;  amplitude : REAL (a);  arg_rad : REAL;
+        VAR_OUTPUT  (* and the Autotuner's: u, active, phase (IDLE NOISE RELAY DONE ABORT),
+                       done, aborted, abort_reason, switches, elapsed_s, y0, noise_sigma,
+                       drift, hysteresis *)
+            Ku : REAL;  Tu : REAL;  amplitude : REAL;  (* a *)  arg_rad : REAL;
             stationary : BOOL;
+        END_VAR
+        VAR
+            hi, lo : REAL;  (* extremes of y in the current half-period *)
+            half_hi, half_lo, half_su, half_sy, half_dt : ARRAY[*] OF REAL;  (* per half *)
+            su, sy, sdt : REAL;  periods, amps : ARRAY[*] OF REAL;  kp_est : REAL;
         END_VAR
 
     The noise phase, the drift-following reference, the safety aborts and ``experiment()``

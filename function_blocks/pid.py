@@ -6,16 +6,17 @@ import math
 from numbers import Real
 from typing import Any
 
-from function_blocks.base import FunctionBlock, Var
+from function_blocks.base import FunctionBlock, var_input, var_internal, var_output
+from function_blocks.modes import FaultAction, PIDMode
 
-MANUAL = "MANUAL"
-AUTO = "AUTO"
-TRACKING = "TRACKING"
-TUNING = "TUNING"
-MODES = (MANUAL, AUTO, TRACKING, TUNING)
+MANUAL = PIDMode.MANUAL
+AUTO = PIDMode.AUTO
+TRACKING = PIDMode.TRACKING
+TUNING = PIDMode.TUNING
+MODES = tuple(m.value for m in PIDMode)  # plain strings, as in messages
 
-HOLD = "hold"
-SAFE = "safe"
+HOLD = FaultAction.HOLD
+SAFE = FaultAction.SAFE
 
 _INF = math.inf
 _isfinite = math.isfinite
@@ -61,7 +62,12 @@ class PID(FunctionBlock):
             param_error : BOOL;  param_reason : STRING;
             input_error : BOOL;  input_reason : STRING;
         END_VAR
-        VAR  xi (RETAIN), xd, r_prev, y_prev, e_prev, aw_prev, ... (valid parameters) END_VAR
+        VAR  (* xi RETAIN; the parameters in force end in _; seen: the raw ones *)
+            xi, xd, r_prev, y_prev, e_prev, aw_prev : REAL;
+            started, stale, mode_bad : BOOL;  preason : STRING;  seen : ARRAY[*] OF REAL;
+            k_, ti_, td_, n_, b_, c_, tt_, umin_, umax_, rate_ : REAL;  rev_ : BOOL;
+            faction_ : STRING;  usafe_, ks, ki, tt_eff, h_c, ad, bd, ar : REAL;
+        END_VAR
 
     **Control law** (AUTO), with s = +1 (direct) or -1 (reverse)::
 
@@ -129,76 +135,73 @@ class PID(FunctionBlock):
     (overflow) also holds u. u is therefore always finite and within the limits.
     """
 
-    VAR_INPUT = {
-        "mode_req": Var(str, AUTO),
-        "r": Var(float, 0.0),
-        "y": Var(float, 0.0),
-        "u_man": Var(float, 0.0, retain=True),
-        "u_track": Var(float, 0.0),
-        "K": Var(float, 1.0),
-        "Ti": Var(float, 0.0),
-        "Td": Var(float, 0.0),
-        "N": Var(float, 10.0),
-        "b": Var(float, 1.0),
-        "c": Var(float, 0.0),
-        "Tt": Var(float, 0.0),
-        "u_min": Var(float, -_INF),
-        "u_max": Var(float, _INF),
-        "rate_limit": Var(float, 0.0),
-        "reverse": Var(bool, False),
-        "sensor_fault": Var(bool, False),
-        "fault_action": Var(str, HOLD),
-        "u_safe": Var(float, 0.0),
-    }
-    VAR_OUTPUT = {
-        "u": Var(float, 0.0, retain=True),
-        "mode": Var(str, AUTO),
-        "e": Var(float, 0.0),
-        "p": Var(float, 0.0),
-        "i": Var(float, 0.0),
-        "d": Var(float, 0.0),
-        "saturated": Var(bool, False),
-        "param_error": Var(bool, False),
-        "param_reason": Var(str, ""),
-        "input_error": Var(bool, False),
-        "input_reason": Var(str, ""),
-    }
-    VAR = {
-        # dynamic state
-        "xi": Var(float, 0.0, retain=True, doc="integrator (I part, output units)"),
-        "xd": Var(float, 0.0, doc="derivative filter state (D part)"),
-        "r_prev": Var(float, 0.0),
-        "y_prev": Var(float, 0.0),
-        "e_prev": Var(float, 0.0, doc="r - y of the previous good scan"),
-        "aw_prev": Var(float, 0.0, doc="u - v of the previous scan"),
-        "started": Var(bool, False, doc="a good scan has set r_prev, y_prev"),
-        "stale": Var(bool, False, doc="inputs were bad: re-base and transfer bumplessly"),
-        "mode_bad": Var(bool, False),
-        "preason": Var(str, "", doc="why the last parameter set was rejected"),
-        # the parameters in force (validated), and the raw inputs last seen
-        "seen": Var(tuple, (), doc="raw parameter inputs at the last check"),
-        "k_": Var(float, 1.0),
-        "ti_": Var(float, 0.0),
-        "td_": Var(float, 0.0),
-        "n_": Var(float, 10.0),
-        "b_": Var(float, 1.0),
-        "c_": Var(float, 0.0),
-        "tt_": Var(float, 0.0),
-        "umin_": Var(float, -_INF),
-        "umax_": Var(float, _INF),
-        "rate_": Var(float, 0.0),
-        "rev_": Var(bool, False),
-        "faction_": Var(str, HOLD),
-        "usafe_": Var(float, 0.0),
-        # derived from the parameters (and h): recomputed when they change
-        "ks": Var(float, 1.0, doc="signed gain s·K"),
-        "ki": Var(float, 0.0, doc="s·K/Ti, 0 without I action"),
-        "tt_eff": Var(float, _INF, doc="effective Tt, inf: no back-calculation"),
-        "h_c": Var(float, -1.0, doc="h the coefficients below were computed for"),
-        "ad": Var(float, 0.0),
-        "bd": Var(float, 0.0),
-        "ar": Var(float, 0.0),
-    }
+    # VAR_INPUT
+    mode_req: str = var_input(AUTO)
+    r: float = var_input(0.0)
+    y: float = var_input(0.0)
+    u_man: float = var_input(0.0, retain=True)
+    u_track: float = var_input(0.0)
+    K: float = var_input(1.0)
+    Ti: float = var_input(0.0)
+    Td: float = var_input(0.0)
+    N: float = var_input(10.0)
+    b: float = var_input(1.0)
+    c: float = var_input(0.0)
+    Tt: float = var_input(0.0)
+    u_min: float = var_input(-_INF)
+    u_max: float = var_input(_INF)
+    rate_limit: float = var_input(0.0)
+    reverse: bool = var_input(False)
+    sensor_fault: bool = var_input(False)
+    fault_action: str = var_input(HOLD)
+    u_safe: float = var_input(0.0)
+    # VAR_OUTPUT
+    u: float = var_output(0.0, retain=True)
+    mode: str = var_output(AUTO)
+    e: float = var_output(0.0)
+    p: float = var_output(0.0)
+    i: float = var_output(0.0)
+    d: float = var_output(0.0)
+    saturated: bool = var_output(False)
+    param_error: bool = var_output(False)
+    param_reason: str = var_output("")
+    input_error: bool = var_output(False)
+    input_reason: str = var_output("")
+    # VAR
+    # dynamic state
+    xi: float = var_internal(0.0, retain=True, doc="integrator (I part, output units)")
+    xd: float = var_internal(0.0, doc="derivative filter state (D part)")
+    r_prev: float = var_internal(0.0)
+    y_prev: float = var_internal(0.0)
+    e_prev: float = var_internal(0.0, doc="r - y of the previous good scan")
+    aw_prev: float = var_internal(0.0, doc="u - v of the previous scan")
+    started: bool = var_internal(False, doc="a good scan has set r_prev, y_prev")
+    stale: bool = var_internal(False, doc="inputs were bad: re-base and transfer bumplessly")
+    mode_bad: bool = var_internal(False)
+    preason: str = var_internal("", doc="why the last parameter set was rejected")
+    # the parameters in force (validated), and the raw inputs last seen
+    seen: tuple = var_internal((), doc="raw parameter inputs at the last check")
+    k_: float = var_internal(1.0)
+    ti_: float = var_internal(0.0)
+    td_: float = var_internal(0.0)
+    n_: float = var_internal(10.0)
+    b_: float = var_internal(1.0)
+    c_: float = var_internal(0.0)
+    tt_: float = var_internal(0.0)
+    umin_: float = var_internal(-_INF)
+    umax_: float = var_internal(_INF)
+    rate_: float = var_internal(0.0)
+    rev_: bool = var_internal(False)
+    faction_: str = var_internal(HOLD)
+    usafe_: float = var_internal(0.0)
+    # derived from the parameters (and h): recomputed when they change
+    ks: float = var_internal(1.0, doc="signed gain s·K")
+    ki: float = var_internal(0.0, doc="s·K/Ti, 0 without I action")
+    tt_eff: float = var_internal(_INF, doc="effective Tt, inf: no back-calculation")
+    h_c: float = var_internal(-1.0, doc="h the coefficients below were computed for")
+    ad: float = var_internal(0.0)
+    bd: float = var_internal(0.0)
+    ar: float = var_internal(0.0)
 
     def set_params(self, **params: Any) -> None:
         """Write parameter inputs; they are validated and applied bumplessly next scan."""

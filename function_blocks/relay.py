@@ -37,11 +37,14 @@ class Relay(FunctionBlock):
             relay_high  : REAL;   (* u0 + Δu_eff *)
             relay_low   : REAL;   (* u0 − γ·Δu_eff *)
             switches    : INT;    (* level changes so far *)
-            switch_times: LIST;   (* t of each switch, s from relay start *)
+            switch_times: ARRAY[*] OF REAL;  (* t of each switch, s from relay start *)
             t_period    : REAL;   (* longest interval between subsequent switches; NaN < 2 *)
             deviation   : REAL;   (* s·(y − y_ref(t)), s = +1 direct, −1 reverse *)
             t           : REAL;   (* s since relay start *)
             done        : BOOL;   (* switches >= n_switches *)
+        END_VAR
+        VAR
+            started : BOOL;  amp_applied : REAL;  (* Δu of the level applied now *)
         END_VAR
 
     Exponential start: while ramping the output is u0 + A(t) with

@@ -99,11 +99,21 @@ class Autotuner(FunctionBlock):
             u_min, u_max     : REAL := -inf, inf;   (* output clamp *)
         END_VAR
         VAR_OUTPUT
-            u, active, phase, done, aborted, abort_reason, switches, t_period,
-            remaining_s (NaN until known), elapsed_s, y0, noise_sigma, drift, hysteresis,
-            relay_high, relay_low, noise_free, bad_samples
+            u : REAL;  active : BOOL;  phase : STRING;  (* IDLE NOISE RELAY CHIRP DONE ABORT *)
+            done, aborted : BOOL;  abort_reason : STRING;  switches : INT;
+            t_period, remaining_s, elapsed_s : REAL;  (* s; remaining_s NaN until known *)
+            y0, noise_sigma, drift, hysteresis, relay_high, relay_low : REAL;
+            noise_free : BOOL;  bad_samples : INT;
         END_VAR
-        VAR  est: VarianceEstimator; lp: LowPass; relay: Relay; chirp: Chirp; buffers  END_VAR
+        VAR
+            est : VarianceEstimator;  lp : LowPass;  relay : Relay;  chirp : Chirp;
+            start_prev : BOOL;  n_sw : INT;  ch_len : REAL;  design_name : STRING;
+            u_op, t_relay, t_chirp : REAL;  relay_fresh : BOOL;  ramp_used : REAL;
+            bad_consec : INT;  drift_diff, pred_next, pred_end : REAL;
+            sw_times : ARRAY[*] OF REAL;  t_end_crossing, drift_raw : REAL;
+            bad_index, buf_t, buf_u, buf_y, buf_yf, buf_phase : ARRAY[*] OF REAL;
+            (* the record: sample indices, t, u, y, yf, phase name per sample *)
+        END_VAR
 
     Time: the start scan is t = 0, each later scan adds its dt; one sample per active scan
     is recorded (t, u computed in that scan, y latched in that scan, yf, phase).

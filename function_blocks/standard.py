@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 
-from function_blocks.base import FunctionBlock, Var
+from function_blocks.base import FunctionBlock, var_input, var_internal, var_output
 
 INT_MIN = -32768
 INT_MAX = 32767
@@ -101,9 +101,16 @@ class TON(FunctionBlock):
     same scan. A PT lowered below ET while running gives Q at once and ET := PT.
     """
 
-    VAR_INPUT = {"IN": Var(bool, False), "PT": Var(float, 0.0)}
-    VAR_OUTPUT = {"Q": Var(bool, False), "ET": Var(float, 0.0), "ERR": Var(bool, False)}
-    VAR = {"running": Var(bool, False), "elapsed_ns": Var(int, 0)}
+    # VAR_INPUT
+    IN: bool = var_input(False)
+    PT: float = var_input(0.0, iec="TIME")
+    # VAR_OUTPUT
+    Q: bool = var_output(False)
+    ET: float = var_output(0.0, iec="TIME")
+    ERR: bool = var_output(False)
+    # VAR
+    running: bool = var_internal(False)
+    elapsed_ns: int = var_internal(0, iec="LINT")
 
     def execute(self, dt: float) -> None:
         pt = _pt_ns(self.PT)
@@ -152,9 +159,17 @@ class TOF(FunctionBlock):
     FALSE.
     """
 
-    VAR_INPUT = {"IN": Var(bool, False), "PT": Var(float, 0.0)}
-    VAR_OUTPUT = {"Q": Var(bool, False), "ET": Var(float, 0.0), "ERR": Var(bool, False)}
-    VAR = {"M": Var(bool, False), "running": Var(bool, False), "elapsed_ns": Var(int, 0)}
+    # VAR_INPUT
+    IN: bool = var_input(False)
+    PT: float = var_input(0.0, iec="TIME")
+    # VAR_OUTPUT
+    Q: bool = var_output(False)
+    ET: float = var_output(0.0, iec="TIME")
+    ERR: bool = var_output(False)
+    # VAR
+    M: bool = var_internal(False)
+    running: bool = var_internal(False)
+    elapsed_ns: int = var_internal(0, iec="LINT")
 
     def execute(self, dt: float) -> None:
         pt = _pt_ns(self.PT)
@@ -210,9 +225,17 @@ class TP(FunctionBlock):
     returns to 0 when IN is FALSE. PT = 0 gives no pulse.
     """
 
-    VAR_INPUT = {"IN": Var(bool, False), "PT": Var(float, 0.0)}
-    VAR_OUTPUT = {"Q": Var(bool, False), "ET": Var(float, 0.0), "ERR": Var(bool, False)}
-    VAR = {"M": Var(bool, False), "running": Var(bool, False), "elapsed_ns": Var(int, 0)}
+    # VAR_INPUT
+    IN: bool = var_input(False)
+    PT: float = var_input(0.0, iec="TIME")
+    # VAR_OUTPUT
+    Q: bool = var_output(False)
+    ET: float = var_output(0.0, iec="TIME")
+    ERR: bool = var_output(False)
+    # VAR
+    M: bool = var_internal(False)
+    running: bool = var_internal(False)
+    elapsed_ns: int = var_internal(0, iec="LINT")
 
     def execute(self, dt: float) -> None:
         pt = _pt_ns(self.PT)
@@ -255,9 +278,12 @@ class R_TRIG(FunctionBlock):  # noqa: N801 - IEC name
     First scan: CLK TRUE counts as a rising edge (M starts FALSE).
     """
 
-    VAR_INPUT = {"CLK": Var(bool, False)}
-    VAR_OUTPUT = {"Q": Var(bool, False)}
-    VAR = {"M": Var(bool, False, retain=True)}
+    # VAR_INPUT
+    CLK: bool = var_input(False)
+    # VAR_OUTPUT
+    Q: bool = var_output(False)
+    # VAR
+    M: bool = var_internal(False, retain=True)
 
     def execute(self, dt: float) -> None:
         clk = bool(self.CLK)
@@ -280,9 +306,12 @@ class F_TRIG(FunctionBlock):  # noqa: N801 - IEC name
     before", so CLK FALSE on the first scan gives Q = FALSE (no falling edge out of nothing).
     """
 
-    VAR_INPUT = {"CLK": Var(bool, False)}
-    VAR_OUTPUT = {"Q": Var(bool, False)}
-    VAR = {"M": Var(bool, True, retain=True)}
+    # VAR_INPUT
+    CLK: bool = var_input(False)
+    # VAR_OUTPUT
+    Q: bool = var_output(False)
+    # VAR
+    M: bool = var_internal(True, retain=True)
 
     def execute(self, dt: float) -> None:
         nclk = not bool(self.CLK)
@@ -300,8 +329,8 @@ class CTU(FunctionBlock):
 
         FUNCTION_BLOCK CTU
         VAR_INPUT   CU : BOOL R_EDGE;  R : BOOL;  PV : INT;  END_VAR
-        VAR_OUTPUT  Q  : BOOL;  CV : INT;  ERR : BOOL;  END_VAR
-        VAR RETAIN  CV;  M_CU : BOOL;  END_VAR
+        VAR_OUTPUT  Q  : BOOL;  CV : INT (* RETAIN *);  ERR : BOOL;  END_VAR
+        VAR RETAIN  M_CU : BOOL;  END_VAR
         IF R THEN CV := 0;
         ELSIF CU (rising edge) AND CV < PVmax THEN CV := CV + 1; END_IF;
         Q := CV >= PV;
@@ -310,9 +339,16 @@ class CTU(FunctionBlock):
     is consumed, not counted later). CV stops at PVmax = 32767. ERR: PV invalid (NaN).
     """
 
-    VAR_INPUT = {"CU": Var(bool, False), "R": Var(bool, False), "PV": Var(int, 0)}
-    VAR_OUTPUT = {"Q": Var(bool, False), "CV": Var(int, 0, retain=True), "ERR": Var(bool, False)}
-    VAR = {"M_CU": Var(bool, False, retain=True)}
+    # VAR_INPUT
+    CU: bool = var_input(False)
+    R: bool = var_input(False)
+    PV: int = var_input(0)
+    # VAR_OUTPUT
+    Q: bool = var_output(False)
+    CV: int = var_output(0, retain=True)
+    ERR: bool = var_output(False)
+    # VAR
+    M_CU: bool = var_internal(False, retain=True)
 
     def execute(self, dt: float) -> None:
         pv, ok = _to_int(self.PV)
@@ -334,8 +370,8 @@ class CTD(FunctionBlock):
 
         FUNCTION_BLOCK CTD
         VAR_INPUT   CD : BOOL R_EDGE;  LD : BOOL;  PV : INT;  END_VAR
-        VAR_OUTPUT  Q  : BOOL;  CV : INT;  ERR : BOOL;  END_VAR
-        VAR RETAIN  CV;  M_CD : BOOL;  END_VAR
+        VAR_OUTPUT  Q  : BOOL;  CV : INT (* RETAIN *);  ERR : BOOL;  END_VAR
+        VAR RETAIN  M_CD : BOOL;  END_VAR
         IF LD THEN CV := PV;
         ELSIF CD (rising edge) AND CV > PVmin THEN CV := CV - 1; END_IF;
         Q := CV <= 0;
@@ -343,9 +379,16 @@ class CTD(FunctionBlock):
     No reset input (LD loads PV). CV stops at PVmin = -32768. ERR: PV invalid (NaN → 0).
     """
 
-    VAR_INPUT = {"CD": Var(bool, False), "LD": Var(bool, False), "PV": Var(int, 0)}
-    VAR_OUTPUT = {"Q": Var(bool, False), "CV": Var(int, 0, retain=True), "ERR": Var(bool, False)}
-    VAR = {"M_CD": Var(bool, False, retain=True)}
+    # VAR_INPUT
+    CD: bool = var_input(False)
+    LD: bool = var_input(False)
+    PV: int = var_input(0)
+    # VAR_OUTPUT
+    Q: bool = var_output(False)
+    CV: int = var_output(0, retain=True)
+    ERR: bool = var_output(False)
+    # VAR
+    M_CD: bool = var_internal(False, retain=True)
 
     def execute(self, dt: float) -> None:
         pv, ok = _to_int(self.PV)
@@ -367,8 +410,8 @@ class CTUD(FunctionBlock):
 
         FUNCTION_BLOCK CTUD
         VAR_INPUT   CU, CD : BOOL R_EDGE;  R, LD : BOOL;  PV : INT;  END_VAR
-        VAR_OUTPUT  QU, QD : BOOL;  CV : INT;  ERR : BOOL;  END_VAR
-        VAR RETAIN  CV;  M_CU, M_CD : BOOL;  END_VAR
+        VAR_OUTPUT  QU, QD : BOOL;  CV : INT (* RETAIN *);  ERR : BOOL;  END_VAR
+        VAR RETAIN  M_CU, M_CD : BOOL;  END_VAR
         IF R THEN CV := 0;
         ELSIF LD THEN CV := PV;
         ELSIF NOT (CU AND CD) THEN
@@ -381,20 +424,20 @@ class CTUD(FunctionBlock):
     Edge memories are updated every scan. ERR: PV invalid (NaN → 0).
     """
 
-    VAR_INPUT = {
-        "CU": Var(bool, False),
-        "CD": Var(bool, False),
-        "R": Var(bool, False),
-        "LD": Var(bool, False),
-        "PV": Var(int, 0),
-    }
-    VAR_OUTPUT = {
-        "QU": Var(bool, False),
-        "QD": Var(bool, False),
-        "CV": Var(int, 0, retain=True),
-        "ERR": Var(bool, False),
-    }
-    VAR = {"M_CU": Var(bool, False, retain=True), "M_CD": Var(bool, False, retain=True)}
+    # VAR_INPUT
+    CU: bool = var_input(False)
+    CD: bool = var_input(False)
+    R: bool = var_input(False)
+    LD: bool = var_input(False)
+    PV: int = var_input(0)
+    # VAR_OUTPUT
+    QU: bool = var_output(False)
+    QD: bool = var_output(False)
+    CV: int = var_output(0, retain=True)
+    ERR: bool = var_output(False)
+    # VAR
+    M_CU: bool = var_internal(False, retain=True)
+    M_CD: bool = var_internal(False, retain=True)
 
     def execute(self, dt: float) -> None:
         pv, ok = _to_int(self.PV)
@@ -433,8 +476,11 @@ class SR(FunctionBlock):
         Q1 := S1 OR (NOT R AND Q1);
     """
 
-    VAR_INPUT = {"S1": Var(bool, False), "R": Var(bool, False)}
-    VAR_OUTPUT = {"Q1": Var(bool, False)}
+    # VAR_INPUT
+    S1: bool = var_input(False)
+    R: bool = var_input(False)
+    # VAR_OUTPUT
+    Q1: bool = var_output(False)
 
     def execute(self, dt: float) -> None:
         self.Q1 = bool(self.S1) or (not bool(self.R) and self.Q1)
@@ -451,8 +497,11 @@ class RS(FunctionBlock):
         Q1 := NOT R1 AND (S OR Q1);
     """
 
-    VAR_INPUT = {"S": Var(bool, False), "R1": Var(bool, False)}
-    VAR_OUTPUT = {"Q1": Var(bool, False)}
+    # VAR_INPUT
+    S: bool = var_input(False)
+    R1: bool = var_input(False)
+    # VAR_OUTPUT
+    Q1: bool = var_output(False)
 
     def execute(self, dt: float) -> None:
         self.Q1 = not bool(self.R1) and (bool(self.S) or self.Q1)

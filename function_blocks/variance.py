@@ -29,7 +29,10 @@ class VarianceEstimator(FunctionBlock):
             skipped : INT;   (* NaN/inf samples skipped (counted, never used) *)
             ready   : BOOL;  (* n >= n_ready AND sigma known *)
         END_VAR
-        VAR  y_prev, have_prev, n_e, mean_e, m2_e, sum_h  END_VAR
+        VAR
+            y_prev : REAL;  have_prev : BOOL;  h_acc : REAL;  n_e : INT;
+            mean_e, m2_e, sum_e, sum_h, t : REAL;  called : BOOL;  c_ty, m2_t : REAL;
+        END_VAR
 
     Behaviour: e(t) = y(t) − y(t−h) with h the dt of this call. For white η,
     Var[e] = 2σ_η² whatever the drift (the drift only shifts the mean of e to a·h), so
