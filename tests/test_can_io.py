@@ -201,11 +201,12 @@ def test_mode_download_when_allowed():
 
 
 def test_config_errors_name_the_key():
-    with pytest.raises(Exception, match="cfg.yaml: y: message IO_AI1 has no signal 'XX'"):
+    with pytest.raises(Exception,
+                       match=r"cfg.yaml.inputs\[0\].signal: message IO_AI1 has no signal 'XX'"):
         CanIO({"inputs": [{"var": "y", "message": "IO_AI1", "signal": "XX"}]}, "cfg.yaml")
     with pytest.raises(Exception, match="cfg.node_id"):
         CanIO({"node_id": 99}, "cfg")
-    with pytest.raises(Exception, match=r"cfg: unknown keys \['input'\]"):
+    with pytest.raises(Exception, match=r"cfg.input: unknown key \(allowed: bus, dbc"):
         CanIO({"input": []}, "cfg")
     with pytest.raises(Exception, match="no message"):
         CanIO({"outputs": [{"var": "u", "message": "NOPE"}]}, "cfg")

@@ -31,15 +31,14 @@ import can
 import cantools
 import numpy as np
 
+from ..can_protocol import TEXT_KEYS, default_dbc, frame_checksum
 from ..errors import LogError
 from ..experiment import Experiment
 from . import register_reader
 
 CAN_CSV_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
 EXTENSIONS = (".blf", ".asc", ".log", ".trc", ".db", ".mf4")
-DEFAULT_DBC = Path(__file__).resolve().parents[2] / "configs" / "softplc.dbc"
 _EXP_NAMES = ("EXP_Y", "EXP_U", "EXP_YF", "EXP_EVENT", "EXP_TEXT")
-TEXT_KEYS = {1: "design"}
 _codecs: dict[str, _Decoder] = {}
 
 
@@ -49,7 +48,7 @@ class FrameError(ValueError):
 
 class _Decoder:
     """The decoding half of plc_runtime.io.can.codec (identification does not import the
-    runtime): cantools plus the CRC-8 SAE J1850 checksum described in the DBC; the phase and
+    runtime): cantools plus the checksum of ``identification.can_protocol``; the phase and
     event codes come from the DBC's value tables."""
 
     def __init__(self, path: str) -> None:
@@ -74,19 +73,13 @@ class _Decoder:
                              f"expected {msg.length}")
         sig = msg.get_signal_by_name("Checksum")
         pos = sig.start // 8
-        fid = frame.arbitration_id
-        crc = 0xFF
-        for byte in bytes((fid & 0xFF, fid >> 8)) + data[:pos] + data[pos + 1:]:
-            crc ^= byte
-            for _ in range(8):
-                crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-        if data[pos] != crc ^ 0xFF:
+        if data[pos] != frame_checksum(frame.arbitration_id, data, pos):
             raise FrameError(f"{msg.name}: bad checksum 0x{data[pos]:02X}")
         return msg.name, msg.decode(data, decode_choices=False, scaling=True)
 
 
 def _get_codec(dbc: str | None) -> _Decoder:
-    path = str(dbc or DEFAULT_DBC)
+    path = str(dbc or default_dbc())
     if path not in _codecs:
         _codecs[path] = _Decoder(path)
     return _codecs[path]

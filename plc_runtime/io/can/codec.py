@@ -1,11 +1,13 @@
 """DBC-based encoding and decoding of the softplc CAN frames (cantools), with protection.
 
-Every frame of ``configs/softplc.dbc`` carries an 8-bit ``Checksum`` signal (CRC-8 SAE J1850
-over the identifier and the other data bytes); frames between nodes also carry a 4-bit
-``AliveCounter`` and the sender's ``NodeId``.  ``FrameCodec.encode`` fills the checksum,
-``FrameCodec.decode`` checks identifier, length and checksum and raises ``FrameError`` with a
-``kind`` (``unknown_id``, ``bad_dlc``, ``bad_checksum``, ``decode_error``) that receivers count
-per kind.  ``AliveTracker`` rejects a repeated alive counter.
+Every frame of the shipped DBC (``configs/softplc.dbc``) carries an 8-bit ``Checksum``
+signal (CRC-8 SAE J1850 over the identifier and the other data bytes); frames between nodes
+also carry a 4-bit ``AliveCounter`` and the sender's ``NodeId``.  The contract itself (DBC
+location, CRC, codes) has its one home in ``identification.can_protocol``, shared with the
+worker.  ``FrameCodec.encode`` fills the checksum, ``FrameCodec.decode`` checks identifier,
+length and checksum and raises ``FrameError`` with a ``kind`` (``unknown_id``, ``bad_dlc``,
+``bad_checksum``, ``decode_error``) that receivers count per kind.  ``AliveTracker`` is the
+freshness rule: it rejects a repeated counter and a stale or replayed one (behind the last).
 """
 
 from __future__ import annotations
@@ -18,44 +20,27 @@ from typing import Any
 import can
 import cantools
 
-DEFAULT_DBC = Path(__file__).resolve().parents[3] / "configs" / "softplc.dbc"
+from identification.can_protocol import (
+    ALIVE_MODULO,
+    EVENT_CODE,
+    EVENTS,
+    META_EVENTS,
+    MODES,
+    PARAM_ID,
+    PARAMS,
+    PHASE_CODE,
+    PHASES,
+    TEXT_KEYS,
+    crc8_j1850,
+    default_dbc,
+    frame_checksum,
+)
 
-PHASES = ("IDLE", "NOISE", "RELAY", "CHIRP", "DONE", "ABORT")
-PHASE_CODE = {name: code for code, name in enumerate(PHASES)}
+DEFAULT_DBC = default_dbc()
 
-PARAMS = {1: "K", 2: "Ti", 3: "Td", 4: "b", 5: "MODE"}
-PARAM_ID = {name: pid for pid, name in PARAMS.items()}
-MODES = ("MANUAL", "AUTO", "TRACKING", "TUNING")
-
-EVENTS = {0: "START", 1: "PHASE", 2: "SWITCH", 3: "END"}
-#: Event code -> experiment meta key (the sequencer's ``experiment()["meta"]`` names).
-META_EVENTS = {10: "y0", 11: "u0", 12: "noise_sigma", 13: "drift", 14: "hysteresis",
-               15: "relay_high", 16: "relay_low", 17: "t_period", 18: "direction"}
-EVENT_CODE = {**{v: k for k, v in EVENTS.items()}, **{v: k for k, v in META_EVENTS.items()}}
-TEXT_KEYS = {1: "design"}
-
-ALIVE_MODULO = 16
-
-
-def _crc8_table() -> tuple[int, ...]:
-    table = []
-    for byte in range(256):
-        crc = byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-        table.append(crc)
-    return tuple(table)
-
-
-_CRC_TABLE = _crc8_table()
-
-
-def crc8_j1850(data: bytes | bytearray) -> int:
-    """CRC-8 SAE J1850: poly 0x1D, init 0xFF, final xor 0xFF (check value of b"123456789": 0x4B)."""
-    crc = 0xFF
-    for byte in data:
-        crc = _CRC_TABLE[crc ^ byte]
-    return crc ^ 0xFF
+__all__ = ["ALIVE_MODULO", "DEFAULT_DBC", "EVENTS", "EVENT_CODE", "META_EVENTS", "MODES",
+           "PARAMS", "PARAM_ID", "PHASES", "PHASE_CODE", "TEXT_KEYS", "crc8_j1850",
+           "frame_checksum"]
 
 
 class FrameError(ValueError):
@@ -153,12 +138,6 @@ class FrameCodec:
         return Decoded(msg.name, msg.frame_id, signals, float(frame.timestamp))
 
 
-def frame_checksum(frame_id: int, data: bytes | bytearray, pos: int) -> int:
-    """CRC-8 over the identifier (2 bytes, little endian) and every data byte but ``pos``."""
-    return crc8_j1850(bytes((frame_id & 0xFF, frame_id >> 8)) + bytes(data[:pos])
-                      + bytes(data[pos + 1:]))
-
-
 def _checksum_byte(msg: Any, path: Path) -> int | None:
     for sig in msg.signals:
         if sig.name == "Checksum":
@@ -169,20 +148,47 @@ def _checksum_byte(msg: Any, path: Path) -> int | None:
 
 
 class AliveTracker:
-    """Per-sender alive-counter check: a repeat is rejected, a jump counted as lost frames."""
+    """Per-sender freshness rule on the 4-bit alive counter.
+
+    With ``d = (alive - last) mod 16``: ``d == 0`` is a repeat (``repeated_alive``), ``d`` in
+    1..7 is fresh (``d > 1``: frames were lost, counted in ``gaps``), ``d`` in 8..15 lies
+    behind the last accepted counter: a stale or replayed frame (``stale_alive``).  Neither
+    is applied.  A sender that restarts its counter is re-synchronised after ``RESYNC``
+    consecutive rejected frames that count up by one (a consistent new sequence).
+    """
+
+    WINDOW = ALIVE_MODULO // 2 - 1
+    RESYNC = 3
 
     def __init__(self) -> None:
         self._last: dict[Any, int] = {}
+        self._rejected: dict[Any, tuple[int, int]] = {}   # key -> (last rejected, run length)
         self.gaps = 0
 
-    def accept(self, key: Any, alive: int) -> bool:
+    def check(self, key: Any, alive: int) -> str | None:
+        """None if the frame is fresh (and remember it), else the rejection kind."""
         last = self._last.get(key)
-        if last is not None and alive == last:
-            return False
-        if last is not None and alive != (last + 1) % ALIVE_MODULO:
+        delta = None if last is None else (alive - last) % ALIVE_MODULO
+        if delta is not None and not 1 <= delta <= self.WINDOW:
+            if self._resynchronised(key, alive):
+                delta = None
+            else:
+                return "repeated_alive" if delta == 0 else "stale_alive"
+        if delta is not None and delta > 1:
             self.gaps += 1
         self._last[key] = alive
-        return True
+        self._rejected.pop(key, None)
+        return None
+
+    def accept(self, key: Any, alive: int) -> bool:
+        """True if the frame is fresh (``check`` is None)."""
+        return self.check(key, alive) is None
+
+    def _resynchronised(self, key: Any, alive: int) -> bool:
+        prev = self._rejected.get(key)
+        run = prev[1] + 1 if prev and (alive - prev[0]) % ALIVE_MODULO == 1 else 1
+        self._rejected[key] = (alive, run)
+        return run >= self.RESYNC
 
 
 class AliveCounter:

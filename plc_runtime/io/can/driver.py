@@ -64,11 +64,12 @@ from plc_runtime.io.can.codec import (
     FrameCodec,
     FrameError,
 )
-
-CAN_IO_KEYS = {"name", "bus", "dbc", "node_id", "plc_node_id", "inputs", "outputs", "sensor_fault",
-               "safe_on_fault", "reconnect", "downloads", "system"}
-SYSTEM_KEYS = {"io_node", "server_url", "speedup", "logs"}
-DEFAULT_RANGES = {"K": (0.0, 1e3), "Ti": (1e-3, 1e5), "Td": (0.0, 1e4), "b": (0.0, 1.0)}
+from plc_runtime.io.can.settings import (  # noqa: E402  (re-exported for callers)
+    CanIOSettings,
+    InputSpec,
+    OutputSpec,
+    parse_can_io,
+)
 
 
 def config_error(where: str, reason: str) -> ConfigError:
@@ -95,28 +96,20 @@ class Download:
     received: float
 
 
-@dataclass
-class _Input:
-    var: str
-    message: str
-    signal: str
-    timeout: float
-
-
-@dataclass
-class _Output:
-    var: str
-    message: str
-    signal: str
+_Input = InputSpec
+_Output = OutputSpec
 
 
 class RxFilter:
     """Validation shared by CanIO and the I/O node: frame -> newest Sample per message."""
 
     def __init__(self, codec: FrameCodec, messages: set[str], node_id: int,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 plausible: dict[tuple[str, str], tuple[float, float]] | None = None) -> None:
         self.codec = codec
         self.messages = messages
+        #: (message, signal) -> (low, high): a value outside is counted, never applied
+        self.plausible = dict(plausible or {})
         self.node_id = int(node_id)
         self.clock = clock
         self.latest: dict[str, Sample | None] = {m: None for m in messages}
@@ -140,13 +133,18 @@ class RxFilter:
         if int(sig.get("NodeId", self.node_id)) != self.node_id:
             self.counts["wrong_node"] += 1
             return
-        if "AliveCounter" in sig and not self._alive.accept(dec.name, int(sig["AliveCounter"])):
-            self.counts["repeated_alive"] += 1
-            return
+        if "AliveCounter" in sig:
+            stale = self._alive.check(dec.name, int(sig["AliveCounter"]))
+            if stale is not None:
+                self.counts[stale] += 1     # repeated_alive / stale_alive
+                return
         values = {k: float(v) for k, v in sig.items()
                   if k not in ("NodeId", "AliveCounter", "Checksum", "Status")}
         if not all(math.isfinite(v) for v in values.values()):
             self.counts["bad_value"] += 1
+            return
+        if not self._plausible(dec.name, values):
+            self.counts["implausible"] += 1
             return
         status = int(sig.get("Status", 0))
         if status & 1:
@@ -154,6 +152,13 @@ class RxFilter:
             return
         self.latest[dec.name] = Sample(values, self.clock(), status)   # one reference store
         self.counts["valid"] += 1
+
+    def _plausible(self, message: str, values: dict[str, float]) -> bool:
+        for name, value in values.items():
+            low, high = self.plausible.get((message, name), (-math.inf, math.inf))
+            if not low <= value <= high:
+                return False
+        return True
 
     @property
     def alive_gaps(self) -> int:
@@ -167,89 +172,48 @@ class CanIO(IODriver):
                  clock: Callable[[], float] = time.monotonic,
                  bus: ManagedBus | None = None) -> None:
         self.where = where
-        unknown = set(params) - CAN_IO_KEYS
-        if unknown:
-            raise config_error(where, f"unknown keys {sorted(unknown)} (known: "
-                               f"{', '.join(sorted(CAN_IO_KEYS))})")
-        self.name = str(params.get("name", "can_io"))
-        try:
-            self.codec = FrameCodec(params.get("dbc"))
-        except (ValueError, OSError) as exc:
-            raise config_error(f"{where}.dbc", str(exc)) from exc
-        self.node_id = _int(params, "node_id", 1, where)
-        self.plc_node_id = _int(params, "plc_node_id", 0, where)
-        self.inputs = [_Input(str(_req(i, "var", where)), str(i.get("message", "IO_AI1")),
-                              str(i.get("signal", "PV")), float(i.get("timeout", 0.5)))
-                       for i in params.get("inputs", [])]
-        self.outputs = [_Output(str(_req(o, "var", where)), str(o.get("message", "PLC_AO1")),
-                                str(o.get("signal", "CV"))) for o in params.get("outputs", [])]
-        for item in (*self.inputs, *self.outputs):
-            try:
-                msg = self.codec.message(item.message)
-            except KeyError as exc:
-                raise config_error(f"{where}: {item.var}", str(exc)) from exc
-            if item.signal not in [s.name for s in msg.signals]:
-                raise config_error(f"{where}: {item.var}", f"message {item.message} has no "
-                                   f"signal {item.signal!r}")
-        for inp in self.inputs:
-            if not inp.timeout > 0:
-                raise config_error(f"{where}: {inp.var}.timeout", "must be > 0 s")
-        self.sensor_fault = str(params.get("sensor_fault", "sensor_fault"))
-        self.safe_on_fault = bool(params.get("safe_on_fault", False))
         self.clock = clock
-        rc = params.get("reconnect", {}) or {}
-        self._backoff = (float(rc.get("initial", 0.1)), float(rc.get("max", 5.0)))
-        self.system_params = self._check_system(params.get("system"), where)
+        self._configure(parse_can_io(params, where))
         self.system: Any = None
-        self.rx = RxFilter(self.codec, {i.message for i in self.inputs}, self.node_id, clock)
-        self.rx.extra = self._on_other
         self.bus = bus
         if self.bus is None and self.system_params is None:
-            self.bus = self._make_bus(params.get("bus"))
+            self.bus = self._make_bus(self._bus_config)
+        self._init_state()
+        if self.bus is not None:
+            self.bus.add_listener(self.rx.on_message)
+
+    def _configure(self, cfg: CanIOSettings) -> None:
+        """Take over the checked settings (``plc_runtime.io.can.settings``)."""
+        self.settings = cfg
+        self.name = cfg.name
+        self.codec = cfg.codec
+        self.node_id, self.plc_node_id = cfg.node_id, cfg.plc_node_id
+        self.inputs, self.outputs = cfg.inputs, cfg.outputs
+        self.sensor_fault, self.safe_on_fault = cfg.sensor_fault, cfg.safe_on_fault
+        self._backoff = cfg.backoff
+        self._bus_config = cfg.bus
+        self.system_params = cfg.system
+        self.dl_nodes, self.dl_allow_mode = cfg.downloads.nodes, cfg.downloads.allow_mode
+        self.dl_ranges, self.dl_image = cfg.downloads.ranges, cfg.downloads.image
+
+    def _init_state(self) -> None:
+        """Receive filter, alive counters, download queue and staleness bookkeeping."""
+        plausible = {(i.message, i.signal): i.plausible for i in self.inputs}
+        self.rx = RxFilter(self.codec, {i.message for i in self.inputs}, self.node_id,
+                           self.clock, plausible)
+        self.rx.extra = self._on_other
         self._alive = {m: AliveCounter() for m in {o.message for o in self.outputs}}
         self._tx_counts: Counter[str] = Counter()
-        dl = params.get("downloads", {}) or {}
-        self.dl_nodes = {int(n) for n in dl.get("allowed_nodes", [])}
-        self.dl_allow_mode = bool(dl.get("allow_mode", False))
-        self.dl_ranges = dict(DEFAULT_RANGES)
-        for key, rng in (dl.get("ranges", {}) or {}).items():
-            try:
-                low, high = (float(v) for v in rng)
-            except (TypeError, ValueError):
-                low = high = math.nan
-            if key not in DEFAULT_RANGES or not low <= high:
-                raise config_error(f"{where}.downloads.ranges.{key}", "expected [low, high] for "
-                                   f"one of K, Ti, Td, b, not {rng!r}")
-            self.dl_ranges[key] = (low, high)
-        self.dl_image = {str(k): str(v) for k, v in (dl.get("image", {}) or {}).items()}
         self._dl_queue: queue.SimpleQueue[Download] = queue.SimpleQueue()
         self._dl_pending: list[Download] = []
         self._dl_alive = AliveTracker()
         self._stale: dict[str, bool] = {i.var: True for i in self.inputs}
         self._stale_scans = 0
         self._declared = False
-        if self.bus is not None:
-            self.bus.add_listener(self.rx.on_message)
 
     def _make_bus(self, bus_config: Any) -> ManagedBus:
         return ManagedBus(bus_config, name=self.name, backoff_initial=self._backoff[0],
                           backoff_max=self._backoff[1])
-
-    @staticmethod
-    def _check_system(system: Any, where: str) -> dict[str, Any] | None:
-        if system is None:
-            return None
-        if not isinstance(system, dict) or "io_node" not in system:
-            raise config_error(f"{where}.system", "must be a mapping with at least io_node "
-                               "(the I/O node's configuration file)")
-        unknown = set(system) - SYSTEM_KEYS
-        if unknown:
-            raise config_error(f"{where}.system", f"unknown keys {sorted(unknown)} (known: "
-                               f"{', '.join(sorted(SYSTEM_KEYS))})")
-        speedup = system.get("speedup")
-        if speedup is not None and not (isinstance(speedup, (int, float)) and speedup > 0):
-            raise config_error(f"{where}.system.speedup", f"must be a number > 0, not {speedup!r}")
-        return dict(system)
 
     # --- IODriver -------------------------------------------------------------------
     def open(self) -> None:
@@ -379,8 +343,9 @@ class CanIO(IODriver):
         if node not in self.dl_nodes:
             counts["download_wrong_node"] += 1
             return
-        if not self._dl_alive.accept(("dl", node), int(sig["AliveCounter"])):
-            counts["repeated_alive"] += 1
+        stale = self._dl_alive.check(("dl", node), int(sig["AliveCounter"]))
+        if stale is not None:
+            counts[stale] += 1
             return
         param = PARAMS.get(int(sig["ParamId"]))
         value = float(sig["Value"])
@@ -413,19 +378,6 @@ def encode_download(codec: FrameCodec, param: str, value: float, node: int,
                                            "NodeId": node, "AliveCounter": alive})
 
 
-def _req(item: dict[str, Any], key: str, where: str) -> Any:
-    if not isinstance(item, dict) or key not in item:
-        raise config_error(where, f"each input/output needs {key!r} (got {item!r})")
-    return item[key]
-
-
-def _int(params: dict[str, Any], key: str, default: int, where: str) -> int:
-    value = params.get(key, default)
-    if not isinstance(value, int) or not 0 <= value <= 15:
-        raise config_error(f"{where}.{key}", f"must be an integer 0..15, not {value!r}")
-    return value
-
-
 def make_can_io(params: dict[str, Any], where: str, build: Any = None) -> CanIO:
     """Registry factory for driver type ``can_io`` (``system`` paths resolved from the
     configuration file's directory)."""
@@ -439,3 +391,11 @@ def make_can_io(params: dict[str, Any], where: str, build: Any = None) -> CanIO:
             system["logs"] = str(Path(build.runtime.out) / "can")
         params = {**params, "system": system}
     return CanIO(params, where)
+
+
+def _int(params: dict[str, Any], key: str, default: int, where: str) -> int:
+    """A 4-bit node id (used by the I/O node's configuration)."""
+    value = params.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 15:
+        raise config_error(f"{where}.{key}", f"must be an integer 0..15, not {value!r}")
+    return value
