@@ -245,7 +245,8 @@ def test_the_shipped_hardware_example_is_a_valid_can_io_configuration():
     import yaml
 
     root = Path(__file__).resolve().parent.parent
-    params = yaml.safe_load((root / "configs" / "can_io.yaml").read_text())
+    params = yaml.safe_load((root / "configs" / "can_io.yaml").read_text())["io"][0]
+    params = {k: v for k, v in params.items() if k not in ("type", "task")}
     assert params["bus"] == {"interface": "socketcan", "channel": "can0", "bitrate": 500000}
     params["bus"] = {"interface": "virtual", "channel": "unused"}   # no can0 here
     params["dbc"] = str(root / params["dbc"])

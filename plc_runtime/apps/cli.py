@@ -10,8 +10,10 @@ so a missing or broken one disables that subcommand
 
 Exit codes of ``run``: 0 the run ended normally; 1 a task faulted (watchdog or exception;
 the run went on with safe outputs); 2 invalid configuration or arguments (nothing was
-started); 3 the run could not start (a driver failed to open); 130 interrupted (Ctrl-C,
-after a clean shutdown).
+started); 3 the run could not start (a driver failed to open); 4 the I/O never came up
+(a driver's bus never opened or no valid input frame arrived: ``io_up`` false in its
+diagnostics; a warning is logged at once and a summary printed at the end); 130
+interrupted (Ctrl-C, after a clean shutdown).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from typing import Any
 from plc_runtime import __version__
 
 EXIT_OK, EXIT_FAULT, EXIT_CONFIG, EXIT_START, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_NO_IO = 4
 
 # subcommand -> (module, add-arguments function, main function, help)
 PLUGIN_COMMANDS: dict[str, tuple[str, str, str, str]] = {
@@ -39,6 +42,10 @@ PLUGIN_COMMANDS: dict[str, tuple[str, str, str, str]] = {
               "autotune the AMIGO test batch in simulated time"),
     "io-node": ("plc_runtime.io.can.node", "add_arguments", "main",
                 "serve a simulated plant as a CAN I/O node"),
+    "init": ("plc_runtime.apps.deploy", "add_init_arguments", "init_main",
+             "write the shipped example configurations, DBC and EDS files to DIR/configs"),
+    "check": ("plc_runtime.apps.deploy", "add_check_arguments", "check_main",
+              "validate a configuration without running it (commissioning)"),
 }
 
 
@@ -55,7 +62,7 @@ def _add_run(sub: Any) -> None:
         description="Run the tasks of a configuration on the simulated or the real-time "
                     "clock, print the diagnostics table at the end.",
         epilog="exit codes: 0 ok, 1 a task faulted, 2 invalid configuration, "
-               "3 could not start, 130 interrupted")
+               "3 could not start, 4 the I/O never came up, 130 interrupted")
     p.add_argument("config", help="the YAML configuration file")
     clock = p.add_mutually_exclusive_group()
     clock.add_argument("--sim", dest="clock", action="store_const", const="sim",
@@ -198,12 +205,29 @@ def run_main(args: argparse.Namespace) -> int:
             report.write_json(t)
         except OSError as exc:  # the run's outcome (exit code) must not be lost to this
             print(f"softplc: cannot write {t}: {exc}", file=sys.stderr)
+    io_down = _io_summary(report.drivers)
     if report.faulted:
         print("softplc: a task faulted during the run (see the log)", file=sys.stderr)
         return EXIT_FAULT
     if report.stop_reason.startswith("interrupted"):
         return EXIT_INTERRUPTED
-    return EXIT_OK
+    return EXIT_NO_IO if io_down else EXIT_OK
+
+
+def _io_summary(drivers: dict[str, dict[str, Any]]) -> bool:
+    """Print one line per driver whose I/O had problems; True if one never came up."""
+    down = False
+    for name, diag in drivers.items():
+        if not isinstance(diag, dict) or "io_up" not in diag:
+            continue
+        if not diag["io_up"]:
+            down = True
+            print(f"softplc: I/O never came up: driver {name}: {diag.get('io_summary')}",
+                  file=sys.stderr)
+        elif diag.get("io_summary"):
+            print(f"softplc: warning: I/O of driver {name}: {diag['io_summary']}",
+                  file=sys.stderr)
+    return down
 
 
 def main(argv: Sequence[str] | None = None) -> int:

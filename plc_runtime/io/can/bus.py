@@ -8,6 +8,10 @@ calls every listener with each frame; when the connection breaks (python-can-rem
 goes away: the websocket raises) it is shut down and reopened with exponential back-off while
 ``connected`` is False.  ``send`` never raises: it returns False and counts the failure, so the
 scan thread can call it every scan.
+
+A bus that cannot be opened or is lost is loud: one WARNING log line at once per outage
+(``can_io: cannot open bus {...}: OSError(97, ...); retrying every <= 5 s, inputs stale``),
+and ``ever_connected`` / ``last_error`` let the driver summarise at the end of the run.
 """
 
 from __future__ import annotations
@@ -62,11 +66,17 @@ class ManagedBus:
                       "tx_errors": 0, "listener_errors": 0}
         self.last_error = ""
         self.backoff = self.backoff_initial
+        self._outage_warned = False
 
     # --- public -------------------------------------------------------------------
     @property
     def connected(self) -> bool:
         return self._bus is not None
+
+    @property
+    def ever_connected(self) -> bool:
+        """True once a connection was opened (the I/O came up at least once)."""
+        return self.stats["connects"] > 0
 
     def add_listener(self, fn: Callable[[can.Message], None]) -> None:
         """``fn(msg)`` is called in the receive thread for every received frame."""
@@ -118,7 +128,8 @@ class ManagedBus:
             shutdown_quietly(bus, timeout)
 
     def diagnostics(self) -> dict[str, Any]:
-        return {**self.stats, "connected": self.connected, "last_error": self.last_error,
+        return {**self.stats, "connected": self.connected,
+                "ever_connected": self.ever_connected, "last_error": self.last_error,
                 "interface": self.kwargs.get("interface"),
                 "channel": str(self.kwargs.get("channel"))}
 
@@ -131,17 +142,25 @@ class ManagedBus:
         self._bus = bus
         self.stats["connects"] += 1
         self.backoff = self.backoff_initial
-        LOG.info("%s: connected to %s", self.name, getattr(bus, "channel_info", self.kwargs))
+        level = logging.WARNING if self._outage_warned else logging.INFO
+        LOG.log(level, "%s: connected to %s", self.name, getattr(bus, "channel_info",
+                                                                  self.kwargs))
+        self._outage_warned = False
 
     def _note_failure(self, exc: BaseException) -> None:
         self.stats["connect_failures"] += 1
         self.last_error = f"connect: {exc!r}"
+        if not self._outage_warned:   # once per outage, at once
+            self._outage_warned = True
+            LOG.warning("%s: cannot open bus %s: %r; retrying every <= %g s, inputs stale "
+                        "until it opens", self.name, self.kwargs, exc, self.backoff_max)
 
     def _drop(self, bus: can.BusABC, exc: BaseException) -> None:
         if self._bus is bus:
             self._bus = None
             self.stats["disconnects"] += 1
             self.last_error = f"recv: {exc!r}"
+            self._outage_warned = True
             LOG.warning("%s: connection lost (%r), reconnecting", self.name, exc)
         threading.Thread(target=shutdown_quietly, args=(bus, 1.0), daemon=True).start()
 

@@ -310,7 +310,39 @@ class CanIO(IODriver):
         return {"rx": dict(self.rx.counts), "alive_gaps": self.rx.alive_gaps,
                 "tx": dict(self._tx_counts), "stale": dict(self._stale),
                 "stale_scans": self._stale_scans,
-                "bus": self.bus.diagnostics() if self.bus is not None else {}}
+                "bus": self.bus.diagnostics() if self.bus is not None else {},
+                **self.io_health()}
+
+    def describe(self) -> str:
+        """One line for ``softplc check``: what a run opens and binds."""
+        where = (f"starts the bus server and io-node {self.system_params['io_node']}"
+                 if self.system_params else f"bus {self._bus_config or 'virtual:softplc'}")
+        ins = ", ".join(f"{i.var}<-{i.message}.{i.signal}" for i in self.inputs) or "none"
+        outs = ", ".join(f"{o.var}->{o.message}.{o.signal}" for o in self.outputs) or "none"
+        return (f"can_io {self.name}: {where}, DBC {self.codec.path}, node {self.node_id}; "
+                f"inputs {ins}; outputs {outs}")
+
+    def io_health(self) -> dict[str, Any]:
+        """``io_up``: the bus opened and (with inputs) a valid input frame arrived;
+        ``io_summary``: what went wrong, empty if nothing did (read by ``softplc run``)."""
+        bus = self.bus.diagnostics() if self.bus is not None else {}
+        valid = self.rx.counts.get("valid", 0)
+        up = bool(bus.get("ever_connected")) and (valid > 0 or not self.inputs)
+        problems = []
+        if not bus.get("ever_connected"):
+            problems.append(f"bus {bus.get('interface')}:{bus.get('channel')} never opened "
+                            f"({bus.get('last_error') or 'no connection'})")
+        elif self.inputs and not valid:
+            problems.append("no valid input frame received")
+        if bus.get("disconnects"):
+            problems.append(f"bus lost {bus['disconnects']} time(s)")
+        if self._stale_scans:
+            problems.append(f"inputs stale in {self._stale_scans} scan(s)")
+        rejected = {k: v for k, v in self.rx.counts.items() if k not in ("valid", "ignored")}
+        if rejected:
+            problems.append("rejected frames " + ", ".join(f"{k}={v}" for k, v in
+                                                           sorted(rejected.items())))
+        return {"io_up": up, "io_summary": "; ".join(problems)}
 
     # --- downloads --------------------------------------------------------------------
     def poll_downloads(self) -> list[Download]:

@@ -202,7 +202,8 @@ def load_config(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def main(args: argparse.Namespace) -> int:
-    """Run the node; 0 after a clean stop, 2 for a bad configuration."""
+    """Run the node; 0 after a clean stop, 2 for a bad configuration, 4 if the bus never
+    opened."""
     try:
         node = IONode(load_config(args), where=args.config)
     except (OSError, ValueError, yaml.YAMLError) as exc:
@@ -224,6 +225,10 @@ def main(args: argparse.Namespace) -> int:
 
     diag = node.run(stop, on_ready=ready)
     print(f"io-node: stopped {diag}", flush=True)
+    if not node.bus.ever_connected:
+        print(f"io-node: the bus never opened ({node.bus.last_error}); exit 4",
+              file=sys.stderr, flush=True)
+        return 4
     return 0
 
 
