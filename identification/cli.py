@@ -39,117 +39,211 @@ def _models(text: str) -> tuple[str, ...]:
     return kinds
 
 
+REPLAY_DESCRIPTION = """\
+Identify FOTD, SOTD and SOZTD models from a recorded experiment log and suggest PI/PID
+tunings (AMIGO, MIGO).  The log is a CSV file or trend export (columns for time, the
+controller output u and the measured y), or a CAN log (.blf, .asc, .csv of python-can)
+written by an autotune session.
+
+The importer recognises common column names (t/time/timestamp, u/cv/mv/op, y/pv, tag
+names like TIC101.PV), units in the header ("t [ms]"), the separators , ; tab |, decimal
+commas and ISO 8601 timestamps.  A log with a gap (more than 5 sampling intervals without
+a sample) is refused with its position; --longest-segment uses its longest clean part.
+A result whose suggested tuning has the wrong sign or comes from a fit below 50 % is
+refused (exit 2) with the reason; --accept-flagged writes it anyway, flags included."""
+
+REPLAY_EPILOG = """\
+examples:
+  softplc replay out/experiment.csv
+  softplc replay trend.csv --t Timestamp --u FIC101.OP --y FIC101.PV --json r.json
+  softplc replay plc_export.csv --time-unit ms --plot fit.png
+  softplc replay out/experiment.blf --dbc configs/softplc.dbc
+
+exit codes: 0 result printed (and written); 2 bad input: unreadable or suspicious log,
+bad option, or a flagged result (the reason is printed, no result file is written)"""
+
+
 def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("log", help="experiment log (.csv with t,u,y columns, or a CAN log)")
+    parser.description = REPLAY_DESCRIPTION
+    parser.epilog = REPLAY_EPILOG
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.add_argument("log", help="experiment log: .csv (time, u, y columns) or a CAN log "
+                                    "(.blf, .asc, python-can .csv)")
+    cols = parser.add_argument_group("log columns and format (CSV)")
+    cols.add_argument("--t", metavar="COL", help="time column: header name or 1-based number")
+    cols.add_argument("--u", metavar="COL", help="controller output column (name or number)")
+    cols.add_argument("--y", metavar="COL", help="measured process value column (name or number)")
+    cols.add_argument("--time-unit", choices=("s", "ms", "us", "min", "h"),
+                      help="unit of a numeric time column (default: the header's, else s)")
+    cols.add_argument("--sep", choices=(",", ";", "tab", "|"),
+                      help="field separator (default: detected)")
+    cols.add_argument("--decimal", choices=(".", ","), help="decimal mark (default: detected)")
+    cols.add_argument("--longest-segment", action="store_true",
+                      help="a log with gaps: identify from its longest clean segment "
+                           "(reported) instead of refusing it")
     parser.add_argument("--models", type=_models, default=KINDS,
                         help="comma-separated subset of fotd,sotd,soztd (default: all)")
-    parser.add_argument("--json", metavar="OUT", help="write the result JSON here (atomic)")
+    parser.add_argument("--direction", choices=("direct", "reverse"), default="direct",
+                        help="the loop's action: direct (u up -> y up, default) or reverse; "
+                             "a tuning of the other sign is flagged")
+    parser.add_argument("--accept-flagged", action="store_true",
+                        help="write and print a flagged result (exit 0) instead of refusing it")
+    parser.add_argument("--json", metavar="OUT.json", help="write the result JSON here (atomic)")
     parser.add_argument("--plot", metavar="OUT.png", help="write the fit/Bode figure here")
-    parser.add_argument("--true-num", type=_coeffs, metavar="B",
-                        help="true process numerator, descending powers of s, e.g. 1")
-    parser.add_argument("--true-den", type=_coeffs, metavar="A",
-                        help="true process denominator, e.g. 40000,400,1")
-    parser.add_argument("--true-delay", type=float, default=0.0, metavar="L",
-                        help="true process delay in seconds (default 0)")
-    parser.add_argument("--dbc", help="DBC file for CAN logs (passed to the CAN reader)")
-    parser.add_argument("--allow-incomplete", action="store_true",
-                        help="CAN logs: read an experiment without its END event")
+    truth = parser.add_argument_group("true process (simulations: adds the nu-gap)")
+    truth.add_argument("--true-num", type=_coeffs, metavar="B",
+                       help="numerator, descending powers of s, e.g. 1")
+    truth.add_argument("--true-den", type=_coeffs, metavar="A",
+                       help="denominator, e.g. 40000,400,1")
+    truth.add_argument("--true-delay", type=float, default=0.0, metavar="L",
+                       help="delay in seconds (default 0)")
+    can = parser.add_argument_group("CAN logs")
+    can.add_argument("--dbc", help="DBC file for CAN logs (default: the shipped softplc.dbc)")
+    can.add_argument("--allow-incomplete", action="store_true",
+                     help="read an experiment without its END event")
     parser.add_argument("--no-bode", action="store_true", help="leave Bode data out of JSON")
 
 
-def _fmt_poly(p) -> str:
-    return "[" + ", ".join(f"{c:.5g}" for c in p) + "]"
+PROG = "softplc"
+
+
+def error(message: str, command: str = "") -> None:
+    """The one error format of every command: ``softplc[ COMMAND]: error: MESSAGE``."""
+    where = f"{PROG} {command}".strip()
+    print(f"{where}: error: {message}", file=sys.stderr)
+
+
+def check_output_path(option: str, path: str) -> str | None:
+    """Why ``path`` cannot be written as an output file (None: it can), before any work."""
+    target = os.path.abspath(path)
+    parent = os.path.dirname(target)
+    if os.path.isdir(target):
+        return f"{option} {path}: is a directory (give a file name)"
+    if not os.path.isdir(parent):
+        return f"{option} {path}: directory does not exist ({parent})"
+    if not os.access(parent, os.W_OK):
+        return f"{option} {path}: directory {parent} is not writable"
+    return None
 
 
 def _fmt_tuning(t: dict[str, Any] | None) -> str:
     if not t:
         return "infeasible"
-    s = f"K={t['K']:.4g} Ti={t['Ti']:.4g}"
+    s = f"K={t['K']:.4g} Ti={t['Ti']:.4g} s"
     if t.get("Td"):
-        s += f" Td={t['Td']:.4g}"
-    return s + f" b={t.get('b', 1):g} Ms={t['Ms']:.2f}"
+        s += f" Td={t['Td']:.4g} s"
+    return s + f" b={t.get('b', 1):g} Ms(model)={t['Ms']:.2f}"
 
 
 def format_table(result: dict[str, Any]) -> str:
-    """The human-readable report of a result dict."""
+    """The human-readable report of a result dict: experiment, models as K/T/L, tunings."""
+    from .report import flag_lines, model_table
+
     lines = []
     ex = result["experiment"]
     sig = ex.get("noise_sigma")
+    units = result.get("units") or {}
+    y_unit = f" {units['y']}" if sig is not None and units.get("y") not in (None, "1") else ""
     lines.append(f"experiment: {ex['samples']} samples, h = {ex['h']:.4g} s, duration "
                  f"{ex['duration']:.4g} s, noise sigma "
                  f"{'n/a' if sig is None else format(sig, '.3g')}"
+                 f"{y_unit}"
                  f"{' (resampled to a uniform grid)' if ex.get('resampled') else ''}")
-    has_true = any("nugap" in m for m in result["models"].values())
-    head = f"{'model':6} {'num':>26} {'den':>34} {'L [s]':>9} {'MSE':>10} {'fit %':>7}"
-    if has_true:
-        head += f" {'nu-gap':>7} {'Vinn.':>6}"
-    lines += [head, "-" * len(head)]
-    for kind, m in result["models"].items():
-        row = (f"{kind:6} {_fmt_poly(m['num']):>26} {_fmt_poly(m['den']):>34} "
-               f"{m['delay']:9.4g} {m['mse']:10.3g} {m['fit_percent']:7.2f}")
-        if has_true:
-            row += f" {m.get('nugap', float('nan')):7.3f} {m.get('vinnicombe', float('nan')):6.3f}"
-        lines.append(row)
+    if ex.get("missing_samples"):
+        lines.append(f"  {ex['missing_samples']} sample(s) missing on the time grid")
+    seg = ex.get("segment")
+    if seg:
+        lines.append(f"  segment: samples {seg['start_sample']}..{seg['stop_sample'] - 1} of "
+                     f"{seg['of_samples']} (t = {seg['t_start']:.6g} to {seg['t_end']:.6g} s): "
+                     f"{seg['reason']}")
+    lines += model_table(result)
     lines.append("")
-    lines.append("tunings (predicted Ms on the model):")
+    lines.append("tunings (Ms(model): predicted maximum sensitivity on the identified model):")
     for kind, m in result["models"].items():
         for name, t in m.get("tunings", {}).items():
             if name == "fotd_equivalent":
                 continue
             lines.append(f"  {kind:6} {name:10} {_fmt_tuning(t)}")
     tun = result["tuning"]
+    flagged = bool(result.get("flags"))
     lines.append(f"best model: {result['best']}  ->  PI {_fmt_tuning(tun['pi'])};  "
-                 f"PID {_fmt_tuning(tun['pid'])}")
+                 f"PID {_fmt_tuning(tun['pid'])}{'   [FLAGGED, see below]' if flagged else ''}")
+    lines += [f"flag: {f}" for f in flag_lines(result)]
     return "\n".join(lines)
 
 
+def _true_model(args: argparse.Namespace) -> tuple[Any, str | None]:
+    if (args.true_num is None) != (args.true_den is None):
+        return None, "--true-num and --true-den go together"
+    if args.true_den is None:
+        return None, None
+    problem = None
+    if not np.all(np.isfinite(args.true_num + args.true_den)):
+        problem = "--true-num/--true-den: coefficients must be finite"
+    elif args.true_den[0] == 0:
+        problem = "--true-den: leading coefficient must be non-zero"
+    elif len(np.trim_zeros(args.true_num, "f")) > len(args.true_den):
+        problem = "--true-num: improper true model (numerator degree > denominator degree)"
+    elif not (np.isfinite(args.true_delay) and args.true_delay >= 0):
+        problem = f"--true-delay must be finite and >= 0, got {args.true_delay!r}"
+    return (args.true_num, args.true_den, args.true_delay), problem
+
+
 def replay_main(args: argparse.Namespace) -> int:
-    """Identify a log, print the table, write JSON/plot; 0 or 2 (bad input)."""
+    """Identify a log, print the table, write JSON/plot; 0 or 2 (bad input, flagged)."""
     from .identify import identify_full, write_result
     from .readers import read_log
+    from .report import annotate, json_safe
 
-    true_model = None
-    if (args.true_num is None) != (args.true_den is None):
-        print("error: --true-num and --true-den go together", file=sys.stderr)
+    true_model, problem = _true_model(args)
+    if problem:
+        error(problem, "replay")
         return 2
-    if args.true_den is not None:
-        problem = None
-        if not np.all(np.isfinite(args.true_num + args.true_den)):
-            problem = "--true-num/--true-den: coefficients must be finite"
-        elif args.true_den[0] == 0:
-            problem = "--true-den: leading coefficient must be non-zero"
-        elif len(np.trim_zeros(args.true_num, "f")) > len(args.true_den):
-            problem = "--true-num: improper true model (numerator degree > denominator degree)"
-        elif not (np.isfinite(args.true_delay) and args.true_delay >= 0):
-            problem = f"--true-delay must be finite and >= 0, got {args.true_delay!r}"
-        if problem:
-            print(f"error: {problem}", file=sys.stderr)
-            return 2
-        true_model = (args.true_num, args.true_den, args.true_delay)
     for opt in ("json", "plot"):  # fail before the work, and never with a traceback
         out = getattr(args, opt, None)
-        if out and not os.path.isdir(os.path.dirname(os.path.abspath(out))):
-            print(f"error: --{opt} {out}: directory does not exist", file=sys.stderr)
+        problem = check_output_path(f"--{opt}", out) if out else None
+        if problem:
+            error(problem, "replay")
             return 2
     options: dict[str, Any] = {"dbc": args.dbc} if getattr(args, "dbc", None) else {}
     if getattr(args, "allow_incomplete", False):
         options["allow_incomplete"] = True
+    for key in ("t", "u", "y", "time_unit", "decimal"):
+        if getattr(args, key, None):
+            options[key] = getattr(args, key)
+    if getattr(args, "sep", None):
+        options["sep"] = "\t" if args.sep == "tab" else args.sep
     try:
-        exp = read_log(args.log, **options)
+        exp = read_log(args.log, longest_segment=getattr(args, "longest_segment", False),
+                       **options)
         ident = identify_full(exp, models=args.models, true_model=true_model,
                               with_bode=not getattr(args, "no_bode", False))
     except LogError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        error(str(exc), "replay")
         return 2
     except (ArithmeticError, np.linalg.LinAlgError, ValueError) as exc:
-        # numbers no model can be fitted to (values near the float range, a degenerate
-        # time base, no usable response): still bad input, not a crash
-        print(f"error: {args.log}: identification failed ({type(exc).__name__}: {exc})",
-              file=sys.stderr)
+        # numbers no model can be fitted to (a degenerate time base, no usable response):
+        # still bad input, not a crash
+        error(f"{args.log}: identification failed ({type(exc).__name__}: {exc})", "replay")
         return 2
-    print(format_table(ident.result))
+    result = ident.result
+    imported = exp.meta.get("import") or {}
+    for key in ("missing_samples", "segment"):
+        if key in exp.meta:
+            result["experiment"][key] = exp.meta[key]
+    if imported:
+        result["experiment"]["import"] = imported
+    annotate(result, units=imported.get("units"), direction=getattr(args, "direction", "direct"))
+    result = json_safe(result)
+    ident.result = result
+    print(format_table(result))
+    if result["flags"] and not getattr(args, "accept_flagged", False):
+        error(f"{args.log}: result refused: "
+              + "; ".join(f["message"] for f in result["flags"])
+              + " (--accept-flagged writes it anyway)", "replay")
+        return 2
     if args.json:
-        write_result(args.json, ident.result)
+        write_result(args.json, result)
         print(f"result written to {args.json}")
     if args.plot:
         from .plot import plot_identification
@@ -160,6 +254,14 @@ def replay_main(args: argparse.Namespace) -> int:
 
 
 def add_worker_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        "Serve identification jobs from a spool directory: an autotune session (or any\n"
+        "program) drops an experiment into DIR/in, the worker identifies it and writes the\n"
+        "result to DIR/out.  Runs until SIGTERM/Ctrl-C, or until the inbox is empty (--once).")
+    parser.epilog = ("examples:\n  softplc worker --spool /var/spool/softplc\n"
+                     "  softplc worker --spool out/spool --once\n\n"
+                     "exit codes: 0 stopped normally; 2 bad option")
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.add_argument("--spool", required=True, metavar="DIR",
                         help="spool directory (DIR/in, DIR/work, DIR/out)")
     parser.add_argument("--once", action="store_true",
@@ -172,6 +274,9 @@ def worker_main(args: argparse.Namespace) -> int:
     """Serve the spool directory until SIGTERM/SIGINT (or until empty with --once)."""
     from .worker import SpoolWorker
 
+    if os.path.exists(args.spool) and not os.path.isdir(args.spool):
+        error(f"--spool {args.spool}: not a directory", "worker")
+        return 2
     worker = SpoolWorker(args.spool, poll=args.poll)
     worker.install_signal_handlers()
     n = worker.run(once=args.once)

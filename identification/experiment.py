@@ -24,6 +24,18 @@ MIN_SAMPLES = 20
 JITTER_TOLERANCE = 0.01
 """Relative spread of the sampling interval accepted as uniform (else resampled, reported)."""
 
+MAX_SAMPLES = 500_000
+"""Most samples identified from (a longer log is refused: bounded memory and time)."""
+
+MAX_ABS_VALUE = 1e12
+"""|u| or |y| beyond this is not a measurement but a damaged sample (3.4e38 = float32 max)."""
+
+H_RANGE = (1e-6, 86_400.0)
+"""Plausible sampling interval in seconds: 1 us to one day (a t scaled by 1e-300 is not)."""
+
+MAX_GAP_STEPS = 5.0
+"""A time step longer than this many sampling intervals is a gap (missing samples)."""
+
 
 @dataclass
 class Experiment:
@@ -126,12 +138,25 @@ def validate(exp: Experiment) -> Experiment:
             raise LogError(src, f"non-finite value (NaN/inf) in column {name} at sample {bad[0]}")
     if n < MIN_SAMPLES:
         raise LogError(src, f"too few samples: {n} (need at least {MIN_SAMPLES})")
+    if n > MAX_SAMPLES:
+        raise LogError(src, f"too many samples: {n} (at most {MAX_SAMPLES}; cut the log to "
+                            "the experiment)")
+    for name, arr in (("u", exp.u), ("y", exp.y)):
+        big = np.flatnonzero(np.abs(arr) > MAX_ABS_VALUE)
+        if big.size:
+            k = int(big[0])
+            raise LogError(src, f"implausible value {float(arr[k]):.4g} in column {name} at "
+                                f"sample {k} (beyond ±{MAX_ABS_VALUE:g}: a damaged sample?)")
     dt = np.diff(exp.t)
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
         k = int(bad[0]) + 1
         raise LogError(src, f"time not increasing at sample {k} (t={float(exp.t[k])!r} after "
                             f"{float(exp.t[k - 1])!r})")
+    h = float(np.median(dt))
+    if not H_RANGE[0] <= h <= H_RANGE[1]:
+        raise LogError(src, f"implausible sampling interval {h:.4g} s (expected "
+                            f"{H_RANGE[0]:g} to {H_RANGE[1]:g} s): is the time unit right?")
     # u_k is held over [t_k, t_k+1): the last sample's u acts after the last measurement
     u_acting = exp.u[:-1]
     if np.ptp(u_acting) <= 1e-12 * max(1.0, float(np.max(np.abs(u_acting)))):
@@ -152,7 +177,14 @@ def uniform(exp: Experiment) -> tuple[Experiment, bool]:
     h = float(np.median(dt))
     if np.max(np.abs(dt - h)) <= JITTER_TOLERANCE * h:
         return exp, False
-    n = int(np.floor((exp.t[-1] - exp.t[0]) / h + 1e-9)) + 1
+    span = (exp.t[-1] - exp.t[0]) / h
+    if not span < min(MAX_SAMPLES, 2 * exp.t.size + 10):
+        k = int(np.argmax(dt)) + 1
+        raise LogError(exp.source or "<memory>",
+                       f"time gap of {float(dt[k - 1]):.4g} s at sample {k} (t="
+                       f"{float(exp.t[k - 1])!r} to {float(exp.t[k])!r}): resampling would need"
+                       f" {span:.3g} samples for {exp.t.size} measured")
+    n = int(np.floor(span + 1e-9)) + 1
     t = exp.t[0] + h * np.arange(n)
     idx = np.clip(np.searchsorted(exp.t, t, side="right") - 1, 0, exp.t.size - 1)
     u = exp.u[idx]
@@ -160,3 +192,77 @@ def uniform(exp: Experiment) -> tuple[Experiment, bool]:
     phase = None if exp.phase is None else exp.phase[idx]
     extra = {k: np.interp(t, exp.t, v) for k, v in exp.extra.items()}
     return Experiment(t, u, y, phase, dict(exp.meta), exp.source, extra), True
+
+
+@dataclass(frozen=True)
+class Gap:
+    """Missing samples between sample ``index - 1`` and ``index`` (t_before -> t_after)."""
+
+    index: int
+    t_before: float
+    t_after: float
+    missing: int
+
+
+def find_gaps(exp: Experiment, max_steps: float = MAX_GAP_STEPS) -> list[Gap]:
+    """Time steps longer than ``max_steps`` sampling intervals (the median step)."""
+    dt = np.diff(exp.t)
+    if dt.size == 0:
+        return []
+    h = float(np.median(dt))
+    out = []
+    for k in np.flatnonzero(dt > max_steps * h):
+        i = int(k) + 1
+        out.append(Gap(i, float(exp.t[i - 1]), float(exp.t[i]),
+                       int(round(float(dt[k]) / h)) - 1))
+    return out
+
+
+def missing_samples(exp: Experiment) -> int:
+    """Samples missing on the median grid (steps of about 2h or more), gaps included."""
+    dt = np.diff(exp.t)
+    if dt.size == 0:
+        return 0
+    h = float(np.median(dt))
+    extra = np.round(dt / h) - 1
+    return int(np.sum(extra[dt > 1.5 * h]))
+
+
+def segment(exp: Experiment, start: int, stop: int) -> Experiment:
+    """Samples ``start:stop`` as an experiment of their own (time from their start kept)."""
+    sl = slice(start, stop)
+    return Experiment(exp.t[sl], exp.u[sl], exp.y[sl],
+                      None if exp.phase is None else exp.phase[sl], dict(exp.meta), exp.source,
+                      {k: v[sl] for k, v in exp.extra.items()})
+
+
+def check_gaps(exp: Experiment, longest_segment: bool = False,
+               max_steps: float = MAX_GAP_STEPS) -> Experiment:
+    """Refuse a log with a gap (the first one named), or keep its longest clean segment.
+
+    With ``longest_segment`` the experiment is cut to the longest run of samples without a
+    gap, and meta ``segment`` says which samples and why; the segment must still pass
+    :func:`validate`. The count of missing samples goes to meta ``missing_samples``.
+    """
+    src = exp.source or "<memory>"
+    gaps = find_gaps(exp, max_steps)
+    if not gaps:
+        exp.meta.setdefault("missing_samples", missing_samples(exp))
+        return exp
+    if not longest_segment:
+        g = gaps[0]
+        more = f" (and {len(gaps) - 1} more)" if len(gaps) > 1 else ""
+        raise LogError(src, f"gap in the log at sample {g.index}: t={g.t_before:.6g} to "
+                            f"{g.t_after:.6g} s, about {g.missing} samples missing{more}; "
+                            "refused (--longest-segment uses the longest clean part)")
+    bounds = [0] + [g.index for g in gaps] + [exp.t.size]
+    lengths = [(b - a, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    _, a, b = max(lengths)
+    part = segment(exp, a, b)
+    part.meta["segment"] = {"start_sample": a, "stop_sample": b, "t_start": float(exp.t[a]),
+                            "t_end": float(exp.t[b - 1]), "of_samples": int(exp.t.size),
+                            "gaps": len(gaps),
+                            "reason": f"{len(gaps)} gap(s) in the log; the longest clean segment"
+                                      " is used"}
+    part.meta["missing_samples"] = missing_samples(part)
+    return validate(part)

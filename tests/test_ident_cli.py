@@ -106,9 +106,10 @@ def test_format_table_without_true_model():
     # u changes only at the last sample: it never acts on a measured y
     ("t,u,y\n" + "".join(f"{k},{1 if k == 29 else 0},{0.001 * (k % 2)}\n" for k in range(30)),
      "no excitation"),
-    # y near the float range: the fit overflows, still a bad log, not a traceback
+    # y near the float range: refused before the fit as a damaged sample (issue 16: the
+    # fit on such values ran for minutes); was "identification failed" after the fit
     ("t,u,y\n" + "".join(f"{k},{k % 3},{1e300 * k}\n" for k in range(30)),
-     "identification failed"),
+     "implausible value 1e+300 in column y at sample 1"),
 ])
 def test_numerically_hopeless_log_exit_2_and_no_result_file(tmp_path, capsys, content,
                                                              message):

@@ -38,7 +38,10 @@ def test_csv_roundtrip_keeps_phase_extra_and_sidecar_meta(tmp_path):
     np.testing.assert_array_equal(got.y, exp.y)
     assert list(got.phase[:11]) == ["NOISE"] * 10 + ["RELAY"]
     np.testing.assert_array_equal(got.extra["yf"], exp.extra["yf"])
-    assert got.meta == {"h": 0.1, "noise_sigma": 0.02}
+    # the sidecar's meta, plus what the importer found (columns, time unit, missing samples)
+    assert {k: got.meta[k] for k in ("h", "noise_sigma")} == {"h": 0.1, "noise_sigma": 0.02}
+    assert got.meta["import"]["columns"] == {"t": "t", "u": "u", "y": "y"}
+    assert got.meta["missing_samples"] == 0
     assert got.source == str(path)
 
 

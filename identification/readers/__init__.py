@@ -9,7 +9,11 @@ importable.
 
 After reading, :func:`read_log` merges the sidecar ``<log>.meta.json`` or
 ``<stem>.meta.json`` (the sequencer's meta: h, y0, noise_sigma, switch_times, ...) into
-``Experiment.meta`` (values already in the log take precedence) and validates the result.
+``Experiment.meta`` (values already in the log take precedence) and validates the result:
+:func:`~identification.experiment.validate`, then the gap rule
+(:func:`~identification.experiment.check_gaps`: a gap of more than
+``MAX_GAP_STEPS`` sampling intervals is refused with its position, or with
+``longest_segment=True`` the longest clean segment is used and reported in meta ``segment``).
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import LogError
-from ..experiment import Experiment, validate
+from ..experiment import Experiment, check_gaps, validate
 
 Reader = Callable[..., Experiment]
 Sniffer = Callable[[str], bool]
@@ -97,17 +101,27 @@ def read_sidecar(path: str) -> dict[str, Any]:
     return {}
 
 
-def read_log(path: str | os.PathLike[str], **options: Any) -> Experiment:
-    """Read and validate a log; raises :class:`LogError` naming the file and the problem."""
+def read_log(path: str | os.PathLike[str], longest_segment: bool = False,
+             **options: Any) -> Experiment:
+    """Read and validate a log; raises :class:`LogError` naming the file and the problem.
+
+    ``options`` go to the format's reader (CSV: ``t``, ``u``, ``y``, ``time_unit``, ``sep``,
+    ``decimal``; CAN: ``dbc``, ``allow_incomplete``); ``longest_segment`` see the module doc.
+    """
     _load_optional()
     path = os.fspath(path)
-    if not os.path.isfile(path):
+    if os.path.isdir(path):
+        raise LogError(path, "is a directory, not a log file (give the .csv/.blf/.asc file "
+                             "inside it, e.g. experiment.csv)")
+    if not os.path.exists(path):
         raise LogError(path, "no such file")
+    if not os.path.isfile(path):
+        raise LogError(path, "not a regular file")
     exp = _pick(path)(path, **options)
     exp.source = exp.source or path
     side = read_sidecar(path)
     exp.meta = {**side, **exp.meta}
-    return validate(exp)
+    return check_gaps(validate(exp), longest_segment=longest_segment)
 
 
 from . import csv_log  # noqa: E402,F401  (registers ".csv")

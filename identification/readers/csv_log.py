@@ -1,71 +1,258 @@
-"""CSV experiment logs: a header naming at least ``t``, ``u``, ``y`` (any order, any case).
+"""CSV experiment logs and historian / PLC trend exports.
 
-Other columns are kept: ``phase`` as strings, numeric ones in ``Experiment.extra`` (e.g. the
-filtered ``yf``), others ignored.  Lines starting with ``#`` are comments.  Every problem
-(empty file, missing column, non-numeric or NaN value, wrong field count) raises
-:class:`LogError` with the line number.
+What is accepted (everything else raises :class:`LogError` with the file and line):
+
+- a header naming the t, u and y columns, in any order and case, with units if wanted
+  (``t [s]``, ``Time (ms)``, ``TIC101.PV [°C]``); common names and tag names are
+  recognised (:mod:`.columns`), ``--t/--u/--y`` map any other;
+- separators ``,`` ``;`` tab and ``|``, detected from the header and the first sample line
+  (or given with ``sep``); a decimal comma is detected where the separator is not a comma
+  (or given with ``decimal``);
+- time as numbers (unit from the header or ``time_unit``; seconds by default) or as ISO
+  8601 / ``dd.mm.yyyy hh:mm:ss[.fff]`` timestamps; absolute times (timestamps, epoch
+  numbers) are taken relative to the first sample, whose value is kept in meta
+  ``t_origin``;
+- lines starting with ``#`` are comments, blank lines skipped, a UTF-8 BOM (Excel) or a
+  Latin-1 file (older historians) read; other columns: ``phase`` kept as strings, numeric
+  ones in ``Experiment.extra``, the rest ignored.
+
+Bounds (issue 16): a file larger than :data:`MAX_LOG_BYTES` or with more than
+:data:`~identification.experiment.MAX_SAMPLES` samples is refused before it is parsed
+beyond that point, so memory and time stay bounded.
+
+A time column without a unit whose steps are whole numbers of 10 or more is ambiguous
+(milliseconds written as numbers look exactly like that): it is refused with the advice
+to say ``--time-unit ms`` (or ``s`` to confirm).
 """
 
 from __future__ import annotations
 
 import csv
 import math
+import os
+from datetime import datetime
 
 import numpy as np
 
 from ..errors import LogError
-from ..experiment import Experiment
+from ..experiment import MAX_SAMPLES, Experiment
 from . import register_reader
+from .columns import Column, assign_roles, parse_header, time_scale
 
 REQUIRED = ("t", "u", "y")
+MAX_LOG_BYTES = 256 * 1024 * 1024
+"""Largest log file read (256 MiB); a larger one is refused before reading."""
+SEPARATORS = (";", "\t", ",", "|")
+AMBIGUOUS_TIME_STEP = 10.0
+"""Whole-number time steps of this size or more without a unit are refused as ambiguous."""
+EPOCH_THRESHOLD = 1e8
+"""A first time stamp beyond this (s, about three years) is an absolute (epoch) time."""
+_DATE_FORMATS = ("%d.%m.%Y %H:%M:%S.%f", "%d.%m.%Y %H:%M:%S", "%Y/%m/%d %H:%M:%S.%f",
+                 "%Y/%m/%d %H:%M:%S", "%d/%m/%Y %H:%M:%S.%f", "%d/%m/%Y %H:%M:%S")
 
 
-def read_csv(path: str, **options: object) -> Experiment:
-    """Read a ``t,u,y[,...]`` CSV log into an :class:`Experiment` (not yet validated).
-
-    Reader options meant for other formats (``dbc``, ``allow_incomplete``) are ignored."""
+def _lines(path: str) -> list[tuple[int, str]]:
+    """(line number, text) of the non-comment, non-blank lines; bounded in size."""
     try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:  # BOM of Excel
-            rows = [(i, r) for i, r in enumerate(csv.reader(fh), start=1)
-                    if r and not r[0].lstrip().startswith("#")]
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise LogError(path, f"cannot read ({exc})") from None
-    if not rows:
+        size = os.path.getsize(path)
+        if size > MAX_LOG_BYTES:
+            raise LogError(path, f"log too large: {size / 2**20:.0f} MiB (at most "
+                                 f"{MAX_LOG_BYTES // 2**20} MiB; cut it to the experiment)")
+        with open(path, "rb") as fh:
+            raw = fh.read()
+    except OSError as exc:
+        raise LogError(path, f"cannot read ({exc.strerror or exc})") from None
+    if b"\x00" in raw[:4096]:
+        raise LogError(path, "not a text file (binary data): is it a CAN log with a .csv name?")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        text = raw.decode("latin-1")  # older historians write Windows-1252 / Latin-1
+    out = []
+    for i, line in enumerate(text.splitlines(), start=1):
+        s = line.strip()
+        if s and not s.startswith("#"):
+            out.append((i, line))
+            if len(out) > MAX_SAMPLES + 1:
+                raise LogError(path, f"too many samples: more than {MAX_SAMPLES} (the "
+                                     "documented maximum; cut the log to the experiment)", i)
+    return out
+
+
+def _detect_separator(header: str, first: str | None) -> str:
+    best, best_n = ",", 0
+    for sep in SEPARATORS:
+        n = header.count(sep)
+        if n >= 2 and (first is None or first.count(sep) >= n) and n > best_n:
+            best, best_n = sep, n
+    return best
+
+
+def _detect_decimal(rows: list[list[str]], sep: str) -> str:
+    if sep == ",":
+        return "."
+    for r in rows[:50]:
+        for cell in r:
+            s = cell.strip()
+            if "," in s and "." not in s and s.replace(",", "", 1).lstrip("+-").isdigit():
+                return ","
+    return "."
+
+
+def _number(s: str, decimal: str) -> float:
+    s = s.strip().strip('"')
+    if decimal == ",":
+        s = s.replace(",", ".")
+    return float(s)
+
+
+def _timestamp(s: str) -> datetime | None:
+    s = s.strip().strip('"')
+    try:
+        return datetime.fromisoformat(s)
+    except ValueError:
+        pass
+    for fmt in _DATE_FORMATS:
+        try:
+            return datetime.strptime(s.replace(",", "."), fmt)
+        except ValueError:
+            continue
+    return None
+
+
+def _time_column(path: str, col: Column, cells: list[tuple[int, str]], decimal: str,
+                 time_unit: str | None, hline: int) -> tuple[np.ndarray, dict[str, object]]:
+    """Seconds from the first sample (or as written, for relative numbers) and meta."""
+    first_line, first = cells[0]
+    meta: dict[str, object] = {}
+    try:
+        _number(first, decimal)
+        numeric = True
+    except ValueError:
+        numeric = False
+    if not numeric:
+        if _timestamp(first) is None:
+            raise LogError(path, f"time {first.strip()!r} in column {col.raw!r} is neither a "
+                                 "number nor an ISO 8601 timestamp", first_line)
+        stamps = []
+        for line, s in cells:
+            ts = _timestamp(s)
+            if ts is None:
+                raise LogError(path, f"unreadable timestamp {s.strip()!r} in column {col.raw!r}",
+                               line)
+            stamps.append(ts)
+        t0 = stamps[0]
+        try:
+            t = np.array([(ts - t0).total_seconds() for ts in stamps])
+        except TypeError:
+            raise LogError(path, "timestamps mix time zones and local times", hline) from None
+        meta.update(t_origin=t0.isoformat(), time_format="timestamp", time_unit="s")
+        return t, meta
+    scale, unit = time_scale(col, time_unit, path, hline)
+    vals = np.empty(len(cells))
+    for k, (line, s) in enumerate(cells):
+        try:
+            v = _number(s, decimal)
+        except ValueError:
+            raise LogError(path, f"non-numeric value {s.strip()!r} in column t", line) from None
+        if not math.isfinite(v):
+            raise LogError(path, f"non-finite value {s.strip()!r} in column t", line)
+        vals[k] = v
+    t = vals * scale
+    if vals.size > 1 and unit is None:
+        steps = np.diff(vals)
+        h = float(np.median(steps))
+        if h >= AMBIGUOUS_TIME_STEP and np.all(vals == np.round(vals)):
+            raise LogError(path, f"time column {col.raw!r} has no unit and whole-number steps of"
+                                 f" {h:g}: milliseconds? give --time-unit ms (or --time-unit s "
+                                 "if they are seconds)", hline)
+    meta["time_unit"] = unit or "s"
+    if t.size and t[0] > EPOCH_THRESHOLD:
+        meta.update(t_origin=float(t[0]), time_format="epoch")
+        t = (vals - vals[0]) * scale  # subtract first: 1.7e12 ms * 1e-3 loses the ms
+    return t, meta
+
+
+def read_csv(path: str, t: str | None = None, u: str | None = None, y: str | None = None,
+             time_unit: str | None = None, sep: str | None = None, decimal: str | None = None,
+             **options: object) -> Experiment:
+    """Read a CSV log or trend export into an :class:`Experiment` (not yet validated).
+
+    ``t``/``u``/``y`` map columns (name or 1-based number), ``time_unit`` overrides the
+    header's; reader options meant for other formats (``dbc``, ``allow_incomplete``) are
+    ignored."""
+    lines = _lines(path)
+    if not lines:
         raise LogError(path, "empty file (no header)")
-    hline, header = rows[0]
-    names = [h.strip().lower() for h in header]
-    missing = [c for c in REQUIRED if c not in names]
-    if missing:
-        raise LogError(path, f"missing columns: {', '.join(missing)} (header: {header})", hline)
-    col = {n: i for i, n in reversed(list(enumerate(names)))}
+    hline, htext = lines[0]
+    first = lines[1][1] if len(lines) > 1 else None
+    if sep is None:
+        sep = _detect_separator(htext, first)
+    try:
+        rows = [(i, r) for i, r in zip((n for n, _ in lines),
+                                       csv.reader((s for _, s in lines), delimiter=sep),
+                                       strict=True)]
+    except csv.Error as exc:
+        raise LogError(path, f"cannot read ({exc})") from None
+    header = rows[0][1]
+    cols = parse_header(header)
+    try:
+        roles = assign_roles(cols, path, hline, {"t": t, "u": u, "y": y})
+    except LogError as exc:
+        if len(header) >= 3:
+            raise
+        seps = " ".join(repr(s) for s in SEPARATORS)
+        raise LogError(path, f"{exc.reason}; the separator was taken as {sep!r} (tried {seps};"
+                             " give --sep)", hline) from None
     data = rows[1:]
     if not data:
         raise LogError(path, "no samples (header only)")
-    width = len(names)
-    numeric = {n: [] for n in names if n != "phase"}
-    phase: list[str] = []
-    numeric_ok = {n: True for n in numeric}
+    if decimal is None:
+        decimal = _detect_decimal([r for _, r in data], sep)
+    width = len(header)
     for line, r in data:
         if len(r) != width:
-            raise LogError(path, f"expected {width} fields, got {len(r)}", line)
-        for n in numeric:
-            s = r[col[n]].strip()
+            raise LogError(path, f"expected {width} fields, got {len(r)}"
+                                 f"{' (separator ' + repr(sep) + ')' if sep != ',' else ''}", line)
+    tt, meta = _time_column(path, roles["t"], [(ln, r[roles["t"].index]) for ln, r in data],
+                            decimal, time_unit, hline)
+    arrays: dict[str, np.ndarray] = {"t": tt}
+    for role in ("u", "y"):
+        c = roles[role]
+        vals = np.empty(len(data))
+        for k, (line, r) in enumerate(data):
+            s = r[c.index]
             try:
-                v = float(s)
+                v = _number(s, decimal)
             except ValueError:
-                if n in REQUIRED:
-                    raise LogError(path, f"non-numeric value {s!r} in column {n}", line) from None
-                numeric_ok[n] = False
-                continue
-            if n in REQUIRED and not math.isfinite(v):
-                raise LogError(path, f"non-finite value {s!r} in column {n}", line)
-            numeric[n].append(v)
-        if "phase" in col:
-            phase.append(r[col["phase"]].strip())
-    arrays = {n: np.asarray(v, dtype=float) for n, v in numeric.items() if numeric_ok[n]}
-    extra = {n: a for n, a in arrays.items() if n not in REQUIRED}
-    return Experiment(arrays["t"], arrays["u"], arrays["y"],
-                      np.asarray(phase) if phase else None, {}, path, extra)
+                raise LogError(path, f"non-numeric value {s.strip()!r} in column {role}"
+                                     f"{'' if c.name == role else ' (' + repr(c.raw) + ')'}",
+                               line) from None
+            if not math.isfinite(v):
+                raise LogError(path, f"non-finite value {s.strip()!r} in column {role}", line)
+            vals[k] = v
+        arrays[role] = vals
+    used = {c.index for c in roles.values()}
+    phase = None
+    extra: dict[str, np.ndarray] = {}
+    for c in cols:
+        if c.index in used:
+            continue
+        if c.name == "phase":
+            phase = np.asarray([r[c.index].strip() for _, r in data])
+            continue
+        try:
+            extra[c.name] = np.asarray([_number(r[c.index], decimal) for _, r in data])
+        except ValueError:
+            continue  # a status or text column: ignored
+    meta["columns"] = {role: roles[role].raw for role in REQUIRED}
+    units = {role: roles[role].unit for role in ("u", "y") if roles[role].unit}
+    if units:
+        meta["units"] = units
+    if sep != "," or decimal != ".":
+        meta["csv"] = {"separator": sep, "decimal": decimal}
+    return Experiment(arrays["t"], arrays["u"], arrays["y"], phase, {"import": meta}, path,
+                      extra)
 
 
 def write_csv(path: str, exp: Experiment) -> None:

@@ -1,0 +1,207 @@
+"""What an engineer reads of a result: the models as K, T, L, units, quality flags, schema.
+
+- :func:`time_constants` writes a model in the engineer's form: FOTD ``K e^{-Ls}/(1 + T s)``,
+  SOTD ``K e^{-Ls}/((1 + T1 s)(1 + T2 s))`` (or ``ωn``, ``ζ`` for a complex pair), SOZTD
+  ``K (1 + Tz s) e^{-Ls}/((1 + T1 s)(1 + T2 s))``; integrating models give ``Kv`` instead
+  of ``K``.
+- :func:`quality_flags` says why a suggested tuning must not be used as if fine: a PI/PID
+  gain of the wrong sign for the loop's direction, non-positive or non-finite
+  parameters, or a best fit below :data:`MIN_FIT_PERCENT`.
+- :func:`annotate` adds ``schema_version``, ``units``, per-model ``parameters`` and
+  ``flags`` to a result dict; :data:`SCHEMA_PATH` is the JSON Schema of ``result.json``
+  (shipped as package data), :func:`schema` loads it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SCHEMA_VERSION = "1.0"
+"""Version of the result.json layout (``schema_version`` in every result)."""
+
+SCHEMA_PATH = Path(__file__).with_name("result.schema.json")
+
+MIN_FIT_PERCENT = 50.0
+"""Below this fit of the best model (100 (1 - ‖y - ŷ‖/‖y - ȳ‖)) the model explains less
+than half of the measured response: its tuning is flagged, not offered as fine."""
+
+DEFAULT_UNITS = {"t": "s", "u": "1", "y": "1"}
+"""SI time; u and y without a configured unit are dimensionless ("1")."""
+
+
+def _finite(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def time_constants(model: dict[str, Any]) -> dict[str, float | None]:
+    """K, T (T1, T2, Tz), L of a model dict ``{"num", "den", "delay"}`` (seconds)."""
+    num = [float(c) for c in model["num"]]
+    den = [float(c) for c in model["den"]]
+    lead = den[0]
+    den = [c / lead for c in den]
+    num = [c / lead for c in num]
+    out: dict[str, float | None] = {"L": float(model.get("delay", 0.0))}
+    a0, b0 = den[-1], num[-1]
+    integrating = abs(a0) <= 1e-12 * max(1.0, *map(abs, den))
+    if len(den) == 2:  # b0/(s + a0)
+        if integrating:
+            out.update(Kv=b0)
+        else:
+            out.update(K=b0 / a0, T=1.0 / a0)
+        return out
+    a1 = den[1]
+    if integrating:  # b0/(s (s + a1))
+        out.update(Kv=b0 / a1 if a1 else None, T1=1.0 / a1 if a1 else None)
+    else:
+        out["K"] = b0 / a0
+        poles = np.roots(den)
+        if np.all(np.abs(poles.imag) <= 1e-12 * np.abs(poles).max()):
+            t1, t2 = sorted((-1.0 / float(p.real) for p in poles), reverse=True)
+            out.update(T1=t1, T2=t2)
+        else:
+            wn = math.sqrt(a0)
+            out.update(wn=wn, zeta=a1 / (2 * wn))
+    if len(num) == 2:
+        out["Tz"] = num[0] / b0 if b0 else None
+    return out
+
+
+def format_time_constants(p: dict[str, float | None], units: dict[str, str] | None = None) -> str:
+    """``K = 0.1 %/°C  T1 = 10 s  T2 = 1 s  L = 1.5 s`` (units of y per unit of u)."""
+    units = {**DEFAULT_UNITS, **(units or {})}
+    gain_unit = "" if units["y"] == units["u"] == "1" else f" {units['y']}/{units['u']}"
+    parts = []
+    for key in ("K", "Kv", "T", "T1", "T2", "wn", "zeta", "Tz", "L"):
+        if key not in p:
+            continue
+        v = p[key]
+        text = "-" if v is None or not math.isfinite(v) else f"{v:.4g}"
+        unit = {"K": gain_unit, "Kv": f"{gain_unit}/s" if gain_unit else " 1/s",
+                "wn": " rad/s", "zeta": ""}.get(key, " s")
+        name = {"wn": "ωn", "zeta": "ζ"}.get(key, key)
+        parts.append(f"{name} = {text}{unit if text != '-' else ''}")
+    return "  ".join(parts)
+
+
+def quality_flags(result: dict[str, Any], direction: str = "direct") -> list[dict[str, str]]:
+    """Reasons the suggested tuning is not fine (empty list: nothing found)."""
+    flags: list[dict[str, str]] = []
+    best = result.get("best")
+    model = (result.get("models") or {}).get(best) or {}
+    fit = model.get("fit_percent")
+    if _finite(fit) and fit < MIN_FIT_PERCENT:
+        flags.append({"code": "poor_fit",
+                      "message": f"best model {best} fits only {fit:.1f} % of the response "
+                                 f"(below {MIN_FIT_PERCENT:g} %): the log may be damaged or "
+                                 "the process not of this model class"})
+    sign = -1.0 if direction == "reverse" else 1.0
+    gain = (model.get("parameters") or {}).get("K")
+    if _finite(gain) and gain * sign < 0:
+        flags.append({"code": "model_gain_sign",
+                      "message": f"best model {best} has static gain {gain:.4g}: "
+                                 f"{'negative' if gain < 0 else 'positive'} for a "
+                                 f"{direction}-acting loop"})
+    tuning = result.get("tuning") or {}
+    for kind in ("pi", "pid"):
+        t = tuning.get(kind)
+        if not isinstance(t, dict):
+            flags.append({"code": f"{kind}_infeasible", "message": f"no {kind.upper()} tuning"})
+            continue
+        K, Ti = t.get("K"), t.get("Ti")
+        if not (_finite(K) and _finite(Ti)):
+            flags.append({"code": f"{kind}_not_finite",
+                          "message": f"{kind.upper()} parameters not finite (K={K}, Ti={Ti})"})
+            continue
+        if K * sign <= 0:
+            flags.append({"code": f"{kind}_wrong_sign",
+                          "message": f"{kind.upper()} K = {K:.4g} has the wrong sign for a "
+                                     f"{direction}-acting loop (the model's gain is "
+                                     f"{'negative' if K < 0 else 'positive'}): a damaged log or"
+                                     " a reverse-acting process (--direction reverse)"})
+        if Ti <= 0:
+            flags.append({"code": f"{kind}_bad_ti",
+                          "message": f"{kind.upper()} Ti = {Ti:.4g} s is not positive"})
+    return flags
+
+
+def annotate(result: dict[str, Any], units: dict[str, str] | None = None,
+             direction: str = "direct") -> dict[str, Any]:
+    """Add schema_version, units, per-model ``parameters`` (K/T/L) and ``flags`` in place."""
+    result["schema_version"] = SCHEMA_VERSION
+    result["units"] = {**DEFAULT_UNITS, **{k: v for k, v in (units or {}).items() if v}}
+    for m in (result.get("models") or {}).values():
+        if isinstance(m, dict) and "num" in m and "den" in m:
+            try:
+                m["parameters"] = time_constants(m)
+            except (ValueError, ZeroDivisionError, IndexError, TypeError):
+                m["parameters"] = {}
+    if result.get("models"):
+        result["flags"] = quality_flags(result, direction)
+    else:
+        result.setdefault("flags", [])
+    return result
+
+
+@lru_cache(maxsize=1)
+def schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of result.json."""
+    return json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
+
+
+def json_safe(obj: Any) -> Any:
+    """Plain JSON types: numpy scalars/arrays converted, NaN/inf as null (JSON has neither)."""
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def _cell(v: Any, width: int, fmt: str = ".4g") -> str:
+    return f"{format(v, fmt) if _finite(v) else '-':>{width}}"
+
+
+def model_table(result: dict[str, Any]) -> list[str]:
+    """The models as K, T1 (T), T2, Tz, L with MSE, fit and, when known, the ν-gap."""
+    units = {**DEFAULT_UNITS, **(result.get("units") or {})}
+    gain = "" if units["y"] == units["u"] == "1" else f" [{units['y']}/{units['u']}]"
+    models = result.get("models") or {}
+    has_true = any(_finite(m.get("nugap")) for m in models.values())
+    head = (f"{'model':6} {'K' + gain:>14} {'T1 [s]':>9} {'T2 [s]':>9} {'Tz [s]':>9} "
+            f"{'L [s]':>9} {'MSE':>10} {'fit %':>7}")
+    if has_true:
+        head += f" {'nu-gap':>7} {'Vinn.':>7}"
+    lines = [head, "-" * len(head)]
+    notes = []
+    for kind, m in models.items():
+        p = m.get("parameters") or time_constants(m)
+        k = p.get("K", p.get("Kv"))
+        t1 = p.get("T", p.get("T1"))
+        row = (f"{kind:6} {_cell(k, 14)} {_cell(t1, 9)} {_cell(p.get('T2'), 9)} "
+               f"{_cell(p.get('Tz'), 9)} {_cell(p.get('L'), 9)} {_cell(m.get('mse'), 10, '.3g')} "
+               f"{_cell(m.get('fit_percent'), 7, '.2f')}")
+        if has_true:
+            row += f" {_cell(m.get('nugap'), 7, '.3f')} {_cell(m.get('vinnicombe'), 7, '.3f')}"
+        lines.append(row)
+        if "wn" in p:
+            notes.append(f"{kind}: complex poles, ωn = {p['wn']:.4g} rad/s, ζ = {p['zeta']:.3g}")
+        if "Kv" in p:
+            notes.append(f"{kind}: integrating, K column is Kv (per second)")
+    return lines + notes
+
+
+def flag_lines(result: dict[str, Any]) -> list[str]:
+    """One line per quality flag."""
+    return [f"{f['code']}: {f['message']}" for f in result.get("flags") or []]
