@@ -43,7 +43,19 @@ MAX_ERROR_CHARS = 400
 
 
 class ConfigError(ValueError):
-    """An invalid configuration; the message names the file, the key path and the reason."""
+    """An invalid configuration; the message names the file, the key path and the reason.
+
+    The message is kept to one line of at most MAX_ERROR_CHARS characters, whoever
+    builds it (a value of 5 MB must not become a 1 MB error line).
+    """
+
+    def __init__(self, message: object = "") -> None:
+        super().__init__(_one_line(str(message)))
+
+
+def _one_line(text: str) -> str:
+    text = " ".join(text.split())
+    return text if len(text) <= MAX_ERROR_CHARS else text[:MAX_ERROR_CHARS - 3] + "..."
 
 
 # --- error messages ----------------------------------------------------------------------
@@ -74,11 +86,7 @@ def key_path(where: str, key: str | int) -> str:
 
 def fail(where: str, reason: str) -> ConfigError:
     """The error for ``where`` (raise it): one line, at most MAX_ERROR_CHARS characters."""
-    text = f"{where.rstrip(':')}: {reason}"
-    text = " ".join(text.split())
-    if len(text) > MAX_ERROR_CHARS:
-        text = text[:MAX_ERROR_CHARS - 3] + "..."
-    return ConfigError(text)
+    return ConfigError(f"{where.rstrip(':')}: {reason}")
 
 
 def _tname(v: Any) -> str:

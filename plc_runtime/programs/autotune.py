@@ -58,12 +58,15 @@ from function_blocks.classic_relay import ClassicRelayAutotuner
 from function_blocks.pid import AUTO, PID, TUNING
 from function_blocks.sequencer import Autotuner, Design
 from plc_runtime.config.schema import (
+    REQUIRED,
+    Key,
+    Section,
     check_keys,
+    declare,
     fail,
     get_bool,
     get_dict,
     get_float,
-    get_int,
     get_str,
     get_var,
     key_path,
@@ -491,6 +494,76 @@ def _true_model_from_config(build: Any, pv: str) -> Any:
     return None
 
 
+PID_PARAMS = declare("program autotune_session.pid", Section("pid", (
+    Key("K", "number", REQUIRED, "proportional gain (the current, \"old\" parameters)",
+        min=0.0, max=1e12),
+    Key("Ti", "number", REQUIRED, "integral time", units="s", gt=0.0, max=1e12),
+    Key("Td", "number", 0.0, "derivative time", units="s", min=0.0, max=1e12),
+    Key("b", "number", 1.0, "set-point weight of the P part", min=0.0, max=1e3),
+    Key("u_min", "number", -math.inf, "output lower limit (omitted: none)", min=-1e300),
+    Key("u_max", "number", math.inf, "output upper limit, > u_min (omitted: none)",
+        max=1e300),
+), doc="The PID's parameters before tuning."))
+
+AUTOTUNE_PARAMS = declare("program autotune_session.autotune", Section("autotune", (
+    Key("design", "string", "Rel2Ch2", "experiment: Rel<switches>Ch<chirp periods>"),
+    Key("relay_amplitude", "number", 1.0, "relay step Δu", units="cv units", gt=0.0,
+        max=1e12),
+    Key("gamma", "number", 2.0, "asymmetry: the low level is u0 - γ·Δu", gt=0.0, max=1e6),
+    Key("noise_samples", "integer", 100, "samples of the noise phase", min=3, max=10**7),
+    Key("hysteresis_factor", "number", 3.0, "relay hysteresis ε = k·σ_noise", min=0.0,
+        max=1e6),
+    Key("y_min", "number", -math.inf, "abort the experiment below (omitted: none)",
+        units="pv units", min=-1e300),
+    Key("y_max", "number", math.inf, "abort the experiment above, > y_min (omitted: none)",
+        units="pv units", max=1e300),
+    Key("timeout", "number", math.inf, "abort an experiment longer than this (omitted: "
+        "none)", units="s", gt=0.0, max=1e9),
+    Key("direction", "string", "direct", "direct: u up makes y go up",
+        choices=("direct", "reverse")),
+), doc="The next-generation relay experiment."))
+
+VALIDATION_PARAMS = declare("program autotune_session.validation", Section("validation", (
+    Key("step", "number", 0.0, "set-point step at the window start", units="pv units",
+        min=-1e12, max=1e12),
+    Key("load", "number", 0.0, "load step in the second half", units="load units",
+        min=-1e12, max=1e12),
+    Key("window", "number", 100.0, "length of each half", units="s", min=0.0, max=1e7),
+    Key("settle", "number", 50.0, "settling time before each validation", units="s",
+        min=0.0, max=1e7),
+), doc="Validation of each parameter set: IAE of a set-point step and a load step."))
+
+
+def _check_session_sections(params: dict[str, Any], where: str, setpoint: float
+                            ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """The pid/autotune/validation sections, checked against their declarations plus
+    the relations between keys (limits ordered, set point inside the bounds), so that a
+    configuration the blocks would reject 1,200 s into the run is refused at start."""
+    pw, aw = key_path(where, "pid"), key_path(where, "autotune")
+    if "pid" not in params:
+        raise fail(pw, "missing required key")
+    pid = PID_PARAMS.check(params["pid"], pw)
+    if not pid["u_min"] < pid["u_max"]:
+        raise fail(key_path(pw, "u_max"), f"must be > u_min ({pid['u_min']:g}), got "
+                                          f"{pid['u_max']:g}")
+    at = AUTOTUNE_PARAMS.check(params.get("autotune", {}), aw)
+    try:
+        Design.parse(at["design"])
+    except ValueError as exc:
+        raise fail(key_path(aw, "design"), str(exc)) from None
+    if not at["y_min"] < at["y_max"]:
+        raise fail(key_path(aw, "y_max"), f"must be > y_min ({at['y_min']:g}), got "
+                                          f"{at['y_max']:g}")
+    if not at["y_min"] < setpoint < at["y_max"]:
+        raise fail(key_path(where, "setpoint"), f"must lie inside autotune's (y_min, y_max) "
+                                                f"= ({at['y_min']:g}, {at['y_max']:g}), got "
+                                                f"{setpoint:g}")
+    at["u_min"], at["u_max"] = pid["u_min"], pid["u_max"]
+    validation = VALIDATION_PARAMS.check(params.get("validation", {}),
+                                         key_path(where, "validation"))
+    return pid, at, validation
+
+
 def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> AutotuneSession:
     allowed = {"pv", "cv", "load", "sensor_fault", "confirm", "setpoint", "pid", "autotune",
                "apply", "confirm_timeout", "tuning", "classic", "classic_rule", "validation",
@@ -504,42 +577,7 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
     confirm = get_var(params, "confirm", where, names, None)
     setpoint = get_float(params, "setpoint", where)
 
-    pw = key_path(where, "pid")
-    pid_in = get_dict(params, "pid", where)
-    check_keys(pid_in, {"K", "Ti", "Td", "b", "u_min", "u_max"}, pw, required={"K", "Ti"})
-    pid = {"K": get_float(pid_in, "K", pw, min=0.0), "Ti": get_float(pid_in, "Ti", pw, min=0.0),
-           "Td": get_float(pid_in, "Td", pw, 0.0, min=0.0), "b": get_float(pid_in, "b", pw, 1.0),
-           "u_min": get_float(pid_in, "u_min", pw, -math.inf),
-           "u_max": get_float(pid_in, "u_max", pw, math.inf)}
-
-    aw = key_path(where, "autotune")
-    at_in = get_dict(params, "autotune", where, {})
-    check_keys(at_in, {"design", "relay_amplitude", "gamma", "noise_samples",
-                       "hysteresis_factor", "y_min", "y_max", "timeout", "direction"}, aw)
-    design = get_str(at_in, "design", aw, "Rel2Ch2")
-    try:
-        Design.parse(design)
-    except ValueError as exc:
-        raise fail(key_path(aw, "design"), str(exc)) from None
-    autotune = {"design": design,
-                "relay_amplitude": get_float(at_in, "relay_amplitude", aw, 1.0, min=0.0),
-                "gamma": get_float(at_in, "gamma", aw, 2.0, min=0.0),
-                "noise_samples": get_int(at_in, "noise_samples", aw, 100, min=2),
-                "hysteresis_factor": get_float(at_in, "hysteresis_factor", aw, 3.0, min=0.0),
-                "y_min": get_float(at_in, "y_min", aw, -math.inf),
-                "y_max": get_float(at_in, "y_max", aw, math.inf),
-                "timeout": get_float(at_in, "timeout", aw, math.inf, min=0.0),
-                "direction": get_str(at_in, "direction", aw, "direct",
-                                     choices=("direct", "reverse")),
-                "u_min": pid["u_min"], "u_max": pid["u_max"]}
-
-    vw = key_path(where, "validation")
-    v_in = get_dict(params, "validation", where, {})
-    check_keys(v_in, {"step", "load", "window", "settle"}, vw)
-    validation = {"step": get_float(v_in, "step", vw, 0.0),
-                  "load": get_float(v_in, "load", vw, 0.0),
-                  "window": get_float(v_in, "window", vw, 100.0, min=0.0),
-                  "settle": get_float(v_in, "settle", vw, 50.0, min=0.0)}
+    pid, autotune, validation = _check_session_sections(params, where, setpoint)
 
     true_model = params.get("true_model", "auto")
     tw = key_path(where, "true_model")

@@ -29,31 +29,18 @@ from typing import Any
 
 from function_blocks.standard import CTU, TON
 from plc_runtime.config.schema import (
-    check_keys,
+    REQUIRED,
+    Key,
+    Section,
+    check_number,
+    declare,
     fail,
-    get_float,
-    get_int,
-    get_list,
-    get_str,
-    get_var,
     key_path,
+    show,
 )
 from plc_runtime.core.program import Program, ScanContext
 
 log = logging.getLogger(__name__)
-
-
-def _var_of_type(params: dict[str, Any], key: str, where: str, build: Any,
-                 types: tuple[str, ...], default: Any = ...) -> str | None:
-    image = build.image
-    if default is ...:
-        name = get_var(params, key, where, image.names())
-    else:
-        name = get_var(params, key, where, image.names(), default)
-    if name is not None and image.declaration(name).type not in types:
-        raise fail(key_path(where, key), f"image variable {name!r} must be "
-                                         f"{' or '.join(types)}")
-    return name
 
 
 class SetpointSchedule(Program):
@@ -72,19 +59,25 @@ class SetpointSchedule(Program):
         ctx.image[self.out] = steps[i][1]
 
 
+SETPOINT_PARAMS = declare("program setpoint", Section("setpoint", (
+    Key("out", "var", REQUIRED, "REAL variable the schedule writes", types=("REAL", "LREAL")),
+    Key("steps", "list", REQUIRED, "[[t, value], ...]: from t (s) on, value (finite)"),
+), doc="A piecewise-constant schedule."))
+
+
 def make_setpoint(params: dict[str, Any], where: str, build: Any) -> SetpointSchedule:
-    check_keys(params, {"out", "steps"}, where, required={"out", "steps"})
-    out = _var_of_type(params, "out", where, build, ("REAL", "LREAL"))
+    p = SETPOINT_PARAMS.check(params, where, build.image)
     steps = []
     sw = key_path(where, "steps")
-    for i, s in enumerate(get_list(params, "steps", where)):
-        if (not isinstance(s, list) or len(s) != 2
-                or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in s)):
-            raise fail(key_path(sw, i), f"must be [t, value] (two numbers), got {s!r}")
-        steps.append((float(s[0]), float(s[1])))
+    for i, s in enumerate(p["steps"]):
+        w = key_path(sw, i)
+        if not isinstance(s, list) or len(s) != 2:
+            raise fail(w, f"must be [t, value] (two numbers), got {show(s)}")
+        steps.append((check_number(s[0], key_path(w, 0), min=0.0, max=1e12),
+                      check_number(s[1], key_path(w, 1), min=-1e300, max=1e300)))
     if not steps:
         raise fail(sw, "at least one step is needed")
-    return SetpointSchedule(out, steps)
+    return SetpointSchedule(p["out"], steps)
 
 
 class PIDLoop(Program):
@@ -115,31 +108,29 @@ class PIDLoop(Program):
         image[self.out] = pid.u
 
 
+PID_LOOP_PARAMS = declare("program pid_loop", Section("pid_loop", (
+    Key("pv", "var", REQUIRED, "measured value (REAL)", types=("REAL", "LREAL")),
+    Key("out", "var", REQUIRED, "controller output (REAL)", types=("REAL", "LREAL")),
+    Key("sp", "number|var", REQUIRED, "set point: a number or a REAL variable",
+        types=("REAL", "LREAL"), min=-1e300, max=1e300),
+    Key("kp", "number", REQUIRED, "proportional gain", min=0.0, max=1e12),
+    Key("ti", "number", REQUIRED, "integral time", units="s", gt=0.0, max=1e12),
+    Key("td", "number", 0.0, "derivative time", units="s", min=0.0, max=1e12),
+    Key("umin", "number", -1e9, "output lower limit"),
+    Key("umax", "number", 1e9, "output upper limit, > umin"),
+), doc="A PID from pv to out; starts bumplessly from out's current value."))
+
+
 def make_pid_loop(params: dict[str, Any], where: str, build: Any) -> PIDLoop:
-    check_keys(params, {"pv", "out", "sp", "kp", "ti", "td", "umin", "umax"}, where,
-               required={"pv", "out", "sp", "kp", "ti"})
+    p = PID_LOOP_PARAMS.check(params, where, build.image)
     try:
         from function_blocks.pid import PID
     except ImportError as exc:
         raise fail(where, f"pid_loop needs function_blocks.pid.PID: {exc}") from exc
-    pv = _var_of_type(params, "pv", where, build, ("REAL", "LREAL"))
-    out = _var_of_type(params, "out", where, build, ("REAL", "LREAL"))
-    sp: float | str
-    if isinstance(params.get("sp"), str):
-        sp = _var_of_type(params, "sp", where, build, ("REAL", "LREAL"))
-    else:
-        sp = get_float(params, "sp", where)
-    kp = get_float(params, "kp", where)
-    ti = get_float(params, "ti", where, gt=0.0)
-    td = get_float(params, "td", where, 0.0, min=0.0)
-    umin = get_float(params, "umin", where, -1e9)
-    umax = get_float(params, "umax", where, 1e9)
-    if not umin < umax:
-        raise fail(key_path(where, "umax"), f"must be > umin ({umin}), got {umax}")
-    if kp < 0:
-        raise fail(key_path(where, "kp"), f"must be >= 0, got {kp}")
-    pid = PID(K=kp, Ti=ti, Td=td, u_min=umin, u_max=umax)
-    return PIDLoop(pid, pv, out, sp)
+    if not p["umin"] < p["umax"]:
+        raise fail(key_path(where, "umax"), f"must be > umin ({p['umin']}), got {p['umax']}")
+    pid = PID(K=p["kp"], Ti=p["ti"], Td=p["td"], u_min=p["umin"], u_max=p["umax"])
+    return PIDLoop(pid, p["pv"], p["out"], p["sp"])
 
 
 class Blink(Program):
@@ -157,11 +148,16 @@ class Blink(Program):
         ctx.image[self.out] = self.t_off.Q
 
 
+BLINK_PARAMS = declare("program blink", Section("blink", (
+    Key("out", "var", REQUIRED, "BOOL variable", types=("BOOL",)),
+    Key("t_on", "number", 0.5, "time on", units="s", gt=0.0, max=1e9),
+    Key("t_off", "number", 0.5, "time off", units="s", gt=0.0, max=1e9),
+), doc="A blinker of two TONs."))
+
+
 def make_blink(params: dict[str, Any], where: str, build: Any) -> Blink:
-    check_keys(params, {"out", "t_on", "t_off"}, where, required={"out"})
-    out = _var_of_type(params, "out", where, build, ("BOOL",))
-    return Blink(out, get_float(params, "t_on", where, 0.5, gt=0.0),
-                 get_float(params, "t_off", where, 0.5, gt=0.0))
+    p = BLINK_PARAMS.check(params, where, build.image)
+    return Blink(p["out"], p["t_on"], p["t_off"])
 
 
 class Counter(Program):
@@ -181,14 +177,19 @@ class Counter(Program):
             image[self.done] = self.ctu.Q
 
 
+COUNTER_PARAMS = declare("program counter", Section("counter", (
+    Key("input", "var", REQUIRED, "BOOL variable whose rising edges are counted",
+        types=("BOOL",)),
+    Key("out", "var", REQUIRED, "INT variable: the count", types=("INT", "DINT")),
+    Key("preset", "integer", 10, "done when the count reaches it", min=0, max=2**31 - 1),
+    Key("done", "var", None, "BOOL variable: count >= preset", types=("BOOL",)),
+    Key("reset", "var", None, "BOOL variable: TRUE resets the count", types=("BOOL",)),
+), doc="A CTU counting rising edges."))
+
+
 def make_counter(params: dict[str, Any], where: str, build: Any) -> Counter:
-    check_keys(params, {"input", "out", "preset", "done", "reset"}, where,
-               required={"input", "out"})
-    return Counter(_var_of_type(params, "input", where, build, ("BOOL",)),
-                   _var_of_type(params, "out", where, build, ("INT", "DINT")),
-                   get_int(params, "preset", where, 10, min=0),
-                   _var_of_type(params, "done", where, build, ("BOOL",), None),
-                   _var_of_type(params, "reset", where, build, ("BOOL",), None))
+    p = COUNTER_PARAMS.check(params, where, build.image)
+    return Counter(p["input"], p["out"], p["preset"], p["done"], p["reset"])
 
 
 class Increment(Program):
@@ -202,9 +203,13 @@ class Increment(Program):
         image[self.var] = image[self.var] + 1
 
 
+INCREMENT_PARAMS = declare("program increment", Section("increment", (
+    Key("var", "var", REQUIRED, "INT variable, +1 per scan", types=("INT", "DINT")),
+), doc="Adds 1 per scan (the trivial program)."))
+
+
 def make_increment(params: dict[str, Any], where: str, build: Any) -> Increment:
-    check_keys(params, {"var"}, where, required={"var"})
-    return Increment(_var_of_type(params, "var", where, build, ("INT", "DINT")))
+    return Increment(INCREMENT_PARAMS.check(params, where, build.image)["var"])
 
 
 class StopAfter(Program):
@@ -220,9 +225,14 @@ class StopAfter(Program):
                 stop(f"stop_after {self.t} s")
 
 
+STOP_AFTER_PARAMS = declare("program stop_after", Section("stop_after", (
+    Key("t", "number", REQUIRED, "stop at the first scan with now >= t", units="s",
+        min=0.0, max=1e12),
+), doc="Ends the run."))
+
+
 def make_stop_after(params: dict[str, Any], where: str, build: Any) -> StopAfter:
-    check_keys(params, {"t"}, where, required={"t"})
-    return StopAfter(get_float(params, "t", where, min=0.0))
+    return StopAfter(STOP_AFTER_PARAMS.check(params, where, build.image)["t"])
 
 
 class Trace(Program):
@@ -245,6 +255,21 @@ class Trace(Program):
         image = ctx.image
         self.rows.append((ctx.now, *[image[v] for v in self.variables]))
 
+    def open(self) -> None:
+        """Check before the first scan that the CSV can be written (directory, name,
+        permission): a trace that cannot be written stops the start (exit 3 with the
+        reason) instead of losing the recording at the end of the run."""
+        if self.path is None:
+            return
+        tmp = self.path.with_name(f".{self.path.name}.tmp")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with open(tmp, "w", encoding="utf-8"):
+                pass
+            tmp.unlink()
+        except OSError as exc:
+            raise OSError(f"trace: cannot write {self.path}: {exc.strerror or exc}") from None
+
     def close(self) -> None:
         if self.path is None:
             return
@@ -258,15 +283,21 @@ class Trace(Program):
         log.info("trace: %d rows written to %s", len(self.rows), self.path)
 
 
+TRACE_PARAMS = declare("program trace", Section("trace", (
+    Key("vars", "list", REQUIRED, "image variables to record", item="var"),
+    Key("file", "string", "trace.csv", "CSV file name inside runtime.out"),
+    Key("every", "integer", 1, "record every N-th scan", min=1, max=10**9),
+), doc="Records t and variables in memory; writes a CSV into runtime.out at the end."))
+
+
 def make_trace(params: dict[str, Any], where: str, build: Any) -> Trace:
-    check_keys(params, {"vars", "file", "every"}, where, required={"vars"})
-    names = build.image.names()
-    vw = key_path(where, "vars")
-    variables = get_list(params, "vars", where)
-    for i, v in enumerate(variables):
-        if v not in names:
-            raise fail(key_path(vw, i), f"no image variable {v!r} is declared")
-    file = get_str(params, "file", where, "trace.csv")
+    p = TRACE_PARAMS.check(params, where, build.image)
+    file = p["file"]
+    fw = key_path(where, "file")
+    if not file or "\x00" in file or Path(file).is_absolute() or ".." in Path(file).parts:
+        raise fail(fw, f"must be a file name inside runtime.out, got {show(file)}")
+    if len(file) > 255 or any(len(part) > 255 for part in Path(file).parts):
+        raise fail(fw, f"name too long ({len(file)} characters; a name may have 255)")
     out = build.runtime.out
     path = None if out is None else Path(out) / file
-    return Trace(variables, path, get_int(params, "every", where, 1, min=1))
+    return Trace(p["vars"], path, p["every"])
