@@ -5,17 +5,17 @@
     python benchmarks/fuzz_config.py --mutations 40 --cli 5     # also through `softplc run`
 
 Input kinds: the runtime configurations ``configs/runtime_demo.yaml``, ``double_tank.yaml``,
-``double_tank_can.yaml``; the ``can_io`` driver parameters ``configs/can_io.yaml`` (inside a
-small runtime configuration that declares its variables); the io-node configuration
-``configs/io_node_double_tank.yaml``.  Each case is one seeded mutation of the file
+``double_tank_can.yaml``, ``can_io.yaml``, ``deploy_socketcan_dbc.yaml``; the io-node
+configuration ``configs/io_node_double_tank.yaml``.  Each case is one seeded mutation of the file
 (tree level: a value's type or magnitude, a key renamed, added or deleted, a list entry
 duplicated, a deep nesting; text level: bytes that are not UTF-8, a duplicated key line,
 an alias bomb, a truncation, a flipped character).
 
 Outcome of a case: **rejected** (a ConfigError: one line of at most 400 characters that
 starts with the file's path - what `softplc run` prints with exit 2), **accepted** (built;
-the runtime configurations then run 30 scans on the simulated clock, handoff none, with
-no fault and no exception), **traceback** (any other exception, or an error line of the
+the runtime configurations without CAN then run 30 scans on the simulated clock, handoff
+none, with no fault and no exception; those with a can_io driver are built only, nothing
+is opened), **traceback** (any other exception, or an error line of the
 wrong shape), **bad_error** (exit 2, but the line does not start with the file's
 path or is too long), **hang** (the case took longer than ``--timeout`` s).  A mutation that must
 never be accepted (a number that became text or a list, a misspelt key, a non-finite
@@ -50,24 +50,12 @@ sys.path.insert(0, str(ROOT))
 
 from plc_runtime.config.schema import MAX_ERROR_CHARS, ConfigError  # noqa: E402
 
-CAN_IO_WRAPPER = {
-    "runtime": {"clock": "sim", "handoff": "none"},
-    "image": [{"name": n, "type": t, "direction": d, "initial": i}
-              for n, t, d, i in [("y", "REAL", "input", 0.0), ("y2", "REAL", "input", 0.0),
-                                 ("u", "REAL", "output", 0.0),
-                                 ("sensor_fault", "BOOL", "input", False),
-                                 ("dl_K", "REAL", "memory", 0.0), ("dl_Ti", "REAL", "memory", 0.0),
-                                 ("dl_Td", "REAL", "memory", 0.0), ("dl_b", "REAL", "memory", 0.0),
-                                 ("dl_mode", "INT", "memory", 0), ("dl_new", "BOOL", "memory",
-                                                                    False)]],
-    "tasks": [{"name": "control", "interval": 0.1, "programs": []}],
-}
-
 KINDS = {
     "runtime_demo.yaml": "runtime",
     "double_tank.yaml": "runtime",
     "double_tank_can.yaml": "runtime",
-    "can_io.yaml": "can_io",
+    "can_io.yaml": "runtime",
+    "deploy_socketcan_dbc.yaml": "runtime",
     "io_node_double_tank.yaml": "io_node",
 }
 
@@ -262,12 +250,7 @@ def _dump(doc: Any) -> bytes:
 
 
 def base_document(name: str) -> Any:
-    doc = yaml.safe_load((ROOT / "configs" / name).read_text(encoding="utf-8"))
-    if KINDS[name] == "can_io":
-        wrapped = copy.deepcopy(CAN_IO_WRAPPER)
-        wrapped["io"] = [{"type": "can_io", **doc}]
-        return wrapped
-    return doc
+    return yaml.safe_load((ROOT / "configs" / name).read_text(encoding="utf-8"))
 
 
 def mutations(name: str, n: int, seed: int) -> list[Case]:
@@ -374,7 +357,8 @@ def fuzz(names: list[str], n: int, seed: int, timeout: float = 20.0,
          cli: int = 0) -> dict[str, Any]:
     """Fuzz each configuration in ``names``; the summary per input kind."""
     summary: dict[str, Any] = {"seed": seed, "mutations_per_config": n, "configs": {}}
-    with tempfile.TemporaryDirectory(prefix="fuzz_config_") as d:
+    with tempfile.TemporaryDirectory(prefix="fuzz_config_") as d, \
+            contextlib.chdir(ROOT):  # the shipped configurations name configs/softplc.dbc
         tmp = Path(d)
         for name in names:
             kind = KINDS[name]

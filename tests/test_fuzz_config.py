@@ -28,6 +28,7 @@ CAN_OWNED = pytest.mark.xfail(reason="nested can_io / io-node key checks: issue 
     "runtime_demo.yaml", "double_tank.yaml",
     pytest.param("double_tank_can.yaml", marks=CAN_OWNED),
     pytest.param("can_io.yaml", marks=CAN_OWNED),
+    pytest.param("deploy_socketcan_dbc.yaml", marks=CAN_OWNED),
     pytest.param("io_node_double_tank.yaml", marks=CAN_OWNED),
 ])
 def test_fuzz_shipped_configuration(name):
