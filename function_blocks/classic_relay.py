@@ -73,6 +73,7 @@ class ClassicRelayAutotuner(Autotuner):
 
     VAR_INPUT = {
         "x": Var(float, 1.0),
+        "noise_min": Var(int, 0),
         "min_switches": Var(int, 4),
         "max_switches": Var(int, 12),
         "tolerance": Var(float, 0.05),
@@ -204,7 +205,13 @@ class ClassicRelayAutotuner(Autotuner):
         kappa = 1.0 / (abs(kp) * ku) if ok and kp == kp and kp != 0 else math.nan
         amigo = amigo_ultimate(ku, tu, kappa) if kappa == kappa else None
         best = amigo or zn or {"pi": None, "pid": None}
+        note = ""
+        if ok and amigo is None:
+            note = ("AMIGO's ultimate-point rule needs the static gain K_p; the symmetric relay "
+                    "kept mean u at u0 (|mean u − u0| < 0.1·d), so K_p was not identifiable"
+                    if not kp == kp else f"K_p = {kp:g} gives no usable κ")
         return {
+            "rule_note": note,
             "Ku": ku, "Tu": tu, "amplitude": self.amplitude, "hysteresis": self.hysteresis,
             "relay_amplitude": self.relay_amplitude, "phase_rad": self.arg_rad,
             "Kp": kp, "kappa": kappa, "stationary": self.stationary,

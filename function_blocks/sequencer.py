@@ -18,9 +18,13 @@ PHASES = (IDLE, NOISE, RELAY, CHIRP, DONE, ABORT)
 NOISE_FREE_REL = 1e-9   # σ_η <= 1e-9·max(|y0|, 1) counts as noise free
 NOISE_FREE_HYST = 1e-3  # hysteresis of a noise-free run: 1e-3·max(|y0|, 1)
 DRIFT_SIGNIFICANCE = 3.0  # follow the estimated drift only when |a| > 3·(its std error)
+SW1_LOW_FACTOR = 0.7  # predicted low level after switch 1 = this × (relay start → switch 1)
 _INF = math.inf
 
 _DESIGN_RE = re.compile(r"^\s*rel(\d+)ch(\d+(?:\.\d+)?)\s*$", re.IGNORECASE)
+_AUTO_RE = re.compile(r"^\s*relauto\s*$", re.IGNORECASE)
+DRIFT_CLEAR = 1.0   # the noise phase may end when |a|/se <= 1 (no drift to speak of) ...
+DRIFT_KNOWN = 10.0  # ... or >= 10 (a drift, known to 10 %: extrapolated over the experiment)
 
 
 @dataclass(frozen=True)
@@ -28,11 +32,14 @@ class Design:
     """Experiment design: ``switches`` relay switches, then a chirp of ``chirp_length``·T_period.
 
     The paper's names: ``Rel2Ch0``, ``Rel2Ch2``, ``Rel3Ch0`` (``Design.parse`` / ``str``).
-    A chirp needs T_period, hence at least two switches.
+    A chirp needs T_period, hence at least two switches. ``RelAuto`` (``auto``): relay
+    switches until the identification reports the model certain (input ``certain``), the
+    time limit or ``max_switches``; ``switches`` is then the minimum before it may stop (1).
     """
 
     switches: int
     chirp_length: float = 0.0
+    auto: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.switches, int) or isinstance(self.switches, bool):
@@ -51,12 +58,16 @@ class Design:
         """``"Rel2Ch2"`` → Design(2, 2.0); a Design passes through; ValueError otherwise."""
         if isinstance(text, Design):
             return text
+        if _AUTO_RE.match(str(text)):
+            return cls(1, 0.0, auto=True)
         m = _DESIGN_RE.match(str(text))
         if not m:
             raise ValueError(f"Design: {text!r} is not of the form 'Rel<N>Ch<x>' (e.g. Rel2Ch2)")
         return cls(int(m.group(1)), float(m.group(2)))
 
     def __str__(self) -> str:
+        if self.auto:
+            return "RelAuto"
         return f"Rel{self.switches}Ch{self.chirp_length:g}"
 
 
@@ -86,16 +97,23 @@ class Autotuner(FunctionBlock):
             gamma            : REAL := 2.0; (* low level u0 − γΔu *)
             hysteresis_factor: REAL := 3.0; (* ε = k·σ_η *)
             x                : REAL := 0.01;(* low-pass σ_des²/σ_η² *)
-            noise_samples    : INT := 100;  (* valid samples of the noise phase *)
+            noise_samples    : INT := 100;  (* valid samples of the noise phase (maximum) *)
+            noise_min        : INT := 0;    (* >= 3: statistical stop from here on; <= 0:
+                                               fixed length noise_samples *)
             direction        : STRING := 'direct';  (* or 'reverse' *)
             y_min, y_max     : REAL := -inf, inf;   (* y outside → ABORT *)
             timeout          : REAL := inf; (* s of total experiment time → ABORT *)
-            ramp_time        : REAL := NaN; (* exponential start A0 → Δu; NaN: the noise
-                                               phase duration; <= 0: no ramp *)
+            ramp_time        : REAL := NaN; (* exponential start A0 → Δu; NaN: the
+                                               duration of noise_samples scans; <= 0: none *)
             ramp_start       : REAL := 1/64;(* A0/Δu *)
             min_hysteresis   : REAL := 0.0; (* ε >= this, always *)
             max_bad_samples  : INT := 3;    (* consecutive NaN/inf y tolerated (held) *)
             chirp_amplitude  : REAL := NaN; (* NaN: the relay's Δu_eff *)
+            certain          : BOOL := FALSE; (* RelAuto: the worker reports the model
+                                               certain → DONE in this scan *)
+            auto_max_switches: INT := 6;    (* RelAuto: DONE at crossing max + 1 *)
+            auto_time_limit  : REAL := NaN; (* RelAuto: s; DONE at the first crossing after
+                                               it (NaN: none) *)
             u_min, u_max     : REAL := -inf, inf;   (* output clamp *)
         END_VAR
         VAR_OUTPUT
@@ -104,6 +122,8 @@ class Autotuner(FunctionBlock):
             t_period, remaining_s, elapsed_s : REAL;  (* s; remaining_s NaN until known *)
             y0, noise_sigma, drift, hysteresis, relay_high, relay_low : REAL;
             noise_free : BOOL;  bad_samples : INT;
+            expected_end_s : REAL;  (* announced end of the experiment, s from the start *)
+            checkpoint : INT;       (* RelAuto: complete RelK records so far (K) *)
         END_VAR
         VAR
             est : VarianceEstimator;  lp : LowPass;  relay : Relay;  chirp : Chirp;
@@ -113,6 +133,8 @@ class Autotuner(FunctionBlock):
             sw_times : ARRAY[*] OF REAL;  t_end_crossing, drift_raw : REAL;
             bad_index, buf_t, buf_u, buf_y, buf_yf, buf_phase : ARRAY[*] OF REAL;
             (* the record: sample indices, t, u, y, yf, phase name per sample *)
+            predictions : ARRAY[*] OF REAL;  (* announcements: event, at_s, end_s *)
+            auto : BOOL;  auto_stop : STRING;  all_times : ARRAY[*] OF REAL;
         END_VAR
 
     Time: the start scan is t = 0, each later scan adds its dt; one sample per active scan
@@ -142,6 +164,21 @@ class Autotuner(FunctionBlock):
     to crossing N+1) included. Ending at switch N instead would cut the response to the
     last level off the record; ending at crossing N+1 keeps it, which is what the fit needs.
 
+    Noise phase length (issue 11): ``noise_samples`` is the maximum. With ``noise_min`` >= 3
+    the phase ends earlier, at the first valid sample n >= noise_min at which the drift test
+    is clear either way: |a|/se <= 1 (no drift to speak of) or |a|/se >= 10 (a drift known
+    to 10 %, safe to extrapolate); an ambiguous drift keeps collecting to the maximum. σ_η's
+    relative standard error for white noise is ≈ 0.87/√n (0.16 at n = 30), which the
+    hysteresis tolerates. The default is the fixed length: measured on the batch (10 hard
+    processes × 3 seeds, BENCHMARKS.md "Experiment (issue 11)") noise_min = 30 cut the time
+    by ~16 % but doubled the best-model ν-gap median of Rel2Ch0 (0.070 → 0.143): the rest
+    before the excitation is information for the fit, not only for σ_η. RelAuto, which stops
+    on the model's certainty, is the design to combine with a short noise phase.
+
+    Announced end: ``expected_end_s`` (and meta ``predictions``: event, at_s, end_s) is
+    published at the relay start — NaN there, since nothing of the process's time scale has
+    been measured yet (RelAuto: its time limit) — and refined at every switch. After switch
+    1 the low level is predicted as 0.7 × (relay start → switch 1), from the batch.
     Predicted time: from switch 2 on, remaining_s = predicted end − t, where each remaining
     level (up to crossing N+1) lasts as long as the last observed one of the same level;
     before a high level has been observed (switches 1→2 give only the low one) it is taken
@@ -150,6 +187,14 @@ class Autotuner(FunctionBlock):
     chirp_length·T_period. Once crossing N+1 is seen the rest (the chirp) is known exactly.
     The prediction made at switch 2 guesses the last level's duration: the tests bound its
     error by 30 % of the remaining time on model 41 (Rel2Ch2, Rel3Ch2).
+
+    RelAuto (``design: RelAuto``): the relay keeps switching; every crossing k+1 >= 2
+    completes a RelK record (``checkpoint`` = k; meta switch_times = the first k switches,
+    t_end_crossing = that crossing), which the program hands to the identification worker
+    without waiting. ``certain`` TRUE (set by the program from the worker's answer) ends the
+    experiment DONE in that scan; otherwise it ends DONE at the first crossing after
+    ``auto_time_limit`` or at crossing ``auto_max_switches`` + 1 (meta ``auto_stop`` says
+    which). The scan never waits for the worker.
 
     Final scan (DONE or ABORT): active goes FALSE in that scan, no new output is computed
     (u holds the previous value; a program must not apply u while not active); the sample
@@ -178,6 +223,7 @@ class Autotuner(FunctionBlock):
         "hysteresis_factor": Var(float, 3.0),
         "x": Var(float, X_DEFAULT),
         "noise_samples": Var(int, 100),
+        "noise_min": Var(int, 0),
         "direction": Var(str, "direct"),
         "y_min": Var(float, -_INF),
         "y_max": Var(float, _INF),
@@ -189,6 +235,9 @@ class Autotuner(FunctionBlock):
         "chirp_amplitude": Var(float, math.nan),
         "u_min": Var(float, -_INF),
         "u_max": Var(float, _INF),
+        "certain": Var(bool, False),
+        "auto_max_switches": Var(int, 6),
+        "auto_time_limit": Var(float, math.nan),
     }
     VAR_OUTPUT = {
         "u": Var(float, 0.0),
@@ -209,6 +258,8 @@ class Autotuner(FunctionBlock):
         "relay_low": Var(float, math.nan),
         "noise_free": Var(bool, False),
         "bad_samples": Var(int, 0),
+        "expected_end_s": Var(float, math.nan),
+        "checkpoint": Var(int, 0),
     }
     VAR = {
         "est": Var(VarianceEstimator),
@@ -232,6 +283,10 @@ class Autotuner(FunctionBlock):
         "t_end_crossing": Var(float, math.nan),
         "drift_raw": Var(float, math.nan),
         "bad_index": Var(list),
+        "predictions": Var(list),
+        "auto": Var(bool, False),
+        "auto_stop": Var(str, ""),
+        "all_times": Var(list),
         "buf_t": Var(list),
         "buf_u": Var(list),
         "buf_y": Var(list),
@@ -296,9 +351,30 @@ class Autotuner(FunctionBlock):
         lp = self.lp
         lp(dt, y=y)
         self._record(t, self.u, y, lp.yf, NOISE)
-        if est.ready:
+        if est.ready or self._noise_settled():
             self.phase = RELAY
             self.relay_fresh = True
+
+    def _noise_settled(self) -> bool:
+        """The statistical stop of the noise phase (see the header): from ``noise_min``
+        valid samples on, as soon as the drift test is clear either way."""
+        est, nm = self.est, self.noise_min
+        if nm <= 0 or est.n < nm or est.n_e < 2:
+            return False
+        a, se = est.drift_ls, est.drift_se
+        if not (a == a and se == se and se > 0.0):
+            return True  # noise free (or no slope yet): nothing more to learn
+        z = abs(a) / se
+        return z <= DRIFT_CLEAR or z >= DRIFT_KNOWN
+
+    def _announce(self, t: float, event: str) -> None:
+        """Publish the expected end (experiment time) and keep it for the report."""
+        end = self.t_relay + self.pred_end if self.pred_end == self.pred_end else math.nan
+        if self.auto:
+            tl = self.auto_time_limit
+            end = tl if tl == tl and tl < _INF else math.nan
+        self.expected_end_s = end
+        self.predictions.append({"event": event, "at_s": t, "end_s": end})
 
     def _enter_relay(self, t: float) -> None:
         est = self.est
@@ -322,7 +398,8 @@ class Autotuner(FunctionBlock):
             eps = mh
         tr = self.ramp_time
         if not tr == tr:
-            tr = t  # the noise phase duration
+            # the duration of a full-length noise phase (noise_samples scans)
+            tr = t * self.noise_samples / max(len(self.buf_t), 1)
         self.t_relay, self.y0, self.drift, self.noise_sigma = t, y0, a, sigma
         self.hysteresis, self.noise_free, self.ramp_used = eps, noise_free, tr
         lp = self.lp
@@ -336,6 +413,8 @@ class Autotuner(FunctionBlock):
             self.n_sw + self.END_CROSSINGS)
         r.ramp_time, r.ramp_start = tr, float(self.ramp_start)
         self.relay_fresh = False
+        self.pred_end = math.nan
+        self._announce(t, "relay start")
 
     def _relay_input(self, dt: float, t: float, y: float,
                      ok: bool) -> tuple[bool, float, float, float, float]:
@@ -357,7 +436,10 @@ class Autotuner(FunctionBlock):
         n_before = r.switches
         r(dt, y=yf if ok else math.nan, reset=fresh)
         self.relay_high, self.relay_low = r.relay_high, r.relay_low
-        if r.switches != n_before:
+        if self.auto:
+            if self._auto_scan(t, y, yf, r.switches != n_before):
+                return
+        elif r.switches != n_before:
             # crossing N+1 ends the relay phase: it is not a switch (its level is never
             # applied), but its interval counts for T_period
             self.switches = min(r.switches, self.n_sw)
@@ -371,9 +453,10 @@ class Autotuner(FunctionBlock):
                     return self._enter_chirp(t, y, yf)
                 return self._stop(DONE, "", t, y, yf)
             self._predict(trel)
-        elif self.switches >= 2 and trel > self.pred_next:
+            self._announce(t, f"switch {self.switches}")
+        elif self.switches >= 1 and trel > self.pred_next:
             self._predict(trel)
-        if self.switches >= 2:
+        if self.switches >= 1 and self.pred_end == self.pred_end:
             self.remaining_s = max(self.pred_end - trel, 0.0)
         self._record(t, self._clamp(r.u), y, yf, RELAY)
 
@@ -381,9 +464,11 @@ class Autotuner(FunctionBlock):
         """Predicted next switch and end (relay time) from the observed level durations."""
         times = self.relay.switch_times
         c = len(times)
-        if c < 2:
+        if c < 1:
             return
         d_low = d_high = math.nan
+        if c == 1:  # only the first switch: the low level as a fixed fraction of its time
+            d_low = SW1_LOW_FACTOR * times[0]
         for k in range(1, c):  # interval after switch k; odd k: low level
             if k % 2:
                 d_low = times[k] - times[k - 1]
@@ -401,11 +486,47 @@ class Autotuner(FunctionBlock):
                 t_next = max(t_next, trel)
                 self.pred_next = t_next
                 first = False
-            tp = max(tp, t_next - t_last)
+            gap = t_next - t_last
+            tp = gap if not tp == tp or gap > tp else tp
             t_last = t_next
         if first:
             self.pred_next = _INF
         self.pred_end = t_last + self.ch_len * tp
+
+    def _auto_scan(self, t: float, y: float, yf: float, switched: bool) -> bool:
+        """RelAuto: every crossing from the second on completes a RelK record (checkpoint
+        K = crossings − 1, for the worker); stop when ``certain``, at the time limit or at
+        ``auto_max_switches``. True when the experiment ended in this scan."""
+        r = self.relay
+        if switched:
+            self.all_times.append(t)
+            self.t_period = r.t_period
+            n = r.switches
+            self.switches = n
+            if n >= 2:
+                self.checkpoint = n - 1
+                self.sw_times = self.all_times[:-1]
+                self.t_end_crossing = t
+            tl = self.auto_time_limit
+            reason = ""
+            if n > self.n_sw:
+                reason = f"auto_max_switches = {self.n_sw}"
+            elif n >= 2 and tl == tl and t >= tl:
+                reason = f"time limit {tl:g} s"
+            if reason:
+                self.switches = n - 1
+                self.auto_stop = reason
+                self._stop(DONE, "", t, y, yf)
+                return True
+            self._announce(t, f"switch {n}")
+        if self.certain and self.checkpoint >= 1:
+            self.auto_stop = f"certain at checkpoint {self.checkpoint}"
+            self._stop(DONE, "", t, y, yf)
+            return True
+        tl = self.auto_time_limit
+        if tl == tl:
+            self.remaining_s = max(tl - t, 0.0)
+        return False
 
     def _enter_chirp(self, t: float, y: float, yf: float) -> None:
         r = self.relay
@@ -478,6 +599,8 @@ class Autotuner(FunctionBlock):
         self.sw_times = []
         self.t_end_crossing = math.nan
         self.bad_index = []
+        self.predictions, self.all_times = [], []
+        self.auto_stop, self.checkpoint, self.expected_end_s = "", 0, math.nan
         problem = self._check_parameters()
         if problem:
             self.design_name = str(self.design)
@@ -503,6 +626,12 @@ class Autotuner(FunctionBlock):
         except (ValueError, TypeError) as exc:
             return f"invalid design: {exc}"
         self.n_sw, self.ch_len, self.design_name = d.switches, d.chirp_length, str(d)
+        self.auto = d.auto
+        if d.auto:
+            m = self.auto_max_switches
+            if not (isinstance(m, int) and not isinstance(m, bool) and m >= 1):
+                return f"auto_max_switches must be an int >= 1, got {m!r}"
+            self.n_sw = m
         # lazily, in order: a check may only compare values the earlier ones have validated
         # (an eager list would raise a TypeError in the scan for, e.g., u0 = None)
         checks = [
@@ -516,6 +645,12 @@ class Autotuner(FunctionBlock):
                      f"{self.hysteresis_factor!r}"),
             (lambda: isinstance(self.noise_samples, int) and self.noise_samples >= 3,
              lambda: f"noise_samples must be an int >= 3, got {self.noise_samples!r}"),
+            (lambda: isinstance(self.noise_min, int) and not isinstance(self.noise_min, bool)
+             and (self.noise_min <= 0 or self.noise_min >= 3),
+             lambda: f"noise_min must be an int, <= 0 (fixed length) or >= 3, got "
+                     f"{self.noise_min!r}"),
+            (lambda: _real(self.auto_time_limit) and not self.auto_time_limit <= 0,
+             lambda: f"auto_time_limit must be NaN (none) or > 0, got {self.auto_time_limit!r}"),
             (lambda: self.direction in ("direct", "reverse"),
              lambda: f"direction must be 'direct' or 'reverse', got {self.direction!r}"),
             (lambda: _real(self.y_min) and _real(self.y_max) and self.y_min < self.y_max,
@@ -588,6 +723,13 @@ class Autotuner(FunctionBlock):
             "chirp_f_end": self.chirp.f_end if self.t_chirp == self.t_chirp else math.nan,
             "bad_samples": self.bad_samples,
             "bad_indices": list(self.bad_index),
+            "noise_samples_used": self.est.n,
+            "noise_min": self.noise_min,
+            "predictions": [dict(p) for p in self.predictions],
+            "expected_end_s": self.expected_end_s,
+            "auto": self.auto,
+            "auto_stop": self.auto_stop,
+            "checkpoint": self.checkpoint,
             "done": self.done,
             "aborted": self.aborted,
             "abort_reason": self.abort_reason,

@@ -181,16 +181,17 @@ def predicted_end(design, index=41, noise=0.002, at_switch=2):
 
 
 def test_remaining_time_is_nan_until_known():
+    # nothing of the process's time scale is known before the first switch
     h = 0.02
     at = Autotuner(design="Rel2Ch2", noise_samples=20, ramp_time=0.0)
     p = fotd(h=h)
     y = p.output
-    while at.switches < 2:
+    while at.switches < 1:
         at(h, start=True, y=y, u0=0.0)
-        if at.switches < 2:
-            assert math.isnan(at.remaining_s)
+        if at.switches < 1:
+            assert math.isnan(at.remaining_s) and math.isnan(at.expected_end_s)
         y = p.step(at.u)
-    assert at.remaining_s > 0
+    assert at.remaining_s > 0 and at.expected_end_s > at.elapsed_s
 
 
 def test_prediction_after_switch_two_rel2ch2_model41():

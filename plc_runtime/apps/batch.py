@@ -56,30 +56,54 @@ DEFAULT_DESIGNS = "Rel2Ch0,Rel2Ch2,Rel3Ch0"
 
 
 # --- one experiment in the soft-PLC (simulated time) ------------------------------------
+AUTO_LATENCY_SCANS = 5  # RelAuto in the batch: the worker's answer arrives 5 scans later
+
+
 def run_experiment(index: int, h: float, noise: float, seed: int, autotune: dict[str, Any],
                    classic: bool, max_time: float) -> tuple[dict[str, Any], Any]:
     """Run the ``experiment`` program against batch process ``index``; (experiment, tuner)."""
+    program = run_experiment_program(index, h, noise, seed, autotune, classic, max_time)
+    return program.experiment, program.tuner
+
+
+def run_experiment_program(index: int, h: float, noise: float, seed: int,
+                           autotune: dict[str, Any], classic: bool, max_time: float,
+                           true_model: Any = None) -> Any:
+    """The ``experiment`` program after its run against batch process ``index``.
+
+    A RelAuto design gets a thread hand-off whose answers arrive ``AUTO_LATENCY_SCANS``
+    scans of simulated time after the checkpoint (the worker runs for real; the virtual
+    clock stands still meanwhile, so the outcome does not depend on the machine's speed)."""
+    from function_blocks.sequencer import Design
     from plc_runtime.config.registry import build_executor
     from plc_runtime.config.schema import parse_config
 
+    auto = not classic and Design.parse(autotune.get("design", "Rel2Ch2")).auto
+    runtime = {"clock": "sim", "duration": max_time, "seed": seed,
+               "handoff": "thread" if auto else "none"}
+    if auto:
+        runtime["handoff_latency"] = AUTO_LATENCY_SCANS * h
+    program_cfg: dict[str, Any] = {"type": "experiment", "pv": "y", "cv": "u", "u0": 0.0,
+                                   "classic": classic, "autotune": autotune}
+    if true_model is not None:
+        program_cfg["true_model"] = [list(true_model[0]), list(true_model[1]),
+                                     float(true_model[2])]
     cfg = parse_config({
-        "runtime": {"clock": "sim", "duration": max_time, "seed": seed, "handoff": "none"},
+        "runtime": runtime,
         "image": [{"name": "y", "type": "REAL", "direction": "input", "initial": 0.0},
                   {"name": "u", "type": "REAL", "direction": "output", "initial": 0.0,
                    "safe": 0.0}],
         "io": [{"type": "sim_plant", "inputs": {"y": "y"}, "outputs": {"u": "u"},
                 "u0": "image",
                 "plant": {"type": "batch", "index": index, "noise_sigma": noise}}],
-        "tasks": [{"name": "tune", "interval": h, "programs": [
-            {"type": "experiment", "pv": "y", "cv": "u", "u0": 0.0, "classic": classic,
-             "autotune": autotune}]}],
+        "tasks": [{"name": "tune", "interval": h, "programs": [program_cfg]}],
     }, source=f"batch[{index}]")
     executor = build_executor(cfg)
     executor.run()
     program = executor.tasks[0].programs[0]
     if program.experiment is None:
         raise RuntimeError(f"process {index}: experiment did not end within {max_time:g} s")
-    return program.experiment, program.tuner
+    return program
 
 
 # --- closed-loop evaluation ---------------------------------------------------------------
@@ -194,7 +218,7 @@ def load_iae(process: Any, pi: dict[str, float] | None, horizon: float) -> float
         return math.nan
     proc = process
     proc.reset(0.0)
-    pid = PID(K=pi["K"], Ti=pi["Ti"], b=0.0)
+    pid = PID(K=pi["K"], Ti=pi["Ti"], Td=_td(pi), b=0.0)
     h = proc.h
     y, iae = 0.0, 0.0
     limit = 1e6
@@ -207,8 +231,59 @@ def load_iae(process: Any, pi: dict[str, float] | None, horizon: float) -> float
     return iae
 
 
+def _td(params: dict[str, Any]) -> float:
+    td = params.get("Td") or 0.0
+    return float(td) if isinstance(td, (int, float)) and math.isfinite(td) and td > 0 else 0.0
+
+
+def _usable(params: dict[str, Any] | None) -> bool:
+    return bool(params) and all(isinstance(params.get(k), (int, float))
+                                and math.isfinite(params[k]) and params[k] > 0
+                                for k in ("K", "Ti"))
+
+
+def setpoint_overshoot(process: Any, params: dict[str, Any] | None, horizon: float) -> float:
+    """Overshoot of y after a unit setpoint step (fraction of the step), PI/PID in the PID
+    block with the suggestion's b (1 if it has none); inf for an unstable loop."""
+    from function_blocks.pid import PID
+
+    if not _usable(params):
+        return math.nan
+    b = params.get("b")
+    b = float(b) if isinstance(b, (int, float)) and math.isfinite(b) else 1.0
+    process.reset(0.0)
+    pid = PID(K=params["K"], Ti=params["Ti"], Td=_td(params), b=b)
+    y, peak = 0.0, 0.0
+    for _ in range(int(round(horizon / process.h))):
+        pid(process.h, r=1.0, y=y)
+        y = process.step(pid.u)
+        peak = max(peak, y)
+        if not abs(y) < 1e6:
+            return math.inf
+    return max(0.0, peak - 1.0)
+
+
+def judge_on_truth(entry: Any, process: Any, params: dict[str, Any] | None,
+                   iae_reference: float, horizon: float) -> dict[str, float]:
+    """A suggested PI/PID on the true process: M_s, load IAE and its ratio to the
+    reference (AMIGO PI from the true process), setpoint overshoot."""
+    from identification.models import Model
+    from identification.tuning import sensitivity_peak
+
+    if not _usable(params):
+        return {"ms": math.nan, "iae_load": math.nan, "iae_ratio": math.nan,
+                "overshoot": math.nan}
+    true = Model(tuple(entry.num), tuple(entry.den), float(entry.delay))
+    ms = float(sensitivity_peak(true, params["K"], params["Ti"], _td(params)))
+    iae = load_iae(process, params, horizon)
+    ok = math.isfinite(iae_reference) and iae_reference > 0
+    return {"ms": ms, "iae_load": iae, "iae_ratio": iae / iae_reference if ok else math.nan,
+            "overshoot": setpoint_overshoot(process, params, horizon)}
+
+
 # --- one case: (process, design, seed) -------------------------------------------------------
-def run_case(index: int, design: str, seed: int, noise: float) -> dict[str, Any]:
+def run_case(index: int, design: str, seed: int, noise: float,
+             autotune: dict[str, Any] | None = None) -> dict[str, Any]:
     """Experiment, identification, classic baseline and IAE figures for one case."""
     from identification.identify import identify
     from plant_sim import amigo_batch
@@ -223,19 +298,26 @@ def run_case(index: int, design: str, seed: int, noise: float) -> dict[str, Any]
     base = {"relay_amplitude": 1.0, "noise_samples": 100, "hysteresis_factor": 3.0,
             "timeout": 200 * tu}
     t0 = time.perf_counter()
-    exp, tuner = run_experiment(index, entry.h, noise, seed, {**base, "design": design,
-                                                                 "gamma": 2.0},
-                                classic=False, max_time=220 * tu)
+    true_model = (list(entry.num), list(entry.den), entry.delay)
+    program = run_experiment_program(
+        index, entry.h, noise, seed, {**base, "design": design, "gamma": 2.0,
+                                      **(autotune or {})},
+        classic=False, max_time=220 * tu, true_model=true_model)
+    exp = program.experiment
     meta = exp["meta"]
     rec.update(experiment_s=meta["duration_s"], switches=len(meta.get("switch_times", [])),
                t_period=meta.get("t_period"), aborted=bool(meta.get("aborted")),
                abort_reason=meta.get("abort_reason", ""))
     tp = meta.get("t_period")
     rec["experiment_tperiod"] = meta["duration_s"] / tp if tp else None
-    true_model = (list(entry.num), list(entry.den), entry.delay)
+    rec.update(_prediction_fields(meta))
     t1 = time.perf_counter()
-    result = identify(exp, true_model=true_model)
+    if program.certain_result is not None:  # RelAuto: the model the worker was certain of
+        result = program.certain_result
+    else:
+        result = identify(exp, true_model=true_model)
     rec["identify_s"] = time.perf_counter() - t1
+    rec.update(_auto_fields(program, meta, result))
     rec["best"] = result.get("best")
     fitted = result.get("models", {})
     rec["nugap"] = {k: m["nugap"] for k, m in fitted.items() if "nugap" in m}
@@ -271,15 +353,47 @@ def run_case(index: int, design: str, seed: int, noise: float) -> dict[str, Any]
                iae_classic=load_iae(process, pi_classic, horizon),
                iae_true_model=load_iae(process, pi_true, horizon),
                iae_true_ms_rule=load_iae(process, pi_true_ms, horizon), iae_horizon_s=horizon)
+    pid_suggested = result.get("tuning", {}).get("pid")
+    ref = rec["iae_true_model"]
+    rec["truth_pi"] = judge_on_truth(entry, process, pi_suggested, ref, horizon)
+    rec["truth_pid"] = judge_on_truth(entry, process, pid_suggested, ref, horizon)
+    rec["truth_classic_pi"] = judge_on_truth(entry, process, pi_classic, ref, horizon)
+    rec["classic_rule_note"] = cres.get("rule_note", "")
     rec["ratio_experiment_time"] = rec["experiment_s"] / rec["classic_experiment_s"]
     rec["case_s"] = time.perf_counter() - t0
     return rec
 
 
-def safe_case(index: int, design: str, seed: int, noise: float) -> dict[str, Any]:
+def _prediction_fields(meta: dict[str, Any]) -> dict[str, Any]:
+    """The sequencer's announced experiment end at the relay start and at each switch, and
+    actual/predicted for each announcement (NaN where nothing could be announced)."""
+    actual = meta.get("duration_s")
+    preds = meta.get("predictions") or []
+    out: dict[str, Any] = {"predictions": preds}
+    for p in preds:
+        end = p.get("end_s")
+        key = "actual_over_predicted_" + str(p.get("event", "")).replace(" ", "")
+        ok = isinstance(end, (int, float)) and math.isfinite(end) and end > 0 and actual
+        out[key] = actual / end if ok else math.nan
+    return out
+
+
+def _auto_fields(program: Any, meta: dict[str, Any], result: dict[str, Any]) -> dict[str, Any]:
+    """RelAuto: how it stopped, at which checkpoint, and the certainty of the chosen model."""
+    if not meta.get("auto"):
+        return {}
+    cert = result.get("certainty") if isinstance(result, dict) else None
+    return {"auto_stop": meta.get("auto_stop"), "auto_checkpoints": meta.get("checkpoint"),
+            "auto_certain": program.certain_result is not None,
+            "auto_answers": len(program.auto_results),
+            "certainty": cert if isinstance(cert, dict) else None}
+
+
+def safe_case(index: int, design: str, seed: int, noise: float,
+              autotune: dict[str, Any] | None = None) -> dict[str, Any]:
     """run_case that returns an error record instead of raising (a batch never dies)."""
     try:
-        return run_case(index, design, seed, noise)
+        return run_case(index, design, seed, noise, autotune)
     except Exception as exc:  # recorded, counted, reported
         return {"index": index, "design": design, "seed": seed, "noise": noise,
                 "error": f"{type(exc).__name__}: {exc}"}
@@ -326,6 +440,57 @@ def summarise(records: list[dict[str, Any]], designs: list[str]) -> dict[str, An
                                                     if sugg_ok else math.nan),
             "aborted": sum(1 for r in rs if r.get("aborted")),
             "classic_aborted": sum(1 for r in rs if r.get("classic_aborted")),
+            **_time_summary(rs), **_truth_summary(rs),
+        }
+    return out
+
+
+def _fraction(flags: list[bool]) -> float:
+    return sum(flags) / len(flags) if flags else math.nan
+
+
+def _iqr(values: list[float]) -> float:
+    return _pct(values, 75) - _pct(values, 25) if values else math.nan
+
+
+def _time_summary(rs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Predictability: actual/predicted within ±15 % per announcement (a case without an
+    announcement counts as a miss), and the IQR of the experiment time in units of T_u."""
+    ok = [r for r in rs if not r.get("aborted") and "experiment_s" in r and "tu_true" in r]
+    out: dict[str, Any] = {}
+    for event in ("relaystart", "switch1", "switch2"):
+        vals = [r.get(f"actual_over_predicted_{event}", math.nan) for r in ok]
+        out[f"predicted_within_15pct_{event}"] = _fraction(
+            [isinstance(v, float) and math.isfinite(v) and abs(v - 1.0) <= 0.15 for v in vals])
+    out["experiment_tu_iqr"] = _iqr([r["experiment_s"] / r["tu_true"] for r in ok])
+    out["classic_experiment_tu_iqr"] = _iqr(
+        [r["classic_experiment_s"] / r["tu_true"] for r in rs
+         if not r.get("classic_aborted") and "classic_experiment_s" in r and "tu_true" in r])
+    out["experiment_tu_median"] = _pct([r["experiment_s"] / r["tu_true"] for r in ok], 50)
+    auto = [r for r in rs if "auto_stop" in r]
+    if auto:
+        out["auto_certain_fraction"] = _fraction([bool(r.get("auto_certain")) for r in auto])
+    return out
+
+
+def _truth_summary(rs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The suggested PI / PID and the classic PI on the true process: fraction with
+    M_s <= 1.6 and load IAE <= 1.1 × AMIGO PI from the truth; medians of M_s, overshoot."""
+    out: dict[str, Any] = {}
+    for key in ("truth_pi", "truth_pid", "truth_classic_pi"):
+        js = [r[key] for r in rs if isinstance(r.get(key), dict)]
+        ms = [j["ms"] for j in js]
+        ratio = [j["iae_ratio"] for j in js]
+        out[key] = {
+            "ms_le_1.6": _fraction([math.isfinite(m) and m <= 1.6 for m in ms]),
+            "iae_le_1.1": _fraction([math.isfinite(x) and x <= 1.1 for x in ratio]),
+            "both": _fraction([math.isfinite(j["ms"]) and j["ms"] <= 1.6
+                               and math.isfinite(j["iae_ratio"]) and j["iae_ratio"] <= 1.1
+                               for j in js]),
+            "ms_median": _pct([m for m in ms if math.isfinite(m)], 50),
+            "iae_ratio_median": _pct([x for x in ratio if math.isfinite(x)], 50),
+            "overshoot_median": _pct([j["overshoot"] for j in js
+                                      if math.isfinite(j["overshoot"])], 50),
         }
     return out
 
@@ -348,7 +513,35 @@ def print_summary(summary: dict[str, Any], designs: list[str], wall_s: float) ->
     aborted = ", ".join(f"{d} {summary[d]['aborted']}/{summary[d]['classic_aborted']}"
                         for d in designs)
     print(f"aborted experiments (ours/classic, left out of t/t_classic): {aborted}")
+    _print_time_and_truth(summary, designs)
     print(f"errors: {summary['errors']}; wall time {wall_s:.1f} s")
+
+
+def _print_time_and_truth(summary: dict[str, Any], designs: list[str]) -> None:
+    print(f"\n{'design':8s} {'t/Tu med':>8s} {'IQR/Tu':>7s} {'classic IQR':>11s} "
+          f"{'pred±15% start':>14s} {'sw1':>6s} {'sw2':>6s} {'certain':>7s}")
+    for d in designs:
+        s = summary[d]
+        cert = s.get("auto_certain_fraction", math.nan)
+        print(f"{d:8s} {s['experiment_tu_median']:8.2f} {s['experiment_tu_iqr']:7.2f} "
+              f"{s['classic_experiment_tu_iqr']:11.2f} "
+              f"{100 * s['predicted_within_15pct_relaystart']:13.1f}% "
+              f"{100 * s['predicted_within_15pct_switch1']:5.1f}% "
+              f"{100 * s['predicted_within_15pct_switch2']:5.1f}% "
+              f"{100 * cert:6.1f}%")
+    print("pred±15%: actual/predicted experiment time within ±15 %, prediction announced at "
+          "the relay start / switch 1 / switch 2.")
+    print(f"\n{'design':8s} {'tuning':8s} {'Ms<=1.6':>8s} {'IAE<=1.1':>9s} {'both':>6s} "
+          f"{'Ms med':>7s} {'IAE/ref':>8s} {'overshoot':>9s}")
+    for d in designs:
+        for key, label in (("truth_pi", "PI"), ("truth_pid", "PID"),
+                           ("truth_classic_pi", "classic")):
+            j = summary[d][key]
+            print(f"{d:8s} {label:8s} {100 * j['ms_le_1.6']:7.1f}% {100 * j['iae_le_1.1']:8.1f}% "
+                  f"{100 * j['both']:5.1f}% {j['ms_median']:7.2f} {j['iae_ratio_median']:8.2f} "
+                  f"{100 * j['overshoot_median']:8.1f}%")
+    print("on the true process: M_s, load IAE / that of AMIGO PI from the true process, "
+          "setpoint-step overshoot.")
 
 
 def plot_batch(records: list[dict[str, Any]], designs: list[str], path: Path) -> None:
@@ -398,9 +591,28 @@ def parse_indices(text: str) -> list[int]:
     return out
 
 
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``["x=0.1", "noise_min=0"]`` → {"x": 0.1, "noise_min": 0} (int, float or text)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--set: {item!r} is not KEY=VALUE")
+        value: Any = text
+        for conv in (int, float):
+            try:
+                value = conv(text)
+                break
+            except ValueError:
+                continue
+        out[key.strip()] = value
+    return out
+
+
 def run_batch(indices: list[int], designs: list[str], seeds: int, noise: float,
               jobs: int | None, executor: cf.Executor | None = None,
-              progress: bool = True) -> list[dict[str, Any]]:
+              progress: bool = True,
+              autotune: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     """All cases through an Executor (a process pool of ``jobs`` workers by default)."""
     cases = [(i, d, s) for i in indices for d in designs for s in range(seeds)]
     own = executor is None
@@ -409,7 +621,8 @@ def run_batch(indices: list[int], designs: list[str], seeds: int, noise: float,
     records: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     try:
-        futures = {executor.submit(safe_case, i, d, s, noise): (i, d, s) for i, d, s in cases}
+        futures = {executor.submit(safe_case, i, d, s, noise, autotune): (i, d, s)
+                   for i, d, s in cases}
         for k, fut in enumerate(cf.as_completed(futures), 1):
             try:
                 records.append(fut.result())
@@ -434,6 +647,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: cores)")
     p.add_argument("--indices", default="1-133", help="processes, e.g. 1-21,41 (default all)")
     p.add_argument("--json", type=Path, metavar="OUT", help="write the records and summary")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override an autotune parameter of our experiment (repeatable), "
+                        "e.g. --set x=0.01 --set noise_min=0")
     p.add_argument("--plot", type=Path, metavar="OUT.png", help="Figure-4-like plot")
 
 
@@ -443,18 +659,21 @@ def main(args: argparse.Namespace) -> int:
     try:
         designs = [str(Design.parse(d)) for d in args.designs.split(",") if d.strip()]
         indices = parse_indices(args.indices)
+        overrides = parse_overrides(args.set)
         if args.seeds < 1 or not args.noise >= 0 or (args.jobs is not None and args.jobs < 1):
             raise ValueError("--seeds and --jobs must be >= 1, --noise >= 0")
     except ValueError as exc:
         print(f"softplc batch: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    records = run_batch(indices, designs, args.seeds, args.noise, args.jobs)
+    records = run_batch(indices, designs, args.seeds, args.noise, args.jobs,
+                        autotune=overrides)
     wall = time.perf_counter() - t0
     summary = summarise(records, designs)
     summary["wall_s"] = wall
     summary["protocol"] = {"designs": designs, "seeds": args.seeds, "noise": args.noise,
-                           "indices": args.indices, "relay": "Δu=1, γ=2 (levels −2/+1)"}
+                           "indices": args.indices, "relay": "Δu=1, γ=2 (levels −2/+1)",
+                           "autotune_overrides": overrides}
     print_summary(summary, designs, wall)
     for r in records:
         if "error" in r:

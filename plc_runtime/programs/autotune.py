@@ -337,6 +337,14 @@ class AutotuneSession(Program):
                     "rule_requested": self.classic_rule})
         if not res.get(self.classic_rule):
             res["rule"] = res.get("rule") or "none"
+        if self.classic_rule == "amigo" and not res.get("amigo"):
+            # say so instead of silently becoming Ziegler-Nichols (console + result.json)
+            why = res.get("rule_note") or "no static gain K_p from the experiment"
+            used = res.get("rule") or "none"
+            res["rule_note"] = (f"classic_rule 'amigo' could not be applied ({why}); "
+                                f"the classic tuning uses {used}")
+            self.notes.append(res["rule_note"])
+            print(f"classic tuner: {res['rule_note']}", flush=True)
         return res
 
     def _identify_scan(self, ctx: ScanContext) -> None:
@@ -618,23 +626,43 @@ class ExperimentRun(Program):
     """Run one autotuner experiment from the first scan, then stop the run (the batch's job).
 
     Registered type ``experiment``: ``{pv: var, cv: var, u0: number, classic: bool,
-    autotune: {...as autotune_session...}}``. The tuner drives ``cv`` directly (open loop
-    from the operating point u0); at DONE or ABORT the output returns to u0 and the run
-    stops. ``experiment`` and ``tuner`` hold the outcome after the run.
+    true_model: [num, den, delay], autotune: {...as autotune_session...}}``. The tuner
+    drives ``cv`` directly (open loop from the operating point u0); at DONE or ABORT the
+    output returns to u0 and the run stops. ``experiment`` and ``tuner`` hold the outcome
+    after the run.
+
+    RelAuto (``design: RelAuto``): at every checkpoint of the block (a complete RelK record)
+    the log so far goes to the identification worker through the non-blocking hand-off;
+    the scan only polls the tickets. The first result whose ``certainty.certain`` is TRUE
+    sets the block's ``certain`` input (it stops in that scan) and becomes
+    ``certain_result``; a result without the key counts as not certain, so the block's
+    time limit or ``auto_max_switches`` ends the experiment. ``auto_results`` lists every
+    checkpoint's outcome (the model's ν-gap bound, certain or not, or the worker's error).
     """
 
     name = "experiment"
 
-    def __init__(self, pv: str, cv: str, u0: float, tuner: Autotuner) -> None:
+    def __init__(self, pv: str, cv: str, u0: float, tuner: Autotuner,
+                 true_model: Any = None) -> None:
         self.pv, self.cv, self.u0 = pv, cv, u0
         self.tuner = tuner
+        self.true_model = true_model
         self.experiment: dict[str, Any] | None = None
+        self.tickets: list[tuple[int, float, Any]] = []
+        self.auto_results: list[dict[str, Any]] = []
+        self.certain_result: dict[str, Any] | None = None
+        self._checkpoint = 0
 
     def run(self, ctx: ScanContext) -> None:
         at = self.tuner
+        if self.tickets:
+            self._poll(ctx)
         at(ctx.dt, start=True, y=ctx.image[self.pv], u0=self.u0)
         if at.active:
             ctx.image[self.cv] = at.u
+            if getattr(at, "auto", False) and at.checkpoint != self._checkpoint:
+                self._checkpoint = at.checkpoint
+                self._submit_checkpoint(ctx)
             return
         ctx.image[self.cv] = self.u0
         if self.experiment is None and (at.done or at.aborted):
@@ -642,9 +670,44 @@ class ExperimentRun(Program):
             self.experiment["meta"]["duration_s"] = at.elapsed_s
             ctx.request_stop("experiment ended")
 
+    def _submit_checkpoint(self, ctx: ScanContext) -> None:
+        """Hand the log so far (a complete RelK record) to the worker; never waits."""
+        if ctx.handoff is None:
+            return
+        payload = self.tuner.experiment()
+        payload["meta"]["duration_s"] = self.tuner.elapsed_s
+        payload["models"] = ["fotd", "sotd", "soztd"]
+        if self.true_model is not None:
+            payload["true_model"] = list(self.true_model)
+        ticket = AutotuneSession._submit(ctx.handoff, payload)
+        if ticket is not None:
+            self.tickets.append((self._checkpoint, ctx.now, ticket))
+
+    def _poll(self, ctx: ScanContext) -> None:
+        pending = []
+        for checkpoint, t_sub, ticket in self.tickets:
+            if not ticket.done():
+                pending.append((checkpoint, t_sub, ticket))
+                continue
+            entry: dict[str, Any] = {"checkpoint": checkpoint, "submitted_s": t_sub,
+                                     "returned_s": ctx.now, "certain": False}
+            result = ticket.result() if ticket.ok else None
+            if isinstance(result, dict):
+                cert = result.get("certainty")
+                entry["certainty"] = cert if isinstance(cert, dict) else None
+                entry["certain"] = bool(isinstance(cert, dict) and cert.get("certain") is True)
+                entry["result"] = result
+                if entry["certain"] and self.certain_result is None:
+                    self.certain_result = result
+                    self.tuner.certain = True
+            else:
+                entry["error"] = ticket.error or "malformed worker result"
+            self.auto_results.append(entry)
+        self.tickets = pending
+
 
 def make_experiment(params: dict[str, Any], where: str, build: Any) -> ExperimentRun:
-    check_keys(params, {"pv", "cv", "u0", "classic", "autotune"}, where,
+    check_keys(params, {"pv", "cv", "u0", "classic", "autotune", "true_model"}, where,
                required={"pv", "cv"})
     names = build.image.names()
     aw = key_path(where, "autotune")
@@ -654,11 +717,12 @@ def make_experiment(params: dict[str, Any], where: str, build: Any) -> Experimen
         if classic:
             at_in.pop("design", None)
             at_in.pop("gamma", None)
-            tuner: Autotuner = ClassicRelayAutotuner(**at_in)
+            tuner: Autotuner | ClassicRelayAutotuner = ClassicRelayAutotuner(**at_in)
         else:
             Design.parse(at_in.get("design", "Rel2Ch2"))
             tuner = Autotuner(**at_in)
     except (TypeError, ValueError) as exc:
         raise fail(aw, str(exc)) from None
     return ExperimentRun(get_var(params, "pv", where, names), get_var(params, "cv", where, names),
-                         get_float(params, "u0", where, 0.0), tuner)
+                         get_float(params, "u0", where, 0.0), tuner,  # type: ignore[arg-type]
+                         true_model=params.get("true_model"))
