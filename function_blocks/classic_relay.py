@@ -73,7 +73,6 @@ class ClassicRelayAutotuner(Autotuner):
 
     VAR_INPUT = {
         "x": Var(float, 1.0),
-        "noise_min": Var(int, 0),
         "min_switches": Var(int, 4),
         "max_switches": Var(int, 12),
         "tolerance": Var(float, 0.05),
