@@ -130,6 +130,7 @@ BUILTIN_PROGRAMS: dict[str, str] = {
 BUILTIN_DRIVERS: dict[str, str] = {
     "sim_plant": "plc_runtime.io.sim_plant:make_sim_plant",
     "can_io": "plc_runtime.io.can.driver:make_can_io",
+    "canopen_io": "plc_runtime.io.canopen.driver:make_canopen_io",
 }
 """I/O driver types shipped with the runtime: name -> ``module:factory``."""
 

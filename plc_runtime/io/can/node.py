@@ -45,7 +45,8 @@ from plc_runtime.io.can.bus import ManagedBus
 from plc_runtime.io.can.codec import AliveCounter, FrameCodec
 from plc_runtime.io.can.driver import RxFilter, _int, config_error
 
-NODE_KEYS = {"bus", "node_id", "plc_node_id", "plant", "h", "send_period", "speedup", "seed",
+NODE_KEYS = {"protocol", "bus", "node_id", "plc_node_id", "plant", "h", "send_period", "speedup",
+             "seed",
              "command_timeout", "on_timeout", "safe_u", "duration", "dbc", "reconnect"}
 SENSOR_MESSAGES = ("IO_AI1", "IO_AI2")
 
@@ -203,9 +204,16 @@ def load_config(args: argparse.Namespace) -> dict[str, Any]:
 
 def main(args: argparse.Namespace) -> int:
     """Run the node; 0 after a clean stop, 2 for a bad configuration, 4 if the bus never
-    opened."""
+    opened.  ``protocol: canopen`` serves the plant as a CiA 401 CANopen module instead
+    (``plc_runtime.io.canopen.slave``)."""
     try:
-        node = IONode(load_config(args), where=args.config)
+        cfg = load_config(args)
+        if cfg.get("protocol", "dbc") not in ("dbc", "canopen"):
+            raise config_error(f"{args.config}:protocol", f"must be dbc or canopen, not "
+                                                          f"{cfg.get('protocol')!r}")
+        if cfg.get("protocol") == "canopen":
+            return _run_canopen(cfg, args.config)
+        node = IONode(cfg, where=args.config)
     except (OSError, ValueError, yaml.YAMLError) as exc:
         print(f"io-node: {exc}", file=sys.stderr)
         return 2
@@ -230,6 +238,16 @@ def main(args: argparse.Namespace) -> int:
               file=sys.stderr, flush=True)
         return 4
     return 0
+
+
+def _run_canopen(cfg: dict[str, Any], where: str) -> int:
+    from plc_runtime.io.canopen import slave
+
+    stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: stop.set())
+    return slave.main(cfg, where, stop)
 
 
 if __name__ == "__main__":

@@ -176,7 +176,7 @@ class CanSystem:
 
 def run_can_system(config_path: str | Path, out_dir: str | Path, *, server_url: str | None = None,
                    channel: str = "softplc", node_args: list[str] | None = None,
-                   ready_timeout: float = 10.0, install_signal_handlers: bool = True) -> CanSystem:
+                   ready_timeout: float = 30.0, install_signal_handlers: bool = True) -> CanSystem:
     """Start (or connect to) the bus server and the I/O node for ``config_path``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
