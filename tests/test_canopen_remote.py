@@ -1,0 +1,149 @@
+"""CANopen across processes through python-can-remote (127.0.0.1, servers started and
+stopped here): the double-tank session of configs/double_tank_canopen.yaml, and the module
+process killed (SIGKILL) -> heartbeat lost -> sensor fault, restarted -> operational again.
+And the DBC I/O node going to its safe output when the runtime is SIGKILLed."""
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from plc_runtime.core.image import ImageVar, ProcessImage
+from plc_runtime.io.can.system import (
+    have_remote,
+    start_io_node,
+    start_remote_server,
+    stop_process,
+)
+from plc_runtime.io.canopen.driver import CanopenIO
+
+pytestmark = pytest.mark.skipif(not have_remote(), reason="python-can-remote not installed")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def wait_for(pred, timeout=20.0, step=0.02):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(step)
+    return False
+
+
+def test_double_tank_canopen_session_runs_through_python_can_remote(tmp_path):
+    out = tmp_path / "out"
+    res = subprocess.run([sys.executable, "-m", "plc_runtime", "run",
+                          str(ROOT / "configs" / "double_tank_canopen.yaml"),
+                          "--duration", "100", "--out", str(out)],
+                         capture_output=True, text=True, timeout=180, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    diag = json.loads((out / "diagnostics.json").read_text())["drivers"]
+    co = next(v for k, v in diag.items() if "canopen" in k)
+    node = co["nodes"]["5"]
+    assert co["io_up"] is True and node["commissioned"] and node["rx_pdo"] > 500
+    assert co["sync"] >= node["rx_pdo"]          # one TPDO per SYNC at most
+    assert "io-node: stopped" in (out / "can" / "io_node.log").read_text()
+
+
+def _scan_loop(drv, image, stop, log):
+    while not stop.is_set():
+        drv.latch_inputs(image, 0.0, 0.02)
+        image["pump"] = 8.0
+        drv.publish_outputs(image, 0.0)
+        log.append((time.monotonic(), bool(image["sensor_fault"])))
+        time.sleep(0.02)
+
+
+def test_killed_module_process_faults_and_restart_resumes(tmp_path):
+    server, url = start_remote_server("co_kill", log_path=tmp_path / "server.log")
+    node_cfg = ROOT / "configs" / "io_node_double_tank_canopen.yaml"
+    node = start_io_node(node_cfg, url, tmp_path / "node.log")
+    drv = CanopenIO({"bus": {"interface": "remote", "channel": url}, "sdo_timeout": 0.5,
+                     "heartbeat": {"producer_ms": 100, "timeout": 0.35},
+                     "nodes": [{"node_id": 5,
+                                "inputs": [{"var": "level", "channel": 1, "timeout": 30.0,
+                                            "scale": {"raw": [-32767, 32767],
+                                                      "eng": [-0.3, 0.3]}}],
+                                "outputs": [{"var": "pump", "channel": 1}]}]}, "kill")
+    image = ProcessImage([ImageVar("pump", "REAL", 0.0, "output", safe=0.0)])
+    stop, log = threading.Event(), []
+    scanner = None
+    try:
+        assert wait_for(lambda: b"io-node: running" in (tmp_path / "node.log").read_bytes()
+                        if (tmp_path / "node.log").exists() else False, 30)
+        drv.open()
+        scanner = threading.Thread(target=_scan_loop, args=(drv, image, stop, log))
+        scanner.start()
+        assert wait_for(lambda: log and not log[-1][1]), drv.diagnostics()
+        node.send_signal(signal.SIGKILL)
+        node.wait(5)
+        killed = time.monotonic()
+        assert wait_for(lambda: log[-1][1])                 # heartbeat lost -> fault
+        fault_at = next(t for t, f in log if t >= killed and f)
+        assert fault_at - killed < 3.0                       # (the figure: benchmarks)
+        node = start_io_node(node_cfg, url, tmp_path / "node2.log")
+        assert wait_for(lambda: not log[-1][1], 40), drv.diagnostics()   # operational again
+        mod = drv.diagnostics()["nodes"]["5"]
+        assert mod["restarts"] >= 1 and mod["commissioned"] and mod["state"] == 5
+    finally:
+        stop.set()
+        if scanner is not None:
+            scanner.join(5)
+        drv.close()
+        stop_process(node)
+        stop_process(server)
+
+
+RUNTIME = """
+runtime: {{clock: realtime, duration: 120.0}}
+image:
+  - {{name: y, type: REAL, direction: input, initial: 0.0}}
+  - {{name: u, type: REAL, direction: output, initial: 0.0, safe: 0.0}}
+io:
+  - type: can_io
+    bus: {{interface: remote, channel: {url!r}}}
+    inputs: [{{var: y, message: IO_AI1, signal: PV, timeout: 0.5}}]
+    outputs: [{{var: u, message: PLC_AO1, signal: CV}}]
+tasks:
+  - name: main
+    interval: 0.05
+    programs:
+      - {{type: setpoint, out: u, steps: [[0.0, 5.0]]}}
+"""
+
+
+def test_io_node_goes_safe_within_its_timeout_when_the_runtime_is_sigkilled(tmp_path):
+    from plc_runtime.io.can.node import IONode
+
+    server, url = start_remote_server("sigkill", log_path=tmp_path / "server.log")
+    node = IONode({"bus": {"interface": "remote", "channel": url}, "command_timeout": 0.5,
+                   "on_timeout": "safe", "safe_u": 0.0, "h": 0.02,
+                   "plant": {"type": "tf", "num": [1.0], "den": [1.0, 1.0]}}, "node")
+    stop = threading.Event()
+    th = threading.Thread(target=node.run, args=(stop,), daemon=True)
+    cfg = tmp_path / "rt.yaml"
+    cfg.write_text(RUNTIME.format(url=url))
+    runtime = None
+    try:
+        th.start()
+        runtime = subprocess.Popen([sys.executable, "-m", "plc_runtime", "run", str(cfg)],
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        assert wait_for(lambda: node.u == 5.0, 60)           # the runtime's command applied
+        runtime.send_signal(signal.SIGKILL)
+        runtime.wait(5)
+        killed = time.monotonic()
+        assert wait_for(lambda: node.u == 0.0, 5, step=0.005)
+        elapsed = time.monotonic() - killed
+        assert node.counts["command_timeout_steps"] > 0
+        assert elapsed <= 0.5 + 0.5          # the timeout, plus scheduling slack on a busy box
+    finally:
+        stop.set()
+        th.join(5)
+        if runtime is not None and runtime.poll() is None:
+            runtime.kill()
+        stop_process(server)
