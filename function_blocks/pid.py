@@ -212,41 +212,44 @@ class PID(FunctionBlock):
 
     # --- the scan -------------------------------------------------------------------
     def execute(self, dt: float) -> None:
-        try:
-            h = dt if 0.0 < dt < _INF else 0.0
-        except TypeError:
-            h = 0.0
+        """One scan: mode, parameters, measurement, then the active mode's output."""
+        h = _step_of(dt)
         if h != self.h_c:
             self._coefficients(h)
         r = self.r
         y = self.y
-        try:
-            good = _isfinite(r) and _isfinite(y)
-        except TypeError:
-            good = False
         fault = bool(self.sensor_fault)
-        ok = good and not fault
-
-        # requested mode
-        req = self.mode_req
+        ok = _finite_pair(r, y) and not fault
         prev_mode = self.mode
-        if req == prev_mode:
-            mode = req
-            self.mode_bad = False
-        elif req in MODES:
-            mode = req
-            self.mode_bad = False
-        else:
-            mode = prev_mode
-            self.mode_bad = True
+        mode = self._resolve_mode(prev_mode)
         auto = mode == AUTO
         continuing = auto and prev_mode == AUTO and ok and self.started and not self.stale
-
         # integrate the past interval with the parameters that were in force over it
         if continuing and h > 0.0:
             self.xi += self.ki * h * self.e_prev + self.ar * self.aw_prev
+        target = self._parameter_change(r, y, h, continuing)
+        u_prev = self.u
+        first = not self.started
+        p, d, rebased = self._measure(r, y, h, ok)
+        if auto:
+            if prev_mode != AUTO or rebased:
+                target = u_prev  # into AUTO, or back from bad inputs: continue from u
+            self._auto(mode, p, d, ok, fault, target, u_prev, h, first)
+        else:
+            self._follow_source(mode, p, d, ok, fault, u_prev)
 
-        # parameter changes
+    def _resolve_mode(self, prev_mode: str) -> str:
+        """The requested mode if it is one, else the active one (and ``param_error``)."""
+        req = self.mode_req
+        if req == prev_mode or req in MODES:
+            self.mode_bad = False
+            return req
+        self.mode_bad = True
+        return prev_mode
+
+    def _parameter_change(self, r: float, y: float, h: float, continuing: bool) -> float | None:
+        """Check a changed parameter set; return the v to keep (bumpless) when a new set is
+        accepted while the law runs on, else None.  Sets ``param_error``/``param_reason``."""
         target: float | None = None
         raw = (
             self.K, self.Ti, self.Td, self.N, self.b, self.c, self.Tt, self.u_min,
@@ -263,87 +266,88 @@ class PID(FunctionBlock):
                 self._accept(raw, h)
         if self.mode_bad:
             self.param_error = True
-            self.param_reason = self.preason or f"mode_req={req!r}: not one of {MODES}"
+            self.param_reason = (self.preason
+                                 or f"mode_req={self.mode_req!r}: not one of {MODES}")
         else:
             self.param_error = bool(self.preason)
             self.param_reason = self.preason
+        return target
 
-        u_prev = self.u
+    def _measure(self, r: float, y: float, h: float, ok: bool) -> tuple[float, float, bool]:
+        """P and D parts from good inputs (0, 0 and ``stale`` from bad ones); True as the
+        third value when good inputs follow bad ones (or the first scan) and the memories
+        were re-based, after bad inputs, which the AUTO mode continues bumplessly."""
+        if not ok:
+            self.stale = True
+            return 0.0, 0.0, False
+        rebased = False
+        if not self.started or self.stale:
+            self.r_prev = r
+            self.y_prev = y
+            self.started = True
+            rebased = self.stale
+            self.stale = False
+        p, d = self._pd(r, y, h)
+        if h > 0.0:
+            self.xd = d
+            self.r_prev = r
+            self.y_prev = y
+        self.p = p
+        self.d = d
+        e = r - y
+        self.e_prev = e
+        self.e = -e if self.rev_ else e
+        return p, d, rebased
+
+    def _auto(self, mode: str, p: float, d: float, ok: bool, fault: bool,
+              target: float | None, u_prev: float, h: float, first: bool) -> None:
+        """AUTO: the control law, limits and rate limit; bad inputs hold (or go safe)."""
         umin = self.umin_
         umax = self.umax_
-        first = not self.started
-
-        if ok:
-            if not self.started or self.stale:
-                self.r_prev = r
-                self.y_prev = y
-                self.started = True
-                if self.stale and auto:
-                    target = u_prev
-                self.stale = False
-            p, d = self._pd(r, y, h)
-            if h > 0.0:
-                self.xd = d
-                self.r_prev = r
-                self.y_prev = y
-            self.p = p
-            self.d = d
-            e = r - y
-            self.e_prev = e
-            self.e = -e if self.rev_ else e
-        else:
-            self.stale = True
-            p = d = 0.0
-
-        if auto:
-            if prev_mode != AUTO:
-                target = u_prev
-            if not ok:
-                # hold (or safe value), integrator and D frozen
-                self.input_error = True
-                self.input_reason = "sensor_fault" if fault else "r or y not finite"
-                u = self.usafe_ if self.faction_ == SAFE else u_prev
-                u = umin if u < umin else umax if u > umax else u
-                self.aw_prev = 0.0
-                self.saturated = False
-                self._finish(u, mode)
-                return
-            if target is not None:
-                self.xi = target - p - d
-                v = target
-            else:
-                v = p + self.xi + d
-            if not _isfinite(v):
-                self.input_error = True
-                self.input_reason = "controller output not finite (overflow)"
-                u = umin if u_prev < umin else umax if u_prev > umax else u_prev
-                self.aw_prev = 0.0
-                self.stale = True
-                self.saturated = True
-                self._finish(u, mode)
-                return
-            self.input_error = False
-            self.input_reason = ""
-            u = umin if v < umin else umax if v > umax else v
-            rate = self.rate_
-            if 0.0 < rate < _INF and not first:
-                step = rate * h
-                if u > u_prev + step:
-                    u = u_prev + step
-                elif u < u_prev - step:
-                    u = u_prev - step
-            self.aw_prev = u - v
-            self.saturated = u != v
-            self.i = self.xi
-            self._finish(u, mode)
+        if not ok:
+            # hold (or safe value), integrator and D frozen
+            self.input_error = True
+            self.input_reason = "sensor_fault" if fault else "r or y not finite"
+            u = self.usafe_ if self.faction_ == SAFE else u_prev
+            self.aw_prev = 0.0
+            self.saturated = False
+            self._finish(umin if u < umin else umax if u > umax else u, mode)
             return
+        if target is not None:
+            self.xi = target - p - d
+            v = target
+        else:
+            v = p + self.xi + d
+        if not _isfinite(v):
+            self.input_error = True
+            self.input_reason = "controller output not finite (overflow)"
+            self.aw_prev = 0.0
+            self.stale = True
+            self.saturated = True
+            self._finish(umin if u_prev < umin else umax if u_prev > umax else u_prev, mode)
+            return
+        self.input_error = False
+        self.input_reason = ""
+        u = umin if v < umin else umax if v > umax else v
+        rate = self.rate_
+        if 0.0 < rate < _INF and not first:
+            step = rate * h
+            if u > u_prev + step:
+                u = u_prev + step
+            elif u < u_prev - step:
+                u = u_prev - step
+        self.aw_prev = u - v
+        self.saturated = u != v
+        self.i = self.xi
+        self._finish(u, mode)
 
-        # MANUAL, TRACKING, TUNING: the output follows its source, the integrator tracks
+    def _follow_source(self, mode: str, p: float, d: float, ok: bool, fault: bool,
+                       u_prev: float) -> None:
+        """MANUAL, TRACKING, TUNING: the output follows its source, the integrator tracks."""
+        umin = self.umin_
+        umax = self.umax_
         src = self.u_man if mode == MANUAL else self.u_track
-        try:
-            src_ok = _isfinite(src)
-        except TypeError:
-            src_ok = False
+        src_ok = _finite(src)
         if src_ok:
             u = umin if src < umin else umax if src > umax else src
             self.saturated = u != src
@@ -425,38 +429,75 @@ class PID(FunctionBlock):
         return True
 
 
+def _step_of(dt: Any) -> float:
+    """The scan's h: dt when it is a finite positive number, else 0 (no integration)."""
+    try:
+        return dt if 0.0 < dt < _INF else 0.0
+    except TypeError:
+        return 0.0
+
+
+def _finite(x: Any) -> bool:
+    """A finite number (a non-number counts as not finite)."""
+    try:
+        return _isfinite(x)
+    except TypeError:
+        return False
+
+
+def _finite_pair(r: Any, y: Any) -> bool:
+    try:
+        return _isfinite(r) and _isfinite(y)
+    except TypeError:
+        return False
+
+
 def _validate(K, Ti, Td, N, b, c, Tt, umin, umax, rate, rev, faction, usafe) -> str:  # noqa: N803
     """'' if the parameter set is valid, else the reason naming the first bad parameter."""
     try:
-        if not (_isfinite(K) and K >= 0.0):
-            return f"K={K!r}: must be finite and >= 0 (use reverse for the sign)"
-        if not Ti >= 0.0:
-            return f"Ti={Ti!r}: must be >= 0 (0 or inf: no integral action)"
-        if not (_isfinite(Td) and Td >= 0.0):
-            return f"Td={Td!r}: must be finite and >= 0"
-        if not (_isfinite(N) and N > 0.0):
-            return f"N={N!r}: must be finite and > 0"
-        if not (_isfinite(b) and b >= 0.0):
-            return f"b={b!r}: must be finite and >= 0"
-        if not (_isfinite(c) and c >= 0.0):
-            return f"c={c!r}: must be finite and >= 0"
-        if not Tt >= 0.0:
-            return f"Tt={Tt!r}: must be >= 0 (0: default, inf: no anti-windup)"
-        if not (isinstance(umin, Real) and isinstance(umax, Real)):
-            # checked first: two lists or two strings would pass the comparisons below
-            return f"u_min={umin!r}, u_max={umax!r}: must be numbers"
-        if umin != umin or umax != umax or umin == _INF or umax == -_INF:
-            return f"u_min={umin!r}, u_max={umax!r}: must not be NaN or the wrong infinity"
-        if umin > umax:
-            return f"u_min={umin!r} > u_max={umax!r}"
-        if not rate >= 0.0:
-            return f"rate_limit={rate!r}: must be >= 0 (0 or inf: none)"
-        if not _isfinite(usafe):
-            return f"u_safe={usafe!r}: must be finite"
+        reason = _validate_law(K, Ti, Td, N, b, c, Tt) or _validate_output(umin, umax, rate,
+                                                                          usafe)
     except TypeError as exc:
         return f"parameter of the wrong type: {exc}"
+    if reason:
+        return reason
     if faction not in (HOLD, SAFE):
         return f"fault_action={faction!r}: must be 'hold' or 'safe'"
+    return ""
+
+
+def _validate_law(K, Ti, Td, N, b, c, Tt) -> str:  # noqa: N803
+    """The control law's parameters (TypeError for a non-number, caught by the caller)."""
+    if not (_isfinite(K) and K >= 0.0):
+        return f"K={K!r}: must be finite and >= 0 (use reverse for the sign)"
+    if not Ti >= 0.0:
+        return f"Ti={Ti!r}: must be >= 0 (0 or inf: no integral action)"
+    if not (_isfinite(Td) and Td >= 0.0):
+        return f"Td={Td!r}: must be finite and >= 0"
+    if not (_isfinite(N) and N > 0.0):
+        return f"N={N!r}: must be finite and > 0"
+    if not (_isfinite(b) and b >= 0.0):
+        return f"b={b!r}: must be finite and >= 0"
+    if not (_isfinite(c) and c >= 0.0):
+        return f"c={c!r}: must be finite and >= 0"
+    if not Tt >= 0.0:
+        return f"Tt={Tt!r}: must be >= 0 (0: default, inf: no anti-windup)"
+    return ""
+
+
+def _validate_output(umin, umax, rate, usafe) -> str:
+    """The output's limits, rate limit and safe value."""
+    if not (isinstance(umin, Real) and isinstance(umax, Real)):
+        # checked first: two lists or two strings would pass the comparisons below
+        return f"u_min={umin!r}, u_max={umax!r}: must be numbers"
+    if umin != umin or umax != umax or umin == _INF or umax == -_INF:
+        return f"u_min={umin!r}, u_max={umax!r}: must not be NaN or the wrong infinity"
+    if umin > umax:
+        return f"u_min={umin!r} > u_max={umax!r}"
+    if not rate >= 0.0:
+        return f"rate_limit={rate!r}: must be >= 0 (0 or inf: none)"
+    if not _isfinite(usafe):
+        return f"u_safe={usafe!r}: must be finite"
     return ""
 
 
