@@ -12,9 +12,7 @@ where AMIGO's predicted M_s on that model exceeds 2 (``pi_method``/``pid_method`
 
 from __future__ import annotations
 
-import json
 import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -23,6 +21,7 @@ import numpy as np
 
 from .errors import LogError
 from .experiment import Experiment, repair_isolated, uniform, validate
+from .fileio import write_json
 from .fit import FitResult, nested_starts, refine
 from .initial import ORDER, SplineTable, initial_candidates
 from .metrics import bode, chordal_nugap, vinnicombe_nugap
@@ -360,23 +359,10 @@ def identify(exp: Experiment | dict, models=KINDS, true_model=None,
 
 
 def write_result(path: str | os.PathLike[str], result: dict[str, Any]) -> None:
-    """Write the result as JSON atomically: a temporary file in the same directory, fsync,
-    then os.replace, so a reader never sees a half-written file."""
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".part", dir=directory)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(result, fh, indent=1, allow_nan=True, default=_jsonable)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    """Write the result as standard JSON (NaN/inf as null) atomically: a temporary file
+    in the same directory, fsync, then os.replace, so a reader never sees a half-written
+    file (``identification.fileio.write_json``)."""
+    write_json(path, result, indent=1, default=_jsonable)
 
 
 def _jsonable(o: Any) -> Any:

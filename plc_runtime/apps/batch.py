@@ -680,7 +680,7 @@ def main(args: argparse.Namespace) -> int:
             print(f"error: process {r['index']} {r['design']} seed {r['seed']}: {r['error']}",
                   file=sys.stderr)
     if args.json:
-        from plc_runtime.programs.session_report import atomic_write_text, json_safe
+        from identification.fileio import atomic_write_text, json_safe
 
         atomic_write_text(args.json, json.dumps(json_safe({"summary": summary,
                                                            "records": records}), indent=1))

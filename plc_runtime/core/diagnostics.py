@@ -14,7 +14,6 @@ cover the whole run; percentiles (p50, p99) are computed at the end over the las
 
 from __future__ import annotations
 
-import json
 from array import array
 from dataclasses import dataclass
 from typing import Any
@@ -154,13 +153,10 @@ class RunReport:
                 "faulted": self.faulted, "wall_time_s": self.wall_time_s}
 
     def write_json(self, path: str) -> None:
-        """Write the report as JSON (atomically: tmp file + rename)."""
-        import os
-        tmp = f"{path}.tmp"
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(self.to_dict(), fh, indent=2, default=str)
-            fh.write("\n")
-        os.replace(tmp, path)
+        """Write the report as standard JSON, atomically (``identification.fileio``)."""
+        from identification.fileio import write_json
+
+        write_json(path, self.to_dict(), indent=2, default=str)
 
     def table(self) -> str:
         """A human-readable table (times in ms)."""

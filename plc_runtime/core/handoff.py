@@ -32,13 +32,13 @@ Spool file protocol (version 1), everything UTF-8 JSON:
   Whoever starts first creates the three directories (``mkdir -p``).
 - Job ids match ``[A-Za-z0-9_-]{1,64}``; the runtime makes ``<prefix>-<12 hex>``.
 - Submitting: the runtime writes ``{"id": "<id>", "payload": {...}}`` to
-  ``DIR/in/.<id>.json.tmp`` and renames it to ``DIR/in/<id>.json`` (``os.replace``), so a
+  ``DIR/in/.<id>.json.<random>.tmp`` and renames it to ``DIR/in/<id>.json`` (``os.replace``), so a
   job file is either absent or complete.  Files starting with ``.`` are never jobs.
 - Claiming: a worker picks ``DIR/in/*.json`` in name order and renames the file to
   ``DIR/work/<id>.json``; the rename succeeds for exactly one worker (others get
   FileNotFoundError and move on).
 - Result: the worker writes ``{"id": "<id>", "ok": true, "result": {...}}`` or
-  ``{"id": "<id>", "ok": false, "error": "<one line>"}`` to ``DIR/out/.<id>.json.tmp``,
+  ``{"id": "<id>", "ok": false, "error": "<one line>"}`` to ``DIR/out/.<id>.json.<random>.tmp``,
   renames it to ``DIR/out/<id>.json``, then deletes ``DIR/work/<id>.json``.
 - Picking up: the runtime's ``SpoolTicket.done()`` checks for ``DIR/out/<id>.json`` (one
   ``stat``, no waiting); when present it reads it once.  An unreadable, non-JSON or
@@ -64,6 +64,8 @@ import time
 import uuid
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
+
+from identification.fileio import write_json
 
 log = logging.getLogger(__name__)
 
@@ -259,12 +261,8 @@ def make_handoff(kind: str, sim_latency_s: float = 1.0,
 
 # --- the spool directory ----------------------------------------------------------------
 def _atomic_write_json(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(data, fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    """Job and result files: standard JSON (NaN -> null), a dot-file then ``os.replace``."""
+    write_json(path, data, indent=None)
 
 
 def spool_dirs(spool: str | os.PathLike[str]) -> tuple[Path, Path, Path]:

@@ -23,11 +23,11 @@ from __future__ import annotations
 
 import csv
 import logging
-import os
 from pathlib import Path
 from typing import Any
 
 from function_blocks.standard import CTU, TON
+from identification.fileio import atomic_write
 from plc_runtime.config.schema import (
     REQUIRED,
     Key,
@@ -274,12 +274,10 @@ class Trace(Program):
         if self.path is None:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(f".{self.path.name}.tmp")
-        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+        with atomic_write(self.path, newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["t", *self.variables])
             w.writerows(self.rows)
-        os.replace(tmp, self.path)
         log.info("trace: %d rows written to %s", len(self.rows), self.path)
 
 

@@ -15,43 +15,21 @@ Written once, after the scan loop has stopped (``AutotuneSession.close``). Files
 from __future__ import annotations
 
 import csv
-import json
 import math
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from identification.fileio import atomic_write, atomic_write_text, json_safe, write_json
 from plc_runtime.programs import figures as report
 
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write via a temporary file and rename: a reader never sees half a file."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def json_safe(obj: Any) -> Any:
-    """Plain JSON types: numpy scalars and arrays converted, NaN/inf as null."""
-    if isinstance(obj, dict):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, (np.floating, np.integer)):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None  # JSON has no NaN/inf
-    if isinstance(obj, np.ndarray):
-        return json_safe(obj.tolist())
-    return obj
+__all__ = ["atomic_write_text", "json_safe", "summary_text", "write_experiment_csv"]
 
 
 def write_experiment_csv(path: Path, experiment: dict[str, Any]) -> None:
     """The experiment as CSV (t, u, y, phase, yf) plus a ``.meta.json`` sidecar."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", newline="") as fh:
+    with atomic_write(path, newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["t", "u", "y", "phase", "yf"])
         yf = experiment.get("yf") or [float("nan")] * len(experiment["t"])
@@ -59,9 +37,7 @@ def write_experiment_csv(path: Path, experiment: dict[str, Any]) -> None:
                        experiment["phase"], yf, strict=False):
             w.writerow([repr(float(row[0])), repr(float(row[1])), repr(float(row[2])), row[3],
                         repr(float(row[4]))])
-    os.replace(tmp, path)
-    meta_path = path.with_name(path.stem + ".meta.json")
-    atomic_write_text(meta_path, json.dumps(json_safe(experiment.get("meta", {})), indent=2))
+    write_json(path.with_name(path.stem + ".meta.json"), experiment.get("meta", {}), indent=2)
 
 
 def summary_text(result: dict[str, Any]) -> str:
@@ -135,7 +111,7 @@ def write_session_report(session: Any, out_dir: Path) -> dict[str, Any]:
     new = session.results.get("new", {})
     if new.get("applied"):
         result["applied"] = new["applied"]
-    atomic_write_text(out_dir / "result.json", json.dumps(result, indent=2))
+    write_json(out_dir / "result.json", result, indent=2)
     files = ["result.json"]
     exp = session.experiments.get("new")
     if exp:
