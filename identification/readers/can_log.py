@@ -156,9 +156,15 @@ class _Run:
 
 
 def read_can_log(path: str, dbc: str | None = None, allow_incomplete: bool = False,
-                 **_: Any) -> Experiment:
-    """Reconstruct the (last) experiment of a CAN log; raises LogError (see module doc)."""
+                 u: str | None = None, y: str | None = None, **_: Any) -> Experiment:
+    """Reconstruct the (last) experiment of a CAN log; raises LogError (see module doc).
+
+    With ``u`` and ``y`` (``MESSAGE.SIGNAL``, e.g. ``u="PLC_AO1.CV", y="IO_AI1.PV"``) the
+    experiment is taken from those I/O signals of any capture instead (see
+    ``read_io_signals``)."""
     codec = _get_codec(dbc)
+    if u is not None or y is not None:
+        return read_io_signals(path, codec, u, y)
     exp_ids = {codec.frame_id(n) for n in _EXP_NAMES}
     runs: list[_Run] = []
     cur: _Run | None = None
@@ -213,6 +219,55 @@ def read_can_log(path: str, dbc: str | None = None, allow_incomplete: bool = Fal
         raise LogError(path, f"log ends inside the experiment: no END event (last sample "
                              f"scan {last}, t={run.stamps[last]:.6f}); truncated?")
     return _experiment(path, run, other)
+
+
+def _signal_ref(codec: _Decoder, ref: str | None, what: str, path: str) -> tuple[int, str]:
+    name, _, sig = (ref or "").partition(".")
+    try:
+        msg = codec.db.get_message_by_name(name)
+        msg.get_signal_by_name(sig)
+    except KeyError:
+        raise LogError(path, f"--{what} {ref!r}: expected MESSAGE.SIGNAL of the DBC (e.g. "
+                             f"{'PLC_AO1.CV' if what == 'u' else 'IO_AI1.PV'})") from None
+    return int(msg.frame_id), sig
+
+
+def read_io_signals(path: str, codec: _Decoder, u: str | None, y: str | None) -> Experiment:
+    """t, u, y from two named I/O signals of any capture (e.g. ``can_logger`` on a CAN run).
+
+    One sample per frame of the ``u`` message (the controller's command, sent every scan),
+    with the newest ``y`` received before it (zero-order hold), from the first ``u`` frame
+    after a ``y`` frame; t from the frame timestamps.  Frames are checked like experiment
+    frames (length, checksum): a corrupted one is an error naming the frame.  The phase is
+    unknown (``IO``); ``meta["h"]`` is the median sample interval.
+    """
+    (u_id, u_sig), (y_id, y_sig) = (_signal_ref(codec, u, "u", path),
+                                    _signal_ref(codec, y, "y", path))
+    ts: list[float] = []
+    us: list[float] = []
+    ys: list[float] = []
+    last_y: float | None = None
+    for idx, msg in enumerate(_messages(path)):
+        if msg.is_extended_id or msg.is_error_frame or msg.arbitration_id not in (u_id, y_id):
+            continue
+        try:
+            _, s = codec.decode(msg)
+        except FrameError as exc:
+            raise LogError(path, f"corrupted frame #{idx} (t={msg.timestamp:.6f}): {exc}") \
+                from None
+        if msg.arbitration_id == y_id:
+            last_y = float(s[y_sig])
+        if msg.arbitration_id == u_id and last_y is not None:
+            ts.append(float(msg.timestamp))
+            us.append(float(s[u_sig]))
+            ys.append(last_y)
+    if len(ts) < 2:
+        raise LogError(path, f"fewer than 2 samples of {u} with {y} before them in the log")
+    t = np.asarray(ts) - ts[0]
+    h = float(np.median(np.diff(t)))
+    meta = {"h": h, "source_signals": {"u": u, "y": y}, "complete": True}
+    return Experiment(t, np.asarray(us), np.asarray(ys), np.array(["IO"] * len(ts)), meta,
+                      path, {})
 
 
 def _f32(value: float) -> float:

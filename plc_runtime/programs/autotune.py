@@ -25,7 +25,10 @@ Registered type ``autotune_session`` (parameters; ``var`` = a declared image var
                                 previous parameters stay (the worker may be down)
     log: experiment.blf         the experiment recorded as CAN frames (configs/softplc.dbc)
                                 with python-can's logger for the extension, in a child
-                                process (off the scan); in runtime.out; null: none
+                                process (off the scan); in runtime.out; null: none;
+                                {file: experiment.blf, bus: true} also publishes the
+                                frames on the can_io driver's bus (or bus: {mapping});
+                                in simulated time the frames carry simulated timestamps
 
 The session, each step a state of the program (times are task time)::
 
@@ -51,6 +54,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -151,7 +155,10 @@ class AutotuneSession(Program):
                  autotune: dict[str, Any], apply: str, confirm_timeout: float, tuning: str,
                  classic: bool, classic_rule: str, validation: dict[str, float],
                  true_model: Any, out_dir: Path | None, log_name: str | None = None,
-                 identify_timeout: float = 600.0, interval: float | None = None) -> None:
+                 identify_timeout: float = 600.0, interval: float | None = None,
+                 log_bus: bool | dict[str, Any] = False, sim_time: bool = False) -> None:
+        self.log_bus, self.sim_time = log_bus, sim_time   # CAN log: bus publishing, stamps
+        self._now = 0.0
         self.pv, self.cv, self.load_var = pv, cv, load
         self.fault_var, self.confirm_var = sensor_fault, confirm
         self.r0 = setpoint
@@ -185,11 +192,16 @@ class AutotuneSession(Program):
         """Start the CAN-frame recorder (a child process) before the first scan."""
         if self.out_dir is None or not self.log_name:
             return
-        from plc_runtime.io.can.recorder import make_recorder
+        from plc_runtime.io.can.recorder import session_recorder
 
+        wall0 = time.time()
+        # simulated time: the frames carry the scan's simulated time (from the wall clock
+        # at open), so a log of a 120 s experiment spans 120 s and replays at its pace
+        clock = (lambda: wall0 + self._now) if self.sim_time else time.time
         try:
             self.out_dir.mkdir(parents=True, exist_ok=True)
-            self.recorder = make_recorder(self.out_dir / self.log_name).start()
+            self.recorder = session_recorder(self.out_dir / self.log_name, bus=self.log_bus,
+                                             clock=clock).start()
         except Exception as exc:  # the CSV log is still written: degrade, say so
             self.recorder = None
             self.notes.append(f"CAN-frame recording unavailable: {type(exc).__name__}: {exc}")
@@ -221,6 +233,7 @@ class AutotuneSession(Program):
 
     # --- the scan ----------------------------------------------------------------------
     def run(self, ctx: ScanContext) -> None:
+        self._now = ctx.now
         image = ctx.image
         y = image[self.pv]
         fault = bool(image[self.fault_var]) if self.fault_var else False
@@ -606,6 +619,14 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
         raise fail(key_path(where, "apply"), "'confirm' needs a 'confirm' BOOL variable "
                                              "(the operator's confirmation)")
     out = getattr(build.runtime, "out", None)
+    from plc_runtime.io.can.recorder import parse_log_option
+
+    log_name, log_bus = parse_log_option(params.get("log", "experiment.blf"),
+                                         key_path(where, "log"))
+    if log_bus is True and not any(d.type == "can_io" for d in
+                                   getattr(build.config, "io", None) or []):
+        raise fail(key_path(where, "log.bus"), "true needs a can_io driver in the "
+                                               "configuration (or give a bus mapping)")
     return AutotuneSession(
         pv=pv, cv=cv, load=load, sensor_fault=fault, confirm=confirm, setpoint=setpoint,
         pid=pid, autotune=autotune, apply=apply,
@@ -615,7 +636,8 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
         classic_rule=get_str(params, "classic_rule", where, "amigo", choices=("amigo", "zn")),
         validation=validation, true_model=true_model,
         out_dir=Path(out) if out else None,
-        log_name=get_str(params, "log", where, "experiment.blf", allow_none=True),
+        log_name=log_name, log_bus=log_bus,
+        sim_time=getattr(build.runtime, "clock", "sim") == "sim",
         identify_timeout=get_float(params, "identify_timeout", where, 600.0, gt=0.0),
         interval=build.interval)
 

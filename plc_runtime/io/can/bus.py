@@ -32,6 +32,25 @@ DEFAULT_BUS = {"interface": "virtual", "channel": "softplc"}
 _CONFIG_ERRORS = (can.CanInterfaceNotImplementedError, ImportError, TypeError)
 
 
+#: The buses of the run's open CAN drivers (``register_bus``), for ``log: {bus: true}``.
+_OPEN_BUSES: list[dict[str, Any]] = []
+
+
+def register_bus(kwargs: dict[str, Any]) -> None:
+    """A CAN driver opened ``kwargs``: the experiment log may publish on the same bus."""
+    _OPEN_BUSES.append(dict(kwargs))
+
+
+def unregister_bus(kwargs: dict[str, Any]) -> None:
+    if dict(kwargs) in _OPEN_BUSES:
+        _OPEN_BUSES.remove(dict(kwargs))
+
+
+def registered_bus() -> dict[str, Any] | None:
+    """The bus of the first open CAN driver of this process, or None."""
+    return dict(_OPEN_BUSES[0]) if _OPEN_BUSES else None
+
+
 def bus_kwargs(config: dict[str, Any] | None) -> dict[str, Any]:
     """Keyword arguments for ``can.Bus`` from a ``bus:`` mapping (defaults: virtual/softplc)."""
     kwargs = dict(DEFAULT_BUS if not config else config)

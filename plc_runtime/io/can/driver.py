@@ -54,7 +54,7 @@ import can
 from plc_runtime.config.schema import ConfigError
 from plc_runtime.core.image import ImageVar, ProcessImage
 from plc_runtime.core.program import IODriver
-from plc_runtime.io.can.bus import ManagedBus
+from plc_runtime.io.can.bus import ManagedBus, register_bus, unregister_bus
 from plc_runtime.io.can.codec import (
     MODES,
     PARAM_ID,
@@ -238,6 +238,7 @@ class CanIO(IODriver):
         except BaseException:
             self.close()
             raise
+        register_bus(self.bus.kwargs)
 
     def required_variables(self) -> list[ImageVar]:
         """Image variables this driver reads/writes (declared on first latch if missing)."""
@@ -301,6 +302,7 @@ class CanIO(IODriver):
 
     def close(self) -> None:
         if self.bus is not None:
+            unregister_bus(self.bus.kwargs)
             self.bus.stop()
         if self.system is not None:
             self.system.stop()  # every process the driver started

@@ -47,7 +47,7 @@ from typing import Any
 
 import can
 
-from plc_runtime.io.can.bus import ManagedBus
+from plc_runtime.io.can.bus import ManagedBus, bus_kwargs, registered_bus
 from plc_runtime.io.can.codec import (
     EVENT_CODE,
     META_EVENTS,
@@ -276,6 +276,8 @@ class ExperimentRecorder:
             except Exception as exc:  # noqa: BLE001
                 self.last_error = f"close: {exc!r}"
             self._writer = None
+        if isinstance(self.bus, _OwnedBus):
+            self.bus.stop()
 
 
 _LEN = struct.Struct("<I")
@@ -428,6 +430,52 @@ def make_recorder(path: str | Path | None = "experiment.blf", *, process: bool =
     if process:
         return ProcessRecorder(path, **kwargs)
     return ExperimentRecorder(path, **kwargs)
+
+
+LOG_KEYS = {"file", "bus"}
+
+
+def parse_log_option(value: Any, where: str) -> tuple[str | None, bool | dict[str, Any]]:
+    """A program's ``log:``: a file name (or null: no CAN log) or a mapping
+    ``{file: experiment.blf, bus: true | {interface: ..., channel: ...}}``.  ``bus: true``
+    publishes the experiment frames on the bus of the run's ``can_io`` driver as well as
+    to the file, a mapping on that bus.  Returns (file, bus); raises ConfigError."""
+    from plc_runtime.config.schema import check_keys, fail, get_dict, get_str, key_path
+
+    if value is None or isinstance(value, str):
+        return value, False
+    check_keys(value, LOG_KEYS, where)
+    name = get_str(value, "file", where, "experiment.blf", allow_none=True)
+    bus = value.get("bus", False)
+    if not isinstance(bus, bool):
+        bus = get_dict(value, "bus", where)
+        bus_kwargs(bus)
+    if bus is not False and name is None:
+        raise fail(key_path(where, "file"), "bus publishing needs the file too (null: no log)")
+    return name, bus
+
+
+def session_recorder(path: str | Path, *, bus: bool | dict[str, Any] = False,
+                     clock: Any = time.time) -> ExperimentRecorder:
+    """The recorder of an autotune session: ``bus`` True = the run's CAN bus
+    (``plc_runtime.io.can.bus.registered_bus``), a mapping = that bus, False = file only.
+    A ``virtual`` bus exists only in this process: the recorder then runs as a thread
+    with its own connection to it; otherwise in a child process (see ProcessRecorder)."""
+    config = registered_bus() if bus is True else (bus or None)
+    if bus is True and config is None:
+        raise ValueError("log: {bus: true} needs an open can_io driver in the run")
+    if config is not None and bus_kwargs(config)["interface"] == "virtual":
+        return ExperimentRecorder(path, bus=_OwnedBus(config), clock=clock)
+    return make_recorder(path, bus_config=config, clock=clock)
+
+
+class _OwnedBus(ManagedBus):
+    """A ManagedBus started on first send and stopped with the recorder's worker."""
+
+    def send(self, msg: can.Message) -> bool:
+        if self._thread is None:
+            self.start(wait_connected=1.0)
+        return super().send(msg)
 
 
 def latency_probe(recorder: ExperimentRecorder | None, scans: int = 2000,
