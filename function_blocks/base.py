@@ -37,6 +37,7 @@ FunctionBlock holds a nested instance; its state is snapshotted recursively.
 
 from __future__ import annotations
 
+import builtins
 import copy
 import math
 import sys
@@ -62,7 +63,7 @@ class Var:
     retain: bool = False
     doc: str = ""
 
-    element: type | None = None  # the item type of a list (for its IEC ARRAY type)
+    element: builtins.type | None = None  # the item type of a list (for its IEC ARRAY type)
     iec: str | None = None  # the IEC type where it is not the default one (TIME, LINT)
 
     def initial(self) -> Any:

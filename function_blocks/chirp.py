@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from function_blocks.base import FunctionBlock, Var
+from function_blocks.base import FunctionBlock, var_input, var_internal, var_output
 
 TWO_PI = 2.0 * math.pi
 
@@ -52,24 +52,23 @@ class Chirp(FunctionBlock):
     (NaN, <= 0) gives done at once with u = u0 (never an unbounded output).
     """
 
-    VAR_INPUT = {
-        "u0": Var(float, 0.0),
-        "amplitude": Var(float, 1.0),
-        "t_period": Var(float, math.nan),
-        "chirp_length": Var(float, 2.0),
-        "sign": Var(float, 1.0),
-        "reset": Var(bool, False),
-    }
-    VAR_OUTPUT = {
-        "u": Var(float, 0.0),
-        "t": Var(float, 0.0),
-        "f": Var(float, 0.0),
-        "phi": Var(float, 0.0),
-        "f_end": Var(float, math.nan),
-        "duration": Var(float, math.nan),
-        "done": Var(bool, False),
-    }
-    VAR = {"started": Var(bool, False)}
+    # VAR_INPUT
+    u0: float = var_input(0.0)
+    amplitude: float = var_input(1.0)
+    t_period: float = var_input(math.nan)
+    chirp_length: float = var_input(2.0)
+    sign: float = var_input(1.0)
+    reset: bool = var_input(False)
+    # VAR_OUTPUT
+    u: float = var_output(0.0)
+    t: float = var_output(0.0)
+    f: float = var_output(0.0)
+    phi: float = var_output(0.0)
+    f_end: float = var_output(math.nan)
+    duration: float = var_output(math.nan)
+    done: bool = var_output(False)
+    # VAR
+    started: bool = var_internal(False)
 
     def execute(self, dt: float) -> None:
         if self.reset or not self.started:

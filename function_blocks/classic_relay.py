@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from function_blocks.base import Var
+from function_blocks.base import var_input, var_internal, var_output
 from function_blocks.sequencer import DONE, RELAY, Autotuner
 
 
@@ -71,28 +71,32 @@ class ClassicRelayAutotuner(Autotuner):
 
     END_CROSSINGS = 0  # it stops at a switch of its own (stationarity or max_switches)
 
-    VAR_INPUT = {
-        "x": Var(float, 1.0),
-        "min_switches": Var(int, 4),
-        "max_switches": Var(int, 12),
-        "tolerance": Var(float, 0.05),
-        "process_gain": Var(float, math.nan),
-    }
-    VAR_OUTPUT = {
-        "Ku": Var(float, math.nan),
-        "Tu": Var(float, math.nan),
-        "amplitude": Var(float, math.nan),
-        "arg_rad": Var(float, math.nan),
-        "stationary": Var(bool, False),
-    }
-    VAR = {
-        "hi": Var(float, -math.inf), "lo": Var(float, math.inf),      # current half-period
-        "half_hi": Var(list), "half_lo": Var(list),                   # per completed half
-        "half_su": Var(list), "half_sy": Var(list), "half_dt": Var(list),
-        "su": Var(float, 0.0), "sy": Var(float, 0.0), "sdt": Var(float, 0.0),
-        "periods": Var(list), "amps": Var(list),
-        "kp_est": Var(float, math.nan),
-    }
+    # VAR_INPUT
+    x: float = var_input(1.0)
+    min_switches: int = var_input(4)
+    max_switches: int = var_input(12)
+    tolerance: float = var_input(0.05)
+    process_gain: float = var_input(math.nan)
+    # VAR_OUTPUT
+    Ku: float = var_output(math.nan)
+    Tu: float = var_output(math.nan)
+    amplitude: float = var_output(math.nan)
+    arg_rad: float = var_output(math.nan)
+    stationary: bool = var_output(False)
+    # VAR
+    hi: float = var_internal(-math.inf)  # current half-period
+    lo: float = var_internal(math.inf)
+    half_hi: list = var_internal()  # per completed half
+    half_lo: list = var_internal()
+    half_su: list = var_internal()
+    half_sy: list = var_internal()
+    half_dt: list = var_internal()
+    su: float = var_internal(0.0)
+    sy: float = var_internal(0.0)
+    sdt: float = var_internal(0.0)
+    periods: list = var_internal()
+    amps: list = var_internal()
+    kp_est: float = var_internal(math.nan)
 
     def _check_parameters(self) -> str:
         # forget the previous run's result first: a start that aborts on its parameters
@@ -203,7 +207,7 @@ class ClassicRelayAutotuner(Autotuner):
         zn = ziegler_nichols(ku, tu) if ok else None
         kappa = 1.0 / (abs(kp) * ku) if ok and kp == kp and kp != 0 else math.nan
         amigo = amigo_ultimate(ku, tu, kappa) if kappa == kappa else None
-        best = amigo or zn or {"pi": None, "pid": None}
+        best: dict[str, Any] = amigo or zn or {"pi": None, "pid": None}
         note = ""
         if ok and amigo is None:
             note = ("AMIGO's ultimate-point rule needs the static gain K_p; the symmetric relay "

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from function_blocks.base import FunctionBlock, Var
+from function_blocks.base import FunctionBlock, var_input, var_internal, var_output
 
 X_DEFAULT = 0.01  # the paper's x = σ_des²/σ_η²
 
@@ -45,18 +45,17 @@ class LowPass(FunctionBlock):
     counted. The coefficient does not depend on dt (the paper's per-sample form).
     """
 
-    VAR_INPUT = {
-        "y": Var(float, math.nan),
-        "x": Var(float, X_DEFAULT),
-        "sigma": Var(float, math.nan),
-        "reset": Var(bool, False),
-    }
-    VAR_OUTPUT = {
-        "yf": Var(float, math.nan),
-        "c": Var(float, lowpass_coefficient(X_DEFAULT)),
-        "skipped": Var(int, 0),
-    }
-    VAR = {"initialised": Var(bool, False)}
+    # VAR_INPUT
+    y: float = var_input(math.nan)
+    x: float = var_input(X_DEFAULT)
+    sigma: float = var_input(math.nan)
+    reset: bool = var_input(False)
+    # VAR_OUTPUT
+    yf: float = var_output(math.nan)
+    c: float = var_output(lowpass_coefficient(X_DEFAULT))
+    skipped: int = var_output(0)
+    # VAR
+    initialised: bool = var_internal(False)
 
     def execute(self, dt: float) -> None:
         s = self.sigma

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from function_blocks.base import FunctionBlock, Var
+from function_blocks.base import FunctionBlock, var_input, var_internal, var_output
 
 RAMP_START = 1.0 / 64.0  # A0/Δu: the ramp starts at 1/64 of the relay amplitude
 
@@ -67,35 +67,35 @@ class Relay(FunctionBlock):
     A non-finite y makes no switching decision (the output and the ramp continue).
     """
 
-    VAR_INPUT = {
-        "y": Var(float, math.nan),
-        "y0": Var(float, 0.0),
-        "drift": Var(float, 0.0),
-        "hysteresis": Var(float, 0.0),
-        "u0": Var(float, 0.0),
-        "amplitude": Var(float, 1.0),
-        "gamma": Var(float, 2.0),
-        "direction": Var(str, "direct"),
-        "n_switches": Var(int, 2),
-        "ramp_time": Var(float, 0.0),
-        "ramp_start": Var(float, RAMP_START),
-        "reset": Var(bool, False),
-    }
-    VAR_OUTPUT = {
-        "u": Var(float, 0.0),
-        "level": Var(int, 1),
-        "ramping": Var(bool, False),
-        "amp_eff": Var(float, math.nan),
-        "relay_high": Var(float, math.nan),
-        "relay_low": Var(float, math.nan),
-        "switches": Var(int, 0),
-        "switch_times": Var(list, None),
-        "t_period": Var(float, math.nan),
-        "deviation": Var(float, math.nan),
-        "t": Var(float, 0.0),
-        "done": Var(bool, False),
-    }
-    VAR = {"started": Var(bool, False), "amp_applied": Var(float, 0.0)}
+    # VAR_INPUT
+    y: float = var_input(math.nan)
+    y0: float = var_input(0.0)
+    drift: float = var_input(0.0)
+    hysteresis: float = var_input(0.0)
+    u0: float = var_input(0.0)
+    amplitude: float = var_input(1.0)
+    gamma: float = var_input(2.0)
+    direction: str = var_input("direct")
+    n_switches: int = var_input(2)
+    ramp_time: float = var_input(0.0)
+    ramp_start: float = var_input(RAMP_START)
+    reset: bool = var_input(False)
+    # VAR_OUTPUT
+    u: float = var_output(0.0)
+    level: int = var_output(1)
+    ramping: bool = var_output(False)
+    amp_eff: float = var_output(math.nan)
+    relay_high: float = var_output(math.nan)
+    relay_low: float = var_output(math.nan)
+    switches: int = var_output(0)
+    switch_times: list = var_output(None)
+    t_period: float = var_output(math.nan)
+    deviation: float = var_output(math.nan)
+    t: float = var_output(0.0)
+    done: bool = var_output(False)
+    # VAR
+    started: bool = var_internal(False)
+    amp_applied: float = var_internal(0.0)
 
     def ramp_amplitude(self, t: float) -> float:
         """A(t) of the exponential start (Δu once t >= ramp_time)."""

@@ -7,7 +7,7 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
-from function_blocks.base import FunctionBlock, Var
+from function_blocks.base import FunctionBlock, var_input, var_internal, var_output
 from function_blocks.chirp import Chirp
 from function_blocks.lowpass import X_DEFAULT, LowPass
 from function_blocks.relay import RAMP_START, Relay
@@ -211,88 +211,85 @@ class Autotuner(FunctionBlock):
 
     END_CROSSINGS = 1  # the relay phase ends at hysteresis crossing N + 1 (see above)
 
-    VAR_INPUT = {
-        "start": Var(bool, False),
-        "abort": Var(bool, False),
-        "y": Var(float, math.nan),
-        "sensor_fault": Var(bool, False),
-        "u0": Var(float, 0.0),
-        "design": Var(str, "Rel2Ch2"),
-        "relay_amplitude": Var(float, 1.0),
-        "gamma": Var(float, 2.0),
-        "hysteresis_factor": Var(float, 3.0),
-        "x": Var(float, X_DEFAULT),
-        "noise_samples": Var(int, 100),
-        "noise_min": Var(int, 0),
-        "direction": Var(str, "direct"),
-        "y_min": Var(float, -_INF),
-        "y_max": Var(float, _INF),
-        "timeout": Var(float, _INF),
-        "ramp_time": Var(float, math.nan),
-        "ramp_start": Var(float, RAMP_START),
-        "min_hysteresis": Var(float, 0.0),
-        "max_bad_samples": Var(int, 3),
-        "chirp_amplitude": Var(float, math.nan),
-        "u_min": Var(float, -_INF),
-        "u_max": Var(float, _INF),
-        "certain": Var(bool, False),
-        "auto_max_switches": Var(int, 6),
-        "auto_time_limit": Var(float, math.nan),
-    }
-    VAR_OUTPUT = {
-        "u": Var(float, 0.0),
-        "active": Var(bool, False),
-        "phase": Var(str, IDLE),
-        "done": Var(bool, False),
-        "aborted": Var(bool, False),
-        "abort_reason": Var(str, ""),
-        "switches": Var(int, 0),
-        "t_period": Var(float, math.nan),
-        "remaining_s": Var(float, math.nan),
-        "elapsed_s": Var(float, 0.0),
-        "y0": Var(float, math.nan),
-        "noise_sigma": Var(float, math.nan),
-        "drift": Var(float, math.nan),
-        "hysteresis": Var(float, math.nan),
-        "relay_high": Var(float, math.nan),
-        "relay_low": Var(float, math.nan),
-        "noise_free": Var(bool, False),
-        "bad_samples": Var(int, 0),
-        "expected_end_s": Var(float, math.nan),
-        "checkpoint": Var(int, 0),
-    }
-    VAR = {
-        "est": Var(VarianceEstimator),
-        "lp": Var(LowPass),
-        "relay": Var(Relay),
-        "chirp": Var(Chirp),
-        "start_prev": Var(bool, False),
-        "n_sw": Var(int, 2),
-        "ch_len": Var(float, 0.0),
-        "design_name": Var(str, ""),
-        "u_op": Var(float, 0.0),
-        "t_relay": Var(float, math.nan),
-        "t_chirp": Var(float, math.nan),
-        "relay_fresh": Var(bool, False),
-        "ramp_used": Var(float, math.nan),
-        "bad_consec": Var(int, 0),
-        "drift_diff": Var(float, math.nan),
-        "pred_next": Var(float, math.nan),
-        "pred_end": Var(float, math.nan),
-        "sw_times": Var(list),
-        "t_end_crossing": Var(float, math.nan),
-        "drift_raw": Var(float, math.nan),
-        "bad_index": Var(list),
-        "predictions": Var(list),
-        "auto": Var(bool, False),
-        "auto_stop": Var(str, ""),
-        "all_times": Var(list),
-        "buf_t": Var(list),
-        "buf_u": Var(list),
-        "buf_y": Var(list),
-        "buf_yf": Var(list),
-        "buf_phase": Var(list),
-    }
+    # VAR_INPUT
+    start: bool = var_input(False)
+    abort: bool = var_input(False)
+    y: float = var_input(math.nan)
+    sensor_fault: bool = var_input(False)
+    u0: float = var_input(0.0)
+    design: str = var_input("Rel2Ch2")
+    relay_amplitude: float = var_input(1.0)
+    gamma: float = var_input(2.0)
+    hysteresis_factor: float = var_input(3.0)
+    x: float = var_input(X_DEFAULT)
+    noise_samples: int = var_input(100)
+    noise_min: int = var_input(0)
+    direction: str = var_input("direct")
+    y_min: float = var_input(-_INF)
+    y_max: float = var_input(_INF)
+    timeout: float = var_input(_INF)
+    ramp_time: float = var_input(math.nan)
+    ramp_start: float = var_input(RAMP_START)
+    min_hysteresis: float = var_input(0.0)
+    max_bad_samples: int = var_input(3)
+    chirp_amplitude: float = var_input(math.nan)
+    u_min: float = var_input(-_INF)
+    u_max: float = var_input(_INF)
+    certain: bool = var_input(False)
+    auto_max_switches: int = var_input(6)
+    auto_time_limit: float = var_input(math.nan)
+    # VAR_OUTPUT
+    u: float = var_output(0.0)
+    active: bool = var_output(False)
+    phase: str = var_output(IDLE)
+    done: bool = var_output(False)
+    aborted: bool = var_output(False)
+    abort_reason: str = var_output("")
+    switches: int = var_output(0)
+    t_period: float = var_output(math.nan)
+    remaining_s: float = var_output(math.nan)
+    elapsed_s: float = var_output(0.0)
+    y0: float = var_output(math.nan)
+    noise_sigma: float = var_output(math.nan)
+    drift: float = var_output(math.nan)
+    hysteresis: float = var_output(math.nan)
+    relay_high: float = var_output(math.nan)
+    relay_low: float = var_output(math.nan)
+    noise_free: bool = var_output(False)
+    bad_samples: int = var_output(0)
+    expected_end_s: float = var_output(math.nan)
+    checkpoint: int = var_output(0)
+    # VAR
+    est: VarianceEstimator = var_internal()
+    lp: LowPass = var_internal()
+    relay: Relay = var_internal()
+    chirp: Chirp = var_internal()
+    start_prev: bool = var_internal(False)
+    n_sw: int = var_internal(2)
+    ch_len: float = var_internal(0.0)
+    design_name: str = var_internal("")
+    u_op: float = var_internal(0.0)
+    t_relay: float = var_internal(math.nan)
+    t_chirp: float = var_internal(math.nan)
+    relay_fresh: bool = var_internal(False)
+    ramp_used: float = var_internal(math.nan)
+    bad_consec: int = var_internal(0)
+    drift_diff: float = var_internal(math.nan)
+    pred_next: float = var_internal(math.nan)
+    pred_end: float = var_internal(math.nan)
+    sw_times: list = var_internal()
+    t_end_crossing: float = var_internal(math.nan)
+    drift_raw: float = var_internal(math.nan)
+    bad_index: list = var_internal()
+    predictions: list = var_internal()
+    auto: bool = var_internal(False)
+    auto_stop: str = var_internal("")
+    all_times: list = var_internal()
+    buf_t: list = var_internal()
+    buf_u: list = var_internal()
+    buf_y: list = var_internal()
+    buf_yf: list = var_internal()
+    buf_phase: list = var_internal()
 
     # --- the scan -----------------------------------------------------------------
     def execute(self, dt: float) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from function_blocks.base import FunctionBlock, Var
+from function_blocks.base import FunctionBlock, var_input, var_internal, var_output
 
 
 class VarianceEstimator(FunctionBlock):
@@ -49,36 +49,33 @@ class VarianceEstimator(FunctionBlock):
     Time runs from the first call (its dt ignored), NaN calls included.
     """
 
-    VAR_INPUT = {
-        "y": Var(float, math.nan),
-        "n_ready": Var(int, 100),
-        "reset": Var(bool, False),
-    }
-    VAR_OUTPUT = {
-        "sigma": Var(float, math.nan),
-        "drift": Var(float, math.nan),
-        "drift_ls": Var(float, math.nan),
-        "drift_se": Var(float, math.nan),
-        "mean": Var(float, math.nan),
-        "t_mean": Var(float, math.nan),
-        "n": Var(int, 0),
-        "skipped": Var(int, 0),
-        "ready": Var(bool, False),
-    }
-    VAR = {
-        "y_prev": Var(float, 0.0),
-        "have_prev": Var(bool, False),
-        "h_acc": Var(float, 0.0),
-        "n_e": Var(int, 0),
-        "mean_e": Var(float, 0.0),
-        "m2_e": Var(float, 0.0),
-        "sum_e": Var(float, 0.0),
-        "sum_h": Var(float, 0.0),
-        "t": Var(float, 0.0),
-        "called": Var(bool, False),
-        "c_ty": Var(float, 0.0),
-        "m2_t": Var(float, 0.0),
-    }
+    # VAR_INPUT
+    y: float = var_input(math.nan)
+    n_ready: int = var_input(100)
+    reset: bool = var_input(False)
+    # VAR_OUTPUT
+    sigma: float = var_output(math.nan)
+    drift: float = var_output(math.nan)
+    drift_ls: float = var_output(math.nan)
+    drift_se: float = var_output(math.nan)
+    mean: float = var_output(math.nan)
+    t_mean: float = var_output(math.nan)
+    n: int = var_output(0)
+    skipped: int = var_output(0)
+    ready: bool = var_output(False)
+    # VAR
+    y_prev: float = var_internal(0.0)
+    have_prev: bool = var_internal(False)
+    h_acc: float = var_internal(0.0)
+    n_e: int = var_internal(0)
+    mean_e: float = var_internal(0.0)
+    m2_e: float = var_internal(0.0)
+    sum_e: float = var_internal(0.0)
+    sum_h: float = var_internal(0.0)
+    t: float = var_internal(0.0)
+    called: bool = var_internal(False)
+    c_ty: float = var_internal(0.0)
+    m2_t: float = var_internal(0.0)
 
     def clear(self) -> None:
         """Forget all samples (the same as a call with reset=TRUE, without a sample)."""
