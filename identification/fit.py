@@ -68,17 +68,20 @@ class FitResult:
     theta: np.ndarray = field(default_factory=lambda: np.zeros(0))  # projected parameters
     drift_used: bool = False
     initial_state_used: bool = False
+    fixed_offset: float | None = None  # the operating point measured before the relay
 
 
 class Projection:
     """Cost of (a, L) with the linear parameters projected out (see module doc)."""
 
     def __init__(self, kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
-                 drift: bool = True, initial_state: bool = True):
+                 drift: bool = True, initial_state: bool = True,
+                 offset: float | None = None):
         self.kind = kind
         self.n = ORDER[kind]
         self.h = h
-        self.y = y
+        self.fixed_offset = offset  # None: estimated (a regressor); else y - offset is fitted
+        self.y = y if offset is None else y - offset
         self.du = u - u[0]
         self.N = y.size
         self.tn = (t - t[0]) / max(t[-1] - t[0], h)
@@ -87,13 +90,24 @@ class Projection:
         self.nforced = 2 if kind == "soztd" else 1
         self.drift = drift
         self.initial_state = initial_state
-        self.k = self.nforced + 1 + int(drift) + (self.n if initial_state else 0)
+        self.i_offset = self.nforced if offset is None else -1
+        self.i_drift = self.nforced + int(offset is None) if drift else -1
+        self.i_state = self.nforced + int(offset is None) + int(drift)
+        self.k = self.i_state + (self.n if initial_state else 0)
         self.X = np.empty((self.k, self.N))  # regressors as rows: contiguous writes
-        self.X[self.nforced] = 1.0
+        if offset is None:
+            self.X[self.i_offset] = 1.0
         if drift:
-            self.X[self.nforced + 1] = self.tn
-        self.yy = float(y @ y)
+            self.X[self.i_drift] = self.tn
+        self.yy = float(self.y @ self.y)
         self.evaluations = 0
+
+    def offset_of(self, theta: np.ndarray) -> float:
+        return float(theta[self.i_offset]) if self.fixed_offset is None else self.fixed_offset
+
+    def drift_of(self, theta: np.ndarray) -> float:
+        """The drift per unit of normalised time (see ``tn``)."""
+        return float(theta[self.i_drift]) if self.drift else 0.0
 
     def design(self, a: np.ndarray, L: float) -> np.ndarray:
         nums, den, d = zoh_filters(a, L, self.h)
@@ -106,7 +120,7 @@ class Projection:
             X[0] = lfilter(nums[-1], den, du)
         if self.initial_state:
             free = lfilter([1.0], den, self.impulse)
-            j = self.nforced + 1 + int(self.drift)
+            j = self.i_state
             X[j] = free
             if self.n == 2:
                 X[j + 1, 0] = 0.0
@@ -239,9 +253,9 @@ def nested_starts(kind: str, simpler: FitResult | None, h: float) -> list[tuple[
 
     SOZTD from the SOTD optimum: the same (a, L) with b1 free (projected out), so the start
     is at least as good as the SOTD.  SOTD from the FOTD optimum b0/(s + a0) e^{-Ls}: a fast
-    second pole p, (s + a0)(s + p), with 1/p a small fraction of a sample (the FOTD up to a
-    negligible extra lag) and a few slower p with the delay shortened by 1/p (the lag
-    counted as delay the other way round).
+    second pole p, (s + a0)(s + p), 1/p = 1e-6 h, the delay shortened by 1/p (the FOTD's
+    cost to ~1e-12 relative, measured; 1/p = 0.01 h was 0.5 % worse next to a whole-sample
+    delay), and a few slower p, the delay again shortened by 1/p.
     """
     if simpler is None:
         return []
@@ -252,10 +266,9 @@ def nested_starts(kind: str, simpler: FitResult | None, h: float) -> list[tuple[
     if kind == "sotd" and den.size == 2:
         a0 = max(float(den[1]), 0.0)
         out = []
-        for tc in (0.01 * h, 0.3 * h, h, 0.3 * max(L, h)):
+        for tc in (1e-6 * h, 0.3 * h, h, 0.3 * max(L, h)):
             p = 1.0 / tc
-            out.append((np.array([a0 + p, a0 * p]), max(L - (tc if tc > 0.5 * h else 0.0),
-                                                         0.0)))
+            out.append((np.array([a0 + p, a0 * p]), max(L - tc, 0.0)))
         return out
     return []
 
@@ -264,18 +277,21 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
            starts: list[Candidate], max_eval: int = MAX_EVAL, drift: bool = False,
            initial_state: bool = False,
            extra_starts: list[tuple[np.ndarray, float]] | tuple = (),
-           warm: tuple[np.ndarray, float] | None = None) -> FitResult:
+           warm: tuple[np.ndarray, float] | None = None,
+           offset: float | None = None) -> FitResult:
     """Best model of ``kind`` from the starting candidates (see module doc).
 
     ``drift`` / ``initial_state`` add the drift and initial-state regressors (the caller
     decides whether the record supports them, see :func:`identification.identify`).
-    ``extra_starts`` are screened with the least-squares candidates (the nested starts
-    from the simpler model's optimum).  ``warm`` = (a, L): a short warm-started refit only
-    (``max_eval`` evaluations), as used when nuisance regressors are added to a fit.
+    ``offset``: the output's operating point when it was measured (the noise phase before
+    the relay); None estimates it.  ``extra_starts`` are screened with the least-squares
+    candidates (the nested starts from the simpler model's optimum).  ``warm`` = (a, L):
+    a short warm-started refit only (``max_eval`` evaluations), as used when nuisance
+    regressors are added to a fit.
     """
     duration = max(t[-1] - t[0], h)
     l_max = 0.5 * duration
-    proj = Projection(kind, t, u, y, h, drift, initial_state)
+    proj = Projection(kind, t, u, y, h, drift, initial_state, offset)
     if warm is not None:
         a_s, L_s = np.asarray(warm[0], dtype=float), float(warm[1])
         a, L, cost = _optimise(proj, a_s, L_s, duration, h, max_eval, step_frac=0.1)
@@ -310,8 +326,8 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
     evaluations = proj.evaluations
     theta, r = proj.solve(a, L)
     b = theta[: proj.nforced]
-    offset = float(theta[proj.nforced])
-    drift_n = float(theta[proj.nforced + 1]) if proj.drift else 0.0
+    offset = proj.offset_of(theta)
+    drift_n = proj.drift_of(theta)
     model = build(kind, a, b, L)
     mse = float(r @ r) / proj.N
     dev = np.linalg.norm(y - y.mean())
@@ -320,4 +336,5 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
                      {"a": [float(v) for v in a_s], "delay": float(L_s),
                       "drift_estimated": proj.drift, "initial_state": proj.initial_state},
                      a=np.asarray(a, dtype=float), L=float(L), theta=theta,
-                     drift_used=proj.drift, initial_state_used=proj.initial_state)
+                     drift_used=proj.drift, initial_state_used=proj.initial_state,
+                     fixed_offset=offset)

@@ -29,7 +29,7 @@ from .models import KINDS, Model
 from .reduce import reduce_to_fotd
 from .spline import smooth_pair
 from .tuning import fotd_equivalent, tune
-from .uncertainty import LEVEL, METHOD, covariance, long_run_factor, sampled_nugap
+from .uncertainty import LEVEL, METHOD, covariance, long_run_factor, nugap_bound
 
 CHAIN = ("fotd", "sotd", "soztd")  # each model contains the one before it
 N_PARAMS = {"fotd": 3, "sotd": 4, "soztd": 5}  # poles + numerator + delay
@@ -122,6 +122,25 @@ def _nested(kind: str, fits: dict[str, FitResult], h: float) -> list[tuple[np.nd
     return []
 
 
+MIN_NOISE_SAMPLES = 20
+FIX_OFFSET = False  # measured on the 17-process subset: a free offset extrapolates better
+
+
+def operating_point(ex: Experiment) -> float | None:
+    """The output's operating point measured before the relay: the mean of y over the
+    leading NOISE phase when it has at least ``MIN_NOISE_SAMPLES`` samples at constant u;
+    None otherwise (then the offset is estimated with the model)."""
+    if ex.phase is None:
+        return None
+    ph = np.asarray(ex.phase).astype(str)
+    if ph[0] != "NOISE":
+        return None
+    n = int(np.argmax(ph != "NOISE")) if np.any(ph != "NOISE") else ph.size
+    if n < MIN_NOISE_SAMPLES or np.ptp(ex.u[:n]) > 0:
+        return None
+    return float(np.mean(ex.y[:n]))
+
+
 def _plausible_nuisance(fit: FitResult, y: np.ndarray, duration: float) -> bool:
     """Offset inside the data's range (widened by its span), drift over the record below
     the data's span: anything else is the regressor absorbing model error."""
@@ -131,7 +150,8 @@ def _plausible_nuisance(fit: FitResult, y: np.ndarray, duration: float) -> bool:
 
 
 def _nuisance(fits: dict[str, FitResult], ex: Experiment, h: float, sigma: float | None,
-              requested: tuple[bool | None, bool | None]) -> tuple[bool, bool, str]:
+              requested: tuple[bool | None, bool | None],
+              y_op: float | None) -> tuple[bool, bool, str]:
     """Decide initial state and drift on the richest plain fit (see module doc)."""
     want_x0, want_drift = requested
     if want_x0 is not None and want_drift is not None:
@@ -146,14 +166,16 @@ def _nuisance(fits: dict[str, FitResult], ex: Experiment, h: float, sigma: float
             f"{kind} without them fits to the noise level (MSE {plain.mse:.3g} vs "
             f"sigma^2 {sigma**2:.3g}): not supported")
     best = (False, False, plain)
-    options = [(True, False), (True, True)]
+    # a measured operating point (noise phase at constant u) shows the start stationary:
+    # no initial state then, a drift only
+    options = [(True, False), (True, True)] if y_op is None else [(False, True)]
     if want_x0 is not None:
         options = [(bool(want_x0), True)]
     if want_drift is False:
         options = [(True, False)]
     for x0, dr in options:
         f = refine(kind, ex.t, ex.u, ex.y, h, [], NUISANCE_EVAL, drift=dr, initial_state=x0,
-                   warm=(plain.a, plain.L))
+                   warm=(plain.a, plain.L), offset=plain.fixed_offset)
         extra = (x0 * ORDER[kind] + dr) - (best[0] * ORDER[kind] + best[1])
         gain = N * np.log(max(best[2].mse, floor) / max(f.mse, floor))
         if extra > 0 and gain > 2.0 * extra * np.log(N) and _plausible_nuisance(
@@ -176,7 +198,7 @@ def _warm_refits(kinds: tuple[str, ...], plain: dict[str, FitResult], ex: Experi
         best = None
         for a, L in cands:
             f = refine(kind, ex.t, ex.u, ex.y, h, [], NUISANCE_EVAL, drift=dr,
-                       initial_state=x0, warm=(a, L))
+                       initial_state=x0, warm=(a, L), offset=plain[kind].fixed_offset)
             if best is None or f.mse < best.mse:
                 best = f
         assert best is not None
@@ -188,12 +210,14 @@ def _fotd_mse(model: Model, ex: Experiment, fit: FitResult) -> float:
     """MSE of a given FOTD on the record, offset (and the fit's nuisance) re-estimated."""
     from .fit import Projection
 
-    proj = Projection("fotd", ex.t, ex.u, ex.y, ex.h, fit.drift_used, fit.initial_state_used)
+    proj = Projection("fotd", ex.t, ex.u, ex.y, ex.h, fit.drift_used, fit.initial_state_used,
+                      fit.fixed_offset)
     X = proj.design(np.asarray(model.den[1:]), model.delay).copy()
-    yf = model.num[-1] * X[0]
+    r = proj.y - model.num[-1] * X[0]
     R = X[1:]
-    c, *_ = np.linalg.lstsq(R.T, ex.y - yf, rcond=None)
-    r = ex.y - yf - c @ R
+    if R.shape[0]:
+        c, *_ = np.linalg.lstsq(R.T, r, rcond=None)
+        r = r - c @ R
     return float(r @ r) / r.size
 
 
@@ -219,6 +243,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     spl, lam = smooth_pair(ex.y, ex.u)
     table = SplineTable(spl, ex.samples)
     timing["spline"] = time.perf_counter() - t0
+    y_op = operating_point(ex)
     plain: dict[str, FitResult] = {}
     starts0: dict[str, Any] = {}
     for kind in CHAIN:
@@ -232,10 +257,11 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         starts0[kind] = starts[0]
         t0 = time.perf_counter()
         plain[kind] = refine(kind, ex.t, ex.u, ex.y, h, starts,
-                             extra_starts=_nested(kind, plain, h))
+                             extra_starts=_nested(kind, plain, h),
+                             offset=y_op if FIX_OFFSET else None)
         timing[f"{kind}_refine"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    x0, dr, nuisance_reason = _nuisance(plain, ex, h, sigma, (initial_state, drift))
+    x0, dr, nuisance_reason = _nuisance(plain, ex, h, sigma, (initial_state, drift), y_op)
     fits = _warm_refits(models, plain, ex, h, x0, dr) if (x0 or dr) else plain
     timing["nuisance"] = time.perf_counter() - t0
     for kind, fit in fits.items():
@@ -260,7 +286,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     for kind in models:
         fit = fits[kind]
         u = covariance(fit, ex.t, ex.u, ex.y, h)
-        bound = sampled_nugap(kind, u, fit.model)
+        bound = nugap_bound(kind, u, fit.model)
         unc[kind] = {"level": LEVEL, "param_std": u.param_std(), "nugap_bound": bound,
                      "method": METHOD, "inflation": u.inflation}
         reported[kind] = fit.model
@@ -331,7 +357,8 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
                       "certain": bool(b_best <= CERTAIN_THRESHOLD),
                       "threshold": CERTAIN_THRESHOLD},
         "nesting": {"ok": all(nesting.values()), "checks": nesting, "rtol": NESTING_RTOL},
-        "nuisance": {"initial_state": x0, "drift": dr, "reason": nuisance_reason},
+        "nuisance": {"initial_state": x0, "drift": dr, "reason": nuisance_reason,
+                     "operating_point": y_op},
         "tuning": tuning,
         "experiment": {"samples": exp.samples, "h": h, "duration": exp.duration,
                        "noise_sigma": sigma, "resampled": resampled,

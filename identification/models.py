@@ -7,13 +7,19 @@ SOZTD (b1 s + b0)/(s^2 + a1 s + a0) e^{-Ls}   (polynomials in descending powers 
 held constant over each sample (the PLC's output), with the delay ``L = d h + tau`` split
 into whole samples ``d`` and a fraction ``tau`` handled exactly in the state update
 (x_{k+1} = Phi x_k + Gamma0 u_{k-d} + Gamma1 u_{k-d-1}).  No Pade approximation anywhere.
+
+Frequency response, static gain and ultimate point have one implementation, in
+:mod:`plant_sim.lti` (the LTI contract shared with the plant); ``Model`` delegates to it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
+
+from plant_sim import lti
 
 KINDS = ("fotd", "sotd", "soztd")
 
@@ -32,9 +38,15 @@ class Model:
 
     @property
     def static_gain(self) -> float:
-        """G(0); inf for an integrating model (den(0) = 0)."""
-        d0 = self.den[-1]
-        return float(self.num[-1] / d0) if d0 != 0 else float("inf")
+        """G(0); ``±inf`` for an integrating model (den(0) = 0), signed like the
+        low-frequency gain (:func:`plant_sim.lti.static_gain`, the one implementation)."""
+        return lti.static_gain(self.num, self.den)
+
+    def ultimate(self) -> tuple[float, float]:
+        """(K_u, w_u) as :func:`plant_sim.lti.ultimate` ((inf, inf) if the phase never
+        reaches -pi; for a negative gain the point of -P)."""
+        return _ultimate_cached(tuple(map(float, self.num)), tuple(map(float, self.den)),
+                                float(self.delay))
 
     def poles(self) -> np.ndarray:
         return np.roots(self.den)
@@ -44,10 +56,16 @@ class Model:
                 "delay": float(self.delay)}
 
 
+@lru_cache(maxsize=256)
+def _ultimate_cached(num: tuple[float, ...], den: tuple[float, ...],
+                     delay: float) -> tuple[float, float]:
+    """The tunings ask for the ultimate point of the same model many times."""
+    return lti.ultimate(num, den, delay)
+
+
 def freqresp(num, den, delay: float, w) -> np.ndarray:
-    """Exact frequency response num(jw)/den(jw) e^{-j w delay}."""
-    s = 1j * np.asarray(w, dtype=float)
-    return np.polyval(num, s) / np.polyval(den, s) * np.exp(-s * delay)
+    """Exact frequency response num(jw)/den(jw) e^{-j w delay} (:func:`plant_sim.lti.freqresp`)."""
+    return lti.freqresp(num, den, delay, w)
 
 
 def build(kind: str, a: np.ndarray, b: np.ndarray, delay: float) -> Model:

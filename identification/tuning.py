@@ -28,7 +28,6 @@ Every tuning reports the predicted M_s = max |1/(1 + C P)| on the identified mod
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import brentq
 
 from .metrics import characteristic_frequencies
 from .models import Model
@@ -38,22 +37,11 @@ N_FILTER = 10.0
 
 
 def ultimate_point(m: Model) -> tuple[float, float] | None:
-    """(K_u, w_u): first frequency where the phase reaches -pi, or None."""
-    lo, hi = characteristic_frequencies(m)
-    w = np.geomspace(lo, hi, 4000)
-    s = 1j * w
-    ph = np.unwrap(np.angle(np.polyval(m.num, s) / np.polyval(m.den, s))) - w * m.delay
-    ph = ph - 2 * np.pi * np.round(ph[0] / (2 * np.pi))
-    idx = np.flatnonzero(ph <= -np.pi)
-    if not idx.size or idx[0] == 0:
-        return None
-    i = idx[0]
-
-    def f(x: float) -> float:
-        return float(np.interp(x, w[i - 1:i + 1], ph[i - 1:i + 1]) + np.pi)
-
-    wu = brentq(f, w[i - 1], w[i])
-    return 1.0 / float(np.abs(m.freqresp(wu))), float(wu)
+    """(K_u, w_u): first frequency where the phase reaches -pi, or None
+    (:func:`plant_sim.lti.ultimate`, the one implementation; for a negative gain the point
+    of -P)."""
+    ku, wu = m.ultimate()
+    return (ku, wu) if np.isfinite(wu) else None
 
 
 def _integrating(m: Model) -> bool:

@@ -17,6 +17,14 @@ Method ("linearised covariance + sampled nu-gap"):
    bound: the truth, if the linearisation holds, lies at a nu-gap from the estimate
    distributed like these samples.
 
+4. A residual that is not white (f > 1) is mostly unmodelled dynamics, whose effect on
+   the nu-gap lies where the record did not excite the process and no covariance sees it.
+   The bound adds ``STRUCTURE`` (1 - 1/f), (1 - 1/f) being the share of the residual's
+   low-frequency power beyond white noise.  ``STRUCTURE`` = 0.15 is calibrated on the
+   issue's development subset (17 batch processes x 2 seeds x Rel2Ch2/Rel2Ch0: coverage
+   from 65 % to 93 %, the bound of a white-residual fit unchanged) and checked on the full
+   batch (BENCHMARKS.md, "Identification (issue 10)").
+
 For a model whose structure the chosen model shows to be too poor (the FOTD of a second
 order process) the caller adds, by the triangle inequality of the chordal metric, the
 nu-gap to the chosen model plus the chosen model's bound (see ``identify``).
@@ -29,15 +37,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from .fit import FitResult, Projection
-from .metrics import characteristic_frequencies
+from .metrics import characteristic_frequencies, chordal
 from .models import Model
 
 LEVEL = 0.95
 SAMPLES = 64
 GRID = 300
+STRUCTURE = 0.15  # calibrated on the issue's 17 processes x 2 seeds x Rel2Ch2/Rel2Ch0
 METHOD = ("linearised covariance (Jacobian of the exact ZOH simulation, inflated by the "
-          "residual's long-run variance factor), 64 sampled models, 95 % quantile of the "
-          "chordal nu-gap to the estimate")
+          "residual's long-run variance factor f), 95 % quantile of the chordal nu-gap of "
+          "64 sampled models to the estimate, plus 0.15 (1 - 1/f) for unmodelled dynamics")
 
 
 @dataclass
@@ -55,7 +64,7 @@ class Uncertainty:
 def _names(kind: str, proj: Projection) -> list[str]:
     a = ["a0"] if proj.n == 1 else ["a1", "a0"]
     b = ["b1", "b0"] if kind == "soztd" else ["b0"]
-    lin = [*b, "offset"]
+    lin = [*b] + (["offset"] if proj.fixed_offset is None else [])
     if proj.drift:
         lin.append("drift")
     if proj.initial_state:
@@ -80,7 +89,8 @@ def long_run_factor(r: np.ndarray) -> float:
 def covariance(fit: FitResult, t: np.ndarray, u: np.ndarray, y: np.ndarray,
                h: float) -> Uncertainty:
     """Linearised covariance of all parameters of ``fit`` (see module doc, steps 1-2)."""
-    proj = Projection(fit.model.kind, t, u, y, h, fit.drift_used, fit.initial_state_used)
+    proj = Projection(fit.model.kind, t, u, y, h, fit.drift_used, fit.initial_state_used,
+                      fit.fixed_offset)
     a, L = np.asarray(fit.a, dtype=float), float(fit.L)
     theta, r = proj.solve(a, L)
     X0 = proj.design(a, L).copy()
@@ -129,7 +139,7 @@ def sampled_nugap(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0,
     rng = np.random.default_rng(seed)
     draws = mean + rng.standard_normal((samples, k)) @ root.T
     lo, hi = characteristic_frequencies(nominal)
-    w = np.geomspace(lo * 10, hi / 10, GRID)
+    w = np.concatenate(([0.0], np.geomspace(lo, hi, GRID)))  # w = 0: the static gains
     s = 1j * w
     P0 = nominal.freqresp(w)
     a = np.maximum(draws[:, :n], 0.0)
@@ -139,7 +149,13 @@ def sampled_nugap(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0,
     num = sum(b[:, i, None] * s[None, :] ** (nb - 1 - i) for i in range(nb))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         P = num / den * np.exp(-s[None, :] * L[:, None])
-        kap = np.abs(P - P0) / (np.sqrt(1 + np.abs(P) ** 2) * np.sqrt(1 + np.abs(P0) ** 2))
-    kap = np.nan_to_num(kap, nan=1.0, posinf=1.0)
+    kap = chordal(P, np.broadcast_to(P0, P.shape))
     sup = np.minimum(kap.max(axis=1), 1.0)
     return float(np.quantile(sup, level))
+
+
+def nugap_bound(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0) -> float:
+    """The reported 95 % bound: the sampled quantile (variance) plus the structure term
+    ``STRUCTURE`` (1 - 1/inflation) (see module doc, step 4)."""
+    q = sampled_nugap(kind, unc, nominal, seed)
+    return float(min(1.0, q + STRUCTURE * (1.0 - 1.0 / unc.inflation)))

@@ -71,6 +71,91 @@ def _continuous_arg(roots: np.ndarray, w: float) -> float:
     return total
 
 
+def _continuous_arg_vec(roots: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """:func:`_continuous_arg` for an array of frequencies (vectorised)."""
+    total = np.zeros_like(w, dtype=float)
+    for r in roots:
+        a, b = float(r.real), float(r.imag)
+        if a < 0.0:
+            total += np.arctan((w - b) / (-a))
+        elif a > 0.0:
+            total += np.pi - np.arctan((w - b) / a)
+        else:
+            total += np.where(w > b, np.pi / 2, np.where(w < b, -np.pi / 2, 0.0))
+    return total
+
+
+# ---------------------------------------------------------------- the LTI contract
+# One implementation of the frequency-domain facts of num(s)/den(s) e^{-s L}, used by the
+# plant (LTIProcess) and by the identification (identification.models / .tuning).
+
+def freqresp(num: Sequence[float], den: Sequence[float], delay: float,
+             w: float | Sequence[float] | np.ndarray) -> np.ndarray:
+    """P(jω) = num(jω)/den(jω)·e^{-jωL} exactly (delay included, no Padé); an array."""
+    s = 1j * np.asarray(w, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.polyval(num, s) / np.polyval(den, s) * np.exp(-s * delay)
+
+
+def static_gain(num: Sequence[float], den: Sequence[float]) -> float:
+    """P(0); for an integrating process (den(0) = 0) ``±inf`` signed like the
+    low-frequency gain: the sign of num(0) over the lowest non-zero coefficient of den."""
+    n, d = [float(c) for c in num], [float(c) for c in den]
+    if d[-1] != 0.0:
+        return n[-1] / d[-1]
+    if n[-1] == 0.0:
+        return math.nan  # a common factor s: cancel it first (LTIProcess does)
+    lowest = next((c for c in reversed(d) if c != 0.0), 1.0)
+    return math.copysign(math.inf, n[-1] / lowest)
+
+
+def phase(num: Sequence[float], den: Sequence[float], delay: float,
+          w: float | np.ndarray) -> float | np.ndarray:
+    """Unwrapped phase of P(jω) in rad, ω > 0: continuous, starting in (−π, π] (a
+    negative leading numerator coefficient adds −π)."""
+    n = np.trim_zeros(np.asarray(num, dtype=float), "f")
+    d = np.trim_zeros(np.asarray(den, dtype=float), "f")
+    zeros = np.roots(n) if n.size > 1 else np.zeros(0)
+    poles = np.roots(d) if d.size > 1 else np.zeros(0)
+    base = 0.0 if n[0] / d[0] > 0 else -math.pi
+    wa = np.asarray(w, dtype=float)
+    val = base + _continuous_arg_vec(zeros, wa) - _continuous_arg_vec(poles, wa) - wa * delay
+    return float(val) if wa.ndim == 0 else val
+
+
+def ultimate(num: Sequence[float], den: Sequence[float],
+             delay: float) -> tuple[float, float]:
+    """(K_u, ω_u): the lowest ω > 0 where the phase crosses −π, K_u = 1/|P(jω_u)|.
+
+    ``(inf, inf)`` when the phase never reaches −π.  For a negative-gain process (static
+    gain < 0, an integrating one included) the point of −P (a reverse-acting loop)."""
+    n = [float(c) for c in num]
+    d = [float(c) for c in den]
+    if static_gain(n, d) < 0:
+        n = [-c for c in n]
+    nz = np.trim_zeros(np.asarray(n), "f")
+    dz = np.trim_zeros(np.asarray(d), "f")
+    roots = np.concatenate([np.roots(nz) if nz.size > 1 else np.zeros(0),
+                            np.roots(dz) if dz.size > 1 else np.zeros(0)])
+    mags = [abs(r) for r in roots if abs(r) > 0]
+    scales = mags + ([1.0 / delay] if delay > 0 else [])
+    if not scales:
+        return (math.inf, math.inf)
+    lo, hi = min(scales) * 1e-4, max(scales) * 1e4
+    ws = np.geomspace(lo, hi, int(40 * math.log10(hi / lo)) + 2)
+    f = np.asarray(phase(n, d, delay, ws)) + math.pi
+    idx = np.flatnonzero((f[:-1] > 0.0) & (f[1:] <= 0.0))
+    if not idx.size:
+        return (math.inf, math.inf)
+    i = int(idx[0])
+    if f[i + 1] == 0.0:
+        wu = float(ws[i + 1])
+    else:
+        wu = brentq(lambda x: float(phase(n, d, delay, x)) + math.pi, ws[i], ws[i + 1],
+                    xtol=1e-14 * ws[i + 1], rtol=1e-15)
+    return (1.0 / abs(complex(freqresp(n, d, delay, wu))), float(wu))
+
+
 def _fmt(c: float) -> str:
     return f"({float(c)!r})"
 
@@ -329,26 +414,18 @@ class LTIProcess:
 
     # ----------------------------------------------------------------- frequency domain
     def freqresp(self, w: float | Sequence[float] | np.ndarray) -> np.ndarray | complex:
-        """P(jω) exactly, delay included (a scalar for a scalar ω)."""
-        wa = np.asarray(w, dtype=float)
-        s = 1j * wa
-        val = np.polyval(self.num, s) / np.polyval(self.den, s) * np.exp(-s * self.delay)
-        return complex(val) if wa.ndim == 0 else val
+        """P(jω) exactly, delay included (a scalar for a scalar ω); see :func:`freqresp`."""
+        val = freqresp(self.num, self.den, self.delay, w)
+        return complex(val) if np.ndim(w) == 0 else val
 
     @property
     def static_gain(self) -> float:
         """P(0); ``inf`` (signed like the low-frequency gain) for an integrating process."""
-        if self.integrating:
-            lowest = next(c for c in reversed(self.den) if c != 0.0)
-            return math.copysign(math.inf, self.num[-1] / lowest)
-        return self.num[-1] / self.den[-1]
+        return static_gain(self.num, self.den)
 
     def phase(self, w: float) -> float:
         """Unwrapped phase of P(jω) in rad for ω > 0 (continuous, starts in (−π, π])."""
-        sign = self.num[0]  # den is monic
-        base = 0.0 if sign > 0 else -math.pi
-        return (base + _continuous_arg(self._zeros, w) - _continuous_arg(self._poles, w)
-                - w * self.delay)
+        return float(phase(self.num, self.den, self.delay, w))
 
     def ultimate(self) -> tuple[float, float]:
         """(K_u, ω_u): the lowest ω > 0 where the phase crosses −π, and K_u = 1/|P(jω_u)|.
@@ -357,26 +434,7 @@ class LTIProcess:
         lag without delay).  For a negative-gain process the phase starts at −π; the point
         returned is then that of −P (a reverse-acting loop), with K_u > 0.
         """
-        if self.static_gain < 0:
-            return LTIProcess([-c for c in self.num], self.den, self.delay, self.h).ultimate()
-        mags = [abs(r) for r in np.concatenate([self._zeros, self._poles]) if abs(r) > 0]
-        scales = mags + ([1.0 / self.delay] if self.delay > 0 else [])
-        if not scales:
-            return (math.inf, math.inf)
-        lo, hi = min(scales) * 1e-4, max(scales) * 1e4
-        ws = np.geomspace(lo, hi, int(40 * math.log10(hi / lo)) + 2)
-
-        def f(w: float) -> float:
-            return self.phase(w) + math.pi
-
-        prev_w, prev_f = ws[0], f(ws[0])
-        for w in ws[1:]:
-            fw = f(w)
-            if prev_f > 0.0 >= fw:
-                wu = w if fw == 0.0 else brentq(f, prev_w, w, xtol=1e-14 * w, rtol=1e-15)
-                return (1.0 / abs(self.freqresp(wu)), float(wu))
-            prev_w, prev_f = w, fw
-        return (math.inf, math.inf)
+        return ultimate(self.num, self.den, self.delay)
 
     def __reduce__(self) -> tuple:
         """Pickle/deepcopy by rebuilding from the model and restoring the state."""
