@@ -304,10 +304,10 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
         best = None
         # BOBYQA from the best screened start and from the best nested start (if different):
         # the nested start guarantees a richer model never ends worse than the simpler one
-        firsts = [screened[0]]
-        nested = [s for s in screened if s[1] >= len(cands) - len(extra_starts)]
-        if nested and nested[0][1] != screened[0][1]:
-            firsts.append(nested[0])
+        n_ls = len(cands) - len(extra_starts)
+        own = [s for s in screened if s[1] < n_ls]
+        nested = [s for s in screened if s[1] >= n_ls]
+        firsts = own[:1] + nested[:1]
         for _, _, a_s0, L_s0 in firsts:
             a1, L1, c1 = _optimise(proj, a_s0, L_s0, duration, h, max_eval)
             for _ in range(RESTARTS):  # BOBYQA can stop early when its trust region shrinks
@@ -337,4 +337,4 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
                       "drift_estimated": proj.drift, "initial_state": proj.initial_state},
                      a=np.asarray(a, dtype=float), L=float(L), theta=theta,
                      drift_used=proj.drift, initial_state_used=proj.initial_state,
-                     fixed_offset=offset)
+                     fixed_offset=proj.fixed_offset)

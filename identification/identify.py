@@ -186,23 +186,19 @@ def _nuisance(fits: dict[str, FitResult], ex: Experiment, h: float, sigma: float
     return best[0], best[1], (f"supported by {kind}: MSE {plain.mse:.3g} -> {best[2].mse:.3g}")
 
 
-def _warm_refits(kinds: tuple[str, ...], plain: dict[str, FitResult], ex: Experiment,
-                 h: float, x0: bool, dr: bool) -> dict[str, FitResult]:
-    """Every model refitted with the nuisance regressors, warm-started from its plain
-    optimum and from the nested start of the simpler refitted model (the better kept)."""
+def _refits(kinds: tuple[str, ...], plain: dict[str, FitResult], ex: Experiment,
+            h: float, x0: bool, dr: bool, starts: dict[str, list]) -> dict[str, FitResult]:
+    """Every model refitted with the nuisance regressors: the full search again (a start
+    away from stationarity can move the optimum far), with the plain optimum and the
+    nested start of the simpler refitted model among the starts."""
     out: dict[str, FitResult] = {}
     for kind in CHAIN:
         if kind not in kinds:
             continue
-        cands = [(plain[kind].a, plain[kind].L), *_nested(kind, out, h)[:2]]
-        best = None
-        for a, L in cands:
-            f = refine(kind, ex.t, ex.u, ex.y, h, [], NUISANCE_EVAL, drift=dr,
-                       initial_state=x0, warm=(a, L), offset=plain[kind].fixed_offset)
-            if best is None or f.mse < best.mse:
-                best = f
-        assert best is not None
-        out[kind] = best
+        extra = [(plain[kind].a, plain[kind].L), *_nested(kind, out, h)]
+        out[kind] = refine(kind, ex.t, ex.u, ex.y, h, starts[kind], drift=dr,
+                           initial_state=x0, extra_starts=extra,
+                           offset=plain[kind].fixed_offset)
     return out
 
 
@@ -246,6 +242,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     y_op = operating_point(ex)
     plain: dict[str, FitResult] = {}
     starts0: dict[str, Any] = {}
+    all_starts: dict[str, list] = {}
     for kind in CHAIN:
         if kind not in models:
             continue
@@ -255,6 +252,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         if not starts:
             raise LogError(exp.source or "<memory>", f"no initial values for {kind}")
         starts0[kind] = starts[0]
+        all_starts[kind] = starts
         t0 = time.perf_counter()
         plain[kind] = refine(kind, ex.t, ex.u, ex.y, h, starts,
                              extra_starts=_nested(kind, plain, h),
@@ -262,7 +260,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         timing[f"{kind}_refine"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     x0, dr, nuisance_reason = _nuisance(plain, ex, h, sigma, (initial_state, drift), y_op)
-    fits = _warm_refits(models, plain, ex, h, x0, dr) if (x0 or dr) else plain
+    fits = _refits(models, plain, ex, h, x0, dr, all_starts) if (x0 or dr) else plain
     timing["nuisance"] = time.perf_counter() - t0
     for kind, fit in fits.items():
         if not np.any(fit.model.num):  # e.g. u moved only in the last samples
