@@ -124,3 +124,28 @@ def test_huge_value_gives_a_short_line(tmp_path):
 def test_task_outputs_must_be_outputs(tmp_path):
     text = GOOD.replace("interval: 0.01", "interval: 0.01\n    outputs: [x]")
     assert "must be output" in error_of(tmp_path, text)
+
+
+def test_drivers_with_the_same_name_keep_their_own_diagnostics(tmp_path):
+    text = """\
+runtime: {clock: sim, duration: 1.0, handoff: none}
+image:
+  - {name: y1, type: REAL, direction: input}
+  - {name: u1, type: REAL, direction: output}
+  - {name: y2, type: REAL, direction: input}
+  - {name: u2, type: REAL, direction: output}
+io:
+  - {type: sim_plant, plant: {type: tf, num: [1.0], den: [1.0, 1.0]},
+     inputs: {y1: y}, outputs: {u1: u}}
+  - {type: sim_plant, plant: {type: tf, num: [2.0], den: [1.0, 1.0]},
+     inputs: {y2: y}, outputs: {u2: u}}
+tasks:
+  - {name: t, interval: 0.1}
+"""
+    p = tmp_path / "c.yaml"
+    p.write_text(text)
+    report = build_executor(load_config(p)).run()
+    assert set(report.drivers) == {"sim_plant@io[0]", "sim_plant@io[1]"}
+    steps = [d["steps"] for d in report.drivers.values()]
+    assert steps[0] == steps[1] >= 9  # each counted its own steps (not one entry twice)
+    assert report.drivers["sim_plant@io[0]"] is not report.drivers["sim_plant@io[1]"]

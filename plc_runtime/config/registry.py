@@ -240,6 +240,18 @@ def build_driver(kind: str, params: dict[str, Any], where: str, build: BuildCont
     return _call(_lookup(_drivers, "driver", kind, where), params, where, build)
 
 
+def unique_driver_names(drivers: list[Any]) -> None:
+    """Drivers that share a name (two can_io, 400 sim_plant) get ``name@io[i]`` (their
+    index in ``io:``), so each keeps its own diagnostics entry instead of overwriting one."""
+    names = [getattr(d, "name", None) for d in drivers]
+    for i, (d, name) in enumerate(zip(drivers, names, strict=True)):
+        if name is not None and names.count(name) > 1:
+            try:
+                d.name = f"{name}@io[{i}]"
+            except AttributeError:  # a read-only name: leave it (the report merges them)
+                log.warning("driver %s at io[%d]: name shared, cannot be made unique", name, i)
+
+
 def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
                    max_scans: int | None = None) -> Any:
     """Build image, programs, drivers, tasks and the Executor for ``cfg``.
@@ -278,11 +290,15 @@ def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
                     outputs=tc.outputs)
         tasks.append(task)
         by_name[tc.name] = task
+    drivers = []
     for dc in cfg.io:
         tc = next(t for t in cfg.tasks if t.name == dc.task)
         build = BuildContext(image=image, runtime=cfg.runtime, task=tc,
                              base_dir=cfg.base_dir, config=cfg)
-        by_name[dc.task].drivers.append(build_driver(dc.type, dc.params, dc.where, build))
+        driver = build_driver(dc.type, dc.params, dc.where, build)
+        by_name[dc.task].drivers.append(driver)
+        drivers.append(driver)
+    unique_driver_names(drivers)
     if clock is None:
         clock = (RealTimeClock(speedup=cfg.runtime.speedup, rt_priority=cfg.runtime.rt_priority)
                  if cfg.runtime.clock == "realtime" else SimClock())
@@ -297,4 +313,4 @@ def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
             raise ConfigError(f"{cfg.path}:runtime.spool: cannot create the spool directory "
                               f"{spool!r}: {exc.strerror or exc}") from None
     return Executor(image, tasks, clock, handoff=handoff, duration=cfg.runtime.duration,
-                    max_scans=max_scans)
+                    max_scans=max_scans, overload=cfg.runtime.overload)

@@ -78,6 +78,7 @@ class TaskDiagnostics:
         self.skipped_slots = 0
         self.watchdog_trips = 0
         self.exceptions = 0
+        self.overloaded = False  # set by the executor: too many slots skipped
         self.state = "RUN"
         self.fault_reason: str | None = None
         self._lat = _Series(capacity)
@@ -124,6 +125,7 @@ class TaskDiagnostics:
             "cycles": self.cycles,
             "overruns": self.overruns,
             "skipped_slots": self.skipped_slots,
+            "overloaded": self.overloaded,
             "watchdog_trips": self.watchdog_trips,
             "exceptions": self.exceptions,
             "state": self.state,
@@ -183,6 +185,9 @@ class RunReport:
                 first = False
             if t["fault_reason"]:
                 lines.append(f"{'':<12} fault: {t['fault_reason']}")
+            if t.get("overloaded"):
+                lines.append(f"{'':<12} OVERLOADED: {t['skipped_slots']} slots skipped "
+                             f"(runs below its rate)")
         for name, d in self.drivers.items():
             if d:
                 lines.append(f"driver {name}: " + ", ".join(f"{k}={v}" for k, v in d.items()))

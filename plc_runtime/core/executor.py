@@ -61,6 +61,13 @@ log = logging.getLogger(__name__)
 
 __all__ = ["Executor", "RuntimeScanContext"]
 
+OVERLOAD_POLICIES = ("warn", "fault", "ignore")
+OVERLOAD_FRACTION = 0.05
+"""A task that skipped more than this fraction of its slots is overloaded."""
+OVERLOAD_MIN_SLOTS = 50
+"""Slots that must have elapsed before the fraction is judged (a start-up hiccup is not
+an overload)."""
+
 
 @dataclass
 class RuntimeScanContext(ScanContext):
@@ -82,6 +89,11 @@ class _TaskRun:
 
     __slots__ = ("task", "diag", "ctx", "last_start", "consecutive", "index")
 
+    def slot_loss(self) -> float:
+        """Fraction of the task's grid slots skipped so far (0 when none elapsed)."""
+        slots = self.diag.cycles + self.diag.skipped_slots
+        return self.diag.skipped_slots / slots if slots else 0.0
+
     def __init__(self, task: Task, index: int, ctx: RuntimeScanContext, capacity: int) -> None:
         self.task = task
         self.index = index
@@ -98,7 +110,7 @@ class Executor:
                  clock: Clock | None = None, *, handoff: Handoff | None = None,
                  duration: float | None = None, max_scans: int | None = None,
                  diagnostics_capacity: int = 1 << 16, safe_on_stop: bool = True,
-                 freeze_gc: bool = True) -> None:
+                 freeze_gc: bool = True, overload: str = "warn") -> None:
         if not tasks:
             raise ValueError("Executor: at least one task is needed")
         names = [t.name for t in tasks]
@@ -112,6 +124,9 @@ class Executor:
         self.max_scans = max_scans
         self.safe_on_stop = safe_on_stop
         self.freeze_gc = freeze_gc
+        if overload not in OVERLOAD_POLICIES:
+            raise ValueError(f"Executor: overload must be one of {OVERLOAD_POLICIES}")
+        self.overload = overload
         self._capacity = diagnostics_capacity
         self._stop_reason: str | None = None
         self.faulted = False
@@ -261,6 +276,8 @@ class Executor:
         end = self.clock.now_ns()
         exec_ns = end - start
         nxt = self._next_release(run, scheduled, end, overran)
+        if run.diag.skipped_slots and not run.diag.overloaded:
+            self._check_overload(run)
         if run.task.state == RUN:
             self._watchdog(run, exec_ns)
         self._publish_and_housekeep(run)
@@ -333,6 +350,23 @@ class Executor:
               and run.consecutive >= wd.max_consecutive_overruns):
             run.diag.watchdog_trips += 1
             self._fault(run, f"watchdog: {run.consecutive} consecutive overruns")
+
+    def _check_overload(self, run: _TaskRun) -> None:
+        """Overload is loud: once more than OVERLOAD_FRACTION of a task's slots (after at
+        least OVERLOAD_MIN_SLOTS) were skipped, the task runs below its rate: a warning,
+        the diagnostics flag ``overloaded``, and under ``overload: fault`` a task fault
+        (outputs safe, exit 1).  ``ignore`` leaves only the counters."""
+        diag = run.diag
+        if (self.overload == "ignore"
+                or diag.cycles + diag.skipped_slots < OVERLOAD_MIN_SLOTS
+                or run.slot_loss() <= OVERLOAD_FRACTION):
+            return
+        diag.overloaded = True
+        reason = (f"overload: {diag.skipped_slots} of {diag.cycles + diag.skipped_slots} "
+                  f"slots skipped ({run.slot_loss():.0%}); the task runs below its rate")
+        log.warning("task %s: %s", run.task.name, reason)
+        if self.overload == "fault":
+            self._fault(run, reason)
 
     def _publish_and_housekeep(self, run: _TaskRun) -> None:
         """Publish the outputs, run the drivers' housekeeping, log the programs' events."""
