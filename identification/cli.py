@@ -268,6 +268,9 @@ def add_worker_arguments(parser: argparse.ArgumentParser) -> None:
                         help="process the jobs waiting in DIR/in and exit")
     parser.add_argument("--poll", type=float, default=0.2, metavar="S",
                         help="inbox polling interval in seconds (default 0.2)")
+    parser.add_argument("--result-ttl", type=float, default=7 * 86400.0, metavar="S",
+                        help="delete results in DIR/out older than S seconds (default 7 "
+                             "days; the runtime deletes a result once it has read it)")
 
 
 def worker_main(args: argparse.Namespace) -> int:
@@ -277,7 +280,10 @@ def worker_main(args: argparse.Namespace) -> int:
     if os.path.exists(args.spool) and not os.path.isdir(args.spool):
         error(f"--spool {args.spool}: not a directory", "worker")
         return 2
-    worker = SpoolWorker(args.spool, poll=args.poll)
+    if not args.result_ttl > 0:
+        error(f"--result-ttl must be > 0, got {args.result_ttl}", "worker")
+        return 2
+    worker = SpoolWorker(args.spool, poll=args.poll, result_ttl=args.result_ttl)
     worker.install_signal_handlers()
     n = worker.run(once=args.once)
     print(f"worker stopped after {n} job(s)", file=sys.stderr)

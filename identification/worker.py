@@ -13,10 +13,13 @@ Spool hand-off (``softplc worker --spool DIR``, protocol of ``plc_runtime/core/h
 the runtime writes DIR/in/<id>.json ``{"id", "payload"}`` (atomically; names starting with
 "." are never jobs); the worker claims jobs in name order by renaming into DIR/work/, writes
 DIR/out/<id>.json ``{"id", "ok", "result" | "error"}`` atomically, then deletes the
-claimed job.  A job that fails (bad JSON, bad log, any exception) gives ``"ok": false``
-with the message; the worker keeps going.  SIGTERM/SIGINT finish the current job and stop
-cleanly; ``once=True`` processes what is there and returns.
-A job left in DIR/work/ by a killed worker is put back into DIR/in/ at start.
+claim.  Claims hold with any number of workers and survive a SIGKILL (exactly once:
+see ``identification.spool``).  A job that fails (bad JSON, bad log, any exception)
+gives ``"ok": false`` with the message; the worker keeps going.  SIGTERM/SIGINT finish
+the current job and stop cleanly; ``once=True`` processes what is there and returns.
+A job left in DIR/work/ by a dead worker (its owner lock is free) is put back into DIR/in/
+(at start and every few seconds), unless its result exists; results older than
+``result_ttl`` (7 days) are deleted.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from .errors import IdentificationError, JobError, LogError
 from .experiment import Experiment
 from .identify import identify, write_result
 from .models import KINDS
+from .spool import SpoolClaims, job_id_of
 
 
 def _parse_payload(payload: Any) -> tuple[Experiment, dict[str, Any]]:
@@ -122,32 +126,24 @@ def identify_many(logs: Iterable[Any], executor: Executor | Any | None = None,
 class SpoolWorker:
     """The spool-directory service (see module doc)."""
 
-    def __init__(self, spool: str | os.PathLike[str], poll: float = 0.2, **kw: Any) -> None:
+    def __init__(self, spool: str | os.PathLike[str], poll: float = 0.2, *,
+                 result_ttl: float = 7 * 86400.0, **kw: Any) -> None:
         self.root = Path(spool)
-        self.inbox, self.work, self.outbox = (self.root / d for d in ("in", "work", "out"))
-        for d in (self.inbox, self.work, self.outbox):
-            d.mkdir(parents=True, exist_ok=True)
+        self.claims = SpoolClaims(self.root, result_ttl=result_ttl)
+        self.inbox, self.work, self.outbox = self.claims.inbox, self.claims.work, \
+            self.claims.outbox
         self.poll = poll
         self.kw = kw
         self.stop_event = threading.Event()
         self.processed = 0
-        for stale in self.work.glob("[!.]*.json"):  # a killed worker's claimed job: retry it
-            os.replace(stale, self.inbox / stale.name)
+        self.claims.recover()  # a killed worker's claimed job: retry it (live ones: never)
 
     def _claim(self) -> Path | None:
-        for job in sorted(self.inbox.glob("*.json")):
-            if job.name.startswith(".") or not job.is_file():  # a directory is no job
-                continue
-            target = self.work / job.name
-            try:
-                os.replace(job, target)
-            except FileNotFoundError:  # another worker took it
-                continue
-            return target
-        return None
+        return self.claims.claim()
 
     def handle(self, job: Path) -> dict[str, Any]:
-        job_id = job.stem
+        stem = job_id_of(job)
+        job_id = stem
         try:
             data = json.loads(job.read_text(encoding="utf-8"))
             if not isinstance(data, dict) or "payload" not in data:
@@ -159,18 +155,26 @@ class SpoolWorker:
         if not out["ok"]:
             out["error"] = " ".join(str(out["error"]).split())  # one line, as the protocol says
         reply = {"id": job_id, **out}
-        write_result(self.outbox / f"{job.stem}.json", reply)
-        job.unlink(missing_ok=True)
+        write_result(self.outbox / f"{stem}.json", reply)
+        self.claims.release(job)
         self.processed += 1
         return reply
 
     def run(self, once: bool = False) -> int:
         """Serve until stopped (or, with ``once``, until the inbox is empty); jobs done."""
+        self.claims.open()
+        try:
+            return self._serve(once)
+        finally:
+            self.claims.close()
+
+    def _serve(self, once: bool) -> int:
         while not self.stop_event.is_set():
             job = self._claim()
             if job is None:
                 if once:
                     break
+                self.claims.housekeeping()  # dead workers' claims, old results
                 self.stop_event.wait(self.poll)
                 continue
             try:
@@ -178,10 +182,10 @@ class SpoolWorker:
             except Exception as exc:  # noqa: BLE001 - e.g. the reply cannot be written
                 print(f"worker: job {job.name} failed:\n{traceback.format_exc(limit=5)}",
                       file=sys.stderr)
-                reply = {"id": job.stem, "ok": False, "kind": "internal",
+                reply = {"id": job_id_of(job), "ok": False, "kind": "internal",
                          "error": " ".join(f"{type(exc).__name__}: {exc}".split())}
                 try:  # a plain error reply, so the runtime is not left waiting
-                    write_result(self.outbox / f"{job.stem}.json", reply)
+                    write_result(self.outbox / f"{job_id_of(job)}.json", reply)
                 except Exception:  # noqa: BLE001
                     pass
                 try:

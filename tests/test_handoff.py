@@ -124,9 +124,13 @@ def test_spool_round_trip_with_a_fake_worker(tmp_path):
         th.join(2)
     assert good.ok and good.result() == {"square": 49}
     assert not bad.ok and bad.error == "payload has no x" and bad.result() is None
-    assert list((tmp_path / "in").iterdir()) == [] and list((tmp_path / "work").iterdir()) == []
-    assert json.loads((tmp_path / "out" / f"{good.id}.json").read_text()) == {
-        "id": good.id, "ok": True, "result": {"square": 49}}
+    assert list((tmp_path / "in").iterdir()) == []
+    assert list((tmp_path / "work").glob("[!.]*")) == []  # no claim left (only owner locks)
+    # a good result is deleted once read (issue 16: results do not stay in out/ for ever);
+    # a failed one stays for inspection
+    assert not (tmp_path / "out" / f"{good.id}.json").exists()
+    assert json.loads((tmp_path / "out" / f"{bad.id}.json").read_text()) == {
+        "id": bad.id, "ok": False, "error": "payload has no x"}
 
 
 def test_spool_job_file_format(tmp_path):

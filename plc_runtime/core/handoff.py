@@ -34,14 +34,18 @@ Spool file protocol (version 1), everything UTF-8 JSON:
 - Submitting: the runtime writes ``{"id": "<id>", "payload": {...}}`` to
   ``DIR/in/.<id>.json.<random>.tmp`` and renames it to ``DIR/in/<id>.json`` (``os.replace``), so a
   job file is either absent or complete.  Files starting with ``.`` are never jobs.
-- Claiming: a worker picks ``DIR/in/*.json`` in name order and renames the file to
-  ``DIR/work/<id>.json``; the rename succeeds for exactly one worker (others get
-  FileNotFoundError and move on).
+- Claiming (version 2, ``identification.spool``): a worker picks ``DIR/in/*.json`` in
+  name order and renames the file to ``DIR/work/<id>~<owner>.json``; the rename succeeds
+  for exactly one worker (others get FileNotFoundError and move on).  Each worker holds
+  an flock on ``DIR/work/.owner-<owner>.lock`` for its life; only a dead owner's claims
+  are put back into ``DIR/in`` (or dropped when their result exists): exactly once with
+  any number of workers, also after a SIGKILL.
 - Result: the worker writes ``{"id": "<id>", "ok": true, "result": {...}}`` or
-  ``{"id": "<id>", "ok": false, "error": "<one line>"}`` to ``DIR/out/.<id>.json.<random>.tmp``,
-  renames it to ``DIR/out/<id>.json``, then deletes ``DIR/work/<id>.json``.
+  ``{"id": "<id>", "ok": false, "error": "<one line>"}`` to a temporary file in
+  ``DIR/out/``, renames it to ``DIR/out/<id>.json``, then deletes its claim.
 - Picking up: the runtime's ``SpoolTicket.done()`` checks for ``DIR/out/<id>.json`` (one
-  ``stat``, no waiting); when present it reads it once.  An unreadable, non-JSON or
+  ``stat``, no waiting); when present it reads it once and deletes a good result (the
+  workers delete results older than their ``--result-ttl``).  An unreadable, non-JSON or
   wrongly shaped result file makes the ticket done with ``ok = False`` and an error that
   says what is wrong; the file is left in place for inspection.
 
@@ -315,6 +319,7 @@ class SpoolTicket:
             self.error = f"result file {self.path}: id {data.get('id')!r} != {self.id!r}"
         elif data["ok"]:
             self._value = data.get("result")
+            self.path.unlink(missing_ok=True)  # consumed: results do not pile up in out/
         else:
             self.error = str(data.get("error") or "worker reported a failure without a message")
         if self.error:
@@ -410,33 +415,41 @@ class SpoolHandoff:
         return ticket
 
 
+_claims: dict[str, Any] = {}
+
+
+def _claims_for(spool: str | os.PathLike[str]) -> Any:
+    from identification.spool import SpoolClaims  # the protocol's one home (worker side)
+
+    key = str(Path(spool).resolve())
+    if key not in _claims:
+        _claims[key] = SpoolClaims(spool)
+    return _claims[key]
+
+
 def spool_claim(spool: str | os.PathLike[str]) -> tuple[str, dict[str, Any]] | None:
-    """Worker side, for tests and Python workers: claim the next job, or None."""
-    inbox, work, _ = spool_dirs(spool)
-    for path in sorted(inbox.glob("*.json")):
-        if path.name.startswith("."):
-            continue
-        dest = work / path.name
-        try:
-            os.replace(path, dest)
-        except FileNotFoundError:
-            continue
-        data = json.loads(dest.read_text(encoding="utf-8"))
-        return str(data["id"]), data.get("payload", {})
-    return None
+    """Worker side, for tests and Python workers: claim the next job, or None (the claim
+    protocol of ``identification.spool``: exactly once with any number of workers)."""
+    claims = _claims_for(spool)
+    path = claims.claim()
+    if path is None:
+        return None
+    data = json.loads(path.read_text(encoding="utf-8"))
+    return str(data["id"]), data.get("payload", {})
 
 
 def spool_finish(spool: str | os.PathLike[str], job_id: str, *, result: Any = None,
                  error: str | None = None) -> None:
     """Worker side: write the result file atomically and drop the claimed job."""
-    _, work, outbox = spool_dirs(spool)
+    from identification.spool import job_id_of
+
+    claims = _claims_for(spool)
     data: dict[str, Any] = {"id": job_id, "ok": error is None}
     if error is None:
         data["result"] = result
     else:
         data["error"] = error
-    _atomic_write_json(outbox / f"{job_id}.json", data)
-    try:
-        (work / f"{job_id}.json").unlink()
-    except FileNotFoundError:
-        pass
+    _atomic_write_json(claims.outbox / f"{job_id}.json", data)
+    for claim in claims.work.glob(f"{job_id}*.json"):
+        if job_id_of(claim) == job_id:
+            claims.release(claim)
