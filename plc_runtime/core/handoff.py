@@ -70,6 +70,7 @@ from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 from identification.fileio import write_json
+from plc_runtime.core import lifeline
 
 log = logging.getLogger(__name__)
 
@@ -205,8 +206,12 @@ class JobHandoff:
         if self._executor is None:
             methods = multiprocessing.get_all_start_methods()
             method = self._mp_context if self._mp_context in methods else "spawn"
+            ctx = multiprocessing.get_context(method)
+            if method == "forkserver":
+                lifeline.arm_forkserver(ctx)  # the forkserver dies with us (even SIGKILL)
             self._executor = cf.ProcessPoolExecutor(
-                max_workers=self._max_workers, mp_context=multiprocessing.get_context(method))
+                max_workers=self._max_workers, mp_context=ctx,
+                initializer=lifeline.worker_init, initargs=(os.getpid(),))
         return self._executor
 
     def warm_up(self, timeout: float = 60.0) -> None:
