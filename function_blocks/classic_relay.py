@@ -6,7 +6,7 @@ import math
 from typing import Any
 
 from function_blocks.base import var_input, var_internal, var_output
-from function_blocks.sequencer import DONE, RELAY, Autotuner
+from function_blocks.relay_experiment import DONE, RELAY, RelayExperiment
 
 
 def ziegler_nichols(ku: float, tu: float) -> dict[str, dict[str, float]]:
@@ -22,15 +22,15 @@ def amigo_ultimate(ku: float, tu: float, kappa: float) -> dict[str, dict[str, fl
                     "Td": 0.15 * (1.0 - kappa) * tu / (1.0 - 0.95 * kappa)}}
 
 
-class ClassicRelayAutotuner(Autotuner):
+class ClassicRelayAutotuner(RelayExperiment):
     """Symmetric relay ±d with hysteresis from the noise estimate, until stationary.
 
     ::
 
-        FUNCTION_BLOCK ClassicRelayAutotuner EXTENDS Autotuner
-        VAR_INPUT  (* and the Autotuner's: start, abort, y, sensor_fault, u0, noise_samples,
-                      direction, y_min, y_max, timeout, min_hysteresis, max_bad_samples,
-                      u_min, u_max *)
+        FUNCTION_BLOCK ClassicRelayAutotuner EXTENDS RelayExperiment
+        VAR_INPUT  (* and the front end's: start, abort, y, sensor_fault, u0, noise_samples,
+                      noise_min, direction, y_min, y_max, timeout, min_hysteresis,
+                      max_bad_samples, u_min, u_max *)
             relay_amplitude   : REAL := 1.0;   (* d *)
             hysteresis_factor : REAL := 3.0;   (* ε = k·σ_η (noise-free floor as Autotuner) *)
             x                 : REAL := 1.0;   (* low-pass; 1 = none (no extra phase lag) *)
@@ -39,9 +39,10 @@ class ClassicRelayAutotuner(Autotuner):
             tolerance         : REAL := 0.05;  (* relative agreement of periods, amplitudes *)
             process_gain      : REAL := NaN;   (* K_p for AMIGO's κ; NaN: estimate *)
         END_VAR
-        VAR_OUTPUT  (* and the Autotuner's: u, active, phase (IDLE NOISE RELAY DONE ABORT),
-                       done, aborted, abort_reason, switches, elapsed_s, y0, noise_sigma,
-                       drift, hysteresis *)
+        VAR_OUTPUT  (* and the front end's: u, active, phase (IDLE NOISE RELAY DONE ABORT),
+                       done, aborted, abort_reason, switches, t_period, elapsed_s, y0,
+                       noise_sigma, drift, hysteresis, relay_high, relay_low, noise_free,
+                       bad_samples *)
             Ku : REAL;  Tu : REAL;  amplitude : REAL;  (* a *)  arg_rad : REAL;
             stationary : BOOL;
         END_VAR
@@ -51,10 +52,12 @@ class ClassicRelayAutotuner(Autotuner):
             su, sy, sdt : REAL;  periods, amps : ARRAY[*] OF REAL;  kp_est : REAL;
         END_VAR
 
-    The noise phase, the drift-following reference, the safety aborts and ``experiment()``
-    are those of ``Autotuner``; the relay is ``Relay`` with γ = 1 and no ramp (the inherited
-    inputs ``design``, ``gamma``, ``ramp_time``, ``ramp_start``, ``chirp_amplitude`` are
-    ignored). At switch k >= 3 the last full period P_k = t_k − t_{k−2} and the
+    It composes the same parts as the ``Autotuner`` through their common front end
+    ``RelayExperiment`` (variance estimator, low-pass, relay, the safety aborts and
+    ``experiment()``), not the sequencer: the relay is ``Relay`` with γ = 1 and no ramp,
+    and it has no design, chirp or ramp inputs to ignore. Its noise phase is the fixed
+    ``noise_samples`` (the baseline as it was; ``noise_min`` is available).
+    At switch k >= 3 the last full period P_k = t_k − t_{k−2} and the
     peak-to-peak 2a_k of y over it are measured; the oscillation is stationary when
     k >= min_switches and |P_k − P_{k−1}| <= tol·P_k and |a_k − a_{k−1}| <= tol·a_k.
     Then (or at max_switches) T_u = P_k, a = a_k and K_u = 4d/(π·a), the magnitude of the
@@ -104,6 +107,7 @@ class ClassicRelayAutotuner(Autotuner):
         for name in ("Ku", "Tu", "amplitude", "arg_rad", "kp_est"):
             setattr(self, name, math.nan)
         self.stationary = False
+        self.design_name = "classic"
         problem = super()._check_parameters()
         if problem:
             return problem
@@ -115,7 +119,7 @@ class ClassicRelayAutotuner(Autotuner):
         pg = self.process_gain
         if not (isinstance(pg, (int, float)) and not isinstance(pg, bool)):
             return f"process_gain must be a number (NaN: estimate), got {pg!r}"
-        self.n_sw, self.ch_len, self.design_name = hi, 0.0, "classic"
+        self.n_sw = hi
         self.half_hi, self.half_lo, self.half_su, self.half_sy, self.half_dt = [], [], [], [], []
         self.periods, self.amps = [], []
         self._new_half()
@@ -124,11 +128,12 @@ class ClassicRelayAutotuner(Autotuner):
     def _new_half(self) -> None:
         self.hi, self.lo, self.su, self.sy, self.sdt = -math.inf, math.inf, 0.0, 0.0, 0.0
 
-    def _enter_relay(self, t: float) -> None:
-        super()._enter_relay(t)
-        r = self.relay
-        r.gamma, r.ramp_time = 1.0, 0.0
-        self.ramp_used = 0.0
+    def _name_on_error(self) -> None:
+        self.design_name = "classic"
+
+    def _meta_extra(self) -> dict[str, Any]:
+        return {"gamma": 1.0, "t_chirp_start": math.nan, "chirp_length": 0.0,
+                "chirp_duration": 0.0, "chirp_amplitude": 0.0, "chirp_f_end": math.nan}
 
     def _relay_scan(self, dt: float, t: float, y: float, ok: bool) -> None:
         fresh, dt, _, _, yf = self._relay_input(dt, t, y, ok)
@@ -207,7 +212,7 @@ class ClassicRelayAutotuner(Autotuner):
         zn = ziegler_nichols(ku, tu) if ok else None
         kappa = 1.0 / (abs(kp) * ku) if ok and kp == kp and kp != 0 else math.nan
         amigo = amigo_ultimate(ku, tu, kappa) if kappa == kappa else None
-        best: dict[str, Any] = amigo or zn or {"pi": None, "pid": None}
+        best = amigo or zn or {"pi": None, "pid": None}
         note = ""
         if ok and amigo is None:
             note = ("AMIGO's ultimate-point rule needs the static gain K_p; the symmetric relay "

@@ -7,24 +7,32 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
-from function_blocks.base import FunctionBlock, var_input, var_internal, var_output
+from function_blocks.base import var_input, var_internal, var_output
 from function_blocks.chirp import Chirp
-from function_blocks.lowpass import X_DEFAULT, LowPass
-from function_blocks.relay import RAMP_START, Relay
-from function_blocks.variance import VarianceEstimator
+from function_blocks.relay import RAMP_START
+from function_blocks.relay_experiment import (  # noqa: F401 - the sequencer's public names
+    ABORT,
+    CHIRP,
+    DONE,
+    DRIFT_CLEAR,
+    DRIFT_KNOWN,
+    DRIFT_SIGNIFICANCE,
+    IDLE,
+    NOISE,
+    NOISE_FREE_HYST,
+    NOISE_FREE_REL,
+    PHASES,
+    RELAY,
+    RelayExperiment,
+    _finite,
+    _real,
+)
 
-IDLE, NOISE, RELAY, CHIRP, DONE, ABORT = "IDLE", "NOISE", "RELAY", "CHIRP", "DONE", "ABORT"
-PHASES = (IDLE, NOISE, RELAY, CHIRP, DONE, ABORT)
-NOISE_FREE_REL = 1e-9   # σ_η <= 1e-9·max(|y0|, 1) counts as noise free
-NOISE_FREE_HYST = 1e-3  # hysteresis of a noise-free run: 1e-3·max(|y0|, 1)
-DRIFT_SIGNIFICANCE = 3.0  # follow the estimated drift only when |a| > 3·(its std error)
 SW1_LOW_FACTOR = 0.7  # predicted low level after switch 1 = this × (relay start → switch 1)
 _INF = math.inf
 
 _DESIGN_RE = re.compile(r"^\s*rel(\d+)ch(\d+(?:\.\d+)?)\s*$", re.IGNORECASE)
 _AUTO_RE = re.compile(r"^\s*relauto\s*$", re.IGNORECASE)
-DRIFT_CLEAR = 1.0   # the noise phase may end when |a|/se <= 1 (no drift to speak of) ...
-DRIFT_KNOWN = 10.0  # ... or >= 10 (a drift, known to 10 %: extrapolated over the experiment)
 
 
 @dataclass(frozen=True)
@@ -71,21 +79,12 @@ class Design:
         return f"Rel{self.switches}Ch{self.chirp_length:g}"
 
 
-def _real(v: Any) -> bool:
-    """A real number (int or float, NaN and inf included), not a bool."""
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _finite(v: Any) -> bool:
-    return _real(v) and math.isfinite(v)
-
-
-class Autotuner(FunctionBlock):
+class Autotuner(RelayExperiment):
     """Experiment sequencer IDLE → NOISE → RELAY → CHIRP → DONE (or ABORT).
 
     ::
 
-        FUNCTION_BLOCK Autotuner
+        FUNCTION_BLOCK Autotuner EXTENDS RelayExperiment
         VAR_INPUT
             start        : BOOL;            (* rising edge starts an experiment *)
             abort        : BOOL;            (* operator abort (level); blocks a start *)
@@ -211,158 +210,33 @@ class Autotuner(FunctionBlock):
 
     END_CROSSINGS = 1  # the relay phase ends at hysteresis crossing N + 1 (see above)
 
-    # VAR_INPUT
-    start: bool = var_input(False)
-    abort: bool = var_input(False)
-    y: float = var_input(math.nan)
-    sensor_fault: bool = var_input(False)
-    u0: float = var_input(0.0)
     design: str = var_input("Rel2Ch2")
-    relay_amplitude: float = var_input(1.0)
     gamma: float = var_input(2.0)
-    hysteresis_factor: float = var_input(3.0)
-    x: float = var_input(X_DEFAULT)
-    noise_samples: int = var_input(100)
-    noise_min: int = var_input(0)
-    direction: str = var_input("direct")
-    y_min: float = var_input(-_INF)
-    y_max: float = var_input(_INF)
-    timeout: float = var_input(_INF)
     ramp_time: float = var_input(math.nan)
     ramp_start: float = var_input(RAMP_START)
-    min_hysteresis: float = var_input(0.0)
-    max_bad_samples: int = var_input(3)
     chirp_amplitude: float = var_input(math.nan)
-    u_min: float = var_input(-_INF)
-    u_max: float = var_input(_INF)
     certain: bool = var_input(False)
     auto_max_switches: int = var_input(6)
     auto_time_limit: float = var_input(math.nan)
-    # VAR_OUTPUT
-    u: float = var_output(0.0)
-    active: bool = var_output(False)
-    phase: str = var_output(IDLE)
-    done: bool = var_output(False)
-    aborted: bool = var_output(False)
-    abort_reason: str = var_output("")
-    switches: int = var_output(0)
-    t_period: float = var_output(math.nan)
     remaining_s: float = var_output(math.nan)
-    elapsed_s: float = var_output(0.0)
-    y0: float = var_output(math.nan)
-    noise_sigma: float = var_output(math.nan)
-    drift: float = var_output(math.nan)
-    hysteresis: float = var_output(math.nan)
-    relay_high: float = var_output(math.nan)
-    relay_low: float = var_output(math.nan)
-    noise_free: bool = var_output(False)
-    bad_samples: int = var_output(0)
     expected_end_s: float = var_output(math.nan)
     checkpoint: int = var_output(0)
-    # VAR
-    est: VarianceEstimator = var_internal()
-    lp: LowPass = var_internal()
-    relay: Relay = var_internal()
     chirp: Chirp = var_internal()
-    start_prev: bool = var_internal(False)
-    n_sw: int = var_internal(2)
     ch_len: float = var_internal(0.0)
-    design_name: str = var_internal("")
-    u_op: float = var_internal(0.0)
-    t_relay: float = var_internal(math.nan)
     t_chirp: float = var_internal(math.nan)
-    relay_fresh: bool = var_internal(False)
-    ramp_used: float = var_internal(math.nan)
-    bad_consec: int = var_internal(0)
-    drift_diff: float = var_internal(math.nan)
     pred_next: float = var_internal(math.nan)
     pred_end: float = var_internal(math.nan)
-    sw_times: list = var_internal()
-    t_end_crossing: float = var_internal(math.nan)
-    drift_raw: float = var_internal(math.nan)
-    bad_index: list = var_internal()
     predictions: list = var_internal()
     auto: bool = var_internal(False)
     auto_stop: str = var_internal("")
     all_times: list = var_internal()
-    buf_t: list = var_internal()
-    buf_u: list = var_internal()
-    buf_y: list = var_internal()
-    buf_yf: list = var_internal()
-    buf_phase: list = var_internal()
 
     # --- the scan -----------------------------------------------------------------
-    def execute(self, dt: float) -> None:
-        start = bool(self.start)
-        edge = start and not self.start_prev
-        self.start_prev = start
-        if not self.active:
-            if edge and not self.abort:
-                if not self._begin():
-                    return
-            else:
-                if self.phase == IDLE and _finite(self.u0):
-                    self.u = self.u0
-                return
-        else:
-            self.elapsed_s += dt
-        t = self.elapsed_s
-        y = self.y
-        ok = isinstance(y, (int, float)) and y == y and y not in (_INF, -_INF)
-        if not ok and not isinstance(y, (int, float)):
-            y = math.nan
-        yf = self.lp.yf
-        if self.sensor_fault:
-            return self._stop(ABORT, "sensor fault flag set", t, y, yf)
-        if self.abort:
-            return self._stop(ABORT, "operator abort", t, y, yf)
-        if ok:
-            self.bad_consec = 0
-            if y < self.y_min or y > self.y_max:
-                return self._stop(
-                    ABORT, f"y = {y:g} outside [y_min, y_max] = [{self.y_min:g}, {self.y_max:g}]",
-                    t, y, yf)
-        else:
-            self.bad_samples += 1
-            self.bad_consec += 1
-            self.bad_index.append(len(self.buf_t))
-            if self.bad_consec > self.max_bad_samples:
-                return self._stop(
-                    ABORT, f"y not finite for {self.bad_consec} consecutive scans "
-                    f"(max_bad_samples = {self.max_bad_samples})", t, y, yf)
-        if t >= self.timeout:
-            return self._stop(
-                ABORT, f"timeout: {t:g} s >= {self.timeout:g} s in phase {self.phase} "
-                f"after {self.switches} switches", t, y, yf)
-        phase = self.phase
-        if phase == NOISE:
-            self._noise_scan(dt, t, y, ok)
-        elif phase == RELAY:
-            self._relay_scan(dt, t, y, ok)
-        else:
+    def _phase_scan(self, dt: float, t: float, y: float, ok: bool) -> None:
+        if self.phase == CHIRP:
             self._chirp_scan(dt, t, y)
-
-    def _noise_scan(self, dt: float, t: float, y: float, ok: bool) -> None:
-        est = self.est
-        est(dt, y=y)
-        lp = self.lp
-        lp(dt, y=y)
-        self._record(t, self.u, y, lp.yf, NOISE)
-        if est.ready or self._noise_settled():
-            self.phase = RELAY
-            self.relay_fresh = True
-
-    def _noise_settled(self) -> bool:
-        """The statistical stop of the noise phase (see the header): from ``noise_min``
-        valid samples on, as soon as the drift test is clear either way."""
-        est, nm = self.est, self.noise_min
-        if nm <= 0 or est.n < nm or est.n_e < 2:
-            return False
-        a, se = est.drift_ls, est.drift_se
-        if not (a == a and se == se and se > 0.0):
-            return True  # noise free (or no slope yet): nothing more to learn
-        z = abs(a) / se
-        return z <= DRIFT_CLEAR or z >= DRIFT_KNOWN
+        else:
+            super()._phase_scan(dt, t, y, ok)
 
     def _announce(self, t: float, event: str) -> None:
         """Publish the expected end (experiment time) and keep it for the report."""
@@ -373,59 +247,18 @@ class Autotuner(FunctionBlock):
         self.expected_end_s = end
         self.predictions.append({"event": event, "at_s": t, "end_s": end})
 
-    def _enter_relay(self, t: float) -> None:
-        est = self.est
-        sigma, a = est.sigma, est.drift_ls
-        if not a == a:
-            a = 0.0
-        # Follow the drift only if it is significant (|a| > 3 standard errors): a noise
-        # estimate of the slope, extrapolated over a long experiment, would walk the
-        # reference away (measured: batch model 21, T = 1000 s, timed out without this).
-        self.drift_raw, se = a, est.drift_se
-        if se == se and abs(a) <= DRIFT_SIGNIFICANCE * se:
-            a = 0.0
-        t_mid = est.t_mean if est.t_mean == est.t_mean else t
-        y0 = est.mean + a * (t - t_mid)
-        self.drift_diff = est.drift
-        scale = max(abs(y0), 1.0)
-        noise_free = not (sigma == sigma and sigma > NOISE_FREE_REL * scale)
-        eps = NOISE_FREE_HYST * scale if noise_free else self.hysteresis_factor * sigma
-        mh = self.min_hysteresis
-        if mh == mh and mh > eps:
-            eps = mh
+    def _relay_shape(self, t: float) -> tuple[float, float, float]:
+        """γ and the exponential start; ramp_time NaN: the duration of noise_samples scans
+        (the noise phase's length when it runs to its maximum)."""
         tr = self.ramp_time
         if not tr == tr:
-            # the duration of a full-length noise phase (noise_samples scans)
             tr = t * self.noise_samples / max(len(self.buf_t), 1)
-        self.t_relay, self.y0, self.drift, self.noise_sigma = t, y0, a, sigma
-        self.hysteresis, self.noise_free, self.ramp_used = eps, noise_free, tr
-        lp = self.lp
-        lp.sigma = 0.0 if noise_free else math.nan
-        lp(0.0, y=0.0, reset=True)
-        lp.reset = False
-        r = self.relay
-        r.y0, r.drift, r.hysteresis, r.u0 = y0, a, eps, self.u_op
-        r.amplitude, r.gamma, r.direction, r.n_switches = (
-            float(self.relay_amplitude), float(self.gamma), self.direction,
-            self.n_sw + self.END_CROSSINGS)
-        r.ramp_time, r.ramp_start = tr, float(self.ramp_start)
-        self.relay_fresh = False
+        return float(self.gamma), tr, float(self.ramp_start)
+
+    def _enter_relay(self, t: float) -> None:
+        super()._enter_relay(t)
         self.pred_end = math.nan
         self._announce(t, "relay start")
-
-    def _relay_input(self, dt: float, t: float, y: float,
-                     ok: bool) -> tuple[bool, float, float, float, float]:
-        """One relay scan's input: enter the relay on its first scan, then the low-pass on
-        the deviation from the drift-following reference. (fresh, dt, t_rel, ref, yf)."""
-        fresh = self.relay_fresh
-        if fresh:
-            self._enter_relay(t)
-            dt = 0.0
-        trel = t - self.t_relay
-        ref = self.y0 + self.drift * trel
-        lp = self.lp
-        lp(dt, y=(y - ref) if ok else math.nan)
-        return fresh, dt, trel, ref, ref + lp.yf
 
     def _relay_scan(self, dt: float, t: float, y: float, ok: bool) -> None:
         fresh, dt, trel, _, yf = self._relay_input(dt, t, y, ok)
@@ -555,67 +388,22 @@ class Autotuner(FunctionBlock):
         self._record(t, self._clamp(ch.u), y, yf, CHIRP)
 
     # --- helpers ------------------------------------------------------------------
-    def _clamp(self, u: float) -> float:
-        lo, hi = self.u_min, self.u_max
-        u = hi if u > hi else u
-        u = lo if u < lo else u
-        self.u = u
-        return u
-
-    def _record(self, t: float, u: float, y: float, yf: float, phase: str) -> None:
-        self.buf_t.append(t)
-        self.buf_u.append(u)
-        self.buf_y.append(y)
-        self.buf_yf.append(yf)
-        self.buf_phase.append(phase)
-
     def _stop(self, phase: str, reason: str, t: float, y: float, yf: float) -> None:
-        """End the experiment in this scan: record its sample, release the output."""
-        if self.active:
-            self._record(t, self.u, y, yf, self.phase)
-        self.active = False
-        self.phase = phase
-        self.done = phase == DONE
-        self.aborted = phase == ABORT
-        self.abort_reason = reason
+        super()._stop(phase, reason, t, y, yf)
         self.remaining_s = 0.0 if phase == DONE else math.nan
 
-    def _begin(self) -> bool:
-        """Validate the parameters and latch the operating point; False → ABORT."""
-        self.done = self.aborted = False
-        self.abort_reason = ""
-        self.elapsed_s = 0.0
-        self.switches = self.bad_samples = self.bad_consec = 0
-        for name in ("t_period", "remaining_s", "y0", "noise_sigma", "drift", "hysteresis",
-                     "relay_high", "relay_low", "t_relay", "t_chirp", "ramp_used",
-                     "pred_next", "pred_end", "drift_raw"):
+    def _reset(self) -> None:
+        super()._reset()
+        for name in ("remaining_s", "t_chirp", "pred_next", "pred_end"):
             setattr(self, name, math.nan)
-        self.noise_free = False
-        self.drift_diff = math.nan
-        self.buf_t, self.buf_u, self.buf_y, self.buf_yf, self.buf_phase = [], [], [], [], []
-        self.sw_times = []
-        self.t_end_crossing = math.nan
-        self.bad_index = []
         self.predictions, self.all_times = [], []
         self.auto_stop, self.checkpoint, self.expected_end_s = "", 0, math.nan
-        problem = self._check_parameters()
-        if problem:
-            self.design_name = str(self.design)
-            self.active = False
-            self._stop(ABORT, problem, 0.0, math.nan, math.nan)
-            return False
-        self.u_op = float(self.u0)
-        self.u = self.u_op
-        self.est.clear()
-        self.est.n_ready = int(self.noise_samples)
-        self.lp.cold_start()
-        self.lp.x = self.x
-        self.relay.cold_start()
+
+    def _name_on_error(self) -> None:
+        self.design_name = str(self.design)
+
+    def _start_parts(self) -> None:
         self.chirp.cold_start()
-        self.active = True
-        self.phase = NOISE
-        self._clamp(self.u_op)
-        return True
 
     def _check_parameters(self) -> str:
         try:
@@ -629,47 +417,19 @@ class Autotuner(FunctionBlock):
             if not (isinstance(m, int) and not isinstance(m, bool) and m >= 1):
                 return f"auto_max_switches must be an int >= 1, got {m!r}"
             self.n_sw = m
-        # lazily, in order: a check may only compare values the earlier ones have validated
-        # (an eager list would raise a TypeError in the scan for, e.g., u0 = None)
+        problem = super()._check_parameters()
+        if problem:
+            return problem
         checks = [
-            (lambda: _finite(self.u0), lambda: f"u0 must be finite, got {self.u0!r}"),
-            (lambda: _finite(self.relay_amplitude) and self.relay_amplitude > 0,
-             lambda: f"relay_amplitude must be finite and > 0, got {self.relay_amplitude!r}"),
             (lambda: _finite(self.gamma) and self.gamma > 0,
              lambda: f"gamma must be finite and > 0, got {self.gamma!r}"),
-            (lambda: _finite(self.hysteresis_factor) and self.hysteresis_factor >= 0,
-             lambda: "hysteresis_factor must be finite and >= 0, got "
-                     f"{self.hysteresis_factor!r}"),
-            (lambda: isinstance(self.noise_samples, int) and self.noise_samples >= 3,
-             lambda: f"noise_samples must be an int >= 3, got {self.noise_samples!r}"),
-            (lambda: isinstance(self.noise_min, int) and not isinstance(self.noise_min, bool)
-             and (self.noise_min <= 0 or self.noise_min >= 3),
-             lambda: f"noise_min must be an int, <= 0 (fixed length) or >= 3, got "
-                     f"{self.noise_min!r}"),
             (lambda: _real(self.auto_time_limit) and not self.auto_time_limit <= 0,
              lambda: f"auto_time_limit must be NaN (none) or > 0, got {self.auto_time_limit!r}"),
-            (lambda: self.direction in ("direct", "reverse"),
-             lambda: f"direction must be 'direct' or 'reverse', got {self.direction!r}"),
-            (lambda: _real(self.y_min) and _real(self.y_max) and self.y_min < self.y_max,
-             lambda: f"need y_min < y_max, got [{self.y_min!r}, {self.y_max!r}]"),
-            (lambda: _real(self.timeout) and self.timeout > 0,
-             lambda: f"timeout must be > 0, got {self.timeout!r}"),
-            (lambda: _real(self.u_min) and _real(self.u_max)
-             and self.u_min <= self.u0 <= self.u_max,
-             lambda: f"need u_min <= u0 <= u_max, got {self.u_min!r} <= {self.u0!r} <= "
-                     f"{self.u_max!r}"),
-            (lambda: isinstance(self.max_bad_samples, int) and self.max_bad_samples >= 0,
-             lambda: f"max_bad_samples must be an int >= 0, got {self.max_bad_samples!r}"),
-            # used only later in the experiment (relay entry, chirp): checked here, so that
-            # a wrong type aborts at the start instead of raising in the middle of it
-            (lambda: _real(self.x), lambda: f"x must be a number, got {self.x!r}"),
             (lambda: _real(self.ramp_time) and self.ramp_time != _INF,
              lambda: f"ramp_time must be a number (NaN: the noise phase duration; <= 0: no "
                      f"ramp), not +inf, got {self.ramp_time!r}"),
             (lambda: _real(self.ramp_start),
              lambda: f"ramp_start must be a number, got {self.ramp_start!r}"),
-            (lambda: _real(self.min_hysteresis),
-             lambda: f"min_hysteresis must be a number, got {self.min_hysteresis!r}"),
             (lambda: _real(self.chirp_amplitude),
              lambda: "chirp_amplitude must be a number (NaN: the relay's amplitude), got "
                      f"{self.chirp_amplitude!r}"),
@@ -680,56 +440,18 @@ class Autotuner(FunctionBlock):
         return ""
 
     # --- the hand-over ------------------------------------------------------------
-    def experiment(self) -> dict[str, Any]:
-        """The recorded experiment (also of an aborted or running one): lists and meta."""
-        t = list(self.buf_t)
-        n = len(t)
-        r = self.relay
-        h = (t[-1] - t[0]) / (n - 1) if n >= 2 else math.nan
-        times = list(self.sw_times)
-        meta = {
-            "h": h,
-            "y0": self.y0,
-            "u0": self.u_op,
-            "noise_sigma": self.noise_sigma,
-            "drift": self.drift,
-            "drift_estimated": self.drift_raw,
-            "drift_diff": self.drift_diff,
-            "hysteresis": self.hysteresis,
-            "relay_high": self.relay_high,
-            "relay_low": self.relay_low,
-            "switch_times": times,
-            "t_end_crossing": self.t_end_crossing,
-            "t_period": self.t_period,
-            "design": self.design_name,
-            "direction": self.direction,
-            "relay_amplitude": (r.amp_eff if times else float(self.relay_amplitude)
-                                if _real(self.relay_amplitude) else math.nan),
-            "relay_amplitude_requested": self.relay_amplitude,
+    def _meta_extra(self) -> dict[str, Any]:
+        chirped = self.t_chirp == self.t_chirp
+        return {
             "gamma": self.gamma,
-            "hysteresis_factor": self.hysteresis_factor,
-            "x": self.x,
-            "noise_free": self.noise_free,
-            "noise_samples": self.noise_samples,
-            "t_relay_start": self.t_relay,
-            "ramp_time": self.ramp_used,
             "t_chirp_start": self.t_chirp,
             "chirp_length": self.ch_len,
-            "chirp_duration": self.chirp.duration if self.t_chirp == self.t_chirp else 0.0,
-            "chirp_amplitude": self.chirp.amplitude if self.t_chirp == self.t_chirp else 0.0,
-            "chirp_f_end": self.chirp.f_end if self.t_chirp == self.t_chirp else math.nan,
-            "bad_samples": self.bad_samples,
-            "bad_indices": list(self.bad_index),
-            "noise_samples_used": self.est.n,
-            "noise_min": self.noise_min,
+            "chirp_duration": self.chirp.duration if chirped else 0.0,
+            "chirp_amplitude": self.chirp.amplitude if chirped else 0.0,
+            "chirp_f_end": self.chirp.f_end if chirped else math.nan,
             "predictions": [dict(p) for p in self.predictions],
             "expected_end_s": self.expected_end_s,
             "auto": self.auto,
             "auto_stop": self.auto_stop,
             "checkpoint": self.checkpoint,
-            "done": self.done,
-            "aborted": self.aborted,
-            "abort_reason": self.abort_reason,
         }
-        return {"t": t, "u": list(self.buf_u), "y": list(self.buf_y), "yf": list(self.buf_yf),
-                "phase": list(self.buf_phase), "meta": meta}

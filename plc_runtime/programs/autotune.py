@@ -60,6 +60,7 @@ from typing import Any
 
 from function_blocks.classic_relay import ClassicRelayAutotuner
 from function_blocks.pid import AUTO, PID, TUNING
+from function_blocks.relay_experiment import RelayExperiment
 from function_blocks.sequencer import Autotuner, Design
 from plc_runtime.config.schema import (
     REQUIRED,
@@ -173,7 +174,7 @@ class AutotuneSession(Program):
         self.state = SETTLE
         self.t_state = 0.0
         self.plan = self._plan()
-        self.tuner: Autotuner | None = None
+        self.tuner: RelayExperiment | None = None
         self.ticket: Any = None
         self.validation: Validation | None = None
         self.validations: dict[str, Validation] = {}
@@ -305,7 +306,8 @@ class AutotuneSession(Program):
             return
         if label == "classic":
             self.results["classic"] = self._classic_result(at)
-            self._next(ctx, f"Ku={at.Ku:.4g} Tu={at.Tu:.4g} s after {at.switches} switches")
+            self._next(ctx, f"Ku={at.Ku:.4g} Tu={at.Tu:.4g} s after {at.switches} switches "
+                            f"in {at.elapsed_s:.1f} s")
             return
         payload = dict(self.experiments[label])
         payload["models"] = ["fotd", "sotd", "soztd"]
@@ -335,7 +337,7 @@ class AutotuneSession(Program):
             return handoff.submit(payload, prepare=json_safe)
         return handoff.submit(identify_job, payload)
 
-    def _make_tuner(self, label: str) -> Autotuner:
+    def _make_tuner(self, label: str) -> RelayExperiment:
         p = dict(self.at_params)
         if label == "classic":
             p.pop("design", None)
@@ -664,7 +666,7 @@ class ExperimentRun(Program):
 
     name = "experiment"
 
-    def __init__(self, pv: str, cv: str, u0: float, tuner: Autotuner,
+    def __init__(self, pv: str, cv: str, u0: float, tuner: RelayExperiment,
                  true_model: Any = None) -> None:
         self.pv, self.cv, self.u0 = pv, cv, u0
         self.tuner = tuner
@@ -739,12 +741,12 @@ def make_experiment(params: dict[str, Any], where: str, build: Any) -> Experimen
         if classic:
             at_in.pop("design", None)
             at_in.pop("gamma", None)
-            tuner: Autotuner | ClassicRelayAutotuner = ClassicRelayAutotuner(**at_in)
+            tuner: RelayExperiment = ClassicRelayAutotuner(**at_in)
         else:
             Design.parse(at_in.get("design", "Rel2Ch2"))
             tuner = Autotuner(**at_in)
     except (TypeError, ValueError) as exc:
         raise fail(aw, str(exc)) from None
     return ExperimentRun(get_var(params, "pv", where, names), get_var(params, "cv", where, names),
-                         get_float(params, "u0", where, 0.0), tuner,  # type: ignore[arg-type]
+                         get_float(params, "u0", where, 0.0), tuner,
                          true_model=params.get("true_model"))
