@@ -2,28 +2,58 @@
 
 Light on import: the public names are loaded on first use.
 
+- ``identify(log_or_arrays, models=..., true_model=None) -> Identification`` (typed:
+  ``ModelFit``, ``Tuning``; see ``identification.api``)
 - ``Experiment``, ``read_log(path)``, ``register_reader(ext, fn)``
-- ``identify(exp, models=("fotd","sotd","soztd"), true_model=None) -> dict``,
+- ``identify_result(exp, ...) -> dict`` (the worker's result JSON), ``identify_full``,
   ``write_result(path, result)``
 - ``run_job(payload)``, ``identify_many(logs, executor=None)``
-- ``LogError``
+- ``IdentificationError`` (the root of this package's exceptions), ``LogError``
+- ``atomic_write``, ``write_json``, ``json_safe`` (``identification.fileio``)
+
+``identification.identify`` is the *function* (the module of the same name, where the
+algorithm lives, stays importable as ``from identification.identify import ...``): the
+package's module type keeps the attribute from being replaced by the submodule when that
+is imported.
 """
 
 from __future__ import annotations
 
+import sys
+import types
 from importlib import import_module
 from typing import Any
 
 _EXPORTS = {
+    "identify": "api", "Identification": "api", "ModelFit": "api", "Tuning": "api",
     "Experiment": "experiment", "read_log": "readers", "register_reader": "readers",
-    "identify": "identify", "identify_full": "identify", "write_result": "identify",
+    "identify_full": "identify", "write_result": "identify",
     "run_job": "worker", "identify_many": "worker", "LogError": "errors",
     "IdentificationError": "errors", "Model": "models",
+    "atomic_write": "fileio", "write_json": "fileio", "json_safe": "fileio",
 }
-__all__ = sorted(_EXPORTS)
+__all__ = sorted([*_EXPORTS, "identify_result"])
 
 
 def __getattr__(name: str) -> Any:
+    if name == "identify_result":
+        return import_module(f"{__name__}.identify").identify
     if name in _EXPORTS:
         return getattr(import_module(f"{__name__}.{_EXPORTS[name]}"), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+class _Package(types.ModuleType):
+    """``identify`` is always the API function: importing the submodule
+    ``identification.identify`` would otherwise set the package attribute to the module."""
+
+    @property
+    def identify(self) -> Any:
+        return import_module(f"{__name__}.api").identify
+
+    @identify.setter
+    def identify(self, value: Any) -> None:
+        pass  # the import system binding the submodule; it stays in sys.modules
+
+
+sys.modules[__name__].__class__ = _Package
