@@ -499,9 +499,10 @@ RUNTIME = declare("runtime", Section("runtime", (
         "serves (relative to the configuration file)"),
     Key("plugins", "list", [], "modules to import first (they register program/driver "
         "types)", item="string"),
-    Key("overload", "string", "warn", "a task that skips scan slots (overload): warn = a "
-        "warning and the diagnostics flag `overloaded`; fault = also exit 1 at the end; "
-        "ignore = only the counters", choices=("warn", "fault", "ignore")),
+    Key("overload", "string", "warn", "a task that skipped more than 5 % of its scan "
+        "slots (after 50) is overloaded: warn = a warning and the diagnostics flag "
+        "`overloaded`; fault = also a task fault (outputs safe, exit 1); ignore = only the "
+        "counters", choices=("warn", "fault", "ignore")),
 ), doc="How the run is clocked and where its results go (optional section)."))
 
 IMAGE_VAR = declare("image[]", Section("image[]", (

@@ -1,0 +1,32 @@
+"""docs/CONFIGURATION.md is generated from the schema declarations and kept up to date."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from plc_runtime.config.reference import main, render
+from plc_runtime.config.schema import RUNTIME, TASK
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "CONFIGURATION.md"
+
+
+def test_the_reference_is_up_to_date():
+    assert DOC.read_text(encoding="utf-8") == render(), (
+        "docs/CONFIGURATION.md is stale: python -m plc_runtime.config.reference "
+        "--write docs/CONFIGURATION.md")
+
+
+def test_every_declared_key_is_in_the_reference():
+    text = render()
+    for section in (RUNTIME, TASK):
+        for key in section.keys:
+            assert f"| `{key.name}` |" in text
+    assert "## program pid_loop" in text and "`rt_priority`" in text and "`overload`" in text
+
+
+def test_check_reports_a_stale_file(tmp_path, capsys):
+    stale = tmp_path / "C.md"
+    stale.write_text("# old\n")
+    assert main(["--check", str(stale)]) == 1
+    assert "out of date" in capsys.readouterr().err
+    assert main(["--write", str(stale)]) == 0 and main(["--check", str(stale)]) == 0
