@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 from plant_sim.batch import batch_entry
@@ -243,52 +244,108 @@ def _coeffs(cfg: Mapping[str, Any], key: str, where: str) -> list[float]:
     return [float(c) for c in v]
 
 
-def make_plant(config: Mapping[str, Any], h: float, seed: int = 0,
-               where: str = "plant") -> SimPlant:
-    """Build the simulated plant a configuration names (see the module docstring).
+@dataclass(frozen=True)
+class PlantKey:
+    """One key of the ``plant:`` section: the declaration its check and the generated
+    configuration reference (docs/CONFIGURATION.md) share."""
 
-    ``where`` prefixes the key names in error messages.  Raises ``ValueError``.
-    """
+    name: str
+    kind: str            # number | integer | list | mapping
+    default: Any
+    units: str
+    doc: str
+    minimum: float | None = None
+    strict: bool = False  # minimum excluded
+
+
+REQUIRED_KEY = ...
+COMMON_KEYS = (
+    PlantKey("type", "string", REQUIRED_KEY, "", "tf | batch | double_tank"),
+    PlantKey("u0", "number", None, "input units", "operating-point input (double_tank: "
+             "or from operating_level)"),
+    PlantKey("noise_sigma", "number | mapping", 0.0, "output units",
+             "σ of white measurement noise, or {output: σ}", 0.0),
+    PlantKey("drift", "number | mapping", 0.0, "output units/s", "drift, or {output: rate}"),
+    PlantKey("load_steps", "list", [], "", "[{t: s, value: v}, ...]: load steps that add up "
+             "(tf/batch: added to u; double_tank: m³/s into the lower tank)"),
+)
+TYPE_KEYS_DECLARED = {
+    "tf": (PlantKey("num", "list", REQUIRED_KEY, "", "numerator, descending powers of s"),
+           PlantKey("den", "list", REQUIRED_KEY, "", "denominator, descending powers of s"),
+           PlantKey("delay", "number", 0.0, "s", "dead time", 0.0)),
+    "batch": (PlantKey("index", "integer", REQUIRED_KEY, "", "AMIGO test batch entry 1..133"),),
+    "double_tank": (
+        PlantKey("operating_level", "number", None, "m", "lower-tank level at the operating "
+                 "point (or give u0)", 0.0, True),
+        *(PlantKey(k, "number", None, u, d, 0.0, True) for k, u, d in (
+            ("tank_diameter", "m", "diameter of both tanks"),
+            ("outlet_diameter_upper", "m", "upper outlet diameter"),
+            ("outlet_diameter_lower", "m", "lower outlet diameter"),
+            ("pump_gain", "m³/(s·V)", "pump flow per volt"),
+            ("v_max", "V", "pump saturation"),
+            ("height", "m", "tank height (level limit)"),
+            ("g", "m/s²", "gravity"))),
+        PlantKey("substeps", "integer", None, "", "ODE substeps per h (≥ 1)", 1.0)),
+}
+"""Every key of every plant type (plus COMMON_KEYS), as documented."""
+
+
+def _check_common(config: Any, h: Any, seed: Any, where: str) -> str:
+    """The checks every plant type shares; returns the type."""
     if not isinstance(config, Mapping):
         raise ValueError(f"{where}: must be a mapping with a 'type', got {config!r}")
     if not _is_number(h) or not math.isfinite(h) or h <= 0:
         raise ValueError(f"{where}: sample period h must be a number > 0, got {h!r}")
     kind = config.get("type")
-    if kind not in _TYPE_KEYS:
-        raise ValueError(f"{where}.type: must be one of {', '.join(_TYPE_KEYS)}, got {kind!r}")
+    if not isinstance(kind, str) or kind not in _TYPE_KEYS:
+        raise ValueError(f"{where}.type: must be one of {', '.join(_TYPE_KEYS)}, got "
+                         f"{_short(kind)}")
     allowed = _COMMON | _TYPE_KEYS[kind]
     for key in config:
         if key not in allowed:
-            raise ValueError(f"{where}.{key}: unknown key for type {kind} (allowed: "
-                             f"{', '.join(sorted(allowed))})")
+            name = key if isinstance(key, str) and len(key) <= 40 else _short(key, 40)
+            raise ValueError(f"{where}.{name}: unknown key for type {kind} "
+                             f"(allowed: {', '.join(sorted(allowed))})")
     if not isinstance(seed, int) or isinstance(seed, bool):
         raise ValueError(f"{where}: seed must be an integer, got {seed!r}")
-    loads = _load_steps(config, where)
-    u0 = _number(config, "u0", where, None)
+    return kind
 
-    if kind in ("tf", "batch"):
-        if kind == "tf":
-            num = _coeffs(config, "num", where)
-            den = _coeffs(config, "den", where)
-            delay = _number(config, "delay", where, 0.0, minimum=0.0)
-            try:
-                proc = LTIProcess(num, den, delay, h)
-            except ValueError as exc:
-                raise ValueError(f"{where}: {exc}") from exc
-            model = (tuple(num), tuple(den), delay)
-        else:
-            idx = config.get("index")
-            if not isinstance(idx, int) or isinstance(idx, bool) or not 1 <= idx <= 133:
-                raise ValueError(f"{where}.index: must be an integer in 1..133, got {idx!r}")
-            entry = batch_entry(idx)
-            proc = entry.process(h)
-            model = (entry.num, entry.den, entry.delay)
-        outputs = LTIPlant.outputs
-        noise = MeasurementNoise(outputs, _per_output(config, "noise_sigma", where, outputs, True),
-                                 _per_output(config, "drift", where, outputs, False), seed)
-        return LTIPlant(proc, 0.0 if u0 is None else u0, noise, loads, model)
 
-    # double tank
+def _short(v: Any, limit: int = 60) -> str:
+    r = repr(v)
+    return r if len(r) <= limit else r[:limit] + "..."
+
+
+def _noise(config: Mapping[str, Any], where: str, outputs: tuple[str, ...],
+           seed: int) -> MeasurementNoise:
+    return MeasurementNoise(outputs, _per_output(config, "noise_sigma", where, outputs, True),
+                            _per_output(config, "drift", where, outputs, False), seed)
+
+
+def _make_lti(config: Mapping[str, Any], kind: str, h: float, seed: int, where: str,
+              loads: LoadSteps, u0: float | None) -> LTIPlant:
+    """A ``tf`` or ``batch`` plant."""
+    if kind == "tf":
+        num = _coeffs(config, "num", where)
+        den = _coeffs(config, "den", where)
+        delay = _number(config, "delay", where, 0.0, minimum=0.0)
+        try:
+            proc = LTIProcess(num, den, delay, h)
+        except (ValueError, OverflowError, ZeroDivisionError) as exc:
+            raise ValueError(f"{where}: {exc}") from exc
+        model: TFModel = (tuple(num), tuple(den), delay)
+    else:
+        idx = config.get("index")
+        if not isinstance(idx, int) or isinstance(idx, bool) or not 1 <= idx <= 133:
+            raise ValueError(f"{where}.index: must be an integer in 1..133, got {_short(idx)}")
+        entry = batch_entry(idx)
+        proc = entry.process(h)
+        model = (entry.num, entry.den, entry.delay)
+    noise = _noise(config, where, LTIPlant.outputs, seed)
+    return LTIPlant(proc, 0.0 if u0 is None else u0, noise, loads, model)
+
+
+def _tank_params(config: Mapping[str, Any], where: str) -> dict[str, Any]:
     params: dict[str, Any] = {}
     for key in ("tank_diameter", "outlet_diameter_upper", "outlet_diameter_lower",
                 "pump_gain", "v_max", "height", "g"):
@@ -296,24 +353,45 @@ def make_plant(config: Mapping[str, Any], h: float, seed: int = 0,
             params[key] = _number(config, key, where, minimum=0.0, strict=True)
     if "substeps" in config:
         s = config["substeps"]
-        if not isinstance(s, int) or isinstance(s, bool) or s < 1:
-            raise ValueError(f"{where}.substeps: must be an integer ≥ 1, got {s!r}")
+        if not isinstance(s, int) or isinstance(s, bool) or not 1 <= s <= 100_000:
+            raise ValueError(f"{where}.substeps: must be an integer in 1..100000, got "
+                             f"{_short(s)}")
         params["substeps"] = s
-    tank = DoubleTank(h, **params)
+    return params
+
+
+def _make_tank(config: Mapping[str, Any], h: float, seed: int, where: str,
+               loads: LoadSteps, u0: float | None) -> TankPlant:
+    """A ``double_tank`` plant at its operating point (operating_level or u0)."""
+    try:
+        tank = DoubleTank(h, **_tank_params(config, where))
+    except (ValueError, OverflowError, ZeroDivisionError) as exc:
+        raise ValueError(f"{where}: {exc}") from exc
     level = _number(config, "operating_level", where, None, minimum=0.0, strict=True)
     if level is not None and u0 is not None:
         raise ValueError(f"{where}.operating_level: give either operating_level or u0, not both")
     if level is not None:
         try:
             u0 = tank.voltage_for_level(level)
-        except ValueError as exc:
+        except (ValueError, OverflowError, ZeroDivisionError) as exc:
             raise ValueError(f"{where}.{exc}") from exc
     if u0 is None:
         raise ValueError(f"{where}: double_tank needs operating_level (m, lower tank) or u0 (V)")
     if not 0.0 < u0 < tank.v_max:
         raise ValueError(f"{where}.u0: must be a pump voltage in (0, {tank.v_max:g}) V, "
                          f"got {u0!r}")
-    outputs = TankPlant.outputs
-    noise = MeasurementNoise(outputs, _per_output(config, "noise_sigma", where, outputs, True),
-                             _per_output(config, "drift", where, outputs, False), seed)
-    return TankPlant(tank, u0, noise, loads)
+    return TankPlant(tank, u0, _noise(config, where, TankPlant.outputs, seed), loads)
+
+
+def make_plant(config: Mapping[str, Any], h: float, seed: int = 0,
+               where: str = "plant") -> SimPlant:
+    """Build the simulated plant a configuration names (see the module docstring).
+
+    ``where`` prefixes the key names in error messages.  Raises ``ValueError``.
+    """
+    kind = _check_common(config, h, seed, where)
+    loads = _load_steps(config, where)
+    u0 = _number(config, "u0", where, None)
+    if kind in ("tf", "batch"):
+        return _make_lti(config, kind, h, seed, where, loads, u0)
+    return _make_tank(config, h, seed, where, loads, u0)

@@ -30,3 +30,12 @@ def test_check_reports_a_stale_file(tmp_path, capsys):
     assert main(["--check", str(stale)]) == 1
     assert "out of date" in capsys.readouterr().err
     assert main(["--write", str(stale)]) == 0 and main(["--check", str(stale)]) == 0
+
+
+def test_the_plant_declarations_match_the_plant_check():
+    from plant_sim.factory import _COMMON, _TYPE_KEYS, COMMON_KEYS, TYPE_KEYS_DECLARED
+
+    assert {k.name for k in COMMON_KEYS} == _COMMON
+    for kind, names in _TYPE_KEYS.items():
+        assert {k.name for k in TYPE_KEYS_DECLARED[kind]} == names
+    assert "### plant type `double_tank`" in render()

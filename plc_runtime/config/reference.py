@@ -104,6 +104,26 @@ def section_table(name: str, section: Section) -> str:
     return "\n".join(lines) + "\n"
 
 
+def plant_tables() -> str:
+    """The ``plant:`` section (sim_plant driver, io-node) from plant_sim's declarations."""
+    from plant_sim.factory import COMMON_KEYS, REQUIRED_KEY, TYPE_KEYS_DECLARED
+
+    def row(k: Any) -> str:
+        default = ("**required**" if k.default is REQUIRED_KEY else "—" if k.default is None
+                   else f"`{k.default!r}`")
+        bound = "—" if k.minimum is None else f"{'>' if k.strict else '≥'} {k.minimum:g}"
+        return f"| `{k.name}` | {k.kind} | {default} | {bound} | {k.units or '—'} | " \
+               f"{_cell(k.doc)} |"
+
+    head = ["| key | type | default | range | units | meaning |", "|---|---|---|---|---|---|"]
+    lines = ["## plant (sim_plant driver, io-node)", "",
+             "The simulated plant (`plant_sim.factory.make_plant`); keys of every type:", "",
+             *head, *(row(k) for k in COMMON_KEYS), ""]
+    for kind, keys in TYPE_KEYS_DECLARED.items():
+        lines += [f"### plant type `{kind}`", "", *head, *(row(k) for k in keys), ""]
+    return "\n".join(lines)
+
+
 def _undeclared(kind: str, table: dict[str, str], sections: dict[str, Section]) -> list[str]:
     lines = []
     for name, target in sorted(table.items()):
@@ -132,6 +152,7 @@ def render() -> str:
     parts = [HEADER]
     parts += [section_table(n, sections[n]) for n in core]
     parts += [section_table(n, sections[n]) for n in types]
+    parts.append(plant_tables())
     rest = (_undeclared("program", BUILTIN_PROGRAMS, sections)
             + _undeclared("driver", BUILTIN_DRIVERS, sections))
     if rest:
