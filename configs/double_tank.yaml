@@ -55,4 +55,5 @@ tasks:
         classic: true
         classic_rule: amigo
         validation: {step: 0.01, load: -4.0e-6, window: 300.0, settle: 300.0}
+        units: {pv: m, cv: V, load: m3/s}   # for the report's tables and figures
         true_model: auto

@@ -560,6 +560,9 @@ def plot_batch(records: list[dict[str, Any]], designs: list[str], path: Path) ->
         idx = sorted(by_index)
         ax.plot(idx, [statistics.mean(by_index[i]) for i in idx], "o-", ms=3, lw=0.8,
                 color=f"C{k}", label=d)
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # process indices are integers
     ax.set_xlabel("process index in the AMIGO batch")
     ax.set_ylabel("mean ν-gap (best model)")
     ax.set_yscale("log")

@@ -19,6 +19,7 @@ Registered type ``autotune_session`` (parameters; ``var`` = a declared image var
     classic_rule: amigo | zn    its tuning rule from the ultimate point (amigo needs K_p;
                                 without it the block's Ziegler-Nichols result is used)
     validation: {step: Δr, load: value, window: s, settle: s}
+    units: {pv: m, cv: V, load: m3/s}   units of the variables for the report (default "1")
     true_model: [num, den, delay] | auto    the true process for the ν-gap (auto: from the
                                             sim_plant driver's plant, linearised)
     identify_timeout: 600       s of task time to wait for the worker's result; then the
@@ -39,8 +40,12 @@ The session, each step a state of the program (times are task time)::
     → SETTLE → VALIDATE classic → FINISH (the proposed parameters are put back in force;
       stop request; the report is written at close)
 
-Validation: a setpoint step of ``step`` at the window start, back after ``window`` s;
-then a load step of ``load`` for ``window`` s. IAE = ∫|r − y| dt over each half.
+Validation: a setpoint step of ``step`` for ``window`` s (IAE setpoint), back to the
+setpoint for ``window`` s (the recovery, not scored), then a load step of ``load`` for
+``window`` s (IAE load; no load test when ``load`` is 0). IAE = ∫|r − y| dt. A sensor
+fault during a validation (or one of 10 s while settling) ends the session: no IAE is
+reported on held values (``status: faulted``), and a run that ends before the session
+does is marked ``incomplete`` with a note.
 
 Safe reactions: an experiment that aborts (bounds, timeout, sensor fault, operator)
 returns the PID bumplessly to AUTO with the previous parameters and the session goes
@@ -93,7 +98,17 @@ def identify_job(payload: dict[str, Any]) -> dict[str, Any]:
 
 
 class Validation:
-    """One validation window: setpoint step then load step; IAE of each half and a trace."""
+    """One validation window: a setpoint test, then (when ``load`` is not 0) a load test.
+
+    Three parts of ``window`` s each: the setpoint step ``r0 + step`` (IAE setpoint), the
+    return to ``r0`` (not scored: the loop recovers from the step), the load step ``load``
+    at ``r0`` (IAE load). The two tests are apart in time, so neither IAE holds the other's
+    response; with ``load == 0`` there is no load test and no load result.
+
+    A validation is reported only on good data: a sensor fault during it marks it
+    ``faulted`` and one that did not run to its end ``incomplete``; either way its IAE is
+    None (null in result.json), never a number computed from held or missing values.
+    """
 
     def __init__(self, label: str, r0: float, step: float, load: float, window: float) -> None:
         self.label, self.r0, self.step, self.load, self.window = label, r0, step, load, window
@@ -102,6 +117,14 @@ class Validation:
         self.iae_load = 0.0
         self.trace: dict[str, list[float]] = {"t": [], "r": [], "y": [], "u": [], "load": []}
         self.params: dict[str, float] = {}
+        self.finished = False
+        self.fault_scans = 0
+        self.fault_at: float | None = None
+
+    @property
+    def duration(self) -> float:
+        """Task time the validation takes: setpoint test, return, and the load test."""
+        return (3 if self.load else 1) * self.window
 
     def references(self, now: float) -> tuple[float, float, bool]:
         """(setpoint, load, finished) for this scan."""
@@ -110,27 +133,54 @@ class Validation:
         tau = now - self.t0
         if tau < self.window:
             return self.r0 + self.step, 0.0, False
-        if tau < 2 * self.window:
+        if self.load and tau < 2 * self.window:
+            return self.r0, 0.0, False  # return to r0: the step's recovery, not scored
+        if self.load and tau < 3 * self.window:
             return self.r0, self.load, False
+        self.finished = True
         return self.r0, 0.0, True
 
-    def record(self, now: float, dt: float, r: float, y: float, u: float, load: float) -> None:
+    def record(self, now: float, dt: float, r: float, y: float, u: float, load: float,
+               fault: bool = False) -> None:
+        if fault or not math.isfinite(y):
+            self.fault_scans += 1
+            if self.fault_at is None:
+                self.fault_at = now
         err = abs(r - y) * dt if math.isfinite(y) else 0.0
-        if now - self.t0 < self.window:
+        tau = now - self.t0
+        if tau < self.window:
             self.iae_step += err
-        else:
+        elif tau >= 2 * self.window:
             self.iae_load += err
         for key, value in (("t", now), ("r", r), ("y", y), ("u", u), ("load", load)):
             self.trace[key].append(value)
 
+    @property
+    def status(self) -> str:
+        if self.fault_scans:
+            return "faulted"
+        return "complete" if self.finished else "incomplete"
+
     def summary(self, true_model: Any = None) -> dict[str, Any]:
-        """IAE of each half, setpoint overshoot (fraction of the step), and the predicted
-        maximum sensitivity M_s of the parameters on the true model when it is known."""
-        out: dict[str, Any] = {"iae_setpoint": self.iae_step, "iae_load": self.iae_load,
-                               "iae_total": self.iae_step + self.iae_load,
-                               "window_s": self.window, "parameters": self.params}
+        """IAE of each test, setpoint overshoot (fraction of the step), the predicted maximum
+        sensitivity M_s of the parameters on the true process when it is known; status."""
+        status = self.status
+        ok = status == "complete"
+        out: dict[str, Any] = {
+            "status": status,
+            "iae_setpoint": self.iae_step if ok else None,
+            "iae_load": (self.iae_load if self.load else None) if ok else None,
+            "iae_total": (self.iae_step + self.iae_load) if ok else None,
+            "window_s": self.window, "load": self.load, "parameters": self.params}
+        if status == "faulted":
+            out["reason"] = (f"sensor fault in {self.fault_scans} scan(s) from t="
+                             f"{self.fault_at:.1f} s: the data are held values, not reported")
+        elif status == "incomplete":
+            done = (self.trace["t"][-1] - self.t0) if self.trace["t"] else 0.0
+            out["reason"] = (f"ended after {done:.1f} of {self.duration:g} s: "
+                             "not reported")
         t, y = self.trace["t"], self.trace["y"]
-        if self.step and t:
+        if ok and self.step and t:
             half = [yy for tt, yy in zip(t, y, strict=True) if tt - self.t0 < self.window]
             peak = max(half) if self.step > 0 else min(half)
             out["overshoot"] = max(0.0, (peak - self.r0 - self.step) / self.step)
@@ -182,6 +232,10 @@ class AutotuneSession(Program):
         self.results: dict[str, Any] = {}
         self.notes: list[str] = []
         self._first = True
+        self._fault_since: float | None = None
+        self._last_now = 0.0
+        self._stopped = False
+        self.units: dict[str, str] = {}
         self.log_name = log_name
         self.identify_timeout = identify_timeout
         self.interval = interval  # the task's nominal period: the CAN log's time grid
@@ -238,6 +292,9 @@ class AutotuneSession(Program):
         image = ctx.image
         y = image[self.pv]
         fault = bool(image[self.fault_var]) if self.fault_var else False
+        self._last_now = ctx.now
+        if not fault:
+            self._fault_since = None
         if self._first:
             self._first = False
             self.pid(ctx.dt, mode_req="MANUAL", u_man=image[self.cv], r=self.r0, y=y)
@@ -249,7 +306,13 @@ class AutotuneSession(Program):
         if state == VALIDATE:
             r, load, finished = self.validation.references(ctx.now)
             if finished:
-                self._next(ctx, f"IAE {self.validation.summary()['iae_total']:.4g}")
+                self._next(ctx, self._validation_note(self.validation))
+            elif fault:
+                self.validation.record(ctx.now, ctx.dt, r, y, self.pid.u, load, fault=True)
+                self.notes.append(f"validation {label}: sensor fault at t={ctx.now:.1f} s; "
+                                  "validation not reported, session ended")
+                self._skip_to_report(ctx, "sensor fault during validation")
+                state = FINISH
         if state == AUTOTUNE:
             self._autotune_scan(ctx, y, fault, label)
         else:
@@ -258,7 +321,9 @@ class AutotuneSession(Program):
         if self.load_var:
             image[self.load_var] = load
         if state == VALIDATE and self.plan[0][0] == VALIDATE:
-            self.validation.record(ctx.now, ctx.dt, r, y, self.pid.u, load)
+            self.validation.record(ctx.now, ctx.dt, r, y, self.pid.u, load, fault)
+        elif state == SETTLE and fault:
+            self._settle_fault(ctx, label)
         elif state == SETTLE and ctx.now - self.t_state >= self.val["settle"]:
             self._next(ctx)
         elif state == IDENTIFY:
@@ -270,7 +335,27 @@ class AutotuneSession(Program):
             proposed = self.results.get("new", {}).get("applied")
             if proposed:
                 self._set_params(proposed)
+            self._stopped = True
             ctx.request_stop("autotune session finished")
+
+    def _validation_note(self, v: Validation) -> str:
+        s = v.summary()
+        text = f"IAE setpoint {s['iae_setpoint']:.4g}"
+        if s["iae_load"] is not None:
+            text += f", IAE load {s['iae_load']:.4g}"
+        return text
+
+    SETTLE_FAULT_S = 10.0
+    """A sensor fault that lasts this long in a settle step ends the session: what follows
+    (validation, experiment) would run on held values."""
+
+    def _settle_fault(self, ctx: ScanContext, label: str) -> None:
+        if self._fault_since is None:
+            self._fault_since = ctx.now
+        if ctx.now - self._fault_since >= self.SETTLE_FAULT_S:
+            self.notes.append(f"sensor fault since t={self._fault_since:.1f} s while settling "
+                              f"({label}); session ended with the parameters in force")
+            self._skip_to_report(ctx, "sensor fault")
 
     def _autotune_scan(self, ctx: ScanContext, y: float, fault: bool, label: str) -> None:
         if self.tuner is None:
@@ -474,7 +559,18 @@ class AutotuneSession(Program):
             result["experiment"].update({"design": meta.get("design"),
                                          "switches": len(meta.get("switch_times", [])),
                                          "duration_s": meta.get("duration_s")})
+        state, label = self.plan[0]
+        if state != FINISH and not any(n.startswith("session interrupted") for n in self.notes):
+            # the run ended before the session did (duration, Ctrl-C, a task fault)
+            self.notes.append(f"session interrupted in {state.lower()} {label} at "
+                              f"t={self._last_now:.1f} s: the report is incomplete".replace(
+                                  "  ", " "))
         result["notes"] = self.notes
+        abnormal = [n for n in self.notes if not n.startswith("CAN-frame recording")]
+        result["incomplete"] = state != FINISH or bool(abnormal)
+        result["end"] = ("finished" if state == FINISH and not abnormal
+                         else abnormal[0] if abnormal else "interrupted")
+        result["units"] = dict(self.units)
         return result
 
     def close(self) -> None:
@@ -590,7 +686,7 @@ def _check_session_sections(params: dict[str, Any], where: str, setpoint: float
 def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> AutotuneSession:
     allowed = {"pv", "cv", "load", "sensor_fault", "confirm", "setpoint", "pid", "autotune",
                "apply", "confirm_timeout", "tuning", "classic", "classic_rule", "validation",
-               "true_model", "log", "identify_timeout"}
+               "true_model", "log", "identify_timeout", "units"}
     check_keys(params, allowed, where, required={"pv", "cv", "setpoint", "pid"})
     names = build.image.names()
     pv = get_var(params, "pv", where, names)
@@ -620,6 +716,11 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
     if apply == "confirm" and confirm is None:
         raise fail(key_path(where, "apply"), "'confirm' needs a 'confirm' BOOL variable "
                                              "(the operator's confirmation)")
+    uw = key_path(where, "units")
+    u_in = get_dict(params, "units", where, {})
+    check_keys(u_in, {"pv", "cv", "load"}, uw)
+    units = {role: get_str(u_in, key, uw, "1") for role, key in (("y", "pv"), ("u", "cv"),
+                                                                  ("load", "load"))}
     out = getattr(build.runtime, "out", None)
     from plc_runtime.io.can.recorder import parse_log_option
 
@@ -629,7 +730,7 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
                                    getattr(build.config, "io", None) or []):
         raise fail(key_path(where, "log.bus"), "true needs a can_io driver in the "
                                                "configuration (or give a bus mapping)")
-    return AutotuneSession(
+    session = AutotuneSession(
         pv=pv, cv=cv, load=load, sensor_fault=fault, confirm=confirm, setpoint=setpoint,
         pid=pid, autotune=autotune, apply=apply,
         confirm_timeout=get_float(params, "confirm_timeout", where, 600.0, min=0.0),
@@ -642,6 +743,8 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
         sim_time=getattr(build.runtime, "clock", "sim") == "sim",
         identify_timeout=get_float(params, "identify_timeout", where, 600.0, gt=0.0),
         interval=build.interval)
+    session.units = {"t": "s", **units}
+    return session
 
 
 

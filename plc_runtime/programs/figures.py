@@ -1,7 +1,11 @@
-"""Figures of an autotune run, like the paper's Figures 5-12.
+"""Figures of an autotune run, like the paper's Figures 5-12, for a commissioning report.
 
-Everything here works on plain arrays and result dicts, after the scan loop has
-stopped (plotting never runs inside a scan). matplotlib uses the Agg backend.
+Everything here works on plain arrays and result dicts, after the scan loop has stopped
+(plotting never runs inside a scan); matplotlib uses the Agg backend. Every axis has its
+quantity and unit (``units`` = {"t", "u", "y"}, from the session's ``units``; "1" for a
+dimensionless quantity), every curve and shaded phase a legend entry. Each function saves
+the PNG and returns the figure's path; :func:`last_figures` keeps the matplotlib figure
+objects of the latest calls so that tests can read labels and legends.
 """
 
 from __future__ import annotations
@@ -14,7 +18,17 @@ import numpy as np
 from identification.models import freqresp  # exact P(jw), delay included (no Pade)
 
 PHASE_COLOURS = {"NOISE": "#dddddd", "RELAY": "#d6e9ff", "CHIRP": "#ffe8c2"}
+PHASE_LABELS = {"NOISE": "noise estimation", "RELAY": "relay", "CHIRP": "chirp"}
 MODEL_STYLES = {"fotd": "C1", "sotd": "C2", "soztd": "C3"}
+PHASE_FLOOR_DEG = -450.0
+"""The Bode phase axis stops here: beyond it the delay's phase says nothing more."""
+
+_FIGURES: dict[str, Any] = {}
+
+
+def last_figures() -> dict[str, Any]:
+    """The matplotlib Figure of the latest call of each plot function (by file name)."""
+    return dict(_FIGURES)
 
 
 def _pyplot():
@@ -26,58 +40,86 @@ def _pyplot():
     return plt
 
 
-def _shade_phases(ax, t: np.ndarray, phases: list[str]) -> None:
+def _unit(units: dict[str, str] | None, key: str) -> str:
+    u = (units or {}).get(key) or ("s" if key == "t" else "1")
+    return "" if u == "1" else f" [{u}]"
+
+
+def _save(fig: Any, path: Path, dpi: int = 110) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    _FIGURES[Path(path).name] = fig
+    _pyplot().close(fig)
+    return path
+
+
+def _shade_phases(ax, t: np.ndarray, phases: list[str], label: bool) -> None:
     start = 0
+    seen: set[str] = set()
     for k in range(1, len(phases) + 1):
         if k == len(phases) or phases[k] != phases[start]:
-            colour = PHASE_COLOURS.get(phases[start])
+            name = phases[start]
+            colour = PHASE_COLOURS.get(name)
             if colour:
-                ax.axvspan(t[start], t[min(k, len(t) - 1)], color=colour, lw=0, zorder=0)
+                text = PHASE_LABELS.get(name, name.lower()) + " phase"
+                ax.axvspan(t[start], t[min(k, len(t) - 1)], color=colour, lw=0, zorder=0,
+                           label=text if label and name not in seen else None)
+                seen.add(name)
             start = k
 
 
 def plot_experiment(experiment: dict[str, Any], path: Path, fits: dict | None = None,
-                    title: str = "Autotuner experiment") -> Path:
-    """The experiment: y, filtered y, hysteresis band, u, phases shaded; model fits if given."""
+                    title: str = "Autotuner experiment",
+                    units: dict[str, str] | None = None) -> Path:
+    """The experiment: measured y on top (the filtered y thinner, beneath it), hysteresis
+    band, the models' simulated responses when given (overlay), u below, phases shaded."""
     plt = _pyplot()
     t = np.asarray(experiment["t"], dtype=float)
     y = np.asarray(experiment["y"], dtype=float)
     u = np.asarray(experiment["u"], dtype=float)
     meta = experiment.get("meta", {})
-    fig, (ax_y, ax_u) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
-    phases = list(experiment.get("phase", []))
+    fig, (ax_y, ax_u) = plt.subplots(2, 1, sharex=True, figsize=(9, 6.5),
+                                     height_ratios=(2, 1))
+    phases = [str(p) for p in experiment.get("phase", [])]
     if phases:
-        _shade_phases(ax_y, t, phases)
-        _shade_phases(ax_u, t, phases)
-    ax_y.plot(t, y, lw=0.8, color="0.3", label="y (measured)")
-    if "yf" in experiment:
-        ax_y.plot(t, experiment["yf"], lw=1.0, color="C0", label="filtered y")
+        _shade_phases(ax_y, t, phases, label=True)
+        _shade_phases(ax_u, t, phases, label=False)
+    yf = experiment.get("yf")
+    if yf is not None and np.any(np.isfinite(np.asarray(yf, dtype=float))):
+        ax_y.plot(t, yf, lw=0.8, color="C0", alpha=0.8, zorder=2, label="filtered y")
+    ax_y.plot(t, y, lw=0.9, color="0.15", zorder=3, label="y (measured)")
     y0, hyst = meta.get("y0"), meta.get("hysteresis")
     if y0 is not None and hyst is not None and np.isfinite(hyst):
-        ax_y.axhline(y0 + hyst, color="C3", ls="--", lw=0.8, label="HystHigh")
-        ax_y.axhline(y0 - hyst, color="C3", ls=":", lw=0.8, label="HystLow")
+        ax_y.axhline(y0 + hyst, color="C3", ls="--", lw=0.8, label="hysteresis band")
+        ax_y.axhline(y0 - hyst, color="C3", ls="--", lw=0.8)
     for name, yhat in (fits or {}).items():
-        ax_y.plot(t[: len(yhat)], yhat, lw=1.0, color=MODEL_STYLES.get(name), label=name.upper())
-    for ts in meta.get("switch_times", []):
-        ax_y.axvline(ts, color="0.6", lw=0.5)
+        ax_y.plot(t[: len(yhat)], yhat, lw=1.2, color=MODEL_STYLES.get(name), zorder=4,
+                  label=f"{name.upper()} model")
+    switches = meta.get("switch_times", [])
+    for k, ts in enumerate(switches):
+        ax_y.axvline(ts, color="0.6", lw=0.5, label="relay switch" if k == 0 else None)
     t_end = meta.get("t_end_crossing")
     if isinstance(t_end, (int, float)) and np.isfinite(t_end):  # where switch N+1 would be
-        ax_y.axvline(t_end, color="0.6", lw=0.5, ls="--")
-    ax_y.set_ylabel("process value")
-    ax_y.legend(loc="best", fontsize=8)
+        ax_y.axvline(t_end, color="0.6", lw=0.5, ls="--", label="end of experiment")
+    ax_y.set_ylabel(f"process value y{_unit(units, 'y')}")
+    ax_y.legend(loc="best", fontsize=7, ncols=2)
     ax_y.set_title(title)
-    ax_u.step(t, u, where="post", color="C4", lw=1.0, label="u")
-    ax_u.set_ylabel("control signal")
-    ax_u.set_xlabel("time since experiment start (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    ax_u.step(t, u, where="post", color="C4", lw=1.0, label="u (controller output)")
+    ax_u.set_ylabel(f"control signal u{_unit(units, 'u')}")
+    ax_u.set_xlabel(f"time since experiment start{_unit(units, 't')}")
+    ax_u.legend(loc="best", fontsize=7)
+    for ax in (ax_y, ax_u):
+        ax.grid(True, alpha=0.3)
+    return _save(fig, path)
 
 
 def plot_bode(models: dict[str, dict], path: Path, true_model=None, w: np.ndarray | None = None,
-              title: str = "Bode diagram of the identified models") -> Path:
-    """Bode magnitude and phase of each model (num, den, delay) and of the true process."""
+              title: str = "Bode diagram of the identified models",
+              units: dict[str, str] | None = None) -> Path:
+    """Bode magnitude and phase of each model (num, den, delay) and of the true process.
+
+    The band is centred on the first curve's -180° crossing; the phase axis ends at
+    :data:`PHASE_FLOOR_DEG` (the delay's phase falls without bound)."""
     plt = _pyplot()
     curves = {name: (m["num"], m["den"], m["delay"]) for name, m in models.items()}
     if true_model is not None:
@@ -86,24 +128,33 @@ def plot_bode(models: dict[str, dict], path: Path, true_model=None, w: np.ndarra
         w = np.logspace(-4, 2, 600)
         wc = _crossover_band(curves)
         if wc is not None:
-            w = np.logspace(np.log10(wc) - 2.5, np.log10(wc) + 1.5, 600)
-    fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+            w = np.logspace(np.log10(wc) - 2.0, np.log10(wc) + 1.0, 600)
+    fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(8, 6.5))
+    lowest = 0.0
     for name, (num, den, delay) in curves.items():
         g = freqresp(num, den, delay, w)
+        label = "true process" if name == "true" else f"{name.upper()} model"
         style = {"color": "k", "lw": 2.0, "ls": "--"} if name == "true" else {
             "color": MODEL_STYLES.get(name), "lw": 1.2}
-        ax_m.loglog(w, np.abs(g), label=name.upper() if name != "true" else "true", **style)
-        ax_p.semilogx(w, np.degrees(np.unwrap(np.angle(g))), **style)
-    ax_m.set_ylabel("|P(jω)|")
+        phase = np.degrees(np.unwrap(np.angle(g)))
+        phase -= 360.0 * np.round(phase[0] / 360.0)  # start within ±180°
+        ax_m.loglog(w, np.abs(g), label=label, **style)
+        ax_p.semilogx(w, phase, label=label, **style)
+        lowest = min(lowest, float(np.min(phase)))
+    gain = _unit(units, "y").strip(" []") or "1"
+    inp = _unit(units, "u").strip(" []") or "1"
+    ax_m.set_ylabel("|P(jω)|" + ("" if gain == inp == "1" else f" [{gain}/{inp}]"))
     ax_m.legend(fontsize=8)
     ax_m.set_title(title)
-    ax_p.set_ylabel("phase (deg)")
-    ax_p.set_xlabel("frequency (rad/s)")
-    ax_p.set_ylim(bottom=max(ax_p.get_ylim()[0], -720))
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    ax_p.set_ylabel("phase [°]")
+    ax_p.set_xlabel("frequency ω [rad/s]")
+    ax_p.axhline(-180.0, color="0.5", lw=0.6, ls=":")
+    bottom = max(PHASE_FLOOR_DEG, 90.0 * np.floor(lowest / 90.0))
+    ax_p.set_ylim(bottom, 10.0)
+    ax_p.set_yticks(np.arange(bottom, 1.0, 90.0))
+    for ax in (ax_m, ax_p):
+        ax.grid(True, which="both", alpha=0.3)
+    return _save(fig, path)
 
 
 def _crossover_band(curves: dict) -> float | None:
@@ -116,23 +167,35 @@ def _crossover_band(curves: dict) -> float | None:
 
 
 def plot_validation(traces: dict[str, dict[str, np.ndarray]], path: Path,
-                    title: str = "Closed-loop validation: setpoint step and load disturbance"
-                    ) -> Path:
-    """Each trace {t, r, y, u} on a common time axis (time since its validation start)."""
+                    title: str | None = None, units: dict[str, str] | None = None,
+                    with_load: bool = True) -> Path:
+    """Each trace {t, r, y, u[, load]} on a common time axis (time since its validation
+    start); with a load test, the load input in a third panel."""
     plt = _pyplot()
-    fig, (ax_y, ax_u) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
+    if title is None:
+        title = ("Closed-loop validation: setpoint step, then load disturbance" if with_load
+                 else "Closed-loop validation: setpoint step")
+    rows = 3 if with_load else 2
+    fig, axes = plt.subplots(rows, 1, sharex=True, figsize=(9, 2.6 * rows + 1))
+    ax_y, ax_u = axes[0], axes[1]
     for k, (label, tr) in enumerate(traces.items()):
         t = np.asarray(tr["t"]) - tr["t"][0]
         if k == 0:
-            ax_y.plot(t, tr["r"], color="k", lw=0.8, ls="--", label="setpoint")
-        ax_y.plot(t, tr["y"], lw=1.1, color=f"C{k}", label=label)
-        ax_u.step(t, tr["u"], where="post", lw=1.0, color=f"C{k}", label=label)
-    ax_y.set_ylabel("process value")
+            ax_y.step(t, tr["r"], where="post", color="k", lw=0.8, ls="--", label="setpoint r")
+            if with_load and "load" in tr:
+                axes[2].step(t, tr["load"], where="post", color="k", lw=0.9,
+                             label="load disturbance")
+        ax_y.plot(t, tr["y"], lw=1.1, color=f"C{k}", label=f"y, {label}")
+        ax_u.step(t, tr["u"], where="post", lw=1.0, color=f"C{k}", label=f"u, {label}")
+    ax_y.set_ylabel(f"process value y{_unit(units, 'y')}")
     ax_y.legend(fontsize=8)
     ax_y.set_title(title)
-    ax_u.set_ylabel("control signal")
-    ax_u.set_xlabel("time since validation start (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    ax_u.set_ylabel(f"control signal u{_unit(units, 'u')}")
+    ax_u.legend(fontsize=8)
+    if with_load:
+        axes[2].set_ylabel(f"load{_unit(units, 'load')}")
+        axes[2].legend(fontsize=8)
+    axes[-1].set_xlabel(f"time since validation start{_unit(units, 't')}")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    return _save(fig, path)

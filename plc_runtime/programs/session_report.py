@@ -41,20 +41,21 @@ def write_experiment_csv(path: Path, experiment: dict[str, Any]) -> None:
 
 
 def summary_text(result: dict[str, Any]) -> str:
-    """The printed summary: models, suggested tuning, and the paper's Table IV comparison."""
+    """The printed summary: models as K/T/L, suggested tuning, the paper's Table IV."""
+    from identification.report import flag_lines, model_table
+
+    units = {"t": "s", "u": "1", "y": "1", **(result.get("units") or {})}
+    y_unit = "" if units["y"] == "1" else f" {units['y']}"
     lines = ["", "Autotune session summary", "========================"]
     exp = result.get("experiment", {})
     if exp:
         lines.append(f"experiment: {exp.get('design', '?')}, {exp.get('switches', '?')} "
                      f"switches, {_num(exp.get('duration_s'))} s, "
-                     f"{exp.get('samples', '?')} samples, σ_η = {_num(exp.get('noise_sigma'))}")
+                     f"{exp.get('samples', '?')} samples, σ_η = {_num(exp.get('noise_sigma'))}"
+                     f"{y_unit}")
     models = result.get("models", {})
     if models:
-        lines.append(f"{'model':6s} {'MSE':>10s} {'fit %':>7s} {'ν-gap':>7s}  transfer function")
-        for name, m in models.items():
-            nug = (result.get("nugap") or {}).get(name, m.get("nugap"))
-            lines.append(f"{name:6s} {_num(m.get('mse')):>10s} {_num(m.get('fit_percent')):>7s} "
-                         f"{_num(nug):>7s}  {_tf(m)}")
+        lines += model_table(result)
         lines.append(f"best model: {result.get('best')}")
     val = result.get("validation", {})
     rows = [("previous", result.get("previous_parameters"), None, "old")]
@@ -63,19 +64,29 @@ def summary_text(result: dict[str, Any]) -> str:
     classic = result.get("classic") or {}
     if classic.get("applied"):
         rows.append(("classic", classic.get("applied"), classic.get("duration_s"), "classic"))
-    lines += ["", f"{'PI tuning':10s} {'K':>8s} {'Ti':>8s} {'exp. s':>8s} {'IAE step':>10s} "
-                  f"{'IAE load':>10s} {'overshoot':>9s} {'Ms':>6s}"]
+    has_load = any(v.get("load") for v in val.values())
+    has_ms = any("ms_true_model" in v for v in val.values())
+    head = (f"{'PI tuning':10s} {'K':>9s} {'Ti [s]':>9s} {'exp. [s]':>9s} "
+            f"{'IAE step':>10s}" + (f" {'IAE load':>10s}" if has_load else "")
+            + f" {'overshoot':>9s}" + (f" {'Ms(true)':>8s}" if has_ms else "") + "  status")
+    lines += ["", head]
     for label, params, duration, key in rows:
         v = val.get(key, {})
         params = params or {}
         over = v.get("overshoot")
-        lines.append(f"{label:10s} {_num(params.get('K')):>8s} {_num(params.get('Ti')):>8s} "
-                     f"{_num(duration):>8s} {_num(v.get('iae_setpoint')):>10s} "
-                     f"{_num(v.get('iae_load')):>10s} "
-                     f"{(f'{100 * over:.0f} %' if over is not None else '-'):>9s} "
-                     f"{_num(v.get('ms_true_model')):>6s}")
-    if any("ms_true_model" in v for v in val.values()):
-        lines.append("(Ms: predicted maximum sensitivity on the true process; AMIGO aims at 1.4)")
+        row = (f"{label:10s} {_num(params.get('K')):>9s} {_num(params.get('Ti')):>9s} "
+               f"{_num(duration):>9s} {_num(v.get('iae_setpoint')):>10s}")
+        if has_load:
+            row += f" {_num(v.get('iae_load')):>10s}"
+        row += f" {(f'{100 * over:.0f} %' if over is not None else '-'):>9s}"
+        if has_ms:
+            row += f" {_num(v.get('ms_true_model')):>8s}"
+        row += f"  {v.get('status', 'not run')}"
+        lines.append(row)
+    if val:
+        lines.append(f"(IAE = ∫|r − y| dt in {'s' if units['y'] == '1' else units['y'] + '·s'}"
+                     + ("; Ms(true): predicted maximum sensitivity on the true process, "
+                        "AMIGO aims at 1.4)" if has_ms else ")"))
     if classic:
         lines.append(f"classic relay: Ku={_num(classic.get('Ku'))} Tu={_num(classic.get('Tu'))} s,"
                      f" {classic.get('switches')} switches in {_num(classic.get('duration_s'))} s"
@@ -83,8 +94,11 @@ def summary_text(result: dict[str, Any]) -> str:
         if exp.get("duration_s") and classic.get("duration_s"):
             lines.append(f"experiment time, proposed / classic: "
                          f"{exp['duration_s'] / classic['duration_s']:.2f}")
+    lines += [f"flag: {f}" for f in flag_lines(result)]
     for note in result.get("notes", []):
         lines.append(f"note: {note}")
+    if result.get("incomplete"):
+        lines.append("INCOMPLETE: the session did not run to its end (see the notes)")
     return "\n".join(lines)
 
 
@@ -94,30 +108,26 @@ def _num(v: Any) -> str:
     return "-"
 
 
-def _tf(m: dict[str, Any]) -> str:
-    def poly(c: list[float]) -> str:
-        n = len(c) - 1
-        terms = [f"{a:.3g}" + ("" if n - i == 0 else "s" if n - i == 1 else f"s^{n - i}")
-                 for i, a in enumerate(c)]
-        return " + ".join(terms)
-
-    return f"({poly(m['num'])}) / ({poly(m['den'])}) · e^(-{m['delay']:.3g}s)"
-
-
 def write_session_report(session: Any, out_dir: Path) -> dict[str, Any]:
     """Write every file of the report into ``out_dir`` and print the summary."""
+    from identification.report import annotate
+
     out_dir.mkdir(parents=True, exist_ok=True)
-    result = json_safe(session.report())
+    result = session.report()
+    annotate(result, units=result.get("units"))
+    result = json_safe(result)
     new = session.results.get("new", {})
     if new.get("applied"):
         result["applied"] = new["applied"]
     write_json(out_dir / "result.json", result, indent=2)
     files = ["result.json"]
+    units = result["units"]
     exp = session.experiments.get("new")
     if exp:
         write_experiment_csv(out_dir / "experiment.csv", exp)
         report.plot_experiment(exp, out_dir / "experiment.png",
-                               title=f"Autotuner experiment ({exp['meta'].get('design')})")
+                               title=f"Autotuner experiment ({exp['meta'].get('design')})",
+                               fits=_model_fits(exp, new.get("models")), units=units)
         files += ["experiment.csv", "experiment.meta.json", "experiment.png"]
     if session.recorder is not None and (out_dir / session.log_name).exists():
         files.append(session.log_name)
@@ -125,17 +135,53 @@ def write_session_report(session: Any, out_dir: Path) -> dict[str, Any]:
     if classic:
         write_experiment_csv(out_dir / "classic_experiment.csv", classic)
         report.plot_experiment(classic, out_dir / "classic_experiment.png",
-                               title="Classic relay autotuner experiment")
-        files += ["classic_experiment.csv", "classic_experiment.png"]
+                               title="Classic relay autotuner experiment", units=units)
+        files += ["classic_experiment.csv", "classic_experiment.meta.json",
+                  "classic_experiment.png"]
     if new.get("models"):
-        report.plot_bode(new["models"], out_dir / "bode.png", true_model=session.true_model)
+        report.plot_bode(new["models"], out_dir / "bode.png", true_model=session.true_model,
+                         units=units)
         files.append("bode.png")
     if session.validations:
         traces = {f"{k} parameters": {key: np.asarray(v) for key, v in val.trace.items()}
                   for k, val in session.validations.items() if val.trace["t"]}
         if traces:
-            report.plot_validation(traces, out_dir / "validation.png")
+            loads = any(val.load for val in session.validations.values())
+            report.plot_validation(traces, out_dir / "validation.png", units=units,
+                                   with_load=loads)
             files.append("validation.png")
+    files += sorted(p.name for p in out_dir.iterdir()
+                    if p.is_file() and p.name not in files and not p.name.startswith("."))
     print(summary_text(result))
     print(f"\nreport in {out_dir}: {', '.join(files)}")
     return result
+
+
+def _model_fits(experiment: dict[str, Any], models: Any) -> dict[str, np.ndarray]:
+    """Each identified model's simulated response to the experiment's u (the overlay of
+    experiment.png), offset to the first measured y; empty when nothing was identified."""
+    if not isinstance(models, dict) or not experiment.get("t"):
+        return {}
+    from identification.models import Model, simulate
+
+    t = np.asarray(experiment["t"], dtype=float)
+    u = np.asarray(experiment["u"], dtype=float)
+    if t.size < 2:
+        return {}
+    h = float(np.median(np.diff(t)))
+    fits = {}
+    for name, m in models.items():
+        try:
+            model = Model(tuple(m["num"]), tuple(m["den"]), float(m["delay"]), name)
+            offset = m.get("offset")
+            drift = m.get("drift") or 0.0
+            if not isinstance(offset, (int, float)):
+                continue
+            # the fit's output: the response to u - u[0] plus offset and drift (the
+            # initial-state terms, when fitted, are left out: they fade within the record)
+            yhat = simulate(model, u - u[0], h) + float(offset) + float(drift) * (t - t[0])
+        except Exception:  # a model the overlay cannot simulate is left out, not fatal
+            continue
+        if np.all(np.isfinite(yhat)):
+            fits[name] = yhat
+    return fits
