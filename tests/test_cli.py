@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from plc_runtime import __version__
-from plc_runtime.apps.cli import EXIT_CONFIG, EXIT_FAULT, EXIT_OK, EXIT_START, main
+from plc_runtime.apps.cli import EXIT_CONFIG, EXIT_FAULT, EXIT_OK, main
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = str(ROOT / "configs" / "runtime_demo.yaml")
@@ -143,12 +143,20 @@ def test_unwritable_out_dir_is_reported_and_the_exit_code_kept(tmp_path, capsys)
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
     rc = main(["run", DEMO, "--sim", "--duration", "1", "--out", str(blocker / "out")])
-    # issue 16 item 9: the demo's trace could not be written into that directory; the run
-    # is refused at start (exit 3, one line naming the file), not run to a lost trace.
-    assert rc == EXIT_START
+    # issue 16 item 9 / issue 15 item 4: an --out that cannot be a directory is an invalid
+    # option, refused before anything is built or run (exit 2, one line naming --out); it
+    # was refused at start (exit 3, the trace file named), and before that after the run.
+    assert rc == EXIT_CONFIG
     err = capsys.readouterr().err
-    assert "could not start" in err and "trace: cannot write" in err
+    assert f"softplc run: error: --out {blocker / 'out'}: cannot create the directory" in err
     assert "Traceback" not in err
+
+
+def test_out_that_is_a_file_is_refused_before_the_run(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    assert main(["run", DEMO, "--sim", "--duration", "1", "--out", str(blocker)]) == EXIT_CONFIG
+    assert "exists and is not a directory" in capsys.readouterr().err
 
 
 def test_unwritable_diagnostics_file_is_reported_and_the_exit_code_kept(tmp_path, capsys):

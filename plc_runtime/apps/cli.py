@@ -22,6 +22,7 @@ import argparse
 import importlib
 import importlib.util
 import logging
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -102,7 +103,10 @@ def _add_plugin(sub: Any, name: str, argv: Sequence[str]) -> None:
                        _unavailable(n, module, r))
         p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
         return
-    p = sub.add_parser(name, help=text, description=(mod.__doc__ or text).strip())
+    # the user's help: the command's own description/epilog when its add-arguments function
+    # sets them (replay, worker), else the short text, never the module's developer docstring
+    p = sub.add_parser(name, help=text, description=text[0].upper() + text[1:] + ".",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     add(p)
     p.set_defaults(func=main)
 
@@ -128,9 +132,30 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     return parser
 
 
+def error(msg: str, command: str = "") -> None:
+    """The one error format of every command: ``softplc[ COMMAND]: error: MESSAGE``."""
+    where = f"softplc {command}".strip()
+    print(f"{where}: error: {msg}", file=sys.stderr)
+
+
 def _config_error(msg: str) -> int:
-    print(f"softplc: configuration error: {msg}", file=sys.stderr)
+    error(msg, "run")
     return EXIT_CONFIG
+
+
+def check_out_dir(path: str) -> str | None:
+    """Why ``--out``/``runtime.out`` cannot hold the run's output (None: it can); creates
+    the directory, so a bad one is found before the run, not after it."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        return f"--out {path}: exists and is not a directory"
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return f"--out {path}: cannot create the directory ({exc.strerror or exc})"
+    if not os.access(p, os.W_OK | os.X_OK):
+        return f"--out {path}: directory is not writable"
+    return None
 
 
 def _terminate_as_interrupt() -> Any:
@@ -171,6 +196,12 @@ def run_main(args: argparse.Namespace) -> int:
             rt.rt_priority = args.rt_priority
         if args.out is not None:
             rt.out = args.out
+        if rt.out is not None:
+            problem = check_out_dir(str(rt.out))
+            if problem:
+                return _config_error(problem)
+        if args.diagnostics_json and os.path.isdir(args.diagnostics_json):
+            return _config_error(f"--diagnostics-json {args.diagnostics_json}: is a directory")
         executor = build_executor(cfg)
     except ConfigError as exc:
         return _config_error(str(exc))
@@ -186,7 +217,7 @@ def run_main(args: argparse.Namespace) -> int:
         report = executor.run()
     except Exception as exc:  # a driver failed to open: nothing ran
         logging.getLogger("softplc").debug("start failed", exc_info=True)
-        print(f"softplc: could not start: {type(exc).__name__}: {exc}", file=sys.stderr)
+        error(f"could not start: {type(exc).__name__}: {exc}", "run")
         return EXIT_START
     finally:
         if previous is not None:

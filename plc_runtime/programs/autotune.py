@@ -236,6 +236,10 @@ class AutotuneSession(Program):
         self._last_now = 0.0
         self._stopped = False
         self.units: dict[str, str] = {}
+        self.progress: Any = None   # the status line (progress.Progress), set in open()
+        self.keepup: Any = None     # real time only: skipped-slot watch (progress.KeepUp)
+        self.realtime = False
+        self.speedup = 1.0
         self.log_name = log_name
         self.identify_timeout = identify_timeout
         self.interval = interval  # the task's nominal period: the CAN log's time grid
@@ -244,7 +248,13 @@ class AutotuneSession(Program):
         self.tap: Any = None
 
     def open(self) -> None:
-        """Start the CAN-frame recorder (a child process) before the first scan."""
+        """Start the CAN-frame recorder (a child process) before the first scan; the
+        progress line and, in real time, the keep-up watch."""
+        from plc_runtime.programs.progress import KeepUp, Progress
+
+        self.progress = Progress(units=self.units)
+        if self.realtime:
+            self.keepup = KeepUp(self.interval, self.speedup)
         if self.out_dir is None or not self.log_name:
             return
         from plc_runtime.io.can.recorder import session_recorder
@@ -279,6 +289,8 @@ class AutotuneSession(Program):
         msg = f"t={ctx.now:8.1f} s  {self.state.lower()} {label}".rstrip()
         if note:
             msg += f"  ({note})"
+        if self.progress is not None:
+            self.progress.clear()
         print(msg, flush=True)
         if self.state == VALIDATE:
             self.validation = Validation(label, self.r0, self.val["step"], self.val["load"],
@@ -330,13 +342,41 @@ class AutotuneSession(Program):
             self._identify_scan(ctx)
         elif state == CONFIRM:
             self._confirm_scan(ctx, label)
-        elif state == FINISH:
+        self._watch(ctx, y)
+        if state == FINISH:
             # The baseline was only a comparison: the proposed parameters stay in force.
             proposed = self.results.get("new", {}).get("applied")
             if proposed:
                 self._set_params(proposed)
             self._stopped = True
             ctx.request_stop("autotune session finished")
+
+    def _watch(self, ctx: ScanContext, y: float) -> None:
+        """The progress line and, in real time, the keep-up warning (see progress.py)."""
+        if self.keepup is not None:
+            warning = self.keepup.scan(ctx.dt)
+            if warning:
+                if self.progress is not None:
+                    self.progress.clear()
+                log.warning("autotune session: %s", warning)
+        if self.progress is not None:
+            state, label = self.plan[0]
+            self.progress.update(ctx.now, f"{state.lower()} {label}".strip(),
+                                 self._remaining(ctx.now), y, self.pid.u)
+
+    def _remaining(self, now: float) -> float:
+        """Task time the known steps still take (an experiment's length is not known in
+        advance: counted as 0, so the figure is a lower bound)."""
+        total = 0.0
+        for k, (state, _) in enumerate(self.plan):
+            if state == SETTLE:
+                d = self.val["settle"]
+            elif state == VALIDATE:
+                d = (3 if self.val["load"] else 1) * self.val["window"]
+            else:
+                d = 0.0
+            total += max(0.0, d - (now - self.t_state)) if k == 0 else d
+        return total
 
     def _validation_note(self, v: Validation) -> str:
         s = v.summary()
@@ -547,6 +587,18 @@ class AutotuneSession(Program):
     def report(self) -> dict[str, Any]:
         """result.json's content: the worker's result plus validation and baseline."""
         result: dict[str, Any] = dict(self.results.get("new", {}))
+        expected = {"models": dict, "best": str, "tuning": dict, "experiment": dict}
+        for key, kind in expected.items():  # a malformed worker result is not reported
+            if key in result and not isinstance(result[key], kind):
+                bad = result.pop(key)
+                note = (f"worker result: '{key}' is a {type(bad).__name__}, not a "
+                        f"{kind.__name__}; left out of the report")
+                if note not in self.notes:
+                    self.notes.append(note)
+        if "best" in result and "models" not in result:
+            result.pop("best")
+        if "tuning" in result and "models" not in result:
+            result.pop("tuning")
         result["validation"] = {k: v.summary(self.true_model)
                                 for k, v in self.validations.items()}
         result["previous_parameters"] = self.old_params
@@ -565,8 +617,12 @@ class AutotuneSession(Program):
             self.notes.append(f"session interrupted in {state.lower()} {label} at "
                               f"t={self._last_now:.1f} s: the report is incomplete".replace(
                                   "  ", " "))
+        if self.keepup is not None and self.keepup.skipped and not any(
+                n.startswith("real time") for n in self.notes):
+            self.notes.append(self.keepup.message())
         result["notes"] = self.notes
-        abnormal = [n for n in self.notes if not n.startswith("CAN-frame recording")]
+        abnormal = [n for n in self.notes  # degraded, but the session ran to its end
+                    if not n.startswith(("CAN-frame recording", "real time cannot keep up"))]
         result["incomplete"] = state != FINISH or bool(abnormal)
         result["end"] = ("finished" if state == FINISH and not abnormal
                          else abnormal[0] if abnormal else "interrupted")
@@ -744,6 +800,8 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
         identify_timeout=get_float(params, "identify_timeout", where, 600.0, gt=0.0),
         interval=build.interval)
     session.units = {"t": "s", **units}
+    session.realtime = getattr(build.runtime, "clock", "sim") == "realtime"
+    session.speedup = float(getattr(build.runtime, "speedup", 1.0) or 1.0)
     return session
 
 
