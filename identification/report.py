@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from .fileio import json_safe  # noqa: F401  (re-exported: the CLI's JSON sanitiser)
+
 SCHEMA_VERSION = "1.0"
 """Version of the result.json layout (``schema_version`` in every result)."""
 
@@ -152,21 +154,6 @@ def annotate(result: dict[str, Any], units: dict[str, str] | None = None,
 def schema() -> dict[str, Any]:
     """The JSON Schema (draft 2020-12) of result.json."""
     return json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
-
-
-def json_safe(obj: Any) -> Any:
-    """Plain JSON types: numpy scalars/arrays converted, NaN/inf as null (JSON has neither)."""
-    if isinstance(obj, dict):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return json_safe(obj.tolist())
-    if isinstance(obj, (np.floating, np.integer, np.bool_)):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def _cell(v: Any, width: int, fmt: str = ".4g") -> str:

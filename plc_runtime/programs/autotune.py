@@ -236,6 +236,7 @@ class AutotuneSession(Program):
         self._last_now = 0.0
         self._stopped = False
         self.units: dict[str, str] = {}
+        self.abnormal_ends: list[str] = []  # why the session ended early (result "end")
         self.progress: Any = None   # the status line (progress.Progress), set in open()
         self.keepup: Any = None     # real time only: skipped-slot watch (progress.KeepUp)
         self.realtime = False
@@ -571,6 +572,7 @@ class AutotuneSession(Program):
 
     def _skip_to_report(self, ctx: ScanContext, note: str) -> None:
         """A failure ends the session early with the parameters that were in force."""
+        self.abnormal_ends.append(note)
         self.plan = [self.plan[0], (FINISH, "")]
         self._next(ctx, note)
 
@@ -579,6 +581,7 @@ class AutotuneSession(Program):
         the session cannot go on; end the run (outputs stay safe, the report is written)."""
         self.notes.append(f"task fault at t={ctx.now:.1f} s: outputs driven to safe values; "
                           "session ended")
+        self.abnormal_ends.append("task fault")
         stop = getattr(ctx, "request_stop", None)
         if stop is not None:
             stop("autotune session ended by a task fault")
@@ -621,8 +624,7 @@ class AutotuneSession(Program):
                 n.startswith("real time") for n in self.notes):
             self.notes.append(self.keepup.message())
         result["notes"] = self.notes
-        abnormal = [n for n in self.notes  # degraded, but the session ran to its end
-                    if not n.startswith(("CAN-frame recording", "real time cannot keep up"))]
+        abnormal = self.abnormal_ends
         result["incomplete"] = state != FINISH or bool(abnormal)
         result["end"] = ("finished" if state == FINISH and not abnormal
                          else abnormal[0] if abnormal else "interrupted")
