@@ -158,6 +158,11 @@ def _nuisance(fits: dict[str, FitResult], ex: Experiment, h: float, sigma: float
         return bool(want_x0), bool(want_drift), "as requested"
     kind = [k for k in CHAIN if k in fits][-1]
     plain = fits[kind]
+    seq_drift = ex.meta.get("drift")
+    if (y_op is not None and want_drift is None and isinstance(seq_drift, (int, float))
+            and not (np.isfinite(seq_drift) and seq_drift != 0.0)):
+        return bool(want_x0), False, ("the noise phase shows a stationary start and no "
+                                      "significant drift (the sequencer's 3-sigma test)")
     N = ex.y.size
     duration = max(float(ex.t[-1] - ex.t[0]), h)
     floor = (1e-9 * float(np.ptp(ex.y))) ** 2
