@@ -1,6 +1,8 @@
 """Speed of the identification: FOTD + SOTD + SOZTD from one 10,000-sample experiment.
 
-Target (issue 5): all three models in <= 0.5 s on one core.  The process is pinned to one
+Targets: issue 5, all three models in <= 0.5 s on one core; issue 10, three models with
+metrics and tunings ("total") <= 0.10 s on 10,000 samples and <= 5 s on 1,000,000.
+The process is pinned to one
 CPU and BLAS limited to one thread before numpy loads.  The experiment is batch model 41
 (e^{-s}/(1+200s)^2) run by the product's Autotuner (Rel2Ch2, sigma = 0.01, levels +1/-2) at
 the sample period that gives at least --samples samples, cut to exactly --samples.
@@ -66,12 +68,17 @@ def main() -> int:
     print(f"  NLopt cost evaluations: {runs[0]['evaluations']}")
     target = 0.5
     ok = med["identification"] <= target
-    print(f"target: three models <= {target} s -> median {med['identification']:.3f} s "
-          f"({'met' if ok else 'NOT met'})")
+    print(f"target (issue 5): three models <= {target} s -> median "
+          f"{med['identification']:.3f} s ({'met' if ok else 'NOT met'})")
+    target10 = 0.10 if args.samples <= 10_000 else 5.0 * args.samples / 1_000_000
+    ok10 = med["total"] <= target10
+    print(f"target (issue 10): three models with metrics and tunings <= {target10:g} s -> "
+          f"median {med['total']:.3f} s ({'met' if ok10 else 'NOT met'})")
     if args.json:
         Path(args.json).write_text(json.dumps({
             "benchmark": "identification_speed", "samples": len(exp["t"]), "h": h,
             "repeats": args.repeats, "median_s": med, "target_s": target, "met": ok,
+            "target_total_s_issue10": target10, "met_issue10": ok10,
             "runs": runs, "min_identification_s": float(np.min([r["identification"]
                                                                 for r in runs]))}, indent=1))
     return 0

@@ -4,10 +4,36 @@ Steps (paper II-B, II-C): smoothing spline with GCV (:mod:`.spline`), delay-grid
 squares for starting values (:mod:`.initial`), NLopt refinement of the simulation error with
 variable projection (:mod:`.fit`), metrics (:mod:`.metrics`), tunings (:mod:`.tuning`).
 
-Choice of the "best" model: the SOTD, as in the paper, unless its MSE exceeds 1.2 times the
-lowest MSE of the fitted models; then the first of SOZTD, FOTD within that margin (the
-lowest MSE otherwise).  The top-level ``tuning`` is AMIGO PI/PID on the best model, or MIGO
-where AMIGO's predicted M_s on that model exceeds 2 (``pi_method``/``pid_method`` say which).
+Issue 10 ("beat a naive fit and the paper"):
+
+* Nested fits.  FOTD, SOTD, SOZTD in that order; each richer model is also started from
+  the simpler one's optimum (:func:`.fit.nested_starts`), so it never ends worse; the
+  result's ``nesting`` reports SOTD MSE <= FOTD MSE and SOZTD MSE <= SOTD MSE (rtol 1e-3).
+* Nuisance regressors only where the record supports them.  The plain fits have an offset
+  only.  When the record starts with the sequencer's NOISE phase at constant u, that phase
+  shows the start stationary: no initial state, and a drift only if the sequencer's
+  3-sigma drift test found one.  Otherwise (a plain CSV, say) initial state and drift are
+  tried on the richest model and kept only if BIC with twice the penalty prefers them,
+  the richest plain fit is not already at the noise level, and the offset lies inside the
+  data's range (widened by its span) and the drift over the record below the span; then
+  every model is refitted with them (``nuisance`` in the result says what and why).
+* Model choice: the lowest BIC N_eff ln(MSE) + p ln(N_eff) with N_eff = N / (the richest
+  fit's residual long-run variance factor): a coloured residual carries fewer independent
+  samples, so an extra parameter must buy more.  A richer model must lower the BIC by more
+  than ``BIC_TIE``; ``best_reason`` says so in a sentence.
+* The reported FOTD, when the best model is not the FOTD, is the chordal reduction of the
+  best model (:mod:`.reduce`), not the time-domain MSE optimum of the FOTD structure (a
+  near-integrator on lag-dominated processes); the MSE optimum stays in ``fit_optimum``.
+* Uncertainty (:mod:`.uncertainty`): per model ``param_std`` and a 95 % bound on the
+  chordal nu-gap to the truth; ``certainty`` = the chosen model's bound against
+  ``CERTAIN_THRESHOLD`` = 0.10.  Why 0.10: a controller with generalised stability margin
+  b(P, C) keeps arcsin b(P_true, C) >= arcsin b(P, C) - arcsin nu(P, P_true) (Vinnicombe);
+  the AMIGO/MIGO tunings (M_s ~ 1.4) have b ~ 0.3, so a nu-gap below 0.1 keeps at least
+  about two thirds of that margin.  Non-chosen models get at least, by the triangle
+  inequality, their nu-gap to the chosen model plus its bound.
+
+The top-level ``tuning`` is AMIGO PI/PID on the best model, or MIGO where AMIGO's
+predicted M_s on that model exceeds 2 (``pi_method``/``pid_method`` say which).
 """
 
 from __future__ import annotations
