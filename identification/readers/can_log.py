@@ -188,20 +188,7 @@ def read_can_log(path: str, dbc: str | None = None, allow_incomplete: bool = Fal
         k = c if last_k is None else last_k + ((c - last_k + 32768) % 65536) - 32768
         last_k = k
         if name == "EXP_EVENT":
-            event = int(s["Event"])
-            if event == 0:                       # START
-                cur = _Run(k, _f32(s["Value"]))
-                runs.append(cur)
-                continue
-            if cur is None:
-                continue                         # events of an experiment whose start is lost
-            if event == 2:
-                cur.switches.append(k)
-            elif event == 3:
-                cur.end = k
-                cur.aborted = float(s["Value"]) != 0.0
-            elif event in codec.meta_events:
-                cur.meta[codec.meta_events[event]] = _f32(s["Value"])
+            cur = _event(codec, runs, cur, k, s)
             continue
         if cur is None:                          # samples without a START: implicit run
             cur = _Run(None, None)
@@ -268,6 +255,25 @@ def read_io_signals(path: str, codec: _Decoder, u: str | None, y: str | None) ->
     meta = {"h": h, "source_signals": {"u": u, "y": y}, "complete": True}
     return Experiment(t, np.asarray(us), np.asarray(ys), np.array(["IO"] * len(ts)), meta,
                       path, {})
+
+
+def _event(codec: _Decoder, runs: list[_Run], cur: _Run | None, k: int,
+           s: dict[str, Any]) -> _Run | None:
+    """Apply one EXP_EVENT at (unwrapped) scan ``k``; returns the current run."""
+    event = int(s["Event"])
+    if event == 0:                               # START
+        cur = _Run(k, _f32(s["Value"]))
+        runs.append(cur)
+    elif cur is None:
+        pass                                     # events of an experiment whose start is lost
+    elif event == 2:
+        cur.switches.append(k)
+    elif event == 3:
+        cur.end = k
+        cur.aborted = float(s["Value"]) != 0.0
+    elif event in codec.meta_events:
+        cur.meta[codec.meta_events[event]] = _f32(s["Value"])
+    return cur
 
 
 def _f32(value: float) -> float:

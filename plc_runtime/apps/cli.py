@@ -225,17 +225,27 @@ def run_main(args: argparse.Namespace) -> int:
 
             signal.signal(signal.SIGTERM, previous)
     print(report.table())
+    _write_reports(report, rt.out, args.diagnostics_json)
+    return _exit_code(report)
+
+
+def _write_reports(report: Any, out: str | None, extra: str | None) -> None:
+    """diagnostics.json in ``out`` and/or ``extra``; a failure is reported, not raised."""
     targets = []
-    if rt.out is not None:
-        targets.append(str(Path(rt.out) / "diagnostics.json"))
-    if args.diagnostics_json:
-        targets.append(args.diagnostics_json)
+    if out is not None:
+        targets.append(str(Path(out) / "diagnostics.json"))
+    if extra:
+        targets.append(extra)
     for t in targets:
         try:
             Path(t).parent.mkdir(parents=True, exist_ok=True)
             report.write_json(t)
         except OSError as exc:  # the run's outcome (exit code) must not be lost to this
             print(f"softplc: cannot write {t}: {exc}", file=sys.stderr)
+
+
+def _exit_code(report: Any) -> int:
+    """The exit code of a run that started (the I/O summary lines printed on the way)."""
     io_down = _io_summary(report.drivers)
     if report.faulted:
         print("softplc: a task faulted during the run (see the log)", file=sys.stderr)
