@@ -287,20 +287,12 @@ def _experiment(path: str, run: _Run, other: int) -> Experiment:
     if not ks:
         raise LogError(path, "no complete experiment sample (y and u) in the log")
     k0 = run.k0 if run.k0 is not None else ks[0]
-    h = run.h
-    if not h or not math.isfinite(h) or h <= 0:      # no START: estimate h from timestamps
-        stamps = np.array([run.stamps[k] for k in ks])
-        steps = np.diff(stamps) / np.maximum(np.diff(ks), 1)
-        h = float(np.median(steps)) if steps.size else 1.0
+    h = _grid_step(run, ks)
     kk = np.array(ks, dtype=float)
     t = (kk - k0) * h
     samples = [run.samples[k] for k in ks]
-    meta: dict[str, Any] = {**run.meta, "h": h}
+    meta: dict[str, Any] = {**run.meta, "h": h, **_texts(run)}
     meta["switch_times"] = [(k - k0) * h for k in sorted(run.switches)]
-    for key, parts in run.text.items():
-        name = TEXT_KEYS.get(key, f"text{key}")
-        meta[name] = b"".join(parts[i] for i in sorted(parts)).rstrip(b"\0").decode(
-            "ascii", "replace")
     if "direction" in meta:
         meta["direction"] = int(meta["direction"])
     meta.update({"complete": run.end is not None, "aborted": run.aborted,
@@ -310,6 +302,23 @@ def _experiment(path: str, run: _Run, other: int) -> Experiment:
     yf = np.array([v.get("yf", math.nan) for v in samples])
     return Experiment(t, np.array([v["u"] for v in samples]), np.array([v["y"] for v in samples]),
                       np.array([v["phase"] for v in samples]), meta, path, {"yf": yf})
+
+
+def _grid_step(run: _Run, ks: list[int]) -> float:
+    """h from the START event, else estimated from the timestamps."""
+    h = run.h
+    if h and math.isfinite(h) and h > 0:
+        return float(h)
+    stamps = np.array([run.stamps[k] for k in ks])
+    steps = np.diff(stamps) / np.maximum(np.diff(ks), 1)
+    return float(np.median(steps)) if steps.size else 1.0
+
+
+def _texts(run: _Run) -> dict[str, str]:
+    """The EXP_TEXT strings (design name...), parts joined in order."""
+    return {TEXT_KEYS.get(key, f"text{key}"):
+            b"".join(parts[i] for i in sorted(parts)).rstrip(b"\0").decode("ascii", "replace")
+            for key, parts in run.text.items()}
 
 
 for _ext in EXTENSIONS:
