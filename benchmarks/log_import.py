@@ -30,7 +30,7 @@ def _csv(path: Path, t: np.ndarray, u: np.ndarray, y: np.ndarray) -> Path:
     with open(path, "w") as fh:
         fh.write("t,u,y\n")
         for row in zip(t.tolist(), u.tolist(), y.tolist(), strict=True):
-            fh.write("%r,%r,%r\n" % row)
+            fh.write(",".join(repr(v) for v in row) + "\n")
     return path
 
 

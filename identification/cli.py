@@ -273,6 +273,28 @@ def add_worker_arguments(parser: argparse.ArgumentParser) -> None:
                              "days; the runtime deletes a result once it has read it)")
 
 
+def _report_each_job(worker: Any) -> None:
+    """One line per job on stdout: its id, ok or the error, the best model, the time."""
+    import time
+
+    handle = worker.handle
+
+    def reporting(job: Any) -> dict[str, Any]:
+        t0 = time.monotonic()
+        reply = handle(job)
+        took = time.monotonic() - t0
+        if reply.get("ok"):
+            res = reply.get("result")
+            best = res.get("best") if isinstance(res, dict) else None
+            text = f"ok, best model {best}" if best else "ok"
+        else:
+            text = f"error: {reply.get('error')}"
+        print(f"worker: job {reply.get('id')}: {text} ({took:.1f} s)", flush=True)
+        return reply
+
+    worker.handle = reporting
+
+
 def worker_main(args: argparse.Namespace) -> int:
     """Serve the spool directory until SIGTERM/SIGINT (or until empty with --once)."""
     from .worker import SpoolWorker
@@ -284,6 +306,7 @@ def worker_main(args: argparse.Namespace) -> int:
         error(f"--result-ttl must be > 0, got {args.result_ttl}", "worker")
         return 2
     worker = SpoolWorker(args.spool, poll=args.poll, result_ttl=args.result_ttl)
+    _report_each_job(worker)
     worker.install_signal_handlers()
     n = worker.run(once=args.once)
     print(f"worker stopped after {n} job(s)", file=sys.stderr)

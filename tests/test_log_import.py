@@ -240,3 +240,20 @@ def test_binary_file_with_csv_name_is_a_log_error(tmp_path):
     p.write_bytes(b"\x00\x01\x02binary" * 10)
     with pytest.raises(LogError, match="not a text file"):
         read_log(p)
+
+
+def test_worker_prints_one_line_per_job(tmp_path, clean, capsys):
+    from identification.cli import add_worker_arguments, worker_main
+
+    spool = tmp_path / "spool"
+    (spool / "in").mkdir(parents=True)
+    payload = {"t": clean.t.tolist(), "u": clean.u.tolist(), "y": clean.y.tolist(),
+               "models": ["fotd"]}
+    (spool / "in" / "job1.json").write_text(json.dumps({"id": "job1", "payload": payload}))
+    (spool / "in" / "job2.json").write_text(json.dumps({"id": "job2", "payload": {"t": [0]}}))
+    p = argparse.ArgumentParser()
+    add_worker_arguments(p)
+    assert worker_main(p.parse_args(["--spool", str(spool), "--once"])) == 0
+    out = capsys.readouterr().out
+    assert "worker: job job1: ok, best model fotd" in out
+    assert "worker: job job2: error:" in out
