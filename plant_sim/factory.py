@@ -96,7 +96,7 @@ class SimPlant:
         measured outputs at time 0.
         """
         if u0 is not None:
-            if not _is_number(u0) or not math.isfinite(u0):
+            if not _finite(u0):
                 raise ValueError(f"reset: u0 must be a finite number, got {u0!r}")
             self.u0 = float(u0)
         self._core_reset(self.u0)
@@ -107,8 +107,7 @@ class SimPlant:
 
     def step(self, u: float, load: float = 0.0) -> dict[str, float]:
         """Hold u over [t, t+h) (plus the configured load steps and ``load``); measure at t+h."""
-        if not (_is_number(u) and math.isfinite(u) and _is_number(load)
-                and math.isfinite(load)):
+        if not (_finite(u) and _finite(load)):
             raise ValueError(f"SimPlant.step: u and load must be finite numbers, got {u!r}, "
                              f"{load!r} (plant left unchanged)")
         total = self.loads.value_at(self.time, self.h) + load
@@ -181,6 +180,23 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 
+MAX_MAGNITUDE = 1e12
+"""Largest |σ| or |drift| accepted: beyond it no measurement means anything (and 1e308
+overflowed the I/O node's frame encoder at run time)."""
+
+
+def _finite(v: Any, limit: float = math.inf) -> bool:
+    """A finite number of magnitude <= ``limit`` (a 400-digit int is refused, not an
+    OverflowError)."""
+    if not _is_number(v):
+        return False
+    try:
+        x = float(v)
+    except OverflowError:
+        return False
+    return math.isfinite(x) and abs(x) <= limit
+
+
 def _number(cfg: Mapping[str, Any], key: str, where: str, default: Any = None, *,
             minimum: float | None = None, strict: bool = False) -> Any:
     if key not in cfg:
@@ -189,7 +205,7 @@ def _number(cfg: Mapping[str, Any], key: str, where: str, default: Any = None, *
         return default
     v = cfg[key]
     bound = "" if minimum is None else f" {'>' if strict else '≥'} {minimum:g}"
-    if not _is_number(v) or not math.isfinite(v) or (
+    if not _finite(v) or (
             minimum is not None and (v <= minimum if strict else v < minimum)):
         raise ValueError(f"{where}.{key}: must be a number{bound}, got {v!r}")
     return float(v)
@@ -205,13 +221,14 @@ def _per_output(cfg: Mapping[str, Any], key: str, where: str, outputs: tuple[str
             if name not in outputs:
                 raise ValueError(f"{where}.{key}.{name}: unknown output (outputs: "
                                  f"{', '.join(outputs)})")
-            if not _is_number(x) or not math.isfinite(x) or (nonneg and x < 0):
-                raise ValueError(f"{where}.{key}.{name}: must be a number{bound}, got {x!r}")
+            if not _finite(x, MAX_MAGNITUDE) or (nonneg and x < 0):
+                raise ValueError(f"{where}.{key}.{name}: must be a number{bound}, at most "
+                                 f"{MAX_MAGNITUDE:g} in size, got {_short(x)}")
             out[name] = float(x)
         return out
-    if not _is_number(v) or not math.isfinite(v) or (nonneg and v < 0):
+    if not _finite(v, MAX_MAGNITUDE) or (nonneg and v < 0):
         raise ValueError(f"{where}.{key}: must be a number{bound} (or a mapping output → "
-                         f"number), got {v!r}")
+                         f"number), at most {MAX_MAGNITUDE:g} in size, got {_short(v)}")
     return float(v)
 
 
@@ -239,7 +256,7 @@ def _coeffs(cfg: Mapping[str, Any], key: str, where: str) -> list[float]:
     if _is_number(v):
         v = [v]
     if not isinstance(v, list | tuple) or not v or not all(
-            _is_number(c) and math.isfinite(c) for c in v):
+            _finite(c) for c in v):
         raise ValueError(f"{where}.{key}: must be a non-empty list of finite numbers, got {v!r}")
     return [float(c) for c in v]
 
@@ -294,7 +311,7 @@ def _check_common(config: Any, h: Any, seed: Any, where: str) -> str:
     """The checks every plant type shares; returns the type."""
     if not isinstance(config, Mapping):
         raise ValueError(f"{where}: must be a mapping with a 'type', got {config!r}")
-    if not _is_number(h) or not math.isfinite(h) or h <= 0:
+    if not _finite(h) or h <= 0:
         raise ValueError(f"{where}: sample period h must be a number > 0, got {h!r}")
     kind = config.get("type")
     if not isinstance(kind, str) or kind not in _TYPE_KEYS:
