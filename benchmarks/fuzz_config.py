@@ -338,6 +338,7 @@ def check_cli(case: Case, tmp: Path, timeout: float) -> tuple[str, str]:
     """The same case through ``softplc run`` (exit 2 and one line, or a run)."""
     path = tmp / "cli.yaml"
     path.write_bytes(case.text)
+    timeout = max(timeout, 120.0)  # a fresh interpreter imports scipy: slow on a busy host
     try:
         p = subprocess.run([sys.executable, "-m", "plc_runtime", "run", str(path),
                             "--duration", "0.5"], capture_output=True, text=True,
