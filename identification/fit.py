@@ -51,6 +51,7 @@ MAX_EVAL = 400
 DRIFT_EVAL = 40  # the warm-started refit with a drift regressor
 POLISH_EVAL = 100  # poles at a whole-sample delay (see _polish_kink)
 RESTARTS = 2  # BOBYQA restarted from its own result while that still lowers the cost
+SECOND_START = 4.0  # run BOBYQA from the other start too if it screens within this factor
 
 
 @dataclass
@@ -307,8 +308,13 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
         n_ls = len(cands) - len(extra_starts)
         own = [s for s in screened if s[1] < n_ls]
         nested = [s for s in screened if s[1] >= n_ls]
-        firsts = own[:1] + nested[:1]
-        for _, _, a_s0, L_s0 in firsts:
+        firsts = sorted(own[:1] + nested[:1], key=lambda s: s[0])
+        for j, (c_s0, _, a_s0, L_s0) in enumerate(firsts):
+            # the second start only where it may lead elsewhere (it screens within
+            # SECOND_START of the first) or where the first run ended worse than it starts
+            if j and c_s0 > SECOND_START * firsts[0][0] and best is not None \
+                    and best[2] <= c_s0:
+                continue
             a1, L1, c1 = _optimise(proj, a_s0, L_s0, duration, h, max_eval)
             for _ in range(RESTARTS):  # BOBYQA can stop early when its trust region shrinks
                 a2, L2, c2 = _optimise(proj, a1, L1, duration, h, max_eval // 2)
