@@ -212,7 +212,8 @@ class ClassicRelayAutotuner(RelayExperiment):
         zn = ziegler_nichols(ku, tu) if ok else None
         kappa = 1.0 / (abs(kp) * ku) if ok and kp == kp and kp != 0 else math.nan
         amigo = amigo_ultimate(ku, tu, kappa) if kappa == kappa else None
-        best = amigo or zn or {"pi": None, "pid": None}
+        best: dict[str, Any] = {"pi": None, "pid": None}
+        best = amigo or zn or best
         note = ""
         if ok and amigo is None:
             note = ("AMIGO's ultimate-point rule needs the static gain K_p; the symmetric relay "

@@ -27,6 +27,8 @@ Every tuning reports the predicted M_s = max |1/(1 + C P)| on the identified mod
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .metrics import characteristic_frequencies
@@ -54,7 +56,7 @@ def _integrating(m: Model) -> bool:
     return (a0 / a1) * (m.delay + 1.0 / a1) < 1e-3 and a0 < 0.1 * a1**2
 
 
-def fotd_equivalent(m: Model) -> dict[str, float]:
+def fotd_equivalent(m: Model) -> dict[str, Any]:
     """FOTD (K_p, T, L) or integrating (K_v, L) used by the AMIGO rules (see module doc)."""
     if len(m.den) == 2:
         a0, b0 = m.den[1], m.num[-1]
@@ -208,8 +210,8 @@ def tune(m: Model, with_migo: bool) -> dict[str, object]:
         out[f"amigo_{name}"] = pars
     if with_migo:
         for name, flag in (("pi", False), ("pid", True)):
-            pars = migo(m, pid=flag)
-            if pars is not None:
-                pars["Ms"] = sensitivity_peak(m, pars["K"], pars["Ti"], pars["Td"])
-            out[f"migo_{name}"] = pars
+            mp = migo(m, pid=flag)
+            if mp is not None:
+                mp["Ms"] = sensitivity_peak(m, mp["K"], mp["Ti"], mp["Td"])
+            out[f"migo_{name}"] = mp
     return out

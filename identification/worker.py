@@ -113,6 +113,7 @@ def identify_many(logs: Iterable[Any], executor: Executor | Any | None = None,
         method = "forkserver" if "forkserver" in methods else "spawn"
         executor = ProcessPoolExecutor(max_workers=min(len(items), os.cpu_count() or 1) or 1,
                                        mp_context=multiprocessing.get_context(method))
+    assert executor is not None
     try:
         futures = [executor.submit(safe_job, item, **kw) for item in items]
         if hasattr(executor, "gather") and not isinstance(executor, Executor):

@@ -124,7 +124,7 @@ class SimPlant:
 class LTIPlant(SimPlant):
     """An ``LTIProcess`` with an input load disturbance: y = P·(u + load)."""
 
-    outputs = ("y",)
+    outputs: tuple[str, ...] = ("y",)
 
     def __init__(self, process: LTIProcess, u0: float, noise: MeasurementNoise,
                  loads: LoadSteps, model: TFModel | None = None) -> None:

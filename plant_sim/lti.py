@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 from scipy.linalg import expm, matrix_balance
@@ -313,7 +314,7 @@ class LTIProcess:
             raise ValueError(f"LTIProcess.step: input must be a finite number, got {u!r} "
                              "(state left unchanged)")
 
-        scope = {"x": self._x, "buf": self._buf, "out": self._out, "_bad": _bad}
+        scope: dict[str, Any] = {"x": self._x, "buf": self._buf, "out": self._out, "_bad": _bad}
         exec(compile(src, f"<LTIProcess.step order {n}>", "exec"), scope)  # noqa: S102
         self._step_source = src
         return scope["step"]
@@ -354,7 +355,7 @@ class LTIProcess:
         self._out[0] = float(y)
 
     # ----------------------------------------------------------------- simulation
-    def simulate(self, u_seq: Sequence[float]) -> np.ndarray:
+    def simulate(self, u_seq: Sequence[float] | np.ndarray) -> np.ndarray:
         """Open-loop response ``y_seq[k] = y(k·h)`` from the current state (state unchanged).
 
         Lifted recursion over blocks of 64 samples: the in-block outputs are one matrix

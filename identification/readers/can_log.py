@@ -25,7 +25,7 @@ import math
 import struct
 import zlib
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import can
 import cantools
@@ -53,13 +53,18 @@ class _Decoder:
 
     def __init__(self, path: str) -> None:
         try:
-            self.db = cantools.database.load_file(path, strict=True)
+            db = cantools.database.load_file(path, strict=True)
         except (OSError, cantools.database.UnsupportedDatabaseFormatError) as exc:
             raise LogError(path, f"cannot load DBC ({exc})") from None
-        ev = self.db.get_message_by_name("EXP_EVENT").get_signal_by_name("Event").choices
+        if not isinstance(db, cantools.database.can.Database):
+            raise LogError(path, "not a CAN database (DBC/KCD/SYM)")
+        self.db = db
+        event = self.db.get_message_by_name("EXP_EVENT").get_signal_by_name("Event")
+        ev: dict[Any, Any] = event.choices or {}
         self.meta_events = {int(k): str(v)[5:].lower() for k, v in ev.items()
                             if str(v).startswith("META_")}
-        ph = self.db.get_message_by_name("EXP_Y").get_signal_by_name("Phase").choices
+        phase = self.db.get_message_by_name("EXP_Y").get_signal_by_name("Phase")
+        ph: dict[Any, Any] = phase.choices or {}
         self.phases = {int(k): str(v) for k, v in ph.items()}
 
     def frame_id(self, name: str) -> int:
@@ -75,7 +80,8 @@ class _Decoder:
         pos = sig.start // 8
         if data[pos] != frame_checksum(frame.arbitration_id, data, pos):
             raise FrameError(f"{msg.name}: bad checksum 0x{data[pos]:02X}")
-        return msg.name, msg.decode(data, decode_choices=False, scaling=True)
+        return msg.name, cast("dict[str, Any]",
+                              msg.decode(data, decode_choices=False, scaling=True))
 
 
 def _get_codec(dbc: str | None) -> _Decoder:

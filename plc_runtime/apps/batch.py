@@ -172,6 +172,7 @@ def amigo_pi_true(entry: Any, process: Any) -> tuple[dict[str, float], str]:
         score = abs(ms - 1.4) if math.isfinite(ms) else math.inf
         if best is None or score < best[0]:
             best = (score, {**pi, "Ms": ms}, name)
+    assert best is not None  # at least one candidate
     return best[1], best[2]
 
 
@@ -237,7 +238,7 @@ def _td(params: dict[str, Any]) -> float:
 
 
 def _usable(params: dict[str, Any] | None) -> bool:
-    return bool(params) and all(isinstance(params.get(k), (int, float))
+    return params is not None and all(isinstance(params.get(k), (int, float))
                                 and math.isfinite(params[k]) and params[k] > 0
                                 for k in ("K", "Ti"))
 
@@ -249,6 +250,7 @@ def setpoint_overshoot(process: Any, params: dict[str, Any] | None, horizon: flo
 
     if not _usable(params):
         return math.nan
+    assert params is not None  # _usable
     b = params.get("b")
     b = float(b) if isinstance(b, (int, float)) and math.isfinite(b) else 1.0
     process.reset(0.0)
@@ -273,6 +275,7 @@ def judge_on_truth(entry: Any, process: Any, params: dict[str, Any] | None,
     if not _usable(params):
         return {"ms": math.nan, "iae_load": math.nan, "iae_ratio": math.nan,
                 "overshoot": math.nan}
+    assert params is not None  # _usable
     true = Model(tuple(entry.num), tuple(entry.den), float(entry.delay))
     ms = float(sensitivity_peak(true, params["K"], params["Ti"], _td(params)))
     iae = load_iae(process, params, horizon)
@@ -623,8 +626,10 @@ def run_batch(indices: list[int], designs: list[str], seeds: int, noise: float,
         executor = cf.ProcessPoolExecutor(max_workers=jobs or os.cpu_count() or 1)
     records: list[dict[str, Any]] = []
     t0 = time.perf_counter()
+    assert executor is not None
+    pool = executor
     try:
-        futures = {executor.submit(safe_case, i, d, s, noise, autotune): (i, d, s)
+        futures = {pool.submit(safe_case, i, d, s, noise, autotune): (i, d, s)
                    for i, d, s in cases}
         for k, fut in enumerate(cf.as_completed(futures), 1):
             try:
@@ -637,7 +642,7 @@ def run_batch(indices: list[int], designs: list[str], seeds: int, noise: float,
                 _progress(k, len(cases), t0)
     finally:
         if own:
-            executor.shutdown(cancel_futures=True)
+            pool.shutdown(cancel_futures=True)
     records.sort(key=lambda r: (r["index"], designs.index(r["design"]), r["seed"]))
     return records
 

@@ -41,6 +41,10 @@ class ScanContext:
     handoff: Any = None
     events: list[str] = field(default_factory=list)
 
+    def request_stop(self, reason: str = "stop requested by a program") -> None:
+        """Ask for the end of the run after this scan; the executor's context
+        (``RuntimeScanContext``) does it, outside an executor it does nothing."""
+
 
 class Program(ABC):
     """A program: implement ``run``. ``name`` identifies it in diagnostics.

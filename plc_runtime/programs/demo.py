@@ -95,7 +95,7 @@ class PIDLoop(Program):
 
     def run(self, ctx: ScanContext) -> None:
         image = ctx.image
-        sp = image[self.sp] if self._sp_var else self.sp
+        sp = image[str(self.sp)] if self._sp_var else self.sp
         if self._first:
             # Start bumplessly from the output's current value (e.g. the plant's operating
             # point the sim_plant driver wrote): one scan in MANUAL, then AUTO.

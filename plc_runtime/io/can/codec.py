@@ -67,9 +67,12 @@ class FrameCodec:
     def __init__(self, dbc_path: str | Path | None = None) -> None:
         self.path = Path(dbc_path) if dbc_path is not None else DEFAULT_DBC
         try:
-            self.db = cantools.database.load_file(str(self.path), strict=True)
+            db = cantools.database.load_file(str(self.path), strict=True)
         except (OSError, cantools.database.UnsupportedDatabaseFormatError) as exc:
             raise ValueError(f"{self.path}: cannot load DBC: {exc}") from exc
+        if not isinstance(db, cantools.database.can.Database):
+            raise ValueError(f"{self.path}: not a CAN database (DBC/KCD/SYM)")
+        self.db = db
         self._by_id: dict[int, Any] = {}
         self._checksum_byte: dict[int, int | None] = {}
         for msg in self.db.messages:

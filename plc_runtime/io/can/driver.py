@@ -233,12 +233,14 @@ class CanIO(IODriver):
                 self.close()
                 raise
             self.bus.add_listener(self.rx.on_message)
+        bus = self.bus
+        assert bus is not None  # given, made in __init__, or made above for the system
         try:
-            self.bus.start()
+            bus.start()
         except BaseException:
             self.close()
             raise
-        register_bus(self.bus.kwargs)
+        register_bus(bus.kwargs)
 
     def required_variables(self) -> list[ImageVar]:
         """Image variables this driver reads/writes (declared on first latch if missing)."""
@@ -257,12 +259,13 @@ class CanIO(IODriver):
                     image.declare(var)
             self._declared = True
         t = self.clock()
+        assert self.bus is not None  # opened
         connected = self.bus.connected
         fault = False
         for inp in self.inputs:
             sample = self.rx.latest.get(inp.message)
             fresh = connected and sample is not None and t - sample.received <= inp.timeout
-            if fresh:
+            if fresh and sample is not None:
                 image[inp.var] = sample.values[inp.signal]
             else:
                 fault = True   # the image keeps the last value (held)
@@ -295,7 +298,7 @@ class CanIO(IODriver):
             except ValueError:
                 self._tx_counts["encode_error"] += 1
                 continue
-            if self.bus.send(frame):
+            if self.bus is not None and self.bus.send(frame):
                 self._tx_counts["sent"] += 1
             else:
                 self._tx_counts["send_failed"] += 1

@@ -145,7 +145,7 @@ class IONode:
         """One plant step: apply the command policy, step, send sensor frames when due."""
         sample = self.rx.latest.get("PLC_AO1")
         fresh = sample is not None and time.monotonic() - sample.received <= self.command_timeout
-        if fresh:
+        if fresh and sample is not None:
             self.u = sample.values["CV"]
         elif sample is not None:
             self.counts["command_timeout_steps"] += 1

@@ -94,7 +94,7 @@ def start_remote_server(channel: str = "softplc", port: int | None = None,
                                           channel, "-H", host, "-p", str(port)]), stdout=out,
                                 stderr=subprocess.STDOUT, env=_env())
     finally:
-        if log_path:
+        if not isinstance(out, int):  # our log file, not DEVNULL
             out.close()
     try:
         wait_port(host, port, timeout, proc)
@@ -115,7 +115,7 @@ def start_io_node(config_path: str | Path, bus_url: str, log_path: str | Path | 
                                 stderr=subprocess.STDOUT,
                                 env=_env(), cwd=str(ROOT))
     finally:
-        if log_path:
+        if not isinstance(out, int):  # our log file, not DEVNULL
             out.close()
 
 

@@ -34,6 +34,7 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -128,10 +129,12 @@ class CanopenIO(IODriver):
 
     def _add_node(self, mod: _Module) -> None:
         node = canopen.RemoteNode(mod.spec.node_id, str(mod.spec.eds))
-        self.network.add_node(node)
+        network = self.network
+        assert network is not None  # connected in open() before any node is added
+        network.add_node(node)
         node.sdo.RESPONSE_TIMEOUT = self.cfg.sdo_timeout
-        node.nmt.add_heartbeat_callback(lambda state, m=mod: self._on_heartbeat(m, state))
-        node.emcy.add_callback(lambda err, m=mod: self._on_emcy(m, err))
+        node.nmt.add_heartbeat_callback(partial(self._on_heartbeat, mod))
+        node.emcy.add_callback(partial(self._on_emcy, mod))
         node.tpdo[1].add_callback(lambda pdo, m=mod: self._on_tpdo(m, pdo))
         mod.node = node
 
@@ -167,10 +170,12 @@ class CanopenIO(IODriver):
 
     def _map_pdos(self, mod: _Module) -> None:
         node, nid = mod.node, mod.spec.node_id
+        network = self.network
+        assert network is not None  # connected in open()
         for pdo, index, chans, cob in ((node.tpdo[1], AI, mod.spec.inputs, 0x180),
                                        (node.rpdo[1], AO, mod.spec.outputs, 0x200)):
             try:
-                self.network.unsubscribe(cob + nid)
+                network.unsubscribe(cob + nid)
             except KeyError:
                 pass
             pdo.clear()

@@ -152,12 +152,14 @@ class CanopenSlave:
         if period_ms <= 0:
             return
         stop = threading.Event()
-        self._hb_stop = stop
+        self._hb_stop: threading.Event | None = stop
 
         def beat() -> None:
             while not stop.wait(period_ms / 1000.0):
                 try:
-                    self.network.send_message(0x700 + self.node_id, [self.node.nmt._state])
+                    network = self.network
+                    assert network is not None  # connected before the heartbeat starts
+                    network.send_message(0x700 + self.node_id, bytes([self.node.nmt._state]))
                     self.counts["heartbeats"] += 1
                 except Exception:  # noqa: BLE001 - the bus is gone: counted, retried
                     self.counts["heartbeat_failed"] += 1
@@ -177,9 +179,11 @@ class CanopenSlave:
             return
         self._last_state = state
         if state == "OPERATIONAL":
+            network = self.network
+            assert network is not None  # connected in open()
             for cob in (0x180 + self.node_id, 0x200 + self.node_id):
                 try:
-                    self.network.unsubscribe(cob)
+                    network.unsubscribe(cob)
                 except KeyError:
                     pass
             self.node.tpdo.read()      # from the local dictionary (written by the master)
