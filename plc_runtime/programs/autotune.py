@@ -146,6 +146,7 @@ class Validation:
             self.fault_scans += 1
             if self.fault_at is None:
                 self.fault_at = now
+        assert self.t0 is not None  # references() of this scan started the window
         err = abs(r - y) * dt if math.isfinite(y) else 0.0
         tau = now - self.t0
         if tau < self.window:
@@ -176,11 +177,12 @@ class Validation:
             out["reason"] = (f"sensor fault in {self.fault_scans} scan(s) from t="
                              f"{self.fault_at:.1f} s: the data are held values, not reported")
         elif status == "incomplete":
-            done = (self.trace["t"][-1] - self.t0) if self.trace["t"] else 0.0
+            done = (self.trace["t"][-1] - self.t0
+                    if self.trace["t"] and self.t0 is not None else 0.0)
             out["reason"] = (f"ended after {done:.1f} of {self.duration:g} s: "
                              "not reported")
         t, y = self.trace["t"], self.trace["y"]
-        if ok and self.step and t:
+        if ok and self.step and t and self.t0 is not None:
             half = [yy for tt, yy in zip(t, y, strict=True) if tt - self.t0 < self.window]
             peak = max(half) if self.step > 0 else min(half)
             out["overshoot"] = max(0.0, (peak - self.r0 - self.step) / self.step)
@@ -286,7 +288,7 @@ class AutotuneSession(Program):
         self.plan.pop(0)
         self.state, label = self.plan[0]
         self.t_state = ctx.now
-        self._confirm_low: bool | None = None  # confirm variable seen FALSE in this step
+        self._confirm_low = None  # confirm variable seen FALSE in this step
         msg = f"t={ctx.now:8.1f} s  {self.state.lower()} {label}".rstrip()
         if note:
             msg += f"  ({note})"
@@ -316,12 +318,14 @@ class AutotuneSession(Program):
                   flush=True)
         r, load = self.r0, 0.0
         state, label = self.plan[0]
+        validation = self.validation
         if state == VALIDATE:
-            r, load, finished = self.validation.references(ctx.now)
+            assert validation is not None  # _next() made it on entering VALIDATE
+            r, load, finished = validation.references(ctx.now)
             if finished:
-                self._next(ctx, self._validation_note(self.validation))
+                self._next(ctx, self._validation_note(validation))
             elif fault:
-                self.validation.record(ctx.now, ctx.dt, r, y, self.pid.u, load, fault=True)
+                validation.record(ctx.now, ctx.dt, r, y, self.pid.u, load, fault=True)
                 self.notes.append(f"validation {label}: sensor fault at t={ctx.now:.1f} s; "
                                   "validation not reported, session ended")
                 self._skip_to_report(ctx, "sensor fault during validation")
@@ -333,8 +337,8 @@ class AutotuneSession(Program):
         image[self.cv] = self.pid.u
         if self.load_var:
             image[self.load_var] = load
-        if state == VALIDATE and self.plan[0][0] == VALIDATE:
-            self.validation.record(ctx.now, ctx.dt, r, y, self.pid.u, load, fault)
+        if state == VALIDATE and self.plan[0][0] == VALIDATE and validation is not None:
+            validation.record(ctx.now, ctx.dt, r, y, self.pid.u, load, fault)
         elif state == SETTLE and fault:
             self._settle_fault(ctx, label)
         elif state == SETTLE and ctx.now - self.t_state >= self.val["settle"]:
@@ -406,7 +410,7 @@ class AutotuneSession(Program):
                 from plc_runtime.io.can.recorder import ExperimentTap
 
                 self.tap = ExperimentTap(self.recorder, h=self._grid_h(ctx),
-                                         design=self.tuner.design)
+                                         design=getattr(self.tuner, "design", ""))
         else:
             self.tuner(ctx.dt, start=False, y=y, sensor_fault=fault)
         at = self.tuner
@@ -431,6 +435,7 @@ class AutotuneSession(Program):
             self._skip_to_report(ctx, f"aborted: {at.abort_reason}")
             return
         if label == "classic":
+            assert isinstance(at, ClassicRelayAutotuner)
             self.results["classic"] = self._classic_result(at)
             self._next(ctx, f"Ku={at.Ku:.4g} Tu={at.Tu:.4g} s after {at.switches} switches "
                             f"in {at.elapsed_s:.1f} s")
@@ -525,7 +530,8 @@ class AutotuneSession(Program):
             params = tuning.get(self.tuning) if isinstance(tuning, dict) else None
         if not isinstance(params, dict):
             return None
-        out = {"K": params.get("K"), "Ti": params.get("Ti"), "Td": params.get("Td", 0.0) or 0.0}
+        out: dict[str, Any] = {"K": params.get("K"), "Ti": params.get("Ti"),
+                               "Td": params.get("Td", 0.0) or 0.0}
         if "b" in params and params["b"] is not None:
             out["b"] = params["b"]
         ok = all(isinstance(v, (int, float)) and math.isfinite(v) for v in out.values())
@@ -832,7 +838,7 @@ class ExperimentRun(Program):
     def __init__(self, pv: str, cv: str, u0: float, tuner: RelayExperiment,
                  true_model: Any = None) -> None:
         self.pv, self.cv, self.u0 = pv, cv, u0
-        self.tuner = tuner
+        self.tuner: Any = tuner  # an Autotuner (RelAuto: checkpoint, certain) or the classic
         self.true_model = true_model
         self.experiment: dict[str, Any] | None = None
         self.tickets: list[tuple[int, float, Any]] = []
