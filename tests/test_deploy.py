@@ -85,3 +85,19 @@ def test_a_missing_bus_is_loud_and_the_run_exits_4(tmp_path, capsys, caplog):
     err = capsys.readouterr().err
     assert "I/O never came up: driver can_io: bus socketcan:softplc_no_such_can9 never opened" \
         in err
+
+
+@pytest.mark.parametrize("name", ["io_node_double_tank.yaml", "io_node_double_tank_canopen.yaml"])
+def test_io_node_configurations_check_valid(name, capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    assert main(["check", f"configs/{name}"]) == 0, capsys.readouterr().err
+    assert "valid (I/O node:" in capsys.readouterr().out
+
+
+def test_a_bad_canopen_io_node_key_is_exit_2(tmp_path, capsys):
+    cfg = yaml.safe_load((ROOT / "configs" / "io_node_double_tank_canopen.yaml").read_text())
+    cfg["inputs"][0]["chanel"] = 3
+    path = tmp_path / "node.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    assert main(["check", str(path)]) == 2
+    assert "inputs[0].chanel: unknown key" in capsys.readouterr().err

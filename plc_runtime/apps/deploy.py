@@ -8,8 +8,10 @@ Existing files are kept unless ``--force``.
 
 ``softplc check CONFIG`` validates a runtime configuration without running it: the schema,
 every program and driver (their factories build them; nothing is started, no bus is opened),
-and prints what a run would open (buses, CANopen nodes, processes).  Exit 0 valid, 2 not
-(the one error line names the file, the key path and the reason).
+and prints what a run would open (buses, CANopen nodes, processes).  An I/O-node
+configuration (``softplc io-node CONFIG``: a top-level ``plant:`` and no ``tasks:``) is
+checked as one (DBC node or, with ``protocol: canopen``, CiA 401 module).  Exit 0 valid, 2
+not (the one error line names the file, the key path and the reason).
 """
 
 from __future__ import annotations
@@ -69,6 +71,9 @@ def check_main(args: argparse.Namespace) -> int:
     from plc_runtime.config.registry import build_executor
     from plc_runtime.config.schema import ConfigError, load_config
 
+    node = _io_node_config(args.config)
+    if node is not None:
+        return _check_io_node(node, args.config)
     try:
         cfg = load_config(args.config)
         executor = build_executor(cfg)
@@ -85,6 +90,44 @@ def check_main(args: argparse.Namespace) -> int:
     for task in executor.tasks:
         for drv in task.drivers:
             print(f"  io (task {task.name}): {_describe(drv)}")
+    return 0
+
+
+def _io_node_config(path: str) -> dict[str, Any] | None:
+    """The mapping of an I/O-node configuration file, or None (a runtime configuration or
+    unreadable: the runtime loader reports it)."""
+    import yaml
+
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = yaml.safe_load(fh)
+    except (OSError, yaml.YAMLError):
+        return None
+    if isinstance(data, dict) and "plant" in data and "tasks" not in data:
+        return data
+    return None
+
+
+def _check_io_node(cfg: dict[str, Any], path: str) -> int:
+    """Build the node (plant, checks) without opening its bus; 0 valid, 2 not."""
+    from plc_runtime.config.schema import ConfigError
+
+    try:
+        if cfg.get("protocol") == "canopen":
+            from plc_runtime.io.canopen.slave import CanopenSlave
+
+            slave = CanopenSlave(cfg, path, base=Path(path).resolve().parent)
+            what = (f"CANopen CiA 401 module, node {slave.node_id}, EDS {slave.eds.name}, "
+                    f"inputs {[(c, n) for c, n, _ in slave.inputs]}")
+        else:
+            from plc_runtime.io.can.node import IONode
+
+            node = IONode(cfg, path)
+            what = f"DBC I/O node, node id {node.node_id}, plant {type(node.plant).__name__}"
+    except (ConfigError, ValueError) as exc:
+        print(f"softplc: configuration error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{path}: valid (I/O node: {what}; bus {cfg.get('bus')})")
     return 0
 
 
