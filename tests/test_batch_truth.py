@@ -77,3 +77,32 @@ def test_classic_result_says_why_amigo_was_not_applied():
     res = at.result()
     assert at.done and res["amigo"] is None and res["rule"] == "ziegler-nichols"
     assert "K_p" in res["rule_note"]
+
+
+def test_batch_runs_on_a_dask_local_cluster(tmp_path, capsys):
+    """``softplc batch --dask ADDRESS`` with the address of a LocalCluster on 127.0.0.1."""
+    import json
+
+    distributed = pytest.importorskip("distributed")
+    from plc_runtime.apps.cli import main
+
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        out = tmp_path / "b.json"
+        code = main(["batch", "--dask", cluster.scheduler_address, "--indices", "28",
+                     "--designs", "Rel2Ch0", "--seeds", "1", "--json", str(out)])
+        assert code == 0
+        data = json.loads(out.read_text())
+        (rec,) = data["records"]
+        assert "error" not in rec and rec["index"] == 28 and rec["design"] == "Rel2Ch0"
+        assert rec["experiment_s"] > 0 and rec["truth_pi"]["ms"] > 1.0
+
+
+def test_batch_dask_unreachable_scheduler_is_a_clear_error(capsys):
+    pytest.importorskip("distributed")
+    from plc_runtime.apps.cli import main
+
+    code = main(["batch", "--dask", "tcp://127.0.0.1:1", "--indices", "28",
+                 "--designs", "Rel2Ch0", "--seeds", "1"])
+    assert code == 2
+    assert "--dask: cannot connect" in capsys.readouterr().err

@@ -41,12 +41,14 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
+import contextlib
 import json
 import math
 import os
 import statistics
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -615,6 +617,43 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
     return out
 
 
+class DaskUnavailable(RuntimeError):
+    """--dask was asked for but cannot be used (not installed, scheduler unreachable)."""
+
+
+@contextlib.contextmanager
+def dask_executor(address: str | None, jobs: int | None) -> Iterator[cf.Executor | None]:
+    """A concurrent.futures view of a Dask cluster (``Client.get_executor()``), or None
+    (the local process pool) when no address is given. ``local``: a LocalCluster of
+    ``jobs`` single-threaded worker processes on 127.0.0.1, closed afterwards."""
+    if not address:
+        yield None
+        return
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise DaskUnavailable("dask.distributed is not installed "
+                              "(pip install 'softplc-autotuner[dask]')") from None
+    cluster = None
+    try:
+        if address == "local":
+            cluster = LocalCluster(n_workers=jobs or os.cpu_count() or 1, threads_per_worker=1,
+                                   host="127.0.0.1", dashboard_address=None)
+            client = Client(cluster)
+        else:
+            client = Client(address, timeout=10)
+    except Exception as exc:  # unreachable scheduler, bad address
+        if cluster is not None:
+            cluster.close()
+        raise DaskUnavailable(f"cannot connect to {address!r}: {exc}") from None
+    try:
+        yield client.get_executor()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
 def run_batch(indices: list[int], designs: list[str], seeds: int, noise: float,
               jobs: int | None, executor: cf.Executor | None = None,
               progress: bool = True,
@@ -655,6 +694,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: cores)")
     p.add_argument("--indices", default="1-133", help="processes, e.g. 1-21,41 (default all)")
     p.add_argument("--json", type=Path, metavar="OUT", help="write the records and summary")
+    p.add_argument("--dask", metavar="ADDRESS",
+                   help="run the cases on a Dask cluster: the scheduler's address "
+                        "(e.g. tcp://10.0.0.5:8786), or 'local' for a LocalCluster of --jobs "
+                        "workers on this machine (needs the 'dask' extra)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override an autotune parameter of our experiment (repeatable), "
                         "e.g. --set x=0.01 --set noise_min=0")
@@ -674,8 +717,13 @@ def main(args: argparse.Namespace) -> int:
         print(f"softplc batch: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    records = run_batch(indices, designs, args.seeds, args.noise, args.jobs,
-                        autotune=overrides)
+    try:
+        with dask_executor(getattr(args, "dask", None), args.jobs) as executor:
+            records = run_batch(indices, designs, args.seeds, args.noise, args.jobs,
+                                executor=executor, autotune=overrides)
+    except DaskUnavailable as exc:
+        print(f"softplc batch: --dask: {exc}", file=sys.stderr)
+        return 2
     wall = time.perf_counter() - t0
     summary = summarise(records, designs)
     summary["wall_s"] = wall
