@@ -131,6 +131,7 @@ BUILTIN_DRIVERS: dict[str, str] = {
     "sim_plant": "plc_runtime.io.sim_plant:make_sim_plant",
     "can_io": "plc_runtime.io.can.driver:make_can_io",
     "canopen_io": "plc_runtime.io.canopen.driver:make_canopen_io",
+    "hmi": "plc_runtime.io.hmi.driver:make_hmi",
 }
 """I/O driver types shipped with the runtime: name -> ``module:factory``."""
 
@@ -290,11 +291,15 @@ def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
                     outputs=tc.outputs)
         tasks.append(task)
         by_name[tc.name] = task
+    # drivers are built after the programs and may bind to them by name (the HMI driver)
+    programs_by_name = {p.name: p for t in tasks for p in t.programs
+                        if isinstance(getattr(p, "name", None), str)}
     drivers = []
     for dc in cfg.io:
         tc = next(t for t in cfg.tasks if t.name == dc.task)
         build = BuildContext(image=image, runtime=cfg.runtime, task=tc,
-                             base_dir=cfg.base_dir, config=cfg)
+                             base_dir=cfg.base_dir, config=cfg,
+                             extras={"programs": programs_by_name})
         driver = build_driver(dc.type, dc.params, dc.where, build)
         by_name[dc.task].drivers.append(driver)
         drivers.append(driver)

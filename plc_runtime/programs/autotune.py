@@ -12,8 +12,11 @@ Registered type ``autotune_session`` (parameters; ``var`` = a declared image var
     autotune: {design: Rel2Ch2, relay_amplitude: 1, gamma: 2, noise_samples: 100,
                hysteresis_factor: 3, y_min, y_max, timeout, direction: direct}
     apply: auto | confirm       apply the suggested tuning at once, or on operator
-                                confirmation (a rising edge of the confirm var while the
-                                suggestion waits) within confirm_timeout s
+                                confirmation (a rising edge of the confirm var, or the
+                                faceplate's accept, while the suggestion waits) within
+                                confirm_timeout s
+    start: auto | operator      start the experiment by itself, or wait (PID in AUTO) for
+                                the operator's start on the faceplate (docs/HMI.md)
     tuning: pi | pid            which suggestion to apply (the paper applies AMIGO PI)
     classic: true               also run the classic relay autotuner as the baseline
     classic_rule: amigo | zn    its tuning rule from the ultimate point (amigo needs K_p;
@@ -82,6 +85,7 @@ from plc_runtime.config.schema import (
     key_path,
 )
 from plc_runtime.core.program import Program, ScanContext
+from plc_runtime.programs.session_faceplate import WAIT, SessionFaceplate
 from plc_runtime.programs.session_report import json_safe
 
 log = logging.getLogger(__name__)
@@ -197,7 +201,7 @@ class Validation:
         return out
 
 
-class AutotuneSession(Program):
+class AutotuneSession(SessionFaceplate, Program):
     """Commission a loop: validate, autotune, identify, apply, validate, compare (see module)."""
 
     name = "autotune_session"
@@ -209,7 +213,8 @@ class AutotuneSession(Program):
                  classic: bool, classic_rule: str, validation: dict[str, float],
                  true_model: Any, out_dir: Path | None, log_name: str | None = None,
                  identify_timeout: float = 600.0, interval: float | None = None,
-                 log_bus: bool | dict[str, Any] = False, sim_time: bool = False) -> None:
+                 log_bus: bool | dict[str, Any] = False, sim_time: bool = False,
+                 start: str = "auto") -> None:
         self.log_bus, self.sim_time = log_bus, sim_time   # CAN log: bus publishing, stamps
         self._now = 0.0
         self.pv, self.cv, self.load_var = pv, cv, load
@@ -225,6 +230,7 @@ class AutotuneSession(Program):
         self.out_dir = out_dir
         self.state = SETTLE
         self.t_state = 0.0
+        self.start_mode = start
         self.plan = self._plan()
         self.tuner: RelayExperiment | None = None
         self.ticket: Any = None
@@ -249,6 +255,7 @@ class AutotuneSession(Program):
         self._confirm_low: bool | None = None
         self.recorder: Any = None
         self.tap: Any = None
+        self._init_faceplate()
 
     def open(self) -> None:
         """Start the CAN-frame recorder (a child process) before the first scan; the
@@ -279,6 +286,8 @@ class AutotuneSession(Program):
     def _plan(self) -> list[tuple[str, str]]:
         plan = [(SETTLE, "initial"), (VALIDATE, "old"), (SETTLE, "old"), (AUTOTUNE, "new"),
                 (IDENTIFY, "new"), (CONFIRM, "new"), (SETTLE, "new"), (VALIDATE, "new")]
+        if self.start_mode == "operator":  # the operator starts the experiment
+            plan.insert(3, (WAIT, "new"))
         if self.classic_enabled:
             plan += [(SETTLE, "new"), (AUTOTUNE, "classic"), (CONFIRM, "classic"),
                      (SETTLE, "classic"), (VALIDATE, "classic")]
@@ -289,6 +298,8 @@ class AutotuneSession(Program):
         self.state, label = self.plan[0]
         self.t_state = ctx.now
         self._confirm_low = None  # confirm variable seen FALSE in this step
+        self._requests.clear()  # an operator request belongs to the step it was made in
+        self._fp_changed()
         msg = f"t={ctx.now:8.1f} s  {self.state.lower()} {label}".rstrip()
         if note:
             msg += f"  ({note})"
@@ -335,6 +346,7 @@ class AutotuneSession(Program):
         else:
             self.pid(ctx.dt, r=r, y=y, sensor_fault=fault)
         image[self.cv] = self.pid.u
+        self.y_now, self.r_now, self.t_now = y, r, ctx.now  # the faceplate's view
         if self.load_var:
             image[self.load_var] = load
         if state == VALIDATE and self.plan[0][0] == VALIDATE and validation is not None:
@@ -343,6 +355,8 @@ class AutotuneSession(Program):
             self._settle_fault(ctx, label)
         elif state == SETTLE and ctx.now - self.t_state >= self.val["settle"]:
             self._next(ctx)
+        elif state == WAIT and self._take("start"):
+            self._next(ctx, "started by the operator")
         elif state == IDENTIFY:
             self._identify_scan(ctx)
         elif state == CONFIRM:
@@ -412,7 +426,7 @@ class AutotuneSession(Program):
                 self.tap = ExperimentTap(self.recorder, h=self._grid_h(ctx),
                                          design=getattr(self.tuner, "design", ""))
         else:
-            self.tuner(ctx.dt, start=False, y=y, sensor_fault=fault)
+            self.tuner(ctx.dt, start=False, y=y, sensor_fault=fault, abort=self._take("abort"))
         at = self.tuner
         if self.tap is not None:  # enqueue only: the recorder's process encodes and writes
             yf = at.buf_yf[-1] if at.buf_yf else math.nan
@@ -547,12 +561,17 @@ class AutotuneSession(Program):
             self._skip_to_report(ctx, "no plausible suggestion")
             return
         if self.apply_mode == "confirm":
+            if self._take("reject"):
+                self.notes.append(f"{label}: suggestion rejected by the operator; previous "
+                                  "parameters kept")
+                self._skip_to_report(ctx, "rejected by the operator")
+                return
             # A confirmation is a rising edge of the confirm variable during this step: a
             # TRUE left over from an earlier confirmation must not approve new parameters.
             level = bool(ctx.image[self.confirm_var]) if self.confirm_var else False
             if self._confirm_low is None:
                 self._confirm_low = not level
-            confirmed = level and self._confirm_low
+            confirmed = (level and self._confirm_low) or self._take("accept")
             if not level:
                 self._confirm_low = True
             if not confirmed:
@@ -750,7 +769,11 @@ def _check_session_sections(params: dict[str, Any], where: str, setpoint: float
 def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> AutotuneSession:
     allowed = {"pv", "cv", "load", "sensor_fault", "confirm", "setpoint", "pid", "autotune",
                "apply", "confirm_timeout", "tuning", "classic", "classic_rule", "validation",
+<<<<<<< HEAD
                "true_model", "log", "identify_timeout", "units"}
+=======
+               "true_model", "log", "identify_timeout", "start"}
+>>>>>>> 5a68e9b (HMI (issue 13): io driver type hmi: snapshot to shared memory (seqlock) at the end of a scan, operator-write queue drained at the start of the next; server process with an asyncua OPC UA server (Basic256Sha256 Sign&Encrypt, users, anonymous read-only) and an aiohttp web faceplate (token/password login, CSRF, SSE trend); autotune session faceplate (start: operator, abort, accept, reject, SP, mode, K/Ti/Td/b); tests with asyncua client and headless Chromium)
     check_keys(params, allowed, where, required={"pv", "cv", "setpoint", "pid"})
     names = build.image.names()
     pv = get_var(params, "pv", where, names)
@@ -806,7 +829,8 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
         log_name=log_name, log_bus=log_bus,
         sim_time=getattr(build.runtime, "clock", "sim") == "sim",
         identify_timeout=get_float(params, "identify_timeout", where, 600.0, gt=0.0),
-        interval=build.interval)
+        interval=build.interval,
+        start=get_str(params, "start", where, "auto", choices=("auto", "operator")))
     session.units = {"t": "s", **units}
     session.realtime = getattr(build.runtime, "clock", "sim") == "realtime"
     session.speedup = float(getattr(build.runtime, "speedup", 1.0) or 1.0)

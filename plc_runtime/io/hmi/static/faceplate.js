@@ -1,0 +1,193 @@
+// The web faceplate: /api/state once, then server-sent events; no page reload.
+"use strict";
+(function () {
+  const meta = (n) => document.querySelector(`meta[name="${n}"]`).content;
+  const LOOP = meta("hmi-loop"), CSRF = meta("hmi-csrf"), ROLE = meta("hmi-role");
+  const $ = (id) => document.getElementById(id);
+  const trend = [];          // rows [t, PV, SP, CV, band_lo, band_hi]
+  let state = null, info = null, infoVersion = null, units = { pv: "", cv: "" };
+  const MAX_TREND = 20000;
+
+  const fmt = (v, d = 4) => (v === null || v === undefined || Number.isNaN(v)) ? "–"
+    : (typeof v === "number" ? Number(v.toPrecision(d)).toString() : String(v));
+
+  async function loadState() {
+    const r = await fetch(`/api/state?loop=${encodeURIComponent(LOOP)}`, { credentials: "same-origin" });
+    if (r.status === 401) { location.href = "/login"; return; }
+    const body = await r.json();
+    units = body.units;
+    info = body.info; infoVersion = info ? info.version : null;
+    trend.length = 0;
+    for (const row of body.trend.rows) trend.push(row);
+    if (body.state) state = body.state;
+    render();
+  }
+
+  function connect() {
+    const es = new EventSource(`/api/events?loop=${encodeURIComponent(LOOP)}`);
+    es.onopen = () => { $("link").textContent = "live"; };
+    es.onerror = () => { $("link").textContent = "reconnecting…"; };
+    es.onmessage = (ev) => {
+      const msg = JSON.parse(ev.data);
+      state = msg.state;
+      const last = trend.length ? trend[trend.length - 1][0] : -Infinity;
+      if (state.t !== null && state.t > last) {
+        trend.push([state.t, state.PV, state.SP, state.CV, state.band_lo, state.band_hi]);
+        if (trend.length > MAX_TREND) trend.shift();
+      }
+      if (msg.info_version !== infoVersion) { loadState(); return; }
+      render();
+    };
+  }
+
+  async function command(name, value) {
+    const r = await fetch("/api/command", {
+      method: "POST", credentials: "same-origin",
+      headers: { "Content-Type": "application/json", "X-CSRF-Token": CSRF },
+      body: JSON.stringify({ loop: LOOP, name: name, value: value === undefined ? true : value }),
+    });
+    let body = { ok: false, reason: `HTTP ${r.status}` };
+    try { body = await r.json(); } catch (e) { /* not JSON */ }
+    const m = $("msg");
+    m.className = "msg " + (body.ok ? "ok" : "err");
+    m.textContent = body.ok ? `${name}: done` : `${name} refused: ${body.reason}`;
+  }
+
+  function render() {
+    if (!state) return;
+    $("state").textContent = state.state; $("step").textContent = state.step || "";
+    $("phase").textContent = state.phase || "–"; $("mode").textContent = state.mode;
+    $("t").textContent = fmt(state.t, 6);
+    $("trend-count").textContent = trend.length;
+    for (const k of ["PV", "SP", "CV"]) $("v-" + k).textContent =
+      fmt(state[k]) + " " + (k === "CV" ? units.cv : units.pv);
+    $("pv-unit").textContent = units.pv;
+    for (const k of ["K", "Ti", "Td", "b"]) {
+      $("cur-" + k).textContent = fmt(state[k]);
+      $("old-" + k).textContent = info && info.old ? fmt(info.old[k]) : "–";
+      const sug = info && info.suggestion ? info.suggestion[k] : undefined;
+      $("sug-" + k).textContent = fmt(sug);
+    }
+    $("sug-Ms").textContent = fmt(state.suggested_Ms, 3);
+    $("sug-unc").textContent = state.uncertainty === null ? "–"
+      : `${fmt(100 * state.uncertainty, 3)} %`;
+    $("method").textContent = info && info.method ? `${info.method} on the ${info.best} model` : "";
+    const p = state.progress;
+    $("progress").value = p === null ? 0 : p;
+    if (state.state === "AUTOTUNE") {
+      const rem = state.remaining_s;
+      $("progress-text").textContent = `elapsed ${fmt(state.elapsed_s, 4)} s, ` + (rem === null
+        ? "end not predicted yet" : `predicted end in ${fmt(rem, 3)} s (t = ${fmt(state.t + rem, 5)} s)`);
+    } else if (state.waiting === "accept") {
+      $("progress-text").textContent = `suggestion waits for Accept/Reject (${fmt(state.confirm_left_s, 3)} s left)`;
+    } else {
+      $("progress-text").textContent = state.waiting === "start" ? "waiting for Start" : "no experiment running";
+    }
+    const operator = ROLE === "operator";
+    $("btn-start").disabled = !operator || state.waiting !== "start";
+    $("btn-abort").disabled = !operator || state.state !== "AUTOTUNE";
+    $("btn-accept").disabled = !operator || state.waiting !== "accept";
+    $("btn-reject").disabled = !operator || state.waiting !== "accept";
+    drawTrend(); drawBode();
+    const notes = $("notes"); notes.textContent = "";
+    for (const n of (info && info.notes) || []) {
+      const li = document.createElement("li"); li.textContent = n; notes.appendChild(li);
+    }
+  }
+
+  function axes(ctx, w, h, pad) {
+    ctx.clearRect(0, 0, w, h); ctx.strokeStyle = "#999"; ctx.lineWidth = 1;
+    ctx.strokeRect(pad.l, pad.t, w - pad.l - pad.r, h - pad.t - pad.b);
+    ctx.fillStyle = "#333"; ctx.font = "12px sans-serif";
+  }
+
+  function range(vals) {
+    let lo = Infinity, hi = -Infinity;
+    for (const v of vals) if (v !== null && Number.isFinite(v)) { lo = Math.min(lo, v); hi = Math.max(hi, v); }
+    if (!Number.isFinite(lo)) return [0, 1];
+    if (hi - lo < 1e-12) { lo -= 0.5 * Math.abs(lo || 1) * 0.01; hi += 0.5 * Math.abs(hi || 1) * 0.01; }
+    const m = 0.05 * (hi - lo); return [lo - m, hi + m];
+  }
+
+  function drawTrend() {
+    const c = $("trend"), ctx = c.getContext("2d"), w = c.width, h = c.height;
+    const pad = { l: 60, r: 60, t: 10, b: 28 };
+    axes(ctx, w, h, pad);
+    if (trend.length < 2) return;
+    const t0 = trend[0][0], t1 = trend[trend.length - 1][0];
+    const ys = range(trend.flatMap((r) => [r[1], r[2], r[4], r[5]]));
+    const us = range(trend.map((r) => r[3]));
+    const X = (t) => pad.l + (w - pad.l - pad.r) * (t - t0) / Math.max(t1 - t0, 1e-9);
+    const Y = (v) => h - pad.b - (h - pad.t - pad.b) * (v - ys[0]) / (ys[1] - ys[0]);
+    const U = (v) => h - pad.b - (h - pad.t - pad.b) * (v - us[0]) / (us[1] - us[0]);
+    ctx.fillStyle = "rgba(176,138,0,0.18)";           // the hysteresis band
+    for (let i = 1; i < trend.length; i++) {
+      const a = trend[i - 1], b = trend[i];
+      if (a[4] === null || b[4] === null) continue;
+      ctx.beginPath(); ctx.moveTo(X(a[0]), Y(a[5])); ctx.lineTo(X(b[0]), Y(b[5]));
+      ctx.lineTo(X(b[0]), Y(b[4])); ctx.lineTo(X(a[0]), Y(a[4])); ctx.closePath(); ctx.fill();
+    }
+    const line = (col, idx, S) => {
+      ctx.strokeStyle = col; ctx.beginPath(); let pen = false;
+      for (const r of trend) {
+        if (r[idx] === null) { pen = false; continue; }
+        if (pen) ctx.lineTo(X(r[0]), S(r[idx])); else ctx.moveTo(X(r[0]), S(r[idx]));
+        pen = true;
+      }
+      ctx.stroke();
+    };
+    ctx.lineWidth = 1.5;
+    line("#2ca02c", 2, Y); line("#d62728", 3, U); line("#1f77b4", 1, Y);
+    ctx.fillStyle = "#333";
+    ctx.fillText(`${fmt(ys[1])} ${units.pv}`, 2, pad.t + 10); ctx.fillText(`${fmt(ys[0])}`, 2, h - pad.b);
+    ctx.fillText(`${fmt(us[1])} ${units.cv}`, w - pad.r + 4, pad.t + 10);
+    ctx.fillText(`${fmt(us[0])}`, w - pad.r + 4, h - pad.b);
+    ctx.fillText(`t = ${fmt(t0, 6)} s`, pad.l, h - 8);
+    ctx.fillText(`${fmt(t1, 6)} s`, w - pad.r - 50, h - 8);
+  }
+
+  const COLORS = { fotd: "#1f77b4", sotd: "#ff7f0e", soztd: "#2ca02c", true: "#555" };
+  function drawBode() {
+    const c = $("bode"), ctx = c.getContext("2d"), w = c.width, h = c.height;
+    const models = info && info.models ? info.models : {};
+    const kinds = Object.keys(models).filter((k) => models[k] && models[k].bode);
+    $("best").textContent = info && info.best ? `(best: ${info.best})` : "";
+    const leg = $("bode-legend"); leg.textContent = "";
+    if (!kinds.length) { axes(ctx, w, h, { l: 60, r: 10, t: 10, b: 28 });
+      ctx.fillText("no models identified yet", 80, 40); return; }
+    const pad = { l: 60, r: 10, t: 10, b: 28 }, half = (h - pad.t - pad.b) / 2;
+    axes(ctx, w, h, pad);
+    const all = kinds.map((k) => models[k].bode);
+    const lw = all.flatMap((b) => b.w.map(Math.log10)), wr = [Math.min(...lw), Math.max(...lw)];
+    const lm = range(all.flatMap((b) => b.mag.map((m) => 20 * Math.log10(m))));
+    const ph = range(all.flatMap((b) => b.phase_deg));
+    const X = (wv) => pad.l + (w - pad.l - pad.r) * (Math.log10(wv) - wr[0]) / (wr[1] - wr[0]);
+    for (const k of kinds) {
+      const b = models[k].bode; ctx.strokeStyle = COLORS[k] || "#000"; ctx.lineWidth = 1.5;
+      ctx.beginPath();
+      b.w.forEach((wv, i) => { const y = pad.t + half * (1 - (20 * Math.log10(b.mag[i]) - lm[0]) / (lm[1] - lm[0]));
+        i ? ctx.lineTo(X(wv), y) : ctx.moveTo(X(wv), y); });
+      ctx.stroke(); ctx.beginPath();
+      b.w.forEach((wv, i) => { const y = pad.t + half + half * (1 - (b.phase_deg[i] - ph[0]) / (ph[1] - ph[0]));
+        i ? ctx.lineTo(X(wv), y) : ctx.moveTo(X(wv), y); });
+      ctx.stroke();
+      const s = document.createElement("span"); s.style.color = COLORS[k] || "#000";
+      const m = models[k];
+      s.textContent = `${k}: fit ${fmt(m.fit_percent, 3)} %` + (m.nugap !== undefined && m.nugap !== null ? `, ν-gap ${fmt(m.nugap, 2)}` : "");
+      leg.appendChild(s);
+    }
+    ctx.fillStyle = "#333";
+    ctx.fillText(`|G| dB ${fmt(lm[1], 3)}`, 2, pad.t + 10); ctx.fillText(`${fmt(lm[0], 3)}`, 2, pad.t + half);
+    ctx.fillText(`∠G ° ${fmt(ph[1], 3)}`, 2, pad.t + half + 12); ctx.fillText(`${fmt(ph[0], 3)}`, 2, h - pad.b);
+    ctx.fillText(`ω = ${fmt(10 ** wr[0], 2)} rad/s`, pad.l, h - 8);
+    ctx.fillText(`${fmt(10 ** wr[1], 2)} rad/s`, w - pad.r - 80, h - 8);
+  }
+
+  document.querySelectorAll("button[data-cmd]").forEach((b) =>
+    b.addEventListener("click", () => command(b.dataset.cmd)));
+  $("sp-form").addEventListener("submit", (e) => { e.preventDefault();
+    command("SP", parseFloat($("sp-input").value)); });
+  $("mode-form").addEventListener("submit", (e) => { e.preventDefault();
+    command("mode", $("mode-input").value); });
+  loadState().then(connect);
+})();
