@@ -229,6 +229,10 @@ class HmiDriver(IODriver):
             return reason
         return fp.faceplate_command(name, checked)
 
+    def publish_outputs(self, image: ProcessImage, now: float) -> None:
+        """Nothing: the HMI has no process outputs (its snapshot is taken in housekeeping,
+        after every driver of the task has published)."""
+
     def housekeeping(self, image: ProcessImage, now: float) -> None:
         """Copy the snapshot into shared memory (at most every publish_interval s)."""
         writer = self.writer
