@@ -443,6 +443,7 @@ class AutotuneSession(SessionFaceplate, Program):
                             aborted=at.aborted)
             self.tap = None
         self.tuner = None
+        self.last_phase = at.phase  # DONE or ABORT, for the faceplate
         if at.aborted:
             self.notes.append(f"{label} experiment aborted: {at.abort_reason}; "
                               "previous parameters kept")
