@@ -100,6 +100,7 @@ def runtime(args: argparse.Namespace) -> dict[str, Any]:
     marks = tmp / "client.json"
     client = subprocess.Popen([sys.executable, __file__, "--client", "--phase", str(args.phase),
                                "--rounds", str(args.rounds),
+                               "--client-nice", str(args.client_nice),
                                "--web", f"http://127.0.0.1:{web_port}/?token={TOKEN}",
                                "--opcua", f"opc.tcp://127.0.0.1:{ua_port}/softplc/",
                                "--pki", str(tmp / "client_pki"), "--marks", str(marks)])
@@ -119,6 +120,7 @@ def runtime(args: argparse.Namespace) -> dict[str, Any]:
     n = min(len(t), len(lat))
     t, lat, exe = t[:n], lat[:n], exe[:n]
     out: dict[str, Any] = {"interval_s": args.interval, "phase_s": args.phase,
+                           "client_nice": args.client_nice,
                            "rounds": args.rounds, "cycles": report.tasks[0]["cycles"],
                            "overruns": report.tasks[0]["overruns"],
                            "client": {k: v for k, v in m.items() if k != "blocks"},
@@ -147,7 +149,8 @@ def runtime(args: argparse.Namespace) -> dict[str, Any]:
 
 # --- the client process ----------------------------------------------------------------------
 def client(args: argparse.Namespace) -> None:
-    marks: dict[str, Any] = {}
+    marks: dict[str, Any] = {"client_nice": args.client_nice}
+    os.nice(args.client_nice)  # Chromium and the asyncua client inherit it
     try:
         asyncio.run(_client(args, marks))
     except Exception as exc:  # reported by the runtime side
@@ -241,6 +244,8 @@ def main() -> None:
     ap.add_argument("--interval", type=float, default=0.01, help="task interval, s")
     ap.add_argument("--phase", type=float, default=20.0, help="length of each phase, s")
     ap.add_argument("--rounds", type=int, default=3, help="A/B rounds (alternating)")
+    ap.add_argument("--client-nice", type=int, default=0,
+                    help="niceness of the clients (browser, OPC UA client) above the runtime's")
     ap.add_argument("--json", help="write the figures to this JSON file")
     ap.add_argument("--client", action="store_true", help=argparse.SUPPRESS)
     for a in ("--web", "--opcua", "--pki", "--marks"):

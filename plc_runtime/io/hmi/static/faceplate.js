@@ -88,11 +88,31 @@
     $("btn-abort").disabled = !operator || state.state !== "AUTOTUNE";
     $("btn-accept").disabled = !operator || state.waiting !== "accept";
     $("btn-reject").disabled = !operator || state.waiting !== "accept";
-    drawTrend(); drawBode();
+    scheduleDraw();
     const notes = $("notes"); notes.textContent = "";
     for (const n of (info && info.notes) || []) {
       const li = document.createElement("li"); li.textContent = n; notes.appendChild(li);
     }
+  }
+
+  // Canvases are redrawn at most twice a second (the text fields at every message): a
+  // browser on the PLC's own machine must not take its CPU.
+  let drawPending = false, lastDraw = 0, lastBodeVersion = undefined;
+  function scheduleDraw() {
+    if (drawPending) return;
+    drawPending = true;
+    setTimeout(() => {
+      drawPending = false; lastDraw = Date.now(); drawTrend();
+      if (infoVersion !== lastBodeVersion) { lastBodeVersion = infoVersion; drawBode(); }
+    }, Math.max(0, 500 - (Date.now() - lastDraw)));
+  }
+
+  function decimated(rows, n) {   // at most ~n rows for drawing, the last one always kept
+    if (rows.length <= n) return rows;
+    const step = rows.length / n, out = [];
+    for (let i = 0; i < n; i++) out.push(rows[Math.floor(i * step)]);
+    out.push(rows[rows.length - 1]);
+    return out;
   }
 
   function axes(ctx, w, h, pad) {
@@ -114,22 +134,23 @@
     const pad = { l: 60, r: 60, t: 10, b: 28 };
     axes(ctx, w, h, pad);
     if (trend.length < 2) return;
-    const t0 = trend[0][0], t1 = trend[trend.length - 1][0];
-    const ys = range(trend.flatMap((r) => [r[1], r[2], r[4], r[5]]));
-    const us = range(trend.map((r) => r[3]));
+    const rows = decimated(trend, 1200);
+    const t0 = rows[0][0], t1 = rows[rows.length - 1][0];
+    const ys = range(rows.flatMap((r) => [r[1], r[2], r[4], r[5]]));
+    const us = range(rows.map((r) => r[3]));
     const X = (t) => pad.l + (w - pad.l - pad.r) * (t - t0) / Math.max(t1 - t0, 1e-9);
     const Y = (v) => h - pad.b - (h - pad.t - pad.b) * (v - ys[0]) / (ys[1] - ys[0]);
     const U = (v) => h - pad.b - (h - pad.t - pad.b) * (v - us[0]) / (us[1] - us[0]);
     ctx.fillStyle = "rgba(176,138,0,0.18)";           // the hysteresis band
-    for (let i = 1; i < trend.length; i++) {
-      const a = trend[i - 1], b = trend[i];
+    for (let i = 1; i < rows.length; i++) {
+      const a = rows[i - 1], b = rows[i];
       if (a[4] === null || b[4] === null) continue;
       ctx.beginPath(); ctx.moveTo(X(a[0]), Y(a[5])); ctx.lineTo(X(b[0]), Y(b[5]));
       ctx.lineTo(X(b[0]), Y(b[4])); ctx.lineTo(X(a[0]), Y(a[4])); ctx.closePath(); ctx.fill();
     }
     const line = (col, idx, S) => {
       ctx.strokeStyle = col; ctx.beginPath(); let pen = false;
-      for (const r of trend) {
+      for (const r of rows) {
         if (r[idx] === null) { pen = false; continue; }
         if (pen) ctx.lineTo(X(r[0]), S(r[idx])); else ctx.moveTo(X(r[0]), S(r[idx]));
         pen = true;
