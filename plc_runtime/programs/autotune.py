@@ -770,11 +770,7 @@ def _check_session_sections(params: dict[str, Any], where: str, setpoint: float
 def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> AutotuneSession:
     allowed = {"pv", "cv", "load", "sensor_fault", "confirm", "setpoint", "pid", "autotune",
                "apply", "confirm_timeout", "tuning", "classic", "classic_rule", "validation",
-<<<<<<< HEAD
-               "true_model", "log", "identify_timeout", "units"}
-=======
-               "true_model", "log", "identify_timeout", "start"}
->>>>>>> 5a68e9b (HMI (issue 13): io driver type hmi: snapshot to shared memory (seqlock) at the end of a scan, operator-write queue drained at the start of the next; server process with an asyncua OPC UA server (Basic256Sha256 Sign&Encrypt, users, anonymous read-only) and an aiohttp web faceplate (token/password login, CSRF, SSE trend); autotune session faceplate (start: operator, abort, accept, reject, SP, mode, K/Ti/Td/b); tests with asyncua client and headless Chromium)
+               "true_model", "log", "identify_timeout", "units", "start"}
     check_keys(params, allowed, where, required={"pv", "cv", "setpoint", "pid"})
     names = build.image.names()
     pv = get_var(params, "pv", where, names)
