@@ -454,7 +454,7 @@ def _parse_loops(params: dict[str, Any], where: str,
             reason = setter({k: (float(a), float(b)) for k, (a, b) in limits.items()})
             if reason:
                 raise fail(key_path(ew, "limits"), reason)
-        bindings = getattr(prog, "faceplate_bindings", lambda: {})()
+        bindings: dict[str, str] = getattr(prog, "faceplate_bindings", dict)()
         out[str(loop)] = (prog, bindings)
     return out
 

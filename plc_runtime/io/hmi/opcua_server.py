@@ -25,7 +25,7 @@ import json
 import logging
 import socket
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from asyncua import Server, ua
 from asyncua.crypto.cert_gen import setup_self_signed_certificate
@@ -53,12 +53,15 @@ UNECE = {"m": ("MTR", "metre"), "cm": ("CMT", "centimetre"), "mm": ("MMT", "mill
 _VARIANT = {"REAL": ua.VariantType.Double, "BOOL": ua.VariantType.Boolean,
             "INT": ua.VariantType.Int32, "STRING": ua.VariantType.String}
 
+# asyncua's NodeId is typed with its own NewTypes (Int32, Int16, String): call it untyped
+NodeId: Any = ua.NodeId
+
 CURRENT_USER: contextvars.ContextVar[User | None] = contextvars.ContextVar("hmi_user",
                                                                            default=None)
 _READ_ONLY_DENIED = {
-    ua.NodeId(ua.ObjectIds.WriteRequest_Encoding_DefaultBinary): "write request",
-    ua.NodeId(ua.ObjectIds.CallRequest_Encoding_DefaultBinary): "method call",
-    ua.NodeId(ua.ObjectIds.HistoryUpdateRequest_Encoding_DefaultBinary): "history update"}
+    NodeId(ua.ObjectIds.WriteRequest_Encoding_DefaultBinary): "write request",
+    NodeId(ua.ObjectIds.CallRequest_Encoding_DefaultBinary): "method call",
+    NodeId(ua.ObjectIds.HistoryUpdateRequest_Encoding_DefaultBinary): "history update"}
 
 
 def eu_information(symbol: str) -> ua.EUInformation:
@@ -80,7 +83,7 @@ class HmiRuleset(PermissionRuleset):
 
     def __init__(self, core: Any) -> None:
         self.core = core
-        self._user_ids = {ua.NodeId(i) for i in USER_TYPES}
+        self._user_ids = {NodeId(i) for i in USER_TYPES}
 
     def check_validity(self, user: Any, action_type_id: Any, body: Any) -> bool:
         CURRENT_USER.set(user)
@@ -153,14 +156,14 @@ class OpcUaFaceplate:
             [ExtendedKeyUsageOID.CLIENT_AUTH, ExtendedKeyUsageOID.SERVER_AUTH],
             {"countryName": "SE", "organizationName": "softplc", "commonName": "softplc hmi"})
         key.chmod(0o600)
-        server = Server(user_manager=_Users(self.core, self.anonymous))
+        server = Server(user_manager=cast(Any, _Users(self.core, self.anonymous)))
         await server.init()
         url = f"opc.tcp://{self.host}:{self.port}/softplc/"
         server.set_endpoint(url)
         server.set_server_name("softplc HMI")
         await server.set_application_uri(uri)
         server.set_security_policy([ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt],
-                                   permission_ruleset=HmiRuleset(self.core))
+                                   permission_ruleset=cast(Any, HmiRuleset(self.core)))
         tokens: list[type] = [ua.UserNameIdentityToken]
         if self.anonymous:
             tokens.append(ua.AnonymousIdentityToken)
@@ -186,7 +189,7 @@ class OpcUaFaceplate:
                 else:
                     await self._add_variable(obj, loop, spec, loop)
             self.models_nodes[loop] = await obj.add_variable(
-                ua.NodeId(f"{loop}.Models", idx), ua.QualifiedName("Models", idx), "{}",
+                NodeId(f"{loop}.Models", idx), ua.QualifiedName("Models", idx), "{}",
                 ua.VariantType.String)
         await server.start()
         self.core.on_snapshot.append(self.refresh)
@@ -203,22 +206,22 @@ class OpcUaFaceplate:
         idx = self.idx
         vt = _VARIANT.get(spec.type, ua.VariantType.Double)
         initial: Any = {"REAL": 0.0, "BOOL": False, "INT": 0, "STRING": ""}.get(spec.type, 0.0)
-        nodeid = ua.NodeId(f"{path}.{spec.name}", idx)
+        nodeid = NodeId(f"{path}.{spec.name}", idx)
         var = await parent.add_variable(nodeid, ua.QualifiedName(spec.name, idx),
                                         ua.Variant(initial, vt))
         unit = self.core.unit(loop, spec)
         # the standard properties have their browse names in namespace 0
         if unit:
-            await var.add_property(ua.NodeId(f"{path}.{spec.name}.EngineeringUnits", idx),
+            await var.add_property(NodeId(f"{path}.{spec.name}.EngineeringUnits", idx),
                                    ua.QualifiedName("EngineeringUnits", 0),
                                    eu_information(unit),
-                                   datatype=ua.NodeId(ua.ObjectIds.EUInformation))
+                                   datatype=NodeId(ua.ObjectIds.EUInformation))
         if spec.writable:
             if spec.range is not None:
-                await var.add_property(ua.NodeId(f"{path}.{spec.name}.EURange", idx),
+                await var.add_property(NodeId(f"{path}.{spec.name}.EURange", idx),
                                        ua.QualifiedName("EURange", 0),
                                        ua.Range(Low=spec.range[0], High=spec.range[1]),
-                                       datatype=ua.NodeId(ua.ObjectIds.Range))
+                                       datatype=NodeId(ua.ObjectIds.Range))
             await var.set_writable(True)
         if spec.doc:
             await var.write_attribute(ua.AttributeIds.Description, ua.DataValue(

@@ -18,6 +18,13 @@ _HEAD = struct.Struct("<QI")
 HEAD_SIZE = _HEAD.size
 
 
+def _buffer(shm: shared_memory.SharedMemory) -> memoryview:
+    buf = shm.buf
+    if buf is None:  # closed
+        raise ValueError("the shared memory is closed")
+    return buf
+
+
 class PayloadTooLarge(ValueError):
     """The payload does not fit the slot (it is dropped, counted by the caller)."""
 
@@ -32,7 +39,7 @@ class SeqlockWriter:
             self.layout[name] = (offset, size)
             offset += HEAD_SIZE + size
         self.shm = shared_memory.SharedMemory(create=True, size=offset)
-        self.shm.buf[:offset] = bytes(offset)
+        _buffer(self.shm)[:offset] = bytes(offset)
         self._seq = dict.fromkeys(slots, 0)
 
     @property
@@ -43,7 +50,7 @@ class SeqlockWriter:
         offset, size = self.layout[slot]
         if len(payload) > size:
             raise PayloadTooLarge(f"{slot}: {len(payload)} bytes > capacity {size}")
-        buf = self.shm.buf
+        buf = _buffer(self.shm)
         seq = self._seq[slot] + 1
         _HEAD.pack_into(buf, offset, seq, len(payload))          # odd: write under way
         start = offset + HEAD_SIZE
@@ -81,7 +88,7 @@ class SeqlockReader:
         """The slot's newest payload; None if unchanged since the last read (``if_newer``)
         or never written."""
         offset, _size = self.layout[slot]
-        buf = self.shm.buf
+        buf = _buffer(self.shm)
         for _ in range(tries):
             seq1, length = _HEAD.unpack_from(buf, offset)
             if seq1 == 0 or (if_newer and seq1 == self.last_seq[slot]):
