@@ -149,3 +149,20 @@ tasks:
     steps = [d["steps"] for d in report.drivers.values()]
     assert steps[0] == steps[1] >= 9  # each counted its own steps (not one entry twice)
     assert report.drivers["sim_plant@io[0]"] is not report.drivers["sim_plant@io[1]"]
+
+
+def test_io_node_configuration_is_loaded_bounded(tmp_path, capsys):
+    import argparse
+
+    from plc_runtime.io.can.node import add_arguments
+    from plc_runtime.io.can.node import main as node_main
+
+    p = tmp_path / "node.yaml"
+    lines = ['a0: &a0 ["x","x","x","x","x","x","x","x","x","x"]']
+    lines += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 10)}]" for i in range(1, 6)]
+    p.write_text("\n".join(lines) + "\nplant: [*a5]\n")
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    assert node_main(parser.parse_args([str(p)])) == 2
+    err = capsys.readouterr().err
+    assert "alias" in err and len(err.strip().splitlines()) == 1

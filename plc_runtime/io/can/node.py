@@ -184,8 +184,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def load_config(args: argparse.Namespace) -> dict[str, Any]:
-    with open(args.config, encoding="utf-8") as fh:
-        cfg = yaml.safe_load(fh) or {}
+    from plc_runtime.config.schema import load_yaml  # bounded: size, UTF-8, depth, aliases
+
+    cfg = load_yaml(args.config) or {}
     if not isinstance(cfg, dict):
         raise config_error(args.config, "must be a YAML mapping")
     cfg = cfg.get("io_node", cfg) if isinstance(cfg.get("io_node"), dict) else cfg
