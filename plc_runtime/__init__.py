@@ -13,8 +13,10 @@ from typing import Any
 
 __version__ = "0.1.0"
 
-_EXPORTS = {"autotune": "plc_runtime.apps.api", "AutotuneResult": "plc_runtime.apps.api"}
-__all__ = ["AutotuneResult", "__version__", "autotune"]
+_EXPORTS = {"autotune": "plc_runtime.apps.api", "AutotuneResult": "plc_runtime.apps.api",
+            "PlcRuntimeError": "plc_runtime.core.errors",
+            "ConfigError": "plc_runtime.config.schema"}
+__all__ = ["AutotuneResult", "ConfigError", "PlcRuntimeError", "__version__", "autotune"]
 
 
 def __getattr__(name: str) -> Any:

@@ -22,6 +22,8 @@ from typing import Any
 import yaml
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
+from plc_runtime.core.errors import PlcRuntimeError
+
 MAX_BYTES = 1_048_576
 """Largest configuration file accepted (1 MiB; the shipped ones are under 4 kB)."""
 MAX_DEPTH = 64
@@ -30,7 +32,7 @@ MAX_NODES = 100_000
 """Most nodes of the document with every alias expanded."""
 
 
-class YAMLLimitError(ValueError):
+class YAMLLimitError(PlcRuntimeError, ValueError):
     """The text is not a bounded, well-formed YAML document; the message says why."""
 
 

@@ -35,6 +35,7 @@ from typing import Any
 import yaml
 
 from plc_runtime.config.loader import YAMLLimitError, load_yaml_file
+from plc_runtime.core.errors import PlcRuntimeError
 from plc_runtime.core.image import ImageVar
 
 REQUIRED: Any = object()  # sentinel: the key must be present
@@ -42,7 +43,7 @@ MAX_ERROR_CHARS = 400
 """Longest configuration error line (a value in it is shortened with ``...``)."""
 
 
-class ConfigError(ValueError):
+class ConfigError(PlcRuntimeError, ValueError):
     """An invalid configuration; the message names the file, the key path and the reason.
 
     The message is kept to one line of at most MAX_ERROR_CHARS characters, whoever

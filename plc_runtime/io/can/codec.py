@@ -35,6 +35,7 @@ from identification.can_protocol import (
     default_dbc,
     frame_checksum,
 )
+from plc_runtime.core.errors import PlcRuntimeError
 
 DEFAULT_DBC = default_dbc()
 
@@ -43,7 +44,7 @@ __all__ = ["ALIVE_MODULO", "DEFAULT_DBC", "EVENTS", "EVENT_CODE", "META_EVENTS",
            "frame_checksum"]
 
 
-class FrameError(ValueError):
+class FrameError(PlcRuntimeError, ValueError):
     """A received frame that must not be applied; ``kind`` is the diagnostics counter name."""
 
     def __init__(self, kind: str, detail: str) -> None:
