@@ -77,7 +77,8 @@ def runtime(args: argparse.Namespace) -> dict[str, Any]:
     tmp = Path(tempfile.mkdtemp(prefix="hmi_bench_"))
     data = yaml.safe_load((ROOT / "configs" / "double_tank_hmi.yaml").read_text())
     total = args.rounds * (2 * args.phase + 4.0) + 30.0
-    data["runtime"].update(speedup=1.0, duration=total, out=None)
+    data["runtime"].update(speedup=1.0, duration=total, out=None,
+                           rt_priority=args.rt_priority)
     web_port, ua_port = free_port(), free_port()
     hmi = next(d for d in data["io"] if d["type"] == "hmi")
     hmi.update(web={"port": web_port, "token": "env:SOFTPLC_HMI_TOKEN"},
@@ -120,7 +121,8 @@ def runtime(args: argparse.Namespace) -> dict[str, Any]:
     n = min(len(t), len(lat))
     t, lat, exe = t[:n], lat[:n], exe[:n]
     out: dict[str, Any] = {"interval_s": args.interval, "phase_s": args.phase,
-                           "client_nice": args.client_nice,
+                           "client_nice": args.client_nice, "rt_priority": args.rt_priority,
+                           "rt_priority_set": bool(getattr(ex.clock, "rt_priority_set", False)),
                            "rounds": args.rounds, "cycles": report.tasks[0]["cycles"],
                            "overruns": report.tasks[0]["overruns"],
                            "client": {k: v for k, v in m.items() if k != "blocks"},
@@ -244,6 +246,8 @@ def main() -> None:
     ap.add_argument("--interval", type=float, default=0.01, help="task interval, s")
     ap.add_argument("--phase", type=float, default=20.0, help="length of each phase, s")
     ap.add_argument("--rounds", type=int, default=3, help="A/B rounds (alternating)")
+    ap.add_argument("--rt-priority", type=int, default=None,
+                    help="run the scan thread in SCHED_FIFO at this priority (runtime.rt_priority)")
     ap.add_argument("--client-nice", type=int, default=0,
                     help="niceness of the clients (browser, OPC UA client) above the runtime's")
     ap.add_argument("--json", help="write the figures to this JSON file")
