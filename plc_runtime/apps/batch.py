@@ -424,30 +424,35 @@ def summarise(records: list[dict[str, Any]], designs: list[str]) -> dict[str, An
     """Per design: best-model ν-gap median/p95, time ratios, IAE criterion; errors."""
     out: dict[str, Any] = {"errors": sum(1 for r in records if "error" in r)}
     for d in designs:
-        rs = [r for r in records if r.get("design") == d and "error" not in r]
-        best = [r["nugap"][r["best"]] for r in rs if r.get("best") in r.get("nugap", {})]
-        per_model = {m: [r["nugap"][m] for r in rs if m in r.get("nugap", {})]
-                     for m in ("fotd", "sotd", "soztd")}
-        # an aborted experiment's duration is its abort time (e.g. the timeout), not the
-        # time to a result: such cases say nothing about the time ratio
-        ratios = [r["ratio_experiment_time"] for r in rs
-                  if not r.get("aborted") and not r.get("classic_aborted")]
-        iae_ok = _within(rs, "iae_identified", "iae_true_model")
-        sugg_ok = _within(rs, "iae_suggested", "iae_true_ms_rule")
-        out[d] = {
-            "cases": len(rs),
-            "nugap_best_median": _pct(best, 50), "nugap_best_p95": _pct(best, 95),
-            "nugap_median": {m: _pct(v, 50) for m, v in per_model.items()},
-            "experiment_time_ratio_median": _pct(ratios, 50),
-            "experiment_time_ratio_cases": len(ratios),
-            "iae_within_10pct_fraction": (sum(iae_ok) / len(iae_ok)) if iae_ok else math.nan,
-            "suggested_iae_within_10pct_fraction": (sum(sugg_ok) / len(sugg_ok)
-                                                    if sugg_ok else math.nan),
-            "aborted": sum(1 for r in rs if r.get("aborted")),
-            "classic_aborted": sum(1 for r in rs if r.get("classic_aborted")),
-            **_time_summary(rs), **_truth_summary(rs),
-        }
+        out[d] = _design_summary([r for r in records
+                                  if r.get("design") == d and "error" not in r])
     return out
+
+
+def _design_summary(rs: list[dict[str, Any]]) -> dict[str, Any]:
+    """One design's summary (see ``summarise``)."""
+    best = [r["nugap"][r["best"]] for r in rs if r.get("best") in r.get("nugap", {})]
+    per_model = {m: [r["nugap"][m] for r in rs if m in r.get("nugap", {})]
+                 for m in ("fotd", "sotd", "soztd")}
+    # an aborted experiment's duration is its abort time (e.g. the timeout), not the
+    # time to a result: such cases say nothing about the time ratio
+    ratios = [r["ratio_experiment_time"] for r in rs
+              if not r.get("aborted") and not r.get("classic_aborted")]
+    iae_ok = _within(rs, "iae_identified", "iae_true_model")
+    sugg_ok = _within(rs, "iae_suggested", "iae_true_ms_rule")
+    return {
+        "cases": len(rs),
+        "nugap_best_median": _pct(best, 50), "nugap_best_p95": _pct(best, 95),
+        "nugap_median": {m: _pct(v, 50) for m, v in per_model.items()},
+        "experiment_time_ratio_median": _pct(ratios, 50),
+        "experiment_time_ratio_cases": len(ratios),
+        "iae_within_10pct_fraction": (sum(iae_ok) / len(iae_ok)) if iae_ok else math.nan,
+        "suggested_iae_within_10pct_fraction": (sum(sugg_ok) / len(sugg_ok)
+                                                if sugg_ok else math.nan),
+        "aborted": sum(1 for r in rs if r.get("aborted")),
+        "classic_aborted": sum(1 for r in rs if r.get("classic_aborted")),
+        **_time_summary(rs), **_truth_summary(rs),
+    }
 
 
 def _fraction(flags: list[bool]) -> float:
