@@ -18,7 +18,7 @@ def test_package_data_is_the_configs_folder_found_by_importlib_resources():
     assert default_dbc().is_file()
     names = {p.name for p in shipped_files()}
     shipped = {p.name for p in (ROOT / "configs").iterdir()
-               if p.suffix in (".yaml", ".dbc", ".eds")}
+               if p.suffix in (".yaml", ".dbc", ".eds", ".st")}
     assert names == shipped and "double_tank.yaml" in names and "softplc.dbc" in names
     assert data_dir().resolve() == (ROOT / "configs").resolve()   # an editable install
 

@@ -47,6 +47,8 @@ PLUGIN_COMMANDS: dict[str, tuple[str, str, str, str]] = {
              "write the shipped example configurations, DBC and EDS files to DIR/configs"),
     "check": ("plc_runtime.apps.deploy", "add_check_arguments", "check_main",
               "validate a configuration without running it (commissioning)"),
+    "st": ("plc_runtime.apps.st_check", "add_arguments", "main",
+           "Structured Text: 'softplc st check FILE.st' reports syntax/support errors"),
 }
 
 

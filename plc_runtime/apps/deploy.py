@@ -25,7 +25,7 @@ from typing import Any
 from identification.can_protocol import data_dir
 
 #: the kinds of shipped files ``init`` copies
-SHIPPED = (".yaml", ".dbc", ".eds")
+SHIPPED = (".yaml", ".dbc", ".eds", ".st")  # .st: the ST programs a configuration runs
 
 
 def shipped_files() -> list[Path]:

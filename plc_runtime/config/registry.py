@@ -124,6 +124,7 @@ BUILTIN_PROGRAMS: dict[str, str] = {
     "increment": "plc_runtime.programs.demo:make_increment",
     "stop_after": "plc_runtime.programs.demo:make_stop_after",
     "trace": "plc_runtime.programs.demo:make_trace",
+    "st": "plc_runtime.programs.st:make_st_program",
 }
 """Program types shipped with the runtime: name -> ``module:factory``."""
 

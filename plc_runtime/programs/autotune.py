@@ -27,6 +27,9 @@ Registered type ``autotune_session`` (parameters; ``var`` = a declared image var
                                             sim_plant driver's plant, linearised)
     identify_timeout: 600       s of task time to wait for the worker's result; then the
                                 previous parameters stay (the worker may be down)
+    blocks: python | st         the PID and Autotuner blocks: Python (function_blocks) or
+                                the compiled Structured Text sources (docs/ST.md); same
+                                behaviour, scan by scan
     log: experiment.blf         the experiment recorded as CAN frames (configs/softplc.dbc)
                                 with python-can's logger for the extension, in a child
                                 process (off the scan); in runtime.out; null: none;
@@ -214,14 +217,17 @@ class AutotuneSession(SessionFaceplate, Program):
                  true_model: Any, out_dir: Path | None, log_name: str | None = None,
                  identify_timeout: float = 600.0, interval: float | None = None,
                  log_bus: bool | dict[str, Any] = False, sim_time: bool = False,
-                 start: str = "auto") -> None:
+                 start: str = "auto",
+                 blocks: str = "python") -> None:
         self.log_bus, self.sim_time = log_bus, sim_time   # CAN log: bus publishing, stamps
         self._now = 0.0
         self.pv, self.cv, self.load_var = pv, cv, load
         self.fault_var, self.confirm_var = sensor_fault, confirm
         self.r0 = setpoint
         self.old_params = dict(pid)
-        self.pid = PID(**pid)
+        # blocks: "python" (function_blocks) or "st" (the compiled ST sources, issue 17)
+        self.blocks = blocks
+        self.pid = _pid_class(blocks)(**pid)
         self.at_params = autotune
         self.apply_mode, self.confirm_timeout, self.tuning = apply, confirm_timeout, tuning
         self.classic_enabled, self.classic_rule = classic, classic_rule
@@ -489,7 +495,7 @@ class AutotuneSession(SessionFaceplate, Program):
             p.pop("design", None)
             p.pop("gamma", None)
             return ClassicRelayAutotuner(**p)
-        return Autotuner(**p)
+        return _autotuner_class(self.blocks)(**p)
 
     def _classic_result(self, at: ClassicRelayAutotuner) -> dict[str, Any]:
         res = dict(at.result()) if hasattr(at, "result") else {}
@@ -770,7 +776,7 @@ def _check_session_sections(params: dict[str, Any], where: str, setpoint: float
 def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> AutotuneSession:
     allowed = {"pv", "cv", "load", "sensor_fault", "confirm", "setpoint", "pid", "autotune",
                "apply", "confirm_timeout", "tuning", "classic", "classic_rule", "validation",
-               "true_model", "log", "identify_timeout", "units", "start"}
+               "true_model", "log", "identify_timeout", "units", "start", "blocks"}
     check_keys(params, allowed, where, required={"pv", "cv", "setpoint", "pid"})
     names = build.image.names()
     pv = get_var(params, "pv", where, names)
@@ -827,11 +833,30 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
         sim_time=getattr(build.runtime, "clock", "sim") == "sim",
         identify_timeout=get_float(params, "identify_timeout", where, 600.0, gt=0.0),
         interval=build.interval,
-        start=get_str(params, "start", where, "auto", choices=("auto", "operator")))
+        start=get_str(params, "start", where, "auto", choices=("auto", "operator")),
+        blocks=get_str(params, "blocks", where, "python", choices=("python", "st")))
     session.units = {"t": "s", **units}
     session.realtime = getattr(build.runtime, "clock", "sim") == "realtime"
     session.speedup = float(getattr(build.runtime, "speedup", 1.0) or 1.0)
     return session
+
+
+def _pid_class(blocks: str) -> Any:
+    """The PID block: Python, or compiled from function_blocks/st/sources/pid.st."""
+    if blocks == "st":
+        from function_blocks.st.blocks import st_block
+
+        return st_block("PID")
+    return PID
+
+
+def _autotuner_class(blocks: str) -> Any:
+    """The experiment sequencer: Python, or compiled from autotuner.st (same interface)."""
+    if blocks == "st":
+        from function_blocks.st.blocks import st_autotuner_class
+
+        return st_autotuner_class()
+    return Autotuner
 
 
 
