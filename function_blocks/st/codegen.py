@@ -309,7 +309,8 @@ class Scope:
         sym = self.symbols.get(name.lower())
         if sym is not None and isinstance(sym.type, FBT):
             raise c.error("call", f"{name} is an FB instance: call it as a statement", node)
-        args, named = [], {}
+        args: list[Expr] = []
+        named: dict[str, Expr] = {}
         for p in node.parameters:
             if isinstance(p, tf.OutputParameterAssignment):
                 raise c.unsupported(node, "output parameter (=>) of a function")

@@ -512,7 +512,7 @@ class Compiler:
                         flatten(el.element)
                     continue
                 v = self.const_value(el.element)
-                if typ.elem.is_real:
+                if isinstance(typ.elem, Elem) and typ.elem.is_real:
                     v = float(v)
                 values.extend([repr(v)] * count)
 
@@ -638,6 +638,7 @@ class Compiler:
 
     def literal(self, lit: Any) -> tuple[str, Any, STType]:
         """(python code, value, type) of a literal."""
+        v: Any
         if isinstance(lit, tf.Boolean):
             v = str(lit.value).lower() in ("1", "true")
             return repr(v), v, T.BOOL

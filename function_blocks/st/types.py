@@ -106,7 +106,7 @@ TIME = Elem("TIME")
 DINT = Elem("DINT")
 
 
-def common_numeric(a: STType, b: STType) -> STType:
+def common_numeric(a: STType, b: STType) -> Elem:
     """The result type of an arithmetic operation on a and b (reals win)."""
     if isinstance(a, Elem) and isinstance(b, Elem):
         if a.is_real or b.is_real:
@@ -117,4 +117,4 @@ def common_numeric(a: STType, b: STType) -> STType:
         if a.name != "ANY_INT":
             return a
         return b
-    return a
+    return LREAL  # not reached: callers check for numbers first

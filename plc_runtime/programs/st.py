@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from function_blocks.base import FunctionBlock
 from function_blocks.st import STError, compile_files
 from function_blocks.st.compiler import CYCLE_TIME_INPUT
 from plc_runtime.config.schema import (
@@ -89,7 +90,7 @@ def make_st_program(params: dict[str, Any], where: str, build: Any) -> STProgram
     if block_name not in unit:
         raise fail(key_path(where, "block"), f"{block_name!r} is not declared in {source}")
     cls = unit[block_name]
-    if not isinstance(cls, type):
+    if not (isinstance(cls, type) and issubclass(cls, FunctionBlock)):
         raise fail(key_path(where, "block"),
                    f"{block_name!r} is a FUNCTION; a FUNCTION_BLOCK or PROGRAM is needed")
     ins, outs = cls.inputs(), cls.outputs()
