@@ -97,3 +97,6 @@ class Chirp(FunctionBlock):
         self.f = 2.0 * fe * t / tc
         self.phi = TWO_PI * fe * t * t / tc
         self.u = self.u0 + self.sign * self.amplitude * math.sin(self.phi)
+
+
+__all__ = ["TWO_PI", "Chirp"]

@@ -229,3 +229,6 @@ class ClassicRelayAutotuner(RelayExperiment):
             "switches": self.switches, "duration_s": self.elapsed_s,
             "done": self.done, "aborted": self.aborted, "abort_reason": self.abort_reason,
         }
+
+
+__all__ = ["ziegler_nichols", "amigo_ultimate", "ClassicRelayAutotuner"]

@@ -70,3 +70,6 @@ class LowPass(FunctionBlock):
             self.initialised = True
         else:
             self.yf = c * self.yf + (1.0 - c) * y
+
+
+__all__ = ["X_DEFAULT", "lowpass_coefficient", "LowPass"]

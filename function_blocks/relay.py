@@ -162,3 +162,6 @@ class Relay(FunctionBlock):
             self.t_period = gap if not tp == tp or gap > tp else tp
         if n >= self.n_switches:
             self.done = True
+
+
+__all__ = ["RAMP_START", "Relay"]

@@ -417,3 +417,8 @@ class RelayExperiment(FunctionBlock):
                      "abort_reason": self.abort_reason})
         return {"t": t, "u": list(self.buf_u), "y": list(self.buf_y), "yf": list(self.buf_yf),
                 "phase": list(self.buf_phase), "meta": meta}
+
+
+__all__ = ["IDLE", "NOISE", "RELAY", "CHIRP", "DONE", "ABORT", "PHASES", "NOISE_FREE_REL",
+           "NOISE_FREE_HYST", "DRIFT_SIGNIFICANCE", "DRIFT_CLEAR", "DRIFT_KNOWN",
+           "RelayExperiment"]

@@ -455,3 +455,6 @@ class Autotuner(RelayExperiment):
             "auto_stop": self.auto_stop,
             "checkpoint": self.checkpoint,
         }
+
+
+__all__ = ["SW1_LOW_FACTOR", "Design", "Autotuner"]

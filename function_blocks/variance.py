@@ -132,3 +132,6 @@ class VarianceEstimator(FunctionBlock):
         self.h_acc = 0.0
         self.have_prev = True
         self.ready = n >= self.n_ready and self.n_e >= 2
+
+
+__all__ = ["VarianceEstimator"]

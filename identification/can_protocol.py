@@ -76,3 +76,8 @@ def frame_checksum(frame_id: int, data: bytes | bytearray, pos: int) -> int:
     """CRC-8 over the identifier (2 bytes, little endian) and every data byte but ``pos``."""
     return crc8_j1850(bytes((frame_id & 0xFF, frame_id >> 8)) + bytes(data[:pos])
                       + bytes(data[pos + 1:]))
+
+
+__all__ = ["DATA_PACKAGE", "PHASES", "PHASE_CODE", "PARAMS", "PARAM_ID", "MODES", "EVENTS",
+           "META_EVENTS", "EVENT_CODE", "TEXT_KEYS", "ALIVE_MODULO", "data_dir",
+           "data_file", "default_dbc", "crc8_j1850", "frame_checksum"]

@@ -326,3 +326,8 @@ def main(argv: list[str] | None = None) -> int:
                                 description="identify FOTD/SOTD/SOZTD models from a log")
     add_replay_arguments(p)
     return replay_main(p.parse_args(argv))
+
+
+__all__ = ["REPLAY_DESCRIPTION", "REPLAY_EPILOG", "add_replay_arguments", "PROG", "error",
+           "check_output_path", "format_table", "replay_main", "add_worker_arguments",
+           "worker_main", "main"]

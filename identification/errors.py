@@ -29,3 +29,6 @@ class LogError(IdentificationError):
 
 class JobError(IdentificationError):
     """A worker job payload that is malformed (not a log problem)."""
+
+
+__all__ = ["IdentificationError", "LogError", "JobError"]

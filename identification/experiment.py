@@ -266,3 +266,9 @@ def check_gaps(exp: Experiment, longest_segment: bool = False,
                                       " is used"}
     part.meta["missing_samples"] = missing_samples(part)
     return validate(part)
+
+
+__all__ = ["MIN_SAMPLES", "JITTER_TOLERANCE", "MAX_SAMPLES", "MAX_ABS_VALUE", "H_RANGE",
+           "MAX_GAP_STEPS", "Experiment", "MAX_REPAIRED_FRACTION", "repair_isolated",
+           "validate", "uniform", "Gap", "find_gaps", "missing_samples", "segment",
+           "check_gaps"]

@@ -344,3 +344,7 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
                      a=np.asarray(a, dtype=float), L=float(L), theta=theta,
                      drift_used=proj.drift, initial_state_used=proj.initial_state,
                      fixed_offset=proj.fixed_offset)
+
+
+__all__ = ["MAX_EVAL", "DRIFT_EVAL", "POLISH_EVAL", "RESTARTS", "SECOND_START",
+           "FitResult", "Projection", "nested_starts", "refine"]

@@ -427,3 +427,9 @@ def _jsonable(o: Any) -> Any:
     if isinstance(o, np.generic):
         return o.item()
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+__all__ = ["CHAIN", "N_PARAMS", "BIC_TIE", "NUISANCE_EVAL", "NESTING_RTOL",
+           "CERTAIN_THRESHOLD", "MS_LIMIT", "Identification", "as_model", "choose_best",
+           "top_tuning", "MIN_NOISE_SAMPLES", "FIX_OFFSET", "operating_point",
+           "identify_full", "identify", "write_result"]

@@ -108,3 +108,7 @@ def initial_candidates(table: SplineTable, h: float, kind: str,
                  else np.array([th[2] / h**2]))
         out.append(Candidate(a, b, float(grid[i] * h), float(res_a[i])))
     return out
+
+
+__all__ = ["MAX_ROWS", "ORDER", "Candidate", "delay_grid", "SplineTable",
+           "initial_candidates"]

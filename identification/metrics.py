@@ -167,3 +167,7 @@ def vinnicombe_nugap(m1: Model, m2: Model) -> float:
     if gmin < 1e-10 or wno + eta1 - eta2 - eta02 != 0:
         return 1.0
     return k
+
+
+__all__ = ["POLE_TOL", "MAX_POINTS", "mse", "fit_percent", "characteristic_frequencies",
+           "bode", "chordal", "chordal_nugap", "winding_number", "vinnicombe_nugap"]

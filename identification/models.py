@@ -183,3 +183,7 @@ def simulate(model: Model, u: np.ndarray, h: float) -> np.ndarray:
     b[n - num.size:] = num
     ud = delayed(np.asarray(u, dtype=float), d)
     return sum(b[i] * lfilter(nums[i], dd, ud) for i in range(n) if b[i] != 0.0)
+
+
+__all__ = ["KINDS", "Model", "freqresp", "build", "expm_small", "zoh_filters", "delayed",
+           "simulate"]

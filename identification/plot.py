@@ -57,3 +57,6 @@ def plot_identification(ident: Identification, path: str | os.PathLike[str]) -> 
     fig.tight_layout()
     fig.savefig(os.fspath(path), dpi=90)
     plt.close(fig)
+
+
+__all__ = ["plot_identification"]

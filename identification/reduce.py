@@ -88,3 +88,6 @@ def reduce_to_fotd(best: Model, starts: list[tuple[float, float, float]],
         if hard(r.x) < best_v:
             best_x, best_v = r.x, hard(r.x)
     return _fotd(*params(best_x)), float(best_v)
+
+
+__all__ = ["GRID", "reduce_to_fotd"]

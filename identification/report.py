@@ -192,3 +192,8 @@ def model_table(result: dict[str, Any]) -> list[str]:
 def flag_lines(result: dict[str, Any]) -> list[str]:
     """One line per quality flag."""
     return [f"{f['code']}: {f['message']}" for f in result.get("flags") or []]
+
+
+__all__ = ["SCHEMA_VERSION", "SCHEMA_PATH", "MIN_FIT_PERCENT", "DEFAULT_UNITS",
+           "time_constants", "format_time_constants", "quality_flags", "annotate",
+           "schema", "model_table", "flag_lines"]

@@ -54,3 +54,6 @@ def smooth_pair(y: np.ndarray, u: np.ndarray, lam: float | None = None) -> tuple
     x = np.arange(y.size, dtype=float)
     spl = make_smoothing_spline(x, np.column_stack((y, u)), lam=lam)
     return spl, lam
+
+
+__all__ = ["LOG_LAM_RANGE", "gcv_lambda", "smooth_pair"]

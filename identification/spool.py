@@ -194,3 +194,6 @@ class SpoolClaims:
         if now >= self._next_purge:
             self.purge_results()
             self._next_purge = now + 60.0
+
+
+__all__ = ["SEP", "spool_layout", "job_id_of", "SpoolClaims"]

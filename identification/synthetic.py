@@ -113,3 +113,6 @@ def relay_experiment(num, den, delay: float, h: float, design: str = "Rel2Ch2",
             "switch_times": sw_times[1:switches + 1], "t_period": t_period, "design": design,
             "generator": "identification.synthetic (scripted relay, not the FB sequencer)"}
     return {"t": ts, "u": us, "y": ys, "yf": yfs, "phase": ph, "meta": meta}
+
+
+__all__ = ["relay_experiment"]

@@ -215,3 +215,7 @@ def tune(m: Model, with_migo: bool) -> dict[str, object]:
                 mp["Ms"] = sensitivity_peak(m, mp["K"], mp["Ti"], mp["Td"])
             out[f"migo_{name}"] = mp
     return out
+
+
+__all__ = ["CENTRE", "RADIUS", "N_FILTER", "ultimate_point", "fotd_equivalent", "amigo",
+           "sensitivity_peak", "migo", "tune"]

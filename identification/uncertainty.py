@@ -159,3 +159,7 @@ def nugap_bound(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0) -> f
     ``STRUCTURE`` (1 - 1/inflation) (see module doc, step 4)."""
     q = sampled_nugap(kind, unc, nominal, seed)
     return float(min(1.0, q + STRUCTURE * (1.0 - 1.0 / unc.inflation)))
+
+
+__all__ = ["LEVEL", "SAMPLES", "GRID", "STRUCTURE", "METHOD", "Uncertainty",
+           "long_run_factor", "covariance", "sampled_nugap", "nugap_bound"]

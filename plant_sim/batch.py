@@ -159,3 +159,7 @@ def batch_entry(index: int) -> BatchEntry:
         raise ValueError(f"batch index must be an integer in 1..{len(entries)}, got {index!r}")
     e = entries[index - 1]
     return replace(e, params=dict(e.params))
+
+
+__all__ = ["H_MIN", "H_MAX", "snap_125_down", "suggested_h", "BatchEntry", "amigo_batch",
+           "batch_entry"]

@@ -190,3 +190,6 @@ class DoubleTank:
         upper = ((self.pump_gain / A,), (1.0, p1), 0.0)
         lower = ((self.pump_gain * c1 / A ** 2,), (1.0, p1 + p2, p1 * p2), 0.0)
         return {"level_upper": upper, "level_lower": lower}
+
+
+__all__ = ["G", "Levels", "DoubleTank"]

@@ -412,3 +412,7 @@ def make_plant(config: Mapping[str, Any], h: float, seed: int = 0,
     if kind in ("tf", "batch"):
         return _make_lti(config, kind, h, seed, where, loads, u0)
     return _make_tank(config, h, seed, where, loads, u0)
+
+
+__all__ = ["SimPlant", "LTIPlant", "TankPlant", "MAX_MAGNITUDE", "PlantKey",
+           "REQUIRED_KEY", "COMMON_KEYS", "TYPE_KEYS_DECLARED", "make_plant"]

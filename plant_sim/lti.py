@@ -451,3 +451,6 @@ def _rebuild(num: tuple[float, ...], den: tuple[float, ...], delay: float, h: fl
     p = LTIProcess(num, den, delay, h)
     p.set_state(*state)
     return p
+
+
+__all__ = ["freqresp", "static_gain", "phase", "ultimate", "LTIProcess"]

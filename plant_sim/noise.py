@@ -79,3 +79,6 @@ class LoadSteps:
         """Load on the hold interval starting at t (steps at ``t_i ≤ t`` up to h·1e-9)."""
         tol = 1e-9 * max(h, 1e-12)
         return sum(v for ti, v in self.steps if ti <= t + tol)
+
+
+__all__ = ["MeasurementNoise", "LoadSteps"]

@@ -125,3 +125,6 @@ def read_log(path: str | os.PathLike[str], longest_segment: bool = False,
 
 
 from . import csv_log  # noqa: E402,F401  (registers ".csv")
+
+__all__ = ["register_reader", "registered_extensions", "sidecar_paths", "read_sidecar",
+           "read_log"]

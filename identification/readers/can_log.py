@@ -330,3 +330,7 @@ def _texts(run: _Run) -> dict[str, str]:
 for _ext in EXTENSIONS:
     register_reader(_ext, read_can_log)
 register_reader(".csv", read_can_log, sniff=sniff_can_csv)
+
+
+__all__ = ["CAN_CSV_HEADER", "EXTENSIONS", "FrameError", "sniff_can_csv", "check_blf",
+           "read_can_log", "read_io_signals"]

@@ -138,3 +138,7 @@ def time_scale(col: Column, option: str | None, path: str, line: int) -> tuple[f
         raise LogError(path, f"unknown time unit {unit!r} in {where} (known: s, ms, us, min, h)",
                        line)
     return scale, key
+
+
+__all__ = ["ROLE_NAMES", "TIME_UNITS", "Column", "parse_header", "assign_roles",
+           "time_scale"]

@@ -270,3 +270,7 @@ def write_csv(path: str, exp: Experiment) -> None:
 
 
 register_reader(".csv", read_csv)
+
+
+__all__ = ["REQUIRED", "MAX_LOG_BYTES", "SEPARATORS", "AMBIGUOUS_TIME_STEP",
+           "EPOCH_THRESHOLD", "read_csv", "write_csv"]

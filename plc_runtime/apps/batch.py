@@ -748,3 +748,11 @@ def main(args: argparse.Namespace) -> int:
     if args.plot:
         plot_batch(records, designs, args.plot)
     return 0
+
+
+__all__ = ["DEFAULT_DESIGNS", "AUTO_LATENCY_SCANS", "run_experiment",
+           "run_experiment_program", "fotd_equivalent_true", "half_rule_true",
+           "amigo_pi_true", "fotd_from_step", "load_iae", "setpoint_overshoot",
+           "judge_on_truth", "run_case", "safe_case", "summarise", "print_summary",
+           "plot_batch", "parse_indices", "parse_overrides", "DaskUnavailable",
+           "dask_executor", "run_batch", "add_arguments", "main"]

@@ -291,3 +291,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
+
+
+__all__ = ["EXIT_OK", "EXIT_FAULT", "EXIT_CONFIG", "EXIT_START", "EXIT_INTERRUPTED",
+           "EXIT_NO_IO", "PLUGIN_COMMANDS", "build_parser", "error", "check_out_dir",
+           "run_main", "main"]

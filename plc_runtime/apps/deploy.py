@@ -137,3 +137,7 @@ def _describe(driver: Any) -> str:
     if callable(describe):
         return str(describe())
     return type(driver).__name__
+
+
+__all__ = ["SHIPPED", "shipped_files", "add_init_arguments", "init_main",
+           "add_check_arguments", "check_main"]

@@ -140,3 +140,7 @@ def load_yaml_file(path: str) -> Any:
     with open(path, "rb") as fh:
         data = fh.read(MAX_BYTES + 1)
     return load_yaml_text(decode(data))
+
+
+__all__ = ["MAX_BYTES", "MAX_DEPTH", "MAX_NODES", "YAMLLimitError", "decode",
+           "load_yaml_text", "load_yaml_file"]

@@ -185,3 +185,6 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+__all__ = ["HEADER", "section_table", "plant_tables", "load_declarations", "render", "main"]

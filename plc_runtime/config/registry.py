@@ -320,3 +320,9 @@ def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
                               f"{spool!r}: {exc.strerror or exc}") from None
     return Executor(image, tasks, clock, handoff=handoff, duration=cfg.runtime.duration,
                     max_scans=max_scans, overload=cfg.runtime.overload)
+
+
+__all__ = ["BuildContext", "register_program", "register_driver", "import_plugin",
+           "BUILTIN_PROGRAMS", "BUILTIN_DRIVERS", "ENTRY_POINT_GROUPS", "discover",
+           "program_factory", "driver_factory", "program_types", "driver_types",
+           "build_program", "build_driver", "unique_driver_names", "build_executor"]

@@ -682,3 +682,13 @@ def load_config(path: str | os.PathLike[str]) -> Config:
     """Read and validate a YAML file; every problem is a ConfigError naming the file."""
     src = str(path)
     return parse_config(load_yaml(src), src)
+
+
+__all__ = ["REQUIRED", "MAX_ERROR_CHARS", "ConfigError", "show", "key_path", "fail",
+           "check_mapping", "check_number", "check_int", "check_bool", "check_str",
+           "check_var", "KINDS", "Key", "Section", "declare", "declared_sections",
+           "check_keys", "get_float", "get_int", "get_bool", "get_str", "get_list",
+           "get_dict", "get_var", "RuntimeConfig", "ProgramConfig", "DriverConfig",
+           "WatchdogConfig", "TaskConfig", "Config", "MAX_INTERVAL_S", "MAX_DURATION_S",
+           "RUNTIME", "IMAGE_VAR", "WATCHDOG", "PROGRAM_ENTRY", "DRIVER_ENTRY", "TASK",
+           "TOP", "parse_config", "load_yaml", "load_config"]

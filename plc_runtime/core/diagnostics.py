@@ -192,3 +192,6 @@ class RunReport:
             if d:
                 lines.append(f"driver {name}: " + ", ".join(f"{k}={v}" for k, v in d.items()))
         return "\n".join(lines)
+
+
+__all__ = ["SERIES", "TaskDiagnostics", "RunReport"]

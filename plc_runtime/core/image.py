@@ -94,3 +94,6 @@ class ProcessImage:
 def is_finite(value: float) -> bool:
     """True for a finite number; used by drivers to reject NaN/inf readings."""
     return isinstance(value, (int, float)) and math.isfinite(value)
+
+
+__all__ = ["ImageVar", "ProcessImage", "is_finite"]

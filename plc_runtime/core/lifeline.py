@@ -94,3 +94,7 @@ def _on_import() -> None:
 
 
 _on_import()
+
+
+__all__ = ["ENV", "POLL_S", "PR_SET_PDEATHSIG", "PRELOAD", "watch", "worker_init",
+           "arm_forkserver"]

@@ -99,3 +99,6 @@ class Task:
     @property
     def faulted(self) -> bool:
         return self.state == FAULT
+
+
+__all__ = ["RUN", "FAULT", "SKIP", "CATCH_UP", "OVERRUN_POLICIES", "Watchdog", "Task"]

@@ -182,3 +182,6 @@ def make_sim_plant(params: dict[str, Any], where: str, build: Any) -> SimPlantDr
                           u0_mode=get_str(params, "u0", where, "plant",
                                           choices=("plant", "image")),
                           max_steps=get_int(params, "max_steps", where, 10_000, min=1))
+
+
+__all__ = ["SimPlantDriver", "make_sim_plant"]

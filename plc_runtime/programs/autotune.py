@@ -965,3 +965,9 @@ def make_experiment(params: dict[str, Any], where: str, build: Any) -> Experimen
     return ExperimentRun(get_var(params, "pv", where, names), get_var(params, "cv", where, names),
                          get_float(params, "u0", where, 0.0), tuner,
                          true_model=params.get("true_model"))
+
+
+__all__ = ["SETTLE", "VALIDATE", "AUTOTUNE", "IDENTIFY", "CONFIRM", "FINISH",
+           "identify_job", "Validation", "AutotuneSession", "PID_PARAMS",
+           "AUTOTUNE_PARAMS", "VALIDATION_PARAMS", "make_autotune_session",
+           "ExperimentRun", "make_experiment"]

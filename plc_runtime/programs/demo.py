@@ -299,3 +299,10 @@ def make_trace(params: dict[str, Any], where: str, build: Any) -> Trace:
     out = build.runtime.out
     path = None if out is None else Path(out) / file
     return Trace(p["vars"], path, p["every"])
+
+
+__all__ = ["SetpointSchedule", "SETPOINT_PARAMS", "make_setpoint", "PIDLoop",
+           "PID_LOOP_PARAMS", "make_pid_loop", "Blink", "BLINK_PARAMS", "make_blink",
+           "Counter", "COUNTER_PARAMS", "make_counter", "Increment", "INCREMENT_PARAMS",
+           "make_increment", "StopAfter", "STOP_AFTER_PARAMS", "make_stop_after", "Trace",
+           "TRACE_PARAMS", "make_trace"]

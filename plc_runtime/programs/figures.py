@@ -199,3 +199,7 @@ def plot_validation(traces: dict[str, dict[str, np.ndarray]], path: Path,
     for ax in axes:
         ax.grid(True, alpha=0.3)
     return _save(fig, path)
+
+
+__all__ = ["PHASE_COLOURS", "PHASE_LABELS", "MODEL_STYLES", "PHASE_FLOOR_DEG",
+           "last_figures", "plot_experiment", "plot_bode", "plot_validation"]

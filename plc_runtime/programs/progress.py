@@ -121,3 +121,6 @@ class KeepUp:
                 f"({100 * self.skipped / self.slots:.1f} %); this machine sustained about "
                 f"×{self.sustained_speedup:.3g} of the ×{self.speedup:g} asked: use a lower "
                 "--speedup (the experiment misses samples)")
+
+
+__all__ = ["PLAIN_EVERY_S", "TTY_EVERY_S", "Progress", "KeepUp"]

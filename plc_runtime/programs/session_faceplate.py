@@ -233,3 +233,6 @@ class SessionFaceplate:
             return f"{name} is read-only"
         self.notes.append(f"operator set {name} = {value}")
         return None
+
+
+__all__ = ["WAIT", "SessionFaceplate"]

@@ -231,3 +231,7 @@ def shutdown_quietly(bus: can.BusABC, timeout: float) -> None:
                 sock.close()
             except OSError:
                 pass
+
+
+__all__ = ["LOG", "DEFAULT_BUS", "register_bus", "unregister_bus", "registered_bus",
+           "bus_kwargs", "ManagedBus", "shutdown_quietly"]

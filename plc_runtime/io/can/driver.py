@@ -436,3 +436,7 @@ def _int(params: dict[str, Any], key: str, default: int, where: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 15:
         raise config_error(f"{where}.{key}", f"must be an integer 0..15, not {value!r}")
     return value
+
+
+__all__ = ["config_error", "Sample", "Download", "RxFilter", "CanIO", "encode_download",
+           "make_can_io"]

@@ -255,3 +255,6 @@ if __name__ == "__main__":
     _parser = argparse.ArgumentParser(prog="python -m plc_runtime.io.can.node")
     add_arguments(_parser)
     sys.exit(main(_parser.parse_args()))
+
+
+__all__ = ["NODE_KEYS", "SENSOR_MESSAGES", "IONode", "add_arguments", "load_config", "main"]

@@ -569,3 +569,8 @@ class ExperimentTap:
 
 if __name__ == "__main__":
     sys.exit(_child_main())
+
+
+__all__ = ["ACTIVE_PHASES", "DIRECTION_CODE", "ExperimentRecorder", "ProcessRecorder",
+           "make_recorder", "LOG_KEYS", "parse_log_option", "session_recorder",
+           "latency_probe", "ExperimentTap"]

@@ -229,3 +229,7 @@ def _wait_node(node: subprocess.Popen, log: Path, timeout: float, offset: int = 
 def _in_main_thread() -> bool:
     import threading
     return threading.current_thread() is threading.main_thread()
+
+
+__all__ = ["ROOT", "have_remote", "free_port", "wait_port", "start_remote_server",
+           "start_io_node", "stop_process", "CanSystem", "run_can_system"]

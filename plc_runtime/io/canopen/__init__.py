@@ -8,3 +8,5 @@
   the shipped ``cia401_io.eds``), served by ``softplc io-node`` with ``protocol: canopen``.
 - ``settings``: the strictly checked configuration of both.
 """
+
+__all__: list[str] = []

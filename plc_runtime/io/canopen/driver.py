@@ -393,3 +393,6 @@ def make_canopen_io(params: dict[str, Any], where: str, build: Any = None) -> Ca
                 system["logs"] = str(Path(build.runtime.out) / "can")
             params = {**params, "system": system}
     return CanopenIO(params, where, base=base)
+
+
+__all__ = ["LOG", "AI", "AO", "OPERATIONAL", "RETRY_S", "CanopenIO", "make_canopen_io"]

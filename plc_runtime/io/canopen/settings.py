@@ -219,3 +219,9 @@ def _system(params: dict[str, Any], where: str) -> dict[str, Any] | None:
     get_str(system, "logs", w, None, allow_none=True)
     get_float(system, "speedup", w, None, gt=0.0, allow_none=True)
     return dict(system)
+
+
+__all__ = ["DRIVER_KEYS", "NODE_KEYS", "INPUT_KEYS", "OUTPUT_KEYS", "SCALE_KEYS",
+           "HEARTBEAT_KEYS", "SYSTEM_KEYS", "DEFAULT_EDS", "INT16", "MAX_CHANNELS",
+           "Scale", "ChannelSpec", "NodeSpec", "CanopenSettings", "parse_canopen_io",
+           "parse_node", "resolve_eds"]

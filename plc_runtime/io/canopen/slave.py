@@ -319,3 +319,6 @@ def can_errors() -> type[BaseException]:
     import can
 
     return can.CanError
+
+
+__all__ = ["AI", "AO", "SLAVE_KEYS", "CanopenSlave", "main", "can_errors"]

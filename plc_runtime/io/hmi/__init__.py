@@ -8,3 +8,5 @@ HTTP + server-sent events (:mod:`.web`), authentication and the audit log
 (:mod:`.security`), runs in the server process (:mod:`.server`), so neither server ever
 runs in the scan thread's way.  See docs/HMI.md.
 """
+
+__all__: list[str] = []

@@ -484,3 +484,6 @@ def _parse_writable(params: dict[str, Any], where: str,
                              writable=True, range=(float(rng[0]), float(rng[1])))
     return out
 
+
+__all__ = ["SNAP_BYTES", "INFO_BYTES", "MAX_COMMANDS_PER_SCAN", "finite_or_none",
+           "json_clean", "HmiDriver", "UNIT_KEYS", "make_hmi"]

@@ -92,3 +92,6 @@ def check_value(spec: FieldSpec, value: Any) -> tuple[Any, str | None]:
     if spec.choices is not None and out not in spec.choices:
         return None, f"{spec.name}: {out!r} is not one of {', '.join(spec.choices)}"
     return out, None
+
+
+__all__ = ["COMMAND", "FieldSpec", "Faceplate", "check_value"]

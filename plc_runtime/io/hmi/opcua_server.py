@@ -314,3 +314,7 @@ def _coerce(value: Any, vtype: str) -> Any:
     if vtype == "BOOL":
         return bool(value)
     return str(value)
+
+
+__all__ = ["NAMESPACE", "UNECE", "CURRENT_USER", "eu_information", "HmiRuleset",
+           "OpcUaFaceplate"]

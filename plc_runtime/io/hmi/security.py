@@ -134,3 +134,7 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+__all__ = ["OPERATOR", "VIEWER", "ROLES", "hash_password", "verify_password", "UserEntry",
+           "UserDirectory", "new_token", "same_secret", "AuditLog", "main"]

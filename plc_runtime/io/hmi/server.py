@@ -242,3 +242,6 @@ def main() -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+__all__ = ["ACK_TIMEOUT_S", "TREND_FIELDS", "HmiCore", "main"]

@@ -106,3 +106,6 @@ class SeqlockReader:
 
     def close(self) -> None:
         self.shm.close()
+
+
+__all__ = ["HEAD_SIZE", "PayloadTooLarge", "SeqlockWriter", "SeqlockReader"]

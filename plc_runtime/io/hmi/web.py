@@ -252,3 +252,6 @@ class WebFaceplate:
         ok, reason = await self.core.submit(sess["user"], sess["role"], "web", loop, name, value)
         status = 200 if ok else (403 if "may not write" in reason else 409)
         return web.json_response({"ok": ok, "reason": reason}, status=status)
+
+
+__all__ = ["COOKIE", "SSE_MIN_PERIOD_S", "SESSION_TTL_S", "WebFaceplate"]
