@@ -15,10 +15,11 @@ import os
 import sys
 from typing import Any
 
-import numpy as np
+from .errors import LogError, check_log_path
 
-from .errors import LogError
-from .models import KINDS
+# The model kinds (the same tuple as ``identification.models.KINDS``, checked by a test):
+# kept here so that parsing the arguments and reporting a bad path import no numpy/scipy.
+KINDS = ("fotd", "sotd", "soztd")
 
 
 def _coeffs(text: str) -> list[float]:
@@ -177,6 +178,8 @@ def _true_model(args: argparse.Namespace) -> tuple[Any, str | None]:
         return None, "--true-num and --true-den go together"
     if args.true_den is None:
         return None, None
+    import numpy as np
+
     problem = None
     if not np.all(np.isfinite(args.true_num + args.true_den)):
         problem = "--true-num/--true-den: coefficients must be finite"
@@ -190,11 +193,11 @@ def _true_model(args: argparse.Namespace) -> tuple[Any, str | None]:
 
 
 def replay_main(args: argparse.Namespace) -> int:
-    """Identify a log, print the table, write JSON/plot; 0 or 2 (bad input, flagged)."""
-    from .identify import identify_full, write_result
-    from .readers import read_log
-    from .report import annotate, json_safe
+    """Identify a log, print the table, write JSON/plot; 0 or 2 (bad input, flagged).
 
+    The arguments and the log's path are checked before the identification modules (numpy,
+    scipy, the CAN libraries) are imported: a typo is reported at once (issue 10 start-up).
+    """
     true_model, problem = _true_model(args)
     if problem:
         error(problem, "replay")
@@ -205,6 +208,17 @@ def replay_main(args: argparse.Namespace) -> int:
         if problem:
             error(problem, "replay")
             return 2
+    try:
+        check_log_path(args.log)
+    except LogError as exc:
+        error(str(exc), "replay")
+        return 2
+    import numpy as np
+
+    from .identify import identify_full, write_result
+    from .readers import read_log
+    from .report import annotate, json_safe
+
     options: dict[str, Any] = {"dbc": args.dbc} if getattr(args, "dbc", None) else {}
     if getattr(args, "allow_incomplete", False):
         options["allow_incomplete"] = True

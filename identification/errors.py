@@ -31,4 +31,22 @@ class JobError(IdentificationError):
     """A worker job payload that is malformed (not a log problem)."""
 
 
-__all__ = ["IdentificationError", "LogError", "JobError"]
+def check_log_path(path: str) -> None:
+    """Raise :class:`LogError` if ``path`` is not an existing regular file.
+
+    The first check of every log reader (``read_log``); it lives here, in a module with no
+    imports, so the command line reports a missing or wrong path before it loads numpy,
+    scipy or the CAN libraries.
+    """
+    import os
+
+    if os.path.isdir(path):
+        raise LogError(path, "is a directory, not a log file (give the .csv/.blf/.asc file "
+                             "inside it, e.g. experiment.csv)")
+    if not os.path.exists(path):
+        raise LogError(path, "no such file")
+    if not os.path.isfile(path):
+        raise LogError(path, "not a regular file")
+
+
+__all__ = ["IdentificationError", "LogError", "JobError", "check_log_path"]

@@ -141,3 +141,27 @@ def test_time_not_increasing_message_shows_plain_numbers(tmp_path, capsys):
 def test_bad_option_values_exit_2(log, capsys, extra, message):
     assert replay_main(_parse([str(log), "--models", "fotd", *extra])) == 2
     assert message in capsys.readouterr().err
+
+
+def test_cli_model_kinds_match_the_models_module():
+    """The CLI keeps its own copy of the kinds (so parsing loads no numpy): the same tuple."""
+    from identification.cli import KINDS
+    from identification.models import KINDS as MODEL_KINDS
+
+    assert KINDS == MODEL_KINDS
+
+
+@pytest.mark.parametrize("bad", ["none.csv", "adir"])
+def test_replay_reports_a_bad_path_before_importing_numpy_scipy_or_can(tmp_path, bad):
+    """`softplc replay MISSING.csv` must answer at once: no heavy import before the check."""
+    (tmp_path / "adir").mkdir()
+    probe = ("import sys; from plc_runtime.apps.cli import main;"
+             "rc = main(['replay', sys.argv[1]]);"
+             "heavy = {m.split('.')[0] for m in sys.modules} & "
+             "{'numpy', 'scipy', 'matplotlib', 'cantools', 'can'};"
+             "print('HEAVY', sorted(heavy)); raise SystemExit(rc)")
+    p = subprocess.run([sys.executable, "-c", probe, str(tmp_path / bad)],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 2
+    assert str(tmp_path / bad) in p.stderr and "softplc replay: error:" in p.stderr
+    assert "HEAVY []" in p.stdout

@@ -25,7 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..errors import LogError
+from ..errors import LogError, check_log_path
 from ..experiment import Experiment, check_gaps, validate
 
 Reader = Callable[..., Experiment]
@@ -110,13 +110,7 @@ def read_log(path: str | os.PathLike[str], longest_segment: bool = False,
     """
     _load_optional()
     path = os.fspath(path)
-    if os.path.isdir(path):
-        raise LogError(path, "is a directory, not a log file (give the .csv/.blf/.asc file "
-                             "inside it, e.g. experiment.csv)")
-    if not os.path.exists(path):
-        raise LogError(path, "no such file")
-    if not os.path.isfile(path):
-        raise LogError(path, "not a regular file")
+    check_log_path(path)
     exp = _pick(path)(path, **options)
     exp.source = exp.source or path
     side = read_sidecar(path)
