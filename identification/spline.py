@@ -14,13 +14,21 @@ u is smoothed with the *same* lambda as y (chosen by GCV on y): the same linear 
 both sides keeps the differential equations (6a-c) consistent between the smoothed signals
 (as in state-variable-filter identification), while u itself is noise-free and GCV on it
 would pick an interpolating spline that rings at every relay step.
+
+The fit with a given lambda is scipy's ``make_smoothing_spline`` algorithm (Woltring's
+natural-spline basis, one banded solve), specialised to unit-spaced abscissas and unit
+weights: scipy builds the penalty matrix with a Python call per sample (about 0.1 s on
+10,000 samples, a fifth of an identification); at unit spacing every column of it is the
+same divided-difference stencil, so it is built in one vectorised step.  The result is
+the same spline (the same arithmetic; ``tests/test_ident_fit.py`` compares it to scipy's).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.fft import dct
-from scipy.interpolate import BSpline, make_smoothing_spline
+from scipy.interpolate import BSpline
+from scipy.linalg import solve_banded
 from scipy.optimize import minimize_scalar
 
 LOG_LAM_RANGE = (-4.0, 12.0)
@@ -51,9 +59,58 @@ def smooth_pair(y: np.ndarray, u: np.ndarray, lam: float | None = None) -> tuple
     """Smoothing spline of (y, u) on x = 0..n-1 (one 2-column spline) and the lambda used."""
     if lam is None:
         lam = gcv_lambda(y)
-    x = np.arange(y.size, dtype=float)
-    spl = make_smoothing_spline(x, np.column_stack((y, u)), lam=lam)
+    spl = smoothing_spline_unit(np.column_stack((y, u)), lam)
     return spl, lam
 
 
-__all__ = ["LOG_LAM_RANGE", "gcv_lambda", "smooth_pair"]
+def _divided_difference_coefficients(x: np.ndarray) -> np.ndarray:
+    """1 / prod_{k != i} (x_i - x_k): the weights of the divided difference on ``x``."""
+    return np.array([1.0 / np.prod([x[i] - x[k] for k in range(x.size) if k != i])
+                     for i in range(x.size)])
+
+
+def smoothing_spline_unit(y: np.ndarray, lam: float) -> BSpline:
+    """``make_smoothing_spline(arange(n), y, lam=lam)`` (unit weights), built in O(n) numpy.
+
+    ``y`` has shape (n,) or (n, m) (m curves smoothed together).  The same steps as scipy's
+    implementation (natural-spline basis, equations (2.1.7) and (2.2.10) of its reference
+    [4]), with the penalty stencil of the interior points computed once.
+    """
+    y = np.ascontiguousarray(y, dtype=float)
+    n = y.shape[0]
+    if n <= 4:
+        raise ValueError("x and y length must be at least 5")
+    if not lam >= 0.0:
+        raise ValueError("regularization parameter should be non-negative")
+    x = np.arange(n, dtype=float)
+    t = np.r_[[x[0]] * 3, x, [x[-1]] * 3]
+    X_bspl = BSpline.design_matrix(x, t, 3)
+    X = np.zeros((5, n))
+    for i in range(1, 4):
+        X[i, 2:-2] = X_bspl[i: i - 4, 3: -3][np.diag_indices(n - 4)]
+    X[1, 1] = X_bspl[0, 0]
+    X[2, :2] = ((x[2] + x[1] - 2 * x[0]) * X_bspl[0, 0], X_bspl[1, 1] + X_bspl[1, 2])
+    X[3, :2] = ((x[2] - x[0]) * X_bspl[1, 1], X_bspl[2, 2])
+    X[1, -2:] = (X_bspl[-3, -3], (x[-1] - x[-3]) * X_bspl[-2, -2])
+    X[2, -2:] = (X_bspl[-2, -3] + X_bspl[-2, -2], (2 * x[-1] - x[-2] - x[-3]) * X_bspl[-1, -1])
+    X[3, -2] = X_bspl[-1, -1]
+    wE = np.zeros((5, n))
+    wE[2:, 0] = _divided_difference_coefficients(x[:3])
+    wE[1:, 1] = _divided_difference_coefficients(x[:4])
+    # interior: (x[j+2] - x[j-2]) * stencil(x[j-2:j+3]) = 4 * stencil(0..4) for every j
+    wE[:, 2:n - 2] = ((x[4] - x[0]) * _divided_difference_coefficients(x[:5]))[:, None]
+    wE[:-1, -2] = -_divided_difference_coefficients(x[-4:])
+    wE[:-2, -1] = _divided_difference_coefficients(x[-3:])
+    wE *= 6
+    c = solve_banded((2, 2), X + lam * wE, y)
+    c0, c1 = c[0:1, ...], c[1:2, ...]
+    cm0, cm1 = c[-1:-2:-1, ...], c[-2:-3:-1, ...]
+    c_ = np.r_[c0 * (t[5] + t[4] - 2 * t[3]) + c1,
+               c0 * (t[5] - t[3]) + c1,
+               c[1:-1, ...],
+               cm0 * (t[-4] - t[-6]) + cm1,
+               cm0 * (2 * t[-4] - t[-5] - t[-6]) + cm1]
+    return BSpline.construct_fast(t, c_, 3, axis=0)
+
+
+__all__ = ["LOG_LAM_RANGE", "gcv_lambda", "smooth_pair", "smoothing_spline_unit"]

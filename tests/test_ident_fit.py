@@ -133,3 +133,18 @@ def test_u_moving_only_at_the_end_is_a_log_error_not_a_crash():
     y = 0.01 * np.random.default_rng(0).standard_normal(n)
     with pytest.raises(LogError, match="zero gain"):
         identify({"t": 0.1 * np.arange(n), "u": u, "y": y})
+
+
+@pytest.mark.parametrize("n", [5, 6, 9, 2000])
+@pytest.mark.parametrize("lam", [0.0, 1e-3, 4.2, 1e7])
+def test_unit_spaced_smoothing_spline_equals_scipys(n, lam):
+    """The vectorised fit is scipy's make_smoothing_spline at unit spacing, to the bit."""
+    from scipy.interpolate import make_smoothing_spline
+
+    from identification.spline import smoothing_spline_unit
+
+    y = np.random.default_rng(n).normal(size=(n, 2)).cumsum(axis=0)
+    ref = make_smoothing_spline(np.arange(n, dtype=float), y, lam=lam)
+    got = smoothing_spline_unit(y, lam)
+    assert np.array_equal(got.t, ref.t) and got.k == ref.k == 3
+    assert np.array_equal(got.c, ref.c)
