@@ -117,26 +117,65 @@ def test_sigterm_stops_a_realtime_run_cleanly(tmp_path):
     import signal
     import subprocess
     import sys
+    import threading
     import time
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
     out = tmp_path / "run"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "plc_runtime", "run", str(root / "configs/runtime_demo.yaml"),
-         "--realtime", "--duration", "60", "--out", str(out)],
+        [sys.executable, "-m", "plc_runtime", "-v", "run",
+         str(root / "configs/runtime_demo.yaml"), "--realtime", "--duration", "60",
+         "--out", str(out)],
         cwd=str(root), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    started = threading.Event()
+
+    def read_stderr() -> None:  # wait for the executor's "run started" (INFO with -v)
+        for line in proc.stderr:
+            lines.append(line)
+            if "run started" in line:
+                started.set()
+
+    reader = threading.Thread(target=read_stderr, daemon=True)
+    reader.start()
     try:
-        time.sleep(2.0)
-        assert proc.poll() is None, proc.stderr.read()
+        assert started.wait(60), "".join(lines)[-2000:]
+        time.sleep(0.5)
+        assert proc.poll() is None, "".join(lines)[-2000:]
         proc.send_signal(signal.SIGTERM)
-        stdout, stderr = proc.communicate(timeout=20)
+        stdout = proc.stdout.read()
+        proc.wait(timeout=30)
+        reader.join(10)
     finally:
         if proc.poll() is None:
             proc.kill()
+    stderr = "".join(lines)
     assert proc.returncode == 130, stderr[-2000:]
     assert "interrupted" in stdout + stderr
     assert (out / "diagnostics.json").exists()
+
+
+def test_sigterm_before_the_run_started_is_a_clean_interrupt(tmp_path, monkeypatch, capsys):
+    """A SIGTERM that arrives while the configuration is loaded or the drivers open (the
+    scan loop has not started) ends with 130 and one line, not a traceback or -15."""
+    import signal
+
+    import plc_runtime.config.registry as registry
+
+    real_build = registry.build_executor
+
+    def build_then_sigterm(*args, **kwargs):
+        executor = real_build(*args, **kwargs)
+        signal.raise_signal(signal.SIGTERM)  # handled: becomes KeyboardInterrupt here
+        return executor
+
+    monkeypatch.setattr(registry, "build_executor", build_then_sigterm)
+    before = signal.getsignal(signal.SIGTERM)
+    rc = main(["run", DEMO, "--sim", "--duration", "1", "--out", str(tmp_path / "o")])
+    assert rc == 130
+    assert "interrupted before the run started" in capsys.readouterr().err
+    assert signal.getsignal(signal.SIGTERM) is before  # the previous handler is back
 
 
 def test_unwritable_out_dir_is_reported_and_the_exit_code_kept(tmp_path, capsys):

@@ -175,7 +175,28 @@ def _terminate_as_interrupt() -> Any:
 
 
 def run_main(args: argparse.Namespace) -> int:
-    """``softplc run``: load, validate and build everything, then run; see the exit codes."""
+    """``softplc run``: load, validate and build everything, then run; see the exit codes.
+
+    SIGTERM (a service manager stopping us) is handled like Ctrl-C from the first line on:
+    during the run it is the executor's clean stop (outputs safe, drivers and child
+    processes stopped, logs closed, the report written); before the scan loop has started
+    (configuration, build, drivers opening) whatever was opened is closed again and the
+    exit code is 130 as well, never a traceback."""
+    previous = _terminate_as_interrupt()
+    try:
+        return _run_interruptible(args)
+    except KeyboardInterrupt:
+        error("interrupted before the run started (whatever was opened is closed again)", "run")
+        return EXIT_INTERRUPTED
+    finally:
+        if previous is not None:
+            import signal
+
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run_interruptible(args: argparse.Namespace) -> int:
+    """The body of :func:`run_main`, with SIGTERM already turned into KeyboardInterrupt."""
     from plc_runtime.config.registry import build_executor
     from plc_runtime.config.schema import ConfigError, load_config
 
@@ -212,20 +233,12 @@ def run_main(args: argparse.Namespace) -> int:
               file=sys.stderr)
     if rt.clock == "sim" and rt.speedup != 1.0:
         print("softplc: note: --speedup has no effect in simulated time", file=sys.stderr)
-    # SIGTERM (a service manager stopping us) shuts down like Ctrl-C: outputs safe,
-    # drivers and child processes stopped, logs closed, the report written.
-    previous = _terminate_as_interrupt()
     try:
         report = executor.run()
     except Exception as exc:  # a driver failed to open: nothing ran
         logging.getLogger("softplc").debug("start failed", exc_info=True)
         error(f"could not start: {type(exc).__name__}: {exc}", "run")
         return EXIT_START
-    finally:
-        if previous is not None:
-            import signal
-
-            signal.signal(signal.SIGTERM, previous)
     print(report.table())
     _write_reports(report, rt.out, args.diagnostics_json)
     return _exit_code(report)

@@ -183,6 +183,8 @@ class Executor:
                 stack.callback(gc.unfreeze)
             self.clock.start()
             stack.callback(self._stop_clock)
+            log.info("run started: %d task(s), %s clock", len(self.tasks),
+                     "real-time" if self.clock.realtime else "simulated")
             try:
                 self._loop()
             except KeyboardInterrupt:
