@@ -62,3 +62,46 @@ def test_a_stopped_bus_can_be_started_again_and_receives():
     finally:
         peer.shutdown()
         bus.stop()
+
+
+def test_bus_configuration_is_checked_strictly():
+    """A misspelt bus key, a bitrate that is no positive integer or a channel of the wrong
+    type is one configuration error naming the key; interface-specific keys go under
+    options: and reach can.Bus unchanged."""
+    import math
+
+    import pytest
+
+    from plc_runtime.config.schema import ConfigError
+    from plc_runtime.io.can.bus import bus_kwargs, check_bus
+
+    assert check_bus(None, "f:io[0].bus") is None
+    ok = check_bus({"interface": "socketcan", "channel": "can0", "bitrate": 500000,
+                    "options": {"local_loopback": False}}, "f:io[0].bus")
+    assert bus_kwargs(ok) == {"interface": "socketcan", "channel": "can0", "bitrate": 500000,
+                              "local_loopback": False}
+    bad = [({"interface": "socketcan", "channel": "can0", "bitrat": 500000}, "bitrat"),
+           ({"interface": "socketcan", "channel": "can0", "bitrate": math.nan}, "bitrate"),
+           ({"interface": "socketcan", "channel": "can0", "bitrate": "500k"}, "bitrate"),
+           ({"interface": "socketcan", "channel": ["can0"]}, "channel"),
+           ({"interface": "socketcan"}, "channel"),
+           ({"interface": "virtual", "fd": "false"}, "fd")]
+    for cfg, key in bad:
+        with pytest.raises(ConfigError, match=key) as err:
+            check_bus(cfg, "f:io[0].bus")
+        assert str(err.value).startswith("f:io[0].bus")
+
+
+def test_io_node_rejects_a_text_seed_and_a_huge_period():
+    import pytest
+
+    from plc_runtime.config.schema import ConfigError
+    from plc_runtime.io.can.node import IONode
+
+    base = {"bus": {"interface": "virtual", "channel": "t_node_cfg"},
+            "plant": {"type": "tf", "num": [1.0], "den": [10.0, 1.0]}}
+    for extra, key in [({"seed": "zero"}, "seed"), ({"send_period": 10**20}, "send_period"),
+                       ({"command_timeout": 10**20}, "command_timeout"),
+                       ({"bus": {"interface": "virtual", "chanel": "x"}}, "chanel")]:
+        with pytest.raises(ConfigError, match=key):
+            IONode({**base, **extra}, "node.yaml")

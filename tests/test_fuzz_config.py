@@ -20,16 +20,9 @@ fuzz_config = importlib.util.module_from_spec(_spec)
 sys.modules["fuzz_config"] = fuzz_config  # dataclasses look their module up there
 _spec.loader.exec_module(fuzz_config)
 
-CAN_OWNED = pytest.mark.xfail(reason="nested can_io / io-node key checks: issue 12 (CAN)",
-                              strict=False)
-
-
 @pytest.mark.parametrize("name", [
-    "runtime_demo.yaml", "double_tank.yaml",
-    pytest.param("double_tank_can.yaml", marks=CAN_OWNED),
-    pytest.param("can_io.yaml", marks=CAN_OWNED),
-    pytest.param("deploy_socketcan_dbc.yaml", marks=CAN_OWNED),
-    pytest.param("io_node_double_tank.yaml", marks=CAN_OWNED),
+    "runtime_demo.yaml", "double_tank.yaml", "double_tank_can.yaml", "can_io.yaml",
+    "deploy_socketcan_dbc.yaml", "io_node_double_tank.yaml",
 ])
 def test_fuzz_shipped_configuration(name):
     summary = fuzz_config.fuzz([name], 40, seed=7, timeout=20.0)

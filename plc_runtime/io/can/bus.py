@@ -24,6 +24,17 @@ from typing import Any
 
 import can
 
+from plc_runtime.config.schema import (
+    check_keys,
+    fail,
+    get_bool,
+    get_dict,
+    get_int,
+    get_list,
+    get_str,
+    key_path,
+)
+
 LOG = logging.getLogger(__name__)
 
 DEFAULT_BUS = {"interface": "virtual", "channel": "softplc"}
@@ -51,9 +62,45 @@ def registered_bus() -> dict[str, Any] | None:
     return dict(_OPEN_BUSES[0]) if _OPEN_BUSES else None
 
 
+#: The ``bus:`` keys python-can's ``can.Bus`` takes for every interface (checked strictly);
+#: interface-specific keyword arguments go under ``options:`` and are passed unchanged.
+BUS_KEYS = ("interface", "bustype", "channel", "bitrate", "data_bitrate", "fd",
+            "receive_own_messages", "can_filters", "app_name", "serial", "options")
+
+
+def check_bus(config: Any, where: str) -> dict[str, Any] | None:
+    """A ``bus:`` mapping checked at configuration time (None: the default bus).
+
+    A misspelt key, a bitrate that is no positive integer or a channel that is neither
+    text nor a number is one configuration error naming the key; python-can itself would
+    ignore some of them silently and fail on others only when the bus opens."""
+    if config is None:
+        return None
+    check_keys(config, BUS_KEYS, where)
+    for key in ("interface", "bustype", "app_name"):
+        get_str(config, key, where, None, allow_none=True)
+    channel = config.get("channel")
+    if channel is not None and (isinstance(channel, bool)
+                                or not isinstance(channel, (str, int))):
+        raise fail(key_path(where, "channel"), f"must be text or an integer, not {channel!r}")
+    for key in ("bitrate", "data_bitrate"):
+        get_int(config, key, where, None, min=1, max=20_000_000, allow_none=True)
+    get_int(config, "serial", where, None, min=0, allow_none=True)
+    for key in ("fd", "receive_own_messages"):
+        get_bool(config, key, where, False)
+    get_list(config, "can_filters", where, None)
+    get_dict(config, "options", where, None)
+    try:
+        bus_kwargs(config)
+    except ValueError as exc:
+        raise fail(where, str(exc)) from None
+    return dict(config)
+
+
 def bus_kwargs(config: dict[str, Any] | None) -> dict[str, Any]:
     """Keyword arguments for ``can.Bus`` from a ``bus:`` mapping (defaults: virtual/softplc)."""
     kwargs = dict(DEFAULT_BUS if not config else config)
+    kwargs.update(kwargs.pop("options", None) or {})
     if "bustype" in kwargs and "interface" not in kwargs:
         kwargs["interface"] = kwargs.pop("bustype")
     kwargs.setdefault("interface", "virtual")

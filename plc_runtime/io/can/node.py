@@ -41,7 +41,8 @@ from typing import Any
 
 import yaml
 
-from plc_runtime.io.can.bus import ManagedBus
+from plc_runtime.config.schema import get_dict, get_float, get_int, key_path
+from plc_runtime.io.can.bus import ManagedBus, check_bus
 from plc_runtime.io.can.codec import AliveCounter, FrameCodec
 from plc_runtime.io.can.driver import RxFilter, _int, config_error
 
@@ -51,13 +52,19 @@ NODE_KEYS = {"protocol", "bus", "node_id", "plc_node_id", "plant", "h", "send_pe
 SENSOR_MESSAGES = ("IO_AI1", "IO_AI2")
 
 
+#: Upper bounds of the node's numbers (a 20-digit period overflowed the loop's arithmetic).
+_NUM_MAX = {"h": 10.0, "send_period": 60.0, "speedup": 1e4, "command_timeout": 3600.0,
+            "duration": 1e9, "safe_u": 1e12}
+
+
 def _num(cfg: dict[str, Any], key: str, default: float, where: str, positive: bool = True
          ) -> float:
-    value = cfg.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
-            or (positive and value <= 0):
-        raise config_error(f"{where}.{key}", f"must be a {'positive ' if positive else ''}"
-                           f"number, not {value!r}")
+    """A finite number of the node's configuration, bounded (error names the key)."""
+    limit = _NUM_MAX[key]
+    if positive:
+        value = get_float(cfg, key, where, default, gt=0.0, max=limit)
+    else:
+        value = get_float(cfg, key, where, default, min=-limit, max=limit)
     return float(value)
 
 
@@ -90,14 +97,16 @@ class IONode:
         if plant is None:
             from plant_sim.factory import make_plant
             try:
-                plant = make_plant(cfg.get("plant", {}), self.h, int(cfg.get("seed", 0)),
+                plant = make_plant(cfg.get("plant", {}), self.h,
+                                   get_int(cfg, "seed", where, 0, min=0, max=2**32 - 1),
                                    where=f"{where}.plant")
             except ValueError as exc:
                 raise config_error(f"{where}.plant", str(exc)) from exc
         self.plant = plant
         self.codec = FrameCodec(cfg.get("dbc"))
         rc = cfg.get("reconnect", {}) or {}
-        self.bus = bus or ManagedBus(cfg.get("bus"), name="io-node",
+        bus_cfg = check_bus(get_dict(cfg, "bus", where, None), key_path(where, "bus"))
+        self.bus = bus or ManagedBus(bus_cfg, name="io-node",
                                      backoff_initial=float(rc.get("initial", 0.1)),
                                      backoff_max=float(rc.get("max", 2.0)))
         self.rx = RxFilter(self.codec, {"PLC_AO1"}, self.plc_node_id)

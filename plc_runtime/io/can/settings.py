@@ -27,6 +27,7 @@ from plc_runtime.config.schema import (
     get_str,
     key_path,
 )
+from plc_runtime.io.can.bus import check_bus
 from plc_runtime.io.can.codec import FrameCodec
 
 CAN_IO_KEYS = {"name", "bus", "dbc", "node_id", "plc_node_id", "inputs",
@@ -183,7 +184,8 @@ def _downloads(params: dict[str, Any], where: str) -> DownloadSpec:
 
 
 def _bus(params: dict[str, Any], where: str) -> dict[str, Any] | None:
-    return get_dict(params, "bus", where, None)   # with system, the system's bus is used
+    # with system, the system's bus is used
+    return check_bus(get_dict(params, "bus", where, None), key_path(where, "bus"))
 
 
 def _system(params: dict[str, Any], where: str) -> dict[str, Any] | None:

@@ -44,6 +44,7 @@ from plc_runtime.config.schema import (
     get_str,
     key_path,
 )
+from plc_runtime.io.can.bus import check_bus
 
 DRIVER_KEYS = {"name", "bus", "system", "pdo", "sync", "heartbeat", "sdo_timeout",
                "boot_timeout", "sensor_fault", "safe_on_fault", "nodes"}
@@ -130,7 +131,7 @@ def parse_canopen_io(params: Any, where: str = "canopen_io",
         raise fail(nodes_where, f"node ids must be unique, got {ids}")
     return CanopenSettings(
         name=str(get_str(params, "name", where, "canopen_io")),
-        bus=get_dict(params, "bus", where, None),
+        bus=check_bus(get_dict(params, "bus", where, None), key_path(where, "bus")),
         system=_system(params, where),
         configure_pdo=get_str(params, "pdo", where, "configure",
                               choices=("configure", "as_configured")) == "configure",

@@ -55,7 +55,7 @@ from plc_runtime.config.schema import (
     get_str,
     key_path,
 )
-from plc_runtime.io.can.bus import bus_kwargs
+from plc_runtime.io.can.bus import bus_kwargs, check_bus
 from plc_runtime.io.canopen.settings import MAX_CHANNELS, Scale, _scale, resolve_eds
 
 AI, AO = 0x6401, 0x6411
@@ -78,7 +78,7 @@ class CanopenSlave:
         self.on_timeout = get_str(cfg, "on_timeout", where, "hold", choices=("hold", "safe"))
         self.safe_u = float(get_float(cfg, "safe_u", where, 0.0) or 0.0)
         self.duration = get_float(cfg, "duration", where, None, gt=0.0, allow_none=True)
-        self.bus = get_dict(cfg, "bus", where, None)
+        self.bus = check_bus(get_dict(cfg, "bus", where, None), key_path(where, "bus"))
         self.eds = resolve_eds(get_str(cfg, "eds", where, None, allow_none=True), base,
                                key_path(where, "eds"))
         self.plant = plant if plant is not None else self._make_plant(cfg, where)
