@@ -102,7 +102,7 @@ def parse_can_io(params: Any, where: str = "can_io") -> CanIOSettings:
         backoff=_reconnect(params, where),
         downloads=_downloads(params, key_path(where, "downloads")),
         bus=_bus(params, where),
-        system=_system(params, where),
+        system=parse_system(params, where),
     )
 
 
@@ -188,7 +188,9 @@ def _bus(params: dict[str, Any], where: str) -> dict[str, Any] | None:
     return check_bus(get_dict(params, "bus", where, None), key_path(where, "bus"))
 
 
-def _system(params: dict[str, Any], where: str) -> dict[str, Any] | None:
+def parse_system(params: dict[str, Any], where: str) -> dict[str, Any] | None:
+    """The ``system:`` mapping of a CAN driver (the loopback server and the I/O node it
+    starts; shared by can_io and canopen_io), checked; None when absent."""
     system = get_dict(params, "system", where, None)
     if system is None:
         return None
@@ -202,4 +204,4 @@ def _system(params: dict[str, Any], where: str) -> dict[str, Any] | None:
 
 
 __all__ = ["CanIOSettings", "ConfigError", "DownloadSpec", "InputSpec", "OutputSpec",
-           "parse_can_io"]
+           "SYSTEM_KEYS", "parse_can_io", "parse_system"]

@@ -45,6 +45,7 @@ from plc_runtime.config.schema import (
     key_path,
 )
 from plc_runtime.io.can.bus import check_bus
+from plc_runtime.io.can.settings import SYSTEM_KEYS, parse_system
 
 DRIVER_KEYS = {"name", "bus", "system", "pdo", "sync", "heartbeat", "sdo_timeout",
                "boot_timeout", "sensor_fault", "safe_on_fault", "nodes"}
@@ -53,7 +54,6 @@ INPUT_KEYS = {"var", "channel", "scale", "timeout", "range"}
 OUTPUT_KEYS = {"var", "channel", "scale"}
 SCALE_KEYS = {"raw", "eng"}
 HEARTBEAT_KEYS = {"producer_ms", "timeout"}
-SYSTEM_KEYS = {"io_node", "server_url", "speedup", "logs"}
 DEFAULT_EDS = "cia401_io.eds"
 INT16 = (-32768, 32767)
 MAX_CHANNELS = 4          # one PDO: 4 x INTEGER16
@@ -132,7 +132,7 @@ def parse_canopen_io(params: Any, where: str = "canopen_io",
     return CanopenSettings(
         name=str(get_str(params, "name", where, "canopen_io")),
         bus=check_bus(get_dict(params, "bus", where, None), key_path(where, "bus")),
-        system=_system(params, where),
+        system=parse_system(params, where),
         configure_pdo=get_str(params, "pdo", where, "configure",
                               choices=("configure", "as_configured")) == "configure",
         sync=get_bool(params, "sync", where, True),
@@ -207,19 +207,6 @@ def _pair(v: Any, where: str) -> tuple[float, float]:
     if not ok or not all(math.isfinite(x) for x in v):
         raise fail(where, f"expected [low, high] (two finite numbers), not {v!r}")
     return float(v[0]), float(v[1])
-
-
-def _system(params: dict[str, Any], where: str) -> dict[str, Any] | None:
-    system = get_dict(params, "system", where, None)
-    if system is None:
-        return None
-    w = key_path(where, "system")
-    check_keys(system, SYSTEM_KEYS, w, required=("io_node",))
-    get_str(system, "io_node", w)
-    get_str(system, "server_url", w, None, allow_none=True)
-    get_str(system, "logs", w, None, allow_none=True)
-    get_float(system, "speedup", w, None, gt=0.0, allow_none=True)
-    return dict(system)
 
 
 __all__ = ["DRIVER_KEYS", "NODE_KEYS", "INPUT_KEYS", "OUTPUT_KEYS", "SCALE_KEYS",
