@@ -127,3 +127,21 @@ def test_node_id_outside_the_4_bit_field_is_a_config_error(key):
     with pytest.raises(Exception, match=f"t.{key}"):
         IONode({"bus": {"interface": "virtual", "channel": "unused"}, key: 16}, "t",
                plant=RecordingPlant())
+
+
+def test_io_node_configuration_error_is_one_line_in_the_common_format(tmp_path, capsys):
+    """``softplc io-node`` reports a bad key like every other command: one line
+    ``softplc io-node: error: FILE:key: reason``, exit 2, nothing started."""
+    import argparse
+
+    from plc_runtime.io.can import node
+
+    cfg = tmp_path / "node.yaml"
+    cfg.write_text("plant: {type: tf, num: [1.0], den: [10.0, 1.0]}\non_timeout: later\n")
+    parser = argparse.ArgumentParser()
+    node.add_arguments(parser)
+    rc = node.main(parser.parse_args([str(cfg)]))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert err == [f"softplc io-node: error: {cfg}:on_timeout: must be hold or safe, "
+                   "not 'later'"]

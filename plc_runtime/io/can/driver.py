@@ -51,7 +51,7 @@ from typing import Any
 
 import can
 
-from plc_runtime.config.schema import ConfigError
+from plc_runtime.config.schema import ConfigError, key_path
 from plc_runtime.core.image import ImageVar, ProcessImage
 from plc_runtime.core.program import IODriver
 from plc_runtime.io.can.bus import ManagedBus, register_bus, unregister_bus
@@ -434,7 +434,7 @@ def _int(params: dict[str, Any], key: str, default: int, where: str) -> int:
     """A 4-bit node id (used by the I/O node's configuration)."""
     value = params.get(key, default)
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 15:
-        raise config_error(f"{where}.{key}", f"must be an integer 0..15, not {value!r}")
+        raise config_error(key_path(where, key), f"must be an integer 0..15, not {value!r}")
     return value
 
 

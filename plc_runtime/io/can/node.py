@@ -41,7 +41,7 @@ from typing import Any
 
 import yaml
 
-from plc_runtime.config.schema import get_dict, get_float, get_int, key_path
+from plc_runtime.config.schema import ConfigError, get_dict, get_float, get_int, key_path
 from plc_runtime.io.can.bus import ManagedBus, check_bus
 from plc_runtime.io.can.codec import AliveCounter, FrameCodec
 from plc_runtime.io.can.driver import RxFilter, _int, config_error
@@ -50,6 +50,8 @@ NODE_KEYS = {"protocol", "bus", "node_id", "plc_node_id", "plant", "h", "send_pe
              "seed",
              "command_timeout", "on_timeout", "safe_u", "duration", "dbc", "reconnect"}
 SENSOR_MESSAGES = ("IO_AI1", "IO_AI2")
+#: The one error format of every softplc command (``softplc COMMAND: error: MESSAGE``).
+ERROR_PREFIX = "softplc io-node: error: "
 
 
 #: Upper bounds of the node's numbers (a 20-digit period overflowed the loop's arithmetic).
@@ -87,7 +89,7 @@ class IONode:
         self.command_timeout = _num(cfg, "command_timeout", 0.5, where)
         self.on_timeout = str(cfg.get("on_timeout", "hold"))
         if self.on_timeout not in ("hold", "safe"):
-            raise config_error(f"{where}.on_timeout", f"must be hold or safe, not "
+            raise config_error(key_path(where, "on_timeout"), f"must be hold or safe, not "
                                f"{self.on_timeout!r}")
         self.safe_u = _num(cfg, "safe_u", 0.0, where, positive=False)
         duration = cfg.get("duration")
@@ -99,9 +101,11 @@ class IONode:
             try:
                 plant = make_plant(cfg.get("plant", {}), self.h,
                                    get_int(cfg, "seed", where, 0, min=0, max=2**32 - 1),
-                                   where=f"{where}.plant")
-            except ValueError as exc:
-                raise config_error(f"{where}.plant", str(exc)) from exc
+                                   where=key_path(where, "plant"))
+            except ValueError as exc:  # plant_sim names the key path it was given
+                at = key_path(where, "plant")
+                msg = str(exc)
+                raise (ConfigError(msg) if msg.startswith(at) else config_error(at, msg)) from exc
         self.plant = plant
         self.codec = FrameCodec(cfg.get("dbc"))
         rc = cfg.get("reconnect", {}) or {}
@@ -223,14 +227,9 @@ def main(args: argparse.Namespace) -> int:
                                                           f"{cfg.get('protocol')!r}")
         if cfg.get("protocol") == "canopen":
             return _run_canopen(cfg, args.config)
-        node = IONode(cfg, where=args.config)
-    except (OSError, ValueError, yaml.YAMLError) as exc:
-        print(f"io-node: {exc}", file=sys.stderr)
-        return 2
-    except Exception as exc:  # the runtime's ConfigError need not be a ValueError
-        if type(exc).__name__ != "ConfigError":
-            raise
-        print(f"io-node: {exc}", file=sys.stderr)
+        node = IONode(cfg, where=f"{args.config}:")  # keys as file:key.sub, like softplc run
+    except (OSError, ValueError, yaml.YAMLError) as exc:  # ConfigError is a ValueError
+        print(f"{ERROR_PREFIX}{exc}", file=sys.stderr)
         return 2
     stop = threading.Event()
     if threading.current_thread() is threading.main_thread():
@@ -244,7 +243,7 @@ def main(args: argparse.Namespace) -> int:
     diag = node.run(stop, on_ready=ready)
     print(f"io-node: stopped {diag}", flush=True)
     if not node.bus.ever_connected:
-        print(f"io-node: the bus never opened ({node.bus.last_error}); exit 4",
+        print(f"{ERROR_PREFIX}the bus never opened ({node.bus.last_error}); exit 4",
               file=sys.stderr, flush=True)
         return 4
     return 0

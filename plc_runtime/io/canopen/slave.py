@@ -56,6 +56,7 @@ from plc_runtime.config.schema import (
     key_path,
 )
 from plc_runtime.io.can.bus import bus_kwargs, check_bus
+from plc_runtime.io.can.node import ERROR_PREFIX
 from plc_runtime.io.canopen.settings import MAX_CHANNELS, Scale, _scale, resolve_eds
 
 AI, AO = 0x6401, 0x6411
@@ -297,7 +298,7 @@ def main(cfg: dict[str, Any], where: str, stop: threading.Event) -> int:
     try:
         slave = CanopenSlave(cfg, where, base=Path(where).resolve().parent)
     except (ConfigError, ValueError) as exc:
-        print(f"io-node: {exc}", file=sys.stderr)
+        print(f"{ERROR_PREFIX}{exc}", file=sys.stderr)
         return 2
 
     def ready() -> None:
@@ -308,7 +309,8 @@ def main(cfg: dict[str, Any], where: str, stop: threading.Event) -> int:
     try:
         diag = slave.run(stop, on_ready=ready)
     except (OSError, can_errors()) as exc:
-        print(f"io-node: the bus could not be opened: {type(exc).__name__}: {exc}; exit 4",
+        print(f"{ERROR_PREFIX}the bus could not be opened: {type(exc).__name__}: {exc}; "
+              "exit 4",
               file=sys.stderr, flush=True)
         return 4
     print(f"io-node: stopped {diag}", flush=True)
