@@ -5,8 +5,9 @@
     python benchmarks/fuzz_config.py --mutations 40 --cli 5     # also through `softplc run`
 
 Input kinds: the runtime configurations ``configs/runtime_demo.yaml``, ``double_tank.yaml``,
-``double_tank_can.yaml``, ``can_io.yaml``, ``deploy_socketcan_dbc.yaml``; the io-node
-configuration ``configs/io_node_double_tank.yaml``.  Each case is one seeded mutation of the file
+``double_tank_relauto.yaml``, ``double_tank_can.yaml``, ``can_io.yaml``,
+``deploy_socketcan_dbc.yaml``; the io-node configuration
+``configs/io_node_double_tank.yaml``.  Each case is one seeded mutation of the file
 (tree level: a value's type or magnitude, a key renamed, added or deleted, a list entry
 duplicated, a deep nesting; text level: bytes that are not UTF-8, a duplicated key line,
 an alias bomb, a truncation, a flipped character).
@@ -53,6 +54,7 @@ from plc_runtime.config.schema import MAX_ERROR_CHARS, ConfigError  # noqa: E402
 KINDS = {
     "runtime_demo.yaml": "runtime",
     "double_tank.yaml": "runtime",
+    "double_tank_relauto.yaml": "runtime",
     "double_tank_can.yaml": "runtime",
     "can_io.yaml": "runtime",
     "deploy_socketcan_dbc.yaml": "runtime",

@@ -21,7 +21,8 @@ sys.modules["fuzz_config"] = fuzz_config  # dataclasses look their module up the
 _spec.loader.exec_module(fuzz_config)
 
 @pytest.mark.parametrize("name", [
-    "runtime_demo.yaml", "double_tank.yaml", "double_tank_can.yaml", "can_io.yaml",
+    "runtime_demo.yaml", "double_tank.yaml", "double_tank_relauto.yaml", "double_tank_can.yaml",
+    "can_io.yaml",
     "deploy_socketcan_dbc.yaml", "io_node_double_tank.yaml",
 ])
 def test_fuzz_shipped_configuration(name):

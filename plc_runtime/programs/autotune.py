@@ -10,7 +10,9 @@ Registered type ``autotune_session`` (parameters; ``var`` = a declared image var
     setpoint: number   the operating point r0
     pid: {K, Ti, Td: 0, b: 1, u_min, u_max}        the current ("old") parameters
     autotune: {design: Rel2Ch2, relay_amplitude: 1, gamma: 2, noise_samples: 100,
-               hysteresis_factor: 3, y_min, y_max, timeout, direction: direct}
+               hysteresis_factor: 3, y_min, y_max, timeout, direction: direct,
+               noise_min: 0, ramp_time, x: 0.01, min_hysteresis: 0,
+               auto_max_switches: 6, auto_time_limit}      (auto_*: RelAuto only)
     apply: auto | confirm       apply the suggested tuning at once, or on operator
                                 confirmation (a rising edge of the confirm var, or the
                                 faceplate's accept, while the suggestion waits) within
@@ -45,6 +47,20 @@ The session, each step a state of the program (times are task time)::
       change) → SETTLE → VALIDATE new → SETTLE → CLASSIC (baseline relay autotuner) → APPLY
     → SETTLE → VALIDATE classic → FINISH (the proposed parameters are put back in force;
       stop request; the report is written at close)
+
+RelAuto (``design: RelAuto``): during AUTOTUNE, every checkpoint of the block (a
+complete RelK record) goes to the worker through the hand-off (relauto.py); the scan only
+polls the ticket, and a checkpoint reached while the previous one is still with the worker
+is skipped (counted). The first answer whose ``certainty.certain`` is TRUE (its ν-gap bound
+<= the threshold) stops the experiment in the scan it arrives, and that answer *is* the
+identification: IDENTIFY is skipped, its tuning is applied (CONFIRM) as for any design.
+Without a certain answer the block's ``auto_time_limit`` / ``auto_max_switches`` (or
+``timeout``: abort) ends the experiment; answers still out are abandoned and the whole
+record goes to the worker as for the fixed designs (IDENTIFY, ``identify_timeout``). A
+worker that never answers therefore costs the time limit, never a scan; result.json's
+``relauto`` says how it stopped, at which checkpoint, with which bound, and lists every
+answer. In simulated time an answer arrives ``runtime.handoff_latency`` s of virtual time
+after its checkpoint (reproducible); in real time when the worker is done.
 
 Validation: a setpoint step of ``step`` for ``window`` s (IAE setpoint), back to the
 setpoint for ``window`` s (the recovery, not scored), then a load step of ``load`` for
@@ -88,6 +104,7 @@ from plc_runtime.config.schema import (
     key_path,
 )
 from plc_runtime.core.program import Program, ScanContext
+from plc_runtime.programs.relauto import CheckpointWatch
 from plc_runtime.programs.session_faceplate import WAIT, SessionFaceplate
 from plc_runtime.programs.session_report import json_safe
 
@@ -261,6 +278,9 @@ class AutotuneSession(SessionFaceplate, Program):
         self._confirm_low: bool | None = None
         self.recorder: Any = None
         self.tap: Any = None
+        self.design_auto = Design.parse(str(autotune.get("design", "Rel2Ch2"))).auto
+        self.watch: CheckpointWatch | None = None   # RelAuto: the checkpoints' answers
+        self.relauto: dict[str, Any] | None = None  # RelAuto: how it stopped (result.json)
         self._init_faceplate()
 
     def open(self) -> None:
@@ -423,8 +443,11 @@ class AutotuneSession(SessionFaceplate, Program):
             self._skip_to_report(ctx, "sensor fault")
 
     def _autotune_scan(self, ctx: ScanContext, y: float, fault: bool, label: str) -> None:
+        auto = label == "new" and self.design_auto
         if self.tuner is None:
             self.tuner = self._make_tuner(label)
+            if auto:  # RelAuto: checkpoints to the worker, answers polled (relauto.py)
+                self.watch = CheckpointWatch(self._submit, self.true_model, one_in_flight=True)
             self.tuner(ctx.dt, start=True, y=y, u0=self.pid.u, sensor_fault=fault)
             if self.recorder is not None and label == "new":
                 from plc_runtime.io.can.recorder import ExperimentTap
@@ -432,8 +455,12 @@ class AutotuneSession(SessionFaceplate, Program):
                 self.tap = ExperimentTap(self.recorder, h=self._grid_h(ctx),
                                          design=getattr(self.tuner, "design", ""))
         else:
+            if auto and self.watch is not None:  # before the block: a certain answer stops it
+                self.watch.poll(self.tuner, ctx.now)  # in this scan
             self.tuner(ctx.dt, start=False, y=y, sensor_fault=fault, abort=self._take("abort"))
         at = self.tuner
+        if auto and at.active and self.watch is not None:
+            self.watch.submit_new(ctx.handoff, at, ctx.now)
         if self.tap is not None:  # enqueue only: the recorder's process encodes and writes
             yf = at.buf_yf[-1] if at.buf_yf else math.nan
             self.tap.update(self._slot(ctx), at.phase, y, at.u, yf)
@@ -450,6 +477,8 @@ class AutotuneSession(SessionFaceplate, Program):
             self.tap = None
         self.tuner = None
         self.last_phase = at.phase  # DONE or ABORT, for the faceplate
+        if auto:
+            self._relauto_end(ctx, at)
         if at.aborted:
             self.notes.append(f"{label} experiment aborted: {at.abort_reason}; "
                               "previous parameters kept")
@@ -461,6 +490,9 @@ class AutotuneSession(SessionFaceplate, Program):
             self._next(ctx, f"Ku={at.Ku:.4g} Tu={at.Tu:.4g} s after {at.switches} switches "
                             f"in {at.elapsed_s:.1f} s")
             return
+        if auto and self.watch is not None and self.watch.certain_result is not None:
+            self._take_certain_result(ctx, at)
+            return
         payload = dict(self.experiments[label])
         payload["models"] = ["fotd", "sotd", "soztd"]
         if self.true_model is not None:
@@ -468,6 +500,54 @@ class AutotuneSession(SessionFaceplate, Program):
         self.ticket = self._submit(ctx.handoff, payload)
         self._next(ctx, f"{at.switches} switches in {at.elapsed_s:.1f} s; "
                         "experiment handed to the worker")
+
+    def _relauto_end(self, ctx: ScanContext, at: Any) -> None:
+        """RelAuto's experiment has ended: how, after which checkpoints, which answers
+        (result.json ``relauto``); answers still out are no longer waited for."""
+        assert self.watch is not None
+        watch = self.watch
+        left = watch.abandon()
+        meta = self.experiments["new"]["meta"]
+        info: dict[str, Any] = {
+            "stop": meta.get("auto_stop") or ("aborted: " + str(at.abort_reason)
+                                              if at.aborted else ""),
+            "checkpoints": meta.get("checkpoint"),
+            "time_limit_s": self.at_params.get("auto_time_limit"),
+            "max_switches": self.at_params.get("auto_max_switches", 6),
+            "submitted": watch.submitted, "answers": watch.summary(),
+            "skipped_busy": list(watch.skipped), "unanswered": left,
+            "certain": watch.certain_result is not None}
+        entry = watch.certain_entry
+        if entry is not None:
+            cert = entry.get("certainty") or {}
+            exp = entry["result"].get("experiment")
+            info.update(certain_checkpoint=entry["checkpoint"],
+                        nugap_bound=cert.get("nugap_bound"), threshold=cert.get("threshold"),
+                        model=cert.get("model"), answered_s=entry["returned_s"],
+                        identified_record_s=exp.get("duration") if isinstance(exp, dict)
+                        else None)
+        self.relauto = info
+        if entry is None and not at.aborted:
+            bounds = [a["nugap_bound"] for a in info["answers"] if a["nugap_bound"] is not None]
+            last = f"; last bound {bounds[-1]:.3g}" if bounds else ""
+            self.notes.append(f"RelAuto: no checkpoint reported certain ({len(info['answers'])}"
+                              f" answer(s){last}); stopped on {info['stop']}; the whole record "
+                              "goes to the worker")
+
+    def _take_certain_result(self, ctx: ScanContext, at: Any) -> None:
+        """RelAuto stopped on certainty: the worker's answer for that checkpoint is the
+        identification (no second job); go straight to applying its tuning."""
+        assert self.watch is not None and self.watch.certain_result is not None
+        result = self.watch.certain_result
+        self.results["new"] = result
+        info = self.relauto or {}
+        if self.plan[1][0] == IDENTIFY:
+            self.plan.pop(1)
+        bound = info.get("nugap_bound")
+        text = f"{bound:.3g}" if isinstance(bound, (int, float)) else "?"
+        self._next(ctx, f"{at.switches} switches in {at.elapsed_s:.1f} s; model certain at "
+                        f"checkpoint {info.get('certain_checkpoint')} (ν-gap bound {text}), "
+                        f"best model {result.get('best')}")
 
     def _grid_h(self, ctx: ScanContext) -> float:
         return self.interval if self.interval else ctx.dt
@@ -490,11 +570,13 @@ class AutotuneSession(SessionFaceplate, Program):
         return handoff.submit(identify_job, payload)
 
     def _make_tuner(self, label: str) -> RelayExperiment:
-        p = dict(self.at_params)
-        if label == "classic":
-            p.pop("design", None)
-            p.pop("gamma", None)
+        p = {k: v for k, v in self.at_params.items() if v is not None}  # None: block default
+        if label == "classic":  # the baseline as it is: our design's keys are not its own
+            for key in OUR_EXPERIMENT_ONLY:
+                p.pop(key, None)
             return ClassicRelayAutotuner(**p)
+        if not self.design_auto:
+            p.pop("auto_max_switches", None)
         return _autotuner_class(self.blocks)(**p)
 
     def _classic_result(self, at: ClassicRelayAutotuner) -> dict[str, Any]:
@@ -646,6 +728,8 @@ class AutotuneSession(SessionFaceplate, Program):
             result["experiment"].update({"design": meta.get("design"),
                                          "switches": len(meta.get("switch_times", [])),
                                          "duration_s": meta.get("duration_s")})
+        if self.relauto is not None:
+            result["relauto"] = dict(self.relauto)
         state, label = self.plan[0]
         if state != FINISH and not any(n.startswith("session interrupted") for n in self.notes):
             # the run ended before the session did (duration, Ctrl-C, a task fault)
@@ -730,7 +814,30 @@ AUTOTUNE_PARAMS = declare("program autotune_session.autotune", Section("autotune
         "none)", units="s", gt=0.0, max=1e9),
     Key("direction", "string", "direct", "direct: u up makes y go up",
         choices=("direct", "reverse")),
-), doc="The next-generation relay experiment."))
+    Key("noise_min", "integer", 0, "statistical stop of the noise phase from this many "
+        "samples on (>= 3, <= noise_samples); 0: the fixed length noise_samples", min=0,
+        max=10**7),
+    Key("ramp_time", "number", None, "exponential start A0 → Δu (omitted: the noise "
+        "phase's duration; 0: none)", units="s", min=0.0, max=1e9),
+    Key("x", "number", 0.01, "low-pass filter parameter σ_des²/σ_η²", gt=0.0, max=1.0),
+    Key("min_hysteresis", "number", 0.0, "floor of the relay hysteresis ε",
+        units="pv units", min=0.0, max=1e12),
+    Key("auto_max_switches", "integer", 6, "RelAuto: end at crossing max + 1 when no "
+        "checkpoint was certain", min=1, max=1000),
+    Key("auto_time_limit", "number", None, "RelAuto: end at the first crossing after this "
+        "experiment time when no checkpoint was certain (omitted: none)", units="s",
+        gt=0.0, max=1e9),
+), doc="The next-generation relay experiment. design RelAuto keeps relaying and hands "
+       "the record so far to the identification worker at every checkpoint (without "
+       "waiting); it stops when the worker reports the model certain (ν-gap bound <= "
+       "threshold), at auto_time_limit or at auto_max_switches."))
+
+OUR_EXPERIMENT_ONLY = ("design", "gamma", "noise_min", "ramp_time", "x", "auto_max_switches",
+                       "auto_time_limit")
+"""Keys of the ``autotune`` section the classic baseline does not take (it keeps its own
+noise phase, filter and relay: the existing tuner as it is)."""
+
+RELAUTO_ONLY = ("auto_max_switches", "auto_time_limit")
 
 VALIDATION_PARAMS = declare("program autotune_session.validation", Section("validation", (
     Key("step", "number", 0.0, "set-point step at the window start", units="pv units",
@@ -757,9 +864,23 @@ def _check_session_sections(params: dict[str, Any], where: str, setpoint: float
                                           f"{pid['u_max']:g}")
     at = AUTOTUNE_PARAMS.check(params.get("autotune", {}), aw)
     try:
-        Design.parse(at["design"])
+        design = Design.parse(at["design"])
     except ValueError as exc:
         raise fail(key_path(aw, "design"), str(exc)) from None
+    given = params.get("autotune") or {}
+    for key in RELAUTO_ONLY:
+        if key in given and not design.auto:
+            raise fail(key_path(aw, key), f"applies to design RelAuto only (design is "
+                                          f"{design})")
+    if at["noise_min"] and not 3 <= at["noise_min"] <= at["noise_samples"]:
+        raise fail(key_path(aw, "noise_min"), f"must be 0 (fixed length) or between 3 and "
+                                              f"noise_samples ({at['noise_samples']}), got "
+                                              f"{at['noise_min']}")
+    tl = at["auto_time_limit"]
+    if tl is not None and tl >= at["timeout"]:
+        raise fail(key_path(aw, "auto_time_limit"), f"must be < timeout ({at['timeout']:g} "
+                                                    f"s: the experiment would abort first),"
+                                                    f" got {tl:g}")
     if not at["y_min"] < at["y_max"]:
         raise fail(key_path(aw, "y_max"), f"must be > y_min ({at['y_min']:g}), got "
                                           f"{at['y_max']:g}")
@@ -887,62 +1008,32 @@ class ExperimentRun(Program):
         self.tuner: Any = tuner  # an Autotuner (RelAuto: checkpoint, certain) or the classic
         self.true_model = true_model
         self.experiment: dict[str, Any] | None = None
-        self.tickets: list[tuple[int, float, Any]] = []
-        self.auto_results: list[dict[str, Any]] = []
-        self.certain_result: dict[str, Any] | None = None
-        self._checkpoint = 0
+        self.watch = CheckpointWatch(AutotuneSession._submit, true_model)
+
+    @property
+    def auto_results(self) -> list[dict[str, Any]]:
+        """Every checkpoint's answer (certainty, certain, result or error)."""
+        return self.watch.answers
+
+    @property
+    def certain_result(self) -> dict[str, Any] | None:
+        """The first result the worker reported certain (None: none was)."""
+        return self.watch.certain_result
 
     def run(self, ctx: ScanContext) -> None:
         at = self.tuner
-        if self.tickets:
-            self._poll(ctx)
+        self.watch.poll(at, ctx.now)
         at(ctx.dt, start=True, y=ctx.image[self.pv], u0=self.u0)
         if at.active:
             ctx.image[self.cv] = at.u
-            if getattr(at, "auto", False) and at.checkpoint != self._checkpoint:
-                self._checkpoint = at.checkpoint
-                self._submit_checkpoint(ctx)
+            if getattr(at, "auto", False):
+                self.watch.submit_new(ctx.handoff, at, ctx.now)
             return
         ctx.image[self.cv] = self.u0
         if self.experiment is None and (at.done or at.aborted):
             self.experiment = at.experiment()
             self.experiment["meta"]["duration_s"] = at.elapsed_s
             ctx.request_stop("experiment ended")
-
-    def _submit_checkpoint(self, ctx: ScanContext) -> None:
-        """Hand the log so far (a complete RelK record) to the worker; never waits."""
-        if ctx.handoff is None:
-            return
-        payload = self.tuner.experiment()
-        payload["meta"]["duration_s"] = self.tuner.elapsed_s
-        payload["models"] = ["fotd", "sotd", "soztd"]
-        if self.true_model is not None:
-            payload["true_model"] = list(self.true_model)
-        ticket = AutotuneSession._submit(ctx.handoff, payload)
-        if ticket is not None:
-            self.tickets.append((self._checkpoint, ctx.now, ticket))
-
-    def _poll(self, ctx: ScanContext) -> None:
-        pending = []
-        for checkpoint, t_sub, ticket in self.tickets:
-            if not ticket.done():
-                pending.append((checkpoint, t_sub, ticket))
-                continue
-            entry: dict[str, Any] = {"checkpoint": checkpoint, "submitted_s": t_sub,
-                                     "returned_s": ctx.now, "certain": False}
-            result = ticket.result() if ticket.ok else None
-            if isinstance(result, dict):
-                cert = result.get("certainty")
-                entry["certainty"] = cert if isinstance(cert, dict) else None
-                entry["certain"] = bool(isinstance(cert, dict) and cert.get("certain") is True)
-                entry["result"] = result
-                if entry["certain"] and self.certain_result is None:
-                    self.certain_result = result
-                    self.tuner.certain = True
-            else:
-                entry["error"] = ticket.error or "malformed worker result"
-            self.auto_results.append(entry)
-        self.tickets = pending
 
 
 def make_experiment(params: dict[str, Any], where: str, build: Any) -> ExperimentRun:

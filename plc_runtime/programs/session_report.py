@@ -24,7 +24,8 @@ import numpy as np
 from identification.fileio import atomic_write, atomic_write_text, json_safe, write_json
 from plc_runtime.programs import figures as report
 
-__all__ = ["atomic_write_text", "json_safe", "summary_text", "write_experiment_csv"]
+__all__ = ["atomic_write_text", "json_safe", "relauto_line", "summary_text",
+           "write_experiment_csv"]
 
 
 def write_experiment_csv(path: Path, experiment: dict[str, Any]) -> None:
@@ -53,6 +54,9 @@ def summary_text(result: dict[str, Any]) -> str:
                      f"switches, {_num(exp.get('duration_s'))} s, "
                      f"{exp.get('samples', '?')} samples, σ_η = {_num(exp.get('noise_sigma'))}"
                      f"{y_unit}")
+    auto = result.get("relauto")
+    if isinstance(auto, dict):
+        lines.append(relauto_line(auto))
     models = result.get("models", {})
     if models:
         lines += model_table(result)
@@ -100,6 +104,22 @@ def summary_text(result: dict[str, Any]) -> str:
     if result.get("incomplete"):
         lines.append("INCOMPLETE: the session did not run to its end (see the notes)")
     return "\n".join(lines)
+
+
+def relauto_line(auto: dict[str, Any]) -> str:
+    """RelAuto: how the experiment stopped, at which checkpoint, with which ν-gap bound."""
+    answers = auto.get("answers") or []
+    text = f"RelAuto: stopped on {auto.get('stop') or '?'}"
+    if auto.get("certain"):
+        text += (f" (model {auto.get('model')}, ν-gap bound {_num(auto.get('nugap_bound'))}"
+                 f" <= {_num(auto.get('threshold'))}, identified on the first "
+                 f"{_num(auto.get('identified_record_s'))} s of the record)")
+    text += f"; {len(answers)} answer(s) from {auto.get('submitted', 0)} checkpoint job(s)"
+    if auto.get("skipped_busy"):
+        text += f", {len(auto['skipped_busy'])} checkpoint(s) skipped (worker busy)"
+    if auto.get("unanswered"):
+        text += f", {len(auto['unanswered'])} unanswered"
+    return text
 
 
 def _num(v: Any) -> str:

@@ -1,0 +1,139 @@
+"""RelAuto's side of the hand-off: each checkpoint's record to the worker, answers polled.
+
+The ``RelAuto`` design (function_blocks/sequencer.py) keeps relaying; every crossing from
+the second on completes a RelK record (``checkpoint`` = K). A program that runs it hands
+that record to the identification worker through the non-blocking hand-off and polls the
+ticket in later scans; the first answer whose ``certainty.certain`` is TRUE sets the
+block's ``certain`` input, and the block ends the experiment DONE in that scan. Nothing
+here waits: a worker that never answers only means that the block's own limits
+(``auto_time_limit``, ``auto_max_switches``, ``timeout``) end the experiment.
+
+Two programs use it: the ``experiment`` program of the batch (every checkpoint submitted)
+and the ``autotune_session`` (``one_in_flight``: a checkpoint reached while the worker is
+still busy with the previous one is skipped and counted; the next one carries more data,
+and the worker's queue never grows behind the scan).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+__all__ = ["CheckpointWatch", "checkpoint_payload"]
+
+
+def checkpoint_payload(tuner: Any, true_model: Any) -> dict[str, Any]:
+    """The record so far (a complete RelK record) as an identification job."""
+    payload: dict[str, Any] = tuner.experiment()
+    payload["meta"]["duration_s"] = tuner.elapsed_s
+    payload["models"] = ["fotd", "sotd", "soztd"]
+    if true_model is not None:
+        payload["true_model"] = list(true_model)
+    return payload
+
+
+def _bound(cert: Any) -> float | None:
+    b = cert.get("nugap_bound") if isinstance(cert, dict) else None
+    return float(b) if isinstance(b, (int, float)) and math.isfinite(b) else None
+
+
+class CheckpointWatch:
+    """Submit RelAuto checkpoints, poll their tickets, remember the first certain answer.
+
+    ``submit(handoff, payload) -> ticket | None`` hands one job over (never waits);
+    ``scan(handoff, tuner, now)`` is called once per scan *before* the tuner runs, so a
+    certain answer stops the experiment in the scan it arrives, and once more after it
+    (``submit_new``) to hand over a checkpoint the tuner completed in this scan.
+    """
+
+    def __init__(self, submit: Callable[[Any, dict[str, Any]], Any], true_model: Any = None,
+                 *, one_in_flight: bool = False) -> None:
+        self._submit = submit
+        self.true_model = true_model
+        self.one_in_flight = one_in_flight
+        self.tickets: list[tuple[int, float, Any]] = []
+        self.answers: list[dict[str, Any]] = []
+        self.certain_result: dict[str, Any] | None = None
+        self.certain_entry: dict[str, Any] | None = None
+        self.submitted = 0
+        self.skipped: list[int] = []  # checkpoints reached while a job was in flight
+        self._checkpoint = 0
+
+    # --- the scan -------------------------------------------------------------------
+    def poll(self, tuner: Any, now: float) -> None:
+        """Collect the answers that have arrived; set ``tuner.certain`` on the first
+        certain one. ``done()`` of a ticket never blocks in real time."""
+        if not self.tickets:
+            return
+        pending = []
+        for checkpoint, t_sub, ticket in self.tickets:
+            if not ticket.done():
+                pending.append((checkpoint, t_sub, ticket))
+                continue
+            self._answer(tuner, checkpoint, t_sub, now, ticket)
+        self.tickets = pending
+
+    def _answer(self, tuner: Any, checkpoint: int, t_sub: float, now: float,
+                ticket: Any) -> None:
+        entry: dict[str, Any] = {"checkpoint": checkpoint, "submitted_s": t_sub,
+                                 "returned_s": now, "certain": False}
+        result = ticket.result() if ticket.ok else None
+        if isinstance(result, dict):
+            cert = result.get("certainty")
+            entry["certainty"] = cert if isinstance(cert, dict) else None
+            entry["certain"] = bool(isinstance(cert, dict) and cert.get("certain") is True)
+            entry["result"] = result
+            if entry["certain"] and self.certain_result is None:
+                self.certain_result = result
+                self.certain_entry = entry
+                tuner.certain = True
+        else:
+            entry["error"] = getattr(ticket, "error", None) or "malformed worker result"
+        self.answers.append(entry)
+
+    def submit_new(self, handoff: Any, tuner: Any, now: float) -> None:
+        """Hand over the checkpoint the tuner completed in this scan, if any."""
+        k = int(getattr(tuner, "checkpoint", 0) or 0)
+        if k == self._checkpoint:
+            return
+        self._checkpoint = k
+        if handoff is None or self.certain_result is not None:
+            return
+        if self.one_in_flight and self.tickets:
+            self.skipped.append(k)
+            return
+        ticket = self._submit(handoff, checkpoint_payload(tuner, self.true_model))
+        if ticket is not None:
+            self.submitted += 1
+            self.tickets.append((k, now, ticket))
+
+    # --- after the experiment --------------------------------------------------------
+    def abandon(self) -> list[int]:
+        """The experiment has ended: stop waiting for the answers still out (cancelled
+        where the hand-off can); returns their checkpoints, for the report."""
+        left = [k for k, _, _ in self.tickets]
+        for _, _, ticket in self.tickets:
+            cancel = getattr(ticket, "cancel", None)
+            if cancel is not None:
+                try:
+                    cancel()
+                except Exception:  # noqa: BLE001 - a ticket that cannot cancel is left alone
+                    pass
+        self.tickets = []
+        return left
+
+    def summary(self) -> list[dict[str, Any]]:
+        """One line per answer for result.json: checkpoint, times, bound, certain, error."""
+        rows = []
+        for e in self.answers:
+            cert = e.get("certainty")
+            row: dict[str, Any] = {"checkpoint": e["checkpoint"],
+                                   "submitted_s": e["submitted_s"],
+                                   "returned_s": e["returned_s"], "certain": e["certain"],
+                                   "model": cert.get("model") if isinstance(cert, dict) else None,
+                                   "nugap_bound": _bound(cert)}
+            if "error" in e:
+                row["error"] = e["error"]
+            rows.append(row)
+        return rows
