@@ -63,7 +63,8 @@ BIC_TIE = 2.0  # a richer model must lower the (effective-N) BIC by more than th
 NUISANCE_EVAL = 60  # warm-started refit when initial state / drift are added
 NESTING_RTOL = 1e-3
 CERTAIN_THRESHOLD = 0.10
-MS_LIMIT = 2.0
+MS_LIMIT = 2.0  # PI: MIGO instead of AMIGO above this predicted M_s (see top_tuning)
+MS_LIMIT_PID = 1.6  # PID: the same, tighter (AMIGO PID reaches 1.6-1.9 on lag-dominated ones)
 
 
 @dataclass
@@ -126,12 +127,22 @@ def choose_best(fits: dict[str, FitResult], floor: float = 0.0,
 
 
 def top_tuning(best: str, tunings: dict[str, Any]) -> dict[str, Any]:
-    """AMIGO PI/PID on the best model; MIGO instead where AMIGO's predicted M_s exceeds
-    ``MS_LIMIT`` (a poor FOTD equivalent) and MIGO found a tuning."""
+    """AMIGO PI/PID on the best model (from its step-response FOTD, the one the AMIGO rules
+    were derived with: ``tuning.fotd_equivalent``); MIGO (M = 1.4) instead where AMIGO's
+    predicted M_s on the model exceeds ``MS_LIMIT`` (PI) or ``MS_LIMIT_PID`` (PID) and MIGO
+    found a tuning.
+
+    The limits are measured (batch, 133 processes x 4 designs, M_s and load IAE on the true
+    process, BENCHMARKS.md issue 11): AMIGO PI from the step FOTD stays at M_s <= 1.6 on the
+    truth everywhere, and where its predicted M_s exceeds 1.6 the model is poor and MIGO on
+    it is the more cautious one (IAE 1.2x the reference), so PI switches only above 2.0;
+    AMIGO PID reaches M_s 1.6-1.9 on lag-dominated processes (the AMIGO PID rule's known
+    weak spot), where MIGO PID holds the 1.4 circle, so PID switches above 1.6.
+    """
     out: dict[str, Any] = {"model": best}
-    for kind in ("pi", "pid"):
+    for kind, limit in (("pi", MS_LIMIT), ("pid", MS_LIMIT_PID)):
         amigo, migo = tunings[f"amigo_{kind}"], tunings.get(f"migo_{kind}")
-        if amigo["Ms"] > MS_LIMIT and migo is not None:
+        if amigo["Ms"] > limit and migo is not None:
             out[kind], out[f"{kind}_method"] = migo, "MIGO"
         else:
             out[kind], out[f"{kind}_method"] = amigo, "AMIGO"
@@ -430,6 +441,7 @@ def _jsonable(o: Any) -> Any:
 
 
 __all__ = ["CHAIN", "N_PARAMS", "BIC_TIE", "NUISANCE_EVAL", "NESTING_RTOL",
-           "CERTAIN_THRESHOLD", "MS_LIMIT", "Identification", "as_model", "choose_best",
+           "CERTAIN_THRESHOLD", "MS_LIMIT", "MS_LIMIT_PID", "Identification", "as_model",
+           "choose_best",
            "top_tuning", "MIN_NOISE_SAMPLES", "FIX_OFFSET", "operating_point",
            "identify_full", "identify", "write_result"]

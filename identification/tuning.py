@@ -1,18 +1,25 @@
 """PI/PID tuning from the identified models: AMIGO (every model) and MIGO (SOTD/SOZTD).
 
-AMIGO rules (reference section 2) need an FOTD K_p e^{-sL}/(1 + sT):
-- FOTD b0/(s + a0): K_p = b0/a0, T = 1/a0.  Integrating when a0 L < 1e-3 (T > 1000 L,
+AMIGO rules (reference section 2) need an FOTD K_p e^{-sL}/(1 + sT).  Which FOTD the AMIGO
+numbers come from (``fotd_equivalent``; its ``method`` says which and, for a fallback, why):
+- FOTD b0/(s + a0): itself, K_p = b0/a0, T = 1/a0.  Integrating when a0 L < 1e-3 (T > 1000 L,
   where the AMIGO FOTD rules tend to the integrating ones anyway): K_v = b0.  L is floored
   at 1e-6 s (as for the second-order models): a delay-free fit gets a finite, very high gain.
-- SOTD/SOZTD: two candidate FOTDs, (i) the static gain and the ultimate point (w_u where
-  the phase is -pi, K_u = 1/|P(j w_u)|): w_u T = sqrt((K_p K_u)^2 - 1),
-  L = (pi - arctan(w_u T))/w_u, and (ii) Skogestad's half rule (a complex pair counted as
-  a double lag at w_n).  AMIGO is
-  designed for M_s ~ 1.4, so the candidate whose AMIGO PI gives the M_s closest to 1.4 on the
-  second-order model itself is used (the ultimate-point match is poor for lag-dominated
-  double lags: for e^{-s}/(1 + 200 s)^2 it gives T = 4000 s, L = 16 s and M_s = 26).
+- SOTD/SOZTD: the FOTD read off the model's step response (``fotd_from_step``), the way
+  Astrom and Hagglund define it for AMIGO: K_p the static gain, L where the tangent at the
+  steepest point crosses zero, T = T_63 - L.  The rules were fitted on exactly that
+  construction over the AMIGO batch, so it is the basis that reproduces AMIGO's intended
+  M_s ~ 1.4 (measured on the batch: the suggested PI within 10 % of the load IAE of AMIGO
+  from the true process in 95-99 % of cases, against 71-76 % for the frequency-domain
+  reductions, which gave cautious PIs; BENCHMARKS.md issue 11).  The response is computed
+  exactly (zero-order hold of the step, scipy's lfilter, about 1 ms), not simulated sample
+  by sample.
   Integrating (a0 ~ 0): b0/(s(s + a1)) -> K_v = b0/a1 with the lag 1/a1 (minus a zero's
-  time constant b1/b0) counted as extra delay.
+  time constant b1/b0) counted as extra delay: the step response's asymptote, in closed form.
+  Fallback where no step-response FOTD exists (an unstable fit): the static
+  gain and ultimate point matched (w_u T = sqrt((K_p K_u)^2 - 1), L = (pi - arctan(w_u
+  T))/w_u) or Skogestad's half rule (a complex pair counted as a double lag at w_n),
+  whichever gives the AMIGO PI with M_s closest to 1.4 on the model.
 Set-point weight b: 0 when the normalised delay tau = L/(L + T) <= 0.5, else 1 (the AMIGO
 recommendation; integrating processes have tau = 0).  PID derivative filtered with
 Td/N, N = 10, in every sensitivity computed here.
@@ -27,6 +34,7 @@ Every tuning reports the predicted M_s = max |1/(1 + C P)| on the identified mod
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -56,22 +64,122 @@ def _integrating(m: Model) -> bool:
     return (a0 / a1) * (m.delay + 1.0 / a1) < 1e-3 and a0 < 0.1 * a1**2
 
 
-def fotd_equivalent(m: Model) -> dict[str, Any]:
-    """FOTD (K_p, T, L) or integrating (K_v, L) used by the AMIGO rules (see module doc)."""
-    if len(m.den) == 2:
-        a0, b0 = m.den[1], m.num[-1]
-        L = max(m.delay, 1e-6)  # a fitted L = 0 (delay-free lag) would divide by zero
-        if a0 * L < 1e-3:
-            return {"Kv": b0, "L": L, "method": "fotd integrating"}
-        return {"Kp": b0 / a0, "T": 1.0 / a0, "L": L, "method": "fotd"}
+STEP_SAMPLES = 4000  # samples per exact step-response grid (two or three grids per model)
+STEP_METHOD = "step response (static gain, steepest tangent, 63 % point)"
+STEP_METHOD_INTEGRATING = "step response (final slope, its asymptote's delay)"
+
+
+def _strip_integrator(den: np.ndarray) -> tuple[np.ndarray, int]:
+    """den(s) = s^k D(s) with D(0) != 0: (D, k)."""
+    k = 0
+    while den.size > 1 and den[-1] == 0.0:
+        den, k = den[:-1], k + 1
+    return den, k
+
+
+def _residence(num: np.ndarray, den: np.ndarray) -> float:
+    """Average residence time D'(0)/D(0) - N'(0)/N(0) of num/den (D(0), N(0) != 0)."""
+    n1 = num[-2] if num.size > 1 else 0.0
+    d1 = den[-2] if den.size > 1 else 0.0
+    return float(d1 / den[-1] - n1 / num[-1])
+
+
+def _unit_step(num: np.ndarray, den: np.ndarray,
+               horizon: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t, y, dy/dt) of the delay-free step response of num/den at STEP_SAMPLES + 1 points
+    on [0, horizon], exact at every sample (zero-order hold of a constant input) and with the
+    slope from the state equation, not a difference quotient."""
+    from scipy.signal import lfilter
+
+    from .models import zoh_filters
+
+    a = den[1:] / den[0]
+    n = a.size
+    b = np.zeros(n)
+    b[n - num.size:] = num / den[0]
+    h = horizon / STEP_SAMPLES
+    nums, dd, _ = zoh_filters(a, 0.0, h)
+    u = np.ones(STEP_SAMPLES + 1)  # the filters' output k is the state at t = k h
+    x = np.array([lfilter(nums[i], dd, u) for i in range(n)])  # x_1 = s^{n-1}/A ... x_n = 1/A
+    y = b @ x
+    # s x_1 = 1 - sum a_j x_j, s x_{i+1} = x_i (controllable canonical form)
+    xdot = np.vstack([1.0 - a @ x, x[:-1]]) if n > 1 else (1.0 - a @ x)[None, :]
+    return h * np.arange(STEP_SAMPLES + 1), y, b @ xdot
+
+
+def fotd_from_step(num: Sequence[float] | np.ndarray, den: Sequence[float] | np.ndarray,
+                   delay: float) -> dict[str, Any]:
+    """The FOTD the AMIGO rules were derived with, read off the exact step response.
+
+    Finite gain: K_p = N(0)/D(0); L where the tangent at the steepest point of the step
+    response crosses zero; T = T_63 - L (T_63: the time to 63.2 % of K_p).  Integrating
+    (den = s D(s)): K_v = N(0)/D(0) the final slope, and L where the asymptote
+    K_v (t - L) crosses zero: L = delay + D'(0)/D(0) - N'(0)/N(0) (the lags counted as
+    delay), in closed form.  A first-order lag gives itself back exactly.  Any order, any
+    zeros (an inverse response only moves the tangent), so a high-order true process and an
+    identified SOTD/SOZTD go through one construction.
+
+    Cost: the response of the delay-free part (the delay only shifts it) on an exact
+    zero-order-hold grid of STEP_SAMPLES samples (scipy's lfilter), on the slow time scale
+    for T_63 and, where the steepest point falls within the first 1 % of that grid (a fast
+    lag beside a slow pole, e.g. a near-integrating SOTD), on a finer grid around it.
+    Raises ValueError where no FOTD exists (unstable poles, zero static gain, more than one
+    integrator).
+    """
+    num = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f")
+    den = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
+    delay = float(delay)
+    d, k = _strip_integrator(den)
+    if num.size == 0 or num[-1] == 0.0:
+        raise ValueError("step FOTD: zero static gain (a zero at s = 0)")
+    if k > 1:
+        raise ValueError(f"step FOTD: {k} integrators")
+    if num.size >= den.size:
+        raise ValueError("step FOTD: the model is not strictly proper")
+    poles = np.roots(d) if d.size > 1 else np.array([])
+    if np.any(poles.real >= 0):
+        raise ValueError("step FOTD: unstable or marginally stable poles")
+    if k == 1:
+        kv = float(num[-1] / d[-1])
+        return {"Kv": kv, "L": max(delay + _residence(num, d), 1e-6),
+                "method": STEP_METHOD_INTEGRATING}
+    kp = float(num[-1] / d[-1])
+    if d.size == 2 and num.size == 1:  # b0/(a1 s + a0): itself
+        return {"Kp": kp, "T": float(d[0] / d[1]), "L": max(delay, 1e-6), "method": STEP_METHOD}
+    # slow time scale: sum of the pole and zero time constants (>= the residence time)
+    zeros = np.roots(num) if num.size > 1 else np.array([])
+    horizon = 8.0 * (np.sum(1.0 / np.abs(poles)) + np.sum(1.0 / np.abs(zeros)))
+    for _ in range(8):  # a slow, inverse or oscillating start: widen until 63 % is reached
+        t, y, dy = _unit_step(num, d, horizon)
+        g, dg = y / kp, dy / kp
+        if np.any(g >= 1.0 - np.exp(-1.0)):
+            break
+        horizon *= 4.0
+    else:
+        raise ValueError("step FOTD: the step response does not reach 63 % of its gain")
+    i63 = int(np.argmax(g >= 1.0 - np.exp(-1.0)))
+    frac = (1.0 - np.exp(-1.0) - g[i63 - 1]) / (g[i63] - g[i63 - 1]) if i63 > 0 else 0.0
+    t63 = float(t[i63 - 1] + frac * (t[i63] - t[i63 - 1])) if i63 > 0 else 0.0
+    j = int(np.argmax(dg))
+    for _ in range(3):  # the steepest point poorly resolved: zoom in on it
+        if j >= STEP_SAMPLES // 100:
+            break
+        t, y, dy = _unit_step(num, d, 25.0 * t[max(j, 1) + 1])
+        g, dg = y / kp, dy / kp
+        j = int(np.argmax(dg))
+    # tangent at the steepest point g(t) = g_j + dg_j (t - t_j) crosses zero at t_j - g_j/dg_j
+    # (stationary in t_j at the inflection, so the grid's argmax is accurate to second order)
+    L = delay + float(t[j] - g[j] / dg[j])
+    L = max(L, 1e-6)
+    return {"Kp": kp, "T": max(delay + t63 - L, 1e-6), "L": L, "method": STEP_METHOD}
+
+
+def _alternatives(m: Model) -> list[dict[str, Any]]:
+    """The frequency-domain FOTDs of a second-order model: (i) static gain and ultimate
+    point matched, (ii) Skogestad's half rule (a complex pair as a double lag at w_n)."""
     _, a1, a0 = m.den
     b0 = m.num[-1]
     b1 = m.num[0] if len(m.num) == 2 else 0.0
-    if _integrating(m):
-        lag = 1.0 / a1 if a1 > 0 else 0.0
-        zero = b1 / b0 if b0 != 0 else 0.0
-        return {"Kv": b0 / a1 if a1 > 0 else b0, "L": max(m.delay + lag - zero, 1e-6),
-                "method": "integrating, lag as delay"}
     kp = b0 / a0
     cands = []
     up = ultimate_point(m)
@@ -90,17 +198,45 @@ def fotd_equivalent(m: Model) -> dict[str, Any]:
         cands.append({"Kp": kp, "T": float(tcs[0] + tcs[1] / 2),
                       "L": float(max(m.delay + tcs[1] / 2 - zero, 1e-6)),
                       "method": "half rule"})
+    return cands
+
+
+def fotd_equivalent(m: Model) -> dict[str, Any]:
+    """FOTD (K_p, T, L) or integrating (K_v, L) used by the AMIGO rules (see module doc):
+    the step-response FOTD (:func:`fotd_from_step`); the ultimate-point match or the half rule
+    (M_s closest to 1.4) only where the step response gives none.  ``method`` names the
+    construction used and, for a fallback, why."""
+    if len(m.den) == 2:
+        a0, b0 = m.den[1], m.num[-1]
+        L = max(m.delay, 1e-6)  # a fitted L = 0 (delay-free lag) would divide by zero
+        if a0 * L < 1e-3:
+            return {"Kv": b0, "L": L, "method": "fotd integrating"}
+        return {"Kp": b0 / a0, "T": 1.0 / a0, "L": L, "method": "fotd"}
+    _, a1, a0 = m.den
+    b0 = m.num[-1]
+    b1 = m.num[0] if len(m.num) == 2 else 0.0
+    if _integrating(m):
+        lag = 1.0 / a1 if a1 > 0 else 0.0
+        zero = b1 / b0 if b0 != 0 else 0.0
+        return {"Kv": b0 / a1 if a1 > 0 else b0, "L": max(m.delay + lag - zero, 1e-6),
+                "method": "integrating, lag as delay (the step response's asymptote)"}
+    try:
+        return fotd_from_step(m.num, m.den, m.delay)
+    except ValueError as exc:
+        why = str(exc).removeprefix("step FOTD: ")
+    cands = _alternatives(m)
     if not cands:
-        return {"Kp": kp, "T": 1.0 / a1 if a1 > 0 else 1.0, "L": max(m.delay, 1e-6),
-                "method": "dominant lag (fallback)"}
-    if len(cands) == 1:
-        return cands[0]
+        return {"Kp": b0 / a0, "T": 1.0 / a1 if a1 > 0 else 1.0, "L": max(m.delay, 1e-6),
+                "method": f"dominant lag (fallback: no step-response FOTD, {why})"}
+
     # AMIGO aims at Ms ~ 1.4: keep the approximation whose PI gives Ms closest to it on m
     def score(fo: dict) -> float:
         pi = amigo(fo)["pi"]
         return abs(sensitivity_peak(m, pi["K"], pi["Ti"]) - 1.4)
 
-    return min(cands, key=score)
+    best = min(cands, key=score)
+    return {**best, "method": f"{best['method']} (fallback: no step-response FOTD, {why}; "
+                              "M_s closest to 1.4)"}
 
 
 def amigo(fo: dict[str, float]) -> dict[str, dict[str, float]]:
@@ -217,5 +353,7 @@ def tune(m: Model, with_migo: bool) -> dict[str, object]:
     return out
 
 
-__all__ = ["CENTRE", "RADIUS", "N_FILTER", "ultimate_point", "fotd_equivalent", "amigo",
+__all__ = ["CENTRE", "RADIUS", "N_FILTER", "STEP_SAMPLES", "STEP_METHOD",
+           "STEP_METHOD_INTEGRATING", "ultimate_point", "fotd_from_step", "fotd_equivalent",
+           "amigo",
            "sensitivity_peak", "migo", "tune"]

@@ -9,10 +9,13 @@ from identification.models import Model
 from identification.tuning import (
     CENTRE,
     RADIUS,
+    STEP_METHOD,
+    STEP_METHOD_INTEGRATING,
     _controller,
     _wgrid,
     amigo,
     fotd_equivalent,
+    fotd_from_step,
     migo,
     sensitivity_peak,
     tune,
@@ -44,10 +47,14 @@ def test_fotd_equivalents():
         "Kp": 4.0, "T": 2.0, "L": 1.0, "method": "fotd"}
     fo = fotd_equivalent(Model((1.0,), (1.0, 0.0), 1.0))
     assert fo["method"] == "fotd integrating" and fo["Kv"] == 1.0
-    # e^{-s}/(1+200s)^2: the half rule (T = 300, L = 101) beats the ultimate-point match
+    # e^{-s}/(1+200s)^2: the step-response FOTD (AMIGO's own), by hand: the inflection at
+    # t = 200 s with y = 1 - 2/e and slope 1/(200 e): the tangent crosses zero at
+    # 200 (3 - e); 63.2 % is reached at 2.14619 * 200 s (1 - (1 + x) e^{-x} = 1 - 1/e)
     fo = fotd_equivalent(Model((1.0,), (40000.0, 400.0, 1.0), 1.0))
-    assert fo["method"] == "half rule"
-    assert fo["T"] == pytest.approx(300.0) and fo["L"] == pytest.approx(101.0)
+    assert fo["method"] == STEP_METHOD
+    assert fo["Kp"] == pytest.approx(1.0)
+    assert fo["L"] == pytest.approx(1.0 + 200 * (3 - np.e), rel=1e-5)
+    assert fo["T"] == pytest.approx(1.0 + 200 * 2.146193 - fo["L"], rel=1e-5)
     # 0.5/(s(s+0.5)) e^{-s}: Kv = 1, lag 2 s counted as delay
     fo = fotd_equivalent(Model((0.5,), (1.0, 0.5, 0.0), 1.0))
     assert fo["Kv"] == pytest.approx(1.0) and fo["L"] == pytest.approx(3.0)
@@ -96,11 +103,78 @@ def test_tune_reports_every_tuning_with_ms():
     assert "migo_pi" not in tune(Model((1.0,), (1.0, 1.0), 1.0), with_migo=False)
 
 
-def test_complex_pair_uses_double_lag_half_rule_when_it_is_more_robust():
-    # 1/(s^2 + 0.0098 s + 2.5e-5) e^{-0.76 s}: a nearly critically damped pair, wn = 0.005
-    fo = fotd_equivalent(Model((2.5e-5,), (1.0, 0.0098, 2.5e-5), 0.76))
-    assert fo["method"] == "half rule"
-    assert fo["T"] == pytest.approx(300.0) and fo["L"] == pytest.approx(100.76)
+def _brute_force_step_fotd(num, den, delay, horizon):
+    """The construction by brute force: a 200,001-sample simulation of the plant's LTI
+    process (delay included) and difference quotients."""
+    from plant_sim.lti import LTIProcess
+
+    h = horizon / 200000
+    p = LTIProcess(num, den, delay, h)
+    p.reset(0.0)
+    y = p.simulate(np.ones(200001))
+    t = np.arange(y.size) * h
+    kp = num[-1] / den[-1]
+    g = y / kp
+    dg = np.gradient(g, h)
+    k = int(np.argmax(dg))
+    L = t[k] - g[k] / dg[k]
+    t63 = t[int(np.argmax(g >= 1 - np.exp(-1)))]
+    return kp, t63 - L, L
+
+
+@pytest.mark.parametrize("num, den, delay, horizon", [
+    ([2.5e-5], [1.0, 0.0098, 2.5e-5], 0.76, 3000.0),  # nearly critically damped pair
+    ([1.0], [1.0, 0.4, 1.0], 0.3, 40.0),  # an oscillating pair (zeta = 0.2)
+    ([-0.5, 1.0], [1.0, 2.0, 1.0], 0.2, 20.0),  # RHP zero: inverse response
+    ([2.0], list(np.poly(-np.ones(4))), 1.0, 30.0),  # 2/(s+1)^4 e^{-s}: fourth order
+    ([-3.0], [1.0, 3.0, 2.0], 0.5, 20.0),  # negative gain
+])
+def test_step_fotd_matches_the_tangent_and_63_percent_construction(num, den, delay, horizon):
+    kp, T, L = _brute_force_step_fotd(num, den, delay, horizon)
+    fo = fotd_from_step(num, den, delay)
+    assert fo["Kp"] == pytest.approx(kp, rel=1e-9)
+    assert fo["L"] == pytest.approx(L, rel=2e-3)
+    assert fo["T"] == pytest.approx(T, rel=2e-3)
+
+
+def test_step_fotd_of_an_fotd_and_of_integrating_models_is_exact():
+    assert fotd_from_step([2.0], [5.0, 1.0], 1.0) == {
+        "Kp": 2.0, "T": 5.0, "L": 1.0, "method": STEP_METHOD}
+    # 0.5/(s(s + 0.5)) e^{-s} = K_v/(s(1 + 2 s)): asymptote 1 (t - 1 - 2)
+    fo = fotd_from_step([0.5], [1.0, 0.5, 0.0], 1.0)
+    assert fo == {"Kv": pytest.approx(1.0), "L": pytest.approx(3.0),
+                  "method": STEP_METHOD_INTEGRATING}
+    # a zero's time constant shortens it: (1 + 0.5 s)/(s (1 + 2 s)) -> L = 1 + 2 - 0.5
+    assert fotd_from_step([0.5, 1.0], [2.0, 1.0, 0.0], 1.0)["L"] == pytest.approx(2.5)
+
+
+def test_near_integrating_sotd_gets_the_integrating_amigo_limit():
+    # a0 tiny but not zero (as fitted on process P6 with L1 = 0.1): the slow pole at
+    # 4.3e-5 rad/s and the fast lag 1/1.11 s must both be resolved (the old 20,001-sample
+    # grid over 10 slow time constants put L at its 11 s sample and T_i at 153 s)
+    num, den, delay = [1.10986], [1.0, 1.11046, 4.818e-5], 0.09938
+    fo = fotd_from_step(num, den, delay)
+    pi = amigo(fo)["pi"]
+    kv, L = num[0] / den[1], delay + 1.0 / den[1]  # lag as delay
+    assert pi["K"] == pytest.approx(0.35 / (kv * L), rel=0.02)
+    assert pi["Ti"] == pytest.approx(13.4 * L, rel=0.02)
+    # the worker counts it as integrating (lag as delay): the same PI within 2 %
+    worker = amigo(fotd_equivalent(Model(tuple(num), tuple(den), delay)))["pi"]
+    assert worker["K"] == pytest.approx(pi["K"], rel=0.02)
+    assert worker["Ti"] == pytest.approx(pi["Ti"], rel=0.02)
+
+
+def test_step_fotd_refuses_what_has_no_fotd():
+    for num, den in (([1.0], [1.0, -0.5, 1.0]),  # unstable
+                     ([1.0, 0.0], [1.0, 1.0, 1.0]),  # zero static gain
+                     ([1.0], [1.0, 0.0, 0.0])):  # double integrator
+        with pytest.raises(ValueError, match="step FOTD"):
+            fotd_from_step(num, den, 1.0)
+
+
+def test_unstable_fit_falls_back_to_a_frequency_domain_fotd_and_says_why():
+    fo = fotd_equivalent(Model((1.0,), (1.0, -0.05, 1.0), 0.5))
+    assert "fallback" in fo["method"] and "unstable" in fo["method"]
 
 
 def test_top_tuning_falls_back_to_migo_when_amigo_ms_is_poor():

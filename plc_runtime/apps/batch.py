@@ -22,12 +22,16 @@ Protocol (fixed, so figures are comparable between runs):
   response (static gain, steepest-tangent delay, T_63; slope and intercept for integrating
   processes: the AMIGO derivation's own FOTD) of the identified best model / of the true
   process — one path for both, so the comparison measures the model, not the reduction.
+  The step-response FOTD has one home, ``identification.tuning.fotd_from_step``, which
+  is also the worker's basis for its suggested AMIGO PI/PID.
   ``iae_suggested`` / ``iae_true_ms_rule``: the worker's suggested PI (what the product
   applies), and AMIGO PI from the true process reduced as the worker reduces its models:
-  static gain and ultimate point matched (K_v and L from the ultimate point for
-  integrating processes) or Skogestad's half rule (real poles), whichever gives M_s on the
-  true process closest to 1.4 (the ultimate-point match alone gives M_s ≈ 26 on model 41).
+  the step-response FOTD, or where that does not exist, static gain and ultimate point
+  matched or Skogestad's half rule, whichever gives M_s on the truth closest to 1.4.
   ``iae_classic``: the classic relay autotuner's PI.
+- ``truth_pi`` / ``truth_pid`` / ``truth_classic_pi``: each suggestion on the true process
+  (``judge_on_truth``): M_s, load IAE / ``iae_true_model``, setpoint overshoot; the
+  summary's "both" is M_s ≤ 1.6 and IAE ≤ 1.1 × the reference (issue 11's target).
 - the experiment-time ratio (ours / classic) is summarised over the cases where neither
   experiment aborted (an aborted run's duration is its abort time, not a time to a
   result); ``aborted`` / ``classic_aborted`` count the aborts per design.
@@ -53,6 +57,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from identification.tuning import fotd_from_step
 
 DEFAULT_DESIGNS = "Rel2Ch0,Rel2Ch2,Rel3Ch0"
 
@@ -154,13 +160,19 @@ def half_rule_true(num: list[float], den: list[float], delay: float) -> dict[str
 
 
 def amigo_pi_true(entry: Any, process: Any) -> tuple[dict[str, float], str]:
-    """AMIGO PI for the true process, its FOTD equivalent chosen as the worker does for its
-    models: ultimate-point match or half rule, whichever gives M_s (on the true process)
-    closest to 1.4."""
+    """AMIGO PI for the true process, its FOTD equivalent chosen as the worker chooses for
+    its models: the step-response FOTD; where that does not exist, the ultimate-point match
+    or the half rule, whichever gives M_s (on the true process) closest to 1.4."""
     from identification.models import Model
     from identification.tuning import amigo, sensitivity_peak
 
     true = Model(tuple(entry.num), tuple(entry.den), float(entry.delay))
+    try:
+        fo = fotd_from_step(list(entry.num), list(entry.den), float(entry.delay))
+        pi = amigo(fo)["pi"]
+        return {**pi, "Ms": sensitivity_peak(true, pi["K"], pi["Ti"])}, "step response"
+    except ValueError:
+        pass
     cands = {"ultimate point": fotd_equivalent_true(process)}
     half = half_rule_true(list(entry.num), list(entry.den), float(entry.delay))
     if half is not None:
@@ -176,40 +188,6 @@ def amigo_pi_true(entry: Any, process: Any) -> tuple[dict[str, float], str]:
             best = (score, {**pi, "Ms": ms}, name)
     assert best is not None  # at least one candidate
     return best[1], best[2]
-
-
-def fotd_from_step(num: list[float], den: list[float], delay: float) -> dict[str, float]:
-    """FOTD (or integrating) parameters from the model's step response, the way the AMIGO
-    rules were derived: K_p the static gain, L where the steepest tangent crosses zero,
-    T = T_63 − L; integrating: K_v the final slope, L where its asymptote crosses zero.
-    Works for any model (complex poles, RHP zeros, high order), so the identified model and
-    the true process go through the same path."""
-    from plant_sim.lti import LTIProcess
-
-    d = list(den)
-    integrating = d[-1] == 0
-    while d and d[-1] == 0:
-        d.pop()
-    # average residence time of the lag part (D'(0)/D(0) − N'(0)/N(0)) sets the time scale
-    n0, n1 = num[-1], (num[-2] if len(num) > 1 else 0.0)
-    d0, d1 = d[-1], (d[-2] if len(d) > 1 else 0.0)
-    t_ar = max(abs(d1 / d0 - n1 / n0), 1e-6) + delay
-    horizon = (12.0 if integrating else 10.0) * t_ar
-    h = horizon / 20000
-    proc = LTIProcess(num, den, delay, h)
-    proc.reset(0.0)
-    y = proc.simulate(np.ones(20001))
-    t = np.arange(y.size) * h
-    dy = np.gradient(y, h)
-    if integrating:
-        kv = float(dy[-1])
-        return {"Kv": kv, "L": max(float(t[-1] - y[-1] / kv), h)}
-    k = int(np.argmax(dy))
-    kp = float(num[-1] / d[-1])
-    L = max(float(t[k] - y[k] / dy[k]), h)
-    y63 = (1.0 - math.exp(-1.0)) * kp  # the 63.2 % point
-    i63 = int(np.argmax(y >= y63)) if np.any(y >= y63) else y.size - 1
-    return {"Kp": kp, "T": max(float(t[i63]) - L, h), "L": L}
 
 
 def load_iae(process: Any, pi: dict[str, float] | None, horizon: float) -> float:
@@ -519,7 +497,7 @@ def print_summary(summary: dict[str, Any], designs: list[str], wall_s: float) ->
               f"{100 * s['suggested_iae_within_10pct_fraction']:9.1f}%")
     print("IAE±10%: AMIGO PI (step-response FOTD) of the identified best model vs the same of "
           "the true process;\nworker±10%: the worker's suggested PI vs AMIGO on the true "
-          "process reduced by the worker's rule (Ms closest to 1.4).")
+          "process reduced by the worker's rule (step-response FOTD).")
     aborted = ", ".join(f"{d} {summary[d]['aborted']}/{summary[d]['classic_aborted']}"
                         for d in designs)
     print(f"aborted experiments (ours/classic, left out of t/t_classic): {aborted}")
