@@ -6,6 +6,12 @@ The runtime's ``plc_runtime/apps/cli.py`` registers them with :func:`add_replay_
 
 Exit codes: 0 success, 2 bad input (unreadable/invalid log, bad option values): the error
 names the file and the problem, and no result file is written.
+
+Several logs (``softplc replay LOG... --out DIR [--dask ADDRESS|local] [--jobs N]``): each
+is identified by :func:`identification.worker.replay_job` on a local process pool or a Dask
+cluster (:mod:`identification.cluster`, imported only then), its result written to
+``DIR/<name>.json`` as ``--json`` writes one, the summary to ``DIR/summary.json`` and the
+console; a failing log is reported and the others are still written (exit 2 if any failed).
 """
 
 from __future__ import annotations
@@ -51,25 +57,32 @@ names like TIC101.PV), units in the header ("t [ms]"), the separators , ; tab |,
 commas and ISO 8601 timestamps.  A log with a gap (more than 5 sampling intervals without
 a sample) is refused with its position; --longest-segment uses its longest clean part.
 A result whose suggested tuning has the wrong sign or comes from a fit below 50 % is
-refused (exit 2) with the reason; --accept-flagged writes it anyway, flags included."""
+refused (exit 2) with the reason; --accept-flagged writes it anyway, flags included.
+
+Several logs (a plant's worth of loops) are identified in parallel with --out DIR, on a
+local process pool or a Dask cluster (--dask ADDRESS|local)."""
 
 REPLAY_EPILOG = """\
 examples:
   softplc replay out/experiment.csv
+  softplc replay loops/*/experiment.blf --out results/            # many logs, local pool
+  softplc replay loops/*/experiment.blf --out results/ --dask tcp://10.0.0.5:8786
   softplc replay trend.csv --t Timestamp --u FIC101.OP --y FIC101.PV --json r.json
   softplc replay plc_export.csv --time-unit ms --plot fit.png
   softplc replay out/experiment.blf --dbc configs/softplc.dbc
 
 exit codes: 0 result printed (and written); 2 bad input: unreadable or suspicious log,
-bad option, or a flagged result (the reason is printed, no result file is written)"""
+bad option, or a flagged result (the reason is printed, no result file is written);
+several logs: 2 when any log failed (each named; the others' results are written)"""
 
 
 def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = REPLAY_DESCRIPTION
     parser.epilog = REPLAY_EPILOG
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
-    parser.add_argument("log", help="experiment log: .csv (time, u, y columns) or a CAN log "
-                                    "(.blf, .asc, python-can .csv)")
+    parser.add_argument("log", nargs="+", metavar="LOG",
+                        help="experiment log: .csv (time, u, y columns) or a CAN log "
+                             "(.blf, .asc, python-can .csv); several: see 'many logs'")
     cols = parser.add_argument_group("log columns and format (CSV)")
     cols.add_argument("--t", metavar="COL", help="time column: header name or 1-based number")
     cols.add_argument("--u", metavar="COL", help="controller output column (name or number)")
@@ -103,6 +116,21 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
     can.add_argument("--allow-incomplete", action="store_true",
                      help="read an experiment without its END event")
     parser.add_argument("--no-bode", action="store_true", help="leave Bode data out of JSON")
+    many = parser.add_argument_group(
+        "many logs (a plant's worth of loops)",
+        "Several LOGs are identified in parallel: each result goes to OUT/<log name>.json "
+        "(as --json writes one), the table of all to OUT/summary.json and the console; a "
+        "log that fails is reported and never stops the others (exit 2 if any failed).")
+    many.add_argument("--out", metavar="DIR",
+                      help="directory for the results of several logs (created if needed)")
+    many.add_argument("--dask", metavar="ADDRESS",
+                      help="identify on a Dask cluster: the scheduler's address (e.g. "
+                           "tcp://10.0.0.5:8786) or 'local' for a LocalCluster of --jobs "
+                           "workers here (needs the 'dask' extra); the logs' bytes are "
+                           "shipped, the workers need not see these files")
+    many.add_argument("--jobs", type=int, metavar="N",
+                      help="worker processes of the local pool or of --dask local "
+                           "(default: the number of cores)")
 
 
 PROG = "softplc"
@@ -192,33 +220,8 @@ def _true_model(args: argparse.Namespace) -> tuple[Any, str | None]:
     return (args.true_num, args.true_den, args.true_delay), problem
 
 
-def replay_main(args: argparse.Namespace) -> int:
-    """Identify a log, print the table, write JSON/plot; 0 or 2 (bad input, flagged).
-
-    The arguments and the log's path are checked before the identification modules (numpy,
-    scipy, the CAN libraries) are imported: a typo is reported at once (issue 10 start-up).
-    """
-    true_model, problem = _true_model(args)
-    if problem:
-        error(problem, "replay")
-        return 2
-    for opt in ("json", "plot"):  # fail before the work, and never with a traceback
-        out = getattr(args, opt, None)
-        problem = check_output_path(f"--{opt}", out) if out else None
-        if problem:
-            error(problem, "replay")
-            return 2
-    try:
-        check_log_path(args.log)
-    except LogError as exc:
-        error(str(exc), "replay")
-        return 2
-    import numpy as np
-
-    from .identify import identify_full, write_result
-    from .readers import read_log
-    from .report import annotate, json_safe
-
+def _read_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The reader's options from the command line (CSV columns and format, CAN)."""
     options: dict[str, Any] = {"dbc": args.dbc} if getattr(args, "dbc", None) else {}
     if getattr(args, "allow_incomplete", False):
         options["allow_incomplete"] = True
@@ -227,32 +230,57 @@ def replay_main(args: argparse.Namespace) -> int:
             options[key] = getattr(args, key)
     if getattr(args, "sep", None):
         options["sep"] = "\t" if args.sep == "tab" else args.sep
+    return options
+
+
+def replay_main(args: argparse.Namespace) -> int:
+    """Identify a log, print the table, write JSON/plot; 0 or 2 (bad input, flagged).
+
+    Several logs (or ``--out``/``--dask``): :func:`replay_many_main`. The arguments and the
+    log's path are checked before the identification modules (numpy, scipy, the CAN
+    libraries) are imported: a typo is reported at once (issue 10 start-up).
+    """
+    logs = [args.log] if isinstance(args.log, str) else list(args.log)
+    true_model, problem = _true_model(args)
+    if problem:
+        error(problem, "replay")
+        return 2
+    if len(logs) > 1 or getattr(args, "out", None) or getattr(args, "dask", None):
+        return replay_many_main(args, logs, true_model)
+    log = logs[0]
+    for opt in ("json", "plot"):  # fail before the work, and never with a traceback
+        out = getattr(args, opt, None)
+        problem = check_output_path(f"--{opt}", out) if out else None
+        if problem:
+            error(problem, "replay")
+            return 2
     try:
-        exp = read_log(args.log, longest_segment=getattr(args, "longest_segment", False),
-                       **options)
-        ident = identify_full(exp, models=args.models, true_model=true_model,
-                              with_bode=not getattr(args, "no_bode", False))
+        check_log_path(log)
+    except LogError as exc:
+        error(str(exc), "replay")
+        return 2
+    import numpy as np
+
+    from .identify import write_result
+    from .worker import replay_log
+
+    try:
+        ident, result = replay_log(
+            log, read_options=_read_options(args),
+            longest_segment=getattr(args, "longest_segment", False), models=args.models,
+            true_model=true_model, with_bode=not getattr(args, "no_bode", False),
+            direction=getattr(args, "direction", "direct"))
     except LogError as exc:
         error(str(exc), "replay")
         return 2
     except (ArithmeticError, np.linalg.LinAlgError, ValueError) as exc:
         # numbers no model can be fitted to (a degenerate time base, no usable response):
         # still bad input, not a crash
-        error(f"{args.log}: identification failed ({type(exc).__name__}: {exc})", "replay")
+        error(f"{log}: identification failed ({type(exc).__name__}: {exc})", "replay")
         return 2
-    result = ident.result
-    imported = exp.meta.get("import") or {}
-    for key in ("missing_samples", "segment"):
-        if key in exp.meta:
-            result["experiment"][key] = exp.meta[key]
-    if imported:
-        result["experiment"]["import"] = imported
-    annotate(result, units=imported.get("units"), direction=getattr(args, "direction", "direct"))
-    result = json_safe(result)
-    ident.result = result
     print(format_table(result))
     if result["flags"] and not getattr(args, "accept_flagged", False):
-        error(f"{args.log}: result refused: "
+        error(f"{log}: result refused: "
               + "; ".join(f["message"] for f in result["flags"])
               + " (--accept-flagged writes it anyway)", "replay")
         return 2
@@ -265,6 +293,172 @@ def replay_main(args: argparse.Namespace) -> int:
         plot_identification(ident, args.plot)
         print(f"figure written to {args.plot}")
     return 0
+
+
+# --- many logs ------------------------------------------------------------------------------
+def result_names(logs: list[str]) -> list[str]:
+    """A distinct file stem per log: its own stem, or ``<folder>-<stem>`` when two logs share
+    one (loop1/experiment.blf, loop2/experiment.blf), or ``<stem>-<k>`` when that is not
+    enough."""
+    from pathlib import Path
+
+    stems = [Path(p).stem for p in logs]
+    names = [f"{Path(p).parent.name}-{st}" if stems.count(st) > 1 and Path(p).parent.name
+             else st for p, st in zip(logs, stems, strict=True)]
+    seen: dict[str, int] = {}
+    out = []
+    for name in names:
+        k = seen.get(name, 0)
+        seen[name] = k + 1
+        out.append(name if names.count(name) == 1 else f"{name}-{k + 1}")
+    return out
+
+
+def _many_problem(args: argparse.Namespace, logs: list[str]) -> str | None:
+    """Why the many-log options cannot work (None: they can), before any work."""
+    for opt in ("json", "plot"):
+        if getattr(args, opt, None):
+            return (f"--{opt} takes one log; several logs write their results to --out DIR "
+                    f"(OUT/<log name>.json)")
+    out = getattr(args, "out", None)
+    if not out:
+        return "several logs need --out DIR (one result file per log and summary.json)"
+    target = os.path.abspath(out)
+    if os.path.exists(target) and not os.path.isdir(target):
+        return f"--out {out}: exists and is not a directory"
+    parent = target
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.access(parent, os.W_OK):
+        return f"--out {out}: {parent} is not writable"
+    jobs = getattr(args, "jobs", None)
+    if jobs is not None and jobs < 1:
+        return f"--jobs must be >= 1, got {jobs}"
+    if len(set(map(os.path.abspath, logs))) != len(logs):
+        return "a log is given twice"
+    return None
+
+
+SUMMARY_COLUMNS = ("log", "status", "samples", "best", "fit %", "nu-gap bound", "PI K",
+                   "PI Ti [s]", "result")
+
+
+def summary_row(log: str, name: str, reply: dict[str, Any], accept_flagged: bool
+                ) -> dict[str, Any]:
+    """One log's line of the summary: ok / refused (flagged) / error, and the figures."""
+    row: dict[str, Any] = {"log": log, "status": "error", "result": None}
+    if not reply.get("ok"):
+        row["error"] = " ".join(str(reply.get("error") or "unknown error").split())
+        return row
+    result = reply["result"]
+    best = result.get("best")
+    model = (result.get("models") or {}).get(best) or {}
+    pi = (result.get("tuning") or {}).get("pi") or {}
+    cert = result.get("certainty") or {}
+    row.update(status="ok", samples=(result.get("experiment") or {}).get("samples"),
+               best=best, fit_percent=model.get("fit_percent"),
+               nugap_bound=cert.get("nugap_bound"), certain=cert.get("certain"),
+               pi_K=pi.get("K"), pi_Ti=pi.get("Ti"), result=f"{name}.json")
+    flags = result.get("flags") or []
+    if flags:
+        row["flags"] = [f.get("message") for f in flags]
+        if not accept_flagged:
+            row.update(status="refused", result=None,
+                       error="result refused: " + "; ".join(row["flags"])
+                             + " (--accept-flagged writes it anyway)")
+    return row
+
+
+def format_summary(rows: list[dict[str, Any]]) -> str:
+    """The summary table of many logs (one line each; errors after the table)."""
+    def num(v: Any, fmt: str) -> str:
+        return format(v, fmt) if isinstance(v, (int, float)) and not isinstance(v, bool) \
+            else "-"
+
+    width = max([len(r["log"]) for r in rows] + [3])
+    lines = [f"{'log':{width}}  {'status':8} {'samples':>7} {'best':6} {'fit %':>6} "
+             f"{'ν-gap bd':>8} {'PI K':>10} {'PI Ti [s]':>10}  result"]
+    for r in rows:
+        lines.append(f"{r['log']:{width}}  {r['status']:8} {num(r.get('samples'), 'd'):>7} "
+                     f"{str(r.get('best') or '-'):6} {num(r.get('fit_percent'), '.1f'):>6} "
+                     f"{num(r.get('nugap_bound'), '.3g'):>8} {num(r.get('pi_K'), '.4g'):>10} "
+                     f"{num(r.get('pi_Ti'), '.4g'):>10}  {r.get('result') or '-'}")
+    ok = sum(r["status"] == "ok" for r in rows)
+    lines.append(f"{ok} of {len(rows)} log(s) identified"
+                 + (f", {len(rows) - ok} not (see the errors)" if ok < len(rows) else ""))
+    return "\n".join(lines)
+
+
+def replay_many_main(args: argparse.Namespace, logs: list[str], true_model: Any) -> int:
+    """Identify several logs on a local pool or a Dask cluster (``--dask``); 0, or 2 if a
+    log failed (the others are written all the same) or an option is bad."""
+    problem = _many_problem(args, logs)
+    if problem:
+        error(problem, "replay")
+        return 2
+    bad = []
+    for log in logs:
+        try:
+            check_log_path(log)
+        except LogError as exc:
+            bad.append(str(exc))
+    if bad:  # a typo in a list of logs: reported at once, before a cluster is started
+        for text in bad:
+            error(text, "replay")
+        return 2
+    from .cluster import DaskUnavailable, dask_executor
+
+    options: dict[str, Any] = {
+        "read_options": {k: v for k, v in _read_options(args).items() if k != "dbc"},
+        "longest_segment": getattr(args, "longest_segment", False),
+        "models": tuple(args.models), "true_model": true_model,
+        "with_bode": not getattr(args, "no_bode", False),
+        "direction": getattr(args, "direction", "direct")}
+    from .worker import map_jobs, pack_log, replay_job
+
+    names = result_names(logs)
+    try:
+        items = [pack_log(log, getattr(args, "dbc", None)) for log in logs]
+    except OSError as exc:
+        error(f"cannot read a log: {exc}", "replay")
+        return 2
+    jobs = getattr(args, "jobs", None)
+    try:
+        with dask_executor(getattr(args, "dask", None), jobs) as executor:
+            replies = map_jobs(replay_job, items, executor, max_workers=jobs, **options)
+    except DaskUnavailable as exc:
+        error(f"--dask: {exc}", "replay")
+        return 2
+    return _write_many(args, logs, names, replies)
+
+
+def _write_many(args: argparse.Namespace, logs: list[str], names: list[str],
+                replies: list[dict[str, Any]]) -> int:
+    """Each good result to OUT/<name>.json, the summary to OUT/summary.json and stdout."""
+    from pathlib import Path
+
+    from .fileio import write_json
+    from .identify import write_result
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    accept = getattr(args, "accept_flagged", False)
+    rows = []
+    for log, name, reply in zip(logs, names, replies, strict=True):
+        row = summary_row(log, name, reply, accept)
+        if row["result"]:
+            write_result(out / row["result"], reply["result"])
+        rows.append(row)
+    write_json(out / "summary.json", {"logs": rows, "dask": getattr(args, "dask", None)},
+               indent=2)
+    print(format_summary(rows))
+    print(f"results in {out}: summary.json and {sum(bool(r['result']) for r in rows)} "
+          "result file(s)")
+    for r in rows:
+        if r["status"] != "ok":
+            error(r["error"] if r["error"].startswith(r["log"]) else
+                  f"{r['log']}: {r['error']}", "replay")
+    return 0 if all(r["status"] == "ok" for r in rows) else 2
 
 
 def add_worker_arguments(parser: argparse.ArgumentParser) -> None:
@@ -343,5 +537,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 __all__ = ["REPLAY_DESCRIPTION", "REPLAY_EPILOG", "add_replay_arguments", "PROG", "error",
-           "check_output_path", "format_table", "replay_main", "add_worker_arguments",
+           "check_output_path", "format_table", "replay_main", "replay_many_main",
+           "result_names", "summary_row", "format_summary", "add_worker_arguments",
            "worker_main", "main"]

@@ -9,6 +9,11 @@
 ``dask.distributed.Client`` (its ``submit``/``gather``), results in input order; a failed
 job gives ``{"ok": False, "error": ...}`` in its place instead of losing the batch.
 
+``replay_log(path, ...)`` is what ``softplc replay LOG`` computes; ``replay_job(item)``
+(``item`` from ``pack_log``: the log's bytes, so a remote worker need not see the file)
+is its never-raising form that ``softplc replay LOG... --dask`` maps over a cluster with
+``map_jobs`` (results in input order, a lost job an error entry, never the batch lost).
+
 Spool hand-off (``softplc worker --spool DIR``, protocol of ``plc_runtime/core/handoff.py``):
 the runtime writes DIR/in/<id>.json ``{"id", "payload"}`` (atomically; names starting with
 "." are never jobs); the worker claims jobs in name order by renaming into DIR/work/, writes
@@ -104,24 +109,119 @@ def identify_many(logs: Iterable[Any], executor: Executor | Any | None = None,
     with ``submit`` and ``gather``).  None: a ProcessPoolExecutor (forkserver, so the
     workers never inherit the caller's threads or locks), shut down afterwards.
     """
-    items = list(logs)
+    return map_jobs(safe_job, list(logs), executor, **kw)
+
+
+def map_jobs(fn: Any, items: list[Any], executor: Executor | Any | None = None,
+             max_workers: int | None = None, **kw: Any) -> list[dict[str, Any]]:
+    """``fn(item, **kw)`` for every item through ``executor`` (see :func:`identify_many`;
+    ``max_workers`` sizes the own pool), the results in input order.  A job whose future
+    fails (a worker process killed, a Dask worker lost, an unpicklable result) gives
+    ``{"ok": False, "error": ..., "kind": "internal"}`` in its place: one lost job never
+    loses the others."""
     own = executor is None
     if own:
         import multiprocessing
 
         methods = multiprocessing.get_all_start_methods()
         method = "forkserver" if "forkserver" in methods else "spawn"
-        executor = ProcessPoolExecutor(max_workers=min(len(items), os.cpu_count() or 1) or 1,
+        n = max_workers or min(len(items), os.cpu_count() or 1) or 1
+        executor = ProcessPoolExecutor(max_workers=n,
                                        mp_context=multiprocessing.get_context(method))
     assert executor is not None
     try:
-        futures = [executor.submit(safe_job, item, **kw) for item in items]
-        if hasattr(executor, "gather") and not isinstance(executor, Executor):
-            return list(executor.gather(futures))
-        return [f.result() for f in futures]
+        futures = [executor.submit(fn, item, **kw) for item in items]
+        out = []
+        for fut in futures:
+            try:
+                out.append(fut.result())
+            except Exception as exc:  # noqa: BLE001 - the job's own errors come as dicts
+                out.append({"ok": False, "error": f"{type(exc).__name__}: {exc}",
+                            "kind": "internal"})
+        return out
     finally:
         if own:
             executor.shutdown()
+
+
+# --- softplc replay: one log, and many logs on a pool or a Dask cluster ---------------------
+def replay_log(path: str | os.PathLike[str], *, read_options: dict[str, Any] | None = None,
+               longest_segment: bool = False, models: tuple[str, ...] = KINDS,
+               true_model: Any = None, with_bode: bool = True,
+               direction: str = "direct") -> tuple[Any, dict[str, Any]]:
+    """What ``softplc replay LOG`` computes: read the log, identify, annotate (schema
+    version, units, K/T/L, flags), JSON-safe; (the Identification, its result dict).
+    Raises LogError (bad log) or ArithmeticError/LinAlgError/ValueError (no model fits)."""
+    from .identify import identify_full
+    from .readers import read_log
+    from .report import annotate, json_safe
+
+    exp = read_log(path, longest_segment=longest_segment, **(read_options or {}))
+    ident = identify_full(exp, models=models, true_model=true_model, with_bode=with_bode)
+    result = ident.result
+    imported = exp.meta.get("import") or {}
+    for key in ("missing_samples", "segment"):
+        if key in exp.meta:
+            result["experiment"][key] = exp.meta[key]
+    if imported:
+        result["experiment"]["import"] = imported
+    annotate(result, units=imported.get("units"), direction=direction)
+    result = json_safe(result)
+    ident.result = result
+    return ident, result
+
+
+def pack_log(path: str, dbc: str | None = None) -> dict[str, Any]:
+    """A log as a job for a machine that may not see this file system: its bytes, its meta
+    sidecar's (``<log>.meta.json`` / ``<stem>.meta.json``) and the DBC's when given."""
+    from .readers import sidecar_paths
+
+    p = Path(path)
+    item: dict[str, Any] = {"name": str(path), "data": p.read_bytes(), "sidecars": []}
+    for side in sidecar_paths(str(p)):
+        if side.is_file():
+            item["sidecars"].append((side.name, side.read_bytes()))
+            break  # the first one found is the one read_log reads
+    if dbc:
+        item["dbc"] = Path(dbc).read_bytes()
+    return item
+
+
+def replay_job(item: dict[str, Any], **options: Any) -> dict[str, Any]:
+    """One log of ``softplc replay LOG... --dask``, on any worker: never raises.
+
+    ``item`` from :func:`pack_log`; the files are written to a temporary directory under
+    their own names, identified with :func:`replay_log` (``options``: its keywords), and
+    removed.  Returns ``{"ok": True, "result"}`` or ``{"ok": False, "error", "kind"}``, the
+    error naming the log as the caller gave it."""
+    import tempfile
+
+    import numpy as np
+
+    name = str(item.get("name", "<log>"))
+    with tempfile.TemporaryDirectory(prefix="softplc-replay-") as tmp:
+        path = Path(tmp) / Path(name).name
+        try:
+            path.write_bytes(item["data"])
+            for side_name, data in item.get("sidecars") or []:
+                (Path(tmp) / Path(side_name).name).write_bytes(data)
+            read_options = dict(options.pop("read_options", None) or {})
+            if item.get("dbc") is not None:
+                dbc = Path(tmp) / "log.dbc"
+                dbc.write_bytes(item["dbc"])
+                read_options["dbc"] = str(dbc)
+            _, result = replay_log(path, read_options=read_options, **options)
+        except LogError as exc:
+            return {"ok": False, "error": str(exc).replace(str(path), name), "kind": "LogError"}
+        except (ArithmeticError, np.linalg.LinAlgError, ValueError) as exc:
+            return {"ok": False, "kind": "identification",
+                    "error": f"{name}: identification failed ({type(exc).__name__}: "
+                             f"{str(exc).replace(str(path), name)})"}
+        except Exception as exc:  # noqa: BLE001 - one bad log never ends the others
+            return {"ok": False, "kind": "internal",
+                    "error": f"{name}: {type(exc).__name__}: {exc}".replace(str(path), name)}
+    result.setdefault("experiment", {})["source"] = name
+    return {"ok": True, "result": result}
 
 
 class SpoolWorker:
@@ -224,5 +324,5 @@ def wait_result(spool: str | os.PathLike[str], job_id: str, timeout: float = 60.
     raise TimeoutError(f"no result for job {job_id} in {timeout} s")
 
 
-__all__ = ["LogError", "SpoolWorker", "identify_many", "run_job", "safe_job", "submit_job",
-           "wait_result"]
+__all__ = ["LogError", "SpoolWorker", "identify_many", "map_jobs", "pack_log", "replay_job",
+           "replay_log", "run_job", "safe_job", "submit_job", "wait_result"]
