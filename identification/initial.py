@@ -61,6 +61,8 @@ class SplineTable:
         xh = np.arange(0.0, n, 0.5)
         self.U = spl(xh)[:, 1]
         self.U1 = spl(xh, 1)[:, 1]
+        self._cache_key: bytes | None = None
+        self._cache: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 0)), np.zeros((0, 0)))
 
     def u_delayed(self, D: float) -> tuple[np.ndarray, np.ndarray]:
         """u^(x - D) and u^'(x - D) on the rows; held at u^(0) (slope 0) before the start."""
@@ -69,31 +71,83 @@ class SplineTable:
         idx = np.where(before, 0, idx)
         return self.U[idx], np.where(before, 0.0, self.U1[idx])
 
+    def u_delayed_all(self, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`u_delayed` for every delay of ``grid`` at once: arrays (delays, rows),
+        computed once and shared by the models."""
+        key = grid.tobytes()
+        if self._cache_key != key:
+            idx = 2 * self.rows[None, :] - np.round(2 * grid).astype(int)[:, None]
+            before = idx < 0
+            idx = np.where(before, 0, idx)
+            self._cache = (self.U[idx], np.where(before, 0.0, self.U1[idx]))
+            self._cache_key = key
+        return self._cache
+
+
+def _batched_lstsq(F: np.ndarray, V: list[np.ndarray],
+                   target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares of ``target`` on the columns [F, V_D] for every delay D at once.
+
+    F (R, f): the columns shared by all delays; V: the delayed-input columns, each (nD, R)
+    (row D = that column at delay D).  Normal equations with the columns scaled to unit
+    norm (one batched solve), then the residual computed directly (not from the normal
+    equations, so a near-exact fit keeps its ordering).  Returns theta (nD, f + v) and the
+    residual sums of squares (nD,).  A delay whose scaled Gram matrix is (nearly) singular
+    is solved by ``lstsq`` instead.
+    """
+    nD = V[0].shape[0]
+    f, v = F.shape[1], len(V)
+    G = np.empty((nD, f + v, f + v))
+    G[:, :f, :f] = F.T @ F
+    for j, Vj in enumerate(V):
+        FVj = Vj @ F  # (nD, f)
+        G[:, :f, f + j] = FVj
+        G[:, f + j, :f] = FVj
+        for i in range(j + 1):
+            G[:, f + i, f + j] = G[:, f + j, f + i] = np.einsum("dr,dr->d", V[i], Vj)
+    rhs = np.empty((nD, f + v))
+    rhs[:, :f] = F.T @ target
+    for j, Vj in enumerate(V):
+        rhs[:, f + j] = Vj @ target
+    scale = np.sqrt(np.einsum("dii->di", G))
+    scale[scale == 0] = 1.0
+    Gs = G / (scale[:, :, None] * scale[:, None, :])
+    theta = np.full((nD, f + v), np.nan)
+    with np.errstate(all="ignore"):
+        ok = np.linalg.cond(Gs) < 1e12
+    if np.any(ok):
+        theta[ok] = np.linalg.solve(Gs[ok], (rhs / scale)[ok][..., None])[..., 0]
+    theta /= scale
+    for i in np.flatnonzero(~ok):
+        X = np.column_stack((F, *(Vj[i] for Vj in V)))
+        sc = np.linalg.norm(X, axis=0)
+        sc[sc == 0] = 1.0
+        th, *_ = np.linalg.lstsq(X / sc, target, rcond=None)
+        theta[i] = th / sc
+    r = target[None, :] - theta[:, :f] @ F.T
+    for j, Vj in enumerate(V):
+        r -= theta[:, f + j, None] * Vj
+    return theta, np.einsum("dr,dr->d", r, r)
+
 
 def initial_candidates(table: SplineTable, h: float, kind: str,
                        keep: int = 3) -> list[Candidate]:
-    """Least-squares (a, b) for each delay of :func:`delay_grid`; the ``keep`` best minima."""
+    """Least-squares (a, b) for each delay of :func:`delay_grid`; the ``keep`` best minima.
+
+    All delays in one batched solve (:func:`_batched_lstsq`; the columns of the equations
+    above in the same order: poles, input terms, constant)."""
     Y, Y1, Y2 = table.Y, table.Y1, table.Y2
     order = ORDER[kind]
     target = Y1 if order == 1 else Y2
     grid = delay_grid(table.n)
-    ones = np.ones_like(Y)
-    sols, res = [], []
-    for D in grid:
-        U, U1 = table.u_delayed(D)
-        cols = [-Y] if order == 1 else [-Y1, -Y]
-        if kind == "soztd":
-            cols.append(U1)
-        cols += [U, ones]
-        X = np.column_stack(cols)
-        scale = np.linalg.norm(X, axis=0)
-        scale[scale == 0] = 1.0
-        theta, *_ = np.linalg.lstsq(X / scale, target, rcond=None)
-        theta /= scale
-        r = target - X @ theta
-        sols.append(theta)
-        res.append(float(r @ r))
-    res_a = np.asarray(res)
+    UD, U1D = table.u_delayed_all(grid)
+    poles = np.column_stack([-Y] if order == 1 else [-Y1, -Y])
+    F = np.column_stack((poles, np.ones_like(Y)))
+    V = [U1D, UD] if kind == "soztd" else [UD]
+    theta_fv, res_a = _batched_lstsq(F, V, target)
+    # back to the column order [poles, (U1,) U, 1]
+    sols = np.concatenate((theta_fv[:, :order], theta_fv[:, F.shape[1]:],
+                           theta_fv[:, order:F.shape[1]]), axis=1)
     is_min = np.r_[True, res_a[1:] <= res_a[:-1]] & np.r_[res_a[:-1] <= res_a[1:], True]
     idx = [int(i) for i in np.argsort(res_a) if is_min[i]][:keep]
     out = []

@@ -295,10 +295,33 @@ def _ki_max(alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
 
 
 def _best_ki(P, w, beta, Ks, Td):
-    """(ki, K, Ti) maximising k_i over the gains Ks at derivative time Td (Ti >= 4 Td)."""
+    """(ki, K, Ti) maximising k_i over the gains Ks at derivative time Td (Ti >= 4 Td).
+
+    Same as :func:`_ki_max` on alpha = K (1 + D) P - CENTRE, beta, but with the K
+    dependence written out (alpha is affine in K): Re(alpha conj beta) = K q1 - CENTRE
+    Re beta and |alpha|^2 = K^2 |Q|^2 - 2 K CENTRE Re Q + CENTRE^2, with Q = (1 + D) P per
+    frequency, so the (K, w) grid needs only real multiply-adds (issue 10: speed)."""
     deriv = Td * 1j * w / (1 + 1j * w * Td / N_FILTER) if Td > 0 else 0.0
-    alpha = (Ks[:, None] * (1 + deriv)) * P[None, :] - CENTRE
-    ki = _ki_max(alpha, np.broadcast_to(beta, alpha.shape))
+    Q = (1 + deriv) * P
+    b2 = np.abs(beta) ** 2
+    q1 = (Q * np.conj(beta)).real
+    br = beta.real
+    qq = np.abs(Q) ** 2
+    qr = Q.real
+    K = Ks[:, None]
+    c = (K * qq - 2.0 * CENTRE * qr) * K + (CENTRE**2 - RADIUS**2)
+    ok0 = np.all(c >= 0, axis=-1)
+    ki = np.full(Ks.size, -1.0)
+    if np.any(ok0):  # the rest only for the gains whose P-only loop keeps out of the circle
+        c, Kf = c[ok0], K[ok0]
+        p = Kf * q1 - CENTRE * br
+        disc = p * p - b2 * c
+        with np.errstate(invalid="ignore"):
+            root = np.where(disc > 0,
+                            (-p - np.sqrt(np.maximum(disc, 0))) / np.maximum(b2, 1e-300),
+                            np.inf)
+        root = np.where(root > 0, root, np.inf)
+        ki[ok0] = np.min(root, axis=-1)
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):  # masked just below
         ti_ok = Ks / np.maximum(ki, 1e-300) >= 4 * Td
     ki = np.where(np.isfinite(ki) & (ki > 0) & ti_ok, ki, -1.0)
