@@ -118,12 +118,12 @@ def _batched_lstsq(F: np.ndarray, V: list[np.ndarray],
     if np.any(ok):
         theta[ok] = np.linalg.solve(Gs[ok], (rhs / scale)[ok][..., None])[..., 0]
     theta /= scale
-    for i in np.flatnonzero(~ok):
-        X = np.column_stack((F, *(Vj[i] for Vj in V)))
+    for k in np.flatnonzero(~ok):
+        X = np.column_stack((F, *(Vj[k] for Vj in V)))
         sc = np.linalg.norm(X, axis=0)
         sc[sc == 0] = 1.0
         th, *_ = np.linalg.lstsq(X / sc, target, rcond=None)
-        theta[i] = th / sc
+        theta[k] = th / sc
     r = target[None, :] - theta[:, :f] @ F.T
     for j, Vj in enumerate(V):
         r -= theta[:, f + j, None] * Vj
