@@ -1,8 +1,9 @@
-"""Refinement: minimise the simulation error of the model driven by the logged u, with NLopt.
+"""Refinement: minimise the simulation error of the model driven by the logged u.
 
 The model output is simulated *exactly* for the piecewise-constant controller output: the
 continuous model is discretised with zero-order hold and the fractional delay
-L = d h + tau (:func:`identification.models.zoh_filters`) and run with ``lfilter``.
+L = d h + tau (:func:`identification.models.zoh_batch`, the batched form of
+:func:`identification.models.zoh_filters`) and run with ``lfilter``.
 
 Variable projection.  Given the denominator A(s) and the delay L, the simulated output is
 linear in everything else:
@@ -12,46 +13,59 @@ linear in everything else:
 (numerator coefficients b_i, offset c, drift r and the n initial-state directions: the
 experiment may start away from stationarity; the free response of the discrete model spans
 the effect of any initial state and of the input held before the start).  These are
-eliminated by linear least squares inside each cost evaluation, so NLopt only searches the
-poles and the delay: 2 parameters for FOTD (a0, L), 3 for SOTD/SOZTD (a1, a0, L).  That
-small, well-scaled problem needs some tens to a couple of hundred evaluations.
+eliminated by linear least squares inside each evaluation, so the search is only over the
+poles and the delay: 2 parameters for FOTD (a0, L), 3 for SOTD/SOZTD (a1, a0, L).
 
-Algorithm: NLopt ``LN_BOBYQA`` (Powell's derivative-free bound-constrained quadratic-model
-method).  Derivative-free because the cost is only piecewise smooth in L (the split of L
-into whole samples and a fraction), bound-constrained because L >= 0 and a1, a0 >= 0 (a0 = 0
-is an integrating process, reachable on the bound), and model-based so it converges in few
-evaluations on this smooth, low-dimensional least-squares surface.  The parameters are
-scaled by their starting values (from the delay-grid least squares) so a unit step is
-meaningful in every direction.
+Algorithm (issue 10: speed): bounded Levenberg-Marquardt on the projected residual
+(:func:`_lsq`), with a forward-difference Jacobian whose neighbours are discretised as one
+batch.  Until issue 10 this was NLopt's derivative-free ``LN_BOBYQA`` with restarts, which
+needed 300-600 evaluations per record; Gauss-Newton steps on this small least-squares
+problem need about 40 % fewer with the same optima (17 batch processes x 2 seeds x
+Rel2Ch2/Rel2Ch0/Rel3Ch0: 305 of 306 fits at the same or a lower MSE, the one other 0.2 %
+higher), and each evaluation is cheaper (batched discretisation, one filter per model).
+Not scipy's ``least_squares``: its trust-region solver costs an SVD of the N x p Jacobian
+per iteration, more than the evaluations themselves on 10,000 samples; the p x p normal
+equations (p <= 3, well scaled) are all Levenberg-Marquardt needs here.  Parameters are
+scaled by their starting values so a unit step means the same in every direction; bounds
+L >= 0 and a1, a0 >= 0 (a0 = 0 is an integrating process, reachable on the bound).
 
-Stages per model: (1) screen starting points with one cost evaluation each: the best
-minima of the delay-grid least squares (clamped to the bounds) and, at their delays, time
-constants spread over the record (the least squares can give an unstable a0); (2) BOBYQA
-from the best, without drift, restarted from its own result (fresh trust region) while
-that lowers the cost by more than 0.1 % (measured: a noise-free SOZTD fit stalled at 18 %
-parameter error, the restart reached 1e-6); (3) for FOTD/SOZTD (relative degree one: the cost has a
-V-shaped kink wherever L is a whole number of samples) the poles re-optimised with L on the
-nearest whole sample, kept if better (:func:`_polish_kink`); (4) a warm-started BOBYQA
-with a drift regressor, kept only if BIC prefers it (a drift is nearly collinear with the
-slow modes of a lag-dominated process and costs accuracy when there is none).
+Stages per model: (1) screen starting points with one evaluation each: the best minima of
+the delay-grid least squares (clamped to the bounds) and, at their delays, time constants
+spread over the record (the least squares can give an unstable a0), plus the nested starts
+from the simpler model's optimum; (2) Levenberg-Marquardt from the ``OWN_STARTS`` best
+screened starts and the best nested start (the nested start guarantees a richer model never
+ends worse than the simpler one), at most ``START_EVAL`` evaluations each; (3) for
+FOTD/SOZTD (relative degree one: the cost is smooth in L only between whole samples and has
+a V-shaped kink wherever L crosses one, where Gauss-Newton zigzags) the best is refined with
+L confined to its sample segment [d h, (d+1) h] and moved to a neighbouring segment while
+that lowers the cost (:func:`_segments`).
+
+Long records (issue 10): above ``FIT_SAMPLES`` samples, stages (1)-(3) run on a decimated
+copy (:func:`decimate`: every q-th sample of y, u averaged over each block of q, so the
+coarse held input has the same integral), and the optimum is then polished on the full
+record with at most ``POLISH_EVAL`` evaluations (a few Gauss-Newton steps from a start
+within a coarse sample of the optimum).  A record of at most ``FIT_SAMPLES`` samples is
+fitted as before, on every sample.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import nlopt
 import numpy as np
 from scipy.signal import lfilter
 
 from .initial import ORDER, Candidate
-from .models import Model, build, delayed, zoh_filters
+from .models import Model, build, delayed, zoh_batch
 
-MAX_EVAL = 400
-DRIFT_EVAL = 40  # the warm-started refit with a drift regressor
-POLISH_EVAL = 100  # poles at a whole-sample delay (see _polish_kink)
-RESTARTS = 2  # BOBYQA restarted from its own result while that still lowers the cost
-SECOND_START = 4.0  # run BOBYQA from the other start too if it screens within this factor
+MAX_EVAL = 400  # evaluations of one Levenberg-Marquardt run at most (warm refits)
+START_EVAL = 40  # ... of the run from each screened start (the best is refined further)
+OWN_STARTS = 2  # the best screened starts of the model's own candidates that are run
+FTOL = 1e-8  # stop when an accepted step lowers the cost by less than this (relative)
+FD_STEP = 1e-7  # forward-difference step of the scaled parameters (scaled to ~1)
+MAX_SEGMENTS = 6  # sample segments of L walked by :func:`_segments`
+FIT_SAMPLES = 20_000  # longer records: the search on a decimated copy (module doc)
+POLISH_EVAL = 24  # evaluations of the polish on the full record of a long one
 
 
 @dataclass
@@ -102,6 +116,7 @@ class Projection:
             self.X[self.i_drift] = self.tn
         self.yy = float(self.y @ self.y)
         self.evaluations = 0
+        self._du_cache: dict[int, np.ndarray] = {}
 
     def offset_of(self, theta: np.ndarray) -> float:
         return float(theta[self.i_offset]) if self.fixed_offset is None else self.fixed_offset
@@ -111,14 +126,34 @@ class Projection:
         return float(theta[self.i_drift]) if self.drift else 0.0
 
     def design(self, a: np.ndarray, L: float) -> np.ndarray:
-        nums, den, d = zoh_filters(a, L, self.h)
+        """The regressors at (a, L) (rows; the linear parameters' columns of the model)."""
+        nums, den, d = zoh_batch(np.asarray(a, dtype=float)[None, :], np.array([float(L)]),
+                                 self.h)
+        return self._fill(nums[0], den[0], int(d[0]))
+
+    def _delayed(self, d: int) -> np.ndarray:
+        if d not in self._du_cache:
+            if len(self._du_cache) > 8:
+                self._du_cache.clear()
+            self._du_cache[d] = delayed(self.du, d)
+        return self._du_cache[d]
+
+    def _fill(self, nums: np.ndarray, den: np.ndarray, d: int) -> np.ndarray:
+        """Write the regressors of one discretised model into ``self.X`` (see ``design``):
+        one filter through the common denominator when two rows share it (SOZTD), then
+        each numerator as a short FIR (issue 10: speed)."""
         X = self.X
-        du = delayed(self.du, d)
+        du = self._delayed(d)
         if self.kind == "soztd":
-            X[0] = lfilter(nums[0], den, du)
-            X[1] = lfilter(nums[1], den, du)
+            w = lfilter([1.0], den, du)
+            for row, num in enumerate(nums):  # x1 = s/A, x2 = 1/A; taps at z^-1.. z^-3
+                out = X[row]
+                out[0] = 0.0
+                out[1:] = num[0] * w[:-1]
+                for j in range(1, num.size):
+                    out[j + 1:] += num[j] * w[:-j - 1]
         else:
-            X[0] = lfilter(nums[-1], den, du)
+            X[0] = lfilter(np.concatenate(([0.0], nums[-1])), den, du)
         if self.initial_state:
             free = lfilter([1.0], den, self.impulse)
             j = self.i_state
@@ -128,9 +163,7 @@ class Projection:
                 X[j + 1, 1:] = free[:-1]
         return X
 
-    def solve(self, a: np.ndarray, L: float) -> tuple[np.ndarray, np.ndarray]:
-        """Linear parameters and residual for (a, L)."""
-        X = self.design(a, L)
+    def _project(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         G = X @ X.T
         c = X @ self.y
         scale = np.sqrt(np.diag(G))
@@ -140,11 +173,31 @@ class Projection:
         r = self.y - theta @ X
         return theta, r
 
+    def solve(self, a: np.ndarray, L: float) -> tuple[np.ndarray, np.ndarray]:
+        """Linear parameters and residual for (a, L)."""
+        return self._project(self.design(a, L))
+
+    def residuals(self, a: np.ndarray, L: np.ndarray) -> np.ndarray:
+        """Projected residuals y - X theta for B parameter sets a (B, n), L (B,) at once
+        (one batched discretisation; B evaluations); rows of non-finite parameters inf."""
+        a = np.asarray(a, dtype=float)
+        L = np.asarray(L, dtype=float)
+        self.evaluations += a.shape[0]
+        out = np.full((a.shape[0], self.N), np.inf)
+        good = np.all(np.isfinite(a), axis=1) & np.isfinite(L)
+        if not np.any(good):
+            return out
+        nums, den, d = zoh_batch(a[good], L[good], self.h)
+        for i, b in enumerate(np.flatnonzero(good)):
+            out[b] = self._project(self._fill(nums[i], den[i], int(d[i])))[1]
+        return out
+
+    def residual(self, a: np.ndarray, L: float) -> np.ndarray:
+        """The projected residual y - X(a, L) theta(a, L) (one evaluation)."""
+        return self.residuals(np.asarray(a, dtype=float)[None, :], np.array([float(L)]))[0]
+
     def cost(self, a: np.ndarray, L: float) -> float:
-        self.evaluations += 1
-        if not (np.all(np.isfinite(a)) and np.isfinite(L)):
-            return float("inf")
-        _, r = self.solve(a, L)
+        r = self.residual(a, L)
         v = float(r @ r) / self.N
         return v if np.isfinite(v) else float("inf")
 
@@ -167,10 +220,85 @@ def _starts(kind: str, starts: list[Candidate], duration: float, h: float,
     return out
 
 
+def _lsq(proj: Projection, x0: np.ndarray, scale: np.ndarray, lb: np.ndarray,
+         ub: np.ndarray, L_fixed: float | None, max_eval: int,
+         xtol: float = 1e-8) -> tuple[np.ndarray, float]:
+    """Bounded Levenberg-Marquardt on the projected residual over scaled parameters x
+    (p = x scale) within [lb, ub]; returns (x, cost).
+
+    Forward-difference Jacobian, its neighbours evaluated as one batch
+    (:meth:`Projection.residuals`); the step from the p x p normal equations with
+    Marquardt's diagonal damping, variables on a bound whose gradient points outwards held
+    there (active set), the trial point clipped to the box and kept only if it lowers the
+    cost.  Stops when an accepted step lowers the cost by less than ``FTOL`` relative
+    or moves x by less than ``xtol``, or after ``max_eval`` evaluations."""
+    n = proj.n
+    m = x0.size
+
+    def res(X: np.ndarray) -> np.ndarray:
+        P = X * scale
+        if L_fixed is None:
+            return proj.residuals(P[:, :n], P[:, n])
+        return proj.residuals(P, np.full(X.shape[0], L_fixed))
+
+    x = np.clip(x0, lb, ub)
+    r = res(x[None, :])[0]
+    c = float(r @ r)
+    if not np.isfinite(c):
+        return x, float("inf")
+    used = 1
+    mu = -1.0
+    while used < max_eval:
+        dx = FD_STEP * np.maximum(np.abs(x), 1.0)
+        dx = np.where(x + dx > ub, -dx, dx)
+        R = res(x[None, :] + np.diag(dx))
+        used += m
+        J = (R - r) / dx[:, None]  # (m, N): rows are the partial derivatives
+        if not np.all(np.isfinite(J)):
+            break
+        H = J @ J.T
+        g = J @ r
+        tiny = 1e-14 * max(float(np.max(np.diag(H))), 1e-300)
+        free = ~(((x <= lb) & (g > 0)) | ((x >= ub) & (g < 0)))
+        if not np.any(free):
+            break
+        if mu < 0:
+            mu = 1e-3
+        D = np.diag(H)[free] + tiny
+        Hf = H[np.ix_(free, free)]
+        accepted = False
+        while used < max_eval and mu < 1e12:
+            try:
+                step = -np.linalg.solve(Hf + mu * np.diag(D), g[free])
+            except np.linalg.LinAlgError:
+                mu *= 10.0
+                continue
+            xn = x.copy()
+            xn[free] += step
+            xn = np.clip(xn, lb, ub)
+            rn = res(xn[None, :])[0]
+            used += 1
+            cn = float(rn @ rn)
+            if np.isfinite(cn) and cn < c:
+                accepted = True
+                mu = max(mu / 3.0, 1e-9)
+                break
+            mu *= 4.0
+        if not accepted:
+            break
+        moved = float(np.max(np.abs(xn - x) / np.maximum(np.abs(x), 1.0)))
+        gain = (c - cn) / c if c > 0 else 0.0
+        x, r, c = xn, rn, cn
+        if gain < FTOL or moved < xtol:
+            break
+    return x, c / proj.N
+
+
 def _optimise(proj: Projection, a0v: np.ndarray, L0: float, duration: float, h: float,
-              max_eval: int, step_frac: float = 0.3,
-              l_range: tuple[float, float] | None = None) -> tuple[np.ndarray, float, float]:
-    """BOBYQA on (a, L) scaled by the start, L within ``l_range``; returns (a, L, cost)."""
+              max_eval: int, l_range: tuple[float, float] | None = None
+              ) -> tuple[np.ndarray, float, float]:
+    """Levenberg-Marquardt on (a, L) scaled by the start, L within ``l_range`` (default
+    [0, duration / 2]); returns (a, L, cost)."""
     n = proj.n
     l_lo, l_max = l_range if l_range is not None else (0.0, 0.5 * duration)
     L0 = float(np.clip(L0, l_lo, l_max))
@@ -181,72 +309,40 @@ def _optimise(proj: Projection, a0v: np.ndarray, L0: float, duration: float, h: 
     scale = np.concatenate((sa, [sL]))
     ub = np.concatenate((np.maximum(1e3, 1e3 * floors / sa), [l_max / sL]))
     lb = np.concatenate((np.zeros(n), [l_lo / sL]))
-    x0 = np.clip(np.concatenate((a0v, [L0])) / scale, lb, ub)
-    c0 = proj.cost(a0v, L0)
-
-    def f(x, grad):
-        p = x * scale
-        return proj.cost(p[:n], p[n])
-
-    opt = nlopt.opt(nlopt.LN_BOBYQA, n + 1)
-    opt.set_lower_bounds(lb)
-    opt.set_upper_bounds(ub)
-    opt.set_min_objective(f)
-    opt.set_xtol_rel(1e-6)
-    opt.set_ftol_rel(1e-10)
-    opt.set_maxeval(max_eval)
-    step = np.concatenate((np.full(n, step_frac), [max(step_frac * L0, h) / sL]))
-    step = np.maximum(np.minimum(step, 0.45 * (ub - lb)), 1e-12)
-    opt.set_initial_step(step)
-    try:
-        xbest = opt.optimize(x0)
-        cbest = opt.last_optimum_value()
-    except (nlopt.RoundoffLimited, ValueError, RuntimeError, nlopt.invalid_argument):
-        xbest, cbest = x0, c0
-    if not np.isfinite(cbest) or cbest > c0:
-        return a0v, L0, c0
-    p = xbest * scale
-    return p[:n], float(p[n]), float(cbest)
+    x, c = _lsq(proj, np.concatenate((a0v, [L0])) / scale, scale, lb, ub, None,
+                max_eval)
+    p = x * scale
+    return p[:n], float(p[n]), c
 
 
-def _polish_kink(proj: Projection, a: np.ndarray, L: float, cost: float, duration: float,
-                 h: float) -> tuple[np.ndarray, float, float]:
-    """Re-optimise the poles with L fixed on the nearest whole number of samples.
+def _segments(proj: Projection, a: np.ndarray, L: float, c: float, duration: float,
+              h: float, max_eval: int) -> tuple[np.ndarray, float, float]:
+    """For relative degree one the cost is smooth in L only between whole samples (a kink
+    wherever L crosses one): Levenberg-Marquardt with L confined to the
+    sample segment [d h, (d+1) h] of the optimum and to its neighbours, moving to the best
+    neighbour while that lowers the cost (at most ``MAX_SEGMENTS`` moves)."""
+    l_hi = 0.5 * duration
+    d = int(np.floor(L / h + 1e-9))
+    done: set[int] = set()
 
-    With relative degree one (FOTD, SOZTD with b1 != 0) the sampled response to a step of
-    the held input has a kink wherever L crosses a whole number of samples: the cost is
-    V-shaped in L there, steep next to flat directions in the poles, and BOBYQA's quadratic
-    model stalls near it (measured: 5 % pole errors on noise-free data with L = 16 h).  A
-    delay of a whole number of samples is common, so the optimum on that kink is tried
-    with a smooth 1-2 parameter search and kept if it is better.
-    """
-    Lk = float(np.round(L / h)) * h
-    if Lk > 0.5 * duration:
-        return a, L, cost
-    n = proj.n
-    floors = np.full(n, 1.0 / duration) if n == 1 else np.array([1.0 / duration,
-                                                                   1.0 / duration**2])
-    sa = np.maximum(a, floors)
+    def seg_fit(k: int) -> tuple[np.ndarray, float, float] | None:
+        done.add(k)
+        lo, hi = k * h, min((k + 1) * h, l_hi)
+        if k < 0 or hi <= lo:
+            return None
+        return _optimise(proj, a, float(np.clip(L, lo, hi)), duration, h, max_eval,
+                             l_range=(lo, hi))
 
-    def f(x, grad):
-        return proj.cost(x * sa, Lk)
-
-    opt = nlopt.opt(nlopt.LN_BOBYQA, n)
-    opt.set_lower_bounds(np.zeros(n))
-    opt.set_upper_bounds(np.full(n, 1e3) * np.maximum(1.0, floors / sa))
-    opt.set_min_objective(f)
-    opt.set_xtol_rel(1e-8)
-    opt.set_ftol_rel(1e-14)
-    opt.set_maxeval(POLISH_EVAL)
-    opt.set_initial_step(np.full(n, 0.05))
-    try:
-        x = opt.optimize(a / sa)
-        c = opt.last_optimum_value()
-    except (nlopt.RoundoffLimited, ValueError, RuntimeError, nlopt.invalid_argument):
-        return a, L, cost
-    if np.isfinite(c) and c < cost:
-        return x * sa, Lk, float(c)
-    return a, L, cost
+    r = seg_fit(d)
+    if r is not None and r[2] < c:
+        a, L, c = r
+    for _ in range(MAX_SEGMENTS):
+        tries = [(k, seg_fit(k)) for k in (d - 1, d + 1) if k not in done]
+        found = [(rr[2], k, rr) for k, rr in tries if rr is not None and rr[2] < c]
+        if not found:
+            break
+        _, d, (a, L, c) = min(found, key=lambda f: f[0])
+    return a, L, c
 
 
 def nested_starts(kind: str, simpler: FitResult | None, h: float) -> list[tuple[np.ndarray, float]]:
@@ -274,6 +370,20 @@ def nested_starts(kind: str, simpler: FitResult | None, h: float) -> list[tuple[
     return []
 
 
+def decimate(t: np.ndarray, u: np.ndarray, y: np.ndarray,
+             q: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A q times coarser copy of a uniformly sampled record for the search on long logs:
+    t and y at every q-th sample (the block starts), u averaged over each block of q
+    samples (the coarse held input then has the fine input's integral over every block;
+    a relay switch inside a block is smeared over it, which the polish on the full record
+    removes).  The trailing partial block is dropped."""
+    m = t.size // q
+    tc = t[: m * q: q]
+    yc = y[: m * q: q]
+    uc = u[: m * q].reshape(m, q).mean(axis=1)
+    return tc, uc, yc
+
+
 def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
            starts: list[Candidate], max_eval: int = MAX_EVAL, drift: bool = False,
            initial_state: bool = False,
@@ -288,14 +398,25 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
     the relay); None estimates it.  ``extra_starts`` are screened with the least-squares
     candidates (the nested starts from the simpler model's optimum).  ``warm`` = (a, L):
     a short warm-started refit only (``max_eval`` evaluations), as used when nuisance
-    regressors are added to a fit.
+    regressors are added to a fit.  A record longer than ``FIT_SAMPLES`` is searched on a
+    decimated copy and polished on every sample (module doc).
     """
     duration = max(t[-1] - t[0], h)
     l_max = 0.5 * duration
+    coarse: FitResult | None = None
+    q = -(-y.size // FIT_SAMPLES)
+    if q > 1:
+        tc, uc, yc = decimate(t, u, y, q)
+        coarse = refine(kind, tc, uc, yc, q * h, starts, max_eval, drift, initial_state,
+                        extra_starts, warm, offset)
+        warm = (coarse.a, coarse.L)
+        max_eval = POLISH_EVAL
     proj = Projection(kind, t, u, y, h, drift, initial_state, offset)
     if warm is not None:
         a_s, L_s = np.asarray(warm[0], dtype=float), float(warm[1])
-        a, L, cost = _optimise(proj, a_s, L_s, duration, h, max_eval, step_frac=0.1)
+        a, L, cost = _optimise(proj, a_s, L_s, duration, h, max_eval)
+        if kind != "sotd" and coarse is None:
+            a, L, cost = _segments(proj, a, L, cost, duration, h, max_eval)
     else:
         cands = _starts(kind, starts, duration, h, l_max)
         cands += [(np.maximum(np.asarray(a, dtype=float), 0.0), float(np.clip(L, 0.0, l_max)))
@@ -303,33 +424,20 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
         screened = sorted(((proj.cost(a, L), i, a, L) for i, (a, L) in enumerate(cands)),
                           key=lambda s: (s[0], s[1]))
         best = None
-        # BOBYQA from the best screened start and from the best nested start (if different):
-        # the nested start guarantees a richer model never ends worse than the simpler one
+        # from the best screened starts and the best nested start (the nested start
+        # guarantees a richer model never ends worse than the simpler one)
         n_ls = len(cands) - len(extra_starts)
         own = [s for s in screened if s[1] < n_ls]
         nested = [s for s in screened if s[1] >= n_ls]
-        firsts = sorted(own[:1] + nested[:1], key=lambda s: s[0])
-        for j, (c_s0, _, a_s0, L_s0) in enumerate(firsts):
-            # the second start only where it may lead elsewhere (it screens within
-            # SECOND_START of the first) or where the first run ended worse than it starts
-            if j and c_s0 > SECOND_START * firsts[0][0] and best is not None \
-                    and best[2] <= c_s0:
-                continue
-            a1, L1, c1 = _optimise(proj, a_s0, L_s0, duration, h, max_eval)
-            for _ in range(RESTARTS):  # BOBYQA can stop early when its trust region shrinks
-                a2, L2, c2 = _optimise(proj, a1, L1, duration, h, max_eval // 2)
-                improved = c2 < c1 * (1.0 - 1e-3)
-                if c2 < c1:
-                    a1, L1, c1 = a2, L2, c2
-                if not improved:
-                    break
+        for _, _, a_s0, L_s0 in own[:OWN_STARTS] + nested[:1]:
+            a1, L1, c1 = _optimise(proj, a_s0, L_s0, duration, h, min(max_eval, START_EVAL))
             if best is None or c1 < best[2]:
                 best = (a1, L1, c1, a_s0, L_s0)
         assert best is not None
         a, L, cost, a_s, L_s = best
         if kind != "sotd":
-            a, L, cost = _polish_kink(proj, a, L, cost, duration, h)
-    evaluations = proj.evaluations
+            a, L, cost = _segments(proj, a, L, cost, duration, h, max_eval)
+    evaluations = proj.evaluations + (coarse.evaluations if coarse is not None else 0)
     theta, r = proj.solve(a, L)
     b = theta[: proj.nforced]
     offset = proj.offset_of(theta)
@@ -338,13 +446,16 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
     mse = float(r @ r) / proj.N
     dev = np.linalg.norm(y - y.mean())
     fit = 100.0 * (1.0 - np.linalg.norm(r) / dev) if dev > 0 else 0.0
+    start = {"a": [float(v) for v in a_s], "delay": float(L_s),
+             "drift_estimated": proj.drift, "initial_state": proj.initial_state}
+    if coarse is not None:
+        start = {**coarse.start, "decimated_by": q}
     return FitResult(model, mse, float(fit), y - r, offset, drift_n / duration, evaluations,
-                     {"a": [float(v) for v in a_s], "delay": float(L_s),
-                      "drift_estimated": proj.drift, "initial_state": proj.initial_state},
-                     a=np.asarray(a, dtype=float), L=float(L), theta=theta,
+                     start, a=np.asarray(a, dtype=float), L=float(L), theta=theta,
                      drift_used=proj.drift, initial_state_used=proj.initial_state,
                      fixed_offset=proj.fixed_offset)
 
 
-__all__ = ["MAX_EVAL", "DRIFT_EVAL", "POLISH_EVAL", "RESTARTS", "SECOND_START",
-           "FitResult", "Projection", "nested_starts", "refine"]
+__all__ = ["MAX_EVAL", "START_EVAL", "OWN_STARTS", "FTOL", "FD_STEP", "MAX_SEGMENTS",
+           "FIT_SAMPLES", "POLISH_EVAL", "FitResult", "Projection", "nested_starts",
+           "decimate", "refine"]

@@ -160,6 +160,80 @@ def zoh_filters(a: np.ndarray, delay: float,
     return nums, den, d
 
 
+def expm_batch(M: np.ndarray) -> np.ndarray:
+    """:func:`expm_small` of a stack of small matrices (B, m, m) at once (one scaling for
+    the whole stack, by its largest norm; the same series and squarings)."""
+    norm = float(np.max(np.sum(np.abs(M), axis=-1))) if M.size else 0.0
+    j = max(0, int(np.ceil(np.log2(norm / 0.25)))) if norm > 0.25 else 0
+    X = M / (2.0**j)
+    m = M.shape[-1]
+    eye = np.eye(m)
+    E = eye + X / 12.0
+    for k in range(11, 0, -1):  # Horner: I + X (I + X/2 (I + ... (I + X/12)))
+        E = eye + (X @ E) / k
+    for _ in range(j):
+        E = E @ E
+    return E
+
+
+def zoh_batch(a: np.ndarray, delay: np.ndarray,
+              h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`zoh_filters` for B parameter sets at once: a (B, n), delay (B,).
+
+    Returns (nums (B, n, n + 1), den (B, n + 1), d (B,)): nums[b, i] is the filter of the
+    state x_{i+1} without the leading zero of :func:`zoh_filters` (that is, its
+    coefficients of z^-1 .. z^-(n+1)... see below), den[b] the denominator.  For n = 1 the
+    exponentials are closed-form; for n = 2 one batched series (:func:`expm_batch`).
+    Used by the refinement, which evaluates the parameter set and its finite-difference
+    neighbours together (issue 10: speed).
+    """
+    a = np.asarray(a, dtype=float)
+    B, n = a.shape
+    delay = np.asarray(delay, dtype=float)
+    d = np.floor(delay / h + 1e-12).astype(int)
+    tau = delay - d * h
+    tau = np.where(tau < 1e-12 * h, 0.0, tau)
+    t1 = h - tau
+    if n == 1:
+        a0 = a[:, 0]
+        def phi(t: np.ndarray) -> np.ndarray:  # (1 - e^{-a0 t}) / a0, t at a0 = 0
+            x = a0 * t
+            with np.errstate(invalid="ignore", divide="ignore"):
+                return np.where(np.abs(x) > 1e-8, -np.expm1(-x) / np.where(a0 == 0, 1, a0),
+                                t * (1.0 - 0.5 * x))
+        p1 = np.exp(-a0 * t1)
+        g0 = phi(t1)
+        g1 = p1 * phi(tau)
+        den = np.column_stack((np.ones(B), -np.exp(-a0 * h)))
+        nums = np.stack((g0, g1), axis=-1)[:, None, :]  # (B, 1, 2): z^-1, z^-2
+        return nums, den, d
+    M = np.zeros((2 * B, n + 1, n + 1))
+    A = np.zeros((B, n, n))
+    A[:, 0, :] = -a
+    A[:, np.arange(1, n), np.arange(n - 1)] = 1.0
+    M[:B, :n, :n] = A * t1[:, None, None]
+    M[:B, 0, n] = t1
+    M[B:, :n, :n] = A * tau[:, None, None]
+    M[B:, 0, n] = tau
+    E = expm_batch(M)
+    Phi1, gamma0 = E[:B, :n, :n], E[:B, :n, n]
+    E2 = E[B:]
+    Phi = Phi1 @ E2[:, :n, :n]
+    gamma1 = np.einsum("bij,bj->bi", Phi1, E2[:, :n, n])
+    # n = 2, Faddeev-LeVerrier: adj(zI - Phi) = z I + (Phi - tr(Phi) I), det = z^2 + c1 z + c2
+    tr = Phi[:, 0, 0] + Phi[:, 1, 1]
+    det = Phi[:, 0, 0] * Phi[:, 1, 1] - Phi[:, 0, 1] * Phi[:, 1, 0]
+    den = np.column_stack((np.ones(B), -tr, det))
+    B1 = Phi - tr[:, None, None] * np.eye(2)
+    h0 = gamma0  # B0 gamma0
+    h1 = np.einsum("bij,bj->bi", B1, gamma0)
+    k0 = gamma1
+    k1 = np.einsum("bij,bj->bi", B1, gamma1)
+    # numerator of state i in z^-1, z^-2, z^-3: g0_0, g0_1 + g1_0, g1_1
+    nums = np.stack((h0, h1 + k0, k1), axis=-1)  # (B, n, 3)
+    return nums, den, d
+
+
 def delayed(u: np.ndarray, d: int) -> np.ndarray:
     """u shifted by d samples, zeros before the start."""
     if d <= 0:
@@ -185,5 +259,6 @@ def simulate(model: Model, u: np.ndarray, h: float) -> np.ndarray:
     return sum(b[i] * lfilter(nums[i], dd, ud) for i in range(n) if b[i] != 0.0)
 
 
-__all__ = ["KINDS", "Model", "freqresp", "build", "expm_small", "zoh_filters", "delayed",
+__all__ = ["KINDS", "Model", "freqresp", "build", "expm_small", "expm_batch", "zoh_batch",
+           "zoh_filters", "delayed",
            "simulate"]
