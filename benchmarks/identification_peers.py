@@ -112,6 +112,7 @@ def one_case(args: tuple[int, str, int, str | None]) -> dict[str, Any]:
 
     exp = record(index, design, seed, cache)
     truth = as_model(exp["true_model"])
+    assert truth is not None
     t0 = time.perf_counter()
     res = identify(exp, with_bode=False)
     t_product = time.perf_counter() - t0

@@ -55,7 +55,7 @@ from .models import KINDS, Model
 from .reduce import reduce_to_fotd
 from .spline import smooth_pair
 from .tuning import fotd_equivalent, tune
-from .uncertainty import LEVEL, METHOD, covariance, long_run_factor, nugap_bound
+from .uncertainty import LEVEL, METHOD, bound_parts, covariance, long_run_factor
 
 CHAIN = ("fotd", "sotd", "soztd")  # each model contains the one before it
 N_PARAMS = {"fotd": 3, "sotd": 4, "soztd": 5}  # poles + numerator + delay
@@ -326,9 +326,10 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     for kind in models:
         fit = fits[kind]
         u = covariance(fit, ex.t, ex.u, ex.y, h)
-        bound = nugap_bound(kind, u, fit.model)
+        bound, q_var, q_struct = bound_parts(kind, u, fit.model)
         unc[kind] = {"level": LEVEL, "param_std": u.param_std(), "nugap_bound": bound,
-                     "method": METHOD, "inflation": u.inflation}
+                     "method": METHOD, "inflation": u.inflation,
+                     "variance_part": q_var, "structure_part": q_struct}
         reported[kind] = fit.model
     b_best = unc[best]["nugap_bound"]
     fotd_note = None
@@ -348,6 +349,8 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         reported["fotd"] = red
         fotd_note = dist
         unc["fotd"]["nugap_bound"] = float(min(1.0, dist + b_best))
+        for part in ("variance_part", "structure_part"):  # they were the MSE optimum's
+            unc["fotd"].pop(part)
         unc["fotd"]["method"] = (f"chordal reduction of the {best} model: its distance to "
                                  f"it ({dist:.3g}) plus that model's bound (triangle "
                                  "inequality)")

@@ -37,6 +37,17 @@ def _fotd(K: float, T: float, L: float) -> Model:
     return Model((K / T,), (1.0, 1.0 / T), L, "fotd")
 
 
+def _gain_sign(m: Model, p_low: complex) -> float:
+    """The sign of the low-frequency gain: of b0 / a0, or of b0 / a1 for an integrating
+    model (a0 = 0: P ~ b0 / (a1 s), whose real part at low frequency is the lag's, of either
+    sign), or of Re P at the lowest grid frequency when b0 = 0."""
+    b0 = float(m.num[-1])
+    den = [float(c) for c in m.den[1:] if c != 0.0]
+    if b0 != 0.0 and den:
+        return 1.0 if b0 * den[-1] > 0 else -1.0
+    return 1.0 if np.real(p_low) >= 0 else -1.0
+
+
 def reduce_to_fotd(best: Model, starts: list[tuple[float, float, float]],
                    t_max: float) -> tuple[Model, float]:
     """(FOTD, its max chordal distance to ``best`` on the grid); see module doc."""
@@ -45,7 +56,7 @@ def reduce_to_fotd(best: Model, starts: list[tuple[float, float, float]],
     s = 1j * w
     P = best.freqresp(w)
     nP = np.sqrt(1 + np.abs(P) ** 2)
-    sign = 1.0 if np.real(P[0]) >= 0 else -1.0
+    sign = _gain_sign(best, P[0])
 
     log_t_max = float(np.log(t_max))
 

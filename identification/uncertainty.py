@@ -20,10 +20,18 @@ Method ("linearised covariance + sampled nu-gap"):
 4. A residual that is not white (f > 1) is mostly unmodelled dynamics, whose effect on
    the nu-gap lies where the record did not excite the process and no covariance sees it.
    The bound adds ``STRUCTURE`` (1 - 1/f), (1 - 1/f) being the share of the residual's
-   low-frequency power beyond white noise.  ``STRUCTURE`` = 0.15 is calibrated on the
-   issue's development subset (17 batch processes x 2 seeds x Rel2Ch2/Rel2Ch0: coverage
-   from 65 % to 93 %, the bound of a white-residual fit unchanged) and checked on the full
-   batch (BENCHMARKS.md, "Identification (issue 10)").
+   low-frequency power beyond white noise.  ``STRUCTURE`` = 0.30 is calibrated over the
+   batch (``benchmarks/identification_calibration.py``: 133 processes x Rel2Ch2 / Rel2Ch0
+   / Rel3Ch0, sigma 0.01): on seed 1 the smallest constant within one point of the
+   largest coverage any constant reaches (89.0 %; 0.15, the earlier value from the
+   17-process subset, gave 87.2 %), checked on seeds 0 and 2 (95.0 %, 94.7 %).  The
+   coverage saturates there: the remaining misses are structure errors (high-order
+   processes fitted by an SOTD) with a white residual, which no residual statistic shows.
+
+   Checked by Monte Carlo (batch process 90, Rel3Ch0, 30 noise seeds): the predicted
+   parameter standard errors are within 10 % of the empirical spread and the bound covers
+   in 90 % with a median bound 2.0x the median true nu-gap, so the variance part is
+   calibrated; its median ratio (a 95 % quantile against a median) is inherently ~2-3.
 
 For a model whose structure the chosen model shows to be too poor (the FOTD of a second
 order process) the caller adds, by the triangle inequality of the chordal metric, the
@@ -43,10 +51,11 @@ from .models import Model
 LEVEL = 0.95
 SAMPLES = 64
 GRID = 300
-STRUCTURE = 0.15  # calibrated on the issue's 17 processes x 2 seeds x Rel2Ch2/Rel2Ch0
+STRUCTURE = 0.30  # calibrated on the batch, seed 1; checked on seeds 0, 2 (module doc)
 METHOD = ("linearised covariance (Jacobian of the exact ZOH simulation, inflated by the "
           "residual's long-run variance factor f), 95 % quantile of the chordal nu-gap of "
-          "64 sampled models to the estimate, plus 0.15 (1 - 1/f) for unmodelled dynamics")
+          f"64 sampled models to the estimate, plus {STRUCTURE:g} (1 - 1/f) for unmodelled "
+          "dynamics")
 
 
 @dataclass
@@ -154,12 +163,28 @@ def sampled_nugap(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0,
     return float(np.quantile(sup, level))
 
 
+def structure_term(unc: Uncertainty) -> float:
+    """``STRUCTURE`` (1 - 1/inflation): the unmodelled-dynamics part of the bound (step 4)."""
+    return float(STRUCTURE * (1.0 - 1.0 / unc.inflation))
+
+
+def bound_parts(kind: str, unc: Uncertainty, nominal: Model,
+                seed: int = 0) -> tuple[float, float, float]:
+    """(bound, variance part, structure part): the reported 95 % bound is
+    min(1, the sampled quantile (step 3) + the structure term (step 4)).  Both parts are
+    reported so that the calibration over the batch can be checked and redone from a
+    result file (``benchmarks/identification_calibration.py``)."""
+    q = sampled_nugap(kind, unc, nominal, seed)
+    st = structure_term(unc)
+    return float(min(1.0, q + st)), q, st
+
+
 def nugap_bound(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0) -> float:
     """The reported 95 % bound: the sampled quantile (variance) plus the structure term
     ``STRUCTURE`` (1 - 1/inflation) (see module doc, step 4)."""
-    q = sampled_nugap(kind, unc, nominal, seed)
-    return float(min(1.0, q + STRUCTURE * (1.0 - 1.0 / unc.inflation)))
+    return bound_parts(kind, unc, nominal, seed)[0]
 
 
 __all__ = ["LEVEL", "SAMPLES", "GRID", "STRUCTURE", "METHOD", "Uncertainty",
-           "long_run_factor", "covariance", "sampled_nugap", "nugap_bound"]
+           "long_run_factor", "covariance", "sampled_nugap", "structure_term", "bound_parts",
+           "nugap_bound"]

@@ -66,3 +66,44 @@ def test_no_drift_or_initial_state_on_a_stationary_record():
     assert res["nuisance"]["drift"] is False and res["nuisance"]["initial_state"] is False
     for m in res["models"].values():
         assert m["drift"] == 0.0
+
+
+def test_bound_is_the_sum_of_its_reported_parts():
+    from identification.uncertainty import STRUCTURE
+
+    res = _run(LAG2, 0.01)
+    u = res["models"][res["best"]]["uncertainty"]
+    assert u["structure_part"] == pytest.approx(STRUCTURE * (1 - 1 / u["inflation"]))
+    assert u["variance_part"] > 0
+    assert u["nugap_bound"] == pytest.approx(min(1.0, u["variance_part"] + u["structure_part"]))
+    assert "variance_part" not in res["models"]["fotd"]["uncertainty"]  # a reduction
+    for m in res["models"].values():  # the others: at least their own parts
+        v = m["uncertainty"]
+        if "variance_part" not in v:
+            continue
+        assert v["nugap_bound"] >= min(1.0, v["variance_part"] + v["structure_part"]) - 1e-12
+
+
+def test_fotd_of_an_integrating_model_keeps_the_sign_of_its_gain():
+    # 2 e^{-0.5 s} / (s (s + 2)): Re P < 0 at low frequency although the gain is positive
+    from identification.metrics import chordal_nugap
+    from identification.models import Model
+    from identification.reduce import reduce_to_fotd
+
+    m = Model((2.0,), (1.0, 2.0, 0.0), 0.5, "sotd")
+    red, dist = reduce_to_fotd(m, [(1e3, 1e3, 1.0)], 1e6)
+    assert red.num[-1] > 0
+    assert dist < 0.12 and chordal_nugap(red, m)[0] < 0.12  # a wrong sign is > 0.6
+
+
+def test_fotd_floor_of_a_double_lag_does_not_depend_on_the_delay():
+    # e^{-Ls}/(1 + s)^2: a delay common to both cancels in |P1 - P2|, so the best FOTD's
+    # chordal distance is the same for every L (0.0608: the batch P2 family's floor)
+    from identification.models import Model
+    from identification.reduce import reduce_to_fotd
+
+    dists = []
+    for L in (0.1, 1.0, 5.0):
+        m = Model((1.0,), (1.0, 2.0, 1.0), L, "sotd")
+        dists.append(reduce_to_fotd(m, [(1.0, 1.5, L + 0.5)], 1e6)[1])
+    assert dists == pytest.approx([0.0608] * 3, abs=1.5e-3)
