@@ -1,15 +1,22 @@
-"""Speed of the identification: FOTD + SOTD + SOZTD from one 10,000-sample experiment.
+"""Speed of the identification: FOTD + SOTD + SOZTD from one experiment of 10,000 and of
+1,000,000 samples, beside the naive peer on the same log.
 
-Targets: issue 5, all three models in <= 0.5 s on one core; issue 10, three models with
-metrics and tunings ("total") <= 0.10 s on 10,000 samples and <= 5 s on 1,000,000.
-The process is pinned to one
-CPU and BLAS limited to one thread before numpy loads.  The experiment is batch model 41
-(e^{-s}/(1+200s)^2) run by the product's Autotuner (Rel2Ch2, sigma = 0.01, levels +1/-2) at
-the sample period that gives at least --samples samples, cut to exactly --samples.
-Reported: the median over --repeats of the fit time ("identification": spline + delay-grid
-LS + NLopt for the three models) and of the total (plus metrics and all tunings).
+Targets: issue 5, all three models in <= 0.5 s on one core (10,000 samples); issue 10,
+three models with metrics, uncertainty and tunings (``identify(exp, with_bode=False)``,
+"total") <= 0.10 s on 10,000 samples and <= 5 s on 1,000,000.  The process is pinned to
+one CPU and BLAS limited to one thread before numpy loads.  The experiment is batch model
+41 (e^{-s}/(1+200s)^2) run by the product's Autotuner (Rel2Ch2, sigma = 0.01, levels
++1/-2) at the sample period that gives at least that many samples, cut to exactly that
+many (simulating the 1,000,000-sample experiment takes one to two minutes; ``--cache DIR``
+keeps it).  Reported per size: the median over the repeats of the wall time of the fits
+("identification": spline + delay-grid LS + refinement of the three models) and of the
+whole call ("total"), the CPU time of the whole call (``time.process_time``: what a loaded
+machine inflates least), the stage times, and the naive peer of
+``benchmarks/identification_peers.py`` (FOTD + SOTD by ``scipy.optimize.least_squares``, no
+metrics, no uncertainty, no tunings) timed on the same log.
 
-    python benchmarks/identification_speed.py [--repeats 7] [--samples 10000] [--json OUT]
+    python benchmarks/identification_speed.py [--samples 10000,1000000] [--repeats 7]
+        [--repeats-large 3] [--no-peer] [--cache DIR] [--json OUT]
 """
 
 from __future__ import annotations
@@ -21,66 +28,116 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import pickle  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+LARGE = 100_000  # from this size on, --repeats-large repeats
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("--samples", type=int, default=10_000)
-    ap.add_argument("--json", metavar="OUT")
-    args = ap.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    import numpy as np
+
+def experiment(samples: int, cache: str | None) -> tuple[dict[str, Any], float]:
+    """Model 41 Rel2Ch2 with at least ``samples`` samples, cut to exactly that many."""
+    path = Path(cache) / f"speed_p41_Rel2Ch2_{samples}.pkl" if cache else None
+    if path is not None and path.exists():
+        with path.open("rb") as fh:
+            exp, h = pickle.load(fh)
+        return exp, h
     from identification_accuracy import autotuner_experiment
-
-    from identification.identify import identify
 
     h = 0.05
     while True:
         exp = autotuner_experiment(41, "Rel2Ch2", seed=0, h=h)
-        if len(exp["t"]) >= args.samples:
+        if len(exp["t"]) >= samples:
             break
         h /= 2
     for k in ("t", "u", "y", "yf", "phase"):
-        exp[k] = exp[k][: args.samples]
+        exp[k] = exp[k][:samples]
     exp.pop("true_model", None)
-    identify(exp, with_bode=False)  # warm-up (imports, caches)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("wb") as fh:
+            pickle.dump((exp, h), fh)
+    return exp, h
+
+
+def measure(exp: dict[str, Any], repeats: int, peer: bool) -> dict[str, Any]:
+    """Median wall/CPU times of ``identify`` over ``repeats`` and the peer's time."""
+    from identification.identify import identify
+
     runs = []
-    for _ in range(args.repeats):
-        t0 = time.perf_counter()
+    for _ in range(repeats):
+        c0, t0 = time.process_time(), time.perf_counter()
         r = identify(exp, with_bode=False)
-        wall = time.perf_counter() - t0
-        runs.append({**r["timing"], "wall": wall,
-                     "evaluations": {k: m["evaluations"] for k, m in r["models"].items()}})
-    med = {k: statistics.median(run[k] for run in runs) for k in runs[0] if k != "evaluations"}
-    print(f"identification speed: {len(exp['t'])} samples (h = {h:g} s), "
-          f"{args.repeats} repeats, one core")
-    for k, v in med.items():
-        print(f"  {k:16s} median {v * 1e3:8.1f} ms")
-    print(f"  NLopt cost evaluations: {runs[0]['evaluations']}")
-    target = 0.5
-    ok = med["identification"] <= target
-    print(f"target (issue 5): three models <= {target} s -> median "
-          f"{med['identification']:.3f} s ({'met' if ok else 'NOT met'})")
-    target10 = 0.10 if args.samples <= 10_000 else 5.0 * args.samples / 1_000_000
-    ok10 = med["total"] <= target10
-    print(f"target (issue 10): three models with metrics and tunings <= {target10:g} s -> "
-          f"median {med['total']:.3f} s ({'met' if ok10 else 'NOT met'})")
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        runs.append({**r["timing"], "wall": wall, "cpu": cpu,
+                     "evaluations": {k: m["evaluations"] for k, m in r["models"].items()},
+                     "best": r["best"]})
+    med = {k: statistics.median(run[k] for run in runs) for k in runs[0]
+           if k not in ("evaluations", "best")}
+    out: dict[str, Any] = {"median_s": med, "runs": runs}
+    if peer:
+        from identification_peers import naive_peer
+
+        times = []
+        for _ in range(max(1, min(repeats, 3))):
+            c0, t0 = time.process_time(), time.perf_counter()
+            naive_peer(exp)
+            times.append((time.perf_counter() - t0, time.process_time() - c0))
+        out["peer_wall_s"] = statistics.median(t for t, _ in times)
+        out["peer_cpu_s"] = statistics.median(c for _, c in times)
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", default="10000,1000000",
+                    help="comma-separated record lengths (default 10000,1000000)")
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--repeats-large", type=int, default=3,
+                    help=f"repeats for records of {LARGE:,} samples or more")
+    ap.add_argument("--no-peer", action="store_true", help="do not time the naive peer")
+    ap.add_argument("--cache", default=None, help="directory to keep/reuse the records")
+    ap.add_argument("--json", metavar="OUT")
+    args = ap.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    from identification.identify import identify
+
+    report: dict[str, Any] = {"benchmark": "identification_speed", "sizes": []}
+    for samples in (int(s) for s in args.samples.split(",")):
+        exp, h = experiment(samples, args.cache)
+        identify(exp, with_bode=False)  # warm-up (imports, caches)
+        repeats = args.repeats_large if samples >= LARGE else args.repeats
+        m = measure(exp, repeats, not args.no_peer)
+        med = m["median_s"]
+        print(f"identification speed: {samples:,} samples (h = {h:g} s), {repeats} repeats, "
+              "one core")
+        for k, v in med.items():
+            print(f"  {k:16s} median {v * 1e3:9.1f} ms")
+        print(f"  cost evaluations: {m['runs'][0]['evaluations']}, chosen "
+              f"{m['runs'][0]['best']}")
+        if "peer_wall_s" in m:
+            print(f"  naive peer (FOTD + SOTD fits only) on the same log: "
+                  f"{m['peer_wall_s']:.3f} s wall, {m['peer_cpu_s']:.3f} s CPU")
+        target = 0.10 if samples <= 10_000 else 5.0 * samples / 1_000_000
+        ok = med["total"] <= target
+        print(f"target (issue 10): three models with metrics, uncertainty and tunings <= "
+              f"{target:g} s -> median {med['total']:.3f} s wall, {med['cpu']:.3f} s CPU "
+              f"({'met' if ok else 'NOT met'})")
+        if samples == 10_000:
+            ok5 = med["identification"] <= 0.5
+            print(f"target (issue 5): three models <= 0.5 s -> median "
+                  f"{med['identification']:.3f} s ({'met' if ok5 else 'NOT met'})")
+        report["sizes"].append({"samples": samples, "h": h, "repeats": repeats,
+                                "target_total_s": target, "met": ok, **m})
     if args.json:
-        Path(args.json).write_text(json.dumps({
-            "benchmark": "identification_speed", "samples": len(exp["t"]), "h": h,
-            "repeats": args.repeats, "median_s": med, "target_s": target, "met": ok,
-            "target_total_s_issue10": target10, "met_issue10": ok10,
-            "runs": runs, "min_identification_s": float(np.min([r["identification"]
-                                                                for r in runs]))}, indent=1))
+        Path(args.json).write_text(json.dumps(report, indent=1))
     return 0
 
 

@@ -64,7 +64,7 @@ OWN_STARTS = 2  # the best screened starts of the model's own candidates that ar
 FTOL = 1e-8  # stop when an accepted step lowers the cost by less than this (relative)
 FD_STEP = 1e-7  # forward-difference step of the scaled parameters (scaled to ~1)
 MAX_SEGMENTS = 6  # sample segments of L walked by :func:`_segments`
-FIT_SAMPLES = 20_000  # longer records: the search on a decimated copy (module doc)
+FIT_SAMPLES = 2_500  # longer records: the search on a decimated copy (module doc)
 POLISH_EVAL = 24  # evaluations of the polish on the full record of a long one
 
 
@@ -183,8 +183,9 @@ class Projection:
         a = np.asarray(a, dtype=float)
         L = np.asarray(L, dtype=float)
         self.evaluations += a.shape[0]
-        out = np.full((a.shape[0], self.N), np.inf)
+        out = np.empty((a.shape[0], self.N))
         good = np.all(np.isfinite(a), axis=1) & np.isfinite(L)
+        out[~good] = np.inf
         if not np.any(good):
             return out
         nums, den, d = zoh_batch(a[good], L[good], self.h)

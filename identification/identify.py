@@ -48,7 +48,7 @@ import numpy as np
 from .errors import LogError
 from .experiment import Experiment, repair_isolated, uniform, validate
 from .fileio import write_json
-from .fit import FitResult, nested_starts, refine
+from .fit import FIT_SAMPLES, FitResult, decimate, nested_starts, refine
 from .initial import ORDER, SplineTable, initial_candidates
 from .metrics import bode, chordal_nugap, vinnicombe_nugap
 from .models import KINDS, Model
@@ -278,8 +278,16 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     sigma = _noise_sigma(exp)
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
-    spl, lam = smooth_pair(ex.y, ex.u)
-    table = SplineTable(spl, ex.samples)
+    # a long record: the spline and the delay-grid least squares (starting values only)
+    # on the decimated copy the refinement searches on (:func:`.fit.decimate`)
+    q_init = -(-ex.samples // FIT_SAMPLES)
+    if q_init > 1:
+        _, u_init, y_init = decimate(ex.t, ex.u, ex.y, q_init)
+    else:
+        u_init, y_init = ex.u, ex.y
+    h_init = q_init * h
+    spl, lam = smooth_pair(y_init, u_init)
+    table = SplineTable(spl, y_init.size)
     timing["spline"] = time.perf_counter() - t0
     y_op = operating_point(ex)
     plain: dict[str, FitResult] = {}
@@ -289,7 +297,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         if kind not in models:
             continue
         t0 = time.perf_counter()
-        starts = initial_candidates(table, h, kind)
+        starts = initial_candidates(table, h_init, kind)
         timing[f"{kind}_initial"] = time.perf_counter() - t0
         if not starts:
             raise LogError(exp.source or "<memory>", f"no initial values for {kind}")
@@ -408,7 +416,8 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
                        "source": exp.source, "spline_lambda": lam,
                        "repaired_samples": repaired,
                        "design": exp.meta.get("design"),
-                       "effective_samples": float(n_eff)},
+                       "effective_samples": float(n_eff),
+                       "search_decimation": q_init},
         "timing": timing,
     }
     if truth is not None:

@@ -43,6 +43,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.fft import next_fast_len
 
 from .fit import FitResult, Projection
 from .metrics import characteristic_frequencies, chordal
@@ -86,8 +87,11 @@ def long_run_factor(r: np.ndarray) -> float:
     r = r - r.mean()
     N = r.size
     K = int(min(N - 1, max(1, 4 * np.sqrt(N))))
-    f = np.fft.rfft(r, 2 * N)
-    acf = np.fft.irfft(f * np.conj(f))[: K + 1]
+    # zero padding to N + K + 1 keeps lags 0..K free of circular wrap-around (exactly the
+    # linear autocorrelation there); a fast FFT length instead of 2 N (issue 10: speed)
+    nfft = next_fast_len(N + K + 1, real=True)
+    f = np.fft.rfft(r, nfft)
+    acf = np.fft.irfft(f.real**2 + f.imag**2, nfft)[: K + 1]
     if acf[0] <= 0:
         return 1.0
     rho = acf[1:] / acf[0]

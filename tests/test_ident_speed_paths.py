@@ -1,0 +1,83 @@
+"""Issue 10 speed paths: the long-record search on a decimated copy, the batched exact ZOH,
+the Levenberg-Marquardt refinement's bounds, and the sample limit's clear error."""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+import pytest
+
+from identification import fit
+from identification.errors import LogError
+from identification.experiment import Experiment, validate
+from identification.identify import identify
+from identification.models import zoh_batch, zoh_filters
+from identification.synthetic import relay_experiment
+
+identify_mod = importlib.import_module("identification.identify")
+
+SOTD = ([0.1], [1.0, 0.7, 0.1], 1.5)  # 1/((1+2s)(1+5s)) e^{-1.5s}
+
+
+@pytest.mark.parametrize(("a", "delay"), [([0.5], 0.35), ([0.0], 0.2), ([3.0], 0.0),
+                                          ([0.7, 0.1], 0.35), ([0.5, 0.0], 0.8),
+                                          ([20.0, 100.0], 0.05), ([1e-3, 1e-7], 2.0)])
+def test_batched_zoh_equals_the_single_discretisation(a, delay):
+    h = 0.1
+    nums, den, d = zoh_filters(np.array(a), delay, h)
+    nb, db, dd = zoh_batch(np.array([a, a]), np.array([delay, delay]), h)
+    assert dd[0] == dd[1] == d
+    for k in range(2):
+        np.testing.assert_allclose(nb[k], np.asarray(nums)[:, 1:], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(db[k], den, rtol=1e-12, atol=1e-15)
+
+
+def test_decimate_keeps_the_block_integral_of_u():
+    t = np.arange(10.0)
+    u = np.array([0, 0, 1, 1, 1, 0, 0, 0, 1, 1.0])
+    y = t * 2
+    tc, uc, yc = fit.decimate(t, u, y, 3)
+    np.testing.assert_array_equal(tc, [0, 3, 6])
+    np.testing.assert_array_equal(yc, [0, 6, 12])
+    np.testing.assert_allclose(uc * 3, [1, 2, 1])  # integral over each block of 3
+
+
+def test_long_record_searched_decimated_and_polished_on_every_sample(monkeypatch):
+    """A record above FIT_SAMPLES: the search runs on a decimated copy, the result is
+    polished on the full record and is as accurate as a full fit (noise-free: 1 %)."""
+    exp = relay_experiment(*SOTD, h=0.01, design="Rel2Ch2")
+    n = len(exp["t"])
+    monkeypatch.setattr(fit, "FIT_SAMPLES", n // 4)
+    monkeypatch.setattr(identify_mod, "FIT_SAMPLES", n // 4)
+    res = identify(exp, models=("sotd",), true_model=SOTD, with_bode=False)
+    m = res["models"]["sotd"]
+    assert res["experiment"]["search_decimation"] >= 4
+    got = np.concatenate((m["num"], m["den"][1:], [m["delay"]]))
+    np.testing.assert_allclose(got, [0.1, 0.7, 0.1, 1.5], rtol=0.01)
+    assert m["nugap"] < 1e-3
+
+
+def test_levenberg_marquardt_respects_the_bounds_and_never_ends_worse():
+    exp = relay_experiment(*SOTD, h=0.05, design="Rel2Ch2", noise_sigma=0.01, seed=3)
+    t, u, y = (np.asarray(exp[k], dtype=float) for k in ("t", "u", "y"))
+    proj = fit.Projection("sotd", t, u, y, 0.05)
+    duration = float(t[-1] - t[0])
+    start = (np.array([0.3, 0.01]), 4.0)
+    c0 = proj.cost(*start)
+    a, L, c = fit._optimise(proj, *start, duration, 0.05, 200, l_range=(0.0, 2.0))
+    assert c <= c0
+    assert 0.0 <= L <= 2.0 and np.all(a >= 0)
+    # an integrating start on the a0 = 0 bound stays feasible
+    a, L, c = fit._optimise(proj, np.array([0.7, 0.0]), 1.5, duration, 0.05, 200)
+    assert a[1] >= 0.0 and np.isfinite(c)
+
+
+def test_sample_limit_is_a_clear_error(monkeypatch):
+    from identification import experiment
+
+    monkeypatch.setattr(experiment, "MAX_SAMPLES", 1000)
+    t = np.arange(1001) * 0.1
+    exp = Experiment(t, np.sign(np.sin(t)), np.cos(t))
+    with pytest.raises(LogError, match="too many samples: 1001 \\(at most 1000"):
+        validate(exp)
