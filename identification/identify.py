@@ -64,7 +64,7 @@ NUISANCE_EVAL = 60  # warm-started refit when initial state / drift are added
 NESTING_RTOL = 1e-3
 CERTAIN_THRESHOLD = 0.10
 MS_LIMIT = 2.0  # PI: MIGO instead of AMIGO above this predicted M_s (see top_tuning)
-MS_LIMIT_PID = 1.6  # PID: the same, tighter (AMIGO PID reaches 1.6-1.9 on lag-dominated ones)
+MS_LIMIT_PID = 1.6  # PID: the same, tighter (AMIGO PID reaches M_s 1.6-1.9 on some)
 
 
 @dataclass
@@ -136,8 +136,8 @@ def top_tuning(best: str, tunings: dict[str, Any]) -> dict[str, Any]:
     process, BENCHMARKS.md issue 11): AMIGO PI from the step FOTD stays at M_s <= 1.6 on the
     truth everywhere, and where its predicted M_s exceeds 1.6 the model is poor and MIGO on
     it is the more cautious one (IAE 1.2x the reference), so PI switches only above 2.0;
-    AMIGO PID reaches M_s 1.6-1.9 on lag-dominated processes (the AMIGO PID rule's known
-    weak spot), where MIGO PID holds the 1.4 circle, so PID switches above 1.6.
+    AMIGO PID reaches M_s 1.6-1.9 on 28 of the 133 (the higher-order P3-P5, P8, P9
+    families), where MIGO PID holds the 1.4 circle, so PID switches above 1.6.
     """
     out: dict[str, Any] = {"model": best}
     for kind, limit in (("pi", MS_LIMIT), ("pid", MS_LIMIT_PID)):

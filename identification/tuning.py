@@ -9,9 +9,10 @@ numbers come from (``fotd_equivalent``; its ``method`` says which and, for a fal
   Astrom and Hagglund define it for AMIGO: K_p the static gain, L where the tangent at the
   steepest point crosses zero, T = T_63 - L.  The rules were fitted on exactly that
   construction over the AMIGO batch, so it is the basis that reproduces AMIGO's intended
-  M_s ~ 1.4 (measured on the batch: the suggested PI within 10 % of the load IAE of AMIGO
-  from the true process in 95-99 % of cases, against 71-76 % for the frequency-domain
-  reductions, which gave cautious PIs; BENCHMARKS.md issue 11).  The response is computed
+  M_s ~ 1.4 (measured on the batch, one seed: the suggested PI has M_s <= 1.6 and a load
+  IAE <= 1.1x that of AMIGO from the true process in 98.5-99.2 % of cases per design,
+  against 71-76 % for the frequency-domain reductions, which gave cautious PIs;
+  BENCHMARKS.md issue 11).  The response is computed
   exactly (zero-order hold of the step, scipy's lfilter, about 1 ms), not simulated sample
   by sample.
   Integrating (a0 ~ 0): b0/(s(s + a1)) -> K_v = b0/a1 with the lag 1/a1 (minus a zero's

@@ -39,6 +39,22 @@ def test_step_response_fotd_recovers_fotd_and_integrator_parameters():
     assert fi["Kv"] == pytest.approx(0.5, rel=1e-6) and fi["L"] == pytest.approx(2.0, rel=1e-3)
 
 
+def test_the_batch_reference_and_the_worker_share_one_step_response_fotd():
+    import identification.tuning as tuning
+    from plc_runtime.apps.batch import amigo_pi_true
+
+    assert fotd_from_step is tuning.fotd_from_step
+    # the truth's reference PI for a high-order process (P4, n = 8: 1/(s+1)^8) is AMIGO on
+    # its step-response FOTD, as the worker's suggestion on a model
+    entry = next(e for e in amigo_batch() if e.name == "P4 n=8")
+    pi, how = amigo_pi_true(entry, entry.process())
+    expected = tuning.amigo(fotd_from_step(list(entry.num), list(entry.den), entry.delay))
+    assert how == "step response"
+    assert pi["K"] == pytest.approx(expected["pi"]["K"])
+    assert pi["Ti"] == pytest.approx(expected["pi"]["Ti"])
+    assert 1.2 < pi["Ms"] < 1.6
+
+
 def test_half_rule_of_a_double_lag_and_of_an_integrator_with_lag():
     # 1/(200s+1)^2 e^{-s}: T = 200 + 100, L = 1 + 100 (Skogestad)
     fo = half_rule_true([1.0], [40000.0, 400.0, 1.0], 1.0)
