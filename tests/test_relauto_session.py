@@ -163,3 +163,55 @@ def test_relauto_keys_reach_the_block():
         9, RELAUTO["auto_time_limit"], 30, 0.0, 0.05)
     classic = session._make_tuner("classic")  # the baseline keeps its own noise phase
     assert classic.noise_min == 0 and classic.x == 1.0
+
+
+class LateTicket(SilentTicket):
+    """Answers after ``polls`` polls (a worker slower than the relay's checkpoints)."""
+
+    def __init__(self, result: dict[str, Any], polls: int) -> None:
+        self._result, self._left = result, polls
+
+    def done(self) -> bool:
+        self._left -= 1
+        return self._left < 0
+
+    @property
+    def ok(self) -> bool:
+        return self.done()
+
+    def result(self) -> Any:
+        return self._result
+
+
+class SlowHandoff(SilentHandoff):
+    """The first job is answered certain, late; nothing else is ever answered."""
+
+    CERTAIN = {"best": "fotd", "models": {"fotd": {"num": [1.0], "den": [1.0, 1.0],
+                                                   "delay": 1.0}},
+               "certainty": {"model": "fotd", "nugap_bound": 0.03, "certain": True,
+                             "threshold": 0.1},
+               "tuning": {"model": "fotd", "pi": {"K": 0.5, "Ti": 3.0, "b": 1.0}},
+               "experiment": {"duration": 1.0}}
+
+    def submit(self, fn: Any, payload: dict[str, Any]) -> Any:
+        self.payloads.append(payload)
+        if len(self.payloads) == 1:
+            return LateTicket(self.CERTAIN, polls=250)  # 5 s of scans at h = 20 ms
+        return SilentTicket()
+
+
+def test_a_late_certain_answer_names_its_own_checkpoint_and_its_tuning_is_applied():
+    handoff = SlowHandoff()
+    cfg = relauto_config(handoff="none", autotune={**HUNG, "auto_time_limit": 30.0})
+    executor = build_executor(cfg, handoff=handoff)
+    executor.run()
+    session = executor.tasks[0].programs[0]
+    result = session.report()
+    info = result["relauto"]
+    meta = session.experiments["new"]["meta"]
+    assert info["certain"] and info["certain_checkpoint"] == 1 and meta["checkpoint"] > 1
+    assert info["stop"] == (f"certain at checkpoint 1 (the answer arrived at checkpoint "
+                            f"{meta['checkpoint']})")
+    assert info["skipped_busy"] == list(range(2, meta["checkpoint"] + 1))
+    assert len(handoff.payloads) == 1  # no second identification: the answer is the result
+    assert (session.pid.K, session.pid.Ti) == (0.5, 3.0)

@@ -521,7 +521,11 @@ class AutotuneSession(SessionFaceplate, Program):
         if entry is not None:
             cert = entry.get("certainty") or {}
             exp = entry["result"].get("experiment")
-            info.update(certain_checkpoint=entry["checkpoint"],
+            k = entry["checkpoint"]
+            if meta.get("checkpoint") != k:  # the answer came back checkpoints later (real
+                info["stop"] = (f"certain at checkpoint {k} (the answer arrived at "  # time)
+                                f"checkpoint {meta.get('checkpoint')})")
+            info.update(certain_checkpoint=k,
                         nugap_bound=cert.get("nugap_bound"), threshold=cert.get("threshold"),
                         model=cert.get("model"), answered_s=entry["returned_s"],
                         identified_record_s=exp.get("duration") if isinstance(exp, dict)
