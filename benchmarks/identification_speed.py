@@ -85,7 +85,7 @@ def measure(exp: dict[str, Any], repeats: int, peer: bool) -> dict[str, Any]:
         from identification_peers import naive_peer
 
         times = []
-        for _ in range(max(1, min(repeats, 3))):
+        for _ in range(1 if len(exp["t"]) >= LARGE else max(1, min(repeats, 3))):
             c0, t0 = time.process_time(), time.perf_counter()
             naive_peer(exp)
             times.append((time.perf_counter() - t0, time.process_time() - c0))

@@ -44,8 +44,10 @@ Long records (issue 10): above ``FIT_SAMPLES`` samples, stages (1)-(3) run on a 
 copy (:func:`decimate`: every q-th sample of y, u averaged over each block of q, so the
 coarse held input has the same integral), and the optimum is then polished on the full
 record with at most ``POLISH_EVAL`` evaluations (a few Gauss-Newton steps from a start
-within a coarse sample of the optimum).  A record of at most ``FIT_SAMPLES`` samples is
-fitted as before, on every sample.
+within a coarse sample of the optimum); the best nested start is polished too where it is
+better on the full record, so the nesting guarantee holds there as well.  The decimated
+copy keeps the full record's rest input (``u_rest``).  A record of at most
+``FIT_SAMPLES`` samples is fitted as before, on every sample.
 """
 
 from __future__ import annotations
@@ -60,12 +62,12 @@ from .models import Model, build, delayed, zoh_batch
 
 MAX_EVAL = 400  # evaluations of one Levenberg-Marquardt run at most (warm refits)
 START_EVAL = 40  # ... of the run from each screened start (the best is refined further)
-OWN_STARTS = 2  # the best screened starts of the model's own candidates that are run
+OWN_STARTS = 1  # the best screened starts of the model's own candidates that are run
 FTOL = 1e-8  # stop when an accepted step lowers the cost by less than this (relative)
 FD_STEP = 1e-7  # forward-difference step of the scaled parameters (scaled to ~1)
 MAX_SEGMENTS = 6  # sample segments of L walked by :func:`_segments`
 FIT_SAMPLES = 2_500  # longer records: the search on a decimated copy (module doc)
-POLISH_EVAL = 24  # evaluations of the polish on the full record of a long one
+POLISH_EVAL = 16  # evaluations of the polish on the full record of a long one
 
 
 @dataclass
@@ -91,13 +93,15 @@ class Projection:
 
     def __init__(self, kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
                  drift: bool = True, initial_state: bool = True,
-                 offset: float | None = None):
+                 offset: float | None = None, u_rest: float | None = None):
         self.kind = kind
         self.n = ORDER[kind]
         self.h = h
         self.fixed_offset = offset  # None: estimated (a regressor); else y - offset is fitted
         self.y = y if offset is None else y - offset
-        self.du = u - u[0]
+        # the process is taken at rest with the input held at u_rest (default u[0])
+        # before the start (a decimated copy passes the full record's first sample)
+        self.du = u - (u[0] if u_rest is None else u_rest)
         self.N = y.size
         self.tn = (t - t[0]) / max(t[-1] - t[0], h)
         self.impulse = np.zeros(self.N)
@@ -390,7 +394,7 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
            initial_state: bool = False,
            extra_starts: list[tuple[np.ndarray, float]] | tuple = (),
            warm: tuple[np.ndarray, float] | None = None,
-           offset: float | None = None) -> FitResult:
+           offset: float | None = None, u_rest: float | None = None) -> FitResult:
     """Best model of ``kind`` from the starting candidates (see module doc).
 
     ``drift`` / ``initial_state`` add the drift and initial-state regressors (the caller
@@ -400,7 +404,9 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
     candidates (the nested starts from the simpler model's optimum).  ``warm`` = (a, L):
     a short warm-started refit only (``max_eval`` evaluations), as used when nuisance
     regressors are added to a fit.  A record longer than ``FIT_SAMPLES`` is searched on a
-    decimated copy and polished on every sample (module doc).
+    decimated copy and polished on every sample (module doc).  ``u_rest``: the input the
+    process rested at before the record (default ``u[0]``; the decimated copy's first
+    block mean may mix the noise phase with the relay's first level).
     """
     duration = max(t[-1] - t[0], h)
     l_max = 0.5 * duration
@@ -409,15 +415,28 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
     if q > 1:
         tc, uc, yc = decimate(t, u, y, q)
         coarse = refine(kind, tc, uc, yc, q * h, starts, max_eval, drift, initial_state,
-                        extra_starts, warm, offset)
+                        extra_starts, warm, offset, u_rest=float(u[0]))
         warm = (coarse.a, coarse.L)
         max_eval = POLISH_EVAL
-    proj = Projection(kind, t, u, y, h, drift, initial_state, offset)
+    proj = Projection(kind, t, u, y, h, drift, initial_state, offset, u_rest)
     if warm is not None:
         a_s, L_s = np.asarray(warm[0], dtype=float), float(warm[1])
         a, L, cost = _optimise(proj, a_s, L_s, duration, h, max_eval)
         if kind != "sotd" and coarse is None:
             a, L, cost = _segments(proj, a, L, cost, duration, h, max_eval)
+        if coarse is not None and extra_starts:
+            # the polish of the coarse optimum may land elsewhere than the simpler model's
+            # polish did: the best nested start is polished too where it is better, so a
+            # richer model never ends worse than the simpler one on the full record either
+            nest = min(((proj.cost(np.maximum(np.asarray(an, dtype=float), 0.0),
+                                   float(np.clip(Ln, 0.0, l_max))), np.asarray(an, dtype=float),
+                         float(Ln)) for an, Ln in extra_starts), key=lambda e: e[0])
+            if nest[0] < cost:
+                a2, L2, c2 = _optimise(proj, np.maximum(nest[1], 0.0),
+                                       float(np.clip(nest[2], 0.0, l_max)), duration, h,
+                                       max_eval)
+                if c2 < cost:
+                    a, L, cost = a2, L2, c2
     else:
         cands = _starts(kind, starts, duration, h, l_max)
         cands += [(np.maximum(np.asarray(a, dtype=float), 0.0), float(np.clip(L, 0.0, l_max)))
