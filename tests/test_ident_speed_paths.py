@@ -81,3 +81,35 @@ def test_sample_limit_is_a_clear_error(monkeypatch):
     exp = Experiment(t, np.sign(np.sin(t)), np.cos(t))
     with pytest.raises(LogError, match="too many samples: 1001 \\(at most 1000"):
         validate(exp)
+
+
+def test_decimated_search_keeps_the_rest_input_when_the_first_block_mixes_phases(monkeypatch):
+    """A noise phase shorter than one decimation block: the coarse copy's first input
+    value mixes u0 and the relay's first level, yet the process rested at u0 before the
+    start; the fit must stay as accurate as on the full record."""
+    exp = relay_experiment(*SOTD, h=0.01, design="Rel2Ch2", noise_time=0.05)
+    n = len(exp["t"])
+    monkeypatch.setattr(fit, "FIT_SAMPLES", n // 20)
+    monkeypatch.setattr(identify_mod, "FIT_SAMPLES", n // 20)
+    res = identify(exp, models=("sotd",), true_model=SOTD, with_bode=False)
+    assert res["experiment"]["search_decimation"] >= 20
+    m = res["models"]["sotd"]
+    got = np.concatenate((m["num"], m["den"][1:], [m["delay"]]))
+    np.testing.assert_allclose(got, [0.1, 0.7, 0.1, 1.5], rtol=0.01)
+
+
+def test_coarse_copy_is_exact_at_the_truth_only_with_the_rest_input():
+    """What ``refine`` passes to the coarse search: with the full record's rest input the
+    decimated copy of a noise-free record fits the true model closely; with its own
+    (mixed) first block mean as the rest input it does not."""
+    exp = relay_experiment(*SOTD, h=0.01, design="Rel2Ch2", noise_time=0.05)
+    t, u, y = (np.asarray(exp[k], dtype=float) for k in ("t", "u", "y"))
+    q = 21
+    tc, uc, yc = fit.decimate(t, u, y, q)
+    assert uc[0] != u[0]
+    a, L = np.array([0.7, 0.1]), 1.5
+    good = fit.Projection("sotd", tc, uc, yc, q * 0.01, False, False, u_rest=float(u[0]))
+    bad = fit.Projection("sotd", tc, uc, yc, q * 0.01, False, False)
+    var = float(np.var(y))
+    assert good.cost(a, L) < 1e-3 * var
+    assert bad.cost(a, L) > 10 * good.cost(a, L)
