@@ -122,8 +122,9 @@ def fotd_from_step(num: Sequence[float] | np.ndarray, den: Sequence[float] | np.
 
     Cost: the response of the delay-free part (the delay only shifts it) on an exact
     zero-order-hold grid of STEP_SAMPLES samples (scipy's lfilter), on the slow time scale
-    for T_63 and, where the steepest point falls within the first 1 % of that grid (a fast
-    lag beside a slow pole, e.g. a near-integrating SOTD), on a finer grid around it.
+    and, where the steepest point or the 63 % point falls within the first 1 % of that grid
+    (a fast lag beside a slow pole, e.g. a near-integrating SOTD, or a zero nearly
+    cancelling a slow pole), on a finer grid around it.
     Raises ValueError where no FOTD exists (unstable poles, zero static gain, more than one
     integrator).
     """
@@ -159,8 +160,14 @@ def fotd_from_step(num: Sequence[float] | np.ndarray, den: Sequence[float] | np.
     else:
         raise ValueError("step FOTD: the step response does not reach 63 % of its gain")
     i63 = int(np.argmax(g >= 1.0 - np.exp(-1.0)))
+    t_coarse, g_coarse, dg_coarse = t, g, dg
+    if i63 < STEP_SAMPLES // 100:  # reached fast beside a slow pole or zero: zoom in on it
+        t, y, _ = _unit_step(num, d, 25.0 * t[i63 + 1])
+        g = y / kp
+        i63 = int(np.argmax(g >= 1.0 - np.exp(-1.0)))
     frac = (1.0 - np.exp(-1.0) - g[i63 - 1]) / (g[i63] - g[i63 - 1]) if i63 > 0 else 0.0
     t63 = float(t[i63 - 1] + frac * (t[i63] - t[i63 - 1])) if i63 > 0 else 0.0
+    t, g, dg = t_coarse, g_coarse, dg_coarse
     j = int(np.argmax(dg))
     for _ in range(3):  # the steepest point poorly resolved: zoom in on it
         if j >= STEP_SAMPLES // 100:

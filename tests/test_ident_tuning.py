@@ -128,7 +128,8 @@ def _brute_force_step_fotd(num, den, delay, horizon):
     ([-0.5, 1.0], [1.0, 2.0, 1.0], 0.2, 20.0),  # RHP zero: inverse response
     ([2.0], list(np.poly(-np.ones(4))), 1.0, 30.0),  # 2/(s+1)^4 e^{-s}: fourth order
     ([-3.0], [1.0, 3.0, 2.0], 0.5, 20.0),  # negative gain
-])
+    ([1.0001, 0.001], [1.0, 1.001, 0.001], 0.2, 20.0),  # a zero nearly cancelling the slow
+])                                                     # pole (0.001): fast 63 %, long tail
 def test_step_fotd_matches_the_tangent_and_63_percent_construction(num, den, delay, horizon):
     kp, T, L = _brute_force_step_fotd(num, den, delay, horizon)
     fo = fotd_from_step(num, den, delay)
