@@ -21,6 +21,10 @@ Issue 10 ("beat a naive fit and the paper"):
   fit's residual long-run variance factor): a coloured residual carries fewer independent
   samples, so an extra parameter must buy more.  A richer model must lower the BIC by more
   than ``BIC_TIE``; ``best_reason`` says so in a sentence.
+* The SOTD's pole pair must earn its parameter: when the free pair (complex, or two
+  distinct real poles) lowers the BIC by no more than ``BIC_TIE`` against the critically
+  damped K e^{-Ls}/(1 + Ts)^2 (one parameter fewer), the SOTD is the critically damped one
+  (``models.sotd.damping`` says which and why; ``OVERDAMPED`` switches it off).
 * The reported FOTD, when the best model is not the FOTD, is the chordal reduction of the
   best model (:mod:`.reduce`), not the time-domain MSE optimum of the FOTD structure (a
   near-integrator on lag-dominated processes); the MSE optimum stays in ``fit_optimum``.
@@ -65,6 +69,8 @@ NESTING_RTOL = 1e-3
 CERTAIN_THRESHOLD = 0.10
 MS_LIMIT = 2.0  # PI: MIGO instead of AMIGO above this predicted M_s (see top_tuning)
 MS_LIMIT_PID = 1.6  # PID: the same, tighter (AMIGO PID reaches M_s 1.6-1.9 on some)
+OVERDAMPED = True  # a complex SOTD pole pair must earn its parameter (_prefer_overdamped)
+DAMPING_EVAL = 40  # residual evaluations of the critically damped SOTD's refinement
 
 
 @dataclass
@@ -259,6 +265,97 @@ def _fotd_mse(model: Model, ex: Experiment, fit: FitResult) -> float:
     return float(r @ r) / r.size
 
 
+def overdamped_sotd(fit: FitResult, ex: Experiment, h: float) -> FitResult | None:
+    """The critically damped SOTD K e^{-Ls}/(1 + Ts)^2 (a double real pole) fitted on the
+    record with ``fit``'s nuisance regressors, for an SOTD ``fit`` with stable poles
+    (complex or two distinct real ones); None otherwise.  Two nonlinear parameters
+    (log T, L), the linear ones projected out; scipy's bounded least squares (at most
+    ``DAMPING_EVAL`` evaluations) from the better of T = 1/sqrt(a0) and T = a1/(2 a0)."""
+    from scipy.optimize import least_squares
+
+    from .fit import Projection
+    from .models import build
+
+    a1, a0 = (float(v) for v in fit.a)
+    if not (a0 > 0 and a1 > 0):
+        return None
+    proj = Projection("sotd", ex.t, ex.u, ex.y, h, fit.drift_used, fit.initial_state_used,
+                      fit.fixed_offset)
+    duration = max(float(ex.t[-1] - ex.t[0]), h)
+    l_max = 0.5 * duration
+
+    def poles(x: np.ndarray) -> np.ndarray:
+        T = float(np.exp(x[0]))
+        return np.array([2.0 / T, 1.0 / T**2])
+
+    def batch(xs: np.ndarray) -> np.ndarray:
+        """Residuals of several (log T, L) at once (one batched discretisation)."""
+        T = np.exp(xs[:, 0])
+        r = proj.residuals(np.column_stack((2.0 / T, 1.0 / T**2)), xs[:, 1])
+        return np.where(np.isfinite(r), r, 1e150)
+
+    def res(x: np.ndarray) -> np.ndarray:
+        return batch(x[None, :])[0]
+
+    steps = np.array([1e-6, max(1e-6 * h, 1e-9 * duration)])
+
+    def jac(x: np.ndarray) -> np.ndarray:
+        """Forward differences, both columns and the base point in one batch."""
+        xs = np.vstack((x, x + np.diag(steps)))
+        xs[2, 1] = min(xs[2, 1], l_max) if xs[2, 1] > l_max else xs[2, 1]
+        r = batch(xs)
+        return ((r[1:] - r[0]) / (xs[1:] - x).sum(axis=1)[:, None]).T
+
+    L0 = min(max(fit.L, 0.0), l_max)
+    starts = np.array([[np.log(T), L0] for T in (1.0 / np.sqrt(a0), a1 / (2.0 * a0))])
+    r0 = batch(starts)
+    x0 = starts[int(np.argmin(np.sum(r0 * r0, axis=1)))]
+    sol = least_squares(res, x0, jac=jac, bounds=([-np.inf, 0.0], [np.inf, l_max]),
+                        x_scale=[1.0, max(h, 1e-3 * duration)], max_nfev=DAMPING_EVAL)
+    a, L = poles(sol.x), float(sol.x[1])
+    theta, r = proj.solve(a, L)
+    mse = float(r @ r) / proj.N
+    dev = float(np.linalg.norm(ex.y - ex.y.mean()))
+    model = build("sotd", a, theta[: proj.nforced], L)
+    return FitResult(model, mse, float(100.0 * (1.0 - np.linalg.norm(r) / dev)) if dev else 0.0,
+                     ex.y - r, proj.offset_of(theta), proj.drift_of(theta) / duration,
+                     fit.evaluations + proj.evaluations, dict(fit.start), a=a, L=L,
+                     theta=theta, drift_used=proj.drift, initial_state_used=proj.initial_state,
+                     fixed_offset=proj.fixed_offset)
+
+
+def _prefer_overdamped(fits: dict[str, FitResult], ex: Experiment, h: float,
+                       n_eff: float) -> dict[str, Any] | None:
+    """Replace the SOTD by the critically damped one when the free pole pair (complex, or
+    two distinct real poles) does not lower the BIC by more than ``BIC_TIE`` (the double
+    real pole has one parameter fewer: T instead of (a1, a0)) and the latter fits no worse
+    than the FOTD; the note for the result (``models.sotd.damping``), or None when there
+    is no SOTD or its poles are not stable.  Why: on a short record of a lag-dominated or
+    high-order process the free pair trades a1 against a0 along a flat valley of the MSE,
+    and where the data do not pay for the extra parameter the double pole extrapolates
+    better (batch: Rel2Ch0 process 42, 0.047 -> 0.001; 48, 0.053 -> 0.043)."""
+    if "sotd" not in fits:
+        return None
+    free = fits["sotd"]
+    crit = overdamped_sotd(free, ex, h)
+    if crit is None:
+        return None
+    a1, a0 = (float(v) for v in free.a)
+    zeta = a1 / (2.0 * np.sqrt(a0))
+    gain = float(n_eff * np.log(max(crit.mse, 1e-300) / max(free.mse, 1e-300))
+                 - np.log(n_eff))  # BIC(critically damped) - BIC(free)
+    kept = bool(gain > BIC_TIE or ("fotd" in fits
+                                   and crit.mse > fits["fotd"].mse * (1 + NESTING_RTOL)))
+    if not kept:
+        fits["sotd"] = crit
+    reason = (f"the free pole pair (zeta {zeta:.2f}) lowers the BIC by {gain:.1f} "
+              f"(> {BIC_TIE:g}): kept" if kept else
+              f"the free pole pair (zeta {zeta:.2f}) lowers the BIC by {gain:.1f} only "
+              f"(<= {BIC_TIE:g}): the SOTD is the critically damped K e^(-Ls)/(1 + Ts)^2")
+    return {"free_zeta": float(zeta), "critically_damped": not kept,
+            "bic_gain_of_the_complex_pair": gain, "reason": reason}
+
+
 def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
                   with_bode: bool = True, drift: bool | None = None,
                   initial_state: bool | None = None) -> Identification:
@@ -325,6 +422,9 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     floor = (1e-5 * float(np.ptp(ex.y))) ** 2  # below: noise-free, numerically equal
     lrf = long_run_factor(ex.y - fits[richest].yhat)
     n_eff = ex.y.size / lrf
+    t0 = time.perf_counter()
+    damping = _prefer_overdamped(fits, ex, h, n_eff) if OVERDAMPED else None
+    timing["damping"] = time.perf_counter() - t0
     best, best_reason = choose_best(fits, floor=floor, n_eff=n_eff)
     timing["identification"] = time.perf_counter() - t_start
     t0 = time.perf_counter()
@@ -389,6 +489,8 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         d["offset"] = fit.offset
         d["drift"] = fit.drift
         d["evaluations"] = fit.evaluations
+        if kind == "sotd" and damping is not None:
+            d["damping"] = damping
         d["uncertainty"] = unc[kind]
         if truth is not None:
             d["nugap"] = chordal_nugap(m, truth)[0]
@@ -453,7 +555,9 @@ def _jsonable(o: Any) -> Any:
 
 
 __all__ = ["CHAIN", "N_PARAMS", "BIC_TIE", "NUISANCE_EVAL", "NESTING_RTOL",
-           "CERTAIN_THRESHOLD", "MS_LIMIT", "MS_LIMIT_PID", "Identification", "as_model",
+           "CERTAIN_THRESHOLD", "MS_LIMIT", "MS_LIMIT_PID", "OVERDAMPED", "DAMPING_EVAL",
+           "Identification",
+           "as_model",
            "choose_best",
            "top_tuning", "MIN_NOISE_SAMPLES", "FIX_OFFSET", "operating_point",
-           "identify_full", "identify", "write_result"]
+           "overdamped_sotd", "identify_full", "identify", "write_result"]

@@ -107,3 +107,30 @@ def test_fotd_floor_of_a_double_lag_does_not_depend_on_the_delay():
         m = Model((1.0,), (1.0, 2.0, 1.0), L, "sotd")
         dists.append(reduce_to_fotd(m, [(1.0, 1.5, L + 0.5)], 1e6)[1])
     assert dists == pytest.approx([0.0608] * 3, abs=1.5e-3)
+
+
+def test_a_double_lag_gets_the_critically_damped_sotd_when_the_free_pair_buys_nothing():
+    from identification.identify import BIC_TIE
+
+    res = _run(LAG2, 0.01)
+    s = res["models"]["sotd"]
+    dmp = s["damping"]
+    assert isinstance(dmp["reason"], str) and dmp["reason"]
+    if dmp["critically_damped"]:
+        _, a1, a0 = s["den"]
+        assert a1 * a1 == pytest.approx(4 * a0, rel=1e-9)  # a double real pole
+        assert dmp["bic_gain_of_the_complex_pair"] <= BIC_TIE
+        assert s["fit_optimum"]["mse"] <= res["models"]["fotd"]["fit_optimum"]["mse"] * 1.001
+    else:
+        assert dmp["bic_gain_of_the_complex_pair"] > BIC_TIE
+    assert s["nugap"] < 0.03
+
+
+def test_a_resonant_process_keeps_its_complex_pole_pair():
+    # e^{-0.5 s} / (s^2 + 0.6 s + 1): zeta 0.3, the resonance is in the record
+    res = _run(([1.0], [1.0, 0.6, 1.0], 0.5), 0.01, h=0.05)
+    s = res["models"]["sotd"]
+    assert s["damping"]["critically_damped"] is False
+    _, a1, a0 = s["den"]
+    assert a1 * a1 < 4 * a0
+    assert s["nugap"] < 0.05
