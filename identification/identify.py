@@ -270,7 +270,9 @@ def overdamped_sotd(fit: FitResult, ex: Experiment, h: float) -> FitResult | Non
     record with ``fit``'s nuisance regressors, for an SOTD ``fit`` with stable poles
     (complex or two distinct real ones); None otherwise.  Two nonlinear parameters
     (log T, L), the linear ones projected out; scipy's bounded least squares (at most
-    ``DAMPING_EVAL`` evaluations) from the better of T = 1/sqrt(a0) and T = a1/(2 a0)."""
+    ``DAMPING_EVAL`` evaluations) from the better of T = 1/sqrt(a0) and T = a1/(2 a0), on
+    the decimated copy the refinement searches on when the record is longer than
+    ``fit.FIT_SAMPLES`` (the MSE is then the full record's at that optimum)."""
     from scipy.optimize import least_squares
 
     from .fit import Projection
@@ -279,32 +281,28 @@ def overdamped_sotd(fit: FitResult, ex: Experiment, h: float) -> FitResult | Non
     a1, a0 = (float(v) for v in fit.a)
     if not (a0 > 0 and a1 > 0):
         return None
-    proj = Projection("sotd", ex.t, ex.u, ex.y, h, fit.drift_used, fit.initial_state_used,
-                      fit.fixed_offset)
     duration = max(float(ex.t[-1] - ex.t[0]), h)
     l_max = 0.5 * duration
-
-    def poles(x: np.ndarray) -> np.ndarray:
-        T = float(np.exp(x[0]))
-        return np.array([2.0 / T, 1.0 / T**2])
+    q = -(-ex.samples // FIT_SAMPLES)
+    t, u, y = decimate(ex.t, ex.u, ex.y, q) if q > 1 else (ex.t, ex.u, ex.y)
+    search = Projection("sotd", t, u, y, q * h, fit.drift_used, fit.initial_state_used,
+                        fit.fixed_offset)
 
     def batch(xs: np.ndarray) -> np.ndarray:
         """Residuals of several (log T, L) at once (one batched discretisation)."""
         T = np.exp(xs[:, 0])
-        r = proj.residuals(np.column_stack((2.0 / T, 1.0 / T**2)), xs[:, 1])
+        r = search.residuals(np.column_stack((2.0 / T, 1.0 / T**2)), xs[:, 1])
         return np.where(np.isfinite(r), r, 1e150)
 
     def res(x: np.ndarray) -> np.ndarray:
         return batch(x[None, :])[0]
 
-    steps = np.array([1e-6, max(1e-6 * h, 1e-9 * duration)])
-
     def jac(x: np.ndarray) -> np.ndarray:
-        """Forward differences, both columns and the base point in one batch."""
-        xs = np.vstack((x, x + np.diag(steps)))
-        xs[2, 1] = min(xs[2, 1], l_max) if xs[2, 1] > l_max else xs[2, 1]
+        """Forward differences (backward in L at its bound), base point in the batch."""
+        dL = max(1e-6 * h, 1e-9 * duration)
+        xs = np.vstack((x, x + [1e-6, 0.0], x + [0.0, dL if x[1] + dL <= l_max else -dL]))
         r = batch(xs)
-        return ((r[1:] - r[0]) / (xs[1:] - x).sum(axis=1)[:, None]).T
+        return np.column_stack(((r[1] - r[0]) / 1e-6, (r[2] - r[0]) / (xs[2, 1] - x[1])))
 
     L0 = min(max(fit.L, 0.0), l_max)
     starts = np.array([[np.log(T), L0] for T in (1.0 / np.sqrt(a0), a1 / (2.0 * a0))])
@@ -312,14 +310,17 @@ def overdamped_sotd(fit: FitResult, ex: Experiment, h: float) -> FitResult | Non
     x0 = starts[int(np.argmin(np.sum(r0 * r0, axis=1)))]
     sol = least_squares(res, x0, jac=jac, bounds=([-np.inf, 0.0], [np.inf, l_max]),
                         x_scale=[1.0, max(h, 1e-3 * duration)], max_nfev=DAMPING_EVAL)
-    a, L = poles(sol.x), float(sol.x[1])
+    T, L = float(np.exp(sol.x[0])), float(sol.x[1])
+    a = np.array([2.0 / T, 1.0 / T**2])
+    proj = Projection("sotd", ex.t, ex.u, ex.y, h, fit.drift_used, fit.initial_state_used,
+                      fit.fixed_offset)
     theta, r = proj.solve(a, L)
     mse = float(r @ r) / proj.N
     dev = float(np.linalg.norm(ex.y - ex.y.mean()))
     model = build("sotd", a, theta[: proj.nforced], L)
     return FitResult(model, mse, float(100.0 * (1.0 - np.linalg.norm(r) / dev)) if dev else 0.0,
                      ex.y - r, proj.offset_of(theta), proj.drift_of(theta) / duration,
-                     fit.evaluations + proj.evaluations, dict(fit.start), a=a, L=L,
+                     fit.evaluations + search.evaluations + 1, dict(fit.start), a=a, L=L,
                      theta=theta, drift_used=proj.drift, initial_state_used=proj.initial_state,
                      fixed_offset=proj.fixed_offset)
 
