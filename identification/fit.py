@@ -66,7 +66,10 @@ OWN_STARTS = 1  # the best screened starts of the model's own candidates that ar
 FTOL = 1e-8  # stop when an accepted step lowers the cost by less than this (relative)
 FD_STEP = 1e-7  # forward-difference step of the scaled parameters (scaled to ~1)
 MAX_SEGMENTS = 6  # sample segments of L walked by :func:`_segments`
-FIT_SAMPLES = 2_500  # longer records: the search on a decimated copy (module doc)
+FIT_SAMPLES = 20_000  # longer records: the search on a decimated copy (module doc); at
+# 2,500 the 10k benchmark was ~20 % faster but 2 of the 102 peers-subset cases (process 21,
+# 6-8k samples) ended on a slightly different FOTD (nu-gap +0.007 / +0.009): every batch
+# record (<= 12,148 samples) is fitted on every sample
 POLISH_EVAL = 16  # evaluations of the polish on the full record of a long one
 
 
