@@ -8,8 +8,10 @@
 #
 # A PI controls the lower tank's level at 15 cm with cautious commissioning parameters.
 # The session validates them (setpoint step +1 cm, then an extra outflow of 4 cm³/s),
-# runs the next-generation relay experiment (Rel2Ch2: two switches, then a chirp of
-# 2·T_period), hands the log to the identification worker process, applies the suggested
+# runs the next-generation relay experiment (Rel2Ch0: two switches; issue 11 measured on
+# this plant Rel2Ch0 60 s against the classic's 84 s, Rel2Ch2 — the paper's most accurate,
+# SOTD ν-gap 0.0005 against Rel2Ch0's 0.013 — 115 s against 90 s; set design: Rel2Ch2 for
+# the better model), hands the log to the identification worker process, applies the suggested
 # AMIGO PI bumplessly, validates again, then does the same with the classic relay
 # autotuner as the baseline, and writes the report (--out DIR).
 runtime:
@@ -47,7 +49,7 @@ tasks:
         setpoint: 0.15
         pid: {K: 10.0, Ti: 50.0, u_min: 0.0, u_max: 22.0}
         autotune:
-          design: Rel2Ch2
+          design: Rel2Ch0
           relay_amplitude: 1.0     # V: levels u0 - 2 V / u0 + 1 V
           gamma: 2.0
           noise_samples: 100

@@ -74,6 +74,7 @@ class RelayExperiment(FunctionBlock):
             u_op, t_relay : REAL;  relay_fresh : BOOL;  ramp_used : REAL;
             bad_consec : INT;  drift_diff : REAL;
             sw_times : ARRAY[*] OF REAL;  t_end_crossing, drift_raw : REAL;
+            n_noise : INT;  (* valid samples of the noise phase *)
             bad_index, buf_t, buf_u, buf_y, buf_yf, buf_phase : ARRAY[*] OF REAL;
             (* the record: sample indices, t, u, y, yf, phase name per sample *)
         END_VAR
@@ -138,6 +139,7 @@ class RelayExperiment(FunctionBlock):
     sw_times: list = var_internal()
     t_end_crossing: float = var_internal(math.nan)
     drift_raw: float = var_internal(math.nan)
+    n_noise: int = var_internal(0)
     bad_index: list = var_internal()
     buf_t: list = var_internal()
     buf_u: list = var_internal()
@@ -236,6 +238,7 @@ class RelayExperiment(FunctionBlock):
         # estimate of the slope, extrapolated over a long experiment, would walk the
         # reference away (measured: batch model 21, T = 1000 s, timed out without this).
         self.drift_raw, se = a, est.drift_se
+        self.n_noise = est.n
         if se == se and abs(a) <= DRIFT_SIGNIFICANCE * se:
             a = 0.0
         t_mid = est.t_mean if est.t_mean == est.t_mean else t
@@ -270,11 +273,33 @@ class RelayExperiment(FunctionBlock):
         if fresh:
             self._enter_relay(t)
             dt = 0.0
+        elif self.relay.switches == 0 and self.est.n < self.noise_samples:
+            self._refine_hysteresis(dt, y)
         trel = t - self.t_relay
         ref = self.y0 + self.drift * trel
         lp = self.lp
         lp(dt, y=(y - ref) if ok else math.nan)
         return fresh, dt, trel, ref, ref + lp.yf
+
+    def _refine_hysteresis(self, dt: float, y: float) -> None:
+        """After a statistical stop of the noise phase: σ_η (only σ_η: y0 and the drift
+        stay latched) goes on learning from the one-step difference until switch 1 or
+        ``noise_samples`` valid samples in all, and ε follows it. Before switch 1 the
+        exponential start moves y by a fraction of ε per scan, which adds little to the
+        difference's variance, so ε ends on about as many samples as the fixed-length phase
+        (see the Autotuner header: the short phase's cost was the spread of ε, not the
+        missing rest samples)."""
+        est = self.est
+        est(dt, y=y)
+        sigma = est.sigma
+        if self.noise_free or not (sigma == sigma and sigma > 0.0):
+            return
+        eps = self.hysteresis_factor * sigma
+        mh = self.min_hysteresis
+        if mh == mh and mh > eps:
+            eps = mh
+        self.noise_sigma, self.hysteresis = sigma, eps
+        self.relay.hysteresis = eps
 
     # --- helpers ------------------------------------------------------------------
     def _clamp(self, u: float) -> float:
@@ -312,6 +337,7 @@ class RelayExperiment(FunctionBlock):
                      "t_end_crossing"):
             setattr(self, name, math.nan)
         self.noise_free = False
+        self.n_noise = 0
         self.buf_t, self.buf_u, self.buf_y, self.buf_yf, self.buf_phase = [], [], [], [], []
         self.sw_times = []
         self.bad_index = []
@@ -410,7 +436,8 @@ class RelayExperiment(FunctionBlock):
             "noise_free": self.noise_free, "noise_samples": self.noise_samples,
             "t_relay_start": self.t_relay, "ramp_time": self.ramp_used,
             "bad_samples": self.bad_samples, "bad_indices": list(self.bad_index),
-            "noise_samples_used": self.est.n, "noise_min": self.noise_min,
+            "noise_samples_used": self.n_noise,
+            "sigma_samples": self.est.n, "noise_min": self.noise_min,
         }
         meta.update(self._meta_extra())
         meta.update({"done": self.done, "aborted": self.aborted,

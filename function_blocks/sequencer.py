@@ -28,6 +28,7 @@ from function_blocks.relay_experiment import (  # noqa: F401 - the sequencer's p
     _real,
 )
 
+NOISE_MIN_DEFAULT = 30  # the noise phase's statistical stop from 30 valid samples (issue 11)
 SW1_LOW_FACTOR = 0.7  # predicted low level after switch 1 = this × (relay start → switch 1)
 _INF = math.inf
 
@@ -97,7 +98,7 @@ class Autotuner(RelayExperiment):
             hysteresis_factor: REAL := 3.0; (* ε = k·σ_η *)
             x                : REAL := 0.01;(* low-pass σ_des²/σ_η² *)
             noise_samples    : INT := 100;  (* valid samples of the noise phase (maximum) *)
-            noise_min        : INT := 0;    (* >= 3: statistical stop from here on; <= 0:
+            noise_min        : INT := 30;   (* >= 3: statistical stop from here on; <= 0:
                                                fixed length noise_samples *)
             direction        : STRING := 'direct';  (* or 'reverse' *)
             y_min, y_max     : REAL := -inf, inf;   (* y outside → ABORT *)
@@ -163,16 +164,22 @@ class Autotuner(RelayExperiment):
     to crossing N+1) included. Ending at switch N instead would cut the response to the
     last level off the record; ending at crossing N+1 keeps it, which is what the fit needs.
 
-    Noise phase length (issue 11): ``noise_samples`` is the maximum. With ``noise_min`` >= 3
-    the phase ends earlier, at the first valid sample n >= noise_min at which the drift test
-    is clear either way: |a|/se <= 1 (no drift to speak of) or |a|/se >= 10 (a drift known
-    to 10 %, safe to extrapolate); an ambiguous drift keeps collecting to the maximum. σ_η's
-    relative standard error for white noise is ≈ 0.87/√n (0.16 at n = 30), which the
-    hysteresis tolerates. The default is the fixed length: measured on the batch (10 hard
-    processes × 3 seeds, BENCHMARKS.md "Experiment (issue 11)") noise_min = 30 cut the time
-    by ~16 % but doubled the best-model ν-gap median of Rel2Ch0 (0.070 → 0.143): the rest
-    before the excitation is information for the fit, not only for σ_η. RelAuto, which stops
-    on the model's certainty, is the design to combine with a short noise phase.
+    Noise phase length (issue 11): ``noise_samples`` (100) is the maximum; from
+    ``noise_min`` (default 30) valid samples on, the phase ends at the first sample at
+    which the drift test is clear either way: |a|/se <= 1 (no drift to speak of) or
+    |a|/se >= 10 (a drift known to 10 %, safe to extrapolate); an ambiguous drift keeps
+    collecting to the maximum; ``noise_min`` <= 0 is the fixed length. y0 and the drift are
+    latched at the relay start; σ_η goes on learning from the one-step difference until
+    switch 1 or ``noise_samples`` valid samples in all, and ε = k·σ_η follows it (the
+    exponential start moves y by a small fraction of ε per scan, which adds little to the
+    difference's variance; meta ``sigma_samples``). Why (measured, BENCHMARKS.md
+    "Experiment (issue 11)"): the rest samples themselves are not what the fit needs —
+    cutting the same record's noise phase from 100 to 30 samples leaves the ν-gap as it
+    was (10 hard processes × 2 seeds: median 0.0425 → 0.0419, p95 0.148 → 0.149) — but
+    σ_η from 30 samples (relative standard error 0.87/√n = 16 %) sets a different ε, hence
+    a different excursion and record length, and on the extreme lag-dominated processes
+    (P1 with T = 1000 L, model 21) the static gain is seen only through the curvature of
+    a record 0.1 T long: ν-gap 0.004 with the 125-s record, 0.47 with a 96-s one.
 
     Announced end: ``expected_end_s`` (and meta ``predictions``: event, at_s, end_s) is
     published at the relay start — NaN there, since nothing of the process's time scale has
@@ -211,6 +218,7 @@ class Autotuner(RelayExperiment):
     END_CROSSINGS = 1  # the relay phase ends at hysteresis crossing N + 1 (see above)
 
     design: str = var_input("Rel2Ch2")
+    noise_min: int = var_input(NOISE_MIN_DEFAULT)
     gamma: float = var_input(2.0)
     ramp_time: float = var_input(math.nan)
     ramp_start: float = var_input(RAMP_START)
@@ -457,4 +465,4 @@ class Autotuner(RelayExperiment):
         }
 
 
-__all__ = ["SW1_LOW_FACTOR", "Design", "Autotuner"]
+__all__ = ["NOISE_MIN_DEFAULT", "SW1_LOW_FACTOR", "Design", "Autotuner"]

@@ -308,10 +308,12 @@ def test_model41_ramp_cut_short():
 
 
 def test_model41_drift_switches_on_deviation_not_drift():
-    base, _ = run_model("Rel3Ch0", ramp_time=2.0, noise_samples=400)
+    # a fixed-length noise phase of 400 samples (noise_min = 0): the drift known to 2 %
+    base, _ = run_model("Rel3Ch0", ramp_time=2.0, noise_samples=400, noise_min=0)
     # drift of 2 hysteresis widths per 10 s: without the drift reference it would switch
     # within seconds of the relay start, before the process has moved
-    drifting, _ = run_model("Rel3Ch0", ramp_time=2.0, noise_samples=400, drift=1.2e-3)
+    drifting, _ = run_model("Rel3Ch0", ramp_time=2.0, noise_samples=400, noise_min=0,
+                            drift=1.2e-3)
     mb, md = base.experiment()["meta"], drifting.experiment()["meta"]
     assert md["drift"] == pytest.approx(1.2e-3, rel=0.02)
     tb, td = mb["switch_times"], md["switch_times"]

@@ -75,6 +75,72 @@ def test_a_clear_drift_is_followed_after_a_short_noise_phase():
     assert at.drift == pytest.approx(0.01, rel=0.1)  # known to 10 % (|a|/se >= 10)
 
 
+def test_the_statistical_stop_is_the_default_and_the_classic_keeps_its_fixed_phase():
+    from function_blocks.classic_relay import ClassicRelayAutotuner
+    from function_blocks.sequencer import NOISE_MIN_DEFAULT
+
+    assert Autotuner().noise_min == NOISE_MIN_DEFAULT == 30
+    assert ClassicRelayAutotuner().noise_min == 0  # the baseline as reference section 4
+
+
+def run_noisy(seed: int, h: float = 0.02, sigma: float = 0.01, **kw: Any) -> dict:
+    """A Rel2Ch0 experiment on a slow FOTD with white noise; the experiment dict."""
+    at = Autotuner(design="Rel2Ch0", noise_samples=100, **kw)
+    p = fotd(T=2.0, L=0.5, h=h)
+    rng = random.Random(seed)
+    y = p.output
+    for _ in range(20000):
+        at(h, start=True, y=y + sigma * rng.gauss(0.0, 1.0), u0=0.0)
+        if not at.active:
+            break
+        y = p.step(at.u)
+    assert at.done
+    return at.experiment()
+
+
+def test_sigma_goes_on_learning_until_switch_one_after_a_short_noise_phase():
+    exp = run_noisy(11)
+    m = exp["meta"]
+    n0 = m["noise_samples_used"]
+    assert 30 <= n0 < 100 and exp["phase"].count("NOISE") == n0
+    # σ_η (only σ_η) learnt on, from the one-step difference, to noise_samples samples
+    # before switch 1; ε follows it; y0 stays the noise phase's mean
+    assert m["sigma_samples"] == 100
+    t_sw1 = m["switch_times"][0]
+    assert sum(1 for t in exp["t"] if t < t_sw1) > 100
+    est = VarianceEstimator(n_ready=10**6)
+    h = m["h"]
+    for k in range(101):  # the noise phase, the relay's first scan (not fed), the rest
+        if k != n0:
+            est(h, y=exp["y"][k])
+    assert m["noise_sigma"] == pytest.approx(est.sigma, rel=1e-12)
+    assert m["hysteresis"] == pytest.approx(3.0 * est.sigma, rel=1e-12)
+    assert m["y0"] == pytest.approx(sum(exp["y"][:n0]) / n0, rel=1e-12)
+    # a fixed-length phase learns nothing after it
+    fixed = run_noisy(11, noise_min=0)["meta"]
+    assert fixed["noise_samples_used"] == fixed["sigma_samples"] == 100
+
+
+def test_the_refined_hysteresis_spreads_like_the_full_phase_not_like_30_samples():
+    short, refined = [], []
+    for seed in range(30):
+        exp = run_noisy(seed)
+        n0 = exp["meta"]["noise_samples_used"]
+        est = VarianceEstimator(n_ready=10**6)
+        for y in exp["y"][:n0]:
+            est(0.02, y=y)
+        short.append(est.sigma / 0.01)
+        refined.append(exp["meta"]["noise_sigma"] / 0.01)
+
+    def spread(v: list[float]) -> float:
+        m = sum(v) / len(v)
+        return math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1))
+
+    # relative standard error ≈ 0.87/√n: 0.16 at n = 30, 0.087 at n = 100
+    assert spread(refined) < 0.75 * spread(short)
+    assert spread(refined) < 0.12
+
+
 def test_noise_min_is_validated_at_the_start():
     at = Autotuner(noise_min=2)
     at(0.1, start=True, y=0.0)

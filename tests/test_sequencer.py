@@ -63,7 +63,7 @@ def test_design_names():
 
 def test_phases_and_experiment_dict_noise_free():
     h = 0.02
-    at = Autotuner(design="Rel2Ch2", noise_samples=50, ramp_time=0.1, u0=0.0)
+    at = Autotuner(design="Rel2Ch2", noise_samples=50, noise_min=0, ramp_time=0.1, u0=0.0)
     assert at.phase == "IDLE" and not at.active
     seen = []
     p = fotd(h=h)

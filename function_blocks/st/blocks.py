@@ -115,7 +115,8 @@ def st_autotuner_class() -> type[FunctionBlock]:
                 "chirp_f_end": self.chirp_f_end if known_chirp else math.nan,
                 "bad_samples": self.bad_samples,
                 "bad_indices": list(self.bad_index[:self.n_bad]),
-                "noise_samples_used": self.noise_samples_used, "noise_min": self.noise_min,
+                "noise_samples_used": self.noise_samples_used,
+                "sigma_samples": self.sigma_samples, "noise_min": self.noise_min,
                 "predictions": [
                     {"event": f"switch {e}" if e else "relay start", "at_s": a, "end_s": s}
                     for e, a, s in zip(self.pred_event[:self.n_pred],

@@ -42,7 +42,8 @@ VAR_INPUT
     min_hysteresis    : LREAL := 0.0;    (* eps >= this, always *)
     max_bad_samples   : DINT := 3;       (* consecutive NaN/inf y tolerated (held) *)
     chirp_amplitude   : LREAL := 0.0;    (* <= 0 or NaN: the relay's du_eff *)
-    noise_min         : DINT := 0;       (* >= 3: statistical stop of the noise phase *)
+    noise_min         : DINT := 30;      (* >= 3: statistical stop of the noise phase;
+                                            <= 0: fixed length noise_samples *)
     relauto           : BOOL := FALSE;   (* design RelAuto *)
     certain           : BOOL := FALSE;   (* RelAuto: the worker reports the model certain *)
     auto_max_switches : DINT := 6;       (* RelAuto: DONE at crossing max + 1 *)
@@ -74,6 +75,7 @@ VAR_OUTPUT
     checkpoint   : DINT;             (* RelAuto: complete RelK records so far (K) *)
     auto_stop    : STRING;           (* RelAuto: why it ended *)
     noise_samples_used : DINT;       (* valid samples of the noise phase *)
+    sigma_samples : DINT;            (* valid samples sigma_eta was estimated on *)
     n_pred       : DINT;             (* announcements *)
     pred_event   : ARRAY[1..AT_MAX_PRED] OF DINT;   (* 0 relay start, k switch k *)
     pred_at_s    : ARRAY[1..AT_MAX_PRED] OF LREAL;
@@ -182,6 +184,7 @@ IF NOT active THEN
         chirp_f_end := nan;
         n_pred := 0;  auto_stop := '';  checkpoint := 0;  expected_end_s := nan;
         noise_samples_used := 0;
+        sigma_samples := 0;
         IF relauto THEN
             n_sw := 1;
             ch_len := 0.0;
@@ -337,6 +340,7 @@ IF NOT stopping AND phase = 'NOISE' THEN
     est(y := y, n_ready := n_ready_l, reset := est_fresh, dt := dt);
     est_fresh := FALSE;
     noise_samples_used := est.n;
+    sigma_samples := est.n;
     lp(y := y, x := x_lp, sigma := lp_sigma, reset := lp_fresh);
     IF ok THEN
         lp_fresh := FALSE;
@@ -436,6 +440,20 @@ ELSIF NOT stopping AND phase = 'RELAY' THEN
             pred_event[n_pred] := 0;
             pred_at_s[n_pred] := t;
             pred_end_s[n_pred] := end_s;
+        END_IF;
+    ELSIF relay.switches = 0 AND est.n < noise_samples THEN
+        (* after a statistical stop of the noise phase: sigma_eta (only sigma_eta) goes on
+           learning from the one-step difference until switch 1 or noise_samples valid
+           samples in all, and eps follows it *)
+        est(y := y, n_ready := n_ready_l, reset := FALSE, dt := dt);
+        sigma_samples := est.n;
+        IF NOT noise_free AND est.sigma = est.sigma AND est.sigma > 0.0 THEN
+            eps := hysteresis_factor * est.sigma;
+            IF min_hysteresis = min_hysteresis AND min_hysteresis > eps THEN
+                eps := min_hysteresis;
+            END_IF;
+            noise_sigma := est.sigma;
+            hysteresis := eps;
         END_IF;
     END_IF;
     trel := t - t_relay;
