@@ -53,6 +53,7 @@ tasks:
           relay_amplitude: 1.0     # V: levels u0 - 2 V / u0 + 1 V
           gamma: 2.0
           noise_samples: 100
+          noise_min: 30          # statistical stop of the noise phase from 30 samples (issue 11)
           y_min: 0.02
           y_max: 0.28
           timeout: 1500.0
