@@ -65,8 +65,8 @@ def main(argv: list[str] | None = None) -> int:
         cases = []
         for n in (10_000, 100_000, MAX_SAMPLES):
             cases.append((f"read {n} rows", _csv(d / f"n{n}.csv", *synthetic(n)), {}))
-        cases.append((f"refuse {2 * MAX_SAMPLES} rows (> MAX_SAMPLES)",
-                      _csv(d / "big.csv", *synthetic(2 * MAX_SAMPLES)), {}))
+        cases.append((f"refuse {MAX_SAMPLES + 1000} rows (> MAX_SAMPLES)",
+                      _csv(d / "big.csv", *synthetic(MAX_SAMPLES + 1000)), {}))
         t, u, y = synthetic(5000)
         t1 = t.copy()
         t1[2500] = 1e8

@@ -11,7 +11,7 @@ Registered type ``autotune_session`` (parameters; ``var`` = a declared image var
     pid: {K, Ti, Td: 0, b: 1, u_min, u_max}        the current ("old") parameters
     autotune: {design: Rel2Ch2, relay_amplitude: 1, gamma: 2, noise_samples: 100,
                hysteresis_factor: 3, y_min, y_max, timeout, direction: direct,
-               noise_min: 0, ramp_time, x: 0.01, min_hysteresis: 0,
+               noise_min: 30, ramp_time, x: 0.01, min_hysteresis: 0,
                auto_max_switches: 6, auto_time_limit}      (auto_*: RelAuto only)
     apply: auto | confirm       apply the suggested tuning at once, or on operator
                                 confirmation (a rising edge of the confirm var, or the
@@ -88,7 +88,7 @@ from typing import Any
 from function_blocks.classic_relay import ClassicRelayAutotuner
 from function_blocks.pid import AUTO, PID, TUNING
 from function_blocks.relay_experiment import RelayExperiment
-from function_blocks.sequencer import Autotuner, Design
+from function_blocks.sequencer import NOISE_MIN_DEFAULT, Autotuner, Design
 from plc_runtime.config.schema import (
     REQUIRED,
     Key,
@@ -818,9 +818,9 @@ AUTOTUNE_PARAMS = declare("program autotune_session.autotune", Section("autotune
         "none)", units="s", gt=0.0, max=1e9),
     Key("direction", "string", "direct", "direct: u up makes y go up",
         choices=("direct", "reverse")),
-    Key("noise_min", "integer", 0, "statistical stop of the noise phase from this many "
-        "samples on (>= 3, <= noise_samples); 0: the fixed length noise_samples", min=0,
-        max=10**7),
+    Key("noise_min", "integer", NOISE_MIN_DEFAULT, "statistical stop of the noise phase "
+        "from this many samples on (>= 3, <= noise_samples; omitted: the block's default, "
+        "at most noise_samples); 0: the fixed length noise_samples", min=0, max=10**7),
     Key("ramp_time", "number", None, "exponential start A0 → Δu (omitted: the noise "
         "phase's duration; 0: none)", units="s", min=0.0, max=1e9),
     Key("x", "number", 0.01, "low-pass filter parameter σ_des²/σ_η²", gt=0.0, max=1.0),
@@ -876,6 +876,8 @@ def _check_session_sections(params: dict[str, Any], where: str, setpoint: float
         if key in given and not design.auto:
             raise fail(key_path(aw, key), f"applies to design RelAuto only (design is "
                                           f"{design})")
+    if "noise_min" not in given:  # the block's default, never longer than the phase itself
+        at["noise_min"] = min(at["noise_min"], at["noise_samples"])
     if at["noise_min"] and not 3 <= at["noise_min"] <= at["noise_samples"]:
         raise fail(key_path(aw, "noise_min"), f"must be 0 (fixed length) or between 3 and "
                                               f"noise_samples ({at['noise_samples']}), got "
