@@ -1,7 +1,8 @@
 """The identification pipeline: experiment -> models, metrics, tunings -> result dict.
 
 Steps (paper II-B, II-C): smoothing spline with GCV (:mod:`.spline`), delay-grid least
-squares for starting values (:mod:`.initial`), NLopt refinement of the simulation error with
+squares for starting values (:mod:`.initial`), bounded Levenberg-Marquardt refinement (the
+paper: NLopt; :mod:`.fit` says why not) of the simulation error with
 variable projection (:mod:`.fit`), metrics (:mod:`.metrics`), tunings (:mod:`.tuning`).
 
 Issue 10 ("beat a naive fit and the paper"):
