@@ -45,19 +45,18 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
-import contextlib
 import json
 import math
 import os
 import statistics
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from identification.cluster import DaskUnavailable, dask_executor
 from identification.tuning import fotd_from_step
 
 DEFAULT_DESIGNS = "Rel2Ch0,Rel2Ch2,Rel3Ch0"
@@ -598,43 +597,6 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
                 continue
         out[key.strip()] = value
     return out
-
-
-class DaskUnavailable(RuntimeError):
-    """--dask was asked for but cannot be used (not installed, scheduler unreachable)."""
-
-
-@contextlib.contextmanager
-def dask_executor(address: str | None, jobs: int | None) -> Iterator[cf.Executor | None]:
-    """A concurrent.futures view of a Dask cluster (``Client.get_executor()``), or None
-    (the local process pool) when no address is given. ``local``: a LocalCluster of
-    ``jobs`` single-threaded worker processes on 127.0.0.1, closed afterwards."""
-    if not address:
-        yield None
-        return
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError:
-        raise DaskUnavailable("dask.distributed is not installed "
-                              "(pip install 'softplc-autotuner[dask]')") from None
-    cluster = None
-    try:
-        if address == "local":
-            cluster = LocalCluster(n_workers=jobs or os.cpu_count() or 1, threads_per_worker=1,
-                                   host="127.0.0.1", dashboard_address=None)
-            client = Client(cluster)
-        else:
-            client = Client(address, timeout=10)
-    except Exception as exc:  # unreachable scheduler, bad address
-        if cluster is not None:
-            cluster.close()
-        raise DaskUnavailable(f"cannot connect to {address!r}: {exc}") from None
-    try:
-        yield client.get_executor()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 def run_batch(indices: list[int], designs: list[str], seeds: int, noise: float,
