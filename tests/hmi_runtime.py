@@ -59,6 +59,10 @@ class HmiRun:
         task["watchdog"] = {"max_exec_s": 1.0}
         session_cfg = task["programs"][0]
         session_cfg["validation"].update(settle=settle, window=window)
+        # the fixed-length noise phase (100 samples, 0.5 s of wall time at x20): the page's
+        # phase sequence NOISE -> RELAY must be observable by a 0.1 s poll on a loaded
+        # machine; the statistical stop (default noise_min) can end it after 30 samples
+        session_cfg["autotune"]["noise_min"] = 0
         session_cfg["log"] = None
         self.config = parse_config(data, str(CONFIG))
         self.executor = build_executor(self.config)
