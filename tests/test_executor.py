@@ -403,13 +403,16 @@ class _Sleeper(Program):
         time.sleep(self.wall_s)
 
 
-@pytest.mark.parametrize("wall_s, trips", [(0.002, False), (0.030, True)])
+@pytest.mark.parametrize("wall_s, trips", [(0.002, False), (0.400, True)])
 def test_watchdog_limit_is_wall_time_under_a_speedup(wall_s, trips):
-    """×50: a 2 ms scan is 100 ms of task time, but the 20 ms limit guards wall time."""
+    """×1000: a 2 ms scan is 2 s of task time, but the 200 ms limit guards wall time.
+
+    The margins (100× below the limit, 2× above it) keep the verdict clear on a loaded
+    machine, where a 2 ms sleep can take tens of milliseconds of wall time."""
     from plc_runtime.core.clock import RealTimeClock
 
-    task = Task("main", 0.5, [_Sleeper(wall_s)], watchdog=Watchdog(max_exec_s=0.020))
-    ex = Executor(image(), [task], RealTimeClock(speedup=50.0, lower_slack=False),
+    task = Task("main", 10.0, [_Sleeper(wall_s)], watchdog=Watchdog(max_exec_s=0.200))
+    ex = Executor(image(), [task], RealTimeClock(speedup=1000.0, lower_slack=False),
                   max_scans=5, safe_on_stop=False)
     rep = ex.run()
     assert (rep.tasks[0]["watchdog_trips"] == 1) is trips
