@@ -52,6 +52,8 @@ copy keeps the full record's rest input (``u_rest``).  A record of at most
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -64,6 +66,7 @@ MAX_EVAL = 400  # evaluations of one Levenberg-Marquardt run at most (warm refit
 START_EVAL = 40  # ... of the run from each screened start (the best is refined further)
 OWN_STARTS = 1  # the best screened starts of the model's own candidates that are run
 FTOL = 1e-8  # stop when an accepted step lowers the cost by less than this (relative)
+GRAM_DET = 1e-9  # the scaled Gram matrix is solved directly above this determinant
 FD_STEP = 1e-7  # forward-difference step of the scaled parameters (scaled to ~1)
 MAX_SEGMENTS = 6  # sample segments of L walked by :func:`_segments`
 FIT_SAMPLES = 20_000  # longer records: the search on a decimated copy (module doc); at
@@ -124,6 +127,27 @@ class Projection:
         self.yy = float(self.y @ self.y)
         self.evaluations = 0
         self._du_cache: dict[int, np.ndarray] = {}
+        # the regressors that do not depend on (a, L) (offset, drift): their Gram entries
+        # and right-hand sides once (issue 10: speed; see :meth:`_project`)
+        self._const = [i for i in (self.i_offset, self.i_drift) if i >= 0]
+        self._const_gram = {(i, j): float(self.X[i] @ self.X[j])
+                            for i in self._const for j in self._const}
+        self._const_rhs = {i: float(self.X[i] @ self.y) for i in self._const}
+        self._tmp = np.empty(self.N)
+        # the Gram entries (i, j), j <= i, and how each is computed: 0 a dot product, 1 the
+        # sum of row j (row i is the offset's ones), 2 of row i, 3 precomputed
+        self._pairs = []
+        for i in range(self.k):
+            for j in range(i + 1):
+                if i in self._const and j in self._const:
+                    self._pairs.append((i, j, 3, self._const_gram[(i, j)]))
+                elif i == self.i_offset:
+                    self._pairs.append((i, j, 1, 0.0))
+                elif j == self.i_offset:
+                    self._pairs.append((i, j, 2, 0.0))
+                else:
+                    self._pairs.append((i, j, 0, 0.0))
+        self._sum_y = float(self.y.sum())
 
     def offset_of(self, theta: np.ndarray) -> float:
         return float(theta[self.i_offset]) if self.fixed_offset is None else self.fixed_offset
@@ -171,13 +195,76 @@ class Projection:
         return X
 
     def _project(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        G = X @ X.T
-        c = X @ self.y
+        """The least-squares linear parameters on the rows of ``X`` and the residual.
+
+        Normal equations with the columns scaled to unit norm, solved in closed form (two
+        regressors) or by ``numpy.linalg.solve`` (more) where the scaled Gram matrix is
+        safely regular (determinant above ``GRAM_DET``: its eigenvalues, at most k, then
+        exceed GRAM_DET / k^(k-1), far above the 1e-12 cut of the least squares), otherwise
+        ``lstsq`` with rcond 1e-12 (the same solution as before in both cases).  The Gram
+        matrix from row dot products (OpenBLAS's X X^T on a 2-3 x 10,000 matrix took 4x
+        as long), the constant rows' entries precomputed (issue 10: speed)."""
+        k = X.shape[0]
+        y = self.y
+        if k == 2 and self.i_offset == 1:  # the plain fits: one input row and the offset
+            x = X[0]
+            g00, g01, g11 = float(x @ x), float(x.sum()), float(self.N)
+            c0, c1 = float(x @ y), self._sum_y
+            if not (math.isfinite(g00) and math.isfinite(g01) and math.isfinite(c0)):
+                return np.full(k, np.nan), np.full(self.N, np.inf)
+            s0 = math.sqrt(g00) or 1.0
+            s1 = math.sqrt(g11)
+            rho = g01 / (s0 * s1)
+            det = 1.0 - rho * rho
+            cs0, cs1 = c0 / s0, c1 / s1
+            if det > GRAM_DET:
+                t0, t1 = (cs0 - rho * cs1) / det / s0, (cs1 - rho * cs0) / det / s1
+            else:
+                th, *_ = np.linalg.lstsq(np.array([[1.0, rho], [rho, 1.0]]),
+                                         np.array([cs0, cs1]), rcond=1e-12)
+                t0, t1 = float(th[0]) / s0, float(th[1]) / s1
+            r = np.multiply(x, -t0)
+            r += y
+            r -= t1
+            return np.array([t0, t1]), r
+        G = np.empty((k, k))
+        c = np.empty(k)
+        for i in range(k):
+            c[i] = self._const_rhs[i] if i in self._const else float(X[i] @ y)
+        for i, j, how, v in self._pairs:
+            if how == 0:
+                v = float(X[i] @ X[j])
+            elif how == 1:
+                v = float(X[j].sum())
+            elif how == 2:
+                v = float(X[i].sum())
+            G[i, j] = G[j, i] = v
+        if not (np.all(np.isfinite(G)) and np.all(np.isfinite(c))):
+            return np.full(k, np.nan), np.full(self.N, np.inf)
         scale = np.sqrt(np.diag(G))
         scale[scale == 0] = 1.0
-        theta, *_ = np.linalg.lstsq(G / np.outer(scale, scale), c / scale, rcond=1e-12)
+        Gs = G / np.outer(scale, scale)
+        cs = c / scale
+        theta = None
+        if k == 2:
+            rho = float(Gs[0, 1])
+            det = 1.0 - rho * rho
+            if det > GRAM_DET:
+                theta = np.array([(cs[0] - rho * cs[1]) / det, (cs[1] - rho * cs[0]) / det])
+        elif np.linalg.det(Gs) > GRAM_DET:
+            theta = np.linalg.solve(Gs, cs)
+        if theta is None:
+            theta, *_ = np.linalg.lstsq(Gs, cs, rcond=1e-12)
         theta = theta / scale
-        r = self.y - theta @ X
+        r = np.multiply(X[0], -theta[0])
+        r += y
+        tmp = self._tmp
+        for i in range(1, k):
+            if i == self.i_offset:
+                r -= theta[i]
+            else:
+                np.multiply(X[i], theta[i], out=tmp)
+                r -= tmp
         return theta, r
 
     def solve(self, a: np.ndarray, L: float) -> tuple[np.ndarray, np.ndarray]:
@@ -228,27 +315,31 @@ def _starts(kind: str, starts: list[Candidate], duration: float, h: float,
     return out
 
 
-def _lsq(proj: Projection, x0: np.ndarray, scale: np.ndarray, lb: np.ndarray,
-         ub: np.ndarray, L_fixed: float | None, max_eval: int,
-         xtol: float = 1e-8) -> tuple[np.ndarray, float]:
-    """Bounded Levenberg-Marquardt on the projected residual over scaled parameters x
-    (p = x scale) within [lb, ub]; returns (x, cost).
+def _gram(J: np.ndarray) -> np.ndarray:
+    """J J^T from row dot products: OpenBLAS's matrix product of a 2-3 x 10,000 matrix with
+    its transpose took four times as long (issue 10: speed)."""
+    m = J.shape[0]
+    H = np.empty((m, m))
+    for i in range(m):
+        for j in range(i + 1):
+            H[i, j] = H[j, i] = J[i] @ J[j]
+    return H
 
-    Forward-difference Jacobian, its neighbours evaluated as one batch
-    (:meth:`Projection.residuals`); the step from the p x p normal equations with
-    Marquardt's diagonal damping, variables on a bound whose gradient points outwards held
-    there (active set), the trial point clipped to the box and kept only if it lowers the
-    cost.  Stops when an accepted step lowers the cost by less than ``FTOL`` relative
-    or moves x by less than ``xtol``, or after ``max_eval`` evaluations."""
-    n = proj.n
+
+def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
+                        lb: np.ndarray, ub: np.ndarray, max_eval: int,
+                        xtol: float = 1e-8) -> tuple[np.ndarray, float]:
+    """Bounded Levenberg-Marquardt on residuals ``res`` (a (B, m) array of parameter sets
+    to the (B, N) residuals, one batch) within [lb, ub]; returns (x, sum of squares).
+
+    Forward-difference Jacobian, its neighbours evaluated as one batch; the step from the
+    m x m normal equations with Marquardt's diagonal damping, variables on a bound whose
+    gradient points outwards held there (active set), the trial point clipped to the box
+    and kept only if it lowers the cost.  Stops when an accepted step lowers the cost by
+    less than ``FTOL`` relative or moves x by less than ``xtol``, or after ``max_eval``
+    evaluations.  Used by the refinement (:func:`_lsq`) and by the critically damped SOTD
+    (:func:`identification.identify.overdamped_sotd`)."""
     m = x0.size
-
-    def res(X: np.ndarray) -> np.ndarray:
-        P = X * scale
-        if L_fixed is None:
-            return proj.residuals(P[:, :n], P[:, n])
-        return proj.residuals(P, np.full(X.shape[0], L_fixed))
-
     x = np.clip(x0, lb, ub)
     r = res(x[None, :])[0]
     c = float(r @ r)
@@ -256,28 +347,32 @@ def _lsq(proj: Projection, x0: np.ndarray, scale: np.ndarray, lb: np.ndarray,
         return x, float("inf")
     used = 1
     mu = -1.0
+    eye = np.eye(m)
     while used < max_eval:
         dx = FD_STEP * np.maximum(np.abs(x), 1.0)
         dx = np.where(x + dx > ub, -dx, dx)
-        R = res(x[None, :] + np.diag(dx))
+        R = res(x[None, :] + eye * dx)
         used += m
-        J = (R - r) / dx[:, None]  # (m, N): rows are the partial derivatives
+        J = R - r
+        J /= dx[:, None]  # (m, N): rows are the partial derivatives
         if not np.all(np.isfinite(J)):
             break
-        H = J @ J.T
+        H = _gram(J)
         g = J @ r
-        tiny = 1e-14 * max(float(np.max(np.diag(H))), 1e-300)
+        hd = np.diag(H)
+        tiny = 1e-14 * max(float(np.max(hd)), 1e-300)
         free = ~(((x <= lb) & (g > 0)) | ((x >= ub) & (g < 0)))
         if not np.any(free):
             break
         if mu < 0:
             mu = 1e-3
-        D = np.diag(H)[free] + tiny
+        D = np.diag(hd[free] + tiny)
         Hf = H[np.ix_(free, free)]
+        gf = g[free]
         accepted = False
         while used < max_eval and mu < 1e12:
             try:
-                step = -np.linalg.solve(Hf + mu * np.diag(D), g[free])
+                step = -np.linalg.solve(Hf + mu * D, gf)
             except np.linalg.LinAlgError:
                 mu *= 10.0
                 continue
@@ -299,6 +394,24 @@ def _lsq(proj: Projection, x0: np.ndarray, scale: np.ndarray, lb: np.ndarray,
         x, r, c = xn, rn, cn
         if gain < FTOL or moved < xtol:
             break
+    return x, c
+
+
+def _lsq(proj: Projection, x0: np.ndarray, scale: np.ndarray, lb: np.ndarray,
+         ub: np.ndarray, L_fixed: float | None, max_eval: int,
+         xtol: float = 1e-8) -> tuple[np.ndarray, float]:
+    """:func:`levenberg_marquardt` on the projected residual over scaled parameters x
+    (p = x scale: the denominator tail, then L unless ``L_fixed``) within [lb, ub];
+    returns (x, cost)."""
+    n = proj.n
+
+    def res(X: np.ndarray) -> np.ndarray:
+        P = X * scale
+        if L_fixed is None:
+            return proj.residuals(P[:, :n], P[:, n])
+        return proj.residuals(P, np.full(X.shape[0], L_fixed))
+
+    x, c = levenberg_marquardt(res, x0, lb, ub, max_eval, xtol)
     return x, c / proj.N
 
 
@@ -480,5 +593,6 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
 
 
 __all__ = ["MAX_EVAL", "START_EVAL", "OWN_STARTS", "FTOL", "FD_STEP", "MAX_SEGMENTS",
-           "FIT_SAMPLES", "POLISH_EVAL", "FitResult", "Projection", "nested_starts",
+           "FIT_SAMPLES", "POLISH_EVAL", "GRAM_DET", "FitResult", "Projection",
+           "levenberg_marquardt", "nested_starts",
            "decimate", "refine"]

@@ -270,13 +270,13 @@ def overdamped_sotd(fit: FitResult, ex: Experiment, h: float) -> FitResult | Non
     """The critically damped SOTD K e^{-Ls}/(1 + Ts)^2 (a double real pole) fitted on the
     record with ``fit``'s nuisance regressors, for an SOTD ``fit`` with stable poles
     (complex or two distinct real ones); None otherwise.  Two nonlinear parameters
-    (log T, L), the linear ones projected out; scipy's bounded least squares (at most
-    ``DAMPING_EVAL`` evaluations) from the better of T = 1/sqrt(a0) and T = a1/(2 a0), on
-    the decimated copy the refinement searches on when the record is longer than
-    ``fit.FIT_SAMPLES`` (the MSE is then the full record's at that optimum)."""
-    from scipy.optimize import least_squares
-
-    from .fit import Projection
+    (log T, L), the linear ones projected out; the refinement's bounded
+    Levenberg-Marquardt (:func:`.fit.levenberg_marquardt`, at most ``DAMPING_EVAL``
+    residual evaluations; until issue 10's speed work scipy's ``least_squares``, whose
+    set-up cost more than the evaluations) from the better of T = 1/sqrt(a0) and
+    T = a1/(2 a0), on the decimated copy the refinement searches on when the record is
+    longer than ``fit.FIT_SAMPLES`` (the MSE is then the full record's at that optimum)."""
+    from .fit import Projection, levenberg_marquardt
     from .models import build
 
     a1, a0 = (float(v) for v in fit.a)
@@ -288,30 +288,22 @@ def overdamped_sotd(fit: FitResult, ex: Experiment, h: float) -> FitResult | Non
     t, u, y = decimate(ex.t, ex.u, ex.y, q) if q > 1 else (ex.t, ex.u, ex.y)
     search = Projection("sotd", t, u, y, q * h, fit.drift_used, fit.initial_state_used,
                         fit.fixed_offset)
+    sL = max(h, 1e-3 * duration)  # L in units of sL: both parameters of order one
 
     def batch(xs: np.ndarray) -> np.ndarray:
-        """Residuals of several (log T, L) at once (one batched discretisation)."""
-        T = np.exp(xs[:, 0])
-        r = search.residuals(np.column_stack((2.0 / T, 1.0 / T**2)), xs[:, 1])
-        return np.where(np.isfinite(r), r, 1e150)
+        """Residuals of several (log T, L / sL) at once (one batched discretisation)."""
+        with np.errstate(over="ignore", divide="ignore"):  # a non-finite set: inf residual
+            T = np.exp(xs[:, 0])
+            a = np.column_stack((2.0 / T, 1.0 / T**2))
+        return search.residuals(a, xs[:, 1] * sL)
 
-    def res(x: np.ndarray) -> np.ndarray:
-        return batch(x[None, :])[0]
-
-    def jac(x: np.ndarray) -> np.ndarray:
-        """Forward differences (backward in L at its bound), base point in the batch."""
-        dL = max(1e-6 * h, 1e-9 * duration)
-        xs = np.vstack((x, x + [1e-6, 0.0], x + [0.0, dL if x[1] + dL <= l_max else -dL]))
-        r = batch(xs)
-        return np.column_stack(((r[1] - r[0]) / 1e-6, (r[2] - r[0]) / (xs[2, 1] - x[1])))
-
-    L0 = min(max(fit.L, 0.0), l_max)
+    L0 = min(max(fit.L, 0.0), l_max) / sL
     starts = np.array([[np.log(T), L0] for T in (1.0 / np.sqrt(a0), a1 / (2.0 * a0))])
     r0 = batch(starts)
     x0 = starts[int(np.argmin(np.sum(r0 * r0, axis=1)))]
-    sol = least_squares(res, x0, jac=jac, bounds=([-np.inf, 0.0], [np.inf, l_max]),
-                        x_scale=[1.0, max(h, 1e-3 * duration)], max_nfev=DAMPING_EVAL)
-    T, L = float(np.exp(sol.x[0])), float(sol.x[1])
+    x, _ = levenberg_marquardt(batch, x0, np.array([-np.inf, 0.0]),
+                               np.array([np.inf, l_max / sL]), DAMPING_EVAL)
+    T, L = float(np.exp(x[0])), float(x[1] * sL)
     a = np.array([2.0 / T, 1.0 / T**2])
     proj = Projection("sotd", ex.t, ex.u, ex.y, h, fit.drift_used, fit.initial_state_used,
                       fit.fixed_offset)

@@ -14,6 +14,7 @@ Frequency response, static gain and ultimate point have one implementation, in
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -190,6 +191,8 @@ def zoh_batch(a: np.ndarray, delay: np.ndarray,
     a = np.asarray(a, dtype=float)
     B, n = a.shape
     delay = np.asarray(delay, dtype=float)
+    if B <= SCALAR_BATCH and n in (1, 2):
+        return _zoh_scalar(a, delay, h)
     d = np.floor(delay / h + 1e-12).astype(int)
     tau = delay - d * h
     tau = np.where(tau < 1e-12 * h, 0.0, tau)
@@ -231,6 +234,91 @@ def zoh_batch(a: np.ndarray, delay: np.ndarray,
     k1 = np.einsum("bij,bj->bi", B1, gamma1)
     # numerator of state i in z^-1, z^-2, z^-3: g0_0, g0_1 + g1_0, g1_1
     nums = np.stack((h0, h1 + k0, k1), axis=-1)  # (B, n, 3)
+    return nums, den, d
+
+
+SCALAR_BATCH = 16  # :func:`zoh_batch` of at most this many parameter sets: in plain floats
+
+
+def _expm2_aug(a1: float, a0: float, t: float) -> tuple[float, float, float, float, float,
+                                                       float]:
+    """e^{M t} of the augmented companion system M = [[A, e1], [0, 0]], A = [[-a1, -a0],
+    [1, 0]], in plain floats: (Phi11, Phi12, Phi21, Phi22, Gamma1, Gamma2).
+
+    The same series as :func:`expm_batch` (scaled to norm <= 1/4, 12 Taylor terms, then
+    squared back), written out for this structure: with c_k = A^k e1 (c_{k+1} =
+    (-a1 x - a0 y, x) for c_k = (x, y)), Gamma = sum_{k=1}^{12} t^k/k! c_{k-1}, the first
+    column of Phi = sum_{k=0}^{12} t^k/k! c_k, the second e2 - a0 Gamma (A e2 = -a0 e1)."""
+    norm = t * max(abs(a1) + abs(a0) + 1.0, 1.0)
+    j = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0.25 else 0
+    s = t / 2.0**j
+    x, y = 1.0, 0.0  # c_0
+    p11, p21 = 1.0, 0.0  # first column of Phi
+    g1 = g2 = 0.0
+    coef = 1.0  # s^k / k!
+    for k in range(1, 13):
+        coef *= s / k
+        g1 += coef * x  # c_{k-1}
+        g2 += coef * y
+        x, y = -a1 * x - a0 * y, x  # c_k
+        p11 += coef * x
+        p21 += coef * y
+    p12, p22 = -a0 * g1, 1.0 - a0 * g2
+    for _ in range(j):  # E(2s) = E(s)^2: Phi^2, Phi Gamma + Gamma
+        g1, g2 = p11 * g1 + p12 * g2 + g1, p21 * g1 + p22 * g2 + g2
+        p11, p12, p21, p22 = (p11 * p11 + p12 * p21, p11 * p12 + p12 * p22,
+                              p21 * p11 + p22 * p21, p21 * p12 + p22 * p22)
+    return p11, p12, p21, p22, g1, g2
+
+
+def _phi1(a0: float, t: float) -> float:
+    """(1 - e^{-a0 t}) / a0, and t (1 - a0 t / 2) where a0 t is tiny (as in :func:`zoh_batch`)."""
+    x = a0 * t
+    return -math.expm1(-x) / a0 if abs(x) > 1e-8 else t * (1.0 - 0.5 * x)
+
+
+def _zoh_scalar(a: np.ndarray, delay: np.ndarray,
+                h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`zoh_batch` for a few parameter sets, one at a time in plain floats: the numpy
+    form costs about 0.1 ms per call whatever the batch (tens of tiny array operations),
+    the refinement's Levenberg-Marquardt calls it with 1-3 sets (issue 10: speed).  The
+    same formulas (closed form for n = 1; for n = 2 the series of :func:`_expm2_aug`)."""
+    B, n = a.shape
+    nums = np.empty((B, n, n + 1))
+    den = np.empty((B, n + 1))
+    d = np.empty(B, dtype=int)
+    for b in range(B):
+        L = float(delay[b])
+        db = math.floor(L / h + 1e-12)
+        tau = L - db * h
+        if tau < 1e-12 * h:
+            tau = 0.0
+        t1 = h - tau
+        d[b] = db
+        if n == 1:
+            a0 = float(a[b, 0])
+            nums[b, 0, 0] = _phi1(a0, t1)
+            nums[b, 0, 1] = math.exp(-a0 * t1) * _phi1(a0, tau)
+            den[b, 0], den[b, 1] = 1.0, -math.exp(-a0 * h)
+            continue
+        a1, a0 = float(a[b, 0]), float(a[b, 1])
+        p11, p12, p21, p22, g01, g02 = _expm2_aug(a1, a0, t1)
+        if tau > 0.0:
+            q11, q12, q21, q22, r1, r2 = _expm2_aug(a1, a0, tau)
+            f11, f12 = p11 * q11 + p12 * q21, p11 * q12 + p12 * q22
+            f21, f22 = p21 * q11 + p22 * q21, p21 * q12 + p22 * q22
+            k01, k02 = p11 * r1 + p12 * r2, p21 * r1 + p22 * r2
+        else:
+            f11, f12, f21, f22 = p11, p12, p21, p22
+            k01 = k02 = 0.0
+        tr = f11 + f22
+        den[b, 0], den[b, 1], den[b, 2] = 1.0, -tr, f11 * f22 - f12 * f21
+        # B1 = Phi - tr I (Faddeev-LeVerrier, as in :func:`zoh_batch`)
+        b11, b22 = f11 - tr, f22 - tr
+        h11, h12 = b11 * g01 + f12 * g02, f21 * g01 + b22 * g02
+        k11, k12 = b11 * k01 + f12 * k02, f21 * k01 + b22 * k02
+        nums[b, 0, 0], nums[b, 0, 1], nums[b, 0, 2] = g01, h11 + k01, k11
+        nums[b, 1, 0], nums[b, 1, 1], nums[b, 1, 2] = g02, h12 + k02, k12
     return nums, den, d
 
 

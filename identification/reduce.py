@@ -24,6 +24,8 @@ T bounded at 1000 times the record length.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.optimize import minimize
 
@@ -53,30 +55,45 @@ def reduce_to_fotd(best: Model, starts: list[tuple[float, float, float]],
     """(FOTD, its max chordal distance to ``best`` on the grid); see module doc."""
     lo, hi = characteristic_frequencies(best)
     w = np.geomspace(lo, hi, GRID)
-    s = 1j * w
     P = best.freqresp(w)
-    nP = np.sqrt(1 + np.abs(P) ** 2)
+    Pr, Pi = P.real, P.imag
+    nP2 = 1 + Pr * Pr + Pi * Pi
     sign = _gain_sign(best, P[0])
 
     log_t_max = float(np.log(t_max))
 
     def params(x: np.ndarray) -> tuple[float, float, float]:
         """(K, T, L) with T <= t_max and the gain within 1e6 of the starting one's."""
-        return (sign * float(np.exp(np.clip(x[0], k_lo, k_hi))),
-                float(np.exp(min(x[1], log_t_max))), float(np.exp(min(x[2], log_t_max))))
+        return (sign * math.exp(min(max(float(x[0]), k_lo), k_hi)),
+                math.exp(min(float(x[1]), log_t_max)), math.exp(min(float(x[2]), log_t_max)))
 
-    def kappa(x: np.ndarray) -> np.ndarray:
+    def kappa2(x: np.ndarray) -> np.ndarray:
+        """kappa^2 on the grid, in real arithmetic (issue 10: speed): F = K e^{-jwL} (1 -
+        jwT) / (1 + w^2 T^2), so Re F, Im F and |F|^2 = K^2 / (1 + w^2 T^2) need one cos
+        and one sin of w L and no complex division."""
         K, T, L = params(x)
-        F = K / (1 + T * s) * np.exp(-L * s)
-        return np.abs(F - P) / (np.sqrt(1 + np.abs(F) ** 2) * nP)
+        wT = w * T
+        g = K / (1.0 + wT * wT)
+        wL = w * L
+        c, sn = np.cos(wL), np.sin(wL)
+        dr = g * (c - sn * wT) - Pr
+        di = -g * (sn + c * wT) - Pi
+        return (dr * dr + di * di) / ((1.0 + K * g) * nP2)
 
     def soft(x: np.ndarray) -> float:
-        k = kappa(x)
-        m = k.max()
-        return float(m * np.mean((k / m) ** 16) ** (1 / 16)) if m > 0 else 0.0
+        """The 16-norm of kappa: m mean((kappa / m)^16)^(1/16), m = max kappa."""
+        k2 = kappa2(x)
+        m2 = float(k2.max())
+        if not m2 > 0:
+            return 0.0
+        r = k2 / m2
+        r *= r  # (kappa / m)^4
+        r *= r  # ^8
+        r *= r  # ^16
+        return math.sqrt(m2) * float(np.mean(r)) ** (1 / 16)
 
     def hard(x: np.ndarray) -> float:
-        return float(kappa(x).max())
+        return math.sqrt(float(kappa2(x).max()))
 
     tiny = 1e-9 * t_max
     gains = [abs(K) for K, _, _ in starts if np.isfinite(K) and K != 0]

@@ -302,39 +302,83 @@ def _ki_max(alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
     return np.where(ok0, kmax, -1.0)
 
 
-def _best_ki(P, w, beta, Ks, Td):
-    """(ki, K, Ti) maximising k_i over the gains Ks at derivative time Td (Ti >= 4 Td).
+def _raw_ki(K: np.ndarray, qq: np.ndarray, qr: np.ndarray, q1: np.ndarray, br: np.ndarray,
+            b2: np.ndarray) -> np.ndarray:
+    """Largest k_i keeping the loop K (1 + D) P + k_i P/(jw) outside the M circle at every
+    frequency of the last axis (-1: the P(D)-only loop already enters it; inf: no bound).
 
-    Same as :func:`_ki_max` on alpha = K (1 + D) P - CENTRE, beta, but with the K
-    dependence written out (alpha is affine in K): Re(alpha conj beta) = K q1 - CENTRE
-    Re beta and |alpha|^2 = K^2 |Q|^2 - 2 K CENTRE Re Q + CENTRE^2, with Q = (1 + D) P per
-    frequency, so the (K, w) grid needs only real multiply-adds (issue 10: speed)."""
-    deriv = Td * 1j * w / (1 + 1j * w * Td / N_FILTER) if Td > 0 else 0.0
-    Q = (1 + deriv) * P
-    b2 = np.abs(beta) ** 2
-    q1 = (Q * np.conj(beta)).real
-    br = beta.real
-    qq = np.abs(Q) ** 2
-    qr = Q.real
-    K = Ks[:, None]
+    :func:`_ki_max` on alpha = K Q - CENTRE, beta with the K dependence written out
+    (alpha is affine in K): Re(alpha conj beta) = K q1 - CENTRE Re beta and
+    |alpha|^2 = K^2 |Q|^2 - 2 K CENTRE Re Q + CENTRE^2, Q = (1 + D) P, so the (K, w) grid
+    needs only real multiply-adds (issue 10: speed).  ``K`` broadcasts against the
+    per-frequency arrays (shape (..., 1) against (..., W))."""
     c = (K * qq - 2.0 * CENTRE * qr) * K + (CENTRE**2 - RADIUS**2)
     ok0 = np.all(c >= 0, axis=-1)
-    ki = np.full(Ks.size, -1.0)
-    if np.any(ok0):  # the rest only for the gains whose P-only loop keeps out of the circle
-        c, Kf = c[ok0], K[ok0]
-        p = Kf * q1 - CENTRE * br
-        disc = p * p - b2 * c
-        with np.errstate(invalid="ignore"):
-            root = np.where(disc > 0,
-                            (-p - np.sqrt(np.maximum(disc, 0))) / np.maximum(b2, 1e-300),
-                            np.inf)
-        root = np.where(root > 0, root, np.inf)
-        ki[ok0] = np.min(root, axis=-1)
-    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):  # masked just below
-        ti_ok = Ks / np.maximum(ki, 1e-300) >= 4 * Td
-    ki = np.where(np.isfinite(ki) & (ki > 0) & ti_ok, ki, -1.0)
-    j = int(np.argmax(ki))
-    return (float(ki[j]), float(Ks[j]), float(Ks[j] / ki[j])) if ki[j] > 0 else None
+    p = K * q1 - CENTRE * br
+    disc = p * p - b2 * c
+    with np.errstate(invalid="ignore"):
+        root = np.where(disc > 0,
+                        (-p - np.sqrt(np.maximum(disc, 0))) / np.maximum(b2, 1e-300), np.inf)
+    root = np.where(root > 0, root, np.inf)
+    return np.where(ok0, np.min(root, axis=-1), -1.0)
+
+
+COARSE_STRIDE = 16  # the bound pass of :func:`_best_ki` uses every 16th grid frequency
+
+
+def _best_ki(P: np.ndarray, w: np.ndarray, beta: np.ndarray, Ks: np.ndarray,
+             tds: np.ndarray | list[float]) -> tuple[tuple[float, float, float], float] | None:
+    """((ki, K, Ti), Td) maximising k_i over the gains ``Ks`` and derivative times ``tds``
+    (T_i >= 4 T_d); the first gain and derivative time in grid order among equals; None if
+    nothing is feasible.
+
+    Exactly the maximum over the whole (T_d, K, w) grid, found without evaluating all of it
+    (issue 10: speed): the largest k_i over every ``COARSE_STRIDE``-th frequency is an
+    upper bound of the one over all of them (a minimum over fewer constraints; and a loop
+    that enters the circle on the subset enters it on the grid), so the grid points are
+    evaluated on every frequency in order of their bound only until the best value found
+    exceeds every remaining bound."""
+    tds = np.asarray(tds, dtype=float)
+    jw = 1j * w
+    with np.errstate(invalid="ignore", divide="ignore"):
+        deriv = np.where(tds[:, None] > 0,
+                         tds[:, None] * jw / (1 + jw * tds[:, None] / N_FILTER), 0.0)
+    Q = (1 + deriv) * P  # (T, W)
+    qq, qr = np.abs(Q) ** 2, Q.real
+    q1 = (Q * np.conj(beta)).real
+    br = np.broadcast_to(beta.real, Q.shape)
+    b2 = np.broadcast_to(np.abs(beta) ** 2, Q.shape)
+    nT, nK = tds.size, Ks.size
+    sub = slice(None, None, COARSE_STRIDE)
+    bound = _raw_ki(Ks[None, :, None], qq[:, None, sub], qr[:, None, sub],
+                    q1[:, None, sub], br[:, None, sub], b2[:, None, sub]).ravel()
+    TD = np.repeat(tds, nK)
+    KK = np.tile(Ks, nT)
+    with np.errstate(divide="ignore"):  # and a k_i above K / (4 T_d) is infeasible (T_i)
+        bound = np.where(bound < 0, bound, np.minimum(bound, KK / (4.0 * TD)))
+    value = np.where(bound < 0, -1.0, np.nan)  # -1 is already exact
+    todo = np.flatnonzero(np.isnan(value))
+    chunk = 8
+    best = -1.0
+    while todo.size:
+        todo = todo[bound[todo] >= best]  # a bound below the best cannot win
+        if not todo.size:
+            break
+        pick = todo[np.argsort(-bound[todo], kind="stable")[:chunk]]
+        it = pick // nK
+        raw = _raw_ki(KK[pick, None], qq[it], qr[it], q1[it], br[it], b2[it])
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            ti_ok = KK[pick] / np.maximum(raw, 1e-300) >= 4 * TD[pick]
+        value[pick] = np.where(np.isfinite(raw) & (raw > 0) & ti_ok, raw, -1.0)
+        best = max(best, float(np.max(value[pick])))
+        todo = np.setdiff1d(todo, pick, assume_unique=True)
+        chunk *= 2
+    value = np.where(np.isnan(value), -1.0, value)
+    j = int(np.argmax(value))
+    if not value[j] > 0:
+        return None
+    ki, K = float(value[j]), float(KK[j])
+    return (ki, K, K / ki), float(TD[j])
 
 
 def migo(m: Model, pid: bool = False) -> dict[str, float] | None:
@@ -352,18 +396,15 @@ def migo(m: Model, pid: bool = False) -> dict[str, float] | None:
         tmax = 2.0 / up[1] if up is not None else 1.0 / w[0]
         tds = list(np.linspace(0.0, tmax, 17))
     beta = P / (1j * w)
-    best = None
-    for Td in tds:
-        r = _best_ki(P, w, beta, Ks, Td)
-        if r is not None and (best is None or r[0] > best[0][0]):
-            best = (r, Td)
+    best = _best_ki(P, w, beta, Ks, tds)
     if best is None:
         return None
     (_, K, _), Td = best
     ratio = Ks[1] / Ks[0]
     fine = np.geomspace(K / ratio, K * ratio, 41)
-    r = _best_ki(P, w, beta, fine, Td) or best[0]
-    return {"K": r[1], "Ti": r[2], "Td": float(Td), "b": 1.0}
+    r = _best_ki(P, w, beta, fine, [Td])
+    (_, K, Ti), _ = r if r is not None else best
+    return {"K": K, "Ti": Ti, "Td": float(Td), "b": 1.0}
 
 
 def tune(m: Model, with_migo: bool) -> dict[str, object]:

@@ -1,0 +1,99 @@
+"""The speed paths of issue 10 compute the same numbers as the plain forms they replace."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from identification import fit, models, tuning
+from identification.models import Model
+
+
+def test_scalar_zoh_matches_the_vectorised_form(monkeypatch):
+    rng = np.random.default_rng(4)
+    for trial in range(200):
+        n = 1 + trial % 2
+        h = 10 ** rng.uniform(-2, 0)
+        a = 10 ** rng.uniform(-4, 1.5, (3, n))
+        a[0, -1] = 0.0  # an integrator
+        if n == 2:
+            a[1, 0] = 2 * np.sqrt(a[1, 1])  # a double pole
+        L = np.array([0.0, 3 * h, rng.uniform(0, 20) * h])
+        monkeypatch.setattr(models, "SCALAR_BATCH", 0)
+        ref = models.zoh_batch(a, L, h)
+        monkeypatch.setattr(models, "SCALAR_BATCH", 16)
+        got = models.zoh_batch(a, L, h)
+        np.testing.assert_array_equal(got[2], ref[2])
+        for g, r in zip(got[:2], ref[:2]):
+            np.testing.assert_allclose(g, r, rtol=1e-12, atol=1e-14 * np.max(np.abs(r)))
+
+
+def _exhaustive_best_ki(m: Model, Ks: np.ndarray, tds: list[float]):
+    """The whole (T_d, K, w) grid, the first maximum in grid order (the plain search)."""
+    w = tuning._wgrid(m)
+    P = m.freqresp(w)
+    beta = P / (1j * w)
+    best = None
+    for Td in tds:
+        deriv = Td * 1j * w / (1 + 1j * w * Td / tuning.N_FILTER) if Td > 0 else 0.0
+        Q = (1 + deriv) * P
+        raw = tuning._raw_ki(Ks[:, None], np.abs(Q) ** 2, Q.real, (Q * np.conj(beta)).real,
+                             beta.real, np.abs(beta) ** 2)
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            ok = np.isfinite(raw) & (raw > 0) & (Ks / np.maximum(raw, 1e-300) >= 4 * Td)
+        ki = np.where(ok, raw, -1.0)
+        j = int(np.argmax(ki))
+        if ki[j] > 0 and (best is None or ki[j] > best[0]):
+            best = (float(ki[j]), float(Ks[j]), Td)
+    return best
+
+
+@pytest.mark.parametrize("m", [
+    Model((1.0,), (1.0, 0.1), 2.0, "fotd"),
+    Model((0.04,), (1.0, 0.3, 0.04), 1.0, "sotd"),  # complex pair
+    Model((0.5, 0.02), (1.0, 0.5, 0.02), 0.3, "soztd"),
+    Model((1e-4,), (1.0, 0.02, 1e-4), 5.0, "sotd"),  # lag-dominated
+])
+def test_pruned_migo_search_finds_the_grid_maximum(m):
+    w = tuning._wgrid(m)
+    P = m.freqresp(w)
+    up = tuning.ultimate_point(m)
+    kmax = up[0] if up is not None else 10.0 / max(abs(P).min(), 1e-12)
+    Ks = np.geomspace(1e-4 * kmax, kmax, 81)
+    tds = list(np.linspace(0.0, 2.0 / up[1], 17)) if up is not None else [0.0]
+    got = tuning._best_ki(P, w, P / (1j * w), Ks, tds)
+    want = _exhaustive_best_ki(m, Ks, tds)
+    assert (got is None) == (want is None)
+    if want is not None:
+        (ki, K, Ti), Td = got
+        assert (ki, K, Td) == want and Ti == pytest.approx(K / ki)
+
+
+def test_projection_matches_least_squares_on_the_regressors():
+    rng = np.random.default_rng(2)
+    t = np.arange(800) * 0.1
+    u = np.where(np.sin(t / 3.0) > 0, 1.0, -2.0)
+    y = 0.3 + np.convolve(u, np.exp(-np.arange(60) / 15.0) / 15.0)[: t.size]
+    y = y + 0.01 * rng.standard_normal(t.size)
+    for kind, a in (("fotd", [0.07]), ("sotd", [0.4, 0.05]), ("soztd", [0.4, 0.05])):
+        for drift, x0 in ((False, False), (True, True)):
+            proj = fit.Projection(kind, t, u, y, 0.1, drift=drift, initial_state=x0)
+            X = proj.design(np.array(a), 0.35).copy()
+            theta, r = proj.solve(np.array(a), 0.35)
+            want, *_ = np.linalg.lstsq(X.T, y, rcond=None)
+            np.testing.assert_allclose(theta, want, rtol=1e-7, atol=1e-9)
+            np.testing.assert_allclose(r, y - want @ X, atol=1e-9)
+
+
+def test_levenberg_marquardt_reaches_a_bounded_least_squares_optimum():
+    tt = np.linspace(0.0, 4.0, 200)
+    data = 2.0 * np.exp(-1.5 * tt) + 0.5
+
+    def res(X: np.ndarray) -> np.ndarray:
+        return X[:, :1] * np.exp(-X[:, 1:2] * tt) + X[:, 2:3] - data
+
+    x, c = fit.levenberg_marquardt(res, np.array([1.0, 0.5, 0.0]), np.array([0.0, 0.0, -1.0]),
+                                   np.array([10.0, 10.0, 0.4]), 200)
+    # the offset's bound 0.4 is active: the others adjust to it
+    assert x[2] == pytest.approx(0.4)
+    assert c < float(np.sum(res(np.array([[2.0, 1.5, 0.4]]))[0] ** 2))
