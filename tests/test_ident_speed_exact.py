@@ -24,7 +24,7 @@ def test_scalar_zoh_matches_the_vectorised_form(monkeypatch):
         monkeypatch.setattr(models, "SCALAR_BATCH", 16)
         got = models.zoh_batch(a, L, h)
         np.testing.assert_array_equal(got[2], ref[2])
-        for g, r in zip(got[:2], ref[:2]):
+        for g, r in zip(got[:2], ref[:2], strict=True):
             np.testing.assert_allclose(g, r, rtol=1e-12, atol=1e-14 * np.max(np.abs(r)))
 
 
