@@ -18,14 +18,23 @@ Issue 10 ("beat a naive fit and the paper"):
   the richest plain fit is not already at the noise level, and the offset lies inside the
   data's range (widened by its span) and the drift over the record below the span; then
   every model is refitted with them (``nuisance`` in the result says what and why).
+* The offset where the structure does not explain the record (``_offset_rule``).  When a
+  noise phase at constant u measured the operating point and the richest model's residual
+  is coloured (long-run variance factor > 1), every model is refitted with the offset fixed
+  there: a free offset then absorbs structure error and moves the static gain
+  (``nuisance.offset_fixed`` / ``offset_reason``).  A white residual keeps the free offset.
 * Model choice: the lowest BIC N_eff ln(MSE) + p ln(N_eff) with N_eff = N / (the richest
   fit's residual long-run variance factor): a coloured residual carries fewer independent
   samples, so an extra parameter must buy more.  A richer model must lower the BIC by more
   than ``BIC_TIE``; ``best_reason`` says so in a sentence.
-* The SOTD's pole pair must earn its parameter: when the free pair (complex, or two
-  distinct real poles) lowers the BIC by no more than ``BIC_TIE`` against the critically
-  damped K e^{-Ls}/(1 + Ts)^2 (one parameter fewer), the SOTD is the critically damped one
-  (``models.sotd.damping`` says which and why; ``OVERDAMPED`` switches it off).
+* The SOTD's pole pair must earn its parameter (``_prefer_overdamped``): two distinct real
+  poles when they lower the BIC by more than ``BIC_TIE`` against the critically damped
+  K e^{-Ls}/(1 + Ts)^2 (one parameter fewer); a complex pair only if, in addition, the
+  excited record spans at least ``OSCILLATION_CYCLES`` = 1 of its damped periods (an
+  oscillation no record has shown is an overshoot beyond the record, i.e. a wrong static
+  gain).  Otherwise the SOTD is the critically damped one (``models.sotd.damping`` says
+  which and why; ``OVERDAMPED`` switches it off).  The SOZTD then must also beat the
+  free-pole SOTD: what it adds to it is its zero alone.
 * The reported FOTD, when the best model is not the FOTD, is the chordal reduction of the
   best model (:mod:`.reduce`), not the time-domain MSE optimum of the FOTD structure (a
   near-integrator on lag-dominated processes); the MSE optimum stays in ``fit_optimum``.
@@ -72,6 +81,8 @@ MS_LIMIT = 2.0  # PI: MIGO instead of AMIGO above this predicted M_s (see top_tu
 MS_LIMIT_PID = 1.6  # PID: the same, tighter (AMIGO PID reaches M_s 1.6-1.9 on some)
 OVERDAMPED = True  # a complex SOTD pole pair must earn its parameter (_prefer_overdamped)
 DAMPING_EVAL = 40  # residual evaluations of the critically damped SOTD's refinement
+OSCILLATION_CYCLES = 1.0  # a complex pair needs this many of its damped periods in the record
+OFFSET_WHEN_COLOURED = True  # fix the offset at the measured operating point (_offset_rule)
 
 
 @dataclass
@@ -111,25 +122,42 @@ def _noise_sigma(exp: Experiment) -> float | None:
 
 
 def choose_best(fits: dict[str, FitResult], floor: float = 0.0,
-                n_eff: float | None = None) -> tuple[str, str]:
+                n_eff: float | None = None,
+                free_sotd_mse: float | None = None) -> tuple[str, str]:
     """The model the evidence supports, and why (module doc): the lowest BIC
     N_eff ln(MSE) + p ln(N_eff) over the fitted models, a richer model only if it lowers
     the BIC by more than ``BIC_TIE``.  ``n_eff`` is the number of independent samples the
     residual supports (N over its long-run variance factor); MSEs below ``floor``
-    (the rounding level of noise-free data) count as equal."""
+    (the rounding level of noise-free data) count as equal.
+
+    ``free_sotd_mse``: the MSE of the free-pole SOTD when the reported SOTD is the
+    critically damped one (:func:`_prefer_overdamped`).  The SOZTD has the free pole pair
+    too, so what it adds is its zero alone: it is chosen only if it also lowers the BIC by
+    more than ``BIC_TIE`` against that free SOTD (otherwise the SOZTD would win with the
+    very pole pair the SOTD was refused, its zero unused)."""
     kinds = [k for k in CHAIN if k in fits]
     n = float(n_eff) if n_eff else 1000.0
-    bic = {k: n * np.log(max(fits[k].mse, floor, 1e-300)) + N_PARAMS[k] * np.log(n)
-           for k in kinds}
+
+    def bic_of(mse: float, p: int) -> float:
+        return float(n * np.log(max(mse, floor, 1e-300)) + p * np.log(n))
+
+    bic = {k: bic_of(fits[k].mse, N_PARAMS[k]) for k in kinds}
     choice = kinds[0]
+    zero_note = ""
     for k in kinds[1:]:
         if bic[k] < bic[choice] - BIC_TIE:
+            if k == "soztd" and free_sotd_mse is not None:
+                b_free = bic_of(free_sotd_mse, N_PARAMS["sotd"])
+                if bic[k] >= b_free - BIC_TIE:
+                    zero_note = (f"; the soztd's zero lowers the BIC by only "
+                                 f"{b_free - bic[k]:.1f} against the free-pole sotd")
+                    continue
             choice = k
     others = [k for k in kinds if k != choice]
     detail = ", ".join(f"{k} {bic[k] - bic[choice]:+.1f}" for k in others)
     reason = (f"{choice}: lowest BIC on the effective sample size N_eff = {n:.0f}"
               + (f" (BIC relative to it: {detail}; a richer model must gain more than "
-                 f"{BIC_TIE:g})" if others else ""))
+                 f"{BIC_TIE:g}{zero_note})" if others else ""))
     return choice, reason
 
 
@@ -183,6 +211,50 @@ def operating_point(ex: Experiment) -> float | None:
     if n < MIN_NOISE_SAMPLES or np.ptp(ex.u[:n]) > 0:
         return None
     return float(np.mean(ex.y[:n]))
+
+
+def _offset_rule(fits: dict[str, FitResult], y_op: float | None,
+                 lrf: float) -> tuple[bool, str]:
+    """Whether every model is refitted with its offset fixed at the operating point the
+    noise phase measured (``y_op``), and why.
+
+    The noise phase holds u constant with the process at rest, so it measures the output's
+    operating point independently of any model.  A free offset is one more regressor of the
+    fit.  Where the richest model's residual is white (long-run variance factor ``lrf`` =
+    1) the structure explains the record and the free offset is the more precise estimate
+    of that same level (it uses every sample).  Where the residual is coloured (``lrf`` >
+    1: the structure does not explain the record - a high-order or lag process fitted by an
+    SOTD), the free offset absorbs structure error instead, and with it the static gain
+    moves, the largest term of the nu-gap on a short record (issue 10: "freedoms that lower
+    the MSE but not the model error").  Then the offset is the measured one."""
+    if y_op is None:
+        return False, "no noise phase at constant u before the relay: the offset is estimated"
+    if any(f.fixed_offset is not None for f in fits.values()):
+        return False, "the offset is already fixed at the operating point"
+    if lrf <= 1.0:
+        return False, ("the residual is white (long-run variance factor 1): the offset is "
+                       "estimated with the model")
+    return True, (f"the residual is coloured (long-run variance factor {lrf:.2f}): the "
+                  "structure does not explain the record, so the offset is fixed at the "
+                  f"operating point the noise phase measured ({y_op:.6g}) instead of "
+                  "absorbing structure error")
+
+
+def _fixed_offset_refits(fits: dict[str, FitResult], ex: Experiment, h: float,
+                         y_op: float, starts: dict[str, list]) -> dict[str, FitResult]:
+    """Every model refitted with the offset fixed at ``y_op`` (same nuisance regressors):
+    the full search, with the free-offset optimum and the nested start of the simpler
+    refitted model among the starts (so the nesting holds again)."""
+    out: dict[str, FitResult] = {}
+    for kind in CHAIN:
+        if kind not in fits:
+            continue
+        f = fits[kind]
+        extra = [(f.a, f.L), *_nested(kind, out, h)]
+        out[kind] = refine(kind, ex.t, ex.u, ex.y, h, starts[kind], drift=f.drift_used,
+                           initial_state=f.initial_state_used, extra_starts=extra,
+                           offset=y_op)
+    return out
 
 
 def _plausible_nuisance(fit: FitResult, y: np.ndarray, duration: float) -> bool:
@@ -318,16 +390,49 @@ def overdamped_sotd(fit: FitResult, ex: Experiment, h: float) -> FitResult | Non
                      fixed_offset=proj.fixed_offset)
 
 
+def excited_duration(ex: Experiment) -> float:
+    """The time from the first change of u to the end of the record: how long the process
+    was excited (the noise phase before it shows the process at rest only)."""
+    moved = np.flatnonzero(np.diff(ex.u) != 0)
+    t0 = float(ex.t[moved[0]]) if moved.size else float(ex.t[0])
+    return max(float(ex.t[-1]) - t0, ex.h)
+
+
+def oscillation_cycles(a: np.ndarray, duration: float) -> float:
+    """How many damped periods 2 pi / w_d of the pole pair s^2 + a1 s + a0 fit into
+    ``duration`` (0 for real poles)."""
+    a1, a0 = (float(v) for v in a)
+    disc = 4.0 * a0 - a1 * a1
+    if disc <= 0:
+        return 0.0
+    return duration * 0.5 * float(np.sqrt(disc)) / (2.0 * np.pi)
+
+
 def _prefer_overdamped(fits: dict[str, FitResult], ex: Experiment, h: float,
                        n_eff: float) -> dict[str, Any] | None:
-    """Replace the SOTD by the critically damped one when the free pole pair (complex, or
-    two distinct real poles) does not lower the BIC by more than ``BIC_TIE`` (the double
-    real pole has one parameter fewer: T instead of (a1, a0)) and the latter fits no worse
-    than the FOTD; the note for the result (``models.sotd.damping``), or None when there
-    is no SOTD or its poles are not stable.  Why: on a short record of a lag-dominated or
-    high-order process the free pair trades a1 against a0 along a flat valley of the MSE,
-    and where the data do not pay for the extra parameter the double pole extrapolates
-    better (batch: Rel2Ch0 process 42, 0.047 -> 0.001; 48, 0.053 -> 0.043)."""
+    """Replace the SOTD by the critically damped K e^{-Ls}/(1 + Ts)^2 unless the data
+    support the free pole pair; the note for the result (``models.sotd.damping``), or None
+    when there is no SOTD or its poles are not stable.  The critically damped SOTD must fit
+    no worse than the FOTD (nesting); then:
+
+    * two distinct real poles are kept when they lower the BIC by more than ``BIC_TIE``
+      against the double pole (one parameter fewer: T instead of (a1, a0)).  Why: on a
+      short record of a lag-dominated process the free pair trades a1 against a0 along a
+      flat valley of the MSE, and where the data do not pay for the extra parameter the
+      double pole extrapolates better (batch: Rel2Ch0 process 42, 0.047 -> 0.001);
+    * a complex pair (an oscillation) is kept only when, in addition, the excited part of
+      the record spans at least ``OSCILLATION_CYCLES`` = 1 of its damped periods
+      2 pi / w_d.  Why: process plants are chains of lags; an oscillatory pair is a claim
+      that the output swings back, which a record shorter than one swing cannot show.
+      There a complex pair fitted to a high-order lag (P3-P5, P8, P9: relay records of
+      one or two switches) buys its lower MSE by an overshoot beyond the record, i.e. by a
+      static gain 5-20 % low (batch seed 0, Rel2Ch0, 133 processes: complex SOTD on 60,
+      nu-gap 0.04-0.12 where the double pole has 0.02-0.09 and the naive peer's real-pole
+      SOTD the same), while a pair seen over at least one period (P4 n >= 6, P9 on the
+      longer Rel2Ch2 / Rel3Ch0 records) is kept and stays better than the double pole
+      (0.044-0.056 vs 0.08-0.10).  Sensitivity on that batch: 0.75 loses 7-18 cases to
+      the peer per design, 1.5-2 raises the p95 (more double poles where the pair was
+      right); 1 is the natural "one full swing"."""
     if "sotd" not in fits:
         return None
     free = fits["sotd"]
@@ -338,16 +443,30 @@ def _prefer_overdamped(fits: dict[str, FitResult], ex: Experiment, h: float,
     zeta = a1 / (2.0 * np.sqrt(a0))
     gain = float(n_eff * np.log(max(crit.mse, 1e-300) / max(free.mse, 1e-300))
                  - np.log(n_eff))  # BIC(critically damped) - BIC(free)
-    kept = bool(gain > BIC_TIE or ("fotd" in fits
-                                   and crit.mse > fits["fotd"].mse * (1 + NESTING_RTOL)))
+    cycles = oscillation_cycles(free.a, excited_duration(ex))
+    complex_pair = zeta < 1.0
+    seen = (not complex_pair) or cycles >= OSCILLATION_CYCLES
+    nesting_guard = "fotd" in fits and crit.mse > fits["fotd"].mse * (1 + NESTING_RTOL)
+    kept = bool((gain > BIC_TIE and seen) or nesting_guard)
     if not kept:
         fits["sotd"] = crit
-    reason = (f"the free pole pair (zeta {zeta:.2f}) lowers the BIC by {gain:.1f} "
-              f"(> {BIC_TIE:g}): kept" if kept else
-              f"the free pole pair (zeta {zeta:.2f}) lowers the BIC by {gain:.1f} only "
-              f"(<= {BIC_TIE:g}): the SOTD is the critically damped K e^(-Ls)/(1 + Ts)^2")
+    pair = f"the free pole pair (zeta {zeta:.2f})"
+    if nesting_guard:
+        reason = (f"{pair} kept: the critically damped SOTD would fit worse than the FOTD")
+    elif kept:
+        reason = (f"{pair} lowers the BIC by {gain:.1f} (> {BIC_TIE:g})"
+                  + (f" and the record spans {cycles:.1f} of its damped periods"
+                     if complex_pair else "") + ": kept")
+    elif gain <= BIC_TIE:
+        reason = (f"{pair} lowers the BIC by {gain:.1f} only (<= {BIC_TIE:g}): the SOTD is "
+                  "the critically damped K e^(-Ls)/(1 + Ts)^2")
+    else:
+        reason = (f"{pair} is an oscillation the record cannot show: it spans "
+                  f"{cycles:.2f} of its damped periods (< {OSCILLATION_CYCLES:g}; BIC gain "
+                  f"{gain:.1f}): the SOTD is the critically damped K e^(-Ls)/(1 + Ts)^2")
     return {"free_zeta": float(zeta), "critically_damped": not kept,
-            "bic_gain_of_the_complex_pair": gain, "reason": reason}
+            "bic_gain_of_the_complex_pair": gain, "oscillation_cycles": float(cycles),
+            "free_mse": float(free.mse), "reason": reason}
 
 
 def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
@@ -407,19 +526,28 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         if not np.any(fit.model.num):  # e.g. u moved only in the last samples
             raise LogError(exp.source or "<memory>",
                            f"{kind} fit has zero gain: y shows no response to u")
+    richest = [k for k in CHAIN if k in fits][-1]
+    floor = (1e-5 * float(np.ptp(ex.y))) ** 2  # below: noise-free, numerically equal
+    lrf = long_run_factor(ex.y - fits[richest].yhat)
+    t0 = time.perf_counter()
+    fix_offset, offset_reason = (_offset_rule(fits, y_op, lrf) if OFFSET_WHEN_COLOURED
+                                 else (False, "offset estimated (rule switched off)"))
+    if fix_offset and y_op is not None:
+        fits = _fixed_offset_refits(fits, ex, h, y_op, all_starts)
+        lrf = long_run_factor(ex.y - fits[richest].yhat)
+    timing["offset"] = time.perf_counter() - t0
     nesting = {}
     for simple, rich in (("fotd", "sotd"), ("sotd", "soztd")):
         if simple in fits and rich in fits:
             nesting[f"{rich}<={simple}"] = bool(
                 fits[rich].mse <= fits[simple].mse * (1 + NESTING_RTOL))
-    richest = [k for k in CHAIN if k in fits][-1]
-    floor = (1e-5 * float(np.ptp(ex.y))) ** 2  # below: noise-free, numerically equal
-    lrf = long_run_factor(ex.y - fits[richest].yhat)
     n_eff = ex.y.size / lrf
     t0 = time.perf_counter()
     damping = _prefer_overdamped(fits, ex, h, n_eff) if OVERDAMPED else None
     timing["damping"] = time.perf_counter() - t0
-    best, best_reason = choose_best(fits, floor=floor, n_eff=n_eff)
+    free_sotd = (damping["free_mse"] if damping is not None and damping["critically_damped"]
+                 else None)
+    best, best_reason = choose_best(fits, floor=floor, n_eff=n_eff, free_sotd_mse=free_sotd)
     timing["identification"] = time.perf_counter() - t_start
     t0 = time.perf_counter()
     out_models: dict[str, Any] = {}
@@ -505,7 +633,10 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
                       "threshold": CERTAIN_THRESHOLD},
         "nesting": {"ok": all(nesting.values()), "checks": nesting, "rtol": NESTING_RTOL},
         "nuisance": {"initial_state": x0, "drift": dr, "reason": nuisance_reason,
-                     "operating_point": y_op},
+                     "operating_point": y_op,
+                     "offset_fixed": bool(any(f.fixed_offset is not None
+                                              for f in fits.values())),
+                     "offset_reason": offset_reason},
         "tuning": tuning,
         "experiment": {"samples": exp.samples, "h": h, "duration": exp.duration,
                        "noise_sigma": sigma, "resampled": resampled,
@@ -550,6 +681,8 @@ def _jsonable(o: Any) -> Any:
 
 __all__ = ["CHAIN", "N_PARAMS", "BIC_TIE", "NUISANCE_EVAL", "NESTING_RTOL",
            "CERTAIN_THRESHOLD", "MS_LIMIT", "MS_LIMIT_PID", "OVERDAMPED", "DAMPING_EVAL",
+           "OSCILLATION_CYCLES", "OFFSET_WHEN_COLOURED", "excited_duration",
+           "oscillation_cycles",
            "Identification",
            "as_model",
            "choose_best",
