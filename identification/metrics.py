@@ -101,10 +101,14 @@ def _grid(m1: Model, m2: Model, cutoff_level: float | None) -> np.ndarray:
 
 def chordal_nugap(m1: Model, m2: Model) -> tuple[float, float]:
     """sup_w kappa(P1(jw), P2(jw)) and the frequency where it is reached."""
-    w = _grid(m1, m2, None)
+    lo, hi = characteristic_frequencies(m1, m2)
+    w = np.geomspace(lo, hi, 3000)
     k0 = chordal(m1.freqresp(w[:1] * 1e-6), m2.freqresp(w[:1] * 1e-6))[0]
     k = chordal(m1.freqresp(w), m2.freqresp(w))
-    # second pass with the ripple grid cut where kappa cannot exceed a quarter of the max
+    # the ripple grid cut where kappa cannot exceed a quarter of the max on the log grid
+    # (a first estimate; a higher ripple peak only lowers the cut, so the grid covers
+    # everything a quarter of the true maximum could reach; until issue 10's speed work
+    # this estimate also ran over the whole ripple grid, up to 400,000 points)
     w = _grid(m1, m2, 0.25 * max(k.max(), k0))
     k = chordal(m1.freqresp(w), m2.freqresp(w))
     best_k, best_w = float(k0), 0.0

@@ -25,14 +25,16 @@ T bounded at 1000 times the record length.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 
 import numpy as np
-from scipy.optimize import minimize
 
 from .metrics import characteristic_frequencies
 from .models import Model
 
+Vec = Sequence[float] | np.ndarray  # a point of (log K, log T, log L)
 GRID = 400
+XATOL, FATOL, MAX_ITER = 1e-6, 1e-9, 600  # the Nelder-Mead stopping rule (log parameters)
 
 
 def _fotd(K: float, T: float, L: float) -> Model:
@@ -57,30 +59,48 @@ def reduce_to_fotd(best: Model, starts: list[tuple[float, float, float]],
     w = np.geomspace(lo, hi, GRID)
     P = best.freqresp(w)
     Pr, Pi = P.real, P.imag
-    nP2 = 1 + Pr * Pr + Pi * Pi
+    Prw, Piw, w2 = Pr * w, Pi * w, w * w
+    inv_nP2 = 1.0 / (1 + Pr * Pr + Pi * Pi)
     sign = _gain_sign(best, P[0])
 
     log_t_max = float(np.log(t_max))
 
-    def params(x: np.ndarray) -> tuple[float, float, float]:
+    def params(x: Vec) -> tuple[float, float, float]:
         """(K, T, L) with T <= t_max and the gain within 1e6 of the starting one's."""
         return (sign * math.exp(min(max(float(x[0]), k_lo), k_hi)),
                 math.exp(min(float(x[1]), log_t_max)), math.exp(min(float(x[2]), log_t_max)))
 
-    def kappa2(x: np.ndarray) -> np.ndarray:
-        """kappa^2 on the grid, in real arithmetic (issue 10: speed): F = K e^{-jwL} (1 -
-        jwT) / (1 + w^2 T^2), so Re F, Im F and |F|^2 = K^2 / (1 + w^2 T^2) need one cos
-        and one sin of w L and no complex division."""
-        K, T, L = params(x)
-        wT = w * T
-        g = K / (1.0 + wT * wT)
-        wL = w * L
-        c, sn = np.cos(wL), np.sin(wL)
-        dr = g * (c - sn * wT) - Pr
-        di = -g * (sn + c * wT) - Pi
-        return (dr * dr + di * di) / ((1.0 + K * g) * nP2)
+    buf = np.empty((3, GRID))
 
-    def soft(x: np.ndarray) -> float:
+    def kappa2(x: Vec) -> np.ndarray:
+        """kappa^2 on the grid in real arithmetic (issue 10: speed): with F = K e^{-jwL} /
+        (1 + jwT) and Q = P (1 + jwT), |F - P|^2 = |K e^{-jwL} - Q|^2 / (1 + w^2 T^2) and
+        1 + |F|^2 = (1 + w^2 T^2 + K^2) / (1 + w^2 T^2), so
+        kappa^2 = |K e^{-jwL} - Q|^2 / ((1 + w^2 T^2 + K^2) (1 + |P|^2)):
+        one cos and one sin of w L, no complex arithmetic, few array operations."""
+        K, T, L = params(x)
+        wL, dr, di = buf
+        np.multiply(w, L, out=wL)
+        np.cos(wL, out=dr)
+        dr *= K
+        dr -= Pr
+        np.multiply(Piw, T, out=di)
+        dr += di  # K cos(wL) - Re Q, Re Q = Pr - T w Pi
+        np.sin(wL, out=di)
+        di *= K
+        di += Pi
+        np.multiply(Prw, T, out=wL)
+        di += wL  # K sin(wL) + Im Q (the sign of the imaginary part squares away)
+        dr *= dr
+        di *= di
+        dr += di
+        np.multiply(w2, T * T, out=di)
+        di += 1.0 + K * K
+        dr /= di
+        dr *= inv_nP2
+        return dr
+
+    def soft(x: Vec) -> float:
         """The 16-norm of kappa: m mean((kappa / m)^16)^(1/16), m = max kappa."""
         k2 = kappa2(x)
         m2 = float(k2.max())
@@ -90,9 +110,9 @@ def reduce_to_fotd(best: Model, starts: list[tuple[float, float, float]],
         r *= r  # (kappa / m)^4
         r *= r  # ^8
         r *= r  # ^16
-        return math.sqrt(m2) * float(np.mean(r)) ** (1 / 16)
+        return math.sqrt(m2) * (float(r.sum()) / GRID) ** (1 / 16)
 
-    def hard(x: np.ndarray) -> float:
+    def hard(x: Vec) -> float:
         return math.sqrt(float(kappa2(x).max()))
 
     tiny = 1e-9 * t_max
@@ -111,11 +131,76 @@ def reduce_to_fotd(best: Model, starts: list[tuple[float, float, float]],
     if best_x is None:
         raise ValueError("reduce_to_fotd: no finite starting FOTD")
     for f in (soft, hard):
-        r = minimize(f, best_x, method="Nelder-Mead",
-                     options={"xatol": 1e-6, "fatol": 1e-9, "maxiter": 600})
-        if hard(r.x) < best_v:
-            best_x, best_v = r.x, hard(r.x)
+        x: np.ndarray = np.array(nelder_mead(f, [float(v) for v in best_x], XATOL, FATOL,
+                                             MAX_ITER), dtype=float)
+        if hard(x) < best_v:
+            best_x, best_v = x, hard(x)
     return _fotd(*params(best_x)), float(best_v)
 
 
-__all__ = ["GRID", "reduce_to_fotd"]
+def nelder_mead(f: Callable[[list[float]], float], x0: list[float], xatol: float,
+                fatol: float, maxiter: int) -> list[float]:
+    """The minimiser of ``f`` by scipy's ``minimize(method="Nelder-Mead")`` (standard
+    coefficients, its initial simplex, its stopping rule: every vertex within ``xatol``
+    and every value within ``fatol`` of the best, or ``maxiter`` iterations), step for step
+    the same arithmetic in plain floats: scipy's per-evaluation bookkeeping (array copies,
+    wrappers, sorting arrays) cost about as much as this objective (issue 10: speed)."""
+    n = len(x0)
+    sim = [list(x0)]
+    for k in range(n):
+        y = list(x0)
+        y[k] = (1 + 0.05) * y[k] if y[k] != 0 else 0.00025
+        sim.append(y)
+    fsim = [f(v) for v in sim]
+    order = sorted(range(n + 1), key=fsim.__getitem__)
+    sim, fsim = [sim[i] for i in order], [fsim[i] for i in order]
+    iterations = 1
+    while iterations < maxiter:
+        best, fbest = sim[0], fsim[0]
+        if (max(abs(v[i] - best[i]) for v in sim[1:] for i in range(n)) <= xatol
+                and max(abs(fbest - fv) for fv in fsim[1:]) <= fatol):
+            break
+        xbar = [sum_i / n for sum_i in _column_sums(sim[:-1])]
+        worst = sim[-1]
+        xr = [2.0 * xb - 1.0 * xw for xb, xw in zip(xbar, worst, strict=True)]
+        fxr = f(xr)
+        shrink = False
+        if fxr < fbest:
+            xe = [3.0 * xb - 2.0 * xw for xb, xw in zip(xbar, worst, strict=True)]
+            fxe = f(xe)
+            sim[-1], fsim[-1] = (xe, fxe) if fxe < fxr else (xr, fxr)
+        elif fxr < fsim[-2]:
+            sim[-1], fsim[-1] = xr, fxr
+        elif fxr < fsim[-1]:  # outside contraction
+            xc = [1.5 * xb - 0.5 * xw for xb, xw in zip(xbar, worst, strict=True)]
+            fxc = f(xc)
+            if fxc <= fxr:
+                sim[-1], fsim[-1] = xc, fxc
+            else:
+                shrink = True
+        else:  # inside contraction
+            xcc = [0.5 * xb + 0.5 * xw for xb, xw in zip(xbar, worst, strict=True)]
+            fxcc = f(xcc)
+            if fxcc < fsim[-1]:
+                sim[-1], fsim[-1] = xcc, fxcc
+            else:
+                shrink = True
+        if shrink:
+            for j in range(1, n + 1):
+                sim[j] = [b + 0.5 * (v - b) for b, v in zip(best, sim[j], strict=True)]
+                fsim[j] = f(sim[j])
+        iterations += 1
+        order = sorted(range(n + 1), key=fsim.__getitem__)
+        sim, fsim = [sim[i] for i in order], [fsim[i] for i in order]
+    return sim[0]
+
+
+def _column_sums(rows: list[list[float]]) -> list[float]:
+    """Sums down the columns, row after row (numpy's add.reduce over axis 0)."""
+    out = list(rows[0])
+    for r in rows[1:]:
+        out = [a + b for a, b in zip(out, r, strict=True)]
+    return out
+
+
+__all__ = ["GRID", "XATOL", "FATOL", "MAX_ITER", "reduce_to_fotd", "nelder_mead"]

@@ -36,6 +36,7 @@ Every tuning reports the predicted M_s = max |1/(1 + C P)| on the identified mod
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -281,10 +282,29 @@ def _wgrid(m: Model) -> np.ndarray:
     return np.geomspace(lo, hi, 800)
 
 
+def _grid_response(m: Model) -> tuple[np.ndarray, np.ndarray]:
+    """(w, P(jw)) on :func:`_wgrid`, once per model: every tuning of a model (AMIGO and
+    MIGO, PI and PID, each with its M_s) uses the same grid (issue 10: speed).  Read-only.
+    A model with unhashable coefficients (lists) is not cached."""
+    try:
+        return _grid_response_cached(m)
+    except TypeError:
+        return _wgrid(m), m.freqresp(_wgrid(m))
+
+
+@lru_cache(maxsize=32)
+def _grid_response_cached(m: Model) -> tuple[np.ndarray, np.ndarray]:
+    w = _wgrid(m)
+    P = m.freqresp(w)
+    w.setflags(write=False)
+    P.setflags(write=False)
+    return w, P
+
+
 def sensitivity_peak(m: Model, K: float, Ti: float, Td: float = 0.0) -> float:
     """M_s = max |1/(1 + C P)| on a grid (PID derivative filtered, N = 10)."""
-    w = _wgrid(m)
-    loop = _controller(w, K, Ti, Td) * m.freqresp(w)
+    w, P = _grid_response(m)
+    loop = _controller(w, K, Ti, Td) * P
     return float(np.max(1.0 / np.abs(1.0 + loop)))
 
 
@@ -324,16 +344,18 @@ def _raw_ki(K: np.ndarray, qq: np.ndarray, qr: np.ndarray, q1: np.ndarray, br: n
 
 
 COARSE_STRIDE = 16  # the bound pass of :func:`_best_ki` uses every 16th grid frequency
+FINE_STRIDE = 4  # ... on the fine gain grid (close gains: a tighter bound pays)
 
 
 def _best_ki(P: np.ndarray, w: np.ndarray, beta: np.ndarray, Ks: np.ndarray,
-             tds: np.ndarray | list[float]) -> tuple[tuple[float, float, float], float] | None:
+             tds: np.ndarray | list[float], stride: int = COARSE_STRIDE
+             ) -> tuple[tuple[float, float, float], float] | None:
     """((ki, K, Ti), Td) maximising k_i over the gains ``Ks`` and derivative times ``tds``
     (T_i >= 4 T_d); the first gain and derivative time in grid order among equals; None if
     nothing is feasible.
 
     Exactly the maximum over the whole (T_d, K, w) grid, found without evaluating all of it
-    (issue 10: speed): the largest k_i over every ``COARSE_STRIDE``-th frequency is an
+    (issue 10: speed): the largest k_i over every ``stride``-th frequency is an
     upper bound of the one over all of them (a minimum over fewer constraints; and a loop
     that enters the circle on the subset enters it on the grid), so the grid points are
     evaluated on every frequency in order of their bound only until the best value found
@@ -349,7 +371,7 @@ def _best_ki(P: np.ndarray, w: np.ndarray, beta: np.ndarray, Ks: np.ndarray,
     br = np.broadcast_to(beta.real, Q.shape)
     b2 = np.broadcast_to(np.abs(beta) ** 2, Q.shape)
     nT, nK = tds.size, Ks.size
-    sub = slice(None, None, COARSE_STRIDE)
+    sub = slice(None, None, stride)
     bound = _raw_ki(Ks[None, :, None], qq[:, None, sub], qr[:, None, sub],
                     q1[:, None, sub], br[:, None, sub], b2[:, None, sub]).ravel()
     TD = np.repeat(tds, nK)
@@ -386,8 +408,7 @@ def migo(m: Model, pid: bool = False) -> dict[str, float] | None:
 
     Coarse log grid of K (and a linear grid of T_d), then a finer K grid around the best.
     """
-    w = _wgrid(m)
-    P = m.freqresp(w)
+    w, P = _grid_response(m)
     up = ultimate_point(m)
     kmax_gain = up[0] if up is not None else 10.0 / max(abs(P).min(), 1e-12)
     Ks = np.geomspace(1e-4 * kmax_gain, kmax_gain, 81)
@@ -402,7 +423,7 @@ def migo(m: Model, pid: bool = False) -> dict[str, float] | None:
     (_, K, _), Td = best
     ratio = Ks[1] / Ks[0]
     fine = np.geomspace(K / ratio, K * ratio, 41)
-    r = _best_ki(P, w, beta, fine, [Td])
+    r = _best_ki(P, w, beta, fine, [Td], FINE_STRIDE)
     (_, K, Ti), _ = r if r is not None else best
     return {"K": K, "Ti": Ti, "Td": float(Td), "b": 1.0}
 

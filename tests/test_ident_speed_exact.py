@@ -97,3 +97,18 @@ def test_levenberg_marquardt_reaches_a_bounded_least_squares_optimum():
     # the offset's bound 0.4 is active: the others adjust to it
     assert x[2] == pytest.approx(0.4)
     assert c < float(np.sum(res(np.array([[2.0, 1.5, 0.4]]))[0] ** 2))
+
+
+def test_plain_nelder_mead_takes_scipys_steps():
+    from scipy.optimize import minimize
+
+    from identification.reduce import nelder_mead
+
+    def f(x) -> float:  # a nonsmooth max-type objective like the reduction's
+        return max(abs(x[0] - 1.3) + 0.2 * abs(x[1]), (x[1] + 0.5) ** 2 + 0.1 * x[2] ** 2,
+                   abs(x[2] - 0.7))
+
+    for x0 in ([0.0, 0.0, 0.0], [2.0, -1.0, 3.0], [0.5, 0.0, -2.0]):
+        want = minimize(f, np.array(x0), method="Nelder-Mead",
+                        options={"xatol": 1e-6, "fatol": 1e-9, "maxiter": 600}).x
+        assert nelder_mead(f, x0, 1e-6, 1e-9, 600) == list(want)
