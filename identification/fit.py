@@ -180,9 +180,7 @@ class Projection:
             for row, num in enumerate(nums):  # x1 = s/A, x2 = 1/A; taps at z^-1.. z^-3
                 out = X[row]
                 out[0] = 0.0
-                out[1:] = num[0] * w[:-1]
-                for j in range(1, num.size):
-                    out[j + 1:] += num[j] * w[:-j - 1]
+                out[1:] = np.convolve(w, num)[: self.N - 1]
         else:
             X[0] = lfilter(np.concatenate(([0.0], nums[-1])), den, du)
         if self.initial_state:
@@ -227,6 +225,8 @@ class Projection:
             r += y
             r -= t1
             return np.array([t0, t1]), r
+        if k == 3 and self.i_offset == 2:  # the plain SOZTD: two input rows and the offset
+            return self._project3(X)
         G = np.empty((k, k))
         c = np.empty(k)
         for i in range(k):
@@ -266,6 +266,39 @@ class Projection:
                 np.multiply(X[i], theta[i], out=tmp)
                 r -= tmp
         return theta, r
+
+    def _project3(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_project` for two input rows and the offset, in plain floats: the scaled
+        (unit-diagonal) 3 x 3 Gram matrix inverted by its adjugate where its determinant
+        exceeds ``GRAM_DET``, else ``lstsq`` as in :meth:`_project`."""
+        y = self.y
+        x0, x1 = X[0], X[1]
+        g00, g01, g11 = float(x0 @ x0), float(x0 @ x1), float(x1 @ x1)
+        g02, g12, g22 = float(x0.sum()), float(x1.sum()), float(self.N)
+        c0, c1, c2 = float(x0 @ y), float(x1 @ y), self._sum_y
+        if not all(math.isfinite(v) for v in (g00, g01, g11, g02, g12, c0, c1)):
+            return np.full(3, np.nan), np.full(self.N, np.inf)
+        s0, s1, s2 = math.sqrt(g00) or 1.0, math.sqrt(g11) or 1.0, math.sqrt(g22)
+        a, b, c = g01 / (s0 * s1), g02 / (s0 * s2), g12 / (s1 * s2)
+        cs0, cs1, cs2 = c0 / s0, c1 / s1, c2 / s2
+        det = 1.0 + 2.0 * a * b * c - a * a - b * b - c * c
+        if det > GRAM_DET:
+            i00, i11, i22 = 1.0 - c * c, 1.0 - b * b, 1.0 - a * a
+            i01, i02, i12 = b * c - a, a * c - b, a * b - c
+            t0 = (i00 * cs0 + i01 * cs1 + i02 * cs2) / det / s0
+            t1 = (i01 * cs0 + i11 * cs1 + i12 * cs2) / det / s1
+            t2 = (i02 * cs0 + i12 * cs1 + i22 * cs2) / det / s2
+        else:
+            Gs = np.array([[1.0, a, b], [a, 1.0, c], [b, c, 1.0]])
+            th, *_ = np.linalg.lstsq(Gs, np.array([cs0, cs1, cs2]), rcond=1e-12)
+            t0, t1, t2 = float(th[0]) / s0, float(th[1]) / s1, float(th[2]) / s2
+        r = np.multiply(x0, -t0)
+        r += y
+        tmp = self._tmp
+        np.multiply(x1, t1, out=tmp)
+        r -= tmp
+        r -= t2
+        return np.array([t0, t1, t2]), r
 
     def solve(self, a: np.ndarray, L: float) -> tuple[np.ndarray, np.ndarray]:
         """Linear parameters and residual for (a, L)."""

@@ -377,8 +377,8 @@ def overdamped_sotd(fit: FitResult, ex: Experiment, h: float) -> FitResult | Non
                                np.array([np.inf, l_max / sL]), DAMPING_EVAL)
     T, L = float(np.exp(x[0])), float(x[1] * sL)
     a = np.array([2.0 / T, 1.0 / T**2])
-    proj = Projection("sotd", ex.t, ex.u, ex.y, h, fit.drift_used, fit.initial_state_used,
-                      fit.fixed_offset)
+    proj = search if q == 1 else Projection("sotd", ex.t, ex.u, ex.y, h, fit.drift_used,
+                                            fit.initial_state_used, fit.fixed_offset)
     theta, r = proj.solve(a, L)
     mse = float(r @ r) / proj.N
     dev = float(np.linalg.norm(ex.y - ex.y.mean()))

@@ -57,10 +57,21 @@ class SplineTable:
         self.n = n
         self.rows = rows
         x = rows.astype(float)
-        self.Y, self.Y1, self.Y2 = (spl(x, k)[:, 0] for k in (0, 1, 2))
-        xh = np.arange(0.0, n, 0.5)
-        self.U = spl(xh)[:, 1]
-        self.U1 = spl(xh, 1)[:, 1]
+        # each column of the (y, u) spline on its own: y only on the rows, u only on the
+        # half-sample grid (the columns are independent: the same values, half the work)
+        c = np.asarray(spl.c)
+        if c.ndim == 2 and c.shape[1] == 2:
+            spl_y = BSpline.construct_fast(spl.t, np.ascontiguousarray(c[:, 0]), spl.k)
+            spl_u = BSpline.construct_fast(spl.t, np.ascontiguousarray(c[:, 1]), spl.k)
+            self.Y, self.Y1, self.Y2 = (spl_y(x, k) for k in (0, 1, 2))
+            xh = np.arange(0.0, n, 0.5)
+            self.U = spl_u(xh)
+            self.U1 = spl_u(xh, 1)
+        else:
+            self.Y, self.Y1, self.Y2 = (spl(x, k)[:, 0] for k in (0, 1, 2))
+            xh = np.arange(0.0, n, 0.5)
+            self.U = spl(xh)[:, 1]
+            self.U1 = spl(xh, 1)[:, 1]
         self._cache_key: bytes | None = None
         self._cache: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 0)), np.zeros((0, 0)))
 
@@ -76,10 +87,12 @@ class SplineTable:
         computed once and shared by the models."""
         key = grid.tobytes()
         if self._cache_key != key:
-            idx = 2 * self.rows[None, :] - np.round(2 * grid).astype(int)[:, None]
-            before = idx < 0
-            idx = np.where(before, 0, idx)
-            self._cache = (self.U[idx], np.where(before, 0.0, self.U1[idx]))
+            # index j + 1 into the tables with one leading entry (u^(0), slope 0), clipped
+            # at 0: the values before the start without masks (issue 10: speed)
+            j = (2 * self.rows + 1)[None, :] - np.round(2 * grid).astype(int)[:, None]
+            U = np.concatenate((self.U[:1], self.U))
+            U1 = np.concatenate(([0.0], self.U1))
+            self._cache = (np.take(U, j, mode="clip"), np.take(U1, j, mode="clip"))
             self._cache_key = key
         return self._cache
 
