@@ -5,17 +5,20 @@ product's Autotuner, ``identification_accuracy.autotuner_experiment``) the produ
 ``identify`` reports, for its chosen model, the bound and its two parts
 (``identification.uncertainty``): the variance part q (the 95 % quantile of the chordal
 nu-gap of models sampled from the linearised covariance) and the structure part
-STRUCTURE (1 - 1/f) (f >= 1 the residual's long-run variance factor).  This script prints,
-per seed and design, against the true chordal nu-gap of the chosen model:
+c max(0, 1 - (1 + tau)/f) s (f >= 1 the residual's long-run variance factor, tau its
+standard error for a white residual times z, s the chordal scale of a relative error).
+This script prints, per seed and design and pooled over the seeds, against the true
+chordal nu-gap of the chosen model:
 
 * coverage: the share of cases with the true nu-gap <= the bound (target >= 90 %), and
   "informative": median bound / median true nu-gap (target <= 3);
 * the same for the variance part alone and for the oracle max(q, true nu-gap) - the
   smallest bound that is at least the variance quantile and always covers: when its ratio
   exceeds 3, no bound that keeps the 95 % variance quantile can meet both targets;
-* a sweep of the structure constant c in q + c (1 - 1/f), the constant calibrated on the
-  ``--calibrate`` seed (the smallest c whose coverage there is within one point of the
-  largest the sweep reaches) and checked on the other seeds.
+* a sweep of the structure constants (z, c), the pair calibrated on the ``--calibrate``
+  seed (among the pairs whose coverage there reaches the 90 % target, the one with the
+  smallest ratio; none reaching it: the largest coverage) and checked on the other seeds.
+  The truth is used here only, never inside the product.
 
 Every seed shares one noise sequence over all processes (``default_rng(seed)`` per
 experiment), so a seed is one noise realisation: the figures move together by seed.
@@ -45,7 +48,8 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-SWEEP = (0.0, 0.05, 0.10, 0.15, 0.20, 0.30, 0.50, 1.0)
+SWEEP = (0.0, 0.05, 0.10, 0.15, 0.20, 0.30, 0.50, 1.0)  # c
+SWEEP_Z = (0.0, 0.5, 1.0, 1.5, 2.0)  # z: tau in units of the white residual's sd of f
 COVERAGE_TARGET = 0.90
 RATIO_TARGET = 3.0
 
@@ -65,19 +69,27 @@ def one_case(args: tuple[int, str, int, str | None]) -> dict[str, Any]:
     return {"process": index, "design": design, "seed": seed, "best": best,
             "nugap": m["nugap"], "bound": u["nugap_bound"],
             "variance_part": u["variance_part"], "structure_part": u["structure_part"],
-            "inflation": u["inflation"], "fotd_nugap": res["models"]["fotd"]["nugap"]}
+            "inflation": u["inflation"], "white_tolerance": u["white_tolerance"],
+            "chordal_scale": u["chordal_scale"],
+            "fotd_nugap": res["models"]["fotd"]["nugap"]}
 
 
-def figures(rows: list[dict[str, Any]], c: float | None = None) -> dict[str, float]:
-    """Coverage and median ratio of the bound (with structure constant ``c``, or as
-    reported when None), of the variance part alone and of the oracle."""
+def figures(rows: list[dict[str, Any]], c: float | None = None,
+            z: float | None = None) -> dict[str, float]:
+    """Coverage and median ratio of the bound (with structure constants ``c`` and ``z``,
+    or as reported when None), of the variance part alone and of the oracle."""
+    from identification.uncertainty import Z_WHITE
+
     nu = np.array([r["nugap"] for r in rows])
     q = np.array([r["variance_part"] for r in rows])
     if c is None:
         b = np.array([r["bound"] for r in rows])
     else:
         f = np.array([r["inflation"] for r in rows])
-        b = np.minimum(1.0, q + c * (1.0 - 1.0 / f))
+        tau = np.array([r["white_tolerance"] for r in rows]) * (
+            (Z_WHITE if z is None else z) / Z_WHITE if Z_WHITE else 0.0)
+        s = np.array([r["chordal_scale"] for r in rows])
+        b = np.minimum(1.0, q + c * np.maximum(0.0, 1.0 - (1.0 + tau) / f) * s)
     med = float(np.median(nu))
     oracle = np.maximum(q, nu)
     return {"cases": len(rows), "median_nugap": med,
@@ -88,11 +100,15 @@ def figures(rows: list[dict[str, Any]], c: float | None = None) -> dict[str, flo
             "oracle_ratio": float(np.median(oracle) / med) if med > 0 else float("inf")}
 
 
-def calibrate(rows: list[dict[str, Any]]) -> float:
-    """The smallest swept c whose coverage is within one point of the sweep's largest."""
-    cov = {c: figures(rows, c)["coverage"] for c in SWEEP}
-    top = max(cov.values())
-    return min(c for c, v in cov.items() if v >= top - 0.01)
+def calibrate(rows: list[dict[str, Any]]) -> tuple[float, float]:
+    """(z, c): among the swept pairs whose coverage reaches ``COVERAGE_TARGET``, the one
+    with the smallest median ratio (ties: the larger coverage); when none reaches it, the
+    pair with the largest coverage."""
+    fg = {(z, c): figures(rows, c, z) for z in SWEEP_Z for c in SWEEP}
+    ok = [k for k, v in fg.items() if v["coverage"] >= COVERAGE_TARGET]
+    if not ok:
+        return max(fg, key=lambda k: (fg[k]["coverage"], -fg[k]["ratio"]))
+    return min(ok, key=lambda k: (fg[k]["ratio"], -fg[k]["coverage"]))
 
 
 def report(rows: list[dict[str, Any]], calib_seed: int) -> dict[str, Any]:
@@ -102,38 +118,46 @@ def report(rows: list[dict[str, Any]], calib_seed: int) -> dict[str, Any]:
     print("as reported (the product's STRUCTURE constant):")
     print("  seed design     cases  coverage  median bound / true = ratio   "
           "variance part: cov, ratio   oracle ratio")
-    for s in seeds:
+    for s in [*seeds, -1] if len(seeds) > 1 else seeds:
         for d in [*designs, "all"]:
-            rs = [r for r in rows if r["seed"] == s and (d == "all" or r["design"] == d)]
+            rs = [r for r in rows if (s == -1 or r["seed"] == s)
+                  and (d == "all" or r["design"] == d)]
             if not rs:
                 continue
             fg = figures(rs)
-            out["per_seed"][f"{s}/{d}"] = fg
-            print(f"  {s:4d} {d:9s} {fg['cases']:6d}   {100 * fg['coverage']:5.1f} %   "
+            out["per_seed"][f"{s if s >= 0 else 'pooled'}/{d}"] = fg
+            tag = s if s >= 0 else "all"
+            print(f"  {tag:>4} {d:9s} {fg['cases']:6d}   {100 * fg['coverage']:5.1f} %   "
                   f"{fg['median_bound']:.4f} / {fg['median_nugap']:.4f} = {fg['ratio']:.2f}"
                   f"        {100 * fg['variance_coverage']:5.1f} %, {fg['variance_ratio']:.2f}"
                   f"            {fg['oracle_ratio']:.2f}")
-    print("structure constant c in q + c (1 - 1/f): coverage % / ratio per seed (all designs)")
-    for c in SWEEP:
-        line = []
-        for s in seeds:
-            fg = figures([r for r in rows if r["seed"] == s], c)
-            out["sweep"][f"{c}/{s}"] = fg
-            line.append(f"seed {s}: {100 * fg['coverage']:5.1f} / {fg['ratio']:.2f}")
-        print(f"  c = {c:4.2f}   " + "   ".join(line))
+    print("structure constants (z, c) in q + c max(0, 1 - (1 + z sd_f)/f) s: coverage % / "
+          "ratio per seed, pooled")
+    groups = [(str(s), [r for r in rows if r["seed"] == s]) for s in seeds]
+    if len(seeds) > 1:
+        groups.append(("pooled", rows))
+    for z in SWEEP_Z:
+        for c in SWEEP:
+            line = []
+            for name, rs in groups:
+                fg = figures(rs, c, z)
+                out["sweep"][f"{z}/{c}/{name}"] = fg
+                line.append(f"{name}: {100 * fg['coverage']:5.1f} / {fg['ratio']:.2f}")
+            print(f"  z = {z:3.1f} c = {c:4.2f}   " + "   ".join(line))
     cal = [r for r in rows if r["seed"] == calib_seed]
     if cal:
-        c = calibrate(cal)
-        out["calibrated"] = {"seed": calib_seed, "c": c}
-        print(f"calibrated on seed {calib_seed}: c = {c:g} (smallest c within one point of "
-              "the largest coverage); check:")
-        for s in seeds:
-            fg = figures([r for r in rows if r["seed"] == s], c)
-            tag = "calibration" if s == calib_seed else "check"
+        z, c = calibrate(cal)
+        out["calibrated"] = {"seed": calib_seed, "z": z, "c": c}
+        print(f"calibrated on seed {calib_seed}: z = {z:g}, c = {c:g} (the smallest ratio "
+              f"with coverage >= {100 * COVERAGE_TARGET:.0f} %); check:")
+        for name, rs in groups:
+            fg = figures(rs, c, z)
+            tag = ("calibration" if name == str(calib_seed) else
+                   "all seeds" if name == "pooled" else "check")
             ok = (fg["coverage"] >= COVERAGE_TARGET, fg["ratio"] <= RATIO_TARGET)
-            print(f"  seed {s} ({tag}): coverage {100 * fg['coverage']:.1f} % "
-                  f"({'met' if ok[0] else 'NOT met'}), ratio {fg['ratio']:.2f} "
-                  f"({'met' if ok[1] else 'NOT met'})")
+            print(f"  {'seed ' + name if name != 'pooled' else name} ({tag}): coverage "
+                  f"{100 * fg['coverage']:.1f} % ({'met' if ok[0] else 'NOT met'}), ratio "
+                  f"{fg['ratio']:.2f} ({'met' if ok[1] else 'NOT met'})")
     return out
 
 

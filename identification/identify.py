@@ -40,8 +40,9 @@ Issue 10 ("beat a naive fit and the paper"):
   near-integrator on lag-dominated processes); the MSE optimum stays in ``fit_optimum``.
 * Uncertainty (:mod:`.uncertainty`): per model ``param_std`` and a 95 % bound on the
   chordal nu-gap to the truth; ``certainty`` = the chosen model's bound against
-  ``CERTAIN_THRESHOLD`` = 0.10.  Why 0.10: a controller with generalised stability margin
-  b(P, C) keeps arcsin b(P_true, C) >= arcsin b(P, C) - arcsin nu(P, P_true) (Vinnicombe);
+  ``CERTAIN_THRESHOLD`` = 0.10 times the chordal scale (:func:`certainty`: 1 unless the
+  plant's gain is small in its units).  Why 0.10: a controller with generalised stability
+  margin b(P, C) keeps arcsin b(P_true, C) >= arcsin b(P, C) - arcsin nu(P, P_true) (Vinnicombe);
   the AMIGO/MIGO tunings (M_s ~ 1.4) have b ~ 0.3, so a nu-gap below 0.1 keeps at least
   about two thirds of that margin.  Non-chosen models get at least, by the triangle
   inequality, their nu-gap to the chosen model plus its bound.
@@ -69,7 +70,15 @@ from .models import KINDS, Model
 from .reduce import reduce_to_fotd
 from .spline import smooth_pair
 from .tuning import fotd_equivalent, tune
-from .uncertainty import LEVEL, METHOD, bound_parts, covariance, long_run_factor
+from .uncertainty import (
+    LEVEL,
+    METHOD,
+    bound_parts,
+    chordal_scale,
+    covariance,
+    long_run_factor,
+    parts_inputs,
+)
 
 CHAIN = ("fotd", "sotd", "soztd")  # each model contains the one before it
 N_PARAMS = {"fotd": 3, "sotd": 4, "soztd": 5}  # poles + numerator + delay
@@ -559,7 +568,8 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         bound, q_var, q_struct = bound_parts(kind, u, fit.model)
         unc[kind] = {"level": LEVEL, "param_std": u.param_std(), "nugap_bound": bound,
                      "method": METHOD, "inflation": u.inflation,
-                     "variance_part": q_var, "structure_part": q_struct}
+                     "variance_part": q_var, "structure_part": q_struct,
+                     **parts_inputs(u, fit.model)}
         reported[kind] = fit.model
     b_best = unc[best]["nugap_bound"]
     fotd_note = None
@@ -579,7 +589,8 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         reported["fotd"] = red
         fotd_note = dist
         unc["fotd"]["nugap_bound"] = float(min(1.0, dist + b_best))
-        for part in ("variance_part", "structure_part"):  # they were the MSE optimum's
+        for part in ("variance_part", "structure_part", "white_tolerance",
+                     "chordal_scale"):  # they were the MSE optimum's
             unc["fotd"].pop(part)
         unc["fotd"]["method"] = (f"chordal reduction of the {best} model: its distance to "
                                  f"it ({dist:.3g}) plus that model's bound (triangle "
@@ -628,9 +639,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         "models": out_models,
         "best": best,
         "best_reason": best_reason,
-        "certainty": {"model": best, "nugap_bound": float(b_best),
-                      "certain": bool(b_best <= CERTAIN_THRESHOLD),
-                      "threshold": CERTAIN_THRESHOLD},
+        "certainty": certainty(best, b_best, reported[best]),
         "nesting": {"ok": all(nesting.values()), "checks": nesting, "rtol": NESTING_RTOL},
         "nuisance": {"initial_state": x0, "drift": dr, "reason": nuisance_reason,
                      "operating_point": y_op,
@@ -652,6 +661,20 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         if with_bode:
             result["true_model"]["bode"] = bode(truth, points=120)
     return Identification(result, ex, fits, truth)
+
+
+def certainty(best: str, bound: float, model: Model) -> dict[str, Any]:
+    """The chosen model's bound against ``CERTAIN_THRESHOLD`` times its chordal scale
+    (:func:`.uncertainty.chordal_scale`, 1 wherever |P| crosses 1).  Why scaled: the chordal
+    metric is not unit-free; for a plant whose gain is small in its units (the double tank,
+    0.03 m/V) every distance and the controller's stability margin b(P, C) shrink together
+    (AMIGO PI there: b 0.011 in m and V, 0.24 for the gain-normalised plant), so an
+    unscaled 0.10 would call a model with three times the true gain certain."""
+    scale = chordal_scale(model)
+    threshold = CERTAIN_THRESHOLD * scale
+    return {"model": best, "nugap_bound": float(bound), "certain": bool(bound <= threshold),
+            "threshold": float(threshold), "chordal_scale": scale,
+            "base_threshold": CERTAIN_THRESHOLD}
 
 
 def identify(exp: Experiment | dict, models=KINDS, true_model=None,
@@ -682,7 +705,7 @@ def _jsonable(o: Any) -> Any:
 __all__ = ["CHAIN", "N_PARAMS", "BIC_TIE", "NUISANCE_EVAL", "NESTING_RTOL",
            "CERTAIN_THRESHOLD", "MS_LIMIT", "MS_LIMIT_PID", "OVERDAMPED", "DAMPING_EVAL",
            "OSCILLATION_CYCLES", "OFFSET_WHEN_COLOURED", "excited_duration",
-           "oscillation_cycles",
+           "oscillation_cycles", "certainty",
            "Identification",
            "as_model",
            "choose_best",

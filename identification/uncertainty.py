@@ -19,14 +19,37 @@ Method ("linearised covariance + sampled nu-gap"):
 
 4. A residual that is not white (f > 1) is mostly unmodelled dynamics, whose effect on
    the nu-gap lies where the record did not excite the process and no covariance sees it.
-   The bound adds ``STRUCTURE`` (1 - 1/f), (1 - 1/f) being the share of the residual's
-   low-frequency power beyond white noise.  ``STRUCTURE`` = 0.30 is calibrated over the
-   batch (``benchmarks/identification_calibration.py``: 133 processes x Rel2Ch2 / Rel2Ch0
-   / Rel3Ch0, sigma 0.01): on seed 1 the smallest constant within one point of the
-   largest coverage any constant reaches (89.0 %; 0.15, the earlier value from the
-   17-process subset, gave 87.2 %), checked on seeds 0 and 2 (95.0 %, 94.7 %).  The
-   coverage saturates there: the remaining misses are structure errors (high-order
-   processes fitted by an SOTD) with a white residual, which no residual statistic shows.
+   The bound adds ``STRUCTURE`` max(0, 1 - (1 + tau)/f) s:
+
+   * (1 - 1/f) is the share of the residual's low-frequency power beyond white noise;
+     tau = ``Z_WHITE`` sqrt(16/3) N^(-1/4) is the standard error of the Bartlett estimate
+     of f for a *white* residual (0.50 at N = 450), so an f within its sampling error of
+     1 adds nothing (before: every f > 1 added, 0.02 at f = 1.07, twice the median
+     variance part);
+   * s = :func:`chordal_scale` = 2 max_w |P|/(1 + |P|^2) is the chordal size of a 100 %
+     relative model error in the model's own units: 1 wherever |P| crosses 1 (every batch
+     process with a static gain >= 1), 0.078 for the double tank's 0.039 m/V, where the
+     unscaled term made the bound 0.28 against a true nu-gap of 0.007 (issue 11).
+
+   Calibrated over the batch (``benchmarks/identification_calibration.py``: 133 processes
+   x Rel2Ch2 / Rel2Ch0 / Rel3Ch0 x seeds 0, 1, 2, sigma 0.01, 1,197 cases): on seed 1,
+   among the swept (z, c) whose coverage reaches the 90 % target, the smallest median
+   ratio: ``Z_WHITE`` = 1, ``STRUCTURE`` = 0.5 (coverage 90.2 %, median bound / median
+   true nu-gap 2.53); checked on seeds 0 and 2: 94.2 % / 4.76 and 93.0 % / 3.89, pooled
+   92.5 % / 3.35 (the earlier 0.30 (1 - 1/f): 96.2 / 5.20, 92.0 / 2.86, 94.0 / 3.98,
+   pooled 94.1 / 3.58).  Coverage is met on every seed; the ratio <= 3 is not on seeds 0
+   and 2 and pooled, and no bound that keeps the 95 % variance quantile can meet it
+   there: the oracle max(q, true nu-gap), which covers every case, has 4.89 / 4.09, pooled
+   3.56.  A seed is one noise realisation shared by all 133 processes; on seeds 0 and 2
+   the estimates are simply better than their quantile (median true nu-gap 0.0028 /
+   0.0032 against 0.0049), which no statistic of the record can know.  What the
+   structure term cannot see: structure errors with a white residual (P3, P5 fitted by
+   an SOTD, mostly Rel2Ch0).  Measured and not used: the spread to the competing fits
+   that explain the record about as well (SOZTD, the critically damped SOTD): within a BIC
+   of 2 it adds < 1 point of coverage, within 10 it adds 2.5-3.5 points at a ratio of
+   3.6-6.0; the relative size of the residual's coloured part (sqrt(var r - var(diff r)/2)
+   / std yhat, times s) as the structure term: a median 2.4x below the error it should
+   cover on the coloured misses, and worse than the f term in coverage and ratio.
 
    Checked by Monte Carlo (batch process 90, Rel3Ch0, 30 noise seeds): the predicted
    parameter standard errors are within 10 % of the empirical spread and the bound covers
@@ -52,11 +75,13 @@ from .models import Model
 LEVEL = 0.95
 SAMPLES = 64
 GRID = 300
-STRUCTURE = 0.30  # calibrated on the batch, seed 1; checked on seeds 0, 2 (module doc)
+STRUCTURE = 0.50  # calibrated on the batch, seed 1; checked on seeds 0, 2 (module doc)
+Z_WHITE = 1.0  # f counts as white up to 1 + Z_WHITE standard errors of its estimate
 METHOD = ("linearised covariance (Jacobian of the exact ZOH simulation, inflated by the "
           "residual's long-run variance factor f), 95 % quantile of the chordal nu-gap of "
-          f"64 sampled models to the estimate, plus {STRUCTURE:g} (1 - 1/f) for unmodelled "
-          "dynamics")
+          f"64 sampled models to the estimate, plus {STRUCTURE:g} max(0, 1 - (1 + tau)/f) s "
+          "for unmodelled dynamics (tau: the standard error of f for a white residual, "
+          "s = 2 max_w |P|/(1 + |P|^2): the chordal size of a relative model error)")
 
 
 @dataclass
@@ -65,6 +90,7 @@ class Uncertainty:
     theta: np.ndarray
     cov: np.ndarray
     inflation: float
+    samples: int = 0  # N, the residual's length (the standard error of ``inflation``)
 
     def param_std(self) -> dict[str, float]:
         sd = np.sqrt(np.maximum(np.diag(self.cov), 0.0))
@@ -128,7 +154,33 @@ def covariance(fit: FitResult, t: np.ndarray, u: np.ndarray, y: np.ndarray,
     cov = np.linalg.pinv(Js.T @ Js, rcond=1e-12) / np.outer(scale, scale)
     infl = long_run_factor(r)
     full = np.concatenate((a, [L], theta))
-    return Uncertainty(_names(fit.model.kind, proj), full, cov * s2 * infl, infl)
+    return Uncertainty(_names(fit.model.kind, proj), full, cov * s2 * infl, infl, int(N))
+
+
+def white_tolerance(samples: int) -> float:
+    """``Z_WHITE`` standard errors of the Bartlett long-run variance factor of a white
+    residual of ``samples`` samples: var f = (4/3) (K/N) f^2 with K = 4 sqrt N (Andrews
+    1991; Priestley), i.e. sd = sqrt(16/3) N^(-1/4) at f = 1 (0.50 at N = 450).  An
+    estimate below 1 + this is not evidence of a coloured residual."""
+    if samples <= 1:
+        return float("inf")
+    return float(Z_WHITE * np.sqrt(16.0 / 3.0) * samples ** -0.25)
+
+
+def _grid(nominal: Model) -> np.ndarray:
+    lo, hi = characteristic_frequencies(nominal)
+    return np.concatenate(([0.0], np.geomspace(lo, hi, GRID)))  # w = 0: the static gains
+
+
+def chordal_scale(nominal: Model) -> float:
+    """2 max_w |P|/(1 + |P|^2) in (0, 1]: the chordal distance of a relative model error
+    d is at most about d |P|/(1 + |P|^2), so this is the chordal size of a 100 % relative
+    error of the model in its own units (1 wherever |P| crosses 1, e.g. every model with a
+    static gain >= 1; 0.078 for the double tank's 0.039 m/V)."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        m = np.abs(nominal.freqresp(_grid(nominal)))
+        k = np.where(np.isfinite(m), m / (1.0 + m * m), 0.0)
+    return float(min(1.0, max(2.0 * float(np.max(k)), 1e-12)))
 
 
 def _model(kind: str, n: int, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -151,8 +203,7 @@ def sampled_nugap(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0,
     root = V * np.sqrt(np.maximum(ev, 0.0))
     rng = np.random.default_rng(seed)
     draws = mean + rng.standard_normal((samples, k)) @ root.T
-    lo, hi = characteristic_frequencies(nominal)
-    w = np.concatenate(([0.0], np.geomspace(lo, hi, GRID)))  # w = 0: the static gains
+    w = _grid(nominal)
     s = 1j * w
     P0 = nominal.freqresp(w)
     a = np.maximum(draws[:, :n], 0.0)
@@ -167,9 +218,11 @@ def sampled_nugap(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0,
     return float(np.quantile(sup, level))
 
 
-def structure_term(unc: Uncertainty) -> float:
-    """``STRUCTURE`` (1 - 1/inflation): the unmodelled-dynamics part of the bound (step 4)."""
-    return float(STRUCTURE * (1.0 - 1.0 / unc.inflation))
+def structure_term(unc: Uncertainty, nominal: Model, c: float = STRUCTURE) -> float:
+    """``c`` max(0, 1 - (1 + tau)/f) s: the unmodelled-dynamics part of the bound (step 4;
+    tau = :func:`white_tolerance`, s = :func:`chordal_scale`)."""
+    share = max(0.0, 1.0 - (1.0 + white_tolerance(unc.samples)) / unc.inflation)
+    return float(c * share * chordal_scale(nominal))
 
 
 def bound_parts(kind: str, unc: Uncertainty, nominal: Model,
@@ -179,16 +232,24 @@ def bound_parts(kind: str, unc: Uncertainty, nominal: Model,
     reported so that the calibration over the batch can be checked and redone from a
     result file (``benchmarks/identification_calibration.py``)."""
     q = sampled_nugap(kind, unc, nominal, seed)
-    st = structure_term(unc)
+    st = structure_term(unc, nominal)
     return float(min(1.0, q + st)), q, st
+
+
+def parts_inputs(unc: Uncertainty, nominal: Model) -> dict[str, float]:
+    """The inputs of the structure part besides ``inflation`` (for the result, so that the
+    calibration can redo the bound from a result file): ``white_tolerance`` and
+    ``chordal_scale``."""
+    return {"white_tolerance": white_tolerance(unc.samples),
+            "chordal_scale": chordal_scale(nominal)}
 
 
 def nugap_bound(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0) -> float:
     """The reported 95 % bound: the sampled quantile (variance) plus the structure term
-    ``STRUCTURE`` (1 - 1/inflation) (see module doc, step 4)."""
+    (:func:`structure_term`, module doc step 4)."""
     return bound_parts(kind, unc, nominal, seed)[0]
 
 
-__all__ = ["LEVEL", "SAMPLES", "GRID", "STRUCTURE", "METHOD", "Uncertainty",
-           "long_run_factor", "covariance", "sampled_nugap", "structure_term", "bound_parts",
-           "nugap_bound"]
+__all__ = ["LEVEL", "SAMPLES", "GRID", "STRUCTURE", "Z_WHITE", "METHOD", "Uncertainty",
+           "long_run_factor", "covariance", "white_tolerance", "chordal_scale",
+           "parts_inputs", "sampled_nugap", "structure_term", "bound_parts", "nugap_bound"]

@@ -27,7 +27,9 @@ def test_result_contract_keys():
     c = res["certainty"]
     assert c["model"] == res["best"]
     assert c["nugap_bound"] == res["models"][res["best"]]["uncertainty"]["nugap_bound"]
-    assert c["threshold"] == CERTAIN_THRESHOLD
+    assert c["base_threshold"] == CERTAIN_THRESHOLD
+    assert c["threshold"] == pytest.approx(CERTAIN_THRESHOLD * c["chordal_scale"])
+    assert c["chordal_scale"] == pytest.approx(1.0, abs=1e-3)  # gain 1: unscaled
     assert c["certain"] is (c["nugap_bound"] <= c["threshold"])
     assert res["best_reason"].startswith(res["best"])
 
@@ -73,7 +75,8 @@ def test_bound_is_the_sum_of_its_reported_parts():
 
     res = _run(LAG2, 0.01)
     u = res["models"][res["best"]]["uncertainty"]
-    assert u["structure_part"] == pytest.approx(STRUCTURE * (1 - 1 / u["inflation"]))
+    share = max(0.0, 1 - (1 + u["white_tolerance"]) / u["inflation"])
+    assert u["structure_part"] == pytest.approx(STRUCTURE * share * u["chordal_scale"])
     assert u["variance_part"] > 0
     assert u["nugap_bound"] == pytest.approx(min(1.0, u["variance_part"] + u["structure_part"]))
     assert "variance_part" not in res["models"]["fotd"]["uncertainty"]  # a reduction

@@ -38,6 +38,13 @@ def _bound(cert: Any) -> float | None:
     return float(b) if isinstance(b, (int, float)) and math.isfinite(b) else None
 
 
+def _threshold(cert: Any) -> float | None:
+    """The threshold the bound was compared with (the identification scales it with the
+    plant's chordal scale: ``identification.identify.certainty``)."""
+    b = cert.get("threshold") if isinstance(cert, dict) else None
+    return float(b) if isinstance(b, (int, float)) and math.isfinite(b) else None
+
+
 class CheckpointWatch:
     """Submit RelAuto checkpoints, poll their tickets, remember the first certain answer.
 
@@ -124,7 +131,8 @@ class CheckpointWatch:
         return left
 
     def summary(self) -> list[dict[str, Any]]:
-        """One line per answer for result.json: checkpoint, times, bound, certain, error."""
+        """One line per answer for result.json: checkpoint, times, bound, threshold,
+        certain, error."""
         rows = []
         for e in self.answers:
             cert = e.get("certainty")
@@ -132,7 +140,8 @@ class CheckpointWatch:
                                    "submitted_s": e["submitted_s"],
                                    "returned_s": e["returned_s"], "certain": e["certain"],
                                    "model": cert.get("model") if isinstance(cert, dict) else None,
-                                   "nugap_bound": _bound(cert)}
+                                   "nugap_bound": _bound(cert),
+                                   "threshold": _threshold(cert)}
             if "error" in e:
                 row["error"] = e["error"]
             rows.append(row)
