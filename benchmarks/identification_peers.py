@@ -15,7 +15,8 @@ of the two.  The product: ``identify`` with its chosen model (``result["best"]``
 Printed: the chordal nu-gap (the paper's, max chordal distance) median / p90 / p95 / worst
 per design of the product's chosen model, its FOTD, its best-of-three, and the peer's best
 of two; the head to head (a difference > 0.005 counts as a win); the share of cases where
-the product is within 0.005 of the naive best or better; the nesting check (SOTD MSE <=
+the product is within 0.005 of the naive best or better, against the issue's target (>= 97 %
+and a lower p90 than the peer), and which cases were lost; the nesting check (SOTD MSE <=
 FOTD MSE, SOZTD MSE <= SOTD MSE, relative tolerance 1e-3); the uncertainty calibration
 (true nu-gap below the reported 95 % bound) and the times of both.
 
@@ -46,6 +47,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 SUBSET = (1, 7, 13, 21, 28, 34, 41, 48, 55, 62, 70, 80, 90, 100, 110, 120, 130)
 WIN = 0.005
+TARGET_WITHIN = 97.0  # issue 10: within WIN of the naive best or better on >= 97 % of cases
 
 
 def record(index: int, design: str, seed: int, cache: str | None) -> dict[str, Any]:
@@ -178,6 +180,16 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         print(f"  head to head (> {WIN}): product {wins}, naive {losses}, ties "
               f"{len(rs) - wins - losses}; within {WIN} or better "
               f"{100 * (len(rs) - losses) / len(rs):.1f} %")
+        share = 100 * (len(rs) - losses) / len(rs)
+        lower_p90 = float(np.percentile(ch, 90)) < float(np.percentile(pe, 90))
+        d["target_met"] = bool(share >= TARGET_WITHIN and lower_p90)
+        lost = [f"{r['process']}/s{r['seed']} {r['chosen_nugap']:.3f} vs {r['peer_nugap']:.3f}"
+                for r in rs if r["peer_nugap"] < r["chosen_nugap"] - WIN]
+        print(f"  target (>= {TARGET_WITHIN:g} % within {WIN}, lower p90): "
+              f"{len(rs) - losses}/{len(rs)} = {share:.2f} %, p90 {np.percentile(ch, 90):.3f} vs "
+              f"{np.percentile(pe, 90):.3f}: {'met' if d['target_met'] else 'NOT met'}")
+        if lost:
+            print(f"  lost to the peer (process/seed chosen vs peer): {'; '.join(lost)}")
         print(f"  nesting SOTD<=FOTD, SOZTD<=SOTD (rtol 1e-3): {nest}/{len(rs)}")
         if cal:
             print(f"  95 % nu-gap bound covers the truth: {covered}/{len(cal)} "

@@ -435,32 +435,41 @@ def _prefer_overdamped(fits: dict[str, FitResult], ex: Experiment, h: float,
       that the output swings back, which a record shorter than one swing cannot show.
       There a complex pair fitted to a high-order lag (P3-P5, P8, P9: relay records of
       one or two switches) buys its lower MSE by an overshoot beyond the record, i.e. by a
-      static gain 5-20 % low (batch seed 0, Rel2Ch0, 133 processes: complex SOTD on 60,
-      nu-gap 0.04-0.12 where the double pole has 0.02-0.09 and the naive peer's real-pole
-      SOTD the same), while a pair seen over at least one period (P4 n >= 6, P9 on the
-      longer Rel2Ch2 / Rel3Ch0 records) is kept and stays better than the double pole
-      (0.044-0.056 vs 0.08-0.10).  Sensitivity on that batch: 0.75 loses 7-18 cases to
-      the peer per design, 1.5-2 raises the p95 (more double poles where the pair was
-      right); 1 is the natural "one full swing"."""
+      static gain 5-20 % low (batch seed 0, Rel2Ch0, 133 processes: a complex free pair on
+      39, the double pole nearer the truth by more than 0.005 on 28 of them - free
+      0.01-0.12, double pole 0.001-0.09, as the naive peer's real-pole SOTD - and farther
+      on 5), while a pair seen over at least one period (P4 n >= 6, P9 on the longer
+      Rel2Ch2 / Rel3Ch0 records) is kept and stays better than the double pole there
+      (0.04-0.06 vs 0.08-0.10).  Sensitivity on that batch: 0.75 loses 7-18 cases to the
+      peer per design, 1.5-2 raise the p95 (more double poles where the pair was right);
+      1 is the natural "one full swing"."""
     if "sotd" not in fits:
         return None
     free = fits["sotd"]
     crit = overdamped_sotd(free, ex, h)
     if crit is None:
         return None
+    if not (np.all(np.isfinite(crit.a)) and crit.a[1] > 0 and np.isfinite(crit.mse)):
+        # the double pole ran off to T -> infinity (a double integrator): no critically
+        # damped alternative to offer
+        crit = None
     a1, a0 = (float(v) for v in free.a)
     zeta = a1 / (2.0 * np.sqrt(a0))
-    gain = float(n_eff * np.log(max(crit.mse, 1e-300) / max(free.mse, 1e-300))
-                 - np.log(n_eff))  # BIC(critically damped) - BIC(free)
+    gain = (float(n_eff * np.log(max(crit.mse, 1e-300) / max(free.mse, 1e-300))
+                  - np.log(n_eff)) if crit is not None
+            else float("nan"))  # BIC(critically damped) - BIC(free)
     cycles = oscillation_cycles(free.a, excited_duration(ex))
     complex_pair = zeta < 1.0
     seen = (not complex_pair) or cycles >= OSCILLATION_CYCLES
-    nesting_guard = "fotd" in fits and crit.mse > fits["fotd"].mse * (1 + NESTING_RTOL)
+    nesting_guard = crit is None or ("fotd" in fits
+                                     and crit.mse > fits["fotd"].mse * (1 + NESTING_RTOL))
     kept = bool((gain > BIC_TIE and seen) or nesting_guard)
-    if not kept:
+    if not kept and crit is not None:
         fits["sotd"] = crit
     pair = f"the free pole pair (zeta {zeta:.2f})"
-    if nesting_guard:
+    if crit is None:
+        reason = f"{pair} kept: the critically damped fit ran off to T -> infinity"
+    elif nesting_guard:
         reason = (f"{pair} kept: the critically damped SOTD would fit worse than the FOTD")
     elif kept:
         reason = (f"{pair} lowers the BIC by {gain:.1f} (> {BIC_TIE:g})"

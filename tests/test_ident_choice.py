@@ -116,3 +116,22 @@ def test_a_resonance_seen_over_several_periods_keeps_its_complex_pair():
     assert dmp["critically_damped"] is False
     assert dmp["oscillation_cycles"] >= OSCILLATION_CYCLES
     assert "periods" in dmp["reason"]
+
+
+def test_a_critically_damped_fit_that_ran_off_to_infinity_keeps_the_free_pair(monkeypatch):
+    import dataclasses
+    import sys
+
+    ident = sys.modules["identification.identify"]
+
+    def runaway(fit, ex, h):  # T -> infinity: a = (2/T, 1/T^2) = (0, 0)
+        return dataclasses.replace(fit, a=np.zeros(2))
+
+    monkeypatch.setattr(ident, "overdamped_sotd", runaway)
+    true = ([1.0], [1.0, 4.0, 6.0, 4.0, 1.0], 0.0)
+    res = _run(true, 0.02, "Rel2Ch0")
+    dmp = res["models"]["sotd"]["damping"]
+    assert dmp["critically_damped"] is False and "ran off" in dmp["reason"]
+    assert dmp["bic_gain_of_the_complex_pair"] != dmp["bic_gain_of_the_complex_pair"]  # nan
+    _, a1, a0 = res["models"]["sotd"]["den"]
+    assert a0 > 0 and a1 > 0
