@@ -10,7 +10,9 @@ identification on each record, without the classic tuner's IAE figures (that is
 ``--classic`` (the JSON of ``benchmarks/experiment_time.py``, which has the classic
 tuner's durations), the median time ratio and the IQR of the time in T_u.
 
-``--cut-noise N`` and ``--truncate`` are the exact diagnostics of issue 11 (the data before
+``--set ramp_factor=F`` sets the ramp time to F × 100 scans (as in
+``benchmarks/experiment_time.py``). ``--cut-noise N`` and ``--truncate`` are the exact
+diagnostics of issue 11 (the data before
 a stop do not depend on the stop, so a truncated record *is* the record of an earlier
 stop): the same record identified with its noise phase cut to N samples, and cut where the
 filtered signal, after the last switch, re-enters the hysteresis band (``m_eps``), reaches
@@ -66,6 +68,9 @@ def case(args: tuple[int, str, int, dict[str, Any], int, bool]) -> dict[str, Any
     tm = (list(e.num), list(e.den), e.delay)
     p = {"relay_amplitude": 1.0, "noise_samples": 100, "hysteresis_factor": 3.0,
          "timeout": 200 * tu, "design": design, "gamma": 2.0, **extra}
+    rf = p.pop("ramp_factor", None)
+    if rf is not None:  # ramp time as a multiple of 100 scans (as experiment_time.py)
+        p["ramp_time"] = float(rf) * 100 * e.h
     exp, _ = run_experiment(index, e.h, 0.01, seed, p, classic=False, max_time=220 * tu)
     m = exp["meta"]
     n = len(exp["t"])

@@ -27,11 +27,13 @@ class Relay(FunctionBlock):
             n_switches : INT := 2;        (* done after this many switches *)
             ramp_time  : REAL := 0;       (* T_r: time from A0 to Δu; 0 = no ramp *)
             ramp_start : REAL := 1/64;    (* A0/Δu *)
+            start_level: INT := 1;        (* +1: the ramp goes to the high level first,
+                                             −1: to the low level u0 − γ·Δu first *)
             reset      : BOOL := FALSE;   (* TRUE: restart at t = 0 with the ramp *)
         END_VAR
         VAR_OUTPUT
             u           : REAL;   (* relay output *)
-            level       : INT;    (* +1 high (incl. the ramp), −1 low *)
+            level       : INT;    (* +1 high, −1 low (the ramp has start_level's) *)
             ramping     : BOOL;   (* still on the exponential start *)
             amp_eff     : REAL;   (* Δu_eff (= Δu unless the ramp was cut short) *)
             relay_high  : REAL;   (* u0 + Δu_eff *)
@@ -47,18 +49,22 @@ class Relay(FunctionBlock):
             started : BOOL;  amp_applied : REAL;  (* Δu of the level applied now *)
         END_VAR
 
-    Exponential start: while ramping the output is u0 + A(t) with
+    Exponential start: while ramping the output is u0 + A(t) (``start_level`` = +1) or
+    u0 − γ·A(t) (``start_level`` = −1: the ramp goes to the low level first) with
     A(t) = Δu·r0^(1 − t/T_r) for t < T_r (r0 = ``ramp_start`` = 1/64, so A(0) = Δu/64 and the
     amplitude doubles every T_r/6), A(t) = Δu afterwards; time constant T_r/ln(1/r0).
     ``ramp_time`` <= 0 or NaN starts at the full level. If the switching condition is met
     while ramping, the amplitude applied so far (the previous scan's A) becomes Δu_eff and
-    both levels use it: [u0 − γ·Δu_eff, u0 + Δu_eff].
+    both levels use it: [u0 − γ·Δu_eff, u0 + Δu_eff] (the paper: "If the hysteresis is hit
+    before the exponential ramp has reached its maximum allowed value, the control signal
+    is adjusted to have a lower amplitude").
 
     Switching (every scan with a finite y): with dev = s·(y − y0 − a·t), the high level
     (and the ramp) switches to low when dev > ε, the low level to high when dev < −ε. So a
     direct-acting process starts upwards; a reverse-acting one (s = −1) also starts with the
     high output level, and its y moves down. A drift a·t of the reference is followed, so
-    the relay switches on deviations from the drift, not on the drift.
+    the relay switches on deviations from the drift, not on the drift. With
+    ``start_level`` = −1 a direct-acting process starts downwards (the low level first).
 
     Counting: every change of the output level after the ramp start is one switch; the
     first is the end of the ramp/high level. ``t_period`` is the longest interval between
@@ -79,6 +85,7 @@ class Relay(FunctionBlock):
     n_switches: int = var_input(2)
     ramp_time: float = var_input(0.0)
     ramp_start: float = var_input(RAMP_START)
+    start_level: int = var_input(1)
     reset: bool = var_input(False)
     # VAR_OUTPUT
     u: float = var_output(0.0)
@@ -117,7 +124,7 @@ class Relay(FunctionBlock):
             self.switch_times = []
             self.t_period = math.nan
             self.done = False
-            self.level = 1
+            self.level = -1 if self.start_level < 0 else 1
             self.amp_eff = self.amplitude
             self.ramping = self.ramp_time > 0.0 and self.ramp_start < 1.0
             self.amp_applied = 0.0
@@ -130,21 +137,24 @@ class Relay(FunctionBlock):
             dev = s * (y - self.y0 - self.drift * t)
             self.deviation = dev
             eps = self.hysteresis
+            new_level = 0
             if self.level > 0 and dev > eps:
+                new_level = -1
+            elif self.level < 0 and dev < -eps:
+                new_level = 1
+            if new_level:
                 if self.ramping:
                     self.ramping = False
                     # the amplitude applied so far; A(0) if the very first scan triggers
                     a = self.amp_applied if self.amp_applied > 0.0 else self.ramp_amplitude(0.0)
                     self.amp_eff = min(self.amplitude, a)
-                self._switch(-1, t)
-            elif self.level < 0 and dev < -eps:
-                self._switch(1, t)
+                self._switch(new_level, t)
         if self.ramping:
             a = self.ramp_amplitude(t)
             if a >= self.amplitude:
                 self.ramping = False
             self.amp_applied = a
-            self.u = self.u0 + a
+            self.u = self.u0 + (a if self.level > 0 else -self.gamma * a)
             self.amp_eff = self.amplitude
         self._levels()
         if not self.ramping:

@@ -225,6 +225,14 @@ class RelayExperiment(FunctionBlock):
         z = abs(a) / se
         return z <= DRIFT_CLEAR or z >= DRIFT_KNOWN
 
+    def _end_crossings(self) -> int:
+        """Relay switches beyond n_sw the relay block is asked for."""
+        return self.END_CROSSINGS
+
+    def _start_level(self) -> int:
+        """The relay's first level: +1 high (the default), −1 low."""
+        return 1
+
     def _relay_shape(self, t: float) -> tuple[float, float, float]:
         """(γ, ramp time, ramp start) of the relay: symmetric, no ramp by default."""
         return 1.0, 0.0, 1.0
@@ -261,8 +269,8 @@ class RelayExperiment(FunctionBlock):
         r.y0, r.drift, r.hysteresis, r.u0 = y0, a, eps, self.u_op
         r.amplitude, r.gamma, r.direction, r.n_switches = (
             float(self.relay_amplitude), gamma, self.direction,
-            self.n_sw + self.END_CROSSINGS)
-        r.ramp_time, r.ramp_start = tr, r0
+            self.n_sw + self._end_crossings())
+        r.ramp_time, r.ramp_start, r.start_level = tr, r0, self._start_level()
         self.relay_fresh = False
 
     def _relay_input(self, dt: float, t: float, y: float,

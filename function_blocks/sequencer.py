@@ -29,7 +29,9 @@ from function_blocks.relay_experiment import (  # noqa: F401 - the sequencer's p
 )
 
 NOISE_MIN_DEFAULT = 30  # the noise phase's statistical stop from 30 valid samples (issue 11)
-SW1_LOW_FACTOR = 0.7  # predicted low level after switch 1 = this × (relay start → switch 1)
+SW1_LOW_FACTOR = 0.7  # predicted level after switch 1 = this × (relay start → switch 1)
+FIRST_LEVEL_DEFAULT = "auto"  # high, but low before a chirp at an even switch (issue 11)
+CHIRP_AT_DEFAULT = "crossing"  # the chirp starts at crossing N + 1 (issue 11 measured both)
 _INF = math.inf
 
 _DESIGN_RE = re.compile(r"^\s*rel(\d+)ch(\d+(?:\.\d+)?)\s*$", re.IGNORECASE)
@@ -109,6 +111,10 @@ class Autotuner(RelayExperiment):
             min_hysteresis   : REAL := 0.0; (* ε >= this, always *)
             max_bad_samples  : INT := 3;    (* consecutive NaN/inf y tolerated (held) *)
             chirp_amplitude  : REAL := NaN; (* NaN: the relay's Δu_eff *)
+            first_level      : STRING := 'auto';   (* 'high' (u0 + Δu first), 'low'
+                                               (u0 − γΔu first) or 'auto' (see below) *)
+            chirp_at         : STRING := 'crossing'; (* the chirp starts at crossing N+1,
+                                               or at 'switch' N (see below) *)
             certain          : BOOL := FALSE; (* RelAuto: the worker reports the model
                                                certain → DONE in this scan *)
             auto_max_switches: INT := 6;    (* RelAuto: DONE at crossing max + 1 *)
@@ -130,6 +136,7 @@ class Autotuner(RelayExperiment):
             start_prev : BOOL;  n_sw : INT;  ch_len : REAL;  design_name : STRING;
             u_op, t_relay, t_chirp : REAL;  relay_fresh : BOOL;  ramp_used : REAL;
             bad_consec : INT;  drift_diff, pred_next, pred_end : REAL;
+            n_end : INT;  lvl0 : INT;  (* crossings after switch N; first level ±1 *)
             sw_times : ARRAY[*] OF REAL;  t_end_crossing, drift_raw : REAL;
             bad_index, buf_t, buf_u, buf_y, buf_yf, buf_phase : ARRAY[*] OF REAL;
             (* the record: sample indices, t, u, y, yf, phase name per sample *)
@@ -154,15 +161,55 @@ class Autotuner(RelayExperiment):
     simulation): ε = max(1e-3·max(|y0|, 1), min_hysteresis) and the low-pass is a
     pass-through. The relay (see ``Relay``) counts a switch at every level change after the
     ramp start. "N relay switches" (the paper's RelN): the relay output changes level N
-    times, and the response to the last level is observed until the filtered signal
-    crosses the hysteresis again — crossing N+1, where switch N+1 would be (its time is
-    meta ``t_end_crossing``; that level is never applied). So Rel2 applies high (the
-    ramp), low, high. At crossing N+1: Ch0 → DONE in that scan; otherwise CHIRP from that
-    scan, with u = u0 + s·A·sin φ, s the direction switch N+1 would have had, A =
-    chirp_amplitude or Δu_eff, length chirp_length·T_period (see ``Chirp``), then DONE.
-    T_period is the longest time between subsequent switches, the last interval (switch N
-    to crossing N+1) included. Ending at switch N instead would cut the response to the
-    last level off the record; ending at crossing N+1 keeps it, which is what the fit needs.
+    times. Without a chirp (ChX with X = 0), the response to the last level is observed
+    until the filtered signal crosses the hysteresis again — crossing N+1, where switch
+    N+1 would be (its time is meta ``t_end_crossing``; that level is never applied) — and
+    the experiment ends DONE in that scan. So Rel2Ch0 applies high (the ramp), low, high.
+    Ending at switch N instead would cut the response to the last level off the record;
+    ending at crossing N+1 keeps it, which is what the fit needs. With a chirp
+    (``chirp_at`` 'crossing', the default), crossing N+1 starts it: CHIRP from that scan,
+    u = u0 + s·A·sin φ, s the direction switch N+1 would have had, A = chirp_amplitude or
+    Δu_eff, length chirp_length·T_period (see ``Chirp``), then DONE; T_period is the
+    longest time between subsequent switches, the last interval (switch N to crossing
+    N+1) included. ``chirp_at`` 'switch' starts the chirp at switch N instead, in place of
+    the level switch N would apply, with T_period the longest time between two subsequent
+    relay switches 1..N — the paper's definition, and its Fig. 2 ("four relay switches
+    and a relative chirp length of four, that is, 4 times the time between switch 2 and
+    switch 3") reads that way; it is shorter but loses model quality (below).
+
+    Order of the levels (``first_level``): 'high' ramps to u0 + Δu first, 'low' to
+    u0 − γΔu; 'auto' (the default) is high, except that a chirp starting at an even switch
+    N (``chirp_at`` 'switch') gets low first, so that the level before the chirp (after
+    switch N−1) is the high one. Why (issue 11, third session; all 133 batch processes,
+    seed 0 unless said,
+    BENCHMARKS.md "Experiment (issue 11)"): the weak level u0 + Δu is the slow
+    half-period (it recovers the strong level's overshoot with half the drive: 1.14 T_u
+    median against 0.55 T_u for the strong one), and it is where the record shows the
+    low-frequency response the fit needs. Rel2Ch0 with the strong level last is 7 %
+    shorter (t/classic 0.86 → 0.80) at a worse ν-gap (best model, median / p95 0.007 /
+    0.121 → 0.018 / 0.163), so Ch0 keeps high first. Rel2Ch2 with the chirp at crossing 3
+    (T_period the weak half: the chirp is 2 weak half-periods) took 1.54 of the classic's
+    time at 0.002 / 0.070; the chirp at switch 2 with high first (T_period = the strong
+    half, the weak one gone) 0.84 at 0.005 / 0.117; at crossing 3 but T_period from the
+    switches only 1.18 at 0.003 / 0.096; at switch 2 with low first ('auto': the weak
+    half observed whole, the chirp 2 weak half-periods) 1.12 at 0.004 / 0.064 — but on
+    seeds 0 and 1 together 1.08 at 0.0053 / 0.067 against 1.54 at 0.0029 / 0.065 (seed
+    1 alone: 0.0093 / 0.080 against 0.0041 / 0.065), above issue 7's limit 0.005 / 0.075
+    for the median: so the chirp stays at crossing N+1. RelAuto keeps high first.
+
+    Exponential start (``ramp_time`` NaN: the duration of ``noise_samples`` scans, 100 by
+    default): the paper's rule is implemented — the hysteresis hit during the ramp freezes
+    the amplitude applied (Δu_eff, both levels). How long the ramp must be follows from
+    what decides that hit: the filtered signal, whose low-pass lags by c/(1 − c) ≈ 49.5
+    scans at x = 0.01. A ramp shorter than about twice that lag is over before the filter
+    can see the response, so it protects nothing. Measured on the batch with Δu = 20 (a
+    process 20× more sensitive than Δu suits): with the 100-scan ramp the hit cuts the
+    amplitude to 0.22 Δu (median) and the deviation before switch 1 is 4.7 / 8.0 ε
+    (median / p95); with 50 scans the amplitude is never cut (median 1.0 Δu), 6.2 /
+    12.0 ε; with no ramp 10.3 / 13.8 ε. With Δu = 1 the 50-scan ramp would have saved 4 %
+    of the time (Rel2Ch0 0.86 → 0.82 of the classic's) at an equal or better ν-gap, so
+    the ramp is not there for the fit: it stays at 100 scans for the protection it exists
+    for.
 
     Noise phase length (issue 11): ``noise_samples`` (100) is the maximum; from
     ``noise_min`` (default 30) valid samples on, the phase ends at the first sample at
@@ -218,6 +265,8 @@ class Autotuner(RelayExperiment):
     END_CROSSINGS = 1  # the relay phase ends at hysteresis crossing N + 1 (see above)
 
     design: str = var_input("Rel2Ch2")
+    first_level: str = var_input(FIRST_LEVEL_DEFAULT)
+    chirp_at: str = var_input(CHIRP_AT_DEFAULT)
     noise_min: int = var_input(NOISE_MIN_DEFAULT)
     gamma: float = var_input(2.0)
     ramp_time: float = var_input(math.nan)
@@ -237,6 +286,8 @@ class Autotuner(RelayExperiment):
     predictions: list = var_internal()
     auto: bool = var_internal(False)
     auto_stop: str = var_internal("")
+    n_end: int = var_internal(1)
+    lvl0: int = var_internal(1)
     all_times: list = var_internal()
 
     # --- the scan -----------------------------------------------------------------
@@ -254,6 +305,12 @@ class Autotuner(RelayExperiment):
             end = tl if tl == tl and tl < _INF else math.nan
         self.expected_end_s = end
         self.predictions.append({"event": event, "at_s": t, "end_s": end})
+
+    def _end_crossings(self) -> int:
+        return self.n_end
+
+    def _start_level(self) -> int:
+        return self.lvl0
 
     def _relay_shape(self, t: float) -> tuple[float, float, float]:
         """γ and the exponential start; ramp_time NaN: the duration of noise_samples scans
@@ -306,19 +363,19 @@ class Autotuner(RelayExperiment):
             return
         d_low = d_high = math.nan
         if c == 1:  # only the first switch: the low level as a fixed fraction of its time
-            d_low = SW1_LOW_FACTOR * times[0]
-        for k in range(1, c):  # interval after switch k; odd k: low level
-            if k % 2:
+            d_low = SW1_LOW_FACTOR * times[0]  # (low first: of its own duration)
+        for k in range(1, c):  # interval after switch k, at level lvl0·(−1)^k
+            if self._low_after(k):
                 d_low = times[k] - times[k - 1]
             else:
                 d_high = times[k] - times[k - 1]
         tp = self.relay.t_period
         t_last = times[-1]
         first = True
-        for k in range(c, self.n_sw + self.END_CROSSINGS):
-            d = d_low if k % 2 else d_high
-            if not d == d:  # no high level observed yet: area balance, γ·(low duration)
-                d = self.relay.gamma * d_low
+        for k in range(c, self.n_sw + self.n_end):
+            d = d_low if self._low_after(k) else d_high
+            if not d == d:  # a level not observed yet: area balance, high = γ·low
+                d = self.relay.gamma * d_low if d_low == d_low else d_high / self.relay.gamma
             t_next = t_last + d
             if first:
                 t_next = max(t_next, trel)
@@ -330,6 +387,10 @@ class Autotuner(RelayExperiment):
         if first:
             self.pred_next = _INF
         self.pred_end = t_last + self.ch_len * tp
+
+    def _low_after(self, k: int) -> bool:
+        """The relay is at its low level after switch k."""
+        return (k % 2 == 1) == (self.lvl0 > 0)
 
     def _auto_scan(self, t: float, y: float, yf: float, switched: bool) -> bool:
         """RelAuto: every crossing from the second on completes a RelK record (checkpoint
@@ -425,6 +486,16 @@ class Autotuner(RelayExperiment):
             if not (isinstance(m, int) and not isinstance(m, bool) and m >= 1):
                 return f"auto_max_switches must be an int >= 1, got {m!r}"
             self.n_sw = m
+        fl, ca = self.first_level, self.chirp_at
+        if fl not in ("auto", "high", "low"):
+            return f"first_level must be 'auto', 'high' or 'low', got {fl!r}"
+        if ca not in ("switch", "crossing"):
+            return f"chirp_at must be 'switch' or 'crossing', got {ca!r}"
+        self.n_end = 0 if d.chirp_length > 0.0 and ca == "switch" else 1
+        if fl == "auto":  # high; low when the chirp replaces an even switch N's level,
+            # so that the level before the chirp (after switch N − 1) is the high, weak one
+            fl = "low" if self.n_end == 0 and d.switches % 2 == 0 else "high"
+        self.lvl0 = -1 if fl == "low" else 1
         problem = super()._check_parameters()
         if problem:
             return problem
@@ -461,8 +532,11 @@ class Autotuner(RelayExperiment):
             "expected_end_s": self.expected_end_s,
             "auto": self.auto,
             "auto_stop": self.auto_stop,
+            "first_level": "low" if self.lvl0 < 0 else "high",
+            "chirp_at": "switch" if self.n_end == 0 else "crossing",
             "checkpoint": self.checkpoint,
         }
 
 
-__all__ = ["NOISE_MIN_DEFAULT", "SW1_LOW_FACTOR", "Design", "Autotuner"]
+__all__ = ["NOISE_MIN_DEFAULT", "SW1_LOW_FACTOR", "FIRST_LEVEL_DEFAULT", "CHIRP_AT_DEFAULT",
+           "Design", "Autotuner"]

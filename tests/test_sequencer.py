@@ -63,7 +63,8 @@ def test_design_names():
 
 def test_phases_and_experiment_dict_noise_free():
     h = 0.02
-    at = Autotuner(design="Rel2Ch2", noise_samples=50, noise_min=0, ramp_time=0.1, u0=0.0)
+    at = Autotuner(design="Rel2Ch2", noise_samples=50, noise_min=0, ramp_time=0.1, u0=0.0,
+                   chirp_at="crossing", first_level="high")  # the chirp after crossing 3
     assert at.phase == "IDLE" and not at.active
     seen = []
     p = fotd(h=h)
@@ -95,6 +96,7 @@ def test_phases_and_experiment_dict_noise_free():
     # chirp: u = u0 + s·A·sin(t·ω(t)) = u0 + s·A·sin(2π f_end t²/T_c) from switch 2
     t2 = m["t_end_crossing"]  # the chirp starts at crossing 3, after two switches
     assert t2 > m["switch_times"][1] and len(m["switch_times"]) == 2
+    assert m["chirp_at"] == "crossing" and m["first_level"] == "high"
     assert m["t_chirp_start"] == t2 and m["chirp_duration"] == pytest.approx(2 * m["t_period"])
     fe, tc, a = m["chirp_f_end"], m["chirp_duration"], m["chirp_amplitude"]
     assert fe == pytest.approx(1 / (4 * m["t_period"])) and a == m["relay_amplitude"]
@@ -115,18 +117,81 @@ def test_phases_and_experiment_dict_noise_free():
     assert at.phase == "NOISE" and not at.done and len(at.experiment()["t"]) == 1
 
 
-def test_rel2ch0_ends_at_the_third_crossing_and_holds_the_level():
+@pytest.mark.parametrize("first_level, levels", [
+    ("auto", (1.0, -2.0, 1.0)),   # Ch0: high first (the weak level last)
+    ("low", (-2.0, 1.0, -2.0)),
+    ("high", (1.0, -2.0, 1.0)),
+])
+def test_rel2ch0_ends_at_the_third_crossing_and_holds_the_level(first_level, levels):
     h = 0.02
-    at = Autotuner(design="Rel2Ch0", noise_samples=20, ramp_time=0.0)
+    at = Autotuner(design="Rel2Ch0", noise_samples=20, ramp_time=0.0, first_level=first_level)
     applied = run(at, fotd(h=h), h)
     exp = at.experiment()
     assert at.done and exp["phase"][-1] == "RELAY" and at.switches == 2
     m = exp["meta"]
+    assert m["first_level"] == ("low" if first_level == "low" else "high")
     assert exp["t"][-1] == m["t_end_crossing"] > m["switch_times"][1]
-    # high (the start), low after switch 1, high after switch 2, observed until crossing 3;
-    # the final scan computes no new output, so the third level change is never applied
-    assert exp["u"][-1] == exp["u"][-2] == 1.0
+    # the first level, the other after switch 1, the first again after switch 2, observed
+    # until crossing 3; the final scan computes no new output, so the third level change
+    # is never applied
+    t, u = exp["t"], exp["u"]
+    k1, k2 = t.index(m["switch_times"][0]), t.index(m["switch_times"][1])
+    relay = [k for k, ph in enumerate(exp["phase"]) if ph == "RELAY"]
+    assert u[relay[0]] == levels[0] and u[k1] == levels[1] and u[k2] == levels[2]
+    assert u[-1] == u[-2] == levels[2]
     assert applied[-1] == 0.0  # the program got the output back
+
+
+def test_auto_first_level_puts_the_high_level_before_the_chirp():
+    h = 0.02
+    for design, first, n_end in (("Rel2Ch0", "high", 1), ("Rel3Ch0", "high", 1),
+                                 ("Rel2Ch2", "low", 0), ("Rel3Ch2", "high", 0),
+                                 ("Rel4Ch1", "low", 0), ("RelAuto", "high", 1)):
+        at = Autotuner(design=design, noise_samples=20, ramp_time=0.0, chirp_at="switch")
+        run(at, fotd(h=h), h)
+        m = at.experiment()["meta"]
+        assert at.done and m["first_level"] == first, design
+        assert m["chirp_at"] == ("switch" if n_end == 0 else "crossing"), design
+
+
+def test_chirp_at_switch_replaces_the_last_level_and_takes_t_period_between_switches():
+    h = 0.02
+    at = Autotuner(design="Rel2Ch2", noise_samples=20, ramp_time=0.0, chirp_at="switch")
+    run(at, fotd(h=h), h)
+    exp = at.experiment()
+    m = exp["meta"]
+    assert at.done and len(m["switch_times"]) == 2 and m["chirp_at"] == "switch"
+    assert m["first_level"] == "low"  # so that the level before the chirp is the high one
+    t1, t2 = m["switch_times"]
+    assert m["t_end_crossing"] != m["t_end_crossing"]  # no crossing 3: NaN
+    # T_period: the longest interval between two subsequent relay switches (the paper's)
+    assert m["t_period"] == pytest.approx(t2 - t1)
+    assert m["t_chirp_start"] == t2 and m["chirp_duration"] == pytest.approx(2 * (t2 - t1))
+    chirp = [k for k, ph in enumerate(exp["phase"]) if ph == "CHIRP"]
+    # low (the ramp), high after switch 1; the chirp starts at u0 and goes down, the way
+    # switch 2 goes (from the high level)
+    relay = [k for k, ph in enumerate(exp["phase"]) if ph == "RELAY"]
+    assert exp["u"][relay[0]] == -2.0
+    assert exp["u"][chirp[0] - 1] == 1.0 and exp["u"][chirp[0]] == 0.0
+    assert exp["u"][chirp[1]] < 0.0
+
+
+def test_the_default_chirp_starts_at_crossing_n_plus_1_after_the_high_first_level():
+    h = 0.02
+    at = Autotuner(design="Rel2Ch2", noise_samples=20, ramp_time=0.0)  # the defaults
+    run(at, fotd(h=h), h)
+    m = at.experiment()["meta"]
+    assert m["chirp_at"] == "crossing" and m["first_level"] == "high"
+    t1, t2, t3 = m["switch_times"] + [m["t_end_crossing"]]
+    assert at.done and t3 > t2 and m["t_chirp_start"] == t3
+    assert m["t_period"] == pytest.approx(max(t2 - t1, t3 - t2))
+
+
+@pytest.mark.parametrize("key, value", [("first_level", "weak"), ("chirp_at", 3)])
+def test_bad_first_level_or_chirp_at_aborts_at_start(key, value):
+    at = Autotuner(design="Rel2Ch2", **{key: value})
+    at(0.1, start=True, y=0.0, u0=0.0)
+    assert at.aborted and key in at.abort_reason
 
 
 def test_reverse_acting_process():

@@ -81,6 +81,12 @@ TF = {"type": "tf", "num": [1.0], "den": [5.0, 1.0], "delay": 1.0}
     dict(params=dict(design="RelAuto"), certain_from=300),      # the worker is certain
     dict(params=dict(design="RelAuto", auto_max_switches=0)),   # invalid
     dict(params=dict(noise_min=2)),                             # invalid
+    dict(params=dict(design="Rel2Ch0", first_level="auto")),    # low level first
+    dict(params=dict(first_level="low", ramp_time=3.0)),        # the ramp to the low level
+    dict(params=dict(design="Rel3Ch2", chirp_at="switch", first_level="auto")),
+    dict(params=dict(chirp_at="switch")),                       # the chirp from switch 2
+    dict(params=dict(first_level="weak")),                      # invalid
+    dict(params=dict(design="RelAuto", chirp_at="later")),      # invalid
 ])
 def test_scripted_experiments_are_identical(case):
     h = 0.1

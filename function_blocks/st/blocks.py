@@ -124,6 +124,8 @@ def st_autotuner_class() -> type[FunctionBlock]:
                                        self.pred_end_s[:self.n_pred], strict=True)],
                 "expected_end_s": self.expected_end_s, "auto": self.relauto,
                 "auto_stop": self.auto_stop, "checkpoint": self.checkpoint,
+                "first_level": "low" if self.lvl0 < 0 else "high",
+                "chirp_at": "switch" if self.n_end == 0 else "crossing",
                 "done": self.done, "aborted": self.aborted, "abort_reason": self.abort_reason,
                 "implementation": "st",
             }

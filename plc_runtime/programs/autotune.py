@@ -826,6 +826,13 @@ AUTOTUNE_PARAMS = declare("program autotune_session.autotune", Section("autotune
     Key("x", "number", 0.01, "low-pass filter parameter σ_des²/σ_η²", gt=0.0, max=1.0),
     Key("min_hysteresis", "number", 0.0, "floor of the relay hysteresis ε",
         units="pv units", min=0.0, max=1e12),
+    Key("first_level", "string", "auto", "the relay's first level (the ramp's): high "
+        "u0 + Δu, low u0 - γ·Δu; auto: high, but low when the chirp starts at an even "
+        "switch N (the level before the chirp is then the high one)",
+        choices=("auto", "high", "low")),
+    Key("chirp_at", "string", "crossing", "the chirp starts at crossing N+1 (after the "
+        "last level's response) or at switch N (in place of that level: shorter, a worse "
+        "model)", choices=("crossing", "switch")),
     Key("auto_max_switches", "integer", 6, "RelAuto: end at crossing max + 1 when no "
         "checkpoint was certain", min=1, max=1000),
     Key("auto_time_limit", "number", None, "RelAuto: end at the first crossing after this "
@@ -837,7 +844,7 @@ AUTOTUNE_PARAMS = declare("program autotune_session.autotune", Section("autotune
        "threshold), at auto_time_limit or at auto_max_switches."))
 
 OUR_EXPERIMENT_ONLY = ("design", "gamma", "noise_min", "ramp_time", "x", "auto_max_switches",
-                       "auto_time_limit")
+                       "auto_time_limit", "first_level", "chirp_at")
 """Keys of the ``autotune`` section the classic baseline does not take (it keeps its own
 noise phase, filter and relay: the existing tuner as it is)."""
 

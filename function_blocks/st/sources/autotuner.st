@@ -1,7 +1,8 @@
 (* Autotuner: the next-generation relay experiment IDLE -> NOISE -> RELAY -> CHIRP -> DONE
    (or ABORT), Hansson et al., II-A. Same behaviour as function_blocks/sequencer.py (see
    its docstring: noise phase, drift-following reference, hysteresis, relay with
-   exponential start, crossing N+1, chirp, predicted remaining time, every ABORT reason).
+   exponential start, first level, crossing N+1 or the chirp from switch N, chirp,
+   predicted remaining time, every ABORT reason).
 
    PLC-shaped differences from the Python block:
    - The design is given as n_switches and chirp_length (Rel2Ch2 = 2, 2.0) or relauto
@@ -44,6 +45,9 @@ VAR_INPUT
     chirp_amplitude   : LREAL := 0.0;    (* <= 0 or NaN: the relay's du_eff *)
     noise_min         : DINT := 30;      (* >= 3: statistical stop of the noise phase;
                                             <= 0: fixed length noise_samples *)
+    first_level       : STRING := 'auto';    (* 'high', 'low' or 'auto' (high; low when
+                                                the chirp starts at an even switch N) *)
+    chirp_at          : STRING := 'crossing';  (* chirp from crossing N+1, or 'switch' N *)
     relauto           : BOOL := FALSE;   (* design RelAuto *)
     certain           : BOOL := FALSE;   (* RelAuto: the worker reports the model certain *)
     auto_max_switches : DINT := 6;       (* RelAuto: DONE at crossing max + 1 *)
@@ -126,6 +130,8 @@ VAR
     chirp : Chirp;
     start_prev  : BOOL;
     n_sw        : DINT := 2;
+    n_end       : DINT := 1;     (* relay crossings after switch N: 1, or 0 (chirp at N) *)
+    lvl0        : DINT := 1;     (* the relay's first level: +1 high, -1 low *)
     ch_len      : LREAL;
     u_op        : LREAL;
     relay_fresh : BOOL;
@@ -214,6 +220,29 @@ IF NOT active THEN
             problem := 'invalid design: a chirp needs T_period, i.e. at least 2 relay switches';
         ELSE
             problem := '';
+        END_IF;
+        IF problem <> '' THEN
+            problem := problem;  (* the design's problem stands *)
+        ELSIF first_level <> 'auto' AND first_level <> 'high' AND first_level <> 'low' THEN
+            problem := CONCAT('first_level must be $'auto$', $'high$' or $'low$', got $'',
+                              CONCAT(first_level, '$''));
+        ELSIF chirp_at <> 'switch' AND chirp_at <> 'crossing' THEN
+            problem := CONCAT('chirp_at must be $'switch$' or $'crossing$', got $'',
+                              CONCAT(chirp_at, '$''));
+        END_IF;
+        IF problem = '' THEN  (* the relay's end and first level (kept on an error) *)
+            IF NOT relauto AND chirp_length > 0.0 AND chirp_at = 'switch' THEN
+                n_end := 0;
+            ELSE
+                n_end := 1;
+            END_IF;
+            IF first_level = 'low' THEN
+                lvl0 := -1;
+            ELSIF first_level = 'auto' AND n_end = 0 AND n_sw MOD 2 = 0 THEN
+                lvl0 := -1;  (* the level before the chirp (after switch N - 1) is high *)
+            ELSE
+                lvl0 := 1;
+            END_IF;
         END_IF;
         IF problem <> '' THEN
             problem := problem;  (* the design's problem stands *)
@@ -473,8 +502,8 @@ ELSIF NOT stopping AND phase = 'RELAY' THEN
     END_IF;
     relay(y := y_lp, y0 := y0, drift := drift, hysteresis := hysteresis, u0 := u_op,
           amplitude := r_amp, gamma := r_gamma, direction := r_dir,
-          n_switches := n_sw + 1, ramp_time := ramp_used, ramp_start := r_ramp_start,
-          reset := fresh, dt := dt_rel);
+          n_switches := n_sw + n_end, ramp_time := ramp_used, ramp_start := r_ramp_start,
+          start_level := lvl0, reset := fresh, dt := dt_rel);
     relay_high := relay.relay_high;
     relay_low := relay.relay_low;
     relay_amp_eff := relay.amp_eff;
@@ -582,8 +611,8 @@ ELSIF NOT stopping AND phase = 'RELAY' THEN
             IF c = 1 THEN  (* only the first switch: the low level as a fraction of its time *)
                 d_low := SW1_LOW_FACTOR * relay.switch_times[1];
             END_IF;
-            FOR k := 1 TO c - 1 DO  (* interval after switch k; odd k: low level *)
-                IF k MOD 2 = 1 THEN
+            FOR k := 1 TO c - 1 DO  (* interval after switch k, at level lvl0*(-1)^k *)
+                IF (k MOD 2 = 1) = (lvl0 > 0) THEN
                     d_low := relay.switch_times[k + 1] - relay.switch_times[k];
                 ELSE
                     d_high := relay.switch_times[k + 1] - relay.switch_times[k];
@@ -592,14 +621,18 @@ ELSIF NOT stopping AND phase = 'RELAY' THEN
             tp := relay.t_period;
             t_last := relay.switch_times[c];
             first := TRUE;
-            FOR k := c TO n_sw DO
-                IF k MOD 2 = 1 THEN
+            FOR k := c TO n_sw + n_end - 1 DO
+                IF (k MOD 2 = 1) = (lvl0 > 0) THEN
                     d := d_low;
                 ELSE
                     d := d_high;
                 END_IF;
-                IF d <> d THEN  (* no high level observed yet: area balance *)
-                    d := r_gamma * d_low;
+                IF d <> d THEN  (* a level not observed yet: area balance, high = gamma*low *)
+                    IF d_low = d_low THEN
+                        d := r_gamma * d_low;
+                    ELSE
+                        d := d_high / r_gamma;
+                    END_IF;
                 END_IF;
                 t_next := t_last + d;
                 IF first THEN

@@ -18,12 +18,13 @@ VAR_INPUT
     n_switches : DINT := 2;          (* done after this many switches *)
     ramp_time  : LREAL := 0.0;       (* T_r: time from A0 to du; <= 0 or NaN: no ramp *)
     ramp_start : LREAL := 0.015625;  (* A0/du = 1/64 *)
+    start_level : DINT := 1;         (* +1: the ramp goes to the high level first, -1: low *)
     reset      : BOOL := FALSE;      (* TRUE: restart at t = 0 with the ramp *)
     dt         : LREAL;              (* cycle time, s *)
 END_VAR
 VAR_OUTPUT
     u            : LREAL;            (* relay output *)
-    level        : DINT := 1;        (* +1 high (incl. the ramp), -1 low *)
+    level        : DINT := 1;        (* +1 high, -1 low (the ramp has start_level's) *)
     ramping      : BOOL;             (* still on the exponential start *)
     amp_eff      : LREAL;            (* du_eff (= du unless the ramp was cut short) *)
     relay_high   : LREAL;            (* u0 + du_eff *)
@@ -63,7 +64,11 @@ IF reset OR NOT started THEN
     times_full := FALSE;
     t_period := NAN_LREAL();
     done := FALSE;
-    level := 1;
+    IF start_level < 0 THEN
+        level := -1;
+    ELSE
+        level := 1;
+    END_IF;
     amp_eff := amplitude;
     ramping := ramp_time > 0.0 AND ramp_start < 1.0;
     amp_applied := 0.0;
@@ -80,6 +85,13 @@ IF y - y = 0.0 THEN  (* finite y: a switching decision *)
     dev := s * (y - y0 - drift * t);
     deviation := dev;
     IF level > 0 AND dev > hysteresis THEN
+        new_level := -1;
+        switched := TRUE;
+    ELSIF level < 0 AND dev < -hysteresis THEN
+        new_level := 1;
+        switched := TRUE;
+    END_IF;
+    IF switched THEN
         IF ramping THEN
             ramping := FALSE;
             (* the amplitude applied so far; A(0) if the very first scan triggers *)
@@ -92,13 +104,6 @@ IF y - y = 0.0 THEN  (* finite y: a switching decision *)
             END_IF;
             amp_eff := MIN(amplitude, a);
         END_IF;
-        new_level := -1;
-        switched := TRUE;
-    ELSIF level < 0 AND dev < -hysteresis THEN
-        new_level := 1;
-        switched := TRUE;
-    END_IF;
-    IF switched THEN
         level := new_level;
         switches := switches + 1;
         IF switches <= RELAY_MAX_SWITCHES THEN
@@ -129,7 +134,11 @@ IF ramping THEN
         ramping := FALSE;
     END_IF;
     amp_applied := a;
-    u := u0 + a;
+    IF level > 0 THEN
+        u := u0 + a;
+    ELSE
+        u := u0 - gamma * a;
+    END_IF;
     amp_eff := amplitude;
 END_IF;
 relay_high := u0 + amp_eff;
