@@ -24,6 +24,7 @@ import numpy as np
 from scipy.interpolate import BSpline
 
 MAX_ROWS = 2000
+RESIDUAL_BLOCK = 16  # delays per block of the residual computation (:func:`_batched_lstsq`)
 ORDER = {"fotd": 1, "sotd": 2, "soztd": 2}
 
 
@@ -137,10 +138,17 @@ def _batched_lstsq(F: np.ndarray, V: list[np.ndarray],
         sc[sc == 0] = 1.0
         th, *_ = np.linalg.lstsq(X / sc, target, rcond=None)
         theta[k] = th / sc
-    r = target[None, :] - theta[:, :f] @ F.T
-    for j, Vj in enumerate(V):
-        r -= theta[:, f + j, None] * Vj
-    return theta, np.einsum("dr,dr->d", r, r)
+    # the residuals in blocks of delays that stay in the cache (issue 10: speed: the whole
+    # (delays x rows) matrix at once took twice as long), the same arithmetic per row
+    FT = np.ascontiguousarray(F.T)
+    rss = np.empty(nD)
+    for s in range(0, nD, RESIDUAL_BLOCK):
+        e = min(s + RESIDUAL_BLOCK, nD)
+        r = target[None, :] - theta[s:e, :f] @ FT
+        for j, Vj in enumerate(V):
+            r -= theta[s:e, f + j, None] * Vj[s:e]
+        rss[s:e] = np.einsum("dr,dr->d", r, r)
+    return theta, rss
 
 
 def initial_candidates(table: SplineTable, h: float, kind: str,

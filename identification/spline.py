@@ -25,6 +25,8 @@ the same spline (the same arithmetic; ``tests/test_ident_fit.py`` compares it to
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from scipy.fft import dct
 from scipy.interpolate import BSpline
@@ -69,6 +71,30 @@ def _divided_difference_coefficients(x: np.ndarray) -> np.ndarray:
                      for i in range(x.size)])
 
 
+class _Band:
+    """Entries of a sparse B-spline design matrix by (row, column), read from its CSR
+    arrays at once: scipy's sparse indexing costs about 50 us per lookup and the slicing
+    of its diagonals milliseconds on 10,000 samples (issue 10: speed).  A cubic
+    B-spline row has four neighbouring entries, so the matrix is a band."""
+
+    def __init__(self, csr: Any):
+        self.rows, self.cols = csr.shape
+        r = np.repeat(np.arange(self.rows), np.diff(csr.indptr))
+        off = csr.indices - r
+        self.omin = int(off.min())
+        self.band = np.zeros((int(off.max()) - self.omin + 1, self.rows))
+        self.band[off - self.omin, r] = csr.data  # band[o - omin, r] = entry (r, r + o)
+
+    def diagonal(self, offset: int, start: int, count: int) -> np.ndarray:
+        """Entries (r, r + offset) for r = start .. start + count - 1."""
+        return self.band[offset - self.omin, start:start + count].copy()
+
+    def __getitem__(self, rc: tuple[int, int]) -> float:
+        r, c = rc[0] % self.rows, rc[1] % self.cols
+        o = c - r - self.omin
+        return float(self.band[o, r]) if 0 <= o < self.band.shape[0] else 0.0
+
+
 def smoothing_spline_unit(y: np.ndarray, lam: float) -> BSpline:
     """``make_smoothing_spline(arange(n), y, lam=lam)`` (unit weights), built in O(n) numpy.
 
@@ -84,10 +110,10 @@ def smoothing_spline_unit(y: np.ndarray, lam: float) -> BSpline:
         raise ValueError("regularization parameter should be non-negative")
     x = np.arange(n, dtype=float)
     t = np.r_[[x[0]] * 3, x, [x[-1]] * 3]
-    X_bspl = BSpline.design_matrix(x, t, 3)
+    X_bspl = _Band(BSpline.design_matrix(x, t, 3).tocsr())
     X = np.zeros((5, n))
     for i in range(1, 4):
-        X[i, 2:-2] = X_bspl[i: i - 4, 3: -3][np.diag_indices(n - 4)]
+        X[i, 2:-2] = X_bspl.diagonal(3 - i, i, n - 4)
     X[1, 1] = X_bspl[0, 0]
     X[2, :2] = ((x[2] + x[1] - 2 * x[0]) * X_bspl[0, 0], X_bspl[1, 1] + X_bspl[1, 2])
     X[3, :2] = ((x[2] - x[0]) * X_bspl[1, 1], X_bspl[2, 2])
