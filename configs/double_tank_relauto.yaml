@@ -5,15 +5,18 @@
 # As configs/double_tank.yaml, but the experiment keeps relaying only until the
 # identification worker (a separate process, fed through the non-blocking hand-off at every
 # checkpoint: each crossing from the second on completes a RelK record) reports the model
-# certain (the chosen model's 95 % nu-gap bound <= 0.10), or until auto_time_limit /
-# auto_max_switches. That answer is the identification; its AMIGO PI is applied bumplessly,
-# validated, and compared with the classic relay autotuner. result.json "relauto" (and the
-# printed summary) says at which checkpoint the model was certain and with which bound.
+# certain (the chosen model's 95 % nu-gap bound <= 0.10 x its chordal scale: 0.10 for a
+# plant whose |P| crosses 1, about 0.004-0.013 for this tank's 0.03-0.06 m/V, see
+# identification.identify.certainty), or until auto_time_limit / auto_max_switches. That
+# answer is the identification; its AMIGO PI is applied bumplessly, validated, and
+# compared with the classic relay autotuner. result.json "relauto" (and the printed
+# summary) says at which checkpoint the model was certain and with which bound.
 #
-# Measured (seed 1): with this demo's 0.5 mm sensor noise the worker's bound stays at
-# 0.13-0.16 from checkpoint 1 on (true nu-gap of the model 0.005), so the experiment ends on
-# its time limit and the whole record is identified; with noise_sigma: 0.0001 the model is
-# certain at checkpoint 2 (bound 0.002) and the experiment takes 47 s (classic: 49 s).
+# Measured (seed 1, 2026-12-15): with this demo's 0.5 mm sensor noise the bound is
+# 0.0085-0.088 at checkpoints 1-4 against thresholds 0.004-0.013, so the experiment ends
+# on its time limit (120 s; classic 64 s) and the whole record is identified (true nu-gap
+# 0.020, bound 0.058). An unscaled 0.10 stopped it at checkpoint 1 with an SOTD of a third
+# of the true gain and a PI of M_s 2.1 on the true process (BENCHMARKS.md, RelAuto).
 runtime:
   clock: sim
   duration: 6000.0          # upper bound; the session stops itself when it is done

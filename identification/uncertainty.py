@@ -32,19 +32,20 @@ Method ("linearised covariance + sampled nu-gap"):
      unscaled term made the bound 0.28 against a true nu-gap of 0.007 (issue 11).
 
    Calibrated over the batch (``benchmarks/identification_calibration.py``: 133 processes
-   x Rel2Ch2 / Rel2Ch0 / Rel3Ch0 x seeds 0, 1, 2, sigma 0.01, 1,197 cases): on seed 1,
-   among the swept (z, c) whose coverage reaches the 90 % target, the smallest median
-   ratio: ``Z_WHITE`` = 1, ``STRUCTURE`` = 0.5 (coverage 90.2 %, median bound / median
-   true nu-gap 2.53); checked on seeds 0 and 2: 94.2 % / 4.76 and 93.0 % / 3.89, pooled
-   92.5 % / 3.35 (the earlier 0.30 (1 - 1/f): 96.2 / 5.20, 92.0 / 2.86, 94.0 / 3.98,
-   pooled 94.1 / 3.58).  Coverage is met on every seed; the ratio <= 3 is not on seeds 0
-   and 2 and pooled, and no bound that keeps the 95 % variance quantile can meet it
-   there: the oracle max(q, true nu-gap), which covers every case, has 4.89 / 4.09, pooled
-   3.56.  A seed is one noise realisation shared by all 133 processes; on seeds 0 and 2
-   the estimates are simply better than their quantile (median true nu-gap 0.0028 /
-   0.0032 against 0.0049), which no statistic of the record can know.  What the
-   structure term cannot see: structure errors with a white residual (P3, P5 fitted by
-   an SOTD, mostly Rel2Ch0).  Measured and not used: the spread to the competing fits
+   x Rel2Ch2 / Rel2Ch0 / Rel3Ch0 x seeds 0, 1, 2, sigma 0.01, 1,197 cases; 2026-12-15 on
+   main at 3acc491): on seed 1, among the swept (z, c) whose coverage reaches the 90 %
+   target, the smallest median ratio: ``Z_WHITE`` = 2, ``STRUCTURE`` = 0.5 (coverage
+   91.2 %, median bound / median true nu-gap 2.66); checked on seeds 0 and 2: 94.0 % /
+   4.61 and 93.2 % / 3.86, pooled 92.8 % / 3.56 (the earlier 0.30 (1 - 1/f) on the same
+   fits: 96.7 / 5.32, 92.5 / 3.00, 94.5 / 4.03, pooled 94.6 / 3.89).  Coverage is met on
+   every seed; the ratio <= 3 is not on seeds 0 and 2 and pooled, and no bound that keeps
+   the 95 % variance quantile can meet it there: the oracle max(q, true nu-gap), which
+   covers every case, has 4.83 / 4.03, pooled 3.75.  A seed is one noise realisation
+   shared by all 133 processes; on seeds 0 and 2 the estimates are simply better than
+   their quantile (median true nu-gap 0.0028 / 0.0032 against 0.0047), which no
+   statistic of the record can know.  What the structure term cannot see: structure
+   errors with a white residual (P3, P5 fitted by an SOTD, mostly Rel2Ch0).  Measured
+   (on main at 570b872) and not used: the spread to the competing fits
    that explain the record about as well (SOZTD, the critically damped SOTD): within a BIC
    of 2 it adds < 1 point of coverage, within 10 it adds 2.5-3.5 points at a ratio of
    3.6-6.0; the relative size of the residual's coloured part (sqrt(var r - var(diff r)/2)
@@ -76,7 +77,7 @@ LEVEL = 0.95
 SAMPLES = 64
 GRID = 300
 STRUCTURE = 0.50  # calibrated on the batch, seed 1; checked on seeds 0, 2 (module doc)
-Z_WHITE = 1.0  # f counts as white up to 1 + Z_WHITE standard errors of its estimate
+Z_WHITE = 2.0  # f counts as white up to 1 + Z_WHITE standard errors of its estimate
 METHOD = ("linearised covariance (Jacobian of the exact ZOH simulation, inflated by the "
           "residual's long-run variance factor f), 95 % quantile of the chordal nu-gap of "
           f"64 sampled models to the estimate, plus {STRUCTURE:g} max(0, 1 - (1 + tau)/f) s "

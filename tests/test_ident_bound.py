@@ -11,6 +11,7 @@ from identification.models import Model
 from identification.synthetic import relay_experiment
 from identification.uncertainty import (
     STRUCTURE,
+    Z_WHITE,
     Uncertainty,
     chordal_scale,
     structure_term,
@@ -33,7 +34,7 @@ def test_chordal_scale_is_one_where_the_gain_crosses_one_and_small_for_a_small_g
 
 
 def test_white_tolerance_shrinks_with_the_record_length():
-    assert white_tolerance(450) == pytest.approx(np.sqrt(16 / 3) * 450 ** -0.25)
+    assert white_tolerance(450) == pytest.approx(Z_WHITE * np.sqrt(16 / 3) * 450 ** -0.25)
     assert white_tolerance(10_000) < white_tolerance(450) < white_tolerance(100)
     assert white_tolerance(1) == float("inf")
 
