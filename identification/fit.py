@@ -59,6 +59,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import lfilter
 
+try:  # lfilter's own C kernel, without its argument checks (~8 us of ~50 per call here)
+    from scipy.signal._sigtools import _linear_filter
+except ImportError:  # a scipy without it: the public function
+    _linear_filter = None
+
 from .initial import ORDER, Candidate
 from .models import Model, build, delayed, zoh_batch
 
@@ -127,6 +132,7 @@ class Projection:
         self.yy = float(self.y @ self.y)
         self.evaluations = 0
         self._du_cache: dict[int, np.ndarray] = {}
+        self._w_cache: dict[tuple[bytes, int], np.ndarray] = {}
         # the regressors that do not depend on (a, L) (offset, drift): their Gram entries
         # and right-hand sides once (issue 10: speed; see :meth:`_project`)
         self._const = [i for i in (self.i_offset, self.i_drift) if i >= 0]
@@ -176,15 +182,23 @@ class Projection:
         X = self.X
         du = self._delayed(d)
         if self.kind == "soztd":
-            w = lfilter([1.0], den, du)
+            # the common-denominator output, kept for the last few (A, d): the Jacobian's
+            # delay neighbour and a segment's first point share the base point's A
+            key = (den.tobytes(), d)
+            w = self._w_cache.get(key)
+            if w is None:
+                w = _iir(_ONE, den, du)
+                if len(self._w_cache) >= 4:
+                    self._w_cache.pop(next(iter(self._w_cache)))
+                self._w_cache[key] = w
             for row, num in enumerate(nums):  # x1 = s/A, x2 = 1/A; taps at z^-1.. z^-3
                 out = X[row]
                 out[0] = 0.0
                 out[1:] = np.convolve(w, num)[: self.N - 1]
         else:
-            X[0] = lfilter(np.concatenate(([0.0], nums[-1])), den, du)
+            X[0] = _iir(np.concatenate(([0.0], nums[-1])), den, du)
         if self.initial_state:
-            free = lfilter([1.0], den, self.impulse)
+            free = _iir(_ONE, den, self.impulse)
             j = self.i_state
             X[j] = free
             if self.n == 2:
@@ -348,6 +362,17 @@ def _starts(kind: str, starts: list[Candidate], duration: float, h: float,
     return out
 
 
+_ONE = np.ones(1)
+
+
+def _iir(b: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``lfilter(b, a, x)`` for 1-d float arrays with len(a) > 1: the refinement calls it
+    ~300 times per identification (issue 10: speed)."""
+    if _linear_filter is not None:
+        return _linear_filter(b, a, x, -1)
+    return lfilter(b, a, x)
+
+
 def _gram(J: np.ndarray) -> np.ndarray:
     """J J^T from row dot products: OpenBLAS's matrix product of a 2-3 x 10,000 matrix with
     its transpose took four times as long (issue 10: speed)."""
@@ -388,11 +413,11 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
         used += m
         J = R - r
         J /= dx[:, None]  # (m, N): rows are the partial derivatives
-        if not np.all(np.isfinite(J)):
-            break
         H = _gram(J)
-        g = J @ r
         hd = np.diag(H)
+        if not np.all(np.isfinite(hd)):  # a non-finite entry of J makes its row's sum of
+            break  # squares inf or nan: the same test as on J, without a pass over it
+        g = J @ r
         tiny = 1e-14 * max(float(np.max(hd)), 1e-300)
         free = ~(((x <= lb) & (g > 0)) | ((x >= ub) & (g < 0)))
         if not np.any(free):

@@ -343,7 +343,7 @@ def _raw_ki(K: np.ndarray, qq: np.ndarray, qr: np.ndarray, q1: np.ndarray, br: n
     return np.where(ok0, np.min(root, axis=-1), -1.0)
 
 
-COARSE_STRIDE = 16  # the bound pass of :func:`_best_ki` uses every 16th grid frequency
+COARSE_STRIDE = 32  # the bound pass of :func:`_best_ki` uses every 32nd grid frequency
 FINE_STRIDE = 4  # ... on the fine gain grid (close gains: a tighter bound pays)
 
 
