@@ -411,6 +411,8 @@ def migo(m: Model, pid: bool = False) -> dict[str, float] | None:
     w, P = _grid_response(m)
     up = ultimate_point(m)
     kmax_gain = up[0] if up is not None else 10.0 / max(abs(P).min(), 1e-12)
+    if not (np.isfinite(kmax_gain) and kmax_gain > 0):
+        return None  # e.g. K_u = 0 (|P| infinite at w_u): no gain grid, no MIGO tuning
     Ks = np.geomspace(1e-4 * kmax_gain, kmax_gain, 81)
     tds = [0.0]
     if pid:

@@ -112,3 +112,13 @@ def test_plain_nelder_mead_takes_scipys_steps():
         want = minimize(f, np.array(x0), method="Nelder-Mead",
                         options={"xatol": 1e-6, "fatol": 1e-9, "maxiter": 600}).x
         assert nelder_mead(f, x0, 1e-6, 1e-9, 600) == list(want)
+
+
+def test_migo_without_a_gain_range_is_none_not_an_error(monkeypatch):
+    # an ultimate gain of 0 (|P| infinite at the crossover) gave np.geomspace(0, 0) a
+    # ValueError inside identify (BENCHMARKS, issue 11: process 20, chirp_at=switch)
+    m = Model((0.04,), (1.0, 0.3, 0.04), 1.0, "sotd")
+    monkeypatch.setattr(tuning, "ultimate_point", lambda _m: (0.0, 1.0))
+    assert tuning.migo(m) is None and tuning.migo(m, pid=True) is None
+    out = tuning.tune(m, with_migo=True)
+    assert out["migo_pi"] is None and out["migo_pid"] is None
