@@ -296,7 +296,10 @@ def run_program(handoff: Any, **kw: Any) -> Any:
     return prog
 
 
-def test_relauto_program_stops_on_the_first_certain_answer():
+def test_relauto_program_stops_on_the_first_certain_answer(monkeypatch):
+    # the hand-off mechanism; the stub's answers carry no models, so the confirmation
+    # against the previous answer (relauto.CONFIRM, tests/test_relauto_confirm.py) is off
+    monkeypatch.setattr("plc_runtime.programs.relauto.CONFIRM", False)
     handoff = StubHandoff(certain_from=2)
     prog = run_program(handoff, auto_max_switches=8)
     meta = prog.experiment["meta"]

@@ -200,7 +200,9 @@ class SlowHandoff(SilentHandoff):
         return SilentTicket()
 
 
-def test_a_late_certain_answer_names_its_own_checkpoint_and_its_tuning_is_applied():
+def test_a_late_certain_answer_names_its_own_checkpoint_and_its_tuning_is_applied(monkeypatch):
+    # one (late) answer and no other: the confirmation by a previous answer is off here
+    monkeypatch.setattr("plc_runtime.programs.relauto.CONFIRM", False)
     handoff = SlowHandoff()
     cfg = relauto_config(handoff="none", autotune={**HUNG, "auto_time_limit": 30.0})
     executor = build_executor(cfg, handoff=handoff)

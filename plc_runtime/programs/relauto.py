@@ -3,8 +3,14 @@
 The ``RelAuto`` design (function_blocks/sequencer.py) keeps relaying; every crossing from
 the second on completes a RelK record (``checkpoint`` = K). A program that runs it hands
 that record to the identification worker through the non-blocking hand-off and polls the
-ticket in later scans; the first answer whose ``certainty.certain`` is TRUE sets the
-block's ``certain`` input, and the block ends the experiment DONE in that scan. Nothing
+ticket in later scans; the first answer whose ``certainty.certain`` is TRUE *and* that the
+previous answer confirms (``CONFIRM``: the two chosen models within the sum of their two
+bounds - else, by the triangle inequality, one of the bounds is wrong) sets the block's
+``certain`` input, and the block ends the experiment DONE in that scan. Why: stopping at
+the first small bound selects the records whose bound is small by chance; measured
+(``softplc batch --seeds 1 --designs RelAuto``, 2026-12-15): without the confirmation the
+bound covered 82-84 % of the stopped cases and the chosen model's nu-gap p95 was 0.110,
+with it p95 0.058 and median 0.005, at a time ratio of 0.97 instead of 0.83. Nothing
 here waits: a worker that never answers only means that the block's own limits
 (``auto_time_limit``, ``auto_max_switches``, ``timeout``) end the experiment.
 
@@ -20,7 +26,9 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["CheckpointWatch", "checkpoint_payload"]
+__all__ = ["CONFIRM", "CheckpointWatch", "checkpoint_payload"]
+
+CONFIRM = True  # a certain answer must agree with the previous one (CheckpointWatch)
 
 
 def checkpoint_payload(tuner: Any, true_model: Any) -> dict[str, Any]:
@@ -66,6 +74,7 @@ class CheckpointWatch:
         self.submitted = 0
         self.skipped: list[int] = []  # checkpoints reached while a job was in flight
         self._checkpoint = 0
+        self._last: dict[str, Any] | None = None
 
     # --- the scan -------------------------------------------------------------------
     def poll(self, tuner: Any, now: float) -> None:
@@ -91,6 +100,9 @@ class CheckpointWatch:
             entry["certainty"] = cert if isinstance(cert, dict) else None
             entry["certain"] = bool(isinstance(cert, dict) and cert.get("certain") is True)
             entry["result"] = result
+            if entry["certain"] and CONFIRM:
+                entry["certain"] = self._consistent(result)
+            self._last = result
             if entry["certain"] and self.certain_result is None:
                 self.certain_result = result
                 self.certain_entry = entry
@@ -98,6 +110,30 @@ class CheckpointWatch:
         else:
             entry["error"] = getattr(ticket, "error", None) or "malformed worker result"
         self.answers.append(entry)
+
+    def _consistent(self, result: dict[str, Any]) -> bool:
+        """The previous answer's chosen model lies within the sum of both bounds of this
+        one's (else at least one bound is wrong: the triangle inequality)."""
+        prev = self._last
+        if prev is None:
+            return False
+        import numpy as np
+
+        from identification.identify import as_model
+        from identification.metrics import characteristic_frequencies, chordal
+
+        try:
+            m = [as_model(r["models"][r["best"]]) for r in (prev, result)]
+            b = [float(r["certainty"]["nugap_bound"]) for r in (prev, result)]
+            assert m[0] is not None and m[1] is not None
+            # max over a 200-point grid (~0.3 ms in the scan; the exact sup refines peaks
+            # with a scalar search, ~10 ms)
+            lo, hi = characteristic_frequencies(m[0], m[1])
+            w = np.concatenate(([0.0], np.geomspace(lo, hi, 200)))
+            d = float(np.max(chordal(m[0].freqresp(w), m[1].freqresp(w))))
+            return bool(d <= b[0] + b[1])
+        except (AssertionError, KeyError, TypeError, ValueError):
+            return False
 
     def submit_new(self, handoff: Any, tuner: Any, now: float) -> None:
         """Hand over the checkpoint the tuner completed in this scan, if any."""

@@ -1,0 +1,61 @@
+"""RelAuto: a certain answer stops the experiment only when the previous checkpoint's
+answer agrees with it (their chosen models within the sum of the two bounds)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from plc_runtime.programs.relauto import CheckpointWatch
+
+
+class Ticket:
+    ok = True
+
+    def __init__(self, result: dict[str, Any]) -> None:
+        self._result = result
+
+    def done(self) -> bool:
+        return True
+
+    def result(self) -> dict[str, Any]:
+        return self._result
+
+
+class Tuner:
+    certain = False
+
+
+def _answer(gain: float, bound: float, certain: bool) -> dict[str, Any]:
+    return {"best": "fotd",
+            "models": {"fotd": {"num": [gain], "den": [1.0, 1.0], "delay": 0.5}},
+            "certainty": {"model": "fotd", "nugap_bound": bound, "certain": certain,
+                          "threshold": 0.1}}
+
+
+def _watch(*answers: dict[str, Any]) -> tuple[CheckpointWatch, Tuner]:
+    """One answer per checkpoint, each polled in its own scan."""
+    watch = CheckpointWatch(lambda handoff, payload: None)
+    tuner = Tuner()
+    for k, answer in enumerate(answers, start=1):
+        watch.tickets.append((k, float(k), Ticket(answer)))
+        watch.poll(tuner, float(k))
+    return watch, tuner
+
+
+def test_the_first_certain_answer_waits_for_a_second_opinion():
+    watch, tuner = _watch(_answer(1.0, 0.02, True))
+    assert tuner.certain is False and watch.certain_result is None
+    assert watch.answers[0]["certain"] is False
+
+
+def test_a_certain_answer_that_agrees_with_the_previous_one_stops():
+    watch, tuner = _watch(_answer(1.0, 0.2, False), _answer(1.02, 0.02, True))
+    assert tuner.certain is True
+    assert watch.certain_entry is not None and watch.certain_entry["checkpoint"] == 2
+
+
+def test_a_certain_answer_far_from_the_previous_model_does_not_stop():
+    # gain 1.0 vs 2.0: chordal distance 0.33 > 0.05 + 0.05, so one of the bounds is wrong
+    watch, tuner = _watch(_answer(1.0, 0.05, True), _answer(2.0, 0.05, True))
+    assert tuner.certain is False
+    assert [e["certain"] for e in watch.answers] == [False, False]
