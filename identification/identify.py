@@ -23,6 +23,10 @@ Issue 10 ("beat a naive fit and the paper"):
   is coloured (long-run variance factor > 1), every model is refitted with the offset fixed
   there: a free offset then absorbs structure error and moves the static gain
   (``nuisance.offset_fixed`` / ``offset_reason``).  A white residual keeps the free offset.
+  "Coloured" is any factor above 1, also one within the estimate's sampling error: with the
+  bound's white-noise tolerance (f > 1 + ``uncertainty.white_tolerance``) instead, the
+  seed-0 batch lost one more Rel2Ch0 case to the naive peer (head to head 96.2 % against
+  96.99 %) and nothing else changed (measured 2026-12-15 on main c9bc9ee).
 * Model choice: the lowest BIC N_eff ln(MSE) + p ln(N_eff) with N_eff = N / (the richest
   fit's residual long-run variance factor): a coloured residual carries fewer independent
   samples, so an extra parameter must buy more.  A richer model must lower the BIC by more
@@ -384,7 +388,9 @@ def overdamped_sotd(fit: FitResult, ex: Experiment, h: float) -> FitResult | Non
     x0 = starts[int(np.argmin(np.sum(r0 * r0, axis=1)))]
     x, _ = levenberg_marquardt(batch, x0, np.array([-np.inf, 0.0]),
                                np.array([np.inf, l_max / sL]), DAMPING_EVAL)
-    T, L = float(np.exp(x[0])), float(x[1] * sL)
+    with np.errstate(over="ignore"):  # T beyond float range: a double integrator, which
+        T = float(np.exp(x[0]))        # _prefer_overdamped's guard refuses (a0 = 0)
+    L = float(x[1] * sL)
     a = np.array([2.0 / T, 1.0 / T**2])
     proj = search if q == 1 else Projection("sotd", ex.t, ex.u, ex.y, h, fit.drift_used,
                                             fit.initial_state_used, fit.fixed_offset)
