@@ -25,8 +25,10 @@ Issue 10 ("beat a naive fit and the paper"):
   (``nuisance.offset_fixed`` / ``offset_reason``).  A white residual keeps the free offset.
   "Coloured" is any factor above 1, also one within the estimate's sampling error: with the
   bound's white-noise tolerance (f > 1 + ``uncertainty.white_tolerance``) instead, the
-  seed-0 batch lost one more Rel2Ch0 case to the naive peer (head to head 96.2 % against
-  96.99 %) and nothing else changed (measured 2026-12-15 on main c9bc9ee).
+  3-seed batch (1,197 cases, measured 2026-12-15 on main 2d528b6) had one chosen model
+  better by more than 0.005 (process 21, Rel2Ch2, seed 2: 0.429 -> 0.051, fixed at
+  f = 1.01) and four worse by 0.005-0.018 (46, 48, 50, 124); head to head with the naive
+  peer 93.7 / 95.2 / 95.5 % against 94.2 / 95.0 / 95.7 % (Rel2Ch0 / Rel2Ch2 / Rel3Ch0).
 * Model choice: the lowest BIC N_eff ln(MSE) + p ln(N_eff) with N_eff = N / (the richest
   fit's residual long-run variance factor): a coloured residual carries fewer independent
   samples, so an extra parameter must buy more.  A richer model must lower the BIC by more
