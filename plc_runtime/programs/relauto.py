@@ -75,6 +75,11 @@ class CheckpointWatch:
         self.skipped: list[int] = []  # checkpoints reached while a job was in flight
         self._checkpoint = 0
         self._last: dict[str, Any] | None = None
+        # the confirmation's metric (numpy, scipy) imported here, never in a scan
+        from identification.identify import as_model
+        from identification.metrics import characteristic_frequencies, chordal
+
+        self._metric = (as_model, characteristic_frequencies, chordal)
 
     # --- the scan -------------------------------------------------------------------
     def poll(self, tuner: Any, now: float) -> None:
@@ -117,22 +122,21 @@ class CheckpointWatch:
         prev = self._last
         if prev is None:
             return False
-        import numpy as np
+        import numpy as np  # already loaded by __init__'s imports
 
-        from identification.identify import as_model
-        from identification.metrics import characteristic_frequencies, chordal
-
+        as_model, characteristic_frequencies, chordal = self._metric
         try:
-            m = [as_model(r["models"][r["best"]]) for r in (prev, result)]
+            m0, m1 = (as_model(r["models"][r["best"]]) for r in (prev, result))
             b = [float(r["certainty"]["nugap_bound"]) for r in (prev, result)]
-            assert m[0] is not None and m[1] is not None
+            if m0 is None or m1 is None:
+                return False
             # max over a 200-point grid (~0.3 ms in the scan; the exact sup refines peaks
             # with a scalar search, ~10 ms)
-            lo, hi = characteristic_frequencies(m[0], m[1])
+            lo, hi = characteristic_frequencies(m0, m1)
             w = np.concatenate(([0.0], np.geomspace(lo, hi, 200)))
-            d = float(np.max(chordal(m[0].freqresp(w), m[1].freqresp(w))))
+            d = float(np.max(chordal(m0.freqresp(w), m1.freqresp(w))))
             return bool(d <= b[0] + b[1])
-        except (AssertionError, KeyError, TypeError, ValueError):
+        except (AttributeError, KeyError, TypeError, ValueError):  # a malformed answer
             return False
 
     def submit_new(self, handoff: Any, tuner: Any, now: float) -> None:
