@@ -12,6 +12,13 @@ T2) = the relay period, L = 0.05 period, the output offset y0 fixed at the mean 
 phase, the response from ``identification.models.simulate``; "naive best" = the lower-MSE
 of the two.  The product: ``identify`` with its chosen model (``result["best"]``).
 
+``--peer-gain-start K0`` moves the peer's one gain start from the issue's K = 1 (default) to
+K0.  Every batch process has the static gain 1, so the issue's start is the truth's gain;
+where a short record cannot identify the gain (a lag far longer than the record, P1 with
+T >= 200), a local optimiser started there stays near the truth.  A user's process has no
+reason to have gain 1: running the peer from K0 = 0.5 or 2 shows how much of its result is
+its start's luck.  The targets are judged against the issue's peer (K = 1).
+
 Printed: the chordal nu-gap (the paper's, max chordal distance) median / p90 / p95 / worst
 per design of the product's chosen model, its FOTD, its best-of-three, and the peer's best
 of two; the head to head (a difference > 0.005 counts as a win); the share of cases where
@@ -66,8 +73,9 @@ def record(index: int, design: str, seed: int, cache: str | None) -> dict[str, A
     return exp
 
 
-def naive_peer(exp: dict[str, Any]) -> dict[str, Any]:
-    """The issue's naive fit: FOTD and SOTD by least_squares from one start (module doc)."""
+def naive_peer(exp: dict[str, Any], k0: float = 1.0) -> dict[str, Any]:
+    """The issue's naive fit: FOTD and SOTD by least_squares from one start (module doc);
+    ``k0``: the gain start (the issue's 1.0)."""
     from scipy.optimize import least_squares
 
     from identification.models import Model, simulate
@@ -91,8 +99,8 @@ def naive_peer(exp: dict[str, Any]) -> dict[str, Any]:
                      max(L, 0.0), "sotd")
 
     out: dict[str, Any] = {}
-    for kind, p0 in (("fotd", [1.0, period, 0.05 * period]),
-                     ("sotd", [1.0, period, period, 0.05 * period])):
+    for kind, p0 in (("fotd", [k0, period, 0.05 * period]),
+                     ("sotd", [k0, period, period, 0.05 * period])):
         lb = [-np.inf] + [1e-6] * (len(p0) - 2) + [0.0]
 
         def res(p: np.ndarray, kind: str = kind) -> np.ndarray:
@@ -106,9 +114,12 @@ def naive_peer(exp: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def one_case(args: tuple[int, str, int, str | None]) -> dict[str, Any]:
-    """Product and peer on one case; nu-gaps to the truth."""
-    index, design, seed, cache = args
+def one_case(args: tuple[int, str, int, str | None] | tuple[int, str, int, str | None, float]
+             ) -> dict[str, Any]:
+    """Product and peer on one case; nu-gaps to the truth (optional 5th item: the peer's
+    gain start, default 1.0)."""
+    index, design, seed, cache = args[:4]
+    k0 = float(args[4]) if len(args) > 4 else 1.0
     from identification.identify import as_model, identify
     from identification.metrics import chordal_nugap
 
@@ -126,7 +137,7 @@ def one_case(args: tuple[int, str, int, str | None]) -> dict[str, Any]:
         prod[kind] = {"nugap": chordal_nugap(mod, truth)[0], "mse": m["mse"],
                       "bound": m.get("uncertainty", {}).get("nugap_bound")}
     t0 = time.perf_counter()
-    peer = naive_peer(exp)
+    peer = naive_peer(exp, k0)
     t_peer = time.perf_counter() - t0
     pn = {k: chordal_nugap(peer[k]["model"], truth)[0] for k in ("fotd", "sotd")}
     best = res["best"]
@@ -137,7 +148,7 @@ def one_case(args: tuple[int, str, int, str | None]) -> dict[str, Any]:
             "best_of_three": min(v["nugap"] for v in prod.values()),
             "peer": {k: {"nugap": pn[k], "mse": peer[k]["mse"]} for k in pn},
             "peer_best": peer["best"], "peer_nugap": pn[peer["best"]],
-            "time_product": t_product, "time_peer": t_peer}
+            "time_product": t_product, "time_peer": t_peer, "peer_gain_start": k0}
 
 
 def stats(v: list[float]) -> str:
@@ -209,6 +220,8 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--json", metavar="OUT")
     ap.add_argument("--verbose", action="store_true", help="one line per case")
+    ap.add_argument("--peer-gain-start", type=float, default=1.0, metavar="K0",
+                    help="the naive peer's gain start (the issue's: 1.0, the batch's true gain)")
     args = ap.parse_args()
     if args.processes == "all":
         from plant_sim.batch import amigo_batch
@@ -216,8 +229,8 @@ def main() -> int:
         procs = list(range(1, len(amigo_batch()) + 1))
     else:
         procs = [int(p) for p in args.processes.split(",")]
-    cases = [(p, d, int(s), args.cache) for d in args.designs.split(",") for p in procs
-             for s in args.seeds.split(",")]
+    cases = [(p, d, int(s), args.cache, args.peer_gain_start) for d in args.designs.split(",")
+             for p in procs for s in args.seeds.split(",")]
     t0 = time.perf_counter()
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
@@ -238,7 +251,8 @@ def main() -> int:
                   f"  peer {r['peer_best']} {r['peer_nugap']:.3f}   mse f/s/z "
                   f"{p['fotd']['mse']:.2e} {p['sotd']['mse']:.2e} {p['soztd']['mse']:.2e}")
     print(f"identification vs naive peer: processes {args.processes}, seeds {args.seeds}, "
-          f"sigma 0.01, {len(rows)} cases, {time.perf_counter() - t0:.0f} s")
+          f"sigma 0.01, peer gain start {args.peer_gain_start:g}, {len(rows)} cases, "
+          f"{time.perf_counter() - t0:.0f} s")
     out = summary(rows)
     if args.json:
         Path(args.json).write_text(json.dumps({"benchmark": "identification_peers",
