@@ -6,7 +6,9 @@
 Runs only the experiments of the batch protocol (``plc_runtime.apps.batch``) and prints per
 design, in units of the true T_u: the noise-phase end, the first switch, the end; the ratio
 to the classic tuner's time (median), the spread (IQR) of the time in T_u, the maximum
-deviation |y − y0| before the first switch in units of the hysteresis ε, and actual /
+deviation |y − y0| before the first switch in units of the hysteresis ε (median, p95), the
+amplitude the ramp's hit left (Δu_eff/Δu, median), the maximum deviation over the whole
+relay phase and chirp in ε (p95: what a sensitive process endures), and actual /
 predicted experiment time for each announcement (relay start, switch 1, switch 2).
 ``--set`` overrides an ``autotune`` parameter of our design (e.g. ``noise_min=30``).
 """
@@ -62,11 +64,16 @@ def one(index: int, design: str, seed: int, noise: float, overrides: dict[str, A
     t1 = sw[0] if sw else math.nan
     pre = (t >= t_rel) & (t <= t1) if sw else t >= t_rel
     dev = float(np.max(np.abs(y[pre] - m["y0"]))) / m["hysteresis"] if pre.any() else math.nan
+    rel = t >= t_rel  # the whole relay phase (and chirp): what a sensitive process endures
+    dev_all = float(np.max(np.abs(y[rel] - m["y0"]))) / m["hysteresis"] if rel.any() else math.nan
     return {"index": index, "design": "classic" if classic else design, "seed": seed,
             "tu": tu, "duration": m["duration_s"], "t_noise": t_rel, "t_sw1": t1,
-            "aborted": m.get("aborted"), "dev_pre_eps": dev,
+            "aborted": m.get("aborted"), "dev_pre_eps": dev, "dev_all_eps": dev_all,
             "predictions": [p["end_s"] for p in m.get("predictions", [])],
-            "amp_eff": m.get("relay_amplitude")}
+            "amp_eff": m.get("relay_amplitude"),
+            "amp_ratio": m.get("relay_amplitude") / m.get("relay_amplitude_requested"),
+            "switch_times": [x - t_rel for x in sw], "ramp_time": m.get("ramp_time"),
+            "t_ramp_hit": m.get("t_ramp_hit"), "t1_drive": m.get("t1_drive")}
 
 
 def main() -> int:
@@ -92,7 +99,8 @@ def main() -> int:
                 recs.append(r)
     print(f"overrides: {overrides or 'none'}; {len(idx)} processes x {a.seeds} seeds")
     print(f"{'design':8s} {'t/t_cl':>7s} {'noise/Tu':>8s} {'sw1/Tu':>7s} {'end/Tu':>7s} "
-          f"{'IQR/Tu':>7s} {'dev/ε p95':>9s} {'pred ±15% (start, sw1, sw2)':>28s} aborted")
+          f"{'IQR/Tu':>7s} {'dev/ε med':>9s} {'dev/ε p95':>9s} {'Δu_eff/Δu':>9s} {'all/ε p95':>9s} "
+          f"{'pred ±15% (start, sw1, sw2)':>28s} aborted")
     for d in ["classic"] + designs:
         rs = [r for r in recs if r["design"] == d and not r["aborted"]]
         if not rs:
@@ -111,7 +119,10 @@ def main() -> int:
         print(f"{d:8s} {ratio:7.2f} {statistics.median(r['t_noise'] / r['tu'] for r in rs):8.2f} "
               f"{statistics.median(r['t_sw1'] / r['tu'] for r in rs):7.2f} "
               f"{statistics.median(tn):7.2f} {q3 - q1:7.2f} "
-              f"{np.percentile(devs, 95) if devs else math.nan:9.2f} {' '.join(fr):>28s} "
+              f"{statistics.median(devs) if devs else math.nan:9.2f} "
+              f"{np.percentile(devs, 95) if devs else math.nan:9.2f} "
+              f"{statistics.median(r['amp_ratio'] for r in rs):9.2f} "
+              f"{np.percentile([r['dev_all_eps'] for r in rs], 95):9.2f} {' '.join(fr):>28s} "
               f"{sum(1 for r in recs if r['design'] == d and r['aborted'])}")
     if a.json:
         a.json.write_text(json.dumps(recs, indent=1, default=str))

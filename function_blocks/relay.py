@@ -29,12 +29,18 @@ class Relay(FunctionBlock):
             ramp_start : REAL := 1/64;    (* A0/Δu *)
             start_level: INT := 1;        (* +1: the ramp goes to the high level first,
                                              −1: to the low level u0 − γ·Δu first *)
+            y_raw      : REAL := NaN;     (* unfiltered measurement (the ramp's hit) *)
+            hit_samples: INT := 0;        (* m >= 1: the ramp's hit is y_raw beyond ε for
+                                             m consecutive valid samples; <= 0: the hit
+                                             is the switching condition on y *)
             reset      : BOOL := FALSE;   (* TRUE: restart at t = 0 with the ramp *)
         END_VAR
         VAR_OUTPUT
             u           : REAL;   (* relay output *)
             level       : INT;    (* +1 high, −1 low (the ramp has start_level's) *)
             ramping     : BOOL;   (* still on the exponential start *)
+            ramp_held   : BOOL;   (* the ramp's hit holds the amplitude (hit_samples >= 1) *)
+            t_hit       : REAL;   (* s from relay start of the first hit; NaN: none *)
             amp_eff     : REAL;   (* Δu_eff (= Δu unless the ramp was cut short) *)
             relay_high  : REAL;   (* u0 + Δu_eff *)
             relay_low   : REAL;   (* u0 − γ·Δu_eff *)
@@ -47,6 +53,8 @@ class Relay(FunctionBlock):
         END_VAR
         VAR
             started : BOOL;  amp_applied : REAL;  (* Δu of the level applied now *)
+            t_ramp : REAL;  (* the ramp's clock: stands still while the ramp is held *)
+            hit_count : INT;  (* consecutive valid y_raw on the other side of ramp_held *)
         END_VAR
 
     Exponential start: while ramping the output is u0 + A(t) (``start_level`` = +1) or
@@ -58,6 +66,17 @@ class Relay(FunctionBlock):
     both levels use it: [u0 − γ·Δu_eff, u0 + Δu_eff] (the paper: "If the hysteresis is hit
     before the exponential ramp has reached its maximum allowed value, the control signal
     is adjusted to have a lower amplitude").
+
+    The ramp's hit on the raw measurement (``hit_samples`` = m >= 1): the switches stay on
+    y (the low-passed signal), but while ramping, m consecutive valid samples of
+    lvl·s·(y_raw − y0 − a·t) > ε (lvl = the ramp's level, ±1) hold the ramp — its clock
+    stops, the amplitude stays at the value applied — and m consecutive valid samples back
+    inside (<= ε) release it (a noise-made hit, or a response that settles inside the
+    band: the ramp goes on from the held amplitude, so the relay cannot stall below ε).
+    Switch 1 while ramping (held or not) makes the amplitude applied Δu_eff, as above.
+    The hit then comes when the response leaves the noise band, not one low-pass lag later
+    (see the Autotuner header for why and for m). A non-finite y_raw neither counts nor
+    resets the count.
 
     Switching (every scan with a finite y): with dev = s·(y − y0 − a·t), the high level
     (and the ramp) switches to low when dev > ε, the low level to high when dev < −ε. So a
@@ -86,11 +105,15 @@ class Relay(FunctionBlock):
     ramp_time: float = var_input(0.0)
     ramp_start: float = var_input(RAMP_START)
     start_level: int = var_input(1)
+    y_raw: float = var_input(math.nan)
+    hit_samples: int = var_input(0)
     reset: bool = var_input(False)
     # VAR_OUTPUT
     u: float = var_output(0.0)
     level: int = var_output(1)
     ramping: bool = var_output(False)
+    ramp_held: bool = var_output(False)
+    t_hit: float = var_output(math.nan)
     amp_eff: float = var_output(math.nan)
     relay_high: float = var_output(math.nan)
     relay_low: float = var_output(math.nan)
@@ -103,6 +126,8 @@ class Relay(FunctionBlock):
     # VAR
     started: bool = var_internal(False)
     amp_applied: float = var_internal(0.0)
+    t_ramp: float = var_internal(0.0)
+    hit_count: int = var_internal(0)
 
     def ramp_amplitude(self, t: float) -> float:
         """A(t) of the exponential start (Δu once t >= ramp_time)."""
@@ -128,12 +153,20 @@ class Relay(FunctionBlock):
             self.amp_eff = self.amplitude
             self.ramping = self.ramp_time > 0.0 and self.ramp_start < 1.0
             self.amp_applied = 0.0
-        else:
-            self.t += dt
+            self.t_ramp = 0.0
+            self.ramp_held = False
+            self.t_hit = math.nan
+            self.hit_count = 0
+            dt = 0.0
+        self.t += dt
         t = self.t
+        s = -1.0 if self.direction == "reverse" else 1.0
+        if self.ramping and self.hit_samples >= 1:
+            self._ramp_hit(s * (self.y_raw - self.y0 - self.drift * t), t)
+        if self.ramping and not self.ramp_held:
+            self.t_ramp += dt
         y = self.y
         if y == y and y not in (math.inf, -math.inf):
-            s = -1.0 if self.direction == "reverse" else 1.0
             dev = s * (y - self.y0 - self.drift * t)
             self.deviation = dev
             eps = self.hysteresis
@@ -144,21 +177,37 @@ class Relay(FunctionBlock):
                 new_level = 1
             if new_level:
                 if self.ramping:
-                    self.ramping = False
+                    self.ramping = self.ramp_held = False
                     # the amplitude applied so far; A(0) if the very first scan triggers
                     a = self.amp_applied if self.amp_applied > 0.0 else self.ramp_amplitude(0.0)
                     self.amp_eff = min(self.amplitude, a)
                 self._switch(new_level, t)
         if self.ramping:
-            a = self.ramp_amplitude(t)
+            a = self.ramp_amplitude(self.t_ramp)
             if a >= self.amplitude:
                 self.ramping = False
+                self.ramp_held = False
             self.amp_applied = a
             self.u = self.u0 + (a if self.level > 0 else -self.gamma * a)
             self.amp_eff = self.amplitude
         self._levels()
         if not self.ramping:
             self.u = self.relay_high if self.level > 0 else self.relay_low
+
+    def _ramp_hit(self, dev_raw: float, t: float) -> None:
+        """Hold or release the ramp on m consecutive valid raw samples (see above)."""
+        if not (dev_raw == dev_raw and dev_raw not in (math.inf, -math.inf)):
+            return
+        beyond = self.level * dev_raw > self.hysteresis
+        if beyond != self.ramp_held:
+            self.hit_count += 1
+            if self.hit_count >= self.hit_samples:
+                self.ramp_held = beyond
+                self.hit_count = 0
+                if beyond and not self.t_hit == self.t_hit:
+                    self.t_hit = t
+        else:
+            self.hit_count = 0
 
     def _switch(self, level: int, t: float) -> None:
         self.level = level

@@ -29,9 +29,11 @@ from function_blocks.relay_experiment import (  # noqa: F401 - the sequencer's p
 )
 
 NOISE_MIN_DEFAULT = 30  # the noise phase's statistical stop from 30 valid samples (issue 11)
-SW1_LOW_FACTOR = 0.7  # predicted level after switch 1 = this × (relay start → switch 1)
+SW1_LOW_FACTOR = 1.5  # predicted level after switch 1 = this × t1_eff (see the header)
+SW1_RAMP_SHARE = 0.8  # t1_eff = t1 − this × the ramp's drive deficit (t1 − t1_drive)
 FIRST_LEVEL_DEFAULT = "auto"  # high, but low before a chirp at an even switch (issue 11)
 CHIRP_AT_DEFAULT = "crossing"  # the chirp starts at crossing N + 1 (issue 11 measured both)
+RAMP_HIT_DEFAULT = 0  # m: the ramp's hit on the raw deviation, m consecutive samples > ε
 _INF = math.inf
 
 _DESIGN_RE = re.compile(r"^\s*rel(\d+)ch(\d+(?:\.\d+)?)\s*$", re.IGNORECASE)
@@ -108,6 +110,10 @@ class Autotuner(RelayExperiment):
             ramp_time        : REAL := NaN; (* exponential start A0 → Δu; NaN: the
                                                duration of noise_samples scans; <= 0: none *)
             ramp_start       : REAL := 1/64;(* A0/Δu *)
+            ramp_hit_samples : INT := 0;    (* m >= 1: the ramp's hit (the freeze of Δu_eff)
+                                               on the raw deviation, m consecutive valid
+                                               samples beyond ε; <= 0: on the low-passed
+                                               signal, the switch itself (see below) *)
             min_hysteresis   : REAL := 0.0; (* ε >= this, always *)
             max_bad_samples  : INT := 3;    (* consecutive NaN/inf y tolerated (held) *)
             chirp_amplitude  : REAL := NaN; (* NaN: the relay's Δu_eff *)
@@ -142,6 +148,10 @@ class Autotuner(RelayExperiment):
             (* the record: sample indices, t, u, y, yf, phase name per sample *)
             predictions : ARRAY[*] OF REAL;  (* announcements: event, at_s, end_s *)
             auto : BOOL;  auto_stop : STRING;  all_times : ARRAY[*] OF REAL;
+            drive_first, t1_drive : REAL;  (* the first level's drive ∫|u − u0|dt to
+                                             switch 1; as the time of a step to its final
+                                             amplitude (the switch-1 predictor's t1) *)
+            t_ramp_hit : REAL;  (* relay time of the ramp's first hit; NaN: none *)
         END_VAR
 
     Time: the start scan is t = 0, each later scan adds its dt; one sample per active scan
@@ -211,6 +221,29 @@ class Autotuner(RelayExperiment):
     the ramp is not there for the fit: it stays at 100 scans for the protection it exists
     for.
 
+    The ramp's hit on the raw deviation (``ramp_hit_samples`` = m >= 1, see ``Relay``):
+    the freeze of Δu_eff is decided when m consecutive valid samples of the unfiltered
+    deviation from the drift-following reference are beyond ε (the response has left the
+    noise band), not one low-pass lag later; the switches stay on the low-passed signal.
+    m = 2 is statistically safe with ε = 3σ_η: a white-noise sample is beyond +ε with
+    probability 1.35e-3, two in a row 1.8e-6, about 2e-4 over a 100-scan ramp; and a
+    noise-made hold is released by m samples back inside. Measured (issue 11, fourth
+    session, all 133 batch processes, seed 0, Rel2Ch0; BENCHMARKS.md "Issue 11, fourth
+    session"), with Δu = 20: it cuts the amplitude where the low-pass could not (Δu_eff/Δu
+    median 0.22 → 0.13 with 100 scans, 1.00 → 0.47 with 50) and so the excursions of the
+    whole experiment (max |y − y0| median 89 → 48 ε, 263 → 138 ε); but the deviation before
+    switch 1 is the same as with the old hit at every ramp length (100 scans 4.7 / 8.7 ε
+    median / p95, 50: 5.8 / 12.1, 25: 8.4 / 14.5): it is set by how far the ramp grew
+    during the process's own delay before any detector could see the response (the batch
+    processes' L is 10–50 scans at h = T_u/100), not by the detector. So no shorter ramp
+    protects as well as the 100-scan one, with either hit. With Δu = 1 (an amplitude that
+    suits the process) the raw hit also cuts the 100-scan ramp (Δu_eff median 0.61, t/classic
+    0.86 → 0.89) and leaves the 50-scan one alone (identical records). Hence the default
+    stays m = 0 (the paper's hit on the low-passed signal) with 100 scans; m = 2 with a
+    shorter ``ramp_time`` is the option for a plant that wants the shorter experiment
+    (Rel2Ch0 0.82 of the classic's time with 50 scans) with more protection than the old
+    hit gives that ramp.
+
     Noise phase length (issue 11): ``noise_samples`` (100) is the maximum; from
     ``noise_min`` (default 30) valid samples on, the phase ends at the first sample at
     which the drift test is clear either way: |a|/se <= 1 (no drift to speak of) or
@@ -231,7 +264,15 @@ class Autotuner(RelayExperiment):
     Announced end: ``expected_end_s`` (and meta ``predictions``: event, at_s, end_s) is
     published at the relay start — NaN there, since nothing of the process's time scale has
     been measured yet (RelAuto: its time limit) — and refined at every switch. After switch
-    1 the low level is predicted as 0.7 × (relay start → switch 1), from the batch.
+    1 the low level is predicted as 1.5 × t1_eff, t1_eff = t1 − 0.8·(t1 − t1_drive): t1 the
+    relay start → switch 1, t1_drive the time a step to the first level's final amplitude
+    would need to apply the drive ∫|u − u0|dt the relay applied to switch 1 (t1 without a
+    ramp), so t1 − t1_drive is the exponential start's drive deficit. The old rule 0.7 × t1
+    counted the ramp as process time: the factor it needed (batch median) was 0.75 with the
+    100-scan ramp and 1.00 with 50 scans, so a shorter ramp made the switch-1 prediction
+    fall (Rel2Ch0 72 → 41 % within ±15 %). 0.8 is the share of the deficit at which the
+    needed factor is the same for 100 and 50 scans (1.51 / 1.50, seed 0), 1.5 that factor
+    (BENCHMARKS.md "Issue 11, fourth session").
     Predicted time: from switch 2 on, remaining_s = predicted end − t, where each remaining
     level (up to crossing N+1) lasts as long as the last observed one of the same level;
     before a high level has been observed (switches 1→2 give only the low one) it is taken
@@ -271,6 +312,7 @@ class Autotuner(RelayExperiment):
     gamma: float = var_input(2.0)
     ramp_time: float = var_input(math.nan)
     ramp_start: float = var_input(RAMP_START)
+    ramp_hit_samples: int = var_input(RAMP_HIT_DEFAULT)
     chirp_amplitude: float = var_input(math.nan)
     certain: bool = var_input(False)
     auto_max_switches: int = var_input(6)
@@ -289,6 +331,9 @@ class Autotuner(RelayExperiment):
     n_end: int = var_internal(1)
     lvl0: int = var_internal(1)
     all_times: list = var_internal()
+    drive_first: float = var_internal(0.0)
+    t1_drive: float = var_internal(math.nan)
+    t_ramp_hit: float = var_internal(math.nan)
 
     # --- the scan -----------------------------------------------------------------
     def _phase_scan(self, dt: float, t: float, y: float, ok: bool) -> None:
@@ -322,6 +367,7 @@ class Autotuner(RelayExperiment):
 
     def _enter_relay(self, t: float) -> None:
         super()._enter_relay(t)
+        self.relay.hit_samples = int(self.ramp_hit_samples)
         self.pred_end = math.nan
         self._announce(t, "relay start")
 
@@ -329,7 +375,11 @@ class Autotuner(RelayExperiment):
         fresh, dt, trel, _, yf = self._relay_input(dt, t, y, ok)
         r = self.relay
         n_before = r.switches
-        r(dt, y=yf if ok else math.nan, reset=fresh)
+        if fresh:
+            self.drive_first = 0.0
+        elif n_before == 0:  # the first level's drive, as applied over the last interval
+            self.drive_first += abs(self.u - self.u_op) * dt
+        r(dt, y=yf if ok else math.nan, y_raw=y if ok else math.nan, reset=fresh)
         self.relay_high, self.relay_low = r.relay_high, r.relay_low
         if self.auto:
             if self._auto_scan(t, y, yf, r.switches != n_before):
@@ -339,6 +389,8 @@ class Autotuner(RelayExperiment):
             # applied), but its interval counts for T_period
             self.switches = min(r.switches, self.n_sw)
             self.t_period = r.t_period
+            if r.switches == 1:
+                self._latch_drive()
             if r.switches <= self.n_sw:
                 self.sw_times.append(t)
             else:
@@ -355,6 +407,14 @@ class Autotuner(RelayExperiment):
             self.remaining_s = max(self.pred_end - trel, 0.0)
         self._record(t, self._clamp(r.u), y, yf, RELAY)
 
+    def _latch_drive(self) -> None:
+        """t1_drive: the time a step to the first level's final amplitude would need to
+        apply the drive the relay applied up to switch 1 (= t1 without a ramp)."""
+        r = self.relay
+        full = r.amp_eff * (1.0 if self.lvl0 > 0 else r.gamma)
+        self.t1_drive = self.drive_first / full if full > 0.0 else math.nan
+        self.t_ramp_hit = r.t_hit
+
     def _predict(self, trel: float) -> None:
         """Predicted next switch and end (relay time) from the observed level durations."""
         times = self.relay.switch_times
@@ -362,8 +422,12 @@ class Autotuner(RelayExperiment):
         if c < 1:
             return
         d_low = d_high = math.nan
-        if c == 1:  # only the first switch: the low level as a fixed fraction of its time
-            d_low = SW1_LOW_FACTOR * times[0]  # (low first: of its own duration)
+        if c == 1:  # only the first switch: the low level as a fixed multiple of t1_eff
+            t1 = times[0]
+            td = self.t1_drive
+            if td == td:  # the ramp's drive deficit is not process time
+                t1 -= SW1_RAMP_SHARE * (t1 - td)
+            d_low = SW1_LOW_FACTOR * t1  # (low first: of its own duration)
         for k in range(1, c):  # interval after switch k, at level lvl0·(−1)^k
             if self._low_after(k):
                 d_low = times[k] - times[k - 1]
@@ -398,6 +462,8 @@ class Autotuner(RelayExperiment):
         ``auto_max_switches``. True when the experiment ended in this scan."""
         r = self.relay
         if switched:
+            if r.switches == 1:
+                self._latch_drive()
             self.all_times.append(t)
             self.t_period = r.t_period
             n = r.switches
@@ -463,7 +529,8 @@ class Autotuner(RelayExperiment):
 
     def _reset(self) -> None:
         super()._reset()
-        for name in ("remaining_s", "t_chirp", "pred_next", "pred_end"):
+        for name in ("remaining_s", "t_chirp", "pred_next", "pred_end", "t1_drive",
+                     "t_ramp_hit"):
             setattr(self, name, math.nan)
         self.predictions, self.all_times = [], []
         self.auto_stop, self.checkpoint, self.expected_end_s = "", 0, math.nan
@@ -509,6 +576,10 @@ class Autotuner(RelayExperiment):
                      f"ramp), not +inf, got {self.ramp_time!r}"),
             (lambda: _real(self.ramp_start),
              lambda: f"ramp_start must be a number, got {self.ramp_start!r}"),
+            (lambda: isinstance(self.ramp_hit_samples, int)
+             and not isinstance(self.ramp_hit_samples, bool) and self.ramp_hit_samples >= 0,
+             lambda: "ramp_hit_samples must be an int >= 0 (0: the hit on the low-passed "
+                     f"signal), got {self.ramp_hit_samples!r}"),
             (lambda: _real(self.chirp_amplitude),
              lambda: "chirp_amplitude must be a number (NaN: the relay's amplitude), got "
                      f"{self.chirp_amplitude!r}"),
@@ -535,8 +606,11 @@ class Autotuner(RelayExperiment):
             "first_level": "low" if self.lvl0 < 0 else "high",
             "chirp_at": "switch" if self.n_end == 0 else "crossing",
             "checkpoint": self.checkpoint,
+            "ramp_hit_samples": self.ramp_hit_samples,
+            "t_ramp_hit": self.t_ramp_hit,
+            "t1_drive": self.t1_drive,
         }
 
 
-__all__ = ["NOISE_MIN_DEFAULT", "SW1_LOW_FACTOR", "FIRST_LEVEL_DEFAULT", "CHIRP_AT_DEFAULT",
+__all__ = ["NOISE_MIN_DEFAULT", "SW1_LOW_FACTOR", "SW1_RAMP_SHARE", "RAMP_HIT_DEFAULT", "FIRST_LEVEL_DEFAULT", "CHIRP_AT_DEFAULT",
            "Design", "Autotuner"]

@@ -178,6 +178,59 @@ def test_relay_trigger_on_the_first_ramp_scan_uses_the_start_amplitude():
     assert r.amp_eff == pytest.approx(1.0 / 64.0) and r.u == pytest.approx(-2.0 / 64.0)
 
 
+def test_relay_raw_hit_holds_the_ramp_and_the_switch_keeps_the_held_amplitude():
+    # T_r = 6: A doubles every scan. y (the filtered signal) stays inside the band; y_raw
+    # leaves it at t = 2 and 3: the second sample beyond ε holds the ramp at the amplitude
+    # applied so far, A(2) (as a switch during the ramp takes the previous scan's A)
+    r = Relay(amplitude=1.0, gamma=2.0, ramp_time=6.0, hysteresis=0.1, hit_samples=2)
+    raw = [0.0, 0.0, 0.2, 0.2, 0.2, 0.2]
+    us = [r(1.0, y=0.0, y_raw=v).u for v in raw]
+    assert us[:3] == pytest.approx([2.0 ** (k - 6) for k in range(3)], rel=1e-12)
+    assert us[3:] == pytest.approx([2.0 ** -4] * 3, rel=1e-12)  # held: the clock stands
+    assert r.ramping and r.ramp_held and r.t_hit == 3.0 and r.switches == 0
+    r(1.0, y=0.5, y_raw=0.5)  # switch 1 on y: the held amplitude becomes Δu_eff
+    assert r.switches == 1 and not r.ramping and not r.ramp_held
+    assert r.amp_eff == pytest.approx(2.0 ** -4) and r.u == pytest.approx(-2.0 * 2.0 ** -4)
+
+
+def test_relay_raw_hit_needs_m_consecutive_valid_samples_and_releases():
+    r = Relay(amplitude=1.0, ramp_time=6.0, hysteresis=0.1, hit_samples=2)
+    r(1.0, y=0.0, y_raw=0.0)
+    r(1.0, y=0.0, y_raw=0.2)   # one sample beyond: no hit
+    r(1.0, y=0.0, y_raw=0.0)   # back inside: the count restarts
+    r(1.0, y=0.0, y_raw=0.2)
+    assert not r.ramp_held and math.isnan(r.t_hit)
+    r(1.0, y=0.0, y_raw=math.nan)  # neither counts nor resets
+    r(1.0, y=0.0, y_raw=0.2)       # the second valid sample beyond: held
+    assert r.ramp_held and r.t_hit == 5.0
+    held = r.u
+    r(1.0, y=0.0, y_raw=0.05)
+    assert r.ramp_held and r.u == held
+    r(1.0, y=0.0, y_raw=0.05)      # m samples back inside: the ramp goes on from there
+    assert not r.ramp_held and r.u == pytest.approx(2.0 * held, rel=1e-12)
+    assert r.t_hit == 5.0          # the first hit's time stays
+
+
+def test_relay_raw_hit_follows_the_ramps_level_and_direction():
+    # the ramp to the low level: a hit is a deviation below −ε; reverse action mirrors
+    r = Relay(amplitude=1.0, ramp_time=6.0, hysteresis=0.1, hit_samples=1, start_level=-1)
+    r(1.0, y=0.0, y_raw=0.2)
+    assert not r.ramp_held
+    r(1.0, y=0.0, y_raw=-0.2)
+    assert r.ramp_held
+    r = Relay(amplitude=1.0, ramp_time=6.0, hysteresis=0.1, hit_samples=1,
+              direction="reverse")
+    r(1.0, y=0.0, y_raw=-0.2)
+    assert r.ramp_held
+
+
+def test_relay_without_hit_samples_ignores_the_raw_measurement():
+    r = Relay(amplitude=1.0, ramp_time=6.0, hysteresis=0.1)
+    us = [r(1.0, y=0.0, y_raw=5.0).u for _ in range(9)]
+    assert us[:7] == pytest.approx([2.0 ** (k - 6) for k in range(7)], rel=1e-12)
+    assert not r.ramp_held and math.isnan(r.t_hit)
+
+
 def test_relay_reverse_acting_mirrors():
     r = Relay(amplitude=1.0, hysteresis=0.1, direction="reverse")
     assert r(1.0, y=0.5).u == 1.0  # y above: not a trigger for reverse action

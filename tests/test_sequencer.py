@@ -469,3 +469,44 @@ def test_a_new_start_forgets_the_previous_drift_estimate():
     meta = at.experiment()["meta"]
     assert at.aborted and at.phase == "ABORT" and len(at.experiment()["t"]) == 2
     assert math.isnan(meta["drift_estimated"]) and math.isnan(meta["drift"])
+
+
+# --- the switch-1 prediction and the ramp ------------------------------------------------
+
+
+@pytest.mark.parametrize("ramp_time", [0.0, 1.0, 2.0])
+def test_t1_drive_is_the_ramps_drive_as_step_time(ramp_time):
+    """t1_drive = ∫|u − u0| dt to switch 1 / Δu_eff: t1 without a ramp, t1 minus the
+    exponential start's deficit T_r·(1 − (1 − r0)/ln(1/r0)) with a finished one."""
+    from function_blocks.sequencer import SW1_LOW_FACTOR, SW1_RAMP_SHARE
+
+    h = 0.01
+    at = Autotuner(design="Rel2Ch0", noise_samples=20, noise_min=0, ramp_time=ramp_time)
+    run(at, fotd(T=2.0, L=1.0, h=h), h, noise=0.01, seed=2)
+    m = at.experiment()["meta"]
+    t1 = m["switch_times"][0] - m["t_relay_start"]
+    r0 = 1.0 / 64.0
+    deficit = ramp_time * (1.0 - (1.0 - r0) / math.log(1.0 / r0))
+    assert m["relay_amplitude"] == 1.0 and t1 > ramp_time  # the ramp ended before switch 1
+    assert m["t1_drive"] == pytest.approx(t1 - deficit, abs=2 * h)
+    # the announcement at switch 1 (Rel2Ch0: low, then high = γ·low, to crossing 3)
+    t1_eff = t1 - SW1_RAMP_SHARE * (t1 - m["t1_drive"])
+    d_low = SW1_LOW_FACTOR * t1_eff
+    sw1 = next(p for p in m["predictions"] if p["event"] == "switch 1")
+    assert sw1["end_s"] == pytest.approx(m["t_relay_start"] + t1 + 3.0 * d_low, rel=1e-9)
+
+
+def test_switch1_prediction_hardly_depends_on_the_ramp():
+    """The ramp's deficit is not process time: the predicted low level after switch 1
+    stays within 15 % between no ramp and a ramp as long as the process's T_u (it was
+    0.7·t1, which grows with the ramp)."""
+    h = 0.01
+    lows = []
+    for ramp_time in (0.0, 3.0):
+        at = Autotuner(design="Rel2Ch0", noise_samples=20, noise_min=0, ramp_time=ramp_time)
+        run(at, fotd(T=2.0, L=1.0, h=h), h, noise=0.01, seed=2)
+        m = at.experiment()["meta"]
+        t_sw1 = m["switch_times"][0]
+        sw1 = next(p for p in m["predictions"] if p["event"] == "switch 1")
+        lows.append((sw1["end_s"] - t_sw1) / 3.0)
+    assert lows[1] == pytest.approx(lows[0], rel=0.15)

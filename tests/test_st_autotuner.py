@@ -87,6 +87,14 @@ TF = {"type": "tf", "num": [1.0], "den": [5.0, 1.0], "delay": 1.0}
     dict(params=dict(chirp_at="switch")),                       # the chirp from switch 2
     dict(params=dict(first_level="weak")),                      # invalid
     dict(params=dict(design="RelAuto", chirp_at="later")),      # invalid
+    # the ramp's hit on the raw deviation: a sensitive process (Δu 20× what suits it)
+    dict(params=dict(ramp_time=6.0, ramp_hit_samples=2, relay_amplitude=20.0)),
+    dict(params=dict(ramp_time=6.0, ramp_hit_samples=2, relay_amplitude=20.0,
+                     first_level="low", direction="reverse"), gain=-1.0),
+    dict(params=dict(ramp_time=6.0, ramp_hit_samples=3), nans=(60, 61, 62)),
+    dict(params=dict(design="RelAuto", ramp_time=6.0, ramp_hit_samples=2,
+                     relay_amplitude=20.0)),
+    dict(params=dict(ramp_hit_samples=-1)),                     # invalid
 ])
 def test_scripted_experiments_are_identical(case):
     h = 0.1

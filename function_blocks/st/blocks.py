@@ -126,6 +126,8 @@ def st_autotuner_class() -> type[FunctionBlock]:
                 "auto_stop": self.auto_stop, "checkpoint": self.checkpoint,
                 "first_level": "low" if self.lvl0 < 0 else "high",
                 "chirp_at": "switch" if self.n_end == 0 else "crossing",
+                "ramp_hit_samples": self.ramp_hit_samples, "t_ramp_hit": self.t_ramp_hit,
+                "t1_drive": self.t1_drive,
                 "done": self.done, "aborted": self.aborted, "abort_reason": self.abort_reason,
                 "implementation": "st",
             }

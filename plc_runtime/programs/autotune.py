@@ -11,7 +11,7 @@ Registered type ``autotune_session`` (parameters; ``var`` = a declared image var
     pid: {K, Ti, Td: 0, b: 1, u_min, u_max}        the current ("old") parameters
     autotune: {design: Rel2Ch2, relay_amplitude: 1, gamma: 2, noise_samples: 100,
                hysteresis_factor: 3, y_min, y_max, timeout, direction: direct,
-               noise_min: 30, ramp_time, x: 0.01, min_hysteresis: 0,
+               noise_min: 30, ramp_time, ramp_hit_samples, x: 0.01, min_hysteresis: 0,
                auto_max_switches: 6, auto_time_limit}      (auto_*: RelAuto only)
     apply: auto | confirm       apply the suggested tuning at once, or on operator
                                 confirmation (a rising edge of the confirm var, or the
@@ -88,7 +88,7 @@ from typing import Any
 from function_blocks.classic_relay import ClassicRelayAutotuner
 from function_blocks.pid import AUTO, PID, TUNING
 from function_blocks.relay_experiment import RelayExperiment
-from function_blocks.sequencer import NOISE_MIN_DEFAULT, Autotuner, Design
+from function_blocks.sequencer import NOISE_MIN_DEFAULT, RAMP_HIT_DEFAULT, Autotuner, Design
 from plc_runtime.config.schema import (
     REQUIRED,
     Key,
@@ -823,6 +823,10 @@ AUTOTUNE_PARAMS = declare("program autotune_session.autotune", Section("autotune
         "at most noise_samples); 0: the fixed length noise_samples", min=0, max=10**7),
     Key("ramp_time", "number", None, "exponential start A0 → Δu (omitted: the noise "
         "phase's duration; 0: none)", units="s", min=0.0, max=1e9),
+    Key("ramp_hit_samples", "integer", RAMP_HIT_DEFAULT, "the exponential start's hit (the "
+        "freeze of Δu_eff): m consecutive samples of the raw deviation beyond ε hold the "
+        "ramp, m back inside release it; 0: the hit is the switch on the low-passed signal",
+        min=0, max=1000),
     Key("x", "number", 0.01, "low-pass filter parameter σ_des²/σ_η²", gt=0.0, max=1.0),
     Key("min_hysteresis", "number", 0.0, "floor of the relay hysteresis ε",
         units="pv units", min=0.0, max=1e12),
@@ -843,8 +847,8 @@ AUTOTUNE_PARAMS = declare("program autotune_session.autotune", Section("autotune
        "waiting); it stops when the worker reports the model certain (ν-gap bound <= "
        "threshold), at auto_time_limit or at auto_max_switches."))
 
-OUR_EXPERIMENT_ONLY = ("design", "gamma", "noise_min", "ramp_time", "x", "auto_max_switches",
-                       "auto_time_limit", "first_level", "chirp_at")
+OUR_EXPERIMENT_ONLY = ("design", "gamma", "noise_min", "ramp_time", "ramp_hit_samples", "x",
+                       "auto_max_switches", "auto_time_limit", "first_level", "chirp_at")
 """Keys of the ``autotune`` section the classic baseline does not take (it keeps its own
 noise phase, filter and relay: the existing tuner as it is)."""
 

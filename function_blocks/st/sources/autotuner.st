@@ -40,6 +40,9 @@ VAR_INPUT
     ramp_from_noise   : BOOL := TRUE;    (* ramp time = the noise phase's duration *)
     ramp_time         : LREAL := 0.0;    (* else: exponential start A0 -> du; <= 0: none *)
     ramp_start        : LREAL := 0.015625;   (* A0/du = 1/64 *)
+    ramp_hit_samples  : DINT := 0;       (* m >= 1: the ramp's hit on the raw deviation,
+                                            m consecutive samples beyond eps; 0: on the
+                                            low-passed signal (the switching condition) *)
     min_hysteresis    : LREAL := 0.0;    (* eps >= this, always *)
     max_bad_samples   : DINT := 3;       (* consecutive NaN/inf y tolerated (held) *)
     chirp_amplitude   : LREAL := 0.0;    (* <= 0 or NaN: the relay's du_eff *)
@@ -105,6 +108,9 @@ VAR_OUTPUT
     chirp_duration : LREAL;
     chirp_amp      : LREAL;
     chirp_f_end    : LREAL;
+    t1_drive       : LREAL;          (* the first level's drive up to switch 1, as the time
+                                        of a step to its final amplitude *)
+    t_ramp_hit     : LREAL;          (* relay time of the ramp's first hit; NaN: none *)
 END_VAR
 VAR CONSTANT
     AT_CAPACITY     : DINT := 30000;  (* samples in the record (h = 0.1 s: 50 min) *)
@@ -112,7 +118,8 @@ VAR CONSTANT
     AT_MAX_BAD      : DINT := 1000;   (* recorded indices of non-finite samples *)
     AT_MAX_TIMES    : DINT := 64;     (* switch/crossing times kept *)
     AT_MAX_PRED     : DINT := 70;     (* announcements kept *)
-    SW1_LOW_FACTOR  : LREAL := 0.7;   (* predicted low level after switch 1 *)
+    SW1_LOW_FACTOR  : LREAL := 1.5;   (* predicted low level after switch 1 = this*t1_eff *)
+    SW1_RAMP_SHARE  : LREAL := 0.8;   (* t1_eff = t1 - this*(t1 - t1_drive) *)
     DRIFT_CLEAR     : LREAL := 1.0;   (* noise phase may end when |a|/se <= 1 ... *)
     DRIFT_KNOWN     : LREAL := 10.0;  (* ... or >= 10 *)
     NO_LIMIT        : LREAL := 1.0E308;
@@ -150,6 +157,8 @@ VAR
     r_gamma     : LREAL := 2.0;
     r_dir       : STRING := 'direct';
     r_ramp_start : LREAL := 0.015625;
+    r_hit_samples : DINT;
+    drive_first  : LREAL;
 END_VAR
 VAR_TEMP
     edge : BOOL;  t : LREAL;  ok : BOOL;  yf : LREAL;  nan : LREAL;  problem : STRING;
@@ -159,7 +168,7 @@ VAR_TEMP
     tr : LREAL;
     (* relay scan *)
     dt_rel : LREAL;  trel : LREAL;  ref : LREAL;  y_lp : LREAL;  fresh : BOOL;
-    n_before : DINT;  amp : LREAL;  uc : LREAL;  rec_phase_now : SINT;
+    n_before : DINT;  amp : LREAL;  y_raw_now : LREAL;  full : LREAL;  uc : LREAL;  rec_phase_now : SINT;
     (* prediction *)
     c : DINT;  k : DINT;  d_low : LREAL;  d_high : LREAL;  d : LREAL;  tp : LREAL;
     t_last : LREAL;  t_next : LREAL;  first : BOOL;
@@ -183,6 +192,7 @@ IF NOT active THEN
         t_period := nan;  remaining_s := nan;  y0 := nan;  noise_sigma := nan;
         drift := nan;  hysteresis := nan;  relay_high := nan;  relay_low := nan;
         t_relay := nan;  t_chirp := nan;  ramp_used := nan;  pred_next := nan;
+        t1_drive := nan;  t_ramp_hit := nan;
         pred_end := nan;  drift_raw := nan;  drift_diff := nan;  t_end_crossing := nan;
         noise_free := FALSE;
         rec_n := 0;  n_sw_times := 0;  n_bad := 0;  rec_full := FALSE;
@@ -282,6 +292,9 @@ IF NOT active THEN
                               DINT_TO_STRING(max_bad_samples));
         ELSIF NOT ramp_from_noise AND ramp_time = INF_LREAL() THEN
             problem := 'ramp_time must be a number (NaN: the noise phase duration; <= 0: no ramp), not +inf';
+        ELSIF ramp_hit_samples < 0 THEN
+            problem := CONCAT('ramp_hit_samples must be an int >= 0 (0: the hit on the low-passed signal), got ',
+                              DINT_TO_STRING(ramp_hit_samples));
         ELSE
             problem := '';
         END_IF;
@@ -445,6 +458,7 @@ ELSIF NOT stopping AND phase = 'RELAY' THEN
         r_gamma := gamma;
         r_dir := direction;
         r_ramp_start := ramp_start;
+        r_hit_samples := ramp_hit_samples;
         IF noise_free THEN
             lp_sigma := 0.0;
         ELSE
@@ -495,12 +509,19 @@ ELSIF NOT stopping AND phase = 'RELAY' THEN
     lp(y := y_lp, x := x_lp, sigma := lp_sigma, reset := FALSE);
     yf := ref + lp.yf;
     n_before := relay.switches;
+    IF fresh THEN
+        drive_first := 0.0;
+    ELSIF n_before = 0 THEN  (* the first level's drive, as applied over the last interval *)
+        drive_first := drive_first + ABS(u - u_op) * dt_rel;
+    END_IF;
     IF ok THEN
         y_lp := yf;
+        y_raw_now := y;
     ELSE
         y_lp := nan;
+        y_raw_now := nan;
     END_IF;
-    relay(y := y_lp, y0 := y0, drift := drift, hysteresis := hysteresis, u0 := u_op,
+    relay(y := y_lp, y_raw := y_raw_now, hit_samples := r_hit_samples, y0 := y0, drift := drift, hysteresis := hysteresis, u0 := u_op,
           amplitude := r_amp, gamma := r_gamma, direction := r_dir,
           n_switches := n_sw + n_end, ramp_time := ramp_used, ramp_start := r_ramp_start,
           start_level := lvl0, reset := fresh, dt := dt_rel);
@@ -517,6 +538,21 @@ ELSIF NOT stopping AND phase = 'RELAY' THEN
         tl := auto_time_limit;
         IF switched THEN
             nsw := relay.switches;
+            IF nsw = 1 THEN
+                (* t1_drive: the drive up to switch 1 as the time of a step to the final
+                   amplitude of the first level (= t1 without a ramp) *)
+                IF lvl0 > 0 THEN
+                    full := relay.amp_eff;
+                ELSE
+                    full := relay.amp_eff * r_gamma;
+                END_IF;
+                IF full > 0.0 THEN
+                    t1_drive := drive_first / full;
+                ELSE
+                    t1_drive := nan;
+                END_IF;
+                t_ramp_hit := relay.t_hit;
+            END_IF;
             IF nsw <= AT_MAX_TIMES THEN
                 sw_times[nsw] := t;
             END_IF;
@@ -556,6 +592,22 @@ ELSIF NOT stopping AND phase = 'RELAY' THEN
         (* crossing N+1 ends the relay phase: not a switch, but its interval counts *)
         switches := MIN(relay.switches, n_sw);
         t_period := relay.t_period;
+        nsw := relay.switches;
+        IF nsw = 1 THEN
+            (* t1_drive: the drive up to switch 1 as the time of a step to the final
+               amplitude of the first level (= t1 without a ramp) *)
+            IF lvl0 > 0 THEN
+                full := relay.amp_eff;
+            ELSE
+                full := relay.amp_eff * r_gamma;
+            END_IF;
+            IF full > 0.0 THEN
+                t1_drive := drive_first / full;
+            ELSE
+                t1_drive := nan;
+            END_IF;
+            t_ramp_hit := relay.t_hit;
+        END_IF;
         IF relay.switches <= n_sw THEN
             n_sw_times := n_sw_times + 1;
             sw_times[n_sw_times] := t;
@@ -609,7 +661,11 @@ ELSIF NOT stopping AND phase = 'RELAY' THEN
             d_low := nan;
             d_high := nan;
             IF c = 1 THEN  (* only the first switch: the low level as a fraction of its time *)
-                d_low := SW1_LOW_FACTOR * relay.switch_times[1];
+                d := relay.switch_times[1];
+                IF t1_drive = t1_drive THEN  (* the ramp's drive deficit is not process time *)
+                    d := d - SW1_RAMP_SHARE * (d - t1_drive);
+                END_IF;
+                d_low := SW1_LOW_FACTOR * d;
             END_IF;
             FOR k := 1 TO c - 1 DO  (* interval after switch k, at level lvl0*(-1)^k *)
                 IF (k MOD 2 = 1) = (lvl0 > 0) THEN

@@ -19,6 +19,10 @@ VAR_INPUT
     ramp_time  : LREAL := 0.0;       (* T_r: time from A0 to du; <= 0 or NaN: no ramp *)
     ramp_start : LREAL := 0.015625;  (* A0/du = 1/64 *)
     start_level : DINT := 1;         (* +1: the ramp goes to the high level first, -1: low *)
+    y_raw      : LREAL;              (* unfiltered measurement (the ramp's hit) *)
+    hit_samples : DINT := 0;         (* m >= 1: the ramp's hit is y_raw beyond eps for m
+                                        consecutive valid samples; <= 0: the switching
+                                        condition on y *)
     reset      : BOOL := FALSE;      (* TRUE: restart at t = 0 with the ramp *)
     dt         : LREAL;              (* cycle time, s *)
 END_VAR
@@ -26,6 +30,8 @@ VAR_OUTPUT
     u            : LREAL;            (* relay output *)
     level        : DINT := 1;        (* +1 high, -1 low (the ramp has start_level's) *)
     ramping      : BOOL;             (* still on the exponential start *)
+    ramp_held    : BOOL;             (* the ramp's hit holds the amplitude *)
+    t_hit        : LREAL;            (* s from relay start of the first hit; NaN: none *)
     amp_eff      : LREAL;            (* du_eff (= du unless the ramp was cut short) *)
     relay_high   : LREAL;            (* u0 + du_eff *)
     relay_low    : LREAL;            (* u0 - gamma*du_eff *)
@@ -44,6 +50,8 @@ VAR
     started     : BOOL;
     amp_applied : LREAL;
     t_last      : LREAL;             (* time of the previous switch *)
+    t_ramp      : LREAL;             (* the ramp's clock: stands still while held *)
+    hit_count   : DINT;              (* consecutive valid y_raw on the other side *)
 END_VAR
 VAR_TEMP
     s   : LREAL;
@@ -52,6 +60,9 @@ VAR_TEMP
     gap : LREAL;
     new_level : DINT;
     switched  : BOOL;
+    dt_now    : LREAL;
+    dev_raw   : LREAL;
+    beyond    : BOOL;
 END_VAR
 
 IF reset OR NOT started THEN
@@ -72,16 +83,45 @@ IF reset OR NOT started THEN
     amp_eff := amplitude;
     ramping := ramp_time > 0.0 AND ramp_start < 1.0;
     amp_applied := 0.0;
+    t_ramp := 0.0;
+    ramp_held := FALSE;
+    t_hit := NAN_LREAL();
+    hit_count := 0;
+    dt_now := 0.0;
 ELSE
-    t := t + dt;
+    dt_now := dt;
+END_IF;
+t := t + dt_now;
+IF direction = 'reverse' THEN
+    s := -1.0;
+ELSE
+    s := 1.0;
+END_IF;
+IF ramping AND hit_samples >= 1 THEN
+    (* the ramp's hit: m consecutive valid raw samples beyond eps hold the ramp, m back
+       inside release it; a non-finite y_raw neither counts nor resets the count *)
+    dev_raw := s * (y_raw - y0 - drift * t);
+    IF dev_raw - dev_raw = 0.0 THEN
+        beyond := DINT_TO_LREAL(level) * dev_raw > hysteresis;
+        IF beyond <> ramp_held THEN
+            hit_count := hit_count + 1;
+            IF hit_count >= hit_samples THEN
+                ramp_held := beyond;
+                hit_count := 0;
+                IF beyond AND t_hit <> t_hit THEN
+                    t_hit := t;
+                END_IF;
+            END_IF;
+        ELSE
+            hit_count := 0;
+        END_IF;
+    END_IF;
+END_IF;
+IF ramping AND NOT ramp_held THEN
+    t_ramp := t_ramp + dt_now;
 END_IF;
 switched := FALSE;
 IF y - y = 0.0 THEN  (* finite y: a switching decision *)
-    IF direction = 'reverse' THEN
-        s := -1.0;
-    ELSE
-        s := 1.0;
-    END_IF;
     dev := s * (y - y0 - drift * t);
     deviation := dev;
     IF level > 0 AND dev > hysteresis THEN
@@ -94,6 +134,7 @@ IF y - y = 0.0 THEN  (* finite y: a switching decision *)
     IF switched THEN
         IF ramping THEN
             ramping := FALSE;
+            ramp_held := FALSE;
             (* the amplitude applied so far; A(0) if the very first scan triggers *)
             IF amp_applied > 0.0 THEN
                 a := amp_applied;
@@ -125,13 +166,14 @@ IF y - y = 0.0 THEN  (* finite y: a switching decision *)
 END_IF;
 IF ramping THEN
     (* A(t) = du*r0^(1 - t/T_r) for t < T_r, du afterwards *)
-    IF ramp_time > 0.0 AND t < ramp_time AND ramp_start > 0.0 AND ramp_start < 1.0 THEN
-        a := amplitude * EXPT(ramp_start, 1.0 - t / ramp_time);
+    IF ramp_time > 0.0 AND t_ramp < ramp_time AND ramp_start > 0.0 AND ramp_start < 1.0 THEN
+        a := amplitude * EXPT(ramp_start, 1.0 - t_ramp / ramp_time);
     ELSE
         a := amplitude;
     END_IF;
     IF a >= amplitude THEN
         ramping := FALSE;
+        ramp_held := FALSE;
     END_IF;
     amp_applied := a;
     IF level > 0 THEN
