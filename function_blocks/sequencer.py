@@ -612,5 +612,5 @@ class Autotuner(RelayExperiment):
         }
 
 
-__all__ = ["NOISE_MIN_DEFAULT", "SW1_LOW_FACTOR", "SW1_RAMP_SHARE", "RAMP_HIT_DEFAULT", "FIRST_LEVEL_DEFAULT", "CHIRP_AT_DEFAULT",
-           "Design", "Autotuner"]
+__all__ = ["NOISE_MIN_DEFAULT", "SW1_LOW_FACTOR", "SW1_RAMP_SHARE", "RAMP_HIT_DEFAULT",
+           "FIRST_LEVEL_DEFAULT", "CHIRP_AT_DEFAULT", "Design", "Autotuner"]
