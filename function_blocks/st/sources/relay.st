@@ -19,7 +19,8 @@ VAR_INPUT
     ramp_time  : LREAL := 0.0;       (* T_r: time from A0 to du; <= 0 or NaN: no ramp *)
     ramp_start : LREAL := 0.015625;  (* A0/du = 1/64 *)
     start_level : DINT := 1;         (* +1: the ramp goes to the high level first, -1: low *)
-    y_raw      : LREAL;              (* unfiltered measurement (the ramp's hit) *)
+    y_raw      : LREAL;              (* unfiltered measurement (the ramp's hit; no NaN
+                                        default in IEC: wire it when hit_samples >= 1) *)
     hit_samples : DINT := 0;         (* m >= 1: the ramp's hit is y_raw beyond eps for m
                                         consecutive valid samples; <= 0: the switching
                                         condition on y *)
