@@ -323,3 +323,37 @@ def test_relauto_program_without_a_handoff_runs_to_its_limit():
     prog = run_program(None, auto_max_switches=2)
     assert "auto_max_switches" in prog.experiment["meta"]["auto_stop"]
     assert prog.auto_results == []
+
+
+# --- the exponential start's hit on the raw deviation: the configuration's key ----------
+
+
+def test_ramp_hit_samples_reaches_the_block_through_the_configuration():
+    """`autotune: {ramp_hit_samples: 2}` of the experiment program is the block's input;
+    on a process 20× more sensitive than Δu suits the raw hit cuts the amplitude that the
+    hit on the low-passed signal leaves larger (batch process 1, 100-scan ramp)."""
+    from plant_sim import amigo_batch
+    from plc_runtime.apps.batch import run_experiment
+
+    entry = amigo_batch()[0]
+    tu = 2 * math.pi / entry.process().ultimate()[1]
+    amps = {}
+    for m in (0, 2):
+        params = {"design": "Rel2Ch0", "relay_amplitude": 20.0, "ramp_hit_samples": m,
+                  "timeout": 200 * tu}
+        exp, _ = run_experiment(1, entry.h, 0.01, 0, params, classic=False,
+                                max_time=220 * tu)
+        meta = exp["meta"]
+        assert meta["done"] and meta["ramp_hit_samples"] == m
+        assert math.isnan(meta["t_ramp_hit"]) == (m == 0)
+        amps[m] = meta["relay_amplitude"]
+    assert amps[2] < amps[0] < 20.0
+
+
+def test_ramp_hit_samples_is_checked_by_the_configuration():
+    from plc_runtime.config.schema import ConfigError
+    from plc_runtime.programs.autotune import AUTOTUNE_PARAMS
+
+    with pytest.raises(ConfigError, match=r"autotune\.ramp_hit_samples: must be >= 0"):
+        AUTOTUNE_PARAMS.check({"ramp_hit_samples": -1}, "program.autotune")
+    assert AUTOTUNE_PARAMS.check({"ramp_hit_samples": 3}, "p")["ramp_hit_samples"] == 3
