@@ -234,8 +234,9 @@ class Autotuner(RelayExperiment):
     whole experiment (max |y − y0| median 89 → 48 ε, 263 → 138 ε); but the deviation before
     switch 1 is the same as with the old hit at every ramp length (100 scans 4.7 / 8.7 ε
     median / p95, 50: 5.8 / 12.1, 25: 8.4 / 14.5): it is set by how far the ramp grew
-    during the process's own delay before any detector could see the response (the batch
-    processes' L is 10–50 scans at h = T_u/100), not by the detector. So no shorter ramp
+    during the process's own delay and lags before any detector could see the response
+    (at the batch's h = T_u/100 a unit step's response needs 23–130 scans, median 43, to
+    reach ε; the ramp grows 2^(6D/T_r) in D scans), not by the detector. So no shorter ramp
     protects as well as the 100-scan one, with either hit. With Δu = 1 (an amplitude that
     suits the process) the raw hit also cuts the 100-scan ramp (Δu_eff median 0.61, t/classic
     0.86 → 0.89) and leaves the 50-scan one alone (identical records). Hence the default
