@@ -235,7 +235,7 @@ class Autotuner(RelayExperiment):
     switch 1 is the same as with the old hit at every ramp length (100 scans 4.7 / 8.7 ε
     median / p95, 50: 5.8 / 12.1, 25: 8.4 / 14.5): it is set by how far the ramp grew
     during the process's own delay and lags before any detector could see the response
-    (at the batch's h = T_u/100 a unit step's response needs 23–130 scans, median 43, to
+    (at the batch's h = T_u/100 a unit step's response needs 23–132 scans, median 43, to
     reach ε; the ramp grows 2^(6D/T_r) in D scans), not by the detector. So no shorter ramp
     protects as well as the 100-scan one, with either hit. With Δu = 1 (an amplitude that
     suits the process) the raw hit also cuts the 100-scan ramp (Δu_eff median 0.61, t/classic
