@@ -5,12 +5,34 @@ Method ("linearised covariance + sampled nu-gap"):
 1. The Jacobian J of the simulated output with respect to every estimated parameter (the
    poles a and the delay L by finite differences of the exact ZOH simulation, the linear
    ones - numerator b, offset, drift, initial state - exactly: their regressors) at the
-   optimum.  Cov = s^2 (J^T J)^{-1}, s^2 = RSS / (N - p).
+   optimum (:func:`jacobian`).  Cov = s^2 (J^T J)^{-1}, s^2 = RSS / (N - p).  A
+   critically damped SOTD (``identify.overdamped_sotd``: a = (2p, p^2), one pole
+   parameter estimated, not two) gets the Jacobian of its own parameter p,
+   dy/dp = 2 dy/da1 + 2p dy/da0, and Cov(a1, a0) = M Cov_p M^T with M = (2, 2p): rank one
+   along the curve the fit moves on (:func:`critically_damped`).  Before (until the fourth
+   session) the free pair's covariance was used, which counts a parameter the fit did not
+   estimate along the MSE valley a1 <-> a0 of a lag-dominated record: Monte Carlo (below)
+   on batch processes 30 and 41 gave predicted standard errors 2.2-2.3x the empirical
+   spread of the estimates and q 1.8-2.2x the true nu-gap's 95 % quantile; on the batch the
+   408 of 1,197 cases whose chosen model is this SOTD had q at 4.46x the true nu-gap
+   (median per case; the white ones: 2.98x after, coverage of q 94.4 -> 90.8 %).
 2. The residual is not white when the structure is not exact or the noise is coloured:
    Cov is multiplied by the long-run variance factor 1 + 2 sum_k (1 - k/K) rho_k of the
    residual (Bartlett window, K = 4 sqrt N), i.e. the data are counted as N / factor
    independent samples.  This is what makes the bound honest on short, lag-dominated
-   records where the residual is mostly model error.
+   records where the residual is mostly model error.  Measured and kept as options of
+   :func:`covariance` (``method``), not used: the Newey-West sandwich
+   (J^T J)^-1 S (J^T J)^-1 of the scores J_t r_t (:func:`hac_meat`), with the fixed window
+   K = 4 sqrt N ("hac_fixed": biased low on a white residual of a short record, whose
+   scores sum to zero at the optimum - predicted sd 0.57-0.84x the empirical spread on
+   processes 13, 30, 41, 90, coverage of q 74-79 % on 13 and 90) and with Andrews' AR(1)
+   bandwidth ("hac": equal to the plain covariance on white residuals; on the coloured
+   ones, where the error is a bias the seeds share, it covers less than the scalar f
+   and the batch's calibration seed 1 cannot reach 90 % coverage with any swept structure
+   term: at most 89.2 %).  With white measurement noise and a deterministic model error
+   no residual-based inflation is the estimate's variance (the plain covariance matches
+   the spread over seeds on the coloured processes 55, 62, 113, 130: 0.55-2.8x, f 4-24);
+   the inflation by f is the bias cover that step 4 completes.
 3. ``SAMPLES`` parameter vectors are drawn from N(theta, Cov) (poles and delay clamped to
    their bounds); the chordal distance of each to the nominal model is evaluated on one
    frequency grid (vectorised), and the 95 % quantile of the sup over the grid is the
@@ -22,40 +44,49 @@ Method ("linearised covariance + sampled nu-gap"):
    The bound adds ``STRUCTURE`` max(0, 1 - (1 + tau)/f) s:
 
    * (1 - 1/f) is the share of the residual's low-frequency power beyond white noise;
-     tau = ``Z_WHITE`` sqrt(16/3) N^(-1/4) is the standard error of the Bartlett estimate
-     of f for a *white* residual (0.50 at N = 450), so an f within its sampling error of
-     1 adds nothing (before: every f > 1 added, 0.02 at f = 1.07, twice the median
-     variance part);
+     tau = ``Z_WHITE`` sqrt(16/3) N^(-1/4), ``Z_WHITE`` standard errors of the Bartlett
+     estimate of f for a *white* residual (0.50 per standard error at N = 450), so an f
+     within its sampling error of 1 adds nothing;
    * s = :func:`chordal_scale` = 2 max_w |P|/(1 + |P|^2) is the chordal size of a 100 %
      relative model error in the model's own units: 1 wherever |P| crosses 1 (every batch
      process with a static gain >= 1), 0.078 for the double tank's 0.039 m/V, where the
      unscaled term made the bound 0.28 against a true nu-gap of 0.007 (issue 11).
 
    Calibrated over the batch (``benchmarks/identification_calibration.py``: 133 processes
-   x Rel2Ch2 / Rel2Ch0 / Rel3Ch0 x seeds 0, 1, 2, sigma 0.01, 1,197 cases; 2026-12-15 on
-   main at 3acc491): on seed 1, among the swept (z, c) whose coverage reaches the 90 %
-   target, the smallest median ratio: ``Z_WHITE`` = 2, ``STRUCTURE`` = 0.5 (coverage
-   91.2 %, median bound / median true nu-gap 2.66); checked on seeds 0 and 2: 94.0 % /
-   4.61 and 93.2 % / 3.86, pooled 92.8 % / 3.56 (the earlier 0.30 (1 - 1/f) on the same
-   fits: 96.7 / 5.32, 92.5 / 3.00, 94.5 / 4.03, pooled 94.6 / 3.89).  Coverage is met on
-   every seed; the ratio <= 3 is not on seeds 0 and 2 and pooled, and no bound that keeps
-   the 95 % variance quantile can meet it there: the oracle max(q, true nu-gap), which
-   covers every case, has 4.83 / 4.03, pooled 3.75.  A seed is one noise realisation
-   shared by all 133 processes; on seeds 0 and 2 the estimates are simply better than
-   their quantile (median true nu-gap 0.0028 / 0.0032 against 0.0047), which no
-   statistic of the record can know.  What the structure term cannot see: structure
-   errors with a white residual (P3, P5 fitted by an SOTD, mostly Rel2Ch0).  Measured
-   (on main at 570b872) and not used: the spread to the competing fits
+   x Rel2Ch2 / Rel2Ch0 / Rel3Ch0 x seeds 0, 1, 2, sigma 0.01, 1,197 cases; fourth session,
+   with the double pole's covariance of step 1): on seed 1, among the swept (z, c) whose
+   coverage reaches the 90 % target, the smallest median ratio: ``Z_WHITE`` = 1,
+   ``STRUCTURE`` = 1 (coverage 90.2 %, median bound / median true nu-gap 1.93); checked on
+   seeds 0 and 2: 95.2 % / 3.57 and 93.5 % / 2.89, pooled 93.0 % / 2.65 (before the
+   double-pole covariance, with z = 2, c = 0.5: 94.0 / 4.61, 91.2 / 2.66, 93.2 / 3.86,
+   pooled 92.8 / 3.56).  The ratio <= 3 is met on seeds 1 and 2 and pooled, not on seed 0.
+   Why seed 0: a seed is one noise realisation shared by all 133 processes
+   (``default_rng(seed)`` per experiment), and it moves every process's error together;
+   seed 0's median true nu-gap is 0.0028 against seed 1's 0.0047, while q, a property of
+   the record's information, does not move.  Measured by the Monte Carlo below (10
+   processes x 20 seeds, Rel3Ch0): the per-seed median of nu-gap / the process's own
+   median spreads 0.69-1.54 over the seeds (sd of its log 0.17, against 0.075 when the
+   seeds are shuffled independently per process, p95 0.12), so one seed's batch ratio
+   moves by up to that factor whatever the estimator.  Per case the variance part is
+   calibrated where the residual is white (coverage of q: free SOTD / FOTD 89.0 %, double
+   pole 90.8 %; median q / true 2.5 and 3.0, a 95 % quantile against one draw, e.g.
+   1.96 / 0.67 = 2.9 for |N(0, 1)|), so the ratio target sits at what a calibrated 95 %
+   quantile gives.  What the structure term cannot see: structure errors with a white
+   residual (P3, P5 fitted by an SOTD, mostly Rel2Ch0) and the model-choice spread on P7
+   (86-88: the free and the critically damped SOTD alternate over the seeds, the empirical
+   spread is 3x the predicted; 14 of the 23 misses of the double pole with a white
+   residual).  Measured (on main at 570b872) and not used: the spread to the competing fits
    that explain the record about as well (SOZTD, the critically damped SOTD): within a BIC
    of 2 it adds < 1 point of coverage, within 10 it adds 2.5-3.5 points at a ratio of
    3.6-6.0; the relative size of the residual's coloured part (sqrt(var r - var(diff r)/2)
    / std yhat, times s) as the structure term: a median 2.4x below the error it should
    cover on the coloured misses, and worse than the f term in coverage and ratio.
 
-   Checked by Monte Carlo (batch process 90, Rel3Ch0, 30 noise seeds): the predicted
-   parameter standard errors are within 10 % of the empirical spread and the bound covers
-   in 90 % with a median bound 2.0x the median true nu-gap, so the variance part is
-   calibrated; its median ratio (a 95 % quantile against a median) is inherently ~2-3.
+   Checked by Monte Carlo (``benchmarks/identification_bound_mc.py``: batch processes 13,
+   30, 41, 44, 55, 62, 86, 90, 113, 130, Rel3Ch0, noise seeds 0-19): with a white residual
+   (13, 30, 41, 44, 90) the predicted standard errors are 0.94-1.44x the empirical spread
+   (1.4826 MAD over the seeds) and the median q 0.95-1.58x the true nu-gap's 95 %
+   quantile, coverage 89-100 %: the variance part is calibrated per process there.
 
 For a model whose structure the chosen model shows to be too poor (the FOTD of a second
 order process) the caller adds, by the triangle inequality of the chordal metric, the
@@ -76,10 +107,11 @@ from .models import Model
 LEVEL = 0.95
 SAMPLES = 64
 GRID = 300
-STRUCTURE = 0.50  # calibrated on the batch, seed 1; checked on seeds 0, 2 (module doc)
-Z_WHITE = 2.0  # f counts as white up to 1 + Z_WHITE standard errors of its estimate
-METHOD = ("linearised covariance (Jacobian of the exact ZOH simulation, inflated by the "
-          "residual's long-run variance factor f), 95 % quantile of the chordal nu-gap of "
+STRUCTURE = 1.0  # calibrated on the batch, seed 1; checked on seeds 0, 2 (module doc)
+Z_WHITE = 1.0  # f counts as white up to 1 + Z_WHITE standard errors of its estimate
+METHOD = ("linearised covariance (Jacobian of the exact ZOH simulation, one pole parameter "
+          "for a critically damped SOTD, inflated by the residual's long-run variance factor "
+          "f), 95 % quantile of the chordal nu-gap of "
           f"64 sampled models to the estimate, plus {STRUCTURE:g} max(0, 1 - (1 + tau)/f) s "
           "for unmodelled dynamics (tau: the standard error of f for a white residual, "
           "s = 2 max_w |P|/(1 + |P|^2): the chordal size of a relative model error)")
@@ -113,7 +145,7 @@ def long_run_factor(r: np.ndarray) -> float:
     """1 + 2 sum_k (1 - k/K) rho_k (Bartlett), >= 1: how many samples count as one."""
     r = r - r.mean()
     N = r.size
-    K = int(min(N - 1, max(1, 4 * np.sqrt(N))))
+    K = bartlett_lags(N)
     # zero padding to N + K + 1 keeps lags 0..K free of circular wrap-around (exactly the
     # linear autocorrelation there); a fast FFT length instead of 2 N (issue 10: speed)
     nfft = next_fast_len(N + K + 1, real=True)
@@ -126,9 +158,11 @@ def long_run_factor(r: np.ndarray) -> float:
     return float(max(1.0, 1.0 + 2.0 * np.sum(w * rho)))
 
 
-def covariance(fit: FitResult, t: np.ndarray, u: np.ndarray, y: np.ndarray,
-               h: float) -> Uncertainty:
-    """Linearised covariance of all parameters of ``fit`` (see module doc, steps 1-2)."""
+def jacobian(fit: FitResult, t: np.ndarray, u: np.ndarray, y: np.ndarray,
+             h: float) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
+    """(names, theta, J, r) at the optimum of ``fit``: J (N x p) the derivative of the
+    simulated output with respect to every estimated parameter (module doc, step 1), r the
+    residual."""
     proj = Projection(fit.model.kind, t, u, y, h, fit.drift_used, fit.initial_state_used,
                       fit.fixed_offset)
     a, L = np.asarray(fit.a, dtype=float), float(fit.L)
@@ -147,15 +181,118 @@ def covariance(fit: FitResult, t: np.ndarray, u: np.ndarray, y: np.ndarray,
     lo, hi = max(L - dl, 0.0), L + dl
     cols.append((theta @ proj.design(a, hi) - theta @ proj.design(a, lo)) / (hi - lo))
     J = np.column_stack([*cols, *X0])
+    full = np.concatenate((a, [L], theta))
+    return _names(fit.model.kind, proj), full, J, np.asarray(r, dtype=float)
+
+
+def critically_damped(kind: str, a: np.ndarray) -> bool:
+    """An SOTD with a double real pole, a1^2 = 4 a0 to rounding: the critically damped
+    fit (``identify.overdamped_sotd``, a = (2/T, 1/T^2)), which estimates one pole
+    parameter, not two (a free fit lands there with probability zero)."""
+    if kind != "sotd" or len(a) != 2:
+        return False
+    a1, a0 = float(a[0]), float(a[1])
+    return bool(a0 > 0 and abs(a1 * a1 - 4.0 * a0) <= 1e-9 * 4.0 * a0)
+
+
+def _double_pole(J: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(J_r, M): the Jacobian in the double pole's own parameter p = a1/2 (a = (2p, p^2):
+    dy/dp = 2 dy/da1 + 2p dy/da0) and the map M (p x p_r) from the reduced parameters to
+    the full ones, Cov_full = M Cov_r M^T (linearised)."""
+    p = 0.5 * float(a[0])
+    Jr = np.column_stack((2.0 * J[:, 0] + 2.0 * p * J[:, 1], J[:, 2:]))
+    M = np.zeros((J.shape[1], Jr.shape[1]))
+    M[0, 0], M[1, 0] = 2.0, 2.0 * p
+    M[2:, 1:] = np.eye(J.shape[1] - 2)
+    return Jr, M
+
+
+def bartlett_lags(samples: int) -> int:
+    """K = 4 sqrt N lags (at most N - 1): the Bartlett window of :func:`long_run_factor`
+    and of :func:`hac_meat`."""
+    return int(min(samples - 1, max(1, 4 * np.sqrt(samples))))
+
+
+def hac_meat(g: np.ndarray, lags: int) -> np.ndarray:
+    """Newey-West estimate sum_{|k| <= K} (1 - |k|/(K + 1)) Gamma_k of the long-run
+    covariance of the scores g (N x p, rows g_t = J_t r_t), Gamma_k = sum_t g_t g_{t+k}^T.
+
+    Computed exactly as B^T B / (K + 1), B_t = sum_{j = t-K}^{t} g_j the moving sums of the
+    full convolution with a box of K + 1 ones (its autocorrelation is the Bartlett
+    triangle): O(N p^2), no loop over lags."""
+    N, p = g.shape
+    K = max(0, min(int(lags), N - 1))
+    c = np.vstack((np.zeros((1, p)), np.cumsum(g, axis=0)))  # c[i] = sum of g[:i]
+    c = np.vstack((c, np.broadcast_to(c[-1], (K, p))))
+    B = c[K + 1:] - c[:-(K + 1)] if K > 0 else g
+    B = np.vstack((c[1:K + 1], B)) if K > 0 else B
+    return (B.T @ B) / (K + 1)
+
+
+def andrews_lags(g: np.ndarray) -> int:
+    """Andrews' (1991) data-dependent Bartlett bandwidth from AR(1) fits to the score
+    columns g (N x p): K = 1.1447 (alpha N)^(1/3) with
+    alpha = sum 4 rho^2 s^4 / ((1 - rho)^6 (1 + rho)^2) / sum s^4 / (1 - rho)^4, at most
+    :func:`bartlett_lags`.  White scores give K ~ 0 (the plain covariance, without the
+    downward bias a wide window has on a short record, whose scores sum to zero at the
+    optimum); strongly correlated ones a window as wide as their correlation."""
+    N = g.shape[0]
+    if N < 3:
+        return 0
+    x, z = g[1:], g[:-1]
+    zz = np.einsum("ij,ij->j", z, z)
+    rho = np.where(zz > 0, np.einsum("ij,ij->j", x, z) / np.where(zz > 0, zz, 1.0), 0.0)
+    rho = np.clip(rho, -0.97, 0.97)
+    s4 = np.einsum("ij,ij->j", x - rho * z, x - rho * z) / (N - 1)
+    s4 = s4 * s4
+    den = float(np.sum(s4 / (1 - rho) ** 4))
+    if den <= 0:
+        return 0
+    alpha = float(np.sum(4 * rho**2 * s4 / ((1 - rho) ** 6 * (1 + rho) ** 2))) / den
+    return int(min(bartlett_lags(N), np.floor(1.1447 * (alpha * N) ** (1 / 3))))
+
+
+COVARIANCE = "scalar"  # s^2 (J^T J)^-1 f; "hac", "hac_fixed" (Newey-West), "plain": measured
+
+
+def covariance(fit: FitResult, t: np.ndarray, u: np.ndarray, y: np.ndarray,
+               h: float, method: str | None = None) -> Uncertainty:
+    """Linearised covariance of all parameters of ``fit`` (see module doc, steps 1-2).
+
+    ``method`` (default ``COVARIANCE``): "scalar" s^2 (J^T J)^-1 times the residual's
+    long-run variance factor f (the product's); "plain" s^2 (J^T J)^-1; "hac" the
+    Newey-West sandwich (J^T J)^-1 S (J^T J)^-1 with S = :func:`hac_meat` of the scores
+    J_t r_t at Andrews' bandwidth (:func:`andrews_lags`; each parameter inflated by the
+    residual's correlation where its own regressor lives), "hac_fixed" the same at
+    K = 4 sqrt N (the last two measured, not used: module doc, step 2).  A critically
+    damped SOTD is linearised in its one pole parameter (step 1).  The reported
+    ``inflation`` is f in every case (the structure term's input)."""
+    method = COVARIANCE if method is None else method
+    names, full, J, r = jacobian(fit, t, u, y, h)
+    M = None
+    if critically_damped(fit.model.kind, fit.a):
+        J, M = _double_pole(J, np.asarray(fit.a, dtype=float))
     N, p = J.shape
-    s2 = float(r @ r) / max(N - p, 1)
     scale = np.linalg.norm(J, axis=0)
     scale[scale == 0] = 1.0
     Js = J / scale
-    cov = np.linalg.pinv(Js.T @ Js, rcond=1e-12) / np.outer(scale, scale)
+    inv = np.linalg.pinv(Js.T @ Js, rcond=1e-12)
     infl = long_run_factor(r)
-    full = np.concatenate((a, [L], theta))
-    return Uncertainty(_names(fit.model.kind, proj), full, cov * s2 * infl, infl, int(N))
+    dof = N / max(N - p, 1)  # the small-sample correction of s^2 = RSS / (N - p)
+    if method in ("hac", "hac_fixed"):
+        g = Js * r[:, None]
+        lags = andrews_lags(g) if method == "hac" else bartlett_lags(N)
+        meat = hac_meat(g, lags) * dof
+        cov = inv @ meat @ inv
+    elif method in ("scalar", "plain"):
+        cov = inv * (float(r @ r) / max(N - p, 1)) * (infl if method == "scalar" else 1.0)
+    else:
+        raise ValueError(f"unknown covariance method {method!r} "
+                         "(hac, hac_fixed, scalar, plain)")
+    cov = 0.5 * (cov + cov.T) / np.outer(scale, scale)
+    if M is not None:
+        cov = M @ cov @ M.T
+    return Uncertainty(names, full, cov, infl, int(N))
 
 
 def white_tolerance(samples: int) -> float:
@@ -251,6 +388,7 @@ def nugap_bound(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0) -> f
     return bound_parts(kind, unc, nominal, seed)[0]
 
 
-__all__ = ["LEVEL", "SAMPLES", "GRID", "STRUCTURE", "Z_WHITE", "METHOD", "Uncertainty",
-           "long_run_factor", "covariance", "white_tolerance", "chordal_scale",
+__all__ = ["LEVEL", "SAMPLES", "GRID", "STRUCTURE", "Z_WHITE", "METHOD", "COVARIANCE",
+           "Uncertainty", "long_run_factor", "jacobian", "critically_damped", "bartlett_lags",
+           "hac_meat", "andrews_lags", "covariance", "white_tolerance", "chordal_scale",
            "parts_inputs", "sampled_nugap", "structure_term", "bound_parts", "nugap_bound"]

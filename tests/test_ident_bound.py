@@ -78,3 +78,110 @@ def test_certainty_threshold_scales_with_the_plant_gain_in_its_units():
     assert c["certain"] is False
     assert c["threshold"] == pytest.approx(CERTAIN_THRESHOLD * 2 * 0.03 / (1 + 0.03**2))
     assert certainty("fotd", 0.5 * c["threshold"], small)["certain"] is True
+
+
+# --- the covariance: a Newey-West sandwich on the scores (issue 10, fourth session) ---
+
+def _ar1(rho: float, n: int, seed: int) -> np.ndarray:
+    from scipy.signal import lfilter
+
+    e = np.random.default_rng(seed).standard_normal(n + 500)
+    return lfilter([1.0], [1.0, -rho], e)[500:] * np.sqrt(1 - rho * rho)
+
+
+def test_hac_meat_is_the_bartlett_weighted_sum_of_score_autocovariances():
+    from identification.uncertainty import hac_meat
+
+    g = np.random.default_rng(1).standard_normal((60, 3))
+    K = 6
+    want = g.T @ g
+    for k in range(1, K + 1):
+        gk = g[:-k].T @ g[k:]
+        want += (1 - k / (K + 1)) * (gk + gk.T)
+    assert hac_meat(g, K) == pytest.approx(want, abs=1e-10)
+    assert hac_meat(g, 0) == pytest.approx(g.T @ g, abs=1e-12)
+
+
+def _sandwich_over_plain(x: np.ndarray, r: np.ndarray) -> float:
+    """var of the least-squares coefficient of regressor x: sandwich / plain."""
+    from identification.uncertainty import bartlett_lags, hac_meat
+
+    xx = float(x @ x)
+    plain = float(r @ r) / x.size / xx
+    meat = hac_meat((x * r)[:, None], bartlett_lags(x.size))[0, 0]
+    return meat / xx**2 / plain
+
+
+def test_sandwich_on_a_white_residual_equals_the_plain_covariance():
+    n = 4000
+    r = np.random.default_rng(2).standard_normal(n)
+    for x in (np.ones(n), np.sin(np.arange(n) * 0.01), (-1.0) ** np.arange(n)):
+        # the Bartlett estimate's standard error at K = 4 sqrt N: sqrt(16/3) N^-1/4 = 0.29
+        assert _sandwich_over_plain(x, r) == pytest.approx(1.0, abs=0.3)
+
+
+def test_sandwich_on_an_ar1_residual_widens_where_the_regressor_is_slow_only():
+    # AR(1) residual, rho = 0.8: its spectrum is (1 + rho)/(1 - rho) = 9 times the white
+    # level at frequency 0 and (1 - rho)/(1 + rho) = 1/9 at Nyquist.  A slow regressor's
+    # coefficient varies 9 times more than the plain formula says, an alternating one 9
+    # times less; the scalar long-run factor f (about 9) would widen both
+    from identification.uncertainty import long_run_factor
+
+    n, rho = 20_000, 0.8
+    r = _ar1(rho, n, 3)
+    assert long_run_factor(r) == pytest.approx(9.0, rel=0.25)
+    # Bartlett bias at K = 4 sqrt N = 565 lags: about 2 rho / ((K + 1)(1 - rho)^2) = 0.07
+    assert _sandwich_over_plain(np.ones(n), r) == pytest.approx(9.0, rel=0.25)
+    assert _sandwich_over_plain((-1.0) ** np.arange(n), r) == pytest.approx(1 / 9, rel=0.35)
+
+
+def test_covariance_methods_agree_on_a_well_modelled_record_and_reject_an_unknown_one():
+    # an exact SOTD structure with white noise: the sandwich is the plain covariance
+    # within the sampling error of its meat
+    from identification.identify import identify_full
+    from identification.uncertainty import covariance
+
+    true = ([1.0], [1.0, 0.6, 1.0], 0.5)
+    exp = relay_experiment(*true, h=0.05, design="Rel2Ch2", noise_sigma=0.01, seed=4)
+    ident = identify_full(exp, models=("sotd",), true_model=true, with_bode=False)
+    fit, ex = ident.fits["sotd"], ident.experiment
+    plain = covariance(fit, ex.t, ex.u, ex.y, ex.h, method="plain")
+    hac = covariance(fit, ex.t, ex.u, ex.y, ex.h, method="hac")
+    ratio = np.sqrt(np.diag(hac.cov) / np.diag(plain.cov))
+    assert np.all(np.abs(ratio - 1) < 0.35), dict(zip(hac.names, ratio, strict=True))
+    with pytest.raises(ValueError, match="unknown covariance method"):
+        covariance(fit, ex.t, ex.u, ex.y, ex.h, method="bootstrap")
+
+
+def test_critically_damped_sotd_is_detected_by_its_double_pole_only():
+    from identification.uncertainty import critically_damped
+
+    T = 7.3
+    assert critically_damped("sotd", np.array([2 / T, 1 / T**2]))
+    assert not critically_damped("sotd", np.array([2 / T * 1.001, 1 / T**2]))
+    assert not critically_damped("soztd", np.array([2 / T, 1 / T**2]))
+    assert not critically_damped("fotd", np.array([1 / T]))
+
+
+def test_covariance_of_a_critically_damped_sotd_has_one_pole_parameter():
+    # e^{-s}/(1 + 20 s)^2: the SOTD is the critically damped fit (a = (2p, p^2)); its
+    # covariance lives on that curve (rank one in (a1, a0), sd(a0) = p sd(a1)) and is
+    # narrower than the free pair's, which counts a parameter the fit did not estimate
+    from identification.identify import identify_full
+    from identification.uncertainty import covariance, jacobian
+
+    true = ([1.0], [400.0, 40.0, 1.0], 1.0)
+    exp = relay_experiment(*true, h=0.5, design="Rel2Ch2", noise_sigma=0.01, seed=0)
+    ident = identify_full(exp, models=("fotd", "sotd"), true_model=true, with_bode=False)
+    res = ident.result["models"]["sotd"]
+    assert res["damping"]["critically_damped"]
+    fit, ex = ident.fits["sotd"], ident.experiment
+    u = covariance(fit, ex.t, ex.u, ex.y, ex.h, method="plain")
+    p = fit.a[0] / 2
+    c = u.cov[:2, :2]
+    assert c[0, 1] / np.sqrt(c[0, 0] * c[1, 1]) == pytest.approx(1.0, abs=1e-6)
+    assert np.sqrt(c[1, 1] / c[0, 0]) == pytest.approx(p, rel=1e-6)
+    _, _, J, r = jacobian(fit, ex.t, ex.u, ex.y, ex.h)
+    free = np.linalg.inv(J.T @ J) * float(r @ r) / (J.shape[0] - J.shape[1])
+    assert np.sqrt(c[0, 0]) < np.sqrt(free[0, 0])
+    assert res["nugap"] <= res["uncertainty"]["nugap_bound"]
