@@ -5,7 +5,8 @@ the experiment with many noise seeds (``identification_accuracy.autotuner_experi
 sigma 0.01; records kept in ``--cache``).  For every record the product identifies the
 process; for the chosen model this script computes, for each covariance estimator of
 ``identification.uncertainty.covariance`` (``plain`` s^2 (J^T J)^-1, ``scalar`` times the
-residual's long-run variance factor f, ``hac`` the Newey-West sandwich), the predicted
+residual's long-run variance factor f - the product's -, ``hac_fixed`` the Newey-West
+sandwich at K = 4 sqrt N, ``hac`` at Andrews' bandwidth), the predicted
 parameter standard errors and the variance part q of the bound (the 95 % quantile of the
 chordal nu-gap of sampled models to the estimate), and the true chordal nu-gap.
 

@@ -13,9 +13,10 @@ Method ("linearised covariance + sampled nu-gap"):
    session) the free pair's covariance was used, which counts a parameter the fit did not
    estimate along the MSE valley a1 <-> a0 of a lag-dominated record: Monte Carlo (below)
    on batch processes 30 and 41 gave predicted standard errors 2.2-2.3x the empirical
-   spread of the estimates and q 1.8-2.2x the true nu-gap's 95 % quantile; on the batch the
-   408 of 1,197 cases whose chosen model is this SOTD had q at 4.46x the true nu-gap
-   (median per case; the white ones: 2.98x after, coverage of q 94.4 -> 90.8 %).
+   spread of the estimates and q 1.8-2.2x the true nu-gap's 95 % quantile; on the batch
+   this SOTD is the chosen model on 408 of 1,197 cases, and on the 249 of them with a white
+   residual q was 4.46x the true nu-gap (median per case), 2.98x now (coverage of q
+   94.4 -> 90.8 %).
 2. The residual is not white when the structure is not exact or the noise is coloured:
    Cov is multiplied by the long-run variance factor 1 + 2 sum_k (1 - k/K) rho_k of the
    residual (Bartlett window, K = 4 sqrt N), i.e. the data are counted as N / factor
