@@ -239,7 +239,7 @@ class Autotuner(RelayExperiment):
     reach ε; the ramp grows 2^(6D/T_r) in D scans), not by the detector. So no shorter ramp
     protects as well as the 100-scan one, with either hit. With Δu = 1 (an amplitude that
     suits the process) the raw hit also cuts the 100-scan ramp (Δu_eff median 0.61, t/classic
-    0.86 → 0.89) and leaves the 50-scan one alone (identical records). Hence the default
+    0.86 → 0.89) and hardly touches the 50-scan one (1 of 133 cut). Hence the default
     stays m = 0 (the paper's hit on the low-passed signal) with 100 scans; m = 2 with a
     shorter ``ramp_time`` is the option for a plant that wants the shorter experiment
     (Rel2Ch0 0.82 of the classic's time with 50 scans) with more protection than the old
