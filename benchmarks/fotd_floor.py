@@ -5,8 +5,8 @@ is the minimax chordal reduction of the chosen model (``identification/reduce.py
 applied to the TRUE process it gives the smallest max chordal distance any FOTD
 K e^{-Ls}/(1 + Ts) (T <= 1e6 s) has to it: a floor below which no identified FOTD can
 go, whatever the experiment.  Per process: ``reduce_to_fotd`` from a grid of starts (7 lags
-x 8 delays over the process's characteristic times, the integrating ones from large
-K = T), then the product's ``chordal_nugap`` of the result to the truth.
+x 8 delays from 0.1 of the fastest to 10 times the slowest characteristic time, the
+integrating ones from large K = T), then the product's ``chordal_nugap`` of the result to the truth.
 
 A delay common to both cancels in |P1 - P2|, so e^{-s}/(1 + sT)^2 has the same floor for
 every T (the P2 family: 0.0608).  Since an identified FOTD's nu-gap is at least its
@@ -43,7 +43,10 @@ def floor(index: int) -> tuple[str, float]:
     m = Model(tuple(num / den[0]), tuple(den / den[0]), float(e.delay), "true")
     g = m.static_gain
     lo, hi = characteristic_frequencies(m)
-    taus = np.geomspace(1e3 / hi, 1e-3 / lo, 7)
+    # 0.1 of the fastest to 10 times the slowest characteristic time (lo, hi span 1e-3 of
+    # the slowest to 1e3 of the fastest characteristic frequency; the grid was empty
+    # where all of them coincide, e.g. P9 T = 1)
+    taus = np.geomspace(0.1 * 1e3 / hi, 10.0 * 1e-3 / lo, 7)
     starts = []
     for T in taus:
         for L in [*taus, max(float(e.delay), 1e-3)]:

@@ -20,15 +20,18 @@ Issue 10 ("beat a naive fit and the paper"):
   every model is refitted with them (``nuisance`` in the result says what and why).
 * The offset where the structure does not explain the record (``_offset_rule``).  When a
   noise phase at constant u measured the operating point and the richest model's residual
-  is coloured (long-run variance factor > 1), every model is refitted with the offset fixed
-  there: a free offset then absorbs structure error and moves the static gain
-  (``nuisance.offset_fixed`` / ``offset_reason``).  A white residual keeps the free offset.
-  "Coloured" is any factor above 1, also one within the estimate's sampling error: with the
-  bound's white-noise tolerance (f > 1 + ``uncertainty.white_tolerance``) instead, the
-  3-seed batch (1,197 cases, measured 2026-12-15 on main 2d528b6) had one chosen model
-  better by more than 0.005 (process 21, Rel2Ch2, seed 2: 0.429 -> 0.051, fixed at
-  f = 1.01) and four worse by 0.005-0.018 (46, 48, 50, 124); head to head with the naive
-  peer 93.7 / 95.2 / 95.5 % against 94.2 / 95.0 / 95.7 % (Rel2Ch0 / Rel2Ch2 / Rel3Ch0).
+  is coloured, every model is refitted with the offset fixed there: a free offset then
+  absorbs structure error and moves the static gain (``nuisance.offset_fixed`` /
+  ``offset_reason``).  A white residual keeps the free offset.  "Coloured" is a long-run
+  variance factor f above 1 by more than ``OFFSET_COLOUR_Z`` = 1 standard error of its
+  Bartlett estimate, sqrt(16/3) N^(-1/4) (:func:`colour_limit`; 0.50 at N = 450, 0.22 at
+  N = 12,600): a factor within its sampling error of 1 is no evidence that the structure
+  fails.  Measured on the 3-seed batch (1,197 cases, 2026-12-15, against "any f > 1"):
+  one chosen model better by more than 0.005 (process 21, Rel2Ch2, seed 2, f = 1.013 at
+  N = 12,578: 0.429 -> 0.051), two worse (46 Rel3Ch0 s1, f = 1.006: 0.024 -> 0.042; 48
+  Rel2Ch0 s1, f = 1.22 at N = 390: 0.042 -> 0.048); medians and p95 unchanged at 4
+  digits.  The same at 0.25 (without 48) and 0.5; at 2 (the bound's white tolerance) four
+  worse.  No threshold separates 21 from 46: both residuals are white by any test.
 * Model choice: the lowest BIC N_eff ln(MSE) + p ln(N_eff) with N_eff = N / (the richest
   fit's residual long-run variance factor): a coloured residual carries fewer independent
   samples, so an extra parameter must buy more.  A richer model must lower the BIC by more
@@ -98,6 +101,7 @@ OVERDAMPED = True  # a complex SOTD pole pair must earn its parameter (_prefer_o
 DAMPING_EVAL = 40  # residual evaluations of the critically damped SOTD's refinement
 OSCILLATION_CYCLES = 1.0  # a complex pair needs this many of its damped periods in the record
 OFFSET_WHEN_COLOURED = True  # fix the offset at the measured operating point (_offset_rule)
+OFFSET_COLOUR_Z = 1.0  # _offset_rule: coloured = f above 1 by this many std. errors of f
 
 
 @dataclass
@@ -229,7 +233,7 @@ def operating_point(ex: Experiment) -> float | None:
 
 
 def _offset_rule(fits: dict[str, FitResult], y_op: float | None,
-                 lrf: float) -> tuple[bool, str]:
+                 lrf: float, samples: int | None = None) -> tuple[bool, str]:
     """Whether every model is refitted with its offset fixed at the operating point the
     noise phase measured (``y_op``), and why.
 
@@ -241,18 +245,29 @@ def _offset_rule(fits: dict[str, FitResult], y_op: float | None,
     1: the structure does not explain the record - a high-order or lag process fitted by an
     SOTD), the free offset absorbs structure error instead, and with it the static gain
     moves, the largest term of the nu-gap on a short record (issue 10: "freedoms that lower
-    the MSE but not the model error").  Then the offset is the measured one."""
+    the MSE but not the model error").  Then the offset is the measured one.  ``samples``:
+    the record's length, for the sampling error of ``lrf`` (:func:`colour_limit`); None
+    counts any factor above 1 as coloured."""
     if y_op is None:
         return False, "no noise phase at constant u before the relay: the offset is estimated"
     if any(f.fixed_offset is not None for f in fits.values()):
         return False, "the offset is already fixed at the operating point"
-    if lrf <= 1.0:
-        return False, ("the residual is white (long-run variance factor 1): the offset is "
-                       "estimated with the model")
+    limit = colour_limit(samples) if samples else 1.0
+    if lrf <= limit:
+        return False, (f"the residual is white (long-run variance factor {lrf:.2f} <= "
+                       f"{limit:.2f}): the offset is estimated with the model")
     return True, (f"the residual is coloured (long-run variance factor {lrf:.2f}): the "
                   "structure does not explain the record, so the offset is fixed at the "
                   f"operating point the noise phase measured ({y_op:.6g}) instead of "
                   "absorbing structure error")
+
+
+def colour_limit(samples: int) -> float:
+    """The long-run variance factor above which a residual of ``samples`` samples counts as
+    coloured: 1 + ``OFFSET_COLOUR_Z`` standard errors of the Bartlett estimate of a white
+    residual's factor, sqrt(16/3) N^(-1/4) (K = 4 sqrt N lags; Andrews 1991, as
+    :func:`.uncertainty.white_tolerance`, which uses 2 of them for the bound)."""
+    return 1.0 + OFFSET_COLOUR_Z * float(np.sqrt(16.0 / 3.0)) * max(int(samples), 2) ** -0.25
 
 
 def _fixed_offset_refits(fits: dict[str, FitResult], ex: Experiment, h: float,
@@ -556,7 +571,8 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     floor = (1e-5 * float(np.ptp(ex.y))) ** 2  # below: noise-free, numerically equal
     lrf = long_run_factor(ex.y - fits[richest].yhat)
     t0 = time.perf_counter()
-    fix_offset, offset_reason = (_offset_rule(fits, y_op, lrf) if OFFSET_WHEN_COLOURED
+    fix_offset, offset_reason = (_offset_rule(fits, y_op, lrf, ex.y.size)
+                                 if OFFSET_WHEN_COLOURED
                                  else (False, "offset estimated (rule switched off)"))
     if fix_offset and y_op is not None:
         fits = _fixed_offset_refits(fits, ex, h, y_op, all_starts)
@@ -721,7 +737,8 @@ def _jsonable(o: Any) -> Any:
 
 __all__ = ["CHAIN", "N_PARAMS", "BIC_TIE", "NUISANCE_EVAL", "NESTING_RTOL",
            "CERTAIN_THRESHOLD", "MS_LIMIT", "MS_LIMIT_PID", "OVERDAMPED", "DAMPING_EVAL",
-           "OSCILLATION_CYCLES", "OFFSET_WHEN_COLOURED", "excited_duration",
+           "OSCILLATION_CYCLES", "OFFSET_WHEN_COLOURED", "OFFSET_COLOUR_Z", "colour_limit",
+           "excited_duration",
            "oscillation_cycles", "certainty",
            "Identification",
            "as_model",

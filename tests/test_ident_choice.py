@@ -14,6 +14,7 @@ from identification.identify import (
     OSCILLATION_CYCLES,
     _offset_rule,
     choose_best,
+    colour_limit,
     excited_duration,
     identify,
     oscillation_cycles,
@@ -67,6 +68,21 @@ def test_offset_rule_fixes_the_offset_only_for_a_coloured_residual_with_a_noise_
     assert not fixed and "noise phase" in reason
     fixed, _ = _offset_rule({"sotd": _Fit(0.5, fixed_offset=0.25)}, 0.25, 3.0)
     assert not fixed  # already fixed (FIX_OFFSET)
+
+
+def test_a_long_run_factor_within_its_sampling_error_of_1_counts_as_white():
+    # process 21 (Rel2Ch2, seed 2) had f = 1.013 on 12,578 samples: one standard error of
+    # the Bartlett estimate there is sqrt(16/3) N^(-1/4) = 0.218, so f is white
+    fits = {"fotd": _Fit(1.0), "sotd": _Fit(0.5)}
+    lim = colour_limit(12578)
+    assert lim == pytest.approx(1.0 + np.sqrt(16.0 / 3.0) * 12578 ** -0.25)
+    assert colour_limit(450) > lim > 1.0  # a shorter record: a wider sampling error
+    fixed, reason = _offset_rule(fits, 0.25, 1.013, 12578)
+    assert not fixed and "white" in reason and f"{lim:.2f}" in reason
+    fixed, reason = _offset_rule(fits, 0.25, lim + 0.01, 12578)
+    assert fixed and "coloured" in reason
+    # without the record length any factor above 1 counts (the rule before)
+    assert _offset_rule(fits, 0.25, 1.013)[0]
 
 
 def _run(true, h, design, seed=0, sigma=0.01):
