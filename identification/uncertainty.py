@@ -61,6 +61,11 @@ Method ("linearised covariance + sampled nu-gap"):
    seeds 0 and 2: 95.2 % / 3.57 and 93.5 % / 2.89, pooled 93.0 % / 2.65 (before the
    double-pole covariance, with z = 2, c = 0.5: 94.0 / 4.61, 91.2 / 2.66, 93.2 / 3.86,
    pooled 92.8 / 3.56).  The ratio <= 3 is met on seeds 1 and 2 and pooled, not on seed 0.
+   With the offset rule's one-standard-error tolerance (identify, same session) 16 fits
+   change and seed 1 covers 359/399 = 89.97 % (process 46 Rel3Ch0 seed 1: 0.024 -> 0.042
+   against a bound of 0.028); ratios 3.54 / 1.97 / 2.91, pooled 92.6 % / 2.65.  The rule
+   would then pick z = 0.5, c = 0.3 (ratios 3.73 / 2.06 / 3.00): not adopted, a pair that
+   flips with one case is noise.
    Why seed 0: a seed is one noise realisation shared by all 133 processes
    (``default_rng(seed)`` per experiment), and it moves every process's error together;
    seed 0's median true nu-gap is 0.0028 against seed 1's 0.0047, while q, a property of
