@@ -87,6 +87,7 @@ from .uncertainty import (
     covariance,
     long_run_factor,
     parts_inputs,
+    white_factor_se,
 )
 
 CHAIN = ("fotd", "sotd", "soztd")  # each model contains the one before it
@@ -264,10 +265,10 @@ def _offset_rule(fits: dict[str, FitResult], y_op: float | None,
 
 def colour_limit(samples: int) -> float:
     """The long-run variance factor above which a residual of ``samples`` samples counts as
-    coloured: 1 + ``OFFSET_COLOUR_Z`` standard errors of the Bartlett estimate of a white
-    residual's factor, sqrt(16/3) N^(-1/4) (K = 4 sqrt N lags; Andrews 1991, as
-    :func:`.uncertainty.white_tolerance`, which uses 2 of them for the bound)."""
-    return 1.0 + OFFSET_COLOUR_Z * float(np.sqrt(16.0 / 3.0)) * max(int(samples), 2) ** -0.25
+    coloured: 1 + ``OFFSET_COLOUR_Z`` standard errors of a white residual's factor
+    (:func:`.uncertainty.white_factor_se`; the bound's white tolerance uses ``Z_WHITE`` of
+    them)."""
+    return 1.0 + OFFSET_COLOUR_Z * white_factor_se(samples)
 
 
 def _fixed_offset_refits(fits: dict[str, FitResult], ex: Experiment, h: float,

@@ -301,14 +301,21 @@ def covariance(fit: FitResult, t: np.ndarray, u: np.ndarray, y: np.ndarray,
     return Uncertainty(names, full, cov, infl, int(N))
 
 
-def white_tolerance(samples: int) -> float:
-    """``Z_WHITE`` standard errors of the Bartlett long-run variance factor of a white
-    residual of ``samples`` samples: var f = (4/3) (K/N) f^2 with K = 4 sqrt N (Andrews
-    1991; Priestley), i.e. sd = sqrt(16/3) N^(-1/4) at f = 1 (0.50 at N = 450).  An
-    estimate below 1 + this is not evidence of a coloured residual."""
+def white_factor_se(samples: int) -> float:
+    """The standard error of the Bartlett long-run variance factor of a white residual of
+    ``samples`` samples: var f = (4/3) (K/N) f^2 with K = 4 sqrt N (Andrews 1991;
+    Priestley), i.e. sd = sqrt(16/3) N^(-1/4) at f = 1 (0.25 at N = 7,000; inf below 2
+    samples).  The one home of this formula: the bound's white tolerance and the offset
+    rule's colour limit (``identify.colour_limit``) are multiples of it."""
     if samples <= 1:
         return float("inf")
-    return float(Z_WHITE * np.sqrt(16.0 / 3.0) * samples ** -0.25)
+    return float(np.sqrt(16.0 / 3.0) * samples ** -0.25)
+
+
+def white_tolerance(samples: int) -> float:
+    """``Z_WHITE`` standard errors (:func:`white_factor_se`) of a white residual's long-run
+    variance factor: an estimate below 1 + this is not evidence of a coloured residual."""
+    return float(Z_WHITE * white_factor_se(samples))
 
 
 def _grid(nominal: Model) -> np.ndarray:
@@ -396,5 +403,6 @@ def nugap_bound(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0) -> f
 
 __all__ = ["LEVEL", "SAMPLES", "GRID", "STRUCTURE", "Z_WHITE", "METHOD", "COVARIANCE",
            "Uncertainty", "long_run_factor", "jacobian", "critically_damped", "bartlett_lags",
-           "hac_meat", "andrews_lags", "covariance", "white_tolerance", "chordal_scale",
-           "parts_inputs", "sampled_nugap", "structure_term", "bound_parts", "nugap_bound"]
+           "hac_meat", "andrews_lags", "covariance", "white_factor_se", "white_tolerance",
+           "chordal_scale", "parts_inputs", "sampled_nugap", "structure_term", "bound_parts",
+           "nugap_bound"]
