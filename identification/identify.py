@@ -406,10 +406,13 @@ def overdamped_sotd(fit: FitResult, ex: Experiment, h: float) -> FitResult | Non
     x0 = starts[int(np.argmin(np.sum(r0 * r0, axis=1)))]
     x, _ = levenberg_marquardt(batch, x0, np.array([-np.inf, 0.0]),
                                np.array([np.inf, l_max / sL]), DAMPING_EVAL)
-    with np.errstate(over="ignore"):  # T beyond float range: a double integrator, which
-        T = float(np.exp(x[0]))        # _prefer_overdamped's guard refuses (a0 = 0)
+    # T (or T**2) beyond float range is a double integrator (a0 = 0), which
+    # _prefer_overdamped's guard refuses; numpy floats, because a Python float's T**2
+    # raises OverflowError there (a noise-free record of a lag-dominated process, P1 T=200)
+    with np.errstate(over="ignore", under="ignore"):
+        T = np.float64(np.exp(x[0]))
+        a = np.array([2.0 / T, 1.0 / T**2])
     L = float(x[1] * sL)
-    a = np.array([2.0 / T, 1.0 / T**2])
     proj = search if q == 1 else Projection("sotd", ex.t, ex.u, ex.y, h, fit.drift_used,
                                             fit.initial_state_used, fit.fixed_offset)
     theta, r = proj.solve(a, L)

@@ -26,7 +26,8 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["CONFIRM", "CheckpointWatch", "checkpoint_payload"]
+__all__ = ["CONFIRM", "CheckpointWatch", "answers_agree", "checkpoint_payload",
+           "confirmation_metric"]
 
 CONFIRM = True  # a certain answer must agree with the previous one (CheckpointWatch)
 
@@ -53,6 +54,37 @@ def _threshold(cert: Any) -> float | None:
     return float(b) if isinstance(b, (int, float)) and math.isfinite(b) else None
 
 
+def confirmation_metric() -> tuple[Callable[..., Any], ...]:
+    """(as_model, characteristic_frequencies, chordal): what ``answers_agree`` needs,
+    imported once (numpy, scipy: never inside a scan)."""
+    from identification.identify import as_model
+    from identification.metrics import characteristic_frequencies, chordal
+
+    return as_model, characteristic_frequencies, chordal
+
+
+def answers_agree(prev: dict[str, Any], result: dict[str, Any],
+                  metric: tuple[Callable[..., Any], ...] | None = None) -> bool:
+    """RelAuto's confirmation: the two answers' chosen models lie within the sum of their
+    two nu-gap bounds (else, by the triangle inequality, at least one bound is wrong).
+    The chordal distance is the max over a 200-point log grid (~0.3 ms; the exact sup
+    refines peaks with a scalar search, ~10 ms). A malformed answer never agrees."""
+    import numpy as np
+
+    as_model, characteristic_frequencies, chordal = metric or confirmation_metric()
+    try:
+        m0, m1 = (as_model(r["models"][r["best"]]) for r in (prev, result))
+        b = [float(r["certainty"]["nugap_bound"]) for r in (prev, result)]
+        if m0 is None or m1 is None:
+            return False
+        lo, hi = characteristic_frequencies(m0, m1)
+        w = np.concatenate(([0.0], np.geomspace(lo, hi, 200)))
+        d = float(np.max(chordal(m0.freqresp(w), m1.freqresp(w))))
+        return bool(d <= b[0] + b[1])
+    except (AttributeError, KeyError, TypeError, ValueError):  # a malformed answer
+        return False
+
+
 class CheckpointWatch:
     """Submit RelAuto checkpoints, poll their tickets, remember the first certain answer.
 
@@ -76,10 +108,7 @@ class CheckpointWatch:
         self._checkpoint = 0
         self._last: dict[str, Any] | None = None
         # the confirmation's metric (numpy, scipy) imported here, never in a scan
-        from identification.identify import as_model
-        from identification.metrics import characteristic_frequencies, chordal
-
-        self._metric = (as_model, characteristic_frequencies, chordal)
+        self._metric = confirmation_metric()
 
     # --- the scan -------------------------------------------------------------------
     def poll(self, tuner: Any, now: float) -> None:
@@ -118,26 +147,8 @@ class CheckpointWatch:
 
     def _consistent(self, result: dict[str, Any]) -> bool:
         """The previous answer's chosen model lies within the sum of both bounds of this
-        one's (else at least one bound is wrong: the triangle inequality)."""
-        prev = self._last
-        if prev is None:
-            return False
-        import numpy as np  # already loaded by __init__'s imports
-
-        as_model, characteristic_frequencies, chordal = self._metric
-        try:
-            m0, m1 = (as_model(r["models"][r["best"]]) for r in (prev, result))
-            b = [float(r["certainty"]["nugap_bound"]) for r in (prev, result)]
-            if m0 is None or m1 is None:
-                return False
-            # max over a 200-point grid (~0.3 ms in the scan; the exact sup refines peaks
-            # with a scalar search, ~10 ms)
-            lo, hi = characteristic_frequencies(m0, m1)
-            w = np.concatenate(([0.0], np.geomspace(lo, hi, 200)))
-            d = float(np.max(chordal(m0.freqresp(w), m1.freqresp(w))))
-            return bool(d <= b[0] + b[1])
-        except (AttributeError, KeyError, TypeError, ValueError):  # a malformed answer
-            return False
+        one's (``answers_agree``)."""
+        return self._last is not None and answers_agree(self._last, result, self._metric)
 
     def submit_new(self, handoff: Any, tuner: Any, now: float) -> None:
         """Hand over the checkpoint the tuner completed in this scan, if any."""
