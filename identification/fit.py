@@ -206,7 +206,8 @@ class Projection:
                 X[j + 1, 1:] = free[:-1]
         return X
 
-    def _project(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _project(self, X: np.ndarray,
+                 out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The least-squares linear parameters on the rows of ``X`` and the residual.
 
         Normal equations with the columns scaled to unit norm, solved in closed form (two
@@ -215,7 +216,9 @@ class Projection:
         exceed GRAM_DET / k^(k-1), far above the 1e-12 cut of the least squares), otherwise
         ``lstsq`` with rcond 1e-12 (the same solution as before in both cases).  The Gram
         matrix from row dot products (OpenBLAS's X X^T on a 2-3 x 10,000 matrix took 4x
-        as long), the constant rows' entries precomputed (issue 10: speed)."""
+        as long), the constant rows' entries precomputed (issue 10: speed).  ``out``: an
+        array of N to write the residual into (the batch row of :meth:`residuals`: no
+        copy; the same numbers)."""
         k = X.shape[0]
         y = self.y
         if k == 2 and self.i_offset == 1:  # the plain fits: one input row and the offset
@@ -223,7 +226,7 @@ class Projection:
             g00, g01, g11 = float(x @ x), float(x.sum()), float(self.N)
             c0, c1 = float(x @ y), self._sum_y
             if not (math.isfinite(g00) and math.isfinite(g01) and math.isfinite(c0)):
-                return np.full(k, np.nan), np.full(self.N, np.inf)
+                return np.full(k, np.nan), _filled(out, self.N, np.inf)
             s0 = math.sqrt(g00) or 1.0
             s1 = math.sqrt(g11)
             rho = g01 / (s0 * s1)
@@ -235,12 +238,12 @@ class Projection:
                 th, *_ = np.linalg.lstsq(np.array([[1.0, rho], [rho, 1.0]]),
                                          np.array([cs0, cs1]), rcond=1e-12)
                 t0, t1 = float(th[0]) / s0, float(th[1]) / s1
-            r = np.multiply(x, -t0)
+            r = np.multiply(x, -t0, out=out)
             r += y
             r -= t1
             return np.array([t0, t1]), r
         if k == 3 and self.i_offset == 2:  # the plain SOZTD: two input rows and the offset
-            return self._project3(X)
+            return self._project3(X, out)
         G = np.empty((k, k))
         c = np.empty(k)
         for i in range(k):
@@ -254,7 +257,7 @@ class Projection:
                 v = float(X[i].sum())
             G[i, j] = G[j, i] = v
         if not (np.all(np.isfinite(G)) and np.all(np.isfinite(c))):
-            return np.full(k, np.nan), np.full(self.N, np.inf)
+            return np.full(k, np.nan), _filled(out, self.N, np.inf)
         scale = np.sqrt(np.diag(G))
         scale[scale == 0] = 1.0
         Gs = G / np.outer(scale, scale)
@@ -270,7 +273,7 @@ class Projection:
         if theta is None:
             theta, *_ = np.linalg.lstsq(Gs, cs, rcond=1e-12)
         theta = theta / scale
-        r = np.multiply(X[0], -theta[0])
+        r = np.multiply(X[0], -theta[0], out=out)
         r += y
         tmp = self._tmp
         for i in range(1, k):
@@ -281,7 +284,8 @@ class Projection:
                 r -= tmp
         return theta, r
 
-    def _project3(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _project3(self, X: np.ndarray,
+                  out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`_project` for two input rows and the offset, in plain floats: the scaled
         (unit-diagonal) 3 x 3 Gram matrix inverted by its adjugate where its determinant
         exceeds ``GRAM_DET``, else ``lstsq`` as in :meth:`_project`."""
@@ -291,7 +295,7 @@ class Projection:
         g02, g12, g22 = float(x0.sum()), float(x1.sum()), float(self.N)
         c0, c1, c2 = float(x0 @ y), float(x1 @ y), self._sum_y
         if not all(math.isfinite(v) for v in (g00, g01, g11, g02, g12, c0, c1)):
-            return np.full(3, np.nan), np.full(self.N, np.inf)
+            return np.full(3, np.nan), _filled(out, self.N, np.inf)
         s0, s1, s2 = math.sqrt(g00) or 1.0, math.sqrt(g11) or 1.0, math.sqrt(g22)
         a, b, c = g01 / (s0 * s1), g02 / (s0 * s2), g12 / (s1 * s2)
         cs0, cs1, cs2 = c0 / s0, c1 / s1, c2 / s2
@@ -306,7 +310,7 @@ class Projection:
             Gs = np.array([[1.0, a, b], [a, 1.0, c], [b, c, 1.0]])
             th, *_ = np.linalg.lstsq(Gs, np.array([cs0, cs1, cs2]), rcond=1e-12)
             t0, t1, t2 = float(th[0]) / s0, float(th[1]) / s1, float(th[2]) / s2
-        r = np.multiply(x0, -t0)
+        r = np.multiply(x0, -t0, out=out)
         r += y
         tmp = self._tmp
         np.multiply(x1, t1, out=tmp)
@@ -331,7 +335,7 @@ class Projection:
             return out
         nums, den, d = zoh_batch(a[good], L[good], self.h)
         for i, b in enumerate(np.flatnonzero(good)):
-            out[b] = self._project(self._fill(nums[i], den[i], int(d[i])))[1]
+            self._project(self._fill(nums[i], den[i], int(d[i])), out[b])
         return out
 
     def residual(self, a: np.ndarray, L: float) -> np.ndarray:
@@ -365,12 +369,26 @@ def _starts(kind: str, starts: list[Candidate], duration: float, h: float,
 _ONE = np.ones(1)
 
 
+def _filled(out: np.ndarray | None, n: int, value: float) -> np.ndarray:
+    """``out`` (or a new array of ``n``) filled with ``value``."""
+    if out is None:
+        return np.full(n, value)
+    out.fill(value)
+    return out
+
+
 def _iir(b: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``lfilter(b, a, x)`` for 1-d float arrays with len(a) > 1: the refinement calls it
     ~300 times per identification (issue 10: speed)."""
     if _linear_filter is not None:
         return _linear_filter(b, a, x, -1)
     return lfilter(b, a, x)
+
+
+def _clip(x: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+    """``np.clip(x, lb, ub)`` for lb <= ub without its dispatch overhead (a few
+    microseconds per call of a 2-3 element array; the same values, NaN kept)."""
+    return np.minimum(np.maximum(x, lb), ub)
 
 
 def _gram(J: np.ndarray) -> np.ndarray:
@@ -398,7 +416,7 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
     evaluations.  Used by the refinement (:func:`_lsq`) and by the critically damped SOTD
     (:func:`identification.identify.overdamped_sotd`)."""
     m = x0.size
-    x = np.clip(x0, lb, ub)
+    x = _clip(x0, lb, ub)
     r = res(x[None, :])[0]
     c = float(r @ r)
     if not np.isfinite(c):
@@ -409,9 +427,9 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
     while used < max_eval:
         dx = FD_STEP * np.maximum(np.abs(x), 1.0)
         dx = np.where(x + dx > ub, -dx, dx)
-        R = res(x[None, :] + eye * dx)
+        J = res(x[None, :] + eye * dx)
         used += m
-        J = R - r
+        J -= r  # in place: the neighbours' residuals become the differences
         J /= dx[:, None]  # (m, N): rows are the partial derivatives
         H = _gram(J)
         hd = np.diag(H)
@@ -424,9 +442,10 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
             break
         if mu < 0:
             mu = 1e-3
-        D = np.diag(hd[free] + tiny)
-        Hf = H[np.ix_(free, free)]
-        gf = g[free]
+        every = bool(free.all())  # the usual case: no index copies (the same values)
+        D = np.diag((hd if every else hd[free]) + tiny)
+        Hf = H if every else H[np.ix_(free, free)]
+        gf = g if every else g[free]
         accepted = False
         while used < max_eval and mu < 1e12:
             try:
@@ -434,9 +453,12 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
             except np.linalg.LinAlgError:
                 mu *= 10.0
                 continue
-            xn = x.copy()
-            xn[free] += step
-            xn = np.clip(xn, lb, ub)
+            if every:
+                xn = x + step
+            else:
+                xn = x.copy()
+                xn[free] += step
+            xn = _clip(xn, lb, ub)
             rn = res(xn[None, :])[0]
             used += 1
             cn = float(rn @ rn)

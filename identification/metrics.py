@@ -19,6 +19,8 @@ winding.  Condition: g != 0 and wno + eta(P1) - eta(P2) - eta0(P2) = 0.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.optimize import minimize_scalar
 
@@ -44,7 +46,23 @@ def _eval(m: Model, s: np.ndarray) -> np.ndarray:
 
 
 def characteristic_frequencies(*models: Model) -> tuple[float, float]:
-    """A frequency range (rad/s) covering every model's poles, zeros and delay."""
+    """A frequency range (rad/s) covering every model's poles, zeros and delay.
+
+    Cached per tuple of models (issue 10: speed: one identification asks for the same
+    models' range a dozen times, each a polynomial root finding); models with unhashable
+    coefficients (lists, arrays) are computed afresh."""
+    try:
+        return _characteristic_frequencies_cached(models)
+    except TypeError:
+        return _characteristic_frequencies(models)
+
+
+@lru_cache(maxsize=256)
+def _characteristic_frequencies_cached(models: tuple[Model, ...]) -> tuple[float, float]:
+    return _characteristic_frequencies(models)
+
+
+def _characteristic_frequencies(models: tuple[Model, ...]) -> tuple[float, float]:
     f = []
     for m in models:
         for r in (*np.roots(m.den), *np.roots(m.num)):

@@ -25,7 +25,7 @@ T bounded at 1000 times the record length.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -70,35 +70,41 @@ def reduce_to_fotd(best: Model, starts: list[tuple[float, float, float]],
         return (sign * math.exp(min(max(float(x[0]), k_lo), k_hi)),
                 math.exp(min(float(x[1]), log_t_max)), math.exp(min(float(x[2]), log_t_max)))
 
-    buf = np.empty((3, GRID))
+    # the real and imaginary parts side by side (rows 0 and 1), so that each step of
+    # kappa2 is one array operation for both (issue 10: speed; element by element the
+    # same arithmetic as the two separate rows it replaced, bit for bit)
+    c_ri = np.stack((-Pr, Pi))  # K cos(wL) - Pr ..., K sin(wL) + Pi ...
+    pw_ri = np.stack((Piw, Prw))  # ... + T w Pi, ... + T w Pr
+    D = np.empty((2, GRID))
+    tmp2 = np.empty((2, GRID))
+    wL = np.empty(GRID)
+    den = np.empty(GRID)
+    out = np.empty(GRID)
 
     def kappa2(x: Vec) -> np.ndarray:
         """kappa^2 on the grid in real arithmetic (issue 10: speed): with F = K e^{-jwL} /
         (1 + jwT) and Q = P (1 + jwT), |F - P|^2 = |K e^{-jwL} - Q|^2 / (1 + w^2 T^2) and
         1 + |F|^2 = (1 + w^2 T^2 + K^2) / (1 + w^2 T^2), so
         kappa^2 = |K e^{-jwL} - Q|^2 / ((1 + w^2 T^2 + K^2) (1 + |P|^2)):
-        one cos and one sin of w L, no complex arithmetic, few array operations."""
+        one cos and one sin of w L, no complex arithmetic, few array operations.  The
+        returned array is overwritten by the next call."""
         K, T, L = params(x)
-        wL, dr, di = buf
         np.multiply(w, L, out=wL)
-        np.cos(wL, out=dr)
-        dr *= K
-        dr -= Pr
-        np.multiply(Piw, T, out=di)
-        dr += di  # K cos(wL) - Re Q, Re Q = Pr - T w Pi
-        np.sin(wL, out=di)
-        di *= K
-        di += Pi
-        np.multiply(Prw, T, out=wL)
-        di += wL  # K sin(wL) + Im Q (the sign of the imaginary part squares away)
-        dr *= dr
-        di *= di
-        dr += di
-        np.multiply(w2, T * T, out=di)
-        di += 1.0 + K * K
-        dr /= di
-        dr *= inv_nP2
-        return dr
+        np.cos(wL, out=D[0])
+        np.sin(wL, out=D[1])
+        np.multiply(D, K, out=D)
+        np.add(D, c_ri, out=D)
+        np.multiply(pw_ri, T, out=tmp2)
+        # K cos(wL) - Re Q, K sin(wL) + Im Q (Re Q = Pr - T w Pi, Im Q = Pi + T w Pr; the
+        # sign of the imaginary part squares away)
+        np.add(D, tmp2, out=D)
+        np.multiply(D, D, out=D)
+        np.add(D[0], D[1], out=out)
+        np.multiply(w2, T * T, out=den)
+        np.add(den, 1.0 + K * K, out=den)
+        np.divide(out, den, out=out)
+        np.multiply(out, inv_nP2, out=out)
+        return out
 
     def soft(x: Vec) -> float:
         """The 16-norm of kappa: m mean((kappa / m)^16)^(1/16), m = max kappa."""
@@ -106,7 +112,7 @@ def reduce_to_fotd(best: Model, starts: list[tuple[float, float, float]],
         m2 = float(k2.max())
         if not m2 > 0:
             return 0.0
-        r = k2 / m2
+        r = np.divide(k2, m2, out=k2)  # kappa2's buffer: rewritten by its next call
         r *= r  # (kappa / m)^4
         r *= r  # ^8
         r *= r  # ^16
@@ -133,8 +139,9 @@ def reduce_to_fotd(best: Model, starts: list[tuple[float, float, float]],
     for f in (soft, hard):
         x: np.ndarray = np.array(nelder_mead(f, [float(v) for v in best_x], XATOL, FATOL,
                                              MAX_ITER), dtype=float)
-        if hard(x) < best_v:
-            best_x, best_v = x, hard(x)
+        v = hard(x)
+        if v < best_v:
+            best_x, best_v = x, v
     return _fotd(*params(best_x)), float(best_v)
 
 
@@ -157,10 +164,10 @@ def nelder_mead(f: Callable[[list[float]], float], x0: list[float], xatol: float
     iterations = 1
     while iterations < maxiter:
         best, fbest = sim[0], fsim[0]
-        if (max(abs(v[i] - best[i]) for v in sim[1:] for i in range(n)) <= xatol
-                and max(abs(fbest - fv) for fv in fsim[1:]) <= fatol):
+        if (_max_at_most((abs(v[i] - best[i]) for v in sim[1:] for i in range(n)), xatol)
+                and _max_at_most((abs(fbest - fv) for fv in fsim[1:]), fatol)):
             break
-        xbar = [sum_i / n for sum_i in _column_sums(sim[:-1])]
+        xbar = [c / n for c in _column_sums(sim[:-1])]
         worst = sim[-1]
         xr = [2.0 * xb - 1.0 * xw for xb, xw in zip(xbar, worst, strict=True)]
         fxr = f(xr)
@@ -185,14 +192,51 @@ def nelder_mead(f: Callable[[list[float]], float], x0: list[float], xatol: float
                 sim[-1], fsim[-1] = xcc, fxcc
             else:
                 shrink = True
+        iterations += 1
         if shrink:
             for j in range(1, n + 1):
                 sim[j] = [b + 0.5 * (v - b) for b, v in zip(best, sim[j], strict=True)]
                 fsim[j] = f(sim[j])
-        iterations += 1
-        order = sorted(range(n + 1), key=fsim.__getitem__)
-        sim, fsim = [sim[i] for i in order], [fsim[i] for i in order]
+            order = sorted(range(n + 1), key=fsim.__getitem__)
+            sim, fsim = [sim[i] for i in order], [fsim[i] for i in order]
+        else:
+            _insert_last(sim, fsim)
     return sim[0]
+
+
+def _max_at_most(values: Iterator[float], tol: float) -> bool:
+    """``max(values) <= tol`` (Python's max: the first element, replaced by every later
+    one that compares greater, so a leading NaN stays and a later one is passed over),
+    stopping at the first running maximum above ``tol``: the answer is then False."""
+    it = iter(values)
+    m = next(it)
+    if not m <= tol:
+        return False
+    for v in it:
+        if v > m:
+            m = v
+            if not m <= tol:
+                return False
+    return True
+
+
+def _insert_last(sim: list[list[float]], fsim: list[float]) -> None:
+    """Restore the stable sort by value after only the last vertex changed: what
+    ``sorted(range(n + 1), key=fsim.__getitem__)`` gives when the others are sorted.  The
+    new vertex goes after every vertex whose value it does not undercut (stable: ties keep
+    it last among equals) - for comparable values; with a NaN anywhere the full sort."""
+    v = fsim[-1]
+    if any(x != x for x in fsim):  # NaN: no total order, keep the sort's own answer
+        order = sorted(range(len(fsim)), key=fsim.__getitem__)
+        sim[:] = [sim[i] for i in order]
+        fsim[:] = [fsim[i] for i in order]
+        return
+    j = len(fsim) - 1
+    while j > 0 and v < fsim[j - 1]:
+        j -= 1
+    if j < len(fsim) - 1:
+        sim.insert(j, sim.pop())
+        fsim.insert(j, fsim.pop())
 
 
 def _column_sums(rows: list[list[float]]) -> list[float]:

@@ -214,7 +214,22 @@ def fotd_equivalent(m: Model) -> dict[str, Any]:
     """FOTD (K_p, T, L) or integrating (K_v, L) used by the AMIGO rules (see module doc):
     the step-response FOTD (:func:`fotd_from_step`); the ultimate-point match or the half rule
     (M_s closest to 1.4) only where the step response gives none.  ``method`` names the
-    construction used and, for a fallback, why."""
+    construction used and, for a fallback, why.  Cached per model (issue 10: speed: the
+    identification asks for the chosen model's twice, for the FOTD reduction's start and
+    for its tunings; each call returns its own dict); a model with unhashable
+    coefficients is computed afresh."""
+    try:
+        return dict(_fotd_equivalent_cached(m))
+    except TypeError:
+        return _fotd_equivalent(m)
+
+
+@lru_cache(maxsize=32)
+def _fotd_equivalent_cached(m: Model) -> dict[str, Any]:
+    return _fotd_equivalent(m)
+
+
+def _fotd_equivalent(m: Model) -> dict[str, Any]:
     if len(m.den) == 2:
         a0, b0 = m.den[1], m.num[-1]
         L = max(m.delay, 1e-6)  # a fitted L = 0 (delay-free lag) would divide by zero

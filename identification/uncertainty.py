@@ -102,6 +102,7 @@ nu-gap to the chosen model plus the chosen model's bound (see ``identify``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.fft import next_fast_len
@@ -172,8 +173,8 @@ def jacobian(fit: FitResult, t: np.ndarray, u: np.ndarray, y: np.ndarray,
     proj = Projection(fit.model.kind, t, u, y, h, fit.drift_used, fit.initial_state_used,
                       fit.fixed_offset)
     a, L = np.asarray(fit.a, dtype=float), float(fit.L)
-    theta, r = proj.solve(a, L)
     X0 = proj.design(a, L).copy()
+    theta, r = proj._project(X0)  # proj.solve(a, L) without designing X0 twice
     base = theta @ X0
     cols = []
     duration = max(float(t[-1] - t[0]), h)
@@ -327,7 +328,21 @@ def chordal_scale(nominal: Model) -> float:
     """2 max_w |P|/(1 + |P|^2) in (0, 1]: the chordal distance of a relative model error
     d is at most about d |P|/(1 + |P|^2), so this is the chordal size of a 100 % relative
     error of the model in its own units (1 wherever |P| crosses 1, e.g. every model with a
-    static gain >= 1; 0.078 for the double tank's 0.039 m/V)."""
+    static gain >= 1; 0.078 for the double tank's 0.039 m/V).  Cached per model (issue
+    10: speed: the bound, its reported inputs and the certainty ask for it; a model with
+    unhashable coefficients is computed afresh)."""
+    try:
+        return _chordal_scale_cached(nominal)
+    except TypeError:
+        return _chordal_scale(nominal)
+
+
+@lru_cache(maxsize=64)
+def _chordal_scale_cached(nominal: Model) -> float:
+    return _chordal_scale(nominal)
+
+
+def _chordal_scale(nominal: Model) -> float:
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         m = np.abs(nominal.freqresp(_grid(nominal)))
         k = np.where(np.isfinite(m), m / (1.0 + m * m), 0.0)
