@@ -79,6 +79,7 @@ FIT_SAMPLES = 20_000  # longer records: the search on a decimated copy (module d
 # 6-8k samples) ended on a slightly different FOTD (nu-gap +0.007 / +0.009): every batch
 # record (<= 12,148 samples) is fitted on every sample
 POLISH_EVAL = 16  # evaluations of the polish on the full record of a long one
+SMALL_BATCH = 8  # :meth:`Projection.residuals` of at most this many finite sets: no masks
 
 
 @dataclass
@@ -327,8 +328,16 @@ class Projection:
         (one batched discretisation; B evaluations); rows of non-finite parameters inf."""
         a = np.asarray(a, dtype=float)
         L = np.asarray(L, dtype=float)
-        self.evaluations += a.shape[0]
-        out = np.empty((a.shape[0], self.N))
+        B = a.shape[0]
+        self.evaluations += B
+        out = np.empty((B, self.N))
+        if B <= SMALL_BATCH and all(map(math.isfinite, a.ravel().tolist() + L.tolist())):
+            # the usual call (one point or a Jacobian's neighbours, all finite): no masks
+            # (issue 10: speed; the same numbers)
+            nums, den, d = zoh_batch(a, L, self.h)
+            for b in range(B):
+                self._project(self._fill(nums[b], den[b], int(d[b])), out[b])
+            return out
         good = np.all(np.isfinite(a), axis=1) & np.isfinite(L)
         out[~good] = np.inf
         if not np.any(good):
@@ -424,28 +433,39 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
     used = 1
     mu = -1.0
     eye = np.eye(m)
+    # the bounds as floats: the per-iteration logic on 2-3 numbers in plain floats, the
+    # same arithmetic element by element as the array forms it replaced (issue 10: speed)
+    lbl, ubl = [float(v) for v in lb], [float(v) for v in ub]
     while used < max_eval:
-        dx = FD_STEP * np.maximum(np.abs(x), 1.0)
-        dx = np.where(x + dx > ub, -dx, dx)
+        xl = x.tolist()
+        dxl = [FD_STEP * max(abs(xi), 1.0) for xi in xl]
+        dxl = [-d if xi + d > u else d for xi, d, u in zip(xl, dxl, ubl, strict=True)]
+        dx = np.array(dxl)
         J = res(x[None, :] + eye * dx)
         used += m
         J -= r  # in place: the neighbours' residuals become the differences
         J /= dx[:, None]  # (m, N): rows are the partial derivatives
         H = _gram(J)
-        hd = np.diag(H)
-        if not np.all(np.isfinite(hd)):  # a non-finite entry of J makes its row's sum of
-            break  # squares inf or nan: the same test as on J, without a pass over it
+        hdl = [float(H[i, i]) for i in range(m)]
+        if not all(math.isfinite(v) for v in hdl):  # a non-finite entry of J makes its
+            break  # row's sum of squares inf or nan: the same test as on J, without a pass
         g = J @ r
-        tiny = 1e-14 * max(float(np.max(hd)), 1e-300)
-        free = ~(((x <= lb) & (g > 0)) | ((x >= ub) & (g < 0)))
-        if not np.any(free):
+        gl = g.tolist()
+        tiny = 1e-14 * max(max(hdl), 1e-300)
+        free = [not ((xi <= lo and gi > 0) or (xi >= hi and gi < 0))
+                for xi, gi, lo, hi in zip(xl, gl, lbl, ubl, strict=True)]
+        if not any(free):
             break
         if mu < 0:
             mu = 1e-3
-        every = bool(free.all())  # the usual case: no index copies (the same values)
-        D = np.diag((hd if every else hd[free]) + tiny)
-        Hf = H if every else H[np.ix_(free, free)]
-        gf = g if every else g[free]
+        every = all(free)  # the usual case: no index copies (the same values)
+        if every:
+            D = np.diag(np.array([v + tiny for v in hdl]))
+            Hf, gf = H, g
+        else:
+            fm = np.array(free)
+            D = np.diag(np.array([v + tiny for v, f in zip(hdl, free, strict=True) if f]))
+            Hf, gf = H[np.ix_(fm, fm)], g[fm]
         accepted = False
         while used < max_eval and mu < 1e12:
             try:
@@ -457,19 +477,20 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
                 xn = x + step
             else:
                 xn = x.copy()
-                xn[free] += step
+                xn[fm] += step
             xn = _clip(xn, lb, ub)
             rn = res(xn[None, :])[0]
             used += 1
             cn = float(rn @ rn)
-            if np.isfinite(cn) and cn < c:
+            if math.isfinite(cn) and cn < c:
                 accepted = True
                 mu = max(mu / 3.0, 1e-9)
                 break
             mu *= 4.0
         if not accepted:
             break
-        moved = float(np.max(np.abs(xn - x) / np.maximum(np.abs(x), 1.0)))
+        moved = max(abs(a - b) / max(abs(b), 1.0)
+                    for a, b in zip(xn.tolist(), xl, strict=True))
         gain = (c - cn) / c if c > 0 else 0.0
         x, r, c = xn, rn, cn
         if gain < FTOL or moved < xtol:

@@ -370,18 +370,68 @@ def sampled_nugap(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0,
     rng = np.random.default_rng(seed)
     draws = mean + rng.standard_normal((samples, k)) @ root.T
     w = _grid(nominal)
-    s = 1j * w
     P0 = nominal.freqresp(w)
     a = np.maximum(draws[:, :n], 0.0)
     L = np.maximum(draws[:, n], 0.0)
     b = draws[:, n + 1:]
+    # w = 0 (the static gains, where an integrator is infinite) in the plain form, the
+    # rest in real arithmetic
+    sup0 = _sup_chordal_complex(n, nb, a, L, b, w[:1], P0[:1])
+    sup = np.maximum(sup0, _sup_chordal_real(n, nb, a, L, b, w[1:], P0[1:]))
+    return float(np.quantile(sup, level))
+
+
+def _sup_chordal_complex(n: int, nb: int, a: np.ndarray, L: np.ndarray, b: np.ndarray,
+                         w: np.ndarray, P0: np.ndarray) -> np.ndarray:
+    """min(1, max_w kappa(P_i(jw), P0(jw))) of the sampled models i (rows of a, L, b) in
+    complex arithmetic with :func:`.metrics.chordal` (inf- and NaN-safe): the plain form,
+    and the fallback of :func:`_sup_chordal_real` for rows it cannot do."""
+    s = 1j * w
     den = s[None, :] ** n + sum(a[:, i, None] * s[None, :] ** (n - 1 - i) for i in range(n))
     num = sum(b[:, i, None] * s[None, :] ** (nb - 1 - i) for i in range(nb))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         P = num / den * np.exp(-s[None, :] * L[:, None])
     kap = chordal(P, np.broadcast_to(P0, P.shape))
-    sup = np.minimum(kap.max(axis=1), 1.0)
-    return float(np.quantile(sup, level))
+    return np.asarray(np.minimum(kap.max(axis=1), 1.0))
+
+
+def _sup_chordal_real(n: int, nb: int, a: np.ndarray, L: np.ndarray, b: np.ndarray,
+                      w: np.ndarray, P0: np.ndarray) -> np.ndarray:
+    """:func:`_sup_chordal_complex` in real arithmetic (issue 10: speed; equal to rounding):
+    with P = N e^{-jwL} / D, kappa^2 = |N e^{-jwL} - P0 D|^2 / ((|D|^2 + |N|^2)
+    (1 + |P0|^2)), one cos and one sin of w L per point, no complex division, so a pole at
+    w = 0 (D = 0) needs no special case.  Rows with a non-finite intermediate (an
+    integrating nominal at w = 0, overflowing draws) go through the complex form."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        w2 = w * w
+        if n == 1:  # D = a0 + jw
+            Dr = np.broadcast_to(a[:, 0, None], (a.shape[0], w.size))
+            Di = np.broadcast_to(w, Dr.shape)
+        else:  # D = a0 - w^2 + j a1 w
+            Dr = a[:, 1, None] - w2
+            Di = a[:, 0, None] * w
+        Nr = np.broadcast_to(b[:, -1, None], Dr.shape)  # N = b0 (+ j b1 w)
+        Ni = b[:, 0, None] * w if nb == 2 else None
+        wL = L[:, None] * w
+        c, sn = np.cos(wL), np.sin(wL)
+        # E = N e^{-jwL} = (Nr c + Ni s) + j (Ni c - Nr s)
+        Er = Nr * c
+        Ei = -(Nr * sn)
+        if Ni is not None:
+            Er += Ni * sn
+            Ei += Ni * c
+        P0r, P0i = P0.real, P0.imag
+        er = Er - (P0r * Dr - P0i * Di)
+        ei = Ei - (P0r * Di + P0i * Dr)
+        mag = Dr * Dr + Di * Di + Nr * Nr
+        if Ni is not None:
+            mag += Ni * Ni
+        k2 = (er * er + ei * ei) / (mag * (1.0 + P0r * P0r + P0i * P0i))
+        sup = np.minimum(np.sqrt(k2.max(axis=1)), 1.0)
+    bad = ~np.isfinite(sup) | ~np.all(np.isfinite(k2), axis=1)
+    if np.any(bad):
+        sup[bad] = _sup_chordal_complex(n, nb, a[bad], L[bad], b[bad], w, P0)
+    return np.asarray(sup)
 
 
 def structure_term(unc: Uncertainty, nominal: Model, c: float = STRUCTURE) -> float:
