@@ -155,6 +155,8 @@ class Projection:
                 else:
                     self._pairs.append((i, j, 0, 0.0))
         self._sum_y = float(self.y.sum())
+        # one input row and the offset, nothing else (the plain FOTD/SOTD fits)
+        self._plain = (kind != "soztd" and self.k == 2 and self.i_offset == 1)
 
     def offset_of(self, theta: np.ndarray) -> float:
         return float(theta[self.i_offset]) if self.fixed_offset is None else self.fixed_offset
@@ -223,26 +225,7 @@ class Projection:
         k = X.shape[0]
         y = self.y
         if k == 2 and self.i_offset == 1:  # the plain fits: one input row and the offset
-            x = X[0]
-            g00, g01, g11 = float(x @ x), float(x.sum()), float(self.N)
-            c0, c1 = float(x @ y), self._sum_y
-            if not (math.isfinite(g00) and math.isfinite(g01) and math.isfinite(c0)):
-                return np.full(k, np.nan), _filled(out, self.N, np.inf)
-            s0 = math.sqrt(g00) or 1.0
-            s1 = math.sqrt(g11)
-            rho = g01 / (s0 * s1)
-            det = 1.0 - rho * rho
-            cs0, cs1 = c0 / s0, c1 / s1
-            if det > GRAM_DET:
-                t0, t1 = (cs0 - rho * cs1) / det / s0, (cs1 - rho * cs0) / det / s1
-            else:
-                th, *_ = np.linalg.lstsq(np.array([[1.0, rho], [rho, 1.0]]),
-                                         np.array([cs0, cs1]), rcond=1e-12)
-                t0, t1 = float(th[0]) / s0, float(th[1]) / s1
-            r = np.multiply(x, -t0, out=out)
-            r += y
-            r -= t1
-            return np.array([t0, t1]), r
+            return self._project_plain(X[0], out)
         if k == 3 and self.i_offset == 2:  # the plain SOZTD: two input rows and the offset
             return self._project3(X, out)
         G = np.empty((k, k))
@@ -284,6 +267,32 @@ class Projection:
                 np.multiply(X[i], theta[i], out=tmp)
                 r -= tmp
         return theta, r
+
+    def _project_plain(self, x: np.ndarray,
+                       out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_project` of the plain FOTD/SOTD (one input row ``x`` and the offset),
+        in plain floats."""
+        k = 2
+        y = self.y
+        g00, g01, g11 = float(x @ x), float(x.sum()), float(self.N)
+        c0, c1 = float(x @ y), self._sum_y
+        if not (math.isfinite(g00) and math.isfinite(g01) and math.isfinite(c0)):
+            return np.full(k, np.nan), _filled(out, self.N, np.inf)
+        s0 = math.sqrt(g00) or 1.0
+        s1 = math.sqrt(g11)
+        rho = g01 / (s0 * s1)
+        det = 1.0 - rho * rho
+        cs0, cs1 = c0 / s0, c1 / s1
+        if det > GRAM_DET:
+            t0, t1 = (cs0 - rho * cs1) / det / s0, (cs1 - rho * cs0) / det / s1
+        else:
+            th, *_ = np.linalg.lstsq(np.array([[1.0, rho], [rho, 1.0]]),
+                                     np.array([cs0, cs1]), rcond=1e-12)
+            t0, t1 = float(th[0]) / s0, float(th[1]) / s1
+        r = np.multiply(x, -t0, out=out)
+        r += y
+        r -= t1
+        return np.array([t0, t1]), r
 
     def _project3(self, X: np.ndarray,
                   out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -336,7 +345,12 @@ class Projection:
             # (issue 10: speed; the same numbers)
             nums, den, d = zoh_batch(a, L, self.h)
             for b in range(B):
-                self._project(self._fill(nums[b], den[b], int(d[b])), out[b])
+                if self._plain:  # the input row straight from the filter (no copy into X)
+                    x = _iir(np.concatenate(([0.0], nums[b, -1])), den[b],
+                             self._delayed(int(d[b])))
+                    self._project_plain(x, out[b])
+                else:
+                    self._project(self._fill(nums[b], den[b], int(d[b])), out[b])
             return out
         good = np.all(np.isfinite(a), axis=1) & np.isfinite(L)
         out[~good] = np.inf

@@ -110,7 +110,9 @@ def smoothing_spline_unit(y: np.ndarray, lam: float) -> BSpline:
         raise ValueError("regularization parameter should be non-negative")
     x = np.arange(n, dtype=float)
     t = np.r_[[x[0]] * 3, x, [x[-1]] * 3]
-    X_bspl = _Band(BSpline.design_matrix(x, t, 3).tocsr())
+    # extrapolate=True: the same matrix (every x lies within [t[3], t[n]]) without
+    # scipy's bounds check, a Python min() and max() over the samples (issue 10: speed)
+    X_bspl = _Band(BSpline.design_matrix(x, t, 3, extrapolate=True).tocsr())
     X = np.zeros((5, n))
     for i in range(1, 4):
         X[i, 2:-2] = X_bspl.diagonal(3 - i, i, n - 4)

@@ -352,10 +352,15 @@ def _raw_ki(K: np.ndarray, qq: np.ndarray, qr: np.ndarray, q1: np.ndarray, br: n
     p = K * q1 - CENTRE * br
     disc = p * p - b2 * c
     with np.errstate(invalid="ignore"):
-        root = np.where(disc > 0,
-                        (-p - np.sqrt(np.maximum(disc, 0))) / np.maximum(b2, 1e-300), np.inf)
-    root = np.where(root > 0, root, np.inf)
-    return np.where(ok0, np.min(root, axis=-1), -1.0)
+        # (-p - sqrt(disc)) / max(b2, tiny) written as (p + sqrt(disc)) / -max(b2, tiny):
+        # the same number (rounding is symmetric in sign), one array operation fewer;
+        # sqrt of a negative disc is NaN and masked like before (issue 10: speed)
+        root = np.sqrt(disc)
+        root += p
+        root /= -np.maximum(b2, 1e-300)
+    keep = disc > 0
+    keep &= root > 0
+    return np.where(ok0, np.min(root, axis=-1, initial=np.inf, where=keep), -1.0)
 
 
 COARSE_STRIDE = 32  # the bound pass of :func:`_best_ki` uses every 32nd grid frequency

@@ -122,3 +122,41 @@ def test_migo_without_a_gain_range_is_none_not_an_error(monkeypatch):
     assert tuning.migo(m) is None and tuning.migo(m, pid=True) is None
     out = tuning.tune(m, with_migo=True)
     assert out["migo_pi"] is None and out["migo_pid"] is None
+
+
+def _raw_ki_plain(K, qq, qr, q1, br, b2):
+    """The k_i bound as first written (tuning._raw_ki before issue 10's fifth session)."""
+    c = (K * qq - 2.0 * tuning.CENTRE * qr) * K + (tuning.CENTRE**2 - tuning.RADIUS**2)
+    ok0 = np.all(c >= 0, axis=-1)
+    p = K * q1 - tuning.CENTRE * br
+    disc = p * p - b2 * c
+    with np.errstate(invalid="ignore"):
+        root = np.where(disc > 0,
+                        (-p - np.sqrt(np.maximum(disc, 0))) / np.maximum(b2, 1e-300), np.inf)
+    root = np.where(root > 0, root, np.inf)
+    return np.where(ok0, np.min(root, axis=-1), -1.0)
+
+
+@pytest.mark.parametrize("m", [
+    Model((1.0,), (1.0, 0.1), 2.0, "fotd"),
+    Model((0.04,), (1.0, 0.3, 0.04), 1.0, "sotd"),
+    Model((0.5, 0.02), (1.0, 0.5, 0.02), 0.3, "soztd"),
+    Model((1e-4,), (1.0, 0.02, 1e-4), 5.0, "sotd"),
+    Model((2.0,), (1.0, 0.0), 0.5, "fotd"),  # an integrator
+])
+def test_raw_ki_equals_the_plain_form_bit_for_bit(m):
+    w = tuning._wgrid(m)
+    P = m.freqresp(w)
+    beta = P / (1j * w)
+    up = tuning.ultimate_point(m)
+    kmax = up[0] if up is not None else 10.0 / max(abs(P).min(), 1e-12)
+    Ks = np.geomspace(1e-4 * kmax, 3 * kmax, 97)
+    for Td in (0.0, 0.3, 3.0):
+        deriv = Td * 1j * w / (1 + 1j * w * Td / tuning.N_FILTER) if Td > 0 else 0.0
+        Q = (1 + deriv) * P
+        args = (np.abs(Q) ** 2, Q.real, (Q * np.conj(beta)).real, beta.real,
+                np.abs(beta) ** 2)
+        got = tuning._raw_ki(Ks[:, None], *args)
+        want = _raw_ki_plain(Ks[:, None], *args)
+        np.testing.assert_array_equal(got, want)
+        assert np.any(got > 0) or np.all(want <= 0)
