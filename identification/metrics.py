@@ -104,9 +104,16 @@ def chordal(P1: np.ndarray, P2: np.ndarray) -> np.ndarray:
 def _grid(m1: Model, m2: Model, cutoff_level: float | None) -> np.ndarray:
     lo, hi = characteristic_frequencies(m1, m2)
     w = np.geomspace(lo, hi, 3000)
+    return _ripple_grid(m1, m2, w, np.abs(m1.freqresp(w)) + np.abs(m2.freqresp(w)),
+                        cutoff_level, lo)
+
+
+def _ripple_grid(m1: Model, m2: Model, w: np.ndarray, mag: np.ndarray,
+                 cutoff_level: float | None, lo: float) -> np.ndarray:
+    """The log grid ``w`` (where |P1| + |P2| = ``mag``) with, when the delays differ, the
+    linear ripple grid up to where ``mag``'s upper envelope falls below the cut."""
     dL = abs(m1.delay - m2.delay)
     if dL > 0:
-        mag = np.abs(m1.freqresp(w)) + np.abs(m2.freqresp(w))
         env = np.maximum.accumulate(mag[::-1])[::-1]
         level = cutoff_level if cutoff_level is not None else 0.0
         above = np.flatnonzero(env >= level)
@@ -120,15 +127,26 @@ def _grid(m1: Model, m2: Model, cutoff_level: float | None) -> np.ndarray:
 def chordal_nugap(m1: Model, m2: Model) -> tuple[float, float]:
     """sup_w kappa(P1(jw), P2(jw)) and the frequency where it is reached."""
     lo, hi = characteristic_frequencies(m1, m2)
-    w = np.geomspace(lo, hi, 3000)
-    k0 = chordal(m1.freqresp(w[:1] * 1e-6), m2.freqresp(w[:1] * 1e-6))[0]
-    k = chordal(m1.freqresp(w), m2.freqresp(w))
+    w_log = np.geomspace(lo, hi, 3000)
+    k0 = chordal(m1.freqresp(w_log[:1] * 1e-6), m2.freqresp(w_log[:1] * 1e-6))[0]
+    P1, P2 = m1.freqresp(w_log), m2.freqresp(w_log)
+    k_log = chordal(P1, P2)
     # the ripple grid cut where kappa cannot exceed a quarter of the max on the log grid
     # (a first estimate; a higher ripple peak only lowers the cut, so the grid covers
     # everything a quarter of the true maximum could reach; until issue 10's speed work
     # this estimate also ran over the whole ripple grid, up to 400,000 points)
-    w = _grid(m1, m2, 0.25 * max(k.max(), k0))
-    k = chordal(m1.freqresp(w), m2.freqresp(w))
+    w = _ripple_grid(m1, m2, w_log, np.abs(P1) + np.abs(P2), 0.25 * max(k_log.max(), k0),
+                     lo)
+    if w.size == w_log.size:  # no ripple points: the log grid's distances as they are
+        k = k_log
+    else:  # the log grid's points keep their distances, the ripple points are computed
+        # (issue 10: speed; element by element the same numbers as on the whole grid)
+        k = np.empty(w.size)
+        fresh = np.ones(w.size, dtype=bool)
+        at = np.searchsorted(w, w_log)
+        fresh[at] = False
+        k[at] = k_log
+        k[fresh] = chordal(m1.freqresp(w[fresh]), m2.freqresp(w[fresh]))
     best_k, best_w = float(k0), 0.0
     if k.size >= 3:
         interior = np.flatnonzero((k[1:-1] >= k[:-2]) & (k[1:-1] >= k[2:])) + 1

@@ -160,3 +160,43 @@ def test_raw_ki_equals_the_plain_form_bit_for_bit(m):
         want = _raw_ki_plain(Ks[:, None], *args)
         np.testing.assert_array_equal(got, want)
         assert np.any(got > 0) or np.all(want <= 0)
+
+
+def _chordal_nugap_plain(m1: Model, m2: Model) -> tuple[float, float]:
+    """metrics.chordal_nugap as first written: every grid point computed afresh."""
+    from scipy.optimize import minimize_scalar
+
+    from identification import metrics
+
+    lo, hi = metrics.characteristic_frequencies(m1, m2)
+    w = np.geomspace(lo, hi, 3000)
+    k0 = metrics.chordal(m1.freqresp(w[:1] * 1e-6), m2.freqresp(w[:1] * 1e-6))[0]
+    k = metrics.chordal(m1.freqresp(w), m2.freqresp(w))
+    w = metrics._grid(m1, m2, 0.25 * max(k.max(), k0))
+    k = metrics.chordal(m1.freqresp(w), m2.freqresp(w))
+    best_k, best_w = float(k0), 0.0
+    interior = np.flatnonzero((k[1:-1] >= k[:-2]) & (k[1:-1] >= k[2:])) + 1
+    for i in interior[np.argsort(k[interior])[::-1][:8]]:
+        def f(x, _m1=m1, _m2=m2):
+            return -metrics.chordal(_m1.freqresp(x), _m2.freqresp(x))
+        r = minimize_scalar(f, bounds=(w[i - 1], w[i + 1]), method="bounded",
+                            options={"xatol": 1e-10 * w[i + 1]})
+        if -r.fun > best_k:
+            best_k, best_w = float(-r.fun), float(r.x)
+    i = int(np.argmax(k))
+    if k[i] > best_k:
+        best_k, best_w = float(k[i]), float(w[i])
+    return min(best_k, 1.0), best_w
+
+
+@pytest.mark.parametrize("m1, m2", [
+    (Model((1.0,), (1.0, 0.1), 2.0, "fotd"), Model((0.04,), (1.0, 0.3, 0.04), 1.0, "sotd")),
+    (Model((0.5, 0.02), (1.0, 0.5, 0.02), 0.3, "soztd"),
+     Model((0.02,), (1.0, 0.5, 0.02), 0.3, "sotd")),  # equal delays: no ripple grid
+    (Model((1e-4,), (1.0, 0.02, 1e-4), 5.0, "sotd"), Model((2.0,), (1.0, 0.0), 0.5, "fotd")),
+    (Model((1.0,), (1.0, 1.0), 0.0, "fotd"), Model((1.0,), (1.0, 1.0), 40.0, "fotd")),
+])
+def test_chordal_nugap_reuses_the_log_grid_bit_for_bit(m1, m2):
+    from identification import metrics
+
+    assert metrics.chordal_nugap(m1, m2) == _chordal_nugap_plain(m1, m2)
