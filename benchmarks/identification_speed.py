@@ -17,6 +17,14 @@ metrics, no uncertainty, no tunings) timed on the same log.
 
     python benchmarks/identification_speed.py [--samples 10000,1000000] [--repeats 7]
         [--repeats-large 3] [--no-peer] [--cache DIR] [--json OUT]
+        [--baseline CHECKOUT --rounds 5]
+
+``--baseline CHECKOUT`` (a checkout of the code before a change, e.g. a ``git worktree`` of
+the previous commit) times both codes side by side in the same window: ``--rounds`` rounds,
+each one run of this script on the baseline's code and one on this tree's (alternately, in
+fresh processes, no peer), and prints the median over the rounds of each run's median total
+wall and CPU time and the ratio new / baseline (the machine's load drifts; alternating
+keeps it common to both).
 """
 
 from __future__ import annotations
@@ -30,7 +38,9 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import pickle  # noqa: E402
 import statistics  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
@@ -94,6 +104,42 @@ def measure(exp: dict[str, Any], repeats: int, peer: bool) -> dict[str, Any]:
     return out
 
 
+def side_by_side(baseline: str, samples: int, repeats: int, rounds: int,
+                 cache: str | None) -> dict[str, Any]:
+    """Alternate runs of the baseline's copy of this script and of this one (see module
+    doc); returns the per-round medians and their medians."""
+    here = Path(__file__).resolve()
+    there = Path(baseline).resolve() / "benchmarks" / here.name
+    if not there.exists():
+        raise SystemExit(f"--baseline {baseline}: no {there} (a checkout of the product?)")
+    runs: dict[str, list[tuple[float, float]]] = {"baseline": [], "new": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(rounds):
+            for name, script in (("baseline", there), ("new", here)):
+                out = Path(tmp) / f"{name}_{r}.json"
+                cmd = [sys.executable, str(script), "--samples", str(samples), "--repeats",
+                       str(repeats), "--no-peer", "--json", str(out)]
+                if cache:
+                    cmd += ["--cache", cache]
+                subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL,
+                               cwd=script.parents[1])
+                med = json.loads(out.read_text())["sizes"][0]["median_s"]
+                runs[name].append((med["total"], med["cpu"]))
+                print(f"  round {r + 1}: {name:8s} total {med['total'] * 1e3:6.1f} ms, "
+                      f"CPU {med['cpu'] * 1e3:6.1f} ms", flush=True)
+    summary = {name: {"total_s": statistics.median(t for t, _ in v),
+                      "cpu_s": statistics.median(c for _, c in v), "rounds": v}
+               for name, v in runs.items()}
+    ratio = summary["new"]["total_s"] / summary["baseline"]["total_s"]
+    ratio_cpu = summary["new"]["cpu_s"] / summary["baseline"]["cpu_s"]
+    print(f"side by side, {samples:,} samples, {rounds} rounds x {repeats} repeats: baseline "
+          f"{summary['baseline']['total_s']:.4f} s (CPU {summary['baseline']['cpu_s']:.4f}), "
+          f"new {summary['new']['total_s']:.4f} s (CPU {summary['new']['cpu_s']:.4f}); "
+          f"ratio {ratio:.3f} (CPU {ratio_cpu:.3f})")
+    return {"baseline": baseline, "samples": samples, "repeats": repeats, **summary,
+            "ratio_total": ratio, "ratio_cpu": ratio_cpu}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", default="10000,1000000",
@@ -104,7 +150,17 @@ def main() -> int:
     ap.add_argument("--no-peer", action="store_true", help="do not time the naive peer")
     ap.add_argument("--cache", default=None, help="directory to keep/reuse the records")
     ap.add_argument("--json", metavar="OUT")
+    ap.add_argument("--baseline", metavar="CHECKOUT",
+                    help="time this checkout's code alternately with this one's (module doc)")
+    ap.add_argument("--rounds", type=int, default=5, help="rounds of --baseline (default 5)")
     args = ap.parse_args()
+    if args.baseline:
+        samples = int(args.samples.split(",")[0])
+        res = side_by_side(args.baseline, samples, args.repeats, args.rounds, args.cache)
+        if args.json:
+            Path(args.json).write_text(json.dumps({"benchmark": "identification_speed",
+                                                   "side_by_side": res}, indent=1))
+        return 0
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     from identification.identify import identify

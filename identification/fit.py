@@ -357,8 +357,8 @@ class Projection:
         if not np.any(good):
             return out
         nums, den, d = zoh_batch(a[good], L[good], self.h)
-        for i, b in enumerate(np.flatnonzero(good)):
-            self._project(self._fill(nums[i], den[i], int(d[i])), out[b])
+        for i, row in enumerate(np.flatnonzero(good)):
+            self._project(self._fill(nums[i], den[i], int(d[i])), out[row])
         return out
 
     def residual(self, a: np.ndarray, L: float) -> np.ndarray:

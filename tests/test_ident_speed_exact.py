@@ -200,3 +200,193 @@ def test_chordal_nugap_reuses_the_log_grid_bit_for_bit(m1, m2):
     from identification import metrics
 
     assert metrics.chordal_nugap(m1, m2) == _chordal_nugap_plain(m1, m2)
+
+
+def _levenberg_marquardt_arrays(res, x0, lb, ub, max_eval, xtol=1e-8):
+    """fit.levenberg_marquardt as first written, its small steps in numpy arrays."""
+    m = x0.size
+    x = np.clip(x0, lb, ub)
+    r = res(x[None, :])[0]
+    c = float(r @ r)
+    if not np.isfinite(c):
+        return x, float("inf")
+    used, mu, eye = 1, -1.0, np.eye(m)
+    while used < max_eval:
+        dx = fit.FD_STEP * np.maximum(np.abs(x), 1.0)
+        dx = np.where(x + dx > ub, -dx, dx)
+        R = res(x[None, :] + eye * dx)
+        used += m
+        J = (R - r) / dx[:, None]
+        H = fit._gram(J)
+        hd = np.diag(H)
+        if not np.all(np.isfinite(hd)):
+            break
+        g = J @ r
+        tiny = 1e-14 * max(float(np.max(hd)), 1e-300)
+        free = ~(((x <= lb) & (g > 0)) | ((x >= ub) & (g < 0)))
+        if not np.any(free):
+            break
+        if mu < 0:
+            mu = 1e-3
+        D = np.diag(hd[free] + tiny)
+        Hf, gf = H[np.ix_(free, free)], g[free]
+        accepted = False
+        while used < max_eval and mu < 1e12:
+            step = -np.linalg.solve(Hf + mu * D, gf)
+            xn = x.copy()
+            xn[free] += step
+            xn = np.clip(xn, lb, ub)
+            rn = res(xn[None, :])[0]
+            used += 1
+            cn = float(rn @ rn)
+            if np.isfinite(cn) and cn < c:
+                accepted = True
+                mu = max(mu / 3.0, 1e-9)
+                break
+            mu *= 4.0
+        if not accepted:
+            break
+        moved = float(np.max(np.abs(xn - x) / np.maximum(np.abs(x), 1.0)))
+        gain = (c - cn) / c if c > 0 else 0.0
+        x, r, c = xn, rn, cn
+        if gain < fit.FTOL or moved < xtol:
+            break
+    return x, c
+
+
+@pytest.mark.parametrize("x0, lb, ub", [
+    ([1.0, 0.5, 0.0], [0.0, 0.0, -1.0], [10.0, 10.0, 0.4]),  # the offset's bound active
+    ([3.0, 4.0, 0.3], [0.0, 0.0, -1.0], [10.0, 10.0, 1.0]),  # interior optimum
+    ([0.0, 0.1, 0.0], [0.0, 0.0, 0.0], [10.0, 1.2, 1.0]),  # starts on bounds
+])
+def test_levenberg_marquardt_in_plain_floats_takes_the_array_forms_steps(x0, lb, ub):
+    tt = np.linspace(0.0, 4.0, 300)
+    data = 2.0 * np.exp(-1.5 * tt) + 0.5 + 0.01 * np.sin(7 * tt)
+
+    def res(X: np.ndarray) -> np.ndarray:
+        return X[:, :1] * np.exp(-X[:, 1:2] * tt) + X[:, 2:3] - data
+
+    args = (np.array(x0), np.array(lb), np.array(ub), 200)
+    x, c = fit.levenberg_marquardt(res, *args)
+    xw, cw = _levenberg_marquardt_arrays(res, *args)
+    assert c == cw
+    np.testing.assert_array_equal(x, xw)
+
+
+def test_residuals_fast_paths_equal_the_masked_form(monkeypatch):
+    rng = np.random.default_rng(5)
+    t = np.arange(900) * 0.1
+    u = np.where(np.sin(t / 4.0) > 0, 1.0, -2.0)
+    y = 0.2 + np.convolve(u, np.exp(-np.arange(80) / 12.0) / 12.0)[: t.size]
+    y = y + 0.01 * rng.standard_normal(t.size)
+    sets = {"fotd": np.array([[0.08], [0.05], [np.nan]]),
+            "sotd": np.array([[0.4, 0.05], [0.3, 0.02], [0.5, np.inf]]),
+            "soztd": np.array([[0.4, 0.05], [0.3, 0.02], [0.2, 0.01]])}
+    L = np.array([0.35, 1.2, 0.0])
+    for kind, a in sets.items():
+        for offset in (None, 0.2):
+            proj = fit.Projection(kind, t, u, y, 0.1, offset=offset)
+            got = proj.residuals(a, L)
+            monkeypatch.setattr(fit, "SMALL_BATCH", 0)  # the masked path, as before
+            want = proj.residuals(a, L)
+            monkeypatch.setattr(fit, "SMALL_BATCH", 8)
+            np.testing.assert_array_equal(got, want)
+            for b in range(a.shape[0]):  # one set at a time (the fast path when finite)
+                np.testing.assert_array_equal(proj.residuals(a[b:b + 1], L[b:b + 1])[0],
+                                              want[b])
+                if np.all(np.isfinite(a[b])):  # the plain path against design + project
+                    np.testing.assert_array_equal(want[b], proj.solve(a[b], L[b])[1])
+
+
+def test_sampled_chordal_distances_in_real_arithmetic_equal_the_complex_form():
+    from identification import uncertainty
+
+    rng = np.random.default_rng(7)
+    for n, nb, nominal in ((1, 1, Model((0.5,), (1.0, 0.1), 2.0, "fotd")),
+                           (1, 1, Model((0.002,), (1.0, 0.0), 60.0, "fotd")),  # integrating
+                           (2, 1, Model((0.04,), (1.0, 0.3, 0.04), 1.0, "sotd")),
+                           (2, 2, Model((0.5, 0.02), (1.0, 0.5, 0.02), 0.3, "soztd"))):
+        w = uncertainty._grid(nominal)
+        P0 = nominal.freqresp(w)
+        scale = np.abs(np.concatenate((nominal.den[1:], [nominal.delay], nominal.num)))
+        draws = scale * (1 + 0.3 * rng.standard_normal((64, n + 1 + nb)))
+        draws[0, :n] = 0.0  # an integrating draw
+        draws[1, -1] = 1e300  # overflowing numerator: the plain form's answer
+        a, L, b = np.maximum(draws[:, :n], 0.0), np.maximum(draws[:, n], 0.0), draws[:, n + 1:]
+        want = uncertainty._sup_chordal_complex(n, nb, a, L, b, w, P0)
+        got = np.maximum(uncertainty._sup_chordal_complex(n, nb, a, L, b, w[:1], P0[:1]),
+                         uncertainty._sup_chordal_real(n, nb, a, L, b, w[1:], P0[1:]))
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+
+
+def test_model_caches_return_the_uncached_values_and_fresh_dicts():
+    from identification import metrics, uncertainty
+
+    m = Model((0.04,), (1.0, 0.3, 0.04), 1.0, "sotd")
+    m2 = Model((1.0,), (1.0, 0.1), 2.0, "fotd")
+    assert metrics.characteristic_frequencies(m, m2) == \
+        metrics._characteristic_frequencies((m, m2))
+    unhashable = Model([0.04], [1.0, 0.3, 0.04], 1.0, "sotd")  # type: ignore[arg-type]
+    assert metrics.characteristic_frequencies(unhashable) == \
+        metrics._characteristic_frequencies((m,))
+    assert uncertainty.chordal_scale(m) == uncertainty._chordal_scale(m)
+    assert uncertainty.chordal_scale(unhashable) == uncertainty._chordal_scale(m)
+    first = tuning.fotd_equivalent(m)
+    assert first == tuning._fotd_equivalent(m)
+    first["Kp"] = -1.0  # a caller's change does not reach the cache
+    assert tuning.fotd_equivalent(m) == tuning._fotd_equivalent(m)
+    assert tuning.fotd_equivalent(unhashable) == tuning._fotd_equivalent(m)
+
+
+def test_reduction_equals_the_two_row_chordal_distance_under_scipys_nelder_mead():
+    """reduce_to_fotd against the reduction as first written: kappa^2 from separate real and
+    imaginary rows, scipy's Nelder-Mead (whose steps the plain one takes, test above)."""
+    import math
+
+    from scipy.optimize import minimize
+
+    from identification import reduce
+    from identification.metrics import characteristic_frequencies
+
+    best = Model((2.5e-5,), (1.0, 0.0099, 2.47e-5), 0.7, "sotd")
+    starts = [(1.1, 467.0, 62.6), (1.0, 400.0, 30.0), (0.9, 300.0, 50.0)]
+    t_max = 5e5
+    lo, hi = characteristic_frequencies(best)
+    w = np.geomspace(lo, hi, reduce.GRID)
+    P = best.freqresp(w)
+    Pr, Pi = P.real, P.imag
+    Prw, Piw, w2 = Pr * w, Pi * w, w * w
+    inv = 1.0 / (1 + Pr * Pr + Pi * Pi)
+    k_lo, k_hi = np.log(0.9) - np.log(1e6), np.log(1.1) + np.log(1e6)
+
+    def kappa2(x):
+        K = math.exp(min(max(float(x[0]), k_lo), k_hi))
+        T = math.exp(min(float(x[1]), np.log(t_max)))
+        L = math.exp(min(float(x[2]), np.log(t_max)))
+        dr = K * np.cos(w * L) - Pr + Piw * T
+        di = K * np.sin(w * L) + Pi + Prw * T
+        return (dr * dr + di * di) / (w2 * (T * T) + (1.0 + K * K)) * inv
+
+    def soft(x):
+        k2 = kappa2(x)
+        m2 = float(k2.max())
+        r = k2 / m2  # (kappa / m)^2, squared three times: ^16
+        r = r * r
+        r = r * r
+        r = r * r
+        return math.sqrt(m2) * (float(r.sum()) / reduce.GRID) ** (1 / 16)
+
+    def hard(x):
+        return math.sqrt(float(kappa2(x).max()))
+
+    x = min((np.log([K, T, L]) for K, T, L in starts), key=hard)
+    v = hard(x)
+    for f in (soft, hard):
+        xn = minimize(f, x, method="Nelder-Mead",
+                      options={"xatol": reduce.XATOL, "fatol": reduce.FATOL,
+                               "maxiter": reduce.MAX_ITER}).x
+        if hard(xn) < v:
+            x, v = xn, hard(xn)
+    model, dist = reduce.reduce_to_fotd(best, starts, t_max)
+    assert dist == v
+    assert model.delay == math.exp(min(float(x[2]), np.log(t_max)))
