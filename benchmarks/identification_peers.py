@@ -206,6 +206,15 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
             print(f"  95 % nu-gap bound covers the truth: {covered}/{len(cal)} "
                   f"({100 * covered / len(cal):.1f} %), median bound {d['median_bound']:.3f} "
                   f"vs median true {np.median(ch):.3f}")
+        cert = [r for r in rs if isinstance(r.get("certainty"), dict)]
+        sure = [r for r in cert if r["certainty"].get("certain") is True]
+        wrong = [r for r in sure if r["chosen_nugap"] > r["certainty"]["threshold"]]
+        d.update(certain=len(sure), certain_cases=len(cert), certain_but_wrong=len(wrong))
+        if cert:
+            worst = max((r["chosen_nugap"] for r in sure), default=float("nan"))
+            print(f"  certain: {len(sure)}/{len(cert)} ({100 * len(sure) / len(cert):.1f} %);"
+                  f" certain with a true nu-gap above the threshold: {len(wrong)}"
+                  f" {[(r['process'], r['seed']) for r in wrong]}; worst certain {worst:.3f}")
         print(f"  time per case median: product {d['time_product_median']:.3f} s, "
               f"peer {d['time_peer_median']:.3f} s")
     return out

@@ -632,12 +632,14 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         unc["fotd"]["method"] = (f"chordal reduction of the {best} model: its distance to "
                                  f"it ({dist:.3g}) plus that model's bound (triangle "
                                  "inequality)")
+    to_best: dict[str, float] = {}
     for kind in models:
         if kind in ("fotd", best):
             continue
         # a model the evidence did not choose: its own sampled bound assumes its structure;
         # the triangle inequality through the chosen model bounds its structural error
-        via = chordal_nugap(reported[kind], reported[best])[0] + b_best
+        to_best[kind] = float(chordal_nugap(reported[kind], reported[best])[0])
+        via = to_best[kind] + b_best
         unc[kind]["nugap_bound"] = float(min(1.0, max(unc[kind]["nugap_bound"], via)))
     for kind in models:
         fit, m = fits[kind], reported[kind]
@@ -676,7 +678,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         "models": out_models,
         "best": best,
         "best_reason": best_reason,
-        "certainty": certainty(best, b_best, reported[best]),
+        "certainty": certainty(best, b_best, reported[best], _rival(best, to_best)),
         "nesting": {"ok": all(nesting.values()), "checks": nesting, "rtol": NESTING_RTOL},
         "nuisance": {"initial_state": x0, "drift": dr, "reason": nuisance_reason,
                      "operating_point": y_op,
@@ -700,18 +702,58 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     return Identification(result, ex, fits, truth)
 
 
-def certainty(best: str, bound: float, model: Model) -> dict[str, Any]:
-    """The chosen model's bound against ``CERTAIN_THRESHOLD`` times its chordal scale
-    (:func:`.uncertainty.chordal_scale`, 1 wherever |P| crosses 1).  Why scaled: the chordal
-    metric is not unit-free; for a plant whose gain is small in its units (the double tank,
-    0.03 m/V) every distance and the controller's stability margin b(P, C) shrink together
-    (AMIGO PI there: b 0.011 in m and V, 0.24 for the gain-normalised plant), so an
-    unscaled 0.10 would call a model with three times the true gain certain."""
+def _rival(best: str, to_best: dict[str, float]) -> tuple[str, float] | None:
+    """The next richer model of the chain after the chosen one and its chordal distance to
+    it (None when there is none or it was not fitted)."""
+    i = CHAIN.index(best) if best in CHAIN else len(CHAIN)
+    nxt = CHAIN[i + 1] if i + 1 < len(CHAIN) else None
+    return (nxt, to_best[nxt]) if nxt in to_best else None
+
+
+def certainty(best: str, bound: float, model: Model,
+              rival: tuple[str, float] | None = None) -> dict[str, Any]:
+    """Certain: the chosen model's bound within ``CERTAIN_THRESHOLD`` times its chordal
+    scale (:func:`.uncertainty.chordal_scale`, 1 wherever |P| crosses 1) *and* the next
+    richer model of the chain (``rival``: kind, chordal distance to the chosen one) within
+    that threshold of it.
+
+    Why scaled: the chordal metric is not unit-free; for a plant whose gain is small in its
+    units (the double tank, 0.03 m/V) every distance and the controller's stability margin
+    b(P, C) shrink together (AMIGO PI there: b 0.011 in m and V, 0.24 for the
+    gain-normalised plant), so an unscaled 0.10 would call a model with three times the
+    true gain certain.
+
+    Why the rival: the bound is the chosen structure's own (its parameters' spread and the
+    misfit its residuals show); a structural error that leaves no trace in the residuals
+    is invisible to it.  The next richer model contains the chosen one and lost the choice
+    only by parsimony (its BIC gain below ``BIC_TIE``): when it fits as well and still lies
+    farther from the chosen model than the threshold, the record leaves two materially
+    different models standing, and the answer is not certain.  Measured over the 3-seed
+    batch (1,197 cases; ``benchmarks/identification_peers.py``): 10 answers were
+    certain with a true nu-gap above the threshold, 9 of them process 22 (e^{-s}/(1 +
+    0.01 s)^2, a near pure delay: the FOTD's bound 0.03-0.045, its true nu-gap 0.20-0.23,
+    the SOTD 0.22 away at the same MSE and 0.002-0.025 from the truth); the rule makes
+    those 9 uncertain and one correct answer (0.004) with them.  Only the next model:
+    two steps up, the SOZTD on a first-order process is a pole-zero pair on a flat
+    valley of the MSE (its own bound near 1), whose point estimate says nothing."""
     scale = chordal_scale(model)
     threshold = CERTAIN_THRESHOLD * scale
-    return {"model": best, "nugap_bound": float(bound), "certain": bool(bound <= threshold),
-            "threshold": float(threshold), "chordal_scale": scale,
-            "base_threshold": CERTAIN_THRESHOLD}
+    within = bool(bound <= threshold)
+    out: dict[str, Any] = {"model": best, "nugap_bound": float(bound), "certain": within,
+                           "threshold": float(threshold), "chordal_scale": scale,
+                           "base_threshold": CERTAIN_THRESHOLD}
+    if rival is not None:
+        kind, dist = rival
+        out.update(rival=kind, rival_distance=float(dist))
+        if within and not dist <= threshold:
+            out["certain"] = False
+            out["reason"] = (f"the {kind}, which contains the {best} and fits at least as "
+                             f"well, lies {dist:.3g} from it (> threshold {threshold:.3g}): "
+                             "the record does not decide between them")
+    if "reason" not in out:
+        out["reason"] = (f"nu-gap bound {bound:.3g} "
+                         f"{'<=' if within else '>'} threshold {threshold:.3g}")
+    return out
 
 
 def identify(exp: Experiment | dict, models=KINDS, true_model=None,

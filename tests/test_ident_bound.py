@@ -80,6 +80,57 @@ def test_certainty_threshold_scales_with_the_plant_gain_in_its_units():
     assert certainty("fotd", 0.5 * c["threshold"], small)["certain"] is True
 
 
+def test_a_rival_that_fits_as_well_but_lies_far_away_makes_the_answer_uncertain():
+    from identification.identify import certainty
+
+    unit = Model((1.0,), (1.0, 1.0), 0.5, "fotd")
+    near = certainty("fotd", 0.03, unit, ("sotd", 0.001))
+    assert near["certain"] is True and near["rival"] == "sotd"
+    far = certainty("fotd", 0.03, unit, ("sotd", 0.22))
+    assert far["certain"] is False and far["rival_distance"] == pytest.approx(0.22)
+    assert "sotd" in far["reason"] and "does not decide" in far["reason"]
+    # a bound above the threshold is uncertain for its own reason
+    assert "bound" in certainty("fotd", 0.3, unit, ("sotd", 0.001))["reason"]
+
+
+def _batch_record(index: int) -> dict:
+    import math
+
+    from plant_sim import amigo_batch
+    from plc_runtime.apps.batch import run_experiment
+
+    entry = amigo_batch()[index - 1]
+    tu = 2 * math.pi / entry.process().ultimate()[1]
+    params = {"relay_amplitude": 1.0, "noise_samples": 100, "hysteresis_factor": 3.0,
+              "timeout": 200 * tu, "design": "Rel2Ch0", "gamma": 2.0}
+    exp, _ = run_experiment(index, entry.h, 0.01, 0, params, classic=False,
+                            max_time=220 * tu)
+    exp["true_model"] = [list(entry.num), list(entry.den), entry.delay]
+    return exp
+
+
+def test_near_pure_delay_fotd_is_not_called_certain_when_the_sotd_disagrees():
+    # batch process 22, e^{-s}/(1 + 0.01 s)^2: the FOTD and the SOTD fit the record equally
+    # well; BIC takes the FOTD, whose own bound (~0.045) is small, while its true nu-gap is
+    # ~0.2 (the SOTD, 0.22 away from it, is nearly the truth). Certain was wrong here.
+    from identification.identify import identify
+
+    res = identify(_batch_record(22), with_bode=False)
+    cert = res["certainty"]
+    assert res["best"] == "fotd" and cert["nugap_bound"] <= cert["threshold"]
+    assert cert["certain"] is False and cert["rival"] == "sotd"
+    assert cert["rival_distance"] > cert["threshold"]
+
+
+def test_a_first_order_process_stays_certain_its_sotd_collapses_onto_the_fotd():
+    from identification.identify import identify
+
+    res = identify(_batch_record(14), with_bode=False)  # P1, e^{-s}/(1 + 8 s)
+    cert = res["certainty"]
+    assert res["best"] == "fotd" and cert["certain"] is True
+    assert cert["rival"] == "sotd" and cert["rival_distance"] < 0.01
+
+
 # --- the covariance: a Newey-West sandwich on the scores (issue 10, fourth session) ---
 
 def _ar1(rho: float, n: int, seed: int) -> np.ndarray:

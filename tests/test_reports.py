@@ -154,6 +154,20 @@ def test_report_lists_every_file_it_wrote(full, capsys):
     assert "e^(" not in text  # no raw transfer-function polynomials
 
 
+def test_summary_says_certain_or_uncertain_and_why(full):
+    from plc_runtime.programs.session_report import summary_text
+
+    out, _, _ = full
+    result = json.loads((out / "result.json").read_text())
+    cert = result["certainty"]
+    text = summary_text(result)
+    word = "certain" if cert["certain"] else "UNCERTAIN"
+    assert f"model {word}: {cert['reason']}" in text
+    rival = dict(result, certainty=dict(cert, certain=False,
+                                        reason="the sotd ... does not decide between them"))
+    assert "model UNCERTAIN: the sotd ... does not decide between them" in summary_text(rival)
+
+
 def test_interrupted_run_is_marked_incomplete_with_a_note(tmp_path):
     result, _ = _run(tmp_path, duration=70.0, classic=False)
     _validate(result)

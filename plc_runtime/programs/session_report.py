@@ -61,6 +61,11 @@ def summary_text(result: dict[str, Any]) -> str:
     if models:
         lines += model_table(result)
         lines.append(f"best model: {result.get('best')}")
+        cert = result.get("certainty")
+        if isinstance(cert, dict) and isinstance(cert.get("certain"), bool):
+            reason = cert.get("reason") or (f"ν-gap bound {_num(cert.get('nugap_bound'))}, "
+                                            f"threshold {_num(cert.get('threshold'))}")
+            lines.append(f"model {'certain' if cert['certain'] else 'UNCERTAIN'}: {reason}")
     val = result.get("validation", {})
     rows = [("previous", result.get("previous_parameters"), None, "old")]
     if result.get("applied"):
