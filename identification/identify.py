@@ -608,7 +608,18 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
                      "variance_part": q_var, "structure_part": q_struct,
                      **parts_inputs(u, fit.model)}
         reported[kind] = fit.model
-    b_best = unc[best]["nugap_bound"]
+    # the models the evidence did not choose, at their chordal distance to the chosen one
+    to_best = {kind: float(chordal_nugap(reported[kind], reported[best])[0])
+               for kind in models if kind not in ("fotd", best)}
+    b_best = unc[best]["nugap_bound"]  # its own: the other models' bounds go through it
+    cert = certainty(best, b_best, reported[best], _rival(best, to_best))
+    if "rival" in cert and not cert["rival_distance"] <= cert["threshold"]:
+        # the rival fits as well and lies beyond the threshold: the truth may be where it
+        # is, so the chosen model's bound is at least its distance (certain <=> bound <=
+        # threshold still holds for whoever reads only the bound)
+        raised = float(min(1.0, max(unc[best]["nugap_bound"], cert["rival_distance"])))
+        unc[best].update(nugap_bound=raised, rival_part=cert["rival_distance"])
+        cert["nugap_bound"] = raised
     fotd_note = None
     if "fotd" in models and best != "fotd":
         fm = fits["fotd"].model
@@ -632,15 +643,10 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         unc["fotd"]["method"] = (f"chordal reduction of the {best} model: its distance to "
                                  f"it ({dist:.3g}) plus that model's bound (triangle "
                                  "inequality)")
-    to_best: dict[str, float] = {}
-    for kind in models:
-        if kind in ("fotd", best):
-            continue
+    for kind, dist in to_best.items():
         # a model the evidence did not choose: its own sampled bound assumes its structure;
         # the triangle inequality through the chosen model bounds its structural error
-        to_best[kind] = float(chordal_nugap(reported[kind], reported[best])[0])
-        via = to_best[kind] + b_best
-        unc[kind]["nugap_bound"] = float(min(1.0, max(unc[kind]["nugap_bound"], via)))
+        unc[kind]["nugap_bound"] = float(min(1.0, max(unc[kind]["nugap_bound"], dist + b_best)))
     for kind in models:
         fit, m = fits[kind], reported[kind]
         d = m.as_dict()
@@ -678,7 +684,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         "models": out_models,
         "best": best,
         "best_reason": best_reason,
-        "certainty": certainty(best, b_best, reported[best], _rival(best, to_best)),
+        "certainty": cert,
         "nesting": {"ok": all(nesting.values()), "checks": nesting, "rtol": NESTING_RTOL},
         "nuisance": {"initial_state": x0, "drift": dr, "reason": nuisance_reason,
                      "operating_point": y_op,
@@ -733,7 +739,11 @@ def certainty(best: str, bound: float, model: Model,
     certain with a true nu-gap above the threshold, 9 of them process 22 (e^{-s}/(1 +
     0.01 s)^2, a near pure delay: the FOTD's bound 0.03-0.045, its true nu-gap 0.20-0.23,
     the SOTD 0.22 away at the same MSE and 0.002-0.025 from the truth); the rule makes
-    those 9 uncertain and one correct answer (0.004) with them.  Only the next model:
+    those 9 uncertain and one correct answer (0.004) with them.  ``identify_full`` then
+    raises the chosen model's bound to the rival's distance (``uncertainty.rival_part``):
+    the truth may be where the rival is, and "certain <=> bound <= threshold" stays true
+    for a reader of the bound alone (coverage 92.6 -> 93.1 %, median bound unchanged).
+    Only the next model:
     two steps up, the SOZTD on a first-order process is a pole-zero pair on a flat
     valley of the MSE (its own bound near 1), whose point estimate says nothing."""
     scale = chordal_scale(model)

@@ -117,9 +117,14 @@ def test_near_pure_delay_fotd_is_not_called_certain_when_the_sotd_disagrees():
 
     res = identify(_batch_record(22), with_bode=False)
     cert = res["certainty"]
-    assert res["best"] == "fotd" and cert["nugap_bound"] <= cert["threshold"]
+    unc = res["models"]["fotd"]["uncertainty"]
+    assert res["best"] == "fotd"
+    assert unc["variance_part"] + unc["structure_part"] <= cert["threshold"]  # its own: small
     assert cert["certain"] is False and cert["rival"] == "sotd"
     assert cert["rival_distance"] > cert["threshold"]
+    # the bound is raised to the rival's distance: certain <=> bound <= threshold still
+    assert unc["rival_part"] == cert["rival_distance"] == cert["nugap_bound"]
+    assert unc["nugap_bound"] == cert["nugap_bound"] > cert["threshold"]
 
 
 def test_a_first_order_process_stays_certain_its_sotd_collapses_onto_the_fotd():
