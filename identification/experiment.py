@@ -143,7 +143,11 @@ def validate(exp: Experiment) -> Experiment:
     for name, arr in (("t", exp.t), ("u", exp.u), ("y", exp.y)):
         bad = np.flatnonzero(~np.isfinite(arr))
         if bad.size:
-            raise LogError(src, f"non-finite value (NaN/inf) in column {name} at sample {bad[0]}")
+            why = (f" ({bad.size} of {n} samples; up to {MAX_REPAIRED_FRACTION:.0%} of y, "
+                   "not the first or the last sample, is filled in by interpolation, more "
+                   "is refused)") if name == "y" else ""
+            raise LogError(src, f"non-finite value (NaN/inf) in column {name} at sample "
+                                f"{bad[0]}{why}")
     if n < MIN_SAMPLES:
         raise LogError(src, f"too few samples: {n} (need at least {MIN_SAMPLES})")
     if n > MAX_SAMPLES:

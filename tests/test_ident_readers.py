@@ -173,6 +173,12 @@ def test_an_isolated_bad_sample_is_repaired_and_reported():
     many = y.copy()
     many[100:110] = np.nan  # 2.5 %: not a glitch any more
     assert repair_isolated(Experiment(t, u, many))[1] == []
+    # refused with a message that says how many and what would have been filled in
+    from identification.errors import LogError
+
+    with pytest.raises(LogError, match=r"sample 100 \(10 of 400 samples; up to 1% of y"):
+        identify({"t": t.tolist(), "u": u.tolist(), "y": many.tolist()}, models=("fotd",),
+                 with_bode=False)
 
 
 def test_csv_with_utf8_bom_as_saved_by_spreadsheets(tmp_path):
