@@ -612,7 +612,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     to_best = {kind: float(chordal_nugap(reported[kind], reported[best])[0])
                for kind in models if kind not in ("fotd", best)}
     b_best = unc[best]["nugap_bound"]  # its own: the other models' bounds go through it
-    cert = certainty(best, b_best, reported[best], _rival(best, to_best))
+    cert = certainty(best, b_best, reported[best], _rival(best, to_best), unc[best])
     if "rival" in cert and not cert["rival_distance"] <= cert["threshold"]:
         # the rival fits as well and lies beyond the threshold: the truth may be where it
         # is, so the chosen model's bound is at least its distance (certain <=> bound <=
@@ -717,7 +717,8 @@ def _rival(best: str, to_best: dict[str, float]) -> tuple[str, float] | None:
 
 
 def certainty(best: str, bound: float, model: Model,
-              rival: tuple[str, float] | None = None) -> dict[str, Any]:
+              rival: tuple[str, float] | None = None,
+              parts: dict[str, Any] | None = None) -> dict[str, Any]:
     """Certain: the chosen model's bound within ``CERTAIN_THRESHOLD`` times its chordal
     scale (:func:`.uncertainty.chordal_scale`, 1 wherever |P| crosses 1) *and* the next
     richer model of the chain (``rival``: kind, chordal distance to the chosen one) within
@@ -762,8 +763,26 @@ def certainty(best: str, bound: float, model: Model,
                              "the record does not decide between them")
     if "reason" not in out:
         out["reason"] = (f"nu-gap bound {bound:.3g} "
-                         f"{'<=' if within else '>'} threshold {threshold:.3g}")
+                         f"{'<=' if within else '>'} threshold {threshold:.3g}"
+                         + ("" if within else _bound_why(best, parts)))
     return out
+
+
+def _bound_why(best: str, parts: dict[str, Any] | None) -> str:
+    """Which part of the bound (``parts``: the model's uncertainty dict) makes it large,
+    in the engineer's terms: what would narrow it."""
+    if not parts:
+        return ""
+    q = parts.get("variance_part")
+    c = parts.get("structure_part")
+    if not (isinstance(q, float) and isinstance(c, float)):
+        return ""
+    if c > q:
+        return (f", mostly its structure part: the residual is coloured (long-run variance "
+                f"factor {parts.get('inflation', float('nan')):.3g}, 1 = white), so the "
+                f"record shows dynamics or a nonlinearity the {best} does not explain")
+    return (", mostly the parameters' spread: a longer experiment (more switches, a "
+            "chirp) narrows it")
 
 
 def identify(exp: Experiment | dict, models=KINDS, true_model=None,

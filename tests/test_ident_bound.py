@@ -89,8 +89,14 @@ def test_a_rival_that_fits_as_well_but_lies_far_away_makes_the_answer_uncertain(
     far = certainty("fotd", 0.03, unit, ("sotd", 0.22))
     assert far["certain"] is False and far["rival_distance"] == pytest.approx(0.22)
     assert "sotd" in far["reason"] and "does not decide" in far["reason"]
-    # a bound above the threshold is uncertain for its own reason
+    # a bound above the threshold is uncertain for its own reason, which names its cause
     assert "bound" in certainty("fotd", 0.3, unit, ("sotd", 0.001))["reason"]
+    coloured = certainty("fotd", 0.3, unit, None,
+                         {"variance_part": 0.01, "structure_part": 0.29, "inflation": 20.0})
+    assert "coloured" in coloured["reason"] and "20" in coloured["reason"]
+    spread = certainty("fotd", 0.3, unit, None,
+                       {"variance_part": 0.3, "structure_part": 0.0, "inflation": 1.0})
+    assert "longer experiment" in spread["reason"]
 
 
 def _batch_record(index: int) -> dict:
