@@ -80,6 +80,9 @@ FIT_SAMPLES = 20_000  # longer records: the search on a decimated copy (module d
 # record (<= 12,148 samples) is fitted on every sample
 POLISH_EVAL = 16  # evaluations of the polish on the full record of a long one
 SMALL_BATCH = 8  # :meth:`Projection.residuals` of at most this many finite sets: no masks
+SCREEN_PREFIX = 0.5  # the screening's cost bound on this share of the record (module doc)
+SCREEN_MIN = 400  # ... on records of at least this many samples
+SCREEN_MARGIN = 1e-9  # a start is cut only when its bound exceeds the limit by this (rel.)
 
 
 @dataclass
@@ -155,8 +158,13 @@ class Projection:
                 else:
                     self._pairs.append((i, j, 0, 0.0))
         self._sum_y = float(self.y.sum())
-        # one input row and the offset, nothing else (the plain FOTD/SOTD fits)
+        # one input row and the offset, nothing else (the plain FOTD/SOTD fits); two input
+        # rows and the offset (the plain SOZTD)
         self._plain = (kind != "soztd" and self.k == 2 and self.i_offset == 1)
+        self._plain3 = (kind == "soztd" and self.k == 3 and self.i_offset == 2)
+        self.t, self.u, self.y_in = t, u, y  # for the screening's prefix (:meth:`cost_below`)
+        self.u_rest = float(u[0]) if u_rest is None else float(u_rest)
+        self._prefix: Projection | None = None
 
     def offset_of(self, theta: np.ndarray) -> float:
         return float(theta[self.i_offset]) if self.fixed_offset is None else self.fixed_offset
@@ -370,6 +378,62 @@ class Projection:
         v = float(r @ r) / self.N
         return v if np.isfinite(v) else float("inf")
 
+    def cost_below(self, a: np.ndarray, L: float, limit: float) -> float | None:
+        """:meth:`cost` (the same number), or None where the cost is proven to exceed
+        ``limit`` (issue 10: speed: the screening of starting points needs the best few
+        only).  The proof: the record's first ``SCREEN_PREFIX`` share is filtered first;
+        the least-squares residual of that prefix alone (its own linear parameters) is at
+        most the whole record's residual over the same samples, so a prefix sum of squares
+        above ``limit`` N (by ``SCREEN_MARGIN``, against rounding) bounds the cost above
+        ``limit``.  Otherwise the filter continues from the prefix's final state (bit for
+        bit the whole record filtered at once) and the cost is computed as in
+        :meth:`cost`.  One evaluation either way.  The plain fits (offset estimated, no
+        drift, no initial state) of records of at least ``SCREEN_MIN`` samples; others
+        :meth:`cost`."""
+        a = np.asarray(a, dtype=float)
+        if not (math.isfinite(limit) and self.N >= SCREEN_MIN
+                and (self._plain or self._plain3)
+                and all(map(math.isfinite, [*a.tolist(), float(L)]))):
+            return self.cost(a, L)
+        if self._prefix is None:
+            M = int(self.N * SCREEN_PREFIX)
+            self._prefix = Projection(self.kind, self.t[:M], self.u[:M], self.y_in[:M],
+                                      self.h, False, False, None, self.u_rest)
+        pre = self._prefix
+        M = pre.N
+        self.evaluations += 1
+        nums, den, dd = zoh_batch(a[None, :], np.array([float(L)]), self.h)
+        d = int(dd[0])
+        du = self._delayed(d)
+        if self._plain:
+            b = np.concatenate(([0.0], nums[0, -1]))
+            x1, zf = _iir_state(b, den[0], du[:M], np.zeros(max(b.size, den[0].size) - 1))
+            r1 = pre._project_plain(x1)[1]
+            lb = float(r1 @ r1)
+            if math.isfinite(lb) and lb > limit * self.N * (1.0 + SCREEN_MARGIN):
+                return None
+            x2, _ = _iir_state(b, den[0], du[M:], zf)
+            r = self._project_plain(np.concatenate((x1, x2)))[1]
+        else:  # the plain SOZTD: the common-denominator output w, then its two FIR rows
+            key = (den[0].tobytes(), d)
+            if key not in self._w_cache:
+                w1, zf = _iir_state(_ONE, den[0], du[:M], np.zeros(den[0].size - 1))
+                X1 = pre.X
+                for row, num in enumerate(nums[0]):
+                    X1[row, 0] = 0.0
+                    X1[row, 1:] = np.convolve(w1, num)[: M - 1]
+                r1 = pre._project3(X1)[1]
+                lb = float(r1 @ r1)
+                if math.isfinite(lb) and lb > limit * self.N * (1.0 + SCREEN_MARGIN):
+                    return None
+                w2, _ = _iir_state(_ONE, den[0], du[M:], zf)
+                if len(self._w_cache) >= 4:
+                    self._w_cache.pop(next(iter(self._w_cache)))
+                self._w_cache[key] = np.concatenate((w1, w2))
+            r = self._project(self._fill(nums[0], den[0], d))[1]
+        v = float(r @ r) / self.N
+        return v if np.isfinite(v) else float("inf")
+
 
 def _starts(kind: str, starts: list[Candidate], duration: float, h: float,
             l_max: float) -> list[tuple[np.ndarray, float]]:
@@ -406,6 +470,18 @@ def _iir(b: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:
     if _linear_filter is not None:
         return _linear_filter(b, a, x, -1)
     return lfilter(b, a, x)
+
+
+def _iir_state(b: np.ndarray, a: np.ndarray, x: np.ndarray,
+               zi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``lfilter(b, a, x, zi=zi)``: the output and the final state.  A record filtered in
+    two pieces, the second from the first's final state, is bit for bit the record
+    filtered at once (``tests/test_ident_speed_exact.py``)."""
+    if _linear_filter is not None:
+        y, zf = _linear_filter(b, a, x, -1, zi)
+    else:
+        y, zf = lfilter(b, a, x, zi=zi)
+    return y, zf
 
 
 def _clip(x: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
@@ -581,6 +657,23 @@ def _segments(proj: Projection, a: np.ndarray, L: float, c: float, duration: flo
     return a, L, c
 
 
+def _screen(proj: Projection, cands: list[tuple[np.ndarray, float]], group: range,
+            keep: int) -> list[tuple[float, int, np.ndarray, float]]:
+    """The ``keep`` best of the starting points ``cands[i]``, i in ``group``, by their cost
+    (ties: the lower index), as (cost, i, a, L): the first ``keep`` of the group sorted by
+    :meth:`Projection.cost`.  Each start after the first ``keep`` is evaluated against the
+    ``keep``-th best cost so far (:meth:`Projection.cost_below`): one proven to cost more
+    cannot be among the best (the limit only falls), so the answer is the same."""
+    found: list[tuple[float, int]] = []
+    for i in group:
+        limit = sorted(found)[keep - 1][0] if len(found) >= keep else math.inf
+        a, L = cands[i]
+        c = proj.cost_below(a, L, limit)
+        if c is not None:
+            found.append((c, i))
+    return [(c, i, cands[i][0], cands[i][1]) for c, i in sorted(found)[:keep]]
+
+
 def nested_starts(kind: str, simpler: FitResult | None, h: float) -> list[tuple[np.ndarray, float]]:
     """Starting points for ``kind`` that contain the simpler model's optimum.
 
@@ -672,15 +765,13 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
         cands = _starts(kind, starts, duration, h, l_max)
         cands += [(np.maximum(np.asarray(a, dtype=float), 0.0), float(np.clip(L, 0.0, l_max)))
                   for a, L in extra_starts]
-        screened = sorted(((proj.cost(a, L), i, a, L) for i, (a, L) in enumerate(cands)),
-                          key=lambda s: (s[0], s[1]))
         best = None
         # from the best screened starts and the best nested start (the nested start
         # guarantees a richer model never ends worse than the simpler one)
         n_ls = len(cands) - len(extra_starts)
-        own = [s for s in screened if s[1] < n_ls]
-        nested = [s for s in screened if s[1] >= n_ls]
-        for _, _, a_s0, L_s0 in own[:OWN_STARTS] + nested[:1]:
+        own = _screen(proj, cands, range(n_ls), OWN_STARTS)
+        nested = _screen(proj, cands, range(n_ls, len(cands)), 1)
+        for _, _, a_s0, L_s0 in own + nested:
             a1, L1, c1 = _optimise(proj, a_s0, L_s0, duration, h, min(max_eval, START_EVAL))
             if best is None or c1 < best[2]:
                 best = (a1, L1, c1, a_s0, L_s0)

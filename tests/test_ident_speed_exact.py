@@ -390,3 +390,45 @@ def test_reduction_equals_the_two_row_chordal_distance_under_scipys_nelder_mead(
     model, dist = reduce.reduce_to_fotd(best, starts, t_max)
     assert dist == v
     assert model.delay == math.exp(min(float(x[2]), np.log(t_max)))
+
+
+def test_filter_continued_from_its_state_is_the_whole_record_filtered():
+    rng = np.random.default_rng(8)
+    x = np.cumsum(rng.standard_normal(3000))
+    for b, a in ((np.array([0.0, 0.1, 0.05]), np.array([1.0, -0.99])),
+                 (np.array([0.0, 0.1, 0.05, 0.01]), np.array([1.0, -1.9, 0.95])),
+                 (np.ones(1), np.array([1.0, -1.9, 0.95]))):
+        whole = fit._iir(b, a, x)
+        for M in (1, 17, 1500, 2999):
+            y1, zf = fit._iir_state(b, a, x[:M], np.zeros(max(a.size, b.size) - 1))
+            y2, _ = fit._iir_state(b, a, x[M:], zf)
+            np.testing.assert_array_equal(np.concatenate((y1, y2)), whole)
+
+
+def test_screening_bound_cuts_only_starts_that_cost_more():
+    rng = np.random.default_rng(9)
+    t = np.arange(3000) * 0.1
+    u = np.where(np.sin(t / 9.0) > 0, 1.0, -2.0)
+    u[:200] = 0.0
+    y = 0.3 + np.convolve(u, np.exp(-np.arange(400) / 40.0) / 40.0)[: t.size]
+    y = y + 0.01 * rng.standard_normal(t.size)
+    sets = {"fotd": [np.array([v]) for v in (0.025, 0.01, 0.1, 1.0, 1e-4)],
+            "sotd": [np.array(v) for v in ((0.1, 0.002), (0.5, 0.05), (0.05, 6e-4),
+                                           (2.0, 1.0))],
+            "soztd": [np.array(v) for v in ((0.1, 0.002), (0.5, 0.05), (0.05, 6e-4),
+                                            (2.0, 1.0))]}
+    for kind, starts in sets.items():
+        cut = 0
+        proj = fit.Projection(kind, t, u, y, 0.1, drift=False, initial_state=False)
+        fresh = fit.Projection(kind, t, u, y, 0.1, drift=False, initial_state=False)
+        for a in starts:
+            for L in (0.0, 1.05, 7.3):
+                c = fresh.cost(a, L)
+                for limit in (0.0, 0.5 * c, c, 2.0 * c, np.inf):
+                    got = proj.cost_below(a, L, limit)
+                    if got is None:
+                        cut += 1
+                        assert c > limit
+                    else:
+                        assert got == c  # bit for bit the plain evaluation
+        assert cut > 0, kind  # the bound does cut
