@@ -280,7 +280,7 @@ def covariance(fit: FitResult, t: np.ndarray, u: np.ndarray, y: np.ndarray,
     if critically_damped(fit.model.kind, fit.a):
         J, M = _double_pole(J, np.asarray(fit.a, dtype=float))
     N, p = J.shape
-    scale = np.linalg.norm(J, axis=0)
+    scale = np.sqrt(np.add.reduce(J * J, axis=0))  # np.linalg.norm(J, axis=0), no copy
     scale[scale == 0] = 1.0
     Js = J / scale
     inv = np.linalg.pinv(Js.T @ Js, rcond=1e-12)
