@@ -27,17 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from plc_runtime.apps.batch import parse_indices, run_experiment  # noqa: E402
-
-
-def _value(text: str) -> Any:
-    try:
-        return int(text)
-    except ValueError:
-        try:
-            return float(text)
-        except ValueError:
-            return text
+from plc_runtime.apps.batch import parse_indices, parse_overrides, run_experiment  # noqa: E402
 
 
 def one(index: int, design: str, seed: int, noise: float, overrides: dict[str, Any],
@@ -85,7 +75,7 @@ def main() -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
-    overrides = {k: _value(v) for k, v in (s.split("=", 1) for s in a.set)}
+    overrides = parse_overrides(a.set)
     idx = parse_indices(a.indices)
     designs = [d for d in a.designs.split(",") if d]
     recs = []

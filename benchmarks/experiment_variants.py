@@ -34,14 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-
-def _value(text: str) -> Any:
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
+from plc_runtime.apps.batch import parse_overrides  # noqa: E402
 
 
 def _identify(exp: dict[str, Any], n: int, start: int, tm: Any) -> float:
@@ -113,7 +106,7 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
-    extra = {k: _value(v) for k, v in (s.split("=", 1) for s in a.set)}
+    extra = parse_overrides(a.set)
     designs = [d for d in a.designs.split(",") if d]
     jobs = [(i, d, s, extra, a.cut_noise, a.truncate)
             for i in parse_indices(a.indices) for s in range(a.seeds) for d in designs]

@@ -55,18 +55,11 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from plc_runtime.apps.batch import parse_overrides  # noqa: E402
+
 TARGET = {"ratio": 0.60, "median": 0.01, "p95": 0.08}  # issue 11, the auto-stop design
 ORACLE_Q = (0.005, 0.01, 0.02, 0.04, 0.08)
 SERIES = ("t", "u", "y", "yf", "phase")
-
-
-def _value(text: str) -> Any:
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
 
 
 def _base(index: int) -> tuple[Any, float, dict[str, Any]]:
@@ -181,7 +174,7 @@ def main() -> int:
     procs = (list(range(1, 134)) if a.processes == "all"
              else [int(v) for v in a.processes.split(",")])
     seeds = [int(v) for v in a.seeds.split(",")]
-    overrides = {k: _value(v) for k, v in (s.split("=", 1) for s in a.set)}
+    overrides = parse_overrides(a.set)
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=max(a.jobs, 1)) as pool:
         cases = list(pool.map(one_case, [(p, s, overrides, a.cache) for p in procs
