@@ -744,9 +744,9 @@ def certainty(best: str, bound: float, model: Model,
     raises the chosen model's bound to the rival's distance (``uncertainty.rival_part``):
     the truth may be where the rival is, and "certain <=> bound <= threshold" stays true
     for a reader of the bound alone (coverage 92.6 -> 93.1 %, median bound unchanged).
-    Only the next model:
-    two steps up, the SOZTD on a first-order process is a pole-zero pair on a flat
-    valley of the MSE (its own bound near 1), whose point estimate says nothing."""
+    Only the next model counts: two steps up, the SOZTD on a first-order process is a
+    pole-zero pair on a flat valley of the MSE (its own bound near 1), whose point
+    estimate says nothing (counting it made 49 more correct answers uncertain)."""
     scale = chordal_scale(model)
     threshold = CERTAIN_THRESHOLD * scale
     within = bool(bound <= threshold)
