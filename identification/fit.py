@@ -282,7 +282,7 @@ class Projection:
         in plain floats."""
         k = 2
         y = self.y
-        g00, g01, g11 = float(x @ x), float(x.sum()), float(self.N)
+        g00, g01, g11 = float(x @ x), float(_add(x)), float(self.N)
         c0, c1 = float(x @ y), self._sum_y
         if not (math.isfinite(g00) and math.isfinite(g01) and math.isfinite(c0)):
             return np.full(k, np.nan), _filled(out, self.N, np.inf)
@@ -310,7 +310,7 @@ class Projection:
         y = self.y
         x0, x1 = X[0], X[1]
         g00, g01, g11 = float(x0 @ x0), float(x0 @ x1), float(x1 @ x1)
-        g02, g12, g22 = float(x0.sum()), float(x1.sum()), float(self.N)
+        g02, g12, g22 = float(_add(x0)), float(_add(x1)), float(self.N)
         c0, c1, c2 = float(x0 @ y), float(x1 @ y), self._sum_y
         if not all(math.isfinite(v) for v in (g00, g01, g11, g02, g12, c0, c1)):
             return np.full(3, np.nan), _filled(out, self.N, np.inf)
@@ -454,6 +454,7 @@ def _starts(kind: str, starts: list[Candidate], duration: float, h: float,
 
 
 _ONE = np.ones(1)
+_add = np.add.reduce  # ndarray.sum() without its Python wrapper: the same reduction
 
 
 def _filled(out: np.ndarray | None, n: int, value: float) -> np.ndarray:
