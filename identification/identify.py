@@ -746,7 +746,7 @@ def certainty(best: str, bound: float, model: Model,
     for a reader of the bound alone (coverage 92.6 -> 93.1 %, median bound unchanged).
     Only the next model counts: two steps up, the SOZTD on a first-order process is a
     pole-zero pair on a flat valley of the MSE (its own bound near 1), whose point
-    estimate says nothing (counting it made 49 more correct answers uncertain)."""
+    estimate says nothing (counting it made 45 more correct answers uncertain)."""
     scale = chordal_scale(model)
     threshold = CERTAIN_THRESHOLD * scale
     within = bool(bound <= threshold)
