@@ -30,6 +30,7 @@ from function_blocks.relay_experiment import (  # noqa: F401 - the sequencer's p
 
 NOISE_MIN_DEFAULT = 30  # the noise phase's statistical stop from 30 valid samples (issue 11)
 SW1_LOW_FACTOR = 1.5  # predicted level after switch 1 = this × t1_eff (see the header)
+SW1_GAMMA_REF = 2.0  # the γ SW1_LOW_FACTOR was measured at (high first: scaled, see the header)
 SW1_RAMP_SHARE = 0.8  # t1_eff = t1 − this × the ramp's drive deficit (t1 − t1_drive)
 FIRST_LEVEL_DEFAULT = "auto"  # high, but low before a chirp at an even switch (issue 11)
 CHIRP_AT_DEFAULT = "crossing"  # the chirp starts at crossing N + 1 (issue 11 measured both)
@@ -273,7 +274,14 @@ class Autotuner(RelayExperiment):
     100-scan ramp and 1.00 with 50 scans, so a shorter ramp made the switch-1 prediction
     fall (Rel2Ch0 72 → 41 % within ±15 %). 0.8 is the share of the deficit at which the
     needed factor is the same for 100 and 50 scans (1.51 / 1.50, seed 0), 1.5 that factor
-    (BENCHMARKS.md "Issue 11, fourth session").
+    (BENCHMARKS.md "Issue 11, fourth session"). It was measured at γ = 2. With the high
+    level first (t1 is the weak level's) the period after switch 1, low and high level
+    together, is what holds across γ: 1.5·(1 + 2)/(1 + γ) × t1_eff for the low level
+    (measured at γ = 1.5–6 the period after switch 1 is 5.7–6.4 t1_eff, median, while
+    the fixed 1.5 × t1_eff puts Rel2Ch0's switch-1 announcement within ±15 % in 19 % of the batch's
+    cases at γ = 4 instead of 76 %). With the low level first t1 is itself a low level's
+    duration and the factor stays 1.5 (67 % at γ = 4, the scaled one 19 %; BENCHMARKS.md
+    "Sixth session: the relay's asymmetry γ").
     Predicted time: from switch 2 on, remaining_s = predicted end − t, where each remaining
     level (up to crossing N+1) lasts as long as the last observed one of the same level;
     before a high level has been observed (switches 1→2 give only the low one) it is taken
@@ -429,6 +437,8 @@ class Autotuner(RelayExperiment):
             if td == td:  # the ramp's drive deficit is not process time
                 t1 -= SW1_RAMP_SHARE * (t1 - td)
             d_low = SW1_LOW_FACTOR * t1  # (low first: of its own duration)
+            if self.lvl0 > 0:  # high first: the period after switch 1 is held across γ
+                d_low *= (1.0 + SW1_GAMMA_REF) / (1.0 + self.relay.gamma)
         for k in range(1, c):  # interval after switch k, at level lvl0·(−1)^k
             if self._low_after(k):
                 d_low = times[k] - times[k - 1]
@@ -613,5 +623,5 @@ class Autotuner(RelayExperiment):
         }
 
 
-__all__ = ["NOISE_MIN_DEFAULT", "SW1_LOW_FACTOR", "SW1_RAMP_SHARE", "RAMP_HIT_DEFAULT",
-           "FIRST_LEVEL_DEFAULT", "CHIRP_AT_DEFAULT", "Design", "Autotuner"]
+__all__ = ["NOISE_MIN_DEFAULT", "SW1_GAMMA_REF", "SW1_LOW_FACTOR", "SW1_RAMP_SHARE",
+           "RAMP_HIT_DEFAULT", "FIRST_LEVEL_DEFAULT", "CHIRP_AT_DEFAULT", "Design", "Autotuner"]

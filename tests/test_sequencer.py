@@ -510,3 +510,19 @@ def test_switch1_prediction_hardly_depends_on_the_ramp():
         sw1 = next(p for p in m["predictions"] if p["event"] == "switch 1")
         lows.append((sw1["end_s"] - t_sw1) / 3.0)
     assert lows[1] == pytest.approx(lows[0], rel=0.15)
+
+
+def test_switch1_prediction_holds_at_a_larger_asymmetry():
+    """The switch-1 announcement's factor was measured at γ = 2; with the high level first
+    the period after switch 1 is held across γ (the low level's share 1/(1 + γ)): at γ = 4
+    actual/predicted stays within 0.1 of its value at γ = 2 (the unscaled factor, γ × it
+    for the high level, predicts 5/3 of the relay time after switch 1 and misses by 0.24)."""
+    h = 0.01
+    ratios = []
+    for gamma in (2.0, 4.0):
+        at = Autotuner(design="Rel2Ch0", gamma=gamma)
+        run(at, fotd(T=2.0, L=1.0, h=h), h, noise=0.01, seed=2)
+        m = at.experiment()["meta"]
+        sw1 = next(p for p in m["predictions"] if p["event"] == "switch 1")
+        ratios.append(at.experiment()["t"][-1] / sw1["end_s"])
+    assert ratios[1] == pytest.approx(ratios[0], abs=0.1)

@@ -95,6 +95,8 @@ TF = {"type": "tf", "num": [1.0], "den": [5.0, 1.0], "delay": 1.0}
     dict(params=dict(design="RelAuto", ramp_time=6.0, ramp_hit_samples=2,
                      relay_amplitude=20.0)),
     dict(params=dict(ramp_hit_samples=-1)),                     # invalid
+    dict(params=dict(design="Rel2Ch0", gamma=4.0)),             # the switch-1 rule at γ ≠ 2
+    dict(params=dict(design="Rel3Ch0", gamma=3.0, first_level="low")),
 ])
 def test_scripted_experiments_are_identical(case):
     h = 0.1

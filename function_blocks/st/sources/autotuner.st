@@ -120,6 +120,7 @@ VAR CONSTANT
     AT_MAX_PRED     : DINT := 70;     (* announcements kept *)
     SW1_LOW_FACTOR  : LREAL := 1.5;   (* predicted low level after switch 1 = this*t1_eff *)
     SW1_RAMP_SHARE  : LREAL := 0.8;   (* t1_eff = t1 - this*(t1 - t1_drive) *)
+    SW1_GAMMA_REF   : LREAL := 2.0;   (* the gamma SW1_LOW_FACTOR was measured at *)
     DRIFT_CLEAR     : LREAL := 1.0;   (* noise phase may end when |a|/se <= 1 ... *)
     DRIFT_KNOWN     : LREAL := 10.0;  (* ... or >= 10 *)
     NO_LIMIT        : LREAL := 1.0E308;
@@ -666,6 +667,9 @@ ELSIF NOT stopping AND phase = 'RELAY' THEN
                     d := d - SW1_RAMP_SHARE * (d - t1_drive);
                 END_IF;
                 d_low := SW1_LOW_FACTOR * d;
+                IF lvl0 > 0 THEN  (* high first: the period after switch 1 is held across gamma *)
+                    d_low := d_low * ((1.0 + SW1_GAMMA_REF) / (1.0 + r_gamma));
+                END_IF;
             END_IF;
             FOR k := 1 TO c - 1 DO  (* interval after switch k, at level lvl0*(-1)^k *)
                 IF (k MOD 2 = 1) = (lvl0 > 0) THEN
