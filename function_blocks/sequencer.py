@@ -278,8 +278,8 @@ class Autotuner(RelayExperiment):
     level first (t1 is the weak level's) the period after switch 1, low and high level
     together, is what holds across γ: 1.5·(1 + 2)/(1 + γ) × t1_eff for the low level
     (measured at γ = 1.5–6 the period after switch 1 is 5.7–6.4 t1_eff, median, while
-    the fixed 1.5 × t1_eff puts Rel2Ch0's switch-1 announcement within ±15 % in 19 % of the batch's
-    cases at γ = 4 instead of 76 %). With the low level first t1 is itself a low level's
+    the fixed 1.5 × t1_eff puts Rel2Ch0's switch-1 announcement within ±15 % in 19 % of
+    the batch's cases at γ = 4 instead of 76 %). With the low level first t1 is itself a low level's
     duration and the factor stays 1.5 (67 % at γ = 4, the scaled one 19 %; BENCHMARKS.md
     "Sixth session: the relay's asymmetry γ").
     Predicted time: from switch 2 on, remaining_s = predicted end − t, where each remaining
