@@ -1,4 +1,5 @@
-"""Identification worker: FOTD/SOTD/SOZTD fits, metrics, tuning (never imports plc_runtime).
+"""Identification worker: FOTD/SOTD/SOZTD/TOZTD fits, metrics, tuning (never imports
+plc_runtime).
 
 Light on import: the public names are loaded on first use.
 

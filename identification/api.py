@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from .experiment import Experiment
+from .models import KINDS
 
 __all__ = ["Identification", "ModelFit", "Tuning", "identify"]
 
@@ -113,13 +114,15 @@ class Identification:
         return os.fspath(path)
 
 
-def identify(log_or_arrays: Any, *, models: Sequence[str] = ("fotd", "sotd", "soztd"),
+def identify(log_or_arrays: Any, *, models: Sequence[str] = KINDS,
              true_model: Any = None) -> Identification:
-    """Fit FOTD/SOTD/SOZTD models to an experiment and tune PI/PID (AMIGO).
+    """Fit FOTD/SOTD/SOZTD/TOZTD models to an experiment and tune PI/PID (AMIGO).
 
     ``log_or_arrays``: a log file (CSV ``t,u,y`` or a CAN log, see ``read_log``), an
     ``Experiment``, the sequencer's experiment dict, or a tuple ``(t, u, y)`` of arrays
-    (seconds, input, output).  ``true_model`` ((num, den, delay)) adds the ν-gap.
+    (seconds, input, output).  ``models``: the kinds to fit, by default all of
+    ``identification.models.KINDS`` (the paper's three and TOZTD, the third-order model
+    with a zero).  ``true_model`` ((num, den, delay)) adds the ν-gap.
     Raises ``LogError`` (an ``IdentificationError``) for unusable data."""
     from .identify import identify_full
 

@@ -25,7 +25,7 @@ from .errors import LogError, check_log_path
 
 # The model kinds (the same tuple as ``identification.models.KINDS``, checked by a test):
 # kept here so that parsing the arguments and reporting a bad path import no numpy/scipy.
-KINDS = ("fotd", "sotd", "soztd")
+KINDS = ("fotd", "sotd", "soztd", "toztd")
 
 
 def _coeffs(text: str) -> list[float]:
@@ -47,10 +47,10 @@ def _models(text: str) -> tuple[str, ...]:
 
 
 REPLAY_DESCRIPTION = """\
-Identify FOTD, SOTD and SOZTD models from a recorded experiment log and suggest PI/PID
-tunings (AMIGO, MIGO).  The log is a CSV file or trend export (columns for time, the
-controller output u and the measured y), or a CAN log (.blf, .asc, .csv of python-can)
-written by an autotune session.
+Identify FOTD, SOTD, SOZTD and TOZTD (third order with a zero) models from a recorded
+experiment log and suggest PI/PID tunings (AMIGO, MIGO).  The log is a CSV file or trend
+export (columns for time, the controller output u and the measured y), or a CAN log
+(.blf, .asc, .csv of python-can) written by an autotune session.
 
 The importer recognises common column names (t/time/timestamp, u/cv/mv/op, y/pv, tag
 names like TIC101.PV), units in the header ("t [ms]"), the separators , ; tab |, decimal
@@ -96,7 +96,8 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
                       help="a log with gaps: identify from its longest clean segment "
                            "(reported) instead of refusing it")
     parser.add_argument("--models", type=_models, default=KINDS,
-                        help="comma-separated subset of fotd,sotd,soztd (default: all)")
+                        help="comma-separated subset of fotd,sotd,soztd,toztd (toztd: third "
+                             "order with a zero; default: all)")
     parser.add_argument("--direction", choices=("direct", "reverse"), default="direct",
                         help="the loop's action: direct (u up -> y up, default) or reverse; "
                              "a tuning of the other sign is flagged")
@@ -531,7 +532,7 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] == "replay":
         argv = argv[1:]
     p = argparse.ArgumentParser(prog="python -m identification",
-                                description="identify FOTD/SOTD/SOZTD models from a log")
+                                description="identify FOTD/SOTD/SOZTD/TOZTD models from a log")
     add_replay_arguments(p)
     return replay_main(p.parse_args(argv))
 

@@ -64,12 +64,13 @@ try:  # lfilter's own C kernel, without its argument checks (~8 us of ~50 per ca
 except ImportError:  # a scipy without it: the public function
     _linear_filter = None
 
-from .initial import ORDER, Candidate
+from .initial import NUMERATOR, ORDER, RELATIVE_DEGREE, Candidate
 from .models import Model, build, delayed, zoh_batch
 
 MAX_EVAL = 400  # evaluations of one Levenberg-Marquardt run at most (warm refits)
 START_EVAL = 40  # ... of the run from each screened start (the best is refined further)
 OWN_STARTS = 1  # the best screened starts of the model's own candidates that are run
+NESTED_ONLY_STARTS = 3  # ... of the nested starts of a model without own candidates (TOZTD)
 FTOL = 1e-8  # stop when an accepted step lowers the cost by less than this (relative)
 GRAM_DET = 1e-9  # the scaled Gram matrix is solved directly above this determinant
 FD_STEP = 1e-7  # forward-difference step of the scaled parameters (scaled to ~1)
@@ -121,7 +122,7 @@ class Projection:
         self.tn = (t - t[0]) / max(t[-1] - t[0], h)
         self.impulse = np.zeros(self.N)
         self.impulse[0] = 1.0
-        self.nforced = 2 if kind == "soztd" else 1
+        self.nforced = NUMERATOR[kind]
         self.drift = drift
         self.initial_state = initial_state
         self.i_offset = self.nforced if offset is None else -1
@@ -159,9 +160,9 @@ class Projection:
                     self._pairs.append((i, j, 0, 0.0))
         self._sum_y = float(self.y.sum())
         # one input row and the offset, nothing else (the plain FOTD/SOTD fits); two input
-        # rows and the offset (the plain SOZTD)
-        self._plain = (kind != "soztd" and self.k == 2 and self.i_offset == 1)
-        self._plain3 = (kind == "soztd" and self.k == 3 and self.i_offset == 2)
+        # rows and the offset (the plain SOZTD/TOZTD)
+        self._plain = (self.nforced == 1 and self.k == 2 and self.i_offset == 1)
+        self._plain3 = (self.nforced == 2 and self.k == 3 and self.i_offset == 2)
         self.t, self.u, self.y_in = t, u, y  # for the screening's prefix (:meth:`cost_below`)
         self.u_rest = float(u[0]) if u_rest is None else float(u_rest)
         self._prefix: Projection | None = None
@@ -188,11 +189,11 @@ class Projection:
 
     def _fill(self, nums: np.ndarray, den: np.ndarray, d: int) -> np.ndarray:
         """Write the regressors of one discretised model into ``self.X`` (see ``design``):
-        one filter through the common denominator when two rows share it (SOZTD), then
-        each numerator as a short FIR (issue 10: speed)."""
+        one filter through the common denominator when two rows share it (SOZTD, TOZTD),
+        then each numerator as a short FIR (issue 10: speed)."""
         X = self.X
         du = self._delayed(d)
-        if self.kind == "soztd":
+        if self.nforced == 2:
             # the common-denominator output, kept for the last few (A, d): the Jacobian's
             # delay neighbour and a segment's first point share the base point's A
             key = (den.tobytes(), d)
@@ -202,7 +203,8 @@ class Projection:
                 if len(self._w_cache) >= 4:
                     self._w_cache.pop(next(iter(self._w_cache)))
                 self._w_cache[key] = w
-            for row, num in enumerate(nums):  # x1 = s/A, x2 = 1/A; taps at z^-1.. z^-3
+            # the last two states: s/A and 1/A (taps at z^-1 .. z^-(n+1))
+            for row, num in enumerate(nums[-2:]):
                 out = X[row]
                 out[0] = 0.0
                 out[1:] = np.convolve(w, num)[: self.N - 1]
@@ -212,9 +214,9 @@ class Projection:
             free = _iir(_ONE, den, self.impulse)
             j = self.i_state
             X[j] = free
-            if self.n == 2:
-                X[j + 1, 0] = 0.0
-                X[j + 1, 1:] = free[:-1]
+            for m in range(1, self.n):  # the free response's shifts span the n states
+                X[j + m, :m] = 0.0
+                X[j + m, m:] = free[:-m]
         return X
 
     def _project(self, X: np.ndarray,
@@ -414,12 +416,12 @@ class Projection:
                 return None
             x2, _ = _iir_state(b, den[0], du[M:], zf)
             r = self._project_plain(np.concatenate((x1, x2)))[1]
-        else:  # the plain SOZTD: the common-denominator output w, then its two FIR rows
+        else:  # the plain SOZTD/TOZTD: the common-denominator output w, then two FIR rows
             key = (den[0].tobytes(), d)
             if key not in self._w_cache:
                 w1, zf = _iir_state(_ONE, den[0], du[:M], np.zeros(den[0].size - 1))
                 X1 = pre.X
-                for row, num in enumerate(nums[0]):
+                for row, num in enumerate(nums[0][-2:]):
                     X1[row, 0] = 0.0
                     X1[row, 1:] = np.convolve(w1, num)[: M - 1]
                 r1 = pre._project3(X1)[1]
@@ -615,8 +617,7 @@ def _optimise(proj: Projection, a0v: np.ndarray, L0: float, duration: float, h: 
     n = proj.n
     l_lo, l_max = l_range if l_range is not None else (0.0, 0.5 * duration)
     L0 = float(np.clip(L0, l_lo, l_max))
-    floors = np.array([1.0 / duration]) if n == 1 else np.array([1.0 / duration,
-                                                                   1.0 / duration**2])
+    floors = np.array([1.0 / duration ** (k + 1) for k in range(n)])
     sa = np.maximum(a0v, floors)
     sL = max(L0, h)
     scale = np.concatenate((sa, [sL]))
@@ -682,12 +683,15 @@ def nested_starts(kind: str, simpler: FitResult | None, h: float) -> list[tuple[
     is at least as good as the SOTD.  SOTD from the FOTD optimum b0/(s + a0) e^{-Ls}: a fast
     second pole p, (s + a0)(s + p), 1/p = 1e-6 h, the delay shortened by 1/p (the FOTD's
     cost to ~1e-12 relative, measured; 1/p = 0.01 h was 0.5 % worse next to a whole-sample
-    delay), and a few slower p, the delay again shortened by 1/p.
+    delay), and a few slower p, the delay again shortened by 1/p.  TOZTD from a
+    second-order optimum (:func:`third_order_starts`).
     """
     if simpler is None:
         return []
     den = np.asarray(simpler.model.den, dtype=float)
     L = float(simpler.model.delay)
+    if kind == "toztd" and den.size == 3:
+        return third_order_starts(den, L, h)
     if kind == "soztd" and den.size == 3:
         return [(den[1:].copy(), L)]
     if kind == "sotd" and den.size == 2:
@@ -698,6 +702,43 @@ def nested_starts(kind: str, simpler: FitResult | None, h: float) -> list[tuple[
             out.append((np.array([a0 + p, a0 * p]), max(L - tc, 0.0)))
         return out
     return []
+
+
+def third_order_starts(den: np.ndarray, L: float, h: float) -> list[tuple[np.ndarray, float]]:
+    """TOZTD starts from a second-order denominator s^2 + a1 s + a0 and its delay L.
+
+    (i) A fast third pole, 1/p = 1e-6 h, the delay shortened by 1/p: the second-order
+    model itself (its zero is free in the TOZTD), so the TOZTD never fits worse than the
+    model it contains.  (ii) What a higher-order lag looks like to a second-order fit: part
+    of its delay or of a time constant is really a lag.  A third pole split off the delay
+    (1/p = 0.3 L, 0.7 L, the delay shortened by it) and each of the pair's time constants
+    T shared out as (1 + f T s)^2 (f = 0.5: the same sum of lags, the delay unchanged) or
+    kept with a third pole 0.3 T beside it (the delay shortened by it).  A complex pair's
+    "time constants" are 1/w_n twice.  Screened by one evaluation each (:func:`_screen`)."""
+    a1, a0 = float(den[1]), float(den[2])
+    roots = np.roots([1.0, a1, a0])
+    if a0 > 0 and np.all(np.abs(roots.imag) <= 1e-9 * np.abs(roots)) and np.all(roots.real < 0):
+        tcs = sorted(-1.0 / roots.real)
+    elif a0 > 0:
+        tcs = [1.0 / np.sqrt(a0)] * 2
+    else:
+        tcs = []
+
+    def with_pole(tc: float, delay: float) -> tuple[np.ndarray, float]:
+        p = 1.0 / tc
+        return (np.array([a1 + p, a0 + a1 * p, a0 * p]), max(delay, 0.0))
+
+    out = [with_pole(1e-6 * h, L - 1e-6 * h)]
+    for f in (0.3, 0.7):
+        if L > h:
+            out.append(with_pole(f * L, L - f * L))
+    for i, T in enumerate(tcs):
+        other = tcs[1 - i]
+        # (1 + T s) -> (1 + T/2 s)^2 beside the other lag: (s + 2/T)^2 (s + 1/other)
+        p, q = 2.0 / T, 1.0 / other
+        out.append((np.array([2 * p + q, p * p + 2 * p * q, p * p * q]), L))
+        out.append(with_pole(0.3 * T, L - 0.3 * T))
+    return [(a, d) for a, d in out if np.all(np.isfinite(a))]
 
 
 def decimate(t: np.ndarray, u: np.ndarray, y: np.ndarray,
@@ -747,7 +788,7 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
     if warm is not None:
         a_s, L_s = np.asarray(warm[0], dtype=float), float(warm[1])
         a, L, cost = _optimise(proj, a_s, L_s, duration, h, max_eval)
-        if kind != "sotd" and coarse is None:
+        if RELATIVE_DEGREE[kind] == 1 and coarse is None:
             a, L, cost = _segments(proj, a, L, cost, duration, h, max_eval)
         if coarse is not None and extra_starts:
             # the polish of the coarse optimum may land elsewhere than the simpler model's
@@ -771,14 +812,17 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
         # guarantees a richer model never ends worse than the simpler one)
         n_ls = len(cands) - len(extra_starts)
         own = _screen(proj, cands, range(n_ls), OWN_STARTS)
-        nested = _screen(proj, cands, range(n_ls, len(cands)), 1)
+        nested = _screen(proj, cands, range(n_ls, len(cands)),
+                         1 if n_ls else NESTED_ONLY_STARTS)
         for _, _, a_s0, L_s0 in own + nested:
             a1, L1, c1 = _optimise(proj, a_s0, L_s0, duration, h, min(max_eval, START_EVAL))
             if best is None or c1 < best[2]:
                 best = (a1, L1, c1, a_s0, L_s0)
         assert best is not None
         a, L, cost, a_s, L_s = best
-        if kind != "sotd":
+        if not n_ls:  # the TOZTD: four search parameters need more steps than a start's
+            a, L, cost = _optimise(proj, a, L, duration, h, max_eval)
+        if RELATIVE_DEGREE[kind] == 1:
             a, L, cost = _segments(proj, a, L, cost, duration, h, max_eval)
     evaluations = proj.evaluations + (coarse.evaluations if coarse is not None else 0)
     theta, r = proj.solve(a, L)
@@ -801,5 +845,5 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
 
 __all__ = ["MAX_EVAL", "START_EVAL", "OWN_STARTS", "FTOL", "FD_STEP", "MAX_SEGMENTS",
            "FIT_SAMPLES", "POLISH_EVAL", "GRAM_DET", "FitResult", "Projection",
-           "levenberg_marquardt", "nested_starts",
+           "NESTED_ONLY_STARTS", "levenberg_marquardt", "nested_starts", "third_order_starts",
            "decimate", "refine"]

@@ -72,7 +72,7 @@ import numpy as np
 from .errors import LogError
 from .experiment import Experiment, repair_isolated, uniform, validate
 from .fileio import write_json
-from .fit import FIT_SAMPLES, FitResult, decimate, nested_starts, refine
+from .fit import FIT_SAMPLES, FitResult, decimate, nested_starts, refine, third_order_starts
 from .initial import ORDER, SplineTable, initial_candidates
 from .metrics import bode, chordal_nugap, vinnicombe_nugap
 from .models import KINDS, Model
@@ -90,8 +90,12 @@ from .uncertainty import (
     white_factor_se,
 )
 
-CHAIN = ("fotd", "sotd", "soztd")  # each model contains the one before it
-N_PARAMS = {"fotd": 3, "sotd": 4, "soztd": 5}  # poles + numerator + delay
+CHAIN = ("fotd", "sotd", "soztd", "toztd")  # each model contains the one before it
+# the paper's structures: the residual's colour (N_eff, the offset rule, the nuisance
+# decision) is read on the richest of them, so the TOZTD adds a candidate without moving
+# the evidence the others are chosen on (module doc)
+PAPER_CHAIN = ("fotd", "sotd", "soztd")
+N_PARAMS = {"fotd": 3, "sotd": 4, "soztd": 5, "toztd": 6}  # poles + numerator + delay
 BIC_TIE = 2.0  # a richer model must lower the (effective-N) BIC by more than this
 NUISANCE_EVAL = 60  # warm-started refit when initial state / drift are added
 NESTING_RTOL = 1e-3
@@ -100,6 +104,8 @@ MS_LIMIT = 2.0  # PI: MIGO instead of AMIGO above this predicted M_s (see top_tu
 MS_LIMIT_PID = 1.6  # PID: the same, tighter (AMIGO PID reaches M_s 1.6-1.9 on some)
 OVERDAMPED = True  # a complex SOTD pole pair must earn its parameter (_prefer_overdamped)
 DAMPING_EVAL = 40  # residual evaluations of the critically damped SOTD's refinement
+REAL_POLE_EVAL = 80  # ... of the real-pole TOZTD's, per start (:func:`real_pole_toztd`)
+REAL_POLE_KIND = "totd"  # its structure: three real lags, no zero (real_pole_toztd)
 OSCILLATION_CYCLES = 1.0  # a complex pair needs this many of its damped periods in the record
 OFFSET_WHEN_COLOURED = True  # fix the offset at the measured operating point (_offset_rule)
 OFFSET_COLOUR_Z = 1.0  # _offset_rule: coloured = f above 1 by this many std. errors of f
@@ -143,7 +149,8 @@ def _noise_sigma(exp: Experiment) -> float | None:
 
 def choose_best(fits: dict[str, FitResult], floor: float = 0.0,
                 n_eff: float | None = None,
-                free_sotd_mse: float | None = None) -> tuple[str, str]:
+                free_sotd_mse: float | None = None,
+                refused: dict[str, str] | None = None) -> tuple[str, str]:
     """The model the evidence supports, and why (module doc): the lowest BIC
     N_eff ln(MSE) + p ln(N_eff) over the fitted models, a richer model only if it lowers
     the BIC by more than ``BIC_TIE``.  ``n_eff`` is the number of independent samples the
@@ -154,7 +161,10 @@ def choose_best(fits: dict[str, FitResult], floor: float = 0.0,
     critically damped one (:func:`_prefer_overdamped`).  The SOZTD has the free pole pair
     too, so what it adds is its zero alone: it is chosen only if it also lowers the BIC by
     more than ``BIC_TIE`` against that free SOTD (otherwise the SOZTD would win with the
-    very pole pair the SOTD was refused, its zero unused)."""
+    very pole pair the SOTD was refused, its zero unused).
+
+    ``refused``: kinds that may not be chosen whatever their BIC, with the reason (the
+    TOZTD whose complex pole pair the record cannot show, :func:`_unseen_oscillation`)."""
     kinds = [k for k in CHAIN if k in fits]
     n = float(n_eff) if n_eff else 1000.0
 
@@ -164,7 +174,11 @@ def choose_best(fits: dict[str, FitResult], floor: float = 0.0,
     bic = {k: bic_of(fits[k].mse, N_PARAMS[k]) for k in kinds}
     choice = kinds[0]
     zero_note = ""
+    refused = refused or {}
     for k in kinds[1:]:
+        if k in refused:
+            zero_note += f"; the {k} is not eligible: {refused[k]}"
+            continue
         if bic[k] < bic[choice] - BIC_TIE:
             if k == "soztd" and free_sotd_mse is not None:
                 b_free = bic_of(free_sotd_mse, N_PARAMS["sotd"])
@@ -205,7 +219,13 @@ def top_tuning(best: str, tunings: dict[str, Any]) -> dict[str, Any]:
 
 
 def _nested(kind: str, fits: dict[str, FitResult], h: float) -> list[tuple[np.ndarray, float]]:
-    """Nested starts of ``kind`` from the richest fitted model it contains."""
+    """Nested starts of ``kind`` from the richest fitted model it contains; the TOZTD's
+    from every fitted second-order model (SOZTD and SOTD: their pole pairs differ where
+    the SOZTD's zero trades against a pole)."""
+    if kind == "toztd":
+        return [st for k in ("soztd", "sotd") if k in fits
+                for st in third_order_starts(np.asarray(fits[k].model.den, dtype=float),
+                                             float(fits[k].model.delay), h)]
     for simpler in reversed(CHAIN[:CHAIN.index(kind)]):
         if simpler in fits:
             return nested_starts("soztd" if kind == "soztd" and simpler == "sotd" else
@@ -303,7 +323,7 @@ def _nuisance(fits: dict[str, FitResult], ex: Experiment, h: float, sigma: float
     want_x0, want_drift = requested
     if want_x0 is not None and want_drift is not None:
         return bool(want_x0), bool(want_drift), "as requested"
-    kind = [k for k in CHAIN if k in fits][-1]
+    kind = _richest(fits)
     plain = fits[kind]
     seq_drift = ex.meta.get("drift")
     if (y_op is not None and want_drift is None and isinstance(seq_drift, (int, float))
@@ -336,6 +356,11 @@ def _nuisance(fits: dict[str, FitResult], ex: Experiment, h: float, sigma: float
     if not (best[0] or best[1]):
         return False, False, "initial state / drift not supported (BIC x2, plausibility)"
     return best[0], best[1], (f"supported by {kind}: MSE {plain.mse:.3g} -> {best[2].mse:.3g}")
+
+
+def _richest(fits: dict[str, FitResult]) -> str:
+    """The richest fitted model of the paper's chain (``PAPER_CHAIN``), else the TOZTD."""
+    return ([k for k in PAPER_CHAIN if k in fits] or [k for k in CHAIN if k in fits])[-1]
 
 
 def _refits(kinds: tuple[str, ...], plain: dict[str, FitResult], ex: Experiment,
@@ -432,6 +457,160 @@ def excited_duration(ex: Experiment) -> float:
     moved = np.flatnonzero(np.diff(ex.u) != 0)
     t0 = float(ex.t[moved[0]]) if moved.size else float(ex.t[0])
     return max(float(ex.t[-1]) - t0, ex.h)
+
+
+def real_pole_toztd(fit: FitResult, ex: Experiment, h: float, sotd: FitResult | None,
+                    zero: bool = False,
+                    warm: FitResult | None = None) -> FitResult | None:
+    """The TOZTD as a chain of three real lags, b0 e^{-Ls}/((s + p1)(s + p2)(s + p3)),
+    fitted on the record with ``fit``'s nuisance regressors: the alternative when the free
+    TOZTD's complex pair is an oscillation the record cannot show (:func:`_unseen_oscillation`;
+    the SOTD's double pole plays this part in :func:`_prefer_overdamped`).  Search
+    parameters (log p1, log p2, log p3, L), the linear ones projected out; the refinement's
+    Levenberg-Marquardt (``REAL_POLE_EVAL`` evaluations per start) from the free fit with its
+    pair as a double pole at w_n, and from ``sotd`` (the reported SOTD, critically damped
+    or not) with a fast third pole, so it fits no worse than that SOTD, and with a third
+    pole split off its delay.  On the decimated copy for a long record (as
+    :func:`overdamped_sotd`).  ``zero``: with the zero free, (b1 s + b0) instead of b0,
+    also started from ``warm`` (the zero-free fit: so it fits no worse than that).  None
+    where no start is finite."""
+    from .fit import Projection, levenberg_marquardt
+    from .models import build
+
+    duration = max(float(ex.t[-1] - ex.t[0]), h)
+    l_max = 0.5 * duration
+    q = -(-ex.samples // FIT_SAMPLES)
+    t, u, y = decimate(ex.t, ex.u, ex.y, q) if q > 1 else (ex.t, ex.u, ex.y)
+    kind = "toztd" if zero else REAL_POLE_KIND
+    search = Projection(kind, t, u, y, q * h, fit.drift_used,
+                        fit.initial_state_used, fit.fixed_offset)
+    sL = max(h, 1e-3 * duration)
+
+    def coeffs(x: np.ndarray) -> np.ndarray:
+        with np.errstate(over="ignore", under="ignore"):
+            p = np.exp(x[:, :3])
+        return np.column_stack((p.sum(axis=1), p[:, 0] * p[:, 1] + p[:, 0] * p[:, 2]
+                                + p[:, 1] * p[:, 2], p.prod(axis=1)))
+
+    def batch(xs: np.ndarray) -> np.ndarray:
+        return search.residuals(coeffs(xs), xs[:, 3] * sL)
+
+    starts = []
+    poles = np.roots(np.asarray(fit.model.den, dtype=float))
+    if np.all(poles.real < 0):
+        mags = np.sort(np.abs(poles))
+        real = [float(-p.real) for p in poles if abs(p.imag) <= 1e-9 * abs(p)]
+        pair = float(np.abs(poles[np.abs(poles.imag) > 1e-9 * np.abs(poles)]).min()) \
+            if len(real) < 3 else None
+        rates = real + [pair, pair] if pair is not None else list(mags)
+        starts.append([*np.log(rates[:3]), fit.L / sL])
+    if sotd is not None and np.all(np.asarray(sotd.a) > 0):
+        r2 = np.roots([1.0, *map(float, sotd.a)])
+        if np.all(np.abs(r2.imag) <= 1e-6 * np.abs(r2)) and np.all(r2.real < 0):
+            pr = sorted(-r2.real)
+            L2 = float(sotd.L)
+            fast = 1.0 / (1e-6 * h)
+            starts.append([*np.log([*pr, fast]), max(L2 - 1e-6 * h, 0.0) / sL])
+            if L2 > h:
+                starts.append([*np.log([*pr, 1.0 / (0.5 * L2)]), 0.5 * L2 / sL])
+    if warm is not None and np.all(np.asarray(warm.a) > 0):
+        r3 = np.roots([1.0, *map(float, warm.a)])
+        starts.append([*np.log(np.maximum(-r3.real, 1e-300)), warm.L / sL])
+    if not starts:
+        return None
+    X0 = np.array(starts)
+    X0[:, 3] = np.clip(X0[:, 3], 0.0, l_max / sL)
+    # a pole slower than 1e-3 / duration is an integrator to the record (no underflow)
+    p_min = np.log(1e-3 / duration)
+    X0[:, :3] = np.maximum(X0[:, :3], p_min)
+    r0 = batch(X0)
+    cost0 = np.sum(r0 * r0, axis=1)
+    lb = np.array([p_min, p_min, p_min, 0.0])
+    ub = np.array([np.inf, np.inf, np.inf, l_max / sL])
+    best = None
+    for i in np.argsort(cost0)[:2]:
+        if not np.isfinite(cost0[i]):
+            continue
+        x, c = levenberg_marquardt(batch, X0[i], lb, ub, REAL_POLE_EVAL)
+        if best is None or c < best[1]:
+            best = (x, c)
+    if best is None:
+        return None
+    x = best[0]
+    a = coeffs(x[None, :])[0]
+    L = float(x[3] * sL)
+    if not np.all(np.isfinite(a)):
+        return None
+    proj = search if q == 1 else Projection(kind, ex.t, ex.u, ex.y, h,
+                                            fit.drift_used, fit.initial_state_used,
+                                            fit.fixed_offset)
+    theta, r = proj.solve(a, L)
+    mse = float(r @ r) / proj.N
+    dev = float(np.linalg.norm(ex.y - ex.y.mean()))
+    b = theta[: proj.nforced]
+    model = build("toztd", a, np.concatenate((np.zeros(2 - b.size), b)), L)
+    return FitResult(model, mse, float(100.0 * (1.0 - np.linalg.norm(r) / dev)) if dev else 0.0,
+                     ex.y - r, proj.offset_of(theta), proj.drift_of(theta) / duration,
+                     fit.evaluations + search.evaluations + 1, dict(fit.start), a=a, L=L,
+                     theta=theta, drift_used=proj.drift, initial_state_used=proj.initial_state,
+                     fixed_offset=proj.fixed_offset)
+
+
+def _real_poles(fits: dict[str, FitResult], ex: Experiment, h: float,
+                n_eff: float) -> dict[str, Any] | None:
+    """Replace a TOZTD whose complex pair the record cannot show by the real-pole TOZTD
+    (:func:`real_pole_toztd`); the note for the result (``models.toztd.poles``), or None
+    when there is no TOZTD.  Measured on the 3-seed batch (BENCHMARKS.md "Seventh
+    session"): such a pair fitted to a lag chain (P5, P6, P7 on Rel2Ch0) is an overshoot
+    beyond the record with a static gain 5-15 % low, as the SOTD's.  The lag chain first
+    (no zero: process plants are chains of lags), then with its zero free, started also
+    from the chain's optimum; the zero is kept where it lowers the BIC (on ``n_eff``) by
+    more than ``BIC_TIE``."""
+    fit = fits.get("toztd")
+    if fit is None:
+        return None
+    why = _unseen_oscillation(fit, ex)
+    if why is None:
+        return {"real_poles": False, "reason": "the poles are real or the record shows the "
+                                                "pair's oscillation: the free fit kept"}
+    alt = real_pole_toztd(fit, ex, h, fits.get("sotd"))
+    if alt is None or not np.isfinite(alt.mse):
+        return {"real_poles": False, "refused": why,
+                "reason": f"{why}; no real-pole fit found, so the toztd is not eligible"}
+    with_zero = real_pole_toztd(fit, ex, h, fits.get("sotd"), zero=True, warm=alt)
+    gain = (float(n_eff * np.log(max(alt.mse, 1e-300) / max(with_zero.mse, 1e-300))
+                  - np.log(n_eff)) if with_zero is not None and np.isfinite(with_zero.mse)
+            else float("nan"))  # BIC(no zero) - BIC(with the zero)
+    keep_zero = bool(gain > BIC_TIE)
+    fits["toztd"] = with_zero if keep_zero and with_zero is not None else alt
+    form = ("K (1 + Tz s) e^(-Ls)/((1 + T1 s)(1 + T2 s)(1 + T3 s)), its zero lowering the "
+            f"BIC by {gain:.1f}" if keep_zero else
+            "chain of three real lags K e^(-Ls)/((1 + T1 s)(1 + T2 s)(1 + T3 s))"
+            + (f" (a zero would lower the BIC by {gain:.1f} only)" if np.isfinite(gain)
+               else ""))
+    return {"real_poles": True, "free_mse": float(fit.mse), "zero": keep_zero,
+            "bic_gain_of_the_zero": gain,
+            "reason": f"the free fit's {why.removeprefix('its ')}: the toztd is the {form}"}
+
+
+def _unseen_oscillation(fit: FitResult | None, ex: Experiment) -> str | None:
+    """Why a TOZTD may not be chosen, or None: a complex pole pair of which the excited
+    record spans fewer than ``OSCILLATION_CYCLES`` damped periods (the SOTD's rule in
+    :func:`_prefer_overdamped`: an oscillation no record has shown buys its lower MSE by an
+    overshoot beyond the record, i.e. a wrong static gain; measured on the 3-seed batch,
+    BENCHMARKS.md "Seventh session")."""
+    if fit is None:
+        return None
+    poles = np.roots(np.asarray(fit.model.den, dtype=float))
+    wd = np.abs(poles.imag)
+    wd = wd[wd > 1e-9 * np.maximum(np.abs(poles).max(), 1e-300)]
+    if wd.size == 0:
+        return None
+    cycles = excited_duration(ex) * float(wd.min()) / (2.0 * np.pi)
+    if cycles >= OSCILLATION_CYCLES:
+        return None
+    return (f"its complex pole pair spans only {cycles:.2f} of its damped periods in the "
+            f"record (< {OSCILLATION_CYCLES:g})")
 
 
 def oscillation_cycles(a: np.ndarray, duration: float) -> float:
@@ -554,13 +733,20 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         t0 = time.perf_counter()
         starts = initial_candidates(table, h_init, kind)
         timing[f"{kind}_initial"] = time.perf_counter() - t0
-        if not starts:
+        if not starts and ORDER[kind] <= 2:  # the TOZTD starts from the nested ones only
             raise LogError(exp.source or "<memory>", f"no initial values for {kind}")
-        starts0[kind] = starts[0]
+        if starts:
+            starts0[kind] = starts[0]
         all_starts[kind] = starts
         t0 = time.perf_counter()
-        plain[kind] = refine(kind, ex.t, ex.u, ex.y, h, starts,
-                             extra_starts=_nested(kind, plain, h),
+        extra = _nested(kind, plain, h)
+        if not starts and not extra:  # a TOZTD asked for without a second-order model:
+            # an SOTD (not reported) for its starts
+            helper = refine("sotd", ex.t, ex.u, ex.y, h,
+                            initial_candidates(table, h_init, "sotd"),
+                            extra_starts=_nested("sotd", plain, h))
+            extra = _nested(kind, {"sotd": helper}, h)
+        plain[kind] = refine(kind, ex.t, ex.u, ex.y, h, starts, extra_starts=extra,
                              offset=y_op if FIX_OFFSET else None)
         timing[f"{kind}_refine"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -571,7 +757,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         if not np.any(fit.model.num):  # e.g. u moved only in the last samples
             raise LogError(exp.source or "<memory>",
                            f"{kind} fit has zero gain: y shows no response to u")
-    richest = [k for k in CHAIN if k in fits][-1]
+    richest = _richest(fits)
     floor = (1e-5 * float(np.ptp(ex.y))) ** 2  # below: noise-free, numerically equal
     lrf = long_run_factor(ex.y - fits[richest].yhat)
     t0 = time.perf_counter()
@@ -583,7 +769,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         lrf = long_run_factor(ex.y - fits[richest].yhat)
     timing["offset"] = time.perf_counter() - t0
     nesting = {}
-    for simple, rich in (("fotd", "sotd"), ("sotd", "soztd")):
+    for simple, rich in zip(CHAIN[:-1], CHAIN[1:], strict=True):
         if simple in fits and rich in fits:
             nesting[f"{rich}<={simple}"] = bool(
                 fits[rich].mse <= fits[simple].mse * (1 + NESTING_RTOL))
@@ -593,7 +779,11 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     timing["damping"] = time.perf_counter() - t0
     free_sotd = (damping["free_mse"] if damping is not None and damping["critically_damped"]
                  else None)
-    best, best_reason = choose_best(fits, floor=floor, n_eff=n_eff, free_sotd_mse=free_sotd)
+    poles_note = _real_poles(fits, ex, h, n_eff)
+    refused = ({"toztd": poles_note["refused"]} if poles_note and "refused" in poles_note
+               else None)
+    best, best_reason = choose_best(fits, floor=floor, n_eff=n_eff, free_sotd_mse=free_sotd,
+                                    refused=refused)
     timing["identification"] = time.perf_counter() - t_start
     t0 = time.perf_counter()
     out_models: dict[str, Any] = {}
@@ -661,14 +851,19 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
                               "method": "min over (K, T, L) of max_w chordal distance "
                                         "to the chosen model"}
         d["fit_optimum"] = {**fit.model.as_dict(), "mse": fit.mse}
-        st = starts0[kind]
-        d["initial"] = {"a": [float(v) for v in st.a], "b": [float(v) for v in st.b],
-                        "delay": st.delay, "ls_residual": st.residual}
+        st = starts0.get(kind)
+        d["initial"] = ({"a": [float(v) for v in st.a], "b": [float(v) for v in st.b],
+                         "delay": st.delay, "ls_residual": st.residual} if st is not None
+                        else {"a": list(fit.start.get("a", [])), "b": [],
+                              "delay": fit.start.get("delay"), "ls_residual": None,
+                              "from": "nested starts of the second-order models"})
         d["offset"] = fit.offset
         d["drift"] = fit.drift
         d["evaluations"] = fit.evaluations
         if kind == "sotd" and damping is not None:
             d["damping"] = damping
+        if kind == "toztd" and poles_note is not None:
+            d["poles"] = poles_note
         d["uncertainty"] = unc[kind]
         if truth is not None:
             d["nugap"] = chordal_nugap(m, truth)[0]

@@ -8,6 +8,10 @@ parameters:
     SOTD   y^'' = -a1 y^' - a0 y^  + b0 u^(x-D)                + c
     SOZTD  y^'' = -a1 y^' - a0 y^  + b1 u^'(x-D) + b0 u^(x-D)   + c
 
+The TOZTD has no candidates here: its equation needs the third derivative of y^, which the
+cubic smoothing spline gives only piecewise constant; it starts from the second-order
+optima instead (:func:`.fit.nested_starts`).
+
 Before the log starts u^ is held at its first value.  Delays are multiples of half a
 sample, so u^(x - D) is read from one half-sample table shared by the models.  The rows are
 the interior samples,
@@ -25,7 +29,13 @@ from scipy.interpolate import BSpline
 
 MAX_ROWS = 2000
 RESIDUAL_BLOCK = 16  # delays per block of the residual computation (:func:`_batched_lstsq`)
-ORDER = {"fotd": 1, "sotd": 2, "soztd": 2}
+# poles and numerator coefficients; "totd" (three poles, no zero) is internal: the
+# real-pole alternative of a TOZTD (:func:`.identify.real_pole_toztd`), reported as a TOZTD
+ORDER = {"fotd": 1, "sotd": 2, "soztd": 2, "toztd": 3, "totd": 3}
+NUMERATOR = {"fotd": 1, "sotd": 1, "soztd": 2, "toztd": 2, "totd": 1}
+# relative degree one (FOTD, SOZTD): the simulated output jumps with the held input, so
+# the cost has a kink wherever the delay crosses a whole sample (:func:`.fit._segments`)
+RELATIVE_DEGREE = {k: ORDER[k] - NUMERATOR[k] + 1 for k in ORDER}
 
 
 @dataclass
@@ -159,6 +169,8 @@ def initial_candidates(table: SplineTable, h: float, kind: str,
     above in the same order: poles, input terms, constant)."""
     Y, Y1, Y2 = table.Y, table.Y1, table.Y2
     order = ORDER[kind]
+    if order > 2:  # no third derivative of a cubic spline (module doc)
+        return []
     target = Y1 if order == 1 else Y2
     grid = delay_grid(table.n)
     UD, U1D = table.u_delayed_all(grid)
@@ -185,5 +197,5 @@ def initial_candidates(table: SplineTable, h: float, kind: str,
     return out
 
 
-__all__ = ["MAX_ROWS", "ORDER", "Candidate", "delay_grid", "SplineTable",
+__all__ = ["MAX_ROWS", "ORDER", "NUMERATOR", "RELATIVE_DEGREE", "Candidate", "delay_grid", "SplineTable",
            "initial_candidates"]

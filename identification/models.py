@@ -1,7 +1,10 @@
 """Low-order models with time delay and their exact zero-order-hold discretisation.
 
 FOTD  b0/(s + a0) e^{-Ls},  SOTD  b0/(s^2 + a1 s + a0) e^{-Ls},
-SOZTD (b1 s + b0)/(s^2 + a1 s + a0) e^{-Ls}   (polynomials in descending powers of s).
+SOZTD (b1 s + b0)/(s^2 + a1 s + a0) e^{-Ls}   (the paper's three),
+TOZTD (b1 s + b0)/(s^3 + a2 s^2 + a1 s + a0) e^{-Ls}   (a third pole: the higher-order
+process families, where the paper's three leave a least-squares misfit; issue 10)
+(polynomials in descending powers of s).
 
 :func:`zoh_filters` gives the exact discrete filters of ``B_i(s)/A(s) e^{-Ls}`` for an input
 held constant over each sample (the PLC's output), with the delay ``L = d h + tau`` split
@@ -22,7 +25,7 @@ import numpy as np
 
 from plant_sim import lti
 
-KINDS = ("fotd", "sotd", "soztd")
+KINDS = ("fotd", "sotd", "soztd", "toztd")
 
 
 @dataclass(frozen=True)
@@ -184,7 +187,7 @@ def zoh_batch(a: np.ndarray, delay: np.ndarray,
     Returns (nums (B, n, n + 1), den (B, n + 1), d (B,)): nums[b, i] is the filter of the
     state x_{i+1} without the leading zero of :func:`zoh_filters` (that is, its
     coefficients of z^-1 .. z^-(n+1)... see below), den[b] the denominator.  For n = 1 the
-    exponentials are closed-form; for n = 2 one batched series (:func:`expm_batch`).
+    exponentials are closed-form; for n >= 2 one batched series (:func:`expm_batch`).
     Used by the refinement, which evaluates the parameter set and its finite-difference
     neighbours together (issue 10: speed).
     """
@@ -218,22 +221,42 @@ def zoh_batch(a: np.ndarray, delay: np.ndarray,
     M[:B, 0, n] = t1
     M[B:, :n, :n] = A * tau[:, None, None]
     M[B:, 0, n] = tau
-    E = expm_batch(M)
-    Phi1, gamma0 = E[:B, :n, :n], E[:B, :n, n]
-    E2 = E[B:]
-    Phi = Phi1 @ E2[:, :n, :n]
-    gamma1 = np.einsum("bij,bj->bi", Phi1, E2[:, :n, n])
-    # n = 2, Faddeev-LeVerrier: adj(zI - Phi) = z I + (Phi - tr(Phi) I), det = z^2 + c1 z + c2
-    tr = Phi[:, 0, 0] + Phi[:, 1, 1]
-    det = Phi[:, 0, 0] * Phi[:, 1, 1] - Phi[:, 0, 1] * Phi[:, 1, 0]
-    den = np.column_stack((np.ones(B), -tr, det))
-    B1 = Phi - tr[:, None, None] * np.eye(2)
-    h0 = gamma0  # B0 gamma0
-    h1 = np.einsum("bij,bj->bi", B1, gamma0)
-    k0 = gamma1
-    k1 = np.einsum("bij,bj->bi", B1, gamma1)
-    # numerator of state i in z^-1, z^-2, z^-3: g0_0, g0_1 + g1_0, g1_1
-    nums = np.stack((h0, h1 + k0, k1), axis=-1)  # (B, n, 3)
+    # a search step far outside the stable region overflows to inf/nan: that parameter set
+    # then costs inf (the refinement rejects it), no warning for the user
+    with np.errstate(over="ignore", invalid="ignore"):
+        E = expm_batch(M)
+        Phi1, gamma0 = E[:B, :n, :n], E[:B, :n, n]
+        E2 = E[B:]
+        Phi = Phi1 @ E2[:, :n, :n]
+        gamma1 = np.einsum("bij,bj->bi", Phi1, E2[:, :n, n])
+    if n == 2:
+        # Faddeev-LeVerrier: adj(zI - Phi) = z I + (Phi - tr(Phi) I), det = z^2 + c1 z + c2
+        tr = Phi[:, 0, 0] + Phi[:, 1, 1]
+        det = Phi[:, 0, 0] * Phi[:, 1, 1] - Phi[:, 0, 1] * Phi[:, 1, 0]
+        den = np.column_stack((np.ones(B), -tr, det))
+        B1 = Phi - tr[:, None, None] * np.eye(2)
+        h0 = gamma0  # B0 gamma0
+        h1 = np.einsum("bij,bj->bi", B1, gamma0)
+        k0 = gamma1
+        k1 = np.einsum("bij,bj->bi", B1, gamma1)
+        # numerator of state i in z^-1, z^-2, z^-3: g0_0, g0_1 + g1_0, g1_1
+        nums = np.stack((h0, h1 + k0, k1), axis=-1)  # (B, n, 3)
+        return nums, den, d
+    # n >= 3: Faddeev-LeVerrier as in :func:`zoh_filters`, batched
+    eye = np.eye(n)
+    Bk = np.broadcast_to(eye, (B, n, n))
+    den = np.empty((B, n + 1))
+    den[:, 0] = 1.0
+    nums = np.zeros((B, n, n + 1))
+    with np.errstate(over="ignore", invalid="ignore"):  # overflowing sets: as above
+        for k in range(n):
+            # B_k gamma0 is the z^-(k+1) tap, B_k gamma1 the z^-(k+2) tap of every state
+            nums[:, :, k] += np.einsum("bij,bj->bi", Bk, gamma0)
+            nums[:, :, k + 1] += np.einsum("bij,bj->bi", Bk, gamma1)
+            PB = Phi @ Bk
+            ck = -np.trace(PB, axis1=1, axis2=2) / (k + 1)
+            den[:, k + 1] = ck
+            Bk = PB + ck[:, None, None] * eye
     return nums, den, d
 
 

@@ -2,8 +2,9 @@
 
 - :func:`time_constants` writes a model in the engineer's form: FOTD ``K e^{-Ls}/(1 + T s)``,
   SOTD ``K e^{-Ls}/((1 + T1 s)(1 + T2 s))`` (or ``ωn``, ``ζ`` for a complex pair), SOZTD
-  ``K (1 + Tz s) e^{-Ls}/((1 + T1 s)(1 + T2 s))``; integrating models give ``Kv`` instead
-  of ``K``.
+  ``K (1 + Tz s) e^{-Ls}/((1 + T1 s)(1 + T2 s))``, TOZTD
+  ``K (1 + Tz s) e^{-Ls}/((1 + T1 s)(1 + T2 s)(1 + T3 s))`` (or T1 and ``ωn``, ``ζ``);
+  integrating models give ``Kv`` instead of ``K``.
 - :func:`quality_flags` says why a suggested tuning must not be used as if fine: a PI/PID
   gain of the wrong sign for the loop's direction, non-positive or non-finite
   parameters, or a best fit below :data:`MIN_FIT_PERCENT`.
@@ -57,6 +58,9 @@ def time_constants(model: dict[str, Any]) -> dict[str, float | None]:
         else:
             out.update(K=b0 / a0, T=1.0 / a0)
         return out
+    if len(den) == 4:  # the TOZTD: K (1 + Tz s) / (three lags, or a lag and a pair)
+        _third_order(den, num, integrating, out)
+        return out
     a1 = den[1]
     if integrating:  # b0/(s (s + a1))
         out.update(Kv=b0 / a1 if a1 else None, T1=1.0 / a1 if a1 else None)
@@ -74,12 +78,36 @@ def time_constants(model: dict[str, Any]) -> dict[str, float | None]:
     return out
 
 
+def _third_order(den: list[float], num: list[float], integrating: bool,
+                 out: dict[str, float | None]) -> None:
+    """:func:`time_constants` of a monic third-order denominator: K (or Kv), the real
+    poles' time constants T1 >= T2 >= T3, or T1 and (wn, zeta) of a complex pair, Tz."""
+    a0, a1, b0 = den[-1], den[-2], num[-1]
+    poles = np.roots(den)
+    if integrating:
+        out["Kv"] = b0 / a1 if a1 else None
+        poles = poles[np.abs(poles) > 1e-12 * max(1.0, float(np.abs(poles).max()))]
+    else:
+        out["K"] = b0 / a0
+    scale = float(np.abs(poles).max()) if poles.size else 1.0
+    real = sorted((float(p.real) for p in poles if abs(p.imag) <= 1e-6 * scale),
+                  reverse=True)  # the slowest first
+    pair = [p for p in poles if abs(p.imag) > 1e-6 * scale]
+    for i, p in enumerate(real, start=1):
+        out[f"T{i}"] = -1.0 / p if p else None
+    if pair:
+        wn = float(abs(pair[0]))
+        out.update(wn=wn, zeta=float(-pair[0].real / wn))
+    if len(num) == 2:
+        out["Tz"] = num[0] / b0 if b0 else None
+
+
 def format_time_constants(p: dict[str, float | None], units: dict[str, str] | None = None) -> str:
     """``K = 0.1 %/°C  T1 = 10 s  T2 = 1 s  L = 1.5 s`` (units of y per unit of u)."""
     units = {**DEFAULT_UNITS, **(units or {})}
     gain_unit = "" if units["y"] == units["u"] == "1" else f" {units['y']}/{units['u']}"
     parts = []
-    for key in ("K", "Kv", "T", "T1", "T2", "wn", "zeta", "Tz", "L"):
+    for key in ("K", "Kv", "T", "T1", "T2", "T3", "wn", "zeta", "Tz", "L"):
         if key not in p:
             continue
         v = p[key]
@@ -161,23 +189,28 @@ def _cell(v: Any, width: int, fmt: str = ".4g") -> str:
 
 
 def model_table(result: dict[str, Any]) -> list[str]:
-    """The models as K, T1 (T), T2, Tz, L with MSE, fit and, when known, the ν-gap."""
+    """The models as K, T1 (T), T2, (T3,) Tz, L with MSE, fit and, when known, the ν-gap
+    (the T3 column only when a model has a third time constant)."""
     units = {**DEFAULT_UNITS, **(result.get("units") or {})}
     gain = "" if units["y"] == units["u"] == "1" else f" [{units['y']}/{units['u']}]"
     models = result.get("models") or {}
     has_true = any(_finite(m.get("nugap")) for m in models.values())
-    head = (f"{'model':6} {'K' + gain:>14} {'T1 [s]':>9} {'T2 [s]':>9} {'Tz [s]':>9} "
-            f"{'L [s]':>9} {'MSE':>10} {'fit %':>7}")
+    params = {kind: m.get("parameters") or time_constants(m) for kind, m in models.items()}
+    has_t3 = any("T3" in p for p in params.values())
+    head = (f"{'model':6} {'K' + gain:>14} {'T1 [s]':>9} {'T2 [s]':>9} "
+            + (f"{'T3 [s]':>9} " if has_t3 else "")
+            + f"{'Tz [s]':>9} {'L [s]':>9} {'MSE':>10} {'fit %':>7}")
     if has_true:
         head += f" {'nu-gap':>7} {'Vinn.':>7}"
     lines = [head, "-" * len(head)]
     notes = []
     for kind, m in models.items():
-        p = m.get("parameters") or time_constants(m)
+        p = params[kind]
         k = p.get("K", p.get("Kv"))
         t1 = p.get("T", p.get("T1"))
         row = (f"{kind:6} {_cell(k, 14)} {_cell(t1, 9)} {_cell(p.get('T2'), 9)} "
-               f"{_cell(p.get('Tz'), 9)} {_cell(p.get('L'), 9)} {_cell(m.get('mse'), 10, '.3g')} "
+               + (f"{_cell(p.get('T3'), 9)} " if has_t3 else "")
+               + f"{_cell(p.get('Tz'), 9)} {_cell(p.get('L'), 9)} {_cell(m.get('mse'), 10, '.3g')} "
                f"{_cell(m.get('fit_percent'), 7, '.2f')}")
         if has_true:
             row += f" {_cell(m.get('nugap'), 7, '.3f')} {_cell(m.get('vinnicombe'), 7, '.3f')}"

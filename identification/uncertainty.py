@@ -108,6 +108,7 @@ import numpy as np
 from scipy.fft import next_fast_len
 
 from .fit import FitResult, Projection
+from .initial import NUMERATOR, ORDER
 from .metrics import characteristic_frequencies, chordal
 from .models import Model
 
@@ -138,8 +139,8 @@ class Uncertainty:
 
 
 def _names(kind: str, proj: Projection) -> list[str]:
-    a = ["a0"] if proj.n == 1 else ["a1", "a0"]
-    b = ["b1", "b0"] if kind == "soztd" else ["b0"]
+    a = [f"a{i}" for i in reversed(range(proj.n))]
+    b = [f"b{i}" for i in reversed(range(NUMERATOR[kind]))]
     lin = [*b] + (["offset"] if proj.fixed_offset is None else [])
     if proj.drift:
         lin.append("drift")
@@ -178,7 +179,8 @@ def jacobian(fit: FitResult, t: np.ndarray, u: np.ndarray, y: np.ndarray,
     base = theta @ X0
     cols = []
     duration = max(float(t[-1] - t[0]), h)
-    floors = [1e-3 / duration] if a.size == 1 else [1e-3 / duration, 1e-6 / duration**2]
+    # a[j] is the coefficient of s^(n-1-j), in units of s^-(j+1)
+    floors = [1e-3 / duration, 1e-6 / duration**2, 1e-9 / duration**3][: a.size]
     for j in range(a.size):
         step = 1e-5 * max(abs(a[j]), floors[j])
         ap = a.copy()
@@ -352,15 +354,15 @@ def _chordal_scale(nominal: Model) -> float:
 def _model(kind: str, n: int, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     a = np.maximum(v[:n], 0.0)
     L = max(float(v[n]), 0.0)
-    nb = 2 if kind == "soztd" else 1
+    nb = NUMERATOR[kind]
     return a, v[n + 1:n + 1 + nb], L
 
 
 def sampled_nugap(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0,
                   samples: int = SAMPLES, level: float = LEVEL) -> float:
     """The ``level`` quantile of the chordal nu-gap of sampled models to ``nominal``."""
-    n = 1 if kind == "fotd" else 2
-    nb = 2 if kind == "soztd" else 1
+    n = ORDER[kind]
+    nb = NUMERATOR[kind]
     k = n + 1 + nb
     mean = unc.theta[:k]
     C = unc.cov[:k, :k]
@@ -407,9 +409,12 @@ def _sup_chordal_real(n: int, nb: int, a: np.ndarray, L: np.ndarray, b: np.ndarr
         if n == 1:  # D = a0 + jw
             Dr = np.broadcast_to(a[:, 0, None], (a.shape[0], w.size))
             Di = np.broadcast_to(w, Dr.shape)
-        else:  # D = a0 - w^2 + j a1 w
+        elif n == 2:  # D = a0 - w^2 + j a1 w
             Dr = a[:, 1, None] - w2
             Di = a[:, 0, None] * w
+        else:  # n = 3: D = a0 - a2 w^2 + j (a1 w - w^3)
+            Dr = a[:, 2, None] - a[:, 0, None] * w2
+            Di = (a[:, 1, None] - w2) * w
         Nr = np.broadcast_to(b[:, -1, None], Dr.shape)  # N = b0 (+ j b1 w)
         Ni = b[:, 0, None] * w if nb == 2 else None
         wL = L[:, None] * w

@@ -49,7 +49,7 @@ def test_session_runs_to_the_end_and_writes_the_report(session_run):
     assert not report.faulted
     assert "session finished" in report.stop_reason
     result = json.loads((out / "result.json").read_text())
-    assert set(result["models"]) == {"fotd", "sotd", "soztd"}
+    assert set(result["models"]) == {"fotd", "sotd", "soztd", "toztd"}
     assert set(result["validation"]) == {"old", "new", "classic"}
     for name in ("experiment.csv", "experiment.meta.json", "experiment.png", "bode.png",
                  "validation.png", "classic_experiment.csv"):

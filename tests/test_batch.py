@@ -86,13 +86,30 @@ def test_one_case_end_to_end_gives_a_complete_record():
                 "classic_experiment_s", "iae_identified", "iae_true_model", "iae_classic"):
         assert key in rec, key
     assert rec["switches"] == 2 and not rec["aborted"] and not rec["classic_aborted"]
-    assert set(rec["nugap"]) == {"fotd", "sotd", "soztd"}
+    assert set(rec["nugap"]) == {"fotd", "sotd", "soztd", "toztd"}
     for m in rec["nugap"]:
         assert 0.0 <= rec["nugap"][m] <= rec["vinnicombe"][m] + 1e-9 <= 1.0 + 1e-9
     assert 0 < rec["experiment_s"] < rec["classic_experiment_s"]
     assert math.isfinite(rec["iae_true_model"]) and rec["iae_true_model"] > 0
     summary = summarise([rec], ["Rel2Ch0"])
     assert summary["Rel2Ch0"]["cases"] == 1 and summary["errors"] == 0
+
+
+def test_summary_table_has_a_column_per_model_kind_aligned_with_its_values(capsys):
+    from plc_runtime.apps.batch import print_summary
+
+    nugap = {"fotd": 0.125, "sotd": 0.25, "soztd": 0.375, "toztd": 0.5}
+    records = [{"design": "Rel2Ch0", "best": "toztd", "nugap": nugap,
+                "ratio_experiment_time": 0.9}]
+    summary = summarise(records, ["Rel2Ch0"])
+    assert summary["Rel2Ch0"]["nugap_median"] == nugap
+    print_summary(summary, ["Rel2Ch0"], 1.0)
+    lines = capsys.readouterr().out.splitlines()
+    head = next(i for i, line in enumerate(lines) if line.startswith("design") and "FOTD" in line)
+    header, row = lines[head], lines[head + 1]
+    for kind, value in nugap.items():
+        end = header.index(f" {kind.upper()} ") + 1 + len(kind)  # right-aligned columns
+        assert row[end - 5:end] == f"{value:.3f}", (kind, header, row)
 
 
 def test_indices_parse_and_reject_out_of_range():

@@ -147,7 +147,7 @@ async def _scenario(run, tmp):
         assert {"NOISE", "RELAY"} <= phases
         await asyncio.sleep(0.5)
         models = json.loads(await (await loop.get_child(f"{idx}:Models")).read_value())
-        assert set(models["models"]) == {"fotd", "sotd", "soztd"}
+        assert set(models["models"]) == {"fotd", "sotd", "soztd", "toztd"}
         sug_k = await (await loop.get_child(f"{idx}:suggested_K")).read_value()
         sug_ms = await (await loop.get_child(f"{idx}:suggested_Ms")).read_value()
         assert sug_k > 0 and 1.0 < sug_ms < 3.0

@@ -48,7 +48,7 @@ def test_run_job_with_log_path(tmp_path):
     write_csv(str(p), Experiment.from_dict(_exp()))
     res = run_job(str(p))
     assert res["experiment"]["source"] == str(p)
-    assert set(res["models"]) == {"fotd", "sotd", "soztd"}
+    assert set(res["models"]) == {"fotd", "sotd", "soztd", "toztd"}
 
 
 def test_safe_job_turns_bad_input_into_ok_false(tmp_path):

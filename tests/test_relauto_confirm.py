@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from plc_runtime.programs.relauto import CheckpointWatch
+from plc_runtime.programs.relauto import MODEL_KINDS, CheckpointWatch, checkpoint_payload
 
 
 class Ticket:
@@ -59,3 +59,18 @@ def test_a_certain_answer_far_from_the_previous_model_does_not_stop():
     watch, tuner = _watch(_answer(1.0, 0.05, True), _answer(2.0, 0.05, True))
     assert tuner.certain is False
     assert [e["certain"] for e in watch.answers] == [False, False]
+
+
+def test_every_checkpoint_asks_the_worker_for_all_the_model_kinds():
+    """The programs spell the kinds out (no numpy/scipy at import): the models module's."""
+    from identification.models import KINDS
+
+    class Recording:
+        elapsed_s = 12.5
+
+        def experiment(self) -> dict[str, Any]:
+            return {"t": [0.0], "u": [0.0], "y": [0.0], "meta": {}}
+
+    assert MODEL_KINDS == KINDS
+    payload = checkpoint_payload(Recording(), None)
+    assert payload["models"] == list(KINDS) and payload["meta"]["duration_s"] == 12.5

@@ -12,7 +12,7 @@ Protocol (fixed, so figures are comparable between runs):
   a ``sim_plant`` driver, the ``experiment`` program with the ``Autotuner`` block):
   relay Δu = 1, γ = 2 (levels −2/+1), hysteresis 3σ_η, 100 noise samples, timeout
   200·T_u; the design is (switches, relative chirp length);
-- the identification worker fits FOTD, SOTD, SOZTD; ν-gaps (chordal = the paper's, and
+- the identification worker fits FOTD, SOTD, SOZTD, TOZTD; ν-gaps (chordal = the paper's, and
   Vinnicombe's) against the true process; the "best" model is the worker's choice;
 - the classic relay autotuner (symmetric ±1, until stationary) runs on the same process
   and seed; its PI is AMIGO's ultimate-point rule when it estimated K_p, else Z-N;
@@ -57,6 +57,7 @@ from typing import Any
 import numpy as np
 
 from identification.cluster import DaskUnavailable, dask_executor
+from identification.models import KINDS
 from identification.tuning import fotd_from_step
 
 DEFAULT_DESIGNS = "Rel2Ch0,Rel2Ch2,Rel3Ch0"
@@ -410,7 +411,7 @@ def _design_summary(rs: list[dict[str, Any]]) -> dict[str, Any]:
     """One design's summary (see ``summarise``)."""
     best = [r["nugap"][r["best"]] for r in rs if r.get("best") in r.get("nugap", {})]
     per_model = {m: [r["nugap"][m] for r in rs if m in r.get("nugap", {})]
-                 for m in ("fotd", "sotd", "soztd")}
+                 for m in KINDS}
     # an aborted experiment's duration is its abort time (e.g. the timeout), not the
     # time to a result: such cases say nothing about the time ratio
     ratios = [r["ratio_experiment_time"] for r in rs
@@ -484,14 +485,16 @@ def _truth_summary(rs: list[dict[str, Any]]) -> dict[str, Any]:
 
 def print_summary(summary: dict[str, Any], designs: list[str], wall_s: float) -> None:
     print(f"\n{'design':8s} {'cases':>5s} {'ν best med':>10s} {'ν best p95':>10s} "
-          f"{'FOTD':>6s} {'SOTD':>6s} {'SOZTD':>6s} {'t/t_classic':>11s} {'IAE±10%':>8s} "
+          + "".join(f"{m.upper():>6s} " for m in KINDS)
+          + f"{'t/t_classic':>11s} {'IAE±10%':>8s} "
           f"{'worker±10%':>10s}")
     for d in designs:
         s = summary[d]
         nm = s["nugap_median"]
         print(f"{d:8s} {s['cases']:5d} {s['nugap_best_median']:10.3f} "
-              f"{s['nugap_best_p95']:10.3f} {nm['fotd']:6.3f} {nm['sotd']:6.3f} "
-              f"{nm['soztd']:6.3f} {s['experiment_time_ratio_median']:11.2f} "
+              f"{s['nugap_best_p95']:10.3f} "
+              + "".join(f"{nm.get(m, math.nan):6.3f} " for m in KINDS)
+              + f"{s['experiment_time_ratio_median']:11.2f} "
               f"{100 * s['iae_within_10pct_fraction']:7.1f}% "
               f"{100 * s['suggested_iae_within_10pct_fraction']:9.1f}%")
     print("IAE±10%: AMIGO PI (step-response FOTD) of the identified best model vs the same of "

@@ -104,7 +104,7 @@ from plc_runtime.config.schema import (
     key_path,
 )
 from plc_runtime.core.program import Program, ScanContext
-from plc_runtime.programs.relauto import CheckpointWatch
+from plc_runtime.programs.relauto import MODEL_KINDS, CheckpointWatch
 from plc_runtime.programs.session_faceplate import WAIT, SessionFaceplate
 from plc_runtime.programs.session_report import json_safe
 
@@ -494,7 +494,7 @@ class AutotuneSession(SessionFaceplate, Program):
             self._take_certain_result(ctx, at)
             return
         payload = dict(self.experiments[label])
-        payload["models"] = ["fotd", "sotd", "soztd"]
+        payload["models"] = list(MODEL_KINDS)
         if self.true_model is not None:
             payload["true_model"] = list(self.true_model)
         self.ticket = self._submit(ctx.handoff, payload)

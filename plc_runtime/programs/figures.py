@@ -19,7 +19,7 @@ from identification.models import freqresp  # exact P(jw), delay included (no Pa
 
 PHASE_COLOURS = {"NOISE": "#dddddd", "RELAY": "#d6e9ff", "CHIRP": "#ffe8c2"}
 PHASE_LABELS = {"NOISE": "noise estimation", "RELAY": "relay", "CHIRP": "chirp"}
-MODEL_STYLES = {"fotd": "C1", "sotd": "C2", "soztd": "C3"}
+MODEL_STYLES = {"fotd": "C1", "sotd": "C2", "soztd": "C3", "toztd": "C4"}
 PHASE_FLOOR_DEG = -450.0
 """The Bode phase axis stops here: beyond it the delay's phase says nothing more."""
 

@@ -26,17 +26,22 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["CONFIRM", "CheckpointWatch", "answers_agree", "checkpoint_payload",
+__all__ = ["CONFIRM", "MODEL_KINDS", "CheckpointWatch", "answers_agree", "checkpoint_payload",
            "confirmation_metric"]
 
 CONFIRM = True  # a certain answer must agree with the previous one (CheckpointWatch)
+
+# The models every job asks the worker for: all of ``identification.models.KINDS`` (the
+# paper's three and TOZTD), spelled out so that importing a program pulls in no numpy/scipy
+# (a test checks that the two agree).
+MODEL_KINDS = ("fotd", "sotd", "soztd", "toztd")
 
 
 def checkpoint_payload(tuner: Any, true_model: Any) -> dict[str, Any]:
     """The record so far (a complete RelK record) as an identification job."""
     payload: dict[str, Any] = tuner.experiment()
     payload["meta"]["duration_s"] = tuner.elapsed_s
-    payload["models"] = ["fotd", "sotd", "soztd"]
+    payload["models"] = list(MODEL_KINDS)
     if true_model is not None:
         payload["true_model"] = list(true_model)
     return payload

@@ -167,7 +167,7 @@
     ctx.fillText(`${fmt(t1, 6)} s`, w - pad.r - 50, h - 8);
   }
 
-  const COLORS = { fotd: "#1f77b4", sotd: "#ff7f0e", soztd: "#2ca02c", true: "#555" };
+  const COLORS = { fotd: "#1f77b4", sotd: "#ff7f0e", soztd: "#2ca02c", toztd: "#d62728", true: "#555" };
   function drawBode() {
     const c = $("bode"), ctx = c.getContext("2d"), w = c.width, h = c.height;
     const models = info && info.models ? info.models : {};
