@@ -345,8 +345,10 @@ class Projection:
     def residuals(self, a: np.ndarray, L: np.ndarray) -> np.ndarray:
         """Projected residuals y - X theta for B parameter sets a (B, n), L (B,) at once
         (one batched discretisation; B evaluations); rows of non-finite parameters inf."""
-        a = np.asarray(a, dtype=float)
-        L = np.asarray(L, dtype=float)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging set costs inf
+            return self._residuals(np.asarray(a, dtype=float), np.asarray(L, dtype=float))
+
+    def _residuals(self, a: np.ndarray, L: np.ndarray) -> np.ndarray:
         B = a.shape[0]
         self.evaluations += B
         out = np.empty((B, self.N))

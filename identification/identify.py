@@ -105,7 +105,8 @@ MS_LIMIT_PID = 1.6  # PID: the same, tighter (AMIGO PID reaches M_s 1.6-1.9 on s
 OVERDAMPED = True  # a complex SOTD pole pair must earn its parameter (_prefer_overdamped)
 DAMPING_EVAL = 40  # residual evaluations of the critically damped SOTD's refinement
 REAL_POLE_EVAL = 80  # ... of the real-pole TOZTD's, per start (:func:`real_pole_toztd`)
-REAL_POLE_KIND = "totd"  # its structure: three real lags, no zero (real_pole_toztd)
+ZERO_WARM_EVAL = 80  # the TOZTD refined from the zero-free optimum (_third_order_form)
+ZERO_FREE_KIND = "totd"  # the TOZTD without its zero (_third_order_form), fitted as such
 OSCILLATION_CYCLES = 1.0  # a complex pair needs this many of its damped periods in the record
 OFFSET_WHEN_COLOURED = True  # fix the offset at the measured operating point (_offset_rule)
 OFFSET_COLOUR_Z = 1.0  # _offset_rule: coloured = f above 1 by this many std. errors of f
@@ -481,7 +482,7 @@ def real_pole_toztd(fit: FitResult, ex: Experiment, h: float, sotd: FitResult | 
     l_max = 0.5 * duration
     q = -(-ex.samples // FIT_SAMPLES)
     t, u, y = decimate(ex.t, ex.u, ex.y, q) if q > 1 else (ex.t, ex.u, ex.y)
-    kind = "toztd" if zero else REAL_POLE_KIND
+    kind = "toztd" if zero else ZERO_FREE_KIND
     search = Projection(kind, t, u, y, q * h, fit.drift_used,
                         fit.initial_state_used, fit.fixed_offset)
     sL = max(h, 1e-3 * duration)
@@ -547,8 +548,7 @@ def real_pole_toztd(fit: FitResult, ex: Experiment, h: float, sotd: FitResult | 
     theta, r = proj.solve(a, L)
     mse = float(r @ r) / proj.N
     dev = float(np.linalg.norm(ex.y - ex.y.mean()))
-    b = theta[: proj.nforced]
-    model = build("toztd", a, np.concatenate((np.zeros(2 - b.size), b)), L)
+    model = build(kind, a, theta[: proj.nforced], L)
     return FitResult(model, mse, float(100.0 * (1.0 - np.linalg.norm(r) / dev)) if dev else 0.0,
                      ex.y - r, proj.offset_of(theta), proj.drift_of(theta) / duration,
                      fit.evaluations + search.evaluations + 1, dict(fit.start), a=a, L=L,
@@ -556,41 +556,91 @@ def real_pole_toztd(fit: FitResult, ex: Experiment, h: float, sotd: FitResult | 
                      fixed_offset=proj.fixed_offset)
 
 
-def _real_poles(fits: dict[str, FitResult], ex: Experiment, h: float,
-                n_eff: float) -> dict[str, Any] | None:
-    """Replace a TOZTD whose complex pair the record cannot show by the real-pole TOZTD
-    (:func:`real_pole_toztd`); the note for the result (``models.toztd.poles``), or None
-    when there is no TOZTD.  Measured on the 3-seed batch (BENCHMARKS.md "Seventh
-    session"): such a pair fitted to a lag chain (P5, P6, P7 on Rel2Ch0) is an overshoot
-    beyond the record with a static gain 5-15 % low, as the SOTD's.  The lag chain first
-    (no zero: process plants are chains of lags), then with its zero free, started also
-    from the chain's optimum; the zero is kept where it lowers the BIC (on ``n_eff``) by
-    more than ``BIC_TIE``."""
+def _zero_gain(no_zero: FitResult | None, with_zero: FitResult | None,
+               n_eff: float) -> float:
+    """BIC(without the zero) - BIC(with it) on ``n_eff`` samples (one parameter); NaN
+    where either fit is missing or not finite."""
+    if no_zero is None or with_zero is None or not (np.isfinite(no_zero.mse)
+                                                    and np.isfinite(with_zero.mse)):
+        return float("nan")
+    return float(n_eff * np.log(max(no_zero.mse, 1e-300) / max(with_zero.mse, 1e-300))
+                 - np.log(n_eff))
+
+
+def zero_free_toztd(fit: FitResult, ex: Experiment, h: float,
+                    fits: dict[str, FitResult]) -> FitResult:
+    """The third-order model without its zero, b0 e^{-Ls}/(s^3 + a2 s^2 + a1 s + a0), with
+    ``fit``'s nuisance regressors, from the TOZTD's optimum and the nested starts of the
+    zero-free SOTD (so it fits no worse than that SOTD)."""
+    extra = [(fit.a, fit.L)]
+    if "sotd" in fits:
+        extra += third_order_starts(np.asarray(fits["sotd"].model.den, dtype=float),
+                                    float(fits["sotd"].model.delay), h)
+    return refine(ZERO_FREE_KIND, ex.t, ex.u, ex.y, h, [], drift=fit.drift_used,
+                  initial_state=fit.initial_state_used, extra_starts=extra,
+                  offset=fit.fixed_offset)
+
+
+def _third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
+                      n_eff: float) -> dict[str, Any] | None:
+    """Decide the reported TOZTD's form; the note for the result (``models.toztd.form``),
+    or None when there is no TOZTD.
+
+    1. Its zero must earn its parameter: the zero-free fit (:func:`zero_free_toztd`)
+       replaces it unless the zero lowers the BIC (on ``n_eff``) by more than
+       ``BIC_TIE``.  Why: with no zero to speak of, the zero and the delay trade along one
+       direction (1 + Tz s ~ e^{Tz s}), so the linearised covariance - and the nu-gap
+       bound drawn from it - is singular along it (batch: the bound's variance part near 1
+       on 144 of 355 chosen TOZTDs, BENCHMARKS.md "Seventh session").
+    2. A complex pole pair of which the record spans fewer than ``OSCILLATION_CYCLES``
+       damped periods (:func:`_unseen_oscillation`) is replaced by three real lags
+       (:func:`real_pole_toztd`; a zero again only where it earns its parameter).  Why:
+       such a pair fitted to a lag chain (P3-P5, P8, P9 on Rel2Ch0) is an overshoot beyond
+       the record with a static gain 5-15 % low, as the SOTD's (:func:`_prefer_overdamped`).
+    """
     fit = fits.get("toztd")
     if fit is None:
         return None
+    notes = []
+    free = fit
+    if fit.model.kind == "toztd":
+        plain = zero_free_toztd(fit, ex, h, fits)
+        if plain.mse < fit.mse:  # the zero-free optimum is a better start for the TOZTD
+            # (it contains it): refined from there, b1 free, it fits at least as well
+            warm = refine("toztd", ex.t, ex.u, ex.y, h, [], ZERO_WARM_EVAL,
+                          drift=fit.drift_used, initial_state=fit.initial_state_used,
+                          warm=(plain.a, plain.L), offset=fit.fixed_offset)
+            if warm.mse < fit.mse:
+                fit = free = fits["toztd"] = warm
+        gain = _zero_gain(plain, fit, n_eff)
+        keep = bool(gain > BIC_TIE) or not np.isfinite(plain.mse)
+        if not keep:
+            fit = fits["toztd"] = plain
+        notes.append(f"its zero lowers the BIC by {gain:.1f} (kept)" if keep else
+                     f"its zero lowers the BIC by {gain:.1f} only (<= {BIC_TIE:g}): no zero"
+                     if gain > 0 else "its zero does not lower the BIC: no zero")
+    else:
+        gain, keep = float("nan"), False
+    out: dict[str, Any] = {"zero": keep, "bic_gain_of_the_zero": gain, "real_poles": False}
     why = _unseen_oscillation(fit, ex)
-    if why is None:
-        return {"real_poles": False, "reason": "the poles are real or the record shows the "
-                                                "pair's oscillation: the free fit kept"}
-    alt = real_pole_toztd(fit, ex, h, fits.get("sotd"))
-    if alt is None or not np.isfinite(alt.mse):
-        return {"real_poles": False, "refused": why,
-                "reason": f"{why}; no real-pole fit found, so the toztd is not eligible"}
-    with_zero = real_pole_toztd(fit, ex, h, fits.get("sotd"), zero=True, warm=alt)
-    gain = (float(n_eff * np.log(max(alt.mse, 1e-300) / max(with_zero.mse, 1e-300))
-                  - np.log(n_eff)) if with_zero is not None and np.isfinite(with_zero.mse)
-            else float("nan"))  # BIC(no zero) - BIC(with the zero)
-    keep_zero = bool(gain > BIC_TIE)
-    fits["toztd"] = with_zero if keep_zero and with_zero is not None else alt
-    form = ("K (1 + Tz s) e^(-Ls)/((1 + T1 s)(1 + T2 s)(1 + T3 s)), its zero lowering the "
-            f"BIC by {gain:.1f}" if keep_zero else
-            "chain of three real lags K e^(-Ls)/((1 + T1 s)(1 + T2 s)(1 + T3 s))"
-            + (f" (a zero would lower the BIC by {gain:.1f} only)" if np.isfinite(gain)
-               else ""))
-    return {"real_poles": True, "free_mse": float(fit.mse), "zero": keep_zero,
-            "bic_gain_of_the_zero": gain,
-            "reason": f"the free fit's {why.removeprefix('its ')}: the toztd is the {form}"}
+    if why is not None:
+        alt = real_pole_toztd(fit, ex, h, fits.get("sotd"))
+        if alt is None or not np.isfinite(alt.mse):
+            out["refused"] = why
+            notes.append(f"{why}; no real-pole fit found, so the toztd is not eligible")
+        else:
+            with_zero = real_pole_toztd(fit, ex, h, fits.get("sotd"), zero=True, warm=alt)
+            gain = _zero_gain(alt, with_zero, n_eff)
+            keep = bool(gain > BIC_TIE) and with_zero is not None
+            fits["toztd"] = with_zero if keep and with_zero is not None else alt
+            out.update(real_poles=True, free_mse=float(free.mse), zero=keep,
+                       bic_gain_of_the_zero=gain)
+            notes.append(f"the free fit's {why.removeprefix('its ')}: three real lags, "
+                         + (f"the zero lowering the BIC by {gain:.1f}" if keep
+                            else "no zero" + (f" (it would lower the BIC by {gain:.1f} only)"
+                                              if np.isfinite(gain) else "")))
+    out["reason"] = "; ".join(notes) if notes else "the free fit kept"
+    return out
 
 
 def _unseen_oscillation(fit: FitResult | None, ex: Experiment) -> str | None:
@@ -609,7 +659,7 @@ def _unseen_oscillation(fit: FitResult | None, ex: Experiment) -> str | None:
     cycles = excited_duration(ex) * float(wd.min()) / (2.0 * np.pi)
     if cycles >= OSCILLATION_CYCLES:
         return None
-    return (f"its complex pole pair spans only {cycles:.2f} of its damped periods in the "
+    return (f"its complex pole pair spans only {cycles:.3g} of its damped periods in the "
             f"record (< {OSCILLATION_CYCLES:g})")
 
 
@@ -779,7 +829,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     timing["damping"] = time.perf_counter() - t0
     free_sotd = (damping["free_mse"] if damping is not None and damping["critically_damped"]
                  else None)
-    poles_note = _real_poles(fits, ex, h, n_eff)
+    poles_note = _third_order_form(fits, ex, h, n_eff)
     refused = ({"toztd": poles_note["refused"]} if poles_note and "refused" in poles_note
                else None)
     best, best_reason = choose_best(fits, floor=floor, n_eff=n_eff, free_sotd_mse=free_sotd,
@@ -792,7 +842,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     for kind in models:
         fit = fits[kind]
         u = covariance(fit, ex.t, ex.u, ex.y, h)
-        bound, q_var, q_struct = bound_parts(kind, u, fit.model)
+        bound, q_var, q_struct = bound_parts(fit.model.kind, u, fit.model)
         unc[kind] = {"level": LEVEL, "param_std": u.param_std(), "nugap_bound": bound,
                      "method": METHOD, "inflation": u.inflation,
                      "variance_part": q_var, "structure_part": q_struct,
@@ -863,7 +913,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         if kind == "sotd" and damping is not None:
             d["damping"] = damping
         if kind == "toztd" and poles_note is not None:
-            d["poles"] = poles_note
+            d["form"] = poles_note
         d["uncertainty"] = unc[kind]
         if truth is not None:
             d["nugap"] = chordal_nugap(m, truth)[0]

@@ -55,8 +55,10 @@ def test_structure_part_of_a_coloured_residual_is_measured_in_the_model_units():
     unit = relay_experiment(*LAG3, h=0.5, design="Rel2Ch0", noise_sigma=0.002, seed=3)
     small = ([0.04], LAG3[1], LAG3[2])
     scaled = relay_experiment(*small, h=0.5, design="Rel2Ch0", noise_sigma=0.002 * 0.04, seed=3)
-    r1 = identify(unit, true_model=LAG3, with_bode=False)
-    r2 = identify(scaled, true_model=small, with_bode=False)
+    # the paper's three structures: none of them is the third-order process
+    three = ("fotd", "sotd", "soztd")
+    r1 = identify(unit, models=three, true_model=LAG3, with_bode=False)
+    r2 = identify(scaled, models=three, true_model=small, with_bode=False)
     u1 = r1["models"][r1["best"]]["uncertainty"]
     u2 = r2["models"][r2["best"]]["uncertainty"]
     assert u1["structure_part"] > 0  # a coloured residual: the SOTD is not the process

@@ -61,7 +61,7 @@ def test_non_stationary_start_offset_and_drift_are_estimated():
 def test_all_models_pipeline_and_best_choice():
     exp = relay_experiment(*SOTD, h=0.1, design="Rel2Ch2")
     res = identify(exp, true_model=SOTD)
-    assert set(res["models"]) == {"fotd", "sotd", "soztd"}
+    assert set(res["models"]) == {"fotd", "sotd", "soztd", "toztd"}
     assert res["best"] == "sotd"
     assert res["tuning"]["model"] == "sotd"
     assert {"K", "Ti", "Ms"} <= set(res["tuning"]["pi"])
@@ -72,7 +72,7 @@ def test_all_models_pipeline_and_best_choice():
     for kind, m in res["models"].items():
         assert m["delay"] >= 0 and all(c >= 0 for c in m["den"]), kind
         assert 0 <= m["nugap"] <= m["vinnicombe"] <= 1
-        assert len(m["den"]) == (2 if kind == "fotd" else 3)
+        assert len(m["den"]) == {"fotd": 2, "toztd": 4}.get(kind, 3)
         assert len(m["bode"]["w"]) == len(m["bode"]["mag"])
     # the FOTD cannot fit a second-order process exactly
     assert res["models"]["fotd"]["mse"] > 100 * res["models"]["sotd"]["mse"]

@@ -1,0 +1,170 @@
+"""Issue 10, the fourth structure: the TOZTD (b1 s + b0)/(s^3 + a2 s^2 + a1 s + a0) e^{-Ls}
+(``identification.models``, ``.fit``, ``.identify``): its exact discretisation, the nesting
+on the SOZTD, the choice by the BIC, the real-pole alternative, its tunings and its
+uncertainty."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from identification.fit import third_order_starts
+from identification.identify import (
+    NESTING_RTOL,
+    OSCILLATION_CYCLES,
+    _unseen_oscillation,
+    choose_best,
+    identify,
+)
+from identification.models import KINDS, Model, simulate, zoh_batch, zoh_filters
+from identification.synthetic import relay_experiment
+from identification.tuning import fotd_equivalent, tune
+
+
+def _run(true, h, design, seed=0, sigma=0.01, models=KINDS):
+    exp = relay_experiment(*true, h=h, design=design, noise_sigma=sigma, seed=seed)
+    return identify(exp, models=models, true_model=true, with_bode=False)
+
+
+@pytest.mark.parametrize("a,delay", [((3.0, 2.5, 0.7), 0.234), ((1.2, 0.5, 0.01), 0.3),
+                                     ((5.0, 8.0, 4.0), 0.0)])
+def test_the_batched_third_order_discretisation_is_the_exact_one(a, delay):
+    a = np.array(a)
+    nums, den, d = zoh_filters(a, delay, 0.1)
+    nb, db, dd = zoh_batch(np.stack([a, a]), np.array([delay, delay]), 0.1)
+    assert int(dd[0]) == d
+    np.testing.assert_allclose(db[0], den, rtol=0, atol=1e-14)
+    for i in range(3):
+        np.testing.assert_allclose(nb[0, i], nums[i][1:], rtol=0, atol=1e-15)
+
+
+def test_an_overflowing_search_step_costs_inf_without_a_warning():
+    with warnings.catch_warnings(), np.errstate(over="warn", invalid="warn"):
+        warnings.simplefilter("error")  # nothing may warn: the caller rejects inf
+        # an unstable set over a long sample: e^{50 * 100} overflows
+        _, den, _ = zoh_batch(np.array([[-50.0, 0.0, 0.0]] * 20), np.zeros(20), 100.0)
+    assert not np.all(np.isfinite(den))
+
+
+def test_third_order_starts_contain_the_second_order_model():
+    den, L, h = np.array([1.0, 0.7, 0.1]), 1.3, 0.05
+    a, d = third_order_starts(den, L, h)[0]
+    # the first start is the second-order model with a pole 1e6 / h away
+    p = 1.0 / (1e-6 * h)
+    np.testing.assert_allclose(np.polymul(den, [1.0, p])[1:], a, rtol=1e-12)
+    assert d == pytest.approx(L - 1e-6 * h)
+    u = np.r_[np.zeros(20), np.ones(400)]
+    y2 = simulate(Model((1.0,), tuple(den), L), u, h)
+    y3 = simulate(Model((p,), (1.0, *a), d), u, h)
+    assert np.max(np.abs(y3 - y2)) < 1e-6
+
+
+def test_a_third_order_process_is_fitted_and_chosen_as_the_toztd():
+    # three distinct lags and a delay: beyond the paper's three structures
+    den = np.polymul(np.polymul([2.0, 1.0], [0.7, 1.0]), [0.3, 1.0])
+    true = ([1.0], list(den), 0.4)
+    res = _run(true, 0.02, "Rel2Ch2")
+    m = res["models"]
+    assert res["best"] == "toztd", res["best_reason"]
+    assert res["best_reason"].startswith("toztd")
+    assert m["toztd"]["nugap"] < 0.02
+    assert m["toztd"]["nugap"] < m["soztd"]["nugap"] and m["toztd"]["nugap"] < m["sotd"]["nugap"]
+    assert res["nesting"]["checks"]["toztd<=soztd"] is True
+    # the process has no zero, and the zero does not earn its parameter: the reported
+    # TOZTD is the zero-free third-order model, its covariance without b1
+    form = m["toztd"]["form"]
+    assert form["zero"] is False and "no zero" in form["reason"]
+    assert len(m["toztd"]["num"]) == 1
+    p = m["toztd"]["uncertainty"]["param_std"]
+    assert set(p) >= {"a2", "a1", "a0", "L", "b0"} and "b1" not in p
+    assert all(np.isfinite(v) and v >= 0 for v in p.values())
+    assert res["tuning"]["model"] == "toztd"
+    assert res["tuning"]["pi"]["K"] > 0 and res["tuning"]["pi"]["Ti"] > 0
+
+
+def test_a_zero_that_earns_its_parameter_is_kept():
+    # a lead-lag third-order process: K (1 + 1.5 s)/((1 + 2 s)(1 + 0.7 s)(1 + 0.3 s))
+    den = np.polymul(np.polymul([2.0, 1.0], [0.7, 1.0]), [0.3, 1.0])
+    res = _run(([1.5, 1.0], list(den), 0.4), 0.02, "Rel2Ch2")
+    m = res["models"]["toztd"]
+    assert m["form"]["zero"] is True and m["form"]["bic_gain_of_the_zero"] > 2
+    assert len(m["num"]) == 2 and "b1" in m["uncertainty"]["param_std"]
+    assert m["nugap"] < 0.03
+    assert res["nesting"]["checks"]["toztd<=soztd"] is True
+
+
+def test_a_first_order_process_does_not_choose_the_toztd():
+    res = _run(([1.0], [0.5, 1.0], 0.2), 0.01, "Rel2Ch0")
+    assert res["best"] == "fotd"
+    assert "toztd +" in res["best_reason"]  # reported, and behind by its BIC
+    assert res["nesting"]["ok"]
+
+
+def test_an_oscillation_the_record_cannot_show_gives_a_real_pole_toztd():
+    # 1/(1 + s)^4, two relay switches: the free third-order fit takes a complex pair it
+    # cannot see a period of; the reported TOZTD is the real-pole one
+    res = _run(([1.0], [1.0, 4.0, 6.0, 4.0, 1.0], 0.0), 0.02, "Rel2Ch0")
+    note = res["models"]["toztd"]["form"]
+    poles = np.roots(res["models"]["toztd"]["den"])
+    if note["real_poles"]:
+        assert np.all(np.abs(poles.imag) <= 1e-6 * np.abs(poles).max())
+        assert "real lags" in note["reason"] or "zero lowering" in note["reason"]
+        assert note["free_mse"] <= res["models"]["toztd"]["mse"] * (1 + 1e-9)
+    else:
+        assert "real" in note["reason"] or "shows" in note["reason"]
+    assert res["models"][res["best"]]["nugap"] < 0.05
+
+
+def test_unseen_oscillation_counts_the_damped_periods_of_the_record():
+    class _F:
+        def __init__(self, den):
+            self.model = Model((1.0,), tuple(den), 0.0)
+
+    class _Ex:
+        def __init__(self, T):
+            self.t = np.linspace(0.0, T, 101)
+            self.u = np.r_[0.0, np.ones(100)]
+            self.h = T / 100
+
+    den = np.polymul([1.0, 2.0], [1.0, 0.2, 1.0])  # w_d = sqrt(0.99): a period of 6.3 s
+    period = 2 * np.pi / np.sqrt(0.99)
+    assert _unseen_oscillation(_F(den), _Ex(0.5 * period)) is not None
+    assert _unseen_oscillation(_F(den), _Ex(1.2 * period * OSCILLATION_CYCLES)) is None
+    assert _unseen_oscillation(_F(np.poly([-1.0, -2.0, -3.0])), _Ex(1.0)) is None
+
+
+def test_a_refused_kind_is_not_chosen_whatever_its_bic():
+    class _Fit:
+        def __init__(self, mse):
+            self.mse = mse
+
+    fits = {"fotd": _Fit(1e-2), "sotd": _Fit(1e-3), "toztd": _Fit(1e-6)}
+    assert choose_best(fits, n_eff=500)[0] == "toztd"
+    best, reason = choose_best(fits, n_eff=500, refused={"toztd": "a reason"})
+    assert best == "sotd" and "toztd is not eligible: a reason" in reason
+
+
+def test_a_near_integrating_toztd_is_tuned_without_overflow():
+    # the slow pole 1e-225: an integrator to any record
+    m = Model((0.028, 0.0216), (1.0, 0.854, 0.182, 1.7e-225), 0.82, "toztd")
+    fo = fotd_equivalent(m)
+    # K_v = b0/a1; the lags and the zero as delay: L + a2/a1 - b1/b0
+    assert fo["Kv"] == pytest.approx(0.0216 / 0.182)
+    assert fo["L"] == pytest.approx(0.82 + 0.854 / 0.182 - 0.028 / 0.0216)
+    t = tune(m, with_migo=True)
+    assert np.isfinite(t["amigo_pi"]["K"])
+
+
+def test_only_the_paper_three_asked_for_gives_no_toztd():
+    res = _run(([1.0], [0.5, 1.0], 0.2), 0.01, "Rel2Ch0", models=("fotd", "sotd", "soztd"))
+    assert set(res["models"]) == {"fotd", "sotd", "soztd"}
+    assert "toztd" not in res["best_reason"]
+
+
+def test_the_toztd_alone_is_fitted_from_an_internal_sotd():
+    den = np.polymul(np.polymul([2.0, 1.0], [0.7, 1.0]), [0.3, 1.0])
+    res = _run(([1.0], list(den), 0.4), 0.02, "Rel2Ch2", models=("toztd",))
+    assert set(res["models"]) == {"toztd"} and res["best"] == "toztd"
+    assert res["models"]["toztd"]["nugap"] < 0.05
