@@ -16,7 +16,7 @@ machine inflates least), the stage times, and the naive peer of
 metrics, no uncertainty, no tunings) timed on the same log.
 
     python benchmarks/identification_speed.py [--samples 10000,1000000] [--repeats 7]
-        [--repeats-large 3] [--no-peer] [--cache DIR] [--json OUT]
+        [--repeats-large 3] [--no-peer] [--models fotd,sotd,soztd] [--cache DIR] [--json OUT]
         [--baseline CHECKOUT --rounds 5]
 
 ``--baseline CHECKOUT`` (a checkout of the code before a change, e.g. a ``git worktree`` of
@@ -76,14 +76,15 @@ def experiment(samples: int, cache: str | None) -> tuple[dict[str, Any], float]:
     return exp, h
 
 
-def measure(exp: dict[str, Any], repeats: int, peer: bool) -> dict[str, Any]:
+def measure(exp: dict[str, Any], repeats: int, peer: bool,
+            models: tuple[str, ...] | None = None) -> dict[str, Any]:
     """Median wall/CPU times of ``identify`` over ``repeats`` and the peer's time."""
     from identification.identify import identify
 
     runs = []
     for _ in range(repeats):
         c0, t0 = time.process_time(), time.perf_counter()
-        r = identify(exp, with_bode=False)
+        r = identify(exp, with_bode=False, **({"models": models} if models else {}))
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         runs.append({**r["timing"], "wall": wall, "cpu": cpu,
                      "evaluations": {k: m["evaluations"] for k, m in r["models"].items()},
@@ -148,6 +149,8 @@ def main() -> int:
     ap.add_argument("--repeats-large", type=int, default=3,
                     help=f"repeats for records of {LARGE:,} samples or more")
     ap.add_argument("--no-peer", action="store_true", help="do not time the naive peer")
+    ap.add_argument("--models", default=None,
+                    help="comma-separated model kinds (default: identify's default, all four)")
     ap.add_argument("--cache", default=None, help="directory to keep/reuse the records")
     ap.add_argument("--json", metavar="OUT")
     ap.add_argument("--baseline", metavar="CHECKOUT",
@@ -165,15 +168,19 @@ def main() -> int:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     from identification.identify import identify
 
-    report: dict[str, Any] = {"benchmark": "identification_speed", "sizes": []}
+    models = tuple(args.models.split(",")) if args.models else None
+    kw = {"models": models} if models else {}
+    label = ", ".join(models) if models else "the default set (identification.models.KINDS)"
+    report: dict[str, Any] = {"benchmark": "identification_speed", "sizes": [],
+                              "models": list(models) if models else None}
     for samples in (int(s) for s in args.samples.split(",")):
         exp, h = experiment(samples, args.cache)
-        identify(exp, with_bode=False)  # warm-up (imports, caches)
+        identify(exp, with_bode=False, **kw)  # warm-up (imports, caches)
         repeats = args.repeats_large if samples >= LARGE else args.repeats
-        m = measure(exp, repeats, not args.no_peer)
+        m = measure(exp, repeats, not args.no_peer, models)
         med = m["median_s"]
         print(f"identification speed: {samples:,} samples (h = {h:g} s), {repeats} repeats, "
-              "one core")
+              f"one core; models: {label}")
         for k, v in med.items():
             print(f"  {k:16s} median {v * 1e3:9.1f} ms")
         print(f"  cost evaluations: {m['runs'][0]['evaluations']}, chosen "
@@ -183,7 +190,8 @@ def main() -> int:
                   f"{m['peer_wall_s']:.3f} s wall, {m['peer_cpu_s']:.3f} s CPU")
         target = 0.10 if samples <= 10_000 else 5.0 * samples / 1_000_000
         ok = med["total"] <= target
-        print(f"target (issue 10): three models with metrics, uncertainty and tunings <= "
+        print(f"target (issue 10, stated for the paper's three models; here {label}): "
+              "models with metrics, uncertainty and tunings <= "
               f"{target:g} s -> median {med['total']:.3f} s wall, {med['cpu']:.3f} s CPU "
               f"({'met' if ok else 'NOT met'})")
         if samples == 10_000:

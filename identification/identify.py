@@ -95,7 +95,12 @@ CHAIN = ("fotd", "sotd", "soztd", "toztd")  # each model contains the one before
 # decision) is read on the richest of them, so the TOZTD adds a candidate without moving
 # the evidence the others are chosen on (module doc)
 PAPER_CHAIN = ("fotd", "sotd", "soztd")
+# the fitting order: the TOZTD is started from the zero-free third-order model ("totd",
+# internal: the TOZTD's form without its zero, :func:`_third_order_form`), which is
+# started from the second-order optima
+FIT_CHAIN = ("fotd", "sotd", "soztd", "totd", "toztd")
 N_PARAMS = {"fotd": 3, "sotd": 4, "soztd": 5, "toztd": 6}  # poles + numerator + delay
+# (the TOZTD without its zero, ``_third_order_form``, counts 5: :func:`n_params`)
 BIC_TIE = 2.0  # a richer model must lower the (effective-N) BIC by more than this
 NUISANCE_EVAL = 60  # warm-started refit when initial state / drift are added
 NESTING_RTOL = 1e-3
@@ -172,7 +177,7 @@ def choose_best(fits: dict[str, FitResult], floor: float = 0.0,
     def bic_of(mse: float, p: int) -> float:
         return float(n * np.log(max(mse, floor, 1e-300)) + p * np.log(n))
 
-    bic = {k: bic_of(fits[k].mse, N_PARAMS[k]) for k in kinds}
+    bic = {k: bic_of(fits[k].mse, n_params(k, fits[k])) for k in kinds}
     choice = kinds[0]
     zero_note = ""
     refused = refused or {}
@@ -194,6 +199,16 @@ def choose_best(fits: dict[str, FitResult], floor: float = 0.0,
               + (f" (BIC relative to it: {detail}; a richer model must gain more than "
                  f"{BIC_TIE:g}{zero_note})" if others else ""))
     return choice, reason
+
+
+def n_params(kind: str, fit: Any) -> int:
+    """The parameters the BIC counts: ``N_PARAMS``, one fewer for a TOZTD fitted without
+    its zero (``_third_order_form``).  The critically damped SOTD keeps the SOTD's 4 (its
+    rule, :func:`_prefer_overdamped`, is calibrated so)."""
+    model = getattr(fit, "model", None)
+    if kind == "toztd" and model is not None and len(model.num) == 1:
+        return N_PARAMS[kind] - 1
+    return N_PARAMS[kind]
 
 
 def top_tuning(best: str, tunings: dict[str, Any]) -> dict[str, Any]:
@@ -223,10 +238,14 @@ def _nested(kind: str, fits: dict[str, FitResult], h: float) -> list[tuple[np.nd
     """Nested starts of ``kind`` from the richest fitted model it contains; the TOZTD's
     from every fitted second-order model (SOZTD and SOTD: their pole pairs differ where
     the SOZTD's zero trades against a pole)."""
-    if kind == "toztd":
-        return [st for k in ("soztd", "sotd") if k in fits
-                for st in third_order_starts(np.asarray(fits[k].model.den, dtype=float),
-                                             float(fits[k].model.delay), h)]
+    if kind in ("toztd", "totd"):
+        zero_free = [(fits["totd"].a, fits["totd"].L)] if kind == "toztd" and "totd" in fits \
+            else []
+        second = ("soztd",) if zero_free else ("sotd", "soztd")
+        return zero_free + [st for k in second if k in fits
+                            for st in third_order_starts(
+                                np.asarray(fits[k].model.den, dtype=float),
+                                float(fits[k].model.delay), h)]
     for simpler in reversed(CHAIN[:CHAIN.index(kind)]):
         if simpler in fits:
             return nested_starts("soztd" if kind == "soztd" and simpler == "sotd" else
@@ -298,7 +317,7 @@ def _fixed_offset_refits(fits: dict[str, FitResult], ex: Experiment, h: float,
     the full search, with the free-offset optimum and the nested start of the simpler
     refitted model among the starts (so the nesting holds again)."""
     out: dict[str, FitResult] = {}
-    for kind in CHAIN:
+    for kind in FIT_CHAIN:
         if kind not in fits:
             continue
         f = fits[kind]
@@ -370,7 +389,7 @@ def _refits(kinds: tuple[str, ...], plain: dict[str, FitResult], ex: Experiment,
     away from stationarity can move the optimum far), with the plain optimum and the
     nested start of the simpler refitted model among the starts."""
     out: dict[str, FitResult] = {}
-    for kind in CHAIN:
+    for kind in FIT_CHAIN:
         if kind not in kinds:
             continue
         extra = [(plain[kind].a, plain[kind].L), *_nested(kind, out, h)]
@@ -582,12 +601,14 @@ def zero_free_toztd(fit: FitResult, ex: Experiment, h: float,
 
 
 def _third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
-                      n_eff: float) -> dict[str, Any] | None:
+                      n_eff: float, floor: float = 0.0,
+                      free_sotd: float | None = None,
+                      zero_free: FitResult | None = None) -> dict[str, Any] | None:
     """Decide the reported TOZTD's form; the note for the result (``models.toztd.form``),
     or None when there is no TOZTD.
 
-    1. Its zero must earn its parameter: the zero-free fit (:func:`zero_free_toztd`)
-       replaces it unless the zero lowers the BIC (on ``n_eff``) by more than
+    1. Its zero must earn its parameter: the zero-free fit (``zero_free``, fitted before
+       the TOZTD and its start; else :func:`zero_free_toztd`) replaces it unless the zero lowers the BIC (on ``n_eff``) by more than
        ``BIC_TIE``.  Why: with no zero to speak of, the zero and the delay trade along one
        direction (1 + Tz s ~ e^{Tz s}), so the linearised covariance - and the nu-gap
        bound drawn from it - is singular along it (batch: the bound's variance part near 1
@@ -604,7 +625,7 @@ def _third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
     notes = []
     free = fit
     if fit.model.kind == "toztd":
-        plain = zero_free_toztd(fit, ex, h, fits)
+        plain = zero_free if zero_free is not None else zero_free_toztd(fit, ex, h, fits)
         if plain.mse < fit.mse:  # the zero-free optimum is a better start for the TOZTD
             # (it contains it): refined from there, b1 free, it fits at least as well
             warm = refine("toztd", ex.t, ex.u, ex.y, h, [], ZERO_WARM_EVAL,
@@ -621,7 +642,25 @@ def _third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
                      if gain > 0 else "its zero does not lower the BIC: no zero")
     else:
         gain, keep = float("nan"), False
-    out: dict[str, Any] = {"zero": keep, "bic_gain_of_the_zero": gain, "real_poles": False}
+    out: dict[str, Any] = {"zero": keep, "bic_gain_of_the_zero": gain, "real_poles": False,
+                           "examined": True}
+    why = _unseen_oscillation(fit, ex)
+    others = {k: f for k, f in fits.items() if k != "toztd"}
+    if why is not None and others:
+        # the real-pole forms fit no better than the free fit and have at least 5
+        # parameters: when even that cannot win the choice, they are not fitted (issue 10:
+        # speed); the TOZTD, not chosen, is reported as fitted
+        rival, _ = choose_best(others, floor=floor, n_eff=n_eff, free_sotd_mse=free_sotd)
+        n = float(n_eff)
+        lower = (n * np.log(max(free.mse, floor, 1e-300))
+                 + (N_PARAMS["toztd"] - 1) * np.log(n))
+        b_rival = (n * np.log(max(others[rival].mse, floor, 1e-300))
+                   + n_params(rival, others[rival]) * np.log(n))
+        if not lower < b_rival - BIC_TIE:
+            out["examined"] = False
+            notes.append(f"{why}, but no form of it can lower the BIC below the {rival}'s "
+                         "(it is not chosen): left as fitted")
+            why = None
     why = _unseen_oscillation(fit, ex)
     if why is not None:
         alt = real_pole_toztd(fit, ex, h, fits.get("sotd"))
@@ -777,8 +816,9 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     plain: dict[str, FitResult] = {}
     starts0: dict[str, Any] = {}
     all_starts: dict[str, list] = {}
-    for kind in CHAIN:
-        if kind not in models:
+    fit_kinds = models + (("totd",) if "toztd" in models else ())
+    for kind in FIT_CHAIN:
+        if kind not in fit_kinds:
             continue
         t0 = time.perf_counter()
         starts = initial_candidates(table, h_init, kind)
@@ -790,7 +830,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         all_starts[kind] = starts
         t0 = time.perf_counter()
         extra = _nested(kind, plain, h)
-        if not starts and not extra:  # a TOZTD asked for without a second-order model:
+        if not starts and not extra:  # a third order asked for without a second order:
             # an SOTD (not reported) for its starts
             helper = refine("sotd", ex.t, ex.u, ex.y, h,
                             initial_candidates(table, h_init, "sotd"),
@@ -801,7 +841,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         timing[f"{kind}_refine"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     x0, dr, nuisance_reason = _nuisance(plain, ex, h, sigma, (initial_state, drift), y_op)
-    fits = _refits(models, plain, ex, h, x0, dr, all_starts) if (x0 or dr) else plain
+    fits = _refits(fit_kinds, plain, ex, h, x0, dr, all_starts) if (x0 or dr) else plain
     timing["nuisance"] = time.perf_counter() - t0
     for kind, fit in fits.items():
         if not np.any(fit.model.num):  # e.g. u moved only in the last samples
@@ -818,6 +858,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         fits = _fixed_offset_refits(fits, ex, h, y_op, all_starts)
         lrf = long_run_factor(ex.y - fits[richest].yhat)
     timing["offset"] = time.perf_counter() - t0
+    zero_free = fits.pop("totd", None)  # internal: the TOZTD's zero-free form
     nesting = {}
     for simple, rich in zip(CHAIN[:-1], CHAIN[1:], strict=True):
         if simple in fits and rich in fits:
@@ -829,7 +870,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     timing["damping"] = time.perf_counter() - t0
     free_sotd = (damping["free_mse"] if damping is not None and damping["critically_damped"]
                  else None)
-    poles_note = _third_order_form(fits, ex, h, n_eff)
+    poles_note = _third_order_form(fits, ex, h, n_eff, floor, free_sotd, zero_free)
     refused = ({"toztd": poles_note["refused"]} if poles_note and "refused" in poles_note
                else None)
     best, best_reason = choose_best(fits, floor=floor, n_eff=n_eff, free_sotd_mse=free_sotd,
@@ -1055,7 +1096,7 @@ def _jsonable(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-__all__ = ["CHAIN", "N_PARAMS", "BIC_TIE", "NUISANCE_EVAL", "NESTING_RTOL",
+__all__ = ["CHAIN", "PAPER_CHAIN", "N_PARAMS", "n_params", "real_pole_toztd", "zero_free_toztd", "BIC_TIE", "NUISANCE_EVAL", "NESTING_RTOL",
            "CERTAIN_THRESHOLD", "MS_LIMIT", "MS_LIMIT_PID", "OVERDAMPED", "DAMPING_EVAL",
            "OSCILLATION_CYCLES", "OFFSET_WHEN_COLOURED", "OFFSET_COLOUR_Z", "colour_limit",
            "excited_duration",

@@ -85,13 +85,15 @@ def test_a_third_order_process_is_fitted_and_chosen_as_the_toztd():
 
 
 def test_a_zero_that_earns_its_parameter_is_kept():
-    # a lead-lag third-order process: K (1 + 1.5 s)/((1 + 2 s)(1 + 0.7 s)(1 + 0.3 s))
+    # an inverse response: (1 - 0.5 s)/((1 + 2 s)(1 + 0.7 s)(1 + 0.3 s)) e^{-0.4 s}
     den = np.polymul(np.polymul([2.0, 1.0], [0.7, 1.0]), [0.3, 1.0])
-    res = _run(([1.5, 1.0], list(den), 0.4), 0.02, "Rel2Ch2")
+    res = _run(([-0.5, 1.0], list(den), 0.4), 0.02, "Rel2Ch2")
     m = res["models"]["toztd"]
+    assert res["best"] == "toztd"
     assert m["form"]["zero"] is True and m["form"]["bic_gain_of_the_zero"] > 2
     assert len(m["num"]) == 2 and "b1" in m["uncertainty"]["param_std"]
-    assert m["nugap"] < 0.03
+    assert m["num"][0] / m["num"][1] == pytest.approx(-0.5, abs=0.05)  # Tz
+    assert m["nugap"] < 0.01 < res["models"]["soztd"]["nugap"]
     assert res["nesting"]["checks"]["toztd<=soztd"] is True
 
 
@@ -103,18 +105,20 @@ def test_a_first_order_process_does_not_choose_the_toztd():
 
 
 def test_an_oscillation_the_record_cannot_show_gives_a_real_pole_toztd():
-    # 1/(1 + s)^4, two relay switches: the free third-order fit takes a complex pair it
-    # cannot see a period of; the reported TOZTD is the real-pole one
-    res = _run(([1.0], [1.0, 4.0, 6.0, 4.0, 1.0], 0.0), 0.02, "Rel2Ch0")
-    note = res["models"]["toztd"]["form"]
-    poles = np.roots(res["models"]["toztd"]["den"])
-    if note["real_poles"]:
-        assert np.all(np.abs(poles.imag) <= 1e-6 * np.abs(poles).max())
-        assert "real lags" in note["reason"] or "zero lowering" in note["reason"]
-        assert note["free_mse"] <= res["models"]["toztd"]["mse"] * (1 + 1e-9)
-    else:
-        assert "real" in note["reason"] or "shows" in note["reason"]
-    assert res["models"][res["best"]]["nugap"] < 0.05
+    # a chain of four lags 1/((1 + s)(1 + 0.5 s)(1 + 0.25 s)(1 + 0.125 s)) (P5, alpha 0.5),
+    # two relay switches: the free third-order fit takes a complex pair it cannot see a
+    # period of; the reported TOZTD is three real lags, and it is the better model
+    den = np.polymul(np.polymul([1.0, 1.0], [0.5, 1.0]), np.polymul([0.25, 1.0], [0.125, 1.0]))
+    res = _run(([1.0], list(den), 0.0), 0.05, "Rel2Ch0")
+    m = res["models"]["toztd"]
+    note = m["form"]
+    assert note["real_poles"] is True and "three real lags" in note["reason"]
+    assert "spans only" in note["reason"]
+    poles = np.roots(m["den"])
+    assert np.all(np.abs(poles.imag) <= 1e-6 * np.abs(poles).max()) and np.all(poles.real < 0)
+    assert note["free_mse"] <= m["mse"] * (1 + 1e-9)  # the free fit is the lower MSE
+    assert res["best"] == "toztd"
+    assert m["nugap"] < 0.5 * res["models"]["sotd"]["nugap"]
 
 
 def test_unseen_oscillation_counts_the_damped_periods_of_the_record():
