@@ -196,6 +196,8 @@ def zoh_batch(a: np.ndarray, delay: np.ndarray,
     delay = np.asarray(delay, dtype=float)
     if B <= SCALAR_BATCH and n in (1, 2):
         return _zoh_scalar(a, delay, h)
+    if B <= SCALAR_BATCH_3 and n == 3 and np.all(np.isfinite(a)) and np.all(np.isfinite(delay)):
+        return _zoh_scalar3(a, delay, h)
     d = np.floor(delay / h + 1e-12).astype(int)
     tau = delay - d * h
     tau = np.where(tau < 1e-12 * h, 0.0, tau)
@@ -292,6 +294,95 @@ def _expm2_aug(a1: float, a0: float, t: float) -> tuple[float, float, float, flo
         p11, p12, p21, p22 = (p11 * p11 + p12 * p21, p11 * p12 + p12 * p22,
                               p21 * p11 + p22 * p21, p21 * p12 + p22 * p22)
     return p11, p12, p21, p22, g1, g2
+
+
+SCALAR_BATCH_3 = 2  # ... third order: plain floats for one or two sets (the Jacobian's
+# batch of five is faster in numpy; measured 44 vs 96 us for one set)
+
+
+def _expm3_aug(a2: float, a1: float, a0: float,
+               t: float) -> tuple[list[list[float]], list[float]]:
+    """e^{M t} of the augmented third-order companion system M = [[A, e1], [0, 0]],
+    A = [[-a2, -a1, -a0], [1, 0, 0], [0, 1, 0]], in plain floats: (Phi as rows, Gamma).
+
+    The series of :func:`expm_batch` (scaled to norm <= 1/4, 13 terms, squared back),
+    written out for this structure as :func:`_expm2_aug` is: with c_k = A^k e1 and
+    S_m = sum_k t^k/k! c_{k-m}, Phi e1 = S_0, Gamma = S_1, and (A e3 = -a0 e1,
+    A e2 = -a1 e1 + e3) Phi e3 = e3 - a0 S_1, Phi e2 = e2 - a1 S_1 + t e3 - a0 S_2."""
+    norm = t * max(abs(a2) + abs(a1) + abs(a0) + 1.0, 1.0)
+    j = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0.25 else 0
+    s = t / 2.0**j
+    c = [(1.0, 0.0, 0.0)]  # c_0 .. c_13
+    for _ in range(13):
+        x, y, z = c[-1]
+        c.append((-a2 * x - a1 * y - a0 * z, x, y))
+    s0 = list(c[0])
+    s1 = [0.0, 0.0, 0.0]
+    s2 = [0.0, 0.0, 0.0]
+    coef = 1.0
+    for k in range(1, 14):
+        coef *= s / k
+        for i in range(3):
+            s0[i] += coef * c[k][i]
+            s1[i] += coef * c[k - 1][i]
+            if k >= 2:
+                s2[i] += coef * c[k - 2][i]
+    col2 = [-a1 * s1[0] - a0 * s2[0], 1.0 - a1 * s1[1] - a0 * s2[1],
+            s - a1 * s1[2] - a0 * s2[2]]
+    col3 = [-a0 * s1[0], -a0 * s1[1], 1.0 - a0 * s1[2]]
+    P = [[s0[i], col2[i], col3[i]] for i in range(3)]
+    g = s1
+    for _ in range(j):  # E(2s) = E(s)^2: Phi^2, Phi Gamma + Gamma
+        g = [P[i][0] * g[0] + P[i][1] * g[1] + P[i][2] * g[2] + g[i] for i in range(3)]
+        P = [[P[i][0] * P[0][k] + P[i][1] * P[1][k] + P[i][2] * P[2][k] for k in range(3)]
+             for i in range(3)]
+    return P, g
+
+
+def _zoh_scalar3(a: np.ndarray, delay: np.ndarray,
+                 h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`zoh_batch` of a few third-order parameter sets in plain floats (the same
+    formulas: :func:`_expm3_aug`, then Faddeev-LeVerrier as in :func:`zoh_filters`)."""
+    B = a.shape[0]
+    nums = np.empty((B, 3, 4))
+    den = np.empty((B, 4))
+    d = np.empty(B, dtype=int)
+
+    def mm(X: list[list[float]], Y: list[list[float]]) -> list[list[float]]:
+        return [[X[i][0] * Y[0][k] + X[i][1] * Y[1][k] + X[i][2] * Y[2][k]
+                 for k in range(3)] for i in range(3)]
+
+    def mv(X: list[list[float]], v: list[float]) -> list[float]:
+        return [X[i][0] * v[0] + X[i][1] * v[1] + X[i][2] * v[2] for i in range(3)]
+
+    for b in range(B):
+        a2, a1, a0 = (float(v) for v in a[b])
+        L = float(delay[b])
+        db = math.floor(L / h + 1e-12)
+        tau = L - db * h
+        if tau < 1e-12 * h:
+            tau = 0.0
+        d[b] = db
+        P1, g0 = _expm3_aug(a2, a1, a0, h - tau)
+        if tau > 0.0:
+            P2, r = _expm3_aug(a2, a1, a0, tau)
+            Phi, g1 = mm(P1, P2), mv(P1, r)
+        else:
+            Phi, g1 = P1, [0.0, 0.0, 0.0]
+        Bk = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+        row = nums[b]
+        row.fill(0.0)
+        den[b, 0] = 1.0
+        for k in range(3):
+            u0, u1 = mv(Bk, g0), mv(Bk, g1)
+            for i in range(3):
+                row[i, k] += u0[i]
+                row[i, k + 1] += u1[i]
+            PB = mm(Phi, Bk)
+            ck = -(PB[0][0] + PB[1][1] + PB[2][2]) / (k + 1)
+            den[b, k + 1] = ck
+            Bk = [[PB[i][m] + (ck if i == m else 0.0) for m in range(3)] for i in range(3)]
+    return nums, den, d
 
 
 def _phi1(a0: float, t: float) -> float:

@@ -40,6 +40,20 @@ def test_the_batched_third_order_discretisation_is_the_exact_one(a, delay):
         np.testing.assert_allclose(nb[0, i], nums[i][1:], rtol=0, atol=1e-15)
 
 
+def test_the_plain_float_third_order_path_is_the_batched_one():
+    from identification.models import _zoh_scalar3
+
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        a = np.abs(rng.standard_normal(3)) * 10 ** rng.uniform(-2, 2, 3)
+        L, h = rng.uniform(0, 3), 10 ** rng.uniform(-2, 0)
+        n1, d1, k1 = _zoh_scalar3(a[None], np.array([L]), h)
+        nb, db, kb = zoh_batch(np.stack([a] * 3), np.full(3, L), h)  # three: numpy
+        assert k1[0] == kb[0]
+        np.testing.assert_allclose(d1[0], db[0], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(n1[0], nb[0], rtol=1e-9, atol=1e-12 * np.abs(nb[0]).max())
+
+
 def test_an_overflowing_search_step_costs_inf_without_a_warning():
     with warnings.catch_warnings(), np.errstate(over="warn", invalid="warn"):
         warnings.simplefilter("error")  # nothing may warn: the caller rejects inf
