@@ -185,7 +185,7 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         out[design] = d
         print(f"{design}: {len(rs)} cases   nu-gap median / p90 / p95 / worst")
         print(f"  product, chosen model    {stats(ch)}")
-        print(f"  product, best of three   {stats([r['best_of_three'] for r in rs])}")
+        print(f"  product, best fitted     {stats([r['best_of_three'] for r in rs])}")
         print(f"  product, FOTD            {stats([r['product']['fotd']['nugap'] for r in rs])}")
         print(f"  naive peer, best of two  {stats(pe)}")
         print(f"  head to head (> {WIN}): product {wins}, naive {losses}, ties "
@@ -255,7 +255,8 @@ def main() -> int:
             p = r["product"]
             print(f"{r['process']:4d} {r['design']} s{r['seed']} best {r['best']:5s} "
                   f"{r['chosen_nugap']:.3f} (fotd {p['fotd']['nugap']:.3f} sotd "
-                  f"{p['sotd']['nugap']:.3f} soztd {p['soztd']['nugap']:.3f}; bound "
+                  f"{p['sotd']['nugap']:.3f} soztd {p['soztd']['nugap']:.3f}"
+                  + (f" toztd {p['toztd']['nugap']:.3f}" if "toztd" in p else "") + "; bound "
                   f"{bound(r):.3f})"
                   f"  peer {r['peer_best']} {r['peer_nugap']:.3f}   mse f/s/z "
                   f"{p['fotd']['mse']:.2e} {p['sotd']['mse']:.2e} {p['soztd']['mse']:.2e}")
