@@ -14,7 +14,10 @@ linear in everything else:
 experiment may start away from stationarity; the free response of the discrete model spans
 the effect of any initial state and of the input held before the start).  These are
 eliminated by linear least squares inside each evaluation, so the search is only over the
-poles and the delay: 2 parameters for FOTD (a0, L), 3 for SOTD/SOZTD (a1, a0, L).
+poles and the delay: 2 parameters for FOTD (a0, L), 3 for SOTD/SOZTD (a1, a0, L), 4 for the
+third-order models (a2, a1, a0, L), which have no least-squares candidates and are started
+from the nested starts alone (the best ``NESTED_ONLY_STARTS`` of them, then refined
+further).
 
 Algorithm (issue 10: speed): bounded Levenberg-Marquardt on the projected residual
 (:func:`_lsq`), with a forward-difference Jacobian whose neighbours are discretised as one

@@ -9,7 +9,20 @@ Issue 10 ("beat a naive fit and the paper"):
 
 * Nested fits.  FOTD, SOTD, SOZTD in that order; each richer model is also started from
   the simpler one's optimum (:func:`.fit.nested_starts`), so it never ends worse; the
-  result's ``nesting`` reports SOTD MSE <= FOTD MSE and SOZTD MSE <= SOTD MSE (rtol 1e-3).
+  result's ``nesting`` reports SOTD MSE <= FOTD MSE, SOZTD MSE <= SOTD MSE and TOZTD MSE
+  <= SOZTD MSE (rtol 1e-3).
+* A fourth structure beyond the paper's three (seventh session): the TOZTD
+  (b1 s + b0)/(s^3 + a2 s^2 + a1 s + a0) e^{-Ls}, for the higher-order processes whose
+  record an SOZTD leaves a least-squares misfit on (the batch's P3-P5, P8, P9).  It is
+  fitted after the zero-free third order ("totd", internal), which is started from the
+  SOTD's and SOZTD's optima with a third pole (:func:`.fit.third_order_starts`), and is
+  started from that one's optimum and the SOZTD's; the least squares of the spline's
+  derivatives gives it no candidates of its own.  Its zero must earn its parameter and
+  an oscillation it claims must have been seen, as the SOTD's (:func:`_third_order_form`:
+  ``models.toztd.form`` says which form and why).  The residual's colour (N_eff, the
+  offset rule, the nuisance decision) is read on the SOZTD, the richest of the paper's
+  structures (``PAPER_CHAIN``), so the choice among those three is what it was without
+  it; the TOZTD is one more candidate of the BIC.
 * Nuisance regressors only where the record supports them.  The plain fits have an offset
   only.  When the record starts with the sequencer's NOISE phase at constant u, that phase
   shows the start stationary: no initial state, and a drift only if the sequencer's

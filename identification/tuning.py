@@ -1,11 +1,11 @@
-"""PI/PID tuning from the identified models: AMIGO (every model) and MIGO (SOTD/SOZTD).
+"""PI/PID tuning from the identified models: AMIGO (every model) and MIGO (SOTD/SOZTD/TOZTD).
 
 AMIGO rules (reference section 2) need an FOTD K_p e^{-sL}/(1 + sT).  Which FOTD the AMIGO
 numbers come from (``fotd_equivalent``; its ``method`` says which and, for a fallback, why):
 - FOTD b0/(s + a0): itself, K_p = b0/a0, T = 1/a0.  Integrating when a0 L < 1e-3 (T > 1000 L,
   where the AMIGO FOTD rules tend to the integrating ones anyway): K_v = b0.  L is floored
   at 1e-6 s (as for the second-order models): a delay-free fit gets a finite, very high gain.
-- SOTD/SOZTD: the FOTD read off the model's step response (``fotd_from_step``), the way
+- SOTD/SOZTD/TOZTD: the FOTD read off the model's step response (``fotd_from_step``), the way
   Astrom and Hagglund define it for AMIGO: K_p the static gain, L where the tangent at the
   steepest point crosses zero, T = T_63 - L.  The rules were fitted on exactly that
   construction over the AMIGO batch, so it is the basis that reproduces AMIGO's intended
