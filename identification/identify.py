@@ -621,16 +621,19 @@ def _third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
     or None when there is no TOZTD.
 
     1. Its zero must earn its parameter: the zero-free fit (``zero_free``, fitted before
-       the TOZTD and its start; else :func:`zero_free_toztd`) replaces it unless the zero lowers the BIC (on ``n_eff``) by more than
-       ``BIC_TIE``.  Why: with no zero to speak of, the zero and the delay trade along one
-       direction (1 + Tz s ~ e^{Tz s}), so the linearised covariance - and the nu-gap
-       bound drawn from it - is singular along it (batch: the bound's variance part near 1
-       on 144 of 355 chosen TOZTDs, BENCHMARKS.md "Seventh session").
+       the TOZTD and its start; else :func:`zero_free_toztd`) replaces it unless the zero
+       lowers the BIC (on ``n_eff``) by more than ``BIC_TIE``.  Why: with no zero to speak
+       of, the zero and the delay trade along one direction (1 + Tz s ~ e^{Tz s}), so the
+       linearised covariance - and the nu-gap bound drawn from it - is singular along it
+       (batch: the bound's variance part near 1 on 144 of 355 chosen TOZTDs, BENCHMARKS.md
+       "Seventh session").
     2. A complex pole pair of which the record spans fewer than ``OSCILLATION_CYCLES``
        damped periods (:func:`_unseen_oscillation`) is replaced by three real lags
        (:func:`real_pole_toztd`; a zero again only where it earns its parameter).  Why:
        such a pair fitted to a lag chain (P3-P5, P8, P9 on Rel2Ch0) is an overshoot beyond
-       the record with a static gain 5-15 % low, as the SOTD's (:func:`_prefer_overdamped`).
+       the record with a static gain 5-40 % low, as the SOTD's (:func:`_prefer_overdamped`).
+       The real-lag fits are skipped where even the free fit, at 5 parameters, cannot win
+       the BIC (the TOZTD is then not chosen and is reported as fitted).
     """
     fit = fits.get("toztd")
     if fit is None:
@@ -1109,7 +1112,9 @@ def _jsonable(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-__all__ = ["CHAIN", "PAPER_CHAIN", "N_PARAMS", "n_params", "real_pole_toztd", "zero_free_toztd", "BIC_TIE", "NUISANCE_EVAL", "NESTING_RTOL",
+__all__ = ["CHAIN", "PAPER_CHAIN", "FIT_CHAIN", "N_PARAMS", "n_params", "real_pole_toztd",
+           "zero_free_toztd", "ZERO_FREE_KIND", "ZERO_WARM_EVAL", "REAL_POLE_EVAL", "BIC_TIE",
+           "NUISANCE_EVAL", "NESTING_RTOL",
            "CERTAIN_THRESHOLD", "MS_LIMIT", "MS_LIMIT_PID", "OVERDAMPED", "DAMPING_EVAL",
            "OSCILLATION_CYCLES", "OFFSET_WHEN_COLOURED", "OFFSET_COLOUR_Z", "colour_limit",
            "excited_duration",

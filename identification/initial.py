@@ -197,5 +197,5 @@ def initial_candidates(table: SplineTable, h: float, kind: str,
     return out
 
 
-__all__ = ["MAX_ROWS", "ORDER", "NUMERATOR", "RELATIVE_DEGREE", "Candidate", "delay_grid", "SplineTable",
-           "initial_candidates"]
+__all__ = ["MAX_ROWS", "ORDER", "NUMERATOR", "RELATIVE_DEGREE", "Candidate", "delay_grid",
+           "SplineTable", "initial_candidates"]

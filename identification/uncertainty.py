@@ -66,6 +66,12 @@ Method ("linearised covariance + sampled nu-gap"):
    against a bound of 0.028); ratios 3.54 / 1.97 / 2.91, pooled 92.6 % / 2.65.  The rule
    would then pick z = 0.5, c = 0.3 (ratios 3.73 / 2.06 / 3.00): not adopted, a pair that
    flips with one case is noise.
+   With the TOZTD among the models (seventh session; the same constants, its covariance
+   in its own parameters, the zero-free one's without b1): coverage 95.2 / 90.0 / 92.5 %,
+   pooled 92.6 %; ratio 4.59 / 2.71 / 3.88, pooled 3.61 - the models' errors fell more
+   than the bounds (median true 0.0040 -> 0.0017, bound 0.0107 -> 0.0062), and the
+   smallest bound that keeps the variance quantile and covers every case has 3.66, so no
+   structure constant reaches 3 (BENCHMARKS.md "Seventh session").
    Why seed 0: a seed is one noise realisation shared by all 133 processes
    (``default_rng(seed)`` per experiment), and it moves every process's error together;
    seed 0's median true nu-gap is 0.0028 against seed 1's 0.0047, while q, a property of

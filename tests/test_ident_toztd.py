@@ -12,7 +12,6 @@ import pytest
 
 from identification.fit import third_order_starts
 from identification.identify import (
-    NESTING_RTOL,
     OSCILLATION_CYCLES,
     _unseen_oscillation,
     choose_best,
