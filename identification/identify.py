@@ -631,7 +631,7 @@ def _third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
        damped periods (:func:`_unseen_oscillation`) is replaced by three real lags
        (:func:`real_pole_toztd`; a zero again only where it earns its parameter).  Why:
        such a pair fitted to a lag chain (P3-P5, P8, P9 on Rel2Ch0) is an overshoot beyond
-       the record with a static gain 5-40 % low, as the SOTD's (:func:`_prefer_overdamped`).
+       the record with a static gain 5-15 % low, as the SOTD's (:func:`_prefer_overdamped`).
        The real-lag fits are skipped where even the free fit, at 5 parameters, cannot win
        the BIC (the TOZTD is then not chosen and is reported as fitted).
     """
