@@ -677,7 +677,6 @@ def _third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
             notes.append(f"{why}, but no form of it can lower the BIC below the {rival}'s "
                          "(it is not chosen): left as fitted")
             why = None
-    why = _unseen_oscillation(fit, ex)
     if why is not None:
         alt = real_pole_toztd(fit, ex, h, fits.get("sotd"))
         if alt is None or not np.isfinite(alt.mse):

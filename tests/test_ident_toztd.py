@@ -134,6 +134,19 @@ def test_an_oscillation_the_record_cannot_show_gives_a_real_pole_toztd():
     assert m["nugap"] < 0.5 * res["models"]["sotd"]["nugap"]
 
 
+def test_a_toztd_that_cannot_win_is_not_refitted_with_real_lags():
+    # e^{-0.5 s}/(1 + s)^2, Rel2Ch2: the SOTD is the process; the free third-order fit's
+    # complex pair is unseen, but no form of it can beat the SOTD's BIC: it is left as
+    # fitted (and not chosen), no real-lag fits are run for it
+    res = _run(([1.0], [1.0, 2.0, 1.0], 0.5), 0.05, "Rel2Ch2")
+    note = res["models"]["toztd"]["form"]
+    assert res["best"] == "sotd"
+    assert note["examined"] is False and note["real_poles"] is False
+    assert "left as fitted" in note["reason"] and "spans only" in note["reason"]
+    poles = np.roots(res["models"]["toztd"]["den"])
+    assert np.any(np.abs(poles.imag) > 1e-6 * np.abs(poles))  # the free pair kept
+
+
 def test_unseen_oscillation_counts_the_damped_periods_of_the_record():
     class _F:
         def __init__(self, den):
