@@ -126,6 +126,7 @@ REAL_POLE_EVAL = 80  # ... of the real-pole TOZTD's, per start (:func:`real_pole
 ZERO_WARM_EVAL = 80  # the TOZTD refined from the zero-free optimum (_third_order_form)
 ZERO_FREE_KIND = "totd"  # the TOZTD without its zero (_third_order_form), fitted as such
 OSCILLATION_CYCLES = 1.0  # a complex pair needs this many of its damped periods in the record
+LAG_SPAN = 1.0  # a TOZTD's slowest lag may be at most this share of the excited record
 OFFSET_WHEN_COLOURED = True  # fix the offset at the measured operating point (_offset_rule)
 OFFSET_COLOUR_Z = 1.0  # _offset_rule: coloured = f above 1 by this many std. errors of f
 
@@ -634,6 +635,13 @@ def _third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
        the record with a static gain 5-15 % low, as the SOTD's (:func:`_prefer_overdamped`).
        The real-lag fits are skipped where even the free fit, at 5 parameters, cannot win
        the BIC (the TOZTD is then not chosen and is reported as fitted).
+    3. Its slowest lag must lie within the excited record (``LAG_SPAN`` times its
+       duration), else it is not eligible: a lag the record has not seen settle makes the
+       static gain an extrapolation.  Found in a real-time faceplate run with missed
+       samples (N_eff = 33): a TOZTD with T1 = 758 s on a 133 s record, a negative static
+       gain and the lowest BIC, where the SOTD had a nu-gap of 0.001.  On the 3-seed batch
+       no chosen TOZTD has a lag beyond 0.73 of its record (231 fitted ones do; none of
+       them is chosen): the rule changes no batch case.
     """
     fit = fits.get("toztd")
     if fit is None:
@@ -693,8 +701,20 @@ def _third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
                          + (f"the zero lowering the BIC by {gain:.1f}" if keep
                             else "no zero" + (f" (it would lower the BIC by {gain:.1f} only)"
                                               if np.isfinite(gain) else "")))
+    slow = _slowest_lag(fits["toztd"])
+    span = excited_duration(ex)
+    if slow > LAG_SPAN * span and "refused" not in out:
+        out["refused"] = (f"its slowest lag (T = {slow:.4g} s) is longer than the excited "
+                          f"record ({span:.4g} s): its static gain is an extrapolation")
+        notes.append(f"not eligible: {out['refused']}")
     out["reason"] = "; ".join(notes) if notes else "the free fit kept"
     return out
+
+
+def _slowest_lag(fit: FitResult) -> float:
+    """The longest time constant 1/|p| of the model's poles (inf for a pole at 0)."""
+    poles = np.abs(np.roots(np.asarray(fit.model.den, dtype=float)))
+    return float(1.0 / poles.min()) if poles.size and poles.min() > 0 else float("inf")
 
 
 def _unseen_oscillation(fit: FitResult | None, ex: Experiment) -> str | None:
@@ -1115,7 +1135,7 @@ __all__ = ["CHAIN", "PAPER_CHAIN", "FIT_CHAIN", "N_PARAMS", "n_params", "real_po
            "zero_free_toztd", "ZERO_FREE_KIND", "ZERO_WARM_EVAL", "REAL_POLE_EVAL", "BIC_TIE",
            "NUISANCE_EVAL", "NESTING_RTOL",
            "CERTAIN_THRESHOLD", "MS_LIMIT", "MS_LIMIT_PID", "OVERDAMPED", "DAMPING_EVAL",
-           "OSCILLATION_CYCLES", "OFFSET_WHEN_COLOURED", "OFFSET_COLOUR_Z", "colour_limit",
+           "OSCILLATION_CYCLES", "LAG_SPAN", "OFFSET_WHEN_COLOURED", "OFFSET_COLOUR_Z", "colour_limit",
            "excited_duration",
            "oscillation_cycles", "certainty",
            "Identification",

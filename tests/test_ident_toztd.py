@@ -198,3 +198,25 @@ def test_the_toztd_alone_is_fitted_from_an_internal_sotd():
     res = _run(([1.0], list(den), 0.4), 0.02, "Rel2Ch2", models=("toztd",))
     assert set(res["models"]) == {"toztd"} and res["best"] == "toztd"
     assert res["models"]["toztd"]["nugap"] < 0.05
+
+
+def test_a_toztd_lag_beyond_the_record_is_not_eligible():
+    # a real-time faceplate run of the double tank that missed 0.9 % of its scans
+    # (tests/data/realtime_missed_samples.*): the real-lag TOZTD has T1 = 758 s on a 133 s
+    # record, a negative static gain and the lowest BIC; it must not be chosen
+    import csv
+    import json
+    from pathlib import Path
+
+    base = Path(__file__).with_name("data") / "realtime_missed_samples"
+    with open(f"{base}.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    exp = {k: np.array([float(r[k]) for r in rows]) for k in ("t", "u", "y")}
+    exp["phase"] = np.array([r["phase"] for r in rows])
+    exp["meta"] = json.loads(Path(f"{base}.meta.json").read_text())
+    res = identify(exp, with_bode=False)
+    form = res["models"]["toztd"]["form"]
+    assert "slowest lag" in form["refused"] and "not eligible" in res["best_reason"]
+    assert res["best"] != "toztd"
+    best = res["models"][res["best"]]
+    assert best["num"][-1] / best["den"][-1] > 0  # the direct-acting tank's positive gain
