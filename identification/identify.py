@@ -641,7 +641,8 @@ def _third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
        samples (N_eff = 33): a TOZTD with T1 = 758 s on a 133 s record, a negative static
        gain and the lowest BIC, where the SOTD had a nu-gap of 0.001.  On the 3-seed batch
        no chosen TOZTD has a lag beyond 0.73 of its record (231 fitted ones do; none of
-       them is chosen): the rule changes no batch case.
+       them is chosen): the rule changes no batch case.  Nor may its static gain have the
+       other sign than the SOTD's (no batch TOZTD has).
     """
     fit = fits.get("toztd")
     if fit is None:
@@ -703,9 +704,15 @@ def _third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
                                               if np.isfinite(gain) else "")))
     slow = _slowest_lag(fits["toztd"])
     span = excited_duration(ex)
+    g3 = fits["toztd"].model.static_gain
+    g2 = fits["sotd"].model.static_gain if "sotd" in fits else float("nan")
     if slow > LAG_SPAN * span and "refused" not in out:
         out["refused"] = (f"its slowest lag (T = {slow:.4g} s) is longer than the excited "
                           f"record ({span:.4g} s): its static gain is an extrapolation")
+    elif np.isfinite(g3) and np.isfinite(g2) and g3 * g2 < 0 and "refused" not in out:
+        out["refused"] = (f"its static gain ({g3:.4g}) has the other sign than the sotd's "
+                          f"({g2:.4g})")
+    if "refused" in out and not any(out["refused"] in n for n in notes):
         notes.append(f"not eligible: {out['refused']}")
     out["reason"] = "; ".join(notes) if notes else "the free fit kept"
     return out

@@ -220,3 +220,23 @@ def test_a_toztd_lag_beyond_the_record_is_not_eligible():
     assert res["best"] != "toztd"
     best = res["models"][res["best"]]
     assert best["num"][-1] / best["den"][-1] > 0  # the direct-acting tank's positive gain
+
+
+def test_a_toztd_of_the_other_sign_than_the_sotd_is_not_eligible():
+    from identification.experiment import Experiment
+    from identification.fit import FitResult
+    from identification.identify import _third_order_form
+
+    t = np.arange(0.0, 50.0, 0.1)
+    ex = Experiment(t, np.r_[np.zeros(10), np.ones(t.size - 10)], np.zeros(t.size))
+
+    def fit(num, den, kind):
+        return FitResult(Model(num, den, 0.1, kind), 1e-4, 90.0, np.zeros(t.size), 0.0, 0.0,
+                         1, a=np.asarray(den[1:], dtype=float), L=0.1)
+
+    fits = {"sotd": fit((1.0,), (1.0, 2.0, 1.0), "sotd"),
+            "toztd": fit((-1.0,), (1.0, 3.0, 3.0, 1.0), "totd")}  # zero-free, real lags
+    note = _third_order_form(fits, ex, 0.1, n_eff=400.0)
+    assert "other sign" in note["refused"] and "not eligible" in note["reason"]
+    fits["toztd"] = fit((1.0,), (1.0, 3.0, 3.0, 1.0), "totd")
+    assert "refused" not in _third_order_form(fits, ex, 0.1, n_eff=400.0)
