@@ -249,9 +249,10 @@ def top_tuning(best: str, tunings: dict[str, Any]) -> dict[str, Any]:
 
 
 def _nested(kind: str, fits: dict[str, FitResult], h: float) -> list[tuple[np.ndarray, float]]:
-    """Nested starts of ``kind`` from the richest fitted model it contains; the TOZTD's
-    from every fitted second-order model (SOZTD and SOTD: their pole pairs differ where
-    the SOZTD's zero trades against a pole)."""
+    """Nested starts of ``kind`` from the richest fitted model it contains.  The zero-free
+    third order ("totd") from both second-order models (SOTD and SOZTD: their pole pairs
+    differ where the SOZTD's zero trades against a pole); the TOZTD from the zero-free
+    third order's optimum (which it contains) and the SOZTD's."""
     if kind in ("toztd", "totd"):
         zero_free = [(fits["totd"].a, fits["totd"].L)] if kind == "toztd" and "totd" in fits \
             else []
