@@ -1,4 +1,5 @@
-"""Would a richer structure reach issue 10's Rel2Ch2 p95 <= 0.04? A probe, not product code.
+"""Would a richer structure reach issue 10's Rel2Ch2 p95 <= 0.04? The sixth session's probe (the
+product has the structure since the seventh: the TOZTD, ``identification.identify``).
 
 The noise-free records ("Fifth session: what the open targets can reach at all") showed the
 tail of Rel2Ch2's chosen nu-gap (p95 0.065) is the three structures' least-squares misfit on
