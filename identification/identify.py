@@ -51,7 +51,8 @@ Issue 10 ("beat a naive fit and the paper"):
   than ``BIC_TIE``; ``best_reason`` says so in a sentence.
 * The SOTD's pole pair must earn its parameter (``_prefer_overdamped``): two distinct real
   poles when they lower the BIC by more than ``BIC_TIE`` against the critically damped
-  K e^{-Ls}/(1 + Ts)^2 (one parameter fewer); a complex pair only if, in addition, the
+  K e^{-Ls}/(1 + Ts)^2 (one parameter fewer, and counted so in the choice: 3, the
+  FOTD's number); a complex pair only if, in addition, the
   excited record spans at least ``OSCILLATION_CYCLES`` = 1 of its damped periods (an
   oscillation no record has shown is an overshoot beyond the record, i.e. a wrong static
   gain).  Otherwise the SOTD is the critically damped one (``models.sotd.damping`` says
@@ -178,7 +179,8 @@ def choose_best(fits: dict[str, FitResult], floor: float = 0.0,
     (the rounding level of noise-free data) count as equal.
 
     ``free_sotd_mse``: the MSE of the free-pole SOTD when the reported SOTD is the
-    critically damped one (:func:`_prefer_overdamped`).  The SOZTD has the free pole pair
+    critically damped one (:func:`_prefer_overdamped`), which then counts 3 parameters
+    (:func:`n_params`).  The SOZTD has the free pole pair
     too, so what it adds is its zero alone: it is chosen only if it also lowers the BIC by
     more than ``BIC_TIE`` against that free SOTD (otherwise the SOZTD would win with the
     very pole pair the SOTD was refused, its zero unused).
@@ -191,7 +193,8 @@ def choose_best(fits: dict[str, FitResult], floor: float = 0.0,
     def bic_of(mse: float, p: int) -> float:
         return float(n * np.log(max(mse, floor, 1e-300)) + p * np.log(n))
 
-    bic = {k: bic_of(fits[k].mse, n_params(k, fits[k])) for k in kinds}
+    crit = free_sotd_mse is not None  # the reported SOTD is the critically damped one
+    bic = {k: bic_of(fits[k].mse, n_params(k, fits[k], crit)) for k in kinds}
     choice = kinds[0]
     zero_note = ""
     refused = refused or {}
@@ -215,12 +218,19 @@ def choose_best(fits: dict[str, FitResult], floor: float = 0.0,
     return choice, reason
 
 
-def n_params(kind: str, fit: Any) -> int:
+def n_params(kind: str, fit: Any, critically_damped: bool = False) -> int:
     """The parameters the BIC counts: ``N_PARAMS``, one fewer for a TOZTD fitted without
-    its zero (``_third_order_form``).  The critically damped SOTD keeps the SOTD's 4 (its
-    rule, :func:`_prefer_overdamped`, is calibrated so)."""
+    its zero (``_third_order_form``) and for the critically damped SOTD K e^{-Ls}/(1 + Ts)^2
+    (``critically_damped``: its K, T, L are as many as the FOTD's; :func:`_prefer_overdamped`
+    already weighs it so against the free pole pair).  Until the eighth session the
+    critically damped SOTD counted the free SOTD's 4 in the choice: one parameter more than
+    in the rule that made it.  Counted 3 (3-seed batch, 1,197 cases): four choices change,
+    all nearer the truth (process 22 seed 1 on every design, FOTD 0.22 -> SOTD 0.002-0.005;
+    process 52 Rel2Ch0 seed 2, TOZTD 0.017 -> SOTD 0.007), none farther."""
     model = getattr(fit, "model", None)
     if kind == "toztd" and model is not None and len(model.num) == 1:
+        return N_PARAMS[kind] - 1
+    if kind == "sotd" and critically_damped:
         return N_PARAMS[kind] - 1
     return N_PARAMS[kind]
 
@@ -681,7 +691,7 @@ def _third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
         lower = (n * np.log(max(free.mse, floor, 1e-300))
                  + (N_PARAMS["toztd"] - 1) * np.log(n))
         b_rival = (n * np.log(max(others[rival].mse, floor, 1e-300))
-                   + n_params(rival, others[rival]) * np.log(n))
+                   + n_params(rival, others[rival], free_sotd is not None) * np.log(n))
         if not lower < b_rival - BIC_TIE:
             out["examined"] = False
             notes.append(f"{why}, but no form of it can lower the BIC below the {rival}'s "

@@ -58,6 +58,17 @@ def test_the_soztd_zero_must_earn_its_parameter_against_the_free_pole_sotd():
                        n_eff=500, free_sotd_mse=1.0)[0] == "soztd"
 
 
+def test_the_critically_damped_sotd_counts_as_many_parameters_as_the_fotd():
+    # process 22 (e^-s / (1 + 0.01 s)^2), Rel2Ch2 seed 1: the double-pole SOTD fits 0.65 %
+    # better than the FOTD with the same three parameters K, T, L
+    fits = {"fotd": _Fit(8.379e-5), "sotd": _Fit(8.324e-5)}
+    kind, reason = choose_best(fits, n_eff=448, free_sotd_mse=8.292e-5)
+    assert kind == "sotd"
+    assert "fotd +3.0" in reason  # 448 ln(8.379 / 8.324) = 2.95, no parameter more
+    # the free-pole SOTD (four parameters) with that MSE would not earn its parameter
+    assert choose_best(fits, n_eff=448)[0] == "fotd"
+
+
 def test_offset_rule_fixes_the_offset_only_for_a_coloured_residual_with_a_noise_phase():
     fits = {"fotd": _Fit(1.0), "sotd": _Fit(0.5)}
     fixed, reason = _offset_rule(fits, 0.25, 3.0)
