@@ -174,7 +174,8 @@ def choose_best(fits: dict[str, FitResult], floor: float = 0.0,
                 refused: dict[str, str] | None = None) -> tuple[str, str]:
     """The model the evidence supports, and why (module doc): the lowest BIC
     N_eff ln(MSE) + p ln(N_eff) over the fitted models, a richer model only if it lowers
-    the BIC by more than ``BIC_TIE``.  ``n_eff`` is the number of independent samples the
+    the BIC by more than ``BIC_TIE`` (one with no more parameters than the choice so far
+    by any amount: :func:`_margin`).  ``n_eff`` is the number of independent samples the
     residual supports (N over its long-run variance factor); MSEs below ``floor``
     (the rounding level of noise-free data) count as equal.
 
@@ -202,7 +203,8 @@ def choose_best(fits: dict[str, FitResult], floor: float = 0.0,
         if k in refused:
             zero_note += f"; the {k} is not eligible: {refused[k]}"
             continue
-        if bic[k] < bic[choice] - BIC_TIE:
+        if bic[k] < bic[choice] - _margin(n_params(k, fits[k], crit),
+                                          n_params(choice, fits[choice], crit)):
             if k == "soztd" and free_sotd_mse is not None:
                 b_free = bic_of(free_sotd_mse, N_PARAMS["sotd"])
                 if bic[k] >= b_free - BIC_TIE:
@@ -216,6 +218,16 @@ def choose_best(fits: dict[str, FitResult], floor: float = 0.0,
               + (f" (BIC relative to it: {detail}; a richer model must gain more than "
                  f"{BIC_TIE:g}{zero_note})" if others else ""))
     return choice, reason
+
+
+def _margin(p_new: int, p_choice: int) -> float:
+    """How much lower a model's BIC must be to replace the current choice: ``BIC_TIE`` for
+    a richer model (more parameters), none for one with as many or fewer (the critically
+    damped SOTD against the FOTD, 3 each; the zero-free TOZTD against the SOZTD, 5 each):
+    the margin guards against an extra parameter fitting noise, and there is none.  On the
+    3-seed batch (eighth session) this decides three cases, process 22 (e^-s / (1 + 0.01 s)^2)
+    on each design, FOTD 0.20-0.22 -> SOTD 0.004-0.023, and no other."""
+    return BIC_TIE if p_new > p_choice else 0.0
 
 
 def n_params(kind: str, fit: Any, critically_damped: bool = False) -> int:
@@ -692,7 +704,8 @@ def _third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
                  + (N_PARAMS["toztd"] - 1) * np.log(n))
         b_rival = (n * np.log(max(others[rival].mse, floor, 1e-300))
                    + n_params(rival, others[rival], free_sotd is not None) * np.log(n))
-        if not lower < b_rival - BIC_TIE:
+        if not lower < b_rival - _margin(N_PARAMS["toztd"] - 1,
+                                         n_params(rival, others[rival], free_sotd is not None)):
             out["examined"] = False
             notes.append(f"{why}, but no form of it can lower the BIC below the {rival}'s "
                          "(it is not chosen): left as fitted")

@@ -67,6 +67,15 @@ def test_the_critically_damped_sotd_counts_as_many_parameters_as_the_fotd():
     assert "fotd +3.0" in reason  # 448 ln(8.379 / 8.324) = 2.95, no parameter more
     # the free-pole SOTD (four parameters) with that MSE would not earn its parameter
     assert choose_best(fits, n_eff=448)[0] == "fotd"
+    # with as many parameters as the FOTD it needs no margin: a lower BIC by 0.4 is enough
+    # (process 22, seed 0), a higher one by 0.2 is not (seed 2)
+    near = {"fotd": _Fit(9.9965e-5), "sotd": _Fit(9.9886e-5)}
+    assert choose_best(near, n_eff=468, free_sotd_mse=9.98e-5)[0] == "sotd"
+    near = {"fotd": _Fit(1.02608e-4), "sotd": _Fit(1.02647e-4)}
+    assert choose_best(near, n_eff=471, free_sotd_mse=1.0255e-4)[0] == "fotd"
+    # a richer model still needs more than BIC_TIE
+    rich = {"fotd": _Fit(9.9965e-5), "soztd": _Fit(9.9886e-5 * 0.99)}
+    assert choose_best(rich, n_eff=468)[0] == "fotd"
 
 
 def test_offset_rule_fixes_the_offset_only_for_a_coloured_residual_with_a_noise_phase():
