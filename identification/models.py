@@ -296,92 +296,133 @@ def _expm2_aug(a1: float, a0: float, t: float) -> tuple[float, float, float, flo
     return p11, p12, p21, p22, g1, g2
 
 
-SCALAR_BATCH_3 = 2  # ... third order: plain floats for one or two sets (the Jacobian's
-# batch of five is faster in numpy; measured 44 vs 96 us for one set)
+SCALAR_BATCH_3 = 2  # ... third order: plain floats for one or two sets.  The Jacobian's
+# four stay in numpy (104 us; 42 us in plain floats, but the two forms differ in the last
+# bits, and an ill-conditioned real-pole fit - tests/data/realtime_missed_samples - then
+# ends at another local optimum: for < 1 ms per fit, the results are kept bit for bit)
 
 
-def _expm3_aug(a2: float, a1: float, a0: float,
-               t: float) -> tuple[list[list[float]], list[float]]:
+def _expm3_aug(a2: float, a1: float, a0: float, t: float) -> tuple[float, ...]:
     """e^{M t} of the augmented third-order companion system M = [[A, e1], [0, 0]],
-    A = [[-a2, -a1, -a0], [1, 0, 0], [0, 1, 0]], in plain floats: (Phi as rows, Gamma).
+    A = [[-a2, -a1, -a0], [1, 0, 0], [0, 1, 0]], in plain floats: (Phi row by row, Gamma),
+    twelve numbers.
 
     The series of :func:`expm_batch` (scaled to norm <= 1/4, 13 terms, squared back),
-    written out for this structure as :func:`_expm2_aug` is: with c_k = A^k e1 and
-    S_m = sum_k t^k/k! c_{k-m}, Phi e1 = S_0, Gamma = S_1, and (A e3 = -a0 e1,
-    A e2 = -a1 e1 + e3) Phi e3 = e3 - a0 S_1, Phi e2 = e2 - a1 S_1 + t e3 - a0 S_2."""
+    written out for this structure as :func:`_expm2_aug` is.  With c_k = A^k e1 =
+    (x_k, x_{k-1}, x_{k-2}) (x_0 = 1, x_{<0} = 0, x_k = -a2 x_{k-1} - a1 x_{k-2} - a0 x_{k-3})
+    and A_m = sum_k s^k/k! x_{k-m}: Phi e1 = (A0, A1, A2), Gamma = (A1, A2, A3) and
+    (A e3 = -a0 e1, A e2 = -a1 e1 + e3) Phi e3 = e3 - a0 Gamma, Phi e2 = e2 - a1 Gamma +
+    s e3 - a0 (A2, A3, A4).  Five scalar sums instead of three vectors of lists: 4x faster,
+    bit for bit the numbers of the list form it replaced (eighth session; 20,000 random
+    sets compared).  A non-finite norm (an overflowing search step) gives NaNs (the cost
+    is then inf)."""
     norm = t * max(abs(a2) + abs(a1) + abs(a0) + 1.0, 1.0)
+    if not math.isfinite(norm):
+        return (math.nan,) * 12
     j = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0.25 else 0
     s = t / 2.0**j
-    c = [(1.0, 0.0, 0.0)]  # c_0 .. c_13
-    for _ in range(13):
-        x, y, z = c[-1]
-        c.append((-a2 * x - a1 * y - a0 * z, x, y))
-    s0 = list(c[0])
-    s1 = [0.0, 0.0, 0.0]
-    s2 = [0.0, 0.0, 0.0]
+    # x_k of c_k = A^k e1 = (x_k, x_{k-1}, x_{k-2}); A_m = sum_k s^k/k! x_{k-m}
+    x0, x1, x2 = 1.0, 0.0, 0.0  # x_{k-1}, x_{k-2}, x_{k-3} before step k
+    x3 = 0.0  # x_{k-4}
+    A0, A1, A2, A3, A4 = 1.0, 0.0, 0.0, 0.0, 0.0
     coef = 1.0
     for k in range(1, 14):
         coef *= s / k
-        for i in range(3):
-            s0[i] += coef * c[k][i]
-            s1[i] += coef * c[k - 1][i]
-            if k >= 2:
-                s2[i] += coef * c[k - 2][i]
-    col2 = [-a1 * s1[0] - a0 * s2[0], 1.0 - a1 * s1[1] - a0 * s2[1],
-            s - a1 * s1[2] - a0 * s2[2]]
-    col3 = [-a0 * s1[0], -a0 * s1[1], 1.0 - a0 * s1[2]]
-    P = [[s0[i], col2[i], col3[i]] for i in range(3)]
-    g = s1
-    for _ in range(j):  # E(2s) = E(s)^2: Phi^2, Phi Gamma + Gamma
-        g = [P[i][0] * g[0] + P[i][1] * g[1] + P[i][2] * g[2] + g[i] for i in range(3)]
-        P = [[P[i][0] * P[0][k] + P[i][1] * P[1][k] + P[i][2] * P[2][k] for k in range(3)]
-             for i in range(3)]
-    return P, g
+        xn = -a2 * x0 - a1 * x1 - a0 * x2
+        A0 += coef * xn
+        A1 += coef * x0
+        A2 += coef * x1
+        A3 += coef * x2
+        A4 += coef * x3
+        x0, x1, x2, x3 = xn, x0, x1, x2
+    p00, p01, p02 = A0, -a1 * A1 - a0 * A2, -a0 * A1
+    p10, p11, p12 = A1, 1.0 - a1 * A2 - a0 * A3, -a0 * A2
+    p20, p21, p22 = A2, s - a1 * A3 - a0 * A4, 1.0 - a0 * A3
+    g0, g1, g2 = A1, A2, A3
+    for _ in range(j):
+        g0, g1, g2 = (p00 * g0 + p01 * g1 + p02 * g2 + g0,
+                      p10 * g0 + p11 * g1 + p12 * g2 + g1,
+                      p20 * g0 + p21 * g1 + p22 * g2 + g2)
+        p00, p01, p02, p10, p11, p12, p20, p21, p22 = (
+            p00 * p00 + p01 * p10 + p02 * p20, p00 * p01 + p01 * p11 + p02 * p21,
+            p00 * p02 + p01 * p12 + p02 * p22,
+            p10 * p00 + p11 * p10 + p12 * p20, p10 * p01 + p11 * p11 + p12 * p21,
+            p10 * p02 + p11 * p12 + p12 * p22,
+            p20 * p00 + p21 * p10 + p22 * p20, p20 * p01 + p21 * p11 + p22 * p21,
+            p20 * p02 + p21 * p12 + p22 * p22)
+    return p00, p01, p02, p10, p11, p12, p20, p21, p22, g0, g1, g2
 
 
 def _zoh_scalar3(a: np.ndarray, delay: np.ndarray,
                  h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`zoh_batch` of a few third-order parameter sets in plain floats (the same
-    formulas: :func:`_expm3_aug`, then Faddeev-LeVerrier as in :func:`zoh_filters`)."""
+    """:func:`zoh_batch` of a few third-order parameter sets in plain floats: per set
+    :func:`_expm3_aug` over h - tau and tau, Phi = e^{A(h - tau)} e^{A tau}, then
+    Faddeev-LeVerrier as in :func:`zoh_filters`, every product written out (about 11 us a
+    set against 100 us for the numpy batch of four)."""
     B = a.shape[0]
     nums = np.empty((B, 3, 4))
     den = np.empty((B, 4))
     d = np.empty(B, dtype=int)
-
-    def mm(X: list[list[float]], Y: list[list[float]]) -> list[list[float]]:
-        return [[X[i][0] * Y[0][k] + X[i][1] * Y[1][k] + X[i][2] * Y[2][k]
-                 for k in range(3)] for i in range(3)]
-
-    def mv(X: list[list[float]], v: list[float]) -> list[float]:
-        return [X[i][0] * v[0] + X[i][1] * v[1] + X[i][2] * v[2] for i in range(3)]
-
-    for b in range(B):
-        a2, a1, a0 = (float(v) for v in a[b])
-        L = float(delay[b])
+    for b, ((a2, a1, a0), L) in enumerate(zip(a.tolist(), delay.tolist(), strict=True)):
         db = math.floor(L / h + 1e-12)
         tau = L - db * h
         if tau < 1e-12 * h:
             tau = 0.0
         d[b] = db
-        P1, g0 = _expm3_aug(a2, a1, a0, h - tau)
+        (q00, q01, q02, q10, q11, q12, q20, q21, q22,
+         u0, u1, u2) = _expm3_aug(a2, a1, a0, h - tau)
         if tau > 0.0:
-            P2, r = _expm3_aug(a2, a1, a0, tau)
-            Phi, g1 = mm(P1, P2), mv(P1, r)
+            r00, r01, r02, r10, r11, r12, r20, r21, r22, r0, r1, r2 = _expm3_aug(
+                a2, a1, a0, tau)
+            f00 = q00 * r00 + q01 * r10 + q02 * r20
+            f01 = q00 * r01 + q01 * r11 + q02 * r21
+            f02 = q00 * r02 + q01 * r12 + q02 * r22
+            f10 = q10 * r00 + q11 * r10 + q12 * r20
+            f11 = q10 * r01 + q11 * r11 + q12 * r21
+            f12 = q10 * r02 + q11 * r12 + q12 * r22
+            f20 = q20 * r00 + q21 * r10 + q22 * r20
+            f21 = q20 * r01 + q21 * r11 + q22 * r21
+            f22 = q20 * r02 + q21 * r12 + q22 * r22
+            v0 = q00 * r0 + q01 * r1 + q02 * r2
+            v1 = q10 * r0 + q11 * r1 + q12 * r2
+            v2 = q20 * r0 + q21 * r1 + q22 * r2
         else:
-            Phi, g1 = P1, [0.0, 0.0, 0.0]
-        Bk = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
-        row = nums[b]
-        row.fill(0.0)
-        den[b, 0] = 1.0
-        for k in range(3):
-            u0, u1 = mv(Bk, g0), mv(Bk, g1)
-            for i in range(3):
-                row[i, k] += u0[i]
-                row[i, k + 1] += u1[i]
-            PB = mm(Phi, Bk)
-            ck = -(PB[0][0] + PB[1][1] + PB[2][2]) / (k + 1)
-            den[b, k + 1] = ck
-            Bk = [[PB[i][m] + (ck if i == m else 0.0) for m in range(3)] for i in range(3)]
+            f00, f01, f02, f10, f11, f12, f20, f21, f22 = (q00, q01, q02, q10, q11, q12,
+                                                           q20, q21, q22)
+            v0 = v1 = v2 = 0.0
+        # Faddeev-LeVerrier: B0 = I, c1 = -tr(Phi), B1 = Phi + c1 I, c2 = -tr(Phi B1)/2,
+        # B2 = Phi B1 + c2 I, c3 = -tr(Phi B2)/3; taps: B_k gamma0 at z^-(k+1), B_k gamma1
+        # at z^-(k+2)
+        c1 = -(f00 + f11 + f22)
+        b00, b01, b02 = f00 + c1, f01, f02
+        b10, b11, b12 = f10, f11 + c1, f12
+        b20, b21, b22 = f20, f21, f22 + c1
+        m00 = f00 * b00 + f01 * b10 + f02 * b20
+        m01 = f00 * b01 + f01 * b11 + f02 * b21
+        m02 = f00 * b02 + f01 * b12 + f02 * b22
+        m10 = f10 * b00 + f11 * b10 + f12 * b20
+        m11 = f10 * b01 + f11 * b11 + f12 * b21
+        m12 = f10 * b02 + f11 * b12 + f12 * b22
+        m20 = f20 * b00 + f21 * b10 + f22 * b20
+        m21 = f20 * b01 + f21 * b11 + f22 * b21
+        m22 = f20 * b02 + f21 * b12 + f22 * b22
+        c2 = -(m00 + m11 + m22) / 2
+        m00 += c2
+        m11 += c2
+        m22 += c2
+        c3 = -((f00 * m00 + f01 * m10 + f02 * m20) + (f10 * m01 + f11 * m11 + f12 * m21)
+               + (f20 * m02 + f21 * m12 + f22 * m22)) / 3
+        den[b] = (1.0, c1, c2, c3)
+        nums[b] = (
+            (u0, v0 + (b00 * u0 + b01 * u1 + b02 * u2),
+             (b00 * v0 + b01 * v1 + b02 * v2) + (m00 * u0 + m01 * u1 + m02 * u2),
+             m00 * v0 + m01 * v1 + m02 * v2),
+            (u1, v1 + (b10 * u0 + b11 * u1 + b12 * u2),
+             (b10 * v0 + b11 * v1 + b12 * v2) + (m10 * u0 + m11 * u1 + m12 * u2),
+             m10 * v0 + m11 * v1 + m12 * v2),
+            (u2, v2 + (b20 * u0 + b21 * u1 + b22 * u2),
+             (b20 * v0 + b21 * v1 + b22 * v2) + (m20 * u0 + m21 * u1 + m22 * u2),
+             m20 * v0 + m21 * v1 + m22 * v2))
     return nums, den, d
 
 
