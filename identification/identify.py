@@ -48,7 +48,9 @@ Issue 10 ("beat a naive fit and the paper"):
 * Model choice: the lowest BIC N_eff ln(MSE) + p ln(N_eff) with N_eff = N / (the richest
   fit's residual long-run variance factor): a coloured residual carries fewer independent
   samples, so an extra parameter must buy more.  A richer model must lower the BIC by more
-  than ``BIC_TIE``; ``best_reason`` says so in a sentence.
+  than ``BIC_TIE``, one with no more parameters than the choice so far only lower it
+  (:func:`_margin`; the critically damped SOTD counts 3, as the FOTD: :func:`n_params`);
+  ``best_reason`` says so in a sentence.
 * The SOTD's pole pair must earn its parameter (``_prefer_overdamped``): two distinct real
   poles when they lower the BIC by more than ``BIC_TIE`` against the critically damped
   K e^{-Ls}/(1 + Ts)^2 (one parameter fewer, and counted so in the choice: 3, the
