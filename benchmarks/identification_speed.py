@@ -22,7 +22,7 @@ metrics, no uncertainty, no tunings) timed on the same log.
 ``--baseline CHECKOUT`` (a checkout of the code before a change, e.g. a ``git worktree`` of
 the previous commit) times both codes side by side in the same window: ``--rounds`` rounds,
 each one run of this script on the baseline's code and one on this tree's (alternately, in
-fresh processes, no peer), and prints the median over the rounds of each run's median total
+fresh processes, no peer, both with ``--models`` where it is given), and prints the median over the rounds of each run's median total
 wall and CPU time and the ratio new / baseline (the machine's load drifts; alternating
 keeps it common to both).
 """
@@ -106,9 +106,10 @@ def measure(exp: dict[str, Any], repeats: int, peer: bool,
 
 
 def side_by_side(baseline: str, samples: int, repeats: int, rounds: int,
-                 cache: str | None) -> dict[str, Any]:
+                 cache: str | None, models: str | None = None) -> dict[str, Any]:
     """Alternate runs of the baseline's copy of this script and of this one (see module
-    doc); returns the per-round medians and their medians."""
+    doc), both with ``models`` (default: each code's own default set) and ``repeats``
+    repeats per run; returns the per-round medians and their medians."""
     here = Path(__file__).resolve()
     there = Path(baseline).resolve() / "benchmarks" / here.name
     if not there.exists():
@@ -119,7 +120,10 @@ def side_by_side(baseline: str, samples: int, repeats: int, rounds: int,
             for name, script in (("baseline", there), ("new", here)):
                 out = Path(tmp) / f"{name}_{r}.json"
                 cmd = [sys.executable, str(script), "--samples", str(samples), "--repeats",
-                       str(repeats), "--no-peer", "--json", str(out)]
+                       str(repeats), "--repeats-large", str(repeats), "--no-peer", "--json",
+                       str(out)]
+                if models:
+                    cmd += ["--models", models]
                 if cache:
                     cmd += ["--cache", cache]
                 subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL,
@@ -137,7 +141,8 @@ def side_by_side(baseline: str, samples: int, repeats: int, rounds: int,
           f"{summary['baseline']['total_s']:.4f} s (CPU {summary['baseline']['cpu_s']:.4f}), "
           f"new {summary['new']['total_s']:.4f} s (CPU {summary['new']['cpu_s']:.4f}); "
           f"ratio {ratio:.3f} (CPU {ratio_cpu:.3f})")
-    return {"baseline": baseline, "samples": samples, "repeats": repeats, **summary,
+    return {"baseline": baseline, "samples": samples, "repeats": repeats,
+            "models": models or "each code's default", **summary,
             "ratio_total": ratio, "ratio_cpu": ratio_cpu}
 
 
@@ -159,7 +164,9 @@ def main() -> int:
     args = ap.parse_args()
     if args.baseline:
         samples = int(args.samples.split(",")[0])
-        res = side_by_side(args.baseline, samples, args.repeats, args.rounds, args.cache)
+        repeats = args.repeats if samples < LARGE else args.repeats_large
+        res = side_by_side(args.baseline, samples, repeats, args.rounds, args.cache,
+                           args.models)
         if args.json:
             Path(args.json).write_text(json.dumps({"benchmark": "identification_speed",
                                                    "side_by_side": res}, indent=1))
