@@ -22,9 +22,9 @@ metrics, no uncertainty, no tunings) timed on the same log.
 ``--baseline CHECKOUT`` (a checkout of the code before a change, e.g. a ``git worktree`` of
 the previous commit) times both codes side by side in the same window: ``--rounds`` rounds,
 each one run of this script on the baseline's code and one on this tree's (alternately, in
-fresh processes, no peer, both with ``--models`` where it is given), and prints the median over the rounds of each run's median total
-wall and CPU time and the ratio new / baseline (the machine's load drifts; alternating
-keeps it common to both).
+fresh processes, no peer, both with ``--models`` where it is given), and prints the median
+over the rounds of each run's median total wall and CPU time and the ratio new / baseline
+(the machine's load drifts; alternating keeps it common to both).
 """
 
 from __future__ import annotations
