@@ -659,7 +659,11 @@ def _third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
        such a pair fitted to a lag chain (P3-P5, P8, P9 on Rel2Ch0) is an overshoot beyond
        the record with a static gain 5-15 % low, as the SOTD's (:func:`_prefer_overdamped`).
        The real-lag fits are skipped where even the free fit, at 5 parameters, cannot win
-       the BIC (the TOZTD is then not chosen and is reported as fitted).
+       the BIC (the TOZTD is then not chosen and is reported as fitted).  An unstable
+       pair (a2 a1 < a0; seen or not) is always replaced: the bounds a >= 0 keep the FOTD
+       and SOTD stable or integrating, not a third order, and the product reports no
+       unstable model of a process (the double-tank demo: a free TOZTD with zeta = -0.115
+       beside the SOTD it was chosen against).
     3. Its slowest lag must lie within the excited record (``LAG_SPAN`` times its
        duration), else it is not eligible: a lag the record has not seen settle makes the
        static gain an extrapolation.  Found in a real-time faceplate run with missed
@@ -694,9 +698,12 @@ def _third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
         gain, keep = float("nan"), False
     out: dict[str, Any] = {"zero": keep, "bic_gain_of_the_zero": gain, "real_poles": False,
                            "examined": True}
-    why = _unseen_oscillation(fit, ex)
+    stable = _stable_poles(fit.model)
+    why = (_unseen_oscillation(fit, ex) if stable else
+           "its pole pair is unstable (a2 a1 < a0: the bounds a >= 0 that keep the lower "
+           "orders stable do not keep a third order so)")
     others = {k: f for k, f in fits.items() if k != "toztd"}
-    if why is not None and others:
+    if why is not None and others and stable:
         # the real-pole forms fit no better than the free fit and have at least 5
         # parameters: when even that cannot win the choice, they are not fitted (issue 10:
         # speed); the TOZTD, not chosen, is reported as fitted
@@ -748,6 +755,16 @@ def _slowest_lag(fit: FitResult) -> float:
     """The longest time constant 1/|p| of the model's poles (inf for a pole at 0)."""
     poles = np.abs(np.roots(np.asarray(fit.model.den, dtype=float)))
     return float(1.0 / poles.min()) if poles.size and poles.min() > 0 else float("inf")
+
+
+def _stable_poles(model: Model) -> bool:
+    """Every pole in the closed left half-plane (a pole at 0, an integrator, counts as
+    stable here: the bounds a >= 0 reach it)."""
+    den = np.asarray(model.den, dtype=float)
+    if den.size < 2:
+        return True
+    poles = np.roots(den)
+    return bool(np.all(poles.real <= 1e-12 * max(float(np.abs(poles).max()), 1e-300)))
 
 
 def _unseen_oscillation(fit: FitResult | None, ex: Experiment) -> str | None:

@@ -240,3 +240,29 @@ def test_a_toztd_of_the_other_sign_than_the_sotd_is_not_eligible():
     assert "other sign" in note["refused"] and "not eligible" in note["reason"]
     fits["toztd"] = fit((1.0,), (1.0, 3.0, 3.0, 1.0), "totd")
     assert "refused" not in _third_order_form(fits, ex, 0.1, n_eff=400.0)
+
+
+def test_an_unstable_toztd_pair_is_replaced_by_real_lags():
+    # the bounds a >= 0 keep an FOTD or SOTD stable, not a third order: a free TOZTD with
+    # a2 a1 < a0 (an unstable complex pair, as the double-tank demo's zeta = -0.115) is
+    # refitted with three real lags whether or not it could win the choice
+    from identification.experiment import uniform
+    from identification.fit import FitResult
+    from identification.identify import _stable_poles, _third_order_form, identify_full
+
+    exp = relay_experiment([1.0], [1.0, 2.0, 1.0], 0.5, h=0.05, design="Rel2Ch2",
+                           noise_sigma=0.01, seed=0)
+    full = identify_full(exp, with_bode=False)
+    ex, _ = uniform(full.experiment)
+    fits = {k: f for k, f in full.fits.items() if k != "toztd"}
+    sotd = fits["sotd"]
+    den = (1.0, 0.1, 1.0, 1.0)  # s^3 + 0.1 s^2 + s + 1: 0.1 * 1 < 1
+    bad = Model(sotd.model.num, den, sotd.model.delay, "totd")
+    assert not _stable_poles(bad)
+    fits["toztd"] = FitResult(bad, sotd.mse * 1.5, 0.0, sotd.yhat, sotd.offset, 0.0, 1,
+                              a=np.asarray(den[1:]), L=sotd.model.delay)
+    note = _third_order_form(fits, ex, ex.h, n_eff=float(ex.y.size))
+    assert "unstable" in note["reason"] and note["real_poles"] is True
+    poles = np.roots(fits["toztd"].model.den)
+    assert _stable_poles(fits["toztd"].model)
+    assert np.all(np.abs(poles.imag) <= 1e-6 * np.abs(poles).max())
