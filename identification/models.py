@@ -499,7 +499,11 @@ def simulate(model: Model, u: np.ndarray, h: float) -> np.ndarray:
     num = np.asarray(model.num, dtype=float) / den[0]
     b[n - num.size:] = num
     ud = delayed(np.asarray(u, dtype=float), d)
-    return sum(b[i] * lfilter(nums[i], dd, ud) for i in range(n) if b[i] != 0.0)
+    y = np.zeros(ud.size)
+    for i in range(n):
+        if b[i] != 0.0:
+            y = y + b[i] * lfilter(nums[i], dd, ud)
+    return y
 
 
 __all__ = ["KINDS", "Model", "freqresp", "build", "expm_small", "expm_batch", "zoh_batch",

@@ -99,8 +99,9 @@ def check_bus(config: Any, where: str) -> dict[str, Any] | None:
 
 def bus_kwargs(config: dict[str, Any] | None) -> dict[str, Any]:
     """Keyword arguments for ``can.Bus`` from a ``bus:`` mapping (defaults: virtual/softplc)."""
-    kwargs = dict(DEFAULT_BUS if not config else config)
-    kwargs.update(kwargs.pop("options", None) or {})
+    kwargs: dict[str, Any] = dict(DEFAULT_BUS if not config else config)
+    options: dict[str, Any] = kwargs.pop("options", None) or {}
+    kwargs.update(options)
     if "bustype" in kwargs and "interface" not in kwargs:
         kwargs["interface"] = kwargs.pop("bustype")
     kwargs.setdefault("interface", "virtual")
