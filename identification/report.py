@@ -37,6 +37,14 @@ than half of the measured response: its tuning is flagged, not offered as fine."
 DEFAULT_UNITS = {"t": "s", "u": "1", "y": "1"}
 """SI time; u and y without a configured unit are dimensionless ("1")."""
 
+CRITICAL_DAMPING_RTOL = 1e-6
+"""A pole pair with a1^2 >= 4 a0 (1 - this) is real: the critically damped SOTD is
+fitted as a = (2/T, 1/T^2), whose roots come out of rounding as a pair with zeta = 1."""
+
+NEGLIGIBLE_LAG = 0.1
+"""A lag or a zero whose time constant is below this share of the sampling interval is
+invisible in the record: the model is shown in its simpler form (:func:`simpler_form`)."""
+
 
 def _finite(v: Any) -> TypeGuard[float]:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
@@ -67,7 +75,11 @@ def time_constants(model: dict[str, Any]) -> dict[str, float | None]:
     else:
         out["K"] = b0 / a0
         poles = np.roots(den)
-        if np.all(np.abs(poles.imag) <= 1e-12 * np.abs(poles).max()):
+        if a1 > 0 and abs(a1 * a1 - 4.0 * a0) <= CRITICAL_DAMPING_RTOL * 4.0 * a0:
+            # a double pole to rounding (a critically damped pair, zeta = 1) is two
+            # equal lags, not a complex pair
+            out.update(T1=2.0 / a1, T2=2.0 / a1)
+        elif np.all(np.abs(poles.imag) <= 1e-12 * np.abs(poles).max()):
             t1, t2 = sorted((-1.0 / float(p.real) for p in poles), reverse=True)
             out.update(T1=t1, T2=t2)
         else:
@@ -195,7 +207,14 @@ def model_table(result: dict[str, Any]) -> list[str]:
     gain = "" if units["y"] == units["u"] == "1" else f" [{units['y']}/{units['u']}]"
     models = result.get("models") or {}
     has_true = any(_finite(m.get("nugap")) for m in models.values())
-    params = {kind: m.get("parameters") or time_constants(m) for kind, m in models.items()}
+    h = (result.get("experiment") or {}).get("h")
+    params, simpler = {}, {}
+    for kind, m in models.items():
+        name, p, why = simpler_form(kind, m.get("parameters") or time_constants(m), h)
+        params[kind] = p
+        if why:
+            simpler[kind] = f"{kind} = {name}: {', '.join(why)} (h = {h:g} s, the sampling " \
+                            "interval): shown in the simpler form"
     has_t3 = any("T3" in p for p in params.values())
     head = (f"{'model':6} {'K' + gain:>14} {'T1 [s]':>9} {'T2 [s]':>9} "
             + (f"{'T3 [s]':>9} " if has_t3 else "")
@@ -208,18 +227,53 @@ def model_table(result: dict[str, Any]) -> list[str]:
         p = params[kind]
         k = p.get("K", p.get("Kv"))
         t1 = p.get("T", p.get("T1"))
-        row = (f"{kind:6} {_cell(k, 14)} {_cell(t1, 9)} {_cell(p.get('T2'), 9)} "
+        reduced = isinstance(m.get("reduction"), dict)
+        label = kind + ("*" if reduced else "")
+        row = (f"{label:6} {_cell(k, 14)} {_cell(t1, 9)} {_cell(p.get('T2'), 9)} "
                + (f"{_cell(p.get('T3'), 9)} " if has_t3 else "")
                + f"{_cell(p.get('Tz'), 9)} {_cell(p.get('L'), 9)} {_cell(m.get('mse'), 10, '.3g')} "
                f"{_cell(m.get('fit_percent'), 7, '.2f')}")
         if has_true:
             row += f" {_cell(m.get('nugap'), 7, '.3f')} {_cell(m.get('vinnicombe'), 7, '.3f')}"
         lines.append(row)
+        if reduced:
+            notes.append(f"{kind}*: reduced from the {m['reduction'].get('from')} (the FOTD "
+                         "closest to it in the chordal metric, for the AMIGO rules); its "
+                         "fit % is its own on the record")
+        if kind in simpler:
+            notes.append(simpler[kind])
         if "wn" in p:
             notes.append(f"{kind}: complex poles, ωn = {p['wn']:.4g} rad/s, ζ = {p['zeta']:.3g}")
+        elif _finite(p.get("T1")) and p.get("T1") == p.get("T2"):
+            notes.append(f"{kind}: critically damped, a double pole (T1 = T2)")
         if "Kv" in p:
             notes.append(f"{kind}: integrating, K column is Kv (per second)")
     return lines + notes
+
+
+def simpler_form(kind: str, p: dict[str, float | None],
+                 h: float | None) -> tuple[str, dict[str, float | None], list[str]]:
+    """(kind, parameters, why) of the model in its simpler form: a lag T3 or a zero Tz
+    below :data:`NEGLIGIBLE_LAG` times the sampling interval ``h`` is dropped, and the kind
+    named by what is left (a TOZTD without both is an SOTD, with its zero only an SOZTD;
+    an SOZTD without its zero an SOTD); ``why`` names each part dropped.  Unchanged
+    without ``h`` or when nothing is negligible."""
+    if not _finite(h) or h <= 0 or kind not in ("soztd", "toztd"):
+        return kind, p, []
+    out = dict(p)
+    why: list[str] = []
+    for key in ("T3", "Tz"):
+        v = out.get(key)
+        if _finite(v) and abs(v) < NEGLIGIBLE_LAG * h:
+            why.append(f"{key} = {v:.2g} s < {NEGLIGIBLE_LAG:g} h")
+            del out[key]
+    if not why:
+        return kind, p, []
+    if "T3" in out or "wn" in out and "T1" in out:
+        name = "toztd" if "Tz" in out else "third order without a zero"
+    else:
+        name = "soztd" if "Tz" in out else "sotd"
+    return name, out, why
 
 
 def flag_lines(result: dict[str, Any]) -> list[str]:
@@ -229,4 +283,5 @@ def flag_lines(result: dict[str, Any]) -> list[str]:
 
 __all__ = ["SCHEMA_VERSION", "SCHEMA_PATH", "MIN_FIT_PERCENT", "DEFAULT_UNITS",
            "time_constants", "format_time_constants", "quality_flags", "annotate",
-           "schema", "model_table", "flag_lines"]
+           "schema", "model_table", "flag_lines", "simpler_form", "CRITICAL_DAMPING_RTOL",
+           "NEGLIGIBLE_LAG"]

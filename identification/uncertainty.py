@@ -364,24 +364,34 @@ def _model(kind: str, n: int, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, fl
     return a, v[n + 1:n + 1 + nb], L
 
 
-def sampled_nugap(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0,
-                  samples: int = SAMPLES, level: float = LEVEL) -> float:
-    """The ``level`` quantile of the chordal nu-gap of sampled models to ``nominal``."""
+def parameter_draws(kind: str, unc: Uncertainty, samples: int = SAMPLES, seed: int = 0,
+                    scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(a, L, b): ``samples`` parameter vectors of the ``kind`` structure drawn from
+    N(theta, scale^2 Cov) (step 3; poles and delay clamped at 0), as arrays of shape
+    (samples, n), (samples,), (samples, nb).  The one source of the sampled models: the
+    nu-gap bound (:func:`sampled_nugap`, scale 1) and the tuning's certainty
+    (:mod:`.tuning_certainty`) draw the same models for the same seed."""
     n = ORDER[kind]
-    nb = NUMERATOR[kind]
-    k = n + 1 + nb
+    k = n + 1 + NUMERATOR[kind]
     mean = unc.theta[:k]
     C = unc.cov[:k, :k]
     C = 0.5 * (C + C.T)
     ev, V = np.linalg.eigh(C)
     root = V * np.sqrt(np.maximum(ev, 0.0))
     rng = np.random.default_rng(seed)
-    draws = mean + rng.standard_normal((samples, k)) @ root.T
+    draws = mean + float(scale) * (rng.standard_normal((samples, k)) @ root.T)
+    return (np.maximum(draws[:, :n], 0.0), np.maximum(draws[:, n], 0.0),
+            np.asarray(draws[:, n + 1:]))
+
+
+def sampled_nugap(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0,
+                  samples: int = SAMPLES, level: float = LEVEL) -> float:
+    """The ``level`` quantile of the chordal nu-gap of sampled models to ``nominal``."""
+    n = ORDER[kind]
+    nb = NUMERATOR[kind]
+    a, L, b = parameter_draws(kind, unc, samples, seed)
     w = _grid(nominal)
     P0 = nominal.freqresp(w)
-    a = np.maximum(draws[:, :n], 0.0)
-    L = np.maximum(draws[:, n], 0.0)
-    b = draws[:, n + 1:]
     # w = 0 (the static gains, where an integrator is infinite) in the plain form, the
     # rest in real arithmetic
     sup0 = _sup_chordal_complex(n, nb, a, L, b, w[:1], P0[:1])
@@ -480,5 +490,5 @@ def nugap_bound(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0) -> f
 __all__ = ["LEVEL", "SAMPLES", "GRID", "STRUCTURE", "Z_WHITE", "METHOD", "COVARIANCE",
            "Uncertainty", "long_run_factor", "jacobian", "critically_damped", "bartlett_lags",
            "hac_meat", "andrews_lags", "covariance", "white_factor_se", "white_tolerance",
-           "chordal_scale", "parts_inputs", "sampled_nugap", "structure_term", "bound_parts",
-           "nugap_bound"]
+           "chordal_scale", "parts_inputs", "parameter_draws", "sampled_nugap",
+           "structure_term", "bound_parts", "nugap_bound"]

@@ -122,8 +122,10 @@ def test_figures_have_units_legends_and_the_model_overlay(full):
     assert ax_u.get_ylabel() == "control signal u [V]"
     assert ax_u.get_xlabel() == "time since experiment start [s]"
     legend = [t.get_text() for t in ax_y.get_legend().get_texts()]
-    assert {"y (measured)", "SOTD model", "FOTD model", "relay phase",
-            "noise estimation phase"} <= set(legend)
+    assert {"y (measured)", "relay phase", "noise estimation phase"} <= set(legend)
+    # each model curve: its kind, and its own fit on the record
+    for kind in ("SOTD", "FOTD"):
+        assert any(t.startswith(f"{kind} model") and " fit " in t for t in legend), legend
     # the measurement is drawn above the filtered signal (not hidden under it)
     z = {ln.get_label(): ln.get_zorder() for ln in ax_y.get_lines()}
     assert z["y (measured)"] > z["filtered y"]

@@ -70,9 +70,11 @@ def _shade_phases(ax, t: np.ndarray, phases: list[str], label: bool) -> None:
 
 def plot_experiment(experiment: dict[str, Any], path: Path, fits: dict | None = None,
                     title: str = "Autotuner experiment",
-                    units: dict[str, str] | None = None) -> Path:
+                    units: dict[str, str] | None = None,
+                    labels: dict[str, str] | None = None) -> Path:
     """The experiment: measured y on top (the filtered y thinner, beneath it), hysteresis
-    band, the models' simulated responses when given (overlay), u below, phases shaded."""
+    band, the models' simulated responses when given (overlay; ``labels`` their legend
+    entries, default "KIND model"), u below, phases shaded."""
     plt = _pyplot()
     t = np.asarray(experiment["t"], dtype=float)
     y = np.asarray(experiment["y"], dtype=float)
@@ -94,7 +96,7 @@ def plot_experiment(experiment: dict[str, Any], path: Path, fits: dict | None = 
         ax_y.axhline(y0 - hyst, color="C3", ls="--", lw=0.8)
     for name, yhat in (fits or {}).items():
         ax_y.plot(t[: len(yhat)], yhat, lw=1.2, color=MODEL_STYLES.get(name), zorder=4,
-                  label=f"{name.upper()} model")
+                  label=(labels or {}).get(name, f"{name.upper()} model"))
     switches = meta.get("switch_times", [])
     for k, ts in enumerate(switches):
         ax_y.axvline(ts, color="0.6", lw=0.5, label="relay switch" if k == 0 else None)

@@ -24,7 +24,7 @@ import numpy as np
 from identification.fileio import atomic_write, atomic_write_text, json_safe, write_json
 from plc_runtime.programs import figures as report
 
-__all__ = ["atomic_write_text", "json_safe", "relauto_line", "summary_text",
+__all__ = ["atomic_write_text", "json_safe", "model_curves", "relauto_line", "summary_text",
            "write_experiment_csv"]
 
 
@@ -150,9 +150,11 @@ def write_session_report(session: Any, out_dir: Path) -> dict[str, Any]:
     exp = session.experiments.get("new")
     if exp:
         write_experiment_csv(out_dir / "experiment.csv", exp)
+        curves = model_curves(exp, result.get("models") or new.get("models"))
         report.plot_experiment(exp, out_dir / "experiment.png",
                                title=f"Autotuner experiment ({exp['meta'].get('design')})",
-                               fits=_model_fits(exp, new.get("models")), units=units)
+                               fits={k: c["y"] for k, c in curves.items()}, units=units,
+                               labels={k: c["label"] for k, c in curves.items()})
         files += ["experiment.csv", "experiment.meta.json", "experiment.png"]
     if session.recorder is not None and (out_dir / session.log_name).exists():
         files.append(session.log_name)
@@ -184,29 +186,70 @@ def write_session_report(session: Any, out_dir: Path) -> dict[str, Any]:
 
 def _model_fits(experiment: dict[str, Any], models: Any) -> dict[str, np.ndarray]:
     """Each identified model's simulated response to the experiment's u (the overlay of
-    experiment.png), offset to the first measured y; empty when nothing was identified."""
+    experiment.png): exactly the model the table reports (:func:`model_curves`)."""
+    return {name: c["y"] for name, c in model_curves(experiment, models).items()}
+
+
+def model_curves(experiment: dict[str, Any], models: Any) -> dict[str, dict[str, Any]]:
+    """{kind: {"y": simulated response, "label": legend text, "fit_percent": its fit on
+    the record}} of every reported model, for the overlay of experiment.png.
+
+    The curve is the response of exactly the model the table reports to u - u[0], plus
+    its offset and drift: the fit's own for a fitted model, re-estimated by least squares
+    on the record for a reduced one (its ``reduction``: the chordal FOTD of the chosen
+    model is not a fit of the record, and is labelled so).  The initial-state terms, when
+    fitted, are left out: they fade within the record.  A degenerate structure (a lag or a
+    zero below a tenth of the sampling interval) is labelled with its simpler form
+    ("= SOTD").  Empty when nothing was identified; a model the overlay cannot simulate is
+    left out."""
     if not isinstance(models, dict) or not experiment.get("t"):
         return {}
     from identification.models import Model, simulate
+    from identification.report import simpler_form, time_constants
 
     t = np.asarray(experiment["t"], dtype=float)
     u = np.asarray(experiment["u"], dtype=float)
+    y = np.asarray(experiment["y"], dtype=float)
     if t.size < 2:
         return {}
     h = float(np.median(np.diff(t)))
-    fits = {}
+    dev = float(np.sqrt(np.mean((y - np.mean(y)) ** 2)))
+    curves: dict[str, dict[str, Any]] = {}
     for name, m in models.items():
         try:
             model = Model(tuple(m["num"]), tuple(m["den"]), float(m["delay"]), name)
-            offset = m.get("offset")
+            response = simulate(model, u - u[0], h)
             drift = m.get("drift") or 0.0
-            if not isinstance(offset, (int, float)):
-                continue
-            # the fit's output: the response to u - u[0] plus offset and drift (the
-            # initial-state terms, when fitted, are left out: they fade within the record)
-            yhat = simulate(model, u - u[0], h) + float(offset) + float(drift) * (t - t[0])
+            reduced = isinstance(m.get("reduction"), dict)
+            if reduced:
+                offset, drift = _own_offset(t, y, response, bool(drift))
+            else:
+                offset = m.get("offset")
+                if not isinstance(offset, (int, float)):
+                    continue
+            yhat = response + float(offset) + float(drift) * (t - t[0])
+            simpler, _, why = simpler_form(name, m.get("parameters") or time_constants(m), h)
         except Exception:  # a model the overlay cannot simulate is left out, not fatal
             continue
-        if np.all(np.isfinite(yhat)):
-            fits[name] = yhat
-    return fits
+        if not np.all(np.isfinite(yhat)):
+            continue
+        n = min(yhat.size, y.size)
+        fit = (float(100.0 * (1.0 - np.sqrt(np.mean((y[:n] - yhat[:n]) ** 2)) / dev))
+               if dev > 0 else float("nan"))
+        label = f"{name.upper()} model"
+        if reduced:
+            label += f" (reduced from the {str(m['reduction'].get('from', '?')).upper()})"
+        if why:
+            label += f" = {simpler.upper()}"
+        curves[name] = {"y": yhat, "fit_percent": fit, "label": f"{label}, fit {fit:.1f} %"}
+    return curves
+
+
+def _own_offset(t: np.ndarray, y: np.ndarray, response: np.ndarray,
+                drift: bool) -> tuple[float, float]:
+    """(offset, drift) of y - response by least squares (a drift only where the fit had
+    one): a reduced model's own nuisance on the record."""
+    n = min(y.size, response.size)
+    cols = [np.ones(n)] + ([t[:n] - t[0]] if drift else [])
+    coef, *_ = np.linalg.lstsq(np.column_stack(cols), y[:n] - response[:n], rcond=None)
+    return float(coef[0]), float(coef[1]) if drift else 0.0
