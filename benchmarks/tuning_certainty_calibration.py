@@ -24,9 +24,10 @@ whose coverage reaches ``COVERAGE``).  A case no rule stops is counted at the la
 checkpoint (the product then ends at ``auto_max_switches``).
 
     python benchmarks/tuning_certainty_calibration.py [--indices 1-133] [--seed 0]
-        [--jobs 1] [--json OUT] [--analyse IN]
+        [--seeds 1,0] [--jobs 1] [--json OUT] [--analyse IN ...] [--table 1=3,2=1]
 
-``--analyse IN`` re-scores a written result without running anything.
+``--analyse IN ...`` re-scores written results without running anything; the scale table
+is calibrated on the first seed (``calibrate``) and checked on the others.
 """
 
 from __future__ import annotations
@@ -209,21 +210,31 @@ def score(cases: list[dict[str, Any]], rule: str, scales: dict[int, float]) -> d
 
 
 def calibrate(cases: list[dict[str, Any]]) -> dict[int, float]:
-    """Per checkpoint, the smallest scale whose worst M_s covers the truth's on
-    ``COVERAGE`` of the cases (the largest scale when none does)."""
+    """Per checkpoint, the smallest scale of ``SCALES`` whose certain answers (worst M_s
+    <= THRESHOLD) are safe on the truth: the suggested PI meets M_s <= 1.6 and load IAE
+    <= 1.1 x the reference on ``TARGET["both"]`` of them, its M_s on the truth stays <=
+    THRESHOLD on all of them, and the set's worst M_s covers the truth's on ``COVERAGE``
+    of them (the largest scale when none does).  Conditioned on being certain, because a
+    stop at the first certain answer selects the records whose set came out narrow."""
     out: dict[int, float] = {}
     ks = sorted({c["k"] for case in cases for c in case["ck"] if "error" not in c})
     for k in ks:
         rows = [c for case in cases for c in case["ck"] if c["k"] == k and "error" not in c]
         out[k] = SCALES[-1]
         for s in SCALES:
-            if np.mean([_worst(c, s) >= c["truth_ms"] for c in rows]) >= COVERAGE:
+            cert = [c for c in rows if _worst(c, s) <= THRESHOLD]
+            if not cert:
+                continue
+            if (np.mean([_ok(c) for c in cert]) >= TARGET["both"]
+                    and max(c["truth_ms"] for c in cert) <= THRESHOLD
+                    and np.mean([_worst(c, s) >= c["truth_ms"] for c in cert]) >= COVERAGE):
                 out[k] = s
                 break
     return out
 
 
-def analyse(cases: list[dict[str, Any]]) -> dict[str, Any]:
+def analyse(cases: list[dict[str, Any]],
+            table: dict[int, float] | None = None) -> dict[str, Any]:
     ks = sorted({c["k"] for case in cases for c in case["ck"] if "error" not in c})
     print(f"{len(cases)} cases; per checkpoint: time/classic median, PI on the truth "
           "(M_s<=1.6 and IAE<=1.1 ref), coverage of the truth's M_s by the set's worst "
@@ -249,8 +260,12 @@ def analyse(cases: list[dict[str, Any]]) -> dict[str, Any]:
               f"{100 * row['nugap_certain']:8.1f}%  "
               + "  ".join(f"{100 * cov[str(s)]:5.1f}%" for s in SCALES)
               + f"  {100 * riv:5.1f}%")
-    table = calibrate(cases)
-    print(f"calibrated scale per checkpoint (coverage >= {COVERAGE:.0%}): {table}")
+    own = calibrate(cases)
+    print(f"scale per checkpoint calibrated on these cases: {own}")
+    if table is None:
+        table = own
+    else:
+        print(f"scored with the given table: {table}")
     rules = []
     print("rule        scales                      t/classic  both    max M_s  cover  stops")
     variants: list[tuple[str, dict[int, float]]] = [("nu-gap", {1: 1.0})]
@@ -262,41 +277,97 @@ def analyse(cases: list[dict[str, Any]]) -> dict[str, Any]:
         print(f"{rule:10s} {json.dumps(r['scales']):28s} {r['ratio_median']:8.2f} "
               f"{100 * r['both']:6.1f}% {r['truth_ms_max']:7.2f} {100 * r['coverage']:6.1f}% "
               f"{r['stopped_at']}")
-    return {"checkpoints": per_ck, "calibrated_scales": {str(k): v for k, v in table.items()},
+    return {"checkpoints": per_ck, "calibrated_scales": {str(k): v for k, v in own.items()},
+            "scored_scales": {str(k): v for k, v in table.items()},
             "rules": rules, "target": TARGET}
+
+
+KEEP = ("k", "ratio", "best", "truth_ms", "truth_iae_ratio", "worst_ms", "nugap_certain",
+        "nominal_ms")
+
+
+def _compact(cases: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The fields the scoring reads, rounded (the result file stays small)."""
+    def rnd(x: Any) -> Any:
+        if isinstance(x, float):
+            return round(x, 4) if math.isfinite(x) else None
+        if isinstance(x, dict):
+            return {k: rnd(v) for k, v in x.items()}
+        return x
+
+    return [{"index": c["index"], "seed": c["seed"], "classic_s": rnd(c["classic_s"]),
+             "ck": [rnd({k: x.get(k) for k in KEEP}) if "error" not in x else x
+                    for x in c["ck"]]} for c in cases]
+
+
+def _table(text: str | None) -> dict[int, float] | None:
+    """``"1=3,2=1"`` -> {1: 3.0, 2: 1.0}; None without text."""
+    if not text:
+        return None
+    return {int(k): float(v) for k, v in (p.split("=") for p in text.split(","))}
+
+
+def report(per_seed: dict[int, list[dict[str, Any]]], table: dict[int, float] | None,
+           out: Path | None, protocol: dict[str, Any]) -> None:
+    """Calibrate on the first seed (unless ``table``), score every seed with that table,
+    write the result file."""
+    seeds = list(per_seed)
+    if table is None:
+        table = calibrate(per_seed[seeds[0]])
+        print(f"table calibrated on seed {seeds[0]}: {table}")
+    result: dict[str, Any] = {"protocol": protocol, "table": {str(k): v for k, v in
+                                                               table.items()}, "seeds": {}}
+    for seed in seeds:
+        print(f"\n--- seed {seed} ---")
+        result["seeds"][str(seed)] = {"summary": analyse(per_seed[seed], table),
+                                      "cases": _compact(per_seed[seed])}
+    if out:
+        from identification.fileio import atomic_write_text, json_safe
+
+        atomic_write_text(out, json.dumps(json_safe(result), separators=(",", ":")))
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--indices", default="1-133")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seeds", default="1,0",
+                    help="noise seeds; the table is calibrated on the first (default 1,0)")
     ap.add_argument("--switches", type=int, default=6)
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--json", type=Path)
-    ap.add_argument("--analyse", type=Path, metavar="IN")
+    ap.add_argument("--analyse", type=Path, nargs="+", metavar="IN",
+                    help="re-score written results (one file per seed, or one result file)")
+    ap.add_argument("--table", metavar="K=S,...",
+                    help="score with this scale per checkpoint instead of calibrating")
     a = ap.parse_args()
+    table = _table(a.table)
+    protocol = {"indices": a.indices, "switches": a.switches, "noise": 0.01,
+                "threshold_ms": THRESHOLD, "scales": SCALES, "date": time.strftime("%Y-%m-%d")}
     if a.analyse:
-        data = json.loads(a.analyse.read_text())
-        analyse(data["cases"])
+        per_seed: dict[int, list[dict[str, Any]]] = {}
+        for path in a.analyse:
+            data = json.loads(path.read_text())
+            if "seeds" in data:
+                per_seed.update({int(k): v["cases"] for k, v in data["seeds"].items()})
+                protocol = data.get("protocol", protocol)
+            else:
+                per_seed[int(data["cases"][0]["seed"])] = data["cases"]
+                protocol = {**protocol, **data.get("protocol", {})}
+        report(per_seed, table, a.json, protocol)
         return 0
     from plc_runtime.apps.batch import parse_indices
 
     t0 = time.perf_counter()
-    jobs = [(i, a.seed, a.switches) for i in parse_indices(a.indices)]
-    with ProcessPoolExecutor(max_workers=max(a.jobs, 1)) as pool:
-        cases = list(pool.map(one_case, jobs))
+    per_seed = {}
+    for seed in (int(v) for v in a.seeds.split(",")):
+        jobs = [(i, seed, a.switches) for i in parse_indices(a.indices)]
+        with ProcessPoolExecutor(max_workers=max(a.jobs, 1)) as pool:
+            per_seed[seed] = list(pool.map(one_case, jobs))
     wall = time.perf_counter() - t0
-    errors = [(c["index"], x["k"], x["error"]) for c in cases for x in c["ck"] if "error" in x]
+    errors = [(c["index"], c["seed"], x["k"], x["error"]) for cs in per_seed.values()
+              for c in cs for x in c["ck"] if "error" in x]
     print(f"wall {wall:.0f} s; identification errors {len(errors)} {errors[:3]}")
-    summary = analyse(cases)
-    if a.json:
-        from identification.fileio import atomic_write_text, json_safe
-
-        atomic_write_text(a.json, json.dumps(json_safe(
-            {"protocol": {"indices": a.indices, "seed": a.seed, "switches": a.switches,
-                          "noise": 0.01, "threshold_ms": THRESHOLD, "scales": SCALES,
-                          "date": time.strftime("%Y-%m-%d")},
-                "wall_s": wall, "summary": summary, "cases": cases})))
+    report(per_seed, table, a.json, {**protocol, "wall_s": wall})
     return 0
 
 

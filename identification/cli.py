@@ -167,7 +167,7 @@ def _fmt_tuning(t: dict[str, Any] | None) -> str:
 
 def format_table(result: dict[str, Any]) -> str:
     """The human-readable report of a result dict: experiment, models as K/T/L, tunings."""
-    from .report import flag_lines, model_table
+    from .report import flag_lines, model_table, tuning_line
 
     lines = []
     ex = result["experiment"]
@@ -198,6 +198,9 @@ def format_table(result: dict[str, Any]) -> str:
     flagged = bool(result.get("flags"))
     lines.append(f"best model: {result['best']}  ->  PI {_fmt_tuning(tun['pi'])};  "
                  f"PID {_fmt_tuning(tun['pid'])}{'   [FLAGGED, see below]' if flagged else ''}")
+    tline = tuning_line((result.get("certainty") or {}).get("tuning"))
+    if tline:
+        lines.append(tline)
     lines += [f"flag: {f}" for f in flag_lines(result)]
     return "\n".join(lines)
 

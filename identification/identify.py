@@ -71,6 +71,11 @@ Issue 10 ("beat a naive fit and the paper"):
   the AMIGO/MIGO tunings (M_s ~ 1.4) have b ~ 0.3, so a nu-gap below 0.1 keeps at least
   about two thirds of that margin.  Non-chosen models get at least, by the triangle
   inequality, their nu-gap to the chosen model plus its bound.
+* The tuning's certainty (:mod:`.tuning_certainty`): ``certainty.tuning`` = the suggested
+  PI's (and PID's) worst M_s, median M_s, smallest gain and phase margins and load-IAE
+  spread over the chosen model's uncertainty set (the bound's sampled models, their spread
+  calibrated per number of relay switches); certain when the worst M_s is at most
+  ``threshold_ms`` (default 2.0), else the robust PI over the set.  What RelAuto stops on.
 
 The top-level ``tuning`` is AMIGO PI/PID on the best model, or MIGO where AMIGO's
 predicted M_s on that model exceeds 2 (``pi_method``/``pid_method`` say which).
@@ -95,6 +100,7 @@ from .models import KINDS, Model
 from .reduce import reduce_to_fotd
 from .spline import smooth_pair
 from .tuning import fotd_equivalent, tune
+from .tuning_certainty import THRESHOLD_MS, tuning_certainty
 from .uncertainty import (
     LEVEL,
     METHOD,
@@ -869,7 +875,8 @@ def _prefer_overdamped(fits: dict[str, FitResult], ex: Experiment, h: float,
 
 def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
                   with_bode: bool = True, drift: bool | None = None,
-                  initial_state: bool | None = None) -> Identification:
+                  initial_state: bool | None = None,
+                  threshold_ms: float = THRESHOLD_MS) -> Identification:
     """Run the pipeline and keep the fitted trajectories (see :func:`identify`)."""
     t_start = time.perf_counter()
     if isinstance(exp, dict):
@@ -965,9 +972,11 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     out_models: dict[str, Any] = {}
     reported: dict[str, Model] = {}
     unc: dict[str, Any] = {}
+    covs: dict[str, Any] = {}
     for kind in models:
         fit = fits[kind]
         u = covariance(fit, ex.t, ex.u, ex.y, h)
+        covs[kind] = u
         bound, q_var, q_struct = bound_parts(fit.model.kind, u, fit.model)
         unc[kind] = {"level": LEVEL, "param_std": u.param_std(), "nugap_bound": bound,
                      "method": METHOD, "inflation": u.inflation,
@@ -1050,6 +1059,11 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         out_models[kind] = d
     tuning = top_tuning(best, out_models[best]["tunings"])
     timing["evaluation"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cert["tuning"] = tuning_certainty(fits[best].model, covs[best], tuning.get("pi"),
+                                      tuning.get("pid"), threshold_ms,
+                                      switches=_relay_switches(exp))
+    timing["tuning_certainty"] = time.perf_counter() - t0
     timing["total"] = time.perf_counter() - t_start
     result: dict[str, Any] = {
         "models": out_models,
@@ -1077,6 +1091,13 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         if with_bode:
             result["true_model"]["bode"] = bode(truth, points=120)
     return Identification(result, ex, fits, truth)
+
+
+def _relay_switches(exp: Experiment) -> int | None:
+    """The relay switches in the record (its meta ``switch_times``); None for a record
+    without them (a log of another experiment)."""
+    sw = exp.meta.get("switch_times") if isinstance(exp.meta, dict) else None
+    return len(sw) if isinstance(sw, (list, tuple)) and sw else None
 
 
 def _rival(best: str, to_best: dict[str, float]) -> tuple[str, float] | None:
@@ -1157,13 +1178,17 @@ def _bound_why(best: str, parts: dict[str, Any] | None) -> str:
 
 
 def identify(exp: Experiment | dict, models=KINDS, true_model=None,
-             with_bode: bool = True) -> dict[str, Any]:
+             with_bode: bool = True, threshold_ms: float = THRESHOLD_MS) -> dict[str, Any]:
     """Identify ``models`` from an experiment; returns the result dict (JSON-serialisable).
 
     ``true_model`` (a Model, (num, den, delay) or a dict) adds "nugap" (the paper's
-    max chordal distance) and "vinnicombe" per model.  Raises LogError for a bad experiment.
+    max chordal distance) and "vinnicombe" per model.  ``threshold_ms``: the tuning is
+    certain when its worst M_s over the model's uncertainty set is at most this
+    (``certainty.tuning``, :mod:`.tuning_certainty`).  Raises LogError for a bad
+    experiment.
     """
-    return identify_full(exp, models, true_model, with_bode).result
+    return identify_full(exp, models, true_model, with_bode,
+                         threshold_ms=threshold_ms).result
 
 
 def write_result(path: str | os.PathLike[str], result: dict[str, Any]) -> None:

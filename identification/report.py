@@ -276,6 +276,17 @@ def simpler_form(kind: str, p: dict[str, float | None],
     return name, out, why
 
 
+def tuning_line(tuning: Any) -> str | None:
+    """The tuning's certainty (``certainty.tuning``) in one line an engineer reads: is the
+    suggested PI safe over the model's uncertainty set, and, when not, the robust PI."""
+    if not isinstance(tuning, dict) or not isinstance(tuning.get("certain"), bool):
+        return None
+    word = "certain" if tuning["certain"] else "UNCERTAIN"
+    reason = tuning.get("reason") or (f"worst M_s {tuning.get('worst_ms')} vs threshold "
+                                      f"{tuning.get('threshold_ms')}")
+    return f"tuning {word}: {reason}"
+
+
 def flag_lines(result: dict[str, Any]) -> list[str]:
     """One line per quality flag."""
     return [f"{f['code']}: {f['message']}" for f in result.get("flags") or []]
@@ -283,5 +294,5 @@ def flag_lines(result: dict[str, Any]) -> list[str]:
 
 __all__ = ["SCHEMA_VERSION", "SCHEMA_PATH", "MIN_FIT_PERCENT", "DEFAULT_UNITS",
            "time_constants", "format_time_constants", "quality_flags", "annotate",
-           "schema", "model_table", "flag_lines", "simpler_form", "CRITICAL_DAMPING_RTOL",
-           "NEGLIGIBLE_LAG"]
+           "schema", "model_table", "flag_lines", "simpler_form", "tuning_line",
+           "CRITICAL_DAMPING_RTOL", "NEGLIGIBLE_LAG"]

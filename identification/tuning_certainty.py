@@ -49,8 +49,17 @@ GRID = 800  # frequencies of the loop's figures (log grid around the ultimate po
 IAE_POINTS = 4096  # time samples of the load response (inverse FFT)
 # the set's spread as a multiple of the covariance's, by the record's relay switches:
 # calibrated on the batch (benchmarks/tuning_certainty_calibration.py)
-SET_SCALE: dict[int, float] = {}
+SET_SCALE: dict[int, float] = {1: 3.0, 2: 1.0}
 SET_SCALE_DEFAULT = 1.0
+# Why (``benchmarks/tuning_certainty_calibration.py``, 133 processes, sigma 0.01, each
+# RelAuto checkpoint of a 6-switch relay record): per checkpoint, the smallest spread whose
+# certain answers (worst M_s <= 2.0) hold on the true process - the suggested PI meets
+# M_s <= 1.6 and load IAE <= 1.1 x AMIGO-from-truth on >= 97 % of them, M_s <= 2.0 on all,
+# and the set's worst M_s covers the truth's on >= 90 %.  Calibrated on seed 1, checked on
+# seed 0: a one-switch record needs 3x the covariance's spread (at 1x, 89 % of its certain
+# answers meet the IAE bound and one reaches M_s 2.4 on the truth: the stop at the first
+# certain answer selects the records whose set came out narrow); from two switches on the
+# covariance as estimated covers (93-100 % of the truth's M_s per checkpoint).
 METHOD = ("the suggested controller on the nominal model and on the sampled models of its "
           "uncertainty set (the nu-gap bound's samples, their spread scaled by a factor "
           "calibrated on the AMIGO batch): worst and median M_s, smallest gain and phase "
@@ -59,11 +68,13 @@ METHOD = ("the suggested controller on the nominal model and on the sampled mode
 
 def set_scale(switches: int | None) -> float:
     """The calibrated spread factor of the set for a record of ``switches`` relay switches
-    (:data:`SET_SCALE`; the largest calibrated count covers longer records)."""
-    if not SET_SCALE or switches is None:
-        return SET_SCALE_DEFAULT
+    (:data:`SET_SCALE`; the largest calibrated count covers longer records).  A record
+    without relay switches (a log of another experiment) gets ``SET_SCALE_DEFAULT``: the
+    covariance as estimated."""
     keys = sorted(SET_SCALE)
-    k = min(max(int(switches), keys[0]), keys[-1])
+    if not keys or switches is None or switches < keys[0]:
+        return SET_SCALE_DEFAULT
+    k = min(int(switches), keys[-1])
     while k not in SET_SCALE:
         k -= 1
     return SET_SCALE[k]
@@ -266,18 +277,21 @@ def robust_pi(P: np.ndarray, w: np.ndarray, threshold_ms: float = THRESHOLD_MS,
     beta = Q / (1j * w)[None, :]
     radius = 1.0 / threshold_ms
 
-    def best_of(Ks: np.ndarray) -> list[tuple[float, float]]:
-        kis = np.array([_ki_bound(1.0 + K * Q, beta, radius) for K in Ks])
+    def best_of(Ks: np.ndarray, stride: int) -> list[tuple[float, float]]:
+        q, bt = Q[:, ::stride], beta[:, ::stride]
+        kis = np.array([_ki_bound(1.0 + K * q, bt, radius) for K in Ks])
         order = np.argsort(-kis, kind="stable")
         return [(float(Ks[j]), float(kis[j])) for j in order if np.isfinite(kis[j])
                 and kis[j] > 0]
 
-    coarse = best_of(np.geomspace(1e-3 * k_max, k_max, 61))
+    # the gain grid on every 4th frequency (an upper bound of k_i: fewer constraints),
+    # then a finer gain grid around the best on every frequency
+    coarse = best_of(np.geomspace(1e-3 * k_max, k_max, 61), 4)
     if not coarse:
         return None
     K0 = coarse[0][0]
     ratio = (1e3) ** (1.0 / 60.0)
-    for K, ki in best_of(np.geomspace(K0 / ratio, K0 * ratio, 21)) + coarse:
+    for K, ki in best_of(np.geomspace(K0 / ratio, K0 * ratio, 21), 1) + coarse:
         fig = loop_figures(P, w, sgn * K, K / ki)
         if bool(np.all(fig.stable)) and float(np.max(fig.ms)) <= threshold_ms * (1 + 1e-6):
             return {"K": sgn * K, "Ti": K / ki, "Td": 0.0, "b": float(b)}
@@ -330,9 +344,10 @@ def assess(mset: ModelSet, pi: dict[str, Any] | None, pid: dict[str, Any] | None
     out["certain"] = bool(worst <= threshold_ms)
     iae = load_iae(mset, float(pi["K"]), float(pi["Ti"]), float(pi.get("Td") or 0.0))
     iae = np.where(fig.stable, iae, np.inf)
-    out["iae_load"] = {"nominal": _finite(float(iae[0])), "p50": _finite(float(np.median(iae))),
-                       "max": _finite(float(np.max(iae))),
-                       "spread": _finite(float(np.max(iae) / iae[0])) if iae[0] > 0 else None}
+    top, nom = float(np.max(iae)), float(iae[0])
+    out["iae_load"] = {"nominal": _finite(nom), "p50": _finite(float(np.median(iae))),
+                       "max": _finite(top),
+                       "spread": _finite(top / nom) if math.isfinite(nom) and nom > 0 else None}
     pid_fig = _figures(P, w, pid) if pid else None
     if pid_fig is not None:
         out["pid"] = _summary(pid_fig)

@@ -2,7 +2,9 @@
 
 ``run_job(payload)``: payload is a log path, an experiment dict (the sequencer's
 ``{"t","u","y","phase","meta"}``) or ``{"experiment": dict | "log": path, "models": [...],
-"true_model": [num, den, delay]}``.  Returns the result dict; raises LogError/JobError.
+"true_model": [num, den, delay], "threshold_ms": 2.0}`` (``threshold_ms``: the worst M_s over
+the model set at which the tuning is certain).  Returns the result dict; raises
+LogError/JobError.
 
 ``identify_many(logs, executor=None, **kw)`` maps :func:`run_job` over any
 ``concurrent.futures.Executor`` (default: a ProcessPoolExecutor) or a
@@ -30,6 +32,7 @@ A job left in DIR/work/ by a dead worker (its owner lock is free) is put back in
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import sys
@@ -74,6 +77,12 @@ def _parse_payload(payload: Any) -> tuple[Experiment, dict[str, Any]]:
                                   float(delay))
         except (TypeError, ValueError, KeyError) as exc:
             raise JobError(f"true_model must be [num, den, delay] ({exc})") from None
+    if payload.get("threshold_ms") is not None:
+        thr = payload["threshold_ms"]
+        if isinstance(thr, bool) or not isinstance(thr, (int, float)) or not thr > 1.0 \
+                or not math.isfinite(thr):
+            raise JobError(f"threshold_ms must be a number > 1 (an M_s), got {thr!r}")
+        opts["threshold_ms"] = float(thr)
     if "log" in payload:
         return read_log(payload["log"]), opts
     exp = payload.get("experiment", payload)

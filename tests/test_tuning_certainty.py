@@ -154,7 +154,7 @@ def test_set_scale_table_lookup():
         tc.SET_SCALE.clear()
         tc.SET_SCALE.update({1: 3.0, 2: 2.0, 4: 1.5})
         assert tc.set_scale(1) == 3.0 and tc.set_scale(3) == 2.0 and tc.set_scale(9) == 1.5
-        assert tc.set_scale(0) == 3.0 and tc.set_scale(None) == tc.SET_SCALE_DEFAULT
+        assert tc.set_scale(0) == tc.set_scale(None) == tc.SET_SCALE_DEFAULT
     finally:
         tc.SET_SCALE.clear()
         tc.SET_SCALE.update(table)

@@ -38,7 +38,11 @@ Protocol (fixed, so figures are comparable between runs):
 
 One JSON record per (process, design, seed) with at least ``index, design, seed, nugap``
 (per model, chordal), ``vinnicombe`` (per model), ``experiment_s``,
-``classic_experiment_s``, ``iae_identified``, ``iae_true_model``, ``iae_classic``.
+``classic_experiment_s``, ``iae_identified``, ``iae_true_model``, ``iae_classic``,
+``tuning_worst_ms`` / ``tuning_certain`` (the suggested PI's worst M_s over the model's
+uncertainty set, null when a member is unstable, and whether it is within 2.0); the
+summary per design adds ``tuning_coverage`` (the share of cases whose reported worst M_s is
+at least the PI's M_s on the true process) beside the time / classic.
 """
 
 from __future__ import annotations
@@ -302,6 +306,9 @@ def run_case(index: int, design: str, seed: int, noise: float,
     rec["identify_s"] = time.perf_counter() - t1
     rec.update(_auto_fields(program, meta, result))
     rec["best"] = result.get("best")
+    tuning_cert = (result.get("certainty") or {}).get("tuning") or {}
+    rec["tuning_worst_ms"] = tuning_cert.get("worst_ms")  # None: a model of the set unstable
+    rec["tuning_certain"] = tuning_cert.get("certain")
     fitted = result.get("models", {})
     rec["nugap"] = {k: m["nugap"] for k, m in fitted.items() if "nugap" in m}
     rec["vinnicombe"] = {k: m["vinnicombe"] for k, m in fitted.items() if "vinnicombe" in m}
@@ -366,6 +373,8 @@ def _auto_fields(program: Any, meta: dict[str, Any], result: dict[str, Any]) -> 
     if not meta.get("auto"):
         return {}
     cert = result.get("certainty") if isinstance(result, dict) else None
+    if isinstance(cert, dict):  # the model set's details are in the per-record fields
+        cert = {k: v for k, v in cert.items() if k != "tuning"}
     return {"auto_stop": meta.get("auto_stop"), "auto_checkpoints": meta.get("checkpoint"),
             "auto_certain": program.certain_result is not None,
             "auto_answers": len(program.auto_results),
@@ -429,8 +438,28 @@ def _design_summary(rs: list[dict[str, Any]]) -> dict[str, Any]:
                                                 if sugg_ok else math.nan),
         "aborted": sum(1 for r in rs if r.get("aborted")),
         "classic_aborted": sum(1 for r in rs if r.get("classic_aborted")),
-        **_time_summary(rs), **_truth_summary(rs),
+        **_time_summary(rs), **_truth_summary(rs), **_coverage_summary(rs),
     }
+
+
+def _coverage_summary(rs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The tuning's certainty against the truth: the share of cases whose reported worst
+    M_s over the model set (``tuning_worst_ms``; None = a member unstable, i.e. infinite)
+    is at least the suggested PI's M_s on the true process; the share reported certain;
+    the largest M_s on the truth among the certain ones."""
+    pairs = [(r.get("tuning_worst_ms"), (r.get("truth_pi") or {}).get("ms")) for r in rs
+             if "tuning_certain" in r]
+    pairs = [(math.inf if w is None else float(w), float(m)) for w, m in pairs
+             if isinstance(m, (int, float)) and math.isfinite(m)]
+    certain = [r for r in rs if r.get("tuning_certain") is True
+               and isinstance((r.get("truth_pi") or {}).get("ms"), (int, float))]
+    return {"tuning_coverage": _fraction([w >= m for w, m in pairs]),
+            "tuning_certain_fraction": _fraction([bool(r.get("tuning_certain"))
+                                                  for r in rs if "tuning_certain" in r]),
+            "tuning_worst_ms_median": _pct([w for w, _ in pairs if math.isfinite(w)], 50),
+            "truth_ms_max_certain": max((float(r["truth_pi"]["ms"]) for r in certain),
+                                        default=math.nan),
+            "truth_ms_max": max((m for _, m in pairs), default=math.nan)}
 
 
 def _fraction(flags: list[bool]) -> float:
@@ -504,7 +533,22 @@ def print_summary(summary: dict[str, Any], designs: list[str], wall_s: float) ->
                         for d in designs)
     print(f"aborted experiments (ours/classic, left out of t/t_classic): {aborted}")
     _print_time_and_truth(summary, designs)
+    _print_certainty(summary, designs)
     print(f"errors: {summary['errors']}; wall time {wall_s:.1f} s")
+
+
+def _print_certainty(summary: dict[str, Any], designs: list[str]) -> None:
+    print(f"\n{'design':8s} {'t/t_classic':>11s} {'certain':>8s} {'coverage':>9s} "
+          f"{'worst med':>9s} {'Ms true max':>11s} {'PI both':>8s}")
+    for d in designs:
+        s = summary[d]
+        print(f"{d:8s} {s['experiment_time_ratio_median']:11.2f} "
+              f"{100 * s['tuning_certain_fraction']:7.1f}% {100 * s['tuning_coverage']:8.1f}% "
+              f"{s['tuning_worst_ms_median']:9.2f} {s['truth_ms_max']:11.2f} "
+              f"{100 * s['truth_pi']['both']:7.1f}%")
+    print("tuning certainty: certain = the suggested PI's worst M_s over the model's "
+          "uncertainty set <= 2.0;\ncoverage = that worst M_s >= the PI's M_s on the true "
+          "process; Ms true max: the largest M_s on the true process.")
 
 
 def _print_time_and_truth(summary: dict[str, Any], designs: list[str]) -> None:

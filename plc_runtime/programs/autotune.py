@@ -20,6 +20,9 @@ Registered type ``autotune_session`` (parameters; ``var`` = a declared image var
     start: auto | operator      start the experiment by itself, or wait (PID in AUTO) for
                                 the operator's start on the faceplate (docs/HMI.md)
     tuning: pi | pid            which suggestion to apply (the paper applies AMIGO PI)
+    tuning_threshold_ms: 2.0    the tuning is certain when the suggested PI's worst M_s
+                                over the model's uncertainty set is at most this
+                                (result.json certainty.tuning; RelAuto stops on it)
     classic: true               also run the classic relay autotuner as the baseline
     classic_rule: amigo | zn    its tuning rule from the ultimate point (amigo needs K_p;
                                 without it the block's Ziegler-Nichols result is used)
@@ -51,8 +54,9 @@ The session, each step a state of the program (times are task time)::
 RelAuto (``design: RelAuto``): during AUTOTUNE, every checkpoint of the block (a
 complete RelK record) goes to the worker through the hand-off (relauto.py); the scan only
 polls the ticket, and a checkpoint reached while the previous one is still with the worker
-is skipped (counted). The first answer whose ``certainty.certain`` is TRUE (its ν-gap bound
-<= the threshold) stops the experiment in the scan it arrives, and that answer *is* the
+is skipped (counted). The first answer whose ``certainty.tuning.certain`` is TRUE (the
+suggested PI's worst M_s over the model's uncertainty set <= ``tuning_threshold_ms``)
+stops the experiment in the scan it arrives, and that answer *is* the
 identification: IDENTIFY is skipped, its tuning is applied (CONFIRM) as for any design.
 Without a certain answer the block's ``auto_time_limit`` / ``auto_max_switches`` (or
 ``timeout``: abort) ends the experiment; answers still out are abandoned and the whole
@@ -233,6 +237,7 @@ class AutotuneSession(SessionFaceplate, Program):
                  classic: bool, classic_rule: str, validation: dict[str, float],
                  true_model: Any, out_dir: Path | None, log_name: str | None = None,
                  identify_timeout: float = 600.0, interval: float | None = None,
+                 tuning_threshold_ms: float = 2.0,
                  log_bus: bool | dict[str, Any] = False, sim_time: bool = False,
                  start: str = "auto",
                  blocks: str = "python") -> None:
@@ -274,6 +279,7 @@ class AutotuneSession(SessionFaceplate, Program):
         self.speedup = 1.0
         self.log_name = log_name
         self.identify_timeout = identify_timeout
+        self.tuning_threshold_ms = tuning_threshold_ms
         self.interval = interval  # the task's nominal period: the CAN log's time grid
         self._confirm_low: bool | None = None
         self.recorder: Any = None
@@ -447,7 +453,8 @@ class AutotuneSession(SessionFaceplate, Program):
         if self.tuner is None:
             self.tuner = self._make_tuner(label)
             if auto:  # RelAuto: checkpoints to the worker, answers polled (relauto.py)
-                self.watch = CheckpointWatch(self._submit, self.true_model, one_in_flight=True)
+                self.watch = CheckpointWatch(self._submit, self.true_model, one_in_flight=True,
+                                             threshold_ms=self.tuning_threshold_ms)
             self.tuner(ctx.dt, start=True, y=y, u0=self.pid.u, sensor_fault=fault)
             if self.recorder is not None and label == "new":
                 from plc_runtime.io.can.recorder import ExperimentTap
@@ -495,6 +502,7 @@ class AutotuneSession(SessionFaceplate, Program):
             return
         payload = dict(self.experiments[label])
         payload["models"] = list(MODEL_KINDS)
+        payload["threshold_ms"] = self.tuning_threshold_ms
         if self.true_model is not None:
             payload["true_model"] = list(self.true_model)
         self.ticket = self._submit(ctx.handoff, payload)
@@ -525,18 +533,20 @@ class AutotuneSession(SessionFaceplate, Program):
             if meta.get("checkpoint") != k:  # the answer came back checkpoints later (real
                 info["stop"] = (f"certain at checkpoint {k} (the answer arrived at "  # time)
                                 f"checkpoint {meta.get('checkpoint')})")
-            info.update(certain_checkpoint=k,
+            tuning = cert.get("tuning") or {}
+            info.update(certain_checkpoint=k, worst_ms=tuning.get("worst_ms"),
+                        threshold_ms=tuning.get("threshold_ms"),
                         nugap_bound=cert.get("nugap_bound"), threshold=cert.get("threshold"),
                         model=cert.get("model"), answered_s=entry["returned_s"],
                         identified_record_s=exp.get("duration") if isinstance(exp, dict)
                         else None)
         self.relauto = info
         if entry is None and not at.aborted:
-            bounds = [a["nugap_bound"] for a in info["answers"] if a["nugap_bound"] is not None]
-            last = f"; last bound {bounds[-1]:.3g}" if bounds else ""
-            self.notes.append(f"RelAuto: no checkpoint reported certain ({len(info['answers'])}"
-                              f" answer(s){last}); stopped on {info['stop']}; the whole record "
-                              "goes to the worker")
+            worst = [a["worst_ms"] for a in info["answers"] if a.get("worst_ms") is not None]
+            last = f"; last worst M_s {worst[-1]:.3g}" if worst else ""
+            self.notes.append(f"RelAuto: no checkpoint's tuning reported certain "
+                              f"({len(info['answers'])} answer(s){last}); stopped on "
+                              f"{info['stop']}; the whole record goes to the worker")
 
     def _take_certain_result(self, ctx: ScanContext, at: Any) -> None:
         """RelAuto stopped on certainty: the worker's answer for that checkpoint is the
@@ -547,11 +557,11 @@ class AutotuneSession(SessionFaceplate, Program):
         info = self.relauto or {}
         if self.plan[1][0] == IDENTIFY:
             self.plan.pop(1)
-        bound = info.get("nugap_bound")
-        text = f"{bound:.3g}" if isinstance(bound, (int, float)) else "?"
-        self._next(ctx, f"{at.switches} switches in {at.elapsed_s:.1f} s; model certain at "
-                        f"checkpoint {info.get('certain_checkpoint')} (ν-gap bound {text}), "
-                        f"best model {result.get('best')}")
+        worst = info.get("worst_ms")
+        text = f"{worst:.3g}" if isinstance(worst, (int, float)) else "?"
+        self._next(ctx, f"{at.switches} switches in {at.elapsed_s:.1f} s; tuning certain at "
+                        f"checkpoint {info.get('certain_checkpoint')} (worst M_s {text} over "
+                        f"the model set), best model {result.get('best')}")
 
     def _grid_h(self, ctx: ScanContext) -> float:
         return self.interval if self.interval else ctx.dt
@@ -844,8 +854,9 @@ AUTOTUNE_PARAMS = declare("program autotune_session.autotune", Section("autotune
         gt=0.0, max=1e9),
 ), doc="The next-generation relay experiment. design RelAuto keeps relaying and hands "
        "the record so far to the identification worker at every checkpoint (without "
-       "waiting); it stops when the worker reports the model certain (ν-gap bound <= "
-       "threshold), at auto_time_limit or at auto_max_switches."))
+       "waiting); it stops when the worker reports the tuning certain (the suggested PI's "
+       "worst M_s over the model's uncertainty set <= the session's tuning_threshold_ms), "
+       "at auto_time_limit or at auto_max_switches."))
 
 OUR_EXPERIMENT_ONLY = ("design", "gamma", "noise_min", "ramp_time", "ramp_hit_samples", "x",
                        "auto_max_switches", "auto_time_limit", "first_level", "chirp_at")
@@ -914,7 +925,8 @@ def _check_session_sections(params: dict[str, Any], where: str, setpoint: float
 def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> AutotuneSession:
     allowed = {"pv", "cv", "load", "sensor_fault", "confirm", "setpoint", "pid", "autotune",
                "apply", "confirm_timeout", "tuning", "classic", "classic_rule", "validation",
-               "true_model", "log", "identify_timeout", "units", "start", "blocks"}
+               "true_model", "log", "identify_timeout", "units", "start", "blocks",
+               "tuning_threshold_ms"}
     check_keys(params, allowed, where, required={"pv", "cv", "setpoint", "pid"})
     names = build.image.names()
     pv = get_var(params, "pv", where, names)
@@ -970,6 +982,8 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
         log_name=log_name, log_bus=log_bus,
         sim_time=getattr(build.runtime, "clock", "sim") == "sim",
         identify_timeout=get_float(params, "identify_timeout", where, 600.0, gt=0.0),
+        tuning_threshold_ms=get_float(params, "tuning_threshold_ms", where, 2.0, gt=1.0,
+                                      max=100.0),
         interval=build.interval,
         start=get_str(params, "start", where, "auto", choices=("auto", "operator")),
         blocks=get_str(params, "blocks", where, "python", choices=("python", "st")))

@@ -3,16 +3,23 @@
 The ``RelAuto`` design (function_blocks/sequencer.py) keeps relaying; every crossing from
 the second on completes a RelK record (``checkpoint`` = K). A program that runs it hands
 that record to the identification worker through the non-blocking hand-off and polls the
-ticket in later scans; the first answer whose ``certainty.certain`` is TRUE *and* that the
-previous answer confirms (``CONFIRM``: the two chosen models within the sum of their two
-bounds - else, by the triangle inequality, one of the bounds is wrong) sets the block's
-``certain`` input, and the block ends the experiment DONE in that scan. Why: stopping at
-the first small bound selects the records whose bound is small by chance; measured
-(``softplc batch --seeds 1 --designs RelAuto``, 2026-12-15): without the confirmation the
-bound covered 82-84 % of the stopped cases and the chosen model's nu-gap p95 was 0.110,
-with it p95 0.058 and median 0.005, at a time ratio of 0.97 instead of 0.83. Nothing
-here waits: a worker that never answers only means that the block's own limits
-(``auto_time_limit``, ``auto_max_switches``, ``timeout``) end the experiment.
+ticket in later scans; the first answer whose *tuning* is certain
+(``certainty.tuning.certain``: the suggested PI keeps M_s <= ``threshold_ms`` on every
+model of the uncertainty set, ``identification.tuning_certainty``) sets the block's
+``certain`` input, and the block ends the experiment DONE in that scan. The model's own
+ν-gap certainty is reported beside it and does not stop the experiment: a safe tuning
+needs far less model than a bound within 0.10 x the chordal scale.
+
+No confirming checkpoint: the set is calibrated per checkpoint so that the first certain
+answer is already safe (measured with ``benchmarks/tuning_certainty_calibration.py``, 133
+processes, sigma 0.01, seed 0: stopping at the first certain answer takes a median 0.68 of
+the classic tuner's time, the suggested PI meets M_s <= 1.6 and load IAE <= 1.1 x
+AMIGO-from-truth in 99.2 % of the cases and its M_s on the truth is at most 1.54; waiting for
+the previous checkpoint to be certain too takes 1.00 for the same 99.2 %). ``CONFIRM``
+switches the confirmation by the previous answer on (the two chosen models within the sum
+of their two ν-gap bounds). Nothing here waits: a worker that never answers only means
+that the block's own limits (``auto_time_limit``, ``auto_max_switches``, ``timeout``) end
+the experiment.
 
 Two programs use it: the ``experiment`` program of the batch (every checkpoint submitted)
 and the ``autotune_session`` (``one_in_flight``: a checkpoint reached while the worker is
@@ -27,9 +34,9 @@ from collections.abc import Callable
 from typing import Any
 
 __all__ = ["CONFIRM", "MODEL_KINDS", "CheckpointWatch", "answers_agree", "checkpoint_payload",
-           "confirmation_metric"]
+           "confirmation_metric", "tuning_certain"]
 
-CONFIRM = True  # a certain answer must agree with the previous one (CheckpointWatch)
+CONFIRM = False  # True: a certain answer must also agree with the previous one
 
 # The models every job asks the worker for: all of ``identification.models.KINDS`` (the
 # paper's three and TOZTD), spelled out so that importing a program pulls in no numpy/scipy
@@ -37,11 +44,15 @@ CONFIRM = True  # a certain answer must agree with the previous one (CheckpointW
 MODEL_KINDS = ("fotd", "sotd", "soztd", "toztd")
 
 
-def checkpoint_payload(tuner: Any, true_model: Any) -> dict[str, Any]:
-    """The record so far (a complete RelK record) as an identification job."""
+def checkpoint_payload(tuner: Any, true_model: Any,
+                       threshold_ms: float | None = None) -> dict[str, Any]:
+    """The record so far (a complete RelK record) as an identification job (with the
+    tuning's certainty threshold, when given)."""
     payload: dict[str, Any] = tuner.experiment()
     payload["meta"]["duration_s"] = tuner.elapsed_s
     payload["models"] = list(MODEL_KINDS)
+    if threshold_ms is not None:
+        payload["threshold_ms"] = float(threshold_ms)
     if true_model is not None:
         payload["true_model"] = list(true_model)
     return payload
@@ -57,6 +68,20 @@ def _threshold(cert: Any) -> float | None:
     plant's chordal scale: ``identification.identify.certainty``)."""
     b = cert.get("threshold") if isinstance(cert, dict) else None
     return float(b) if isinstance(b, (int, float)) and math.isfinite(b) else None
+
+
+def tuning_certain(result: Any) -> bool:
+    """The answer's tuning is certain (``certainty.tuning.certain`` is TRUE); a result
+    without it, or malformed, is not."""
+    cert = result.get("certainty") if isinstance(result, dict) else None
+    tuning = cert.get("tuning") if isinstance(cert, dict) else None
+    return bool(isinstance(tuning, dict) and tuning.get("certain") is True)
+
+
+def _tuning_field(cert: Any, key: str) -> float | None:
+    tuning = cert.get("tuning") if isinstance(cert, dict) else None
+    v = tuning.get(key) if isinstance(tuning, dict) else None
+    return float(v) if isinstance(v, (int, float)) and math.isfinite(v) else None
 
 
 def confirmation_metric() -> tuple[Callable[..., Any], ...]:
@@ -91,7 +116,8 @@ def answers_agree(prev: dict[str, Any], result: dict[str, Any],
 
 
 class CheckpointWatch:
-    """Submit RelAuto checkpoints, poll their tickets, remember the first certain answer.
+    """Submit RelAuto checkpoints, poll their tickets, remember the first answer whose
+    tuning is certain.
 
     ``submit(handoff, payload) -> ticket | None`` hands one job over (never waits);
     ``scan(handoff, tuner, now)`` is called once per scan *before* the tuner runs, so a
@@ -100,9 +126,10 @@ class CheckpointWatch:
     """
 
     def __init__(self, submit: Callable[[Any, dict[str, Any]], Any], true_model: Any = None,
-                 *, one_in_flight: bool = False) -> None:
+                 *, one_in_flight: bool = False, threshold_ms: float | None = None) -> None:
         self._submit = submit
         self.true_model = true_model
+        self.threshold_ms = threshold_ms
         self.one_in_flight = one_in_flight
         self.tickets: list[tuple[int, float, Any]] = []
         self.answers: list[dict[str, Any]] = []
@@ -117,8 +144,8 @@ class CheckpointWatch:
 
     # --- the scan -------------------------------------------------------------------
     def poll(self, tuner: Any, now: float) -> None:
-        """Collect the answers that have arrived; set ``tuner.certain`` on the first
-        certain one. ``done()`` of a ticket never blocks in real time."""
+        """Collect the answers that have arrived; set ``tuner.certain`` on the first one
+        whose tuning is certain. ``done()`` of a ticket never blocks in real time."""
         if not self.tickets:
             return
         pending = []
@@ -137,7 +164,7 @@ class CheckpointWatch:
         if isinstance(result, dict):
             cert = result.get("certainty")
             entry["certainty"] = cert if isinstance(cert, dict) else None
-            entry["certain"] = bool(isinstance(cert, dict) and cert.get("certain") is True)
+            entry["certain"] = tuning_certain(result)
             entry["result"] = result
             if entry["certain"] and CONFIRM:
                 entry["certain"] = self._consistent(result)
@@ -166,7 +193,8 @@ class CheckpointWatch:
         if self.one_in_flight and self.tickets:
             self.skipped.append(k)
             return
-        ticket = self._submit(handoff, checkpoint_payload(tuner, self.true_model))
+        ticket = self._submit(handoff, checkpoint_payload(tuner, self.true_model,
+                                                          self.threshold_ms))
         if ticket is not None:
             self.submitted += 1
             self.tickets.append((k, now, ticket))
@@ -187,8 +215,8 @@ class CheckpointWatch:
         return left
 
     def summary(self) -> list[dict[str, Any]]:
-        """One line per answer for result.json: checkpoint, times, bound, threshold,
-        certain, error."""
+        """One line per answer for result.json: checkpoint, times, the tuning's worst M_s
+        and its threshold, the model's ν-gap bound and threshold, certain, error."""
         rows = []
         for e in self.answers:
             cert = e.get("certainty")
@@ -196,6 +224,8 @@ class CheckpointWatch:
                                    "submitted_s": e["submitted_s"],
                                    "returned_s": e["returned_s"], "certain": e["certain"],
                                    "model": cert.get("model") if isinstance(cert, dict) else None,
+                                   "worst_ms": _tuning_field(cert, "worst_ms"),
+                                   "threshold_ms": _tuning_field(cert, "threshold_ms"),
                                    "nugap_bound": _bound(cert),
                                    "threshold": _threshold(cert)}
             if "error" in e:

@@ -43,7 +43,7 @@ def write_experiment_csv(path: Path, experiment: dict[str, Any]) -> None:
 
 def summary_text(result: dict[str, Any]) -> str:
     """The printed summary: models as K/T/L, suggested tuning, the paper's Table IV."""
-    from identification.report import flag_lines, model_table
+    from identification.report import flag_lines, model_table, tuning_line
 
     units = {"t": "s", "u": "1", "y": "1", **(result.get("units") or {})}
     y_unit = "" if units["y"] == "1" else f" {units['y']}"
@@ -66,6 +66,9 @@ def summary_text(result: dict[str, Any]) -> str:
             reason = cert.get("reason") or (f"ν-gap bound {_num(cert.get('nugap_bound'))}, "
                                             f"threshold {_num(cert.get('threshold'))}")
             lines.append(f"model {'certain' if cert['certain'] else 'UNCERTAIN'}: {reason}")
+            tline = tuning_line(cert.get("tuning"))
+            if tline:
+                lines.append(tline)
     val = result.get("validation", {})
     rows = [("previous", result.get("previous_parameters"), None, "old")]
     if result.get("applied"):
@@ -112,12 +115,14 @@ def summary_text(result: dict[str, Any]) -> str:
 
 
 def relauto_line(auto: dict[str, Any]) -> str:
-    """RelAuto: how the experiment stopped, at which checkpoint, with which ν-gap bound."""
+    """RelAuto: how the experiment stopped, at which checkpoint, with which worst M_s of
+    the suggested PI over the model set."""
     answers = auto.get("answers") or []
     text = f"RelAuto: stopped on {auto.get('stop') or '?'}"
     if auto.get("certain"):
-        text += (f" (model {auto.get('model')}, ν-gap bound {_num(auto.get('nugap_bound'))}"
-                 f" <= {_num(auto.get('threshold'))}, identified on the first "
+        text += (f" (tuning certain: worst M_s {_num(auto.get('worst_ms'))} <= "
+                 f"{_num(auto.get('threshold_ms'))} over the {auto.get('model')} model's "
+                 f"uncertainty set, identified on the first "
                  f"{_num(auto.get('identified_record_s'))} s of the record)")
     text += f"; {len(answers)} answer(s) from {auto.get('submitted', 0)} checkpoint job(s)"
     if auto.get("skipped_busy"):
