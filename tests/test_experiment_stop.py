@@ -264,7 +264,9 @@ class StubHandoff:
         if self.certain_from is not None:
             certain = k >= self.certain_from
             result["certainty"] = {"model": "sotd", "nugap_bound": 0.01 if certain else 0.2,
-                                   "certain": certain, "threshold": 0.05}
+                                   "certain": certain, "threshold": 0.05,
+                                   "tuning": {"certain": certain, "threshold_ms": 2.0,
+                                              "worst_ms": 1.5 if certain else 2.5}}
         return StubTicket(result, ready_after=3)
 
 
@@ -304,7 +306,7 @@ def test_relauto_program_stops_on_the_first_certain_answer(monkeypatch):
     prog = run_program(handoff, auto_max_switches=8)
     meta = prog.experiment["meta"]
     assert meta["auto_stop"] == "certain at checkpoint 2"
-    assert prog.certain_result["certainty"]["certain"] is True
+    assert prog.certain_result["certainty"]["tuning"]["certain"] is True
     assert [e["certain"] for e in prog.auto_results] == [False, True]
     # each payload is the record up to its checkpoint's crossing (a complete RelK)
     p1 = handoff.payloads[0]["meta"]

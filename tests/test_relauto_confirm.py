@@ -1,9 +1,13 @@
-"""RelAuto: a certain answer stops the experiment only when the previous checkpoint's
-answer agrees with it (their chosen models within the sum of the two bounds)."""
+"""RelAuto stops on the first answer whose tuning is certain (certainty.tuning.certain); the
+model's nu-gap certainty does not stop it.  With ``relauto.CONFIRM`` on, a certain answer
+also needs the previous checkpoint's answer to agree (chosen models within the sum of the
+two bounds)."""
 
 from __future__ import annotations
 
 from typing import Any
+
+import pytest
 
 from plc_runtime.programs.relauto import MODEL_KINDS, CheckpointWatch, checkpoint_payload
 
@@ -25,11 +29,17 @@ class Tuner:
     certain = False
 
 
-def _answer(gain: float, bound: float, certain: bool) -> dict[str, Any]:
+def _answer(gain: float, bound: float, certain: bool, *,
+            model_certain: bool | None = None) -> dict[str, Any]:
+    """An answer whose tuning is ``certain``; its model's nu-gap certainty
+    ``model_certain`` (default: the same)."""
     return {"best": "fotd",
             "models": {"fotd": {"num": [gain], "den": [1.0, 1.0], "delay": 0.5}},
-            "certainty": {"model": "fotd", "nugap_bound": bound, "certain": certain,
-                          "threshold": 0.1}}
+            "certainty": {"model": "fotd", "nugap_bound": bound,
+                          "certain": certain if model_certain is None else model_certain,
+                          "threshold": 0.1,
+                          "tuning": {"worst_ms": 1.5 if certain else 2.6, "certain": certain,
+                                     "threshold_ms": 2.0}}}
 
 
 def _watch(*answers: dict[str, Any]) -> tuple[CheckpointWatch, Tuner]:
@@ -42,19 +52,45 @@ def _watch(*answers: dict[str, Any]) -> tuple[CheckpointWatch, Tuner]:
     return watch, tuner
 
 
-def test_the_first_certain_answer_waits_for_a_second_opinion():
+def test_the_first_answer_whose_tuning_is_certain_stops():
+    watch, tuner = _watch(_answer(1.0, 0.2, False), _answer(1.0, 0.02, True))
+    assert tuner.certain is True
+    assert watch.certain_entry is not None and watch.certain_entry["checkpoint"] == 2
+    rows = watch.summary()
+    assert [r["certain"] for r in rows] == [False, True]
+    assert rows[1]["worst_ms"] == 1.5 and rows[1]["threshold_ms"] == 2.0
+
+
+def test_a_certain_model_with_an_uncertain_tuning_does_not_stop():
+    watch, tuner = _watch(_answer(1.0, 0.01, False, model_certain=True))
+    assert tuner.certain is False and watch.certain_result is None
+
+
+def test_an_answer_without_the_tunings_certainty_is_not_certain():
+    answer = _answer(1.0, 0.01, True)
+    del answer["certainty"]["tuning"]
+    watch, tuner = _watch(answer)
+    assert tuner.certain is False and watch.answers[0]["certain"] is False
+
+
+@pytest.fixture
+def confirm(monkeypatch):
+    monkeypatch.setattr("plc_runtime.programs.relauto.CONFIRM", True)
+
+
+def test_with_confirm_the_first_certain_answer_waits_for_a_second_opinion(confirm):
     watch, tuner = _watch(_answer(1.0, 0.02, True))
     assert tuner.certain is False and watch.certain_result is None
     assert watch.answers[0]["certain"] is False
 
 
-def test_a_certain_answer_that_agrees_with_the_previous_one_stops():
+def test_with_confirm_a_certain_answer_that_agrees_with_the_previous_one_stops(confirm):
     watch, tuner = _watch(_answer(1.0, 0.2, False), _answer(1.02, 0.02, True))
     assert tuner.certain is True
     assert watch.certain_entry is not None and watch.certain_entry["checkpoint"] == 2
 
 
-def test_a_certain_answer_far_from_the_previous_model_does_not_stop():
+def test_with_confirm_a_certain_answer_far_from_the_previous_model_does_not_stop(confirm):
     # gain 1.0 vs 2.0: chordal distance 0.33 > 0.05 + 0.05, so one of the bounds is wrong
     watch, tuner = _watch(_answer(1.0, 0.05, True), _answer(2.0, 0.05, True))
     assert tuner.certain is False
@@ -74,3 +110,5 @@ def test_every_checkpoint_asks_the_worker_for_all_the_model_kinds():
     assert MODEL_KINDS == KINDS
     payload = checkpoint_payload(Recording(), None)
     assert payload["models"] == list(KINDS) and payload["meta"]["duration_s"] == 12.5
+    assert "threshold_ms" not in payload  # the worker's default
+    assert checkpoint_payload(Recording(), None, 1.6)["threshold_ms"] == 1.6

@@ -1,5 +1,5 @@
 """RelAuto inside ``softplc run``: the autotune session stops the experiment when the worker
-reports the model certain, or at its time limit when the worker never answers."""
+reports the tuning certain, or at its time limit when the worker never answers."""
 
 from __future__ import annotations
 
@@ -53,8 +53,9 @@ def test_relauto_session_stops_on_certainty_and_applies_the_tuning():
     assert info["certain"] is True and info["stop"].startswith("certain at checkpoint")
     k = info["certain_checkpoint"]
     assert info["stop"] == f"certain at checkpoint {k}"
-    assert 0 < info["nugap_bound"] <= info["threshold"]
-    assert result["certainty"]["certain"] is True  # the answer is the identification
+    assert 1.0 <= info["worst_ms"] <= info["threshold_ms"] == 2.0
+    assert result["certainty"]["tuning"]["certain"] is True  # the answer: the identification
+    assert info["nugap_bound"] > 0  # the model's bound stays reported beside it
     # the answer arrived before the time limit, after (not before) its checkpoint
     answer = next(a for a in info["answers"] if a["certain"])
     assert answer["checkpoint"] == k and answer["returned_s"] > answer["submitted_s"]
@@ -67,7 +68,9 @@ def test_relauto_session_stops_on_certainty_and_applies_the_tuning():
     assert result["validation"]["new"]["status"] == "complete"
     from plc_runtime.programs.session_report import summary_text
 
-    assert f"RelAuto: stopped on certain at checkpoint {k} (model " in summary_text(result)
+    text = summary_text(result)
+    assert f"RelAuto: stopped on certain at checkpoint {k} (tuning certain: worst M_s " in text
+    assert "\ntuning certain: the suggested PI keeps M_s <= " in text
 
 
 class SilentTicket:
@@ -134,6 +137,21 @@ def test_a_worker_that_never_answers_does_not_stall_the_scan():
     assert not report.faulted
 
 
+def test_the_sessions_tuning_threshold_goes_with_every_job():
+    handoff = SilentHandoff()
+    cfg = relauto_config(handoff="none", identify_timeout=5.0, autotune=HUNG,
+                         tuning_threshold_ms=1.8)
+    build_executor(cfg, handoff=handoff).run()
+    assert handoff.payloads and all(p["threshold_ms"] == 1.8 for p in handoff.payloads)
+
+
+@pytest.mark.parametrize("value", [1.0, 0.5, "2", None])
+def test_a_tuning_threshold_that_is_no_m_s_is_refused(value):
+    with pytest.raises(ConfigError) as err:
+        build_executor(relauto_config(handoff="none", tuning_threshold_ms=value))
+    assert "programs[0].tuning_threshold_ms" in str(err.value)
+
+
 @pytest.mark.parametrize(("autotune", "message"), [
     ({"design": "Rel2Ch2", "auto_time_limit": 60.0},
      "autotune.auto_time_limit: applies to design RelAuto only (design is Rel2Ch2)"),
@@ -189,7 +207,8 @@ class SlowHandoff(SilentHandoff):
     CERTAIN = {"best": "fotd", "models": {"fotd": {"num": [1.0], "den": [1.0, 1.0],
                                                    "delay": 1.0}},
                "certainty": {"model": "fotd", "nugap_bound": 0.03, "certain": True,
-                             "threshold": 0.1},
+                             "threshold": 0.1,
+                             "tuning": {"certain": True, "worst_ms": 1.5, "threshold_ms": 2.0}},
                "tuning": {"model": "fotd", "pi": {"K": 0.5, "Ti": 3.0, "b": 1.0}},
                "experiment": {"duration": 1.0}}
 

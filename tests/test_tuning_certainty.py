@@ -158,3 +158,22 @@ def test_set_scale_table_lookup():
     finally:
         tc.SET_SCALE.clear()
         tc.SET_SCALE.update(table)
+
+
+def test_every_result_carries_the_tunings_certainty_with_the_jobs_threshold():
+    from identification.errors import JobError
+    from identification.worker import run_job
+
+    true = ([1.0], [400.0, 40.0, 1.0], 1.0)
+    exp = relay_experiment(*true, h=0.5, design="Rel2Ch0", noise_sigma=0.01, seed=0)
+    payload = {"experiment": exp, "models": ["fotd", "sotd"]}
+    res = run_job(payload)
+    tun = res["certainty"]["tuning"]
+    assert tun["threshold_ms"] == tc.THRESHOLD_MS and tun["certain"] is True
+    assert tun["set_scale"] == tc.set_scale(len(exp["meta"]["switch_times"]))
+    strict = run_job({**payload, "threshold_ms": 1.05})["certainty"]["tuning"]
+    assert strict["threshold_ms"] == 1.05 and strict["certain"] is False
+    assert strict["robust_pi"]["worst_ms"] <= 1.05 * (1 + 1e-6)
+    for bad in (0.9, "2", math.nan, True):
+        with pytest.raises(JobError, match="threshold_ms"):
+            run_job({**payload, "threshold_ms": bad})
