@@ -55,6 +55,9 @@ tasks:
           timeout: 1500.0
         apply: auto
         tuning: pi
+        tuning_threshold_ms: 2.0   # the tuning is certain when the PI's worst M_s over the
+                                   # model's uncertainty set is at most this (result.json
+                                   # certainty.tuning; measured here: 1.72, 1.40 on the tank)
         classic: true
         classic_rule: amigo
         validation: {step: 0.01, load: -4.0e-6, window: 300.0, settle: 300.0}

@@ -1,22 +1,23 @@
-# The double-tank demo with design RelAuto: stop relaying as soon as the model is certain.
+# The double-tank demo with design RelAuto: stop relaying as soon as the tuning is safe.
 #
 #   softplc run configs/double_tank_relauto.yaml --out out/relauto
 #
 # As configs/double_tank.yaml, but the experiment keeps relaying only until the
 # identification worker (a separate process, fed through the non-blocking hand-off at every
-# checkpoint: each crossing from the second on completes a RelK record) reports the model
-# certain (the chosen model's 95 % nu-gap bound <= 0.10 x its chordal scale: 0.10 for a
-# plant whose |P| crosses 1, about 0.004-0.013 for this tank's 0.03-0.06 m/V, see
-# identification.identify.certainty), or until auto_time_limit / auto_max_switches. That
-# answer is the identification; its AMIGO PI is applied bumplessly, validated, and
-# compared with the classic relay autotuner. result.json "relauto" (and the printed
-# summary) says at which checkpoint the model was certain and with which bound.
+# checkpoint: each crossing from the second on completes a RelK record) reports the tuning
+# certain - the suggested PI keeps M_s <= tuning_threshold_ms on every model of the chosen
+# model's uncertainty set (identification.tuning_certainty) - or until auto_time_limit /
+# auto_max_switches. That answer is the identification; its AMIGO PI is applied
+# bumplessly, validated, and compared with the classic relay autotuner. result.json
+# "relauto" and certainty.tuning (and the printed summary) say at which checkpoint the
+# tuning was certain and with which worst M_s; the model's nu-gap certainty is reported
+# beside it.
 #
-# Measured (seed 1, 2026-12-15): with this demo's 0.5 mm sensor noise the bound is
-# 0.0085-0.088 at checkpoints 1-4 against thresholds 0.004-0.013, so the experiment ends
-# on its time limit (120 s; classic 64 s) and the whole record is identified (true nu-gap
-# 0.020, bound 0.058). An unscaled 0.10 stopped it at checkpoint 1 with an SOTD of a third
-# of the true gain and a PI of M_s 2.1 on the true process (BENCHMARKS.md, RelAuto).
+# Measured (seed 1, 2026-12-25): checkpoint 1 (one switch) is not certain (worst M_s 5.8
+# over its set), checkpoint 2 is (worst M_s 1.72; the PI's M_s on the true tank 1.40), so
+# the experiment stops at 61 s instead of running to its 120 s time limit; the model's
+# nu-gap bound there is 0.080 against a threshold of 0.0076, which no record of this tank
+# reaches (the chordal metric in m/V).
 runtime:
   clock: sim
   duration: 6000.0          # upper bound; the session stops itself when it is done
@@ -62,6 +63,8 @@ tasks:
           timeout: 1500.0
         apply: auto
         tuning: pi
+        tuning_threshold_ms: 2.0   # RelAuto stops when the PI's worst M_s over the model set
+                                   # is at most this (the usual upper end of a robust loop)
         classic: true
         classic_rule: amigo
         validation: {step: 0.01, load: -4.0e-6, window: 300.0, settle: 300.0}

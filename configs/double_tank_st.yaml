@@ -59,6 +59,7 @@ tasks:
           timeout: 1500.0
         apply: auto
         tuning: pi
+        tuning_threshold_ms: 2.0   # as configs/double_tank.yaml
         classic: true
         classic_rule: amigo
         validation: {step: 0.01, load: -4.0e-6, window: 300.0, settle: 300.0}

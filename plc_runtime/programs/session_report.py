@@ -155,7 +155,9 @@ def write_session_report(session: Any, out_dir: Path) -> dict[str, Any]:
     exp = session.experiments.get("new")
     if exp:
         write_experiment_csv(out_dir / "experiment.csv", exp)
-        curves = model_curves(exp, result.get("models") or new.get("models"))
+        curves = model_curves(exp, result.get("models") or new.get("models"),
+                              offset_fixed=bool((result.get("nuisance") or {})
+                                                .get("offset_fixed")))
         report.plot_experiment(exp, out_dir / "experiment.png",
                                title=f"Autotuner experiment ({exp['meta'].get('design')})",
                                fits={k: c["y"] for k, c in curves.items()}, units=units,
@@ -195,14 +197,17 @@ def _model_fits(experiment: dict[str, Any], models: Any) -> dict[str, np.ndarray
     return {name: c["y"] for name, c in model_curves(experiment, models).items()}
 
 
-def model_curves(experiment: dict[str, Any], models: Any) -> dict[str, dict[str, Any]]:
+def model_curves(experiment: dict[str, Any], models: Any,
+                 offset_fixed: bool = False) -> dict[str, dict[str, Any]]:
     """{kind: {"y": simulated response, "label": legend text, "fit_percent": its fit on
     the record}} of every reported model, for the overlay of experiment.png.
 
     The curve is the response of exactly the model the table reports to u - u[0], plus
-    its offset and drift: the fit's own for a fitted model, re-estimated by least squares
-    on the record for a reduced one (its ``reduction``: the chordal FOTD of the chosen
-    model is not a fit of the record, and is labelled so).  The initial-state terms, when
+    its offset and drift: the fit's own for a fitted model; for a reduced one (its
+    ``reduction``: the chordal FOTD of the chosen model is not a fit of the record, and is
+    labelled so) the operating point where the identification fixed the offset
+    (``offset_fixed``: every model's ``offset`` is that point), else re-estimated by least
+    squares on the record - as the identification computed its fit %.  The initial-state terms, when
     fitted, are left out: they fade within the record.  A degenerate structure (a lag or a
     zero below a tenth of the sampling interval) is labelled with its simpler form
     ("= SOTD").  Empty when nothing was identified; a model the overlay cannot simulate is
@@ -226,7 +231,7 @@ def model_curves(experiment: dict[str, Any], models: Any) -> dict[str, dict[str,
             response = simulate(model, u - u[0], h)
             drift = m.get("drift") or 0.0
             reduced = isinstance(m.get("reduction"), dict)
-            if reduced:
+            if reduced and not (offset_fixed and isinstance(m.get("offset"), (int, float))):
                 offset, drift = _own_offset(t, y, response, bool(drift))
             else:
                 offset = m.get("offset")
