@@ -200,6 +200,39 @@ def _cell(v: Any, width: int, fmt: str = ".4g") -> str:
     return f"{format(v, fmt) if _finite(v) else '-':>{width}}"
 
 
+def _shown_forms(models: dict[str, Any], h: Any
+                 ) -> tuple[dict[str, dict[str, float | None]], dict[str, str]]:
+    """Each model's parameters as the table shows them (:func:`simpler_form`) and, for a
+    degenerate one, the note that says so."""
+    params, simpler = {}, {}
+    for kind, m in models.items():
+        name, p, why = simpler_form(kind, m.get("parameters") or time_constants(m), h)
+        params[kind] = p
+        if why:
+            simpler[kind] = (f"{kind} = {name}: {', '.join(why)} (h = {h:g} s, the sampling "
+                             "interval): shown in the simpler form")
+    return params, simpler
+
+
+def _model_notes(kind: str, m: dict[str, Any], p: dict[str, float | None],
+                 simpler: str | None) -> list[str]:
+    """The notes under the table for one model: reduced, simpler form, pole structure."""
+    notes = []
+    if isinstance(m.get("reduction"), dict):
+        notes.append(f"{kind}*: reduced from the {m['reduction'].get('from')} (the FOTD "
+                     "closest to it in the chordal metric, for the AMIGO rules); its "
+                     "fit % is its own on the record")
+    if simpler:
+        notes.append(simpler)
+    if "wn" in p:
+        notes.append(f"{kind}: complex poles, ωn = {p['wn']:.4g} rad/s, ζ = {p['zeta']:.3g}")
+    elif _finite(p.get("T1")) and p.get("T1") == p.get("T2"):
+        notes.append(f"{kind}: critically damped, a double pole (T1 = T2)")
+    if "Kv" in p:
+        notes.append(f"{kind}: integrating, K column is Kv (per second)")
+    return notes
+
+
 def model_table(result: dict[str, Any]) -> list[str]:
     """The models as K, T1 (T), T2, (T3,) Tz, L with MSE, fit and, when known, the ν-gap
     (the T3 column only when a model has a third time constant)."""
@@ -207,14 +240,7 @@ def model_table(result: dict[str, Any]) -> list[str]:
     gain = "" if units["y"] == units["u"] == "1" else f" [{units['y']}/{units['u']}]"
     models = result.get("models") or {}
     has_true = any(_finite(m.get("nugap")) for m in models.values())
-    h = (result.get("experiment") or {}).get("h")
-    params, simpler = {}, {}
-    for kind, m in models.items():
-        name, p, why = simpler_form(kind, m.get("parameters") or time_constants(m), h)
-        params[kind] = p
-        if why:
-            simpler[kind] = f"{kind} = {name}: {', '.join(why)} (h = {h:g} s, the sampling " \
-                            "interval): shown in the simpler form"
+    params, simpler = _shown_forms(models, (result.get("experiment") or {}).get("h"))
     has_t3 = any("T3" in p for p in params.values())
     head = (f"{'model':6} {'K' + gain:>14} {'T1 [s]':>9} {'T2 [s]':>9} "
             + (f"{'T3 [s]':>9} " if has_t3 else "")
@@ -236,18 +262,7 @@ def model_table(result: dict[str, Any]) -> list[str]:
         if has_true:
             row += f" {_cell(m.get('nugap'), 7, '.3f')} {_cell(m.get('vinnicombe'), 7, '.3f')}"
         lines.append(row)
-        if reduced:
-            notes.append(f"{kind}*: reduced from the {m['reduction'].get('from')} (the FOTD "
-                         "closest to it in the chordal metric, for the AMIGO rules); its "
-                         "fit % is its own on the record")
-        if kind in simpler:
-            notes.append(simpler[kind])
-        if "wn" in p:
-            notes.append(f"{kind}: complex poles, ωn = {p['wn']:.4g} rad/s, ζ = {p['zeta']:.3g}")
-        elif _finite(p.get("T1")) and p.get("T1") == p.get("T2"):
-            notes.append(f"{kind}: critically damped, a double pole (T1 = T2)")
-        if "Kv" in p:
-            notes.append(f"{kind}: integrating, K column is Kv (per second)")
+        notes += _model_notes(kind, m, p, simpler.get(kind))
     return lines + notes
 
 

@@ -43,7 +43,7 @@ def write_experiment_csv(path: Path, experiment: dict[str, Any]) -> None:
 
 def summary_text(result: dict[str, Any]) -> str:
     """The printed summary: models as K/T/L, suggested tuning, the paper's Table IV."""
-    from identification.report import flag_lines, model_table, tuning_line
+    from identification.report import flag_lines, model_table
 
     units = {"t": "s", "u": "1", "y": "1", **(result.get("units") or {})}
     y_unit = "" if units["y"] == "1" else f" {units['y']}"
@@ -61,14 +61,7 @@ def summary_text(result: dict[str, Any]) -> str:
     if models:
         lines += model_table(result)
         lines.append(f"best model: {result.get('best')}")
-        cert = result.get("certainty")
-        if isinstance(cert, dict) and isinstance(cert.get("certain"), bool):
-            reason = cert.get("reason") or (f"ν-gap bound {_num(cert.get('nugap_bound'))}, "
-                                            f"threshold {_num(cert.get('threshold'))}")
-            lines.append(f"model {'certain' if cert['certain'] else 'UNCERTAIN'}: {reason}")
-            tline = tuning_line(cert.get("tuning"))
-            if tline:
-                lines.append(tline)
+        lines += _certainty_lines(result.get("certainty"))
     val = result.get("validation", {})
     rows = [("previous", result.get("previous_parameters"), None, "old")]
     if result.get("applied"):
@@ -114,6 +107,19 @@ def summary_text(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _certainty_lines(cert: Any) -> list[str]:
+    """The model's ν-gap certainty and, beside it, the tuning's (one line each)."""
+    from identification.report import tuning_line
+
+    if not (isinstance(cert, dict) and isinstance(cert.get("certain"), bool)):
+        return []
+    reason = cert.get("reason") or (f"ν-gap bound {_num(cert.get('nugap_bound'))}, "
+                                    f"threshold {_num(cert.get('threshold'))}")
+    lines = [f"model {'certain' if cert['certain'] else 'UNCERTAIN'}: {reason}"]
+    tline = tuning_line(cert.get("tuning"))
+    return lines + ([tline] if tline else [])
+
+
 def relauto_line(auto: dict[str, Any]) -> str:
     """RelAuto: how the experiment stopped, at which checkpoint, with which worst M_s of
     the suggested PI over the model set."""
@@ -155,13 +161,7 @@ def write_session_report(session: Any, out_dir: Path) -> dict[str, Any]:
     exp = session.experiments.get("new")
     if exp:
         write_experiment_csv(out_dir / "experiment.csv", exp)
-        curves = model_curves(exp, result.get("models") or new.get("models"),
-                              offset_fixed=bool((result.get("nuisance") or {})
-                                                .get("offset_fixed")))
-        report.plot_experiment(exp, out_dir / "experiment.png",
-                               title=f"Autotuner experiment ({exp['meta'].get('design')})",
-                               fits={k: c["y"] for k, c in curves.items()}, units=units,
-                               labels={k: c["label"] for k, c in curves.items()})
+        _plot_experiment(exp, result, new, out_dir / "experiment.png", units)
         files += ["experiment.csv", "experiment.meta.json", "experiment.png"]
     if session.recorder is not None and (out_dir / session.log_name).exists():
         files.append(session.log_name)
@@ -191,10 +191,14 @@ def write_session_report(session: Any, out_dir: Path) -> dict[str, Any]:
     return result
 
 
-def _model_fits(experiment: dict[str, Any], models: Any) -> dict[str, np.ndarray]:
-    """Each identified model's simulated response to the experiment's u (the overlay of
-    experiment.png): exactly the model the table reports (:func:`model_curves`)."""
-    return {name: c["y"] for name, c in model_curves(experiment, models).items()}
+def _plot_experiment(exp: dict[str, Any], result: dict[str, Any], new: dict[str, Any],
+                     path: Path, units: dict[str, str]) -> None:
+    """experiment.png with each reported model's curve (:func:`model_curves`)."""
+    curves = model_curves(exp, result.get("models") or new.get("models"),
+                          offset_fixed=bool((result.get("nuisance") or {}).get("offset_fixed")))
+    report.plot_experiment(exp, path, title=f"Autotuner experiment ({exp['meta'].get('design')})",
+                           fits={k: c["y"] for k, c in curves.items()}, units=units,
+                           labels={k: c["label"] for k, c in curves.items()})
 
 
 def model_curves(experiment: dict[str, Any], models: Any,
