@@ -31,7 +31,7 @@ EVENTS = {0: "START", 1: "PHASE", 2: "SWITCH", 3: "END"}
 META_EVENTS = {10: "y0", 11: "u0", 12: "noise_sigma", 13: "drift", 14: "hysteresis",
                15: "relay_high", 16: "relay_low", 17: "t_period", 18: "direction"}
 EVENT_CODE = {**{v: k for k, v in EVENTS.items()}, **{v: k for k, v in META_EVENTS.items()}}
-TEXT_KEYS = {1: "design"}
+TEXT_KEYS = {1: "design", 2: "abort_reason"}
 
 ALIVE_MODULO = 16
 

@@ -56,8 +56,12 @@ The importer recognises common column names (t/time/timestamp, u/cv/mv/op, y/pv,
 names like TIC101.PV), units in the header ("t [ms]"), the separators , ; tab |, decimal
 commas and ISO 8601 timestamps.  A log with a gap (more than 5 sampling intervals without
 a sample) is refused with its position; --longest-segment uses its longest clean part.
-A result whose suggested tuning has the wrong sign or comes from a fit below 50 % is
-refused (exit 2) with the reason; --accept-flagged writes it anyway, flags included.
+A record that says its experiment aborted or did not finish (the CAN log's END event,
+the CSV's meta sidecar), or whose measurement holds one value longer than its own noise
+allows (a frozen sensor or I/O module), is refused (exit 2) with the reason and the
+position; so is a result whose suggested tuning has the wrong sign or comes from a fit
+below 50 %.  --accept-flagged identifies and writes it anyway, its flags in the result;
+--allow-incomplete accepts only a record that was cut short (reads what is there).
 
 Several logs (a plant's worth of loops) are identified in parallel with --out DIR, on a
 local process pool or a Dask cluster (--dask ADDRESS|local)."""
@@ -71,8 +75,9 @@ examples:
   softplc replay plc_export.csv --time-unit ms --plot fit.png
   softplc replay out/experiment.blf --dbc configs/softplc.dbc
 
-exit codes: 0 result printed (and written); 2 bad input: unreadable or suspicious log,
-bad option, or a flagged result (the reason is printed, no result file is written);
+exit codes: 0 result printed (and written); 2 bad input: unreadable or suspicious log
+(an aborted or incomplete experiment, held samples), bad option, or a flagged result
+(the reason is printed, no result file is written);
 several logs: 2 when any log failed (each named; the others' results are written)"""
 
 
@@ -102,7 +107,9 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the loop's action: direct (u up -> y up, default) or reverse; "
                              "a tuning of the other sign is flagged")
     parser.add_argument("--accept-flagged", action="store_true",
-                        help="write and print a flagged result (exit 0) instead of refusing it")
+                        help="identify a flagged record (aborted, incomplete, held samples) "
+                             "and write a flagged result (exit 0), flags included, instead "
+                             "of refusing them")
     parser.add_argument("--json", metavar="OUT.json", help="write the result JSON here (atomic)")
     parser.add_argument("--plot", metavar="OUT.png", help="write the fit/Bode figure here")
     truth = parser.add_argument_group("true process (simulations: adds the nu-gap)")
@@ -115,7 +122,9 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
     can = parser.add_argument_group("CAN logs")
     can.add_argument("--dbc", help="DBC file for CAN logs (default: the shipped softplc.dbc)")
     can.add_argument("--allow-incomplete", action="store_true",
-                     help="read an experiment without its END event")
+                     help="identify an experiment that was cut short (no END event, or "
+                          "meta done false): the part that is there; other flags still "
+                          "refuse")
     parser.add_argument("--no-bode", action="store_true", help="leave Bode data out of JSON")
     many = parser.add_argument_group(
         "many logs (a plant's worth of loops)",
@@ -221,11 +230,26 @@ def _true_model(args: argparse.Namespace) -> tuple[Any, str | None]:
     return (args.true_num, args.true_den, args.true_delay), problem
 
 
+def accepted_flags(args: argparse.Namespace) -> frozenset[str]:
+    """The record and result flags the user accepts: all with --accept-flagged,
+    ``record_incomplete`` with --allow-incomplete, none otherwise."""
+    if getattr(args, "accept_flagged", False):
+        return frozenset({"*"})
+    if getattr(args, "allow_incomplete", False):
+        return frozenset({"record_incomplete"})
+    return frozenset()
+
+
+def refused_flags(result: dict[str, Any], accepted: frozenset[str]) -> list[dict[str, Any]]:
+    """The result's flags that are not accepted (each refuses the result)."""
+    if "*" in accepted:
+        return []
+    return [f for f in result.get("flags") or [] if f.get("code") not in accepted]
+
+
 def _read_options(args: argparse.Namespace) -> dict[str, Any]:
     """The reader's options from the command line (CSV columns and format, CAN)."""
     options: dict[str, Any] = {"dbc": args.dbc} if getattr(args, "dbc", None) else {}
-    if getattr(args, "allow_incomplete", False):
-        options["allow_incomplete"] = True
     for key in ("t", "u", "y", "time_unit", "decimal"):
         if getattr(args, key, None):
             options[key] = getattr(args, key)
@@ -265,12 +289,13 @@ def replay_main(args: argparse.Namespace) -> int:
     from .identify import write_result
     from .worker import replay_log
 
+    accepted = accepted_flags(args)
     try:
         ident, result = replay_log(
             log, read_options=_read_options(args),
             longest_segment=getattr(args, "longest_segment", False), models=args.models,
             true_model=true_model, with_bode=not getattr(args, "no_bode", False),
-            direction=getattr(args, "direction", "direct"))
+            direction=getattr(args, "direction", "direct"), accept=accepted)
     except LogError as exc:
         error(str(exc), "replay")
         return 2
@@ -280,9 +305,10 @@ def replay_main(args: argparse.Namespace) -> int:
         error(f"{log}: identification failed ({type(exc).__name__}: {exc})", "replay")
         return 2
     print(format_table(result))
-    if result["flags"] and not getattr(args, "accept_flagged", False):
+    refused = refused_flags(result, accepted)
+    if refused:
         error(f"{log}: result refused: "
-              + "; ".join(f["message"] for f in result["flags"])
+              + "; ".join(f["message"] for f in refused)
               + " (--accept-flagged writes it anyway)", "replay")
         return 2
     if args.json:
@@ -344,8 +370,8 @@ SUMMARY_COLUMNS = ("log", "status", "samples", "best", "fit %", "nu-gap bound", 
                    "PI Ti [s]", "result")
 
 
-def summary_row(log: str, name: str, reply: dict[str, Any], accept_flagged: bool
-                ) -> dict[str, Any]:
+def summary_row(log: str, name: str, reply: dict[str, Any],
+                accept_flagged: bool | frozenset[str]) -> dict[str, Any]:
     """One log's line of the summary: ok / refused (flagged) / error, and the figures."""
     row: dict[str, Any] = {"log": log, "status": "error", "result": None}
     if not reply.get("ok"):
@@ -361,11 +387,15 @@ def summary_row(log: str, name: str, reply: dict[str, Any], accept_flagged: bool
                nugap_bound=cert.get("nugap_bound"), certain=cert.get("certain"),
                pi_K=pi.get("K"), pi_Ti=pi.get("Ti"), result=f"{name}.json")
     flags = result.get("flags") or []
+    accepted = (accept_flagged if isinstance(accept_flagged, frozenset)
+                else frozenset({"*"}) if accept_flagged else frozenset())
     if flags:
         row["flags"] = [f.get("message") for f in flags]
-        if not accept_flagged:
+        refused = refused_flags(result, accepted)
+        if refused:
             row.update(status="refused", result=None,
-                       error="result refused: " + "; ".join(row["flags"])
+                       error="result refused: " + "; ".join(f.get("message", "")
+                                                            for f in refused)
                              + " (--accept-flagged writes it anyway)")
     return row
 
@@ -414,7 +444,8 @@ def replay_many_main(args: argparse.Namespace, logs: list[str], true_model: Any)
         "longest_segment": getattr(args, "longest_segment", False),
         "models": tuple(args.models), "true_model": true_model,
         "with_bode": not getattr(args, "no_bode", False),
-        "direction": getattr(args, "direction", "direct")}
+        "direction": getattr(args, "direction", "direct"),
+        "accept": tuple(sorted(accepted_flags(args)))}
     from .worker import map_jobs, pack_log, replay_job
 
     names = result_names(logs)
@@ -443,7 +474,7 @@ def _write_many(args: argparse.Namespace, logs: list[str], names: list[str],
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    accept = getattr(args, "accept_flagged", False)
+    accept = accepted_flags(args)
     rows = []
     for log, name, reply in zip(logs, names, replies, strict=True):
         row = summary_row(log, name, reply, accept)
@@ -538,6 +569,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 __all__ = ["REPLAY_DESCRIPTION", "REPLAY_EPILOG", "add_replay_arguments", "PROG", "error",
-           "check_output_path", "format_table", "replay_main", "replay_many_main",
+           "check_output_path", "accepted_flags", "refused_flags", "format_table", "replay_main", "replay_many_main",
            "result_names", "summary_row", "format_summary", "add_worker_arguments",
            "worker_main", "main"]

@@ -148,15 +148,20 @@ def map_jobs(fn: Any, items: list[Any], executor: Executor | Any | None = None,
 def replay_log(path: str | os.PathLike[str], *, read_options: dict[str, Any] | None = None,
                longest_segment: bool = False, models: tuple[str, ...] = KINDS,
                true_model: Any = None, with_bode: bool = True,
-               direction: str = "direct") -> tuple[Any, dict[str, Any]]:
-    """What ``softplc replay LOG`` computes: read the log, identify, annotate (schema
-    version, units, K/T/L, flags), JSON-safe; (the Identification, its result dict).
-    Raises LogError (bad log) or ArithmeticError/LinAlgError/ValueError (no model fits)."""
+               direction: str = "direct", accept: Iterable[str] = ()
+               ) -> tuple[Any, dict[str, Any]]:
+    """What ``softplc replay LOG`` computes: read the log, check the record, identify,
+    annotate (schema version, units, K/T/L, flags), JSON-safe; (the Identification, its
+    result dict).  ``accept``: record-flag codes identified anyway (``"*"``: all); an
+    accepted flag is in the result's ``flags`` and the record's status and longest run of
+    identical samples in ``experiment.record``.  Raises LogError (bad log; FlaggedRecord
+    for a refused record) or ArithmeticError/LinAlgError/ValueError (no model fits)."""
     from .identify import identify_full
     from .readers import read_log
     from .report import annotate, json_safe
 
-    exp = read_log(path, longest_segment=longest_segment, **(read_options or {}))
+    exp = read_log(path, longest_segment=longest_segment, accept=accept,
+                   **(read_options or {}))
     ident = identify_full(exp, models=models, true_model=true_model, with_bode=with_bode)
     result = ident.result
     imported = exp.meta.get("import") or {}
@@ -165,7 +170,10 @@ def replay_log(path: str | os.PathLike[str], *, read_options: dict[str, Any] | N
             result["experiment"][key] = exp.meta[key]
     if imported:
         result["experiment"]["import"] = imported
+    result["experiment"]["record"] = {"status": exp.meta.get("record_status", "ok"),
+                                      "held_run": exp.meta.get("held_run")}
     annotate(result, units=imported.get("units"), direction=direction)
+    result["flags"] = list(exp.meta.get("record_flags") or []) + result["flags"]
     result = json_safe(result)
     ident.result = result
     return ident, result

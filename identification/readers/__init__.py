@@ -13,7 +13,9 @@ After reading, :func:`read_log` merges the sidecar ``<log>.meta.json`` or
 :func:`~identification.experiment.validate`, then the gap rule
 (:func:`~identification.experiment.check_gaps`: a gap of more than
 ``MAX_GAP_STEPS`` sampling intervals is refused with its position, or with
-``longest_segment=True`` the longest clean segment is used and reported in meta ``segment``).
+``longest_segment=True`` the longest clean segment is used and reported in meta ``segment``),
+then the record check (:mod:`.record`: an aborted or incomplete experiment, held samples)
+refuses a flagged record with :class:`~.record.FlaggedRecord` unless its flags are accepted.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from __future__ import annotations
 import importlib
 import json
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -102,20 +104,31 @@ def read_sidecar(path: str) -> dict[str, Any]:
 
 
 def read_log(path: str | os.PathLike[str], longest_segment: bool = False,
-             **options: Any) -> Experiment:
+             accept: Iterable[str] = (), **options: Any) -> Experiment:
     """Read and validate a log; raises :class:`LogError` naming the file and the problem.
 
     ``options`` go to the format's reader (CSV: ``t``, ``u``, ``y``, ``time_unit``, ``sep``,
     ``decimal``; CAN: ``dbc``, ``allow_incomplete``); ``longest_segment`` see the module doc.
+    ``accept``: record-flag codes identified anyway (``"*"``: all; see :mod:`.record`);
+    ``allow_incomplete=True`` accepts ``record_incomplete`` (a log cut short is read up
+    to where it ends), and accepting that flag lets the CAN reader read such a log.
     """
+    from .record import apply_record_check
+
     _load_optional()
     path = os.fspath(path)
     check_log_path(path)
+    accepted = set(accept)
+    if options.get("allow_incomplete"):
+        accepted.add("record_incomplete")
+    if accepted & {"record_incomplete", "*"}:
+        options["allow_incomplete"] = True
     exp = _pick(path)(path, **options)
     exp.source = exp.source or path
     side = read_sidecar(path)
     exp.meta = {**side, **exp.meta}
-    return check_gaps(validate(exp), longest_segment=longest_segment)
+    exp = check_gaps(validate(exp), longest_segment=longest_segment)
+    return apply_record_check(exp, frozenset(accepted))
 
 
 from . import csv_log  # noqa: E402,F401  (registers ".csv")

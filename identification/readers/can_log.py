@@ -14,7 +14,9 @@ Errors (``LogError`` naming the file and where): a frame python-can cannot parse
 object or compressed container cut short (byte offset), an experiment frame with a wrong
 checksum or length (frame number and timestamp), no experiment frames, and an experiment
 without its END event (the log was cut: pass ``allow_incomplete=True`` to read what is
-there, e.g. the log a killed runtime left).  ``.csv`` is shared with the plain t,u,y CSV
+there, e.g. the log a killed runtime left).  The END event's value marks an aborted
+experiment and EXP_TEXT ``abort_reason`` says why: meta ``aborted`` and ``abort_reason``,
+which the record check (``readers.record``) refuses.  ``.csv`` is shared with the plain t,u,y CSV
 reader: this one claims a file whose header is python-can's
 ``timestamp,arbitration_id,extended,remote,error,dlc,data``.
 """
@@ -210,7 +212,8 @@ def read_can_log(path: str, dbc: str | None = None, allow_incomplete: bool = Fal
     if run.end is None and not allow_incomplete:
         last = max(run.samples)
         raise LogError(path, f"log ends inside the experiment: no END event (last sample "
-                             f"scan {last}, t={run.stamps[last]:.6f}); truncated?")
+                             f"scan {last}, t={run.stamps[last]:.6f}); truncated? (--allow-incomplete "
+                             "reads what is there)")
     return _experiment(path, run, other)
 
 

@@ -3,7 +3,8 @@
 ``ExperimentRecorder`` keeps the scan cheap: ``sample``/``event``/... only put a tuple on a
 ``queue.SimpleQueue`` (about a microsecond).  Its worker thread encodes the frames through the
 DBC (``EXP_Y``, ``EXP_U``, ``EXP_YF`` per sample, ``EXP_EVENT``, ``EXP_TEXT``,
-``TUNE_RESULT``), sends them on the bus if one is given, and writes them with
+``TUNE_RESULT``; an aborted experiment's END is marked and preceded by its
+``abort_reason`` text), sends them on the bus if one is given, and writes them with
 ``can.Logger(path)`` (the writer is chosen by the file extension: .blf by default, .asc,
 .csv, .log, .trc, .db, ...).  It flushes every ``flush_interval`` seconds (0.5 by default):
 for BLF this closes the current compressed container (``BLFWriter._flush``) and flushes the
@@ -61,6 +62,8 @@ from plc_runtime.io.can.codec import (
 ACTIVE_PHASES = ("NOISE", "RELAY", "CHIRP")
 DIRECTION_CODE = {"direct": 1.0, "reverse": -1.0, "+": 1.0, "-": -1.0}
 _STOP = object()
+MAX_TEXT = 5 * 255
+"""Longest EXP_TEXT string (characters): 255 parts of five."""
 
 
 class ExperimentRecorder:
@@ -134,7 +137,11 @@ class ExperimentRecorder:
 
     def end_experiment(self, counter: int, meta: dict[str, Any] | None = None,
                        aborted: bool = False, start_counter: int | None = None) -> None:
-        """Publish the meta values (and switch times, if ``start_counter`` is given), then END."""
+        """Publish the meta values (and switch times, if ``start_counter`` is given), then END.
+
+        The END event's value marks an aborted experiment (1) and an EXP_TEXT
+        ``abort_reason`` before it says why (meta ``abort_reason``): the log itself records
+        whether the experiment completed, so a replay refuses an aborted one."""
         meta = meta or {}
         for name in META_EVENTS.values():
             value = meta.get(name)
@@ -148,6 +155,9 @@ class ExperimentRecorder:
                 self.event("SWITCH", start_counter + round(float(t_sw) / float(h)), math.nan)
         if meta.get("design"):
             self.text("design", str(meta["design"]), counter)
+        if aborted:   # the log says why, so a replay can refuse it with the reason
+            self.text("abort_reason", str(meta.get("abort_reason") or "unknown")[:MAX_TEXT],
+                      counter)
         self.event("END", counter, 1.0 if aborted else 0.0)
 
     def text(self, key: str, value: str, counter: int = 0) -> None:
