@@ -35,16 +35,16 @@ class PID(FunctionBlock):
 
         FUNCTION_BLOCK PID
         VAR_INPUT
-            mode_req    : STRING := 'AUTO';  (* MANUAL | AUTO | TRACKING | TUNING *)
+            mode_req    : STRING := 'AUTO';  (* RETAIN; MANUAL | AUTO | TRACKING | TUNING *)
             r           : REAL;              (* setpoint *)
             y           : REAL;              (* process value *)
             u_man       : REAL;  (* RETAIN; operator output in MANUAL; tracks u otherwise *)
             u_track     : REAL;  (* external output in TRACKING/TUNING; tracks u otherwise *)
-            K           : REAL := 1.0;       (* gain, >= 0 (sign through `reverse`) *)
-            Ti          : REAL := 0.0;       (* integral time [s]; 0 or inf: no I action *)
-            Td          : REAL := 0.0;       (* derivative time [s]; 0: no D action *)
-            N           : REAL := 10.0;      (* derivative filter: time constant Td/N *)
-            b, c        : REAL := 1.0, 0.0;  (* setpoint weights of P and D *)
+            K           : REAL := 1.0;  (* RETAIN; gain, >= 0 (sign through `reverse`) *)
+            Ti          : REAL := 0.0;  (* RETAIN; integral time [s]; 0 or inf: no I action *)
+            Td          : REAL := 0.0;  (* RETAIN; derivative time [s]; 0: no D action *)
+            N           : REAL := 10.0; (* RETAIN; derivative filter: time constant Td/N *)
+            b, c        : REAL := 1.0, 0.0;  (* RETAIN; setpoint weights of P and D *)
             Tt          : REAL := 0.0;  (* tracking time [s]; 0: default; inf: no anti-windup *)
             u_min, u_max: REAL := -inf, inf; (* output limits, every mode *)
             rate_limit  : REAL := 0.0;       (* |du/dt| [units/s] in AUTO; 0 or inf: none *)
@@ -116,7 +116,10 @@ class PID(FunctionBlock):
 
     **Start.** After a cold start i = 0 (no bias) and the first scan has no rate limit and
     no derivative history (Δ = 0). RETAIN: xi, u and u_man, so a warm restart resumes with
-    the integral of before (v = p + i; the first scan is not forced to the old u).
+    the integral of before (v = p + i; the first scan is not forced to the old u), and the
+    tuning parameters K, Ti, Td, N, b, c and mode_req, so it resumes with the parameters in
+    force (a tuning applied before the restart); the limits, rate limit, direction and
+    fault reaction are engineering data and come from the configuration.
     Parameters can also be written with ``set_params(K=..., Ti=...)``: the same inputs,
     applied and checked at the next scan.
 
@@ -136,17 +139,17 @@ class PID(FunctionBlock):
     """
 
     # VAR_INPUT
-    mode_req: str = var_input(AUTO)
+    mode_req: str = var_input(AUTO, retain=True)
     r: float = var_input(0.0)
     y: float = var_input(0.0)
     u_man: float = var_input(0.0, retain=True)
     u_track: float = var_input(0.0)
-    K: float = var_input(1.0)
-    Ti: float = var_input(0.0)
-    Td: float = var_input(0.0)
-    N: float = var_input(10.0)
-    b: float = var_input(1.0)
-    c: float = var_input(0.0)
+    K: float = var_input(1.0, retain=True)
+    Ti: float = var_input(0.0, retain=True)
+    Td: float = var_input(0.0, retain=True)
+    N: float = var_input(10.0, retain=True)
+    b: float = var_input(1.0, retain=True)
+    c: float = var_input(0.0, retain=True)
     Tt: float = var_input(0.0)
     u_min: float = var_input(-_INF)
     u_max: float = var_input(_INF)

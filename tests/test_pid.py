@@ -454,7 +454,7 @@ def test_snapshot_restore_continues_identically():
 def test_warm_start_keeps_integrator_and_output():
     pid, plant, y = settled_pid()
     retained = pid.snapshot(retain_only=True)
-    assert set(retained) == {"xi", "u", "u_man"}
+    assert set(retained) == {"xi", "u", "u_man", "K", "Ti", "Td", "N", "b", "c", "mode_req"}
     fresh = PID(K=1.5, Ti=3.0, Td=0.5, N=10.0, b=0.8)
     fresh.warm_start(retained)
     fresh(0.1, r=1.0, y=y)

@@ -22,8 +22,7 @@ stops and the last value is held (a module killed mid-experiment leaves a tail o
 identical samples).  A run of identical samples is refused when the record's own repeat
 statistics make it improbable:
 
-- every pair of consecutive samples outside the longest run (and outside a run at the
-  very start, see below) is one trial; a *start* is a pair of equal samples after an unequal
+- every pair of consecutive samples outside the longest judged run is one trial; a *start* is a pair of equal samples after an unequal
   one, a *continuation* an equal pair after an equal one.  Their rates, with Laplace's
   rule of succession (one pseudo-event of each outcome, so a rate never seen is neither 0
   nor 1): p = (starts + 1) / (trials + 2), c = (continuations + 1) / (equal pairs + 2).
@@ -43,9 +42,10 @@ statistics make it improbable:
   record quantised to its noise level (q = σ) L* is about 11; where quantisation dwarfs
   the noise (q = 5 σ) L* is twice the longest live dwell, and a shorter frozen tail
   is not told from a dwell: the noise does not allow it.
-- a run from the first sample is not judged: a plant at rest with no measurement noise
-  (a noise-free simulation) is exactly constant until it responds, and nothing in the
-  record says how long that takes.
+- a run that starts before u first changes is not judged: a plant at rest is exactly
+  constant without measurement noise (a noise-free simulation), or stays on one level of
+  a quantisation coarser than its noise, until the excitation reaches it, and nothing in
+  the record says how long that takes.
 
 ``benchmarks/record_check.py`` measures the false-alarm rate on the AMIGO batch records
 (noisy, noise-free and quantised) and the detection of frozen tails.
@@ -138,15 +138,22 @@ def held_threshold(n_pairs: int, p_start: float, p_continue: float,
     return max(MIN_HELD_RUN, 2 + math.floor(extra) + 1)
 
 
+def excitation_start(u: np.ndarray) -> int:
+    """Index of the first sample whose u differs from the first one (u.size: never)."""
+    moved = np.flatnonzero(u != u[0])
+    return int(moved[0]) if moved.size else int(u.size)
+
+
 def longest_run(exp: Experiment, false_alarm: float = HELD_FALSE_ALARM) -> HeldRun | None:
-    """The longest run of identical y samples not starting at the first sample, judged
-    against the repeat statistics of the rest of the record (module doc); None when the
-    record has fewer than 3 samples or no such run of 2 or more."""
+    """The longest run of identical y samples that starts once u has moved, judged against
+    the repeat statistics of the rest of the record (module doc); None when the record has
+    fewer than 3 samples or no such run of 2 or more."""
     y = np.asarray(exp.y, dtype=float)
     if y.size < 3:
         return None
     starts, lengths = _runs(y)
-    judged = np.flatnonzero((starts > 0) & (lengths >= 2))
+    first = max(1, excitation_start(np.asarray(exp.u, dtype=float)))
+    judged = np.flatnonzero((starts >= first) & (lengths >= 2))
     if judged.size == 0:
         return None
     k = int(judged[np.argmax(lengths[judged])])
@@ -154,7 +161,6 @@ def longest_run(exp: Experiment, false_alarm: float = HELD_FALSE_ALARM) -> HeldR
     eq = y[1:] == y[:-1]
     use = np.ones(eq.size, dtype=bool)
     use[start:start + length - 1] = False       # the run's own pairs
-    use[:int(lengths[0]) - 1] = False           # the start run's pairs (not judged)
     prev_eq = np.concatenate(([False], eq[:-1]))
     prev_use = np.concatenate(([False], use[:-1]))
     trials = use & prev_use
@@ -230,5 +236,5 @@ def apply_record_check(exp: Experiment, accept: frozenset[str] | set[str] = froz
 
 
 __all__ = ["HELD_FALSE_ALARM", "MIN_HELD_RUN", "DWELL_FACTOR", "STATUS_CODES", "HELD_CODE", "RecordFlag",
-           "HeldRun", "FlaggedRecord", "held_threshold", "longest_run", "check_record",
+           "HeldRun", "FlaggedRecord", "held_threshold", "excitation_start", "longest_run", "check_record",
            "held_flag", "apply_record_check"]

@@ -49,6 +49,8 @@ PLUGIN_COMMANDS: dict[str, tuple[str, str, str, str]] = {
               "validate a configuration without running it (commissioning)"),
     "st": ("plc_runtime.apps.st_check", "add_arguments", "main",
            "Structured Text: 'softplc st check FILE.st' reports syntax/support errors"),
+    "retain": ("plc_runtime.apps.retain_cmd", "add_arguments", "main",
+               "the RETAIN store: 'softplc retain show FILE' prints it"),
 }
 
 
@@ -84,6 +86,9 @@ def _add_run(sub: Any) -> None:
                         "(overrides runtime.out)")
     p.add_argument("--diagnostics-json", metavar="FILE",
                    help="also write the diagnostics report as JSON to FILE")
+    p.add_argument("--cold", action="store_true",
+                   help="cold start: ignore the runtime.retain store (RETAIN variables from "
+                        "the configuration; the store is written anew during the run)")
     p.set_defaults(func=run_main)
 
 
@@ -225,9 +230,10 @@ def _run_interruptible(args: argparse.Namespace) -> int:
                 return _config_error(problem)
         if args.diagnostics_json and os.path.isdir(args.diagnostics_json):
             return _config_error(f"--diagnostics-json {args.diagnostics_json}: is a directory")
-        executor = build_executor(cfg)
+        executor = build_executor(cfg, cold=getattr(args, "cold", False))
     except ConfigError as exc:
         return _config_error(str(exc))
+    executor.announce = lambda line: print(f"softplc: {line}", file=sys.stderr)
     if rt.duration is None:
         print("softplc: no duration given: running until a program stops the run or Ctrl-C",
               file=sys.stderr)

@@ -255,10 +255,12 @@ def unique_driver_names(drivers: list[Any]) -> None:
 
 
 def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
-                   max_scans: int | None = None) -> Any:
+                   max_scans: int | None = None, cold: bool = False) -> Any:
     """Build image, programs, drivers, tasks and the Executor for ``cfg``.
 
-    Raises ConfigError (and nothing has started) when any factory rejects its entry.
+    Raises ConfigError (and nothing has started) when any factory rejects its entry, or
+    when ``runtime.retain`` names a damaged store or one of another configuration (it is
+    checked here, applied before the first scan; ``cold`` ignores it).
     ``clock``/``handoff`` default to what ``cfg.runtime`` says.
     """
     from plc_runtime.core.clock import RealTimeClock, SimClock
@@ -319,7 +321,27 @@ def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
             raise ConfigError(f"{cfg.path}:runtime.spool: cannot create the spool directory "
                               f"{spool!r}: {exc.strerror or exc}") from None
     return Executor(image, tasks, clock, handoff=handoff, duration=cfg.runtime.duration,
-                    max_scans=max_scans, overload=cfg.runtime.overload)
+                    max_scans=max_scans, overload=cfg.runtime.overload,
+                    retain=_retainer(cfg, tasks, cold))
+
+
+def _retainer(cfg: Config, tasks: list[Any], cold: bool) -> Any:
+    """The run's retain store (``runtime.retain``), loaded and checked; None without one."""
+    from plc_runtime.core.retain import Retainer, RetainError
+
+    name = cfg.runtime.retain
+    if name is None:
+        return None
+    path = Path(name) if Path(name).is_absolute() else cfg.base_dir / name
+    if not path.parent.is_dir():
+        raise ConfigError(f"{cfg.path}:runtime.retain: directory {str(path.parent)!r} does "
+                          "not exist")
+    retainer = Retainer(path, tasks, interval=cfg.runtime.retain_interval)
+    try:
+        retainer.load(cold=cold)
+    except RetainError as exc:
+        raise ConfigError(f"{cfg.path}:runtime.retain: {exc}") from None
+    return retainer
 
 
 __all__ = ["BuildContext", "register_program", "register_driver", "import_plugin",

@@ -424,6 +424,8 @@ class RuntimeConfig:
     spool: str | None = None
     plugins: list[str] = field(default_factory=list)
     overload: str = "warn"
+    retain: str | None = None
+    retain_interval: float = 1.0
 
 
 @dataclass
@@ -504,6 +506,13 @@ RUNTIME = declare("runtime", Section("runtime", (
         "slots (after 50) is overloaded: warn = a warning and the diagnostics flag "
         "`overloaded`; fault = also a task fault (outputs safe, exit 1); ignore = only the "
         "counters", choices=("warn", "fault", "ignore")),
+    Key("retain", "string", None, "the RETAIN store (relative to the configuration file): "
+        "the blocks' RETAIN variables (the PID's parameters, mode, integrator and output) "
+        "are stored there atomically when they change and at stop; an existing file at "
+        "start is a warm restart (its values win over the initial ones; `run --cold` "
+        "ignores it); omitted: nothing is retained"),
+    Key("retain_interval", "number", 1.0, "the retain store's rate limit: at most one "
+        "store per this many seconds of wall time", units="s", min=0.01, max=86_400.0),
 ), doc="How the run is clocked and where its results go (optional section)."))
 
 IMAGE_VAR = declare("image[]", Section("image[]", (

@@ -148,11 +148,15 @@ class RunReport:
     stop_reason: str
     faulted: bool
     wall_time_s: float
+    retain: dict[str, Any] | None = None   # the retain store's counters (runtime.retain)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"tasks": self.tasks, "drivers": self.drivers, "clock": self.clock,
-                "end_time_s": self.end_time_s, "stop_reason": self.stop_reason,
-                "faulted": self.faulted, "wall_time_s": self.wall_time_s}
+        out = {"tasks": self.tasks, "drivers": self.drivers, "clock": self.clock,
+               "end_time_s": self.end_time_s, "stop_reason": self.stop_reason,
+               "faulted": self.faulted, "wall_time_s": self.wall_time_s}
+        if self.retain is not None:
+            out["retain"] = self.retain
+        return out
 
     def write_json(self, path: str) -> None:
         """Write the report as standard JSON, atomically (``identification.fileio``)."""

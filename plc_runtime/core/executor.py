@@ -32,6 +32,12 @@ hand-off shut down) and the exception propagates (nothing ran).  Start-up and sh
 are one ``contextlib.ExitStack``: each start step pushes its stop, so a failed start and
 the end of a run unwind the same way.
 
+RETAIN (``retain``, a :class:`plc_runtime.core.retain.Retainer`): after the drivers opened
+and before the programs open, the checked store is applied (warm restart) and its line
+announced; after every scan ``after_scan`` (a clock read; at most every
+``retain_interval`` s a snapshot handed to the store's writer thread); at stop, after the
+outputs went safe, the final store.
+
 Stopping: ``duration`` (no scan is started at or after it), ``max_scans`` (total scans),
 a program calling ``ctx.request_stop(reason)``, or KeyboardInterrupt.  Every stop is
 clean: each task's outputs are driven safe and published, drivers and programs closed,
@@ -55,6 +61,7 @@ from plc_runtime.core.diagnostics import RunReport, TaskDiagnostics
 from plc_runtime.core.handoff import Handoff
 from plc_runtime.core.image import ProcessImage
 from plc_runtime.core.program import IODriver, Program, ScanContext
+from plc_runtime.core.retain import Retainer
 from plc_runtime.core.task import CATCH_UP, FAULT, RUN, Task
 
 log = logging.getLogger(__name__)
@@ -110,7 +117,8 @@ class Executor:
                  clock: Clock | None = None, *, handoff: Handoff | None = None,
                  duration: float | None = None, max_scans: int | None = None,
                  diagnostics_capacity: int = 1 << 16, safe_on_stop: bool = True,
-                 freeze_gc: bool = True, overload: str = "warn") -> None:
+                 freeze_gc: bool = True, overload: str = "warn",
+                 retain: Retainer | None = None) -> None:
         if not tasks:
             raise ValueError("Executor: at least one task is needed")
         names = [t.name for t in tasks]
@@ -127,6 +135,8 @@ class Executor:
         if overload not in OVERLOAD_POLICIES:
             raise ValueError(f"Executor: overload must be one of {OVERLOAD_POLICIES}")
         self.overload = overload
+        self.retain = retain
+        self.announce: Callable[[str], None] = log.info   # the warm/cold restart line
         self._capacity = diagnostics_capacity
         self._stop_reason: str | None = None
         self.faulted = False
@@ -216,6 +226,10 @@ class Executor:
         for d in self._drivers():
             d.open()
             opened.append(d)
+        if self.retain is not None:  # checked when built: applying cannot fail half-way
+            self.announce(self.retain.apply())
+            self.retain.start()
+            stack.callback(_guard, self.retain.close, "retain: final store")
         started: list[Program] = []
         stack.callback(_close_all, started, "program")
         for t in self.tasks:  # programs start their resources after the drivers opened
@@ -239,7 +253,8 @@ class Executor:
             drivers={d.name: _guard(d.diagnostics, f"driver {d.name}") or {}
                      for d in self._drivers()},
             clock=self.clock.info(), end_time_s=self._end_ns * 1e-9,
-            stop_reason=self._stop_reason or "ended", faulted=self.faulted, wall_time_s=wall_s)
+            stop_reason=self._stop_reason or "ended", faulted=self.faulted, wall_time_s=wall_s,
+            retain=self.retain.diagnostics() if self.retain is not None else None)
 
     def _loop(self) -> None:
         duration_ns = None if self.duration is None else round(self.duration * 1e9)
@@ -286,6 +301,8 @@ class Executor:
         # latency against the slot the scan was released for (before any skip): a late
         # start is never hidden by the skip
         run.diag.record(late, exec_ns, dt_ns, time.perf_counter_ns() - cpu0)
+        if self.retain is not None:
+            self.retain.after_scan()
         return nxt
 
     def _skip_missed_slots(self, run: _TaskRun, scheduled: int, late: int) -> tuple[int, bool]:

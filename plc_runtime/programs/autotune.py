@@ -349,6 +349,8 @@ class AutotuneSession(SessionFaceplate, Program):
             self._fault_since = None
         if self._first:
             self._first = False
+            # the parameters in force at start (a warm restart's retained tuning) are "old"
+            self.old_params.update({k: float(getattr(self.pid, k)) for k in ("K", "Ti", "Td", "b")})
             self.pid(ctx.dt, mode_req="MANUAL", u_man=image[self.cv], r=self.r0, y=y)
             self.pid.mode_req = AUTO
             print(f"t={ctx.now:8.1f} s  settle initial (PI K={self.pid.K:g}, Ti={self.pid.Ti:g})",
@@ -395,6 +397,11 @@ class AutotuneSession(SessionFaceplate, Program):
                 self._set_params(proposed)
             self._stopped = True
             ctx.request_stop("autotune session finished")
+
+    def retained_blocks(self) -> dict[str, Any]:
+        """RETAIN: the PID (its tuning, mode, integrator); not while the classic baseline's
+        parameters are on trial, so a restart resumes with the proposed tuning."""
+        return {} if self.plan[0][1] == "classic" else {"pid": self.pid}
 
     def _watch(self, ctx: ScanContext, y: float) -> None:
         """The progress line and, in real time, the keep-up warning (see progress.py)."""
