@@ -569,6 +569,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 __all__ = ["REPLAY_DESCRIPTION", "REPLAY_EPILOG", "add_replay_arguments", "PROG", "error",
-           "check_output_path", "accepted_flags", "refused_flags", "format_table", "replay_main", "replay_many_main",
-           "result_names", "summary_row", "format_summary", "add_worker_arguments",
-           "worker_main", "main"]
+           "check_output_path", "accepted_flags", "refused_flags", "format_table",
+           "replay_main", "replay_many_main", "result_names", "summary_row", "format_summary",
+           "add_worker_arguments", "worker_main", "main"]

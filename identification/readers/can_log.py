@@ -212,8 +212,8 @@ def read_can_log(path: str, dbc: str | None = None, allow_incomplete: bool = Fal
     if run.end is None and not allow_incomplete:
         last = max(run.samples)
         raise LogError(path, f"log ends inside the experiment: no END event (last sample "
-                             f"scan {last}, t={run.stamps[last]:.6f}); truncated? (--allow-incomplete "
-                             "reads what is there)")
+                             f"scan {last}, t={run.stamps[last]:.6f}); truncated? "
+                             "(--allow-incomplete reads what is there)")
     return _experiment(path, run, other)
 
 

@@ -22,10 +22,11 @@ stops and the last value is held (a module killed mid-experiment leaves a tail o
 identical samples).  A run of identical samples is refused when the record's own repeat
 statistics make it improbable:
 
-- every pair of consecutive samples outside the longest judged run is one trial; a *start* is a pair of equal samples after an unequal
-  one, a *continuation* an equal pair after an equal one.  Their rates, with Laplace's
-  rule of succession (one pseudo-event of each outcome, so a rate never seen is neither 0
-  nor 1): p = (starts + 1) / (trials + 2), c = (continuations + 1) / (equal pairs + 2).
+- every pair of consecutive samples outside the longest judged run is one trial; a
+  *start* is a pair of equal samples after an unequal one, a *continuation* an equal pair
+  after an equal one.  Their rates, with Laplace's rule of succession (one pseudo-event
+  of each outcome, so a rate never seen is neither 0 nor 1): p = (starts + 1) / (pairs
+  after an unequal pair + 2), c = (continuations + 1) / (pairs after an equal pair + 2).
   This is a first-order Markov model of "the sample repeats": quantisation makes repeats
   frequent and c tells how long they last (a slow, coarsely quantised signal dwells on a
   level, and c is high); float noise makes them absent (c = 1/2 from the pseudo-counts);
@@ -235,6 +236,6 @@ def apply_record_check(exp: Experiment, accept: frozenset[str] | set[str] = froz
     return exp
 
 
-__all__ = ["HELD_FALSE_ALARM", "MIN_HELD_RUN", "DWELL_FACTOR", "STATUS_CODES", "HELD_CODE", "RecordFlag",
-           "HeldRun", "FlaggedRecord", "held_threshold", "excitation_start", "longest_run", "check_record",
-           "held_flag", "apply_record_check"]
+__all__ = ["HELD_FALSE_ALARM", "MIN_HELD_RUN", "DWELL_FACTOR", "STATUS_CODES", "HELD_CODE",
+           "RecordFlag", "HeldRun", "FlaggedRecord", "held_threshold", "excitation_start",
+           "longest_run", "check_record", "held_flag", "apply_record_check"]

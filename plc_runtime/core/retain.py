@@ -91,7 +91,7 @@ def write_store(path: str | os.PathLike[str], records: Records, sequence: int) -
     """Write ``records`` to ``path`` atomically (temp file, fsync, rename, fsync dir)."""
     target = Path(path)
     body = {"format": FORMAT, "version": VERSION, "sequence": int(sequence),
-            "written": datetime.datetime.now(datetime.timezone.utc)
+            "written": datetime.datetime.now(datetime.UTC)
             .isoformat(timespec="milliseconds").replace("+00:00", "Z"),
             "programs": records}
     data = dict(body, sha256=checksum(body))
