@@ -210,3 +210,27 @@ def test_the_killed_module_shape_aborted_and_frozen_names_both(tmp_path, live, c
     err = capsys.readouterr().err
     assert rc == 2 and res is None
     assert "experiment aborted" in err and "frozen tail" in err
+
+
+def test_an_aborted_session_logs_replay_as_refused_with_the_reason(tmp_path, capsys):
+    """End to end: a session whose experiment aborts in its relay phase (y above y_max)
+    writes experiment.blf and experiment.csv; replay refuses both, naming the abort
+    reason the sequencer gave."""
+    from tests.test_autotune_session import session_config
+
+    from plc_runtime.config.registry import build_executor
+
+    out = tmp_path / "run"
+    cfg = session_config(out, handoff="none", classic=False,
+                         autotune={"design": "Rel2Ch2", "relay_amplitude": 0.5,
+                                   "noise_samples": 50, "y_max": 1.2})
+    executor = build_executor(cfg)
+    executor.run()
+    reason = executor.tasks[0].programs[0].experiments["new"]["meta"]["abort_reason"]
+    assert reason
+    capsys.readouterr()
+    for name in ("experiment.blf", "experiment.csv"):
+        rc, res = replay(tmp_path, out / name)
+        err = capsys.readouterr().err
+        assert rc == 2 and res is None, name
+        assert f"the experiment aborted: {reason}" in err, (name, err)

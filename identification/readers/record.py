@@ -40,9 +40,10 @@ statistics make it improbable:
   the record's own longest ones show how long a live dwell gets.  In a float record with
   noise (no repeats) of 500 to 2,000 samples L* is 15 to 16: a value held over a few scans
   (a CAN input bridged until its timeout) passes, a 65-sample frozen tail does not; in a
-  record quantised to its noise level (q = σ) L* is about 11; where quantisation dwarfs
-  the noise (q = 5 σ) L* is twice the longest live dwell, and a shorter frozen tail
-  is not told from a dwell: the noise does not allow it.
+  record quantised to its noise level (q = σ) L* is about 12, at q = 2 σ about 36; where
+  quantisation dwarfs the noise (q = 5 σ) L* is twice the longest live dwell (about 190
+  on the AMIGO batch), and a shorter frozen tail is not told from a dwell: the noise does
+  not allow it.
 - a run that starts before u first changes is not judged: a plant at rest is exactly
   constant without measurement noise (a noise-free simulation), or stays on one level of
   a quantisation coarser than its noise, until the excitation reaches it, and nothing in
