@@ -216,9 +216,8 @@ def test_an_aborted_session_logs_replay_as_refused_with_the_reason(tmp_path, cap
     """End to end: a session whose experiment aborts in its relay phase (y above y_max)
     writes experiment.blf and experiment.csv; replay refuses both, naming the abort
     reason the sequencer gave."""
-    from tests.test_autotune_session import session_config
-
     from plc_runtime.config.registry import build_executor
+    from tests.test_autotune_session import session_config
 
     out = tmp_path / "run"
     cfg = session_config(out, handoff="none", classic=False,
