@@ -16,13 +16,11 @@ import argparse
 import json
 import signal
 import statistics
-import sys
 import threading
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 TIMEOUT = 0.35
 

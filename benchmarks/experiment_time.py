@@ -19,13 +19,10 @@ import argparse
 import json
 import math
 import statistics
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from plc_runtime.apps.batch import parse_indices, parse_overrides, run_experiment  # noqa: E402
 

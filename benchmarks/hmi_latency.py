@@ -35,7 +35,6 @@ import numpy as np
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from plc_runtime.config.registry import build_executor  # noqa: E402
 from plc_runtime.config.schema import parse_config  # noqa: E402

@@ -25,8 +25,6 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 TARGETS = {"Rel2Ch2": {"fotd": 0.24, "sotd": 0.03, "soztd": 0.03},
            "Rel2Ch0": {"fotd": 0.71, "sotd": 0.44, "soztd": 0.32}}
 

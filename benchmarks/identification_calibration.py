@@ -45,9 +45,6 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
 SWEEP = (0.0, 0.05, 0.10, 0.15, 0.20, 0.30, 0.50, 1.0)  # c
 SWEEP_Z = (0.0, 0.5, 1.0, 1.5, 2.0)  # z: tau in units of the white residual's sd of f
 COVERAGE_TARGET = 0.90

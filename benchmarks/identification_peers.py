@@ -49,9 +49,6 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
 SUBSET = (1, 7, 13, 21, 28, 34, 41, 48, 55, 62, 70, 80, 90, 100, 110, 120, 130)
 WIN = 0.005
 TARGET_WITHIN = 97.0  # issue 10: within WIN of the naive best or better on >= 97 % of cases

@@ -22,13 +22,11 @@ import argparse
 import contextlib
 import io
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 PROCESSES = (([0.1], [1.0, 0.7, 0.1], 1.5), ([1.0], [4.0, 1.0], 0.5))
 

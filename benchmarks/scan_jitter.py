@@ -24,13 +24,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from function_blocks.pid import PID  # noqa: E402
 from function_blocks.standard import CTU, R_TRIG, TON  # noqa: E402

@@ -21,12 +21,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from pathlib import Path
 from typing import Any
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from function_blocks.sequencer import Autotuner  # noqa: E402
 from function_blocks.st.blocks import st_autotuner_class  # noqa: E402

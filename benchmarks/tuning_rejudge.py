@@ -23,8 +23,6 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 import identification.identify  # noqa: E402,F401  (the module, for its limits)
 from identification.models import Model  # noqa: E402
 from identification.tuning import amigo, fotd_from_step, tune  # noqa: E402

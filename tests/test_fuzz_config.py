@@ -1,6 +1,6 @@
 """The configuration fuzz campaign as a test (issue 16), with a short budget.
 
-``benchmarks/fuzz_config.py`` (run by .ci/run with 300 mutations per configuration) is the
+``tests/fuzz/fuzz_config.py`` (run by .ci/run with 300 mutations per configuration) is the
 full campaign; here 40 seeded mutations per shipped configuration: no traceback, no hang,
 every case rejected with one bounded error line (exit 2) or accepted and run cleanly, and
 no mutation that must be refused is accepted.
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "fuzz_config.py"
+_PATH = Path(__file__).resolve().parent / "fuzz" / "fuzz_config.py"
 _spec = importlib.util.spec_from_file_location("fuzz_config", _PATH)
 fuzz_config = importlib.util.module_from_spec(_spec)
 sys.modules["fuzz_config"] = fuzz_config  # dataclasses look their module up there

@@ -1,4 +1,4 @@
-"""The log fuzz campaign (benchmarks/fuzz_logs.py, 300 per format in .ci/run) with a tiny
+"""The log fuzz campaign (tests/fuzz/fuzz_logs.py, 300 per format in .ci/run) with a tiny
 budget: the clean logs are accepted, damaged ones rejected or identified to standard
 JSON, never a traceback, a hang or a memory blow-up."""
 
@@ -8,7 +8,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
-_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "fuzz_logs.py"
+_PATH = Path(__file__).resolve().parent / "fuzz" / "fuzz_logs.py"
 _spec = importlib.util.spec_from_file_location("fuzz_logs", _PATH)
 fuzz_logs = importlib.util.module_from_spec(_spec)
 sys.modules["fuzz_logs"] = fuzz_logs
