@@ -1,6 +1,6 @@
 """Start-up cost of ``softplc replay MISSING.csv``: CPU time until the missing file is reported.
 
-Target: issue 10, ``softplc replay`` start-up (a missing file reported) <= 0.3 s CPU.
+Target: ``softplc replay`` start-up (a missing file reported) <= 0.3 s CPU.
 Each repeat runs a fresh child ``python -m plc_runtime.apps.cli replay <missing>.csv`` and
 takes its user + system CPU time from ``resource.getrusage(RUSAGE_CHILDREN)`` (the
 difference before/after the child; CPU, not wall time, so a loaded machine matters less).
@@ -68,7 +68,7 @@ def main() -> int:
           f"(min {min(cli_cpu) * 1e3:.1f}, max {max(cli_cpu) * 1e3:.1f})")
     print(f"  python -c pass (floor)      median {floor * 1e3:7.1f} ms")
     print(f"  heavy modules imported before the error: {heavy or 'none'}")
-    print(f"target (issue 10): <= {TARGET_S} s CPU -> median {med:.3f} s "
+    print(f"target: <= {TARGET_S} s CPU -> median {med:.3f} s "
           f"({'met' if ok else 'NOT met'})")
     if args.json:
         Path(args.json).write_text(json.dumps({

@@ -1,4 +1,4 @@
-"""Scan latency with and without operators attached (issue 13), in one real-time run.
+"""Scan latency with and without operators attached, in one real-time run.
 
     nice -n 10 python benchmarks/hmi_latency.py --interval 0.01 --phase 20 \
         --rounds 3 --json benchmarks/results/hmi_latency.json

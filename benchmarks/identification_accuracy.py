@@ -1,6 +1,6 @@
 """Accuracy of the identification on batch model 41, experiments made by the product's blocks.
 
-Issue 5 targets, model 41 = e^{-s}/(1+200s)^2, white noise sigma = 0.01 on y, relay levels
+Targets, model 41 = e^{-s}/(1+200s)^2, white noise sigma = 0.01 on y, relay levels
 +1/-2 (amplitude 1, gamma 2), three seeds:
   Rel2Ch2: SOTD and SOZTD nu-gap <= 0.03 (paper 0.04 / 0.03), FOTD <= 0.24;
   Rel2Ch0: better than the paper's 0.71 / 0.44 / 0.32 (FOTD / SOTD / SOZTD).

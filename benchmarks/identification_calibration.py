@@ -1,4 +1,4 @@
-"""Calibration of the identification's 95 % nu-gap bound over the batch (issue 10).
+"""Calibration of the identification's 95 % nu-gap bound over the batch.
 
 For every case (batch process x design x seed, sigma = 0.01, the experiment made by the
 product's Autotuner, ``identification_accuracy.autotuner_experiment``) the product's

@@ -1,6 +1,6 @@
 """The product's identification beside a naive peer, on the product's own experiments.
 
-Issue 10.  The records: ``identification_accuracy.autotuner_experiment`` (the product's
+The records: ``identification_accuracy.autotuner_experiment`` (the product's
 Autotuner driving ``plant_sim``'s batch process, white noise sigma = 0.01 on y, relay +1/-2)
 for the processes ``--processes`` (default the 17 of the issue: 1, 7, 13, 21, 28, 34, 41, 48,
 55, 62, 70, 80, 90, 100, 110, 120, 130; ``all`` = the whole batch), the designs
@@ -51,7 +51,7 @@ import numpy as np  # noqa: E402
 
 SUBSET = (1, 7, 13, 21, 28, 34, 41, 48, 55, 62, 70, 80, 90, 100, 110, 120, 130)
 WIN = 0.005
-TARGET_WITHIN = 97.0  # issue 10: within WIN of the naive best or better on >= 97 % of cases
+TARGET_WITHIN = 97.0  # target: within WIN of the naive best or better on >= 97 % of cases
 
 
 def record(index: int, design: str, seed: int, cache: str | None) -> dict[str, Any]:

@@ -1,7 +1,7 @@
 """Speed of the identification: FOTD + SOTD + SOZTD from one experiment of 10,000 and of
 1,000,000 samples, beside the naive peer on the same log.
 
-Targets: issue 5, all three models in <= 0.5 s on one core (10,000 samples); issue 10,
+Targets: all three models in <= 0.5 s on one core (10,000 samples);
 three models with metrics, uncertainty and tunings (``identify(exp, with_bode=False)``,
 "total") <= 0.10 s on 10,000 samples and <= 5 s on 1,000,000.  The process is pinned to
 one CPU and BLAS limited to one thread before numpy loads.  The experiment is batch model
@@ -194,13 +194,13 @@ def main() -> int:
                   f"{m['peer_wall_s']:.3f} s wall, {m['peer_cpu_s']:.3f} s CPU")
         target = 0.10 if samples <= 10_000 else 5.0 * samples / 1_000_000
         ok = med["total"] <= target
-        print(f"target (issue 10, stated for the paper's three models; here {label}): "
+        print(f"target (stated for the paper's three models; here {label}): "
               "models with metrics, uncertainty and tunings <= "
               f"{target:g} s -> median {med['total']:.3f} s wall, {med['cpu']:.3f} s CPU "
               f"({'met' if ok else 'NOT met'})")
         if samples == 10_000:
             ok5 = med["identification"] <= 0.5
-            print(f"target (issue 5): three models <= 0.5 s -> median "
+            print(f"target: three models <= 0.5 s -> median "
                   f"{med['identification']:.3f} s ({'met' if ok5 else 'NOT met'})")
         report["sizes"].append({"samples": samples, "h": h, "repeats": repeats,
                                 "target_total_s": target, "met": ok, **m})

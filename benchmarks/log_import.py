@@ -1,4 +1,4 @@
-"""Bounded log input (issue 16 item 6, issue 15): how long the importer takes to read a
+"""Bounded log input: how long the importer takes to read a
 large CSV, to refuse one beyond the documented maximum, and to refuse damaged values
 before any fit; and the identification time per log length (the reason for the maximum).
 

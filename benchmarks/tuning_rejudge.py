@@ -10,7 +10,7 @@ suggested PI and PID on the true process exactly as the batch does
 (``plc_runtime.apps.batch.judge_on_truth``: M_s, load IAE / that of AMIGO PI from the
 truth's step-response FOTD). Prints per design the fraction with M_s <= 1.6 and load IAE
 <= 1.1x ("both"), and the misses. Used to choose the fallback limits without re-running
-the experiments (BENCHMARKS.md, issue 11 tunings).
+the experiments (the batch's tuning criteria).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""PID controller block with modes and bumpless transfer (reference.md §6, issue 4 item 5)."""
+"""PID controller block with modes and bumpless transfer (reference.md §6)."""
 
 from __future__ import annotations
 

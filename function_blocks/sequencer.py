@@ -28,12 +28,12 @@ from function_blocks.relay_experiment import (  # noqa: F401 - the sequencer's p
     _real,
 )
 
-NOISE_MIN_DEFAULT = 30  # the noise phase's statistical stop from 30 valid samples (issue 11)
+NOISE_MIN_DEFAULT = 30  # the noise phase's statistical stop from 30 valid samples
 SW1_LOW_FACTOR = 1.5  # predicted level after switch 1 = this × t1_eff (see the header)
 SW1_GAMMA_REF = 2.0  # the γ SW1_LOW_FACTOR was measured at (high first: scaled, see the header)
 SW1_RAMP_SHARE = 0.8  # t1_eff = t1 − this × the ramp's drive deficit (t1 − t1_drive)
-FIRST_LEVEL_DEFAULT = "auto"  # high, but low before a chirp at an even switch (issue 11)
-CHIRP_AT_DEFAULT = "crossing"  # the chirp starts at crossing N + 1 (issue 11 measured both)
+FIRST_LEVEL_DEFAULT = "auto"  # high, but low before a chirp at an even switch
+CHIRP_AT_DEFAULT = "crossing"  # the chirp starts at crossing N + 1 (the better model)
 RAMP_HIT_DEFAULT = 0  # m: the ramp's hit on the raw deviation, m consecutive samples > ε
 _INF = math.inf
 
@@ -191,97 +191,45 @@ class Autotuner(RelayExperiment):
     Order of the levels (``first_level``): 'high' ramps to u0 + Δu first, 'low' to
     u0 − γΔu; 'auto' (the default) is high, except that a chirp starting at an even switch
     N (``chirp_at`` 'switch') gets low first, so that the level before the chirp (after
-    switch N−1) is the high one. Why (issue 11, third session; all 133 batch processes,
-    seed 0 unless said,
-    BENCHMARKS.md "Experiment (issue 11)"): the weak level u0 + Δu is the slow
-    half-period (it recovers the strong level's overshoot with half the drive: 1.14 T_u
-    median against 0.55 T_u for the strong one), and it is where the record shows the
-    low-frequency response the fit needs. Rel2Ch0 with the strong level last is 7 %
-    shorter (t/classic 0.86 → 0.80) at a worse ν-gap (best model, median / p95 0.007 /
-    0.121 → 0.018 / 0.163), so Ch0 keeps high first. Rel2Ch2 with the chirp at crossing 3
-    (T_period the weak half: the chirp is 2 weak half-periods) took 1.54 of the classic's
-    time at 0.002 / 0.070; the chirp at switch 2 with high first (T_period = the strong
-    half, the weak one gone) 0.84 at 0.005 / 0.117; at crossing 3 but T_period from the
-    switches only 1.18 at 0.003 / 0.096; at switch 2 with low first ('auto': the weak
-    half observed whole, the chirp 2 weak half-periods) 1.12 at 0.004 / 0.064 — but on
-    seeds 0 and 1 together 1.08 at 0.0053 / 0.067 against 1.54 at 0.0029 / 0.065 (seed
-    1 alone: 0.0093 / 0.080 against 0.0041 / 0.065), above issue 7's limit 0.005 / 0.075
-    for the median: so the chirp stays at crossing N+1. RelAuto keeps high first.
+    switch N−1) is the high one. Why: the weak level u0 + Δu is the slow half-period, the
+    one that shows the low-frequency response the fit needs; the strong level last, or the
+    chirp at switch N, shortens the experiment at a measurably worse model
+    (docs/design/experiment_defaults.md).
 
     Exponential start (``ramp_time`` NaN: the duration of ``noise_samples`` scans, 100 by
-    default): the paper's rule is implemented — the hysteresis hit during the ramp freezes
-    the amplitude applied (Δu_eff, both levels). How long the ramp must be follows from
-    what decides that hit: the filtered signal, whose low-pass lags by c/(1 − c) ≈ 49.5
-    scans at x = 0.01. A ramp shorter than about twice that lag is over before the filter
-    can see the response, so it protects nothing. Measured on the batch with Δu = 20 (a
-    process 20× more sensitive than Δu suits): with the 100-scan ramp the hit cuts the
-    amplitude to 0.22 Δu (median) and the deviation before switch 1 is 4.7 / 8.0 ε
-    (median / p95); with 50 scans the amplitude is never cut (median 1.0 Δu), 6.2 /
-    12.0 ε; with no ramp 10.3 / 13.8 ε. With Δu = 1 the 50-scan ramp would have saved 4 %
-    of the time (Rel2Ch0 0.86 → 0.82 of the classic's) at an equal or better ν-gap, so
-    the ramp is not there for the fit: it stays at 100 scans for the protection it exists
-    for.
+    default): the paper's rule — the hysteresis hit during the ramp freezes the amplitude
+    applied (Δu_eff, both levels). The hit is decided on the low-passed signal, which lags
+    by c/(1 − c) ≈ 49.5 scans at x = 0.01, so a ramp shorter than about twice that lag
+    protects nothing; 100 scans is the length that protects a process far more sensitive
+    than Δu suits. ``ramp_hit_samples`` = m >= 1 decides the hit on the raw deviation
+    instead: m consecutive valid samples beyond ε (m = 2 with ε = 3σ_η: about 2e-4 false
+    holds over a 100-scan ramp), m samples back inside release it; the switches stay on the
+    low-passed signal. It cuts the amplitude where the low-pass cannot, but the deviation
+    before switch 1 is set by how far the ramp grew during the process's own delay, not by
+    the detector; so the default stays the paper's hit (m = 0) with 100 scans, and m = 2
+    with a shorter ``ramp_time`` is the option for a plant that wants a shorter experiment.
 
-    The ramp's hit on the raw deviation (``ramp_hit_samples`` = m >= 1, see ``Relay``):
-    the freeze of Δu_eff is decided when m consecutive valid samples of the unfiltered
-    deviation from the drift-following reference are beyond ε (the response has left the
-    noise band), not one low-pass lag later; the switches stay on the low-passed signal.
-    m = 2 is statistically safe with ε = 3σ_η: a white-noise sample is beyond +ε with
-    probability 1.35e-3, two in a row 1.8e-6, about 2e-4 over a 100-scan ramp; and a
-    noise-made hold is released by m samples back inside. Measured (issue 11, fourth
-    session, all 133 batch processes, seed 0, Rel2Ch0; BENCHMARKS.md "Issue 11, fourth
-    session"), with Δu = 20: it cuts the amplitude where the low-pass could not (Δu_eff/Δu
-    median 0.22 → 0.13 with 100 scans, 1.00 → 0.47 with 50) and so the excursions of the
-    whole experiment (max |y − y0| median 89 → 48 ε, 263 → 138 ε); but the deviation before
-    switch 1 is the same as with the old hit at every ramp length (100 scans 4.7 / 8.7 ε
-    median / p95, 50: 5.8 / 12.1, 25: 8.4 / 14.5): it is set by how far the ramp grew
-    during the process's own delay and lags before any detector could see the response
-    (at the batch's h = T_u/100 a unit step's response needs 23–132 scans, median 43, to
-    reach ε; the ramp grows 2^(6D/T_r) in D scans), not by the detector. So no shorter ramp
-    protects as well as the 100-scan one, with either hit. With Δu = 1 (an amplitude that
-    suits the process) the raw hit also cuts the 100-scan ramp (Δu_eff median 0.61, t/classic
-    0.86 → 0.89) and hardly touches the 50-scan one (1 of 133 cut). Hence the default
-    stays m = 0 (the paper's hit on the low-passed signal) with 100 scans; m = 2 with a
-    shorter ``ramp_time`` is the option for a plant that wants the shorter experiment
-    (Rel2Ch0 0.82 of the classic's time with 50 scans) with more protection than the old
-    hit gives that ramp.
-
-    Noise phase length (issue 11): ``noise_samples`` (100) is the maximum; from
-    ``noise_min`` (default 30) valid samples on, the phase ends at the first sample at
-    which the drift test is clear either way: |a|/se <= 1 (no drift to speak of) or
-    |a|/se >= 10 (a drift known to 10 %, safe to extrapolate); an ambiguous drift keeps
-    collecting to the maximum; ``noise_min`` <= 0 is the fixed length. y0 and the drift are
-    latched at the relay start; σ_η goes on learning from the one-step difference until
-    switch 1 or ``noise_samples`` valid samples in all, and ε = k·σ_η follows it (the
-    exponential start moves y by a small fraction of ε per scan, which adds little to the
-    difference's variance; meta ``sigma_samples``). Why (measured, BENCHMARKS.md
-    "Experiment (issue 11)"): the rest samples themselves are not what the fit needs —
-    cutting the same record's noise phase from 100 to 30 samples leaves the ν-gap as it
-    was (10 hard processes × 2 seeds: median 0.0425 → 0.0419, p95 0.148 → 0.149) — but
-    σ_η from 30 samples (relative standard error 0.87/√n = 16 %) sets a different ε, hence
-    a different excursion and record length, and on the extreme lag-dominated processes
-    (P1 with T = 1000 L, model 21) the static gain is seen only through the curvature of
-    a record 0.1 T long: ν-gap 0.004 with the 125-s record, 0.47 with a 96-s one.
+    Noise phase length: ``noise_samples`` (100) is the maximum; from ``noise_min``
+    (default 30) valid samples on, the phase ends at the first sample at which the drift
+    test is clear either way: |a|/se <= 1 (no drift to speak of) or |a|/se >= 10 (a drift
+    known to 10 %, safe to extrapolate); an ambiguous drift keeps collecting to the
+    maximum; ``noise_min`` <= 0 is the fixed length. y0 and the drift are latched at the
+    relay start; σ_η goes on learning from the one-step difference until switch 1 or
+    ``noise_samples`` valid samples in all, and ε = k·σ_η follows it (meta
+    ``sigma_samples``): the rest samples themselves add little to the fit, but σ_η from 30
+    samples (relative standard error 16 %) would set a different ε and so a different
+    record.
 
     Announced end: ``expected_end_s`` (and meta ``predictions``: event, at_s, end_s) is
     published at the relay start — NaN there, since nothing of the process's time scale has
     been measured yet (RelAuto: its time limit) — and refined at every switch. After switch
-    1 the low level is predicted as 1.5 × t1_eff, t1_eff = t1 − 0.8·(t1 − t1_drive): t1 the
-    relay start → switch 1, t1_drive the time a step to the first level's final amplitude
-    would need to apply the drive ∫|u − u0|dt the relay applied to switch 1 (t1 without a
-    ramp), so t1 − t1_drive is the exponential start's drive deficit. The old rule 0.7 × t1
-    counted the ramp as process time: the factor it needed (batch median) was 0.75 with the
-    100-scan ramp and 1.00 with 50 scans, so a shorter ramp made the switch-1 prediction
-    fall (Rel2Ch0 72 → 41 % within ±15 %). 0.8 is the share of the deficit at which the
-    needed factor is the same for 100 and 50 scans (1.51 / 1.50, seed 0), 1.5 that factor
-    (BENCHMARKS.md "Issue 11, fourth session"). It was measured at γ = 2. With the high
-    level first (t1 is the weak level's) the period after switch 1, low and high level
-    together, is what holds across γ: 1.5·(1 + 2)/(1 + γ) × t1_eff for the low level
-    (measured at γ = 1.5–6 the period after switch 1 is 5.7–6.4 t1_eff, median, while
-    the fixed 1.5 × t1_eff puts Rel2Ch0's switch-1 announcement within ±15 % in 19 % of
-    the batch's cases at γ = 4 instead of 76 %). With the low level first t1 is itself a low level's
-    duration and the factor stays 1.5 (67 % at γ = 4, the scaled one 19 %; BENCHMARKS.md
-    "Sixth session: the relay's asymmetry γ").
+    1 the low level is predicted as 1.5 × t1_eff · (1 + 2)/(1 + γ) with the high level
+    first (1.5 × t1_eff with the low level first), t1_eff = t1 − 0.8·(t1 − t1_drive): t1
+    the relay start → switch 1, t1_drive the time a step to the first level's final
+    amplitude would need to apply the drive ∫|u − u0|dt the relay applied to switch 1, so
+    t1 − t1_drive is the exponential start's drive deficit, which is not process time.
+    The factors 1.5 and 0.8 are the batch medians that hold for the 100- and 50-scan
+    ramps and across γ = 1.5–6 (docs/design/experiment_defaults.md).
     Predicted time: from switch 2 on, remaining_s = predicted end − t, where each remaining
     level (up to crossing N+1) lasts as long as the last observed one of the same level;
     before a high level has been observed (switches 1→2 give only the low one) it is taken

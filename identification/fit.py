@@ -19,9 +19,9 @@ third-order models (a2, a1, a0, L), which have no least-squares candidates and a
 from the nested starts alone (the best ``NESTED_ONLY_STARTS`` of them, then refined
 further).
 
-Algorithm (issue 10: speed): bounded Levenberg-Marquardt on the projected residual
+Algorithm: bounded Levenberg-Marquardt on the projected residual
 (:func:`_lsq`), with a forward-difference Jacobian whose neighbours are discretised as one
-batch.  Until issue 10 this was NLopt's derivative-free ``LN_BOBYQA`` with restarts, which
+batch.  NLopt's derivative-free ``LN_BOBYQA`` with restarts, the paper's choice,
 needed 300-600 evaluations per record; Gauss-Newton steps on this small least-squares
 problem need about 40 % fewer with the same optima (17 batch processes x 2 seeds x
 Rel2Ch2/Rel2Ch0/Rel3Ch0: 305 of 306 fits at the same or a lower MSE, the one other 0.2 %
@@ -43,7 +43,7 @@ a V-shaped kink wherever L crosses one, where Gauss-Newton zigzags) the best is 
 L confined to its sample segment [d h, (d+1) h] and moved to a neighbouring segment while
 that lowers the cost (:func:`_segments`).
 
-Long records (issue 10): above ``FIT_SAMPLES`` samples, stages (1)-(3) run on a decimated
+Long records: above ``FIT_SAMPLES`` samples, stages (1)-(3) run on a decimated
 copy (:func:`decimate`: every q-th sample of y, u averaged over each block of q, so the
 coarse held input has the same integral), and the optimum is then polished on the full
 record with at most ``POLISH_EVAL`` evaluations (a few Gauss-Newton steps from a start
@@ -142,7 +142,7 @@ class Projection:
         self._du_cache: dict[int, np.ndarray] = {}
         self._w_cache: dict[tuple[bytes, int], np.ndarray] = {}
         # the regressors that do not depend on (a, L) (offset, drift): their Gram entries
-        # and right-hand sides once (issue 10: speed; see :meth:`_project`)
+        # and right-hand sides once (speed; see :meth:`_project`)
         self._const = [i for i in (self.i_offset, self.i_drift) if i >= 0]
         self._const_gram = {(i, j): float(self.X[i] @ self.X[j])
                             for i in self._const for j in self._const}
@@ -193,7 +193,7 @@ class Projection:
     def _fill(self, nums: np.ndarray, den: np.ndarray, d: int) -> np.ndarray:
         """Write the regressors of one discretised model into ``self.X`` (see ``design``):
         one filter through the common denominator when two rows share it (SOZTD, TOZTD),
-        then each numerator as a short FIR (issue 10: speed)."""
+        then each numerator as a short FIR (speed)."""
         X = self.X
         du = self._delayed(d)
         if self.nforced == 2:
@@ -232,7 +232,7 @@ class Projection:
         exceed GRAM_DET / k^(k-1), far above the 1e-12 cut of the least squares), otherwise
         ``lstsq`` with rcond 1e-12 (the same solution as before in both cases).  The Gram
         matrix from row dot products (OpenBLAS's X X^T on a 2-3 x 10,000 matrix took 4x
-        as long), the constant rows' entries precomputed (issue 10: speed).  ``out``: an
+        as long), the constant rows' entries precomputed (speed).  ``out``: an
         array of N to write the residual into (the batch row of :meth:`residuals`: no
         copy; the same numbers)."""
         k = X.shape[0]
@@ -357,7 +357,7 @@ class Projection:
         out = np.empty((B, self.N))
         if B <= SMALL_BATCH and all(map(math.isfinite, a.ravel().tolist() + L.tolist())):
             # the usual call (one point or a Jacobian's neighbours, all finite): no masks
-            # (issue 10: speed; the same numbers)
+            # (speed; the same numbers)
             nums, den, d = zoh_batch(a, L, self.h)
             for b in range(B):
                 if self._plain:  # the input row straight from the filter (no copy into X)
@@ -387,7 +387,7 @@ class Projection:
 
     def cost_below(self, a: np.ndarray, L: float, limit: float) -> float | None:
         """:meth:`cost` (the same number), or None where the cost is proven to exceed
-        ``limit`` (issue 10: speed: the screening of starting points needs the best few
+        ``limit`` (speed: the screening of starting points needs the best few
         only).  The proof: the record's first ``SCREEN_PREFIX`` share is filtered first;
         the least-squares residual of that prefix alone (its own linear parameters) is at
         most the whole record's residual over the same samples, so a prefix sum of squares
@@ -474,7 +474,7 @@ def _filled(out: np.ndarray | None, n: int, value: float) -> np.ndarray:
 
 def _iir(b: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``lfilter(b, a, x)`` for 1-d float arrays with len(a) > 1: the refinement calls it
-    ~300 times per identification (issue 10: speed)."""
+    ~300 times per identification (speed)."""
     if _linear_filter is not None:
         return _linear_filter(b, a, x, -1)
     return lfilter(b, a, x)
@@ -500,7 +500,7 @@ def _clip(x: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
 
 def _gram(J: np.ndarray) -> np.ndarray:
     """J J^T from row dot products: OpenBLAS's matrix product of a 2-3 x 10,000 matrix with
-    its transpose took four times as long (issue 10: speed)."""
+    its transpose took four times as long (speed)."""
     m = J.shape[0]
     H = np.empty((m, m))
     for i in range(m):
@@ -532,7 +532,7 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
     mu = -1.0
     eye = np.eye(m)
     # the bounds as floats: the per-iteration logic on 2-3 numbers in plain floats, the
-    # same arithmetic element by element as the array forms it replaced (issue 10: speed)
+    # same arithmetic element by element as the array forms it replaced (speed)
     lbl, ubl = [float(v) for v in lb], [float(v) for v in ub]
     while used < max_eval:
         xl = x.tolist()

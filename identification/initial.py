@@ -99,7 +99,7 @@ class SplineTable:
         key = grid.tobytes()
         if self._cache_key != key:
             # index j + 1 into the tables with one leading entry (u^(0), slope 0), clipped
-            # at 0: the values before the start without masks (issue 10: speed)
+            # at 0: the values before the start without masks (speed)
             j = (2 * self.rows + 1)[None, :] - np.round(2 * grid).astype(int)[:, None]
             U = np.concatenate((self.U[:1], self.U))
             U1 = np.concatenate(([0.0], self.U1))
@@ -148,7 +148,7 @@ def _batched_lstsq(F: np.ndarray, V: list[np.ndarray],
         sc[sc == 0] = 1.0
         th, *_ = np.linalg.lstsq(X / sc, target, rcond=None)
         theta[k] = th / sc
-    # the residuals in blocks of delays that stay in the cache (issue 10: speed: the whole
+    # the residuals in blocks of delays that stay in the cache (speed: the whole
     # (delays x rows) matrix at once took twice as long), the same arithmetic per row
     FT = np.ascontiguousarray(F.T)
     rss = np.empty(nD)

@@ -48,7 +48,7 @@ def _eval(m: Model, s: np.ndarray) -> np.ndarray:
 def characteristic_frequencies(*models: Model) -> tuple[float, float]:
     """A frequency range (rad/s) covering every model's poles, zeros and delay.
 
-    Cached per tuple of models (issue 10: speed: one identification asks for the same
+    Cached per tuple of models (speed: one identification asks for the same
     models' range a dozen times, each a polynomial root finding); models with unhashable
     coefficients (lists, arrays) are computed afresh."""
     try:
@@ -133,14 +133,14 @@ def chordal_nugap(m1: Model, m2: Model) -> tuple[float, float]:
     k_log = chordal(P1, P2)
     # the ripple grid cut where kappa cannot exceed a quarter of the max on the log grid
     # (a first estimate; a higher ripple peak only lowers the cut, so the grid covers
-    # everything a quarter of the true maximum could reach; until issue 10's speed work
-    # this estimate also ran over the whole ripple grid, up to 400,000 points)
+    # everything a quarter of the true maximum could reach; the first pass stays on the
+    # log grid, since the whole ripple grid can hold up to 400,000 points)
     w = _ripple_grid(m1, m2, w_log, np.abs(P1) + np.abs(P2), 0.25 * max(k_log.max(), k0),
                      lo)
     if w.size == w_log.size:  # no ripple points: the log grid's distances as they are
         k = k_log
     else:  # the log grid's points keep their distances, the ripple points are computed
-        # (issue 10: speed; element by element the same numbers as on the whole grid)
+        # (speed; element by element the same numbers as on the whole grid)
         k = np.empty(w.size)
         fresh = np.ones(w.size, dtype=bool)
         at = np.searchsorted(w, w_log)

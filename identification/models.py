@@ -3,7 +3,7 @@
 FOTD  b0/(s + a0) e^{-Ls},  SOTD  b0/(s^2 + a1 s + a0) e^{-Ls},
 SOZTD (b1 s + b0)/(s^2 + a1 s + a0) e^{-Ls}   (the paper's three),
 TOZTD (b1 s + b0)/(s^3 + a2 s^2 + a1 s + a0) e^{-Ls}   (a third pole: the higher-order
-process families, where the paper's three leave a least-squares misfit; issue 10)
+process families, where the paper's three leave a least-squares misfit)
 (polynomials in descending powers of s).
 
 :func:`zoh_filters` gives the exact discrete filters of ``B_i(s)/A(s) e^{-Ls}`` for an input
@@ -189,7 +189,7 @@ def zoh_batch(a: np.ndarray, delay: np.ndarray,
     coefficients of z^-1 .. z^-(n+1)... see below), den[b] the denominator.  For n = 1 the
     exponentials are closed-form; for n >= 2 one batched series (:func:`expm_batch`).
     Used by the refinement, which evaluates the parameter set and its finite-difference
-    neighbours together (issue 10: speed).
+    neighbours together (speed).
     """
     a = np.asarray(a, dtype=float)
     B, n = a.shape
@@ -313,7 +313,7 @@ def _expm3_aug(a2: float, a1: float, a0: float, t: float) -> tuple[float, ...]:
     and A_m = sum_k s^k/k! x_{k-m}: Phi e1 = (A0, A1, A2), Gamma = (A1, A2, A3) and
     (A e3 = -a0 e1, A e2 = -a1 e1 + e3) Phi e3 = e3 - a0 Gamma, Phi e2 = e2 - a1 Gamma +
     s e3 - a0 (A2, A3, A4).  Five scalar sums instead of three vectors of lists: 4x faster,
-    bit for bit the numbers of the list form it replaced (eighth session; 20,000 random
+    bit for bit the numbers of the list form it replaced (20,000 random
     sets compared).  A non-finite norm (an overflowing search step) gives NaNs (the cost
     is then inf)."""
     norm = t * max(abs(a2) + abs(a1) + abs(a0) + 1.0, 1.0)
@@ -436,7 +436,7 @@ def _zoh_scalar(a: np.ndarray, delay: np.ndarray,
                 h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`zoh_batch` for a few parameter sets, one at a time in plain floats: the numpy
     form costs about 0.1 ms per call whatever the batch (tens of tiny array operations),
-    the refinement's Levenberg-Marquardt calls it with 1-3 sets (issue 10: speed).  The
+    the refinement's Levenberg-Marquardt calls it with 1-3 sets (speed).  The
     same formulas (closed form for n = 1; for n = 2 the series of :func:`_expm2_aug`)."""
     B, n = a.shape
     nums = np.empty((B, n, n + 1))

@@ -71,7 +71,7 @@ def reduce_to_fotd(best: Model, starts: list[tuple[float, float, float]],
                 math.exp(min(float(x[1]), log_t_max)), math.exp(min(float(x[2]), log_t_max)))
 
     # the real and imaginary parts side by side (rows 0 and 1), so that each step of
-    # kappa2 is one array operation for both (issue 10: speed; element by element the
+    # kappa2 is one array operation for both (speed; element by element the
     # same arithmetic as the two separate rows it replaced, bit for bit)
     c_ri = np.stack((-Pr, Pi))  # K cos(wL) - Pr ..., K sin(wL) + Pi ...
     pw_ri = np.stack((Piw, Prw))  # ... + T w Pi, ... + T w Pr
@@ -82,7 +82,7 @@ def reduce_to_fotd(best: Model, starts: list[tuple[float, float, float]],
     out = np.empty(GRID)
 
     def kappa2(x: Vec) -> np.ndarray:
-        """kappa^2 on the grid in real arithmetic (issue 10: speed): with F = K e^{-jwL} /
+        """kappa^2 on the grid in real arithmetic (speed): with F = K e^{-jwL} /
         (1 + jwT) and Q = P (1 + jwT), |F - P|^2 = |K e^{-jwL} - Q|^2 / (1 + w^2 T^2) and
         1 + |F|^2 = (1 + w^2 T^2 + K^2) / (1 + w^2 T^2), so
         kappa^2 = |K e^{-jwL} - Q|^2 / ((1 + w^2 T^2 + K^2) (1 + |P|^2)):
@@ -151,7 +151,7 @@ def nelder_mead(f: Callable[[list[float]], float], x0: list[float], xatol: float
     coefficients, its initial simplex, its stopping rule: every vertex within ``xatol``
     and every value within ``fatol`` of the best, or ``maxiter`` iterations), step for step
     the same arithmetic in plain floats: scipy's per-evaluation bookkeeping (array copies,
-    wrappers, sorting arrays) cost about as much as this objective (issue 10: speed)."""
+    wrappers, sorting arrays) cost about as much as this objective (speed)."""
     n = len(x0)
     sim = [list(x0)]
     for k in range(n):

@@ -74,7 +74,7 @@ def _divided_difference_coefficients(x: np.ndarray) -> np.ndarray:
 class _Band:
     """Entries of a sparse B-spline design matrix by (row, column), read from its CSR
     arrays at once: scipy's sparse indexing costs about 50 us per lookup and the slicing
-    of its diagonals milliseconds on 10,000 samples (issue 10: speed).  A cubic
+    of its diagonals milliseconds on 10,000 samples (speed).  A cubic
     B-spline row has four neighbouring entries, so the matrix is a band."""
 
     def __init__(self, csr: Any):
@@ -111,7 +111,7 @@ def smoothing_spline_unit(y: np.ndarray, lam: float) -> BSpline:
     x = np.arange(n, dtype=float)
     t = np.r_[[x[0]] * 3, x, [x[-1]] * 3]
     # extrapolate=True: the same matrix (every x lies within [t[3], t[n]]) without
-    # scipy's bounds check, a Python min() and max() over the samples (issue 10: speed)
+    # scipy's bounds check, a Python min() and max() over the samples (speed)
     X_bspl = _Band(BSpline.design_matrix(x, t, 3, extrapolate=True).tocsr())
     X = np.zeros((5, n))
     for i in range(1, 4):
