@@ -143,20 +143,7 @@ class Relay(FunctionBlock):
 
     def execute(self, dt: float) -> None:
         if self.reset or not self.started:
-            self.started = True
-            self.t = 0.0
-            self.switches = 0
-            self.switch_times = []
-            self.t_period = math.nan
-            self.done = False
-            self.level = -1 if self.start_level < 0 else 1
-            self.amp_eff = self.amplitude
-            self.ramping = self.ramp_time > 0.0 and self.ramp_start < 1.0
-            self.amp_applied = 0.0
-            self.t_ramp = 0.0
-            self.ramp_held = False
-            self.t_hit = math.nan
-            self.hit_count = 0
+            self._restart()
             dt = 0.0
         self.t += dt
         t = self.t
@@ -167,32 +154,57 @@ class Relay(FunctionBlock):
             self.t_ramp += dt
         y = self.y
         if y == y and y not in (math.inf, -math.inf):
-            dev = s * (y - self.y0 - self.drift * t)
-            self.deviation = dev
-            eps = self.hysteresis
-            new_level = 0
-            if self.level > 0 and dev > eps:
-                new_level = -1
-            elif self.level < 0 and dev < -eps:
-                new_level = 1
-            if new_level:
-                if self.ramping:
-                    self.ramping = self.ramp_held = False
-                    # the amplitude applied so far; A(0) if the very first scan triggers
-                    a = self.amp_applied if self.amp_applied > 0.0 else self.ramp_amplitude(0.0)
-                    self.amp_eff = min(self.amplitude, a)
-                self._switch(new_level, t)
+            self._decide(s * (y - self.y0 - self.drift * t), t)
         if self.ramping:
-            a = self.ramp_amplitude(self.t_ramp)
-            if a >= self.amplitude:
-                self.ramping = False
-                self.ramp_held = False
-            self.amp_applied = a
-            self.u = self.u0 + (a if self.level > 0 else -self.gamma * a)
-            self.amp_eff = self.amplitude
+            self._ramp_output()
         self._levels()
         if not self.ramping:
             self.u = self.relay_high if self.level > 0 else self.relay_low
+
+    def _restart(self) -> None:
+        """A new experiment: time, switches and the ramp from the start."""
+        self.started = True
+        self.t = 0.0
+        self.switches = 0
+        self.switch_times = []
+        self.t_period = math.nan
+        self.done = False
+        self.level = -1 if self.start_level < 0 else 1
+        self.amp_eff = self.amplitude
+        self.ramping = self.ramp_time > 0.0 and self.ramp_start < 1.0
+        self.amp_applied = 0.0
+        self.t_ramp = 0.0
+        self.ramp_held = False
+        self.t_hit = math.nan
+        self.hit_count = 0
+
+    def _decide(self, dev: float, t: float) -> None:
+        """Switch when the valid deviation crosses the hysteresis against the level; a
+        switch during the ramp ends it at the amplitude applied so far."""
+        self.deviation = dev
+        eps = self.hysteresis
+        new_level = 0
+        if self.level > 0 and dev > eps:
+            new_level = -1
+        elif self.level < 0 and dev < -eps:
+            new_level = 1
+        if new_level:
+            if self.ramping:
+                self.ramping = self.ramp_held = False
+                # the amplitude applied so far; A(0) if the very first scan triggers
+                a = self.amp_applied if self.amp_applied > 0.0 else self.ramp_amplitude(0.0)
+                self.amp_eff = min(self.amplitude, a)
+            self._switch(new_level, t)
+
+    def _ramp_output(self) -> None:
+        """The exponential start's output at the ramp's own time (held while hit)."""
+        a = self.ramp_amplitude(self.t_ramp)
+        if a >= self.amplitude:
+            self.ramping = False
+            self.ramp_held = False
+        self.amp_applied = a
+        self.u = self.u0 + (a if self.level > 0 else -self.gamma * a)
+        self.amp_eff = self.amplitude
 
     def _ramp_hit(self, dev_raw: float, t: float) -> None:
         """Hold or release the ramp on m consecutive valid raw samples (see above)."""

@@ -501,6 +501,11 @@ class Autotuner(RelayExperiment):
         self.chirp.cold_start()
 
     def _check_parameters(self) -> str:
+        return (self._check_design() or super()._check_parameters()
+                or self._check_relay_values())
+
+    def _check_design(self) -> str:
+        """The design, RelAuto's switch limit and the order of the levels; latches them."""
         try:
             d = Design.parse(self.design)
         except (ValueError, TypeError) as exc:
@@ -522,9 +527,10 @@ class Autotuner(RelayExperiment):
             # so that the level before the chirp (after switch N − 1) is the high, weak one
             fl = "low" if self.n_end == 0 and d.switches % 2 == 0 else "high"
         self.lvl0 = -1 if fl == "low" else 1
-        problem = super()._check_parameters()
-        if problem:
-            return problem
+        return ""
+
+    def _check_relay_values(self) -> str:
+        """γ, the time limit, the exponential start and the chirp's amplitude."""
         checks = [
             (lambda: _finite(self.gamma) and self.gamma > 0,
              lambda: f"gamma must be finite and > 0, got {self.gamma!r}"),

@@ -150,17 +150,7 @@ class Projection:
         self._tmp = np.empty(self.N)
         # the Gram entries (i, j), j <= i, and how each is computed: 0 a dot product, 1 the
         # sum of row j (row i is the offset's ones), 2 of row i, 3 precomputed
-        self._pairs = []
-        for i in range(self.k):
-            for j in range(i + 1):
-                if i in self._const and j in self._const:
-                    self._pairs.append((i, j, 3, self._const_gram[(i, j)]))
-                elif i == self.i_offset:
-                    self._pairs.append((i, j, 1, 0.0))
-                elif j == self.i_offset:
-                    self._pairs.append((i, j, 2, 0.0))
-                else:
-                    self._pairs.append((i, j, 0, 0.0))
+        self._pairs = self._gram_plan()
         self._sum_y = float(self.y.sum())
         # one input row and the offset, nothing else (the plain FOTD/SOTD fits); two input
         # rows and the offset (the plain SOZTD/TOZTD)
@@ -169,6 +159,22 @@ class Projection:
         self.t, self.u, self.y_in = t, u, y  # for the screening's prefix (:meth:`cost_below`)
         self.u_rest = float(u[0]) if u_rest is None else float(u_rest)
         self._prefix: Projection | None = None
+
+    def _gram_plan(self) -> list[tuple[int, int, int, float]]:
+        """How each Gram entry (i, j), j <= i, is computed: 0 a dot product, 1 the sum of
+        row j (row i is the offset's ones), 2 of row i, 3 precomputed (with its value)."""
+        plan = []
+        for i in range(self.k):
+            for j in range(i + 1):
+                if i in self._const and j in self._const:
+                    plan.append((i, j, 3, self._const_gram[(i, j)]))
+                elif i == self.i_offset:
+                    plan.append((i, j, 1, 0.0))
+                elif j == self.i_offset:
+                    plan.append((i, j, 2, 0.0))
+                else:
+                    plan.append((i, j, 0, 0.0))
+        return plan
 
     def offset_of(self, theta: np.ndarray) -> float:
         return float(theta[self.i_offset]) if self.fixed_offset is None else self.fixed_offset
@@ -509,6 +515,63 @@ def _gram(J: np.ndarray) -> np.ndarray:
     return H
 
 
+def _fd_jacobian(res: Callable[[np.ndarray], np.ndarray], x: np.ndarray, r: np.ndarray,
+                 ubl: list[float], eye: np.ndarray) -> tuple[np.ndarray, list[float]]:
+    """Forward-difference Jacobian (m, N) at x, the m neighbours as one batch, each step
+    turned inwards where it would leave the upper bound; also x as a list of floats."""
+    xl = x.tolist()
+    dxl = [FD_STEP * max(abs(xi), 1.0) for xi in xl]
+    dxl = [-d if xi + d > u else d for xi, d, u in zip(xl, dxl, ubl, strict=True)]
+    dx = np.array(dxl)
+    J = res(x[None, :] + eye * dx)
+    J -= r  # in place: the neighbours' residuals become the differences
+    J /= dx[:, None]  # (m, N): rows are the partial derivatives
+    return J, xl
+
+
+def _free_variables(xl: list[float], gl: list[float], lbl: list[float],
+                    ubl: list[float]) -> list[bool]:
+    """The active set: a variable on a bound whose gradient points outwards is held."""
+    return [not ((xi <= lo and gi > 0) or (xi >= hi and gi < 0))
+            for xi, gi, lo, hi in zip(xl, gl, lbl, ubl, strict=True)]
+
+
+def _damped_step(res: Callable[[np.ndarray], np.ndarray], x: np.ndarray, c: float,
+                 H: np.ndarray, g: np.ndarray, hdl: list[float], free: list[bool],
+                 mu: float, used: int, max_eval: int, lb: np.ndarray, ub: np.ndarray
+                 ) -> tuple[tuple[np.ndarray, np.ndarray, float] | None, float, int]:
+    """Marquardt's damped step on the free variables, the damping raised until the clipped
+    trial point lowers the cost: ((x, residuals, cost) or None, damping, evaluations)."""
+    tiny = 1e-14 * max(max(hdl), 1e-300)
+    every = all(free)  # the usual case: no index copies (the same values)
+    if every:
+        D = np.diag(np.array([v + tiny for v in hdl]))
+        Hf, gf = H, g
+    else:
+        fm = np.array(free)
+        D = np.diag(np.array([v + tiny for v, f in zip(hdl, free, strict=True) if f]))
+        Hf, gf = H[np.ix_(fm, fm)], g[fm]
+    while used < max_eval and mu < 1e12:
+        try:
+            step = -np.linalg.solve(Hf + mu * D, gf)
+        except np.linalg.LinAlgError:
+            mu *= 10.0
+            continue
+        if every:
+            xn = x + step
+        else:
+            xn = x.copy()
+            xn[fm] += step
+        xn = _clip(xn, lb, ub)
+        rn = res(xn[None, :])[0]
+        used += 1
+        cn = float(rn @ rn)
+        if math.isfinite(cn) and cn < c:
+            return (xn, rn, cn), max(mu / 3.0, 1e-9), used
+        mu *= 4.0
+    return None, mu, used
+
+
 def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
                         lb: np.ndarray, ub: np.ndarray, max_eval: int,
                         xtol: float = 1e-8) -> tuple[np.ndarray, float]:
@@ -521,7 +584,9 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
     and kept only if it lowers the cost.  Stops when an accepted step lowers the cost by
     less than ``FTOL`` relative or moves x by less than ``xtol``, or after ``max_eval``
     evaluations.  Used by the refinement (:func:`_lsq`) and by the critically damped SOTD
-    (:func:`identification.identify.overdamped_sotd`)."""
+    (:func:`identification.identify.overdamped_sotd`).  The per-iteration logic on 2-4
+    numbers runs in plain floats (speed), element by element the same arithmetic as
+    array forms."""
     m = x0.size
     x = _clip(x0, lb, ub)
     r = res(x[None, :])[0]
@@ -531,62 +596,25 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
     used = 1
     mu = -1.0
     eye = np.eye(m)
-    # the bounds as floats: the per-iteration logic on 2-3 numbers in plain floats, the
-    # same arithmetic element by element as the array forms it replaced (speed)
     lbl, ubl = [float(v) for v in lb], [float(v) for v in ub]
     while used < max_eval:
-        xl = x.tolist()
-        dxl = [FD_STEP * max(abs(xi), 1.0) for xi in xl]
-        dxl = [-d if xi + d > u else d for xi, d, u in zip(xl, dxl, ubl, strict=True)]
-        dx = np.array(dxl)
-        J = res(x[None, :] + eye * dx)
+        J, xl = _fd_jacobian(res, x, r, ubl, eye)
         used += m
-        J -= r  # in place: the neighbours' residuals become the differences
-        J /= dx[:, None]  # (m, N): rows are the partial derivatives
         H = _gram(J)
         hdl = [float(H[i, i]) for i in range(m)]
         if not all(math.isfinite(v) for v in hdl):  # a non-finite entry of J makes its
             break  # row's sum of squares inf or nan: the same test as on J, without a pass
         g = J @ r
-        gl = g.tolist()
-        tiny = 1e-14 * max(max(hdl), 1e-300)
-        free = [not ((xi <= lo and gi > 0) or (xi >= hi and gi < 0))
-                for xi, gi, lo, hi in zip(xl, gl, lbl, ubl, strict=True)]
+        free = _free_variables(xl, g.tolist(), lbl, ubl)
         if not any(free):
             break
         if mu < 0:
             mu = 1e-3
-        every = all(free)  # the usual case: no index copies (the same values)
-        if every:
-            D = np.diag(np.array([v + tiny for v in hdl]))
-            Hf, gf = H, g
-        else:
-            fm = np.array(free)
-            D = np.diag(np.array([v + tiny for v, f in zip(hdl, free, strict=True) if f]))
-            Hf, gf = H[np.ix_(fm, fm)], g[fm]
-        accepted = False
-        while used < max_eval and mu < 1e12:
-            try:
-                step = -np.linalg.solve(Hf + mu * D, gf)
-            except np.linalg.LinAlgError:
-                mu *= 10.0
-                continue
-            if every:
-                xn = x + step
-            else:
-                xn = x.copy()
-                xn[fm] += step
-            xn = _clip(xn, lb, ub)
-            rn = res(xn[None, :])[0]
-            used += 1
-            cn = float(rn @ rn)
-            if math.isfinite(cn) and cn < c:
-                accepted = True
-                mu = max(mu / 3.0, 1e-9)
-                break
-            mu *= 4.0
-        if not accepted:
+        trial, mu, used = _damped_step(res, x, c, H, g, hdl, free, mu, used, max_eval,
+                                       lb, ub)
+        if trial is None:
             break
+        xn, rn, cn = trial
         moved = max(abs(a - b) / max(abs(b), 1.0)
                     for a, b in zip(xn.tolist(), xl, strict=True))
         gain = (c - cn) / c if c > 0 else 0.0
@@ -760,6 +788,60 @@ def decimate(t: np.ndarray, u: np.ndarray, y: np.ndarray,
     return tc, uc, yc
 
 
+def _warm_refit(proj: Projection, kind: str, a_s: np.ndarray, L_s: float, polish: bool,
+                extra_starts: list[tuple[np.ndarray, float]] | tuple, duration: float,
+                h: float, max_eval: int) -> tuple[np.ndarray, float, float]:
+    """The short refit from a warm start (a nuisance regressor added, or the polish of a
+    decimated search's optimum on every sample); returns (a, L, cost)."""
+    l_max = 0.5 * duration
+    a, L, cost = _optimise(proj, a_s, L_s, duration, h, max_eval)
+    if RELATIVE_DEGREE[kind] == 1 and not polish:
+        a, L, cost = _segments(proj, a, L, cost, duration, h, max_eval)
+    if polish and extra_starts:
+        # the polish of the coarse optimum may land elsewhere than the simpler model's
+        # polish did: the best nested start is polished too where it is better, so a
+        # richer model never ends worse than the simpler one on the full record either
+        nest = min(((proj.cost(np.maximum(np.asarray(an, dtype=float), 0.0),
+                               float(np.clip(Ln, 0.0, l_max))), np.asarray(an, dtype=float),
+                     float(Ln)) for an, Ln in extra_starts), key=lambda e: e[0])
+        if nest[0] < cost:
+            a2, L2, c2 = _optimise(proj, np.maximum(nest[1], 0.0),
+                                   float(np.clip(nest[2], 0.0, l_max)), duration, h,
+                                   max_eval)
+            if c2 < cost:
+                a, L, cost = a2, L2, c2
+    return a, L, cost
+
+
+def _searched_fit(proj: Projection, kind: str, starts: list[Candidate],
+                  extra_starts: list[tuple[np.ndarray, float]] | tuple, duration: float,
+                  h: float, max_eval: int
+                  ) -> tuple[np.ndarray, float, float, np.ndarray, float]:
+    """The global search: the best screened least-squares starts and the best nested start
+    (which guarantees a richer model never ends worse than the simpler one), each refined;
+    returns (a, L, cost) of the best and its start (a, L)."""
+    l_max = 0.5 * duration
+    cands = _starts(kind, starts, duration, h, l_max)
+    cands += [(np.maximum(np.asarray(a, dtype=float), 0.0), float(np.clip(L, 0.0, l_max)))
+              for a, L in extra_starts]
+    best = None
+    n_ls = len(cands) - len(extra_starts)
+    own = _screen(proj, cands, range(n_ls), OWN_STARTS)
+    nested = _screen(proj, cands, range(n_ls, len(cands)),
+                     1 if n_ls else NESTED_ONLY_STARTS)
+    for _, _, a_s0, L_s0 in own + nested:
+        a1, L1, c1 = _optimise(proj, a_s0, L_s0, duration, h, min(max_eval, START_EVAL))
+        if best is None or c1 < best[2]:
+            best = (a1, L1, c1, a_s0, L_s0)
+    assert best is not None
+    a, L, cost, a_s, L_s = best
+    if not n_ls:  # the TOZTD: four search parameters need more steps than a start's
+        a, L, cost = _optimise(proj, a, L, duration, h, max_eval)
+    if RELATIVE_DEGREE[kind] == 1:
+        a, L, cost = _segments(proj, a, L, cost, duration, h, max_eval)
+    return a, L, cost, a_s, L_s
+
+
 def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
            starts: list[Candidate], max_eval: int = MAX_EVAL, drift: bool = False,
            initial_state: bool = False,
@@ -780,7 +862,6 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
     block mean may mix the noise phase with the relay's first level).
     """
     duration = max(t[-1] - t[0], h)
-    l_max = 0.5 * duration
     coarse: FitResult | None = None
     q = -(-y.size // FIT_SAMPLES)
     if q > 1:
@@ -792,43 +873,11 @@ def refine(kind: str, t: np.ndarray, u: np.ndarray, y: np.ndarray, h: float,
     proj = Projection(kind, t, u, y, h, drift, initial_state, offset, u_rest)
     if warm is not None:
         a_s, L_s = np.asarray(warm[0], dtype=float), float(warm[1])
-        a, L, cost = _optimise(proj, a_s, L_s, duration, h, max_eval)
-        if RELATIVE_DEGREE[kind] == 1 and coarse is None:
-            a, L, cost = _segments(proj, a, L, cost, duration, h, max_eval)
-        if coarse is not None and extra_starts:
-            # the polish of the coarse optimum may land elsewhere than the simpler model's
-            # polish did: the best nested start is polished too where it is better, so a
-            # richer model never ends worse than the simpler one on the full record either
-            nest = min(((proj.cost(np.maximum(np.asarray(an, dtype=float), 0.0),
-                                   float(np.clip(Ln, 0.0, l_max))), np.asarray(an, dtype=float),
-                         float(Ln)) for an, Ln in extra_starts), key=lambda e: e[0])
-            if nest[0] < cost:
-                a2, L2, c2 = _optimise(proj, np.maximum(nest[1], 0.0),
-                                       float(np.clip(nest[2], 0.0, l_max)), duration, h,
-                                       max_eval)
-                if c2 < cost:
-                    a, L, cost = a2, L2, c2
+        a, L, cost = _warm_refit(proj, kind, a_s, L_s, coarse is not None, extra_starts,
+                                 duration, h, max_eval)
     else:
-        cands = _starts(kind, starts, duration, h, l_max)
-        cands += [(np.maximum(np.asarray(a, dtype=float), 0.0), float(np.clip(L, 0.0, l_max)))
-                  for a, L in extra_starts]
-        best = None
-        # from the best screened starts and the best nested start (the nested start
-        # guarantees a richer model never ends worse than the simpler one)
-        n_ls = len(cands) - len(extra_starts)
-        own = _screen(proj, cands, range(n_ls), OWN_STARTS)
-        nested = _screen(proj, cands, range(n_ls, len(cands)),
-                         1 if n_ls else NESTED_ONLY_STARTS)
-        for _, _, a_s0, L_s0 in own + nested:
-            a1, L1, c1 = _optimise(proj, a_s0, L_s0, duration, h, min(max_eval, START_EVAL))
-            if best is None or c1 < best[2]:
-                best = (a1, L1, c1, a_s0, L_s0)
-        assert best is not None
-        a, L, cost, a_s, L_s = best
-        if not n_ls:  # the TOZTD: four search parameters need more steps than a start's
-            a, L, cost = _optimise(proj, a, L, duration, h, max_eval)
-        if RELATIVE_DEGREE[kind] == 1:
-            a, L, cost = _segments(proj, a, L, cost, duration, h, max_eval)
+        a, L, cost, a_s, L_s = _searched_fit(proj, kind, starts, extra_starts, duration, h,
+                                             max_eval)
     evaluations = proj.evaluations + (coarse.evaluations if coarse is not None else 0)
     theta, r = proj.solve(a, L)
     b = theta[: proj.nforced]

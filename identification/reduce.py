@@ -159,49 +159,62 @@ def nelder_mead(f: Callable[[list[float]], float], x0: list[float], xatol: float
         y[k] = (1 + 0.05) * y[k] if y[k] != 0 else 0.00025
         sim.append(y)
     fsim = [f(v) for v in sim]
-    order = sorted(range(n + 1), key=fsim.__getitem__)
-    sim, fsim = [sim[i] for i in order], [fsim[i] for i in order]
+    sim, fsim = _sorted_simplex(sim, fsim)
     iterations = 1
     while iterations < maxiter:
         best, fbest = sim[0], fsim[0]
         if (_max_at_most((abs(v[i] - best[i]) for v in sim[1:] for i in range(n)), xatol)
                 and _max_at_most((abs(fbest - fv) for fv in fsim[1:]), fatol)):
             break
-        xbar = [c / n for c in _column_sums(sim[:-1])]
-        worst = sim[-1]
-        xr = [2.0 * xb - 1.0 * xw for xb, xw in zip(xbar, worst, strict=True)]
-        fxr = f(xr)
-        shrink = False
-        if fxr < fbest:
-            xe = [3.0 * xb - 2.0 * xw for xb, xw in zip(xbar, worst, strict=True)]
-            fxe = f(xe)
-            sim[-1], fsim[-1] = (xe, fxe) if fxe < fxr else (xr, fxr)
-        elif fxr < fsim[-2]:
-            sim[-1], fsim[-1] = xr, fxr
-        elif fxr < fsim[-1]:  # outside contraction
-            xc = [1.5 * xb - 0.5 * xw for xb, xw in zip(xbar, worst, strict=True)]
-            fxc = f(xc)
-            if fxc <= fxr:
-                sim[-1], fsim[-1] = xc, fxc
-            else:
-                shrink = True
-        else:  # inside contraction
-            xcc = [0.5 * xb + 0.5 * xw for xb, xw in zip(xbar, worst, strict=True)]
-            fxcc = f(xcc)
-            if fxcc < fsim[-1]:
-                sim[-1], fsim[-1] = xcc, fxcc
-            else:
-                shrink = True
+        shrink = _replace_worst(f, sim, fsim)
         iterations += 1
         if shrink:
             for j in range(1, n + 1):
                 sim[j] = [b + 0.5 * (v - b) for b, v in zip(best, sim[j], strict=True)]
                 fsim[j] = f(sim[j])
-            order = sorted(range(n + 1), key=fsim.__getitem__)
-            sim, fsim = [sim[i] for i in order], [fsim[i] for i in order]
+            sim, fsim = _sorted_simplex(sim, fsim)
         else:
             _insert_last(sim, fsim)
     return sim[0]
+
+
+def _sorted_simplex(sim: list[list[float]], fsim: list[float]
+                    ) -> tuple[list[list[float]], list[float]]:
+    """The vertices and their values, stably sorted by value."""
+    order = sorted(range(len(fsim)), key=fsim.__getitem__)
+    return [sim[i] for i in order], [fsim[i] for i in order]
+
+
+def _replace_worst(f: Callable[[list[float]], float], sim: list[list[float]],
+                   fsim: list[float]) -> bool:
+    """One Nelder-Mead step on the worst vertex (reflection, expansion, outside or inside
+    contraction), in place; True when none is accepted and the simplex must shrink."""
+    n = len(sim) - 1
+    xbar = [c / n for c in _column_sums(sim[:-1])]
+    worst = sim[-1]
+    xr = [2.0 * xb - 1.0 * xw for xb, xw in zip(xbar, worst, strict=True)]
+    fxr = f(xr)
+    if fxr < fsim[0]:
+        xe = [3.0 * xb - 2.0 * xw for xb, xw in zip(xbar, worst, strict=True)]
+        fxe = f(xe)
+        sim[-1], fsim[-1] = (xe, fxe) if fxe < fxr else (xr, fxr)
+        return False
+    if fxr < fsim[-2]:
+        sim[-1], fsim[-1] = xr, fxr
+        return False
+    if fxr < fsim[-1]:  # outside contraction
+        xc = [1.5 * xb - 0.5 * xw for xb, xw in zip(xbar, worst, strict=True)]
+        fxc = f(xc)
+        if fxc <= fxr:
+            sim[-1], fsim[-1] = xc, fxc
+            return False
+        return True
+    xcc = [0.5 * xb + 0.5 * xw for xb, xw in zip(xbar, worst, strict=True)]  # inside
+    fxcc = f(xcc)
+    if fxcc < fsim[-1]:
+        sim[-1], fsim[-1] = xcc, fxcc
+        return False
+    return True
 
 
 def _max_at_most(values: Iterator[float], tol: float) -> bool:
