@@ -119,6 +119,7 @@ BUILTIN_PROGRAMS: dict[str, str] = {
     "experiment": "plc_runtime.programs.autotune:make_experiment",
     "setpoint": "plc_runtime.programs.demo:make_setpoint",
     "pid_loop": "plc_runtime.programs.demo:make_pid_loop",
+    "pid_bank": "plc_runtime.programs.loop_bank:make_pid_bank",
     "blink": "plc_runtime.programs.demo:make_blink",
     "counter": "plc_runtime.programs.demo:make_counter",
     "increment": "plc_runtime.programs.demo:make_increment",
@@ -130,6 +131,7 @@ BUILTIN_PROGRAMS: dict[str, str] = {
 
 BUILTIN_DRIVERS: dict[str, str] = {
     "sim_plant": "plc_runtime.io.sim_plant:make_sim_plant",
+    "plant_bank": "plc_runtime.io.plant_bank:make_plant_bank",
     "can_io": "plc_runtime.io.can.driver:make_can_io",
     "canopen_io": "plc_runtime.io.canopen.driver:make_canopen_io",
     "hmi": "plc_runtime.io.hmi.driver:make_hmi",

@@ -9,8 +9,13 @@ Writes are coerced to the declared type; an undeclared name is an error.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from operator import itemgetter
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import numpy as np
 
 _TYPES: dict[str, type] = {"BOOL": bool, "INT": int, "DINT": int, "REAL": float, "LREAL": float}
 
@@ -84,6 +89,16 @@ class ProcessImage:
         """A copy of all values (for diagnostics and logs)."""
         return dict(self._values)
 
+    def real_block(self, names: Sequence[str]) -> RealBlock:
+        """Many REAL/LREAL variables read and written as one array (a bank of loops)."""
+        for name in names:
+            if name not in self._decl:
+                raise KeyError(f"process image has no variable {name!r}")
+            if self._cast[name] is not float:
+                raise TypeError(f"image variable {name!r} is {self._decl[name].type}, "
+                                f"not REAL or LREAL")
+        return RealBlock(self._values, tuple(names))
+
     def drive_safe(self) -> None:
         """Set every output that has a safe value to it (the watchdog's reaction)."""
         for name, decl in self._decl.items():
@@ -91,9 +106,37 @@ class ProcessImage:
                 self._values[name] = self._cast[name](decl.safe)
 
 
+class RealBlock:
+    """A fixed list of REAL variables of one image, read and written as a float array.
+
+    Made by :meth:`ProcessImage.real_block`, which has checked the names and types, so a
+    write stores Python floats without a per-variable cast: the cost of one C-level
+    dictionary update for the whole block."""
+
+    def __init__(self, values: dict[str, Any], names: tuple[str, ...]) -> None:
+        self._values = values
+        self.names = names
+        self._get = itemgetter(*names) if len(names) > 1 else None
+
+    def read(self) -> np.ndarray:
+        """The variables' values, in the order of ``names``."""
+        import numpy as np  # here, not at import: the image stays light for the CLI
+
+        if self._get is None:
+            return np.array([self._values[n] for n in self.names], dtype=float)
+        return np.array(self._get(self._values), dtype=float)
+
+    def write(self, values: np.ndarray) -> None:
+        """Store one value per variable (converted to Python floats)."""
+        import numpy as np
+
+        self._values.update(zip(self.names, np.asarray(values, dtype=float).tolist(),
+                                strict=True))
+
+
 def is_finite(value: float) -> bool:
     """True for a finite number; used by drivers to reject NaN/inf readings."""
     return isinstance(value, (int, float)) and math.isfinite(value)
 
 
-__all__ = ["ImageVar", "ProcessImage", "is_finite"]
+__all__ = ["ImageVar", "ProcessImage", "RealBlock", "is_finite"]
