@@ -60,14 +60,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import lfilter
-
-try:  # lfilter's own C kernel, without its argument checks (~8 us of ~50 per call here)
-    from scipy.signal._sigtools import _linear_filter
-except ImportError:  # a scipy without it: the public function
-    _linear_filter = None
 
 from .initial import NUMERATOR, ORDER, RELATIVE_DEGREE, Candidate
+
+# lfilter's own C kernel, without its argument checks (~8 us of ~50 per call here) and
+# without importing scipy.signal (identification/lfilter.py says why)
+from .lfilter import lfilter
+from .lfilter import linear_filter as _linear_filter
 from .models import Model, build, delayed, zoh_batch
 
 MAX_EVAL = 400  # evaluations of one Levenberg-Marquardt run at most (warm refits)

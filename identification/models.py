@@ -489,7 +489,7 @@ def delayed(u: np.ndarray, d: int) -> np.ndarray:
 
 def simulate(model: Model, u: np.ndarray, h: float) -> np.ndarray:
     """Exact response y_k = y(k h) to u held over [k h, (k+1) h), zero initial state."""
-    from scipy.signal import lfilter
+    from .lfilter import lfilter
 
     den = np.asarray(model.den, dtype=float)
     a = den[1:] / den[0]

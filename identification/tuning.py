@@ -91,8 +91,7 @@ def _unit_step(num: np.ndarray, den: np.ndarray,
     """(t, y, dy/dt) of the delay-free step response of num/den at STEP_SAMPLES + 1 points
     on [0, horizon], exact at every sample (zero-order hold of a constant input) and with the
     slope from the state equation, not a difference quotient."""
-    from scipy.signal import lfilter
-
+    from .lfilter import lfilter
     from .models import zoh_filters
 
     a = den[1:] / den[0]

@@ -4,8 +4,8 @@
 :class:`~identification.errors.LogError` for bad input.  Several readers may share an
 extension (python-can also writes ``.csv``): give ``sniff(path) -> bool`` and the first
 registered-later reader whose sniff accepts the file wins; a reader without ``sniff`` is the
-fallback for its extension.  Optional format modules (``can_log``) register themselves when
-importable.
+fallback for its extension.  Optional format modules (``can_formats``) register themselves
+when importable.
 
 After reading, :func:`read_log` merges the sidecar ``<log>.meta.json`` or
 ``<stem>.meta.json`` (the sequencer's meta: h, y0, noise_sigma, switch_times, ...) into
@@ -32,7 +32,7 @@ Reader = Callable[..., Experiment]
 Sniffer = Callable[[str], bool]
 
 _READERS: dict[str, list[tuple[Reader, Sniffer | None]]] = {}
-_OPTIONAL_MODULES = ("can_log",)
+_OPTIONAL_MODULES = ("can_formats",)
 _loaded_optional = False
 
 

@@ -16,7 +16,8 @@ checksum or length (frame number and timestamp), no experiment frames, and an ex
 without its END event (the log was cut: pass ``allow_incomplete=True`` to read what is
 there, e.g. the log a killed runtime left).  ``.csv`` is shared with the plain t,u,y CSV
 reader: this one claims a file whose header is python-can's
-``timestamp,arbitration_id,extended,remote,error,dlc,data``.
+``timestamp,arbitration_id,extended,remote,error,dlc,data``. The formats are registered
+by :mod:`identification.readers.can_formats`, which imports this module on first use.
 """
 
 from __future__ import annotations
@@ -34,10 +35,8 @@ import numpy as np
 from ..can_protocol import TEXT_KEYS, default_dbc, frame_checksum
 from ..errors import LogError
 from ..experiment import Experiment
-from . import register_reader
+from .can_formats import CAN_CSV_HEADER, EXTENSIONS, sniff_can_csv
 
-CAN_CSV_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
-EXTENSIONS = (".blf", ".asc", ".log", ".trc", ".db", ".mf4")
 _EXP_NAMES = ("EXP_Y", "EXP_U", "EXP_YF", "EXP_EVENT", "EXP_TEXT")
 _codecs: dict[str, _Decoder] = {}
 
@@ -89,12 +88,6 @@ def _get_codec(dbc: str | None) -> _Decoder:
     if path not in _codecs:
         _codecs[path] = _Decoder(path)
     return _codecs[path]
-
-
-def sniff_can_csv(path: str) -> bool:
-    """True if the file starts with python-can's CSV header."""
-    with open(path, encoding="utf-8", errors="replace") as fh:
-        return fh.readline().strip().replace(" ", "") == CAN_CSV_HEADER
 
 
 def check_blf(path: str) -> None:
@@ -325,11 +318,6 @@ def _texts(run: _Run) -> dict[str, str]:
     return {TEXT_KEYS.get(key, f"text{key}"):
             b"".join(parts[i] for i in sorted(parts)).rstrip(b"\0").decode("ascii", "replace")
             for key, parts in run.text.items()}
-
-
-for _ext in EXTENSIONS:
-    register_reader(_ext, read_can_log)
-register_reader(".csv", read_can_log, sniff=sniff_can_csv)
 
 
 __all__ = ["CAN_CSV_HEADER", "EXTENSIONS", "FrameError", "sniff_can_csv", "check_blf",
