@@ -1,4 +1,4 @@
-"""Calibration of the identification's 95 % nu-gap bound over the batch (issue 10).
+"""Calibration of the identification's 95 % nu-gap bound over the batch.
 
 For every case (batch process x design x seed, sigma = 0.01, the experiment made by the
 product's Autotuner, ``identification_accuracy.autotuner_experiment``) the product's
@@ -44,9 +44,6 @@ from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 SWEEP = (0.0, 0.05, 0.10, 0.15, 0.20, 0.30, 0.50, 1.0)  # c
 SWEEP_Z = (0.0, 0.5, 1.0, 1.5, 2.0)  # z: tau in units of the white residual's sd of f

@@ -10,7 +10,7 @@ suggested PI and PID on the true process exactly as the batch does
 (``plc_runtime.apps.batch.judge_on_truth``: M_s, load IAE / that of AMIGO PI from the
 truth's step-response FOTD). Prints per design the fraction with M_s <= 1.6 and load IAE
 <= 1.1x ("both"), and the misses. Used to choose the fallback limits without re-running
-the experiments (BENCHMARKS.md, issue 11 tunings).
+the experiments (the batch's tuning criteria).
 """
 
 from __future__ import annotations
@@ -22,8 +22,6 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import identification.identify  # noqa: E402,F401  (the module, for its limits)
 from identification.models import Model  # noqa: E402
