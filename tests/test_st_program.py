@@ -90,7 +90,8 @@ def test_st_syntax_error_is_a_config_error_with_file_and_line(tmp_path):
 
 @pytest.mark.parametrize("body,construct", [
     ("p : POINTER TO LREAL;", "POINTER"),
-    ("m : INT; END_VAR VAR_IN_OUT q : INT;", "VAR_IN_OUT"),
+    ("r : REFERENCE TO INT;", "REFERENCE"),
+    ("x AT %IX0.0 : BOOL;", "AT located variable"),
 ])
 def test_unsupported_declarations_name_the_construct(body, construct):
     src = f"FUNCTION_BLOCK F\nVAR\n{body}\nEND_VAR\nEND_FUNCTION_BLOCK\n"
@@ -104,12 +105,12 @@ def test_unsupported_statement_names_file_line_construct():
           "END_FUNCTION_BLOCK\n"
     with pytest.raises(STError) as exc:
         compile_source(src, "j.st")
-    assert str(exc.value).startswith("j.st:4: LABELED")
+    assert str(exc.value).startswith("j.st:4:1: JMP/label")
 
 
 def test_type_errors_are_reported():
     src = "FUNCTION_BLOCK F\nVAR i : INT; r : LREAL; END_VAR\ni := r;\nEND_FUNCTION_BLOCK\n"
-    with pytest.raises(STError, match=r"t.st:3: assignment: LREAL to INT needs a conversion"):
+    with pytest.raises(STError, match=r"t.st:3:6: assignment: LREAL to INT needs a conversion"):
         compile_source(src, "t.st")
 
 
@@ -191,7 +192,7 @@ def test_softplc_st_check(tmp_path, capsys):
     assert "FUNCTION_BLOCK Scale" in capsys.readouterr().out
     assert main(["st", "check", str(good), str(bad)]) == 2
     err = capsys.readouterr().err
-    assert f"{bad}:6: assignment: LREAL to DINT needs a conversion" in err
+    assert f"{bad}:6:6: assignment: LREAL to DINT needs a conversion" in err
 
 
 def test_double_tank_st_is_the_demo_with_st_blocks():

@@ -1,37 +1,38 @@
-"""Compile ST sources once: syntax trees and generated Python cached in memory and on disk.
+"""Compile ST sources once: the generated Python cached in memory and on disk.
 
-The blark parser (Earley) is slow, seconds per hundred lines on a loaded machine. Its
-syntax tree of a file depends only on the file's text and the blark version, so it is
-pickled under ``$SOFTPLC_ST_CACHE`` (default ``~/.cache/softplc/st``), keyed by their
-SHA-256; the generated Python of a compilation unit likewise (keyed by all its texts and
-the compiler version). A cache that cannot be read or written is skipped (compilation
-still works); only this user's own cache directory is ever read.
+The generated Python of a compilation unit is stored under ``$SOFTPLC_ST_CACHE`` (default
+``~/.cache/softplc/st``, see ``function_blocks.st.parsing``, which caches the syntax trees
+there too), keyed by the SHA-256 of all its texts and the compiler version. A cache that
+cannot be read or written is skipped (compilation still works).
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
-import pickle
 import sys
 import types
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from function_blocks.st.compiler import COMPILER_VERSION, Compiler
 from function_blocks.st.errors import STError
+from function_blocks.st.parsing import cache_dir
 
 _MEMORY: dict[str, CompiledUnit] = {}
 
 
 @dataclass
 class CompiledUnit:
-    """The POUs of one compilation: name (as declared) → class or function."""
+    """The POUs of one compilation: name (as declared) → class or function; ``notes``:
+    what the compiler ignored (pragmas), one ``FILE:LINE:COL: note: ...`` line each."""
 
     pous: dict[str, Any]
     python: str
     key: str
+    notes: list[str] = field(default_factory=list)
 
     def __getitem__(self, name: str) -> Any:
         for k, v in self.pous.items():
@@ -43,37 +44,6 @@ class CompiledUnit:
         return isinstance(name, str) and name.lower() in (k.lower() for k in self.pous)
 
 
-def _cache_dir() -> Path:
-    env = os.environ.get("SOFTPLC_ST_CACHE")
-    if env:
-        return Path(env)
-    return Path.home() / ".cache" / "softplc" / "st"
-
-
-def parse_cached(file: str, text: str, parse: Any) -> Any:
-    """``parse(file, text)``, its result cached on disk by the text's hash."""
-    import blark
-
-    version = getattr(blark, "__version__", "?")
-    key = hashlib.sha256(f"{version}\0{Path(file).name}\0{text}".encode()).hexdigest()[:24]
-    path = _cache_dir() / f"tree-{key}.pickle"
-    try:
-        with open(path, "rb") as fh:
-            return pickle.load(fh)  # noqa: S301 - our own cache of our own parse
-    except Exception:  # missing, unreadable or stale: parse again
-        pass
-    tree = parse(file, text)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        with open(tmp, "wb") as fh:
-            pickle.dump(tree, fh)
-        tmp.replace(path)
-    except Exception:  # a cache that cannot be written is skipped
-        pass
-    return tree
-
-
 def compile_source(text: str, file: str = "<st>") -> CompiledUnit:
     return compile_texts([(file, text)])
 
@@ -81,36 +51,57 @@ def compile_source(text: str, file: str = "<st>") -> CompiledUnit:
 def compile_files(paths: list[str | Path], with_library: bool = False) -> CompiledUnit:
     """Compile files together (one namespace); ``with_library`` adds the shipped sources."""
     sources: list[tuple[str, str]] = []
-    if with_library:
-        sources += _library_sources()
     for p in paths:
         path = Path(p)
         try:
             text = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise STError(str(path), None, "file", f"cannot read: {exc.strerror}") from exc
+        except UnicodeDecodeError as exc:
+            raise STError(str(path), None, "file", f"not UTF-8 text ({exc.reason} at byte "
+                          f"{exc.start})") from exc
         sources.append((str(path), text))
-    return compile_texts(sources)
+    library: list[tuple[str, str]] = []
+    if with_library:
+        # a library file given itself (checking the shipped sources) is not added twice
+        own = {_real(p) for p in paths}
+        library = [(p.name, p.read_text(encoding="utf-8")) for p in library_files()
+                   if _real(p) not in own]
+    return compile_texts(library + sources, library=len(library))
 
 
-def compile_texts(sources: list[tuple[str, str]]) -> CompiledUnit:
-    from function_blocks.st.compiler import COMPILER_VERSION, Compiler
+def _real(path: str | Path) -> str:
+    try:
+        return str(Path(path).resolve())
+    except OSError:
+        return str(path)
 
-    h = hashlib.sha256(COMPILER_VERSION.encode())
+
+def compile_texts(sources: list[tuple[str, str]], library: int = 0) -> CompiledUnit:
+    """Compile ``sources`` (file name, text) as one unit; the first ``library`` of them are
+    the shipped library (a user POU reusing one of its names is then an error)."""
+    h = hashlib.sha256(f"{COMPILER_VERSION}\0{library}".encode())
     for name, text in sources:
         h.update(b"\0" + Path(name).name.encode() + b"\0" + text.encode())
     key = h.hexdigest()[:24]
     unit = _MEMORY.get(key)
     if unit is not None:
         return unit
-    cached = _cache_dir() / f"{key}.py"
+    cached = cache_dir() / f"{key}.py"
     python = None
+    notes: list[str] = []
     try:
         python = cached.read_text(encoding="utf-8")
+        notes = [ln[len("# note: "):] for ln in python.splitlines()
+                 if ln.startswith("# note: ")]
     except OSError:
         pass
     if python is None:
-        python = Compiler(sources).compile()
+        compiler = Compiler(sources, library)
+        python = compiler.compile()
+        lib_files = {name for name, _ in sources[:library]}
+        notes = [n for n in compiler.notes if n.split(":", 1)[0] not in lib_files]
+        python = "".join(f"# note: {n}\n" for n in notes) + python
         try:
             cached.parent.mkdir(parents=True, exist_ok=True)
             tmp = cached.with_suffix(f".{os.getpid()}.tmp")
@@ -127,7 +118,7 @@ def compile_texts(sources: list[tuple[str, str]]) -> CompiledUnit:
     for obj in module.POUS.values():
         if isinstance(obj, type):
             obj.__module__ = modname
-    unit = CompiledUnit(dict(module.POUS), python, key)
+    unit = CompiledUnit(dict(module.POUS), python, key, notes)
     _MEMORY[key] = unit
     return unit
 
@@ -153,7 +144,8 @@ def library_block(name: str) -> Any:
 
 
 def check_file(path: str | Path) -> list[STError]:
-    """Syntax and support errors of one file compiled with the shipped library ([] = ok)."""
+    """Syntax and support errors of one file compiled with the shipped library ([] = ok);
+    a file of the library itself is checked with the rest of the library."""
     try:
         compile_files([path], with_library=True)
     except STError as exc:

@@ -1,4 +1,10 @@
-"""Statements and expressions of one POU body → lines of Python (used by the compiler)."""
+"""Statements and expressions of one POU body → lines of Python (used by the compiler).
+
+Integer stores wrap to the target's IEC width (``types.wrap_code``) unless the value is
+known to fit (``Expr.bounded``); TIME values are integers (ms, LTIME ns); a standard
+block's time member (float seconds) is converted at the call. Every loop back-edge checks
+the watchdog's deadline (``runtime.WATCHDOG``).
+"""
 
 from __future__ import annotations
 
@@ -7,13 +13,20 @@ from typing import TYPE_CHECKING, Any
 from blark import transform as tf
 
 from function_blocks.st import types as T
-from function_blocks.st.types import FBT, ArrayT, Elem, StructT, STType
+from function_blocks.st.model import FORMAL_NAMES, MATH1, POU, Expr, Symbol
+from function_blocks.st.types import FBT, ArrayT, Elem, EnumT, StructT, STType
 
 if TYPE_CHECKING:
-    from function_blocks.st.compiler import POU, Compiler, Expr, Symbol
+    from function_blocks.st.compiler import Compiler
 
 _CMP = {"=": "==", "<>": "!=", "<": "<", ">": ">", "<=": "<=", ">=": ">="}
-_CONV_TARGETS = T.INT_TYPES | T.REAL_TYPES | {"BOOL", "STRING"}
+_CONV_TARGETS = T.INT_TYPES | T.REAL_TYPES | T.TIME_TYPES | {"BOOL", "STRING", "WSTRING"}
+_CONV_SOURCES = _CONV_TARGETS | {"DATE", "TOD", "DT", "TIME_OF_DAY", "DATE_AND_TIME"}
+_DATE_NAMES = {"TIME_OF_DAY": "TOD", "DATE_AND_TIME": "DT"}
+
+
+def _expr(code: str, typ: STType, simple: bool = False, bounded: bool = False) -> Expr:
+    return Expr(code, typ, simple, bounded)
 
 
 class Scope:
@@ -24,6 +37,8 @@ class Scope:
         self.pou = pou
         self.symbols: dict[str, Symbol] = {}
         self.loop_depth = 0
+        self.calls: set[str] = set()
+        self.return_code = "_ret"
 
     def add(self, sym: Symbol) -> None:
         self.symbols[sym.name.lower()] = sym
@@ -34,15 +49,24 @@ class Scope:
             return []
         lines: list[str] = []
         for st in stl.statements:
-            meta = getattr(st, "meta", None)
-            if meta is not None and getattr(meta, "line", None):
-                self.c.line = meta.line
+            self.c.line, self.c.column = self.c.position(st)
             lines += self.statement(st)
         return lines
 
     def block(self, stl: Any) -> list[str]:
         lines = self.statements(stl)
         return ["    " + ln for ln in lines] or ["    pass"]
+
+    def loop_body(self, stl: Any, what: str, node: Any) -> list[str]:
+        """A loop's body, led by the watchdog's deadline check (the back-edge: every
+        iteration, also after CONTINUE, passes it)."""
+        line, _ = self.c.position(node)
+        check = (f"    if _clock() > _WD.deadline: _rt.watchdog_expired("
+                 f"{self.c.file!r}, {line}, {what!r})")
+        self.loop_depth += 1
+        body = self.block(stl)
+        self.loop_depth -= 1
+        return [check, *body]
 
     def statement(self, st: Any) -> list[str]:
         c = self.c
@@ -60,15 +84,11 @@ class Scope:
         if isinstance(st, tf.ForStatement):
             return self.for_loop(st)
         if isinstance(st, tf.WhileStatement):
-            self.loop_depth += 1
-            body = self.block(st.statements)
-            self.loop_depth -= 1
-            return [f"while {self.cond(st.expression)}:", *body]
+            cond = self.cond(st.expression)
+            return [f"while {cond}:", *self.loop_body(st.statements, "WHILE loop", st)]
         if isinstance(st, tf.RepeatStatement):
             first = c.new_temp("first")
-            self.loop_depth += 1
-            body = self.block(st.statements)
-            self.loop_depth -= 1
+            body = self.loop_body(st.statements, "REPEAT loop", st)
             return [f"{first} = True",
                     f"while {first} or not {self.cond(st.expression)}:",
                     f"    {first} = False", *body]
@@ -81,50 +101,56 @@ class Scope:
                 raise c.error("CONTINUE", "outside a loop", st)
             return ["continue"]
         if isinstance(st, tf.ReturnStatement):
-            return ["return _ret"] if self.pou.kind == "FUNCTION" else ["return"]
+            return [f"return {self.return_code}"] if self.pou.kind == "FUNCTION" else ["return"]
         if isinstance(st, tf.FunctionCallStatement):
             return self.call_statement(st)
         if isinstance(st, tf.NoOpStatement):
             return ["pass"]
+        if isinstance(st, (tf.JumpStatement, tf.LabeledStatement)):
+            raise c.unsupported(st, "JMP/label")
+        if isinstance(st, (tf.SetStatement, tf.ResetStatement)):
+            raise c.unsupported(st, "S=/R= (write IF x THEN y := TRUE; END_IF)")
+        if isinstance(st, tf.ReferenceAssignmentStatement):
+            raise c.error("REF=", "pointers and references are not supported by the softplc "
+                          "ST compiler; pass the variable as VAR_IN_OUT instead", st)
+        if isinstance(st, tf.ChainedFunctionCallStatement):
+            raise c.error("METHOD call", "object-oriented ST (METHOD, PROPERTY, THIS, SUPER) "
+                          "is not supported by the softplc ST compiler", st)
         raise c.unsupported(st, type(st).__name__.replace("Statement", "").upper() or None)
 
     def assignment(self, st: Any) -> list[str]:
+        if len(st.variables) == 1 and isinstance(st.expression, tf.FunctionCall):
+            pou = self.user_pou(st.expression)
+            if pou is not None and self.has_outputs(pou):
+                return self.function_with_outputs(st.expression, pou, st.variables[0])
         value = self.expr(st.expression)
-        lines: list[str] = []
         targets = [self.target(v) for v in st.variables]
-        for code, typ in targets:
-            lines.append(f"{code} = {self.coerce(value, typ, st)}")
-        if len(targets) > 1:  # a := b := expr: evaluate once
-            tmp = self.c.new_temp("v")
-            lines = [f"{tmp} = {value.code}"] + [
-                f"{code} = {self.coerce(_expr(tmp, value.type, True), typ, st)}"
-                for code, typ in targets
-            ]
-        return lines
+        if len(targets) == 1:
+            code, typ = targets[0]
+            return [f"{code} = {self.coerce(value, typ, st.expression)}"]
+        tmp = self.c.new_temp("v")  # a := b := expr: evaluate once
+        return [f"{tmp} = {value.code}"] + [
+            f"{code} = {self.coerce(_expr(tmp, value.type, True, value.bounded), typ, st)}"
+            for code, typ in targets
+        ]
 
     def coerce(self, value: Expr, target: STType, node: Any) -> str:
-        """Python code assigning ``value`` to a variable of type ``target``."""
+        """Python code storing ``value`` into a variable of type ``target``."""
         vt = value.type
+        if isinstance(target, EnumT) or isinstance(vt, EnumT):
+            if str(vt) == str(target):
+                return value.code
+            raise self.c.error("assignment", f"cannot assign {vt} to {target} (convert "
+                               "explicitly, e.g. TO_INT / a CASE)", node)
         if isinstance(target, Elem):
             if not isinstance(vt, Elem):
                 raise self.c.error("assignment", f"cannot assign {vt} to {target}", node)
-            if target.is_real:
-                if vt.is_int:
-                    return f"float({value.code})" if not value.code.lstrip("-").isdigit() \
-                        else repr(float(int(value.code)))
-                if vt.is_real:
-                    return value.code
-            elif target.is_int:
-                if vt.is_int:
-                    return value.code
-                if vt.is_real:
-                    raise self.c.error("assignment", f"{vt} to {target} needs a conversion "
-                                       f"(e.g. {vt.name.replace('ANY_', 'L')}_TO_{target})",
-                                       node)
-            elif target.is_bool and vt.is_bool:
-                return value.code
-            elif target.is_string and vt.is_string:
-                return value.code
+            code = self.coerce_elem(value, vt, target)
+            if code is not None:
+                return code
+            if target.is_int and vt.is_real:
+                raise self.c.error("assignment", f"{vt} to {target} needs a conversion "
+                                   f"(e.g. {vt.name.replace('ANY_', 'L')}_TO_{target})", node)
             raise self.c.error("assignment", f"cannot assign {vt} to {target}", node)
         if isinstance(target, FBT):
             raise self.c.error("assignment", f"an FB instance ({target}) is not assignable",
@@ -133,14 +159,42 @@ class Scope:
             raise self.c.error("assignment", f"cannot assign {vt} to {target}", node)
         return self.c.copy_code(value.code, target)
 
+    @staticmethod
+    def coerce_elem(value: Expr, vt: Elem, target: Elem) -> str | None:
+        if target.is_real:
+            if vt.is_int:
+                return f"float({value.code})" if not value.code.lstrip("-").isdigit() \
+                    else repr(float(int(value.code)))
+            return value.code if vt.is_real else None
+        if target.is_int:
+            if not vt.is_int:
+                return None
+            if value.bounded and T.fits(vt, target):
+                return value.code
+            if value.code.lstrip("-").isdigit():
+                lo, hi = target.int_range or (0, 0)
+                v = int(value.code)
+                if lo <= v <= hi:
+                    return value.code
+            return T.wrap_code(value.code, target)
+        if target == T.TIME_S:  # a standard block's time input: float seconds
+            if vt.is_time:
+                return f"({value.code}) * {T.TIME_UNIT_NS[vt.name] * 1e-9!r}"
+            return None
+        if target.is_string:
+            return value.code if vt.is_string else None
+        return value.code if vt.name == target.name else None
+
     def target(self, var: Any) -> tuple[str, STType]:
         e = self.variable(var, write=True)
         return e.code, e.type
 
     def case(self, st: Any) -> list[str]:
         sel = self.expr(st.expression)
-        if not (isinstance(sel.type, Elem) and (sel.type.is_int or sel.type.is_bool)):
-            raise self.c.error("CASE", f"selector must be an integer, not {sel.type}", st)
+        if not (isinstance(sel.type, EnumT) or
+                (isinstance(sel.type, Elem) and (sel.type.is_int or sel.type.is_bool))):
+            raise self.c.error("CASE", f"selector must be an integer or an enumeration, not "
+                               f"{sel.type}", st)
         tmp = sel.code if sel.simple else self.c.new_temp("case")
         lines = [] if sel.simple else [f"{tmp} = {sel.code}"]
         kw = "if"
@@ -148,10 +202,10 @@ class Scope:
             conds = []
             for m in el.matches:
                 if isinstance(m, tf.PartialSubrange):
-                    lo, hi = self.c.const_value(m.start), self.c.const_value(m.stop)
+                    lo, hi = self.label(m.start, sel.type), self.label(m.stop, sel.type)
                     conds.append(f"{lo!r} <= {tmp} <= {hi!r}")
                 else:
-                    conds.append(f"{tmp} == {self.c.const_value(m)!r}")
+                    conds.append(f"{tmp} == {self.label(m, sel.type)!r}")
             lines += [f"{kw} {' or '.join(conds)}:", *self.block(el.statements)]
             kw = "elif"
         if st.else_clause is not None:
@@ -159,6 +213,19 @@ class Scope:
                 return lines + self.statements(st.else_clause.statements)
             lines += ["else:", *self.block(st.else_clause.statements)]
         return lines
+
+    def label(self, node: Any, sel: STType) -> Any:
+        """The value of a CASE label: a literal, a VAR CONSTANT or an enum value."""
+        if isinstance(sel, EnumT):
+            text = str(node.name) if isinstance(node, tf.EnumeratedValue) else str(node)
+            if "." not in text and text.lower() in self.c.consts:
+                return self.c.consts[text.lower()].const_value
+            return self.c.enum_value(sel, text)
+        value, typ = self.c.const_expr(node)
+        if isinstance(typ, EnumT) or not (isinstance(typ, Elem) and (typ.is_int or
+                                                                      typ.is_bool)):
+            raise self.c.error("CASE", f"label {node} is not a {sel} constant", node)
+        return value
 
     def for_loop(self, st: Any) -> list[str]:
         ctrl = self.variable(st.control, write=True)
@@ -170,9 +237,7 @@ class Scope:
             if not (isinstance(part.type, Elem) and part.type.is_int):
                 raise self.c.error("FOR", "bounds and step must be integers", st)
         to, by = self.c.new_temp("to"), self.c.new_temp("by")
-        self.loop_depth += 1
-        body = self.block(st.statements)
-        self.loop_depth -= 1
+        body = self.loop_body(st.statements, "FOR loop", st)
         try:
             positive = int(step.code) > 0
             test = f"{ctrl.code} > {to}" if positive else f"{ctrl.code} < {to}"
@@ -186,6 +251,9 @@ class Scope:
     def call_statement(self, st: Any) -> list[str]:
         name = st.name
         if isinstance(name, tf.SimpleVariable) and str(name.name).lower() not in self.symbols:
+            pou = self.user_pou(st)
+            if pou is not None and self.has_outputs(pou):
+                return self.function_with_outputs(st, pou, None)
             e = self.function_call(st)  # a function called for nothing (allowed)
             return [e.code]
         inst = self.variable(name, write=False)
@@ -194,32 +262,135 @@ class Scope:
         fbt = inst.type
         tmp = self.c.new_temp("fb")
         lines = [f"{tmp} = {inst.code}"]
-        outs: list[tuple[str, Any, bool]] = []
+        after: list[str] = []
+        given: set[str] = set()
         for p in st.parameters:
             if isinstance(p, tf.OutputParameterAssignment):
-                outs.append((str(p.name.name), p.value, p.inverted))
+                after += self.fb_output(fbt, tmp, p, st)
                 continue
             if p.name is None:
                 raise self.c.error("call", f"FB call {name}: inputs must be named (x := ..)", st)
             pname = str(p.name.name)
             member = fbt.members.get(pname.lower())
-            if member is None or member[2] != "VAR_INPUT":
-                raise self.c.error("call", f"{fbt.name} has no input {pname}", st)
-            value = self.expr(p.value)
-            lines.append(f"{tmp}.{member[0]} = {self.coerce(value, member[1], st)}")
-        lines.append(f"{tmp}.{'_scan' if fbt.st else 'execute'}(_dt)")
-        for pname, target, inverted in outs:
-            member = fbt.members.get(pname.lower())
-            if member is None or member[2] != "VAR_OUTPUT":
-                raise self.c.error("call", f"{fbt.name} has no output {pname}", st)
-            if target is None:
+            if member is None or member[2] not in ("VAR_INPUT", "VAR_IN_OUT"):
+                raise self.c.error("call", f"{fbt.name} has no input {pname}", p)
+            given.add(pname.lower())
+            if member[2] == "VAR_IN_OUT":
+                lines_in, lines_out = self.in_out(tmp, member, p.value, st)
+                lines += lines_in
+                after += lines_out
                 continue
+            value = self.expr(p.value)
+            lines.append(f"{tmp}.{member[0]} = {self.coerce(value, member[1], p)}")
+        for low, (attr, _, sec) in fbt.members.items():
+            if sec == "VAR_IN_OUT" and low not in given:
+                raise self.c.error("call", f"{fbt.name}: the VAR_IN_OUT {attr} must be given in "
+                                   "every call", st)
+        lines.append(f"{tmp}.{'_scan' if fbt.st else 'execute'}(_dt)")
+        return lines + after
+
+    def in_out(self, tmp: str, member: tuple[str, STType, str], value: Any,
+               node: Any) -> tuple[list[str], list[str]]:
+        """VAR_IN_OUT: an array or structure is passed by reference; an elementary value is
+        copied in before the call and back after it."""
+        if not isinstance(value, (tf.SimpleVariable, tf.MultiElementVariable)):
+            raise self.c.error("call", f"the VAR_IN_OUT {member[0]} needs a variable", node)
+        src = self.variable(value, write=True)
+        if str(src.type) != str(member[1]):
+            raise self.c.error("call", f"the VAR_IN_OUT {member[0]} is {member[1]}, not "
+                               f"{src.type}", node)
+        if isinstance(member[1], (Elem, EnumT)):
+            return [f"{tmp}.{member[0]} = {src.code}"], [f"{src.code} = {tmp}.{member[0]}"]
+        return [f"{tmp}.{member[0]} = {src.code}"], []
+
+    def fb_output(self, fbt: FBT, tmp: str, p: Any, node: Any) -> list[str]:
+        pname = str(p.name.name)
+        member = fbt.members.get(pname.lower())
+        if member is None or member[2] != "VAR_OUTPUT":
+            raise self.c.error("call", f"{fbt.name} has no output {pname}", p)
+        if p.value is None:
+            return []
+        code, typ = self.target(p.value)
+        src = self.member_read(f"{tmp}.{member[0]}", member[1])
+        if p.inverted:
+            src = _expr(f"(not {src.code})", T.BOOL)
+        return [f"{code} = {self.coerce(src, typ, node)}"]
+
+    @staticmethod
+    def member_read(code: str, typ: STType) -> Expr:
+        if typ == T.TIME_S:
+            return _expr(f"_rt.s_to_ms({code})", T.TIME)
+        return _expr(code, typ, True, True)
+
+    # --- FUNCTIONs with VAR_IN_OUT / VAR_OUTPUT ---------------------------------------
+    def user_pou(self, node: Any) -> POU | None:
+        name = node.name
+        if not isinstance(name, tf.SimpleVariable):
+            return None
+        pou = self.c.pous.get(str(name.name).lower())
+        return pou if pou is not None and pou.kind == "FUNCTION" else None
+
+    @staticmethod
+    def has_outputs(pou: POU) -> bool:
+        return any(sec in ("VAR_IN_OUT", "VAR_OUTPUT") for _, _, sec in pou.params)
+
+    def function_with_outputs(self, call: Any, pou: POU, target: Any) -> list[str]:
+        """``[y :=] F(a, io := x, o => z)``: the function returns (result, in-outs,
+        outputs), assigned back after the call."""
+        ins = [p for p in pou.params if p[2] in ("VAR_INPUT", "VAR_IN_OUT")]
+        outs = [p for p in pou.params if p[2] in ("VAR_IN_OUT", "VAR_OUTPUT")]
+        given: dict[str, Any] = {}
+        positional: list[Any] = []
+        for p in call.parameters:
+            if p.name is None:
+                positional.append(p)
+                continue
+            given[str(p.name.name).lower()] = p
+        args, back = [], []
+        for k, (pname, ptype, sec) in enumerate(ins):
+            p = positional[k] if k < len(positional) else given.pop(pname.lower(), None)
+            if p is None:
+                if sec == "VAR_IN_OUT":
+                    raise self.c.error("call", f"{pou.name}: the VAR_IN_OUT {pname} must be "
+                                       "given", call)
+                raise self.c.error("call", f"{pou.name}: input {pname} missing", call)
+            if sec == "VAR_IN_OUT":
+                src = self.variable(p.value, write=True)
+                if str(src.type) != str(ptype):
+                    raise self.c.error("call", f"{pou.name}: the VAR_IN_OUT {pname} is {ptype}"
+                                       f", not {src.type}", p)
+                args.append(src.code)
+            else:
+                args.append(self.coerce(self.expr(p.value), ptype, p))
+        tmp = self.c.new_temp("r")
+        for k, (pname, ptype, sec) in enumerate(outs, start=1):
+            if sec == "VAR_IN_OUT":
+                back.append(f"{self.variable(self.param_of(ins, pname, call, positional, given), write=True).code} = {tmp}[{k}]")
+                continue
+            p = given.pop(pname.lower(), None)
+            if p is not None and p.value is not None:
+                code, typ = self.target(p.value)
+                back.append(f"{code} = {self.coerce(_expr(f'{tmp}[{k}]', ptype, True, True), typ, p)}")
+        if given:
+            raise self.c.error("call", f"{pou.name} has no parameter {', '.join(given)}", call)
+        self.calls.add(pou.name.lower())
+        lines = [f"{tmp} = F_{pou.name}({', '.join(args)})"]
+        if target is not None:
+            assert pou.return_type is not None
             code, typ = self.target(target)
-            src = _expr(f"{tmp}.{member[0]}", member[1], True)
-            if inverted:
-                src = _expr(f"(not {src.code})", T.BOOL)
-            lines.append(f"{code} = {self.coerce(src, typ, st)}")
-        return lines
+            lines.append(f"{code} = {self.coerce(_expr(f'{tmp}[0]', pou.return_type, True, True), typ, call)}")
+        return lines + back
+
+    @staticmethod
+    def param_of(ins: list, pname: str, call: Any, positional: list, given: dict) -> Any:
+        for k, (n, _, _) in enumerate(ins):
+            if n.lower() == pname.lower():
+                if k < len(positional):
+                    return positional[k].value
+        for p in call.parameters:
+            if p.name is not None and str(p.name.name).lower() == pname.lower():
+                return p.value
+        return None  # pragma: no cover - checked by the caller
 
     # --- expressions ----------------------------------------------------------------
     def cond(self, node: Any) -> str:
@@ -232,34 +403,51 @@ class Scope:
         c = self.c
         if isinstance(node, tf.Literal):
             code, _, typ = c.literal(node)
-            return _expr(code, typ, True)
+            return _expr(code, typ, True, True)
         if isinstance(node, (tf.SimpleVariable, tf.MultiElementVariable)):
             return self.variable(node, write=False)
         if isinstance(node, tf.ParenthesizedExpression):
             return self.expr(node.expr)
         if isinstance(node, tf.UnaryOperation):
-            e = self.expr(node.expr)
-            op = str(node.op).upper()
-            if op == "NOT":
-                if isinstance(e.type, Elem) and e.type.is_bool:
-                    return _expr(f"(not {e.code})", T.BOOL)
-                if isinstance(e.type, Elem) and e.type.is_int:
-                    return _expr(f"(~{e.code})", e.type)
-                raise c.error("NOT", f"operand must be BOOL or a bit string, not {e.type}", node)
-            if not (isinstance(e.type, Elem) and e.type.is_num):
-                raise c.error(op, f"operand must be a number, not {e.type}", node)
-            return _expr(f"({op}{e.code})", e.type)
+            return self.unary(node)
         if isinstance(node, tf.BinaryOperation):
             return self.binary(node)
         if isinstance(node, tf.FunctionCall):
             return self.function_call(node)
+        if isinstance(node, tf.EnumeratedValue):
+            value, typ = c.const_expr(node)
+            return _expr(repr(value), typ, True, True)
         raise c.unsupported(node, type(node).__name__)
+
+    def unary(self, node: Any) -> Expr:
+        c = self.c
+        e = self.expr(node.expr)
+        op = str(node.op).upper()
+        t = e.type
+        if op == "NOT":
+            if isinstance(t, Elem) and t.is_bool:
+                return _expr(f"(not {e.code})", T.BOOL)
+            if isinstance(t, Elem) and t.is_int:
+                rng = t.int_range
+                if rng is not None and rng[0] == 0:  # unsigned: complement within the width
+                    return _expr(f"({rng[1]} ^ {e.code})" if e.bounded else
+                                 f"(~{e.code} & {rng[1]})", t, False, True)
+                return _expr(f"(~{e.code})", t, False, e.bounded)
+            raise c.error("NOT", f"operand must be BOOL or a bit string, not {t}", node)
+        if not (isinstance(t, Elem) and (t.is_num or t.is_time)):
+            raise c.error(op, f"operand must be a number, not {t}", node)
+        return _expr(f"({op}{e.code})", t)
 
     def binary(self, node: Any) -> Expr:
         c = self.c
         op = str(node.op).upper()
         a, b = self.expr(node.left), self.expr(node.right)
         ta, tb = a.type, b.type
+        if isinstance(ta, EnumT) or isinstance(tb, EnumT):
+            if op in ("=", "<>") and str(ta) == str(tb):
+                return _expr(f"({a.code} {_CMP[op]} {b.code})", T.BOOL)
+            raise c.error(op, f"an enumeration can only be compared (= <>) with its own "
+                          f"values, not {ta} {op} {tb}", node)
         if not (isinstance(ta, Elem) and isinstance(tb, Elem)):
             raise c.error(op, f"operands must be elementary, not {ta} and {tb}", node)
         if op in _CMP:
@@ -275,8 +463,15 @@ class Scope:
                 return _expr(f"({a.code} {py} {b.code})", T.BOOL)
             if ta.is_int and tb.is_int and op in ("AND", "&", "OR", "XOR"):
                 py = {"AND": "&", "&": "&", "OR": "|", "XOR": "^"}[op]
-                return _expr(f"({a.code} {py} {b.code})", T.common_numeric(ta, tb))
+                bounded = a.bounded and b.bounded and "ANY_INT" not in (ta.name, tb.name)
+                return _expr(f"({a.code} {py} {b.code})", T.common_numeric(ta, tb), False,
+                             bounded)
             raise c.error(op, f"operands must both be BOOL or integers, not {ta}, {tb}", node)
+        if ta.is_time or tb.is_time:
+            return self.time_arith(op, a, b, node)
+        if ta.name in ("DATE", "TOD", "DT") or tb.name in ("DATE", "TOD", "DT"):
+            raise c.error(op, "arithmetic on DATE, TOD and DT is not supported by the softplc "
+                          "ST compiler (convert to an integer first)", node)
         if not (ta.is_num and tb.is_num):
             raise c.error(op, f"operands must be numbers, not {ta} and {tb}", node)
         rt = T.common_numeric(ta, tb)
@@ -300,37 +495,58 @@ class Scope:
             return _expr(f"_rt.expt({a.code}, {b.code})", T.LREAL)
         raise c.unsupported(node, f"operator {op}")
 
+    def time_arith(self, op: str, a: Expr, b: Expr, node: Any) -> Expr:
+        """TIME ± TIME, TIME * number, number * TIME, TIME / number (IEC ADD_TIME,
+        MUL_TIME, DIV_TIME): exact on the integer ms (LTIME ns); a real factor rounds."""
+        ta, tb = a.type, b.type
+        assert isinstance(ta, Elem) and isinstance(tb, Elem)
+        if op in ("+", "-") and ta.name == tb.name:
+            return _expr(f"({a.code} {op} {b.code})", ta)
+        if op == "*" and (ta.is_time != tb.is_time):
+            t, n = (a, b) if ta.is_time else (b, a)
+            if isinstance(n.type, Elem) and n.type.is_int:
+                return _expr(f"({t.code} * {n.code})", t.type)
+            if isinstance(n.type, Elem) and n.type.is_real:
+                return _expr(f"_rt.round_half_away({t.code} * {n.code})", t.type)
+        if op == "/" and ta.is_time and tb.is_num:
+            if tb.is_int:
+                return _expr(f"_rt.idiv({a.code}, {b.code})", ta)
+            return _expr(f"_rt.round_half_away(_rt.rdiv({a.code}, {b.code}))", ta)
+        raise self.c.error(op, f"{ta} {op} {tb} is not a TIME operation (TIME ± TIME, "
+                           "TIME * number, TIME / number)", node)
+
     def function_call(self, node: Any) -> Expr:
         c = self.c
         if node.dereferenced or not isinstance(node.name, tf.SimpleVariable):
-            raise c.unsupported(node, "call of a method/dereferenced result")
+            raise c.error("METHOD call", "object-oriented ST (METHOD, PROPERTY, THIS, SUPER) "
+                          "is not supported by the softplc ST compiler", node)
         name = str(node.name.name)
         up = name.upper()
         sym = self.symbols.get(name.lower())
         if sym is not None and isinstance(sym.type, FBT):
             raise c.error("call", f"{name} is an FB instance: call it as a statement", node)
+        pou = c.pous.get(name.lower())
+        if pou is not None and pou.kind == "FUNCTION" and self.has_outputs(pou):
+            raise c.error("call", f"{pou.name} has VAR_IN_OUT/VAR_OUTPUT: call it as a "
+                          "statement or as the whole right-hand side of an assignment", node)
         args: list[Expr] = []
         named: dict[str, Expr] = {}
         for p in node.parameters:
             if isinstance(p, tf.OutputParameterAssignment):
-                raise c.unsupported(node, "output parameter (=>) of a function")
+                raise c.error("call", f"{name} has no outputs (=>)", node)
             if p.name is None:
                 if named:
                     raise c.error("call", f"{name}: positional after named argument", node)
                 args.append(self.expr(p.value))
             else:
                 named[str(p.name.name).upper()] = self.expr(p.value)
-        pou = c.pous.get(name.lower())
         if pou is not None and pou.kind == "FUNCTION":
             return self.user_function(pou, args, named, node)
         if named:
-            formal = _FORMAL_NAMES.get(up)
+            formal = FORMAL_NAMES.get(up)
             if formal is None or len(args):
                 raise c.error("call", f"{name}: named arguments not supported here", node)
-            try:
-                args = [named.pop(f) for f in formal if f in named]
-            except KeyError:  # pragma: no cover
-                pass
+            args = [named.pop(f) for f in formal if f in named]
             if named:
                 raise c.error("call", f"{name}: unknown parameter(s) {', '.join(named)}", node)
         return self.standard_function(up, args, node)
@@ -352,7 +568,8 @@ class Scope:
         if named:
             raise self.c.error("call", f"{pou.name} has no input {', '.join(named)}", node)
         assert pou.return_type is not None
-        return _expr(f"F_{pou.name}({', '.join(codes)})", pou.return_type)
+        self.calls.add(pou.name.lower())
+        return _expr(f"F_{pou.name}({', '.join(codes)})", pou.return_type, False, True)
 
     def standard_function(self, up: str, args: list[Expr], node: Any) -> Expr:
         c = self.c
@@ -361,51 +578,40 @@ class Scope:
             if len(args) != n:
                 raise c.error(up, f"takes {n} argument(s), got {len(args)}", node)
 
-        def num(e: Expr) -> None:
-            if not (isinstance(e.type, Elem) and e.type.is_num):
+        def num(e: Expr, time_ok: bool = False) -> None:
+            ok = isinstance(e.type, Elem) and (e.type.is_num or (time_ok and e.type.is_time))
+            if not ok:
                 raise c.error(up, f"argument must be a number, not {e.type}", node)
 
-        from function_blocks.st.compiler import _MATH1
-
-        if up in _MATH1:
+        if up in MATH1:
             need(1)
-            num(args[0])
+            num(args[0], up == "ABS")
             a = args[0]
             if up == "ABS":
                 return _expr(f"abs({a.code})", a.type)
             if up == "SQRT" and a.simple:
                 return _expr(f"(_sqrt({a.code}) if {a.code} >= 0.0 else _NAN)", T.LREAL)
-            return _expr(f"{_MATH1[up]}({a.code})", T.LREAL)
+            return _expr(f"{MATH1[up]}({a.code})", T.LREAL)
         if up == "EXPT":
             need(2)
             num(args[0])
             num(args[1])
             return _expr(f"_rt.expt({args[0].code}, {args[1].code})", T.LREAL)
-        if up in ("MIN", "MAX"):
-            if len(args) < 2:
-                raise c.error(up, "takes at least 2 arguments", node)
-            typ = args[0].type
-            for a in args:
-                num(a)
-                typ = T.common_numeric(typ, a.type)
-            return _expr(f"{up.lower()}({', '.join(a.code for a in args)})", typ)
-        if up == "LIMIT":
-            need(3)
-            for a in args:
-                num(a)
-            typ = T.common_numeric(T.common_numeric(args[0].type, args[1].type), args[2].type)
-            return _expr(f"_rt.limit({', '.join(a.code for a in args)})", typ)
+        if up in ("MIN", "MAX", "LIMIT"):
+            return self.min_max(up, args, node)
         if up == "SEL":
             need(3)
             g = args[0]
             if not (isinstance(g.type, Elem) and g.type.is_bool):
                 raise c.error("SEL", "G must be BOOL", node)
             return _expr(f"({args[2].code} if {g.code} else {args[1].code})",
-                         _join(args[1].type, args[2].type))
+                         _join(args[1].type, args[2].type),
+                         False, args[1].bounded and args[2].bounded)
         if up == "MUX":
             if len(args) < 2:
                 raise c.error("MUX", "needs K and at least one input", node)
-            return _expr(f"_rt.mux({', '.join(a.code for a in args)})", args[1].type)
+            return _expr(f"_rt.mux({', '.join(a.code for a in args)})", args[1].type,
+                         False, all(a.bounded for a in args[1:]))
         if up == "MOVE":
             need(1)
             return args[0]
@@ -413,46 +619,115 @@ class Scope:
             need(1)
             num(args[0])
             return _expr(f"_rt.trunc({args[0].code})", T.DINT)
+        if up in ("SHL", "SHR", "ROL", "ROR"):
+            return self.shift(up, args, node)
+        string = self.string_function(up, args, node)
+        if string is not None:
+            return string
+        conv = _conversion(up)
+        if conv is not None:
+            need(1)
+            return self.conversion(conv[0], conv[1], args[0], node)
+        raise c.error("call", f"unknown function {up} (not a standard function and not "
+                      "declared in the sources)", node)
+
+    def min_max(self, up: str, args: list[Expr], node: Any) -> Expr:
+        c = self.c
+        if up == "LIMIT" and len(args) != 3:
+            raise c.error(up, f"takes 3 argument(s), got {len(args)}", node)
+        if len(args) < 2:
+            raise c.error(up, "takes at least 2 arguments", node)
+        types = [a.type for a in args]
+        if all(isinstance(t, Elem) and t.is_time for t in types):
+            if len({str(t) for t in types}) != 1:
+                raise c.error(up, "TIME and LTIME arguments cannot be mixed", node)
+            typ: Elem = types[0]  # type: ignore[assignment]
+        else:
+            typ = T.ANY_INT
+            for a in args:
+                if not (isinstance(a.type, Elem) and a.type.is_num):
+                    raise c.error(up, f"argument must be a number, not {a.type}", node)
+                typ = T.common_numeric(typ, a.type)
+        codes = ", ".join(a.code for a in args)
+        bounded = all(a.bounded for a in args)
+        if up == "LIMIT":
+            return _expr(f"_rt.limit({codes})", typ, False, bounded)
+        return _expr(f"{up.lower()}({codes})", typ, False, bounded)
+
+    def shift(self, up: str, args: list[Expr], node: Any) -> Expr:
+        if len(args) != 2:
+            raise self.c.error(up, f"takes 2 argument(s), got {len(args)}", node)
+        x, n = args
+        if not (isinstance(x.type, Elem) and x.type.int_range and x.type.int_range[0] == 0):
+            raise self.c.error(up, f"IN must be a bit string (BYTE, WORD, DWORD, LWORD) or an "
+                               f"unsigned integer, not {x.type}", node)
+        bits = x.type.int_range[1].bit_length()
+        mask = x.type.int_range[1]
+        if up == "SHL":
+            return _expr(f"(({x.code} << {n.code}) & {mask})", x.type, False, True)
+        if up == "SHR":
+            return _expr(f"({x.code} >> {n.code})", x.type, False, x.bounded)
+        return _expr(f"_rt.rotate({x.code}, {n.code}, {bits}, {up == 'ROL'})", x.type, False,
+                     True)
+
+    def string_function(self, up: str, args: list[Expr], node: Any) -> Expr | None:
+        c = self.c
         if up == "CONCAT":
             for a in args:
                 if not (isinstance(a.type, Elem) and a.type.is_string):
                     raise c.error("CONCAT", f"arguments must be STRING, not {a.type}", node)
             return _expr(f"({' + '.join(a.code for a in args)})", T.STRING)
+        want = {"LEN": 1, "LEFT": 2, "RIGHT": 2, "MID": 3, "FIND": 2}.get(up)
+        if want is None:
+            return None
+        if len(args) != want:
+            raise c.error(up, f"takes {want} argument(s), got {len(args)}", node)
         if up == "LEN":
-            need(1)
             return _expr(f"len({args[0].code})", T.DINT)
         if up in ("LEFT", "RIGHT"):
-            need(2)
             s, n = args[0].code, args[1].code
             code = f"{s}[:{n}]" if up == "LEFT" else f"({s}[-{n}:] if {n} > 0 else '')"
             return _expr(code, T.STRING)
         if up == "MID":
-            need(3)
             return _expr(f"_rt.mid({', '.join(a.code for a in args)})", T.STRING)
-        if up == "FIND":
-            need(2)
-            return _expr(f"_rt.find({args[0].code}, {args[1].code})", T.DINT)
-        conv = _conversion_target(up)
-        if conv is not None:
-            need(1)
-            return self.conversion(conv, args[0], node)
-        raise c.error("call", f"unknown function {up} (not a standard function and not "
-                      "declared in the sources)", node)
+        return _expr(f"_rt.find({args[0].code}, {args[1].code})", T.DINT)
 
-    def conversion(self, target: str, a: Expr, node: Any) -> Expr:
-        if not isinstance(a.type, Elem):
-            raise self.c.error(f"TO_{target}", f"cannot convert {a.type}", node)
-        if a.type.name in ("TIME", "LTIME"):
-            raise self.c.unsupported(node, "TIME conversion")
-        if target in T.REAL_TYPES:
-            if a.type.is_string:
-                return _expr(f"_rt.to_real({a.code})", T.Elem(target))
-            return _expr(f"float({a.code})", T.Elem(target))
-        if target in T.INT_TYPES:
-            return _expr(f"_rt.to_int({a.code}, {target!r})", T.Elem(target))
-        if target == "BOOL":
+    def conversion(self, source: str | None, target: str, a: Expr, node: Any) -> Expr:
+        """``X_TO_Y`` / ``TO_Y``: reals round half away from zero, integers wrap; TIME is
+        ms (LTIME ns), as CODESYS' TIME_TO_* conversions."""
+        c = self.c
+        st = a.type
+        if isinstance(st, EnumT):
+            st = st.base
+        if not isinstance(st, Elem):
+            raise c.error(f"TO_{target}", f"cannot convert {a.type}", node)
+        if source is not None and _DATE_NAMES.get(source, source) != st.name and not (
+                source in T.INT_TYPES | T.REAL_TYPES and st.name in ("ANY_INT", "ANY_REAL")):
+            raise c.error(f"{source}_TO_{target}", f"the argument is {st}, not {source}", node)
+        target = "STRING" if target == "WSTRING" else target
+        tt = T.Elem(target)
+        if st.is_time and tt.is_time:
+            f, g = T.TIME_UNIT_NS[st.name], T.TIME_UNIT_NS[tt.name]
+            code = a.code if f == g else f"({a.code} * {f // g})" if f > g else \
+                f"_rt.idiv({a.code}, {g // f})"
+            return _expr(code, tt)
+        if tt.is_real:
+            if st.is_string:
+                return _expr(f"_rt.to_real({a.code})", tt)
+            if st.is_num or st.is_time or st.name in ("DATE", "TOD", "DT"):
+                return _expr(f"float({a.code})", tt)
+        if tt.is_int and (st.is_num or st.is_time or st.is_bool or st.is_string
+                          or st.name in ("DATE", "TOD", "DT")):
+            return _expr(f"_rt.to_int({a.code}, {target!r})", tt, False, True)
+        if tt.is_time and (st.is_num or st.is_string):
+            return _expr(f"_rt.to_time({a.code})", tt)
+        if tt.is_bool:
             return _expr(f"_rt.to_bool({a.code})", T.BOOL)
-        return _expr(f"_rt.to_string({a.code})", T.STRING)
+        if tt.is_string:
+            if st.is_time:
+                return _expr(f"_rt.time_to_string({a.code}, {st.name!r})", T.STRING)
+            return _expr(f"_rt.to_string({a.code})", T.STRING)
+        raise c.error(f"TO_{target}", f"cannot convert {st} to {target}", node)
 
     # --- variables ------------------------------------------------------------------
     def variable(self, node: Any, write: bool) -> Expr:
@@ -463,51 +738,77 @@ class Scope:
             head, elements = node.name, node.elements
         else:
             raise c.unsupported(node, type(node).__name__)
-        if head.dereferenced:
-            raise c.unsupported(node, "dereference ^")
+        if head.dereferenced or getattr(node, "dereferenced", False):
+            raise c.error("dereference ^", "pointers and references are not supported by "
+                          "the softplc ST compiler; pass the variable as VAR_IN_OUT", node)
         name = str(head.name)
         sym = self.symbols.get(name.lower())
         if sym is None:
-            raise c.error("name", f"{name} is not declared in {self.pou.name}", node)
+            return self.not_a_variable(name, elements, write, node)
         if sym.section == "CONSTANT":
             if write:
                 raise c.error("assignment", f"{name} is a constant", node)
             if elements:
                 raise c.unsupported(node, "constant array/structure")
-            return _expr(sym.code, sym.type, True)
+            return _expr(sym.code, sym.type, True, True)
         code, typ = sym.code, sym.type
         simple = True
         for el in elements:
             if getattr(el, "dereferenced", False):
-                raise c.unsupported(node, "dereference ^")
+                raise c.error("dereference ^", "pointers and references are not supported "
+                              "by the softplc ST compiler", node)
             if isinstance(el, tf.FieldSelector):
-                fname = str(el.field.name)
-                if isinstance(typ, StructT):
-                    f = typ.fields.get(fname.lower())
-                    if f is None:
-                        raise c.error("name", f"{typ} has no field {fname}", node)
-                    code, typ = f"{code}.{f[0]}", f[1]
-                elif isinstance(typ, FBT):
-                    m = typ.members.get(fname.lower())
-                    if m is None or (m[2] == "VAR" and typ.st):
-                        raise c.error("name", f"{typ} has no input/output {fname}", node)
-                    if write and m[2] == "VAR_OUTPUT":
-                        raise c.error("assignment", f"{typ}.{fname} is an output", node)
-                    code, typ = f"{code}.{m[0]}", m[1]
-                else:
-                    raise c.error("name", f"{name} has no fields (type {typ})", node)
+                code, typ = self.field(code, typ, str(el.field.name), name, write, node)
+                if typ == T.TIME_S and not write:
+                    return self.member_read(code, typ)
             elif isinstance(el, tf.SubscriptList):
                 if not isinstance(typ, ArrayT):
-                    raise c.error("index", f"{name} is not an array", node)
+                    raise c.error("index", f"{name} is not an array", el)
                 if len(el.subscripts) != len(typ.dims):
-                    raise c.error("index", f"{name} has {len(typ.dims)} dimension(s)", node)
+                    raise c.error("index", f"{name} has {len(typ.dims)} dimension(s)", el)
                 for sub, (lo, hi) in zip(el.subscripts, typ.dims, strict=True):
                     code = f"{code}[{self.index(sub, lo, hi, name)}]"
                 typ = typ.elem
                 simple = False
             else:  # pragma: no cover
                 raise c.unsupported(node, type(el).__name__)
-        return _expr(code, typ, simple)
+        return _expr(code, typ, simple, True)
+
+    def not_a_variable(self, name: str, elements: list, write: bool, node: Any) -> Expr:
+        """``E_State.Running`` or an unqualified ``Running``: an enum value (constant)."""
+        c = self.c
+        enum = c.enums.get(name.lower())
+        if enum is not None and len(elements) == 1 and isinstance(elements[0], tf.FieldSelector):
+            if write:
+                raise c.error("assignment", f"{name}.{elements[0].field.name} is a constant",
+                              node)
+            value = c.enum_value(enum, f"{name}.{elements[0].field.name}")
+            return _expr(repr(value), enum, True, True)
+        if not elements:
+            found = c.bare_enum_value(name)
+            if found is not None and not write:
+                return _expr(repr(found[1]), found[0], True, True)
+        if name.upper() in ("THIS", "SUPER"):
+            raise c.error(name.upper(), "object-oriented ST (METHOD, PROPERTY, THIS, SUPER) is "
+                          "not supported by the softplc ST compiler", node)
+        raise c.error("name", f"{name} is not declared in {self.pou.name}", node)
+
+    def field(self, code: str, typ: STType, fname: str, name: str, write: bool,
+              node: Any) -> tuple[str, STType]:
+        c = self.c
+        if isinstance(typ, StructT):
+            f = typ.fields.get(fname.lower())
+            if f is None:
+                raise c.error("name", f"{typ} has no member {fname}", node)
+            return f"{code}.{f[0]}", f[1]
+        if isinstance(typ, FBT):
+            m = typ.members.get(fname.lower())
+            if m is None or (m[2] == "VAR" and typ.st):
+                raise c.error("name", f"{typ} has no input/output {fname}", node)
+            if write and m[2] == "VAR_OUTPUT":
+                raise c.error("assignment", f"{typ}.{fname} is an output", node)
+            return f"{code}.{m[0]}", m[1]
+        raise c.error("name", f"{name} has no members (type {typ})", node)
 
     def index(self, sub: Any, lo: int, hi: int, name: str) -> str:
         e = self.expr(sub)
@@ -530,24 +831,14 @@ class Scope:
         return f"({v} := {e.code}, {check})[1]"
 
 
-_FORMAL_NAMES = {
-    "LIMIT": ("MN", "IN", "MX"), "SEL": ("G", "IN0", "IN1"), "EXPT": ("IN1", "IN2"),
-    "MOVE": ("IN",), "TRUNC": ("IN",), "LEN": ("IN",), "LEFT": ("IN", "L"),
-    "RIGHT": ("IN", "L"), "MID": ("IN", "L", "P"), "FIND": ("IN1", "IN2"),
-    "ABS": ("IN",), "SQRT": ("IN",), "EXP": ("IN",), "LN": ("IN",), "LOG": ("IN",),
-    "SIN": ("IN",), "COS": ("IN",), "TAN": ("IN",),
-}  # fmt: skip
-
-
-def _conversion_target(up: str) -> str | None:
+def _conversion(up: str) -> tuple[str | None, str] | None:
+    """``X_TO_Y`` → (X, Y), ``TO_Y`` → (None, Y); None when ``up`` is neither."""
     if up.startswith("TO_") and up[3:] in _CONV_TARGETS:
-        return up[3:]
+        return None, up[3:]
     if "_TO_" in up:
         src, _, dst = up.partition("_TO_")
-        if dst in _CONV_TARGETS and (src in _CONV_TARGETS or src in ("TIME", "LTIME")):
-            if src in ("TIME", "LTIME"):
-                return None
-            return dst
+        if dst in _CONV_TARGETS and src in _CONV_SOURCES:
+            return src, dst
     return None
 
 
@@ -555,9 +846,3 @@ def _join(a: STType, b: STType) -> STType:
     if isinstance(a, Elem) and isinstance(b, Elem) and a.is_num and b.is_num:
         return T.common_numeric(a, b)
     return a
-
-
-def _expr(code: str, typ: STType, simple: bool = False) -> Expr:
-    from function_blocks.st.compiler import Expr
-
-    return Expr(code, typ, simple)

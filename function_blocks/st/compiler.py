@@ -3,157 +3,132 @@
 The compiler walks blark's syntax tree (``blark.parse_source_code(...).transform()``) and
 writes one Python module: a ``FunctionBlock`` subclass per FUNCTION_BLOCK or PROGRAM, a
 Python function per FUNCTION, a slotted class per STRUCT. The module is executed once
-and cached (see ``function_blocks.st.cache``).
+and cached (see ``function_blocks.st.cache``). Statements and expressions are generated
+by ``function_blocks.st.codegen``; what the two share is in ``function_blocks.st.model``.
 
 Semantics (what a PLC does, not what Python does):
 
-- BOOL → bool; SINT … LINT, USINT … ULINT, BYTE … LWORD → int (no wrap on arithmetic, the
-  conversions X_TO_INT wrap); REAL, LREAL → float (both computed in 64 bits); STRING →
-  str; TIME → float seconds (``T#1.5s`` → 1.5), the unit of our standard timers.
+- BOOL → bool; SINT … LINT, USINT … ULINT, BYTE … LWORD → int, kept in their IEC width:
+  a value stored (assignment, FB input, function argument and result, conversion) wraps
+  in two's complement as on CODESYS and TwinCAT; intermediate results are exact. ``NOT``
+  on a bit string or unsigned integer complements within its width (``NOT BYTE#16#0F`` =
+  240). REAL, LREAL → float (both computed in 64 bits); STRING → str; TIME → integer
+  milliseconds, LTIME → integer nanoseconds (exact: ``T#100MS * 3 = T#300MS``); DATE, DT
+  → integer seconds since 1970-01-01, TOD → integer milliseconds since midnight
+  (CODESYS' representations); enumerations → their integer values.
 - Real division and the mathematical functions are IEEE 754 with traps masked
   (x/0 = ±inf, 0/0 = NaN, SQRT(−1) = NaN), integer ``/`` and MOD truncate towards zero.
 - Arrays keep their declared bounds; an index outside them is a run-time error
   (``STRuntimeError``), never a silent wrap-around. Structures and arrays are values
-  (assignment copies).
+  (assignment copies). Every initial value (variables, STRUCT members, arrays, FB
+  instances ``tmr : TON := (PT := T#1S)``) is honoured or is a compile error.
 - FB instances are persistent members; ``inst(IN := x, Q => q)`` assigns the inputs,
-  runs the instance, copies the outputs. The standard FBs (TON, TOF, TP, R_TRIG, F_TRIG,
-  CTU, CTD, CTUD, SR, RS) are ours from ``function_blocks.standard``; their time base is
-  the scan's dt.
-- Cycle time: a VAR_INPUT named ``dt`` (REAL/LREAL, seconds) receives the scan's dt when
-  the block is called from Python (``fb(dt, ...)``); ST callers pass it explicitly.
+  runs the instance, copies the outputs; VAR_IN_OUT is passed by reference (arrays and
+  structures) or copied in and back (elementary values). The standard FBs (TON, TOF,
+  TP, R_TRIG, F_TRIG, CTU, CTD, CTUD, SR, RS) are ours from ``function_blocks.standard``;
+  their time base is the scan's dt.
+- Cycle time: a VAR_INPUT named ``dt`` (REAL/LREAL seconds, or TIME) receives the scan's
+  dt when the block is called from Python (``fb(dt, ...)``); ST callers pass it.
+- Watchdog: every loop back-edge (WHILE, REPEAT, FOR) and the entry of a recursive
+  FUNCTION check the deadline in ``runtime.WATCHDOG`` (set by the caller, e.g. the ``st``
+  program type from its task's ``max_exec_s``): a runaway loop raises
+  ``STWatchdogExpired`` instead of hanging the scan.
 
-Anything else (pointers, references, methods, actions, properties, interfaces, EXTENDS,
-VAR_IN_OUT, VAR_GLOBAL, JMP, enumerations, ...) is an ``STError`` naming the file, the line
-and the construct.
+Pragmas and attributes are ignored (a note per pragma in ``CompiledUnit.notes``). What is
+not supported (pointers, references, METHOD/PROPERTY/INTERFACE/EXTENDS, UNION, VAR_GLOBAL,
+JMP, ...) is an ``STError`` naming file, line, column and construct; docs/ST.md lists them.
 """
 
 from __future__ import annotations
 
-import keyword
-from dataclasses import dataclass, field
+import datetime as _dt
 from typing import Any
 
-import blark
 from blark import transform as tf
 
 from function_blocks.st import types as T
+from function_blocks.st.codegen import Scope
 from function_blocks.st.errors import STError
-from function_blocks.st.types import FBT, ArrayT, Elem, StructT, STType
+from function_blocks.st.model import (
+    CYCLE_TIME_INPUT,
+    MATH1,
+    POU,
+    Symbol,
+    py_attr,
+    std_fb_members,
+)
+from function_blocks.st.parsing import parse
+from function_blocks.st.runtime import idiv
+from function_blocks.st.types import FBT, ArrayT, Elem, EnumT, StructT, STType
 
-COMPILER_VERSION = "1"
-CYCLE_TIME_INPUT = "dt"
+COMPILER_VERSION = "2"
 
-STANDARD_FBS: dict[str, dict[str, tuple[str, STType, str]]] = {}
-
-
-def _std_fb_members() -> dict[str, dict[str, tuple[str, STType, str]]]:
-    """Member tables of our standard blocks, read from their declarations."""
-    if STANDARD_FBS:
-        return STANDARD_FBS
-    from function_blocks import standard
-
-    py2st = {bool: T.BOOL, int: T.Elem("INT"), float: T.TIME, str: T.STRING}
-    for name in ("TON", "TOF", "TP", "R_TRIG", "F_TRIG", "CTU", "CTD", "CTUD", "SR", "RS"):
-        cls = getattr(standard, name)
-        members: dict[str, tuple[str, STType, str]] = {}
-        for section, decls in (("VAR_INPUT", cls.inputs()), ("VAR_OUTPUT", cls.outputs())):
-            for var, decl in decls.items():
-                members[var.lower()] = (var, py2st.get(decl.type, T.LREAL), section)
-        STANDARD_FBS[name] = members
-    return STANDARD_FBS
-
-
-# standard functions: name → (python callee or None for special handling, arity)
-_MATH1 = {
-    "ABS": "abs", "SQRT": "_rt.sqrt", "EXP": "_rt.exp", "LN": "_rt.ln", "LOG": "_rt.log10",
-    "SIN": "_rt.sin", "COS": "_rt.cos", "TAN": "_rt.tan", "ASIN": "_rt.asin",
-    "ACOS": "_rt.acos", "ATAN": "_rt.atan",
-}  # fmt: skip
-_FORMAL = {
-    "LIMIT": ("MN", "IN", "MX"), "SEL": ("G", "IN0", "IN1"), "EXPT": ("IN1", "IN2"),
-    "MOVE": ("IN",), "TRUNC": ("IN",), "LEN": ("IN",), "LEFT": ("IN", "L"),
-    "RIGHT": ("IN", "L"), "MID": ("IN", "L", "P"), "FIND": ("IN1", "IN2"),
-}  # fmt: skip
-
-
-@dataclass
-class Expr:
-    code: str
-    type: STType
-    simple: bool = False  # cheap and side-effect free to evaluate more than once
-
-
-@dataclass
-class Symbol:
-    name: str  # declared spelling
-    type: STType
-    code: str  # how to reach it in Python
-    section: str  # VAR_INPUT, VAR_OUTPUT, VAR, TEMP, CONSTANT, RETURN
-    const_value: Any = None
-
-
-@dataclass
-class POU:
-    kind: str  # FUNCTION_BLOCK, PROGRAM, FUNCTION
-    name: str
-    node: Any
-    file: str
-    fbt: FBT | None = None
-    return_type: STType | None = None
-    params: list[tuple[str, STType, str]] = field(default_factory=list)  # FUNCTION inputs
+OO_REASON = ("object-oriented ST (METHOD, PROPERTY, ACTION, INTERFACE, EXTENDS, IMPLEMENTS, "
+             "THIS, SUPER) is not supported by the softplc ST compiler; write the behaviour "
+             "as FUNCTION_BLOCKs with inputs and outputs, or FUNCTIONs")
+POINTER_REASON = ("pointers and references are not supported by the softplc ST compiler; "
+                  "pass the variable as VAR_IN_OUT instead")
+_DATE_TYPES = {"DATE": "DATE", "D": "DATE", "TIME_OF_DAY": "TOD", "TOD": "TOD",
+               "DATE_AND_TIME": "DT", "DT": "DT"}
 
 
 class Compiler:
-    """One compilation unit: the POUs and types of all given sources."""
+    """One compilation unit: the POUs and types of all given sources.
 
-    def __init__(self, sources: list[tuple[str, str]]) -> None:
+    ``library`` is how many of the leading ``sources`` are the shipped library: a user
+    declaration that reuses one of its names is an error naming both places."""
+
+    def __init__(self, sources: list[tuple[str, str]], library: int = 0) -> None:
         self.sources = sources
+        self.library_count = library
         self.structs: dict[str, StructT] = {}
         self.struct_nodes: dict[str, tuple[Any, str]] = {}
+        self.enums: dict[str, EnumT] = {}
+        self.aliases: dict[str, tuple[Any, str]] = {}
         self.pous: dict[str, POU] = {}
+        self.declared: dict[str, tuple[str, bool]] = {}  # lower name → (where, library?)
         self.out: list[str] = []
+        self.notes: list[str] = []
         self.file = "<st>"
         self.line: int | None = None
+        self.column: int | None = None
         self.counter = 0
+        self.consts: dict[str, Symbol] = {}  # VAR CONSTANTs of the POU being compiled
+        self.in_library = False
 
     # --- errors -------------------------------------------------------------------
-    def error(self, construct: str, reason: str, node: Any = None) -> STError:
-        line = self.line
+    def position(self, node: Any) -> tuple[int | None, int | None]:
         meta = getattr(node, "meta", None)
-        if meta is not None and getattr(meta, "line", None):
-            line = meta.line
-        return STError(self.file, line, construct, reason)
+        for src in (meta, node):
+            line = getattr(src, "line", None)
+            if isinstance(line, int) and line > 0:
+                col = getattr(src, "column", None)
+                return line, col if isinstance(col, int) and col > 0 else None
+        return self.line, self.column
+
+    def error(self, construct: str, reason: str, node: Any = None) -> STError:
+        line, col = self.position(node)
+        return STError(self.file, line, construct, reason, col)
 
     def unsupported(self, node: Any, what: str | None = None) -> STError:
         construct = what or type(node).__name__
-        text = str(node).strip().splitlines()[0][:60] if node is not None else ""
-        return self.error(construct, f"not supported by the softplc ST compiler ({text})", node)
+        return self.error(construct, "not supported by the softplc ST compiler", node)
+
+    def where(self, node: Any) -> str:
+        line, col = self.position(node)
+        return f"{self.file}:{line}:{col}" if col else f"{self.file}:{line}"
 
     # --- entry --------------------------------------------------------------------
-    def parse(self) -> list[tuple[str, Any]]:
-        from function_blocks.st.cache import parse_cached
-
-        return [(file, parse_cached(file, text, self.parse_one)) for file, text in self.sources]
-
-    @staticmethod
-    def parse_one(file: str, text: str) -> Any:
-        """blark's syntax tree of one source (``STError`` on a syntax error)."""
-        result = blark.parse_source_code(text, fn=file)
-        if result.exception is not None:
-            exc = result.exception
-            line = getattr(exc, "line", None)
-            msg = str(exc).strip().splitlines()[0]
-            raise STError(file, line, "syntax", msg)
-        return result.transform()
-
     def compile(self) -> str:
-        trees = self.parse()
-        for file, tree in trees:
+        trees = [(file, parse(file, text)) for file, text in self.sources]
+        for k, (file, tree) in enumerate(trees):
             self.file = file
+            self.in_library = k < self.library_count
             for item in tree.items:
-                self.line = getattr(getattr(item, "meta", None), "line", None)
+                self.line, self.column = self.position(item)
+                self.note_pragmas(item)
                 self.collect(item, file)
-        for lname, (node, file) in self.struct_nodes.items():
+        for lname, (node, file) in list(self.struct_nodes.items()):
             self.file = file
             self.build_struct(lname, node)
         for pou in self.pous.values():
@@ -168,14 +143,21 @@ class Compiler:
             "from function_blocks.st import runtime as _rt",
             "_NAN = _rt.NAN",
             "_sqrt = math.sqrt",
+            "_WD = _rt.WATCHDOG",
+            "_clock = _rt.clock",
             "",
         ]
         for st in self.structs.values():
+            self.file = self.struct_nodes[st.name.lower()][1]
             self.emit_struct(st)
-        for pou in self.pous.values():
-            if pou.kind == "FUNCTION":
-                self.file = pou.file
-                self.emit_function(pou)
+        functions = [p for p in self.pous.values() if p.kind == "FUNCTION"]
+        emitted: dict[str, tuple[int, int]] = {}
+        for pou in functions:
+            self.file = pou.file
+            start = len(self.out)
+            self.emit_function(pou)
+            emitted[pou.name.lower()] = (start, len(self.out))
+        self.guard_recursion(functions, emitted)
         for pou in self.fb_order():
             self.file = pou.file
             self.emit_fb(pou)
@@ -183,38 +165,120 @@ class Compiler:
         self.out.append(f"POUS = {{{names}}}")
         return "\n".join(self.out) + "\n"
 
+    def note_pragmas(self, item: Any) -> None:
+        """Pragmas and attributes have no effect here: one note each (never the text)."""
+        meta = getattr(item, "meta", None)
+        for tok in getattr(meta, "comments", None) or []:
+            if getattr(tok, "type", "") == "PRAGMA":
+                words = str(tok).strip("{} \t\r\n").split()
+                kind = words[0] if words else "pragma"
+                self.notes.append(f"{self.file}:{tok.line}:{tok.column}: note: pragma "
+                                  f"{{{kind} ...}} ignored (no effect in the softplc runtime)")
+
     def collect(self, item: Any, file: str) -> None:
         if isinstance(item, tf.DataTypeDeclaration):
-            decl = item.declaration
-            if not isinstance(decl, tf.StructureTypeDeclaration):
-                raise self.unsupported(decl, f"TYPE {type(decl).__name__}")
-            if decl.extends or decl.indirection:
-                raise self.unsupported(decl, "STRUCT EXTENDS/POINTER")
-            self.check_new_name(str(decl.name), decl)
-            self.struct_nodes[str(decl.name).lower()] = (decl, file)
+            self.collect_type(item.declaration, file)
             return
+        if isinstance(item, (tf.Method, tf.Property, tf.Action, tf.Interface)):
+            raise self.error(type(item).__name__.upper(), OO_REASON, item)
         if isinstance(item, tf.FunctionBlock):
-            if item.extends or item.implements or item.access:
-                raise self.unsupported(item, "FUNCTION_BLOCK EXTENDS/IMPLEMENTS/access")
+            if item.extends or item.implements:
+                raise self.error("FUNCTION_BLOCK EXTENDS/IMPLEMENTS", OO_REASON, item)
+            if item.access:
+                raise self.error("FUNCTION_BLOCK access specifier", OO_REASON, item)
             kind = "FUNCTION_BLOCK"
         elif isinstance(item, tf.Program):
             kind = "PROGRAM"
         elif isinstance(item, tf.Function):
             if item.access:
-                raise self.unsupported(item, "FUNCTION access specifier")
+                raise self.error("FUNCTION access specifier", OO_REASON, item)
             kind = "FUNCTION"
+        elif isinstance(item, tf.GlobalVariableDeclarations):
+            raise self.error("VAR_GLOBAL", "global variables are not supported by the softplc "
+                             "ST compiler; wire them through the process image instead", item)
         else:
             raise self.unsupported(item, type(item).__name__.upper())
         name = str(item.name)
-        self.check_new_name(name, item)
+        self.check_new_name(name, item, kind)
         self.pous[name.lower()] = POU(kind, name, item, file)
 
-    def check_new_name(self, name: str, node: Any) -> None:
+    def collect_type(self, decl: Any, file: str) -> None:
+        name = str(decl.name)
+        if isinstance(decl, tf.StructureTypeDeclaration):
+            if decl.extends:
+                raise self.error("STRUCT EXTENDS", OO_REASON, decl)
+            if decl.indirection:
+                raise self.error("POINTER TO STRUCT", POINTER_REASON, decl)
+            self.check_new_name(name, decl, "STRUCT")
+            self.struct_nodes[name.lower()] = (decl, file)
+        elif isinstance(decl, tf.EnumeratedTypeDeclaration):
+            self.check_new_name(name, decl, "ENUM")
+            self.enums[name.lower()] = self.build_enum(name, decl)
+        elif isinstance(decl, tf.SimpleTypeDeclaration):
+            if decl.extends:
+                raise self.error("TYPE EXTENDS", OO_REASON, decl)
+            self.check_new_name(name, decl, "TYPE")
+            self.aliases[name.lower()] = (decl, file)
+        elif isinstance(decl, tf.UnionTypeDeclaration):
+            raise self.error("UNION", "unions (several types over one memory) are not "
+                             "supported by the softplc ST compiler", decl)
+        else:
+            what = type(decl).__name__.replace("TypeDeclaration", "").upper()
+            raise self.unsupported(decl, f"TYPE {what or 'declaration'}")
+
+    def build_enum(self, name: str, decl: Any) -> EnumT:
+        spec = decl.init.spec
+        base = T.Elem(str(spec.type_name).upper()) if spec.type_name else T.Elem("INT")
+        if not base.is_int:
+            raise self.error("ENUM", f"{name}: base type {base} is not an integer type", decl)
+        enum = EnumT(name, base)
+        nxt = 0
+        for ev in spec.values or []:
+            vname = str(ev.name).split(".")[-1]
+            if ev.value is not None:
+                nxt = self.const_int(ev.value)
+            lo, hi = base.int_range or (0, 0)
+            if not lo <= nxt <= hi:
+                raise self.error("ENUM", f"{name}.{vname} = {nxt} is outside {base}", ev)
+            if vname.lower() in enum.values:
+                raise self.error("ENUM", f"{name}.{vname} is declared twice", ev)
+            enum.values[vname.lower()] = (vname, nxt)
+            nxt += 1
+        if not enum.values:
+            raise self.error("ENUM", f"{name} has no values", decl)
+        enum.default = next(iter(enum.values.values()))[1]
+        if decl.init.value is not None:
+            enum.default = self.enum_value(enum, decl.init.value)
+        return enum
+
+    def enum_value(self, enum: EnumT, node: Any) -> int:
+        """The value of ``node`` (``E.X``, ``X`` or an EnumeratedValue) in ``enum``."""
+        text = str(getattr(node, "name", node)) if isinstance(node, tf.EnumeratedValue) \
+            else str(node)
+        parts = text.replace("#", ".").split(".")
+        if len(parts) == 2 and parts[0].lower() != enum.name.lower():
+            raise self.error("ENUM", f"{text} is not a value of {enum.name}", node)
+        found = enum.values.get(parts[-1].lower())
+        if found is None:
+            raise self.error("ENUM", f"{enum.name} has no value {parts[-1]}", node)
+        return found[1]
+
+    def check_new_name(self, name: str, node: Any, kind: str) -> None:
         low = name.lower()
-        if low in self.pous or low in self.struct_nodes:
-            raise self.error("declaration", f"{name} is declared twice", node)
-        if name.upper() in _std_fb_members() or name.upper() in _MATH1:
+        here = self.where(node)
+        if low in self.declared:
+            other, lib = self.declared[low]
+            if lib and not self.in_library:
+                raise self.error("declaration", (
+                    f"{kind} {name} has the name of a block of the shipped library (declared "
+                    f"at {other}); rename it, or compile without the library "
+                    f"('library: false' in the program's configuration, 'softplc st check "
+                    f"--no-library')"), node)
+            raise self.error("declaration", f"{name} is declared twice (first at {other})",
+                             node)
+        if name.upper() in std_fb_members() or name.upper() in MATH1:
             raise self.error("declaration", f"{name} is a standard POU name", node)
+        self.declared[low] = (here, self.in_library)
 
     def pyname(self, pou: POU) -> str:
         return ("F_" if pou.kind == "FUNCTION" else "") + pou.name
@@ -225,49 +289,77 @@ class Compiler:
             return self.structs[lname]
         st = StructT(str(node.name), f"S_{node.name}")
         self.structs[lname] = st  # recursion guard (a struct containing itself fails below)
+        self.consts = {}
         for el in node.declarations:
-            self.line = getattr(el.meta, "line", self.line)
-            typ = self.resolve_init_type(el.init, el)
+            self.line, self.column = self.position(el)
+            typ, value = self.resolve_decl(el.init, el)
+            if typ is st:
+                raise self.error("STRUCT", f"{st.name} contains itself", el)
             for dv in el.variables:
                 fname = str(dv.variable.name)
-                st.fields[fname.lower()] = (fname, typ)
+                attr = py_attr(fname)
+                if fname.lower() in st.fields:
+                    raise self.error("STRUCT", f"{st.name}.{fname} is declared twice", el)
+                st.fields[fname.lower()] = (attr, typ)
+                code = self.initial_value(typ, value, el)
+                if code is not None:
+                    st.inits[fname.lower()] = code
         return st
 
     def type_by_name(self, name: str, node: Any) -> STType:
         up = name.upper()
         if up in T.ELEMENTARY:
-            return T.Elem("STRING" if up == "WSTRING" else "TIME" if up == "LTIME" else up)
+            return T.Elem("STRING" if up == "WSTRING" else up)
+        if up in _DATE_TYPES:
+            return T.Elem(_DATE_TYPES[up])
         low = name.lower()
         if low in self.structs:
             return self.structs[low]
         if low in self.struct_nodes:
             return self.build_struct(low, self.struct_nodes[low][0])
-        if up in _std_fb_members():
-            return FBT(up, f"_std.{up}", False, _std_fb_members()[up])
+        if low in self.enums:
+            return self.enums[low]
+        if low in self.aliases:
+            decl, _ = self.aliases.pop(low)  # a self-referencing alias is then unknown
+            typ, _ = self.resolve_decl(decl.init, decl)
+            self.aliases[low] = (decl, typ)  # type: ignore[assignment]
+            return typ
+        if up in std_fb_members():
+            return FBT(up, f"_std.{up}", False, std_fb_members()[up])
         pou = self.pous.get(low)
         if pou is not None and pou.kind in ("FUNCTION_BLOCK", "PROGRAM"):
             if pou.fbt is None:
                 pou.fbt = FBT(pou.name, pou.name, True)
             return pou.fbt
+        if pou is not None:
+            raise self.error("type", f"{name} is a FUNCTION, not a type", node)
         raise self.error("type", f"unknown type {name}", node)
 
-    def resolve_init_type(self, init: Any, node: Any) -> STType:
+    def resolve_decl(self, init: Any, node: Any) -> tuple[STType, Any]:
+        """(type, initial value node or None) of a declaration's ``init``."""
         if isinstance(init, tf.TypeInitialization):
             spec = init.spec
             if isinstance(spec, tf.IndirectSimpleSpecification):
                 if spec.indirection is not None and spec.indirection.is_indirect:
-                    raise self.unsupported(node, "POINTER/REFERENCE")
+                    raise self.error("POINTER/REFERENCE", POINTER_REASON, node)
                 spec = spec.type
             typ = spec.type
             if isinstance(typ, tf.StringTypeSpecification):
-                return T.STRING
-            return self.type_by_name(str(typ), node)
+                return T.STRING, init.value
+            return self.type_by_name(str(typ), node), init.value
         if isinstance(init, tf.StringTypeInitialization):
-            return T.STRING
+            return T.STRING, getattr(init, "value", None)
         if isinstance(init, tf.ArrayTypeInitialization):
             if init.indirection is not None and init.indirection.is_indirect:
-                raise self.unsupported(node, "POINTER TO ARRAY")
-            return self.array_type(init.spec, node)
+                raise self.error("POINTER TO ARRAY", POINTER_REASON, node)
+            return self.array_type(init.spec, node), init.value
+        if isinstance(init, tf.InitializedStructure):
+            return self.type_by_name(str(init.name), node), init.init
+        if isinstance(init, tf.EnumeratedTypeInitialization):
+            raise self.error("ENUM", "an anonymous enumeration in a declaration is not "
+                             "supported; declare it as TYPE ... END_TYPE", node)
+        if isinstance(init, tf.SubrangeTypeInitialization):
+            raise self.unsupported(node, "subrange type")
         raise self.unsupported(node, type(init).__name__)
 
     def array_type(self, spec: Any, node: Any) -> ArrayT:
@@ -280,9 +372,12 @@ class Compiler:
                 raise self.error("ARRAY", f"empty range {lo}..{hi}", node)
             dims.append((lo, hi))
         et = spec.type
-        if isinstance(et, tf.DataType):
+        elem: STType
+        if isinstance(et, tf.ArraySpecification):
+            elem = self.array_type(et, node)
+        elif isinstance(et, tf.DataType):
             if et.indirection is not None and et.indirection.is_indirect:
-                raise self.unsupported(node, "ARRAY OF POINTER")
+                raise self.error("ARRAY OF POINTER", POINTER_REASON, node)
             tn = et.type_name
             elem = T.STRING if isinstance(tn, tf.StringTypeSpecification) else \
                 self.type_by_name(str(tn), node)
@@ -292,48 +387,80 @@ class Compiler:
             raise self.unsupported(node, f"ARRAY OF {type(et).__name__}")
         return ArrayT(dims, elem)
 
-    # constants visible while resolving array bounds (set per POU)
-    consts: dict[str, Symbol] = {}
-
+    # --- constants ----------------------------------------------------------------
     def const_int(self, expr: Any) -> int:
-        value = self.const_value(expr)
-        if not isinstance(value, int) or isinstance(value, bool):
+        value, typ = self.const_expr(expr)
+        if not isinstance(value, int) or isinstance(value, bool) or \
+                not (isinstance(typ, Elem) and typ.is_int):
             raise self.error("constant", f"{expr} is not a constant integer", expr)
         return value
 
     def const_value(self, expr: Any) -> Any:
-        """Evaluate a constant expression (literals, constants, + - * /, unary minus)."""
-        if isinstance(expr, tf.Literal):
-            return self.literal(expr)[1]
-        if isinstance(expr, tf.SimpleVariable):
-            sym = self.consts.get(str(expr.name).lower())
-            if sym is None:
-                raise self.error("constant", f"{expr.name} is not a constant", expr)
-            return sym.const_value
-        if isinstance(expr, tf.ParenthesizedExpression):
-            return self.const_value(expr.expr)
-        if isinstance(expr, tf.UnaryOperation) and str(expr.op) in "-+":
-            v = self.const_value(expr.expr)
-            return -v if str(expr.op) == "-" else v
-        if isinstance(expr, tf.BinaryOperation) and str(expr.op) in ("+", "-", "*", "/"):
-            a, b = self.const_value(expr.left), self.const_value(expr.right)
-            op = str(expr.op)
-            if op == "+":
-                return a + b
-            if op == "-":
-                return a - b
-            if op == "*":
-                return a * b
-            if isinstance(a, int) and isinstance(b, int):
-                from function_blocks.st.runtime import idiv
+        return self.const_expr(expr)[0]
 
-                return idiv(a, b)
-            return a / b
+    def const_expr(self, expr: Any) -> tuple[Any, STType]:
+        """(value, type) of a constant expression: literals, VAR CONSTANTs, enum values,
+        + - * / and unary minus."""
+        if isinstance(expr, tf.Literal):
+            _, value, typ = self.literal(expr)
+            return value, typ
+        if isinstance(expr, tf.EnumeratedValue):
+            return self.const_name(str(expr.name), expr)
+        if isinstance(expr, tf.SimpleVariable):
+            return self.const_name(str(expr.name), expr)
+        if isinstance(expr, tf.MultiElementVariable) and len(expr.elements) == 1 and \
+                isinstance(expr.elements[0], tf.FieldSelector):
+            return self.const_name(f"{expr.name.name}.{expr.elements[0].field.name}", expr)
+        if isinstance(expr, tf.ParenthesizedExpression):
+            return self.const_expr(expr.expr)
+        if isinstance(expr, tf.UnaryOperation) and str(expr.op) in "-+":
+            v, t = self.const_expr(expr.expr)
+            if not isinstance(t, Elem) or not (t.is_num or t.is_time):
+                raise self.error("constant", f"{expr} is not a number", expr)
+            return (-v if str(expr.op) == "-" else v), t
+        if isinstance(expr, tf.BinaryOperation) and str(expr.op) in ("+", "-", "*", "/"):
+            (a, ta), (b, tb) = self.const_expr(expr.left), self.const_expr(expr.right)
+            if not (isinstance(ta, Elem) and isinstance(tb, Elem) and ta.is_num and tb.is_num):
+                raise self.error("constant", f"{expr} is not a numeric constant", expr)
+            op = str(expr.op)
+            typ = T.common_numeric(ta, tb)
+            if op == "+":
+                return a + b, typ
+            if op == "-":
+                return a - b, typ
+            if op == "*":
+                return a * b, typ
+            if typ.is_int:
+                if b == 0:
+                    raise self.error("constant", "division by zero", expr)
+                return idiv(a, b), typ
+            return (a / b if b else float("nan")), typ
         raise self.error("constant", f"{expr} is not a constant expression", expr)
+
+    def const_name(self, text: str, node: Any) -> tuple[Any, STType]:
+        parts = text.split(".")
+        if len(parts) == 1:
+            sym = self.consts.get(text.lower())
+            if sym is not None:
+                return sym.const_value, sym.type
+            found = self.bare_enum_value(text)
+            if found is not None:
+                return found[1], found[0]
+            raise self.error("constant", f"{text} is not a constant", node)
+        enum = self.enums.get(parts[0].lower())
+        if enum is None or len(parts) != 2:
+            raise self.error("constant", f"{text} is not a constant", node)
+        return self.enum_value(enum, text), enum
+
+    def bare_enum_value(self, name: str) -> tuple[EnumT, int] | None:
+        """An unqualified enum value (``Running`` for ``E_State.Running``), if unique."""
+        hits = [(e, e.values[name.lower()][1]) for e in self.enums.values()
+                if name.lower() in e.values]
+        return hits[0] if len(hits) == 1 else None
 
     # --- declarations -------------------------------------------------------------
     def declarations(self, pou: POU) -> list[tuple[str, Symbol, Any, bool]]:
-        """(section, symbol, init expression node, retain) of every declared variable."""
+        """(section, symbol, initial value node, retain) of every declared variable."""
         out = []
         self.consts = {}
 
@@ -342,58 +469,150 @@ class Compiler:
 
         # constants first: array bounds may use a constant declared further down
         blocks = sorted(pou.node.declarations, key=lambda b: not is_const(b))
+        attrs_seen: dict[str, str] = {}
         for block in blocks:
-            self.line = getattr(block.meta, "line", self.line)
-            attrs = getattr(block, "attrs", None)
-            flags = str(attrs).upper() if attrs else ""
-            if isinstance(block, tf.InputDeclarations):
-                section = "VAR_INPUT"
-            elif isinstance(block, tf.OutputDeclarations):
-                section = "VAR_OUTPUT"
-            elif isinstance(block, (tf.VariableDeclarations, tf.FunctionVariableDeclarations)):
-                section = "CONSTANT" if "CONSTANT" in flags else "VAR"
-            elif isinstance(block, tf.TemporaryVariableDeclarations):
-                section = "TEMP"
-            else:
-                raise self.unsupported(block, block.block_header)
+            self.line, self.column = self.position(block)
+            section = self.section(block)
+            flags = str(getattr(block, "attrs", None) or "").upper()
             retain = "RETAIN" in flags or "PERSISTENT" in flags
             for item in block.items:
-                self.line = getattr(item.meta, "line", self.line)
-                if isinstance(item, tf.FunctionBlockNameDeclaration):
-                    if item.init is not None:
-                        raise self.unsupported(item, "FB instance initialisation")
-                    typ = self.type_by_name(str(item.spec), item)
-                    names, init = [str(v) for v in item.variables], None
-                elif isinstance(item, (tf.VariableOneInitDeclaration,
-                                       tf.ArrayVariableInitDeclaration)):
-                    if not isinstance(item.init, (tf.TypeInitialization,
-                                                  tf.StringTypeInitialization,
-                                                  tf.ArrayTypeInitialization)):
-                        raise self.unsupported(item, type(item.init).__name__)
-                    typ = self.resolve_init_type(item.init, item)
-                    names = [str(dv.variable.name) for dv in item.variables]
-                    for dv in item.variables:
-                        if dv.location is not None:
-                            raise self.unsupported(item, "AT located variable")
-                    init = getattr(item.init, "value", None)
-                else:
-                    raise self.unsupported(item, type(item).__name__)
+                self.line, self.column = self.position(item)
+                typ, names, init = self.declared_item(item)
                 for name in names:
-                    if keyword.iskeyword(name) or name.startswith("_"):
-                        raise self.error("declaration",
-                                         f"variable name {name} is reserved here", item)
+                    attr = py_attr(name)
+                    if attr.lower() in attrs_seen:
+                        raise self.error("declaration", f"{name} is declared twice in "
+                                         f"{pou.name} (first at {attrs_seen[attr.lower()]})",
+                                         item)
+                    attrs_seen[attr.lower()] = self.where(item)
                     if section == "CONSTANT":
-                        if init is None:
-                            raise self.error("VAR CONSTANT", f"{name} needs a value", item)
-                        value = self.const_value(init)
-                        if isinstance(typ, Elem) and typ.is_real:
-                            value = float(value)
-                        sym = Symbol(name, typ, repr(value), section, value)
+                        sym = self.constant(name, typ, init, item)
                         self.consts[name.lower()] = sym
                     else:
-                        sym = Symbol(name, typ, f"self.{name}", section)
+                        sym = Symbol(name, typ, f"self.{attr}", section)
                     out.append((section, sym, init, retain))
         return out
+
+    def section(self, block: Any) -> str:
+        flags = str(getattr(block, "attrs", None) or "").upper()
+        if isinstance(block, tf.InputDeclarations):
+            return "VAR_INPUT"
+        if isinstance(block, tf.OutputDeclarations):
+            return "VAR_OUTPUT"
+        if isinstance(block, tf.InputOutputDeclarations):
+            return "VAR_IN_OUT"
+        if isinstance(block, (tf.VariableDeclarations, tf.FunctionVariableDeclarations)):
+            return "CONSTANT" if "CONSTANT" in flags else "VAR"
+        if isinstance(block, tf.TemporaryVariableDeclarations):
+            return "TEMP"
+        if isinstance(block, tf.ExternalVariableDeclarations):
+            raise self.error("VAR_EXTERNAL", "global variables are not supported by the "
+                             "softplc ST compiler; wire them through the process image", block)
+        raise self.unsupported(block, block.block_header)
+
+    def declared_item(self, item: Any) -> tuple[STType, list[str], Any]:
+        """(type, names, initial value node) of one declaration line."""
+        if isinstance(item, tf.FunctionBlockNameDeclaration):
+            return (self.type_by_name(str(item.spec), item), [str(v) for v in item.variables],
+                    item.init)
+        if isinstance(item, tf.FunctionBlockInvocationDeclaration):
+            raise self.unsupported(item, "FB instance with constructor arguments")
+        if isinstance(item, tf.EdgeDeclaration):
+            raise self.unsupported(item, "R_EDGE/F_EDGE declaration (use R_TRIG/F_TRIG)")
+        if isinstance(item, (tf.VariableOneInitDeclaration, tf.ArrayVariableInitDeclaration,
+                             tf.StructuredVariableInitDeclaration)):
+            typ, value = self.resolve_decl(item.init, item)
+            for dv in item.variables:
+                if dv.location is not None:
+                    raise self.unsupported(item, "AT located variable (map the variable "
+                                           "through the program's inputs/outputs)")
+            return typ, [str(dv.variable.name) for dv in item.variables], value
+        raise self.unsupported(item, type(item).__name__)
+
+    def constant(self, name: str, typ: STType, init: Any, item: Any) -> Symbol:
+        if init is None:
+            raise self.error("VAR CONSTANT", f"{name} needs a value", item)
+        if isinstance(typ, EnumT):
+            value: Any = self.enum_value(typ, _enum_text(init))
+        elif isinstance(typ, Elem):
+            value, vt = self.const_expr(init)
+            value = self.check_scalar(typ, value, vt, init)
+        else:
+            raise self.unsupported(item, f"VAR CONSTANT of type {typ}")
+        return Symbol(name, typ, repr(value), "CONSTANT", value)
+
+    def check_scalar(self, typ: Elem, value: Any, vt: STType, node: Any) -> Any:
+        """``value`` (of type ``vt``) as an initial value of ``typ``, or an error."""
+        ok = isinstance(vt, Elem)
+        if ok and typ.is_real and (vt.is_num):
+            return float(value)
+        if ok and typ.is_int and vt.is_int:
+            lo, hi = typ.int_range or (0, 0)
+            if not lo <= value <= hi:
+                raise self.error("initial value", f"{value} is outside {typ} ({lo}..{hi})",
+                                 node)
+            return value
+        if ok and typ.is_bool and vt.is_bool:
+            return bool(value)
+        if ok and typ.is_string and vt.is_string:
+            return str(value)
+        if ok and typ.name == vt.name:  # TIME, LTIME, DATE, TOD, DT
+            return value
+        raise self.error("initial value", f"a {vt} value cannot initialise a {typ}", node)
+
+    def initial_value(self, typ: STType, init: Any, node: Any) -> str | None:
+        """Python code of the initial value ``init`` (a syntax-tree node) for a variable of
+        type ``typ``; None when there is none (the type's default)."""
+        if init is None:
+            return None
+        if isinstance(typ, Elem):
+            value, vt = self.const_expr(init)
+            return repr(self.check_scalar(typ, value, vt, init))
+        if isinstance(typ, EnumT):
+            return repr(self.enum_value(typ, _enum_text(init)))
+        if isinstance(typ, ArrayT):
+            if not isinstance(init, tf.ArrayInitialization):
+                raise self.error("initial value", f"an array needs [..] values, not {init}",
+                                 node)
+            return self.array_init(typ, init, node)
+        if isinstance(typ, StructT):
+            return f"{typ.pyname}({self.struct_args(typ, init, node)})"
+        raise self.error("initial value", f"an instance of {typ} takes (input := ..) values",
+                         node)
+
+    def struct_args(self, typ: StructT, init: Any, node: Any) -> str:
+        if not isinstance(init, tf.StructureInitialization):
+            raise self.error("initial value", f"a {typ} needs (member := ..) values", node)
+        args = []
+        for el in init.elements:
+            if el.name is None:
+                raise self.error("initial value", f"{typ}: members must be named", el)
+            f = typ.fields.get(str(el.name).lower())
+            if f is None:
+                raise self.error("initial value", f"{typ} has no member {el.name}", el)
+            args.append(f"{f[0]}={self.initial_value(f[1], el.value, el)}")
+        return ", ".join(args)
+
+    def fb_init(self, typ: FBT, init: Any, node: Any) -> dict[str, str]:
+        """``inst : FB := (input := value, ...)``: input name → Python code of the value."""
+        if not isinstance(init, tf.StructureInitialization):
+            raise self.error("initial value", f"an instance of {typ} takes (input := ..)",
+                             node)
+        values = {}
+        for el in init.elements:
+            m = typ.members.get(str(el.name).lower()) if el.name is not None else None
+            if m is None or m[2] != "VAR_INPUT":
+                raise self.error("initial value", f"{typ} has no input {el.name}", el)
+            mtype = m[1]
+            if mtype == T.TIME_S:  # a standard block's seconds
+                value, vt = self.const_expr(el.value)
+                ms = self.check_scalar(T.TIME, value, vt, el)
+                values[m[0]] = repr(ms / 1000.0)
+            else:
+                code = self.initial_value(mtype, el.value, el)
+                assert code is not None
+                values[m[0]] = code
+        return values
 
     def signature(self, pou: POU) -> None:
         decls = self.declarations(pou)
@@ -402,18 +621,18 @@ class Compiler:
             if rt is None:
                 raise self.error("FUNCTION", f"{pou.name} needs a return type", pou.node)
             if isinstance(rt, tf.IndirectSimpleSpecification):
+                if rt.indirection is not None and rt.indirection.is_indirect:
+                    raise self.error("POINTER/REFERENCE", POINTER_REASON, pou.node)
                 rt = rt.type
             pou.return_type = self.type_by_name(str(rt.type), pou.node)
-            pou.params = [(s.name, s.type, sec) for sec, s, _, _ in decls if sec == "VAR_INPUT"]
+            pou.params = [(s.name, s.type, sec) for sec, s, _, _ in decls
+                          if sec in ("VAR_INPUT", "VAR_IN_OUT", "VAR_OUTPUT")]
             return
         if pou.fbt is None:
             pou.fbt = FBT(pou.name, pou.name, True)
         for sec, sym, _, _ in decls:
-            if sec in ("VAR_INPUT", "VAR_OUTPUT", "VAR"):
-                low = sym.name.lower()
-                if low in pou.fbt.members:
-                    raise self.error("declaration", f"{sym.name} declared twice", pou.node)
-                pou.fbt.members[low] = (sym.name, sym.type, sec)
+            if sec in ("VAR_INPUT", "VAR_OUTPUT", "VAR", "VAR_IN_OUT"):
+                pou.fbt.members[sym.name.lower()] = (py_attr(sym.name), sym.type, sec)
 
     def fb_order(self) -> list[POU]:
         """FB classes in dependency order (a nested instance's class first)."""
@@ -425,10 +644,13 @@ class Compiler:
             if state.get(low) == 2:
                 return
             if state.get(low) == 1:
-                raise STError(pou.file, None, "FUNCTION_BLOCK",
-                              f"{pou.name} contains an instance of itself (recursion)")
+                raise STError(pou.file, self.position(pou.node)[0], "FUNCTION_BLOCK",
+                              f"{pou.name} contains an instance of itself (recursion)",
+                              self.position(pou.node)[1])
             state[low] = 1
-            for _, typ, _ in (pou.fbt.members.values() if pou.fbt else ()):
+            for _, typ, sec in (pou.fbt.members.values() if pou.fbt else ()):
+                if sec == "VAR_IN_OUT":
+                    continue
                 for t in _contained(typ):
                     if isinstance(t, FBT) and t.st:
                         visit(self.pous[t.name.lower()])
@@ -440,21 +662,57 @@ class Compiler:
                 visit(pou)
         return done
 
+    def guard_recursion(self, functions: list[POU], emitted: dict[str, tuple[int, int]]) -> None:
+        """A FUNCTION on a call cycle checks the watchdog's deadline at its entry."""
+        graph = {p.name.lower(): {c for c in p.calls if c in emitted} for p in functions}
+        for name in graph:
+            seen, todo = set(), list(graph[name])
+            while todo:
+                c = todo.pop()
+                if c not in seen:
+                    seen.add(c)
+                    todo.extend(graph.get(c, ()))
+            if name in seen:
+                start, _ = emitted[name]
+                pou = self.pous[name]
+                line, _ = self.position(pou.node)
+                self.out.insert(start + 2, f"    if _clock() > _WD.deadline: "
+                                f"_rt.watchdog_expired({pou.file!r}, {line}, "
+                                f"'recursive call of {pou.name}')")
+                shift = 1
+                for k, (s, e) in list(emitted.items()):
+                    if s > start:
+                        emitted[k] = (s + shift, e + shift)
+
     # --- emitting declarations ------------------------------------------------------
     def emit_struct(self, st: StructT) -> None:
-        slots = ", ".join(repr(n) for n, _ in st.fields.values())
+        attrs = [a for a, _ in st.fields.values()]
+        slots = ", ".join(repr(a) for a in attrs)
+        params = []
+        body = []
+        for low, (attr, typ) in st.fields.items():
+            init = st.inits.get(low)
+            if isinstance(typ, (Elem, EnumT)):
+                params.append(f"{attr}={init or self.default_value(typ)}")
+                body.append(f"        self.{attr} = {attr}")
+            else:
+                params.append(f"{attr}=None")
+                body.append(f"        self.{attr} = ({init or self.default_value(typ)}) "
+                            f"if {attr} is None else {attr}")
         self.out.append(f"class {st.pyname}:")
         self.out.append(f"    __slots__ = ({slots},)")
-        self.out.append("    def __init__(self):")
-        for name, typ in st.fields.values():
-            self.out.append(f"        self.{name} = {self.default_value(typ)}")
+        self.out.append(f"    def __init__(self, {', '.join(params)}):")
+        self.out.extend(body)
         self.out.append("    def _copy(self):")
         self.out.append(f"        o = {st.pyname}.__new__({st.pyname})")
-        for name, typ in st.fields.values():
-            self.out.append(f"        o.{name} = {self.copy_code(f'self.{name}', typ)}")
+        for attr, typ in st.fields.values():
+            self.out.append(f"        o.{attr} = {self.copy_code(f'self.{attr}', typ)}")
         self.out.append("        return o")
+        self.out.append("    __copy__ = _copy")
+        self.out.append("    def __deepcopy__(self, memo):")
+        self.out.append("        return self._copy()")
         self.out.append("    def __eq__(self, other):")
-        self.out.append("        return type(other) is type(self) and all(")
+        self.out.append(f"        return isinstance(other, {st.pyname}) and all(")
         self.out.append("            getattr(self, n) == getattr(other, n)")
         self.out.append("            for n in self.__slots__)")
         self.out.append("    def __repr__(self):")
@@ -463,45 +721,48 @@ class Compiler:
         self.out.append("")
 
     def default_value(self, typ: STType, init_code: str | None = None) -> str:
+        if init_code is not None:
+            return init_code
         if isinstance(typ, Elem):
-            return init_code or typ.default_code()
+            return typ.default_code()
+        if isinstance(typ, EnumT):
+            return repr(typ.default)
         if isinstance(typ, StructT):
             return f"{typ.pyname}()"
         if isinstance(typ, FBT):
             return f"{typ.pyname}()"
-        return self.array_new(typ, init_code)
+        return self.array_new(typ)
 
-    def array_new(self, typ: ArrayT, init_code: str | None) -> str:
+    def array_new(self, typ: ArrayT) -> str:
         def level(k: int) -> str:
             lo, hi = typ.dims[k]
             n = hi - lo + 1
             if k == len(typ.dims) - 1:
                 elem = typ.elem
-                if isinstance(elem, Elem):
-                    return f"[{elem.default_code()}] * {n}"
+                if isinstance(elem, (Elem, EnumT)):
+                    return f"[{self.default_value(elem)}] * {n}"
                 return f"[{self.default_value(elem)} for _ in range({n})]"
             return f"[{level(k + 1)} for _ in range({n})]"
 
-        if init_code is not None:
-            return init_code
         return level(0)
 
     def copy_code(self, code: str, typ: STType) -> str:
-        if isinstance(typ, Elem):
+        if isinstance(typ, (Elem, EnumT)):
             return code
         if isinstance(typ, StructT):
             return f"{code}._copy()"
         if isinstance(typ, ArrayT):
-            if len(typ.dims) == 1 and isinstance(typ.elem, Elem):
+            if len(typ.dims) == 1 and isinstance(typ.elem, (Elem, EnumT)):
                 return f"list({code})"
             return f"_copy.deepcopy({code})"
         raise self.error("assignment", f"an instance of {typ} cannot be assigned (copied)")
 
     def array_init(self, typ: ArrayT, init: Any, node: Any) -> str:
-        if len(typ.dims) != 1 or not isinstance(typ.elem, Elem):
-            raise self.unsupported(node, "initial value of a multi-dimensional array")
-        lo, hi = typ.dims[0]
-        n = hi - lo + 1
+        """``[1, 2, 3(0)]`` → Python code of the nested lists (row-major, the rest default)."""
+        sizes = [hi - lo + 1 for lo, hi in typ.dims]
+        n = 1
+        for s in sizes:
+            n *= s
         values: list[str] = []
 
         def flatten(ai: Any) -> None:  # blark nests "1, 2, 3" as [1, (2, 3)]
@@ -511,20 +772,28 @@ class Compiler:
                     for _ in range(count):
                         flatten(el.element)
                     continue
-                v = self.const_value(el.element)
-                if isinstance(typ.elem, Elem) and typ.elem.is_real:
-                    v = float(v)
-                values.extend([repr(v)] * count)
+                code = self.initial_value(typ.elem, el.element, el) if el.element is not None \
+                    else None
+                values.extend([code or self.default_value(typ.elem)] * count)
 
         flatten(init)
         if len(values) > n:
             raise self.error("ARRAY", f"{len(values)} initial values for {n} elements", node)
-        values.extend([typ.elem.default_code()] * (n - len(values)))
-        return "[" + ", ".join(values) + "]"
+        default = self.default_value(typ.elem)
+        values.extend([default] * (n - len(values)))
+
+        def nest(k: int, flat: list[str]) -> str:
+            if k == len(sizes) - 1:
+                return "[" + ", ".join(flat) + "]"
+            step = len(flat) // sizes[k]
+            return "[" + ", ".join(nest(k + 1, flat[i * step:(i + 1) * step])
+                                   for i in range(sizes[k])) + "]"
+
+        return nest(0, values)
 
     def emit_fb(self, pou: POU) -> None:
         decls = self.declarations(pou)
-        arrays: list[str] = []
+        helpers: list[str] = []
         sections: dict[str, list[str]] = {"VAR_INPUT": [], "VAR_OUTPUT": [], "VAR": []}
         temps: list[tuple[Symbol, Any]] = []
         for sec, sym, init, retain in decls:
@@ -533,24 +802,12 @@ class Compiler:
             if sec == "TEMP":
                 temps.append((sym, init))
                 continue
-            typ = sym.type
-            if isinstance(typ, Elem):
-                code = self.init_code(typ, init)
-                var = f"Var({typ.py_type()}, {code}{', retain=True' if retain else ''})"
-            elif isinstance(typ, FBT):
-                var = f"Var({typ.pyname})"
-            elif isinstance(typ, StructT):
-                var = f"Var({typ.pyname}{', retain=True' if retain else ''})"
-            else:
-                init_code = self.array_init(typ, init, pou.node) if init is not None else None
-                cname = f"_A_{pou.name}_{sym.name}"
-                arrays.append(f"class {cname}(list):")
-                arrays.append("    def __init__(self, *values):")
-                arrays.append("        list.__init__(self, *values) if values else "
-                              f"list.__init__(self, {self.array_new(typ, init_code)})")
-                var = f"Var({cname}{', retain=True' if retain else ''})"
-            sections[sec].append(f"        {sym.name!r}: {var},")
-        self.out.extend(arrays)
+            self.line, self.column = self.position(init) if init is not None else \
+                (self.line, self.column)
+            var = self.member_var(pou, sym, init, retain, helpers)
+            sections["VAR_INPUT" if sec == "VAR_IN_OUT" else sec].append(
+                f"        {py_attr(sym.name)!r}: {var},")
+        self.out.extend(helpers)
         doc = f"{pou.kind} {pou.name}, compiled from {self.file}."
         self.out.append(f"class {pou.name}(FunctionBlock):")
         self.out.append(f"    {doc!r}")
@@ -561,70 +818,85 @@ class Compiler:
             self.out.extend(lines)
             self.out.append("    }")
         body = self.body(pou, decls, temps)
-        has_dt = any(sec == "VAR_INPUT" and sym.name == CYCLE_TIME_INPUT
-                     and isinstance(sym.type, Elem) and sym.type.is_real
-                     for sec, sym, _, _ in decls)
+        dt_set = None
+        for sec, sym, _, _ in decls:
+            if sec == "VAR_INPUT" and sym.name == CYCLE_TIME_INPUT and isinstance(sym.type, Elem):
+                if sym.type.is_real:
+                    dt_set = f"self.{CYCLE_TIME_INPUT} = _dt"
+                elif sym.type.name == "TIME":
+                    dt_set = f"self.{CYCLE_TIME_INPUT} = round(_dt * 1000.0)"
         self.out.append("    def execute(self, _dt):")
-        if has_dt:
-            self.out.append(f"        self.{CYCLE_TIME_INPUT} = _dt")
+        if dt_set:
+            self.out.append(f"        {dt_set}")
         self.out.extend("        " + ln for ln in body)
         self.out.append("    def _scan(self, _dt):")
         self.out.extend("        " + ln for ln in body)
         self.out.append("")
 
-    def init_code(self, typ: Elem, init: Any) -> str:
-        if init is None:
-            return typ.default_code()
-        value = self.const_value(init)
-        if typ.is_real:
-            return repr(float(value))
-        if typ.is_int:
-            if not isinstance(value, int) or isinstance(value, bool):
-                raise self.error("declaration", f"{init} is not an integer", init)
-            return repr(value)
-        if typ.is_bool:
-            return repr(bool(value))
-        return repr(str(value))
+    def member_var(self, pou: POU, sym: Symbol, init: Any, retain: bool,
+                   helpers: list[str]) -> str:
+        """The ``Var(...)`` declaring one member of an FB class (helper classes for arrays
+        and initialised structures go to ``helpers``)."""
+        typ = sym.type
+        ret = ", retain=True" if retain else ""
+        if isinstance(typ, Elem):
+            code = self.initial_value(typ, init, sym) or typ.default_code()
+            return f"Var({typ.py_type()}, {code}{ret})"
+        if isinstance(typ, EnumT):
+            code = self.initial_value(typ, init, sym) or repr(typ.default)
+            return f"Var(int, {code}{ret})"
+        if isinstance(typ, FBT):
+            if init is None:
+                return f"Var({typ.pyname})"
+            values = self.fb_init(typ, init, sym)
+            kw = ", ".join(f"{k!r}: {v}" for k, v in values.items())
+            return f"Var({typ.pyname}, {{{kw}}})"
+        if isinstance(typ, StructT):
+            code = self.initial_value(typ, init, sym)
+            return f"Var({typ.pyname}{', ' + code if code else ''}{ret})"
+        init_code = self.initial_value(typ, init, sym) if init is not None else None
+        cname = f"_A_{pou.name}_{py_attr(sym.name)}"
+        helpers.append(f"class {cname}(list):")
+        helpers.append("    def __init__(self, *values):")
+        helpers.append("        list.__init__(self, *values) if values else "
+                       f"list.__init__(self, {init_code or self.array_new(typ)})")
+        return f"Var({cname}{ret})"
 
     def emit_function(self, pou: POU) -> None:
         decls = self.declarations(pou)
-        params = [s for sec, s, _, _ in decls if sec == "VAR_INPUT"]
-        args = ", ".join(f"v_{s.name}" for s in params)
+        params = [s for sec, s, _, _ in decls if sec in ("VAR_INPUT", "VAR_IN_OUT")]
+        outs = [s for sec, s, _, _ in decls if sec in ("VAR_IN_OUT", "VAR_OUTPUT")]
+        args = ", ".join(f"v_{py_attr(s.name)}" for s in params)
         self.out.append(f"def {self.pyname(pou)}({args}):")
         self.out.append(f"    {('FUNCTION ' + pou.name + ', compiled from ' + self.file)!r}")
         assert pou.return_type is not None
-        temps = [(s, init) for sec, s, init, _ in decls if sec in ("VAR", "TEMP")]
-        for sec, _s, _, _ in decls:
-            if sec == "VAR_OUTPUT":
-                raise self.unsupported(pou.node, "FUNCTION with VAR_OUTPUT")
+        temps = [(s, init) for sec, s, init, _ in decls if sec in ("VAR", "TEMP", "VAR_OUTPUT")]
         scope = Scope(self, pou)
         for s in params:
-            scope.add(Symbol(s.name, s.type, f"v_{s.name}", "VAR_INPUT"))
+            scope.add(Symbol(s.name, s.type, f"v_{py_attr(s.name)}", "VAR_INPUT"))
         for sec, s, _, _ in decls:
             if sec == "CONSTANT":
                 scope.add(s)
-        ret = Symbol(pou.name, pou.return_type, "_ret", "RETURN")
-        scope.add(ret)
+        scope.add(Symbol(pou.name, pou.return_type, "_ret", "RETURN"))
+        ret = "_ret" if not outs else \
+            "(_ret, " + ", ".join(f"v_{py_attr(s.name)}" for s in outs) + ")"
+        scope.return_code = ret
         lines = [f"_ret = {self.default_value(pou.return_type)}"]
         lines += self.temp_lines(scope, temps)
         lines += scope.statements(pou.node.body)
-        lines.append("return _ret")
+        lines.append(f"return {ret}")
+        pou.calls = scope.calls
         self.out.extend("    " + ln for ln in lines)
         self.out.append("")
 
     def temp_lines(self, scope: Scope, temps: list[tuple[Symbol, Any]]) -> list[str]:
         lines = []
         for s, init in temps:
-            if isinstance(s.type, (FBT,)):
-                raise self.unsupported(None, "FB instance in VAR_TEMP or a FUNCTION")
-            code = f"v_{s.name}"
+            if isinstance(s.type, FBT):
+                raise self.unsupported(init, "FB instance in VAR_TEMP or a FUNCTION")
+            code = f"v_{py_attr(s.name)}"
             scope.add(Symbol(s.name, s.type, code, "TEMP"))
-            if isinstance(s.type, Elem):
-                lines.append(f"{code} = {self.init_code(s.type, init)}")
-            elif isinstance(s.type, ArrayT) and init is not None:
-                lines.append(f"{code} = {self.array_init(s.type, init, s)}")
-            else:
-                lines.append(f"{code} = {self.default_value(s.type)}")
+            lines.append(f"{code} = {self.initial_value(s.type, init, s) or self.default_value(s.type)}")
         return lines
 
     def body(self, pou: POU, decls: list, temps: list[tuple[Symbol, Any]]) -> list[str]:
@@ -636,43 +908,108 @@ class Compiler:
         lines += scope.statements(pou.node.body)
         return lines or ["pass"]
 
+    # --- literals -------------------------------------------------------------------
     def literal(self, lit: Any) -> tuple[str, Any, STType]:
         """(python code, value, type) of a literal."""
         v: Any
         if isinstance(lit, tf.Boolean):
             v = str(lit.value).lower() in ("1", "true")
             return repr(v), v, T.BOOL
-        if isinstance(lit, tf.Integer):
-            v = int(str(lit.value).replace("_", ""), lit.base)
-            tn = str(lit.type_name).upper() if lit.type_name else None
-            if tn in T.REAL_TYPES:
-                return repr(float(v)), float(v), T.Elem(tn)
-            if tn == "BOOL":
-                return repr(bool(v)), bool(v), T.BOOL
-            return repr(v), v, T.Elem(tn) if tn else T.ANY_INT
+        if isinstance(lit, (tf.Integer, tf.BitString)):
+            return self.int_literal(lit)
         if isinstance(lit, tf.Real):
             v = float(str(lit.value).replace("_", ""))
             tn = str(lit.type_name).upper() if lit.type_name else None
+            if tn is not None and tn not in T.REAL_TYPES:
+                raise self.error("literal", f"{tn}#{lit.value}: not a real type", lit)
             return repr(v), v, T.Elem(tn) if tn else T.ANY_REAL
         if isinstance(lit, tf.String):
             raw = str(lit.value)
             v = _unescape(raw[1:-1])
             return repr(v), v, T.STRING
-        if isinstance(lit, tf.Duration):
-            parts = {"days": 86400.0, "hours": 3600.0, "minutes": 60.0, "seconds": 1.0,
-                     "milliseconds": 1e-3}
-            v = 0.0
-            for attr, scale in parts.items():
-                tok = getattr(lit, attr)
-                if tok is not None:
-                    v += float(str(tok).replace("_", "")) * scale
-            v = -v if lit.negative else v
-            return repr(v), v, T.TIME
+        if isinstance(lit, (tf.Duration, tf.Lduration)):
+            return self.duration(lit)
+        if isinstance(lit, (tf.Date, tf.TimeOfDay, tf.DateTime)):
+            return self.date_literal(lit)
         raise self.unsupported(lit, f"literal {type(lit).__name__}")
+
+    def int_literal(self, lit: Any) -> tuple[str, Any, STType]:
+        text = str(lit.value).replace("_", "")
+        v = int(text, lit.base)
+        tn = str(lit.type_name).upper() if lit.type_name else None
+        if tn in T.REAL_TYPES:
+            return repr(float(v)), float(v), T.Elem(tn)
+        if tn == "BOOL":
+            if v not in (0, 1):
+                raise self.error("literal", f"BOOL#{text} must be 0 or 1", lit)
+            return repr(bool(v)), bool(v), T.BOOL
+        if tn is None:
+            return repr(v), v, T.ANY_INT
+        typ = T.Elem(tn)
+        rng = typ.int_range
+        if rng is None:
+            raise self.error("literal", f"{tn}#{text}: {tn} is not an integer type", lit)
+        if not rng[0] <= v <= rng[1]:
+            raise self.error("literal", f"{tn}#{text} is outside {tn} ({rng[0]}..{rng[1]})",
+                             lit)
+        return repr(v), v, typ
+
+    def duration(self, lit: Any) -> tuple[str, Any, STType]:
+        """TIME literal → integer ms, LTIME → integer ns (exact; no float on the way)."""
+        from fractions import Fraction
+
+        ns_per = {"days": 86_400 * 10**9, "hours": 3_600 * 10**9, "minutes": 60 * 10**9,
+                  "seconds": 10**9, "milliseconds": 10**6, "microseconds": 10**3,
+                  "nanoseconds": 1}
+        total = Fraction(0)
+        for attr, scale in ns_per.items():
+            tok = getattr(lit, attr, None)
+            if tok is not None:
+                total += Fraction(str(tok).replace("_", "")) * scale
+        typ = T.LTIME if isinstance(lit, tf.Lduration) else T.TIME
+        unit = T.TIME_UNIT_NS[typ.name]
+        value = total / unit
+        if value.denominator != 1:
+            raise self.error("literal", f"{lit}: TIME has a resolution of 1 ms (as on CODESYS "
+                             "and TwinCAT); use LTIME for finer durations", lit)
+        v = int(value)
+        v = -v if lit.negative else v
+        return repr(v), v, typ
+
+    def date_literal(self, lit: Any) -> tuple[str, Any, STType]:
+        """DATE, DT → seconds since 1970-01-01; TOD → milliseconds since midnight."""
+        from fractions import Fraction
+
+        def tod_ms(t: Any) -> int:
+            sec = Fraction(str(t.second)) if t.second is not None else Fraction(0)
+            return int((int(str(t.hour)) * 3600 + int(str(t.minute)) * 60 + sec) * 1000)
+
+        def date_s(d: Any) -> int:
+            day = _dt.date(int(str(d.year)), int(str(d.month)), int(str(d.day or 1)))
+            return (day - _dt.date(1970, 1, 1)).days * 86400
+
+        try:
+            if isinstance(lit, tf.Date):
+                v, name = date_s(lit), "DATE"
+            elif isinstance(lit, tf.TimeOfDay):
+                v, name = tod_ms(lit), "TOD"
+            else:
+                v, name = date_s(lit.date) + tod_ms(lit.time) // 1000, "DT"
+        except ValueError as exc:
+            raise self.error("literal", f"{lit}: {exc}", lit) from exc
+        return repr(v), v, T.Elem(name)
 
     def new_temp(self, stem: str) -> str:
         self.counter += 1
         return f"_{stem}{self.counter}"
+
+
+def _enum_text(node: Any) -> str:
+    if isinstance(node, tf.MultiElementVariable) and len(node.elements) == 1:
+        return f"{node.name.name}.{node.elements[0].field.name}"
+    if isinstance(node, tf.SimpleVariable):
+        return str(node.name)
+    return str(node)
 
 
 def _contained(typ: STType) -> list[STType]:
@@ -705,6 +1042,3 @@ def _unescape(s: str) -> str:
         out.append(ch)
         i += 1
     return "".join(out)
-
-
-from function_blocks.st.codegen import Scope  # noqa: E402  (mutual: Scope uses Compiler)

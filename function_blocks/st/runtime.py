@@ -5,25 +5,88 @@ differ from a PLC's: real division and the mathematical functions follow IEEE 75
 traps masked (x/0 → ±inf, 0/0 → NaN, SQRT(-1) → NaN, EXP overflow → inf), as a PLC's FPU
 does, instead of raising; integer division and MOD truncate towards zero (IEC), not
 towards −inf (Python).
+
+``WATCHDOG.deadline`` (a ``time.perf_counter()`` value, +inf when none) is checked by the
+compiled code at every loop back-edge and recursive call; its caller (the ``st`` program
+type) sets it from the task's ``max_exec_s`` before each scan, so a runaway loop raises
+``STWatchdogExpired`` instead of hanging the scan.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
-from function_blocks.st.errors import STRuntimeError
+from function_blocks.st.errors import STRuntimeError, STWatchdogExpired
+from function_blocks.st.types import INT_RANGES
 
 NAN = math.nan
 INF = math.inf
+clock = time.perf_counter
 
-INT_RANGES: dict[str, tuple[int, int]] = {
-    "SINT": (-(2**7), 2**7 - 1), "INT": (-(2**15), 2**15 - 1),
-    "DINT": (-(2**31), 2**31 - 1), "LINT": (-(2**63), 2**63 - 1),
-    "USINT": (0, 2**8 - 1), "UINT": (0, 2**16 - 1), "UDINT": (0, 2**32 - 1),
-    "ULINT": (0, 2**64 - 1), "BYTE": (0, 2**8 - 1), "WORD": (0, 2**16 - 1),
-    "DWORD": (0, 2**32 - 1), "LWORD": (0, 2**64 - 1),
-}  # fmt: skip
+
+class Watchdog:
+    """The deadline of the scan in progress (``perf_counter`` seconds; +inf: none)."""
+
+    __slots__ = ("deadline",)
+
+    def __init__(self) -> None:
+        self.deadline = INF
+
+
+WATCHDOG = Watchdog()
+
+
+def watchdog_expired(file: str, line: int | None, where: str) -> None:
+    """Raise the watchdog's stop of a block that ran past ``WATCHDOG.deadline``."""
+    raise STWatchdogExpired(f"{file}:{line}: {where} still running at the watchdog's "
+                            "deadline (max_exec_s)")
+
+
+def round_half_away(x: float) -> int:
+    """Real → integer as the IEC conversions do: to nearest, halves away from zero."""
+    if x != x or x in (INF, -INF):
+        raise STRuntimeError(f"conversion of {x} to an integer")
+    v = math.floor(abs(x) + 0.5)
+    return int(v if x >= 0 else -v)
+
+
+def s_to_ms(seconds: float) -> int:
+    """A standard block's time (float seconds) as a TIME (integer ms)."""
+    return round_half_away(seconds * 1000.0)
+
+
+def to_time(x: Any) -> int:
+    """*_TO_TIME: a number of ms (a real rounds); a string like 'T#1s500ms'."""
+    if isinstance(x, str):
+        raise STRuntimeError(f"STRING_TO_TIME of {x!r}: not supported")
+    if isinstance(x, float):
+        return round_half_away(x)
+    return int(x)
+
+
+def time_to_string(v: int, type_name: str) -> str:
+    """TIME_TO_STRING: ``T#1s500ms`` (LTIME: ``LTIME#...`` down to ns), as CODESYS."""
+    unit_ns = 1_000_000 if type_name == "TIME" else 1
+    ns = abs(v) * unit_ns
+    parts = []
+    for suffix, size in (("d", 86_400 * 10**9), ("h", 3_600 * 10**9), ("m", 60 * 10**9),
+                         ("s", 10**9), ("ms", 10**6), ("us", 10**3), ("ns", 1)):
+        if ns >= size:
+            parts.append(f"{ns // size}{suffix}")
+            ns %= size
+    prefix = "T#" if type_name == "TIME" else "LTIME#"
+    return prefix + ("-" if v < 0 else "") + ("".join(parts) or ("0ms" if unit_ns > 1 else "0ns"))
+
+
+def rotate(x: int, n: int, bits: int, left: bool) -> int:
+    """ROL/ROR of a ``bits``-wide bit string."""
+    n %= bits
+    mask = (1 << bits) - 1
+    if not left:
+        n = (bits - n) % bits
+    return ((x << n) | (x >> (bits - n))) & mask
 
 
 def rdiv(a: float, b: float) -> float:
@@ -116,6 +179,11 @@ def to_int(x: Any, type_name: str) -> int:
             raise STRuntimeError(f"conversion of {x} to {type_name}")
         v = math.floor(abs(x) + 0.5)
         v = int(v if x >= 0 else -v)
+    elif isinstance(x, str):
+        try:
+            v = int(x.strip().replace("_", ""))
+        except ValueError:
+            raise STRuntimeError(f"STRING_TO_{type_name} of {x!r}: not a number") from None
     else:
         v = int(x)
     lo, hi = INT_RANGES[type_name]
