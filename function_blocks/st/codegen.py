@@ -738,6 +738,9 @@ class Scope:
             head, elements = node.name, node.elements
         else:
             raise c.unsupported(node, type(node).__name__)
+        if str(head.name).upper() in ("THIS", "SUPER"):
+            raise c.error(str(head.name).upper(), "object-oriented ST (METHOD, PROPERTY, "
+                          "THIS, SUPER) is not supported by the softplc ST compiler", node)
         if head.dereferenced or getattr(node, "dereferenced", False):
             raise c.error("dereference ^", "pointers and references are not supported by "
                           "the softplc ST compiler; pass the variable as VAR_IN_OUT", node)

@@ -1,0 +1,4 @@
+(* case: INTERFACE
+   refuse: object-oriented ST (METHOD, PROPERTY, ACTION, INTERFACE, EXTENDS, IMPLEMENTS, THIS, SUPER) is not supported *)
+INTERFACE I_Run
+END_INTERFACE

@@ -1,0 +1,9 @@
+(* case: METHOD
+   refuse: object-oriented ST (METHOD, PROPERTY, ACTION, INTERFACE, EXTENDS, IMPLEMENTS, THIS, SUPER) is not supported *)
+FUNCTION_BLOCK Counter
+VAR n : INT; END_VAR
+END_FUNCTION_BLOCK
+METHOD Inc : INT
+n := n + 1;
+Inc := n;
+END_METHOD
