@@ -86,7 +86,7 @@ class Compiler:
         self.enums: dict[str, EnumT] = {}
         self.aliases: dict[str, tuple[Any, str]] = {}
         self.pous: dict[str, POU] = {}
-        self.declared: dict[str, tuple[str, bool]] = {}  # lower name → (where, library?)
+        self.declared: dict[str, tuple[str, bool, str]] = {}  # lower → (where, library?, kind)
         self.out: list[str] = []
         self.notes: list[str] = []
         self.file = "<st>"
@@ -267,18 +267,18 @@ class Compiler:
         low = name.lower()
         here = self.where(node)
         if low in self.declared:
-            other, lib = self.declared[low]
+            other, lib, other_kind = self.declared[low]
             if lib and not self.in_library:
                 raise self.error("declaration", (
-                    f"{kind} {name} has the name of a block of the shipped library (declared "
-                    f"at {other}); rename it, or compile without the library "
+                    f"{kind} {name} has the name of the shipped library's {other_kind} "
+                    f"({other}); rename it, or compile without the library "
                     f"('library: false' in the program's configuration, 'softplc st check "
                     f"--no-library')"), node)
             raise self.error("declaration", f"{name} is declared twice (first at {other})",
                              node)
         if name.upper() in std_fb_members() or name.upper() in MATH1:
             raise self.error("declaration", f"{name} is a standard POU name", node)
-        self.declared[low] = (here, self.in_library)
+        self.declared[low] = (here, self.in_library, kind)
 
     def pyname(self, pou: POU) -> str:
         return ("F_" if pou.kind == "FUNCTION" else "") + pou.name
@@ -887,6 +887,8 @@ class Compiler:
         lines.append(f"return {ret}")
         pou.calls = scope.calls
         self.out.extend("    " + ln for ln in lines)
+        self.out.append(f"{self.pyname(pou)}.ST_FILE = {self.file!r}")
+        self.out.append(f"{self.pyname(pou)}.ST_KIND = 'FUNCTION'")
         self.out.append("")
 
     def temp_lines(self, scope: Scope, temps: list[tuple[Symbol, Any]]) -> list[str]:

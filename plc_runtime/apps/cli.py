@@ -235,6 +235,12 @@ def _run_interruptible(args: argparse.Namespace) -> int:
         print("softplc: note: --speedup has no effect in simulated time", file=sys.stderr)
     try:
         report = executor.run()
+    except KeyboardInterrupt:  # a second interrupt while the run started or shut down
+        phase = ("while the run was shutting down (outputs driven safe, whatever was opened "
+                 "is closed again)" if executor.scanning else
+                 "while the run was starting (whatever was opened is closed again)")
+        error(f"interrupted {phase}", "run")
+        return EXIT_INTERRUPTED
     except Exception as exc:  # a driver failed to open: nothing ran
         logging.getLogger("softplc").debug("start failed", exc_info=True)
         error(f"could not start: {type(exc).__name__}: {exc}", "run")
@@ -263,6 +269,10 @@ def _exit_code(report: Any) -> int:
     """The exit code of a run that started (the I/O summary lines printed on the way)."""
     io_down = _io_summary(report.drivers)
     if report.faulted:
+        for t in report.tasks:
+            if t.get("fault_reason"):
+                print(f"softplc run: task {t['task']} faulted: {t['fault_reason']}",
+                      file=sys.stderr)
         print("softplc: a task faulted during the run (see the log)", file=sys.stderr)
         return EXIT_FAULT
     if report.stop_reason.startswith("interrupted"):

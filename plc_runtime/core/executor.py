@@ -21,6 +21,14 @@ One scan of a task (``t_k`` its grid slot, ``T`` its interval):
    (driver housekeeping, program ``ctx.events`` logged);
 3. record diagnostics; the next release follows the overrun policy (see ``task.py``).
 
+Watchdog: each scan's context carries ``deadline`` (``time.perf_counter()`` seconds at
+which the task's ``max_exec_s`` runs out; +inf without a limit). A program that can stop
+itself mid-scan (compiled ST checks it at every loop back-edge) raises ``WatchdogStop``
+when it passes the deadline: the task faults at once with a reason naming the program and
+"watchdog". A program that cannot (plain Python) is judged after its scan returns: the
+execution time against ``max_exec_s``; a Python loop that never returns is not stopped
+by the executor (see docs/CONFIGURATION.md, the watchdog).
+
 Faults: an exception from a program or a driver, or a watchdog trip, faults only that
 task: its outputs go to their safe values and are published in the same scan, the
 traceback goes to the log, programs get ``on_fault``; other tasks go on.  The run report
@@ -43,6 +51,7 @@ from __future__ import annotations
 import gc
 import heapq
 import logging
+import math
 import time
 from collections.abc import Callable
 from contextlib import ExitStack
@@ -59,7 +68,7 @@ from plc_runtime.core.task import CATCH_UP, FAULT, RUN, Task
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Executor", "RuntimeScanContext"]
+__all__ = ["Executor", "RuntimeScanContext", "WatchdogStop"]
 
 OVERLOAD_POLICIES = ("warn", "fault", "ignore")
 OVERLOAD_FRACTION = 0.05
@@ -69,15 +78,27 @@ OVERLOAD_MIN_SLOTS = 50
 an overload)."""
 
 
+class WatchdogStop(Exception):
+    """Raised by a program that stopped itself at the scan's ``deadline`` (a runaway
+    loop); ``program`` names it, the message says where it was stopped."""
+
+    def __init__(self, program: str, where: str) -> None:
+        self.program = program
+        super().__init__(where)
+
+
 @dataclass
 class RuntimeScanContext(ScanContext):
     """ScanContext plus the runtime services a program may use.
 
     ``request_stop(reason)`` ends the run after the current scan; ``executor`` gives
-    access to the clock (e.g. ``SimClock.advance`` in tests) and to ``clear_fault``.
+    access to the clock (e.g. ``SimClock.advance`` in tests) and to ``clear_fault``;
+    ``deadline`` is the ``time.perf_counter()`` time at which this scan's execution limit
+    (the task's ``max_exec_s``, wall time) runs out, +inf without one.
     """
 
     executor: Executor | None = None
+    deadline: float = math.inf
 
     def request_stop(self, reason: str = "stop requested by a program") -> None:
         if self.executor is not None:
@@ -130,6 +151,7 @@ class Executor:
         self._capacity = diagnostics_capacity
         self._stop_reason: str | None = None
         self.faulted = False
+        self.scanning = False  # True from the first scan's start to the end of the run
         self._runs: list[_TaskRun] = []
         self._end_ns = 0
 
@@ -182,6 +204,7 @@ class Executor:
                 gc.freeze()
                 stack.callback(gc.unfreeze)
             self.clock.start()
+            self.scanning = True
             stack.callback(self._stop_clock)
             log.info("run started: %d task(s), %s clock", len(self.tasks),
                      "real-time" if self.clock.realtime else "simulated")
@@ -198,6 +221,7 @@ class Executor:
         """Fresh per-run state: no stop reason, no fault, one bookkeeping record per task."""
         self._stop_reason = None
         self.faulted = False
+        self.scanning = False
         self._runs = []
         for i, task in enumerate(self.tasks):
             task.clear_fault()
@@ -274,6 +298,8 @@ class Executor:
         ctx.dt = dt_ns / 1e9
         ctx.now = now
         ctx.cycle = run.diag.cycles
+        limit = run.task.watchdog.max_exec_s
+        ctx.deadline = math.inf if limit is None else time.perf_counter() + limit
         self._latch_and_run(run)
         end = self.clock.now_ns()
         exec_ns = end - start
@@ -313,6 +339,10 @@ class Executor:
                     p.run(ctx)
             else:
                 task.drive_safe(image)
+        except WatchdogStop as stop:  # a runaway program stopped itself at the deadline
+            run.diag.watchdog_trips += 1
+            self._fault(run, f"watchdog: program {stop.program} stopped: ran past max_exec_s "
+                             f"{task.watchdog.max_exec_s} s ({stop})")
         except Exception as exc:  # a program or driver bug faults this task only
             run.diag.exceptions += 1
             log.exception("task %s: exception in scan %d at t=%.6f s", task.name,
@@ -346,8 +376,9 @@ class Executor:
         exec_wall_ns = exec_ns / self.clock.speedup
         if wd.max_exec_s is not None and exec_wall_ns > wd.max_exec_s * 1e9:
             run.diag.watchdog_trips += 1
+            names = ", ".join(p.name for p in run.task.programs)
             self._fault(run, f"watchdog: execution {exec_wall_ns * 1e-9:.6f} s > "
-                             f"max_exec_s {wd.max_exec_s} s")
+                             f"max_exec_s {wd.max_exec_s} s (programs: {names})")
         elif (wd.max_consecutive_overruns is not None
               and run.consecutive >= wd.max_consecutive_overruns):
             run.diag.watchdog_trips += 1

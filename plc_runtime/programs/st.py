@@ -16,15 +16,24 @@ construct (exit 2, nothing started). Each scan: the mapped inputs are read from 
 a VAR_INPUT named ``dt`` gets the scan's dt, the block runs once, the mapped outputs are
 written. An IEC run-time error in the block (array index out of range) faults the task
 like any program exception: its outputs go to their safe values.
+
+Watchdog: before each scan the block's deadline is set from the task's ``max_exec_s``
+(``ctx.deadline``); the compiled code checks it at every loop back-edge and recursive
+call, so a runaway loop (``WHILE TRUE DO ... END_WHILE``) is stopped mid-scan: the task
+faults with "watchdog", naming the task, the program and the loop's line.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+import math
+
 from function_blocks.base import FunctionBlock
 from function_blocks.st import STError, compile_files
-from function_blocks.st.compiler import CYCLE_TIME_INPUT
+from function_blocks.st.errors import STWatchdogExpired
+from function_blocks.st.model import CYCLE_TIME_INPUT
+from function_blocks.st.runtime import WATCHDOG
 from plc_runtime.config.schema import (
     check_keys,
     check_mapping,
@@ -33,6 +42,7 @@ from plc_runtime.config.schema import (
     get_str,
     key_path,
 )
+from plc_runtime.core.executor import WatchdogStop
 from plc_runtime.core.program import Program, ScanContext
 
 _IMAGE_TYPES = {bool: ("BOOL",), int: ("INT", "DINT"), float: ("REAL", "LREAL")}
@@ -56,7 +66,13 @@ class STProgram(Program):
         image, fb = ctx.image, self.block
         for member, var in self._inputs:
             setattr(fb, member, image[var])
-        fb.execute(ctx.dt)
+        WATCHDOG.deadline = getattr(ctx, "deadline", math.inf)
+        try:
+            fb.execute(ctx.dt)
+        except STWatchdogExpired as exc:
+            raise WatchdogStop(self.name, str(exc)) from None
+        finally:
+            WATCHDOG.deadline = math.inf
         for member, var in self._outputs:
             image[var] = getattr(fb, member)
 
