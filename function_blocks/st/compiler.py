@@ -41,6 +41,7 @@ JMP, ...) is an ``STError`` naming file, line, column and construct; docs/ST.md 
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 from typing import Any
 
@@ -167,11 +168,14 @@ class Compiler:
 
     def note_pragmas(self, item: Any) -> None:
         """Pragmas and attributes have no effect here: one note each (never the text)."""
-        meta = getattr(item, "meta", None)
-        for tok in getattr(meta, "comments", None) or []:
-            if getattr(tok, "type", "") == "PRAGMA":
+        seen: set[int] = set()
+        for node in _walk(item):
+            for tok in getattr(getattr(node, "meta", None), "comments", None) or []:
+                if getattr(tok, "type", "") != "PRAGMA" or id(tok) in seen:
+                    continue
+                seen.add(id(tok))
                 words = str(tok).strip("{} \t\r\n").split()
-                kind = words[0] if words else "pragma"
+                kind = words[0] if words and words[0].isidentifier() else "pragma"
                 self.notes.append(f"{self.file}:{tok.line}:{tok.column}: note: pragma "
                                   f"{{{kind} ...}} ignored (no effect in the softplc runtime)")
 
@@ -1004,6 +1008,18 @@ class Compiler:
     def new_temp(self, stem: str) -> str:
         self.counter += 1
         return f"_{stem}{self.counter}"
+
+
+def _walk(node: Any) -> Any:
+    """Every syntax-tree node (blark's dataclasses) under ``node``, ``node`` first."""
+    todo = [node]
+    while todo:
+        n = todo.pop()
+        if dataclasses.is_dataclass(n) and not isinstance(n, type):
+            yield n
+            todo.extend(getattr(n, f.name) for f in dataclasses.fields(n) if f.name != "meta")
+        elif isinstance(n, (list, tuple)):
+            todo.extend(n)
 
 
 def _enum_text(node: Any) -> str:
