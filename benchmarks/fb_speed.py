@@ -1,11 +1,16 @@
 """Per-call cost of the function blocks (the batch runs millions of scans).
 
-    python benchmarks/fb_speed.py [--json OUT]
+    python benchmarks/fb_speed.py [--json OUT] [--loop-checks-json OUT]
 
 Prints the median over repeats of µs per call for the PID, standard blocks and the
 autotuner sequencer in its relay phase; for the blocks that exist as Structured Text too
 (function_blocks/st/sources, compiled), the compiled ST block's cost beside the Python
 block's, and their ratio (target: ST <= 2x Python), measured in the same run.
+
+Then the cost of the watchdog's loop checks (a deadline check on every loop back-edge):
+each ST block compiled with and without them, timed alternately in the same run (target:
+the checks cost <= 5 % of the ST blocks' call time), and a loop-bound block (a FOR loop
+over 100 array elements per call) where the check runs 100 times per call.
 """
 
 from __future__ import annotations
@@ -113,14 +118,78 @@ def st_classes() -> dict[str, type]:
             "chirp": st_block("Chirp"), "autotuner": st_autotuner_class()}
 
 
+LOOP_BLOCK = """
+FUNCTION_BLOCK SumLoop
+VAR_INPUT x : LREAL; END_VAR
+VAR_OUTPUT s : LREAL; END_VAR
+VAR a : ARRAY[0..99] OF LREAL; i : DINT; END_VAR
+s := 0.0;
+FOR i := 0 TO 99 DO
+    a[i] := a[i] * 0.5 + x;
+    s := s + a[i];
+END_FOR
+END_FUNCTION_BLOCK
+"""
+
+
+def loop_call(n: int, cls: type) -> None:
+    f = cls()
+    for k in range(n):
+        f(0.01, x=0.001 * (k & 15))
+
+
+def loop_check_cost(benches: dict, reps: int = 9) -> dict[str, float]:
+    """µs per call of each ST block with and without the loop checks, and the overhead."""
+    from function_blocks.st.blocks import wrap_autotuner
+    from function_blocks.st.cache import compile_source, library
+
+    on, off = library(loop_checks=True), library(loop_checks=False)
+    pairs = {"pid": "PID", "lowpass": "LowPass", "variance": "VarianceEstimator",
+             "relay": "Relay", "chirp": "Chirp"}
+    classes = {k: (on[v], off[v]) for k, v in pairs.items()}
+    classes["autotuner"] = (wrap_autotuner(on["Autotuner"]), wrap_autotuner(off["Autotuner"]))
+    lo_on = compile_source(LOOP_BLOCK, "sum_loop.st", loop_checks=True)["SumLoop"]
+    lo_off = compile_source(LOOP_BLOCK, "sum_loop.st", loop_checks=False)["SumLoop"]
+    rows: dict[str, float] = {}
+    print(f"\n{'loop checks':12s} {'with':>10s} {'without':>10s} {'cost':>8s}   "
+          "(µs/call, median of alternating runs)")
+    total_on = total_off = 0.0
+    runs = [(name, benches[name][0], benches[name][1], c) for name, c in classes.items()]
+    runs.append(("sum_loop_100", loop_call, 5000, (lo_on, lo_off)))
+    for name, fn, n, (c_on, c_off) in runs:
+        t_on, t_off = [], []
+        for _ in range(reps):  # alternate, so load drifts hit both alike
+            t_on.append(median_us(lambda k, f=fn, c=c_on: f(k, c), n=n, reps=1))
+            t_off.append(median_us(lambda k, f=fn, c=c_off: f(k, c), n=n, reps=1))
+        a, b = statistics.median(t_on), statistics.median(t_off)
+        rows[f"{name}_with_us"], rows[f"{name}_without_us"] = a, b
+        rows[f"{name}_cost"] = a / b - 1.0
+        if name != "sum_loop_100":
+            total_on += a
+            total_off += b
+        print(f"{name:12s} {a:10.2f} {b:10.2f} {a / b - 1.0:+8.1%}")
+    rows["st_blocks_cost"] = total_on / total_off - 1.0
+    print(f"{'ST blocks':12s} {total_on:10.2f} {total_off:10.2f} "
+          f"{rows['st_blocks_cost']:+8.1%}   (sum over the six; target <= +5 %)")
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--loop-checks-json", type=Path)
     ap.add_argument("--no-st", action="store_true", help="only the Python blocks")
+    ap.add_argument("--only-loop-checks", action="store_true",
+                    help="only the loop-check cost section")
     args = ap.parse_args()
     benches = {"pid": (pid_call, 20000), "lowpass": (lowpass_call, 20000),
                "variance": (variance_call, 20000), "relay": (relay_call, 20000),
                "chirp": (chirp_call, 20000), "autotuner": (autotuner_call, 5000)}
+    if args.only_loop_checks:
+        rows = loop_check_cost(benches)
+        if args.loop_checks_json:
+            args.loop_checks_json.write_text(json.dumps(rows, indent=2))
+        return
     st = {} if args.no_st else st_classes()
     rows: dict[str, float] = {}
     print(f"{'block':12s} {'Python':>10s} {'ST':>10s} {'ST/Python':>10s}   (µs/call, median)")
@@ -139,6 +208,10 @@ def main() -> None:
         print(f"{name:12s} {rows[f'{name}_us']:10.2f} {'(ST calls these Python blocks)':>32s}")
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))
+    if not args.no_st:
+        costs = loop_check_cost(benches)
+        if args.loop_checks_json:
+            args.loop_checks_json.write_text(json.dumps(costs, indent=2))
 
 
 if __name__ == "__main__":

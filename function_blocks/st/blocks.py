@@ -62,7 +62,11 @@ class RecordView:
 @cache
 def st_autotuner_class() -> type[FunctionBlock]:
     """The compiled ST Autotuner with the Python sequencer's interface (see module doc)."""
-    base: Any = library_block("Autotuner")
+    return wrap_autotuner(library_block("Autotuner"))
+
+
+def wrap_autotuner(base: Any) -> type[FunctionBlock]:
+    """The Python sequencer's interface around a compiled ST Autotuner class ``base``."""
 
     class STAutotuner(base):  # type: ignore[misc, valid-type]
         """Autotuner compiled from autotuner.st, with ``design`` and ``experiment()``."""

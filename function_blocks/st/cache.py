@@ -44,8 +44,8 @@ class CompiledUnit:
         return isinstance(name, str) and name.lower() in (k.lower() for k in self.pous)
 
 
-def compile_source(text: str, file: str = "<st>") -> CompiledUnit:
-    return compile_texts([(file, text)])
+def compile_source(text: str, file: str = "<st>", loop_checks: bool = True) -> CompiledUnit:
+    return compile_texts([(file, text)], loop_checks=loop_checks)
 
 
 def compile_files(paths: list[str | Path], with_library: bool = False) -> CompiledUnit:
@@ -77,10 +77,12 @@ def _real(path: str | Path) -> str:
         return str(path)
 
 
-def compile_texts(sources: list[tuple[str, str]], library: int = 0) -> CompiledUnit:
+def compile_texts(sources: list[tuple[str, str]], library: int = 0,
+                  loop_checks: bool = True) -> CompiledUnit:
     """Compile ``sources`` (file name, text) as one unit; the first ``library`` of them are
-    the shipped library (a user POU reusing one of its names is then an error)."""
-    h = hashlib.sha256(f"{_compiler_key()}\0{library}".encode())
+    the shipped library (a user POU reusing one of its names is then an error);
+    ``loop_checks=False`` without the watchdog's deadline checks (benchmarks)."""
+    h = hashlib.sha256(f"{_compiler_key()}\0{library}\0{loop_checks}".encode())
     for name, text in sources:
         h.update(b"\0" + Path(name).name.encode() + b"\0" + text.encode())
     key = h.hexdigest()[:24]
@@ -97,7 +99,7 @@ def compile_texts(sources: list[tuple[str, str]], library: int = 0) -> CompiledU
     except OSError:
         pass
     if python is None:
-        compiler = Compiler(sources, library)
+        compiler = Compiler(sources, library, loop_checks)
         python = compiler.compile()
         lib_files = {name for name, _ in sources[:library]}
         notes = [n for n in compiler.notes if n.split(":", 1)[0] not in lib_files]
@@ -151,9 +153,9 @@ def _library_sources() -> list[tuple[str, str]]:
     return [(p.name, p.read_text(encoding="utf-8")) for p in library_files()]
 
 
-def library() -> CompiledUnit:
+def library(loop_checks: bool = True) -> CompiledUnit:
     """The shipped library compiled as one unit (cached)."""
-    return compile_texts(_library_sources())
+    return compile_texts(_library_sources(), loop_checks=loop_checks)
 
 
 def library_block(name: str) -> Any:

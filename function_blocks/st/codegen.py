@@ -66,7 +66,7 @@ class Scope:
         self.loop_depth += 1
         body = self.block(stl)
         self.loop_depth -= 1
-        return [check, *body]
+        return [check, *body] if self.c.loop_checks else body
 
     def statement(self, st: Any) -> list[str]:
         c = self.c
@@ -339,38 +339,35 @@ class Scope:
         outputs), assigned back after the call."""
         ins = [p for p in pou.params if p[2] in ("VAR_INPUT", "VAR_IN_OUT")]
         outs = [p for p in pou.params if p[2] in ("VAR_IN_OUT", "VAR_OUTPUT")]
-        given: dict[str, Any] = {}
-        positional: list[Any] = []
-        for p in call.parameters:
-            if p.name is None:
-                positional.append(p)
-                continue
-            given[str(p.name.name).lower()] = p
-        args, back = [], []
+        positional = [p for p in call.parameters if p.name is None]
+        given = {str(p.name.name).lower(): p for p in call.parameters if p.name is not None}
+        args: list[str] = []
+        inout_code: dict[str, str] = {}
         for k, (pname, ptype, sec) in enumerate(ins):
             p = positional[k] if k < len(positional) else given.pop(pname.lower(), None)
             if p is None:
-                if sec == "VAR_IN_OUT":
-                    raise self.c.error("call", f"{pou.name}: the VAR_IN_OUT {pname} must be "
-                                       "given", call)
-                raise self.c.error("call", f"{pou.name}: input {pname} missing", call)
-            if sec == "VAR_IN_OUT":
-                src = self.variable(p.value, write=True)
-                if str(src.type) != str(ptype):
-                    raise self.c.error("call", f"{pou.name}: the VAR_IN_OUT {pname} is {ptype}"
-                                       f", not {src.type}", p)
-                args.append(src.code)
-            else:
+                what = "the VAR_IN_OUT" if sec == "VAR_IN_OUT" else "input"
+                raise self.c.error("call", f"{pou.name}: {what} {pname} missing", call)
+            if sec != "VAR_IN_OUT":
                 args.append(self.coerce(self.expr(p.value), ptype, p))
+                continue
+            src = self.variable(p.value, write=True)
+            if str(src.type) != str(ptype):
+                raise self.c.error("call", f"{pou.name}: the VAR_IN_OUT {pname} is {ptype}, "
+                                   f"not {src.type}", p)
+            args.append(src.code)
+            inout_code[pname.lower()] = src.code
         tmp = self.c.new_temp("r")
+        back = []
         for k, (pname, ptype, sec) in enumerate(outs, start=1):
             if sec == "VAR_IN_OUT":
-                back.append(f"{self.variable(self.param_of(ins, pname, call, positional, given), write=True).code} = {tmp}[{k}]")
+                back.append(f"{inout_code[pname.lower()]} = {tmp}[{k}]")
                 continue
             p = given.pop(pname.lower(), None)
             if p is not None and p.value is not None:
                 code, typ = self.target(p.value)
-                back.append(f"{code} = {self.coerce(_expr(f'{tmp}[{k}]', ptype, True, True), typ, p)}")
+                value = _expr(f"{tmp}[{k}]", ptype, True, True)
+                back.append(f"{code} = {self.coerce(value, typ, p)}")
         if given:
             raise self.c.error("call", f"{pou.name} has no parameter {', '.join(given)}", call)
         self.calls.add(pou.name.lower())
@@ -378,19 +375,9 @@ class Scope:
         if target is not None:
             assert pou.return_type is not None
             code, typ = self.target(target)
-            lines.append(f"{code} = {self.coerce(_expr(f'{tmp}[0]', pou.return_type, True, True), typ, call)}")
+            result = _expr(f"{tmp}[0]", pou.return_type, True, True)
+            lines.append(f"{code} = {self.coerce(result, typ, call)}")
         return lines + back
-
-    @staticmethod
-    def param_of(ins: list, pname: str, call: Any, positional: list, given: dict) -> Any:
-        for k, (n, _, _) in enumerate(ins):
-            if n.lower() == pname.lower():
-                if k < len(positional):
-                    return positional[k].value
-        for p in call.parameters:
-            if p.name is not None and str(p.name.name).lower() == pname.lower():
-                return p.value
-        return None  # pragma: no cover - checked by the caller
 
     # --- expressions ----------------------------------------------------------------
     def cond(self, node: Any) -> str:

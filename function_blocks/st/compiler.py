@@ -77,11 +77,15 @@ class Compiler:
     """One compilation unit: the POUs and types of all given sources.
 
     ``library`` is how many of the leading ``sources`` are the shipped library: a user
-    declaration that reuses one of its names is an error naming both places."""
+    declaration that reuses one of its names is an error naming both places.
+    ``loop_checks=False`` leaves out the watchdog's deadline checks (to measure their
+    cost; a block compiled so cannot be stopped mid-scan)."""
 
-    def __init__(self, sources: list[tuple[str, str]], library: int = 0) -> None:
+    def __init__(self, sources: list[tuple[str, str]], library: int = 0,
+                 loop_checks: bool = True) -> None:
         self.sources = sources
         self.library_count = library
+        self.loop_checks = loop_checks  # the watchdog's deadline checks (off: benchmarks)
         self.structs: dict[str, StructT] = {}
         self.struct_nodes: dict[str, tuple[Any, str]] = {}
         self.enums: dict[str, EnumT] = {}
@@ -158,7 +162,8 @@ class Compiler:
             start = len(self.out)
             self.emit_function(pou)
             emitted[pou.name.lower()] = (start, len(self.out))
-        self.guard_recursion(functions, emitted)
+        if self.loop_checks:
+            self.guard_recursion(functions, emitted)
         for pou in self.fb_order():
             self.file = pou.file
             self.emit_fb(pou)
@@ -274,7 +279,7 @@ class Compiler:
             other, lib, other_kind = self.declared[low]
             if lib and not self.in_library:
                 raise self.error("declaration", (
-                    f"{kind} {name} has the name of the shipped library's {other_kind} "
+                    f"{kind} {name} has the name of the shipped library's {other_kind} {name} "
                     f"({other}); rename it, or compile without the library "
                     f"('library: false' in the program's configuration, 'softplc st check "
                     f"--no-library')"), node)
@@ -547,20 +552,21 @@ class Compiler:
 
     def check_scalar(self, typ: Elem, value: Any, vt: STType, node: Any) -> Any:
         """``value`` (of type ``vt``) as an initial value of ``typ``, or an error."""
-        ok = isinstance(vt, Elem)
-        if ok and typ.is_real and (vt.is_num):
+        if not isinstance(vt, Elem):
+            raise self.error("initial value", f"a {vt} value cannot initialise a {typ}", node)
+        if typ.is_real and vt.is_num:
             return float(value)
-        if ok and typ.is_int and vt.is_int:
+        if typ.is_int and vt.is_int:
             lo, hi = typ.int_range or (0, 0)
             if not lo <= value <= hi:
                 raise self.error("initial value", f"{value} is outside {typ} ({lo}..{hi})",
                                  node)
             return value
-        if ok and typ.is_bool and vt.is_bool:
+        if typ.is_bool and vt.is_bool:
             return bool(value)
-        if ok and typ.is_string and vt.is_string:
+        if typ.is_string and vt.is_string:
             return str(value)
-        if ok and typ.name == vt.name:  # TIME, LTIME, DATE, TOD, DT
+        if typ.name == vt.name:  # TIME, LTIME, DATE, TOD, DT
             return value
         raise self.error("initial value", f"a {vt} value cannot initialise a {typ}", node)
 
@@ -856,9 +862,9 @@ class Compiler:
             kw = ", ".join(f"{k!r}: {v}" for k, v in values.items())
             return f"Var({typ.pyname}, {{{kw}}})"
         if isinstance(typ, StructT):
-            code = self.initial_value(typ, init, sym)
-            return f"Var({typ.pyname}{', ' + code if code else ''}{ret})"
-        init_code = self.initial_value(typ, init, sym) if init is not None else None
+            scode = self.initial_value(typ, init, sym)
+            return f"Var({typ.pyname}{', ' + scode if scode else ''}{ret})"
+        init_code = self.initial_value(typ, init, sym)
         cname = f"_A_{pou.name}_{py_attr(sym.name)}"
         helpers.append(f"class {cname}(list):")
         helpers.append("    def __init__(self, *values):")
@@ -902,7 +908,8 @@ class Compiler:
                 raise self.unsupported(init, "FB instance in VAR_TEMP or a FUNCTION")
             code = f"v_{py_attr(s.name)}"
             scope.add(Symbol(s.name, s.type, code, "TEMP"))
-            lines.append(f"{code} = {self.initial_value(s.type, init, s) or self.default_value(s.type)}")
+            value = self.initial_value(s.type, init, s) or self.default_value(s.type)
+            lines.append(f"{code} = {value}")
         return lines
 
     def body(self, pou: POU, decls: list, temps: list[tuple[Symbol, Any]]) -> list[str]:

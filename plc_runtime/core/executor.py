@@ -27,7 +27,7 @@ itself mid-scan (compiled ST checks it at every loop back-edge) raises ``Watchdo
 when it passes the deadline: the task faults at once with a reason naming the program and
 "watchdog". A program that cannot (plain Python) is judged after its scan returns: the
 execution time against ``max_exec_s``; a Python loop that never returns is not stopped
-by the executor (see docs/CONFIGURATION.md, the watchdog).
+by the executor (docs/ARCHITECTURE.md, Watchdog).
 
 Faults: an exception from a program or a driver, or a watchdog trip, faults only that
 task: its outputs go to their safe values and are published in the same scan, the

@@ -25,9 +25,8 @@ faults with "watchdog", naming the task, the program and the loop's line.
 
 from __future__ import annotations
 
-from typing import Any
-
 import math
+from typing import Any
 
 from function_blocks.base import FunctionBlock
 from function_blocks.st import STError, compile_files
