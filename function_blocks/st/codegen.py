@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING, Any
 from blark import transform as tf
 
 from function_blocks.st import types as T
-from function_blocks.st.model import FORMAL_NAMES, MATH1, POU, Expr, Symbol
+from function_blocks.st.errors import STError
+from function_blocks.st.model import FORMAL_NAMES, MATH1, POINTER_REASON, POU, Expr, Symbol
 from function_blocks.st.types import FBT, ArrayT, Elem, EnumT, StructT, STType
 
 if TYPE_CHECKING:
@@ -23,6 +24,8 @@ _CMP = {"=": "==", "<>": "!=", "<": "<", ">": ">", "<=": "<=", ">=": ">="}
 _CONV_TARGETS = T.INT_TYPES | T.REAL_TYPES | T.TIME_TYPES | {"BOOL", "STRING", "WSTRING"}
 _CONV_SOURCES = _CONV_TARGETS | {"DATE", "TOD", "DT", "TIME_OF_DAY", "DATE_AND_TIME"}
 _DATE_NAMES = {"TIME_OF_DAY": "TOD", "DATE_AND_TIME": "DT"}
+CHECK_EVERY = 32
+"""Loop back-edges between two reads of the watchdog's clock."""
 
 
 def _expr(code: str, typ: STType, simple: bool = False, bounded: bool = False) -> Expr:
@@ -38,7 +41,9 @@ class Scope:
         self.symbols: dict[str, Symbol] = {}
         self.loop_depth = 0
         self.calls: set[str] = set()
-        self.return_code = "_ret"
+        self.return_code: str | None = None  # what RETURN returns (None: an FB body)
+        self.fbt = pou.fbt  # THIS (an FB body or METHOD), None in a FUNCTION
+        self.has_loops = False
 
     def add(self, sym: Symbol) -> None:
         self.symbols[sym.name.lower()] = sym
@@ -61,12 +66,21 @@ class Scope:
         """A loop's body, led by the watchdog's deadline check (the back-edge: every
         iteration, also after CONTINUE, passes it)."""
         line, _ = self.c.position(node)
-        check = (f"    if _clock() > _WD.deadline: _rt.watchdog_expired("
-                 f"{self.c.file!r}, {line}, {what!r})")
         self.loop_depth += 1
         body = self.block(stl)
         self.loop_depth -= 1
-        return [check, *body] if self.c.loop_checks else body
+        if not self.c.loop_checks:
+            return body
+        self.has_loops = True
+        # the clock is read every CHECK_EVERY back-edges of the POU (a counter shared by
+        # all its loops, nested ones included): reading it is far dearer than the count
+        return ["    _wc -= 1", "    if not _wc:", f"        _wc = {CHECK_EVERY}",
+                f"        if _clock() > _WD.deadline: _rt.watchdog_expired("
+                f"{self.c.file!r}, {line}, {what!r})", *body]
+
+    def prologue(self) -> list[str]:
+        """The lines a POU's code starts with (the loop checks' counter, if it loops)."""
+        return [f"_wc = {CHECK_EVERY}"] if self.has_loops else []
 
     def statement(self, st: Any) -> list[str]:
         c = self.c
@@ -101,7 +115,7 @@ class Scope:
                 raise c.error("CONTINUE", "outside a loop", st)
             return ["continue"]
         if isinstance(st, tf.ReturnStatement):
-            return [f"return {self.return_code}"] if self.pou.kind == "FUNCTION" else ["return"]
+            return [f"return {self.return_code}"] if self.return_code else ["return"]
         if isinstance(st, tf.FunctionCallStatement):
             return self.call_statement(st)
         if isinstance(st, tf.NoOpStatement):
@@ -111,11 +125,9 @@ class Scope:
         if isinstance(st, (tf.SetStatement, tf.ResetStatement)):
             raise c.unsupported(st, "S=/R= (write IF x THEN y := TRUE; END_IF)")
         if isinstance(st, tf.ReferenceAssignmentStatement):
-            raise c.error("REF=", "pointers and references are not supported by the softplc "
-                          "ST compiler; pass the variable as VAR_IN_OUT instead", st)
+            raise c.error("REF=", POINTER_REASON, st)
         if isinstance(st, tf.ChainedFunctionCallStatement):
-            raise c.error("METHOD call", "object-oriented ST (METHOD, PROPERTY, THIS, SUPER) "
-                          "is not supported by the softplc ST compiler", st)
+            raise c.unsupported(st, "chained call a().b()")
         raise c.unsupported(st, type(st).__name__.replace("Statement", "").upper() or None)
 
     def assignment(self, st: Any) -> list[str]:
@@ -250,6 +262,15 @@ class Scope:
 
     def call_statement(self, st: Any) -> list[str]:
         name = st.name
+        if isinstance(name, tf.SimpleVariable) and name.dereferenced and \
+                str(name.name).upper() == "SUPER":
+            base = self.fbt.base if self.fbt is not None else None
+            if base is None or st.parameters:
+                raise self.c.error("SUPER^()", "calls the base block's body, in a "
+                                   "FUNCTION_BLOCK that EXTENDS one (no parameters)", st)
+            return [f"{base.pyname}._scan(self, _dt)"]
+        if self.is_method_call(name):
+            return [self.method_call(st).code]
         if isinstance(name, tf.SimpleVariable) and str(name.name).lower() not in self.symbols:
             pou = self.user_pou(st)
             if pou is not None and self.has_outputs(pou):
@@ -345,6 +366,9 @@ class Scope:
         inout_code: dict[str, str] = {}
         for k, (pname, ptype, sec) in enumerate(ins):
             p = positional[k] if k < len(positional) else given.pop(pname.lower(), None)
+            if p is None and pname.lower() in pou.defaults:
+                args.append(pou.defaults[pname.lower()])
+                continue
             if p is None:
                 what = "the VAR_IN_OUT" if sec == "VAR_IN_OUT" else "input"
                 raise self.c.error("call", f"{pou.name}: {what} {pname} missing", call)
@@ -378,6 +402,73 @@ class Scope:
             result = _expr(f"{tmp}[0]", pou.return_type, True, True)
             lines.append(f"{code} = {self.coerce(result, typ, call)}")
         return lines + back
+
+    # --- METHODs -------------------------------------------------------------------------
+    def is_method_call(self, name: Any) -> bool:
+        """``inst.M(...)``, ``THIS^.M(...)``, ``SUPER^.M(...)`` or a bare ``M(...)`` of the
+        block whose body or METHOD this is."""
+        if isinstance(name, tf.SimpleVariable):
+            low = str(name.name).lower()
+            return (not name.dereferenced and self.fbt is not None and low not in self.symbols
+                    and low in self.fbt.methods)
+        if not isinstance(name, tf.MultiElementVariable) or not name.elements:
+            return False
+        last = name.elements[-1]
+        if not isinstance(last, tf.FieldSelector):
+            return False
+        try:
+            recv = self.receiver(name)
+        except STError:
+            return False
+        return isinstance(recv[1], FBT) and str(last.field.name).lower() in recv[1].methods
+
+    def receiver(self, name: Any) -> tuple[str, STType, bool]:
+        """(code, type, via SUPER) of the instance a method is called on."""
+        if isinstance(name, tf.SimpleVariable):
+            assert self.fbt is not None
+            return "self", self.fbt, False
+        head, rest = name.name, name.elements[:-1]
+        up = str(head.name).upper()
+        if up in ("THIS", "SUPER") and head.dereferenced and self.fbt is not None:
+            if up == "SUPER":
+                if self.fbt.base is None or rest:
+                    raise self.c.error("SUPER^", f"{self.fbt} EXTENDS no base block", name)
+                return "self", self.fbt.base, True
+            e = self.path("self", self.fbt, rest, "THIS", False, name, internal=True)
+            return e.code, e.type, False
+        if not rest:
+            sym = self.symbols.get(str(head.name).lower())
+            if sym is None:
+                raise self.c.error("name", f"{head.name} is not declared", name)
+            return sym.code, sym.type, False
+        e = self.variable(tf.MultiElementVariable(head, False, rest), write=False)
+        return e.code, e.type, False
+
+    def method_call(self, node: Any) -> Expr:
+        name = node.name
+        code, fbt, via_super = self.receiver(name)
+        assert isinstance(fbt, FBT)
+        mname = str(name.name) if isinstance(name, tf.SimpleVariable) else \
+            str(name.elements[-1].field.name)
+        m = fbt.methods[mname.lower()]
+        args: list[str] = []
+        named = {str(p.name.name).lower(): p for p in node.parameters if p.name is not None}
+        positional = [p for p in node.parameters if p.name is None]
+        if len(positional) > len(m.params):
+            raise self.c.error("call", f"{m.name} takes {len(m.params)} inputs", node)
+        for k, (pname, ptype) in enumerate(m.params):
+            p = positional[k] if k < len(positional) else named.pop(pname.lower(), None)
+            if p is None:
+                raise self.c.error("call", f"{m.name}: input {pname} missing", node)
+            if isinstance(p, tf.OutputParameterAssignment):
+                raise self.c.error("call", f"{m.name} has no outputs (=>)", node)
+            args.append(self.coerce(self.expr(p.value), ptype, p))
+        if named:
+            raise self.c.error("call", f"{m.name} has no input {', '.join(named)}", node)
+        tail = "".join(", " + a for a in args)
+        call = f"{m.owner}.{m.pyname}(self, _dt{tail})" if via_super else \
+            f"{code}.{m.pyname}(_dt{tail})"
+        return _expr(call, m.returns if m.returns is not None else T.Elem("VOID"), False, True)
 
     # --- expressions ----------------------------------------------------------------
     def cond(self, node: Any) -> str:
@@ -504,9 +595,12 @@ class Scope:
 
     def function_call(self, node: Any) -> Expr:
         c = self.c
-        if node.dereferenced or not isinstance(node.name, tf.SimpleVariable):
-            raise c.error("METHOD call", "object-oriented ST (METHOD, PROPERTY, THIS, SUPER) "
-                          "is not supported by the softplc ST compiler", node)
+        if node.dereferenced:
+            raise c.error("dereference ^", POINTER_REASON, node)
+        if self.is_method_call(node.name):
+            return self.method_call(node)
+        if not isinstance(node.name, tf.SimpleVariable):
+            raise c.unsupported(node, "call of this expression")
         name = str(node.name.name)
         up = name.upper()
         sym = self.symbols.get(name.lower())
@@ -549,6 +643,9 @@ class Scope:
                 val = args[k]
             elif pname.upper() in named:
                 val = named.pop(pname.upper())
+            elif pname.lower() in pou.defaults:
+                codes.append(pou.defaults[pname.lower()])
+                continue
             else:
                 raise self.c.error("call", f"{pou.name}: input {pname} missing", node)
             codes.append(self.coerce(val, ptype, node))
@@ -725,12 +822,14 @@ class Scope:
             head, elements = node.name, node.elements
         else:
             raise c.unsupported(node, type(node).__name__)
-        if str(head.name).upper() in ("THIS", "SUPER"):
-            raise c.error(str(head.name).upper(), "object-oriented ST (METHOD, PROPERTY, "
-                          "THIS, SUPER) is not supported by the softplc ST compiler", node)
+        up = str(head.name).upper()
+        if up in ("THIS", "SUPER") and head.dereferenced:
+            if self.fbt is None or not elements:
+                raise c.error(f"{up}^", "refers to the FUNCTION_BLOCK whose body or METHOD "
+                              "this is (THIS^.member)", node)
+            return self.path("self", self.fbt, elements, up, write, node, internal=True)
         if head.dereferenced or getattr(node, "dereferenced", False):
-            raise c.error("dereference ^", "pointers and references are not supported by "
-                          "the softplc ST compiler; pass the variable as VAR_IN_OUT", node)
+            raise c.error("dereference ^", POINTER_REASON, node)
         name = str(head.name)
         sym = self.symbols.get(name.lower())
         if sym is None:
@@ -741,14 +840,20 @@ class Scope:
             if elements:
                 raise c.unsupported(node, "constant array/structure")
             return _expr(sym.code, sym.type, True, True)
-        code, typ = sym.code, sym.type
+        return self.path(sym.code, sym.type, elements, name, write, node)
+
+    def path(self, code: str, typ: STType, elements: list, name: str, write: bool, node: Any,
+             internal: bool = False) -> Expr:
+        """Apply ``.member`` and ``[index]`` selectors to ``code`` of type ``typ``."""
+        c = self.c
         simple = True
         for el in elements:
             if getattr(el, "dereferenced", False):
-                raise c.error("dereference ^", "pointers and references are not supported "
-                              "by the softplc ST compiler", node)
+                raise c.error("dereference ^", POINTER_REASON, node)
             if isinstance(el, tf.FieldSelector):
-                code, typ = self.field(code, typ, str(el.field.name), name, write, node)
+                code, typ = self.field(code, typ, str(el.field.name), name, write, node,
+                                       internal)
+                internal = False
                 if typ == T.TIME_S and not write:
                     return self.member_read(code, typ)
             elif isinstance(el, tf.SubscriptList):
@@ -778,13 +883,10 @@ class Scope:
             found = c.bare_enum_value(name)
             if found is not None and not write:
                 return _expr(repr(found[1]), found[0], True, True)
-        if name.upper() in ("THIS", "SUPER"):
-            raise c.error(name.upper(), "object-oriented ST (METHOD, PROPERTY, THIS, SUPER) is "
-                          "not supported by the softplc ST compiler", node)
         raise c.error("name", f"{name} is not declared in {self.pou.name}", node)
 
     def field(self, code: str, typ: STType, fname: str, name: str, write: bool,
-              node: Any) -> tuple[str, STType]:
+              node: Any, internal: bool = False) -> tuple[str, STType]:
         c = self.c
         if isinstance(typ, StructT):
             f = typ.fields.get(fname.lower())
@@ -793,9 +895,9 @@ class Scope:
             return f"{code}.{f[0]}", f[1]
         if isinstance(typ, FBT):
             m = typ.members.get(fname.lower())
-            if m is None or (m[2] == "VAR" and typ.st):
+            if m is None or (m[2] == "VAR" and typ.st and not internal):
                 raise c.error("name", f"{typ} has no input/output {fname}", node)
-            if write and m[2] == "VAR_OUTPUT":
+            if write and m[2] == "VAR_OUTPUT" and not internal:
                 raise c.error("assignment", f"{typ}.{fname} is an output", node)
             return f"{code}.{m[0]}", m[1]
         raise c.error("name", f"{name} has no members (type {typ})", node)

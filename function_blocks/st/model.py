@@ -11,6 +11,8 @@ from function_blocks.st import types as T
 from function_blocks.st.types import FBT, STType
 
 CYCLE_TIME_INPUT = "dt"
+POINTER_REASON = ("pointers and references are not supported by the softplc ST compiler; "
+                  "pass the variable as VAR_IN_OUT instead")
 STANDARD_FB_NAMES = ("TON", "TOF", "TP", "R_TRIG", "F_TRIG", "CTU", "CTD", "CTUD", "SR", "RS")
 
 MATH1 = {
@@ -95,3 +97,6 @@ class POU:
     return_type: STType | None = None
     params: list[tuple[str, STType, str]] = field(default_factory=list)  # FUNCTION inputs
     calls: set[str] = field(default_factory=set)  # lower names of the user FUNCTIONs called
+    methods: list[Any] = field(default_factory=list)  # METHOD / ACTION nodes (FB only)
+    base: str | None = None  # EXTENDS (FB only)
+    defaults: dict[str, str] = field(default_factory=dict)  # FUNCTION inputs' initial values

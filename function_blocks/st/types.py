@@ -126,9 +126,22 @@ class FBT:
     st: bool
     members: dict[str, tuple[str, STType, str]] = field(default_factory=dict)
     # lower name → (declared name, type, section: VAR_INPUT | VAR_OUTPUT | VAR_IN_OUT | VAR)
+    methods: dict[str, Method] = field(default_factory=dict)  # lower name → its signature
+    base: FBT | None = None  # EXTENDS
 
     def __str__(self) -> str:
         return self.name
+
+
+@dataclass
+class Method:
+    """A METHOD (or ACTION: no inputs, no result) of an ST function block."""
+
+    name: str
+    pyname: str  # the Python method: m_<name>
+    owner: str  # the class that defines it (SUPER^ calls it by class)
+    returns: STType | None
+    params: list[tuple[str, STType]] = field(default_factory=list)
 
 
 STType = Elem | ArrayT | StructT | FBT | EnumT

@@ -1,4 +1,4 @@
 (* case: INTERFACE
-   refuse: object-oriented ST (METHOD, PROPERTY, ACTION, INTERFACE, EXTENDS, IMPLEMENTS, THIS, SUPER) is not supported *)
+   refuse: PROPERTY, INTERFACE and IMPLEMENTS are not supported by the softplc ST compiler *)
 INTERFACE I_Run
 END_INTERFACE

@@ -1,5 +1,5 @@
 (* case: PROPERTY
-   refuse: object-oriented ST (METHOD, PROPERTY, ACTION, INTERFACE, EXTENDS, IMPLEMENTS, THIS, SUPER) is not supported *)
+   refuse: PROPERTY, INTERFACE and IMPLEMENTS are not supported by the softplc ST compiler *)
 FUNCTION_BLOCK Box
 VAR v : INT; END_VAR
 END_FUNCTION_BLOCK

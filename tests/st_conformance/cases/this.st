@@ -1,6 +1,16 @@
-(* case: THIS / SUPER
-   refuse: object-oriented ST (METHOD, PROPERTY, THIS, SUPER) is not supported *)
+(* case: THIS^ (members and methods of the block itself)
+   expect: v = 3, w = 6 *)
 FUNCTION_BLOCK Box
-VAR v : INT; END_VAR
-THIS^.v := 1;
+VAR_OUTPUT v : INT; w : INT; END_VAR
+VAR hidden : INT := 2; END_VAR
+THIS^.v := THIS^.hidden + 1;
+w := THIS^.Twice();
 END_FUNCTION_BLOCK
+METHOD Twice : INT
+Twice := v * 2;
+END_METHOD
+PROGRAM Main
+VAR_OUTPUT v : INT; w : INT; END_VAR
+VAR b : Box; END_VAR
+b(); v := b.v; w := b.w;
+END_PROGRAM

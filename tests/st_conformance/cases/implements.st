@@ -1,0 +1,5 @@
+(* case: IMPLEMENTS
+   refuse: PROPERTY, INTERFACE and IMPLEMENTS are not supported by the softplc ST compiler *)
+FUNCTION_BLOCK Box IMPLEMENTS I_Box
+VAR v : INT; END_VAR
+END_FUNCTION_BLOCK
