@@ -34,8 +34,12 @@ Semantics (what a PLC does, not what Python does):
   program type from its task's ``max_exec_s``): a runaway loop raises
   ``STWatchdogExpired`` instead of hanging the scan.
 
+- METHOD and ACTION (after the FB they belong to) are Python methods ``m_<name>(self, _dt,
+  inputs...)``; EXTENDS is class inheritance; ``THIS^`` is ``self``, ``SUPER^()`` the base
+  class's body.
+
 Pragmas and attributes are ignored (a note per pragma in ``CompiledUnit.notes``). What is
-not supported (pointers, references, METHOD/PROPERTY/INTERFACE/EXTENDS, UNION, VAR_GLOBAL,
+not supported (pointers, references, PROPERTY/INTERFACE/IMPLEMENTS, UNION, VAR_GLOBAL,
 JMP, ...) is an ``STError`` naming file, line, column and construct; docs/ST.md lists them.
 """
 
@@ -237,9 +241,13 @@ class Compiler:
         elif isinstance(decl, tf.EnumeratedTypeDeclaration):
             self.check_new_name(name, decl, "ENUM")
             self.enums[name.lower()] = self.build_enum(name, decl)
-        elif isinstance(decl, tf.SimpleTypeDeclaration):
-            if decl.extends:
+        elif isinstance(decl, (tf.SimpleTypeDeclaration, tf.ArrayTypeDeclaration)):
+            if getattr(decl, "extends", None):
                 raise self.error("TYPE EXTENDS", OO_REASON, decl)
+            if getattr(decl.init, "value", None) is not None:
+                raise self.error("TYPE", f"{name}: an initial value in a type declaration is "
+                                 "not supported by the softplc ST compiler; give it in each "
+                                 "variable's declaration", decl)
             self.check_new_name(name, decl, "TYPE")
             self.aliases[name.lower()] = (decl, file)
         elif isinstance(decl, tf.UnionTypeDeclaration):
