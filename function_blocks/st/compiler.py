@@ -644,10 +644,13 @@ class Compiler:
                 value, vt = self.const_expr(el.value)
                 ms = self.check_scalar(T.TIME, value, vt, el)
                 values[m[0]] = repr(ms / 1000.0)
-            else:
+            elif isinstance(mtype, (Elem, EnumT)):
                 code = self.initial_value(mtype, el.value, el)
                 assert code is not None
                 values[m[0]] = code
+            else:
+                raise self.error("initial value", f"{typ}.{el.name} is {mtype}: give its "
+                                 f"initial value in {typ}'s own declaration", el)
         return values
 
     def signature(self, pou: POU) -> None:
