@@ -138,6 +138,15 @@ def loop_call(n: int, cls: type) -> None:
         f(0.01, x=0.001 * (k & 15))
 
 
+def _checks_in(python: str, cls: str) -> int:
+    """How many loop checks the generated code of class ``cls`` holds (0: the code is the
+    same with and without checks, so their cost is nil by construction)."""
+    text = python.split(f"\nclass {cls}(", 1)[1]
+    text = text.split("\nclass ", 1)[0].split("\ndef ", 1)[0]
+    scan = text.split("    def _scan(", 1)[1].split("\n    def ", 1)[0]  # the body, once
+    return scan.count("_wc -= 1")
+
+
 def loop_check_cost(benches: dict, reps: int = 9) -> dict[str, float]:
     """µs per call of each ST block with and without the loop checks, and the overhead."""
     from function_blocks.st.blocks import wrap_autotuner
@@ -151,8 +160,11 @@ def loop_check_cost(benches: dict, reps: int = 9) -> dict[str, float]:
     lo_on = compile_source(LOOP_BLOCK, "sum_loop.st", loop_checks=True)["SumLoop"]
     lo_off = compile_source(LOOP_BLOCK, "sum_loop.st", loop_checks=False)["SumLoop"]
     rows: dict[str, float] = {}
-    print(f"\n{'loop checks':12s} {'with':>10s} {'without':>10s} {'cost':>8s}   "
-          "(µs/call, median of alternating runs)")
+    checks = {k: _checks_in(on.python, v) for k, v in {**pairs, "autotuner": "Autotuner"}.items()}
+    checks["sum_loop_100"] = 1
+    print(f"\n{'loop checks':12s} {'with':>10s} {'without':>10s} {'cost':>8s} {'checks':>7s}"
+          "   (µs/call, median of alternating runs; checks: back-edges with a check in the "
+          "block's code)")
     total_on = total_off = 0.0
     runs = [(name, benches[name][0], benches[name][1], c) for name, c in classes.items()]
     runs.append(("sum_loop_100", loop_call, 5000, (lo_on, lo_off)))
@@ -164,10 +176,11 @@ def loop_check_cost(benches: dict, reps: int = 9) -> dict[str, float]:
         a, b = statistics.median(t_on), statistics.median(t_off)
         rows[f"{name}_with_us"], rows[f"{name}_without_us"] = a, b
         rows[f"{name}_cost"] = a / b - 1.0
+        rows[f"{name}_checks_in_code"] = checks[name]
         if name != "sum_loop_100":
             total_on += a
             total_off += b
-        print(f"{name:12s} {a:10.2f} {b:10.2f} {a / b - 1.0:+8.1%}")
+        print(f"{name:12s} {a:10.2f} {b:10.2f} {a / b - 1.0:+8.1%} {checks[name]:7d}")
     rows["st_blocks_cost"] = total_on / total_off - 1.0
     print(f"{'ST blocks':12s} {total_on:10.2f} {total_off:10.2f} "
           f"{rows['st_blocks_cost']:+8.1%}   (sum over the six; target <= +5 %)")
