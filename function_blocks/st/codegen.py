@@ -106,29 +106,30 @@ class Scope:
             return [f"{first} = True",
                     f"while {first} or not {self.cond(st.expression)}:",
                     f"    {first} = False", *body]
-        if isinstance(st, tf.ExitStatement):
+        if isinstance(st, (tf.ExitStatement, tf.ContinueStatement)):
+            what = "EXIT" if isinstance(st, tf.ExitStatement) else "CONTINUE"
             if not self.loop_depth:
-                raise c.error("EXIT", "outside a loop", st)
-            return ["break"]
-        if isinstance(st, tf.ContinueStatement):
-            if not self.loop_depth:
-                raise c.error("CONTINUE", "outside a loop", st)
-            return ["continue"]
+                raise c.error(what, "outside a loop", st)
+            return ["break" if what == "EXIT" else "continue"]
         if isinstance(st, tf.ReturnStatement):
             return [f"return {self.return_code}"] if self.return_code else ["return"]
         if isinstance(st, tf.FunctionCallStatement):
             return self.call_statement(st)
         if isinstance(st, tf.NoOpStatement):
             return ["pass"]
+        raise self.refused_statement(st)
+
+    def refused_statement(self, st: Any) -> STError:
+        c = self.c
         if isinstance(st, (tf.JumpStatement, tf.LabeledStatement)):
-            raise c.unsupported(st, "JMP/label")
+            return c.unsupported(st, "JMP/label")
         if isinstance(st, (tf.SetStatement, tf.ResetStatement)):
-            raise c.unsupported(st, "S=/R= (write IF x THEN y := TRUE; END_IF)")
+            return c.unsupported(st, "S=/R= (write IF x THEN y := TRUE; END_IF)")
         if isinstance(st, tf.ReferenceAssignmentStatement):
-            raise c.error("REF=", POINTER_REASON, st)
+            return c.error("REF=", POINTER_REASON, st)
         if isinstance(st, tf.ChainedFunctionCallStatement):
-            raise c.unsupported(st, "chained call a().b()")
-        raise c.unsupported(st, type(st).__name__.replace("Statement", "").upper() or None)
+            return c.unsupported(st, "chained call a().b()")
+        return c.unsupported(st, type(st).__name__.replace("Statement", "").upper() or None)
 
     def assignment(self, st: Any) -> list[str]:
         if len(st.variables) == 1 and isinstance(st.expression, tf.FunctionCall):
@@ -261,22 +262,10 @@ class Scope:
                 *body]
 
     def call_statement(self, st: Any) -> list[str]:
+        special = self.special_call(st)
+        if special is not None:
+            return special
         name = st.name
-        if isinstance(name, tf.SimpleVariable) and name.dereferenced and \
-                str(name.name).upper() == "SUPER":
-            base = self.fbt.base if self.fbt is not None else None
-            if base is None or st.parameters:
-                raise self.c.error("SUPER^()", "calls the base block's body, in a "
-                                   "FUNCTION_BLOCK that EXTENDS one (no parameters)", st)
-            return [f"{base.pyname}._scan(self, _dt)"]
-        if self.is_method_call(name):
-            return [self.method_call(st).code]
-        if isinstance(name, tf.SimpleVariable) and str(name.name).lower() not in self.symbols:
-            pou = self.user_pou(st)
-            if pou is not None and self.has_outputs(pou):
-                return self.function_with_outputs(st, pou, None)
-            e = self.function_call(st)  # a function called for nothing (allowed)
-            return [e.code]
         inst = self.variable(name, write=False)
         if not isinstance(inst.type, FBT):
             raise self.c.error("call", f"{name} is not a function block instance", st)
@@ -309,6 +298,26 @@ class Scope:
                                    "every call", st)
         lines.append(f"{tmp}.{'_scan' if fbt.st else 'execute'}(_dt)")
         return lines + after
+
+    def special_call(self, st: Any) -> list[str] | None:
+        """``SUPER^()``, a METHOD call, a FUNCTION called as a statement; None for an FB
+        instance call."""
+        name = st.name
+        if isinstance(name, tf.SimpleVariable) and name.dereferenced and \
+                str(name.name).upper() == "SUPER":
+            base = self.fbt.base if self.fbt is not None else None
+            if base is None or st.parameters:
+                raise self.c.error("SUPER^()", "calls the base block's body, in a "
+                                   "FUNCTION_BLOCK that EXTENDS one (no parameters)", st)
+            return [f"{base.pyname}._scan(self, _dt)"]
+        if self.is_method_call(name):
+            return [self.method_call(st).code]
+        if isinstance(name, tf.SimpleVariable) and str(name.name).lower() not in self.symbols:
+            pou = self.user_pou(st)
+            if pou is not None and self.has_outputs(pou):
+                return self.function_with_outputs(st, pou, None)
+            return [self.function_call(st).code]  # a function called for nothing (allowed)
+        return None
 
     def in_out(self, tmp: str, member: tuple[str, STType, str], value: Any,
                node: Any) -> tuple[list[str], list[str]]:
@@ -358,29 +367,9 @@ class Scope:
     def function_with_outputs(self, call: Any, pou: POU, target: Any) -> list[str]:
         """``[y :=] F(a, io := x, o => z)``: the function returns (result, in-outs,
         outputs), assigned back after the call."""
-        ins = [p for p in pou.params if p[2] in ("VAR_INPUT", "VAR_IN_OUT")]
         outs = [p for p in pou.params if p[2] in ("VAR_IN_OUT", "VAR_OUTPUT")]
-        positional = [p for p in call.parameters if p.name is None]
         given = {str(p.name.name).lower(): p for p in call.parameters if p.name is not None}
-        args: list[str] = []
-        inout_code: dict[str, str] = {}
-        for k, (pname, ptype, sec) in enumerate(ins):
-            p = positional[k] if k < len(positional) else given.pop(pname.lower(), None)
-            if p is None and pname.lower() in pou.defaults:
-                args.append(pou.defaults[pname.lower()])
-                continue
-            if p is None:
-                what = "the VAR_IN_OUT" if sec == "VAR_IN_OUT" else "input"
-                raise self.c.error("call", f"{pou.name}: {what} {pname} missing", call)
-            if sec != "VAR_IN_OUT":
-                args.append(self.coerce(self.expr(p.value), ptype, p))
-                continue
-            src = self.variable(p.value, write=True)
-            if str(src.type) != str(ptype):
-                raise self.c.error("call", f"{pou.name}: the VAR_IN_OUT {pname} is {ptype}, "
-                                   f"not {src.type}", p)
-            args.append(src.code)
-            inout_code[pname.lower()] = src.code
+        args, inout_code = self.inputs_with_outputs(call, pou, given)
         tmp = self.c.new_temp("r")
         back = []
         for k, (pname, ptype, sec) in enumerate(outs, start=1):
@@ -402,6 +391,33 @@ class Scope:
             result = _expr(f"{tmp}[0]", pou.return_type, True, True)
             lines.append(f"{code} = {self.coerce(result, typ, call)}")
         return lines + back
+
+    def inputs_with_outputs(self, call: Any, pou: POU, given: dict[str, Any]
+                            ) -> tuple[list[str], dict[str, str]]:
+        """The argument codes of a FUNCTION with outputs, and each VAR_IN_OUT's variable;
+        the parameters used are popped from ``given``."""
+        ins = [p for p in pou.params if p[2] in ("VAR_INPUT", "VAR_IN_OUT")]
+        positional = [p for p in call.parameters if p.name is None]
+        args: list[str] = []
+        inout_code: dict[str, str] = {}
+        for k, (pname, ptype, sec) in enumerate(ins):
+            p = positional[k] if k < len(positional) else given.pop(pname.lower(), None)
+            if p is None and pname.lower() in pou.defaults:
+                args.append(pou.defaults[pname.lower()])
+                continue
+            if p is None:
+                what = "the VAR_IN_OUT" if sec == "VAR_IN_OUT" else "input"
+                raise self.c.error("call", f"{pou.name}: {what} {pname} missing", call)
+            if sec != "VAR_IN_OUT":
+                args.append(self.coerce(self.expr(p.value), ptype, p))
+                continue
+            src = self.variable(p.value, write=True)
+            if str(src.type) != str(ptype):
+                raise self.c.error("call", f"{pou.name}: the VAR_IN_OUT {pname} is {ptype}, "
+                                   f"not {src.type}", p)
+            args.append(src.code)
+            inout_code[pname.lower()] = src.code
+        return args, inout_code
 
     # --- METHODs -------------------------------------------------------------------------
     def is_method_call(self, name: Any) -> bool:
@@ -535,16 +551,7 @@ class Scope:
                 raise c.error(op, f"cannot compare {ta} with {tb}", node)
             return _expr(f"({a.code} {_CMP[op]} {b.code})", T.BOOL)
         if op in ("AND", "&", "OR", "XOR", "AND_THEN", "OR_ELSE"):
-            if ta.is_bool and tb.is_bool:
-                py = {"AND": "and", "&": "and", "AND_THEN": "and", "OR": "or",
-                      "OR_ELSE": "or", "XOR": "!="}[op]
-                return _expr(f"({a.code} {py} {b.code})", T.BOOL)
-            if ta.is_int and tb.is_int and op in ("AND", "&", "OR", "XOR"):
-                py = {"AND": "&", "&": "&", "OR": "|", "XOR": "^"}[op]
-                bounded = a.bounded and b.bounded and "ANY_INT" not in (ta.name, tb.name)
-                return _expr(f"({a.code} {py} {b.code})", T.common_numeric(ta, tb), False,
-                             bounded)
-            raise c.error(op, f"operands must both be BOOL or integers, not {ta}, {tb}", node)
+            return self.logical(op, a, b, ta, tb, node)
         if ta.is_time or tb.is_time:
             return self.time_arith(op, a, b, node)
         if ta.name in ("DATE", "TOD", "DT") or tb.name in ("DATE", "TOD", "DT"):
@@ -552,7 +559,24 @@ class Scope:
                           "ST compiler (convert to an integer first)", node)
         if not (ta.is_num and tb.is_num):
             raise c.error(op, f"operands must be numbers, not {ta} and {tb}", node)
-        rt = T.common_numeric(ta, tb)
+        return self.arith(op, a, b, T.common_numeric(ta, tb), node)
+
+    def logical(self, op: str, a: Expr, b: Expr, ta: Elem, tb: Elem, node: Any) -> Expr:
+        """AND, OR, XOR on BOOL (short-circuit as IEC allows) or bitwise on integers."""
+        if ta.is_bool and tb.is_bool:
+            py = {"AND": "and", "&": "and", "AND_THEN": "and", "OR": "or",
+                  "OR_ELSE": "or", "XOR": "!="}[op]
+            return _expr(f"({a.code} {py} {b.code})", T.BOOL)
+        if ta.is_int and tb.is_int and op in ("AND", "&", "OR", "XOR"):
+            py = {"AND": "&", "&": "&", "OR": "|", "XOR": "^"}[op]
+            bounded = a.bounded and b.bounded and "ANY_INT" not in (ta.name, tb.name)
+            return _expr(f"({a.code} {py} {b.code})", T.common_numeric(ta, tb), False,
+                         bounded)
+        raise self.c.error(op, f"operands must both be BOOL or integers, not {ta}, {tb}",
+                           node)
+
+    def arith(self, op: str, a: Expr, b: Expr, rt: Elem, node: Any) -> Expr:
+        """+ - * / MOD ** on numbers of the common type ``rt``."""
         if op in ("+", "-", "*"):
             return _expr(f"({a.code} {op} {b.code})", rt)
         if op == "/":
@@ -567,11 +591,11 @@ class Scope:
             return _expr(f"_rt.rdiv({a.code}, {b.code})", rt)
         if op == "MOD":
             if not rt.is_int:
-                raise c.error("MOD", "operands must be integers", node)
+                raise self.c.error("MOD", "operands must be integers", node)
             return _expr(f"_rt.imod({a.code}, {b.code})", rt)
         if op == "**":
             return _expr(f"_rt.expt({a.code}, {b.code})", T.LREAL)
-        raise c.unsupported(node, f"operator {op}")
+        raise self.c.unsupported(node, f"operator {op}")
 
     def time_arith(self, op: str, a: Expr, b: Expr, node: Any) -> Expr:
         """TIME ± TIME, TIME * number, number * TIME, TIME / number (IEC ADD_TIME,
@@ -610,17 +634,7 @@ class Scope:
         if pou is not None and pou.kind == "FUNCTION" and self.has_outputs(pou):
             raise c.error("call", f"{pou.name} has VAR_IN_OUT/VAR_OUTPUT: call it as a "
                           "statement or as the whole right-hand side of an assignment", node)
-        args: list[Expr] = []
-        named: dict[str, Expr] = {}
-        for p in node.parameters:
-            if isinstance(p, tf.OutputParameterAssignment):
-                raise c.error("call", f"{name} has no outputs (=>)", node)
-            if p.name is None:
-                if named:
-                    raise c.error("call", f"{name}: positional after named argument", node)
-                args.append(self.expr(p.value))
-            else:
-                named[str(p.name.name).upper()] = self.expr(p.value)
+        args, named = self.arguments(name, node)
         if pou is not None and pou.kind == "FUNCTION":
             return self.user_function(pou, args, named, node)
         if named:
@@ -631,6 +645,22 @@ class Scope:
             if named:
                 raise c.error("call", f"{name}: unknown parameter(s) {', '.join(named)}", node)
         return self.standard_function(up, args, node)
+
+    def arguments(self, name: str, node: Any) -> tuple[list[Expr], dict[str, Expr]]:
+        """The positional and the named (upper-case name) arguments of a call."""
+        args: list[Expr] = []
+        named: dict[str, Expr] = {}
+        for p in node.parameters:
+            if isinstance(p, tf.OutputParameterAssignment):
+                raise self.c.error("call", f"{name} has no outputs (=>)", node)
+            if p.name is None:
+                if named:
+                    raise self.c.error("call", f"{name}: positional after named argument",
+                                       node)
+                args.append(self.expr(p.value))
+            else:
+                named[str(p.name.name).upper()] = self.expr(p.value)
+        return args, named
 
     def user_function(self, pou: POU, args: list[Expr], named: dict[str, Expr],
                       node: Any) -> Expr:
@@ -670,12 +700,7 @@ class Scope:
         if up in MATH1:
             need(1)
             num(args[0], up == "ABS")
-            a = args[0]
-            if up == "ABS":
-                return _expr(f"abs({a.code})", a.type)
-            if up == "SQRT" and a.simple:
-                return _expr(f"(_sqrt({a.code}) if {a.code} >= 0.0 else _NAN)", T.LREAL)
-            return _expr(f"{MATH1[up]}({a.code})", T.LREAL)
+            return self.math1(up, args[0])
         if up == "EXPT":
             need(2)
             num(args[0])
@@ -714,6 +739,14 @@ class Scope:
             return self.conversion(conv[0], conv[1], args[0], node)
         raise c.error("call", f"unknown function {up} (not a standard function and not "
                       "declared in the sources)", node)
+
+    @staticmethod
+    def math1(up: str, a: Expr) -> Expr:
+        if up == "ABS":
+            return _expr(f"abs({a.code})", a.type)
+        if up == "SQRT" and a.simple:
+            return _expr(f"(_sqrt({a.code}) if {a.code} >= 0.0 else _NAN)", T.LREAL)
+        return _expr(f"{MATH1[up]}({a.code})", T.LREAL)
 
     def min_max(self, up: str, args: list[Expr], node: Any) -> Expr:
         c = self.c
@@ -780,38 +813,31 @@ class Scope:
         """``X_TO_Y`` / ``TO_Y``: reals round half away from zero, integers wrap; TIME is
         ms (LTIME ns), as CODESYS' TIME_TO_* conversions."""
         c = self.c
-        st = a.type
-        if isinstance(st, EnumT):
-            st = st.base
+        st = a.type.base if isinstance(a.type, EnumT) else a.type
         if not isinstance(st, Elem):
             raise c.error(f"TO_{target}", f"cannot convert {a.type}", node)
         if source is not None and _DATE_NAMES.get(source, source) != st.name and not (
                 source in T.INT_TYPES | T.REAL_TYPES and st.name in ("ANY_INT", "ANY_REAL")):
             raise c.error(f"{source}_TO_{target}", f"the argument is {st}, not {source}", node)
-        target = "STRING" if target == "WSTRING" else target
-        tt = T.Elem(target)
+        tt = T.Elem("STRING" if target == "WSTRING" else target)
+        code = self.convert_code(st, tt, a.code)
+        if code is None:
+            raise c.error(f"TO_{target}", f"cannot convert {st} to {target}", node)
+        return _expr(code, tt, False, tt.is_int)
+
+    @staticmethod
+    def convert_code(st: Elem, tt: Elem, code: str) -> str | None:
         if st.is_time and tt.is_time:
             f, g = T.TIME_UNIT_NS[st.name], T.TIME_UNIT_NS[tt.name]
-            code = a.code if f == g else f"({a.code} * {f // g})" if f > g else \
-                f"_rt.idiv({a.code}, {g // f})"
-            return _expr(code, tt)
-        if tt.is_real:
-            if st.is_string:
-                return _expr(f"_rt.to_real({a.code})", tt)
-            if st.is_num or st.is_time or st.name in ("DATE", "TOD", "DT"):
-                return _expr(f"float({a.code})", tt)
-        if tt.is_int and (st.is_num or st.is_time or st.is_bool or st.is_string
-                          or st.name in ("DATE", "TOD", "DT")):
-            return _expr(f"_rt.to_int({a.code}, {target!r})", tt, False, True)
-        if tt.is_time and (st.is_num or st.is_string):
-            return _expr(f"_rt.to_time({a.code})", tt)
-        if tt.is_bool:
-            return _expr(f"_rt.to_bool({a.code})", T.BOOL)
+            return code if f == g else f"({code} * {f // g})" if f > g else \
+                f"_rt.idiv({code}, {g // f})"
         if tt.is_string:
             if st.is_time:
-                return _expr(f"_rt.time_to_string({a.code}, {st.name!r})", T.STRING)
-            return _expr(f"_rt.to_string({a.code})", T.STRING)
-        raise c.error(f"TO_{target}", f"cannot convert {st} to {target}", node)
+                return f"_rt.time_to_string({code}, {st.name!r})"
+            return f"_rt.to_string({code})"
+        if tt.is_bool:
+            return f"_rt.to_bool({code})"
+        return _numeric_conversion(st, tt, code)
 
     # --- variables ------------------------------------------------------------------
     def variable(self, node: Any, write: bool) -> Expr:
@@ -931,6 +957,21 @@ def _conversion(up: str) -> tuple[str | None, str] | None:
         src, _, dst = up.partition("_TO_")
         if dst in _CONV_TARGETS and src in _CONV_SOURCES:
             return src, dst
+    return None
+
+
+def _numeric_conversion(st: Elem, tt: Elem, code: str) -> str | None:
+    """To a REAL, an integer or TIME (None: not a conversion of ``st``)."""
+    countable = st.is_num or st.is_time or st.name in ("DATE", "TOD", "DT")
+    if tt.is_real:
+        if st.is_string:
+            return f"_rt.to_real({code})"
+        return f"float({code})" if countable else None
+    if tt.is_int:
+        ok = countable or st.is_bool or st.is_string
+        return f"_rt.to_int({code}, {tt.name!r})" if ok else None
+    if tt.is_time:
+        return f"_rt.to_time({code})" if st.is_num or st.is_string else None
     return None
 
 

@@ -450,23 +450,26 @@ class Compiler:
                 raise self.error("constant", f"{expr} is not a number", expr)
             return (-v if str(expr.op) == "-" else v), t
         if isinstance(expr, tf.BinaryOperation) and str(expr.op) in ("+", "-", "*", "/"):
-            (a, ta), (b, tb) = self.const_expr(expr.left), self.const_expr(expr.right)
-            if not (isinstance(ta, Elem) and isinstance(tb, Elem) and ta.is_num and tb.is_num):
-                raise self.error("constant", f"{expr} is not a numeric constant", expr)
-            op = str(expr.op)
-            typ = T.common_numeric(ta, tb)
-            if op == "+":
-                return a + b, typ
-            if op == "-":
-                return a - b, typ
-            if op == "*":
-                return a * b, typ
-            if typ.is_int:
-                if b == 0:
-                    raise self.error("constant", "division by zero", expr)
-                return idiv(a, b), typ
-            return (a / b if b else float("nan")), typ
+            return self.const_binary(expr)
         raise self.error("constant", f"{expr} is not a constant expression", expr)
+
+    def const_binary(self, expr: Any) -> tuple[Any, STType]:
+        (a, ta), (b, tb) = self.const_expr(expr.left), self.const_expr(expr.right)
+        if not (isinstance(ta, Elem) and isinstance(tb, Elem) and ta.is_num and tb.is_num):
+            raise self.error("constant", f"{expr} is not a numeric constant", expr)
+        op = str(expr.op)
+        typ = T.common_numeric(ta, tb)
+        if op == "+":
+            return a + b, typ
+        if op == "-":
+            return a - b, typ
+        if op == "*":
+            return a * b, typ
+        if typ.is_int:
+            if b == 0:
+                raise self.error("constant", "division by zero", expr)
+            return idiv(a, b), typ
+        return (a / b if b else float("nan")), typ
 
     def const_name(self, text: str, node: Any) -> tuple[Any, STType]:
         parts = text.split(".")
@@ -660,31 +663,12 @@ class Compiler:
         self.file = pou.file
         decls = self.declarations(pou)
         if pou.kind == "FUNCTION":
-            pou.return_type = self.return_type(pou.node, pou.name)
-            if pou.return_type is None:
-                raise self.error("FUNCTION", f"{pou.name} needs a return type", pou.node)
-            pou.params = [(s.name, s.type, sec) for sec, s, _, _ in decls
-                          if sec in ("VAR_INPUT", "VAR_IN_OUT", "VAR_OUTPUT")]
-            for sec, sym, init, _ in decls:
-                if sec == "VAR_INPUT" and init is not None:
-                    code = self.initial_value(sym.type, init, sym)
-                    assert code is not None
-                    pou.defaults[sym.name.lower()] = code
+            self.function_signature(pou, decls)
             return
         if pou.fbt is None:
             pou.fbt = FBT(pou.name, pou.name, True)
         if pou.base is not None:
-            base = self.pous.get(pou.base.lower())
-            if base is None or base.kind != "FUNCTION_BLOCK" or base is pou:
-                raise self.error("EXTENDS", f"{pou.base} is not a FUNCTION_BLOCK of the "
-                                 "sources", pou.node)
-            self.signature(base)
-            self.file = pou.file
-            assert base.fbt is not None
-            pou.fbt.base = base.fbt
-            pou.fbt.members.update(base.fbt.members)
-            pou.fbt.methods.update(base.fbt.methods)
-            self.declarations(pou)  # the constants of this block again
+            self.inherit(pou)
         for sec, sym, _, _ in decls:
             if sec in ("VAR_INPUT", "VAR_OUTPUT", "VAR", "VAR_IN_OUT"):
                 low = sym.name.lower()
@@ -693,21 +677,52 @@ class Compiler:
                                      f"block {pou.base} already", pou.node)
                 pou.fbt.members[low] = (py_attr(sym.name), sym.type, sec)
         for node in pou.methods:
-            self.line, self.column = self.position(node)
-            name = str(node.name)
-            params = []
-            if isinstance(node, tf.Method):
-                for sec, sym, _, _ in self.block_declarations(node.declarations, name):
-                    if sec in ("VAR_OUTPUT", "VAR_IN_OUT"):
-                        raise self.unsupported(node, f"METHOD with {sec}")
-                    if sec == "VAR_INPUT":
-                        params.append((sym.name, sym.type))
-            low = name.lower()
-            if low in pou.fbt.members or any(m.owner == pou.name for m in
-                                             pou.fbt.methods.values() if m.name.lower() == low):
-                raise self.error("declaration", f"{name} is declared twice in {pou.name}", node)
-            returns = self.return_type(node, name) if isinstance(node, tf.Method) else None
-            pou.fbt.methods[low] = Method(name, f"m_{name}", pou.name, returns, params)
+            self.method_signature(pou, node)
+
+    def function_signature(self, pou: POU, decls: list[tuple[str, Symbol, Any, bool]]) -> None:
+        pou.return_type = self.return_type(pou.node, pou.name)
+        if pou.return_type is None:
+            raise self.error("FUNCTION", f"{pou.name} needs a return type", pou.node)
+        pou.params = [(s.name, s.type, sec) for sec, s, _, _ in decls
+                      if sec in ("VAR_INPUT", "VAR_IN_OUT", "VAR_OUTPUT")]
+        for sec, sym, init, _ in decls:
+            if sec == "VAR_INPUT" and init is not None:
+                code = self.initial_value(sym.type, init, sym)
+                assert code is not None
+                pou.defaults[sym.name.lower()] = code
+
+    def inherit(self, pou: POU) -> None:
+        """EXTENDS: the base block's variables and methods become the block's own."""
+        assert pou.base is not None and pou.fbt is not None
+        base = self.pous.get(pou.base.lower())
+        if base is None or base.kind != "FUNCTION_BLOCK" or base is pou:
+            raise self.error("EXTENDS", f"{pou.base} is not a FUNCTION_BLOCK of the "
+                             "sources", pou.node)
+        self.signature(base)
+        self.file = pou.file
+        assert base.fbt is not None
+        pou.fbt.base = base.fbt
+        pou.fbt.members.update(base.fbt.members)
+        pou.fbt.methods.update(base.fbt.methods)
+        self.declarations(pou)  # this block's constants again
+
+    def method_signature(self, pou: POU, node: Any) -> None:
+        assert pou.fbt is not None
+        self.line, self.column = self.position(node)
+        name = str(node.name)
+        params = []
+        if isinstance(node, tf.Method):
+            for sec, sym, _, _ in self.block_declarations(node.declarations, name):
+                if sec in ("VAR_OUTPUT", "VAR_IN_OUT"):
+                    raise self.unsupported(node, f"METHOD with {sec}")
+                if sec == "VAR_INPUT":
+                    params.append((sym.name, sym.type))
+        low = name.lower()
+        own = pou.fbt.methods.get(low)
+        if low in pou.fbt.members or (own is not None and own.owner == pou.name):
+            raise self.error("declaration", f"{name} is declared twice in {pou.name}", node)
+        returns = self.return_type(node, name) if isinstance(node, tf.Method) else None
+        pou.fbt.methods[low] = Method(name, f"m_{name}", pou.name, returns, params)
 
     def return_type(self, node: Any, name: str) -> STType | None:
         rt = node.return_type
