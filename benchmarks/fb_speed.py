@@ -1,6 +1,6 @@
 """Per-call cost of the function blocks (the batch runs millions of scans).
 
-    python benchmarks/fb_speed.py [--json OUT] [--loop-checks-json OUT]
+    python benchmarks/fb_speed.py [--json OUT] [--only-loop-checks]
 
 Prints the median over repeats of µs per call for the PID, standard blocks and the
 autotuner sequencer in its relay phase; for the blocks that exist as Structured Text too
@@ -189,8 +189,7 @@ def loop_check_cost(benches: dict, reps: int = 9) -> dict[str, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", type=Path)
-    ap.add_argument("--loop-checks-json", type=Path)
+    ap.add_argument("--json", type=Path, help="the figures (loop checks under 'loop_checks')")
     ap.add_argument("--no-st", action="store_true", help="only the Python blocks")
     ap.add_argument("--only-loop-checks", action="store_true",
                     help="only the loop-check cost section")
@@ -199,9 +198,9 @@ def main() -> None:
                "variance": (variance_call, 20000), "relay": (relay_call, 20000),
                "chirp": (chirp_call, 20000), "autotuner": (autotuner_call, 5000)}
     if args.only_loop_checks:
-        rows = loop_check_cost(benches)
-        if args.loop_checks_json:
-            args.loop_checks_json.write_text(json.dumps(rows, indent=2))
+        costs = loop_check_cost(benches)
+        if args.json:
+            args.json.write_text(json.dumps({"loop_checks": costs}, indent=2))
         return
     st = {} if args.no_st else st_classes()
     rows: dict[str, float] = {}
@@ -219,12 +218,11 @@ def main() -> None:
     for name, fn in (("ton", ton_call), ("r_trig", rtrig_call), ("ctu", ctu_call)):
         rows[f"{name}_us"] = median_us(fn)
         print(f"{name:12s} {rows[f'{name}_us']:10.2f} {'(ST calls these Python blocks)':>32s}")
-    if args.json:
-        args.json.write_text(json.dumps(rows, indent=2))
+    out: dict[str, object] = dict(rows)
     if not args.no_st:
-        costs = loop_check_cost(benches)
-        if args.loop_checks_json:
-            args.loop_checks_json.write_text(json.dumps(costs, indent=2))
+        out["loop_checks"] = loop_check_cost(benches)
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=2))
 
 
 if __name__ == "__main__":
