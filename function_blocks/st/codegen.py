@@ -8,6 +8,7 @@ the watchdog's deadline (``runtime.WATCHDOG``).
 
 from __future__ import annotations
 
+import ast
 from typing import TYPE_CHECKING, Any
 
 from blark import transform as tf
@@ -195,7 +196,7 @@ class Scope:
                 return f"({value.code}) * {T.TIME_UNIT_NS[vt.name] * 1e-9!r}"
             return None
         if target.is_string:
-            return value.code if vt.is_string else None
+            return _string_store(value, vt, target.length) if vt.is_string else None
         return value.code if vt.name == target.name else None
 
     def target(self, var: Any) -> tuple[str, STType]:
@@ -958,6 +959,20 @@ def _conversion(up: str) -> tuple[str | None, str] | None:
         if dst in _CONV_TARGETS and src in _CONV_SOURCES:
             return src, dst
     return None
+
+
+def _string_store(value: Expr, vt: Elem, n: int | None) -> str:
+    """A STRING value stored into STRING(n): cut to n characters, as on a PLC, unless it
+    is known to fit (a literal, or a STRING(m) with m <= n)."""
+    if n is None or (vt.length is not None and vt.length <= n):
+        return value.code
+    if value.simple and value.code[:1] in ("'", '"'):
+        try:
+            if len(ast.literal_eval(value.code)) <= n:
+                return value.code
+        except (ValueError, SyntaxError):
+            pass
+    return f"{value.code}[:{n}]"
 
 
 def _numeric_conversion(st: Elem, tt: Elem, code: str) -> str | None:

@@ -376,10 +376,10 @@ class Compiler:
                 spec = spec.type
             typ = spec.type
             if isinstance(typ, tf.StringTypeSpecification):
-                return T.STRING, init.value
+                return self.string_type(typ), init.value
             return self.type_by_name(str(typ), node), init.value
         if isinstance(init, tf.StringTypeInitialization):
-            return T.STRING, getattr(init, "value", None)
+            return self.string_type(getattr(init, "spec", None)), getattr(init, "value", None)
         if isinstance(init, tf.ArrayTypeInitialization):
             if init.indirection is not None and init.indirection.is_indirect:
                 raise self.error("POINTER TO ARRAY", POINTER_REASON, node)
@@ -410,13 +410,25 @@ class Compiler:
             if et.indirection is not None and et.indirection.is_indirect:
                 raise self.error("ARRAY OF POINTER", POINTER_REASON, node)
             tn = et.type_name
-            elem = T.STRING if isinstance(tn, tf.StringTypeSpecification) else \
+            elem = self.string_type(tn) if isinstance(tn, tf.StringTypeSpecification) else \
                 self.type_by_name(str(tn), node)
         elif isinstance(et, tf.StringTypeSpecification):
-            elem = T.STRING
+            elem = self.string_type(et)
         else:
             raise self.unsupported(node, f"ARRAY OF {type(et).__name__}")
         return ArrayT(dims, elem)
+
+    def string_type(self, spec: Any) -> Elem:
+        """STRING or STRING(n) / STRING[n] (a store keeps at most n characters)."""
+        length = getattr(spec, "length", None)
+        if length is None:
+            return T.STRING
+        expr = getattr(length, "length", length)
+        expr = getattr(expr, "expr", None) or getattr(expr, "expression", None) or expr
+        n = self.const_int(expr)
+        if n < 1:
+            raise self.error("STRING", f"length {n} must be at least 1", spec)
+        return T.Elem("STRING", n)
 
     # --- constants ----------------------------------------------------------------
     def const_int(self, expr: Any) -> int:
@@ -594,6 +606,9 @@ class Compiler:
         if typ.is_bool and vt.is_bool:
             return bool(value)
         if typ.is_string and vt.is_string:
+            if typ.length is not None and len(value) > typ.length:
+                raise self.error("initial value", f"{value!r} is longer than "
+                                 f"STRING({typ.length})", node)
             return str(value)
         if typ.name == vt.name:  # TIME, LTIME, DATE, TOD, DT
             return value

@@ -32,6 +32,7 @@ class Elem:
     standard (Python) block's float-seconds time member, converted at its boundary."""
 
     name: str
+    length: int | None = field(default=None, compare=False)  # STRING(n): at most n chars
 
     @property
     def is_int(self) -> bool:
