@@ -25,6 +25,7 @@ faults with "watchdog", naming the task, the program and the loop's line.
 
 from __future__ import annotations
 
+import logging
 import math
 from typing import Any
 
@@ -43,6 +44,8 @@ from plc_runtime.config.schema import (
 )
 from plc_runtime.core.executor import WatchdogStop
 from plc_runtime.core.program import Program, ScanContext
+
+log = logging.getLogger(__name__)
 
 _IMAGE_TYPES = {bool: ("BOOL",), int: ("INT", "DINT"), float: ("REAL", "LREAL")}
 
@@ -102,6 +105,8 @@ def make_st_program(params: dict[str, Any], where: str, build: Any) -> STProgram
         unit = compile_files([path], with_library=use_library)
     except STError as exc:
         raise fail(key_path(where, "source"), str(exc)) from exc
+    for note in unit.notes:  # pragmas: no effect here, said once at build time
+        log.info("%s: %s", where, note)
     if block_name not in unit:
         raise fail(key_path(where, "block"), f"{block_name!r} is not declared in {source}")
     cls = unit[block_name]
