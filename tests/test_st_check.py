@@ -71,3 +71,18 @@ def test_a_binary_file_is_one_error_line(tmp_path, capsys):
     assert main(["st", "check", str(f)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "not UTF-8" in err
+
+
+def test_the_same_text_at_another_path_names_that_path(tmp_path, capsys, monkeypatch):
+    """The generated code holds the file's path (errors, ST_FILE): a copy of a file is
+    compiled for its own path, not served from the other one's cache."""
+    src = "FUNCTION_BLOCK Same\nVAR_OUTPUT y : INT; END_VAR\ny := 1;\nEND_FUNCTION_BLOCK\n"
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    for d in ("a", "b"):
+        (tmp_path / d / "same.st").write_text(src)
+    monkeypatch.chdir(tmp_path)
+    for path in ("a/same.st", "b/same.st", str(tmp_path / "a" / "same.st")):
+        assert main(["st", "check", "--no-library", path]) == 0
+        assert capsys.readouterr().out.startswith(f"{path}: ok (FUNCTION_BLOCK Same)")
+        assert compile_files([path])["Same"].ST_FILE == path

@@ -84,7 +84,7 @@ def compile_texts(sources: list[tuple[str, str]], library: int = 0,
     ``loop_checks=False`` without the watchdog's deadline checks (benchmarks)."""
     h = hashlib.sha256(f"{_compiler_key()}\0{library}\0{loop_checks}".encode())
     for name, text in sources:
-        h.update(b"\0" + Path(name).name.encode() + b"\0" + text.encode())
+        h.update(b"\0" + name.encode() + b"\0" + text.encode())  # the path: it is in the code
     key = h.hexdigest()[:24]
     unit = _MEMORY.get(key)
     if unit is not None:
