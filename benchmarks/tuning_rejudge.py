@@ -25,13 +25,11 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import identification.identify  # noqa: E402,F401  (the module, for its limits)
+import identification.tuning as TUNING  # noqa: E402  (the module, for its limits)
 from identification.models import Model  # noqa: E402
 from identification.tuning import amigo, fotd_from_step, tune  # noqa: E402
 from plant_sim import amigo_batch  # noqa: E402
 from plc_runtime.apps.batch import judge_on_truth, load_iae  # noqa: E402
-
-IDENTIFY = sys.modules["identification.identify"]  # the package attribute is the function
 
 
 def _both(j: dict[str, float]) -> bool:
@@ -42,7 +40,7 @@ def _both(j: dict[str, float]) -> bool:
 def judge_process(job: tuple[int, list[dict[str, Any]], float, float]) -> list[dict[str, Any]]:
     """Every stored record of one process: re-tuned, judged on the truth."""
     index, records, limit_pi, limit_pid = job
-    IDENTIFY.MS_LIMIT, IDENTIFY.MS_LIMIT_PID = limit_pi, limit_pid
+    TUNING.MS_LIMIT, TUNING.MS_LIMIT_PID = limit_pi, limit_pid
     entry = amigo_batch()[index - 1]
     process = entry.process()
     _, wu = process.ultimate()
@@ -55,7 +53,7 @@ def judge_process(job: tuple[int, list[dict[str, Any]], float, float]) -> list[d
         b = r["models"][r["best"]]
         m = Model(tuple(b["num"]), tuple(b["den"]), float(b["delay"]), r["best"])
         tunings = tune(m, with_migo=r["best"] != "fotd")
-        top = IDENTIFY.top_tuning(r["best"], tunings)
+        top = TUNING.top_tuning(r["best"], tunings)
         res: dict[str, Any] = {"index": index, "design": r["design"], "seed": r.get("seed"),
                                "fotd_method": tunings["fotd_equivalent"]["method"],
                                "pi_method": top["pi_method"], "pid_method": top["pid_method"]}
@@ -69,8 +67,8 @@ def judge_process(job: tuple[int, list[dict[str, Any]], float, float]) -> list[d
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("records", type=Path, help="a softplc batch --json file")
-    p.add_argument("--ms-limit-pi", type=float, default=IDENTIFY.MS_LIMIT)
-    p.add_argument("--ms-limit-pid", type=float, default=IDENTIFY.MS_LIMIT_PID)
+    p.add_argument("--ms-limit-pi", type=float, default=TUNING.MS_LIMIT)
+    p.add_argument("--ms-limit-pid", type=float, default=TUNING.MS_LIMIT_PID)
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--json", type=Path, metavar="OUT")
     args = p.parse_args()

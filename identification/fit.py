@@ -521,7 +521,7 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
     and kept only if it lowers the cost.  Stops when an accepted step lowers the cost by
     less than ``FTOL`` relative or moves x by less than ``xtol``, or after ``max_eval``
     evaluations.  Used by the refinement (:func:`_lsq`) and by the critically damped SOTD
-    (:func:`identification.identify.overdamped_sotd`)."""
+    (:func:`identification.forms.overdamped_sotd`)."""
     m = x0.size
     x = _clip(x0, lb, ub)
     r = res(x[None, :])[0]

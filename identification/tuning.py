@@ -488,8 +488,34 @@ def tune(m: Model, with_migo: bool) -> dict[str, object]:
             out[f"migo_{name}"] = mp
     return out
 
+MS_LIMIT = 2.0  # PI: MIGO instead of AMIGO above this predicted M_s (see top_tuning)
+MS_LIMIT_PID = 1.6  # PID: the same, tighter (AMIGO PID reaches M_s 1.6-1.9 on some)
+
+
+def top_tuning(best: str, tunings: dict[str, Any]) -> dict[str, Any]:
+    """AMIGO PI/PID on the best model (from its step-response FOTD, the one the AMIGO rules
+    were derived with: ``tuning.fotd_equivalent``); MIGO (M = 1.4) instead where AMIGO's
+    predicted M_s on the model exceeds ``MS_LIMIT`` (PI) or ``MS_LIMIT_PID`` (PID) and MIGO
+    found a tuning.
+
+    The limits are measured (batch, 133 processes x 4 designs, M_s and load IAE on the true
+    process, BENCHMARKS.md): AMIGO PI from the step FOTD stays at M_s <= 1.6 on the
+    truth everywhere, and where its predicted M_s exceeds 1.6 the model is poor and MIGO on
+    it is the more cautious one (IAE 1.2x the reference), so PI switches only above 2.0;
+    AMIGO PID reaches M_s 1.6-1.9 on 28 of the 133 (the higher-order P3-P5, P8, P9
+    families), where MIGO PID holds the 1.4 circle, so PID switches above 1.6.
+    """
+    out: dict[str, Any] = {"model": best}
+    for kind, limit in (("pi", MS_LIMIT), ("pid", MS_LIMIT_PID)):
+        amigo, migo = tunings[f"amigo_{kind}"], tunings.get(f"migo_{kind}")
+        if amigo["Ms"] > limit and migo is not None:
+            out[kind], out[f"{kind}_method"] = migo, "MIGO"
+        else:
+            out[kind], out[f"{kind}_method"] = amigo, "AMIGO"
+    return out
+
 
 __all__ = ["CENTRE", "RADIUS", "N_FILTER", "STEP_SAMPLES", "STEP_METHOD",
            "STEP_METHOD_INTEGRATING", "ultimate_point", "fotd_from_step", "fotd_equivalent",
            "amigo",
-           "sensitivity_peak", "migo", "tune"]
+           "sensitivity_peak", "migo", "tune", "MS_LIMIT", "MS_LIMIT_PID", "top_tuning"]

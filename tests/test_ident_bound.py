@@ -70,7 +70,7 @@ def test_structure_part_of_a_coloured_residual_is_measured_in_the_model_units():
 
 
 def test_certainty_threshold_scales_with_the_plant_gain_in_its_units():
-    from identification.identify import CERTAIN_THRESHOLD, certainty
+    from identification.certainty import CERTAIN_THRESHOLD, certainty
 
     unit = Model((1.0,), (1.0, 1.0), 0.5, "fotd")
     small = Model((0.03,), (1.0, 1.0), 0.5, "fotd")  # 0.03 m/V: |P| < 1 everywhere
@@ -83,7 +83,7 @@ def test_certainty_threshold_scales_with_the_plant_gain_in_its_units():
 
 
 def test_a_rival_that_fits_as_well_but_lies_far_away_makes_the_answer_uncertain():
-    from identification.identify import certainty
+    from identification.certainty import certainty
 
     unit = Model((1.0,), (1.0, 1.0), 0.5, "fotd")
     near = certainty("fotd", 0.03, unit, ("sotd", 0.001))

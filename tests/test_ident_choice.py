@@ -1,6 +1,6 @@
 """Issue 10, model choice: which model the evidence supports, and the offset it is fitted
-with (``identification.identify``: ``_prefer_overdamped``, ``choose_best``,
-``_offset_rule``)."""
+with (``identification.identify``: ``prefer_overdamped``, ``choose_best``,
+``offset_rule``)."""
 
 from __future__ import annotations
 
@@ -8,15 +8,14 @@ import numpy as np
 import pytest
 
 from identification.experiment import Experiment
-from identification.identify import (
+from identification.identify import identify
+from identification.nuisance import colour_limit, offset_rule
+from identification.structure import (
     BIC_TIE,
     NESTING_RTOL,
     OSCILLATION_CYCLES,
-    _offset_rule,
     choose_best,
-    colour_limit,
     excited_duration,
-    identify,
     oscillation_cycles,
 )
 from identification.synthetic import relay_experiment
@@ -80,14 +79,14 @@ def test_the_critically_damped_sotd_counts_as_many_parameters_as_the_fotd():
 
 def test_offset_rule_fixes_the_offset_only_for_a_coloured_residual_with_a_noise_phase():
     fits = {"fotd": _Fit(1.0), "sotd": _Fit(0.5)}
-    fixed, reason = _offset_rule(fits, 0.25, 3.0)
+    fixed, reason = offset_rule(fits, 0.25, 3.0)
     assert fixed and "coloured" in reason and "0.25" in reason
-    fixed, reason = _offset_rule(fits, 0.25, 1.0)
+    fixed, reason = offset_rule(fits, 0.25, 1.0)
     assert not fixed and "white" in reason
-    fixed, reason = _offset_rule(fits, None, 3.0)
+    fixed, reason = offset_rule(fits, None, 3.0)
     assert not fixed and "noise phase" in reason
-    fixed, _ = _offset_rule({"sotd": _Fit(0.5, fixed_offset=0.25)}, 0.25, 3.0)
-    assert not fixed  # already fixed (FIX_OFFSET)
+    fixed, _ = offset_rule({"sotd": _Fit(0.5, fixed_offset=0.25)}, 0.25, 3.0)
+    assert not fixed  # already fixed
 
 
 def test_a_long_run_factor_within_its_sampling_error_of_1_counts_as_white():
@@ -97,12 +96,12 @@ def test_a_long_run_factor_within_its_sampling_error_of_1_counts_as_white():
     lim = colour_limit(12578)
     assert lim == pytest.approx(1.0 + np.sqrt(16.0 / 3.0) * 12578 ** -0.25)
     assert colour_limit(450) > lim > 1.0  # a shorter record: a wider sampling error
-    fixed, reason = _offset_rule(fits, 0.25, 1.013, 12578)
+    fixed, reason = offset_rule(fits, 0.25, 1.013, 12578)
     assert not fixed and "white" in reason and f"{lim:.2f}" in reason
-    fixed, reason = _offset_rule(fits, 0.25, lim + 0.01, 12578)
+    fixed, reason = offset_rule(fits, 0.25, lim + 0.01, 12578)
     assert fixed and "coloured" in reason
     # without the record length any factor above 1 counts (the rule before)
-    assert _offset_rule(fits, 0.25, 1.013)[0]
+    assert offset_rule(fits, 0.25, 1.013)[0]
 
 
 def _run(true, h, design, seed=0, sigma=0.01):
@@ -158,7 +157,7 @@ def test_a_critically_damped_fit_that_ran_off_to_infinity_keeps_the_free_pair(mo
     import dataclasses
     import sys
 
-    ident = sys.modules["identification.identify"]
+    ident = sys.modules["identification.structure"]
 
     def runaway(fit, ex, h):  # T -> infinity: a = (2/T, 1/T^2) = (0, 0)
         return dataclasses.replace(fit, a=np.zeros(2))

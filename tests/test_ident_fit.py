@@ -7,8 +7,9 @@ import pytest
 from scipy.signal import cont2discrete, dlsim, tf2ss
 
 from identification.errors import LogError
-from identification.identify import choose_best, identify
+from identification.identify import identify
 from identification.spline import gcv_lambda
+from identification.structure import choose_best
 from identification.synthetic import relay_experiment
 
 SOTD = ([0.1], [1.0, 0.7, 0.1], 1.5)  # 1/((1+2s)(1+5s)) e^{-1.5s}

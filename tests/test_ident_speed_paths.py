@@ -16,6 +16,7 @@ from identification.models import zoh_batch, zoh_filters
 from identification.synthetic import relay_experiment
 
 identify_mod = importlib.import_module("identification.identify")
+forms_mod = importlib.import_module("identification.forms")
 
 SOTD = ([0.1], [1.0, 0.7, 0.1], 1.5)  # 1/((1+2s)(1+5s)) e^{-1.5s}
 
@@ -50,6 +51,7 @@ def test_long_record_searched_decimated_and_polished_on_every_sample(monkeypatch
     n = len(exp["t"])
     monkeypatch.setattr(fit, "FIT_SAMPLES", n // 4)
     monkeypatch.setattr(identify_mod, "FIT_SAMPLES", n // 4)
+    monkeypatch.setattr(forms_mod, "FIT_SAMPLES", n // 4)
     res = identify(exp, models=("sotd",), true_model=SOTD, with_bode=False)
     m = res["models"]["sotd"]
     assert res["experiment"]["search_decimation"] >= 4
@@ -91,6 +93,7 @@ def test_decimated_search_keeps_the_rest_input_when_the_first_block_mixes_phases
     n = len(exp["t"])
     monkeypatch.setattr(fit, "FIT_SAMPLES", n // 20)
     monkeypatch.setattr(identify_mod, "FIT_SAMPLES", n // 20)
+    monkeypatch.setattr(forms_mod, "FIT_SAMPLES", n // 20)
     res = identify(exp, models=("sotd",), true_model=SOTD, with_bode=False)
     assert res["experiment"]["search_decimation"] >= 20
     m = res["models"]["sotd"]

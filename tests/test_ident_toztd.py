@@ -11,13 +11,9 @@ import numpy as np
 import pytest
 
 from identification.fit import third_order_starts
-from identification.identify import (
-    OSCILLATION_CYCLES,
-    _unseen_oscillation,
-    choose_best,
-    identify,
-)
+from identification.identify import identify
 from identification.models import KINDS, Model, simulate, zoh_batch, zoh_filters
+from identification.structure import OSCILLATION_CYCLES, choose_best, unseen_oscillation
 from identification.synthetic import relay_experiment
 from identification.tuning import fotd_equivalent, tune
 
@@ -160,9 +156,9 @@ def test_unseen_oscillation_counts_the_damped_periods_of_the_record():
 
     den = np.polymul([1.0, 2.0], [1.0, 0.2, 1.0])  # w_d = sqrt(0.99): a period of 6.3 s
     period = 2 * np.pi / np.sqrt(0.99)
-    assert _unseen_oscillation(_F(den), _Ex(0.5 * period)) is not None
-    assert _unseen_oscillation(_F(den), _Ex(1.2 * period * OSCILLATION_CYCLES)) is None
-    assert _unseen_oscillation(_F(np.poly([-1.0, -2.0, -3.0])), _Ex(1.0)) is None
+    assert unseen_oscillation(_F(den), _Ex(0.5 * period)) is not None
+    assert unseen_oscillation(_F(den), _Ex(1.2 * period * OSCILLATION_CYCLES)) is None
+    assert unseen_oscillation(_F(np.poly([-1.0, -2.0, -3.0])), _Ex(1.0)) is None
 
 
 def test_a_refused_kind_is_not_chosen_whatever_its_bic():
@@ -225,7 +221,7 @@ def test_a_toztd_lag_beyond_the_record_is_not_eligible():
 def test_a_toztd_of_the_other_sign_than_the_sotd_is_not_eligible():
     from identification.experiment import Experiment
     from identification.fit import FitResult
-    from identification.identify import _third_order_form
+    from identification.structure import third_order_form
 
     t = np.arange(0.0, 50.0, 0.1)
     ex = Experiment(t, np.r_[np.zeros(10), np.ones(t.size - 10)], np.zeros(t.size))
@@ -236,10 +232,10 @@ def test_a_toztd_of_the_other_sign_than_the_sotd_is_not_eligible():
 
     fits = {"sotd": fit((1.0,), (1.0, 2.0, 1.0), "sotd"),
             "toztd": fit((-1.0,), (1.0, 3.0, 3.0, 1.0), "totd")}  # zero-free, real lags
-    note = _third_order_form(fits, ex, 0.1, n_eff=400.0)
+    note = third_order_form(fits, ex, 0.1, n_eff=400.0)
     assert "other sign" in note["refused"] and "not eligible" in note["reason"]
     fits["toztd"] = fit((1.0,), (1.0, 3.0, 3.0, 1.0), "totd")
-    assert "refused" not in _third_order_form(fits, ex, 0.1, n_eff=400.0)
+    assert "refused" not in third_order_form(fits, ex, 0.1, n_eff=400.0)
 
 
 def test_an_unstable_toztd_pair_is_replaced_by_real_lags():
@@ -248,7 +244,8 @@ def test_an_unstable_toztd_pair_is_replaced_by_real_lags():
     # refitted with three real lags whether or not it could win the choice
     from identification.experiment import uniform
     from identification.fit import FitResult
-    from identification.identify import _stable_poles, _third_order_form, identify_full
+    from identification.identify import identify_full
+    from identification.structure import stable_poles, third_order_form
 
     exp = relay_experiment([1.0], [1.0, 2.0, 1.0], 0.5, h=0.05, design="Rel2Ch2",
                            noise_sigma=0.01, seed=0)
@@ -258,11 +255,11 @@ def test_an_unstable_toztd_pair_is_replaced_by_real_lags():
     sotd = fits["sotd"]
     den = (1.0, 0.1, 1.0, 1.0)  # s^3 + 0.1 s^2 + s + 1: 0.1 * 1 < 1
     bad = Model(sotd.model.num, den, sotd.model.delay, "totd")
-    assert not _stable_poles(bad)
+    assert not stable_poles(bad)
     fits["toztd"] = FitResult(bad, sotd.mse * 1.5, 0.0, sotd.yhat, sotd.offset, 0.0, 1,
                               a=np.asarray(den[1:]), L=sotd.model.delay)
-    note = _third_order_form(fits, ex, ex.h, n_eff=float(ex.y.size))
+    note = third_order_form(fits, ex, ex.h, n_eff=float(ex.y.size))
     assert "unstable" in note["reason"] and note["real_poles"] is True
     poles = np.roots(fits["toztd"].model.den)
-    assert _stable_poles(fits["toztd"].model)
+    assert stable_poles(fits["toztd"].model)
     assert np.all(np.abs(poles.imag) <= 1e-6 * np.abs(poles).max())

@@ -179,7 +179,7 @@ def test_unstable_fit_falls_back_to_a_frequency_domain_fotd_and_says_why():
 
 
 def test_top_tuning_falls_back_to_migo_when_amigo_ms_is_poor():
-    from identification.identify import top_tuning
+    from identification.tuning import top_tuning
 
     good = {"K": 1.0, "Ti": 2.0, "Td": 0.0, "b": 0.0, "Ms": 1.3}
     poor = {"K": 9.0, "Ti": 2.0, "Td": 0.5, "b": 0.0, "Ms": 3.1}

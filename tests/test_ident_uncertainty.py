@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from identification.identify import CERTAIN_THRESHOLD, identify
+from identification.certainty import CERTAIN_THRESHOLD
+from identification.identify import identify
 from identification.synthetic import relay_experiment
 
 LAG2 = ([1.0], [400.0, 40.0, 1.0], 1.0)  # e^{-s}/(1 + 20 s)^2: lag-dominated
@@ -113,7 +114,7 @@ def test_fotd_floor_of_a_double_lag_does_not_depend_on_the_delay():
 
 
 def test_a_double_lag_gets_the_critically_damped_sotd_when_the_free_pair_buys_nothing():
-    from identification.identify import BIC_TIE
+    from identification.structure import BIC_TIE
 
     res = _run(LAG2, 0.01)
     s = res["models"]["sotd"]

@@ -54,7 +54,7 @@ def _bound(cert: Any) -> float | None:
 
 def _threshold(cert: Any) -> float | None:
     """The threshold the bound was compared with (the identification scales it with the
-    plant's chordal scale: ``identification.identify.certainty``)."""
+    plant's chordal scale: ``identification.certainty.certainty``)."""
     b = cert.get("threshold") if isinstance(cert, dict) else None
     return float(b) if isinstance(b, (int, float)) and math.isfinite(b) else None
 
