@@ -5,8 +5,7 @@ the experiment with many noise seeds (``identification_accuracy.autotuner_experi
 sigma 0.01; records kept in ``--cache``).  For every record the product identifies the
 process; for the chosen model this script computes, for each covariance estimator of
 ``identification.uncertainty.covariance`` (``plain`` s^2 (J^T J)^-1, ``scalar`` times the
-residual's long-run variance factor f - the product's -, ``hac_fixed`` the Newey-West
-sandwich at K = 4 sqrt N, ``hac`` at Andrews' bandwidth), the predicted
+residual's long-run variance factor f - the product's), the predicted
 parameter standard errors and the variance part q of the bound (the 95 % quantile of the
 chordal nu-gap of sampled models to the estimate), and the true chordal nu-gap.
 
@@ -50,7 +49,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 PROCESSES = "13,30,41,44,55,62,86,90,113,130"
-METHODS = ("plain", "scalar", "hac_fixed", "hac")
+METHODS = ("plain", "scalar")
 
 
 def one_case(args: tuple[int, str, int, str | None]) -> dict[str, Any]:
@@ -73,7 +72,7 @@ def one_case(args: tuple[int, str, int, str | None]) -> dict[str, Any]:
                                .get("critically_damped", False)) and best == "sotd"}
     fit = ident.fits[best]
     for method in METHODS:
-        u = covariance(fit, ex.t, ex.u, ex.y, ex.h, method=method)
+        u = covariance(fit, ex.t, ex.u, ex.y, ex.h, inflate=method == "scalar")
         row["names"] = u.names
         row["theta"] = [float(v) for v in u.theta]
         row[f"std_{method}"] = [float(v) for v in np.sqrt(np.maximum(np.diag(u.cov), 0))]

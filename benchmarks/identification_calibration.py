@@ -25,7 +25,7 @@ experiment), so a seed is one noise realisation: the figures move together by se
 
     python benchmarks/identification_calibration.py [--processes all|1,7,...] [--seeds 0,1,2]
         [--designs Rel2Ch2,Rel2Ch0,Rel3Ch0] [--calibrate 1] [--cache DIR] [--jobs 1]
-        [--json OUT] [--rows IN] [--covariance hac|scalar|plain|hac_fixed]
+        [--json OUT] [--rows IN]
 """
 
 from __future__ import annotations
@@ -54,17 +54,12 @@ COVERAGE_TARGET = 0.90
 RATIO_TARGET = 3.0
 
 
-def one_case(args: tuple[int, str, int, str | None, str | None]) -> dict[str, Any]:
-    """The chosen model's true nu-gap and the parts of its bound on one case (with the
-    covariance estimator ``method`` of ``uncertainty.covariance``; None: the product's)."""
-    index, design, seed, cache, method = args
+def one_case(args: tuple[int, str, int, str | None]) -> dict[str, Any]:
+    """The chosen model's true nu-gap and the parts of its bound on one case."""
+    index, design, seed, cache = args
     from identification_peers import record
 
-    from identification import uncertainty
     from identification.identify import identify
-
-    if method is not None:
-        uncertainty.COVARIANCE = method
 
     exp = record(index, design, seed, cache)
     res = identify(exp, true_model=exp["true_model"], with_bode=False)
@@ -178,9 +173,6 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--json", metavar="OUT", help="write the rows and figures")
     ap.add_argument("--rows", metavar="IN", help="re-analyse the rows of an earlier --json")
-    ap.add_argument("--covariance", default=None,
-                    help="covariance estimator (uncertainty.covariance: hac, scalar, plain, "
-                         "hac_fixed); default the product's")
     args = ap.parse_args()
     t0 = time.perf_counter()
     if args.rows:
@@ -192,7 +184,7 @@ def main() -> int:
             procs = list(range(1, len(amigo_batch()) + 1))
         else:
             procs = [int(p) for p in args.processes.split(",")]
-        cases = [(p, d, int(s), args.cache, args.covariance) for s in args.seeds.split(",")
+        cases = [(p, d, int(s), args.cache) for s in args.seeds.split(",")
                  for d in args.designs.split(",") for p in procs]
         if args.jobs > 1:
             with ProcessPoolExecutor(args.jobs) as pool:

@@ -21,18 +21,10 @@ Method ("linearised covariance + sampled nu-gap"):
    Cov is multiplied by the long-run variance factor 1 + 2 sum_k (1 - k/K) rho_k of the
    residual (Bartlett window, K = 4 sqrt N), i.e. the data are counted as N / factor
    independent samples.  This is what makes the bound honest on short, lag-dominated
-   records where the residual is mostly model error.  Measured and kept as options of
-   :func:`covariance` (``method``), not used: the Newey-West sandwich
-   (J^T J)^-1 S (J^T J)^-1 of the scores J_t r_t (:func:`hac_meat`), with the fixed window
-   K = 4 sqrt N ("hac_fixed": biased low on a white residual of a short record, whose
-   scores sum to zero at the optimum - predicted sd 0.57-0.84x the empirical spread on
-   processes 13, 30, 41, 90, coverage of q 74-79 % on 13 and 90) and with Andrews' AR(1)
-   bandwidth ("hac": equal to the plain covariance on white residuals; on the coloured
-   ones, where the error is a bias the seeds share, it covers less than the scalar f
-   and the batch's calibration seed 1 cannot reach 90 % coverage with any swept structure
-   term: at most 89.2 %).  With white measurement noise and a deterministic model error
-   no residual-based inflation is the estimate's variance (the plain covariance matches
-   the spread over seeds on the coloured processes 55, 62, 113, 130: 0.55-2.8x, f 4-24);
+   records where the residual is mostly model error.  With white measurement noise and a
+   deterministic model error no residual-based inflation is the estimate's variance (the
+   plain covariance, ``inflate=False`` of :func:`covariance`, matches the spread over seeds
+   on the coloured processes 55, 62, 113, 130: 0.55-2.8x, f 4-24);
    the inflation by f is the bias cover that step 4 completes.
 3. ``SAMPLES`` parameter vectors are drawn from N(theta, Cov) (poles and delay clamped to
    their bounds); the chordal distance of each to the nominal model is evaluated on one
@@ -223,66 +215,17 @@ def _double_pole(J: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def bartlett_lags(samples: int) -> int:
-    """K = 4 sqrt N lags (at most N - 1): the Bartlett window of :func:`long_run_factor`
-    and of :func:`hac_meat`."""
+    """K = 4 sqrt N lags (at most N - 1): the Bartlett window of :func:`long_run_factor`."""
     return int(min(samples - 1, max(1, 4 * np.sqrt(samples))))
 
 
-def hac_meat(g: np.ndarray, lags: int) -> np.ndarray:
-    """Newey-West estimate sum_{|k| <= K} (1 - |k|/(K + 1)) Gamma_k of the long-run
-    covariance of the scores g (N x p, rows g_t = J_t r_t), Gamma_k = sum_t g_t g_{t+k}^T.
-
-    Computed exactly as B^T B / (K + 1), B_t = sum_{j = t-K}^{t} g_j the moving sums of the
-    full convolution with a box of K + 1 ones (its autocorrelation is the Bartlett
-    triangle): O(N p^2), no loop over lags."""
-    N, p = g.shape
-    K = max(0, min(int(lags), N - 1))
-    c = np.vstack((np.zeros((1, p)), np.cumsum(g, axis=0)))  # c[i] = sum of g[:i]
-    c = np.vstack((c, np.broadcast_to(c[-1], (K, p))))
-    B = c[K + 1:] - c[:-(K + 1)] if K > 0 else g
-    B = np.vstack((c[1:K + 1], B)) if K > 0 else B
-    return (B.T @ B) / (K + 1)
-
-
-def andrews_lags(g: np.ndarray) -> int:
-    """Andrews' (1991) data-dependent Bartlett bandwidth from AR(1) fits to the score
-    columns g (N x p): K = 1.1447 (alpha N)^(1/3) with
-    alpha = sum 4 rho^2 s^4 / ((1 - rho)^6 (1 + rho)^2) / sum s^4 / (1 - rho)^4, at most
-    :func:`bartlett_lags`.  White scores give K ~ 0 (the plain covariance, without the
-    downward bias a wide window has on a short record, whose scores sum to zero at the
-    optimum); strongly correlated ones a window as wide as their correlation."""
-    N = g.shape[0]
-    if N < 3:
-        return 0
-    x, z = g[1:], g[:-1]
-    zz = np.einsum("ij,ij->j", z, z)
-    rho = np.where(zz > 0, np.einsum("ij,ij->j", x, z) / np.where(zz > 0, zz, 1.0), 0.0)
-    rho = np.clip(rho, -0.97, 0.97)
-    s4 = np.einsum("ij,ij->j", x - rho * z, x - rho * z) / (N - 1)
-    s4 = s4 * s4
-    den = float(np.sum(s4 / (1 - rho) ** 4))
-    if den <= 0:
-        return 0
-    alpha = float(np.sum(4 * rho**2 * s4 / ((1 - rho) ** 6 * (1 + rho) ** 2))) / den
-    return int(min(bartlett_lags(N), np.floor(1.1447 * (alpha * N) ** (1 / 3))))
-
-
-COVARIANCE = "scalar"  # s^2 (J^T J)^-1 f; "hac", "hac_fixed" (Newey-West), "plain": measured
-
-
 def covariance(fit: FitResult, t: np.ndarray, u: np.ndarray, y: np.ndarray,
-               h: float, method: str | None = None) -> Uncertainty:
-    """Linearised covariance of all parameters of ``fit`` (see module doc, steps 1-2).
-
-    ``method`` (default ``COVARIANCE``): "scalar" s^2 (J^T J)^-1 times the residual's
-    long-run variance factor f (the product's); "plain" s^2 (J^T J)^-1; "hac" the
-    Newey-West sandwich (J^T J)^-1 S (J^T J)^-1 with S = :func:`hac_meat` of the scores
-    J_t r_t at Andrews' bandwidth (:func:`andrews_lags`; each parameter inflated by the
-    residual's correlation where its own regressor lives), "hac_fixed" the same at
-    K = 4 sqrt N (the last two measured, not used: module doc, step 2).  A critically
-    damped SOTD is linearised in its one pole parameter (step 1).  The reported
-    ``inflation`` is f in every case (the structure term's input)."""
-    method = COVARIANCE if method is None else method
+               h: float, inflate: bool = True) -> Uncertainty:
+    """Linearised covariance of all parameters of ``fit`` (see module doc, steps 1-2):
+    s^2 (J^T J)^-1 times the residual's long-run variance factor f (``inflate``, the
+    product's; without it the plain covariance).  A critically damped SOTD is linearised in
+    its one pole parameter (step 1).  The reported ``inflation`` is f in either case (the
+    structure term's input)."""
     names, full, J, r = jacobian(fit, t, u, y, h)
     M = None
     if critically_damped(fit.model.kind, fit.a):
@@ -293,17 +236,7 @@ def covariance(fit: FitResult, t: np.ndarray, u: np.ndarray, y: np.ndarray,
     Js = J / scale
     inv = np.linalg.pinv(Js.T @ Js, rcond=1e-12)
     infl = long_run_factor(r)
-    dof = N / max(N - p, 1)  # the small-sample correction of s^2 = RSS / (N - p)
-    if method in ("hac", "hac_fixed"):
-        g = Js * r[:, None]
-        lags = andrews_lags(g) if method == "hac" else bartlett_lags(N)
-        meat = hac_meat(g, lags) * dof
-        cov = inv @ meat @ inv
-    elif method in ("scalar", "plain"):
-        cov = inv * (float(r @ r) / max(N - p, 1)) * (infl if method == "scalar" else 1.0)
-    else:
-        raise ValueError(f"unknown covariance method {method!r} "
-                         "(hac, hac_fixed, scalar, plain)")
+    cov = inv * (float(r @ r) / max(N - p, 1)) * (infl if inflate else 1.0)
     cov = 0.5 * (cov + cov.T) / np.outer(scale, scale)
     if M is not None:
         cov = M @ cov @ M.T
@@ -477,8 +410,8 @@ def nugap_bound(kind: str, unc: Uncertainty, nominal: Model, seed: int = 0) -> f
     return bound_parts(kind, unc, nominal, seed)[0]
 
 
-__all__ = ["LEVEL", "SAMPLES", "GRID", "STRUCTURE", "Z_WHITE", "METHOD", "COVARIANCE",
+__all__ = ["LEVEL", "SAMPLES", "GRID", "STRUCTURE", "Z_WHITE", "METHOD",
            "Uncertainty", "long_run_factor", "jacobian", "critically_damped", "bartlett_lags",
-           "hac_meat", "andrews_lags", "covariance", "white_factor_se", "white_tolerance",
+           "covariance", "white_factor_se", "white_tolerance",
            "chordal_scale", "parts_inputs", "sampled_nugap", "structure_term", "bound_parts",
            "nugap_bound"]

@@ -153,55 +153,17 @@ def _ar1(rho: float, n: int, seed: int) -> np.ndarray:
     return lfilter([1.0], [1.0, -rho], e)[500:] * np.sqrt(1 - rho * rho)
 
 
-def test_hac_meat_is_the_bartlett_weighted_sum_of_score_autocovariances():
-    from identification.uncertainty import hac_meat
-
-    g = np.random.default_rng(1).standard_normal((60, 3))
-    K = 6
-    want = g.T @ g
-    for k in range(1, K + 1):
-        gk = g[:-k].T @ g[k:]
-        want += (1 - k / (K + 1)) * (gk + gk.T)
-    assert hac_meat(g, K) == pytest.approx(want, abs=1e-10)
-    assert hac_meat(g, 0) == pytest.approx(g.T @ g, abs=1e-12)
-
-
-def _sandwich_over_plain(x: np.ndarray, r: np.ndarray) -> float:
-    """var of the least-squares coefficient of regressor x: sandwich / plain."""
-    from identification.uncertainty import bartlett_lags, hac_meat
-
-    xx = float(x @ x)
-    plain = float(r @ r) / x.size / xx
-    meat = hac_meat((x * r)[:, None], bartlett_lags(x.size))[0, 0]
-    return meat / xx**2 / plain
-
-
-def test_sandwich_on_a_white_residual_equals_the_plain_covariance():
-    n = 4000
-    r = np.random.default_rng(2).standard_normal(n)
-    for x in (np.ones(n), np.sin(np.arange(n) * 0.01), (-1.0) ** np.arange(n)):
-        # the Bartlett estimate's standard error at K = 4 sqrt N: sqrt(16/3) N^-1/4 = 0.29
-        assert _sandwich_over_plain(x, r) == pytest.approx(1.0, abs=0.3)
-
-
-def test_sandwich_on_an_ar1_residual_widens_where_the_regressor_is_slow_only():
+def test_long_run_factor_of_an_ar1_residual_is_its_spectrum_at_zero_over_white():
     # AR(1) residual, rho = 0.8: its spectrum is (1 + rho)/(1 - rho) = 9 times the white
-    # level at frequency 0 and (1 - rho)/(1 + rho) = 1/9 at Nyquist.  A slow regressor's
-    # coefficient varies 9 times more than the plain formula says, an alternating one 9
-    # times less; the scalar long-run factor f (about 9) would widen both
+    # level at frequency 0
     from identification.uncertainty import long_run_factor
 
     n, rho = 20_000, 0.8
     r = _ar1(rho, n, 3)
     assert long_run_factor(r) == pytest.approx(9.0, rel=0.25)
-    # Bartlett bias at K = 4 sqrt N = 565 lags: about 2 rho / ((K + 1)(1 - rho)^2) = 0.07
-    assert _sandwich_over_plain(np.ones(n), r) == pytest.approx(9.0, rel=0.25)
-    assert _sandwich_over_plain((-1.0) ** np.arange(n), r) == pytest.approx(1 / 9, rel=0.35)
 
 
-def test_covariance_methods_agree_on_a_well_modelled_record_and_reject_an_unknown_one():
-    # an exact SOTD structure with white noise: the sandwich is the plain covariance
-    # within the sampling error of its meat
+def test_inflated_covariance_is_the_plain_one_times_the_long_run_factor():
     from identification.identify import identify_full
     from identification.uncertainty import covariance
 
@@ -209,12 +171,10 @@ def test_covariance_methods_agree_on_a_well_modelled_record_and_reject_an_unknow
     exp = relay_experiment(*true, h=0.05, design="Rel2Ch2", noise_sigma=0.01, seed=4)
     ident = identify_full(exp, models=("sotd",), true_model=true, with_bode=False)
     fit, ex = ident.fits["sotd"], ident.experiment
-    plain = covariance(fit, ex.t, ex.u, ex.y, ex.h, method="plain")
-    hac = covariance(fit, ex.t, ex.u, ex.y, ex.h, method="hac")
-    ratio = np.sqrt(np.diag(hac.cov) / np.diag(plain.cov))
-    assert np.all(np.abs(ratio - 1) < 0.35), dict(zip(hac.names, ratio, strict=True))
-    with pytest.raises(ValueError, match="unknown covariance method"):
-        covariance(fit, ex.t, ex.u, ex.y, ex.h, method="bootstrap")
+    plain = covariance(fit, ex.t, ex.u, ex.y, ex.h, inflate=False)
+    scalar = covariance(fit, ex.t, ex.u, ex.y, ex.h)
+    assert scalar.inflation == plain.inflation > 0
+    np.testing.assert_allclose(scalar.cov, plain.cov * plain.inflation, rtol=1e-12)
 
 
 def test_critically_damped_sotd_is_detected_by_its_double_pole_only():
@@ -240,7 +200,7 @@ def test_covariance_of_a_critically_damped_sotd_has_one_pole_parameter():
     res = ident.result["models"]["sotd"]
     assert res["damping"]["critically_damped"]
     fit, ex = ident.fits["sotd"], ident.experiment
-    u = covariance(fit, ex.t, ex.u, ex.y, ex.h, method="plain")
+    u = covariance(fit, ex.t, ex.u, ex.y, ex.h, inflate=False)
     p = fit.a[0] / 2
     c = u.cov[:2, :2]
     assert c[0, 1] / np.sqrt(c[0, 0] * c[1, 1]) == pytest.approx(1.0, abs=1e-6)
