@@ -1,7 +1,9 @@
 """The notebook API of the identification: ``identify(log_or_arrays) -> Identification``.
 
 Typed results in the manner of python-control's response objects: frozen dataclasses
-with the numbers as attributes, the raw result dict (the worker's JSON) in ``.result``::
+with the numbers as attributes (``ModelFit``, ``Tuning``: the hand-off's own types,
+:mod:`identification.result`), the raw result dict (the worker's JSON) in ``.result`` and
+its typed form in ``.answer``::
 
     >>> import numpy as np
     >>> from identification import identify
@@ -28,63 +30,9 @@ import numpy as np
 
 from .experiment import Experiment
 from .models import KINDS
+from .result import IdentifyResult, ModelFit, Tuning
 
 __all__ = ["Identification", "ModelFit", "Tuning", "identify"]
-
-
-@dataclass(frozen=True)
-class Tuning:
-    """A PI/PID tuning in ISA form: u = K·(b·r − y + (1/(Ti·s))·e − Td·s·y)."""
-
-    K: float
-    Ti: float
-    Td: float = 0.0
-    b: float = 1.0
-    method: str = ""
-    Ms: float | None = None  # predicted maximum sensitivity on the model
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any], method: str = "") -> Tuning:
-        return cls(K=float(d["K"]), Ti=float(d["Ti"]), Td=float(d.get("Td") or 0.0),
-                   b=float(d["b"]) if d.get("b") is not None else 1.0, method=method,
-                   Ms=_opt_float(d.get("Ms")))
-
-
-@dataclass(frozen=True)
-class ModelFit:
-    """One identified model G(s) = num(s)/den(s)·e^(−delay·s) and how well it fits.
-
-    ``num``/``den`` in descending powers of s; ``mse`` the simulation error on the
-    experiment, ``fit_percent`` the NRMSE fit; ``nugap`` the distance to the true process
-    when one was given (else None)."""
-
-    kind: str
-    num: tuple[float, ...]
-    den: tuple[float, ...]
-    delay: float
-    mse: float | None
-    fit_percent: float | None
-    nugap: float | None = None
-    tunings: dict[str, Tuning] = field(default_factory=dict)
-
-    @property
-    def gain(self) -> float:
-        """Static gain G(0) (inf for an integrating model)."""
-        return self.num[-1] / self.den[-1] if self.den[-1] != 0 else float("inf")
-
-    def freqresp(self, w: Sequence[float] | np.ndarray) -> np.ndarray:
-        """G(jω) at the angular frequencies ``w`` (rad/s), complex."""
-        s = 1j * np.asarray(w, dtype=float)
-        return np.polyval(self.num, s) / np.polyval(self.den, s) * np.exp(-self.delay * s)
-
-    @classmethod
-    def from_dict(cls, kind: str, d: Mapping[str, Any]) -> ModelFit:
-        tunings = {name: Tuning.from_dict(t, name) for name, t in (d.get("tunings") or {}).items()
-                   if isinstance(t, Mapping) and "K" in t and "Ti" in t}
-        return cls(kind=kind, num=tuple(float(c) for c in d["num"]),
-                   den=tuple(float(c) for c in d["den"]), delay=float(d["delay"]),
-                   mse=_opt_float(d.get("mse")), fit_percent=_opt_float(d.get("fit_percent")),
-                   nugap=_opt_float(d.get("nugap")), tunings=tunings)
 
 
 @dataclass(frozen=True)
@@ -101,6 +49,11 @@ class Identification:
     experiment: Experiment
     result: dict[str, Any]
     full: Any = field(default=None, repr=False, compare=False)  # identify.Identification
+
+    @property
+    def answer(self) -> IdentifyResult:
+        """The result in the hand-off's typed form (what the worker returns)."""
+        return IdentifyResult.from_dict(self.result)
 
     @property
     def best_model(self) -> ModelFit:
@@ -128,15 +81,13 @@ def identify(log_or_arrays: Any, *, models: Sequence[str] = KINDS,
 
     exp = _experiment(log_or_arrays)
     full = identify_full(exp, tuple(models), true_model)
-    result = full.result
-    fits = {kind: ModelFit.from_dict(kind, m) for kind, m in result.get("models", {}).items()
-            if isinstance(m, Mapping) and "num" in m}
-    tuning_d = result.get("tuning") or {}
-    tuning = {name: Tuning.from_dict(tuning_d[name], str(tuning_d.get(f"{name}_method", "")))
-              for name in ("pi", "pid") if isinstance(tuning_d.get(name), Mapping)}
-    best = str(result.get("best") or next(iter(fits), ""))
-    return Identification(models=fits, best=best, tuning=tuning, experiment=full.experiment,
-                          result=result, full=full)
+    answer = IdentifyResult.from_dict(full.result)
+    suggested = answer.tuning
+    tuning = {name: t for name in ("pi", "pid")
+              if suggested is not None and (t := suggested.get(name)) is not None}
+    best = answer.best or next(iter(answer.models), "")
+    return Identification(models=dict(answer.models), best=best, tuning=tuning,
+                          experiment=full.experiment, result=full.result, full=full)
 
 
 def _experiment(source: Any) -> Experiment:
@@ -153,12 +104,3 @@ def _experiment(source: Any) -> Experiment:
         return Experiment(t, u, y, source="arrays")
     raise TypeError("identify: give a log path, an Experiment, an experiment dict or "
                     f"(t, u, y) arrays, not {type(source).__name__}")
-
-
-def _opt_float(v: Any) -> float | None:
-    if v is None:
-        return None
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return None

@@ -45,41 +45,19 @@ from .errors import IdentificationError, JobError, LogError
 from .experiment import Experiment
 from .identify import identify, write_result
 from .models import KINDS
+from .result import IdentifyJob
 from .spool import SpoolClaims, job_id_of
 
 
 def _parse_payload(payload: Any) -> tuple[Experiment, dict[str, Any]]:
+    """The job's experiment and ``identify`` options (:class:`.result.IdentifyJob`)."""
+    from .experiment import validate
     from .readers import read_log
 
-    opts: dict[str, Any] = {}
-    if isinstance(payload, (str, os.PathLike)):
-        return read_log(payload), opts
-    if not isinstance(payload, dict):
-        raise JobError(f"payload must be a log path or a dict, got {type(payload).__name__}")
-    if "models" in payload:
-        models = payload["models"]
-        if isinstance(models, str):
-            models = [m.strip() for m in models.split(",") if m.strip()]
-        bad = [m for m in models if m not in KINDS]
-        if bad or not models:
-            raise JobError(f"unknown models {bad} (known: {', '.join(KINDS)})")
-        opts["models"] = tuple(models)
-    if payload.get("true_model") is not None:
-        tm = payload["true_model"]
-        try:
-            if isinstance(tm, dict):
-                tm = (tm["num"], tm["den"], tm.get("delay", 0.0))
-            num, den, delay = tm
-            opts["true_model"] = ([float(c) for c in num], [float(c) for c in den],
-                                  float(delay))
-        except (TypeError, ValueError, KeyError) as exc:
-            raise JobError(f"true_model must be [num, den, delay] ({exc})") from None
-    if "log" in payload:
-        return read_log(payload["log"]), opts
-    exp = payload.get("experiment", payload)
-    from .experiment import validate
-
-    return validate(Experiment.from_dict(exp, source=str(payload.get("source", "<job>")))), opts
+    job = IdentifyJob.from_payload(payload)
+    if job.log is not None:
+        return read_log(job.log), job.options()
+    return validate(Experiment.from_dict(job.experiment, source=job.source)), job.options()
 
 
 def run_job(payload: Any, **kw: Any) -> dict[str, Any]:
