@@ -305,6 +305,11 @@ def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
         by_name[dc.task].drivers.append(driver)
         drivers.append(driver)
     unique_driver_names(drivers)
+    for task in tasks:
+        for prog in task.programs:
+            bind = getattr(prog, "bind_drivers", None)
+            if bind is not None:
+                bind(drivers)
     if clock is None:
         clock = (RealTimeClock(speedup=cfg.runtime.speedup, rt_priority=cfg.runtime.rt_priority)
                  if cfg.runtime.clock == "realtime" else SimClock())

@@ -13,6 +13,7 @@ defaults.  ``Handoff`` (in ``plc_runtime.core.handoff``) and ``Clock`` (in
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -50,11 +51,16 @@ class Program(ABC):
     """A program: implement ``run``. ``name`` identifies it in diagnostics.
 
     ``uses_handoff = True`` asks the executor to start the hand-off's worker before the
-    first scan (never inside one).
+    first scan (never inside one).  ``bind_drivers`` is called once the configuration's
+    drivers are built (they are built after the programs), for what a program needs to
+    know of its I/O (e.g. the simulated plant's true model: ``IODriver.process_model``).
     """
 
     name: str = "program"
     uses_handoff: bool = False
+
+    def bind_drivers(self, drivers: Sequence[IODriver]) -> None:  # noqa: B027 - optional hook
+        """Learn what the drivers expose, at build time (may raise ConfigError)."""
 
     @abstractmethod
     def run(self, ctx: ScanContext) -> None:
@@ -104,3 +110,9 @@ class IODriver(ABC):
     def diagnostics(self) -> dict[str, Any]:
         """Counters for the run report (frames, errors, stale inputs...)."""
         return {}
+
+    def process_model(self, var: str) -> list[Any] | None:
+        """The model [num, den, delay] of the process whose output this driver writes into
+        image variable ``var``, where the driver knows it (a simulated plant: its true
+        model, linearised at the operating point); None otherwise."""
+        return None

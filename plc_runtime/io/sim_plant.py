@@ -130,6 +130,15 @@ class SimPlantDriver(IODriver):
         return dict(self.counts)
 
 
+    def process_model(self, var: str) -> list[Any] | None:
+        """The plant's true model for the output bound to ``var`` (linearised at the
+        operating point for a nonlinear plant); None where ``var`` is not one of them."""
+        if var not in self.inputs:
+            return None
+        num, den, delay = self.plant.true_model(self.inputs[var])
+        return [list(map(float, num)), list(map(float, den)), float(delay)]
+
+
 def make_sim_plant(params: dict[str, Any], where: str, build: Any) -> SimPlantDriver:
     """Registry factory of driver type ``sim_plant`` (see the module docstring)."""
     check_keys(params, {"plant", "h", "inputs", "outputs", "load", "u0", "max_steps"}, where,
