@@ -10,7 +10,7 @@ ran:
 
 * ``futility``: at checkpoint k >= 2 the answer is uncertain, the structure part exceeds
   the threshold at k - 1 and at k, and the two answers agree
-  (:func:`plc_runtime.programs.relauto.answers_agree`);
+  (:func:`identification.certainty.checkpoint_agreement`);
 * ``futility, now``: the structure part at k only;
 * ``at most 3 switches``: ``auto_max_switches = 3`` for comparison.
 
@@ -131,7 +131,8 @@ def main() -> int:
     ap.add_argument("--cache", default=None)
     ap.add_argument("--jobs", type=int, default=2)
     a = ap.parse_args()
-    from plc_runtime.programs.relauto import answers_agree
+    from identification.certainty import checkpoint_agreement
+    from identification.result import IdentifyResult
 
     opener = gzip.open if a.relauto_batch.suffix == ".gz" else open
     with opener(a.relauto_batch, "rt") as fh:
@@ -145,7 +146,8 @@ def main() -> int:
           f"{time.perf_counter() - t0:.0f} s")
 
     def agree(x: Checkpoint, y: Checkpoint) -> bool:
-        return bool(answers_agree(x["answer"], y["answer"]))
+        prev = IdentifyResult.from_dict(x["answer"]).previous_for_next()
+        return prev is not None and bool(checkpoint_agreement(prev, y["answer"])["agrees"])
 
     rules: list[tuple[str, Rule]] = [
         ("RelAuto as it ran", lambda x, y: False),

@@ -12,7 +12,7 @@ the chosen model's nu-gap is the same to 2e-6).
 Then any stop rule can be scored without running RelAuto again:
 
 * ``product``: RelAuto's rule - the first checkpoint whose answer is certain and agrees
-  with the previous answer (``plc_runtime.programs.relauto.answers_agree``);
+  with the previous answer (``identification.certainty.checkpoint_agreement``);
 * ``certain``: the first certain answer, without the confirmation;
 * ``oracle <= q``: the first checkpoint whose chosen model is within q of the TRUE process
   - a rule no real stop can beat, since it knows the answer.
@@ -145,7 +145,12 @@ def one_case(args: tuple[int, int, dict[str, Any], str | None]) -> dict[str, Any
 def stop_index(case: dict[str, Any], rule: str, q: float = 0.0) -> int:
     """The checkpoint (0-based) at which ``rule`` stops this case (2: no stop before the
     record's end)."""
-    from plc_runtime.programs.relauto import answers_agree
+    from identification.certainty import checkpoint_agreement
+    from identification.result import IdentifyResult
+
+    def answers_agree(prev: dict[str, Any], answer: dict[str, Any]) -> bool:
+        given = IdentifyResult.from_dict(prev).previous_for_next()
+        return given is not None and bool(checkpoint_agreement(given, answer)["agrees"])
 
     ck = case["ck"]
     for i, c in enumerate(ck):

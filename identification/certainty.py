@@ -15,7 +15,7 @@ from .forms import CHAIN
 from .models import Model
 from .uncertainty import chordal_scale
 
-__all__ = ["CERTAIN_THRESHOLD", "certainty", "rival_of"]
+__all__ = ["CERTAIN_THRESHOLD", "certainty", "checkpoint_agreement", "rival_of"]
 
 CERTAIN_THRESHOLD = 0.10
 
@@ -95,3 +95,33 @@ def _bound_why(best: str, parts: dict[str, Any] | None) -> str:
                 f"record shows dynamics or a nonlinearity the {best} does not explain")
     return (", mostly the parameters' spread: a longer experiment (more switches, a "
             "chirp) narrows it")
+
+
+def checkpoint_agreement(previous: dict[str, Any], result: dict[str, Any]) -> dict[str, Any]:
+    """RelAuto's confirmation of an answer by the previous checkpoint's (``previous``:
+    ``{"model": {"num", "den", "delay"}, "nugap_bound"}``): the two chosen models lie
+    within the sum of their two nu-gap bounds - else, by the triangle inequality, at least
+    one bound is wrong.  The chordal distance is the max over a 200-point log grid between
+    the two models' characteristic frequencies (~0.3 ms).  Returns ``{"agrees", "distance",
+    "limit", "previous_bound"}``; a model or bound that is missing or not finite never
+    agrees (distance and limit None)."""
+    import numpy as np
+
+    from .metrics import characteristic_frequencies, chordal
+    from .models import as_model
+
+    out: dict[str, Any] = {"agrees": False, "distance": None, "limit": None,
+                           "previous_bound": previous.get("nugap_bound")}
+    try:
+        m0 = as_model(previous["model"])
+        m1 = as_model(result["models"][result["best"]])
+        b = [float(previous["nugap_bound"]), float(result["certainty"]["nugap_bound"])]
+        if m0 is None or m1 is None:
+            return out
+        lo, hi = characteristic_frequencies(m0, m1)
+        w = np.concatenate(([0.0], np.geomspace(lo, hi, 200)))
+        d = float(np.max(chordal(m0.freqresp(w), m1.freqresp(w))))
+    except (AttributeError, KeyError, TypeError, ValueError):  # a malformed answer
+        return out
+    out.update(agrees=bool(d <= b[0] + b[1]), distance=d, limit=b[0] + b[1])
+    return out

@@ -44,7 +44,7 @@ from .fit import FIT_SAMPLES, FitResult, Projection, decimate, refine
 from .forms import CHAIN, FIT_CHAIN, ZERO_FREE_KIND, nested_from
 from .initial import ORDER, Candidate, SplineTable, initial_candidates
 from .metrics import bode, chordal_nugap, vinnicombe_nugap
-from .models import KINDS, Model
+from .models import KINDS, Model, as_model
 from .nuisance import (
     fixed_offset_refits,
     noise_sigma,
@@ -61,21 +61,6 @@ from .uncertainty import LEVEL, METHOD, bound_parts, covariance, long_run_factor
 
 __all__ = ["IdentifyOptions", "Identification", "Stages", "as_model", "identify",
            "identify_full", "run_pipeline", "write_result"]
-
-
-def as_model(true_model: Any) -> Model | None:
-    """Accept a Model, (num, den, delay) or {"num","den","delay"}; None passes through."""
-    if true_model is None or isinstance(true_model, Model):
-        return true_model
-    if isinstance(true_model, dict):
-        num, den, delay = true_model["num"], true_model["den"], true_model.get("delay", 0.0)
-    else:
-        num, den, delay = true_model
-    num = tuple(float(c) for c in np.atleast_1d(num))
-    den = tuple(float(c) for c in np.atleast_1d(den))
-    if not den or den[0] == 0 or not num:
-        raise ValueError("true model: den must have a non-zero leading coefficient")
-    return Model(num, den, float(delay), "true")
 
 
 @dataclass(frozen=True)

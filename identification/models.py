@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -506,6 +507,21 @@ def simulate(model: Model, u: np.ndarray, h: float) -> np.ndarray:
     return y
 
 
+def as_model(true_model: Any) -> Model | None:
+    """Accept a Model, (num, den, delay) or {"num","den","delay"}; None passes through."""
+    if true_model is None or isinstance(true_model, Model):
+        return true_model
+    if isinstance(true_model, dict):
+        num, den, delay = true_model["num"], true_model["den"], true_model.get("delay", 0.0)
+    else:
+        num, den, delay = true_model
+    num = tuple(float(c) for c in np.atleast_1d(num))
+    den = tuple(float(c) for c in np.atleast_1d(den))
+    if not den or den[0] == 0 or not num:
+        raise ValueError("true model: den must have a non-zero leading coefficient")
+    return Model(num, den, float(delay), "true")
+
+
 __all__ = ["KINDS", "Model", "freqresp", "build", "expm_small", "expm_batch", "zoh_batch",
            "zoh_filters", "delayed",
-           "simulate"]
+           "simulate", "as_model"]

@@ -26,7 +26,7 @@ from typing import Any
 
 from .errors import JobError
 
-__all__ = ["Certainty", "IdentifyJob", "IdentifyResult", "ModelFit", "ResultError",
+__all__ = ["Agreement", "Certainty", "IdentifyJob", "IdentifyResult", "ModelFit", "ResultError",
            "SuggestedTuning", "Tuning", "result_schema"]
 
 KNOWN_KINDS = ("fotd", "sotd", "soztd", "toztd")  # identification.models.KINDS (a test checks)
@@ -272,12 +272,38 @@ class SuggestedTuning(_Raw):
 
 
 @dataclass(frozen=True)
+class Agreement(_Raw):
+    """RelAuto's confirmation, the worker's answer to a job that carried the previous
+    checkpoint's answer (``IdentifyJob.previous``): the two chosen models lie within the
+    sum of their two nu-gap bounds (``distance`` <= ``limit``; else, by the triangle
+    inequality, one of the bounds is wrong)."""
+
+    agrees: bool
+    distance: float | None = None
+    limit: float | None = None
+    raw: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Agreement:
+        return cls(agrees=d.get("agrees") is True, distance=_opt_float(d.get("distance")),
+                   limit=_opt_float(d.get("limit")), raw=dict(d))
+
+    @classmethod
+    def _reparse(cls, raw: Mapping[str, Any]) -> Agreement:
+        return cls.from_dict(raw)
+
+    def _typed(self) -> dict[str, Any]:
+        return {"agrees": self.agrees, "distance": self.distance, "limit": self.limit}
+
+
+@dataclass(frozen=True)
 class IdentifyResult(_Raw):
     """The worker's answer (``result.schema.json``).
 
     ``models`` by kind; ``best``: the chosen kind (None when no model was identified) and
     ``best_reason``; ``certainty`` and ``tuning`` (None when absent); ``experiment``: what
-    the record was (samples, h, duration, design...)."""
+    the record was (samples, h, duration, design...); ``agreement``: with the previous
+    checkpoint's answer, when the job carried one."""
 
     models: dict[str, ModelFit] = field(default_factory=dict)
     best: str | None = None
@@ -285,6 +311,7 @@ class IdentifyResult(_Raw):
     certainty: Certainty | None = None
     tuning: SuggestedTuning | None = None
     experiment: Mapping[str, Any] = field(default_factory=dict)
+    agreement: Agreement | None = None
     raw: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -309,10 +336,13 @@ class IdentifyResult(_Raw):
             raise ResultError(f"'best' is a {type(best).__name__}, not a string")
         cert = _mapping(d, "certainty", "")
         tuning = _mapping(d, "tuning", "")
+        agreement = _mapping(d, "agreement", "")
         return cls(models=models, best=best, best_reason=str(d.get("best_reason") or ""),
                    certainty=Certainty.from_dict(cert) if cert is not None else None,
                    tuning=SuggestedTuning.from_dict(tuning) if tuning is not None else None,
-                   experiment=dict(_mapping(d, "experiment", "") or {}), raw=dict(d))
+                   experiment=dict(_mapping(d, "experiment", "") or {}),
+                   agreement=Agreement.from_dict(agreement) if agreement is not None else None,
+                   raw=dict(d))
 
     @classmethod
     def _reparse(cls, raw: Mapping[str, Any]) -> IdentifyResult:
@@ -330,12 +360,24 @@ class IdentifyResult(_Raw):
                       for k, v in src.items()}
             merged.update({k: m.to_dict() for k, m in self.models.items() if k not in merged})
             out["models"] = merged
-        for key, part in (("certainty", self.certainty), ("tuning", self.tuning)):
+        parts: tuple[tuple[str, _Raw | None], ...] = (
+            ("certainty", self.certainty), ("tuning", self.tuning),
+            ("agreement", self.agreement))
+        for key, part in parts:
             if part is not None:
                 out[key] = part.to_dict()
         if self.experiment or isinstance(self.raw.get("experiment"), Mapping):
             out["experiment"] = dict(self.experiment)
         return out
+
+    def previous_for_next(self) -> dict[str, Any] | None:
+        """What the next checkpoint's job carries of this answer (``IdentifyJob.previous``):
+        the chosen model and its bound; None when either is missing."""
+        best = self.best_model
+        bound = self.certainty.nugap_bound if self.certainty is not None else None
+        if best is None or bound is None:
+            return None
+        return {"model": best.as_model_dict(), "nugap_bound": bound}
 
     def to_json(self) -> str:
         """Standard JSON (NaN and infinities as null)."""
@@ -348,13 +390,17 @@ class IdentifyResult(_Raw):
 class IdentifyJob:
     """What the runtime asks the worker: identify ``experiment`` (the sequencer's
     ``{"t", "u", "y", "phase", "meta"}``) or the log at ``log``, for ``models``, with the
-    true process ``true_model`` ((num, den, delay)) when known (it adds the nu-gaps)."""
+    true process ``true_model`` ((num, den, delay)) when known (it adds the nu-gaps).
+    ``previous``: RelAuto's previous checkpoint's answer (``{"model": {"num", "den",
+    "delay"}, "nugap_bound"}``: :meth:`IdentifyResult.previous_for_next`); the result then
+    says whether the two agree (``agreement``)."""
 
     experiment: Any = None  # the sequencer's experiment dict, passed to Experiment.from_dict
     log: str | None = None
     models: tuple[str, ...] | None = None
     true_model: tuple[tuple[float, ...], tuple[float, ...], float] | None = None
     source: str = "<job>"
+    previous: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if (self.experiment is None) == (self.log is None):
@@ -373,10 +419,13 @@ class IdentifyJob:
         models = _job_models(payload["models"]) if "models" in payload else None
         true_model = (_job_true_model(payload["true_model"])
                       if payload.get("true_model") is not None else None)
+        previous = _mapping_or_job_error(payload, "previous")
         if "log" in payload:
-            return cls(log=str(payload["log"]), models=models, true_model=true_model)
+            return cls(log=str(payload["log"]), models=models, true_model=true_model,
+                       previous=previous)
         return cls(experiment=payload.get("experiment", payload), models=models,
-                   true_model=true_model, source=str(payload.get("source", "<job>")))
+                   true_model=true_model, source=str(payload.get("source", "<job>")),
+                   previous=previous)
 
     def to_payload(self) -> dict[str, Any]:
         """The JSON form (:meth:`from_payload` reads it back)."""
@@ -388,6 +437,8 @@ class IdentifyJob:
         if self.true_model is not None:
             num, den, delay = self.true_model
             out["true_model"] = [list(num), list(den), delay]
+        if self.previous is not None:
+            out["previous"] = dict(self.previous)
         return out
 
     def options(self) -> dict[str, Any]:
@@ -399,6 +450,13 @@ class IdentifyJob:
             num, den, delay = self.true_model
             out["true_model"] = (list(num), list(den), delay)
         return out
+
+
+def _mapping_or_job_error(payload: Mapping[str, Any], key: str) -> Mapping[str, Any] | None:
+    v = payload.get(key)
+    if v is not None and not isinstance(v, Mapping):
+        raise JobError(f"{key} must be a mapping, got {type(v).__name__}")
+    return v
 
 
 def _job_models(models: Any) -> tuple[str, ...]:

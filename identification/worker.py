@@ -49,22 +49,29 @@ from .result import IdentifyJob
 from .spool import SpoolClaims, job_id_of
 
 
-def _parse_payload(payload: Any) -> tuple[Experiment, dict[str, Any]]:
-    """The job's experiment and ``identify`` options (:class:`.result.IdentifyJob`)."""
+def _parse_job(payload: Any) -> tuple[Experiment, IdentifyJob]:
     from .experiment import validate
     from .readers import read_log
 
     job = IdentifyJob.from_payload(payload)
     if job.log is not None:
-        return read_log(job.log), job.options()
-    return validate(Experiment.from_dict(job.experiment, source=job.source)), job.options()
+        return read_log(job.log), job
+    return validate(Experiment.from_dict(job.experiment, source=job.source)), job
 
 
 def run_job(payload: Any, **kw: Any) -> dict[str, Any]:
-    """Identify one experiment (see module doc); keyword arguments go to ``identify``."""
-    exp, opts = _parse_payload(payload)
+    """Identify one experiment (see module doc); keyword arguments go to ``identify``.
+    A job that carries the previous checkpoint's answer (``previous``) gets the two
+    answers' agreement (``agreement``: :func:`.certainty.checkpoint_agreement`)."""
+    exp, job = _parse_job(payload)
+    opts = job.options()
     opts.update(kw)
-    return identify(exp, **opts)
+    result = identify(exp, **opts)
+    if job.previous is not None:
+        from .certainty import checkpoint_agreement
+
+        result["agreement"] = checkpoint_agreement(dict(job.previous), result)
+    return result
 
 
 def safe_job(payload: Any, **kw: Any) -> dict[str, Any]:

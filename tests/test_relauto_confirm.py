@@ -1,10 +1,12 @@
 """RelAuto: a certain answer stops the experiment only when the previous checkpoint's
-answer agrees with it (their chosen models within the sum of the two bounds)."""
+answer agrees with it (their chosen models within the sum of the two bounds), the
+agreement being the worker's answer to a job that carried the previous answer."""
 
 from __future__ import annotations
 
 from typing import Any
 
+from identification.certainty import checkpoint_agreement
 from plc_runtime.programs.relauto import MODEL_KINDS, CheckpointWatch, checkpoint_payload
 
 
@@ -32,12 +34,35 @@ def _answer(gain: float, bound: float, certain: bool) -> dict[str, Any]:
                           "threshold": 0.1}}
 
 
-def _watch(*answers: dict[str, Any]) -> tuple[CheckpointWatch, Tuner]:
-    """One answer per checkpoint, each polled in its own scan."""
-    watch = CheckpointWatch(lambda handoff, payload: None)
-    tuner = Tuner()
-    for k, answer in enumerate(answers, start=1):
-        watch.tickets.append((k, float(k), Ticket(answer)))
+class Recorder:
+    """A tuner that has completed checkpoint ``checkpoint``."""
+
+    certain = False
+    elapsed_s = 1.0
+    checkpoint = 0
+
+    def experiment(self) -> dict[str, Any]:
+        return {"t": [0.0], "u": [0.0], "y": [0.0], "meta": {}}
+
+
+def _worker(answers: list[dict[str, Any]]) -> Any:
+    """A worker that gives the next answer, with its agreement when the job carried the
+    previous answer (as ``identification.worker.run_job``)."""
+    def submit(handoff: Any, payload: dict[str, Any]) -> Ticket:
+        answer = dict(answers.pop(0))
+        if payload.get("previous") is not None:
+            answer["agreement"] = checkpoint_agreement(payload["previous"], answer)
+        return Ticket(answer)
+    return submit
+
+
+def _watch(*answers: dict[str, Any]) -> tuple[CheckpointWatch, Recorder]:
+    """One answer per checkpoint, each submitted and polled in its own scan."""
+    watch = CheckpointWatch(_worker(list(answers)))
+    tuner = Recorder()
+    for k in range(1, len(answers) + 1):
+        tuner.checkpoint = k
+        watch.submit_new(object(), tuner, float(k))
         watch.poll(tuner, float(k))
     return watch, tuner
 
@@ -59,6 +84,33 @@ def test_a_certain_answer_far_from_the_previous_model_does_not_stop():
     watch, tuner = _watch(_answer(1.0, 0.05, True), _answer(2.0, 0.05, True))
     assert tuner.certain is False
     assert [e["certain"] for e in watch.answers] == [False, False]
+
+
+def test_an_answer_confirms_only_against_the_answer_received_just_before_it():
+    """Two jobs out at once: the second carried no previous answer (none had arrived), so
+    it cannot be confirmed by the first, which arrived meanwhile."""
+    answers = [_answer(1.0, 0.02, True), _answer(1.0, 0.02, True), _answer(1.0, 0.02, True)]
+    watch = CheckpointWatch(_worker(answers))
+    tuner = Recorder()
+    for k in (1, 2):
+        tuner.checkpoint = k
+        watch.submit_new(object(), tuner, float(k))
+    watch.poll(tuner, 2.0)
+    assert [e["certain"] for e in watch.answers] == [False, False]
+    tuner.checkpoint = 3
+    watch.submit_new(object(), tuner, 3.0)  # carries the second answer
+    watch.poll(tuner, 3.0)
+    assert watch.answers[-1]["certain"] is True and tuner.certain is True
+
+
+def test_a_malformed_answer_is_an_error_entry_and_never_certain():
+    watch = CheckpointWatch(lambda handoff, payload: Ticket({"best": "fotd", "tuning": [1]}))
+    tuner = Recorder()
+    tuner.checkpoint = 1
+    watch.submit_new(object(), tuner, 1.0)
+    watch.poll(tuner, 1.0)
+    assert "malformed worker result" in watch.answers[0]["error"]
+    assert tuner.certain is False
 
 
 def test_every_checkpoint_asks_the_worker_for_all_the_model_kinds():

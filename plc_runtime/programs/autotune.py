@@ -89,6 +89,7 @@ from function_blocks.classic_relay import ClassicRelayAutotuner
 from function_blocks.pid import AUTO, PID, TUNING
 from function_blocks.relay_experiment import RelayExperiment
 from function_blocks.sequencer import NOISE_MIN_DEFAULT, RAMP_HIT_DEFAULT, Autotuner, Design
+from identification.result import IdentifyResult, ResultError
 from plc_runtime.config.schema import (
     REQUIRED,
     Key,
@@ -249,7 +250,9 @@ class AutotuneSession(SessionFaceplate, Program):
         self.apply_mode, self.confirm_timeout, self.tuning = apply, confirm_timeout, tuning
         self.classic_enabled, self.classic_rule = classic, classic_rule
         self.val = validation
+        # "auto": the driver of ``pv`` tells it (bind_drivers; None where none knows it)
         self.true_model = true_model
+        self.true_model_where = "true_model"  # the configuration key, for its error
         self.out_dir = out_dir
         self.state = SETTLE
         self.t_state = 0.0
@@ -261,6 +264,7 @@ class AutotuneSession(SessionFaceplate, Program):
         self.validations: dict[str, Validation] = {}
         self.experiments: dict[str, dict[str, Any]] = {}
         self.results: dict[str, Any] = {}
+        self.answer: IdentifyResult | None = None  # the worker's result, typed (results["new"])
         self.notes: list[str] = []
         self._first = True
         self._fault_since: float | None = None
@@ -309,6 +313,22 @@ class AutotuneSession(SessionFaceplate, Program):
             log.warning("autotune session: %s", self.notes[-1])
 
     # --- the plan: a list of steps the state machine walks through ------------------
+    def bind_drivers(self, drivers: Any) -> None:
+        """``true_model: auto``: the true model of the process that feeds ``pv``, from the
+        driver that knows it (a simulated plant), else None."""
+        if not (isinstance(self.true_model, str) and self.true_model == "auto"):
+            return
+        self.true_model = None
+        for driver in drivers:
+            try:
+                model = driver.process_model(self.pv)
+            except Exception as exc:
+                raise fail(self.true_model_where,
+                           f"cannot derive the true model from the plant: {exc}") from None
+            if model is not None:
+                self.true_model = model
+                return
+
     def _plan(self) -> list[tuple[str, str]]:
         plan = [(SETTLE, "initial"), (VALIDATE, "old"), (SETTLE, "old"), (AUTOTUNE, "new"),
                 (IDENTIFY, "new"), (CONFIRM, "new"), (SETTLE, "new"), (VALIDATE, "new")]
@@ -543,6 +563,7 @@ class AutotuneSession(SessionFaceplate, Program):
         identification (no second job); go straight to applying its tuning."""
         assert self.watch is not None and self.watch.certain_result is not None
         result = self.watch.certain_result
+        self.answer = self.watch.certain_answer
         self.results["new"] = result
         info = self.relauto or {}
         if self.plan[1][0] == IDENTIFY:
@@ -551,7 +572,7 @@ class AutotuneSession(SessionFaceplate, Program):
         text = f"{bound:.3g}" if isinstance(bound, (int, float)) else "?"
         self._next(ctx, f"{at.switches} switches in {at.elapsed_s:.1f} s; model certain at "
                         f"checkpoint {info.get('certain_checkpoint')} (ν-gap bound {text}), "
-                        f"best model {result.get('best')}")
+                        f"best model {self.answer.best if self.answer else None}")
 
     def _grid_h(self, ctx: ScanContext) -> float:
         return self.interval if self.interval else ctx.dt
@@ -617,30 +638,38 @@ class AutotuneSession(SessionFaceplate, Program):
             self._skip_to_report(ctx, f"worker error: {self.ticket.error}")
             return
         result = self.ticket.result()
-        if not isinstance(result, dict):  # e.g. a spool worker's "result": null or a list
-            self.notes.append(f"identification failed: the worker's result is a "
-                              f"{type(result).__name__}, not a mapping; previous parameters kept")
+        try:  # the hand-off's boundary: parsed once (e.g. a spool worker's "result": null)
+            self.answer = IdentifyResult.from_dict(result)
+        except ResultError as exc:
+            self.notes.append(f"identification failed: {exc}; previous parameters kept")
             self._skip_to_report(ctx, "worker error: malformed result")
             return
         self.results["new"] = result
-        self._next(ctx, f"best model {result.get('best')}")
+        self._next(ctx, f"best model {self.answer.best}")
 
     def _suggestion(self, label: str) -> dict[str, float] | None:
+        """The parameters to apply (K, Ti, Td and, where the rule gave one, b), or None
+        where the suggestion is missing or implausible."""
         if label == "classic":
             # AMIGO's ultimate-point rule needs K_p, which a symmetric relay rarely gives:
             # the block then falls back to Ziegler-Nichols ("rule" says which was used).
             res = self.results.get("classic", {})
             rules = res.get(self.classic_rule) or {"pi": res.get("pi"), "pid": res.get("pid")}
             params = rules.get(self.tuning)
+            if not isinstance(params, dict):
+                return None
+            out: dict[str, Any] = {"K": params.get("K"), "Ti": params.get("Ti"),
+                                   "Td": params.get("Td", 0.0) or 0.0}
+            if "b" in params and params["b"] is not None:
+                out["b"] = params["b"]
         else:
-            tuning = self.results.get("new", {}).get("tuning")
-            params = tuning.get(self.tuning) if isinstance(tuning, dict) else None
-        if not isinstance(params, dict):
-            return None
-        out: dict[str, Any] = {"K": params.get("K"), "Ti": params.get("Ti"),
-                               "Td": params.get("Td", 0.0) or 0.0}
-        if "b" in params and params["b"] is not None:
-            out["b"] = params["b"]
+            suggested = self.answer.tuning if self.answer is not None else None
+            t = suggested.get(self.tuning) if suggested is not None else None
+            if t is None:
+                return None
+            out = {"K": t.K, "Ti": t.Ti, "Td": t.Td}
+            if t.raw.get("b") is not None:
+                out["b"] = t.b
         ok = all(isinstance(v, (int, float)) and math.isfinite(v) for v in out.values())
         if not ok or out["K"] <= 0 or out["Ti"] <= 0 or out["Td"] < 0:
             return None
@@ -771,24 +800,6 @@ class AutotuneSession(SessionFaceplate, Program):
         from plc_runtime.programs.session_report import summary_text
 
         print(summary_text(result))
-
-
-def _true_model_from_config(build: Any, pv: str) -> Any:
-    """The linearised true model of the sim_plant whose output feeds ``pv`` (or None)."""
-    cfg = getattr(build, "config", None)
-    for io in getattr(cfg, "io", None) or []:
-        params = getattr(io, "params", io if isinstance(io, dict) else {})
-        if getattr(io, "type", params.get("type")) != "sim_plant":
-            continue
-        inputs = params.get("inputs", {})
-        if pv not in inputs:
-            continue
-        from plant_sim.factory import make_plant
-
-        plant = make_plant(params["plant"], build.interval, 0)
-        num, den, delay = plant.true_model(inputs[pv])
-        return [list(map(float, num)), list(map(float, den)), float(delay)]
-    return None
 
 
 PID_PARAMS = declare("program autotune_session.pid", Section("pid", (
@@ -928,12 +939,7 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
 
     true_model = params.get("true_model", "auto")
     tw = key_path(where, "true_model")
-    if true_model == "auto":
-        try:
-            true_model = _true_model_from_config(build, pv)
-        except Exception as exc:
-            raise fail(tw, f"cannot derive the true model from the plant: {exc}") from None
-    elif true_model is not None:
+    if true_model != "auto" and true_model is not None:
         ok = (isinstance(true_model, list) and len(true_model) == 3
               and all(isinstance(c, list) for c in true_model[:2])
               and isinstance(true_model[2], (int, float)))
@@ -973,6 +979,7 @@ def make_autotune_session(params: dict[str, Any], where: str, build: Any) -> Aut
         interval=build.interval,
         start=get_str(params, "start", where, "auto", choices=("auto", "operator")),
         blocks=get_str(params, "blocks", where, "python", choices=("python", "st")))
+    session.true_model_where = tw
     session.units = {"t": "s", **units}
     session.realtime = getattr(build.runtime, "clock", "sim") == "realtime"
     session.speedup = float(getattr(build.runtime, "speedup", 1.0) or 1.0)

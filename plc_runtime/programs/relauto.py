@@ -3,10 +3,15 @@
 The ``RelAuto`` design (function_blocks/sequencer.py) keeps relaying; every crossing from
 the second on completes a RelK record (``checkpoint`` = K). A program that runs it hands
 that record to the identification worker through the non-blocking hand-off and polls the
-ticket in later scans; the first answer whose ``certainty.certain`` is TRUE *and* that the
+ticket in later scans; each answer is parsed once into the hand-off's typed
+``IdentifyResult``. The first answer whose ``certainty.certain`` is TRUE *and* that the
 previous answer confirms (``CONFIRM``: the two chosen models within the sum of their two
 bounds - else, by the triangle inequality, one of the bounds is wrong) sets the block's
-``certain`` input, and the block ends the experiment DONE in that scan. Why: stopping at
+``certain`` input, and the block ends the experiment DONE in that scan. The confirmation
+is the worker's answer: each job carries the last answer received
+(``IdentifyResult.previous_for_next``) and the result says whether the two agree
+(``agreement``); an answer confirms only against the answer received just before it, so
+where another answer arrived while its job was out, it does not. Why: stopping at
 the first small bound selects the records whose bound is small by chance; measured
 (``softplc batch --seeds 1 --designs RelAuto``, 2026-12-15): without the confirmation the
 bound covered 82-84 % of the stopped cases and the chosen model's nu-gap p95 was 0.110,
@@ -26,8 +31,9 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["CONFIRM", "MODEL_KINDS", "CheckpointWatch", "answers_agree", "checkpoint_payload",
-           "confirmation_metric"]
+from identification.result import IdentifyResult, ResultError
+
+__all__ = ["CONFIRM", "MODEL_KINDS", "CheckpointWatch", "checkpoint_payload"]
 
 CONFIRM = True  # a certain answer must agree with the previous one (CheckpointWatch)
 
@@ -37,13 +43,17 @@ CONFIRM = True  # a certain answer must agree with the previous one (CheckpointW
 MODEL_KINDS = ("fotd", "sotd", "soztd", "toztd")
 
 
-def checkpoint_payload(tuner: Any, true_model: Any) -> dict[str, Any]:
-    """The record so far (a complete RelK record) as an identification job."""
+def checkpoint_payload(tuner: Any, true_model: Any,
+                       previous: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The record so far (a complete RelK record) as an identification job; ``previous``:
+    the last answer's chosen model and bound, for the worker's ``agreement``."""
     payload: dict[str, Any] = tuner.experiment()
     payload["meta"]["duration_s"] = tuner.elapsed_s
     payload["models"] = list(MODEL_KINDS)
     if true_model is not None:
         payload["true_model"] = list(true_model)
+    if previous is not None:
+        payload["previous"] = previous
     return payload
 
 
@@ -57,37 +67,6 @@ def _threshold(cert: Any) -> float | None:
     plant's chordal scale: ``identification.certainty.certainty``)."""
     b = cert.get("threshold") if isinstance(cert, dict) else None
     return float(b) if isinstance(b, (int, float)) and math.isfinite(b) else None
-
-
-def confirmation_metric() -> tuple[Callable[..., Any], ...]:
-    """(as_model, characteristic_frequencies, chordal): what ``answers_agree`` needs,
-    imported once (numpy, scipy: never inside a scan)."""
-    from identification.identify import as_model
-    from identification.metrics import characteristic_frequencies, chordal
-
-    return as_model, characteristic_frequencies, chordal
-
-
-def answers_agree(prev: dict[str, Any], result: dict[str, Any],
-                  metric: tuple[Callable[..., Any], ...] | None = None) -> bool:
-    """RelAuto's confirmation: the two answers' chosen models lie within the sum of their
-    two nu-gap bounds (else, by the triangle inequality, at least one bound is wrong).
-    The chordal distance is the max over a 200-point log grid (~0.3 ms; the exact sup
-    refines peaks with a scalar search, ~10 ms). A malformed answer never agrees."""
-    import numpy as np
-
-    as_model, characteristic_frequencies, chordal = metric or confirmation_metric()
-    try:
-        m0, m1 = (as_model(r["models"][r["best"]]) for r in (prev, result))
-        b = [float(r["certainty"]["nugap_bound"]) for r in (prev, result)]
-        if m0 is None or m1 is None:
-            return False
-        lo, hi = characteristic_frequencies(m0, m1)
-        w = np.concatenate(([0.0], np.geomspace(lo, hi, 200)))
-        d = float(np.max(chordal(m0.freqresp(w), m1.freqresp(w))))
-        return bool(d <= b[0] + b[1])
-    except (AttributeError, KeyError, TypeError, ValueError):  # a malformed answer
-        return False
 
 
 class CheckpointWatch:
@@ -104,16 +83,16 @@ class CheckpointWatch:
         self._submit = submit
         self.true_model = true_model
         self.one_in_flight = one_in_flight
-        self.tickets: list[tuple[int, float, Any]] = []
+        # (checkpoint, submitted at, ticket, the answer its job carried as ``previous``)
+        self.tickets: list[tuple[int, float, Any, IdentifyResult | None]] = []
         self.answers: list[dict[str, Any]] = []
         self.certain_result: dict[str, Any] | None = None
+        self.certain_answer: IdentifyResult | None = None  # certain_result, typed
         self.certain_entry: dict[str, Any] | None = None
         self.submitted = 0
         self.skipped: list[int] = []  # checkpoints reached while a job was in flight
         self._checkpoint = 0
-        self._last: dict[str, Any] | None = None
-        # the confirmation's metric (numpy, scipy) imported here, never in a scan
-        self._metric = confirmation_metric()
+        self._last: IdentifyResult | None = None
 
     # --- the scan -------------------------------------------------------------------
     def poll(self, tuner: Any, now: float) -> None:
@@ -122,38 +101,46 @@ class CheckpointWatch:
         if not self.tickets:
             return
         pending = []
-        for checkpoint, t_sub, ticket in self.tickets:
+        for item in self.tickets:
+            checkpoint, t_sub, ticket, given = item
             if not ticket.done():
-                pending.append((checkpoint, t_sub, ticket))
+                pending.append(item)
                 continue
-            self._answer(tuner, checkpoint, t_sub, now, ticket)
+            self._answer(tuner, checkpoint, t_sub, now, ticket, given)
         self.tickets = pending
 
     def _answer(self, tuner: Any, checkpoint: int, t_sub: float, now: float,
-                ticket: Any) -> None:
+                ticket: Any, given: IdentifyResult | None) -> None:
         entry: dict[str, Any] = {"checkpoint": checkpoint, "submitted_s": t_sub,
                                  "returned_s": now, "certain": False}
         result = ticket.result() if ticket.ok else None
-        if isinstance(result, dict):
-            cert = result.get("certainty")
-            entry["certainty"] = cert if isinstance(cert, dict) else None
-            entry["certain"] = bool(isinstance(cert, dict) and cert.get("certain") is True)
+        try:
+            answer = IdentifyResult.from_dict(result) if ticket.ok else None
+        except ResultError as exc:
+            answer = None
+            entry["error"] = f"malformed worker result: {exc}"
+        if answer is not None and isinstance(result, dict):
+            cert = answer.certainty
+            entry["certainty"] = cert.to_dict() if cert is not None else None
+            entry["certain"] = answer.certain
             entry["result"] = result
             if entry["certain"] and CONFIRM:
-                entry["certain"] = self._consistent(result)
-            self._last = result
+                entry["certain"] = self._consistent(answer, given)
+            self._last = answer
             if entry["certain"] and self.certain_result is None:
                 self.certain_result = result
+                self.certain_answer = answer
                 self.certain_entry = entry
                 tuner.certain = True
-        else:
+        elif "error" not in entry:
             entry["error"] = getattr(ticket, "error", None) or "malformed worker result"
         self.answers.append(entry)
 
-    def _consistent(self, result: dict[str, Any]) -> bool:
-        """The previous answer's chosen model lies within the sum of both bounds of this
-        one's (``answers_agree``)."""
-        return self._last is not None and answers_agree(self._last, result, self._metric)
+    def _consistent(self, answer: IdentifyResult, given: IdentifyResult | None) -> bool:
+        """The worker found this answer's chosen model within the sum of both bounds of the
+        previous answer's, and that previous answer is the one received just before."""
+        return (self._last is not None and given is self._last
+                and answer.agreement is not None and answer.agreement.agrees)
 
     def submit_new(self, handoff: Any, tuner: Any, now: float) -> None:
         """Hand over the checkpoint the tuner completed in this scan, if any."""
@@ -166,17 +153,19 @@ class CheckpointWatch:
         if self.one_in_flight and self.tickets:
             self.skipped.append(k)
             return
-        ticket = self._submit(handoff, checkpoint_payload(tuner, self.true_model))
+        given = self._last
+        previous = given.previous_for_next() if given is not None else None
+        ticket = self._submit(handoff, checkpoint_payload(tuner, self.true_model, previous))
         if ticket is not None:
             self.submitted += 1
-            self.tickets.append((k, now, ticket))
+            self.tickets.append((k, now, ticket, given if previous is not None else None))
 
     # --- after the experiment --------------------------------------------------------
     def abandon(self) -> list[int]:
         """The experiment has ended: stop waiting for the answers still out (cancelled
         where the hand-off can); returns their checkpoints, for the report."""
-        left = [k for k, _, _ in self.tickets]
-        for _, _, ticket in self.tickets:
+        left = [k for k, _, _, _ in self.tickets]
+        for _, _, ticket, _ in self.tickets:
             cancel = getattr(ticket, "cancel", None)
             if cancel is not None:
                 try:
