@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from identification.api import Identification, ModelFit, Tuning, identify
+from identification.result import IdentifyResult
 
 __all__ = ["AutotuneResult", "autotune"]
 
@@ -175,13 +176,12 @@ def _run_configuration(source: Any) -> AutotuneResult:
 
 
 def _from_report(experiment: dict[str, Any], report: dict[str, Any]) -> AutotuneResult:
-    models = {k: ModelFit.from_dict(k, m) for k, m in (report.get("models") or {}).items()
-              if isinstance(m, Mapping) and "num" in m}
-    tuning_d = report.get("tuning") or {}
-    tuning = {n: Tuning.from_dict(tuning_d[n], str(tuning_d.get(f"{n}_method", "")))
-              for n in ("pi", "pid") if isinstance(tuning_d.get(n), Mapping)}
-    return AutotuneResult(experiment=experiment, models=models,
-                          best=str(report.get("best") or ""), tuning=tuning, report=report)
+    answer = IdentifyResult.from_dict(report)
+    suggested = answer.tuning
+    tuning = {n: t for n in ("pi", "pid")
+              if suggested is not None and (t := suggested.get(n)) is not None}
+    return AutotuneResult(experiment=experiment, models=dict(answer.models),
+                          best=answer.best or "", tuning=tuning, report=report)
 
 
 def _path(path: str | os.PathLike[str]) -> Any:

@@ -537,19 +537,17 @@ class AutotuneSession(SessionFaceplate, Program):
             "submitted": watch.submitted, "answers": watch.summary(),
             "skipped_busy": list(watch.skipped), "unanswered": left,
             "certain": watch.certain_result is not None}
-        entry = watch.certain_entry
-        if entry is not None:
-            cert = entry.get("certainty") or {}
-            exp = entry["result"].get("experiment")
+        entry, answer = watch.certain_entry, watch.certain_answer
+        if entry is not None and answer is not None and answer.certainty is not None:
+            cert = answer.certainty
             k = entry["checkpoint"]
             if meta.get("checkpoint") != k:  # the answer came back checkpoints later (real
                 info["stop"] = (f"certain at checkpoint {k} (the answer arrived at "  # time)
                                 f"checkpoint {meta.get('checkpoint')})")
-            info.update(certain_checkpoint=k,
-                        nugap_bound=cert.get("nugap_bound"), threshold=cert.get("threshold"),
-                        model=cert.get("model"), answered_s=entry["returned_s"],
-                        identified_record_s=exp.get("duration") if isinstance(exp, dict)
-                        else None)
+            info.update(certain_checkpoint=k, nugap_bound=cert.nugap_bound,
+                        threshold=cert.threshold, model=cert.model,
+                        answered_s=entry["returned_s"],
+                        identified_record_s=answer.experiment.get("duration"))
         self.relauto = info
         if entry is None and not at.aborted:
             bounds = [a["nugap_bound"] for a in info["answers"] if a["nugap_bound"] is not None]

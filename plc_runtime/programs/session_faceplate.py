@@ -26,6 +26,7 @@ import math
 from typing import Any
 
 from function_blocks.pid import AUTO, MANUAL
+from identification.result import IdentifyResult
 from plc_runtime.io.hmi.faceplate import COMMAND, FieldSpec
 
 WAIT = "WAIT"
@@ -41,6 +42,7 @@ class SessionFaceplate:
     plan: list[tuple[str, str]]
     tuner: Any
     results: dict[str, Any]
+    answer: IdentifyResult | None  # the worker's result, typed (results["new"])
     notes: list[str]
     old_params: dict[str, float]
     r0: float
@@ -128,22 +130,17 @@ class SessionFaceplate:
         return fields
 
     def _suggested(self) -> dict[str, Any]:
-        tuning = self.results.get("new", {}).get("tuning")
-        if not isinstance(tuning, dict):
-            return {}
-        kind = getattr(self, "tuning", "pi")
-        pars = tuning.get(kind)
-        return pars if isinstance(pars, dict) else {}
+        """The worker's suggested tuning of the session's kind, as a dict ({} when none)."""
+        suggested = self.answer.tuning if self.answer is not None else None
+        t = suggested.get(getattr(self, "tuning", "pi")) if suggested is not None else None
+        return t.to_dict() if t is not None else {}
 
     def _uncertainty(self) -> float:
-        models = self.results.get("new", {}).get("models")
+        """The spread of the AMIGO gain over the identified models: max K / min K - 1."""
         kind = getattr(self, "tuning", "pi")
-        ks = []
-        if isinstance(models, dict):
-            for m in models.values():
-                t = (m.get("tunings") or {}).get(f"amigo_{kind}") if isinstance(m, dict) else None
-                if isinstance(t, dict) and isinstance(t.get("K"), (int, float)) and t["K"] > 0:
-                    ks.append(float(t["K"]))
+        models = self.answer.models.values() if self.answer is not None else ()
+        ks = [t.K for m in models if (t := m.tunings.get(f"amigo_{kind}")) is not None
+              and t.K > 0]
         return max(ks) / min(ks) - 1.0 if len(ks) > 1 else _NAN
 
     def faceplate_state(self) -> dict[str, Any]:
@@ -181,15 +178,16 @@ class SessionFaceplate:
 
     def faceplate_info(self) -> tuple[int, dict[str, Any]]:
         res = self.results.get("new", {})
-        models = {}
-        for kind, m in (res.get("models") or {}).items():
-            if isinstance(m, dict):
-                models[kind] = {k: m.get(k) for k in ("num", "den", "delay", "mse",
-                                                     "fit_percent", "nugap", "bode")}
+        answer = self.answer
+        models = {kind: {"num": list(m.num), "den": list(m.den), "delay": m.delay,
+                         "mse": m.mse, "fit_percent": m.fit_percent, "nugap": m.nugap,
+                         "bode": m.raw.get("bode")}
+                  for kind, m in (answer.models.items() if answer is not None else ())}
+        suggested = answer.tuning if answer is not None else None
+        t = suggested.get(getattr(self, "tuning", "pi")) if suggested is not None else None
         info = {"old": dict(self.old_params), "suggestion": self._suggested(),
-                "method": (res.get("tuning") or {}).get(f"{getattr(self, 'tuning', 'pi')}"
-                                                         "_method"),
-                "best": res.get("best"), "models": models,
+                "method": (t.method or None) if t is not None else None,
+                "best": answer.best if answer is not None else None, "models": models,
                 "applied": res.get("applied"), "notes": list(self.notes),
                 "plan": [f"{s} {lbl}".strip() for s, lbl in self.plan]}
         return self.fp_version + len(self.notes), info
