@@ -111,6 +111,35 @@ def overdamped_sotd(fit: FitResult, ex: Experiment, h: float) -> FitResult | Non
                      fixed_offset=proj.fixed_offset)
 
 
+def _real_pole_starts(fit: FitResult, sotd: FitResult | None, warm: FitResult | None,
+                      h: float, sL: float) -> list[list[float]]:
+    """Starts (log p1, log p2, log p3, L / sL) of :func:`real_pole_toztd`: the free fit
+    with its pair as a double pole at w_n; the real-pole ``sotd`` with a fast third pole
+    and with a third pole split off its delay; the zero-free fit ``warm``'s poles."""
+    starts = []
+    poles = np.roots(np.asarray(fit.model.den, dtype=float))
+    if np.all(poles.real < 0):
+        mags = np.sort(np.abs(poles))
+        real = [float(-p.real) for p in poles if abs(p.imag) <= 1e-9 * abs(p)]
+        pair = float(np.abs(poles[np.abs(poles.imag) > 1e-9 * np.abs(poles)]).min()) \
+            if len(real) < 3 else None
+        rates = real + [pair, pair] if pair is not None else list(mags)
+        starts.append([*np.log(rates[:3]), fit.L / sL])
+    if sotd is not None and np.all(np.asarray(sotd.a) > 0):
+        r2 = np.roots([1.0, *map(float, sotd.a)])
+        if np.all(np.abs(r2.imag) <= 1e-6 * np.abs(r2)) and np.all(r2.real < 0):
+            pr = sorted(-r2.real)
+            L2 = float(sotd.L)
+            fast = 1.0 / (1e-6 * h)
+            starts.append([*np.log([*pr, fast]), max(L2 - 1e-6 * h, 0.0) / sL])
+            if L2 > h:
+                starts.append([*np.log([*pr, 1.0 / (0.5 * L2)]), 0.5 * L2 / sL])
+    if warm is not None and np.all(np.asarray(warm.a) > 0):
+        r3 = np.roots([1.0, *map(float, warm.a)])
+        starts.append([*np.log(np.maximum(-r3.real, 1e-300)), warm.L / sL])
+    return starts
+
+
 def real_pole_toztd(fit: FitResult, ex: Experiment, h: float, sotd: FitResult | None,
                     zero: bool = False,
                     warm: FitResult | None = None) -> FitResult | None:
@@ -147,27 +176,7 @@ def real_pole_toztd(fit: FitResult, ex: Experiment, h: float, sotd: FitResult | 
     def batch(xs: np.ndarray) -> np.ndarray:
         return search.residuals(coeffs(xs), xs[:, 3] * sL)
 
-    starts = []
-    poles = np.roots(np.asarray(fit.model.den, dtype=float))
-    if np.all(poles.real < 0):
-        mags = np.sort(np.abs(poles))
-        real = [float(-p.real) for p in poles if abs(p.imag) <= 1e-9 * abs(p)]
-        pair = float(np.abs(poles[np.abs(poles.imag) > 1e-9 * np.abs(poles)]).min()) \
-            if len(real) < 3 else None
-        rates = real + [pair, pair] if pair is not None else list(mags)
-        starts.append([*np.log(rates[:3]), fit.L / sL])
-    if sotd is not None and np.all(np.asarray(sotd.a) > 0):
-        r2 = np.roots([1.0, *map(float, sotd.a)])
-        if np.all(np.abs(r2.imag) <= 1e-6 * np.abs(r2)) and np.all(r2.real < 0):
-            pr = sorted(-r2.real)
-            L2 = float(sotd.L)
-            fast = 1.0 / (1e-6 * h)
-            starts.append([*np.log([*pr, fast]), max(L2 - 1e-6 * h, 0.0) / sL])
-            if L2 > h:
-                starts.append([*np.log([*pr, 1.0 / (0.5 * L2)]), 0.5 * L2 / sL])
-    if warm is not None and np.all(np.asarray(warm.a) > 0):
-        r3 = np.roots([1.0, *map(float, warm.a)])
-        starts.append([*np.log(np.maximum(-r3.real, 1e-300)), warm.L / sL])
+    starts = _real_pole_starts(fit, sotd, warm, h, sL)
     if not starts:
         return None
     X0 = np.array(starts)

@@ -184,24 +184,10 @@ def third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
     fit = fits.get("toztd")
     if fit is None:
         return None
-    notes = []
+    notes: list[str] = []
     free = fit
     if fit.model.kind == "toztd":
-        plain = zero_free if zero_free is not None else zero_free_toztd(fit, ex, h, fits)
-        if plain.mse < fit.mse:  # the zero-free optimum is a better start for the TOZTD
-            # (it contains it): refined from there, b1 free, it fits at least as well
-            warm = refine("toztd", ex.t, ex.u, ex.y, h, [], ZERO_WARM_EVAL,
-                          drift=fit.drift_used, initial_state=fit.initial_state_used,
-                          warm=(plain.a, plain.L), offset=fit.fixed_offset)
-            if warm.mse < fit.mse:
-                fit = free = fits["toztd"] = warm
-        gain = zero_gain(plain, fit, n_eff)
-        keep = bool(gain > BIC_TIE) or not np.isfinite(plain.mse)
-        if not keep:
-            fit = fits["toztd"] = plain
-        notes.append(f"its zero lowers the BIC by {gain:.1f} (kept)" if keep else
-                     f"its zero lowers the BIC by {gain:.1f} only (<= {BIC_TIE:g}): no zero"
-                     if gain > 0 else "its zero does not lower the BIC: no zero")
+        fit, free, gain, keep = _zero_earns(fits, ex, h, n_eff, zero_free, notes)
     else:
         gain, keep = float("nan"), False
     out: dict[str, Any] = {"zero": keep, "bic_gain_of_the_zero": gain, "real_poles": False,
@@ -210,39 +196,89 @@ def third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
     why = (unseen_oscillation(fit, ex) if stable else
            "its pole pair is unstable (a2 a1 < a0: the bounds a >= 0 that keep the lower "
            "orders stable do not keep a third order so)")
-    others = {k: f for k, f in fits.items() if k != "toztd"}
-    if why is not None and others and stable:
-        # the real-pole forms fit no better than the free fit and have at least 5
-        # parameters: when even that cannot win the choice, they are not fitted (issue 10:
-        # speed); the TOZTD, not chosen, is reported as fitted
-        rival, _ = choose_best(others, floor=floor, n_eff=n_eff, free_sotd_mse=free_sotd)
-        n = float(n_eff)
-        lower = (n * np.log(max(free.mse, floor, 1e-300))
-                 + (N_PARAMS["toztd"] - 1) * np.log(n))
-        b_rival = (n * np.log(max(others[rival].mse, floor, 1e-300))
-                   + n_params(rival, others[rival], free_sotd is not None) * np.log(n))
-        if not lower < b_rival - bic_margin(N_PARAMS["toztd"] - 1,
-                                         n_params(rival, others[rival], free_sotd is not None)):
-            out["examined"] = False
-            notes.append(f"{why}, but no form of it can lower the BIC below the {rival}'s "
-                         "(it is not chosen): left as fitted")
-            why = None
+    if why is not None and stable and not _can_win(fits, free, n_eff, floor, free_sotd):
+        rival, _ = choose_best({k: f for k, f in fits.items() if k != "toztd"}, floor=floor,
+                               n_eff=n_eff, free_sotd_mse=free_sotd)
+        out["examined"] = False
+        notes.append(f"{why}, but no form of it can lower the BIC below the {rival}'s "
+                     "(it is not chosen): left as fitted")
+        why = None
     if why is not None:
-        alt = real_pole_toztd(fit, ex, h, fits.get("sotd"))
-        if alt is None or not np.isfinite(alt.mse):
-            out["refused"] = why
-            notes.append(f"{why}; no real-pole fit found, so the toztd is not eligible")
-        else:
-            with_zero = real_pole_toztd(fit, ex, h, fits.get("sotd"), zero=True, warm=alt)
-            gain = zero_gain(alt, with_zero, n_eff)
-            keep = bool(gain > BIC_TIE) and with_zero is not None
-            fits["toztd"] = with_zero if keep and with_zero is not None else alt
-            out.update(real_poles=True, free_mse=float(free.mse), zero=keep,
-                       bic_gain_of_the_zero=gain)
-            notes.append(f"the free fit's {why.removeprefix('its ')}: three real lags, "
-                         + (f"the zero lowering the BIC by {gain:.1f}" if keep
-                            else "no zero" + (f" (it would lower the BIC by {gain:.1f} only)"
-                                              if np.isfinite(gain) else "")))
+        _real_lags(fits, fit, free, ex, h, n_eff, why, out, notes)
+    _eligibility(fits, ex, out, notes)
+    out["reason"] = "; ".join(notes) if notes else "the free fit kept"
+    return out
+
+
+def _zero_earns(fits: dict[str, FitResult], ex: Experiment, h: float, n_eff: float,
+                zero_free: FitResult | None,
+                notes: list[str]) -> tuple[FitResult, FitResult, float, bool]:
+    """Rule 1 of :func:`third_order_form`: the TOZTD refined from the zero-free optimum
+    where that is better, then replaced by the zero-free fit unless the zero lowers the
+    BIC by more than ``BIC_TIE``; (the fit, the free fit, the zero's BIC gain, kept)."""
+    fit = free = fits["toztd"]
+    plain = zero_free if zero_free is not None else zero_free_toztd(fit, ex, h, fits)
+    if plain.mse < fit.mse:  # the zero-free optimum is a better start for the TOZTD
+        # (it contains it): refined from there, b1 free, it fits at least as well
+        warm = refine("toztd", ex.t, ex.u, ex.y, h, [], ZERO_WARM_EVAL,
+                      drift=fit.drift_used, initial_state=fit.initial_state_used,
+                      warm=(plain.a, plain.L), offset=fit.fixed_offset)
+        if warm.mse < fit.mse:
+            fit = free = fits["toztd"] = warm
+    gain = zero_gain(plain, fit, n_eff)
+    keep = bool(gain > BIC_TIE) or not np.isfinite(plain.mse)
+    if not keep:
+        fit = fits["toztd"] = plain
+    notes.append(f"its zero lowers the BIC by {gain:.1f} (kept)" if keep else
+                 f"its zero lowers the BIC by {gain:.1f} only (<= {BIC_TIE:g}): no zero"
+                 if gain > 0 else "its zero does not lower the BIC: no zero")
+    return fit, free, gain, keep
+
+
+def _can_win(fits: dict[str, FitResult], free: FitResult, n_eff: float, floor: float,
+             free_sotd: float | None) -> bool:
+    """Whether a real-pole form of the TOZTD could win the choice: they fit no better than
+    the free fit and have at least 5 parameters, so where even that cannot lower the BIC
+    below the choice among the other models, they are not fitted (the TOZTD, not chosen,
+    is reported as fitted).  True without other models."""
+    others = {k: f for k, f in fits.items() if k != "toztd"}
+    if not others:
+        return True
+    rival, _ = choose_best(others, floor=floor, n_eff=n_eff, free_sotd_mse=free_sotd)
+    n = float(n_eff)
+    lower = (n * np.log(max(free.mse, floor, 1e-300))
+             + (N_PARAMS["toztd"] - 1) * np.log(n))
+    p_rival = n_params(rival, others[rival], free_sotd is not None)
+    b_rival = n * np.log(max(others[rival].mse, floor, 1e-300)) + p_rival * np.log(n)
+    return bool(lower < b_rival - bic_margin(N_PARAMS["toztd"] - 1, p_rival))
+
+
+def _real_lags(fits: dict[str, FitResult], fit: FitResult, free: FitResult, ex: Experiment,
+               h: float, n_eff: float, why: str, out: dict[str, Any],
+               notes: list[str]) -> None:
+    """Rule 2 of :func:`third_order_form`: three real lags in place of the pair ``why``
+    names (a zero only where it earns its parameter), or not eligible without a fit."""
+    alt = real_pole_toztd(fit, ex, h, fits.get("sotd"))
+    if alt is None or not np.isfinite(alt.mse):
+        out["refused"] = why
+        notes.append(f"{why}; no real-pole fit found, so the toztd is not eligible")
+        return
+    with_zero = real_pole_toztd(fit, ex, h, fits.get("sotd"), zero=True, warm=alt)
+    gain = zero_gain(alt, with_zero, n_eff)
+    keep = bool(gain > BIC_TIE) and with_zero is not None
+    fits["toztd"] = with_zero if keep and with_zero is not None else alt
+    out.update(real_poles=True, free_mse=float(free.mse), zero=keep,
+               bic_gain_of_the_zero=gain)
+    notes.append(f"the free fit's {why.removeprefix('its ')}: three real lags, "
+                 + (f"the zero lowering the BIC by {gain:.1f}" if keep
+                    else "no zero" + (f" (it would lower the BIC by {gain:.1f} only)"
+                                      if np.isfinite(gain) else "")))
+
+
+def _eligibility(fits: dict[str, FitResult], ex: Experiment, out: dict[str, Any],
+                 notes: list[str]) -> None:
+    """Rule 3 of :func:`third_order_form`: a slowest lag beyond the excited record, or a
+    static gain of the other sign than the SOTD's, makes the TOZTD not eligible."""
     slow = slowest_lag(fits["toztd"])
     span = excited_duration(ex)
     g3 = fits["toztd"].model.static_gain
@@ -255,8 +291,6 @@ def third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
                           f"({g2:.4g})")
     if "refused" in out and not any(out["refused"] in n for n in notes):
         notes.append(f"not eligible: {out['refused']}")
-    out["reason"] = "; ".join(notes) if notes else "the free fit kept"
-    return out
 
 
 def slowest_lag(fit: FitResult) -> float:

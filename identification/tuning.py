@@ -237,26 +237,36 @@ def _fotd_equivalent(m: Model) -> dict[str, Any]:
             return {"Kv": b0, "L": L, "method": "fotd integrating"}
         return {"Kp": b0 / a0, "T": 1.0 / a0, "L": L, "method": "fotd"}
     if len(m.den) > 3:  # the TOZTD: the step response (any order, integrating too)
-        den = np.asarray(m.den, dtype=float) / m.den[0]
-        a2, a1, a0 = (float(v) for v in den[-3:])
-        b0 = float(m.num[-1])
-        b1 = float(m.num[0]) if len(m.num) == 2 else 0.0
-        if a0 <= 0 or (a1 > 0 and (a0 / a1) * (m.delay + a2 / a1) < 1e-3
-                       and a0 < 0.1 * a1 * a2):
-            # the slow pole far below the rest (as :func:`_integrating`): K_v and the lags
-            # and the zero counted as delay (the step response's asymptote)
-            if a1 > 0:
-                return {"Kv": b0 / a1,
-                        "L": max(m.delay + a2 / a1 - (b1 / b0 if b0 else 0.0), 1e-6),
-                        "method": "integrating, lags as delay (the step response's "
-                                  "asymptote)"}
-        try:
-            return fotd_from_step(m.num, m.den, m.delay)
-        except ValueError as exc:
-            return {"Kp": b0 / a0 if a0 else b0, "T": a1 / a0 if a0 > 0 else 1.0,
-                    "L": max(m.delay, 1e-6),
-                    "method": "sum of time constants (fallback: no step-response FOTD, "
-                              f"{str(exc).removeprefix('step FOTD: ')})"}
+        return _third_order_equivalent(m)
+    return _second_order_equivalent(m)
+
+
+def _third_order_equivalent(m: Model) -> dict[str, Any]:
+    """:func:`fotd_equivalent` of a third-order model."""
+    den = np.asarray(m.den, dtype=float) / m.den[0]
+    a2, a1, a0 = (float(v) for v in den[-3:])
+    b0 = float(m.num[-1])
+    b1 = float(m.num[0]) if len(m.num) == 2 else 0.0
+    if a0 <= 0 or (a1 > 0 and (a0 / a1) * (m.delay + a2 / a1) < 1e-3
+                   and a0 < 0.1 * a1 * a2):
+        # the slow pole far below the rest (as :func:`_integrating`): K_v and the lags
+        # and the zero counted as delay (the step response's asymptote)
+        if a1 > 0:
+            return {"Kv": b0 / a1,
+                    "L": max(m.delay + a2 / a1 - (b1 / b0 if b0 else 0.0), 1e-6),
+                    "method": "integrating, lags as delay (the step response's "
+                              "asymptote)"}
+    try:
+        return fotd_from_step(m.num, m.den, m.delay)
+    except ValueError as exc:
+        return {"Kp": b0 / a0 if a0 else b0, "T": a1 / a0 if a0 > 0 else 1.0,
+                "L": max(m.delay, 1e-6),
+                "method": "sum of time constants (fallback: no step-response FOTD, "
+                          f"{str(exc).removeprefix('step FOTD: ')})"}
+
+
+def _second_order_equivalent(m: Model) -> dict[str, Any]:
+    """:func:`fotd_equivalent` of a second-order model."""
     _, a1, a0 = m.den
     b0 = m.num[-1]
     b1 = m.num[0] if len(m.num) == 2 else 0.0

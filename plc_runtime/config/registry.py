@@ -254,6 +254,15 @@ def unique_driver_names(drivers: list[Any]) -> None:
                 log.warning("driver %s at io[%d]: name shared, cannot be made unique", name, i)
 
 
+def _bind_drivers(tasks: list[Any], drivers: list[Any]) -> None:
+    """Every program learns what the built drivers expose (``Program.bind_drivers``)."""
+    for task in tasks:
+        for prog in task.programs:
+            bind = getattr(prog, "bind_drivers", None)
+            if bind is not None:
+                bind(drivers)
+
+
 def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
                    max_scans: int | None = None) -> Any:
     """Build image, programs, drivers, tasks and the Executor for ``cfg``.
@@ -305,11 +314,7 @@ def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
         by_name[dc.task].drivers.append(driver)
         drivers.append(driver)
     unique_driver_names(drivers)
-    for task in tasks:
-        for prog in task.programs:
-            bind = getattr(prog, "bind_drivers", None)
-            if bind is not None:
-                bind(drivers)
+    _bind_drivers(tasks, drivers)
     if clock is None:
         clock = (RealTimeClock(speedup=cfg.runtime.speedup, rt_priority=cfg.runtime.rt_priority)
                  if cfg.runtime.clock == "realtime" else SimClock())
