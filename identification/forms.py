@@ -60,8 +60,8 @@ def overdamped_sotd(fit: FitResult, ex: Experiment, h: float) -> FitResult | Non
     (complex or two distinct real ones); None otherwise.  Two nonlinear parameters
     (log T, L), the linear ones projected out; the refinement's bounded
     Levenberg-Marquardt (:func:`.fit.levenberg_marquardt`, at most ``DAMPING_EVAL``
-    residual evaluations; until issue 10's speed work scipy's ``least_squares``, whose
-    set-up cost more than the evaluations) from the better of T = 1/sqrt(a0) and
+    residual evaluations; not scipy's ``least_squares``, whose set-up costs more than the
+    evaluations) from the better of T = 1/sqrt(a0) and
     T = a1/(2 a0), on the decimated copy the refinement searches on when the record is
     longer than ``fit.FIT_SAMPLES`` (the MSE is then the full record's at that optimum)."""
     from .fit import Projection, levenberg_marquardt

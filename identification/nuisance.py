@@ -69,8 +69,8 @@ def offset_rule(fits: dict[str, FitResult], y_op: float | None,
     of that same level (it uses every sample).  Where the residual is coloured (``lrf`` >
     1: the structure does not explain the record - a high-order or lag process fitted by an
     SOTD), the free offset absorbs structure error instead, and with it the static gain
-    moves, the largest term of the nu-gap on a short record (issue 10: "freedoms that lower
-    the MSE but not the model error").  Then the offset is the measured one.  ``samples``:
+    moves, the largest term of the nu-gap on a short record (a freedom that lowers the MSE
+    but not the model error).  Then the offset is the measured one.  ``samples``:
     the record's length, for the sampling error of ``lrf`` (:func:`colour_limit`); None
     counts any factor above 1 as coloured."""
     if y_op is None:

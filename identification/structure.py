@@ -101,8 +101,8 @@ def bic_margin(p_new: int, p_choice: int) -> float:
     a richer model (more parameters), none for one with as many or fewer (the critically
     damped SOTD against the FOTD, 3 each; the zero-free TOZTD against the SOZTD, 5 each):
     the margin guards against an extra parameter fitting noise, and there is none.  On the
-    3-seed batch (eighth session) this decides three cases, process 22 (e^-s / (1 + 0.01 s)^2)
-    on each design, FOTD 0.20-0.22 -> SOTD 0.004-0.023, and no other."""
+    3-seed batch this decides three cases, process 22 (e^-s / (1 + 0.01 s)^2) on each
+    design, FOTD 0.20-0.22 -> SOTD 0.004-0.023, and no other."""
     return BIC_TIE if p_new > p_choice else 0.0
 
 
@@ -110,11 +110,10 @@ def n_params(kind: str, fit: Any, critically_damped: bool = False) -> int:
     """The parameters the BIC counts: ``N_PARAMS``, one fewer for a TOZTD fitted without
     its zero (``third_order_form``) and for the critically damped SOTD K e^{-Ls}/(1 + Ts)^2
     (``critically_damped``: its K, T, L are as many as the FOTD's; :func:`prefer_overdamped`
-    already weighs it so against the free pole pair).  Until the eighth session the
-    critically damped SOTD counted the free SOTD's 4 in the choice: one parameter more than
-    in the rule that made it.  Counted 3 (3-seed batch, 1,197 cases): four choices change,
-    all nearer the truth (process 22 seed 1 on every design, FOTD 0.22 -> SOTD 0.002-0.005;
-    process 52 Rel2Ch0 seed 2, TOZTD 0.017 -> SOTD 0.007), none farther."""
+    already weighs it so against the free pole pair).  Against counting it as the free
+    SOTD's 4 (3-seed batch, 1,197 cases): four choices differ, all nearer the truth
+    (process 22 seed 1 on every design, FOTD 0.22 -> SOTD 0.002-0.005; process 52 Rel2Ch0
+    seed 2, TOZTD 0.017 -> SOTD 0.007), none farther."""
     model = getattr(fit, "model", None)
     if kind == "toztd" and model is not None and len(model.num) == 1:
         return N_PARAMS[kind] - 1
@@ -159,8 +158,8 @@ def third_order_form(fits: dict[str, FitResult], ex: Experiment, h: float,
        lowers the BIC (on ``n_eff``) by more than ``BIC_TIE``.  Why: with no zero to speak
        of, the zero and the delay trade along one direction (1 + Tz s ~ e^{Tz s}), so the
        linearised covariance - and the nu-gap bound drawn from it - is singular along it
-       (batch: the bound's variance part near 1 on 144 of 355 chosen TOZTDs, BENCHMARKS.md
-       "Seventh session").
+       (batch: the bound's variance part near 1 on 144 of 355 chosen TOZTDs, without the
+       rule).
     2. A complex pole pair of which the record spans fewer than ``OSCILLATION_CYCLES``
        damped periods (:func:`unseen_oscillation`) is replaced by three real lags
        (:func:`real_pole_toztd`; a zero again only where it earns its parameter).  Why:
@@ -313,8 +312,8 @@ def unseen_oscillation(fit: FitResult | None, ex: Experiment) -> str | None:
     """Why a TOZTD may not be chosen, or None: a complex pole pair of which the excited
     record spans fewer than ``OSCILLATION_CYCLES`` damped periods (the SOTD's rule in
     :func:`prefer_overdamped`: an oscillation no record has shown buys its lower MSE by an
-    overshoot beyond the record, i.e. a wrong static gain; measured on the 3-seed batch,
-    BENCHMARKS.md "Seventh session")."""
+    overshoot beyond the record, i.e. a wrong static gain; measured on the 3-seed
+    batch)."""
     if fit is None:
         return None
     poles = np.roots(np.asarray(fit.model.den, dtype=float))
