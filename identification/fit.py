@@ -583,7 +583,7 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
     and kept only if it lowers the cost.  Stops when an accepted step lowers the cost by
     less than ``FTOL`` relative or moves x by less than ``xtol``, or after ``max_eval``
     evaluations.  Used by the refinement (:func:`_lsq`) and by the critically damped SOTD
-    (:func:`identification.identify.overdamped_sotd`).  The per-iteration logic on 2-4
+    (:func:`identification.forms.overdamped_sotd`).  The per-iteration logic on 2-4
     numbers runs in plain floats (speed), element by element the same arithmetic as
     array forms."""
     m = x0.size
