@@ -27,8 +27,8 @@ ORDER = [
     "identification_peers", "identification_calibration", "batch", "tuning_certainty",
     "experiment_time", "relauto_scan", "demo", "replay_many",
     "canopen_throughput", "canopen_fault", "canopen_failsafe", "st_equivalence", "st_watchdog",
-    "retain_kill", "hmi_latency", "hmi_refusals", "log_import", "record_check", "check_broken_files",
-    "audit_accuracy", "audit_speed", "fuzz", "complexity",
+    "retain_kill", "hmi_latency", "hmi_refusals", "log_import", "record_check",
+    "check_broken_files", "audit_accuracy", "audit_speed", "fuzz", "complexity",
 ]
 
 HEADER = """# Benchmarks
