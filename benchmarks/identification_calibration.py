@@ -1,4 +1,4 @@
-"""Calibration of the identification's 95 % nu-gap bound over the batch (issue 10).
+"""Calibration of the identification's 95 % nu-gap bound over the batch.
 
 For every case (batch process x design x seed, sigma = 0.01, the experiment made by the
 product's Autotuner, ``identification_accuracy.autotuner_experiment``) the product's
@@ -25,7 +25,7 @@ experiment), so a seed is one noise realisation: the figures move together by se
 
     python benchmarks/identification_calibration.py [--processes all|1,7,...] [--seeds 0,1,2]
         [--designs Rel2Ch2,Rel2Ch0,Rel3Ch0] [--calibrate 1] [--cache DIR] [--jobs 1]
-        [--json OUT] [--rows IN] [--covariance hac|scalar|plain|hac_fixed]
+        [--json OUT] [--rows IN]
 """
 
 from __future__ import annotations
@@ -45,26 +45,18 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
 SWEEP = (0.0, 0.05, 0.10, 0.15, 0.20, 0.30, 0.50, 1.0)  # c
 SWEEP_Z = (0.0, 0.5, 1.0, 1.5, 2.0)  # z: tau in units of the white residual's sd of f
 COVERAGE_TARGET = 0.90
 RATIO_TARGET = 3.0
 
 
-def one_case(args: tuple[int, str, int, str | None, str | None]) -> dict[str, Any]:
-    """The chosen model's true nu-gap and the parts of its bound on one case (with the
-    covariance estimator ``method`` of ``uncertainty.covariance``; None: the product's)."""
-    index, design, seed, cache, method = args
+def one_case(args: tuple[int, str, int, str | None]) -> dict[str, Any]:
+    """The chosen model's true nu-gap and the parts of its bound on one case."""
+    index, design, seed, cache = args
     from identification_peers import record
 
-    from identification import uncertainty
     from identification.identify import identify
-
-    if method is not None:
-        uncertainty.COVARIANCE = method
 
     exp = record(index, design, seed, cache)
     res = identify(exp, true_model=exp["true_model"], with_bode=False)
@@ -178,9 +170,6 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--json", metavar="OUT", help="write the rows and figures")
     ap.add_argument("--rows", metavar="IN", help="re-analyse the rows of an earlier --json")
-    ap.add_argument("--covariance", default=None,
-                    help="covariance estimator (uncertainty.covariance: hac, scalar, plain, "
-                         "hac_fixed); default the product's")
     args = ap.parse_args()
     t0 = time.perf_counter()
     if args.rows:
@@ -192,7 +181,7 @@ def main() -> int:
             procs = list(range(1, len(amigo_batch()) + 1))
         else:
             procs = [int(p) for p in args.processes.split(",")]
-        cases = [(p, d, int(s), args.cache, args.covariance) for s in args.seeds.split(",")
+        cases = [(p, d, int(s), args.cache) for s in args.seeds.split(",")
                  for d in args.designs.split(",") for p in procs]
         if args.jobs > 1:
             with ProcessPoolExecutor(args.jobs) as pool:

@@ -91,8 +91,7 @@ def _unit_step(num: np.ndarray, den: np.ndarray,
     """(t, y, dy/dt) of the delay-free step response of num/den at STEP_SAMPLES + 1 points
     on [0, horizon], exact at every sample (zero-order hold of a constant input) and with the
     slope from the state equation, not a difference quotient."""
-    from scipy.signal import lfilter
-
+    from .lfilter import lfilter
     from .models import zoh_filters
 
     a = den[1:] / den[0]
@@ -237,26 +236,36 @@ def _fotd_equivalent(m: Model) -> dict[str, Any]:
             return {"Kv": b0, "L": L, "method": "fotd integrating"}
         return {"Kp": b0 / a0, "T": 1.0 / a0, "L": L, "method": "fotd"}
     if len(m.den) > 3:  # the TOZTD: the step response (any order, integrating too)
-        den = np.asarray(m.den, dtype=float) / m.den[0]
-        a2, a1, a0 = (float(v) for v in den[-3:])
-        b0 = float(m.num[-1])
-        b1 = float(m.num[0]) if len(m.num) == 2 else 0.0
-        if a0 <= 0 or (a1 > 0 and (a0 / a1) * (m.delay + a2 / a1) < 1e-3
-                       and a0 < 0.1 * a1 * a2):
-            # the slow pole far below the rest (as :func:`_integrating`): K_v and the lags
-            # and the zero counted as delay (the step response's asymptote)
-            if a1 > 0:
-                return {"Kv": b0 / a1,
-                        "L": max(m.delay + a2 / a1 - (b1 / b0 if b0 else 0.0), 1e-6),
-                        "method": "integrating, lags as delay (the step response's "
-                                  "asymptote)"}
-        try:
-            return fotd_from_step(m.num, m.den, m.delay)
-        except ValueError as exc:
-            return {"Kp": b0 / a0 if a0 else b0, "T": a1 / a0 if a0 > 0 else 1.0,
-                    "L": max(m.delay, 1e-6),
-                    "method": "sum of time constants (fallback: no step-response FOTD, "
-                              f"{str(exc).removeprefix('step FOTD: ')})"}
+        return _third_order_equivalent(m)
+    return _second_order_equivalent(m)
+
+
+def _third_order_equivalent(m: Model) -> dict[str, Any]:
+    """:func:`fotd_equivalent` of a third-order model."""
+    den = np.asarray(m.den, dtype=float) / m.den[0]
+    a2, a1, a0 = (float(v) for v in den[-3:])
+    b0 = float(m.num[-1])
+    b1 = float(m.num[0]) if len(m.num) == 2 else 0.0
+    if a0 <= 0 or (a1 > 0 and (a0 / a1) * (m.delay + a2 / a1) < 1e-3
+                   and a0 < 0.1 * a1 * a2):
+        # the slow pole far below the rest (as :func:`_integrating`): K_v and the lags
+        # and the zero counted as delay (the step response's asymptote)
+        if a1 > 0:
+            return {"Kv": b0 / a1,
+                    "L": max(m.delay + a2 / a1 - (b1 / b0 if b0 else 0.0), 1e-6),
+                    "method": "integrating, lags as delay (the step response's "
+                              "asymptote)"}
+    try:
+        return fotd_from_step(m.num, m.den, m.delay)
+    except ValueError as exc:
+        return {"Kp": b0 / a0 if a0 else b0, "T": a1 / a0 if a0 > 0 else 1.0,
+                "L": max(m.delay, 1e-6),
+                "method": "sum of time constants (fallback: no step-response FOTD, "
+                          f"{str(exc).removeprefix('step FOTD: ')})"}
+
+
+def _second_order_equivalent(m: Model) -> dict[str, Any]:
+    """:func:`fotd_equivalent` of a second-order model."""
     _, a1, a0 = m.den
     b0 = m.num[-1]
     b1 = m.num[0] if len(m.num) == 2 else 0.0
@@ -488,8 +497,34 @@ def tune(m: Model, with_migo: bool) -> dict[str, object]:
             out[f"migo_{name}"] = mp
     return out
 
+MS_LIMIT = 2.0  # PI: MIGO instead of AMIGO above this predicted M_s (see top_tuning)
+MS_LIMIT_PID = 1.6  # PID: the same, tighter (AMIGO PID reaches M_s 1.6-1.9 on some)
+
+
+def top_tuning(best: str, tunings: dict[str, Any]) -> dict[str, Any]:
+    """AMIGO PI/PID on the best model (from its step-response FOTD, the one the AMIGO rules
+    were derived with: ``tuning.fotd_equivalent``); MIGO (M = 1.4) instead where AMIGO's
+    predicted M_s on the model exceeds ``MS_LIMIT`` (PI) or ``MS_LIMIT_PID`` (PID) and MIGO
+    found a tuning.
+
+    The limits are measured (batch, 133 processes x 4 designs, M_s and load IAE on the true
+    process, BENCHMARKS.md): AMIGO PI from the step FOTD stays at M_s <= 1.6 on the
+    truth everywhere, and where its predicted M_s exceeds 1.6 the model is poor and MIGO on
+    it is the more cautious one (IAE 1.2x the reference), so PI switches only above 2.0;
+    AMIGO PID reaches M_s 1.6-1.9 on 28 of the 133 (the higher-order P3-P5, P8, P9
+    families), where MIGO PID holds the 1.4 circle, so PID switches above 1.6.
+    """
+    out: dict[str, Any] = {"model": best}
+    for kind, limit in (("pi", MS_LIMIT), ("pid", MS_LIMIT_PID)):
+        amigo, migo = tunings[f"amigo_{kind}"], tunings.get(f"migo_{kind}")
+        if amigo["Ms"] > limit and migo is not None:
+            out[kind], out[f"{kind}_method"] = migo, "MIGO"
+        else:
+            out[kind], out[f"{kind}_method"] = amigo, "AMIGO"
+    return out
+
 
 __all__ = ["CENTRE", "RADIUS", "N_FILTER", "STEP_SAMPLES", "STEP_METHOD",
            "STEP_METHOD_INTEGRATING", "ultimate_point", "fotd_from_step", "fotd_equivalent",
            "amigo",
-           "sensitivity_peak", "migo", "tune"]
+           "sensitivity_peak", "migo", "tune", "MS_LIMIT", "MS_LIMIT_PID", "top_tuning"]

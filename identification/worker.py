@@ -48,54 +48,33 @@ from .errors import IdentificationError, JobError, LogError
 from .experiment import Experiment
 from .identify import identify, write_result
 from .models import KINDS
+from .result import IdentifyJob
 from .spool import SpoolClaims, job_id_of
 
 
-def _parse_payload(payload: Any) -> tuple[Experiment, dict[str, Any]]:
+def _parse_job(payload: Any) -> tuple[Experiment, IdentifyJob]:
+    from .experiment import validate
     from .readers import read_log
 
-    opts: dict[str, Any] = {}
-    if isinstance(payload, (str, os.PathLike)):
-        return read_log(payload), opts
-    if not isinstance(payload, dict):
-        raise JobError(f"payload must be a log path or a dict, got {type(payload).__name__}")
-    if "models" in payload:
-        models = payload["models"]
-        if isinstance(models, str):
-            models = [m.strip() for m in models.split(",") if m.strip()]
-        bad = [m for m in models if m not in KINDS]
-        if bad or not models:
-            raise JobError(f"unknown models {bad} (known: {', '.join(KINDS)})")
-        opts["models"] = tuple(models)
-    if payload.get("true_model") is not None:
-        tm = payload["true_model"]
-        try:
-            if isinstance(tm, dict):
-                tm = (tm["num"], tm["den"], tm.get("delay", 0.0))
-            num, den, delay = tm
-            opts["true_model"] = ([float(c) for c in num], [float(c) for c in den],
-                                  float(delay))
-        except (TypeError, ValueError, KeyError) as exc:
-            raise JobError(f"true_model must be [num, den, delay] ({exc})") from None
-    if payload.get("threshold_ms") is not None:
-        thr = payload["threshold_ms"]
-        if isinstance(thr, bool) or not isinstance(thr, (int, float)) or not thr > 1.0 \
-                or not math.isfinite(thr):
-            raise JobError(f"threshold_ms must be a number > 1 (an M_s), got {thr!r}")
-        opts["threshold_ms"] = float(thr)
-    if "log" in payload:
-        return read_log(payload["log"]), opts
-    exp = payload.get("experiment", payload)
-    from .experiment import validate
-
-    return validate(Experiment.from_dict(exp, source=str(payload.get("source", "<job>")))), opts
+    job = IdentifyJob.from_payload(payload)
+    if job.log is not None:
+        return read_log(job.log), job
+    return validate(Experiment.from_dict(job.experiment, source=job.source)), job
 
 
 def run_job(payload: Any, **kw: Any) -> dict[str, Any]:
-    """Identify one experiment (see module doc); keyword arguments go to ``identify``."""
-    exp, opts = _parse_payload(payload)
+    """Identify one experiment (see module doc); keyword arguments go to ``identify``.
+    A job that carries the previous checkpoint's answer (``previous``) gets the two
+    answers' agreement (``agreement``: :func:`.certainty.checkpoint_agreement`)."""
+    exp, job = _parse_job(payload)
+    opts = job.options()
     opts.update(kw)
-    return identify(exp, **opts)
+    result = identify(exp, **opts)
+    if job.previous is not None:
+        from .certainty import checkpoint_agreement
+
+        result["agreement"] = checkpoint_agreement(dict(job.previous), result)
+    return result
 
 
 def safe_job(payload: Any, **kw: Any) -> dict[str, Any]:
@@ -157,15 +136,20 @@ def map_jobs(fn: Any, items: list[Any], executor: Executor | Any | None = None,
 def replay_log(path: str | os.PathLike[str], *, read_options: dict[str, Any] | None = None,
                longest_segment: bool = False, models: tuple[str, ...] = KINDS,
                true_model: Any = None, with_bode: bool = True,
-               direction: str = "direct") -> tuple[Any, dict[str, Any]]:
-    """What ``softplc replay LOG`` computes: read the log, identify, annotate (schema
-    version, units, K/T/L, flags), JSON-safe; (the Identification, its result dict).
-    Raises LogError (bad log) or ArithmeticError/LinAlgError/ValueError (no model fits)."""
+               direction: str = "direct", accept: Iterable[str] = ()
+               ) -> tuple[Any, dict[str, Any]]:
+    """What ``softplc replay LOG`` computes: read the log, check the record, identify,
+    annotate (schema version, units, K/T/L, flags), JSON-safe; (the Identification, its
+    result dict).  ``accept``: record-flag codes identified anyway (``"*"``: all); an
+    accepted flag is in the result's ``flags`` and the record's status and longest run of
+    identical samples in ``experiment.record``.  Raises LogError (bad log; FlaggedRecord
+    for a refused record) or ArithmeticError/LinAlgError/ValueError (no model fits)."""
     from .identify import identify_full
     from .readers import read_log
     from .report import annotate, json_safe
 
-    exp = read_log(path, longest_segment=longest_segment, **(read_options or {}))
+    exp = read_log(path, longest_segment=longest_segment, accept=accept,
+                   **(read_options or {}))
     ident = identify_full(exp, models=models, true_model=true_model, with_bode=with_bode)
     result = ident.result
     imported = exp.meta.get("import") or {}
@@ -174,7 +158,10 @@ def replay_log(path: str | os.PathLike[str], *, read_options: dict[str, Any] | N
             result["experiment"][key] = exp.meta[key]
     if imported:
         result["experiment"]["import"] = imported
+    result["experiment"]["record"] = {"status": exp.meta.get("record_status", "ok"),
+                                      "held_run": exp.meta.get("held_run")}
     annotate(result, units=imported.get("units"), direction=direction)
+    result["flags"] = list(exp.meta.get("record_flags") or []) + result["flags"]
     result = json_safe(result)
     ident.result = result
     return ident, result

@@ -119,6 +119,7 @@ BUILTIN_PROGRAMS: dict[str, str] = {
     "experiment": "plc_runtime.programs.autotune:make_experiment",
     "setpoint": "plc_runtime.programs.demo:make_setpoint",
     "pid_loop": "plc_runtime.programs.demo:make_pid_loop",
+    "pid_bank": "plc_runtime.programs.loop_bank:make_pid_bank",
     "blink": "plc_runtime.programs.demo:make_blink",
     "counter": "plc_runtime.programs.demo:make_counter",
     "increment": "plc_runtime.programs.demo:make_increment",
@@ -130,6 +131,7 @@ BUILTIN_PROGRAMS: dict[str, str] = {
 
 BUILTIN_DRIVERS: dict[str, str] = {
     "sim_plant": "plc_runtime.io.sim_plant:make_sim_plant",
+    "plant_bank": "plc_runtime.io.plant_bank:make_plant_bank",
     "can_io": "plc_runtime.io.can.driver:make_can_io",
     "canopen_io": "plc_runtime.io.canopen.driver:make_canopen_io",
     "hmi": "plc_runtime.io.hmi.driver:make_hmi",
@@ -254,11 +256,22 @@ def unique_driver_names(drivers: list[Any]) -> None:
                 log.warning("driver %s at io[%d]: name shared, cannot be made unique", name, i)
 
 
+def _bind_drivers(tasks: list[Any], drivers: list[Any]) -> None:
+    """Every program learns what the built drivers expose (``Program.bind_drivers``)."""
+    for task in tasks:
+        for prog in task.programs:
+            bind = getattr(prog, "bind_drivers", None)
+            if bind is not None:
+                bind(drivers)
+
+
 def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
-                   max_scans: int | None = None) -> Any:
+                   max_scans: int | None = None, cold: bool = False) -> Any:
     """Build image, programs, drivers, tasks and the Executor for ``cfg``.
 
-    Raises ConfigError (and nothing has started) when any factory rejects its entry.
+    Raises ConfigError (and nothing has started) when any factory rejects its entry, or
+    when ``runtime.retain`` names a damaged store or one of another configuration (it is
+    checked here, applied before the first scan; ``cold`` ignores it).
     ``clock``/``handoff`` default to what ``cfg.runtime`` says.
     """
     from plc_runtime.core.clock import RealTimeClock, SimClock
@@ -305,6 +318,7 @@ def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
         by_name[dc.task].drivers.append(driver)
         drivers.append(driver)
     unique_driver_names(drivers)
+    _bind_drivers(tasks, drivers)
     if clock is None:
         clock = (RealTimeClock(speedup=cfg.runtime.speedup, rt_priority=cfg.runtime.rt_priority)
                  if cfg.runtime.clock == "realtime" else SimClock())
@@ -319,7 +333,27 @@ def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
             raise ConfigError(f"{cfg.path}:runtime.spool: cannot create the spool directory "
                               f"{spool!r}: {exc.strerror or exc}") from None
     return Executor(image, tasks, clock, handoff=handoff, duration=cfg.runtime.duration,
-                    max_scans=max_scans, overload=cfg.runtime.overload)
+                    max_scans=max_scans, overload=cfg.runtime.overload,
+                    retain=_retainer(cfg, tasks, cold))
+
+
+def _retainer(cfg: Config, tasks: list[Any], cold: bool) -> Any:
+    """The run's retain store (``runtime.retain``), loaded and checked; None without one."""
+    from plc_runtime.core.retain import Retainer, RetainError
+
+    name = cfg.runtime.retain
+    if name is None:
+        return None
+    path = Path(name) if Path(name).is_absolute() else cfg.base_dir / name
+    if not path.parent.is_dir():
+        raise ConfigError(f"{cfg.path}:runtime.retain: directory {str(path.parent)!r} does "
+                          "not exist")
+    retainer = Retainer(path, tasks, interval=cfg.runtime.retain_interval)
+    try:
+        retainer.load(cold=cold)
+    except RetainError as exc:
+        raise ConfigError(f"{cfg.path}:runtime.retain: {exc}") from None
+    return retainer
 
 
 __all__ = ["BuildContext", "register_program", "register_driver", "import_plugin",

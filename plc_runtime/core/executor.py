@@ -21,6 +21,14 @@ One scan of a task (``t_k`` its grid slot, ``T`` its interval):
    (driver housekeeping, program ``ctx.events`` logged);
 3. record diagnostics; the next release follows the overrun policy (see ``task.py``).
 
+Watchdog: each scan's context carries ``deadline`` (``time.perf_counter()`` seconds at
+which the task's ``max_exec_s`` runs out; +inf without a limit). A program that can stop
+itself mid-scan (compiled ST checks it at every loop back-edge) raises ``WatchdogStop``
+when it passes the deadline: the task faults at once with a reason naming the program and
+"watchdog". A program that cannot (plain Python) is judged after its scan returns: the
+execution time against ``max_exec_s``; a Python loop that never returns is not stopped
+by the executor (docs/ARCHITECTURE.md, Watchdog).
+
 Faults: an exception from a program or a driver, or a watchdog trip, faults only that
 task: its outputs go to their safe values and are published in the same scan, the
 traceback goes to the log, programs get ``on_fault``; other tasks go on.  The run report
@@ -31,6 +39,12 @@ hand-off's worker (``warm_up``); if one fails, what was opened is closed again (
 hand-off shut down) and the exception propagates (nothing ran).  Start-up and shutdown
 are one ``contextlib.ExitStack``: each start step pushes its stop, so a failed start and
 the end of a run unwind the same way.
+
+RETAIN (``retain``, a :class:`plc_runtime.core.retain.Retainer`): after the drivers opened
+and before the programs open, the checked store is applied (warm restart) and its line
+announced; after every scan ``after_scan`` (a clock read; at most every
+``retain_interval`` s a snapshot handed to the store's writer thread); at stop, after the
+outputs went safe, the final store.
 
 Stopping: ``duration`` (no scan is started at or after it), ``max_scans`` (total scans),
 a program calling ``ctx.request_stop(reason)``, or KeyboardInterrupt.  Every stop is
@@ -43,6 +57,7 @@ from __future__ import annotations
 import gc
 import heapq
 import logging
+import math
 import time
 from collections.abc import Callable
 from contextlib import ExitStack
@@ -55,11 +70,12 @@ from plc_runtime.core.diagnostics import RunReport, TaskDiagnostics
 from plc_runtime.core.handoff import Handoff
 from plc_runtime.core.image import ProcessImage
 from plc_runtime.core.program import IODriver, Program, ScanContext
+from plc_runtime.core.retain import Retainer
 from plc_runtime.core.task import CATCH_UP, FAULT, RUN, Task
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Executor", "RuntimeScanContext"]
+__all__ = ["Executor", "RuntimeScanContext", "WatchdogStop"]
 
 OVERLOAD_POLICIES = ("warn", "fault", "ignore")
 OVERLOAD_FRACTION = 0.05
@@ -69,15 +85,27 @@ OVERLOAD_MIN_SLOTS = 50
 an overload)."""
 
 
+class WatchdogStop(Exception):
+    """Raised by a program that stopped itself at the scan's ``deadline`` (a runaway
+    loop); ``program`` names it, the message says where it was stopped."""
+
+    def __init__(self, program: str, where: str) -> None:
+        self.program = program
+        super().__init__(where)
+
+
 @dataclass
 class RuntimeScanContext(ScanContext):
     """ScanContext plus the runtime services a program may use.
 
     ``request_stop(reason)`` ends the run after the current scan; ``executor`` gives
-    access to the clock (e.g. ``SimClock.advance`` in tests) and to ``clear_fault``.
+    access to the clock (e.g. ``SimClock.advance`` in tests) and to ``clear_fault``;
+    ``deadline`` is the ``time.perf_counter()`` time at which this scan's execution limit
+    (the task's ``max_exec_s``, wall time) runs out, +inf without one.
     """
 
     executor: Executor | None = None
+    deadline: float = math.inf
 
     def request_stop(self, reason: str = "stop requested by a program") -> None:
         if self.executor is not None:
@@ -110,7 +138,8 @@ class Executor:
                  clock: Clock | None = None, *, handoff: Handoff | None = None,
                  duration: float | None = None, max_scans: int | None = None,
                  diagnostics_capacity: int = 1 << 16, safe_on_stop: bool = True,
-                 freeze_gc: bool = True, overload: str = "warn") -> None:
+                 freeze_gc: bool = True, overload: str = "warn",
+                 retain: Retainer | None = None) -> None:
         if not tasks:
             raise ValueError("Executor: at least one task is needed")
         names = [t.name for t in tasks]
@@ -127,9 +156,12 @@ class Executor:
         if overload not in OVERLOAD_POLICIES:
             raise ValueError(f"Executor: overload must be one of {OVERLOAD_POLICIES}")
         self.overload = overload
+        self.retain = retain
+        self.announce: Callable[[str], None] = log.info   # the warm/cold restart line
         self._capacity = diagnostics_capacity
         self._stop_reason: str | None = None
         self.faulted = False
+        self.scanning = False  # True from the first scan's start to the end of the run
         self._runs: list[_TaskRun] = []
         self._end_ns = 0
 
@@ -182,6 +214,7 @@ class Executor:
                 gc.freeze()
                 stack.callback(gc.unfreeze)
             self.clock.start()
+            self.scanning = True
             stack.callback(self._stop_clock)
             log.info("run started: %d task(s), %s clock", len(self.tasks),
                      "real-time" if self.clock.realtime else "simulated")
@@ -198,6 +231,7 @@ class Executor:
         """Fresh per-run state: no stop reason, no fault, one bookkeeping record per task."""
         self._stop_reason = None
         self.faulted = False
+        self.scanning = False
         self._runs = []
         for i, task in enumerate(self.tasks):
             task.clear_fault()
@@ -216,6 +250,10 @@ class Executor:
         for d in self._drivers():
             d.open()
             opened.append(d)
+        if self.retain is not None:  # checked when built: applying cannot fail half-way
+            self.announce(self.retain.apply())
+            self.retain.start()
+            stack.callback(_guard, self.retain.close, "retain: final store")
         started: list[Program] = []
         stack.callback(_close_all, started, "program")
         for t in self.tasks:  # programs start their resources after the drivers opened
@@ -239,7 +277,8 @@ class Executor:
             drivers={d.name: _guard(d.diagnostics, f"driver {d.name}") or {}
                      for d in self._drivers()},
             clock=self.clock.info(), end_time_s=self._end_ns * 1e-9,
-            stop_reason=self._stop_reason or "ended", faulted=self.faulted, wall_time_s=wall_s)
+            stop_reason=self._stop_reason or "ended", faulted=self.faulted, wall_time_s=wall_s,
+            retain=self.retain.diagnostics() if self.retain is not None else None)
 
     def _loop(self) -> None:
         duration_ns = None if self.duration is None else round(self.duration * 1e9)
@@ -274,6 +313,8 @@ class Executor:
         ctx.dt = dt_ns / 1e9
         ctx.now = now
         ctx.cycle = run.diag.cycles
+        limit = run.task.watchdog.max_exec_s
+        ctx.deadline = math.inf if limit is None else time.perf_counter() + limit
         self._latch_and_run(run)
         end = self.clock.now_ns()
         exec_ns = end - start
@@ -286,6 +327,8 @@ class Executor:
         # latency against the slot the scan was released for (before any skip): a late
         # start is never hidden by the skip
         run.diag.record(late, exec_ns, dt_ns, time.perf_counter_ns() - cpu0)
+        if self.retain is not None:
+            self.retain.after_scan()
         return nxt
 
     def _skip_missed_slots(self, run: _TaskRun, scheduled: int, late: int) -> tuple[int, bool]:
@@ -313,6 +356,10 @@ class Executor:
                     p.run(ctx)
             else:
                 task.drive_safe(image)
+        except WatchdogStop as stop:  # a runaway program stopped itself at the deadline
+            run.diag.watchdog_trips += 1
+            self._fault(run, f"watchdog: program {stop.program} stopped: ran past max_exec_s "
+                             f"{task.watchdog.max_exec_s} s ({stop})")
         except Exception as exc:  # a program or driver bug faults this task only
             run.diag.exceptions += 1
             log.exception("task %s: exception in scan %d at t=%.6f s", task.name,
@@ -346,8 +393,9 @@ class Executor:
         exec_wall_ns = exec_ns / self.clock.speedup
         if wd.max_exec_s is not None and exec_wall_ns > wd.max_exec_s * 1e9:
             run.diag.watchdog_trips += 1
+            names = ", ".join(p.name for p in run.task.programs)
             self._fault(run, f"watchdog: execution {exec_wall_ns * 1e-9:.6f} s > "
-                             f"max_exec_s {wd.max_exec_s} s")
+                             f"max_exec_s {wd.max_exec_s} s (programs: {names})")
         elif (wd.max_consecutive_overruns is not None
               and run.consecutive >= wd.max_consecutive_overruns):
             run.diag.watchdog_trips += 1

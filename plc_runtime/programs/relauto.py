@@ -3,7 +3,8 @@
 The ``RelAuto`` design (function_blocks/sequencer.py) keeps relaying; every crossing from
 the second on completes a RelK record (``checkpoint`` = K). A program that runs it hands
 that record to the identification worker through the non-blocking hand-off and polls the
-ticket in later scans; the first answer whose *tuning* is certain
+ticket in later scans; each answer is parsed once into the hand-off's typed
+``IdentifyResult``. The first answer whose *tuning* is certain
 (``certainty.tuning.certain``: the suggested PI keeps M_s <= ``threshold_ms`` on every
 model of the uncertainty set, ``identification.tuning_certainty``) sets the block's
 ``certain`` input, and the block ends the experiment DONE in that scan. The model's own
@@ -14,12 +15,13 @@ No confirming checkpoint: the set is calibrated per checkpoint so that the first
 answer is already safe (measured with ``benchmarks/tuning_certainty_calibration.py``, 133
 processes, sigma 0.01, seed 0: stopping at the first certain answer takes a median 0.68 of
 the classic tuner's time, the suggested PI meets M_s <= 1.6 and load IAE <= 1.1 x
-AMIGO-from-truth in 99.2 % of the cases and its M_s on the truth is at most 1.54; waiting for
-the previous checkpoint to be certain too takes 1.00 for the same 99.2 %). ``CONFIRM``
-switches the confirmation by the previous answer on (the two chosen models within the sum
-of their two ν-gap bounds). Nothing here waits: a worker that never answers only means
-that the block's own limits (``auto_time_limit``, ``auto_max_switches``, ``timeout``) end
-the experiment.
+AMIGO-from-truth in 99.2 % of the cases and its M_s on the truth is at most 1.54; waiting
+for the previous checkpoint to be certain too takes 1.00 for the same 99.2 %). ``CONFIRM``
+switches the confirmation on: each job carries the last answer received
+(``IdentifyResult.previous_for_next``) and the result says whether the two chosen models
+lie within the sum of their ν-gap bounds (``agreement``, reported either way); with
+``CONFIRM`` a certain answer stops only when they do. Nothing here waits: a worker that never answers only means that the block's own
+limits (``auto_time_limit``, ``auto_max_switches``, ``timeout``) end the experiment.
 
 Two programs use it: the ``experiment`` program of the batch (every checkpoint submitted)
 and the ``autotune_session`` (``one_in_flight``: a checkpoint reached while the worker is
@@ -33,8 +35,9 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["CONFIRM", "MODEL_KINDS", "CheckpointWatch", "answers_agree", "checkpoint_payload",
-           "confirmation_metric", "tuning_certain"]
+from identification.result import IdentifyResult, ResultError
+
+__all__ = ["CONFIRM", "MODEL_KINDS", "CheckpointWatch", "checkpoint_payload"]
 
 CONFIRM = False  # True: a certain answer must also agree with the previous one
 
@@ -45,9 +48,11 @@ MODEL_KINDS = ("fotd", "sotd", "soztd", "toztd")
 
 
 def checkpoint_payload(tuner: Any, true_model: Any,
+                       previous: dict[str, Any] | None = None,
                        threshold_ms: float | None = None) -> dict[str, Any]:
-    """The record so far (a complete RelK record) as an identification job (with the
-    tuning's certainty threshold, when given)."""
+    """The record so far (a complete RelK record) as an identification job; ``previous``:
+    the last answer's chosen model and bound, for the worker's ``agreement``;
+    ``threshold_ms``: the tuning's certainty threshold (None: the worker's default)."""
     payload: dict[str, Any] = tuner.experiment()
     payload["meta"]["duration_s"] = tuner.elapsed_s
     payload["models"] = list(MODEL_KINDS)
@@ -55,6 +60,8 @@ def checkpoint_payload(tuner: Any, true_model: Any,
         payload["threshold_ms"] = float(threshold_ms)
     if true_model is not None:
         payload["true_model"] = list(true_model)
+    if previous is not None:
+        payload["previous"] = previous
     return payload
 
 
@@ -65,54 +72,15 @@ def _bound(cert: Any) -> float | None:
 
 def _threshold(cert: Any) -> float | None:
     """The threshold the bound was compared with (the identification scales it with the
-    plant's chordal scale: ``identification.identify.certainty``)."""
+    plant's chordal scale: ``identification.certainty.certainty``)."""
     b = cert.get("threshold") if isinstance(cert, dict) else None
     return float(b) if isinstance(b, (int, float)) and math.isfinite(b) else None
-
-
-def tuning_certain(result: Any) -> bool:
-    """The answer's tuning is certain (``certainty.tuning.certain`` is TRUE); a result
-    without it, or malformed, is not."""
-    cert = result.get("certainty") if isinstance(result, dict) else None
-    tuning = cert.get("tuning") if isinstance(cert, dict) else None
-    return bool(isinstance(tuning, dict) and tuning.get("certain") is True)
 
 
 def _tuning_field(cert: Any, key: str) -> float | None:
     tuning = cert.get("tuning") if isinstance(cert, dict) else None
     v = tuning.get(key) if isinstance(tuning, dict) else None
     return float(v) if isinstance(v, (int, float)) and math.isfinite(v) else None
-
-
-def confirmation_metric() -> tuple[Callable[..., Any], ...]:
-    """(as_model, characteristic_frequencies, chordal): what ``answers_agree`` needs,
-    imported once (numpy, scipy: never inside a scan)."""
-    from identification.identify import as_model
-    from identification.metrics import characteristic_frequencies, chordal
-
-    return as_model, characteristic_frequencies, chordal
-
-
-def answers_agree(prev: dict[str, Any], result: dict[str, Any],
-                  metric: tuple[Callable[..., Any], ...] | None = None) -> bool:
-    """RelAuto's confirmation: the two answers' chosen models lie within the sum of their
-    two nu-gap bounds (else, by the triangle inequality, at least one bound is wrong).
-    The chordal distance is the max over a 200-point log grid (~0.3 ms; the exact sup
-    refines peaks with a scalar search, ~10 ms). A malformed answer never agrees."""
-    import numpy as np
-
-    as_model, characteristic_frequencies, chordal = metric or confirmation_metric()
-    try:
-        m0, m1 = (as_model(r["models"][r["best"]]) for r in (prev, result))
-        b = [float(r["certainty"]["nugap_bound"]) for r in (prev, result)]
-        if m0 is None or m1 is None:
-            return False
-        lo, hi = characteristic_frequencies(m0, m1)
-        w = np.concatenate(([0.0], np.geomspace(lo, hi, 200)))
-        d = float(np.max(chordal(m0.freqresp(w), m1.freqresp(w))))
-        return bool(d <= b[0] + b[1])
-    except (AttributeError, KeyError, TypeError, ValueError):  # a malformed answer
-        return False
 
 
 class CheckpointWatch:
@@ -131,16 +99,16 @@ class CheckpointWatch:
         self.true_model = true_model
         self.threshold_ms = threshold_ms
         self.one_in_flight = one_in_flight
-        self.tickets: list[tuple[int, float, Any]] = []
+        # (checkpoint, submitted at, ticket, the answer its job carried as ``previous``)
+        self.tickets: list[tuple[int, float, Any, IdentifyResult | None]] = []
         self.answers: list[dict[str, Any]] = []
         self.certain_result: dict[str, Any] | None = None
+        self.certain_answer: IdentifyResult | None = None  # certain_result, typed
         self.certain_entry: dict[str, Any] | None = None
         self.submitted = 0
         self.skipped: list[int] = []  # checkpoints reached while a job was in flight
         self._checkpoint = 0
-        self._last: dict[str, Any] | None = None
-        # the confirmation's metric (numpy, scipy) imported here, never in a scan
-        self._metric = confirmation_metric()
+        self._last: IdentifyResult | None = None
 
     # --- the scan -------------------------------------------------------------------
     def poll(self, tuner: Any, now: float) -> None:
@@ -149,38 +117,46 @@ class CheckpointWatch:
         if not self.tickets:
             return
         pending = []
-        for checkpoint, t_sub, ticket in self.tickets:
+        for item in self.tickets:
+            checkpoint, t_sub, ticket, given = item
             if not ticket.done():
-                pending.append((checkpoint, t_sub, ticket))
+                pending.append(item)
                 continue
-            self._answer(tuner, checkpoint, t_sub, now, ticket)
+            self._answer(tuner, checkpoint, t_sub, now, ticket, given)
         self.tickets = pending
 
     def _answer(self, tuner: Any, checkpoint: int, t_sub: float, now: float,
-                ticket: Any) -> None:
+                ticket: Any, given: IdentifyResult | None) -> None:
         entry: dict[str, Any] = {"checkpoint": checkpoint, "submitted_s": t_sub,
                                  "returned_s": now, "certain": False}
         result = ticket.result() if ticket.ok else None
-        if isinstance(result, dict):
-            cert = result.get("certainty")
-            entry["certainty"] = cert if isinstance(cert, dict) else None
-            entry["certain"] = tuning_certain(result)
+        try:
+            answer = IdentifyResult.from_dict(result) if ticket.ok else None
+        except ResultError as exc:
+            answer = None
+            entry["error"] = f"malformed worker result: {exc}"
+        if answer is not None and isinstance(result, dict):
+            cert = answer.certainty
+            entry["certainty"] = cert.to_dict() if cert is not None else None
+            entry["certain"] = answer.tuning_certain
             entry["result"] = result
             if entry["certain"] and CONFIRM:
-                entry["certain"] = self._consistent(result)
-            self._last = result
+                entry["certain"] = self._consistent(answer, given)
+            self._last = answer
             if entry["certain"] and self.certain_result is None:
                 self.certain_result = result
+                self.certain_answer = answer
                 self.certain_entry = entry
                 tuner.certain = True
-        else:
+        elif "error" not in entry:
             entry["error"] = getattr(ticket, "error", None) or "malformed worker result"
         self.answers.append(entry)
 
-    def _consistent(self, result: dict[str, Any]) -> bool:
-        """The previous answer's chosen model lies within the sum of both bounds of this
-        one's (``answers_agree``)."""
-        return self._last is not None and answers_agree(self._last, result, self._metric)
+    def _consistent(self, answer: IdentifyResult, given: IdentifyResult | None) -> bool:
+        """The worker found this answer's chosen model within the sum of both bounds of the
+        previous answer's, and that previous answer is the one received just before."""
+        return (self._last is not None and given is self._last
+                and answer.agreement is not None and answer.agreement.agrees)
 
     def submit_new(self, handoff: Any, tuner: Any, now: float) -> None:
         """Hand over the checkpoint the tuner completed in this scan, if any."""
@@ -193,18 +169,20 @@ class CheckpointWatch:
         if self.one_in_flight and self.tickets:
             self.skipped.append(k)
             return
-        ticket = self._submit(handoff, checkpoint_payload(tuner, self.true_model,
+        given = self._last
+        previous = given.previous_for_next() if given is not None else None
+        ticket = self._submit(handoff, checkpoint_payload(tuner, self.true_model, previous,
                                                           self.threshold_ms))
         if ticket is not None:
             self.submitted += 1
-            self.tickets.append((k, now, ticket))
+            self.tickets.append((k, now, ticket, given if previous is not None else None))
 
     # --- after the experiment --------------------------------------------------------
     def abandon(self) -> list[int]:
         """The experiment has ended: stop waiting for the answers still out (cancelled
         where the hand-off can); returns their checkpoints, for the report."""
-        left = [k for k, _, _ in self.tickets]
-        for _, _, ticket in self.tickets:
+        left = [k for k, _, _, _ in self.tickets]
+        for _, _, ticket, _ in self.tickets:
             cancel = getattr(ticket, "cancel", None)
             if cancel is not None:
                 try:
