@@ -24,7 +24,7 @@ whose coverage reaches ``COVERAGE``).  A case no rule stops is counted at the la
 checkpoint (the product then ends at ``auto_max_switches``).
 
     python benchmarks/tuning_certainty_calibration.py [--indices 1-133] [--seed 0]
-        [--seeds 1,0] [--jobs 1] [--json OUT] [--analyse IN ...] [--table 1=3,2=1]
+        [--seeds 1,0] [--jobs 1] [--json OUT[.gz]] [--analyse IN ...] [--table 1=3,2=1]
 
 ``--analyse IN ...`` re-scores written results without running anything; the scale table
 is calibrated on the first seed (``calibrate``) and checked on the others.
@@ -38,6 +38,7 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
 import argparse  # noqa: E402
+import copy  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
@@ -49,18 +50,43 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 SCALES = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0)
+SERIES = ("t", "u", "y", "yf", "phase")
 THRESHOLD = 2.0
 COVERAGE = 0.90
 TARGET = {"ratio": 0.75, "both": 0.97, "worst_truth_ms": 2.0, "coverage": 0.90}
 
 
+def _base(index: int) -> tuple[Any, float, dict[str, Any]]:
+    """(batch entry, its T_u, the batch protocol's experiment parameters)."""
+    from plant_sim import amigo_batch
+
+    entry = amigo_batch()[index - 1]
+    tu = 2 * math.pi / entry.process().ultimate()[1]
+    return entry, tu, {"relay_amplitude": 1.0, "noise_samples": 100, "hysteresis_factor": 3.0,
+                       "timeout": 200 * tu, "gamma": 2.0}
+
+
+def checkpoint(exp: dict[str, Any], k: int) -> dict[str, Any]:
+    """RelAuto's checkpoint-k record cut from a longer relay record: samples up to switch
+    k + 1, meta as the sequencer writes it there (the whole record for the last k)."""
+    sw = list(exp["meta"]["switch_times"])
+    if k >= len(sw):
+        return exp
+    t_end = float(sw[k])
+    n = int(np.searchsorted(np.asarray(exp["t"], dtype=float), t_end + 1e-9, side="right"))
+    cut = {key: (list(exp[key][:n]) if key in SERIES else copy.deepcopy(exp[key]))
+           for key in exp}
+    meta = cut["meta"]
+    meta.update({"switch_times": sw[:k], "t_end_crossing": t_end, "design": "RelAuto",
+                 "checkpoint": k, "auto": True,
+                 "t_period": float(max(np.diff(sw[:k + 1]))) if k >= 1 else math.nan})
+    return cut
+
+
 def _record(index: int, seed: int, switches: int) -> tuple[dict[str, Any], float, float]:
     """(the RelNCh0 record, the classic tuner's experiment time, h)."""
-    from relauto_oracle import SERIES, _base
-
     from plc_runtime.apps.batch import run_experiment
 
     entry, tu, params = _base(index)
@@ -136,8 +162,6 @@ def one_checkpoint(rec: dict[str, Any], entry: Any, truth: Any, horizon: float,
 def one_case(args: tuple[int, int, int]) -> dict[str, Any]:
     """Every checkpoint of one (process, seed) case (module doc)."""
     index, seed, switches = args
-    from relauto_oracle import checkpoint
-
     from identification.identify import as_model
     from identification.tuning import amigo, fotd_from_step
     from plant_sim import amigo_batch
@@ -283,14 +307,14 @@ def analyse(cases: list[dict[str, Any]],
 
 
 KEEP = ("k", "ratio", "best", "truth_ms", "truth_iae_ratio", "worst_ms", "nugap_certain",
-        "nominal_ms")
+        "nominal_ms", "rival_worst_ms")
 
 
 def _compact(cases: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The fields the scoring reads, rounded (the result file stays small)."""
     def rnd(x: Any) -> Any:
         if isinstance(x, float):
-            return round(x, 4) if math.isfinite(x) else None
+            return round(x, 6) if math.isfinite(x) else None
         if isinstance(x, dict):
             return {k: rnd(v) for k, v in x.items()}
         return x
@@ -322,9 +346,15 @@ def report(per_seed: dict[int, list[dict[str, Any]]], table: dict[int, float] | 
         result["seeds"][str(seed)] = {"summary": analyse(per_seed[seed], table),
                                       "cases": _compact(per_seed[seed])}
     if out:
-        from identification.fileio import atomic_write_text, json_safe
+        import gzip
 
-        atomic_write_text(out, json.dumps(json_safe(result), separators=(",", ":")))
+        from identification.fileio import json_safe
+
+        text = json.dumps(json_safe(result), separators=(",", ":"))
+        if out.suffix == ".gz":
+            out.write_bytes(gzip.compress(text.encode("utf-8"), 9))
+        else:
+            out.write_text(text, encoding="utf-8")
 
 
 def main() -> int:
@@ -346,7 +376,10 @@ def main() -> int:
     if a.analyse:
         per_seed: dict[int, list[dict[str, Any]]] = {}
         for path in a.analyse:
-            data = json.loads(path.read_text())
+            import gzip
+
+            raw = path.read_bytes()
+            data = json.loads(gzip.decompress(raw) if path.suffix == ".gz" else raw)
             if "seeds" in data:
                 per_seed.update({int(k): v["cases"] for k, v in data["seeds"].items()})
                 protocol = data.get("protocol", protocol)

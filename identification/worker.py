@@ -32,7 +32,6 @@ A job left in DIR/work/ by a dead worker (its owner lock is free) is put back in
 from __future__ import annotations
 
 import json
-import math
 import os
 import signal
 import sys

@@ -447,10 +447,11 @@ def _coverage_summary(rs: list[dict[str, Any]]) -> dict[str, Any]:
     M_s over the model set (``tuning_worst_ms``; None = a member unstable, i.e. infinite)
     is at least the suggested PI's M_s on the true process; the share reported certain;
     the largest M_s on the truth among the certain ones."""
-    pairs = [(r.get("tuning_worst_ms"), (r.get("truth_pi") or {}).get("ms")) for r in rs
-             if "tuning_certain" in r]
-    pairs = [(math.inf if w is None else float(w), float(m)) for w, m in pairs
-             if isinstance(m, (int, float)) and math.isfinite(m)]
+    raw = [(r.get("tuning_worst_ms"), (r.get("truth_pi") or {}).get("ms")) for r in rs
+           if "tuning_certain" in r]
+    pairs: list[tuple[float, float]] = [
+        (math.inf if w is None else float(w), float(m)) for w, m in raw
+        if isinstance(m, (int, float)) and math.isfinite(m)]
     certain = [r for r in rs if r.get("tuning_certain") is True
                and isinstance((r.get("truth_pi") or {}).get("ms"), (int, float))]
     return {"tuning_coverage": _fraction([w >= m for w, m in pairs]),

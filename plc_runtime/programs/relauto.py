@@ -18,10 +18,11 @@ the classic tuner's time, the suggested PI meets M_s <= 1.6 and load IAE <= 1.1 
 AMIGO-from-truth in 99.2 % of the cases and its M_s on the truth is at most 1.54; waiting
 for the previous checkpoint to be certain too takes 1.00 for the same 99.2 %). ``CONFIRM``
 switches the confirmation on: each job carries the last answer received
-(``IdentifyResult.previous_for_next``) and the result says whether the two chosen models
-lie within the sum of their ν-gap bounds (``agreement``, reported either way); with
-``CONFIRM`` a certain answer stops only when they do. Nothing here waits: a worker that never answers only means that the block's own
-limits (``auto_time_limit``, ``auto_max_switches``, ``timeout``) end the experiment.
+(``IdentifyResult.previous_for_next``) and the result says whether the two chosen
+models lie within the sum of their ν-gap bounds (``agreement``, reported either way);
+with ``CONFIRM`` a certain answer stops only when they do. Nothing here waits: a worker
+that never answers only means that the block's own limits (``auto_time_limit``,
+``auto_max_switches``, ``timeout``) end the experiment.
 
 Two programs use it: the ``experiment`` program of the batch (every checkpoint submitted)
 and the ``autotune_session`` (``one_in_flight``: a checkpoint reached while the worker is
