@@ -17,6 +17,7 @@ outputs:                # 0x6411 channel 1: the pump voltage, V
 h: 0.05                 # plant step, s of plant time
 speedup: 1.0            # plant seconds per wall second (the runtime passes --speedup)
 seed: 0
-command_timeout: 0.5    # wall s without a valid RPDO -> on_timeout
-on_timeout: safe        # pump off (safe_u)
-safe_u: 0.0
+# Fail-safe: none here.  The master (the runtime's canopen_io driver) writes the consumer
+# heartbeat 0x1016, the error behaviour 0x1029 and the pump's error value 0x6443/0x6444
+# (its image safe value, 0 V) at commissioning; when the runtime's heartbeat stops, the
+# module goes pre-operational and the pump off by itself.

@@ -37,6 +37,7 @@ import sys
 import threading
 import time
 from collections import Counter
+from pathlib import Path
 from typing import Any
 
 import yaml
@@ -250,13 +251,35 @@ def main(args: argparse.Namespace) -> int:
 
 
 def _run_canopen(cfg: dict[str, Any], where: str) -> int:
-    from plc_runtime.io.canopen import slave
+    """``protocol: canopen``: the plant as a CiA 401 module; 0 after a clean stop, 2 bad
+    configuration, 4 the bus could not be opened."""
+    import can
 
+    from plc_runtime.io.canopen.slave import CanopenSlave
+
+    try:
+        module = CanopenSlave(cfg, where, base=Path(where).resolve().parent)
+    except ValueError as exc:          # ConfigError is a ValueError
+        print(f"{ERROR_PREFIX}{exc}", file=sys.stderr)
+        return 2
     stop = threading.Event()
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda *_: stop.set())
-    return slave.main(cfg, where, stop)
+
+    def ready() -> None:
+        print(f"io-node: running {module.plant.__class__.__name__} as CANopen node "
+              f"{module.node_id} ({module.eds.name}) h={module.h} speedup={module.speedup} "
+              f"on {module.bus}", flush=True)
+
+    try:
+        diag = module.run(stop, on_ready=ready)
+    except (OSError, can.CanError) as exc:
+        print(f"{ERROR_PREFIX}the bus could not be opened: {type(exc).__name__}: {exc}; "
+              "exit 4", file=sys.stderr, flush=True)
+        return 4
+    print(f"io-node: stopped {diag}", flush=True)
+    return 0
 
 
 if __name__ == "__main__":

@@ -9,11 +9,28 @@ operational state it answers every SYNC with TPDO1 (the plant's measured outputs
 INTEGER16) and applies RPDO1 (the actuator command) to the plant.  A ``LocalNode`` does not
 copy its dictionary into PDOs by itself: this class does, at each SYNC.
 
+Fail-safe, as CiA 301 / CiA 401 specify it (the master writes the objects at
+commissioning; the module has no timeout of its own):
+
+- consumer heartbeat 0x1016 (sub i = producer node id << 16 | time in ms): monitoring of a
+  producer starts with its first heartbeat; no heartbeat for the consumer time is a
+  heartbeat event: EMCY 0x8130 (life guard / heartbeat error, error register 0x11, byte 0
+  of the manufacturer field = the producer's node id) and the reaction of
+  0x1029:1 (communication error: 0 pre-operational, 1 no change, 2 stopped).  A heartbeat
+  that comes back ends the event (EMCY error reset);
+- analog output error mode 0x6443 / error value 0x6444 (sub = channel; INTEGER32, raw
+  units): an output whose mode is 1 takes its error value at a communication error and
+  whenever the module leaves operational (NMT command or the 0x1029 reaction), because no
+  master commands it then.  It keeps it until an RPDO commands it again in operational.
+
+Before the first command the output is the plant's operating-point input ``u0`` (the
+module's power-on value).  A non-finite plant output sends EMCY 0x5000 (device hardware,
+byte 0 = the input channel) once, keeps the channel's last raw value, and sends the error
+reset when every channel is finite again.
+
 The plant runs in its own fixed-rate loop (h of plant time per step, ``speedup`` plant
-seconds per wall second).  Without a valid RPDO for ``command_timeout`` wall seconds the
-module applies ``safe_u`` (``on_timeout: safe``) or holds the last command (``hold``).
-A non-finite plant output sends an EMCY (0x5000, device hardware) and keeps the last raw
-value.
+seconds per wall second); the consumer heartbeat is watched every ``WATCH_S`` wall seconds
+in a thread of its own.
 
 Configuration::
 
@@ -27,19 +44,16 @@ Configuration::
     h: 0.05
     speedup: 1.0
     seed: 0
-    command_timeout: 0.5
-    on_timeout: safe
-    safe_u: 0.0
     duration: null
 """
 
 from __future__ import annotations
 
 import math
-import sys
 import threading
 import time
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -56,12 +70,29 @@ from plc_runtime.config.schema import (
     key_path,
 )
 from plc_runtime.io.can.bus import bus_kwargs, check_bus
-from plc_runtime.io.can.node import ERROR_PREFIX
-from plc_runtime.io.canopen.settings import MAX_CHANNELS, Scale, _scale, resolve_eds
+from plc_runtime.io.canopen.settings import INT16, MAX_CHANNELS, Scale, _scale, resolve_eds
 
 AI, AO = 0x6401, 0x6411
+CONSUMER_HB, ERROR_BEHAVIOUR, AO_ERROR_MODE, AO_ERROR_VALUE = 0x1016, 0x1029, 0x6443, 0x6444
+EMCY_HEARTBEAT, EMCY_HARDWARE = 0x8130, 0x5000
+NMT_PRE_OPERATIONAL, NMT_STOPPED = 0x80, 0x02
+WATCH_S = 0.005
 SLAVE_KEYS = {"protocol", "bus", "node_id", "eds", "plant", "inputs", "outputs", "h",
-              "speedup", "seed", "command_timeout", "on_timeout", "safe_u", "duration"}
+              "speedup", "seed", "duration"}
+#: keys of the DBC I/O node that a CANopen module does not take, and why
+NOT_CANOPEN = {k: "a CANopen module has no command timeout of its own: the master configures "
+                  "its heartbeat consumer (0x1016), error behaviour (0x1029) and output error "
+                  "values (0x6443/0x6444)" for k in ("command_timeout", "on_timeout", "safe_u")}
+
+
+@dataclass
+class _Consumer:
+    """One entry of 0x1016: the producer watched and its consumer time."""
+
+    producer: int
+    time_s: float
+    last: float | None = None     # monotonic time of its last heartbeat (None: not started)
+    timed_out: bool = False
 
 
 class CanopenSlave:
@@ -69,15 +100,14 @@ class CanopenSlave:
 
     def __init__(self, cfg: Any, where: str = "io-node", *, plant: Any = None,
                  network: canopen.Network | None = None, base: Path | None = None) -> None:
+        for key, why in NOT_CANOPEN.items():
+            if isinstance(cfg, dict) and key in cfg:
+                raise fail(key_path(where, key), why)
         check_keys(cfg, SLAVE_KEYS, where, required=("node_id",))
         self.where = where
         self.node_id = int(get_int(cfg, "node_id", where, min=1, max=127) or 1)
-        self.h = float(get_float(cfg, "h", where, 0.05, gt=0.0) or 0.05)
-        self.speedup = float(get_float(cfg, "speedup", where, 1.0, gt=0.0) or 1.0)
-        self.command_timeout = float(get_float(cfg, "command_timeout", where, 0.5, gt=0.0)
-                                     or 0.5)
-        self.on_timeout = get_str(cfg, "on_timeout", where, "hold", choices=("hold", "safe"))
-        self.safe_u = float(get_float(cfg, "safe_u", where, 0.0) or 0.0)
+        self.h = float(get_float(cfg, "h", where, 0.05, gt=0.0, max=10.0) or 0.05)
+        self.speedup = float(get_float(cfg, "speedup", where, 1.0, gt=0.0, max=1e4) or 1.0)
         self.duration = get_float(cfg, "duration", where, None, gt=0.0, allow_none=True)
         self.bus = check_bus(get_dict(cfg, "bus", where, None), key_path(where, "bus"))
         self.eds = resolve_eds(get_str(cfg, "eds", where, None, allow_none=True), base,
@@ -90,16 +120,23 @@ class CanopenSlave:
         self.counts: Counter[str] = Counter()
         self.u = float(getattr(self.plant, "u0", 0.0))
         self.values: dict[str, float] = {}
-        self._command: tuple[float, float] | None = None     # (u, monotonic time)
+        self.out_raw: int | None = None          # the physical output (None: power-on u0)
+        self.error_since: float | None = None    # monotonic time the error value was applied
+        self.error_reason = ""
+        self._consumers: dict[int, _Consumer] = {}
+        self._bad_channels: set[int] = set()
+        self._operational = False
         self._lock = threading.Lock()
-        self._last_state = None
+        self._watch_stop = threading.Event()
+        self._hb_stop: threading.Event | None = None
         self.node: Any = None
 
     def _make_plant(self, cfg: dict[str, Any], where: str) -> Any:
         from plant_sim.factory import make_plant
 
         try:
-            return make_plant(cfg.get("plant", {}), self.h, int(cfg.get("seed", 0)),
+            return make_plant(cfg.get("plant", {}), self.h,
+                              get_int(cfg, "seed", where, 0, min=0, max=2**32 - 1),
                               where=key_path(where, "plant"))
         except ValueError as exc:
             raise fail(key_path(where, "plant"), str(exc)) from exc
@@ -142,8 +179,12 @@ class CanopenSlave:
         self.node.nmt.start_heartbeat = self._start_heartbeat
         self.node.nmt.stop_heartbeat = self._stop_heartbeat
         self.network.add_node(self.node)
+        self.node.add_write_callback(self._on_write)
         self.network.subscribe(0x80, self._on_sync)
+        self.network.subscribe(0, self._on_nmt)        # after the node's own NMT handler
         self.node.rpdo[1].add_callback(self._on_rpdo)
+        self._watch_stop.clear()
+        threading.Thread(target=self._watch, name="canopen-consumer", daemon=True).start()
         self.node.nmt.send_command(0x81)    # reset: state INITIALISING, boot-up message
         self.node.nmt.send_command(0x80)    # pre-operational: heartbeat from 0x1017 starts
 
@@ -153,7 +194,7 @@ class CanopenSlave:
         if period_ms <= 0:
             return
         stop = threading.Event()
-        self._hb_stop: threading.Event | None = stop
+        self._hb_stop = stop
 
         def beat() -> None:
             while not stop.wait(period_ms / 1000.0):
@@ -168,28 +209,113 @@ class CanopenSlave:
         threading.Thread(target=beat, name="canopen-heartbeat", daemon=True).start()
 
     def _stop_heartbeat(self) -> None:
-        stop = getattr(self, "_hb_stop", None)
+        stop = self._hb_stop
         if stop is not None:
             stop.set()
             self._hb_stop = None
 
-    def _check_state(self) -> None:
-        """On entering OPERATIONAL take the PDO mapping from the object dictionary."""
-        state = self.node.nmt.state
-        if state == self._last_state:
+    def _on_nmt(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        """After the node applied an NMT command: entering operational takes the PDO mapping
+        from the dictionary; leaving it drives the outputs to their error values."""
+        if len(data) < 2 or data[1] not in (0, self.node_id):
             return
-        self._last_state = state
-        if state == "OPERATIONAL":
-            network = self.network
-            assert network is not None  # connected in open()
-            for cob in (0x180 + self.node_id, 0x200 + self.node_id):
-                try:
-                    network.unsubscribe(cob)
-                except KeyError:
-                    pass
-            self.node.tpdo.read()      # from the local dictionary (written by the master)
-            self.node.rpdo.read()
-            self.counts["operational"] += 1
+        state = self.node.nmt.state
+        if state == "OPERATIONAL" and not self._operational:
+            self._enter_operational()
+        elif state != "OPERATIONAL" and self._operational:
+            self._operational = False
+            self._go_safe(f"left operational by NMT command 0x{data[0]:02X} ({state})")
+
+    def _enter_operational(self) -> None:
+        network = self.network
+        assert network is not None  # connected in start()
+        for cob in (0x180 + self.node_id, 0x200 + self.node_id):
+            try:
+                network.unsubscribe(cob)
+            except KeyError:
+                pass
+        self.node.tpdo.read()      # from the local dictionary (written by the master)
+        self.node.rpdo.read()
+        self._operational = True
+        self.counts["operational"] += 1
+
+    def _on_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        """SDO write by the master: a consumer heartbeat entry (re)starts its monitoring."""
+        if index != CONSUMER_HB or subindex == 0:
+            return
+        value = int.from_bytes(bytes(data), "little")
+        producer, ms = (value >> 16) & 0xFF, value & 0xFFFF
+        with self._lock:
+            self._consumers.pop(subindex, None)
+            if producer and ms:        # node id 0 or time 0: the entry is not used
+                self._consumers[subindex] = _Consumer(producer, ms / 1000.0)
+        network = self.network
+        if producer and ms and network is not None:
+            try:
+                network.unsubscribe(0x700 + producer, self._on_producer_heartbeat)
+            except (KeyError, ValueError):
+                pass
+            network.subscribe(0x700 + producer, self._on_producer_heartbeat)
+
+    def _on_producer_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        producer, now, resumed = can_id - 0x700, time.monotonic(), False
+        with self._lock:
+            for c in self._consumers.values():
+                if c.producer == producer:
+                    c.last = now
+                    resumed |= c.timed_out
+                    c.timed_out = False
+        if resumed:
+            self.counts["heartbeat_resumed"] += 1
+            self._emcy(0, 0x00, bytes([producer]))
+
+    def _watch(self) -> None:
+        """The heartbeat consumer: a producer silent for its consumer time is an event."""
+        while not self._watch_stop.wait(WATCH_S):
+            now = time.monotonic()
+            with self._lock:
+                expired = [c for c in self._consumers.values() if c.last is not None
+                           and not c.timed_out and now - c.last > c.time_s]
+                for c in expired:
+                    c.timed_out = True
+            for c in expired:
+                self._heartbeat_event(c)
+
+    def _heartbeat_event(self, c: _Consumer) -> None:
+        self.counts["heartbeat_events"] += 1
+        self._emcy(EMCY_HEARTBEAT, 0x11, bytes([c.producer]))
+        reason = (f"heartbeat of node {c.producer} lost (consumer time "
+                  f"{c.time_s * 1000:.0f} ms)")
+        self._go_safe(reason)
+        behaviour = self._od(ERROR_BEHAVIOUR, 1, 0)
+        if behaviour in (0, 2) and self.node.nmt.state == "OPERATIONAL":
+            self.node.nmt.send_command(NMT_PRE_OPERATIONAL if behaviour == 0 else NMT_STOPPED)
+            self._operational = False
+
+    def _go_safe(self, reason: str) -> None:
+        """Outputs with error mode 1 (0x6443) take their error value (0x6444)."""
+        for channel, _ in self.outputs:
+            if self._od(AO_ERROR_MODE, channel, 1) != 1:
+                continue
+            value = self._od(AO_ERROR_VALUE, channel, 0)
+            self.out_raw = min(max(int(value), INT16[0]), INT16[1])
+            if self.error_since is None:
+                self.error_since, self.error_reason = time.monotonic(), reason
+            self.counts["error_value_applied"] += 1
+
+    def _od(self, index: int, subindex: int, default: int) -> int:
+        try:
+            return int(self.node.sdo[index][subindex].raw)
+        except (KeyError, canopen.SdoAbortedError):
+            return default
+
+    def _emcy(self, code: int, register: int, data: bytes) -> None:
+        try:
+            self.node.sdo[0x1001].raw = register
+            self.node.emcy.send(code, register, data.ljust(5, b"\0"))
+            self.counts["emcy_sent"] += 1
+        except Exception:  # noqa: BLE001 - the bus is gone: counted
+            self.counts["emcy_failed"] += 1
 
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
         self.counts["sync"] += 1
@@ -204,8 +330,14 @@ class CanopenSlave:
             value = values.get(name, math.nan)
             if not math.isfinite(value):
                 self.counts["bad_value"] += 1
-                self.node.emcy.send(0x5000, 0x01)
+                if channel not in self._bad_channels:
+                    self._bad_channels.add(channel)
+                    self._emcy(EMCY_HARDWARE, 0x21, bytes([channel]))
                 continue
+            if channel in self._bad_channels:
+                self._bad_channels.discard(channel)
+                if not self._bad_channels:
+                    self._emcy(0, 0x00, bytes([channel]))
             raw, clipped = scale.to_raw(value)
             self.counts["clipped"] += int(clipped)
             self.node.sdo[AI][channel].raw = raw
@@ -221,24 +353,27 @@ class CanopenSlave:
         if self.node.nmt.state != "OPERATIONAL":
             self.counts["rpdo_not_operational"] += 1
             return
-        channel, scale = self.outputs[0]
+        channel, _ = self.outputs[0]
         for var in pdo.map:
             if var.index == AO and var.subindex == channel:
                 raw = int(var.raw)
                 self.node.sdo[AO][channel].raw = raw
-                self._command = (scale.to_eng(raw), time.monotonic())
+                self.out_raw = raw
+                self.error_since, self.error_reason = None, ""
                 self.counts["rpdo"] += 1
 
     # --- plant loop -------------------------------------------------------------------
+    def applied_u(self) -> float:
+        """The plant input the physical output stands for (engineering units)."""
+        raw = self.out_raw
+        return self.u0 if raw is None else self.outputs[0][1].to_eng(raw)
+
+    @property
+    def u0(self) -> float:
+        return float(getattr(self.plant, "u0", 0.0))
+
     def step(self) -> None:
-        self._check_state()
-        cmd = self._command
-        if cmd is not None and time.monotonic() - cmd[1] <= self.command_timeout:
-            self.u = cmd[0]
-        elif cmd is not None:
-            self.counts["command_timeout_steps"] += 1
-            if self.on_timeout == "safe":
-                self.u = self.safe_u
+        self.u = self.applied_u()
         try:
             values = self.plant.step(self.u)
         except ValueError:
@@ -278,6 +413,7 @@ class CanopenSlave:
         return self.diagnostics()
 
     def stop(self) -> None:
+        self._watch_stop.set()
         self._stop_heartbeat()
         if self.network is not None and self._own_network:
             try:
@@ -287,40 +423,10 @@ class CanopenSlave:
 
     def diagnostics(self) -> dict[str, Any]:
         state = self.node.nmt.state if self.node is not None else None
-        return {"node": dict(self.counts), "state": state, "u": self.u}
+        return {"node": dict(self.counts), "state": state, "u": self.u,
+                "output_error": self.error_reason or None}
 
 
-def main(cfg: dict[str, Any], where: str, stop: threading.Event) -> int:
-    """``softplc io-node`` for ``protocol: canopen``; 0 after a clean stop, 2 bad config,
-    4 the bus could not be opened."""
-    from plc_runtime.config.schema import ConfigError
-
-    try:
-        slave = CanopenSlave(cfg, where, base=Path(where).resolve().parent)
-    except (ConfigError, ValueError) as exc:
-        print(f"{ERROR_PREFIX}{exc}", file=sys.stderr)
-        return 2
-
-    def ready() -> None:
-        print(f"io-node: running {slave.plant.__class__.__name__} as CANopen node "
-              f"{slave.node_id} ({slave.eds.name}) h={slave.h} speedup={slave.speedup} on "
-              f"{slave.bus}", flush=True)
-
-    try:
-        diag = slave.run(stop, on_ready=ready)
-    except (OSError, can_errors()) as exc:
-        print(f"{ERROR_PREFIX}the bus could not be opened: {type(exc).__name__}: {exc}; "
-              "exit 4",
-              file=sys.stderr, flush=True)
-        return 4
-    print(f"io-node: stopped {diag}", flush=True)
-    return 0
-
-
-def can_errors() -> type[BaseException]:
-    import can
-
-    return can.CanError
-
-
-__all__ = ["AI", "AO", "SLAVE_KEYS", "CanopenSlave", "main", "can_errors"]
+__all__ = ["AI", "AO", "CONSUMER_HB", "ERROR_BEHAVIOUR", "AO_ERROR_MODE", "AO_ERROR_VALUE",
+           "EMCY_HEARTBEAT", "EMCY_HARDWARE", "WATCH_S", "SLAVE_KEYS", "NOT_CANOPEN",
+           "CanopenSlave"]
