@@ -129,6 +129,56 @@ def test_staleness_raises_sensor_fault_and_holds_value(rig):
     assert image["sensor_fault"] is False and image["y"] == pytest.approx(0.31, abs=1e-7)
 
 
+def test_an_input_that_stops_is_one_loud_io_lost_event(rig, caplog):
+    import logging
+
+    drv, image, node, clock, codec = rig
+    send_pv(node, codec, 0.3, 0)
+    send_pv(node, codec, 0.1, 0, message="IO_AI2")
+    assert wait_for(lambda: drv.rx.counts["valid"] == 2)
+    drv.latch_inputs(image, 10.0, 0.1)
+    assert drv.io_health()["io_lost"] == []
+    clock.t += 0.6                                     # both silent for > 0.5 s
+    with caplog.at_level(logging.WARNING):
+        drv.latch_inputs(image, 10.6, 0.1)
+        drv.latch_inputs(image, 10.7, 0.1)             # still stale: no second event
+    lost = drv.io_health()["io_lost"]
+    assert len(lost) == 2 and all("t=10.6 s" in e for e in lost)
+    assert "node 1 message IO_AI1 (y) lost: no valid frame for 0.60 s" in lost[0]
+    assert lost[0].startswith("bus virtual:test_can_io_")
+    assert sum("lost: no valid frame" in r.getMessage() for r in caplog.records) == 2
+
+
+def test_a_broken_bus_connection_is_one_io_lost_event(caplog):
+    import logging
+
+    from plc_runtime.io.can.bus import ManagedBus
+
+    class Dying(can.BusABC):
+        def __init__(self, **kw):
+            super().__init__(channel="dying")
+            self.channel_info = "dying"
+
+        def send(self, msg, timeout=None):
+            pass
+
+        def _recv_internal(self, timeout):
+            raise OSError("server gone")
+
+    bus = ManagedBus({"interface": "virtual", "channel": "dying"}, name="t",
+                     bus_factory=Dying, backoff_initial=5.0)
+    drv = CanIO({"inputs": [{"var": "y", "message": "IO_AI1", "signal": "PV"}]}, "t", bus=bus)
+    try:
+        with caplog.at_level(logging.WARNING):
+            drv.open()
+            assert wait_for(lambda: drv.io_health()["io_lost"])
+        lost = drv.io_health()["io_lost"]
+        assert len(lost) == 1 and "connection lost (recv: OSError('server gone'))" in lost[0]
+        assert [r.getMessage() for r in caplog.records] == [f"can_io: {lost[0]}"]
+    finally:
+        drv.close()
+
+
 def test_safe_on_fault_and_non_finite_output():
     clock = FakeClock()
     channel = f"test_can_io_{next(_channels)}"

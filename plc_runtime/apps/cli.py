@@ -11,9 +11,10 @@ so a missing or broken one disables that subcommand
 Exit codes of ``run``: 0 the run ended normally; 1 a task faulted (watchdog or exception;
 the run went on with safe outputs); 2 invalid configuration or arguments (nothing was
 started); 3 the run could not start (a driver failed to open); 4 the I/O never came up
-(a driver's bus never opened or no valid input frame arrived: ``io_up`` false in its
-diagnostics; a warning is logged at once and a summary printed at the end); 130
-interrupted (Ctrl-C, after a clean shutdown).
+or was lost (a driver's bus never opened or no valid input frame arrived: ``io_up`` false
+in its diagnostics; or during the run a bus went away or a module stopped: ``io_lost`` not
+empty, also when the session otherwise completed; a warning is logged at once and a summary
+printed at the end); 130 interrupted (Ctrl-C, after a clean shutdown).
 """
 
 from __future__ import annotations
@@ -65,7 +66,7 @@ def _add_run(sub: Any) -> None:
         description="Run the tasks of a configuration on the simulated or the real-time "
                     "clock, print the diagnostics table at the end.",
         epilog="exit codes: 0 ok, 1 a task faulted, 2 invalid configuration, "
-               "3 could not start, 4 the I/O never came up, 130 interrupted")
+               "3 could not start, 4 the I/O never came up or was lost, 130 interrupted")
     p.add_argument("config", help="the YAML configuration file")
     clock = p.add_mutually_exclusive_group()
     clock.add_argument("--sim", dest="clock", action="store_const", const="sim",
@@ -271,11 +272,15 @@ def _exit_code(report: Any) -> int:
 
 
 def _io_summary(drivers: dict[str, dict[str, Any]]) -> bool:
-    """Print one line per driver whose I/O had problems; True if one never came up."""
+    """Print one line per driver whose I/O had problems; True if one never came up or
+    lost its I/O during the run."""
     down = False
     for name, diag in drivers.items():
         if not isinstance(diag, dict) or "io_up" not in diag:
             continue
+        for event in diag.get("io_lost") or ():
+            down = True
+            print(f"softplc: the I/O was lost: driver {name}: {event}", file=sys.stderr)
         if not diag["io_up"]:
             down = True
             print(f"softplc: I/O never came up: driver {name}: {diag.get('io_summary')}",

@@ -194,4 +194,17 @@ class RunReport:
         return "\n".join(lines)
 
 
-__all__ = ["SERIES", "TaskDiagnostics", "RunReport"]
+def io_lost_reason(ctx: Any) -> str:
+    """The first I/O loss the drivers of ``ctx``'s run reported ('' when none): what a
+    program adds to the reason of a step it ends on a sensor fault.  Duck-typed: a driver
+    says what it lost in its ``io_lost`` list (``plc_runtime.io.canopen``, ``.can``)."""
+    executor = getattr(ctx, "executor", None)
+    for task in getattr(executor, "tasks", None) or ():
+        for driver in getattr(task, "drivers", None) or ():
+            lost = getattr(driver, "io_lost", None)
+            if isinstance(lost, list) and lost:
+                return f"the I/O was lost: {getattr(driver, 'name', 'io')}: {lost[0]}"
+    return ""
+
+
+__all__ = ["SERIES", "TaskDiagnostics", "RunReport", "io_lost_reason"]

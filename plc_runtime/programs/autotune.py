@@ -103,6 +103,7 @@ from plc_runtime.config.schema import (
     get_var,
     key_path,
 )
+from plc_runtime.core.diagnostics import io_lost_reason
 from plc_runtime.core.program import Program, ScanContext
 from plc_runtime.programs.relauto import MODEL_KINDS, CheckpointWatch
 from plc_runtime.programs.session_faceplate import WAIT, SessionFaceplate
@@ -689,7 +690,10 @@ class AutotuneSession(SessionFaceplate, Program):
                                                                           else 1.0)))
 
     def _skip_to_report(self, ctx: ScanContext, note: str) -> None:
-        """A failure ends the session early with the parameters that were in force."""
+        """A failure ends the session early with the parameters that were in force; a
+        sensor fault names the I/O loss behind it, if a driver reported one."""
+        lost = io_lost_reason(ctx) if "sensor fault" in note else ""
+        note = f"{note} ({lost})" if lost else note
         self.abnormal_ends.append(note)
         self.plan = [self.plan[0], (FINISH, "")]
         self._next(ctx, note)

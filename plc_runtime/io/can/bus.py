@@ -118,13 +118,17 @@ class ManagedBus:
     def __init__(self, config: dict[str, Any] | None = None, *, name: str = "can",
                  backoff_initial: float = 0.1, backoff_max: float = 5.0,
                  recv_timeout: float = 0.05,
-                 bus_factory: Callable[..., can.BusABC] | None = None) -> None:
+                 bus_factory: Callable[..., can.BusABC] | None = None,
+                 on_lost: Callable[[str], None] | None = None) -> None:
         self.kwargs = bus_kwargs(config)
         self.name = name
         self.backoff_initial = float(backoff_initial)
         self.backoff_max = float(backoff_max)
         self.recv_timeout = float(recv_timeout)
         self._factory = bus_factory or can.Bus
+        #: called (receive thread) with the reason when an open connection breaks; it then
+        #: reports the loss instead of this class's own WARNING line
+        self.on_lost = on_lost
         self._bus: can.BusABC | None = None
         self._listeners: list[Callable[[can.Message], None]] = []
         self._stop = threading.Event()
@@ -228,7 +232,10 @@ class ManagedBus:
             self.stats["disconnects"] += 1
             self.last_error = f"recv: {exc!r}"
             self._outage_warned = True
-            LOG.warning("%s: connection lost (%r), reconnecting", self.name, exc)
+            if self.on_lost is not None:
+                self.on_lost(self.last_error)
+            else:
+                LOG.warning("%s: connection lost (%r), reconnecting", self.name, exc)
         threading.Thread(target=shutdown_quietly, args=(bus, 1.0), daemon=True).start()
 
     def _run(self) -> None:

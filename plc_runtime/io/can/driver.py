@@ -9,7 +9,10 @@ counted per kind (``unknown_id``, ``bad_dlc``, ``bad_checksum``, ``repeated_aliv
 Scan side: ``latch_inputs`` copies the newest samples into the image.  An input without a
 valid frame within its ``timeout`` (seconds, monotonic wall clock) is stale: its image value
 is held and the sensor-fault BOOL (``sensor_fault``, configurable) is True until fresh frames
-arrive; a lost bus connection makes every input stale.  ``publish_outputs`` sends each output
+arrive; a lost bus connection makes every input stale.  Lost I/O is loud: a bus connection
+that breaks, or an input message that was fresh and stops, is one WARNING at once naming the
+driver, the bus, the node, what was lost and when, and an event in ``io_lost`` (``softplc
+run`` exits 4).  ``publish_outputs`` sends each output
 frame every scan with the next alive counter.  Parameter downloads (``PARAM_DOWNLOAD``) are
 accepted only from configured node ids, inside configured ranges, and a mode request only if
 ``allow_mode`` is true; accepted ones go to image variables and ``poll_downloads()``.
@@ -40,8 +43,11 @@ configuration file; ``logs`` holds the processes' output.
 
 from __future__ import annotations
 
+import datetime
+import logging
 import math
 import queue
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -70,6 +76,8 @@ from plc_runtime.io.can.settings import (  # noqa: E402  (re-exported for caller
     OutputSpec,
     parse_can_io,
 )
+
+LOG = logging.getLogger(__name__)
 
 
 def config_error(where: str, reason: str) -> ConfigError:
@@ -181,6 +189,8 @@ class CanIO(IODriver):
         self._init_state()
         if self.bus is not None:
             self.bus.add_listener(self.rx.on_message)
+            if self.bus.on_lost is None:
+                self.bus.on_lost = self._bus_lost
 
     def _configure(self, cfg: CanIOSettings) -> None:
         """Take over the checked settings (``plc_runtime.io.can.settings``)."""
@@ -209,11 +219,31 @@ class CanIO(IODriver):
         self._dl_alive = AliveTracker()
         self._stale: dict[str, bool] = {i.var: True for i in self.inputs}
         self._stale_scans = 0
+        self.io_lost: list[str] = []
+        self._lost_lock = threading.Lock()
+        self._now = 0.0
         self._declared = False
 
     def _make_bus(self, bus_config: Any) -> ManagedBus:
         return ManagedBus(bus_config, name=self.name, backoff_initial=self._backoff[0],
-                          backoff_max=self._backoff[1])
+                          backoff_max=self._backoff[1], on_lost=self._bus_lost)
+
+    def _bus_text(self) -> str:
+        kw = self.bus.kwargs if self.bus is not None else {}
+        return f"{kw.get('interface')}:{kw.get('channel')}"
+
+    def _lost(self, what: str) -> None:
+        """One I/O-lost event: a WARNING at once and an entry of ``io_lost``."""
+        wall = datetime.datetime.now(datetime.UTC).strftime("%H:%M:%S UTC")
+        text = f"bus {self._bus_text()}: {what} at t={self._now:.1f} s ({wall})"
+        with self._lost_lock:
+            self.io_lost.append(text)
+        LOG.warning("%s: %s", self.name, text)
+
+    def _bus_lost(self, reason: str) -> None:
+        """The bus connection broke (the bus's receive thread): every input stale."""
+        self._lost(f"connection lost ({reason}); node {self.node_id}'s inputs held (sensor "
+                   "fault), reconnecting")
 
     # --- IODriver -------------------------------------------------------------------
     def open(self) -> None:
@@ -259,6 +289,7 @@ class CanIO(IODriver):
                     image.declare(var)
             self._declared = True
         t = self.clock()
+        self._now = now
         assert self.bus is not None  # opened
         connected = self.bus.connected
         fault = False
@@ -269,6 +300,10 @@ class CanIO(IODriver):
                 image[inp.var] = sample.values[inp.signal]
             else:
                 fault = True   # the image keeps the last value (held)
+                if connected and not self._stale[inp.var] and sample is not None:
+                    self._lost(f"node {self.node_id} message {inp.message} ({inp.var}) "
+                               f"lost: no valid frame for {t - sample.received:.2f} s "
+                               f"(timeout {inp.timeout:g} s); input held (sensor fault)")
             self._stale[inp.var] = not fresh
         if fault:
             self._stale_scans += 1
@@ -347,7 +382,7 @@ class CanIO(IODriver):
         if rejected:
             problems.append("rejected frames " + ", ".join(f"{k}={v}" for k, v in
                                                            sorted(rejected.items())))
-        return {"io_up": up, "io_summary": "; ".join(problems)}
+        return {"io_up": up, "io_lost": list(self.io_lost), "io_summary": "; ".join(problems)}
 
     # --- downloads --------------------------------------------------------------------
     def poll_downloads(self) -> list[Download]:

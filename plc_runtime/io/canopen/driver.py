@@ -52,9 +52,12 @@ manufacturer field names the channel and bytes 1-2 the object (0x6401 input, 0x6
 output; 0: input): an input channel with an active EMCY is faulted (held, sensor fault)
 until the module's error reset (code 0x0000).
 
-Shutdown (``close``): the executor has published the safe outputs; every commissioned
-module gets the NMT command of ``at_stop`` (stopped or pre-operational) before the bus is
-closed, so the modules apply their error values at once.
+Shutdown: the executor's last ``publish_outputs`` (the safe outputs, after the last scan:
+a publish with no ``latch_inputs`` before it) sends the safe RPDOs and SYNC and then the
+NMT command of ``at_stop`` (stopped or pre-operational) to every commissioned module, so
+the modules apply their error values at once, before the programs close (their reports may
+take longer than the modules' consumer time); ``close`` sends it if that publish did not
+happen, then closes the bus.
 """
 
 from __future__ import annotations
@@ -152,6 +155,8 @@ class CanopenIO(IODriver):
         self._now = 0.0                    # task time of the last scan
         self._next_hb = 0.0
         self._send_failures = 0           # consecutive failed sends (5: the bus is lost)
+        self._latched = False             # latch_inputs since the last publish_outputs
+        self._stopped_modules = False     # at_stop sent: the run is over
         self._settle_s = 2.0 * self.cfg.producer_ms / 1000.0
         self._stale_scans = 0
         self._declared = False
@@ -446,6 +451,10 @@ class CanopenIO(IODriver):
             mod.needs = True
 
     def _on_emcy(self, mod: _Module, err: Any) -> None:
+        if self._stopped_modules:            # the run is over: the modules went safe
+            LOG.info("%s: node %d EMCY 0x%04X after the end of the run", self.name,
+                     mod.spec.node_id, err.code)
+            return
         mod.counts["emcy"] += 1
         data = bytes(err.data or b"")
         channel = data[0] if data else 0
@@ -491,6 +500,7 @@ class CanopenIO(IODriver):
         return out
 
     def latch_inputs(self, image: ProcessImage, now: float, dt: float) -> None:
+        self._latched = True
         if not self._declared:
             for var in self.required_variables():
                 if var.name not in image:
@@ -575,10 +585,12 @@ class CanopenIO(IODriver):
 
     def publish_outputs(self, image: ProcessImage, now: float) -> None:
         """RPDO1 of each commissioned module, SYNC, and the runtime's heartbeat: the scan's
-        own liveness (no thread sends it)."""
+        own liveness (no thread sends it).  Without a latch before it, the executor's
+        end-of-run publish: the modules are stopped (``at_stop``) after it."""
+        final, self._latched = not self._latched, False
         faulted = bool(image.get(self.cfg.sensor_fault, False))
         network = self.network
-        if network is None or not self._bus_up:
+        if network is None or not self._bus_up or self._stopped_modules:
             self.counts["tx_bus_down"] += 1
             return
         for mod in self.modules:
@@ -591,6 +603,8 @@ class CanopenIO(IODriver):
             self._next_hb = t + self.cfg.master_ms / 1000.0
             self._send(partial(network.send_message, 0x700 + self.cfg.master_id,
                                bytes([OPERATIONAL])), "heartbeat")
+        if final:
+            self._stop_modules()
 
     def _send(self, fn: Callable[[], Any], what: str) -> None:
         try:
@@ -632,20 +646,27 @@ class CanopenIO(IODriver):
             self._thread.join(5.0)
             self._thread = None
         network = self.network
-        if network is not None and self._bus_up:
-            for mod in self.modules:
-                if mod.commissioned:
-                    try:
-                        mod.node.nmt.state = self.cfg.at_stop
-                        mod.counts["nmt_" + self.cfg.at_stop.lower()] += 1
-                    except Exception:  # noqa: BLE001 - the bus may be gone already
-                        mod.counts["nmt_stop_failed"] += 1
+        self._stop_modules()
         if network is not None and self._own_network:
             _disconnect_quietly(network)
             self.network = None
         if self.system is not None:
             self.system.stop()
             self.system = None
+
+    def _stop_modules(self) -> None:
+        """The end of the run: NMT ``at_stop`` to every commissioned module (once)."""
+        if self._stopped_modules or self.network is None or not self._bus_up:
+            return
+        self._stopped_modules = True
+        self._stop.set()                     # no re-commissioning from here on
+        for mod in self.modules:
+            if mod.commissioned:
+                try:
+                    mod.node.nmt.state = self.cfg.at_stop
+                    mod.counts["nmt_" + self.cfg.at_stop.lower().replace("-", "_")] += 1
+                except Exception:  # noqa: BLE001 - the bus may be gone already
+                    mod.counts["nmt_stop_failed"] += 1
 
     def module_state(self, mod: _Module, t: float) -> str:
         """The module's real state as the master knows it."""

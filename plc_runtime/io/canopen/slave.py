@@ -310,6 +310,10 @@ class CanopenSlave:
             return default
 
     def _emcy(self, code: int, register: int, data: bytes) -> None:
+        """Send an EMCY (not in STOPPED: CiA 301 allows only NMT there)."""
+        if self.node.nmt.state == "STOPPED":
+            self.counts["emcy_while_stopped"] += 1
+            return
         try:
             self.node.sdo[0x1001].raw = register
             self.node.emcy.send(code, register, data.ljust(5, b"\0"))
