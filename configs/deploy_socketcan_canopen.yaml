@@ -5,13 +5,20 @@
 #   sudo ip link set can0 type can bitrate 500000 && sudo ip link set can0 up
 #   softplc check configs/deploy_socketcan_canopen.yaml     # validate without running
 #   softplc run configs/deploy_socketcan_canopen.yaml --out out/plant
-#   candump can0                # NMT 000, SYNC 080, TPDO1 185, RPDO1 205, heartbeat 705
+#   candump can0     # NMT 000, SYNC 080, TPDO1 185, RPDO1 205, heartbeats 705 and 77F
 #
-# At start-up the master sets the module pre-operational, writes its producer heartbeat
-# (0x1017) and, with pdo: configure, maps TPDO1 <- 0x6401 (analog inputs) and RPDO1 ->
-# 0x6411 (analog outputs), transmission type 1 (synchronous), then starts it (operational)
-# and produces SYNC every scan.  A module configured by its vendor tool: pdo: as_configured
-# (the mapping of its EDS is taken as is, nothing is written).
+# At start-up the master sets the module pre-operational, checks its identity (0x1000,
+# 0x1018 vendor-id and product code against the EDS), writes by SDO and reads back its
+# producer heartbeat (0x1017), its consumer heartbeat for the runtime (0x1016: node 127,
+# 350 ms), its error behaviour (0x1029: pre-operational) and the pump's error mode / error
+# value (0x6443 / 0x6444: the image's safe value, 0 V), with pdo: configure maps TPDO1 <-
+# 0x6401 (analog inputs) and RPDO1 -> 0x6411 (analog outputs), transmission type 1
+# (synchronous), then starts it (operational).  Every scan sends the outputs and SYNC, and
+# every 100 ms the runtime's heartbeat (0x77F): if the runtime hangs, crashes or is killed,
+# the module drives the pump to 0 V by itself 350 ms later.  At the end of the run the
+# module is stopped (NMT stop).  A module configured by its vendor tool: pdo: as_configured
+# (its mapping is read from the module by SDO, nothing is mapped); a vendor DCF: dcf: FILE
+# instead of eds: (its values are written at commissioning).
 #
 # What to change:
 #   - the module: node_id, eds (the vendor's EDS file, relative to this file; default the
@@ -23,9 +30,10 @@
 #       Kvaser:    bus: {interface: kvaser, channel: 0, bitrate: 500000}
 #       slcan:     bus: {interface: slcan, channel: /dev/ttyACM0, bitrate: 500000}
 #     (SocketCAN sets the bitrate with `ip link`.)
-# A module that does not answer is loud (WARNING at once, retried every 1 s, inputs stale
-# -> sensor fault, summary at the end, exit 4 if it never came up); without can0 the run
-# cannot start (exit 3).
+# A module that does not answer, or is not the module of its EDS, is loud (WARNING at once,
+# retried every 1 s, inputs stale -> sensor fault, summary at the end, exit 4 if it never
+# came up); so is a missing can0 (the driver and the bus named, exit 4).  A module lost
+# during the run (heartbeat, restart, stop, bus) is a WARNING at once and exit 4.
 runtime:
   clock: realtime
   duration: 7200.0
@@ -42,7 +50,14 @@ io:
     bus: {interface: socketcan, channel: can0, bitrate: 500000}
     pdo: configure
     sync: true                # SYNC every scan (0x080), after the RPDOs
-    heartbeat: {producer_ms: 100, timeout: 0.35}   # module heartbeat; lost for 0.35 s -> fault
+    heartbeat:
+      producer_ms: 100        # the module's heartbeat (0x1017)
+      timeout: 0.35           # none for 0.35 s -> sensor fault, exit 4
+      master_id: 127          # the runtime's heartbeat 0x77F, sent by the scan
+      master_ms: 100
+      consumer_ms: 350        # the module's consumer time (0x1016): then the pump 0 V
+    error_behaviour: pre_operational   # 0x1029:1
+    at_stop: stopped          # NMT stop at the end of the run
     sdo_timeout: 1.0
     sensor_fault: sensor_fault
     safe_on_fault: true       # send the pump's safe value (0 V) while faulted

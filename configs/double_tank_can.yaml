@@ -4,11 +4,22 @@
 #
 # The can_io driver starts a python-can-remote server on 127.0.0.1 (a free port) and the
 # I/O node (softplc io-node configs/io_node_double_tank.yaml: the double tank in its own
-# process, in real time × speedup, reading PLC_AO1 and sending IO_AI1/IO_AI2), then the
+# process, in real time x speedup, reading PLC_AO1 and sending IO_AI1/IO_AI2), then the
 # runtime scans on the wall clock at the same speed-up. Every process is stopped at the end.
 # On real hardware: replace `system:` by `bus: {interface: socketcan, channel: can0}`
-# (see configs/can_io.yaml). The session is the one of configs/double_tank.yaml, without
-# the load disturbance (the node has no load input) and without a true model.
+# (see configs/can_io.yaml).
+#
+# The session is the one of configs/double_tank.yaml (same plant, setpoint, PI, design
+# Rel2Ch0 with the statistical noise stop, validation step, classic baseline, units), with
+# these differences, each for a reason:
+#   - clock: real time x 20 instead of simulated time (the node is a real-time process);
+#   - no load disturbance in the validation (the node has no load input) and no true
+#     model (no sim_plant driver to take it from): no nu-gap in the report;
+#   - level noise 1 mm at the node (io_node_double_tank.yaml) instead of 0.5 mm;
+#   - sensor_fault from the driver (a lost or stale frame holds the PID, aborts the
+#     experiment; the run then exits 4), pump initial 9.26 V (the node's operating point,
+#     so the first frames do not kick the tank), 10 consecutive overruns allowed (the
+#     shared wall clock) instead of 5.
 runtime:
   clock: realtime
   speedup: 20.0             # task time runs 20× faster than the wall clock
@@ -44,15 +55,18 @@ tasks:
         setpoint: 0.15
         pid: {K: 10.0, Ti: 50.0, u_min: 0.0, u_max: 22.0}
         autotune:
-          design: Rel2Ch2
+          design: Rel2Ch0
           relay_amplitude: 1.0
           gamma: 2.0
           noise_samples: 100
+          noise_min: 30
           y_min: 0.02
           y_max: 0.28
           timeout: 1500.0
         apply: auto
         tuning: pi
         classic: true
+        classic_rule: amigo
         validation: {step: 0.01, load: 0.0, window: 300.0, settle: 300.0}
+        units: {pv: m, cv: V}
         true_model: null

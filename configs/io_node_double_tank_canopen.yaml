@@ -8,7 +8,7 @@ node_id: 5
 plant:
   type: double_tank
   operating_level: 0.15 # m, lower tank
-  noise_sigma: 0.001    # m
+  noise_sigma: 0.0005   # m (0.5 mm level-sensor noise, as configs/double_tank.yaml)
 inputs:                 # 0x6401 channels: plant outputs, m <-> INTEGER16
   - {channel: 1, output: level_lower, scale: {raw: [-32767, 32767], eng: [-0.3, 0.3]}}
   - {channel: 2, output: level_upper, scale: {raw: [-32767, 32767], eng: [-0.3, 0.3]}}
