@@ -672,6 +672,8 @@ class CanopenIO(IODriver):
         """The module's real state as the master knows it."""
         if mod.counts["commissionings"] == 0:
             return "NOT COMMISSIONED" + (f" ({mod.last_error})" if mod.last_error else "")
+        if self._stopped_modules and mod.commissioned and not mod.lost:
+            return f"{self.cfg.at_stop} (by the runtime at the end of the run)"
         if not self._bus_up:
             return "BUS LOST"
         if mod.last_hb is not None and t - mod.last_hb > self.cfg.heartbeat_timeout:
