@@ -410,3 +410,22 @@ def test_an_eds_that_is_garbage_or_lacks_the_fail_safe_objects_is_a_config_error
         with pytest.raises(ConfigError, match=r"t.nodes\[0\].eds: " + match):
             CanopenIO({"nodes": [{"node_id": 5, "eds": name, "outputs": out}]}, "t",
                       base=tmp_path)
+
+
+def test_a_scan_slower_than_the_modules_consumer_time_is_a_config_error():
+    from plc_runtime.config.registry import build_executor
+    from plc_runtime.config.schema import parse_config
+
+    def cfg(interval, speedup=1.0):
+        return parse_config({
+            "runtime": {"clock": "realtime", "duration": 1.0, "speedup": speedup},
+            "image": [{"name": "u", "type": "REAL", "direction": "output", "safe": 0.0}],
+            "io": [{"type": "canopen_io", "bus": {"interface": "virtual", "channel": "x"},
+                    "nodes": [{"node_id": 5, "outputs": [{"var": "u", "channel": 1}]}]}],
+            "tasks": [{"name": "main", "interval": interval, "programs": [
+                {"type": "setpoint", "out": "u", "steps": [[0.0, 1.0]]}]}]}, source="t")
+
+    with pytest.raises(ConfigError, match=r"heartbeat.consumer_ms: 350 ms is not longer than "
+                                          r"the task's scan period \(500 ms of wall time\)"):
+        build_executor(cfg(0.5))
+    build_executor(cfg(0.5, speedup=10.0))        # 50 ms of wall time: fine

@@ -788,7 +788,17 @@ def make_canopen_io(params: dict[str, Any], where: str, build: Any = None) -> Ca
             if "logs" not in system and getattr(build.runtime, "out", None):
                 system["logs"] = str(Path(build.runtime.out) / "can")
             params = {**params, "system": system}
-    return CanopenIO(params, where, base=base, image=image)
+    drv = CanopenIO(params, where, base=base, image=image)
+    if build is not None and getattr(build.runtime, "clock", "sim") == "realtime":
+        scan_ms = 1000.0 * build.interval / float(getattr(build.runtime, "speedup", 1.0) or 1.0)
+        if scan_ms >= drv.cfg.consumer_ms:
+            from plc_runtime.config.schema import fail, key_path
+
+            raise fail(key_path(key_path(where, "heartbeat"), "consumer_ms"),
+                       f"{drv.cfg.consumer_ms} ms is not longer than the task's scan period "
+                       f"({scan_ms:g} ms of wall time): the modules would go safe between "
+                       "scans (the runtime's heartbeat is sent by the scan)")
+    return drv
 
 
 __all__ = ["LOG", "AI", "AO", "OPERATIONAL", "STATE_NAMES", "EMCY_HEARTBEAT", "RETRY_S",
