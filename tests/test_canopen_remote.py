@@ -264,3 +264,47 @@ def test_cia401_module_goes_to_its_error_value_when_the_runtime_is_sigkilled(tmp
         if runtime is not None and runtime.poll() is None:
             runtime.kill()
         stop_process(server)
+
+
+def test_the_bus_going_away_mid_run_is_one_loud_io_lost_event(tmp_path, caplog):
+    import logging
+
+    server, url = start_remote_server("co_buslost", log_path=tmp_path / "server.log")
+    scale = {"raw": [-32767, 32767], "eng": [-10.0, 10.0]}
+    module = CanopenSlave({"bus": {"interface": "remote", "channel": url}, "node_id": 7,
+                           "h": 0.01, "plant": {"type": "tf", "num": [1.0], "den": [1.0, 1.0]},
+                           "inputs": [{"channel": 1, "output": "y", "scale": scale}],
+                           "outputs": [{"channel": 1, "scale": scale}]}, "module")
+    module_stop = threading.Event()
+    th = threading.Thread(target=module.run, args=(module_stop,), daemon=True)
+    drv = CanopenIO({"bus": {"interface": "remote", "channel": url}, "sdo_timeout": 0.5,
+                     "nodes": [{"node_id": 7, "inputs": [{"var": "level", "channel": 1}],
+                                "outputs": [{"var": "pump", "channel": 1}]}]}, "lost")
+    image = ProcessImage([ImageVar("pump", "REAL", 0.0, "output", safe=0.0)])
+    stop, log = threading.Event(), []
+    scanner = None
+    try:
+        th.start()
+        assert wait_for(lambda: module.node is not None)
+        drv.open()
+        scanner = threading.Thread(target=_scan_loop, args=(drv, image, stop, log))
+        scanner.start()
+        assert wait_for(lambda: log and not log[-1][1]), drv.diagnostics()
+        with caplog.at_level(logging.WARNING):
+            stop_process(server)                           # the bus goes away
+            assert wait_for(lambda: drv.io_lost, 10), drv.diagnostics()
+            assert wait_for(lambda: log[-1][1], 5)          # inputs stale: sensor fault
+            time.sleep(0.5)
+        assert len(drv.io_lost) == 1 and drv.io_lost[0].startswith(f"bus remote:{url} lost")
+        assert "node(s) 7 unreachable" in drv.io_lost[0]
+        assert sum("lost" in r.getMessage() and "node 7" in r.getMessage()
+                   for r in caplog.records) <= 1           # no second line per node
+        assert drv.diagnostics()["nodes"]["7"]["state"] == "BUS LOST"
+    finally:
+        stop.set()
+        if scanner is not None:
+            scanner.join(5)
+        drv.close()
+        module_stop.set()
+        th.join(5)
+        stop_process(server)

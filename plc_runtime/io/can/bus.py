@@ -266,6 +266,26 @@ class ManagedBus:
                     self.last_error = f"listener: {exc!r}"
 
 
+class ReceiveErrors(can.Listener):
+    """A listener for a ``can.Notifier`` (the one of a ``canopen.Network``) that takes the
+    exceptions of its receive thread: ``on_error(exc)`` is called instead of the thread
+    dying with a traceback on stderr, and the thread pauses ``pause`` s before it tries the
+    bus again (until its owner stops the notifier)."""
+
+    def __init__(self, on_error: Callable[[Exception], None], pause: float = 0.1) -> None:
+        self._callback = on_error
+        self.pause = pause
+
+    def on_message_received(self, msg: can.Message) -> None:
+        """Frames are the other listeners' business."""
+
+    def on_error(self, exc: Exception) -> None:
+        try:
+            self._callback(exc)
+        finally:
+            time.sleep(self.pause)
+
+
 def shutdown_quietly(bus: can.BusABC, timeout: float) -> None:
     """Shut a bus down without hanging (python-can-remote waits for the server's close)."""
     done = threading.Event()
@@ -289,4 +309,4 @@ def shutdown_quietly(bus: can.BusABC, timeout: float) -> None:
 
 
 __all__ = ["LOG", "DEFAULT_BUS", "register_bus", "unregister_bus", "registered_bus",
-           "bus_kwargs", "ManagedBus", "shutdown_quietly"]
+           "bus_kwargs", "ManagedBus", "ReceiveErrors", "shutdown_quietly"]

@@ -79,7 +79,8 @@ import canopen
 
 from plc_runtime.core.image import ImageVar, ProcessImage
 from plc_runtime.core.program import IODriver
-from plc_runtime.io.can.bus import bus_kwargs, shutdown_quietly
+from plc_runtime.io.can.bus import ReceiveErrors, bus_kwargs
+from plc_runtime.io.canopen.network import disconnect_quietly
 from plc_runtime.io.canopen.settings import (
     CanopenSettings,
     ChannelSpec,
@@ -217,6 +218,9 @@ class CanopenIO(IODriver):
         return True
 
     def _attach(self, network: canopen.Network) -> None:
+        if network.notifier is not None:      # a dead bus: an event, not a thread traceback
+            network.notifier.add_listener(ReceiveErrors(
+                lambda exc: self._bus_lost(f"receive: {type(exc).__name__}: {exc}")))
         for mod in self.modules:
             self._add_node(network, mod)
         self.network = network
@@ -407,7 +411,7 @@ class CanopenIO(IODriver):
     def _reopen(self, network: canopen.Network | None) -> None:
         if network is not None:
             self.network = None
-            threading.Thread(target=_disconnect_quietly, args=(network,),
+            threading.Thread(target=disconnect_quietly, args=(network,),
                              daemon=True).start()
         if self._stop.wait(RETRY_S):
             return
@@ -648,7 +652,7 @@ class CanopenIO(IODriver):
         network = self.network
         self._stop_modules()
         if network is not None and self._own_network:
-            _disconnect_quietly(network)
+            disconnect_quietly(network)
             self.network = None
         if self.system is not None:
             self.system.stop()
@@ -742,20 +746,6 @@ def _bus_failure(network: canopen.Network | None) -> str:
     notifier = getattr(network, "notifier", None)
     exc = getattr(notifier, "exception", None)
     return "" if exc is None else f"receive: {type(exc).__name__}: {exc}"
-
-
-def _disconnect_quietly(network: canopen.Network) -> None:
-    """Disconnect without hanging on a dead connection (python-can-remote waits for the
-    server's close frame)."""
-    bus = network.bus
-    try:
-        if network.notifier is not None:
-            network.notifier.stop(0.5)
-    except Exception:  # noqa: BLE001 - already stopped
-        pass
-    if bus is not None:
-        shutdown_quietly(bus, 1.0)
-    network.bus = None
 
 
 def _configured(od: Any) -> list[Any]:

@@ -69,7 +69,8 @@ from plc_runtime.config.schema import (
     get_str,
     key_path,
 )
-from plc_runtime.io.can.bus import bus_kwargs, check_bus
+from plc_runtime.io.can.bus import ReceiveErrors, bus_kwargs, check_bus
+from plc_runtime.io.canopen.network import disconnect_quietly
 from plc_runtime.io.canopen.settings import INT16, MAX_CHANNELS, Scale, _scale, resolve_eds
 
 AI, AO = 0x6401, 0x6411
@@ -173,6 +174,8 @@ class CanopenSlave:
         if self.network is None:
             self.network = canopen.Network()
             self.network.connect(**bus_kwargs(self.bus))
+            if self.network.notifier is not None:    # a dead bus is counted, not a traceback
+                self.network.notifier.add_listener(ReceiveErrors(self._on_bus_error))
         self.node = canopen.LocalNode(self.node_id, str(self.eds))
         # our own heartbeat producer: canopen's uses bus.send_periodic, which
         # python-can-remote's server does not support with python-can 4.6
@@ -187,6 +190,9 @@ class CanopenSlave:
         threading.Thread(target=self._watch, name="canopen-consumer", daemon=True).start()
         self.node.nmt.send_command(0x81)    # reset: state INITIALISING, boot-up message
         self.node.nmt.send_command(0x80)    # pre-operational: heartbeat from 0x1017 starts
+
+    def _on_bus_error(self, exc: Exception) -> None:
+        self.counts["bus_errors"] += 1
 
     def _start_heartbeat(self, period_ms: int) -> None:
         """Producer heartbeat every ``period_ms`` (0 stops it): 0x700 + id, [NMT state]."""
@@ -420,10 +426,7 @@ class CanopenSlave:
         self._watch_stop.set()
         self._stop_heartbeat()
         if self.network is not None and self._own_network:
-            try:
-                self.network.disconnect()
-            except Exception:  # noqa: BLE001
-                pass
+            disconnect_quietly(self.network)
 
     def diagnostics(self) -> dict[str, Any]:
         state = self.node.nmt.state if self.node is not None else None
