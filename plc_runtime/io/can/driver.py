@@ -236,9 +236,9 @@ class CanIO(IODriver):
         """One I/O-lost event: a WARNING at once and an entry of ``io_lost``."""
         wall = datetime.datetime.now(datetime.UTC).strftime("%H:%M:%S UTC")
         text = f"bus {self._bus_text()}: {what} at t={self._now:.1f} s ({wall})"
+        LOG.warning("%s: %s", self.name, text)
         with self._lost_lock:
             self.io_lost.append(text)
-        LOG.warning("%s: %s", self.name, text)
 
     def _bus_lost(self, reason: str) -> None:
         """The bus connection broke (the bus's receive thread): every input stale."""

@@ -437,8 +437,8 @@ class CanopenIO(IODriver):
     def _lost(self, what: str) -> None:
         wall = datetime.datetime.now(datetime.UTC).strftime("%H:%M:%S UTC")
         text = f"{what} at t={self._now:.1f} s ({wall})"
-        self.io_lost.append(text)
         LOG.warning("%s: %s", self.name, text)
+        self.io_lost.append(text)
 
     # --- receive thread ---------------------------------------------------------------
     def _on_heartbeat(self, mod: _Module, state: int) -> None:
