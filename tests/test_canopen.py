@@ -429,3 +429,9 @@ def test_a_scan_slower_than_the_modules_consumer_time_is_a_config_error():
                                           r"the task's scan period \(500 ms of wall time\)"):
         build_executor(cfg(0.5))
     build_executor(cfg(0.5, speedup=10.0))        # 50 ms of wall time: fine
+
+
+def test_the_simulated_module_has_no_private_command_timeout():
+    with pytest.raises(ConfigError, match=r"m.command_timeout: a CANopen module has no "
+                                          r"command timeout of its own: the master configures"):
+        CanopenSlave({"node_id": 5, "command_timeout": 0.5}, "m")
