@@ -118,13 +118,17 @@ class ManagedBus:
     def __init__(self, config: dict[str, Any] | None = None, *, name: str = "can",
                  backoff_initial: float = 0.1, backoff_max: float = 5.0,
                  recv_timeout: float = 0.05,
-                 bus_factory: Callable[..., can.BusABC] | None = None) -> None:
+                 bus_factory: Callable[..., can.BusABC] | None = None,
+                 on_lost: Callable[[str], None] | None = None) -> None:
         self.kwargs = bus_kwargs(config)
         self.name = name
         self.backoff_initial = float(backoff_initial)
         self.backoff_max = float(backoff_max)
         self.recv_timeout = float(recv_timeout)
         self._factory = bus_factory or can.Bus
+        #: called (receive thread) with the reason when an open connection breaks; it then
+        #: reports the loss instead of this class's own WARNING line
+        self.on_lost = on_lost
         self._bus: can.BusABC | None = None
         self._listeners: list[Callable[[can.Message], None]] = []
         self._stop = threading.Event()
@@ -228,7 +232,10 @@ class ManagedBus:
             self.stats["disconnects"] += 1
             self.last_error = f"recv: {exc!r}"
             self._outage_warned = True
-            LOG.warning("%s: connection lost (%r), reconnecting", self.name, exc)
+            if self.on_lost is not None:
+                self.on_lost(self.last_error)
+            else:
+                LOG.warning("%s: connection lost (%r), reconnecting", self.name, exc)
         threading.Thread(target=shutdown_quietly, args=(bus, 1.0), daemon=True).start()
 
     def _run(self) -> None:
@@ -259,6 +266,26 @@ class ManagedBus:
                     self.last_error = f"listener: {exc!r}"
 
 
+class ReceiveErrors(can.Listener):
+    """A listener for a ``can.Notifier`` (the one of a ``canopen.Network``) that takes the
+    exceptions of its receive thread: ``on_error(exc)`` is called instead of the thread
+    dying with a traceback on stderr, and the thread pauses ``pause`` s before it tries the
+    bus again (until its owner stops the notifier)."""
+
+    def __init__(self, on_error: Callable[[Exception], None], pause: float = 0.1) -> None:
+        self._callback = on_error
+        self.pause = pause
+
+    def on_message_received(self, msg: can.Message) -> None:
+        """Frames are the other listeners' business."""
+
+    def on_error(self, exc: Exception) -> None:
+        try:
+            self._callback(exc)
+        finally:
+            time.sleep(self.pause)
+
+
 def shutdown_quietly(bus: can.BusABC, timeout: float) -> None:
     """Shut a bus down without hanging (python-can-remote waits for the server's close)."""
     done = threading.Event()
@@ -282,4 +309,4 @@ def shutdown_quietly(bus: can.BusABC, timeout: float) -> None:
 
 
 __all__ = ["LOG", "DEFAULT_BUS", "register_bus", "unregister_bus", "registered_bus",
-           "bus_kwargs", "ManagedBus", "shutdown_quietly"]
+           "bus_kwargs", "ManagedBus", "ReceiveErrors", "shutdown_quietly"]
