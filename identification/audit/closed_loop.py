@@ -1,0 +1,231 @@
+"""Closed-loop identification through the known PI, and the suggested retuning.
+
+Around each setpoint step the record is a closed-loop experiment with a known controller
+C (the PI in use, given or regressed from the record). The process P (FOTD or SOTD with
+delay, :class:`identification.models.Model`) is fitted so that the loop *simulated* with
+that C from the recorded setpoint reproduces the recorded PV and CV: the indirect
+approach (the SP is noise-free, so the measurement noise fed back through C does not bias
+P, as it biases a direct fit from CV to PV). The model is discretised exactly with
+:func:`identification.models.zoh_filters` (fractional delay included) and fitted with
+the worker's bounded Levenberg-Marquardt (:func:`identification.fit.levenberg_marquardt`)
+from a small grid of starts.
+
+The suggestion: AMIGO PI on the best model's FOTD equivalent (:mod:`identification.tuning`),
+its M_s on every model of the set (both structures on every step: the spread of the
+evidence), K lowered until the worst is at most :data:`MS_TARGET`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.signal import lfilter
+
+from ..fit import levenberg_marquardt
+from ..models import Model, zoh_filters
+from ..tuning import amigo, fotd_equivalent, sensitivity_peak
+
+MS_TARGET = 1.5
+"""Worst M_s over the model set the suggested PI is detuned to (the product's 1.4 design
+plus a margin for what the set does not cover)."""
+MIN_FIT = 0.8
+"""A step window whose fit (1 - residual/variance of PV and CV) is below this is not used."""
+MAX_WINDOW = 600
+"""Samples a step window is fitted on: a longer one is averaged down (the decimated
+period stays below Ti/20, so the PI's discretisation barely changes)."""
+PLAUSIBLE = 50.0
+"""A suggestion more than this factor away from the PI in use (K or Ti) is not trusted."""
+
+
+@dataclass
+class StepWindow:
+    """One setpoint step: index range, and the deviations from the values before it."""
+
+    start: int
+    stop: int
+    r: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+
+
+def step_windows(sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, h: float, sigma: float,
+                 length: float, max_steps: int = 3) -> list[StepWindow]:
+    """Windows from 30 s before each setpoint step (a change above 5 σ of the PV noise and
+    0.1 % of the PV range) to the next step or ``length`` s, largest steps first."""
+    dsp = np.diff(sp)
+    scale = max(5 * sigma, 1e-3 * float(np.ptp(pv)) or 1e-9)
+    idx = np.flatnonzero(np.abs(dsp) > scale) + 1
+    if idx.size == 0:
+        return []
+    order = sorted(idx, key=lambda k: -abs(dsp[k - 1]))[:max_steps]
+    pre = max(2, int(30.0 / h))
+    out = []
+    for k in sorted(order):
+        nxt = idx[idx > k]
+        stop = min(int(nxt[0]) if nxt.size else sp.size, k + int(length / h))
+        start = max(0, k - pre)
+        if stop - k < 20:
+            continue
+        base = slice(start, k)
+        out.append(StepWindow(start, stop, sp[start:stop] - sp[k - 1],
+                              pv[start:stop] - float(np.mean(pv[base])),
+                              cv[start:stop] - float(np.mean(cv[base]))))
+    return out
+
+
+def _pi_filter(K: float, Ti: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """u_k = K e_k + K h/Ti Σ_{j<k} e_j as a filter in z^-1 (numerator, denominator)."""
+    return K * np.array([1.0, h / Ti - 1.0]), np.array([1.0, -1.0])
+
+
+def _process_filter(m: Model, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """The ZOH-exact P(z^-1) including its whole-sample delay (numerator, denominator)."""
+    den = np.asarray(m.den, dtype=float)
+    a = den[1:] / den[0]
+    nums, dd, d = zoh_filters(a, m.delay, h)
+    n = a.size
+    b = np.zeros(n)
+    num = np.asarray(m.num, dtype=float) / den[0]
+    b[n - num.size:] = num
+    bz = sum(b[i] * nums[i] for i in range(n))
+    return np.concatenate((np.zeros(d), bz)), dd
+
+
+def closed_loop_response(m: Model, K: float, Ti: float, h: float, r: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """(y, u) of the loop P with the PI from the reference deviation r (zero start)."""
+    bp, ap = _process_filter(m, h)
+    bc, ac = _pi_filter(K, Ti, h)
+    num_l = np.convolve(bp, bc)
+    den_l = np.convolve(ap, ac)
+    size = max(num_l.size, den_l.size)
+    num_l = np.pad(num_l, (0, size - num_l.size))
+    den_cl = np.pad(den_l, (0, size - den_l.size)) + num_l
+    y = lfilter(num_l, den_cl, r)
+    u = lfilter(np.pad(np.convolve(bc, ap), (0, size - bc.size - ap.size + 1)), den_cl, r)
+    return y, u
+
+
+def _model(kind: str, p: np.ndarray) -> Model:
+    """FOTD (log Kp, log T, L) or SOTD (log Kp, log T1, log T2, L) in the worker's form."""
+    kp = float(np.exp(p[0]))
+    if kind == "fotd":
+        T = float(np.exp(p[1]))
+        return Model((kp / T,), (1.0, 1.0 / T), float(p[2]), "fotd")
+    T1, T2 = float(np.exp(p[1])), float(np.exp(p[2]))
+    return Model((kp / (T1 * T2),), (1.0, (T1 + T2) / (T1 * T2), 1.0 / (T1 * T2)),
+                 float(p[3]), "sotd")
+
+
+def _decimated(w: StepWindow, q: int) -> StepWindow:
+    """The window averaged over blocks of q samples (the reference: its block start)."""
+    n = (w.r.size // q) * q
+    return StepWindow(w.start, w.stop, w.r[:n:q].copy(),
+                      w.y[:n].reshape(-1, q).mean(axis=1), w.u[:n].reshape(-1, q).mean(axis=1))
+
+
+def fit_window(w: StepWindow, K: float, Ti: float, h: float, kind: str
+               ) -> tuple[Model, float] | None:
+    """The best model of ``kind`` for one window and its fit (None if none converges)."""
+    q = max(1, min(int(np.ceil(w.r.size / MAX_WINDOW)), int(0.05 * Ti / h)))
+    if q > 1:
+        w, h = _decimated(w, q), h * q
+    sy = float(np.std(w.y)) or 1.0
+    su = float(np.std(w.u)) or 1.0
+    dur = w.r.size * h
+    sign = float(np.sign(K)) or 1.0
+
+    def residuals(P: np.ndarray) -> np.ndarray:
+        out = np.empty((P.shape[0], 2 * w.r.size))
+        for i, p in enumerate(P):
+            m = _model(kind, p)
+            y, u = closed_loop_response(m, abs(K), Ti, h, w.r)
+            out[i, : w.r.size] = (w.y - y) / sy
+            out[i, w.r.size:] = (w.u - sign * u) / su
+        return np.nan_to_num(out, nan=1e6, posinf=1e6, neginf=-1e6)
+
+    gain0 = abs(float(np.ptp(w.y)) / max(float(np.ptp(w.u)), 1e-9)) or 1.0
+    lb = [np.log(gain0 / 100), np.log(h), 0.0]
+    ub = [np.log(gain0 * 100), np.log(10 * dur), 0.5 * dur]
+    if kind == "sotd":
+        lb.insert(2, np.log(h))
+        ub.insert(2, np.log(10 * dur))
+    best: tuple[np.ndarray, float] | None = None
+    for T0 in (0.02 * dur, 0.1 * dur):
+        for L0 in (2 * h, 0.04 * dur):
+            x0 = [np.log(gain0), np.log(T0), L0]
+            if kind == "sotd":
+                x0 = [np.log(gain0), np.log(T0), np.log(0.3 * T0), L0]
+            x, cost = levenberg_marquardt(residuals, np.array(x0), np.array(lb),
+                                          np.array(ub), max_eval=80)
+            if np.isfinite(cost) and (best is None or cost < best[1]):
+                best = (x, cost)
+    if best is None:
+        return None
+    fit = 1.0 - best[1] / (2 * w.r.size)
+    m = _model(kind, best[0])
+    if sign < 0:  # a reverse-acting loop: the process gain is negative
+        m = Model(tuple(-c for c in m.num), m.den, m.delay, m.kind)
+    return m, float(fit)
+
+
+def suggest_pi(models: list[Model], best: Model, current: tuple[float, float]
+               ) -> dict[str, Any] | None:
+    """AMIGO PI on ``best``, detuned until its worst M_s over ``models`` is at most
+    :data:`MS_TARGET`; None when no FOTD equivalent exists or the result lies more than
+    :data:`PLAUSIBLE` times away from the ``current`` (K, Ti)."""
+    try:
+        pi = amigo(fotd_equivalent(best))["pi"]
+    except (ValueError, ArithmeticError, KeyError):
+        return None
+    K, Ti = float(pi["K"]), float(pi["Ti"])
+    ratios = (abs(K / current[0]), Ti / current[1])
+    if not all(np.isfinite(x) and 1 / PLAUSIBLE <= x <= PLAUSIBLE for x in ratios):
+        return None
+    worst = max(sensitivity_peak(m, K, Ti) for m in models)
+    detuned = 1.0
+    while worst > MS_TARGET and detuned > 0.2:
+        detuned *= 0.9
+        worst = max(sensitivity_peak(m, K * detuned, Ti) for m in models)
+    return {"K": K * detuned, "Ti": Ti, "Ms_worst": float(worst), "Ms_best":
+            float(sensitivity_peak(best, K * detuned, Ti)), "method": "AMIGO PI" +
+            (f", K x {detuned:.2f} for M_s <= {MS_TARGET}" if detuned < 1 else ""),
+            "models": len(models)}
+
+
+def identify_closed_loop(sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, h: float,
+                         K: float, Ti: float, sigma: float) -> dict[str, Any] | None:
+    """Models from the setpoint steps of a record and the suggested PI (None: no step).
+
+    ``{"steps", "best": {kind, num, den, delay, fit}, "set": [...], "current_Ms",
+    "suggested"}``; ``suggested`` is None when no window fits well enough."""
+    wins = step_windows(sp, pv, cv, h, sigma, length=max(10 * Ti, 1200.0), max_steps=2)
+    if not wins:
+        return None
+    fitted: list[tuple[Model, float]] = []
+    for w in wins:
+        for kind in ("fotd", "sotd"):
+            got = fit_window(w, K, Ti, h, kind)
+            if got is not None:
+                fitted.append(got)
+    good = [(m, f) for m, f in fitted if f >= MIN_FIT]
+    out: dict[str, Any] = {"steps": len(wins), "fits": [round(f, 3) for _, f in fitted]}
+    if not good:
+        out.update(best=None, suggested=None, reason="no step window fitted well "
+                   f"(best fit {max((f for _, f in fitted), default=0):.2f} < {MIN_FIT})")
+        return out
+    best, fit = max(good, key=lambda mf: mf[1])
+    models = [m for m, _ in good]
+    out["best"] = {"kind": best.kind, **best.as_dict(), "fit": fit}
+    out["set"] = [{"kind": m.kind, **m.as_dict(), "fit": f} for m, f in good]
+    out["current_Ms"] = float(max(sensitivity_peak(m, K, Ti) for m in models))
+    out["suggested"] = suggest_pi(models, best, (K, Ti))
+    if out["suggested"] is None:
+        out["reason"] = "the identified models give no plausible PI"
+    return out
+
+
+__all__ = ["MS_TARGET", "MIN_FIT", "StepWindow", "step_windows", "closed_loop_response",
+           "fit_window", "suggest_pi", "identify_closed_loop"]

@@ -1,0 +1,349 @@
+"""The loop-performance indices of the audit, each from an established method.
+
+All take numpy arrays sampled at ``h`` seconds (error ``e = SP - PV``, ``pv``, ``cv``) and
+return plain floats or small dicts, JSON-ready. See docs/AUDIT.md for the engineer's view.
+
+- :func:`noise_sigma`: the measurement noise from the one-step difference of the PV.
+- :func:`saturation`: the share of time the CV sits at a limit, and the episodes.
+- :func:`oscillation`: the regularity test of Thornhill, Huang & Zhang (2003) on the error's
+  autocorrelation (period, strength, decay) and Hägglund's (1995) load-disturbance
+  detector (IAE between zero crossings above ``2 a / ω``), with the episodes it found.
+- :func:`horch`: Horch's (1999) cross-correlation test: the CV-PV cross-correlation of an
+  oscillating loop is odd (stiction) or even (tuning, external disturbance).
+- :func:`distortion`: the power at the second and third harmonic relative to the
+  fundamental of the PV's oscillation: a linear loop (tuning, a sinusoidal load) has none,
+  a sticky valve's limit cycle does (the same non-linearity that Choudhury's bicoherence
+  test looks for, measured on the oscillation's own harmonics).
+- :func:`idle_index`: Hägglund's (1999) idle index from the signs of the filtered CV and
+  PV increments where they move.
+- :func:`harris_index`: the Harris (1989) minimum-variance index from an AR model of the
+  error and the loop's delay in samples.
+- :func:`fit_pi`: the PI ``u = K (e + (1/Ti) ∫e dt) + u0`` regressed on the record (the
+  controller in use, when it is not given).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.signal import lfilter, welch
+
+
+def noise_sigma(pv: np.ndarray) -> float:
+    """σ of white measurement noise: std of the one-step difference over √2 (a slow
+    process barely moves in one sample; the product's variance estimator does the same)."""
+    d = np.diff(pv)
+    return float(np.std(d) / np.sqrt(2.0)) if d.size else 0.0
+
+
+def runs(mask: np.ndarray, min_len: int = 1) -> list[tuple[int, int]]:
+    """(start, stop) index pairs of the runs of True in ``mask`` at least ``min_len`` long."""
+    m = np.concatenate(([False], np.asarray(mask, dtype=bool), [False]))
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    pairs = edges.reshape(-1, 2)
+    return [(int(a), int(b)) for a, b in pairs if b - a >= min_len]
+
+
+def saturation(cv: np.ndarray, lo: float, hi: float, h: float) -> dict[str, Any]:
+    """The share of samples with the CV within 0.5 % of its span of a limit; the episodes
+    of at least 30 s at a limit (sample index ranges) and at which limit most of the time."""
+    tol = 0.005 * (hi - lo)
+    at_hi = cv >= hi - tol
+    at_lo = cv <= lo + tol
+    share = float(np.mean(at_hi | at_lo)) if cv.size else 0.0
+    episodes = runs(at_hi | at_lo, max(1, int(30.0 / h)))
+    return {"share": share, "share_high": float(np.mean(at_hi)) if cv.size else 0.0,
+            "share_low": float(np.mean(at_lo)) if cv.size else 0.0, "episodes": episodes}
+
+
+def autocorrelation(x: np.ndarray, max_lag: int) -> np.ndarray:
+    """Biased sample autocorrelation r(0..max_lag) of x (mean removed), via the FFT."""
+    x = x - x.mean()
+    n = x.size
+    size = 1 << int(np.ceil(np.log2(2 * n)))
+    f = np.fft.rfft(x, size)
+    acf = np.fft.irfft(f * np.conj(f), size)[: max_lag + 1]
+    return acf / acf[0] if acf[0] > 0 else np.zeros(max_lag + 1)
+
+
+def crosscorrelation(x: np.ndarray, y: np.ndarray, max_lag: int) -> np.ndarray:
+    """Normalised cross-correlation r_xy(k) = E[x(t) y(t+k)] for k = -max_lag..max_lag."""
+    x = x - x.mean()
+    y = y - y.mean()
+    n = x.size
+    size = 1 << int(np.ceil(np.log2(2 * n)))
+    c = np.fft.irfft(np.conj(np.fft.rfft(x, size)) * np.fft.rfft(y, size), size)
+    scale = np.sqrt(float(x @ x) * float(y @ y)) or 1.0
+    return np.concatenate((c[-max_lag:], c[: max_lag + 1])) / scale
+
+
+def _acf_crossings(r: np.ndarray) -> np.ndarray:
+    """Fractional lags where the ACF crosses zero (linear interpolation)."""
+    s = np.signbit(r)
+    k = np.flatnonzero(s[1:] != s[:-1])
+    return k + r[k] / (r[k] - r[k + 1])
+
+
+def oscillation(e: np.ndarray, h: float, omega: float | None = None,
+                amplitude: float | None = None, smooth: float = 1.0) -> dict[str, Any]:
+    """Is the error oscillating, at which period, how regularly, how strongly, decaying?
+
+    Thornhill et al. (2003): the zero crossings of the error's autocorrelation give the
+    period T_p (twice the spacing of crossings) and the regularity r = mean T_p / (3 σ T_p)
+    over up to 10 crossings (r > 1: a regular oscillation), on the error low-passed with the
+    time constant ``smooth`` (samples; about Ti/10) so that measurement noise does not make
+    crossings of its own. ``strength``: the ACF at its first peak
+    after the first crossing (1: a pure sinusoid); ``decay``: the ratio of its second peak
+    to the first (1: sustained; a damped mode of the loop decays).
+
+    Hägglund (1995): every half cycle of the error with IAE above ``2 a / ω`` is a load
+    event; ``a`` (acceptable amplitude) defaults to 3 noise σ and ω to 2π/T_p. ``events``:
+    their count per hour; ``episodes``: the index ranges of runs of events.
+    """
+    n = e.size
+    out: dict[str, Any] = {"period": None, "regularity": 0.0, "strength": 0.0,
+                           "decay": 0.0, "events_per_hour": 0.0, "episodes": []}
+    if n < 50:
+        return out
+    max_lag = min(n // 3, 20000)
+    r = autocorrelation(lowpass(e, smooth) if smooth > 1 else e, max_lag)
+    if r.size < 3 or r[1] <= 0:
+        return out
+    z = _acf_crossings(r[1:]) + 1
+    if z.size >= 3:
+        half = np.diff(z[:11])
+        periods = half[:-1] + half[1:]
+        tp = float(np.mean(periods))
+        sd = float(np.std(periods))
+        out["regularity"] = float(tp / (3 * sd)) if sd > 0 else 10.0
+        out["regularity"] = min(out["regularity"], 10.0)
+        out["period"] = tp * h
+        seg1 = r[int(np.ceil(z[1])): int(z[2]) + 1]
+        out["strength"] = float(seg1.max()) if seg1.size else 0.0
+        if z.size >= 5:
+            seg2 = r[int(np.ceil(z[3])): int(z[4]) + 1]
+            if seg2.size and out["strength"] > 0:
+                out["decay"] = float(max(seg2.max(), 0.0) / out["strength"])
+    w = omega or (2 * np.pi / out["period"] if out["period"] else None)
+    a = amplitude if amplitude is not None else 3.0 * noise_sigma(e)
+    if w and a > 0:
+        out.update(_haegglund(e, h, 2.0 * a / w))
+    return out
+
+
+def _haegglund(e: np.ndarray, h: float, iae_limit: float) -> dict[str, Any]:
+    """Hägglund's detector: half cycles (between zero crossings of e) with IAE > limit."""
+    s = np.signbit(e)
+    cross = np.concatenate(([0], np.flatnonzero(s[1:] != s[:-1]) + 1, [e.size]))
+    iae = np.add.reduceat(np.abs(e), cross[:-1]) * h
+    big = iae > iae_limit
+    hours = e.size * h / 3600.0
+    episodes: list[tuple[int, int]] = []
+    # an episode: at least 4 consecutive big half cycles (two periods of oscillation)
+    for a, b in runs(big, 4):
+        episodes.append((int(cross[a]), int(cross[b])))
+    return {"events_per_hour": float(big.sum() / hours) if hours > 0 else 0.0,
+            "iae_limit": float(iae_limit), "episodes": episodes}
+
+
+def bandpass(x: np.ndarray, period_samples: float) -> np.ndarray:
+    """x with the slow trend (a moving mean over 2 periods) removed: the oscillation."""
+    w = max(3, int(round(2 * period_samples)))
+    if x.size <= w:
+        return x - x.mean()
+    c = np.cumsum(np.concatenate(([0.0], x)))
+    trend = (c[w:] - c[:-w]) / w
+    pad_l = w // 2
+    trend = np.concatenate((np.full(pad_l, trend[0]), trend,
+                            np.full(x.size - trend.size - pad_l, trend[-1])))
+    return x - trend
+
+
+def horch(cv: np.ndarray, pv: np.ndarray, period_samples: float) -> dict[str, float]:
+    """Horch's test: zero crossings τ_l < 0 < τ_r of the CV-PV cross-correlation nearest
+    lag 0; ``oddness`` = |τ_r + τ_l| / (τ_r - τ_l): 0 for an even function, 1 for odd.
+    ``r0``: the cross-correlation at lag 0 (negative for a loop in feedback)."""
+    max_lag = max(3, int(period_samples))
+    u = bandpass(cv, period_samples)
+    y = bandpass(pv, period_samples)
+    c = crosscorrelation(u, y, max_lag)
+    mid = max_lag
+    s = np.signbit(c)
+    k = np.flatnonzero(s[1:] != s[:-1])
+    if k.size == 0:
+        return {"oddness": 0.0, "r0": float(c[mid])}
+    lags = k + c[k] / (c[k] - c[k + 1]) - mid
+    left = lags[lags < 0]
+    right = lags[lags >= 0]
+    if left.size == 0 or right.size == 0:
+        return {"oddness": 1.0, "r0": float(c[mid])}
+    tl, tr = float(left.max()), float(right.min())
+    return {"oddness": float(abs(tr + tl) / (tr - tl)) if tr > tl else 0.0,
+            "r0": float(c[mid])}
+
+
+def distortion(pv: np.ndarray, period_samples: float) -> float:
+    """(P₂ + P₃) / P₁: the power at the 2nd and 3rd harmonic of the oscillation over the
+    fundamental's, each above the spectrum's background (Welch, 8 periods a segment)."""
+    x = bandpass(pv, period_samples)
+    nper = int(min(x.size, max(64, 8 * period_samples)))
+    if x.size < 3 * period_samples or nper < 16:
+        return 0.0
+    f, p = welch(x, nperseg=nper, detrend="linear")
+    f0 = 1.0 / period_samples
+    df = f[1] - f[0]
+
+    def band(fc: float) -> float:
+        sel = np.abs(f - fc) <= max(1.5 * df, 0.08 * fc)
+        return float(p[sel].sum()) if sel.any() else 0.0
+
+    def background(fc: float) -> float:
+        sel = (np.abs(f - fc) > max(1.5 * df, 0.08 * fc)) & (np.abs(f - fc) <= 0.45 * f0)
+        width = np.sum(np.abs(f - fc) <= max(1.5 * df, 0.08 * fc))
+        return float(np.median(p[sel]) * width) if sel.any() else 0.0
+
+    # the fundamental: the spectral peak within ±30 % of 1/T_p
+    near = (f > 0.7 * f0) & (f < 1.3 * f0)
+    if not near.any():
+        return 0.0
+    f1 = float(f[near][np.argmax(p[near])])
+    p1 = band(f1) - background(f1)
+    if p1 <= 0:
+        return 0.0
+    harm = sum(max(band(k * f1) - background(k * f1), 0.0) for k in (2, 3)
+               if k * f1 < f[-1])
+    return float(harm / p1)
+
+
+def shape(e: np.ndarray, sigma: float, smooth: float, min_samples: int = 8
+          ) -> dict[str, Any]:
+    """Hägglund's (2011) shape analysis: each half cycle of the (low-passed) error between
+    zero crossings whose peak exceeds 4 noise σ is fitted by a half sine, a triangle (its
+    peak where the samples peak) and a square (a constant), by least squares. A sticky
+    valve makes triangles (slow loops) or squares (fast ones), a linear loop sines.
+    ``nonsine``: the share of those half cycles a triangle or a square fits better than
+    the sine by 10 % of its residual; ``half_cycles``: how many were judged."""
+    x = lowpass(e, smooth) if smooth > 1 else e
+    x = x - np.median(x)
+    s = np.signbit(x)
+    cross = np.flatnonzero(s[1:] != s[:-1]) + 1
+    judged = better = 0
+    for a, b in zip(cross[:-1], cross[1:], strict=False):
+        n = b - a
+        seg = np.abs(x[a:b])
+        if n < min_samples or seg.max() < 4 * sigma:
+            continue
+        tt = (np.arange(n) + 0.5) / n
+        k = int(np.argmax(seg))
+        tp = (k + 0.5) / n
+        tri = np.where(tt <= tp, tt / tp, (1 - tt) / max(1 - tp, 1e-9))
+        best_other = min(_ls_residual(seg, tri), _ls_residual(seg, np.ones(n)))
+        judged += 1
+        better += best_other < 0.9 * _ls_residual(seg, np.sin(np.pi * tt))
+    return {"nonsine": float(better / judged) if judged else 0.0, "half_cycles": judged}
+
+
+def _ls_residual(x: np.ndarray, basis: np.ndarray) -> float:
+    """Residual sum of squares of x against c · basis (c by least squares)."""
+    c = float(x @ basis) / float(basis @ basis)
+    r = x - c * basis
+    return float(r @ r)
+
+
+def lowpass(x: np.ndarray, tf_samples: float) -> np.ndarray:
+    """First-order low-pass with time constant ``tf_samples`` (exact for a held input)."""
+    a = float(np.exp(-1.0 / max(tf_samples, 1e-9)))
+    return np.asarray(lfilter([1 - a], [1, -a], x, zi=[a * x[0]])[0])
+
+
+def idle_index(cv: np.ndarray, pv: np.ndarray, sigma: float, scale_samples: float,
+               active: np.ndarray | None = None) -> dict[str, float]:
+    """Hägglund's idle index I = (t_pos - t_neg)/(t_pos + t_neg) of the filtered
+    increments of CV and PV (filter and increment over ``scale_samples``, about Ti/4),
+    counted where both move by more than their noise (``active``: also required True).
+    ``active_share``: the share of the record that counted."""
+    m = max(1, int(round(scale_samples)))
+    yf = lowpass(pv, m)
+    uf = lowpass(cv, m)
+    dy = yf[m:] - yf[:-m]
+    du = uf[m:] - uf[:-m]
+    if dy.size == 0:
+        return {"idle": 0.0, "active_share": 0.0}
+    # noise of a filtered increment: σ sqrt(2 (1-a)/(1+a)) for white noise
+    a = np.exp(-1.0 / m)
+    y_noise = sigma * np.sqrt(2 * (1 - a) / (1 + a))
+    u_noise = float(np.std(np.diff(uf))) * np.sqrt(m) + 1e-12
+    move = (np.abs(dy) > 4 * y_noise) & (np.abs(du) > 2 * u_noise)
+    if active is not None:
+        move &= active[m:]
+    prod = dy * du
+    pos = float(np.sum(move & (prod > 0)))
+    neg = float(np.sum(move & (prod < 0)))
+    if pos + neg == 0:
+        return {"idle": 0.0, "active_share": 0.0}
+    return {"idle": (pos - neg) / (pos + neg), "active_share": (pos + neg) / dy.size}
+
+
+def harris_index(e: np.ndarray, delay_samples: int, order: int = 25,
+                 max_samples: int = 20000) -> float:
+    """η = σ²_mv / σ²_e from an AR(``order``) model of the error (least squares): the
+    minimum variance is the noise variance times the sum of the first d squared impulse
+    response coefficients of 1/A (d = the delay in samples). 1: nothing better possible."""
+    x = e[-max_samples:] - np.mean(e[-max_samples:])
+    n = x.size
+    if n < 4 * order or float(x @ x) == 0.0:
+        return float("nan")
+    X = np.column_stack([x[order - k - 1: n - k - 1] for k in range(order)])
+    target = x[order:]
+    coef, *_ = np.linalg.lstsq(X, target, rcond=None)
+    resid = target - X @ coef
+    s2 = float(resid @ resid) / resid.size
+    d = max(1, int(delay_samples))
+    impulse = np.zeros(d)
+    impulse[0] = 1.0
+    psi = lfilter([1.0], np.concatenate(([1.0], -coef)), impulse)
+    return float(min(1.0, s2 * float(psi @ psi) / float(np.var(x))))
+
+
+def delay_estimate(cv: np.ndarray, pv: np.ndarray, max_lag: int, sign: float = 1.0) -> int:
+    """The loop's delay in samples: the first lag from 2 on where the cross-correlation of
+    the CV's and PV's increments, signed like the process gain (``sign``), reaches 30 % of
+    its peak over 2..max_lag (lags 0 and 1 carry the controller's own reaction to the
+    measurement noise). 1 when nothing stands out."""
+    du, dy = np.diff(cv), np.diff(pv)
+    if du.size < 2 * max_lag or not np.any(du):
+        return 1
+    c = sign * crosscorrelation(du, dy, max_lag)[max_lag:]
+    c[:2] = 0.0
+    k = int(np.argmax(c))
+    if c[k] <= 3.0 / np.sqrt(du.size):
+        return 1
+    hit = np.flatnonzero(c[: k + 1] >= 0.3 * c[k])
+    return int(hit[0]) if hit.size else 1
+
+
+def fit_pi(e: np.ndarray, cv: np.ndarray, h: float, usable: np.ndarray) -> dict[str, Any]:
+    """Least squares of cv on [e, h Σe, 1] where ``usable`` (CV off its limits): the PI
+    ``u = K e + (K/Ti) ∫e dt + u0``. ``fit``: R² of the regression (near 1: a PI in auto;
+    low: manual mode, another structure, or a CV that is not this loop's output)."""
+    if np.count_nonzero(usable) < 50:
+        return {"K": None, "Ti": None, "fit": 0.0}
+    ie = h * np.concatenate(([0.0], np.cumsum(e[:-1])))
+    # the integral restarts after a saturated stretch (conditional integration): use the
+    # longest usable run, where the sum is continuous
+    spans = runs(usable, 50)
+    a, b = max(spans, key=lambda ab: ab[1] - ab[0]) if spans else (0, e.size)
+    A = np.column_stack([e[a:b], ie[a:b], np.ones(b - a)])
+    coef, *_ = np.linalg.lstsq(A, cv[a:b], rcond=None)
+    resid = cv[a:b] - A @ coef
+    var = float(np.var(cv[a:b]))
+    fit = float(1 - np.var(resid) / var) if var > 0 else 0.0
+    K, ki = float(coef[0]), float(coef[1])
+    Ti = K / ki if ki != 0 and K != 0 and np.sign(ki) == np.sign(K) else None
+    return {"K": K, "Ti": Ti, "fit": fit}
+
+
+__all__ = ["noise_sigma", "runs", "saturation", "autocorrelation", "crosscorrelation",
+           "oscillation", "bandpass", "horch", "distortion", "shape", "lowpass", "idle_index",
+           "harris_index", "delay_estimate", "fit_pi"]

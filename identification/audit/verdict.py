@@ -1,0 +1,220 @@
+"""One loop's audit: the indices of a record, the verdict with its reason, the suggestion.
+
+:func:`audit_loop` takes the arrays of one closed-loop record (time in s, SP, PV, CV in %)
+and returns the ``loops[]`` entry of the audit JSON (without ``file``): ``verdict``,
+``reason`` (one line for the engineer), ``indices``, ``model`` (closed-loop identification
+where the record has setpoint steps) and ``suggested`` (the action: retune with a PI, or
+autotune with the relay experiment, or service the valve, ...), plus ``episodes`` (sample
+index ranges of what was detected, for the trend figure).
+
+The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.md):
+
+1. ``insufficient``: shorter than ``min_duration`` or than 10 Ti, sampled more coarsely
+   than Ti/``min_samples_per_ti``, CV constant, or no excitation (no setpoint step and the
+   low-passed CV moving less than ``min_excitation`` times its noise);
+2. ``saturated``: the CV at a limit for more than ``saturated_share`` of the time;
+3. an oscillation (Thornhill's regularity above ``regularity`` and ACF strength above
+   ``strength``, or half cycles above 4 σ shaped like a sticky valve's):
+   ``stiction`` when Hägglund's shape test finds ``nonsine`` of its half cycles non-
+   sinusoidal, ``disturbance`` when it is sustained (ACF decay above ``sustained``) and
+   sinusoidal, else ``aggressive`` (a damped mode of the loop itself);
+4. ``aggressive`` when the identified model gives the PI in use M_s above ``ms_aggressive``;
+5. ``sluggish`` when the Harris index is below ``harris_sluggish`` (the error is
+   predictable far beyond the delay: a faster loop would remove it) or the identified
+   model's AMIGO PI has an integral gain K/Ti above ``ki_sluggish`` times the one in use;
+6. ``ok``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from . import indices as ix
+from .closed_loop import identify_closed_loop
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """The decision's limits (chosen on the tuning seeds of benchmarks/audit_accuracy.py;
+    the accuracy is reported on other seeds)."""
+
+    min_duration: float = 1800.0
+    min_samples_per_ti: float = 3.0
+    min_excitation: float = 3.0
+    saturated_share: float = 0.2
+    regularity: float = 1.0
+    strength: float = 0.2
+    nonsine: float = 0.8
+    stiction_half_cycles: int = 8
+    sustained: float = 0.8
+    ms_aggressive: float = 2.2
+    harris_sluggish: float = 0.15
+    ki_sluggish: float = 3.0
+
+
+DEFAULT = Thresholds()
+
+
+def _pi_in_use(e: np.ndarray, cv: np.ndarray, h: float, usable: np.ndarray,
+               K: float | None, Ti: float | None) -> dict[str, Any]:
+    """The PI: given (``source: given``) or regressed from the record (``regressed``)."""
+    reg = ix.fit_pi(e, cv, h, usable)
+    if K is not None and Ti is not None:
+        return {"K": float(K), "Ti": float(Ti), "source": "given", "regression": reg}
+    return {"K": reg["K"], "Ti": reg["Ti"], "source": "regressed", "fit": reg["fit"]}
+
+
+def _insufficient(duration: float, h: float, pi: dict[str, Any], cv: np.ndarray,
+                  th: Thresholds) -> str | None:
+    """Why the record cannot be judged (None: it can)."""
+    if np.ptp(cv) == 0:
+        return "the CV is constant (manual mode or a frozen signal)"
+    if pi["K"] is None or pi["Ti"] is None or not pi["Ti"] > 0:
+        return ("the CV does not follow a PI of the error (manual mode?); give --K and --Ti"
+                " if the controller is known")
+    if pi["source"] == "regressed" and pi.get("fit", 0) < 0.9:
+        return (f"the CV follows a PI of the error only loosely (R² {pi['fit']:.2f}): "
+                "manual mode or another controller; give --K and --Ti")
+    ti = float(pi["Ti"])
+    if h > ti / th.min_samples_per_ti:
+        return (f"sampled every {h:g} s, too coarse for a loop with Ti = {ti:.3g} s (need "
+                f"at most Ti/{th.min_samples_per_ti:g} = {ti / th.min_samples_per_ti:.3g} s)")
+    need = max(th.min_duration, 10 * ti)
+    if duration < need:
+        return f"record of {duration / 60:.3g} min, need at least {need / 60:.3g} min"
+    return None
+
+
+def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
+               cv_limits: tuple[float, float] = (0.0, 100.0), K: float | None = None,
+               Ti: float | None = None, th: Thresholds = DEFAULT) -> dict[str, Any]:
+    """The audit of one record (see the module doc)."""
+    h = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    duration = float(t[-1] - t[0]) if t.size else 0.0
+    lo, hi = cv_limits
+    e = sp - pv
+    sat = ix.saturation(cv, lo, hi, h or 1.0)
+    usable = ~((cv >= hi - 0.005 * (hi - lo)) | (cv <= lo + 0.005 * (hi - lo)))
+    pi = _pi_in_use(e, cv, h or 1.0, usable, K, Ti)
+    indices: dict[str, Any] = {"samples": int(t.size), "h": h, "duration": duration,
+                               "saturation": sat["share"], "controller": pi}
+    result: dict[str, Any] = {"indices": indices, "model": None, "suggested": None,
+                              "episodes": {"saturation": sat["episodes"]}}
+    why = _insufficient(duration, h, pi, cv, th) if t.size >= 50 else "fewer than 50 samples"
+    if why:
+        return _done(result, "insufficient", why, {"action": "record longer or check the "
+                                                   "export, then audit again"})
+    ti = float(pi["Ti"])
+    kc = float(pi["K"])
+    sigma = ix.noise_sigma(pv)
+    smooth = max(1.0, ti / (10 * h))
+    osc = ix.oscillation(e, h, smooth=smooth)
+    tp = (osc["period"] or 4 * ti) / h
+    shp = ix.shape(e, sigma, smooth)
+    delay = ix.delay_estimate(cv, pv, int(min(max(20, 2 * ti / h), 600)), float(np.sign(kc)))
+    indices.update(noise_sigma=sigma, oscillation={k: v for k, v in osc.items()
+                                                   if k != "episodes"},
+                   shape=shp, horch=ix.horch(cv, pv, tp), delay_samples=delay,
+                   harris=ix.harris_index(e, delay))
+    result["episodes"]["oscillation"] = osc["episodes"]
+    lp = ix.lowpass(cv, max(2.0, ti / (2 * h)))
+    cv_noise = abs(kc) * sigma + 1e-12
+    excitation = float((np.percentile(lp, 99) - np.percentile(lp, 1)) / cv_noise)
+    indices["excitation"] = excitation
+    cl = identify_closed_loop(sp, pv, cv, h, kc, ti, sigma)
+    indices["setpoint_steps"] = cl["steps"] if cl else 0
+    if cl and cl.get("best"):
+        result["model"] = {k: cl[k] for k in ("best", "set", "current_Ms", "fits", "steps")}
+    verdict, reason = _decide(indices, osc, shp, sat, cl, kc, ti, th)
+    result["suggested"] = _suggestion(verdict, cl, osc, sat)
+    return _done(result, verdict, reason, result["suggested"])
+
+
+def _oscillating(osc: dict[str, Any], shp: dict[str, Any], ti: float,
+                 th: Thresholds) -> bool:
+    regular = (osc["regularity"] > th.regularity and osc["strength"] > th.strength
+               and osc["period"] is not None)
+    sticky = (shp["half_cycles"] >= th.stiction_half_cycles and shp["nonsine"] >= th.nonsine
+              and osc["regularity"] > th.regularity)
+    return bool(regular or sticky)
+
+
+def _decide(ind: dict[str, Any], osc: dict[str, Any], shp: dict[str, Any],
+            sat: dict[str, Any], cl: dict[str, Any] | None, kc: float, ti: float,
+            th: Thresholds) -> tuple[str, str]:
+    """(verdict, reason) from the indices, in the module doc's order."""
+    if sat["share"] > th.saturated_share:
+        side = "high" if sat["share_high"] >= sat["share_low"] else "low"
+        return "saturated", (f"CV at its {side} limit {100 * sat['share']:.0f} % of the time "
+                             f"(> {100 * th.saturated_share:.0f} %)")
+    if _oscillating(osc, shp, ti, th):
+        period = osc["period"] or 0.0
+        if (shp["half_cycles"] >= th.stiction_half_cycles and shp["nonsine"] >= th.nonsine):
+            return "stiction", (f"oscillation, period {period:.0f} s, "
+                                f"{100 * shp['nonsine']:.0f} % of {shp['half_cycles']} half "
+                                "cycles triangular/square (sticky valve shape), Horch "
+                                f"oddness {ind['horch']['oddness']:.2f}")
+        if osc["decay"] >= th.sustained:
+            return "disturbance", (f"sustained sinusoidal oscillation, period {period:.0f} s "
+                                   f"(ACF strength {osc['strength']:.2f}, decay "
+                                   f"{osc['decay']:.2f}): it enters from outside the loop")
+        return "aggressive", (f"poorly damped oscillation of the loop, period {period:.0f} s "
+                              f"(ACF strength {osc['strength']:.2f}, decaying "
+                              f"{osc['decay']:.2f} per period)")
+    steps = cl is not None and cl.get("best") is not None
+    if steps and cl is not None and cl["current_Ms"] > th.ms_aggressive:
+        return "aggressive", (f"the PI in use has M_s {cl['current_Ms']:.2f} on the "
+                              f"identified model (> {th.ms_aggressive:g})")
+    if ind["excitation"] < th.min_excitation and not ind["setpoint_steps"]:
+        return "insufficient", (f"no setpoint change and the CV moves only "
+                                f"{ind['excitation']:.1f} times its noise: nothing to judge")
+    sug = (cl or {}).get("suggested")
+    if sug and (sug["K"] / sug["Ti"]) / (kc / ti) > th.ki_sluggish:
+        return "sluggish", (f"integral gain K/Ti {kc / ti:.3g} is "
+                            f"{(sug['K'] / sug['Ti']) / (kc / ti):.1f} times below what the "
+                            "identified model allows")
+    harris = ind["harris"]
+    if np.isfinite(harris) and harris < th.harris_sluggish:
+        return "sluggish", (f"Harris index {harris:.2f} (< {th.harris_sluggish:g}): the error "
+                            f"stays predictable long after the delay "
+                            f"({ind['delay_samples']} samples)")
+    return "ok", "no oscillation, saturation or sluggishness found" + (
+        f"; M_s {cl['current_Ms']:.2f} on the identified model" if steps and cl else "")
+
+
+def _suggestion(verdict: str, cl: dict[str, Any] | None, osc: dict[str, Any],
+                sat: dict[str, Any]) -> dict[str, Any] | None:
+    """What to do about the loop (None for ok)."""
+    if verdict == "ok":
+        return None
+    if verdict == "stiction":
+        return {"action": "service the valve (stiction); retune only afterwards"}
+    if verdict == "saturated":
+        return {"action": "check the valve's size and the operating point: the CV sits at "
+                          "a limit"}
+    if verdict == "disturbance":
+        return {"action": f"find the source oscillating with period {osc['period']:.0f} s "
+                          "(an upstream loop, a cycling utility); the loop itself is fine"}
+    sug = (cl or {}).get("suggested")
+    if sug:
+        return {"action": f"retune: K {sug['K']:.4g}, Ti {sug['Ti']:.4g} s", **sug}
+    return {"action": "autotune with the relay experiment (softplc run with an autotune "
+                      "session): the record has no setpoint step to identify from"
+            if not cl else "autotune with the relay experiment: "
+            + str(cl.get("reason", "the setpoint steps do not identify the process"))}
+
+
+def _done(result: dict[str, Any], verdict: str, reason: str,
+          suggested: dict[str, Any] | None) -> dict[str, Any]:
+    result["verdict"], result["reason"], result["suggested"] = verdict, reason, suggested
+    return result
+
+
+def thresholds_dict(th: Thresholds = DEFAULT) -> dict[str, Any]:
+    return asdict(th)
+
+
+__all__ = ["Thresholds", "DEFAULT", "audit_loop", "thresholds_dict"]
