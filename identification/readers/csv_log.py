@@ -30,6 +30,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import re
 from datetime import datetime
 
 import numpy as np
@@ -48,7 +49,10 @@ AMBIGUOUS_TIME_STEP = 10.0
 EPOCH_THRESHOLD = 1e8
 """A first time stamp beyond this (s, about three years) is an absolute (epoch) time."""
 _DATE_FORMATS = ("%d.%m.%Y %H:%M:%S.%f", "%d.%m.%Y %H:%M:%S", "%Y/%m/%d %H:%M:%S.%f",
-                 "%Y/%m/%d %H:%M:%S", "%d/%m/%Y %H:%M:%S.%f", "%d/%m/%Y %H:%M:%S")
+                 "%Y/%m/%d %H:%M:%S", "%d/%m/%Y %H:%M:%S.%f", "%d/%m/%Y %H:%M:%S",
+                 # historian exports: US dates with AM/PM, minute-resolution stamps
+                 "%m/%d/%Y %I:%M:%S.%f %p", "%m/%d/%Y %I:%M:%S %p", "%m/%d/%Y %I:%M %p",
+                 "%d.%m.%Y %H:%M", "%Y/%m/%d %H:%M", "%d/%m/%Y %H:%M")
 
 
 def _lines(path: str) -> list[tuple[int, str]]:
@@ -103,7 +107,13 @@ def _number(s: str, decimal: str) -> float:
     s = s.strip().strip('"')
     if decimal == ",":
         s = s.replace(",", ".")
-    return float(s)
+    try:
+        return float(s)
+    except ValueError:
+        return _grouped_number(s, decimal)
+
+
+_last_format: list[str] = []
 
 
 def _timestamp(s: str) -> datetime | None:
@@ -112,11 +122,13 @@ def _timestamp(s: str) -> datetime | None:
         return datetime.fromisoformat(s)
     except ValueError:
         pass
-    for fmt in _DATE_FORMATS:
+    for fmt in _last_format + list(_DATE_FORMATS):
         try:
-            return datetime.strptime(s.replace(",", "."), fmt)
+            ts = datetime.strptime(s.replace(",", "."), fmt)
         except ValueError:
             continue
+        _last_format[:] = [fmt]  # the same export writes every stamp alike
+        return ts
     return None
 
 
@@ -147,6 +159,7 @@ def _time_column(path: str, col: Column, cells: list[tuple[int, str]], decimal: 
         except TypeError:
             raise LogError(path, "timestamps mix time zones and local times", hline) from None
         meta.update(t_origin=t0.isoformat(), time_format="timestamp", time_unit="s")
+        meta.update(_stamp_resolution(stamps))
         return t, meta
     scale, unit = time_scale(col, time_unit, path, hline)
     vals = np.empty(len(cells))
@@ -175,15 +188,17 @@ def _time_column(path: str, col: Column, cells: list[tuple[int, str]], decimal: 
 
 def read_csv(path: str, t: str | None = None, u: str | None = None, y: str | None = None,
              time_unit: str | None = None, sep: str | None = None, decimal: str | None = None,
-             **options: object) -> Experiment:
+             skip_rows: int | None = None, **options: object) -> Experiment:
     """Read a CSV log or trend export into an :class:`Experiment` (not yet validated).
 
     ``t``/``u``/``y`` map columns (name or 1-based number), ``time_unit`` overrides the
-    header's; reader options meant for other formats (``dbc``, ``allow_incomplete``) are
-    ignored."""
+    header's; ``skip_rows`` skips that many lines before the header (else a preamble is
+    detected, see :func:`_historian_layout`); reader options meant for other formats
+    (``dbc``, ``allow_incomplete``) are ignored."""
     lines = _lines(path)
     if not lines:
         raise LogError(path, "empty file (no header)")
+    lines, layout = _historian_layout(path, lines, sep, skip_rows)
     hline, htext = lines[0]
     first = lines[1][1] if len(lines) > 1 else None
     if sep is None:
@@ -251,8 +266,137 @@ def read_csv(path: str, t: str | None = None, u: str | None = None, y: str | Non
         meta["units"] = units
     if sep != "," or decimal != ".":
         meta["csv"] = {"separator": sep, "decimal": decimal}
+    if layout:
+        meta["layout"] = layout
     return Experiment(arrays["t"], arrays["u"], arrays["y"], phase, {"import": meta}, path,
                       extra)
+
+
+# --- historian export shapes -----------------------------------------------------------------
+_GROUPED = {".": re.compile(r"^[+-]?\d{1,3}([,' \u202f\u00a0]\d{3})+(\.\d*)?$"),
+            ",": re.compile(r"^[+-]?\d{1,3}([.' \u202f\u00a0]\d{3})+(\.\d*)?$")}
+"""A number with thousands separators (1,234.5; 1'234.5; 1 234.5; with a decimal comma
+1.234,5 arrives here as 1.234.5 and its last dot is the decimal mark)."""
+
+
+def _grouped_number(s: str, decimal: str) -> float:
+    """``s`` with its thousands separators removed; ValueError if it is not such a number."""
+    if decimal == ",":  # "1.234,5" became "1.234.5": all dots but the last group the mark
+        head, dot, tail = s.rpartition(".")
+        if dot and _GROUPED[","].match(head + ("" if len(tail) != 3 else "")) and (
+                len(tail) != 3 or head.count(".") >= 1):
+            return float(head.replace(".", "").replace("'", "").replace(" ", "") + "." + tail)
+    elif _GROUPED["."].match(s):
+        return float(re.sub(r"[,' \u202f\u00a0]", "", s))
+    raise ValueError(f"not a number: {s!r}")
+
+
+def _stamp_resolution(stamps: list[datetime]) -> dict[str, object]:
+    """meta ``time_resolution`` (s) when every stamp is on a whole minute (or second)."""
+    if all(ts.second == 0 and ts.microsecond == 0 for ts in stamps):
+        return {"time_resolution": 60.0}
+    if all(ts.microsecond == 0 for ts in stamps):
+        return {"time_resolution": 1.0}
+    return {}
+
+
+def _cells(line: str, sep: str) -> list[str]:
+    return next(csv.reader([line], delimiter=sep), [])
+
+
+def _is_value(cell: str) -> bool:
+    c = cell.strip().strip('"')
+    if not c:
+        return False
+    try:
+        float(c.replace(",", "."))
+        return True
+    except ValueError:
+        pass
+    try:
+        _grouped_number(c, ".")
+        return True
+    except ValueError:
+        return _timestamp(c) is not None
+
+
+def _data_like(cells: list[str]) -> bool:
+    """A sample row: a time (number or stamp) first and mostly numbers."""
+    if len(cells) < 2 or not _is_value(cells[0]):
+        return False
+    return sum(_is_value(c) for c in cells[1:]) >= max(1, (len(cells) - 1) // 2)
+
+
+def _units_like(cells: list[str]) -> bool:
+    """A units row under the header: short texts such as s, %, °C, degC, m3/h, bar."""
+    texts = [c.strip().strip('"') for c in cells]
+    return (any(texts) and not any(_is_value(c) for c in texts if c)
+            and all(len(c) <= 12 for c in texts))
+
+
+MAX_PREAMBLE = 50
+"""Lines searched for the header of a historian export (its preamble: server, tags, ...)."""
+
+
+def _historian_layout(path: str, lines: list[tuple[int, str]], sep: str | None,
+                      skip_rows: int | None) -> tuple[list[tuple[int, str]], dict[str, object]]:
+    """The lines from the header on, without a units row and trailer lines; and what was
+    removed (meta ``layout``). ``skip_rows``: lines (of the file) before the header.
+
+    Without ``skip_rows`` the header is the line above the first sample row (a units row
+    in between is recognised) when that is not the first line: the lines above it are a
+    preamble. Lines after the last sample whose first cell is not a time are a trailer
+    (``End of data``, ``Rows: 86400``); a broken sample line stays an error."""
+    layout: dict[str, object] = {}
+    if skip_rows is not None:
+        if skip_rows < 0:
+            raise LogError(path, f"--skip-rows must be >= 0, got {skip_rows}")
+        kept = [(n, s) for n, s in lines if n > skip_rows]
+        if not kept:
+            raise LogError(path, f"--skip-rows {skip_rows}: nothing left (the file has "
+                                 f"{lines[-1][0]} lines)")
+        if skip_rows:
+            layout["skipped_rows"] = skip_rows
+        lines = kept
+    else:
+        head = lines[: MAX_PREAMBLE + 3]
+        first_data = None
+        for k in range(1, len(head)):
+            sep_k = sep or _detect_separator(head[k - 1][1], head[k][1])
+            cells = _cells(head[k][1], sep_k)
+            nxt = _cells(head[k + 1][1], sep_k) if k + 1 < len(head) else cells
+            if _data_like(cells) and len(nxt) == len(cells):
+                first_data = k
+                break
+        if first_data is not None and first_data > 1:
+            sep_k = sep or _detect_separator(lines[first_data - 1][1], lines[first_data][1])
+            width = len(_cells(lines[first_data][1], sep_k))
+            header = first_data - 1
+            if _units_like(_cells(lines[header][1], sep_k)) and header > 0 and len(
+                    _cells(lines[header - 1][1], sep_k)) == width:
+                header -= 1
+            if len(_cells(lines[header][1], sep_k)) == width and header > 0:
+                layout["preamble_lines"] = header
+                layout["preamble"] = [s.strip() for _, s in lines[:header]][:10]
+                lines = lines[header:]
+    if len(lines) > 2:  # a units row directly under the header
+        sep_k = sep or _detect_separator(lines[0][1], lines[2][1])
+        row = _cells(lines[1][1], sep_k)
+        if (len(row) == len(_cells(lines[0][1], sep_k)) and _units_like(row)
+                and _data_like(_cells(lines[2][1], sep_k))):
+            layout["units_row"] = [c.strip() for c in row]
+            lines = [lines[0]] + lines[2:]
+    trailer = 0
+    sep_t = sep or _detect_separator(lines[0][1], lines[1][1] if len(lines) > 1 else None)
+    while len(lines) > 2 and trailer < 20:
+        cells = _cells(lines[-1][1], sep_t)
+        if cells and _is_value(cells[0]):
+            break
+        trailer += 1
+        lines = lines[:-1]
+    if trailer:
+        layout["trailer_lines"] = trailer
+    return lines, layout
 
 
 def write_csv(path: str, exp: Experiment) -> None:

@@ -39,6 +39,8 @@ PLUGIN_COMMANDS: dict[str, tuple[str, str, str, str]] = {
                "identify models from a recorded experiment log"),
     "worker": ("identification.cli", "add_worker_arguments", "worker_main",
                "run the identification worker (spool directory service)"),
+    "audit": ("identification.audit.cli", "add_audit_arguments", "audit_main",
+              "audit closed-loop historian records: which loops to retune, and how"),
     "batch": ("plc_runtime.apps.batch", "add_arguments", "main",
               "autotune the AMIGO test batch in simulated time"),
     "io-node": ("plc_runtime.io.can.node", "add_arguments", "main",
