@@ -25,7 +25,10 @@ def _every_result_follows_the_schema(tmp_path_factory):
         from identification.report import schema
     except ImportError:  # the [test] extra not installed: nothing to check with
         return
+    from identification.audit.report import schema as audit_schema
+
     validator = jsonschema.Draft202012Validator(schema())
+    audit_validator = jsonschema.Draft202012Validator(audit_schema())  # softplc audit's
     problems = []
     for path in tmp_path_factory.getbasetemp().rglob("*.json"):
         try:
@@ -33,7 +36,8 @@ def _every_result_follows_the_schema(tmp_path_factory):
         except (OSError, ValueError):
             continue
         if isinstance(data, dict) and "schema_version" in data:
-            err = next(iter(validator.iter_errors(data)), None)
+            check = audit_validator if {"loops", "summary"} <= set(data) else validator
+            err = next(iter(check.iter_errors(data)), None)
             if err is not None:
                 problems.append(f"{path}: {err.message} at {list(err.absolute_path)}")
     if problems:

@@ -225,7 +225,7 @@ def shape(e: np.ndarray, sigma: float, smooth: float, min_samples: int = 8
     ``nonsine``: the share of those half cycles a triangle or a square fits better than
     the sine by 10 % of its residual; ``half_cycles``: how many were judged."""
     x = lowpass(e, smooth) if smooth > 1 else e
-    x = x - np.median(x)
+    x = x - np.mean(x)
     s = np.signbit(x)
     cross = np.flatnonzero(s[1:] != s[:-1]) + 1
     judged = better = 0

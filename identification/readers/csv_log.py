@@ -163,7 +163,8 @@ def _time_column(path: str, col: Column, cells: list[tuple[int, str]], decimal: 
         return t, meta
     scale, unit = time_scale(col, time_unit, path, hline)
     vals = np.empty(len(cells))
-    for k, (line, s) in enumerate(cells):
+    fast = _fast_column([(ln, [s]) for ln, s in cells], 0, decimal)
+    for k, (line, s) in enumerate(cells if fast is None else ()):
         try:
             v = _number(s, decimal)
         except ValueError:
@@ -171,6 +172,8 @@ def _time_column(path: str, col: Column, cells: list[tuple[int, str]], decimal: 
         if not math.isfinite(v):
             raise LogError(path, f"non-finite value {s.strip()!r} in column t", line)
         vals[k] = v
+    if fast is not None:
+        vals = fast
     t = vals * scale
     if vals.size > 1 and unit is None:
         steps = np.diff(vals)
@@ -234,6 +237,10 @@ def read_csv(path: str, t: str | None = None, u: str | None = None, y: str | Non
     arrays: dict[str, np.ndarray] = {"t": tt}
     for role in ("u", "y"):
         c = roles[role]
+        fast = _fast_column(data, c.index, decimal)
+        if fast is not None:
+            arrays[role] = fast
+            continue
         vals = np.empty(len(data))
         for k, (line, r) in enumerate(data):
             s = r[c.index]
@@ -256,6 +263,10 @@ def read_csv(path: str, t: str | None = None, u: str | None = None, y: str | Non
         if c.name == "phase":
             phase = np.asarray([r[c.index].strip() for _, r in data])
             continue
+        fast = _fast_column(data, c.index, decimal)
+        if fast is not None:
+            extra[c.name] = fast
+            continue
         try:
             extra[c.name] = np.asarray([_number(r[c.index], decimal) for _, r in data])
         except ValueError:
@@ -277,6 +288,19 @@ _GROUPED = {".": re.compile(r"^[+-]?\d{1,3}([,' \u202f\u00a0]\d{3})+(\.\d*)?$"),
             ",": re.compile(r"^[+-]?\d{1,3}([.' \u202f\u00a0]\d{3})+(\.\d*)?$")}
 """A number with thousands separators (1,234.5; 1'234.5; 1 234.5; with a decimal comma
 1.234,5 arrives here as 1.234.5 and its last dot is the decimal mark)."""
+
+
+def _fast_column(data: list[tuple[int, list[str]]], index: int, decimal: str
+                 ) -> np.ndarray | None:
+    """A column of plain finite numbers converted at once (a day at 1 s is 86,400 cells);
+    None when any cell needs the careful per-cell path (which names the bad line)."""
+    if decimal != ".":
+        return None
+    try:
+        vals = np.array([r[index] for _, r in data], dtype=float)
+    except ValueError:
+        return None
+    return vals if np.all(np.isfinite(vals)) else None
 
 
 def _grouped_number(s: str, decimal: str) -> float:
