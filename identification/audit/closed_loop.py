@@ -30,8 +30,11 @@ from ..tuning import amigo, fotd_equivalent, sensitivity_peak
 MS_TARGET = 1.5
 """Worst M_s over the model set the suggested PI is detuned to (the product's 1.4 design
 plus a margin for what the set does not cover)."""
-MIN_FIT = 0.8
+MIN_FIT = 0.85
 """A step window whose fit (1 - residual/variance of PV and CV) is below this is not used."""
+MIN_WINDOWS = 2
+"""Setpoint steps that must each fit for a suggestion: one step alone is one experiment,
+and a slow loop's one step barely shows the delay (its model looks surer than it is)."""
 MAX_WINDOW = 600
 """Samples a step window is fitted on: a longer one is averaged down (the decimated
 period stays below Ti/20, so the PI's discretisation barely changes)."""
@@ -154,7 +157,7 @@ def fit_window(w: StepWindow, K: float, Ti: float, h: float, kind: str
         ub.insert(2, np.log(10 * dur))
     best: tuple[np.ndarray, float] | None = None
     for T0 in (0.02 * dur, 0.1 * dur):
-        for L0 in (2 * h, 0.04 * dur):
+        for L0 in (0.04 * dur,):
             x0 = [np.log(gain0), np.log(T0), L0]
             if kind == "sotd":
                 x0 = [np.log(gain0), np.log(T0), np.log(0.3 * T0), L0]
@@ -201,20 +204,22 @@ def identify_closed_loop(sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, h: floa
 
     ``{"steps", "best": {kind, num, den, delay, fit}, "set": [...], "current_Ms",
     "suggested"}``; ``suggested`` is None when no window fits well enough."""
-    wins = step_windows(sp, pv, cv, h, sigma, length=max(10 * Ti, 1200.0), max_steps=2)
+    wins = step_windows(sp, pv, cv, h, sigma, length=max(10 * Ti, 1200.0), max_steps=3)
     if not wins:
         return None
-    fitted: list[tuple[Model, float]] = []
+    per_window: list[list[tuple[Model, float]]] = []
     for w in wins:
-        for kind in ("fotd", "sotd"):
-            got = fit_window(w, K, Ti, h, kind)
-            if got is not None:
-                fitted.append(got)
+        got = [fit_window(w, K, Ti, h, kind) for kind in ("fotd", "sotd")]
+        per_window.append([g for g in got if g is not None])
+    fitted = [mf for window in per_window for mf in window]
     good = [(m, f) for m, f in fitted if f >= MIN_FIT]
+    windows = sum(any(f >= MIN_FIT for _, f in window) for window in per_window)
     out: dict[str, Any] = {"steps": len(wins), "fits": [round(f, 3) for _, f in fitted]}
-    if not good:
-        out.update(best=None, suggested=None, reason="no step window fitted well "
-                   f"(best fit {max((f for _, f in fitted), default=0):.2f} < {MIN_FIT})")
+    if windows < MIN_WINDOWS:
+        best_fit = max((f for _, f in fitted), default=0.0)
+        out.update(best=None, suggested=None, reason=f"{windows} of {len(wins)} setpoint "
+                   f"step(s) identify the process (fit >= {MIN_FIT}, best {best_fit:.2f}; "
+                   f"need {MIN_WINDOWS})")
         return out
     best, fit = max(good, key=lambda mf: mf[1])
     models = [m for m, _ in good]

@@ -95,7 +95,9 @@ def oscillation(e: np.ndarray, h: float, omega: float | None = None,
     time constant ``smooth`` (samples; about Ti/10) so that measurement noise does not make
     crossings of its own. ``strength``: the ACF at its first peak
     after the first crossing (1: a pure sinusoid); ``decay``: the ratio of its second peak
-    to the first (1: sustained; a damped mode of the loop decays).
+    to the first (1: sustained; a damped mode of the loop decays). ``half_time``: the lag
+    (s) where the ACF first falls below 0.5, the error's correlation time (a loop that
+    leaves its error alone for long compared with Ti is sluggish).
 
     Hägglund (1995): every half cycle of the error with IAE above ``2 a / ω`` is a load
     event; ``a`` (acceptable amplitude) defaults to 3 noise σ and ω to 2π/T_p. ``events``:
@@ -103,11 +105,14 @@ def oscillation(e: np.ndarray, h: float, omega: float | None = None,
     """
     n = e.size
     out: dict[str, Any] = {"period": None, "regularity": 0.0, "strength": 0.0,
-                           "decay": 0.0, "events_per_hour": 0.0, "episodes": []}
+                           "decay": 0.0, "half_time": 0.0, "events_per_hour": 0.0,
+                           "episodes": []}
     if n < 50:
         return out
     max_lag = min(n // 3, 20000)
     r = autocorrelation(lowpass(e, smooth) if smooth > 1 else e, max_lag)
+    below = np.flatnonzero(r < 0.5)
+    out["half_time"] = float((below[0] if below.size else r.size) * h)
     if r.size < 3 or r[1] <= 0:
         return out
     z = _acf_crossings(r[1:]) + 1
@@ -219,20 +224,23 @@ def distortion(pv: np.ndarray, period_samples: float) -> float:
 def shape(e: np.ndarray, sigma: float, smooth: float, min_samples: int = 8
           ) -> dict[str, Any]:
     """Hägglund's (2011) shape analysis: each half cycle of the (low-passed) error between
-    zero crossings whose peak exceeds 4 noise σ is fitted by a half sine, a triangle (its
+    zero crossings whose peak exceeds 4 σ of the filtered noise and half the error's
+    standard deviation is fitted by a half sine, a triangle (its
     peak where the samples peak) and a square (a constant), by least squares. A sticky
     valve makes triangles (slow loops) or squares (fast ones), a linear loop sines.
     ``nonsine``: the share of those half cycles a triangle or a square fits better than
     the sine by 10 % of its residual; ``half_cycles``: how many were judged."""
     x = lowpass(e, smooth) if smooth > 1 else e
     x = x - np.mean(x)
+    a = float(np.exp(-1.0 / smooth)) if smooth > 1 else 0.0
+    floor = max(4 * sigma * np.sqrt((1 - a) / (1 + a)), 0.5 * float(np.std(x)))
     s = np.signbit(x)
     cross = np.flatnonzero(s[1:] != s[:-1]) + 1
     judged = better = 0
     for a, b in zip(cross[:-1], cross[1:], strict=False):
         n = b - a
         seg = np.abs(x[a:b])
-        if n < min_samples or seg.max() < 4 * sigma:
+        if n < min_samples or seg.max() < floor:
             continue
         tt = (np.arange(n) + 0.5) / n
         k = int(np.argmax(seg))
@@ -296,7 +304,10 @@ def harris_index(e: np.ndarray, delay_samples: int, order: int = 25,
         return float("nan")
     X = np.column_stack([x[order - k - 1: n - k - 1] for k in range(order)])
     target = x[order:]
-    coef, *_ = np.linalg.lstsq(X, target, rcond=None)
+    try:  # the normal equations: 25 x 25, far cheaper than a QR of the 20,000 x 25 matrix
+        coef = np.linalg.solve(X.T @ X, X.T @ target)
+    except np.linalg.LinAlgError:
+        return float("nan")
     resid = target - X @ coef
     s2 = float(resid @ resid) / resid.size
     d = max(1, int(delay_samples))

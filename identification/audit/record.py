@@ -6,7 +6,7 @@ US dates with AM/PM, minute stamps, thousands separators, separators and decimal
 epoch seconds) with the CV as its ``u`` and the PV as its ``y``; the setpoint is the
 column named like one (``sp``, ``setpoint``, ``sv``, or a tag ending so: ``TIC-204.SP``)
 or given. Time must increase; minute stamps under samples taken faster are refused with
-the reason.
+the reason. The plain shape (a header, then numbers) is read at C speed first.
 """
 
 from __future__ import annotations
@@ -58,6 +58,10 @@ def read_record(path: str, *, t: str | None = None, sp: str | None = None,
                 pv: str | None = None, cv: str | None = None, skip_rows: int | None = None,
                 **options: Any) -> LoopRecord:
     """Read one record (see the module doc); raises LogError naming the file and line."""
+    if skip_rows is None and not options:
+        fast = _fast_table(path, t, sp, pv, cv, None)
+        if fast is not None:
+            return fast
     exp = read_csv(path, t=t, u=cv, y=pv, skip_rows=skip_rows, **options)
     key = _sp_key(exp.extra, sp, path)
     tt = np.asarray(exp.t, dtype=float)
@@ -87,3 +91,64 @@ def read_record(path: str, *, t: str | None = None, sp: str | None = None,
 
 
 __all__ = ["SP_NAMES", "LoopRecord", "read_record"]
+
+
+def _fast_table(path: str, t: str | None, sp: str | None, pv: str | None, cv: str | None,
+                time_unit: str | None) -> LoopRecord | None:
+    """The plain shape read at C speed (``numpy.loadtxt``): a header on the first line, then
+    only numbers (time in s or with a unit in the header), ``,`` or ``;`` separated with a
+    decimal point. None for anything else, which :func:`read_record` then reads with the
+    full reader (and its messages)."""
+    import io
+
+    from ..readers.columns import assign_roles, parse_header, time_scale
+    from ..readers.csv_log import AMBIGUOUS_TIME_STEP, EPOCH_THRESHOLD, MAX_LOG_BYTES
+
+    try:
+        import os
+
+        if os.path.getsize(path) > MAX_LOG_BYTES:
+            return None
+        with open(path, encoding="utf-8-sig") as fh:
+            text = fh.read()
+    except (OSError, UnicodeDecodeError):
+        return None
+    head, _, body = text.partition("\n")
+    sep = ";" if head.count(";") >= 3 else ","
+    if head.count(sep) < 3 or '"' in head:
+        return None
+    try:
+        data = np.loadtxt(io.StringIO(body), delimiter=sep, ndmin=2, comments="#")
+    except ValueError:
+        return None
+    cols = parse_header(head.split(sep))
+    if data.shape[1] != len(cols) or data.shape[0] < 2 or not np.all(np.isfinite(data)):
+        return None
+    try:
+        roles = assign_roles(cols, path, 1, {"t": t, "u": cv, "y": pv})
+        scale, unit = time_scale(roles["t"], time_unit, path, 1)
+    except LogError:
+        return None
+    raw_t = data[:, roles["t"].index]
+    steps = np.diff(raw_t)
+    if unit is None and np.median(steps) >= AMBIGUOUS_TIME_STEP and np.all(
+            raw_t == np.round(raw_t)):
+        return None  # ambiguous: the full reader says so
+    used = {c.index for c in roles.values()}
+    extra = {c.name: data[:, c.index] for c in cols if c.index not in used}
+    try:
+        key = _sp_key(extra, sp, path)
+    except LogError:
+        return None
+    tt = (raw_t - raw_t[0]) * scale
+    if np.any(np.diff(tt) <= 0):
+        return None
+    meta: dict[str, Any] = {"columns": {"t": roles["t"].raw, "sp": key,
+                                        "pv": roles["y"].raw, "cv": roles["u"].raw}}
+    if raw_t[0] * scale > EPOCH_THRESHOLD:
+        meta.update(t_origin=float(raw_t[0]), time_format="epoch")
+    units = {r: roles[r].unit for r in ("u", "y") if roles[r].unit}
+    if units:
+        meta["units"] = units
+    return LoopRecord(tt, extra[key], data[:, roles["y"].index], data[:, roles["u"].index],
+                      path, meta)

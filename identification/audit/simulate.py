@@ -14,8 +14,9 @@ how the loop is built, never what an index says about it:
 - ``ok``: a tuning with M_s 1.3..1.6 on the true process (AMIGO scaled 0.8..1.2);
 - ``aggressive``: the integral and proportional action raised until M_s is 2.6..5;
 - ``sluggish``: K scaled 0.15..0.35 and Ti 2.5..5 times AMIGO's;
-- ``stiction``: a good tuning behind a Choudhury valve, S 2..6 % (at least 4 times the
-  controller output's noise, so that the valve does stick) and J 0.2..0.6 S;
+- ``stiction``: a good tuning behind a Choudhury valve, S 2..6 % and J 0.2..0.6 S, the
+  measurement noise at most S/(8 K) (the controller output's noise an eighth of the band:
+  a noisier loop dithers its valve free, and its cycle is no longer the valve's);
 - ``saturated``: a good tuning whose load needs more than the CV's high limit during
   35..65 % of the record;
 - ``disturbance``: a good tuning with a sinusoidal load at the process input (period
@@ -254,8 +255,10 @@ def make_case(label: str, seed: int, duration: float = 4 * 3600.0,
     if steps and label != "saturated":
         case.sp_steps = _sp_steps(rng, duration, span)
     if label == "stiction":
-        # the valve sticks: its band well above the controller output's noise K σ
-        S = max(float(rng.uniform(2.0, 6.0)), 4.0 * abs(K) * case.noise)
+        # the valve moves by the control error, not by the noise: the controller output's
+        # noise K σ at most S/8 (a noisier loop dithers its valve free)
+        S = float(rng.uniform(2.0, 6.0))
+        case.noise = min(case.noise, S / (8.0 * abs(K)))
         case.stiction = (S, S * float(rng.uniform(0.2, 0.6)))
     elif label == "saturated":
         case.cv0 = float(rng.uniform(75, 90))

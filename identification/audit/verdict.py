@@ -13,15 +13,18 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
    than Ti/``min_samples_per_ti``, CV constant, or no excitation (no setpoint step and the
    low-passed CV moving less than ``min_excitation`` times its noise);
 2. ``saturated``: the CV at a limit for more than ``saturated_share`` of the time;
-3. an oscillation (Thornhill's regularity above ``regularity`` and ACF strength above
-   ``strength``, or half cycles above 4 σ shaped like a sticky valve's):
-   ``stiction`` when Hägglund's shape test finds ``nonsine`` of its half cycles non-
-   sinusoidal, ``disturbance`` when it is sustained (ACF decay above ``sustained``) and
+3. an oscillation of at least ``min_cycles`` periods in the record (Thornhill's regularity
+   above ``regularity`` and ACF strength above ``strength``, or half cycles shaped like a
+   sticky valve's with regularity above ``sticky_regularity``):
+   ``stiction`` when Hägglund's shape test finds at least ``nonsine`` of its half cycles
+   non-sinusoidal and that share plus Horch's oddness is at least ``stiction_score``,
+   ``disturbance`` when it is sustained (ACF decay above ``sustained``) and
    sinusoidal, else ``aggressive`` (a damped mode of the loop itself);
 4. ``aggressive`` when the identified model gives the PI in use M_s above ``ms_aggressive``;
-5. ``sluggish`` when the Harris index is below ``harris_sluggish`` (the error is
-   predictable far beyond the delay: a faster loop would remove it) or the identified
-   model's AMIGO PI has an integral gain K/Ti above ``ki_sluggish`` times the one in use;
+5. ``sluggish`` when the identified model's AMIGO PI has an integral gain K/Ti above
+   ``ki_sluggish`` times the one in use, the error's correlation time (ACF down to 0.5)
+   exceeds ``half_time_ti`` Ti, or the Harris index is below ``harris_sluggish`` (the
+   error is predictable far beyond the delay: a faster loop would remove it);
 6. ``ok``.
 """
 
@@ -47,8 +50,12 @@ class Thresholds:
     saturated_share: float = 0.2
     regularity: float = 1.0
     strength: float = 0.2
-    nonsine: float = 0.8
-    stiction_half_cycles: int = 8
+    min_cycles: float = 8.0
+    sticky_regularity: float = 0.8
+    nonsine: float = 0.45
+    stiction_score: float = 1.2
+    stiction_half_cycles: int = 6
+    half_time_ti: float = 2.2
     sustained: float = 0.8
     ms_aggressive: float = 2.2
     harris_sluggish: float = 0.15
@@ -133,12 +140,20 @@ def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
     return _done(result, verdict, reason, result["suggested"])
 
 
-def _oscillating(osc: dict[str, Any], shp: dict[str, Any], ti: float,
+def _sticky(oddness: float, shp: dict[str, Any], th: Thresholds) -> bool:
+    """A sticky valve's cycle: enough half cycles, triangular or square, and a CV-PV
+    cross-correlation leaning odd (Horch): their sum above ``stiction_score``."""
+    return bool(shp["half_cycles"] >= th.stiction_half_cycles and shp["nonsine"] >= th.nonsine
+                and shp["nonsine"] + oddness >= th.stiction_score)
+
+
+def _oscillating(osc: dict[str, Any], shp: dict[str, Any], oddness: float, duration: float,
                  th: Thresholds) -> bool:
-    regular = (osc["regularity"] > th.regularity and osc["strength"] > th.strength
-               and osc["period"] is not None)
-    sticky = (shp["half_cycles"] >= th.stiction_half_cycles and shp["nonsine"] >= th.nonsine
-              and osc["regularity"] > th.regularity)
+    """A regular oscillation with at least ``min_cycles`` periods in the record."""
+    if osc["period"] is None or osc["period"] * th.min_cycles > duration:
+        return False
+    regular = osc["regularity"] > th.regularity and osc["strength"] > th.strength
+    sticky = _sticky(oddness, shp, th) and osc["regularity"] > th.sticky_regularity
     return bool(regular or sticky)
 
 
@@ -150,9 +165,10 @@ def _decide(ind: dict[str, Any], osc: dict[str, Any], shp: dict[str, Any],
         side = "high" if sat["share_high"] >= sat["share_low"] else "low"
         return "saturated", (f"CV at its {side} limit {100 * sat['share']:.0f} % of the time "
                              f"(> {100 * th.saturated_share:.0f} %)")
-    if _oscillating(osc, shp, ti, th):
+    oddness = ind["horch"]["oddness"]
+    if _oscillating(osc, shp, oddness, ind["duration"], th):
         period = osc["period"] or 0.0
-        if (shp["half_cycles"] >= th.stiction_half_cycles and shp["nonsine"] >= th.nonsine):
+        if _sticky(oddness, shp, th):
             return "stiction", (f"oscillation, period {period:.0f} s, "
                                 f"{100 * shp['nonsine']:.0f} % of {shp['half_cycles']} half "
                                 "cycles triangular/square (sticky valve shape), Horch "
@@ -176,6 +192,12 @@ def _decide(ind: dict[str, Any], osc: dict[str, Any], shp: dict[str, Any],
         return "sluggish", (f"integral gain K/Ti {kc / ti:.3g} is "
                             f"{(sug['K'] / sug['Ti']) / (kc / ti):.1f} times below what the "
                             "identified model allows")
+    half = ind["oscillation"]["half_time"] / ti
+    if half > th.half_time_ti:
+        return "sluggish", (f"the error stays correlated for {half:.1f} Ti (its "
+                            f"autocorrelation falls to 0.5 after "
+                            f"{ind['oscillation']['half_time']:.0f} s, > {th.half_time_ti:g} "
+                            "Ti): the integral action is too weak")
     harris = ind["harris"]
     if np.isfinite(harris) and harris < th.harris_sluggish:
         return "sluggish", (f"Harris index {harris:.2f} (< {th.harris_sluggish:g}): the error "
