@@ -182,12 +182,23 @@ def audit_main(args: argparse.Namespace) -> int:
     except DaskUnavailable as exc:
         error(f"--dask: {exc}", "audit")
         return 2
-    loops, trends, failed = [], {}, []
-    names = result_names(args.log)
+    failed = _write(args, replies, report, write_json, thresholds_dict())
+    for text in failed:
+        error(text, "audit")
+    return 2 if failed else 0
+
+
+def _write(args: argparse.Namespace, replies: list[dict[str, Any]], report: Any,
+           write_json: Any, thresholds: dict[str, Any]) -> list[str]:
+    """The JSON, and with --out the trends, ranking.csv, verdicts.png and index.html;
+    prints the summary; returns the errors of the records that failed."""
+    loops: list[dict[str, Any]] = []
+    trends: dict[str, str] = {}
+    failed: list[str] = []
     out = Path(args.out) if args.out else None
     if out:
         (out / "trends").mkdir(parents=True, exist_ok=True)
-    for log, name, reply in zip(args.log, names, replies, strict=True):
+    for log, name, reply in zip(args.log, result_names(args.log), replies, strict=True):
         if not reply.get("ok"):
             failed.append(str(reply.get("error")))
             loops.append({"file": log, "verdict": "error", "reason": str(reply.get("error")),
@@ -197,7 +208,7 @@ def audit_main(args: argparse.Namespace) -> int:
         if out and reply.get("trend"):
             (out / "trends" / f"{name}.png").write_bytes(reply["trend"])
             trends[log] = f"trends/{name}.png"
-    doc = report.document(loops, thresholds_dict())
+    doc = report.document(loops, thresholds)
     write_json(args.json, doc, indent=1)
     rows = report.ranking(doc["loops"])
     if out:
@@ -205,9 +216,7 @@ def audit_main(args: argparse.Namespace) -> int:
         report.verdict_figure(out / "verdicts.png", doc)
         report.write_html(out / "index.html", doc, rows, "verdicts.png", trends)
     _print(doc, rows)
-    for text in failed:
-        error(text, "audit")
-    return 2 if failed else 0
+    return failed
 
 
 def _print(doc: dict[str, Any], rows: list[dict[str, Any]]) -> None:

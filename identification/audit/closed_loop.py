@@ -62,7 +62,7 @@ def step_windows(sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, h: float, sigma
     idx = np.flatnonzero(np.abs(dsp) > scale) + 1
     if idx.size == 0:
         return []
-    order = sorted(idx, key=lambda k: -abs(dsp[k - 1]))[:max_steps]
+    order = sorted((int(k) for k in idx), key=lambda k: -abs(float(dsp[k - 1])))[:max_steps]
     pre = max(2, int(30.0 / h))
     out = []
     for k in sorted(order):

@@ -82,32 +82,26 @@ def read_record(path: str, *, t: str | None = None, sp: str | None = None,
         if nonfinite.size:
             raise LogError(path, f"non-finite {name} at sample {int(nonfinite[0])}")
     columns = dict(imported.get("columns", {}))
-    meta = {"columns": {"t": columns.get("t"), "sp": key, "pv": columns.get("y"),
-                        "cv": columns.get("u")}}
-    for k in ("layout", "time_resolution", "t_origin", "time_format", "units"):
-        if k in imported:
-            meta[k] = imported[k]
+    meta: dict[str, Any] = {"columns": {"t": columns.get("t"), "sp": key,
+                                        "pv": columns.get("y"), "cv": columns.get("u")}}
+    for name in ("layout", "time_resolution", "t_origin", "time_format", "units"):
+        if name in imported:
+            meta[name] = imported[name]
     return LoopRecord(tt, arrays["sp"], arrays["pv"], arrays["cv"], path, meta)
 
 
 __all__ = ["SP_NAMES", "LoopRecord", "read_record"]
 
 
-def _fast_table(path: str, t: str | None, sp: str | None, pv: str | None, cv: str | None,
-                time_unit: str | None) -> LoopRecord | None:
-    """The plain shape read at C speed (``numpy.loadtxt``): a header on the first line, then
-    only numbers (time in s or with a unit in the header), ``,`` or ``;`` separated with a
-    decimal point. None for anything else, which :func:`read_record` then reads with the
-    full reader (and its messages)."""
+def _plain_numbers(path: str, max_bytes: int) -> tuple[list[Any], np.ndarray] | None:
+    """(header columns, numbers) of a file that is a header line and numbers only."""
     import io
+    import os
 
-    from ..readers.columns import assign_roles, parse_header, time_scale
-    from ..readers.csv_log import AMBIGUOUS_TIME_STEP, EPOCH_THRESHOLD, MAX_LOG_BYTES
+    from ..readers.columns import parse_header
 
     try:
-        import os
-
-        if os.path.getsize(path) > MAX_LOG_BYTES:
+        if os.path.getsize(path) > max_bytes:
             return None
         with open(path, encoding="utf-8-sig") as fh:
             text = fh.read()
@@ -124,6 +118,22 @@ def _fast_table(path: str, t: str | None, sp: str | None, pv: str | None, cv: st
     cols = parse_header(head.split(sep))
     if data.shape[1] != len(cols) or data.shape[0] < 2 or not np.all(np.isfinite(data)):
         return None
+    return cols, data
+
+
+def _fast_table(path: str, t: str | None, sp: str | None, pv: str | None, cv: str | None,
+                time_unit: str | None) -> LoopRecord | None:
+    """The plain shape read at C speed (``numpy.loadtxt``): a header on the first line, then
+    only numbers (time in s or with a unit in the header), ``,`` or ``;`` separated with a
+    decimal point. None for anything else, which :func:`read_record` then reads with the
+    full reader (and its messages)."""
+    from ..readers.columns import assign_roles, time_scale
+    from ..readers.csv_log import AMBIGUOUS_TIME_STEP, EPOCH_THRESHOLD, MAX_LOG_BYTES
+
+    table = _plain_numbers(path, MAX_LOG_BYTES)
+    if table is None:
+        return None
+    cols, data = table
     try:
         roles = assign_roles(cols, path, 1, {"t": t, "u": cv, "y": pv})
         scale, unit = time_scale(roles["t"], time_unit, path, 1)

@@ -167,19 +167,7 @@ def _decide(ind: dict[str, Any], osc: dict[str, Any], shp: dict[str, Any],
                              f"(> {100 * th.saturated_share:.0f} %)")
     oddness = ind["horch"]["oddness"]
     if _oscillating(osc, shp, oddness, ind["duration"], th):
-        period = osc["period"] or 0.0
-        if _sticky(oddness, shp, th):
-            return "stiction", (f"oscillation, period {period:.0f} s, "
-                                f"{100 * shp['nonsine']:.0f} % of {shp['half_cycles']} half "
-                                "cycles triangular/square (sticky valve shape), Horch "
-                                f"oddness {ind['horch']['oddness']:.2f}")
-        if osc["decay"] >= th.sustained:
-            return "disturbance", (f"sustained sinusoidal oscillation, period {period:.0f} s "
-                                   f"(ACF strength {osc['strength']:.2f}, decay "
-                                   f"{osc['decay']:.2f}): it enters from outside the loop")
-        return "aggressive", (f"poorly damped oscillation of the loop, period {period:.0f} s "
-                              f"(ACF strength {osc['strength']:.2f}, decaying "
-                              f"{osc['decay']:.2f} per period)")
+        return _oscillation_verdict(osc, shp, oddness, th)
     steps = cl is not None and cl.get("best") is not None
     if steps and cl is not None and cl["current_Ms"] > th.ms_aggressive:
         return "aggressive", (f"the PI in use has M_s {cl['current_Ms']:.2f} on the "
@@ -205,6 +193,24 @@ def _decide(ind: dict[str, Any], osc: dict[str, Any], shp: dict[str, Any],
                             f"({ind['delay_samples']} samples)")
     return "ok", "no oscillation, saturation or sluggishness found" + (
         f"; M_s {cl['current_Ms']:.2f} on the identified model" if steps and cl else "")
+
+
+def _oscillation_verdict(osc: dict[str, Any], shp: dict[str, Any], oddness: float,
+                         th: Thresholds) -> tuple[str, str]:
+    """stiction, disturbance or aggressive for an oscillating loop (module doc, 3.)."""
+    period = osc["period"] or 0.0
+    if _sticky(oddness, shp, th):
+        return "stiction", (f"oscillation, period {period:.0f} s, "
+                            f"{100 * shp['nonsine']:.0f} % of {shp['half_cycles']} half "
+                            "cycles triangular/square (sticky valve shape), Horch "
+                            f"oddness {oddness:.2f}")
+    if osc["decay"] >= th.sustained:
+        return "disturbance", (f"sustained sinusoidal oscillation, period {period:.0f} s "
+                               f"(ACF strength {osc['strength']:.2f}, decay "
+                               f"{osc['decay']:.2f}): it enters from outside the loop")
+    return "aggressive", (f"poorly damped oscillation of the loop, period {period:.0f} s "
+                          f"(ACF strength {osc['strength']:.2f}, decaying "
+                          f"{osc['decay']:.2f} per period)")
 
 
 def _suggestion(verdict: str, cl: dict[str, Any] | None, osc: dict[str, Any],

@@ -163,8 +163,7 @@ def _time_column(path: str, col: Column, cells: list[tuple[int, str]], decimal: 
         return t, meta
     scale, unit = time_scale(col, time_unit, path, hline)
     vals = np.empty(len(cells))
-    fast = _fast_column([(ln, [s]) for ln, s in cells], 0, decimal)
-    for k, (line, s) in enumerate(cells if fast is None else ()):
+    for k, (line, s) in enumerate(cells):
         try:
             v = _number(s, decimal)
         except ValueError:
@@ -172,8 +171,6 @@ def _time_column(path: str, col: Column, cells: list[tuple[int, str]], decimal: 
         if not math.isfinite(v):
             raise LogError(path, f"non-finite value {s.strip()!r} in column t", line)
         vals[k] = v
-    if fast is not None:
-        vals = fast
     t = vals * scale
     if vals.size > 1 and unit is None:
         steps = np.diff(vals)
@@ -237,10 +234,6 @@ def read_csv(path: str, t: str | None = None, u: str | None = None, y: str | Non
     arrays: dict[str, np.ndarray] = {"t": tt}
     for role in ("u", "y"):
         c = roles[role]
-        fast = _fast_column(data, c.index, decimal)
-        if fast is not None:
-            arrays[role] = fast
-            continue
         vals = np.empty(len(data))
         for k, (line, r) in enumerate(data):
             s = r[c.index]
@@ -263,10 +256,6 @@ def read_csv(path: str, t: str | None = None, u: str | None = None, y: str | Non
         if c.name == "phase":
             phase = np.asarray([r[c.index].strip() for _, r in data])
             continue
-        fast = _fast_column(data, c.index, decimal)
-        if fast is not None:
-            extra[c.name] = fast
-            continue
         try:
             extra[c.name] = np.asarray([_number(r[c.index], decimal) for _, r in data])
         except ValueError:
@@ -288,19 +277,6 @@ _GROUPED = {".": re.compile(r"^[+-]?\d{1,3}([,' \u202f\u00a0]\d{3})+(\.\d*)?$"),
             ",": re.compile(r"^[+-]?\d{1,3}([.' \u202f\u00a0]\d{3})+(\.\d*)?$")}
 """A number with thousands separators (1,234.5; 1'234.5; 1 234.5; with a decimal comma
 1.234,5 arrives here as 1.234.5 and its last dot is the decimal mark)."""
-
-
-def _fast_column(data: list[tuple[int, list[str]]], index: int, decimal: str
-                 ) -> np.ndarray | None:
-    """A column of plain finite numbers converted at once (a day at 1 s is 86,400 cells);
-    None when any cell needs the careful per-cell path (which names the bad line)."""
-    if decimal != ".":
-        return None
-    try:
-        vals = np.array([r[index] for _, r in data], dtype=float)
-    except ValueError:
-        return None
-    return vals if np.all(np.isfinite(vals)) else None
 
 
 def _grouped_number(s: str, decimal: str) -> float:
@@ -373,43 +349,72 @@ def _historian_layout(path: str, lines: list[tuple[int, str]], sep: str | None,
     (``End of data``, ``Rows: 86400``); a broken sample line stays an error."""
     layout: dict[str, object] = {}
     if skip_rows is not None:
-        if skip_rows < 0:
-            raise LogError(path, f"--skip-rows must be >= 0, got {skip_rows}")
-        kept = [(n, s) for n, s in lines if n > skip_rows]
-        if not kept:
-            raise LogError(path, f"--skip-rows {skip_rows}: nothing left (the file has "
-                                 f"{lines[-1][0]} lines)")
-        if skip_rows:
-            layout["skipped_rows"] = skip_rows
-        lines = kept
+        lines = _skip(path, lines, skip_rows, layout)
     else:
-        head = lines[: MAX_PREAMBLE + 3]
-        first_data = None
-        for k in range(1, len(head)):
-            sep_k = sep or _detect_separator(head[k - 1][1], head[k][1])
-            cells = _cells(head[k][1], sep_k)
-            nxt = _cells(head[k + 1][1], sep_k) if k + 1 < len(head) else cells
-            if _data_like(cells) and len(nxt) == len(cells):
-                first_data = k
-                break
-        if first_data is not None and first_data > 1:
-            sep_k = sep or _detect_separator(lines[first_data - 1][1], lines[first_data][1])
-            width = len(_cells(lines[first_data][1], sep_k))
-            header = first_data - 1
-            if _units_like(_cells(lines[header][1], sep_k)) and header > 0 and len(
-                    _cells(lines[header - 1][1], sep_k)) == width:
-                header -= 1
-            if len(_cells(lines[header][1], sep_k)) == width and header > 0:
-                layout["preamble_lines"] = header
-                layout["preamble"] = [s.strip() for _, s in lines[:header]][:10]
-                lines = lines[header:]
-    if len(lines) > 2:  # a units row directly under the header
-        sep_k = sep or _detect_separator(lines[0][1], lines[2][1])
-        row = _cells(lines[1][1], sep_k)
-        if (len(row) == len(_cells(lines[0][1], sep_k)) and _units_like(row)
-                and _data_like(_cells(lines[2][1], sep_k))):
-            layout["units_row"] = [c.strip() for c in row]
-            lines = [lines[0]] + lines[2:]
+        lines = _preamble(lines, sep, layout)
+    lines = _units_row(lines, sep, layout)
+    return _trailer(lines, sep, layout), layout
+
+
+def _skip(path: str, lines: list[tuple[int, str]], skip_rows: int,
+          layout: dict[str, object]) -> list[tuple[int, str]]:
+    if skip_rows < 0:
+        raise LogError(path, f"--skip-rows must be >= 0, got {skip_rows}")
+    kept = [(n, s) for n, s in lines if n > skip_rows]
+    if not kept:
+        raise LogError(path, f"--skip-rows {skip_rows}: nothing left (the file has "
+                             f"{lines[-1][0]} lines)")
+    if skip_rows:
+        layout["skipped_rows"] = skip_rows
+    return kept
+
+
+def _first_data(head: list[tuple[int, str]], sep: str | None) -> int | None:
+    """Index of the first sample row (followed by a row of the same width)."""
+    for k in range(1, len(head)):
+        sep_k = sep or _detect_separator(head[k - 1][1], head[k][1])
+        cells = _cells(head[k][1], sep_k)
+        nxt = _cells(head[k + 1][1], sep_k) if k + 1 < len(head) else cells
+        if _data_like(cells) and len(nxt) == len(cells):
+            return k
+    return None
+
+
+def _preamble(lines: list[tuple[int, str]], sep: str | None,
+              layout: dict[str, object]) -> list[tuple[int, str]]:
+    first = _first_data(lines[: MAX_PREAMBLE + 3], sep)
+    if first is None or first <= 1:
+        return lines
+    sep_k = sep or _detect_separator(lines[first - 1][1], lines[first][1])
+    width = len(_cells(lines[first][1], sep_k))
+    header = first - 1
+    if _units_like(_cells(lines[header][1], sep_k)) and header > 0 and len(
+            _cells(lines[header - 1][1], sep_k)) == width:
+        header -= 1
+    if len(_cells(lines[header][1], sep_k)) != width or header == 0:
+        return lines
+    layout["preamble_lines"] = header
+    layout["preamble"] = [s.strip() for _, s in lines[:header]][:10]
+    return lines[header:]
+
+
+def _units_row(lines: list[tuple[int, str]], sep: str | None,
+               layout: dict[str, object]) -> list[tuple[int, str]]:
+    """Without a units row directly under the header."""
+    if len(lines) <= 2:
+        return lines
+    sep_k = sep or _detect_separator(lines[0][1], lines[2][1])
+    row = _cells(lines[1][1], sep_k)
+    if (len(row) == len(_cells(lines[0][1], sep_k)) and _units_like(row)
+            and _data_like(_cells(lines[2][1], sep_k))):
+        layout["units_row"] = [c.strip() for c in row]
+        return [lines[0]] + lines[2:]
+    return lines
+
+
+def _trailer(lines: list[tuple[int, str]], sep: str | None,
+             layout: dict[str, object]) -> list[tuple[int, str]]:
+    """Without up to 20 trailing lines whose first cell is not a time."""
     trailer = 0
     sep_t = sep or _detect_separator(lines[0][1], lines[1][1] if len(lines) > 1 else None)
     while len(lines) > 2 and trailer < 20:
@@ -420,7 +425,7 @@ def _historian_layout(path: str, lines: list[tuple[int, str]], sep: str | None,
         lines = lines[:-1]
     if trailer:
         layout["trailer_lines"] = trailer
-    return lines, layout
+    return lines
 
 
 def write_csv(path: str, exp: Experiment) -> None:
