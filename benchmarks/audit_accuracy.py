@@ -3,9 +3,11 @@
 Loops are built by :func:`identification.audit.simulate.make_case` (PI on FOTD/SOTD
 processes from plant_sim: good, aggressive and sluggish tunings, a Choudhury sticky valve,
 saturation, an oscillating load, measurement noise, with and without setpoint steps); the
-label is how a loop was built. Two disjoint seed sets: ``--seeds tune`` (1000 + k) is the
-one the thresholds of :class:`identification.audit.verdict.Thresholds` were chosen on,
-``--seeds test`` (5000 + k) the one the accuracy is reported on.
+label is how a loop was built. Disjoint seed sets: ``--seeds tune`` (1000 + k) and
+``--seeds tune2`` (2000 + k) are the ones the thresholds of
+:class:`identification.audit.verdict.Thresholds` were chosen on, ``--seeds test``
+(8000 + k) the one the accuracy is reported on (``--seeds test0``, 5000 + k, was the held-out
+set of an earlier choice of thresholds, see the benchmark section).
 
 Prints the confusion table, the accuracy overall and per class, the well-tuned loops
 flagged, and the true-process M_s of every suggested PI; ``--json`` writes them.
@@ -28,6 +30,8 @@ from identification.audit.simulate import LABELS, make_case, simulate_loop
 from identification.audit.verdict import audit_loop
 from identification.tuning import sensitivity_peak
 
+BASES = {"tune": 1000, "tune2": 2000, "test0": 5000, "test": 8000}
+
 
 def one(job: tuple[str, int]) -> dict[str, Any]:
     label, seed = job
@@ -47,12 +51,12 @@ def one(job: tuple[str, int]) -> dict[str, Any]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--per-class", type=int, default=30)
-    ap.add_argument("--seeds", choices=("tune", "test"), default="test")
+    ap.add_argument("--seeds", choices=tuple(BASES), default="test")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--json")
     ap.add_argument("--show-wrong", action="store_true")
     args = ap.parse_args()
-    base = 1000 if args.seeds == "tune" else 5000
+    base = BASES[args.seeds]
     jobs = [(lab, base + k) for lab in LABELS for k in range(args.per_class)]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(args.jobs) as pool:

@@ -229,14 +229,16 @@ def shape(e: np.ndarray, sigma: float, smooth: float, min_samples: int = 8
     peak where the samples peak) and a square (a constant), by least squares. A sticky
     valve makes triangles (slow loops) or squares (fast ones), a linear loop sines.
     ``nonsine``: the share of those half cycles a triangle or a square fits better than
-    the sine by 10 % of its residual; ``half_cycles``: how many were judged."""
+    the sine by 10 % of its residual; ``half_cycles``: how many were judged;
+    ``coverage``: the share of the record they span (a limit cycle spans all of it, the
+    responses to sporadic loads only parts)."""
     x = lowpass(e, smooth) if smooth > 1 else e
     x = x - np.mean(x)
     a = float(np.exp(-1.0 / smooth)) if smooth > 1 else 0.0
     floor = max(4 * sigma * np.sqrt((1 - a) / (1 + a)), 0.5 * float(np.std(x)))
     s = np.signbit(x)
     cross = np.flatnonzero(s[1:] != s[:-1]) + 1
-    judged = better = 0
+    judged = better = covered = 0
     for a, b in zip(cross[:-1], cross[1:], strict=False):
         n = b - a
         seg = np.abs(x[a:b])
@@ -248,8 +250,10 @@ def shape(e: np.ndarray, sigma: float, smooth: float, min_samples: int = 8
         tri = np.where(tt <= tp, tt / tp, (1 - tt) / max(1 - tp, 1e-9))
         best_other = min(_ls_residual(seg, tri), _ls_residual(seg, np.ones(n)))
         judged += 1
+        covered += n
         better += best_other < 0.9 * _ls_residual(seg, np.sin(np.pi * tt))
-    return {"nonsine": float(better / judged) if judged else 0.0, "half_cycles": judged}
+    return {"nonsine": float(better / judged) if judged else 0.0, "half_cycles": judged,
+            "coverage": float(covered / x.size) if x.size else 0.0}
 
 
 def _ls_residual(x: np.ndarray, basis: np.ndarray) -> float:

@@ -17,7 +17,8 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
    above ``regularity`` and ACF strength above ``strength``, or half cycles shaped like a
    sticky valve's with regularity above ``sticky_regularity``):
    ``stiction`` when Hägglund's shape test finds at least ``nonsine`` of its half cycles
-   non-sinusoidal and that share plus Horch's oddness is at least ``stiction_score``,
+   non-sinusoidal, that share plus Horch's oddness at least ``stiction_score`` and the
+   half cycles spanning ``stiction_coverage`` of the record (a limit cycle),
    ``disturbance`` when it is sustained (ACF decay above ``sustained``) and
    sinusoidal, else ``aggressive`` (a damped mode of the loop itself);
 4. ``aggressive`` when the identified model gives the PI in use M_s above ``ms_aggressive``;
@@ -55,6 +56,7 @@ class Thresholds:
     nonsine: float = 0.45
     stiction_score: float = 1.2
     stiction_half_cycles: int = 6
+    stiction_coverage: float = 0.5
     half_time_ti: float = 2.2
     sustained: float = 0.8
     ms_aggressive: float = 2.2
@@ -142,9 +144,11 @@ def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
 
 def _sticky(oddness: float, shp: dict[str, Any], th: Thresholds) -> bool:
     """A sticky valve's cycle: enough half cycles, triangular or square, and a CV-PV
-    cross-correlation leaning odd (Horch): their sum above ``stiction_score``."""
+    cross-correlation leaning odd (Horch): their sum above ``stiction_score``; and a
+    limit cycle, its half cycles spanning ``stiction_coverage`` of the record."""
     return bool(shp["half_cycles"] >= th.stiction_half_cycles and shp["nonsine"] >= th.nonsine
-                and shp["nonsine"] + oddness >= th.stiction_score)
+                and shp["nonsine"] + oddness >= th.stiction_score
+                and shp.get("coverage", 0.0) >= th.stiction_coverage)
 
 
 def _oscillating(osc: dict[str, Any], shp: dict[str, Any], oddness: float, duration: float,
