@@ -299,26 +299,28 @@ def idle_index(cv: np.ndarray, pv: np.ndarray, sigma: float, scale_samples: floa
 
 def harris_index(e: np.ndarray, delay_samples: int, order: int = 25,
                  max_samples: int = 20000) -> float:
-    """η = σ²_mv / σ²_e from an AR(``order``) model of the error (least squares): the
-    minimum variance is the noise variance times the sum of the first d squared impulse
-    response coefficients of 1/A (d = the delay in samples). 1: nothing better possible."""
+    """η = σ²_mv / σ²_e from an AR(``order``) model of the error (Yule-Walker, Levinson:
+    no large matrix): the minimum variance is the innovation variance times the sum of
+    the first d squared impulse response coefficients of 1/A (d = the delay in samples).
+    1: nothing better possible."""
+    from scipy.linalg import solve_toeplitz
+
     x = e[-max_samples:] - np.mean(e[-max_samples:])
     n = x.size
-    if n < 4 * order or float(x @ x) == 0.0:
+    var = float(x @ x) / n if n else 0.0
+    if n < 4 * order or var == 0.0:
         return float("nan")
-    X = np.column_stack([x[order - k - 1: n - k - 1] for k in range(order)])
-    target = x[order:]
-    try:  # the normal equations: 25 x 25, far cheaper than a QR of the 20,000 x 25 matrix
-        coef = np.linalg.solve(X.T @ X, X.T @ target)
+    r = autocorrelation(x, order) * var
+    try:
+        coef = solve_toeplitz(r[:order], r[1: order + 1])
     except np.linalg.LinAlgError:
         return float("nan")
-    resid = target - X @ coef
-    s2 = float(resid @ resid) / resid.size
+    s2 = float(r[0] - coef @ r[1: order + 1])
     d = max(1, int(delay_samples))
     impulse = np.zeros(d)
     impulse[0] = 1.0
     psi = lfilter([1.0], np.concatenate(([1.0], -coef)), impulse)
-    return float(min(1.0, s2 * float(psi @ psi) / float(np.var(x))))
+    return float(min(1.0, max(s2, 0.0) * float(psi @ psi) / var))
 
 
 def delay_estimate(cv: np.ndarray, pv: np.ndarray, max_lag: int, sign: float = 1.0) -> int:
