@@ -3,7 +3,8 @@
 python-can and cantools take about half a second to import; a plain ``t,u,y`` CSV never
 needs them. The formats python-can reads are registered here with a reader that imports
 :mod:`identification.readers.can_log` on first use, and ``.csv`` with a sniffer that reads
-the header line only: python-can's own CSV starts with :data:`CAN_CSV_HEADER`.
+the header line only: python-can's own CSV starts with
+:data:`identification.readers.can_csv.CAN_CSV_HEADER`.
 """
 
 from __future__ import annotations
@@ -13,15 +14,7 @@ from typing import Any
 from ..errors import LogError
 from ..experiment import Experiment
 from . import register_reader
-
-CAN_CSV_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
-EXTENSIONS = (".blf", ".asc", ".log", ".trc", ".db", ".mf4")
-
-
-def sniff_can_csv(path: str) -> bool:
-    """True if the file starts with python-can's CSV header."""
-    with open(path, encoding="utf-8", errors="replace") as fh:
-        return fh.readline().strip().replace(" ", "") == CAN_CSV_HEADER
+from .can_csv import CAN_CSV_HEADER, EXTENSIONS, sniff_can_csv
 
 
 def read_can_log(path: str, **options: Any) -> Experiment:

@@ -37,7 +37,7 @@ import numpy as np
 from ..can_protocol import TEXT_KEYS, default_dbc, frame_checksum
 from ..errors import LogError
 from ..experiment import Experiment
-from .can_formats import CAN_CSV_HEADER, EXTENSIONS, sniff_can_csv
+from .can_csv import CAN_CSV_HEADER, EXTENSIONS, sniff_can_csv
 
 _EXP_NAMES = ("EXP_Y", "EXP_U", "EXP_YF", "EXP_EVENT", "EXP_TEXT")
 _codecs: dict[str, _Decoder] = {}
