@@ -54,18 +54,10 @@ def section_names() -> list[str]:
 
 
 def assemble() -> str:
-    """The report's text: the header, an index, then every section as written."""
-    parts = [HEADER]
-    bodies = []
-    index = ["| section | file |", "|---|---|"]
-    for name in section_names():
-        text = (SECTIONS / f"{name}.md").read_text(encoding="utf-8").strip()
-        title = text.splitlines()[0].lstrip("# ").strip() if text else name
-        index.append(f"| {title} | `benchmarks/sections/{name}.md` |")
-        bodies.append(text)
-    parts.append("\n".join(index) + "\n")
-    parts.extend(body + "\n" for body in bodies)
-    return "\n".join(parts)
+    """The report's text: the header, then every section as written."""
+    bodies = [(SECTIONS / f"{name}.md").read_text(encoding="utf-8").strip()
+              for name in section_names()]
+    return "\n".join([HEADER] + [body + "\n" for body in bodies])
 
 
 def main(argv: list[str] | None = None) -> int:
