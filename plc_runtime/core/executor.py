@@ -412,6 +412,15 @@ class Executor:
             for d in task.drivers:
                 _guard(partial(d.publish_outputs, image, run.ctx.now),
                        f"driver {d.name}: final publish")
+        reason = self._stop_reason or "ended"
+        faults = [f"task {r.task.name} in FAULT: {r.diag.fault_reason}" for r in self._runs
+                  if r.diag.state == FAULT]
+        text = "; ".join([reason, *faults])
+        now = max((r.ctx.now for r in self._runs), default=0.0)
+        for d in self._drivers():
+            hook = getattr(d, "run_ended", None)  # a duck-typed driver may have none
+            if hook is not None:
+                _guard(partial(hook, text, now), f"driver {d.name}: run_ended")
 
 
 def _close_all(items: list[Program] | list[IODriver], kind: str) -> None:

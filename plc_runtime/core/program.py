@@ -98,6 +98,10 @@ class IODriver(ABC):
     def housekeeping(self, image: ProcessImage, now: float) -> None:  # noqa: B027
         """Non-critical per-scan work (logging, reconnects)."""
 
+    def run_ended(self, reason: str, now: float) -> None:  # noqa: B027 - optional hook
+        """The run is over (how, and the task time ``now``): called once after the last
+        scan's safe outputs were published, before ``close``."""
+
     def close(self) -> None:  # noqa: B027 - optional hook
         """Disconnect / stop; called once after the last scan."""
 

@@ -4,11 +4,16 @@ Per scan it does two small things at the scan boundary, never waiting for anythi
 
 * ``latch_inputs`` (start of a scan, before the programs): drain the operator-write queue
   (a non-blocking pipe from the server process), check each write again against the
-  whitelist and range, apply it (an image variable, or a loop's ``faceplate_command``) and
-  note the outcome (accepted, or refused with the reason) for the server to report;
-* ``housekeeping`` (end of a scan): at most every ``publish_interval`` s of task time, copy a
-  snapshot of the image and of each faceplate into shared memory (:mod:`.shm`, a seqlock:
-  the reader retries, the writer never waits).
+  whitelist, the declared IEC type and the range, apply it (an image variable, or a loop's
+  ``faceplate_command``) and note the outcome (accepted, or refused with its kind and
+  reason) for the server to report.  A write that arrives after its deadline (the server
+  has already told the operator it was not applied) is refused, never applied late;
+* ``housekeeping`` (end of a scan): at most every ``publish_interval`` s of task time, and
+  at once when there are new acknowledgements, copy a snapshot of the image and of each
+  faceplate into shared memory (:mod:`.shm`, a seqlock: the reader retries, the writer
+  never waits);
+* ``run_ended`` (the run is over, before ``close``): a last snapshot that says how and when
+  the runtime stopped, for the faceplate to show.
 
 The servers (OPC UA, web) run in a child process started in ``open`` (niced, tied to this
 process's lifetime); it authenticates, checks, and logs every write with who and when.
@@ -40,7 +45,16 @@ from plc_runtime.config.schema import (
 )
 from plc_runtime.core.image import ProcessImage
 from plc_runtime.core.program import IODriver
-from plc_runtime.io.hmi.faceplate import Faceplate, FieldSpec, check_value
+from plc_runtime.io.hmi.faceplate import (
+    INTERNAL,
+    STATE,
+    TIMEOUT,
+    UNKNOWN,
+    Faceplate,
+    FieldSpec,
+    Refusal,
+    check_value,
+)
 from plc_runtime.io.hmi.security import ROLES, UserEntry, new_token
 from plc_runtime.io.hmi.shm import PayloadTooLarge, SeqlockWriter
 
@@ -94,6 +108,9 @@ class HmiDriver(IODriver):
         self._last_pub = -_INF
         self._info_versions: dict[str, int] = {}
         self.acks: list[list[Any]] = []
+        self._new_acks = False
+        self._last_image: dict[str, Any] = {}
+        self.stopped: dict[str, Any] | None = None
         self.urls: dict[str, str] = {}
         self.counts = {"snapshots": 0, "snapshots_dropped": 0, "commands": 0, "accepted": 0,
                        "refused": 0, "malformed": 0, "errors": 0, "server_lost": 0}
@@ -195,50 +212,72 @@ class HmiDriver(IODriver):
         try:
             cmd = json.loads(line)
             req, loop, name, value = cmd["id"], cmd.get("loop"), cmd["name"], cmd.get("value")
+            expires = cmd.get("expires")
         except (ValueError, KeyError, TypeError):
             self.counts["malformed"] += 1
             return
-        try:
-            reason = self._apply_checked(image, loop, name, value)
-        except Exception as exc:  # a faceplate bug must not fault the scan
-            log.exception("hmi: applying %s failed", name)
-            reason = f"internal error: {type(exc).__name__}: {exc}"
-        self.counts["accepted" if reason is None else "refused"] += 1
-        self.acks.append([req, reason is None, reason or ""])
+        refusal: Refusal | None
+        if isinstance(expires, (int, float)) and time.monotonic() > expires:
+            refusal = Refusal(TIMEOUT, "not applied: it reached the runtime after its "
+                                       "deadline (the run was paused or overloaded)")
+        else:
+            try:
+                refusal = self._apply_checked(image, loop, name, value)
+            except Exception as exc:  # a faceplate bug must not fault the scan
+                log.exception("hmi: applying %s failed", name)
+                refusal = Refusal(INTERNAL, f"internal error: {type(exc).__name__}: {exc}")
+        self.counts["accepted" if refusal is None else "refused"] += 1
+        self.acks.append([req, refusal is None, refusal.reason if refusal else "",
+                          refusal.kind if refusal else ""])
         del self.acks[:-64]
+        self._new_acks = True
 
     def _apply_checked(self, image: ProcessImage, loop: str | None, name: str,
-                       value: Any) -> str | None:
+                       value: Any) -> Refusal | None:
         if loop is None:
             spec = self.image_whitelist.get(name)
             if spec is None:
-                return f"{name} is not on the write whitelist"
-            checked, reason = check_value(spec, value)
-            if reason is not None:
-                return reason
+                return Refusal(UNKNOWN, f"{name} is not on the write whitelist")
+            checked, refusal = check_value(spec, value)
+            if refusal is not None:
+                return refusal
             image[name] = checked
             return None
         fp = self.loops.get(loop)
         if fp is None:
-            return f"no loop {loop!r}"
+            return Refusal(UNKNOWN, f"no loop {loop!r}")
         spec = self.specs[loop].get(name)
         if spec is None:
-            return f"{loop} has no field {name!r}"
-        checked, reason = check_value(spec, value)
-        if reason is not None:
-            return reason
-        return fp.faceplate_command(name, checked)
+            return Refusal(UNKNOWN, f"{loop} has no field {name!r}")
+        checked, refusal = check_value(spec, value)
+        if refusal is not None:
+            return refusal
+        reason = fp.faceplate_command(name, checked)
+        return None if reason is None else Refusal(STATE, reason)
 
     def publish_outputs(self, image: ProcessImage, now: float) -> None:
         """Nothing: the HMI has no process outputs (its snapshot is taken in housekeeping,
         after every driver of the task has published)."""
 
     def housekeeping(self, image: ProcessImage, now: float) -> None:
-        """Copy the snapshot into shared memory (at most every publish_interval s)."""
+        """Copy the snapshot into shared memory (at most every publish_interval s, at once
+        when a write was acknowledged: the operator's client waits for the answer)."""
+        if self.writer is None or (now - self._last_pub < self.publish_interval
+                                   and not self._new_acks):
+            return
+        self._publish(image, now)
+
+    def run_ended(self, reason: str, now: float) -> None:
+        """The run is over: a last snapshot saying how and when (the faceplate shows it)."""
+        self.stopped = {"reason": reason, "t": finite_or_none(now), "wall": time.time()}
+        self._publish(None, now)
+
+    def _publish(self, image: ProcessImage | None, now: float) -> None:
         writer = self.writer
-        if writer is None or now - self._last_pub < self.publish_interval:
+        if writer is None:
             return
         self._last_pub = now
+        self._new_acks = False
         try:
             loops = {}
             for name, fp in self.loops.items():
@@ -248,9 +287,12 @@ class HmiDriver(IODriver):
                     self._info_versions[name] = version
                     data = json.dumps({"version": version, **json_clean(info)}).encode()
                     writer.write(f"info:{name}", data)
+            values = image.snapshot() if image is not None else self._last_image
+            self._last_image = values
             snap = {"t": now, "wall": time.time(),
-                    "image": {k: finite_or_none(v) for k, v in image.snapshot().items()},
-                    "loops": loops, "acks": self.acks, "versions": self._info_versions}
+                    "image": {k: finite_or_none(v) for k, v in values.items()},
+                    "loops": loops, "acks": self.acks, "versions": self._info_versions,
+                    "stopped": self.stopped}
             writer.write("snap", json.dumps(snap).encode())
             self.counts["snapshots"] += 1
         except PayloadTooLarge:
@@ -291,7 +333,8 @@ def _read_line(stream: Any, timeout: float) -> str:
 
 # --- configuration -----------------------------------------------------------------------
 UNIT_KEYS = {"host", "publish_interval", "users", "web", "opcua", "loops", "writable",
-             "units", "audit_log", "nice", "trend_s", "start_timeout"}
+             "units", "audit_log", "audit_max_bytes", "audit_backups", "nice", "trend_s",
+             "start_timeout"}
 
 
 def make_hmi(params: dict[str, Any], where: str, build: Any) -> HmiDriver:
@@ -370,7 +413,10 @@ def make_hmi(params: dict[str, Any], where: str, build: Any) -> HmiDriver:
         "host": host, "web": web, "opcua": opcua,
         "users": [u.__dict__ for u in users], "image": image_fields, "units": units,
         "loops": {n: {"bindings": b} for n, (_, b) in loops.items()},
-        "audit_log": audit_path, "nice": get_int(params, "nice", where, 5, min=0),
+        "audit_log": audit_path,
+        "audit_max_bytes": get_int(params, "audit_max_bytes", where, 10_000_000, min=4096),
+        "audit_backups": get_int(params, "audit_backups", where, 5, min=1),
+        "nice": get_int(params, "nice", where, 5, min=0),
         "trend_s": get_float(params, "trend_s", where, 600.0, gt=0.0),
         "poll_s": min(max(publish, 0.02), 0.1)}
     return HmiDriver(server_config, {n: fp for n, (fp, _) in loops.items()}, whitelist,
@@ -480,8 +526,7 @@ def _parse_writable(params: dict[str, Any], where: str,
                 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in rng)
                 and rng[0] <= rng[1]):
             raise fail(vw, "must be [min, max] with min <= max (a numeric variable's range)")
-        out[var] = FieldSpec(var, "INT" if decl.type in ("INT", "DINT") else "REAL",
-                             writable=True, range=(float(rng[0]), float(rng[1])))
+        out[var] = FieldSpec(var, decl.type, writable=True, range=(float(rng[0]), float(rng[1])))
     return out
 
 

@@ -12,14 +12,19 @@ Variables carry their DataType, ``EngineeringUnits`` (EUInformation, UNECE codes
 writable, ``EURange``.  Security: only Basic256Sha256 Sign & Encrypt; a self-signed
 application certificate is created in the ``pki`` directory on first start; user names and
 passwords (roles operator / viewer); anonymous off by default, at most read-only (no Write,
-no Call).  A client write goes through :meth:`HmiCore.submit`'s checks: a read-only
-variable gives BadUserAccessDenied/BadNotWritable, a value outside the range BadOutOfRange,
-and nothing changes; the audit log says who, when and why.
+no Call).
+
+Every client write and call goes through :meth:`HmiCore.submit` and is answered only when
+the runtime has applied or refused it: Good means applied; a refusal is the Bad status of
+its kind (:data:`STATUS`: BadUserAccessDenied, BadNotWritable, BadTypeMismatch (the
+variant is not the variable's DataType, from its IEC type), BadOutOfRange, BadInvalidState
+(the session refused it in its present step), BadTimeout, ...) and nothing changes.  A
+refused method call also returns the reason as its String output.  Each attempt is one
+line of the audit log.
 """
 
 from __future__ import annotations
 
-import asyncio
 import contextvars
 import json
 import logging
@@ -35,9 +40,23 @@ from asyncua.crypto.permission_rules import (
     User,
     UserRole,
 )
-from asyncua.server.address_space import NodeData
+from asyncua.server.address_space import AttributeService
 
-from plc_runtime.io.hmi.faceplate import COMMAND, FieldSpec
+from plc_runtime.io.hmi.faceplate import (
+    ACCESS,
+    COMMAND,
+    INTERNAL,
+    MALFORMED,
+    RANGE,
+    READ_ONLY,
+    STATE,
+    TIMEOUT,
+    TYPE,
+    UNKNOWN,
+    UNREACHABLE,
+    FieldSpec,
+    Refusal,
+)
 from plc_runtime.io.hmi.security import OPERATOR, VIEWER
 
 log = logging.getLogger("plc_runtime.hmi.opcua")
@@ -50,8 +69,16 @@ UNECE = {"m": ("MTR", "metre"), "cm": ("CMT", "centimetre"), "mm": ("MMT", "mill
          "%": ("P1", "percent"), "m3/s": ("MQS", "cubic metre per second"),
          "Pa": ("PAL", "pascal"), "°C": ("CEL", "degree Celsius"), "Hz": ("HTZ", "hertz"),
          "rad/s": ("2A", "radian per second"), "m/s": ("MTS", "metre per second")}
-_VARIANT = {"REAL": ua.VariantType.Double, "BOOL": ua.VariantType.Boolean,
-            "INT": ua.VariantType.Int32, "STRING": ua.VariantType.String}
+_VARIANT = {"REAL": ua.VariantType.Double, "LREAL": ua.VariantType.Double,
+            "BOOL": ua.VariantType.Boolean, "INT": ua.VariantType.Int16,
+            "DINT": ua.VariantType.Int32, "STRING": ua.VariantType.String}
+"""The OPC UA DataType of each IEC type (REAL as Double: the runtime computes in double)."""
+STATUS = {ACCESS: ua.StatusCodes.BadUserAccessDenied, READ_ONLY: ua.StatusCodes.BadNotWritable,
+          UNKNOWN: ua.StatusCodes.BadNodeIdUnknown, TYPE: ua.StatusCodes.BadTypeMismatch,
+          RANGE: ua.StatusCodes.BadOutOfRange, STATE: ua.StatusCodes.BadInvalidState,
+          TIMEOUT: ua.StatusCodes.BadTimeout, UNREACHABLE: ua.StatusCodes.BadServerHalted,
+          MALFORMED: ua.StatusCodes.BadInvalidArgument, INTERNAL: ua.StatusCodes.BadInternalError}
+"""The OPC UA status of each kind of refused write or call (faceplate.REFUSAL_KINDS)."""
 
 # asyncua's NodeId is typed with its own NewTypes (Int32, Int16, String): call it untyped
 NodeId: Any = ua.NodeId
@@ -81,8 +108,9 @@ class HmiRuleset(PermissionRuleset):
     """Operators: the user services; viewers and anonymous: no Write, Call, HistoryUpdate.
     Remembers the session's user for the write and method handlers (per connection task)."""
 
-    def __init__(self, core: Any) -> None:
+    def __init__(self, core: Any, targets: dict[Any, str]) -> None:
         self.core = core
+        self.targets = targets  # node id -> audit target (variables and methods)
         self._user_ids = {NodeId(i) for i in USER_TYPES}
 
     def check_validity(self, user: Any, action_type_id: Any, body: Any) -> bool:
@@ -92,12 +120,25 @@ class HmiRuleset(PermissionRuleset):
         if user is None or user.role != UserRole.User:
             if action_type_id in _READ_ONLY_DENIED:
                 name = getattr(user, "name", None) or "anonymous"
-                what = _READ_ONLY_DENIED[action_type_id]
-                self.core.audit.record(user=name, via="opcua", target=what, value=None,
-                                       outcome="refused", reason=f"{name} has read-only "
-                                                                 "access")
+                reason = f"{name} has read-only access"
+                for target, value in self._items(action_type_id, body):
+                    self.core.audit.record(user=name, via="opcua", target=target, value=value,
+                                           outcome="refused", reason=reason, kind=ACCESS)
                 return False
         return True
+
+    def _items(self, action_type_id: Any, body: Any) -> list[tuple[str, Any]]:
+        """(target, value) of each write or call of a refused request (one audit line
+        each); the request's kind when it holds none that can be named."""
+        params = getattr(body, "Parameters", None)
+        items: list[tuple[str, Any]] = []
+        for wv in getattr(params, "NodesToWrite", None) or []:
+            variant = wv.Value.Value if wv.Value is not None else None
+            items.append((self.targets.get(wv.NodeId, wv.NodeId.to_string()),
+                          variant.Value if variant is not None else None))
+        for call in getattr(params, "MethodsToCall", None) or []:
+            items.append((self.targets.get(call.MethodId, call.MethodId.to_string()), None))
+        return items or [(_READ_ONLY_DENIED[action_type_id], None)]
 
 
 class _Users:
@@ -109,18 +150,25 @@ class _Users:
     def get_user(self, iserver: Any, username: str | None = None, password: str | None = None,
                  certificate: Any = None) -> User | None:
         if username is None:
-            return User(role=UserRole.Anonymous, name="anonymous") if self.anonymous else None
+            if self.anonymous:
+                return User(role=UserRole.Anonymous, name="anonymous")
+            self.core.audit.record(user="anonymous", via="opcua", target="login", value=None,
+                                   outcome="refused", reason="anonymous access is off",
+                                   kind=ACCESS)
+            return None
         role = self.core.users.authenticate(username, password)
         if role is None:
             self.core.audit.record(user=username, via="opcua", target="login", value=None,
-                                   outcome="refused", reason="wrong user name or password")
+                                   outcome="refused", reason="wrong user name or password",
+                                   kind=ACCESS)
             return None
         return User(role=UserRole.User if role == OPERATOR else UserRole.Anonymous,
                     name=username)
 
 
-def _who() -> tuple[str, str | None]:
-    user = CURRENT_USER.get()
+def _who(user: User | None = None) -> tuple[str, str | None]:
+    """(name, role) of the session's user (``user``, else the one of this request)."""
+    user = user if user is not None else CURRENT_USER.get()
     if user is None:
         return "anonymous", None
     name = user.name or "anonymous"
@@ -141,8 +189,8 @@ class OpcUaFaceplate:
         self.nodes: dict[tuple[str | None, str], Any] = {}   # (loop, field) -> node
         self.models_nodes: dict[str, Any] = {}
         self._cache: dict[Any, Any] = {}
-        self._internal: set[int] = set()
-        self._tasks: set[asyncio.Task[Any]] = set()
+        self.fields: dict[Any, tuple[str | None, FieldSpec]] = {}  # node id -> field
+        self.targets: dict[Any, str] = {}  # node id -> audit target
 
     async def start(self) -> str:
         self.pki.mkdir(parents=True, exist_ok=True, mode=0o700)
@@ -158,12 +206,14 @@ class OpcUaFaceplate:
         key.chmod(0o600)
         server = Server(user_manager=cast(Any, _Users(self.core, self.anonymous)))
         await server.init()
+        server.iserver.attribute_service = _FaceplateWrites(server.iserver.aspace, self)
         url = f"opc.tcp://{self.host}:{self.port}/softplc/"
         server.set_endpoint(url)
         server.set_server_name("softplc HMI")
         await server.set_application_uri(uri)
         server.set_security_policy([ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt],
-                                   permission_ruleset=cast(Any, HmiRuleset(self.core)))
+                                   permission_ruleset=cast(Any, HmiRuleset(self.core,
+                                                                           self.targets)))
         tokens: list[type] = [ua.UserNameIdentityToken]
         if self.anonymous:
             tokens.append(ua.AnonymousIdentityToken)
@@ -184,8 +234,10 @@ class OpcUaFaceplate:
             obj = await loops.add_object(idx, loop)
             for spec in specs.values():
                 if spec.type == COMMAND:
-                    await obj.add_method(idx, spec.name.capitalize(), self._method(loop, spec.name),
-                                         [], [ua.VariantType.String])
+                    method = await obj.add_method(idx, spec.name.capitalize(),
+                                                  self._method(loop, spec.name), [],
+                                                  [ua.VariantType.String])
+                    self.targets[method.nodeid] = f"{loop}.{spec.name}"
                 else:
                     await self._add_variable(obj, loop, spec, loop)
             self.models_nodes[loop] = await obj.add_variable(
@@ -205,7 +257,7 @@ class OpcUaFaceplate:
                             path: str) -> None:
         idx = self.idx
         vt = _VARIANT.get(spec.type, ua.VariantType.Double)
-        initial: Any = {"REAL": 0.0, "BOOL": False, "INT": 0, "STRING": ""}.get(spec.type, 0.0)
+        initial: Any = {"BOOL": False, "INT": 0, "DINT": 0, "STRING": ""}.get(spec.type, 0.0)
         nodeid = NodeId(f"{path}.{spec.name}", idx)
         var = await parent.add_variable(nodeid, ua.QualifiedName(spec.name, idx),
                                         ua.Variant(initial, vt))
@@ -226,40 +278,51 @@ class OpcUaFaceplate:
         if spec.doc:
             await var.write_attribute(ua.AttributeIds.Description, ua.DataValue(
                 ua.Variant(ua.LocalizedText(spec.doc), ua.VariantType.LocalizedText)))
-        assert self.server is not None
-        self.server.set_attribute_value_setter(var.nodeid, self._setter(loop, spec))
         self.nodes[(loop, spec.name)] = var
+        self.fields[var.nodeid] = (loop, spec)
+        self.targets[var.nodeid] = f"{loop}.{spec.name}" if loop else f"image.{spec.name}"
 
     # --- client writes and calls -----------------------------------------------------------
-    def _setter(self, loop: str | None, spec: FieldSpec) -> Any:
-        def setter(node: NodeData, attr: ua.AttributeIds, value: ua.DataValue) -> None:
-            if id(value) in self._internal:  # our own refresh from the snapshot
-                node.attributes[attr].value = value
-                return
-            user, role = _who()
-            raw = value.Value.Value if value.Value is not None else None
-            checked, reason = self.core.precheck(user, role, loop, spec.name, raw)
-            if reason is not None:
-                self.core.refuse(user, "opcua", loop, spec.name, raw, reason)
-                code = (ua.StatusCodes.BadUserAccessDenied if role is None or "may not" in reason
-                        else ua.StatusCodes.BadNotWritable if "read-only" in reason
-                        else ua.StatusCodes.BadOutOfRange)
-                raise ua.UaStatusCodeError(code)
-            # queued; the node shows the value once the runtime has applied it (snapshot)
-            fut = self.core.enqueue(user, "opcua", loop, spec.name, checked)
-            self._keep(fut)
-        return setter
-
-    def _keep(self, fut: Any) -> None:
-        task = asyncio.ensure_future(fut)
-        self._tasks.add(task)
-        task.add_done_callback(self._tasks.discard)
+    async def client_write(self, wv: ua.WriteValue, user: User | None) -> ua.StatusCode:
+        """One client write to a faceplate variable: Good once the runtime applied it,
+        else the Bad status of the refusal (one audit line either way)."""
+        loop, spec = self.fields[wv.NodeId]
+        name, role = _who(user)
+        variant = wv.Value.Value if wv.Value is not None else None
+        raw = variant.Value if variant is not None else None
+        refusal: Refusal | None = None
+        expected = _VARIANT.get(spec.type, ua.VariantType.Double)
+        if wv.AttributeId != ua.AttributeIds.Value:
+            refusal = Refusal(READ_ONLY, f"{spec.name}: only its Value is writable, not "
+                                         f"{ua.AttributeIds(wv.AttributeId).name}")
+        elif role == OPERATOR and spec.writable and (
+                variant is None or variant.VariantType != expected or variant.is_array):
+            got = "no value" if variant is None else (
+                f"an array of {variant.VariantType.name}" if variant.is_array
+                else f"a {variant.VariantType.name}")
+            refusal = Refusal(TYPE, f"{spec.name} is a {spec.type} ({expected.name}); "
+                                    f"{got} was written")
+        if refusal is not None:
+            self.core.refuse(name, "opcua", self.targets[wv.NodeId], raw, refusal)
+        else:
+            refusal = await self.core.submit(name, role, "opcua", loop, spec.name, raw)
+        return _status(refusal)
 
     def _method(self, loop: str, name: str) -> Any:
-        async def call(parent: Any) -> list[ua.Variant]:
+        async def call(parent: Any, *args: Any) -> ua.CallMethodResult:
             user, role = _who()
-            ok, reason = await self.core.submit(user, role, "opcua", loop, name, True)
-            return [ua.Variant("" if ok else reason, ua.VariantType.String)]
+            if args:
+                refusal: Refusal | None = self.core.refuse(
+                    user, "opcua", f"{loop}.{name}", [getattr(a, "Value", a) for a in args],
+                    Refusal(MALFORMED, f"{name.capitalize()}() takes no arguments "
+                                       f"({len(args)} given)"))
+            else:
+                refusal = await self.core.submit(user, role, "opcua", loop, name, True)
+            result = ua.CallMethodResult()
+            result.OutputArguments = [ua.Variant(refusal.reason if refusal else "",
+                                                 ua.VariantType.String)]
+            result.StatusCode = _status(refusal)
+            return result
         return call
 
     # --- the snapshot into the address space ---------------------------------------------------
@@ -288,7 +351,7 @@ class OpcUaFaceplate:
             self._cache[node.nodeid] = value
             vt = _VARIANT.get(spec.type, ua.VariantType.Double)
             if value is None:  # not known (NaN in the runtime)
-                if spec.type != "REAL":
+                if spec.type not in ("REAL", "LREAL"):
                     continue
                 dv = ua.DataValue(ua.Variant(float("nan"), vt))
             else:
@@ -296,25 +359,60 @@ class OpcUaFaceplate:
             await self._write(node, None, vt, dv)
 
     async def _write(self, node: Any, value: Any, vt: Any, dv: Any = None) -> None:
+        """The server's own update of a node (from the snapshot; not a client write)."""
         assert self.server is not None
         if dv is None:
             dv = ua.DataValue(ua.Variant(value, vt))
-        self._internal.add(id(dv))
-        try:
-            await self.server.write_attribute_value(node.nodeid, dv)
-        finally:
-            self._internal.discard(id(dv))
+        await self.server.write_attribute_value(node.nodeid, dv)
+
+
+_ADMIN = User(role=UserRole.Admin)  # asyncua's default: the server's own writes
+
+
+class _FaceplateWrites(AttributeService):
+    """asyncua's attribute service with the client writes to faceplate variables taken
+    over (:meth:`OpcUaFaceplate.client_write`); any other node as asyncua does it, audited."""
+
+    def __init__(self, aspace: Any, face: OpcUaFaceplate) -> None:
+        super().__init__(aspace)
+        self.face = face
+
+    async def write(self, params: ua.WriteParameters,
+                    user: User = _ADMIN) -> list[ua.StatusCode]:
+        results: list[ua.StatusCode] = []
+        for wv in params.NodesToWrite:
+            if wv.NodeId in self.face.fields:
+                results.append(await self.face.client_write(wv, user))
+                continue
+            (code,) = await super().write(ua.WriteParameters(NodesToWrite=[wv]), user=user)
+            name, _ = _who(user)
+            variant = wv.Value.Value if wv.Value is not None else None
+            self.face.core.audit.record(
+                user=name, via="opcua", target=wv.NodeId.to_string(),
+                value=variant.Value if variant is not None else None,
+                outcome="applied" if code.is_good() else "refused",
+                reason="" if code.is_good() else code.name, kind="" if code.is_good() else (
+                    ACCESS if code.value == ua.StatusCodes.BadUserAccessDenied else READ_ONLY))
+            results.append(code)
+        return results
+
+
+def _status(refusal: Refusal | None) -> ua.StatusCode:
+    """Good for an applied write, else the Bad status of the refusal's kind."""
+    code = ua.StatusCodes.Good if refusal is None else STATUS.get(
+        refusal.kind, ua.StatusCodes.BadInvalidState)
+    return ua.StatusCode(cast(Any, code))
 
 
 def _coerce(value: Any, vtype: str) -> Any:
-    if vtype == "REAL":
+    if vtype in ("REAL", "LREAL"):
         return float(value)
-    if vtype == "INT":
+    if vtype in ("INT", "DINT"):
         return int(value)
     if vtype == "BOOL":
         return bool(value)
     return str(value)
 
 
-__all__ = ["NAMESPACE", "UNECE", "CURRENT_USER", "eu_information", "HmiRuleset",
+__all__ = ["NAMESPACE", "UNECE", "STATUS", "CURRENT_USER", "eu_information", "HmiRuleset",
            "OpcUaFaceplate"]

@@ -14,6 +14,7 @@ import hashlib
 import hmac
 import json
 import logging
+import math
 import os
 import secrets
 import sys
@@ -96,29 +97,78 @@ def same_secret(a: str | None, b: str | None) -> bool:
     return a is not None and b is not None and hmac.compare_digest(a.encode(), b.encode())
 
 
-class AuditLog:
-    """One JSON line per write or command: when, who, through what, what, outcome, why.
+def audit_value(value: Any, depth: int = 0) -> Any:
+    """``value`` as strict JSON: a non-finite float as its text (``"nan"``, ``"inf"``,
+    ``"-inf"``), bytes and other objects as their repr, long texts and deep structures cut
+    (what an operator sent is recorded, never more than a few hundred characters of it)."""
+    if value is None or isinstance(value, (bool, int)):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else repr(value)
+    if isinstance(value, str):
+        return value if len(value) <= 200 else value[:197] + "..."
+    if depth < 2 and isinstance(value, (list, tuple)):
+        return [audit_value(v, depth + 1) for v in value[:16]]
+    if depth < 2 and isinstance(value, dict):
+        return {str(k)[:60]: audit_value(v, depth + 1) for k, v in list(value.items())[:16]}
+    return audit_value(repr(value), depth + 1)
 
-    Goes to a file (``audit_log``) and to the ``plc_runtime.hmi.audit`` logger.
+
+class AuditLog:
+    """One strict-JSON line per attempt, accepted or refused: when, who, through what
+    (``web``, ``opcua``), what, the value, the outcome, why, and the kind of refusal.
+
+    Goes to a file (``audit_log``; mode 0600, like the run's result: it names users) and to
+    the ``plc_runtime.hmi.audit`` logger.  The file is rotated by size: past ``max_bytes``
+    it becomes ``NAME.1`` (``NAME.1`` becomes ``NAME.2``, ..., ``backups`` files are kept).
     """
 
-    def __init__(self, path: str | os.PathLike[str] | None) -> None:
+    def __init__(self, path: str | os.PathLike[str] | None, *, max_bytes: int = 10_000_000,
+                 backups: int = 5) -> None:
         self.path = Path(path) if path else None
+        self.max_bytes, self.backups = max_bytes, backups
         self.log = logging.getLogger("plc_runtime.hmi.audit")
+        self.lines = 0
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
 
     def record(self, *, user: str, via: str, target: str, value: Any, outcome: str,
-               reason: str = "", request: int | None = None) -> dict[str, Any]:
-        entry = {"time": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime()) + "Z",
-                 "user": user, "via": via, "target": target, "value": value,
-                 "outcome": outcome, "reason": reason, "request": request}
-        line = json.dumps(entry, default=str)
+               reason: str = "", request: int | None = None,
+               kind: str = "") -> dict[str, Any]:
+        now = time.time()
+        entry = {"time": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(now))
+                 + f".{int(now % 1 * 1000):03d}Z",
+                 "user": str(user), "via": via, "target": str(target),
+                 "value": audit_value(value), "outcome": outcome, "reason": str(reason),
+                 "kind": kind, "request": request}
+        line = json.dumps(entry, allow_nan=False, ensure_ascii=False)
         self.log.info("%s", line)
         if self.path is not None:
-            with open(self.path, "a", encoding="utf-8") as f:
-                f.write(line + "\n")
+            self._append(line.encode() + b"\n")
+        self.lines += 1
         return entry
+
+    def _append(self, data: bytes) -> None:
+        assert self.path is not None
+        try:
+            if self.path.stat().st_size + len(data) > self.max_bytes:
+                self._rotate()
+        except FileNotFoundError:
+            pass
+        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o600)
+        try:
+            os.fchmod(fd, 0o600)  # also a file that existed with a wider mode
+            os.write(fd, data)
+        finally:
+            os.close(fd)
+
+    def _rotate(self) -> None:
+        assert self.path is not None
+        for k in range(self.backups - 1, 0, -1):
+            older = self.path.with_name(f"{self.path.name}.{k}")
+            if older.exists():
+                os.replace(older, self.path.with_name(f"{self.path.name}.{k + 1}"))
+        os.replace(self.path, self.path.with_name(f"{self.path.name}.1"))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -137,4 +187,4 @@ if __name__ == "__main__":
 
 
 __all__ = ["OPERATOR", "VIEWER", "ROLES", "hash_password", "verify_password", "UserEntry",
-           "UserDirectory", "new_token", "same_secret", "AuditLog", "main"]
+           "UserDirectory", "new_token", "same_secret", "audit_value", "AuditLog", "main"]

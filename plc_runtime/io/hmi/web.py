@@ -8,7 +8,10 @@ Routes: ``/login`` (a token, or a user name and password), ``/`` (the loops),
 Security: a session cookie (random id, HttpOnly, SameSite=Strict) after the login; every
 POST needs the session's CSRF token in the ``X-CSRF-Token`` header and, when the browser
 sends an ``Origin``, the same origin as the page.  All writes go through
-:meth:`HmiCore.submit` (role, whitelist, range, the runtime's own check, the audit log).
+:meth:`HmiCore.submit` (role, whitelist, IEC type, range, the runtime's own check); a
+refused one is answered with the HTTP status of its kind (:data:`HTTP_STATUS`) and the
+reason, and every attempt, a POST refused before it reached a write included (not logged
+in, CSRF, cross-origin, malformed), is one line of the audit log.
 The ``?token=`` in the printed URL is traded for the cookie and dropped from the address.
 """
 
@@ -19,15 +22,30 @@ import json
 import secrets
 import time
 from importlib import resources
-from typing import Any
+from typing import Any, NoReturn
 
 from aiohttp import web
 
+from plc_runtime.io.hmi.faceplate import (
+    ACCESS,
+    INTERNAL,
+    MALFORMED,
+    RANGE,
+    READ_ONLY,
+    STATE,
+    TIMEOUT,
+    TYPE,
+    UNKNOWN,
+    UNREACHABLE,
+)
 from plc_runtime.io.hmi.security import OPERATOR, same_secret
 
 COOKIE = "softplc_hmi"
 SSE_MIN_PERIOD_S = 0.2
 SESSION_TTL_S = 12 * 3600
+HTTP_STATUS = {ACCESS: 403, READ_ONLY: 403, UNKNOWN: 404, TYPE: 422, RANGE: 422,
+               STATE: 409, TIMEOUT: 504, UNREACHABLE: 503, MALFORMED: 400, INTERNAL: 500}
+"""The HTTP status of each kind of refused write (faceplate.REFUSAL_KINDS)."""
 _STATIC_TYPES = {".js": "text/javascript", ".css": "text/css", ".html": "text/html",
                  ".svg": "image/svg+xml"}
 
@@ -147,20 +165,30 @@ class WebFaceplate:
     async def logout(self, request: web.Request) -> web.StreamResponse:
         sess = self._check_post(request)
         self.sessions = {k: v for k, v in self.sessions.items() if v is not sess}
+        self.core.audit.record(user=sess["user"], via="web", target="logout", value=None,
+                               outcome="accepted")
         raise web.HTTPSeeOther("/login")
 
     def _check_post(self, request: web.Request) -> dict[str, Any]:
+        """The session of a POST, or an audit line and 401 (no session) / 403 (a cross-site
+        request: another origin, no or a wrong CSRF token)."""
         sess = self._session(request)
+        target = request.path.lstrip("/").replace("api/", "") or "request"
         if sess is None:
-            raise web.HTTPUnauthorized(text="not logged in")
-        if not same_secret(request.headers.get("X-CSRF-Token"), sess["csrf"]):
-            self.core.audit.record(user=sess["user"], via="web", target="request", value=None,
-                                   outcome="refused", reason="missing or wrong CSRF token")
-            raise web.HTTPForbidden(text="missing or wrong CSRF token")
+            self._refused("anonymous", target, "not logged in", 401)
         origin = request.headers.get("Origin")
         if origin is not None and origin != f"{request.scheme}://{request.host}":
-            raise web.HTTPForbidden(text=f"cross-origin request from {origin} refused")
+            self._refused(sess["user"], target, f"cross-origin request from {origin}", 403)
+        if not same_secret(request.headers.get("X-CSRF-Token"), sess["csrf"]):
+            self._refused(sess["user"], target, "missing or wrong CSRF token", 403)
         return sess
+
+    def _refused(self, user: str, target: str, reason: str, status: int) -> NoReturn:
+        """One audit line for a request refused before any write; raise its HTTP error."""
+        self.core.audit.record(user=user, via="web", target=target, value=None,
+                               outcome="refused", reason=reason,
+                               kind=ACCESS if status in (401, 403) else MALFORMED)
+        raise _http_error(status, reason)
 
     def _require(self, request: web.Request) -> dict[str, Any]:
         sess = self._session(request)
@@ -218,7 +246,7 @@ class WebFaceplate:
         resp = web.StreamResponse(headers={"Content-Type": "text/event-stream",
                                            "Cache-Control": "no-store"})
         await resp.prepare(request)
-        last_t = None
+        last_t: Any = None
         try:
             while True:
                 ev = self._new
@@ -227,19 +255,26 @@ class WebFaceplate:
                 except TimeoutError:
                     await resp.write(b": keep-alive\n\n")
                     continue
-                state = self.core.snap.get("loops", {}).get(loop)
-                if state is None or state.get("t") == last_t:
+                snap = self.core.snap
+                stopped = snap.get("stopped")
+                state = snap.get("loops", {}).get(loop)
+                if stopped is None and (state is None or state.get("t") == last_t):
                     continue
-                last_t = state.get("t")
+                last_t = state.get("t") if state else None
                 info = self.core.info.get(loop, {})
-                msg = {"state": state, "info_version": info.get("version")}
+                msg = {"state": state, "info_version": info.get("version"),
+                       "wall": snap.get("wall"), "stopped": stopped}
                 await resp.write(f"data: {json.dumps(msg)}\n\n".encode())
+                if stopped is not None:
+                    break
                 await asyncio.sleep(SSE_MIN_PERIOD_S)
         except (ConnectionResetError, asyncio.CancelledError):
             pass
         return resp
 
     async def command(self, request: web.Request) -> web.Response:
+        """A write or command: 200 when the runtime applied it, else the status of the
+        refusal's kind with ``{"ok": false, "reason", "kind"}``."""
         sess = self._check_post(request)
         try:
             body = await request.json()
@@ -247,11 +282,21 @@ class WebFaceplate:
             if not isinstance(name, str) or (loop is not None and not isinstance(loop, str)):
                 raise TypeError
         except (ValueError, KeyError, TypeError, AttributeError):
-            return web.json_response({"ok": False, "reason": "malformed request: expected "
-                                      "{loop, name, value}"}, status=400)
-        ok, reason = await self.core.submit(sess["user"], sess["role"], "web", loop, name, value)
-        status = 200 if ok else (403 if "may not write" in reason else 409)
-        return web.json_response({"ok": ok, "reason": reason}, status=status)
+            reason = "malformed request: expected JSON {loop, name, value}"
+            self.core.audit.record(user=sess["user"], via="web", target="command", value=None,
+                                   outcome="refused", reason=reason, kind=MALFORMED)
+            return web.json_response({"ok": False, "reason": reason, "kind": MALFORMED},
+                                     status=400)
+        refusal = await self.core.submit(sess["user"], sess["role"], "web", loop, name, value)
+        if refusal is None:
+            return web.json_response({"ok": True, "reason": "", "kind": ""})
+        return web.json_response({"ok": False, "reason": refusal.reason, "kind": refusal.kind},
+                                 status=HTTP_STATUS.get(refusal.kind, 409))
 
 
-__all__ = ["COOKIE", "SSE_MIN_PERIOD_S", "SESSION_TTL_S", "WebFaceplate"]
+def _http_error(status: int, reason: str) -> web.HTTPException:
+    cls = {400: web.HTTPBadRequest, 401: web.HTTPUnauthorized}.get(status, web.HTTPForbidden)
+    return cls(text=reason)
+
+
+__all__ = ["COOKIE", "SSE_MIN_PERIOD_S", "SESSION_TTL_S", "HTTP_STATUS", "WebFaceplate"]
