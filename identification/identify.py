@@ -85,12 +85,13 @@ from typing import Any
 
 import numpy as np
 
+from .bode_view import bode_view
 from .errors import LogError
 from .experiment import Experiment, repair_isolated, uniform, validate
 from .fileio import write_json
 from .fit import FIT_SAMPLES, FitResult, decimate, nested_starts, refine, third_order_starts
 from .initial import ORDER, SplineTable, initial_candidates
-from .metrics import bode, chordal_nugap, vinnicombe_nugap
+from .metrics import chordal_nugap, vinnicombe_nugap
 from .models import KINDS, Model
 from .reduce import reduce_to_fotd
 from .spline import smooth_pair
@@ -1013,6 +1014,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
         # a model the evidence did not choose: its own sampled bound assumes its structure;
         # the triangle inequality through the chosen model bounds its structural error
         unc[kind]["nugap_bound"] = float(min(1.0, max(unc[kind]["nugap_bound"], dist + b_best)))
+    views = _bode_views(best, reported, truth, h, ex) if with_bode else {}
     for kind in models:
         fit, m = fits[kind], reported[kind]
         d = m.as_dict()
@@ -1046,7 +1048,7 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
             d["vinnicombe"] = vinnicombe_nugap(m, truth)
         d["tunings"] = tune(m, with_migo=kind != "fotd")
         if with_bode:
-            d["bode"] = bode(m, points=120)
+            d["bode"] = views[kind]
         out_models[kind] = d
     tuning = top_tuning(best, out_models[best]["tunings"])
     timing["evaluation"] = time.perf_counter() - t0
@@ -1075,8 +1077,20 @@ def identify_full(exp: Experiment | dict, models=KINDS, true_model=None,
     if truth is not None:
         result["true_model"] = truth.as_dict()
         if with_bode:
-            result["true_model"]["bode"] = bode(truth, points=120)
+            result["true_model"]["bode"] = views["true"]
     return Identification(result, ex, fits, truth)
+
+
+def _bode_views(best: str, reported: dict[str, Model], truth: Model | None, h: float,
+                ex: Experiment) -> dict[str, dict[str, Any]]:
+    """Each model's Bode data as every plot draws it (:func:`bode_view.bode_view`: the
+    excited band, degenerate parts folded, the phase continuous), the band centred by the
+    record's relay switches, else by the chosen model."""
+    order = {best: reported[best], **reported}
+    if truth is not None:
+        order["true"] = truth
+    view = bode_view(order, h=h, switch_times=ex.meta.get("switch_times"), points=120)
+    return {k: {**c, "band": view["band"]} for k, c in view["curves"].items()}
 
 
 def _rival(best: str, to_best: dict[str, float]) -> tuple[str, float] | None:

@@ -6,13 +6,14 @@ import os
 
 import numpy as np
 
+from .bode_view import bode_view
 from .identify import Identification
-from .metrics import characteristic_frequencies
 
 
 def plot_identification(ident: Identification, path: str | os.PathLike[str]) -> None:
     """Save a PNG: y and the fitted models over time, u below, Bode magnitude and phase of
-    the models (and of the true process when known).  Matplotlib with the Agg backend."""
+    the models (and of the true process when known) as :mod:`.bode_view` draws them (the
+    excited band, degenerate parts folded, continuous phase).  Matplotlib, Agg backend."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -35,23 +36,37 @@ def plot_identification(ident: Identification, path: str | os.PathLike[str]) -> 
     ax_u.step(exp.t, exp.u, where="post", color="k", lw=0.8)
     ax_u.set_ylabel("u")
     ax_u.set_xlabel("t [s]")
-    all_models = list(models.values()) + ([ident.true_model] if ident.true_model else [])
-    lo, hi = characteristic_frequencies(*all_models)
-    w = np.geomspace(lo * 10, hi / 10, 600)
-    curves = list(models.items())
+    curves = dict(models)
     if ident.true_model is not None:
-        curves.append(("true", ident.true_model))
-    for name, m in curves:
-        P = m.freqresp(w)
-        ph = np.unwrap(np.angle(np.polyval(m.num, 1j * w) / np.polyval(m.den, 1j * w)))
+        curves["true"] = ident.true_model
+    best = ident.result.get("best")
+    if best in curves:  # the chosen model centres the band when the record has no switches
+        curves = {best: curves[best], **curves}
+    view = bode_view(curves, h=exp.h if exp.samples > 1 else None,
+                     switch_times=exp.meta.get("switch_times"), points=600)
+    notes: list[str] = []
+    for name in [*models, *(["true"] if ident.true_model is not None else [])]:
+        c = view["curves"][name]
         style = {"color": "k", "ls": "--"} if name == "true" else {}
-        ax_m.loglog(w, np.abs(P), label=name.upper() if name != "true" else "true", **style)
-        ax_p.semilogx(w, np.degrees(ph - w * m.delay), **style)
-    ax_m.set_ylabel("|P(jw)|")
+        ax_m.loglog(c["w"], c["mag"], label=name.upper() if name != "true" else "true", **style)
+        ax_p.semilogx(c["w"], c["phase_deg"], **style)
+        notes += c["folded"]
+    band = view["band"]
+    if band["source"] in ("relay", "crossover"):
+        what = "relay frequency" if band["source"] == "relay" else "phase crossover"
+        for ax in (ax_m, ax_p):
+            ax.axvline(band["w_centre"], color="0.4", lw=0.8, ls="-.",
+                       label=f"{what} {band['w_centre']:.3g} rad/s" if ax is ax_m else None)
+    ax_m.set_xlim(band["w_lo"], band["w_hi"])
+    if notes:
+        ax_p.text(0.01, 0.02, "\n".join(notes), transform=ax_p.transAxes, fontsize=6,
+                  color="0.25", va="bottom")
+    ax_m.set_ylabel("|P(jω)|")
     ax_m.legend(fontsize=8)
-    ax_p.set_ylabel("phase [deg]")
-    ax_p.set_xlabel("w [rad/s]")
-    ax_p.set_ylim(-540, 90)
+    ax_p.set_ylabel("phase [°]")
+    ax_p.set_xlabel("frequency ω [rad/s]")
+    lowest = min(min(c["phase_deg"]) for c in view["curves"].values())
+    ax_p.set_ylim(max(-540.0, 90.0 * np.floor(lowest / 90.0)), 10.0)
     for ax in (ax_y, ax_u, ax_m, ax_p):
         ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()

@@ -1,7 +1,8 @@
 """The OPC UA server against asyncua's own client, during a real-time run (speed-up 20).
 
 Browse, read with units, subscribe, call Start and Accept; refused and changing nothing:
-K = -5 and K = 1e9, a write to a read-only variable, an anonymous write, a wrong password.
+K = -5 and K = 1e9, a write to a read-only variable, an anonymous write, a wrong password
+(every refusal with its status and audit line: test_hmi_refusals.py).
 """
 
 from __future__ import annotations
@@ -130,8 +131,9 @@ async def _scenario(run, tmp):
         # Accept before there is a suggestion: refused by the session, with the reason
         accept = await loop.get_child(f"{idx}:Accept")
         start = await loop.get_child(f"{idx}:Start")
-        (why,) = [await loop.call_method(accept)]
-        assert "no suggestion" in why or "waits" in why
+        with pytest.raises(ua.UaStatusCodeError) as err:
+            await loop.call_method(accept)
+        assert err.value.code == ua.StatusCodes.BadInvalidState
 
         # Start once the session waits for it; the phase advances
         run.wait(lambda: run.session.plan[0][0] == "WAIT", 60, "the session's WAIT step")

@@ -15,13 +15,14 @@ from typing import Any
 
 import numpy as np
 
-from identification.models import freqresp  # exact P(jw), delay included (no Pade)
+from identification.bode_view import bode_curve, bode_view, fold_degenerate
+from identification.models import Model
 
 PHASE_COLOURS = {"NOISE": "#dddddd", "RELAY": "#d6e9ff", "CHIRP": "#ffe8c2"}
 PHASE_LABELS = {"NOISE": "noise estimation", "RELAY": "relay", "CHIRP": "chirp"}
 MODEL_STYLES = {"fotd": "C1", "sotd": "C2", "soztd": "C3", "toztd": "C4"}
 PHASE_FLOOR_DEG = -450.0
-"""The Bode phase axis stops here: beyond it the delay's phase says nothing more."""
+"""The Bode phase axis stops here: below it the delay's phase says nothing more."""
 
 _FIGURES: dict[str, Any] = {}
 
@@ -115,32 +116,50 @@ def plot_experiment(experiment: dict[str, Any], path: Path, fits: dict | None = 
 
 def plot_bode(models: dict[str, dict], path: Path, true_model=None, w: np.ndarray | None = None,
               title: str = "Bode diagram of the identified models",
-              units: dict[str, str] | None = None) -> Path:
+              units: dict[str, str] | None = None,
+              meta: dict[str, Any] | None = None) -> Path:
     """Bode magnitude and phase of each model (num, den, delay) and of the true process.
 
-    The band is centred on the first curve's -180° crossing; the phase axis ends at
-    :data:`PHASE_FLOOR_DEG` (the delay's phase falls without bound)."""
+    Drawn as every Bode plot of the product (:mod:`identification.bode_view`): over the band
+    the experiment excited (a decade either side of the relay's frequency, from ``meta``'s
+    ``switch_times``; else of the first model's phase crossover), up to the Nyquist
+    frequency (``meta``'s ``h``), with degenerate parts folded away (noted in the plot)
+    and the phase continuous; the phase axis ends at :data:`PHASE_FLOOR_DEG`."""
     plt = _pyplot()
-    curves = {name: (m["num"], m["den"], m["delay"]) for name, m in models.items()}
+    meta = meta or {}
+    curves = {name: Model(tuple(m["num"]), tuple(m["den"]), float(m["delay"]), name)
+              for name, m in models.items()}
     if true_model is not None:
-        curves = {"true": tuple(true_model), **curves}
-    if w is None:
-        w = np.logspace(-4, 2, 600)
-        wc = _crossover_band(curves)
-        if wc is not None:
-            w = np.logspace(np.log10(wc) - 2.0, np.log10(wc) + 1.0, 600)
-    fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(8, 6.5))
+        num, den, delay = tuple(true_model)[:3]
+        curves["true"] = Model(tuple(num), tuple(den), float(delay), "true")
+    view = bode_view(curves, h=meta.get("h"), switch_times=meta.get("switch_times"),
+                     points=600)
+    band = view["band"]
+    fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(8, 6.8))
     lowest = 0.0
-    for name, (num, den, delay) in curves.items():
-        g = freqresp(num, den, delay, w)
+    notes: list[str] = []
+    for name in ["true", *models] if true_model is not None else list(models):
+        if w is not None:
+            folded = fold_degenerate(curves[name], meta.get("h"))
+            grid = np.asarray(w, dtype=float)
+            mag, phase = bode_curve(folded.model, grid)
+            notes += folded.notes
+        else:
+            c = view["curves"][name]
+            grid, mag, phase = np.asarray(c["w"]), np.asarray(c["mag"]), np.asarray(
+                c["phase_deg"])
+            notes += c["folded"]
         label = "true process" if name == "true" else f"{name.upper()} model"
         style = {"color": "k", "lw": 2.0, "ls": "--"} if name == "true" else {
             "color": MODEL_STYLES.get(name), "lw": 1.2}
-        phase = np.degrees(np.unwrap(np.angle(g)))
-        phase -= 360.0 * np.round(phase[0] / 360.0)  # start within ±180°
-        ax_m.loglog(w, np.abs(g), label=label, **style)
-        ax_p.semilogx(w, phase, label=label, **style)
+        ax_m.loglog(grid, mag, label=label, **style)
+        ax_p.semilogx(grid, phase, label=label, **style)
         lowest = min(lowest, float(np.min(phase)))
+    centre = {"relay": "relay frequency", "crossover": "phase crossover"}.get(band["source"])
+    if centre is not None and w is None:
+        for ax in (ax_m, ax_p):
+            ax.axvline(band["w_centre"], color="0.4", lw=0.8, ls="-.",
+                       label=f"{centre} {band['w_centre']:.3g} rad/s" if ax is ax_m else None)
     gain = _unit(units, "y").strip(" []") or "1"
     inp = _unit(units, "u").strip(" []") or "1"
     ax_m.set_ylabel("|P(jω)|" + ("" if gain == inp == "1" else f" [{gain}/{inp}]"))
@@ -152,18 +171,15 @@ def plot_bode(models: dict[str, dict], path: Path, true_model=None, w: np.ndarra
     bottom = max(PHASE_FLOOR_DEG, 90.0 * np.floor(lowest / 90.0))
     ax_p.set_ylim(bottom, 10.0)
     ax_p.set_yticks(np.arange(bottom, 1.0, 90.0))
+    if w is None:
+        ax_p.set_xlim(band["w_lo"], band["w_hi"])
     for ax in (ax_m, ax_p):
         ax.grid(True, which="both", alpha=0.3)
+    if notes:
+        ax_p.text(0.01, 0.02, "\n".join(notes), transform=ax_p.transAxes, fontsize=6.5,
+                  color="0.25", va="bottom", bbox={"facecolor": "white", "alpha": 0.8,
+                                                   "lw": 0})
     return _save(fig, path)
-
-
-def _crossover_band(curves: dict) -> float | None:
-    """A frequency near the -180 degree crossing of the first curve (centres the plot)."""
-    num, den, delay = next(iter(curves.values()))
-    w = np.logspace(-6, 3, 4000)
-    phase = np.unwrap(np.angle(freqresp(num, den, delay, w)))
-    below = np.nonzero(phase <= -np.pi)[0]
-    return float(w[below[0]]) if below.size else None
 
 
 def plot_validation(traces: dict[str, dict[str, np.ndarray]], path: Path,

@@ -165,7 +165,7 @@ def write_session_report(session: Any, out_dir: Path) -> dict[str, Any]:
                   "classic_experiment.png"]
     if new.get("models"):
         report.plot_bode(new["models"], out_dir / "bode.png", true_model=session.true_model,
-                         units=units)
+                         units=units, meta=(exp or {}).get("meta"))
         files.append("bode.png")
     if session.validations:
         traces = {f"{k} parameters": {key: np.asarray(v) for key, v in val.trace.items()}

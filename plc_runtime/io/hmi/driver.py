@@ -334,7 +334,7 @@ def _read_line(stream: Any, timeout: float) -> str:
 # --- configuration -----------------------------------------------------------------------
 UNIT_KEYS = {"host", "publish_interval", "users", "web", "opcua", "loops", "writable",
              "units", "audit_log", "audit_max_bytes", "audit_backups", "nice", "trend_s",
-             "start_timeout"}
+             "start_timeout", "stale_s"}
 
 
 def make_hmi(params: dict[str, Any], where: str, build: Any) -> HmiDriver:
@@ -417,6 +417,7 @@ def make_hmi(params: dict[str, Any], where: str, build: Any) -> HmiDriver:
         "audit_max_bytes": get_int(params, "audit_max_bytes", where, 10_000_000, min=4096),
         "audit_backups": get_int(params, "audit_backups", where, 5, min=1),
         "nice": get_int(params, "nice", where, 5, min=0),
+        "stale_s": get_float(params, "stale_s", where, 5.0, gt=0.0),
         "trend_s": get_float(params, "trend_s", where, 600.0, gt=0.0),
         "poll_s": min(max(publish, 0.02), 0.1)}
     return HmiDriver(server_config, {n: fp for n, (fp, _) in loops.items()}, whitelist,

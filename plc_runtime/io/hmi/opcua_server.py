@@ -41,6 +41,7 @@ from asyncua.crypto.permission_rules import (
     UserRole,
 )
 from asyncua.server.address_space import AttributeService
+from asyncua.ua.ua_binary import struct_from_binary
 
 from plc_runtime.io.hmi.faceplate import (
     ACCESS,
@@ -129,8 +130,16 @@ class HmiRuleset(PermissionRuleset):
 
     def _items(self, action_type_id: Any, body: Any) -> list[tuple[str, Any]]:
         """(target, value) of each write or call of a refused request (one audit line
-        each); the request's kind when it holds none that can be named."""
-        params = getattr(body, "Parameters", None)
+        each); the request's kind when it holds none that can be named.  ``body`` is the
+        request's undecoded rest: decoded here from a copy."""
+        params: Any = None
+        kinds = {NodeId(ua.ObjectIds.WriteRequest_Encoding_DefaultBinary): ua.WriteParameters,
+                 NodeId(ua.ObjectIds.CallRequest_Encoding_DefaultBinary): ua.CallParameters}
+        try:
+            if action_type_id in kinds:
+                params = struct_from_binary(kinds[action_type_id], body.copy())
+        except Exception:  # an undecodable request is refused all the same
+            params = None
         items: list[tuple[str, Any]] = []
         for wv in getattr(params, "NodesToWrite", None) or []:
             variant = wv.Value.Value if wv.Value is not None else None
@@ -371,7 +380,8 @@ _ADMIN = User(role=UserRole.Admin)  # asyncua's default: the server's own writes
 
 class _FaceplateWrites(AttributeService):
     """asyncua's attribute service with the client writes to faceplate variables taken
-    over (:meth:`OpcUaFaceplate.client_write`); any other node as asyncua does it, audited."""
+    over (:meth:`OpcUaFaceplate.client_write`); any other node as asyncua does it (a
+    client's write audited; the server's own internal ones, as the admin user, not)."""
 
     def __init__(self, aspace: Any, face: OpcUaFaceplate) -> None:
         super().__init__(aspace)
@@ -385,6 +395,9 @@ class _FaceplateWrites(AttributeService):
                 results.append(await self.face.client_write(wv, user))
                 continue
             (code,) = await super().write(ua.WriteParameters(NodesToWrite=[wv]), user=user)
+            results.append(code)
+            if user.role == UserRole.Admin:  # the server's own (its status, every second)
+                continue
             name, _ = _who(user)
             variant = wv.Value.Value if wv.Value is not None else None
             self.face.core.audit.record(
@@ -393,7 +406,6 @@ class _FaceplateWrites(AttributeService):
                 outcome="applied" if code.is_good() else "refused",
                 reason="" if code.is_good() else code.name, kind="" if code.is_good() else (
                     ACCESS if code.value == ua.StatusCodes.BadUserAccessDenied else READ_ONLY))
-            results.append(code)
         return results
 
 

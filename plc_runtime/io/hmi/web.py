@@ -43,6 +43,9 @@ from plc_runtime.io.hmi.security import OPERATOR, same_secret
 COOKIE = "softplc_hmi"
 SSE_MIN_PERIOD_S = 0.2
 SESSION_TTL_S = 12 * 3600
+STALE_S = 5.0
+"""The page calls its data stale after this many seconds without an update (default of
+the ``stale_s`` setting)."""
 HTTP_STATUS = {ACCESS: 403, READ_ONLY: 403, UNKNOWN: 404, TYPE: 422, RANGE: 422,
                STATE: 409, TIMEOUT: 504, UNREACHABLE: 503, MALFORMED: 400, INTERNAL: 500}
 """The HTTP status of each kind of refused write (faceplate.REFUSAL_KINDS)."""
@@ -60,6 +63,7 @@ class WebFaceplate:
         self.host, self.port = cfg["host"], int(cfg["web"]["port"])
         self.token: str | None = cfg["web"].get("token")
         self.sessions: dict[str, dict[str, Any]] = {}
+        self.stale_s = float(cfg.get("stale_s", STALE_S))
         self.runner: web.AppRunner | None = None
         self._new = asyncio.Event()
         core.on_snapshot.append(self._notify)
@@ -206,7 +210,8 @@ class WebFaceplate:
             raise web.HTTPNotFound(text=f"no loop {loop!r}")
         html = _static("faceplate.html").decode()
         html = (html.replace("{{loop}}", loop).replace("{{csrf}}", sess["csrf"])
-                .replace("{{user}}", sess["user"]).replace("{{role}}", sess["role"]))
+                .replace("{{user}}", sess["user"]).replace("{{role}}", sess["role"])
+                .replace("{{stale_s}}", f"{self.stale_s:g}"))
         return web.Response(text=html, content_type="text/html")
 
     async def static(self, request: web.Request) -> web.Response:
@@ -233,7 +238,8 @@ class WebFaceplate:
         fields = [{**spec.as_dict(), "unit": core.unit(loop, spec)}
                   for spec in core.specs[loop].values()]
         body = {"loop": loop, "fields": fields, "state": core.snap.get("loops", {}).get(loop),
-                "t": core.snap.get("t"), "info": core.info.get(loop),
+                "t": core.snap.get("t"), "wall": core.snap.get("wall"),
+                "stopped": core.snap.get("stopped"), "info": core.info.get(loop),
                 "trend": {"fields": ["t", "PV", "SP", "CV", "band_lo", "band_hi"],
                           "rows": list(core.trend[loop])},
                 "units": {"pv": core.unit(loop, core.specs[loop]["PV"]),
@@ -299,4 +305,4 @@ def _http_error(status: int, reason: str) -> web.HTTPException:
     return cls(text=reason)
 
 
-__all__ = ["COOKIE", "SSE_MIN_PERIOD_S", "SESSION_TTL_S", "HTTP_STATUS", "WebFaceplate"]
+__all__ = ["COOKIE", "SSE_MIN_PERIOD_S", "SESSION_TTL_S", "STALE_S", "HTTP_STATUS", "WebFaceplate"]

@@ -3,9 +3,13 @@
 (function () {
   const meta = (n) => document.querySelector(`meta[name="${n}"]`).content;
   const LOOP = meta("hmi-loop"), CSRF = meta("hmi-csrf"), ROLE = meta("hmi-role");
+  const STALE_S = parseFloat(meta("hmi-stale-s")) || 5;
   const $ = (id) => document.getElementById(id);
   const trend = [];          // rows [t, PV, SP, CV, band_lo, band_hi]
   let state = null, info = null, infoVersion = null, units = { pv: "", cv: "" };
+  // the link to the runtime: "live" (updates arriving), "stale" (none for STALE_S s, or
+  // the server unreachable), "stopped" (the runtime ended: how and when)
+  let lastSeen = null, lastWall = null, stopped = null, linkUp = false, es = null;
   const MAX_TREND = 20000;
 
   const fmt = (v, d = 4) => (v === null || v === undefined || Number.isNaN(v)) ? "–"
@@ -20,15 +24,53 @@
     trend.length = 0;
     for (const row of body.trend.rows) trend.push(row);
     if (body.state) state = body.state;
+    if (body.wall) seen(body.wall);
+    if (body.stopped) stop(body.stopped);
     render();
   }
 
+  const clock = (wall) => new Date(wall * 1000).toLocaleTimeString();
+  function seen(wall) { lastSeen = Date.now(); lastWall = wall; showLink(); }
+
+  function stop(info) {
+    stopped = info;
+    if (es) { es.close(); es = null; }
+    showLink(); render();
+  }
+
+  function showLink() {
+    const el = $("link");
+    let cls, text;
+    if (stopped) {
+      cls = "stopped";
+      const at = stopped.wall ? clock(stopped.wall) : "?";
+      const t = stopped.t === null || stopped.t === undefined ? "" : `, t = ${fmt(stopped.t, 6)} s`;
+      text = `stopped at ${at}${t}: ${stopped.reason}`;
+    } else if (lastSeen === null) {
+      cls = "connecting"; text = linkUp ? "live: waiting for the first update" : "connecting…";
+    } else {
+      const age = (Date.now() - lastSeen) / 1000;
+      if (linkUp && age <= STALE_S) { cls = "live"; text = "live"; }
+      else {
+        cls = "stale";
+        text = `stale: no update for ${Math.round(age)} s (last at ${clock(lastWall)})`
+          + (linkUp ? "" : ", server unreachable");
+      }
+    }
+    el.className = "link " + cls; el.dataset.state = cls; el.textContent = text;
+  }
+  setInterval(showLink, 1000);
+
   function connect() {
-    const es = new EventSource(`/api/events?loop=${encodeURIComponent(LOOP)}`);
-    es.onopen = () => { $("link").textContent = "live"; };
-    es.onerror = () => { $("link").textContent = "reconnecting…"; };
+    if (stopped) return;
+    es = new EventSource(`/api/events?loop=${encodeURIComponent(LOOP)}`);
+    es.onopen = () => { linkUp = true; showLink(); };
+    es.onerror = () => { linkUp = false; showLink(); };
     es.onmessage = (ev) => {
       const msg = JSON.parse(ev.data);
+      if (msg.wall) seen(msg.wall);
+      if (msg.stopped) { if (msg.state) state = msg.state; stop(msg.stopped); return; }
+      if (!msg.state) return;
       state = msg.state;
       const last = trend.length ? trend[trend.length - 1][0] : -Infinity;
       if (state.t !== null && state.t > last) {
@@ -46,11 +88,12 @@
       headers: { "Content-Type": "application/json", "X-CSRF-Token": CSRF },
       body: JSON.stringify({ loop: LOOP, name: name, value: value === undefined ? true : value }),
     });
-    let body = { ok: false, reason: `HTTP ${r.status}` };
-    try { body = await r.json(); } catch (e) { /* not JSON */ }
+    let body = { ok: false, reason: "" };
+    try { body = await r.json(); } catch (e) { body.reason = (await r.text().catch(() => "")) || r.statusText; }
     const m = $("msg");
     m.className = "msg " + (body.ok ? "ok" : "err");
-    m.textContent = body.ok ? `${name}: done` : `${name} refused: ${body.reason}`;
+    m.dataset.status = r.status;
+    m.textContent = body.ok ? `${name}: done` : `${name} refused (HTTP ${r.status}): ${body.reason}`;
   }
 
   function render() {
@@ -83,7 +126,7 @@
     } else {
       $("progress-text").textContent = state.waiting === "start" ? "waiting for Start" : "no experiment running";
     }
-    const operator = ROLE === "operator";
+    const operator = ROLE === "operator" && !stopped;
     $("btn-start").disabled = !operator || state.waiting !== "start";
     $("btn-abort").disabled = !operator || state.state !== "AUTOTUNE";
     $("btn-accept").disabled = !operator || state.waiting !== "accept";
