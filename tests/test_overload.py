@@ -73,3 +73,54 @@ def test_overload_and_rt_priority_are_configuration_keys(tmp_path):
     p.write_text("runtime: {overload: loud}\ntasks: [{name: t, interval: 0.1}]\n")
     with pytest.raises(ConfigError, match="runtime.overload: must be one of warn, fault"):
         load_config(p)
+
+
+class BusyAtStart(Program):
+    """Burns ``seconds`` in each of the first ``scans`` scans, nothing afterwards."""
+
+    name = "busy_at_start"
+
+    def __init__(self, seconds: float, scans: int) -> None:
+        self.seconds, self.scans, self.n = seconds, scans, 0
+
+    def run(self, ctx: ScanContext) -> None:
+        self.n += 1
+        if self.n <= self.scans:
+            end = time.perf_counter() + self.seconds
+            while time.perf_counter() < end:
+                pass
+
+
+def test_a_start_up_burst_is_reported_with_its_time_not_latched(caplog):
+    caplog.set_level(logging.WARNING)
+    image = ProcessImage([ImageVar("u", "REAL", 0.0, "output", safe=0.0)])
+    task = Task(name="loop", interval=0.01, programs=[BusyAtStart(0.05, 3)], outputs=["u"])
+    report = Executor(image, [task], RealTimeClock(), max_scans=400, overload="fault",
+                      freeze_gc=False).run()
+    t = report.tasks[0]
+    assert t["skipped_slots"] >= 8  # three scans of 50 ms on a 10 ms grid
+    assert t["overloaded"] is False and not report.faulted
+    first = t["overload_episodes"][0]
+    assert first["start_up"] is True and first["t_from"] == 0.0 and first["t_to"] <= 1.0
+    assert first["skipped"] >= 8
+    line = next(ln for ln in report.table().splitlines() if "of slots" in ln)
+    assert "OVERLOADED" not in line and "during start-up (t = 0-" in line
+    assert f"({t['skipped_slots']} of {t['skipped_slots'] + t['cycles']})" in line
+    assert not any("overload:" in r.getMessage() for r in caplog.records)
+
+
+def test_overload_episodes_have_their_times_and_counts():
+    from plc_runtime.core.diagnostics import STARTUP_SLOTS, TaskDiagnostics, overload_line
+
+    d = TaskDiagnostics("control", 0.1)  # 1 s windows of 10 slots
+    for k in range(3000):
+        if k in (3, 1000, 1001, 2500):
+            d.skipped_slots += 2
+        d.record(1, 1, 1, 1)
+    eps = d.summary()["overload_episodes"]
+    assert [(e["start_up"], e["skipped"]) for e in eps] == [(True, 2), (False, 4), (False, 2)]
+    assert 100.0 <= eps[1]["t_from"] < eps[1]["t_to"] <= 102.0
+    assert d.after_startup() == (3008 - STARTUP_SLOTS, 6)
+    assert overload_line(d.summary()).startswith("overloaded 0.27 % of slots (8 of 3008), "
+                                                 "during start-up (t = 0-1 s: 2), t = 100-")
+    assert overload_line(TaskDiagnostics("idle", 0.1).summary()) == ""

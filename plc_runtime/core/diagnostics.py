@@ -10,6 +10,13 @@ during a scan).  When a ring
 wraps, its block is folded into exact running min/max/sum with numpy, so min/mean/max
 cover the whole run; percentiles (p50, p99) are computed at the end over the last
 ``capacity`` scans (the whole run when it is shorter).
+
+Skipped slots are counted per window of :data:`OVERLOAD_WINDOW_S` (at least 10 slots) of
+the task's slot grid: the report lists the episodes (consecutive windows with skipped
+slots) with their times and counts, those that began within the first
+:data:`STARTUP_SLOTS` slots marked as the start-up, so that a start-up burst is told apart
+from a task that runs below its rate (the executor judges that on the slots after the
+start-up).  The per-scan cost is one addition and one comparison.
 """
 
 from __future__ import annotations
@@ -21,6 +28,13 @@ from typing import Any
 import numpy as np
 
 SERIES = ("latency", "exec", "period", "cpu")
+OVERLOAD_WINDOW_S = 1.0
+"""The skipped slots are counted per window of this length (at least 10 slots)."""
+STARTUP_SLOTS = 50
+"""The first slots of a run are its start-up (imports, first allocations, a cold cache):
+skipped ones there are reported as such, not judged as an overload."""
+MAX_EPISODES = 20
+"""The report lists at most this many overload episodes (the rest summed up)."""
 
 
 class _Series:
@@ -91,6 +105,12 @@ class TaskDiagnostics:
         self._cpu_buf = self._cpu.buf
         self._i = 0
         self._wrapped = False
+        self._win = max(10, round(OVERLOAD_WINDOW_S / interval)) if interval > 0 else 10
+        self._win_end = self._win
+        self._mark = min(self._win, STARTUP_SLOTS)  # the next slot at which to look
+        self._win_skip0 = 0
+        self._startup_skipped: int | None = None
+        self.episodes: list[list[int]] = []  # [first slot, end slot, skipped slots]
 
     def record(self, latency_ns: int, exec_ns: int, period_ns: int, cpu_ns: int) -> None:
         i = self._i
@@ -100,6 +120,8 @@ class TaskDiagnostics:
         self._cpu_buf[i] = cpu_ns
         i += 1
         self.cycles += 1
+        if self.cycles + self.skipped_slots >= self._mark:
+            self._close_window()
         if i == self.capacity:
             self._lat.fold(i)
             self._exe.fold(i)
@@ -108,6 +130,58 @@ class TaskDiagnostics:
             self._wrapped = True
             i = 0
         self._i = i
+
+    def _close_window(self) -> None:
+        """The slot grid passed the end of the start-up or a window boundary: note the
+        skipped slots of the start-up, of the window."""
+        slot = self.cycles + self.skipped_slots
+        if self._startup_skipped is None and slot >= STARTUP_SLOTS:
+            self._startup_skipped = self.skipped_slots
+        if slot < self._win_end:
+            self._mark = self._win_end
+            return
+        skipped = self.skipped_slots - self._win_skip0
+        end = -(-slot // self._win) * self._win
+        if skipped:
+            start = self._win_end - self._win
+            last = self.episodes[-1] if self.episodes else None
+            if last is not None and last[1] >= start:
+                last[1], last[2] = end, last[2] + skipped
+            else:
+                self.episodes.append([start, end, skipped])
+        self._win_skip0 = self.skipped_slots
+        self._win_end = max(end, self._win_end + self._win)
+        self._mark = (self._win_end if self._startup_skipped is not None
+                      else min(self._win_end, STARTUP_SLOTS))
+
+    def after_startup(self) -> tuple[int, int] | None:
+        """(slots, skipped slots) since the start-up ended; None while it lasts."""
+        if self._startup_skipped is None:
+            return None
+        return (self.cycles + self.skipped_slots - STARTUP_SLOTS,
+                self.skipped_slots - self._startup_skipped)
+
+    def overload_episodes(self) -> list[dict[str, Any]]:
+        """The episodes with skipped slots: from/to (task time, s), how many slots, whether
+        in the start-up; the last ones summed into one entry beyond MAX_EPISODES."""
+        eps = [list(e) for e in self.episodes]
+        pending = self.skipped_slots - self._win_skip0
+        if pending:  # the window under way
+            start = self._win_end - self._win
+            end = self.cycles + self.skipped_slots
+            if eps and eps[-1][1] >= start:
+                eps[-1][1], eps[-1][2] = end, eps[-1][2] + pending
+            else:
+                eps.append([start, end, pending])
+        out = [{"t_from": a * self.interval, "t_to": b * self.interval, "skipped": n,
+                "start_up": a < STARTUP_SLOTS} for a, b, n in eps[:MAX_EPISODES]]
+        if len(eps) > MAX_EPISODES:
+            rest = eps[MAX_EPISODES:]
+            out.append({"t_from": rest[0][0] * self.interval,
+                        "t_to": rest[-1][1] * self.interval,
+                        "skipped": sum(e[2] for e in rest), "start_up": False,
+                        "episodes": len(rest)})
+        return out
 
     def latencies_ns(self) -> np.ndarray:
         """The latencies still in the ring, oldest first (for benchmarks)."""
@@ -125,6 +199,9 @@ class TaskDiagnostics:
             "cycles": self.cycles,
             "overruns": self.overruns,
             "skipped_slots": self.skipped_slots,
+            "slot_loss": (self.skipped_slots / (self.cycles + self.skipped_slots)
+                          if self.cycles + self.skipped_slots else 0.0),
+            "overload_episodes": self.overload_episodes(),
             "overloaded": self.overloaded,
             "watchdog_trips": self.watchdog_trips,
             "exceptions": self.exceptions,
@@ -185,13 +262,35 @@ class RunReport:
                 first = False
             if t["fault_reason"]:
                 lines.append(f"{'':<12} fault: {t['fault_reason']}")
-            if t.get("overloaded"):
-                lines.append(f"{'':<12} OVERLOADED: {t['skipped_slots']} slots skipped "
-                             f"(runs below its rate)")
+            line = overload_line(t)
+            if line:
+                lines.append(f"{'':<12} {line}")
         for name, d in self.drivers.items():
             if d:
                 lines.append(f"driver {name}: " + ", ".join(f"{k}={v}" for k, v in d.items()))
         return "\n".join(lines)
 
 
-__all__ = ["SERIES", "TaskDiagnostics", "RunReport"]
+def overload_line(task: dict[str, Any]) -> str:
+    """The end-of-run words on a task's skipped slots: how much of the run, and when
+    ("overloaded 0.27 % of slots (12 of 4400), during start-up (t = 0-1 s: 12)"); empty
+    when none was skipped."""
+    skipped = int(task.get("skipped_slots") or 0)
+    if not skipped:
+        return ""
+    total = skipped + int(task.get("cycles") or 0)
+    episodes = task.get("overload_episodes") or []
+    when = []
+    for e in episodes:
+        span = f"t = {e['t_from']:.4g}-{e['t_to']:.4g} s: {e['skipped']}"
+        if e.get("episodes"):
+            span += f" in {e['episodes']} more episodes"
+        when.append(f"during start-up ({span})" if e.get("start_up") else span)
+    head = ("OVERLOADED (runs below its rate after the start-up): " if task.get("overloaded")
+            else "overloaded ")
+    return (f"{head}{100 * skipped / total:.2g} % of slots ({skipped} of {total})"
+            + (", " + ", ".join(when) if when else ""))
+
+
+__all__ = ["SERIES", "OVERLOAD_WINDOW_S", "STARTUP_SLOTS", "MAX_EPISODES", "TaskDiagnostics",
+           "RunReport", "overload_line"]

@@ -354,18 +354,21 @@ class Executor:
             self._fault(run, f"watchdog: {run.consecutive} consecutive overruns")
 
     def _check_overload(self, run: _TaskRun) -> None:
-        """Overload is loud: once more than OVERLOAD_FRACTION of a task's slots (after at
-        least OVERLOAD_MIN_SLOTS) were skipped, the task runs below its rate: a warning,
-        the diagnostics flag ``overloaded``, and under ``overload: fault`` a task fault
-        (outputs safe, exit 1).  ``ignore`` leaves only the counters."""
+        """Overload is loud: once more than OVERLOAD_FRACTION of a task's slots after its
+        start-up (diagnostics.STARTUP_SLOTS; at least OVERLOAD_MIN_SLOTS of them) were
+        skipped, the task runs below its rate: a warning, the diagnostics flag
+        ``overloaded``, and under ``overload: fault`` a task fault (outputs safe, exit 1).
+        ``ignore`` leaves only the counters.  Skipped slots in the start-up are reported
+        (the diagnostics' episodes), not judged."""
         diag = run.diag
-        if (self.overload == "ignore"
-                or diag.cycles + diag.skipped_slots < OVERLOAD_MIN_SLOTS
-                or run.slot_loss() <= OVERLOAD_FRACTION):
+        after = diag.after_startup()
+        if (self.overload == "ignore" or after is None or after[0] < OVERLOAD_MIN_SLOTS
+                or after[1] / after[0] <= OVERLOAD_FRACTION):
             return
         diag.overloaded = True
-        reason = (f"overload: {diag.skipped_slots} of {diag.cycles + diag.skipped_slots} "
-                  f"slots skipped ({run.slot_loss():.0%}); the task runs below its rate")
+        reason = (f"overload: {after[1]} of the {after[0]} slots since the start-up "
+                  f"skipped ({after[1] / after[0]:.0%}, t = {run.ctx.now:.6g} s); the task "
+                  "runs below its rate")
         log.warning("task %s: %s", run.task.name, reason)
         if self.overload == "fault":
             self._fault(run, reason)

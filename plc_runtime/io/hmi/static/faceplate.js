@@ -133,7 +133,10 @@
     $("btn-reject").disabled = !operator || state.waiting !== "accept";
     scheduleDraw();
     const notes = $("notes"); notes.textContent = "";
-    for (const n of (info && info.notes) || []) {
+    const folded = [];
+    for (const m of Object.values((info && info.models) || {}))
+      if (m && m.bode && m.bode.folded) folded.push(...m.bode.folded);
+    for (const n of [...((info && info.notes) || []), ...folded]) {
       const li = document.createElement("li"); li.textContent = n; notes.appendChild(li);
     }
   }
@@ -222,7 +225,10 @@
     const pad = { l: 60, r: 10, t: 10, b: 28 }, half = (h - pad.t - pad.b) / 2;
     axes(ctx, w, h, pad);
     const all = kinds.map((k) => models[k].bode);
-    const lw = all.flatMap((b) => b.w.map(Math.log10)), wr = [Math.min(...lw), Math.max(...lw)];
+    // the band the experiment excited (identification.bode_view), else the data's own span
+    const band = all[0].band;
+    const lw = all.flatMap((b) => b.w.map(Math.log10));
+    const wr = band ? [Math.log10(band.w_lo), Math.log10(band.w_hi)] : [Math.min(...lw), Math.max(...lw)];
     const lm = range(all.flatMap((b) => b.mag.map((m) => 20 * Math.log10(m))));
     const ph = range(all.flatMap((b) => b.phase_deg));
     const X = (wv) => pad.l + (w - pad.l - pad.r) * (Math.log10(wv) - wr[0]) / (wr[1] - wr[0]);
@@ -239,6 +245,13 @@
       const m = models[k];
       s.textContent = `${k}: fit ${fmt(m.fit_percent, 3)} %` + (m.nugap !== undefined && m.nugap !== null ? `, ν-gap ${fmt(m.nugap, 2)}` : "");
       leg.appendChild(s);
+    }
+    if (band && (band.source === "relay" || band.source === "crossover")) {
+      const x = X(band.w_centre);
+      ctx.save(); ctx.setLineDash([4, 3]); ctx.strokeStyle = "#555"; ctx.lineWidth = 1;
+      ctx.beginPath(); ctx.moveTo(x, pad.t); ctx.lineTo(x, h - pad.b); ctx.stroke(); ctx.restore();
+      ctx.fillStyle = "#555";
+      ctx.fillText(`${band.source === "relay" ? "relay" : "crossover"} ${fmt(band.w_centre, 3)} rad/s`, x + 4, pad.t + half - 4);
     }
     ctx.fillStyle = "#333";
     ctx.fillText(`|G| dB ${fmt(lm[1], 3)}`, 2, pad.t + 10); ctx.fillText(`${fmt(lm[0], 3)}`, 2, pad.t + half);
