@@ -501,7 +501,9 @@ RUNTIME = declare("runtime", Section("runtime", (
     Key("plugins", "list", [], "modules to import first (they register program/driver "
         "types)", item="string"),
     Key("overload", "string", "warn", "a task that skipped more than 5 % of its scan "
-        "slots (after 50) is overloaded: warn = a warning and the diagnostics flag "
+        "slots after its start-up (the first 50 slots; at least 50 more) is overloaded; "
+        "skipped slots are reported as episodes with their times, those of the start-up "
+        "as such: warn = a warning and the diagnostics flag "
         "`overloaded`; fault = also a task fault (outputs safe, exit 1); ignore = only the "
         "counters", choices=("warn", "fault", "ignore")),
 ), doc="How the run is clocked and where its results go (optional section)."))
