@@ -43,7 +43,7 @@ class HmiRun:
 
     def __init__(self, tmp: Path, *, speedup: float = 20.0, anonymous: Any = "read",
                  settle: float = 3.0, window: float = 3.0, web: bool = True,
-                 opcua: bool = True) -> None:
+                 opcua: bool = True, stale_s: float | None = None) -> None:
         data = yaml.safe_load(CONFIG.read_text())
         data["runtime"].update(speedup=speedup, out=str(tmp / "out"), duration=5000.0)
         hmi = next(d for d in data["io"] if d["type"] == "hmi")
@@ -54,6 +54,8 @@ class HmiRun:
         hmi["users"]["viewer"] = {"password_env": "SOFTPLC_HMI_VIEWER_PASSWORD",
                                   "role": "viewer"}
         hmi["audit_log"] = str(tmp / "audit.log")
+        if stale_s is not None:
+            hmi["stale_s"] = stale_s
         task = data["tasks"][0]
         # the test is about the HMI, not the watchdog: a loaded CI machine must not fault it
         task["watchdog"] = {"max_exec_s": 1.0}

@@ -127,3 +127,91 @@ def test_faceplate_start_watch_accept_in_headless_chromium(tmp_path, monkeypatch
     assert rows[change, 2] != rows[change - 1, 2]
     assert du[change - 1] <= 5 * np.median(before) + 1e-3, (du[change - 1], np.median(before))
     assert json.loads(run.audit()[-1])["user"] == "token"
+
+
+_FETCH = """
+const [body, done] = [arguments[0], arguments[arguments.length - 1]];
+const csrf = document.querySelector('meta[name="hmi-csrf"]').content;
+fetch("/api/command", {method: "POST", credentials: "same-origin",
+  headers: {"Content-Type": "application/json", "X-CSRF-Token": csrf},
+  body: JSON.stringify(body)})
+  .then(async (r) => done([r.status, await r.json()]))
+  .catch((e) => done([0, String(e)]));
+"""
+
+
+def test_faceplate_refusals_and_live_stale_stopped_in_headless_chromium(tmp_path, monkeypatch,
+                                                                         browser):
+    """Each refusal made from the page (its forms, and the page's own fetch with its CSRF
+    token): the HTTP status of its kind, the reason on the page, one audit line, nothing
+    changed; then the link: live, stale (no update), stopped (how and when)."""
+    monkeypatch.setenv("SOFTPLC_HMI_PASSWORD", PASSWORD)
+    monkeypatch.setenv("SOFTPLC_HMI_VIEWER_PASSWORD", VIEWER_PASSWORD)
+    with HmiRun(tmp_path, opcua=False, settle=2.0, window=400.0, stale_s=2.0) as run:
+        drv = browser
+        drv.get(run.web_url)
+        _until(run, drv, lambda d: _text(d, "link") == "live", 20, "the event stream")
+        run.wait(lambda: run.session.plan[0][0] == "VALIDATE", 30, "the first VALIDATE")
+        _until(run, drv, lambda d: _text(d, "state") == "VALIDATE", 10, "VALIDATE on the page")
+        before = (run.session.pid.K, run.session.r0, run.session.pid.mode)
+        statuses = []
+
+        def refused_on_page(form, value, status, words):
+            n0 = len(run.audit())
+            field = drv.find_element(By.ID, f"{form}-input")
+            if field.tag_name == "select":
+                field.find_element(By.XPATH, f"option[. = '{value}']").click()
+            else:
+                field.clear()
+                field.send_keys(value)
+            drv.execute_script("document.getElementById('msg').textContent = ''")
+            drv.find_element(By.CSS_SELECTOR, f"#{form}-form button").click()
+            _until(run, drv, lambda d: "refused" in _text(d, "msg"), 10, f"{form} refused")
+            msg = drv.find_element(By.ID, "msg")
+            statuses.append(int(msg.get_attribute("data-status")))
+            assert statuses[-1] == status and words in msg.text, msg.text
+            lines = run.audit()[n0:]
+            assert len(lines) == 1 and json.loads(lines[0])["outcome"] == "refused", lines
+
+        refused_on_page("sp", "5", 422, "outside its range")
+        refused_on_page("mode", "MANUAL", 409, "cannot change during VALIDATE")
+        for body, status, kind in (
+                ({"name": "K", "value": 20.0}, 409, "state"),
+                ({"name": "K", "value": "20"}, 422, "type"),
+                ({"name": "K", "value": 1e9}, 422, "range"),
+                ({"name": "PV", "value": 0.1}, 403, "read_only"),
+                ({"name": "Kp", "value": 1.0}, 404, "unknown"),
+                ({"name": "start"}, 409, "state")):
+            n0 = len(run.audit())
+            code, reply = drv.execute_async_script(_FETCH, {"loop": "lower_tank", **body})
+            statuses.append(code)
+            assert (code, reply["ok"], reply["kind"]) == (status, False, kind), (body, reply)
+            lines = [json.loads(x) for x in run.audit()[n0:]]
+            assert len(lines) == 1 and lines[0]["kind"] == kind, lines
+        assert (run.session.pid.K, run.session.r0, run.session.pid.mode) == before
+        assert run.driver.counts["accepted"] == 0
+        assert [s for s in statuses if s == 200] == []  # no refused write answered Good
+
+        # live -> stale: the runtime publishes nothing (a hung scan) for longer than stale_s
+        link = drv.find_element(By.ID, "link")
+        live_colour = link.value_of_css_property("background-color")
+        publish = run.driver.housekeeping
+        monkeypatch.setattr(run.driver, "housekeeping", lambda image, now: None)
+        _until(run, drv, lambda d: _text(d, "link").startswith("stale: no update for"), 10,
+               "the stale state")
+        assert drv.find_element(By.ID, "link").get_attribute("data-state") == "stale"
+        assert "(last at " in _text(drv, "link")
+        stale_colour = link.value_of_css_property("background-color")
+        monkeypatch.setattr(run.driver, "housekeeping", publish)
+        _until(run, drv, lambda d: _text(d, "link") == "live", 10, "live again")
+
+        # stopped: how and when, and the buttons off
+        run.executor.request_stop("stopped by the test")
+        _until(run, drv, lambda d: _text(d, "link").startswith("stopped at "), 15,
+               "the stopped state")
+        text = _text(drv, "link")
+        assert "stopped by the test" in text and ", t = " in text, text
+        assert link.get_attribute("data-state") == "stopped"
+        stopped_colour = link.value_of_css_property("background-color")
+        assert len({live_colour, stale_colour, stopped_colour}) == 3
+        assert not drv.find_element(By.ID, "btn-start").is_enabled()
