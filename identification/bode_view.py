@@ -63,20 +63,26 @@ class Folded:
     notes: list[str] = field(default_factory=list)
 
 
-def relay_frequency(switch_times: Sequence[float] | None) -> float | None:
+def relay_frequency(switch_times: Sequence[float] | None,
+                    t_period: Any = None) -> float | None:
     """The relay's oscillation frequency (rad/s): 2 pi over the median full period (switch
-    k to switch k + 2) of the later half of the record (after the exponential start);
-    None with fewer than three switches."""
-    if switch_times is None:
-        return None
-    t = np.asarray([float(v) for v in switch_times], dtype=float)
+    k to switch k + 2) of the later half of the record (after the exponential start); with
+    fewer than three switches pi over the half-period (the record's ``t_period``, the
+    longest interval between switches, else the one interval); None without either."""
+    try:  # a record's meta may hold anything: what is not a list of numbers is no help
+        t = np.asarray([float(v) for v in switch_times or ()], dtype=float)
+    except (TypeError, ValueError):
+        t = np.empty(0)
     t = t[np.isfinite(t)]
-    if t.size < 3:
-        return None
-    periods = t[2:] - t[:-2]
-    periods = periods[len(periods) // 2:]
-    period = float(np.median(periods))
-    return 2 * math.pi / period if period > 0 else None
+    if not (isinstance(t_period, (int, float)) and not isinstance(t_period, bool)):
+        t_period = None
+    if t.size >= 3:
+        periods = t[2:] - t[:-2]
+        period = float(np.median(periods[len(periods) // 2:]))
+        return 2 * math.pi / period if period > 0 else None
+    half = t_period if t_period is not None and math.isfinite(t_period) else (
+        float(t[1] - t[0]) if t.size == 2 else None)
+    return math.pi / half if half is not None and half > 0 else None
 
 
 def _crossover(models: Iterable[Model]) -> float | None:
@@ -91,11 +97,12 @@ def _crossover(models: Iterable[Model]) -> float | None:
 
 
 def excited_band(switch_times: Sequence[float] | None = None, *, h: float | None = None,
-                 models: Iterable[Model] = (), decades: float = DECADES) -> Band:
-    """The band to draw: ``decades`` either side of the relay's frequency, else of the
-    first model's phase crossover, else 1e-3 to 10 rad/s; the top capped at the Nyquist
-    frequency pi/h when the sampling interval is known."""
-    w = relay_frequency(switch_times)
+                 models: Iterable[Model] = (), decades: float = DECADES,
+                 t_period: Any = None) -> Band:
+    """The band to draw: ``decades`` either side of the relay's frequency
+    (:func:`relay_frequency`), else of the first model's phase crossover, else of 0.1 rad/s;
+    the top capped at the Nyquist frequency pi/h when the sampling interval is known."""
+    w = relay_frequency(switch_times, t_period)
     source = "relay"
     if w is None:
         w, source = _crossover(models), "crossover"
@@ -167,14 +174,15 @@ def bode_curve(model: Model, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def bode_view(models: dict[str, Model], *, h: float | None = None,
-              switch_times: Sequence[float] | None = None,
+              switch_times: Sequence[float] | None = None, t_period: Any = None,
               points: int = POINTS) -> dict[str, Any]:
     """Every model's Bode data as drawn: the band (:func:`excited_band`, centred by the
     first model when there are no switch times), each model folded (:func:`fold_degenerate`)
     with its notes, ``{"band": {...}, "curves": {name: {"w", "mag", "phase_deg",
     "folded"}}}`` (plain lists: JSON)."""
     folded = {name: fold_degenerate(m, h) for name, m in models.items()}
-    band = excited_band(switch_times, h=h, models=[f.model for f in folded.values()])
+    band = excited_band(switch_times, h=h, models=[f.model for f in folded.values()],
+                        t_period=t_period)
     w = band.grid(points)
     curves = {}
     for name, f in folded.items():

@@ -1089,7 +1089,8 @@ def _bode_views(best: str, reported: dict[str, Model], truth: Model | None, h: f
     order = {best: reported[best], **reported}
     if truth is not None:
         order["true"] = truth
-    view = bode_view(order, h=h, switch_times=ex.meta.get("switch_times"), points=120)
+    view = bode_view(order, h=h, switch_times=ex.meta.get("switch_times"),
+                     t_period=ex.meta.get("t_period"), points=120)
     return {k: {**c, "band": view["band"]} for k, c in view["curves"].items()}
 
 

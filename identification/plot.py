@@ -43,7 +43,8 @@ def plot_identification(ident: Identification, path: str | os.PathLike[str]) -> 
     if best in curves:  # the chosen model centres the band when the record has no switches
         curves = {best: curves[best], **curves}
     view = bode_view(curves, h=exp.h if exp.samples > 1 else None,
-                     switch_times=exp.meta.get("switch_times"), points=600)
+                     switch_times=exp.meta.get("switch_times"),
+                     t_period=exp.meta.get("t_period"), points=600)
     notes: list[str] = []
     for name in [*models, *(["true"] if ident.true_model is not None else [])]:
         c = view["curves"][name]

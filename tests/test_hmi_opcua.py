@@ -12,6 +12,7 @@ import json
 import math
 import time
 
+import numpy as np
 import pytest
 
 asyncua = pytest.importorskip("asyncua")
@@ -150,6 +151,13 @@ async def _scenario(run, tmp):
         await asyncio.sleep(0.5)
         models = json.loads(await (await loop.get_child(f"{idx}:Models")).read_value())
         assert set(models["models"]) == {"fotd", "sotd", "soztd", "toztd"}
+        for kind, m in models["models"].items():  # the faceplate's Bode data: the band
+            b = m["bode"]                            # the relay excited, continuous phase
+            band = b["band"]
+            assert band["source"] == "relay", kind
+            assert b["w"][0] >= band["w_centre"] / 10.001 and b["w"][-1] <= 10.001 * band[
+                "w_centre"], kind
+            assert max(abs(d) for d in np.diff(b["phase_deg"])) < 30
         sug_k = await (await loop.get_child(f"{idx}:suggested_K")).read_value()
         sug_ms = await (await loop.get_child(f"{idx}:suggested_Ms")).read_value()
         assert sug_k > 0 and 1.0 < sug_ms < 3.0

@@ -16,7 +16,7 @@ from http.cookiejar import CookieJar
 import pytest
 
 asyncua = pytest.importorskip("asyncua")
-from asyncua import Client, ua  # noqa: E402
+from asyncua import ua  # noqa: E402
 from hmi_runtime import PASSWORD, VIEWER_PASSWORD, HmiRun  # noqa: E402
 from test_hmi_opcua import _client_cert, _connect, _node  # noqa: E402
 

@@ -28,8 +28,13 @@ from plc_runtime.io.hmi.faceplate import (
     FieldSpec,
     check_value,
 )
-from plc_runtime.io.hmi.security import AuditLog
-from plc_runtime.io.hmi.security import UserDirectory, UserEntry, hash_password, verify_password
+from plc_runtime.io.hmi.security import (
+    AuditLog,
+    UserDirectory,
+    UserEntry,
+    hash_password,
+    verify_password,
+)
 from plc_runtime.io.hmi.shm import PayloadTooLarge, SeqlockReader, SeqlockWriter
 
 
@@ -188,6 +193,10 @@ def test_configuration_errors_name_the_key(change, message):
     assert message in str(err.value)
 
 
+def _no_constant(name):
+    pytest.fail(f"{name} in the audit log: not strict JSON")
+
+
 def test_audit_log_is_strict_json_mode_0600_and_rotated_by_size(tmp_path):
     path = tmp_path / "audit.log"
     path.write_text("")
@@ -206,7 +215,7 @@ def test_audit_log_is_strict_json_mode_0600_and_rotated_by_size(tmp_path):
         assert stat.S_IMODE(f.stat().st_mode) == 0o600
         assert f.stat().st_size <= 4096
         for line in f.read_text().splitlines():
-            entry = json.loads(line, parse_constant=lambda c: pytest.fail(f"{c} in {line}"))
+            entry = json.loads(line, parse_constant=_no_constant)
             assert set(entry) == {"time", "user", "via", "target", "value", "outcome",
                                   "reason", "kind", "request"}
     # the newest lines are in the current file, the oldest kept one in .2

@@ -133,7 +133,7 @@ def plot_bode(models: dict[str, dict], path: Path, true_model=None, w: np.ndarra
         num, den, delay = tuple(true_model)[:3]
         curves["true"] = Model(tuple(num), tuple(den), float(delay), "true")
     view = bode_view(curves, h=meta.get("h"), switch_times=meta.get("switch_times"),
-                     points=600)
+                     t_period=meta.get("t_period"), points=600)
     band = view["band"]
     fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(8, 6.8))
     lowest = 0.0
