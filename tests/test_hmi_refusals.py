@@ -160,8 +160,8 @@ async def _opcua_refusals(run, tmp):
         await bad.disconnect()
     except ua.UaError as err:
         status = getattr(err, "code", -1)
-    _check(results, run, "a wrong password", status or 0, status or -1, n0, "login", "access")
-    assert status != 0
+    _check(results, run, "a wrong password", status, S.BadUserAccessDenied, n0, "login",
+           "access")
     return results
 
 
