@@ -362,37 +362,9 @@ def make_hmi(params: dict[str, Any], where: str, build: Any) -> HmiDriver:
     if web is None and opcua is None:
         raise fail(where, "neither web nor opcua is enabled")
     if web is not None:
-        tw = key_path(key_path(where, "web"), "token")
-        token = web.pop("token", "auto")
-        if token == "auto":
-            web["token"] = new_token()
-        elif isinstance(token, str) and token.startswith("env:"):
-            value = os.environ.get(token[4:])
-            if not value or len(value) < 16:
-                raise fail(tw, f"environment variable {token[4:]} is unset or shorter than "
-                               "16 characters")
-            web["token"] = value
-        elif token is None:
-            web["token"] = None
-            if not users:
-                raise fail(tw, "no token and no users: nobody could log in")
-        else:
-            raise fail(tw, "must be 'auto', 'env:NAME' or null (a token is never written "
-                           "into the configuration)")
+        _set_web_token(web, key_path(key_path(where, "web"), "token"), bool(users))
     if opcua is not None:
-        ow = key_path(where, "opcua")
-        anon = opcua.get("anonymous", False)
-        if anon not in (False, "read"):
-            raise fail(key_path(ow, "anonymous"), "must be false or 'read' (anonymous access "
-                                                  "is never more than read-only)")
-        if not users and not anon:
-            raise fail(ow, "no users: nobody could connect (add users or anonymous: read)")
-        pki = opcua.get("pki")
-        if pki is None:
-            state = os.environ.get("XDG_STATE_HOME") or os.path.expanduser("~/.local/state")
-            opcua["pki"] = str(Path(state) / "softplc" / "opcua")
-        else:
-            opcua["pki"] = str(build.resolve(str(pki)))
+        _check_opcua(opcua, key_path(where, "opcua"), bool(users), build)
 
     loops = _parse_loops(params, where, build)
     whitelist = _parse_writable(params, where, image)
@@ -422,6 +394,42 @@ def make_hmi(params: dict[str, Any], where: str, build: Any) -> HmiDriver:
         "poll_s": min(max(publish, 0.02), 0.1)}
     return HmiDriver(server_config, {n: fp for n, (fp, _) in loops.items()}, whitelist,
                      publish, get_float(params, "start_timeout", where, 30.0, gt=0.0))
+
+
+def _set_web_token(web: dict[str, Any], tw: str, has_users: bool) -> None:
+    """The web server's token from its setting: auto (random), env:NAME or null."""
+    token = web.pop("token", "auto")
+    if token == "auto":
+        web["token"] = new_token()
+    elif isinstance(token, str) and token.startswith("env:"):
+        value = os.environ.get(token[4:])
+        if not value or len(value) < 16:
+            raise fail(tw, f"environment variable {token[4:]} is unset or shorter than "
+                           "16 characters")
+        web["token"] = value
+    elif token is None:
+        web["token"] = None
+        if not has_users:
+            raise fail(tw, "no token and no users: nobody could log in")
+    else:
+        raise fail(tw, "must be 'auto', 'env:NAME' or null (a token is never written "
+                       "into the configuration)")
+
+
+def _check_opcua(opcua: dict[str, Any], ow: str, has_users: bool, build: Any) -> None:
+    """The OPC UA server's anonymous access (false or read) and its PKI directory."""
+    anon = opcua.get("anonymous", False)
+    if anon not in (False, "read"):
+        raise fail(key_path(ow, "anonymous"), "must be false or 'read' (anonymous access "
+                                              "is never more than read-only)")
+    if not has_users and not anon:
+        raise fail(ow, "no users: nobody could connect (add users or anonymous: read)")
+    pki = opcua.get("pki")
+    if pki is None:
+        state = os.environ.get("XDG_STATE_HOME") or os.path.expanduser("~/.local/state")
+        opcua["pki"] = str(Path(state) / "softplc" / "opcua")
+    else:
+        opcua["pki"] = str(build.resolve(str(pki)))
 
 
 def _parse_users(params: dict[str, Any], where: str) -> list[UserEntry]:
