@@ -127,10 +127,12 @@ def _fold_roots(roots: np.ndarray, limit: float) -> tuple[np.ndarray, complex, l
     return np.asarray(kept, dtype=complex), scale, folded
 
 
-def fold_degenerate(model: Model, h: float | None, ratio: float = FOLD_RATIO) -> Folded:
+def fold_degenerate(model: Model, h: float | None, ratio: float = FOLD_RATIO,
+                    name: str | None = None) -> Folded:
     """``model`` without the poles and zeros faster than ``ratio`` * ``h`` (see the module
     doc); each replaced by its static value, so P(0) and the in-band response are kept.
-    Unchanged when ``h`` is unknown or nothing is that fast."""
+    Unchanged when ``h`` is unknown or nothing is that fast.  The notes name the model
+    ``name`` (else its kind)."""
     if h is None or not (h > 0 and math.isfinite(h)):
         return Folded(model)
     limit = 1.0 / (ratio * h)
@@ -147,7 +149,8 @@ def fold_degenerate(model: Model, h: float | None, ratio: float = FOLD_RATIO) ->
     new_den = (den[0] * pscale * np.poly(poles)).real if poles.size else \
         np.array([(den[0] * pscale).real])
     lead = new_den[0]
-    notes = [f"{model.kind.upper() or 'model'}: a {what} of time constant {tc:.3g} s "
+    label = (name or model.kind or "model").upper()
+    notes = [f"{label}: a {what} of time constant {tc:.3g} s "
              f"(< {ratio:g} of the sampling interval {h:g} s) folded away: the record "
              "cannot show it"
              for what, tcs in (("lag", pfold), ("zero", zfold)) for tc in tcs]
@@ -180,7 +183,7 @@ def bode_view(models: dict[str, Model], *, h: float | None = None,
     first model when there are no switch times), each model folded (:func:`fold_degenerate`)
     with its notes, ``{"band": {...}, "curves": {name: {"w", "mag", "phase_deg",
     "folded"}}}`` (plain lists: JSON)."""
-    folded = {name: fold_degenerate(m, h) for name, m in models.items()}
+    folded = {name: fold_degenerate(m, h, name=name) for name, m in models.items()}
     band = excited_band(switch_times, h=h, models=[f.model for f in folded.values()],
                         t_period=t_period)
     w = band.grid(points)

@@ -140,7 +140,7 @@ def plot_bode(models: dict[str, dict], path: Path, true_model=None, w: np.ndarra
     notes: list[str] = []
     for name in ["true", *models] if true_model is not None else list(models):
         if w is not None:
-            folded = fold_degenerate(curves[name], meta.get("h"))
+            folded = fold_degenerate(curves[name], meta.get("h"), name=name)
             grid = np.asarray(w, dtype=float)
             mag, phase = bode_curve(folded.model, grid)
             notes += folded.notes
