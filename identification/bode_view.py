@@ -150,9 +150,7 @@ def fold_degenerate(model: Model, h: float | None, ratio: float = FOLD_RATIO,
         np.array([(den[0] * pscale).real])
     lead = new_den[0]
     label = (name or model.kind or "model").upper()
-    notes = [f"{label}: a {what} of time constant {tc:.3g} s "
-             f"(< {ratio:g} of the sampling interval {h:g} s) folded away: the record "
-             "cannot show it"
+    notes = [f"{label}: a {what} of {tc:.3g} s (below {ratio:g} of h = {h:g} s) folded away"
              for what, tcs in (("lag", pfold), ("zero", zfold)) for tc in tcs]
     folded = Model(tuple(float(c) for c in new_num / lead),
                    tuple(float(c) for c in new_den / lead), model.delay, model.kind)

@@ -42,7 +42,7 @@ def test_a_lag_far_below_the_sampling_interval_is_folded_away():
     w = np.geomspace(1e-3, 10.0, 50)
     assert np.allclose(folded.model.freqresp(w), m.freqresp(w), rtol=1e-5)
     (note,) = folded.notes
-    assert "TOZTD: a lag of time constant 1e-07 s" in note and "0.1 s" in note
+    assert note == "TOZTD: a lag of 1e-07 s (below 0.1 of h = 0.1 s) folded away"
     # a lag the record can show, an unknown sampling interval: nothing folded
     assert fold_degenerate(_with_fast_lag(base, 0.05), h=0.1).notes == []
     assert fold_degenerate(m, h=None).model is m
@@ -122,7 +122,7 @@ def test_bode_png_spans_the_band_and_notes_a_folded_lag(tmp_path, lag3_identific
         assert x.max() <= w_r * 10 * (1 + 1e-9)
     assert ax_p.get_ylim()[0] >= figures.PHASE_FLOOR_DEG
     texts = " ".join(t.get_text() for t in ax_p.texts)
-    assert "TOZTD: a lag of time constant 1e-07 s" in texts
+    assert "TOZTD: a lag of 1e-07 s (below 0.1 of h = 0.05 s) folded away" in texts
     legend = [t.get_text() for t in ax_m.get_legend().get_texts()]
     assert any(t.startswith("relay frequency") for t in legend)
 
