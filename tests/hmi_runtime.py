@@ -66,6 +66,9 @@ class HmiRun:
         # machine; the statistical stop (default noise_min) can end it after 30 samples
         session_cfg["autotune"]["noise_min"] = 0
         session_cfg["log"] = None
+        # the worker shares a loaded CI machine with the real-time run: at x20 the default
+        # 600 s of task time can be 30 s of wall time, less than one identification there
+        session_cfg["identify_timeout"] = 6000.0
         self.config = parse_config(data, str(CONFIG))
         self.executor = build_executor(self.config)
         self.task = self.executor.tasks[0]

@@ -91,7 +91,7 @@ def test_faceplate_start_watch_accept_in_headless_chromium(tmp_path, monkeypatch
         _until(run, drv, lambda d: _text(d, "state") == "AUTOTUNE", 10, "AUTOTUNE on the page")
         n0 = int(_text(drv, "trend-count"))
         phases = []
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 240
         while _text(drv, "state") != "CONFIRM":
             ph = _text(drv, "phase")
             if not phases or phases[-1] != ph:

@@ -142,7 +142,7 @@ async def _scenario(run, tmp):
         phase = await loop.get_child(f"{idx}:phase")
         run.wait(lambda: run.session.plan[0][0] == "AUTOTUNE", 10, "the experiment")
         phases = set()
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 240
         while run.session.plan[0][0] != "CONFIRM":
             phases.add(await phase.read_value())
             assert time.monotonic() < deadline, f"no suggestion; session at {run.session.plan[0]}"
