@@ -238,7 +238,7 @@ class WebFaceplate:
         fields = [{**spec.as_dict(), "unit": core.unit(loop, spec)}
                   for spec in core.specs[loop].values()]
         body = {"loop": loop, "fields": fields, "state": core.snap.get("loops", {}).get(loop),
-                "t": core.snap.get("t"), "wall": core.snap.get("wall"),
+                "t": core.snap.get("t"), "wall": core.snap.get("wall"), "now": time.time(),
                 "stopped": core.snap.get("stopped"), "info": core.info.get(loop),
                 "trend": {"fields": ["t", "PV", "SP", "CV", "band_lo", "band_hi"],
                           "rows": list(core.trend[loop])},
@@ -269,7 +269,7 @@ class WebFaceplate:
                 last_t = state.get("t") if state else None
                 info = self.core.info.get(loop, {})
                 msg = {"state": state, "info_version": info.get("version"),
-                       "wall": snap.get("wall"), "stopped": stopped}
+                       "wall": snap.get("wall"), "now": time.time(), "stopped": stopped}
                 await resp.write(f"data: {json.dumps(msg)}\n\n".encode())
                 if stopped is not None:
                     break

@@ -24,13 +24,17 @@
     trend.length = 0;
     for (const row of body.trend.rows) trend.push(row);
     if (body.state) state = body.state;
-    if (body.wall) seen(body.wall);
+    if (body.wall) seen(body.wall, body.now);
     if (body.stopped) stop(body.stopped);
     render();
   }
 
   const clock = (wall) => new Date(wall * 1000).toLocaleTimeString();
-  function seen(wall) { lastSeen = Date.now(); lastWall = wall; showLink(); }
+  // the age of an update by the server's clock (the runtime's machine): none of the
+  // browser's own clock skew
+  function seen(wall, now) {
+    lastSeen = Date.now() - 1000 * Math.max(0, (now || wall) - wall); lastWall = wall; showLink();
+  }
 
   function stop(info) {
     stopped = info;
@@ -68,7 +72,7 @@
     es.onerror = () => { linkUp = false; showLink(); };
     es.onmessage = (ev) => {
       const msg = JSON.parse(ev.data);
-      if (msg.wall) seen(msg.wall);
+      if (msg.wall) seen(msg.wall, msg.now);
       if (msg.stopped) { if (msg.state) state = msg.state; stop(msg.stopped); return; }
       if (!msg.state) return;
       state = msg.state;
