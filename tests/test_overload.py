@@ -75,10 +75,11 @@ def test_overload_and_rt_priority_are_configuration_keys(tmp_path):
         load_config(p)
 
 
-class BusyAtStart(Program):
-    """Burns ``seconds`` in each of the first ``scans`` scans, nothing afterwards."""
+class SlowAtStart(Program):
+    """Costs ``seconds`` of simulated time in each of the first ``scans`` scans (a start-up
+    burst, exactly reproducible), nothing afterwards."""
 
-    name = "busy_at_start"
+    name = "slow_at_start"
 
     def __init__(self, seconds: float, scans: int) -> None:
         self.seconds, self.scans, self.n = seconds, scans, 0
@@ -86,27 +87,41 @@ class BusyAtStart(Program):
     def run(self, ctx: ScanContext) -> None:
         self.n += 1
         if self.n <= self.scans:
-            end = time.perf_counter() + self.seconds
-            while time.perf_counter() < end:
-                pass
+            ctx.executor.clock.advance(round(self.seconds * 1e9))
 
 
 def test_a_start_up_burst_is_reported_with_its_time_not_latched(caplog):
     caplog.set_level(logging.WARNING)
     image = ProcessImage([ImageVar("u", "REAL", 0.0, "output", safe=0.0)])
-    task = Task(name="loop", interval=0.01, programs=[BusyAtStart(0.05, 3)], outputs=["u"])
-    report = Executor(image, [task], RealTimeClock(), max_scans=400, overload="fault",
-                      freeze_gc=False).run()
+    task = Task(name="loop", interval=0.01, programs=[SlowAtStart(0.045, 3)], outputs=["u"])
+    report = Executor(image, [task], SimClock(), max_scans=4400, overload="fault").run()
     t = report.tasks[0]
-    assert t["skipped_slots"] >= 8  # three scans of 50 ms on a 10 ms grid
+    assert t["skipped_slots"] == 12  # three scans of 45 ms on a 10 ms grid: 4 slots each
     assert t["overloaded"] is False and not report.faulted
-    first = t["overload_episodes"][0]
-    assert first["start_up"] is True and first["t_from"] == 0.0 and first["t_to"] <= 1.0
-    assert first["skipped"] >= 8
+    (first,) = t["overload_episodes"]
+    assert first == {"t_from": 0.0, "t_to": 1.0, "skipped": 12,  # 1 s windows
+                     "start_up": True}
     line = next(ln for ln in report.table().splitlines() if "of slots" in ln)
-    assert "OVERLOADED" not in line and "during start-up (t = 0-" in line
-    assert f"({t['skipped_slots']} of {t['skipped_slots'] + t['cycles']})" in line
+    assert line.strip() == ("overloaded 0.27 % of slots (12 of 4412), during start-up "
+                            "(t = 0-1 s: 12)")
     assert not any("overload:" in r.getMessage() for r in caplog.records)
+
+
+def test_the_same_burst_after_the_start_up_is_an_overload():
+    class SlowLater(SlowAtStart):
+        def run(self, ctx: ScanContext) -> None:
+            self.n += 1
+            if 100 < self.n <= 100 + self.scans:
+                ctx.executor.clock.advance(round(self.seconds * 1e9))
+
+    image = ProcessImage([ImageVar("u", "REAL", 0.0, "output", safe=0.0)])
+    task = Task(name="loop", interval=0.01, programs=[SlowLater(0.045, 3)], outputs=["u"])
+    report = Executor(image, [task], SimClock(), max_scans=140, overload="warn").run()
+    t = report.tasks[0]
+    assert t["overloaded"] is True  # 12 of the first 62 slots after the start-up
+    (ep,) = t["overload_episodes"]
+    assert ep["start_up"] is False and ep["skipped"] == 12 and 1.0 <= ep["t_from"] < 1.1
+    assert "OVERLOADED (runs below its rate after the start-up)" in report.table()
 
 
 def test_overload_episodes_have_their_times_and_counts():
