@@ -363,6 +363,9 @@ def fuzz(names: list[str], n: int, seed: int, timeout: float = 20.0,
     with tempfile.TemporaryDirectory(prefix="fuzz_config_") as d, \
             contextlib.chdir(ROOT):  # the shipped configurations name configs/softplc.dbc
         tmp = Path(d)
+        for shipped in (ROOT / "configs").iterdir():   # the files a configuration names
+            if shipped.suffix in (".dbc", ".eds", ".st") or shipped.name.startswith("io_node"):
+                (tmp / shipped.name).write_bytes(shipped.read_bytes())
         for name in names:
             kind = KINDS[name]
             counts: Counter[str] = Counter()

@@ -33,7 +33,7 @@ io:
       interface: socketcan
       channel: can0
       bitrate: 500000
-    dbc: configs/softplc.dbc  # optional (default: the shipped DBC); relative to the working directory
+    dbc: softplc.dbc          # optional (default: the shipped DBC); relative to this file
     node_id: 1                # the I/O module: its IO_AI* frames carry NodeId 1
     plc_node_id: 0            # NodeId written into PLC_AO1 / TUNE_RESULT
     inputs:                   # timeout: s without a valid frame -> fault; range: plausible values

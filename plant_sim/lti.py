@@ -157,6 +157,11 @@ def ultimate(num: Sequence[float], den: Sequence[float],
     return (1.0 / abs(complex(freqresp(n, d, delay, wu))), float(wu))
 
 
+def _short_poles(poles: np.ndarray) -> str:
+    shown = ", ".join(f"{complex(p):.3g}".strip("()").replace("+0j", "") for p in poles[:4])
+    return f"[{shown}{', ...' if poles.size > 4 else ''}]"
+
+
 def _fmt(c: float) -> str:
     return f"({float(c)!r})"
 
@@ -212,8 +217,10 @@ class LTIProcess:
             self.delay_steps = int(math.floor(r))
             self.delay_frac = max(delay - self.delay_steps * h, 0.0)
 
-        self._realise()
-        self._discretise()
+        with np.errstate(all="ignore"):   # a non-finite result is refused just below
+            self._realise()
+            self._discretise()
+        self._check_finite()
         n = self.order
         self._x: list[float] = [0.0] * n
         self._buf: deque[float] = deque([0.0] * (self.delay_steps + 1),
@@ -247,6 +254,22 @@ class LTIProcess:
         self.B = B / scale
         self.C = C * scale
         self.D = float(d)
+
+    def _check_finite(self) -> None:
+        """Refuse (ValueError) a process whose realisation or discretisation is not finite.
+
+        Coefficients that overflow when normalised (``den: [1e-300, 1]``) or a pole far
+        beyond what the sample period resolves (``den: [10, -1e308]``: e^{p·h} overflows)
+        give inf/NaN matrices; such a process cannot be simulated, and is refused when it
+        is built rather than at its first step."""
+        parts = {"numerator": self.num, "denominator": self.den, "A": self.A, "B": self.B,
+                 "C": self.C, "D": self.D, "e^{Ah}": self.Phi, "Gamma0": self.Gamma0,
+                 "Gamma1": self.Gamma1}
+        bad = [name for name, v in parts.items() if not np.all(np.isfinite(np.asarray(v)))]
+        if bad:
+            raise ValueError(f"cannot be simulated with h = {self.h:g} s: the discretised "
+                             f"model is not finite ({', '.join(bad)}; poles "
+                             f"{_short_poles(self._poles)})")
 
     def _psi(self, theta: float) -> tuple[np.ndarray, np.ndarray]:
         """(e^{Aθ}, ∫_0^θ e^{Aσ}dσ B) from one matrix exponential."""

@@ -249,6 +249,6 @@ def test_the_shipped_hardware_example_is_a_valid_can_io_configuration():
     params = {k: v for k, v in params.items() if k not in ("type", "task")}
     assert params["bus"] == {"interface": "socketcan", "channel": "can0", "bitrate": 500000}
     params["bus"] = {"interface": "virtual", "channel": "unused"}   # no can0 here
-    params["dbc"] = str(root / params["dbc"])
+    params["dbc"] = str(root / "configs" / params["dbc"])   # relative to the config file
     drv = CanIO(params, "can_io.yaml")
     assert drv.dl_nodes == {2} and not drv.dl_allow_mode and drv.dl_ranges["K"] == (0.0, 100.0)

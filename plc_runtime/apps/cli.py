@@ -4,8 +4,8 @@
 [--out DIR] [--diagnostics-json FILE]`` runs a configuration; ``softplc --version``;
 other subcommands come from their modules (``replay``/``worker`` from
 ``identification.cli``, ``batch`` from ``plc_runtime.apps.batch``, ``io-node`` from
-``plc_runtime.io.can.node``).  Such a module is only imported when its subcommand is used,
-so a missing or broken one disables that subcommand
+``plc_runtime.io.can.node`` through ``plc_runtime.apps.deploy``).  Such a module is only
+imported when its subcommand is used, so a missing or broken one disables that subcommand
 (its help says so) and nothing else.
 
 Exit codes of ``run``: 0 the run ended normally; 1 a task faulted (watchdog or exception;
@@ -41,7 +41,7 @@ PLUGIN_COMMANDS: dict[str, tuple[str, str, str, str]] = {
                "run the identification worker (spool directory service)"),
     "batch": ("plc_runtime.apps.batch", "add_arguments", "main",
               "autotune the AMIGO test batch in simulated time"),
-    "io-node": ("plc_runtime.io.can.node", "add_arguments", "main",
+    "io-node": ("plc_runtime.apps.deploy", "add_io_node_arguments", "io_node_main",
                 "serve a simulated plant as a CAN I/O node"),
     "init": ("plc_runtime.apps.deploy", "add_init_arguments", "init_main",
              "write the shipped example configurations, DBC and EDS files to DIR/configs"),

@@ -136,6 +136,14 @@ BUILTIN_DRIVERS: dict[str, str] = {
 }
 """I/O driver types shipped with the runtime: name -> ``module:factory``."""
 
+BUILTIN_REFERENCE_CHECKS: dict[str, str] = {
+    "can_io": "plc_runtime.io.references:check_can_io",
+    "canopen_io": "plc_runtime.io.references:check_canopen_io",
+}
+"""Driver type -> ``module:function(params, where, build)`` that resolves and checks the
+files the entry references (an io-node configuration, an EDS) by the run's own rules,
+after the factory accepted the entry; raises ConfigError, returns description lines."""
+
 ENTRY_POINT_GROUPS = {"program": "softplc.programs", "driver": "softplc.drivers"}
 
 
@@ -242,6 +250,23 @@ def build_driver(kind: str, params: dict[str, Any], where: str, build: BuildCont
     return _call(_lookup(_drivers, "driver", kind, where), params, where, build)
 
 
+def check_references(kind: str, params: dict[str, Any], where: str,
+                     build: BuildContext) -> list[str]:
+    """Check the files driver entry ``where`` references (see BUILTIN_REFERENCE_CHECKS);
+    ConfigError naming the key and the file; the lines describe what was checked."""
+    target = BUILTIN_REFERENCE_CHECKS.get(kind)
+    if target is None:
+        return []
+    module, _, attr = target.partition(":")
+    check = getattr(importlib.import_module(module), attr)
+    try:
+        return list(check(dict(params), where, build))
+    except ConfigError:
+        raise
+    except (TypeError, ValueError, KeyError, AttributeError, OSError) as exc:
+        raise fail(where, f"{type(exc).__name__}: {exc}") from exc
+
+
 def unique_driver_names(drivers: list[Any]) -> None:
     """Drivers that share a name (two can_io, 400 sim_plant) get ``name@io[i]`` (their
     index in ``io:``), so each keeps its own diagnostics entry instead of overwriting one."""
@@ -258,7 +283,8 @@ def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
                    max_scans: int | None = None) -> Any:
     """Build image, programs, drivers, tasks and the Executor for ``cfg``.
 
-    Raises ConfigError (and nothing has started) when any factory rejects its entry.
+    Raises ConfigError (and nothing has started) when any factory rejects its entry or a
+    file an entry references is missing or invalid (:func:`check_references`).
     ``clock``/``handoff`` default to what ``cfg.runtime`` says.
     """
     from plc_runtime.core.clock import RealTimeClock, SimClock
@@ -302,6 +328,7 @@ def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
                              base_dir=cfg.base_dir, config=cfg,
                              extras={"programs": programs_by_name})
         driver = build_driver(dc.type, dc.params, dc.where, build)
+        check_references(dc.type, dc.params, dc.where, build)
         by_name[dc.task].drivers.append(driver)
         drivers.append(driver)
     unique_driver_names(drivers)
@@ -323,6 +350,8 @@ def build_executor(cfg: Config, *, clock: Any = None, handoff: Any = None,
 
 
 __all__ = ["BuildContext", "register_program", "register_driver", "import_plugin",
-           "BUILTIN_PROGRAMS", "BUILTIN_DRIVERS", "ENTRY_POINT_GROUPS", "discover",
+           "BUILTIN_PROGRAMS", "BUILTIN_DRIVERS", "BUILTIN_REFERENCE_CHECKS",
+           "ENTRY_POINT_GROUPS", "discover",
            "program_factory", "driver_factory", "program_types", "driver_types",
-           "build_program", "build_driver", "unique_driver_names", "build_executor"]
+           "build_program", "build_driver", "check_references", "unique_driver_names",
+           "build_executor"]

@@ -24,16 +24,7 @@ from typing import Any
 
 import can
 
-from plc_runtime.config.schema import (
-    check_keys,
-    fail,
-    get_bool,
-    get_dict,
-    get_int,
-    get_list,
-    get_str,
-    key_path,
-)
+from plc_runtime.config.schema import Key, Section, declare, fail, key_path, show
 
 LOG = logging.getLogger(__name__)
 
@@ -62,39 +53,64 @@ def registered_bus() -> dict[str, Any] | None:
     return dict(_OPEN_BUSES[0]) if _OPEN_BUSES else None
 
 
-#: The ``bus:`` keys python-can's ``can.Bus`` takes for every interface (checked strictly);
-#: interface-specific keyword arguments go under ``options:`` and are passed unchanged.
-BUS_KEYS = ("interface", "bustype", "channel", "bitrate", "data_bitrate", "fd",
-            "receive_own_messages", "can_filters", "app_name", "serial", "options")
+BUS = declare("bus (can_io, canopen_io, io-node)", Section("bus", (
+    Key("interface", "string", None, "python-can interface (virtual, socketcan, pcan, kvaser, "
+        "slcan, remote, ... as python-can lists them); default virtual"),
+    Key("bustype", "string", None, "older python-can spelling of interface"),
+    Key("channel", "any", None, "the interface's channel: text (can0, a remote bus's "
+        "ws:// URL) or an integer (a PCAN/Kvaser channel number); default softplc on "
+        "virtual, required otherwise"),
+    Key("bitrate", "integer", None, "nominal bit rate", units="bit/s", min=1, max=20_000_000),
+    Key("data_bitrate", "integer", None, "CAN FD data-phase bit rate", units="bit/s", min=1,
+        max=20_000_000),
+    Key("fd", "bool", False, "CAN FD"),
+    Key("receive_own_messages", "bool", False, "receive the frames this bus sends"),
+    Key("can_filters", "list", None, "python-can receive filters ([{can_id, can_mask}])"),
+    Key("app_name", "string", None, "Vector: the application name"),
+    Key("serial", "integer", None, "the adapter's serial number (Vector, Kvaser, ...)",
+        min=0),
+    Key("options", "mapping", None, "interface-specific keyword arguments, passed to can.Bus "
+        "unchanged"),
+), doc="A python-can bus: the keys `can.Bus` takes for every interface, checked when the "
+       "file is loaded; an interface python-can does not know, a null interface or a "
+       "channel of the wrong type is a configuration error, not a failure when the bus "
+       "opens."))
 
 
 def check_bus(config: Any, where: str) -> dict[str, Any] | None:
-    """A ``bus:`` mapping checked at configuration time (None: the default bus).
+    """A ``bus:`` mapping checked at configuration time against :data:`BUS` (None: the
+    default bus); returns the mapping as given.
 
-    A misspelt key, a bitrate that is no positive integer or a channel that is neither
-    text nor a number is one configuration error naming the key; python-can itself would
-    ignore some of them silently and fail on others only when the bus opens."""
+    A misspelt key, a bitrate that is no positive integer, an interface python-can does
+    not know or a channel that is neither text nor an integer is one configuration error
+    naming the key: python-can itself would ignore some of them silently and fail on the
+    others only when the bus opens."""
     if config is None:
         return None
-    check_keys(config, BUS_KEYS, where)
-    for key in ("interface", "bustype", "app_name"):
-        get_str(config, key, where, None, allow_none=True)
-    channel = config.get("channel")
-    if channel is not None and (isinstance(channel, bool)
+    values = BUS.check(config, where)
+    for key in ("interface", "bustype"):
+        if key in config:
+            _check_interface(config[key], key_path(where, key))
+    channel = values["channel"]
+    cw = key_path(where, "channel")
+    if "channel" in config and (channel is None or isinstance(channel, bool)
                                 or not isinstance(channel, (str, int))):
-        raise fail(key_path(where, "channel"), f"must be text or an integer, not {channel!r}")
-    for key in ("bitrate", "data_bitrate"):
-        get_int(config, key, where, None, min=1, max=20_000_000, allow_none=True)
-    get_int(config, "serial", where, None, min=0, allow_none=True)
-    for key in ("fd", "receive_own_messages"):
-        get_bool(config, key, where, False)
-    get_list(config, "can_filters", where, None)
-    get_dict(config, "options", where, None)
+        raise fail(cw, f"must be text or an integer, got {show(channel)}")
+    interface = config.get("interface", config.get("bustype"))
+    if interface == "remote" and channel is not None and not isinstance(channel, str):
+        raise fail(cw, f"interface remote needs the server's URL (ws://HOST:PORT/), got "
+                       f"{show(channel)}")
     try:
         bus_kwargs(config)
     except ValueError as exc:
         raise fail(where, str(exc)) from None
     return dict(config)
+
+
+def _check_interface(name: Any, where: str) -> None:
+    if not isinstance(name, str) or name not in can.interfaces.VALID_INTERFACES:
+        raise fail(where, f"must name a python-can interface (virtual, socketcan, pcan, "
+                          f"kvaser, slcan, remote, ...), got {show(name)}")
 
 
 def bus_kwargs(config: dict[str, Any] | None) -> dict[str, Any]:
@@ -282,4 +298,4 @@ def shutdown_quietly(bus: can.BusABC, timeout: float) -> None:
 
 
 __all__ = ["LOG", "DEFAULT_BUS", "register_bus", "unregister_bus", "registered_bus",
-           "bus_kwargs", "ManagedBus", "shutdown_quietly"]
+           "BUS", "check_bus", "bus_kwargs", "ManagedBus", "shutdown_quietly"]

@@ -17,7 +17,7 @@ accepted only from configured node ids, inside configured ranges, and a mode req
 Configuration (``params`` of a driver of type ``can_io``)::
 
     bus: {interface: virtual, channel: softplc}   # passed to can.Bus
-    dbc: configs/softplc.dbc                      # optional, the shipped file by default
+    dbc: softplc.dbc    # optional, the shipped file by default; relative to the config file
     node_id: 1            # the I/O node whose frames are accepted
     plc_node_id: 0        # NodeId written into our frames
     inputs:  [{var: y, message: IO_AI1, signal: PV, timeout: 0.5}]
@@ -74,7 +74,7 @@ from plc_runtime.io.can.settings import (  # noqa: E402  (re-exported for caller
 
 def config_error(where: str, reason: str) -> ConfigError:
     """A configuration error naming the key path ``where`` and the reason."""
-    return ConfigError(f"{where}: {reason}")
+    return ConfigError(f"{where.rstrip(':')}: {reason}")
 
 
 @dataclass(frozen=True)
@@ -416,8 +416,10 @@ def encode_download(codec: FrameCodec, param: str, value: float, node: int,
 
 
 def make_can_io(params: dict[str, Any], where: str, build: Any = None) -> CanIO:
-    """Registry factory for driver type ``can_io`` (``system`` paths resolved from the
-    configuration file's directory)."""
+    """Registry factory for driver type ``can_io`` (``dbc`` and the ``system`` paths
+    resolved from the configuration file's directory)."""
+    if build is not None and isinstance(params.get("dbc"), str):
+        params = {**params, "dbc": str(build.resolve(params["dbc"]))}
     system = params.get("system")
     if build is not None and isinstance(system, dict):
         system = dict(system)

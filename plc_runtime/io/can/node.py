@@ -37,11 +37,19 @@ import sys
 import threading
 import time
 from collections import Counter
+from pathlib import Path
 from typing import Any
 
 import yaml
 
-from plc_runtime.config.schema import ConfigError, get_dict, get_float, get_int, key_path
+from plc_runtime.config.schema import (
+    ConfigError,
+    get_dict,
+    get_float,
+    get_int,
+    get_str,
+    key_path,
+)
 from plc_runtime.io.can.bus import ManagedBus, check_bus
 from plc_runtime.io.can.codec import AliveCounter, FrameCodec
 from plc_runtime.io.can.driver import RxFilter, _int, config_error
@@ -74,7 +82,7 @@ class IONode:
     """The simulated CAN I/O module (see the module docstring)."""
 
     def __init__(self, cfg: dict[str, Any], where: str = "io-node", *, plant: Any = None,
-                 bus: ManagedBus | None = None) -> None:
+                 bus: ManagedBus | None = None, base: Path | None = None) -> None:
         if not isinstance(cfg, dict):
             raise config_error(where, "must be a mapping")
         unknown = set(cfg) - NODE_KEYS
@@ -107,7 +115,13 @@ class IONode:
                 msg = str(exc)
                 raise (ConfigError(msg) if msg.startswith(at) else config_error(at, msg)) from exc
         self.plant = plant
-        self.codec = FrameCodec(cfg.get("dbc"))
+        dbc = get_str(cfg, "dbc", where, None, allow_none=True)
+        if dbc is not None and base is not None and not Path(dbc).is_absolute():
+            dbc = str(base / dbc)   # relative to the node's configuration file
+        try:
+            self.codec = FrameCodec(dbc)
+        except (ValueError, OSError) as exc:
+            raise config_error(key_path(where, "dbc"), str(exc)) from None
         rc = cfg.get("reconnect", {}) or {}
         bus_cfg = check_bus(get_dict(cfg, "bus", where, None), key_path(where, "bus"))
         self.bus = bus or ManagedBus(bus_cfg, name="io-node",
@@ -227,7 +241,8 @@ def main(args: argparse.Namespace) -> int:
                                                           f"{cfg.get('protocol')!r}")
         if cfg.get("protocol") == "canopen":
             return _run_canopen(cfg, args.config)
-        node = IONode(cfg, where=f"{args.config}:")  # keys as file:key.sub, like softplc run
+        node = IONode(cfg, where=f"{args.config}:",  # keys as file:key.sub, like softplc run
+                      base=Path(args.config).resolve().parent)
     except (OSError, ValueError, yaml.YAMLError) as exc:  # ConfigError is a ValueError
         print(f"{ERROR_PREFIX}{exc}", file=sys.stderr)
         return 2
@@ -240,7 +255,11 @@ def main(args: argparse.Namespace) -> int:
               f"speedup={node.speedup} on {node.bus.kwargs} connected={node.bus.connected}",
               flush=True)
 
-    diag = node.run(stop, on_ready=ready)
+    try:
+        diag = node.run(stop, on_ready=ready)
+    except ValueError as exc:  # python-can cannot open this interface (driver missing)
+        print(f"{ERROR_PREFIX}{exc}; exit 4", file=sys.stderr, flush=True)
+        return 4
     print(f"io-node: stopped {diag}", flush=True)
     if not node.bus.ever_connected:
         print(f"{ERROR_PREFIX}the bus never opened ({node.bus.last_error}); exit 4",
