@@ -102,7 +102,7 @@ BASE = {"bus": {"interface": "virtual", "channel": "unused_strict"}}
     ({"reconnect": {"initail": 0.1}}, r"f.yaml:io\[0\].reconnect.initail: unknown key"),
     ({"downloads": {"image": {"k": "x"}}}, r"f.yaml:io\[0\].downloads.image.k: unknown key"),
     ({"downloads": {"allowed_nodes": [2, 44]}},
-     r"f.yaml:io\[0\].downloads.allowed_nodes\[1\]: must be a node id"),
+     r"f.yaml:io\[0\].downloads.allowed_nodes\[1\]: must be <= 15, got 44"),
     ({"inputs": [{"var": "y", "range": [1.0, 0.0]}]}, r"f.yaml:io\[0\].inputs\[0\].range"),
     ({"system": {"io_node": "n.yaml", "spedup": 2}}, r"f.yaml:io\[0\].system.spedup: unknown"),
     ({"safe_on_fault": 1}, r"f.yaml:io\[0\].safe_on_fault: must be true or false"),

@@ -29,16 +29,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from plc_runtime.config.schema import (
-    ConfigError,
-    check_keys,
-    fail,
-    get_dict,
-    get_int,
-    get_str,
-    get_var,
-    key_path,
-)
+from plc_runtime.config.schema import REQUIRED, ConfigError, Key, Section, declare, fail, key_path
 from plc_runtime.core.image import ProcessImage
 from plc_runtime.core.program import IODriver
 
@@ -130,17 +121,30 @@ class SimPlantDriver(IODriver):
         return dict(self.counts)
 
 
+SIM_PLANT_PARAMS = declare("driver sim_plant", Section("sim_plant", (
+    Key("plant", "mapping", REQUIRED, "the simulated plant (see the plant section below)"),
+    Key("h", "number", None, "plant step; default the task interval, which it must divide",
+        units="s", gt=0.0, max=86_400.0),
+    Key("inputs", "mapping", REQUIRED, "image variable <- plant output, e.g. {y: y}"),
+    Key("outputs", "mapping", REQUIRED, "image variable -> the plant input u: {u: u} (one "
+        "REAL variable)"),
+    Key("load", "var", None, "image variable added to the plant's load input"),
+    Key("u0", "string", "plant", "plant: start at the plant's operating point and write it "
+        "into the u variable; image: start at the u variable's value",
+        choices=("plant", "image")),
+    Key("max_steps", "integer", 10_000, "most plant steps per scan (real time: steps beyond "
+        "are dropped, counted)", min=1, max=10**9),
+), doc="A simulated plant stepped in lockstep with its task (zero-order hold)."))
+
+
 def make_sim_plant(params: dict[str, Any], where: str, build: Any) -> SimPlantDriver:
     """Registry factory of driver type ``sim_plant`` (see the module docstring)."""
-    check_keys(params, {"plant", "h", "inputs", "outputs", "load", "u0", "max_steps"}, where,
-               required={"plant", "inputs", "outputs"})
     image = build.image
     names = image.names()
-    plant_cfg = get_dict(params, "plant", where)
+    p = SIM_PLANT_PARAMS.check(params, where, image)
+    plant_cfg = p["plant"]
     interval_ns = round(build.interval * 1e9)
-    h = params.get("h", build.interval)
-    if isinstance(h, bool) or not isinstance(h, (int, float)) or not h > 0:
-        raise fail(key_path(where, "h"), f"must be a number > 0, got {h!r}")
+    h = build.interval if p["h"] is None else p["h"]
     h_ns = round(float(h) * 1e9)
     if h_ns <= 0 or interval_ns % h_ns:
         raise fail(key_path(where, "h"), f"plant step {h} s must divide the task interval "
@@ -156,7 +160,7 @@ def make_sim_plant(params: dict[str, Any], where: str, build: Any) -> SimPlantDr
         msg = str(exc)
         raise (ConfigError(msg) if msg.startswith(pw) else fail(pw, msg)) from exc
     inputs_w = key_path(where, "inputs")
-    inputs = get_dict(params, "inputs", where)
+    inputs = p["inputs"]
     if not inputs:
         raise fail(inputs_w, "map at least one image variable to a plant output")
     for var, out in inputs.items():
@@ -168,7 +172,7 @@ def make_sim_plant(params: dict[str, Any], where: str, build: Any) -> SimPlantDr
             raise fail(key_path(inputs_w, var), f"plant has no output {out!r} "
                                                 f"(outputs: {', '.join(plant.outputs)})")
     outputs_w = key_path(where, "outputs")
-    outputs = get_dict(params, "outputs", where)
+    outputs = p["outputs"]
     if len(outputs) != 1 or list(outputs.values()) != ["u"]:
         raise fail(outputs_w, f"must map exactly one image variable to the plant input 'u', "
                               f"got {outputs!r}")
@@ -177,11 +181,8 @@ def make_sim_plant(params: dict[str, Any], where: str, build: Any) -> SimPlantDr
         raise fail(key_path(outputs_w, u_var), f"no image variable {u_var!r} is declared")
     if image.declaration(u_var).type not in ("REAL", "LREAL"):
         raise fail(key_path(outputs_w, u_var), f"image variable {u_var!r} must be REAL")
-    load = get_var(params, "load", where, names, None)
-    return SimPlantDriver(plant, inputs, u_var, load,
-                          u0_mode=get_str(params, "u0", where, "plant",
-                                          choices=("plant", "image")),
-                          max_steps=get_int(params, "max_steps", where, 10_000, min=1))
+    return SimPlantDriver(plant, inputs, u_var, p["load"], u0_mode=p["u0"],
+                          max_steps=p["max_steps"])
 
 
-__all__ = ["SimPlantDriver", "make_sim_plant"]
+__all__ = ["SimPlantDriver", "SIM_PLANT_PARAMS", "make_sim_plant"]

@@ -25,14 +25,7 @@ from typing import Any
 from function_blocks.base import FunctionBlock
 from function_blocks.st import STError, compile_files
 from function_blocks.st.compiler import CYCLE_TIME_INPUT
-from plc_runtime.config.schema import (
-    check_keys,
-    check_mapping,
-    fail,
-    get_bool,
-    get_str,
-    key_path,
-)
+from plc_runtime.config.schema import REQUIRED, Key, Section, declare, fail, key_path
 from plc_runtime.core.program import Program, ScanContext
 
 _IMAGE_TYPES = {bool: ("BOOL",), int: ("INT", "DINT"), float: ("REAL", "LREAL")}
@@ -74,12 +67,22 @@ def _coerce_setting(value: Any, decl: Any, where: str) -> Any:
     raise fail(where, f"must be {t.__name__}, got {value!r}")
 
 
+ST_PARAMS = declare("program st", Section("st", (
+    Key("source", "string", REQUIRED, "the .st file (relative to the configuration file)"),
+    Key("block", "string", REQUIRED, "a FUNCTION_BLOCK or PROGRAM declared in it"),
+    Key("inputs", "mapping", {}, "VAR_INPUT <- image variable, every scan",
+        allow_none=True),
+    Key("outputs", "mapping", {}, "VAR_OUTPUT -> image variable, every scan",
+        allow_none=True),
+    Key("set", "mapping", {}, "VAR_INPUT <- constant, once at start",
+        allow_none=True),
+    Key("library", "bool", True, "the shipped library (PID, Autotuner, ...) is visible"),
+), doc="A Structured Text block compiled when the configuration is built (docs/ST.md)."))
+
+
 def make_st_program(params: dict[str, Any], where: str, build: Any) -> STProgram:
-    check_keys(params, {"source", "block", "inputs", "outputs", "set", "library"}, where,
-               required={"source", "block"})
-    source = get_str(params, "source", where)
-    block_name = get_str(params, "block", where)
-    use_library = get_bool(params, "library", where, True)
+    cfg = ST_PARAMS.check(params, where)
+    source, block_name, use_library = cfg["source"], cfg["block"], cfg["library"]
     path = build.resolve(source)
     if not path.is_file():
         raise fail(key_path(where, "source"), f"no such file: {path}")
@@ -97,7 +100,7 @@ def make_st_program(params: dict[str, Any], where: str, build: Any) -> STProgram
     image = build.image
 
     def mapping(key: str, members: dict[str, Any], kind: str) -> dict[str, str]:
-        raw = check_mapping(params.get(key, {}) or {}, key_path(where, key))
+        raw = cfg[key] or {}
         out = {}
         for member, var in raw.items():
             p = key_path(key_path(where, key), member)
@@ -121,7 +124,7 @@ def make_st_program(params: dict[str, Any], where: str, build: Any) -> STProgram
         raise fail(key_path(key_path(where, "inputs"), CYCLE_TIME_INPUT),
                    "dt is the scan's cycle time, written by the runtime")
     settings = {}
-    raw_set = check_mapping(params.get("set", {}) or {}, key_path(where, "set"))
+    raw_set = cfg["set"] or {}
     for member, value in raw_set.items():
         p = key_path(key_path(where, "set"), member)
         found = next((m for m in ins if m.lower() == str(member).lower()), None)

@@ -2,7 +2,8 @@
 
 Every key of the mapping and of its nested mappings (``inputs[i]``, ``outputs[i]``,
 ``reconnect``, ``downloads``, ``downloads.ranges``, ``downloads.image``, ``system``) is
-checked with the helpers of ``plc_runtime.config.schema``: an unknown or misspelt key, a
+declared once here as a ``plc_runtime.config.schema`` Section (docs/CONFIGURATION.md is
+generated from them) and checked against it: an unknown or misspelt key, a
 wrong type (``allow_mode: "false"``, ``var: [u]``) or a value out of range (``timeout: .inf``)
 is one ``ConfigError`` naming the key path, e.g.
 ``plant.yaml:io[0].inputs[0].timeout: must be finite, got inf``.  The meaning of the keys is
@@ -16,28 +17,18 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from plc_runtime.config.schema import (
+    REQUIRED,
     ConfigError,
-    check_keys,
+    Key,
+    Section,
+    declare,
     fail,
-    get_bool,
-    get_dict,
-    get_float,
-    get_int,
-    get_list,
-    get_str,
     key_path,
+    show,
 )
 from plc_runtime.io.can.bus import check_bus
 from plc_runtime.io.can.codec import FrameCodec
 
-CAN_IO_KEYS = {"name", "bus", "dbc", "node_id", "plc_node_id", "inputs",
-               "outputs", "sensor_fault", "safe_on_fault", "reconnect", "downloads", "system"}
-INPUT_KEYS = {"var", "message", "signal", "timeout", "range"}
-OUTPUT_KEYS = {"var", "message", "signal"}
-RECONNECT_KEYS = {"initial", "max"}
-DOWNLOAD_KEYS = {"allowed_nodes", "allow_mode", "ranges", "image"}
-DOWNLOAD_IMAGE_KEYS = {"K", "Ti", "Td", "b", "MODE", "new"}
-SYSTEM_KEYS = {"io_node", "server_url", "speedup", "logs"}
 DEFAULT_RANGES = {"K": (0.0, 1e3), "Ti": (1e-3, 1e5), "Td": (0.0, 1e4), "b": (0.0, 1.0)}
 
 
@@ -84,40 +75,111 @@ class CanIOSettings:
     system: dict[str, Any] | None
 
 
+CAN_INPUT = declare("driver can_io.inputs[]", Section("inputs[]", (
+    Key("var", "string", REQUIRED, "image variable the signal is latched into (REAL)"),
+    Key("message", "string", "IO_AI1", "DBC message"),
+    Key("signal", "string", "PV", "signal of that message"),
+    Key("timeout", "number", 0.5, "without a valid frame for this long the input is stale "
+        "(value held, sensor_fault true)", units="s", gt=0.0, max=1e6),
+    Key("range", "any", None, "[low, high] of plausible values (default the DBC signal's "
+        "minimum and maximum); a value outside is counted, not applied"),
+), doc="One input: an image variable from a DBC signal."))
+
+CAN_OUTPUT = declare("driver can_io.outputs[]", Section("outputs[]", (
+    Key("var", "string", REQUIRED, "image variable sent every scan"),
+    Key("message", "string", "PLC_AO1", "DBC message"),
+    Key("signal", "string", "CV", "signal of that message"),
+), doc="One output: an image variable into a DBC signal."))
+
+RECONNECT = declare("driver can_io.reconnect", Section("reconnect", (
+    Key("initial", "number", 0.1, "first wait before reopening a lost bus", units="s",
+        gt=0.0, max=3600.0),
+    Key("max", "number", 5.0, "longest wait (the wait doubles up to it)", units="s", gt=0.0,
+        max=3600.0),
+), doc="Reopening a bus that could not be opened or was lost."))
+
+DOWNLOAD_RANGES = Section("downloads.ranges", tuple(
+    Key(k, "any", None, f"[low, high] accepted for {k} (default {list(DEFAULT_RANGES[k])})")
+    for k in DEFAULT_RANGES))
+DOWNLOAD_IMAGE = Section("downloads.image", tuple(
+    Key(k, "string", None, f"image variable that receives {what}") for k, what in (
+        ("K", "K"), ("Ti", "Ti"), ("Td", "Td"), ("b", "b"), ("MODE", "the mode request"),
+        ("new", "true for the scan a download arrived"))))
+
+DOWNLOADS = declare("driver can_io.downloads", Section("downloads", (
+    Key("allowed_nodes", "list", [], "node ids whose TUNE_DOWNLOAD frames are accepted",
+        item="integer", min=0, max=15),
+    Key("allow_mode", "bool", False, "a download may also change the PID's mode"),
+    Key("ranges", "mapping", {}, "K, Ti, Td, b -> [low, high] accepted",
+        section=DOWNLOAD_RANGES, allow_none=True),
+    Key("image", "mapping", {}, "K, Ti, Td, b, MODE, new -> image variable",
+        section=DOWNLOAD_IMAGE, allow_none=True),
+), doc="Parameter downloads from a tool on the bus (TUNE_DOWNLOAD), checked and ranged."))
+
+SYSTEM = declare("driver can_io.system (also canopen_io)", Section("system", (
+    Key("io_node", "string", REQUIRED, "the io-node configuration to start (relative to "
+        "this file); checked with the configuration"),
+    Key("server_url", "string", None, "connect to this running python-can-remote server "
+        "instead of starting one"),
+    Key("speedup", "number", None, "the io-node's plant seconds per wall second", gt=0.0,
+        max=1e4),
+    Key("logs", "string", None, "directory for the processes' output (default "
+                                "runtime.out/can)"),
+), doc="Start the bus server and the io-node at open, stop them at close (one machine)."))
+
+CAN_IO = declare("driver can_io", Section("can_io", (
+    Key("name", "string", "can_io", "the driver's name in the diagnostics"),
+    Key("bus", "mapping", None, "see bus (with system: the system's bus)"),
+    Key("dbc", "string", None, "the DBC (relative to this file); default the shipped one"),
+    Key("node_id", "integer", 1, "the I/O node whose frames are accepted", min=0, max=15),
+    Key("plc_node_id", "integer", 0, "the NodeId written into our frames", min=0, max=15),
+    Key("inputs", "list", [], "see driver can_io.inputs[]", section=CAN_INPUT),
+    Key("outputs", "list", [], "see driver can_io.outputs[]", section=CAN_OUTPUT),
+    Key("sensor_fault", "string", "sensor_fault", "BOOL image input: true while any input "
+        "is stale"),
+    Key("safe_on_fault", "bool", False, "send the outputs' declared safe values while "
+        "faulted"),
+    Key("reconnect", "mapping", {}, "see driver can_io.reconnect", section=RECONNECT,
+        allow_none=True),
+    Key("downloads", "mapping", {}, "see driver can_io.downloads", section=DOWNLOADS,
+        allow_none=True),
+    Key("system", "mapping", None, "see driver can_io.system", section=SYSTEM),
+), doc="CAN I/O through python-can, frames described by a DBC (docs/CAN.md)."))
+CAN_IO_KEYS = set(CAN_IO.names)
+SYSTEM_KEYS = set(SYSTEM.names)
+
+
 def parse_can_io(params: Any, where: str = "can_io") -> CanIOSettings:
     """Check ``params`` (the driver entry) and return the settings; raises ConfigError."""
-    check_keys(params, CAN_IO_KEYS, where)
-    codec = _codec(params, where)
+    p = CAN_IO.check(params, where)
+    codec = _codec(p["dbc"], where)
     return CanIOSettings(
-        name=str(get_str(params, "name", where, "can_io")),
+        name=p["name"],
         codec=codec,
-        node_id=int(get_int(params, "node_id", where, 1, min=0, max=15) or 0),
-        plc_node_id=int(get_int(params, "plc_node_id", where, 0, min=0, max=15) or 0),
+        node_id=p["node_id"],
+        plc_node_id=p["plc_node_id"],
         inputs=[_input(item, codec, key_path(key_path(where, "inputs"), i))
-                for i, item in enumerate(get_list(params, "inputs", where, []))],
+                for i, item in enumerate(p["inputs"])],
         outputs=[_output(item, codec, key_path(key_path(where, "outputs"), i))
-                 for i, item in enumerate(get_list(params, "outputs", where, []))],
-        sensor_fault=str(get_str(params, "sensor_fault", where, "sensor_fault")),
-        safe_on_fault=get_bool(params, "safe_on_fault", where, False),
-        backoff=_reconnect(params, where),
-        downloads=_downloads(params, key_path(where, "downloads")),
-        bus=_bus(params, where),
+                 for i, item in enumerate(p["outputs"])],
+        sensor_fault=p["sensor_fault"],
+        safe_on_fault=p["safe_on_fault"],
+        backoff=_reconnect(p["reconnect"]),
+        downloads=_downloads(p["downloads"], key_path(where, "downloads")),
+        bus=check_bus(p["bus"], key_path(where, "bus")),
         system=parse_system(params, where),
     )
 
 
-def _codec(params: dict[str, Any], where: str) -> FrameCodec:
-    path = get_str(params, "dbc", where, None, allow_none=True)
+def _codec(path: str | None, where: str) -> FrameCodec:
     try:
         return FrameCodec(path)
     except (ValueError, OSError) as exc:
         raise fail(key_path(where, "dbc"), str(exc)) from exc
 
 
-def _signal(item: dict[str, Any], codec: FrameCodec, where: str, default_msg: str,
-            default_sig: str) -> tuple[str, str, Any]:
-    message = str(get_str(item, "message", where, default_msg))
-    signal = str(get_str(item, "signal", where, default_sig))
+def _signal(item: dict[str, Any], codec: FrameCodec, where: str) -> Any:
+    message, signal = item["message"], item["signal"]
     try:
         msg = codec.message(message)
     except KeyError as exc:
@@ -125,83 +187,60 @@ def _signal(item: dict[str, Any], codec: FrameCodec, where: str, default_msg: st
     sig = next((s for s in msg.signals if s.name == signal), None)
     if sig is None:
         raise fail(key_path(where, "signal"), f"message {message} has no signal {signal!r}")
-    return message, signal, sig
+    return sig
 
 
-def _input(item: Any, codec: FrameCodec, where: str) -> InputSpec:
-    check_keys(item, INPUT_KEYS, where, required=("var",))
-    message, signal, sig = _signal(item, codec, where, "IO_AI1", "PV")
-    timeout = float(get_float(item, "timeout", where, 0.5, gt=0.0) or 0.5)
-    plausible = _range(item.get("range"), key_path(where, "range")) if "range" in item else (
-        _bound(sig.minimum, -math.inf), _bound(sig.maximum, math.inf))
-    return InputSpec(str(get_str(item, "var", where)), message, signal, timeout, plausible)
+def _input(item: dict[str, Any], codec: FrameCodec, where: str) -> InputSpec:
+    sig = _signal(item, codec, where)
+    plausible = (_range(item["range"], key_path(where, "range")) if item["range"] is not None
+                 else (_bound(sig.minimum, -math.inf), _bound(sig.maximum, math.inf)))
+    return InputSpec(item["var"], item["message"], item["signal"], item["timeout"], plausible)
 
 
 def _bound(value: Any, default: float) -> float:
     return default if value is None else float(value)
 
 
-def _output(item: Any, codec: FrameCodec, where: str) -> OutputSpec:
-    check_keys(item, OUTPUT_KEYS, where, required=("var",))
-    message, signal, _ = _signal(item, codec, where, "PLC_AO1", "CV")
-    return OutputSpec(str(get_str(item, "var", where)), message, signal)
+def _output(item: dict[str, Any], codec: FrameCodec, where: str) -> OutputSpec:
+    _signal(item, codec, where)
+    return OutputSpec(item["var"], item["message"], item["signal"])
 
 
 def _range(value: Any, where: str) -> tuple[float, float]:
     ok = (isinstance(value, list) and len(value) == 2
           and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value))
     if not ok or not value[0] <= value[1] or not all(math.isfinite(v) for v in value):
-        raise fail(where, f"expected [low, high] with finite numbers low <= high, not {value!r}")
+        raise fail(where, f"expected [low, high] with finite numbers low <= high, not "
+                          f"{show(value)}")
     return float(value[0]), float(value[1])
 
 
-def _reconnect(params: dict[str, Any], where: str) -> tuple[float, float]:
-    rc = get_dict(params, "reconnect", where, {}) or {}
-    w = key_path(where, "reconnect")
-    check_keys(rc, RECONNECT_KEYS, w)
-    initial = get_float(rc, "initial", w, 0.1, gt=0.0)
-    high = get_float(rc, "max", w, 5.0, gt=0.0)
-    return float(initial or 0.1), float(high or 5.0)
+def _reconnect(rc: dict[str, Any] | None) -> tuple[float, float]:
+    rc = rc or RECONNECT.check({}, "reconnect")
+    return float(rc["initial"]), float(rc["max"])
 
 
-def _downloads(params: dict[str, Any], where: str) -> DownloadSpec:
-    dl = params.get("downloads") or {}
-    check_keys(dl, DOWNLOAD_KEYS, where)
-    nodes = get_list(dl, "allowed_nodes", where, [])
-    for i, node in enumerate(nodes):
-        if isinstance(node, bool) or not isinstance(node, int) or not 0 <= node <= 15:
-            raise fail(key_path(key_path(where, "allowed_nodes"), i),
-                       f"must be a node id 0..15, got {node!r}")
-    spec = DownloadSpec(set(nodes), get_bool(dl, "allow_mode", where, False))
-    ranges = get_dict(dl, "ranges", where, {}) or {}
-    check_keys(ranges, set(DEFAULT_RANGES), key_path(where, "ranges"))
-    for key, rng in ranges.items():
-        spec.ranges[key] = _range(rng, key_path(key_path(where, "ranges"), key))
-    image = get_dict(dl, "image", where, {}) or {}
-    check_keys(image, DOWNLOAD_IMAGE_KEYS, key_path(where, "image"))
-    spec.image = {k: str(get_str(image, k, key_path(where, "image"))) for k in image}
+def _downloads(dl: dict[str, Any] | None, where: str) -> DownloadSpec:
+    dl = dl or DOWNLOADS.check({}, where)
+    spec = DownloadSpec(set(dl["allowed_nodes"]), dl["allow_mode"])
+    for key, rng in (dl["ranges"] or {}).items():
+        if rng is not None:
+            spec.ranges[key] = _range(rng, key_path(key_path(where, "ranges"), key))
+    spec.image = {k: v for k, v in (dl["image"] or {}).items() if v is not None}
     return spec
-
-
-def _bus(params: dict[str, Any], where: str) -> dict[str, Any] | None:
-    # with system, the system's bus is used
-    return check_bus(get_dict(params, "bus", where, None), key_path(where, "bus"))
 
 
 def parse_system(params: dict[str, Any], where: str) -> dict[str, Any] | None:
     """The ``system:`` mapping of a CAN driver (the loopback server and the I/O node it
-    starts; shared by can_io and canopen_io), checked; None when absent."""
-    system = get_dict(params, "system", where, None)
+    starts; shared by can_io and canopen_io), checked against :data:`SYSTEM`; None when
+    absent.  Returns the keys as given (absent ones stay absent)."""
+    system = params.get("system") if isinstance(params, dict) else None
     if system is None:
         return None
-    w = key_path(where, "system")
-    check_keys(system, SYSTEM_KEYS, w, required=("io_node",))
-    get_str(system, "io_node", w)
-    get_str(system, "server_url", w, None, allow_none=True)
-    get_str(system, "logs", w, None, allow_none=True)
-    get_float(system, "speedup", w, None, gt=0.0, allow_none=True)
+    SYSTEM.check(system, key_path(where, "system"))
     return dict(system)
 
 
 __all__ = ["CanIOSettings", "ConfigError", "DownloadSpec", "InputSpec", "OutputSpec",
-           "SYSTEM_KEYS", "parse_can_io", "parse_system"]
+           "CAN_IO", "CAN_INPUT", "CAN_OUTPUT", "RECONNECT", "DOWNLOADS", "SYSTEM",
+           "CAN_IO_KEYS", "SYSTEM_KEYS", "parse_can_io", "parse_system"]
