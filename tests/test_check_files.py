@@ -11,7 +11,6 @@ import re
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -104,19 +103,6 @@ def test_an_eds_without_pdo_mapping_objects_is_refused(site, capsys):
     (site / "my.eds").write_text(without_section(text, "1A00"))
     assert "has no object 0x1A00 (TPDO1 mapping)" in refused(capsys, "check",
                                                             name_eds(site, "my.eds"))
-
-
-def test_as_configured_needs_the_channels_in_the_eds_default_mapping(site, capsys):
-    """``pdo: as_configured`` trusts the EDS's default TPDO1 mapping: a configured input
-    channel it does not map is refused (here: the EDS maps only channels 1 and 2)."""
-    cfg = edit(name_eds(site, "my.eds"), "pdo: configure", "pdo: as_configured")
-    edit(cfg, "channel: 2,", "channel: 3,")
-    text = (site / "cia401_io.eds").read_text()
-    for mapped in ("0x64010310", "0x64010410"):
-        assert f"DefaultValue={mapped}" in text
-        text = text.replace(f"DefaultValue={mapped}", "DefaultValue=0x00000000")
-    (site / "my.eds").write_text(text)
-    assert "0x6401:3 is not in the default mapping 0x1A00" in refused(capsys, "check", cfg)
 
 
 def test_a_missing_eds_is_an_error_not_the_shipped_one(site, capsys):
@@ -286,48 +272,3 @@ def test_every_shipped_configuration_still_checks_valid(capsys, monkeypatch):
         if "system:" in yaml.safe_dump(yaml.safe_load(path.read_text())):
             assert "starts:" in out          # the io-node it starts was checked too
 
-
-# --- boot_timeout: a declared key that the driver reads ----------------------------------
-def _canopen_pair(boot_timeout: float, producer_ms: int):
-    import threading
-
-    from plc_runtime.io.canopen.driver import CanopenIO
-    from plc_runtime.io.canopen.slave import CanopenSlave
-
-    bus = {"interface": "virtual", "channel": f"check_boot_{producer_ms}_{boot_timeout}"}
-    slave = CanopenSlave({"bus": bus, "node_id": 5, "speedup": 5.0,
-                          "plant": {"type": "double_tank", "operating_level": 0.15}})
-    stop = threading.Event()
-    thread = threading.Thread(target=slave.run, args=(stop,), daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 10.0
-    while slave.node is None and time.monotonic() < deadline:   # booted: answers SDO
-        time.sleep(0.01)
-    drv = CanopenIO({"bus": bus, "sdo_timeout": 0.5, "boot_timeout": boot_timeout,
-                     "heartbeat": {"producer_ms": producer_ms},
-                     "nodes": [{"node_id": 5, "inputs": [{"var": "level", "channel": 1}]}]},
-                    "t")
-    return drv, stop, thread
-
-
-def test_open_waits_up_to_boot_timeout_for_the_first_heartbeat(caplog):
-    """With a 300 ms heartbeat, the first heartbeat arrives after open() returned unless
-    open waits for it: with boot_timeout 5 s it has arrived when open returns; with
-    boot_timeout 0.01 s it has not, and the WARNING names the node and the key."""
-    import logging
-
-    for boot_timeout, expect_heartbeat in ((5.0, True), (0.01, False)):
-        drv, stop, thread = _canopen_pair(boot_timeout, 300)
-        try:
-            with caplog.at_level(logging.WARNING):
-                drv.open()
-            assert drv.modules[0].commissioned
-            assert (drv.modules[0].last_hb is not None) is expect_heartbeat
-            warned = any("node 5 sent no heartbeat within boot_timeout" in r.getMessage()
-                         for r in caplog.records)
-            assert warned is not expect_heartbeat
-        finally:
-            drv.close()
-            stop.set()
-            thread.join(3)
-        caplog.clear()

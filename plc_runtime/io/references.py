@@ -19,8 +19,7 @@ The rules:
 - an EDS must be readable by the canopen library and hold what the run uses: the
   producer heartbeat 0x1017, TPDO1 and RPDO1 (communication 0x1800 / 0x1400, mapping
   0x1A00 / 0x1600), and for each configured channel c the sub-index c of 0x6401 (an
-  input) or 0x6411 (an output), INTEGER16 and PDO-mappable; with ``pdo: as_configured``
-  the EDS's default TPDO1/RPDO1 mapping must also map them;
+  input) or 0x6411 (an output), INTEGER16 and PDO-mappable;
 - an io-node configuration is built as ``softplc io-node`` builds it (plant, DBC, EDS,
   the bus typed), with the bus the run gives it, and nothing is opened; the node id it
   serves must be one the driver expects.
@@ -66,8 +65,7 @@ def find_eds(name: Any, base: Path | None, where: str) -> Path:
     return path
 
 
-def check_eds(path: Path, where: str, *, inputs: list[int], outputs: list[int],
-              as_configured: bool = False) -> None:
+def check_eds(path: Path, where: str, *, inputs: list[int], outputs: list[int]) -> None:
     """``path`` is an EDS the run can use for these input/output channels (see the module
     docstring); a ConfigError at ``where`` names what is wrong."""
     od = _read_eds(path, where)
@@ -77,13 +75,6 @@ def check_eds(path: Path, where: str, *, inputs: list[int], outputs: list[int],
     for index, channels, kind in ((AI, inputs, "input"), (AO, outputs, "output")):
         for ch in channels:
             _check_channel(od, index, ch, kind, path, where)
-    if as_configured:
-        for mapping, index, channels in ((0x1A00, AI, inputs), (0x1600, AO, outputs)):
-            mapped = _default_mapping(od, mapping)
-            for ch in channels:
-                if (index, ch) not in mapped:
-                    raise fail(where, f"{path.name}: 0x{index:04X}:{ch} is not in the default "
-                                      f"mapping 0x{mapping:04X} (pdo: as_configured uses it)")
 
 
 def _read_eds(path: Path, where: str) -> Any:
@@ -113,20 +104,6 @@ def _check_channel(od: Any, index: int, ch: int, kind: str, path: Path, where: s
                           f"0x{int(getattr(var, 'data_type', 0) or 0):04X})")
     if not getattr(var, "pdo_mappable", False):
         raise fail(where, f"{path.name}: 0x{index:04X}:{ch} is not PDO-mappable")
-
-
-def _default_mapping(od: Any, index: int) -> set[tuple[int, int]]:
-    """(index, sub-index) pairs of a PDO mapping record's default entries."""
-    record = od[index]
-    out = set()
-    for sub in range(1, 9):
-        try:
-            value = record[sub].default
-        except (KeyError, TypeError):
-            continue
-        if isinstance(value, int) and value:
-            out.add((value >> 16, (value >> 8) & 0xFF))
-    return out
 
 
 # --- io-node configurations ------------------------------------------------------------
@@ -228,13 +205,11 @@ def check_canopen_io(params: dict[str, Any], where: str, build: Any = None) -> l
     """The files of a ``canopen_io`` entry: each node's EDS and the io-node its
     ``system`` starts."""
     base = getattr(build, "base_dir", None)
-    as_configured = params.get("pdo") == "as_configured"
     nodes = params.get("nodes") or []
     for i, node in enumerate(nodes):
         w = key_path(key_path(key_path(where, "nodes"), i), "eds")
         eds = find_eds(node.get("eds"), base, w)
-        check_eds(eds, w, inputs=_channels(node, "inputs"), outputs=_channels(node, "outputs"),
-                  as_configured=as_configured)
+        check_eds(eds, w, inputs=_channels(node, "inputs"), outputs=_channels(node, "outputs"))
     served = _system_node(params, where, build, "canopen")
     if served is None:
         return []

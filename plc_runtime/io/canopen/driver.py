@@ -4,8 +4,7 @@ Start-up (``open``): the bus (``bus:``, or the bus server and I/O node of ``syst
 ``canopen.Network`` on it, one ``RemoteNode`` per module from its EDS, then for each module
 the commissioning: NMT pre-operational, producer heartbeat 0x1017 by SDO, with ``pdo:
 configure`` TPDO1 <- 0x6401 (the configured input channels) and RPDO1 -> 0x6411 (output
-channels), both synchronous (transmission type 1) by SDO, then NMT start (operational), and
-``open`` waits up to ``boot_timeout`` for each commissioned module's first heartbeat.  A
+channels), both synchronous (transmission type 1) by SDO, then NMT start (operational).  A
 module that does not answer is loud (a WARNING at once) and retried in the background; the
 run goes on with its inputs stale, and ``io_up`` is false if it never came up (exit 4).
 
@@ -105,26 +104,12 @@ class CanopenIO(IODriver):
                 self._add_node(mod)
             for mod in self.modules:
                 self._commission(mod)
-            self._await_first_heartbeats()
         except BaseException:
             self.close()
             raise
         self._thread = threading.Thread(target=self._supervise, name=f"{self.name}-nmt",
                                         daemon=True)
         self._thread.start()
-
-    def _await_first_heartbeats(self) -> None:
-        """Wait up to ``boot_timeout`` for the first heartbeat of each commissioned module,
-        so that the first scans latch live inputs; a module still silent is warned about."""
-        waiting = [m for m in self.modules if m.commissioned]
-        deadline = time.monotonic() + self.cfg.boot_timeout
-        while any(m.last_hb is None for m in waiting) and time.monotonic() < deadline:
-            time.sleep(0.01)
-        for mod in waiting:
-            if mod.last_hb is None:
-                LOG.warning("%s: CANopen node %d sent no heartbeat within boot_timeout %g s; "
-                            "its inputs stale until it does", self.name, mod.spec.node_id,
-                            self.cfg.boot_timeout)
 
     def _open_network(self) -> None:
         if self.network is not None:

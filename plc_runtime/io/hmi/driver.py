@@ -28,7 +28,16 @@ import time
 from pathlib import Path
 from typing import Any
 
-from plc_runtime.config.schema import REQUIRED, Key, Section, declare, fail, key_path
+from plc_runtime.config.schema import (
+    check_keys,
+    check_mapping,
+    fail,
+    get_dict,
+    get_float,
+    get_int,
+    get_str,
+    key_path,
+)
 from plc_runtime.core.image import ProcessImage
 from plc_runtime.core.program import IODriver
 from plc_runtime.io.hmi.faceplate import Faceplate, FieldSpec, check_value
@@ -281,62 +290,13 @@ def _read_line(stream: Any, timeout: float) -> str:
 
 
 # --- configuration -----------------------------------------------------------------------
-WEB = declare("driver hmi.web", Section("web", (
-    Key("port", "integer", 8080, "HTTP port on host", min=1, max=65535),
-    Key("token", "any", "auto", "auto: a new random token each run (printed); env:NAME: "
-        "from that environment variable (at least 16 characters); null: users only"),
-), doc="The web faceplate (`web: null` or `false`: off; `true`: these defaults)."))
-
-OPCUA = declare("driver hmi.opcua", Section("opcua", (
-    Key("port", "integer", 4840, "OPC UA port on host", min=1, max=65535),
-    Key("anonymous", "any", False, "false, or read: anonymous clients may read (never "
-        "write)"),
-    Key("pki", "string", None, "directory of the server's certificate and trusted clients "
-        "(relative to the configuration; default $XDG_STATE_HOME/softplc/opcua)"),
-), doc="The OPC UA server (`opcua: null` or `false`: off; `true`: these defaults)."))
-
-USER = declare("driver hmi.users.NAME", Section("user", (
-    Key("role", "string", "operator", "what the user may do", choices=ROLES),
-    Key("password_env", "string", None, "environment variable holding the password"),
-    Key("password_hash", "string", None, "pbkdf2_sha256$... (python -m "
-        "plc_runtime.io.hmi.security); exactly one of the two"),
-), doc="One user of both servers."))
-
-LOOP = declare("driver hmi.loops.NAME", Section("loop", (
-    Key("program", "string", REQUIRED, "the program (by name) whose faceplate this is"),
-    Key("limits", "mapping", {}, "faceplate field -> [min, max] an operator may enter",
-        allow_none=True),
-), doc="One loop's faceplate (or just the program's name)."))
-
-HMI_PARAMS = declare("driver hmi", Section("hmi", (
-    Key("host", "string", "127.0.0.1", "address both servers listen on (anything wider: TLS "
-        "in front, docs/HMI.md)"),
-    Key("publish_interval", "number", 0.05, "task time between snapshots", units="s",
-        gt=0.0, max=3600.0),
-    Key("web", "any", {"port": 8080}, "see driver hmi.web"),
-    Key("opcua", "any", {"port": 4840}, "see driver hmi.opcua"),
-    Key("users", "mapping", {}, "name -> see driver hmi.users.NAME", allow_none=True),
-    Key("units", "mapping", {}, "image variable -> unit text (OPC UA EUInformation)",
-        allow_none=True),
-    Key("writable", "mapping", {}, "the image whitelist: variable -> [min, max] (null for a "
-        "BOOL)", allow_none=True),
-    Key("loops", "mapping", None, "loop name -> {program: NAME, limits: {FIELD: [min, "
-        "max]}} or the program's name; default every program with a faceplate"),
-    Key("audit_log", "string", "hmi_audit.log", "the audit log of every write (relative to "
-        "runtime.out, else to the configuration); null: none", allow_none=True),
-    Key("nice", "integer", 5, "niceness of the server process", min=0, max=19),
-    Key("trend_s", "number", 600.0, "task time kept for the page's trend", units="s",
-        gt=0.0, max=1e7),
-    Key("start_timeout", "number", 30.0, "wall time the server process may take to start",
-        units="s", gt=0.0, max=3600.0),
-), doc="The operator servers: OPC UA and a web faceplate, in a process of their own "
-       "(docs/HMI.md)."))
-UNIT_KEYS = set(HMI_PARAMS.names)
+UNIT_KEYS = {"host", "publish_interval", "users", "web", "opcua", "loops", "writable",
+             "units", "audit_log", "nice", "trend_s", "start_timeout"}
 
 
 def make_hmi(params: dict[str, Any], where: str, build: Any) -> HmiDriver:
     """The ``hmi`` driver from its configuration entry (see docs/HMI.md)."""
-    cfg = HMI_PARAMS.check(params, where)
+    check_keys(params, UNIT_KEYS | {"type", "task"}, where)
     try:
         import aiohttp  # noqa: F401
         import asyncua  # noqa: F401
@@ -344,15 +304,16 @@ def make_hmi(params: dict[str, Any], where: str, build: Any) -> HmiDriver:
         raise fail(where, f"the hmi driver needs asyncua and aiohttp ({exc}); install "
                           "softplc-autotuner[hmi]") from None
     image: ProcessImage = build.image
-    host, publish = cfg["host"], cfg["publish_interval"]
-    units = cfg["units"] or {}
+    host = get_str(params, "host", where, "127.0.0.1")
+    publish = get_float(params, "publish_interval", where, 0.05, gt=0.0)
+    units = get_dict(params, "units", where, {})
     for var, unit in units.items():
         if var not in image:
             raise fail(key_path(key_path(where, "units"), var), "not a declared image variable")
         if not isinstance(unit, str):
             raise fail(key_path(key_path(where, "units"), var), "must be a unit string")
 
-    users = _parse_users(cfg["users"] or {}, where)
+    users = _parse_users(params, where)
     web = _parse_server(params, "web", where, 8080)
     opcua = _parse_server(params, "opcua", where, 4840)
     if web is None and opcua is None:
@@ -390,10 +351,10 @@ def make_hmi(params: dict[str, Any], where: str, build: Any) -> HmiDriver:
         else:
             opcua["pki"] = str(build.resolve(str(pki)))
 
-    loops = _parse_loops(cfg["loops"], where, build)
-    whitelist = _parse_writable(cfg["writable"] or {}, where, image)
+    loops = _parse_loops(params, where, build)
+    whitelist = _parse_writable(params, where, image)
     out = getattr(build.runtime, "out", None)
-    audit = cfg["audit_log"]
+    audit = get_str(params, "audit_log", where, "hmi_audit.log", allow_none=True)
     audit_path = None
     if audit:
         p = Path(audit)
@@ -409,19 +370,24 @@ def make_hmi(params: dict[str, Any], where: str, build: Any) -> HmiDriver:
         "host": host, "web": web, "opcua": opcua,
         "users": [u.__dict__ for u in users], "image": image_fields, "units": units,
         "loops": {n: {"bindings": b} for n, (_, b) in loops.items()},
-        "audit_log": audit_path, "nice": cfg["nice"], "trend_s": cfg["trend_s"],
+        "audit_log": audit_path, "nice": get_int(params, "nice", where, 5, min=0),
+        "trend_s": get_float(params, "trend_s", where, 600.0, gt=0.0),
         "poll_s": min(max(publish, 0.02), 0.1)}
     return HmiDriver(server_config, {n: fp for n, (fp, _) in loops.items()}, whitelist,
-                     publish, cfg["start_timeout"])
+                     publish, get_float(params, "start_timeout", where, 30.0, gt=0.0))
 
 
-def _parse_users(raw: dict[str, Any], where: str) -> list[UserEntry]:
+def _parse_users(params: dict[str, Any], where: str) -> list[UserEntry]:
     uw = key_path(where, "users")
+    raw = get_dict(params, "users", where, {})
     users = []
     for name, entry in raw.items():
         ew = key_path(uw, name)
-        user = USER.check(entry, ew)
-        role, env, phash = user["role"], user["password_env"], user["password_hash"]
+        check_mapping(entry, ew)
+        check_keys(entry, {"role", "password_env", "password_hash"}, ew)
+        role = get_str(entry, "role", ew, "operator", choices=ROLES)
+        env = get_str(entry, "password_env", ew, None, allow_none=True)
+        phash = get_str(entry, "password_hash", ew, None, allow_none=True)
         if (env is None) == (phash is None):
             raise fail(ew, "needs exactly one of password_env (an environment variable) or "
                            "password_hash (python -m plc_runtime.io.hmi.security)")
@@ -442,16 +408,23 @@ def _parse_server(params: dict[str, Any], key: str, where: str,
         return None
     if raw is True:
         raw = {}
-    out = (WEB if key == "web" else OPCUA).check(raw, sw)
-    if key == "web" and "token" not in raw:
-        out.pop("token")          # absent: make_hmi's default (auto)
+    check_mapping(raw, sw)
+    allowed = {"port", "token"} if key == "web" else {"port", "anonymous", "pki"}
+    check_keys(raw, allowed, sw)
+    out = dict(raw)
+    out["port"] = get_int(raw, "port", sw, default_port, min=1)
+    if out["port"] > 65535:
+        raise fail(key_path(sw, "port"), "must be <= 65535")
+    if key == "opcua":
+        out["anonymous"] = raw.get("anonymous", False)
     return out
 
 
-def _parse_loops(raw: dict[str, Any] | None, where: str,
+def _parse_loops(params: dict[str, Any], where: str,
                  build: Any) -> dict[str, tuple[Faceplate, dict[str, str]]]:
     programs = build.extras.get("programs", {})
     lw = key_path(where, "loops")
+    raw = get_dict(params, "loops", where, None)
     if raw is None:  # every program with a faceplate, under its own name
         raw = {name: {"program": name} for name, p in programs.items()
                if isinstance(p, Faceplate)}
@@ -460,14 +433,15 @@ def _parse_loops(raw: dict[str, Any] | None, where: str,
         ew = key_path(lw, loop)
         if isinstance(entry, str):
             entry = {"program": entry}
-        entry = LOOP.check(entry, ew)
+        check_mapping(entry, ew)
+        check_keys(entry, {"program", "limits"}, ew, required={"program"})
         prog = programs.get(entry["program"])
         if prog is None:
             raise fail(key_path(ew, "program"), f"no program named {entry['program']!r} "
                                                 f"(programs: {', '.join(programs) or 'none'})")
         if not isinstance(prog, Faceplate):
             raise fail(key_path(ew, "program"), f"program {entry['program']!r} has no faceplate")
-        limits = entry["limits"] or {}
+        limits = get_dict(entry, "limits", ew, {})
         for field_name, rng in limits.items():
             rw = key_path(key_path(ew, "limits"), field_name)
             if not (isinstance(rng, list) and len(rng) == 2
@@ -485,9 +459,10 @@ def _parse_loops(raw: dict[str, Any] | None, where: str,
     return out
 
 
-def _parse_writable(raw: dict[str, Any], where: str,
+def _parse_writable(params: dict[str, Any], where: str,
                     image: ProcessImage) -> dict[str, FieldSpec]:
     ww = key_path(where, "writable")
+    raw = get_dict(params, "writable", where, {})
     out = {}
     for var, rng in raw.items():
         vw = key_path(ww, var)
@@ -511,6 +486,4 @@ def _parse_writable(raw: dict[str, Any], where: str,
 
 
 __all__ = ["SNAP_BYTES", "INFO_BYTES", "MAX_COMMANDS_PER_SCAN", "finite_or_none",
-           "json_clean", "HmiDriver", "UNIT_KEYS", "WEB", "OPCUA", "USER", "LOOP",
-           "HMI_PARAMS",
-           "make_hmi"]
+           "json_clean", "HmiDriver", "UNIT_KEYS", "make_hmi"]
