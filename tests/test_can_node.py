@@ -143,5 +143,5 @@ def test_io_node_configuration_error_is_one_line_in_the_common_format(tmp_path, 
     rc = node.main(parser.parse_args([str(cfg)]))
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2
-    assert err == [f"softplc io-node: error: {cfg}:on_timeout: must be hold or safe, "
-                   "not 'later'"]
+    assert err == [f"softplc io-node: error: {cfg}:on_timeout: must be one of hold, safe, "
+                   "got 'later'"]

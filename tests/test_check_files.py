@@ -139,7 +139,7 @@ def test_a_typo_inside_the_io_node_file_is_refused(site, capsys):
     for command in ("check", "run"):
         line = refused(capsys, command, site / "double_tank_can.yaml")
         assert "io[0].system.io_node:" in line
-        assert "io_node_double_tank.yaml: unknown keys ['comand_timeout']" in line
+        assert "io_node_double_tank.yaml:comand_timeout: unknown key" in line
 
 
 def test_a_bad_value_inside_the_canopen_io_node_file_is_refused(site, capsys):

@@ -42,40 +42,44 @@ from typing import Any
 
 import yaml
 
-from plc_runtime.config.schema import (
-    ConfigError,
-    get_dict,
-    get_float,
-    get_int,
-    get_str,
-    key_path,
-)
+from plc_runtime.config.schema import ConfigError, Key, Section, declare, key_path
 from plc_runtime.io.can.bus import ManagedBus, check_bus
 from plc_runtime.io.can.codec import AliveCounter, FrameCodec
-from plc_runtime.io.can.driver import RxFilter, _int, config_error
+from plc_runtime.io.can.driver import RxFilter, config_error
 
-NODE_KEYS = {"protocol", "bus", "node_id", "plc_node_id", "plant", "h", "send_period", "speedup",
-             "seed",
-             "command_timeout", "on_timeout", "safe_u", "duration", "dbc", "reconnect"}
 SENSOR_MESSAGES = ("IO_AI1", "IO_AI2")
 #: The one error format of every softplc command (``softplc COMMAND: error: MESSAGE``).
 ERROR_PREFIX = "softplc io-node: error: "
 
 
-#: Upper bounds of the node's numbers (a 20-digit period overflowed the loop's arithmetic).
-_NUM_MAX = {"h": 10.0, "send_period": 60.0, "speedup": 1e4, "command_timeout": 3600.0,
-            "duration": 1e9, "safe_u": 1e12}
-
-
-def _num(cfg: dict[str, Any], key: str, default: float, where: str, positive: bool = True
-         ) -> float:
-    """A finite number of the node's configuration, bounded (error names the key)."""
-    limit = _NUM_MAX[key]
-    if positive:
-        value = get_float(cfg, key, where, default, gt=0.0, max=limit)
-    else:
-        value = get_float(cfg, key, where, default, min=-limit, max=limit)
-    return float(value)
+IO_NODE = declare("io-node (softplc io-node, protocol dbc)", Section("io-node", (
+    Key("protocol", "string", "dbc", "dbc: this node (DBC frames); canopen: a CiA 401 module "
+        "(plc_runtime.io.canopen.slave)", choices=("dbc", "canopen")),
+    Key("bus", "mapping", None, "see bus; a runtime's system gives its own"),
+    Key("node_id", "integer", 1, "NodeId written into the sensor frames", min=0, max=15),
+    Key("plc_node_id", "integer", 0, "the only sender whose commands are applied", min=0,
+        max=15),
+    Key("plant", "mapping", None, "the simulated plant (see the plant section below)"),
+    Key("h", "number", 0.05, "plant step, in plant time", units="s", gt=0.0, max=10.0),
+    Key("send_period", "number", None, "sensor frame period in plant time, a multiple of h "
+        "(default h)", units="s", gt=0.0, max=60.0),
+    Key("speedup", "number", 1.0, "plant seconds per wall second", gt=0.0, max=1e4),
+    Key("seed", "integer", 0, "the plant's noise seed", min=0, max=2**32 - 1),
+    Key("command_timeout", "number", 0.5, "wall time without a valid command before "
+        "on_timeout applies", units="s", gt=0.0, max=3600.0),
+    Key("on_timeout", "string", "hold", "hold: keep the last command; safe: apply safe_u",
+        choices=("hold", "safe")),
+    Key("safe_u", "number", 0.0, "the plant input on_timeout: safe applies", min=-1e12,
+        max=1e12),
+    Key("duration", "number", None, "wall time to run; none: until SIGTERM/SIGINT",
+        units="s", gt=0.0, max=1e9),
+    Key("dbc", "string", None, "the DBC (relative to this file); default the shipped one"),
+    Key("reconnect", "mapping", {}, "reopening a lost bus", section=Section("reconnect", (
+        Key("initial", "number", 0.1, "first wait", units="s", gt=0.0, max=3600.0),
+        Key("max", "number", 2.0, "longest wait", units="s", gt=0.0, max=3600.0))),
+        allow_none=True),
+), doc="A simulated plant served as a CAN I/O module (`softplc io-node FILE`)."))
+NODE_KEYS = set(IO_NODE.names)
 
 
 class IONode:
@@ -83,50 +87,39 @@ class IONode:
 
     def __init__(self, cfg: dict[str, Any], where: str = "io-node", *, plant: Any = None,
                  bus: ManagedBus | None = None, base: Path | None = None) -> None:
-        if not isinstance(cfg, dict):
-            raise config_error(where, "must be a mapping")
-        unknown = set(cfg) - NODE_KEYS
-        if unknown:
-            raise config_error(where, f"unknown keys {sorted(unknown)} (known: "
-                               f"{', '.join(sorted(NODE_KEYS))})")
+        p = IO_NODE.check(cfg, where)
         self.where = where
-        self.h = _num(cfg, "h", 0.05, where)
-        self.speedup = _num(cfg, "speedup", 1.0, where)
-        send_period = _num(cfg, "send_period", self.h, where)
+        self.h = p["h"]
+        self.speedup = p["speedup"]
+        send_period = self.h if p["send_period"] is None else p["send_period"]
         self.send_every = max(1, round(send_period / self.h))
-        self.command_timeout = _num(cfg, "command_timeout", 0.5, where)
-        self.on_timeout = str(cfg.get("on_timeout", "hold"))
-        if self.on_timeout not in ("hold", "safe"):
-            raise config_error(key_path(where, "on_timeout"), f"must be hold or safe, not "
-                               f"{self.on_timeout!r}")
-        self.safe_u = _num(cfg, "safe_u", 0.0, where, positive=False)
-        duration = cfg.get("duration")
-        self.duration = None if duration is None else _num(cfg, "duration", 0, where)
-        self.node_id = _int(cfg, "node_id", 1, where)
-        self.plc_node_id = _int(cfg, "plc_node_id", 0, where)
+        self.command_timeout = p["command_timeout"]
+        self.on_timeout = p["on_timeout"]
+        self.safe_u = p["safe_u"]
+        self.duration = p["duration"]
+        self.node_id = p["node_id"]
+        self.plc_node_id = p["plc_node_id"]
         if plant is None:
             from plant_sim.factory import make_plant
             try:
-                plant = make_plant(cfg.get("plant", {}), self.h,
-                                   get_int(cfg, "seed", where, 0, min=0, max=2**32 - 1),
+                plant = make_plant(p["plant"] or {}, self.h, p["seed"],
                                    where=key_path(where, "plant"))
             except ValueError as exc:  # plant_sim names the key path it was given
                 at = key_path(where, "plant")
                 msg = str(exc)
                 raise (ConfigError(msg) if msg.startswith(at) else config_error(at, msg)) from exc
         self.plant = plant
-        dbc = get_str(cfg, "dbc", where, None, allow_none=True)
+        dbc = p["dbc"]
         if dbc is not None and base is not None and not Path(dbc).is_absolute():
             dbc = str(base / dbc)   # relative to the node's configuration file
         try:
             self.codec = FrameCodec(dbc)
         except (ValueError, OSError) as exc:
             raise config_error(key_path(where, "dbc"), str(exc)) from None
-        rc = cfg.get("reconnect", {}) or {}
-        bus_cfg = check_bus(get_dict(cfg, "bus", where, None), key_path(where, "bus"))
-        self.bus = bus or ManagedBus(bus_cfg, name="io-node",
-                                     backoff_initial=float(rc.get("initial", 0.1)),
-                                     backoff_max=float(rc.get("max", 2.0)))
+        rc = p["reconnect"] or {"initial": 0.1, "max": 2.0}
+        bus_cfg = check_bus(p["bus"], key_path(where, "bus"))
+        self.bus = bus or ManagedBus(bus_cfg, name="io-node", backoff_initial=rc["initial"],
+                                     backoff_max=rc["max"])
         self.rx = RxFilter(self.codec, {"PLC_AO1"}, self.plc_node_id)
         self.bus.add_listener(self.rx.on_message)
         self._alive = {m: AliveCounter() for m in SENSOR_MESSAGES}
@@ -284,4 +277,5 @@ if __name__ == "__main__":
     sys.exit(main(_parser.parse_args()))
 
 
-__all__ = ["NODE_KEYS", "SENSOR_MESSAGES", "IONode", "add_arguments", "load_config", "main"]
+__all__ = ["IO_NODE", "NODE_KEYS", "SENSOR_MESSAGES", "IONode", "add_arguments", "load_config",
+           "main"]
