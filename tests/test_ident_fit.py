@@ -144,7 +144,8 @@ def test_unit_spaced_smoothing_spline_equals_scipys(n, lam):
     from identification.spline import smoothing_spline_unit
 
     y = np.random.default_rng(n).normal(size=(n, 2)).cumsum(axis=0)
-    ref = make_smoothing_spline(np.arange(n, dtype=float), y, lam=lam)
     got = smoothing_spline_unit(y, lam)
-    assert np.array_equal(got.t, ref.t) and got.k == ref.k == 3
-    assert np.array_equal(got.c, ref.c)
+    for j in range(y.shape[1]):   # column by column: scipy < 1.12 takes a 1-D y only
+        ref = make_smoothing_spline(np.arange(n, dtype=float), y[:, j], lam=lam)
+        assert np.array_equal(got.t, ref.t) and got.k == ref.k == 3
+        assert np.array_equal(got.c[:, j], ref.c)
