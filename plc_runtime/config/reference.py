@@ -134,9 +134,17 @@ def _undeclared(kind: str, table: dict[str, str], sections: dict[str, Section]) 
     return lines
 
 
+#: Modules that declare sections besides the built-in types' own (the bus, the io-node).
+DECLARING_MODULES = ("plc_runtime.io.can.bus", "plc_runtime.io.can.node")
+#: The sections of plc_runtime.config.schema, in the order the reference lists them.
+SCHEMA_SECTIONS = ("runtime", "image[]", "tasks[].watchdog", "tasks[]", "top level", "io[]",
+                   "tasks[].programs[]")
+
+
 def load_declarations() -> dict[str, Section]:
-    """Import the built-in types' modules (their declarations), return every section."""
-    for target in (*BUILTIN_PROGRAMS.values(), *BUILTIN_DRIVERS.values()):
+    """Import the modules that declare sections, return every section."""
+    targets = (*BUILTIN_PROGRAMS.values(), *BUILTIN_DRIVERS.values(), *DECLARING_MODULES)
+    for target in targets:
         try:
             importlib.import_module(target.partition(":")[0])
         except ImportError:  # an optional dependency missing: listed as undeclared
@@ -147,7 +155,10 @@ def load_declarations() -> dict[str, Section]:
 def render() -> str:
     """The whole reference as Markdown."""
     sections = load_declarations()
-    core = [n for n in sections if not n.startswith(("program ", "driver "))]
+    # a fixed order, whatever order the modules happened to be imported in
+    core = [n for n in SCHEMA_SECTIONS if n in sections]
+    core += sorted(n for n in sections
+                   if n not in SCHEMA_SECTIONS and not n.startswith(("program ", "driver ")))
     types = sorted(n for n in sections if n.startswith(("program ", "driver ")))
     parts = [HEADER]
     parts += [section_table(n, sections[n]) for n in core]
