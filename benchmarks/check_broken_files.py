@@ -65,7 +65,7 @@ CASES: dict[str, Case] = {
         _edit(d / "io_node_double_tank.yaml", "command_timeout:", "comand_timeout:"),
         "double_tank_can.yaml")[1],
     "typo inside the io-node file (canopen_io)": lambda d: (
-        _edit(d / "io_node_double_tank_canopen.yaml", "on_timeout: safe", "on_timeout: sfae"),
+        _edit(d / "io_node_double_tank_canopen.yaml", "speedup:", "speedop:"),
         "double_tank_canopen.yaml")[1],
     "EDS binary garbage": lambda d: _eds(d, bytes(range(256)) * 4),
     "EDS text garbage": lambda d: _eds(d, "hello world\n"),

@@ -142,10 +142,11 @@ def test_a_typo_inside_the_io_node_file_is_refused(site, capsys):
         assert "io_node_double_tank.yaml:comand_timeout: unknown key" in line
 
 
-def test_a_bad_value_inside_the_canopen_io_node_file_is_refused(site, capsys):
-    edit(site / "io_node_double_tank_canopen.yaml", "on_timeout: safe", "on_timeout: sfae")
-    line = refused(capsys, "check", site / "double_tank_canopen.yaml")
-    assert "io_node_double_tank_canopen.yaml:on_timeout: must be one of hold, safe" in line
+def test_a_typo_inside_the_canopen_io_node_file_is_refused(site, capsys):
+    edit(site / "io_node_double_tank_canopen.yaml", "speedup:", "speedop:")
+    for command in ("check", "run"):
+        line = refused(capsys, command, site / "double_tank_canopen.yaml")
+        assert "io_node_double_tank_canopen.yaml:speedop: unknown key" in line
 
 
 def test_the_io_node_eds_is_checked_too(site, capsys):
