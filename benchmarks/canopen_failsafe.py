@@ -35,7 +35,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 MASTER_MS, CONSUMER_MS, SAFE, COMMAND = 100, 350, -2.5, 5.0
 TARGET_S = (CONSUMER_MS + 2 * MASTER_MS) / 1000.0

@@ -17,12 +17,9 @@ import argparse
 import json
 import logging
 import statistics
-import sys
 import tempfile
 import textwrap
 from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from plc_runtime.config.registry import build_executor  # noqa: E402
 from plc_runtime.config.schema import load_config  # noqa: E402
