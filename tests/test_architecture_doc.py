@@ -78,11 +78,11 @@ def test_a_new_package_is_named_in_the_failure(tmp_path: Path) -> None:
     for top in TOP_PACKAGES:
         (tmp_path / top).mkdir()
         (tmp_path / top / "__init__.py").write_text("")
-    (tmp_path / "identification" / "audit").mkdir()
-    (tmp_path / "identification" / "audit" / "__init__.py").write_text("")
+    (tmp_path / "identification" / "newpkg").mkdir()
+    (tmp_path / "identification" / "newpkg" / "__init__.py").write_text("")
     (tmp_path / "plant_sim" / "data").mkdir()       # no __init__.py: not a package
     rows = documented(DOC.read_text(encoding="utf-8"))
-    assert undocumented(packages(tmp_path), rows) == ["identification.audit"]
+    assert undocumented(packages(tmp_path), rows) == ["identification.newpkg"]
 
 
 @pytest.mark.parametrize("text", ["# Architecture\n\nno index\n"])
