@@ -11,7 +11,7 @@ runtime:
   clock: realtime
   speedup: 10               # task time runs 10x faster than the wall clock (a demo)
   # rt_priority: 10          # SCHED_FIFO scans: a browser or SCADA client on this machine
-  #                          # then cannot delay a scan (BENCHMARKS.md, issue 13)
+  #                          # then cannot delay a scan (BENCHMARKS.md, "Operators attached")
   duration: 20000.0
   seed: 1
   handoff: process

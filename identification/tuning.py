@@ -12,7 +12,7 @@ numbers come from (``fotd_equivalent``; its ``method`` says which and, for a fal
   M_s ~ 1.4 (measured on the batch, one seed: the suggested PI has M_s <= 1.6 and a load
   IAE <= 1.1x that of AMIGO from the true process in 98.5-99.2 % of cases per design,
   against 71-76 % for the frequency-domain reductions, which gave cautious PIs;
-  BENCHMARKS.md issue 11).  The response is computed
+  BENCHMARKS.md, "The AMIGO batch").  The response is computed
   exactly (zero-order hold of the step, scipy's lfilter, about 1 ms), not simulated sample
   by sample.
   Integrating (a0 ~ 0): b0/(s(s + a1)) -> K_v = b0/a1 with the lag 1/a1 (minus a zero's
@@ -213,7 +213,7 @@ def fotd_equivalent(m: Model) -> dict[str, Any]:
     """FOTD (K_p, T, L) or integrating (K_v, L) used by the AMIGO rules (see module doc):
     the step-response FOTD (:func:`fotd_from_step`); the ultimate-point match or the half rule
     (M_s closest to 1.4) only where the step response gives none.  ``method`` names the
-    construction used and, for a fallback, why.  Cached per model (issue 10: speed: the
+    construction used and, for a fallback, why.  Cached per model (speed: the
     identification asks for the chosen model's twice, for the FOTD reduction's start and
     for its tunings; each call returns its own dict); a model with unhashable
     coefficients is computed afresh."""
@@ -329,7 +329,7 @@ def _wgrid(m: Model) -> np.ndarray:
 
 def _grid_response(m: Model) -> tuple[np.ndarray, np.ndarray]:
     """(w, P(jw)) on :func:`_wgrid`, once per model: every tuning of a model (AMIGO and
-    MIGO, PI and PID, each with its M_s) uses the same grid (issue 10: speed).  Read-only.
+    MIGO, PI and PID, each with its M_s) uses the same grid (speed).  Read-only.
     A model with unhashable coefficients (lists) is not cached."""
     try:
         return _grid_response_cached(m)
@@ -375,7 +375,7 @@ def _raw_ki(K: np.ndarray, qq: np.ndarray, qr: np.ndarray, q1: np.ndarray, br: n
     :func:`_ki_max` on alpha = K Q - CENTRE, beta with the K dependence written out
     (alpha is affine in K): Re(alpha conj beta) = K q1 - CENTRE Re beta and
     |alpha|^2 = K^2 |Q|^2 - 2 K CENTRE Re Q + CENTRE^2, Q = (1 + D) P, so the (K, w) grid
-    needs only real multiply-adds (issue 10: speed).  ``K`` broadcasts against the
+    needs only real multiply-adds (speed).  ``K`` broadcasts against the
     per-frequency arrays (shape (..., 1) against (..., W))."""
     c = (K * qq - 2.0 * CENTRE * qr) * K + (CENTRE**2 - RADIUS**2)
     ok0 = np.all(c >= 0, axis=-1)
@@ -384,7 +384,7 @@ def _raw_ki(K: np.ndarray, qq: np.ndarray, qr: np.ndarray, q1: np.ndarray, br: n
     with np.errstate(invalid="ignore"):
         # (-p - sqrt(disc)) / max(b2, tiny) written as (p + sqrt(disc)) / -max(b2, tiny):
         # the same number (rounding is symmetric in sign), one array operation fewer;
-        # sqrt of a negative disc is NaN and masked like before (issue 10: speed)
+        # sqrt of a negative disc is NaN and masked as in the two-step form (speed)
         root = np.sqrt(disc)
         root += p
         root /= -np.maximum(b2, 1e-300)
@@ -405,7 +405,7 @@ def _best_ki(P: np.ndarray, w: np.ndarray, beta: np.ndarray, Ks: np.ndarray,
     nothing is feasible.
 
     Exactly the maximum over the whole (T_d, K, w) grid, found without evaluating all of it
-    (issue 10: speed): the largest k_i over every ``stride``-th frequency is an
+    (speed): the largest k_i over every ``stride``-th frequency is an
     upper bound of the one over all of them (a minimum over fewer constraints; and a loop
     that enters the circle on the subset enters it on the grid), so the grid points are
     evaluated on every frequency in order of their bound only until the best value found
