@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from .bode_view import bode_view
 from .certainty import certainty, rival_of
 from .errors import LogError
 from .experiment import Experiment, repair_isolated, uniform, validate
@@ -47,7 +48,7 @@ from .fileio import write_json
 from .fit import FIT_SAMPLES, FitResult, Projection, decimate, refine
 from .forms import CHAIN, FIT_CHAIN, ZERO_FREE_KIND, nested_from
 from .initial import ORDER, Candidate, SplineTable, initial_candidates
-from .metrics import bode, chordal_nugap, vinnicombe_nugap
+from .metrics import chordal_nugap, vinnicombe_nugap
 from .models import KINDS, Model, as_model
 from .nuisance import (
     fixed_offset_refits,
@@ -467,7 +468,7 @@ def _initial_dict(st: Candidate | None, fit: FitResult) -> dict[str, Any]:
             "ls_residual": None, "from": "nested starts of the second-order models"}
 
 
-def _model_dict(kind: str, s: Stages) -> dict[str, Any]:
+def _model_dict(kind: str, s: Stages, views: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """One model's entry of ``result["models"]``."""
     ex, choice, unc = s.prepared.ex, s.choice, s.uncertainty
     fit, m = choice.fits[kind], unc.reported[kind]
@@ -498,16 +499,33 @@ def _model_dict(kind: str, s: Stages) -> dict[str, Any]:
         d["vinnicombe"] = vinnicombe_nugap(m, truth)
     d["tunings"] = s.tunings.models[kind]
     if s.options.with_bode:
-        d["bode"] = bode(m, points=120)
+        d["bode"] = views[kind]
     return d
+
+
+def _bode_views(s: Stages) -> dict[str, dict[str, Any]]:
+    """Each model's Bode data as every plot draws it (:func:`bode_view.bode_view`: the
+    excited band, degenerate parts folded, the phase continuous), the band centred by the
+    record's relay switches, else by the chosen model."""
+    if not s.options.with_bode:
+        return {}
+    reported, best, ex = s.uncertainty.reported, s.choice.best, s.prepared.ex
+    order = {best: reported[best], **{k: reported[k] for k in s.options.models}}
+    truth = s.options.true_model
+    if truth is not None:
+        order["true"] = truth
+    view = bode_view(order, h=s.prepared.h, switch_times=ex.meta.get("switch_times"),
+                     t_period=ex.meta.get("t_period"), points=120)
+    return {k: {**c, "band": view["band"]} for k, c in view["curves"].items()}
 
 
 def report(s: Stages, timing: dict[str, float]) -> Identification:
     """Stage 9: the result dict (JSON-serialisable; ``result.schema.json``)."""
     prep, fitted = s.prepared, s.fits
     exp = prep.record.experiment
+    views = _bode_views(s)
     result: dict[str, Any] = {
-        "models": {kind: _model_dict(kind, s) for kind in s.options.models},
+        "models": {kind: _model_dict(kind, s, views) for kind in s.options.models},
         "best": s.choice.best,
         "best_reason": s.choice.reason,
         "certainty": {**s.uncertainty.certainty, "tuning": s.tuning_certainty},
@@ -532,7 +550,7 @@ def report(s: Stages, timing: dict[str, float]) -> Identification:
     if truth is not None:
         result["true_model"] = truth.as_dict()
         if s.options.with_bode:
-            result["true_model"]["bode"] = bode(truth, points=120)
+            result["true_model"]["bode"] = views["true"]
     return Identification(result, prep.ex, s.choice.fits, truth)
 
 

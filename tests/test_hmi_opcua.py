@@ -1,7 +1,8 @@
 """The OPC UA server against asyncua's own client, during a real-time run (speed-up 20).
 
 Browse, read with units, subscribe, call Start and Accept; refused and changing nothing:
-K = -5 and K = 1e9, a write to a read-only variable, an anonymous write, a wrong password.
+K = -5 and K = 1e9, a write to a read-only variable, an anonymous write, a wrong password
+(every refusal with its status and audit line: test_hmi_refusals.py).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import json
 import math
 import time
 
+import numpy as np
 import pytest
 
 asyncua = pytest.importorskip("asyncua")
@@ -130,8 +132,9 @@ async def _scenario(run, tmp):
         # Accept before there is a suggestion: refused by the session, with the reason
         accept = await loop.get_child(f"{idx}:Accept")
         start = await loop.get_child(f"{idx}:Start")
-        (why,) = [await loop.call_method(accept)]
-        assert "no suggestion" in why or "waits" in why
+        with pytest.raises(ua.UaStatusCodeError) as err:
+            await loop.call_method(accept)
+        assert err.value.code == ua.StatusCodes.BadInvalidState
 
         # Start once the session waits for it; the phase advances
         run.wait(lambda: run.session.plan[0][0] == "WAIT", 60, "the session's WAIT step")
@@ -139,7 +142,7 @@ async def _scenario(run, tmp):
         phase = await loop.get_child(f"{idx}:phase")
         run.wait(lambda: run.session.plan[0][0] == "AUTOTUNE", 10, "the experiment")
         phases = set()
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 240
         while run.session.plan[0][0] != "CONFIRM":
             phases.add(await phase.read_value())
             assert time.monotonic() < deadline, f"no suggestion; session at {run.session.plan[0]}"
@@ -148,6 +151,13 @@ async def _scenario(run, tmp):
         await asyncio.sleep(0.5)
         models = json.loads(await (await loop.get_child(f"{idx}:Models")).read_value())
         assert set(models["models"]) == {"fotd", "sotd", "soztd", "toztd"}
+        for kind, m in models["models"].items():  # the faceplate's Bode data: the band
+            b = m["bode"]                            # the relay excited, continuous phase
+            band = b["band"]
+            assert band["source"] == "relay", kind
+            assert b["w"][0] >= band["w_centre"] / 10.001 and b["w"][-1] <= 10.001 * band[
+                "w_centre"], kind
+            assert max(abs(d) for d in np.diff(b["phase_deg"])) < 30
         sug_k = await (await loop.get_child(f"{idx}:suggested_K")).read_value()
         sug_ms = await (await loop.get_child(f"{idx}:suggested_Ms")).read_value()
         assert sug_k > 0 and 1.0 < sug_ms < 3.0

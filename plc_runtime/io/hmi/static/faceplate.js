@@ -3,9 +3,13 @@
 (function () {
   const meta = (n) => document.querySelector(`meta[name="${n}"]`).content;
   const LOOP = meta("hmi-loop"), CSRF = meta("hmi-csrf"), ROLE = meta("hmi-role");
+  const STALE_S = parseFloat(meta("hmi-stale-s")) || 5;
   const $ = (id) => document.getElementById(id);
   const trend = [];          // rows [t, PV, SP, CV, band_lo, band_hi]
   let state = null, info = null, infoVersion = null, units = { pv: "", cv: "" };
+  // the link to the runtime: "live" (updates arriving), "stale" (none for STALE_S s, or
+  // the server unreachable), "stopped" (the runtime ended: how and when)
+  let lastSeen = null, lastWall = null, stopped = null, linkUp = false, es = null;
   const MAX_TREND = 20000;
 
   const fmt = (v, d = 4) => (v === null || v === undefined || Number.isNaN(v)) ? "–"
@@ -20,15 +24,57 @@
     trend.length = 0;
     for (const row of body.trend.rows) trend.push(row);
     if (body.state) state = body.state;
+    if (body.wall) seen(body.wall, body.now);
+    if (body.stopped) stop(body.stopped);
     render();
   }
 
+  const clock = (wall) => new Date(wall * 1000).toLocaleTimeString();
+  // the age of an update by the server's clock (the runtime's machine): none of the
+  // browser's own clock skew
+  function seen(wall, now) {
+    lastSeen = Date.now() - 1000 * Math.max(0, (now || wall) - wall); lastWall = wall; showLink();
+  }
+
+  function stop(info) {
+    stopped = info;
+    if (es) { es.close(); es = null; }
+    showLink(); render();
+  }
+
+  function showLink() {
+    const el = $("link");
+    let cls, text;
+    if (stopped) {
+      cls = "stopped";
+      const at = stopped.wall ? clock(stopped.wall) : "?";
+      const t = stopped.t === null || stopped.t === undefined ? "" : `, t = ${fmt(stopped.t, 6)} s`;
+      text = `stopped at ${at}${t}: ${stopped.reason}`;
+    } else if (lastSeen === null) {
+      cls = "connecting"; text = linkUp ? "live: waiting for the first update" : "connecting…";
+    } else {
+      const age = (Date.now() - lastSeen) / 1000;
+      if (linkUp && age <= STALE_S) { cls = "live"; text = "live"; }
+      else {
+        cls = "stale";
+        text = `stale: no update for ${Math.round(age)} s (last at ${clock(lastWall)})`
+          + (linkUp ? "" : ", server unreachable");
+      }
+    }
+    el.className = "link " + cls; el.dataset.state = cls; el.textContent = text;
+  }
+  setInterval(showLink, 1000);
+
   function connect() {
-    const es = new EventSource(`/api/events?loop=${encodeURIComponent(LOOP)}`);
-    es.onopen = () => { $("link").textContent = "live"; };
-    es.onerror = () => { $("link").textContent = "reconnecting…"; };
+    if (stopped) return;
+    es = new EventSource(`/api/events?loop=${encodeURIComponent(LOOP)}`);
+    es.onopen = () => { linkUp = true; showLink(); };
+    es.onerror = () => { linkUp = false; showLink(); };
     es.onmessage = (ev) => {
       const msg = JSON.parse(ev.data);
+      if (msg.wall) seen(msg.wall, msg.now);
+      if (msg.stopped) { if (msg.state) state = msg.state; stop(msg.stopped); return; }
+      if (!msg.state) return;
       state = msg.state;
       const last = trend.length ? trend[trend.length - 1][0] : -Infinity;
       if (state.t !== null && state.t > last) {
@@ -46,11 +92,12 @@
       headers: { "Content-Type": "application/json", "X-CSRF-Token": CSRF },
       body: JSON.stringify({ loop: LOOP, name: name, value: value === undefined ? true : value }),
     });
-    let body = { ok: false, reason: `HTTP ${r.status}` };
-    try { body = await r.json(); } catch (e) { /* not JSON */ }
+    let body = { ok: false, reason: "" };
+    try { body = await r.json(); } catch (e) { body.reason = (await r.text().catch(() => "")) || r.statusText; }
     const m = $("msg");
     m.className = "msg " + (body.ok ? "ok" : "err");
-    m.textContent = body.ok ? `${name}: done` : `${name} refused: ${body.reason}`;
+    m.dataset.status = r.status;
+    m.textContent = body.ok ? `${name}: done` : `${name} refused (HTTP ${r.status}): ${body.reason}`;
   }
 
   function render() {
@@ -83,14 +130,17 @@
     } else {
       $("progress-text").textContent = state.waiting === "start" ? "waiting for Start" : "no experiment running";
     }
-    const operator = ROLE === "operator";
+    const operator = ROLE === "operator" && !stopped;
     $("btn-start").disabled = !operator || state.waiting !== "start";
     $("btn-abort").disabled = !operator || state.state !== "AUTOTUNE";
     $("btn-accept").disabled = !operator || state.waiting !== "accept";
     $("btn-reject").disabled = !operator || state.waiting !== "accept";
     scheduleDraw();
     const notes = $("notes"); notes.textContent = "";
-    for (const n of (info && info.notes) || []) {
+    const folded = [];
+    for (const m of Object.values((info && info.models) || {}))
+      if (m && m.bode && m.bode.folded) folded.push(...m.bode.folded);
+    for (const n of [...((info && info.notes) || []), ...folded]) {
       const li = document.createElement("li"); li.textContent = n; notes.appendChild(li);
     }
   }
@@ -179,7 +229,10 @@
     const pad = { l: 60, r: 10, t: 10, b: 28 }, half = (h - pad.t - pad.b) / 2;
     axes(ctx, w, h, pad);
     const all = kinds.map((k) => models[k].bode);
-    const lw = all.flatMap((b) => b.w.map(Math.log10)), wr = [Math.min(...lw), Math.max(...lw)];
+    // the band the experiment excited (identification.bode_view), else the data's own span
+    const band = all[0].band;
+    const lw = all.flatMap((b) => b.w.map(Math.log10));
+    const wr = band ? [Math.log10(band.w_lo), Math.log10(band.w_hi)] : [Math.min(...lw), Math.max(...lw)];
     const lm = range(all.flatMap((b) => b.mag.map((m) => 20 * Math.log10(m))));
     const ph = range(all.flatMap((b) => b.phase_deg));
     const X = (wv) => pad.l + (w - pad.l - pad.r) * (Math.log10(wv) - wr[0]) / (wr[1] - wr[0]);
@@ -196,6 +249,13 @@
       const m = models[k];
       s.textContent = `${k}: fit ${fmt(m.fit_percent, 3)} %` + (m.nugap !== undefined && m.nugap !== null ? `, ν-gap ${fmt(m.nugap, 2)}` : "");
       leg.appendChild(s);
+    }
+    if (band && (band.source === "relay" || band.source === "crossover")) {
+      const x = X(band.w_centre);
+      ctx.save(); ctx.setLineDash([4, 3]); ctx.strokeStyle = "#555"; ctx.lineWidth = 1;
+      ctx.beginPath(); ctx.moveTo(x, pad.t); ctx.lineTo(x, h - pad.b); ctx.stroke(); ctx.restore();
+      ctx.fillStyle = "#555";
+      ctx.fillText(`${band.source === "relay" ? "relay" : "crossover"} ${fmt(band.w_centre, 3)} rad/s`, x + 4, pad.t + half - 4);
     }
     ctx.fillStyle = "#333";
     ctx.fillText(`|G| dB ${fmt(lm[1], 3)}`, 2, pad.t + 10); ctx.fillText(`${fmt(lm[0], 3)}`, 2, pad.t + half);
