@@ -376,7 +376,7 @@ def test_scale_round_trip_and_clipping():
     ({"nodes": [{"node_id": 5, "inputs": [{"var": "x", "channel": 1,
                                            "scale": {"raw": [0, 99999]}}]}]},
      r"t.nodes\[0\].inputs\[0\].scale.raw: must lie in the INTEGER16 range"),
-    ({"nodes": [{"node_id": 5, "eds": "nope.eds"}]}, r"t.nodes\[0\].eds: file 'nope.eds' not"),
+    ({"nodes": [{"node_id": 5, "eds": "nope.eds"}]}, r"t.nodes\[0\].eds: EDS file 'nope.eds' not"),
     ({"nodes": [{"node_id": 5, "eds": "cia401_io.eds"}]}, r"omit the key for the shipped"),
     ({"heartbeat": {"master_id": 5}}, r"t.heartbeat.master_id: 5 is also a module's node_id"),
     ({"heartbeat": {"master_ms": 100, "consumer_ms": 100}}, r"consumer_ms: 100 ms must be"),
@@ -404,7 +404,7 @@ def test_an_eds_that_is_garbage_or_lacks_the_fail_safe_objects_is_a_config_error
     start = eds.index("[6443]")
     (tmp_path / "no_error_value.eds").write_text(eds[:start])
     out = [{"var": "pump", "channel": 1}]
-    for name, match in (("garbage.eds", r"garbage.eds is not a readable EDS/DCF file"),
+    for name, match in (("garbage.eds", r"garbage.eds: not a readable EDS/DCF file"),
                         ("no_error_value.eds", r"no_error_value.eds lacks 0x6443 "
                                                r"\(analogue output error mode\), 0x6444")):
         with pytest.raises(ConfigError, match=r"t.nodes\[0\].eds: " + match):

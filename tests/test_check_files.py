@@ -83,7 +83,7 @@ def test_an_eds_without_0x6401_is_refused_by_check_and_run(site, capsys):
     cfg = name_eds(site, "my.eds")
     for command in ("check", "run"):
         line = refused(capsys, command, cfg)
-        assert "has no object 0x6401 (analog inputs), needed for input channel 1" in line
+        assert "my.eds lacks 0x6401 (read analogue input 16-bit)" in line
 
 
 def test_an_eds_without_the_mapped_channel_is_refused(site, capsys):
@@ -101,7 +101,7 @@ def test_an_eds_without_the_mapped_channel_is_refused(site, capsys):
 def test_an_eds_without_pdo_mapping_objects_is_refused(site, capsys):
     text = (site / "cia401_io.eds").read_text()
     (site / "my.eds").write_text(without_section(text, "1A00"))
-    assert "has no object 0x1A00 (TPDO1 mapping)" in refused(capsys, "check",
+    assert "lacks 0x1A00 (TPDO1 mapping)" in refused(capsys, "check",
                                                             name_eds(site, "my.eds"))
 
 

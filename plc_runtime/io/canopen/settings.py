@@ -233,7 +233,7 @@ def load_od(path: Path, node_id: int, where: str) -> Any:
     try:
         return canopen.import_od(str(path), node_id)
     except Exception as exc:  # noqa: BLE001 - any parse failure of the file is its error
-        raise fail(where, f"{path.name} is not a readable EDS/DCF file "
+        raise fail(where, f"{path.name}: not a readable EDS/DCF file "
                           f"({type(exc).__name__}: {str(exc)[:120]})") from None
 
 
@@ -286,7 +286,7 @@ def resolve_eds(name: str | None, base: Path | None, where: str) -> Path:
         return candidate
     hint = (f"; omit the key for the shipped {DEFAULT_EDS}" if path.name == DEFAULT_EDS
             else "")
-    raise fail(where, f"file {name!r} not found (relative to {base or '.'}){hint}")
+    raise fail(where, f"EDS file {name!r} not found (looked for {candidate}){hint}")
 
 
 def _channel(d: Any, where: str, keys: set[str]) -> ChannelSpec:
