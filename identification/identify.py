@@ -20,7 +20,11 @@ out (:func:`run_pipeline` strings them together; :class:`Stages` holds what they
    (:mod:`.reduce`; ``Uncertainties``);
 7. :func:`tune_models` - AMIGO/MIGO PI/PID per model and the suggested one (:mod:`.tuning`;
    ``Tunings``);
-8. :func:`report` - the result dict (``Identification``).
+8. :func:`assess_tuning` - how certain the suggested tuning is: its worst M_s, margins and
+   load-IAE spread over the chosen model's uncertainty set, certain when the worst M_s is
+   at most ``threshold_ms``, else the robust PI (:mod:`.tuning_certainty`; the result's
+   ``certainty.tuning``, what RelAuto stops on);
+9. :func:`report` - the result dict (``Identification``).
 
 Options are one frozen :class:`IdentifyOptions`.  A stage reads only the stages before it,
 so one more stage is a function, a field of :class:`Stages` and a line in
@@ -58,6 +62,7 @@ from .reduce import reduce_to_fotd
 from .spline import smooth_pair
 from .structure import NESTING_RTOL, choose_best, prefer_overdamped, richest, third_order_form
 from .tuning import fotd_equivalent, top_tuning, tune
+from .tuning_certainty import THRESHOLD_MS, tuning_certainty
 from .uncertainty import LEVEL, METHOD, bound_parts, covariance, long_run_factor, parts_inputs
 
 __all__ = ["IdentifyOptions", "Identification", "Stages", "as_model", "identify",
@@ -71,13 +76,15 @@ class IdentifyOptions:
     ``models``: the kinds to fit (of ``models.KINDS``); ``true_model``: the true process
     (a Model, (num, den, delay) or a dict; it adds the nu-gaps); ``with_bode``: Bode data
     per model; ``drift`` / ``initial_state``: force the nuisance regressors on or off
-    (None: the record decides, :func:`.nuisance.nuisance_decision`)."""
+    (None: the record decides, :func:`.nuisance.nuisance_decision`); ``threshold_ms``: the
+    tuning is certain when its worst M_s over the model set is at most this."""
 
     models: tuple[str, ...] = KINDS
     true_model: Model | None = None
     with_bode: bool = True
     drift: bool | None = None
     initial_state: bool | None = None
+    threshold_ms: float = THRESHOLD_MS
 
     def __post_init__(self) -> None:
         models = tuple(self.models)
@@ -405,7 +412,27 @@ def tune_models(choice: Choice, unc: Uncertainties) -> Tunings:
     return Tunings(per_model, top_tuning(choice.best, per_model[choice.best]))
 
 
-# --- 8. report ---------------------------------------------------------------------------
+# --- 8. the tuning's certainty --------------------------------------------------------
+def _relay_switches(exp: Experiment) -> int | None:
+    """The relay switches in the record (its meta ``switch_times``); None for a record
+    without them (a log of another experiment)."""
+    sw = exp.meta.get("switch_times") if isinstance(exp.meta, dict) else None
+    return len(sw) if isinstance(sw, (list, tuple)) and sw else None
+
+
+def assess_tuning(prep: Prepared, choice: Choice, tunings: Tunings,
+                  options: IdentifyOptions) -> dict[str, Any]:
+    """Stage 8: the suggested PI/PID over the chosen model's uncertainty set (the bound's
+    sampled models, their spread by the record's relay switches: :mod:`.tuning_certainty`)."""
+    fit = choice.fits[choice.best]
+    unc = covariance(fit, prep.ex.t, prep.ex.u, prep.ex.y, prep.h)
+    tuning = tunings.suggested
+    return tuning_certainty(fit.model, unc, tuning.get("pi"), tuning.get("pid"),
+                            options.threshold_ms,
+                            switches=_relay_switches(prep.record.experiment))
+
+
+# --- 9. report ---------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Stages:
     """What every stage produced, for the report."""
@@ -417,6 +444,7 @@ class Stages:
     choice: Choice
     uncertainty: Uncertainties
     tunings: Tunings
+    tuning_certainty: dict[str, Any] = field(default_factory=dict)
 
 
 def _fotd_mse(model: Model, ex: Experiment, fit: FitResult) -> float:
@@ -492,7 +520,7 @@ def _bode_views(s: Stages) -> dict[str, dict[str, Any]]:
 
 
 def report(s: Stages, timing: dict[str, float]) -> Identification:
-    """Stage 8: the result dict (JSON-serialisable; ``result.schema.json``)."""
+    """Stage 9: the result dict (JSON-serialisable; ``result.schema.json``)."""
     prep, fitted = s.prepared, s.fits
     exp = prep.record.experiment
     views = _bode_views(s)
@@ -500,7 +528,7 @@ def report(s: Stages, timing: dict[str, float]) -> Identification:
         "models": {kind: _model_dict(kind, s, views) for kind in s.options.models},
         "best": s.choice.best,
         "best_reason": s.choice.reason,
-        "certainty": s.uncertainty.certainty,
+        "certainty": {**s.uncertainty.certainty, "tuning": s.tuning_certainty},
         "nesting": {"ok": all(fitted.nesting.values()), "checks": fitted.nesting,
                     "rtol": NESTING_RTOL},
         "nuisance": {"initial_state": fitted.initial_state, "drift": fitted.drift,
@@ -537,9 +565,11 @@ def run_pipeline(exp: Experiment | dict, options: IdentifyOptions) -> Identifica
     t0 = time.perf_counter()
     unc = bound_uncertainty(prep, choice, options)
     tunings = tune_models(choice, unc)
-    stages = Stages(options, prep, init, fitted, choice, unc, tunings)
+    t1 = time.perf_counter()
+    assessed = assess_tuning(prep, choice, tunings, options)
+    stages = Stages(options, prep, init, fitted, choice, unc, tunings, assessed)
     timing = {**prep.timing, **init.timing, **fitted.timing, **choice.timing,
-              "identification": t_ident}
+              "identification": t_ident, "tuning_certainty": time.perf_counter() - t1}
     ident = report(stages, timing)
     timing["evaluation"] = time.perf_counter() - t0
     timing["total"] = time.perf_counter() - t_start
@@ -549,22 +579,27 @@ def run_pipeline(exp: Experiment | dict, options: IdentifyOptions) -> Identifica
 def identify_full(exp: Experiment | dict, models: Any = KINDS, true_model: Any = None,
                   with_bode: bool = True, drift: bool | None = None,
                   initial_state: bool | None = None,
-                  options: IdentifyOptions | None = None) -> Identification:
+                  options: IdentifyOptions | None = None,
+                  threshold_ms: float = THRESHOLD_MS) -> Identification:
     """Run the pipeline and keep the fitted trajectories (see :func:`identify`);
     ``options`` replaces the keyword arguments."""
     if options is None:
-        options = IdentifyOptions(tuple(models), true_model, with_bode, drift, initial_state)
+        options = IdentifyOptions(tuple(models), true_model, with_bode, drift, initial_state,
+                                  threshold_ms)
     return run_pipeline(exp, options)
 
 
 def identify(exp: Experiment | dict, models: Any = KINDS, true_model: Any = None,
-             with_bode: bool = True) -> dict[str, Any]:
+             with_bode: bool = True, threshold_ms: float = THRESHOLD_MS) -> dict[str, Any]:
     """Identify ``models`` from an experiment; returns the result dict (JSON-serialisable).
 
     ``true_model`` (a Model, (num, den, delay) or a dict) adds "nugap" (the paper's
-    max chordal distance) and "vinnicombe" per model.  Raises LogError for a bad experiment.
+    max chordal distance) and "vinnicombe" per model.  ``threshold_ms``: the tuning is
+    certain when its worst M_s over the model's uncertainty set is at most this
+    (``certainty.tuning``).  Raises LogError for a bad experiment.
     """
-    return identify_full(exp, models, true_model, with_bode).result
+    return identify_full(exp, models, true_model, with_bode,
+                         threshold_ms=threshold_ms).result
 
 
 def write_result(path: str | os.PathLike[str], result: dict[str, Any]) -> None:

@@ -27,7 +27,7 @@ from typing import Any
 from .errors import JobError
 
 __all__ = ["Agreement", "Certainty", "IdentifyJob", "IdentifyResult", "ModelFit", "ResultError",
-           "SuggestedTuning", "Tuning", "result_schema"]
+           "SuggestedTuning", "Tuning", "TuningCertainty", "result_schema"]
 
 KNOWN_KINDS = ("fotd", "sotd", "soztd", "toztd")  # identification.models.KINDS (a test checks)
 
@@ -210,22 +210,54 @@ class ModelFit(_Raw):
 
 
 @dataclass(frozen=True)
+class TuningCertainty(_Raw):
+    """How certain the suggested tuning is (``certainty.tuning``): the suggested PI's worst
+    M_s over the chosen model's uncertainty set (``worst_ms``; None: a model of the set is
+    not stabilised) against ``threshold_ms``; ``certain`` and the ``reason`` in words."""
+
+    worst_ms: float | None
+    certain: bool
+    threshold_ms: float | None
+    reason: str = ""
+    raw: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> TuningCertainty:
+        return cls(worst_ms=_opt_float(d.get("worst_ms")), certain=d.get("certain") is True,
+                   threshold_ms=_opt_float(d.get("threshold_ms")),
+                   reason=str(d.get("reason") or ""), raw=dict(d))
+
+    @classmethod
+    def _reparse(cls, raw: Mapping[str, Any]) -> TuningCertainty:
+        return cls.from_dict(raw)
+
+    def _typed(self) -> dict[str, Any]:
+        return {"worst_ms": self.worst_ms, "certain": self.certain,
+                "threshold_ms": self.threshold_ms, "reason": self.reason}
+
+
+@dataclass(frozen=True)
 class Certainty(_Raw):
     """How certain the answer is: the chosen model's 95 % bound on the chordal nu-gap
-    (``nugap_bound``) against ``threshold``; ``certain`` and the ``reason`` in words."""
+    (``nugap_bound``) against ``threshold``; ``certain`` and the ``reason`` in words;
+    ``tuning``: how certain the suggested tuning is (None when absent)."""
 
     model: str
     nugap_bound: float | None
     certain: bool
     threshold: float | None
     reason: str = ""
+    tuning: TuningCertainty | None = None
     raw: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> Certainty:
+        tuning = _mapping(d, "tuning", "certainty.")
         return cls(model=str(d.get("model") or ""), nugap_bound=_opt_float(d.get("nugap_bound")),
                    certain=d.get("certain") is True, threshold=_opt_float(d.get("threshold")),
-                   reason=str(d.get("reason") or ""), raw=dict(d))
+                   reason=str(d.get("reason") or ""),
+                   tuning=TuningCertainty.from_dict(tuning) if tuning is not None else None,
+                   raw=dict(d))
 
     @classmethod
     def _reparse(cls, raw: Mapping[str, Any]) -> Certainty:
@@ -233,7 +265,8 @@ class Certainty(_Raw):
 
     def _typed(self) -> dict[str, Any]:
         return {"model": self.model, "nugap_bound": self.nugap_bound, "certain": self.certain,
-                "threshold": self.threshold, "reason": self.reason}
+                "threshold": self.threshold, "reason": self.reason,
+                "tuning": self.tuning.to_dict() if self.tuning is not None else _MISSING}
 
 
 @dataclass(frozen=True)
@@ -320,8 +353,16 @@ class IdentifyResult(_Raw):
 
     @property
     def certain(self) -> bool:
-        """The answer is certain (``certainty.certain``; False without a certainty)."""
+        """The answer's model is certain (``certainty.certain``; False without a
+        certainty)."""
         return self.certainty is not None and self.certainty.certain
+
+    @property
+    def tuning_certain(self) -> bool:
+        """The answer's suggested tuning is certain (``certainty.tuning.certain``; False
+        without it): what RelAuto stops on."""
+        return (self.certainty is not None and self.certainty.tuning is not None
+                and self.certainty.tuning.certain)
 
     @classmethod
     def from_dict(cls, d: Any) -> IdentifyResult:
@@ -393,7 +434,9 @@ class IdentifyJob:
     true process ``true_model`` ((num, den, delay)) when known (it adds the nu-gaps).
     ``previous``: RelAuto's previous checkpoint's answer (``{"model": {"num", "den",
     "delay"}, "nugap_bound"}``: :meth:`IdentifyResult.previous_for_next`); the result then
-    says whether the two agree (``agreement``)."""
+    says whether the two agree (``agreement``).  ``threshold_ms``: the worst M_s over the
+    model's uncertainty set at which the tuning is certain (``certainty.tuning``; None:
+    the worker's default, 2.0)."""
 
     experiment: Any = None  # the sequencer's experiment dict, passed to Experiment.from_dict
     log: str | None = None
@@ -401,6 +444,7 @@ class IdentifyJob:
     true_model: tuple[tuple[float, ...], tuple[float, ...], float] | None = None
     source: str = "<job>"
     previous: Mapping[str, Any] | None = None
+    threshold_ms: float | None = None
 
     def __post_init__(self) -> None:
         if (self.experiment is None) == (self.log is None):
@@ -420,12 +464,13 @@ class IdentifyJob:
         true_model = (_job_true_model(payload["true_model"])
                       if payload.get("true_model") is not None else None)
         previous = _mapping_or_job_error(payload, "previous")
+        threshold = _job_threshold(payload.get("threshold_ms"))
         if "log" in payload:
             return cls(log=str(payload["log"]), models=models, true_model=true_model,
-                       previous=previous)
+                       previous=previous, threshold_ms=threshold)
         return cls(experiment=payload.get("experiment", payload), models=models,
                    true_model=true_model, source=str(payload.get("source", "<job>")),
-                   previous=previous)
+                   previous=previous, threshold_ms=threshold)
 
     def to_payload(self) -> dict[str, Any]:
         """The JSON form (:meth:`from_payload` reads it back)."""
@@ -439,6 +484,8 @@ class IdentifyJob:
             out["true_model"] = [list(num), list(den), delay]
         if self.previous is not None:
             out["previous"] = dict(self.previous)
+        if self.threshold_ms is not None:
+            out["threshold_ms"] = self.threshold_ms
         return out
 
     def options(self) -> dict[str, Any]:
@@ -449,6 +496,8 @@ class IdentifyJob:
         if self.true_model is not None:
             num, den, delay = self.true_model
             out["true_model"] = (list(num), list(den), delay)
+        if self.threshold_ms is not None:
+            out["threshold_ms"] = self.threshold_ms
         return out
 
 
@@ -457,6 +506,16 @@ def _mapping_or_job_error(payload: Mapping[str, Any], key: str) -> Mapping[str, 
     if v is not None and not isinstance(v, Mapping):
         raise JobError(f"{key} must be a mapping, got {type(v).__name__}")
     return v
+
+
+def _job_threshold(thr: Any) -> float | None:
+    """The job's ``threshold_ms``: None, or a finite number > 1 (an M_s)."""
+    if thr is None:
+        return None
+    if (isinstance(thr, bool) or not isinstance(thr, (int, float)) or not math.isfinite(thr)
+            or not thr > 1.0):
+        raise JobError(f"threshold_ms must be a number > 1 (an M_s), got {thr!r}")
+    return float(thr)
 
 
 def _job_models(models: Any) -> tuple[str, ...]:

@@ -2,7 +2,9 @@
 
 ``run_job(payload)``: payload is a log path, an experiment dict (the sequencer's
 ``{"t","u","y","phase","meta"}``) or ``{"experiment": dict | "log": path, "models": [...],
-"true_model": [num, den, delay]}``.  Returns the result dict; raises LogError/JobError.
+"true_model": [num, den, delay], "threshold_ms": 2.0}`` (``threshold_ms``: the worst M_s over
+the model set at which the tuning is certain).  Returns the result dict; raises
+LogError/JobError.
 
 ``identify_many(logs, executor=None, **kw)`` maps :func:`run_job` over any
 ``concurrent.futures.Executor`` (default: a ProcessPoolExecutor) or a

@@ -24,7 +24,7 @@ import numpy as np
 from identification.fileio import atomic_write, atomic_write_text, json_safe, write_json
 from plc_runtime.programs import figures as report
 
-__all__ = ["atomic_write_text", "json_safe", "relauto_line", "summary_text",
+__all__ = ["atomic_write_text", "json_safe", "model_curves", "relauto_line", "summary_text",
            "write_experiment_csv"]
 
 
@@ -61,11 +61,7 @@ def summary_text(result: dict[str, Any]) -> str:
     if models:
         lines += model_table(result)
         lines.append(f"best model: {result.get('best')}")
-        cert = result.get("certainty")
-        if isinstance(cert, dict) and isinstance(cert.get("certain"), bool):
-            reason = cert.get("reason") or (f"ν-gap bound {_num(cert.get('nugap_bound'))}, "
-                                            f"threshold {_num(cert.get('threshold'))}")
-            lines.append(f"model {'certain' if cert['certain'] else 'UNCERTAIN'}: {reason}")
+        lines += _certainty_lines(result.get("certainty"))
     val = result.get("validation", {})
     rows = [("previous", result.get("previous_parameters"), None, "old")]
     if result.get("applied"):
@@ -111,13 +107,28 @@ def summary_text(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _certainty_lines(cert: Any) -> list[str]:
+    """The model's ν-gap certainty and, beside it, the tuning's (one line each)."""
+    from identification.report import tuning_line
+
+    if not (isinstance(cert, dict) and isinstance(cert.get("certain"), bool)):
+        return []
+    reason = cert.get("reason") or (f"ν-gap bound {_num(cert.get('nugap_bound'))}, "
+                                    f"threshold {_num(cert.get('threshold'))}")
+    lines = [f"model {'certain' if cert['certain'] else 'UNCERTAIN'}: {reason}"]
+    tline = tuning_line(cert.get("tuning"))
+    return lines + ([tline] if tline else [])
+
+
 def relauto_line(auto: dict[str, Any]) -> str:
-    """RelAuto: how the experiment stopped, at which checkpoint, with which ν-gap bound."""
+    """RelAuto: how the experiment stopped, at which checkpoint, with which worst M_s of
+    the suggested PI over the model set."""
     answers = auto.get("answers") or []
     text = f"RelAuto: stopped on {auto.get('stop') or '?'}"
     if auto.get("certain"):
-        text += (f" (model {auto.get('model')}, ν-gap bound {_num(auto.get('nugap_bound'))}"
-                 f" <= {_num(auto.get('threshold'))}, identified on the first "
+        text += (f" (tuning certain: worst M_s {_num(auto.get('worst_ms'))} <= "
+                 f"{_num(auto.get('threshold_ms'))} over the {auto.get('model')} model's "
+                 f"uncertainty set, identified on the first "
                  f"{_num(auto.get('identified_record_s'))} s of the record)")
     text += f"; {len(answers)} answer(s) from {auto.get('submitted', 0)} checkpoint job(s)"
     if auto.get("skipped_busy"):
@@ -150,9 +161,7 @@ def write_session_report(session: Any, out_dir: Path) -> dict[str, Any]:
     exp = session.experiments.get("new")
     if exp:
         write_experiment_csv(out_dir / "experiment.csv", exp)
-        report.plot_experiment(exp, out_dir / "experiment.png",
-                               title=f"Autotuner experiment ({exp['meta'].get('design')})",
-                               fits=_model_fits(exp, new.get("models")), units=units)
+        _plot_experiment(exp, result, new, out_dir / "experiment.png", units)
         files += ["experiment.csv", "experiment.meta.json", "experiment.png"]
     if session.recorder is not None and (out_dir / session.log_name).exists():
         files.append(session.log_name)
@@ -182,31 +191,79 @@ def write_session_report(session: Any, out_dir: Path) -> dict[str, Any]:
     return result
 
 
-def _model_fits(experiment: dict[str, Any], models: Any) -> dict[str, np.ndarray]:
-    """Each identified model's simulated response to the experiment's u (the overlay of
-    experiment.png), offset to the first measured y; empty when nothing was identified."""
+def _plot_experiment(exp: dict[str, Any], result: dict[str, Any], new: dict[str, Any],
+                     path: Path, units: dict[str, str]) -> None:
+    """experiment.png with each reported model's curve (:func:`model_curves`)."""
+    curves = model_curves(exp, result.get("models") or new.get("models"),
+                          offset_fixed=bool((result.get("nuisance") or {}).get("offset_fixed")))
+    report.plot_experiment(exp, path, title=f"Autotuner experiment ({exp['meta'].get('design')})",
+                           fits={k: c["y"] for k, c in curves.items()}, units=units,
+                           labels={k: c["label"] for k, c in curves.items()})
+
+
+def model_curves(experiment: dict[str, Any], models: Any,
+                 offset_fixed: bool = False) -> dict[str, dict[str, Any]]:
+    """{kind: {"y": simulated response, "label": legend text, "fit_percent": its fit on
+    the record}} of every reported model, for the overlay of experiment.png.
+
+    The curve is the response of exactly the model the table reports to u - u[0], plus
+    its offset and drift: the fit's own for a fitted model; for a reduced one (its
+    ``reduction``: the chordal FOTD of the chosen model is not a fit of the record, and is
+    labelled so) the operating point where the identification fixed the offset
+    (``offset_fixed``: every model's ``offset`` is that point), else re-estimated by least
+    squares on the record - as the identification computed its fit %.  The initial-state terms, when
+    fitted, are left out: they fade within the record.  A degenerate structure (a lag or a
+    zero below a tenth of the sampling interval) is labelled with its simpler form
+    ("= SOTD").  Empty when nothing was identified; a model the overlay cannot simulate is
+    left out."""
     if not isinstance(models, dict) or not experiment.get("t"):
         return {}
     from identification.models import Model, simulate
+    from identification.report import simpler_form, time_constants
 
     t = np.asarray(experiment["t"], dtype=float)
     u = np.asarray(experiment["u"], dtype=float)
+    y = np.asarray(experiment["y"], dtype=float)
     if t.size < 2:
         return {}
     h = float(np.median(np.diff(t)))
-    fits = {}
+    dev = float(np.sqrt(np.mean((y - np.mean(y)) ** 2)))
+    curves: dict[str, dict[str, Any]] = {}
     for name, m in models.items():
         try:
             model = Model(tuple(m["num"]), tuple(m["den"]), float(m["delay"]), name)
-            offset = m.get("offset")
+            response = simulate(model, u - u[0], h)
             drift = m.get("drift") or 0.0
-            if not isinstance(offset, (int, float)):
-                continue
-            # the fit's output: the response to u - u[0] plus offset and drift (the
-            # initial-state terms, when fitted, are left out: they fade within the record)
-            yhat = simulate(model, u - u[0], h) + float(offset) + float(drift) * (t - t[0])
+            reduced = isinstance(m.get("reduction"), dict)
+            if reduced and not (offset_fixed and isinstance(m.get("offset"), (int, float))):
+                offset, drift = _own_offset(t, y, response, bool(drift))
+            else:
+                offset = m.get("offset")
+                if not isinstance(offset, (int, float)):
+                    continue
+            yhat = response + float(offset) + float(drift) * (t - t[0])
+            simpler, _, why = simpler_form(name, m.get("parameters") or time_constants(m), h)
         except Exception:  # a model the overlay cannot simulate is left out, not fatal
             continue
-        if np.all(np.isfinite(yhat)):
-            fits[name] = yhat
-    return fits
+        if not np.all(np.isfinite(yhat)):
+            continue
+        n = min(yhat.size, y.size)
+        fit = (float(100.0 * (1.0 - np.sqrt(np.mean((y[:n] - yhat[:n]) ** 2)) / dev))
+               if dev > 0 else float("nan"))
+        label = f"{name.upper()} model"
+        if reduced:
+            label += f" (reduced from the {str(m['reduction'].get('from', '?')).upper()})"
+        if why:
+            label += f" = {simpler.upper()}"
+        curves[name] = {"y": yhat, "fit_percent": fit, "label": f"{label}, fit {fit:.1f} %"}
+    return curves
+
+
+def _own_offset(t: np.ndarray, y: np.ndarray, response: np.ndarray,
+                drift: bool) -> tuple[float, float]:
+    """(offset, drift) of y - response by least squares (a drift only where the fit had
+    one): a reduced model's own nuisance on the record."""
+    n = min(y.size, response.size)
+    cols = [np.ones(n)] + ([t[:n] - t[0]] if drift else [])
+    coef, *_ = np.linalg.lstsq(np.column_stack(cols), y[:n] - response[:n], rcond=None)
+    return float(coef[0]), float(coef[1]) if drift else 0.0
