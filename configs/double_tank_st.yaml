@@ -8,7 +8,7 @@
 #
 # A PI controls the lower tank's level at 15 cm with cautious commissioning parameters.
 # The session validates them (setpoint step +1 cm, then an extra outflow of 4 cm³/s),
-# runs the next-generation relay experiment (Rel2Ch0: two switches; issue 11 measured on
+# runs the next-generation relay experiment (Rel2Ch0: two switches; measured on
 # this plant Rel2Ch0 60 s against the classic's 84 s, Rel2Ch2 — the paper's most accurate,
 # SOTD ν-gap 0.0005 against Rel2Ch0's 0.013 — 115 s against 90 s; set design: Rel2Ch2 for
 # the better model), hands the log to the identification worker process, applies the suggested
@@ -53,7 +53,7 @@ tasks:
           relay_amplitude: 1.0     # V: levels u0 - 2 V / u0 + 1 V
           gamma: 2.0
           noise_samples: 100
-          noise_min: 30          # statistical stop of the noise phase from 30 samples (issue 11)
+          noise_min: 30          # statistical stop of the noise phase from 30 samples
           y_min: 0.02
           y_max: 0.28
           timeout: 1500.0

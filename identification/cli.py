@@ -266,7 +266,7 @@ def replay_main(args: argparse.Namespace) -> int:
 
     Several logs (or ``--out``/``--dask``): :func:`replay_many_main`. The arguments and the
     log's path are checked before the identification modules (numpy, scipy, the CAN
-    libraries) are imported: a typo is reported at once (issue 10 start-up).
+    libraries) are imported: a typo is reported at once, in a few tens of ms.
     """
     logs = [args.log] if isinstance(args.log, str) else list(args.log)
     true_model, problem = _true_model(args)

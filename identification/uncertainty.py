@@ -43,54 +43,23 @@ Method ("linearised covariance + sampled nu-gap"):
    * s = :func:`chordal_scale` = 2 max_w |P|/(1 + |P|^2) is the chordal size of a 100 %
      relative model error in the model's own units: 1 wherever |P| crosses 1 (every batch
      process with a static gain >= 1), 0.078 for the double tank's 0.039 m/V, where the
-     unscaled term made the bound 0.28 against a true nu-gap of 0.007 (issue 11).
+     unscaled term would make the bound 0.28 against a true nu-gap of 0.007.
 
    Calibrated over the batch (``benchmarks/identification_calibration.py``: 133 processes
-   x Rel2Ch2 / Rel2Ch0 / Rel3Ch0 x seeds 0, 1, 2, sigma 0.01, 1,197 cases; fourth session,
-   with the double pole's covariance of step 1): on seed 1, among the swept (z, c) whose
-   coverage reaches the 90 % target, the smallest median ratio: ``Z_WHITE`` = 1,
-   ``STRUCTURE`` = 1 (coverage 90.2 %, median bound / median true nu-gap 1.93); checked on
-   seeds 0 and 2: 95.2 % / 3.57 and 93.5 % / 2.89, pooled 93.0 % / 2.65 (before the
-   double-pole covariance, with z = 2, c = 0.5: 94.0 / 4.61, 91.2 / 2.66, 93.2 / 3.86,
-   pooled 92.8 / 3.56).  The ratio <= 3 is met on seeds 1 and 2 and pooled, not on seed 0.
-   With the offset rule's one-standard-error tolerance (identify, same session) 16 fits
-   change and seed 1 covers 359/399 = 89.97 % (process 46 Rel3Ch0 seed 1: 0.024 -> 0.042
-   against a bound of 0.028); ratios 3.54 / 1.97 / 2.91, pooled 92.6 % / 2.65.  The rule
-   would then pick z = 0.5, c = 0.3 (ratios 3.73 / 2.06 / 3.00): not adopted, a pair that
-   flips with one case is noise.
-   With the TOZTD among the models (seventh session; the same constants, its covariance
-   in its own parameters, the zero-free one's without b1): coverage 95.2 / 90.0 / 92.5 %,
-   pooled 92.6 %; ratio 4.59 / 2.71 / 3.88, pooled 3.61 - the models' errors fell more
-   than the bounds (median true 0.0040 -> 0.0017, bound 0.0107 -> 0.0062), and the
-   smallest bound that keeps the variance quantile and covers every case has 3.66, so no
-   structure constant reaches 3 (BENCHMARKS.md "Seventh session").
-   Why seed 0: a seed is one noise realisation shared by all 133 processes
-   (``default_rng(seed)`` per experiment), and it moves every process's error together;
-   seed 0's median true nu-gap is 0.0028 against seed 1's 0.0047, while q, a property of
-   the record's information, does not move.  Measured by the Monte Carlo below (10
-   processes x 20 seeds, Rel3Ch0): the per-seed median of nu-gap / the process's own
-   median spreads 0.69-1.54 over the seeds (sd of its log 0.17, against 0.075 when the
-   seeds are shuffled independently per process, p95 0.12), so one seed's batch ratio
-   moves by up to that factor whatever the estimator.  Per case the variance part is
-   calibrated where the residual is white (coverage of q: free SOTD / FOTD 89.0 %, double
-   pole 90.8 %; median q / true 2.5 and 3.0, a 95 % quantile against one draw, e.g.
-   1.96 / 0.67 = 2.9 for |N(0, 1)|), so the ratio target sits at what a calibrated 95 %
-   quantile gives.  What the structure term cannot see: structure errors with a white
-   residual (P3, P5 fitted by an SOTD, mostly Rel2Ch0) and the model-choice spread on P7
-   (86-88: the free and the critically damped SOTD alternate over the seeds, the empirical
-   spread is 3x the predicted; 14 of the 23 misses of the double pole with a white
-   residual).  Measured (on main at 570b872) and not used: the spread to the competing fits
-   that explain the record about as well (SOZTD, the critically damped SOTD): within a BIC
-   of 2 it adds < 1 point of coverage, within 10 it adds 2.5-3.5 points at a ratio of
-   3.6-6.0; the relative size of the residual's coloured part (sqrt(var r - var(diff r)/2)
-   / std yhat, times s) as the structure term: a median 2.4x below the error it should
-   cover on the coloured misses, and worse than the f term in coverage and ratio.
-
-   Checked by Monte Carlo (``benchmarks/identification_bound_mc.py``: batch processes 13,
-   30, 41, 44, 55, 62, 86, 90, 113, 130, Rel3Ch0, noise seeds 0-19): with a white residual
-   (13, 30, 41, 44, 90) the predicted standard errors are 0.94-1.44x the empirical spread
-   (1.4826 MAD over the seeds) and the median q 0.95-1.58x the true nu-gap's 95 %
-   quantile, coverage 89-100 %: the variance part is calibrated per process there.
+   x Rel2Ch2 / Rel2Ch0 / Rel3Ch0 x seeds 0, 1, 2, sigma 0.01): the constants are the
+   smallest median ratio among the swept (z, c) whose coverage reaches 90 % on seed 1,
+   checked on seeds 0 and 2 (``Z_WHITE`` = 1, ``STRUCTURE`` = 1). Pooled over the seeds the
+   bound covers 92.9 % with a median bound / median true nu-gap of 3.61; the smallest
+   bound that keeps the variance quantile and covers every case has 3.66, and a calibrated
+   95 % quantile against one draw of |N(0, 1)| is 1.96 / 0.67 = 2.9 on its own
+   (``docs/design/nugap_bound.md``). A seed is one noise realisation shared by all 133
+   processes, so one seed's ratio moves every process together (0.69-1.54 of the
+   process's own median over 20 seeds). The variance part is calibrated per process where
+   the residual is white (Monte Carlo over 20 noise seeds: predicted standard errors
+   0.94-1.44x the empirical spread, coverage 89-100 %). What the structure term cannot
+   see: structure errors with a white residual (P3, P5 fitted by an SOTD, mostly Rel2Ch0)
+   and the model-choice spread where the free and the critically damped SOTD alternate
+   over the seeds (P7 86-88).
 
 For a model whose structure the chosen model shows to be too poor (the FOTD of a second
 order process) the caller adds, by the triangle inequality of the chordal metric, the
@@ -153,7 +122,7 @@ def long_run_factor(r: np.ndarray) -> float:
     N = r.size
     K = bartlett_lags(N)
     # zero padding to N + K + 1 keeps lags 0..K free of circular wrap-around (exactly the
-    # linear autocorrelation there); a fast FFT length instead of 2 N (issue 10: speed)
+    # linear autocorrelation there); a fast FFT length instead of 2 N (speed)
     nfft = next_fast_len(N + K + 1, real=True)
     f = np.fft.rfft(r, nfft)
     acf = np.fft.irfft(f.real**2 + f.imag**2, nfft)[: K + 1]
@@ -348,7 +317,7 @@ def _sup_chordal_complex(n: int, nb: int, a: np.ndarray, L: np.ndarray, b: np.nd
 
 def _sup_chordal_real(n: int, nb: int, a: np.ndarray, L: np.ndarray, b: np.ndarray,
                       w: np.ndarray, P0: np.ndarray) -> np.ndarray:
-    """:func:`_sup_chordal_complex` in real arithmetic (issue 10: speed; equal to rounding):
+    """:func:`_sup_chordal_complex` in real arithmetic (speed; equal to rounding):
     with P = N e^{-jwL} / D, kappa^2 = |N e^{-jwL} - P0 D|^2 / ((|D|^2 + |N|^2)
     (1 + |P0|^2)), one cos and one sin of w L per point, no complex division, so a pole at
     w = 0 (D = 0) needs no special case.  Rows with a non-finite intermediate (an

@@ -31,7 +31,7 @@ Protocol (fixed, so figures are comparable between runs):
   ``iae_classic``: the classic relay autotuner's PI.
 - ``truth_pi`` / ``truth_pid`` / ``truth_classic_pi``: each suggestion on the true process
   (``judge_on_truth``): M_s, load IAE / ``iae_true_model``, setpoint overshoot; the
-  summary's "both" is M_s ≤ 1.6 and IAE ≤ 1.1 × the reference (issue 11's target).
+  summary's "both" is M_s ≤ 1.6 and IAE ≤ 1.1 × the reference (the target of the tuning criteria).
 - the experiment-time ratio (ours / classic) is summarised over the cases where neither
   experiment aborted (an aborted run's duration is its abort time, not a time to a
   result); ``aborted`` / ``classic_aborted`` count the aborts per design.

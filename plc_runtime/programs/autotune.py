@@ -249,7 +249,7 @@ class AutotuneSession(SessionFaceplate, Program):
         self.fault_var, self.confirm_var = sensor_fault, confirm
         self.r0 = setpoint
         self.old_params = dict(pid)
-        # blocks: "python" (function_blocks) or "st" (the compiled ST sources, issue 17)
+        # blocks: "python" (function_blocks) or "st" (the compiled ST sources)
         self.blocks = blocks
         self.pid = _pid_class(blocks)(**pid)
         self.at_params = autotune
