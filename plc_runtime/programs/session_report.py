@@ -46,10 +46,10 @@ def summary_text(result: dict[str, Any]) -> str:
     from identification.report import flag_lines, model_table
 
     units = {"t": "s", "u": "1", "y": "1", **(result.get("units") or {})}
-    y_unit = "" if units["y"] == "1" else f" {units['y']}"
     lines = ["", "Autotune session summary", "========================"]
     exp = result.get("experiment", {})
     if exp:
+        y_unit = "" if units["y"] == "1" else f" {units['y']}"
         lines.append(f"experiment: {exp.get('design', '?')}, {exp.get('switches', '?')} "
                      f"switches, {_num(exp.get('duration_s'))} s, "
                      f"{exp.get('samples', '?')} samples, σ_η = {_num(exp.get('noise_sigma'))}"
@@ -57,16 +57,27 @@ def summary_text(result: dict[str, Any]) -> str:
     auto = result.get("relauto")
     if isinstance(auto, dict):
         lines.append(relauto_line(auto))
-    models = result.get("models", {})
-    if models:
+    if result.get("models", {}):
         lines += model_table(result)
         lines.append(f"best model: {result.get('best')}")
         lines += _certainty_lines(result.get("certainty"))
+    lines += _tuning_table(result, units)
+    lines += _classic_lines(result.get("classic") or {}, exp)
+    lines += [f"flag: {f}" for f in flag_lines(result)]
+    lines += [f"note: {note}" for note in result.get("notes", [])]
+    if result.get("incomplete"):
+        lines.append("INCOMPLETE: the session did not run to its end (see the notes)")
+    return "\n".join(lines)
+
+
+def _tuning_table(result: dict[str, Any], units: dict[str, str]) -> list[str]:
+    """The PI table: previous, proposed and classic parameters with their validation."""
     val = result.get("validation", {})
+    exp = result.get("experiment", {})
+    classic = result.get("classic") or {}
     rows = [("previous", result.get("previous_parameters"), None, "old")]
     if result.get("applied"):
         rows.append(("proposed", result.get("applied"), exp.get("duration_s"), "new"))
-    classic = result.get("classic") or {}
     if classic.get("applied"):
         rows.append(("classic", classic.get("applied"), classic.get("duration_s"), "classic"))
     has_load = any(v.get("load") for v in val.values())
@@ -74,37 +85,41 @@ def summary_text(result: dict[str, Any]) -> str:
     head = (f"{'PI tuning':10s} {'K':>9s} {'Ti [s]':>9s} {'exp. [s]':>9s} "
             f"{'IAE step':>10s}" + (f" {'IAE load':>10s}" if has_load else "")
             + f" {'overshoot':>9s}" + (f" {'Ms(true)':>8s}" if has_ms else "") + "  status")
-    lines += ["", head]
+    lines = ["", head]
     for label, params, duration, key in rows:
-        v = val.get(key, {})
-        params = params or {}
-        over = v.get("overshoot")
-        row = (f"{label:10s} {_num(params.get('K')):>9s} {_num(params.get('Ti')):>9s} "
-               f"{_num(duration):>9s} {_num(v.get('iae_setpoint')):>10s}")
-        if has_load:
-            row += f" {_num(v.get('iae_load')):>10s}"
-        row += f" {(f'{100 * over:.0f} %' if over is not None else '-'):>9s}"
-        if has_ms:
-            row += f" {_num(v.get('ms_true_model')):>8s}"
-        row += f"  {v.get('status', 'not run')}"
-        lines.append(row)
+        lines.append(_tuning_row(label, params or {}, duration, val.get(key, {}), has_load,
+                                 has_ms))
     if val:
         lines.append(f"(IAE = ∫|r − y| dt in {'s' if units['y'] == '1' else units['y'] + '·s'}"
                      + ("; Ms(true): predicted maximum sensitivity on the true process, "
                         "AMIGO aims at 1.4)" if has_ms else ")"))
-    if classic:
-        lines.append(f"classic relay: Ku={_num(classic.get('Ku'))} Tu={_num(classic.get('Tu'))} s,"
-                     f" {classic.get('switches')} switches in {_num(classic.get('duration_s'))} s"
-                     f" (stationary: {classic.get('stationary')})")
-        if exp.get("duration_s") and classic.get("duration_s"):
-            lines.append(f"experiment time, proposed / classic: "
-                         f"{exp['duration_s'] / classic['duration_s']:.2f}")
-    lines += [f"flag: {f}" for f in flag_lines(result)]
-    for note in result.get("notes", []):
-        lines.append(f"note: {note}")
-    if result.get("incomplete"):
-        lines.append("INCOMPLETE: the session did not run to its end (see the notes)")
-    return "\n".join(lines)
+    return lines
+
+
+def _tuning_row(label: str, params: dict[str, Any], duration: Any, v: dict[str, Any],
+                has_load: bool, has_ms: bool) -> str:
+    over = v.get("overshoot")
+    row = (f"{label:10s} {_num(params.get('K')):>9s} {_num(params.get('Ti')):>9s} "
+           f"{_num(duration):>9s} {_num(v.get('iae_setpoint')):>10s}")
+    if has_load:
+        row += f" {_num(v.get('iae_load')):>10s}"
+    row += f" {(f'{100 * over:.0f} %' if over is not None else '-'):>9s}"
+    if has_ms:
+        row += f" {_num(v.get('ms_true_model')):>8s}"
+    return row + f"  {v.get('status', 'not run')}"
+
+
+def _classic_lines(classic: dict[str, Any], exp: dict[str, Any]) -> list[str]:
+    """The classic relay's point and the experiment-time ratio."""
+    if not classic:
+        return []
+    lines = [f"classic relay: Ku={_num(classic.get('Ku'))} Tu={_num(classic.get('Tu'))} s,"
+             f" {classic.get('switches')} switches in {_num(classic.get('duration_s'))} s"
+             f" (stationary: {classic.get('stationary')})"]
+    if exp.get("duration_s") and classic.get("duration_s"):
+        lines.append(f"experiment time, proposed / classic: "
+                     f"{exp['duration_s'] / classic['duration_s']:.2f}")
+    return lines
 
 
 def _certainty_lines(cert: Any) -> list[str]:
