@@ -375,27 +375,10 @@ class AutotuneSession(SessionFaceplate, Program):
         if not fault:
             self._fault_since = None
         if self._first:
-            self._first = False
-            # the parameters in force at start (a warm restart's retained tuning) are "old"
-            self.old_params.update({k: float(getattr(self.pid, k)) for k in ("K", "Ti", "Td", "b")})
-            self.pid(ctx.dt, mode_req="MANUAL", u_man=image[self.cv], r=self.r0, y=y)
-            self.pid.mode_req = AUTO
-            print(f"t={ctx.now:8.1f} s  settle initial (PI K={self.pid.K:g}, Ti={self.pid.Ti:g})",
-                  flush=True)
-        r, load = self.r0, 0.0
+            self._first_scan(ctx, y)
         state, label = self.plan[0]
         validation = self.validation
-        if state == VALIDATE:
-            assert validation is not None  # _next() made it on entering VALIDATE
-            r, load, finished = validation.references(ctx.now)
-            if finished:
-                self._next(ctx, self._validation_note(validation))
-            elif fault:
-                validation.record(ctx.now, ctx.dt, r, y, self.pid.u, load, fault=True)
-                self.notes.append(f"validation {label}: sensor fault at t={ctx.now:.1f} s; "
-                                  "validation not reported, session ended")
-                self._skip_to_report(ctx, "sensor fault during validation")
-                state = FINISH
+        r, load, state = self._references(ctx, state, label, y, fault)
         if state == AUTOTUNE:
             self._autotune_scan(ctx, y, fault, label)
         else:
@@ -406,7 +389,46 @@ class AutotuneSession(SessionFaceplate, Program):
             image[self.load_var] = load
         if state == VALIDATE and self.plan[0][0] == VALIDATE and validation is not None:
             validation.record(ctx.now, ctx.dt, r, y, self.pid.u, load, fault)
-        elif state == SETTLE and fault:
+        else:
+            self._advance(ctx, state, label, fault)
+        self._watch(ctx, y)
+        if state == FINISH:
+            self._finish(ctx)
+
+    def _first_scan(self, ctx: ScanContext, y: float) -> None:
+        """Start bumplessly from the output's value; the parameters in force at start (a
+        warm restart's retained tuning) are the "old" ones."""
+        self._first = False
+        self.old_params.update({k: float(getattr(self.pid, k)) for k in ("K", "Ti", "Td", "b")})
+        self.pid(ctx.dt, mode_req="MANUAL", u_man=ctx.image[self.cv], r=self.r0, y=y)
+        self.pid.mode_req = AUTO
+        print(f"t={ctx.now:8.1f} s  settle initial (PI K={self.pid.K:g}, Ti={self.pid.Ti:g})",
+              flush=True)
+
+    def _references(self, ctx: ScanContext, state: str, label: str, y: float,
+                    fault: bool) -> tuple[float, float, str]:
+        """The setpoint and load of this scan (a validation's schedule, else r0 and 0), and
+        the step: a validation that ends moves on, one hit by a sensor fault ends the
+        session (FINISH)."""
+        r, load = self.r0, 0.0
+        validation = self.validation
+        if state != VALIDATE:
+            return r, load, state
+        assert validation is not None  # _next() made it on entering VALIDATE
+        r, load, finished = validation.references(ctx.now)
+        if finished:
+            self._next(ctx, self._validation_note(validation))
+        elif fault:
+            validation.record(ctx.now, ctx.dt, r, y, self.pid.u, load, fault=True)
+            self.notes.append(f"validation {label}: sensor fault at t={ctx.now:.1f} s; "
+                              "validation not reported, session ended")
+            self._skip_to_report(ctx, "sensor fault during validation")
+            state = FINISH
+        return r, load, state
+
+    def _advance(self, ctx: ScanContext, state: str, label: str, fault: bool) -> None:
+        """The transitions a step makes at the end of its scan."""
+        if state == SETTLE and fault:
             self._settle_fault(ctx, label)
         elif state == SETTLE and ctx.now - self.t_state >= self.val["settle"]:
             self._next(ctx)
@@ -416,14 +438,14 @@ class AutotuneSession(SessionFaceplate, Program):
             self._identify_scan(ctx)
         elif state == CONFIRM:
             self._confirm_scan(ctx, label)
-        self._watch(ctx, y)
-        if state == FINISH:
-            # The baseline was only a comparison: the proposed parameters stay in force.
-            proposed = self.results.get("new", {}).get("applied")
-            if proposed:
-                self._set_params(proposed)
-            self._stopped = True
-            ctx.request_stop("autotune session finished")
+
+    def _finish(self, ctx: ScanContext) -> None:
+        """The baseline was only a comparison: the proposed parameters stay in force."""
+        proposed = self.results.get("new", {}).get("applied")
+        if proposed:
+            self._set_params(proposed)
+        self._stopped = True
+        ctx.request_stop("autotune session finished")
 
     def retained_blocks(self) -> dict[str, Any]:
         """RETAIN: the PID (its tuning, mode, integrator); not while the classic baseline's
@@ -478,6 +500,25 @@ class AutotuneSession(SessionFaceplate, Program):
 
     def _autotune_scan(self, ctx: ScanContext, y: float, fault: bool, label: str) -> None:
         auto = label == "new" and self.design_auto
+        self._tuner_scan(ctx, y, fault, label, auto)
+        at = self.tuner
+        assert at is not None
+        if auto and at.active and self.watch is not None:
+            self.watch.submit_new(ctx.handoff, at, ctx.now)
+        if self.tap is not None:  # enqueue only: the recorder's process encodes and writes
+            yf = at.buf_yf[-1] if at.buf_yf else math.nan
+            self.tap.update(self._slot(ctx), at.phase, y, at.u, yf)
+        if at.active:
+            self.pid(ctx.dt, mode_req=TUNING, u_track=at.u, r=self.r0, y=y, sensor_fault=fault)
+            return
+        # done or aborted: back to AUTO with the parameters in force, bumplessly
+        self.pid(ctx.dt, mode_req=AUTO, r=self.r0, y=y, sensor_fault=fault)
+        self._experiment_ended(ctx, at, label, auto)
+
+    def _tuner_scan(self, ctx: ScanContext, y: float, fault: bool, label: str,
+                    auto: bool) -> None:
+        """Start the experiment's block (and RelAuto's checkpoint watch, the recorder's tap)
+        in the step's first scan; later, poll the worker's answers and run the block."""
         if self.tuner is None:
             self.tuner = self._make_tuner(label)
             if auto:  # RelAuto: checkpoints to the worker, answers polled (relauto.py)
@@ -489,21 +530,15 @@ class AutotuneSession(SessionFaceplate, Program):
 
                 self.tap = ExperimentTap(self.recorder, h=self._grid_h(ctx),
                                          design=getattr(self.tuner, "design", ""))
-        else:
-            if auto and self.watch is not None:  # before the block: a certain answer stops it
-                self.watch.poll(self.tuner, ctx.now)  # in this scan
-            self.tuner(ctx.dt, start=False, y=y, sensor_fault=fault, abort=self._take("abort"))
-        at = self.tuner
-        if auto and at.active and self.watch is not None:
-            self.watch.submit_new(ctx.handoff, at, ctx.now)
-        if self.tap is not None:  # enqueue only: the recorder's process encodes and writes
-            yf = at.buf_yf[-1] if at.buf_yf else math.nan
-            self.tap.update(self._slot(ctx), at.phase, y, at.u, yf)
-        if at.active:
-            self.pid(ctx.dt, mode_req=TUNING, u_track=at.u, r=self.r0, y=y, sensor_fault=fault)
             return
-        # done or aborted: back to AUTO with the parameters in force, bumplessly
-        self.pid(ctx.dt, mode_req=AUTO, r=self.r0, y=y, sensor_fault=fault)
+        if auto and self.watch is not None:  # before the block: a certain answer stops it
+            self.watch.poll(self.tuner, ctx.now)  # in this scan
+        self.tuner(ctx.dt, start=False, y=y, sensor_fault=fault, abort=self._take("abort"))
+
+    def _experiment_ended(self, ctx: ScanContext, at: Any, label: str, auto: bool) -> None:
+        """The experiment is done or aborted: its record kept and logged; an abort ends the
+        session, the classic's point is kept, a certain RelAuto answer is taken, else the
+        record goes to the worker."""
         self.experiments[label] = at.experiment()
         self.experiments[label]["meta"]["duration_s"] = at.elapsed_s
         if self.tap is not None:
@@ -757,19 +792,7 @@ class AutotuneSession(SessionFaceplate, Program):
     # --- the report (after the scan loop has stopped) --------------------------------
     def report(self) -> dict[str, Any]:
         """result.json's content: the worker's result plus validation and baseline."""
-        result: dict[str, Any] = dict(self.results.get("new", {}))
-        expected = {"models": dict, "best": str, "tuning": dict, "experiment": dict}
-        for key, kind in expected.items():  # a malformed worker result is not reported
-            if key in result and not isinstance(result[key], kind):
-                bad = result.pop(key)
-                note = (f"worker result: '{key}' is a {type(bad).__name__}, not a "
-                        f"{kind.__name__}; left out of the report")
-                if note not in self.notes:
-                    self.notes.append(note)
-        if "best" in result and "models" not in result:
-            result.pop("best")
-        if "tuning" in result and "models" not in result:
-            result.pop("tuning")
+        result = self._worker_result()
         result["validation"] = {k: v.summary(self.true_model)
                                 for k, v in self.validations.items()}
         result["previous_parameters"] = self.old_params
@@ -785,6 +808,36 @@ class AutotuneSession(SessionFaceplate, Program):
         if self.relauto is not None:
             result["relauto"] = dict(self.relauto)
         state, label = self.plan[0]
+        self._end_notes(state, label)
+        result["notes"] = self.notes
+        abnormal = self.abnormal_ends
+        result["incomplete"] = state != FINISH or bool(abnormal)
+        result["end"] = ("finished" if state == FINISH and not abnormal
+                         else abnormal[0] if abnormal else "interrupted")
+        result["units"] = dict(self.units)
+        return result
+
+    def _worker_result(self) -> dict[str, Any]:
+        """The worker's answer for the proposed tuning, its malformed parts left out (and
+        said so in the notes)."""
+        result: dict[str, Any] = dict(self.results.get("new", {}))
+        expected = {"models": dict, "best": str, "tuning": dict, "experiment": dict}
+        for key, kind in expected.items():  # a malformed worker result is not reported
+            if key in result and not isinstance(result[key], kind):
+                bad = result.pop(key)
+                note = (f"worker result: '{key}' is a {type(bad).__name__}, not a "
+                        f"{kind.__name__}; left out of the report")
+                if note not in self.notes:
+                    self.notes.append(note)
+        if "best" in result and "models" not in result:
+            result.pop("best")
+        if "tuning" in result and "models" not in result:
+            result.pop("tuning")
+        return result
+
+    def _end_notes(self, state: str, label: str) -> None:
+        """Notes on how the run ended: interrupted before the session did, or slower than
+        real time asked."""
         if state != FINISH and not any(n.startswith("session interrupted") for n in self.notes):
             # the run ended before the session did (duration, Ctrl-C, a task fault)
             self.notes.append(f"session interrupted in {state.lower()} {label} at "
@@ -793,13 +846,6 @@ class AutotuneSession(SessionFaceplate, Program):
         if self.keepup is not None and self.keepup.skipped and not any(
                 n.startswith("real time") for n in self.notes):
             self.notes.append(self.keepup.message())
-        result["notes"] = self.notes
-        abnormal = self.abnormal_ends
-        result["incomplete"] = state != FINISH or bool(abnormal)
-        result["end"] = ("finished" if state == FINISH and not abnormal
-                         else abnormal[0] if abnormal else "interrupted")
-        result["units"] = dict(self.units)
-        return result
 
     def close(self) -> None:
         if self.recorder is not None:
