@@ -27,13 +27,13 @@ JITTER_TOLERANCE = 0.01
 MAX_SAMPLES = 2_000_000
 """Most samples identified from; a longer log is refused before it is fitted.
 
-Why this number (issue 10): the identification's time and memory grow linearly with the
-record beyond ``identification.fit.FIT_SAMPLES`` (the search runs on a decimated copy; the
+Why this number: the identification's time and memory grow linearly with the record
+beyond ``identification.fit.FIT_SAMPLES`` (the search runs on a decimated copy; the
 polish, the uncertainty's Jacobian and the metrics touch every sample), measured about
-3 s and 0.5 GB peak per million samples on one core (BENCHMARKS.md, "Speed (issue 10)").
-Two million samples (5.5 hours at 10 ms, 23 days at 1 s) keep one identification within
-about 10 s and 1 GB, the budget of a worker beside a PLC; a longer log is better cut to
-the experiment than fitted whole."""
+3 s and 0.5 GB peak per million samples on one core (BENCHMARKS.md, section
+"Identification speed"). Two million samples (5.5 hours at 10 ms, 23 days at 1 s) keep one
+identification within about 10 s and 1 GB, the budget of a worker beside a PLC; a longer
+log is better cut to the experiment than fitted whole."""
 
 MAX_ABS_VALUE = 1e12
 """|u| or |y| beyond this is not a measurement but a damaged sample (3.4e38 = float32 max)."""

@@ -96,19 +96,41 @@ def _pick(cols: list[Column], spec: str, role: str, path: str, line: int) -> Col
 def assign_roles(cols: list[Column], path: str, line: int,
                  mapping: dict[str, str | None] | None = None) -> dict[str, Column]:
     """The t, u and y columns: given ones first, then recognised names (see module doc)."""
-    mapping = mapping or {}
+    roles = _given_roles(cols, path, line, mapping or {})
+    missing = _recognise_roles(cols, roles, path, line)
+    if missing:
+        header = ", ".join(repr(c.raw) for c in cols)
+        hint = ("; map them with " + " ".join(f"--{r} COLUMN" for r in missing)
+                if len(cols) >= 3 else "")
+        raise LogError(path, f"missing columns: {', '.join(missing)} (header: {header}"
+                             f"{hint})", line)
+    return roles
+
+
+def _given_roles(cols: list[Column], path: str, line: int,
+                 mapping: dict[str, str | None]) -> dict[str, Column]:
+    """The roles the user mapped (``--t/--u/--y``), in t, u, y order; an unknown one raises."""
     roles: dict[str, Column] = {}
     for role in ("t", "u", "y"):
         spec = mapping.get(role)
         if spec:
             roles[role] = _pick(cols, spec, role, path, line)
+    return roles
+
+
+def _recognise_roles(cols: list[Column], roles: dict[str, Column], path: str,
+                     line: int) -> list[str]:
+    """Fill the roles not given into ``roles`` from the names of the columns not yet taken
+    (an exact role name wins over a recognised one); the roles no column fits are returned.
+    Two candidates for one role raise, naming both, rather than guessing: a wrong guess
+    would identify the wrong signal without a word."""
     taken = {c.index for c in roles.values()}
     missing = []
     for role in ("t", "u", "y"):
         if role in roles:
             continue
-        exact = [c for c in cols if c.index not in taken and c.name == role]
-        hits = exact or [c for c in cols if c.index not in taken and _matches(c, role)]
+        free = [c for c in cols if c.index not in taken]
+        hits = [c for c in free if c.name == role] or [c for c in free if _matches(c, role)]
         if len(hits) > 1:
             raise LogError(path, f"ambiguous {role} column: {', '.join(repr(c.raw) for c in hits)}"
                                  f" could each be {role}; choose one with --{role} NAME", line)
@@ -117,13 +139,7 @@ def assign_roles(cols: list[Column], path: str, line: int,
             continue
         roles[role] = hits[0]
         taken.add(hits[0].index)
-    if missing:
-        header = ", ".join(repr(c.raw) for c in cols)
-        hint = ("; map them with " + " ".join(f"--{r} COLUMN" for r in missing)
-                if len(cols) >= 3 else "")
-        raise LogError(path, f"missing columns: {', '.join(missing)} (header: {header}"
-                             f"{hint})", line)
-    return roles
+    return missing
 
 
 def time_scale(col: Column, option: str | None, path: str, line: int) -> tuple[float, str | None]:

@@ -16,7 +16,7 @@ What is accepted (everything else raises :class:`LogError` with the file and lin
   Latin-1 file (older historians) read; other columns: ``phase`` kept as strings, numeric
   ones in ``Experiment.extra``, the rest ignored.
 
-Bounds (issue 16): a file larger than :data:`MAX_LOG_BYTES` or with more than
+Bounds: a file larger than :data:`MAX_LOG_BYTES` or with more than
 :data:`~identification.experiment.MAX_SAMPLES` samples is refused before it is parsed
 beyond that point, so memory and time stay bounded.
 
@@ -53,6 +53,8 @@ _DATE_FORMATS = ("%d.%m.%Y %H:%M:%S.%f", "%d.%m.%Y %H:%M:%S", "%Y/%m/%d %H:%M:%S
                  # historian exports: US dates with AM/PM, minute-resolution stamps
                  "%m/%d/%Y %I:%M:%S.%f %p", "%m/%d/%Y %I:%M:%S %p", "%m/%d/%Y %I:%M %p",
                  "%d.%m.%Y %H:%M", "%Y/%m/%d %H:%M", "%d/%m/%Y %H:%M")
+Row = tuple[int, list[str]]
+"""(line number in the file, cells) of one parsed line."""
 
 
 def _lines(path: str) -> list[tuple[int, str]]:
@@ -134,33 +136,48 @@ def _timestamp(s: str) -> datetime | None:
 
 def _time_column(path: str, col: Column, cells: list[tuple[int, str]], decimal: str,
                  time_unit: str | None, hline: int) -> tuple[np.ndarray, dict[str, object]]:
-    """Seconds from the first sample (or as written, for relative numbers) and meta."""
+    """The time axis in seconds and its meta ``import`` entries: timestamps or numbers,
+    told apart by the first sample (an export writes every sample alike)."""
     first_line, first = cells[0]
-    meta: dict[str, object] = {}
     try:
         _number(first, decimal)
-        numeric = True
     except ValueError:
-        numeric = False
-    if not numeric:
         if _timestamp(first) is None:
             raise LogError(path, f"time {first.strip()!r} in column {col.raw!r} is neither a "
-                                 "number nor an ISO 8601 timestamp", first_line)
-        stamps = []
-        for line, s in cells:
-            ts = _timestamp(s)
-            if ts is None:
-                raise LogError(path, f"unreadable timestamp {s.strip()!r} in column {col.raw!r}",
-                               line)
-            stamps.append(ts)
-        t0 = stamps[0]
-        try:
-            t = np.array([(ts - t0).total_seconds() for ts in stamps])
-        except TypeError:
-            raise LogError(path, "timestamps mix time zones and local times", hline) from None
-        meta.update(t_origin=t0.isoformat(), time_format="timestamp", time_unit="s")
-        meta.update(_stamp_resolution(stamps))
-        return t, meta
+                                 "number nor an ISO 8601 timestamp", first_line) from None
+        return _stamp_axis(path, col, cells, hline)
+    return _number_axis(path, col, cells, decimal, time_unit, hline)
+
+
+def _stamp_axis(path: str, col: Column, cells: list[tuple[int, str]],
+                hline: int) -> tuple[np.ndarray, dict[str, object]]:
+    """Seconds from the first timestamp, whose value is kept (meta ``t_origin``) with the
+    stamps' resolution (whole minutes or seconds), so a reader of the record can refuse
+    samples taken faster than their stamps resolve (:mod:`identification.audit.record`)."""
+    stamps = []
+    for line, s in cells:
+        ts = _timestamp(s)
+        if ts is None:
+            raise LogError(path, f"unreadable timestamp {s.strip()!r} in column {col.raw!r}",
+                           line)
+        stamps.append(ts)
+    t0 = stamps[0]
+    try:
+        t = np.array([(ts - t0).total_seconds() for ts in stamps])
+    except TypeError:
+        raise LogError(path, "timestamps mix time zones and local times", hline) from None
+    meta: dict[str, object] = {"t_origin": t0.isoformat(), "time_format": "timestamp",
+                               "time_unit": "s"}
+    meta.update(_stamp_resolution(stamps))
+    return t, meta
+
+
+def _number_axis(path: str, col: Column, cells: list[tuple[int, str]], decimal: str,
+                 time_unit: str | None, hline: int) -> tuple[np.ndarray, dict[str, object]]:
+    """Numeric time in seconds (unit from ``time_unit``, else the header, else seconds).
+    Without a unit, whole-number steps of :data:`AMBIGUOUS_TIME_STEP` or more are refused
+    (milliseconds look just like that); an epoch time is taken relative to its first
+    sample, kept as meta ``t_origin``."""
     scale, unit = time_scale(col, time_unit, path, hline)
     vals = np.empty(len(cells))
     for k, (line, s) in enumerate(cells):
@@ -173,13 +190,12 @@ def _time_column(path: str, col: Column, cells: list[tuple[int, str]], decimal: 
         vals[k] = v
     t = vals * scale
     if vals.size > 1 and unit is None:
-        steps = np.diff(vals)
-        h = float(np.median(steps))
+        h = float(np.median(np.diff(vals)))
         if h >= AMBIGUOUS_TIME_STEP and np.all(vals == np.round(vals)):
             raise LogError(path, f"time column {col.raw!r} has no unit and whole-number steps of"
                                  f" {h:g}: milliseconds? give --time-unit ms (or --time-unit s "
                                  "if they are seconds)", hline)
-    meta["time_unit"] = unit or "s"
+    meta: dict[str, object] = {"time_unit": unit or "s"}
     if t.size and t[0] > EPOCH_THRESHOLD:
         meta.update(t_origin=float(t[0]), time_format="epoch")
         t = (vals - vals[0]) * scale  # subtract first: 1.7e12 ms * 1e-3 loses the ms
@@ -199,55 +215,88 @@ def read_csv(path: str, t: str | None = None, u: str | None = None, y: str | Non
     if not lines:
         raise LogError(path, "empty file (no header)")
     lines, layout = _historian_layout(path, lines, sep, skip_rows)
-    hline, htext = lines[0]
-    first = lines[1][1] if len(lines) > 1 else None
-    if sep is None:
-        sep = _detect_separator(htext, first)
-    try:
-        rows = [(i, r) for i, r in zip((n for n, _ in lines),
-                                       csv.reader((s for _, s in lines), delimiter=sep),
-                                       strict=True)]
-    except csv.Error as exc:
-        raise LogError(path, f"cannot read ({exc})") from None
+    hline = lines[0][0]
+    sep, rows = _split_rows(path, lines, sep)
     header = rows[0][1]
     cols = parse_header(header)
+    roles = _column_roles(path, cols, header, hline, sep, {"t": t, "u": u, "y": y})
+    data = rows[1:]
+    if not data:
+        raise LogError(path, "no samples (header only)")
+    if decimal is None:
+        decimal = _detect_decimal([r for _, r in data], sep)
+    _check_widths(path, data, len(header), sep)
+    tt, meta = _time_column(path, roles["t"], [(ln, r[roles["t"].index]) for ln, r in data],
+                            decimal, time_unit, hline)
+    uu = _signal_column(path, "u", roles["u"], data, decimal)
+    yy = _signal_column(path, "y", roles["y"], data, decimal)
+    phase, extra = _other_columns(cols, {c.index for c in roles.values()}, data, decimal)
+    meta.update(_import_meta(roles, sep, decimal, layout))
+    return Experiment(tt, uu, yy, phase, {"import": meta}, path, extra)
+
+
+def _split_rows(path: str, lines: list[tuple[int, str]],
+                sep: str | None) -> tuple[str, list[Row]]:
+    """The separator (``sep``, else detected from the header and the first sample line) and
+    every line split into cells by the csv module, so quoted fields may hold the separator."""
+    if sep is None:
+        sep = _detect_separator(lines[0][1], lines[1][1] if len(lines) > 1 else None)
     try:
-        roles = assign_roles(cols, path, hline, {"t": t, "u": u, "y": y})
+        rows = list(zip((n for n, _ in lines), csv.reader((s for _, s in lines), delimiter=sep),
+                        strict=True))
+    except csv.Error as exc:
+        raise LogError(path, f"cannot read ({exc})") from None
+    return sep, rows
+
+
+def _column_roles(path: str, cols: list[Column], header: list[str], hline: int, sep: str,
+                  mapping: dict[str, str | None]) -> dict[str, Column]:
+    """The t, u and y columns (:func:`.columns.assign_roles`). A header of fewer than three
+    cells is most likely split with the wrong separator, so its error names the separator
+    taken and the ones tried, and points to ``--sep``."""
+    try:
+        return assign_roles(cols, path, hline, mapping)
     except LogError as exc:
         if len(header) >= 3:
             raise
         seps = " ".join(repr(s) for s in SEPARATORS)
         raise LogError(path, f"{exc.reason}; the separator was taken as {sep!r} (tried {seps};"
                              " give --sep)", hline) from None
-    data = rows[1:]
-    if not data:
-        raise LogError(path, "no samples (header only)")
-    if decimal is None:
-        decimal = _detect_decimal([r for _, r in data], sep)
-    width = len(header)
+
+
+def _check_widths(path: str, data: list[Row], width: int, sep: str) -> None:
+    """Every sample row has as many fields as the header: a short or long row is a broken
+    line (or a wrong separator, named when it is not the comma), refused with its line."""
     for line, r in data:
         if len(r) != width:
             raise LogError(path, f"expected {width} fields, got {len(r)}"
                                  f"{' (separator ' + repr(sep) + ')' if sep != ',' else ''}", line)
-    tt, meta = _time_column(path, roles["t"], [(ln, r[roles["t"].index]) for ln, r in data],
-                            decimal, time_unit, hline)
-    arrays: dict[str, np.ndarray] = {"t": tt}
-    for role in ("u", "y"):
-        c = roles[role]
-        vals = np.empty(len(data))
-        for k, (line, r) in enumerate(data):
-            s = r[c.index]
-            try:
-                v = _number(s, decimal)
-            except ValueError:
-                raise LogError(path, f"non-numeric value {s.strip()!r} in column {role}"
-                                     f"{'' if c.name == role else ' (' + repr(c.raw) + ')'}",
-                               line) from None
-            if not math.isfinite(v):
-                raise LogError(path, f"non-finite value {s.strip()!r} in column {role}", line)
-            vals[k] = v
-        arrays[role] = vals
-    used = {c.index for c in roles.values()}
+
+
+def _signal_column(path: str, role: str, col: Column, data: list[Row],
+                   decimal: str) -> np.ndarray:
+    """The samples of signal ``role`` (u or y); a non-numeric or non-finite cell is refused
+    with its line, naming the column as the header writes it when that is not the role."""
+    vals = np.empty(len(data))
+    for k, (line, r) in enumerate(data):
+        s = r[col.index]
+        try:
+            v = _number(s, decimal)
+        except ValueError:
+            raise LogError(path, f"non-numeric value {s.strip()!r} in column {role}"
+                                 f"{'' if col.name == role else ' (' + repr(col.raw) + ')'}",
+                           line) from None
+        if not math.isfinite(v):
+            raise LogError(path, f"non-finite value {s.strip()!r} in column {role}", line)
+        vals[k] = v
+    return vals
+
+
+def _other_columns(cols: list[Column], used: set[int], data: list[Row],
+                   decimal: str) -> tuple[np.ndarray | None, dict[str, np.ndarray]]:
+    """The columns beside t, u, y: ``phase`` kept as strings, numeric ones as
+    ``Experiment.extra`` (by name), any other (status, text) ignored, since exports carry
+    columns the identification does not need and they must not stop the import."""
     phase = None
     extra: dict[str, np.ndarray] = {}
     for c in cols:
@@ -260,7 +309,15 @@ def read_csv(path: str, t: str | None = None, u: str | None = None, y: str | Non
             extra[c.name] = np.asarray([_number(r[c.index], decimal) for _, r in data])
         except ValueError:
             continue  # a status or text column: ignored
-    meta["columns"] = {role: roles[role].raw for role in REQUIRED}
+    return phase, extra
+
+
+def _import_meta(roles: dict[str, Column], sep: str, decimal: str,
+                 layout: dict[str, object]) -> dict[str, object]:
+    """Meta ``import`` beside the time axis: the columns used (as written), the u and y
+    units, a separator or decimal mark other than the default, and the historian layout
+    removed, so a result can be traced back to how its log was read."""
+    meta: dict[str, object] = {"columns": {role: roles[role].raw for role in REQUIRED}}
     units = {role: roles[role].unit for role in ("u", "y") if roles[role].unit}
     if units:
         meta["units"] = units
@@ -268,8 +325,7 @@ def read_csv(path: str, t: str | None = None, u: str | None = None, y: str | Non
         meta["csv"] = {"separator": sep, "decimal": decimal}
     if layout:
         meta["layout"] = layout
-    return Experiment(arrays["t"], arrays["u"], arrays["y"], phase, {"import": meta}, path,
-                      extra)
+    return meta
 
 
 # --- historian export shapes -----------------------------------------------------------------
