@@ -257,3 +257,16 @@ def test_worker_prints_one_line_per_job(tmp_path, clean, capsys):
     out = capsys.readouterr().out
     assert "worker: job job1: ok, best model fotd" in out
     assert "worker: job job2: error:" in out
+
+
+def test_a_field_beyond_the_csv_limit_is_a_clear_refusal(tmp_path):
+    """A line the csv module cannot split (a field over its 128 KiB limit) is the log's
+    error, named, never a traceback."""
+    from identification.errors import LogError
+    from identification.readers import read_log
+
+    path = tmp_path / "big.csv"
+    rows = "".join(f"{i * 0.1},{i % 2},{i * 0.01}\n" for i in range(300))
+    path.write_text("t,u,y\n" + "x" * 200_000 + ",1,2\n" + rows)
+    with pytest.raises(LogError, match="field larger than field limit"):
+        read_log(str(path))

@@ -214,7 +214,10 @@ def read_csv(path: str, t: str | None = None, u: str | None = None, y: str | Non
     lines = _lines(path)
     if not lines:
         raise LogError(path, "empty file (no header)")
-    lines, layout = _historian_layout(path, lines, sep, skip_rows)
+    try:
+        lines, layout = _historian_layout(path, lines, sep, skip_rows)
+    except csv.Error as exc:  # e.g. a field beyond the csv module's size limit
+        raise LogError(path, f"cannot read ({exc})") from None
     hline = lines[0][0]
     sep, rows = _split_rows(path, lines, sep)
     header = rows[0][1]
