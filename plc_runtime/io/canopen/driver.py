@@ -678,10 +678,14 @@ class CanopenIO(IODriver):
             return "NOT COMMISSIONED" + (f" ({mod.last_error})" if mod.last_error else "")
         if self._stopped_modules and mod.commissioned and not mod.lost:
             return f"{self.cfg.at_stop} (by the runtime at the end of the run)"
+        silent = math.inf if mod.last_hb is None else t - mod.last_hb
+        hb_lost = mod.last_hb is not None and silent > self.cfg.heartbeat_timeout
         if not self._bus_up:
+            if hb_lost and mod.lost and mod.lost != "bus lost":  # the module went first
+                return f"HEARTBEAT LOST ({silent:.1f} s ago; then the bus was lost)"
             return "BUS LOST"
-        if mod.last_hb is not None and t - mod.last_hb > self.cfg.heartbeat_timeout:
-            return f"HEARTBEAT LOST ({t - mod.last_hb:.1f} s ago)"
+        if hb_lost:
+            return f"HEARTBEAT LOST ({silent:.1f} s ago)"
         name = STATE_NAMES.get(mod.hb_state if mod.hb_state is not None else -1, "UNKNOWN")
         return name if mod.commissioned or name != "OPERATIONAL" else "RECOMMISSIONING"
 
