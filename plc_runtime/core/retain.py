@@ -39,7 +39,6 @@ starts cold.
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import datetime
 import hashlib
@@ -47,7 +46,6 @@ import json
 import logging
 import math
 import os
-import tempfile
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -55,6 +53,7 @@ from pathlib import Path
 from typing import Any
 
 from function_blocks.base import FunctionBlock
+from identification.fileio import atomic_write_text
 from plc_runtime.core.errors import PlcRuntimeError
 
 log = logging.getLogger(__name__)
@@ -96,17 +95,7 @@ def write_store(path: str | os.PathLike[str], records: Records, sequence: int) -
             "programs": records}
     data = dict(body, sha256=checksum(body))
     text = json.dumps(data, indent=1, sort_keys=True, allow_nan=True) + "\n"
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    atomic_write_text(target, text)  # temp file, flush, fsync, rename
     dir_fd = os.open(target.parent, os.O_RDONLY)
     try:
         os.fsync(dir_fd)

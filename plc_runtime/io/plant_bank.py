@@ -28,6 +28,7 @@ import numpy as np
 from plc_runtime.config.schema import REQUIRED, Key, Section, declare, fail, key_path, show
 from plc_runtime.core.image import ProcessImage, RealBlock
 from plc_runtime.core.program import IODriver
+from plc_runtime.io.sim_plant import steps_due
 
 _REAL = ("REAL", "LREAL")
 
@@ -86,13 +87,10 @@ class PlantBankDriver(IODriver):
             self._k = 0
             self._y.write(self.bank.reset(self._u))
             return
-        target = (round(now * 1e9) + self.h_ns // 1000) // self.h_ns
-        n = target - self._k
+        target, n, dropped = steps_due(now, self._k, self.h_ns, self.max_steps)
         if n <= 0:
             return
-        if n > self.max_steps:
-            self.counts["steps_dropped"] += n - self.max_steps
-            n = self.max_steps
+        self.counts["steps_dropped"] += dropped
         for _ in range(n):
             y = self.bank.step(self._u)
         self._k = target

@@ -38,6 +38,15 @@ def _finite(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
+def steps_due(now: float, k: int, h_ns: int, max_steps: int) -> tuple[int, int, int]:
+    """The timing rule of a simulated plant stepped in lockstep (module doc): the step
+    index due at task time ``now``, the steps to take from step ``k`` (at most
+    ``max_steps``) and the steps dropped beyond them."""
+    target = (round(now * 1e9) + h_ns // 1000) // h_ns
+    n = target - k
+    return target, min(n, max_steps), max(0, n - max_steps)
+
+
 class SimPlantDriver(IODriver):
     """Binds a SimPlant's outputs to image inputs and its input ``u`` to an image output."""
 
@@ -89,13 +98,10 @@ class SimPlantDriver(IODriver):
             self._k = 0
             self._write(image, measured)
             return
-        target = (round(now * 1e9) + self.h_ns // 1000) // self.h_ns
-        n = target - self._k
+        target, n, dropped = steps_due(now, self._k, self.h_ns, self.max_steps)
         if n <= 0:
             return
-        if n > self.max_steps:
-            self.counts["steps_dropped"] += n - self.max_steps
-            n = self.max_steps
+        self.counts["steps_dropped"] += dropped
         measured = None
         u, load = self._u, self._load
         for _ in range(n):
