@@ -7,7 +7,8 @@ number condition holds and is 1 otherwise (reference section 3).
 Sup of kappa: a log grid over the models' characteristic frequencies plus, when the delays
 differ, a linear grid of step (2 pi/|L1 - L2|)/32 for the ripple, up to where
 |P1| + |P2| (an upper bound of kappa) falls below a quarter of the maximum found; the best
-local maxima are then refined with a bounded scalar search.
+local maxima are then refined with a bounded scalar search (scipy's, imported there: the
+rest of this module, which the tuning rules and the Bode views import, needs numpy only).
 
 Winding number: g(s) = 1 + P2(-s) P1(s) along the imaginary axis, or along Re s = eps > 0
 when either model has imaginary-axis poles (an integrator: the indentation that leaves
@@ -22,7 +23,6 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from .models import Model
 
@@ -149,6 +149,8 @@ def chordal_nugap(m1: Model, m2: Model) -> tuple[float, float]:
         k[fresh] = chordal(m1.freqresp(w[fresh]), m2.freqresp(w[fresh]))
     best_k, best_w = float(k0), 0.0
     if k.size >= 3:
+        from scipy.optimize import minimize_scalar
+
         interior = np.flatnonzero((k[1:-1] >= k[:-2]) & (k[1:-1] >= k[2:])) + 1
         top = interior[np.argsort(k[interior])[::-1][:8]]
         for i in top:

@@ -39,7 +39,7 @@ import threading
 import time
 import traceback
 from collections.abc import Iterable
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
@@ -109,6 +109,7 @@ def map_jobs(fn: Any, items: list[Any], executor: Executor | Any | None = None,
     own = executor is None
     if own:
         import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
 
         methods = multiprocessing.get_all_start_methods()
         method = "forkserver" if "forkserver" in methods else "spawn"

@@ -24,6 +24,10 @@ arithmetic, constants as literals): numpy's per-call overhead (~1 µs per small 
 product) would dominate at order ≤ 4.  ``simulate`` is the vectorised equivalent (a lifted,
 block-wise state-space recursion in numpy); it agrees with a loop of ``step`` calls to
 rounding error (~1e-13 relative).
+
+scipy (the matrix exponential, the balancing, the root finder of ``ultimate``) is imported
+where it is used: the frequency-response functions, which the identification imports, need
+numpy only.
 """
 
 from __future__ import annotations
@@ -34,8 +38,6 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from scipy.linalg import expm, matrix_balance
-from scipy.optimize import brentq
 
 _BLOCK = 64  # block length of the lifted recursion in simulate()
 
@@ -152,6 +154,8 @@ def ultimate(num: Sequence[float], den: Sequence[float],
     if f[i + 1] == 0.0:
         wu = float(ws[i + 1])
     else:
+        from scipy.optimize import brentq
+
         wu = brentq(lambda x: float(phase(n, d, delay, x)) + math.pi, ws[i], ws[i + 1],
                     xtol=1e-14 * ws[i + 1], rtol=1e-15)
     return (1.0 / abs(complex(freqresp(n, d, delay, wu))), float(wu))
@@ -249,6 +253,8 @@ class LTIProcess:
         B = np.zeros(n)
         B[0] = 1.0
         C = b[1:] - a[1:] * d
+        from scipy.linalg import matrix_balance
+
         _, (scale, _perm) = matrix_balance(A, permute=False, separate=True)
         self.A = A * (1.0 / scale)[:, None] * scale[None, :]   # S^-1 A S
         self.B = B / scale
@@ -277,6 +283,8 @@ class LTIProcess:
         M = np.zeros((n + 1, n + 1))
         M[:n, :n] = self.A * theta
         M[:n, n] = self.B * theta
+        from scipy.linalg import expm
+
         E = expm(M)
         return E[:n, :n], E[:n, n]
 
