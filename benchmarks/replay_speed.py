@@ -8,9 +8,9 @@ CSV with its ``.meta.json``. Each repeat runs a fresh ``python -m plc_runtime.ap
 replay LOG --json OUT --no-bode`` (the four models, metrics, uncertainty, tunings) and
 takes its user + system CPU time (``RUSAGE_CHILDREN``).
 
-Byte-code: the children compile the modules once (the first run, reported apart) into a
-private cache (``PYTHONPYCACHEPREFIX``, whatever the caller's ``PYTHONDONTWRITEBYTECODE``),
-as an installed package does; the repeats read it.
+Byte-code: a first, unmeasured run compiles the modules into a private cache
+(``PYTHONPYCACHEPREFIX``, whatever the caller's ``PYTHONDONTWRITEBYTECODE``), which the
+measured runs read, as an installed package's are.
 
 Where the time goes (medians, each in fresh children like the replay): the interpreter
 (``python -c pass``), numpy, the scipy subpackages the replay calls into (``optimize``,
@@ -92,8 +92,8 @@ def heaviest_imports(cmd: list[str], env: dict[str, str], top: int = 8
 def breakdown(log: Path, out: Path, env: dict[str, str], repeats: int) -> dict[str, float]:
     """Medians: the interpreter, + numpy, + the scipy the replay uses, the replay's work."""
     py = sys.executable
-    probes = {"interpreter": [py, "-c", "pass"], "numpy": [py, "-c", "import numpy"],
-              "numpy+scipy": [py, "-c", "import numpy, " + ", ".join(SCIPY_USED)]}
+    probes = {"python_pass": [py, "-c", "pass"], "import_numpy": [py, "-c", "import numpy"],
+              "import_numpy_scipy": [py, "-c", "import numpy, " + ", ".join(SCIPY_USED)]}
     cpu: dict[str, list[float]] = {k: [] for k in (*probes, "replay_work")}
     for _ in range(repeats):
         for name, cmd in probes.items():
@@ -114,28 +114,27 @@ def main() -> int:
         env = child_env(Path(tmp) / "pycache")
         cmd = [sys.executable, "-m", "plc_runtime.apps.cli", "replay", str(log), "--json",
                str(Path(tmp) / "out.json"), "--no-bode"]
-        first, _ = cpu_of(cmd, env)  # compiles every module on the path into the cache
+        cpu_of(cmd, env)  # compiles every module on the path into the cache
         cpu = [cpu_of(cmd, env)[0] for _ in range(args.repeats)]
         parts = breakdown(log, Path(tmp) / "work.json", env, args.repeats)
         imports = heaviest_imports(cmd, env)
         result = json.loads((Path(tmp) / "out.json").read_text())
     med = statistics.median(cpu)
     print(f"softplc replay, 10,000 samples: CPU median {med:.3f} s (min {min(cpu):.3f}, "
-          f"max {max(cpu):.3f}; {args.repeats} runs; first run, compiling: {first:.3f} s); "
+          f"max {max(cpu):.3f}; {args.repeats} runs); "
           f"target <= {TARGET_S} s: {'met' if med <= TARGET_S else 'NOT met'}")
-    print(f"where it goes (CPU medians): interpreter {parts['interpreter']:.3f} s, numpy "
-          f"{parts['numpy'] - parts['interpreter']:.3f} s, scipy "
-          f"({', '.join(s.split('.')[1] for s in SCIPY_USED)}) "
-          f"{parts['numpy+scipy'] - parts['numpy']:.3f} s, the replay's work after its "
-          f"imports {parts['replay_work']:.3f} s; the floor of these imports alone "
-          f"{parts['numpy+scipy']:.3f} s")
+    py, np_, sp = (parts[k] for k in ("python_pass", "import_numpy", "import_numpy_scipy"))
+    print(f"where it goes (CPU medians): interpreter {py:.3f} s, numpy {np_ - py:.3f} s, "
+          f"scipy ({', '.join(s.split('.')[1] for s in SCIPY_USED)}) {sp - np_:.3f} s, the "
+          f"replay's work after its imports {parts['replay_work']:.3f} s; the floor of these "
+          f"imports alone {sp:.3f} s")
     print("heaviest top-level imports (wall, s): "
           + ", ".join(f"{name} {s:.3f}" for name, s in imports))
     print(f"best model: {result.get('best')}")
     if args.json:
         Path(args.json).write_text(json.dumps({
             "benchmark": "replay_speed", "samples": 10_000, "cpu_s": cpu, "median_s": med,
-            "first_run_s": first, "target_s": TARGET_S,
+            "target_s": TARGET_S,
             "breakdown_s": {k: round(v, 4) for k, v in parts.items()},
             "imports_s": dict(imports), "load_average": os.getloadavg()[0]}, indent=1) + "\n")
     return 0
