@@ -53,6 +53,12 @@ def _type_of(key: Key) -> str:
         return f"list of {key.section.title} mappings"
     if key.kind == "list" and key.item:
         return f"list of {key.item}"
+    if key.kind == "dict" and key.section is not None:
+        return f"mapping of name → {key.section.title} mapping"
+    if key.kind == "dict":
+        return f"mapping of name → {key.item or 'any'}"
+    if key.kind == "pair":
+        return "[low, high]"
     if key.kind in ("var", "number|var") and key.types:
         return f"{key.kind} ({'/'.join(key.types)})"
     return key.kind

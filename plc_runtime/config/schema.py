@@ -180,7 +180,8 @@ def check_var(v: Any, p: str, image_names: Container[str] | None, *,
 
 
 # --- declarations ------------------------------------------------------------------------
-KINDS = ("number", "integer", "bool", "string", "var", "number|var", "list", "mapping", "any")
+KINDS = ("number", "integer", "bool", "string", "var", "number|var", "pair", "list", "mapping",
+         "dict", "any")
 
 
 @dataclass(frozen=True)
@@ -189,8 +190,11 @@ class Key:
 
     ``kind``: number (finite float; int accepted), integer, bool, string (``choices``),
     var (a declared image variable, optionally of ``directions``/``types``), number|var,
-    list (``item``: the kind of each element, or ``section`` for a list of mappings;
-    ``min_items``), mapping (``section``: its declared keys; none = free-form), any.
+    pair (``[low, high]``: two finite numbers, as a tuple of floats; their order is the
+    caller's check), list (``item``: the kind of each element, or ``section`` for a list
+    of mappings; ``min_items``), mapping (``section``: its declared keys; none =
+    free-form), dict (a mapping from names the user chooses to values: ``item`` their
+    kind, or ``section`` for values that are mappings), any.
     A ``default`` of None with ``allow_none`` means "optional, no value".
     """
 
@@ -234,9 +238,37 @@ def _check_list(v: Any, p: str, key: Key, image: Any) -> list[Any]:
         return [key.section.check(x, key_path(p, i), image) for i, x in enumerate(v)]
     if key.item is None:
         return list(v)
-    sub = Key(key.name, key.item, directions=key.directions, types=key.types,
-              min=key.min, max=key.max, gt=key.gt, choices=key.choices)
+    sub = _item_key(key, key.item)
     return [_check_kind(key.item, x, key_path(p, i), sub, image) for i, x in enumerate(v)]
+
+
+def _item_key(key: Key, kind: str) -> Key:
+    """The Key an element of a list or a value of a dict is checked against."""
+    return Key(key.name, kind, directions=key.directions, types=key.types,
+               min=key.min, max=key.max, gt=key.gt, choices=key.choices)
+
+
+def _check_dict(v: Any, p: str, key: Key, image: Any) -> dict[str, Any]:
+    d = check_mapping(v, p)
+    if key.section is not None:
+        return {k: key.section.check(x, key_path(p, k), image) for k, x in d.items()}
+    if key.item is None:
+        return dict(d)
+    sub = _item_key(key, key.item)
+    return {k: _check_kind(key.item, x, key_path(p, k), sub, image) for k, x in d.items()}
+
+
+def check_pair(v: Any, p: str) -> tuple[float, float]:
+    """``[low, high]``: a list of two finite numbers (bool rejected), as floats."""
+    ok = (isinstance(v, list) and len(v) == 2
+          and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v))
+    try:
+        pair = (float(v[0]), float(v[1])) if ok else None
+    except OverflowError:  # an integer beyond the float range
+        pair = None
+    if pair is None or not all(math.isfinite(x) for x in pair):
+        raise fail(p, f"must be [low, high] (two finite numbers), got {show(v)}")
+    return pair
 
 
 def _check_kind(kind: str, v: Any, p: str, key: Key, image: Any) -> Any:
@@ -251,9 +283,11 @@ def _check_kind(kind: str, v: Any, p: str, key: Key, image: Any) -> Any:
         "number|var": lambda: (check_var(v, p, names, image=image, directions=key.directions,
                                          types=key.types) if isinstance(v, str) else
                                check_number(v, p, min=key.min, max=key.max, gt=key.gt)),
+        "pair": lambda: check_pair(v, p),
         "list": lambda: _check_list(v, p, key, image),
         "mapping": lambda: (key.section.check(v, p, image) if key.section is not None
                             else dict(check_mapping(v, p))),
+        "dict": lambda: _check_dict(v, p, key, image),
         "any": lambda: v,
     }
     return checks[kind]()
@@ -697,7 +731,7 @@ def load_config(path: str | os.PathLike[str]) -> Config:
 
 __all__ = ["REQUIRED", "MAX_ERROR_CHARS", "ConfigError", "show", "key_path", "fail",
            "check_mapping", "check_number", "check_int", "check_bool", "check_str",
-           "check_var", "KINDS", "Key", "Section", "declare", "declared_sections",
+           "check_var", "check_pair", "KINDS", "Key", "Section", "declare", "declared_sections",
            "check_keys", "get_float", "get_int", "get_bool", "get_str", "get_list",
            "get_dict", "get_var", "RuntimeConfig", "ProgramConfig", "DriverConfig",
            "WatchdogConfig", "TaskConfig", "Config", "MAX_INTERVAL_S", "MAX_DURATION_S",

@@ -47,29 +47,10 @@ from pathlib import Path
 from typing import Any
 
 from identification.can_protocol import data_file
-from plc_runtime.config.schema import (
-    check_keys,
-    fail,
-    get_bool,
-    get_dict,
-    get_float,
-    get_int,
-    get_list,
-    get_str,
-    key_path,
-)
+from plc_runtime.config.schema import REQUIRED, Key, Section, declare, fail, key_path
 from plc_runtime.io.can.bus import check_bus
-from plc_runtime.io.can.settings import SYSTEM_KEYS, parse_system
+from plc_runtime.io.can.settings import SYSTEM, parse_system
 
-DRIVER_KEYS = {"name", "bus", "system", "pdo", "sync", "heartbeat", "error_behaviour",
-               "at_stop", "sdo_timeout", "boot_timeout", "sensor_fault", "safe_on_fault",
-               "nodes"}
-NODE_KEYS = {"node_id", "eds", "dcf", "sdo_init", "inputs", "outputs"}
-SDO_INIT_KEYS = {"index", "sub", "value"}
-INPUT_KEYS = {"var", "channel", "scale", "timeout", "range"}
-OUTPUT_KEYS = {"var", "channel", "scale"}
-SCALE_KEYS = {"raw", "eng"}
-HEARTBEAT_KEYS = {"producer_ms", "timeout", "master_id", "master_ms", "consumer_ms"}
 #: 0x1029:1 values (CiA 301): the module's reaction to a communication error
 ERROR_BEHAVIOURS = {"pre_operational": 0, "no_change": 1, "stopped": 2}
 AT_STOP = {"stopped": "STOPPED", "pre_operational": "PRE-OPERATIONAL"}
@@ -86,6 +67,100 @@ CHANNEL_OBJECTS = {"inputs": {0x6401: "read analogue input 16-bit"},
 DEFAULT_EDS = "cia401_io.eds"
 INT16 = (-32768, 32767)
 MAX_CHANNELS = 4          # one PDO: 4 x INTEGER16
+
+
+SCALE = declare("driver canopen_io scale (also the canopen io-node)", Section("scale", (
+    Key("raw", "pair", [-32767, 32767], "[low, high] of the channel's INTEGER16 values, "
+        "within -32768 ... 32767"),
+    Key("eng", "pair", [-10.0, 10.0], "the engineering values [low, high] that raw maps to "
+        "(linearly, in the image variable's units)"),
+), doc="A channel's linear map between the CiA 401 raw INTEGER16 and engineering units."))
+
+CANOPEN_INPUT = declare("driver canopen_io.nodes[].inputs[]", Section("inputs[]", (
+    Key("var", "string", REQUIRED, "image variable (REAL input) the channel is latched into"),
+    Key("channel", "integer", REQUIRED, "analogue input: sub-index of 0x6401", min=1,
+        max=MAX_CHANNELS),
+    Key("scale", "mapping", {}, "see driver canopen_io scale", section=SCALE),
+    Key("timeout", "number", 0.5, "without a TPDO for this long the input is stale (value "
+        "held, sensor_fault true)", units="s", gt=0.0, max=3600.0),
+    Key("range", "pair", None, "[low, high] of plausible values in engineering units; a "
+        "value outside is counted implausible, not applied; default: any"),
+), doc="One analogue input channel of a module (TPDO1), into an image variable."))
+
+CANOPEN_OUTPUT = declare("driver canopen_io.nodes[].outputs[]", Section("outputs[]", (
+    Key("var", "string", REQUIRED, "image variable (REAL output) sent every scan; its safe "
+        "value becomes the channel's error value 0x6444"),
+    Key("channel", "integer", REQUIRED, "analogue output: sub-index of 0x6411", min=1,
+        max=MAX_CHANNELS),
+    Key("scale", "mapping", {}, "see driver canopen_io scale", section=SCALE),
+), doc="One analogue output channel of a module (RPDO1), from an image variable."))
+
+SDO_INIT = declare("driver canopen_io.nodes[].sdo_init[]", Section("sdo_init[]", (
+    Key("index", "integer", REQUIRED, "object index (0x1000 ... 0xFFFF), in the module's EDS",
+        min=0x1000, max=0xFFFF),
+    Key("sub", "integer", REQUIRED, "sub-index", min=0, max=255),
+    Key("value", "number", REQUIRED, "the value written (an integral number as an integer)"),
+), doc="A value written by SDO at commissioning, after a DCF's, read back."))
+
+NODE = declare("driver canopen_io.nodes[]", Section("nodes[]", (
+    Key("node_id", "integer", REQUIRED, "the module's CANopen node id", min=1, max=127),
+    Key("eds", "string", None, f"the module's EDS (relative to this file); default the "
+        f"shipped {DEFAULT_EDS}"),
+    Key("dcf", "string", None, "instead of eds: a DCF (the module's EDS with its configured "
+        "values), whose values are written at commissioning"),
+    Key("sdo_init", "list", [], "see driver canopen_io.nodes[].sdo_init[]",
+        section=SDO_INIT),
+    Key("inputs", "list", [], "see driver canopen_io.nodes[].inputs[]",
+        section=CANOPEN_INPUT),
+    Key("outputs", "list", [], "see driver canopen_io.nodes[].outputs[]",
+        section=CANOPEN_OUTPUT),
+), doc="One CiA 401 module: its node id, object dictionary and channels."))
+
+HEARTBEAT = declare("driver canopen_io.heartbeat", Section("heartbeat", (
+    Key("producer_ms", "integer", 100, "the modules' heartbeat period (0x1017, written by "
+        "SDO)", units="ms", min=1, max=65535),
+    Key("timeout", "number", None, "the master's consumer time for a module's heartbeat; "
+        "default 3.5 x producer_ms", units="s", gt=0.0, max=3600.0),
+    Key("master_id", "integer", 127, "the runtime's node id: its heartbeat is 0x700 + id, "
+        "sent by the scan; no module may have it", min=1, max=127),
+    Key("master_ms", "integer", None, "period of the runtime's heartbeat (at most one per "
+        "scan); default producer_ms", units="ms", min=1, max=65535),
+    Key("consumer_ms", "integer", None, "written to each module's 0x1016: the runtime's "
+        "heartbeat silent this long drives the outputs to their error values; longer than "
+        "master_ms and the scan period; default 3.5 x master_ms", units="ms", min=1,
+        max=65535),
+), doc="Heartbeats both ways: the modules' (watched by the master) and the runtime's "
+       "(watched by the modules)."))
+
+CANOPEN_IO = declare("driver canopen_io", Section("canopen_io", (
+    Key("name", "string", "canopen_io", "the driver's name in the diagnostics"),
+    Key("bus", "mapping", None, "see bus (with system: the system's bus)"),
+    Key("system", "mapping", None, "see driver can_io.system (also canopen_io)",
+        section=SYSTEM),
+    Key("pdo", "string", "configure", "configure: map the PDOs by SDO at start-up; "
+        "as_configured: read the module's own mapping by SDO (a module configured by a "
+        "tool)", choices=("configure", "as_configured")),
+    Key("sync", "bool", True, "produce SYNC every scan, after the outputs (synchronous "
+        "PDOs)"),
+    Key("heartbeat", "mapping", {}, "see driver canopen_io.heartbeat", section=HEARTBEAT,
+        allow_none=True),
+    Key("error_behaviour", "string", "pre_operational", "0x1029:1 written to each module: "
+        "its reaction to a communication error (the runtime's heartbeat lost)",
+        choices=tuple(ERROR_BEHAVIOURS)),
+    Key("at_stop", "string", "stopped", "NMT command to every module at the end of the run "
+        "(the modules apply their error values)", choices=tuple(AT_STOP)),
+    Key("sdo_timeout", "number", 1.0, "per SDO transfer at start-up", units="s", gt=0.0,
+        max=3600.0),
+    Key("boot_timeout", "number", 5.0, "how long open() keeps trying to commission a module "
+        "that does not answer (then it is retried in the background)", units="s", gt=0.0,
+        max=3600.0),
+    Key("sensor_fault", "string", "sensor_fault", "BOOL image input: true while any input "
+        "is stale or its module lost"),
+    Key("safe_on_fault", "bool", False, "send the outputs' declared safe values while "
+        "faulted"),
+    Key("nodes", "list", REQUIRED, "see driver canopen_io.nodes[] (at least one)",
+        section=NODE),
+), doc="CANopen CiA 401 I/O modules, the runtime as NMT master (docs/CANOPEN.md)."))
 
 
 @dataclass(frozen=True)
@@ -153,77 +228,69 @@ class CanopenSettings:
 def parse_canopen_io(params: Any, where: str = "canopen_io",
                      base: Path | None = None) -> CanopenSettings:
     """Check the driver's ``params``; ``base``: the configuration file's directory."""
-    check_keys(params, DRIVER_KEYS, where, required=("nodes",))
-    hb = get_dict(params, "heartbeat", where, {}) or {}
+    p = CANOPEN_IO.check(params, where)
     hw = key_path(where, "heartbeat")
-    check_keys(hb, HEARTBEAT_KEYS, hw)
-    producer = int(get_int(hb, "producer_ms", hw, 100, min=1, max=65535) or 100)
+    hb = p["heartbeat"] or HEARTBEAT.check({}, hw)
     nodes_where = key_path(where, "nodes")
-    nodes = [parse_node(n, key_path(nodes_where, i), base)
-             for i, n in enumerate(get_list(params, "nodes", where))]
+    nodes = [parse_node(n, key_path(nodes_where, i), base, checked=True)
+             for i, n in enumerate(p["nodes"])]
     if not nodes:
         raise fail(nodes_where, "at least one node is needed")
     ids = [n.node_id for n in nodes]
     if len(set(ids)) != len(ids):
         raise fail(nodes_where, f"node ids must be unique, got {ids}")
-    master_id = int(get_int(hb, "master_id", hw, 127, min=1, max=127) or 127)
+    producer, master_id = hb["producer_ms"], hb["master_id"]
     if master_id in ids:
         raise fail(key_path(hw, "master_id"), f"{master_id} is also a module's node_id: the "
                                               "runtime's heartbeat needs an id of its own")
-    master_ms = int(get_int(hb, "master_ms", hw, producer, min=1, max=65535) or producer)
-    consumer_ms = int(get_int(hb, "consumer_ms", hw, round(3.5 * master_ms), min=1,
-                              max=65535) or 1)
+    master_ms = producer if hb["master_ms"] is None else hb["master_ms"]
+    consumer_ms = round(3.5 * master_ms) if hb["consumer_ms"] is None else hb["consumer_ms"]
     if consumer_ms <= master_ms:
         raise fail(key_path(hw, "consumer_ms"), f"{consumer_ms} ms must be longer than the "
                                                 f"runtime's heartbeat period master_ms "
                                                 f"{master_ms} ms")
+    timeout = 3.5 * producer / 1000.0 if hb["timeout"] is None else hb["timeout"]
     return CanopenSettings(
-        name=str(get_str(params, "name", where, "canopen_io")),
-        bus=check_bus(get_dict(params, "bus", where, None), key_path(where, "bus")),
+        name=p["name"],
+        bus=check_bus(p["bus"], key_path(where, "bus")),
         system=parse_system(params, where),
-        configure_pdo=get_str(params, "pdo", where, "configure",
-                              choices=("configure", "as_configured")) == "configure",
-        sync=get_bool(params, "sync", where, True),
+        configure_pdo=p["pdo"] == "configure",
+        sync=p["sync"],
         producer_ms=producer,
-        heartbeat_timeout=float(get_float(hb, "timeout", hw, 3.5 * producer / 1000.0,
-                                          gt=0.0) or 0.35),
+        heartbeat_timeout=float(timeout),
         master_id=master_id, master_ms=master_ms, consumer_ms=consumer_ms,
-        error_behaviour=ERROR_BEHAVIOURS[get_str(params, "error_behaviour", where,
-                                                 "pre_operational",
-                                                 choices=tuple(ERROR_BEHAVIOURS))],
-        at_stop=AT_STOP[get_str(params, "at_stop", where, "stopped", choices=tuple(AT_STOP))],
-        sdo_timeout=float(get_float(params, "sdo_timeout", where, 1.0, gt=0.0) or 1.0),
-        boot_timeout=float(get_float(params, "boot_timeout", where, 5.0, gt=0.0) or 5.0),
-        sensor_fault=str(get_str(params, "sensor_fault", where, "sensor_fault")),
-        safe_on_fault=get_bool(params, "safe_on_fault", where, False),
+        error_behaviour=ERROR_BEHAVIOURS[p["error_behaviour"]],
+        at_stop=AT_STOP[p["at_stop"]],
+        sdo_timeout=p["sdo_timeout"],
+        boot_timeout=p["boot_timeout"],
+        sensor_fault=p["sensor_fault"],
+        safe_on_fault=p["safe_on_fault"],
         nodes=nodes,
     )
 
 
-def parse_node(d: Any, where: str, base: Path | None = None) -> NodeSpec:
-    check_keys(d, NODE_KEYS, where, required=("node_id",))
-    node_id = int(get_int(d, "node_id", where, min=1, max=127) or 1)
-    dcf = get_str(d, "dcf", where, None, allow_none=True)
-    if dcf is not None and d.get("eds") is not None:
+def parse_node(d: Any, where: str, base: Path | None = None, *,
+               checked: bool = False) -> NodeSpec:
+    """One ``nodes[]`` entry (``checked``: already validated against :data:`NODE`)."""
+    n = d if checked else NODE.check(d, where)
+    if n["dcf"] is not None and n["eds"] is not None:
         raise fail(key_path(where, "dcf"), "give eds or dcf, not both (a DCF is the "
                                            "module's EDS with its configured values)")
-    key = "dcf" if dcf is not None else "eds"
-    eds = resolve_eds(dcf if dcf is not None else get_str(d, "eds", where, None,
-                                                          allow_none=True),
-                      base, key_path(where, key))
-    ins = [_channel(c, key_path(key_path(where, "inputs"), i), INPUT_KEYS)
-           for i, c in enumerate(get_list(d, "inputs", where, []))]
-    outs = [_channel(c, key_path(key_path(where, "outputs"), i), OUTPUT_KEYS)
-            for i, c in enumerate(get_list(d, "outputs", where, []))]
+    key = "dcf" if n["dcf"] is not None else "eds"
+    eds = resolve_eds(n[key], base, key_path(where, key))
+    ins = [_channel(c, key_path(key_path(where, "inputs"), i))
+           for i, c in enumerate(n["inputs"])]
+    outs = [_channel(c, key_path(key_path(where, "outputs"), i))
+            for i, c in enumerate(n["outputs"])]
     for kind, chans in (("inputs", ins), ("outputs", outs)):
         nums = [c.channel for c in chans]
         if len(set(nums)) != len(nums):
             raise fail(key_path(where, kind), f"channels must be unique, got {nums}")
-    od = load_od(eds, node_id, key_path(where, key))
+    od = load_od(eds, n["node_id"], key_path(where, key))
     check_od(od, eds, ins, outs, key_path(where, key))
     init = [_sdo_init(e, key_path(key_path(where, "sdo_init"), i), od)
-            for i, e in enumerate(get_list(d, "sdo_init", where, []))]
-    return NodeSpec(node_id, eds, ins, outs, dcf=dcf is not None, sdo_init=init)
+            for i, e in enumerate(n["sdo_init"])]
+    return NodeSpec(n["node_id"], eds, ins, outs, dcf=n["dcf"] is not None, sdo_init=init)
 
 
 def load_od(path: Path, node_id: int, where: str) -> Any:
@@ -256,11 +323,8 @@ def check_od(od: Any, path: Path, ins: list[ChannelSpec], outs: list[ChannelSpec
         raise fail(where, f"{path.name} lacks " + ", ".join(missing))
 
 
-def _sdo_init(e: Any, where: str, od: Any) -> tuple[int, int, int | float]:
-    check_keys(e, SDO_INIT_KEYS, where, required=("index", "sub", "value"))
-    index = int(get_int(e, "index", where, min=0x1000, max=0xFFFF) or 0)
-    sub = int(get_int(e, "sub", where, min=0, max=255) or 0)
-    value = get_float(e, "value", where)
+def _sdo_init(e: dict[str, Any], where: str, od: Any) -> tuple[int, int, int | float]:
+    index, sub, value = e["index"], e["sub"], e["value"]
     from canopen.objectdictionary import ODVariable
 
     obj = od.get(index)
@@ -289,42 +353,33 @@ def resolve_eds(name: str | None, base: Path | None, where: str) -> Path:
     raise fail(where, f"EDS file {name!r} not found (looked for {candidate}){hint}")
 
 
-def _channel(d: Any, where: str, keys: set[str]) -> ChannelSpec:
-    check_keys(d, keys, where, required=("var", "channel"))
-    spec = ChannelSpec(str(get_str(d, "var", where)),
-                       int(get_int(d, "channel", where, min=1, max=MAX_CHANNELS) or 1),
-                       _scale(d, key_path(where, "scale")))
-    if "timeout" in keys:
-        spec.timeout = float(get_float(d, "timeout", where, 0.5, gt=0.0) or 0.5)
-    if "range" in d:
-        spec.plausible = _pair(d["range"], key_path(where, "range"))
+def _channel(d: dict[str, Any], where: str) -> ChannelSpec:
+    """An ``inputs[]`` / ``outputs[]`` entry, checked against its Section."""
+    spec = ChannelSpec(d["var"], d["channel"], to_scale(d["scale"], key_path(where, "scale")))
+    if "timeout" in d:
+        spec.timeout = d["timeout"]
+    if d.get("range") is not None:
+        low, high = d["range"]
+        if low > high:
+            raise fail(key_path(where, "range"), f"low must be <= high, got [{low:g}, "
+                                                 f"{high:g}]")
+        spec.plausible = (low, high)
     return spec
 
 
-def _scale(d: dict[str, Any], where: str) -> Scale:
-    s = d.get("scale")
-    if s is None:
-        return Scale()
-    check_keys(s, SCALE_KEYS, where)
-    raw = _pair(s.get("raw", [-32767, 32767]), key_path(where, "raw"))
-    eng = _pair(s.get("eng", [-10.0, 10.0]), key_path(where, "eng"))
+def to_scale(s: dict[str, Any], where: str) -> Scale:
+    """The Scale of a ``scale:`` mapping checked against :data:`SCALE`."""
+    raw, eng = s["raw"], s["eng"]
     if raw[0] == raw[1] or eng[0] == eng[1]:
         raise fail(where, "raw and eng must each span a non-empty interval")
     if not all(INT16[0] <= r <= INT16[1] for r in raw):
         raise fail(key_path(where, "raw"), f"must lie in the INTEGER16 range {list(INT16)}")
-    return Scale(raw, eng)
+    return Scale((float(raw[0]), float(raw[1])), (float(eng[0]), float(eng[1])))
 
 
-def _pair(v: Any, where: str) -> tuple[float, float]:
-    ok = (isinstance(v, list) and len(v) == 2
-          and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v))
-    if not ok or not all(math.isfinite(x) for x in v):
-        raise fail(where, f"expected [low, high] (two finite numbers), not {v!r}")
-    return float(v[0]), float(v[1])
-
-
-__all__ = ["DRIVER_KEYS", "NODE_KEYS", "INPUT_KEYS", "OUTPUT_KEYS", "SCALE_KEYS",
-           "HEARTBEAT_KEYS", "SDO_INIT_KEYS", "SYSTEM_KEYS", "DEFAULT_EDS", "INT16",
+__all__ = ["SCALE", "CANOPEN_INPUT", "CANOPEN_OUTPUT", "SDO_INIT", "NODE", "HEARTBEAT",
+           "CANOPEN_IO", "DEFAULT_EDS", "INT16",
            "MAX_CHANNELS", "ERROR_BEHAVIOURS", "AT_STOP", "REQUIRED_OBJECTS",
            "CHANNEL_OBJECTS", "Scale", "ChannelSpec", "NodeSpec", "CanopenSettings",
-           "parse_canopen_io", "parse_node", "resolve_eds", "load_od", "check_od"]
+           "parse_canopen_io", "parse_node", "to_scale", "resolve_eds", "load_od",
+           "check_od"]

@@ -59,27 +59,54 @@ from typing import Any
 
 import canopen
 
-from plc_runtime.config.schema import (
-    check_keys,
-    fail,
-    get_dict,
-    get_float,
-    get_int,
-    get_list,
-    get_str,
-    key_path,
-)
+from plc_runtime.config.schema import REQUIRED, Key, Section, declare, fail, key_path
 from plc_runtime.io.can.bus import ReceiveErrors, bus_kwargs, check_bus
 from plc_runtime.io.canopen.network import disconnect_quietly
-from plc_runtime.io.canopen.settings import INT16, MAX_CHANNELS, Scale, _scale, resolve_eds
+from plc_runtime.io.canopen.settings import (
+    DEFAULT_EDS,
+    INT16,
+    MAX_CHANNELS,
+    SCALE,
+    Scale,
+    resolve_eds,
+    to_scale,
+)
 
 AI, AO = 0x6401, 0x6411
 CONSUMER_HB, ERROR_BEHAVIOUR, AO_ERROR_MODE, AO_ERROR_VALUE = 0x1016, 0x1029, 0x6443, 0x6444
 EMCY_HEARTBEAT, EMCY_HARDWARE = 0x8130, 0x5000
 NMT_PRE_OPERATIONAL, NMT_STOPPED = 0x80, 0x02
 WATCH_S = 0.005
-SLAVE_KEYS = {"protocol", "bus", "node_id", "eds", "plant", "inputs", "outputs", "h",
-              "speedup", "seed", "duration"}
+SLAVE_INPUT = declare("io-node (protocol canopen) inputs[]", Section("inputs[]", (
+    Key("channel", "integer", REQUIRED, "analogue input: sub-index of 0x6401", min=1,
+        max=MAX_CHANNELS),
+    Key("output", "string", REQUIRED, "the plant output sent on this channel"),
+    Key("scale", "mapping", {}, "see driver canopen_io scale", section=SCALE),
+), doc="One analogue input channel of the module: a plant output."))
+SLAVE_OUTPUT = declare("io-node (protocol canopen) outputs[]", Section("outputs[]", (
+    Key("channel", "integer", REQUIRED, "analogue output: sub-index of 0x6411", min=1,
+        max=MAX_CHANNELS),
+    Key("scale", "mapping", {}, "see driver canopen_io scale", section=SCALE),
+), doc="The module's analogue output channel: the plant's input u."))
+SLAVE = declare("io-node (protocol canopen)", Section("io-node canopen", (
+    Key("protocol", "string", "canopen", "canopen: this CiA 401 module (dbc: see io-node)",
+        choices=("canopen",)),
+    Key("bus", "mapping", None, "see bus; a runtime's system gives its own"),
+    Key("node_id", "integer", REQUIRED, "the module's CANopen node id", min=1, max=127),
+    Key("eds", "string", None, f"the module's EDS (relative to this file); default the "
+        f"shipped {DEFAULT_EDS}"),
+    Key("plant", "mapping", None, "the simulated plant (see the plant section below)"),
+    Key("inputs", "list", None, "see io-node (protocol canopen) inputs[]; default the "
+        "plant's measured outputs on channels 1, 2, ...", section=SLAVE_INPUT),
+    Key("outputs", "list", None, "see io-node (protocol canopen) outputs[]; exactly one; "
+        "default [{channel: 1}]", section=SLAVE_OUTPUT),
+    Key("h", "number", 0.05, "plant step, in plant time", units="s", gt=0.0, max=10.0),
+    Key("speedup", "number", 1.0, "plant seconds per wall second", gt=0.0, max=1e4),
+    Key("seed", "integer", 0, "the plant's noise seed", min=0, max=2**32 - 1),
+    Key("duration", "number", None, "wall time to run; none: until SIGTERM/SIGINT",
+        units="s", gt=0.0, max=1e9),
+), doc="A simulated plant served as a CANopen CiA 401 module (`softplc io-node FILE` with "
+       "`protocol: canopen`); its fail-safe is configured by the master."))
 #: keys of the DBC I/O node that a CANopen module does not take, and why
 NOT_CANOPEN = {k: "a CANopen module has no command timeout of its own: the master configures "
                   "its heartbeat consumer (0x1016), error behaviour (0x1029) and output error "
@@ -104,18 +131,17 @@ class CanopenSlave:
         for key, why in NOT_CANOPEN.items():
             if isinstance(cfg, dict) and key in cfg:
                 raise fail(key_path(where, key), why)
-        check_keys(cfg, SLAVE_KEYS, where, required=("node_id",))
+        p = SLAVE.check(cfg, where)
         self.where = where
-        self.node_id = int(get_int(cfg, "node_id", where, min=1, max=127) or 1)
-        self.h = float(get_float(cfg, "h", where, 0.05, gt=0.0, max=10.0) or 0.05)
-        self.speedup = float(get_float(cfg, "speedup", where, 1.0, gt=0.0, max=1e4) or 1.0)
-        self.duration = get_float(cfg, "duration", where, None, gt=0.0, allow_none=True)
-        self.bus = check_bus(get_dict(cfg, "bus", where, None), key_path(where, "bus"))
-        self.eds = resolve_eds(get_str(cfg, "eds", where, None, allow_none=True), base,
-                               key_path(where, "eds"))
-        self.plant = plant if plant is not None else self._make_plant(cfg, where)
-        self.inputs = self._inputs(cfg, where)
-        self.outputs = self._outputs(cfg, where)
+        self.node_id = p["node_id"]
+        self.h = p["h"]
+        self.speedup = p["speedup"]
+        self.duration = p["duration"]
+        self.bus = check_bus(p["bus"], key_path(where, "bus"))
+        self.eds = resolve_eds(p["eds"], base, key_path(where, "eds"))
+        self.plant = plant if plant is not None else self._make_plant(p, where)
+        self.inputs = self._inputs(p["inputs"], where)
+        self.outputs = self._outputs(p["outputs"], where)
         self.network = network
         self._own_network = network is None
         self.counts: Counter[str] = Counter()
@@ -132,40 +158,40 @@ class CanopenSlave:
         self._hb_stop: threading.Event | None = None
         self.node: Any = None
 
-    def _make_plant(self, cfg: dict[str, Any], where: str) -> Any:
+    def _make_plant(self, p: dict[str, Any], where: str) -> Any:
         from plant_sim.factory import make_plant
 
         try:
-            return make_plant(cfg.get("plant", {}), self.h,
-                              get_int(cfg, "seed", where, 0, min=0, max=2**32 - 1),
+            return make_plant(p["plant"] or {}, self.h, p["seed"],
                               where=key_path(where, "plant"))
         except ValueError as exc:
             raise fail(key_path(where, "plant"), str(exc)) from exc
 
-    def _inputs(self, cfg: dict[str, Any], where: str) -> list[tuple[int, str, Scale]]:
+    def _inputs(self, given: list[dict[str, Any]] | None,
+                where: str) -> list[tuple[int, str, Scale]]:
         names = list(getattr(self.plant, "outputs", []))
-        default = [{"channel": i + 1, "output": n} for i, n in enumerate(names[:MAX_CHANNELS])]
+        iw = key_path(where, "inputs")
+        entries = given if given is not None else [
+            SLAVE_INPUT.check({"channel": i + 1, "output": n}, key_path(iw, i))
+            for i, n in enumerate(names[:MAX_CHANNELS])]
         out = []
-        for i, d in enumerate(get_list(cfg, "inputs", where, default)):
-            w = key_path(key_path(where, "inputs"), i)
-            check_keys(d, {"channel", "output", "scale"}, w, required=("channel", "output"))
-            name = str(get_str(d, "output", w))
-            if names and name not in names:
-                raise fail(key_path(w, "output"), f"the plant has no output {name!r} "
+        for i, d in enumerate(entries):
+            w = key_path(iw, i)
+            if names and d["output"] not in names:
+                raise fail(key_path(w, "output"), f"the plant has no output {d['output']!r} "
                                                   f"(it has {', '.join(names)})")
-            out.append((int(get_int(d, "channel", w, min=1, max=MAX_CHANNELS) or 1), name,
-                        _scale(d, key_path(w, "scale"))))
+            out.append((d["channel"], d["output"], to_scale(d["scale"], key_path(w, "scale"))))
         return out
 
-    def _outputs(self, cfg: dict[str, Any], where: str) -> list[tuple[int, Scale]]:
-        out = []
-        for i, d in enumerate(get_list(cfg, "outputs", where, [{"channel": 1}])):
-            w = key_path(key_path(where, "outputs"), i)
-            check_keys(d, {"channel", "scale"}, w, required=("channel",))
-            out.append((int(get_int(d, "channel", w, min=1, max=MAX_CHANNELS) or 1),
-                        _scale(d, key_path(w, "scale"))))
+    def _outputs(self, given: list[dict[str, Any]] | None,
+                 where: str) -> list[tuple[int, Scale]]:
+        ow = key_path(where, "outputs")
+        entries = given if given is not None else [SLAVE_OUTPUT.check({"channel": 1},
+                                                                      key_path(ow, 0))]
+        out = [(d["channel"], to_scale(d["scale"], key_path(key_path(ow, i), "scale")))
+               for i, d in enumerate(entries)]
         if len(out) != 1:
-            raise fail(key_path(where, "outputs"), "exactly one output (the plant's input u)")
+            raise fail(ow, "exactly one output (the plant's input u)")
         return out
 
     # --- CANopen side ---------------------------------------------------------------
@@ -435,5 +461,6 @@ class CanopenSlave:
 
 
 __all__ = ["AI", "AO", "CONSUMER_HB", "ERROR_BEHAVIOUR", "AO_ERROR_MODE", "AO_ERROR_VALUE",
-           "EMCY_HEARTBEAT", "EMCY_HARDWARE", "WATCH_S", "SLAVE_KEYS", "NOT_CANOPEN",
+           "EMCY_HEARTBEAT", "EMCY_HARDWARE", "WATCH_S", "SLAVE", "SLAVE_INPUT", "SLAVE_OUTPUT",
+           "NOT_CANOPEN",
            "CanopenSlave"]
