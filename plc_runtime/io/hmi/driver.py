@@ -34,13 +34,13 @@ from pathlib import Path
 from typing import Any
 
 from plc_runtime.config.schema import (
-    check_keys,
+    REQUIRED,
+    Key,
+    Section,
     check_mapping,
+    check_pair,
+    declare,
     fail,
-    get_dict,
-    get_float,
-    get_int,
-    get_str,
     key_path,
 )
 from plc_runtime.core.image import ProcessImage
@@ -332,14 +332,93 @@ def _read_line(stream: Any, timeout: float) -> str:
 
 
 # --- configuration -----------------------------------------------------------------------
-UNIT_KEYS = {"host", "publish_interval", "users", "web", "opcua", "loops", "writable",
-             "units", "audit_log", "audit_max_bytes", "audit_backups", "nice", "trend_s",
-             "start_timeout", "stale_s"}
+HMI_USER = declare("driver hmi.users", Section("users.NAME", (
+    Key("role", "string", "operator", "operator: read, write, call; viewer: read only",
+        choices=tuple(ROLES)),
+    Key("password_env", "string", None, "environment variable holding the password, read by "
+        "the server process (give this or password_hash)"),
+    Key("password_hash", "string", None, "a pbkdf2_sha256$... hash made with `python -m "
+        "plc_runtime.io.hmi.security` (give this or password_env)"),
+), doc="One user of both servers, under the user name; a password is never written into "
+       "the configuration."))
+
+HMI_WEB = declare("driver hmi.web", Section("web", (
+    Key("port", "integer", 8080, "TCP port of the web faceplate (on host)", min=1,
+        max=65535),
+    Key("token", "string", "auto", "the login token: auto (random, 192 bits, printed in the "
+        "URL at start), env:NAME (an environment variable, at least 16 characters) or null "
+        "(users only)", allow_none=True),
+), doc="The web faceplate; `web: true` = these defaults, `web: null` or `false` = off."))
+
+HMI_OPCUA = declare("driver hmi.opcua", Section("opcua", (
+    Key("port", "integer", 4840, "TCP port of the OPC UA server (on host)", min=1,
+        max=65535),
+    Key("anonymous", "any", False, "anonymous access: false (none) or read (browse, read, "
+        "subscribe; never write)"),
+    Key("pki", "string", None, "directory of the server's certificate and key (relative to "
+        "this file); default ~/.local/state/softplc/opcua"),
+), doc="The OPC UA server (Basic256Sha256 Sign & Encrypt); `opcua: true` = these defaults, "
+       "`opcua: null` or `false` = off."))
+
+HMI_LOOP = declare("driver hmi.loops", Section("loops.NAME", (
+    Key("program", "string", REQUIRED, "the program (by name) whose faceplate this loop is; "
+        "the entry may be just this name"),
+    Key("limits", "dict", {}, "faceplate field (K, Ti, Td, SP, ...) -> [min, max] an "
+        "operator may write, within the program's own ranges", item="pair"),
+), doc="One loop of the faceplate, under its name; default: every program with a "
+       "faceplate, under its own name."))
+
+HMI = declare("driver hmi", Section("hmi", (
+    Key("host", "string", "127.0.0.1", "address both servers bind to; anything wider: put "
+        "TLS in front (docs/HMI.md)"),
+    Key("publish_interval", "number", 0.05, "task time between snapshots to the servers",
+        units="s", gt=0.0, max=3600.0),
+    Key("web", "mapping", {}, "see driver hmi.web", section=HMI_WEB, allow_none=True),
+    Key("opcua", "mapping", {}, "see driver hmi.opcua", section=HMI_OPCUA, allow_none=True),
+    Key("users", "dict", {}, "user name -> see driver hmi.users", section=HMI_USER),
+    Key("units", "dict", {}, "image variable -> its engineering unit (OPC UA EUInformation, "
+        "UNECE codes: m, V, m3/s, ...)", item="string"),
+    Key("writable", "dict", {}, "the image whitelist: variable -> [min, max] an operator may "
+        "write (null for a BOOL); inputs are never writable", item="any"),
+    Key("loops", "dict", None, "loop name -> see driver hmi.loops; default every program "
+        "with a faceplate", section=HMI_LOOP),
+    Key("audit_log", "string", "hmi_audit.log", "every write attempt, one JSON line, mode "
+        "0600 (relative to runtime.out, else to this file); null: none", allow_none=True),
+    Key("audit_max_bytes", "integer", 10_000_000, "the audit log is rotated past this size",
+        units="bytes", min=4096),
+    Key("audit_backups", "integer", 5, "rotated audit logs kept (.1 the newest)", min=1,
+        max=1000),
+    Key("nice", "integer", 5, "niceness of the server process", min=0, max=19),
+    Key("stale_s", "number", 5.0, "without an update for this long the page says stale",
+        units="s", gt=0.0, max=86_400.0),
+    Key("trend_s", "number", 600.0, "task time kept for the page's trend", units="s",
+        gt=0.0, max=86_400.0),
+    Key("start_timeout", "number", 30.0, "wall time the server process has to report ready",
+        units="s", gt=0.0, max=3600.0),
+), doc="The operator servers, OPC UA and web faceplate, in a child process (docs/HMI.md)."))
+#: the declared keys of a ``type: hmi`` entry
+UNIT_KEYS = set(HMI.names)
+
+
+def _shorthands(params: Any, where: str) -> dict[str, Any]:
+    """``web``/``opcua``: true = the defaults, false = off (null); ``loops.NAME: program``
+    = ``{program: program}``."""
+    out = {k: v for k, v in check_mapping(params, where).items() if k not in ("type", "task")}
+    for key in ("web", "opcua"):
+        if out.get(key) is True:
+            out[key] = {}
+        elif out.get(key) is False:
+            out[key] = None
+    loops = out.get("loops")
+    if isinstance(loops, dict):
+        out["loops"] = {name: {"program": e} if isinstance(e, str) else e
+                        for name, e in loops.items()}
+    return out
 
 
 def make_hmi(params: dict[str, Any], where: str, build: Any) -> HmiDriver:
     """The ``hmi`` driver from its configuration entry (see docs/HMI.md)."""
-    check_keys(params, UNIT_KEYS | {"type", "task"}, where)
+    p = HMI.check(_shorthands(params, where), where)
     try:
         import aiohttp  # noqa: F401
         import asyncua  # noqa: F401
@@ -347,18 +426,13 @@ def make_hmi(params: dict[str, Any], where: str, build: Any) -> HmiDriver:
         raise fail(where, f"the hmi driver needs asyncua and aiohttp ({exc}); install "
                           "softplc-autotuner[hmi]") from None
     image: ProcessImage = build.image
-    host = get_str(params, "host", where, "127.0.0.1")
-    publish = get_float(params, "publish_interval", where, 0.05, gt=0.0)
-    units = get_dict(params, "units", where, {})
-    for var, unit in units.items():
+    units = p["units"]
+    for var in units:
         if var not in image:
             raise fail(key_path(key_path(where, "units"), var), "not a declared image variable")
-        if not isinstance(unit, str):
-            raise fail(key_path(key_path(where, "units"), var), "must be a unit string")
 
-    users = _parse_users(params, where)
-    web = _parse_server(params, "web", where, 8080)
-    opcua = _parse_server(params, "opcua", where, 4840)
+    users = _parse_users(p["users"], where)
+    web, opcua = p["web"], p["opcua"]
     if web is None and opcua is None:
         raise fail(where, "neither web nor opcua is enabled")
     if web is not None:
@@ -366,34 +440,42 @@ def make_hmi(params: dict[str, Any], where: str, build: Any) -> HmiDriver:
     if opcua is not None:
         _check_opcua(opcua, key_path(where, "opcua"), bool(users), build)
 
-    loops = _parse_loops(params, where, build)
-    whitelist = _parse_writable(params, where, image)
+    loops = _parse_loops(p["loops"], where, build)
+    whitelist = _parse_writable(p["writable"], where, image)
+    publish = p["publish_interval"]
+    server_config = {
+        "host": p["host"], "web": web, "opcua": opcua,
+        "users": [u.__dict__ for u in users], "image": _image_fields(image, whitelist, units),
+        "units": units, "loops": {n: {"bindings": b} for n, (_, b) in loops.items()},
+        "audit_log": _audit_path(p["audit_log"], build),
+        **{k: p[k] for k in ("audit_max_bytes", "audit_backups", "nice", "stale_s",
+                             "trend_s")},
+        "poll_s": min(max(publish, 0.02), 0.1)}
+    return HmiDriver(server_config, {n: fp for n, (fp, _) in loops.items()}, whitelist,
+                     publish, p["start_timeout"])
+
+
+def _audit_path(audit: str | None, build: Any) -> str | None:
+    """The audit log: relative to runtime.out, else to the configuration file."""
+    if not audit:
+        return None
+    path = Path(audit)
     out = getattr(build.runtime, "out", None)
-    audit = get_str(params, "audit_log", where, "hmi_audit.log", allow_none=True)
-    audit_path = None
-    if audit:
-        p = Path(audit)
-        audit_path = str(p if p.is_absolute() else (Path(out) / p if out else build.resolve(audit)))
-    image_fields = []
+    return str(path if path.is_absolute() else
+               (Path(out) / path if out else build.resolve(audit)))
+
+
+def _image_fields(image: ProcessImage, whitelist: dict[str, FieldSpec],
+                  units: dict[str, str]) -> list[dict[str, Any]]:
+    """Every image variable as the servers show it: type, direction, unit, writable range."""
+    fields = []
     for name in image.names():
         decl = image.declaration(name)
         wl = whitelist.get(name)
-        image_fields.append({"name": name, "type": decl.type, "direction": decl.direction,
-                             "unit": units.get(name, ""), "writable": wl is not None,
-                             "range": list(wl.range) if wl is not None and wl.range else None})
-    server_config = {
-        "host": host, "web": web, "opcua": opcua,
-        "users": [u.__dict__ for u in users], "image": image_fields, "units": units,
-        "loops": {n: {"bindings": b} for n, (_, b) in loops.items()},
-        "audit_log": audit_path,
-        "audit_max_bytes": get_int(params, "audit_max_bytes", where, 10_000_000, min=4096),
-        "audit_backups": get_int(params, "audit_backups", where, 5, min=1),
-        "nice": get_int(params, "nice", where, 5, min=0),
-        "stale_s": get_float(params, "stale_s", where, 5.0, gt=0.0),
-        "trend_s": get_float(params, "trend_s", where, 600.0, gt=0.0),
-        "poll_s": min(max(publish, 0.02), 0.1)}
-    return HmiDriver(server_config, {n: fp for n, (fp, _) in loops.items()}, whitelist,
-                     publish, get_float(params, "start_timeout", where, 30.0, gt=0.0))
+        fields.append({"name": name, "type": decl.type, "direction": decl.direction,
+                       "unit": units.get(name, ""), "writable": wl is not None,
+                       "range": list(wl.range) if wl is not None and wl.range else None})
+    return fields
 
 
 def _set_web_token(web: dict[str, Any], tw: str, has_users: bool) -> None:
@@ -432,92 +514,63 @@ def _check_opcua(opcua: dict[str, Any], ow: str, has_users: bool, build: Any) ->
         opcua["pki"] = str(build.resolve(str(pki)))
 
 
-def _parse_users(params: dict[str, Any], where: str) -> list[UserEntry]:
+def _parse_users(raw: dict[str, dict[str, Any]], where: str) -> list[UserEntry]:
     uw = key_path(where, "users")
-    raw = get_dict(params, "users", where, {})
     users = []
     for name, entry in raw.items():
         ew = key_path(uw, name)
-        check_mapping(entry, ew)
-        check_keys(entry, {"role", "password_env", "password_hash"}, ew)
-        role = get_str(entry, "role", ew, "operator", choices=ROLES)
-        env = get_str(entry, "password_env", ew, None, allow_none=True)
-        phash = get_str(entry, "password_hash", ew, None, allow_none=True)
+        env, phash = entry["password_env"], entry["password_hash"]
         if (env is None) == (phash is None):
             raise fail(ew, "needs exactly one of password_env (an environment variable) or "
                            "password_hash (python -m plc_runtime.io.hmi.security)")
         if phash is not None and not phash.startswith("pbkdf2_sha256$"):
             raise fail(key_path(ew, "password_hash"), "must be a pbkdf2_sha256$... hash "
                                                       "(python -m plc_runtime.io.hmi.security)")
-        users.append(UserEntry(str(name), role, phash, env))
+        users.append(UserEntry(str(name), entry["role"], phash, env))
     return users
 
 
-def _parse_server(params: dict[str, Any], key: str, where: str,
-                  default_port: int) -> dict[str, Any] | None:
-    if key not in params:
-        return {"port": default_port}
-    sw = key_path(where, key)
-    raw = params[key]
-    if raw is None or raw is False:
-        return None
-    if raw is True:
-        raw = {}
-    check_mapping(raw, sw)
-    allowed = {"port", "token"} if key == "web" else {"port", "anonymous", "pki"}
-    check_keys(raw, allowed, sw)
-    out = dict(raw)
-    out["port"] = get_int(raw, "port", sw, default_port, min=1)
-    if out["port"] > 65535:
-        raise fail(key_path(sw, "port"), "must be <= 65535")
-    if key == "opcua":
-        out["anonymous"] = raw.get("anonymous", False)
-    return out
-
-
-def _parse_loops(params: dict[str, Any], where: str,
+def _parse_loops(raw: dict[str, dict[str, Any]] | None, where: str,
                  build: Any) -> dict[str, tuple[Faceplate, dict[str, str]]]:
     programs = build.extras.get("programs", {})
     lw = key_path(where, "loops")
-    raw = get_dict(params, "loops", where, None)
     if raw is None:  # every program with a faceplate, under its own name
-        raw = {name: {"program": name} for name, p in programs.items()
+        raw = {name: {"program": name, "limits": {}} for name, p in programs.items()
                if isinstance(p, Faceplate)}
     out: dict[str, tuple[Faceplate, dict[str, str]]] = {}
     for loop, entry in raw.items():
         ew = key_path(lw, loop)
-        if isinstance(entry, str):
-            entry = {"program": entry}
-        check_mapping(entry, ew)
-        check_keys(entry, {"program", "limits"}, ew, required={"program"})
         prog = programs.get(entry["program"])
         if prog is None:
             raise fail(key_path(ew, "program"), f"no program named {entry['program']!r} "
                                                 f"(programs: {', '.join(programs) or 'none'})")
         if not isinstance(prog, Faceplate):
             raise fail(key_path(ew, "program"), f"program {entry['program']!r} has no faceplate")
-        limits = get_dict(entry, "limits", ew, {})
-        for field_name, rng in limits.items():
-            rw = key_path(key_path(ew, "limits"), field_name)
-            if not (isinstance(rng, list) and len(rng) == 2
-                    and all(isinstance(v, (int, float)) for v in rng) and rng[0] <= rng[1]):
-                raise fail(rw, "must be [min, max] with min <= max")
-        setter = getattr(prog, "set_faceplate_limits", None)
-        if limits:
-            if setter is None:
-                raise fail(key_path(ew, "limits"), "this program's ranges are fixed")
-            reason = setter({k: (float(a), float(b)) for k, (a, b) in limits.items()})
-            if reason:
-                raise fail(key_path(ew, "limits"), reason)
+        _set_limits(prog, entry["limits"], key_path(ew, "limits"))
         bindings: dict[str, str] = getattr(prog, "faceplate_bindings", dict)()
         out[str(loop)] = (prog, bindings)
     return out
 
 
-def _parse_writable(params: dict[str, Any], where: str,
+def _set_limits(prog: Faceplate, limits: dict[str, tuple[float, float]], where: str) -> None:
+    """An operator's ranges for ``prog``'s faceplate fields (each [min, max])."""
+    for field_name, (low, high) in limits.items():
+        if low > high:
+            raise fail(key_path(where, field_name), "must be [min, max] with min <= max")
+    if not limits:
+        return
+    setter = getattr(prog, "set_faceplate_limits", None)
+    if setter is None:
+        raise fail(where, "this program's ranges are fixed")
+    reason = setter(dict(limits))
+    if reason:
+        raise fail(where, reason)
+
+
+def _parse_writable(raw: dict[str, Any], where: str,
                     image: ProcessImage) -> dict[str, FieldSpec]:
+    """The image whitelist: each variable declared, not an input, with a range by type."""
     ww = key_path(where, "writable")
-    raw = get_dict(params, "writable", where, {})
     out = {}
     for var, rng in raw.items():
         vw = key_path(ww, var)
@@ -531,13 +584,13 @@ def _parse_writable(params: dict[str, Any], where: str,
                 raise fail(vw, "a BOOL takes no range (null)")
             out[var] = FieldSpec(var, "BOOL", writable=True)
             continue
-        if not (isinstance(rng, list) and len(rng) == 2
-                and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in rng)
-                and rng[0] <= rng[1]):
+        low, high = check_pair(rng, vw)
+        if low > high:
             raise fail(vw, "must be [min, max] with min <= max (a numeric variable's range)")
-        out[var] = FieldSpec(var, decl.type, writable=True, range=(float(rng[0]), float(rng[1])))
+        out[var] = FieldSpec(var, decl.type, writable=True, range=(low, high))
     return out
 
 
 __all__ = ["SNAP_BYTES", "INFO_BYTES", "MAX_COMMANDS_PER_SCAN", "finite_or_none",
-           "json_clean", "HmiDriver", "UNIT_KEYS", "make_hmi"]
+           "json_clean", "HmiDriver", "HMI", "HMI_USER", "HMI_WEB", "HMI_OPCUA", "HMI_LOOP",
+           "UNIT_KEYS", "make_hmi"]
