@@ -56,7 +56,7 @@ def _type_of(key: Key) -> str:
     if key.kind == "dict" and key.section is not None:
         return f"mapping of name → {key.section.title} mapping"
     if key.kind == "dict":
-        return f"mapping of name → {key.item or 'any'}"
+        return f"mapping of name → {_type_of(Key('', key.item or 'any'))}"
     if key.kind == "pair":
         return "[low, high]"
     if key.kind in ("var", "number|var") and key.types:
@@ -140,8 +140,10 @@ def _undeclared(kind: str, table: dict[str, str], sections: dict[str, Section]) 
     return lines
 
 
-#: Modules that declare sections besides the built-in types' own (the bus, the io-node).
-DECLARING_MODULES = ("plc_runtime.io.can.bus", "plc_runtime.io.can.node")
+#: Modules that declare sections besides the built-in types' own (the bus, the io-nodes,
+#: a program's ``log:``).
+DECLARING_MODULES = ("plc_runtime.io.can.bus", "plc_runtime.io.can.node",
+                     "plc_runtime.io.canopen.slave", "plc_runtime.io.can.recorder")
 #: The sections of plc_runtime.config.schema, in the order the reference lists them.
 SCHEMA_SECTIONS = ("runtime", "image[]", "tasks[].watchdog", "tasks[]", "top level", "io[]",
                    "tasks[].programs[]")

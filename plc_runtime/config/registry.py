@@ -6,9 +6,9 @@ Factory signature (programs and drivers alike)::
 
 ``params`` is the configuration entry without its ``type`` key (and, for drivers, without
 ``task``); ``where`` is its key path for errors, e.g. ``demo.yaml:tasks[0].programs[1]``.
-The factory validates its own parameters with the helpers of ``plc_runtime.config.schema``
-(``check_keys``, ``get_float``, ``get_var``...) and raises ``ConfigError`` naming
-``where`` + key and the reason.  It must not start anything (no threads, sockets, files
+The factory validates its own parameters against the ``Section`` its type declares
+(``plc_runtime.config.schema.declare``; docs/CONFIGURATION.md is generated from the
+declarations) and raises ``ConfigError`` naming ``where`` + key and the reason.  It must not start anything (no threads, sockets, files
 opened for writing): that belongs in ``IODriver.open`` / the first scan, so an invalid
 configuration never starts anything.  A two-argument factory ``(params, where)`` is
 accepted too (as in the first version of docs/ARCHITECTURE.md).

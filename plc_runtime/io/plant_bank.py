@@ -45,11 +45,14 @@ PLANT = Section("plant_bank plant", (
         allow_none=True),
 ), doc="One process of a plant_bank; num, den and delay may come from defaults.")
 
+DEFAULTS = Section("plant_bank defaults", tuple(PLANT.key(k) for k in ("num", "den", "delay")),
+                   doc="num, den and delay for every plant of the bank that does not set them.")
+
 PLANT_BANK_PARAMS = declare("driver plant_bank", Section("plant_bank", (
     Key("plants", "list", REQUIRED, "one mapping per process (see plant_bank plant)",
         min_items=1),
-    Key("defaults", "mapping", None, "num, den, delay for every plant that does not set them",
-        allow_none=True),
+    Key("defaults", "mapping", None, "num, den, delay for every plant that does not set them "
+        "(see plant_bank plant)", section=DEFAULTS, allow_none=True),
     Key("h", "number", None, "plant step; default the task interval", units="s", gt=0.0,
         allow_none=True),
     Key("noise_sigma", "number", 0.0, "measurement noise standard deviation", min=0.0),
@@ -111,11 +114,7 @@ class PlantBankDriver(IODriver):
 
 
 def _plants(p: dict[str, Any], where: str, image: Any) -> list[dict[str, Any]]:
-    defaults = p.get("defaults") or {}
-    dw = key_path(where, "defaults")
-    for key in defaults:
-        if key not in ("num", "den", "delay"):
-            raise fail(key_path(dw, key), "not a default a plant can take (num, den, delay)")
+    defaults = {k: v for k, v in (p["defaults"] or {}).items() if v is not None}
     plants = []
     pw = key_path(where, "plants")
     for i, entry in enumerate(p["plants"]):

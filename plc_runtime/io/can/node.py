@@ -52,6 +52,13 @@ SENSOR_MESSAGES = ("IO_AI1", "IO_AI2")
 ERROR_PREFIX = "softplc io-node: error: "
 
 
+NODE_RECONNECT = declare("io-node reconnect", Section("reconnect", (
+    Key("initial", "number", 0.1, "first wait before reopening a lost bus", units="s",
+        gt=0.0, max=3600.0),
+    Key("max", "number", 2.0, "longest wait (the wait doubles up to it)", units="s", gt=0.0,
+        max=3600.0),
+), doc="The DBC io-node reopening a bus that could not be opened or was lost."))
+
 IO_NODE = declare("io-node (softplc io-node, protocol dbc)", Section("io-node", (
     Key("protocol", "string", "dbc", "dbc: this node (DBC frames); canopen: a CiA 401 module "
         "(plc_runtime.io.canopen.slave)", choices=("dbc", "canopen")),
@@ -74,9 +81,7 @@ IO_NODE = declare("io-node (softplc io-node, protocol dbc)", Section("io-node", 
     Key("duration", "number", None, "wall time to run; none: until SIGTERM/SIGINT",
         units="s", gt=0.0, max=1e9),
     Key("dbc", "string", None, "the DBC (relative to this file); default the shipped one"),
-    Key("reconnect", "mapping", {}, "reopening a lost bus", section=Section("reconnect", (
-        Key("initial", "number", 0.1, "first wait", units="s", gt=0.0, max=3600.0),
-        Key("max", "number", 2.0, "longest wait", units="s", gt=0.0, max=3600.0))),
+    Key("reconnect", "mapping", {}, "see io-node reconnect", section=NODE_RECONNECT,
         allow_none=True),
 ), doc="A simulated plant served as a CAN I/O module (`softplc io-node FILE`)."))
 NODE_KEYS = set(IO_NODE.names)

@@ -48,6 +48,7 @@ from typing import Any
 
 import can
 
+from plc_runtime.config.schema import Key, Section, check_mapping, declare, fail, key_path
 from plc_runtime.io.can.bus import ManagedBus, bus_kwargs, registered_bus
 from plc_runtime.io.can.codec import (
     EVENT_CODE,
@@ -442,23 +443,27 @@ def make_recorder(path: str | Path | None = "experiment.blf", *, process: bool =
     return ExperimentRecorder(path, **kwargs)
 
 
-LOG_KEYS = {"file", "bus"}
+LOG = declare("log (autotune_session, mapping form)", Section("log", (
+    Key("file", "string", "experiment.blf", "the CAN log of the experiment (BLF, in "
+        "runtime.out); null: none", allow_none=True),
+    Key("bus", "any", False, "false: the file only; true: also publish the experiment frames "
+        "on the bus of the run's CAN driver; a mapping (see bus): on that bus"),
+), doc="A program's `log:` as a mapping; `log: NAME` is `{file: NAME}`, `log: null` no "
+       "CAN log."))
+LOG_KEYS = set(LOG.names)
 
 
 def parse_log_option(value: Any, where: str) -> tuple[str | None, bool | dict[str, Any]]:
-    """A program's ``log:``: a file name (or null: no CAN log) or a mapping
-    ``{file: experiment.blf, bus: true | {interface: ..., channel: ...}}``.  ``bus: true``
-    publishes the experiment frames on the bus of the run's ``can_io`` driver as well as
-    to the file, a mapping on that bus.  Returns (file, bus); raises ConfigError."""
-    from plc_runtime.config.schema import check_keys, fail, get_dict, get_str, key_path
-
+    """A program's ``log:``: a file name (or null: no CAN log) or a mapping checked
+    against :data:`LOG`.  ``bus: true`` publishes the experiment frames on the bus of the
+    run's ``can_io`` driver as well as to the file, a mapping on that bus.  Returns
+    (file, bus); raises ConfigError."""
     if value is None or isinstance(value, str):
         return value, False
-    check_keys(value, LOG_KEYS, where)
-    name = get_str(value, "file", where, "experiment.blf", allow_none=True)
-    bus = value.get("bus", False)
+    p = LOG.check(value, where)
+    name, bus = p["file"], p["bus"]
     if not isinstance(bus, bool):
-        bus = get_dict(value, "bus", where)
+        bus = dict(check_mapping(bus, key_path(where, "bus")))
         bus_kwargs(bus)
     if bus is not False and name is None:
         raise fail(key_path(where, "file"), "bus publishing needs the file too (null: no log)")
@@ -582,5 +587,5 @@ if __name__ == "__main__":
 
 
 __all__ = ["ACTIVE_PHASES", "DIRECTION_CODE", "ExperimentRecorder", "ProcessRecorder",
-           "make_recorder", "LOG_KEYS", "parse_log_option", "session_recorder",
+           "make_recorder", "LOG", "LOG_KEYS", "parse_log_option", "session_recorder",
            "latency_probe", "ExperimentTap"]

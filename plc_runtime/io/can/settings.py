@@ -98,21 +98,22 @@ RECONNECT = declare("driver can_io.reconnect", Section("reconnect", (
         max=3600.0),
 ), doc="Reopening a bus that could not be opened or was lost."))
 
-DOWNLOAD_RANGES = Section("downloads.ranges", tuple(
+DOWNLOAD_RANGES = declare("driver can_io.downloads.ranges", Section("downloads.ranges", tuple(
     Key(k, "any", None, f"[low, high] accepted for {k} (default {list(DEFAULT_RANGES[k])})")
-    for k in DEFAULT_RANGES))
-DOWNLOAD_IMAGE = Section("downloads.image", tuple(
+    for k in DEFAULT_RANGES), doc="The range a downloaded parameter must lie in."))
+DOWNLOAD_IMAGE = declare("driver can_io.downloads.image", Section("downloads.image", tuple(
     Key(k, "string", None, f"image variable that receives {what}") for k, what in (
         ("K", "K"), ("Ti", "Ti"), ("Td", "Td"), ("b", "b"), ("MODE", "the mode request"),
-        ("new", "true for the scan a download arrived"))))
+        ("new", "true for the scan a download arrived"))),
+    doc="Where an accepted download is written in the image (absent: not written)."))
 
 DOWNLOADS = declare("driver can_io.downloads", Section("downloads", (
     Key("allowed_nodes", "list", [], "node ids whose TUNE_DOWNLOAD frames are accepted",
         item="integer", min=0, max=15),
     Key("allow_mode", "bool", False, "a download may also change the PID's mode"),
-    Key("ranges", "mapping", {}, "K, Ti, Td, b -> [low, high] accepted",
+    Key("ranges", "mapping", {}, "see driver can_io.downloads.ranges",
         section=DOWNLOAD_RANGES, allow_none=True),
-    Key("image", "mapping", {}, "K, Ti, Td, b, MODE, new -> image variable",
+    Key("image", "mapping", {}, "see driver can_io.downloads.image",
         section=DOWNLOAD_IMAGE, allow_none=True),
 ), doc="Parameter downloads from a tool on the bus (TUNE_DOWNLOAD), checked and ranged."))
 

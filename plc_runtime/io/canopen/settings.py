@@ -35,8 +35,11 @@ an EDS, or one without the objects the configuration needs (identity 0x1000/0x10
 heartbeat 0x1016/0x1017, error behaviour 0x1029, 0x6401 / 0x6411 / 0x6443 / 0x6444 for
 the configured channels, the PDO objects), is a configuration error naming the file.
 
-Every nested key is checked (``plc_runtime.config.schema`` helpers): one ConfigError line
-naming the key path.
+Every key, nested ones too, is declared once here as a ``plc_runtime.config.schema``
+Section (docs/CONFIGURATION.md is generated from them; the simulated module's are in
+``plc_runtime.io.canopen.slave``) and checked against it; the relations between keys
+(unique node ids and channels, eds or dcf, the heartbeat periods, a scale's span) are
+checked after.  Every problem is one ConfigError line naming the key path.
 """
 
 from __future__ import annotations
@@ -160,7 +163,8 @@ CANOPEN_IO = declare("driver canopen_io", Section("canopen_io", (
         "faulted"),
     Key("nodes", "list", REQUIRED, "see driver canopen_io.nodes[] (at least one)",
         section=NODE),
-), doc="CANopen CiA 401 I/O modules, the runtime as NMT master (docs/CANOPEN.md)."))
+), doc="CANopen CiA 401 I/O modules, the runtime as NMT master (module docstring of "
+       "plc_runtime.io.canopen.driver)."))
 
 
 @dataclass(frozen=True)
