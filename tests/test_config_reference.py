@@ -39,3 +39,21 @@ def test_the_plant_declarations_match_the_plant_check():
     for kind, names in _TYPE_KEYS.items():
         assert {k.name for k in TYPE_KEYS_DECLARED[kind]} == names
     assert "### plant type `double_tank`" in render()
+
+
+def test_every_builtin_driver_declares_its_keys_and_every_key_has_a_meaning():
+    from plc_runtime.config.reference import load_declarations
+    from plc_runtime.config.registry import BUILTIN_DRIVERS
+
+    sections = load_declarations()
+    for name in BUILTIN_DRIVERS:
+        assert f"driver {name}" in sections, f"driver {name} validates its keys by hand"
+    for title, section in sections.items():
+        for key in section.keys:
+            assert key.doc.strip(), f"{title}.{key.name} has no meaning in the reference"
+    text = render()
+    assert "`canopen_io`: validated by" not in text and "`hmi`: validated by" not in text
+    for heading in ("## driver canopen_io.heartbeat", "## driver canopen_io.nodes[].inputs[]",
+                    "## driver hmi.users", "## driver hmi.web", "## io-node (protocol canopen)",
+                    "## log (autotune_session, mapping form)"):
+        assert heading in text

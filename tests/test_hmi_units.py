@@ -186,11 +186,32 @@ def _config_with(change):
     (lambda h: h["loops"]["lower_tank"]["limits"].update(Kp=[1, 2]),
      "io[1].loops.lower_tank.limits: no limit for Kp"),
     (lambda h: h.update(units={"nope": "m"}), "io[1].units.nope: not a declared"),
+    (lambda h: h["web"].update(prot=8081), "io[1].web.prot: unknown key (allowed: port, token)"),
+    (lambda h: h["opcua"].update(port=70000), "io[1].opcua.port: must be <= 65535"),
+    (lambda h: h["users"]["operator"].update(role="admin"),
+     "io[1].users.operator.role: must be one of operator, viewer"),
+    (lambda h: h.update(writable={"pump": [1, 0]}), "io[1].writable.pump: must be [min, max]"),
+    (lambda h: h["loops"]["lower_tank"]["limits"].update(K=[5, 1]),
+     "io[1].loops.lower_tank.limits.K: must be [min, max] with min <= max"),
+    (lambda h: h.update(loops={"x": {"limits": {}}}), "io[1].loops.x.program: missing required"),
+    (lambda h: h.update(nice=40), "io[1].nice: must be <= 19"),
+    (lambda h: h.update(web=False, opcua=None), "io[1]: neither web nor opcua is enabled"),
 ])
 def test_configuration_errors_name_the_key(change, message):
     with pytest.raises(ConfigError, match=None) as err:
         _config_with(change)
     assert message in str(err.value)
+
+
+def test_shorthands_web_true_opcua_false_and_a_loop_by_program_name():
+    def change(h):
+        h.update(web=True, opcua=False, loops={"tank": "autotune_session"})
+
+    hmi = next(d for t in _config_with(change).tasks for d in t.drivers
+               if isinstance(d, HmiDriver))
+    assert hmi.server_config["opcua"] is None
+    assert hmi.server_config["web"]["port"] == 8080 and hmi.server_config["web"]["token"]
+    assert list(hmi.loops) == ["tank"]
 
 
 def _no_constant(name):

@@ -59,7 +59,15 @@ from typing import Any
 
 import canopen
 
-from plc_runtime.config.schema import REQUIRED, Key, Section, declare, fail, key_path
+from plc_runtime.config.schema import (
+    REQUIRED,
+    ConfigError,
+    Key,
+    Section,
+    declare,
+    fail,
+    key_path,
+)
 from plc_runtime.io.can.bus import ReceiveErrors, bus_kwargs, check_bus
 from plc_runtime.io.canopen.network import disconnect_quietly
 from plc_runtime.io.canopen.settings import (
@@ -164,8 +172,9 @@ class CanopenSlave:
         try:
             return make_plant(p["plant"] or {}, self.h, p["seed"],
                               where=key_path(where, "plant"))
-        except ValueError as exc:
-            raise fail(key_path(where, "plant"), str(exc)) from exc
+        except ValueError as exc:  # plant_sim names the key path it was given
+            at, msg = key_path(where, "plant"), str(exc)
+            raise (ConfigError(msg) if msg.startswith(at) else fail(at, msg)) from exc
 
     def _inputs(self, given: list[dict[str, Any]] | None,
                 where: str) -> list[tuple[int, str, Scale]]:
