@@ -8,10 +8,11 @@ Factory signature (programs and drivers alike)::
 ``task``); ``where`` is its key path for errors, e.g. ``demo.yaml:tasks[0].programs[1]``.
 The factory validates its own parameters against the ``Section`` its type declares
 (``plc_runtime.config.schema.declare``; docs/CONFIGURATION.md is generated from the
-declarations) and raises ``ConfigError`` naming ``where`` + key and the reason.  It must not start anything (no threads, sockets, files
-opened for writing): that belongs in ``IODriver.open`` / the first scan, so an invalid
-configuration never starts anything.  A two-argument factory ``(params, where)`` is
-accepted too (as in the first version of docs/ARCHITECTURE.md).
+declarations) and raises ``ConfigError`` naming ``where`` + key and the reason.  It must
+not start anything (no threads, sockets, files opened for writing): that belongs in
+``IODriver.open`` / the first scan, so an invalid configuration never starts anything.
+A two-argument factory ``(params, where)`` is accepted too (as in the first version of
+docs/ARCHITECTURE.md).
 
 Where types come from, the way python-can finds its interfaces: the built-in types are
 listed in :data:`BUILTIN_PROGRAMS` / :data:`BUILTIN_DRIVERS` (name -> ``module:factory``,

@@ -30,10 +30,9 @@ Driver (``io:`` entry of type ``canopen_io``)::
         outputs:            # 0x6411 sub-index = channel; error value 0x6444 = its safe value
           - {var: pump, channel: 1, scale: {raw: [-32767, 32767], eng: [-25.0, 25.0]}}
 
-The object dictionary file (EDS or DCF) is read at configuration time: a file that is not
-an EDS, or one without the objects the configuration needs (identity 0x1000/0x1018,
-heartbeat 0x1016/0x1017, error behaviour 0x1029, 0x6401 / 0x6411 / 0x6443 / 0x6444 for
-the configured channels, the PDO objects), is a configuration error naming the file.
+The object dictionary file (EDS or DCF) is read and checked at configuration time by
+``plc_runtime.io.canopen.eds``: a file that is not an EDS, or one without the objects the
+configuration needs, is a configuration error naming the file.
 
 Every key, nested ones too, is declared once here as a ``plc_runtime.config.schema``
 Section (docs/CONFIGURATION.md is generated from them; the simulated module's are in
@@ -49,25 +48,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from identification.can_protocol import data_file
 from plc_runtime.config.schema import REQUIRED, Key, Section, declare, fail, key_path
 from plc_runtime.io.can.bus import check_bus
 from plc_runtime.io.can.settings import SYSTEM, parse_system
+from plc_runtime.io.canopen.eds import DEFAULT_EDS, check_od, load_od, resolve_eds
 
 #: 0x1029:1 values (CiA 301): the module's reaction to a communication error
 ERROR_BEHAVIOURS = {"pre_operational": 0, "no_change": 1, "stopped": 2}
 AT_STOP = {"stopped": "STOPPED", "pre_operational": "PRE-OPERATIONAL"}
-#: objects every module's dictionary must have (commissioning writes or reads them)
-REQUIRED_OBJECTS = {0x1000: "device type", 0x1016: "consumer heartbeat time",
-                    0x1017: "producer heartbeat time", 0x1018: "identity",
-                    0x1029: "error behaviour", 0x1400: "RPDO1 communication",
-                    0x1600: "RPDO1 mapping", 0x1800: "TPDO1 communication",
-                    0x1A00: "TPDO1 mapping"}
-CHANNEL_OBJECTS = {"inputs": {0x6401: "read analogue input 16-bit"},
-                   "outputs": {0x6411: "write analogue output 16-bit",
-                               0x6443: "analogue output error mode",
-                               0x6444: "analogue output error value"}}
-DEFAULT_EDS = "cia401_io.eds"
 INT16 = (-32768, 32767)
 MAX_CHANNELS = 4          # one PDO: 4 x INTEGER16
 
@@ -291,40 +279,10 @@ def parse_node(d: Any, where: str, base: Path | None = None, *,
         if len(set(nums)) != len(nums):
             raise fail(key_path(where, kind), f"channels must be unique, got {nums}")
     od = load_od(eds, n["node_id"], key_path(where, key))
-    check_od(od, eds, ins, outs, key_path(where, key))
+    check_od(od, eds, [c.channel for c in ins], [c.channel for c in outs], key_path(where, key))
     init = [_sdo_init(e, key_path(key_path(where, "sdo_init"), i), od)
             for i, e in enumerate(n["sdo_init"])]
     return NodeSpec(n["node_id"], eds, ins, outs, dcf=n["dcf"] is not None, sdo_init=init)
-
-
-def load_od(path: Path, node_id: int, where: str) -> Any:
-    """The object dictionary of an EDS/DCF file (``canopen.import_od``), or a ConfigError."""
-    import canopen
-
-    try:
-        return canopen.import_od(str(path), node_id)
-    except Exception as exc:  # noqa: BLE001 - any parse failure of the file is its error
-        raise fail(where, f"{path.name}: not a readable EDS/DCF file "
-                          f"({type(exc).__name__}: {str(exc)[:120]})") from None
-
-
-def check_od(od: Any, path: Path, ins: list[ChannelSpec], outs: list[ChannelSpec],
-             where: str) -> None:
-    """The objects commissioning needs are in the dictionary (else a ConfigError)."""
-    missing = [f"0x{i:04X} ({name})" for i, name in REQUIRED_OBJECTS.items() if i not in od]
-    if 0x1016 in od and 1 not in od[0x1016]:
-        missing.append("0x1016:1 (consumer heartbeat time 1)")
-    if 0x1029 in od and 1 not in od[0x1029]:
-        missing.append("0x1029:1 (communication error behaviour)")
-    for kind, chans in (("inputs", ins), ("outputs", outs)):
-        for index, name in CHANNEL_OBJECTS[kind].items() if chans else ():
-            if index not in od:
-                missing.append(f"0x{index:04X} ({name})")
-                continue
-            missing += [f"0x{index:04X}:{c.channel} ({name}, channel {c.channel})"
-                        for c in chans if c.channel not in od[index]]
-    if missing:
-        raise fail(where, f"{path.name} lacks " + ", ".join(missing))
 
 
 def _sdo_init(e: dict[str, Any], where: str, od: Any) -> tuple[int, int, int | float]:
@@ -341,20 +299,6 @@ def _sdo_init(e: dict[str, Any], where: str, od: Any) -> tuple[int, int, int | f
     if not obj.writable:
         raise fail(where, f"0x{index:04X}:{sub} ({obj.name}) is read-only")
     return index, sub, int(value) if float(value).is_integer() else float(value)
-
-
-def resolve_eds(name: str | None, base: Path | None, where: str) -> Path:
-    """An EDS path: the shipped one when omitted, else relative to ``base`` (the
-    configuration file's directory); a file that is not there is an error."""
-    if name is None:
-        return data_file(DEFAULT_EDS)
-    path = Path(name)
-    candidate = (base / path) if base and not path.is_absolute() else path
-    if candidate.is_file():
-        return candidate
-    hint = (f"; omit the key for the shipped {DEFAULT_EDS}" if path.name == DEFAULT_EDS
-            else "")
-    raise fail(where, f"EDS file {name!r} not found (looked for {candidate}){hint}")
 
 
 def _channel(d: dict[str, Any], where: str) -> ChannelSpec:
@@ -382,8 +326,6 @@ def to_scale(s: dict[str, Any], where: str) -> Scale:
 
 
 __all__ = ["SCALE", "CANOPEN_INPUT", "CANOPEN_OUTPUT", "SDO_INIT", "NODE", "HEARTBEAT",
-           "CANOPEN_IO", "DEFAULT_EDS", "INT16",
-           "MAX_CHANNELS", "ERROR_BEHAVIOURS", "AT_STOP", "REQUIRED_OBJECTS",
-           "CHANNEL_OBJECTS", "Scale", "ChannelSpec", "NodeSpec", "CanopenSettings",
-           "parse_canopen_io", "parse_node", "to_scale", "resolve_eds", "load_od",
-           "check_od"]
+           "CANOPEN_IO", "INT16", "MAX_CHANNELS", "ERROR_BEHAVIOURS", "AT_STOP", "Scale",
+           "ChannelSpec", "NodeSpec", "CanopenSettings", "parse_canopen_io", "parse_node",
+           "to_scale"]

@@ -69,16 +69,9 @@ from plc_runtime.config.schema import (
     key_path,
 )
 from plc_runtime.io.can.bus import ReceiveErrors, bus_kwargs, check_bus
+from plc_runtime.io.canopen.eds import DEFAULT_EDS, check_od, load_od, resolve_eds
 from plc_runtime.io.canopen.network import disconnect_quietly
-from plc_runtime.io.canopen.settings import (
-    DEFAULT_EDS,
-    INT16,
-    MAX_CHANNELS,
-    SCALE,
-    Scale,
-    resolve_eds,
-    to_scale,
-)
+from plc_runtime.io.canopen.settings import INT16, MAX_CHANNELS, SCALE, Scale, to_scale
 
 AI, AO = 0x6401, 0x6411
 CONSUMER_HB, ERROR_BEHAVIOUR, AO_ERROR_MODE, AO_ERROR_VALUE = 0x1016, 0x1029, 0x6443, 0x6444
@@ -150,6 +143,9 @@ class CanopenSlave:
         self.plant = plant if plant is not None else self._make_plant(p, where)
         self.inputs = self._inputs(p["inputs"], where)
         self.outputs = self._outputs(p["outputs"], where)
+        ew = key_path(where, "eds")
+        check_od(load_od(self.eds, self.node_id, ew), self.eds, [c for c, _, _ in self.inputs],
+                 [c for c, _ in self.outputs], ew)
         self.network = network
         self._own_network = network is None
         self.counts: Counter[str] = Counter()
