@@ -85,3 +85,24 @@ def test_the_simulated_canopen_module_checks_its_declared_keys():
             CanopenSlave({"plant": tank, **cfg}, "m")
     with pytest.raises(ConfigError, match=r"^m.plant.type: must be one of tf, batch"):
         CanopenSlave({"node_id": 5}, "m")
+
+
+def test_the_driver_and_the_simulated_module_refuse_an_eds_with_the_same_message(tmp_path):
+    import re
+
+    from identification.can_protocol import data_file
+    from plc_runtime.io.canopen.settings import parse_canopen_io
+    from plc_runtime.io.canopen.slave import CanopenSlave
+
+    text = re.sub(r"\[6444(sub[0-9A-Fa-f]+)?\][^\[]*", "", data_file("cia401_io.eds").read_text())
+    (tmp_path / "my.eds").write_text(text)
+    lacks = "my.eds lacks 0x6444 (analogue output error value)"
+    with pytest.raises(ConfigError) as driver:
+        parse_canopen_io({"nodes": [{"node_id": 5, "eds": "my.eds",
+                                     "outputs": [{"var": "u", "channel": 1}]}]}, "t", tmp_path)
+    with pytest.raises(ConfigError) as module:
+        CanopenSlave({"node_id": 5, "eds": "my.eds", "plant": {"type": "tf", "num": [1],
+                                                                "den": [1, 1]}}, "m",
+                     base=tmp_path)
+    assert str(driver.value) == f"t.nodes[0].eds: {lacks}"
+    assert str(module.value) == f"m.eds: {lacks}"
