@@ -71,7 +71,8 @@ CANOPEN_INPUT = declare("driver canopen_io.nodes[].inputs[]", Section("inputs[]"
     Key("var", "string", REQUIRED, "image variable (REAL input) the channel is latched into"),
     Key("channel", "integer", REQUIRED, "analogue input: sub-index of 0x6401", min=1,
         max=MAX_CHANNELS),
-    Key("scale", "mapping", {}, "see driver canopen_io scale", section=SCALE),
+    Key("scale", "mapping", {}, "see driver canopen_io scale", section=SCALE,
+        allow_none=True),
     Key("timeout", "number", 0.5, "without a TPDO for this long the input is stale (value "
         "held, sensor_fault true)", units="s", gt=0.0, max=3600.0),
     Key("range", "pair", None, "[low, high] of plausible values in engineering units; a "
@@ -83,7 +84,8 @@ CANOPEN_OUTPUT = declare("driver canopen_io.nodes[].outputs[]", Section("outputs
         "value becomes the channel's error value 0x6444"),
     Key("channel", "integer", REQUIRED, "analogue output: sub-index of 0x6411", min=1,
         max=MAX_CHANNELS),
-    Key("scale", "mapping", {}, "see driver canopen_io scale", section=SCALE),
+    Key("scale", "mapping", {}, "see driver canopen_io scale", section=SCALE,
+        allow_none=True),
 ), doc="One analogue output channel of a module (RPDO1), from an image variable."))
 
 SDO_INIT = declare("driver canopen_io.nodes[].sdo_init[]", Section("sdo_init[]", (
@@ -315,8 +317,10 @@ def _channel(d: dict[str, Any], where: str) -> ChannelSpec:
     return spec
 
 
-def to_scale(s: dict[str, Any], where: str) -> Scale:
-    """The Scale of a ``scale:`` mapping checked against :data:`SCALE`."""
+def to_scale(s: dict[str, Any] | None, where: str) -> Scale:
+    """The Scale of a ``scale:`` mapping checked against :data:`SCALE` (None: the
+    defaults)."""
+    s = s if s is not None else SCALE.check({}, where)
     raw, eng = s["raw"], s["eng"]
     if raw[0] == raw[1] or eng[0] == eng[1]:
         raise fail(where, "raw and eng must each span a non-empty interval")

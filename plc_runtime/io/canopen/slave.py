@@ -82,12 +82,14 @@ SLAVE_INPUT = declare("io-node (protocol canopen) inputs[]", Section("inputs[]",
     Key("channel", "integer", REQUIRED, "analogue input: sub-index of 0x6401", min=1,
         max=MAX_CHANNELS),
     Key("output", "string", REQUIRED, "the plant output sent on this channel"),
-    Key("scale", "mapping", {}, "see driver canopen_io scale", section=SCALE),
+    Key("scale", "mapping", {}, "see driver canopen_io scale", section=SCALE,
+        allow_none=True),
 ), doc="One analogue input channel of the module: a plant output."))
 SLAVE_OUTPUT = declare("io-node (protocol canopen) outputs[]", Section("outputs[]", (
     Key("channel", "integer", REQUIRED, "analogue output: sub-index of 0x6411", min=1,
         max=MAX_CHANNELS),
-    Key("scale", "mapping", {}, "see driver canopen_io scale", section=SCALE),
+    Key("scale", "mapping", {}, "see driver canopen_io scale", section=SCALE,
+        allow_none=True),
 ), doc="The module's analogue output channel: the plant's input u."))
 SLAVE = declare("io-node (protocol canopen)", Section("io-node canopen", (
     Key("protocol", "string", "canopen", "canopen: this CiA 401 module (dbc: see io-node)",
