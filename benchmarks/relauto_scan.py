@@ -34,7 +34,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 def _case(name: str, speedup: float) -> dict[str, Any]:
     from test_relauto_session import HUNG, RELAUTO, relauto_config
 
-    import plc_runtime.programs.autotune as autotune
+    import plc_runtime.programs.autotune.handoff as autotune
     from plc_runtime.config.registry import build_executor
     from plc_runtime.core.handoff import JobHandoff
 

@@ -200,7 +200,7 @@ def test_malformed_worker_result_keeps_the_parameters_and_finishes(tmp_path, mon
     import plc_runtime.programs.autotune as ap
     from plc_runtime.core.handoff import JobHandoff
 
-    monkeypatch.setattr(ap, "identify_job", lambda payload: bad_result)
+    monkeypatch.setattr(ap.handoff, "identify_job", lambda payload: bad_result)
     pool = cf.ThreadPoolExecutor(1)
     executor = build_executor(session_config(tmp_path, classic=False),
                               handoff=JobHandoff(pool, sim_latency_s=0.5))
@@ -251,7 +251,7 @@ def _confirm_run(tmp_path, monkeypatch, confirm_after):
     from plc_runtime.core.handoff import JobHandoff
     from plc_runtime.core.image import ImageVar
 
-    monkeypatch.setattr(ap, "identify_job", lambda payload: {
+    monkeypatch.setattr(ap.handoff, "identify_job", lambda payload: {
         "best": "fotd", "tuning": {"pi": {"K": 0.8, "Ti": 6.0}}})
     cfg = session_config(tmp_path, classic=False, apply="confirm", confirm="ok",
                          confirm_timeout=30.0)
@@ -328,7 +328,7 @@ def test_output_is_continuous_at_the_parameter_change_and_the_mode_switches(tmp_
     import plc_runtime.programs.autotune as ap
     from plc_runtime.core.handoff import JobHandoff
 
-    monkeypatch.setattr(ap, "identify_job", lambda payload: {
+    monkeypatch.setattr(ap.handoff, "identify_job", lambda payload: {
         "best": "fotd", "tuning": {"pi": {"K": 0.8, "Ti": 6.0, "b": 0.5}}})
     pool = cf.ThreadPoolExecutor(1)
     executor = build_executor(session_config(tmp_path, classic=False),

@@ -175,11 +175,13 @@ def test_relauto_configuration_errors_name_file_and_key(autotune, message):
 def test_relauto_keys_reach_the_block():
     executor = build_executor(relauto_config(handoff="none", autotune={
         **RELAUTO, "auto_max_switches": 9, "noise_min": 30, "ramp_time": 0.0, "x": 0.05}))
+    from plc_runtime.programs.autotune.experiment_step import make_tuner
+
     session = executor.tasks[0].programs[0]
-    at = session._make_tuner("new")
+    at = make_tuner(session.params, "new")
     assert (at.auto_max_switches, at.auto_time_limit, at.noise_min, at.ramp_time, at.x) == (
         9, RELAUTO["auto_time_limit"], 30, 0.0, 0.05)
-    classic = session._make_tuner("classic")  # the baseline keeps its own noise phase
+    classic = make_tuner(session.params, "classic")  # the baseline keeps its own noise phase
     assert classic.noise_min == 0 and classic.x == 1.0
 
 

@@ -4,8 +4,9 @@
 the elapsed and the predicted remaining time, and the current PV/CV with units. On a
 terminal it is one status line rewritten in place (``\\r``); otherwise (a log file, a
 pipe, CI) a plain line at most every :data:`PLAIN_EVERY_S` seconds of wall time, so logs
-stay short. Printing happens in the scan but costs one clock read per scan and a write per
-second at most.
+stay short. The line is written in the scan but costs one clock read per scan and a write
+per second at most; it is a status display, not a log: the session's console lines go
+through ``logging`` (:data:`CONSOLE`) and clear it first.
 
 :class:`KeepUp` counts the task slots a real-time run skipped (the scan's ``dt`` longer
 than the nominal interval) and warns once when the run cannot keep up, saying which
@@ -14,9 +15,21 @@ speed-up this machine sustained; the count goes to the session's notes.
 
 from __future__ import annotations
 
+import logging
 import sys
 import time
 from typing import TextIO
+
+CONSOLE = {"console": True}
+"""``extra`` of a log record that is one of the session's console lines (a step change,
+its summary): ``softplc run`` shows those on stdout as they are (:func:`is_console`), the
+other records go to stderr with their level and logger."""
+
+
+def is_console(record: logging.LogRecord) -> bool:
+    """The record is a console line (logged with ``extra=CONSOLE``)."""
+    return bool(getattr(record, "console", False))
+
 
 PLAIN_EVERY_S = 30.0
 """Wall seconds between plain progress lines when the output is not a terminal."""
@@ -123,4 +136,32 @@ class KeepUp:
                 "--speedup (the experiment misses samples)")
 
 
-__all__ = ["PLAIN_EVERY_S", "TTY_EVERY_S", "Progress", "KeepUp"]
+class SessionConsole:
+    """What a session shows while it runs: console lines through ``log`` (marked
+    :data:`CONSOLE`; the status line cleared first), the status line, and in real time
+    the keep-up warning (``interval``: the task's period; None: no keep-up watch)."""
+
+    def __init__(self, log: logging.Logger, units: dict[str, str],
+                 interval: float | None = None, speedup: float = 1.0,
+                 realtime: bool = False) -> None:
+        self.log = log
+        self.progress = Progress(units=units)
+        self.keepup = KeepUp(interval, speedup) if realtime else None
+
+    def say(self, line: str) -> None:
+        self.progress.clear()
+        self.log.info(line, extra=CONSOLE)
+
+    def scan(self, now: float, dt: float, step: str, remaining_task_s: float | None,
+             pv: float, cv: float) -> None:
+        """Once per scan: the keep-up watch (real time), then the status line."""
+        if self.keepup is not None:
+            warning = self.keepup.scan(dt)
+            if warning:
+                self.progress.clear()
+                self.log.warning("autotune session: %s", warning)
+        self.progress.update(now, step, remaining_task_s, pv, cv)
+
+
+__all__ = ["CONSOLE", "SessionConsole", "is_console", "PLAIN_EVERY_S", "TTY_EVERY_S", "Progress",
+           "KeepUp"]
