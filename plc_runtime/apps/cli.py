@@ -309,6 +309,46 @@ def _io_summary(drivers: dict[str, dict[str, Any]]) -> bool:
     return down
 
 
+class _StdoutHandler(logging.StreamHandler):  # type: ignore[type-arg]
+    """Writes to the current ``sys.stdout`` (a redirection made after set-up included)."""
+
+    @property  # type: ignore[override]
+    def stream(self) -> Any:
+        return sys.stdout
+
+    @stream.setter
+    def stream(self, value: Any) -> None:
+        pass
+
+
+def _not_console(record: logging.LogRecord) -> bool:
+    from plc_runtime.programs.progress import is_console
+
+    return not is_console(record)
+
+
+def setup_logging(verbose: int) -> None:
+    """stderr: records from WARNING (INFO with -v, DEBUG with -vv) as ``LEVEL logger:
+    message``; stdout: the autotune session's console lines (``progress.CONSOLE``: its step
+    changes, its summary) as they are, at every verbosity. Calling it again replaces the
+    stdout handler (one line per record)."""
+    from plc_runtime.programs.progress import is_console
+
+    level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    root = logging.getLogger()
+    for handler in list(root.handlers):
+        if isinstance(handler, _StdoutHandler):
+            root.removeHandler(handler)
+        elif type(handler) is logging.StreamHandler:  # basicConfig's: the console not twice
+            handler.addFilter(_not_console)
+    console = _StdoutHandler()
+    console.setFormatter(logging.Formatter("%(message)s"))
+    console.addFilter(is_console)
+    root.addHandler(console)
+    logging.getLogger("plc_runtime.programs.autotune").setLevel(min(level, logging.INFO))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``softplc`` console script; returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -317,8 +357,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, usage errors
         return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_CONFIG
-    level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    setup_logging(args.verbose)
     if not getattr(args, "func", None):
         parser.print_help()
         return EXIT_CONFIG
@@ -331,4 +370,4 @@ if __name__ == "__main__":  # pragma: no cover
 
 __all__ = ["EXIT_OK", "EXIT_FAULT", "EXIT_CONFIG", "EXIT_START", "EXIT_INTERRUPTED",
            "EXIT_NO_IO", "PLUGIN_COMMANDS", "build_parser", "error", "check_out_dir",
-           "run_main", "main"]
+           "run_main", "setup_logging", "main"]

@@ -19,7 +19,7 @@ from identification.result import IdentifyResult
 from plc_runtime.programs.autotune.handoff import ResultError, parse_answer
 from plc_runtime.programs.autotune.params import SessionParams
 from plc_runtime.programs.autotune.report import SessionRecord
-from plc_runtime.programs.autotune.steps import EndEarly
+from plc_runtime.programs.autotune.steps import EndEarly, Next, Transition
 
 
 @dataclass(frozen=True)
@@ -138,9 +138,44 @@ def confirm_outcome(label: str, params: SessionParams, record: SessionRecord,
     return None
 
 
-def applied_text(params: dict[str, float]) -> str:
-    return "applied " + ", ".join(f"{k}={v:.4g}" for k, v in params.items())
+def set_parameters(pid: Any, old: dict[str, float], params: dict[str, float]) -> None:
+    """Parameter change through the PID's inputs (the block makes it bumpless); a key the
+    suggestion lacks takes the old value (Td 0, b 1 without one)."""
+    for key in ("K", "Ti", "Td", "b"):
+        setattr(pid, key, params.get(key, old.get(key, 0.0 if key == "Td" else 1.0)))
+
+
+class ApplySteps:
+    """IDENTIFY and CONFIRM of one session: the identification job's ticket, the confirm
+    variable's edge; the answer and the applied parameters go to the ``record``."""
+
+    def __init__(self, params: SessionParams, record: SessionRecord) -> None:
+        self.params, self.record = params, record
+        self.ticket: Any = None
+        self.edge = RisingEdge()
+
+    def identify(self, waited_s: float) -> Transition:
+        out = identify_outcome(self.ticket, waited_s, self.params.identify_timeout)
+        if not isinstance(out, Identified):
+            return out
+        self.record.answer = out.answer
+        self.record.results["new"] = out.result
+        return Next(f"best model {out.answer.best}")
+
+    def confirm(self, label: str, requests: Any, level: bool, waited_s: float, pid: Any,
+                old: dict[str, float], recorder: Any) -> Transition:
+        """CONFIRM's scan (:func:`confirm_outcome`); the suggestion applied to ``pid`` when
+        it is time (and sent to the CAN log's ``recorder``)."""
+        out = confirm_outcome(label, self.params, self.record, requests, self.edge, level,
+                              waited_s)
+        if not isinstance(out, dict):
+            return out
+        self.record.results.setdefault(label, {})["applied"] = out
+        if label != "classic" and recorder is not None:
+            recorder.tuning_result({"b": 1.0, **out})
+        set_parameters(pid, old, out)
+        return Next("applied " + ", ".join(f"{k}={v:.4g}" for k, v in out.items()))
 
 
 __all__ = ["Identified", "identify_outcome", "suggestion", "RisingEdge", "confirm_outcome",
-           "applied_text"]
+           "set_parameters", "ApplySteps"]

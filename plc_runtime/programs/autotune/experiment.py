@@ -16,6 +16,7 @@ outcome (the model's ν-gap bound, certain or not, or the worker's error).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 from function_blocks.classic_relay import ClassicRelayAutotuner
@@ -51,10 +52,11 @@ BLOCK_ONLY_KEYS = (
 )
 
 EXPERIMENT_AUTOTUNE_PARAMS = declare("program experiment.autotune", Section("autotune", (
-    *AUTOTUNE_PARAMS.keys, *BLOCK_ONLY_KEYS), doc="The experiment's block inputs: the keys "
-    "of autotune_session.autotune and a few more. Only the keys given are passed on; the "
-    "others keep the block's own default (classic: true runs ClassicRelayAutotuner, "
-    "which takes neither design nor gamma)."))
+    *(replace(key, default=None) for key in AUTOTUNE_PARAMS.keys), *BLOCK_ONLY_KEYS),
+    doc="The experiment's block inputs: the keys of autotune_session.autotune (with their "
+        "ranges) and a few more. Only the keys given are passed on; the others keep the "
+        "block's own default (classic: true runs ClassicRelayAutotuner, which takes "
+        "neither design nor gamma)."))
 
 EXPERIMENT_PARAMS = declare("program experiment", Section("experiment", (
     Key("pv", "var", REQUIRED, "measured process value (REAL)"),

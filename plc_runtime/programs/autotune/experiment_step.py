@@ -16,6 +16,7 @@ from collections.abc import Callable
 from typing import Any
 
 from function_blocks.classic_relay import ClassicRelayAutotuner
+from function_blocks.pid import AUTO, TUNING
 from function_blocks.relay_experiment import RelayExperiment
 from plc_runtime.core.program import ScanContext
 from plc_runtime.programs.autotune.handoff import submit
@@ -80,6 +81,17 @@ class ExperimentStep:
             yf = at.buf_yf[-1] if at.buf_yf else math.nan
             self.tap.update(_slot(ctx, h), at.phase, y, at.u, yf)
         return bool(at.active)
+
+    def drive(self, ctx: ScanContext, pid: Any, r0: float, y: float, fault: bool, h: float,
+              abort: Callable[[], bool]) -> bool:
+        """One scan of the experiment and the PID: in TUNING, tracking the block's output,
+        while it runs (True); back to AUTO with the parameters in force, bumplessly, in the
+        scan it ends (False)."""
+        if self.scan(ctx, y, fault, pid.u, abort, h):
+            pid(ctx.dt, mode_req=TUNING, u_track=self.tuner.u, r=r0, y=y, sensor_fault=fault)
+            return True
+        pid(ctx.dt, mode_req=AUTO, r=r0, y=y, sensor_fault=fault)
+        return False
 
     def finish(self, ctx: ScanContext, h: float) -> dict[str, Any]:
         """The experiment record of a block that is DONE or ABORT (its log's end written)."""

@@ -8,12 +8,15 @@ why it ended early); :func:`session_result` turns them into the mapping that
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from identification.result import IdentifyResult
 from plc_runtime.programs.autotune.steps import Step
 from plc_runtime.programs.autotune.validation import Validation
+from plc_runtime.programs.progress import CONSOLE
 
 # The parts of the worker's result the report reads, by the kind the contract gives them.
 _PARTS = {"models": "dict", "best": "str", "tuning": "dict", "experiment": "dict"}
@@ -100,4 +103,27 @@ def session_result(record: SessionRecord, *, state: Step, label: str, last_now: 
     return result
 
 
-__all__ = ["SessionRecord", "worker_part", "end_notes", "session_result"]
+def write_report(session: Any, out_dir: Path | None, log: logging.Logger) -> None:
+    """The session's end, after the scan loop: the CAN-frame log closed (its trailer), then
+    the report: its files in ``out_dir`` (``session_report.write_session_report``), or
+    without one the summary as console lines. A failure is logged, never raised: it must
+    not hide the run's outcome."""
+    if session.recorder is not None:
+        try:
+            session.recorder.stop()  # writes the log's trailer
+        except Exception:
+            log.exception("autotune session: closing the CAN-frame log failed")
+    if out_dir is None:
+        from plc_runtime.programs.session_report import summary_text
+
+        log.info("%s", summary_text(session.report()), extra=CONSOLE)
+        return
+    try:
+        from plc_runtime.programs.session_report import write_session_report
+
+        write_session_report(session, out_dir)
+    except Exception:
+        log.exception("autotune session: writing the report failed")
+
+
+__all__ = ["SessionRecord", "worker_part", "end_notes", "session_result", "write_report"]

@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 from typing import Any
 
-from function_blocks.pid import AUTO, TUNING
+from function_blocks.pid import AUTO
 from plc_runtime.core.diagnostics import io_lost_reason
 from plc_runtime.core.program import Program, ScanContext
 from plc_runtime.programs.autotune import apply_step
@@ -28,9 +28,9 @@ from plc_runtime.programs.autotune.experiment_step import ExperimentStep, open_r
 from plc_runtime.programs.autotune.faceplate import SessionFaceplate
 from plc_runtime.programs.autotune.handoff import experiment_job, submit
 from plc_runtime.programs.autotune.params import SessionParams, pid_class, true_model_of
-from plc_runtime.programs.autotune.report import SessionRecord, session_result
+from plc_runtime.programs.autotune.report import SessionRecord, session_result, write_report
 from plc_runtime.programs.autotune.steps import EndEarly, Next, Plan, Step, Transition
-from plc_runtime.programs.autotune.validation import Validation
+from plc_runtime.programs.autotune.validation import SettleFault, Validation
 from plc_runtime.programs.progress import CONSOLE, SessionConsole
 from plc_runtime.programs.relauto import CheckpointWatch
 
@@ -47,9 +47,6 @@ class AutotuneSession(Program):
 
     name = "autotune_session"
     uses_handoff = True
-    SETTLE_FAULT_S = 10.0
-    """A sensor fault that lasts this long in a settle step ends the session: what follows
-    (validation, experiment) would run on held values."""
 
     def __init__(self, params: SessionParams) -> None:
         self.params = params
@@ -63,14 +60,13 @@ class AutotuneSession(Program):
         self.step: ExperimentStep | None = None    # the AUTOTUNE step's experiment
         self.watch: CheckpointWatch | None = None  # RelAuto: the checkpoints' answers
         self.validation: Validation | None = None
-        self.ticket: Any = None                    # the identification job's
-        self.edge = apply_step.RisingEdge()        # the confirm variable's
+        self.apply = apply_step.ApplySteps(params, self.record)  # IDENTIFY, CONFIRM
         self.faceplate = SessionFaceplate(self)
         self.recorder: Any = None   # the CAN-frame recorder, started in open()
         self.console: SessionConsole | None = None  # console lines, status line (open())
         self._now = 0.0
         self._first = True
-        self._fault_since: float | None = None
+        self.settle_fault = SettleFault()
 
     # --- what others read ----------------------------------------------------------------
     @property
@@ -143,15 +139,13 @@ class AutotuneSession(Program):
     def _next(self, ctx: ScanContext, note: str = "") -> None:
         state, label = self.plan.advance()
         self.t_state = ctx.now
-        self.edge.reset()
+        self.apply.edge.reset()
         self.faceplate.requests.clear()  # an operator request belongs to its step
         self.faceplate.changed()
         line = f"t={ctx.now:8.1f} s  {state.lower()} {label}".rstrip()
         self._say(f"{line}  ({note})" if note else line)
         if state == Step.VALIDATE:
-            v = self.params.validation
-            self.validation = Validation(label, self.r0, v["step"], v["load"], v["window"])
-            self.validation.params = {k: float(getattr(self.pid, k)) for k in ("K", "Ti", "Td")}
+            self.validation = Validation.of(label, self.r0, self.params.validation, self.pid)
             self.record.validations[label] = self.validation
 
     def _end_early(self, ctx: ScanContext, note: str) -> None:
@@ -171,7 +165,7 @@ class AutotuneSession(Program):
         y = image[p.pv]
         fault = bool(image[p.sensor_fault]) if p.sensor_fault else False
         if not fault:
-            self._fault_since = None
+            self.settle_fault.clear()
         if self._first:
             self._first_scan(ctx, y)
         state, label = self.plan[0]
@@ -225,25 +219,19 @@ class AutotuneSession(Program):
     def _end_of_scan(self, ctx: ScanContext, state: Step, label: str,
                      fault: bool) -> Transition:
         """The transition a step makes at the end of its scan."""
+        p, in_step_s, requests = self.params, ctx.now - self.t_state, self.faceplate.requests
+        if state == Step.SETTLE and fault:
+            return self.settle_fault.check(ctx.now, label)
         if state == Step.SETTLE:
-            return self._settle_step(ctx, label, fault)
-        if state == Step.WAIT and self.faceplate.requests.take("start"):
+            return Next() if in_step_s >= p.settle_s else None
+        if state == Step.WAIT and requests.take("start"):
             return Next("started by the operator")
         if state == Step.IDENTIFY:
-            return self._identify_step(ctx)
+            return self.apply.identify(in_step_s)
         if state == Step.CONFIRM:
-            return self._confirm_step(ctx, label)
-        return None
-
-    def _settle_step(self, ctx: ScanContext, label: str, fault: bool) -> Transition:
-        if not fault:
-            return Next() if ctx.now - self.t_state >= self.params.settle_s else None
-        if self._fault_since is None:
-            self._fault_since = ctx.now
-        if ctx.now - self._fault_since >= self.SETTLE_FAULT_S:
-            return EndEarly("sensor fault", f"sensor fault since t={self._fault_since:.1f} s "
-                                            f"while settling ({label}); session ended with "
-                                            "the parameters in force")
+            level = bool(ctx.image[p.confirm]) if p.confirm else False
+            return self.apply.confirm(label, requests, level, in_step_s, self.pid,
+                                      self.old_params, self.recorder)
         return None
 
     def _autotune_scan(self, ctx: ScanContext, y: float, fault: bool, label: str) -> None:
@@ -252,55 +240,23 @@ class AutotuneSession(Program):
         if self.step is None:
             self.step = ExperimentStep(self.params, label, self.true_model, self.recorder)
             self.watch = self.step.watch if self.step.auto else self.watch
-        running = self.step.scan(ctx, y, fault, self.pid.u,
-                                 lambda: self.faceplate.requests.take("abort"), self._grid_h(ctx))
-        if running:
-            self.pid(ctx.dt, mode_req=TUNING, u_track=self.step.tuner.u, r=self.r0, y=y,
-                     sensor_fault=fault)
+        if self.step.drive(ctx, self.pid, self.r0, y, fault, self._grid_h(ctx),
+                           lambda: self.faceplate.requests.take("abort")):
             return
-        self.pid(ctx.dt, mode_req=AUTO, r=self.r0, y=y, sensor_fault=fault)
         step, self.step = self.step, None
         self.faceplate.last_phase = step.tuner.phase  # DONE or ABORT
         transition, job = step.end(ctx, self._grid_h(ctx), self.record, self.params, self._say)
         if job is not None:
-            self.ticket = submit(ctx.handoff, experiment_job(
+            self.apply.ticket = submit(ctx.handoff, experiment_job(
                 job, self.params.tuning_threshold_ms, self.true_model))
         self._go(ctx, transition)
-
-    def _identify_step(self, ctx: ScanContext) -> Transition:
-        out = apply_step.identify_outcome(self.ticket, ctx.now - self.t_state,
-                                          self.params.identify_timeout)
-        if not isinstance(out, apply_step.Identified):
-            return out
-        self.record.answer = out.answer
-        self.record.results["new"] = out.result
-        return Next(f"best model {out.answer.best}")
-
-    def _confirm_step(self, ctx: ScanContext, label: str) -> Transition:
-        p = self.params
-        level = bool(ctx.image[p.confirm]) if p.confirm else False
-        out = apply_step.confirm_outcome(label, p, self.record, self.faceplate.requests,
-                                         self.edge, level, ctx.now - self.t_state)
-        if not isinstance(out, dict):
-            return out
-        self.record.results.setdefault(label, {})["applied"] = out
-        if label != "classic" and self.recorder is not None:
-            self.recorder.tuning_result({"b": 1.0, **out})
-        self._set_params(out)
-        return Next(apply_step.applied_text(out))
 
     def _finish(self, ctx: ScanContext) -> None:
         """The baseline was only a comparison: the proposed parameters stay in force."""
         proposed = self.results.get("new", {}).get("applied")
         if proposed:
-            self._set_params(proposed)
+            apply_step.set_parameters(self.pid, self.old_params, proposed)
         ctx.request_stop("autotune session finished")
-
-    def _set_params(self, params: dict[str, float]) -> None:
-        """Parameter change through the PID's inputs: the block makes it bumpless."""
-        for key in ("K", "Ti", "Td", "b"):
-            setattr(self.pid, key, params.get(key, self.old_params.get(key, 0.0 if key == "Td"
-                                                                          else 1.0)))
 
     def _grid_h(self, ctx: ScanContext) -> float:
         return self.params.interval if self.params.interval else ctx.dt
@@ -338,22 +294,8 @@ class AutotuneSession(Program):
                               true_model=self.true_model, units=self.params.units)
 
     def close(self) -> None:
-        if self.recorder is not None:
-            try:
-                self.recorder.stop()  # writes the log's trailer
-            except Exception:
-                log.exception("autotune session: closing the CAN-frame log failed")
-        if self.params.out_dir is None:
-            from plc_runtime.programs.session_report import summary_text
-
-            log.info("%s", summary_text(self.report()), extra=CONSOLE)
-            return
-        try:
-            from plc_runtime.programs.session_report import write_session_report
-
-            write_session_report(self, self.params.out_dir)
-        except Exception:  # a report problem must not hide the run's outcome
-            log.exception("autotune session: writing the report failed")
+        """After the scan loop: the CAN log's trailer, then the report (report.py)."""
+        write_report(self, self.params.out_dir, log)
 
     # --- the Faceplate contract (plc_runtime.io.hmi.faceplate), by the faceplate ---------
     def faceplate_bindings(self) -> dict[str, str]:

@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from plc_runtime.programs.autotune.steps import EndEarly
+
 
 class Validation:
     """One validation window: a setpoint test, then (when ``load`` is not 0) a load test.
@@ -33,6 +35,14 @@ class Validation:
         self.finished = False
         self.fault_scans = 0
         self.fault_at: float | None = None
+
+    @classmethod
+    def of(cls, label: str, r0: float, validation: dict[str, float], pid: Any) -> Validation:
+        """The validation of the parameters ``pid`` has in force now, at set point ``r0``
+        (``validation``: the session's step, load, window)."""
+        v = cls(label, r0, validation["step"], validation["load"], validation["window"])
+        v.params = {k: float(getattr(pid, k)) for k in ("K", "Ti", "Td")}
+        return v
 
     @property
     def duration(self) -> float:
@@ -118,4 +128,28 @@ class Validation:
         return out
 
 
-__all__ = ["Validation"]
+class SettleFault:
+    """A sensor fault that lasts :attr:`LIMIT_S` in a settle step ends the session: what
+    follows (validation, experiment) would run on held values."""
+
+    LIMIT_S = 10.0
+
+    def __init__(self) -> None:
+        self.since: float | None = None
+
+    def clear(self) -> None:
+        """A scan without the fault."""
+        self.since = None
+
+    def check(self, now: float, label: str) -> EndEarly | None:
+        """A scan with the fault while settling (``label``: which parameters)."""
+        if self.since is None:
+            self.since = now
+        if now - self.since < self.LIMIT_S:
+            return None
+        return EndEarly("sensor fault", f"sensor fault since t={self.since:.1f} s while "
+                                        f"settling ({label}); session ended with the "
+                                        "parameters in force")
+
+
+__all__ = ["Validation", "SettleFault"]
