@@ -19,6 +19,24 @@ from tests.test_autotune_session import session_config
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _without_cli_logging():
+    from plc_runtime.apps.cli import _StdoutHandler
+
+    root = logging.getLogger()
+    for handler in list(root.handlers):
+        if isinstance(handler, _StdoutHandler):
+            root.removeHandler(handler)
+    logging.getLogger("plc_runtime.programs.autotune").setLevel(logging.NOTSET)
+
+
+@pytest.fixture
+def cli_logging():
+    """No stdout handler of an earlier in-process ``softplc`` main(), before and after."""
+    _without_cli_logging()
+    yield
+    _without_cli_logging()
+
+
 def test_the_steps_keep_the_names_the_operator_sees():
     import plc_runtime.programs.autotune as ap
 
@@ -57,7 +75,7 @@ def test_faceplate_state_is_a_plain_string(tmp_path):
     assert session.faceplate_info()[1]["plan"][0] == "SETTLE initial"
 
 
-def test_console_lines_are_log_records_not_prints(tmp_path, capsys, caplog):
+def test_console_lines_are_log_records_not_prints(cli_logging, tmp_path, capsys, caplog):
     cfg = session_config(tmp_path, handoff="none", classic=False)
     cfg.runtime.duration = 100.0  # settle initial, then validate old
     executor = build_executor(cfg)
@@ -70,18 +88,6 @@ def test_console_lines_are_log_records_not_prints(tmp_path, capsys, caplog):
                if is_console(r) and r.getMessage().startswith("t="))
     out = capsys.readouterr().out.splitlines()
     assert not [line for line in out if line.startswith("t=")]  # no print of its own
-
-
-@pytest.fixture
-def cli_logging():
-    from plc_runtime.apps.cli import _StdoutHandler
-
-    yield
-    root = logging.getLogger()
-    for handler in list(root.handlers):
-        if isinstance(handler, _StdoutHandler):
-            root.removeHandler(handler)
-    logging.getLogger("plc_runtime.programs.autotune").setLevel(logging.NOTSET)
 
 
 def test_the_cli_shows_console_records_on_stdout_as_they_are(cli_logging, capsys):
