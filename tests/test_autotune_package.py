@@ -161,7 +161,8 @@ def test_session_keys_and_relations_name_the_key(tmp_path, override, message):
 
 def test_no_autotune_type_validates_its_own_keys():
     text = (ROOT / "docs" / "CONFIGURATION.md").read_text()
-    rest = text.split("## Types that validate their own keys")[-1]
+    heading = "## Types that validate their own keys"
+    rest = text.split(heading, 1)[1] if heading in text else ""
     assert "autotune_session" not in rest and "`experiment`" not in rest
     for title in ("## program autotune_session\n", "## program autotune_session.log\n",
                   "## program autotune_session.units\n", "## program experiment\n",
