@@ -10,9 +10,14 @@ P, as it biases a direct fit from CV to PV). The model is discretised exactly wi
 the worker's bounded Levenberg-Marquardt (:func:`identification.fit.levenberg_marquardt`)
 from a small grid of starts.
 
-The suggestion: AMIGO PI on the best model's FOTD equivalent (:mod:`identification.tuning`),
-its M_s on every model of the set (both structures on every step: the spread of the
-evidence), K lowered until the worst is at most :data:`MS_TARGET`.
+With at least :data:`MIN_WINDOWS` steps that fit, their models describe the loop: the M_s
+of the PI in use on each (worst and median), the median of their delays (the Harris
+index's), and the suggestion:
+AMIGO PI on the best model's FOTD equivalent (:mod:`identification.tuning`), its M_s on
+every model of the set (both structures on every step, each also with the set's shortest
+and longest delay: the spread of the evidence, :func:`with_delays`), K
+lowered until the worst is at most :data:`MS_TARGET`, else the robust PI over the set;
+no suggestion when neither reaches it.
 """
 
 from __future__ import annotations
@@ -176,26 +181,67 @@ def fit_window(w: StepWindow, K: float, Ti: float, h: float, kind: str
 
 def suggest_pi(models: list[Model], best: Model, current: tuple[float, float]
                ) -> dict[str, Any] | None:
-    """AMIGO PI on ``best``, detuned until its worst M_s over ``models`` is at most
-    :data:`MS_TARGET`; None when no FOTD equivalent exists or the result lies more than
-    :data:`PLAUSIBLE` times away from the ``current`` (K, Ti)."""
+    """AMIGO PI on ``best``, K lowered (to 0.2 of AMIGO's at most) until its worst M_s over
+    ``models`` is at most :data:`MS_TARGET`; where that does not get there, the robust PI
+    over the set (:func:`identification.tuning_certainty.robust_pi`: the largest integral
+    gain with M_s <= :data:`MS_TARGET` on every member). None when neither exists, or the
+    result lies more than :data:`PLAUSIBLE` times away from the ``current`` (K, Ti): the
+    audit then says "autotune with the relay experiment", never a PI it cannot vouch
+    for."""
     try:
         pi = amigo(fotd_equivalent(best))["pi"]
     except (ValueError, ArithmeticError, KeyError):
         return None
     K, Ti = float(pi["K"]), float(pi["Ti"])
-    ratios = (abs(K / current[0]), Ti / current[1])
-    if not all(np.isfinite(x) and 1 / PLAUSIBLE <= x <= PLAUSIBLE for x in ratios):
-        return None
     worst = max(sensitivity_peak(m, K, Ti) for m in models)
     detuned = 1.0
     while worst > MS_TARGET and detuned > 0.2:
         detuned *= 0.9
         worst = max(sensitivity_peak(m, K * detuned, Ti) for m in models)
-    return {"K": K * detuned, "Ti": Ti, "Ms_worst": float(worst), "Ms_best":
-            float(sensitivity_peak(best, K * detuned, Ti)), "method": "AMIGO PI" +
-            (f", K x {detuned:.2f} for M_s <= {MS_TARGET}" if detuned < 1 else ""),
-            "models": len(models)}
+    method = "AMIGO PI" + (f", K x {detuned:.2f} for M_s <= {MS_TARGET}" if detuned < 1
+                           else "")
+    K *= detuned
+    if worst > MS_TARGET:
+        robust = _robust_over_set(models, best)
+        if robust is None:
+            return None
+        K, Ti = robust
+        worst = max(sensitivity_peak(m, K, Ti) for m in models)
+        method = f"robust PI over the model set (M_s <= {MS_TARGET} on every member)"
+        if worst > MS_TARGET * (1 + 1e-6):
+            return None
+    ratios = (abs(K / current[0]), Ti / current[1])
+    if not all(np.isfinite(x) and 1 / PLAUSIBLE <= x <= PLAUSIBLE for x in ratios):
+        return None
+    return {"K": K, "Ti": Ti, "Ms_worst": float(worst), "Ms_best":
+            float(sensitivity_peak(best, K, Ti)), "method": method, "models": len(models)}
+
+
+def _robust_over_set(models: list[Model], best: Model) -> tuple[float, float] | None:
+    """(K, Ti) of the robust PI over ``models`` with M_s <= :data:`MS_TARGET`, or None."""
+    from ..tuning_certainty import frequency_grid, robust_pi
+
+    try:
+        w = frequency_grid(best)
+        P = np.array([m.freqresp(w) for m in models])
+        got = robust_pi(P, w, threshold_ms=MS_TARGET)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+        return None
+    if got is None or not (got["K"] != 0 and got["Ti"] > 0):
+        return None
+    return float(got["K"]), float(got["Ti"])
+
+
+def with_delays(models: list[Model]) -> list[Model]:
+    """The set the suggestion must hold on: every model with its own delay and with the
+    shortest and the longest delay of the set. Steps that disagree on the delay (a slow
+    loop's step barely shows it; a fit may sit on the bound at 0) leave the delay
+    uncertain over that range, and the PI must be safe over all of it."""
+    delays = sorted({min(m.delay for m in models), max(m.delay for m in models)})
+    out = list(models)
+    for m in models:
+        out += [Model(m.num, m.den, d, m.kind) for d in delays if d != m.delay]
+    return out
 
 
 def identify_closed_loop(sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, h: float,
@@ -214,7 +260,8 @@ def identify_closed_loop(sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, h: floa
     fitted = [mf for window in per_window for mf in window]
     good = [(m, f) for m, f in fitted if f >= MIN_FIT]
     windows = sum(any(f >= MIN_FIT for _, f in window) for window in per_window)
-    out: dict[str, Any] = {"steps": len(wins), "fits": [round(f, 3) for _, f in fitted]}
+    out: dict[str, Any] = {"steps": len(wins), "windows": windows,
+                           "fits": [round(f, 3) for _, f in fitted]}
     if windows < MIN_WINDOWS:
         best_fit = max((f for _, f in fitted), default=0.0)
         out.update(best=None, suggested=None, reason=f"{windows} of {len(wins)} setpoint "
@@ -225,12 +272,16 @@ def identify_closed_loop(sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, h: floa
     models = [m for m, _ in good]
     out["best"] = {"kind": best.kind, **best.as_dict(), "fit": fit}
     out["set"] = [{"kind": m.kind, **m.as_dict(), "fit": f} for m, f in good]
-    out["current_Ms"] = float(max(sensitivity_peak(m, K, Ti) for m in models))
-    out["suggested"] = suggest_pi(models, best, (K, Ti))
+    ms_now = [sensitivity_peak(m, K, Ti) for m in models]
+    out["current_Ms"] = float(max(ms_now))
+    out["current_Ms_median"] = float(np.median(ms_now))
+    out["delay_median"] = float(np.median([m.delay for m in models]))
+    out["suggested"] = suggest_pi(with_delays(models), best, (K, Ti))
     if out["suggested"] is None:
-        out["reason"] = "the identified models give no plausible PI"
+        out["reason"] = (f"no PI keeps M_s <= {MS_TARGET} on every identified model "
+                         "(or none plausible next to the PI in use)")
     return out
 
 
 __all__ = ["MS_TARGET", "MIN_FIT", "StepWindow", "step_windows", "closed_loop_response",
-           "fit_window", "suggest_pi", "identify_closed_loop"]
+           "fit_window", "suggest_pi", "with_delays", "identify_closed_loop"]

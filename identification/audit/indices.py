@@ -14,6 +14,8 @@ return plain floats or small dicts, JSON-ready. See docs/AUDIT.md for the engine
   fundamental of the PV's oscillation: a linear loop (tuning, a sinusoidal load) has none,
   a sticky valve's limit cycle does (the same non-linearity that Choudhury's bicoherence
   test looks for, measured on the oscillation's own harmonics).
+- :func:`cv_shape`: He et al.'s (2007) stiction test: the CV's half cycles fitted by a
+  triangle and by a sine.
 - :func:`idle_index`: Hägglund's (1999) idle index from the signs of the filtered CV and
   PV increments where they move.
 - :func:`harris_index`: the Harris (1989) minimum-variance index from an AR model of the
@@ -256,6 +258,39 @@ def shape(e: np.ndarray, sigma: float, smooth: float, min_samples: int = 8
             "coverage": float(covered / x.size) if x.size else 0.0}
 
 
+def cv_shape(cv: np.ndarray, period_samples: float, smooth: float, floor: float,
+             min_samples: int = 8) -> dict[str, Any]:
+    """He et al.'s (2007) curve-fitting stiction test on the controller output: each half
+    cycle of the CV's oscillation (the CV with its trend over 2 periods removed, low-passed
+    with ``smooth`` samples, between zero crossings) whose peak exceeds ``floor`` (the CV's
+    noise) is fitted by a half sine and by a triangle (its peak where the samples peak).
+    A sticky valve's cycle makes the CV a triangle (the integral of a square-ish error),
+    a linear loop's oscillation (tuning, an external sinusoid) a sine. ``si``: the median
+    over the half cycles of MSE_sine / (MSE_sine + MSE_triangle) (He et al.: above 0.6
+    stiction, below 0.4 none); ``half_cycles``: how many were judged; ``coverage``: the
+    share of the record they span."""
+    x = bandpass(cv, period_samples)
+    x = lowpass(x, smooth) if smooth > 1 else x
+    s = np.signbit(x)
+    cross = np.flatnonzero(s[1:] != s[:-1]) + 1
+    sis: list[float] = []
+    covered = 0
+    for a, b in zip(cross[:-1], cross[1:], strict=False):
+        n = b - a
+        seg = np.abs(x[a:b])
+        if n < min_samples or seg.max() < floor:
+            continue
+        tt = (np.arange(n) + 0.5) / n
+        tp = (int(np.argmax(seg)) + 0.5) / n
+        tri = np.where(tt <= tp, tt / tp, (1 - tt) / max(1 - tp, 1e-9))
+        r_sin = _ls_residual(seg, np.sin(np.pi * tt))
+        r_tri = _ls_residual(seg, tri)
+        sis.append(r_sin / (r_sin + r_tri) if r_sin + r_tri > 0 else 0.5)
+        covered += n
+    return {"si": float(np.median(sis)) if sis else 0.5, "half_cycles": len(sis),
+            "coverage": float(covered / x.size) if x.size else 0.0}
+
+
 def _ls_residual(x: np.ndarray, basis: np.ndarray) -> float:
     """Residual sum of squares of x against c · basis (c by least squares)."""
     c = float(x @ basis) / float(basis @ basis)
@@ -362,5 +397,5 @@ def fit_pi(e: np.ndarray, cv: np.ndarray, h: float, usable: np.ndarray) -> dict[
 
 
 __all__ = ["noise_sigma", "runs", "saturation", "autocorrelation", "crosscorrelation",
-           "oscillation", "bandpass", "horch", "distortion", "shape", "lowpass", "idle_index",
-           "harris_index", "delay_estimate", "fit_pi"]
+           "oscillation", "bandpass", "horch", "distortion", "shape", "cv_shape", "lowpass",
+           "idle_index", "harris_index", "delay_estimate", "fit_pi"]

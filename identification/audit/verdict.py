@@ -15,17 +15,23 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
 2. ``saturated``: the CV at a limit for more than ``saturated_share`` of the time;
 3. an oscillation of at least ``min_cycles`` periods in the record (Thornhill's regularity
    above ``regularity`` and ACF strength above ``strength``, or half cycles shaped like a
-   sticky valve's with regularity above ``sticky_regularity``):
-   ``stiction`` when Hägglund's shape test finds at least ``nonsine`` of its half cycles
-   non-sinusoidal, that share plus Horch's oddness at least ``stiction_score`` and the
-   half cycles spanning ``stiction_coverage`` of the record (a limit cycle),
+   sticky valve's: Hägglund's PV shape with regularity above ``sticky_regularity``, or
+   He's CV shape with regularity above ``he_regularity``):
+   ``stiction`` when He et al.'s curve fit finds the CV's half cycles triangular (stiction
+   index at least ``he_si`` over at least ``he_half_cycles`` of them), or Hägglund's shape
+   test finds at least ``nonsine`` of the error's half cycles non-sinusoidal, that share
+   plus Horch's oddness at least ``stiction_score`` and the half cycles spanning
+   ``stiction_coverage`` of the record (a limit cycle);
    ``disturbance`` when it is sustained (ACF decay above ``sustained``) and
    sinusoidal, else ``aggressive`` (a damped mode of the loop itself);
-4. ``aggressive`` when the identified model gives the PI in use M_s above ``ms_aggressive``;
-5. ``sluggish`` when the identified model's AMIGO PI has an integral gain K/Ti above
+4. ``aggressive`` when the error's ACF shows a poorly damped mode of the loop (first peak
+   at least ``damped_strength``, period within ``damped_period_ti`` Ti, not sustained),
+   or the identified models give the PI in use a median M_s above ``ms_aggressive``;
+5. ``sluggish`` when the identified models' suggested PI has an integral gain K/Ti above
    ``ki_sluggish`` times the one in use, the error's correlation time (ACF down to 0.5)
-   exceeds ``half_time_ti`` Ti, or the Harris index is below ``harris_sluggish`` (the
-   error is predictable far beyond the delay: a faster loop would remove it);
+   exceeds ``half_time_ti`` Ti, or - with the delay of the identified models - the
+   Harris index is below ``harris_sluggish`` (the error is predictable far beyond the
+   delay: a faster loop would remove it);
 6. ``ok``.
 """
 
@@ -57,6 +63,11 @@ class Thresholds:
     stiction_score: float = 1.2
     stiction_half_cycles: int = 6
     stiction_coverage: float = 0.5
+    he_si: float = 0.6
+    he_half_cycles: int = 17
+    he_regularity: float = 0.7
+    damped_strength: float = 0.15
+    damped_period_ti: float = 6.0
     half_time_ti: float = 2.2
     sustained: float = 0.8
     ms_aggressive: float = 2.2
@@ -123,11 +134,10 @@ def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
     osc = ix.oscillation(e, h, smooth=smooth)
     tp = (osc["period"] or 4 * ti) / h
     shp = ix.shape(e, sigma, smooth)
-    delay = ix.delay_estimate(cv, pv, int(min(max(20, 2 * ti / h), 600)), float(np.sign(kc)))
     indices.update(noise_sigma=sigma, oscillation={k: v for k, v in osc.items()
                                                    if k != "episodes"},
-                   shape=shp, horch=ix.horch(cv, pv, tp), delay_samples=delay,
-                   harris=ix.harris_index(e, delay))
+                   shape=shp, horch=ix.horch(cv, pv, tp),
+                   cv_shape=ix.cv_shape(cv, tp, smooth, 4.0 * abs(kc) * sigma))
     result["episodes"]["oscillation"] = osc["episodes"]
     lp = ix.lowpass(cv, max(2.0, ti / (2 * h)))
     cv_noise = abs(kc) * sigma + 1e-12
@@ -135,11 +145,38 @@ def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
     indices["excitation"] = excitation
     cl = identify_closed_loop(sp, pv, cv, h, kc, ti, sigma)
     indices["setpoint_steps"] = cl["steps"] if cl else 0
+    indices.update(_harris(e, cv, pv, h, ti, kc, cl))
     if cl and cl.get("best"):
-        result["model"] = {k: cl[k] for k in ("best", "set", "current_Ms", "fits", "steps")}
+        result["model"] = {k: cl[k] for k in ("best", "set", "current_Ms", "current_Ms_median",
+                                              "delay_median", "fits", "steps")}
     verdict, reason = _decide(indices, osc, shp, sat, cl, kc, ti, th)
     result["suggested"] = _suggestion(verdict, cl, osc, sat)
     return _done(result, verdict, reason, result["suggested"])
+
+
+def _harris(e: np.ndarray, cv: np.ndarray, pv: np.ndarray, h: float, ti: float, kc: float,
+            cl: dict[str, Any] | None) -> dict[str, Any]:
+    """The Harris index with the delay it needs: the identified models' (whole samples of
+    the median of their dead times, plus the sample of the hold), ``delay_source:
+    model``; without a model, the cross-correlation estimate
+    (:func:`indices.delay_estimate`), ``delay_source: cross-correlation``: routine data
+    rarely pin the delay down (measurement noise fed back through the PI, loads), so that
+    index is reported but not judged on."""
+    if (cl or {}).get("best") is not None and cl is not None:
+        d = int(np.floor(float(cl["delay_median"]) / h + 1e-9)) + 1
+        return {"delay_samples": d, "delay_source": "model", "harris": ix.harris_index(e, d)}
+    d = ix.delay_estimate(cv, pv, int(min(max(20, 2 * ti / h), 600)), float(np.sign(kc)))
+    return {"delay_samples": d, "delay_source": "cross-correlation",
+            "harris": ix.harris_index(e, d)}
+
+
+def _he_sticky(osc: dict[str, Any], cvs: dict[str, Any], th: Thresholds) -> bool:
+    """He et al.'s test on the CV: its half cycles triangular (stiction index at least
+    ``he_si``), at least ``he_half_cycles`` of them, in an oscillation of the error with
+    Thornhill's regularity above ``he_regularity`` and at least ``min_cycles`` periods:
+    a sticky valve's limit cycle, where the PV's own shape is lost in the noise."""
+    return bool(cvs["si"] >= th.he_si and cvs["half_cycles"] >= th.he_half_cycles
+                and osc["regularity"] > th.he_regularity)
 
 
 def _sticky(oddness: float, shp: dict[str, Any], th: Thresholds) -> bool:
@@ -151,14 +188,14 @@ def _sticky(oddness: float, shp: dict[str, Any], th: Thresholds) -> bool:
                 and shp.get("coverage", 0.0) >= th.stiction_coverage)
 
 
-def _oscillating(osc: dict[str, Any], shp: dict[str, Any], oddness: float, duration: float,
-                 th: Thresholds) -> bool:
+def _oscillating(osc: dict[str, Any], shp: dict[str, Any], cvs: dict[str, Any],
+                 oddness: float, duration: float, th: Thresholds) -> bool:
     """A regular oscillation with at least ``min_cycles`` periods in the record."""
     if osc["period"] is None or osc["period"] * th.min_cycles > duration:
         return False
     regular = osc["regularity"] > th.regularity and osc["strength"] > th.strength
     sticky = _sticky(oddness, shp, th) and osc["regularity"] > th.sticky_regularity
-    return bool(regular or sticky)
+    return bool(regular or sticky or _he_sticky(osc, cvs, th))
 
 
 def _decide(ind: dict[str, Any], osc: dict[str, Any], shp: dict[str, Any],
@@ -170,12 +207,17 @@ def _decide(ind: dict[str, Any], osc: dict[str, Any], shp: dict[str, Any],
         return "saturated", (f"CV at its {side} limit {100 * sat['share']:.0f} % of the time "
                              f"(> {100 * th.saturated_share:.0f} %)")
     oddness = ind["horch"]["oddness"]
-    if _oscillating(osc, shp, oddness, ind["duration"], th):
-        return _oscillation_verdict(osc, shp, oddness, th)
+    if _oscillating(osc, shp, ind["cv_shape"], oddness, ind["duration"], th):
+        return _oscillation_verdict(osc, shp, ind["cv_shape"], oddness, th)
+    if _damped_mode(osc, ti, ind["duration"], th):
+        return "aggressive", (f"a poorly damped mode of the loop, period {osc['period']:.0f} s "
+                              f"({osc['period'] / ti:.1f} Ti): the error's autocorrelation "
+                              f"peaks at {osc['strength']:.2f} after one period (damping "
+                              f"ratio about {_damping(osc['strength']):.2f})")
     steps = cl is not None and cl.get("best") is not None
-    if steps and cl is not None and cl["current_Ms"] > th.ms_aggressive:
-        return "aggressive", (f"the PI in use has M_s {cl['current_Ms']:.2f} on the "
-                              f"identified model (> {th.ms_aggressive:g})")
+    if steps and cl is not None and cl["current_Ms_median"] > th.ms_aggressive:
+        return "aggressive", (f"the PI in use has M_s {cl['current_Ms_median']:.2f} on the "
+                              f"identified models (median; > {th.ms_aggressive:g})")
     if ind["excitation"] < th.min_excitation and not ind["setpoint_steps"]:
         return "insufficient", (f"no setpoint change and the CV moves only "
                                 f"{ind['excitation']:.1f} times its noise: nothing to judge")
@@ -191,7 +233,7 @@ def _decide(ind: dict[str, Any], osc: dict[str, Any], shp: dict[str, Any],
                             f"{ind['oscillation']['half_time']:.0f} s, > {th.half_time_ti:g} "
                             "Ti): the integral action is too weak")
     harris = ind["harris"]
-    if np.isfinite(harris) and harris < th.harris_sluggish:
+    if ind["delay_source"] == "model" and np.isfinite(harris) and harris < th.harris_sluggish:
         return "sluggish", (f"Harris index {harris:.2f} (< {th.harris_sluggish:g}): the error "
                             f"stays predictable long after the delay "
                             f"({ind['delay_samples']} samples)")
@@ -199,10 +241,33 @@ def _decide(ind: dict[str, Any], osc: dict[str, Any], shp: dict[str, Any],
         f"; M_s {cl['current_Ms']:.2f} on the identified model" if steps and cl else "")
 
 
-def _oscillation_verdict(osc: dict[str, Any], shp: dict[str, Any], oddness: float,
-                         th: Thresholds) -> tuple[str, str]:
+def _damping(strength: float) -> float:
+    """The damping ratio ζ of a second-order mode whose autocorrelation is ``strength``
+    one period after lag 0 (exp(-2πζ/√(1-ζ²)) = strength)."""
+    ln = -np.log(min(max(strength, 1e-6), 1.0 - 1e-9))
+    return float(ln / np.sqrt(4 * np.pi**2 + ln**2))
+
+
+def _damped_mode(osc: dict[str, Any], ti: float, duration: float, th: Thresholds) -> bool:
+    """A noise-driven, poorly damped mode of the loop: the error's ACF peaks one period
+    on at ``damped_strength`` or more (a damping ratio ζ below about 0.3), at a period
+    within ``damped_period_ti`` Ti (the loop's own band, not a slow external swing),
+    at least ``min_cycles`` periods in the record. Thornhill's regularity needs a
+    sustained oscillation; a damped one shows only its first ACF peaks."""
+    period = osc["period"]
+    return bool(period is not None and period * th.min_cycles <= duration
+                and period <= th.damped_period_ti * ti
+                and osc["strength"] >= th.damped_strength and osc["decay"] < th.sustained)
+
+
+def _oscillation_verdict(osc: dict[str, Any], shp: dict[str, Any], cvs: dict[str, Any],
+                         oddness: float, th: Thresholds) -> tuple[str, str]:
     """stiction, disturbance or aggressive for an oscillating loop (module doc, 3.)."""
     period = osc["period"] or 0.0
+    if _he_sticky(osc, cvs, th):
+        return "stiction", (f"oscillation, period {period:.0f} s, the CV triangular in "
+                            f"{cvs['half_cycles']} half cycles (He's stiction index "
+                            f"{cvs['si']:.2f} >= {th.he_si:g}): a sticky valve's cycle")
     if _sticky(oddness, shp, th):
         return "stiction", (f"oscillation, period {period:.0f} s, "
                             f"{100 * shp['nonsine']:.0f} % of {shp['half_cycles']} half "

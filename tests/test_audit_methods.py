@@ -1,0 +1,100 @@
+"""The audit's methods: the stiction shape test on the CV, the damped-mode test for
+aggressive loops without setpoint steps, the Harris index's delay, the suggestion's
+M_s guarantee."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from identification.audit import indices as ix
+from identification.audit.closed_loop import MS_TARGET, suggest_pi
+from identification.audit.simulate import LoopCase, good_tuning, simulate_loop
+from identification.audit.verdict import _damping, audit_loop
+from identification.models import Model
+from identification.tuning import sensitivity_peak
+
+NUM, DEN, L = (1.0 / 60,), (1.0, 1.0 / 60), 8.0
+LOADS = [(1800.0 * k, 4.0 * (-1) ** k) for k in range(1, 8)]
+
+
+def _audit(case: LoopCase) -> dict:
+    rec = simulate_loop(case)
+    return audit_loop(rec["t"], rec["sp"], rec["pv"], rec["cv"])
+
+
+def test_cv_shape_tells_a_triangular_cv_from_a_sinusoidal_one():
+    t = np.arange(20000.0)
+    phase = (t % 200) / 200
+    triangle = np.where(phase < 0.5, 4 * phase - 1, 3 - 4 * phase)
+    sine = np.sin(2 * np.pi * t / 200)
+    tri = ix.cv_shape(triangle, 200, 1, 0.1)
+    sin = ix.cv_shape(sine, 200, 1, 0.1)
+    assert tri["half_cycles"] > 150 and sin["half_cycles"] > 150
+    assert tri["si"] > 0.6 > 0.4 > sin["si"]
+    assert tri["coverage"] > 0.9
+    # below the noise floor nothing is judged
+    assert ix.cv_shape(0.01 * sine, 200, 1, 0.1)["half_cycles"] == 0
+
+
+@pytest.mark.parametrize("noise", [0.02, 0.1])
+def test_a_sticky_valves_limit_cycle_is_stiction(noise):
+    K, Ti = good_tuning(Model(NUM, DEN, L))
+    case = LoopCase("stiction", NUM, DEN, L, K, Ti, noise=noise, stiction=(4.0, 1.5),
+                    load_steps=[(1800.0 * k, 3.0 * (-1) ** k) for k in range(1, 8)])
+    res = _audit(case)
+    assert res["verdict"] == "stiction", res["reason"]
+    assert res["indices"]["cv_shape"]["si"] > 0.6
+    assert res["suggested"]["action"].startswith("service the valve")
+
+
+def test_the_same_loop_with_a_good_valve_is_ok():
+    K, Ti = good_tuning(Model(NUM, DEN, L))
+    res = _audit(LoopCase("ok", NUM, DEN, L, K, Ti, noise=0.1, load_steps=LOADS))
+    assert res["verdict"] == "ok", res["reason"]
+    assert res["indices"]["delay_source"] == "cross-correlation"
+
+
+def test_a_poorly_damped_loop_without_setpoint_steps_is_aggressive():
+    K, Ti = good_tuning(Model(NUM, DEN, L))
+    case = LoopCase("aggressive", NUM, DEN, L, 3 * K, 0.4 * Ti, noise=0.2, load_steps=LOADS)
+    assert sensitivity_peak(case.process(), case.K, case.Ti) > 3.5
+    res = _audit(case)
+    assert res["verdict"] == "aggressive", res["reason"]
+    assert res["indices"]["setpoint_steps"] == 0
+    assert res["suggested"]["action"].startswith("autotune with the relay experiment")
+
+
+def test_damping_ratio_from_the_acf_peak():
+    # a second-order mode with damping zeta: ACF one period on = exp(-2 pi zeta / sqrt(1-z^2))
+    for zeta in (0.1, 0.3, 0.5):
+        peak = np.exp(-2 * np.pi * zeta / np.sqrt(1 - zeta**2))
+        assert _damping(float(peak)) == pytest.approx(zeta, rel=1e-6)
+
+
+def test_harris_index_uses_the_identified_delay_when_steps_identify_the_process():
+    num, den, delay = (2.0 / (80 * 20),), (1.0, 100 / 1600, 1 / 1600), 10.0
+    case = LoopCase("sluggish", num, den, delay, 0.1, 200.0, noise=0.05,
+                    sp_steps=[(1000.0, 5.0), (6000.0, -5.0), (11000.0, 5.0)])
+    rec = simulate_loop(case)
+    res = audit_loop(rec["t"], rec["sp"], rec["pv"], rec["cv"], K=0.1, Ti=200.0)
+    assert res["indices"]["delay_source"] == "model"
+    # the dead time plus the hold's sample, or more: an FOTD of the set carries part of
+    # the second lag as apparent delay
+    assert 11 <= res["indices"]["delay_samples"] <= 20
+    assert res["verdict"] == "sluggish"
+
+
+def test_a_suggestion_never_exceeds_the_target_on_the_model_set():
+    # models far apart (a delay of 2 s to 40 s): AMIGO on the best, detuned, cannot keep
+    # every member below the target; the suggestion is the robust PI over the set or none
+    models = [Model((1 / 30,), (1.0, 1 / 30), d) for d in (2.0, 10.0, 40.0)]
+    sug = suggest_pi(models, models[0], (1.0, 30.0))
+    if sug is not None:
+        assert sug["Ms_worst"] <= MS_TARGET * (1 + 1e-6)
+        assert max(sensitivity_peak(m, sug["K"], sug["Ti"]) for m in models) \
+            <= MS_TARGET * (1 + 1e-6)
+        assert "robust" in sug["method"] or "AMIGO" in sug["method"]
+    # one model: AMIGO, within the target
+    one = suggest_pi(models[1:2], models[1], (1.0, 30.0))
+    assert one is not None and one["Ms_worst"] <= MS_TARGET
