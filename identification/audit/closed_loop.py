@@ -43,6 +43,10 @@ and a slow loop's one step barely shows the delay (its model looks surer than it
 MAX_WINDOW = 600
 """Samples a step window is fitted on: a longer one is averaged down (the decimated
 period stays below Ti/20, so the PI's discretisation barely changes)."""
+WINDOW_TI = 4.0
+"""A step window spans this many Ti (at least 20 min) or up to the next step: long enough
+for the process to show its gain and lags, short enough that few load changes fall in it
+(the first part of a slow loop's response is nearly an open-loop step of the process)."""
 PLAUSIBLE = 50.0
 """A suggestion more than this factor away from the PI in use (K or Ti) is not trusted."""
 
@@ -250,7 +254,7 @@ def identify_closed_loop(sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, h: floa
 
     ``{"steps", "best": {kind, num, den, delay, fit}, "set": [...], "current_Ms",
     "suggested"}``; ``suggested`` is None when no window fits well enough."""
-    wins = step_windows(sp, pv, cv, h, sigma, length=max(10 * Ti, 1200.0), max_steps=3)
+    wins = step_windows(sp, pv, cv, h, sigma, length=max(WINDOW_TI * Ti, 1200.0), max_steps=3)
     if not wins:
         return None
     per_window: list[list[tuple[Model, float]]] = []
