@@ -4,15 +4,16 @@ Loops are built by :func:`identification.audit.simulate.make_case` (PI on FOTD/S
 processes from plant_sim: good, aggressive and sluggish tunings, a Choudhury sticky valve,
 saturation, an oscillating load, measurement noise, with and without setpoint steps); the
 label is how a loop was built. Disjoint seed sets: ``--seeds tune`` (1000 + k) and
-``--seeds tune2`` (2000 + k) are the ones the thresholds of
-:class:`identification.audit.verdict.Thresholds` were chosen on, ``--seeds test``
-(8000 + k) the one the accuracy is reported on (``--seeds test0``, 5000 + k, was the held-out
-set of an earlier choice of thresholds, see the benchmark section).
+``--seeds tune2`` (2000 + k) are the ones the methods' thresholds
+(:class:`identification.audit.verdict.Thresholds`) were chosen on; ``test4`` (11000 + k)
+is the held-out set the accuracy is reported on, ``test`` (8000 + k), ``test2`` (9000 + k)
+and ``test3`` (10000 + k) held-out sets of earlier versions of the methods, ``test0``
+(5000 + k) of the first (see the benchmark section).
 
 Prints the confusion table, the accuracy overall and per class, the well-tuned loops
 flagged, and the true-process M_s of every suggested PI; ``--json`` writes them.
 
-    python benchmarks/audit_accuracy.py --per-class 30 --seeds test --jobs 2 \
+    python benchmarks/audit_accuracy.py --per-class 30 --seeds test4 --jobs 2 \
         --json benchmarks/results/audit_accuracy.json
 """
 
