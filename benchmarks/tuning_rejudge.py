@@ -7,7 +7,7 @@ Takes the best model of every record of a ``softplc batch --json`` file (no expe
 identification: the models as stored), tunes it with the current ``identification.tuning``
 and ``top_tuning`` (with the given M_s limits for the MIGO fallback), and judges the
 suggested PI and PID on the true process exactly as the batch does
-(``plc_runtime.apps.batch.judge_on_truth``: M_s, load IAE / that of AMIGO PI from the
+(``identification.truth.judge_on_truth``: M_s, load IAE / that of AMIGO PI from the
 truth's step-response FOTD). Prints per design the fraction with M_s <= 1.6 and load IAE
 <= 1.1x ("both"), and the misses. Used to choose the fallback limits without re-running
 the experiments (the batch's tuning criteria).
@@ -24,9 +24,9 @@ from typing import Any
 
 import identification.tuning as TUNING  # noqa: E402  (the module, for its limits)
 from identification.models import Model  # noqa: E402
+from identification.truth import judge_on_truth, load_iae  # noqa: E402
 from identification.tuning import amigo, fotd_from_step, tune  # noqa: E402
 from plant_sim import amigo_batch  # noqa: E402
-from plc_runtime.apps.batch import judge_on_truth, load_iae  # noqa: E402
 
 
 def _both(j: dict[str, float]) -> bool:

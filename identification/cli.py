@@ -19,9 +19,12 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .errors import LogError, check_log_path
+
+if TYPE_CHECKING:  # the typed result is imported where a result is read, not at start-up
+    from .result import IdentifyResult, Tuning
 
 # The model kinds (the same tuple as ``identification.models.KINDS``, checked by a test):
 # kept here so that parsing the arguments and reporting a bad path import no numpy/scipy.
@@ -165,52 +168,53 @@ def check_output_path(option: str, path: str) -> str | None:
     return None
 
 
-def _fmt_tuning(t: dict[str, Any] | None) -> str:
-    if not t:
+def _fmt_tuning(t: Tuning | None) -> str:
+    if t is None:
         return "infeasible"
-    s = f"K={t['K']:.4g} Ti={t['Ti']:.4g} s"
-    if t.get("Td"):
-        s += f" Td={t['Td']:.4g} s"
-    return s + f" b={t.get('b', 1):g} Ms(model)={t['Ms']:.2f}"
+    s = f"K={t.K:.4g} Ti={t.Ti:.4g} s"
+    if t.Td:
+        s += f" Td={t.Td:.4g} s"
+    ms = "-" if t.Ms is None else f"{t.Ms:.2f}"
+    return s + f" b={t.b:g} Ms(model)={ms}"
 
 
-def format_table(result: dict[str, Any]) -> str:
-    """The human-readable report of a result dict: experiment, models as K/T/L, tunings."""
+def format_table(result: dict[str, Any] | IdentifyResult) -> str:
+    """The human-readable report of a result: experiment, models as K/T/L, tunings."""
     from .report import flag_lines, model_table, tuning_line
+    from .result import as_result
 
-    lines = []
-    ex = result["experiment"]
-    sig = ex.get("noise_sigma")
-    units = result.get("units") or {}
+    answer = as_result(result)
+    ex = answer.record
+    sig = ex.noise_sigma
+    units = answer.units
     y_unit = f" {units['y']}" if sig is not None and units.get("y") not in (None, "1") else ""
-    lines.append(f"experiment: {ex['samples']} samples, h = {ex['h']:.4g} s, duration "
-                 f"{ex['duration']:.4g} s, noise sigma "
-                 f"{'n/a' if sig is None else format(sig, '.3g')}"
-                 f"{y_unit}"
-                 f"{' (resampled to a uniform grid)' if ex.get('resampled') else ''}")
-    if ex.get("missing_samples"):
-        lines.append(f"  {ex['missing_samples']} sample(s) missing on the time grid")
-    seg = ex.get("segment")
+    lines = [f"experiment: {ex.samples} samples, h = {ex.h:.4g} s, duration "
+             f"{ex.duration:.4g} s, noise sigma "
+             f"{'n/a' if sig is None else format(sig, '.3g')}"
+             f"{y_unit}"
+             f"{' (resampled to a uniform grid)' if ex.resampled else ''}"]
+    if ex.missing_samples:
+        lines.append(f"  {ex.missing_samples} sample(s) missing on the time grid")
+    seg = ex.segment
     if seg:
         lines.append(f"  segment: samples {seg['start_sample']}..{seg['stop_sample'] - 1} of "
                      f"{seg['of_samples']} (t = {seg['t_start']:.6g} to {seg['t_end']:.6g} s): "
                      f"{seg['reason']}")
-    lines += model_table(result)
+    lines += model_table(answer)
     lines.append("")
     lines.append("tunings (Ms(model): predicted maximum sensitivity on the identified model):")
-    for kind, m in result["models"].items():
-        for name, t in m.get("tunings", {}).items():
-            if name == "fotd_equivalent":
-                continue
+    for kind, m in answer.models.items():
+        for name, t in m.rules.items():
             lines.append(f"  {kind:6} {name:10} {_fmt_tuning(t)}")
-    tun = result["tuning"]
-    flagged = bool(result.get("flags"))
-    lines.append(f"best model: {result['best']}  ->  PI {_fmt_tuning(tun['pi'])};  "
-                 f"PID {_fmt_tuning(tun['pid'])}{'   [FLAGGED, see below]' if flagged else ''}")
-    tline = tuning_line((result.get("certainty") or {}).get("tuning"))
+    tun = answer.tuning
+    pi, pid = (tun.pi, tun.pid) if tun is not None else (None, None)
+    flagged = bool(answer.flags)
+    lines.append(f"best model: {answer.best}  ->  PI {_fmt_tuning(pi)};  "
+                 f"PID {_fmt_tuning(pid)}{'   [FLAGGED, see below]' if flagged else ''}")
+    tline = tuning_line(answer.certainty.tuning if answer.certainty is not None else None)
     if tline:
         lines.append(tline)
-    lines += [f"flag: {f}" for f in flag_lines(result)]
+    lines += [f"flag: {f}" for f in flag_lines(answer)]
     return "\n".join(lines)
 
 
@@ -243,11 +247,14 @@ def accepted_flags(args: argparse.Namespace) -> frozenset[str]:
     return frozenset()
 
 
-def refused_flags(result: dict[str, Any], accepted: frozenset[str]) -> list[dict[str, Any]]:
+def refused_flags(result: dict[str, Any] | IdentifyResult,
+                  accepted: frozenset[str]) -> list[dict[str, Any]]:
     """The result's flags that are not accepted (each refuses the result)."""
+    from .result import as_result
+
     if "*" in accepted:
         return []
-    return [f for f in result.get("flags") or [] if f.get("code") not in accepted]
+    return [dict(f.raw) for f in as_result(result).flags if f.code not in accepted]
 
 
 def _read_options(args: argparse.Namespace) -> dict[str, Any]:
@@ -307,8 +314,11 @@ def replay_main(args: argparse.Namespace) -> int:
         # still bad input, not a crash
         error(f"{log}: identification failed ({type(exc).__name__}: {exc})", "replay")
         return 2
-    print(format_table(result))
-    refused = refused_flags(result, accepted)
+    from .result import IdentifyResult
+
+    answer = IdentifyResult.from_dict(result)
+    print(format_table(answer))
+    refused = refused_flags(answer, accepted)
     if refused:
         error(f"{log}: result refused: "
               + "; ".join(f["message"] for f in refused)
@@ -380,21 +390,24 @@ def summary_row(log: str, name: str, reply: dict[str, Any],
     if not reply.get("ok"):
         row["error"] = " ".join(str(reply.get("error") or "unknown error").split())
         return row
-    result = reply["result"]
-    best = result.get("best")
-    model = (result.get("models") or {}).get(best) or {}
-    pi = (result.get("tuning") or {}).get("pi") or {}
-    cert = result.get("certainty") or {}
-    row.update(status="ok", samples=(result.get("experiment") or {}).get("samples"),
-               best=best, fit_percent=model.get("fit_percent"),
-               nugap_bound=cert.get("nugap_bound"), certain=cert.get("certain"),
-               pi_K=pi.get("K"), pi_Ti=pi.get("Ti"), result=f"{name}.json")
-    flags = result.get("flags") or []
+    from .result import as_result
+
+    answer = as_result(reply["result"])
+    model = answer.best_model
+    pi = answer.tuning.pi if answer.tuning is not None else None
+    cert = answer.certainty
+    row.update(status="ok", samples=answer.record.samples, best=answer.best,
+               fit_percent=model.fit_percent if model is not None else None,
+               nugap_bound=cert.nugap_bound if cert is not None else None,
+               certain=cert.certain if cert is not None else None,
+               pi_K=pi.K if pi is not None else None, pi_Ti=pi.Ti if pi is not None else None,
+               result=f"{name}.json")
+    flags = answer.flags
     accepted = (accept_flagged if isinstance(accept_flagged, frozenset)
                 else frozenset({"*"}) if accept_flagged else frozenset())
     if flags:
-        row["flags"] = [f.get("message") for f in flags]
-        refused = refused_flags(result, accepted)
+        row["flags"] = [f.message for f in flags]
+        refused = refused_flags(answer, accepted)
         if refused:
             row.update(status="refused", result=None,
                        error="result refused: " + "; ".join(f.get("message", "")
@@ -527,15 +540,24 @@ def _report_each_job(worker: Any) -> None:
         reply = handle(job)
         took = time.monotonic() - t0
         if reply.get("ok"):
-            res = reply.get("result")
-            best = res.get("best") if isinstance(res, dict) else None
-            text = f"ok, best model {best}" if best else "ok"
+            text = _ok_line(reply.get("result"))
         else:
             text = f"error: {reply.get('error')}"
         print(f"worker: job {reply.get('id')}: {text} ({took:.1f} s)", flush=True)
         return reply
 
     worker.handle = reporting
+
+
+def _ok_line(result: Any) -> str:
+    """A served job's line: ``ok, best model KIND`` (``ok`` when the result names none)."""
+    from .result import IdentifyResult, ResultError
+
+    try:
+        best = IdentifyResult.from_dict(result).best
+    except ResultError:  # the console line only; the reply itself is written as it is
+        best = None
+    return f"ok, best model {best}" if best else "ok"
 
 
 def worker_main(args: argparse.Namespace) -> int:

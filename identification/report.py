@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, TypeGuard
@@ -24,6 +25,7 @@ from typing import Any, TypeGuard
 import numpy as np
 
 from .fileio import json_safe  # noqa: F401  (re-exported: the CLI's JSON sanitiser)
+from .result import IdentifyResult, ModelFit, Tuning, TuningCertainty, as_result
 
 SCHEMA_VERSION = "1.0"
 """Version of the result.json layout (``schema_version`` in every result)."""
@@ -131,44 +133,51 @@ def format_time_constants(p: dict[str, float | None], units: dict[str, str] | No
     return "  ".join(parts)
 
 
-def quality_flags(result: dict[str, Any], direction: str = "direct") -> list[dict[str, str]]:
+def quality_flags(result: Mapping[str, Any] | IdentifyResult,
+                  direction: str = "direct") -> list[dict[str, str]]:
     """Reasons the suggested tuning is not fine (empty list: nothing found)."""
+    answer = as_result(result)
     flags: list[dict[str, str]] = []
-    best = result.get("best")
-    model = (result.get("models") or {}).get(best) or {}
-    fit = model.get("fit_percent")
+    best = answer.best
+    model = answer.best_model
+    fit = model.fit_percent if model is not None else None
     if _finite(fit) and fit < MIN_FIT_PERCENT:
         flags.append({"code": "poor_fit",
                       "message": f"best model {best} fits only {fit:.1f} % of the response "
                                  f"(below {MIN_FIT_PERCENT:g} %): the log may be damaged or "
                                  "the process not of this model class"})
     sign = -1.0 if direction == "reverse" else 1.0
-    gain = (model.get("parameters") or {}).get("K")
+    gain = model.parameters.get("K") if model is not None else None
     if _finite(gain) and gain * sign < 0:
         flags.append({"code": "model_gain_sign",
                       "message": f"best model {best} has static gain {gain:.4g}: "
                                  f"{'negative' if gain < 0 else 'positive'} for a "
                                  f"{direction}-acting loop"})
-    tuning = result.get("tuning") or {}
     for kind in ("pi", "pid"):
-        t = tuning.get(kind)
-        if not isinstance(t, dict):
-            flags.append({"code": f"{kind}_infeasible", "message": f"no {kind.upper()} tuning"})
-            continue
-        K, Ti = t.get("K"), t.get("Ti")
-        if not (_finite(K) and _finite(Ti)):
-            flags.append({"code": f"{kind}_not_finite",
-                          "message": f"{kind.upper()} parameters not finite (K={K}, Ti={Ti})"})
-            continue
-        if K * sign <= 0:
-            flags.append({"code": f"{kind}_wrong_sign",
-                          "message": f"{kind.upper()} K = {K:.4g} has the wrong sign for a "
-                                     f"{direction}-acting loop (the model's gain is "
-                                     f"{'negative' if K < 0 else 'positive'}): a damaged log or"
-                                     " a reverse-acting process (--direction reverse)"})
-        if Ti <= 0:
-            flags.append({"code": f"{kind}_bad_ti",
-                          "message": f"{kind.upper()} Ti = {Ti:.4g} s is not positive"})
+        t = answer.tuning.get(kind) if answer.tuning is not None else None
+        flags += _tuning_flags(kind, t, sign, direction)
+    return flags
+
+
+def _tuning_flags(kind: str, t: Tuning | None, sign: float,
+                  direction: str) -> list[dict[str, str]]:
+    """:func:`quality_flags` of the suggested PI or PID."""
+    if t is None:
+        return [{"code": f"{kind}_infeasible", "message": f"no {kind.upper()} tuning"}]
+    K, Ti = t.K, t.Ti
+    if not (_finite(K) and _finite(Ti)):
+        return [{"code": f"{kind}_not_finite",
+                 "message": f"{kind.upper()} parameters not finite (K={K}, Ti={Ti})"}]
+    flags = []
+    if K * sign <= 0:
+        flags.append({"code": f"{kind}_wrong_sign",
+                      "message": f"{kind.upper()} K = {K:.4g} has the wrong sign for a "
+                                 f"{direction}-acting loop (the model's gain is "
+                                 f"{'negative' if K < 0 else 'positive'}): a damaged log or"
+                                 " a reverse-acting process (--direction reverse)"})
+    if Ti <= 0:
+        flags.append({"code": f"{kind}_bad_ti",
+                      "message": f"{kind.upper()} Ti = {Ti:.4g} s is not positive"})
     return flags
 
 
@@ -177,13 +186,14 @@ def annotate(result: dict[str, Any], units: dict[str, str] | None = None,
     """Add schema_version, units, per-model ``parameters`` (K/T/L) and ``flags`` in place."""
     result["schema_version"] = SCHEMA_VERSION
     result["units"] = {**DEFAULT_UNITS, **{k: v for k, v in (units or {}).items() if v}}
-    for m in (result.get("models") or {}).values():
-        if isinstance(m, dict) and "num" in m and "den" in m:
-            try:
-                m["parameters"] = time_constants(m)
-            except (ValueError, ZeroDivisionError, IndexError, TypeError):
-                m["parameters"] = {}
-    if result.get("models"):
+    models: dict[str, Any] = result.get("models") or {}
+    for kind, fit in as_result(result).models.items():
+        try:
+            params = time_constants(fit.as_model_dict())
+        except (ValueError, ZeroDivisionError, IndexError, TypeError):
+            params = {}
+        models[kind]["parameters"] = params
+    if models:  # the flags read the parameters just written
         result["flags"] = quality_flags(result, direction)
     else:
         result.setdefault("flags", [])
@@ -200,13 +210,13 @@ def _cell(v: Any, width: int, fmt: str = ".4g") -> str:
     return f"{format(v, fmt) if _finite(v) else '-':>{width}}"
 
 
-def _shown_forms(models: dict[str, Any], h: Any
+def _shown_forms(models: Mapping[str, ModelFit], h: Any
                  ) -> tuple[dict[str, dict[str, float | None]], dict[str, str]]:
     """Each model's parameters as the table shows them (:func:`simpler_form`) and, for a
     degenerate one, the note that says so."""
     params, simpler = {}, {}
     for kind, m in models.items():
-        name, p, why = simpler_form(kind, m.get("parameters") or time_constants(m), h)
+        name, p, why = simpler_form(kind, m.parameters or time_constants(m.as_model_dict()), h)
         params[kind] = p
         if why:
             simpler[kind] = (f"{kind} = {name}: {', '.join(why)} (h = {h:g} s, the sampling "
@@ -214,12 +224,12 @@ def _shown_forms(models: dict[str, Any], h: Any
     return params, simpler
 
 
-def _model_notes(kind: str, m: dict[str, Any], p: dict[str, float | None],
+def _model_notes(kind: str, m: ModelFit, p: dict[str, float | None],
                  simpler: str | None) -> list[str]:
     """The notes under the table for one model: reduced, simpler form, pole structure."""
     notes = []
-    if isinstance(m.get("reduction"), dict):
-        notes.append(f"{kind}*: reduced from the {m['reduction'].get('from')} (the FOTD "
+    if m.reduction is not None:
+        notes.append(f"{kind}*: reduced from the {m.reduction.get('from')} (the FOTD "
                      "closest to it in the chordal metric, for the AMIGO rules); its "
                      "fit % is its own on the record")
     if simpler:
@@ -233,14 +243,15 @@ def _model_notes(kind: str, m: dict[str, Any], p: dict[str, float | None],
     return notes
 
 
-def model_table(result: dict[str, Any]) -> list[str]:
+def model_table(result: Mapping[str, Any] | IdentifyResult) -> list[str]:
     """The models as K, T1 (T), T2, (T3,) Tz, L with MSE, fit and, when known, the ν-gap
     (the T3 column only when a model has a third time constant)."""
-    units = {**DEFAULT_UNITS, **(result.get("units") or {})}
+    answer = as_result(result)
+    units = {**DEFAULT_UNITS, **answer.units}
     gain = "" if units["y"] == units["u"] == "1" else f" [{units['y']}/{units['u']}]"
-    models = result.get("models") or {}
-    has_true = any(_finite(m.get("nugap")) for m in models.values())
-    params, simpler = _shown_forms(models, (result.get("experiment") or {}).get("h"))
+    models = answer.models
+    has_true = any(_finite(m.nugap) for m in models.values())
+    params, simpler = _shown_forms(models, answer.record.h)
     has_t3 = any("T3" in p for p in params.values())
     head = (f"{'model':6} {'K' + gain:>14} {'T1 [s]':>9} {'T2 [s]':>9} "
             + (f"{'T3 [s]':>9} " if has_t3 else "")
@@ -253,14 +264,13 @@ def model_table(result: dict[str, Any]) -> list[str]:
         p = params[kind]
         k = p.get("K", p.get("Kv"))
         t1 = p.get("T", p.get("T1"))
-        reduced = isinstance(m.get("reduction"), dict)
-        label = kind + ("*" if reduced else "")
+        label = kind + ("*" if m.reduction is not None else "")
         row = (f"{label:6} {_cell(k, 14)} {_cell(t1, 9)} {_cell(p.get('T2'), 9)} "
                + (f"{_cell(p.get('T3'), 9)} " if has_t3 else "")
-               + f"{_cell(p.get('Tz'), 9)} {_cell(p.get('L'), 9)} {_cell(m.get('mse'), 10, '.3g')} "
-               f"{_cell(m.get('fit_percent'), 7, '.2f')}")
+               + f"{_cell(p.get('Tz'), 9)} {_cell(p.get('L'), 9)} {_cell(m.mse, 10, '.3g')} "
+               f"{_cell(m.fit_percent, 7, '.2f')}")
         if has_true:
-            row += f" {_cell(m.get('nugap'), 7, '.3f')} {_cell(m.get('vinnicombe'), 7, '.3f')}"
+            row += f" {_cell(m.nugap, 7, '.3f')} {_cell(m.vinnicombe, 7, '.3f')}"
         lines.append(row)
         notes += _model_notes(kind, m, p, simpler.get(kind))
     return lines + notes
@@ -291,20 +301,22 @@ def simpler_form(kind: str, p: dict[str, float | None],
     return name, out, why
 
 
-def tuning_line(tuning: Any) -> str | None:
+def tuning_line(tuning: Mapping[str, Any] | TuningCertainty | None) -> str | None:
     """The tuning's certainty (``certainty.tuning``) in one line an engineer reads: is the
     suggested PI safe over the model's uncertainty set, and, when not, the robust PI."""
-    if not isinstance(tuning, dict) or not isinstance(tuning.get("certain"), bool):
+    if isinstance(tuning, Mapping):
+        tuning = TuningCertainty.from_dict(tuning)
+    if not isinstance(tuning, TuningCertainty) or not tuning.has_verdict:
         return None
-    word = "certain" if tuning["certain"] else "UNCERTAIN"
-    reason = tuning.get("reason") or (f"worst M_s {tuning.get('worst_ms')} vs threshold "
-                                      f"{tuning.get('threshold_ms')}")
+    word = "certain" if tuning.certain else "UNCERTAIN"
+    reason = tuning.reason or (f"worst M_s {tuning.worst_ms} vs threshold "
+                               f"{tuning.threshold_ms}")
     return f"tuning {word}: {reason}"
 
 
-def flag_lines(result: dict[str, Any]) -> list[str]:
+def flag_lines(result: Mapping[str, Any] | IdentifyResult) -> list[str]:
     """One line per quality flag."""
-    return [f"{f['code']}: {f['message']}" for f in result.get("flags") or []]
+    return [f"{f.code}: {f.message}" for f in as_result(result).flags]
 
 
 __all__ = ["SCHEMA_VERSION", "SCHEMA_PATH", "MIN_FIT_PERCENT", "DEFAULT_UNITS",

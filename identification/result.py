@@ -26,14 +26,21 @@ from typing import Any
 
 from .errors import JobError
 
-__all__ = ["Agreement", "Certainty", "IdentifyJob", "IdentifyResult", "ModelFit", "ResultError",
-           "SuggestedTuning", "Tuning", "TuningCertainty", "result_schema"]
+__all__ = ["Agreement", "Certainty", "ExperimentInfo", "Flag", "IdentifyJob", "IdentifyResult",
+           "ModelFit", "ResultError", "SuggestedTuning", "Tuning", "TuningCertainty",
+           "as_result", "result_schema"]
 
 KNOWN_KINDS = ("fotd", "sotd", "soztd", "toztd")  # identification.models.KINDS (a test checks)
 
 
 class ResultError(JobError):
     """A worker's result that does not have the contract's shape (names the key)."""
+
+
+def as_result(result: Any) -> IdentifyResult:
+    """``result`` parsed (:meth:`IdentifyResult.from_dict`), or itself when it is one:
+    what a reader of either form calls at its boundary."""
+    return result if isinstance(result, IdentifyResult) else IdentifyResult.from_dict(result)
 
 
 def result_schema() -> dict[str, Any]:
@@ -49,6 +56,11 @@ def _opt_float(v: Any) -> float | None:
         return float(v)
     except (TypeError, ValueError):
         return None
+
+
+def _nan_null(v: float) -> float | None:
+    """NaN as JSON writes it (null), for comparing a typed field with its parse."""
+    return None if math.isnan(v) else v
 
 
 def _mapping(d: Mapping[str, Any], key: str, where: str) -> Mapping[str, Any] | None:
@@ -108,8 +120,10 @@ class Tuning(_Raw):
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], method: str = "") -> Tuning:
+        """Parse a tuning; K or Ti null (a number that could not be computed) is NaN, so
+        :attr:`finite` is False."""
         try:
-            K, Ti = float(d["K"]), float(d["Ti"])
+            K, Ti = (math.nan if d[k] is None else float(d[k]) for k in ("K", "Ti"))
         except (KeyError, TypeError, ValueError) as exc:
             raise ResultError(f"a tuning needs numbers K and Ti ({exc})") from None
         return cls(K=K, Ti=Ti, Td=float(d.get("Td") or 0.0),
@@ -121,7 +135,7 @@ class Tuning(_Raw):
         return cls.from_dict(raw)
 
     def _typed(self) -> dict[str, Any]:
-        return {"K": self.K, "Ti": self.Ti, "Td": self.Td, "b": self.b,
+        return {"K": _nan_null(self.K), "Ti": _nan_null(self.Ti), "Td": self.Td, "b": self.b,
                 "Ms": self.Ms if self.Ms is not None else _MISSING}
 
     @property
@@ -136,9 +150,11 @@ class ModelFit(_Raw):
     """One identified model G(s) = num(s)/den(s)·e^(−delay·s) and how well it fits.
 
     ``num``/``den`` in descending powers of s; ``mse`` the simulation error on the
-    experiment, ``fit_percent`` the NRMSE fit; ``nugap`` the distance to the true process
-    when one was given (else None); ``nugap_bound`` the 95 % bound on it the record
-    supports; ``tunings`` by rule name."""
+    experiment, ``fit_percent`` the NRMSE fit; ``nugap`` (chordal, the paper's) and
+    ``vinnicombe`` the distances to the true process when one was given (else None);
+    ``nugap_bound`` the 95 % bound on it the record supports; ``offset`` and ``drift`` the
+    fit's nuisance (y's level and slope beside the model's response); ``tunings`` by rule
+    name (:attr:`rules`: with the rules that gave none)."""
 
     kind: str
     num: tuple[float, ...]
@@ -149,7 +165,36 @@ class ModelFit(_Raw):
     nugap: float | None = None
     nugap_bound: float | None = None
     tunings: dict[str, Tuning] = field(default_factory=dict)
+    vinnicombe: float | None = None
+    offset: float | None = None
+    drift: float | None = None
     raw: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def parameters(self) -> dict[str, float | None]:
+        """The model as an engineer reads it (K or Kv, T or T1/T2 or wn/zeta, T3, Tz, L;
+        ``identification.report.time_constants``), as the result carries it; empty when
+        it carries none."""
+        p = self.raw.get("parameters")
+        return {str(k): _opt_float(v) for k, v in p.items()} if isinstance(p, Mapping) else {}
+
+    @property
+    def reduction(self) -> Mapping[str, Any] | None:
+        """A reduced model's origin (``{"from": kind, "chordal_distance", "method"}``): the
+        FOTD closest to the chosen model, not a fit of the record; None for a fit."""
+        r = self.raw.get("reduction")
+        return r if isinstance(r, Mapping) else None
+
+    @property
+    def rules(self) -> dict[str, Tuning | None]:
+        """Every tuning rule the result reports for this model, in its order: the tuning,
+        or None where the rule gave none (infeasible); entries that are not tunings (the
+        FOTD equivalent) are left out."""
+        raw_t = self.raw.get("tunings")
+        if not isinstance(raw_t, Mapping):
+            return dict(self.tunings)
+        return {str(name): self.tunings.get(str(name)) for name, t in raw_t.items()
+                if t is None or str(name) in self.tunings}
 
     @property
     def gain(self) -> float:
@@ -184,6 +229,8 @@ class ModelFit(_Raw):
         return cls(kind=kind, num=num, den=den, delay=delay, mse=_opt_float(d.get("mse")),
                    fit_percent=_opt_float(d.get("fit_percent")),
                    nugap=_opt_float(d.get("nugap")), nugap_bound=bound, tunings=tunings,
+                   vinnicombe=_opt_float(d.get("vinnicombe")),
+                   offset=_opt_float(d.get("offset")), drift=_opt_float(d.get("drift")),
                    raw=dict(d))
 
     @classmethod
@@ -193,7 +240,7 @@ class ModelFit(_Raw):
     def _typed(self) -> dict[str, Any]:
         out: dict[str, Any] = {"num": list(self.num), "den": list(self.den),
                                "delay": self.delay}
-        for key in ("mse", "fit_percent", "nugap"):
+        for key in ("mse", "fit_percent", "nugap", "vinnicombe", "offset", "drift"):
             v = getattr(self, key)
             out[key] = v if v is not None else _MISSING
         return out
@@ -220,6 +267,11 @@ class TuningCertainty(_Raw):
     threshold_ms: float | None
     reason: str = ""
     raw: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def has_verdict(self) -> bool:
+        """The result states ``certain`` (true or false), not only figures."""
+        return isinstance(self.raw.get("certain"), bool)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> TuningCertainty:
@@ -249,6 +301,11 @@ class Certainty(_Raw):
     reason: str = ""
     tuning: TuningCertainty | None = None
     raw: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def has_verdict(self) -> bool:
+        """The result states ``certain`` (true or false), not only figures."""
+        return isinstance(self.raw.get("certain"), bool)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> Certainty:
@@ -329,6 +386,58 @@ class Agreement(_Raw):
         return {"agrees": self.agrees, "distance": self.distance, "limit": self.limit}
 
 
+def _opt_int(v: Any) -> int | None:
+    return v if isinstance(v, int) and not isinstance(v, bool) else None
+
+
+@dataclass(frozen=True)
+class ExperimentInfo:
+    """What the record was (the result's ``experiment``): ``samples`` at the interval
+    ``h`` (s) over ``duration`` (s); ``noise_sigma`` the measurement noise's σ in y's unit;
+    ``resampled`` onto a uniform grid, with ``missing_samples`` filled; ``segment`` the
+    clean part identified (``--longest-segment``: start_sample, stop_sample, of_samples,
+    t_start, t_end, reason); a session's record adds its ``design``, relay ``switches`` and
+    its time ``duration_s`` (s).  None where the result does not say."""
+
+    samples: int | None = None
+    h: float | None = None
+    duration: float | None = None
+    noise_sigma: float | None = None
+    resampled: bool = False
+    missing_samples: int = 0
+    segment: Mapping[str, Any] | None = None
+    design: str | None = None
+    switches: int | None = None
+    duration_s: float | None = None
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> ExperimentInfo:
+        seg, design = d.get("segment"), d.get("design")
+        return cls(samples=_opt_int(d.get("samples")), h=_opt_float(d.get("h")),
+                   duration=_opt_float(d.get("duration")),
+                   noise_sigma=_opt_float(d.get("noise_sigma")),
+                   resampled=bool(d.get("resampled")),
+                   missing_samples=_opt_int(d.get("missing_samples")) or 0,
+                   segment=seg if isinstance(seg, Mapping) else None,
+                   design=str(design) if design is not None else None,
+                   switches=_opt_int(d.get("switches")),
+                   duration_s=_opt_float(d.get("duration_s")))
+
+
+@dataclass(frozen=True)
+class Flag:
+    """A quality flag: its ``code`` (``poor_fit``, ``pi_wrong_sign``, ``record_aborted``...)
+    and the ``message`` an engineer reads; ``raw``: the JSON object."""
+
+    code: str
+    message: str
+    raw: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Flag:
+        return cls(code=str(d.get("code")), message=str(d.get("message") or ""), raw=dict(d))
+
+
 @dataclass(frozen=True)
 class IdentifyResult(_Raw):
     """The worker's answer (``result.schema.json``).
@@ -350,6 +459,36 @@ class IdentifyResult(_Raw):
     @property
     def best_model(self) -> ModelFit | None:
         return self.models.get(self.best) if self.best is not None else None
+
+    @property
+    def record(self) -> ExperimentInfo:
+        """:attr:`experiment` typed (what the record was)."""
+        return ExperimentInfo.from_dict(self.experiment)
+
+    @property
+    def units(self) -> dict[str, str]:
+        """The units the result names (``{"t", "u", "y"}``, written by
+        ``identification.report.annotate``); empty when it names none."""
+        u = self.raw.get("units")
+        return ({str(k): str(v) for k, v in u.items() if v is not None}
+                if isinstance(u, Mapping) else {})
+
+    @property
+    def flags(self) -> tuple[Flag, ...]:
+        """Why the suggested tuning must not be used as if fine, or why the record is
+        suspect (``flags``; ``identification.report.quality_flags``); entries without a
+        code are left out."""
+        f = self.raw.get("flags")
+        if not isinstance(f, Sequence) or isinstance(f, str):
+            return ()
+        return tuple(Flag.from_dict(x) for x in f if isinstance(x, Mapping) and "code" in x)
+
+    @property
+    def offset_fixed(self) -> bool:
+        """The identification fixed every model's offset at the record's operating point
+        (``nuisance.offset_fixed``)."""
+        n = self.raw.get("nuisance")
+        return isinstance(n, Mapping) and bool(n.get("offset_fixed"))
 
     @property
     def certain(self) -> bool:

@@ -4,16 +4,10 @@ import math
 
 import pytest
 
+from identification.truth import fotd_equivalent_true, half_rule_true, load_iae
+from identification.tuning import fotd_from_step
 from plant_sim import LTIProcess, amigo_batch
-from plc_runtime.apps.batch import (
-    fotd_equivalent_true,
-    fotd_from_step,
-    half_rule_true,
-    load_iae,
-    parse_indices,
-    run_case,
-    summarise,
-)
+from plc_runtime.apps.batch import parse_indices, run_case, summarise
 
 
 def test_fotd_equivalent_of_an_fotd_is_itself():
@@ -40,10 +34,11 @@ def test_step_response_fotd_recovers_fotd_and_integrator_parameters():
 
 
 def test_the_batch_reference_and_the_worker_share_one_step_response_fotd():
+    import identification.truth as truth
     import identification.tuning as tuning
-    from plc_runtime.apps.batch import amigo_pi_true
+    from identification.truth import amigo_pi_true
 
-    assert fotd_from_step is tuning.fotd_from_step
+    assert truth.fotd_from_step is tuning.fotd_from_step
     # the truth's reference PI for a high-order process (P4, n = 8: 1/(s+1)^8) is AMIGO on
     # its step-response FOTD, as the worker's suggestion on a model
     entry = next(e for e in amigo_batch() if e.name == "P4 n=8")

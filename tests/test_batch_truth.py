@@ -6,14 +6,9 @@ import math
 
 import pytest
 
+from identification.truth import judge_on_truth, load_iae, setpoint_overshoot
 from plant_sim import LTIProcess, amigo_batch
-from plc_runtime.apps.batch import (
-    judge_on_truth,
-    load_iae,
-    parse_overrides,
-    setpoint_overshoot,
-    summarise,
-)
+from plc_runtime.apps.batch import parse_overrides, summarise
 
 
 def test_setpoint_overshoot_of_a_pi_on_a_first_order_lag():

@@ -59,8 +59,8 @@ def test_an_integrating_loop_driven_unstable_by_its_integral_gain():
 
 
 def test_load_iae_matches_a_time_domain_simulation():
+    from identification.truth import load_iae
     from plant_sim.lti import LTIProcess
-    from plc_runtime.apps.batch import load_iae
 
     for m in (FOTD, INTEGRATOR, LAG3):
         pi = amigo(fotd_equivalent(m))["pi"]

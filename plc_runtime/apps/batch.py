@@ -23,15 +23,17 @@ Protocol (fixed, so figures are comparable between runs):
   processes: the AMIGO derivation's own FOTD) of the identified best model / of the true
   process — one path for both, so the comparison measures the model, not the reduction.
   The step-response FOTD has one home, ``identification.tuning.fotd_from_step``, which
-  is also the worker's basis for its suggested AMIGO PI/PID.
+  is also the worker's basis for its suggested AMIGO PI/PID; the tunings of the truth and
+  the scoring on it are ``identification.truth``'s.
   ``iae_suggested`` / ``iae_true_ms_rule``: the worker's suggested PI (what the product
   applies), and AMIGO PI from the true process reduced as the worker reduces its models:
   the step-response FOTD, or where that does not exist, static gain and ultimate point
   matched or Skogestad's half rule, whichever gives M_s on the truth closest to 1.4.
   ``iae_classic``: the classic relay autotuner's PI.
 - ``truth_pi`` / ``truth_pid`` / ``truth_classic_pi``: each suggestion on the true process
-  (``judge_on_truth``): M_s, load IAE / ``iae_true_model``, setpoint overshoot; the
-  summary's "both" is M_s ≤ 1.6 and IAE ≤ 1.1 × the reference (the target of the tuning criteria).
+  (``identification.truth.judge_on_truth``): M_s, load IAE / ``iae_true_model``, setpoint
+  overshoot; the summary's "both" is M_s ≤ 1.6 and IAE ≤ 1.1 × the reference (the target
+  of the tuning criteria).
 - the experiment-time ratio (ours / classic) is summarised over the cases where neither
   experiment aborted (an aborted run's duration is its abort time, not a time to a
   result); ``aborted`` / ``classic_aborted`` count the aborts per design.
@@ -62,7 +64,8 @@ import numpy as np
 
 from identification.cluster import DaskUnavailable, dask_executor
 from identification.models import KINDS
-from identification.tuning import fotd_from_step
+from identification.result import IdentifyResult, Tuning
+from identification.truth import amigo_pi_step, judge_on_truth, load_iae, truth_reference
 
 DEFAULT_DESIGNS = "Rel2Ch0,Rel2Ch2,Rel3Ch0"
 
@@ -118,156 +121,6 @@ def run_experiment_program(index: int, h: float, noise: float, seed: int,
     return program
 
 
-# --- closed-loop evaluation ---------------------------------------------------------------
-def fotd_equivalent_true(process: Any) -> dict[str, float]:
-    """FOTD (or integrating) equivalent of a true process: gain and ultimate point matched."""
-    ku, wu = process.ultimate()
-    kp = process.static_gain
-    if math.isinf(kp):  # K_v e^{-sL}/s: phase -pi/2 - w L = -pi, |P| = K_v/w
-        return {"Kv": wu / ku, "L": math.pi / (2 * wu)}
-    x = kp * ku
-    T = math.sqrt(max(x * x - 1.0, 0.0)) / wu
-    return {"Kp": kp, "T": T, "L": (math.pi - math.atan(wu * T)) / wu}
-
-
-def half_rule_true(num: list[float], den: list[float], delay: float) -> dict[str, float] | None:
-    """Skogestad's half rule for a process with real poles (None otherwise).
-
-    Time constants τ1 ≥ τ2 ≥ …: T = τ1 + τ2/2, L = θ + τ2/2 + Σ_{i≥3} τi + Σ (RHP-zero time
-    constants); an integrator keeps K_v and counts every lag as delay. LHP zeros: None.
-    """
-    poles = np.roots(den)
-    zeros = np.roots(num) if len(num) > 1 else np.array([])
-    # repeated real poles ((s+1)^n) come out of np.roots split by ~eps^(1/n): a relative
-    # imaginary part below 5 % counts as real (the batch's complex pairs have ~70 %)
-    if np.any(np.abs(poles.imag) > 0.05 * np.maximum(1e-12, np.abs(poles))) or np.any(
-            zeros.real < -1e-12):
-        return None
-    rhp = [1.0 / z.real for z in zeros if z.real > 1e-12]
-    integ = [p for p in poles if abs(p) < 1e-12]
-    taus = sorted((-1.0 / p.real for p in poles if abs(p) >= 1e-12), reverse=True)
-    if len(integ) > 1 or any(t <= 0 for t in taus):
-        return None
-    if num[-1] == 0:
-        return None
-    d = list(den)
-    while d and d[-1] == 0:  # strip the integrator: den = s·D(s)
-        d.pop()
-    gain = num[-1] / d[-1]  # K = num(0)/D(0): K_p, or K_v for an integrating process
-    if integ:
-        return {"Kv": gain, "L": delay + sum(taus) + sum(rhp)}
-    if not taus:
-        return None
-    t1 = taus[0]
-    t2 = taus[1] if len(taus) > 1 else 0.0
-    return {"Kp": gain, "T": t1 + t2 / 2, "L": delay + t2 / 2 + sum(taus[2:]) + sum(rhp)}
-
-
-def amigo_pi_true(entry: Any, process: Any) -> tuple[dict[str, float], str]:
-    """AMIGO PI for the true process, its FOTD equivalent chosen as the worker chooses for
-    its models: the step-response FOTD; where that does not exist, the ultimate-point match
-    or the half rule, whichever gives M_s (on the true process) closest to 1.4."""
-    from identification.models import Model
-    from identification.tuning import amigo, sensitivity_peak
-
-    true = Model(tuple(entry.num), tuple(entry.den), float(entry.delay))
-    try:
-        fo = fotd_from_step(list(entry.num), list(entry.den), float(entry.delay))
-        pi = amigo(fo)["pi"]
-        return {**pi, "Ms": sensitivity_peak(true, pi["K"], pi["Ti"])}, "step response"
-    except ValueError:
-        pass
-    cands = {"ultimate point": fotd_equivalent_true(process)}
-    half = half_rule_true(list(entry.num), list(entry.den), float(entry.delay))
-    if half is not None:
-        cands["half rule"] = half
-    best = None
-    for name, fo in cands.items():
-        if fo.get("L", 0) <= 0:
-            continue
-        pi = amigo(fo)["pi"]
-        ms = sensitivity_peak(true, pi["K"], pi["Ti"])
-        score = abs(ms - 1.4) if math.isfinite(ms) else math.inf
-        if best is None or score < best[0]:
-            best = (score, {**pi, "Ms": ms}, name)
-    assert best is not None  # at least one candidate
-    return best[1], best[2]
-
-
-def load_iae(process: Any, pi: dict[str, float] | None, horizon: float) -> float:
-    """IAE of y after a unit load step at the process input (r = 0), PI in the PID block."""
-    from function_blocks.pid import PID
-
-    if not pi or not all(isinstance(pi.get(k), (int, float)) and math.isfinite(pi[k])
-                         and pi[k] > 0 for k in ("K", "Ti")):
-        return math.nan
-    proc = process
-    proc.reset(0.0)
-    pid = PID(K=pi["K"], Ti=pi["Ti"], Td=_td(pi), b=0.0)
-    h = proc.h
-    y, iae = 0.0, 0.0
-    limit = 1e6
-    for _ in range(int(round(horizon / h))):
-        pid(h, r=0.0, y=y)
-        y = proc.step(pid.u + 1.0)
-        iae += abs(y) * h
-        if not abs(y) < limit:  # unstable loop: stop early, the IAE is already huge
-            return math.inf
-    return iae
-
-
-def _td(params: dict[str, Any]) -> float:
-    td = params.get("Td") or 0.0
-    return float(td) if isinstance(td, (int, float)) and math.isfinite(td) and td > 0 else 0.0
-
-
-def _usable(params: dict[str, Any] | None) -> bool:
-    return params is not None and all(isinstance(params.get(k), (int, float))
-                                and math.isfinite(params[k]) and params[k] > 0
-                                for k in ("K", "Ti"))
-
-
-def setpoint_overshoot(process: Any, params: dict[str, Any] | None, horizon: float) -> float:
-    """Overshoot of y after a unit setpoint step (fraction of the step), PI/PID in the PID
-    block with the suggestion's b (1 if it has none); inf for an unstable loop."""
-    from function_blocks.pid import PID
-
-    if not _usable(params):
-        return math.nan
-    assert params is not None  # _usable
-    b = params.get("b")
-    b = float(b) if isinstance(b, (int, float)) and math.isfinite(b) else 1.0
-    process.reset(0.0)
-    pid = PID(K=params["K"], Ti=params["Ti"], Td=_td(params), b=b)
-    y, peak = 0.0, 0.0
-    for _ in range(int(round(horizon / process.h))):
-        pid(process.h, r=1.0, y=y)
-        y = process.step(pid.u)
-        peak = max(peak, y)
-        if not abs(y) < 1e6:
-            return math.inf
-    return max(0.0, peak - 1.0)
-
-
-def judge_on_truth(entry: Any, process: Any, params: dict[str, Any] | None,
-                   iae_reference: float, horizon: float) -> dict[str, float]:
-    """A suggested PI/PID on the true process: M_s, load IAE and its ratio to the
-    reference (AMIGO PI from the true process), setpoint overshoot."""
-    from identification.models import Model
-    from identification.tuning import sensitivity_peak
-
-    if not _usable(params):
-        return {"ms": math.nan, "iae_load": math.nan, "iae_ratio": math.nan,
-                "overshoot": math.nan}
-    assert params is not None  # _usable
-    true = Model(tuple(entry.num), tuple(entry.den), float(entry.delay))
-    ms = float(sensitivity_peak(true, params["K"], params["Ti"], _td(params)))
-    iae = load_iae(process, params, horizon)
-    ok = math.isfinite(iae_reference) and iae_reference > 0
-    return {"ms": ms, "iae_load": iae, "iae_ratio": iae / iae_reference if ok else math.nan,
-            "overshoot": setpoint_overshoot(process, params, horizon)}
-
-
 # --- one case: (process, design, seed) -------------------------------------------------------
 def run_case(index: int, design: str, seed: int, noise: float,
              autotune: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -304,18 +157,11 @@ def run_case(index: int, design: str, seed: int, noise: float,
     else:
         result = identify(exp, true_model=true_model)
     rec["identify_s"] = time.perf_counter() - t1
-    rec.update(_auto_fields(program, meta, result))
-    rec["best"] = result.get("best")
-    tuning_cert = (result.get("certainty") or {}).get("tuning") or {}
-    rec["tuning_worst_ms"] = tuning_cert.get("worst_ms")  # None: a model of the set unstable
-    rec["tuning_certain"] = tuning_cert.get("certain")
-    fitted = result.get("models", {})
-    rec["nugap"] = {k: m["nugap"] for k, m in fitted.items() if "nugap" in m}
-    rec["vinnicombe"] = {k: m["vinnicombe"] for k, m in fitted.items() if "vinnicombe" in m}
-    rec["mse"] = {k: m.get("mse") for k, m in fitted.items()}
-    rec["models"] = {k: {"num": m["num"], "den": m["den"], "delay": m["delay"]}
-                     for k, m in result.get("models", {}).items()}
-    pi_suggested = result.get("tuning", {}).get("pi")
+    answer = IdentifyResult.from_dict(result)
+    rec.update(_auto_fields(program, meta, answer))
+    rec.update(_identified_fields(answer))
+    suggested = answer.tuning
+    pi_suggested = _tuning_dict(suggested.pi if suggested is not None else None)
 
     cexp, ctuner = run_experiment(index, entry.h, noise, seed, base, classic=True,
                                   max_time=220 * tu)
@@ -327,23 +173,21 @@ def run_case(index: int, design: str, seed: int, noise: float,
                classic_Ku=ctuner.Ku, classic_Tu=ctuner.Tu, ku_true=ku)
     pi_classic = cres.get("pi")
 
-    from identification.tuning import amigo
-
     # the same AMIGO path (step-response FOTD) for the identified best model and the truth
-    best = rec["models"].get(rec["best"])
-    pi_identified = (amigo(fotd_from_step(best["num"], best["den"], best["delay"]))["pi"]
-                     if best else None)
-    pi_true = amigo(fotd_from_step(list(entry.num), list(entry.den), entry.delay))["pi"]
-    pi_true_ms, rec["true_reduction"] = amigo_pi_true(entry, process)
-    horizon = max(40 * tu, 10 * pi_true["Ti"])
+    best = answer.best_model
+    pi_identified = amigo_pi_step(best.num, best.den, best.delay) if best else None
+    truth = truth_reference(entry, process, tu)
+    rec["true_reduction"] = truth.reduction
+    horizon = truth.horizon
     rec.update(pi_identified=pi_identified, pi_suggested=pi_suggested, pi_classic=pi_classic,
-               pi_true=pi_true, pi_true_ms_rule=pi_true_ms,
+               pi_true=truth.pi, pi_true_ms_rule=truth.pi_ms_rule,
                iae_identified=load_iae(process, pi_identified, horizon),
                iae_suggested=load_iae(process, pi_suggested, horizon),
                iae_classic=load_iae(process, pi_classic, horizon),
-               iae_true_model=load_iae(process, pi_true, horizon),
-               iae_true_ms_rule=load_iae(process, pi_true_ms, horizon), iae_horizon_s=horizon)
-    pid_suggested = result.get("tuning", {}).get("pid")
+               iae_true_model=load_iae(process, truth.pi, horizon),
+               iae_true_ms_rule=load_iae(process, truth.pi_ms_rule, horizon),
+               iae_horizon_s=horizon)
+    pid_suggested = _tuning_dict(suggested.pid if suggested is not None else None)
     ref = rec["iae_true_model"]
     rec["truth_pi"] = judge_on_truth(entry, process, pi_suggested, ref, horizon)
     rec["truth_pid"] = judge_on_truth(entry, process, pid_suggested, ref, horizon)
@@ -368,17 +212,37 @@ def _prediction_fields(meta: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _auto_fields(program: Any, meta: dict[str, Any], result: dict[str, Any]) -> dict[str, Any]:
+def _identified_fields(answer: IdentifyResult) -> dict[str, Any]:
+    """The worker's answer in the record: the chosen model, the suggested PI's worst M_s
+    over the model set (None: a member unstable) and its certainty, each model's
+    ν-gaps to the truth, MSE and transfer function."""
+    cert = answer.certainty.tuning if answer.certainty is not None else None
+    fitted = answer.models
+    return {"best": answer.best,
+            "tuning_worst_ms": cert.worst_ms if cert is not None else None,
+            "tuning_certain": cert.certain if cert is not None else None,
+            "nugap": {k: m.nugap for k, m in fitted.items() if m.nugap is not None},
+            "vinnicombe": {k: m.vinnicombe for k, m in fitted.items()
+                           if m.vinnicombe is not None},
+            "mse": {k: m.mse for k, m in fitted.items()},
+            "models": {k: m.as_model_dict() for k, m in fitted.items()}}
+
+
+def _tuning_dict(tuning: Tuning | None) -> dict[str, Any] | None:
+    """A suggested tuning as the record keeps it (its JSON object), None when absent."""
+    return tuning.to_dict() if tuning is not None else None
+
+
+def _auto_fields(program: Any, meta: dict[str, Any], answer: IdentifyResult) -> dict[str, Any]:
     """RelAuto: how it stopped, at which checkpoint, and the certainty of the chosen model."""
     if not meta.get("auto"):
         return {}
-    cert = result.get("certainty") if isinstance(result, dict) else None
-    if isinstance(cert, dict):  # the model set's details are in the per-record fields
-        cert = {k: v for k, v in cert.items() if k != "tuning"}
+    cert = None
+    if answer.certainty is not None:  # the model set's details are in the per-record fields
+        cert = {k: v for k, v in answer.certainty.to_dict().items() if k != "tuning"}
     return {"auto_stop": meta.get("auto_stop"), "auto_checkpoints": meta.get("checkpoint"),
             "auto_certain": program.certain_result is not None,
-            "auto_answers": len(program.auto_results),
-            "certainty": cert if isinstance(cert, dict) else None}
+            "auto_answers": len(program.auto_results), "certainty": cert}
 
 
 def safe_case(index: int, design: str, seed: int, noise: float,
@@ -739,8 +603,6 @@ def main(args: argparse.Namespace) -> int:
 
 
 __all__ = ["DEFAULT_DESIGNS", "AUTO_LATENCY_SCANS", "run_experiment",
-           "run_experiment_program", "fotd_equivalent_true", "half_rule_true",
-           "amigo_pi_true", "fotd_from_step", "load_iae", "setpoint_overshoot",
-           "judge_on_truth", "run_case", "safe_case", "summarise", "print_summary",
+           "run_experiment_program", "run_case", "safe_case", "summarise", "print_summary",
            "plot_batch", "parse_indices", "parse_overrides", "DaskUnavailable",
            "dask_executor", "run_batch", "add_arguments", "main"]

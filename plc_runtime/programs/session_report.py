@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from identification.fileio import atomic_write, atomic_write_text, json_safe, write_json
+from identification.result import Certainty, IdentifyResult, ModelFit, ResultError
 from plc_runtime.programs import figures as report
 
 __all__ = ["atomic_write_text", "json_safe", "model_curves", "relauto_line", "summary_text",
@@ -42,42 +44,53 @@ def write_experiment_csv(path: Path, experiment: dict[str, Any]) -> None:
 
 
 def summary_text(result: dict[str, Any]) -> str:
-    """The printed summary: models as K/T/L, suggested tuning, the paper's Table IV."""
+    """The printed summary: models as K/T/L, suggested tuning, the paper's Table IV.
+
+    ``result``: the session's result (result.json's content); the worker's part is read
+    typed (:class:`IdentifyResult`), the session's own keys (validation, classic, relauto,
+    notes) as the session wrote them."""
     from identification.report import flag_lines, model_table
 
-    units = {"t": "s", "u": "1", "y": "1", **(result.get("units") or {})}
+    answer = IdentifyResult.from_dict(result)
+    units = {"t": "s", "u": "1", "y": "1", **answer.units}
     lines = ["", "Autotune session summary", "========================"]
-    exp = result.get("experiment", {})
-    if exp:
+    exp = answer.record
+    if answer.experiment:
         y_unit = "" if units["y"] == "1" else f" {units['y']}"
-        lines.append(f"experiment: {exp.get('design', '?')}, {exp.get('switches', '?')} "
-                     f"switches, {_num(exp.get('duration_s'))} s, "
-                     f"{exp.get('samples', '?')} samples, σ_η = {_num(exp.get('noise_sigma'))}"
+        lines.append(f"experiment: {_or_unknown(exp.design)}, {_or_unknown(exp.switches)} "
+                     f"switches, {_num(exp.duration_s)} s, "
+                     f"{_or_unknown(exp.samples)} samples, σ_η = {_num(exp.noise_sigma)}"
                      f"{y_unit}")
     auto = result.get("relauto")
     if isinstance(auto, dict):
         lines.append(relauto_line(auto))
-    if result.get("models", {}):
-        lines += model_table(result)
-        lines.append(f"best model: {result.get('best')}")
-        lines += _certainty_lines(result.get("certainty"))
-    lines += _tuning_table(result, units)
-    lines += _classic_lines(result.get("classic") or {}, exp)
-    lines += [f"flag: {f}" for f in flag_lines(result)]
+    if answer.models:
+        lines += model_table(answer)
+        lines.append(f"best model: {answer.best}")
+        lines += _certainty_lines(answer.certainty)
+    lines += _tuning_table(result, exp.duration_s, units)
+    lines += _classic_lines(result.get("classic") or {}, exp.duration_s)
+    lines += [f"flag: {f}" for f in flag_lines(answer)]
     lines += [f"note: {note}" for note in result.get("notes", [])]
     if result.get("incomplete"):
         lines.append("INCOMPLETE: the session did not run to its end (see the notes)")
     return "\n".join(lines)
 
 
-def _tuning_table(result: dict[str, Any], units: dict[str, str]) -> list[str]:
-    """The PI table: previous, proposed and classic parameters with their validation."""
+def _or_unknown(v: Any) -> Any:
+    return "?" if v is None else v
+
+
+def _tuning_table(result: dict[str, Any], duration_s: float | None,
+                  units: dict[str, str]) -> list[str]:
+    """The PI table: previous, proposed and classic parameters with their validation
+    (``duration_s``: the proposed experiment's)."""
     val = result.get("validation", {})
-    exp = result.get("experiment", {})
     classic = result.get("classic") or {}
-    rows = [("previous", result.get("previous_parameters"), None, "old")]
+    rows: list[tuple[str, Any, Any, str]] = [
+        ("previous", result.get("previous_parameters"), None, "old")]
     if result.get("applied"):
-        rows.append(("proposed", result.get("applied"), exp.get("duration_s"), "new"))
+        rows.append(("proposed", result.get("applied"), duration_s, "new"))
     if classic.get("applied"):
         rows.append(("classic", classic.get("applied"), classic.get("duration_s"), "classic"))
     has_load = any(v.get("load") for v in val.values())
@@ -109,29 +122,30 @@ def _tuning_row(label: str, params: dict[str, Any], duration: Any, v: dict[str, 
     return row + f"  {v.get('status', 'not run')}"
 
 
-def _classic_lines(classic: dict[str, Any], exp: dict[str, Any]) -> list[str]:
-    """The classic relay's point and the experiment-time ratio."""
+def _classic_lines(classic: dict[str, Any], duration_s: float | None) -> list[str]:
+    """The classic relay's point and the experiment-time ratio (``duration_s``: the
+    proposed experiment's)."""
     if not classic:
         return []
     lines = [f"classic relay: Ku={_num(classic.get('Ku'))} Tu={_num(classic.get('Tu'))} s,"
              f" {classic.get('switches')} switches in {_num(classic.get('duration_s'))} s"
              f" (stationary: {classic.get('stationary')})"]
-    if exp.get("duration_s") and classic.get("duration_s"):
+    if duration_s and classic.get("duration_s"):
         lines.append(f"experiment time, proposed / classic: "
-                     f"{exp['duration_s'] / classic['duration_s']:.2f}")
+                     f"{duration_s / classic['duration_s']:.2f}")
     return lines
 
 
-def _certainty_lines(cert: Any) -> list[str]:
+def _certainty_lines(cert: Certainty | None) -> list[str]:
     """The model's ν-gap certainty and, beside it, the tuning's (one line each)."""
     from identification.report import tuning_line
 
-    if not (isinstance(cert, dict) and isinstance(cert.get("certain"), bool)):
+    if cert is None or not cert.has_verdict:
         return []
-    reason = cert.get("reason") or (f"ν-gap bound {_num(cert.get('nugap_bound'))}, "
-                                    f"threshold {_num(cert.get('threshold'))}")
-    lines = [f"model {'certain' if cert['certain'] else 'UNCERTAIN'}: {reason}"]
-    tline = tuning_line(cert.get("tuning"))
+    reason = cert.reason or (f"ν-gap bound {_num(cert.nugap_bound)}, "
+                             f"threshold {_num(cert.threshold)}")
+    lines = [f"model {'certain' if cert.certain else 'UNCERTAIN'}: {reason}"]
+    tline = tuning_line(cert.tuning)
     return lines + ([tline] if tline else [])
 
 
@@ -173,10 +187,12 @@ def write_session_report(session: Any, out_dir: Path) -> dict[str, Any]:
     write_json(out_dir / "result.json", result, indent=2)
     files = ["result.json"]
     units = result["units"]
+    answer, worker = _answers(result, new)
     exp = session.experiments.get("new")
     if exp:
         write_experiment_csv(out_dir / "experiment.csv", exp)
-        _plot_experiment(exp, result, new, out_dir / "experiment.png", units)
+        _plot_experiment(exp, answer.models or worker.models, answer.offset_fixed,
+                         out_dir / "experiment.png", units)
         files += ["experiment.csv", "experiment.meta.json", "experiment.png"]
     if session.recorder is not None and (out_dir / session.log_name).exists():
         files.append(session.log_name)
@@ -187,8 +203,9 @@ def write_session_report(session: Any, out_dir: Path) -> dict[str, Any]:
                                title="Classic relay autotuner experiment", units=units)
         files += ["classic_experiment.csv", "classic_experiment.meta.json",
                   "classic_experiment.png"]
-    if new.get("models"):
-        report.plot_bode(new["models"], out_dir / "bode.png", true_model=session.true_model,
+    if worker.models:
+        report.plot_bode({k: m.to_dict() for k, m in worker.models.items()},
+                         out_dir / "bode.png", true_model=session.true_model,
                          units=units, meta=(exp or {}).get("meta"))
         files.append("bode.png")
     if session.validations:
@@ -206,11 +223,20 @@ def write_session_report(session: Any, out_dir: Path) -> dict[str, Any]:
     return result
 
 
-def _plot_experiment(exp: dict[str, Any], result: dict[str, Any], new: dict[str, Any],
+def _answers(result: dict[str, Any], new: dict[str, Any]
+             ) -> tuple[IdentifyResult, IdentifyResult]:
+    """The reported result and the worker's answer as it came, typed; empty ones where
+    either is malformed, so the record's files are still written."""
+    try:
+        return IdentifyResult.from_dict(result), IdentifyResult.from_dict(new)
+    except ResultError:
+        return IdentifyResult(), IdentifyResult()
+
+
+def _plot_experiment(exp: dict[str, Any], models: Mapping[str, ModelFit], offset_fixed: bool,
                      path: Path, units: dict[str, str]) -> None:
     """experiment.png with each reported model's curve (:func:`model_curves`)."""
-    curves = model_curves(exp, result.get("models") or new.get("models"),
-                          offset_fixed=bool((result.get("nuisance") or {}).get("offset_fixed")))
+    curves = model_curves(exp, models, offset_fixed=offset_fixed)
     report.plot_experiment(exp, path, title=f"Autotuner experiment ({exp['meta'].get('design')})",
                            fits={k: c["y"] for k, c in curves.items()}, units=units,
                            labels={k: c["label"] for k, c in curves.items()})
@@ -231,11 +257,8 @@ def model_curves(experiment: dict[str, Any], models: Any,
     zero below a tenth of the sampling interval) is labelled with its simpler form
     ("= SOTD").  Empty when nothing was identified; a model the overlay cannot simulate is
     left out."""
-    if not isinstance(models, dict) or not experiment.get("t"):
+    if not isinstance(models, Mapping) or not experiment.get("t"):
         return {}
-    from identification.models import Model, simulate
-    from identification.report import simpler_form, time_constants
-
     t = np.asarray(experiment["t"], dtype=float)
     u = np.asarray(experiment["u"], dtype=float)
     y = np.asarray(experiment["y"], dtype=float)
@@ -246,32 +269,46 @@ def model_curves(experiment: dict[str, Any], models: Any,
     curves: dict[str, dict[str, Any]] = {}
     for name, m in models.items():
         try:
-            model = Model(tuple(m["num"]), tuple(m["den"]), float(m["delay"]), name)
-            response = simulate(model, u - u[0], h)
-            drift = m.get("drift") or 0.0
-            reduced = isinstance(m.get("reduction"), dict)
-            if reduced and not (offset_fixed and isinstance(m.get("offset"), (int, float))):
-                offset, drift = _own_offset(t, y, response, bool(drift))
-            else:
-                offset = m.get("offset")
-                if not isinstance(offset, (int, float)):
-                    continue
-            yhat = response + float(offset) + float(drift) * (t - t[0])
-            simpler, _, why = simpler_form(name, m.get("parameters") or time_constants(m), h)
+            fit = m if isinstance(m, ModelFit) else ModelFit.from_dict(str(name), m)
+            yhat, label = _model_curve(fit, t, y, u - u[0], h, offset_fixed)
         except Exception:  # a model the overlay cannot simulate is left out, not fatal
             continue
-        if not np.all(np.isfinite(yhat)):
+        if yhat is None or not np.all(np.isfinite(yhat)):
             continue
         n = min(yhat.size, y.size)
-        fit = (float(100.0 * (1.0 - np.sqrt(np.mean((y[:n] - yhat[:n]) ** 2)) / dev))
-               if dev > 0 else float("nan"))
-        label = f"{name.upper()} model"
-        if reduced:
-            label += f" (reduced from the {str(m['reduction'].get('from', '?')).upper()})"
-        if why:
-            label += f" = {simpler.upper()}"
-        curves[name] = {"y": yhat, "fit_percent": fit, "label": f"{label}, fit {fit:.1f} %"}
+        fit_pc = (float(100.0 * (1.0 - np.sqrt(np.mean((y[:n] - yhat[:n]) ** 2)) / dev))
+                  if dev > 0 else float("nan"))
+        curves[name] = {"y": yhat, "fit_percent": fit_pc,
+                        "label": f"{label}, fit {fit_pc:.1f} %"}
     return curves
+
+
+def _model_curve(fit: ModelFit, t: np.ndarray, y: np.ndarray, du: np.ndarray, h: float,
+                 offset_fixed: bool) -> tuple[np.ndarray | None, str]:
+    """One model's overlay (:func:`model_curves`): its response to ``du`` plus its offset
+    and drift, and its legend text (without the fit); None where it has no offset."""
+    from identification.models import Model, simulate
+    from identification.report import simpler_form, time_constants
+
+    model = Model(fit.num, fit.den, fit.delay, fit.kind)
+    response = simulate(model, du, h)
+    drift = fit.drift or 0.0
+    reduced = fit.reduction is not None
+    if reduced and not (offset_fixed and fit.offset is not None):
+        offset, drift = _own_offset(t, y, response, bool(drift))
+    elif fit.offset is None:
+        return None, ""
+    else:
+        offset = fit.offset
+    yhat = response + float(offset) + float(drift) * (t - t[0])
+    simpler, _, why = simpler_form(fit.kind, fit.parameters
+                                   or time_constants(fit.as_model_dict()), h)
+    label = f"{fit.kind.upper()} model"
+    if fit.reduction is not None:
+        label += f" (reduced from the {str(fit.reduction.get('from', '?')).upper()})"
+    if why:
+        label += f" = {simpler.upper()}"
+    return yhat, label
 
 
 def _own_offset(t: np.ndarray, y: np.ndarray, response: np.ndarray,
