@@ -8,6 +8,7 @@ import numpy as np
 
 from .bode_view import bode_view
 from .identify import Identification
+from .result import IdentifyResult
 
 
 def plot_identification(ident: Identification, path: str | os.PathLike[str]) -> None:
@@ -39,7 +40,7 @@ def plot_identification(ident: Identification, path: str | os.PathLike[str]) -> 
     curves = dict(models)
     if ident.true_model is not None:
         curves["true"] = ident.true_model
-    best = ident.result.get("best")
+    best = IdentifyResult.from_dict(ident.result).best
     if best in curves:  # the chosen model centres the band when the record has no switches
         curves = {best: curves[best], **curves}
     view = bode_view(curves, h=exp.h if exp.samples > 1 else None,

@@ -444,8 +444,10 @@ class IdentifyResult(_Raw):
 
     ``models`` by kind; ``best``: the chosen kind (None when no model was identified) and
     ``best_reason``; ``certainty`` and ``tuning`` (None when absent); ``experiment``: what
-    the record was (samples, h, duration, design...); ``agreement``: with the previous
-    checkpoint's answer, when the job carried one."""
+    the record was (samples, h, duration, design...; typed: :attr:`record`);
+    ``agreement``: with the previous checkpoint's answer, when the job carried one.
+    Read-only views of the report's annotations: :attr:`units`, :attr:`flags`,
+    :attr:`offset_fixed`."""
 
     models: dict[str, ModelFit] = field(default_factory=dict)
     best: str | None = None
