@@ -28,7 +28,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from .tuning import fotd_from_step
+from function_blocks.pid import PID
+
+from .models import Model
+from .tuning import amigo, fotd_from_step, sensitivity_peak
 
 __all__ = ["SteppedProcess", "TransferFunction", "TruthReference", "amigo_pi_step",
            "amigo_pi_true", "fotd_equivalent_true", "half_rule_true", "judge_on_truth",
@@ -113,8 +116,6 @@ def half_rule_true(num: list[float], den: list[float], delay: float) -> dict[str
 def amigo_pi_step(num: Sequence[float], den: Sequence[float], delay: float) -> dict[str, float]:
     """AMIGO PI (K, Ti, Td, b) from the FOTD read off the exact step response of
     num/den·e^(−delay·s); ValueError where that FOTD does not exist (an unstable process)."""
-    from .tuning import amigo
-
     return amigo(fotd_from_step(num, den, delay))["pi"]
 
 
@@ -123,9 +124,6 @@ def amigo_pi_true(entry: TransferFunction, process: SteppedProcess
     """AMIGO PI for the true process, its FOTD equivalent chosen as the worker chooses for
     its models: the step-response FOTD; where that does not exist, the ultimate-point match
     or the half rule, whichever gives M_s (on the true process) closest to 1.4."""
-    from .models import Model
-    from .tuning import amigo, sensitivity_peak
-
     true = Model(tuple(entry.num), tuple(entry.den), float(entry.delay))
     try:
         pi = amigo_pi_step(list(entry.num), list(entry.den), float(entry.delay))
@@ -189,8 +187,6 @@ def _usable(params: Mapping[str, Any] | None) -> bool:
 def load_iae(process: SteppedProcess, pi: Mapping[str, Any] | None, horizon: float) -> float:
     """IAE of y after a unit load step at the process input (r = 0), PI in the PID block;
     NaN for an unusable PI, inf for an unstable loop."""
-    from function_blocks.pid import PID
-
     if not pi or not _usable(pi):
         return math.nan
     process.reset(0.0)
@@ -210,8 +206,6 @@ def setpoint_overshoot(process: SteppedProcess, params: Mapping[str, Any] | None
                        horizon: float) -> float:
     """Overshoot of y after a unit setpoint step (fraction of the step), PI/PID in the PID
     block with the suggestion's b (1 if it has none); inf for an unstable loop."""
-    from function_blocks.pid import PID
-
     if not _usable(params):
         return math.nan
     assert params is not None  # _usable
@@ -235,9 +229,6 @@ def judge_on_truth(entry: TransferFunction, process: SteppedProcess,
     """A suggested PI/PID on the true process: M_s, load IAE and its ratio to the
     reference (AMIGO PI from the true process), setpoint overshoot (NaN each for an
     unusable suggestion)."""
-    from .models import Model
-    from .tuning import sensitivity_peak
-
     if not _usable(params):
         return {"ms": math.nan, "iae_load": math.nan, "iae_ratio": math.nan,
                 "overshoot": math.nan}

@@ -245,7 +245,8 @@ def _plot_experiment(exp: dict[str, Any], models: Mapping[str, ModelFit], offset
 def model_curves(experiment: dict[str, Any], models: Any,
                  offset_fixed: bool = False) -> dict[str, dict[str, Any]]:
     """{kind: {"y": simulated response, "label": legend text, "fit_percent": its fit on
-    the record}} of every reported model, for the overlay of experiment.png.
+    the record}} of every reported model (``models``: the result's ``models``, by kind, as
+    JSON objects or parsed, :class:`ModelFit`), for the overlay of experiment.png.
 
     The curve is the response of exactly the model the table reports to u - u[0], plus
     its offset and drift: the fit's own for a fitted model; for a reduced one (its
