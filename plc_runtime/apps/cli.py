@@ -322,17 +322,17 @@ class _StdoutHandler(logging.StreamHandler):  # type: ignore[type-arg]
 
 
 def _not_console(record: logging.LogRecord) -> bool:
-    from plc_runtime.programs.progress import is_console
+    from plc_runtime.core.console import is_console
 
     return not is_console(record)
 
 
 def setup_logging(verbose: int) -> None:
     """stderr: records from WARNING (INFO with -v, DEBUG with -vv) as ``LEVEL logger:
-    message``; stdout: the autotune session's console lines (``progress.CONSOLE``: its step
+    message``; stdout: the autotune session's console lines (``core.console.CONSOLE``: its step
     changes, its summary) as they are, at every verbosity. Calling it again replaces the
     stdout handler (one line per record)."""
-    from plc_runtime.programs.progress import is_console
+    from plc_runtime.core.console import is_console
 
     level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")

@@ -20,16 +20,7 @@ import sys
 import time
 from typing import TextIO
 
-CONSOLE = {"console": True}
-"""``extra`` of a log record that is one of the session's console lines (a step change,
-its summary): ``softplc run`` shows those on stdout as they are (:func:`is_console`), the
-other records go to stderr with their level and logger."""
-
-
-def is_console(record: logging.LogRecord) -> bool:
-    """The record is a console line (logged with ``extra=CONSOLE``)."""
-    return bool(getattr(record, "console", False))
-
+from plc_runtime.core.console import CONSOLE, is_console  # re-exported for the programs
 
 PLAIN_EVERY_S = 30.0
 """Wall seconds between plain progress lines when the output is not a terminal."""
