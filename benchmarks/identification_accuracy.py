@@ -101,7 +101,7 @@ def main() -> int:
                               "generator": args.generator,
                               "sigma": 0.01, "seeds": seeds, "designs": {}}
     for design in args.designs.split(","):
-        per: dict[str, list[dict[str, float]]] = {"fotd": [], "sotd": [], "soztd": []}
+        per: dict[str, list[dict[str, float]]] = {}  # per reported model kind
         print(f"model 41, {design}, sigma 0.01, levels +1/-2, seeds {seeds}, "
               f"experiment by {args.generator}")
         for seed in seeds:
@@ -115,7 +115,7 @@ def main() -> int:
             r = identify(exp, true_model=exp["true_model"], with_bode=False)
             line = [f"  seed {seed}: {len(exp['t'])} samples, h = {exp['meta']['h']:g} s"]
             for kind, m in r["models"].items():
-                per[kind].append({"nugap": m["nugap"], "vinnicombe": m["vinnicombe"],
+                per.setdefault(kind, []).append({"nugap": m["nugap"], "vinnicombe": m["vinnicombe"],
                                   "mse": m["mse"]})
                 line.append(f"{kind} {m['nugap']:.3f}/{m['vinnicombe']:.3f}")
             print("  ".join(line))
@@ -128,9 +128,11 @@ def main() -> int:
             rep[kind] = {"runs": rows, "mean_nugap": mean,
                          "max_nugap": max(r["nugap"] for r in rows), "target": target,
                          "met": ok}
+            verdict = ("no target" if target is None else
+                       f"target {'<=' if design == 'Rel2Ch2' else '<'} {target}: "
+                       f"{'met' if ok else 'NOT met'}")
             print(f"  {kind:6s} mean nu-gap {mean:.3f} (max {rep[kind]['max_nugap']:.3f}), "
-                  f"target {'<=' if design == 'Rel2Ch2' else '<'} {target}: "
-                  f"{'met' if ok else 'NOT met'}")
+                  f"{verdict}")
         report["designs"][design] = rep
     nf = noise_free_check(None)
     report["noise_free"] = nf

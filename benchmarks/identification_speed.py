@@ -123,8 +123,12 @@ def side_by_side(baseline: str, samples: int, repeats: int, rounds: int,
                     cmd += ["--models", models]
                 if cache:
                     cmd += ["--cache", cache]
+                # each run imports its own checkout's packages (first on the path: an
+                # editable install of one of them would otherwise serve both)
+                env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+                    [str(script.parents[1]), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
                 subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL,
-                               cwd=script.parents[1])
+                               cwd=script.parents[1], env=env)
                 med = json.loads(out.read_text())["sizes"][0]["median_s"]
                 runs[name].append((med["total"], med["cpu"]))
                 print(f"  round {r + 1}: {name:8s} total {med['total'] * 1e3:6.1f} ms, "

@@ -537,10 +537,20 @@ def _free_variables(xl: list[float], gl: list[float], lbl: list[float],
 
 def _damped_step(res: Callable[[np.ndarray], np.ndarray], x: np.ndarray, c: float,
                  H: np.ndarray, g: np.ndarray, hdl: list[float], free: list[bool],
-                 mu: float, used: int, max_eval: int, lb: np.ndarray, ub: np.ndarray
+                 mu: float, used: int, max_eval: int, lb: np.ndarray, ub: np.ndarray,
+                 xtol: float = 0.0
                  ) -> tuple[tuple[np.ndarray, np.ndarray, float] | None, float, int]:
     """Marquardt's damped step on the free variables, the damping raised until the clipped
-    trial point lowers the cost: ((x, residuals, cost) or None, damping, evaluations)."""
+    trial point lowers the cost: ((x, residuals, cost) or None, damping, evaluations).
+    None without an evaluation once the step is too small to matter: the clipped trial
+    point moves x by less than ``xtol`` (relative, as :func:`levenberg_marquardt`
+    measures it), or, after a rejected trial, the Gauss-Newton model predicts the step
+    lowers the cost by at most ``FTOL`` relative (the reduction -(2 g.s + s.H.s) of the
+    linearised sum of squares, MINPACK's "predicted reduction"; a rejected trial shows the
+    model over-optimistic here).  Raising the damping only shortens the step, and such a
+    step, accepted, would end the search anyway (speed: a search at its optimum otherwise
+    spends up to 25 evaluations raising the damping to its limit; over 41 batch processes
+    x 3 designs, 3 of 2,239 such trials lowered the cost by more than ``FTOL``)."""
     tiny = 1e-14 * max(max(hdl), 1e-300)
     every = all(free)  # the usual case: no index copies (the same values)
     if every:
@@ -550,18 +560,24 @@ def _damped_step(res: Callable[[np.ndarray], np.ndarray], x: np.ndarray, c: floa
         fm = np.array(free)
         D = np.diag(np.array([v + tiny for v, f in zip(hdl, free, strict=True) if f]))
         Hf, gf = H[np.ix_(fm, fm)], g[fm]
+    mu0 = mu
     while used < max_eval and mu < 1e12:
         try:
             step = -np.linalg.solve(Hf + mu * D, gf)
         except np.linalg.LinAlgError:
             mu *= 10.0
             continue
+        if mu > mu0 and -float(step @ (2.0 * gf + Hf @ step)) <= FTOL * c:
+            return None, mu, used
         if every:
             xn = x + step
         else:
             xn = x.copy()
             xn[fm] += step
         xn = _clip(xn, lb, ub)
+        if xtol > 0 and max(abs(a - b) / max(abs(b), 1.0)
+                            for a, b in zip(xn.tolist(), x.tolist(), strict=True)) < xtol:
+            return None, mu, used
         rn = res(xn[None, :])[0]
         used += 1
         cn = float(rn @ rn)
@@ -610,7 +626,7 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
         if mu < 0:
             mu = 1e-3
         trial, mu, used = _damped_step(res, x, c, H, g, hdl, free, mu, used, max_eval,
-                                       lb, ub)
+                                       lb, ub, xtol)
         if trial is None:
             break
         xn, rn, cn = trial

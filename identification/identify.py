@@ -324,17 +324,19 @@ class Uncertainties:
     the chordal reduction of the chosen model), and the answer's certainty.
 
     ``reduction``: the reduced FOTD's chordal distance to the chosen model (None when the
-    FOTD is the fit's own)."""
+    FOTD is the fit's own); ``covariances``: each fit's linearised covariance
+    (:func:`.uncertainty.covariance`; the tuning's certainty reads the chosen one's)."""
 
     models: dict[str, dict[str, Any]]
     reported: dict[str, Model]
     certainty: dict[str, Any]
     reduction: float | None
+    covariances: dict[str, Any] = field(default_factory=dict)  # .uncertainty.Uncertainty
 
 
-def _own_bound(fit: FitResult, ex: Experiment, h: float) -> dict[str, Any]:
-    """A model's own uncertainty: linearised covariance and the sampled nu-gap bound."""
-    u = covariance(fit, ex.t, ex.u, ex.y, h)
+def _own_bound(u: Any, fit: FitResult) -> dict[str, Any]:
+    """A model's own uncertainty from its linearised covariance ``u``: the parameters'
+    spread and the sampled nu-gap bound."""
     bound, q_var, q_struct = bound_parts(fit.model.kind, u, fit.model)
     return {"level": LEVEL, "param_std": u.param_std(), "nugap_bound": bound,
             "method": METHOD, "inflation": u.inflation,
@@ -365,7 +367,9 @@ def bound_uncertainty(prep: Prepared, choice: Choice, options: IdentifyOptions) 
     rival's distance where the rival lies beyond the threshold); the other models' bounds
     through the chosen one (triangle inequality)."""
     fits, best, models = choice.fits, choice.best, options.models
-    unc = {kind: _own_bound(fits[kind], prep.ex, prep.h) for kind in models}
+    ex = prep.ex
+    covs = {kind: covariance(fits[kind], ex.t, ex.u, ex.y, prep.h) for kind in models}
+    unc = {kind: _own_bound(covs[kind], fits[kind]) for kind in models}
     reported = {kind: fits[kind].model for kind in models}
     # the models the evidence did not choose, at their chordal distance to the chosen one
     to_best = {kind: float(chordal_nugap(reported[kind], reported[best])[0])
@@ -393,7 +397,7 @@ def bound_uncertainty(prep: Prepared, choice: Choice, options: IdentifyOptions) 
         # a model the evidence did not choose: its own sampled bound assumes its structure;
         # the triangle inequality through the chosen model bounds its structural error
         unc[kind]["nugap_bound"] = float(min(1.0, max(unc[kind]["nugap_bound"], dist + b_best)))
-    return Uncertainties(unc, reported, cert, reduction)
+    return Uncertainties(unc, reported, cert, reduction, covs)
 
 
 # --- 7. tunings --------------------------------------------------------------------------
@@ -421,11 +425,14 @@ def _relay_switches(exp: Experiment) -> int | None:
 
 
 def assess_tuning(prep: Prepared, choice: Choice, tunings: Tunings,
-                  options: IdentifyOptions) -> dict[str, Any]:
+                  options: IdentifyOptions,
+                  uncertainties: Uncertainties | None = None) -> dict[str, Any]:
     """Stage 8: the suggested PI/PID over the chosen model's uncertainty set (the bound's
-    sampled models, their spread by the record's relay switches: :mod:`.tuning_certainty`)."""
+    sampled models, their spread by the record's relay switches: :mod:`.tuning_certainty`);
+    the chosen fit's covariance from ``uncertainties`` where stage 6 computed it."""
     fit = choice.fits[choice.best]
-    unc = covariance(fit, prep.ex.t, prep.ex.u, prep.ex.y, prep.h)
+    covs = uncertainties.covariances if uncertainties is not None else {}
+    unc = covs.get(choice.best) or covariance(fit, prep.ex.t, prep.ex.u, prep.ex.y, prep.h)
     tuning = tunings.suggested
     return tuning_certainty(fit.model, unc, tuning.get("pi"), tuning.get("pid"),
                             options.threshold_ms,
@@ -566,7 +573,7 @@ def run_pipeline(exp: Experiment | dict, options: IdentifyOptions) -> Identifica
     unc = bound_uncertainty(prep, choice, options)
     tunings = tune_models(choice, unc)
     t1 = time.perf_counter()
-    assessed = assess_tuning(prep, choice, tunings, options)
+    assessed = assess_tuning(prep, choice, tunings, options, unc)
     stages = Stages(options, prep, init, fitted, choice, unc, tunings, assessed)
     timing = {**prep.timing, **init.timing, **fitted.timing, **choice.timing,
               "identification": t_ident, "tuning_certainty": time.perf_counter() - t1}
