@@ -140,6 +140,9 @@ class Projection:
         self.evaluations = 0
         self._du_cache: dict[int, np.ndarray] = {}
         self._w_cache: dict[tuple[bytes, int], np.ndarray] = {}
+        # a Jacobian's base point and its pole neighbours (up to 3) held, so that its delay
+        # neighbour finds the base's filter; 4 on long records (memory)
+        self._w_keep = 6 if self.N <= 200_000 else 4
         # the regressors that do not depend on (a, L) (offset, drift): their Gram entries
         # and right-hand sides once (speed; see :meth:`_project`)
         self._const = [i for i in (self.i_offset, self.i_drift) if i >= 0]
@@ -195,29 +198,36 @@ class Projection:
             self._du_cache[d] = delayed(self.du, d)
         return self._du_cache[d]
 
+    def _common(self, den: np.ndarray, d: int) -> np.ndarray:
+        """The input delayed by d samples through 1/A (one IIR filter), kept for the last
+        few (A, d): the delay only moves the numerators (:func:`.models.zoh_batch`), so
+        the Jacobian's delay neighbour and a segment's first point share the base point's
+        filter (speed)."""
+        key = (den.tobytes(), d)
+        w = self._w_cache.get(key)
+        if w is None:
+            w = _iir(_ONE, den, self._delayed(d))
+            if len(self._w_cache) >= self._w_keep:
+                self._w_cache.pop(next(iter(self._w_cache)))
+            self._w_cache[key] = w
+        return w
+
+    def _forced(self, w: np.ndarray, num: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """One input regressor into ``out``: the common-denominator output ``w`` through
+        the state's numerator taps (z^-1 .. z^-(n+1)) as a short FIR."""
+        out[0] = 0.0
+        out[1:] = np.convolve(w, num)[: self.N - 1]
+        return out
+
     def _fill(self, nums: np.ndarray, den: np.ndarray, d: int) -> np.ndarray:
         """Write the regressors of one discretised model into ``self.X`` (see ``design``):
-        one filter through the common denominator when two rows share it (SOZTD, TOZTD),
-        then each numerator as a short FIR (speed)."""
+        one filter through the common denominator (:meth:`_common`), then each numerator
+        (the last state, and for SOZTD/TOZTD the one before: s/A and 1/A) as a short FIR
+        (speed)."""
         X = self.X
-        du = self._delayed(d)
-        if self.nforced == 2:
-            # the common-denominator output, kept for the last few (A, d): the Jacobian's
-            # delay neighbour and a segment's first point share the base point's A
-            key = (den.tobytes(), d)
-            w = self._w_cache.get(key)
-            if w is None:
-                w = _iir(_ONE, den, du)
-                if len(self._w_cache) >= 4:
-                    self._w_cache.pop(next(iter(self._w_cache)))
-                self._w_cache[key] = w
-            # the last two states: s/A and 1/A (taps at z^-1 .. z^-(n+1))
-            for row, num in enumerate(nums[-2:]):
-                out = X[row]
-                out[0] = 0.0
-                out[1:] = np.convolve(w, num)[: self.N - 1]
-        else:
-            X[0] = _iir(np.concatenate(([0.0], nums[-1])), den, du)
+        w = self._common(den, d)
+        for row, num in enumerate(nums[-self.nforced:]):
+            self._forced(w, num, X[row])
         if self.initial_state:
             free = _iir(_ONE, den, self.impulse)
             j = self.i_state
@@ -365,9 +375,8 @@ class Projection:
             # (speed; the same numbers)
             nums, den, d = zoh_batch(a, L, self.h)
             for b in range(B):
-                if self._plain:  # the input row straight from the filter (no copy into X)
-                    x = _iir(np.concatenate(([0.0], nums[b, -1])), den[b],
-                             self._delayed(int(d[b])))
+                if self._plain:  # the input row straight into the residual's buffer
+                    x = self._forced(self._common(den[b], int(d[b])), nums[b, -1], out[b])
                     self._project_plain(x, out[b])
                 else:
                     self._project(self._fill(nums[b], den[b], int(d[b])), out[b])
@@ -417,32 +426,23 @@ class Projection:
         nums, den, dd = zoh_batch(a[None, :], np.array([float(L)]), self.h)
         d = int(dd[0])
         du = self._delayed(d)
-        if self._plain:
-            b = np.concatenate(([0.0], nums[0, -1]))
-            x1, zf = _iir_state(b, den[0], du[:M], np.zeros(max(b.size, den[0].size) - 1))
-            r1 = pre._project_plain(x1)[1]
+        # the common-denominator output w on the prefix, its input rows (FIR) and the
+        # prefix's least squares; then w continued from the prefix's final state
+        key = (den[0].tobytes(), d)
+        if key not in self._w_cache:
+            w1, zf = _iir_state(_ONE, den[0], du[:M], np.zeros(den[0].size - 1))
+            X1 = pre.X
+            for row, num in enumerate(nums[0][-self.nforced:]):
+                pre._forced(w1, num, X1[row])
+            r1 = pre._project(X1)[1]
             lb = float(r1 @ r1)
             if math.isfinite(lb) and lb > limit * self.N * (1.0 + SCREEN_MARGIN):
                 return None
-            x2, _ = _iir_state(b, den[0], du[M:], zf)
-            r = self._project_plain(np.concatenate((x1, x2)))[1]
-        else:  # the plain SOZTD/TOZTD: the common-denominator output w, then two FIR rows
-            key = (den[0].tobytes(), d)
-            if key not in self._w_cache:
-                w1, zf = _iir_state(_ONE, den[0], du[:M], np.zeros(den[0].size - 1))
-                X1 = pre.X
-                for row, num in enumerate(nums[0][-2:]):
-                    X1[row, 0] = 0.0
-                    X1[row, 1:] = np.convolve(w1, num)[: M - 1]
-                r1 = pre._project3(X1)[1]
-                lb = float(r1 @ r1)
-                if math.isfinite(lb) and lb > limit * self.N * (1.0 + SCREEN_MARGIN):
-                    return None
-                w2, _ = _iir_state(_ONE, den[0], du[M:], zf)
-                if len(self._w_cache) >= 4:
-                    self._w_cache.pop(next(iter(self._w_cache)))
-                self._w_cache[key] = np.concatenate((w1, w2))
-            r = self._project(self._fill(nums[0], den[0], d))[1]
+            w2, _ = _iir_state(_ONE, den[0], du[M:], zf)
+            if len(self._w_cache) >= self._w_keep:
+                self._w_cache.pop(next(iter(self._w_cache)))
+            self._w_cache[key] = np.concatenate((w1, w2))
+        r = self._project(self._fill(nums[0], den[0], d))[1]
         v = float(r @ r) / self.N
         return v if np.isfinite(v) else float("inf")
 
