@@ -96,14 +96,29 @@ class ModelSet:
     def size(self) -> int:
         return int(self.L.size)
 
-    def response(self, w: np.ndarray) -> np.ndarray:
-        """P_i(jw) of every member i (rows) at the frequencies w (columns)."""
+    def response(self, w: np.ndarray, delay: np.ndarray | None = None) -> np.ndarray:
+        """P_i(jw) of every member i (rows) at the frequencies w (columns); ``delay``: the
+        members' e^{-jwL} on this grid where the caller has it (:func:`harmonic_delays`)."""
         n, nb = self.a.shape[1], self.b.shape[1]
         s = 1j * np.asarray(w, dtype=float)[None, :]
         den = s**n + sum(self.a[:, i, None] * s ** (n - 1 - i) for i in range(n))
         num = sum(self.b[:, i, None] * s ** (nb - 1 - i) for i in range(nb))
+        if delay is None:
+            delay = np.exp(-s * self.L[:, None])
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            return np.asarray(num / den * np.exp(-s * self.L[:, None]))
+            return np.asarray(num / den * delay)
+
+
+def harmonic_delays(L: np.ndarray, dw: float, points: int) -> np.ndarray:
+    """e^{-j k dw L_i} for k = 0 .. points - 1 (columns) and every delay L_i (rows): the
+    delay terms on the harmonic grid w_k = k dw, as the running product of
+    z_i = e^{-j dw L_i} (one complex exponential per member instead of one per grid
+    point; the powers agree with the exponentials to about k 1e-16)."""
+    z = np.exp(-1j * dw * np.asarray(L, dtype=float))
+    out = np.empty((z.size, points), dtype=complex)
+    out[:, 0] = 1.0
+    out[:, 1:] = z[:, None]
+    return np.cumprod(out, axis=1, out=out)
 
 
 def _stable(a: np.ndarray) -> np.ndarray:
@@ -237,7 +252,7 @@ def load_iae(mset: ModelSet, K: float, Ti: float, Td: float = 0.0,
     T = float(horizon)
     wk = 2.0 * math.pi * np.arange(points // 2 + 1) / T
     wk[0] = 1.0  # replaced below: Y(0) = 1/k_i (integral action)
-    P = mset.response(wk)
+    P = mset.response(wk, harmonic_delays(mset.L, 2.0 * math.pi / T, wk.size))
     C = controller(wk, K, Ti, Td)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         Y = P / (1.0 + C[None, :] * P) / (1j * wk[None, :])
@@ -392,5 +407,5 @@ def tuning_certainty(nominal: Model, unc: Uncertainty | None, pi: dict[str, Any]
 
 __all__ = ["THRESHOLD_MS", "GRID", "IAE_POINTS", "SET_SCALE", "SET_SCALE_DEFAULT", "METHOD",
            "set_scale", "ModelSet", "model_set", "controller", "frequency_grid",
-           "LoopFigures", "loop_figures", "load_iae", "robust_pi", "assess",
+           "LoopFigures", "loop_figures", "harmonic_delays", "load_iae", "robust_pi", "assess",
            "tuning_certainty"]

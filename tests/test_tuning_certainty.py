@@ -72,6 +72,17 @@ def test_load_iae_matches_a_time_domain_simulation():
         assert fft == pytest.approx(sim, rel=5e-3)
 
 
+def test_harmonic_delays_are_the_exponentials_on_the_harmonic_grid():
+    L = np.array([0.0, 1.0, 37.5, 1234.5])
+    dw = 2 * math.pi / 5000.0
+    k = np.arange(2049)
+    want = np.exp(-1j * (dw * k)[None, :] * L[:, None])
+    assert np.max(np.abs(tc.harmonic_delays(L, dw, k.size) - want)) < 1e-11
+    mset = tc.model_set(LAG3, None)
+    assert np.allclose(mset.response(dw * k[1:], tc.harmonic_delays(mset.L, dw, 2049)[:, 1:]),
+                       mset.response(dw * k[1:]), rtol=1e-11, atol=0.0)
+
+
 def _fitted(sigma=0.01, seed=0):
     true = ([1.0], [400.0, 40.0, 1.0], 1.0)  # e^{-s}/(1 + 20 s)^2
     exp = relay_experiment(*true, h=0.5, design="Rel2Ch0", noise_sigma=sigma, seed=seed)
