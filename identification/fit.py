@@ -3,7 +3,9 @@
 The model output is simulated *exactly* for the piecewise-constant controller output: the
 continuous model is discretised with zero-order hold and the fractional delay
 L = d h + tau (:func:`identification.models.zoh_batch`, the batched form of
-:func:`identification.models.zoh_filters`) and run with ``lfilter``.
+:func:`identification.models.zoh_filters`) and run with ``lfilter``: the delayed input
+through the common denominator 1/A once, then each state's numerator as a short FIR
+(the delay moves only the numerators, so points that differ only in L share the filter).
 
 Variable projection.  Given the denominator A(s) and the delay L, the simulated output is
 linear in everything else:
@@ -597,8 +599,8 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
     m x m normal equations with Marquardt's diagonal damping, variables on a bound whose
     gradient points outwards held there (active set), the trial point clipped to the box
     and kept only if it lowers the cost.  Stops when an accepted step lowers the cost by
-    less than ``FTOL`` relative or moves x by less than ``xtol``, or after ``max_eval``
-    evaluations.  Used by the refinement (:func:`_lsq`) and by the critically damped SOTD
+    less than ``FTOL`` relative or moves x by less than ``xtol``, when no trial step left
+    could do more (:func:`_damped_step`), or after ``max_eval`` evaluations.  Used by the refinement (:func:`_lsq`) and by the critically damped SOTD
     (:func:`identification.forms.overdamped_sotd`).  The per-iteration logic on 2-4
     numbers runs in plain floats (speed), element by element the same arithmetic as
     array forms."""
