@@ -145,6 +145,10 @@ class Projection:
         # a Jacobian's base point and its pole neighbours (up to 3) held, so that its delay
         # neighbour finds the base's filter; 4 on long records (memory)
         self._w_keep = 6 if self.N <= 200_000 else 4
+        # the last single-point residuals by their exact parameters: a search started where
+        # the screening or the previous search evaluated does not evaluate it again
+        self._r_cache: dict[tuple[bytes, float], np.ndarray] = {}
+        self._r_keep = max(3, min(32, 1_000_000 // max(self.N, 1)))  # ~8 MB at most
         # the regressors that do not depend on (a, L) (offset, drift): their Gram entries
         # and right-hand sides once (speed; see :meth:`_project`)
         self._const = [i for i in (self.i_offset, self.i_drift) if i >= 0]
@@ -213,6 +217,17 @@ class Projection:
                 self._w_cache.pop(next(iter(self._w_cache)))
             self._w_cache[key] = w
         return w
+
+    def _remember(self, a: np.ndarray, L: float, r: np.ndarray) -> None:
+        """Keep the residual ``r`` at (a, L) (read by :meth:`known_residual`)."""
+        if len(self._r_cache) >= self._r_keep:
+            self._r_cache.pop(next(iter(self._r_cache)))
+        self._r_cache[(np.asarray(a, dtype=float).tobytes(), float(L))] = r
+
+    def known_residual(self, a: np.ndarray, L: float) -> np.ndarray | None:
+        """The residual at exactly (a, L) if one of the last evaluations was there (the
+        array itself: not to be written to), else None."""
+        return self._r_cache.get((np.asarray(a, dtype=float).tobytes(), float(L)))
 
     def _forced(self, w: np.ndarray, num: np.ndarray, out: np.ndarray) -> np.ndarray:
         """One input regressor into ``out``: the common-denominator output ``w`` through
@@ -382,6 +397,8 @@ class Projection:
                     self._project_plain(x, out[b])
                 else:
                     self._project(self._fill(nums[b], den[b], int(d[b])), out[b])
+            if B == 1:
+                self._remember(a[0], float(L[0]), out[0])
             return out
         good = np.all(np.isfinite(a), axis=1) & np.isfinite(L)
         out[~good] = np.inf
@@ -445,6 +462,7 @@ class Projection:
                 self._w_cache.pop(next(iter(self._w_cache)))
             self._w_cache[key] = np.concatenate((w1, w2))
         r = self._project(self._fill(nums[0], den[0], d))[1]
+        self._remember(a, float(L), r)
         v = float(r @ r) / self.N
         return v if np.isfinite(v) else float("inf")
 
@@ -591,7 +609,8 @@ def _damped_step(res: Callable[[np.ndarray], np.ndarray], x: np.ndarray, c: floa
 
 def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
                         lb: np.ndarray, ub: np.ndarray, max_eval: int,
-                        xtol: float = 1e-8) -> tuple[np.ndarray, float]:
+                        xtol: float = 1e-8,
+                        r0: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Bounded Levenberg-Marquardt on residuals ``res`` (a (B, m) array of parameter sets
     to the (B, N) residuals, one batch) within [lb, ub]; returns (x, sum of squares).
 
@@ -600,13 +619,16 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
     gradient points outwards held there (active set), the trial point clipped to the box
     and kept only if it lowers the cost.  Stops when an accepted step lowers the cost by
     less than ``FTOL`` relative or moves x by less than ``xtol``, when no trial step left
-    could do more (:func:`_damped_step`), or after ``max_eval`` evaluations.  Used by the refinement (:func:`_lsq`) and by the critically damped SOTD
+    could do more (:func:`_damped_step`), or after ``max_eval`` evaluations (the start
+    counts as one; ``r0``: its residual where the caller has it, not evaluated again).
+    Used by the refinement (:func:`_lsq`) and by the critically damped SOTD
     (:func:`identification.forms.overdamped_sotd`).  The per-iteration logic on 2-4
     numbers runs in plain floats (speed), element by element the same arithmetic as
     array forms."""
     m = x0.size
     x = _clip(x0, lb, ub)
-    r = res(x[None, :])[0]
+    # the start's residual where the caller has it (x0 inside the box), else evaluated
+    r = r0 if r0 is not None and np.array_equal(x, x0) else res(x[None, :])[0]
     c = float(r @ r)
     if not np.isfinite(c):
         return x, float("inf")
@@ -643,10 +665,10 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
 
 def _lsq(proj: Projection, x0: np.ndarray, scale: np.ndarray, lb: np.ndarray,
          ub: np.ndarray, L_fixed: float | None, max_eval: int,
-         xtol: float = 1e-8) -> tuple[np.ndarray, float]:
+         xtol: float = 1e-8, r0: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """:func:`levenberg_marquardt` on the projected residual over scaled parameters x
     (p = x scale: the denominator tail, then L unless ``L_fixed``) within [lb, ub];
-    returns (x, cost)."""
+    returns (x, cost).  ``r0``: the residual at the start where it is known."""
     n = proj.n
 
     def res(X: np.ndarray) -> np.ndarray:
@@ -655,7 +677,7 @@ def _lsq(proj: Projection, x0: np.ndarray, scale: np.ndarray, lb: np.ndarray,
             return proj.residuals(P[:, :n], P[:, n])
         return proj.residuals(P, np.full(X.shape[0], L_fixed))
 
-    x, c = levenberg_marquardt(res, x0, lb, ub, max_eval, xtol)
+    x, c = levenberg_marquardt(res, x0, lb, ub, max_eval, xtol, r0)
     return x, c / proj.N
 
 
@@ -674,7 +696,7 @@ def _optimise(proj: Projection, a0v: np.ndarray, L0: float, duration: float, h: 
     ub = np.concatenate((np.maximum(1e3, 1e3 * floors / sa), [l_max / sL]))
     lb = np.concatenate((np.zeros(n), [l_lo / sL]))
     x, c = _lsq(proj, np.concatenate((a0v, [L0])) / scale, scale, lb, ub, None,
-                max_eval)
+                max_eval, r0=proj.known_residual(a0v, L0))
     p = x * scale
     return p[:n], float(p[n]), c
 
