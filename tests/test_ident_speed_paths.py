@@ -75,6 +75,46 @@ def test_levenberg_marquardt_respects_the_bounds_and_never_ends_worse():
     assert a[1] >= 0.0 and np.isfinite(c)
 
 
+def test_a_search_started_at_a_known_residual_takes_the_same_steps_with_one_evaluation_less():
+    exp = relay_experiment(*SOTD, h=0.05, design="Rel2Ch2", noise_sigma=0.01, seed=3)
+    t, u, y = (np.asarray(exp[k], dtype=float) for k in ("t", "u", "y"))
+    proj = fit.Projection("sotd", t, u, y, 0.05)
+    a0, L0 = np.array([0.3, 0.01]), 4.0
+    assert proj.known_residual(a0, L0) is None
+    r0 = proj.residual(a0, L0)
+    np.testing.assert_array_equal(proj.known_residual(a0, L0), r0)
+
+    def res(X):
+        return proj.residuals(X[:, :2], X[:, 2])
+
+    x0, lb, ub = np.array([0.3, 0.01, L0]), np.zeros(3), np.array([10.0, 1.0, 20.0])
+    before = proj.evaluations
+    x1, c1 = fit.levenberg_marquardt(res, x0, lb, ub, 60)
+    plain = proj.evaluations - before
+    before = proj.evaluations
+    x2, c2 = fit.levenberg_marquardt(res, x0, lb, ub, 60, r0=r0)
+    np.testing.assert_array_equal(x1, x2)
+    assert c1 == c2 and proj.evaluations - before == plain - 1
+
+
+def test_the_search_stops_once_no_step_can_lower_the_cost_by_ftol():
+    """Started at the optimum of a linear least-squares problem, the search ends after its
+    Jacobian and at most one trial (the predicted reduction is below FTOL, or the step
+    below xtol) instead of raising the damping to its limit one evaluation at a time."""
+    rng = np.random.default_rng(5)
+    A, b = rng.standard_normal((200, 2)), rng.standard_normal(200)
+    x_opt = np.linalg.lstsq(A, b, rcond=None)[0]
+    calls = []
+
+    def res(X):
+        calls.append(X.shape[0])
+        return X @ A.T - b
+
+    x, c = fit.levenberg_marquardt(res, x_opt, np.full(2, -10.0), np.full(2, 10.0), 400)
+    assert c <= float(np.sum((A @ x_opt - b) ** 2))
+    assert sum(calls) <= 1 + 2 + 1, calls  # the start, the Jacobian's two, one trial
+
+
 def test_sample_limit_is_a_clear_error(monkeypatch):
     from identification import experiment
 
