@@ -3,7 +3,9 @@
 The model output is simulated *exactly* for the piecewise-constant controller output: the
 continuous model is discretised with zero-order hold and the fractional delay
 L = d h + tau (:func:`identification.models.zoh_batch`, the batched form of
-:func:`identification.models.zoh_filters`) and run with ``lfilter``.
+:func:`identification.models.zoh_filters`) and run with ``lfilter``: the delayed input
+through the common denominator 1/A once, then each state's numerator as a short FIR
+(the delay moves only the numerators, so points that differ only in L share the filter).
 
 Variable projection.  Given the denominator A(s) and the delay L, the simulated output is
 linear in everything else:
@@ -140,6 +142,13 @@ class Projection:
         self.evaluations = 0
         self._du_cache: dict[int, np.ndarray] = {}
         self._w_cache: dict[tuple[bytes, int], np.ndarray] = {}
+        # a Jacobian's base point and its pole neighbours (up to 3) held, so that its delay
+        # neighbour finds the base's filter; 4 on long records (memory)
+        self._w_keep = 6 if self.N <= 200_000 else 4
+        # the last single-point residuals by their exact parameters: a search started where
+        # the screening or the previous search evaluated does not evaluate it again
+        self._r_cache: dict[tuple[bytes, float], np.ndarray] = {}
+        self._r_keep = max(3, min(32, 1_000_000 // max(self.N, 1)))  # ~8 MB at most
         # the regressors that do not depend on (a, L) (offset, drift): their Gram entries
         # and right-hand sides once (speed; see :meth:`_project`)
         self._const = [i for i in (self.i_offset, self.i_drift) if i >= 0]
@@ -195,29 +204,47 @@ class Projection:
             self._du_cache[d] = delayed(self.du, d)
         return self._du_cache[d]
 
+    def _common(self, den: np.ndarray, d: int) -> np.ndarray:
+        """The input delayed by d samples through 1/A (one IIR filter), kept for the last
+        few (A, d): the delay only moves the numerators (:func:`.models.zoh_batch`), so
+        the Jacobian's delay neighbour and a segment's first point share the base point's
+        filter (speed)."""
+        key = (den.tobytes(), d)
+        w = self._w_cache.get(key)
+        if w is None:
+            w = _iir(_ONE, den, self._delayed(d))
+            if len(self._w_cache) >= self._w_keep:
+                self._w_cache.pop(next(iter(self._w_cache)))
+            self._w_cache[key] = w
+        return w
+
+    def _remember(self, a: np.ndarray, L: float, r: np.ndarray) -> None:
+        """Keep the residual ``r`` at (a, L) (read by :meth:`known_residual`)."""
+        if len(self._r_cache) >= self._r_keep:
+            self._r_cache.pop(next(iter(self._r_cache)))
+        self._r_cache[(np.asarray(a, dtype=float).tobytes(), float(L))] = r
+
+    def known_residual(self, a: np.ndarray, L: float) -> np.ndarray | None:
+        """The residual at exactly (a, L) if one of the last evaluations was there (the
+        array itself: not to be written to), else None."""
+        return self._r_cache.get((np.asarray(a, dtype=float).tobytes(), float(L)))
+
+    def _forced(self, w: np.ndarray, num: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """One input regressor into ``out``: the common-denominator output ``w`` through
+        the state's numerator taps (z^-1 .. z^-(n+1)) as a short FIR."""
+        out[0] = 0.0
+        out[1:] = np.convolve(w, num)[: self.N - 1]
+        return out
+
     def _fill(self, nums: np.ndarray, den: np.ndarray, d: int) -> np.ndarray:
         """Write the regressors of one discretised model into ``self.X`` (see ``design``):
-        one filter through the common denominator when two rows share it (SOZTD, TOZTD),
-        then each numerator as a short FIR (speed)."""
+        one filter through the common denominator (:meth:`_common`), then each numerator
+        (the last state, and for SOZTD/TOZTD the one before: s/A and 1/A) as a short FIR
+        (speed)."""
         X = self.X
-        du = self._delayed(d)
-        if self.nforced == 2:
-            # the common-denominator output, kept for the last few (A, d): the Jacobian's
-            # delay neighbour and a segment's first point share the base point's A
-            key = (den.tobytes(), d)
-            w = self._w_cache.get(key)
-            if w is None:
-                w = _iir(_ONE, den, du)
-                if len(self._w_cache) >= 4:
-                    self._w_cache.pop(next(iter(self._w_cache)))
-                self._w_cache[key] = w
-            # the last two states: s/A and 1/A (taps at z^-1 .. z^-(n+1))
-            for row, num in enumerate(nums[-2:]):
-                out = X[row]
-                out[0] = 0.0
-                out[1:] = np.convolve(w, num)[: self.N - 1]
-        else:
-            X[0] = _iir(np.concatenate(([0.0], nums[-1])), den, du)
+        w = self._common(den, d)
+        for row, num in enumerate(nums[-self.nforced:]):
+            self._forced(w, num, X[row])
         if self.initial_state:
             free = _iir(_ONE, den, self.impulse)
             j = self.i_state
@@ -365,12 +392,13 @@ class Projection:
             # (speed; the same numbers)
             nums, den, d = zoh_batch(a, L, self.h)
             for b in range(B):
-                if self._plain:  # the input row straight from the filter (no copy into X)
-                    x = _iir(np.concatenate(([0.0], nums[b, -1])), den[b],
-                             self._delayed(int(d[b])))
+                if self._plain:  # the input row straight into the residual's buffer
+                    x = self._forced(self._common(den[b], int(d[b])), nums[b, -1], out[b])
                     self._project_plain(x, out[b])
                 else:
                     self._project(self._fill(nums[b], den[b], int(d[b])), out[b])
+            if B == 1:
+                self._remember(a[0], float(L[0]), out[0])
             return out
         good = np.all(np.isfinite(a), axis=1) & np.isfinite(L)
         out[~good] = np.inf
@@ -417,32 +445,24 @@ class Projection:
         nums, den, dd = zoh_batch(a[None, :], np.array([float(L)]), self.h)
         d = int(dd[0])
         du = self._delayed(d)
-        if self._plain:
-            b = np.concatenate(([0.0], nums[0, -1]))
-            x1, zf = _iir_state(b, den[0], du[:M], np.zeros(max(b.size, den[0].size) - 1))
-            r1 = pre._project_plain(x1)[1]
+        # the common-denominator output w on the prefix, its input rows (FIR) and the
+        # prefix's least squares; then w continued from the prefix's final state
+        key = (den[0].tobytes(), d)
+        if key not in self._w_cache:
+            w1, zf = _iir_state(_ONE, den[0], du[:M], np.zeros(den[0].size - 1))
+            X1 = pre.X
+            for row, num in enumerate(nums[0][-self.nforced:]):
+                pre._forced(w1, num, X1[row])
+            r1 = pre._project(X1)[1]
             lb = float(r1 @ r1)
             if math.isfinite(lb) and lb > limit * self.N * (1.0 + SCREEN_MARGIN):
                 return None
-            x2, _ = _iir_state(b, den[0], du[M:], zf)
-            r = self._project_plain(np.concatenate((x1, x2)))[1]
-        else:  # the plain SOZTD/TOZTD: the common-denominator output w, then two FIR rows
-            key = (den[0].tobytes(), d)
-            if key not in self._w_cache:
-                w1, zf = _iir_state(_ONE, den[0], du[:M], np.zeros(den[0].size - 1))
-                X1 = pre.X
-                for row, num in enumerate(nums[0][-2:]):
-                    X1[row, 0] = 0.0
-                    X1[row, 1:] = np.convolve(w1, num)[: M - 1]
-                r1 = pre._project3(X1)[1]
-                lb = float(r1 @ r1)
-                if math.isfinite(lb) and lb > limit * self.N * (1.0 + SCREEN_MARGIN):
-                    return None
-                w2, _ = _iir_state(_ONE, den[0], du[M:], zf)
-                if len(self._w_cache) >= 4:
-                    self._w_cache.pop(next(iter(self._w_cache)))
-                self._w_cache[key] = np.concatenate((w1, w2))
-            r = self._project(self._fill(nums[0], den[0], d))[1]
+            w2, _ = _iir_state(_ONE, den[0], du[M:], zf)
+            if len(self._w_cache) >= self._w_keep:
+                self._w_cache.pop(next(iter(self._w_cache)))
+            self._w_cache[key] = np.concatenate((w1, w2))
+        r = self._project(self._fill(nums[0], den[0], d))[1]
+        self._remember(a, float(L), r)
         v = float(r @ r) / self.N
         return v if np.isfinite(v) else float("inf")
 
@@ -537,10 +557,20 @@ def _free_variables(xl: list[float], gl: list[float], lbl: list[float],
 
 def _damped_step(res: Callable[[np.ndarray], np.ndarray], x: np.ndarray, c: float,
                  H: np.ndarray, g: np.ndarray, hdl: list[float], free: list[bool],
-                 mu: float, used: int, max_eval: int, lb: np.ndarray, ub: np.ndarray
+                 mu: float, used: int, max_eval: int, lb: np.ndarray, ub: np.ndarray,
+                 xtol: float = 0.0
                  ) -> tuple[tuple[np.ndarray, np.ndarray, float] | None, float, int]:
     """Marquardt's damped step on the free variables, the damping raised until the clipped
-    trial point lowers the cost: ((x, residuals, cost) or None, damping, evaluations)."""
+    trial point lowers the cost: ((x, residuals, cost) or None, damping, evaluations).
+    None without an evaluation once the step is too small to matter: the clipped trial
+    point moves x by less than ``xtol`` (relative, as :func:`levenberg_marquardt`
+    measures it), or, after a rejected trial, the Gauss-Newton model predicts the step
+    lowers the cost by at most ``FTOL`` relative (the reduction -(2 g.s + s.H.s) of the
+    linearised sum of squares, MINPACK's "predicted reduction"; a rejected trial shows the
+    model over-optimistic here).  Raising the damping only shortens the step, and such a
+    step, accepted, would end the search anyway (speed: a search at its optimum otherwise
+    spends up to 25 evaluations raising the damping to its limit; over 41 batch processes
+    x 3 designs, 3 of 2,239 such trials lowered the cost by more than ``FTOL``)."""
     tiny = 1e-14 * max(max(hdl), 1e-300)
     every = all(free)  # the usual case: no index copies (the same values)
     if every:
@@ -550,18 +580,24 @@ def _damped_step(res: Callable[[np.ndarray], np.ndarray], x: np.ndarray, c: floa
         fm = np.array(free)
         D = np.diag(np.array([v + tiny for v, f in zip(hdl, free, strict=True) if f]))
         Hf, gf = H[np.ix_(fm, fm)], g[fm]
+    mu0 = mu
     while used < max_eval and mu < 1e12:
         try:
             step = -np.linalg.solve(Hf + mu * D, gf)
         except np.linalg.LinAlgError:
             mu *= 10.0
             continue
+        if mu > mu0 and -float(step @ (2.0 * gf + Hf @ step)) <= FTOL * c:
+            return None, mu, used
         if every:
             xn = x + step
         else:
             xn = x.copy()
             xn[fm] += step
         xn = _clip(xn, lb, ub)
+        if xtol > 0 and max(abs(a - b) / max(abs(b), 1.0)
+                            for a, b in zip(xn.tolist(), x.tolist(), strict=True)) < xtol:
+            return None, mu, used
         rn = res(xn[None, :])[0]
         used += 1
         cn = float(rn @ rn)
@@ -573,7 +609,8 @@ def _damped_step(res: Callable[[np.ndarray], np.ndarray], x: np.ndarray, c: floa
 
 def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
                         lb: np.ndarray, ub: np.ndarray, max_eval: int,
-                        xtol: float = 1e-8) -> tuple[np.ndarray, float]:
+                        xtol: float = 1e-8,
+                        r0: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Bounded Levenberg-Marquardt on residuals ``res`` (a (B, m) array of parameter sets
     to the (B, N) residuals, one batch) within [lb, ub]; returns (x, sum of squares).
 
@@ -581,14 +618,17 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
     m x m normal equations with Marquardt's diagonal damping, variables on a bound whose
     gradient points outwards held there (active set), the trial point clipped to the box
     and kept only if it lowers the cost.  Stops when an accepted step lowers the cost by
-    less than ``FTOL`` relative or moves x by less than ``xtol``, or after ``max_eval``
-    evaluations.  Used by the refinement (:func:`_lsq`) and by the critically damped SOTD
+    less than ``FTOL`` relative or moves x by less than ``xtol``, when no trial step left
+    could do more (:func:`_damped_step`), or after ``max_eval`` evaluations (the start
+    counts as one; ``r0``: its residual where the caller has it, not evaluated again).
+    Used by the refinement (:func:`_lsq`) and by the critically damped SOTD
     (:func:`identification.forms.overdamped_sotd`).  The per-iteration logic on 2-4
     numbers runs in plain floats (speed), element by element the same arithmetic as
     array forms."""
     m = x0.size
     x = _clip(x0, lb, ub)
-    r = res(x[None, :])[0]
+    # the start's residual where the caller has it (x0 inside the box), else evaluated
+    r = r0 if r0 is not None and np.array_equal(x, x0) else res(x[None, :])[0]
     c = float(r @ r)
     if not np.isfinite(c):
         return x, float("inf")
@@ -610,7 +650,7 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
         if mu < 0:
             mu = 1e-3
         trial, mu, used = _damped_step(res, x, c, H, g, hdl, free, mu, used, max_eval,
-                                       lb, ub)
+                                       lb, ub, xtol)
         if trial is None:
             break
         xn, rn, cn = trial
@@ -625,10 +665,10 @@ def levenberg_marquardt(res: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
 
 def _lsq(proj: Projection, x0: np.ndarray, scale: np.ndarray, lb: np.ndarray,
          ub: np.ndarray, L_fixed: float | None, max_eval: int,
-         xtol: float = 1e-8) -> tuple[np.ndarray, float]:
+         xtol: float = 1e-8, r0: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """:func:`levenberg_marquardt` on the projected residual over scaled parameters x
     (p = x scale: the denominator tail, then L unless ``L_fixed``) within [lb, ub];
-    returns (x, cost)."""
+    returns (x, cost).  ``r0``: the residual at the start where it is known."""
     n = proj.n
 
     def res(X: np.ndarray) -> np.ndarray:
@@ -637,7 +677,7 @@ def _lsq(proj: Projection, x0: np.ndarray, scale: np.ndarray, lb: np.ndarray,
             return proj.residuals(P[:, :n], P[:, n])
         return proj.residuals(P, np.full(X.shape[0], L_fixed))
 
-    x, c = levenberg_marquardt(res, x0, lb, ub, max_eval, xtol)
+    x, c = levenberg_marquardt(res, x0, lb, ub, max_eval, xtol, r0)
     return x, c / proj.N
 
 
@@ -656,7 +696,7 @@ def _optimise(proj: Projection, a0v: np.ndarray, L0: float, duration: float, h: 
     ub = np.concatenate((np.maximum(1e3, 1e3 * floors / sa), [l_max / sL]))
     lb = np.concatenate((np.zeros(n), [l_lo / sL]))
     x, c = _lsq(proj, np.concatenate((a0v, [L0])) / scale, scale, lb, ub, None,
-                max_eval)
+                max_eval, r0=proj.known_residual(a0v, L0))
     p = x * scale
     return p[:n], float(p[n]), c
 
