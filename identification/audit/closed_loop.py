@@ -21,10 +21,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.signal import lfilter
 
 from ..fit import levenberg_marquardt
-from ..models import Model, zoh_filters
+from ..lfilter import lfilter
+from ..models import Model, zoh_batch, zoh_filters
 from ..tuning import amigo, fotd_equivalent, sensitivity_peak
 
 MS_TARGET = 1.5
@@ -83,6 +83,28 @@ def _pi_filter(K: float, Ti: float, h: float) -> tuple[np.ndarray, np.ndarray]:
     return K * np.array([1.0, h / Ti - 1.0]), np.array([1.0, -1.0])
 
 
+def _pi_output(e: np.ndarray, K: float, Ti: float, h: float) -> np.ndarray:
+    """The PI's output u_k = K e_k + K h/Ti Σ_{j<k} e_j for errors e (..., N)."""
+    ie = np.cumsum(e, axis=-1)
+    u = K * e
+    u[..., 1:] += (K * h / Ti) * ie[..., :-1]
+    return u
+
+
+def _loop_filter(bp: np.ndarray, ap: np.ndarray, K: float, Ti: float, h: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator of the loop's PC/(1 + PC) for P = bp/ap and the PI."""
+    bc, ac = _pi_filter(K, Ti, h)
+    num_l = np.convolve(bp, bc)
+    den_l = np.convolve(ap, ac)
+    den_cl = np.zeros(max(num_l.size, den_l.size))
+    den_cl[: den_l.size] = den_l
+    den_cl[: num_l.size] += num_l
+    if num_l.size < den_cl.size:
+        num_l = np.concatenate((num_l, np.zeros(den_cl.size - num_l.size)))
+    return num_l, den_cl
+
+
 def _process_filter(m: Model, h: float) -> tuple[np.ndarray, np.ndarray]:
     """The ZOH-exact P(z^-1) including its whole-sample delay (numerator, denominator)."""
     den = np.asarray(m.den, dtype=float)
@@ -99,16 +121,40 @@ def _process_filter(m: Model, h: float) -> tuple[np.ndarray, np.ndarray]:
 def closed_loop_response(m: Model, K: float, Ti: float, h: float, r: np.ndarray
                          ) -> tuple[np.ndarray, np.ndarray]:
     """(y, u) of the loop P with the PI from the reference deviation r (zero start)."""
-    bp, ap = _process_filter(m, h)
-    bc, ac = _pi_filter(K, Ti, h)
-    num_l = np.convolve(bp, bc)
-    den_l = np.convolve(ap, ac)
-    size = max(num_l.size, den_l.size)
-    num_l = np.pad(num_l, (0, size - num_l.size))
-    den_cl = np.pad(den_l, (0, size - den_l.size)) + num_l
-    y = lfilter(num_l, den_cl, r)
-    u = lfilter(np.pad(np.convolve(bc, ap), (0, size - bc.size - ap.size + 1)), den_cl, r)
-    return y, u
+    num_l, den_cl = _loop_filter(*_process_filter(m, h), K, Ti, h)
+    y = np.asarray(lfilter(num_l, den_cl, np.asarray(r, dtype=float)))
+    return y, _pi_output(r - y, K, Ti, h)
+
+
+def _tails(kind: str, P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Denominator tails (B, n), numerators (B,) and delays (B,) of :func:`_model`'s
+    parameter sets P (B, 3 or 4), for :func:`identification.models.zoh_batch`."""
+    kp = np.exp(P[:, 0])
+    if kind == "fotd":
+        T = np.exp(P[:, 1])
+        return (1.0 / T)[:, None], kp / T, P[:, 2]
+    T1, T2 = np.exp(P[:, 1]), np.exp(P[:, 2])
+    return (np.column_stack(((T1 + T2) / (T1 * T2), 1.0 / (T1 * T2))), kp / (T1 * T2),
+            P[:, 3])
+
+
+def closed_loop_batch(kind: str, P: np.ndarray, K: float, Ti: float, h: float,
+                      r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`closed_loop_response` of the models of B parameter sets P at once
+    (:func:`_model`'s parametrisation): y and u, each (B, N). The ZOH of every set from
+    :func:`identification.models.zoh_batch` (plain floats for a few sets), the PI's
+    output from the simulated error (the same loop, one filter fewer)."""
+    a, b0, L = _tails(kind, P)
+    with np.errstate(over="ignore", invalid="ignore"):
+        nums, den, d = zoh_batch(a, L, h)
+    n = a.shape[1]
+    y = np.empty((P.shape[0], r.size))
+    for i in range(P.shape[0]):
+        bp = np.zeros(int(d[i]) + n + 2)
+        bp[int(d[i]) + 1:] = b0[i] * nums[i, n - 1]
+        num_l, den_cl = _loop_filter(bp, den[i], K, Ti, h)
+        y[i] = lfilter(num_l, den_cl, r)
+    return y, _pi_output(r - y, K, Ti, h)
 
 
 def _model(kind: str, p: np.ndarray) -> Model:
@@ -141,12 +187,8 @@ def fit_window(w: StepWindow, K: float, Ti: float, h: float, kind: str
     sign = float(np.sign(K)) or 1.0
 
     def residuals(P: np.ndarray) -> np.ndarray:
-        out = np.empty((P.shape[0], 2 * w.r.size))
-        for i, p in enumerate(P):
-            m = _model(kind, p)
-            y, u = closed_loop_response(m, abs(K), Ti, h, w.r)
-            out[i, : w.r.size] = (w.y - y) / sy
-            out[i, w.r.size:] = (w.u - sign * u) / su
+        y, u = closed_loop_batch(kind, P, abs(K), Ti, h, w.r)
+        out = np.concatenate(((w.y - y) / sy, (w.u - sign * u) / su), axis=1)
         return np.nan_to_num(out, nan=1e6, posinf=1e6, neginf=-1e6)
 
     gain0 = abs(float(np.ptp(w.y)) / max(float(np.ptp(w.u)), 1e-9)) or 1.0
@@ -233,4 +275,5 @@ def identify_closed_loop(sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, h: floa
 
 
 __all__ = ["MS_TARGET", "MIN_FIT", "StepWindow", "step_windows", "closed_loop_response",
+           "closed_loop_batch",
            "fit_window", "suggest_pi", "identify_closed_loop"]

@@ -57,11 +57,28 @@ def saturation(cv: np.ndarray, lo: float, hi: float, h: float) -> dict[str, Any]
             "share_low": float(np.mean(at_lo)) if cv.size else 0.0, "episodes": episodes}
 
 
+def fft_size(n: int) -> int:
+    """The smallest 2^a 3^b 5^c >= n: a length the FFT is fast at (a correlation over lags
+    up to m of n samples needs n + m to be free of wrap-around)."""
+    best = 1 << max(0, n - 1).bit_length()
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            p = p35
+            while p < n:
+                p *= 2
+            best = min(best, p)
+            p35 *= 3
+        p5 *= 5
+    return best
+
+
 def autocorrelation(x: np.ndarray, max_lag: int) -> np.ndarray:
     """Biased sample autocorrelation r(0..max_lag) of x (mean removed), via the FFT."""
     x = x - x.mean()
     n = x.size
-    size = 1 << int(np.ceil(np.log2(2 * n)))
+    size = fft_size(n + max_lag)
     f = np.fft.rfft(x, size)
     acf = np.fft.irfft(f * np.conj(f), size)[: max_lag + 1]
     return acf / acf[0] if acf[0] > 0 else np.zeros(max_lag + 1)
@@ -72,7 +89,7 @@ def crosscorrelation(x: np.ndarray, y: np.ndarray, max_lag: int) -> np.ndarray:
     x = x - x.mean()
     y = y - y.mean()
     n = x.size
-    size = 1 << int(np.ceil(np.log2(2 * n)))
+    size = fft_size(n + max_lag)
     c = np.fft.irfft(np.conj(np.fft.rfft(x, size)) * np.fft.rfft(y, size), size)
     scale = np.sqrt(float(x @ x) * float(y @ y)) or 1.0
     return np.concatenate((c[-max_lag:], c[: max_lag + 1])) / scale
@@ -239,11 +256,12 @@ def shape(e: np.ndarray, sigma: float, smooth: float, min_samples: int = 8
     s = np.signbit(x)
     cross = np.flatnonzero(s[1:] != s[:-1]) + 1
     judged = better = covered = 0
-    for a, b in zip(cross[:-1], cross[1:], strict=False):
+    ax = np.abs(x[: cross[-1]]) if cross.size > 1 else x[:0]
+    peak = np.maximum.reduceat(ax, cross[:-1]) if cross.size > 1 else ax
+    big = np.flatnonzero((np.diff(cross) >= min_samples) & (peak >= floor))
+    for a, b in zip(cross[big], cross[big + 1], strict=True):
         n = b - a
         seg = np.abs(x[a:b])
-        if n < min_samples or seg.max() < floor:
-            continue
         tt = (np.arange(n) + 0.5) / n
         k = int(np.argmax(seg))
         tp = (k + 0.5) / n
