@@ -1,34 +1,42 @@
 """Time of ``softplc audit`` over N records of 24 h at 1 s (a plant's worth: 1,000).
 
-Writes N CSV records (tag-named columns, epoch seconds) built from a pool of simulated
-loops (:mod:`identification.audit.simulate`; a realistic mix: one in five with setpoint
-steps), then runs the audit in-process through the same job function and pool as the
-command (``--jobs``), timing the records read and audited (no figures: ``--out`` adds a
-trend figure per loop, timed apart with ``--figures``). Prints seconds per record and
-the extrapolation to 1,000 records, for each N given.
+Writes N CSV records (86,400 samples each; tag-named columns, epoch seconds) copied from
+a pool of 10 simulated loops (:mod:`identification.audit.simulate`; one in five with
+setpoint steps), then audits them through the command's own path
+(:func:`identification.audit.cli.audit_records`: the local process pool of ``--jobs``
+workers, or ``--dask local|ADDRESS``), timing the records read and audited (no figures:
+``--figures`` adds the trend PNG per loop). Prints the wall time per N, the linear fit
+(seconds per further record, start-up) and its figure for 1,000 records, the load average
+while measuring, and the CPU time of one record in one process (the work itself: on an
+idle machine the pool needs about N x that / jobs).
 
-    python benchmarks/audit_speed.py --n 10 20 40 --jobs 2 --json \
+    python benchmarks/audit_speed.py --n 20 100 1000 --jobs 2 --json \
         benchmarks/results/audit_speed.json
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import shutil
-import tempfile
-import time
-from pathlib import Path
+import os
 
-import numpy as np
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")  # as in the audit's workers (identification.audit.run)
 
-from identification.audit.cli import audit_job
-from identification.audit.simulate import make_case, simulate_loop
-from identification.worker import map_jobs
+import argparse  # noqa: E402
+import json  # noqa: E402
+import shutil  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from identification.audit.cli import audit_job, audit_records  # noqa: E402
+from identification.audit.simulate import make_case, simulate_loop  # noqa: E402
 
 POOL = 10
 LABELS = ("ok", "ok", "ok", "sluggish", "aggressive", "stiction", "saturated",
           "disturbance", "ok", "sluggish")
+OPTIONS = {"read": {}, "cv_limits": (0.0, 100.0), "K": None, "Ti": None}
 
 
 def write_pool(folder: Path) -> list[Path]:
@@ -46,38 +54,67 @@ def write_pool(folder: Path) -> list[Path]:
     return paths
 
 
+def cpu_per_record(pool: list[Path], figures: bool) -> tuple[float, list[str]]:
+    """Median CPU seconds of one record's job in this process (after one warm-up pass),
+    and the pool's verdicts."""
+    opts = {**OPTIONS, "trend": figures}
+    verdicts = [audit_job({"name": str(p), "path": str(p)}, **opts)["loop"]["verdict"]
+                for p in pool]
+    cpu = []
+    for p in pool:
+        t0 = time.process_time()
+        audit_job({"name": str(p), "path": str(p)}, **opts)
+        cpu.append(time.process_time() - t0)
+    return float(np.median(cpu)), verdicts
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--n", type=int, nargs="+", default=[10, 20, 40])
+    ap.add_argument("--n", type=int, nargs="+", default=[20, 100, 1000])
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--dask", metavar="ADDRESS", help="'local' or a scheduler's address")
     ap.add_argument("--figures", action="store_true")
     ap.add_argument("--json")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="audit_speed_"))
     try:
         pool = write_pool(tmp)
-        results = []
+        cpu, expected = cpu_per_record(pool, args.figures)
+        print(f"one record in one process: {cpu:.3f} s CPU (median of {POOL})")
+        paths = []
+        for i in range(max(args.n)):
+            dst = tmp / f"TIC-{i:04d}.csv"
+            shutil.copyfile(pool[i % POOL], dst)
+            paths.append(str(dst))
+        runs = []
         for n in args.n:
-            items = []
-            for i in range(n):
-                dst = tmp / f"TIC-{i:04d}.csv"
-                if not dst.exists():
-                    shutil.copyfile(pool[i % POOL], dst)
-                items.append({"name": str(dst), "path": str(dst)})
+            load0 = os.getloadavg()[0]
             t0 = time.perf_counter()
-            replies = map_jobs(audit_job, items, None, max_workers=args.jobs,
-                               read={}, cv_limits=(0.0, 100.0), trend=args.figures)
+            replies = audit_records(paths[:n], {**OPTIONS, "trend": args.figures},
+                                    jobs=args.jobs, dask=args.dask)
             wall = time.perf_counter() - t0
+            load = (load0 + os.getloadavg()[0]) / 2
             ok = sum(bool(r.get("ok")) for r in replies)
-            per = wall / n
-            results.append({"n": n, "seconds": wall, "per_record": per,
-                            "extrapolated_1000": per * 1000, "audited": ok})
-            print(f"N={n:4d}: {wall:6.1f} s ({per:.2f} s per record, {ok} audited); "
-                  f"1,000 records: {per * 1000:.0f} s at this rate")
+            same = sum(bool(r.get("ok")) and r["loop"]["verdict"] == expected[i % POOL]
+                       for i, r in enumerate(replies))
+            runs.append({"n": n, "seconds": wall, "per_record": wall / n, "audited": ok,
+                         "same_verdicts": same, "load_average": load})
+            print(f"N={n:5d}: {wall:7.1f} s ({wall / n:.3f} s per record, {ok} audited, "
+                  f"{same} with the pool's verdict; load average {load:.1f})")
+        fit = None
+        if len(runs) >= 2:
+            slope, start = np.polyfit([r["n"] for r in runs], [r["seconds"] for r in runs], 1)
+            fit = {"per_record": float(slope), "start": float(start),
+                   "for_1000": float(start + 1000 * slope)}
+            print(f"linear fit: {slope:.3f} s per further record after {start:.1f} s; "
+                  f"1,000 records: {start + 1000 * slope:.0f} s")
         if args.json:
             Path(args.json).write_text(json.dumps({
                 "date": time.strftime("%Y-%m-%d"), "jobs": args.jobs,
-                "figures": args.figures, "runs": results}, indent=1))
+                "executor": f"dask {args.dask}" if args.dask else "local pool",
+                "figures": args.figures, "cpu_per_record": cpu,
+                "idle_estimate_1000": cpu * 1000 / args.jobs, "runs": runs, "fit": fit},
+                indent=1) + "\n")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -1,8 +1,11 @@
 """``softplc audit LOG... --json OUT [--out DIR] ...``: which loops to act on, and how.
 
-Each record is audited by :func:`audit_job` on a local process pool (``--jobs``) or a Dask
-cluster (``--dask ADDRESS|local``), through the same :func:`identification.worker.map_jobs`
-and :func:`identification.cluster.dask_executor` as ``softplc replay``; a record that
+Each record is audited by :func:`audit_job` (:func:`audit_records`): in this process for a
+single record, else on the audit's local process pool (``--jobs``,
+:func:`identification.audit.run.local_pool`) or a Dask cluster (``--dask ADDRESS|local``,
+:func:`identification.cluster.dask_executor` as for ``softplc replay``), a few records in
+flight per worker (:func:`identification.audit.run.map_bounded`). A LocalCluster reads the
+files itself; a remote cluster gets each record's bytes as it is submitted. A record that
 cannot be read gives verdict ``error`` with its reason, never stops the others.
 
 Exit codes: 0 the audit was written; 2 bad options, or a record could not be read (the
@@ -146,6 +149,39 @@ def audit_job(item: dict[str, Any], **options: Any) -> dict[str, Any]:
             tmp.cleanup()
 
 
+IN_FLIGHT_PER_WORKER = 4
+"""Records submitted ahead per local worker (each worker always has the next at hand)."""
+IN_FLIGHT_REMOTE = 64
+"""Records (their bytes) in flight to a remote Dask cluster at a time."""
+
+
+def _with_bytes(item: dict[str, Any]) -> dict[str, Any]:
+    return {"name": item["name"], "data": Path(item["path"]).read_bytes()}
+
+
+def audit_records(logs: list[str], options: dict[str, Any], *, jobs: int | None = None,
+                  dask: str | None = None) -> list[dict[str, Any]]:
+    """:func:`audit_job` of every record, the replies in input order (see the module doc);
+    raises :class:`identification.cluster.DaskUnavailable` for an unusable ``dask``."""
+    items = [{"name": log, "path": log} for log in logs]
+    from .run import local_pool, map_bounded
+
+    if dask:
+        from ..cluster import dask_executor
+
+        with dask_executor(dask, jobs) as executor:
+            assert executor is not None
+            if dask == "local":
+                return map_bounded(audit_job, items, executor, len(items), **options)
+            return map_bounded(audit_job, items, executor, IN_FLIGHT_REMOTE,
+                               prepare=_with_bytes, **options)
+    if len(items) == 1:
+        return [audit_job(items[0], **options)]
+    workers = min(jobs or os.cpu_count() or 1, len(items))
+    with local_pool(workers) as pool:
+        return map_bounded(audit_job, items, pool, IN_FLIGHT_PER_WORKER * workers, **options)
+
+
 def audit_main(args: argparse.Namespace) -> int:
     """Audit the records, write the JSON (and --out's files); 0, or 2 (see module doc)."""
     problem = _problem(args)
@@ -162,9 +198,8 @@ def audit_main(args: argparse.Namespace) -> int:
         for text in bad:
             error(text, "audit")
         return 2
-    from ..cluster import DaskUnavailable, dask_executor
+    from ..cluster import DaskUnavailable
     from ..fileio import write_json
-    from ..worker import map_jobs
     from . import report
     from .verdict import thresholds_dict
 
@@ -172,13 +207,8 @@ def audit_main(args: argparse.Namespace) -> int:
             if getattr(args, k, None) is not None}
     options = {"read": read, "cv_limits": args.cv_limits, "K": args.K, "Ti": args.Ti,
                "trend": bool(args.out)}
-    if args.dask:
-        items = [{"name": log, "data": Path(log).read_bytes()} for log in args.log]
-    else:
-        items = [{"name": log, "path": log} for log in args.log]
     try:
-        with dask_executor(args.dask, args.jobs) as executor:
-            replies = map_jobs(audit_job, items, executor, max_workers=args.jobs, **options)
+        replies = audit_records(args.log, options, jobs=args.jobs, dask=args.dask)
     except DaskUnavailable as exc:
         error(f"--dask: {exc}", "audit")
         return 2
@@ -228,4 +258,5 @@ def _print(doc: dict[str, Any], rows: list[dict[str, Any]]) -> None:
             print(f"     -> {r['action']}")
 
 
-__all__ = ["DESCRIPTION", "EPILOG", "add_audit_arguments", "audit_job", "audit_main"]
+__all__ = ["DESCRIPTION", "EPILOG", "add_audit_arguments", "audit_job", "audit_records",
+           "audit_main"]

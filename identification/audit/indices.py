@@ -27,7 +27,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.signal import lfilter, welch
+
+from ..lfilter import lfilter
 
 
 def noise_sigma(pv: np.ndarray) -> float:
@@ -208,6 +209,8 @@ def horch(cv: np.ndarray, pv: np.ndarray, period_samples: float) -> dict[str, fl
 def distortion(pv: np.ndarray, period_samples: float) -> float:
     """(P₂ + P₃) / P₁: the power at the 2nd and 3rd harmonic of the oscillation over the
     fundamental's, each above the spectrum's background (Welch, 8 periods a segment)."""
+    from scipy.signal import welch
+
     x = bandpass(pv, period_samples)
     nper = int(min(x.size, max(64, 8 * period_samples)))
     if x.size < 3 * period_samples or nper < 16:
@@ -284,7 +287,8 @@ def _ls_residual(x: np.ndarray, basis: np.ndarray) -> float:
 def lowpass(x: np.ndarray, tf_samples: float) -> np.ndarray:
     """First-order low-pass with time constant ``tf_samples`` (exact for a held input)."""
     a = float(np.exp(-1.0 / max(tf_samples, 1e-9)))
-    return np.asarray(lfilter([1 - a], [1, -a], x, zi=[a * x[0]])[0])
+    b, den, zi = np.array([1 - a]), np.array([1, -a]), np.array([a * x[0]])
+    return np.asarray(lfilter(b, den, x, zi=zi)[0])
 
 
 def idle_index(cv: np.ndarray, pv: np.ndarray, sigma: float, scale_samples: float,
@@ -337,7 +341,7 @@ def harris_index(e: np.ndarray, delay_samples: int, order: int = 25,
     d = max(1, int(delay_samples))
     impulse = np.zeros(d)
     impulse[0] = 1.0
-    psi = lfilter([1.0], np.concatenate(([1.0], -coef)), impulse)
+    psi = lfilter(np.ones(1), np.concatenate(([1.0], -coef)), impulse)
     return float(min(1.0, max(s2, 0.0) * float(psi @ psi) / var))
 
 
