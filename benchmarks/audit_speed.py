@@ -7,8 +7,9 @@ setpoint steps), then audits them through the command's own path
 workers, or ``--dask local|ADDRESS``), timing the records read and audited (no figures:
 ``--figures`` adds the trend PNG per loop). Prints the wall time per N, the linear fit
 (seconds per further record, start-up) and its figure for 1,000 records, the load average
-while measuring, and the CPU time of one record in one process (the work itself: on an
-idle machine the pool needs about N x that / jobs).
+while measuring, the CPU seconds the jobs used in their workers (and so the cores they
+got on the shared machine), and the mean CPU time of one record in one process (the work
+itself: on an idle machine the pool needs about N x that / jobs, plus its start-up).
 
     python benchmarks/audit_speed.py --n 20 100 1000 --jobs 2 --json \
         benchmarks/results/audit_speed.json
@@ -55,8 +56,8 @@ def write_pool(folder: Path) -> list[Path]:
 
 
 def cpu_per_record(pool: list[Path], figures: bool) -> tuple[float, list[str]]:
-    """Median CPU seconds of one record's job in this process (after one warm-up pass),
-    and the pool's verdicts."""
+    """Mean CPU seconds of one record's job in this process over the pool (the mix of the
+    N records; after one warm-up pass), and the pool's verdicts."""
     opts = {**OPTIONS, "trend": figures}
     verdicts = [audit_job({"name": str(p), "path": str(p)}, **opts)["loop"]["verdict"]
                 for p in pool]
@@ -65,7 +66,7 @@ def cpu_per_record(pool: list[Path], figures: bool) -> tuple[float, list[str]]:
         t0 = time.process_time()
         audit_job({"name": str(p), "path": str(p)}, **opts)
         cpu.append(time.process_time() - t0)
-    return float(np.median(cpu)), verdicts
+    return float(np.mean(cpu)), verdicts
 
 
 def main() -> None:
@@ -80,7 +81,7 @@ def main() -> None:
     try:
         pool = write_pool(tmp)
         cpu, expected = cpu_per_record(pool, args.figures)
-        print(f"one record in one process: {cpu:.3f} s CPU (median of {POOL})")
+        print(f"one record in one process: {cpu:.3f} s CPU (mean of the {POOL} of the pool)")
         paths = []
         for i in range(max(args.n)):
             dst = tmp / f"TIC-{i:04d}.csv"
@@ -95,12 +96,15 @@ def main() -> None:
             wall = time.perf_counter() - t0
             load = (load0 + os.getloadavg()[0]) / 2
             ok = sum(bool(r.get("ok")) for r in replies)
+            used = sum(float(r.get("cpu", 0.0)) for r in replies)
             same = sum(bool(r.get("ok")) and r["loop"]["verdict"] == expected[i % POOL]
                        for i, r in enumerate(replies))
             runs.append({"n": n, "seconds": wall, "per_record": wall / n, "audited": ok,
-                         "same_verdicts": same, "load_average": load})
+                         "same_verdicts": same, "load_average": load, "job_cpu": used,
+                         "cores_used": used / wall})
             print(f"N={n:5d}: {wall:7.1f} s ({wall / n:.3f} s per record, {ok} audited, "
-                  f"{same} with the pool's verdict; load average {load:.1f})")
+                  f"{same} with the pool's verdict); the jobs' CPU {used:.1f} s, "
+                  f"{used / wall:.2f} cores on average; load average {load:.1f}")
         fit = None
         if len(runs) >= 2:
             slope, start = np.polyfit([r["n"] for r in runs], [r["seconds"] for r in runs], 1)

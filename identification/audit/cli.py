@@ -110,12 +110,16 @@ def _problem(args: argparse.Namespace) -> str | None:
 
 
 def audit_job(item: dict[str, Any], **options: Any) -> dict[str, Any]:
-    """One record on any worker, never raising: ``{"ok", "loop", "trend"}`` or an error.
+    """One record on any worker, never raising: ``{"ok", "loop", "trend", "cpu"}`` or an
+    error (``cpu``: the job's CPU seconds in its worker).
 
     ``item``: ``{"name", "path"}`` (local) or ``{"name", "data"}`` (bytes, for a cluster);
     ``options``: read options, ``cv_limits``, ``K``, ``Ti``, ``trend`` (render the PNG)."""
     import io
     import tempfile
+    import time
+
+    start = time.process_time()
 
     from .record import read_record
     from .verdict import audit_loop
@@ -139,7 +143,7 @@ def audit_job(item: dict[str, Any], **options: Any) -> dict[str, Any]:
             buf = io.BytesIO()
             trend_figure(buf, rec, loop)  # type: ignore[arg-type]
             trend = buf.getvalue()
-        return {"ok": True, "loop": loop, "trend": trend}
+        return {"ok": True, "loop": loop, "trend": trend, "cpu": time.process_time() - start}
     except LogError as exc:
         return {"ok": False, "error": str(exc).replace(str(path), item["name"])}
     except Exception as exc:  # noqa: BLE001 - one bad record never stops the audit
