@@ -111,7 +111,7 @@ def _problem(args: argparse.Namespace) -> str | None:
 
 def audit_job(item: dict[str, Any], **options: Any) -> dict[str, Any]:
     """One record on any worker, never raising: ``{"ok", "loop", "trend", "cpu"}`` or an
-    error (``cpu``: the job's CPU seconds in its worker).
+    error (``cpu``: the CPU seconds of the job's thread in its worker).
 
     ``item``: ``{"name", "path"}`` (local) or ``{"name", "data"}`` (bytes, for a cluster);
     ``options``: read options, ``cv_limits``, ``K``, ``Ti``, ``trend`` (render the PNG)."""
@@ -119,7 +119,7 @@ def audit_job(item: dict[str, Any], **options: Any) -> dict[str, Any]:
     import tempfile
     import time
 
-    start = time.process_time()
+    start = time.thread_time()
 
     from .record import read_record
     from .verdict import audit_loop
@@ -143,7 +143,7 @@ def audit_job(item: dict[str, Any], **options: Any) -> dict[str, Any]:
             buf = io.BytesIO()
             trend_figure(buf, rec, loop)  # type: ignore[arg-type]
             trend = buf.getvalue()
-        return {"ok": True, "loop": loop, "trend": trend, "cpu": time.process_time() - start}
+        return {"ok": True, "loop": loop, "trend": trend, "cpu": time.thread_time() - start}
     except LogError as exc:
         return {"ok": False, "error": str(exc).replace(str(path), item["name"])}
     except Exception as exc:  # noqa: BLE001 - one bad record never stops the audit
