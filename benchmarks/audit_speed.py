@@ -69,6 +69,39 @@ def cpu_per_record(pool: list[Path], figures: bool) -> tuple[float, list[str]]:
     return float(np.mean(cpu)), verdicts
 
 
+def measure(paths: list[str], n: int, args: argparse.Namespace,
+            expected: list[str]) -> dict[str, float]:
+    """One audit of the first n records: wall, the jobs' CPU, the load while it ran."""
+    load0 = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    replies = audit_records(paths[:n], {**OPTIONS, "trend": args.figures},
+                            jobs=args.jobs, dask=args.dask)
+    wall = time.perf_counter() - t0
+    load = (load0 + os.getloadavg()[0]) / 2
+    ok = sum(bool(r.get("ok")) for r in replies)
+    used = sum(float(r.get("cpu", 0.0)) for r in replies)
+    same = sum(bool(r.get("ok")) and r["loop"]["verdict"] == expected[i % POOL]
+               for i, r in enumerate(replies))
+    print(f"N={n:5d}: {wall:7.1f} s ({wall / n:.3f} s per record, {ok} audited, "
+          f"{same} with the pool's verdict); the jobs' CPU {used:.1f} s, "
+          f"{used / wall:.2f} cores on average; load average {load:.1f}")
+    return {"n": n, "seconds": wall, "per_record": wall / n, "audited": ok,
+            "same_verdicts": same, "load_average": load, "job_cpu": used,
+            "cores_used": used / wall}
+
+
+def write_json(path: str, executor: str, entry: dict[str, object]) -> None:
+    """The result file: one entry per executor (a run replaces its own, keeps the other)."""
+    try:
+        doc = json.loads(Path(path).read_text())
+        executors = dict(doc.get("executors", {}))
+    except (OSError, ValueError, AttributeError):
+        executors = {}
+    executors[executor] = entry
+    Path(path).write_text(json.dumps({"benchmark": "audit_speed", "executors": executors},
+                                     indent=1) + "\n")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, nargs="+", default=[20, 100, 1000])
@@ -87,40 +120,21 @@ def main() -> None:
             dst = tmp / f"TIC-{i:04d}.csv"
             shutil.copyfile(pool[i % POOL], dst)
             paths.append(str(dst))
-        runs = []
-        for n in args.n:
-            load0 = os.getloadavg()[0]
-            t0 = time.perf_counter()
-            replies = audit_records(paths[:n], {**OPTIONS, "trend": args.figures},
-                                    jobs=args.jobs, dask=args.dask)
-            wall = time.perf_counter() - t0
-            load = (load0 + os.getloadavg()[0]) / 2
-            ok = sum(bool(r.get("ok")) for r in replies)
-            used = sum(float(r.get("cpu", 0.0)) for r in replies)
-            same = sum(bool(r.get("ok")) and r["loop"]["verdict"] == expected[i % POOL]
-                       for i, r in enumerate(replies))
-            runs.append({"n": n, "seconds": wall, "per_record": wall / n, "audited": ok,
-                         "same_verdicts": same, "load_average": load, "job_cpu": used,
-                         "cores_used": used / wall})
-            print(f"N={n:5d}: {wall:7.1f} s ({wall / n:.3f} s per record, {ok} audited, "
-                  f"{same} with the pool's verdict); the jobs' CPU {used:.1f} s, "
-                  f"{used / wall:.2f} cores on average; load average {load:.1f}")
-        fit = None
-        if len(runs) >= 2:
-            slope, start = np.polyfit([r["n"] for r in runs], [r["seconds"] for r in runs], 1)
-            fit = {"per_record": float(slope), "start": float(start),
-                   "for_1000": float(start + 1000 * slope)}
-            print(f"linear fit: {slope:.3f} s per further record after {start:.1f} s; "
-                  f"1,000 records: {start + 1000 * slope:.0f} s")
-        if args.json:
-            Path(args.json).write_text(json.dumps({
-                "date": time.strftime("%Y-%m-%d"), "jobs": args.jobs,
-                "executor": f"dask {args.dask}" if args.dask else "local pool",
-                "figures": args.figures, "cpu_per_record": cpu,
-                "idle_estimate_1000": cpu * 1000 / args.jobs, "runs": runs, "fit": fit},
-                indent=1) + "\n")
+        runs = [measure(paths, n, args, expected) for n in args.n]
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    fit = None
+    if len(runs) >= 2:
+        slope, start = np.polyfit([r["n"] for r in runs], [r["seconds"] for r in runs], 1)
+        fit = {"per_record": float(slope), "start": float(start),
+               "for_1000": float(start + 1000 * slope)}
+        print(f"linear fit: {slope:.3f} s per further record after {start:.1f} s; "
+              f"1,000 records: {start + 1000 * slope:.0f} s")
+    if args.json:
+        write_json(args.json, f"dask {args.dask}" if args.dask else "local pool", {
+            "date": time.strftime("%Y-%m-%d"), "jobs": args.jobs, "figures": args.figures,
+            "cpu_per_record": cpu, "cpu_1000_per_worker": cpu * 1000 / args.jobs,
+            "runs": runs, "fit": fit})
 
 
 if __name__ == "__main__":
