@@ -157,6 +157,13 @@ IN_FLIGHT_PER_WORKER = 4
 """Records submitted ahead per local worker (each worker always has the next at hand)."""
 IN_FLIGHT_REMOTE = 64
 """Records (their bytes) in flight to a remote Dask cluster at a time."""
+QUIET_WORKERS = {"distributed.worker.profile.enabled": False,
+                 "distributed.admin.tick.interval": "1s",
+                 "distributed.admin.system-monitor.interval": "5s"}
+"""Dask settings for a LocalCluster's workers: their statistical profiler (a stack sample
+every 10 ms), event-loop tick (20 ms) and system monitor (0.5 s) take the GIL from the
+audit's job; on a busy machine 40 records took 1.4-1.8 times the local pool's wall time
+with them, 1.0-1.5 times without."""
 
 
 def _with_bytes(item: dict[str, Any]) -> dict[str, Any]:
@@ -171,9 +178,16 @@ def audit_records(logs: list[str], options: dict[str, Any], *, jobs: int | None 
     from .run import local_pool, map_bounded
 
     if dask:
+        import contextlib
+
         from ..cluster import dask_executor
 
-        with dask_executor(dask, jobs) as executor:
+        try:
+            from dask import config as dask_config
+            quiet: Any = dask_config.set(QUIET_WORKERS)
+        except ImportError:  # dask_executor says what is missing
+            quiet = contextlib.nullcontext()
+        with quiet, dask_executor(dask, jobs) as executor:
             assert executor is not None
             if dask == "local":
                 return map_bounded(audit_job, items, executor, len(items), **options)
