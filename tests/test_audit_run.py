@@ -79,3 +79,29 @@ def test_audit_at_a_schedulers_address_ships_the_records_and_matches_the_pool(tm
     assert [lp["verdict"] for lp in remote["loops"]] == ["saturated", "disturbance",
                                                           "saturated"]
     assert remote["loops"] == pool["loops"]
+
+
+def test_two_local_cluster_audits_in_a_fresh_process_leave_dasks_settings_whole(tmp_path):
+    """dask's settings are changed for the cluster and restored: in a process that has not
+    imported distributed yet, the restore must keep its defaults (the second audit needs
+    them)."""
+    import importlib.util
+    import subprocess
+    import sys
+
+    if importlib.util.find_spec("distributed") is None:
+        pytest.skip("distributed is not installed")
+    logs = [_write(tmp_path / f"{label}.csv", simulate_loop(make_case(label, 11)))
+            for label in ("saturated", "disturbance")]
+    code = (
+        "import sys\n"
+        "from plc_runtime.apps.cli import main\n"
+        "for k in range(2):\n"
+        f"    assert main(['audit', *{logs!r}, '--json', f'{tmp_path}/{{k}}.json',\n"
+        "                 '--dask', 'local', '--jobs', '1']) == 0\n"
+        "import dask.config\n"
+        "assert dask.config.get('distributed.worker.profile.enabled') is True\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert json.loads((tmp_path / "1.json").read_text())["loops"][1]["verdict"] == "disturbance"

@@ -182,7 +182,8 @@ def audit_records(logs: list[str], options: dict[str, Any], *, jobs: int | None 
 
         from ..cluster import dask_executor
 
-        try:
+        try:  # distributed first: its defaults, which the settings override and restore
+            import distributed  # noqa: F401
             from dask import config as dask_config
             quiet: Any = dask_config.set(QUIET_WORKERS)
         except ImportError:  # dask_executor says what is missing
