@@ -157,13 +157,15 @@ IN_FLIGHT_PER_WORKER = 4
 """Records submitted ahead per local worker (each worker always has the next at hand)."""
 IN_FLIGHT_REMOTE = 64
 """Records (their bytes) in flight to a remote Dask cluster at a time."""
-QUIET_WORKERS = {"distributed.worker.profile.enabled": False,
-                 "distributed.admin.tick.interval": "1s",
-                 "distributed.admin.system-monitor.interval": "5s"}
-"""Dask settings for a LocalCluster's workers: their statistical profiler (a stack sample
+WORKER_SETTINGS = {"distributed.worker.profile.enabled": False,
+                   "distributed.admin.tick.interval": "1s",
+                   "distributed.admin.system-monitor.interval": "5s",
+                   "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+"""Dask settings for a LocalCluster's workers. Their statistical profiler (a stack sample
 every 10 ms), event-loop tick (20 ms) and system monitor (0.5 s) take the GIL from the
-audit's job; on a busy machine 40 records took 1.4-1.8 times the local pool's wall time
-with them, 1.0-1.5 times without."""
+audit's job. Dask's default ``MALLOC_TRIM_THRESHOLD_=65536`` makes glibc map and unmap
+every day-long array (and fault its pages in again): a record's audit took twice the CPU
+with it (the audit frees its arrays itself; memory stays bounded by one record)."""
 
 
 def _with_bytes(item: dict[str, Any]) -> dict[str, Any]:
@@ -185,7 +187,7 @@ def audit_records(logs: list[str], options: dict[str, Any], *, jobs: int | None 
         try:  # distributed first: its defaults, which the settings override and restore
             import distributed  # noqa: F401
             from dask import config as dask_config
-            quiet: Any = dask_config.set(QUIET_WORKERS)
+            quiet: Any = dask_config.set(WORKER_SETTINGS)
         except ImportError:  # dask_executor says what is missing
             quiet = contextlib.nullcontext()
         with quiet, dask_executor(dask, jobs) as executor:
