@@ -5,10 +5,12 @@ C (the PI in use, given or regressed from the record). The process P (FOTD or SO
 delay, :class:`identification.models.Model`) is fitted so that the loop *simulated* with
 that C from the recorded setpoint reproduces the recorded PV and CV: the indirect
 approach (the SP is noise-free, so the measurement noise fed back through C does not bias
-P, as it biases a direct fit from CV to PV). The model is discretised exactly with
-:func:`identification.models.zoh_filters` (fractional delay included) and fitted with
-the worker's bounded Levenberg-Marquardt (:func:`identification.fit.levenberg_marquardt`)
-from a small grid of starts.
+P, as it biases a direct fit from CV to PV). The model is discretised exactly
+(fractional delay included) with :func:`identification.models.zoh_batch`, every
+parameter set of a Levenberg-Marquardt step (the point and its finite-difference
+neighbours) at once (:func:`closed_loop_batch`), and fitted with the worker's bounded
+Levenberg-Marquardt (:func:`identification.fit.levenberg_marquardt`) from a small grid of
+starts on the step window averaged down to at most :data:`MAX_WINDOW` samples.
 
 The suggestion: AMIGO PI on the best model's FOTD equivalent (:mod:`identification.tuning`),
 its M_s on every model of the set (both structures on every step: the spread of the
