@@ -1,8 +1,11 @@
 """``softplc audit LOG... --json OUT [--out DIR] ...``: which loops to act on, and how.
 
-Each record is audited by :func:`audit_job` on a local process pool (``--jobs``) or a Dask
-cluster (``--dask ADDRESS|local``), through the same :func:`identification.worker.map_jobs`
-and :func:`identification.cluster.dask_executor` as ``softplc replay``; a record that
+Each record is audited by :func:`audit_job` (:func:`audit_records`): in this process for a
+single record, else on the audit's local process pool (``--jobs``,
+:func:`identification.audit.run.local_pool`) or a Dask cluster (``--dask ADDRESS|local``,
+:func:`identification.cluster.dask_executor` as for ``softplc replay``), a few records in
+flight per worker (:func:`identification.audit.run.map_bounded`). A LocalCluster reads the
+files itself; a remote cluster gets each record's bytes as it is submitted. A record that
 cannot be read gives verdict ``error`` with its reason, never stops the others.
 
 Exit codes: 0 the audit was written; 2 bad options, or a record could not be read (the
@@ -107,12 +110,16 @@ def _problem(args: argparse.Namespace) -> str | None:
 
 
 def audit_job(item: dict[str, Any], **options: Any) -> dict[str, Any]:
-    """One record on any worker, never raising: ``{"ok", "loop", "trend"}`` or an error.
+    """One record on any worker, never raising: ``{"ok", "loop", "trend", "cpu"}`` or an
+    error (``cpu``: the CPU seconds of the job's thread in its worker).
 
     ``item``: ``{"name", "path"}`` (local) or ``{"name", "data"}`` (bytes, for a cluster);
     ``options``: read options, ``cv_limits``, ``K``, ``Ti``, ``trend`` (render the PNG)."""
     import io
     import tempfile
+    import time
+
+    start = time.thread_time()
 
     from .record import read_record
     from .verdict import audit_loop
@@ -136,7 +143,7 @@ def audit_job(item: dict[str, Any], **options: Any) -> dict[str, Any]:
             buf = io.BytesIO()
             trend_figure(buf, rec, loop)  # type: ignore[arg-type]
             trend = buf.getvalue()
-        return {"ok": True, "loop": loop, "trend": trend}
+        return {"ok": True, "loop": loop, "trend": trend, "cpu": time.thread_time() - start}
     except LogError as exc:
         return {"ok": False, "error": str(exc).replace(str(path), item["name"])}
     except Exception as exc:  # noqa: BLE001 - one bad record never stops the audit
@@ -144,6 +151,56 @@ def audit_job(item: dict[str, Any], **options: Any) -> dict[str, Any]:
     finally:
         if tmp is not None:
             tmp.cleanup()
+
+
+IN_FLIGHT_PER_WORKER = 4
+"""Records submitted ahead per local worker (each worker always has the next at hand)."""
+IN_FLIGHT_REMOTE = 64
+"""Records (their bytes) in flight to a remote Dask cluster at a time."""
+WORKER_SETTINGS = {"distributed.worker.profile.enabled": False,
+                   "distributed.admin.tick.interval": "1s",
+                   "distributed.admin.system-monitor.interval": "5s",
+                   "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+"""Dask settings for a LocalCluster's workers. Their statistical profiler (a stack sample
+every 10 ms), event-loop tick (20 ms) and system monitor (0.5 s) take the GIL from the
+audit's job. Dask's default ``MALLOC_TRIM_THRESHOLD_=65536`` makes glibc map and unmap
+every day-long array (and fault its pages in again): a record's audit took twice the CPU
+with it (the audit frees its arrays itself; memory stays bounded by one record)."""
+
+
+def _with_bytes(item: dict[str, Any]) -> dict[str, Any]:
+    return {"name": item["name"], "data": Path(item["path"]).read_bytes()}
+
+
+def audit_records(logs: list[str], options: dict[str, Any], *, jobs: int | None = None,
+                  dask: str | None = None) -> list[dict[str, Any]]:
+    """:func:`audit_job` of every record, the replies in input order (see the module doc);
+    raises :class:`identification.cluster.DaskUnavailable` for an unusable ``dask``."""
+    items = [{"name": log, "path": log} for log in logs]
+    from .run import local_pool, map_bounded
+
+    if dask:
+        import contextlib
+
+        from ..cluster import dask_executor
+
+        try:  # distributed first: its defaults, which the settings override and restore
+            import distributed  # noqa: F401
+            from dask import config as dask_config
+            quiet: Any = dask_config.set(WORKER_SETTINGS)
+        except ImportError:  # dask_executor says what is missing
+            quiet = contextlib.nullcontext()
+        with quiet, dask_executor(dask, jobs) as executor:
+            assert executor is not None
+            if dask == "local":
+                return map_bounded(audit_job, items, executor, len(items), **options)
+            return map_bounded(audit_job, items, executor, IN_FLIGHT_REMOTE,
+                               prepare=_with_bytes, **options)
+    if len(items) == 1:
+        return [audit_job(items[0], **options)]
+    workers = min(jobs or os.cpu_count() or 1, len(items))
+    with local_pool(workers) as pool:
+        return map_bounded(audit_job, items, pool, IN_FLIGHT_PER_WORKER * workers, **options)
 
 
 def audit_main(args: argparse.Namespace) -> int:
@@ -162,9 +219,8 @@ def audit_main(args: argparse.Namespace) -> int:
         for text in bad:
             error(text, "audit")
         return 2
-    from ..cluster import DaskUnavailable, dask_executor
+    from ..cluster import DaskUnavailable
     from ..fileio import write_json
-    from ..worker import map_jobs
     from . import report
     from .verdict import thresholds_dict
 
@@ -172,13 +228,8 @@ def audit_main(args: argparse.Namespace) -> int:
             if getattr(args, k, None) is not None}
     options = {"read": read, "cv_limits": args.cv_limits, "K": args.K, "Ti": args.Ti,
                "trend": bool(args.out)}
-    if args.dask:
-        items = [{"name": log, "data": Path(log).read_bytes()} for log in args.log]
-    else:
-        items = [{"name": log, "path": log} for log in args.log]
     try:
-        with dask_executor(args.dask, args.jobs) as executor:
-            replies = map_jobs(audit_job, items, executor, max_workers=args.jobs, **options)
+        replies = audit_records(args.log, options, jobs=args.jobs, dask=args.dask)
     except DaskUnavailable as exc:
         error(f"--dask: {exc}", "audit")
         return 2
@@ -228,4 +279,5 @@ def _print(doc: dict[str, Any], rows: list[dict[str, Any]]) -> None:
             print(f"     -> {r['action']}")
 
 
-__all__ = ["DESCRIPTION", "EPILOG", "add_audit_arguments", "audit_job", "audit_main"]
+__all__ = ["DESCRIPTION", "EPILOG", "add_audit_arguments", "audit_job", "audit_records",
+           "audit_main"]
