@@ -214,3 +214,18 @@ def test_cli_on_a_dask_local_cluster_gives_the_same_verdicts(tmp_path):
                  "--jobs", "1"]) == 0
     doc = json.loads((tmp_path / "d.json").read_text())
     assert [lp["verdict"] for lp in doc["loops"]] == ["saturated", "disturbance"]
+
+
+def test_a_reader_that_closes_stdout_ends_the_command_quietly_with_141(tmp_path):
+    import subprocess
+    import sys
+
+    logs = _records(tmp_path)
+    p = subprocess.Popen([sys.executable, "-m", "plc_runtime", "audit", *logs, "--json",
+                          str(tmp_path / "a.json"), "--jobs", "1"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert p.stdout is not None and p.stderr is not None
+    p.stdout.close()  # as `| head -0` would
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=120) == 141
+    assert "Traceback" not in err and "BrokenPipe" not in err

@@ -33,6 +33,9 @@ from plc_runtime import __version__
 
 EXIT_OK, EXIT_FAULT, EXIT_CONFIG, EXIT_START, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 EXIT_NO_IO = 4
+EXIT_BROKEN_PIPE = 141
+"""The reader of stdout went away (``softplc audit ... | head``): 128 + SIGPIPE, as a shell
+tool would end; the command stopped at that write."""
 
 # subcommand -> (module, add-arguments function, main function, help)
 PLUGIN_COMMANDS: dict[str, tuple[str, str, str, str]] = {
@@ -361,7 +364,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return EXIT_CONFIG
-    return int(args.func(args) or 0)
+    try:
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+        return code
+    except BrokenPipeError:
+        return _stdout_gone()
+
+
+def _stdout_gone() -> int:
+    """stdout's reader closed the pipe: no traceback, and no second error when Python
+    flushes stdout at exit (stdout is pointed at the null device)."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
+    return EXIT_BROKEN_PIPE
 
 
 if __name__ == "__main__":  # pragma: no cover
@@ -369,5 +386,5 @@ if __name__ == "__main__":  # pragma: no cover
 
 
 __all__ = ["EXIT_OK", "EXIT_FAULT", "EXIT_CONFIG", "EXIT_START", "EXIT_INTERRUPTED",
-           "EXIT_NO_IO", "PLUGIN_COMMANDS", "build_parser", "error", "check_out_dir",
-           "run_main", "setup_logging", "main"]
+           "EXIT_NO_IO", "EXIT_BROKEN_PIPE", "PLUGIN_COMMANDS", "build_parser", "error",
+           "check_out_dir", "run_main", "setup_logging", "main"]
