@@ -238,9 +238,9 @@ def chordal_scale(nominal: Model) -> float:
     """2 max_w |P|/(1 + |P|^2) in (0, 1]: the chordal distance of a relative model error
     d is at most about d |P|/(1 + |P|^2), so this is the chordal size of a 100 % relative
     error of the model in its own units (1 wherever |P| crosses 1, e.g. every model with a
-    static gain >= 1; 0.078 for the double tank's 0.039 m/V).  Cached per model (issue
-    10: speed: the bound, its reported inputs and the certainty ask for it; a model with
-    unhashable coefficients is computed afresh)."""
+    static gain >= 1; 0.078 for the double tank's 0.039 m/V).  Cached per model (the
+    bound, its reported inputs and the certainty ask for it; a model with unhashable
+    coefficients is computed afresh)."""
     try:
         return _chordal_scale_cached(nominal)
     except TypeError:

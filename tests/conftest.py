@@ -17,7 +17,7 @@ import pytest  # noqa: E402
 def _every_result_follows_the_schema(tmp_path_factory):
     """After the run: every result JSON a test wrote (any ``*.json`` under pytest's temporary
     directory that carries ``schema_version``) must validate against the shipped
-    result.json schema (issue 15)."""
+    result.json schema."""
     yield
     try:
         import jsonschema

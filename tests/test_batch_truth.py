@@ -1,4 +1,4 @@
-"""Issue 11: tunings judged on the true process, batch overrides, the classic rule note."""
+"""Tunings judged on the true process, batch overrides, the classic rule note."""
 
 from __future__ import annotations
 

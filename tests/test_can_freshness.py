@@ -1,4 +1,4 @@
-"""Issue 16 item 2: the alive-counter freshness rule, per-signal plausibility, and the strict
+"""The alive-counter freshness rule, per-signal plausibility, and the strict
 checking of every nested can_io key (one error naming the key)."""
 
 import itertools

@@ -1,4 +1,4 @@
-"""Issue 12 item 5: ``log: {bus: true}`` publishes the experiment frames on the bus as well
+"""``log: {bus: true}`` publishes the experiment frames on the bus as well
 as to the file; simulated-time logs carry simulated timestamps; replay takes u/y from named
 I/O signals of any capture (``--u PLC_AO1.CV --y IO_AI1.PV``)."""
 

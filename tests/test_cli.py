@@ -182,9 +182,8 @@ def test_unwritable_out_dir_is_reported_and_the_exit_code_kept(tmp_path, capsys)
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
     rc = main(["run", DEMO, "--sim", "--duration", "1", "--out", str(blocker / "out")])
-    # issue 16 item 9 / issue 15 item 4: an --out that cannot be a directory is an invalid
-    # option, refused before anything is built or run (exit 2, one line naming --out); it
-    # was refused at start (exit 3, the trace file named), and before that after the run.
+    # an --out that cannot be a directory is an invalid option, refused before anything
+    # is built or run (exit 2, one line naming --out)
     assert rc == EXIT_CONFIG
     err = capsys.readouterr().err
     assert f"softplc run: error: --out {blocker / 'out'}: cannot create the directory" in err

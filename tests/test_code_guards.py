@@ -121,7 +121,8 @@ HISTORY = re.compile(
     r"\b(first|second|third|fourth|fifth|sixth|seventh|eighth|ninth|tenth|\d+(st|nd|rd|th))"
     r" session\b|\b[Ii]ssues? #?\d+", re.IGNORECASE)
 PRODUCT_FILES = ("plc_runtime", "function_blocks", "identification", "plant_sim", "configs",
-                 "docs", "benchmarks", "README.md", "BENCHMARKS.md")
+                 "docs", "benchmarks", "tests", ".ci", "pyproject.toml", "README.md",
+                 "BENCHMARKS.md")
 
 
 def test_the_product_speaks_of_its_current_state_only():

@@ -1,4 +1,4 @@
-"""Bounded configuration loading (issue 16 items 1, 6, 7): every hostile file is one
+"""Bounded configuration loading: every hostile file is one
 ConfigError line naming the file, never a traceback, a blow-up or a silent last-wins."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 11: the statistical stop of the noise phase, the announced end, RelAuto's stop."""
+"""The statistical stop of the noise phase, the announced end, RelAuto's stop."""
 
 from __future__ import annotations
 

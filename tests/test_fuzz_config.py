@@ -1,4 +1,4 @@
-"""The configuration fuzz campaign as a test (issue 16), with a short budget.
+"""The configuration fuzz campaign as a test, with a short budget.
 
 ``tests/fuzz/fuzz_config.py`` (run by .ci/run with 300 mutations per configuration) is the
 full campaign; here 40 seeded mutations per shipped configuration: no traceback, no hang,

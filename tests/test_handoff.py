@@ -126,7 +126,7 @@ def test_spool_round_trip_with_a_fake_worker(tmp_path):
     assert not bad.ok and bad.error == "payload has no x" and bad.result() is None
     assert list((tmp_path / "in").iterdir()) == []
     assert list((tmp_path / "work").glob("[!.]*")) == []  # no claim left (only owner locks)
-    # a good result is deleted once read (issue 16: results do not stay in out/ for ever);
+    # a good result is deleted once read (results do not stay in out/ for ever);
     # a failed one stays for inspection
     assert not (tmp_path / "out" / f"{good.id}.json").exists()
     assert json.loads((tmp_path / "out" / f"{bad.id}.json").read_text()) == {

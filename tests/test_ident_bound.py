@@ -1,4 +1,4 @@
-"""Issue 10/11: the structure part of the nu-gap bound - in the model's own units, and
+"""The structure part of the nu-gap bound - in the model's own units, and
 only for a residual that is coloured beyond the sampling error of its colour estimate."""
 
 from __future__ import annotations
@@ -144,7 +144,7 @@ def test_a_first_order_process_stays_certain_its_sotd_collapses_onto_the_fotd():
     assert cert["rival"] == "sotd" and cert["rival_distance"] < 0.01
 
 
-# --- the covariance: a Newey-West sandwich on the scores (issue 10, fourth session) ---
+# --- the covariance: a Newey-West sandwich on the scores ---
 
 def _ar1(rho: float, n: int, seed: int) -> np.ndarray:
     from scipy.signal import lfilter

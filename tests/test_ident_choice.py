@@ -1,4 +1,4 @@
-"""Issue 10, model choice: which model the evidence supports, and the offset it is fitted
+"""Model choice: which model the evidence supports, and the offset it is fitted
 with (``identification.identify``: ``prefer_overdamped``, ``choose_best``,
 ``offset_rule``)."""
 

@@ -106,8 +106,8 @@ def test_format_table_without_true_model():
     # u changes only at the last sample: it never acts on a measured y
     ("t,u,y\n" + "".join(f"{k},{1 if k == 29 else 0},{0.001 * (k % 2)}\n" for k in range(30)),
      "no excitation"),
-    # y near the float range: refused before the fit as a damaged sample (issue 16: the
-    # fit on such values ran for minutes); was "identification failed" after the fit
+    # y near the float range: refused before the fit as a damaged sample (a fit on such
+    # values would run for minutes)
     ("t,u,y\n" + "".join(f"{k},{k % 3},{1e300 * k}\n" for k in range(30)),
      "implausible value 1e+300 in column y at sample 1"),
 ])

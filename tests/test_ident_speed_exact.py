@@ -1,4 +1,4 @@
-"""The speed paths of issue 10 compute the same numbers as the plain forms they replace."""
+"""The speed paths compute the same numbers as the plain forms they replace."""
 
 from __future__ import annotations
 
@@ -116,7 +116,7 @@ def test_plain_nelder_mead_takes_scipys_steps():
 
 def test_migo_without_a_gain_range_is_none_not_an_error(monkeypatch):
     # an ultimate gain of 0 (|P| infinite at the crossover) gave np.geomspace(0, 0) a
-    # ValueError inside identify (BENCHMARKS, issue 11: process 20, chirp_at=switch)
+    # ValueError inside identify (batch process 20, chirp_at=switch)
     m = Model((0.04,), (1.0, 0.3, 0.04), 1.0, "sotd")
     monkeypatch.setattr(tuning, "ultimate_point", lambda _m: (0.0, 1.0))
     assert tuning.migo(m) is None and tuning.migo(m, pid=True) is None
@@ -125,7 +125,7 @@ def test_migo_without_a_gain_range_is_none_not_an_error(monkeypatch):
 
 
 def _raw_ki_plain(K, qq, qr, q1, br, b2):
-    """The k_i bound as first written (tuning._raw_ki before issue 10's fifth session)."""
+    """The k_i bound in its plain form, the reference for tuning._raw_ki."""
     c = (K * qq - 2.0 * tuning.CENTRE * qr) * K + (tuning.CENTRE**2 - tuning.RADIUS**2)
     ok0 = np.all(c >= 0, axis=-1)
     p = K * q1 - tuning.CENTRE * br

@@ -1,4 +1,4 @@
-"""Issue 10 speed paths: the long-record search on a decimated copy, the batched exact ZOH,
+"""Speed paths: the long-record search on a decimated copy, the batched exact ZOH,
 the Levenberg-Marquardt refinement's bounds, and the sample limit's clear error."""
 
 from __future__ import annotations

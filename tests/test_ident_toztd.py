@@ -1,4 +1,4 @@
-"""Issue 10, the fourth structure: the TOZTD (b1 s + b0)/(s^3 + a2 s^2 + a1 s + a0) e^{-Ls}
+"""The fourth structure: the TOZTD (b1 s + b0)/(s^3 + a2 s^2 + a1 s + a0) e^{-Ls}
 (``identification.models``, ``.fit``, ``.identify``): its exact discretisation, the nesting
 on the SOZTD, the choice by the BIC, the real-pole alternative, its tunings and its
 uncertainty."""

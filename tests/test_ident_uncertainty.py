@@ -1,4 +1,4 @@
-"""Issue 10: the uncertainty / certainty contract, nesting, the reduced FOTD, the reason."""
+"""The uncertainty / certainty contract, nesting, the reduced FOTD, the reason."""
 
 from __future__ import annotations
 

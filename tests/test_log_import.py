@@ -144,7 +144,7 @@ def test_longest_segment_is_used_and_reported(tmp_path, clean, capsys):
 
 def test_a_late_last_time_stamp_is_a_gap_not_a_tuning(tmp_path, clean, capsys):
     t = clean.t.copy()
-    t[-1] = 10_000.0  # issue 16: K = 183.6 with only "resampled": true
+    t[-1] = 10_000.0  # would give K = 183.6 with only "resampled": true
     rc, _, _, res = _replay(tmp_path, Experiment(t, clean.u, clean.y))
     assert rc == 2 and res is None
     assert f"gap in the log at sample {t.size - 1}" in capsys.readouterr().err

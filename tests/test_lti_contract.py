@@ -1,4 +1,4 @@
-"""One LTI contract (issue 14/10): plant_sim.lti and identification agree, integrating case
+"""One LTI contract: plant_sim.lti and identification agree, integrating case
 included (the sign of an integrating process's gain)."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Overload is loud (issue 16 item 11): a task that skips more than 5 % of its slots is
+"""Overload is loud: a task that skips more than 5 % of its slots is
 flagged ``overloaded`` with a warning; ``runtime.overload: fault`` faults it (exit 1)."""
 
 from __future__ import annotations

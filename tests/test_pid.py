@@ -1,4 +1,4 @@
-"""PID block: hand-computed outputs, bumpless transfer, anti-windup, bad input (issue 4)."""
+"""PID block: hand-computed outputs, bumpless transfer, anti-windup, bad input."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""SIGKILL of the runtime leaves no process of ours (issue 16 item 4, runtime half): the
+"""SIGKILL of the runtime leaves no process of ours: the
 hand-off's forkserver, pool worker and resource tracker are gone within 5 s."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Spool claims hold with any number of workers, also after a SIGKILL (issue 16 item 10)."""
+"""Spool claims hold with any number of workers, also after a SIGKILL."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """From a wheel in a fresh venv, in an empty directory: ``softplc init .`` and the README's
-demo write every file the README lists, experiment.blf included (issue 12).
+demo write every file the README lists, experiment.blf included.
 
 The wheel is built from this checkout (``pip wheel --no-deps``), installed with
 ``--no-deps`` into a fresh venv; the dependencies (numpy, scipy, python-can, ...) are taken

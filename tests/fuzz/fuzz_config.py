@@ -1,4 +1,4 @@
-"""Seeded fuzz of every shipped configuration (issue 16): mutate, validate, build, run briefly.
+"""Seeded fuzz of every shipped configuration: mutate, validate, build, run briefly.
 
     python tests/fuzz/fuzz_config.py --mutations 300 --seed 16 --cli 5 \
         --json benchmarks/results/fuzz_config.json

@@ -1,4 +1,4 @@
-"""Seeded fuzz of the experiment-log readers and the identification behind them (issue 16).
+"""Seeded fuzz of the experiment-log readers and the identification behind them.
 
     python tests/fuzz/fuzz_logs.py --mutations 300 --seed 16 \
         --json benchmarks/results/fuzz_logs.json
