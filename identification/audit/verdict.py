@@ -44,6 +44,7 @@ import numpy as np
 
 from . import indices as ix
 from .closed_loop import identify_closed_loop
+from .routine import identify_routine
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,8 @@ class Thresholds:
     ms_aggressive: float = 2.2
     harris_sluggish: float = 0.15
     ki_sluggish: float = 3.0
+    ki_sluggish_routine: float = 3.5
+    half_time_residence: float = 2.5
 
 
 DEFAULT = Thresholds()
@@ -150,6 +153,11 @@ def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
         result["model"] = {k: cl[k] for k in ("best", "set", "current_Ms", "current_Ms_median",
                                               "delay_median", "fits", "steps")}
     verdict, reason = _decide(indices, osc, shp, sat, cl, kc, ti, th)
+    if verdict == "ok" and result["model"] is None:
+        routine = identify_routine(pv, cv, e, h, kc, ti, sigma)
+        indices["routine"] = {k: v for k, v in (routine or {}).items() if k != "models"}
+        verdict, reason = _routine_verdict(routine, indices["oscillation"]["half_time"],
+                                           kc, ti, th) or (verdict, reason)
     result["suggested"] = _suggestion(verdict, cl, osc, sat)
     return _done(result, verdict, reason, result["suggested"])
 
@@ -221,24 +229,61 @@ def _decide(ind: dict[str, Any], osc: dict[str, Any], shp: dict[str, Any],
     if ind["excitation"] < th.min_excitation and not ind["setpoint_steps"]:
         return "insufficient", (f"no setpoint change and the CV moves only "
                                 f"{ind['excitation']:.1f} times its noise: nothing to judge")
-    sug = (cl or {}).get("suggested")
-    if sug and (sug["K"] / sug["Ti"]) / (kc / ti) > th.ki_sluggish:
-        return "sluggish", (f"integral gain K/Ti {kc / ti:.3g} is "
-                            f"{(sug['K'] / sug['Ti']) / (kc / ti):.1f} times below what the "
-                            "identified model allows")
-    half = ind["oscillation"]["half_time"] / ti
-    if half > th.half_time_ti:
-        return "sluggish", (f"the error stays correlated for {half:.1f} Ti (its "
-                            f"autocorrelation falls to 0.5 after "
-                            f"{ind['oscillation']['half_time']:.0f} s, > {th.half_time_ti:g} "
-                            "Ti): the integral action is too weak")
-    harris = ind["harris"]
-    if ind["delay_source"] == "model" and np.isfinite(harris) and harris < th.harris_sluggish:
-        return "sluggish", (f"Harris index {harris:.2f} (< {th.harris_sluggish:g}): the error "
-                            f"stays predictable long after the delay "
-                            f"({ind['delay_samples']} samples)")
+    slow = _sluggish(ind, cl, kc, ti, th)
+    if slow:
+        return "sluggish", slow
     return "ok", "no oscillation, saturation or sluggishness found" + (
         f"; M_s {cl['current_Ms']:.2f} on the identified model" if steps and cl else "")
+
+
+def _sluggish(ind: dict[str, Any], cl: dict[str, Any] | None, kc: float, ti: float,
+              th: Thresholds) -> str | None:
+    """Why the loop is sluggish (module doc, 5.), or None."""
+    sug = (cl or {}).get("suggested")
+    if sug and (sug["K"] / sug["Ti"]) / (kc / ti) > th.ki_sluggish:
+        return (f"integral gain K/Ti {kc / ti:.3g} is "
+                f"{(sug['K'] / sug['Ti']) / (kc / ti):.1f} times below what the "
+                "identified model allows")
+    half = ind["oscillation"]["half_time"] / ti
+    if half > th.half_time_ti:
+        return (f"the error stays correlated for {half:.1f} Ti (its "
+                f"autocorrelation falls to 0.5 after "
+                f"{ind['oscillation']['half_time']:.0f} s, > {th.half_time_ti:g} "
+                "Ti): the integral action is too weak")
+    harris = ind["harris"]
+    if ind["delay_source"] == "model" and np.isfinite(harris) and harris < th.harris_sluggish:
+        return (f"Harris index {harris:.2f} (< {th.harris_sluggish:g}): the error "
+                f"stays predictable long after the delay "
+                f"({ind['delay_samples']} samples)")
+    return None
+
+
+def _routine_verdict(routine: dict[str, Any] | None, half_time: float, kc: float,
+                     ti: float, th: Thresholds) -> tuple[str, str] | None:
+    """aggressive or sluggish from the models of the load events (:mod:`.routine`) of a
+    loop nothing else flagged, only with ``high`` confidence (at least two events
+    identify the process and their residence times agree); None otherwise. Aggressive:
+    the PI's median M_s on the models above ``ms_aggressive``; sluggish: AMIGO's
+    integral gain on them more than ``ki_sluggish_routine`` times the one in use (both
+    only where the models' ki ratios agree: the delay is pinned down), or the error's correlation time longer than ``half_time_residence`` times the
+    process's residence time T + L (a well-tuned loop removes a load in about that)."""
+    if not routine or routine.get("confidence") != "high":
+        return None
+    ms, ratio, tar = routine["Ms_median"], routine["ki_ratio"], routine["residence_median"]
+    n = routine["counted"]
+    if routine["ki_agree"] and ms > th.ms_aggressive:
+        return "aggressive", (f"the PI in use has M_s {ms:.2f} on the process identified "
+                              f"from {n} load responses (median; > {th.ms_aggressive:g})")
+    if routine["ki_agree"] and ratio > th.ki_sluggish_routine:
+        return "sluggish", (f"integral gain K/Ti {kc / ti:.3g} is {ratio:.1f} times below "
+                            f"AMIGO's on the process identified from {n} load responses "
+                            f"(> {th.ki_sluggish_routine:g})")
+    if half_time > th.half_time_residence * tar:
+        return "sluggish", (f"the error stays correlated for {half_time:.0f} s, "
+                            f"{half_time / tar:.1f} times the process's residence time T + L "
+                            f"{tar:.0f} s identified from {n} load responses "
+                            f"(> {th.half_time_residence:g}): the loop removes loads slowly")
+    return None
 
 
 def _damping(strength: float) -> float:
