@@ -1,6 +1,6 @@
 """The audit's methods: the stiction shape test on the CV, the damped-mode test for
-aggressive loops without setpoint steps, the Harris index's delay, the suggestion's
-M_s guarantee."""
+aggressive loops without setpoint steps, the process identified from routine load
+responses, the Harris index's delay, the suggestion's M_s guarantee."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import pytest
 
 from identification.audit import indices as ix
 from identification.audit.closed_loop import MS_TARGET, suggest_pi
+from identification.audit.routine import identify_routine
 from identification.audit.simulate import LoopCase, good_tuning, simulate_loop
 from identification.audit.verdict import _damping, audit_loop
 from identification.models import Model
@@ -53,6 +54,7 @@ def test_the_same_loop_with_a_good_valve_is_ok():
     res = _audit(LoopCase("ok", NUM, DEN, L, K, Ti, noise=0.1, load_steps=LOADS))
     assert res["verdict"] == "ok", res["reason"]
     assert res["indices"]["delay_source"] == "cross-correlation"
+    assert res["indices"]["routine"]["confidence"] == "high"
 
 
 def test_a_poorly_damped_loop_without_setpoint_steps_is_aggressive():
@@ -62,6 +64,47 @@ def test_a_poorly_damped_loop_without_setpoint_steps_is_aggressive():
     res = _audit(case)
     assert res["verdict"] == "aggressive", res["reason"]
     assert res["indices"]["setpoint_steps"] == 0
+    assert res["suggested"]["action"].startswith("autotune with the relay experiment")
+
+
+@pytest.mark.parametrize("noise", [0.02, 0.1])
+def test_load_responses_identify_the_process_without_setpoint_steps(noise):
+    K, Ti = good_tuning(Model(NUM, DEN, L))
+    rec = simulate_loop(LoopCase("ok", NUM, DEN, L, K, Ti, noise=noise, load_steps=LOADS))
+    got = identify_routine(rec["pv"], rec["cv"], rec["sp"] - rec["pv"], 1.0, K, Ti,
+                           ix.noise_sigma(rec["pv"]))
+    assert got is not None and got["confidence"] == "high" and got["counted"] >= 3
+    # the residence time T + L = 68 s, the gain 1 and, for the PI AMIGO gives, a ki ratio
+    # near 1 and its M_s near the true 1.3
+    assert got["residence_median"] == pytest.approx(68.0, rel=0.15)
+    gains = [m["num"][0] / m["den"][1] for m in got["models"]]
+    assert float(np.median(gains)) == pytest.approx(1.0, rel=0.25)
+    assert 0.5 < got["ki_ratio"] < 2.5
+    assert got["Ms_median"] < 1.6
+
+
+def test_a_load_steps_onset_and_a_second_step_in_the_window_are_fitted():
+    # one window holding two load changes: the fit finds both and the process
+    from identification.audit.routine import fit_load_window
+
+    case = LoopCase("ok", NUM, DEN, L, *good_tuning(Model(NUM, DEN, L)), noise=0.02,
+                    duration=1500.0, load_steps=[(300.0, 4.0), (900.0, -3.0)])
+    rec = simulate_loop(case)
+    u, y = rec["cv"] - rec["cv"][:100].mean(), rec["pv"] - rec["pv"][:100].mean()
+    model, rms, snr = fit_load_window(u, y, 1.0, 310.0, "fotd", 0.02)
+    assert rms < 1.5 and snr > 5
+    assert model.delay == pytest.approx(8.0, abs=2.0)
+    assert 1 / model.den[1] == pytest.approx(60.0, rel=0.1)
+
+
+@pytest.mark.parametrize("noise", [0.02, 0.1])
+def test_a_sluggish_loop_without_setpoint_steps_is_sluggish_from_its_load_responses(noise):
+    K, Ti = good_tuning(Model(NUM, DEN, L))
+    res = _audit(LoopCase("sluggish", NUM, DEN, L, 0.25 * K, 4 * Ti, noise=noise,
+                          load_steps=LOADS))
+    assert res["verdict"] == "sluggish", res["reason"]
+    assert "load responses" in res["reason"]
+    assert res["indices"]["routine"]["confidence"] == "high"
     assert res["suggested"]["action"].startswith("autotune with the relay experiment")
 
 

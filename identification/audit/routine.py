@@ -155,7 +155,7 @@ def _second_step(f: _LoadFit, x: np.ndarray, t_lo: float, dur: float
     costs = [float(np.sum(f.solve(np.append(x, t))[2] ** 2)) for t in grid]
     i = int(np.argmin(costs))
     step = float(grid[1] - grid[0])
-    return np.append(x, grid[i]), max(t_lo, grid[i] - step), min(dur, grid[i] + step)
+    return np.append(x, grid[i]), max(t_lo, grid[i] - 2 * step), min(dur, grid[i] + 2 * step)
 
 
 def fit_load_window(u: np.ndarray, y: np.ndarray, h: float, onset: float, kind: str,
@@ -197,8 +197,10 @@ def fit_load_window(u: np.ndarray, y: np.ndarray, h: float, onset: float, kind: 
     rms = float(np.sqrt(best[1] / f.n)) / s
     nsteps = best[0].size - f.lags - 1
     snr = float(np.std(X[:, : 1 + nsteps] @ coef[: 1 + nsteps])) / s
+    # the block means of y stand half a block (of the original samples) after the
+    # block's start, where the model's sample is: the delay the fit sees is that shorter
     model = Model((kp * float(a[-1]),), (1.0, *(float(v) for v in a)),
-                  float(best[0][f.lags]), kind)
+                  float(best[0][f.lags]) + 0.5 * (q - 1) * h / q, kind)
     return model, rms, snr
 
 

@@ -153,7 +153,7 @@ def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
         result["model"] = {k: cl[k] for k in ("best", "set", "current_Ms", "current_Ms_median",
                                               "delay_median", "fits", "steps")}
     verdict, reason = _decide(indices, osc, shp, sat, cl, kc, ti, th)
-    if verdict == "ok" and result["model"] is None:
+    if verdict in ("ok", "sluggish") and result["model"] is None:
         routine = identify_routine(pv, cv, e, h, kc, ti, sigma)
         indices["routine"] = {k: v for k, v in (routine or {}).items() if k != "models"}
         verdict, reason = _routine_verdict(routine, indices["oscillation"]["half_time"],
@@ -260,8 +260,10 @@ def _sluggish(ind: dict[str, Any], cl: dict[str, Any] | None, kc: float, ti: flo
 
 def _routine_verdict(routine: dict[str, Any] | None, half_time: float, kc: float,
                      ti: float, th: Thresholds) -> tuple[str, str] | None:
-    """aggressive or sluggish from the models of the load events (:mod:`.routine`) of a
-    loop nothing else flagged, only with ``high`` confidence (at least two events
+    """aggressive, sluggish or ok from the models of the load events (:mod:`.routine`) of
+    a loop without setpoint steps that nothing but, perhaps, the error's correlation time
+    in Ti flagged (T + L is the better yardstick: a sluggish loop's Ti is itself long),
+    only with ``high`` confidence (at least two events
     identify the process and their residence times agree); None otherwise. Aggressive:
     the PI's median M_s on the models above ``ms_aggressive``; sluggish: AMIGO's
     integral gain on them more than ``ki_sluggish_routine`` times the one in use (both
@@ -283,7 +285,9 @@ def _routine_verdict(routine: dict[str, Any] | None, half_time: float, kc: float
                             f"{half_time / tar:.1f} times the process's residence time T + L "
                             f"{tar:.0f} s identified from {n} load responses "
                             f"(> {th.half_time_residence:g}): the loop removes loads slowly")
-    return None
+    return "ok", (f"the process identified from {n} load responses finds the PI in use "
+                  f"fine: M_s {ms:.2f}, AMIGO's integral gain {ratio:.1f} times it, the "
+                  f"error correlated for {half_time / tar:.1f} times T + L")
 
 
 def _damping(strength: float) -> float:
