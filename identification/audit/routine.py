@@ -94,6 +94,19 @@ def _unit_filter(a: np.ndarray, delay: float, h: float) -> tuple[np.ndarray, np.
     return np.concatenate((np.zeros(d), num)), den
 
 
+def _fotd_filter(T: float, delay: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_unit_filter` of 1/(1 + sT)·e^{-delay s} in closed form (the fit evaluates
+    it thousands of times): with delay = d h + τ, y_k = a y_{k-1} + b_1 u_{k-d-1} +
+    b_2 u_{k-d-2}, a = e^{-h/T}, b_1 = 1 - e^{-(h-τ)/T}, b_2 = e^{-(h-τ)/T} - a."""
+    d = int(np.floor(delay / h + 1e-12))
+    tau = delay - d * h
+    a = np.exp(-h / T)
+    c = np.exp(-(h - tau) / T)
+    num = np.zeros(d + 3)
+    num[d + 1], num[d + 2] = 1.0 - c, c - a
+    return num, np.array([1.0, -a])
+
+
 def _lags(kind: str, p: np.ndarray) -> np.ndarray:
     """The monic denominator's coefficients (without the leading 1) from log time constants."""
     if kind == "fotd":
@@ -117,10 +130,13 @@ class _LoadFit:
         self.lags = 1 if kind == "fotd" else 2
 
     def columns(self, p: np.ndarray) -> np.ndarray:
-        a = _lags(self.kind, p)
         L = float(p[self.lags])
-        bu, au = _unit_filter(a, L, self.h)
-        bd, ad = _unit_filter(a, 0.0, self.h)
+        if self.kind == "fotd":
+            T = float(np.exp(p[0]))
+            (bu, au), (bd, ad) = _fotd_filter(T, L, self.h), _fotd_filter(T, 0.0, self.h)
+        else:
+            a = _lags(self.kind, p)
+            (bu, au), (bd, ad) = _unit_filter(a, L, self.h), _unit_filter(a, 0.0, self.h)
         steps = [lfilter(bd, ad, np.clip(self.k - t / self.h + 1.0, 0.0, 1.0))
                  for t in p[self.lags + 1:]]
         # the free response of the lags from the state the window starts in (the loop
@@ -130,7 +146,10 @@ class _LoadFit:
 
     def solve(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         X = self.columns(p)
-        coef, *_ = np.linalg.lstsq(X, self.y, rcond=None)
+        try:  # the normal equations: a handful of columns, well scaled
+            coef = np.linalg.solve(X.T @ X, X.T @ self.y)
+        except np.linalg.LinAlgError:
+            coef, *_ = np.linalg.lstsq(X, self.y, rcond=None)
         return X, coef, self.y - X @ coef
 
     def residuals(self, P: np.ndarray) -> np.ndarray:

@@ -32,7 +32,15 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
    exceeds ``half_time_ti`` Ti, or - with the delay of the identified models - the
    Harris index is below ``harris_sluggish`` (the error is predictable far beyond the
    delay: a faster loop would remove it);
-6. ``ok``.
+6. ``ok``;
+7. without setpoint steps, a loop found ``ok`` or sluggish only by its correlation time
+   in Ti is judged on the process identified from its load responses
+   (:mod:`.routine`), where at least two identify it and their T + L agree:
+   ``aggressive`` when the PI's median M_s on those models exceeds ``ms_aggressive``,
+   ``sluggish`` when AMIGO's integral gain on them is more than
+   ``ki_sluggish_routine`` times the one in use (both where the models agree on it) or
+   the error's correlation time exceeds ``half_time_residence`` times T + L, else
+   ``ok`` where the models agree on the integral gain.
 """
 
 from __future__ import annotations
@@ -154,10 +162,8 @@ def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
                                               "delay_median", "fits", "steps")}
     verdict, reason = _decide(indices, osc, shp, sat, cl, kc, ti, th)
     if verdict in ("ok", "sluggish") and result["model"] is None:
-        routine = identify_routine(pv, cv, e, h, kc, ti, sigma)
-        indices["routine"] = {k: v for k, v in (routine or {}).items() if k != "models"}
-        verdict, reason = _routine_verdict(routine, indices["oscillation"]["half_time"],
-                                           kc, ti, th) or (verdict, reason)
+        verdict, reason = _by_load_responses(pv, cv, e, h, kc, ti, sigma, indices,
+                                             th) or (verdict, reason)
     result["suggested"] = _suggestion(verdict, cl, osc, sat)
     return _done(result, verdict, reason, result["suggested"])
 
@@ -258,17 +264,28 @@ def _sluggish(ind: dict[str, Any], cl: dict[str, Any] | None, kc: float, ti: flo
     return None
 
 
+def _by_load_responses(pv: np.ndarray, cv: np.ndarray, e: np.ndarray, h: float, kc: float,
+                       ti: float, sigma: float, indices: dict[str, Any], th: Thresholds
+                       ) -> tuple[str, str] | None:
+    """The process identified from the load responses (``indices["routine"]``, without
+    the models) and the verdict it gives (:func:`_routine_verdict`)."""
+    routine = identify_routine(pv, cv, e, h, kc, ti, sigma)
+    indices["routine"] = {k: v for k, v in (routine or {}).items() if k != "models"}
+    return _routine_verdict(routine, indices["oscillation"]["half_time"], kc, ti, th)
+
+
 def _routine_verdict(routine: dict[str, Any] | None, half_time: float, kc: float,
                      ti: float, th: Thresholds) -> tuple[str, str] | None:
-    """aggressive, sluggish or ok from the models of the load events (:mod:`.routine`) of
-    a loop without setpoint steps that nothing but, perhaps, the error's correlation time
-    in Ti flagged (T + L is the better yardstick: a sluggish loop's Ti is itself long),
-    only with ``high`` confidence (at least two events
-    identify the process and their residence times agree); None otherwise. Aggressive:
-    the PI's median M_s on the models above ``ms_aggressive``; sluggish: AMIGO's
-    integral gain on them more than ``ki_sluggish_routine`` times the one in use (both
-    only where the models' ki ratios agree: the delay is pinned down), or the error's correlation time longer than ``half_time_residence`` times the
-    process's residence time T + L (a well-tuned loop removes a load in about that)."""
+    """aggressive, sluggish or ok from the models of the load events (:mod:`.routine`)
+    of a loop without setpoint steps that nothing but, perhaps, the error's correlation
+    time in Ti flagged (T + L is the better yardstick: a sluggish loop's Ti is itself
+    long). Only with ``high`` confidence (at least two events identify the process and
+    their residence times agree); None otherwise. Aggressive: the PI's median M_s on the
+    models above ``ms_aggressive``; sluggish: AMIGO's integral gain on them more than
+    ``ki_sluggish_routine`` times the one in use (both only where the models' ki ratios
+    agree: the delay is pinned down), or the error's correlation time longer than
+    ``half_time_residence`` times T + L (a well-tuned loop removes a load in about that);
+    ok where the ki ratios agree and none of these holds."""
     if not routine or routine.get("confidence") != "high":
         return None
     ms, ratio, tar = routine["Ms_median"], routine["ki_ratio"], routine["residence_median"]
@@ -285,6 +302,8 @@ def _routine_verdict(routine: dict[str, Any] | None, half_time: float, kc: float
                             f"{half_time / tar:.1f} times the process's residence time T + L "
                             f"{tar:.0f} s identified from {n} load responses "
                             f"(> {th.half_time_residence:g}): the loop removes loads slowly")
+    if not routine["ki_agree"]:
+        return None
     return "ok", (f"the process identified from {n} load responses finds the PI in use "
                   f"fine: M_s {ms:.2f}, AMIGO's integral gain {ratio:.1f} times it, the "
                   f"error correlated for {half_time / tar:.1f} times T + L")
