@@ -5,15 +5,15 @@ processes from plant_sim: good, aggressive and sluggish tunings, a Choudhury sti
 saturation, an oscillating load, measurement noise, with and without setpoint steps); the
 label is how a loop was built. Disjoint seed sets: ``--seeds tune`` (1000 + k) and
 ``--seeds tune2`` (2000 + k) are the ones the methods' thresholds
-(:class:`identification.audit.verdict.Thresholds`) were chosen on; ``test4`` (11000 + k)
-is the held-out set the accuracy is reported on, ``test`` (8000 + k), ``test2`` (9000 + k)
-and ``test3`` (10000 + k) held-out sets of earlier versions of the methods, ``test0``
-(5000 + k) of the first (see the benchmark section).
+(:class:`identification.audit.verdict.Thresholds`) were chosen on; ``test5`` (12000 + k)
+is the held-out set the accuracy is reported on, ``test4`` (11000 + k), ``test``
+(8000 + k), ``test2`` (9000 + k) and ``test3`` (10000 + k) held-out sets of earlier
+versions of the methods, ``test0`` (5000 + k) of the first (see the benchmark section).
 
 Prints the confusion table, the accuracy overall and per class, the well-tuned loops
 flagged, and the true-process M_s of every suggested PI; ``--json`` writes them.
 
-    python benchmarks/audit_accuracy.py --per-class 30 --seeds test4 --jobs 2 \
+    python benchmarks/audit_accuracy.py --per-class 30 --seeds test5 --jobs 2 \
         --json benchmarks/results/audit_accuracy.json
 """
 
