@@ -32,7 +32,15 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
    exceeds ``half_time_ti`` Ti, or - with the delay of the identified models - the
    Harris index is below ``harris_sluggish`` (the error is predictable far beyond the
    delay: a faster loop would remove it);
-6. ``ok``.
+6. ``ok``;
+7. without setpoint steps, a loop found ``ok`` or sluggish only by its correlation time
+   in Ti is judged on the process identified from its load responses
+   (:mod:`.routine`), where at least two identify it and their T + L agree:
+   ``aggressive`` when the PI's median M_s on those models exceeds ``ms_aggressive``,
+   ``sluggish`` when AMIGO's integral gain on them is more than
+   ``ki_sluggish_routine`` times the one in use (both where the models agree on it) or
+   the error's correlation time exceeds ``half_time_residence`` times T + L, else
+   ``ok`` where the models agree on the integral gain.
 """
 
 from __future__ import annotations
@@ -44,6 +52,7 @@ import numpy as np
 
 from . import indices as ix
 from .closed_loop import identify_closed_loop
+from .routine import identify_routine
 
 
 @dataclass(frozen=True)
@@ -73,6 +82,8 @@ class Thresholds:
     ms_aggressive: float = 2.2
     harris_sluggish: float = 0.15
     ki_sluggish: float = 3.0
+    ki_sluggish_routine: float = 3.5
+    half_time_residence: float = 2.5
 
 
 DEFAULT = Thresholds()
@@ -150,6 +161,9 @@ def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
         result["model"] = {k: cl[k] for k in ("best", "set", "current_Ms", "current_Ms_median",
                                               "delay_median", "fits", "steps")}
     verdict, reason = _decide(indices, osc, shp, sat, cl, kc, ti, th)
+    if verdict in ("ok", "sluggish") and result["model"] is None:
+        verdict, reason = _by_load_responses(pv, cv, e, h, kc, ti, sigma, indices,
+                                             th) or (verdict, reason)
     result["suggested"] = _suggestion(verdict, cl, osc, sat)
     return _done(result, verdict, reason, result["suggested"])
 
@@ -221,24 +235,78 @@ def _decide(ind: dict[str, Any], osc: dict[str, Any], shp: dict[str, Any],
     if ind["excitation"] < th.min_excitation and not ind["setpoint_steps"]:
         return "insufficient", (f"no setpoint change and the CV moves only "
                                 f"{ind['excitation']:.1f} times its noise: nothing to judge")
-    sug = (cl or {}).get("suggested")
-    if sug and (sug["K"] / sug["Ti"]) / (kc / ti) > th.ki_sluggish:
-        return "sluggish", (f"integral gain K/Ti {kc / ti:.3g} is "
-                            f"{(sug['K'] / sug['Ti']) / (kc / ti):.1f} times below what the "
-                            "identified model allows")
-    half = ind["oscillation"]["half_time"] / ti
-    if half > th.half_time_ti:
-        return "sluggish", (f"the error stays correlated for {half:.1f} Ti (its "
-                            f"autocorrelation falls to 0.5 after "
-                            f"{ind['oscillation']['half_time']:.0f} s, > {th.half_time_ti:g} "
-                            "Ti): the integral action is too weak")
-    harris = ind["harris"]
-    if ind["delay_source"] == "model" and np.isfinite(harris) and harris < th.harris_sluggish:
-        return "sluggish", (f"Harris index {harris:.2f} (< {th.harris_sluggish:g}): the error "
-                            f"stays predictable long after the delay "
-                            f"({ind['delay_samples']} samples)")
+    slow = _sluggish(ind, cl, kc, ti, th)
+    if slow:
+        return "sluggish", slow
     return "ok", "no oscillation, saturation or sluggishness found" + (
         f"; M_s {cl['current_Ms']:.2f} on the identified model" if steps and cl else "")
+
+
+def _sluggish(ind: dict[str, Any], cl: dict[str, Any] | None, kc: float, ti: float,
+              th: Thresholds) -> str | None:
+    """Why the loop is sluggish (module doc, 5.), or None."""
+    sug = (cl or {}).get("suggested")
+    if sug and (sug["K"] / sug["Ti"]) / (kc / ti) > th.ki_sluggish:
+        return (f"integral gain K/Ti {kc / ti:.3g} is "
+                f"{(sug['K'] / sug['Ti']) / (kc / ti):.1f} times below what the "
+                "identified model allows")
+    half = ind["oscillation"]["half_time"] / ti
+    if half > th.half_time_ti:
+        return (f"the error stays correlated for {half:.1f} Ti (its "
+                f"autocorrelation falls to 0.5 after "
+                f"{ind['oscillation']['half_time']:.0f} s, > {th.half_time_ti:g} "
+                "Ti): the integral action is too weak")
+    harris = ind["harris"]
+    if ind["delay_source"] == "model" and np.isfinite(harris) and harris < th.harris_sluggish:
+        return (f"Harris index {harris:.2f} (< {th.harris_sluggish:g}): the error "
+                f"stays predictable long after the delay "
+                f"({ind['delay_samples']} samples)")
+    return None
+
+
+def _by_load_responses(pv: np.ndarray, cv: np.ndarray, e: np.ndarray, h: float, kc: float,
+                       ti: float, sigma: float, indices: dict[str, Any], th: Thresholds
+                       ) -> tuple[str, str] | None:
+    """The process identified from the load responses (``indices["routine"]``, without
+    the models) and the verdict it gives (:func:`_routine_verdict`)."""
+    routine = identify_routine(pv, cv, e, h, kc, ti, sigma)
+    indices["routine"] = {k: v for k, v in (routine or {}).items() if k != "models"}
+    return _routine_verdict(routine, indices["oscillation"]["half_time"], kc, ti, th)
+
+
+def _routine_verdict(routine: dict[str, Any] | None, half_time: float, kc: float,
+                     ti: float, th: Thresholds) -> tuple[str, str] | None:
+    """aggressive, sluggish or ok from the models of the load events (:mod:`.routine`)
+    of a loop without setpoint steps that nothing but, perhaps, the error's correlation
+    time in Ti flagged (T + L is the better yardstick: a sluggish loop's Ti is itself
+    long). Only with ``high`` confidence (at least two events identify the process and
+    their residence times agree); None otherwise. Aggressive: the PI's median M_s on the
+    models above ``ms_aggressive``; sluggish: AMIGO's integral gain on them more than
+    ``ki_sluggish_routine`` times the one in use (both only where the models' ki ratios
+    agree: the delay is pinned down), or the error's correlation time longer than
+    ``half_time_residence`` times T + L (a well-tuned loop removes a load in about that);
+    ok where the ki ratios agree and none of these holds."""
+    if not routine or routine.get("confidence") != "high":
+        return None
+    ms, ratio, tar = routine["Ms_median"], routine["ki_ratio"], routine["residence_median"]
+    n = routine["counted"]
+    if routine["ki_agree"] and ms > th.ms_aggressive:
+        return "aggressive", (f"the PI in use has M_s {ms:.2f} on the process identified "
+                              f"from {n} load responses (median; > {th.ms_aggressive:g})")
+    if routine["ki_agree"] and ratio > th.ki_sluggish_routine:
+        return "sluggish", (f"integral gain K/Ti {kc / ti:.3g} is {ratio:.1f} times below "
+                            f"AMIGO's on the process identified from {n} load responses "
+                            f"(> {th.ki_sluggish_routine:g})")
+    if half_time > th.half_time_residence * tar:
+        return "sluggish", (f"the error stays correlated for {half_time:.0f} s, "
+                            f"{half_time / tar:.1f} times the process's residence time T + L "
+                            f"{tar:.0f} s identified from {n} load responses "
+                            f"(> {th.half_time_residence:g}): the loop removes loads slowly")
+    if not routine["ki_agree"]:
+        return None
+    return "ok", (f"the process identified from {n} load responses finds the PI in use "
+                  f"fine: M_s {ms:.2f}, AMIGO's integral gain {ratio:.1f} times it, the "
+                  f"error correlated for {half_time / tar:.1f} times T + L")
 
 
 def _damping(strength: float) -> float:
