@@ -6,8 +6,9 @@
 
 Input kinds: the runtime configurations ``configs/runtime_demo.yaml``, ``double_tank.yaml``,
 ``double_tank_relauto.yaml``, ``double_tank_can.yaml``, ``can_io.yaml``,
-``deploy_socketcan_dbc.yaml``; the io-node configuration
-``configs/io_node_double_tank.yaml``.  Each case is one seeded mutation of the file
+``deploy_socketcan_dbc.yaml``, ``double_tank_canopen.yaml``, ``double_tank_hmi.yaml``; the
+io-node configurations ``configs/io_node_double_tank.yaml`` and
+``io_node_double_tank_canopen.yaml``.  Each case is one seeded mutation of the file
 (tree level: a value's type or magnitude, a key renamed, added or deleted, a list entry
 duplicated, a deep nesting; text level: bytes that are not UTF-8, a duplicated key line,
 an alias bomb, a truncation, a flipped character).
@@ -15,8 +16,8 @@ an alias bomb, a truncation, a flipped character).
 Outcome of a case: **rejected** (a ConfigError: one line of at most 400 characters that
 starts with the file's path - what `softplc run` prints with exit 2), **accepted** (built;
 the runtime configurations without CAN then run 30 scans on the simulated clock, handoff
-none, with no fault and no exception; those with a can_io driver are built only, nothing
-is opened), **traceback** (any other exception, or an error line of the
+none, with no fault and no exception; those with a bus driver, ``can_io`` or ``canopen_io``,
+are built only: nothing is opened, no I/O-node process started), **traceback** (any other exception, or an error line of the
 wrong shape), **bad_error** (exit 2, but the line does not start with the file's
 path or is too long), **hang** (the case took longer than ``--timeout`` s).  A mutation that must
 never be accepted (a number that became text or a list, a misspelt key, a non-finite
@@ -58,7 +59,15 @@ KINDS = {
     "can_io.yaml": "runtime",
     "deploy_socketcan_dbc.yaml": "runtime",
     "io_node_double_tank.yaml": "io_node",
+    "double_tank_canopen.yaml": "runtime",
+    "double_tank_hmi.yaml": "runtime",
+    "io_node_double_tank_canopen.yaml": "io_node",
 }
+
+
+BUS_DRIVERS = ("can_io", "canopen_io")
+"""Drivers whose configurations are built, not run: running one would start a bus server
+and an I/O node process per case."""
 
 
 class CaseTimeout(Exception):
@@ -282,7 +291,7 @@ def _check_runtime(path: Path, kind: str) -> None:
     from plc_runtime.core.handoff import make_handoff
 
     cfg = load_config(path)
-    short_run = kind == "runtime" and not any(d.type == "can_io" for d in cfg.io)
+    short_run = kind == "runtime" and not any(d.type in BUS_DRIVERS for d in cfg.io)
     ex = build_executor(cfg, clock=SimClock(), handoff=make_handoff("none"),
                         max_scans=30 if short_run else None)
     if short_run:
@@ -298,7 +307,12 @@ def _check_io_node(path: Path) -> None:
     cfg = load_yaml(path)
     if not isinstance(cfg, dict):
         raise ConfigError(f"{path}: must be a YAML mapping")
-    IONode(cfg, where=str(path))
+    if cfg.get("protocol") == "canopen":   # as `softplc io-node` dispatches
+        from plc_runtime.io.canopen.slave import CanopenSlave
+
+        CanopenSlave(cfg, str(path), base=path.resolve().parent)
+    else:
+        IONode(cfg, where=str(path))
 
 
 def _alarm(signum: int, frame: Any) -> None:
