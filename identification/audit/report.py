@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import html
 import json
+import textwrap
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -145,8 +146,9 @@ def trend_figure(path: Path, rec: Any, loop: dict[str, Any]) -> None:
     a2.set_ylabel("CV [%]")
     a2.set_xlabel("time [h]")
     a1.legend(loc="upper right", fontsize=7)
-    a1.set_title(f"{Path(loop['file']).name}: {loop['verdict']} ({loop['reason']})"[:110],
-                 fontsize=8)
+    title = f"{Path(loop['file']).name}: {loop['verdict']} ({loop['reason']})"
+    a1.set_title("\n".join(textwrap.wrap(title, 110, max_lines=2, placeholder=" …")),
+                 fontsize=8)  # the whole reason where two lines hold it
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
