@@ -45,6 +45,7 @@ from .tuning import N_FILTER
 from .uncertainty import SAMPLES, Uncertainty, parameter_draws
 
 THRESHOLD_MS = 2.0  # certain when the worst M_s over the set is at most this
+MS_MARGIN = 1e-6    # the robust PI is aimed this far (relative) inside the threshold
 GRID = 800  # frequencies of the loop's figures (log grid around the ultimate point)
 IAE_POINTS = 4096  # time samples of the load response (inverse FFT)
 # the set's spread as a multiple of the covariance's, by the record's relay switches:
@@ -280,7 +281,9 @@ def robust_pi(P: np.ndarray, w: np.ndarray, threshold_ms: float = THRESHOLD_MS,
     """The PI with the largest k_i = K/T_i that keeps |1 + C P_i(jw)| >= 1/threshold_ms
     (M_s <= threshold_ms) on every member i and frequency w and stabilises every member;
     None when no gain of the grid does.  K on a log grid up to ``k_max`` (default: the
-    nominal's ultimate gain from row 0), refined around the best."""
+    nominal's ultimate gain from row 0), refined around the best.  Aimed ``MS_MARGIN``
+    inside the threshold, so that the PI returned is certain when :func:`assess` judges it
+    again with its strict test (on the bound itself, rounding decides)."""
     sgn = 1.0 if np.real(P[0, 0]) >= 0 else -1.0
     Q = sgn * P
     if k_max is None:
@@ -290,7 +293,7 @@ def robust_pi(P: np.ndarray, w: np.ndarray, threshold_ms: float = THRESHOLD_MS,
     if not (math.isfinite(k_max) and k_max > 0):
         return None
     beta = Q / (1j * w)[None, :]
-    radius = 1.0 / threshold_ms
+    radius = 1.0 / (threshold_ms * (1.0 - MS_MARGIN))
 
     def best_of(Ks: np.ndarray, stride: int) -> list[tuple[float, float]]:
         q, bt = Q[:, ::stride], beta[:, ::stride]
@@ -308,7 +311,7 @@ def robust_pi(P: np.ndarray, w: np.ndarray, threshold_ms: float = THRESHOLD_MS,
     ratio = (1e3) ** (1.0 / 60.0)
     for K, ki in best_of(np.geomspace(K0 / ratio, K0 * ratio, 21), 1) + coarse:
         fig = loop_figures(P, w, sgn * K, K / ki)
-        if bool(np.all(fig.stable)) and float(np.max(fig.ms)) <= threshold_ms * (1 + 1e-6):
+        if bool(np.all(fig.stable)) and float(np.max(fig.ms)) <= threshold_ms:
             return {"K": sgn * K, "Ti": K / ki, "Td": 0.0, "b": float(b)}
     return None
 
@@ -405,7 +408,8 @@ def tuning_certainty(nominal: Model, unc: Uncertainty | None, pi: dict[str, Any]
                   nominal=nominal)
 
 
-__all__ = ["THRESHOLD_MS", "GRID", "IAE_POINTS", "SET_SCALE", "SET_SCALE_DEFAULT", "METHOD",
+__all__ = ["THRESHOLD_MS", "MS_MARGIN", "GRID", "IAE_POINTS", "SET_SCALE",
+           "SET_SCALE_DEFAULT", "METHOD",
            "set_scale", "ModelSet", "model_set", "controller", "frequency_grid",
            "LoopFigures", "loop_figures", "harmonic_delays", "load_iae", "robust_pi", "assess",
            "tuning_certainty"]

@@ -16,14 +16,15 @@ an alias bomb, a truncation, a flipped character).
 Outcome of a case: **rejected** (a ConfigError: one line of at most 400 characters that
 starts with the file's path - what `softplc run` prints with exit 2), **accepted** (built;
 the runtime configurations without CAN then run 30 scans on the simulated clock, handoff
-none, with no fault and no exception; those with a bus driver, ``can_io`` or ``canopen_io``,
-are built only: nothing is opened, no I/O-node process started), **traceback** (any other exception, or an error line of the
-wrong shape), **bad_error** (exit 2, but the line does not start with the file's
-path or is too long), **hang** (the case took longer than ``--timeout`` s).  A mutation that must
-never be accepted (a number that became text or a list, a misspelt key, a non-finite
-number, a duplicate key, non-UTF-8, a bomb) and was accepted is counted in
-``accepted_invalid`` and listed.  Exit code 1 when any traceback, hang or accepted_invalid
-occurred (``--strict CONFIG``: only problems in these configurations count).
+none, with no fault and no exception; those with a bus driver, ``can_io`` or
+``canopen_io``, are built only: nothing is opened, no I/O-node process started),
+**traceback** (any other exception, or an error line of the wrong shape), **bad_error**
+(exit 2, but the line does not start with the file's path or is too long), **hang** (the
+case took longer than ``--timeout`` s). A mutation that must never be accepted (a number
+that became text or a list, a misspelt key, a non-finite number, a duplicate key,
+non-UTF-8, a bomb) and was accepted is counted in ``accepted_invalid`` and listed. Exit
+code 1 when any traceback, hang or accepted_invalid occurred (``--strict CONFIG``: only
+problems in these configurations count).
 """
 
 from __future__ import annotations
