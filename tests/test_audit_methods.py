@@ -1,6 +1,8 @@
 """The audit's methods: the stiction shape test on the CV, the damped-mode test for
 aggressive loops without setpoint steps, the process identified from routine load
-responses, the Harris index's delay, the suggestion's M_s guarantee."""
+responses, the Harris index's delay, the suggestion's M_s guarantee, the steps left out
+of the identification where the CV reaches a limit, and a faster PI confirmed by the load
+responses."""
 
 from __future__ import annotations
 
@@ -8,9 +10,14 @@ import numpy as np
 import pytest
 
 from identification.audit import indices as ix
-from identification.audit.closed_loop import MS_TARGET, suggest_pi
+from identification.audit.closed_loop import (
+    MS_TARGET,
+    identify_closed_loop,
+    step_windows,
+    suggest_pi,
+)
 from identification.audit.routine import identify_routine
-from identification.audit.simulate import LoopCase, good_tuning, simulate_loop
+from identification.audit.simulate import LoopCase, good_tuning, make_case, simulate_loop
 from identification.audit.verdict import _damping, audit_loop
 from identification.models import Model
 from identification.tuning import sensitivity_peak
@@ -141,3 +148,47 @@ def test_a_suggestion_never_exceeds_the_target_on_the_model_set():
     # one model: AMIGO, within the target
     one = suggest_pi(models[1:2], models[1], (1.0, 30.0))
     assert one is not None and one["Ms_worst"] <= MS_TARGET
+
+
+def test_a_setpoint_step_whose_response_reaches_a_cv_limit_is_not_fitted():
+    # a tight PI's proportional kick drives the CV to its limit on the larger steps: the
+    # loop is not linear there, and those steps are left out of the identification
+    K, Ti = good_tuning(Model(NUM, DEN, L))
+    case = LoopCase("ok", NUM, DEN, L, 3 * K, Ti, noise=0.02, cv0=50.0,
+                    sp_steps=[(1000.0, 5.0), (4000.0, 30.0), (8000.0, -30.0),
+                              (11000.0, 5.0)])
+    rec = simulate_loop(case)
+    usable = (rec["cv"] > 0.5) & (rec["cv"] < 99.5)
+    assert not usable.all()
+    wins = step_windows(rec["sp"], rec["pv"], rec["cv"], 1.0, 0.02, 1200.0, usable=usable)
+    assert [w.start + 30 for w in wins] == [1000, 11000]
+    assert all(usable[w.start: w.stop].all() for w in wins)
+    # every step saturating: no model, and the reason says so
+    sat = usable.copy()
+    sat[990:1100] = sat[10990:11100] = False
+    cl = identify_closed_loop(rec["sp"], rec["pv"], rec["cv"], 1.0, 3 * K, Ti, 0.02, sat)
+    assert cl is not None and cl["best"] is None and "limit" in cl["reason"]
+
+
+def test_a_faster_pi_the_load_responses_do_not_confirm_is_not_suggested():
+    # a sluggish loop much slower than its process: its setpoint steps do not show the
+    # lag and the delay, and their models ask for a PI with M_s above 3 on the true
+    # process; the load responses show the process, and the suggestion is withheld
+    case = make_case("sluggish", 3062, with_sp_steps=True)
+    rec = simulate_loop(case)
+    res = audit_loop(rec["t"], rec["sp"], rec["pv"], rec["cv"])
+    sug = res["suggested"]
+    assert "K" not in sug
+    assert sug["action"].startswith("autotune with the relay experiment")
+    assert "load responses" in sug["action"]
+
+
+def test_a_faster_pi_the_load_responses_confirm_is_suggested():
+    case = make_case("sluggish", 3076, with_sp_steps=True)
+    rec = simulate_loop(case)
+    res = audit_loop(rec["t"], rec["sp"], rec["pv"], rec["cv"])
+    assert res["verdict"] == "sluggish"
+    sug = res["suggested"]
+    assert sug["action"].startswith("retune: K")
+    assert res["model"]["confirmation"]["Ms_median"] <= MS_TARGET
+    assert sensitivity_peak(case.process(), sug["K"], sug["Ti"]) <= 1.6

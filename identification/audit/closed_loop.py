@@ -10,7 +10,10 @@ P, as it biases a direct fit from CV to PV). The model is discretised exactly
 parameter set of a Levenberg-Marquardt step (the point and its finite-difference
 neighbours) at once (:func:`closed_loop_batch`), and fitted with the worker's bounded
 Levenberg-Marquardt (:func:`identification.fit.levenberg_marquardt`) from a small grid of
-starts on the step window averaged down to at most :data:`MAX_WINDOW` samples.
+starts on the step window averaged down to at most :data:`MAX_WINDOW` samples. A step
+whose window has the CV at a limit is not fitted: the loop is not linear there (a large
+step's proportional kick saturates the CV, and a linear model fitted to the clipped
+response comes out with too short a delay).
 
 With at least :data:`MIN_WINDOWS` steps that fit, their models describe the loop: the M_s
 of the PI in use on each (worst and median), the median of their delays (the Harris
@@ -19,7 +22,8 @@ AMIGO PI on the best model's FOTD equivalent (:mod:`identification.tuning`), its
 every model of the set (both structures on every step, each also with the set's shortest
 and longest delay: the spread of the evidence, :func:`with_delays`), K
 lowered until the worst is at most :data:`MS_TARGET`, else the robust PI over the set;
-no suggestion when neither reaches it.
+no suggestion when neither reaches it. (A suggestion that makes the loop faster is also
+checked against the load responses: :func:`identification.audit.verdict.audit_loop`.)
 """
 
 from __future__ import annotations
@@ -64,24 +68,37 @@ class StepWindow:
     u: np.ndarray
 
 
-def step_windows(sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, h: float, sigma: float,
-                 length: float, max_steps: int = 3) -> list[StepWindow]:
-    """Windows from 30 s before each setpoint step (a change above 5 σ of the PV noise and
-    0.1 % of the PV range) to the next step or ``length`` s, largest steps first."""
-    dsp = np.diff(sp)
+def step_indices(sp: np.ndarray, pv: np.ndarray, sigma: float) -> np.ndarray:
+    """The samples where the setpoint steps: a change above 5 σ of the PV noise and 0.1 %
+    of the PV range."""
     scale = max(5 * sigma, 1e-3 * float(np.ptp(pv)) or 1e-9)
-    idx = np.flatnonzero(np.abs(dsp) > scale) + 1
+    return np.flatnonzero(np.abs(np.diff(sp)) > scale) + 1
+
+
+def step_windows(sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, h: float, sigma: float,
+                 length: float, max_steps: int = 3, usable: np.ndarray | None = None
+                 ) -> list[StepWindow]:
+    """Windows from 30 s before each setpoint step (a change above 5 σ of the PV noise and
+    0.1 % of the PV range) to the next step or ``length`` s, the ``max_steps`` largest.
+    With ``usable`` (True where the CV is off its limits), a step whose window has the CV
+    at a limit is left out: there the loop is not the linear one the fit simulates (the
+    proportional kick of a large step saturates the CV, and a linear model fitted to it
+    shortens the delay to mimic the clipped response)."""
+    dsp = np.diff(sp)
+    idx = step_indices(sp, pv, sigma)
     if idx.size == 0:
         return []
-    order = sorted((int(k) for k in idx), key=lambda k: -abs(float(dsp[k - 1])))[:max_steps]
     pre = max(2, int(30.0 / h))
-    out = []
-    for k in sorted(order):
+    spans = {}
+    for k in (int(i) for i in idx):
         nxt = idx[idx > k]
         stop = min(int(nxt[0]) if nxt.size else sp.size, k + int(length / h))
-        start = max(0, k - pre)
-        if stop - k < 20:
-            continue
+        if stop - k >= 20 and (usable is None or bool(np.all(usable[k - 1: stop]))):
+            spans[k] = stop
+    order = sorted(spans, key=lambda k: -abs(float(dsp[k - 1])))[:max_steps]
+    out = []
+    for k in sorted(order):
+        stop, start = spans[k], max(0, k - pre)
         base = slice(start, k)
         out.append(StepWindow(start, stop, sp[start:stop] - sp[k - 1],
                               pv[start:stop] - float(np.mean(pv[base])),
@@ -186,9 +203,11 @@ def _decimated(w: StepWindow, q: int) -> StepWindow:
                       w.y[:n].reshape(-1, q).mean(axis=1), w.u[:n].reshape(-1, q).mean(axis=1))
 
 
-def fit_window(w: StepWindow, K: float, Ti: float, h: float, kind: str
-               ) -> tuple[Model, float] | None:
-    """The best model of ``kind`` for one window and its fit (None if none converges)."""
+def fit_window(w: StepWindow, K: float, Ti: float, h: float, kind: str, sigma: float = 0.0
+               ) -> tuple[Model, float, float] | None:
+    """The best model of ``kind`` for one window: (model, fit, the RMS of its PV residual
+    over the measurement noise σ of the window's samples, inf where σ is 0); None if no
+    start converges."""
     q = max(1, min(int(np.ceil(w.r.size / MAX_WINDOW)), int(0.05 * Ti / h)))
     if q > 1:
         w, h = _decimated(w, q), h * q
@@ -221,10 +240,14 @@ def fit_window(w: StepWindow, K: float, Ti: float, h: float, kind: str
     if best is None:
         return None
     fit = 1.0 - best[1] / (2 * w.r.size)
+    y_fit = closed_loop_batch(kind, best[0][None, :], abs(K), Ti, h, w.r)[0][0]
+    # block means of q samples of white noise: σ/√q
+    noise = sigma / np.sqrt(q)
+    rms = float(np.sqrt(np.mean((w.y - y_fit) ** 2)) / noise) if noise > 0 else np.inf
     m = _model(kind, best[0])
     if sign < 0:  # a reverse-acting loop: the process gain is negative
         m = Model(tuple(-c for c in m.num), m.den, m.delay, m.kind)
-    return m, float(fit)
+    return m, float(fit), rms
 
 
 def suggest_pi(models: list[Model], best: Model, current: tuple[float, float]
@@ -293,29 +316,33 @@ def with_delays(models: list[Model]) -> list[Model]:
 
 
 def identify_closed_loop(sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, h: float,
-                         K: float, Ti: float, sigma: float) -> dict[str, Any] | None:
+                         K: float, Ti: float, sigma: float,
+                         usable: np.ndarray | None = None) -> dict[str, Any] | None:
     """Models from the setpoint steps of a record and the suggested PI (None: no step).
+    ``usable``: True where the CV is off its limits (the steps whose response reaches
+    a limit are not fitted).
 
-    ``{"steps", "best": {kind, num, den, delay, fit}, "set": [...], "current_Ms",
-    "suggested"}``; ``suggested`` is None when no window fits well enough."""
-    wins = step_windows(sp, pv, cv, h, sigma, length=max(WINDOW_TI * Ti, 1200.0), max_steps=3)
-    if not wins:
+    ``{"steps", "windows", "fits", "residuals" (each fit's PV residual RMS over the
+    noise σ, reported), "best": {kind, num, den, delay, fit}, "set": [...],
+    "current_Ms", "suggested"}``; ``suggested`` is None when fewer than
+    :data:`MIN_WINDOWS` windows fit (with ``reason``)."""
+    steps = int(step_indices(sp, pv, sigma).size)
+    if steps == 0:
         return None
-    per_window: list[list[tuple[Model, float]]] = []
+    wins = step_windows(sp, pv, cv, h, sigma, length=max(WINDOW_TI * Ti, 1200.0),
+                        max_steps=3, usable=usable)
+    per_window: list[list[tuple[Model, float, float]]] = []
     for w in wins:
-        got = [fit_window(w, K, Ti, h, kind) for kind in ("fotd", "sotd")]
+        got = [fit_window(w, K, Ti, h, kind, sigma) for kind in ("fotd", "sotd")]
         per_window.append([g for g in got if g is not None])
     fitted = [mf for window in per_window for mf in window]
-    good = [(m, f) for m, f in fitted if f >= MIN_FIT]
-    windows = sum(any(f >= MIN_FIT for _, f in window) for window in per_window)
-    out: dict[str, Any] = {"steps": len(wins), "windows": windows,
-                           "fits": [round(f, 3) for _, f in fitted]}
+    good = [(m, f) for m, f, _ in fitted if f >= MIN_FIT]
+    windows = sum(any(f >= MIN_FIT for _, f, _ in window) for window in per_window)
+    out: dict[str, Any] = {"steps": steps, "windows": windows,
+                           "fits": [round(f, 3) for _, f, _ in fitted],
+                           "residuals": [round(r, 2) for _, _, r in fitted]}
     if windows < MIN_WINDOWS:
-        best_fit = max((f for _, f in fitted), default=0.0)
-        out.update(best=None, suggested=None, reason=f"{windows} of {len(wins)} setpoint "
-                   f"step(s) identify the process (fit >= {MIN_FIT}, best {best_fit:.2f}; "
-                   f"need {MIN_WINDOWS})")
-        return out
+        return _unidentified(out, fitted, len(wins))
     best, fit = max(good, key=lambda mf: mf[1])
     models = [m for m, _ in good]
     out["best"] = {"kind": best.kind, **best.as_dict(), "fit": fit}
@@ -331,6 +358,21 @@ def identify_closed_loop(sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, h: floa
     return out
 
 
-__all__ = ["MS_TARGET", "MIN_FIT", "StepWindow", "step_windows", "closed_loop_response",
-           "closed_loop_batch", "fit_window", "suggest_pi", "with_delays",
-           "identify_closed_loop"]
+def _unidentified(out: dict[str, Any], fitted: list[tuple[Model, float, float]],
+                  fitted_windows: int) -> dict[str, Any]:
+    """``out`` without models, and why (too few windows count)."""
+    steps, windows = out["steps"], out["windows"]
+    if fitted_windows == 0:
+        why = (f"the CV reaches a limit in the response to each of the {steps} setpoint "
+               "step(s): the loop is not linear there")
+    else:
+        best_fit = max((f for _, f, _ in fitted), default=0.0)
+        why = (f"{windows} of {fitted_windows} setpoint step(s) identify the process (fit "
+               f">= {MIN_FIT}, best {best_fit:.2f}; need {MIN_WINDOWS})")
+    out.update(best=None, suggested=None, reason=why)
+    return out
+
+
+__all__ = ["MS_TARGET", "MIN_FIT", "StepWindow", "step_indices",
+           "step_windows", "closed_loop_response", "closed_loop_batch", "fit_window",
+           "suggest_pi", "with_delays", "identify_closed_loop"]

@@ -50,8 +50,10 @@ from typing import Any
 
 import numpy as np
 
+from ..models import Model
+from ..tuning import sensitivity_peak
 from . import indices as ix
-from .closed_loop import identify_closed_loop
+from .closed_loop import MS_TARGET, identify_closed_loop
 from .routine import identify_routine
 
 
@@ -154,18 +156,55 @@ def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
     cv_noise = abs(kc) * sigma + 1e-12
     excitation = float((np.percentile(lp, 99) - np.percentile(lp, 1)) / cv_noise)
     indices["excitation"] = excitation
-    cl = identify_closed_loop(sp, pv, cv, h, kc, ti, sigma)
+    cl = identify_closed_loop(sp, pv, cv, h, kc, ti, sigma, usable)
+    if cl and cl.get("suggested"):
+        _confirm_faster(cl, pv, cv, e, h, kc, ti, sigma)
     indices["setpoint_steps"] = cl["steps"] if cl else 0
     indices.update(_harris(e, cv, pv, h, ti, kc, cl))
     if cl and cl.get("best"):
         result["model"] = {k: cl[k] for k in ("best", "set", "current_Ms", "current_Ms_median",
-                                              "delay_median", "fits", "steps")}
+                                              "delay_median", "fits", "residuals", "steps")}
+        if "confirmation" in cl:
+            result["model"]["confirmation"] = cl["confirmation"]
     verdict, reason = _decide(indices, osc, shp, sat, cl, kc, ti, th)
     if verdict in ("ok", "sluggish") and result["model"] is None:
         verdict, reason = _by_load_responses(pv, cv, e, h, kc, ti, sigma, indices,
                                              th) or (verdict, reason)
     result["suggested"] = _suggestion(verdict, cl, osc, sat)
     return _done(result, verdict, reason, result["suggested"])
+
+
+def _confirm_faster(cl: dict[str, Any], pv: np.ndarray, cv: np.ndarray, e: np.ndarray,
+                    h: float, kc: float, ti: float, sigma: float) -> None:
+    """A suggested PI with more integral gain than the one in use makes the loop faster
+    than the record shows it: the setpoint steps' models are fitted through the PI in use
+    and are validated only up to the loop's present bandwidth, where the suggestion puts
+    its crossover beyond it (a sluggish loop hides the process's lags and delay; loads in
+    the step windows distort the fit). Such a suggestion must also hold on the process
+    identified from the load responses (:mod:`.routine`: the PV's reaction before the PI
+    answers shows the lag and the delay): its median M_s over those models at most
+    ``closed_loop.MS_TARGET``. Otherwise (or with no load response to check against)
+    the models are not trusted - neither for the suggestion nor for the verdict - and
+    ``cl["suggested"]`` becomes None with the reason; ``cl["confirmation"]`` records the
+    check."""
+    sug = cl["suggested"]
+    if not (sug["K"] / sug["Ti"]) / (kc / ti) > 1.0:
+        return
+    routine = identify_routine(pv, cv, e, h, kc, ti, sigma)
+    models = [Model(tuple(m["num"]), tuple(m["den"]), m["delay"], m["kind"])
+              for m in (routine or {}).get("models", [])]
+    ms = float(np.median([sensitivity_peak(m, sug["K"], sug["Ti"]) for m in models])
+               ) if models else None
+    cl["confirmation"] = {"load_models": len(models), "Ms_median": ms}
+    if ms is not None and ms <= MS_TARGET:
+        return
+    cl["suggested"] = None
+    cl["reason"] = ("the setpoint steps' models ask for a faster loop than the record "
+                    "shows, and " + ("no load response identifies the process to confirm "
+                                     "them" if ms is None else
+                                     f"the process identified from {len(models)} load "
+                                     f"responses gives that PI M_s {ms:.2f} (median; > "
+                                     f"{MS_TARGET:g})"))
 
 
 def _harris(e: np.ndarray, cv: np.ndarray, pv: np.ndarray, h: float, ti: float, kc: float,
