@@ -192,3 +192,13 @@ def test_a_faster_pi_the_load_responses_confirm_is_suggested():
     assert sug["action"].startswith("retune: K")
     assert res["model"]["confirmation"]["Ms_median"] <= MS_TARGET
     assert sensitivity_peak(case.process(), sug["K"], sug["Ti"]) <= 1.6
+
+
+def test_a_few_load_responses_shaped_like_triangles_are_not_a_sticky_valves_cycle():
+    # a well-tuned loop's load responses: a handful of non-sinusoidal half cycles of the
+    # error, fewer than a limit cycle of min_cycles periods shows
+    case = make_case("ok", 2005)
+    res = _audit(case)
+    shp = res["indices"]["shape"]
+    assert shp["nonsine"] >= 0.45 and 6 <= shp["half_cycles"] < 16
+    assert res["verdict"] == "ok", res["reason"]

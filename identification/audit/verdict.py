@@ -20,15 +20,19 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
    ``stiction`` when He et al.'s curve fit finds the CV's half cycles triangular (stiction
    index at least ``he_si`` over at least ``he_half_cycles`` of them), or Hägglund's shape
    test finds at least ``nonsine`` of the error's half cycles non-sinusoidal, that share
-   plus Horch's oddness at least ``stiction_score`` and the half cycles spanning
-   ``stiction_coverage`` of the record (a limit cycle);
+   plus Horch's oddness at least ``stiction_score``, at least ``stiction_half_cycles``
+   of them (twice ``min_cycles``: a limit cycle of that many periods shows each half
+   cycle above the noise, a few load responses do not) spanning ``stiction_coverage``
+   of the record (a limit cycle);
    ``disturbance`` when it is sustained (ACF decay above ``sustained``) and
    sinusoidal, else ``aggressive`` (a damped mode of the loop itself);
 4. ``aggressive`` when the error's ACF shows a poorly damped mode of the loop (first peak
    at least ``damped_strength``, period within ``damped_period_ti`` Ti, not sustained),
    or the identified models give the PI in use a median M_s above ``ms_aggressive``;
 5. ``sluggish`` when the identified models' suggested PI has an integral gain K/Ti above
-   ``ki_sluggish`` times the one in use, the error's correlation time (ACF down to 0.5)
+   ``ki_sluggish`` times the one in use (a PI with more integral gain than the one in
+   use is kept only where the load responses confirm it, :func:`_confirm_faster`: it
+   asks for a loop faster than the record shows), the error's correlation time (ACF down to 0.5)
    exceeds ``half_time_ti`` Ti, or - with the delay of the identified models - the
    Harris index is below ``harris_sluggish`` (the error is predictable far beyond the
    delay: a faster loop would remove it);
@@ -72,7 +76,7 @@ class Thresholds:
     sticky_regularity: float = 0.8
     nonsine: float = 0.45
     stiction_score: float = 1.2
-    stiction_half_cycles: int = 6
+    stiction_half_cycles: int = 16
     stiction_coverage: float = 0.5
     he_si: float = 0.6
     he_half_cycles: int = 17
