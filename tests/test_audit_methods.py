@@ -202,3 +202,13 @@ def test_a_few_load_responses_shaped_like_triangles_are_not_a_sticky_valves_cycl
     shp = res["indices"]["shape"]
     assert shp["nonsine"] >= 0.45 and 6 <= shp["half_cycles"] < 16
     assert res["verdict"] == "ok", res["reason"]
+
+
+def test_an_irregular_sticky_valve_cycle_with_many_half_cycles_is_stiction():
+    # loads and noise make a sticky valve's cycle irregular (Thornhill's regularity below
+    # 0.8); with the half cycles of 8 periods or more shaped like a sticky valve's, it is
+    # still the valve
+    res = _audit(make_case("stiction", 3000))
+    osc, shp = res["indices"]["oscillation"], res["indices"]["shape"]
+    assert 0.65 < osc["regularity"] < 0.8 and shp["half_cycles"] >= 16
+    assert res["verdict"] == "stiction", res["reason"]

@@ -73,7 +73,7 @@ class Thresholds:
     regularity: float = 1.0
     strength: float = 0.2
     min_cycles: float = 8.0
-    sticky_regularity: float = 0.8
+    sticky_regularity: float = 0.65
     nonsine: float = 0.45
     stiction_score: float = 1.2
     stiction_half_cycles: int = 16
