@@ -7,6 +7,11 @@ where the record has setpoint steps) and ``suggested`` (the action: retune with 
 autotune with the relay experiment, or service the valve, ...), plus ``episodes`` (sample
 index ranges of what was detected, for the trend figure).
 
+The setpoint steps' models (:mod:`.closed_loop`) are fitted only on steps whose response
+keeps the CV off its limits; a suggested PI that makes the loop faster must also hold on
+the load responses' models (:func:`_confirm_faster`), or no PI is suggested and the steps'
+models judge nothing.
+
 The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.md):
 
 1. ``insufficient``: shorter than ``min_duration`` or than 10 Ti, sampled more coarsely
@@ -31,11 +36,11 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
    or the identified models give the PI in use a median M_s above ``ms_aggressive``;
 5. ``sluggish`` when the identified models' suggested PI has an integral gain K/Ti above
    ``ki_sluggish`` times the one in use (a PI with more integral gain than the one in
-   use is kept only where the load responses confirm it, :func:`_confirm_faster`: it
-   asks for a loop faster than the record shows), the error's correlation time (ACF down to 0.5)
-   exceeds ``half_time_ti`` Ti, or - with the delay of the identified models - the
-   Harris index is below ``harris_sluggish`` (the error is predictable far beyond the
-   delay: a faster loop would remove it);
+   use asks for a loop faster than the record shows, and is kept only where the load
+   responses confirm it: :func:`_confirm_faster`), the error's correlation time (ACF
+   down to 0.5) exceeds ``half_time_ti`` Ti, or - with the delay of the identified
+   models - the Harris index is below ``harris_sluggish`` (the error is predictable far
+   beyond the delay: a faster loop would remove it);
 6. ``ok``;
 7. without setpoint steps, a loop found ``ok`` or sluggish only by its correlation time
    in Ti is judged on the process identified from its load responses
