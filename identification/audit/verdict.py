@@ -7,6 +7,11 @@ where the record has setpoint steps) and ``suggested`` (the action: retune with 
 autotune with the relay experiment, or service the valve, ...), plus ``episodes`` (sample
 index ranges of what was detected, for the trend figure).
 
+The setpoint steps' models (:mod:`.closed_loop`) are fitted only on steps whose response
+keeps the CV off its limits; a suggested PI that makes the loop faster must also hold on
+the load responses' models (:func:`_confirm_faster`), or no PI is suggested and the steps'
+models judge nothing.
+
 The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.md):
 
 1. ``insufficient``: shorter than ``min_duration`` or than 10 Ti, sampled more coarsely
@@ -20,18 +25,22 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
    ``stiction`` when He et al.'s curve fit finds the CV's half cycles triangular (stiction
    index at least ``he_si`` over at least ``he_half_cycles`` of them), or Hägglund's shape
    test finds at least ``nonsine`` of the error's half cycles non-sinusoidal, that share
-   plus Horch's oddness at least ``stiction_score`` and the half cycles spanning
-   ``stiction_coverage`` of the record (a limit cycle);
+   plus Horch's oddness at least ``stiction_score``, at least ``stiction_half_cycles``
+   of them (twice ``min_cycles``: a limit cycle of that many periods shows each half
+   cycle above the noise, a few load responses do not) spanning ``stiction_coverage``
+   of the record (a limit cycle);
    ``disturbance`` when it is sustained (ACF decay above ``sustained``) and
    sinusoidal, else ``aggressive`` (a damped mode of the loop itself);
 4. ``aggressive`` when the error's ACF shows a poorly damped mode of the loop (first peak
    at least ``damped_strength``, period within ``damped_period_ti`` Ti, not sustained),
    or the identified models give the PI in use a median M_s above ``ms_aggressive``;
 5. ``sluggish`` when the identified models' suggested PI has an integral gain K/Ti above
-   ``ki_sluggish`` times the one in use, the error's correlation time (ACF down to 0.5)
-   exceeds ``half_time_ti`` Ti, or - with the delay of the identified models - the
-   Harris index is below ``harris_sluggish`` (the error is predictable far beyond the
-   delay: a faster loop would remove it);
+   ``ki_sluggish`` times the one in use (a PI with more integral gain than the one in
+   use asks for a loop faster than the record shows, and is kept only where the load
+   responses confirm it: :func:`_confirm_faster`), the error's correlation time (ACF
+   down to 0.5) exceeds ``half_time_ti`` Ti, or - with the delay of the identified
+   models - the Harris index is below ``harris_sluggish`` (the error is predictable far
+   beyond the delay: a faster loop would remove it);
 6. ``ok``;
 7. without setpoint steps, a loop found ``ok`` or sluggish only by its correlation time
    in Ti is judged on the process identified from its load responses
@@ -50,8 +59,10 @@ from typing import Any
 
 import numpy as np
 
+from ..models import Model
+from ..tuning import sensitivity_peak
 from . import indices as ix
-from .closed_loop import identify_closed_loop
+from .closed_loop import MS_TARGET, identify_closed_loop
 from .routine import identify_routine
 
 
@@ -67,10 +78,10 @@ class Thresholds:
     regularity: float = 1.0
     strength: float = 0.2
     min_cycles: float = 8.0
-    sticky_regularity: float = 0.8
+    sticky_regularity: float = 0.65
     nonsine: float = 0.45
     stiction_score: float = 1.2
-    stiction_half_cycles: int = 6
+    stiction_half_cycles: int = 16
     stiction_coverage: float = 0.5
     he_si: float = 0.6
     he_half_cycles: int = 17
@@ -154,18 +165,55 @@ def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
     cv_noise = abs(kc) * sigma + 1e-12
     excitation = float((np.percentile(lp, 99) - np.percentile(lp, 1)) / cv_noise)
     indices["excitation"] = excitation
-    cl = identify_closed_loop(sp, pv, cv, h, kc, ti, sigma)
+    cl = identify_closed_loop(sp, pv, cv, h, kc, ti, sigma, usable)
+    if cl and cl.get("suggested"):
+        _confirm_faster(cl, pv, cv, e, h, kc, ti, sigma)
     indices["setpoint_steps"] = cl["steps"] if cl else 0
     indices.update(_harris(e, cv, pv, h, ti, kc, cl))
     if cl and cl.get("best"):
         result["model"] = {k: cl[k] for k in ("best", "set", "current_Ms", "current_Ms_median",
-                                              "delay_median", "fits", "steps")}
+                                              "delay_median", "fits", "residuals", "steps")}
+        if "confirmation" in cl:
+            result["model"]["confirmation"] = cl["confirmation"]
     verdict, reason = _decide(indices, osc, shp, sat, cl, kc, ti, th)
     if verdict in ("ok", "sluggish") and result["model"] is None:
         verdict, reason = _by_load_responses(pv, cv, e, h, kc, ti, sigma, indices,
                                              th) or (verdict, reason)
     result["suggested"] = _suggestion(verdict, cl, osc, sat)
     return _done(result, verdict, reason, result["suggested"])
+
+
+def _confirm_faster(cl: dict[str, Any], pv: np.ndarray, cv: np.ndarray, e: np.ndarray,
+                    h: float, kc: float, ti: float, sigma: float) -> None:
+    """A suggested PI with more integral gain than the one in use makes the loop faster
+    than the record shows it: the setpoint steps' models are fitted through the PI in use
+    and are validated only up to the loop's present bandwidth, where the suggestion puts
+    its crossover beyond it (a sluggish loop hides the process's lags and delay; loads in
+    the step windows distort the fit). Such a suggestion must also hold on the process
+    identified from the load responses (:mod:`.routine`: the PV's reaction before the PI
+    answers shows the lag and the delay): its median M_s over those models at most
+    ``closed_loop.MS_TARGET``. Otherwise (or with no load response to check against)
+    the models are not trusted - neither for the suggestion nor for the verdict - and
+    ``cl["suggested"]`` becomes None with the reason; ``cl["confirmation"]`` records the
+    check."""
+    sug = cl["suggested"]
+    if not (sug["K"] / sug["Ti"]) / (kc / ti) > 1.0:
+        return
+    routine = identify_routine(pv, cv, e, h, kc, ti, sigma)
+    models = [Model(tuple(m["num"]), tuple(m["den"]), m["delay"], m["kind"])
+              for m in (routine or {}).get("models", [])]
+    ms = float(np.median([sensitivity_peak(m, sug["K"], sug["Ti"]) for m in models])
+               ) if models else None
+    cl["confirmation"] = {"load_models": len(models), "Ms_median": ms}
+    if ms is not None and ms <= MS_TARGET:
+        return
+    cl["suggested"] = None
+    cl["reason"] = ("the setpoint steps' models ask for a faster loop than the record "
+                    "shows, and " + ("no load response identifies the process to confirm "
+                                     "them" if ms is None else
+                                     f"the process identified from {len(models)} load "
+                                     f"responses gives that PI M_s {ms:.2f} (median; > "
+                                     f"{MS_TARGET:g})"))
 
 
 def _harris(e: np.ndarray, cv: np.ndarray, pv: np.ndarray, h: float, ti: float, kc: float,
