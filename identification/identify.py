@@ -502,8 +502,9 @@ def _model_dict(kind: str, s: Stages, views: dict[str, dict[str, Any]]) -> dict[
     d["uncertainty"] = unc.models[kind]
     truth = s.options.true_model
     if truth is not None:
-        d["nugap"] = chordal_nugap(m, truth)[0]
-        d["vinnicombe"] = vinnicombe_nugap(m, truth)
+        nugap = chordal_nugap(m, truth)[0]
+        d["nugap"] = nugap
+        d["vinnicombe"] = vinnicombe_nugap(m, truth, nugap)
     d["tunings"] = s.tunings.models[kind]
     if s.options.with_bode:
         d["bode"] = views[kind]

@@ -7,8 +7,7 @@ number condition holds and is 1 otherwise (reference section 3).
 Sup of kappa: a log grid over the models' characteristic frequencies plus, when the delays
 differ, a linear grid of step (2 pi/|L1 - L2|)/32 for the ripple, up to where
 |P1| + |P2| (an upper bound of kappa) falls below a quarter of the maximum found; the best
-local maxima are then refined with a bounded scalar search (scipy's, imported there: the
-rest of this module, which the tuning rules and the Bode views import, needs numpy only).
+local maxima are then refined together by zooming in on each (:func:`refine_peaks`).
 
 Winding number: g(s) = 1 + P2(-s) P1(s) along the imaginary axis, or along Re s = eps > 0
 when either model has imaginary-axis poles (an integrator: the indentation that leaves
@@ -28,6 +27,9 @@ from .models import Model
 
 POLE_TOL = 1e-9
 MAX_POINTS = 400_000
+PEAKS = 8  # the grid's largest local maxima refined
+ZOOM_POINTS = 17  # points per bracket and step of the refinement (refine_peaks)
+ZOOM_STEPS = 10
 
 
 def mse(y: np.ndarray, yhat: np.ndarray) -> float:
@@ -149,20 +151,44 @@ def chordal_nugap(m1: Model, m2: Model) -> tuple[float, float]:
         k[fresh] = chordal(m1.freqresp(w[fresh]), m2.freqresp(w[fresh]))
     best_k, best_w = float(k0), 0.0
     if k.size >= 3:
-        from scipy.optimize import minimize_scalar
-
         interior = np.flatnonzero((k[1:-1] >= k[:-2]) & (k[1:-1] >= k[2:])) + 1
-        top = interior[np.argsort(k[interior])[::-1][:8]]
-        for i in top:
-            f = lambda x: -chordal(m1.freqresp(x), m2.freqresp(x))  # noqa: E731
-            r = minimize_scalar(f, bounds=(w[i - 1], w[i + 1]), method="bounded",
-                                options={"xatol": 1e-10 * w[i + 1]})
-            if -r.fun > best_k:
-                best_k, best_w = float(-r.fun), float(r.x)
+        top = interior[np.argsort(k[interior])[::-1][:PEAKS]]
+        if top.size:
+            k_top, w_top = refine_peaks(m1, m2, w[top - 1], w[top + 1])
+            i = int(np.argmax(k_top))
+            if k_top[i] > best_k:
+                best_k, best_w = float(k_top[i]), float(w_top[i])
     i = int(np.argmax(k))
     if k[i] > best_k:
         best_k, best_w = float(k[i]), float(w[i])
     return min(best_k, 1.0), best_w
+
+
+def refine_peaks(m1: Model, m2: Model, lo: np.ndarray,
+                 hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The largest chordal distance found in each bracket [lo_i, hi_i] of a grid's local
+    maximum, and its frequency: ``ZOOM_POINTS`` equally spaced points per bracket, the
+    bracket narrowed to the two neighbours of its largest, ``ZOOM_STEPS`` times (each
+    narrows it 8x: 8^-10 ~ 1e-9 of a grid cell, finer than a scalar search to 1e-10 w).
+
+    All brackets at once, one frequency response per step (speed: a scalar search per
+    peak costs a small-array evaluation per step).  Every value is kappa at a frequency
+    of its bracket, so a bracket with two maxima yields the larger of those sampled."""
+    t = np.linspace(0.0, 1.0, ZOOM_POINTS)
+    rows = np.arange(lo.size)
+    best_k = np.full(lo.size, -np.inf)
+    best_w = np.asarray(lo, dtype=float).copy()
+    for _ in range(ZOOM_STEPS):
+        x = lo[:, None] + (hi - lo)[:, None] * t
+        k = chordal(m1.freqresp(x), m2.freqresp(x))
+        j = np.argmax(k, axis=1)
+        kj = k[rows, j]
+        better = kj > best_k
+        best_k = np.where(better, kj, best_k)
+        best_w = np.where(better, x[rows, j], best_w)
+        lo = x[rows, np.maximum(j - 1, 0)]
+        hi = x[rows, np.minimum(j + 1, ZOOM_POINTS - 1)]
+    return best_k, best_w
 
 
 def _count(m: Model) -> tuple[int, int]:
@@ -200,9 +226,10 @@ def winding_number(m1: Model, m2: Model) -> tuple[int, float]:
     return wno, float(mag.min())
 
 
-def vinnicombe_nugap(m1: Model, m2: Model) -> float:
-    """Vinnicombe's nu-gap: sup kappa if the winding-number condition holds, else 1."""
-    k, _ = chordal_nugap(m1, m2)
+def vinnicombe_nugap(m1: Model, m2: Model, sup: float | None = None) -> float:
+    """Vinnicombe's nu-gap: sup kappa if the winding-number condition holds, else 1.
+    ``sup``: :func:`chordal_nugap`'s value where the caller has it (not computed again)."""
+    k = chordal_nugap(m1, m2)[0] if sup is None else float(sup)
     wno, gmin = winding_number(m1, m2)
     eta1, _ = _count(m1)
     eta2, eta02 = _count(m2)
@@ -211,5 +238,6 @@ def vinnicombe_nugap(m1: Model, m2: Model) -> float:
     return k
 
 
-__all__ = ["POLE_TOL", "MAX_POINTS", "mse", "fit_percent", "characteristic_frequencies",
-           "bode", "chordal", "chordal_nugap", "winding_number", "vinnicombe_nugap"]
+__all__ = ["POLE_TOL", "MAX_POINTS", "PEAKS", "ZOOM_POINTS", "ZOOM_STEPS", "mse", "fit_percent",
+           "characteristic_frequencies", "bode", "chordal", "chordal_nugap", "refine_peaks",
+           "winding_number", "vinnicombe_nugap"]

@@ -47,6 +47,7 @@ from .uncertainty import SAMPLES, Uncertainty, parameter_draws
 THRESHOLD_MS = 2.0  # certain when the worst M_s over the set is at most this
 GRID = 800  # frequencies of the loop's figures (log grid around the ultimate point)
 IAE_POINTS = 4096  # time samples of the load response (inverse FFT)
+BLOCK = 16384  # complex elements (256 KB) per block of rows (:func:`row_blocks`)
 # the set's spread as a multiple of the covariance's, by the record's relay switches:
 # calibrated on the batch (benchmarks/tuning_certainty_calibration.py)
 SET_SCALE: dict[int, float] = {1: 3.0, 2: 1.0}
@@ -98,15 +99,44 @@ class ModelSet:
 
     def response(self, w: np.ndarray, delay: np.ndarray | None = None) -> np.ndarray:
         """P_i(jw) of every member i (rows) at the frequencies w (columns); ``delay``: the
-        members' e^{-jwL} on this grid where the caller has it (:func:`harmonic_delays`)."""
-        n, nb = self.a.shape[1], self.b.shape[1]
+        members' e^{-jwL} on this grid where the caller has it (:func:`harmonic_delays`).
+        Computed by :func:`row_blocks` (the rows are independent: the same numbers)."""
+        w = np.asarray(w, dtype=float)
+        pows = self.powers(w)
+        out = np.empty((self.size, w.size), dtype=complex)
+        for sl in row_blocks(self.size, w.size):
+            out[sl] = self.block_response(sl, w, pows, None if delay is None else delay[sl])
+        return out
+
+    def powers(self, w: np.ndarray) -> list[np.ndarray]:
+        """(jw)^k, k = 0 .. n, as rows (1, W): what :meth:`block_response` multiplies the
+        coefficients by (once per grid, not per block)."""
         s = 1j * np.asarray(w, dtype=float)[None, :]
-        den = s**n + sum(self.a[:, i, None] * s ** (n - 1 - i) for i in range(n))
-        num = sum(self.b[:, i, None] * s ** (nb - 1 - i) for i in range(nb))
+        return [s**k for k in range(self.a.shape[1] + 1)]
+
+    def block_response(self, sl: slice, w: np.ndarray, pows: list[np.ndarray],
+                       delay: np.ndarray | None) -> np.ndarray:
+        """:meth:`response` of the members ``sl`` (``pows``: :meth:`powers` of ``w``)."""
+        a, b = self.a[sl], self.b[sl]
+        n, nb = a.shape[1], b.shape[1]
+        den = pows[n] + sum(a[:, i, None] * pows[n - 1 - i] for i in range(n))
+        num = sum(b[:, i, None] * pows[nb - 1 - i] for i in range(nb))
         if delay is None:
-            delay = np.exp(-s * self.L[:, None])
+            delay = np.exp(-(1j * w[None, :]) * self.L[sl, None])
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             return np.asarray(num / den * delay)
+
+
+def row_blocks(rows: int, cols: int, budget: int = BLOCK) -> list[slice]:
+    """Slices of about ``budget`` // ``cols`` rows (an even number, at least two: the FFT
+    transforms rows in pairs) covering ``rows``: the set's (members x frequencies) arrays
+    are computed block by block so that every temporary stays small.  Speed: an array of
+    megabytes comes fresh from the kernel on every call, and its page faults cost more
+    than the arithmetic on it (measured: 1,000 faults, 4 ms, for a member-by-harmonic
+    product of the load response); the members are independent rows, so the numbers are
+    the same."""
+    step = max(2, budget // max(cols, 1) // 2 * 2)
+    return [slice(i, min(i + step, rows)) for i in range(0, rows, step)]
 
 
 def harmonic_delays(L: np.ndarray, dw: float, points: int) -> np.ndarray:
@@ -209,6 +239,13 @@ def loop_figures(P: np.ndarray, w: np.ndarray, K: float, Ti: float,
     below the grid (an integrating loop with a phase lag beyond 180 deg there); the loop
     must be below |L| = 1 at the grid's top."""
     C = controller(w, K, Ti, Td)
+    parts = [_loop_figures(P[sl], C) for sl in row_blocks(P.shape[0], w.size)]
+    return LoopFigures(*(np.concatenate(f) for f in zip(*parts, strict=True)))
+
+
+def _loop_figures(P: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, ...]:
+    """:func:`loop_figures` of the rows of ``P`` with the controller's response ``C``:
+    (ms, gm, pm_deg, stable)."""
     Lw = P * C[None, :]
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         ms = np.max(1.0 / np.abs(1.0 + Lw), axis=1)
@@ -231,8 +268,7 @@ def loop_figures(P: np.ndarray, w: np.ndarray, K: float, Ti: float,
     pm_all = np.where(crossover, 180.0 - np.degrees(np.abs(np.angle(Lc))), np.inf)
     pm = np.min(pm_all, axis=1, initial=np.inf)
     ms = np.where(stable, ms, np.inf)
-    return LoopFigures(ms=ms, gm=np.where(stable, gm, 0.0), pm_deg=np.where(stable, pm, 0.0),
-                       stable=stable)
+    return ms, np.where(stable, gm, 0.0), np.where(stable, pm, 0.0), stable
 
 
 def load_iae(mset: ModelSet, K: float, Ti: float, Td: float = 0.0,
@@ -252,13 +288,18 @@ def load_iae(mset: ModelSet, K: float, Ti: float, Td: float = 0.0,
     T = float(horizon)
     wk = 2.0 * math.pi * np.arange(points // 2 + 1) / T
     wk[0] = 1.0  # replaced below: Y(0) = 1/k_i (integral action)
-    P = mset.response(wk, harmonic_delays(mset.L, 2.0 * math.pi / T, wk.size))
     C = controller(wk, K, Ti, Td)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        Y = P / (1.0 + C[None, :] * P) / (1j * wk[None, :])
-    Y[:, 0] = Ti / K if K != 0 else np.inf
-    y = np.fft.irfft(Y, n=points, axis=1) * (points / T)
-    return np.asarray(np.sum(np.abs(y), axis=1) * (T / points))
+    iae = np.empty(mset.size)
+    pows = mset.powers(wk)
+    for sl in row_blocks(mset.size, wk.size):  # the members block by block (speed)
+        P = mset.block_response(sl, wk, pows, harmonic_delays(mset.L[sl], 2.0 * math.pi / T,
+                                                              wk.size))
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            Y = P / (1.0 + C[None, :] * P) / (1j * wk[None, :])
+        Y[:, 0] = Ti / K if K != 0 else np.inf
+        y = np.fft.irfft(Y, n=points, axis=1) * (points / T)
+        iae[sl] = np.sum(np.abs(y), axis=1) * (T / points)
+    return iae
 
 
 def _ki_bound(alpha: np.ndarray, beta: np.ndarray, radius: float) -> np.ndarray:
@@ -405,7 +446,7 @@ def tuning_certainty(nominal: Model, unc: Uncertainty | None, pi: dict[str, Any]
                   nominal=nominal)
 
 
-__all__ = ["THRESHOLD_MS", "GRID", "IAE_POINTS", "SET_SCALE", "SET_SCALE_DEFAULT", "METHOD",
-           "set_scale", "ModelSet", "model_set", "controller", "frequency_grid",
-           "LoopFigures", "loop_figures", "harmonic_delays", "load_iae", "robust_pi", "assess",
-           "tuning_certainty"]
+__all__ = ["THRESHOLD_MS", "GRID", "IAE_POINTS", "BLOCK", "SET_SCALE", "SET_SCALE_DEFAULT",
+           "METHOD", "set_scale", "ModelSet", "model_set", "row_blocks", "controller",
+           "frequency_grid", "LoopFigures", "loop_figures", "harmonic_delays", "load_iae",
+           "robust_pi", "assess", "tuning_certainty"]

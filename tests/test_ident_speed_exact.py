@@ -196,10 +196,31 @@ def _chordal_nugap_plain(m1: Model, m2: Model) -> tuple[float, float]:
     (Model((1e-4,), (1.0, 0.02, 1e-4), 5.0, "sotd"), Model((2.0,), (1.0, 0.0), 0.5, "fotd")),
     (Model((1.0,), (1.0, 1.0), 0.0, "fotd"), Model((1.0,), (1.0, 1.0), 40.0, "fotd")),
 ])
-def test_chordal_nugap_reuses_the_log_grid_bit_for_bit(m1, m2):
+def test_chordal_nugap_matches_scalar_searches_on_the_whole_grid(m1, m2):
+    """The log grid reused, the peaks refined together by zooming: the plain form's sup
+    (every grid point afresh, scipy's bounded scalar search per peak) to rounding, never
+    below it by more than that (each value is kappa at a frequency of the bracket)."""
     from identification import metrics
 
-    assert metrics.chordal_nugap(m1, m2) == _chordal_nugap_plain(m1, m2)
+    k, w = metrics.chordal_nugap(m1, m2)
+    k_plain, w_plain = _chordal_nugap_plain(m1, m2)
+    assert k == pytest.approx(k_plain, rel=0, abs=1e-12)
+    assert k >= k_plain - 1e-15
+    assert w == pytest.approx(w_plain, rel=1e-6, abs=1e-12)
+
+
+def test_refined_peak_is_the_bracket_maximum():
+    """A bracket holding one smooth maximum: the zoom lands on it to far below the grid."""
+    from identification import metrics
+
+    m1 = Model((1.0,), (1.0, 0.1), 2.0, "fotd")
+    m2 = Model((0.04,), (1.0, 0.3, 0.04), 1.0, "sotd")
+    w = np.geomspace(1e-3, 1e2, 200001)
+    k = metrics.chordal(m1.freqresp(w), m2.freqresp(w))
+    i = int(np.argmax(k))
+    kz, wz = metrics.refine_peaks(m1, m2, np.array([w[i] * 0.98]), np.array([w[i] * 1.02]))
+    assert kz[0] >= k[i] - 1e-15
+    assert abs(wz[0] - w[i]) <= 2 * (w[i + 1] - w[i])
 
 
 def _levenberg_marquardt_arrays(res, x0, lb, ub, max_eval, xtol=1e-8):
