@@ -76,34 +76,37 @@ def reduce_to_fotd(best: Model, starts: list[tuple[float, float, float]],
     c_ri = np.stack((-Pr, Pi))  # K cos(wL) - Pr ..., K sin(wL) + Pi ...
     pw_ri = np.stack((Piw, Prw))  # ... + T w Pi, ... + T w Pr
     D = np.empty((2, GRID))
+    D0, D1 = D  # the rows as views, made once
     tmp2 = np.empty((2, GRID))
     wL = np.empty(GRID)
     den = np.empty(GRID)
     out = np.empty(GRID)
+    mul, add, div, cos, sin = np.multiply, np.add, np.divide, np.cos, np.sin
 
     def kappa2(x: Vec) -> np.ndarray:
         """kappa^2 on the grid in real arithmetic (speed): with F = K e^{-jwL} /
         (1 + jwT) and Q = P (1 + jwT), |F - P|^2 = |K e^{-jwL} - Q|^2 / (1 + w^2 T^2) and
         1 + |F|^2 = (1 + w^2 T^2 + K^2) / (1 + w^2 T^2), so
         kappa^2 = |K e^{-jwL} - Q|^2 / ((1 + w^2 T^2 + K^2) (1 + |P|^2)):
-        one cos and one sin of w L, no complex arithmetic, few array operations.  The
-        returned array is overwritten by the next call."""
+        one cos and one sin of w L, no complex arithmetic, few array operations, each
+        into a buffer given as the positional ``out`` (speed: the call costs more than the
+        arithmetic on 400 points).  The returned array is overwritten by the next call."""
         K, T, L = params(x)
-        np.multiply(w, L, out=wL)
-        np.cos(wL, out=D[0])
-        np.sin(wL, out=D[1])
-        np.multiply(D, K, out=D)
-        np.add(D, c_ri, out=D)
-        np.multiply(pw_ri, T, out=tmp2)
+        mul(w, L, wL)
+        cos(wL, D0)
+        sin(wL, D1)
+        mul(D, K, D)
+        add(D, c_ri, D)
+        mul(pw_ri, T, tmp2)
         # K cos(wL) - Re Q, K sin(wL) + Im Q (Re Q = Pr - T w Pi, Im Q = Pi + T w Pr; the
         # sign of the imaginary part squares away)
-        np.add(D, tmp2, out=D)
-        np.multiply(D, D, out=D)
-        np.add(D[0], D[1], out=out)
-        np.multiply(w2, T * T, out=den)
-        np.add(den, 1.0 + K * K, out=den)
-        np.divide(out, den, out=out)
-        np.multiply(out, inv_nP2, out=out)
+        add(D, tmp2, D)
+        mul(D, D, D)
+        add(D0, D1, out)
+        mul(w2, T * T, den)
+        add(den, 1.0 + K * K, den)
+        div(out, den, out)
+        mul(out, inv_nP2, out)
         return out
 
     def soft(x: Vec) -> float:

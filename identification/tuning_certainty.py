@@ -250,7 +250,7 @@ def _loop_figures(P: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, ...]:
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         ms = np.max(1.0 / np.abs(1.0 + Lw), axis=1)
     re, up = _axis_crossings(Lw)
-    left = np.nan_to_num(re, nan=0.0) < -1.0
+    left = re < -1.0  # False where there is no crossing (NaN)
     n_cw = 2 * np.sum(np.where(left, up, 0), axis=1)
     start_above = (Lw[:, 0].real < -1.0) & (Lw[:, 0].imag > 0)
     n_cw = n_cw + 2 * start_above.astype(int)
