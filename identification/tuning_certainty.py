@@ -114,13 +114,22 @@ class ModelSet:
         s = 1j * np.asarray(w, dtype=float)[None, :]
         return [s**k for k in range(self.a.shape[1] + 1)]
 
-    def block_response(self, sl: slice, w: np.ndarray, pows: list[np.ndarray],
-                       delay: np.ndarray | None) -> np.ndarray:
-        """:meth:`response` of the members ``sl`` (``pows``: :meth:`powers` of ``w``)."""
-        a, b = self.a[sl], self.b[sl]
+    def block_polynomials(self, sl: slice,
+                          pows: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """(numerators, denominators) of the members ``sl`` at the frequencies of ``pows``
+        (:meth:`powers`).  The coefficients are made complex first (a few numbers):
+        multiplying real by complex arrays would cast the real operand element by element
+        of the product, through buffers (speed; the same numbers)."""
+        a, b = self.a[sl].astype(complex), self.b[sl].astype(complex)
         n, nb = a.shape[1], b.shape[1]
         den = pows[n] + sum(a[:, i, None] * pows[n - 1 - i] for i in range(n))
         num = sum(b[:, i, None] * pows[nb - 1 - i] for i in range(nb))
+        return np.asarray(num), np.asarray(den)
+
+    def block_response(self, sl: slice, w: np.ndarray, pows: list[np.ndarray],
+                       delay: np.ndarray | None) -> np.ndarray:
+        """:meth:`response` of the members ``sl`` (``pows``: :meth:`powers` of ``w``)."""
+        num, den = self.block_polynomials(sl, pows)
         if delay is None:
             delay = np.exp(-(1j * w[None, :]) * self.L[sl, None])
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -259,14 +268,16 @@ def _loop_figures(P: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, ...]:
     with np.errstate(divide="ignore", invalid="ignore"):
         gm_all = np.where(np.isfinite(re) & (re < 0), -1.0 / re, np.inf)
     gm = np.min(gm_all, axis=1, initial=np.inf)
-    # phase margin: at each crossing of |L| = 1, the angle between L and -1
+    # phase margin: at each crossing of |L| = 1, the angle between L and -1 (computed at
+    # the crossings only: a few per row, not the whole grid; speed, the same numbers)
     m0, m1 = mag[:, :-1], mag[:, 1:]
-    crossover = (m0 - 1.0) * (m1 - 1.0) <= 0
+    row, col = np.nonzero((m0 - 1.0) * (m1 - 1.0) <= 0)
+    a0, a1 = m0[row, col], m1[row, col]
     with np.errstate(divide="ignore", invalid="ignore"):
-        f = np.where(crossover, (1.0 - m0) / (m1 - m0), 0.0)
-    Lc = Lw[:, :-1] + np.nan_to_num(f) * (Lw[:, 1:] - Lw[:, :-1])
-    pm_all = np.where(crossover, 180.0 - np.degrees(np.abs(np.angle(Lc))), np.inf)
-    pm = np.min(pm_all, axis=1, initial=np.inf)
+        f = (1.0 - a0) / (a1 - a0)
+    Lc = Lw[row, col] + np.nan_to_num(f) * (Lw[row, col + 1] - Lw[row, col])
+    pm = np.full(Lw.shape[0], np.inf)
+    np.minimum.at(pm, row, 180.0 - np.degrees(np.abs(np.angle(Lc))))
     ms = np.where(stable, ms, np.inf)
     return ms, np.where(stable, gm, 0.0), np.where(stable, pm, 0.0), stable
 
@@ -291,11 +302,18 @@ def load_iae(mset: ModelSet, K: float, Ti: float, Td: float = 0.0,
     C = controller(wk, K, Ti, Td)
     iae = np.empty(mset.size)
     pows = mset.powers(wk)
+    jw = 1j * wk[None, :]
     for sl in row_blocks(mset.size, wk.size):  # the members block by block (speed)
-        P = mset.block_response(sl, wk, pows, harmonic_delays(mset.L[sl], 2.0 * math.pi / T,
-                                                              wk.size))
+        num, den = mset.block_polynomials(sl, pows)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            Y = P / (1.0 + C[None, :] * P) / (1j * wk[None, :])
+            # P / (1 + C P) / (jw) with P = N e^{-jwL} / D, as G / ((D + C G) jw),
+            # G = N e^{-jwL}: one complex division instead of three (speed; equal to
+            # rounding)
+            G = num * harmonic_delays(mset.L[sl], 2.0 * math.pi / T, wk.size)
+            Z = C[None, :] * G
+            Z += den
+            Z *= jw
+            Y = G / Z
         Y[:, 0] = Ti / K if K != 0 else np.inf
         y = np.fft.irfft(Y, n=points, axis=1) * (points / T)
         iae[sl] = np.sum(np.abs(y), axis=1) * (T / points)
