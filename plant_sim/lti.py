@@ -116,11 +116,25 @@ def phase(num: Sequence[float], den: Sequence[float], delay: float,
           w: float | np.ndarray) -> float | np.ndarray:
     """Unwrapped phase of P(jω) in rad, ω > 0: continuous, starting in (−π, π] (a
     negative leading numerator coefficient adds −π)."""
+    return _phase_at(_phase_parts(num, den), delay, w)
+
+
+def _phase_parts(num: Sequence[float],
+                 den: Sequence[float]) -> tuple[np.ndarray, np.ndarray, float]:
+    """(zeros, poles, base phase) of num/den: what :func:`phase` needs at any frequency,
+    found once per model (a root finding each; :func:`ultimate` asks for the phase at
+    every step of its search)."""
     n = np.trim_zeros(np.asarray(num, dtype=float), "f")
     d = np.trim_zeros(np.asarray(den, dtype=float), "f")
     zeros = np.roots(n) if n.size > 1 else np.zeros(0)
     poles = np.roots(d) if d.size > 1 else np.zeros(0)
-    base = 0.0 if n[0] / d[0] > 0 else -math.pi
+    return zeros, poles, 0.0 if n[0] / d[0] > 0 else -math.pi
+
+
+def _phase_at(parts: tuple[np.ndarray, np.ndarray, float], delay: float,
+              w: float | np.ndarray) -> float | np.ndarray:
+    """:func:`phase` from :func:`_phase_parts`."""
+    zeros, poles, base = parts
     wa = np.asarray(w, dtype=float)
     val = base + _continuous_arg_vec(zeros, wa) - _continuous_arg_vec(poles, wa) - wa * delay
     return float(val) if wa.ndim == 0 else val
@@ -136,17 +150,15 @@ def ultimate(num: Sequence[float], den: Sequence[float],
     d = [float(c) for c in den]
     if static_gain(n, d) < 0:
         n = [-c for c in n]
-    nz = np.trim_zeros(np.asarray(n), "f")
-    dz = np.trim_zeros(np.asarray(d), "f")
-    roots = np.concatenate([np.roots(nz) if nz.size > 1 else np.zeros(0),
-                            np.roots(dz) if dz.size > 1 else np.zeros(0)])
+    parts = _phase_parts(n, d)  # the roots, once for the grid and every search step
+    roots = np.concatenate(parts[:2])
     mags = [abs(r) for r in roots if abs(r) > 0]
     scales = mags + ([1.0 / delay] if delay > 0 else [])
     if not scales:
         return (math.inf, math.inf)
     lo, hi = min(scales) * 1e-4, max(scales) * 1e4
     ws = np.geomspace(lo, hi, int(40 * math.log10(hi / lo)) + 2)
-    f = np.asarray(phase(n, d, delay, ws)) + math.pi
+    f = np.asarray(_phase_at(parts, delay, ws)) + math.pi
     idx = np.flatnonzero((f[:-1] > 0.0) & (f[1:] <= 0.0))
     if not idx.size:
         return (math.inf, math.inf)
@@ -156,8 +168,8 @@ def ultimate(num: Sequence[float], den: Sequence[float],
     else:
         from scipy.optimize import brentq
 
-        wu = brentq(lambda x: float(phase(n, d, delay, x)) + math.pi, ws[i], ws[i + 1],
-                    xtol=1e-14 * ws[i + 1], rtol=1e-15)
+        wu = brentq(lambda x: float(_phase_at(parts, delay, x)) + math.pi, ws[i],
+                    ws[i + 1], xtol=1e-14 * ws[i + 1], rtol=1e-15)
     return (1.0 / abs(complex(freqresp(n, d, delay, wu))), float(wu))
 
 
