@@ -150,12 +150,15 @@ def ultimate(num: Sequence[float], den: Sequence[float],
     d = [float(c) for c in den]
     if static_gain(n, d) < 0:
         n = [-c for c in n]
-    parts = _phase_parts(n, d)  # the roots, once for the grid and every search step
-    roots = np.concatenate(parts[:2])
+    nz = np.trim_zeros(np.asarray(n), "f")
+    dz = np.trim_zeros(np.asarray(d), "f")
+    roots = np.concatenate([np.roots(nz) if nz.size > 1 else np.zeros(0),
+                            np.roots(dz) if dz.size > 1 else np.zeros(0)])
     mags = [abs(r) for r in roots if abs(r) > 0]
     scales = mags + ([1.0 / delay] if delay > 0 else [])
     if not scales:
         return (math.inf, math.inf)
+    parts = _phase_parts(n, d)  # once for the grid and every step of the search
     lo, hi = min(scales) * 1e-4, max(scales) * 1e4
     ws = np.geomspace(lo, hi, int(40 * math.log10(hi / lo)) + 2)
     f = np.asarray(_phase_at(parts, delay, ws)) + math.pi
