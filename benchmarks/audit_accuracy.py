@@ -32,7 +32,7 @@ from identification.audit.simulate import LABELS, make_case, simulate_loop
 from identification.audit.verdict import audit_loop
 from identification.tuning import sensitivity_peak
 
-BASES = {"tune": 1000, "tune2": 2000, "tune3": 3000, "test0": 5000, "test": 8000,
+BASES = {"tune": 1000, "tune2": 2000, "tune3": 3000, "tune4": 4000, "test0": 5000, "test": 8000,
          "test2": 9000, "test3": 10000, "test4": 11000, "test5": 12000, "test6": 13000}
 
 

@@ -212,3 +212,32 @@ def test_an_irregular_sticky_valve_cycle_with_many_half_cycles_is_stiction():
     osc, shp = res["indices"]["oscillation"], res["indices"]["shape"]
     assert 0.65 < osc["regularity"] < 0.8 and shp["half_cycles"] >= 16
     assert res["verdict"] == "stiction", res["reason"]
+
+
+def test_stickband_counts_the_cv_travelling_while_the_pv_stands_still():
+    rng = np.random.default_rng(3)
+    n = 20000
+    t = np.arange(n, dtype=float)
+    ramp = 50 + 3 * np.abs(((t / 1500) % 2) - 1)  # the CV ramps to and fro
+    still = 50 + 0.05 * rng.standard_normal(n)  # the PV does not follow
+    moving = 50 + 2 * (ramp - 50) + 0.05 * rng.standard_normal(n)  # the PV follows
+    stuck = ix.stickband(ramp, still, 0.05, 1.0, 60)["share"]
+    linear = ix.stickband(ramp, moving, 0.05, 1.0, 60)["share"]
+    assert stuck > 0.8 and linear < 0.05
+
+
+def test_an_irregular_sticky_cycle_is_stiction_by_the_stickband():
+    # a sticky valve under loads and noise whose cycle the oscillation tests miss
+    case = make_case("stiction", 2003)
+    res = _audit(case)
+    assert res["verdict"] == "stiction", res["reason"]
+    assert "PV-OP plot" in res["reason"]
+    assert res["indices"]["stickband"]["share"] > 0.08
+    assert res["suggested"]["action"].startswith("service the valve")
+
+
+@pytest.mark.parametrize("seed", [1014, 2025, 3004])
+def test_good_loops_stay_below_the_stickband_threshold(seed):
+    rec = simulate_loop(make_case("ok", seed))
+    res = audit_loop(rec["t"], rec["sp"], rec["pv"], rec["cv"])
+    assert res["indices"]["stickband"]["share"] < 0.06

@@ -18,6 +18,8 @@ return plain floats or small dicts, JSON-ready. See docs/AUDIT.md for the engine
   triangle and by a sine.
 - :func:`idle_index`: Hägglund's (1999) idle index from the signs of the filtered CV and
   PV increments where they move.
+- :func:`stickband`: the share of the record where the CV travels while the PV stands
+  still, the flat stretches of Choudhury et al.'s PV-OP plot (the valve's stickband).
 - :func:`harris_index`: the Harris (1989) minimum-variance index from an AR model of the
   error and the loop's delay in samples.
 - :func:`fit_pi`: the PI ``u = K (e + (1/Ti) ∫e dt) + u0`` regressed on the record (the
@@ -354,6 +356,33 @@ def idle_index(cv: np.ndarray, pv: np.ndarray, sigma: float, scale_samples: floa
     return {"idle": (pos - neg) / (pos + neg), "active_share": (pos + neg) / dy.size}
 
 
+def stickband(cv: np.ndarray, pv: np.ndarray, sigma: float, K: float,
+              scale_samples: float, cv_factor: float = 4.0, pv_factor: float = 2.0
+              ) -> dict[str, float]:
+    """The share of the record where the CV travels and the PV stands still: the flat
+    stretches of the PV-OP plot (Choudhury, Shah & Thornhill 2008: a sticky valve's
+    cycle in that plot has horizontal segments, the controller output crossing the
+    stickband while the valve, and so the PV, does not move). CV and PV are low-passed
+    and differenced over ``scale_samples`` (about Ti); a stretch counts where the CV's
+    increment exceeds ``cv_factor`` times and the PV's stays within ``pv_factor`` times
+    what the measurement noise alone gives them (the CV's noise is K times the PV's,
+    the P action's). Through an ideal valve the CV moves the PV within about Ti, or
+    answers a load that moves it: both move together; a stuck valve's integral ramp is
+    the CV moving alone."""
+    m = max(2, int(round(scale_samples)))
+    if pv.size <= m:
+        return {"share": 0.0}
+    dy = lowpass(pv, m)
+    du = lowpass(cv, m)
+    dy = dy[m:] - dy[:-m]
+    du = du[m:] - du[:-m]
+    a = np.exp(-1.0 / m)
+    y_noise = sigma * np.sqrt(2 * (1 - a) / (1 + a))
+    u_noise = abs(K) * y_noise
+    flat = (np.abs(du) > cv_factor * u_noise) & (np.abs(dy) < pv_factor * y_noise)
+    return {"share": float(np.mean(flat))}
+
+
 def harris_index(e: np.ndarray, delay_samples: int, order: int = 25,
                  max_samples: int = 20000) -> float:
     """η = σ²_mv / σ²_e from an AR(``order``) model of the error (Yule-Walker, Levinson:
@@ -420,4 +449,4 @@ def fit_pi(e: np.ndarray, cv: np.ndarray, h: float, usable: np.ndarray) -> dict[
 
 __all__ = ["noise_sigma", "runs", "saturation", "autocorrelation", "crosscorrelation",
            "oscillation", "bandpass", "horch", "distortion", "shape", "cv_shape", "lowpass",
-           "idle_index", "harris_index", "delay_estimate", "fit_pi"]
+           "idle_index", "stickband", "harris_index", "delay_estimate", "fit_pi"]

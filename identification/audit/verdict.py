@@ -49,7 +49,11 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
    ``sluggish`` when AMIGO's integral gain on them is more than
    ``ki_sluggish_routine`` times the one in use (both where the models agree on it) or
    the error's correlation time exceeds ``half_time_residence`` times T + L, else
-   ``ok`` where the models agree on the integral gain.
+   ``ok`` where the models agree on the integral gain;
+8. a loop found ``ok`` is ``stiction`` when its CV travels (more than four times its
+   noise over Ti) while the PV stands still (within twice its noise) for more than
+   ``stickband_share`` of the record: the flat stretches of Choudhury's PV-OP plot, a
+   sticky valve's cycle too irregular or noisy for 3. (:func:`indices.stickband`).
 """
 
 from __future__ import annotations
@@ -95,6 +99,7 @@ class Thresholds:
     ki_sluggish: float = 3.0
     ki_sluggish_routine: float = 3.5
     half_time_residence: float = 2.5
+    stickband_share: float = 0.08
 
 
 DEFAULT = Thresholds()
@@ -176,9 +181,8 @@ def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
         if "confirmation" in cl:
             result["model"]["confirmation"] = cl["confirmation"]
     verdict, reason = _decide(indices, osc, shp, sat, cl, kc, ti, th)
-    if verdict in ("ok", "sluggish") and result["model"] is None:
-        verdict, reason = _by_load_responses(pv, cv, e, h, kc, ti, sigma, indices,
-                                             th) or (verdict, reason)
+    verdict, reason = _second_look(verdict, reason, result["model"] is None,
+                                   (pv, cv, e), h, kc, ti, sigma, indices, th)
     result["suggested"] = _suggestion(verdict, cl, osc, sat)
     return _done(result, verdict, reason, result["suggested"])
 
@@ -355,6 +359,36 @@ def _routine_verdict(routine: dict[str, Any] | None, half_time: float, kc: float
     return "ok", (f"the process identified from {n} load responses finds the PI in use "
                   f"fine: M_s {ms:.2f}, AMIGO's integral gain {ratio:.1f} times it, the "
                   f"error correlated for {half_time / tar:.1f} times T + L")
+
+
+def _second_look(verdict: str, reason: str, no_model: bool,
+                 signals: tuple[np.ndarray, np.ndarray, np.ndarray], h: float, kc: float,
+                 ti: float, sigma: float, indices: dict[str, Any], th: Thresholds
+                 ) -> tuple[str, str]:
+    """Steps 7 and 8 of the module doc: a loop without a model found ok or sluggish is
+    judged again on its load responses; a loop then found ok, on its stickband."""
+    pv, cv, e = signals
+    if verdict in ("ok", "sluggish") and no_model:
+        verdict, reason = _by_load_responses(pv, cv, e, h, kc, ti, sigma, indices,
+                                             th) or (verdict, reason)
+    indices["stickband"] = ix.stickband(cv, pv, sigma, kc, ti / (h or 1.0))
+    if verdict == "ok":
+        verdict, reason = _stuck_valve(indices["stickband"], th) or (verdict, reason)
+    return verdict, reason
+
+
+def _stuck_valve(band: dict[str, float], th: Thresholds) -> tuple[str, str] | None:
+    """stiction for a loop otherwise ok whose CV travels while the PV stands still
+    (:func:`indices.stickband`) for more than ``stickband_share`` of the record: the
+    flat stretches of a sticky valve's PV-OP plot, which remain where its cycle is too
+    irregular or too noisy for the oscillation tests. A loop with an ideal valve
+    moves its PV with its CV, or moves its CV to answer a load that moves the PV."""
+    share = band["share"]
+    if share <= th.stickband_share:
+        return None
+    return "stiction", (f"the CV travels while the PV stands still {100 * share:.0f} % of "
+                        f"the time (> {100 * th.stickband_share:.0f} %): the valve sticks "
+                        "and slips (the flat stretches of the PV-OP plot)")
 
 
 def _damping(strength: float) -> float:
