@@ -241,3 +241,22 @@ def test_good_loops_stay_below_the_stickband_threshold(seed):
     rec = simulate_loop(make_case("ok", seed))
     res = audit_loop(rec["t"], rec["sp"], rec["pv"], rec["cv"])
     assert res["indices"]["stickband"]["share"] < 0.06
+
+
+@pytest.mark.parametrize("seed", [2003, 2028])
+def test_a_sluggish_loop_busy_with_its_loads_is_sluggish(seed):
+    # no setpoint step, and load responses whose models find the PI fine or disagree
+    case = make_case("sluggish", seed)
+    assert not case.sp_steps
+    res = _audit(case)
+    assert res["verdict"] == "sluggish", res["reason"]
+    assert "still moving" in res["reason"]
+    assert res["indices"]["idle"]["active_share"] > 0.7
+
+
+@pytest.mark.parametrize("seed", [1014, 2028, 3004])
+def test_good_loops_rest_between_their_loads(seed):
+    rec = simulate_loop(make_case("ok", seed))
+    res = audit_loop(rec["t"], rec["sp"], rec["pv"], rec["cv"])
+    assert res["verdict"] == "ok", res["reason"]
+    assert res["indices"]["idle"]["active_share"] < 0.6

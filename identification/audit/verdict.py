@@ -53,7 +53,11 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
 8. a loop found ``ok`` is ``stiction`` when its CV travels (more than four times its
    noise over Ti) while the PV stands still (within twice its noise) for more than
    ``stickband_share`` of the record: the flat stretches of Choudhury's PV-OP plot, a
-   sticky valve's cycle too irregular or noisy for 3. (:func:`indices.stickband`).
+   sticky valve's cycle too irregular or noisy for 3. (:func:`indices.stickband`);
+9. a loop still ``ok`` is ``sluggish`` when its CV and PV both move (beyond their noise,
+   over Ti) for more than ``busy_sluggish`` of the record (the activity counted by
+   Hägglund's idle index, :func:`indices.idle_index`): it is still recovering from one
+   load when the next comes.
 """
 
 from __future__ import annotations
@@ -100,6 +104,7 @@ class Thresholds:
     ki_sluggish_routine: float = 3.5
     half_time_residence: float = 2.5
     stickband_share: float = 0.08
+    busy_sluggish: float = 0.7
 
 
 DEFAULT = Thresholds()
@@ -365,16 +370,34 @@ def _second_look(verdict: str, reason: str, no_model: bool,
                  signals: tuple[np.ndarray, np.ndarray, np.ndarray], h: float, kc: float,
                  ti: float, sigma: float, indices: dict[str, Any], th: Thresholds
                  ) -> tuple[str, str]:
-    """Steps 7 and 8 of the module doc: a loop without a model found ok or sluggish is
-    judged again on its load responses; a loop then found ok, on its stickband."""
+    """Steps 7 to 9 of the module doc: a loop without a model found ok or sluggish is
+    judged again on its load responses; a loop then found ok, on its stickband and its
+    activity."""
     pv, cv, e = signals
     if verdict in ("ok", "sluggish") and no_model:
         verdict, reason = _by_load_responses(pv, cv, e, h, kc, ti, sigma, indices,
                                              th) or (verdict, reason)
     indices["stickband"] = ix.stickband(cv, pv, sigma, kc, ti / (h or 1.0))
+    indices["idle"] = ix.idle_index(cv, pv, sigma, ti / (h or 1.0))
     if verdict == "ok":
-        verdict, reason = _stuck_valve(indices["stickband"], th) or (verdict, reason)
+        verdict, reason = (_stuck_valve(indices["stickband"], th)
+                           or _busy(indices["idle"], th) or (verdict, reason))
     return verdict, reason
+
+
+def _busy(idle: dict[str, float], th: Thresholds) -> tuple[str, str] | None:
+    """sluggish for a loop otherwise ok whose CV and PV both move (beyond their noise,
+    over Ti: the activity Hägglund's idle index counts, :func:`indices.idle_index`)
+    for more than ``busy_sluggish`` of the record: the loop is still recovering from
+    one load when the next comes. A well-tuned loop removes a load within a few
+    residence times and then rests; a sluggish one takes many of them, whatever the
+    load responses' models (fitted on the first part of the response) say."""
+    share = idle["active_share"]
+    if share <= th.busy_sluggish:
+        return None
+    return "sluggish", (f"CV and PV both still moving {100 * share:.0f} % of the time "
+                        f"(> {100 * th.busy_sluggish:.0f} %): the loop recovers from its "
+                        "loads slowly")
 
 
 def _stuck_valve(band: dict[str, float], th: Thresholds) -> tuple[str, str] | None:
