@@ -260,3 +260,21 @@ def test_good_loops_rest_between_their_loads(seed):
     res = audit_loop(rec["t"], rec["sp"], rec["pv"], rec["cv"])
     assert res["verdict"] == "ok", res["reason"]
     assert res["indices"]["idle"]["active_share"] < 0.6
+
+
+def test_a_long_correlation_time_in_ti_alone_does_not_make_a_good_loop_sluggish():
+    # a good PI on a lag-dominant process: the error stays correlated for > 2.2 Ti, but
+    # the loop is quiet between its loads and its CV does not creep
+    rec = simulate_loop(make_case("ok", 2018))
+    res = audit_loop(rec["t"], rec["sp"], rec["pv"], rec["cv"])
+    ind = res["indices"]
+    assert ind["oscillation"]["half_time"] > 2.2 * ind["controller"]["Ti"]
+    assert ind["idle"]["active_share"] < 0.3 and ind["stickband"]["share"] < 0.08
+    assert res["verdict"] == "ok", res["reason"]
+
+
+def test_a_sluggish_loop_creeping_back_is_sluggish_by_its_correlation_time():
+    case = make_case("sluggish", 3007)
+    res = _audit(case)
+    assert res["verdict"] == "sluggish", res["reason"]
+    assert res["indices"]["idle"]["active_share"] >= 0.3

@@ -38,7 +38,9 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
    ``ki_sluggish`` times the one in use (a PI with more integral gain than the one in
    use asks for a loop faster than the record shows, and is kept only where the load
    responses confirm it: :func:`_confirm_faster`), the error's correlation time (ACF
-   down to 0.5) exceeds ``half_time_ti`` Ti, or - with the delay of the identified
+   down to 0.5) exceeds ``half_time_ti`` Ti where the record shows the slow recovery
+   (CV and PV both moving at least ``creep_active`` of the time, or the stickband
+   share above ``stickband_share``), or - with the delay of the identified
    models - the Harris index is below ``harris_sluggish`` (the error is predictable far
    beyond the delay: a faster loop would remove it);
 6. ``ok``;
@@ -50,14 +52,14 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
    ``ki_sluggish_routine`` times the one in use (both where the models agree on it) or
    the error's correlation time exceeds ``half_time_residence`` times T + L, else
    ``ok`` where the models agree on the integral gain;
-8. a loop found ``ok`` is ``stiction`` when its CV travels (more than four times its
-   noise over Ti) while the PV stands still (within twice its noise) for more than
-   ``stickband_share`` of the record: the flat stretches of Choudhury's PV-OP plot, a
-   sticky valve's cycle too irregular or noisy for 3. (:func:`indices.stickband`);
-9. a loop still ``ok`` is ``sluggish`` when its CV and PV both move (beyond their noise,
+8. a loop still ``ok`` is ``sluggish`` when its CV and PV both move (beyond their noise,
    over Ti) for more than ``busy_sluggish`` of the record (the activity counted by
    Hägglund's idle index, :func:`indices.idle_index`): it is still recovering from one
-   load when the next comes.
+   load when the next comes;
+9. a loop still ``ok`` is ``stiction`` when its CV travels (more than four times its
+   noise over Ti) while the PV stands still (within twice its noise) for more than
+   ``stickband_share`` of the record: the flat stretches of Choudhury's PV-OP plot, a
+   sticky valve's cycle too irregular or noisy for 3. (:func:`indices.stickband`).
 """
 
 from __future__ import annotations
@@ -105,6 +107,7 @@ class Thresholds:
     half_time_residence: float = 2.5
     stickband_share: float = 0.08
     busy_sluggish: float = 0.7
+    creep_active: float = 0.3
 
 
 DEFAULT = Thresholds()
@@ -175,6 +178,8 @@ def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
     cv_noise = abs(kc) * sigma + 1e-12
     excitation = float((np.percentile(lp, 99) - np.percentile(lp, 1)) / cv_noise)
     indices["excitation"] = excitation
+    indices["stickband"] = ix.stickband(cv, pv, sigma, kc, ti / (h or 1.0))
+    indices["idle"] = ix.idle_index(cv, pv, sigma, ti / (h or 1.0))
     cl = identify_closed_loop(sp, pv, cv, h, kc, ti, sigma, usable)
     if cl and cl.get("suggested"):
         _confirm_faster(cl, pv, cv, e, h, kc, ti, sigma)
@@ -308,7 +313,7 @@ def _sluggish(ind: dict[str, Any], cl: dict[str, Any] | None, kc: float, ti: flo
                 f"{(sug['K'] / sug['Ti']) / (kc / ti):.1f} times below what the "
                 "identified model allows")
     half = ind["oscillation"]["half_time"] / ti
-    if half > th.half_time_ti:
+    if half > th.half_time_ti and _creeping(ind, th):
         return (f"the error stays correlated for {half:.1f} Ti (its "
                 f"autocorrelation falls to 0.5 after "
                 f"{ind['oscillation']['half_time']:.0f} s, > {th.half_time_ti:g} "
@@ -319,6 +324,17 @@ def _sluggish(ind: dict[str, Any], cl: dict[str, Any] | None, kc: float, ti: flo
                 f"stays predictable long after the delay "
                 f"({ind['delay_samples']} samples)")
     return None
+
+
+def _creeping(ind: dict[str, Any], th: Thresholds) -> bool:
+    """A slow recovery the record shows: CV and PV both moving for at least
+    ``creep_active`` of the record (:func:`indices.idle_index`), or the CV creeping
+    while the PV barely moves for more than ``stickband_share`` of it
+    (:func:`indices.stickband`). A long correlation time of the error in Ti alone is
+    no proof: the Ti of a good PI on a lag-dominant process is short against the
+    process's lag, over which its load responses last."""
+    return bool(ind["idle"]["active_share"] >= th.creep_active
+                or ind["stickband"]["share"] > th.stickband_share)
 
 
 def _by_load_responses(pv: np.ndarray, cv: np.ndarray, e: np.ndarray, h: float, kc: float,
@@ -371,17 +387,15 @@ def _second_look(verdict: str, reason: str, no_model: bool,
                  ti: float, sigma: float, indices: dict[str, Any], th: Thresholds
                  ) -> tuple[str, str]:
     """Steps 7 to 9 of the module doc: a loop without a model found ok or sluggish is
-    judged again on its load responses; a loop then found ok, on its stickband and its
-    activity."""
+    judged again on its load responses; a loop then found ok, on its activity and its
+    stickband."""
     pv, cv, e = signals
     if verdict in ("ok", "sluggish") and no_model:
         verdict, reason = _by_load_responses(pv, cv, e, h, kc, ti, sigma, indices,
                                              th) or (verdict, reason)
-    indices["stickband"] = ix.stickband(cv, pv, sigma, kc, ti / (h or 1.0))
-    indices["idle"] = ix.idle_index(cv, pv, sigma, ti / (h or 1.0))
     if verdict == "ok":
-        verdict, reason = (_stuck_valve(indices["stickband"], th)
-                           or _busy(indices["idle"], th) or (verdict, reason))
+        verdict, reason = (_busy(indices["idle"], th)
+                           or _stuck_valve(indices["stickband"], th) or (verdict, reason))
     return verdict, reason
 
 
