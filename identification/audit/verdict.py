@@ -38,7 +38,9 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
    ``ki_sluggish`` times the one in use (a PI with more integral gain than the one in
    use asks for a loop faster than the record shows, and is kept only where the load
    responses confirm it: :func:`_confirm_faster`), the error's correlation time (ACF
-   down to 0.5) exceeds ``half_time_ti`` Ti, or - with the delay of the identified
+   down to 0.5) exceeds ``half_time_ti`` Ti where the record shows the slow recovery
+   (CV and PV both moving at least ``creep_active`` of the time, or the stickband
+   share above ``stickband_share``), or - with the delay of the identified
    models - the Harris index is below ``harris_sluggish`` (the error is predictable far
    beyond the delay: a faster loop would remove it);
 6. ``ok``;
@@ -49,7 +51,15 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
    ``sluggish`` when AMIGO's integral gain on them is more than
    ``ki_sluggish_routine`` times the one in use (both where the models agree on it) or
    the error's correlation time exceeds ``half_time_residence`` times T + L, else
-   ``ok`` where the models agree on the integral gain.
+   ``ok`` where the models agree on the integral gain;
+8. a loop still ``ok`` is ``sluggish`` when its CV and PV both move (beyond their noise,
+   over Ti) for more than ``busy_sluggish`` of the record (the activity counted by
+   Hägglund's idle index, :func:`indices.idle_index`): it is still recovering from one
+   load when the next comes;
+9. a loop still ``ok`` is ``stiction`` when its CV travels (more than four times its
+   noise over Ti) while the PV stands still (within twice its noise) for more than
+   ``stickband_share`` of the record: the flat stretches of Choudhury's PV-OP plot, a
+   sticky valve's cycle too irregular or noisy for 3. (:func:`indices.stickband`).
 """
 
 from __future__ import annotations
@@ -95,6 +105,9 @@ class Thresholds:
     ki_sluggish: float = 3.0
     ki_sluggish_routine: float = 3.5
     half_time_residence: float = 2.5
+    stickband_share: float = 0.08
+    busy_sluggish: float = 0.7
+    creep_active: float = 0.3
 
 
 DEFAULT = Thresholds()
@@ -165,6 +178,8 @@ def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
     cv_noise = abs(kc) * sigma + 1e-12
     excitation = float((np.percentile(lp, 99) - np.percentile(lp, 1)) / cv_noise)
     indices["excitation"] = excitation
+    indices["stickband"] = ix.stickband(cv, pv, sigma, kc, ti / (h or 1.0))
+    indices["idle"] = ix.idle_index(cv, pv, sigma, ti / (h or 1.0))
     cl = identify_closed_loop(sp, pv, cv, h, kc, ti, sigma, usable)
     if cl and cl.get("suggested"):
         _confirm_faster(cl, pv, cv, e, h, kc, ti, sigma)
@@ -176,9 +191,8 @@ def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
         if "confirmation" in cl:
             result["model"]["confirmation"] = cl["confirmation"]
     verdict, reason = _decide(indices, osc, shp, sat, cl, kc, ti, th)
-    if verdict in ("ok", "sluggish") and result["model"] is None:
-        verdict, reason = _by_load_responses(pv, cv, e, h, kc, ti, sigma, indices,
-                                             th) or (verdict, reason)
+    verdict, reason = _second_look(verdict, reason, result["model"] is None,
+                                   (pv, cv, e), h, kc, ti, sigma, indices, th)
     result["suggested"] = _suggestion(verdict, cl, osc, sat)
     return _done(result, verdict, reason, result["suggested"])
 
@@ -299,7 +313,7 @@ def _sluggish(ind: dict[str, Any], cl: dict[str, Any] | None, kc: float, ti: flo
                 f"{(sug['K'] / sug['Ti']) / (kc / ti):.1f} times below what the "
                 "identified model allows")
     half = ind["oscillation"]["half_time"] / ti
-    if half > th.half_time_ti:
+    if half > th.half_time_ti and _creeping(ind, th):
         return (f"the error stays correlated for {half:.1f} Ti (its "
                 f"autocorrelation falls to 0.5 after "
                 f"{ind['oscillation']['half_time']:.0f} s, > {th.half_time_ti:g} "
@@ -310,6 +324,17 @@ def _sluggish(ind: dict[str, Any], cl: dict[str, Any] | None, kc: float, ti: flo
                 f"stays predictable long after the delay "
                 f"({ind['delay_samples']} samples)")
     return None
+
+
+def _creeping(ind: dict[str, Any], th: Thresholds) -> bool:
+    """A slow recovery the record shows: CV and PV both moving for at least
+    ``creep_active`` of the record (:func:`indices.idle_index`), or the CV creeping
+    while the PV barely moves for more than ``stickband_share`` of it
+    (:func:`indices.stickband`). A long correlation time of the error in Ti alone is
+    no proof: the Ti of a good PI on a lag-dominant process is short against the
+    process's lag, over which its load responses last."""
+    return bool(ind["idle"]["active_share"] >= th.creep_active
+                or ind["stickband"]["share"] > th.stickband_share)
 
 
 def _by_load_responses(pv: np.ndarray, cv: np.ndarray, e: np.ndarray, h: float, kc: float,
@@ -355,6 +380,52 @@ def _routine_verdict(routine: dict[str, Any] | None, half_time: float, kc: float
     return "ok", (f"the process identified from {n} load responses finds the PI in use "
                   f"fine: M_s {ms:.2f}, AMIGO's integral gain {ratio:.1f} times it, the "
                   f"error correlated for {half_time / tar:.1f} times T + L")
+
+
+def _second_look(verdict: str, reason: str, no_model: bool,
+                 signals: tuple[np.ndarray, np.ndarray, np.ndarray], h: float, kc: float,
+                 ti: float, sigma: float, indices: dict[str, Any], th: Thresholds
+                 ) -> tuple[str, str]:
+    """Steps 7 to 9 of the module doc: a loop without a model found ok or sluggish is
+    judged again on its load responses; a loop then found ok, on its activity and its
+    stickband."""
+    pv, cv, e = signals
+    if verdict in ("ok", "sluggish") and no_model:
+        verdict, reason = _by_load_responses(pv, cv, e, h, kc, ti, sigma, indices,
+                                             th) or (verdict, reason)
+    if verdict == "ok":
+        verdict, reason = (_busy(indices["idle"], th)
+                           or _stuck_valve(indices["stickband"], th) or (verdict, reason))
+    return verdict, reason
+
+
+def _busy(idle: dict[str, float], th: Thresholds) -> tuple[str, str] | None:
+    """sluggish for a loop otherwise ok whose CV and PV both move (beyond their noise,
+    over Ti: the activity Hägglund's idle index counts, :func:`indices.idle_index`)
+    for more than ``busy_sluggish`` of the record: the loop is still recovering from
+    one load when the next comes. A well-tuned loop removes a load within a few
+    residence times and then rests; a sluggish one takes many of them, whatever the
+    load responses' models (fitted on the first part of the response) say."""
+    share = idle["active_share"]
+    if share <= th.busy_sluggish:
+        return None
+    return "sluggish", (f"CV and PV both still moving {100 * share:.0f} % of the time "
+                        f"(> {100 * th.busy_sluggish:.0f} %): the loop recovers from its "
+                        "loads slowly")
+
+
+def _stuck_valve(band: dict[str, float], th: Thresholds) -> tuple[str, str] | None:
+    """stiction for a loop otherwise ok whose CV travels while the PV stands still
+    (:func:`indices.stickband`) for more than ``stickband_share`` of the record: the
+    flat stretches of a sticky valve's PV-OP plot, which remain where its cycle is too
+    irregular or too noisy for the oscillation tests. A loop with an ideal valve
+    moves its PV with its CV, or moves its CV to answer a load that moves the PV."""
+    share = band["share"]
+    if share <= th.stickband_share:
+        return None
+    return "stiction", (f"the CV travels while the PV stands still {100 * share:.0f} % of "
+                        f"the time (> {100 * th.stickband_share:.0f} %): the valve sticks "
+                        "and slips (the flat stretches of the PV-OP plot)")
 
 
 def _damping(strength: float) -> float:
