@@ -19,6 +19,9 @@ metrics, no uncertainty, no tunings) timed on the same log.
         [--repeats-large 3] [--no-peer] [--models fotd,sotd,soztd] [--cache DIR] [--json OUT]
         [--baseline CHECKOUT --rounds 5]
 
+Each repeat first empties the per-model memo caches (``identification.clear_caches``), so
+it measures a fresh identification, not one served by the previous repeat's results.
+
 ``--baseline CHECKOUT`` (a checkout of the code before a change, e.g. a ``git worktree`` of
 the previous commit) times both codes side by side in the same window: ``--rounds`` rounds,
 each one run of this script on the baseline's code and one on this tree's (alternately, in
@@ -73,13 +76,33 @@ def experiment(samples: int, cache: str | None) -> tuple[dict[str, Any], float]:
     return exp, h
 
 
+def clear_caches() -> None:
+    """Empty the identification's per-model memo caches, so that a repeat on the same
+    record costs what a fresh record costs: ``identification.clear_caches`` where the code
+    has it, else (an older checkout under ``--baseline``) every ``lru_cache`` of its loaded
+    modules but the result schema's."""
+    import identification
+
+    clear = getattr(identification, "clear_caches", None)
+    if clear is not None:
+        clear()
+        return
+    for name, module in list(sys.modules.items()):
+        if name.startswith("identification.") and module is not None:
+            for attr, value in vars(module).items():
+                if hasattr(value, "cache_clear") and attr != "schema":
+                    value.cache_clear()
+
+
 def measure(exp: dict[str, Any], repeats: int, peer: bool,
             models: tuple[str, ...] | None = None) -> dict[str, Any]:
-    """Median wall/CPU times of ``identify`` over ``repeats`` and the peer's time."""
+    """Median wall/CPU times of ``identify`` over ``repeats`` (each after
+    :func:`clear_caches`: a fresh identification) and the peer's time."""
     from identification.identify import identify
 
     runs = []
     for _ in range(repeats):
+        clear_caches()
         c0, t0 = time.process_time(), time.perf_counter()
         r = identify(exp, with_bode=False, **({"models": models} if models else {}))
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -104,31 +127,30 @@ def measure(exp: dict[str, Any], repeats: int, peer: bool,
 
 def side_by_side(baseline: str, samples: int, repeats: int, rounds: int,
                  cache: str | None, models: str | None = None) -> dict[str, Any]:
-    """Alternate runs of the baseline's copy of this script and of this one (see module
-    doc), both with ``models`` (default: each code's own default set) and ``repeats``
+    """Alternate runs of this script on the baseline checkout's code and on this tree's
+    (see module doc), both with ``models`` (default: each code's own default set) and ``repeats``
     repeats per run; returns the per-round medians and their medians."""
     here = Path(__file__).resolve()
-    there = Path(baseline).resolve() / "benchmarks" / here.name
-    if not there.exists():
+    there = Path(baseline).resolve() / "identification"
+    if not there.is_dir():
         raise SystemExit(f"--baseline {baseline}: no {there} (a checkout of the product?)")
     runs: dict[str, list[tuple[float, float]]] = {"baseline": [], "new": []}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(rounds):
-            for name, script in (("baseline", there), ("new", here)):
+            for name, root in (("baseline", there.parent), ("new", here.parents[1])):
                 out = Path(tmp) / f"{name}_{r}.json"
-                cmd = [sys.executable, str(script), "--samples", str(samples), "--repeats",
+                cmd = [sys.executable, str(here), "--samples", str(samples), "--repeats",
                        str(repeats), "--repeats-large", str(repeats), "--no-peer", "--json",
                        str(out)]
                 if models:
                     cmd += ["--models", models]
                 if cache:
                     cmd += ["--cache", cache]
-                # each run imports its own checkout's packages (first on the path: an
-                # editable install of one of them would otherwise serve both)
+                # this script (one harness) on each checkout's packages (first on the
+                # path: an editable install of one of them would otherwise serve both)
                 env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-                    [str(script.parents[1]), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
-                subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL,
-                               cwd=script.parents[1], env=env)
+                    [str(root), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
+                subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, cwd=root, env=env)
                 med = json.loads(out.read_text())["sizes"][0]["median_s"]
                 runs[name].append((med["total"], med["cpu"]))
                 print(f"  round {r + 1}: {name:8s} total {med['total'] * 1e3:6.1f} ms, "
@@ -183,7 +205,7 @@ def main() -> int:
                               "models": list(models) if models else None}
     for samples in (int(s) for s in args.samples.split(",")):
         exp, h = experiment(samples, args.cache)
-        identify(exp, with_bode=False, **kw)  # warm-up (imports, caches)
+        identify(exp, with_bode=False, **kw)  # warm-up (imports)
         repeats = args.repeats_large if samples >= LARGE else args.repeats
         m = measure(exp, repeats, not args.no_peer, models)
         med = m["median_s"]

@@ -11,6 +11,7 @@ Light on import: the public names are loaded on first use.
 - ``run_job(payload)``, ``identify_many(logs, executor=None)``
 - ``IdentificationError`` (the root of this package's exceptions), ``LogError``
 - ``atomic_write``, ``write_json``, ``json_safe`` (``identification.fileio``)
+- ``clear_caches()``: empties the per-model memo caches (for timing a fresh record)
 
 ``identification.identify`` is the *function* (the module of the same name, where the
 algorithm lives, stays importable as ``from identification.identify import ...``): the
@@ -33,7 +34,29 @@ _EXPORTS = {
     "IdentificationError": "errors", "Model": "models",
     "atomic_write": "fileio", "write_json": "fileio", "json_safe": "fileio",
 }
-__all__ = sorted([*_EXPORTS, "identify_result"])
+__all__ = sorted([*_EXPORTS, "identify_result", "clear_caches"])
+
+# the per-model memo caches (module -> functions), see clear_caches
+MEMO_CACHES = {
+    "metrics": ("_characteristic_frequencies_cached",),
+    "models": ("_ultimate_cached",),
+    "tuning": ("_fotd_equivalent_cached", "_grid_response_cached"),
+    "uncertainty": ("_chordal_scale_cached",),
+}
+
+
+def clear_caches() -> None:
+    """Empty the per-model memo caches (ultimate point, FOTD equivalent, the tuning's grid
+    response, chordal scale, characteristic frequencies) of the modules loaded so far.
+
+    They save work only when a model recurs, as when one record is identified again; the
+    results never depend on them.  A benchmark that repeats one record calls this between
+    repeats, so that each repeat costs what a fresh record costs."""
+    for name, functions in MEMO_CACHES.items():
+        module = sys.modules.get(f"{__name__}.{name}")
+        if module is not None:
+            for function in functions:
+                getattr(module, function).cache_clear()
 
 
 def __getattr__(name: str) -> Any:
