@@ -3,9 +3,10 @@
 The model output is simulated *exactly* for the piecewise-constant controller output: the
 continuous model is discretised with zero-order hold and the fractional delay
 L = d h + tau (:func:`identification.models.zoh_batch`, the batched form of
-:func:`identification.models.zoh_filters`) and run with ``lfilter``: the delayed input
-through the common denominator 1/A once, then each state's numerator as a short FIR
-(the delay moves only the numerators, so points that differ only in L share the filter).
+:func:`identification.models.zoh_filters`) and run with ``lfilter``: the input through
+the common denominator 1/A once per A, then, delayed by the whole samples of L, through
+each state's numerator as a short FIR (the delay moves only the numerators, so points that
+differ only in L share the filter).
 
 Variable projection.  Given the denominator A(s) and the delay L, the simulated output is
 linear in everything else:
@@ -69,7 +70,7 @@ from .initial import NUMERATOR, ORDER, RELATIVE_DEGREE, Candidate
 # without importing scipy.signal (identification/lfilter.py says why)
 from .lfilter import lfilter
 from .lfilter import linear_filter as _linear_filter
-from .models import Model, build, delayed, zoh_batch
+from .models import Model, build, zoh_batch
 
 MAX_EVAL = 400  # evaluations of one Levenberg-Marquardt run at most (warm refits)
 START_EVAL = 40  # ... of the run from each screened start (the best is refined further)
@@ -140,8 +141,7 @@ class Projection:
             self.X[self.i_drift] = self.tn
         self.yy = float(self.y @ self.y)
         self.evaluations = 0
-        self._du_cache: dict[int, np.ndarray] = {}
-        self._w_cache: dict[tuple[bytes, int], np.ndarray] = {}
+        self._w_cache: dict[bytes, np.ndarray] = {}
         # a Jacobian's base point and its pole neighbours (up to 3) held, so that its delay
         # neighbour finds the base's filter; 4 on long records (memory)
         self._w_keep = 6 if self.N <= 200_000 else 4
@@ -197,22 +197,17 @@ class Projection:
                                  self.h)
         return self._fill(nums[0], den[0], int(d[0]))
 
-    def _delayed(self, d: int) -> np.ndarray:
-        if d not in self._du_cache:
-            if len(self._du_cache) > 8:
-                self._du_cache.clear()
-            self._du_cache[d] = delayed(self.du, d)
-        return self._du_cache[d]
-
-    def _common(self, den: np.ndarray, d: int) -> np.ndarray:
-        """The input delayed by d samples through 1/A (one IIR filter), kept for the last
-        few (A, d): the delay only moves the numerators (:func:`.models.zoh_batch`), so
-        the Jacobian's delay neighbour and a segment's first point share the base point's
-        filter (speed)."""
-        key = (den.tobytes(), d)
+    def _common(self, den: np.ndarray) -> np.ndarray:
+        """The input through 1/A, undelayed (one IIR filter), kept for the last few A.
+        The whole delay is applied afterwards by :meth:`_forced`: the filter from rest
+        stays exactly at rest over a delayed input's leading zeros, so the delayed input's
+        output is this one shifted, bit for bit.  The delay only moves the numerators
+        (:func:`.models.zoh_batch`), so every point with the same poles (the Jacobian's
+        delay neighbour, a segment's points, the delay grid's) shares one filter (speed)."""
+        key = den.tobytes()
         w = self._w_cache.get(key)
         if w is None:
-            w = _iir(_ONE, den, self._delayed(d))
+            w = _iir(_ONE, den, self.du)
             if len(self._w_cache) >= self._w_keep:
                 self._w_cache.pop(next(iter(self._w_cache)))
             self._w_cache[key] = w
@@ -229,11 +224,18 @@ class Projection:
         array itself: not to be written to), else None."""
         return self._r_cache.get((np.asarray(a, dtype=float).tobytes(), float(L)))
 
-    def _forced(self, w: np.ndarray, num: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """One input regressor into ``out``: the common-denominator output ``w`` through
-        the state's numerator taps (z^-1 .. z^-(n+1)) as a short FIR."""
-        out[0] = 0.0
-        out[1:] = np.convolve(w, num)[: self.N - 1]
+    def _forced(self, w: np.ndarray, d: int, num: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """One input regressor into ``out``: the undelayed common-denominator output ``w``
+        (:meth:`_common`) delayed by ``d`` samples, through the state's numerator taps
+        (z^-1 .. z^-(n+1)) as a short FIR.  Only the samples the delay leaves are
+        convolved (the same sums as over the delayed signal's zeros)."""
+        s = max(int(d), 0) + 1  # the first sample the input can reach
+        m = self.N - s
+        if m <= 0:
+            out.fill(0.0)
+            return out
+        out[:s] = 0.0
+        out[s:] = np.convolve(w[:m], num)[:m]
         return out
 
     def _fill(self, nums: np.ndarray, den: np.ndarray, d: int) -> np.ndarray:
@@ -242,9 +244,9 @@ class Projection:
         (the last state, and for SOZTD/TOZTD the one before: s/A and 1/A) as a short FIR
         (speed)."""
         X = self.X
-        w = self._common(den, d)
+        w = self._common(den)
         for row, num in enumerate(nums[-self.nforced:]):
-            self._forced(w, num, X[row])
+            self._forced(w, d, num, X[row])
         if self.initial_state:
             free = _iir(_ONE, den, self.impulse)
             j = self.i_state
@@ -393,7 +395,7 @@ class Projection:
             nums, den, d = zoh_batch(a, L, self.h)
             for b in range(B):
                 if self._plain:  # the input row straight into the residual's buffer
-                    x = self._forced(self._common(den[b], int(d[b])), nums[b, -1], out[b])
+                    x = self._forced(self._common(den[b]), int(d[b]), nums[b, -1], out[b])
                     self._project_plain(x, out[b])
                 else:
                     self._project(self._fill(nums[b], den[b], int(d[b])), out[b])
@@ -444,15 +446,15 @@ class Projection:
         self.evaluations += 1
         nums, den, dd = zoh_batch(a[None, :], np.array([float(L)]), self.h)
         d = int(dd[0])
-        du = self._delayed(d)
+        du = self.du
         # the common-denominator output w on the prefix, its input rows (FIR) and the
         # prefix's least squares; then w continued from the prefix's final state
-        key = (den[0].tobytes(), d)
+        key = den[0].tobytes()
         if key not in self._w_cache:
             w1, zf = _iir_state(_ONE, den[0], du[:M], np.zeros(den[0].size - 1))
             X1 = pre.X
             for row, num in enumerate(nums[0][-self.nforced:]):
-                pre._forced(w1, num, X1[row])
+                pre._forced(w1, d, num, X1[row])
             r1 = pre._project(X1)[1]
             lb = float(r1 @ r1)
             if math.isfinite(lb) and lb > limit * self.N * (1.0 + SCREEN_MARGIN):
