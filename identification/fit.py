@@ -142,9 +142,12 @@ class Projection:
         self.yy = float(self.y @ self.y)
         self.evaluations = 0
         self._w_cache: dict[bytes, np.ndarray] = {}
-        # a Jacobian's base point and its pole neighbours (up to 3) held, so that its delay
-        # neighbour finds the base's filter; 4 on long records (memory)
-        self._w_keep = 6 if self.N <= 200_000 else 4
+        # the filters of the last few poles held (:meth:`_common`): at least a Jacobian's
+        # base point and its pole neighbours (up to 3), so that its delay neighbour finds
+        # the base's filter; 32 on records of at most FIT_SAMPLES samples (~5 MB: poles
+        # met again a few steps later, 5 % fewer filters on the 10k benchmark), 4 on long
+        # ones (memory)
+        self._w_keep = 32 if self.N <= FIT_SAMPLES else 6 if self.N <= 200_000 else 4
         # the last single-point residuals by their exact parameters: a search started where
         # the screening or the previous search evaluated does not evaluate it again
         self._r_cache: dict[tuple[bytes, float], np.ndarray] = {}
