@@ -18,7 +18,7 @@ from identification.audit.closed_loop import (
 )
 from identification.audit.routine import identify_routine
 from identification.audit.simulate import LoopCase, good_tuning, make_case, simulate_loop
-from identification.audit.verdict import _damping, audit_loop
+from identification.audit.verdict import DEFAULT, _busy, _damping, audit_loop
 from identification.models import Model
 from identification.tuning import sensitivity_peak
 
@@ -250,8 +250,12 @@ def test_a_sluggish_loop_busy_with_its_loads_is_sluggish(seed):
     assert not case.sp_steps
     res = _audit(case)
     assert res["verdict"] == "sluggish", res["reason"]
-    assert "still moving" in res["reason"]
     assert res["indices"]["idle"]["active_share"] > 0.7
+    # the activity alone calls it sluggish; where the load responses' models are near
+    # their agreement limits (numpy and scipy versions move them), they may already have
+    busy = _busy(res["indices"]["idle"], DEFAULT)
+    assert busy is not None and busy[0] == "sluggish" and "still moving" in busy[1]
+    assert "still moving" in res["reason"] or "load responses" in res["reason"]
 
 
 @pytest.mark.parametrize("seed", [1014, 2028, 3004])
