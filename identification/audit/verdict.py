@@ -112,6 +112,9 @@ class Thresholds:
 
 DEFAULT = Thresholds()
 
+AUTOTUNE = "autotune with the relay experiment (softplc run with an autotune session)"
+"""The action where the record cannot vouch for a PI; the reason follows it."""
+
 
 def _pi_in_use(e: np.ndarray, cv: np.ndarray, h: float, usable: np.ndarray,
                K: float | None, Ti: float | None) -> dict[str, Any]:
@@ -485,10 +488,9 @@ def _suggestion(verdict: str, cl: dict[str, Any] | None, osc: dict[str, Any],
     sug = (cl or {}).get("suggested")
     if sug:
         return {"action": f"retune: K {sug['K']:.4g}, Ti {sug['Ti']:.4g} s", **sug}
-    return {"action": "autotune with the relay experiment (softplc run with an autotune "
-                      "session): the record has no setpoint step to identify from"
-            if not cl else "autotune with the relay experiment: "
-            + str(cl.get("reason", "the setpoint steps do not identify the process"))}
+    why = ("the record has no setpoint step to identify from" if not cl else
+           str(cl.get("reason", "the setpoint steps do not identify the process")))
+    return {"action": f"{AUTOTUNE}: {why}"}
 
 
 def _done(result: dict[str, Any], verdict: str, reason: str,
