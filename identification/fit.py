@@ -61,6 +61,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -107,6 +108,15 @@ class FitResult:
     drift_used: bool = False
     initial_state_used: bool = False
     fixed_offset: float | None = None  # the operating point measured before the relay
+
+
+def _keep(cache: dict[Any, np.ndarray], key: Any, value: np.ndarray, limit: int) -> None:
+    """Store ``value`` under ``key``, first dropping the oldest entry when ``cache`` holds
+    ``limit`` (a bounded first-in, first-out memo: the filters and residuals of the last
+    few points)."""
+    if len(cache) >= limit:
+        cache.pop(next(iter(cache)))
+    cache[key] = value
 
 
 class Projection:
@@ -211,16 +221,13 @@ class Projection:
         w = self._w_cache.get(key)
         if w is None:
             w = _iir(_ONE, den, self.du)
-            if len(self._w_cache) >= self._w_keep:
-                self._w_cache.pop(next(iter(self._w_cache)))
-            self._w_cache[key] = w
+            _keep(self._w_cache, key, w, self._w_keep)
         return w
 
     def _remember(self, a: np.ndarray, L: float, r: np.ndarray) -> None:
         """Keep the residual ``r`` at (a, L) (read by :meth:`known_residual`)."""
-        if len(self._r_cache) >= self._r_keep:
-            self._r_cache.pop(next(iter(self._r_cache)))
-        self._r_cache[(np.asarray(a, dtype=float).tobytes(), float(L))] = r
+        _keep(self._r_cache, (np.asarray(a, dtype=float).tobytes(), float(L)), r,
+              self._r_keep)
 
     def known_residual(self, a: np.ndarray, L: float) -> np.ndarray | None:
         """The residual at exactly (a, L) if one of the last evaluations was there (the
@@ -463,9 +470,7 @@ class Projection:
             if math.isfinite(lb) and lb > limit * self.N * (1.0 + SCREEN_MARGIN):
                 return None
             w2, _ = _iir_state(_ONE, den[0], du[M:], zf)
-            if len(self._w_cache) >= self._w_keep:
-                self._w_cache.pop(next(iter(self._w_cache)))
-            self._w_cache[key] = np.concatenate((w1, w2))
+            _keep(self._w_cache, key, np.concatenate((w1, w2)), self._w_keep)
         r = self._project(self._fill(nums[0], den[0], d))[1]
         self._remember(a, float(L), r)
         v = float(r @ r) / self.N

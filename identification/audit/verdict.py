@@ -241,7 +241,7 @@ def _harris(e: np.ndarray, cv: np.ndarray, pv: np.ndarray, h: float, ti: float, 
     (:func:`indices.delay_estimate`), ``delay_source: cross-correlation``: routine data
     rarely pin the delay down (measurement noise fed back through the PI, loads), so that
     index is reported but not judged on."""
-    if (cl or {}).get("best") is not None and cl is not None:
+    if cl is not None and cl.get("best") is not None:
         d = int(np.floor(float(cl["delay_median"]) / h + 1e-9)) + 1
         return {"delay_samples": d, "delay_source": "model", "harris": ix.harris_index(e, d)}
     d = ix.delay_estimate(cv, pv, int(min(max(20, 2 * ti / h), 600)), float(np.sign(kc)))

@@ -46,18 +46,15 @@ from plc_runtime.config.schema import ConfigError, Key, Section, declare, key_pa
 from plc_runtime.io.can.bus import ManagedBus, check_bus
 from plc_runtime.io.can.codec import AliveCounter, FrameCodec
 from plc_runtime.io.can.driver import RxFilter, config_error
+from plc_runtime.io.can.settings import reconnect_section
 
 SENSOR_MESSAGES = ("IO_AI1", "IO_AI2")
 #: The one error format of every softplc command (``softplc COMMAND: error: MESSAGE``).
 ERROR_PREFIX = "softplc io-node: error: "
 
 
-NODE_RECONNECT = declare("io-node reconnect", Section("reconnect", (
-    Key("initial", "number", 0.1, "first wait before reopening a lost bus", units="s",
-        gt=0.0, max=3600.0),
-    Key("max", "number", 2.0, "longest wait (the wait doubles up to it)", units="s", gt=0.0,
-        max=3600.0),
-), doc="The DBC io-node reopening a bus that could not be opened or was lost."))
+NODE_RECONNECT = declare("io-node reconnect", reconnect_section(
+    2.0, "The DBC io-node reopening a bus that could not be opened or was lost."))
 
 IO_NODE = declare("io-node (softplc io-node, protocol dbc)", Section("io-node", (
     Key("protocol", "string", "dbc", "dbc: this node (DBC frames); canopen: a CiA 401 module "

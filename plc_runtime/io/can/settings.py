@@ -91,12 +91,19 @@ CAN_OUTPUT = declare("driver can_io.outputs[]", Section("outputs[]", (
     Key("signal", "string", "CV", "signal of that message"),
 ), doc="One output: an image variable into a DBC signal."))
 
-RECONNECT = declare("driver can_io.reconnect", Section("reconnect", (
-    Key("initial", "number", 0.1, "first wait before reopening a lost bus", units="s",
-        gt=0.0, max=3600.0),
-    Key("max", "number", 5.0, "longest wait (the wait doubles up to it)", units="s", gt=0.0,
-        max=3600.0),
-), doc="Reopening a bus that could not be opened or was lost."))
+def reconnect_section(longest: float, doc: str) -> Section:
+    """The ``reconnect`` keys of a bus user (the driver, the io-node): the first wait and
+    the longest, the wait doubling up to it; ``longest`` is its default."""
+    return Section("reconnect", (
+        Key("initial", "number", 0.1, "first wait before reopening a lost bus", units="s",
+            gt=0.0, max=3600.0),
+        Key("max", "number", longest, "longest wait (the wait doubles up to it)", units="s",
+            gt=0.0, max=3600.0),
+    ), doc=doc)
+
+
+RECONNECT = declare("driver can_io.reconnect", reconnect_section(
+    5.0, "Reopening a bus that could not be opened or was lost."))
 
 DOWNLOAD_RANGES = declare("driver can_io.downloads.ranges", Section("downloads.ranges", tuple(
     Key(k, "any", None, f"[low, high] accepted for {k} (default {list(DEFAULT_RANGES[k])})")
@@ -243,5 +250,6 @@ def parse_system(params: dict[str, Any], where: str) -> dict[str, Any] | None:
 
 
 __all__ = ["CanIOSettings", "ConfigError", "DownloadSpec", "InputSpec", "OutputSpec",
-           "CAN_IO", "CAN_INPUT", "CAN_OUTPUT", "RECONNECT", "DOWNLOADS", "SYSTEM",
+           "CAN_IO", "CAN_INPUT", "CAN_OUTPUT", "RECONNECT", "reconnect_section", "DOWNLOADS",
+           "SYSTEM",
            "CAN_IO_KEYS", "SYSTEM_KEYS", "parse_can_io", "parse_system"]
