@@ -328,6 +328,14 @@ def lowpass(x: np.ndarray, tf_samples: float) -> np.ndarray:
     return np.asarray(lfilter(b, den, x, zi=zi)[0])
 
 
+def increment_noise(sigma: float, m: int) -> float:
+    """The standard deviation white measurement noise of ``sigma`` gives an increment over
+    ``m`` samples of its :func:`lowpass` (time constant ``m``): σ sqrt(2 (1-a)/(1+a)),
+    a = exp(-1/m) (the yardstick a PV's move must exceed)."""
+    a = np.exp(-1.0 / m)
+    return float(sigma * np.sqrt(2 * (1 - a) / (1 + a)))
+
+
 def idle_index(cv: np.ndarray, pv: np.ndarray, sigma: float, scale_samples: float,
                active: np.ndarray | None = None) -> dict[str, float]:
     """Hägglund's idle index I = (t_pos - t_neg)/(t_pos + t_neg) of the filtered
@@ -341,9 +349,7 @@ def idle_index(cv: np.ndarray, pv: np.ndarray, sigma: float, scale_samples: floa
     du = uf[m:] - uf[:-m]
     if dy.size == 0:
         return {"idle": 0.0, "active_share": 0.0}
-    # noise of a filtered increment: σ sqrt(2 (1-a)/(1+a)) for white noise
-    a = np.exp(-1.0 / m)
-    y_noise = sigma * np.sqrt(2 * (1 - a) / (1 + a))
+    y_noise = increment_noise(sigma, m)
     u_noise = float(np.std(np.diff(uf))) * np.sqrt(m) + 1e-12
     move = (np.abs(dy) > 4 * y_noise) & (np.abs(du) > 2 * u_noise)
     if active is not None:
@@ -376,8 +382,7 @@ def stickband(cv: np.ndarray, pv: np.ndarray, sigma: float, K: float,
     du = lowpass(cv, m)
     dy = dy[m:] - dy[:-m]
     du = du[m:] - du[:-m]
-    a = np.exp(-1.0 / m)
-    y_noise = sigma * np.sqrt(2 * (1 - a) / (1 + a))
+    y_noise = increment_noise(sigma, m)
     u_noise = abs(K) * y_noise
     flat = (np.abs(du) > cv_factor * u_noise) & (np.abs(dy) < pv_factor * y_noise)
     return {"share": float(np.mean(flat))}
@@ -449,4 +454,5 @@ def fit_pi(e: np.ndarray, cv: np.ndarray, h: float, usable: np.ndarray) -> dict[
 
 __all__ = ["noise_sigma", "runs", "saturation", "autocorrelation", "crosscorrelation",
            "oscillation", "bandpass", "horch", "distortion", "shape", "cv_shape", "lowpass",
-           "idle_index", "stickband", "harris_index", "delay_estimate", "fit_pi"]
+           "increment_noise", "idle_index", "stickband", "harris_index", "delay_estimate",
+           "fit_pi"]
