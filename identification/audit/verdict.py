@@ -64,6 +64,7 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -96,11 +97,13 @@ class Thresholds:
     he_si: float = 0.6
     he_half_cycles: int = 17
     he_regularity: float = 0.7
+    stiction_stickband: float = 0.05
     damped_strength: float = 0.15
     damped_period_ti: float = 6.0
     half_time_ti: float = 2.2
     sustained: float = 0.8
     ms_aggressive: float = 2.2
+    ms_refute: float = 2.0
     harris_sluggish: float = 0.15
     ki_sluggish: float = 3.0
     ki_sluggish_routine: float = 3.5
@@ -114,6 +117,9 @@ DEFAULT = Thresholds()
 
 AUTOTUNE = "autotune with the relay experiment (softplc run with an autotune session)"
 """The action where the record cannot vouch for a PI; the reason follows it."""
+
+LoadModels = Callable[[], "dict[str, Any] | None"]
+"""The process identified from the load responses (:func:`_load_models`), on demand."""
 
 
 def _pi_in_use(e: np.ndarray, cv: np.ndarray, h: float, usable: np.ndarray,
@@ -184,8 +190,9 @@ def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
     indices["stickband"] = ix.stickband(cv, pv, sigma, kc, ti / (h or 1.0))
     indices["idle"] = ix.idle_index(cv, pv, sigma, ti / (h or 1.0))
     cl = identify_closed_loop(sp, pv, cv, h, kc, ti, sigma, usable)
+    load_models = _load_models(pv, cv, e, h, kc, ti, sigma, indices)
     if cl and cl.get("suggested"):
-        _confirm_faster(cl, pv, cv, e, h, kc, ti, sigma)
+        _confirm_faster(cl, load_models, kc, ti)
     indices["setpoint_steps"] = cl["steps"] if cl else 0
     indices.update(_harris(e, cv, pv, h, ti, kc, cl))
     if cl and cl.get("best"):
@@ -193,15 +200,15 @@ def audit_loop(t: np.ndarray, sp: np.ndarray, pv: np.ndarray, cv: np.ndarray, *,
                                               "delay_median", "fits", "residuals", "steps")}
         if "confirmation" in cl:
             result["model"]["confirmation"] = cl["confirmation"]
-    verdict, reason = _decide(indices, osc, shp, sat, cl, kc, ti, th)
-    verdict, reason = _second_look(verdict, reason, result["model"] is None,
-                                   (pv, cv, e), h, kc, ti, sigma, indices, th)
+    verdict, reason = _decide(indices, osc, shp, sat, cl, kc, ti, th, load_models)
+    verdict, reason = _second_look(verdict, reason, result["model"] is None, load_models,
+                                   kc, ti, indices, th)
     result["suggested"] = _suggestion(verdict, cl, osc, sat)
     return _done(result, verdict, reason, result["suggested"])
 
 
-def _confirm_faster(cl: dict[str, Any], pv: np.ndarray, cv: np.ndarray, e: np.ndarray,
-                    h: float, kc: float, ti: float, sigma: float) -> None:
+def _confirm_faster(cl: dict[str, Any], load_models: LoadModels, kc: float, ti: float
+                    ) -> None:
     """A suggested PI with more integral gain than the one in use makes the loop faster
     than the record shows it: the setpoint steps' models are fitted through the PI in use
     and are validated only up to the loop's present bandwidth, where the suggestion puts
@@ -216,7 +223,7 @@ def _confirm_faster(cl: dict[str, Any], pv: np.ndarray, cv: np.ndarray, e: np.nd
     sug = cl["suggested"]
     if not (sug["K"] / sug["Ti"]) / (kc / ti) > 1.0:
         return
-    routine = identify_routine(pv, cv, e, h, kc, ti, sigma)
+    routine = load_models()
     models = [Model(tuple(m["num"]), tuple(m["den"]), m["delay"], m["kind"])
               for m in (routine or {}).get("models", [])]
     ms = float(np.median([sensitivity_peak(m, sug["K"], sug["Ti"]) for m in models])
@@ -249,50 +256,60 @@ def _harris(e: np.ndarray, cv: np.ndarray, pv: np.ndarray, h: float, ti: float, 
             "harris": ix.harris_index(e, d)}
 
 
-def _he_sticky(osc: dict[str, Any], cvs: dict[str, Any], th: Thresholds) -> bool:
+def _he_sticky(osc: dict[str, Any], cvs: dict[str, Any], band: float,
+               th: Thresholds) -> bool:
     """He et al.'s test on the CV: its half cycles triangular (stiction index at least
     ``he_si``), at least ``he_half_cycles`` of them, in an oscillation of the error with
     Thornhill's regularity above ``he_regularity`` and at least ``min_cycles`` periods:
-    a sticky valve's limit cycle, where the PV's own shape is lost in the noise."""
+    a sticky valve's limit cycle, where the PV's own shape is lost in the noise; and
+    corroborated by the PV-OP pattern (:func:`_stick_slips`)."""
     return bool(cvs["si"] >= th.he_si and cvs["half_cycles"] >= th.he_half_cycles
-                and osc["regularity"] > th.he_regularity)
+                and osc["regularity"] > th.he_regularity and _stick_slips(band, th))
 
 
-def _sticky(oddness: float, shp: dict[str, Any], th: Thresholds) -> bool:
+def _sticky(oddness: float, shp: dict[str, Any], band: float, th: Thresholds) -> bool:
     """A sticky valve's cycle: enough half cycles, triangular or square, and a CV-PV
-    cross-correlation leaning odd (Horch): their sum above ``stiction_score``; and a
-    limit cycle, its half cycles spanning ``stiction_coverage`` of the record."""
+    cross-correlation leaning odd (Horch): their sum above ``stiction_score``; a limit
+    cycle, its half cycles spanning ``stiction_coverage`` of the record; and corroborated
+    by the PV-OP pattern (:func:`_stick_slips`)."""
     return bool(shp["half_cycles"] >= th.stiction_half_cycles and shp["nonsine"] >= th.nonsine
                 and shp["nonsine"] + oddness >= th.stiction_score
-                and shp.get("coverage", 0.0) >= th.stiction_coverage)
+                and shp.get("coverage", 0.0) >= th.stiction_coverage
+                and _stick_slips(band, th))
+
+
+def _stick_slips(band: float, th: Thresholds) -> bool:
+    """The second, independent indication a shape test needs: the CV travels while the PV
+    stands still (:func:`indices.stickband`) for at least ``stiction_stickband`` of the
+    record, the flat stretches of Choudhury's PV-OP plot. The half cycles of a good
+    loop's responses to a train of load steps can be triangular or square too (the
+    shape tests read the waveform only); through an ideal valve the PV still moves
+    with the CV."""
+    return band >= th.stiction_stickband
 
 
 def _oscillating(osc: dict[str, Any], shp: dict[str, Any], cvs: dict[str, Any],
-                 oddness: float, duration: float, th: Thresholds) -> bool:
+                 oddness: float, band: float, duration: float, th: Thresholds) -> bool:
     """A regular oscillation with at least ``min_cycles`` periods in the record."""
     if osc["period"] is None or osc["period"] * th.min_cycles > duration:
         return False
     regular = osc["regularity"] > th.regularity and osc["strength"] > th.strength
-    sticky = _sticky(oddness, shp, th) and osc["regularity"] > th.sticky_regularity
-    return bool(regular or sticky or _he_sticky(osc, cvs, th))
+    sticky = _sticky(oddness, shp, band, th) and osc["regularity"] > th.sticky_regularity
+    return bool(regular or sticky or _he_sticky(osc, cvs, band, th))
 
 
 def _decide(ind: dict[str, Any], osc: dict[str, Any], shp: dict[str, Any],
             sat: dict[str, Any], cl: dict[str, Any] | None, kc: float, ti: float,
-            th: Thresholds) -> tuple[str, str]:
+            th: Thresholds, load_models: LoadModels) -> tuple[str, str]:
     """(verdict, reason) from the indices, in the module doc's order."""
     if sat["share"] > th.saturated_share:
         side = "high" if sat["share_high"] >= sat["share_low"] else "low"
         return "saturated", (f"CV at its {side} limit {100 * sat['share']:.0f} % of the time "
                              f"(> {100 * th.saturated_share:.0f} %)")
-    oddness = ind["horch"]["oddness"]
-    if _oscillating(osc, shp, ind["cv_shape"], oddness, ind["duration"], th):
-        return _oscillation_verdict(osc, shp, ind["cv_shape"], oddness, th)
-    if _damped_mode(osc, ti, ind["duration"], th):
-        return "aggressive", (f"a poorly damped mode of the loop, period {osc['period']:.0f} s "
-                              f"({osc['period'] / ti:.1f} Ti): the error's autocorrelation "
-                              f"peaks at {osc['strength']:.2f} after one period (damping "
-                              f"ratio about {_damping(osc['strength']):.2f})")
+    acf = _by_acf(ind, osc, shp, ti, th)
+    refuted = _refuted(cl, load_models, th) if acf and acf[0] == "aggressive" else None
+    if acf and not refuted:
+        return acf
     steps = cl is not None and cl.get("best") is not None
     if steps and cl is not None and cl["current_Ms_median"] > th.ms_aggressive:
         return "aggressive", (f"the PI in use has M_s {cl['current_Ms_median']:.2f} on the "
@@ -304,7 +321,47 @@ def _decide(ind: dict[str, Any], osc: dict[str, Any], shp: dict[str, Any],
     if slow:
         return "sluggish", slow
     return "ok", "no oscillation, saturation or sluggishness found" + (
-        f"; M_s {cl['current_Ms']:.2f} on the identified model" if steps and cl else "")
+        f"; M_s {cl['current_Ms']:.2f} on the identified model" if steps and cl else "") + (
+        f"; {refuted}" if refuted else "")
+
+
+def _by_acf(ind: dict[str, Any], osc: dict[str, Any], shp: dict[str, Any], ti: float,
+            th: Thresholds) -> tuple[str, str] | None:
+    """The verdict of the error's autocorrelation and the oscillation's shape (module
+    doc, 3. and the damped mode of 4.), or None."""
+    oddness, band = ind["horch"]["oddness"], ind["stickband"]["share"]
+    if _oscillating(osc, shp, ind["cv_shape"], oddness, band, ind["duration"], th):
+        return _oscillation_verdict(osc, shp, ind["cv_shape"], oddness, band, th)
+    if _damped_mode(osc, ti, ind["duration"], th):
+        return "aggressive", (f"a poorly damped mode of the loop, period {osc['period']:.0f} s "
+                              f"({osc['period'] / ti:.1f} Ti): the error's autocorrelation "
+                              f"peaks at {osc['strength']:.2f} after one period (damping "
+                              f"ratio about {_damping(osc['strength']):.2f})")
+    return None
+
+
+def _refuted(cl: dict[str, Any] | None, load_models: LoadModels, th: Thresholds
+             ) -> str | None:
+    """Why the identified process refutes the damped mode the error's autocorrelation
+    shows (None: it does not, or nothing identifies the process): the PI in use has a
+    median M_s of at most ``ms_refute`` on the setpoint steps' models, or - without
+    them - on the load responses' (:mod:`.routine`, where at least two identify the
+    process and their ki ratios agree). A train of load steps leaves peaks in the
+    error's autocorrelation at their spacing; a poorly damped loop has a high M_s on
+    the process its responses show (the model-based assessment of the loop's
+    robustness, as the sensitivity peak is the autotuner's own measure)."""
+    if cl is not None and cl.get("best") is not None:
+        ms, src = float(cl["current_Ms_median"]), "the setpoint steps' models"
+    else:
+        routine = load_models()
+        if not routine or routine.get("confidence") != "high" or not routine["ki_agree"]:
+            return None
+        ms = float(routine["Ms_median"])
+        src = f"the process identified from {routine['counted']} load responses"
+    if ms > th.ms_refute:
+        return None
+    return (f"the error's autocorrelation peaks like a damped mode, but {src} give the PI "
+            f"in use M_s {ms:.2f} (median; <= {th.ms_refute:g}): the peaks are the loads'")
 
 
 def _sluggish(ind: dict[str, Any], cl: dict[str, Any] | None, kc: float, ti: float,
@@ -340,14 +397,19 @@ def _creeping(ind: dict[str, Any], th: Thresholds) -> bool:
                 or ind["stickband"]["share"] > th.stickband_share)
 
 
-def _by_load_responses(pv: np.ndarray, cv: np.ndarray, e: np.ndarray, h: float, kc: float,
-                       ti: float, sigma: float, indices: dict[str, Any], th: Thresholds
-                       ) -> tuple[str, str] | None:
-    """The process identified from the load responses (``indices["routine"]``, without
-    the models) and the verdict it gives (:func:`_routine_verdict`)."""
-    routine = identify_routine(pv, cv, e, h, kc, ti, sigma)
-    indices["routine"] = {k: v for k, v in (routine or {}).items() if k != "models"}
-    return _routine_verdict(routine, indices["oscillation"]["half_time"], kc, ti, th)
+def _load_models(pv: np.ndarray, cv: np.ndarray, e: np.ndarray, h: float, kc: float,
+                 ti: float, sigma: float, indices: dict[str, Any]) -> LoadModels:
+    """:func:`routine.identify_routine` of the record, fitted once when first asked for;
+    ``indices["routine"]`` gets its result (without the models)."""
+    memo: list[dict[str, Any] | None] = []
+
+    def models() -> dict[str, Any] | None:
+        if not memo:
+            memo.append(identify_routine(pv, cv, e, h, kc, ti, sigma))
+            indices["routine"] = {k: v for k, v in (memo[0] or {}).items() if k != "models"}
+        return memo[0]
+
+    return models
 
 
 def _routine_verdict(routine: dict[str, Any] | None, half_time: float, kc: float,
@@ -385,17 +447,15 @@ def _routine_verdict(routine: dict[str, Any] | None, half_time: float, kc: float
                   f"error correlated for {half_time / tar:.1f} times T + L")
 
 
-def _second_look(verdict: str, reason: str, no_model: bool,
-                 signals: tuple[np.ndarray, np.ndarray, np.ndarray], h: float, kc: float,
-                 ti: float, sigma: float, indices: dict[str, Any], th: Thresholds
+def _second_look(verdict: str, reason: str, no_model: bool, load_models: LoadModels,
+                 kc: float, ti: float, indices: dict[str, Any], th: Thresholds
                  ) -> tuple[str, str]:
     """Steps 7 to 9 of the module doc: a loop without a model found ok or sluggish is
-    judged again on its load responses; a loop then found ok, on its activity and its
-    stickband."""
-    pv, cv, e = signals
+    judged again on its load responses (:func:`_routine_verdict`); a loop then found ok,
+    on its activity and its stickband."""
     if verdict in ("ok", "sluggish") and no_model:
-        verdict, reason = _by_load_responses(pv, cv, e, h, kc, ti, sigma, indices,
-                                             th) or (verdict, reason)
+        verdict, reason = _routine_verdict(load_models(), indices["oscillation"]["half_time"],
+                                           kc, ti, th) or (verdict, reason)
     if verdict == "ok":
         verdict, reason = (_busy(indices["idle"], th)
                            or _stuck_valve(indices["stickband"], th) or (verdict, reason))
@@ -451,14 +511,14 @@ def _damped_mode(osc: dict[str, Any], ti: float, duration: float, th: Thresholds
 
 
 def _oscillation_verdict(osc: dict[str, Any], shp: dict[str, Any], cvs: dict[str, Any],
-                         oddness: float, th: Thresholds) -> tuple[str, str]:
+                         oddness: float, band: float, th: Thresholds) -> tuple[str, str]:
     """stiction, disturbance or aggressive for an oscillating loop (module doc, 3.)."""
     period = osc["period"] or 0.0
-    if _he_sticky(osc, cvs, th):
+    if _he_sticky(osc, cvs, band, th):
         return "stiction", (f"oscillation, period {period:.0f} s, the CV triangular in "
                             f"{cvs['half_cycles']} half cycles (He's stiction index "
                             f"{cvs['si']:.2f} >= {th.he_si:g}): a sticky valve's cycle")
-    if _sticky(oddness, shp, th):
+    if _sticky(oddness, shp, band, th):
         return "stiction", (f"oscillation, period {period:.0f} s, "
                             f"{100 * shp['nonsine']:.0f} % of {shp['half_cycles']} half "
                             "cycles triangular/square (sticky valve shape), Horch "
