@@ -84,7 +84,7 @@ class Thresholds:
 
     min_duration: float = 1800.0
     min_samples_per_ti: float = 3.0
-    min_excitation: float = 3.0
+    min_excitation: float = 2.0
     saturated_share: float = 0.2
     regularity: float = 1.0
     strength: float = 0.2
@@ -379,7 +379,8 @@ def _sluggish(ind: dict[str, Any], cl: dict[str, Any] | None, kc: float, ti: flo
                 f"{ind['oscillation']['half_time']:.0f} s, > {th.half_time_ti:g} "
                 "Ti): the integral action is too weak")
     harris = ind["harris"]
-    if ind["delay_source"] == "model" and np.isfinite(harris) and harris < th.harris_sluggish:
+    if (ind["delay_source"] == "model" and np.isfinite(harris) and harris < th.harris_sluggish
+            and _creeping(ind, th)):
         return (f"Harris index {harris:.2f} (< {th.harris_sluggish:g}): the error "
                 f"stays predictable long after the delay "
                 f"({ind['delay_samples']} samples)")
@@ -412,8 +413,8 @@ def _load_models(pv: np.ndarray, cv: np.ndarray, e: np.ndarray, h: float, kc: fl
     return models
 
 
-def _routine_verdict(routine: dict[str, Any] | None, half_time: float, kc: float,
-                     ti: float, th: Thresholds) -> tuple[str, str] | None:
+def _routine_verdict(routine: dict[str, Any] | None, half_time: float, creeping: bool,
+                     kc: float, ti: float, th: Thresholds) -> tuple[str, str] | None:
     """aggressive, sluggish or ok from the models of the load events (:mod:`.routine`)
     of a loop without setpoint steps that nothing but, perhaps, the error's correlation
     time in Ti flagged (T + L is the better yardstick: a sluggish loop's Ti is itself
@@ -431,7 +432,7 @@ def _routine_verdict(routine: dict[str, Any] | None, half_time: float, kc: float
     if routine["ki_agree"] and ms > th.ms_aggressive:
         return "aggressive", (f"the PI in use has M_s {ms:.2f} on the process identified "
                               f"from {n} load responses (median; > {th.ms_aggressive:g})")
-    if routine["ki_agree"] and ratio > th.ki_sluggish_routine:
+    if routine["ki_agree"] and ratio > th.ki_sluggish_routine and creeping:
         return "sluggish", (f"integral gain K/Ti {kc / ti:.3g} is {ratio:.1f} times below "
                             f"AMIGO's on the process identified from {n} load responses "
                             f"(> {th.ki_sluggish_routine:g})")
@@ -455,7 +456,8 @@ def _second_look(verdict: str, reason: str, no_model: bool, load_models: LoadMod
     on its activity and its stickband."""
     if verdict in ("ok", "sluggish") and no_model:
         verdict, reason = _routine_verdict(load_models(), indices["oscillation"]["half_time"],
-                                           kc, ti, th) or (verdict, reason)
+                                           _creeping(indices, th), kc, ti,
+                                           th) or (verdict, reason)
     if verdict == "ok":
         verdict, reason = (_busy(indices["idle"], th)
                            or _stuck_valve(indices["stickband"], th) or (verdict, reason))
