@@ -1,8 +1,9 @@
-"""The audit's methods: the stiction shape test on the CV, the damped-mode test for
-aggressive loops without setpoint steps, the process identified from routine load
-responses, the Harris index's delay, the suggestion's M_s guarantee, the steps left out
-of the identification where the CV reaches a limit, and a faster PI confirmed by the load
-responses."""
+"""The audit's methods: the stiction shape test on the CV and the stickband it needs, the
+damped-mode test for aggressive loops without setpoint steps and the models refuting it,
+the process identified from routine load responses, the Harris index's delay, the
+suggestion's M_s guarantee, the steps left out of the identification where the CV
+reaches a limit, a faster PI confirmed by the load responses, and the slow recovery a
+sluggish verdict needs."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from identification.audit.closed_loop import (
 )
 from identification.audit.routine import identify_routine
 from identification.audit.simulate import LoopCase, good_tuning, make_case, simulate_loop
-from identification.audit.verdict import DEFAULT, _busy, _damping, audit_loop
+from identification.audit.verdict import DEFAULT, _busy, _by_acf, _damping, _sticky, audit_loop
 from identification.models import Model
 from identification.tuning import sensitivity_peak
 
@@ -282,3 +283,36 @@ def test_a_sluggish_loop_creeping_back_is_sluggish_by_its_correlation_time():
     res = _audit(case)
     assert res["verdict"] == "sluggish", res["reason"]
     assert res["indices"]["idle"]["active_share"] >= 0.3
+
+
+@pytest.mark.parametrize("seed", [2025, 2138, 4050])
+def test_a_good_loop_whose_load_responses_look_sticky_needs_the_stickband(seed):
+    # a train of load steps makes the error's half cycles triangular or square: the shape
+    # test alone would call it stiction; the PV moves with the CV (no stickband)
+    res = _audit(make_case("ok", seed))
+    ind = res["indices"]
+    assert _sticky(ind["horch"]["oddness"], ind["shape"], 1.0, DEFAULT)
+    assert ind["stickband"]["share"] < DEFAULT.stiction_stickband
+    assert res["verdict"] == "ok", res["reason"]
+
+
+@pytest.mark.parametrize("seed", [3011, 4016])
+def test_a_damped_mode_the_load_models_refute_is_not_aggressive(seed):
+    # the error's ACF peaks one period on (the loads' spacing), but the process the load
+    # responses identify gives the PI in use a low M_s
+    res = _audit(make_case("ok", seed))
+    ind = res["indices"]
+    acf = _by_acf(ind, ind["oscillation"], ind["shape"], ind["controller"]["Ti"], DEFAULT)
+    assert acf is not None and acf[0] == "aggressive"
+    assert ind["routine"]["confidence"] == "high"
+    assert ind["routine"]["Ms_median"] <= DEFAULT.ms_refute
+    assert res["verdict"] == "ok", res["reason"]
+
+
+@pytest.mark.parametrize("seed", [2129, 3105])
+def test_a_ki_ratio_without_a_slow_recovery_does_not_make_a_good_loop_sluggish(seed):
+    res = _audit(make_case("ok", seed))
+    ind = res["indices"]
+    assert ind["routine"]["ki_ratio"] > DEFAULT.ki_sluggish_routine
+    assert ind["idle"]["active_share"] < DEFAULT.creep_active
+    assert res["verdict"] == "ok", res["reason"]
