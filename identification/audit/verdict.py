@@ -28,12 +28,18 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
    plus Horch's oddness at least ``stiction_score``, at least ``stiction_half_cycles``
    of them (twice ``min_cycles``: a limit cycle of that many periods shows each half
    cycle above the noise, a few load responses do not) spanning ``stiction_coverage``
-   of the record (a limit cycle);
+   of the record (a limit cycle); either shape test only with a second, independent
+   indication: the CV travelling while the PV stands still (the stickband of 9.) for
+   at least ``stiction_stickband`` of the record;
    ``disturbance`` when it is sustained (ACF decay above ``sustained``) and
    sinusoidal, else ``aggressive`` (a damped mode of the loop itself);
 4. ``aggressive`` when the error's ACF shows a poorly damped mode of the loop (first peak
    at least ``damped_strength``, period within ``damped_period_ti`` Ti, not sustained),
    or the identified models give the PI in use a median M_s above ``ms_aggressive``;
+   an ``aggressive`` of the ACF (3. or 4.) stands only where the identified process
+   does not refute it: the setpoint steps' models, or without them the load responses'
+   (at least two, their ki ratios agreeing), giving the PI in use a median M_s of at
+   most ``ms_refute`` refute it (:func:`_refuted`), and the decision goes on;
 5. ``sluggish`` when the identified models' suggested PI has an integral gain K/Ti above
    ``ki_sluggish`` times the one in use (a PI with more integral gain than the one in
    use asks for a loop faster than the record shows, and is kept only where the load
@@ -41,15 +47,17 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
    down to 0.5) exceeds ``half_time_ti`` Ti where the record shows the slow recovery
    (CV and PV both moving at least ``creep_active`` of the time, or the stickband
    share above ``stickband_share``), or - with the delay of the identified
-   models - the Harris index is below ``harris_sluggish`` (the error is predictable far
-   beyond the delay: a faster loop would remove it);
+   models, and where the record shows that slow recovery too - the Harris index is
+   below ``harris_sluggish`` (the error is predictable far beyond the delay: a faster
+   loop would remove it);
 6. ``ok``;
 7. without setpoint steps, a loop found ``ok`` or sluggish only by its correlation time
    in Ti is judged on the process identified from its load responses
    (:mod:`.routine`), where at least two identify it and their T + L agree:
    ``aggressive`` when the PI's median M_s on those models exceeds ``ms_aggressive``,
    ``sluggish`` when AMIGO's integral gain on them is more than
-   ``ki_sluggish_routine`` times the one in use (both where the models agree on it) or
+   ``ki_sluggish_routine`` times the one in use (both where the models agree on it;
+   this one only where the record shows the slow recovery of 5.) or
    the error's correlation time exceeds ``half_time_residence`` times T + L, else
    ``ok`` where the models agree on the integral gain;
 8. a loop still ``ok`` is ``sluggish`` when its CV and PV both move (beyond their noise,
@@ -393,7 +401,10 @@ def _creeping(ind: dict[str, Any], th: Thresholds) -> bool:
     while the PV barely moves for more than ``stickband_share`` of it
     (:func:`indices.stickband`). A long correlation time of the error in Ti alone is
     no proof: the Ti of a good PI on a lag-dominant process is short against the
-    process's lag, over which its load responses last."""
+    process's lag, over which its load responses last. Nor are the Harris index (an
+    error predictable beyond the delay is also a train of load responses, each decaying
+    over the process's lag) or the load responses' ki ratio (their delay is often barely
+    shown) without it."""
     return bool(ind["idle"]["active_share"] >= th.creep_active
                 or ind["stickband"]["share"] > th.stickband_share)
 
@@ -422,7 +433,10 @@ def _routine_verdict(routine: dict[str, Any] | None, half_time: float, creeping:
     their residence times agree); None otherwise. Aggressive: the PI's median M_s on the
     models above ``ms_aggressive``; sluggish: AMIGO's integral gain on them more than
     ``ki_sluggish_routine`` times the one in use (both only where the models' ki ratios
-    agree: the delay is pinned down), or the error's correlation time longer than
+    agree: the delay is pinned down; this one only where the record is ``creeping``,
+    :func:`_creeping`: a ki ratio from a few load responses is often off by a factor of
+    several, the short delay of a lag-dominant process barely shown), or the error's
+    correlation time longer than
     ``half_time_residence`` times T + L (a well-tuned loop removes a load in about that);
     ok where the ki ratios agree and none of these holds."""
     if not routine or routine.get("confidence") != "high":
