@@ -35,7 +35,8 @@ from identification.tuning import sensitivity_peak
 
 BASES = {"tune": 1000, "tune2": 2000, "tune3": 3000, "tune4": 4000, "test0": 5000, "test": 8000,
          "test2": 9000, "test3": 10000, "test4": 11000, "test5": 12000, "test6": 13000,
-         "test7": 14000, "test8": 15000, "tune5": 16000, "tune6": 17000}
+         "test7": 14000, "test8": 15000, "tune5": 16000, "tune6": 17000, "tune7": 19000,
+         "tune8": 20000}
 
 
 def one(job: tuple[str, int]) -> dict[str, Any]:
@@ -50,7 +51,7 @@ def one(job: tuple[str, int]) -> dict[str, Any]:
                if "K" in sug else None)
     return {"label": label, "seed": seed, "verdict": res["verdict"], "reason": res["reason"],
             "ms_true": ms_true, "ms_worst": sug.get("Ms_worst"), "seconds": took,
-            "steps": len(case.sp_steps)}
+            "steps": len(case.sp_steps), "indices": res.get("indices")}
 
 
 def main() -> None:
@@ -60,9 +61,13 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--json")
     ap.add_argument("--show-wrong", action="store_true")
+    ap.add_argument("--labels", nargs="+", choices=LABELS, default=list(LABELS),
+                    help="build only these classes")
+    ap.add_argument("--start", type=int, default=0, help="first k of the seeds (base + k)")
+    ap.add_argument("--rows", help="write every record's row (with its indices) here")
     args = ap.parse_args()
-    base = BASES[args.seeds]
-    jobs = [(lab, base + k) for lab in LABELS for k in range(args.per_class)]
+    base = BASES[args.seeds] + args.start
+    jobs = [(lab, base + k) for lab in args.labels for k in range(args.per_class)]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(args.jobs) as pool:
         rows = list(pool.map(one, jobs, chunksize=4))
@@ -92,6 +97,9 @@ def main() -> None:
         for r in rows:
             if r["verdict"] != r["label"]:
                 print(f"  {r['label']:12} seed {r['seed']}: {r['verdict']}: {r['reason']}")
+    if args.rows:
+        with open(args.rows, "w") as fh:
+            json.dump(rows, fh, default=float)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"date": time.strftime("%Y-%m-%d"), "seeds": args.seeds,

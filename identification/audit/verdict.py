@@ -58,8 +58,10 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
    ``sluggish`` when AMIGO's integral gain on them is more than
    ``ki_sluggish_routine`` times the one in use (both where the models agree on it;
    this one only where the record shows the slow recovery of 5.) or
-   the error's correlation time exceeds ``half_time_residence`` times T + L, else
-   ``ok`` where the models agree on the integral gain;
+   the error's correlation time exceeds ``half_time_residence`` times T + L, or Ti
+   exceeds ``ti_residence`` times T + L where CV and PV move together for at least
+   ``ti_active`` of the record (longer than the established PI rules' Ti: the integral
+   action too slow), else ``ok`` where the models agree on the integral gain;
 8. a loop still ``ok`` is ``sluggish`` when its CV and PV both move (beyond their noise,
    over Ti) for more than ``busy_sluggish`` of the record (the activity counted by
    Hägglund's idle index, :func:`indices.idle_index`): it is still recovering from one
@@ -67,7 +69,9 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
 9. a loop still ``ok`` is ``stiction`` when its CV travels (more than four times its
    noise over Ti) while the PV stands still (within twice its noise) for more than
    ``stickband_share`` of the record: the flat stretches of Choudhury's PV-OP plot, a
-   sticky valve's cycle too irregular or noisy for 3. (:func:`indices.stickband`).
+   sticky valve's cycle too irregular or noisy for 3. (:func:`indices.stickband`), or
+   for at least ``stiction_stickband`` of it where CV and PV both move for at least
+   ``cycling_active`` of the record (the loop never rests: a stick-slip cycle).
 """
 
 from __future__ import annotations
@@ -119,6 +123,9 @@ class Thresholds:
     stickband_share: float = 0.08
     busy_sluggish: float = 0.7
     creep_active: float = 0.3
+    ti_residence: float = 1.2
+    ti_active: float = 0.1
+    cycling_active: float = 0.5
 
 
 DEFAULT = Thresholds()
@@ -425,7 +432,8 @@ def _load_models(pv: np.ndarray, cv: np.ndarray, e: np.ndarray, h: float, kc: fl
 
 
 def _routine_verdict(routine: dict[str, Any] | None, half_time: float, creeping: bool,
-                     kc: float, ti: float, th: Thresholds) -> tuple[str, str] | None:
+                     active: float, kc: float, ti: float, th: Thresholds
+                     ) -> tuple[str, str] | None:
     """aggressive, sluggish or ok from the models of the load events (:mod:`.routine`)
     of a loop without setpoint steps that nothing but, perhaps, the error's correlation
     time in Ti flagged (T + L is the better yardstick: a sluggish loop's Ti is itself
@@ -437,7 +445,14 @@ def _routine_verdict(routine: dict[str, Any] | None, half_time: float, creeping:
     :func:`_creeping`: a ki ratio from a few load responses is often off by a factor of
     several, the short delay of a lag-dominant process barely shown), or the error's
     correlation time longer than
-    ``half_time_residence`` times T + L (a well-tuned loop removes a load in about that);
+    ``half_time_residence`` times T + L (a well-tuned loop removes a load in about that),
+    or Ti longer than ``ti_residence`` times T + L (the established PI rules set Ti at
+    most about the process's lag T: the IMC/lambda rule Ti = T, Skogestad's SIMC
+    Ti = min(T, 4 (Tc + L)), AMIGO at most 0.65 (T + L) on an FOTD; a Ti beyond its
+    T + L leaves the integral action, which removes a load, too slow whatever K is -
+    only the residence times' agreement is needed, not the ki ratios' - where CV and PV
+    move together for at least ``ti_active`` of the record, :func:`indices.idle_index`:
+    a record that barely shows its load responses fits them a T + L too short);
     ok where the ki ratios agree and none of these holds."""
     if not routine or routine.get("confidence") != "high":
         return None
@@ -455,6 +470,11 @@ def _routine_verdict(routine: dict[str, Any] | None, half_time: float, creeping:
                             f"{half_time / tar:.1f} times the process's residence time T + L "
                             f"{tar:.0f} s identified from {n} load responses "
                             f"(> {th.half_time_residence:g}): the loop removes loads slowly")
+    if ti > th.ti_residence * tar and active >= th.ti_active:
+        return "sluggish", (f"integral time Ti {ti:.0f} s is {ti / tar:.1f} times the "
+                            f"process's residence time T + L {tar:.0f} s identified from "
+                            f"{n} load responses (> {th.ti_residence:g}; the tuning rules "
+                            "set Ti at most about T): the integral action is too slow")
     if not routine["ki_agree"]:
         return None
     return "ok", (f"the process identified from {n} load responses finds the PI in use "
@@ -470,11 +490,14 @@ def _second_look(verdict: str, reason: str, no_model: bool, load_models: LoadMod
     on its activity and its stickband."""
     if verdict in ("ok", "sluggish") and no_model:
         verdict, reason = _routine_verdict(load_models(), indices["oscillation"]["half_time"],
-                                           _creeping(indices, th), kc, ti,
+                                           _creeping(indices, th),
+                                           indices["idle"]["active_share"], kc, ti,
                                            th) or (verdict, reason)
     if verdict == "ok":
         verdict, reason = (_busy(indices["idle"], th)
-                           or _stuck_valve(indices["stickband"], th) or (verdict, reason))
+                           or _stuck_valve(indices["stickband"], th)
+                           or _cycling_valve(indices["idle"], indices["stickband"], th)
+                           or (verdict, reason))
     return verdict, reason
 
 
@@ -505,6 +528,25 @@ def _stuck_valve(band: dict[str, float], th: Thresholds) -> tuple[str, str] | No
     return "stiction", (f"the CV travels while the PV stands still {100 * share:.0f} % of "
                         f"the time (> {100 * th.stickband_share:.0f} %): the valve sticks "
                         "and slips (the flat stretches of the PV-OP plot)")
+
+
+def _cycling_valve(idle: dict[str, float], band: dict[str, float], th: Thresholds
+                   ) -> tuple[str, str] | None:
+    """stiction for a loop otherwise ok that never rests - CV and PV both moving
+    (Hägglund's activity, :func:`indices.idle_index`) for at least ``cycling_active`` of
+    the record - and whose CV travels while the PV stands still (Choudhury's stickband,
+    :func:`indices.stickband`) for at least ``stiction_stickband`` of it, the shape
+    tests' second indication: a sticky valve's stick-slip cycle, too irregular for the
+    oscillation tests. A well-tuned loop with an ideal valve removes a load and then
+    rests; where it moves a lot its PV follows its CV."""
+    share, active = band["share"], idle["active_share"]
+    if active < th.cycling_active or share < th.stiction_stickband:
+        return None
+    return "stiction", (f"CV and PV both moving {100 * active:.0f} % of the time (>= "
+                        f"{100 * th.cycling_active:.0f} %: the loop never rests), the CV "
+                        f"travelling while the PV stands still {100 * share:.0f} % of it "
+                        f"(>= {100 * th.stiction_stickband:.0f} %): a sticky valve's "
+                        "stick-slip cycle")
 
 
 def _damping(strength: float) -> float:
