@@ -3,7 +3,8 @@ damped-mode test for aggressive loops without setpoint steps and the models refu
 the process identified from routine load responses, the Harris index's delay, the
 suggestion's M_s guarantee, the steps left out of the identification where the CV
 reaches a limit, a faster PI confirmed by the load responses, and the slow recovery a
-sluggish verdict needs."""
+sluggish verdict needs, Ti against the load responses' T + L, and the stickband of a
+loop that never rests."""
 
 from __future__ import annotations
 
@@ -19,7 +20,15 @@ from identification.audit.closed_loop import (
 )
 from identification.audit.routine import identify_routine
 from identification.audit.simulate import LoopCase, good_tuning, make_case, simulate_loop
-from identification.audit.verdict import DEFAULT, _busy, _by_acf, _damping, _sticky, audit_loop
+from identification.audit.verdict import (
+    DEFAULT,
+    _busy,
+    _by_acf,
+    _cycling_valve,
+    _damping,
+    _sticky,
+    audit_loop,
+)
 from identification.models import Model
 from identification.tuning import sensitivity_peak
 
@@ -316,3 +325,43 @@ def test_a_ki_ratio_without_a_slow_recovery_does_not_make_a_good_loop_sluggish(s
     assert ind["routine"]["ki_ratio"] > DEFAULT.ki_sluggish_routine
     assert ind["idle"]["active_share"] < DEFAULT.creep_active
     assert res["verdict"] == "ok", res["reason"]
+
+
+@pytest.mark.parametrize("seed", [4010, 16010])
+def test_a_sluggish_loops_ti_long_against_the_load_responses_t_plus_l_is_sluggish(seed):
+    # no setpoint step; the load responses' models put AMIGO's integral gain near the
+    # one in use or disagree on it, but Ti is far beyond the process's T + L
+    case = make_case("sluggish", seed)
+    assert not case.sp_steps
+    res = _audit(case)
+    ind = res["indices"]
+    assert ind["routine"]["confidence"] == "high"
+    assert ind["controller"]["Ti"] > DEFAULT.ti_residence * ind["routine"]["residence_median"]
+    assert res["verdict"] == "sluggish", res["reason"]
+    assert "integral time Ti" in res["reason"]
+
+
+@pytest.mark.parametrize("seed", [2087, 3056])
+def test_a_good_loop_that_barely_shows_its_load_responses_is_not_sluggish_by_its_ti(seed):
+    # the few, small load responses fit a T + L shorter than Ti; CV and PV barely move
+    res = _audit(make_case("ok", seed))
+    ind = res["indices"]
+    assert ind["controller"]["Ti"] > DEFAULT.ti_residence * ind["routine"]["residence_median"]
+    assert ind["idle"]["active_share"] < DEFAULT.ti_active
+    assert res["verdict"] == "ok", res["reason"]
+
+
+@pytest.mark.parametrize("seed", [2000, 2023])
+def test_a_sticky_valve_that_never_rests_is_stiction(seed):
+    res = _audit(make_case("stiction", seed))
+    ind = res["indices"]
+    assert ind["stickband"]["share"] <= DEFAULT.stickband_share
+    assert res["verdict"] == "stiction", res["reason"]
+    assert "never rests" in res["reason"]
+
+
+def test_a_stickband_in_a_loop_that_rests_or_a_busy_loop_without_one_is_not_stiction():
+    assert _cycling_valve({"active_share": 0.3}, {"share": 0.07}, DEFAULT) is None
+    assert _cycling_valve({"active_share": 0.6}, {"share": 0.03}, DEFAULT) is None
+    found = _cycling_valve({"active_share": 0.6}, {"share": 0.06}, DEFAULT)
+    assert found is not None and found[0] == "stiction"
