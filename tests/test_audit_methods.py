@@ -26,6 +26,7 @@ from identification.audit.verdict import (
     _by_acf,
     _cycling_valve,
     _damping,
+    _slow_cycle,
     _sticky,
     audit_loop,
 )
@@ -365,3 +366,24 @@ def test_a_stickband_in_a_loop_that_rests_or_a_busy_loop_without_one_is_not_stic
     assert _cycling_valve({"active_share": 0.6}, {"share": 0.03}, DEFAULT) is None
     found = _cycling_valve({"active_share": 0.6}, {"share": 0.06}, DEFAULT)
     assert found is not None and found[0] == "stiction"
+
+
+@pytest.mark.parametrize("seed", [1021, 17021])
+def test_a_slow_stick_slip_cycle_read_as_sluggish_is_stiction(seed):
+    res = _audit(make_case("stiction", seed))
+    assert res["verdict"] == "stiction", res["reason"]
+    assert "not a sluggish PI" in res["reason"]
+
+
+def test_a_slow_cycle_needs_both_shapes_and_the_stickband():
+    ind = {"cv_shape": {"si": 0.8, "half_cycles": 15}, "shape": {"nonsine": 0.8,
+                                                                   "half_cycles": 15},
+           "stickband": {"share": 0.1}}
+    found = _slow_cycle(ind, DEFAULT)
+    assert found is not None and found[0] == "stiction"
+    for key, sub, value in (("cv_shape", "half_cycles", 8), ("cv_shape", "si", 0.4),
+                            ("shape", "half_cycles", 6), ("shape", "nonsine", 0.3),
+                            ("stickband", "share", 0.02)):
+        changed = {k: dict(v) for k, v in ind.items()}
+        changed[key][sub] = value
+        assert _slow_cycle(changed, DEFAULT) is None, (key, sub)

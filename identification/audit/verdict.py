@@ -71,7 +71,12 @@ The decision, in this order (each threshold in :class:`Thresholds`, docs/AUDIT.m
    ``stickband_share`` of the record: the flat stretches of Choudhury's PV-OP plot, a
    sticky valve's cycle too irregular or noisy for 3. (:func:`indices.stickband`), or
    for at least ``stiction_stickband`` of it where CV and PV both move for at least
-   ``cycling_active`` of the record (the loop never rests: a stick-slip cycle).
+   ``cycling_active`` of the record (the loop never rests: a stick-slip cycle);
+10. a loop found ``sluggish`` is ``stiction`` when both shape tests of 3. find a sticky
+   valve's half cycles - the CV's triangular in at least ``slow_he_half_cycles``, the
+   error's non-sinusoidal in at least ``slow_shape_half_cycles`` - and the stickband
+   share is at least ``stiction_stickband`` (:func:`_slow_cycle`): a stick-slip cycle
+   too slow for 3., its slow error read as weak integral action.
 """
 
 from __future__ import annotations
@@ -126,6 +131,8 @@ class Thresholds:
     ti_residence: float = 1.2
     ti_active: float = 0.1
     cycling_active: float = 0.5
+    slow_he_half_cycles: int = 11
+    slow_shape_half_cycles: int = 12
 
 
 DEFAULT = Thresholds()
@@ -498,7 +505,32 @@ def _second_look(verdict: str, reason: str, no_model: bool, load_models: LoadMod
                            or _stuck_valve(indices["stickband"], th)
                            or _cycling_valve(indices["idle"], indices["stickband"], th)
                            or (verdict, reason))
+    if verdict == "sluggish":
+        verdict, reason = _slow_cycle(indices, th) or (verdict, reason)
     return verdict, reason
+
+
+def _slow_cycle(indices: dict[str, Any], th: Thresholds) -> tuple[str, str] | None:
+    """stiction for a loop found sluggish whose half cycles pass both shape tests of a
+    sticky valve - the CV's triangular (He et al.: stiction index at least ``he_si``
+    over at least ``slow_he_half_cycles``) and the error's non-sinusoidal (Hägglund: at
+    least ``nonsine`` of at least ``slow_shape_half_cycles``) - with the stickband
+    (:func:`_stick_slips`) as the third indication: a stick-slip cycle too slow or
+    irregular for the oscillation tests of 3., whose slow error the sluggish tests
+    read as weak integral action. A sluggish PI's responses to its loads and setpoint
+    steps give fewer half cycles than that, and rarely both shapes."""
+    cvs, shp = indices["cv_shape"], indices["shape"]
+    if not (cvs["si"] >= th.he_si and cvs["half_cycles"] >= th.slow_he_half_cycles
+            and shp["nonsine"] >= th.nonsine
+            and shp["half_cycles"] >= th.slow_shape_half_cycles
+            and _stick_slips(indices["stickband"]["share"], th)):
+        return None
+    return "stiction", (f"the CV triangular in {cvs['half_cycles']} half cycles (He's "
+                        f"stiction index {cvs['si']:.2f}), {100 * shp['nonsine']:.0f} % of "
+                        f"the error's {shp['half_cycles']} triangular/square, the CV "
+                        f"travelling while the PV stands still "
+                        f"{100 * indices['stickband']['share']:.0f} % of the time: a "
+                        "sticky valve's slow stick-slip cycle, not a sluggish PI")
 
 
 def _busy(idle: dict[str, float], th: Thresholds) -> tuple[str, str] | None:
