@@ -7,8 +7,9 @@ label is how a loop was built. Disjoint seed sets: ``--seeds tune`` (1000 + k),
 ``tune2`` (2000 + k), ``tune3`` (3000 + k), ``tune4`` (4000 + k), ``tune5`` (16000 + k),
 ``tune6`` (17000 + k), ``tune7`` (19000 + k) and ``tune8`` (20000 + k) are the ones the
 methods' thresholds (:class:`identification.audit.verdict.Thresholds`) and rules were
-chosen on; ``test10`` (21000 + k) is the held-out set the accuracy is reported on,
-``test9`` (18000 + k), ``test8`` (15000 + k), ``test7`` (14000 + k),
+chosen on; ``test10`` (21000 + k, 30 per class) and ``test11`` (22000 + k, 100 per
+class) are the held-out sets the accuracy is reported on, ``test9`` (18000 + k),
+``test8`` (15000 + k), ``test7`` (14000 + k),
 ``test6`` (13000 + k), ``test5`` (12000 + k), ``test4`` (11000 + k), ``test`` (8000 + k),
 ``test2`` (9000 + k) and ``test3`` (10000 + k) held-out sets of earlier versions of the
 methods, ``test0`` (5000 + k) of the first (see the benchmark section). ``--labels`` and
@@ -39,7 +40,7 @@ from identification.tuning import sensitivity_peak
 BASES = {"tune": 1000, "tune2": 2000, "tune3": 3000, "tune4": 4000, "test0": 5000, "test": 8000,
          "test2": 9000, "test3": 10000, "test4": 11000, "test5": 12000, "test6": 13000,
          "test7": 14000, "test8": 15000, "tune5": 16000, "tune6": 17000, "test9": 18000,
-         "tune7": 19000, "tune8": 20000, "test10": 21000}
+         "tune7": 19000, "tune8": 20000, "test10": 21000, "test11": 22000}
 
 
 def one(job: tuple[str, int]) -> dict[str, Any]:
