@@ -111,6 +111,9 @@ def map_jobs(fn: Any, items: list[Any], executor: Executor | Any | None = None,
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
+        from .blas import single_threaded_blas
+
+        single_threaded_blas()  # the fork server and the workers inherit it
         methods = multiprocessing.get_all_start_methods()
         method = "forkserver" if "forkserver" in methods else "spawn"
         n = max_workers or min(len(items), os.cpu_count() or 1) or 1

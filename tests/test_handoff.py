@@ -218,3 +218,35 @@ def test_realtime_spool_submit_leaves_the_writing_to_a_thread(tmp_path, monkeypa
         "id": "rt1", "payload": {"y": [1.0, None]}}
     assert t.done() is False  # written, waiting for a worker
     assert bad.done() and not bad.ok and "TypeError" in bad.error
+
+
+_BLAS_PROBE = """
+import os, sys
+from plc_runtime.core.handoff import JobHandoff
+h = JobHandoff()
+try:
+    t = h.submit(os.getenv, sys.argv[1])
+    while not t.done():
+        pass
+    print(t.result())
+finally:
+    h.shutdown()
+"""
+
+
+@pytest.mark.parametrize("preset, seen", [(None, "1"), ("3", "3")])
+def test_the_worker_runs_a_single_threaded_blas_unless_the_user_sized_it(preset, seen):
+    # a fresh runtime process: the worker's fork server starts with the variables set
+    # (numpy reads them at import); a value the user gave is kept
+    import os
+    import subprocess
+    import sys
+
+    from identification.blas import BLAS_THREADS
+
+    env = {k: v for k, v in os.environ.items() if k not in BLAS_THREADS}
+    if preset is not None:
+        env["OPENBLAS_NUM_THREADS"] = preset
+    out = subprocess.run([sys.executable, "-c", _BLAS_PROBE, "OPENBLAS_NUM_THREADS"],
+                         env=env, capture_output=True, text=True, timeout=60, check=True)
+    assert out.stdout.strip() == seen, out.stderr

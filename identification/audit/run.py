@@ -1,10 +1,10 @@
 """Many records through one job function: the audit's local process pool or a cluster.
 
 - :func:`local_pool`: ``jobs`` worker processes (forkserver), started once for all the
-  records, numpy's BLAS single-threaded in each. One worker per core fills the machine
-  already, and a BLAS thread pool in every worker of a busy machine turns the audit's dot
-  products over a day of samples into waits: a dot product of 86,400 samples took 0.36 ms
-  with the thread pool and 0.012 ms without, the indices of a record five times as long.
+  records, numpy's BLAS single-threaded in each (:mod:`identification.blas`). One worker
+  per core fills the machine already, and a BLAS thread pool in every worker of a busy
+  machine turns the audit's dot products over a day of samples into waits (the indices
+  of a record took five times as long).
 - :func:`map_bounded`: every item through an executor (the local pool, or a Dask
   cluster's :meth:`distributed.Client.get_executor`) with at most ``in_flight`` submitted
   at a time, the replies in input order. ``prepare`` turns an item into the job's argument
@@ -17,21 +17,11 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing
-import os
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from typing import Any
 
-BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-"""The variables that size numpy's BLAS thread pool, set to 1 for the pool's workers (a
-value the user set is kept)."""
-
-
-def single_threaded_blas() -> None:
-    """Ask for a single-threaded BLAS in processes started from now on (a value already
-    set is kept; numpy reads them when it is imported)."""
-    for var in BLAS_THREADS:
-        os.environ.setdefault(var, "1")
+from ..blas import BLAS_THREADS, single_threaded_blas
 
 
 @contextlib.contextmanager

@@ -6,9 +6,11 @@ in real time, none raises a job's exception into the scan):
 1. ``JobHandoff(executor=None)``: wraps any ``concurrent.futures.Executor``.  The default
    is a ``ProcessPoolExecutor`` with one worker started with the ``forkserver`` context
    (``spawn`` where forkserver does not exist), so the worker never inherits the
-   runtime's threads, bus handles or locks.  The pool is created on the first
-   ``submit`` (a one-time cost of ~0.1 s) unless ``warm_up()`` was called before the run;
-   the executor calls ``warm_up()`` at start when a program has ``uses_handoff = True``.
+   runtime's threads, bus handles or locks, and with numpy's BLAS single-threaded
+   (``identification.blas``: a BLAS thread pool would spin on the scan's core).  The pool
+   is created on the first ``submit`` (a one-time cost of ~0.1 s) unless ``warm_up()``
+   was called before the run; the executor calls ``warm_up()`` at start when a program
+   has ``uses_handoff = True``.
    ``submit(fn, *args)`` -> ``Ticket``; ``fn`` and the args must be picklable
    (module-level functions).
 
@@ -69,6 +71,7 @@ import uuid
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
+from identification.blas import single_threaded_blas
 from identification.fileio import write_json
 from plc_runtime.core import lifeline
 
@@ -207,6 +210,7 @@ class JobHandoff:
             methods = multiprocessing.get_all_start_methods()
             method = self._mp_context if self._mp_context in methods else "spawn"
             ctx = multiprocessing.get_context(method)
+            single_threaded_blas()  # the worker's BLAS must not spin on the scan's core
             if method == "forkserver":
                 lifeline.arm_forkserver(ctx)  # the forkserver dies with us (even SIGKILL)
             self._executor = cf.ProcessPoolExecutor(
