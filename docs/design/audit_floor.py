@@ -30,7 +30,9 @@ import argparse
 import dataclasses
 import json
 import os
+import sys
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,8 +41,11 @@ from identification.audit.simulate import good_tuning, make_case, simulate_loop
 from identification.audit.verdict import audit_loop
 from identification.tuning import sensitivity_peak
 
-BASES = {"tune": 1000, "tune2": 2000, "tune3": 3000, "tune4": 4000, "tune5": 16000,
-         "tune6": 17000, "tune7": 19000, "tune8": 20000}
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+from audit_accuracy import BASES as ALL_BASES  # noqa: E402  (the benchmark's seed sets)
+
+BASES = {name: base for name, base in ALL_BASES.items() if name.startswith("tune")}
+"""The tuning sets only: the held-out sets are not looked at."""
 
 
 def _rms(x: np.ndarray) -> float:
@@ -56,21 +61,22 @@ def _pair(case: Any, fixed: Any) -> tuple[dict[str, np.ndarray], dict[str, np.nd
             simulate_loop(quiet_fixed))
 
 
-def _stiction(case: Any, rec: dict[str, np.ndarray], quiet: dict[str, np.ndarray]
-              ) -> dict[str, float]:
+def _slip_starts(pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(the samples where the valve stands, the first sample of each of its moves)."""
+    still = np.diff(pos) == 0.0
+    return still, np.flatnonzero(~still & np.r_[True, still[:-1]])
+
+
+def _stiction(case: Any, rec: dict[str, np.ndarray]) -> dict[str, float]:
     S, J = case.stiction
     kp = case.num[0] / case.den[-1]
     sigma = case.noise
-    pos, cv = rec["valve"], rec["cv"]
-    still = np.diff(pos) == 0.0
-    cv_moves = np.abs(np.diff(cv)) > 0.0
-    slips = np.flatnonzero(~still & np.r_[True, still[:-1]])  # first sample of a move
+    still, slips = _slip_starts(rec["valve"])
+    cv_moves = np.abs(np.diff(rec["cv"])) > 0.0
     gaps = np.diff(slips) * case.h
     kick = dataclasses.replace(case, noise=0.0, sp_steps=[], duration=3 * 3600.0,
                                load_steps=[(600.0, 3.0)])
-    kpos = simulate_loop(kick)["valve"][-2 * 3600:]
-    kstill = np.diff(kpos) == 0.0
-    kslips = np.flatnonzero(~kstill & np.r_[True, kstill[:-1]])
+    _, kslips = _slip_starts(simulate_loop(kick)["valve"][-2 * 3600:])
     return {"S": S, "J": J, "S_cv_noise": S / (abs(case.K) * sigma),
             "slip_pv_noise": abs(kp) * J / sigma,
             "stuck_share": float(np.mean(still & cv_moves)),
@@ -103,7 +109,7 @@ def one(job: tuple[str, str, int, str | None]) -> dict[str, Any]:
         K0, Ti0 = good_tuning(case.process())
         fixed = dataclasses.replace(case, K=K0, Ti=Ti0)
     rec, rec_fixed, quiet, quiet_fixed = _pair(case, fixed)
-    if known is None and verdicts:
+    if verdicts:
         path = os.path.join(verdicts, f"rows_{set_name}.json")
         if os.path.exists(path):
             with open(path) as fh:
@@ -120,7 +126,7 @@ def one(job: tuple[str, str, int, str | None]) -> dict[str, Any]:
         "vis": _rms(rec["pv"] - rec_fixed["pv"]) / case.noise,
         "vis_clean": _rms(quiet["pv"] - quiet_fixed["pv"]) / case.noise}
     if label == "stiction":
-        row.update(_stiction(case, rec, quiet))
+        row.update(_stiction(case, rec))
     else:
         row.update(_sluggish(case, quiet, quiet_fixed))
     return row

@@ -492,9 +492,10 @@ def _routine_verdict(routine: dict[str, Any] | None, half_time: float, creeping:
 def _second_look(verdict: str, reason: str, no_model: bool, load_models: LoadModels,
                  kc: float, ti: float, indices: dict[str, Any], th: Thresholds
                  ) -> tuple[str, str]:
-    """Steps 7 to 9 of the module doc: a loop without a model found ok or sluggish is
+    """Steps 7 to 10 of the module doc: a loop without a model found ok or sluggish is
     judged again on its load responses (:func:`_routine_verdict`); a loop then found ok,
-    on its activity and its stickband."""
+    on its activity and its stickband; a loop then found sluggish, on its half cycles'
+    shapes (:func:`_slow_cycle`)."""
     if verdict in ("ok", "sluggish") and no_model:
         verdict, reason = _routine_verdict(load_models(), indices["oscillation"]["half_time"],
                                            _creeping(indices, th),
